@@ -1,0 +1,175 @@
+"""Range data sets: validation at the boundary and the ``.npz`` file format.
+
+File format (``np.savez``):
+
+=================  ========================================================
+``ranges``         N x N float, ``ranges[i, j]`` = distance node i measured
+                   to node j; NaN = no reading; diagonal ignored
+``anchors``        int array of beacon indices (may be empty with a ``frame``)
+``anchor_positions``  B x 2 float, the beacons' known positions
+``positions``      optional N x 2 ground truth (used only for scoring)
+``max_range``      optional float, sensing range (inf = unlimited)
+``directional``    optional bool; True when r_ij and r_ji are separate readings
+                   (default False: one reading per pair, matrix symmetric)
+``area``           optional 2 x 2 [[xmin, ymin], [xmax, ymax]] prior box
+=================  ========================================================
+
+``directional`` defaults to False, and then the matrix must be symmetric (each
+pair one reading stored twice).  A file whose r_ij and r_ji differ must say
+``directional=True``; silently treating a symmetric matrix as two readings per
+pair would double-count the data.
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["RangeProblem", "validate_range_data", "load_ranges", "save_ranges"]
+
+_KNOWN_KEYS = {"ranges", "anchors", "anchor_positions", "positions", "max_range", "directional", "area"}
+
+
+@dataclass
+class RangeProblem:
+    ranges: np.ndarray
+    anchors: np.ndarray
+    anchor_positions: np.ndarray
+    positions: np.ndarray | None
+    max_range: float
+    directional: bool
+    area: np.ndarray  # (2, 2) [[xmin, ymin], [xmax, ymax]]
+
+    @property
+    def n_nodes(self) -> int:
+        return self.ranges.shape[0]
+
+    def to_dict(self) -> dict:
+        d = {"ranges": self.ranges, "anchors": self.anchors, "anchor_positions": self.anchor_positions,
+             "max_range": self.max_range, "directional": self.directional, "area": self.area}
+        if self.positions is not None:
+            d["positions"] = self.positions
+        return d
+
+
+def _float_array(name, value, ndim=None):
+    try:
+        a = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"{name}: not a numeric array ({e})") from None
+    if ndim is not None and a.ndim != ndim:
+        raise ValueError(f"{name}: expected a {ndim}-D array, got shape {a.shape}")
+    return a
+
+
+def validate_range_data(data: dict, *, symmetric_tol: float = 1e-6, allow_no_anchors: bool = False) -> RangeProblem:
+    """Check a data dict (as loaded from ``.npz`` or made by the simulator).
+
+    Raises ValueError naming the offending field.
+    """
+    unknown = set(data) - _KNOWN_KEYS
+    if unknown:
+        raise ValueError(f"range data: unknown fields {sorted(unknown)}; allowed: {sorted(_KNOWN_KEYS)}")
+    for req in ("ranges", "anchors", "anchor_positions"):
+        if req not in data:
+            raise ValueError(f"range data: missing required field {req!r}")
+    r = _float_array("ranges", data["ranges"], 2)
+    n = r.shape[0]
+    if r.shape != (n, n):
+        raise ValueError(f"ranges: must be square N x N, got shape {r.shape}")
+    if n < 2:
+        raise ValueError(f"ranges: need at least 2 nodes, got {n}")
+    r = r.copy()
+    np.fill_diagonal(r, np.nan)
+    if np.any(np.isinf(r)):
+        i, j = np.argwhere(np.isinf(r))[0]
+        raise ValueError(f"ranges: infinite value at [{i}, {j}]; use NaN for 'no reading'")
+    neg = np.isfinite(r) & (r < 0)
+    if np.any(neg):
+        i, j = np.argwhere(neg)[0]
+        raise ValueError(f"ranges: negative distance {r[i, j]} at [{i}, {j}]")
+    directional = bool(np.asarray(data.get("directional", False)))
+    if not directional:
+        fin = np.isfinite(r)
+        pattern = fin != fin.T
+        both = fin & fin.T
+        diff = np.where(both, np.abs(r - np.where(both, r.T, 0.0)), 0.0)
+        if np.any(pattern) or np.any(diff > symmetric_tol * np.maximum(1.0, np.abs(np.nan_to_num(r)))):
+            if np.any(pattern):
+                i, j = np.argwhere(pattern)[0]
+                why = f"[{i}, {j}] is {'set' if fin[i, j] else 'NaN'} but [{j}, {i}] is {'set' if fin[j, i] else 'NaN'}"
+            else:
+                i, j = np.unravel_index(np.argmax(diff), diff.shape)
+                why = f"|r[{i},{j}] - r[{j},{i}]| = {diff[i, j]:.4g}"
+            raise ValueError(
+                f"ranges: matrix is not symmetric ({why}); if each node took its own readings "
+                f"(r_ij and r_ji independent) set directional=True"
+            )
+    try:
+        anchors = np.asarray(data["anchors"]).reshape(-1)
+        if anchors.size and not np.all(np.mod(anchors, 1) == 0):
+            raise ValueError
+        anchors = anchors.astype(int)
+    except (TypeError, ValueError):
+        raise ValueError(f"anchors: must be integer node indices, got {data['anchors']!r}") from None
+    if anchors.size and (anchors.min() < 0 or anchors.max() >= n):
+        bad = anchors[(anchors < 0) | (anchors >= n)]
+        raise ValueError(f"anchors: indices {bad.tolist()} out of range for N = {n} nodes")
+    if len(np.unique(anchors)) != len(anchors):
+        raise ValueError(f"anchors: duplicate indices in {anchors.tolist()}")
+    if anchors.size == 0 and not allow_no_anchors:
+        raise ValueError("anchors: no beacons given; use the beacon-free mode (frame: [a, b, c]) instead")
+    ap = _float_array("anchor_positions", data["anchor_positions"]).reshape(-1, 2) if anchors.size else np.zeros((0, 2))
+    if anchors.size and np.asarray(data["anchor_positions"]).shape != (anchors.size, 2):
+        raise ValueError(
+            f"anchor_positions: expected shape ({anchors.size}, 2) for {anchors.size} anchors, "
+            f"got {np.asarray(data['anchor_positions']).shape}"
+        )
+    if not np.all(np.isfinite(ap)):
+        raise ValueError("anchor_positions: contains NaN or inf")
+    positions = None
+    if data.get("positions") is not None:
+        positions = _float_array("positions", data["positions"], 2)
+        if positions.shape != (n, 2):
+            raise ValueError(f"positions: expected shape ({n}, 2), got {positions.shape}")
+        if not np.all(np.isfinite(positions)):
+            raise ValueError("positions: contains NaN or inf")
+    max_range = float(np.asarray(data.get("max_range", np.inf)))
+    if np.isnan(max_range) or max_range <= 0:
+        raise ValueError(f"max_range: must be positive (inf = unlimited), got {max_range}")
+    fin = r[np.isfinite(r)]
+    if np.isfinite(max_range) and fin.size and fin.max() > 3 * max_range:
+        raise ValueError(f"max_range: {max_range} but a reading of {fin.max():.4g} exists")
+    if data.get("area") is not None:
+        area = _float_array("area", data["area"])
+        if area.shape != (2, 2) or not np.all(np.isfinite(area)) or np.any(area[1] <= area[0]):
+            raise ValueError(f"area: expected [[xmin, ymin], [xmax, ymax]] with max > min, got {area.tolist()}")
+    else:
+        ref = ap if anchors.size else np.zeros((1, 2))
+        reach = fin.max() if fin.size else 1.0
+        if np.isfinite(max_range):
+            reach = max(reach, max_range)
+        area = np.array([ref.min(0) - reach, ref.max(0) + reach])
+    if anchors.size and (np.any(ap < area[0]) or np.any(ap > area[1])):
+        raise ValueError("anchor_positions: a beacon lies outside the prior area box")
+    return RangeProblem(r, anchors, ap, positions, max_range, directional, area)
+
+
+def load_ranges(path: str | os.PathLike, **kw) -> RangeProblem:
+    """Load and validate an ``.npz`` range data set."""
+    path = os.fspath(path)
+    if not os.path.exists(path):
+        raise ValueError(f"data file {path!r} does not exist")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            data = {k: z[k] for k in z.files}
+    except Exception as e:  # zipfile.BadZipFile, OSError, ValueError from a pickled object
+        raise ValueError(f"data file {path!r} is not a readable .npz archive: {e}") from None
+    return validate_range_data(data, **kw)
+
+
+def save_ranges(path, data: dict) -> None:
+    """Write a data dict (validated first) to ``.npz``."""
+    prob = validate_range_data(data, allow_no_anchors=True)
+    np.savez(path, **{k: np.asarray(v) for k, v in prob.to_dict().items()})

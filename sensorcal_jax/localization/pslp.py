@@ -1,0 +1,363 @@
+"""Probabilistic sensor localization from ranges (thesis Ch.6): iterative multi-particle MCMC.
+
+Algorithms (``PSLPSettings.algorithm``):
+
+* ``"iterative"`` (§2.2): LocNodes starts as the beacons; every stage runs each
+  particle's Metropolis chain using only the readings of pairs with at least one
+  end in LocNodes, then adds the k non-localized sensors with the lowest
+  variance metric (mean distance of the particles from their mean).  When every
+  sensor is in LocNodes a final stage samples the full posterior.
+* ``"random_order"`` (Fig. 6.2): the same, adding k sensors chosen at random.
+* ``"standard"`` (§2.1): all readings from the first proposal, same budget.
+
+Every particle is its own chain (M chains, vmapped in the trailing axis of the
+single-site kernel); trials are stacked and ``jax.vmap``-ed, so a 50-trial
+experiment is one compiled computation per stage kind, not 50 recompiles.
+Proposal scales are per sensor, tuned at the start of every stage by
+:func:`sensorcal_jax.mcmc.scale_adaptation` from the acceptance rate pooled over
+the particles (Ch.7 §3.3), then frozen for the rest of the stage.
+
+Beacon-free mode (``frame=(a, b, c)``): node a is fixed at the origin, b slides
+on the positive x axis, c is kept in the upper half plane; the posterior is in
+that frame.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, asdict
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..io.ranges import RangeProblem, validate_range_data
+from ..mcmc.adaptation import scale_adaptation
+from ..mcmc.single_site import SingleSiteState, build_sweep, gaussian_site_proposal
+from .proposals import ring_proposal
+from ..models.range import MeasurementModel, RangeData, build_range_data, data_terms, local_delta, logdensity
+
+__all__ = ["PSLPSettings", "prepare_problem", "localize", "localize_batch", "frame_transform"]
+
+ALGORITHMS = ("iterative", "standard", "random_order")
+
+
+@dataclass
+class PSLPSettings:
+    algorithm: str = "iterative"
+    n_particles: int = 50
+    sensors_per_iteration: int = 4  # k
+    sweeps_per_stage: int = 100  # one sweep = one proposal per free sensor
+    final_sweeps: int = 200  # burn-in of the all-data stage before the draws
+    n_draws: int = 20  # draws kept per particle from the final stage
+    thin: int = 5  # sweeps between kept draws
+    tune_windows: int = 6  # adaptation windows at the start of every stage
+    tune_window_sweeps: int = 10
+    target_accept: float = 0.44
+    adapt_rate: float = 0.7
+    order: str = "random"  # "random" (thesis) or "systematic" site order
+    p_rotate: float = 0.1  # share of ring-rotation moves (0 = plain random walk, as the thesis)
+    p_reflect: float = 0.1  # share of flip (reflection) moves
+    init_scale: float | None = None  # default: 1/10 of the prior box width
+    negative_information: bool = False
+    neg_width: float = 1.0
+    frame: tuple | None = None  # beacon-free mode: (a, b, c)
+
+    def __post_init__(self):
+        if self.algorithm not in ALGORITHMS:
+            raise ValueError(f"algorithm must be one of {ALGORITHMS}, got {self.algorithm!r}")
+        if self.order not in ("random", "systematic"):
+            raise ValueError(f"order must be 'random' or 'systematic', got {self.order!r}")
+        for name in ("n_particles", "sensors_per_iteration", "n_draws", "thin", "tune_window_sweeps"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, np.integer)) or v < 1:
+                raise ValueError(f"{name} must be a positive integer, got {v!r}")
+        for name in ("sweeps_per_stage", "final_sweeps", "tune_windows"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, np.integer)) or v < 0:
+                raise ValueError(f"{name} must be a non-negative integer, got {v!r}")
+        if self.n_particles < 2:
+            raise ValueError("n_particles must be >= 2 (the variance metric needs several particles)")
+        if self.tune_windows * self.tune_window_sweeps > self.sweeps_per_stage and self.sweeps_per_stage > 0:
+            raise ValueError(
+                f"tune_windows * tune_window_sweeps = {self.tune_windows * self.tune_window_sweeps} "
+                f"exceeds sweeps_per_stage = {self.sweeps_per_stage}"
+            )
+        if self.frame is not None:
+            f = tuple(int(x) for x in self.frame)
+            if len(f) != 3 or len(set(f)) != 3:
+                raise ValueError(f"frame must be three distinct node indices, got {self.frame!r}")
+            self.frame = f
+
+
+@dataclass
+class PreparedProblem:
+    """A problem in the algorithm's terms: fixed nodes, box prior, initial boxes."""
+
+    problem: RangeProblem
+    data: RangeData
+    fixed: np.ndarray
+    fixed_positions: np.ndarray  # (N, 2), valid where fixed
+    lower: np.ndarray
+    upper: np.ndarray
+    coord_mask: np.ndarray
+    truth: np.ndarray | None  # truth in the posterior's frame
+    initial_active: np.ndarray
+
+
+def frame_transform(positions: np.ndarray, frame) -> np.ndarray:
+    """Express positions in the frame of (a, b, c): a at 0, b on +x, c with y > 0."""
+    a, b, c = frame
+    p = np.asarray(positions, float) - positions[a]
+    ang = math.atan2(p[b, 1], p[b, 0])
+    rot = np.array([[math.cos(-ang), -math.sin(-ang)], [math.sin(-ang), math.cos(-ang)]])
+    p = p @ rot.T
+    if p[c, 1] < 0:
+        p[:, 1] = -p[:, 1]
+    return p
+
+
+def prepare_problem(problem, settings: PSLPSettings, k_pad: int | None = None,
+                    lognormal: bool = False) -> PreparedProblem:
+    if isinstance(problem, dict):
+        problem = validate_range_data(problem, allow_no_anchors=settings.frame is not None)
+    n = problem.n_nodes
+    fixed = np.zeros(n, bool)
+    fixed_pos = np.zeros((n, 2))
+    lower = np.tile(problem.area[0], (n, 1)).astype(float)
+    upper = np.tile(problem.area[1], (n, 1)).astype(float)
+    coord_mask = np.ones((n, 2))
+    truth = problem.positions
+    if settings.frame is not None:
+        a, b, c = settings.frame
+        if max(settings.frame) >= n:
+            raise ValueError(f"frame: node index out of range for N = {n}")
+        if problem.anchors.size:
+            raise ValueError("frame: the beacon-free mode needs a data set without anchors")
+        for u, v in ((a, b), (a, c), (b, c)):
+            if not (np.isfinite(problem.ranges[u, v]) or np.isfinite(problem.ranges[v, u])):
+                raise ValueError(f"frame: nodes {u} and {v} have no reading between them")
+        span = float(np.max(problem.area[1] - problem.area[0]))
+        lower[:] = -span
+        upper[:] = span
+        fixed[a] = True
+        lower[b] = [0.0, 0.0]
+        upper[b] = [span, 0.0]
+        coord_mask[b] = [1.0, 0.0]
+        lower[c, 1] = 0.0
+        if truth is not None:
+            truth = frame_transform(truth, settings.frame)
+        initial_active = np.zeros(n, bool)
+        initial_active[[a, b, c]] = True
+    else:
+        fixed[problem.anchors] = True
+        fixed_pos[problem.anchors] = problem.anchor_positions
+        initial_active = fixed.copy()
+    lower[fixed] = fixed_pos[fixed]
+    upper[fixed] = fixed_pos[fixed]
+    data = build_range_data(
+        problem.ranges, fixed, lower, upper,
+        directional=problem.directional,
+        max_range=problem.max_range if np.isfinite(problem.max_range) else None,
+        negative_information=settings.negative_information,
+        neg_width=settings.neg_width, coord_mask=coord_mask, k_pad=k_pad, lognormal=lognormal,
+    )
+    return PreparedProblem(problem, data, fixed, fixed_pos, lower, upper, coord_mask, truth, initial_active)
+
+
+# ---------------------------------------------------------------------------
+# Jitted stage kernels (one trial; vmapped over trials by the caller)
+# ---------------------------------------------------------------------------
+
+def _stage(model, terms, order, p_rotate, p_reflect, n_tune_windows, window, n_draws, target, rate,
+           key, pos, scales, active, data, sites, n_rest, thin):
+    """Tune, run ``n_rest`` more sweeps, then record ``n_draws`` draws every ``thin`` sweeps.
+
+    pos: (N, 2, P); scales: (N,); active: (N,) float; n_rest, thin: traced ints
+    (so every stage, intermediate or final, shares one compiled function).
+    Returns the new position, scales, acceptance rates of the sampling phase (N,),
+    a log density trace (mean over particles, per window/draw) and the draws
+    (n_draws, N, 2, P).
+    """
+    delta = lambda x, i, new: local_delta(model, data, x, i, new, active, terms)
+    proposal = ring_proposal(data, active, p_rotate, p_reflect) if (p_rotate + p_reflect) > 0 else gaussian_site_proposal
+    sweep = build_sweep(delta, order=order, proposal=proposal)
+    adapt = scale_adaptation(target=target, alpha=rate, delta=0.05)
+    state = SingleSiteState(pos, logdensity(model, data, pos, active, terms))
+    z = jnp.zeros(pos.shape[0], pos.dtype)
+
+    def run(state, key, n, sc):
+        def body(j, carry):
+            st, acc, prop = carry
+            st, info = sweep(jax.random.fold_in(key, j), st, sc[:, None], sites, data.coord_mask)
+            # the random-walk move (type 0) drives the scale adaptation, pooled over particles
+            return st, acc + info.accepted[0].sum(-1), prop + info.proposed[0].sum(-1)
+
+        return jax.lax.fori_loop(0, n, body, (state, z, z))
+
+    def tune_body(carry, k):
+        st, ad = carry
+        st, acc, prop = run(st, k, window, ad.scale)
+        ad = adapt.update(ad, acc, prop)
+        return (st, ad), jnp.mean(st.logdensity)
+
+    k_tune, k_rest, k_draw = jax.random.split(key, 3)
+    (state, ad), trace_tune = jax.lax.scan(tune_body, (state, adapt.init(scales)),
+                                           jax.random.split(k_tune, n_tune_windows))
+    scales = ad.scale
+    state, acc, prop = run(state, k_rest, n_rest, scales)
+
+    def draw_body(st, k):
+        st, a, p = run(st, k, thin, scales)
+        return st, (st.position, jnp.mean(st.logdensity), a, p)
+
+    state, (draws, trace_draw, a_d, p_d) = jax.lax.scan(draw_body, state, jax.random.split(k_draw, n_draws))
+    acc = acc + a_d.sum(0)
+    prop = prop + p_d.sum(0)
+    accept_rate = acc / jnp.maximum(prop, 1.0)
+    trace = jnp.concatenate([trace_tune, jnp.mean(state.logdensity)[None], trace_draw])
+    return state.position, scales, accept_rate, trace, draws
+
+
+def _select(mode, k, key, pos, active, fixed):
+    """Add k non-localized sensors: lowest variance metric, or random ones."""
+    mean = pos.mean(-1, keepdims=True)
+    v = jnp.mean(jnp.sqrt(jnp.sum((pos - mean) ** 2, axis=1)), axis=-1)  # (N,)
+    score = v if mode == "iterative" else jax.random.uniform(key, v.shape)
+    score = jnp.where((active > 0) | fixed, jnp.inf, score)
+    idx = jnp.argsort(score)[:k]
+    add = jnp.zeros_like(active).at[idx].set(jnp.isfinite(score[idx]).astype(active.dtype))
+    return jnp.maximum(active, add), v
+
+
+# ---------------------------------------------------------------------------
+# Driver
+# ---------------------------------------------------------------------------
+
+def _stack(trees):
+    return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *trees)
+
+
+def localize_batch(problems, model: MeasurementModel | None = None, settings: PSLPSettings | None = None,
+                   seed: int = 0, progress: bool = True, record_stages: bool = True):
+    """Localize several networks of the same size at once (trials vmapped).
+
+    Returns a list of :class:`~sensorcal_jax.localization.posterior.RangePosterior`.
+    """
+    from .posterior import RangePosterior  # local import: posterior imports plots lazily
+
+    settings = settings or PSLPSettings()
+    model = model or MeasurementModel()
+    probs = [p if isinstance(p, RangeProblem) else validate_range_data(p, allow_no_anchors=settings.frame is not None)
+             for p in problems]
+    if not probs:
+        raise ValueError("localize_batch: no problems given")
+    n = probs[0].n_nodes
+    if any(p.n_nodes != n for p in probs):
+        raise ValueError("localize_batch: all problems in a batch must have the same number of nodes")
+    if model.kind == "lognormal":
+        for t, p in enumerate(probs):
+            if np.any(p.ranges[np.isfinite(p.ranges)] <= 0):
+                raise ValueError(f"ranges: problem {t} has zero readings, impossible under the lognormal model")
+    ln = model.kind == "lognormal"
+    prepped0 = [prepare_problem(p, settings, lognormal=ln) for p in probs]
+    k_pad = max(int(pp.data.nbr.shape[1]) for pp in prepped0)
+    prepped = [prepare_problem(p, settings, k_pad=k_pad, lognormal=ln) for p in probs]
+    flags = [data_terms(pp.data) for pp in prepped]
+    terms = (any(f[0] for f in flags), any(f[1] for f in flags))
+    free = [np.flatnonzero(~pp.fixed) for pp in prepped]
+    if any(len(f) != len(free[0]) for f in free):
+        raise ValueError("localize_batch: all problems in a batch must have the same number of fixed nodes")
+    n_free = len(free[0])
+    T, P = len(prepped), settings.n_particles
+    data = _stack([pp.data for pp in prepped])
+    sites = jnp.asarray(np.stack(free), jnp.int32)
+    fixed = jnp.asarray(np.stack([pp.fixed for pp in prepped]))
+
+    rng = np.random.default_rng(seed)
+    key = jax.random.key(seed)
+    lo = np.stack([pp.lower for pp in prepped])
+    hi = np.stack([pp.upper for pp in prepped])
+    u = rng.uniform(size=(T, n, 2, P))
+    pos0 = lo[..., None] + u * (hi - lo)[..., None]
+    pos0 = np.where(np.stack([pp.fixed for pp in prepped])[:, :, None, None],
+                    np.stack([pp.fixed_positions for pp in prepped])[..., None], pos0)
+    pos = jnp.asarray(pos0, jnp.float32)
+    width = float(np.max(probs[0].area[1] - probs[0].area[0]))
+    scales = jnp.full((T, n), settings.init_scale or width / 10.0, jnp.float32)
+
+    s = settings
+    if s.algorithm == "standard":
+        active = jnp.ones((T, n), jnp.float32)
+    else:
+        active = jnp.asarray(np.stack([pp.initial_active for pp in prepped]), jnp.float32)
+    n_to_add = int(n_free - (np.sum(prepped[0].initial_active) - np.sum(prepped[0].fixed)))
+    n_stages = int(math.ceil(max(n_to_add, 0) / s.sensors_per_iteration))  # stages before all are in
+    tune_sweeps = s.tune_windows * s.tune_window_sweeps
+
+    common = (model, terms, s.order, s.p_rotate, s.p_reflect, s.tune_windows, s.tune_window_sweeps)
+    stage_fn = jax.jit(jax.vmap(partial(_stage, *common, s.n_draws, s.target_accept, s.adapt_rate),
+                                in_axes=(0, 0, 0, 0, 0, 0, None, None)))
+    n_rest_stage = jnp.asarray(max(s.sweeps_per_stage - tune_sweeps, 0), jnp.int32)
+    select_fn = jax.jit(jax.vmap(partial(_select, "iterative" if s.algorithm != "random_order" else "random_order",
+                                         s.sensors_per_iteration)))
+
+    history = []  # per stage: cumulative proposals per particle, mean positions...
+    proposals = 0
+    t0 = time.perf_counter()
+    try:
+        from tqdm.auto import tqdm
+        bar = tqdm(total=n_stages + 1, desc=f"pslp[{s.algorithm}] x{T}", disable=not progress, leave=False)
+    except ImportError:  # pragma: no cover
+        bar = None
+    traces = []
+    accept = None
+    try:
+        for stage in range(n_stages):
+            key, k1, k2 = jax.random.split(key, 3)
+            pos, scales, accept, trace, _ = stage_fn(jax.random.split(k1, T), pos, scales, active, data, sites,
+                                                     n_rest_stage, jnp.asarray(0, jnp.int32))
+            proposals += (tune_sweeps + max(s.sweeps_per_stage - tune_sweeps, 0)) * n_free
+            traces.append(np.asarray(trace))
+            if record_stages:
+                history.append({"proposals": proposals, "positions": np.asarray(pos),
+                                "n_active": np.asarray(active.sum(-1))})
+            if s.algorithm != "standard":
+                active, _ = select_fn(jax.random.split(k2, T), pos, active, fixed)
+            if bar is not None:
+                bar.update(1)
+        active = jnp.ones((T, n), jnp.float32)
+        key, k1 = jax.random.split(key)
+        pos, scales, accept, trace, draws = stage_fn(jax.random.split(k1, T), pos, scales, active, data, sites,
+                                                     jnp.asarray(s.final_sweeps, jnp.int32),
+                                                     jnp.asarray(s.thin, jnp.int32))
+        draws = np.asarray(draws)  # (T, D, N, 2, P)
+        proposals += (tune_sweeps + s.final_sweeps + s.n_draws * s.thin) * n_free
+        traces.append(np.asarray(trace))
+        if record_stages:
+            history.append({"proposals": proposals, "positions": np.asarray(pos), "n_active": np.full(T, n)})
+        if bar is not None:
+            bar.update(1)
+    finally:
+        if bar is not None:
+            bar.close()
+    runtime = time.perf_counter() - t0
+    out = []
+    samples = np.transpose(draws, (0, 4, 1, 2, 3))  # (T, P, D, N, 2)
+    for t, pp in enumerate(prepped):
+        hist = [{"proposals": h["proposals"], "positions": np.transpose(h["positions"][t], (2, 0, 1)),
+                 "n_active": int(h["n_active"][t])} for h in history]
+        out.append(RangePosterior(
+            samples=samples[t], problem=pp.problem, truth=pp.truth, fixed=pp.fixed, model=model,
+            settings=s, n_proposals=int(proposals), runtime_s=runtime / T, stage_history=hist,
+            trace=np.concatenate([tr[t] for tr in traces]), acceptance=np.asarray(accept[t]),
+            scales=np.asarray(scales[t]),
+        ))
+    return out
+
+
+def localize(problem, model: MeasurementModel | None = None, settings: PSLPSettings | None = None,
+             seed: int = 0, progress: bool = True):
+    """Localize one network; returns a :class:`RangePosterior`."""
+    return localize_batch([problem], model, settings, seed, progress)[0]

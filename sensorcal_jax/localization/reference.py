@@ -1,0 +1,136 @@
+"""Plain NumPy reference of the single-site range-localization kernel (the oracle and the baseline).
+
+``numpy_sweep`` performs exactly the sweep that
+``sensorcal_jax.mcmc.build_sweep(local_delta, proposal=ring_proposal(...))``
+performs, for ONE chain, from the same random numbers
+(:func:`sensorcal_jax.mcmc.sweep_randomness`), with the dense N x N range
+matrix instead of padded neighbour lists.  The tests compare the two chain by
+chain; ``experiments/bench_pslp.py`` times both.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..models.range import MeasurementModel, numpy_local_delta, observation_weights
+
+__all__ = ["NumpyRangeKernel"]
+
+
+class NumpyRangeKernel:
+    """Dense NumPy single-site kernel for one chain.
+
+    Precomputes the same pair statistics as the JAX model so each proposal is
+    O(N) vectorised NumPy (the honest baseline), while ``numpy_local_delta``
+    (slower, reading-by-reading) remains available as a second oracle.
+    """
+
+    def __init__(self, model: MeasurementModel, ranges, lower, upper, *, directional=True, active=None,
+                 p_rotate=0.0, p_reflect=0.0, coord_mask=None):
+        self.model = model
+        r = np.asarray(ranges, float)
+        n = r.shape[0]
+        self.n = n
+        wdir = observation_weights(r, directional)
+        if model.kind == "lognormal":
+            cens = np.zeros_like(wdir)
+        else:
+            cens = ((wdir > 0) & (np.nan_to_num(r, nan=1.0) <= 0)).astype(float)
+        unc = (wdir > 0) & (cens == 0)
+        if model.kind == "lognormal":
+            val = np.where(unc, np.log(np.where(unc, r, 1.0)), 0.0)
+        else:
+            val = np.where(unc, r, 0.0)
+        self.w = unc.astype(float) + unc.T.astype(float)
+        s1 = val + val.T
+        self.rbar = np.where(self.w > 0, s1 / np.maximum(self.w, 1), 0.0)
+        dev = np.where(unc, (val - self.rbar) ** 2, 0.0)
+        self.q = dev + dev.T
+        self.lsum = s1 if model.kind == "lognormal" else np.zeros((n, n))
+        self.cens = cens + cens.T
+        self.lower = np.asarray(lower, float)
+        self.upper = np.asarray(upper, float)
+        self.active = np.ones(n) if active is None else np.asarray(active, float)
+        self.p_rotate, self.p_reflect = p_rotate, p_reflect
+        self.coord_mask = np.ones((n, 2)) if coord_mask is None else np.asarray(coord_mask, float)
+        self.ranges, self.directional = r, directional
+
+    def _row(self, i, xi, X):
+        m = self.model
+        d = np.sqrt(np.sum((X - xi) ** 2, axis=1) + 1e-6)
+        w, rbar, q = self.w[i], self.rbar[i], self.q[i]
+        if m.kind == "lognormal":
+            s = m.sigma_log
+            ld = np.log(d)
+            phi = -self.lsum[i] - w * (math.log(s) + 0.5 * math.log(2 * math.pi)) - 0.5 * (w * (rbar - ld) ** 2 + q) / s**2
+        else:
+            if m.kind == "gaussian_sqrt":
+                var = m.c * d
+            elif m.kind == "gaussian_prop":
+                var = (m.k * d) ** 2
+            else:
+                var = np.full_like(d, m.sigma**2)
+            phi = -w * (0.5 * np.log(var) + 0.5 * math.log(2 * math.pi)) - 0.5 * (w * (rbar - d) ** 2 + q) / var
+            c = self.cens[i]
+            if np.any(c > 0):
+                from scipy.special import log_ndtr
+
+                phi = phi + np.where(c > 0, c * log_ndtr(-d / np.sqrt(var)), 0.0)
+        a = np.maximum(self.active[i], self.active)
+        a[i] = 0.0
+        return float(np.sum(a * phi))
+
+    def local_delta(self, X, i, new):
+        if np.any(new < self.lower[i]) or np.any(new > self.upper[i]):
+            return -np.inf
+        return self._row(i, new, X) - self._row(i, X[i], X)
+
+    def propose(self, X, i, noise, aux, scale):
+        cur = X[i]
+        rw = cur + scale * self.coord_mask[i] * noise
+        elig = np.flatnonzero((self.w[i] > 0) & (self.active > 0) & (np.arange(self.n) != i))
+        n = len(elig)
+        sel = aux[0]
+        want_rot = (1.0 - self.p_rotate - self.p_reflect) <= sel < (1.0 - self.p_reflect)
+        want_ref = sel >= 1.0 - self.p_reflect
+        if want_rot and n >= 1:
+            j = elig[min(int(math.floor(aux[1] * n)), n - 1)]
+            th = math.pi * (2.0 * aux[3] - 1.0)
+            v = cur - X[j]
+            c, s = math.cos(th), math.sin(th)
+            return X[j] + np.array([c * v[0] - s * v[1], s * v[0] + c * v[1]]), 1
+        if want_ref and n >= 2:
+            a = min(int(math.floor(aux[1] * n)), n - 1)
+            j = elig[a]
+            rest = np.delete(elig, a)
+            k = rest[min(int(math.floor(aux[2] * (n - 1))), n - 2)]
+            u = X[k] - X[j]
+            u = u / math.sqrt(float(u @ u) + 1e-12)
+            v = cur - X[j]
+            return X[j] + 2.0 * float(v @ u) * u - v, 2
+        return rw, 0
+
+    def sweep(self, X, site, noise, aux, log_u, scales):
+        """One sweep for one chain.  X (N, 2) float64 is updated in place and returned.
+
+        site (S,), noise (S, 2), aux (S, 4) or (S, 0), log_u (S,), scales (N,).
+        Returns (X, accepted (N,), proposed (N,)).
+        """
+        acc = np.zeros(self.n)
+        prop = np.zeros(self.n)
+        for t in range(len(site)):
+            i = int(site[t])
+            a = aux[t] if aux.shape[1] else np.ones(4)
+            new, _ = self.propose(X, i, noise[t], a, scales[i])
+            delta = self.local_delta(X, i, new)
+            prop[i] += 1
+            if log_u[t] < delta:
+                X[i] = new
+                acc[i] += 1
+        return X, acc, prop
+
+    def oracle_delta(self, X, i, new):
+        """The reading-by-reading oracle (models.range.numpy_local_delta) for the same change."""
+        return numpy_local_delta(self.model, X, i, new, self.ranges, directional=self.directional,
+                                 lower=self.lower, upper=self.upper, active=self.active)

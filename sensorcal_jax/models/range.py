@@ -1,0 +1,460 @@
+"""Network-pose log density from inter-sensor ranges (thesis Ch.6, Eq. 6.2).
+
+    log p(X | R, L) = sum over measured (i -> j) of log p(r_ij | d_ij(X), L)
+                    + sum over unmeasured (i -> j) of log P(no reading | d_ij)   [optional]
+                    + log prior(X)   (uniform over a box per node; -inf outside)
+
+Data conventions
+----------------
+``ranges`` is N x N, ``ranges[i, j]`` the distance node i measured to node j,
+NaN where there is none.  Two kinds of data sets:
+
+* *directional* (the thesis' simulator: every sensor measures its neighbours
+  itself): ``r_ij`` and ``r_ji`` are two independent readings and both count.
+* *symmetric* (one reading per pair, stored in both entries): each pair counts
+  once.  Counting a symmetric matrix as directional would double every
+  measurement's information and make the posterior overconfident, so the
+  loader refuses an asymmetric matrix unless it is declared directional.
+
+Measurement models (``MeasurementModel.kind``), all for r >= 0:
+
+* ``gaussian_sqrt``: r ~ N(d, c d)  (the thesis' simulator: sd = sqrt(d), c = 1)
+* ``gaussian_const``: r ~ N(d, sigma^2)
+* ``gaussian_prop``: r ~ N(d, (k d)^2)
+* ``lognormal``: log r ~ N(log d, sigma_log^2) -- log-normal shadowing of RSSI
+  path loss; ``MeasurementModel.from_rssi(sigma_db, path_loss_exponent)`` gives
+  sigma_log = sigma_db ln(10) / (10 n).
+
+For the Gaussian models a reading of exactly 0 is a *censored* reading (the
+simulator truncates negative draws to 0, thesis Ch.6 footnote 1): it scores
+log P(r_raw <= 0 | d) = log Phi(-d / sd(d)).
+
+Negative information (``max_range`` with ``negative_information=True``): an
+unmeasured directed pair scores log P(no reading | d) =
+log sigmoid((d - max_range) / width), a soft step that says "probably farther
+than max_range".
+
+The model is stored as padded neighbour lists (N x K), so the local term of one
+node costs O(K) = O(neighbours), not O(N^2).  ``numpy_logdensity`` is a plain
+dense NumPy oracle of the same density.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import scipy.special
+
+__all__ = [
+    "MeasurementModel",
+    "pair_potential",
+    "censored_potential",
+    "data_terms",
+    "negative_weights",
+    "RangeData",
+    "build_range_data",
+    "logdensity",
+    "local_delta",
+    "make_local_delta",
+    "numpy_logdensity",
+    "numpy_local_delta",
+    "observation_weights",
+]
+
+KINDS = ("gaussian_sqrt", "gaussian_const", "gaussian_prop", "lognormal")
+_EPS_D = 1e-3  # distance smoothing: d = sqrt(dx^2 + dy^2 + eps^2)
+
+
+@dataclass(frozen=True)
+class MeasurementModel:
+    """A range measurement model; hashable, so it can be a static jit argument."""
+
+    kind: str = "gaussian_sqrt"
+    c: float = 1.0
+    sigma: float = 1.0
+    k: float = 0.1
+    sigma_log: float = 0.1
+
+    def __post_init__(self):
+        if self.kind not in KINDS:
+            raise ValueError(f"measurement model kind must be one of {KINDS}, got {self.kind!r}")
+        for name in ("c", "sigma", "k", "sigma_log"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"measurement model parameter {name} must be a positive number, got {v!r}")
+
+    @classmethod
+    def from_config(cls, cfg) -> "MeasurementModel":
+        if isinstance(cfg, str):
+            return cls(kind=cfg)
+        cfg = dict(cfg or {})
+        if "sigma_db" in cfg or "path_loss_exponent" in cfg:
+            sdb = cfg.pop("sigma_db", None)
+            n = cfg.pop("path_loss_exponent", None)
+            if sdb is None or n is None:
+                raise ValueError("measurement: lognormal from RSSI needs both sigma_db and path_loss_exponent")
+            cfg.setdefault("kind", "lognormal")
+            cfg["sigma_log"] = float(sdb) * math.log(10) / (10 * float(n))
+        unknown = set(cfg) - {"kind", "c", "sigma", "k", "sigma_log"}
+        if unknown:
+            raise ValueError(f"measurement: unknown keys {sorted(unknown)}")
+        return cls(**{k: (float(v) if k != "kind" else v) for k, v in cfg.items()})
+
+    @classmethod
+    def from_rssi(cls, sigma_db: float, path_loss_exponent: float) -> "MeasurementModel":
+        return cls(kind="lognormal", sigma_log=sigma_db * math.log(10) / (10 * path_loss_exponent))
+
+    # -- densities ---------------------------------------------------------------
+    def sd(self, d, xp=jnp):
+        if self.kind == "gaussian_sqrt":
+            return xp.sqrt(self.c * d)
+        if self.kind == "gaussian_const":
+            return self.sigma + 0.0 * d
+        if self.kind == "gaussian_prop":
+            return self.k * d
+        return self.sigma_log + 0.0 * d
+
+    def logpdf(self, r, d, xp=jnp):
+        """log p(r | d), elementwise; xp is jax.numpy or numpy."""
+        if self.kind == "lognormal":
+            s = self.sigma_log
+            lr = xp.log(xp.maximum(r, 1e-30))
+            return -lr - math.log(s) - 0.5 * math.log(2 * math.pi) - 0.5 * ((lr - xp.log(d)) / s) ** 2
+        sd = self.sd(d, xp)
+        z = (r - d) / sd
+        dens = -xp.log(sd) - 0.5 * math.log(2 * math.pi) - 0.5 * z * z
+        log_ndtr = jax.scipy.special.log_ndtr if xp is jnp else scipy.special.log_ndtr
+        censored = log_ndtr(-d / sd)
+        return xp.where(r <= 0.0, censored, dens)
+
+    def sample(self, rng: np.random.Generator, d: np.ndarray) -> np.ndarray:
+        """Draw readings for true distances d (Gaussian draws truncated at 0)."""
+        d = np.asarray(d, float)
+        if self.kind == "lognormal":
+            return d * np.exp(self.sigma_log * rng.standard_normal(d.shape))
+        r = d + self.sd(np.maximum(d, _EPS_D), np) * rng.standard_normal(d.shape)
+        return np.maximum(r, 0.0)
+
+    def fisher_params(self):
+        return {"gaussian_sqrt": {"c": self.c}, "gaussian_const": {"sigma": self.sigma},
+                "gaussian_prop": {"k": self.k}, "lognormal": {"sigma_log": self.sigma_log}}[self.kind]
+
+
+class RangeData(NamedTuple):
+    """Padded neighbour-list form of a range data set (a pytree; stack it for batches).
+
+    Row i, slot k describes the unordered pair (i, j = nbr[i, k]) by sufficient
+    statistics of all readings of that pair that count (r_ij and/or r_ji):
+
+      w    number of uncensored readings        rbar  their mean (Gaussian models;
+      q    sum of squared deviations from rbar        for lognormal, of log r)
+      lsum sum of log r (lognormal constant)    neg   number of unmeasured directions
+                                                      carrying negative information
+
+Censored readings (r = 0) are rare and cost a log Phi each, so they sit in a
+second, short padded list (cnbr, ccount: N x Kc) evaluated only when present.
+
+    so that sum_readings log p(r | d) = phi(d; stats) is a function of the one
+    distance d, evaluated once per pair with no float32 cancellation
+    (sum w (r - d)^2 = w (rbar - d)^2 + q).  The same pair appears in row i and
+    row j with the same statistics: the full density is half the sum over rows,
+    the local term of node i is the sum over row i.
+    """
+
+    nbr: jax.Array  # (N, K) int32 (padding slots point at i itself, all weights 0)
+    w: jax.Array  # (N, K)
+    rbar: jax.Array
+    q: jax.Array
+    lsum: jax.Array
+    neg: jax.Array
+    cnbr: jax.Array  # (N, Kc) int32 partners with censored readings
+    ccount: jax.Array  # (N, Kc) number of censored readings of that pair
+    lower: jax.Array  # (N, 2) box prior
+    upper: jax.Array  # (N, 2)
+    coord_mask: jax.Array  # (N, 2) which coordinates may move
+    fixed: jax.Array  # (N,) bool: beacons / frame-fixed nodes, never proposed
+    max_range: jax.Array  # scalar
+    neg_width: jax.Array  # scalar
+
+
+ALL_TERMS = (True, True)  # (censored readings, negative information): evaluate both
+
+
+def observation_weights(ranges: np.ndarray, directional: bool) -> np.ndarray:
+    """(N, N) 0/1: which entries of ``ranges`` count as independent readings."""
+    meas = np.isfinite(ranges)
+    np.fill_diagonal(meas, False)
+    if not directional:
+        # one reading per pair: keep the upper-triangle entry, or the lower one if
+        # only that is present.
+        upper = np.triu(meas, 1)
+        lower_only = np.tril(meas, -1) & ~upper.T
+        meas = upper | lower_only
+    return meas.astype(float)
+
+
+def negative_weights(ranges: np.ndarray, directional: bool) -> np.ndarray:
+    """(N, N) 0/1: unmeasured directed entries that carry negative information."""
+    unmeasured = ~np.isfinite(ranges)
+    np.fill_diagonal(unmeasured, False)
+    if directional:
+        return unmeasured.astype(float)
+    return np.triu(unmeasured & unmeasured.T, 1).astype(float)
+
+
+def build_range_data(
+    ranges: np.ndarray,
+    fixed: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    *,
+    directional: bool = True,
+    max_range: float | None = None,
+    negative_information: bool = False,
+    neg_width: float = 1.0,
+    coord_mask: np.ndarray | None = None,
+    k_pad: int | None = None,
+    lognormal: bool = False,
+) -> RangeData:
+    """Build the padded neighbour lists from a validated N x N range matrix.
+
+    ``lognormal=True`` stores the statistics of log r (for the lognormal model).
+    """
+    ranges = np.asarray(ranges, float)
+    n = ranges.shape[0]
+    wdir = observation_weights(ranges, directional)
+    neg = np.zeros((n, n))
+    if negative_information:
+        if max_range is None:
+            raise ValueError("negative_information needs max_range")
+        neg = negative_weights(ranges, directional)
+    r0 = np.where(wdir > 0, ranges, np.nan)
+    cens_dir = ((wdir > 0) & (r0 <= 0) & (not lognormal)).astype(float)
+    unc_b = (wdir > 0) & (cens_dir == 0)
+    unc = unc_b.astype(float)
+    val = np.where(unc_b, np.log(np.where(unc_b, np.maximum(r0, 1e-300), 1.0)) if lognormal else r0, 0.0)
+    # pair statistics (symmetric in i, j)
+    w_p = unc + unc.T
+    s1 = val + val.T
+    rbar_p = np.where(w_p > 0, s1 / np.maximum(w_p, 1), 0.0)
+    dev = np.where(unc_b, (val - rbar_p) ** 2, 0.0)
+    q_p = dev + dev.T
+    lsum_p = (s1 if lognormal else np.zeros((n, n)))
+    cens_p = cens_dir + cens_dir.T
+    neg_p = neg + neg.T
+    link = (w_p + cens_p + neg_p) > 0
+    np.fill_diagonal(link, False)
+    rows = [np.flatnonzero(link[i]) for i in range(n)]
+    k = max([len(r) for r in rows] + [1])
+    if k_pad is not None:
+        if k_pad < k:
+            raise ValueError(f"k_pad={k_pad} smaller than the largest neighbour count {k}")
+        k = k_pad
+    nbr = np.tile(np.arange(n)[:, None], (1, k))
+    valid = np.zeros((n, k), bool)
+    for i, r in enumerate(rows):
+        nbr[i, : len(r)] = r
+        valid[i, : len(r)] = True
+    ii = np.arange(n)[:, None]
+    g = lambda m: np.where(valid, m[ii, nbr], 0.0)
+    crows = [np.flatnonzero(cens_p[i] > 0) for i in range(n)]
+    kc = max([len(r) for r in crows] + [1])
+    cnbr = np.tile(np.arange(n)[:, None], (1, kc))
+    ccount = np.zeros((n, kc))
+    for i, r in enumerate(crows):
+        cnbr[i, : len(r)] = r
+        ccount[i, : len(r)] = cens_p[i, r]
+    if coord_mask is None:
+        coord_mask = np.ones((n, 2))
+    f = jnp.float32
+    return RangeData(
+        nbr=jnp.asarray(nbr, jnp.int32),
+        w=jnp.asarray(g(w_p.astype(float)), f), rbar=jnp.asarray(g(rbar_p), f), q=jnp.asarray(g(q_p), f),
+        lsum=jnp.asarray(g(lsum_p), f), neg=jnp.asarray(g(neg_p), f),
+        cnbr=jnp.asarray(cnbr, jnp.int32), ccount=jnp.asarray(ccount, f),
+        lower=jnp.asarray(lower, f), upper=jnp.asarray(upper, f),
+        coord_mask=jnp.asarray(coord_mask, f), fixed=jnp.asarray(fixed, bool),
+        max_range=jnp.asarray(np.inf if max_range is None else max_range, f),
+        neg_width=jnp.asarray(neg_width, f),
+    )
+
+
+def data_terms(data: RangeData) -> tuple[bool, bool]:
+    """Which optional terms a data set needs: (any censored reading, any negative information)."""
+    return bool(np.any(np.asarray(data.ccount) > 0)), bool(np.any(np.asarray(data.neg) > 0))
+
+
+def _dists(xi, xj):
+    """Smoothed distances from xi (2, *chains) to each row of xj (K, 2, *chains) -> (K, *chains)."""
+    diff = xj - xi[None]
+    return jnp.sqrt(jnp.sum(diff * diff, axis=1) + _EPS_D**2)
+
+
+def _variance(model, d, xp=jnp):
+    if model.kind == "gaussian_sqrt":
+        return model.c * d
+    if model.kind == "gaussian_prop":
+        return (model.k * d) ** 2
+    return model.sigma**2 + 0.0 * d
+
+
+def censored_potential(model: MeasurementModel, d, count, xp=jnp):
+    """count * log P(r_raw <= 0 | d): readings truncated to 0 (Gaussian models only)."""
+    if model.kind == "lognormal":
+        return 0.0 * d
+    log_ndtr = jax.scipy.special.log_ndtr if xp is jnp else scipy.special.log_ndtr
+    return xp.where(count > 0, count * log_ndtr(-d / xp.sqrt(_variance(model, d, xp))), 0.0)
+
+
+def pair_potential(model: MeasurementModel, d, w, rbar, q, lsum, neg, max_range, neg_width,
+                   negative=True, xp=jnp):
+    """Sum of log p over the uncensored readings of a pair at distance d (plus negative information)."""
+    half_log_2pi = 0.5 * math.log(2 * math.pi)
+    if model.kind == "lognormal":
+        s = model.sigma_log
+        ld = xp.log(d)
+        out = -lsum - w * (math.log(s) + half_log_2pi) - 0.5 * (w * (rbar - ld) ** 2 + q) / (s * s)
+    else:
+        if model.kind == "gaussian_sqrt":
+            var = model.c * d
+            log_sd = 0.5 * xp.log(var)
+        elif model.kind == "gaussian_prop":
+            var = (model.k * d) ** 2
+            log_sd = math.log(model.k) + xp.log(d)
+        else:
+            var = model.sigma**2 + 0.0 * d
+            log_sd = math.log(model.sigma)
+        out = -w * (log_sd + half_log_2pi) - 0.5 * (w * (rbar - d) ** 2 + q) / var
+    if negative:
+        z = (d - max_range) / neg_width
+        lsig = jax.nn.log_sigmoid(z) if xp is jnp else -np.logaddexp(0.0, -z)
+        out = out + xp.where(neg > 0, neg * lsig, 0.0)
+    return out
+
+
+def _in_box(x, lo, hi):
+    """x: (2, *chains); lo, hi: (2,) -> (*chains,) bool."""
+    sh = (2,) + (1,) * (x.ndim - 1)
+    return jnp.all((x >= lo.reshape(sh)) & (x <= hi.reshape(sh)), axis=0)
+
+
+def _row_terms(model, data, i, xi, position, active, terms):
+    """Sum over node i's neighbour slots of the pair potentials, node i at xi (2, *chains)."""
+    nb = data.nbr[i]
+    d = _dists(xi, position[nb])  # (K, *chains)
+    sh = (-1,) + (1,) * (d.ndim - 1)
+    g = lambda a: a[i].reshape(sh)
+    phi = pair_potential(model, d, g(data.w), g(data.rbar), g(data.q), g(data.lsum),
+                         g(data.neg), data.max_range, data.neg_width, terms[1])
+    if active is not None:
+        phi = jnp.maximum(active[i], active[nb]).astype(phi.dtype).reshape(sh) * phi
+    out = jnp.sum(phi, axis=0)
+    if terms[0]:
+        cn = data.cnbr[i]
+        dc = _dists(xi, position[cn])
+        psi = censored_potential(model, dc, data.ccount[i].reshape(sh))
+        if active is not None:
+            psi = jnp.maximum(active[i], active[cn]).astype(psi.dtype).reshape(sh) * psi
+        out = out + jnp.sum(psi, axis=0)
+    return out
+
+
+def local_delta(model: MeasurementModel, data: RangeData, position, i, new, active=None, terms=ALL_TERMS):
+    """log pi(X with node i at ``new``) - log pi(X), in O(K).
+
+    position: (N, 2, *chains); new: (2, *chains); active: (N,) 0/1 node activity
+    (a pair's data count when either end is active; None = all active).
+    terms: static (censored, negative) flags; leave at ALL_TERMS unless you know
+    the data set has none of them (``data_terms``).
+    """
+    delta = (_row_terms(model, data, i, new, position, active, terms)
+             - _row_terms(model, data, i, position[i], position, active, terms))
+    ok = _in_box(new, data.lower[i], data.upper[i])
+    return jnp.where(ok, delta, -jnp.inf)
+
+
+def make_local_delta(model, data, active=None, terms=ALL_TERMS):
+    """Close over model and data: the ``local_delta(position, site, new)`` the kernel wants."""
+    return lambda position, i, new: local_delta(model, data, position, i, new, active, terms)
+
+
+def logdensity(model: MeasurementModel, data: RangeData, position, active=None, terms=ALL_TERMS):
+    """Full log density (up to a constant) for position (N, 2, *chains)."""
+    n = position.shape[0]
+
+    def row(i):
+        return _row_terms(model, data, i, position[i], position, active, terms)
+
+    total = 0.5 * jnp.sum(jax.vmap(row)(jnp.arange(n)), axis=0)
+    inside = jax.vmap(lambda x, lo, hi: _in_box(x, lo, hi))(position, data.lower, data.upper)
+    return jnp.where(jnp.all(inside, axis=0), total, -jnp.inf)
+
+
+# ---------------------------------------------------------------------------
+# Plain NumPy oracle (dense, O(N^2)); used by the tests and the benchmark baseline.
+# ---------------------------------------------------------------------------
+
+def numpy_logdensity(model, X, ranges, *, directional=True, lower=None, upper=None,
+                     active=None, max_range=None, negative_information=False, neg_width=1.0):
+    """Dense reference of :func:`logdensity` for one configuration X (N, 2)."""
+    X = np.asarray(X, float)
+    ranges = np.asarray(ranges, float)
+    n = X.shape[0]
+    w = observation_weights(ranges, directional)
+    total = 0.0
+    act = np.ones(n) if active is None else np.asarray(active, float)
+    for i in range(n):
+        for j in range(n):
+            if i == j:
+                continue
+            a = max(act[i], act[j])
+            if a == 0:
+                continue
+            d = math.sqrt(float(np.sum((X[i] - X[j]) ** 2)) + _EPS_D**2)
+            if w[i, j] > 0:
+                total += float(model.logpdf(np.float64(ranges[i, j]), np.float64(d), xp=np))
+            elif negative_information and not np.isfinite(ranges[i, j]):
+                counts = directional or (i < j and not np.isfinite(ranges[j, i]))
+                if counts:
+                    z = (d - max_range) / neg_width
+                    total += -math.log1p(math.exp(-z)) if z > -30 else z
+    if lower is not None:
+        if np.any(X < lower) or np.any(X > upper):
+            return -np.inf
+    return total
+
+
+def numpy_local_delta(model, X, i, new, ranges, *, directional=True, lower=None, upper=None,
+                      active=None, max_range=None, negative_information=False, neg_width=1.0):
+    """Reference local delta computed in O(N) from the dense matrix for one chain."""
+    X = np.asarray(X, float)
+    ranges = np.asarray(ranges, float)
+    n = X.shape[0]
+    if lower is not None and (np.any(new < lower[i]) or np.any(new > upper[i])):
+        return -np.inf
+    w = observation_weights(ranges, directional)
+    act = np.ones(n) if active is None else np.asarray(active, float)
+    others = np.array([j for j in range(n) if j != i])
+    a = np.maximum(act[i], act[others])
+
+    def terms(xi):
+        d = np.sqrt(np.sum((X[others] - xi) ** 2, axis=1) + _EPS_D**2)
+        r_out = np.where(np.isfinite(ranges[i, others]), ranges[i, others], 1.0)
+        r_in = np.where(np.isfinite(ranges[others, i]), ranges[others, i], 1.0)
+        t = w[i, others] * model.logpdf(r_out, d, xp=np) + w[others, i] * model.logpdf(r_in, d, xp=np)
+        if negative_information:
+            unm_out = ~np.isfinite(ranges[i, others])
+            unm_in = ~np.isfinite(ranges[others, i])
+            if directional:
+                nw = unm_out.astype(float) + unm_in.astype(float)
+            else:
+                nw = (unm_out & unm_in).astype(float)
+            z = (d - max_range) / neg_width
+            t = t + nw * (-np.logaddexp(0.0, -z))
+        return np.sum(a * t)
+
+    return float(terms(np.asarray(new, float)) - terms(X[i]))

@@ -1,0 +1,91 @@
+"""Matplotlib figures for every result type (imported lazily; uses the Agg backend when headless)."""
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["plot_range_posterior", "plot_fig6_1_stages", "plot_error_curves"]
+
+
+def _plt():
+    import matplotlib
+
+    if matplotlib.get_backend().lower() not in ("agg", "pdf", "svg") and not _has_display():
+        matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _has_display():
+    import os
+
+    return bool(os.environ.get("DISPLAY"))
+
+
+def _scatter_particles(ax, particles, fixed, truth, circled=None):
+    n = particles.shape[1]
+    cmap = _plt().get_cmap("tab20")
+    for i in range(n):
+        if fixed[i]:
+            continue
+        ax.scatter(particles[:, i, 0], particles[:, i, 1], s=3, alpha=0.35, color=cmap(i % 20), lw=0)
+    if truth is not None:
+        free = ~fixed
+        ax.scatter(truth[free, 0], truth[free, 1], marker="x", s=30, color="k", lw=1, label="true sensor")
+        ax.scatter(truth[fixed, 0], truth[fixed, 1], marker="*", s=140, color="gold", edgecolor="k",
+                   lw=0.7, label="beacon", zorder=5)
+    if circled is not None and truth is not None and len(circled):
+        ax.scatter(truth[circled, 0], truth[circled, 1], s=160, facecolor="none", edgecolor="r", lw=1.2,
+                   label="in LocNodes")
+    ax.set_aspect("equal")
+
+
+def plot_range_posterior(post, ax=None, show_truth=True, title=None):
+    """Fig. 6.1(d)-style: particle clouds per sensor, true positions (x) and beacons (*)."""
+    plt = _plt()
+    if ax is None:
+        _, ax = plt.subplots(figsize=(5.5, 5.5))
+    truth = post.truth if show_truth else None
+    _scatter_particles(ax, post.flat_samples, post.fixed, truth)
+    ax.set_title(title or f"{post.settings.algorithm}: {post.samples.shape[0]} particles")
+    ax.legend(loc="upper right", fontsize=7)
+    return ax
+
+
+def plot_fig6_1_stages(post, path=None):
+    """Fig. 6.1: beacon-only estimate, two intermediate stages, and the final posterior."""
+    plt = _plt()
+    hist = post.stage_history
+    if len(hist) < 2:
+        fig, ax = plt.subplots(figsize=(5, 5))
+        plot_range_posterior(post, ax)
+    else:
+        picks = [0, len(hist) // 3, 2 * len(hist) // 3]
+        fig, axes = plt.subplots(1, 4, figsize=(18, 4.8))
+        for ax, k, lab in zip(axes, picks, "abc"):
+            h = hist[k]
+            _scatter_particles(ax, h["positions"], post.fixed, post.truth)
+            ax.set_title(f"({lab}) stage {k}: {h['n_active']} nodes in LocNodes")
+        plot_range_posterior(post, axes[3], title="(d) final, all data")
+    fig.tight_layout()
+    if path is not None:
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+    return fig
+
+
+def plot_error_curves(curves: dict, path=None, ylabel="mean sensor error (Eq. 6.3)"):
+    """Fig. 6.2: error vs proposals. curves: label -> (proposals, mean, sd)."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for label, (x, m, sd) in curves.items():
+        ax.errorbar(x, m, yerr=sd, capsize=2, label=label, marker="o", ms=3)
+    ax.set_xlabel("Markov chain proposals per particle")
+    ax.set_ylabel(ylabel)
+    ax.set_yscale("log")
+    ax.legend()
+    fig.tight_layout()
+    if path is not None:
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+    return fig
