@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["plot_range_posterior", "plot_fig6_1_stages", "plot_error_curves"]
+__all__ = ["plot_range_posterior", "plot_fig6_1_stages", "plot_error_curves", "plot_fig6_3"]
 
 
 def _plt():
@@ -28,7 +28,8 @@ def _scatter_particles(ax, particles, fixed, truth, circled=None):
     for i in range(n):
         if fixed[i]:
             continue
-        ax.scatter(particles[:, i, 0], particles[:, i, 1], s=3, alpha=0.35, color=cmap(i % 20), lw=0)
+        ax.scatter(particles[:, i, 0], particles[:, i, 1], s=3 if len(particles) > 200 else 8,
+                   alpha=0.35 if len(particles) > 200 else 0.7, color=cmap(i % 20), lw=0)
     if truth is not None:
         free = ~fixed
         ax.scatter(truth[free, 0], truth[free, 1], marker="x", s=30, color="k", lw=1, label="true sensor")
@@ -84,6 +85,46 @@ def plot_error_curves(curves: dict, path=None, ylabel="mean sensor error (Eq. 6.
     ax.set_ylabel(ylabel)
     ax.set_yscale("log")
     ax.legend()
+    fig.tight_layout()
+    if path is not None:
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+    return fig
+
+
+def plot_fig6_3(posts, path=None):
+    """Fig. 6.3: (a) final vs beacon-only error per network, (b) histogram of final sensor
+    errors over all networks, (c) worst sensor per network, beacon-only vs final."""
+    from .metrics import per_sensor_error
+
+    plt = _plt()
+    init = np.array([p.initial_error() for p in posts], float)
+    fin, worst_f, worst_i, all_e = [], [], [], []
+    for p in posts:
+        e = per_sensor_error(p.flat_samples, p.truth)[~p.fixed]
+        fin.append(e.mean())
+        worst_f.append(e.max())
+        all_e.append(e)
+        ie = p.initial_errors()
+        worst_i.append(ie[~p.fixed].max() if ie is not None else np.nan)
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.3))
+    ax = axes[0]
+    ax.scatter(init, fin, s=12)
+    lim = np.nanmax(init) * 1.05 if np.any(np.isfinite(init)) else 1
+    ax.plot([0, lim], [0, lim], "k:", lw=0.8)
+    ax.set_xlabel("beacon-only mean error")
+    ax.set_ylabel("final mean error")
+    ax.set_title(f"(a) {len(posts)} networks, ratio {np.mean(fin) / np.nanmean(init):.2f}")
+    axes[1].hist(np.concatenate(all_e), bins=40)
+    axes[1].set_xlabel("final sensor error")
+    axes[1].set_title(f"(b) {sum(len(e) for e in all_e)} sensors, mean {np.mean(np.concatenate(all_e)):.2f}")
+    bins = np.linspace(0, max(np.nanmax(worst_i), np.max(worst_f)) * 1.02, 30)
+    axes[2].hist(worst_i, bins=bins, alpha=0.6, label="beacon data only")
+    axes[2].hist(worst_f, bins=bins, alpha=0.6, label="final")
+    axes[2].axvline(5.0, color="k", ls=":", lw=0.8)
+    axes[2].set_xlabel("error of the worst sensor per network")
+    axes[2].set_title(f"(c) worst < 5 in {np.mean(np.array(worst_f) < 5) * 100:.0f}% of networks")
+    axes[2].legend()
     fig.tight_layout()
     if path is not None:
         fig.savefig(path, dpi=110)

@@ -51,13 +51,17 @@ class RangePosterior:
         w = observation_weights(self.problem.ranges, self.problem.directional)
         return metrics.crlb(self.truth, np.flatnonzero(self.fixed), w, self.model.kind, self.model.fisher_params())
 
-    def initial_error(self) -> float | None:
-        """Mean Eq. 6.3 error after the beacon-only stage (iterative algorithms only)."""
+    def initial_errors(self) -> np.ndarray | None:
+        """Per-sensor Eq. 6.3 error after the beacon-only stage (iterative algorithms only)."""
         if self.truth is None or not self.stage_history or self.settings.algorithm == "standard":
             return None
         first = self.stage_history[0]["positions"]
-        e = metrics.per_sensor_error(first, self.truth)
-        return float(np.mean(e[~self.fixed]))
+        return metrics.per_sensor_error(first, self.truth)
+
+    def initial_error(self) -> float | None:
+        """Mean Eq. 6.3 error after the beacon-only stage (iterative algorithms only)."""
+        e = self.initial_errors()
+        return None if e is None else float(np.mean(e[~self.fixed]))
 
     def error_curve(self) -> list[tuple[int, float]]:
         """(proposals per particle, mean Eq. 6.3 error) after every stage (Fig. 6.2)."""
@@ -98,13 +102,21 @@ class RangePosterior:
             ie = self.initial_error()
             if ie is not None:
                 out["initial_error"] = ie
+                out["initial_worst_error"] = float(np.max(self.initial_errors()[free]))
                 out["final_initial_ratio"] = float(out["mean_error"] / ie) if ie > 0 else None
         return out
 
     # -- output -----------------------------------------------------------------
     def to_inference_data(self):
+        import warnings
+
         import arviz as az
 
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message="More chains")
+            return self._to_idata(az)
+
+    def _to_idata(self, az):
         return az.from_dict(
             posterior={"position": self.samples},
             dims={"position": ["node", "coord"]},

@@ -119,7 +119,7 @@ def frame_transform(positions: np.ndarray, frame) -> np.ndarray:
 
 
 def prepare_problem(problem, settings: PSLPSettings, k_pad: int | None = None,
-                    lognormal: bool = False) -> PreparedProblem:
+                    lognormal: bool = False, kc_pad: int | None = None) -> PreparedProblem:
     if isinstance(problem, dict):
         problem = validate_range_data(problem, allow_no_anchors=settings.frame is not None)
     n = problem.n_nodes
@@ -138,7 +138,8 @@ def prepare_problem(problem, settings: PSLPSettings, k_pad: int | None = None,
         for u, v in ((a, b), (a, c), (b, c)):
             if not (np.isfinite(problem.ranges[u, v]) or np.isfinite(problem.ranges[v, u])):
                 raise ValueError(f"frame: nodes {u} and {v} have no reading between them")
-        span = float(np.max(problem.area[1] - problem.area[0]))
+        # the frame's origin sits at node a: every node lies within a network diameter of it
+        span = 1.5 * float(np.linalg.norm(problem.area[1] - problem.area[0]))
         lower[:] = -span
         upper[:] = span
         fixed[a] = True
@@ -161,7 +162,8 @@ def prepare_problem(problem, settings: PSLPSettings, k_pad: int | None = None,
         directional=problem.directional,
         max_range=problem.max_range if np.isfinite(problem.max_range) else None,
         negative_information=settings.negative_information,
-        neg_width=settings.neg_width, coord_mask=coord_mask, k_pad=k_pad, lognormal=lognormal,
+        neg_width=settings.neg_width, coord_mask=coord_mask, k_pad=k_pad, kc_pad=kc_pad,
+        lognormal=lognormal,
     )
     return PreparedProblem(problem, data, fixed, fixed_pos, lower, upper, coord_mask, truth, initial_active)
 
@@ -263,7 +265,8 @@ def localize_batch(problems, model: MeasurementModel | None = None, settings: PS
     ln = model.kind == "lognormal"
     prepped0 = [prepare_problem(p, settings, lognormal=ln) for p in probs]
     k_pad = max(int(pp.data.nbr.shape[1]) for pp in prepped0)
-    prepped = [prepare_problem(p, settings, k_pad=k_pad, lognormal=ln) for p in probs]
+    kc_pad = max(int(pp.data.cnbr.shape[1]) for pp in prepped0)
+    prepped = [prepare_problem(p, settings, k_pad=k_pad, lognormal=ln, kc_pad=kc_pad) for p in probs]
     flags = [data_terms(pp.data) for pp in prepped]
     terms = (any(f[0] for f in flags), any(f[1] for f in flags))
     free = [np.flatnonzero(~pp.fixed) for pp in prepped]

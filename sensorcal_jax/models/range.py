@@ -218,6 +218,7 @@ def build_range_data(
     neg_width: float = 1.0,
     coord_mask: np.ndarray | None = None,
     k_pad: int | None = None,
+    kc_pad: int | None = None,
     lognormal: bool = False,
 ) -> RangeData:
     """Build the padded neighbour lists from a validated N x N range matrix.
@@ -263,6 +264,10 @@ def build_range_data(
     g = lambda m: np.where(valid, m[ii, nbr], 0.0)
     crows = [np.flatnonzero(cens_p[i] > 0) for i in range(n)]
     kc = max([len(r) for r in crows] + [1])
+    if kc_pad is not None:
+        if kc_pad < kc:
+            raise ValueError(f"kc_pad={kc_pad} smaller than the largest censored-partner count {kc}")
+        kc = kc_pad
     cnbr = np.tile(np.arange(n)[:, None], (1, kc))
     ccount = np.zeros((n, kc))
     for i, r in enumerate(crows):

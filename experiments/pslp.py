@@ -1,0 +1,332 @@
+"""Range-only probabilistic sensor localization (thesis Ch.6) from a YAML config.
+
+    python -m experiments.pslp configs/pslp/default.yaml [--out DIR] [--trials N] [--seed S]
+
+Writes to DIR (default ``runs/<config name>``): ``config.resolved.yaml``,
+``summary.json``, ``posterior.nc`` (ArviZ posterior of trial 0: ``position``
+with dims chain/draw/node/coord, chains = particles), and figures
+(``fig6_1.png`` stages of trial 0, ``posterior.png``; with several trials
+``fig6_3.png``; with ``compare`` ``fig6_2.png``).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from dataclasses import fields
+
+import numpy as np
+import yaml
+
+from experiments._config import ConfigError, load_config, merge_defaults
+
+ALGO_KEYS = None  # filled lazily from PSLPSettings
+
+
+def _defaults():
+    from sensorcal_jax.localization.pslp import PSLPSettings
+
+    algo = {f.name: getattr(PSLPSettings(), f.name) for f in fields(PSLPSettings)}
+    algo["name"] = algo.pop("algorithm")
+    return {
+        "name": None,
+        "seed": 0,
+        "trials": 1,
+        "batch_size": None,
+        "data": {
+            "file": None,
+            "n_sensors": 40,
+            "n_beacons": 4,
+            "area": 100.0,
+            "sensing_range": None,
+            "directional": True,
+            "beacon_spread": [5.0, 25.0],
+        },
+        "measurement": {"kind": "gaussian_sqrt", "c": None, "sigma": None, "k": None, "sigma_log": None,
+                        "sigma_db": None, "path_loss_exponent": None},
+        "algorithm": algo,
+        "compare": None,
+        "output": {"plots": True},
+        "targets": {"mean_error_max": None, "final_initial_ratio_max": None, "worst_lt5_min": None,
+                    "rmse_over_crlb_max": None, "coverage_90_min": None, "coverage_90_max": None,
+                    "iterative_beats_others": None},
+    }
+
+
+def resolve_config(raw: dict) -> dict:
+    cfg = merge_defaults(raw, _defaults())
+    d = raw.get("data") or {}
+    if cfg["data"]["file"] is not None:
+        sim_keys = [k for k in d if k not in ("file",)]
+        if sim_keys:
+            raise ConfigError(f"config: data.file given together with simulator keys {sim_keys}; use one or the other")
+        if cfg["trials"] != 1:
+            raise ConfigError("config: trials must be 1 when data.file names one network")
+    if not isinstance(cfg["trials"], int) or cfg["trials"] < 1:
+        raise ConfigError(f"config: trials must be a positive integer, got {cfg['trials']!r}")
+    if not isinstance(cfg["seed"], int):
+        raise ConfigError(f"config: seed must be an integer, got {cfg['seed']!r}")
+    if cfg["compare"] is not None:
+        if not isinstance(cfg["compare"], list) or not cfg["compare"]:
+            raise ConfigError("config: compare must be a non-empty list of algorithm names")
+    return cfg
+
+
+def _settings(cfg, name=None):
+    from sensorcal_jax.localization.pslp import PSLPSettings
+
+    a = dict(cfg["algorithm"])
+    a["algorithm"] = name or a.pop("name")
+    a.pop("name", None)
+    if a.get("frame") is not None:
+        a["frame"] = tuple(a["frame"])
+    try:
+        return PSLPSettings(**a)
+    except (TypeError, ValueError) as e:
+        raise ConfigError(f"config: algorithm: {e}") from None
+
+
+def _model(cfg):
+    from sensorcal_jax.models.range import MeasurementModel
+
+    m = {k: v for k, v in cfg["measurement"].items() if v is not None}
+    try:
+        return MeasurementModel.from_config(m)
+    except (TypeError, ValueError) as e:
+        raise ConfigError(f"config: measurement: {e}") from None
+
+
+def _problems(cfg, frame):
+    from sensorcal_jax.io.ranges import load_ranges, validate_range_data
+    from sensorcal_jax.sim import simulate_range_network
+
+    d = cfg["data"]
+    if d["file"] is not None:
+        return [load_ranges(d["file"], allow_no_anchors=frame is not None)]
+    out = []
+    for t in range(cfg["trials"]):
+        try:
+            data = simulate_range_network(
+                seed=cfg["seed"] * 100003 + t, n_sensors=int(d["n_sensors"]), n_beacons=int(d["n_beacons"]),
+                area=float(d["area"]), sensing_range=d["sensing_range"], directional=bool(d["directional"]),
+                measurement=_model(cfg), beacon_spread=tuple(d["beacon_spread"]),
+            )
+        except (TypeError, ValueError) as e:
+            raise ConfigError(f"config: data: {e}") from None
+        out.append(validate_range_data(data, allow_no_anchors=frame is not None))
+    return out
+
+
+def _run_algorithm(problems, model, settings, seed, batch_size, progress):
+    from sensorcal_jax.localization import localize_batch
+
+    bs = batch_size or len(problems)
+    posts = []
+    for start in range(0, len(problems), bs):
+        posts += localize_batch(problems[start:start + bs], model, settings, seed=seed + start, progress=progress)
+    return posts
+
+
+def aggregate(summaries: list[dict]) -> dict:
+    """Across-trial statistics of per-trial summaries (those that know the truth)."""
+    s = [x for x in summaries if "mean_error" in x]
+    if not s:
+        return {}
+    arr = lambda k: np.array([x[k] for x in s if x.get(k) is not None], float)
+    out = {
+        "n_trials": len(s),
+        "mean_error": float(arr("mean_error").mean()),
+        "mean_error_sd": float(arr("mean_error").std(ddof=1)) if len(s) > 1 else 0.0,
+        "worst_error_mean": float(arr("worst_error").mean()),
+        "worst_lt5_fraction": float(np.mean(arr("worst_error") < 5.0)),
+        "coverage_90": float(arr("coverage_90").mean()),
+        "coverage_50": float(arr("coverage_50").mean()),
+        "rmse": float(math.sqrt(np.mean(arr("rmse") ** 2))),
+        "mean_variance_metric": float(arr("mean_variance_metric").mean()),
+        "runtime_s": float(arr("runtime_s").sum()),
+    }
+    if all("crlb_rmse" in x for x in s):
+        c = arr("crlb_rmse")
+        if np.all(np.isfinite(c)):
+            out["crlb_rmse"] = float(math.sqrt(np.mean(c**2)))
+            out["rmse_over_crlb"] = out["rmse"] / out["crlb_rmse"]
+    if all("initial_error" in x for x in s):
+        ie = arr("initial_error")
+        out["initial_error"] = float(ie.mean())
+        out["final_initial_ratio"] = out["mean_error"] / out["initial_error"]
+        out["initial_worst_lt5_fraction"] = float(np.mean(arr("initial_worst_error") < 5.0))
+    return out
+
+
+def _checks(cfg, agg, compare_agg=None):
+    t = cfg["targets"]
+    checks = {}
+
+    def add(name, value, ok, target):
+        checks[name] = {"value": value, "target": target, "pass": bool(ok)}
+
+    if t["mean_error_max"] is not None and "mean_error" in agg:
+        add("mean_error", agg["mean_error"], agg["mean_error"] <= t["mean_error_max"], f"<= {t['mean_error_max']}")
+    if t["final_initial_ratio_max"] is not None and "final_initial_ratio" in agg:
+        v = agg["final_initial_ratio"]
+        add("final_initial_ratio", v, v <= t["final_initial_ratio_max"], f"<= {t['final_initial_ratio_max']}")
+    if t["worst_lt5_min"] is not None and "worst_lt5_fraction" in agg:
+        v = agg["worst_lt5_fraction"]
+        add("worst_lt5_fraction", v, v >= t["worst_lt5_min"], f">= {t['worst_lt5_min']}")
+    if t["rmse_over_crlb_max"] is not None and "rmse_over_crlb" in agg:
+        v = agg["rmse_over_crlb"]
+        add("rmse_over_crlb", v, v <= t["rmse_over_crlb_max"], f"<= {t['rmse_over_crlb_max']}")
+    if (t["coverage_90_min"] is not None or t["coverage_90_max"] is not None) and "coverage_90" in agg:
+        lo = t["coverage_90_min"] if t["coverage_90_min"] is not None else 0.0
+        hi = t["coverage_90_max"] if t["coverage_90_max"] is not None else 1.0
+        v = agg["coverage_90"]
+        add("coverage_90", v, lo <= v <= hi, f"in [{lo}, {hi}]")
+    if t["iterative_beats_others"] and compare_agg and "iterative" in compare_agg:
+        it = compare_agg["iterative"]["mean_error"]
+        others = {k: v["mean_error"] for k, v in compare_agg.items() if k != "iterative"}
+        add("iterative_beats_others", {"iterative": it, **others}, all(it < o for o in others.values()),
+            "iterative mean error below every other algorithm at equal proposals")
+    return checks
+
+
+def _error_curve(posts):
+    curves = [p.error_curve() for p in posts]
+    if not curves or not curves[0]:
+        return None
+    x = [c[0] for c in curves[0]]
+    e = np.array([[v for _, v in c] for c in curves])
+    return {"proposals": x, "mean": e.mean(0).tolist(), "sd": e.std(0).tolist()}
+
+
+def run(cfg: dict, out_dir: str, progress: bool = True) -> dict:
+    from sensorcal_jax import plots
+
+    os.makedirs(out_dir, exist_ok=True)
+    settings = _settings(cfg)
+    model = _model(cfg)
+    problems = _problems(cfg, settings.frame)
+    with open(os.path.join(out_dir, "config.resolved.yaml"), "w") as f:
+        yaml.safe_dump(cfg, f, sort_keys=False)
+    t0 = time.perf_counter()
+    algos = cfg["compare"] or [settings.algorithm]
+    if settings.algorithm not in algos:
+        algos = [settings.algorithm] + algos
+    results = {}
+    for name in algos:
+        st = _settings(cfg, name)
+        results[name] = _run_algorithm(problems, model, st, cfg["seed"], cfg["batch_size"], progress)
+    wall = time.perf_counter() - t0
+    main = results[settings.algorithm]
+    trial_summaries = [p.summary() for p in main]
+    summary = dict(trial_summaries[0])
+    summary["config_name"] = cfg["name"]
+    summary["trials"] = len(main)
+    summary["wall_time_s"] = wall
+    agg = aggregate(trial_summaries)
+    if agg:
+        summary["aggregate"] = agg
+    if len(main) > 1:
+        summary["per_trial"] = [{k: v for k, v in s.items() if k not in ("posterior_mean", "posterior_cov",
+                                                                         "per_sensor_error")}
+                                for s in trial_summaries]
+    compare_agg = None
+    if cfg["compare"]:
+        compare_agg = {}
+        for name, posts in results.items():
+            a = aggregate([p.summary() for p in posts])
+            a["error_curve"] = _error_curve(posts)
+            a["n_proposals"] = posts[0].n_proposals
+            compare_agg[name] = a
+        summary["compare"] = compare_agg
+    checks = _checks(cfg, agg, compare_agg)
+    if checks:
+        summary["checks"] = checks
+    with open(os.path.join(out_dir, "summary.json"), "w") as f:
+        json.dump(summary, f, indent=1, default=_json_default)
+    main[0].to_netcdf(os.path.join(out_dir, "posterior.nc"))
+    if cfg["output"]["plots"]:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        plots.plot_fig6_1_stages(main[0], os.path.join(out_dir, "fig6_1.png"))
+        ax = main[0].plot()
+        ax.figure.savefig(os.path.join(out_dir, "posterior.png"), dpi=110)
+        plt.close(ax.figure)
+        if len(main) > 1 and agg:
+            plots.plot_fig6_3(main, os.path.join(out_dir, "fig6_3.png"))
+        if compare_agg:
+            curves = {k: (v["error_curve"]["proposals"], v["error_curve"]["mean"], v["error_curve"]["sd"])
+                      for k, v in compare_agg.items() if v.get("error_curve")}
+            plots.plot_error_curves(curves, os.path.join(out_dir, "fig6_2.png"))
+    return summary
+
+
+def _json_default(o):
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(f"not JSON serialisable: {type(o)}")
+
+
+def _enable_compile_cache():
+    if os.environ.get("SENSORCAL_NO_JAX_CACHE"):
+        return
+    import jax
+
+    path = os.environ.get("SENSORCAL_JAX_CACHE", os.path.expanduser("~/.cache/sensorcal_jax/jax"))
+    try:
+        os.makedirs(path, exist_ok=True)
+        jax.config.update("jax_compilation_cache_dir", path)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    except Exception:  # an unwritable home must not stop a run
+        pass
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="python -m experiments.pslp", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("config", help="YAML config (see configs/pslp/)")
+    ap.add_argument("--out", help="output directory (default runs/<config name>)")
+    ap.add_argument("--trials", type=int, help="override the number of trials")
+    ap.add_argument("--seed", type=int, help="override the seed")
+    ap.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    ap.add_argument("--quiet", action="store_true", help="no progress bar")
+    args = ap.parse_args(argv)
+    try:
+        raw = load_config(args.config)
+        if args.trials is not None:
+            raw["trials"] = args.trials
+        if args.seed is not None:
+            raw["seed"] = args.seed
+        if args.no_plots:
+            raw.setdefault("output", {})["plots"] = False
+        cfg = resolve_config(raw)
+        if cfg["name"] is None:
+            cfg["name"] = os.path.splitext(os.path.basename(args.config))[0]
+        out = args.out or os.path.join("runs", cfg["name"])
+        _enable_compile_cache()
+        summary = run(cfg, out, progress=not args.quiet)
+    except ValueError as e:  # ConfigError and data validation errors
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    agg = summary.get("aggregate", {})
+    keys = ["mean_error", "initial_error", "final_initial_ratio", "worst_lt5_fraction", "rmse", "crlb_rmse",
+            "rmse_over_crlb", "coverage_90"]
+    print(f"wrote {out}: {summary['trials']} trial(s), {summary['n_proposals']} proposals/particle, "
+          f"{summary['wall_time_s']:.1f} s")
+    for k in keys:
+        if k in agg and agg[k] is not None:
+            print(f"  {k:>22s} = {agg[k]:.4g}")
+    for k, c in summary.get("checks", {}).items():
+        print(f"  check {k}: {'PASS' if c['pass'] else 'FAIL'} ({c['value']}, target {c['target']})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,210 @@
+"""Ch.6 localization: the ring proposal leaves the exact posterior invariant, and the algorithms run end to end."""
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import xarray as xr
+
+from sensorcal_jax.io.ranges import validate_range_data
+from sensorcal_jax.localization import PSLPSettings, localize, localize_batch
+from sensorcal_jax.localization.proposals import ring_proposal
+from sensorcal_jax.mcmc.single_site import build_sweep, init
+from sensorcal_jax.models.range import MeasurementModel, build_range_data, local_delta, numpy_logdensity
+from sensorcal_jax.sim import simulate_range_network
+
+
+def _grid_posterior(model, ranges, fixed_pos, free, lo, hi, n=400, directional=True):
+    """Exact posterior of one free node on a grid (other nodes fixed): mean, cov, P(y > line)."""
+    xs = np.linspace(lo, hi, n)
+    X, Y = np.meshgrid(xs, xs, indexing="ij")
+    pts = np.stack([X.ravel(), Y.ravel()], 1)
+    lp = np.empty(len(pts))
+    conf = fixed_pos.copy()
+    for k, p in enumerate(pts):
+        conf[free] = p
+        lp[k] = numpy_logdensity(model, conf, ranges, directional=directional)
+    w = np.exp(lp - lp.max())
+    w /= w.sum()
+    mean = w @ pts
+    cov = (pts - mean).T @ ((pts - mean) * w[:, None])
+    return mean, cov, pts, w
+
+
+def _chains(model, ranges, pos, free, lo, hi, p_rot, p_ref, C, n_sweeps, seed, x0):
+    n = ranges.shape[0]
+    fixed = np.ones(n, bool)
+    fixed[free] = False
+    lower = np.tile([lo, lo], (n, 1)).astype(float)
+    upper = np.tile([hi, hi], (n, 1)).astype(float)
+    lower[fixed] = pos[fixed]
+    upper[fixed] = pos[fixed]
+    data = build_range_data(ranges, fixed, lower, upper, directional=True)
+    prop = ring_proposal(data, None, p_rot, p_ref)
+    sweep = build_sweep(lambda x, i, new: local_delta(model, data, x, i, new), order="random", proposal=prop)
+    start = np.repeat(pos[:, :, None], C, axis=2)
+    start[free] = np.asarray(x0)[:, None]
+    st = init(jnp.asarray(start, jnp.float32))
+    sites = jnp.asarray([free], jnp.int32)
+
+    @jax.jit
+    def run(key, st):
+        def body(s, k):
+            s, info = sweep(k, s, jnp.full((n, 1), 3.0), sites)
+            return s, None
+
+        return jax.lax.scan(body, st, jax.random.split(key, n_sweeps))[0]
+
+    return np.asarray(run(jax.random.key(seed), st).position)[free].T  # (C, 2)
+
+
+def test_ring_moves_keep_the_exact_posterior_two_beacon_mirror_modes():
+    """Two beacons: the posterior of a sensor has two mirror modes across the beacon line.
+
+    All chains start in the LOWER mode.  With the reflection move the chains must
+    reach the grid-exact mode masses; a random walk alone stays in the start mode
+    (checked too, so the test has power).  Final states of C independent chains
+    are iid draws; P(upper) has binomial sd sqrt(p(1-p)/C).
+    """
+    model = MeasurementModel("gaussian_const", sigma=2.0)
+    pos = np.array([[40.0, 50.0], [60.0, 50.0], [52.0, 62.0]])
+    rng = np.random.default_rng(0)
+    d = np.linalg.norm(pos[:, None] - pos[None], axis=-1)
+    ranges = d + rng.normal(0, 2.0, d.shape)
+    np.fill_diagonal(ranges, np.nan)
+    ranges[0, 1] = ranges[1, 0] = np.nan
+    mean, cov, pts, w = _grid_posterior(model, ranges, pos, 2, 0.0, 100.0, n=300)
+    p_upper = float(w[pts[:, 1] > 50.0].sum())
+    assert 0.3 < p_upper < 0.7  # genuinely bimodal
+    C = 3000
+    x = _chains(model, ranges, pos, 2, 0.0, 100.0, 0.2, 0.3, C, 150, 1, [52.0, 38.0])
+    frac = float(np.mean(x[:, 1] > 50.0))
+    sd = math.sqrt(p_upper * (1 - p_upper) / C)
+    assert abs(frac - p_upper) < 4.5 * sd, (frac, p_upper, sd)
+    # |y - 50| is unimodal: compare its mean with the grid (MC sd from the grid variance)
+    a = np.abs(pts[:, 1] - 50.0)
+    m_a, v_a = w @ a, w @ (a - w @ a) ** 2
+    assert abs(np.mean(np.abs(x[:, 1] - 50.0)) - m_a) < 4.5 * math.sqrt(v_a / C)
+    # power: without the ring moves, the chains stay in the lower mode
+    x_rw = _chains(model, ranges, pos, 2, 0.0, 100.0, 0.0, 0.0, 500, 150, 2, [52.0, 38.0])
+    assert np.mean(x_rw[:, 1] > 50.0) < 0.05
+
+
+def test_ring_moves_keep_the_exact_posterior_three_beacons():
+    """Three beacons, sqrt-distance noise: mean and covariance of iid final states vs grid quadrature."""
+    model = MeasurementModel("gaussian_sqrt")
+    pos = np.array([[30.0, 30.0], [70.0, 35.0], [45.0, 75.0], [62.0, 58.0]])
+    rng = np.random.default_rng(4)
+    d = np.linalg.norm(pos[:, None] - pos[None], axis=-1)
+    ranges = np.maximum(d + rng.normal(0, 1, d.shape) * np.sqrt(d), 0)
+    np.fill_diagonal(ranges, np.nan)
+    for i in range(3):
+        for j in range(3):
+            ranges[i, j] = np.nan
+    mean, cov, _, _ = _grid_posterior(model, ranges, pos, 3, 0.0, 100.0, n=300)
+    C = 3000
+    x = _chains(model, ranges, pos, 3, 0.0, 100.0, 0.25, 0.25, C, 120, 3, [20.0, 80.0])
+    z = (x.mean(0) - mean) / np.sqrt(np.diag(cov) / C)
+    assert np.all(np.abs(z) < 4.5), z
+    zv = (x.var(0, ddof=1) - np.diag(cov)) / (np.diag(cov) * math.sqrt(2 / (C - 1)))
+    assert np.all(np.abs(zv) < 4.5), zv
+
+
+@pytest.fixture(scope="module")
+def small_runs():
+    probs = [simulate_range_network(seed=s, n_sensors=10) for s in (11, 12)]
+    st = PSLPSettings(n_particles=12, sensors_per_iteration=4, sweeps_per_stage=120, final_sweeps=80,
+                      n_draws=8, thin=3)
+    posts = localize_batch(probs, settings=st, seed=5, progress=False)
+    again = localize_batch(probs, settings=st, seed=5, progress=False)
+    return probs, st, posts, again
+
+
+def test_iterative_localizes_small_networks(small_runs):
+    probs, st, posts, _ = small_runs
+    for p in posts:
+        s = p.summary()
+        assert p.samples.shape == (12, 8, 14, 2)
+        for key in ("n_nodes", "n_particles", "n_proposals", "runtime_s", "posterior_mean", "posterior_cov",
+                    "mean_error", "worst_error", "rmse", "crlb_rmse", "coverage_90", "initial_error"):
+            assert key in s
+        # beacons never move
+        assert np.all(p.samples[:, :, :4, :] == p.truth[None, None, :4, :].astype(np.float32))
+        # the range data improve on the beacon-only estimate and land near the truth
+        assert s["mean_error"] < 0.7 * s["initial_error"], s
+        assert s["mean_error"] < 6.0, s
+        assert s["n_proposals"] == (3 * 120 + 60 + 80 + 8 * 3) * 10
+
+
+def test_same_seed_same_numbers(small_runs):
+    _, _, posts, again = small_runs
+    for a, b in zip(posts, again):
+        np.testing.assert_array_equal(a.samples, b.samples)
+
+
+def test_posterior_file_and_plot(small_runs, tmp_path):
+    post = small_runs[2][0]
+    path = tmp_path / "posterior.nc"
+    post.to_netcdf(path)
+    ds = xr.open_dataset(path, group="posterior")
+    assert ds["position"].dims == ("chain", "draw", "node", "coord")
+    assert ds["position"].shape == (12, 8, 14, 2)
+    np.testing.assert_allclose(ds["position"].values, post.samples)
+    import matplotlib
+
+    matplotlib.use("Agg")
+    ax = post.plot()
+    ax.figure.savefig(tmp_path / "p.png")
+    assert (tmp_path / "p.png").stat().st_size > 1000
+
+
+def test_other_algorithms_and_beacon_free_mode():
+    prob = simulate_range_network(seed=3, n_sensors=8, n_beacons=4)
+    st = dict(n_particles=8, sensors_per_iteration=4, sweeps_per_stage=60, final_sweeps=60, n_draws=4, thin=2)
+    std = localize(prob, settings=PSLPSettings(algorithm="standard", **st), seed=0, progress=False)
+    rnd = localize(prob, settings=PSLPSettings(algorithm="random_order", **st), seed=0, progress=False)
+    assert std.n_proposals == rnd.n_proposals  # equal budgets
+    assert "initial_error" not in std.summary()
+    # beacon-free: the same network, beacons demoted to sensors; a well-conditioned frame:
+    # a, b the farthest pair, c the node farthest from their line
+    free = dict(prob)
+    free["anchors"] = np.zeros(0, int)
+    free["anchor_positions"] = np.zeros((0, 2))
+    x = prob["positions"]
+    d = np.linalg.norm(x[:, None] - x[None], axis=-1)
+    a, b = np.unravel_index(np.argmax(d), d.shape)
+    u = (x[b] - x[a]) / d[a, b]
+    off = np.abs((x - x[a]) @ np.array([-u[1], u[0]]))
+    c = int(np.argmax(off))
+    st_free = dict(st, sweeps_per_stage=300, final_sweeps=300)
+    post = localize(free, settings=PSLPSettings(frame=(a, b, c), **st_free), seed=0, progress=False)
+    s = post.samples
+    assert np.all(s[:, :, a, :] == 0.0)  # a at the origin
+    assert np.all(s[:, :, b, 1] == 0.0) and np.all(s[:, :, b, 0] >= 0)  # b on the +x axis
+    assert np.all(s[:, :, c, 1] >= 0)  # c in the upper half plane
+    summ = post.summary()
+    # errors in the frame of (a, b, c) include the frame's own uncertainty (8.4 measured);
+    # a sampler that failed would sit near the prior's spread (~60)
+    assert summ["mean_error"] < 12.0, summ["mean_error"]
+
+
+def test_bad_settings_and_inputs():
+    with pytest.raises(ValueError, match="algorithm"):
+        PSLPSettings(algorithm="gibbs")
+    with pytest.raises(ValueError, match="n_particles"):
+        PSLPSettings(n_particles=1)
+    with pytest.raises(ValueError, match="frame"):
+        PSLPSettings(frame=(1, 1, 2))
+    with pytest.raises(ValueError, match="tune_windows"):
+        PSLPSettings(sweeps_per_stage=10, tune_windows=6, tune_window_sweeps=10)
+    prob = simulate_range_network(seed=0, n_sensors=5)
+    prob["ranges"][5, 6] = 0.0
+    with pytest.raises(ValueError, match="lognormal"):
+        localize(prob, model=MeasurementModel("lognormal"), progress=False)
+    with pytest.raises(ValueError, match="same number of nodes"):
+        localize_batch([simulate_range_network(seed=0, n_sensors=5), simulate_range_network(seed=0, n_sensors=6)],
+                       progress=False)
+    prob = simulate_range_network(seed=0, n_sensors=5)
+    with pytest.raises(ValueError, match="frame"):
+        localize(prob, settings=PSLPSettings(frame=(4, 5, 6)), progress=False)
