@@ -315,6 +315,9 @@ def main(argv=None):
     except ValueError as e:  # ConfigError and data validation errors
         print(f"error: {e}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("interrupted: no summary written for the unfinished run", file=sys.stderr)
+        return 130
     agg = summary.get("aggregate", {})
     keys = ["mean_error", "initial_error", "final_initial_ratio", "worst_lt5_fraction", "rmse", "crlb_rmse",
             "rmse_over_crlb", "coverage_90"]

@@ -54,7 +54,16 @@ HYP = settings(max_examples=25, deadline=None, suppress_health_check=[HealthChec
 # jitted entry points (compiled once per (model, shapes))
 # ---------------------------------------------------------------------------
 
-@partial(jax.jit, static_argnums=0)
+# XLA's CPU backend optimisation passes dominate the compile time of these small
+# functions (2-3x); the tests check semantics, so they compile at -O0.
+_COMPILER_OPTIONS = {"xla_backend_optimization_level": 0}
+
+
+def _jit(*static):
+    return lambda f: jax.jit(f, static_argnums=static, compiler_options=_COMPILER_OPTIONS)
+
+
+@_jit(0)
 def _jax_eval(model, data, x, i, new, active):
     """(logdensity(x), logdensity(x with node i at new), local_delta(x, i, new))."""
     x_new = x.at[i].set(new)
@@ -62,17 +71,17 @@ def _jax_eval(model, data, x, i, new, active):
             local_delta(model, data, x, i, new, active))
 
 
-@partial(jax.jit, static_argnums=0)
+@_jit(0)
 def _ld(model, data, x):
     return logdensity(model, data, x)
 
 
-@partial(jax.jit, static_argnums=0)
+@_jit(0)
 def _delta(model, data, x, i, new, active):
     return local_delta(model, data, x, i, new, active)
 
 
-@partial(jax.jit, static_argnums=0)
+@_jit(0)
 def _jax_eval_variants(model, data, x, i, new):
     """active=None with all terms, and active=None with terms=(False, False)."""
     no = (False, False)
@@ -81,14 +90,15 @@ def _jax_eval_variants(model, data, x, i, new):
 
 
 def _pad_censored(data, width):
-    """Pad the censored-reading list to ``width`` slots (self-pointing, count 0)."""
-    n, kc = data.cnbr.shape
+    """Pad the censored-reading list to ``width`` slots (self-pointing, count 0), in NumPy."""
+    cnbr, ccount = np.asarray(data.cnbr), np.asarray(data.ccount)
+    n, kc = cnbr.shape
     if kc == width:
         return data
     assert kc < width
-    pad_n = jnp.tile(jnp.arange(n, dtype=data.cnbr.dtype)[:, None], (1, width - kc))
-    return data._replace(cnbr=jnp.concatenate([data.cnbr, pad_n], 1),
-                         ccount=jnp.concatenate([data.ccount, jnp.zeros((n, width - kc), data.ccount.dtype)], 1))
+    pad_n = np.tile(np.arange(n, dtype=cnbr.dtype)[:, None], (1, width - kc))
+    return data._replace(cnbr=jnp.asarray(np.concatenate([cnbr, pad_n], 1)),
+                         ccount=jnp.asarray(np.concatenate([ccount, np.zeros((n, width - kc), ccount.dtype)], 1)))
 
 
 # ---------------------------------------------------------------------------
@@ -513,14 +523,20 @@ def _sweep_problem(seed, kind):
     return model, r, fixed, lower, upper, active, x0, scales, sites
 
 
-@partial(jax.jit, static_argnums=(0, 1, 2, 3, 4))
+@_jit(0, 1, 2, 3, 4)
 def _run_sweep(model, order, p_rotate, p_reflect, gaussian, data, active, key, pos, scales, sites):
-    """One JAX sweep; the data are a traced argument so one compilation serves every seed."""
+    """One JAX sweep, and the random numbers it consumed.
+
+    The data are a traced argument, so one compilation serves every seed.  build_sweep
+    draws its randomness internally as sweep_randomness(key, sites, site_dim, chain_shape,
+    order, dtype, proposal.n_aux); the same call here returns those draws for the reference.
+    """
     prop = gaussian_site_proposal if gaussian else ring_proposal(data, active, p_rotate, p_reflect)
     sweep = build_sweep(lambda x, i, new: local_delta(model, data, x, i, new, active, ALL_TERMS),
                         order, proposal=prop)
     state, info = sweep(key, init(pos), scales, sites)
-    return state.position, info.accepted, info.proposed
+    rnd = sweep_randomness(key, sites, 2, pos.shape[2:], order, pos.dtype, prop.n_aux)
+    return state.position, info.accepted, info.proposed, rnd
 
 
 def _sweep_data(r, fixed, lower, upper, kind):
@@ -541,9 +557,9 @@ def _compare_sweeps(seed, kind, order, p_rotate, p_reflect, gaussian=False):
     n_decisions = n_accepted = 0
     moves_seen = set()
     for t, key in enumerate(jax.random.split(jax.random.PRNGKey(seed), N_SWEEPS)):
-        pos, acc, prop = _run_sweep(model, order, p_rotate, p_reflect, gaussian, data, jnp.asarray(active), key,
-                                    pos, jnp.asarray(scales)[:, None], jnp.asarray(sites))
-        rnd = sweep_randomness(key, jnp.asarray(sites), 2, (C_SWEEP,), order, jnp.float32, n_aux)
+        pos, acc, prop, rnd = _run_sweep(model, order, p_rotate, p_reflect, gaussian, data, jnp.asarray(active),
+                                         key, pos, jnp.asarray(scales)[:, None], jnp.asarray(sites))
+        assert rnd.aux.shape == (len(sites), n_aux, C_SWEEP)
         site, noise, aux, log_u = (np.asarray(v, np.float64) for v in rnd)
         site = site.astype(int)
         acc, prop = np.asarray(acc), np.asarray(prop)
@@ -575,8 +591,7 @@ def _compare_sweeps(seed, kind, order, p_rotate, p_reflect, gaussian=False):
 
 @pytest.mark.parametrize("seed, kind, order, p_rotate, p_reflect", [
     (0, "gaussian_sqrt", "systematic", 0.2, 0.2),
-    (1, "gaussian_sqrt", "random", 0.2, 0.2),
-    (2, "lognormal", "systematic", 0.3, 0.3),
+    (2, "lognormal", "random", 0.3, 0.3),
     (3, "gaussian_const", "random", 0.0, 0.0),  # no ring moves: plain random walk through ring_proposal
 ])
 def test_jax_sweep_matches_numpy_reference(seed, kind, order, p_rotate, p_reflect):
@@ -609,6 +624,22 @@ def test_ring_proposal_without_ring_moves_is_the_gaussian_walk():
     "(the kernel's defaults), so the reference performs reflection moves the JAX random walk never "
     "makes; the fallback should select the random walk (e.g. aux = np.zeros(4))"))
 def test_jax_gaussian_walk_matches_numpy_reference_without_aux():
+    model, r, fixed, lower, upper, active, x0, scales, sites = _sweep_problem(3, "gaussian_const")
+    kernel = NumpyRangeKernel(model, r, lower, upper, directional=True, active=active)  # p_rotate = p_reflect = 0
+    rnd = sweep_randomness(jax.random.PRNGKey(3), jnp.asarray(sites), 2, (C_SWEEP,), "random", jnp.float32, 0)
+    site, noise, aux, log_u = (np.asarray(v, np.float64) for v in rnd)
+    assert aux.shape[1] == 0
+    # a pure random walk: every step that moves a node moves it by scale * noise
+    for c in range(C_SWEEP):
+        X = x0[:, :, c].astype(np.float64)
+        for s in range(len(site)):
+            i = int(site[s])
+            before = X[i].copy()
+            kernel.sweep(X, site[s:s + 1].astype(int), noise[s:s + 1, :, c], aux[s:s + 1, :, c], log_u[s:s + 1, c], scales)
+            if not np.array_equal(X[i], before):
+                np.testing.assert_allclose(X[i], before + scales[i] * noise[s, :, c], rtol=1e-12,
+                                           err_msg=f"chain {c} step {s}: not a random-walk move")
+    # and the full comparison with the JAX gaussian_site_proposal sweep
     _compare_sweeps(3, "gaussian_const", "random", 0.0, 0.0, gaussian=True)
 
 

@@ -23,6 +23,7 @@ that frame.
 """
 from __future__ import annotations
 
+import functools
 import math
 import time
 from dataclasses import dataclass, field, asdict
@@ -233,6 +234,17 @@ def _select(mode, k, key, pos, active, fixed):
     return jnp.maximum(active, add), v
 
 
+@functools.lru_cache(maxsize=32)
+def _compiled_stage(*static):
+    """One jitted, trial-vmapped stage function per static configuration (reused across calls)."""
+    return jax.jit(jax.vmap(partial(_stage, *static), in_axes=(0, 0, 0, 0, 0, 0, None, None)))
+
+
+@functools.lru_cache(maxsize=32)
+def _compiled_select(mode, k):
+    return jax.jit(jax.vmap(partial(_select, mode, k)))
+
+
 # ---------------------------------------------------------------------------
 # Driver
 # ---------------------------------------------------------------------------
@@ -299,12 +311,12 @@ def localize_batch(problems, model: MeasurementModel | None = None, settings: PS
     n_stages = int(math.ceil(max(n_to_add, 0) / s.sensors_per_iteration))  # stages before all are in
     tune_sweeps = s.tune_windows * s.tune_window_sweeps
 
-    common = (model, terms, s.order, s.p_rotate, s.p_reflect, s.tune_windows, s.tune_window_sweeps)
-    stage_fn = jax.jit(jax.vmap(partial(_stage, *common, s.n_draws, s.target_accept, s.adapt_rate),
-                                in_axes=(0, 0, 0, 0, 0, 0, None, None)))
+    stage_fn = _compiled_stage(model, terms, s.order, float(s.p_rotate), float(s.p_reflect), int(s.tune_windows),
+                               int(s.tune_window_sweeps), int(s.n_draws), float(s.target_accept),
+                               float(s.adapt_rate))
     n_rest_stage = jnp.asarray(max(s.sweeps_per_stage - tune_sweeps, 0), jnp.int32)
-    select_fn = jax.jit(jax.vmap(partial(_select, "iterative" if s.algorithm != "random_order" else "random_order",
-                                         s.sensors_per_iteration)))
+    select_fn = _compiled_select("iterative" if s.algorithm != "random_order" else "random_order",
+                                 int(s.sensors_per_iteration))
 
     history = []  # per stage: cumulative proposals per particle, mean positions...
     proposals = 0

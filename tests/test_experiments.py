@@ -1,0 +1,97 @@
+"""The experiment runner end to end: real config files, real output files on disk."""
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import xarray as xr
+import yaml
+
+from experiments import pslp
+from sensorcal_jax.io.ranges import save_ranges
+from sensorcal_jax.sim import simulate_range_network
+
+TINY = {
+    "name": "tiny",
+    "seed": 2,
+    "trials": 2,
+    "data": {"n_sensors": 6, "n_beacons": 4},
+    "algorithm": {"n_particles": 6, "sensors_per_iteration": 3, "sweeps_per_stage": 60, "final_sweeps": 30,
+                  "n_draws": 4, "thin": 2},
+    "targets": {"mean_error_max": 50.0},
+}
+
+
+def _write(tmp_path, cfg, name="c.yaml"):
+    p = tmp_path / name
+    p.write_text(yaml.safe_dump(cfg))
+    return str(p)
+
+
+def test_runner_writes_every_output(tmp_path):
+    out = tmp_path / "out"
+    rc = pslp.main([_write(tmp_path, TINY), "--out", str(out), "--quiet"])
+    assert rc == 0
+    for f in ("config.resolved.yaml", "summary.json", "posterior.nc", "fig6_1.png", "posterior.png", "fig6_3.png"):
+        assert (out / f).exists(), f
+    s = json.loads((out / "summary.json").read_text())
+    for k in ("n_nodes", "n_particles", "n_proposals", "runtime_s", "posterior_mean", "posterior_cov",
+              "mean_error", "worst_error", "rmse", "crlb_rmse", "coverage_90"):
+        assert k in s, k
+    assert np.array(s["posterior_mean"]).shape == (10, 2)
+    assert np.array(s["posterior_cov"]).shape == (10, 2, 2)
+    assert s["aggregate"]["n_trials"] == 2 and len(s["per_trial"]) == 2
+    assert s["checks"]["mean_error"]["pass"] is True
+    resolved = yaml.safe_load((out / "config.resolved.yaml").read_text())
+    assert resolved["algorithm"]["n_particles"] == 6 and resolved["algorithm"]["target_accept"] == 0.44
+    ds = xr.open_dataset(out / "posterior.nc", group="posterior")
+    assert ds["position"].shape == (6, 4, 10, 2)
+
+
+def test_runner_reads_a_data_file(tmp_path):
+    data = simulate_range_network(seed=9, n_sensors=6)
+    save_ranges(tmp_path / "net.npz", data)
+    cfg = {"data": {"file": str(tmp_path / "net.npz")}, "algorithm": TINY["algorithm"], "output": {"plots": False}}
+    out = tmp_path / "o"
+    assert pslp.main([_write(tmp_path, cfg), "--out", str(out), "--quiet"]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["n_nodes"] == 10 and "mean_error" in s  # the file carried the truth
+
+
+@pytest.mark.parametrize("cfg, msg", [
+    ({"algoritm": {}}, "unknown key 'algoritm'"),
+    ({"algorithm": {"n_particle": 3}}, "unknown key 'algorithm.n_particle'"),
+    ({"algorithm": {"name": "gibbs"}}, "algorithm"),
+    ({"measurement": {"kind": "laplace"}}, "measurement"),
+    ({"data": {"file": "x.npz", "n_sensors": 5}}, "data.file given together"),
+    ({"data": {"file": "missing.npz"}}, "does not exist"),
+    ({"trials": 0}, "trials"),
+])
+def test_runner_rejects_bad_configs(tmp_path, capsys, cfg, msg):
+    rc = pslp.main([_write(tmp_path, cfg), "--out", str(tmp_path / "o"), "--quiet"])
+    assert rc == 2
+    assert msg in capsys.readouterr().err
+
+
+def test_runner_rejects_a_malformed_data_file(tmp_path, capsys):
+    bad = tmp_path / "bad.npz"
+    np.savez(bad, ranges=np.ones((3, 4)), anchors=np.array([0]), anchor_positions=np.zeros((1, 2)))
+    rc = pslp.main([_write(tmp_path, {"data": {"file": str(bad)}}), "--out", str(tmp_path / "o"), "--quiet"])
+    assert rc == 2
+    assert "ranges" in capsys.readouterr().err
+
+
+def test_cli_entry_point_help():
+    r = subprocess.run([sys.executable, "-m", "experiments.pslp", "--help"], capture_output=True, text=True)
+    assert r.returncode == 0 and "config" in r.stdout
+
+
+def test_shipped_configs_resolve():
+    """Every shipped config passes validation (without running it)."""
+    import glob
+
+    for path in glob.glob("configs/pslp/*.yaml"):
+        cfg = pslp.resolve_config(yaml.safe_load(open(path)))
+        pslp._settings(cfg)
+        pslp._model(cfg)
