@@ -44,24 +44,32 @@ import platform
 import sys
 import time
 
+# single-threaded BLAS: on the shared 2-core machine a multi-threaded OpenBLAS made the least-squares
+# SVDs ~10x slower (thread oversubscription); the NumPy kernel's O(N) vector ops do not use BLAS threads.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 import numpy as np
+
+METHODS = ("ours_rw", "ours_ring", "numpy_rw", "numpy_ring", "blackjax_rmh", "blackjax_nuts", "blackjax_nuts_seq")
 
 CONFIGS = {
     "full": dict(
         n_chains=50, order="systematic", init_noise=1.0,
-        tune_windows=20, tune_window_sweeps=10, burn_sweeps=50, sweeps=2000, thin=1,
+        tune_windows=20, tune_window_sweeps=10, burn_sweeps=50, sweeps=4000,
         numpy_seconds=5.0, numpy_ring_seconds=3.0,
-        rmh_grid=(0.5, 0.75, 1.0, 1.5), rmh_grid_steps=4000, rmh_burn=2000, rmh_steps=40000, rmh_thin=10,
-        nuts_warmup=1000, nuts_burn=100, nuts_draws=1000,
+        rmh_grid=(0.5, 0.75, 1.0), rmh_grid_steps=2000, rmh_burn=1000, rmh_steps=20000, rmh_thin=10,
+        rmh_chunk_draws=50,
+        nuts_warmup=1000, nuts_burn=100, nuts_draws=400, nuts_chunk=25, nuts_sequential=True,
         lsq_starts=10,
     ),
     "quick": dict(
         n_chains=50, order="systematic", init_noise=1.0,
-        tune_windows=10, tune_window_sweeps=10, burn_sweeps=20, sweeps=400, thin=1,
-        numpy_seconds=1.0, numpy_ring_seconds=0.5,
-        rmh_grid=(0.75, 1.0), rmh_grid_steps=1000, rmh_burn=500, rmh_steps=6000, rmh_thin=5,
-        nuts_warmup=300, nuts_burn=30, nuts_draws=200,
-        lsq_starts=10,
+        tune_windows=10, tune_window_sweeps=10, burn_sweeps=20, sweeps=300,
+        numpy_seconds=0.5, numpy_ring_seconds=0.3,
+        rmh_grid=(0.75,), rmh_grid_steps=500, rmh_burn=500, rmh_steps=1500, rmh_thin=5,
+        rmh_chunk_draws=100,
+        nuts_warmup=150, nuts_burn=25, nuts_draws=50, nuts_chunk=25, nuts_sequential=False,
+        lsq_starts=3,
     ),
 }
 
@@ -150,6 +158,7 @@ def run(out_dir: str, seed: int = 0, quick: bool = False, log=print) -> dict:
     cfg = dict(CONFIGS["quick" if quick else "full"])
     C = cfg["n_chains"]
     t_start = time.perf_counter()
+    load_start = os.getloadavg()
 
     # -- the posterior ---------------------------------------------------------
     raw = simulate_range_network(seed, n_sensors=40, n_beacons=4, sensing_range=None, directional=True)
@@ -191,91 +200,89 @@ def run(out_dir: str, seed: int = 0, quick: bool = False, log=print) -> dict:
     # (a) ours: single-site kernel, chains in the trailing axis
     # =========================================================================
     def make_ours(proposal):
+        """One compiled block of ``B`` sweeps (recording every sweep); tuning, burn-in and sampling call it."""
         delta = lambda x, i, new: local_delta(model, data, x, i, new, None, terms)
         sweep = build_sweep(delta, order=cfg["order"], proposal=proposal)
-        adapt = scale_adaptation(target=settings.target_accept, alpha=settings.adapt_rate, delta=0.05)
         n_moves = proposal.n_moves
 
-        def run_sweeps(key, st, scales, n_sweeps):
+        def block(key, st, scales):
             def body(carry, k):
                 st, acc, prop = carry
                 st, info = sweep(k, st, scales[:, None], sites, data.coord_mask)
-                return (st, acc + info.accepted.sum(-1), prop + info.proposed.sum(-1)), None
+                return (st, acc + info.accepted.sum(-1), prop + info.proposed.sum(-1)), st.position[sites]
 
             z = jnp.zeros((n_moves, n), jnp.float32)
-            (st, acc, prop), _ = jax.lax.scan(body, (st, z, z), jax.random.split(key, n_sweeps))
-            return st, acc, prop
+            (st, acc, prop), draws = jax.lax.scan(body, (st, z, z), jax.random.split(key, B))
+            return st, acc, prop, draws  # draws (B, nf, 2, C)
 
-        def tune(key, pos):
-            """Tuning windows (scales adapted from the random-walk move, pooled over chains) + burn-in."""
-            st = SingleSiteState(pos, logdensity(model, data, pos, None, terms))
-            k1, k2 = jax.random.split(key)
+        return block
 
-            def window(carry, k):
-                st, ad = carry
-                st, acc, prop = run_sweeps(k, st, ad.scale, cfg["tune_window_sweeps"])
-                return (st, adapt.update(ad, acc[0], prop[0])), None
-
-            init_scale = jnp.full((n,), width / 10.0, jnp.float32)
-            (st, ad), _ = jax.lax.scan(window, (st, adapt.init(init_scale)),
-                                       jax.random.split(k1, cfg["tune_windows"]))
-            st, _, _ = run_sweeps(k2, st, ad.scale, cfg["burn_sweeps"])
-            return st, ad.scale
-
-        def sample(key, st, scales):
-            thin = cfg["thin"]
-
-            def body(carry, k):
-                st, acc, prop = carry
-                st, a, p = run_sweeps(k, st, scales, thin)
-                return (st, acc + a, prop + p), st.position[sites]
-
-            z = jnp.zeros((n_moves, n), jnp.float32)
-            (st, acc, prop), draws = jax.lax.scan(body, (st, z, z),
-                                                  jax.random.split(key, cfg["sweeps"] // thin))
-            return st, acc, prop, draws  # draws (D, nf, 2, C)
-
-        return tune, sample
-
+    B = cfg["tune_window_sweeps"]  # sweeps per compiled block (= one tuning window)
+    adapt = scale_adaptation(target=settings.target_accept, alpha=settings.adapt_rate, delta=0.05)
+    adapt_update = jax.jit(adapt.update)
     pos0 = jnp.asarray(np.transpose(X0, (1, 2, 0)), jnp.float32)  # (N, 2, C)
+    st0 = SingleSiteState(pos0, jax.jit(lambda p: logdensity(model, data, p, None, terms))(pos0))
     ours_draws = {}
     for name, proposal, kk in (("ours_rw", gaussian_site_proposal, k_a),
                                ("ours_ring", ring_proposal(data, None, 0.1, 0.1), k_ring)):
-        tune, sample = make_ours(proposal)
-        kt, ks = jax.random.split(kk)
-        tune_c, t_ct = _compile(tune, kt, pos0)
-        (st, scales), t_tune = _timed(tune_c, kt, pos0)
-        sample_c, t_cs = _compile(sample, ks, st, scales)
-        (st2, acc, prop, draws), t_samp = _timed(sample_c, ks, st, scales)
-        draws = np.asarray(draws)  # (D, nf, 2, C)
+        block = make_ours(proposal)
+        n_tune, n_burn, n_samp = cfg["tune_windows"], cfg["burn_sweeps"] // B, cfg["sweeps"] // B
+        keys = list(jax.random.split(kk, n_tune + n_burn + n_samp))
+        ad = adapt.init(jnp.full((n,), width / 10.0, jnp.float32))
+        block_c, t_c = _compile(block, keys[0], st0, ad.scale)
+        jax.block_until_ready(adapt_update(ad, jnp.zeros(n), jnp.ones(n)))  # compile the (tiny) update
+        # tuning windows (scales adapted from the random-walk move, pooled over chains), then burn-in
+        t0 = time.perf_counter()
+        st = st0
+        for w in range(n_tune):
+            st, acc, prop, _ = block_c(keys[w], st, ad.scale)
+            ad = adapt_update(ad, acc[0], prop[0])
+        scales = ad.scale
+        for w in range(n_burn):
+            st, _, _, _ = block_c(keys[n_tune + w], st, scales)
+        jax.block_until_ready(st)
+        t_tune = time.perf_counter() - t0
+        # sampling phase
+        t0 = time.perf_counter()
+        outs = []
+        for w in range(n_samp):
+            st, acc, prop, d = block_c(keys[n_tune + n_burn + w], st, scales)
+            outs.append((acc, prop, d))
+        outs = jax.block_until_ready(outs)
+        t_samp = time.perf_counter() - t0
+        acc = sum(np.asarray(o[0], np.float64) for o in outs)
+        prop = sum(np.asarray(o[1], np.float64) for o in outs)
+        draws = np.concatenate([np.asarray(o[2]) for o in outs])  # (D, nf, 2, C)
         cdk = np.transpose(draws, (3, 0, 1, 2)).reshape(C, draws.shape[0], dim)
-        n_prop = float(np.asarray(prop).sum())
-        acc_m = np.asarray(acc).sum(-1) / np.maximum(np.asarray(prop).sum(-1), 1)
+        n_prop = float(prop.sum())
+        acc_m = acc.sum(-1) / np.maximum(prop.sum(-1), 1)
+        sc_np = np.asarray(scales)
         r = {
             "what": f"JAX single-site MH, {'Gaussian random walk' if name == 'ours_rw' else 'ring mixture (p_rot=p_ref=0.1)'}, "
-                    f"{cfg['order']} scan, {C} chains in the trailing axis",
-            "compile_s": t_ct + t_cs,
+                    f"{cfg['order']} scan, {C} chains in the trailing axis, compiled blocks of {B} sweeps (lax.scan)",
+            "compile_s": t_c,
             "tune_s": t_tune,
-            "tune_sweeps": cfg["tune_windows"] * cfg["tune_window_sweeps"] + cfg["burn_sweeps"],
+            "tune_sweeps": n_tune * B + n_burn * B,
             "sample_s": t_samp,
-            "sweeps": cfg["sweeps"],
+            "sweeps": n_samp * B,
             "proposals": n_prop,
             "proposals_per_s": n_prop / t_samp,
-            "acceptance": float(np.asarray(acc).sum() / max(n_prop, 1)),
+            "acceptance": float(acc.sum() / max(n_prop, 1)),
             "acceptance_per_move": [float(a) for a in acc_m],
-            "scales": {"min": float(np.asarray(scales)[free].min()), "median": float(np.median(np.asarray(scales)[free])),
-                       "max": float(np.asarray(scales)[free].max())},
+            "proposals_per_move": [float(p) for p in prop.sum(-1)],
+            "scales": {"min": float(sc_np[free].min()), "median": float(np.median(sc_np[free])),
+                       "max": float(sc_np[free].max())},
         }
         r.update(_ess_stats(cdk, t_samp))
-        r["ess_per_sweep_min"] = r["min_ess"] / cfg["sweeps"]
+        r["ess_per_sweep_min"] = r["min_ess"] / r["sweeps"]
         r["mean_free"] = cdk.reshape(-1, nf, 2).mean(0)
         r["sd_free"] = cdk.reshape(-1, dim).std(0)
         r["posterior_mean_rmse"] = _rmse(r["mean_free"], truth_free)
         results[name] = r
-        ours_draws[name] = (np.asarray(scales), np.transpose(np.asarray(st2.position), (2, 0, 1)))
-        log(f"{name}: tune {t_tune:.2f}s, sample {t_samp:.2f}s ({cfg['sweeps']} sweeps), "
+        ours_draws[name] = (sc_np, np.transpose(np.asarray(st.position), (2, 0, 1)))
+        log(f"{name}: tune {t_tune:.2f}s, sample {t_samp:.2f}s ({r['sweeps']} sweeps), "
             f"{n_prop / t_samp:.3g} prop/s, min ESS {r['min_ess']:.0f} -> {r['min_ess_per_s']:.3g}/s, "
-            f"acc {r['acceptance']:.2f}, compile {t_ct + t_cs:.1f}s")
+            f"acc {r['acceptance']:.2f}, compile {t_c:.1f}s")
 
     # =========================================================================
     # (b) plain NumPy reference kernel (one chain at a time)
@@ -322,7 +329,8 @@ def run(out_dir: str, seed: int = 0, quick: bool = False, log=print) -> dict:
     for nm, ours in (("numpy_rw", "ours_rw"), ("numpy_ring", "ours_ring")):
         r = results[nm]
         # same kernel, same scales: its ESS per sweep is that of the JAX run (same distribution of chains)
-        r["implied_min_ess_per_s"] = results[ours]["ess_per_sweep_min"] * C * r["sweeps_per_chain"] / r["sample_s"]
+        # (ess_per_sweep_min is pooled over the C chains; NumPy did sweeps_per_chain sweeps of each chain)
+        r["implied_min_ess_per_s"] = results[ours]["ess_per_sweep_min"] * r["sweeps_per_chain"] / r["sample_s"]
         log(f"{nm}: {r['proposals_per_s']:.3g} prop/s over {r['sample_s']:.1f}s "
             f"({r['sweeps_per_chain']} sweeps x {C} chains), acc {r['acceptance']:.2f}")
 
@@ -340,62 +348,63 @@ def run(out_dir: str, seed: int = 0, quick: bool = False, log=print) -> dict:
     sd_pilot = np.asarray(results["ours_rw"]["sd_free"], np.float32)
 
     # ---- (c) RMH ------------------------------------------------------------
-    def make_rmh(sigma, n_steps, thin):
+    # one compiled chunk: RB draws, each after `thin` RMH steps of all chains (sigma is an argument)
+    RB, thin = cfg["rmh_chunk_draws"], cfg["rmh_thin"]
+    chunk_steps = RB * thin
+
+    def rmh_chunk(key, states, sigma):
         rmh = blackjax.normal_random_walk(logdens, sigma)
 
-        def burn_fn(key, z):
-            states = jax.vmap(rmh.init)(z)
+        def inner(c, k):
+            s, acc = c
+            s, info = jax.vmap(rmh.step)(jax.random.split(k, C), s)
+            return (s, acc + info.is_accepted.astype(jnp.float32)), None
 
-            def body(s, k):
-                s, _ = jax.vmap(rmh.step)(jax.random.split(k, C), s)
-                return s, None
+        def outer(c, k):
+            c, _ = jax.lax.scan(inner, c, jax.random.split(k, thin))
+            return c, c[0].position
 
-            return jax.lax.scan(body, states, jax.random.split(key, max(cfg["rmh_burn"], 1)))[0]
+        (s, acc), draws = jax.lax.scan(outer, (states, jnp.zeros(C)), jax.random.split(key, RB))
+        return s, acc, draws  # draws (RB, C, 80)
 
-        def sample_fn(key, states):
-            def inner(c, k):
-                s, acc = c
-                s, info = jax.vmap(rmh.step)(jax.random.split(k, C), s)
-                return (s, acc + info.is_accepted.astype(jnp.float32)), None
+    def rmh_run(chunk_c, key, states, sigma, n_steps):
+        """Run n_steps (a multiple of chunk_steps); returns states, acceptance, draws (C, D, 80), seconds."""
+        keys = list(jax.random.split(key, n_steps // chunk_steps))
+        t0 = time.perf_counter()
+        outs = []
+        for k in keys:
+            states, acc, d = chunk_c(k, states, sigma)
+            outs.append((acc, d))
+        outs = jax.block_until_ready(outs)
+        dt = time.perf_counter() - t0
+        acc = sum(np.asarray(o[0], np.float64) for o in outs) / (len(outs) * chunk_steps)
+        draws = np.swapaxes(np.concatenate([np.asarray(o[1]) for o in outs]), 0, 1)
+        return states, acc, draws, dt
 
-            def outer(c, k):
-                c, _ = jax.lax.scan(inner, c, jax.random.split(k, thin))
-                return c, c[0].position
-
-            (s, acc), draws = jax.lax.scan(outer, (states, jnp.zeros(C)), jax.random.split(key, n_steps // thin))
-            return s, acc / (n_steps // thin * thin), jnp.swapaxes(draws, 0, 1)
-
-        return burn_fn, sample_fn
-
+    base_sigma = jnp.asarray(2.38 / math.sqrt(dim) * sd_pilot, jnp.float32)
+    kb, kg, km = jax.random.split(k_rmh, 3)
+    rmh0 = blackjax.normal_random_walk(logdens, base_sigma)
+    states0 = jax.jit(jax.vmap(rmh0.init))(z0_j)
+    chunk_c, t_c = _compile(rmh_chunk, kb, states0, base_sigma)
+    # burn-in at the 2.38/sqrt(d) step, then a grid of step factors from the burned-in states
+    burned, _, _, t_burn = rmh_run(chunk_c, kb, states0, base_sigma, cfg["rmh_burn"])
     grid = []
     t_grid = 0.0
-    base_sigma = 2.38 / math.sqrt(dim) * sd_pilot
-    kg, kb, km = jax.random.split(k_rmh, 3)
-    burned = None
     for f in cfg["rmh_grid"]:
-        burn_fn, sample_fn = make_rmh(jnp.asarray(f * base_sigma), cfg["rmh_grid_steps"], 1)
-        bc, _ = _compile(burn_fn, kb, z0_j)
-        states, tb = _timed(bc, kb, z0_j)
-        sc_, _ = _compile(sample_fn, kg, states)
-        (_, acc, dr), ts = _timed(sc_, kg, states)
-        st = _ess_stats(np.asarray(dr), ts)
+        _, acc, dr, ts = rmh_run(chunk_c, kg, burned, f * base_sigma, cfg["rmh_grid_steps"])
+        st = _ess_stats(dr, ts)
         grid.append({"factor": f, "min_ess_per_s": st["min_ess_per_s"], "acceptance": float(np.mean(acc)),
-                     "min_ess": st["min_ess"], "sample_s": ts})
-        t_grid += tb + ts
+                     "min_ess": st["min_ess"], "sample_s": ts, "steps": cfg["rmh_grid_steps"]})
+        t_grid += ts
         log(f"  rmh grid f={f}: acc {float(np.mean(acc)):.2f}, min ESS/s {st['min_ess_per_s']:.3g}")
     best = max(grid, key=lambda g: g["min_ess_per_s"])
-    burn_fn, sample_fn = make_rmh(jnp.asarray(best["factor"] * base_sigma), cfg["rmh_steps"], cfg["rmh_thin"])
-    bc, tcb = _compile(burn_fn, kb, z0_j)
-    states, t_burn = _timed(bc, kb, z0_j)
-    sc_, tcs = _compile(sample_fn, km, states)
-    (_, acc, dr), t_samp = _timed(sc_, km, states)
-    dr = np.asarray(dr)
+    _, acc, dr, t_samp = rmh_run(chunk_c, km, burned, best["factor"] * base_sigma, cfg["rmh_steps"])
     r = {
         "what": f"blackjax.normal_random_walk on the joint {dim}-d density (box removed), {C} chains vmapped, "
                 f"sigma = f * 2.38/sqrt({dim}) * posterior sd (pilot sd from ours_rw), f from a grid",
         "grid": grid, "factor": best["factor"],
-        "tune_s": t_grid + t_burn, "burn_steps": cfg["rmh_burn"], "compile_s": tcb + tcs,
-        "sample_s": t_samp, "steps": cfg["rmh_steps"], "thin": cfg["rmh_thin"],
+        "tune_s": t_burn + t_grid, "burn_steps": cfg["rmh_burn"], "compile_s": t_c,
+        "sample_s": t_samp, "steps": cfg["rmh_steps"], "thin": thin,
         "proposals": float(cfg["rmh_steps"] * C),
         "proposals_per_s": cfg["rmh_steps"] * C / t_samp,
         "proposal_unit": f"one joint {dim}-d move (vs one 2-d site move for the single-site kernels)",
@@ -407,7 +416,7 @@ def run(out_dir: str, seed: int = 0, quick: bool = False, log=print) -> dict:
     r["posterior_mean_rmse"] = _rmse(r["mean_free"], truth_free)
     results["blackjax_rmh"] = r
     log(f"blackjax_rmh: f={best['factor']}, sample {t_samp:.2f}s ({cfg['rmh_steps']} steps), acc {r['acceptance']:.2f}, "
-        f"min ESS {r['min_ess']:.0f} -> {r['min_ess_per_s']:.3g}/s")
+        f"min ESS {r['min_ess']:.0f} -> {r['min_ess_per_s']:.3g}/s, compile {t_c:.1f}s")
 
     # ---- (d) NUTS -----------------------------------------------------------
     kw, kb, ks = jax.random.split(k_nuts, 3)
@@ -416,31 +425,33 @@ def run(out_dir: str, seed: int = 0, quick: bool = False, log=print) -> dict:
     (wstate, params), winfo = warmup.run(kw, z0_j[0], num_steps=cfg["nuts_warmup"])
     jax.block_until_ready(params)
     t_warm = time.perf_counter() - t0  # includes blackjax's internal jit compilation
-    params = {k: v for k, v in params.items()}
+    warm_lf = np.asarray(winfo.info.num_integration_steps)
     nuts = blackjax.nuts(logdens, **params)
+    NB = cfg["nuts_chunk"]
 
-    def nuts_burn(key, z):
-        states = jax.vmap(nuts.init)(z)
-
-        def body(s, k):
-            s, _ = jax.vmap(nuts.step)(jax.random.split(k, C), s)
-            return s, None
-
-        return jax.lax.scan(body, states, jax.random.split(key, max(cfg["nuts_burn"], 1)))[0]
-
-    def nuts_sample(key, states):
+    def nuts_chunk(key, states):
         def body(s, k):
             s, info = jax.vmap(nuts.step)(jax.random.split(k, C), s)
             return s, (s.position, info.num_integration_steps, info.acceptance_rate, info.is_divergent)
 
-        return jax.lax.scan(body, states, jax.random.split(key, cfg["nuts_draws"]))
+        return jax.lax.scan(body, states, jax.random.split(key, NB))
 
-    bc, tcb = _compile(nuts_burn, kb, z0_j)
-    states, t_burn = _timed(bc, kb, z0_j)
-    sc_, tcs = _compile(nuts_sample, ks, states)
-    (_, (dr, nsteps, accr, div)), t_samp = _timed(sc_, ks, states)
-    dr = np.swapaxes(np.asarray(dr), 0, 1)  # (C, D, 80)
-    nsteps = np.asarray(nsteps)
+    def nuts_run(chunk_c, key, states, n_steps):
+        keys = list(jax.random.split(key, n_steps // NB))
+        t0 = time.perf_counter()
+        outs = []
+        for k in keys:
+            states, o = chunk_c(k, states)
+            outs.append(o)
+        outs = jax.block_until_ready(outs)
+        dt = time.perf_counter() - t0
+        cat = lambda j: np.concatenate([np.asarray(o[j]) for o in outs])
+        return states, np.swapaxes(cat(0), 0, 1), cat(1), cat(2), cat(3), dt
+
+    states0 = jax.jit(jax.vmap(nuts.init))(z0_j)
+    chunk_c, t_c = _compile(nuts_chunk, kb, states0)
+    states, _, lf_b, _, _, t_burn = nuts_run(chunk_c, kb, states0, cfg["nuts_burn"])
+    _, dr, nsteps, accr, div, t_samp = nuts_run(chunk_c, ks, states, cfg["nuts_draws"])
     grads = float(nsteps.sum())
     r = {
         "what": f"blackjax NUTS on the joint {dim}-d density (box removed), window_adaptation on chain 0 "
@@ -448,15 +459,19 @@ def run(out_dir: str, seed: int = 0, quick: bool = False, log=print) -> dict:
                 f"{cfg['nuts_burn']} burn-in steps per chain",
         "adaptation": "one chain (chain 0), shared step size + diagonal inverse mass matrix",
         "warmup_s": t_warm, "warmup_includes_compile": True,
-        "tune_s": t_warm + t_burn, "burn_steps": cfg["nuts_burn"], "compile_s": tcb + tcs,
+        "warmup_mean_leapfrog_per_step": float(warm_lf.mean()),
+        "burn_s": t_burn, "tune_s": t_warm + t_burn, "burn_steps": cfg["nuts_burn"], "compile_s": t_c,
         "step_size": float(params["step_size"]),
+        "inverse_mass_matrix_range": [float(np.min(params["inverse_mass_matrix"])),
+                                      float(np.max(params["inverse_mass_matrix"]))],
         "sample_s": t_samp, "steps": cfg["nuts_draws"],
         "mean_leapfrog_per_step": float(nsteps.mean()),
         "max_leapfrog_per_step": int(nsteps.max()),
         "mean_over_steps_of_max_leapfrog_across_chains": float(nsteps.max(axis=1).mean()),
         "gradient_evals": grads, "gradient_evals_per_s": grads / t_samp,
-        "acceptance": float(np.mean(np.asarray(accr))),
-        "divergences": int(np.asarray(div).sum()),
+        "acceptance": float(np.mean(accr)),
+        "divergences": int(div.sum()),
+        "divergent_transitions_fraction": float(div.mean()),
     }
     r.update(_ess_stats(dr, t_samp))
     r["mean_free"] = dr.reshape(-1, nf, 2).mean(0)
@@ -466,7 +481,45 @@ def run(out_dir: str, seed: int = 0, quick: bool = False, log=print) -> dict:
     log(f"blackjax_nuts: warmup {t_warm:.2f}s, step {r['step_size']:.3g}, sample {t_samp:.2f}s "
         f"({cfg['nuts_draws']} draws), {r['mean_leapfrog_per_step']:.1f} lf/step (vmapped max "
         f"{r['mean_over_steps_of_max_leapfrog_across_chains']:.1f}), min ESS {r['min_ess']:.0f} -> "
-        f"{r['min_ess_per_s']:.3g}/s, divergences {r['divergences']}")
+        f"{r['min_ess_per_s']:.3g}/s, divergences {r['divergences']}, compile {t_c:.1f}s")
+
+    # ---- (d') the same NUTS, one chain at a time (no vmap): same parameters, same burned-in states
+    if cfg["nuts_sequential"]:
+        n_d = cfg["nuts_draws"]
+
+        def nuts_one(key, state):
+            def body(s, k):
+                s, info = nuts.step(k, s)
+                return s, (s.position, info.num_integration_steps, info.is_divergent)
+
+            return jax.lax.scan(body, state, jax.random.split(key, n_d))
+
+        one = jax.tree_util.tree_map(lambda x: x[0], states)
+        kq = list(jax.random.split(jax.random.fold_in(ks, 1), C))
+        one_c, t_c1 = _compile(nuts_one, kq[0], one)
+        chain_states = [jax.tree_util.tree_map(lambda x, c=c: x[c], states) for c in range(C)]
+        jax.block_until_ready(chain_states)
+        t0 = time.perf_counter()
+        outs = [one_c(kq[c], chain_states[c])[1] for c in range(C)]
+        outs = jax.block_until_ready(outs)
+        t_seq = time.perf_counter() - t0
+        dr_s = np.stack([np.asarray(o[0]) for o in outs])  # (C, D, 80)
+        lf_s = np.stack([np.asarray(o[1]) for o in outs])
+        div_s = np.stack([np.asarray(o[2]) for o in outs])
+        r = {
+            "what": "the same blackjax NUTS kernel (same step size / mass matrix, same burned-in states), "
+                    f"run chain by chain without vmap ({C} jitted single-chain scans in turn)",
+            "tune_s": results["blackjax_nuts"]["tune_s"], "compile_s": t_c1,
+            "sample_s": t_seq, "steps": n_d,
+            "mean_leapfrog_per_step": float(lf_s.mean()),
+            "gradient_evals": float(lf_s.sum()), "gradient_evals_per_s": float(lf_s.sum()) / t_seq,
+            "acceptance": None, "divergences": int(div_s.sum()),
+        }
+        r.update(_ess_stats(dr_s, t_seq))
+        results["blackjax_nuts_seq"] = r
+        log(f"blackjax_nuts_seq: sample {t_seq:.2f}s, {r['mean_leapfrog_per_step']:.1f} lf/step, "
+            f"{r['gradient_evals_per_s']:.3g} grads/s (vmapped: {results['blackjax_nuts']['gradient_evals_per_s']:.3g}), "
+            f"min ESS {r['min_ess']:.0f} -> {r['min_ess_per_s']:.3g}/s, compile {t_c1:.1f}s")
 
     # =========================================================================
     # (e) scipy multi-start weighted least squares; CRLB
@@ -506,23 +559,48 @@ def run(out_dir: str, seed: int = 0, quick: bool = False, log=print) -> dict:
     lrng = np.random.default_rng(seed + 3)
     t0 = time.perf_counter()
     fits = []
-    for s in range(cfg["lsq_starts"]):
+    for _ in range(cfg["lsq_starts"]):
         x0 = lrng.uniform(prob.area[0], prob.area[1], size=(nf, 2)).reshape(-1)
-        f = scipy.optimize.least_squares(resid, x0, jac=jac, method="trf",
-                                         bounds=(np.tile(prob.area[0], nf), np.tile(prob.area[1], nf)))
+        f = scipy.optimize.least_squares(resid, x0, jac=jac, method="lm")
         fits.append((float(f.cost), f.x.reshape(nf, 2), int(f.nfev)))
     t_lsq = time.perf_counter() - t0
     best_cost, best_x, _ = min(fits, key=lambda t: t[0])
+    # a classical initialisation: each sensor trilaterated from its beacon readings alone, then the joint fit
+    t0 = time.perf_counter()
+    bidx = np.flatnonzero(pp.fixed)
+    xi = np.zeros((nf, 2))
+    for a, i in enumerate(free):
+        rb = np.concatenate([R[i, bidx], R[bidx, i]])
+        pb = np.concatenate([truth[bidx], truth[bidx]])
+        ok = np.isfinite(rb)
+
+        def res_i(x, rb=rb[ok], pb=pb[ok]):
+            d = np.sqrt(np.sum((pb - x) ** 2, 1) + 1e-6)
+            return (rb - d) / np.sqrt(d)
+
+        cands = [scipy.optimize.least_squares(res_i, pb[:4].mean(0) + off, method="lm")
+                 for off in ((10, 10), (-10, 10), (-10, -10), (10, -10))]
+        xi[a] = min(cands, key=lambda f: f.cost).x
+    f_tri = scipy.optimize.least_squares(resid, xi.reshape(-1), jac=jac, method="lm")
+    t_tri = time.perf_counter() - t0
+    # the same estimator started at the truth: its error at (presumably) the global minimum
+    f_truth = scipy.optimize.least_squares(resid, truth_free.reshape(-1), jac=jac, method="lm")
     cr = crlb(truth, np.flatnonzero(pp.fixed), observation_weights(R, prob.directional), model.kind,
               model.fisher_params())
     results["least_squares"] = {
-        "what": f"scipy.optimize.least_squares (trf, analytic Jacobian, box bounds), {cfg['lsq_starts']} uniform "
-                "random starts, residuals (r - d)/sqrt(d) over every reading that counts; best cost kept",
+        "what": f"scipy.optimize.least_squares (method='lm', analytic Jacobian), {cfg['lsq_starts']} starts uniform "
+                "in the area, residuals (r - d)/sqrt(d) over every reading that counts; lowest cost kept",
         "runtime_s": t_lsq,
         "rmse": _rmse(best_x, truth_free),
+        "best_cost": best_cost,
         "rmse_per_start": [_rmse(x, truth_free) for _, x, _ in fits],
         "cost_per_start": [c for c, _, _ in fits],
-        "n_converged_to_best": int(sum(abs(c - best_cost) < 1e-3 * max(1.0, best_cost) for c, _, _ in fits)),
+        "nfev_per_start": [k for _, _, k in fits],
+        "n_starts_reaching_best": int(sum(abs(c - best_cost) < 1e-3 * max(1.0, best_cost) for c, _, _ in fits)),
+        "rmse_started_at_truth": _rmse(f_truth.x.reshape(nf, 2), truth_free),
+        "cost_started_at_truth": float(f_truth.cost),
+        "beacon_trilateration_init": {"runtime_s": t_tri, "rmse_init": _rmse(xi, truth_free),
+                                      "rmse": _rmse(f_tri.x.reshape(nf, 2), truth_free), "cost": float(f_tri.cost)},
     }
     results["crlb"] = {"rmse": float(cr["rmse"]), "identifiable": bool(cr["identifiable"])}
     log(f"least squares: {t_lsq:.2f}s, RMSE {results['least_squares']['rmse']:.3f}; "
@@ -535,13 +613,20 @@ def run(out_dir: str, seed: int = 0, quick: bool = False, log=print) -> dict:
     b_ring = results["numpy_ring"]["proposals_per_s"]
     c_ = results["blackjax_rmh"]["min_ess_per_s"]
     d_ = results["blackjax_nuts"]["min_ess_per_s"]
-    for nm in ("ours_rw", "ours_ring", "numpy_rw", "numpy_ring", "blackjax_rmh", "blackjax_nuts"):
+    d_seq = results.get("blackjax_nuts_seq", {}).get("min_ess_per_s")
+    for nm in METHODS:
+        if nm not in results:
+            continue
         r = results[nm]
         ref_b = b_ring if nm.endswith("ring") else b
-        r["proposals_per_s_vs_numpy"] = r["proposals_per_s"] / ref_b
+        pps = r.get("proposals_per_s")
+        r["proposals_per_s_vs_numpy"] = None if pps is None else pps / ref_b
         es = r.get("min_ess_per_s", r.get("implied_min_ess_per_s"))
+        nb = results["numpy_ring" if nm.endswith("ring") else "numpy_rw"]["implied_min_ess_per_s"]
+        r["min_ess_per_s_vs_numpy_implied"] = es / nb
         r["min_ess_per_s_vs_rmh"] = es / c_
         r["min_ess_per_s_vs_nuts"] = es / d_
+        r["min_ess_per_s_vs_nuts_seq"] = None if d_seq is None else es / d_seq
 
     # cross-check: do all samplers see the same posterior?  max |mean diff| / pooled sd over coordinates
     ref_mean = results["blackjax_nuts"]["mean_free"].reshape(-1)
@@ -565,6 +650,10 @@ def run(out_dir: str, seed: int = 0, quick: bool = False, log=print) -> dict:
             "min_ess_per_s_vs_nuts_ge_1": {"value": r["min_ess_per_s_vs_nuts"],
                                            "met": bool(r["min_ess_per_s_vs_nuts"] >= 1)},
         }
+        if r["min_ess_per_s_vs_nuts_seq"] is not None:
+            targets[nm]["extra_min_ess_per_s_vs_nuts_seq_ge_1"] = {
+                "value": r["min_ess_per_s_vs_nuts_seq"], "met": bool(r["min_ess_per_s_vs_nuts_seq"] >= 1),
+                "note": "not one of the stated targets: NUTS run chain by chain without vmap (faster on this CPU)"}
 
     import blackjax as _bj
 
@@ -610,6 +699,7 @@ def run(out_dir: str, seed: int = 0, quick: bool = False, log=print) -> dict:
         "consistency_vs_nuts": consistency,
         "targets": targets,
         "total_wall_s": time.perf_counter() - t_start,
+        "load_average_start_end": [list(load_start), list(os.getloadavg())],
     }
     return out
 
@@ -629,9 +719,11 @@ def _jsonable(x):
 def table(out: dict) -> str:
     R = out["results"]
     cols = ["method", "tune s", "sample s", "draws/ch", "min ESS", "minESS/s", "prop/s", "accept",
-            "x(b) prop/s", "x(c) ESS/s", "x(d) ESS/s"]
+            "x(b) prop/s", "x(c) ESS/s", "x(d) ESS/s", "x(d') ESS/s"]
     rows = []
-    for nm in ("ours_rw", "ours_ring", "numpy_rw", "numpy_ring", "blackjax_rmh", "blackjax_nuts"):
+    for nm in METHODS:
+        if nm not in R:
+            continue
         r = R[nm]
         ess_s = r.get("min_ess_per_s")
         rows.append([
@@ -639,21 +731,25 @@ def table(out: dict) -> str:
             str(r.get("draws_per_chain", r.get("sweeps_per_chain", "-"))),
             _fmt(r.get("min_ess")),
             _fmt(ess_s) if ess_s is not None else f"({_fmt(r['implied_min_ess_per_s'])})",
-            _fmt(r["proposals_per_s"]), _fmt(r["acceptance"], 2),
+            _fmt(r.get("proposals_per_s")), _fmt(r.get("acceptance"), 2),
             _fmt(r["proposals_per_s_vs_numpy"]), _fmt(r["min_ess_per_s_vs_rmh"]), _fmt(r["min_ess_per_s_vs_nuts"]),
+            _fmt(r["min_ess_per_s_vs_nuts_seq"]),
         ])
     w = [max(len(c), *(len(row[i]) for row in rows)) for i, c in enumerate(cols)]
     line = lambda vals: "  ".join(v.rjust(w[i]) if i else v.ljust(w[i]) for i, v in enumerate(vals))
     s = [line(cols), line(["-" * x for x in w])] + [line(r) for r in rows]
     L = R["least_squares"]
     s.append("")
-    s.append(f"least squares ({len(L['rmse_per_start'])} starts): RMSE {L['rmse']:.3f} in {L['runtime_s']:.2f}s "
-             f"({L['n_converged_to_best']} starts reached the best cost)")
+    s.append(f"least squares ({len(L['rmse_per_start'])} random starts): RMSE {L['rmse']:.3f} in {L['runtime_s']:.2f}s "
+             f"({L['n_starts_reaching_best']} starts reached the best cost); started at the truth: RMSE "
+             f"{L['rmse_started_at_truth']:.3f}; from beacon trilateration: RMSE "
+             f"{L['beacon_trilateration_init']['rmse']:.3f} in {L['beacon_trilateration_init']['runtime_s']:.2f}s")
     s.append(f"posterior-mean RMSE: ours_rw {R['ours_rw']['posterior_mean_rmse']:.3f}, ours_ring "
              f"{R['ours_ring']['posterior_mean_rmse']:.3f}, nuts {R['blackjax_nuts']['posterior_mean_rmse']:.3f}; "
              f"CRLB RMSE {R['crlb']['rmse']:.3f}")
     s.append("(b) rows: ESS/s in parentheses is implied (the JAX run's ESS per sweep x NumPy sweeps/s); "
-             "x(b) for ours_ring is vs numpy_ring; RMH prop/s counts joint 80-d moves")
+             "x(b) for ours_ring is vs numpy_ring; RMH prop/s counts joint 80-d moves; "
+             "(d') = blackjax_nuts_seq, the same NUTS run chain by chain without vmap")
     s.append("targets: " + "; ".join(
         f"{nm}: " + ", ".join(f"{k.split('_vs_')[1]} {v['value']:.3g} {'MET' if v['met'] else 'NOT met'}"
                               for k, v in t.items())

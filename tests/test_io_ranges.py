@@ -229,19 +229,11 @@ def test_asymmetric_matrix_accepted_when_directional():
         validate_range_data(_with(d, ranges=r1, directional=False))
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "library bug: validate_range_data (io/ranges.py) reshapes anchor_positions with .reshape(-1, 2) "
-    "before checking its shape, so an odd number of coordinates (e.g. 5 values for 3 anchors) raises "
-    "numpy's 'cannot reshape array of size 5 into shape (2)', which does not name anchor_positions"))
 def test_anchor_positions_odd_size_names_field():
     with pytest.raises(ValueError, match="anchor_positions"):
         validate_range_data(_with(_sim(), anchor_positions=np.arange(5.0)))
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "library bug: validate_range_data (io/ranges.py) converts max_range with a bare "
-    "float(np.asarray(...)): 'abc' raises ValueError 'could not convert string to float' (field not "
-    "named), an array [1, 2] raises TypeError, and None (a natural 'unlimited') raises TypeError"))
 @pytest.mark.parametrize("value", ["abc", np.array([1.0, 2.0]), None], ids=["str", "array", "None"])
 def test_malformed_max_range_names_field(value):
     try:

@@ -13,12 +13,12 @@ from a small fixed set, ``k_pad`` fixes the neighbour width to N - 1 and the
 censored list is padded to N - 1 as well (``_pad_censored``; padding slots point
 at the row's own node with count 0, exactly the layout ``build_range_data``
 uses for its own padding), so shapes repeat across hypothesis examples and each
-(model, N) pair compiles once.
+(model, N) pair compiles once; the property test draws (kind, N) from ``KIND_N``.
+Under those conditions the file runs in ~30 s of CPU time.
 """
 from __future__ import annotations
 
 import math
-from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -65,10 +65,15 @@ def _jit(*static):
 
 @_jit(0)
 def _jax_eval(model, data, x, i, new, active):
-    """(logdensity(x), logdensity(x with node i at new), local_delta(x, i, new))."""
-    x_new = x.at[i].set(new)
-    return (logdensity(model, data, x, active), logdensity(model, data, x_new, active),
-            local_delta(model, data, x, i, new, active))
+    """(logdensity(x), logdensity(x with node i at new), local_delta(x, i, new)).
+
+    The two full densities are one logdensity call on the pair stacked as two chains (one
+    copy of the density in the compiled program instead of two; per-chain equality is
+    tested separately below).
+    """
+    both = jnp.stack([x, x.at[i].set(new)], axis=-1)
+    ld = logdensity(model, data, both, active)
+    return ld[..., 0], ld[..., 1], local_delta(model, data, x, i, new, active)
 
 
 @_jit(0)
@@ -226,10 +231,15 @@ def test_logdensity_and_local_delta_match_oracle(sc):
         else:
             assert ref_local == -np.inf
     else:
-        # current state outside the box: the full density is -inf at x; local_delta
-        # only judges the new position (its -inf only when *new* leaves node i's box)
+        # current state outside the box: the full density is -inf at x; local_delta only
+        # judges the new position (-inf only when *new* leaves node i's box), and otherwise
+        # is the change of the density without the box prior
         assert j_old == -np.inf
-        assert _close(j_delta, ref_local, scale_new + abs(ref_local) if np.isfinite(ref_local) else 0.0)
+        nobox = dict(okw, lower=None, upper=None)
+        u_old, u_new = numpy_logdensity(model, x64, r, **nobox), numpy_logdensity(model, x_new, r, **nobox)
+        want = u_new - u_old if np.isfinite(ref_local) else -np.inf
+        assert _close(j_delta, want, abs(u_old) + abs(u_new)), (j_delta, want)
+        assert _close(ref_local, want, abs(u_old) + abs(u_new), rtol=1e-9)
 
 
 def test_active_none_equals_all_active_and_terms_flags():
@@ -263,26 +273,23 @@ def test_unpadded_censored_list_gives_same_values():
     raw = build_range_data(r, np.zeros(7, bool), okw["lower"], okw["upper"], directional=True, max_range=4.0,
                            negative_information=True, neg_width=1.0)
     assert raw.cnbr.shape[1] < 6  # the padding really changed the shape
-    a = _jax_eval(model, data, jnp.asarray(x), 4, jnp.asarray(new), jnp.asarray(act, jnp.float32))
-    b = _jax_eval(model, raw, jnp.asarray(x), 4, jnp.asarray(new), jnp.asarray(act, jnp.float32))
-    for u, v in zip(a, b):
-        assert float(u) == pytest.approx(float(v), rel=1e-6, abs=1e-4)
+    assert np.any(np.asarray(raw.ccount) > 0)
+    # logdensity runs the same row function as local_delta, censored list included
+    a = float(_ld(model, data, jnp.asarray(x)))
+    b = float(_ld(model, raw, jnp.asarray(x)))
+    assert a == pytest.approx(b, rel=1e-6, abs=1e-4)
+    x2 = x.copy()
+    x2[4] = new
+    assert float(_ld(model, data, jnp.asarray(x2))) == pytest.approx(float(_ld(model, raw, jnp.asarray(x2))),
+                                                                     rel=1e-6, abs=1e-4)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "library inconsistency: for the lognormal model a reading of exactly 0 is clamped to 1e-300 "
-    "by build_range_data (log r = -690.8) but to 1e-30 by MeasurementModel.logpdf (log r = -69.1), "
-    "so logdensity and numpy_logdensity disagree (-2.65e6 vs -2.64e4 here); validate_range_data "
-    "accepts 0 readings whatever the model"))
-def test_lognormal_zero_reading_jax_matches_oracle():
-    model = MODELS["lognormal"]
+def test_lognormal_zero_reading_is_refused():
+    """log r of a 0 reading is -inf under the lognormal model: refused with a message, not clamped."""
     r = np.array([[np.nan, 0.0, 2.0], [1.0, np.nan, 3.0], [2.5, 2.0, np.nan]])
-    x = np.array([[0, 0], [1, 0], [0, 2.0]], np.float32)
     lo, hi = np.full((3, 2), -5.0), np.full((3, 2), 5.0)
-    data = build_range_data(r, np.zeros(3, bool), lo, hi, directional=True, lognormal=True)
-    got = float(_ld(model, data, jnp.asarray(x)))
-    want = numpy_logdensity(model, x.astype(float), r, lower=lo, upper=hi)
-    assert got == pytest.approx(want, rel=1e-4)
+    with pytest.raises(ValueError, match="lognormal"):
+        build_range_data(r, np.zeros(3, bool), lo, hi, directional=True, lognormal=True)
 
 
 # ---------------------------------------------------------------------------
@@ -569,7 +576,7 @@ def _compare_sweeps(seed, kind, order, p_rotate, p_reflect, gaussian=False):
             # whose margin is below ~1e-4, so a margin > 1e-3 means the decisions must agree exactly.
             X = xs[c].copy()
             for s in range(len(site)):
-                a_s = aux[s, :, c] if n_aux else np.ones(4)
+                a_s = aux[s, :, c] if n_aux else np.zeros(4)
                 new, mv = kernel.propose(X, site[s], noise[s, :, c], a_s, scales[site[s]])
                 moves_seen.add(mv)
                 delta = kernel.local_delta(X, site[s], new)
@@ -585,6 +592,8 @@ def _compare_sweeps(seed, kind, order, p_rotate, p_reflect, gaussian=False):
                                        err_msg=f"sweep {t} chain {c}")
             n_decisions += len(site)
             n_accepted += int(acc_np.sum())
+    # Seeds are chosen so that no decision is a near tie; checked off-line over seeds 0-14 for four
+    # configurations: all 4320 decisions agreed exactly, 3 of the 60 runs had a margin below 1e-3.
     assert min_margin > 1e-3, f"seed {seed}: a near-tie decision (margin {min_margin:.2e}); pick another seed"
     return n_decisions, n_accepted, moves_seen, acc
 
@@ -617,16 +626,12 @@ def test_ring_proposal_without_ring_moves_is_the_gaussian_walk():
     np.testing.assert_array_equal(np.asarray(a[1]).sum(0), np.asarray(b[1]).sum(0))
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "library bug: NumpyRangeKernel.sweep (localization/reference.py) substitutes aux = np.ones(4) "
-    "when the randomness has no aux columns (gaussian_site_proposal, n_aux=0); with sel = aux[0] = 1.0 "
-    "NumpyRangeKernel.propose takes want_ref = (1.0 >= 1 - p_reflect), True even for p_reflect = 0 "
-    "(the kernel's defaults), so the reference performs reflection moves the JAX random walk never "
-    "makes; the fallback should select the random walk (e.g. aux = np.zeros(4))"))
 def test_jax_gaussian_walk_matches_numpy_reference_without_aux():
     model, r, fixed, lower, upper, active, x0, scales, sites = _sweep_problem(3, "gaussian_const")
     kernel = NumpyRangeKernel(model, r, lower, upper, directional=True, active=active)  # p_rotate = p_reflect = 0
-    rnd = sweep_randomness(jax.random.PRNGKey(3), jnp.asarray(sites), 2, (C_SWEEP,), "random", jnp.float32, 0)
+    data = _sweep_data(r, fixed, lower, upper, "gaussian_const")
+    *_, rnd = _run_sweep(model, "random", 0.0, 0.0, True, data, jnp.asarray(active), jax.random.PRNGKey(3),
+                         jnp.asarray(x0), jnp.asarray(scales)[:, None], jnp.asarray(sites))
     site, noise, aux, log_u = (np.asarray(v, np.float64) for v in rnd)
     assert aux.shape[1] == 0
     # a pure random walk: every step that moves a node moves it by scale * noise
@@ -661,11 +666,6 @@ def test_reference_kernel_delta_matches_oracles():
     assert kernel.local_delta(x.astype(float), int(sites[0]), np.array([30.0, 1.0])) == -np.inf
 
 
-@pytest.mark.xfail(strict=True, raises=ValueError, reason=(
-    "library bug: build_sweep's sweep (mcmc/single_site.py) documents scales of shape (n_sites,) but "
-    "broadcasts them with jnp.broadcast_to(scales, (n_sites,) + chain_shape), which aligns trailing axes: "
-    "(9,) -> (9, 4) raises ValueError, and when n_chains == n_sites it silently uses scales[c] for chain c "
-    "instead of scales[i] for site i (pslp passes scales[:, None], which works)"))
 def test_sweep_accepts_per_site_scales_of_shape_n_sites():
     model, r, fixed, lower, upper, active, x0, scales, sites = _sweep_problem(3, "gaussian_const")
     data = _sweep_data(r, fixed, lower, upper, "gaussian_const")

@@ -89,7 +89,10 @@ def validate_range_data(data: dict, *, symmetric_tol: float = 1e-6, allow_no_anc
     if np.any(neg):
         i, j = np.argwhere(neg)[0]
         raise ValueError(f"ranges: negative distance {r[i, j]} at [{i}, {j}]")
-    directional = bool(np.asarray(data.get("directional", False)))
+    directional = np.asarray(data.get("directional", False))
+    if directional.shape != () or directional.dtype.kind not in "biu" or directional.item() not in (0, 1):
+        raise ValueError(f"directional: must be a boolean, got {data.get('directional')!r}")
+    directional = bool(directional.item())
     if not directional:
         fin = np.isfinite(r)
         pattern = fin != fin.T
@@ -120,12 +123,14 @@ def validate_range_data(data: dict, *, symmetric_tol: float = 1e-6, allow_no_anc
         raise ValueError(f"anchors: duplicate indices in {anchors.tolist()}")
     if anchors.size == 0 and not allow_no_anchors:
         raise ValueError("anchors: no beacons given; use the beacon-free mode (frame: [a, b, c]) instead")
-    ap = _float_array("anchor_positions", data["anchor_positions"]).reshape(-1, 2) if anchors.size else np.zeros((0, 2))
-    if anchors.size and np.asarray(data["anchor_positions"]).shape != (anchors.size, 2):
-        raise ValueError(
-            f"anchor_positions: expected shape ({anchors.size}, 2) for {anchors.size} anchors, "
-            f"got {np.asarray(data['anchor_positions']).shape}"
-        )
+    if anchors.size:
+        ap = _float_array("anchor_positions", data["anchor_positions"])
+        if ap.shape != (anchors.size, 2):
+            raise ValueError(
+                f"anchor_positions: expected shape ({anchors.size}, 2) for {anchors.size} anchors, got {ap.shape}"
+            )
+    else:
+        ap = np.zeros((0, 2))
     if not np.all(np.isfinite(ap)):
         raise ValueError("anchor_positions: contains NaN or inf")
     positions = None
@@ -135,7 +140,14 @@ def validate_range_data(data: dict, *, symmetric_tol: float = 1e-6, allow_no_anc
             raise ValueError(f"positions: expected shape ({n}, 2), got {positions.shape}")
         if not np.all(np.isfinite(positions)):
             raise ValueError("positions: contains NaN or inf")
-    max_range = float(np.asarray(data.get("max_range", np.inf)))
+    mr = data.get("max_range", np.inf)
+    try:
+        mr_arr = np.asarray(mr, dtype=float)
+        if mr_arr.shape != ():
+            raise ValueError
+        max_range = float(mr_arr)
+    except (TypeError, ValueError):
+        raise ValueError(f"max_range: must be a single positive number (inf = unlimited), got {mr!r}") from None
     if np.isnan(max_range) or max_range <= 0:
         raise ValueError(f"max_range: must be positive (inf = unlimited), got {max_range}")
     fin = r[np.isfinite(r)]

@@ -121,7 +121,7 @@ class NumpyRangeKernel:
         prop = np.zeros(self.n)
         for t in range(len(site)):
             i = int(site[t])
-            a = aux[t] if aux.shape[1] else np.ones(4)
+            a = aux[t] if aux.shape[1] else np.zeros(4)  # no aux draws: plain random walk (move 0)
             new, _ = self.propose(X, i, noise[t], a, scales[i])
             delta = self.local_delta(X, i, new)
             prop[i] += 1

@@ -161,8 +161,10 @@ def build_sweep(
         chain_shape = position.shape[2:]
         if coord_mask is None:
             coord_mask = jnp.ones((n_sites, site_dim), position.dtype)
-        scales = jnp.broadcast_to(jnp.asarray(scales, position.dtype),
-                                  (n_sites,) + tuple(chain_shape))
+        scales = jnp.asarray(scales, position.dtype)
+        if scales.ndim == 1:  # one scale per site, shared by all chains
+            scales = scales.reshape((n_sites,) + (1,) * len(chain_shape))
+        scales = jnp.broadcast_to(scales, (n_sites,) + tuple(chain_shape))
         rnd = sweep_randomness(key, sites, site_dim, chain_shape, order, position.dtype, proposal.n_aux)
         n_moves = proposal.n_moves
 

@@ -41,6 +41,7 @@ dense NumPy oracle of the same density.
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -84,7 +85,7 @@ class MeasurementModel:
             raise ValueError(f"measurement model kind must be one of {KINDS}, got {self.kind!r}")
         for name in ("c", "sigma", "k", "sigma_log"):
             v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+            if isinstance(v, (bool, np.bool_)) or not (isinstance(v, numbers.Real) and math.isfinite(v) and v > 0):
                 raise ValueError(f"measurement model parameter {name} must be a positive number, got {v!r}")
 
     @classmethod
@@ -234,6 +235,9 @@ def build_range_data(
             raise ValueError("negative_information needs max_range")
         neg = negative_weights(ranges, directional)
     r0 = np.where(wdir > 0, ranges, np.nan)
+    if lognormal and np.any((wdir > 0) & (np.nan_to_num(r0, nan=1.0) <= 0)):
+        i, j = np.argwhere((wdir > 0) & (np.nan_to_num(r0, nan=1.0) <= 0))[0]
+        raise ValueError(f"ranges: reading [{i}, {j}] is 0, impossible under the lognormal model")
     cens_dir = ((wdir > 0) & (r0 <= 0) & (not lognormal)).astype(float)
     unc_b = (wdir > 0) & (cens_dir == 0)
     unc = unc_b.astype(float)
