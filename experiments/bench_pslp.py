@@ -50,25 +50,25 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np
 
-METHODS = ("ours_rw", "ours_ring", "numpy_rw", "numpy_ring", "blackjax_rmh", "blackjax_nuts", "blackjax_nuts_seq")
+METHODS = ("ours_rw", "ours_ring", "ours_rw_box", "numpy_rw", "numpy_ring", "blackjax_rmh", "blackjax_nuts", "blackjax_nuts_seq")
 
 CONFIGS = {
     "full": dict(
         n_chains=50, order="systematic", init_noise=1.0,
-        tune_windows=20, tune_window_sweeps=10, burn_sweeps=50, sweeps=4000,
+        tune_windows=20, tune_window_sweeps=10, burn_sweeps=50, sweeps=3000, box_variant=True,
         numpy_seconds=5.0, numpy_ring_seconds=3.0,
-        rmh_grid=(0.5, 0.75, 1.0), rmh_grid_steps=2000, rmh_burn=1000, rmh_steps=20000, rmh_thin=10,
+        rmh_grid=(0.5, 0.75, 1.0), rmh_grid_steps=2000, rmh_burn=1000, rmh_steps=30000, rmh_thin=10,
         rmh_chunk_draws=50,
-        nuts_warmup=1000, nuts_burn=100, nuts_draws=400, nuts_chunk=25, nuts_sequential=True,
+        nuts_warmup=1000, nuts_burn=100, nuts_draws=300, nuts_chunk=25, nuts_sequential=True,
         lsq_starts=10,
     ),
     "quick": dict(
         n_chains=50, order="systematic", init_noise=1.0,
-        tune_windows=10, tune_window_sweeps=10, burn_sweeps=20, sweeps=300,
+        tune_windows=10, tune_window_sweeps=10, burn_sweeps=20, sweeps=200, box_variant=False,
         numpy_seconds=0.5, numpy_ring_seconds=0.3,
-        rmh_grid=(0.75,), rmh_grid_steps=500, rmh_burn=500, rmh_steps=1500, rmh_thin=5,
+        rmh_grid=(0.75,), rmh_grid_steps=500, rmh_burn=500, rmh_steps=1000, rmh_thin=5,
         rmh_chunk_draws=100,
-        nuts_warmup=150, nuts_burn=25, nuts_draws=50, nuts_chunk=25, nuts_sequential=False,
+        nuts_warmup=100, nuts_burn=25, nuts_draws=50, nuts_chunk=25, nuts_sequential=False,
         lsq_starts=3,
     ),
 }
@@ -149,7 +149,8 @@ def run(out_dir: str, seed: int = 0, quick: bool = False, log=print) -> dict:
     from sensorcal_jax.localization.proposals import ring_proposal
     from sensorcal_jax.localization.reference import NumpyRangeKernel
     from sensorcal_jax.mcmc.adaptation import scale_adaptation
-    from sensorcal_jax.mcmc.single_site import SingleSiteState, build_sweep, gaussian_site_proposal
+    from sensorcal_jax.mcmc.single_site import (SingleSiteState, build_sweep, gaussian_site_proposal,
+                                                 sweep_randomness)
     from sensorcal_jax.metrics import crlb
     from sensorcal_jax.models.range import (MeasurementModel, build_range_data, data_terms, local_delta,
                                             logdensity, observation_weights)
@@ -199,7 +200,7 @@ def run(out_dir: str, seed: int = 0, quick: bool = False, log=print) -> dict:
     # =========================================================================
     # (a) ours: single-site kernel, chains in the trailing axis
     # =========================================================================
-    def make_ours(proposal):
+    def make_ours(proposal, data):
         """One compiled block of ``B`` sweeps (recording every sweep); tuning, burn-in and sampling call it."""
         delta = lambda x, i, new: local_delta(model, data, x, i, new, None, terms)
         sweep = build_sweep(delta, order=cfg["order"], proposal=proposal)
@@ -221,11 +222,19 @@ def run(out_dir: str, seed: int = 0, quick: bool = False, log=print) -> dict:
     adapt = scale_adaptation(target=settings.target_accept, alpha=settings.adapt_rate, delta=0.05)
     adapt_update = jax.jit(adapt.update)
     pos0 = jnp.asarray(np.transpose(X0, (1, 2, 0)), jnp.float32)  # (N, 2, C)
-    st0 = SingleSiteState(pos0, jax.jit(lambda p: logdensity(model, data, p, None, terms))(pos0))
     ours_draws = {}
-    for name, proposal, kk in (("ours_rw", gaussian_site_proposal, k_a),
-                               ("ours_ring", ring_proposal(data, None, 0.1, 0.1), k_ring)):
-        block = make_ours(proposal)
+    # ours_rw / ours_ring: the box-free density that RMH and NUTS sample (identical posterior);
+    # ours_rw_box: the library's [0, area]^2 box prior (the thesis' posterior), for reference
+    variants = [("ours_rw", gaussian_site_proposal, data_wide, k_a, "Gaussian random walk"),
+                ("ours_ring", ring_proposal(data_wide, None, 0.1, 0.1), data_wide, k_ring,
+                 "ring mixture (p_rot=p_ref=0.1)"),
+                ("ours_rw_box", gaussian_site_proposal, data, jax.random.fold_in(k_a, 7),
+                 "Gaussian random walk, library box prior [0, area]^2")]
+    if not cfg["box_variant"]:
+        variants = variants[:2]
+    for name, proposal, dat, kk, label in variants:
+        st0 = SingleSiteState(pos0, jax.jit(lambda p, d: logdensity(model, d, p, None, terms))(pos0, dat))
+        block = make_ours(proposal, dat)
         n_tune, n_burn, n_samp = cfg["tune_windows"], cfg["burn_sweeps"] // B, cfg["sweeps"] // B
         keys = list(jax.random.split(kk, n_tune + n_burn + n_samp))
         ad = adapt.init(jnp.full((n,), width / 10.0, jnp.float32))
@@ -258,7 +267,7 @@ def run(out_dir: str, seed: int = 0, quick: bool = False, log=print) -> dict:
         acc_m = acc.sum(-1) / np.maximum(prop.sum(-1), 1)
         sc_np = np.asarray(scales)
         r = {
-            "what": f"JAX single-site MH, {'Gaussian random walk' if name == 'ours_rw' else 'ring mixture (p_rot=p_ref=0.1)'}, "
+            "what": f"JAX single-site MH, {label}, "
                     f"{cfg['order']} scan, {C} chains in the trailing axis, compiled blocks of {B} sweeps (lax.scan)",
             "compile_s": t_c,
             "tune_s": t_tune,
@@ -288,7 +297,7 @@ def run(out_dir: str, seed: int = 0, quick: bool = False, log=print) -> dict:
     # (b) plain NumPy reference kernel (one chain at a time)
     # =========================================================================
     def bench_numpy(scales, Xstart, p_rot, p_ref, seconds, label):
-        k = NumpyRangeKernel(model, prob.ranges, pp.lower, pp.upper, directional=prob.directional,
+        k = NumpyRangeKernel(model, prob.ranges, lo_w, hi_w, directional=prob.directional,
                              p_rotate=p_rot, p_reflect=p_ref, coord_mask=pp.coord_mask)
         nrng = np.random.default_rng(seed + 2)
         X = [np.asarray(Xstart[c], float).copy() for c in range(C)]
@@ -326,6 +335,32 @@ def run(out_dir: str, seed: int = 0, quick: bool = False, log=print) -> dict:
                                       cfg["numpy_seconds"], "Gaussian random walk")
     results["numpy_ring"] = bench_numpy(ours_draws["ours_ring"][0], ours_draws["ours_ring"][1], 0.1, 0.1,
                                         cfg["numpy_ring_seconds"], "ring mixture")
+    # exactness check of the baseline: one JAX random-walk sweep of all chains vs the NumPy kernel fed the
+    # same random numbers (sweep_randomness), per chain; aux given as zeros(S, 4) and as the (S, 0) array the
+    # JAX proposal consumes
+    kchk = jax.random.fold_in(key, 99)
+    sc_rw = jnp.asarray(ours_draws["ours_rw"][0])
+    delta_w = lambda x, i, new: local_delta(model, data_wide, x, i, new, None, terms)
+    sweep1 = jax.jit(build_sweep(delta_w, order=cfg["order"]))
+    xs = jnp.asarray(np.transpose(ours_draws["ours_rw"][1], (1, 2, 0)), jnp.float32)
+    stc = SingleSiteState(xs, jnp.zeros(C, jnp.float32))
+    out1, _ = sweep1(kchk, stc, sc_rw[:, None], sites, data_wide.coord_mask)
+    rnd = sweep_randomness(kchk, sites, 2, (C,), cfg["order"], jnp.float32, 0)
+    kref = NumpyRangeKernel(model, prob.ranges, lo_w, hi_w, directional=prob.directional)
+    diffs = {"aux_zeros_S_by_4": 0.0, "aux_as_given_S_by_0": 0.0}
+    for c in range(5):
+        for mode in diffs:
+            aux = np.zeros((nf, 4)) if mode == "aux_zeros_S_by_4" else np.asarray(rnd.aux[..., c], float)
+            Xc, _, _ = kref.sweep(np.asarray(xs[..., c], float).copy(), np.asarray(rnd.site),
+                                  np.asarray(rnd.noise[..., c], float), aux, np.asarray(rnd.log_u[..., c], float),
+                                  np.asarray(sc_rw, float))
+            diffs[mode] = max(diffs[mode], float(np.max(np.abs(Xc - np.asarray(out1.position[..., c])))))
+    results["numpy_vs_jax_check"] = {
+        "what": "max |X_numpy - X_jax| after one random-walk sweep from the same state and random numbers, 5 chains",
+        **diffs,
+    }
+    log(f"numpy vs jax one-sweep check: max diff {diffs['aux_zeros_S_by_4']:.2e} (aux zeros(S,4)), "
+        f"{diffs['aux_as_given_S_by_0']:.2e} (aux (S,0) as sweep_randomness gives it)")
     for nm, ours in (("numpy_rw", "ours_rw"), ("numpy_ring", "ours_ring")):
         r = results[nm]
         # same kernel, same scales: its ESS per sweep is that of the JAX run (same distribution of chains)
@@ -393,15 +428,20 @@ def run(out_dir: str, seed: int = 0, quick: bool = False, log=print) -> dict:
     for f in cfg["rmh_grid"]:
         _, acc, dr, ts = rmh_run(chunk_c, kg, burned, f * base_sigma, cfg["rmh_grid_steps"])
         st = _ess_stats(dr, ts)
-        grid.append({"factor": f, "min_ess_per_s": st["min_ess_per_s"], "acceptance": float(np.mean(acc)),
-                     "min_ess": st["min_ess"], "sample_s": ts, "steps": cfg["rmh_grid_steps"]})
+        # squared jump between consecutive (thinned) draws in posterior-sd units, averaged over coordinates
+        esjd = float(np.mean(np.diff(dr, axis=1) ** 2 / sd_pilot.astype(np.float64) ** 2))
+        grid.append({"factor": f, "esjd_per_s": esjd * dr.shape[1] / ts, "min_ess_per_s_short_run": st["min_ess_per_s"],
+                     "acceptance": float(np.mean(acc)), "sample_s": ts, "steps": cfg["rmh_grid_steps"]})
         t_grid += ts
-        log(f"  rmh grid f={f}: acc {float(np.mean(acc)):.2f}, min ESS/s {st['min_ess_per_s']:.3g}")
-    best = max(grid, key=lambda g: g["min_ess_per_s"])
+        log(f"  rmh grid f={f}: acc {float(np.mean(acc)):.2f}, ESJD/s {grid[-1]['esjd_per_s']:.3g}, "
+            f"short-run min ESS/s {st['min_ess_per_s']:.3g}")
+    # the short runs are much shorter than RMH's autocorrelation time, so their ESS is noise; the expected
+    # squared jump distance is a stable proxy (for RWM all components diffuse at the same rate h * acc(h))
+    best = max(grid, key=lambda g: g["esjd_per_s"])
     _, acc, dr, t_samp = rmh_run(chunk_c, km, burned, best["factor"] * base_sigma, cfg["rmh_steps"])
     r = {
         "what": f"blackjax.normal_random_walk on the joint {dim}-d density (box removed), {C} chains vmapped, "
-                f"sigma = f * 2.38/sqrt({dim}) * posterior sd (pilot sd from ours_rw), f from a grid",
+                f"sigma = f * 2.38/sqrt({dim}) * posterior sd (pilot sd from ours_rw), f from a grid by ESJD/s",
         "grid": grid, "factor": best["factor"],
         "tune_s": t_burn + t_grid, "burn_steps": cfg["rmh_burn"], "compile_s": t_c,
         "sample_s": t_samp, "steps": cfg["rmh_steps"], "thin": thin,
@@ -477,6 +517,24 @@ def run(out_dir: str, seed: int = 0, quick: bool = False, log=print) -> dict:
     r["mean_free"] = dr.reshape(-1, nf, 2).mean(0)
     r["sd_free"] = dr.reshape(-1, dim).std(0)
     r["posterior_mean_rmse"] = _rmse(r["mean_free"], truth_free)
+    # where do the divergences happen?  closest pair of nodes in the state after each transition
+    Xd = np.repeat(truth[None, None], dr.shape[0], 0).repeat(dr.shape[1], 1)  # (C, D, N, 2)
+    Xd[:, :, free] = dr.reshape(dr.shape[0], dr.shape[1], nf, 2)
+    dd = np.linalg.norm(Xd[:, :, :, None] - Xd[:, :, None], axis=-1)
+    dd[:, :, np.arange(n), np.arange(n)] = np.inf
+    mind = dd.reshape(dd.shape[0], dd.shape[1], -1).min(-1)  # (C, D)
+    amin = dd.reshape(dd.shape[0], dd.shape[1], -1).argmin(-1)
+    divT = np.asarray(div).T  # (C, D)
+    if divT.any():
+        pairs, counts = np.unique(amin[divT], return_counts=True)
+        top = pairs[np.argmax(counts)]
+        r["divergence_geometry"] = {
+            "median_min_pair_distance_at_divergent": float(np.median(mind[divT])),
+            "median_min_pair_distance_all": float(np.median(mind)),
+            "most_common_closest_pair_at_divergent": [int(top // n), int(top % n)],
+            "share_of_divergent_with_that_pair": float(counts.max() / divT.sum()),
+            "true_distance_of_that_pair": float(np.linalg.norm(truth[top // n] - truth[top % n])),
+        }
     results["blackjax_nuts"] = r
     log(f"blackjax_nuts: warmup {t_warm:.2f}s, step {r['step_size']:.3g}, sample {t_samp:.2f}s "
         f"({cfg['nuts_draws']} draws), {r['mean_leapfrog_per_step']:.1f} lf/step (vmapped max "
@@ -632,13 +690,65 @@ def run(out_dir: str, seed: int = 0, quick: bool = False, log=print) -> dict:
     ref_mean = results["blackjax_nuts"]["mean_free"].reshape(-1)
     ref_sd = results["blackjax_nuts"]["sd_free"]
     consistency = {}
-    for nm in ("ours_rw", "ours_ring", "blackjax_rmh"):
+    for nm in ("ours_rw", "ours_ring", "ours_rw_box", "blackjax_rmh"):
+        if nm not in results:
+            continue
         m = results[nm]["mean_free"].reshape(-1)
         consistency[nm] = {
             "max_abs_mean_diff_over_sd": float(np.max(np.abs(m - ref_mean) / ref_sd)),
             "sd_ratio_range": [float(np.min(results[nm]["sd_free"] / ref_sd)),
                                float(np.max(results[nm]["sd_free"] / ref_sd))],
         }
+
+    # findings, with this run's numbers
+    chk = results["numpy_vs_jax_check"]
+    if chk["aux_as_given_S_by_0"] > 1e-3:
+        findings = [
+            "library bug (sensorcal_jax/localization/reference.py, NumpyRangeKernel.sweep): with aux of width 0 -- "
+            "what sweep_randomness returns for gaussian_site_proposal (n_aux=0) -- it substitutes a = np.ones(4); "
+            "propose() then has sel = 1.0 and `want_ref = sel >= 1.0 - p_reflect` is True for p_reflect = 0, so a "
+            "'pure random walk' NumPy kernel makes reflection moves (and fails to reproduce the JAX chain). "
+            f"One-sweep max |X_numpy - X_jax|: {chk['aux_as_given_S_by_0']:.3g} with the (S, 0) aux, "
+            f"{chk['aux_zeros_S_by_4']:.2g} with aux = zeros(S, 4). Fix: default to np.zeros(4) (or test "
+            "`sel > 1 - p_reflect` / skip the moves when p = 0). This benchmark passes uniform (S, 4) aux."]
+    else:
+        findings = [
+            "the NumPy baseline reproduces the JAX random-walk sweep from the same random numbers (max |dX| "
+            f"{chk['aux_as_given_S_by_0']:.2g} with the (S, 0) aux, {chk['aux_zeros_S_by_4']:.2g} with zeros(S, 4)); "
+            "an earlier reference.py substituted np.ones(4) for an empty aux, which selected reflection moves "
+            "with p_reflect = 0 (u = 1.0 >= 1 - 0); fixed there to np.zeros(4)."]
+    if "blackjax_nuts_seq" in results:
+        v, q = results["blackjax_nuts"], results["blackjax_nuts_seq"]
+        findings.append(
+            f"vmapped blackjax NUTS ran {q['min_ess_per_s'] / v['min_ess_per_s']:.2f}x slower in ESS/s than the same "
+            f"kernel run chain by chain ({v['gradient_evals_per_s']:.3g} vs {q['gradient_evals_per_s']:.3g} "
+            "gradient evaluations/s): vmap puts the chain axis first (strided neighbour gathers) and every "
+            f"vmapped step waits for the longest trajectory (mean {v['mean_leapfrog_per_step']:.1f} leapfrogs per "
+            f"chain, mean per-step max over chains {v['mean_over_steps_of_max_leapfrog_across_chains']:.1f}).")
+    rr_, rw_ = results["ours_ring"], results["ours_rw"]
+    findings.append(
+        f"ring_proposal costs {rw_['proposals_per_s'] / rr_['proposals_per_s']:.2f}x more per proposal than the "
+        f"plain random walk, and on this unimodal posterior its rotation / reflection moves are accepted "
+        f"{rr_['acceptance_per_move'][1]:.3f} / {rr_['acceptance_per_move'][2]:.3f} of the time, so its min ESS "
+        f"per sweep is {rr_['ess_per_sweep_min'] / rw_['ess_per_sweep_min']:.2f}x that of the random walk: net "
+        f"{rw_['min_ess_per_s'] / rr_['min_ess_per_s']:.2f}x lower min-ESS/s (it exists for flip ambiguities of "
+        "sparse / early-stage posteriors, which this one does not have).")
+    if "divergence_geometry" in results["blackjax_nuts"]:
+        g = results["blackjax_nuts"]["divergence_geometry"]
+        findings.append(
+            f"NUTS had {results['blackjax_nuts']['divergences']} divergent transitions "
+            f"({100 * results['blackjax_nuts']['divergent_transitions_fraction']:.2f}%); the closest node pair after "
+            f"a divergent transition is most often {g['most_common_closest_pair_at_divergent']} "
+            f"({100 * g['share_of_divergent_with_that_pair']:.0f}%, true distance {g['true_distance_of_that_pair']:.2f}; "
+            f"median closest-pair distance {g['median_min_pair_distance_at_divergent']:.2f} at divergent vs "
+            f"{g['median_min_pair_distance_all']:.2f} overall): the sd = sqrt(d) model has a wall at d -> 0 "
+            "(-(r - d)^2 / 2d), which fixed-step leapfrog crosses badly.")
+    L = results["least_squares"]
+    findings.append(
+        f"multi-start least squares from uniform random starts lands in local minima (best of {len(L['rmse_per_start'])}: "
+        f"RMSE {L['rmse']:.2f}, {L['n_starts_reaching_best']} start(s) at the best cost); started from beacon "
+        f"trilateration it reaches RMSE {L['beacon_trilateration_init']['rmse']:.3f}, the same minimum as when "
+        f"started at the truth ({L['rmse_started_at_truth']:.3f}); CRLB RMSE {results['crlb']['rmse']:.3f}.")
 
     targets = {}
     for nm in ("ours_rw", "ours_ring"):
@@ -681,22 +791,27 @@ def run(out_dir: str, seed: int = 0, quick: bool = False, log=print) -> dict:
                    "phase; min over the 80 sensor coordinates; ESS/s uses the sampling-phase wall time only",
             "timing": "every timed JAX call AOT-compiled first (jit(...).lower(...).compile()), "
                       "jax.block_until_ready at the end; compile and tuning times reported separately",
-            "box_prior": "ours: library box [0, area]^2 per sensor (-inf outside). RMH and NUTS: the same density "
-                         "built with lower=-1e4, upper=1e4 for the free nodes (box effectively removed) so gradients "
-                         "are finite; beacons pinned by substitution",
+            "box_prior": "all samplers compared (ours_rw, ours_ring, numpy_*, RMH, NUTS) use the SAME density: the "
+                         "Ch.6 likelihood with the free nodes' box widened to [-1e4, 1e4] (box effectively removed, "
+                         "so NUTS gradients are finite); beacons pinned (lower = upper, substituted for RMH/NUTS). "
+                         "ours_rw_box samples the library's [0, area]^2 box prior (the thesis' posterior) for "
+                         "reference; several sensors lie within 3 units of the box edge, so its marginals differ there",
             "ours_scale_tuning": f"scale_adaptation(target={settings.target_accept}, alpha={settings.adapt_rate}, "
                                  f"delta=0.05), {cfg['tune_windows']} windows x {cfg['tune_window_sweeps']} sweeps, "
                                  "acceptance of the random-walk move pooled over chains, then "
                                  f"{cfg['burn_sweeps']} burn-in sweeps; initial scale area/10",
-            "numpy_reference": "same tuned scales and start states as the JAX runs; one sweep of every chain in turn "
-                               "until the time budget is spent",
+            "numpy_reference": "same posterior, tuned scales and final states of the JAX runs; one sweep of every "
+                               "chain in turn until the time budget is spent; checked to reproduce the JAX sweep "
+                               "from the same random numbers (numpy_vs_jax_check)",
             "nuts_adaptation": "blackjax.window_adaptation on chain 0 only; step size and diagonal inverse mass "
                                "matrix shared by all chains; warmup time includes blackjax's internal compilation",
             "rmh_tuning": "per-coordinate sigma = f * 2.38/sqrt(d) * sd, sd from the ours_rw posterior draws "
-                          "(a free diagonal preconditioner for RMH), f chosen by min-ESS/s on short runs",
+                          "(a free diagonal preconditioner for RMH), f chosen by expected squared jump distance "
+                          "per second on short runs from the burned-in states",
         },
         "results": results,
         "consistency_vs_nuts": consistency,
+        "findings": findings,
         "targets": targets,
         "total_wall_s": time.perf_counter() - t_start,
         "load_average_start_end": [list(load_start), list(os.getloadavg())],
@@ -770,6 +885,9 @@ def main(argv=None):
         json.dump(_jsonable(out), f, indent=2)
     print()
     print(table(out))
+    print("\nfindings:")
+    for f in out["findings"]:
+        print(" - " + f)
     print(f"\nwrote {path} (total {out['total_wall_s']:.0f}s)")
     return out
 

@@ -162,7 +162,8 @@ def test_posterior_file_and_plot(small_runs, tmp_path):
 def test_other_algorithms_and_beacon_free_mode():
     prob = simulate_range_network(seed=3, n_sensors=8, n_beacons=4)
     st = dict(n_particles=8, sensors_per_iteration=4, sweeps_per_stage=60, final_sweeps=60, n_draws=4, thin=2)
-    std = localize(prob, settings=PSLPSettings(algorithm="standard", **st), seed=0, progress=False)
+    std = localize(prob, settings=PSLPSettings(algorithm="standard", final_moves="random_walk", **st), seed=0,
+                   progress=False)
     rnd = localize(prob, settings=PSLPSettings(algorithm="random_order", **st), seed=0, progress=False)
     assert std.n_proposals == rnd.n_proposals  # equal budgets
     assert "initial_error" not in std.summary()
@@ -192,6 +193,8 @@ def test_other_algorithms_and_beacon_free_mode():
 def test_bad_settings_and_inputs():
     with pytest.raises(ValueError, match="algorithm"):
         PSLPSettings(algorithm="gibbs")
+    with pytest.raises(ValueError, match="final_moves"):
+        PSLPSettings(final_moves="nuts")
     with pytest.raises(ValueError, match="n_particles"):
         PSLPSettings(n_particles=1)
     with pytest.raises(ValueError, match="frame"):

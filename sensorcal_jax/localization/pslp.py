@@ -60,6 +60,7 @@ class PSLPSettings:
     order: str = "random"  # "random" (thesis) or "systematic" site order
     p_rotate: float = 0.1  # share of ring-rotation moves (0 = plain random walk, as the thesis)
     p_reflect: float = 0.1  # share of flip (reflection) moves
+    final_moves: str = "ring"  # final all-data stage: "ring" (same mixture) or "random_walk" (fastest ESS/s)
     init_scale: float | None = None  # default: 1/10 of the prior box width
     negative_information: bool = False
     neg_width: float = 1.0
@@ -68,6 +69,8 @@ class PSLPSettings:
     def __post_init__(self):
         if self.algorithm not in ALGORITHMS:
             raise ValueError(f"algorithm must be one of {ALGORITHMS}, got {self.algorithm!r}")
+        if self.final_moves not in ("ring", "random_walk"):
+            raise ValueError(f"final_moves must be 'ring' or 'random_walk', got {self.final_moves!r}")
         if self.order not in ("random", "systematic"):
             raise ValueError(f"order must be 'random' or 'systematic', got {self.order!r}")
         for name in ("n_particles", "sensors_per_iteration", "n_draws", "thin", "tune_window_sweeps"):
@@ -311,9 +314,10 @@ def localize_batch(problems, model: MeasurementModel | None = None, settings: PS
     n_stages = int(math.ceil(max(n_to_add, 0) / s.sensors_per_iteration))  # stages before all are in
     tune_sweeps = s.tune_windows * s.tune_window_sweeps
 
-    stage_fn = _compiled_stage(model, terms, s.order, float(s.p_rotate), float(s.p_reflect), int(s.tune_windows),
-                               int(s.tune_window_sweeps), int(s.n_draws), float(s.target_accept),
-                               float(s.adapt_rate))
+    rest = (int(s.tune_windows), int(s.tune_window_sweeps), int(s.n_draws), float(s.target_accept),
+            float(s.adapt_rate))
+    stage_fn = _compiled_stage(model, terms, s.order, float(s.p_rotate), float(s.p_reflect), *rest)
+    final_fn = stage_fn if s.final_moves == "ring" else _compiled_stage(model, terms, s.order, 0.0, 0.0, *rest)
     n_rest_stage = jnp.asarray(max(s.sweeps_per_stage - tune_sweeps, 0), jnp.int32)
     select_fn = _compiled_select("iterative" if s.algorithm != "random_order" else "random_order",
                                  int(s.sensors_per_iteration))
@@ -344,7 +348,7 @@ def localize_batch(problems, model: MeasurementModel | None = None, settings: PS
                 bar.update(1)
         active = jnp.ones((T, n), jnp.float32)
         key, k1 = jax.random.split(key)
-        pos, scales, accept, trace, draws = stage_fn(jax.random.split(k1, T), pos, scales, active, data, sites,
+        pos, scales, accept, trace, draws = final_fn(jax.random.split(k1, T), pos, scales, active, data, sites,
                                                      jnp.asarray(s.final_sweeps, jnp.int32),
                                                      jnp.asarray(s.thin, jnp.int32))
         draws = np.asarray(draws)  # (T, D, N, 2, P)
