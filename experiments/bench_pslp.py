@@ -68,8 +68,8 @@ CONFIGS = {
         numpy_seconds=0.5, numpy_ring_seconds=0.3,
         rmh_grid=(0.75,), rmh_grid_steps=500, rmh_burn=500, rmh_steps=1000, rmh_thin=5,
         rmh_chunk_draws=100,
-        nuts_warmup=100, nuts_burn=25, nuts_draws=50, nuts_chunk=25, nuts_sequential=False,
-        lsq_starts=3,
+        nuts_warmup=100, nuts_burn=0, nuts_draws=50, nuts_chunk=25, nuts_sequential=False,
+        lsq_starts=2,
     ),
 }
 
@@ -95,6 +95,12 @@ def _compile(fn, *args):
     t0 = time.perf_counter()
     c = jax.jit(fn).lower(*args).compile()
     return c, time.perf_counter() - t0
+
+
+def _robust(chunk_times):
+    """Load-robust sampling time: median chunk time x number of chunks (the machine is shared)."""
+    t = np.asarray(chunk_times, float)
+    return float(np.median(t) * t.size)
 
 
 def _ess_stats(draws_cdk, seconds):
@@ -253,11 +259,12 @@ def run(out_dir: str, seed: int = 0, quick: bool = False, log=print) -> dict:
         t_tune = time.perf_counter() - t0
         # sampling phase
         t0 = time.perf_counter()
-        outs = []
+        outs, ct = [], []
         for w in range(n_samp):
-            st, acc, prop, d = block_c(keys[n_tune + n_burn + w], st, scales)
+            t1 = time.perf_counter()
+            st, acc, prop, d = jax.block_until_ready(block_c(keys[n_tune + n_burn + w], st, scales))
+            ct.append(time.perf_counter() - t1)
             outs.append((acc, prop, d))
-        outs = jax.block_until_ready(outs)
         t_samp = time.perf_counter() - t0
         acc = sum(np.asarray(o[0], np.float64) for o in outs)
         prop = sum(np.asarray(o[1], np.float64) for o in outs)
@@ -273,6 +280,7 @@ def run(out_dir: str, seed: int = 0, quick: bool = False, log=print) -> dict:
             "tune_s": t_tune,
             "tune_sweeps": n_tune * B + n_burn * B,
             "sample_s": t_samp,
+            "sample_s_robust": _robust(ct),
             "sweeps": n_samp * B,
             "proposals": n_prop,
             "proposals_per_s": n_prop / t_samp,
@@ -306,7 +314,9 @@ def run(out_dir: str, seed: int = 0, quick: bool = False, log=print) -> dict:
         n_acc = 0
         sweeps = 0
         t0 = time.perf_counter()
+        ct = []
         while True:
+            t1 = time.perf_counter()
             for c in range(C):  # one sweep of every chain
                 site = free if cfg["order"] == "systematic" else nrng.choice(free, nf)
                 noise = nrng.standard_normal((nf, 2))
@@ -319,12 +329,14 @@ def run(out_dir: str, seed: int = 0, quick: bool = False, log=print) -> dict:
                 n_prop += int(prop.sum())
                 n_acc += int(acc.sum())
             sweeps += 1
+            ct.append(time.perf_counter() - t1)
             el = time.perf_counter() - t0
             if el >= seconds:
                 break
         return {
             "what": f"NumPy NumpyRangeKernel.sweep, {label}, one chain at a time, looped over {C} chains",
             "sample_s": el,
+            "sample_s_robust": _robust(ct),
             "sweeps_per_chain": sweeps,
             "proposals": n_prop,
             "proposals_per_s": n_prop / el,
@@ -406,16 +418,19 @@ def run(out_dir: str, seed: int = 0, quick: bool = False, log=print) -> dict:
         """Run n_steps (a multiple of chunk_steps); returns states, acceptance, draws (C, D, 80), seconds."""
         keys = list(jax.random.split(key, n_steps // chunk_steps))
         t0 = time.perf_counter()
-        outs = []
+        outs, ct = [], []
         for k in keys:
-            states, acc, d = chunk_c(k, states, sigma)
+            t1 = time.perf_counter()
+            states, acc, d = jax.block_until_ready(chunk_c(k, states, sigma))
+            ct.append(time.perf_counter() - t1)
             outs.append((acc, d))
-        outs = jax.block_until_ready(outs)
         dt = time.perf_counter() - t0
+        rmh_ct[:] = ct
         acc = sum(np.asarray(o[0], np.float64) for o in outs) / (len(outs) * chunk_steps)
         draws = np.swapaxes(np.concatenate([np.asarray(o[1]) for o in outs]), 0, 1)
         return states, acc, draws, dt
 
+    rmh_ct = []  # chunk times of the latest rmh_run
     base_sigma = jnp.asarray(2.38 / math.sqrt(dim) * sd_pilot, jnp.float32)
     kb, kg, km = jax.random.split(k_rmh, 3)
     rmh0 = blackjax.normal_random_walk(logdens, base_sigma)
@@ -444,7 +459,7 @@ def run(out_dir: str, seed: int = 0, quick: bool = False, log=print) -> dict:
                 f"sigma = f * 2.38/sqrt({dim}) * posterior sd (pilot sd from ours_rw), f from a grid by ESJD/s",
         "grid": grid, "factor": best["factor"],
         "tune_s": t_burn + t_grid, "burn_steps": cfg["rmh_burn"], "compile_s": t_c,
-        "sample_s": t_samp, "steps": cfg["rmh_steps"], "thin": thin,
+        "sample_s": t_samp, "sample_s_robust": _robust(rmh_ct), "steps": cfg["rmh_steps"], "thin": thin,
         "proposals": float(cfg["rmh_steps"] * C),
         "proposals_per_s": cfg["rmh_steps"] * C / t_samp,
         "proposal_unit": f"one joint {dim}-d move (vs one 2-d site move for the single-site kernels)",
@@ -479,18 +494,24 @@ def run(out_dir: str, seed: int = 0, quick: bool = False, log=print) -> dict:
     def nuts_run(chunk_c, key, states, n_steps):
         keys = list(jax.random.split(key, n_steps // NB))
         t0 = time.perf_counter()
-        outs = []
+        outs, ct = [], []
         for k in keys:
-            states, o = chunk_c(k, states)
+            t1 = time.perf_counter()
+            states, o = jax.block_until_ready(chunk_c(k, states))
+            ct.append(time.perf_counter() - t1)
             outs.append(o)
-        outs = jax.block_until_ready(outs)
         dt = time.perf_counter() - t0
+        nuts_ct[:] = ct
         cat = lambda j: np.concatenate([np.asarray(o[j]) for o in outs])
         return states, np.swapaxes(cat(0), 0, 1), cat(1), cat(2), cat(3), dt
 
+    nuts_ct = []
     states0 = jax.jit(jax.vmap(nuts.init))(z0_j)
     chunk_c, t_c = _compile(nuts_chunk, kb, states0)
-    states, _, lf_b, _, _, t_burn = nuts_run(chunk_c, kb, states0, cfg["nuts_burn"])
+    if cfg["nuts_burn"] > 0:
+        states, _, _, _, _, t_burn = nuts_run(chunk_c, kb, states0, cfg["nuts_burn"])
+    else:
+        states, t_burn = states0, 0.0
     _, dr, nsteps, accr, div, t_samp = nuts_run(chunk_c, ks, states, cfg["nuts_draws"])
     grads = float(nsteps.sum())
     r = {
@@ -504,7 +525,7 @@ def run(out_dir: str, seed: int = 0, quick: bool = False, log=print) -> dict:
         "step_size": float(params["step_size"]),
         "inverse_mass_matrix_range": [float(np.min(params["inverse_mass_matrix"])),
                                       float(np.max(params["inverse_mass_matrix"]))],
-        "sample_s": t_samp, "steps": cfg["nuts_draws"],
+        "sample_s": t_samp, "sample_s_robust": _robust(nuts_ct), "steps": cfg["nuts_draws"],
         "mean_leapfrog_per_step": float(nsteps.mean()),
         "max_leapfrog_per_step": int(nsteps.max()),
         "mean_over_steps_of_max_leapfrog_across_chains": float(nsteps.max(axis=1).mean()),
@@ -558,8 +579,11 @@ def run(out_dir: str, seed: int = 0, quick: bool = False, log=print) -> dict:
         chain_states = [jax.tree_util.tree_map(lambda x, c=c: x[c], states) for c in range(C)]
         jax.block_until_ready(chain_states)
         t0 = time.perf_counter()
-        outs = [one_c(kq[c], chain_states[c])[1] for c in range(C)]
-        outs = jax.block_until_ready(outs)
+        outs, ct = [], []
+        for c in range(C):
+            t1 = time.perf_counter()
+            outs.append(jax.block_until_ready(one_c(kq[c], chain_states[c])[1]))
+            ct.append(time.perf_counter() - t1)
         t_seq = time.perf_counter() - t0
         dr_s = np.stack([np.asarray(o[0]) for o in outs])  # (C, D, 80)
         lf_s = np.stack([np.asarray(o[1]) for o in outs])
@@ -568,7 +592,7 @@ def run(out_dir: str, seed: int = 0, quick: bool = False, log=print) -> dict:
             "what": "the same blackjax NUTS kernel (same step size / mass matrix, same burned-in states), "
                     f"run chain by chain without vmap ({C} jitted single-chain scans in turn)",
             "tune_s": results["blackjax_nuts"]["tune_s"], "compile_s": t_c1,
-            "sample_s": t_seq, "steps": n_d,
+            "sample_s": t_seq, "sample_s_robust": _robust(ct), "steps": n_d,
             "mean_leapfrog_per_step": float(lf_s.mean()),
             "gradient_evals": float(lf_s.sum()), "gradient_evals_per_s": float(lf_s.sum()) / t_seq,
             "acceptance": None, "divergences": int(div_s.sum()),
@@ -671,6 +695,27 @@ def run(out_dir: str, seed: int = 0, quick: bool = False, log=print) -> dict:
     b_ring = results["numpy_ring"]["proposals_per_s"]
     c_ = results["blackjax_rmh"]["min_ess_per_s"]
     d_ = results["blackjax_nuts"]["min_ess_per_s"]
+    for nm in METHODS:
+        r = results.get(nm)
+        if r is not None and "min_ess" in r:
+            r["min_ess_per_s_robust"] = r["min_ess"] / r["sample_s_robust"]
+        if r is not None and "proposals" in r:
+            r["proposals_per_s_robust"] = r["proposals"] / r["sample_s_robust"]
+    for nm, ours in (("numpy_rw", "ours_rw"), ("numpy_ring", "ours_ring")):
+        r = results[nm]
+        r["implied_min_ess_per_s_robust"] = results[ours]["ess_per_sweep_min"] * r["sweeps_per_chain"] / r["sample_s_robust"]
+    robust = {}
+    for nm in ("ours_rw", "ours_ring"):
+        r = results[nm]
+        nb = "numpy_ring" if nm == "ours_ring" else "numpy_rw"
+        robust[nm] = {
+            "proposals_per_s_vs_numpy": r["proposals_per_s_robust"] / results[nb]["proposals_per_s_robust"],
+            "min_ess_per_s_vs_rmh": r["min_ess_per_s_robust"] / results["blackjax_rmh"]["min_ess_per_s_robust"],
+            "min_ess_per_s_vs_nuts": r["min_ess_per_s_robust"] / results["blackjax_nuts"]["min_ess_per_s_robust"],
+        }
+        if "blackjax_nuts_seq" in results:
+            robust[nm]["min_ess_per_s_vs_nuts_seq"] = (r["min_ess_per_s_robust"]
+                                                       / results["blackjax_nuts_seq"]["min_ess_per_s_robust"])
     d_seq = results.get("blackjax_nuts_seq", {}).get("min_ess_per_s")
     for nm in METHODS:
         if nm not in results:
@@ -789,8 +834,12 @@ def run(out_dir: str, seed: int = 0, quick: bool = False, log=print) -> dict:
                      "each sensor coordinate (clipped into the box); each then discards its own tuning/burn-in",
             "ess": "sensorcal_jax.mcmc.diagnostics.ess(method='bulk') on (chain, draw, 80) arrays of the sampling "
                    "phase; min over the 80 sensor coordinates; ESS/s uses the sampling-phase wall time only",
-            "timing": "every timed JAX call AOT-compiled first (jit(...).lower(...).compile()), "
-                      "jax.block_until_ready at the end; compile and tuning times reported separately",
+            "timing": "every timed JAX call AOT-compiled first (jit(...).lower(...).compile()); the sampling phase "
+                      "is a loop of compiled chunks (lax.scan inside), each ended by jax.block_until_ready; "
+                      "sample_s = wall time of the loop (used for the stated ratios and targets); "
+                      "sample_s_robust = median chunk time x number of chunks, a cross-check against load bursts "
+                      "from other processes on the shared machine (ratios_load_robust); compile and tuning times "
+                      "reported separately",
             "box_prior": "all samplers compared (ours_rw, ours_ring, numpy_*, RMH, NUTS) use the SAME density: the "
                          "Ch.6 likelihood with the free nodes' box widened to [-1e4, 1e4] (box effectively removed, "
                          "so NUTS gradients are finite); beacons pinned (lower = upper, substituted for RMH/NUTS). "
@@ -812,6 +861,7 @@ def run(out_dir: str, seed: int = 0, quick: bool = False, log=print) -> dict:
         "results": results,
         "consistency_vs_nuts": consistency,
         "findings": findings,
+        "ratios_load_robust": robust,
         "targets": targets,
         "total_wall_s": time.perf_counter() - t_start,
         "load_average_start_end": [list(load_start), list(os.getloadavg())],
@@ -885,6 +935,9 @@ def main(argv=None):
         json.dump(_jsonable(out), f, indent=2)
     print()
     print(table(out))
+    print("\nload-robust ratios (median chunk time x chunks): " + "; ".join(
+        f"{nm}: " + ", ".join(f"{k.replace('min_ess_per_s_', 'ESS/s ').replace('proposals_per_s_', 'prop/s ')} {v:.3g}"
+                              for k, v in d.items()) for nm, d in out["ratios_load_robust"].items()))
     print("\nfindings:")
     for f in out["findings"]:
         print(" - " + f)
