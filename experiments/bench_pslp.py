@@ -487,7 +487,8 @@ def run(out_dir: str, seed: int = 0, quick: bool = False, log=print) -> dict:
     def nuts_chunk(key, states):
         def body(s, k):
             s, info = jax.vmap(nuts.step)(jax.random.split(k, C), s)
-            return s, (s.position, info.num_integration_steps, info.acceptance_rate, info.is_divergent)
+            return s, (s.position, info.num_integration_steps, info.acceptance_rate, info.is_divergent,
+                       info.trajectory_leftmost_state.position, info.trajectory_rightmost_state.position)
 
         return jax.lax.scan(body, states, jax.random.split(key, NB))
 
@@ -503,16 +504,16 @@ def run(out_dir: str, seed: int = 0, quick: bool = False, log=print) -> dict:
         dt = time.perf_counter() - t0
         nuts_ct[:] = ct
         cat = lambda j: np.concatenate([np.asarray(o[j]) for o in outs])
-        return states, np.swapaxes(cat(0), 0, 1), cat(1), cat(2), cat(3), dt
+        return states, np.swapaxes(cat(0), 0, 1), cat(1), cat(2), cat(3), dt, (cat(4), cat(5))
 
     nuts_ct = []
     states0 = jax.jit(jax.vmap(nuts.init))(z0_j)
     chunk_c, t_c = _compile(nuts_chunk, kb, states0)
     if cfg["nuts_burn"] > 0:
-        states, _, _, _, _, t_burn = nuts_run(chunk_c, kb, states0, cfg["nuts_burn"])
+        states, _, _, _, _, t_burn, _ = nuts_run(chunk_c, kb, states0, cfg["nuts_burn"])
     else:
         states, t_burn = states0, 0.0
-    _, dr, nsteps, accr, div, t_samp = nuts_run(chunk_c, ks, states, cfg["nuts_draws"])
+    _, dr, nsteps, accr, div, t_samp, edges = nuts_run(chunk_c, ks, states, cfg["nuts_draws"])
     grads = float(nsteps.sum())
     r = {
         "what": f"blackjax NUTS on the joint {dim}-d density (box removed), window_adaptation on chain 0 "
@@ -538,23 +539,34 @@ def run(out_dir: str, seed: int = 0, quick: bool = False, log=print) -> dict:
     r["mean_free"] = dr.reshape(-1, nf, 2).mean(0)
     r["sd_free"] = dr.reshape(-1, dim).std(0)
     r["posterior_mean_rmse"] = _rmse(r["mean_free"], truth_free)
-    # where do the divergences happen?  closest pair of nodes in the state after each transition
-    Xd = np.repeat(truth[None, None], dr.shape[0], 0).repeat(dr.shape[1], 1)  # (C, D, N, 2)
-    Xd[:, :, free] = dr.reshape(dr.shape[0], dr.shape[1], nf, 2)
-    dd = np.linalg.norm(Xd[:, :, :, None] - Xd[:, :, None], axis=-1)
-    dd[:, :, np.arange(n), np.arange(n)] = np.inf
-    mind = dd.reshape(dd.shape[0], dd.shape[1], -1).min(-1)  # (C, D)
-    amin = dd.reshape(dd.shape[0], dd.shape[1], -1).argmin(-1)
-    divT = np.asarray(div).T  # (C, D)
-    if divT.any():
-        pairs, counts = np.unique(amin[divT], return_counts=True)
-        top = pairs[np.argmax(counts)]
+    # where do the divergences happen?  smallest node-pair distance at the two ends of each transition's
+    # (valid) trajectory; a divergent trajectory stops right after its last valid end
+    def closest(zs):  # (D, C, 80) -> min distance (D, C), argmin pair index (D, C)
+        X = np.broadcast_to(truth, zs.shape[:2] + truth.shape).copy()
+        X[:, :, free] = zs.reshape(zs.shape[:2] + (nf, 2))
+        dd = np.linalg.norm(X[:, :, :, None] - X[:, :, None], axis=-1)
+        dd[:, :, np.arange(n), np.arange(n)] = np.inf
+        f = dd.reshape(dd.shape[:2] + (-1,))
+        return f.min(-1), f.argmin(-1)
+
+    (ml, al), (mr, ar) = closest(edges[0]), closest(edges[1])
+    edge_min = np.minimum(ml, mr)
+    edge_pair = np.where(ml <= mr, al, ar)
+    divD = np.asarray(div)  # (D, C)
+    if divD.any():
+        pairs, counts = np.unique(edge_pair[divD], return_counts=True)
+        top = int(pairs[np.argmax(counts)])
         r["divergence_geometry"] = {
-            "median_min_pair_distance_at_divergent": float(np.median(mind[divT])),
-            "median_min_pair_distance_all": float(np.median(mind)),
-            "most_common_closest_pair_at_divergent": [int(top // n), int(top % n)],
-            "share_of_divergent_with_that_pair": float(counts.max() / divT.sum()),
-            "true_distance_of_that_pair": float(np.linalg.norm(truth[top // n] - truth[top % n])),
+            "measure": "smallest node-pair distance at the two ends of each transition's trajectory",
+            "n_divergent": int(divD.sum()),
+            "chains_with_divergences": int((divD.sum(0) > 0).sum()),
+            "median_edge_min_distance_divergent": float(np.median(edge_min[divD])),
+            "median_edge_min_distance_other": float(np.median(edge_min[~divD])),
+            "q10_edge_min_distance_other": float(np.quantile(edge_min[~divD], 0.1)),
+            "most_common_pair_divergent": [top // n, top % n],
+            "share_of_divergent_with_that_pair": float(counts.max() / divD.sum()),
+            "share_of_other_with_that_pair": float(np.mean(edge_pair[~divD] == top)),
+            "true_distance_of_pair": float(np.linalg.norm(truth[top // n] - truth[top % n])),
         }
     results["blackjax_nuts"] = r
     log(f"blackjax_nuts: warmup {t_warm:.2f}s, step {r['step_size']:.3g}, sample {t_samp:.2f}s "
@@ -780,14 +792,20 @@ def run(out_dir: str, seed: int = 0, quick: bool = False, log=print) -> dict:
         "sparse / early-stage posteriors, which this one does not have).")
     if "divergence_geometry" in results["blackjax_nuts"]:
         g = results["blackjax_nuts"]["divergence_geometry"]
+        near = g["median_edge_min_distance_divergent"] < g["q10_edge_min_distance_other"]
         findings.append(
             f"NUTS had {results['blackjax_nuts']['divergences']} divergent transitions "
-            f"({100 * results['blackjax_nuts']['divergent_transitions_fraction']:.2f}%); the closest node pair after "
-            f"a divergent transition is most often {g['most_common_closest_pair_at_divergent']} "
-            f"({100 * g['share_of_divergent_with_that_pair']:.0f}%, true distance {g['true_distance_of_that_pair']:.2f}; "
-            f"median closest-pair distance {g['median_min_pair_distance_at_divergent']:.2f} at divergent vs "
-            f"{g['median_min_pair_distance_all']:.2f} overall): the sd = sqrt(d) model has a wall at d -> 0 "
-            "(-(r - d)^2 / 2d), which fixed-step leapfrog crosses badly.")
+            f"({100 * results['blackjax_nuts']['divergent_transitions_fraction']:.2f}%, in "
+            f"{g['chains_with_divergences']} of {C} chains). Smallest node-pair distance at the ends of the "
+            f"trajectory: median {g['median_edge_min_distance_divergent']:.3g} for divergent vs "
+            f"{g['median_edge_min_distance_other']:.3g} for other transitions (10% quantile "
+            f"{g['q10_edge_min_distance_other']:.3g}); pair {g['most_common_pair_divergent']} (true distance "
+            f"{g['true_distance_of_pair']:.2f}) in {100 * g['share_of_divergent_with_that_pair']:.0f}% of divergent vs "
+            f"{100 * g['share_of_other_with_that_pair']:.0f}% of other transitions. "
+            + ("The divergent trajectories run two sensors into each other: the sd = sqrt(d) model has a wall "
+               "at d -> 0 (-(r - d)^2 / 2d) that a fixed-step leapfrog crosses badly (a model property, not a bug)."
+               if near else
+               "The divergences are not explained by near-collisions of sensors; cause not identified here."))
     L = results["least_squares"]
     findings.append(
         f"multi-start least squares from uniform random starts lands in local minima (best of {len(L['rmse_per_start'])}: "
