@@ -542,7 +542,7 @@ def _run_sweep(model, order, p_rotate, p_reflect, gaussian, data, active, key, p
     sweep = build_sweep(lambda x, i, new: local_delta(model, data, x, i, new, active, ALL_TERMS),
                         order, proposal=prop)
     state, info = sweep(key, init(pos), scales, sites)
-    rnd = sweep_randomness(key, sites, 2, pos.shape[2:], order, pos.dtype, prop.n_aux)
+    rnd = sweep_randomness(key, sites, 2, pos.shape[2:], order, pos.dtype, prop.n_aux, prop.n_shared_aux)
     return state.position, info.accepted, info.proposed, rnd
 
 
@@ -592,14 +592,15 @@ def _compare_sweeps(seed, kind, order, p_rotate, p_reflect, gaussian=False):
                                        err_msg=f"sweep {t} chain {c}")
             n_decisions += len(site)
             n_accepted += int(acc_np.sum())
-    # Seeds are chosen so that no decision is a near tie; checked off-line over seeds 0-14 for four
-    # configurations: all 4320 decisions agreed exactly, 3 of the 60 runs had a margin below 1e-3.
+    # Seeds are chosen so that no decision is a near tie. Checked off-line (move type shared across
+    # chains): over seeds 0-11 of the first two configurations every run agreed exactly on every
+    # decision, and 2 of the 24 runs (seeds 0 and 6 of the first) stopped here on a margin below 1e-3.
     assert min_margin > 1e-3, f"seed {seed}: a near-tie decision (margin {min_margin:.2e}); pick another seed"
     return n_decisions, n_accepted, moves_seen, acc
 
 
 @pytest.mark.parametrize("seed, kind, order, p_rotate, p_reflect", [
-    (0, "gaussian_sqrt", "systematic", 0.2, 0.2),
+    (1, "gaussian_sqrt", "systematic", 0.2, 0.2),
     (2, "lognormal", "random", 0.3, 0.3),
     (3, "gaussian_const", "random", 0.0, 0.0),  # no ring moves: plain random walk through ring_proposal
 ])

@@ -11,6 +11,11 @@ three symmetric moves for sensor i:
 2. reflection across the line through two localized neighbours j, k: keeps
    d_ij and d_ik, flips the sensor to the mirror solution (probability p_ref)
 
+The move type is drawn once per step for all chains (``n_shared_aux=1``), so
+``lax.switch`` evaluates only the chosen move; a random-walk step then costs a
+random walk (computing every branch for every chain made the mixture 2-4x
+slower per proposal).
+
 Why this is plain Metropolis (no Hastings correction): the move type and the
 neighbours j, k are drawn from distributions that depend only on the data and
 the stage's active set, never on positions; given them, a rotation by theta is
@@ -59,34 +64,44 @@ def ring_proposal(data: RangeData, active=None, p_rotate: float = 0.1, p_reflect
             new, lh, mv = fn(position[..., None], i, cur[:, None], noise[:, None], aux[:, None],
                              jnp.reshape(scale, (1,)), coord_mask)
             return new[:, 0], lh[0], mv[0]
-        rw = random_walk_move(cur, noise, scale, coord_mask)
+        zero = jnp.zeros(cur.shape[1:], cur.dtype)
         nb = data.nbr[i]
         elig = (data.w[i] > 0) & (nb != i)
         if active is not None:
             elig = elig & (active[nb] > 0)
-        sj, n = _pick(elig, aux[1])
-        # second neighbour: the floor(u * (n-1))-th eligible slot other than sj, per chain
-        karange = jnp.arange(nb.shape[0]).reshape((-1,) + (1,) * sj.ndim)
-        elig2 = elig.reshape(karange.shape) & (karange != sj[None])
-        idx = jnp.minimum(jnp.floor(aux[2] * (n - 1)), jnp.maximum(n - 2, 0)).astype(jnp.int32)
-        cum = jnp.cumsum(elig2.astype(jnp.int32), axis=0)  # (K, *C)
-        sk = jnp.sum(cum < (idx + 1)[None], axis=0)
-        xj = _gather_rows(position, nb[sj])
-        xk = _gather_rows(position, nb[jnp.clip(sk, 0, nb.shape[0] - 1)])
-        theta = math.pi * (2.0 * aux[3] - 1.0)
-        v = cur - xj
-        c, s = jnp.cos(theta), jnp.sin(theta)
-        rot = xj + jnp.stack([c * v[0] - s * v[1], s * v[0] + c * v[1]])
-        u = xk - xj
-        u = u / jnp.sqrt(jnp.sum(u * u, axis=0) + 1e-12)
-        ref = xj + 2.0 * jnp.sum(v * u, axis=0) * u - v
-        sel = aux[0]
-        want_rot = (sel >= 1.0 - p_rotate - p_reflect) & (sel < 1.0 - p_reflect)
-        want_ref = sel >= 1.0 - p_reflect
-        do_rot = want_rot & (n >= 1)
-        do_ref = want_ref & (n >= 2)
-        new = jnp.where(do_rot[None], rot, jnp.where(do_ref[None], ref, rw))
-        move = jnp.where(do_rot, 1, jnp.where(do_ref, 2, 0)).astype(jnp.int32)
-        return new, jnp.zeros(cur.shape[1:], cur.dtype), move
+        n = jnp.sum(elig)
+        # aux[0] is shared by all chains (n_shared_aux = 1): one move type per step, so
+        # lax.switch computes only that move (random-walk steps cost a random walk)
+        sel = aux[0].reshape(-1)[0]
+        want = jnp.where(sel >= 1.0 - p_reflect, 2, jnp.where(sel >= 1.0 - p_rotate - p_reflect, 1, 0))
+        kind = jnp.where((want == 1) & (n < 1), 0, jnp.where((want == 2) & (n < 2), 0, want))
 
-    return SiteProposal(fn, n_aux=4, n_moves=3)
+        def rw_move(_):
+            return random_walk_move(cur, noise, scale, coord_mask), zero.astype(jnp.int32)
+
+        def rot_move(_):
+            sj, _n = _pick(elig, aux[1])
+            xj = _gather_rows(position, nb[sj])
+            theta = math.pi * (2.0 * aux[3] - 1.0)
+            v = cur - xj
+            c, s = jnp.cos(theta), jnp.sin(theta)
+            return xj + jnp.stack([c * v[0] - s * v[1], s * v[0] + c * v[1]]), jnp.ones_like(zero, jnp.int32)
+
+        def ref_move(_):
+            sj, _n = _pick(elig, aux[1])
+            karange = jnp.arange(nb.shape[0]).reshape((-1,) + (1,) * sj.ndim)
+            elig2 = elig.reshape(karange.shape) & (karange != sj[None])
+            idx = jnp.minimum(jnp.floor(aux[2] * (n - 1)), jnp.maximum(n - 2, 0)).astype(jnp.int32)
+            cum = jnp.cumsum(elig2.astype(jnp.int32), axis=0)  # (K, *C)
+            sk = jnp.sum(cum < (idx + 1)[None], axis=0)
+            xj = _gather_rows(position, nb[sj])
+            xk = _gather_rows(position, nb[jnp.clip(sk, 0, nb.shape[0] - 1)])
+            u = xk - xj
+            u = u / jnp.sqrt(jnp.sum(u * u, axis=0) + 1e-12)
+            v = cur - xj
+            return xj + 2.0 * jnp.sum(v * u, axis=0) * u - v, jnp.full_like(zero, 2, jnp.int32)
+
+        new, move = jax.lax.switch(kind, (rw_move, rot_move, ref_move), None)
+        return new, zero, move
+
+    return SiteProposal(fn, n_aux=4, n_moves=3, n_shared_aux=1)

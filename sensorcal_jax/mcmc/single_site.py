@@ -77,11 +77,18 @@ class SiteProposal(NamedTuple):
     fn(position, site, current, noise, aux, scale, coord_mask) -> (new, log_hastings, move)
       current/noise: (site_dim, *chains); aux: (n_aux, *chains) uniforms;
       scale: (*chains,); move: (*chains,) int in [0, n_moves), the move type used.
+    n_shared_aux: the first n_shared_aux rows of aux are the same for every chain at a
+      step (drawn once per step), like the site order.  A proposal whose move type is
+      drawn from a shared row can branch with ``lax.switch`` and compute only the move
+      it makes.  Every chain is still a valid Metropolis chain (the move type is drawn
+      independently of its state); chains share the schedule of move types as they
+      share the schedule of sites.
     """
 
     fn: Callable
     n_aux: int = 0
     n_moves: int = 1
+    n_shared_aux: int = 0
 
 
 def init(position: Array, logdensity: Array | None = None) -> SingleSiteState:
@@ -98,7 +105,7 @@ def init(position: Array, logdensity: Array | None = None) -> SingleSiteState:
 
 def sweep_randomness(
     key: Array, sites: Array, site_dim: int, chain_shape: tuple, order: str, dtype=jnp.float32,
-    n_aux: int = 0,
+    n_aux: int = 0, n_shared_aux: int = 0,
 ) -> SweepRandomness:
     """Draw the visiting order and the noise for one sweep of ``len(sites)`` steps.
 
@@ -118,6 +125,11 @@ def sweep_randomness(
     noise = jax.random.normal(k_noise, (n_steps, site_dim) + tuple(chain_shape), dtype)
     u = jax.random.uniform(k_u, (n_steps,) + tuple(chain_shape), dtype, minval=1e-38, maxval=1.0)
     aux = jax.random.uniform(k_aux, (n_steps, n_aux) + tuple(chain_shape), dtype)
+    if n_shared_aux:
+        shared = jax.random.uniform(jax.random.fold_in(k_aux, 1), (n_steps, n_shared_aux), dtype)
+        shared = jnp.broadcast_to(shared.reshape(shared.shape + (1,) * len(chain_shape)),
+                                  (n_steps, n_shared_aux) + tuple(chain_shape))
+        aux = aux.at[:, :n_shared_aux].set(shared)
     return SweepRandomness(site, noise, aux, jnp.log(u))
 
 
@@ -165,7 +177,8 @@ def build_sweep(
         if scales.ndim == 1:  # one scale per site, shared by all chains
             scales = scales.reshape((n_sites,) + (1,) * len(chain_shape))
         scales = jnp.broadcast_to(scales, (n_sites,) + tuple(chain_shape))
-        rnd = sweep_randomness(key, sites, site_dim, chain_shape, order, position.dtype, proposal.n_aux)
+        rnd = sweep_randomness(key, sites, site_dim, chain_shape, order, position.dtype, proposal.n_aux,
+                               proposal.n_shared_aux)
         n_moves = proposal.n_moves
 
         def step(carry, inp):
