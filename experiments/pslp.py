@@ -23,9 +23,6 @@ import yaml
 
 from experiments._config import ConfigError, load_config, merge_defaults
 
-ALGO_KEYS = None  # filled lazily from PSLPSettings
-
-
 def _defaults():
     from sensorcal_jax.localization.pslp import PSLPSettings
 

@@ -98,15 +98,16 @@ def plot_fig6_3(posts, path=None):
     from .metrics import per_sensor_error
 
     plt = _plt()
-    init = np.array([p.initial_error() for p in posts], float)
-    fin, worst_f, worst_i, all_e = [], [], [], []
+    init, fin, worst_f, worst_i, all_e = [], [], [], [], []
     for p in posts:
         e = per_sensor_error(p.flat_samples, p.truth)[~p.fixed]
         fin.append(e.mean())
         worst_f.append(e.max())
         all_e.append(e)
         ie = p.initial_errors()
+        init.append(ie[~p.fixed].mean() if ie is not None else np.nan)
         worst_i.append(ie[~p.fixed].max() if ie is not None else np.nan)
+    init = np.array(init, float)
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.3))
     ax = axes[0]
     ax.scatter(init, fin, s=12)

@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field, asdict
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -99,10 +99,11 @@ class RangePosterior:
                                              "mean_variance_metric", "per_sensor_error")})
             if cr is not None:
                 out["crlb_rmse"] = float(cr["rmse"])
-            ie = self.initial_error()
-            if ie is not None:
+            ie_all = self.initial_errors()
+            if ie_all is not None:
+                ie = float(np.mean(ie_all[free]))
                 out["initial_error"] = ie
-                out["initial_worst_error"] = float(np.max(self.initial_errors()[free]))
+                out["initial_worst_error"] = float(np.max(ie_all[free]))
                 out["final_initial_ratio"] = float(out["mean_error"] / ie) if ie > 0 else None
         return out
 
@@ -112,16 +113,13 @@ class RangePosterior:
 
         import arviz as az
 
-        with warnings.catch_warnings():
+        with warnings.catch_warnings():  # fewer draws than particles is normal here
             warnings.filterwarnings("ignore", message="More chains")
-            return self._to_idata(az)
-
-    def _to_idata(self, az):
-        return az.from_dict(
-            posterior={"position": self.samples},
-            dims={"position": ["node", "coord"]},
-            coords={"node": np.arange(self.n_nodes), "coord": ["x", "y"]},
-        )
+            return az.from_dict(
+                posterior={"position": self.samples},
+                dims={"position": ["node", "coord"]},
+                coords={"node": np.arange(self.n_nodes), "coord": ["x", "y"]},
+            )
 
     def to_netcdf(self, path) -> None:
         """ArviZ posterior group: ``position`` with dims (chain, draw, node, coord); chains = particles."""

@@ -26,7 +26,7 @@ from __future__ import annotations
 import functools
 import math
 import time
-from dataclasses import dataclass, field, asdict
+from dataclasses import dataclass
 from functools import partial
 
 import jax
@@ -273,10 +273,6 @@ def localize_batch(problems, model: MeasurementModel | None = None, settings: PS
     n = probs[0].n_nodes
     if any(p.n_nodes != n for p in probs):
         raise ValueError("localize_batch: all problems in a batch must have the same number of nodes")
-    if model.kind == "lognormal":
-        for t, p in enumerate(probs):
-            if np.any(p.ranges[np.isfinite(p.ranges)] <= 0):
-                raise ValueError(f"ranges: problem {t} has zero readings, impossible under the lognormal model")
     ln = model.kind == "lognormal"
     prepped0 = [prepare_problem(p, settings, lognormal=ln) for p in probs]
     k_pad = max(int(pp.data.nbr.shape[1]) for pp in prepped0)

@@ -235,10 +235,11 @@ def build_range_data(
             raise ValueError("negative_information needs max_range")
         neg = negative_weights(ranges, directional)
     r0 = np.where(wdir > 0, ranges, np.nan)
-    if lognormal and np.any((wdir > 0) & (np.nan_to_num(r0, nan=1.0) <= 0)):
-        i, j = np.argwhere((wdir > 0) & (np.nan_to_num(r0, nan=1.0) <= 0))[0]
+    zero = (wdir > 0) & (np.nan_to_num(r0, nan=1.0) <= 0)
+    if lognormal and np.any(zero):
+        i, j = np.argwhere(zero)[0]
         raise ValueError(f"ranges: reading [{i}, {j}] is 0, impossible under the lognormal model")
-    cens_dir = ((wdir > 0) & (r0 <= 0) & (not lognormal)).astype(float)
+    cens_dir = (zero & (not lognormal)).astype(float)
     unc_b = (wdir > 0) & (cens_dir == 0)
     unc = unc_b.astype(float)
     val = np.where(unc_b, np.log(np.where(unc_b, np.maximum(r0, 1e-300), 1.0)) if lognormal else r0, 0.0)

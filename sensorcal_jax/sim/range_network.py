@@ -53,7 +53,6 @@ def simulate_range_network(
     beacons = beacon_positions(rng, n_beacons, area, beacon_spread)
     sensors = rng.uniform(0.0, area, size=(n_sensors, 2))
     pos = np.vstack([beacons.reshape(-1, 2), sensors])
-    n = pos.shape[0]
     d = np.linalg.norm(pos[:, None, :] - pos[None, :, :], axis=-1)
     r = model.sample(rng, d)
     if not directional:
