@@ -44,6 +44,7 @@ _SIM_KEYS = ("n_nodes", "edge_ratio", "n_agents", "n_observations", "white_noise
 _LEVEL_ONE_KEYS = ("family", "n_chains", "max_iter", "tol", "patience", "stride", "n_single", "n_swap", "min_burnin",
                    "max_burnin", "mu0", "sd0", "min_sd", "ss_pseudocount", "a_pseudocount")
 _LEVEL_TWO_KEYS = ("beta", "gamma", "tau", "kappa", "lam", "per", "sensors_only")
+_BASELINES = ("ellis", "mpz")
 
 
 def _defaults():
@@ -87,10 +88,19 @@ def _defaults():
             # Level Two shaping (thesis Table 3.2)
             "beta": 2.0, "gamma": 0.9, "tau": 0.2, "kappa": 2.0, "lam": 1.0, "per": "observation",
             "sensors_only": False,
+            # a second Level-One run per trial with this ln SSL (e.g. -.inf: no source/sink outlier
+            # handling), scored beside the main run (Fig. 3.16: delay error with and without the SSL)
+            "reference_ln_ssl": None,
         },
+        # baseline estimators scored on the same events, per trial: "ellis" (Ellis, Makris & Black 2003,
+        # defaults of topology.baselines.ellis_topology), "mpz" (Martin-Pryer-Zanetti with k = the true /
+        # given number of agents)
+        "baselines": [],
         "output": {"plots": True},
         "targets": {"perfect_fraction_min": None, "worst_hamming_max": None, "mean_hamming_max": None,
-                    "mean_err_a_max": None},
+                    "mean_err_a_max": None, "mean_delay_mse_max": None, "delay_mse_ratio_max": None,
+                    "ellis_mean_ratio_max": None, "ellis_never_better": None, "n_agents_correct_min": None,
+                    "selected_err_a_rank_max": None},
     }
 
 
@@ -131,6 +141,15 @@ def resolve_config(raw: dict) -> dict:
             raise ConfigError(f"config: inference.{k} must be a non-empty list, got {inf[k]!r}")
     if not _int(inf["K"], 1):
         raise ConfigError(f"config: inference.K must be an integer >= 1, got {inf['K']!r}")
+    r = inf["reference_ln_ssl"]
+    if r is not None and (isinstance(r, bool) or not isinstance(r, (int, float)) or math.isnan(r) or r == math.inf):
+        raise ConfigError(f"config: inference.reference_ln_ssl must be null, a number or -.inf, got {r!r}")
+    if r is not None and (inf["n_agents"] is None or inf["ln_ssl"] is None):
+        raise ConfigError("config: inference.reference_ln_ssl needs both inference.n_agents and inference.ln_ssl "
+                          "(it compares two Level-One runs)")
+    b = cfg["baselines"]
+    if not isinstance(b, list) or any(x not in _BASELINES for x in b) or len(set(b)) != len(b):
+        raise ConfigError(f"config: baselines must be a list of distinct names from {list(_BASELINES)}, got {b!r}")
     return cfg
 
 
@@ -195,6 +214,7 @@ def _topology_record(res, l2, graph) -> dict:
         "data_ratio": float(res.r_data),
         "n_observations": int(len(res.times)),
         "n_iterations": int(res.n_iterations),
+        "total_sweeps": int(res.summary()["total_sweeps"]),
         "converged": bool(res.converged),
         "runtime_s": float(res.wall_time_s),
     }
@@ -214,9 +234,73 @@ def _topology_record(res, l2, graph) -> dict:
     return rec
 
 
+def _grid_truth(l2, graph, sensors_only: bool, shaping: dict) -> dict:
+    """Level Two against the truth: every cell's Err_A / Hamming, the selected cell's rank, and the cell the
+    other reading of A_simp (``sensors_only`` flipped) would have selected."""
+    from sensorcal_jax.topology.level2 import q_simp_terms
+
+    cells = [(i, j) for i in range(len(l2.n_agents_grid)) for j in range(len(l2.ln_ssl_grid))]
+    mets = {c: l2.results[c[0]][c[1]].metrics(graph, THRESHOLD) for c in cells}
+    err = np.array([[mets[(i, j)]["err_a"] for j in range(len(l2.ln_ssl_grid))]
+                    for i in range(len(l2.n_agents_grid))])
+    ham = np.array([[mets[(i, j)]["hamming_per_edge"] for j in range(len(l2.ln_ssl_grid))]
+                    for i in range(len(l2.n_agents_grid))])
+
+    def rank(c):  # (1 + number of cells with a strictly smaller Err_A) / number of cells
+        return float((1 + np.sum(err < err[c])) / err.size)
+
+    alt = not sensors_only
+    q_alt = np.array([[q_simp_terms(l2.results[i][j], **{**shaping, "sensors_only": alt})["q_simp"]
+                       for j in range(len(l2.ln_ssl_grid))] for i in range(len(l2.n_agents_grid))])
+    ai, aj = divmod(int(np.argmax(np.where(np.isfinite(q_alt), q_alt, -np.inf))), len(l2.ln_ssl_grid))
+    return {"err_a_grid": err.tolist(), "hamming_grid": ham.tolist(),
+            "selected_err_a_rank": rank(l2.best_index), "best_err_a": float(err.min()),
+            "alt_reading": {"sensors_only": alt, "q_simp": q_alt.tolist(),
+                            "n_agents": int(l2.n_agents_grid[ai]), "ln_ssl": float(l2.ln_ssl_grid[aj]),
+                            "err_a": float(err[ai, aj]), "hamming_per_edge": float(ham[ai, aj]),
+                            "err_a_rank": rank((ai, aj))}}
+
+
+def _extras(cfg, events, graph, positions, res, l2, seed) -> dict:
+    """The reference Level-One run, the baselines, and Level Two's grid against the truth, for one trial."""
+    from sensorcal_jax.topology import infer_topology
+    from sensorcal_jax.topology.baselines import ellis_topology, mpz_transition_matrix
+
+    inf = cfg["inference"]
+    out = {}
+    if inf["reference_ln_ssl"] is not None:
+        l1 = {k: inf[k] for k in _LEVEL_ONE_KEYS if inf[k] is not None}
+        ref = infer_topology(events, n_agents=int(inf["n_agents"]), ln_ssl=float(inf["reference_ln_ssl"]),
+                             K=int(inf["K"]), seed=seed, positions=positions, **l1)
+        r = {"ln_ssl": float(ref.ln_ssl), "data_ratio": float(ref.r_data), "n_iterations": int(ref.n_iterations),
+             "runtime_s": float(ref.wall_time_s)}
+        if graph is not None:
+            met = ref.metrics(graph, THRESHOLD)
+            r.update({k: met[k] for k in ("hamming_per_edge", "err_a", "delay_mse")})
+        out["reference"] = r
+    if cfg["baselines"]:
+        k = int(inf["n_agents"] if inf["n_agents"] is not None else res.n_agents)
+        out["baselines"] = {}
+        for name in cfg["baselines"]:
+            t0 = time.perf_counter()
+            est = ellis_topology(events) if name == "ellis" else mpz_transition_matrix(events, k)
+            b = {"runtime_s": time.perf_counter() - t0,
+                 "n_edges": int(est.adjacency(THRESHOLD).sum())}
+            if graph is not None:
+                met = est.metrics(graph, THRESHOLD)
+                b.update({kk: met[kk] for kk in ("hamming_per_edge", "err_a", "delay_mse")})
+            out["baselines"][name] = b
+    if l2 is not None and graph is not None and l2.results is not None:
+        shaping = {k: inf[k] for k in _LEVEL_TWO_KEYS}
+        out["level_two_truth"] = _grid_truth(l2, graph, bool(inf["sensors_only"]), shaping)
+    return out
+
+
 def aggregate(records: list[dict]) -> dict:
     out = {"n_trials": len(records), "runtime_s": float(sum(r["runtime_s"] for r in records)),
-           "runtime_s_mean": float(np.mean([r["runtime_s"] for r in records]))}
+           "runtime_s_mean": float(np.mean([r["runtime_s"] for r in records])),
+           "mean_iterations": float(np.mean([r["n_iterations"] for r in records])),
+           "mean_total_sweeps": float(np.mean([r["total_sweeps"] for r in records]))}
     s = [r for r in records if "hamming_per_edge" in r]
     if s:
         ham = np.array([r["hamming_per_edge"] for r in s], float)
@@ -229,6 +313,44 @@ def aggregate(records: list[dict]) -> dict:
         })
         if all("true_n_agents" in r for r in s) and any("q_simp" in r for r in s):
             out["n_agents_correct_fraction"] = float(np.mean([r["n_agents"] == r["true_n_agents"] for r in s]))
+        d = np.array([r["delay_mse"] for r in s], float)  # nan where no true edge got an estimate
+        out["mean_delay_mse"] = float(np.nanmean(d)) if np.isfinite(d).any() else float("nan")
+        out["delay_mse_nan_trials"] = int(np.sum(~np.isfinite(d)))
+        out["mean_rejected_fraction"] = float(np.mean([1.0 - r["data_ratio"] for r in s]))
+        ref = [r["reference"] for r in s if "reference" in r]
+        if len(ref) == len(s):
+            out["reference_ln_ssl"] = ref[0]["ln_ssl"]
+            out["reference_mean_hamming_per_edge"] = float(np.mean([r["hamming_per_edge"] for r in ref]))
+            out["reference_mean_err_a"] = float(np.mean([r["err_a"] for r in ref]))
+            out["reference_mean_rejected_fraction"] = float(np.mean([1.0 - r["data_ratio"] for r in ref]))
+            rd = np.array([r["delay_mse"] for r in ref], float)
+            out["reference_mean_delay_mse"] = float(np.nanmean(rd)) if np.isfinite(rd).any() else float("nan")
+            out["delay_mse_ratio"] = out["mean_delay_mse"] / out["reference_mean_delay_mse"]
+        for name in _BASELINES:
+            b = [r["baselines"][name] for r in s if name in r.get("baselines", {})]
+            if len(b) != len(s):
+                continue
+            bh = np.array([x["hamming_per_edge"] for x in b], float)
+            out[f"{name}_mean_hamming_per_edge"] = float(bh.mean())
+            out[f"{name}_max_hamming_per_edge"] = float(bh.max())
+            out[f"{name}_mean_err_a"] = float(np.mean([x["err_a"] for x in b]))
+            out[f"{name}_mean_ratio"] = float(ham.mean() / bh.mean()) if bh.mean() > 0 else float("nan")
+            out[f"trials_worse_than_{name}"] = int(np.sum(ham > bh))
+        lt = [r["level_two_truth"] for r in s if "level_two_truth" in r]
+        if len(lt) == len(s):
+            rk = np.array([x["selected_err_a_rank"] for x in lt])
+            out["selected_err_a_rank_mean"] = float(rk.mean())
+            out["selected_err_a_rank_max"] = float(rk.max())
+            out["selected_in_best_20pct_fraction"] = float(np.mean(rk <= 0.2))
+            alt = [x["alt_reading"] for x in lt]
+            out["alt_reading"] = {
+                "sensors_only": alt[0]["sensors_only"],
+                "n_agents_correct_fraction": float(np.mean([a["n_agents"] == r["true_n_agents"]
+                                                            for a, r in zip(alt, s)])),
+                "mean_hamming_per_edge": float(np.mean([a["hamming_per_edge"] for a in alt])),
+                "mean_err_a": float(np.mean([a["err_a"] for a in alt])),
+                "selected_err_a_rank_mean": float(np.mean([a["err_a_rank"] for a in alt])),
+                "selected_in_best_20pct_fraction": float(np.mean([a["err_a_rank"] <= 0.2 for a in alt]))}
     return out
 
 
@@ -250,6 +372,25 @@ def _checks(cfg, agg):
             agg["mean_hamming_per_edge"] <= t["mean_hamming_max"])
     if t["mean_err_a_max"] is not None and "mean_err_a" in agg:
         add("mean_err_a", "mean_err_a", f"<= {t['mean_err_a_max']}", agg["mean_err_a"] <= t["mean_err_a_max"])
+    if t["mean_delay_mse_max"] is not None and "mean_delay_mse" in agg:
+        add("mean_delay_mse", "mean_delay_mse", f"<= {t['mean_delay_mse_max']}",
+            agg["mean_delay_mse"] <= t["mean_delay_mse_max"])
+    if t["delay_mse_ratio_max"] is not None and "delay_mse_ratio" in agg:
+        add("delay_mse_ratio", "delay_mse_ratio", f"<= {t['delay_mse_ratio_max']} (vs reference_ln_ssl run)",
+            agg["delay_mse_ratio"] <= t["delay_mse_ratio_max"])
+    if t["ellis_mean_ratio_max"] is not None and "ellis_mean_ratio" in agg:
+        add("ellis_mean_ratio", "ellis_mean_ratio", f"<= {t['ellis_mean_ratio_max']} (ours / Ellis mean Hamming)",
+            agg["ellis_mean_ratio"] <= t["ellis_mean_ratio_max"])
+    if t["ellis_never_better"] and "trials_worse_than_ellis" in agg:
+        add("ellis_never_better", "trials_worse_than_ellis", "== 0 trials where Ellis beats ours",
+            agg["trials_worse_than_ellis"] == 0)
+    if t["n_agents_correct_min"] is not None and "n_agents_correct_fraction" in agg:
+        add("n_agents_correct", "n_agents_correct_fraction", f">= {t['n_agents_correct_min']}",
+            agg["n_agents_correct_fraction"] >= t["n_agents_correct_min"])
+    if t["selected_err_a_rank_max"] is not None and "selected_err_a_rank_mean" in agg:
+        add("selected_err_a_rank", "selected_err_a_rank_mean",
+            f"<= {t['selected_err_a_rank_max']} (mean over graphs of the selected cell's Err_A rank in the grid)",
+            agg["selected_err_a_rank_mean"] <= t["selected_err_a_rank_max"])
     return checks
 
 
@@ -282,6 +423,7 @@ def run(cfg: dict, out_dir: str, progress: bool = True) -> dict:
         events, graph, pos = first if t == 0 else _world(cfg, t)
         res, l2 = _infer(cfg, events, pos, cfg["seed"] + t)
         rec = _topology_record(res, l2, graph)
+        rec.update(_extras(cfg, events, graph, pos, res, l2, cfg["seed"] + t))
         if graph is not None:
             rec["true_n_agents"] = int(cfg["data"]["n_agents"])
         if t == 0:
@@ -295,7 +437,8 @@ def run(cfg: dict, out_dir: str, progress: bool = True) -> dict:
     if bar:
         bar.close()
     keep = ("hamming_per_edge", "hamming_edges", "n_true_edges", "err_a", "delay_mse", "n_agents", "true_n_agents",
-            "ln_ssl", "q_simp", "data_ratio", "n_iterations", "converged", "runtime_s", "edges")
+            "ln_ssl", "q_simp", "data_ratio", "n_iterations", "total_sweeps", "converged", "runtime_s", "edges", "reference",
+            "baselines", "level_two_truth")
     agg = aggregate(records)
     summary = {"config_name": cfg["name"], "trials": len(records), "wall_time_s": time.perf_counter() - t0,
                "aggregate": agg,
@@ -325,10 +468,18 @@ def main(argv=None):
     t0 = summary["per_trial"][0]
     print(f"  trial 0: N = {t0['n_agents']}, ln SSL = {t0['ln_ssl']:g}, {len(t0['edges'])} edges, "
           f"data ratio {t0['data_ratio']:.3f}")
-    for k in ("perfect_fraction", "mean_hamming_per_edge", "max_hamming_per_edge", "mean_err_a",
-              "n_agents_correct_fraction"):
+    for k in ("perfect_fraction", "mean_hamming_per_edge", "max_hamming_per_edge", "mean_err_a", "mean_delay_mse",
+              "mean_rejected_fraction", "reference_mean_hamming_per_edge", "reference_mean_delay_mse",
+              "delay_mse_ratio", "ellis_mean_hamming_per_edge", "ellis_mean_ratio", "trials_worse_than_ellis",
+              "mpz_mean_hamming_per_edge", "n_agents_correct_fraction", "selected_err_a_rank_mean",
+              "selected_in_best_20pct_fraction"):
         if k in agg and agg[k] is not None and not (isinstance(agg[k], float) and math.isnan(agg[k])):
             print(f"  {k:>26s} = {agg[k]:.4g}")
+    if "alt_reading" in agg:
+        a = agg["alt_reading"]
+        print(f"  other A_simp reading (sensors_only={a['sensors_only']}): n_agents correct "
+              f"{a['n_agents_correct_fraction']:.3g}, mean Err_A rank {a['selected_err_a_rank_mean']:.3g}, "
+              f"mean Hamming {a['mean_hamming_per_edge']:.3g}")
     for k, c in summary.get("checks", {}).items():
         print(f"  check {k}: {'PASS' if c['pass'] else 'FAIL'} ({c['value']}, target {c['target']})")
     return 0

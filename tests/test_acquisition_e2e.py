@@ -1,12 +1,16 @@
 """End to end: simulated agents walk a known graph (the Ch.3 simulator), one
 camera-style client per sensor sends the detections to a real server on
-loopback, the CLI exports events.csv, and the export matches the simulation."""
+loopback, the CLI exports events.csv, the export matches the simulation, and
+the topology driver (``python -m experiments.topology``) recovers the graph
+from the exported file."""
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -16,12 +20,14 @@ from sensorcal_jax.io.events import load_events
 from sensorcal_jax.sim.traffic import graph_from_undirected, simulate_traffic
 
 TOKEN = "e2e-token"
+REPO = Path(__file__).resolve().parents[1]
 
 
-def test_simulated_traffic_through_server_to_events_csv(tmp_path):
+def test_simulated_traffic_through_server_to_events_csv_to_topology(tmp_path):
     pos = np.array([[0, 0], [30, 0], [30, 30], [0, 30], [15, 45], [45, 15]], float)
     und = [(0, 1), (1, 2), (2, 3), (3, 0), (2, 4), (3, 4), (1, 5), (2, 5)]
-    tr = simulate_traffic(graph_from_undirected(pos, und), n_agents=3, n_observations=300, rng=7)
+    graph = graph_from_undirected(pos, und)
+    tr = simulate_traffic(graph, n_agents=3, n_observations=600, rng=7)
     base = time.time() - tr.times[-1] - 60.0  # the walk happened in the last few minutes
     labels = [f"cam-{v}" for v in range(6)]
     with ServerThread(tmp_path / "events.db", TOKEN, port=0) as srv:
@@ -45,10 +51,28 @@ def test_simulated_traffic_through_server_to_events_csv(tmp_path):
                              capture_output=True, text=True, timeout=60)
         assert out.returncode == 0, out.stderr
     ev = load_events(tmp_path / "events.csv")
-    assert len(ev) == 300
-    assert ev.sensor_labels() == [labels[v] for v in tr.sensor]  # same order of detections
-    err = (ev.times - base) - tr.times
-    assert np.max(np.abs(err)) < 0.25  # server time = receipt - age: only transit and clock rate
+    assert len(ev) == 600
+    # per sensor, the same detections at the same times: server time = receipt - age, so only transit and
+    # clock rate separate them (the global order of two detections at different sensors closer than that
+    # can flip, so it is compared per sensor)
+    got = np.array(ev.sensor_labels())
+    for v in range(6):
+        t_got = np.sort(ev.times[got == labels[v]]) - base
+        t_sim = np.sort(tr.times[tr.sensor == v])
+        assert t_got.shape == t_sim.shape, labels[v]
+        assert np.max(np.abs(t_got - t_sim)) < 0.25, labels[v]
+
+    # the exported file through the topology driver: Level One with the true N (3 agents)
+    cfg = tmp_path / "topo.yaml"
+    cfg.write_text(f"name: e2e\ndata: {{file: {tmp_path / 'events.csv'}}}\n"
+                   "inference: {n_agents: 3, ln_ssl: -10.0, K: 20, max_iter: 30, n_swap: 4}\n")
+    out = subprocess.run([sys.executable, "-m", "experiments.topology", str(cfg), "--out", str(tmp_path / "topo"),
+                          "--no-plots", "--quiet"], capture_output=True, text=True, timeout=300, cwd=REPO)
+    assert out.returncode == 0, out.stderr
+    topo = json.loads((tmp_path / "topo" / "topology.json").read_text())
+    assert sorted(topo["sensors"]) == sorted(labels)
+    true_edges = {(labels[i], labels[j]) for i, j in graph.edges}
+    assert {tuple(e) for e in topo["edges"]} == true_edges  # all 16 directed edges, nothing else
 
 
 def test_camera_cli_sends_events_and_snapshots_to_server(tmp_path):

@@ -83,7 +83,58 @@ def test_checks_against_targets(tmp_path):
     assert s["checks"]["worst_hamming"]["pass"] is True
 
 
+def test_reference_run_and_baselines_are_scored_per_trial(tmp_path):
+    """Fig. 3.14 / 3.16 machinery: the SSL = 0 reference run and both baselines beside the main run."""
+    cfg = yaml.safe_load(open(QUICK))
+    cfg["trials"] = 1
+    cfg["data"]["systematic_noise"] = 0.15
+    cfg["inference"].update({"ln_ssl": -6.0, "reference_ln_ssl": float("-inf")})
+    cfg["baselines"] = ["ellis", "mpz"]
+    cfg["targets"] = {"delay_mse_ratio_max": 0.1, "ellis_never_better": True}
+    out = tmp_path / "o"
+    assert topology.main([_write(tmp_path, cfg), "--out", str(out), "--no-plots", "--quiet"]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    t0, agg = s["per_trial"][0], s["aggregate"]
+    ref = t0["reference"]
+    assert ref["ln_ssl"] == float("-inf") and ref["data_ratio"] == 1.0  # SSL = 0: nothing rejected
+    assert t0["data_ratio"] < 1.0  # the delayed transitions go through the source/sink
+    # the delayed transitions bias the SSL = 0 delay fit; the mixture discards them
+    assert ref["delay_mse"] > 10 * t0["delay_mse"]
+    assert agg["delay_mse_ratio"] == pytest.approx(t0["delay_mse"] / ref["delay_mse"])
+    assert s["checks"]["delay_mse_ratio"]["pass"] is True
+    for name in ("ellis", "mpz"):
+        b = t0["baselines"][name]
+        assert 0.0 <= b["hamming_per_edge"] <= 1.0 and b["err_a"] >= 0 and b["n_edges"] >= 0
+        assert agg[f"{name}_mean_hamming_per_edge"] == pytest.approx(b["hamming_per_edge"])
+        assert agg[f"trials_worse_than_{name}"] == int(t0["hamming_per_edge"] > b["hamming_per_edge"])
+    assert s["checks"]["ellis_never_better"]["value"] == agg["trials_worse_than_ellis"]
+
+
+def test_level_two_grid_is_scored_against_the_truth(tmp_path):
+    cfg = yaml.safe_load(open(QUICK))
+    cfg["trials"] = 1
+    cfg["inference"].update({"n_agents": None, "ln_ssl": None, "n_agents_grid": [1, 2], "ln_ssl_grid": [-8, -4],
+                             "max_iter": 4})
+    cfg["targets"] = {"n_agents_correct_min": 0.0, "selected_err_a_rank_max": 1.0}
+    out = tmp_path / "o"
+    assert topology.main([_write(tmp_path, cfg), "--out", str(out), "--no-plots", "--quiet"]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    t0 = s["per_trial"][0]
+    lt = t0["level_two_truth"]
+    err = np.array(lt["err_a_grid"])
+    assert err.shape == (2, 2) and np.array(lt["hamming_grid"]).shape == (2, 2)
+    i, j = [1, 2].index(t0["n_agents"]), [-8.0, -4.0].index(t0["ln_ssl"])
+    assert t0["err_a"] == pytest.approx(err[i, j])  # the selected cell is the reported solution
+    assert lt["selected_err_a_rank"] == pytest.approx((1 + np.sum(err < err[i, j])) / 4)
+    assert lt["alt_reading"]["sensors_only"] is True and lt["alt_reading"]["n_agents"] in (1, 2)
+    assert s["aggregate"]["n_agents_correct_fraction"] == float(t0["n_agents"] == 2)
+    assert set(s["checks"]) == {"n_agents_correct", "selected_err_a_rank"}
+
+
 @pytest.mark.parametrize("cfg, msg", [
+    ({"baselines": ["ellis", "foo"]}, "baselines must be a list"),
+    ({"inference": {"reference_ln_ssl": -1.0}}, "reference_ln_ssl needs"),
+    ({"inference": {"n_agents": 2, "ln_ssl": -5.0, "reference_ln_ssl": "x"}}, "reference_ln_ssl must be"),
     ({"inferense": {}}, "unknown key 'inferense'"),
     ({"inference": {"n_agent": 3}}, "unknown key 'inference.n_agent'"),
     ({"data": {"file": "missing.csv"}}, "does not exist"),
@@ -109,3 +160,15 @@ def test_bad_events_files_exit_2(tmp_path, capsys):
     assert topology.main([_write(tmp_path, cfg, "few.yaml"), "--out", str(tmp_path / "o2"), "--quiet"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: ") and "n_agents" in err
+
+
+def test_table3_1_script_writes_its_table(tmp_path):
+    from experiments import table3_1
+
+    out = tmp_path / "t"
+    assert table3_1.main(["--out", str(out), "--graphs", "1", "--k", "3", "--agents", "2"]) == 0
+    rows = json.loads((out / "table3_1.json").read_text())["rows"]
+    assert len(rows) == 1 and rows[0]["K"] == 3 and rows[0]["n_agents"] == 2
+    # total samples counts every sweep: at least K per EM iteration
+    assert rows[0]["total_samples"] >= 3 * rows[0]["iterations"]
+    assert (out / "N2_K3" / "summary.json").exists()
