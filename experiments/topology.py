@@ -43,7 +43,7 @@ _SIM_KEYS = ("n_nodes", "edge_ratio", "n_agents", "n_observations", "white_noise
 # keyword arguments passed through to infer_topology (and level_two) unchanged
 _LEVEL_ONE_KEYS = ("family", "n_chains", "max_iter", "tol", "patience", "stride", "n_single", "n_swap", "min_burnin",
                    "max_burnin", "mu0", "sd0", "min_sd", "ss_pseudocount", "a_pseudocount")
-_LEVEL_TWO_KEYS = ("beta", "gamma", "tau", "kappa", "lam", "per", "sensors_only")
+_LEVEL_TWO_KEYS = ("beta", "gamma", "tau", "kappa", "lam", "per", "sensors_only", "batch")
 _BASELINES = ("ellis", "mpz")
 
 
@@ -88,6 +88,7 @@ def _defaults():
             # Level Two shaping (thesis Table 3.2)
             "beta": 2.0, "gamma": 0.9, "tau": 0.2, "kappa": 2.0, "lam": 1.0, "per": "observation",
             "sensors_only": False,
+            "batch": False,  # true: each N row of the Level-Two grid as one vmapped run (slower on 2 CPU cores)
             # a second Level-One run per trial with this ln SSL (e.g. -.inf: no source/sink outlier
             # handling), scored beside the main run (Fig. 3.16: delay error with and without the SSL)
             "reference_ln_ssl": None,
@@ -96,6 +97,9 @@ def _defaults():
         # defaults of topology.baselines.ellis_topology), "mpz" (Martin-Pryer-Zanetti with k = the true /
         # given number of agents)
         "baselines": [],
+        # Ellis et al. settings: window = window_factor * M * (t_n - t_1) / n (M sensors, n events),
+        # bin width = window / bins; null: the library defaults of ellis_topology
+        "ellis": {"window_factor": None, "bins": None, "weight": None},
         "output": {"plots": True},
         "targets": {"perfect_fraction_min": None, "worst_hamming_max": None, "mean_hamming_max": None,
                     "mean_err_a_max": None, "mean_delay_mse_max": None, "delay_mse_ratio_max": None,
@@ -147,6 +151,13 @@ def resolve_config(raw: dict) -> dict:
     if r is not None and (inf["n_agents"] is None or inf["ln_ssl"] is None):
         raise ConfigError("config: inference.reference_ln_ssl needs both inference.n_agents and inference.ln_ssl "
                           "(it compares two Level-One runs)")
+    for k in ("window_factor", "bins", "weight"):
+        v = cfg["ellis"][k]
+        if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0
+                              or not math.isfinite(v)):
+            raise ConfigError(f"config: ellis.{k} must be null or a finite number > 0, got {v!r}")
+    if cfg["ellis"]["bins"] is not None and cfg["ellis"]["window_factor"] is None:
+        raise ConfigError("config: ellis.bins needs ellis.window_factor")
     b = cfg["baselines"]
     if not isinstance(b, list) or any(x not in _BASELINES for x in b) or len(set(b)) != len(b):
         raise ConfigError(f"config: baselines must be a list of distinct names from {list(_BASELINES)}, got {b!r}")
@@ -261,10 +272,26 @@ def _grid_truth(l2, graph, sensors_only: bool, shaping: dict) -> dict:
                             "err_a_rank": rank((ai, aj))}}
 
 
+def _ellis(cfg, events):
+    from sensorcal_jax.topology import as_events
+    from sensorcal_jax.topology.baselines import ellis_topology
+
+    e = cfg["ellis"]
+    kw = {}
+    if e["window_factor"] is not None:
+        ev = as_events(events)
+        kw["window"] = float(e["window_factor"]) * ev.n_sensors * float(ev.times[-1] - ev.times[0]) / len(ev)
+        if e["bins"] is not None:
+            kw["bin_width"] = kw["window"] / float(e["bins"])
+    if e["weight"] is not None:
+        kw["weight"] = float(e["weight"])
+    return ellis_topology(events, **kw)
+
+
 def _extras(cfg, events, graph, positions, res, l2, seed) -> dict:
     """The reference Level-One run, the baselines, and Level Two's grid against the truth, for one trial."""
     from sensorcal_jax.topology import infer_topology
-    from sensorcal_jax.topology.baselines import ellis_topology, mpz_transition_matrix
+    from sensorcal_jax.topology.baselines import mpz_transition_matrix
 
     inf = cfg["inference"]
     out = {}
@@ -283,7 +310,7 @@ def _extras(cfg, events, graph, positions, res, l2, seed) -> dict:
         out["baselines"] = {}
         for name in cfg["baselines"]:
             t0 = time.perf_counter()
-            est = ellis_topology(events) if name == "ellis" else mpz_transition_matrix(events, k)
+            est = _ellis(cfg, events) if name == "ellis" else mpz_transition_matrix(events, k)
             b = {"runtime_s": time.perf_counter() - t0,
                  "n_edges": int(est.adjacency(THRESHOLD).sum())}
             if graph is not None:
@@ -291,7 +318,7 @@ def _extras(cfg, events, graph, positions, res, l2, seed) -> dict:
                 b.update({kk: met[kk] for kk in ("hamming_per_edge", "err_a", "delay_mse")})
             out["baselines"][name] = b
     if l2 is not None and graph is not None and l2.results is not None:
-        shaping = {k: inf[k] for k in _LEVEL_TWO_KEYS}
+        shaping = {k: inf[k] for k in _LEVEL_TWO_KEYS if k != "batch"}
         out["level_two_truth"] = _grid_truth(l2, graph, bool(inf["sensors_only"]), shaping)
     return out
 

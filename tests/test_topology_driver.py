@@ -133,6 +133,8 @@ def test_level_two_grid_is_scored_against_the_truth(tmp_path):
 
 @pytest.mark.parametrize("cfg, msg", [
     ({"baselines": ["ellis", "foo"]}, "baselines must be a list"),
+    ({"ellis": {"weight": -1.0}}, "ellis.weight must be"),
+    ({"ellis": {"bins": 50}, "baselines": ["ellis"]}, "ellis.bins needs ellis.window_factor"),
     ({"inference": {"reference_ln_ssl": -1.0}}, "reference_ln_ssl needs"),
     ({"inference": {"n_agents": 2, "ln_ssl": -5.0, "reference_ln_ssl": "x"}}, "reference_ln_ssl must be"),
     ({"inferense": {}}, "unknown key 'inferense'"),

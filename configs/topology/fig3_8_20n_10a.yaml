@@ -21,6 +21,11 @@ inference:
   max_iter: 50
   n_swap: 4             # as fig3_8.yaml
 baselines: [ellis, mpz]
+# Ellis et al. tuned for this problem on 8 OTHER graphs per size (12 and 20 nodes, 10 agents, seeds 500-507):
+# window_factor in {0.5..48} x bins in {25..150} x weight in {1..5}; mean Hamming/edge 0.141 (12 nodes) and
+# 0.191 (20 nodes) at the values below, vs 0.49 with the library defaults (window_factor 4, 50 bins, weight 3,
+# picked on 8-node 1-3 agent traffic).  Window = window_factor * M * (t_n - t_1) / n, about 32 mean delays.
+ellis: {window_factor: 32, bins: 150, weight: 4.0}
 targets:
   worst_hamming_max: 0.15
   ellis_mean_ratio_max: 0.25

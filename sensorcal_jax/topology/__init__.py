@@ -7,16 +7,17 @@
 - ``sensorcal_jax.models.ownership``: p(L, O | theta), its NumPy oracle, local deltas;
 - ``sampler``: the vectorised E-step (blocked parallel Observation Exchange Metropolis);
 - ``reference``: the thesis' plain NumPy sampler and the sequential reference of a blocked step;
-- ``mstep``: closed-form M-step; ``em``: the MCEM loop; ``metrics``: §4.1 errors;
+- ``mstep``: closed-form M-step; ``em``: the MCEM loop (``infer_topology_batch``: several ln SSL at one N
+  as one vectorised run); ``metrics``: §4.1 errors;
 - ``level2``: Level Two (§3), Q_simp over a grid of agent counts and ln(SSL);
 - ``baselines``: Ellis, Makris & Black delay histograms; Martin-Pryer-Zanetti estimator.
 """
-from .em import as_events, infer_topology
+from .em import as_events, infer_topology, infer_topology_batch
 from .metrics import delay_error, err_a, hamming_error_per_edge, topology_metrics
 from .result import SOURCE_SINK, TopologyResult
 from .baselines import ellis_topology, mpz_transition_matrix
 from .level2 import Level2Result, level_two, q_simp
 
-__all__ = ["infer_topology", "as_events", "TopologyResult", "SOURCE_SINK", "hamming_error_per_edge", "err_a",
-           "delay_error", "topology_metrics", "ellis_topology", "mpz_transition_matrix", "level_two", "q_simp",
-           "Level2Result"]
+__all__ = ["infer_topology", "infer_topology_batch", "as_events", "TopologyResult", "SOURCE_SINK",
+           "hamming_error_per_edge", "err_a", "delay_error", "topology_metrics", "ellis_topology",
+           "mpz_transition_matrix", "level_two", "q_simp", "Level2Result"]

@@ -26,6 +26,8 @@ import math
 import numbers
 import os
 import time
+from functools import partial
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -37,7 +39,7 @@ from .mstep import mstep, theta_change, transition_stats
 from .result import TopologyResult
 from .sampler import default_stride, estep
 
-__all__ = ["as_events", "infer_topology"]
+__all__ = ["as_events", "infer_topology", "infer_topology_batch"]
 
 
 def _is_int(x) -> bool:
@@ -76,27 +78,50 @@ def as_events(events, labels=None) -> Events:
     return ev
 
 
-def infer_topology(events, n_agents: int, ln_ssl: float, K: int = 20, seed: int = 0, *,
-                   family: str = "truncnorm", n_chains: int = 1, max_iter: int = 50, tol: float = 0.01,
-                   patience: int = 2,
-                   stride: int | None = None, n_single: int = 1, n_swap: int = 0, min_burnin: int = 1,
-                   max_burnin: int = 200,
-                   mu0: float | None = None, sd0: float | None = None, min_sd: float | None = None,
-                   ss_pseudocount: float = 1.0, a_pseudocount: float = 0.0, init_owner=None, labels=None,
-                   positions=None, verbose: bool = False) -> TopologyResult:
-    """Level-One topology inference with N = ``n_agents`` agents and source/sink likelihood exp(``ln_ssl``).
+def _check_ln_ssl(name, v) -> float:
+    if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Real) or math.isnan(v) or v == math.inf:
+        raise ValueError(f"{name} must be a real number or -inf, got {v!r}")
+    return float(v)
 
-    ``K`` samples per chain per E-step (thesis default 20), ``n_chains`` chains (in
-    the trailing axis; the M-step pools their K * n_chains samples).  ``n_swap`` > 0
-    adds that many tail-swap steps per sweep (``sampler.swap_step``; not in the
-    thesis, off by default) to the thesis' observation exchanges.  Returns a
-    ``TopologyResult`` (``.summary()``, ``.plot()``, ``.graph``).
-    """
+
+def _check_ln_ssl_values(values) -> tuple:
+    """The ln SSL values of a batch: a non-empty sequence of distinct reals or -inf."""
+    if isinstance(values, (str, bytes)) or isinstance(values, numbers.Number):
+        raise ValueError(f"ln_ssl_values must be a non-empty sequence, got {values!r}")
+    try:
+        vals = list(values)
+    except TypeError:
+        raise ValueError(f"ln_ssl_values must be a non-empty sequence, got {values!r}") from None
+    if not vals:
+        raise ValueError("ln_ssl_values must be non-empty")
+    vals = [_check_ln_ssl("ln_ssl_values: every value", v) for v in vals]
+    if len(set(vals)) != len(vals):
+        raise ValueError(f"ln_ssl_values has duplicate values: {vals}")
+    return tuple(vals)
+
+
+class _Setup(NamedTuple):
+    """Everything a Level-One run needs besides ln SSL (validated)."""
+
+    ev: Events
+    data: object  # OwnershipData
+    n: int
+    m: int
+    owner: jax.Array  # (n, C) int32 initial ownership
+    settings: dict
+    positions: np.ndarray | None
+
+
+def _check_n_agents(n_agents):
     if not _is_int(n_agents) or n_agents < 1:
         raise ValueError(f"n_agents must be an integer >= 1, got {n_agents!r}")
-    if isinstance(ln_ssl, (bool, np.bool_)) or not isinstance(ln_ssl, numbers.Real) or math.isnan(ln_ssl) \
-            or ln_ssl == math.inf:
-        raise ValueError(f"ln_ssl must be a real number or -inf, got {ln_ssl!r}")
+
+
+def _setup(events, n_agents, K, seed, *, family, n_chains, max_iter, tol, patience, stride, n_single, n_swap,
+           min_burnin, max_burnin, mu0, sd0, min_sd, ss_pseudocount, a_pseudocount, init_owner, labels,
+           positions) -> _Setup:
+    """Validate the Level-One arguments (all but ``n_agents`` and ``ln_ssl``, checked first by the callers),
+    load the events, fill in the defaults and draw the initial ownership from ``np.random.default_rng(seed)``."""
     for name, v, lo in (("K", K, 1), ("n_chains", n_chains, 1), ("max_iter", max_iter, 1), ("patience", patience, 1),
                         ("n_single", n_single, 0), ("n_swap", n_swap, 0), ("min_burnin", min_burnin, 0),
                         ("max_burnin", max_burnin, 1)):
@@ -133,7 +158,6 @@ def infer_topology(events, n_agents: int, ln_ssl: float, K: int = 20, seed: int 
             raise ValueError(f"positions must have shape ({m}, 2), got {positions.shape}")
 
     data = make_data(ev.times, ev.sensor, m)
-    theta = initial_params(m, mu0, sd0, float(ln_ssl))
     rng = np.random.default_rng(seed)
     if init_owner is None:
         owner = rng.integers(0, n_agents, size=(n, n_chains))
@@ -147,9 +171,88 @@ def infer_topology(events, n_agents: int, ln_ssl: float, K: int = 20, seed: int 
         if owner.min() < 0 or owner.max() >= n_agents:
             raise ValueError(f"init_owner: agent labels must lie in 0..{n_agents - 1}")
     owner = jnp.asarray(owner, jnp.int32)
-    ll0 = np.asarray(loglik(data, theta, owner, n_agents, family))
+    settings = dict(seed=int(seed), tol=float(tol), patience=int(patience), max_iter=int(max_iter), stride=stride,
+                    n_single=int(n_single), n_swap=int(n_swap),
+                    min_burnin=int(min_burnin), max_burnin=int(max_burnin), mu0=mu0, sd0=sd0, min_sd=min_sd,
+                    ss_pseudocount=float(ss_pseudocount), a_pseudocount=float(a_pseudocount))
+    return _Setup(ev, data, n, m, owner, settings, positions)
+
+
+def _initial_theta(su: _Setup, n_agents, ln_ssl, family):
+    """theta_0 for one ln SSL; ValueError when the initial ownership has zero likelihood under it."""
+    theta = initial_params(su.m, su.settings["mu0"], su.settings["sd0"], float(ln_ssl))
+    ll0 = np.asarray(loglik(su.data, theta, su.owner, n_agents, family))
     if not np.all(np.isfinite(ll0)):
         raise ValueError("init_owner has zero likelihood under the initial theta")
+    return theta
+
+
+def _history_entry(it, change, res, stats, A_new, n_swap, seconds) -> dict:
+    """One EM iteration's record, from one problem's E-step result and statistics (JAX or NumPy arrays)."""
+    nb = int(res.n_burnin)
+    burn = np.asarray(res.burnin_loglik)[: nb + 1].mean(1)
+    sll = np.asarray(res.sample_loglik).mean(1)
+    prop, acc, cand = (np.asarray(x).sum() for x in (res.proposed, res.accepted, res.candidates))
+    n_inner = float(stats.n_inner)
+    return {
+        "iteration": it + 1,
+        "change": change,
+        "n_burnin": nb,
+        "burnin_loglik": burn.tolist(),
+        "sample_loglik": sll.tolist(),
+        "mean_sample_loglik": float(sll.mean()),
+        "r_data": float(1.0 - float(stats.n_outlier) / n_inner) if n_inner else float("nan"),
+        "acceptance_rate": float(acc / prop) if prop else float("nan"),
+        "skipped_fraction": float(1.0 - prop / cand) if cand else float("nan"),
+        "proposals": int(prop),
+        "swap_acceptance_rate": (float(np.asarray(res.swap_accepted).sum() / np.asarray(res.swap_proposed).sum())
+                                 if n_swap else float("nan")),
+        "A": np.asarray(A_new, np.float64),
+        "seconds": seconds,
+    }
+
+
+def _print_entry(h, prefix=""):
+    print(f"{prefix}iter {h['iteration']:3d}  change {h['change']:.4f}  burn-in {h['n_burnin']:3d}  "
+          f"loglik {h['mean_sample_loglik']:.1f}  r_data {h['r_data']:.3f}  acc {h['acceptance_rate']:.3f}  "
+          f"{h['seconds']:.2f}s", flush=True)
+
+
+def _result(su: _Setup, theta, n_agents, family, K, n_chains, history, converged, wall, samples, settings):
+    theta_np = OwnershipParams(*(np.asarray(x, np.float64) for x in theta))
+    validate_params(theta_np, su.m)
+    return TopologyResult(
+        theta=theta_np, labels=tuple(su.ev.labels), n_agents=int(n_agents), family=family, K=int(K),
+        n_chains=int(n_chains), history=history, converged=bool(converged), wall_time_s=wall,
+        samples=np.asarray(samples), times=np.asarray(su.ev.times), sensor=np.asarray(su.ev.sensor),
+        settings=settings, positions=su.positions)
+
+
+def infer_topology(events, n_agents: int, ln_ssl: float, K: int = 20, seed: int = 0, *,
+                   family: str = "truncnorm", n_chains: int = 1, max_iter: int = 50, tol: float = 0.01,
+                   patience: int = 2,
+                   stride: int | None = None, n_single: int = 1, n_swap: int = 0, min_burnin: int = 1,
+                   max_burnin: int = 200,
+                   mu0: float | None = None, sd0: float | None = None, min_sd: float | None = None,
+                   ss_pseudocount: float = 1.0, a_pseudocount: float = 0.0, init_owner=None, labels=None,
+                   positions=None, verbose: bool = False) -> TopologyResult:
+    """Level-One topology inference with N = ``n_agents`` agents and source/sink likelihood exp(``ln_ssl``).
+
+    ``K`` samples per chain per E-step (thesis default 20), ``n_chains`` chains (in
+    the trailing axis; the M-step pools their K * n_chains samples).  ``n_swap`` > 0
+    adds that many tail-swap steps per sweep (``sampler.swap_step``; not in the
+    thesis, off by default) to the thesis' observation exchanges.  Returns a
+    ``TopologyResult`` (``.summary()``, ``.plot()``, ``.graph``).
+    Several ln SSL values at one N: ``infer_topology_batch`` (one vectorised run, same results).
+    """
+    _check_n_agents(n_agents)
+    ln_ssl = _check_ln_ssl("ln_ssl", ln_ssl)
+    su = _setup(events, n_agents, K, seed, family=family, n_chains=n_chains, max_iter=max_iter, tol=tol,
+                patience=patience, stride=stride, n_single=n_single, n_swap=n_swap, min_burnin=min_burnin,
+                max_burnin=max_burnin, mu0=mu0, sd0=sd0, min_sd=min_sd, ss_pseudocount=ss_pseudocount,
+                a_pseudocount=a_pseudocount, init_owner=init_owner, labels=labels, positions=positions)
+    data, n, owner, stride, min_sd = su.data, su.n, su.owner, su.settings["stride"], su.settings["min_sd"]
+    theta = _initial_theta(su, n_agents, ln_ssl, family)
     key = jax.random.key(seed)
     history = []
     converged = False
@@ -165,46 +268,136 @@ def infer_topology(events, n_agents: int, ln_ssl: float, K: int = 20, seed: int 
         stats = transition_stats(data, theta, pooled, n_agents=n_agents, family=family)
         new = mstep(stats, theta, min_sd, a_pseudocount, ss_pseudocount)
         change = theta_change(theta, new)
-        nb = int(res.n_burnin)
-        burn = np.asarray(res.burnin_loglik)[: nb + 1].mean(1)
-        sll = np.asarray(res.sample_loglik).mean(1)
-        prop, acc, cand = (np.asarray(x).sum() for x in (res.proposed, res.accepted, res.candidates))
-        n_inner = float(stats.n_inner)
-        h = {
-            "iteration": it + 1,
-            "change": change,
-            "n_burnin": nb,
-            "burnin_loglik": burn.tolist(),
-            "sample_loglik": sll.tolist(),
-            "mean_sample_loglik": float(sll.mean()),
-            "r_data": float(1.0 - float(stats.n_outlier) / n_inner) if n_inner else float("nan"),
-            "acceptance_rate": float(acc / prop) if prop else float("nan"),
-            "skipped_fraction": float(1.0 - prop / cand) if cand else float("nan"),
-            "proposals": int(prop),
-            "swap_acceptance_rate": (float(np.asarray(res.swap_accepted).sum() / np.asarray(res.swap_proposed).sum())
-                                     if n_swap else float("nan")),
-            "A": np.asarray(new.A, np.float64),
-            "seconds": time.perf_counter() - t0,
-        }
+        h = _history_entry(it, change, res, stats, new.A, n_swap, 0.0)
+        h["seconds"] = time.perf_counter() - t0
         history.append(h)
         if verbose:
-            print(f"iter {it + 1:3d}  change {change:.4f}  burn-in {nb:3d}  loglik {h['mean_sample_loglik']:.1f}"
-                  f"  r_data {h['r_data']:.3f}  acc {h['acceptance_rate']:.3f}  {h['seconds']:.2f}s", flush=True)
+            _print_entry(h)
         theta = new
         owner = samples[-1]
         calm = calm + 1 if change < tol else 0
         if calm >= patience:
             converged = True
             break
-    theta_np = OwnershipParams(*(np.asarray(x, np.float64) for x in theta))
-    validate_params(theta_np, m)
-    return TopologyResult(
-        theta=theta_np, labels=tuple(ev.labels), n_agents=int(n_agents), family=family, K=int(K),
-        n_chains=int(n_chains), history=history, converged=converged,
-        wall_time_s=time.perf_counter() - t_start, samples=np.asarray(samples), times=np.asarray(ev.times),
-        sensor=np.asarray(ev.sensor),
-        settings=dict(seed=int(seed), tol=float(tol), patience=int(patience), max_iter=int(max_iter), stride=stride,
-                      n_single=int(n_single), n_swap=int(n_swap),
-                      min_burnin=int(min_burnin), max_burnin=int(max_burnin), mu0=mu0, sd0=sd0, min_sd=min_sd,
-                      ss_pseudocount=float(ss_pseudocount), a_pseudocount=float(a_pseudocount)),
-        positions=positions)
+    return _result(su, theta, n_agents, family, K, n_chains, history, converged, time.perf_counter() - t_start,
+                   samples, su.settings)
+
+
+def _cell(tree, b):
+    """Cell ``b`` of a NamedTuple of batched (host) arrays; None fields stay None."""
+    return type(tree)(*(None if x is None else x[b] for x in tree))
+
+
+@partial(jax.jit, static_argnames=("n_agents", "K", "stride", "n_single", "n_swap", "family", "min_burnin",
+                                   "max_burnin"))
+def _batch_iteration(key, owner, data, theta, live, min_sd, a_pseudocount, ss_pseudocount, *, n_agents, K, stride,
+                     n_single, n_swap, family, min_burnin, max_burnin):
+    """One MCEM iteration of every cell of a batch: ``estep``, ``transition_stats`` and ``mstep`` vmapped over the
+    leading cell axis of ``owner`` (B, n, C) and ``theta``; ``key`` is shared (every cell uses the key sequence of
+    its own unbatched run, and those are all the same: one seed).  ``live`` (B,) marks the cells whose update is
+    kept: the others keep their theta and owner (they are computed, and their results discarded).
+    Returns (EStepResult, TransitionStats, new theta, next theta, next owner), all with the leading cell axis."""
+    def one(own, th):
+        res = estep(key, own, data, th, n_agents=n_agents, K=K, stride=stride, n_single=n_single, n_swap=n_swap,
+                    family=family, min_burnin=min_burnin, max_burnin=max_burnin)
+        k, n, c = res.samples.shape
+        pooled = jnp.transpose(res.samples, (1, 0, 2)).reshape(n, k * c)
+        stats = transition_stats(data, th, pooled, n_agents=n_agents, family=family)
+        return res, stats, mstep(stats, th, min_sd, a_pseudocount, ss_pseudocount)
+
+    res, stats, new = jax.vmap(one)(owner, theta)
+
+    def keep(a, b):
+        return jnp.where(live.reshape((-1,) + (1,) * (a.ndim - 1)), a, b)
+
+    theta_next = jax.tree_util.tree_map(keep, new, theta)
+    owner_next = keep(res.samples[:, -1], owner)
+    return res, stats, new, theta_next, owner_next
+
+
+def infer_topology_batch(events, n_agents: int, ln_ssl_values, K: int = 20, seed: int = 0, *,
+                         family: str = "truncnorm", n_chains: int = 1, max_iter: int = 50, tol: float = 0.01,
+                         patience: int = 2,
+                         stride: int | None = None, n_single: int = 1, n_swap: int = 0, min_burnin: int = 1,
+                         max_burnin: int = 200,
+                         mu0: float | None = None, sd0: float | None = None, min_sd: float | None = None,
+                         ss_pseudocount: float = 1.0, a_pseudocount: float = 0.0, init_owner=None, labels=None,
+                         positions=None, verbose: bool = False) -> list:
+    """``infer_topology`` for every value of ``ln_ssl_values`` at one N, as one vectorised run.
+
+    For one N every ln SSL shares every array shape, so the cells run together:
+    each EM iteration is one jitted call vmapping the E-step and the M-step over a
+    leading cell axis of theta and the ownership (``_batch_iteration``).  Returns a
+    list of ``TopologyResult``, one per value, in the given order.
+
+    * Randomness: cell v uses exactly what ``infer_topology(..., ln_ssl=v, seed=seed)``
+      uses -- the same initial ownership (``np.random.default_rng(seed)``, or
+      ``init_owner``) and the same key sequence (``jax.random.key(seed)``, split once
+      per iteration) -- so cell v reproduces the unbatched run up to floating-point
+      reassociation in the vectorised kernels (bit for bit on CPU in the tests).
+      Reassociation can flip a comparison that sits on a tie -- a Metropolis test, or
+      the burn-in rule's comparison of chain log likelihoods -- and let the chain part
+      from the unbatched one.  Seen: an ln SSL above the delay densities everywhere,
+      where every transition goes through the source/sink and the likelihood is flat
+      to float32 rounding; there the burn-in lengths and samples differ, theta (which
+      then does not depend on the ownership) does not.
+    * Convergence per cell: the stopping rule (``theta_change`` < ``tol`` for
+      ``patience`` consecutive iterations, or ``max_iter``) is applied to each cell
+      alone.  A stopped cell's theta, ownership and history are frozen; it is still
+      computed in the batch (dropping it would change the batch shape and
+      recompile), its results discarded.  The run ends when every cell has stopped.
+      The E-step's burn-in loop of the batch runs until the slowest cell is done
+      (the others' states are held, not advanced).
+    * Timing: ``wall_time_s`` of each result, and the ``seconds`` of each history
+      entry, are the batch's wall time (whole run; that iteration) divided by the
+      number of cells, so that they add up over the cells to the batch's total.
+      ``settings["batch_size"]`` is the number of cells.
+
+    Everything else (arguments, validation, history entries, the result) is as in
+    ``infer_topology``.
+    """
+    _check_n_agents(n_agents)
+    values = _check_ln_ssl_values(ln_ssl_values)
+    su = _setup(events, n_agents, K, seed, family=family, n_chains=n_chains, max_iter=max_iter, tol=tol,
+                patience=patience, stride=stride, n_single=n_single, n_swap=n_swap, min_burnin=min_burnin,
+                max_burnin=max_burnin, mu0=mu0, sd0=sd0, min_sd=min_sd, ss_pseudocount=ss_pseudocount,
+                a_pseudocount=a_pseudocount, init_owner=init_owner, labels=labels, positions=positions)
+    data, stride, min_sd = su.data, su.settings["stride"], su.settings["min_sd"]
+    B = len(values)
+    thetas = [_initial_theta(su, n_agents, v, family) for v in values]
+    theta = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *thetas)
+    owner = jnp.broadcast_to(su.owner, (B,) + su.owner.shape)
+    kw = dict(n_agents=n_agents, K=K, stride=stride, n_single=n_single, n_swap=n_swap, family=family,
+              min_burnin=min_burnin, max_burnin=max_burnin)
+    key = jax.random.key(seed)
+    histories = [[] for _ in range(B)]
+    live = np.ones(B, bool)
+    calm = np.zeros(B, int)
+    converged = np.zeros(B, bool)
+    final_theta, final_samples = [None] * B, [None] * B
+    t_start = time.perf_counter()
+    for it in range(max_iter):
+        t0 = time.perf_counter()
+        key, sub = jax.random.split(key)
+        res, stats, new, theta_next, owner_next = _batch_iteration(
+            sub, owner, data, theta, jnp.asarray(live), min_sd, a_pseudocount, ss_pseudocount, **kw)
+        res_h, stats_h, old_h, new_h = jax.device_get((res._replace(samples=None), stats, theta, new))
+        seconds = (time.perf_counter() - t0) / B
+        for b in np.flatnonzero(live):
+            new_b = _cell(new_h, b)
+            change = theta_change(_cell(old_h, b), new_b)
+            h = _history_entry(it, change, _cell(res_h, b), _cell(stats_h, b), new_b.A, n_swap, seconds)
+            histories[b].append(h)
+            if verbose:
+                _print_entry(h, f"ln SSL {values[b]:g}  ")
+            calm[b] = calm[b] + 1 if change < tol else 0
+            converged[b] = calm[b] >= patience
+            if converged[b] or it == max_iter - 1:
+                final_theta[b], final_samples[b] = new_b, np.asarray(res.samples[b])
+                live[b] = False
+        theta, owner = theta_next, owner_next
+        if not live.any():
+            break
+    wall = (time.perf_counter() - t_start) / B
+    return [_result(su, final_theta[b], n_agents, family, K, n_chains, histories[b], converged[b], wall,
+                    final_samples[b], dict(su.settings, batch_size=B)) for b in range(B)]

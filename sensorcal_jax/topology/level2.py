@@ -33,9 +33,18 @@ Readings of the thesis (ours, overridable):
 * Fig. 3.6's caption says tau = 0.1; Table 3.2 (the values "verified through
   simulations") says 0.2; we use Table 3.2.
 
-``level_two`` runs Level One once per grid cell in a plain Python loop (every
-cell with the same ``seed``: common random numbers); batching the grid into
-one vectorised run is future work.
+``level_two`` runs Level One on every grid cell with the same ``seed`` (common
+random numbers).  ``batch=True`` runs each N row as one vectorised run over its
+ln SSL values (``em.infer_topology_batch``: same shapes for one N, the cells'
+results equal the unbatched ones up to floating-point reassociation);
+``batch=False`` (the default) runs the cells one by one in a Python loop.  Rows
+of different N have different shapes (stride, agent masks) and stay a Python
+loop.  On 2 CPU cores the batch was the slower one (12-node graph, 4 agents,
+4000 observations, N in 2..7 x 6 ln SSL, K = 20, max_iter = 50, n_swap = 4:
+368 s against 265 s, the same iteration counts and Q_simp): a batch iteration
+costs about as much as one iteration of each cell in turn, its compilation
+takes ~25-35 s per N against ~20-25 s, and every cell of a row is computed
+until the row's slowest cell stops (2.4x the cell-iterations on that grid).
 """
 from __future__ import annotations
 
@@ -46,7 +55,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .em import as_events, infer_topology
+from .em import as_events, infer_topology, infer_topology_batch
 from .result import TopologyResult
 
 __all__ = ["Q_SIMP_DEFAULTS", "a_simp", "r_adj", "explained_ratio", "q_simp_terms", "q_simp", "level_two",
@@ -204,12 +213,16 @@ def _grid(name, values, kind):
 def level_two(events, n_agents_grid, ln_ssl_grid, K: int = 20, seed: int = 0, *, beta: float = 2.0,
               gamma: float = 0.9, tau: float = 0.2, kappa: float = 2.0, lam: float = 1.0,
               per: str = "observation", sensors_only: bool = False, keep_results: bool = True,
-              verbose: bool = False, **level_one_kwargs) -> Level2Result:
+              batch: bool = False, verbose: bool = False, **level_one_kwargs) -> Level2Result:
     """Run ``infer_topology`` on every (N, ln SSL) cell, score each with Q_simp, return the grid and the best cell.
 
     ``level_one_kwargs`` go to ``infer_topology`` unchanged (``max_iter``, ``n_chains``, ...).  Ties in Q_simp
     go to the first cell in row-major order (smaller N, then the earlier ln SSL); nan cells never win.
+    ``batch=True`` runs each N row as one ``infer_topology_batch`` call (its cells' ``wall_time_s`` are the
+    row's wall time / the number of ln SSL values); see the module docstring.
     """
+    if not isinstance(batch, (bool, np.bool_)):
+        raise ValueError(f"batch must be True or False, got {batch!r}")
     ng = _grid("n_agents_grid", n_agents_grid, "int")
     lg = _grid("ln_ssl_grid", ln_ssl_grid, "real")
     shaping = dict(beta=beta, gamma=gamma, tau=tau, kappa=kappa, lam=lam, per=per, sensors_only=sensors_only)
@@ -226,8 +239,11 @@ def level_two(events, n_agents_grid, ln_ssl_grid, K: int = 20, seed: int = 0, *,
     results = [[None] * len(lg) for _ in ng]
     t0 = time.perf_counter()
     for i, N in enumerate(ng):
-        for j, l in enumerate(lg):
-            res = infer_topology(ev, n_agents=N, ln_ssl=l, K=K, seed=seed, **level_one_kwargs)
+        if batch:
+            row = infer_topology_batch(ev, n_agents=N, ln_ssl_values=lg, K=K, seed=seed, **level_one_kwargs)
+        else:
+            row = (infer_topology(ev, n_agents=N, ln_ssl=l, K=K, seed=seed, **level_one_kwargs) for l in lg)
+        for j, (l, res) in enumerate(zip(lg, row)):
             terms = q_simp_terms(res, **shaping)
             Q[i, j], AS[i, j], RD[i, j], RA[i, j] = terms["q_simp"], terms["a_simp"], terms["r_data"], terms["r_adj"]
             s = res.summary()
@@ -245,5 +261,6 @@ def level_two(events, n_agents_grid, ln_ssl_grid, K: int = 20, seed: int = 0, *,
     return Level2Result(n_agents_grid=ng, ln_ssl_grid=lg, q_simp=Q, a_simp=AS, r_data=RD, r_adj=RA,
                         summaries=summaries, best_index=(bi, bj), best=results[bi][bj],
                         results=results if keep_results else None,
-                        settings=dict(K=int(K), seed=int(seed), **shaping, level_one=dict(level_one_kwargs)),
+                        settings=dict(K=int(K), seed=int(seed), **shaping, batch=bool(batch),
+                                      level_one=dict(level_one_kwargs)),
                         wall_time_s=time.perf_counter() - t0)
