@@ -1,6 +1,7 @@
 """Level-One topology benchmark (thesis Ch.3): sampler throughput and Level-One runs.
 
     python -m experiments.bench_topology [--out DIR] [--graphs G] [--seed S] [--quick]
+                                         [--skip-proposals] [--skip-level-one] [--skip-level-two]
 
 Data: the Ch.3 §4.1 simulator on random planar graphs (connected sub-graphs of
 a Delaunay triangulation, ``random_planar_graph``) with 12 nodes and 4 directed
@@ -28,6 +29,11 @@ observations.
     consecutive observations of one agent) present in the final sample; run
     twice: the thesis' sampler (observation exchanges only, the default) and
     with 4 tail-swap steps per sweep (``n_swap=4``, our addition).
+
+(c) The whole Level-Two grid on one more graph (same size, 8000 observations):
+    N in 2..7 x ln SSL in -7..-2, K = 20, n_swap = 4, Q_simp with the library's
+    default reading; wall time in all (compilation included: the first cell of
+    each N compiles), the selected cell and its Hamming error.
 
 Writes ``DIR/bench_topology.json`` and prints a table.
 """
@@ -166,6 +172,27 @@ def bench_level_one(cfg: dict, seed: int, n_swap: int = 0) -> list:
     return rows
 
 
+def bench_level_two(cfg: dict, seed: int, batch: bool = False) -> dict:
+    """(c) The whole Level-Two grid (N in 2..7 x ln SSL in -7..-2, 36 Level-One runs) on one graph."""
+    from sensorcal_jax.topology import level_two
+
+    g, tr, pos = _world(seed + 2000, 12, 4, cfg["n_obs"])
+    t0 = time.perf_counter()
+    l2 = level_two(tr, list(range(2, 8)), [-7.0, -6.0, -5.0, -4.0, -3.0, -2.0], K=20, seed=seed,
+                   max_iter=cfg["max_iter"], n_swap=4, batch=batch)
+    wall = time.perf_counter() - t0
+    best = l2.best
+    met = best.metrics(g)
+    cells = [c for row in l2.summaries for c in row]
+    first = [c["wall_time_s"] for c in cells[:: len(l2.ln_ssl_grid)]]  # the first cell of each N compiles
+    return {"batch": batch, "wall_s": wall, "cells": len(cells),
+            "cell_wall_s_median": float(np.median([c["wall_time_s"] for c in cells])),
+            "first_cell_of_each_n_wall_s": first,
+            "total_iterations": int(sum(c["n_iterations"] for c in cells)),
+            "best_n_agents": l2.best_n_agents, "best_ln_ssl": l2.best_ln_ssl,
+            "best_hamming_per_edge": met["hamming_per_edge"], "best_err_a": met["err_a"]}
+
+
 CONFIGS = {
     "full": dict(chains=(1, 8), jax_sweeps=10, numpy_sweeps=1, segments=4, graphs=10, n_obs=8000, max_iter=50),
     "quick": dict(chains=(1,), jax_sweeps=3, numpy_sweeps=1, segments=1, graphs=1, n_obs=8000, max_iter=10),
@@ -179,6 +206,8 @@ def main(argv=None):
     ap.add_argument("--graphs", type=int, default=None)
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--skip-level-one", action="store_true")
+    ap.add_argument("--skip-proposals", action="store_true")
+    ap.add_argument("--skip-level-two", action="store_true")
     a = ap.parse_args(argv)
     os.environ.setdefault("JAX_PLATFORMS", "cpu")
     cfg = dict(CONFIGS["quick" if a.quick else "full"])
@@ -190,16 +219,17 @@ def main(argv=None):
     result = {"config": {k: list(v) if isinstance(v, tuple) else v for k, v in cfg.items()}, "seed": a.seed,
               "machine": {"platform": platform.platform(), "python": sys.version.split()[0], "jax": jax.__version__,
                           "cpu_count": os.cpu_count(), "devices": [str(d) for d in jax.devices()]}}
-    print("(a) observation-exchange proposals per second, same data, same target, one run")
-    pb = bench_proposals(cfg, a.seed)
-    result["proposals"] = pb
-    print(f"  {'sampler':<22}{'proposals':>12}{'seconds':>10}{'per second':>14}{'vs NumPy':>10}")
-    print(f"  {'numpy reference':<22}{pb['numpy']['proposals']:>12d}{pb['numpy']['seconds']:>10.2f}"
-          f"{pb['numpy']['per_second']:>14.0f}{1.0:>10.1f}")
-    for C in cfg["chains"]:
-        r = pb[f"jax_C{C}"]
-        print(f"  {'jax blocked, C=' + str(C):<22}{r['proposals']:>12d}{r['seconds']:>10.2f}{r['per_second']:>14.0f}"
-              f"{r['speedup_vs_numpy']:>10.1f}")
+    if not a.skip_proposals:
+        print("(a) observation-exchange proposals per second, same data, same target, one run")
+        pb = bench_proposals(cfg, a.seed)
+        result["proposals"] = pb
+        print(f"  {'sampler':<22}{'proposals':>12}{'seconds':>10}{'per second':>14}{'vs NumPy':>10}")
+        print(f"  {'numpy reference':<22}{pb['numpy']['proposals']:>12d}{pb['numpy']['seconds']:>10.2f}"
+              f"{pb['numpy']['per_second']:>14.0f}{1.0:>10.1f}")
+        for C in cfg["chains"]:
+            r = pb[f"jax_C{C}"]
+            print(f"  {'jax blocked, C=' + str(C):<22}{r['proposals']:>12d}{r['seconds']:>10.2f}"
+                  f"{r['per_second']:>14.0f}{r['speedup_vs_numpy']:>10.1f}")
     for variant, n_swap in (("level_one", 0), ("level_one_swap4", 4)):
         if a.skip_level_one:
             break
@@ -223,6 +253,15 @@ def main(argv=None):
         print(f"  zero Hamming error: {lo['share_zero_hamming'] * 100:.0f}% of {len(rows)} graphs; mean Hamming/edge "
               f"{lo['mean_hamming_per_edge']:.4f}; mean Err_A {lo['mean_err_a']:.3f}; median wall "
               f"{lo['wall_s_median']:.1f} s (first run incl. compile {lo['wall_s_first_run_incl_compile']:.1f} s)")
+    if not a.skip_level_two:
+        print(f"(c) the whole Level-Two grid, N in 2..7 x ln SSL in -7..-2 (36 Level-One runs), 12 nodes / 4 agents / "
+              f"{cfg['n_obs']} observations, K = 20, n_swap = 4, cells in a Python loop")
+        r = bench_level_two(cfg, a.seed)
+        result["level_two"] = r
+        print(f"  {r['wall_s']:.0f} s for {r['cells']} cells ({r['total_iterations']} EM iterations; median cell "
+              f"{r['cell_wall_s_median']:.1f} s; first cell of each N, with compilation: "
+              + ", ".join(f"{x:.0f}" for x in r["first_cell_of_each_n_wall_s"]) + " s); selected N = "
+              f"{r['best_n_agents']}, ln SSL = {r['best_ln_ssl']:g}, Hamming/edge {r['best_hamming_per_edge']:.4f}")
     path = os.path.join(a.out, "bench_topology.json")
     with open(path, "w") as f:
         json.dump(result, f, indent=1, default=float)

@@ -108,6 +108,15 @@ def test_reference_run_and_baselines_are_scored_per_trial(tmp_path):
         assert agg[f"{name}_mean_hamming_per_edge"] == pytest.approx(b["hamming_per_edge"])
         assert agg[f"trials_worse_than_{name}"] == int(t0["hamming_per_edge"] > b["hamming_per_edge"])
     assert s["checks"]["ellis_never_better"]["value"] == agg["trials_worse_than_ellis"]
+    # the thesis-style figures from this run directory
+    from experiments import plot_topology
+
+    for fig in ("fig3_8", "fig3_14"):
+        png = tmp_path / f"{fig}.png"
+        assert plot_topology.main([fig, str(out), "--out", str(png)]) == 0
+        assert png.stat().st_size > 1000
+    with pytest.raises(SystemExit, match="does not exist"):
+        plot_topology.main(["fig3_8", str(tmp_path / "nowhere"), "--out", str(tmp_path / "x.png")])
 
 
 def test_level_two_grid_is_scored_against_the_truth(tmp_path):

@@ -1,0 +1,97 @@
+"""Thesis-style figures from ``experiments.topology`` run directories (their ``summary.json``).
+
+    python -m experiments.plot_topology fig3_8 RUN_12n_4a RUN_12n_10a RUN_20n_4a RUN_20n_10a --out docs/fig3_8.png
+    python -m experiments.plot_topology fig3_14 RUN_12n_10a RUN_20n_10a --out docs/fig3_14.png
+
+fig3_8: one histogram of the Hamming error per directed edge per run (Fig. 3.8);
+fig3_14: ours against the Ellis et al. baseline on the same trials (Fig. 3.14; the runs must have
+``baselines: [ellis, ...]``).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+
+import numpy as np
+
+
+def _load(run_dir):
+    path = os.path.join(run_dir, "summary.json")
+    try:
+        with open(path) as f:
+            s = json.load(f)
+    except FileNotFoundError:
+        raise SystemExit(f"error: {path} does not exist (not an experiments.topology output directory)") from None
+    rows = [r for r in s["per_trial"] if "hamming_per_edge" in r]
+    if not rows:
+        raise SystemExit(f"error: {path} has no trial scored against a true graph")
+    return s, rows
+
+
+def _title(s):
+    return s.get("config_name") or "run"
+
+
+def fig3_8(runs, out):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    n = len(runs)
+    fig, axes = plt.subplots(1, n, figsize=(3.2 * n, 3.0), squeeze=False)
+    for ax, d in zip(axes[0], runs):
+        s, rows = _load(d)
+        h = np.array([r["hamming_per_edge"] for r in rows])
+        bins = np.arange(0, max(0.2, h.max()) + 0.0125, 0.0125)
+        ax.hist(h, bins=bins, color="tab:blue")
+        ax.set_title(f"{_title(s)}\n{np.mean(h == 0) * 100:.0f}% perfect, worst {h.max():.3f}", fontsize=9)
+        ax.set_xlabel("Hamming error per edge")
+    axes[0][0].set_ylabel("graphs")
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+
+
+def fig3_14(runs, out):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    n = len(runs)
+    fig, axes = plt.subplots(1, n, figsize=(4.2 * n, 3.2), squeeze=False)
+    for ax, d in zip(axes[0], runs):
+        s, rows = _load(d)
+        if not all("ellis" in r.get("baselines", {}) for r in rows):
+            raise SystemExit(f"error: {d}: the run has no Ellis baseline (baselines: [ellis])")
+        ours = np.array([r["hamming_per_edge"] for r in rows])
+        ell = np.array([r["baselines"]["ellis"]["hamming_per_edge"] for r in rows])
+        bins = np.linspace(0, max(ell.max(), ours.max()) + 1e-9, 30)
+        ax.hist(ell, bins=bins, alpha=0.6, label=f"Ellis et al. (mean {ell.mean():.3f})", color="tab:red")
+        ax.hist(ours, bins=bins, alpha=0.8, label=f"MCEM, ours (mean {ours.mean():.4f})", color="tab:blue")
+        ax.set_title(f"{_title(s)}: {len(rows)} graphs", fontsize=9)
+        ax.set_xlabel("Hamming error per edge")
+        ax.legend(fontsize=8)
+    axes[0][0].set_ylabel("graphs")
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="python -m experiments.plot_topology", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("figure", choices=["fig3_8", "fig3_14"])
+    ap.add_argument("runs", nargs="+", help="experiments.topology output directories")
+    ap.add_argument("--out", required=True)
+    a = ap.parse_args(argv)
+    (fig3_8 if a.figure == "fig3_8" else fig3_14)(a.runs, a.out)
+    print(f"wrote {a.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
