@@ -87,7 +87,7 @@ def _defaults():
             "a_pseudocount": 0.0,
             # Level Two shaping (thesis Table 3.2)
             "beta": 2.0, "gamma": 0.9, "tau": 0.2, "kappa": 2.0, "lam": 1.0, "per": "observation",
-            "sensors_only": False,
+            "sensors_only": True,  # A_simp over the sensor block (see topology.level2)
             "batch": False,  # true: each N row of the Level-Two grid as one vmapped run (slower on 2 CPU cores)
             # a second Level-One run per trial with this ln SSL (e.g. -.inf: no source/sink outlier
             # handling), scored beside the main run (Fig. 3.16: delay error with and without the SSL)

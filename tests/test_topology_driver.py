@@ -135,7 +135,7 @@ def test_level_two_grid_is_scored_against_the_truth(tmp_path):
     i, j = [1, 2].index(t0["n_agents"]), [-8.0, -4.0].index(t0["ln_ssl"])
     assert t0["err_a"] == pytest.approx(err[i, j])  # the selected cell is the reported solution
     assert lt["selected_err_a_rank"] == pytest.approx((1 + np.sum(err < err[i, j])) / 4)
-    assert lt["alt_reading"]["sensors_only"] is True and lt["alt_reading"]["n_agents"] in (1, 2)
+    assert lt["alt_reading"]["sensors_only"] is False and lt["alt_reading"]["n_agents"] in (1, 2)
     assert s["aggregate"]["n_agents_correct_fraction"] == float(t0["n_agents"] == 2)
     assert set(s["checks"]) == {"n_agents_correct", "selected_err_a_rank"}
 

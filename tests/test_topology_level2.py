@@ -62,7 +62,7 @@ def test_r_adj_by_hand():
 
 
 def test_q_simp_each_term_on_a_hand_built_result():
-    # M = 2 sensors + source/sink; A_simp over all 9 entries
+    # M = 2 sensors + source/sink; A_simp over the 2 x 2 sensor block (default) or all 9 entries
     A = [[0.0, 0.8, 0.2], [0.6, 0.0, 0.4], [0.5, 0.5, 0.0]]
     a_full = 0.64 + 0.04 + 0.36 + 0.16 + 0.25 + 0.25
     a_sens = 0.64 + 0.36
@@ -73,16 +73,18 @@ def test_q_simp_each_term_on_a_hand_built_result():
     assert explained_ratio(res) == pytest.approx(r_obs)
     assert explained_ratio(res, per="transition") == pytest.approx(0.8)
     t = q_simp_terms(res)
-    assert t["a_simp"] == pytest.approx(a_full) and t["r_data"] == pytest.approx(r_obs)
+    assert t["a_simp"] == pytest.approx(a_sens) and t["r_data"] == pytest.approx(r_obs)
     assert t["r_adj"] == pytest.approx(math.exp(-(r_obs - 0.9) ** 2 / 0.2))
-    assert t["q_simp"] == pytest.approx(a_full ** 2 * math.exp(-(r_obs - 0.9) ** 2 / 0.2))
+    assert t["q_simp"] == pytest.approx(a_sens ** 2 * math.exp(-(r_obs - 0.9) ** 2 / 0.2))
     assert q_simp(res) == t["q_simp"]
-    # the options: sensor block only, Level One's r_data, other shaping values, an explicit r_data
-    assert q_simp(res, sensors_only=True, per="transition") == pytest.approx(
-        a_sens ** 2 * math.exp(-(0.8 - 0.9) ** 2 / 0.2))
+    # the options: the full A, Level One's r_data, other shaping values, an explicit r_data
+    assert q_simp(res, sensors_only=False, per="transition") == pytest.approx(
+        a_full ** 2 * math.exp(-(0.8 - 0.9) ** 2 / 0.2))
     assert q_simp(res, beta=1, kappa=1, lam=2, gamma=0.5, tau=1.0) == pytest.approx(
+        1.4 * math.exp(-(r_obs - 0.5) ** 2) ** 2)  # beta = 1: the block sums to 0.8 + 0.6
+    assert q_simp(res, sensors_only=False, beta=1, kappa=1, lam=2, gamma=0.5, tau=1.0) == pytest.approx(
         3.0 * math.exp(-(r_obs - 0.5) ** 2) ** 2)
-    assert q_simp(res, r_data=0.9) == pytest.approx(a_full ** 2)
+    assert q_simp(res, r_data=0.9) == pytest.approx(a_sens ** 2)
     with pytest.raises(ValueError, match="per must be"):
         explained_ratio(res, per="edge")
 
@@ -91,7 +93,7 @@ def test_level_two_grid_search_on_a_small_simulation(capsys):
     """8-node planar graph (32 directed edges), 3 agents, 3000 observations; N in {2, 3, 5}, ln SSL in {-8, -4}.
     Level One is cut to K = 10, max_iter = 6 (most of the ~40 s is Level One's JIT compilation, once per N).
     Which N wins is reported, not asserted: on 5 such graphs at K = 20, max_iter = 30 the true N = 3 won 3 times
-    (N = 2 the other 2) with A_simp over the full (M+1) x (M+1) A, 5 times with ``sensors_only=True``."""
+    (N = 2 the other 2) with A_simp over the full (M+1) x (M+1) A, 5 times with ``sensors_only=True`` (the default)."""
     rng = np.random.default_rng(0)
     pos, und = random_planar_graph(8, edge_ratio=2.0, rng=rng)
     g = graph_from_undirected(pos * 100.0, und)

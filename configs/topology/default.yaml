@@ -19,7 +19,6 @@ inference:
   K: 20
   max_iter: 30
   n_swap: 0
-  # sensors_only: false is the library's (full-A) reading of A_simp.  On this seed-0 graph it picks
-  # N = 7, ln SSL = -5 (Hamming/edge 0.23, ~80 s on 2 CPU cores); sensors_only: true picks the true
-  # N = 4 (ln SSL = -7, Hamming 0) -- one graph, not evidence enough to change the default here.
-  sensors_only: false
+  # A_simp over the sensor block (the library default; see topology.level2 and fig3_18.yaml: true N on
+  # 20/20 graphs there, 17/20 with the full-A reading sensors_only: false)
+  sensors_only: true

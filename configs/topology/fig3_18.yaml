@@ -5,6 +5,8 @@
 # the best 20% of the grid (mean over graphs of (1 + #cells with a smaller Err_A) / 36 <= 0.2; the
 # per-graph fraction within the best 20% is reported beside it).  The summary also reports what the
 # other reading of A_simp (sensors_only flipped) would have selected on the same runs.
+# Measured (seed 0, 2 CPU cores, 1233 s): true N selected on 20/20 graphs, all with zero Hamming error,
+# mean Err_A rank 0.036 (PASS both); the full-A reading on the same runs: 17/20, mean rank 0.12.
 name: fig3_18
 seed: 0
 trials: 20
@@ -24,7 +26,7 @@ inference:
   K: 20
   max_iter: 50
   n_swap: 4
-  sensors_only: false
+  sensors_only: true    # the library default; false = A_simp over the full A incl. the source/sink
 targets:
   n_agents_correct_min: 0.8
   selected_err_a_rank_max: 0.2

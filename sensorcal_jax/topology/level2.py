@@ -16,12 +16,19 @@ The quotient (thesis.md lines 450-460, shaping values Table 3.2, lines 598-601):
 
 Readings of the thesis (ours, overridable):
 
-* A is the whole (M+1) x (M+1) transition matrix of Level One, source/sink row
-  and column included (the model's A, §2.3); ``sensors_only=True`` sums the
-  M x M sensor block instead.
-  On 5 simulated 8-node graphs (3 agents, 3000 observations, N in {2, 3, 5},
-  ln SSL in {-8, -4}, K = 20, max_iter = 30) the full-A reading picked the true
-  N = 3 on 3 graphs (N = 2 on 2), the sensor-block reading on all 5.
+* A is the M x M sensor block of Level One's transition matrix (the default,
+  ``sensors_only=True``); ``sensors_only=False`` sums the whole (M+1) x (M+1)
+  matrix, source/sink row and column included (the model's A, §2.3, the other
+  literal reading).  The sensor block is the default because it selects
+  better: on configs/topology/fig3_18.yaml (20 graphs, 12 nodes, 4 agents, 4000
+  observations, N in 2..7 x ln SSL in -7..-2) it picked the true N = 4 on 20/20
+  graphs, every selection with zero Hamming error, mean Err_A rank 0.036 in
+  the grid; the full-A reading picked N = 4 on 17/20 (N = 6 or 7 on three, with
+  Hamming/edge up to 0.52), mean rank 0.12.  A full-A sum rewards rows that put
+  their mass on the source/sink (a large a_{i,SS} squares to a large term), so
+  it favours too many agents with a too-high SSL.  Earlier, on 5 8-node graphs
+  (3 agents, 3000 observations, N in {2, 3, 5}, ln SSL in {-8, -4}), full A
+  picked the true N on 3, the sensor block on all 5.
 * "Explained" observations are the ones Level One's last E-step samples reach
   by a *direct* sensor-to-sensor transition (the data "incorporated into the
   parameter updates", line 433), under the theta that drove that E-step:
@@ -109,7 +116,7 @@ def explained_ratio(result: TopologyResult, per: str = "observation") -> float:
 
 
 def q_simp_terms(result: TopologyResult, *, beta: float = 2.0, gamma: float = 0.9, tau: float = 0.2,
-                 kappa: float = 2.0, lam: float = 1.0, per: str = "observation", sensors_only: bool = False,
+                 kappa: float = 2.0, lam: float = 1.0, per: str = "observation", sensors_only: bool = True,
                  r_data: float | None = None) -> dict:
     """{a_simp, r_data, r_adj, q_simp} of a Level-One result; ``r_data`` overrides the one from the result."""
     kappa, lam = _real("kappa", kappa), _real("lam", lam)
@@ -212,7 +219,7 @@ def _grid(name, values, kind):
 
 def level_two(events, n_agents_grid, ln_ssl_grid, K: int = 20, seed: int = 0, *, beta: float = 2.0,
               gamma: float = 0.9, tau: float = 0.2, kappa: float = 2.0, lam: float = 1.0,
-              per: str = "observation", sensors_only: bool = False, keep_results: bool = True,
+              per: str = "observation", sensors_only: bool = True, keep_results: bool = True,
               batch: bool = False, verbose: bool = False, **level_one_kwargs) -> Level2Result:
     """Run ``infer_topology`` on every (N, ln SSL) cell, score each with Q_simp, return the grid and the best cell.
 
