@@ -21,7 +21,8 @@ at 0.1 as [from, to] label pairs without the source/sink, ``n_agents``,
 ``ln_ssl``, ``data_ratio``, with Level Two ``q_simp``, with truth
 ``hamming_per_edge`` and ``err_a``); ``summary.json`` (per-trial records, the
 aggregate and ``checks`` against ``targets``); figures ``topology.png`` and,
-with Level Two, ``level2.png`` (trial 0), unless --no-plots.
+``delays.png`` (delay histograms of the strongest edges with their fitted densities) and, with Level Two,
+``level2.png`` (trial 0), unless --no-plots.
 """
 from __future__ import annotations
 
@@ -428,6 +429,8 @@ def _plot(out_dir, res, l2, graph, positions):
     import matplotlib.pyplot as plt
 
     fig = res.plot(path=os.path.join(out_dir, "topology.png"), positions=positions, true_graph=graph)
+    plt.close(fig)
+    fig = res.plot_delays(path=os.path.join(out_dir, "delays.png"))
     plt.close(fig)
     if l2 is not None:
         fig = l2.plot(path=os.path.join(out_dir, "level2.png"))

@@ -54,6 +54,15 @@ def test_quick_config_writes_every_output(tmp_path):
     assert resolved["inference"]["n_agents"] == 2 and resolved["output"]["plots"] is False
 
 
+def test_plots_are_written(tmp_path):
+    cfg = yaml.safe_load(open(QUICK))
+    cfg["trials"] = 1
+    out = tmp_path / "o"
+    assert topology.main([_write(tmp_path, cfg), "--out", str(out), "--quiet"]) == 0
+    for f in ("topology.png", "delays.png"):
+        assert (out / f).stat().st_size > 1000, f
+
+
 def test_events_file_round_trip_and_targets(tmp_path):
     from sensorcal_jax.io.events import save_events
     from sensorcal_jax.topology import as_events

@@ -145,3 +145,24 @@ def test_level_two_input_validation():
         level_two(ev, [2], [-5.0], tau=0)
     with pytest.raises(ValueError, match="per must be"):
         level_two(ev, [2], [-5.0], per="edge")
+
+
+def test_edge_delays_and_delay_plot_on_a_hand_built_result(tmp_path):
+    """edge_delays: consecutive observations of each agent, minus the ones explained by the source/sink."""
+    A = [[0.0, 0.9, 0.1], [0.9, 0.0, 0.1], [0.5, 0.5, 0.0]]
+    theta = OwnershipParams(np.asarray(A), np.full((2, 2), 10.0), np.full((2, 2), 1.0), np.float64(-8.0))
+    times = np.array([0.0, 1.0, 10.0, 11.5, 20.0, 60.0])
+    sensor = np.array([0, 1, 1, 0, 0, 1], np.int32)
+    owner = np.array([0, 1, 0, 1, 0, 0])  # agent 0: 0 -> 10 -> 20 -> 60 (s 0, 1, 0, 1); agent 1: 1 -> 11.5 (1, 0)
+    res = TopologyResult(theta=theta, labels=("a", "b"), n_agents=2, family="truncnorm", K=1, n_chains=1,
+                         history=[], converged=True, wall_time_s=0.0, samples=owner[None, :, None], times=times,
+                         sensor=sensor)
+    d = res.edge_delays()
+    # agent 0: a->b 10 (direct), b->a 10 (direct), a->b 40 (density ~ e^-450 < SSL: through the source/sink)
+    # agent 1: b->a 10.5 (direct)
+    assert set(d) == {(0, 1), (1, 0)}
+    np.testing.assert_allclose(d[(0, 1)], [10.0])
+    np.testing.assert_allclose(np.sort(d[(1, 0)]), [10.0, 10.5])
+    fig = res.plot_delays(path=tmp_path / "delays.png")
+    assert (tmp_path / "delays.png").stat().st_size > 1000
+    assert len([ax for ax in fig.axes if ax.has_data()]) == 2  # the two edges above the threshold

@@ -176,3 +176,64 @@ class TopologyResult:
         if path is not None:
             fig.savefig(path, dpi=120)
         return fig
+
+    def edge_delays(self, sample: int = -1, chain: int = 0) -> dict:
+        """{(i, j): observed delays} of the sensor-to-sensor transitions in one sampled ownership vector.
+
+        Every pair of consecutive observations of one agent is a transition i -> j after dt; those the model
+        explains through the source/sink (density below SSL under the fitted theta) are left out, as the
+        M-step leaves them out of the delay fits.
+        """
+        from ..models.ownership import numpy_delay_logpdf
+
+        own = np.asarray(self.samples)[sample, :, chain]
+        t, s = np.asarray(self.times, float), np.asarray(self.sensor, int)
+        mu, sd = np.asarray(self.theta.mu, float), np.asarray(self.theta.sd, float)
+        ln_ssl = float(np.asarray(self.theta.ln_ssl))
+        out: dict = {}
+        for a in np.unique(own):
+            idx = np.flatnonzero(own == a)  # time order: observations are sorted by time
+            for u, v in zip(idx[:-1], idx[1:]):
+                i, j, dt = int(s[u]), int(s[v]), float(t[v] - t[u])
+                if numpy_delay_logpdf(dt, mu[i, j], sd[i, j], self.family) >= ln_ssl:
+                    out.setdefault((i, j), []).append(dt)
+        return {k: np.asarray(v) for k, v in out.items()}
+
+    def plot_delays(self, path=None, threshold: float = THRESHOLD, max_edges: int = 12, sample: int = -1):
+        """Delay histograms of the strongest inferred edges with their fitted densities (cf. thesis Fig. 3.28).
+
+        The histogram is of the delays the final sampled ownership assigns to each edge (the data of the last
+        M-step, without the source/sink transitions); the curve is the fitted delay density.
+        """
+        import matplotlib.pyplot as plt
+
+        from ..models.ownership import numpy_delay_logpdf
+
+        m = self.n_sensors
+        A = np.asarray(self.theta.A, float)[:m, :m]
+        mu, sd = np.asarray(self.theta.mu, float), np.asarray(self.theta.sd, float)
+        edges = [(int(i), int(j)) for i, j in zip(*np.nonzero(A > threshold))]
+        edges.sort(key=lambda e: -A[e])
+        edges = edges[: int(max_edges)]
+        delays = self.edge_delays(sample=sample)
+        cols = min(4, max(1, len(edges)))
+        rows = max(1, -(-len(edges) // cols))
+        fig, axes = plt.subplots(rows, cols, figsize=(3.0 * cols, 2.4 * rows), squeeze=False)
+        for ax, (i, j) in zip(axes.flat, edges):
+            d = delays.get((i, j), np.zeros(0))
+            hi = max(mu[i, j] + 4 * sd[i, j], d.max() if d.size else 0.0)
+            if d.size:
+                ax.hist(d, bins=20, range=(0, hi), density=True, color="0.7")
+            x = np.linspace(0, hi, 200)
+            ax.plot(x, np.exp([numpy_delay_logpdf(v, mu[i, j], sd[i, j], self.family) for v in x]),
+                    color="tab:red", lw=1.5)
+            ax.set_title(f"{self.labels[i]} -> {self.labels[j]}: a = {A[i, j]:.2f}, {d.size} delays", fontsize=8)
+            ax.tick_params(labelsize=7)
+        for ax in list(axes.flat)[len(edges):]:
+            ax.axis("off")
+        fig.suptitle(f"delays of the {len(edges)} strongest edges; red: fitted {self.family}", fontsize=9)
+        fig.tight_layout()
+        if path is not None:
+            fig.savefig(path, dpi=110)
+        return fig
+
