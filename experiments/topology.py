@@ -382,43 +382,33 @@ def aggregate(records: list[dict]) -> dict:
     return out
 
 
+# (check name, targets key, aggregate key, comparison, note after the target value)
+_CHECKS = (
+    ("perfect_fraction", "perfect_fraction_min", "perfect_fraction", ">=", ""),
+    ("worst_hamming", "worst_hamming_max", "max_hamming_per_edge", "<=", ""),
+    ("mean_hamming", "mean_hamming_max", "mean_hamming_per_edge", "<=", ""),
+    ("mean_err_a", "mean_err_a_max", "mean_err_a", "<=", ""),
+    ("mean_delay_mse", "mean_delay_mse_max", "mean_delay_mse", "<=", ""),
+    ("delay_mse_ratio", "delay_mse_ratio_max", "delay_mse_ratio", "<=", " (vs reference_ln_ssl run)"),
+    ("ellis_mean_ratio", "ellis_mean_ratio_max", "ellis_mean_ratio", "<=", " (ours / Ellis mean Hamming)"),
+    ("n_agents_correct", "n_agents_correct_min", "n_agents_correct_fraction", ">=", ""),
+    ("selected_err_a_rank", "selected_err_a_rank_max", "selected_err_a_rank_mean", "<=",
+     " (mean over graphs of the selected cell's Err_A rank in the grid)"),
+)
+
+
 def _checks(cfg, agg):
+    """{name: {value, target, pass}} for every target given whose aggregate exists (nan fails)."""
     t = cfg["targets"]
     checks = {}
-
-    def add(name, key, target, ok):
-        checks[name] = {"value": agg[key], "target": target, "pass": bool(ok)}
-
-    if t["perfect_fraction_min"] is not None and "perfect_fraction" in agg:
-        add("perfect_fraction", "perfect_fraction", f">= {t['perfect_fraction_min']}",
-            agg["perfect_fraction"] >= t["perfect_fraction_min"])
-    if t["worst_hamming_max"] is not None and "max_hamming_per_edge" in agg:
-        add("worst_hamming", "max_hamming_per_edge", f"<= {t['worst_hamming_max']}",
-            agg["max_hamming_per_edge"] <= t["worst_hamming_max"])
-    if t["mean_hamming_max"] is not None and "mean_hamming_per_edge" in agg:
-        add("mean_hamming", "mean_hamming_per_edge", f"<= {t['mean_hamming_max']}",
-            agg["mean_hamming_per_edge"] <= t["mean_hamming_max"])
-    if t["mean_err_a_max"] is not None and "mean_err_a" in agg:
-        add("mean_err_a", "mean_err_a", f"<= {t['mean_err_a_max']}", agg["mean_err_a"] <= t["mean_err_a_max"])
-    if t["mean_delay_mse_max"] is not None and "mean_delay_mse" in agg:
-        add("mean_delay_mse", "mean_delay_mse", f"<= {t['mean_delay_mse_max']}",
-            agg["mean_delay_mse"] <= t["mean_delay_mse_max"])
-    if t["delay_mse_ratio_max"] is not None and "delay_mse_ratio" in agg:
-        add("delay_mse_ratio", "delay_mse_ratio", f"<= {t['delay_mse_ratio_max']} (vs reference_ln_ssl run)",
-            agg["delay_mse_ratio"] <= t["delay_mse_ratio_max"])
-    if t["ellis_mean_ratio_max"] is not None and "ellis_mean_ratio" in agg:
-        add("ellis_mean_ratio", "ellis_mean_ratio", f"<= {t['ellis_mean_ratio_max']} (ours / Ellis mean Hamming)",
-            agg["ellis_mean_ratio"] <= t["ellis_mean_ratio_max"])
+    for name, tkey, akey, op, note in _CHECKS:
+        if t[tkey] is not None and akey in agg:
+            ok = agg[akey] >= t[tkey] if op == ">=" else agg[akey] <= t[tkey]
+            checks[name] = {"value": agg[akey], "target": f"{op} {t[tkey]}{note}", "pass": bool(ok)}
     if t["ellis_never_better"] and "trials_worse_than_ellis" in agg:
-        add("ellis_never_better", "trials_worse_than_ellis", "== 0 trials where Ellis beats ours",
-            agg["trials_worse_than_ellis"] == 0)
-    if t["n_agents_correct_min"] is not None and "n_agents_correct_fraction" in agg:
-        add("n_agents_correct", "n_agents_correct_fraction", f">= {t['n_agents_correct_min']}",
-            agg["n_agents_correct_fraction"] >= t["n_agents_correct_min"])
-    if t["selected_err_a_rank_max"] is not None and "selected_err_a_rank_mean" in agg:
-        add("selected_err_a_rank", "selected_err_a_rank_mean",
-            f"<= {t['selected_err_a_rank_max']} (mean over graphs of the selected cell's Err_A rank in the grid)",
-            agg["selected_err_a_rank_mean"] <= t["selected_err_a_rank_max"])
+        checks["ellis_never_better"] = {"value": agg["trials_worse_than_ellis"],
+                                        "target": "== 0 trials where Ellis beats ours",
+                                        "pass": agg["trials_worse_than_ellis"] == 0}
     return checks
 
 
