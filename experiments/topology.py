@@ -191,12 +191,17 @@ def _world(cfg, trial):
 
 
 # -- one trial ----------------------------------------------------------------------------------------------------
+def _level_one_kwargs(inf: dict) -> dict:
+    """The given (non-null) ``inference`` keys that go to ``infer_topology`` unchanged."""
+    return {k: inf[k] for k in _LEVEL_ONE_KEYS if inf[k] is not None}
+
+
 def _infer(cfg, events, positions, seed):
     """(TopologyResult, Level2Result or None)."""
     from sensorcal_jax.topology import infer_topology, level_two
 
     inf = cfg["inference"]
-    l1 = {k: inf[k] for k in _LEVEL_ONE_KEYS if inf[k] is not None}
+    l1 = _level_one_kwargs(inf)
     if inf["n_agents"] is not None and inf["ln_ssl"] is not None:
         res = infer_topology(events, n_agents=int(inf["n_agents"]), ln_ssl=float(inf["ln_ssl"]), K=int(inf["K"]),
                              seed=seed, positions=positions, **l1)
@@ -297,7 +302,7 @@ def _extras(cfg, events, graph, positions, res, l2, seed) -> dict:
     inf = cfg["inference"]
     out = {}
     if inf["reference_ln_ssl"] is not None:
-        l1 = {k: inf[k] for k in _LEVEL_ONE_KEYS if inf[k] is not None}
+        l1 = _level_one_kwargs(inf)
         ref = infer_topology(events, n_agents=int(inf["n_agents"]), ln_ssl=float(inf["reference_ln_ssl"]),
                              K=int(inf["K"]), seed=seed, positions=positions, **l1)
         r = {"ln_ssl": float(ref.ln_ssl), "data_ratio": float(ref.r_data), "n_iterations": int(ref.n_iterations),
