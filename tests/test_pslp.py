@@ -32,7 +32,7 @@ def _grid_posterior(model, ranges, fixed_pos, free, lo, hi, n=400, directional=T
     return mean, cov, pts, w
 
 
-def _chains(model, ranges, pos, free, lo, hi, p_rot, p_ref, C, n_sweeps, seed, x0):
+def _chains(model, ranges, pos, free, lo, hi, p_rot, p_ref, C, n_sweeps, seed, x0, p_tri=0.0, drop_hastings=False):
     n = ranges.shape[0]
     fixed = np.ones(n, bool)
     fixed[free] = False
@@ -41,7 +41,10 @@ def _chains(model, ranges, pos, free, lo, hi, p_rot, p_ref, C, n_sweeps, seed, x
     lower[fixed] = pos[fixed]
     upper[fixed] = pos[fixed]
     data = build_range_data(ranges, fixed, lower, upper, directional=True)
-    prop = ring_proposal(data, None, p_rot, p_ref)
+    prop = ring_proposal(data, None, p_rot, p_ref, p_tri, model)
+    if drop_hastings:  # a deliberately wrong kernel, for the power checks
+        fn = prop.fn
+        prop = prop._replace(fn=lambda *a: (lambda o: (o[0], 0.0 * o[1], o[2]))(fn(*a)))
     sweep = build_sweep(lambda x, i, new: local_delta(model, data, x, i, new), order="random", proposal=prop)
     start = np.repeat(pos[:, :, None], C, axis=2)
     start[free] = np.asarray(x0)[:, None]
@@ -109,6 +112,93 @@ def test_ring_moves_keep_the_exact_posterior_three_beacons():
     assert np.all(np.abs(z) < 4.5), z
     zv = (x.var(0, ddof=1) - np.diag(cov)) / (np.diag(cov) * math.sqrt(2 / (C - 1)))
     assert np.all(np.abs(zv) < 4.5), zv
+
+
+def _four_central_beacons(seed):
+    """Ch.6 §3's first stage for one sensor: four beacons near the centre, the sensor near a
+    corner; sqrt-distance noise.  Its box posterior has stranding local maxima in far corners."""
+    pos = np.array([[64.7, 64.2], [42.6, 68.5], [44.5, 39.0], [73.1, 44.1], [92.0, 9.0]])
+    rng = np.random.default_rng(seed)
+    d = np.linalg.norm(pos[:, None] - pos[None], axis=-1)
+    ranges = np.maximum(d + rng.normal(0, 1, d.shape) * np.sqrt(d), 0)
+    np.fill_diagonal(ranges, np.nan)
+    ranges[:4, :4] = np.nan
+    return pos, ranges
+
+
+def test_trilateration_move_keeps_the_exact_posterior_and_escapes_a_far_corner():
+    """Trilateration alone (no walk-breaking ring moves), all chains started in the OPPOSITE
+    corner (2, 98), where the box makes a local maximum: the iid final states of C chains must
+    match the grid posterior's mean and variance (z on the MC sd), and the plain random walk
+    from the same start must stay stranded (the test has power)."""
+    model = MeasurementModel("gaussian_sqrt")
+    pos, ranges = _four_central_beacons(3)
+    mean, cov, pts, w = _grid_posterior(model, ranges, pos, 4, 0.0, 100.0, n=300)
+    C = 3000
+    x = _chains(model, ranges, pos, 4, 0.0, 100.0, 0.0, 0.0, C, 150, 5, [2.0, 98.0], p_tri=0.3)
+    z = (x.mean(0) - mean) / np.sqrt(np.diag(cov) / C)
+    assert np.all(np.abs(z) < 4.5), z
+    zv = (x.var(0, ddof=1) - np.diag(cov)) / (np.diag(cov) * math.sqrt(2 / (C - 1)))
+    assert np.all(np.abs(zv) < 4.5), zv
+    far = np.linalg.norm(pts - [2.0, 98.0], axis=1) < 40
+    assert w[far].sum() < 1e-6  # the start corner holds no posterior mass
+    x_rw = _chains(model, ranges, pos, 4, 0.0, 100.0, 0.0, 0.0, 500, 150, 6, [2.0, 98.0])
+    assert np.mean(np.linalg.norm(x_rw - [2.0, 98.0], axis=1) < 40) > 0.9
+
+
+def test_trilateration_hastings_factor_on_an_elongated_posterior():
+    """Two beacons seen almost head-on: the sensor's posterior is long across the beacon line
+    (sd 0.56 x 5.0) while the trilateration proposal is a round Gaussian, so q varies strongly
+    over the posterior.  With the Hastings factor the iid final states match the grid; with it
+    dropped the y variance is off by > 5 MC sd (the test has power against a wrong factor)."""
+    model = MeasurementModel("gaussian_const", sigma=1.0)
+    pos = np.array([[40.0, 50.0], [60.0, 50.0], [50.0, 53.0]])
+    rng = np.random.default_rng(0)
+    d = np.linalg.norm(pos[:, None] - pos[None], axis=-1)
+    ranges = d + rng.normal(0, 1.0, d.shape)
+    np.fill_diagonal(ranges, np.nan)
+    ranges[0, 1] = ranges[1, 0] = np.nan
+    mean, cov, _, _ = _grid_posterior(model, ranges, pos, 2, 0.0, 100.0, n=400)
+    C = 3000
+
+    def z_scores(x):
+        zm = (x.mean(0) - mean) / np.sqrt(np.diag(cov) / C)
+        zv = (x.var(0, ddof=1) - np.diag(cov)) / (np.diag(cov) * math.sqrt(2 / (C - 1)))
+        return np.abs(np.concatenate([zm, zv]))
+
+    good = z_scores(_chains(model, ranges, pos, 2, 0.0, 100.0, 0.0, 0.0, C, 150, 5, [50.0, 40.0], p_tri=0.6))
+    assert np.all(good < 4.5), good
+    bad = z_scores(_chains(model, ranges, pos, 2, 0.0, 100.0, 0.0, 0.0, C, 150, 5, [50.0, 40.0], p_tri=0.6,
+                           drop_hastings=True))
+    assert bad.max() > 5.0, bad
+
+
+def test_trilateration_proposal_density_is_normalised():
+    """q of move 3 (two Gaussians plus the uniform defensive part) integrates to 1 over the box
+    when the Gaussians sit well inside: the Hastings factor uses its exact constants."""
+    from sensorcal_jax.localization.proposals import circle_points, trilateration_log_q
+
+    xj, xk = np.array([40.0, 45.0]), np.array([60.0, 52.0])
+    cp, cm = circle_points(xj, xk, 18.0, 15.0, np)
+    assert abs(np.linalg.norm(cp - xj) - 18.0) < 1e-9 and abs(np.linalg.norm(cm - xk) - 15.0) < 1e-9
+    lo, hi = np.zeros(2), np.full(2, 100.0)
+    g = np.linspace(0.025, 99.975, 2000)
+    X, Y = np.meshgrid(g, g, indexing="ij")
+    y = np.stack([X.ravel(), Y.ravel()])
+    q = np.exp(trilateration_log_q(y, cp[:, None], cm[:, None], 9.0, lo, hi, np))
+    assert abs(q.sum() * 0.05 ** 2 - 1.0) < 1e-3
+    # circles that miss: both points are the radical-line foot, on the centre line
+    a, b = circle_points(xj, xk, 5.0, 5.0, np)
+    np.testing.assert_allclose(a, b)
+    u = (xk - xj) / np.linalg.norm(xk - xj)
+    assert abs(u[0] * (a - xj)[1] - u[1] * (a - xj)[0]) < 1e-9
+
+
+def test_trilateration_settings_are_validated():
+    with pytest.raises(ValueError, match="p_trilat"):
+        PSLPSettings(p_trilat=1.2)
+    with pytest.raises(ValueError, match="p_rotate \\+ p_reflect \\+ p_trilat"):
+        PSLPSettings(p_rotate=0.4, p_reflect=0.4, p_trilat=0.3)
 
 
 def test_nuts_final_stage_samples_the_exact_box_truncated_posterior():

@@ -530,15 +530,15 @@ def _sweep_problem(seed, kind):
     return model, r, fixed, lower, upper, active, x0, scales, sites
 
 
-@_jit(0, 1, 2, 3, 4)
-def _run_sweep(model, order, p_rotate, p_reflect, gaussian, data, active, key, pos, scales, sites):
+@_jit(0, 1, 2, 3, 4, 5)
+def _run_sweep(model, order, p_rotate, p_reflect, p_trilat, gaussian, data, active, key, pos, scales, sites):
     """One JAX sweep, and the random numbers it consumed.
 
     The data are a traced argument, so one compilation serves every seed.  build_sweep
     draws its randomness internally as sweep_randomness(key, sites, site_dim, chain_shape,
     order, dtype, proposal.n_aux); the same call here returns those draws for the reference.
     """
-    prop = gaussian_site_proposal if gaussian else ring_proposal(data, active, p_rotate, p_reflect)
+    prop = gaussian_site_proposal if gaussian else ring_proposal(data, active, p_rotate, p_reflect, p_trilat, model)
     sweep = build_sweep(lambda x, i, new: local_delta(model, data, x, i, new, active, ALL_TERMS),
                         order, proposal=prop)
     state, info = sweep(key, init(pos), scales, sites)
@@ -552,11 +552,11 @@ def _sweep_data(r, fixed, lower, upper, kind):
     return _pad_censored(data, n - 1)
 
 
-def _compare_sweeps(seed, kind, order, p_rotate, p_reflect, gaussian=False):
+def _compare_sweeps(seed, kind, order, p_rotate, p_reflect, gaussian=False, p_trilat=0.0):
     model, r, fixed, lower, upper, active, x0, scales, sites = _sweep_problem(seed, kind)
     data = _sweep_data(r, fixed, lower, upper, kind)
     kernel = NumpyRangeKernel(model, r, lower, upper, directional=True, active=active,
-                              p_rotate=p_rotate, p_reflect=p_reflect)
+                              p_rotate=p_rotate, p_reflect=p_reflect, p_trilat=p_trilat)
     n_aux = 0 if gaussian else 4
     pos = jnp.asarray(x0)
     xs = [x0[:, :, c].astype(np.float64) for c in range(C_SWEEP)]
@@ -564,7 +564,8 @@ def _compare_sweeps(seed, kind, order, p_rotate, p_reflect, gaussian=False):
     n_decisions = n_accepted = 0
     moves_seen = set()
     for t, key in enumerate(jax.random.split(jax.random.PRNGKey(seed), N_SWEEPS)):
-        pos, acc, prop, rnd = _run_sweep(model, order, p_rotate, p_reflect, gaussian, data, jnp.asarray(active),
+        pos, acc, prop, rnd = _run_sweep(model, order, p_rotate, p_reflect, p_trilat, gaussian, data,
+                                         jnp.asarray(active),
                                          key, pos, jnp.asarray(scales)[:, None], jnp.asarray(sites))
         assert rnd.aux.shape == (len(sites), n_aux, C_SWEEP)
         site, noise, aux, log_u = (np.asarray(v, np.float64) for v in rnd)
@@ -577,9 +578,9 @@ def _compare_sweeps(seed, kind, order, p_rotate, p_reflect, gaussian=False):
             X = xs[c].copy()
             for s in range(len(site)):
                 a_s = aux[s, :, c] if n_aux else np.zeros(4)
-                new, mv = kernel.propose(X, site[s], noise[s, :, c], a_s, scales[site[s]])
+                new, mv, log_h = kernel.propose(X, site[s], noise[s, :, c], a_s, scales[site[s]])
                 moves_seen.add(mv)
-                delta = kernel.local_delta(X, site[s], new)
+                delta = kernel.local_delta(X, site[s], new) + log_h
                 if np.isfinite(delta):
                     min_margin = min(min_margin, abs(log_u[s, c] - delta))
                 if log_u[s, c] < delta:
@@ -599,19 +600,22 @@ def _compare_sweeps(seed, kind, order, p_rotate, p_reflect, gaussian=False):
     return n_decisions, n_accepted, moves_seen, acc
 
 
-@pytest.mark.parametrize("seed, kind, order, p_rotate, p_reflect", [
-    (1, "gaussian_sqrt", "systematic", 0.2, 0.2),
-    (2, "lognormal", "random", 0.3, 0.3),
-    (3, "gaussian_const", "random", 0.0, 0.0),  # no ring moves: plain random walk through ring_proposal
+@pytest.mark.parametrize("seed, kind, order, p_rotate, p_reflect, p_trilat", [
+    (1, "gaussian_sqrt", "systematic", 0.2, 0.2, 0.0),
+    (2, "lognormal", "random", 0.3, 0.3, 0.0),
+    (3, "gaussian_const", "random", 0.0, 0.0, 0.0),  # no ring moves: plain random walk through ring_proposal
+    (7, "gaussian_sqrt", "random", 0.2, 0.2, 0.3),  # with trilateration (Hastings factor)
+    (8, "lognormal", "systematic", 0.1, 0.1, 0.4),
+    (6, "gaussian_prop", "random", 0.0, 0.0, 0.5),
 ])
-def test_jax_sweep_matches_numpy_reference(seed, kind, order, p_rotate, p_reflect):
-    n_dec, n_acc, moves, _ = _compare_sweeps(seed, kind, order, p_rotate, p_reflect)
+def test_jax_sweep_matches_numpy_reference(seed, kind, order, p_rotate, p_reflect, p_trilat):
+    n_dec, n_acc, moves, acc = _compare_sweeps(seed, kind, order, p_rotate, p_reflect, p_trilat=p_trilat)
     # the comparison is not vacuous: both accepts and rejects happened, and the ring moves ran
     assert 0 < n_acc < n_dec
-    if p_rotate > 0:
-        assert {0, 1, 2} <= moves
-    else:
-        assert moves == {0}
+    expect = {0} | ({1, 2} if p_rotate > 0 else set()) | ({3} if p_trilat > 0 else set())
+    assert expect <= moves and moves <= {0, 1, 2, 3}
+    if p_trilat > 0:
+        assert np.asarray(acc)[3].sum() > 0  # some trilateration jumps were accepted
 
 
 def test_ring_proposal_without_ring_moves_is_the_gaussian_walk():
@@ -621,8 +625,8 @@ def test_ring_proposal_without_ring_moves_is_the_gaussian_walk():
     data = _sweep_data(r, fixed, lower, upper, "gaussian_const")
     args = (data, jnp.asarray(active), jax.random.PRNGKey(7), jnp.asarray(x0), jnp.asarray(scales)[:, None],
             jnp.asarray(sites))
-    a = _run_sweep(model, "random", 0.0, 0.0, False, *args)
-    b = _run_sweep(model, "random", 0.0, 0.0, True, *args)
+    a = _run_sweep(model, "random", 0.0, 0.0, 0.0, False, *args)
+    b = _run_sweep(model, "random", 0.0, 0.0, 0.0, True, *args)
     np.testing.assert_array_equal(np.asarray(a[0]), np.asarray(b[0]))
     np.testing.assert_array_equal(np.asarray(a[1]).sum(0), np.asarray(b[1]).sum(0))
 
@@ -631,7 +635,7 @@ def test_jax_gaussian_walk_matches_numpy_reference_without_aux():
     model, r, fixed, lower, upper, active, x0, scales, sites = _sweep_problem(3, "gaussian_const")
     kernel = NumpyRangeKernel(model, r, lower, upper, directional=True, active=active)  # p_rotate = p_reflect = 0
     data = _sweep_data(r, fixed, lower, upper, "gaussian_const")
-    *_, rnd = _run_sweep(model, "random", 0.0, 0.0, True, data, jnp.asarray(active), jax.random.PRNGKey(3),
+    *_, rnd = _run_sweep(model, "random", 0.0, 0.0, 0.0, True, data, jnp.asarray(active), jax.random.PRNGKey(3),
                          jnp.asarray(x0), jnp.asarray(scales)[:, None], jnp.asarray(sites))
     site, noise, aux, log_u = (np.asarray(v, np.float64) for v in rnd)
     assert aux.shape[1] == 0
@@ -671,6 +675,6 @@ def test_sweep_accepts_per_site_scales_of_shape_n_sites():
     model, r, fixed, lower, upper, active, x0, scales, sites = _sweep_problem(3, "gaussian_const")
     data = _sweep_data(r, fixed, lower, upper, "gaussian_const")
     args = (data, jnp.asarray(active), jax.random.PRNGKey(7), jnp.asarray(x0))
-    a = _run_sweep(model, "random", 0.0, 0.0, True, *args, jnp.asarray(scales), jnp.asarray(sites))
-    b = _run_sweep(model, "random", 0.0, 0.0, True, *args, jnp.asarray(scales)[:, None], jnp.asarray(sites))
+    a = _run_sweep(model, "random", 0.0, 0.0, 0.0, True, *args, jnp.asarray(scales), jnp.asarray(sites))
+    b = _run_sweep(model, "random", 0.0, 0.0, 0.0, True, *args, jnp.asarray(scales)[:, None], jnp.asarray(sites))
     np.testing.assert_array_equal(np.asarray(a[0]), np.asarray(b[0]))

@@ -10,17 +10,32 @@ three symmetric moves for sensor i:
    theta ~ U(-pi, pi): keeps d_ij, moves along the ring of j (probability p_rot)
 2. reflection across the line through two localized neighbours j, k: keeps
    d_ij and d_ik, flips the sensor to the mirror solution (probability p_ref)
+3. trilateration (probability p_tri): for two localized neighbours j, k, the
+   two intersections c+-  of the circles |x - x_j| = rho_ij, |x - x_k| = rho_ik
+   (rho = the pair's mean reading; exp(mean log reading) for log-normal data;
+   the foot of the radical line when the circles miss); x' = c_s + tau eps
+   with s = +- at random, tau^2 = sd(rho_ij)^2 / w_ij + sd(rho_ik)^2 / w_ik, or,
+   with probability ``TRI_UNIFORM``, x' uniform over the site's prior box (a
+   defensive component: it keeps q(x) >= TRI_UNIFORM / area, so a chain
+   stranded in a far corner mode can still accept the jump back).  An
+   independence-type move (it does not look at x) that jumps between the
+   separated modes of a ring posterior, which the walk and the rotation
+   cannot cross (e.g. a sensor that sees only four beacons near the centre,
+   Ch.6 §3's first stage); Hastings factor q(x) / q(x'),
+   q(y) = TRI_UNIFORM / area + (1 - TRI_UNIFORM) (N(y; c+, tau^2) + N(y; c-, tau^2)) / 2.
 
 The move type is drawn once per step for all chains (``n_shared_aux=1``), so
 ``lax.switch`` evaluates only the chosen move; a random-walk step then costs a
 random walk (computing every branch for every chain made the mixture 2-4x
 slower per proposal).
 
-Why this is plain Metropolis (no Hastings correction): the move type and the
+Why moves 1-2 are plain Metropolis (no Hastings correction): the move type and the
 neighbours j, k are drawn from distributions that depend only on the data and
 the stage's active set, never on positions; given them, a rotation by theta is
 undone by -theta (equally likely) and a reflection is its own inverse, and both
-preserve Lebesgue measure.  ``tests/test_pslp.py`` checks invariance against a
+preserve Lebesgue measure.  Move 3's proposal density q depends only on the
+other sites and the data (fixed during the step), so q(x)/q(x') is the exact
+Hastings factor.  ``tests/test_pslp.py`` checks invariance against a
 grid-quadrature posterior.  A site with fewer eligible neighbours than a move
 needs falls back to the random walk (and is counted as move 0).
 """
@@ -32,9 +47,12 @@ import jax
 import jax.numpy as jnp
 
 from ..mcmc.single_site import SiteProposal, random_walk_move
-from ..models.range import RangeData
+from ..models.range import MeasurementModel, RangeData
 
-__all__ = ["ring_proposal"]
+__all__ = ["ring_proposal", "circle_points", "range_estimate", "trilateration_log_q", "TRI_UNIFORM"]
+
+#: weight of the uniform-over-the-box component of the trilateration proposal
+TRI_UNIFORM = 0.1
 
 
 def _pick(eligible, u):
@@ -55,9 +73,70 @@ def _gather_rows(position, rows):
     return out.T.reshape((d,) + c_shape)
 
 
-def ring_proposal(data: RangeData, active=None, p_rotate: float = 0.1, p_reflect: float = 0.1) -> SiteProposal:
-    if not (0 <= p_rotate and 0 <= p_reflect and p_rotate + p_reflect < 1):
-        raise ValueError(f"need p_rotate, p_reflect >= 0 with sum < 1, got {p_rotate}, {p_reflect}")
+def range_estimate(model: MeasurementModel | None, rbar, w, xp=jnp):
+    """(rho, var) of a pair from its statistics: the range estimate and its variance sd(rho)^2 / w."""
+    kind = "gaussian_sqrt" if model is None else model.kind
+    if kind == "lognormal":
+        rho = xp.exp(rbar)
+        sd = rho * model.sigma_log
+    else:
+        rho = xp.maximum(rbar, 0.0)
+        sd = (model or MeasurementModel()).sd(xp.maximum(rho, 1e-6), xp)
+    return rho, sd * sd / xp.maximum(w, 1.0)
+
+
+def circle_points(xj, xk, rj, rk, xp=jnp):
+    """The two intersections of circles (xj, rj), (xk, rk), shape (2, ...) each, coordinates first.
+
+    Where the circles miss (or one holds the other) both points are the foot of
+    the radical line on the centre line, i.e. the closest compromise.
+    """
+    u = xk - xj
+    dd = xp.sqrt(xp.sum(u * u, axis=0) + 1e-12)
+    u = u / dd
+    a = (rj * rj - rk * rk + dd * dd) / (2.0 * dd)
+    h = xp.sqrt(xp.maximum(rj * rj - a * a, 0.0))
+    perp = xp.stack([-u[1], u[0]])
+    base = xj + a * u
+    return base + h * perp, base - h * perp
+
+
+def trilateration_log_q(y, cp, cm, var, lo, hi, xp=jnp):
+    """log q(y) of move 3 (y, cp, cm: (2, ...); var: (...); lo, hi: (2,) the site's box)."""
+    lp = -0.5 * xp.sum((y - cp) ** 2, axis=0) / var
+    lm = -0.5 * xp.sum((y - cm) ** 2, axis=0) / var
+    m = xp.maximum(lp, lm)
+    log_gauss = m + xp.log(0.5 * xp.exp(lp - m) + 0.5 * xp.exp(lm - m)) - xp.log(2.0 * math.pi * var)
+    area = xp.prod(hi - lo)
+    inside = xp.all((y >= lo.reshape((2,) + (1,) * (y.ndim - 1))) & (y <= hi.reshape((2,) + (1,) * (y.ndim - 1))),
+                    axis=0)
+    log_unif = xp.where(inside, math.log(TRI_UNIFORM) - xp.log(area), -xp.inf)
+    return xp.logaddexp(log_unif, math.log1p(-TRI_UNIFORM) + log_gauss)
+
+
+def uniform_in_box(noise, lo, hi, xp=jnp):
+    """A uniform point of the box [lo, hi] from standard normal ``noise`` (2, ...) via Phi."""
+    ndtr = jax.scipy.special.ndtr if xp is jnp else _np_ndtr
+    sh = (2,) + (1,) * (noise.ndim - 1)
+    return lo.reshape(sh) + (hi - lo).reshape(sh) * ndtr(noise)
+
+
+def _np_ndtr(x):
+    from scipy.special import ndtr
+
+    return ndtr(x)
+
+
+def _check_probs(p_rotate, p_reflect, p_trilat):
+    if not (0 <= p_rotate and 0 <= p_reflect and 0 <= p_trilat and p_rotate + p_reflect + p_trilat < 1):
+        raise ValueError(f"need p_rotate, p_reflect, p_trilat >= 0 with sum < 1, got {p_rotate}, {p_reflect}, "
+                         f"{p_trilat}")
+
+
+def ring_proposal(data: RangeData, active=None, p_rotate: float = 0.1, p_reflect: float = 0.1,
+                  p_trilat: float = 0.0, model: MeasurementModel | None = None) -> SiteProposal:
+    """The move mixture above; ``model`` (for move 3's range estimates) defaults to gaussian_sqrt."""
+    _check_probs(p_rotate, p_reflect, p_trilat)
 
     def fn(position, i, cur, noise, aux, scale, coord_mask):
         if cur.ndim == 1:  # a single chain: add a chain axis of 1
@@ -73,8 +152,11 @@ def ring_proposal(data: RangeData, active=None, p_rotate: float = 0.1, p_reflect
         # aux[0] is shared by all chains (n_shared_aux = 1): one move type per step, so
         # lax.switch computes only that move (random-walk steps cost a random walk)
         sel = aux[0].reshape(-1)[0]
-        want = jnp.where(sel >= 1.0 - p_reflect, 2, jnp.where(sel >= 1.0 - p_rotate - p_reflect, 1, 0))
-        kind = jnp.where((want == 1) & (n < 1), 0, jnp.where((want == 2) & (n < 2), 0, want))
+        want = jnp.where(sel >= 1.0 - p_reflect, 2, jnp.where(sel >= 1.0 - p_rotate - p_reflect, 1,
+                         jnp.where(sel >= 1.0 - p_rotate - p_reflect - p_trilat, 3, 0)))
+        frozen = jnp.any(coord_mask < 1)  # a frame-fixing site keeps a coordinate: no trilateration
+        kind = jnp.where((want == 1) & (n < 1), 0, jnp.where(((want == 2) | (want == 3)) & (n < 2), 0, want))
+        kind = jnp.where((kind == 3) & frozen, 0, kind)
 
         def rw_move(_):
             return random_walk_move(cur, noise, scale, coord_mask), zero.astype(jnp.int32)
@@ -87,21 +169,51 @@ def ring_proposal(data: RangeData, active=None, p_rotate: float = 0.1, p_reflect
             c, s = jnp.cos(theta), jnp.sin(theta)
             return xj + jnp.stack([c * v[0] - s * v[1], s * v[0] + c * v[1]]), jnp.ones_like(zero, jnp.int32)
 
-        def ref_move(_):
+        def pair():
             sj, _n = _pick(elig, aux[1])
             karange = jnp.arange(nb.shape[0]).reshape((-1,) + (1,) * sj.ndim)
             elig2 = elig.reshape(karange.shape) & (karange != sj[None])
             idx = jnp.minimum(jnp.floor(aux[2] * (n - 1)), jnp.maximum(n - 2, 0)).astype(jnp.int32)
             cum = jnp.cumsum(elig2.astype(jnp.int32), axis=0)  # (K, *C)
-            sk = jnp.sum(cum < (idx + 1)[None], axis=0)
+            sk = jnp.clip(jnp.sum(cum < (idx + 1)[None], axis=0), 0, nb.shape[0] - 1)
+            return sj, sk
+
+        def ref_move(_):
+            sj, sk = pair()
             xj = _gather_rows(position, nb[sj])
-            xk = _gather_rows(position, nb[jnp.clip(sk, 0, nb.shape[0] - 1)])
+            xk = _gather_rows(position, nb[sk])
             u = xk - xj
             u = u / jnp.sqrt(jnp.sum(u * u, axis=0) + 1e-12)
             v = cur - xj
             return xj + 2.0 * jnp.sum(v * u, axis=0) * u - v, jnp.full_like(zero, 2, jnp.int32)
 
-        new, move = jax.lax.switch(kind, (rw_move, rot_move, ref_move), None)
-        return new, zero, move
+        def tri_move(_):
+            sj, sk = pair()
+            xj = _gather_rows(position, nb[sj])
+            xk = _gather_rows(position, nb[sk])
+            rj, vj = range_estimate(model, data.rbar[i][sj], data.w[i][sj])
+            rk, vk = range_estimate(model, data.rbar[i][sk], data.w[i][sk])
+            cp, cm = circle_points(xj, xk, rj, rk)
+            var = vj + vk
+            lo, hi = data.lower[i], data.upper[i]
+            u = (aux[3] - TRI_UNIFORM) / (1.0 - TRI_UNIFORM)
+            gauss = jnp.where(u < 0.5, cp, cm) + jnp.sqrt(var) * noise
+            new = jnp.where(aux[3] < TRI_UNIFORM, uniform_in_box(noise, lo, hi), gauss)
+            log_h = (trilateration_log_q(cur, cp, cm, var, lo, hi)
+                     - trilateration_log_q(new, cp, cm, var, lo, hi))
+            return new, log_h, jnp.full_like(zero, 3, jnp.int32)
 
-    return SiteProposal(fn, n_aux=4, n_moves=3, n_shared_aux=1)
+        def rw_h(a):
+            x, m = rw_move(a)
+            return x, zero, m
+
+        branches = (rw_h, lambda a: _swap(rot_move(a), zero), lambda a: _swap(ref_move(a), zero), tri_move)
+        new, log_h, move = jax.lax.switch(kind, branches[: 4 if p_trilat > 0 else 3], None)
+        return new, log_h, move
+
+    return SiteProposal(fn, n_aux=4, n_moves=4 if p_trilat > 0 else 3, n_shared_aux=1)
+
+
+def _swap(xm, zero):
+    """(new, move) -> (new, log_hastings = 0, move)."""
+    return xm[0], zero, xm[1]

@@ -61,6 +61,7 @@ class PSLPSettings:
     order: str = "random"  # "random" (thesis) or "systematic" site order
     p_rotate: float = 0.1  # share of ring-rotation moves (0 = plain random walk, as the thesis)
     p_reflect: float = 0.1  # share of flip (reflection) moves
+    p_trilat: float = 0.1  # share of trilateration (two-circle intersection) moves: jumps between ring modes
     final_moves: str = "ring"  # final all-data stage: "ring" (same mixture), "random_walk", or "nuts"
     # ("nuts": final_sweeps of the ring sampler as burn-in, then blackjax NUTS, chain by chain)
     nuts_warmup: int = 300  # final_moves="nuts": blackjax window-adaptation steps (on particle 0 of each trial)
@@ -85,6 +86,13 @@ class PSLPSettings:
             v = getattr(self, name)
             if not isinstance(v, (int, np.integer)) or v < 0:
                 raise ValueError(f"{name} must be a non-negative integer, got {v!r}")
+        for name in ("p_rotate", "p_reflect", "p_trilat"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.floating)) or not 0.0 <= v < 1.0:
+                raise ValueError(f"{name} must be a number in [0, 1), got {v!r}")
+        if self.p_rotate + self.p_reflect + self.p_trilat >= 1.0:
+            raise ValueError(f"p_rotate + p_reflect + p_trilat must be < 1 (the rest is the random walk), got "
+                             f"{self.p_rotate + self.p_reflect + self.p_trilat}")
         if self.n_particles < 2:
             raise ValueError("n_particles must be >= 2 (the variance metric needs several particles)")
         if self.tune_windows * self.tune_window_sweeps > self.sweeps_per_stage and self.sweeps_per_stage > 0:
@@ -180,7 +188,7 @@ def prepare_problem(problem, settings: PSLPSettings, k_pad: int | None = None,
 # Jitted stage kernels (one trial; vmapped over trials by the caller)
 # ---------------------------------------------------------------------------
 
-def _stage(model, terms, order, p_rotate, p_reflect, n_tune_windows, window, n_draws, target, rate,
+def _stage(model, terms, order, p_rotate, p_reflect, p_trilat, n_tune_windows, window, n_draws, target, rate,
            key, pos, scales, active, data, sites, n_rest, thin):
     """Tune, run ``n_rest`` more sweeps, then record ``n_draws`` draws every ``thin`` sweeps.
 
@@ -191,7 +199,8 @@ def _stage(model, terms, order, p_rotate, p_reflect, n_tune_windows, window, n_d
     (n_draws, N, 2, P).
     """
     delta = lambda x, i, new: local_delta(model, data, x, i, new, active, terms)
-    proposal = ring_proposal(data, active, p_rotate, p_reflect) if (p_rotate + p_reflect) > 0 else gaussian_site_proposal
+    proposal = (ring_proposal(data, active, p_rotate, p_reflect, p_trilat, model)
+                if (p_rotate + p_reflect + p_trilat) > 0 else gaussian_site_proposal)
     sweep = build_sweep(delta, order=order, proposal=proposal)
     adapt = scale_adaptation(target=target, alpha=rate, delta=0.05)
     state = SingleSiteState(pos, logdensity(model, data, pos, active, terms))
@@ -378,8 +387,8 @@ def localize_batch(problems, model: MeasurementModel | None = None, settings: PS
 
     rest = (int(s.tune_windows), int(s.tune_window_sweeps), int(s.n_draws), float(s.target_accept),
             float(s.adapt_rate))
-    stage_fn = _compiled_stage(model, terms, s.order, float(s.p_rotate), float(s.p_reflect), *rest)
-    final_fn = stage_fn if s.final_moves == "ring" else _compiled_stage(model, terms, s.order, 0.0, 0.0, *rest)
+    stage_fn = _compiled_stage(model, terms, s.order, float(s.p_rotate), float(s.p_reflect), float(s.p_trilat), *rest)
+    final_fn = stage_fn if s.final_moves == "ring" else _compiled_stage(model, terms, s.order, 0.0, 0.0, 0.0, *rest)
     n_rest_stage = jnp.asarray(max(s.sweeps_per_stage - tune_sweeps, 0), jnp.int32)
     select_fn = _compiled_select("iterative" if s.algorithm != "random_order" else "random_order",
                                  int(s.sensors_per_iteration))
