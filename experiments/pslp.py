@@ -46,7 +46,7 @@ def _defaults():
                         "sigma_db": None, "path_loss_exponent": None},
         "algorithm": algo,
         "compare": None,
-        "output": {"plots": True},
+        "output": {"plots": True, "ideal": True},
         "targets": {"mean_error_max": None, "final_initial_ratio_max": None, "worst_lt5_min": None,
                     "rmse_over_crlb_max": None, "coverage_90_min": None, "coverage_90_max": None,
                     "iterative_beats_others": None},
@@ -66,6 +66,9 @@ def resolve_config(raw: dict) -> dict:
         raise ConfigError(f"config: trials must be a positive integer, got {cfg['trials']!r}")
     if not isinstance(cfg["seed"], int):
         raise ConfigError(f"config: seed must be an integer, got {cfg['seed']!r}")
+    for k in ("plots", "ideal"):
+        if not isinstance(cfg["output"][k], bool):
+            raise ConfigError(f"config: output.{k} must be true or false, got {cfg['output'][k]!r}")
     if cfg["compare"] is not None:
         if not isinstance(cfg["compare"], list) or not cfg["compare"]:
             raise ConfigError("config: compare must be a non-empty list of algorithm names")
@@ -150,12 +153,32 @@ def aggregate(summaries: list[dict]) -> dict:
         if np.all(np.isfinite(c)):
             out["crlb_rmse"] = float(math.sqrt(np.mean(c**2)))
             out["rmse_over_crlb"] = out["rmse"] / out["crlb_rmse"]
+    if all("ideal_p_worst_lt5" in x for x in s):
+        # what an exact sampler would score on the same networks (CRLB Gaussian, box-truncated)
+        pw = arr("ideal_p_worst_lt5")
+        out["ideal_worst_lt5_expected"] = float(pw.mean())
+        out["ideal_worst_lt5_sd"] = float(math.sqrt(np.sum(pw * (1 - pw))) / len(pw))
+        out["ideal_mean_error"] = float(arr("ideal_mean_error").mean())
     if all("initial_error" in x for x in s):
         ie = arr("initial_error")
         out["initial_error"] = float(ie.mean())
         out["final_initial_ratio"] = out["mean_error"] / out["initial_error"]
         out["initial_worst_lt5_fraction"] = float(np.mean(arr("initial_worst_error") < 5.0))
     return out
+
+
+def _ideal(post, seed) -> dict:
+    """The exact-sampler reference for one trial (metrics.ideal_posterior_scores), where the truth is known."""
+    from sensorcal_jax import metrics
+
+    cr = post.crlb()
+    if cr is None or not cr["identifiable"]:
+        return {}
+    n = post.n_nodes
+    area = np.asarray(post.problem.area, float)
+    r = metrics.ideal_posterior_scores(post.truth, cr, np.tile(area[0], (n, 1)), np.tile(area[1], (n, 1)),
+                                       threshold=5.0, rng=seed)
+    return {"ideal_p_worst_lt5": r["p_worst_lt"], "ideal_mean_error": r["mean_error"]}
 
 
 def _checks(cfg, agg, compare_agg=None):
@@ -218,6 +241,9 @@ def run(cfg: dict, out_dir: str, progress: bool = True) -> dict:
     wall = time.perf_counter() - t0
     main = results[settings.algorithm]
     trial_summaries = [p.summary() for p in main]
+    if cfg["output"]["ideal"]:
+        for t, (p, s) in enumerate(zip(main, trial_summaries)):
+            s.update(_ideal(p, cfg["seed"] * 100003 + t))
     summary = dict(trial_summaries[0])
     summary["config_name"] = cfg["name"]
     summary["trials"] = len(main)
@@ -276,7 +302,7 @@ def main(argv=None):
         print("interrupted: no summary written for the unfinished run", file=sys.stderr)
         return 130
     agg = summary.get("aggregate", {})
-    keys = ["mean_error", "initial_error", "final_initial_ratio", "worst_lt5_fraction", "rmse", "crlb_rmse",
+    keys = ["mean_error", "initial_error", "final_initial_ratio", "worst_lt5_fraction", "ideal_worst_lt5_expected", "rmse", "crlb_rmse",
             "rmse_over_crlb", "coverage_90"]
     print(f"wrote {out}: {summary['trials']} trial(s), {summary['n_proposals']} proposals/particle, "
           f"{summary['wall_time_s']:.1f} s")

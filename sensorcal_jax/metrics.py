@@ -38,6 +38,7 @@ __all__ = [
     "localization_summary",
     "fisher_information_range",
     "crlb",
+    "ideal_posterior_scores",
 ]
 
 #: distances are clamped to at least this value before evaluating I(d)
@@ -373,3 +374,49 @@ def crlb(positions, anchors, measured, model: str, params: Mapping | None = None
         rmse = float("inf")
     return {"cov": cov, "rmse": rmse, "identifiable": identifiable,
             "fim": J, "unknown": uidx, "cond": cond}
+
+
+def ideal_posterior_scores(positions, crlb_result: dict, lower=None, upper=None, *, threshold: float = 5.0,
+                           n_data: int = 40, n_samples: int = 200, rng=None) -> dict:
+    """What an exact sampler would score on this network, by Monte Carlo under the CRLB.
+
+    The reference a sampler's Eq. 6.3 errors should be judged against: the
+    posterior of an efficient estimator is approximated as N(mu, C) with C =
+    J^-1 (the joint CRLB of ``crlb_result``) and mu - truth ~ N(0, C) over data
+    sets; each sensor's posterior is then truncated to its prior box
+    [lower, upper] (N x 2, optional) by rejection.  For ``n_data`` simulated
+    data sets, E_i = mean over ``n_samples`` posterior draws of |x - truth_i|.
+
+    Returns ``p_worst_lt`` (share of data sets whose worst sensor has E_i <
+    ``threshold``), ``mean_error`` (mean E_i), ``worst_error`` (mean over data
+    sets of max E_i) and ``n_data``.  Not identifiable -> all NaN.
+    """
+    p = _as_positions(positions)
+    uidx = np.asarray(crlb_result["unknown"], int)
+    nan = float("nan")
+    if not crlb_result["identifiable"] or uidx.size == 0:
+        return {"p_worst_lt": nan, "mean_error": nan, "worst_error": nan, "n_data": int(n_data)}
+    rng = np.random.default_rng(rng)
+    C = np.linalg.inv(crlb_result["fim"])
+    C = 0.5 * (C + C.T)
+    L = np.linalg.cholesky(C)
+    Lb = np.stack([np.linalg.cholesky(C[2 * a:2 * a + 2, 2 * a:2 * a + 2]) for a in range(uidx.size)])
+    truth = p[uidx]
+    lo = None if lower is None else np.asarray(lower, float)[uidx]
+    hi = None if upper is None else np.asarray(upper, float)[uidx]
+    worst, means = [], []
+    for _ in range(int(n_data)):
+        mu = truth + (L @ rng.standard_normal(L.shape[0])).reshape(-1, 2)
+        z = mu[:, None, :] + np.einsum("acd,asd->asc", Lb, rng.standard_normal((uidx.size, n_samples, 2)))
+        dist = np.linalg.norm(z - truth[:, None, :], axis=-1)  # (n_unknown, n_samples)
+        if lo is not None:
+            ok = np.all((z >= lo[:, None, :]) & (z <= hi[:, None, :]), axis=-1)
+            ok |= ~ok.any(axis=1, keepdims=True)  # a posterior entirely outside its box: keep it whole
+            E = (dist * ok).sum(1) / ok.sum(1)
+        else:
+            E = dist.mean(1)
+        worst.append(E.max())
+        means.append(E.mean())
+    worst = np.array(worst)
+    return {"p_worst_lt": float(np.mean(worst < threshold)), "mean_error": float(np.mean(means)),
+            "worst_error": float(worst.mean()), "n_data": int(n_data)}

@@ -67,6 +67,9 @@ def test_runner_reads_a_data_file(tmp_path):
     ({"data": {"file": "x.npz", "n_sensors": 5}}, "data.file given together"),
     ({"data": {"file": "missing.npz"}}, "does not exist"),
     ({"trials": 0}, "trials"),
+    ({"output": {"ideal": "yes"}}, "output.ideal"),
+    ({"algorithm": {"p_trilat": 1.5}}, "p_trilat"),
+    ({"algorithm": {"p_rotate": 0.5, "p_reflect": 0.3, "p_trilat": 0.3}}, "p_trilat must be < 1"),
 ])
 def test_runner_rejects_bad_configs(tmp_path, capsys, cfg, msg):
     rc = pslp.main([_write(tmp_path, cfg), "--out", str(tmp_path / "o"), "--quiet"])

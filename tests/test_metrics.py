@@ -402,3 +402,40 @@ def test_localization_summary_identical_samples_and_bool_anchor_mask():
     assert s["mean_variance_metric"] == 0.0
     assert s["per_sensor_error"] == pytest.approx([0, 0, 0, 1])
     json.dumps(s, allow_nan=False)
+
+
+def test_ideal_posterior_scores_match_the_gaussian_closed_form():
+    """One sensor, CRLB s^2 I, no box: mu - truth ~ N(0, s^2 I) and draws ~ N(mu, s^2 I), so
+    E_i averages E|N(0, 2 s^2 I)| = s sqrt(pi) over data sets.  MC sd of the estimate from
+    the spread of E_i over data sets: well inside 4.5 sd.  Thresholds far above / below the
+    error give p_worst_lt = 1 / 0."""
+    from sensorcal_jax.metrics import ideal_posterior_scores
+
+    s = 1.7
+    pos = np.array([[0.0, 0.0], [10.0, 5.0]])
+    cr = {"unknown": np.array([1]), "identifiable": True, "fim": np.eye(2) / s**2}
+    r = ideal_posterior_scores(pos, cr, threshold=50.0, n_data=400, n_samples=400, rng=0)
+    # E_i(mu) = E|mu - truth + s eps| has sd about 0.52 s over data sets
+    assert abs(r["mean_error"] - s * math.sqrt(math.pi)) < 4.5 * 0.52 * s / math.sqrt(400)
+    assert r["p_worst_lt"] == 1.0
+    assert ideal_posterior_scores(pos, cr, threshold=0.1, n_data=50, rng=1)["p_worst_lt"] == 0.0
+
+
+def test_ideal_posterior_scores_truncate_to_the_box_and_take_the_worst_sensor():
+    from sensorcal_jax.metrics import ideal_posterior_scores
+
+    pos = np.array([[0.0, 0.0], [1.0, 1.0], [50.0, 50.0]])
+    cr = {"unknown": np.array([1, 2]), "identifiable": True, "fim": np.eye(4) / 9.0}  # sd 3
+    lo, hi = np.zeros((3, 2)), np.full((3, 2), 100.0)
+    free = ideal_posterior_scores(pos, cr, threshold=5.0, n_data=300, rng=2)
+    boxed = ideal_posterior_scores(pos, cr, lo, hi, threshold=5.0, n_data=300, rng=2)
+    # sensor 1 sits in the box corner: truncation removes most of its far-side mass
+    assert boxed["mean_error"] < free["mean_error"] - 0.5
+    assert boxed["p_worst_lt"] > free["p_worst_lt"]
+    # the worst of two sensors is scored: p(worst < 5) is below one sensor's own chance
+    one = ideal_posterior_scores(pos, {"unknown": np.array([2]), "identifiable": True, "fim": np.eye(2) / 9.0},
+                                 threshold=5.0, n_data=300, rng=3)
+    assert free["p_worst_lt"] < one["p_worst_lt"] - 0.1
+    assert free["worst_error"] > free["mean_error"]
+    nid = ideal_posterior_scores(pos, {"unknown": np.array([1, 2]), "identifiable": False, "fim": np.eye(4)})
+    assert math.isnan(nid["p_worst_lt"]) and math.isnan(nid["mean_error"])
