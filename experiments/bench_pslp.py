@@ -9,8 +9,9 @@ coordinates, sampled in ONE run by
 (a) our JAX single-site kernel (``build_sweep``), all 50 chains in the trailing
     axis, jit + ``lax.scan`` over sweeps, per-sensor scales tuned first by
     ``scale_adaptation`` (windows of 10 sweeps, acceptance pooled over chains);
-    two proposals: pure Gaussian random walk (``ours_rw``) and the ring mixture
-    ``ring_proposal(data, None, 0.1, 0.1)`` (``ours_ring``);
+    two proposals: pure Gaussian random walk (``ours_rw``) and the PSLP default
+    mixture ``ring_proposal(data, None, 0.1, 0.1, 0.1, model)`` (``ours_ring``:
+    rotations, flips and trilateration jumps, 10% each);
 (b) the plain NumPy reference ``NumpyRangeKernel.sweep`` (one chain at a time,
     looped over chains and sweeps), same posterior, same tuned scales;
 (c) blackjax random-walk Metropolis on the joint 80-d density
@@ -230,7 +231,8 @@ def run(out_dir: str, seed: int = 0, quick: bool = False, log=print) -> dict:
     adapt_update = jax.jit(adapt.update)
     pos0 = jnp.asarray(np.transpose(X0, (1, 2, 0)), jnp.float32)  # (N, 2, C)
     variants = [("ours_rw", gaussian_site_proposal, data, k_a, "Gaussian random walk"),
-                ("ours_ring", ring_proposal(data, None, 0.1, 0.1), data, k_ring, "ring mixture (p_rot=p_ref=0.1)"),
+                ("ours_ring", ring_proposal(data, None, 0.1, 0.1, 0.1, model), data, k_ring,
+                 "ring mixture (p_rot=p_ref=p_tri=0.1, the PSLP default)"),
                 ("ours_rw_box", gaussian_site_proposal, data_box, jax.random.fold_in(k_a, 7),
                  "Gaussian random walk, library box prior [0, area]^2 (reference, different posterior)")]
     if not cfg["box_variant"]:
@@ -278,9 +280,9 @@ def run(out_dir: str, seed: int = 0, quick: bool = False, log=print) -> dict:
     # =========================================================================
     # (b) plain NumPy reference kernel (one chain at a time), started from ours' tuned states
     # =========================================================================
-    def numpy_sampler(name, src, p_rot, p_ref, seconds):
+    def numpy_sampler(name, src, p_rot, p_ref, seconds, p_tri=0.0):
         kern = NumpyRangeKernel(model, prob.ranges, lo_w, hi_w, directional=prob.directional,
-                                p_rotate=p_rot, p_reflect=p_ref, coord_mask=pp.coord_mask)
+                                p_rotate=p_rot, p_reflect=p_ref, p_trilat=p_tri, coord_mask=pp.coord_mask)
         nrng = np.random.default_rng(seed + 2)
         X = [np.asarray(v, float).copy() for v in np.transpose(np.asarray(ours[src]["st"].position), (2, 0, 1))]
         sc = np.asarray(ours[src]["scales"], float)
@@ -311,7 +313,7 @@ def run(out_dir: str, seed: int = 0, quick: bool = False, log=print) -> dict:
         }
 
     samplers["numpy_rw"] = numpy_sampler("numpy_rw", "ours_rw", 0.0, 0.0, cfg["numpy_seconds"])
-    samplers["numpy_ring"] = numpy_sampler("numpy_ring", "ours_ring", 0.1, 0.1, cfg["numpy_ring_seconds"])
+    samplers["numpy_ring"] = numpy_sampler("numpy_ring", "ours_ring", 0.1, 0.1, cfg["numpy_ring_seconds"], 0.1)
 
     # exactness check of the baseline: one JAX random-walk sweep of all chains vs the NumPy kernel fed the same
     # random numbers (sweep_randomness); aux given as zeros(S, 4) and as the (S, 0) array the JAX proposal uses
@@ -829,11 +831,14 @@ def run(out_dir: str, seed: int = 0, quick: bool = False, log=print) -> dict:
     rr_, rw_ = results["ours_ring"], results["ours_rw"]
     findings.append(
         f"ring_proposal costs {rw_['proposals_per_s'] / rr_['proposals_per_s']:.2f}x more per proposal than the "
-        f"plain random walk, and on this unimodal posterior its rotation / reflection moves are accepted "
-        f"{rr_['acceptance_per_move'][1]:.3f} / {rr_['acceptance_per_move'][2]:.3f} of the time, so its min ESS "
+        f"plain random walk, and on this unimodal posterior its rotation / reflection / trilateration moves are "
+        f"accepted {rr_['acceptance_per_move'][1]:.3f} / {rr_['acceptance_per_move'][2]:.3f} / "
+        f"{rr_['acceptance_per_move'][3] if len(rr_['acceptance_per_move']) > 3 else float('nan'):.3f} of the time, "
+        "so its min ESS "
         f"per sweep is {rr_['ess_per_sweep_min'] / rw_['ess_per_sweep_min']:.2f}x that of the random walk: net "
         f"{rw_['min_ess_per_s'] / rr_['min_ess_per_s']:.2f}x lower min-ESS/s (it exists for flip ambiguities of "
-        "sparse / early-stage posteriors, which this one does not have).")
+        "sparse / early-stage posteriors, which this one does not have; the trilateration jumps rescue particles "
+        "stranded in box corners in the beacon-only stage).")
     if "ours_rw_box" in results:
         b_ = results["ours_rw_box"]
         findings.append(

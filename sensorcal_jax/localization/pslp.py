@@ -15,7 +15,12 @@ single-site kernel); trials are stacked and ``jax.vmap``-ed, so a 50-trial
 experiment is one compiled computation per stage kind, not 50 recompiles.
 Proposal scales are per sensor, tuned at the start of every stage by
 :func:`sensorcal_jax.mcmc.scale_adaptation` from the acceptance rate pooled over
-the particles (Ch.7 §3.3), then frozen for the rest of the stage.
+the particles (Ch.7 §3.3), then frozen for the rest of the stage.  Besides the
+thesis' Gaussian random walk, the proposal mixes rotations about and flips across
+localized neighbours (``p_rotate``, ``p_reflect``) and trilateration jumps to the
+intersections of two neighbours' measured circles (``p_trilat``), all exact
+Metropolis-Hastings moves (``localization/proposals.py``); set the three to 0 for
+the thesis' plain sampler.
 
 Beacon-free mode (``frame=(a, b, c)``): node a is fixed at the origin, b slides
 on the positive x axis, c is kept in the upper half plane; the posterior is in
