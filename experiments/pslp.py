@@ -302,13 +302,13 @@ def main(argv=None):
         print("interrupted: no summary written for the unfinished run", file=sys.stderr)
         return 130
     agg = summary.get("aggregate", {})
-    keys = ["mean_error", "initial_error", "final_initial_ratio", "worst_lt5_fraction", "ideal_worst_lt5_expected", "rmse", "crlb_rmse",
-            "rmse_over_crlb", "coverage_90"]
+    keys = ["mean_error", "initial_error", "final_initial_ratio", "worst_lt5_fraction", "ideal_worst_lt5_expected",
+            "rmse", "crlb_rmse", "rmse_over_crlb", "coverage_90"]
     print(f"wrote {out}: {summary['trials']} trial(s), {summary['n_proposals']} proposals/particle, "
           f"{summary['wall_time_s']:.1f} s")
     for k in keys:
         if k in agg and agg[k] is not None:
-            print(f"  {k:>22s} = {agg[k]:.4g}")
+            print(f"  {k:>24s} = {agg[k]:.4g}")
     for k, c in summary.get("checks", {}).items():
         print(f"  check {k}: {'PASS' if c['pass'] else 'FAIL'} ({c['value']}, target {c['target']})")
     return 0
