@@ -32,6 +32,26 @@ def _grid_posterior(model, ranges, fixed_pos, free, lo, hi, n=400, directional=T
     return mean, cov, pts, w
 
 
+def _noisy_ranges(pos, seed, sigma=None):
+    """Readings of every pair: N(d, sigma) when ``sigma`` is given, else N(d, sqrt(d)) truncated at 0."""
+    rng = np.random.default_rng(seed)
+    d = np.linalg.norm(pos[:, None] - pos[None], axis=-1)
+    if sigma is None:
+        ranges = np.maximum(d + rng.normal(0, 1, d.shape) * np.sqrt(d), 0)
+    else:
+        ranges = d + rng.normal(0, sigma, d.shape)
+    np.fill_diagonal(ranges, np.nan)
+    return ranges
+
+
+def _moment_z(x, mean, cov):
+    """|z| of the sample mean and variance of C iid draws x (C, 2) against the exact moments."""
+    C = x.shape[0]
+    zm = (x.mean(0) - mean) / np.sqrt(np.diag(cov) / C)
+    zv = (x.var(0, ddof=1) - np.diag(cov)) / (np.diag(cov) * math.sqrt(2 / (C - 1)))
+    return np.abs(zm), np.abs(zv)
+
+
 def _chains(model, ranges, pos, free, lo, hi, p_rot, p_ref, C, n_sweeps, seed, x0, p_tri=0.0, drop_hastings=False):
     n = ranges.shape[0]
     fixed = np.ones(n, bool)
@@ -72,10 +92,7 @@ def test_ring_moves_keep_the_exact_posterior_two_beacon_mirror_modes():
     """
     model = MeasurementModel("gaussian_const", sigma=2.0)
     pos = np.array([[40.0, 50.0], [60.0, 50.0], [52.0, 62.0]])
-    rng = np.random.default_rng(0)
-    d = np.linalg.norm(pos[:, None] - pos[None], axis=-1)
-    ranges = d + rng.normal(0, 2.0, d.shape)
-    np.fill_diagonal(ranges, np.nan)
+    ranges = _noisy_ranges(pos, 0, sigma=2.0)
     ranges[0, 1] = ranges[1, 0] = np.nan
     mean, cov, pts, w = _grid_posterior(model, ranges, pos, 2, 0.0, 100.0, n=300)
     p_upper = float(w[pts[:, 1] > 50.0].sum())
@@ -98,30 +115,23 @@ def test_ring_moves_keep_the_exact_posterior_three_beacons():
     """Three beacons, sqrt-distance noise: mean and covariance of iid final states vs grid quadrature."""
     model = MeasurementModel("gaussian_sqrt")
     pos = np.array([[30.0, 30.0], [70.0, 35.0], [45.0, 75.0], [62.0, 58.0]])
-    rng = np.random.default_rng(4)
-    d = np.linalg.norm(pos[:, None] - pos[None], axis=-1)
-    ranges = np.maximum(d + rng.normal(0, 1, d.shape) * np.sqrt(d), 0)
-    np.fill_diagonal(ranges, np.nan)
+    ranges = _noisy_ranges(pos, 4)
     for i in range(3):
         for j in range(3):
             ranges[i, j] = np.nan
     mean, cov, _, _ = _grid_posterior(model, ranges, pos, 3, 0.0, 100.0, n=300)
     C = 3000
     x = _chains(model, ranges, pos, 3, 0.0, 100.0, 0.25, 0.25, C, 120, 3, [20.0, 80.0])
-    z = (x.mean(0) - mean) / np.sqrt(np.diag(cov) / C)
-    assert np.all(np.abs(z) < 4.5), z
-    zv = (x.var(0, ddof=1) - np.diag(cov)) / (np.diag(cov) * math.sqrt(2 / (C - 1)))
-    assert np.all(np.abs(zv) < 4.5), zv
+    z, zv = _moment_z(x, mean, cov)
+    assert np.all(z < 4.5), z
+    assert np.all(zv < 4.5), zv
 
 
 def _four_central_beacons(seed):
     """Ch.6 §3's first stage for one sensor: four beacons near the centre, the sensor near a
     corner; sqrt-distance noise.  Its box posterior has stranding local maxima in far corners."""
     pos = np.array([[64.7, 64.2], [42.6, 68.5], [44.5, 39.0], [73.1, 44.1], [92.0, 9.0]])
-    rng = np.random.default_rng(seed)
-    d = np.linalg.norm(pos[:, None] - pos[None], axis=-1)
-    ranges = np.maximum(d + rng.normal(0, 1, d.shape) * np.sqrt(d), 0)
-    np.fill_diagonal(ranges, np.nan)
+    ranges = _noisy_ranges(pos, seed)
     ranges[:4, :4] = np.nan
     return pos, ranges
 
@@ -136,10 +146,9 @@ def test_trilateration_move_keeps_the_exact_posterior_and_escapes_a_far_corner()
     mean, cov, pts, w = _grid_posterior(model, ranges, pos, 4, 0.0, 100.0, n=300)
     C = 3000
     x = _chains(model, ranges, pos, 4, 0.0, 100.0, 0.0, 0.0, C, 150, 5, [2.0, 98.0], p_tri=0.3)
-    z = (x.mean(0) - mean) / np.sqrt(np.diag(cov) / C)
-    assert np.all(np.abs(z) < 4.5), z
-    zv = (x.var(0, ddof=1) - np.diag(cov)) / (np.diag(cov) * math.sqrt(2 / (C - 1)))
-    assert np.all(np.abs(zv) < 4.5), zv
+    z, zv = _moment_z(x, mean, cov)
+    assert np.all(z < 4.5), z
+    assert np.all(zv < 4.5), zv
     far = np.linalg.norm(pts - [2.0, 98.0], axis=1) < 40
     assert w[far].sum() < 1e-6  # the start corner holds no posterior mass
     x_rw = _chains(model, ranges, pos, 4, 0.0, 100.0, 0.0, 0.0, 500, 150, 6, [2.0, 98.0])
@@ -153,18 +162,13 @@ def test_trilateration_hastings_factor_on_an_elongated_posterior():
     dropped the y variance is off by > 5 MC sd (the test has power against a wrong factor)."""
     model = MeasurementModel("gaussian_const", sigma=1.0)
     pos = np.array([[40.0, 50.0], [60.0, 50.0], [50.0, 53.0]])
-    rng = np.random.default_rng(0)
-    d = np.linalg.norm(pos[:, None] - pos[None], axis=-1)
-    ranges = d + rng.normal(0, 1.0, d.shape)
-    np.fill_diagonal(ranges, np.nan)
+    ranges = _noisy_ranges(pos, 0, sigma=1.0)
     ranges[0, 1] = ranges[1, 0] = np.nan
     mean, cov, _, _ = _grid_posterior(model, ranges, pos, 2, 0.0, 100.0, n=400)
     C = 3000
 
     def z_scores(x):
-        zm = (x.mean(0) - mean) / np.sqrt(np.diag(cov) / C)
-        zv = (x.var(0, ddof=1) - np.diag(cov)) / (np.diag(cov) * math.sqrt(2 / (C - 1)))
-        return np.abs(np.concatenate([zm, zv]))
+        return np.concatenate(_moment_z(x, mean, cov))
 
     good = z_scores(_chains(model, ranges, pos, 2, 0.0, 100.0, 0.0, 0.0, C, 150, 5, [50.0, 40.0], p_tri=0.6))
     assert np.all(good < 4.5), good
@@ -211,10 +215,7 @@ def test_nuts_final_stage_samples_the_exact_box_truncated_posterior():
 
     model = MeasurementModel("gaussian_sqrt")
     pos = np.array([[30.0, 30.0], [70.0, 35.0], [45.0, 75.0], [62.0, 58.0]])
-    rng = np.random.default_rng(4)
-    d = np.linalg.norm(pos[:, None] - pos[None], axis=-1)
-    ranges = np.maximum(d + rng.normal(0, 1, d.shape) * np.sqrt(d), 0)
-    np.fill_diagonal(ranges, np.nan)
+    ranges = _noisy_ranges(pos, 4)
     ranges[:3, :3] = np.nan
     lo, hi = 0.0, 62.0
     mean, cov, _, _ = _grid_posterior(model, ranges, pos, 3, lo, hi, n=300)
@@ -238,10 +239,9 @@ def test_nuts_final_stage_samples_the_exact_box_truncated_posterior():
     x = np.asarray(draws)[-1, 3].T  # (C, 2)
     assert np.all(np.asarray(draws)[:, :3] == pos[:3, :, None])  # beacons untouched
     assert np.all((x >= lo) & (x <= hi))
-    z = (x.mean(0) - mean) / np.sqrt(np.diag(cov) / C)
-    assert np.all(np.abs(z) < 4.5), z
-    zv = (x.var(0, ddof=1) - np.diag(cov)) / (np.diag(cov) * math.sqrt(2 / (C - 1)))
-    assert np.all(np.abs(zv) < 4.5), zv
+    z, zv = _moment_z(x, mean, cov)
+    assert np.all(z < 4.5), z
+    assert np.all(zv < 4.5), zv
     assert float(np.mean(acc)) > 0.5
 
 
