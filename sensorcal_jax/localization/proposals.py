@@ -108,8 +108,8 @@ def trilateration_log_q(y, cp, cm, var, lo, hi, xp=jnp):
     m = xp.maximum(lp, lm)
     log_gauss = m + xp.log(0.5 * xp.exp(lp - m) + 0.5 * xp.exp(lm - m)) - xp.log(2.0 * math.pi * var)
     area = xp.prod(hi - lo)
-    inside = xp.all((y >= lo.reshape((2,) + (1,) * (y.ndim - 1))) & (y <= hi.reshape((2,) + (1,) * (y.ndim - 1))),
-                    axis=0)
+    sh = (2,) + (1,) * (y.ndim - 1)
+    inside = xp.all((y >= lo.reshape(sh)) & (y <= hi.reshape(sh)), axis=0)
     log_unif = xp.where(inside, math.log(TRI_UNIFORM) - xp.log(area), -xp.inf)
     return xp.logaddexp(log_unif, math.log1p(-TRI_UNIFORM) + log_gauss)
 
@@ -158,8 +158,9 @@ def ring_proposal(data: RangeData, active=None, p_rotate: float = 0.1, p_reflect
         kind = jnp.where((want == 1) & (n < 1), 0, jnp.where(((want == 2) | (want == 3)) & (n < 2), 0, want))
         kind = jnp.where((kind == 3) & frozen, 0, kind)
 
+        # every branch returns (new, log Hastings factor, move type)
         def rw_move(_):
-            return random_walk_move(cur, noise, scale, coord_mask), zero.astype(jnp.int32)
+            return random_walk_move(cur, noise, scale, coord_mask), zero, zero.astype(jnp.int32)
 
         def rot_move(_):
             sj, _n = _pick(elig, aux[1])
@@ -167,7 +168,7 @@ def ring_proposal(data: RangeData, active=None, p_rotate: float = 0.1, p_reflect
             theta = math.pi * (2.0 * aux[3] - 1.0)
             v = cur - xj
             c, s = jnp.cos(theta), jnp.sin(theta)
-            return xj + jnp.stack([c * v[0] - s * v[1], s * v[0] + c * v[1]]), jnp.ones_like(zero, jnp.int32)
+            return xj + jnp.stack([c * v[0] - s * v[1], s * v[0] + c * v[1]]), zero, jnp.ones_like(zero, jnp.int32)
 
         def pair():
             sj, _n = _pick(elig, aux[1])
@@ -185,7 +186,7 @@ def ring_proposal(data: RangeData, active=None, p_rotate: float = 0.1, p_reflect
             u = xk - xj
             u = u / jnp.sqrt(jnp.sum(u * u, axis=0) + 1e-12)
             v = cur - xj
-            return xj + 2.0 * jnp.sum(v * u, axis=0) * u - v, jnp.full_like(zero, 2, jnp.int32)
+            return xj + 2.0 * jnp.sum(v * u, axis=0) * u - v, zero, jnp.full_like(zero, 2, jnp.int32)
 
         def tri_move(_):
             sj, sk = pair()
@@ -203,17 +204,7 @@ def ring_proposal(data: RangeData, active=None, p_rotate: float = 0.1, p_reflect
                      - trilateration_log_q(new, cp, cm, var, lo, hi))
             return new, log_h, jnp.full_like(zero, 3, jnp.int32)
 
-        def rw_h(a):
-            x, m = rw_move(a)
-            return x, zero, m
-
-        branches = (rw_h, lambda a: _swap(rot_move(a), zero), lambda a: _swap(ref_move(a), zero), tri_move)
-        new, log_h, move = jax.lax.switch(kind, branches[: 4 if p_trilat > 0 else 3], None)
-        return new, log_h, move
+        branches = (rw_move, rot_move, ref_move, tri_move)
+        return jax.lax.switch(kind, branches[: 4 if p_trilat > 0 else 3], None)
 
     return SiteProposal(fn, n_aux=4, n_moves=4 if p_trilat > 0 else 3, n_shared_aux=1)
-
-
-def _swap(xm, zero):
-    """(new, move) -> (new, log_hastings = 0, move)."""
-    return xm[0], zero, xm[1]
