@@ -34,20 +34,18 @@ def _title(s):
     return s.get("config_name") or "run"
 
 
-def fig3_8(runs, out):
+def _panels(runs, out, size, draw):
+    """One histogram panel per run directory, side by side: ``draw(ax, run_dir, summary, rows)`` fills each."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     n = len(runs)
-    fig, axes = plt.subplots(1, n, figsize=(3.2 * n, 3.0), squeeze=False)
+    fig, axes = plt.subplots(1, n, figsize=(size[0] * n, size[1]), squeeze=False)
     for ax, d in zip(axes[0], runs):
         s, rows = _load(d)
-        h = np.array([r["hamming_per_edge"] for r in rows])
-        bins = np.arange(0, max(0.2, h.max()) + 0.0125, 0.0125)
-        ax.hist(h, bins=bins, color="tab:blue")
-        ax.set_title(f"{_title(s)}\n{np.mean(h == 0) * 100:.0f}% perfect, worst {h.max():.3f}", fontsize=9)
+        draw(ax, d, s, rows)
         ax.set_xlabel("Hamming error per edge")
     axes[0][0].set_ylabel("graphs")
     fig.tight_layout()
@@ -55,16 +53,18 @@ def fig3_8(runs, out):
     plt.close(fig)
 
 
+def fig3_8(runs, out):
+    def draw(ax, d, s, rows):
+        h = np.array([r["hamming_per_edge"] for r in rows])
+        bins = np.arange(0, max(0.2, h.max()) + 0.0125, 0.0125)
+        ax.hist(h, bins=bins, color="tab:blue")
+        ax.set_title(f"{_title(s)}\n{np.mean(h == 0) * 100:.0f}% perfect, worst {h.max():.3f}", fontsize=9)
+
+    _panels(runs, out, (3.2, 3.0), draw)
+
+
 def fig3_14(runs, out):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    n = len(runs)
-    fig, axes = plt.subplots(1, n, figsize=(4.2 * n, 3.2), squeeze=False)
-    for ax, d in zip(axes[0], runs):
-        s, rows = _load(d)
+    def draw(ax, d, s, rows):
         if not all("ellis" in r.get("baselines", {}) for r in rows):
             raise SystemExit(f"error: {d}: the run has no Ellis baseline (baselines: [ellis])")
         ours = np.array([r["hamming_per_edge"] for r in rows])
@@ -73,12 +73,9 @@ def fig3_14(runs, out):
         ax.hist(ell, bins=bins, alpha=0.6, label=f"Ellis et al. (mean {ell.mean():.3f})", color="tab:red")
         ax.hist(ours, bins=bins, alpha=0.8, label=f"MCEM, ours (mean {ours.mean():.4f})", color="tab:blue")
         ax.set_title(f"{_title(s)}: {len(rows)} graphs", fontsize=9)
-        ax.set_xlabel("Hamming error per edge")
         ax.legend(fontsize=8)
-    axes[0][0].set_ylabel("graphs")
-    fig.tight_layout()
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
+
+    _panels(runs, out, (4.2, 3.2), draw)
 
 
 def main(argv=None):
