@@ -4,5 +4,27 @@
     data = sc.sim.simulate_range_network(seed=0)
     post = sc.localization.localize(data, seed=0)
     post.summary(); post.plot(); post.to_netcdf("posterior.nc")
+
+Subpackages load on first attribute access (``sc.sim``, ``sc.localization``,
+``sc.topology``, ``sc.exploration``, ``sc.io``, ``sc.mcmc``, ``sc.models``,
+``sc.metrics``, ``sc.plots``, ``sc.acquisition``), so ``import sensorcal_jax``
+alone imports no JAX, and the acquisition side stays JAX-free on small boards.
 """
+import importlib
+
 __version__ = "0.1.0"
+
+_SUBMODULES = ("sim", "localization", "topology", "exploration", "io", "mcmc", "models", "metrics", "plots",
+               "acquisition")
+
+__all__ = list(_SUBMODULES) + ["__version__"]
+
+
+def __getattr__(name):
+    if name in _SUBMODULES:
+        return importlib.import_module(f".{name}", __name__)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_SUBMODULES))
