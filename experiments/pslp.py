@@ -48,7 +48,7 @@ def _defaults():
         "compare": None,
         "output": {"plots": True, "ideal": True},
         "targets": {"mean_error_max": None, "final_initial_ratio_max": None, "worst_lt5_min": None,
-                    "rmse_over_crlb_max": None, "coverage_90_min": None, "coverage_90_max": None,
+                    "worst_lt5_ideal_sd": None, "rmse_over_crlb_max": None, "coverage_90_min": None, "coverage_90_max": None,
                     "iterative_beats_others": None},
     }
 
@@ -69,6 +69,13 @@ def resolve_config(raw: dict) -> dict:
     for k in ("plots", "ideal"):
         if not isinstance(cfg["output"][k], bool):
             raise ConfigError(f"config: output.{k} must be true or false, got {cfg['output'][k]!r}")
+    k = cfg["targets"]["worst_lt5_ideal_sd"]
+    if k is not None:
+        if isinstance(k, bool) or not isinstance(k, (int, float)) or not math.isfinite(k) or k < 0:
+            raise ConfigError(f"config: targets.worst_lt5_ideal_sd must be a number >= 0, got {k!r}")
+        if not cfg["output"]["ideal"]:
+            raise ConfigError("config: targets.worst_lt5_ideal_sd needs output.ideal: true (the exact-sampler "
+                              "reference it is measured against)")
     if cfg["compare"] is not None:
         if not isinstance(cfg["compare"], list) or not cfg["compare"]:
             raise ConfigError("config: compare must be a non-empty list of algorithm names")
@@ -196,6 +203,17 @@ def _checks(cfg, agg, compare_agg=None):
     if t["worst_lt5_min"] is not None and "worst_lt5_fraction" in agg:
         v = agg["worst_lt5_fraction"]
         add("worst_lt5_fraction", v, v >= t["worst_lt5_min"], f">= {t['worst_lt5_min']}")
+    if t["worst_lt5_ideal_sd"] is not None and "worst_lt5_fraction" in agg:
+        # at least what an exact sampler scores on the same networks, minus k of its sd (output.ideal)
+        k = t["worst_lt5_ideal_sd"]
+        v = agg["worst_lt5_fraction"]
+        if "ideal_worst_lt5_expected" not in agg:  # some network's CRLB is not identifiable: no reference
+            add("worst_lt5_vs_exact_sampler", v, False, f"exact-sampler expectation - {k} sd (not available)")
+        else:
+            bound = agg["ideal_worst_lt5_expected"] - k * agg["ideal_worst_lt5_sd"]
+            add("worst_lt5_vs_exact_sampler", v, v >= bound,
+                f">= exact-sampler expectation {agg['ideal_worst_lt5_expected']:.4f} - {k} sd "
+                f"({agg['ideal_worst_lt5_sd']:.4f}) = {bound:.4f}")
     if t["rmse_over_crlb_max"] is not None and "rmse_over_crlb" in agg:
         v = agg["rmse_over_crlb"]
         add("rmse_over_crlb", v, v <= t["rmse_over_crlb_max"], f"<= {t['rmse_over_crlb_max']}")

@@ -70,6 +70,9 @@ def test_runner_reads_a_data_file(tmp_path):
     ({"output": {"ideal": "yes"}}, "output.ideal"),
     ({"algorithm": {"p_trilat": 1.5}}, "p_trilat"),
     ({"algorithm": {"p_rotate": 0.5, "p_reflect": 0.3, "p_trilat": 0.3}}, "p_trilat must be < 1"),
+    ({"targets": {"worst_lt5_ideal_sd": -1}}, "targets.worst_lt5_ideal_sd must be a number >= 0"),
+    ({"targets": {"worst_lt5_ideal_sd": True}}, "targets.worst_lt5_ideal_sd must be a number >= 0"),
+    ({"targets": {"worst_lt5_ideal_sd": 2}, "output": {"ideal": False}}, "needs output.ideal: true"),
 ])
 def test_runner_rejects_bad_configs(tmp_path, capsys, cfg, msg):
     rc = pslp.main([_write(tmp_path, cfg), "--out", str(tmp_path / "o"), "--quiet"])
@@ -98,3 +101,19 @@ def test_shipped_configs_resolve():
         cfg = pslp.resolve_config(yaml.safe_load(open(path)))
         pslp._settings(cfg)
         pslp._model(cfg)
+
+
+@pytest.mark.parametrize("fraction, passes", [(0.80, True), (0.75, True), (0.7499, False), (0.60, False)])
+def test_worst_sensor_target_is_relative_to_the_exact_sampler(fraction, passes):
+    """Fig. 6.3's decided target: worst < 5 share >= exact-sampler expectation - k sd on the same networks."""
+    cfg = pslp.resolve_config({"targets": {"worst_lt5_ideal_sd": 2}})
+    agg = {"worst_lt5_fraction": fraction, "ideal_worst_lt5_expected": 0.875, "ideal_worst_lt5_sd": 0.0625}
+    c = pslp._checks(cfg, agg)["worst_lt5_vs_exact_sampler"]
+    assert c["pass"] is passes and c["value"] == fraction
+    assert "0.7500" in c["target"]  # 0.875 - 2 * 0.0625, exact in binary
+
+
+def test_worst_sensor_target_fails_without_a_reference():
+    cfg = pslp.resolve_config({"targets": {"worst_lt5_ideal_sd": 2}})
+    c = pslp._checks(cfg, {"worst_lt5_fraction": 1.0})["worst_lt5_vs_exact_sampler"]
+    assert c["pass"] is False and "not available" in c["target"]

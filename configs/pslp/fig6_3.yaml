@@ -1,6 +1,10 @@
 # Thesis Fig. 6.3: 4 beacons + 40 sensors, unlimited range, 50 particles.  The thesis
 # ran 200 trials (mean final error 2.34, final/beacon-only ratio 0.31, worst sensor
 # < 5 units in 98% of networks); the issue asks for >= 50 trials within 15 minutes.
+# Beacons "near the centre, one per quadrant" read literally: offsets U(5, 25) per axis.
+# Worst sensor < 5: on these networks an exact sampler scores ~90%, not 98% (README,
+# Fig. 6.3), so the target is the exact-sampler expectation on the same networks minus
+# 2 of its sd (output.ideal), not the thesis' figure.
 #   python -m experiments.pslp configs/pslp/fig6_3.yaml
 name: fig6_3
 seed: 63
@@ -23,7 +27,7 @@ algorithm:
 targets:
   mean_error_max: 2.6
   final_initial_ratio_max: 0.35
-  worst_lt5_min: 0.95
+  worst_lt5_ideal_sd: 2
   rmse_over_crlb_max: 1.15
   coverage_90_min: 0.85
   coverage_90_max: 0.95

@@ -1,7 +1,8 @@
 # Sensitivity of Fig. 6.3 to the beacon placement, which the thesis leaves at "near the centre of
 # the grid, one in each quadrant".  fig6_3.yaml reads that as offsets U(5, 25) per axis from the
 # centre (beacons inside the central 50 x 50); here the beacons sit around the quadrant centres,
-# offsets U(15, 35).  Everything else, and the targets, as fig6_3.yaml.  NOT the specified
+# offsets U(15, 35).  Everything else, and the targets, as fig6_3.yaml, plus the thesis' own
+# worst-sensor figure (>= 95%), which an exact sampler reaches with this placement.  NOT the specified
 # geometry: a labelled alternative reading (see README, Fig. 6.3).
 #   python -m experiments.pslp configs/pslp/fig6_3_quadrant_beacons.yaml
 name: fig6_3_quadrant_beacons
@@ -27,6 +28,7 @@ targets:
   mean_error_max: 2.6
   final_initial_ratio_max: 0.35
   worst_lt5_min: 0.95
+  worst_lt5_ideal_sd: 2
   rmse_over_crlb_max: 1.15
   coverage_90_min: 0.85
   coverage_90_max: 0.95
