@@ -13,7 +13,8 @@
    fill the rest with no duplicates.
 3. fuzz:  hypothesis-generated random byte streams at the live server and at the
    serial decoders: no crash, no hang, well-formed events still accepted.
-4. camera: 640x480 frames per second of the motion detector on one core.
+4. camera: 640x480 frames per second of the motion detector on one core
+   (``experiments/bench_camera.py``: the detector alone, and the whole loop on a video file).
 
 Prints a table and writes ``bench_acquisition.json`` in DIR.
 """
@@ -231,42 +232,6 @@ def bench_fuzz(tmp, n_examples):
     return res
 
 
-def bench_camera():
-    try:
-        from sensorcal_jax.acquisition.camera import benchmark_fps
-    except ImportError as e:
-        return dict(skipped=str(e))
-    import cv2
-
-    from sensorcal_jax.acquisition.camera import DetectorConfig, run_camera
-    from sensorcal_jax.acquisition.sink import ListSink
-
-    r = dict(detector_only=benchmark_fps(width=640, height=480, threads=1))
-    # the whole loop on a real 640x480 MJPG file: capture + JPEG decode + detector, one thread
-    cv2.setNumThreads(1)
-    with tempfile.TemporaryDirectory() as tmp:
-        path = os.path.join(tmp, "v.avi")
-        rng = np.random.default_rng(0)
-        bg = cv2.resize(rng.uniform(40, 180, (60, 80, 3)).astype(np.float32), (640, 480))
-        wr = cv2.VideoWriter(path, cv2.VideoWriter_fourcc(*"MJPG"), 30.0, (640, 480))
-        n = 450
-        for i in range(n):
-            f = bg + 3 * rng.standard_normal(bg.shape).astype(np.float32)
-            if 200 <= i < 240:  # one object crossing
-                cv2.circle(f, (int(16 * (i - 200)), 240), 40, (30, 220, 60), -1)
-            wr.write(np.clip(f, 0, 255).astype(np.uint8))
-        wr.release()
-        sink = ListSink()
-        t0 = time.perf_counter()
-        res = run_camera(path, "bench-cam", sink, DetectorConfig())
-        dt = time.perf_counter() - t0
-    r["file_loop"] = dict(frames=res.frames, fps=res.frames / dt, events=len(sink.events), note=
-                          "cv2.VideoCapture of a 640x480 MJPG file, decode + calibration + detection, 1 thread")
-    r["fps"] = min(r["detector_only"]["fps"], r["file_loop"]["fps"])
-    r["passed"] = bool(r["fps"] >= 30 and len(sink.events) == 1)
-    return r
-
-
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="python -m experiments.bench_acquisition", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -289,7 +254,12 @@ def main(argv=None):
         if "fuzz" in parts:
             out["fuzz"] = bench_fuzz(tmp, a.fuzz_examples)
         if "camera" in parts:
-            out["camera"] = bench_camera()
+            try:
+                from experiments.bench_camera import bench_camera
+            except ImportError as e:  # no OpenCV
+                out["camera"] = dict(skipped=str(e))
+            else:
+                out["camera"] = bench_camera()
     with open(os.path.join(a.out, "bench_acquisition.json"), "w") as f:
         json.dump(out, f, indent=2, default=float)
     print(f"{'part':<8} {'result':<7} figures")

@@ -18,11 +18,11 @@ import pytest
 
 cv2 = pytest.importorskip("cv2")
 
+from experiments.bench_camera import benchmark_fps  # noqa: E402
 from sensorcal_jax.acquisition.camera import (  # noqa: E402
     CsvSink,
     DetectorConfig,
     MotionDetector,
-    benchmark_fps,
     is_live_source,
     run_camera,
 )
@@ -432,10 +432,19 @@ def test_grayscale_frames_work():
     assert det.threshold.shape == (1,)
 
 
-def test_benchmark_fps_is_fast_enough():
+def test_benchmark_fps_reports_what_it_timed():
+    # the throughput figure itself is experiments/bench_camera.py's; here: what it measured
     r = benchmark_fps(640, 480, n_frames=60, threads=1)
-    assert r["work_shape"] == (120, 160, 3) and r["threads"] == 1
-    assert r["fps"] >= 30.0, r
+    assert set(r) == {"fps", "ms_per_frame", "width", "height", "n_frames", "threads", "work_shape",
+                      "motion_frames", "events"}
+    assert (r["width"], r["height"], r["n_frames"], r["threads"]) == (640, 480, 60, 1)
+    assert r["work_shape"] == (120, 160, 3)  # 640x480 downscaled to proc_width 160
+    # the blob is on every other frame, so half the timed frames are motion frames; the
+    # detector triggered in the warm-up and never sees 2 s of quiet, so no timed event
+    assert r["motion_frames"] == 30 and r["events"] == 0
+    assert r["fps"] > 0 and r["ms_per_frame"] == pytest.approx(1000.0 / r["fps"])
+    with pytest.raises(ValueError, match="n_frames"):
+        benchmark_fps(n_frames=0)
 
 
 # --------------------------------------------------------------------------- CSV sink and CLI

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import collections
 import logging
-import math
 import os
 import socket
 import sqlite3
@@ -32,7 +31,7 @@ import threading
 import time
 
 from .protocol import MAX_IMAGE_BYTES, format_event, format_hello
-from .sink import validate_sensor_label
+from .sink import validate_event, validate_sensor_label
 
 __all__ = ["EventClient", "Outbox", "AuthError"]
 
@@ -152,10 +151,7 @@ class EventClient:
 
     # --- the sink API -------------------------------------------------------------------
     def submit(self, sensor: str, t_detect: float) -> int:
-        validate_sensor_label(sensor)
-        t = float(t_detect)
-        if not math.isfinite(t):
-            raise ValueError(f"t_detect must be finite, got {t_detect!r}")
+        t = validate_event(sensor, t_detect)
         if self._closing:
             raise RuntimeError("EventClient is closed")
         seq = self.outbox.add(sensor, t)

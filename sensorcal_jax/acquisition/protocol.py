@@ -59,6 +59,7 @@ __all__ = [
     "parse_client_line",
     "format_event",
     "format_hello",
+    "validate_token",
     "LABEL_RE",
 ]
 
@@ -167,10 +168,16 @@ def parse_client_line(raw: bytes):
     raise ProtocolError("unknown-verb", f"unknown message {verb[:20]!r}")
 
 
+def validate_token(token: object, where: str = "token") -> str:
+    """Return ``token`` if the protocol can carry it, else ValueError naming ``where``."""
+    if not isinstance(token, str) or not _TOKEN_RE.match(token):
+        raise ValueError(f"{where} must be 1-256 printable ASCII characters without spaces")
+    return token
+
+
 def format_hello(client_id: str, token: str) -> bytes:
     _label(client_id, "client_id")
-    if not _TOKEN_RE.match(token):
-        raise ValueError("token must be 1-256 printable ASCII characters without spaces")
+    validate_token(token)
     return f"HELLO {client_id} {token}\n".encode("ascii")
 
 

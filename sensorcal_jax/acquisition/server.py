@@ -28,15 +28,12 @@ The wire protocol is in :mod:`sensorcal_jax.acquisition.protocol`, the storage i
 
 from __future__ import annotations
 
-import argparse
 import asyncio
 import hmac
 import json
 import logging
 import os
 import queue
-import secrets
-import signal
 import socket
 import sys
 import threading
@@ -53,6 +50,7 @@ from .protocol import (
     Simple,
     parse_client_line,
 )
+from .cmdline import ArgumentParser, add_token_args, load_token, run_main, stop_on_signals
 from .store import EventStore, export_csv, iter_events, open_readonly, status_report
 
 __all__ = ["EventServer", "ServerThread", "load_token", "main"]
@@ -463,37 +461,7 @@ class ServerThread:
         self.stop()
 
 
-# --- tokens and CLI --------------------------------------------------------------------
-def load_token(token: str | None = None, token_file: str | None = None, env: str = "SENSORCAL_TOKEN",
-               create_beside: str | None = None) -> str:
-    """The shared secret: ``token``, else ``token_file``, else ``$SENSORCAL_TOKEN``; with
-    ``create_beside`` (the server's database path) a random token is created in
-    ``<db>.token`` (mode 0600) when none is given, and reused on later starts."""
-    if token:
-        return token
-    if token_file:
-        if not os.path.exists(token_file):
-            raise ValueError(f"token file {token_file!r} does not exist")
-        with open(token_file) as f:
-            t = f.read().strip()
-        if not t or any(c.isspace() for c in t):
-            raise ValueError(f"token file {token_file!r} must hold one token without whitespace")
-        return t
-    if os.environ.get(env):
-        return os.environ[env].strip()
-    if create_beside is not None:
-        path = create_beside + ".token"
-        if os.path.exists(path):
-            return load_token(token_file=path)
-        t = secrets.token_urlsafe(24)
-        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
-        with os.fdopen(fd, "w") as f:
-            f.write(t + "\n")
-        print(f"created a new token in {path} (give it to the clients with --token-file)", file=sys.stderr)
-        return t
-    raise ValueError(f"no token: give --token, --token-file or set ${env}")
-
-
+# --- the command line ---------------------------------------------------------------------
 def _cmd_serve(a) -> int:
     token = load_token(a.token, a.token_file, create_beside=a.db)
     if a.host not in ("127.0.0.1", "localhost", "::1"):
@@ -506,12 +474,11 @@ def _cmd_serve(a) -> int:
         print(f"listening on {srv.host}:{srv.port} database {srv.db_path}", flush=True)
         loop = asyncio.get_running_loop()
         stop = asyncio.Event()
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            loop.add_signal_handler(sig, stop.set)
-        task = asyncio.create_task(srv.serve_forever())
-        await stop.wait()
-        task.cancel()
-        await srv.stop()
+        with stop_on_signals(lambda: loop.call_soon_threadsafe(stop.set)):
+            task = asyncio.create_task(srv.serve_forever())
+            await stop.wait()
+            task.cancel()
+            await srv.stop()
         print(json.dumps(dict(server=srv.stats, storage=srv.storage_stats)), flush=True)
 
     asyncio.run(main_async())
@@ -569,15 +536,15 @@ def _cmd_tail(a) -> int:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m sensorcal_jax.acquisition.server",
+    ap = ArgumentParser(prog="python -m sensorcal_jax.acquisition.server",
                                  description="Durable TCP event server for sensor detections.")
     sub = ap.add_subparsers(dest="cmd", required=True)
     p = sub.add_parser("serve", help="run the server")
     p.add_argument("--db", required=True, help="SQLite event database (created if missing)")
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
     p.add_argument("--port", type=int, default=DEFAULT_PORT, help=f"TCP port (default {DEFAULT_PORT}; 0 = any free)")
-    p.add_argument("--token", help="shared secret (visible in ps; prefer --token-file or $SENSORCAL_TOKEN)")
-    p.add_argument("--token-file", help="file holding the shared secret; default: <db>.token, created if missing")
+    add_token_args(p, "file holding the shared secret; default: $SENSORCAL_TOKEN, else <db>.token, "
+                      "created if missing")
     p.add_argument("--snapshot-dir", help="store low-resolution snapshots sent by cameras here")
     p.add_argument("--hello-timeout", type=float, default=10.0)
     p.add_argument("--idle-timeout", type=float, default=300.0, help="close clients silent this long (half-open)")
@@ -603,11 +570,7 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO if getattr(a, "verbose", False) or a.cmd == "serve" else logging.WARNING,
                         format="%(asctime)s %(levelname)s %(message)s")
-    try:
-        return a.fn(a)
-    except ValueError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    return run_main(a.fn, a)
 
 
 if __name__ == "__main__":

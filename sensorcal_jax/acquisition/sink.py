@@ -7,7 +7,7 @@ and ``t_detect`` is the detection time in seconds since the Unix epoch on the
 detector's own clock (``time.time()``).  ``submit`` returns the event's
 sequence number, unique per sensor.
 
-Two sinks live here; the network one is :class:`sensorcal_jax.acquisition.client.EventClient`
+Three sinks live here (a list, the events CSV, and a tee to several); the network one is :class:`sensorcal_jax.acquisition.client.EventClient`
 (durable outbox, reconnect and resend).  This module is pure Python (no JAX).
 """
 
@@ -21,7 +21,10 @@ import threading
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
-__all__ = ["EventSink", "ListSink", "CsvSink", "SubmittedEvent", "validate_sensor_label"]
+from .events_format import HEADER, HEADER_LINE, format_row
+
+__all__ = ["EventSink", "ListSink", "CsvSink", "TeeSink", "SubmittedEvent", "validate_sensor_label",
+           "validate_event"]
 
 _LABEL = re.compile(r"^[A-Za-z0-9_.:\-]{1,64}$")
 
@@ -34,6 +37,15 @@ def validate_sensor_label(sensor: object) -> str:
             "A-Z a-z 0-9 _ . : - (no whitespace)"
         )
     return sensor
+
+
+def validate_event(sensor: object, t_detect: object) -> float:
+    """What every sink checks in ``submit``: a valid label and a finite time (returned as float)."""
+    validate_sensor_label(sensor)
+    t = float(t_detect)
+    if not math.isfinite(t):
+        raise ValueError(f"t_detect must be finite, got {t_detect!r}")
+    return t
 
 
 @runtime_checkable
@@ -58,10 +70,7 @@ class ListSink:
         self._lock = threading.Lock()
 
     def submit(self, sensor: str, t_detect: float) -> int:
-        validate_sensor_label(sensor)
-        t = float(t_detect)
-        if t != t or t in (float("inf"), float("-inf")):
-            raise ValueError(f"t_detect must be finite, got {t_detect!r}")
+        t = validate_event(sensor, t_detect)
         with self._lock:
             seq = self._next.get(sensor, 0)
             self._next[sensor] = seq + 1
@@ -73,7 +82,8 @@ class ListSink:
 
 
 class CsvSink:
-    """Offline sink: appends ``time,sensor`` rows (the events-file format) to a file or stream.
+    """Offline sink: appends rows of the events file
+    (:mod:`~sensorcal_jax.acquisition.events_format`) to a file or stream.
 
     A new or empty file gets the header.  Every row is flushed, and fsync'ed when
     the sink owns a file (``fsync=True``, the default).  Sequence numbers continue
@@ -82,7 +92,7 @@ class CsvSink:
     refused.
     """
 
-    HEADER = ("time", "sensor")
+    HEADER = HEADER
 
     def __init__(self, target, *, fsync: bool = True) -> None:
         self._lock = threading.Lock()
@@ -94,7 +104,7 @@ class CsvSink:
                 with open(self.path, newline="") as fh:
                     rows = list(csv.reader(fh))
                 if not rows or tuple(rows[0]) != self.HEADER:
-                    raise ValueError(f"{self.path} exists but is not a 'time,sensor' events CSV")
+                    raise ValueError(f"{self.path} exists but is not a '{HEADER_LINE}' events CSV")
                 for r in rows[1:]:
                     if len(r) >= 2:
                         self._next[r[1]] = self._next.get(r[1], 0) + 1
@@ -103,7 +113,7 @@ class CsvSink:
                 d = os.path.dirname(os.path.abspath(self.path))
                 os.makedirs(d, exist_ok=True)
                 self._fh = open(self.path, "w", newline="")
-                self._write_line("time,sensor")
+                self._write_line(HEADER_LINE)
         else:
             self._fh = target
             try:
@@ -111,7 +121,7 @@ class CsvSink:
             except (OSError, ValueError):
                 empty = True
             if empty:
-                self._write_line("time,sensor")
+                self._write_line(HEADER_LINE)
         self._fsync = fsync and self._own
 
     def _write_line(self, text: str) -> None:
@@ -124,19 +134,41 @@ class CsvSink:
                 pass
 
     def submit(self, sensor: str, t_detect: float) -> int:
-        validate_sensor_label(sensor)
-        t = float(t_detect)
-        if not math.isfinite(t):
-            raise ValueError(f"t_detect must be finite, got {t_detect!r}")
+        t = validate_event(sensor, t_detect)
         with self._lock:
             if self._fh.closed:
                 raise RuntimeError(f"CsvSink({self.path}) is closed")
             seq = self._next.get(sensor, 0)
             self._next[sensor] = seq + 1
-            self._write_line(f"{t:.6f},{sensor}")
+            self._write_line(format_row(t, sensor))
         return seq
 
     def close(self) -> None:
         with self._lock:
             if self._own and not self._fh.closed:
                 self._fh.close()
+
+
+class TeeSink:
+    """Submits every event to each of ``sinks``; returns the first sink's sequence number."""
+
+    def __init__(self, sinks: list) -> None:
+        if not sinks:
+            raise ValueError("TeeSink needs at least one sink")
+        self.sinks = list(sinks)
+
+    def submit(self, sensor: str, t_detect: float) -> int:
+        seqs = [s.submit(sensor, t_detect) for s in self.sinks]
+        return seqs[0]
+
+    def submit_snapshot(self, sensor: str, seq: int, jpeg: bytes) -> None:
+        """Hands the snapshot to the sinks that take snapshots (the network client)."""
+        for s in self.sinks:
+            if hasattr(s, "submit_snapshot"):
+                s.submit_snapshot(sensor, seq, jpeg)
+
+    def close(self) -> None:
+        for s in self.sinks:
+            close = getattr(s, "close", None)
+            if close is not None:
+                close()

@@ -21,12 +21,13 @@ client reported), ``t_recv`` the receipt time; both are seconds since the epoch.
 
 from __future__ import annotations
 
-import csv
 import os
 import sqlite3
 import time
 from dataclasses import dataclass
 from typing import Iterable, Sequence
+
+from .events_format import write_events_file
 
 __all__ = ["EventStore", "StoredEvent", "open_readonly", "export_csv", "status_report", "SCHEMA_VERSION"]
 
@@ -196,15 +197,13 @@ def iter_events(db: sqlite3.Connection, after_id: int = 0, order: str = "id"):
 
 def export_csv(db_path: str | os.PathLike, out_path: str | os.PathLike, since: float | None = None,
                until: float | None = None) -> int:
-    """Write ``time,sensor`` rows sorted by time (the topology experiments' events file).
+    """Write the events file (:mod:`~sensorcal_jax.acquisition.events_format`), rows sorted by time.
 
     ``time`` is the server-clock detection time in seconds since the epoch.  The file
     is written to a temporary name and renamed, so a reader never sees half a file.
     Returns the number of rows.
     """
     db = open_readonly(db_path)
-    out_path = os.fspath(out_path)
-    tmp = out_path + ".tmp"
     q = "SELECT t, sensor FROM events"
     cond, args = [], []
     if since is not None:
@@ -216,22 +215,10 @@ def export_csv(db_path: str | os.PathLike, out_path: str | os.PathLike, since: f
     if cond:
         q += " WHERE " + " AND ".join(cond)
     q += " ORDER BY t, id"
-    n = 0
     try:
-        with open(tmp, "w", newline="") as f:
-            w = csv.writer(f, lineterminator="\n")
-            w.writerow(["time", "sensor"])
-            for t, sensor in db.execute(q, args):
-                w.writerow([f"{t:.6f}", sensor])
-                n += 1
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, out_path)
+        return write_events_file(out_path, db.execute(q, args))
     finally:
         db.close()
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return n
 
 
 def status_report(db_path: str | os.PathLike, now: float | None = None) -> dict:

@@ -1,18 +1,19 @@
-"""Detection-event files: CSV with a header containing ``time`` and ``sensor``.
+"""Detection-event files as arrays: what the topology experiments read.
 
-One row per detection; ``time`` in seconds (float), ``sensor`` a string label;
-rows in any order (they are sorted by time, ties kept in file order); extra
-columns are ignored.  This is what ``python -m sensorcal_jax.acquisition.server
-export`` writes and what the topology experiments read.
+The file format (header ``time,sensor``, one row per detection, rows in any
+order, extra columns ignored) lives in
+:mod:`sensorcal_jax.acquisition.events_format`, shared with the CSV sink and
+``python -m sensorcal_jax.acquisition.server export``; here the rows become
+:class:`Events`, sorted by time (ties kept in file order).
 """
 from __future__ import annotations
 
-import csv
-import math
 import os
 from dataclasses import dataclass
 
 import numpy as np
+
+from ..acquisition.events_format import read_events_file, write_events_file
 
 __all__ = ["Events", "load_events", "save_events", "events_from_arrays"]
 
@@ -80,43 +81,7 @@ def events_from_arrays(times, sensors, labels=None, where: str = "events") -> Ev
 def load_events(path: str | os.PathLike, min_sensors: int = 2) -> Events:
     """Read an events CSV; a clear error naming the row/field for anything malformed."""
     path = os.fspath(path)
-    if not os.path.exists(path):
-        raise ValueError(f"events file {path!r} does not exist")
-    times, sensors = [], []
-    with open(path, newline="") as f:
-        try:
-            reader = csv.reader(f)
-            header = next(reader, None)
-        except (UnicodeDecodeError, csv.Error) as e:
-            raise ValueError(f"events file {path!r}: cannot read the header: {e}") from None
-        if header is None:
-            raise ValueError(f"events file {path!r} is empty (expected a header 'time,sensor')")
-        cols = [h.strip().lower() for h in header]
-        missing = [c for c in ("time", "sensor") if c not in cols]
-        if missing:
-            raise ValueError(f"events file {path!r}: missing column(s) {missing} in header {header!r}")
-        it, isen = cols.index("time"), cols.index("sensor")
-        try:
-            for lineno, row in enumerate(reader, start=2):
-                if not row or all(not x.strip() for x in row):
-                    continue
-                if len(row) <= max(it, isen):
-                    raise ValueError(f"events file {path!r} line {lineno}: expected {len(cols)} fields, got {len(row)}")
-                try:
-                    tv = float(row[it])
-                except ValueError:
-                    raise ValueError(f"events file {path!r} line {lineno}: time {row[it]!r} is not a number") from None
-                if not math.isfinite(tv):
-                    raise ValueError(f"events file {path!r} line {lineno}: time {row[it]!r} is not finite")
-                lab = row[isen].strip()
-                if not lab:
-                    raise ValueError(f"events file {path!r} line {lineno}: empty sensor")
-                times.append(tv)
-                sensors.append(lab)
-        except (UnicodeDecodeError, csv.Error) as e:
-            raise ValueError(f"events file {path!r}: not a readable CSV text file: {e}") from None
-    if not times:
-        raise ValueError(f"events file {path!r} has a header but no events")
+    times, sensors = read_events_file(path)
     ev = events_from_arrays(times, sensors, where=f"events file {path!r}")
     if ev.n_sensors < min_sensors:
         raise ValueError(f"events file {path!r}: only {ev.n_sensors} distinct sensor(s) ({list(ev.labels)}); "
@@ -125,11 +90,5 @@ def load_events(path: str | os.PathLike, min_sensors: int = 2) -> Events:
 
 
 def save_events(path: str | os.PathLike, events: Events) -> None:
-    path = os.fspath(path)
-    tmp = path + ".tmp"
-    with open(tmp, "w", newline="") as f:
-        w = csv.writer(f, lineterminator="\n")
-        w.writerow(["time", "sensor"])
-        for t, s in zip(events.times, events.sensor):
-            w.writerow([repr(float(t)), events.labels[s]])
-    os.replace(tmp, path)
+    """Write ``events`` as an events file (atomically; times read back exactly)."""
+    write_events_file(path, ((t, events.labels[s]) for t, s in zip(events.times, events.sensor)))

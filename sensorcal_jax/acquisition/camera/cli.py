@@ -1,0 +1,97 @@
+"""The command line of the motion detector (``python -m sensorcal_jax.acquisition.camera``).
+
+Server address, token, sinks and signals follow :mod:`sensorcal_jax.acquisition.cmdline`
+(``--server``, ``--events-csv`` or both; one of them is required).  SIGINT or SIGTERM
+finishes the current frame, closes the sinks and prints the summary.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import threading
+from typing import Sequence
+
+from ..cmdline import (
+    ArgumentParser,
+    add_log_level,
+    add_sink_args,
+    open_sink,
+    run_main,
+    setup_logging,
+    stop_on_signals,
+)
+from ..sink import validate_sensor_label
+from .capture import run_camera
+from .detector import DetectorConfig
+
+__all__ = ["main"]
+
+
+def _build_parser() -> argparse.ArgumentParser:
+    d = DetectorConfig()
+    p = ArgumentParser(
+        prog="python -m sensorcal_jax.acquisition.camera",
+        description="Camera motion detector (thesis Ch.3 §5.1): one event per passage, "
+        "sent to an event server (--server) or appended to a CSV (--events-csv).",
+    )
+    p.add_argument("source", help="camera index (0, 1, ...), video file path or stream URL")
+    p.add_argument("--sensor", required=True, metavar="LABEL", help="this sensor's label")
+    add_sink_args(p, "offline mode: append 'time,sensor' rows to this CSV")
+    p.add_argument("--C", type=float, default=d.C, help=f"sensitivity, theta = C*std (default {d.C})")
+    p.add_argument("--alpha", type=float, default=d.alpha,
+                   help=f"background update rate per frame (default {d.alpha})")
+    p.add_argument("--quiet", type=float, default=d.quiet_s, metavar="SECONDS",
+                   help=f"inactivity before re-arming (default {d.quiet_s})")
+    p.add_argument("--min-area", type=float, default=d.min_area, metavar="FRACTION",
+                   help=f"changed-pixel fraction that counts as motion (default {d.min_area} = "
+                   f"{100 * d.min_area:g} %%)")
+    p.add_argument("--min-threshold", type=float, default=d.min_threshold,
+                   help=f"threshold floor in grey levels (default {d.min_threshold})")
+    p.add_argument("--max-threshold", type=float, default=d.max_threshold,
+                   help=f"threshold cap in grey levels, 0 = no cap (default {d.max_threshold})")
+    p.add_argument("--n-calib", type=int, default=d.n_calib,
+                   help=f"calibration frames (default {d.n_calib})")
+    p.add_argument("--snapshot-dir", metavar="DIR", help="write <sensor>_<seq>.jpg snapshots here")
+    p.add_argument("--upload-snapshots", action="store_true",
+                   help="send a low-resolution JPEG of each triggering frame to the server (with --server)")
+    p.add_argument("--max-frames", type=int, metavar="N", help="stop after N frames")
+    p.add_argument("--t0", type=float, default=0.0,
+                   help="video files: time of the first frame, seconds (default 0)")
+    add_log_level(p)
+    return p
+
+
+def _run(args: argparse.Namespace) -> int:
+    validate_sensor_label(args.sensor)
+    cfg = DetectorConfig(
+        C=args.C, alpha=args.alpha, quiet_s=args.quiet, min_area=args.min_area,
+        min_threshold=args.min_threshold,
+        max_threshold=args.max_threshold if args.max_threshold > 0 else None,
+        n_calib=args.n_calib,
+    )
+    sink = open_sink(args, args.sensor)
+    stop = threading.Event()
+    try:
+        with stop_on_signals(stop.set):
+            res = run_camera(
+                args.source, args.sensor, sink, cfg, max_frames=args.max_frames,
+                stop_event=stop, snapshot_dir=args.snapshot_dir, upload_snapshots=args.upload_snapshots,
+                t0=args.t0,
+            )
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    except RuntimeError as exc:  # a camera or stream that cannot be opened
+        raise ValueError(str(exc)) from None
+    finally:
+        sink.close()
+    print(f"{args.sensor}: {len(res.detections)} events in {res.frames} frames ({res.stopped_by or 'stopped'})",
+          file=sys.stderr)
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = _build_parser().parse_args(argv)
+    setup_logging(args.log_level)
+    return run_main(_run, args)

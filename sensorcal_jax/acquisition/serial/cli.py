@@ -1,0 +1,124 @@
+"""The command line of the base-station reader (``python -m sensorcal_jax.acquisition.serial``).
+
+Server address, token, sinks and signals follow :mod:`sensorcal_jax.acquisition.cmdline`;
+without ``--server`` or ``--events-csv`` the rows go to stdout.  SIGINT or SIGTERM stops
+the reader cleanly and prints its counters.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import threading
+
+from ..cmdline import (
+    ArgumentParser,
+    add_log_level,
+    add_sink_args,
+    open_sink,
+    run_main,
+    setup_logging,
+    stop_on_signals,
+)
+from ..sink import CsvSink, validate_sensor_label
+from .framing import DEFAULT_AM_TYPE, DEFAULT_BAUDRATE
+from .reader import SerialReader
+
+__all__ = ["build_arg_parser", "main"]
+
+log = logging.getLogger("sensorcal_jax.acquisition.serial")
+
+
+def _uint8(text: str) -> int:
+    v = int(text, 0)
+    if not 0 <= v <= 255:
+        raise argparse.ArgumentTypeError(f"AM type must be in 0..255, got {text!r}")
+    return v
+
+
+def _node_list(text: str) -> frozenset[int]:
+    try:
+        nodes = frozenset(int(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--allowed-nodes must be comma-separated ids, got {text!r}")
+    if not nodes or min(nodes) < 0:
+        raise argparse.ArgumentTypeError(f"--allowed-nodes must be non-negative ids, got {text!r}")
+    return nodes
+
+
+def build_arg_parser() -> argparse.ArgumentParser:
+    p = ArgumentParser(
+        prog="python -m sensorcal_jax.acquisition.serial",
+        description="Read detection events from a base-station mote on a serial port "
+        "(TinyOS 2.x serial frames or text lines) and send them to the event server "
+        "or append them to an events CSV.",
+    )
+    p.add_argument("port", help="serial device or pyserial URL (/dev/ttyUSB0, /dev/pts/3, loop://)")
+    p.add_argument("--baud", type=int, default=DEFAULT_BAUDRATE, help="baud rate (default 57600, MIB510)")
+    p.add_argument("--protocol", choices=("tinyos", "text"), default="tinyos",
+                   help="wire protocol (default tinyos)")
+    p.add_argument("--prefix", default="mote-", help="sensor label prefix (default 'mote-')")
+    p.add_argument("--am-type", type=_uint8, default=DEFAULT_AM_TYPE,
+                   help="AM type of detection messages (default 0x93)")
+    p.add_argument("--allowed-nodes", type=_node_list, default=None,
+                   help="comma-separated node ids to accept (others are counted and dropped)")
+    add_sink_args(p, "append 'time,sensor' rows to PATH (offline mode; with --server, both; "
+                     "neither: rows to stdout)")
+    p.add_argument("--client-id", default="basestation", help="client id at the server (default basestation)")
+    p.add_argument("--stats-interval", type=float, default=60.0,
+                   help="log the counters every N seconds (0: never; default 60)")
+    p.add_argument("--duration", type=float, default=None, help="stop after N seconds")
+    p.add_argument("--max-events", type=int, default=None, help="stop after N submitted events")
+    p.add_argument("--reopen-max", type=float, default=30.0,
+                   help="cap of the reopen backoff in seconds (default 30)")
+    add_log_level(p)
+    return p
+
+
+def _check(args: argparse.Namespace) -> None:
+    for name in ("stats_interval", "max_events", "duration"):
+        v = getattr(args, name)
+        if v is not None and v < 0:
+            raise ValueError(f"--{name.replace('_', '-')} must be >= 0, got {v!r}")
+    try:
+        validate_sensor_label(args.client_id)
+    except ValueError as exc:
+        raise ValueError(f"--client-id: {exc}") from None
+
+
+def _run(args: argparse.Namespace) -> int:
+    _check(args)
+    sink = open_sink(args, args.client_id, default=lambda: CsvSink(sys.stdout))
+    try:
+        reader = SerialReader(
+            args.port, args.baud, args.protocol, sink,
+            prefix=args.prefix, am_type=args.am_type, allowed_nodes=args.allowed_nodes,
+            reopen_max=max(args.reopen_max, 0.5),
+            stats_interval=args.stats_interval or None,
+        )
+    except BaseException:
+        sink.close()
+        raise
+    try:
+        stop = threading.Event()
+        with stop_on_signals(stop.set):
+            reader.run(stop_event=stop, max_events=args.max_events, duration=args.duration)
+    except KeyboardInterrupt:
+        pass
+    except ValueError as exc:  # a configuration error reported by pyserial
+        raise ValueError(f"{args.port}: {exc}") from None
+    finally:
+        reader.close()
+        try:
+            sink.close()
+        except Exception as exc:
+            log.warning("closing sink: %s", exc)
+        print(f"serial reader stats: {reader.stats.summary()}", file=sys.stderr, flush=True)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_arg_parser().parse_args(argv)
+    setup_logging(args.log_level)
+    return run_main(_run, args)
