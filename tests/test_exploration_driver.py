@@ -9,7 +9,8 @@ import pytest
 import yaml
 
 from experiments import exploration as drv
-from sensorcal_jax.exploration import WorldMatcher, beam_search, evaluate, explore, make_strategy, random_world
+from sensorcal_jax.exploration import (WorldMatcher, beam_search, evaluate, explore, make_strategy, plot_sweep,
+                                       random_world, wilson_interval)
 
 
 def _write(tmp_path, cfg, name="c.yaml"):
@@ -180,8 +181,8 @@ def test_sweep_plot_with_all_or_nothing_fractions(tmp_path):
     rows = []
     for k, x in [(20, 1.2), (0, 1.4), (19, 1.6)]:
         rows.append({"panel": 0, "n_nodes": 10, "strategy": "BFT", "x": x, "edge_ratio": x, "n": 100,
-                     "fraction": k / 20, "ci95": drv._frac_ci(k, 20)})
-    lo, hi = drv._frac_ci(20, 20)
+                     "fraction": k / 20, "ci95": wilson_interval(k, 20)})
+    lo, hi = wilson_interval(20, 20)
     assert 0.8 < lo < 1.0 and hi <= 1.0
-    drv._plot_sweep(rows, {"x": "edge_ratio"}, {"search": {"n": 100}, "trials": 20}, str(tmp_path / "s.png"))
+    plot_sweep(rows, str(tmp_path / "s.png"), x="edge_ratio", n=100, trials=20)
     assert (tmp_path / "s.png").exists()

@@ -29,7 +29,7 @@ razor): fewest vertices, then fewest dangling edges (:func:`model_key`).
 """
 from __future__ import annotations
 
-__all__ = ["Model", "initial_model", "expand", "candidates", "materialize", "replays", "model_key", "build_model",
+__all__ = ["Model", "initial_model", "expand", "candidates", "match_targets", "materialize", "replays", "model_key", "build_model",
            "FOLLOW", "NEW", "MATCH"]
 
 FOLLOW, NEW, MATCH = -1, 0, 1
@@ -133,18 +133,23 @@ def candidates(m: Model, r: int, d: int):
     nv = len(off)
     if e >= 0:
         return [(nv, m.nd, FOLLOW, out, e)] if deg[owner[e]] == d else []
-    res = []
-    nbrs = {owner[alpha[o + i]] for i in range(D) if alpha[o + i] >= 0}
-    nbrs.add(v)
     nd2 = m.nd - 2
-    for u in m.bydeg.get(d, ()):
-        if u not in nbrs:
-            ou = off[u]
-            for j in range(d):
-                if alpha[ou + j] < 0:
-                    res.append((nv, nd2, MATCH, out, ou + j))
+    res = [(nv, nd2, MATCH, out, x) for x in match_targets(m, v, d)]
     res.append((nv + 1, m.nd + d - 2, NEW, out, -1))
     return res
+
+
+def match_targets(m: Model, v: int, d: int) -> list:
+    """Darts by which a move from vertex ``v`` may enter an old vertex of degree ``d``: the dangling slots of
+    every vertex of that degree that is neither ``v`` nor already a neighbour of ``v`` (simple graphs)."""
+    same = m.bydeg.get(d)
+    if not same:
+        return []
+    owner, off, alpha = m.owner, m.off, m.alpha
+    o = off[v]
+    nbrs = {owner[alpha[o + i]] for i in range(m.deg[v]) if alpha[o + i] >= 0}
+    nbrs.add(v)
+    return [off[u] + j for u in same if u not in nbrs for j in range(d) if alpha[off[u] + j] < 0]
 
 
 def materialize(m: Model, kind: int, out: int, target: int, d: int, t: int, inplace: bool) -> Model:

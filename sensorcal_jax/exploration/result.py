@@ -16,6 +16,7 @@ vertex the robot was at when the model created it.
 from __future__ import annotations
 
 import json
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -23,10 +24,11 @@ import numpy as np
 
 from .hypotheses import Model
 from .isomorphism import WorldMatcher
-from .search import SearchResult, beam_search, dst_search, unbounded_search
+from .search import SearchResult, run_search
 from .strategies import Exploration, explore, make_strategy, strategy_label
 
-__all__ = ["MappingResult", "evaluate", "infer_map", "model_world_map", "wrong_edges"]
+__all__ = ["MappingResult", "evaluate", "infer_map", "model_world_map", "wrong_edges", "wilson_interval", "mcnemar_worse_p",
+           "plot_sweep", "plot_dst_vs_beam", "plot_doubling", "plot_model_sizes", "plot_cover_time"]
 
 
 def model_world_map(model: Model, ex: Exploration):
@@ -69,6 +71,7 @@ class MappingResult:
     true_rank: int | None
     true_position: int | None
     setup_s: float = 0.0
+    search_s: float = 0.0
     extra: dict = field(default_factory=dict)
 
     @property
@@ -114,6 +117,7 @@ class MappingResult:
             "true_model_lost_step": s.true_lost_step,
             "true_model_rank_one_from": self.rank_one_from(),
         }
+        out.update(self.search.extra)
         out.update(self.extra)
         return out
 
@@ -210,24 +214,26 @@ class MappingResult:
         s = self.summary()
         fig.suptitle(f"{s['strategy']}, N = {self.search.params.get('n', '-')}, {ex.n_steps} steps "
                      f"(edge coverage at {ex.coverage_step}); wrong edges dotted red", fontsize=10)
-        fig.tight_layout()
-        if path is not None:
-            fig.savefig(path, dpi=110)
-            plt.close(fig)
+        if path is None:
+            fig.tight_layout()
+        else:
+            _save(fig, path)
         return axes
 
 
 def infer_map(world, strategy="lbe", *, p: float | None = None, method: str = "beam", n: int = 100,
               planar: bool = False, gamma: float = 1.05, c: float = 2.0, max_models: int | None = 200_000,
-              until: str = "coverage", steps: int | None = None, max_steps: int = 100_000, seed: int | None = None,
-              rng: np.random.Generator | None = None, start=None, track_truth: bool = True,
-              progress: bool = False) -> MappingResult:
+              n_start: int = 1, n_max: int = 10_000, until: str = "coverage", steps: int | None = None,
+              max_steps: int = 100_000, seed: int | None = None, rng: np.random.Generator | None = None,
+              start=None, track_truth: bool = True, progress: bool = False) -> MappingResult:
     """Explore ``world`` with ``strategy`` and search the exploration tree; evaluate against the world.
 
-    ``method``: 'beam' (keep ``n``), 'dst' (Eq. 5.1 with ``gamma``, ``c``) or
-    'unbounded'; ``planar`` keeps only planar models (an extension, not in the
-    thesis).  Seeded by ``seed`` or a numpy Generator ``rng`` (start vertex,
-    start reference and LBE's choices).
+    ``method`` (see :func:`run_search`): 'beam' (keep ``n``), 'dst' (Eq. 5.1
+    with ``gamma``, ``c``), 'unbounded', or 'doubling' (N = ``n_start``,
+    2 ``n_start``, ... <= ``n_max`` until the world is among the kept models);
+    ``planar`` keeps only planar models (an extension, not in the thesis).
+    Seeded by ``seed`` or a numpy Generator ``rng`` (start vertex, start
+    reference and LBE's choices).
     """
     if rng is None:
         if seed is None:
@@ -237,15 +243,139 @@ def infer_map(world, strategy="lbe", *, p: float | None = None, method: str = "b
     t0 = time.perf_counter()
     ex = explore(world, strat, rng=rng, until=until, steps=steps, max_steps=max_steps, start=start)
     truth = ex.true_decisions() if track_truth else None
-    setup = time.perf_counter() - t0
-    if method == "beam":
-        s = beam_search(*ex.trace, n, planar=planar, truth=truth, progress=progress)
-    elif method == "dst":
-        s = dst_search(*ex.trace, gamma, c, max_models=max_models, planar=planar, truth=truth, progress=progress)
-    elif method == "unbounded":
-        s = unbounded_search(*ex.trace, max_models=max_models, planar=planar, truth=truth, progress=progress)
-    else:
-        raise ValueError(f"search.method must be one of beam, dst, unbounded; got {method!r}")
     matcher = WorldMatcher(world)
+    t1 = time.perf_counter()
+    s = run_search(*ex.trace, method, n=n, gamma=gamma, c=c, max_models=max_models, planar=planar,
+                   solved=lambda r: evaluate(r.models, matcher)[1] is not None, n_start=n_start, n_max=n_max,
+                   truth=truth, progress=progress)
+    t2 = time.perf_counter()
     flags, rank, pos = evaluate(s.models, matcher)
-    return MappingResult(ex, s, flags, rank, pos, setup_s=setup)
+    return MappingResult(ex, s, flags, rank, pos, setup_s=t1 - t0, search_s=t2 - t1)
+
+
+def wilson_interval(k: int, n: int, z: float = 1.96):
+    """Wilson interval of a binomial fraction ``k / n`` (95% for ``z = 1.96``); (None, None) when ``n = 0``."""
+    if n == 0:
+        return (None, None)
+    ph = k / n
+    den = 1 + z * z / n
+    c = (ph + z * z / (2 * n)) / den
+    h = z * math.sqrt(ph * (1 - ph) / n + z * z / (4 * n * n)) / den
+    return (max(0.0, c - h), min(1.0, c + h))
+
+
+def mcnemar_worse_p(b: int, c: int) -> float:
+    """Exact one-sided McNemar p-value that the second method is worse than the first: ``b`` pairs solved by
+    the first only, ``c`` by the second only; P(X >= b) for X ~ Binomial(b + c, 1/2) (1.0 when b + c = 0)."""
+    for name, v in (("b", b), ("c", c)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
+            raise ValueError(f"{name} must be a non-negative integer count, got {v!r}")
+    if b + c == 0:
+        return 1.0
+    from scipy.stats import binomtest
+
+    return float(binomtest(int(b), int(b + c), 0.5, alternative="greater").pvalue)
+
+
+# ---- figures of the experiments (rows as in experiments/exploration.py's summary.json) -----------------------
+def _save(fig, path):
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _finish_axes(ax, xlabel, ylabel, **grid):
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3, **grid)
+
+
+def _colours(labels):
+    """One colour per strategy label, the same in every panel."""
+    cyc = ["tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown"]
+    return {l: cyc[i % len(cyc)] for i, l in enumerate(dict.fromkeys(labels))}
+
+
+def plot_sweep(rows, path, *, x: str, n: int, trials: int):
+    """Figs. 5.7 / 5.9: fraction solved (Wilson 95% bars) along ``x`` ('edge_ratio' or 'n'), one panel per
+    ``row["panel"]``, one line per strategy."""
+    import matplotlib.pyplot as plt
+
+    panels = sorted({r["panel"] for r in rows})
+    col = _colours(r["strategy"] for r in rows)
+    fig, axes = plt.subplots(1, len(panels), figsize=(5.2 * len(panels), 4), squeeze=False)
+    for ax, pi in zip(axes[0], panels):
+        rr = [r for r in rows if r["panel"] == pi]
+        for lab in dict.fromkeys(r["strategy"] for r in rr):
+            s = [r for r in rr if r["strategy"] == lab]
+            lo = [max(0.0, r["fraction"] - r["ci95"][0]) for r in s]
+            hi = [max(0.0, r["ci95"][1] - r["fraction"]) for r in s]
+            ax.errorbar([r["x"] for r in s], [r["fraction"] for r in s], yerr=[lo, hi], marker="o", capsize=3,
+                        label=lab, color=col[lab])
+        if x == "n":
+            ax.set_xscale("log")
+        ax.set_ylim(-0.02, 1.02)
+        _finish_axes(ax, "edge to node ratio" if x == "edge_ratio" else "hypotheses maintained N", "fraction solved")
+        sub = f"{rr[0]['n_nodes']} nodes" + ("" if x == "edge_ratio" else f", edge ratio {rr[0]['edge_ratio']}")
+        extra = f", N = {n}" if x == "edge_ratio" else ""
+        ax.set_title(f"{chr(ord('a') + pi)}) {sub}{extra}, {trials} trials", fontsize=10)
+    _save(fig, path)
+
+
+def plot_dst_vs_beam(rows, path):
+    """Table 5.1: trials solved by DST and by the weighted search at DST's memory; DST's memory."""
+    import matplotlib.pyplot as plt
+
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(9, 3.6))
+    x = [r["edge_ratio"] for r in rows]
+    a1.plot(x, [r["dst_solved"] for r in rows], "o-", label="DST (gamma=1.05, C=2)")
+    a1.plot(x, [r["beam_solved"] for r in rows], "s-", label="weighted search, same memory")
+    _finish_axes(a1, "edge to node ratio", f"trials solved (of {rows[0]['trials']})")
+    a2.semilogy(x, [r["dst_memory_mean"] for r in rows], "o-", label="mean")
+    a2.semilogy(x, [r["dst_memory_median"] for r in rows], "s--", label="median")
+    _finish_axes(a2, "edge to node ratio", "DST memory (max models at a level)")
+    _save(fig, path)
+
+
+def plot_doubling(rows, labels, path):
+    """Table 5.3: mean effort N x |O| over the trials solved by every strategy."""
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5.2, 3.8))
+    x = [r["edge_ratio"] for r in rows]
+    col = _colours(labels)
+    for l in labels:
+        ax.semilogy(x, [r[l]["mean_effort_common"] for r in rows], "o-", label=l, color=col[l])
+    _finish_axes(ax, "edge to node ratio", "mean effort N x |O| (trials solved by all)")
+    _save(fig, path)
+
+
+def plot_model_sizes(recs, labels, n_nodes, path):
+    """Fig. 5.11: histogram of model sizes in the un-pruned tree, one panel per strategy (``None`` skipped)."""
+    import matplotlib.pyplot as plt
+
+    recs = [(r, l) for r, l in zip(recs, labels) if r is not None]
+    fig, axes = plt.subplots(1, len(recs), figsize=(4 * len(recs), 3.3), squeeze=False)
+    for ax, (r, l) in zip(axes[0], recs):
+        sz = np.array(r["sizes"])
+        ax.hist(sz, bins=np.arange(sz.min() - 0.5, sz.max() + 1.5), color="tab:blue")
+        ax.set_title(f"{l}: coverage {r['node_coverage']} of {n_nodes} nodes", fontsize=9)
+        ax.set_xlabel("model size (vertices)")
+        ax.set_ylabel("hypotheses")
+    _save(fig, path)
+
+
+def plot_cover_time(rows, path):
+    """Fig. 5.12: mean steps to edge coverage against the number of nodes, per strategy."""
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5.2, 3.8))
+    col = _colours(r["strategy"] for r in rows)
+    for lab in col:
+        s = [r for r in rows if r["strategy"] == lab and r["mean"] is not None]
+        ax.semilogy([r["n_nodes"] for r in s], [r["mean"] for r in s], "o-", label=lab, color=col[lab])
+    _finish_axes(ax, "nodes", "mean steps to edge coverage", which="both")
+    _save(fig, path)

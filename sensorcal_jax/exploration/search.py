@@ -36,9 +36,9 @@ import time
 from dataclasses import dataclass, field
 from operator import itemgetter
 
-from .hypotheses import MATCH, NEW, initial_model, materialize
+from .hypotheses import MATCH, NEW, initial_model, match_targets, materialize
 
-__all__ = ["SearchResult", "beam_search", "dst_search", "unbounded_search", "doubling_search", "run_search"]
+__all__ = ["METHODS", "SearchResult", "beam_search", "dst_search", "unbounded_search", "doubling_search", "run_search"]
 
 _key = itemgetter(0, 1)
 
@@ -153,35 +153,17 @@ def _run(degrees, actions, method, select, params, truth=None, max_models=None, 
                 continue
             lazy = True
             nv = len(off)
-            nd2 = m.nd - 2
+            targets = match_targets(m, v, d)
+            if planar and targets:
+                # joining two stubs keeps the map planar iff they lie on the same face
+                face = _face_darts(alpha, owner, off, deg, out)
+                targets = [x for x in targets if x in face]
             is_true = pi == ti
-            same = m.bydeg.get(d)
-            if same:
-                nbrs = {owner[alpha[o + i]] for i in range(D) if alpha[o + i] >= 0}
-                nbrs.add(v)
-            if not same:
-                pass
-            elif planar:
-                targets = [off[u] + j for u in same if u not in nbrs for j in range(d) if alpha[off[u] + j] < 0]
-                if targets:
-                    # joining two stubs keeps the map planar iff they lie on the same face
-                    face = _face_darts(alpha, owner, off, deg, out)
-                    for x in targets:
-                        if x in face:
-                            item = (nv, nd2, pi, MATCH, out, x)
-                            app(item)
-                            if is_true and tdec[0] == "match" and tdec[1] == x:
-                                tc = item
-            else:
-                for u in same:
-                    if u not in nbrs:
-                        ou = off[u]
-                        for j in range(d):
-                            if alpha[ou + j] < 0:
-                                item = (nv, nd2, pi, MATCH, out, ou + j)
-                                app(item)
-                                if is_true and tdec[0] == "match" and tdec[1] == ou + j:
-                                    tc = item
+            for x in targets:
+                item = (nv, m.nd - 2, pi, MATCH, out, x)
+                app(item)
+                if is_true and tdec[0] == "match" and tdec[1] == x:
+                    tc = item
             item = (nv + 1, m.nd + d - 2, pi, NEW, out, -1)
             app(item)
             if is_true and tdec[0] == "new":
@@ -340,9 +322,19 @@ def doubling_search(degrees, actions, solved, *, n_start: int = 1, n_max: int = 
     return res, attempts
 
 
+METHODS = ("beam", "dst", "unbounded", "doubling")
+
+
 def run_search(degrees, actions, method: str = "beam", *, n: int = 100, gamma: float = 1.05, c: float = 2.0,
-               max_models: int | None = 200_000, planar: bool = False, truth=None, progress=False) -> SearchResult:
-    """Dispatch on ``method`` ('beam', 'dst', 'unbounded')."""
+               max_models: int | None = 200_000, planar: bool = False, solved=None, n_start: int = 1,
+               n_max: int = 10_000, truth=None, progress=False) -> SearchResult:
+    """One search of the trace by ``method``: 'beam' (``n``), 'dst' (``gamma``, ``c``, ``max_models``),
+    'unbounded' (``max_models``) or 'doubling' (beam with N = ``n_start``, 2 ``n_start``, ... <= ``n_max``
+    until ``solved(result)``).
+
+    For 'doubling' the result is the last attempt's, with ``runtime_s`` the sum over the attempts and
+    ``extra`` = ``{"doubling_attempts": [...], "n_used": N or None}``.
+    """
     if method == "beam":
         return beam_search(degrees, actions, n, planar=planar, truth=truth, progress=progress)
     if method == "dst":
@@ -351,4 +343,14 @@ def run_search(degrees, actions, method: str = "beam", *, n: int = 100, gamma: f
     if method == "unbounded":
         return unbounded_search(degrees, actions, max_models=max_models, planar=planar, truth=truth,
                                 progress=progress)
-    raise ValueError(f"search.method must be one of beam, dst, unbounded, doubling; got {method!r}")
+    if method == "doubling":
+        if not callable(solved):
+            raise ValueError("search.method 'doubling' needs solved(result) -> bool")
+        res, att = doubling_search(degrees, actions, solved, n_start=n_start, n_max=n_max, planar=planar,
+                                   truth=truth, progress=progress)
+        if res is None:
+            raise ValueError(f"search.n_start must be <= search.n_max, got {n_start} and {n_max}")
+        res.runtime_s = sum(a["runtime_s"] for a in att)
+        res.extra = {"doubling_attempts": att, "n_used": att[-1]["n"] if att[-1]["solved"] else None}
+        return res
+    raise ValueError(f"search.method must be one of {', '.join(METHODS)}; got {method!r}")
