@@ -512,6 +512,6 @@ def test_cli_errors(tmp_path):
     r = _cli(str(tmp_path / "missing.avi"), "--sensor", "c1", "--events-csv", str(tmp_path / "e.csv"))
     assert r.returncode == 2 and "missing.avi" in r.stderr
     r = _cli("x.avi", "--sensor", "c1")  # neither --server nor --events-csv
-    assert r.returncode == 2
+    assert r.returncode == 2 and "--server" in r.stderr and "--events-csv" in r.stderr
     r = _cli("x.avi", "--sensor", "c1", "--events-csv", "e.csv", "--alpha", "2")
     assert r.returncode == 2 and "alpha" in r.stderr

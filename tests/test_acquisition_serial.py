@@ -6,6 +6,7 @@ Real parts only: the decoders are fed real bytes, the reader reads pyserial's
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import re
@@ -534,26 +535,48 @@ def _read_rows(path):
     return lines
 
 
-def test_cli_events_csv_through_pty(tmp_path):
+@contextlib.contextmanager
+def serial_process(*args, env=None):
+    """The serial command line reading a fresh pty: yields (process, pty master fd)."""
     master, slave, name = _new_pty()
-    csv_path = tmp_path / "events.csv"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "sensorcal_jax.acquisition.serial", name, "--events-csv", str(csv_path),
-         "--max-events", "3", "--duration", "20", "--stats-interval", "0"],
-        env=_env(), cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    frames = b"".join(sr.encode_frame(n, 7, 100 * n) for n in (1, 2, 3))
+    proc = subprocess.Popen([sys.executable, "-m", "sensorcal_jax.acquisition.serial", name, *args],
+                            env=env or _env(), cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        t_end = time.monotonic() + 20
-        # the CLI flushes its input on open: resend until it has them (dedup keeps rows unique)
-        while proc.poll() is None and time.monotonic() < t_end:
-            os.write(master, frames)
-            time.sleep(0.2)
-        _out, err = proc.communicate(timeout=10)
+        yield proc, master
     finally:
         if proc.poll() is None:
             proc.kill()
+            proc.wait(10)
         os.close(master)
         os.close(slave)
+
+
+def feed_until(proc, master, data, done=lambda: False, timeout=20.0):
+    """Write ``data`` every 0.2 s until ``done()`` or the process ends (the reader flushes its
+    input when it opens the port, so the first writes may be lost; dedup keeps repeats out)."""
+    t_end = time.monotonic() + timeout
+    while not done() and time.monotonic() < t_end and proc.poll() is None:
+        os.write(master, data)
+        time.sleep(0.2)
+    return done()
+
+
+def stop_with(proc, sig, within):
+    """Send ``sig``; the process must exit within ``within`` seconds; returns its stderr."""
+    t = time.monotonic()
+    proc.send_signal(sig)
+    _out, err = proc.communicate(timeout=within + 5)
+    assert time.monotonic() - t < within
+    return err
+
+
+def test_cli_events_csv_through_pty(tmp_path):
+    csv_path = tmp_path / "events.csv"
+    frames = b"".join(sr.encode_frame(n, 7, 100 * n) for n in (1, 2, 3))
+    with serial_process("--events-csv", str(csv_path), "--max-events", "3", "--duration", "20",
+                        "--stats-interval", "0") as (proc, master):
+        feed_until(proc, master, frames)
+        _out, err = proc.communicate(timeout=10)
     assert proc.returncode == 0, err
     rows = _read_rows(csv_path)
     assert rows[0] == "time,sensor"
@@ -563,27 +586,10 @@ def test_cli_events_csv_through_pty(tmp_path):
 
 
 def test_cli_text_sigint_prints_stats(tmp_path):
-    master, slave, name = _new_pty()
     csv_path = tmp_path / "events.csv"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "sensorcal_jax.acquisition.serial", name, "--protocol", "text",
-         "--events-csv", str(csv_path), "--prefix", "esp-"],
-        env=_env(), cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        t_end = time.monotonic() + 20
-        while len(_read_rows(csv_path)) < 2 and time.monotonic() < t_end and proc.poll() is None:
-            os.write(master, b"42,1\r\n")
-            time.sleep(0.2)
-        assert len(_read_rows(csv_path)) == 2
-        t = time.monotonic()
-        proc.send_signal(signal.SIGINT)
-        _out, err = proc.communicate(timeout=5)
-        assert time.monotonic() - t < 3
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-        os.close(master)
-        os.close(slave)
+    with serial_process("--protocol", "text", "--events-csv", str(csv_path), "--prefix", "esp-") as (proc, master):
+        assert feed_until(proc, master, b"42,1\r\n", lambda: len(_read_rows(csv_path)) == 2)
+        err = stop_with(proc, signal.SIGINT, within=3)
     assert proc.returncode == 0, err
     assert _read_rows(csv_path)[1].endswith(",esp-42")
     assert "serial reader stats:" in err and "submitted=1" in err

@@ -109,10 +109,26 @@ def test_token_sources(tmp_path, monkeypatch):
     t1 = load_token(create_beside=db)
     assert os.stat(db + ".token").st_mode & 0o077 == 0
     assert load_token(create_beside=db) == t1  # reused
-    monkeypatch.setenv("SENSORCAL_TOKEN", "fromenv")
+    monkeypatch.setenv("SENSORCAL_TOKEN", " fromenv\n")
     assert load_token() == "fromenv"
+    assert load_token(create_beside=db) == "fromenv"  # the environment comes before <db>.token
+    (tmp_path / "tok").write_text("fromfile\n")
+    assert load_token(token_file=str(tmp_path / "tok")) == "fromfile"  # a file comes before it too
+    assert load_token(token="flag") == "flag"
+    with pytest.raises(ValueError, match="not both"):
+        load_token(token="flag", token_file=str(tmp_path / "tok"))
     with pytest.raises(ValueError, match="does not exist"):
         load_token(token_file=str(tmp_path / "missing"))
+    (tmp_path / "empty").write_text("\n")
+    with pytest.raises(ValueError, match="is empty"):
+        load_token(token_file=str(tmp_path / "empty"))
+    (tmp_path / "two").write_text("two words\n")
+    with pytest.raises(ValueError, match="printable"):
+        load_token(token_file=str(tmp_path / "two"))
+    with pytest.raises(ValueError, match="cannot be read"):
+        load_token(token_file=str(tmp_path))  # a directory
+    with pytest.raises(ValueError, match="--token must"):
+        load_token(token="")
 
 
 # --- the happy path, with the time correction -------------------------------------------
@@ -370,7 +386,49 @@ def test_sigkill_mid_load_loses_no_acknowledged_event(tmp_path):
     keys = [(s, q) for s, q, *_ in rows]
     assert len(keys) == len(set(keys)) == n_clients * n_ev
     assert acked_before <= set(keys)
-    assert sum(c.stats["resent"] for c in clients) >= 0
+    # every client lost its connection and came back (how many events were in flight at
+    # the kill is up to the scheduler; test_resend_after_disconnect counts them exactly)
+    assert all(c.stats["reconnects"] >= 1 for c in clients), [c.stats for c in clients]
+
+
+def test_resend_after_disconnect_is_exactly_the_unacknowledged(tmp_path):
+    """A peer that acknowledges 4 of 10 events and hangs up: the client resends exactly the 6."""
+    listener = socket.socket()
+    listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    listener.bind(("127.0.0.1", 0))
+    listener.listen(1)
+    port = listener.getsockname()[1]
+    seen = []
+
+    def peer():
+        conn, _ = listener.accept()
+        f = conn.makefile("rb")
+        assert f.readline().startswith(b"HELLO cam ")
+        conn.sendall(b"OK 0.0 1\n")
+        while len(seen) < 10:
+            seen.append(f.readline().split()[:3])
+        conn.sendall(b"".join(b"ACK %s %s\n" % (s_, q) for _, s_, q in seen[:4]))
+        time.sleep(0.2)
+        conn.close()
+        listener.close()
+
+    th = threading.Thread(target=peer, daemon=True)
+    th.start()
+    c = EventClient("127.0.0.1", port, "cam", TOKEN, outbox=tmp_path / "ob.db", window=64,
+                    backoff_initial=0.05, backoff_max=0.2)
+    for _ in range(10):
+        c.submit("cam", time.time())
+    th.join(10)
+    assert not th.is_alive()
+    assert [q for *_, q in seen] == [b"%d" % k for k in range(10)]
+    assert c.stats["acked"] == 4 and c.pending == 6
+    with ServerThread(tmp_path / "events.db", TOKEN, port=port) as srv:
+        assert c.flush(10), c.stats
+        c.close()
+        st_ = srv.server.storage_stats
+        assert (st_["stored"], st_["duplicates"]) == (6, 0)
+    assert c.stats["resent"] == 6 and c.stats["reconnects"] == 1 and c.stats["sent"] == 16
+    assert [q for _, q, *_ in _events(tmp_path / "events.db")] == [4, 5, 6, 7, 8, 9]
 
 
 # --- the command line -------------------------------------------------------------------------

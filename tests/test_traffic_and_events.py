@@ -115,3 +115,48 @@ def test_events_binary_garbage_and_missing(tmp_path):
         load_events(tmp_path / "nope.csv")
     with pytest.raises(ValueError, match="unknown sensor ids"):
         events_from_arrays([1.0, 2.0], ["a", "zz"], labels=["a", "b"])
+
+
+# awkward doubles: more digits than %.6f keeps, tiny, negative, sums that are not what they look like
+EXACT_TIMES = [1765826439.1234567, 0.1 + 0.2, 1e-7, -3.25, 123456789.98765432, 5e-324, 1.7e9 + 1 / 3]
+
+
+def test_every_writer_round_trips_exactly(tmp_path):
+    """CsvSink, the server's export and save_events write one format; load_events reads
+    back the very same doubles and labels."""
+    from sensorcal_jax.acquisition.sink import CsvSink
+    from sensorcal_jax.acquisition.store import EventStore, export_csv
+
+    labels = ["cam-1", "mote-2"]
+    rows = [(t, labels[k % 2]) for k, t in enumerate(EXACT_TIMES)]
+    expect = sorted(rows, key=lambda r: r[0])  # load_events sorts by time (all distinct here)
+
+    sink = CsvSink(tmp_path / "sink.csv")
+    for t, s in rows:
+        sink.submit(s, t)
+    sink.close()
+
+    store = EventStore(tmp_path / "events.db")
+    store.insert_events([(s, k, t, t, "c") for k, (t, s) in enumerate(rows)])
+    store.close()
+    assert export_csv(tmp_path / "events.db", tmp_path / "export.csv") == len(rows)
+
+    save_events(tmp_path / "saved.csv", events_from_arrays([t for t, _ in rows], [s for _, s in rows]))
+
+    for name in ("sink.csv", "export.csv", "saved.csv"):
+        text = (tmp_path / name).read_text()
+        assert text.splitlines()[0] == "time,sensor", name
+        ev = load_events(tmp_path / name)
+        assert [(float(t), s) for t, s in zip(ev.times, ev.sensor_labels())] == expect, name
+    # the three files are the same bytes up to row order (the sink appends in submit order)
+    sink_rows = (tmp_path / "sink.csv").read_text().splitlines()
+    assert sorted(sink_rows) == sorted((tmp_path / "export.csv").read_text().splitlines())
+    assert (tmp_path / "export.csv").read_text() == (tmp_path / "saved.csv").read_text()
+
+
+def test_labels_that_need_csv_quoting_round_trip(tmp_path):
+    ev = events_from_arrays([2.0, 1.0, 3.0], ['door "north", left', "a", "b\nc"])
+    save_events(tmp_path / "q.csv", ev)
+    back = load_events(tmp_path / "q.csv")
+    assert back.sensor_labels() == ["a", 'door "north", left', "b\nc"]
+    assert list(back.times) == [1.0, 2.0, 3.0]

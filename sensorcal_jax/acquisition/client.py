@@ -27,13 +27,14 @@ import logging
 import os
 import socket
 import sqlite3
+import sys
 import threading
 import time
 
 from .protocol import MAX_IMAGE_BYTES, format_event, format_hello
 from .sink import validate_event, validate_sensor_label
 
-__all__ = ["EventClient", "Outbox", "AuthError"]
+__all__ = ["EventClient", "Outbox", "AuthError", "main"]
 
 log = logging.getLogger("sensorcal_jax.acquisition.client")
 
@@ -370,3 +371,55 @@ class EventClient:
             except OSError as e:
                 self.stats["last_error"] = f"send: {e}"
                 return
+
+
+# --- the command line: send an events file ----------------------------------------------
+def _send_file(args) -> int:
+    from .cmdline import load_token, stop_on_signals
+    from .events_format import read_events_file
+
+    times, sensors = read_events_file(args.events)
+    for s in set(sensors):
+        validate_sensor_label(s)
+    token = load_token(args.token, args.token_file)
+    host, port = args.server
+    stop = threading.Event()
+    client = EventClient(host, port, args.client_id, token, outbox=args.outbox)
+    n = 0
+    with stop_on_signals(stop.set):
+        for t, s in zip(times, sensors):
+            if stop.is_set():
+                break
+            client.submit(s, t)
+            n += 1
+        end = time.monotonic() + args.timeout
+        while not stop.is_set() and client.pending and time.monotonic() < end:
+            client.flush(0.2)
+        left = client.pending
+        client.close(timeout=0.5)
+    print(f"{args.events}: {n} of {len(times)} events submitted, {n - left} acknowledged by {host}:{port}"
+          + (f", {left} kept in the outbox {args.outbox}" if left and args.outbox else ""), file=sys.stderr)
+    return 0 if n == len(times) and left == 0 else 1
+
+
+def main(argv=None) -> int:
+    """``python -m sensorcal_jax.acquisition.client EVENTS.csv --server HOST:PORT``: send the
+    rows of an events file (e.g. one a sensor wrote offline) to the server, each at its time."""
+    from .cmdline import ArgumentParser, add_token_args, run_main, server_address
+
+    p = ArgumentParser(prog="python -m sensorcal_jax.acquisition.client",
+                       description="Send the events of an events file (time,sensor) to the event server "
+                                   "and wait until they are acknowledged. Every run sends every row again.")
+    p.add_argument("events", help="events CSV (header time,sensor; e.g. written by --events-csv)")
+    p.add_argument("--server", type=server_address, required=True, metavar="HOST:PORT", help="event server")
+    add_token_args(p, "file holding the server token")
+    p.add_argument("--client-id", default="replay", help="client id at the server (default replay)")
+    p.add_argument("--outbox", metavar="PATH", help="durable outbox: what is not acknowledged stays there")
+    p.add_argument("--timeout", type=float, default=60.0, help="seconds to wait for the acknowledgements")
+    args = p.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    return run_main(_send_file, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -32,7 +32,8 @@ from .protocol import validate_token
 from .sink import CsvSink, TeeSink
 
 __all__ = ["ENV_TOKEN", "ArgumentParser", "parse_server", "server_address", "add_token_args", "load_token",
-           "add_sink_args", "open_sink", "stop_on_signals", "add_log_level", "setup_logging", "run_main"]
+           "add_sink_args", "open_sink", "stop_on_signals", "add_log_level", "setup_logging", "run_main",
+           "run_program"]
 
 log = logging.getLogger("sensorcal_jax.acquisition")
 
@@ -54,6 +55,14 @@ def run_main(fn: Callable[[argparse.Namespace], int], args: argparse.Namespace) 
     except (ValueError, OSError) as e:
         print(f"error: {e}", file=sys.stderr, flush=True)
         return EXIT_USAGE
+
+
+def run_program(parser: argparse.ArgumentParser, fn: Callable[[argparse.Namespace], int], argv=None) -> int:
+    """Parse ``argv``, set up logging from ``--log-level`` (:func:`add_log_level`), then
+    :func:`run_main`."""
+    args = parser.parse_args(argv)
+    setup_logging(args.log_level)
+    return run_main(fn, args)
 
 
 # --- the server address ------------------------------------------------------------------

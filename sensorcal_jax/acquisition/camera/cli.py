@@ -12,15 +12,7 @@ import sys
 import threading
 from typing import Sequence
 
-from ..cmdline import (
-    ArgumentParser,
-    add_log_level,
-    add_sink_args,
-    open_sink,
-    run_main,
-    setup_logging,
-    stop_on_signals,
-)
+from ..cmdline import ArgumentParser, add_log_level, add_sink_args, open_sink, run_program, stop_on_signals
 from ..sink import validate_sensor_label
 from .capture import run_camera
 from .detector import DetectorConfig
@@ -56,6 +48,9 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--upload-snapshots", action="store_true",
                    help="send a low-resolution JPEG of each triggering frame to the server (with --server)")
     p.add_argument("--max-frames", type=int, metavar="N", help="stop after N frames")
+    p.add_argument("--live", action="store_true", default=None,
+                   help="treat SOURCE as live, reopened when it stops delivering frames "
+                   "(default: camera indices, /dev/* and URLs are live, files are not)")
     p.add_argument("--t0", type=float, default=0.0,
                    help="video files: time of the first frame, seconds (default 0)")
     add_log_level(p)
@@ -77,7 +72,7 @@ def _run(args: argparse.Namespace) -> int:
             res = run_camera(
                 args.source, args.sensor, sink, cfg, max_frames=args.max_frames,
                 stop_event=stop, snapshot_dir=args.snapshot_dir, upload_snapshots=args.upload_snapshots,
-                t0=args.t0,
+                t0=args.t0, live=args.live,
             )
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
@@ -92,6 +87,4 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = _build_parser().parse_args(argv)
-    setup_logging(args.log_level)
-    return run_main(_run, args)
+    return run_program(_build_parser(), _run, argv)

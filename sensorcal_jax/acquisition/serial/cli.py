@@ -12,15 +12,7 @@ import logging
 import sys
 import threading
 
-from ..cmdline import (
-    ArgumentParser,
-    add_log_level,
-    add_sink_args,
-    open_sink,
-    run_main,
-    setup_logging,
-    stop_on_signals,
-)
+from ..cmdline import ArgumentParser, add_log_level, add_sink_args, open_sink, run_program, stop_on_signals
 from ..sink import CsvSink, validate_sensor_label
 from .framing import DEFAULT_AM_TYPE, DEFAULT_BAUDRATE
 from .reader import SerialReader
@@ -119,6 +111,4 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_arg_parser().parse_args(argv)
-    setup_logging(args.log_level)
-    return run_main(_run, args)
+    return run_program(build_arg_parser(), _run, argv)
