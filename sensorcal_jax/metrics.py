@@ -17,8 +17,11 @@ Functions
 per_sensor_error(samples, positions)                -> (N,)   Eq. 6.3
 variance_metric(samples)                            -> (N,)
 localization_summary(samples, positions, anchors, crlb_cov=None) -> dict
-fisher_information_range(d, model, params=None)     -> I(d)
-crlb(positions, anchors, measured, model, params=None) -> dict
+fisher_information_range(d, model)                  -> I(d)
+crlb(positions, anchors, measured, model)           -> dict
+
+``model`` is a :class:`~sensorcal_jax.models.measurement.MeasurementModel`
+(its kind defines I(d)).
 """
 
 from __future__ import annotations
@@ -28,6 +31,8 @@ from typing import Any, Mapping
 
 import numpy as np
 from scipy import stats
+
+from .models.measurement import KINDS, MeasurementModel
 
 __all__ = [
     "D_MIN",
@@ -44,8 +49,8 @@ __all__ = [
 #: distances are clamped to at least this value before evaluating I(d)
 D_MIN = 1e-3
 
-#: measurement models understood by :func:`fisher_information_range`
-RANGE_MODELS = ("gaussian_sqrt", "gaussian_const", "gaussian_prop", "lognormal")
+#: measurement model kinds understood by :func:`fisher_information_range`
+RANGE_MODELS = KINDS
 
 # eigenvalues of a sample covariance below this fraction of the largest one
 # are treated as exactly zero (degenerate Gaussian fit)
@@ -252,59 +257,29 @@ def localization_summary(samples, positions, anchors, crlb_cov=None) -> dict:
 # --------------------------------------------------------------------------
 # Fisher information and CRLB
 # --------------------------------------------------------------------------
-def _param(params: Mapping | None, key: str, model: str, default=None) -> float:
-    params = {} if params is None else params
-    if key in params:
-        v = float(params[key])
-    elif default is not None:
-        v = float(default)
-    else:
-        raise ValueError(f"model {model!r} needs params[{key!r}]")
-    if not (v > 0 and np.isfinite(v)):
-        raise ValueError(f"params[{key!r}] must be positive and finite; got {v}")
-    return v
+def _check_model(model):
+    if not isinstance(model, MeasurementModel):
+        raise ValueError(f"model must be a MeasurementModel (e.g. MeasurementModel('gaussian_sqrt', c=1.0)), "
+                         f"got {model!r}")
 
 
-def fisher_information_range(d, model: str, params: Mapping | None = None,
-                             d_min: float = D_MIN):
-    """Fisher information I(d) about the true distance d in one range r.
+def fisher_information_range(d, model: MeasurementModel, d_min: float = D_MIN):
+    """Fisher information I(d) about the true distance d in one range reading under ``model``.
 
     ``d`` is clamped to ``>= d_min``; vectorised over ``d`` (returns an array
-    of ``d``'s shape, a float for scalar ``d``).
-
-    ============== =========================== =================================
-    model          likelihood                  I(d)
-    ============== =========================== =================================
-    gaussian_sqrt  r ~ N(d, c d), c=1 default  1/(c d) + 1/(2 d^2)
-    gaussian_const r ~ N(d, sigma^2)           1/sigma^2
-    gaussian_prop  r ~ N(d, (k d)^2)           1/(k^2 d^2) + 2/d^2
-    lognormal      log r ~ N(log d, s^2)       1/(s^2 d^2)   (s = sigma_log)
-    ============== =========================== =================================
-
-    (For a Gaussian with sd sigma(d): I = 1/sigma^2 + 2 (sigma'/sigma)^2.)
+    of ``d``'s shape, a float for scalar ``d``).  The formulas per kind are in
+    :mod:`sensorcal_jax.models.measurement` (for a Gaussian with sd sigma(d):
+    I = 1/sigma^2 + 2 (sigma'/sigma)^2).
     """
+    _check_model(model)
     scalar = np.ndim(d) == 0
-    dd = np.maximum(np.asarray(d, dtype=float), d_min)
-    if model == "gaussian_sqrt":
-        c = _param(params, "c", model, default=1.0)
-        out = 1.0 / (c * dd) + 0.5 / dd ** 2
-    elif model == "gaussian_const":
-        sigma = _param(params, "sigma", model)
-        out = np.full_like(dd, 1.0 / sigma ** 2)
-    elif model == "gaussian_prop":
-        k = _param(params, "k", model)
-        out = 1.0 / (k ** 2 * dd ** 2) + 2.0 / dd ** 2
-    elif model == "lognormal":
-        s = _param(params, "sigma_log", model)
-        out = 1.0 / (s ** 2 * dd ** 2)
-    else:
-        raise ValueError(f"unknown range model {model!r}; expected one of {RANGE_MODELS}")
+    out = model.fisher_information(np.maximum(np.asarray(d, dtype=float), d_min))
     return float(out) if scalar else out
 
 
-def crlb(positions, anchors, measured, model: str, params: Mapping | None = None,
+def crlb(positions, anchors, measured, model: MeasurementModel,
          d_min: float = D_MIN, cond_max: float = 1e12) -> dict:
-    """Cramer-Rao lower bound for the non-anchor positions.
+    """Cramer-Rao lower bound for the non-anchor positions, readings distributed as ``model``.
 
     ``measured[i, j]`` (N x N, float) is the number of independent range
     measurements of the pair (i, j) counted in that entry (a directional data
@@ -326,6 +301,7 @@ def crlb(positions, anchors, measured, model: str, params: Mapping | None = None
     * ``unknown``      the int indices of the non-anchor nodes,
     * ``cond``         the condition number of J.
     """
+    _check_model(model)
     p = _as_positions(positions)
     n = p.shape[0]
     W = np.asarray(measured, dtype=float)
@@ -348,7 +324,7 @@ def crlb(positions, anchors, measured, model: str, params: Mapping | None = None
     dist = np.linalg.norm(diff, axis=-1)
     with np.errstate(invalid="ignore", divide="ignore"):
         u = np.where(dist[..., None] > 0, diff / dist[..., None], 0.0)
-    info = fisher_information_range(dist, model, params, d_min=d_min)
+    info = fisher_information_range(dist, model, d_min=d_min)
     w = (W + W.T) * info  # total information of pair {i, j}; symmetric
     M = w[..., None, None] * u[..., :, None] * u[..., None, :]  # (N, N, 2, 2)
     K = -M

@@ -2,22 +2,13 @@
 
 import json
 import math
-import os
 
 import numpy as np
 import pytest
 from scipy import integrate, optimize, stats
 
-try:
-    from sensorcal_jax import metrics as M
-except ImportError:  # package __init__ files may be missing / broken: load the file
-    import importlib.util
-
-    _spec = importlib.util.spec_from_file_location(
-        "sensorcal_jax_metrics",
-        os.path.join(os.path.dirname(__file__), os.pardir, "sensorcal_jax", "metrics.py"))
-    M = importlib.util.module_from_spec(_spec)
-    _spec.loader.exec_module(M)
+from sensorcal_jax import metrics as M
+from sensorcal_jax.models.measurement import MeasurementModel
 
 
 # --------------------------------------------------------------------------
@@ -75,7 +66,7 @@ FISHER_CASES = [
 @pytest.mark.parametrize("d", [0.5, 2.0, 7.5])
 def test_fisher_information_matches_quadrature(model, params, d):
     # quadrature + finite-difference score: accurate to ~1e-6 relative
-    got = M.fisher_information_range(d, model, params)
+    got = M.fisher_information_range(d, MeasurementModel(model, **params))
     assert isinstance(got, float)
     ref = _fisher_quad(model, params, d)
     assert got == pytest.approx(ref, rel=1e-4)
@@ -91,7 +82,7 @@ def test_fisher_information_gaussian_general_rule():
     for model, (sd, params) in sds.items():
         dsd = (sd(d + h) - sd(d - h)) / (2 * h)
         ref = 1 / sd(d) ** 2 + 2 * (dsd / sd(d)) ** 2
-        np.testing.assert_allclose(M.fisher_information_range(d, model, params), ref,
+        np.testing.assert_allclose(M.fisher_information_range(d, MeasurementModel(model, **params)), ref,
                                    rtol=1e-6)
 
 
@@ -103,24 +94,27 @@ def test_fisher_information_monte_carlo_lognormal():
     r = d * np.exp(s * rng.standard_normal(200_000))
     score = (np.log(r) - np.log(d)) / (s ** 2 * d)
     est = np.mean(score ** 2)
-    assert M.fisher_information_range(d, "lognormal", {"sigma_log": s}) == pytest.approx(
+    assert M.fisher_information_range(d, MeasurementModel("lognormal", sigma_log=s)) == pytest.approx(
         est, rel=0.02)
 
 
 def test_fisher_information_vectorised_clamped_and_defaults():
     d = np.array([[0.0, 1e-6], [1e-3, 2.0]])
-    I = M.fisher_information_range(d, "gaussian_sqrt")  # default c = 1
+    I = M.fisher_information_range(d, MeasurementModel("gaussian_sqrt"))  # default c = 1
     assert I.shape == (2, 2)
     assert np.all(np.isfinite(I))
     # d below d_min = 1e-3 is clamped
     assert I[0, 0] == I[0, 1] == I[1, 0] == pytest.approx(1 / 1e-3 + 0.5 / 1e-6)
     assert I[1, 1] == pytest.approx(1 / 2 + 1 / 8)
-    Ic = M.fisher_information_range(d, "gaussian_const", {"sigma": 2.0})
+    Ic = M.fisher_information_range(d, MeasurementModel("gaussian_const", sigma=2.0))
     np.testing.assert_allclose(Ic, 0.25)
-    with pytest.raises(ValueError):
-        M.fisher_information_range(1.0, "bogus", {})
-    with pytest.raises(ValueError):
-        M.fisher_information_range(1.0, "gaussian_const", {})
+    with pytest.raises(ValueError, match="kind"):
+        MeasurementModel("bogus")
+    # the model itself, not a kind name and parameters
+    with pytest.raises(ValueError, match="MeasurementModel"):
+        M.fisher_information_range(1.0, "gaussian_const")
+    with pytest.raises(ValueError, match="MeasurementModel"):
+        M.crlb(POS5, ANCHORS5, _full_upper(5), "gaussian_const")
 
 
 # --------------------------------------------------------------------------
@@ -160,7 +154,7 @@ def test_crlb_matches_jacobian_formula():
     J = G.T @ np.diag(w * Iv) @ G
     Jinv = np.linalg.inv(J)
 
-    out = M.crlb(pos, ANCHORS5, meas, "gaussian_prop", params)
+    out = M.crlb(pos, ANCHORS5, meas, MeasurementModel("gaussian_prop", **params))
     assert out["identifiable"]
     np.testing.assert_allclose(out["fim"], J, rtol=1e-6)
     np.testing.assert_allclose(out["cov"][3], Jinv[:2, :2], rtol=1e-6)
@@ -170,14 +164,14 @@ def test_crlb_matches_jacobian_formula():
 
 
 def test_crlb_directional_vs_symmetric_weights():
-    sym = M.crlb(POS5, ANCHORS5, _full_upper(5), "gaussian_const", {"sigma": 0.1})
+    sym = M.crlb(POS5, ANCHORS5, _full_upper(5), MeasurementModel("gaussian_const", sigma=0.1))
     both = _full_upper(5) + _full_upper(5).T  # i->j and j->i: twice the data
-    dirn = M.crlb(POS5, ANCHORS5, both, "gaussian_const", {"sigma": 0.1})
-    twice = M.crlb(POS5, ANCHORS5, 2 * _full_upper(5), "gaussian_const", {"sigma": 0.1})
+    dirn = M.crlb(POS5, ANCHORS5, both, MeasurementModel("gaussian_const", sigma=0.1))
+    twice = M.crlb(POS5, ANCHORS5, 2 * _full_upper(5), MeasurementModel("gaussian_const", sigma=0.1))
     np.testing.assert_allclose(dirn["cov"], twice["cov"], rtol=1e-10)
     np.testing.assert_allclose(dirn["cov"], sym["cov"] / 2, rtol=1e-10)
     # lower-triangle storage is the same data set as upper-triangle storage
-    low = M.crlb(POS5, ANCHORS5, _full_upper(5).T, "gaussian_const", {"sigma": 0.1})
+    low = M.crlb(POS5, ANCHORS5, _full_upper(5).T, MeasurementModel("gaussian_const", sigma=0.1))
     np.testing.assert_allclose(low["cov"], sym["cov"], rtol=1e-10)
 
 
@@ -193,7 +187,7 @@ def test_crlb_vs_monte_carlo_least_squares():
     meas = _full_upper(5)
     meas[0, 1] = meas[0, 2] = meas[1, 2] = 0
     pairs = np.array([(i, j) for i in range(5) for j in range(5) if meas[i, j] > 0])
-    bound = M.crlb(POS5, ANCHORS5, meas, "gaussian_const", {"sigma": sigma})
+    bound = M.crlb(POS5, ANCHORS5, meas, MeasurementModel("gaussian_const", sigma=sigma))
     assert bound["identifiable"]
 
     def model_d(theta):
@@ -227,7 +221,7 @@ def test_crlb_non_identifiable_leaf_sensor():
     meas = np.zeros((5, 5))
     meas[0, 3] = meas[1, 3] = meas[2, 3] = 1
     meas[3, 4] = 1
-    out = M.crlb(POS5, ANCHORS5, meas, "gaussian_const", {"sigma": 0.1})
+    out = M.crlb(POS5, ANCHORS5, meas, MeasurementModel("gaussian_const", sigma=0.1))
     assert out["identifiable"] is False
     assert math.isinf(out["rmse"])
     assert np.all(np.isinf(out["cov"][3:]))
@@ -235,26 +229,26 @@ def test_crlb_non_identifiable_leaf_sensor():
     # same with a sensor measured by only a single anchor
     meas2 = np.zeros((5, 5))
     meas2[0, 3] = meas2[1, 3] = meas2[2, 3] = meas2[0, 4] = 1
-    assert M.crlb(POS5, ANCHORS5, meas2, "gaussian_sqrt", {"c": 1.0})["identifiable"] is False
+    assert M.crlb(POS5, ANCHORS5, meas2, MeasurementModel("gaussian_sqrt", c=1.0))["identifiable"] is False
     # adding a second and third anchor link to sensor 4 makes it identifiable
     meas2[1, 4] = meas2[2, 4] = 1
-    assert M.crlb(POS5, ANCHORS5, meas2, "gaussian_sqrt", {"c": 1.0})["identifiable"] is True
+    assert M.crlb(POS5, ANCHORS5, meas2, MeasurementModel("gaussian_sqrt", c=1.0))["identifiable"] is True
 
 
 def test_crlb_no_anchors_and_unmeasured_and_coincident():
     # no anchors: translation/rotation invariance -> singular
-    out = M.crlb(POS5, np.array([], dtype=int), _full_upper(5), "gaussian_const", {"sigma": 1})
+    out = M.crlb(POS5, np.array([], dtype=int), _full_upper(5), MeasurementModel("gaussian_const", sigma=1))
     assert out["identifiable"] is False and math.isinf(out["rmse"])
     # nothing measured
-    out = M.crlb(POS5, ANCHORS5, np.zeros((5, 5)), "lognormal", {"sigma_log": 0.1})
+    out = M.crlb(POS5, ANCHORS5, np.zeros((5, 5)), MeasurementModel("lognormal", sigma_log=0.1))
     assert out["identifiable"] is False
     # coincident nodes must not produce nan / crash
     pos = POS5.copy()
     pos[4] = pos[3]
-    out = M.crlb(pos, ANCHORS5, _full_upper(5), "gaussian_prop", {"k": 0.1})
+    out = M.crlb(pos, ANCHORS5, _full_upper(5), MeasurementModel("gaussian_prop", k=0.1))
     assert isinstance(out["identifiable"], bool)
     # all anchors: nothing to estimate
-    out = M.crlb(POS5, np.arange(5), _full_upper(5), "gaussian_const", {"sigma": 1})
+    out = M.crlb(POS5, np.arange(5), _full_upper(5), MeasurementModel("gaussian_const", sigma=1))
     assert out["identifiable"] and out["rmse"] == 0.0
 
 
@@ -377,14 +371,14 @@ def test_localization_summary_crlb_forms():
         json.dumps(s)
     # straight from crlb(): agrees with crlb()['rmse']
     meas = _full_upper(4)
-    b = M.crlb(pos, anchors, meas, "gaussian_sqrt", {"c": 0.5})
+    b = M.crlb(pos, anchors, meas, MeasurementModel("gaussian_sqrt", c=0.5))
     s = M.localization_summary(samples, pos, anchors, crlb_cov=b)
     assert s["crlb_rmse"] == pytest.approx(b["rmse"])
     json.dumps(s)
     # non-identifiable -> inf, still serialisable with the default json settings
     meas = np.zeros((4, 4))
     meas[0, 2] = 1
-    b = M.crlb(pos, anchors, meas, "gaussian_sqrt", {"c": 0.5})
+    b = M.crlb(pos, anchors, meas, MeasurementModel("gaussian_sqrt", c=0.5))
     s = M.localization_summary(samples, pos, anchors, crlb_cov=b)
     assert math.isinf(s["crlb_rmse"])
     json.dumps(s)

@@ -432,10 +432,13 @@ def test_censored_readings_other_gaussian_models():
 def test_measurement_model_validation():
     with pytest.raises(ValueError, match="kind"):
         MeasurementModel("gaussian")
-    for name in ("c", "sigma", "k", "sigma_log"):
+    for kind, name in (("gaussian_sqrt", "c"), ("gaussian_const", "sigma"), ("gaussian_prop", "k"),
+                       ("lognormal", "sigma_log")):
         for bad in (0.0, -1.0, float("nan"), float("inf"), "1.0", None):
             with pytest.raises(ValueError, match=name):
-                MeasurementModel(**{name: bad})
+                MeasurementModel(kind, **{name: bad})
+    with pytest.raises(ValueError, match="takes the parameters"):
+        MeasurementModel("gaussian_sqrt", sigma=1.0)  # a parameter of another kind
     with pytest.raises(ValueError, match="unknown keys"):
         MeasurementModel.from_config({"kind": "gaussian_const", "sd": 2.0})
     with pytest.raises(ValueError, match="kind"):
@@ -541,7 +544,7 @@ def _run_sweep(model, order, p_rotate, p_reflect, p_trilat, gaussian, data, acti
     prop = gaussian_site_proposal if gaussian else ring_proposal(data, active, p_rotate, p_reflect, p_trilat, model)
     sweep = build_sweep(lambda x, i, new: local_delta(model, data, x, i, new, active, ALL_TERMS),
                         order, proposal=prop)
-    state, info = sweep(key, init(pos), scales, sites)
+    state, info = sweep(key, init(pos, lambda x: logdensity(model, data, x, active)), scales, sites)
     rnd = sweep_randomness(key, sites, 2, pos.shape[2:], order, pos.dtype, prop.n_aux, prop.n_shared_aux)
     return state.position, info.accepted, info.proposed, rnd
 

@@ -50,7 +50,7 @@ class RangePosterior:
         if self.truth is None or self.settings.frame is not None:
             return None
         w = observation_weights(self.problem.ranges, self.problem.directional)
-        return metrics.crlb(self.truth, np.flatnonzero(self.fixed), w, self.model.kind, self.model.fisher_params())
+        return metrics.crlb(self.truth, np.flatnonzero(self.fixed), w, self.model)
 
     def initial_errors(self) -> np.ndarray | None:
         """Per-sensor Eq. 6.3 error after the beacon-only stage (iterative algorithms only)."""

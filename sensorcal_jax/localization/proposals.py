@@ -74,15 +74,8 @@ def _gather_rows(position, rows):
 
 
 def range_estimate(model: MeasurementModel | None, rbar, w, xp=jnp):
-    """(rho, var) of a pair from its statistics: the range estimate and its variance sd(rho)^2 / w."""
-    kind = "gaussian_sqrt" if model is None else model.kind
-    if kind == "lognormal":
-        rho = xp.exp(rbar)
-        sd = rho * model.sigma_log
-    else:
-        rho = xp.maximum(rbar, 0.0)
-        sd = (model or MeasurementModel()).sd(xp.maximum(rho, 1e-6), xp)
-    return rho, sd * sd / xp.maximum(w, 1.0)
+    """(rho, var) of a pair from its statistics (``MeasurementModel.range_estimate``); None = gaussian_sqrt."""
+    return (model or MeasurementModel()).range_estimate(rbar, w, xp)
 
 
 def circle_points(xj, xk, rj, rk, xp=jnp):

@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from ..models.range import MeasurementModel, numpy_local_delta, observation_weights
+from ..models.range import MeasurementModel, numpy_local_delta, pair_statistics
 from .proposals import TRI_UNIFORM, circle_points, range_estimate, trilateration_log_q, uniform_in_box
 
 __all__ = ["NumpyRangeKernel"]
@@ -33,23 +33,8 @@ class NumpyRangeKernel:
         r = np.asarray(ranges, float)
         n = r.shape[0]
         self.n = n
-        wdir = observation_weights(r, directional)
-        if model.kind == "lognormal":
-            cens = np.zeros_like(wdir)
-        else:
-            cens = ((wdir > 0) & (np.nan_to_num(r, nan=1.0) <= 0)).astype(float)
-        unc = (wdir > 0) & (cens == 0)
-        if model.kind == "lognormal":
-            val = np.where(unc, np.log(np.where(unc, r, 1.0)), 0.0)
-        else:
-            val = np.where(unc, r, 0.0)
-        self.w = unc.astype(float) + unc.T.astype(float)
-        s1 = val + val.T
-        self.rbar = np.where(self.w > 0, s1 / np.maximum(self.w, 1), 0.0)
-        dev = np.where(unc, (val - self.rbar) ** 2, 0.0)
-        self.q = dev + dev.T
-        self.lsum = s1 if model.kind == "lognormal" else np.zeros((n, n))
-        self.cens = cens + cens.T
+        st = pair_statistics(r, directional, model.log_readings)
+        self.w, self.rbar, self.q, self.lsum, self.cens = st.w, st.rbar, st.q, st.lsum, st.cens
         self.lower = np.asarray(lower, float)
         self.upper = np.asarray(upper, float)
         self.active = np.ones(n) if active is None else np.asarray(active, float)
@@ -58,26 +43,11 @@ class NumpyRangeKernel:
         self.ranges, self.directional = r, directional
 
     def _row(self, i, xi, X):
-        m = self.model
         d = np.sqrt(np.sum((X - xi) ** 2, axis=1) + 1e-6)
-        w, rbar, q = self.w[i], self.rbar[i], self.q[i]
-        if m.kind == "lognormal":
-            s = m.sigma_log
-            ld = np.log(d)
-            phi = -self.lsum[i] - w * (math.log(s) + 0.5 * math.log(2 * math.pi)) - 0.5 * (w * (rbar - ld) ** 2 + q) / s**2
-        else:
-            if m.kind == "gaussian_sqrt":
-                var = m.c * d
-            elif m.kind == "gaussian_prop":
-                var = (m.k * d) ** 2
-            else:
-                var = np.full_like(d, m.sigma**2)
-            phi = -w * (0.5 * np.log(var) + 0.5 * math.log(2 * math.pi)) - 0.5 * (w * (rbar - d) ** 2 + q) / var
-            c = self.cens[i]
-            if np.any(c > 0):
-                from scipy.special import log_ndtr
-
-                phi = phi + np.where(c > 0, c * log_ndtr(-d / np.sqrt(var)), 0.0)
+        phi = self.model.pair_loglik(d, self.w[i], self.rbar[i], self.q[i], self.lsum[i], np)
+        c = self.cens[i]
+        if np.any(c > 0):
+            phi = phi + self.model.censored_loglik(d, c, np)
         a = np.maximum(self.active[i], self.active)
         a[i] = 0.0
         return float(np.sum(a * phi))

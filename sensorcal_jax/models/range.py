@@ -16,18 +16,9 @@ NaN where there is none.  Two kinds of data sets:
   measurement's information and make the posterior overconfident, so the
   loader refuses an asymmetric matrix unless it is declared directional.
 
-Measurement models (``MeasurementModel.kind``), all for r >= 0:
-
-* ``gaussian_sqrt``: r ~ N(d, c d)  (the thesis' simulator: sd = sqrt(d), c = 1)
-* ``gaussian_const``: r ~ N(d, sigma^2)
-* ``gaussian_prop``: r ~ N(d, (k d)^2)
-* ``lognormal``: log r ~ N(log d, sigma_log^2) -- log-normal shadowing of RSSI
-  path loss; ``MeasurementModel.from_rssi(sigma_db, path_loss_exponent)`` gives
-  sigma_log = sigma_db ln(10) / (10 n).
-
-For the Gaussian models a reading of exactly 0 is a *censored* reading (the
-simulator truncates negative draws to 0, thesis Ch.6 footnote 1): it scores
-log P(r_raw <= 0 | d) = log Phi(-d / sd(d)).
+Measurement models (``MeasurementModel``: gaussian_sqrt, gaussian_const,
+gaussian_prop, lognormal) are defined in :mod:`sensorcal_jax.models.measurement`,
+one object per kind; this module only sums their pair terms.
 
 Negative information (``max_range`` with ``negative_information=True``): an
 unmeasured directed pair scores log P(no reading | d) =
@@ -41,22 +32,24 @@ dense NumPy oracle of the same density.
 from __future__ import annotations
 
 import math
-import numbers
-from dataclasses import dataclass
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-import scipy.special
+
+from .measurement import KINDS, MeasurementModel
 
 __all__ = [
+    "KINDS",
     "MeasurementModel",
     "pair_potential",
     "censored_potential",
     "data_terms",
     "negative_weights",
     "RangeData",
+    "PairStatistics",
+    "pair_statistics",
     "build_range_data",
     "logdensity",
     "local_delta",
@@ -66,83 +59,7 @@ __all__ = [
     "observation_weights",
 ]
 
-KINDS = ("gaussian_sqrt", "gaussian_const", "gaussian_prop", "lognormal")
 _EPS_D = 1e-3  # distance smoothing: d = sqrt(dx^2 + dy^2 + eps^2)
-
-
-@dataclass(frozen=True)
-class MeasurementModel:
-    """A range measurement model; hashable, so it can be a static jit argument."""
-
-    kind: str = "gaussian_sqrt"
-    c: float = 1.0
-    sigma: float = 1.0
-    k: float = 0.1
-    sigma_log: float = 0.1
-
-    def __post_init__(self):
-        if self.kind not in KINDS:
-            raise ValueError(f"measurement model kind must be one of {KINDS}, got {self.kind!r}")
-        for name in ("c", "sigma", "k", "sigma_log"):
-            v = getattr(self, name)
-            if isinstance(v, (bool, np.bool_)) or not (isinstance(v, numbers.Real) and math.isfinite(v) and v > 0):
-                raise ValueError(f"measurement model parameter {name} must be a positive number, got {v!r}")
-
-    @classmethod
-    def from_config(cls, cfg) -> "MeasurementModel":
-        if isinstance(cfg, str):
-            return cls(kind=cfg)
-        cfg = dict(cfg or {})
-        if "sigma_db" in cfg or "path_loss_exponent" in cfg:
-            sdb = cfg.pop("sigma_db", None)
-            n = cfg.pop("path_loss_exponent", None)
-            if sdb is None or n is None:
-                raise ValueError("measurement: lognormal from RSSI needs both sigma_db and path_loss_exponent")
-            cfg.setdefault("kind", "lognormal")
-            cfg["sigma_log"] = float(sdb) * math.log(10) / (10 * float(n))
-        unknown = set(cfg) - {"kind", "c", "sigma", "k", "sigma_log"}
-        if unknown:
-            raise ValueError(f"measurement: unknown keys {sorted(unknown)}")
-        return cls(**{k: (float(v) if k != "kind" else v) for k, v in cfg.items()})
-
-    @classmethod
-    def from_rssi(cls, sigma_db: float, path_loss_exponent: float) -> "MeasurementModel":
-        return cls(kind="lognormal", sigma_log=sigma_db * math.log(10) / (10 * path_loss_exponent))
-
-    # -- densities ---------------------------------------------------------------
-    def sd(self, d, xp=jnp):
-        if self.kind == "gaussian_sqrt":
-            return xp.sqrt(self.c * d)
-        if self.kind == "gaussian_const":
-            return self.sigma + 0.0 * d
-        if self.kind == "gaussian_prop":
-            return self.k * d
-        return self.sigma_log + 0.0 * d
-
-    def logpdf(self, r, d, xp=jnp):
-        """log p(r | d), elementwise; xp is jax.numpy or numpy."""
-        if self.kind == "lognormal":
-            s = self.sigma_log
-            lr = xp.log(xp.maximum(r, 1e-30))
-            return -lr - math.log(s) - 0.5 * math.log(2 * math.pi) - 0.5 * ((lr - xp.log(d)) / s) ** 2
-        sd = self.sd(d, xp)
-        z = (r - d) / sd
-        dens = -xp.log(sd) - 0.5 * math.log(2 * math.pi) - 0.5 * z * z
-        log_ndtr = jax.scipy.special.log_ndtr if xp is jnp else scipy.special.log_ndtr
-        censored = log_ndtr(-d / sd)
-        return xp.where(r <= 0.0, censored, dens)
-
-    def sample(self, rng: np.random.Generator, d: np.ndarray) -> np.ndarray:
-        """Draw readings for true distances d (Gaussian draws truncated at 0)."""
-        d = np.asarray(d, float)
-        if self.kind == "lognormal":
-            return d * np.exp(self.sigma_log * rng.standard_normal(d.shape))
-        r = d + self.sd(np.maximum(d, _EPS_D), np) * rng.standard_normal(d.shape)
-        return np.maximum(r, 0.0)
-
-    def fisher_params(self):
-        return {"gaussian_sqrt": {"c": self.c}, "gaussian_const": {"sigma": self.sigma},
-                "gaussian_prop": {"k": self.k}, "lognormal": {"sigma_log": self.sigma_log}}[self.kind]
 
 
 class RangeData(NamedTuple):
@@ -207,6 +124,52 @@ def negative_weights(ranges: np.ndarray, directional: bool) -> np.ndarray:
     return np.triu(unmeasured & unmeasured.T, 1).astype(float)
 
 
+class PairStatistics(NamedTuple):
+    """Dense (N, N) sufficient statistics of the readings of each pair (symmetric in i, j)."""
+
+    w: np.ndarray  # number of uncensored readings
+    rbar: np.ndarray  # their mean (of log r for log readings)
+    q: np.ndarray  # sum of squared deviations from rbar
+    lsum: np.ndarray  # sum of log r (log readings; else 0)
+    cens: np.ndarray  # number of censored readings (r = 0; never for log readings)
+
+
+def pair_statistics(ranges: np.ndarray, directional: bool = True, log_readings: bool = False) -> PairStatistics:
+    """The pair statistics of a validated N x N range matrix; ``log_readings`` takes them of log r."""
+    ranges = np.asarray(ranges, float)
+    wdir = observation_weights(ranges, directional)
+    r0 = np.where(wdir > 0, ranges, np.nan)
+    zero = (wdir > 0) & (np.nan_to_num(r0, nan=1.0) <= 0)
+    if log_readings and np.any(zero):
+        i, j = np.argwhere(zero)[0]
+        raise ValueError(f"ranges: reading [{i}, {j}] is 0, impossible under the lognormal model")
+    cens_dir = (zero & (not log_readings)).astype(float)
+    unc_b = (wdir > 0) & (cens_dir == 0)
+    unc = unc_b.astype(float)
+    val = np.where(unc_b, np.log(np.where(unc_b, np.maximum(r0, 1e-300), 1.0)) if log_readings else r0, 0.0)
+    w_p = unc + unc.T
+    s1 = val + val.T
+    rbar_p = np.where(w_p > 0, s1 / np.maximum(w_p, 1), 0.0)
+    dev = np.where(unc_b, (val - rbar_p) ** 2, 0.0)
+    lsum_p = s1 if log_readings else np.zeros(ranges.shape)
+    return PairStatistics(w_p, rbar_p, dev + dev.T, lsum_p, cens_dir + cens_dir.T)
+
+
+def _padded_rows(rows, n, pad, what):
+    """(N, K) index lists from per-row index arrays (padding slots point at the row itself), and their mask."""
+    k = max([len(r) for r in rows] + [1])
+    if pad is not None:
+        if pad < k:
+            raise ValueError(f"{what[0]}={pad} smaller than the largest {what[1]} count {k}")
+        k = pad
+    idx = np.tile(np.arange(n)[:, None], (1, k))
+    valid = np.zeros((n, k), bool)
+    for i, r in enumerate(rows):
+        idx[i, : len(r)] = r
+        valid[i, : len(r)] = True
+    return idx, valid
+
+
 def build_range_data(
     ranges: np.ndarray,
     fixed: np.ndarray,
@@ -224,67 +187,32 @@ def build_range_data(
 ) -> RangeData:
     """Build the padded neighbour lists from a validated N x N range matrix.
 
-    ``lognormal=True`` stores the statistics of log r (for the lognormal model).
+    ``lognormal=True`` stores the statistics of log r (``MeasurementModel.log_readings``).
     """
     ranges = np.asarray(ranges, float)
     n = ranges.shape[0]
-    wdir = observation_weights(ranges, directional)
     neg = np.zeros((n, n))
     if negative_information:
         if max_range is None:
             raise ValueError("negative_information needs max_range")
         neg = negative_weights(ranges, directional)
-    r0 = np.where(wdir > 0, ranges, np.nan)
-    zero = (wdir > 0) & (np.nan_to_num(r0, nan=1.0) <= 0)
-    if lognormal and np.any(zero):
-        i, j = np.argwhere(zero)[0]
-        raise ValueError(f"ranges: reading [{i}, {j}] is 0, impossible under the lognormal model")
-    cens_dir = (zero & (not lognormal)).astype(float)
-    unc_b = (wdir > 0) & (cens_dir == 0)
-    unc = unc_b.astype(float)
-    val = np.where(unc_b, np.log(np.where(unc_b, np.maximum(r0, 1e-300), 1.0)) if lognormal else r0, 0.0)
-    # pair statistics (symmetric in i, j)
-    w_p = unc + unc.T
-    s1 = val + val.T
-    rbar_p = np.where(w_p > 0, s1 / np.maximum(w_p, 1), 0.0)
-    dev = np.where(unc_b, (val - rbar_p) ** 2, 0.0)
-    q_p = dev + dev.T
-    lsum_p = (s1 if lognormal else np.zeros((n, n)))
-    cens_p = cens_dir + cens_dir.T
+    st = pair_statistics(ranges, directional, lognormal)
     neg_p = neg + neg.T
-    link = (w_p + cens_p + neg_p) > 0
+    link = (st.w + st.cens + neg_p) > 0
     np.fill_diagonal(link, False)
-    rows = [np.flatnonzero(link[i]) for i in range(n)]
-    k = max([len(r) for r in rows] + [1])
-    if k_pad is not None:
-        if k_pad < k:
-            raise ValueError(f"k_pad={k_pad} smaller than the largest neighbour count {k}")
-        k = k_pad
-    nbr = np.tile(np.arange(n)[:, None], (1, k))
-    valid = np.zeros((n, k), bool)
-    for i, r in enumerate(rows):
-        nbr[i, : len(r)] = r
-        valid[i, : len(r)] = True
+    nbr, valid = _padded_rows([np.flatnonzero(link[i]) for i in range(n)], n, k_pad, ("k_pad", "neighbour"))
     ii = np.arange(n)[:, None]
     g = lambda m: np.where(valid, m[ii, nbr], 0.0)
-    crows = [np.flatnonzero(cens_p[i] > 0) for i in range(n)]
-    kc = max([len(r) for r in crows] + [1])
-    if kc_pad is not None:
-        if kc_pad < kc:
-            raise ValueError(f"kc_pad={kc_pad} smaller than the largest censored-partner count {kc}")
-        kc = kc_pad
-    cnbr = np.tile(np.arange(n)[:, None], (1, kc))
-    ccount = np.zeros((n, kc))
-    for i, r in enumerate(crows):
-        cnbr[i, : len(r)] = r
-        ccount[i, : len(r)] = cens_p[i, r]
+    cnbr, cvalid = _padded_rows([np.flatnonzero(st.cens[i] > 0) for i in range(n)], n, kc_pad,
+                                ("kc_pad", "censored-partner"))
+    ccount = np.where(cvalid, st.cens[ii, cnbr], 0.0)
     if coord_mask is None:
         coord_mask = np.ones((n, 2))
     f = jnp.float32
     return RangeData(
         nbr=jnp.asarray(nbr, jnp.int32),
-        w=jnp.asarray(g(w_p.astype(float)), f), rbar=jnp.asarray(g(rbar_p), f), q=jnp.asarray(g(q_p), f),
-        lsum=jnp.asarray(g(lsum_p), f), neg=jnp.asarray(g(neg_p), f),
+        w=jnp.asarray(g(st.w), f), rbar=jnp.asarray(g(st.rbar), f), q=jnp.asarray(g(st.q), f),
+        lsum=jnp.asarray(g(st.lsum), f), neg=jnp.asarray(g(neg_p), f),
         cnbr=jnp.asarray(cnbr, jnp.int32), ccount=jnp.asarray(ccount, f),
         lower=jnp.asarray(lower, f), upper=jnp.asarray(upper, f),
         coord_mask=jnp.asarray(coord_mask, f), fixed=jnp.asarray(fixed, bool),
@@ -304,41 +232,15 @@ def _dists(xi, xj):
     return jnp.sqrt(jnp.sum(diff * diff, axis=1) + _EPS_D**2)
 
 
-def _variance(model, d, xp=jnp):
-    if model.kind == "gaussian_sqrt":
-        return model.c * d
-    if model.kind == "gaussian_prop":
-        return (model.k * d) ** 2
-    return model.sigma**2 + 0.0 * d
-
-
 def censored_potential(model: MeasurementModel, d, count, xp=jnp):
-    """count * log P(r_raw <= 0 | d): readings truncated to 0 (Gaussian models only)."""
-    if model.kind == "lognormal":
-        return 0.0 * d
-    log_ndtr = jax.scipy.special.log_ndtr if xp is jnp else scipy.special.log_ndtr
-    return xp.where(count > 0, count * log_ndtr(-d / xp.sqrt(_variance(model, d, xp))), 0.0)
+    """count * log P(r_raw <= 0 | d): readings truncated to 0 (0 for kinds without censoring)."""
+    return model.censored_loglik(d, count, xp)
 
 
 def pair_potential(model: MeasurementModel, d, w, rbar, q, lsum, neg, max_range, neg_width,
                    negative=True, xp=jnp):
     """Sum of log p over the uncensored readings of a pair at distance d (plus negative information)."""
-    half_log_2pi = 0.5 * math.log(2 * math.pi)
-    if model.kind == "lognormal":
-        s = model.sigma_log
-        ld = xp.log(d)
-        out = -lsum - w * (math.log(s) + half_log_2pi) - 0.5 * (w * (rbar - ld) ** 2 + q) / (s * s)
-    else:
-        if model.kind == "gaussian_sqrt":
-            var = model.c * d
-            log_sd = 0.5 * xp.log(var)
-        elif model.kind == "gaussian_prop":
-            var = (model.k * d) ** 2
-            log_sd = math.log(model.k) + xp.log(d)
-        else:
-            var = model.sigma**2 + 0.0 * d
-            log_sd = math.log(model.sigma)
-        out = -w * (log_sd + half_log_2pi) - 0.5 * (w * (rbar - d) ** 2 + q) / var
+    out = model.pair_loglik(d, w, rbar, q, lsum, xp)
     if negative:
         z = (d - max_range) / neg_width
         lsig = jax.nn.log_sigmoid(z) if xp is jnp else -np.logaddexp(0.0, -z)
