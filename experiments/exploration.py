@@ -476,36 +476,34 @@ def main(argv=None):
     return 0
 
 
+_ROW_LINE = {
+    "sweep": lambda r, s: (f"n={r['n_nodes']:3d} {r['strategy']:14s} x={r['x']:<6} solved {r['solved']:3d}/"
+                           f"{r['trials']} mean cover {r['mean_coverage_step'] or float('nan'):8.1f} "
+                           f"time {r['runtime_s_total']:.1f}s"),
+    "dst_vs_beam": lambda r, s: (f"ratio {r['edge_ratio']}: DST memory mean {r['dst_memory_mean']:.1f} (median "
+                                 f"{r['dst_memory_median']:.0f}), solved DST {r['dst_solved']} weighted "
+                                 f"{r['beam_solved']} of {r['trials']}"),
+    "doubling": lambda r, s: f"ratio {r['edge_ratio']}: " + "; ".join(
+        f"{l}: solved {r[l]['solved']}, effort {r[l]['mean_effort_common'] or float('nan'):.3g}"
+        for l in s["strategies"]),
+    "tree_growth": lambda r, s: (f"{r['strategy']:14s} coverage {r['node_coverage_mean']:.2f} +/- "
+                                 f"{r['node_coverage_sd'] or 0:.2f}, normalized size {r['normalized_size_mean']:.2f}"
+                                 f" +/- {r['normalized_size_sd'] or 0:.2f}"),
+    "cover_time": lambda r, s: (f"{r['strategy']:14s} n={r['n_nodes']:3d} mean steps to coverage "
+                                f"{r['mean'] or float('nan'):.1f}"),
+}
+
+
 def _print_summary(s, out):
-    exp = s["experiment"]
-    if exp == "single":
+    if s["experiment"] == "single":
         line = (f"solved={s['solved']} true_rank={s['true_rank']} coverage_step={s['coverage_step']} "
                 f"max_models={s['max_models']} runtime_s={s['runtime_s']:.2f}")
         if "aggregate" in s:
-            a = s["aggregate"]
-            line += f" | {a['solved']}/{a['n_trials']} trials solved"
+            line += f" | {s['aggregate']['solved']}/{s['aggregate']['n_trials']} trials solved"
         print(line)
-    elif exp == "sweep":
+    else:
         for r in s["results"]:
-            print(f"n={r['n_nodes']:3d} {r['strategy']:14s} x={r['x']:<6} solved {r['solved']:3d}/{r['trials']} "
-                  f"mean cover {r['mean_coverage_step'] or float('nan'):8.1f} time {r['runtime_s_total']:.1f}s")
-    elif exp == "dst_vs_beam":
-        for r in s["results"]:
-            print(f"ratio {r['edge_ratio']}: DST memory mean {r['dst_memory_mean']:.1f} (median "
-                  f"{r['dst_memory_median']:.0f}), solved DST {r['dst_solved']} weighted {r['beam_solved']} "
-                  f"of {r['trials']}")
-    elif exp == "doubling":
-        for r in s["results"]:
-            parts = [f"{l}: solved {r[l]['solved']}, effort {r[l]['mean_effort_common'] or float('nan'):.3g}"
-                     for l in s["strategies"]]
-            print(f"ratio {r['edge_ratio']}: " + "; ".join(parts))
-    elif exp == "tree_growth":
-        for r in s["results"]:
-            print(f"{r['strategy']:14s} coverage {r['node_coverage_mean']:.2f} +/- {r['node_coverage_sd'] or 0:.2f}, "
-                  f"normalized size {r['normalized_size_mean']:.2f} +/- {r['normalized_size_sd'] or 0:.2f}")
-    elif exp == "cover_time":
-        for r in s["results"]:
-            print(f"{r['strategy']:14s} n={r['n_nodes']:3d} mean steps to coverage {r['mean'] or float('nan'):.1f}")
+            print(_ROW_LINE[s["experiment"]](r, s))
     for k, c in (s.get("checks") or {}).items():
         note = "" if "reading" not in c else f" -- thesis target reported as not reproduced: {c['reading']}"
         print(f"check {k}: {c['value']} (target {c['target']}): {'PASS' if c['pass'] else 'FAIL'}{note}")

@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 from sensorcal_jax.exploration import (
     BFET, BFT, LBE, EmbeddedGraph, WorldMatcher, beam_search, build_model, canonical_form, dart_digraph,
     doubling_search, dst_search, evaluate, explore, infer_map, is_isomorphic, load_world, make_strategy,
-    random_world, replays, rooted_code, save_world, unbounded_search,
+    mcnemar_worse_p, random_world, replays, rooted_code, run_search, save_world, unbounded_search,
 )
 from sensorcal_jax.exploration.hypotheses import expand, initial_model
 from sensorcal_jax.sim.planar_graphs import delaunay_edges, random_planar_graph
@@ -347,6 +347,42 @@ def test_doubling_finds_the_smallest_power_of_two():
     if att[-1]["solved"]:
         assert solved(beam_search(*ex.trace, att[-1]["n"])) and (len(ns) == 1 or not solved(
             beam_search(*ex.trace, att[-1]["n"] // 2)))
+
+
+def test_run_search_doubling_is_the_doubling_search():
+    """One dispatch: run_search(method='doubling') and infer_map(method='doubling') give doubling_search's
+    attempts and final models on the same trace; runtime_s sums the attempts."""
+    w = random_world(10, 1.6, seed=2)
+    ex = explore(w, BFT(), rng=np.random.default_rng(2))
+    m = WorldMatcher(w)
+    solved = lambda r: evaluate(r.models, m)[1] is not None  # noqa: E731
+    ref, att = doubling_search(*ex.trace, solved, n_max=4096)
+    res = run_search(*ex.trace, "doubling", solved=solved, n_max=4096)
+    strip = lambda a: [{k: v for k, v in x.items() if k != "runtime_s"} for x in a]  # noqa: E731
+    assert strip(res.extra["doubling_attempts"]) == strip(att) and len(att) > 1
+    assert [x.alpha for x in res.models] == [x.alpha for x in ref.models]
+    assert res.runtime_s == pytest.approx(sum(a["runtime_s"] for a in res.extra["doubling_attempts"]))
+    assert res.extra["n_used"] == (att[-1]["n"] if att[-1]["solved"] else None)
+    mr = infer_map(w, BFT(), method="doubling", n_max=4096, rng=np.random.default_rng(2))
+    assert strip(mr.summary()["doubling_attempts"]) == strip(att) and mr.solved == att[-1]["solved"]
+    with pytest.raises(ValueError, match="solved"):
+        run_search(*ex.trace, "doubling")
+    with pytest.raises(ValueError, match="n_start"):
+        run_search(*ex.trace, "doubling", solved=solved, n_start=8, n_max=4)
+
+
+def test_mcnemar_worse_p_is_the_binomial_tail():
+    from math import comb
+
+    for b, c in [(0, 0), (4, 3), (3, 4), (0, 8), (8, 0), (5, 1), (12, 30)]:
+        n = b + c
+        want = 1.0 if n == 0 else sum(comb(n, k) for k in range(b, n + 1)) / 2 ** n
+        assert mcnemar_worse_p(b, c) == pytest.approx(want, rel=1e-12), (b, c)
+    assert mcnemar_worse_p(8, 0) < 0.05 <= mcnemar_worse_p(5, 1)
+    with pytest.raises(ValueError, match="b must be"):
+        mcnemar_worse_p(-1, 2)
+    with pytest.raises(ValueError, match="c must be"):
+        mcnemar_worse_p(1, 2.5)
 
 
 def test_infer_map_result_object(tmp_path):

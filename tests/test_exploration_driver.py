@@ -91,6 +91,10 @@ def test_single_run_on_a_world_file_with_each_method(tmp_path):
      "sweep.panels[0].strategies[1]"),
     ({"experiment": "doubling", "sweep": {"values": [1.2]}}, "sweep.strategies"),
     ({"output": {"plot_trial": 5}}, "output.plot_trial"),
+    ({"targets": {"weighted_not_worse_p": 0.05}}, "applies to experiment dst_vs_beam only"),
+    ({"experiment": "dst_vs_beam", "sweep": {"values": [1.2]}, "targets": {"weighted_not_worse_p": 1.5}},
+     "targets.weighted_not_worse_p must be a level in (0, 1)"),
+    ({"targets": {"not_reproduced": ["solved_fraction"]}}, "targets.not_reproduced must map"),
 ])
 def test_runner_rejects_bad_configs(tmp_path, capsys, cfg, msg):
     rc = drv.main([_write(tmp_path, cfg), "--out", str(tmp_path / "o"), "--quiet"])
@@ -122,7 +126,8 @@ def test_small_sweep_and_tables_end_to_end(tmp_path):
                                                      "panels": [{"n_nodes": 7, "edge_ratio": 1.3,
                                                                  "strategies": ["bfet"]}]}},
         "dst_vs_beam": {"experiment": "dst_vs_beam", "strategy": {"name": "bft"},
-                        "sweep": {"values": [1.2]}, "targets": {"weighted_ge_dst": True}},
+                        "sweep": {"values": [1.2]}, "targets": {"weighted_ge_dst": True,
+                                                               "weighted_not_worse_p": 0.05}},
         "doubling": {"experiment": "doubling", "search": {"n_max": 64},
                      "sweep": {"values": [1.3], "strategies": ["bft", "lbe"]}},
         "tree_growth": {"experiment": "tree_growth", "search": {"stop_at": 50}, "run": {"max_steps": 2000},
@@ -146,9 +151,29 @@ def test_small_sweep_and_tables_end_to_end(tmp_path):
             r = s["results"][0]
             assert r["trials"] == 2 and r["dst_memory_mean"] >= 1
             assert "weighted_ge_dst_x1.2" in s["checks"]
+            c = s["checks"]["weighted_not_worse_x1.2"]
+            assert c["value"]["dst_only"] == r["dst_only"] and c["value"]["weighted_only"] == r["beam_only"]
+            assert c["pass"] == (c["value"]["p"] >= 0.05)
         if name == "tree_growth":
             for r in s["results"]:
                 assert r["reached"] == 0 or r["normalized_size_mean"] >= 1.0  # a model has >= the visited vertices
+
+
+def test_not_reproduced_targets_keep_their_verdict_and_carry_the_reading(tmp_path, capsys):
+    wf = _world_file(tmp_path, HOUSE)
+    cfg = {"trials": 2, "world": {"file": wf}, "strategy": {"name": "bft"}, "search": {"n": 1},
+           "output": {"plots": False},
+           "targets": {"solved_min": 1.0, "runtime_max_s": 3600,
+                       "not_reproduced": {"solved_fraction": "why", "no_such_check": "typo"}}}
+    out = tmp_path / "o"
+    assert drv.main([_write(tmp_path, cfg), "--out", str(out)]) == 0
+    ch = json.loads((out / "summary.json").read_text())["checks"]
+    frac = ch["solved_fraction"]["value"]
+    assert ch["solved_fraction"]["pass"] == (frac >= 1.0) == ch["solved_fraction"]["reproduced"]
+    assert ch["solved_fraction"]["reading"] == "why"
+    assert "reading" not in ch["runtime_s"] and ch["runtime_s"]["pass"]
+    assert ch["no_such_check"]["pass"] is False and "no_such_check" in ch["no_such_check"]["target"]
+    assert "reported as not reproduced: why" in capsys.readouterr().out
 
 
 def test_workers_give_the_same_numbers(tmp_path):

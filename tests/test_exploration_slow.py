@@ -1,17 +1,22 @@
 """Ch.5 statistical targets (thesis §5), on the seeds of the shipped configs.  Long: marked ``slow``.
 
-    python -m pytest tests/test_exploration_slow.py -m slow -q      (about 5 minutes on 2 cores)
+    python -m pytest tests/test_exploration_slow.py -m slow -q
 
 Selected like every slow test: the README's ``-m "not slow"`` leaves them out.
-Targets the implementation does not reach are kept as strict xfails, so they
-stay visible (and turn into failures, to be re-examined, if they start to pass).
+The decided targets run the shipped configs through the driver, so the test
+and the experiment command check the same thing.  Thesis figures reported as
+not reproduced (BFT at ratio 1.4 >= 92%, Fig. 5.8 with N = 1) are readings in
+the configs' ``targets.not_reproduced``, not tests.
+
+Every test uses fixed seeds, so it is deterministic: it fails only if the
+code changes what it computes.  The false-alarm rates quoted are those of a
+fresh set of worlds (another seed) drawn from the measured success rate.
 """
-import numpy as np
 import pytest
+import yaml
 
 from experiments import exploration as drv
-from sensorcal_jax.exploration import (LBE, WorldMatcher, beam_search, doubling_search, evaluate, explore,
-                                       load_world)
+from sensorcal_jax.exploration import trials
 
 pytestmark = pytest.mark.slow
 
@@ -20,77 +25,66 @@ SPEC = {"bft": {"name": "bft"}, "bfet": {"name": "bfet"}, "lbe": {"name": "lbe",
 RUN = {"until": "coverage", "steps": 0, "max_steps": 200_000}
 
 
-def _fraction(strategy, ratio, n_nodes=10, n=100, trials=100, seed=57, planar=False):
-    recs = [drv.job_cell({"key": 0, "seed": seed, "trial": t, "n_nodes": n_nodes, "edge_ratio": ratio,
-                          "strategy": SPEC[strategy], "run": RUN, "n": n, "planar": planar}) for t in range(trials)]
-    return sum(r["solved"] for r in recs) / trials
+def _fraction(strategy, ratio, n_nodes=10, n=100, n_trials=100, seed=57, planar=False):
+    recs = [trials.sweep_trial({"key": 0, "seed": seed, "trial": t, "n_nodes": n_nodes, "edge_ratio": ratio,
+                                "strategy": SPEC[strategy], "run": RUN, "n": n, "planar": planar})
+            for t in range(n_trials)]
+    return sum(r["solved"] for r in recs) / n_trials
+
+
+def _run_config(path, tmp_path, values=None):
+    """The shipped config (``values`` replacing its ``sweep.values``) through the driver, no figures."""
+    raw = yaml.safe_load(open(path))
+    if values is not None:
+        raw["sweep"]["values"] = values
+    raw.setdefault("output", {})["plots"] = False
+    return drv.run(drv.resolve_config(raw), str(tmp_path), progress=False)
 
 
 @pytest.mark.parametrize("strategy, ratio, target", [
     ("bft", 1.2, 0.97), ("bfet", 1.2, 0.97), ("lbe", 1.2, 0.97), ("bfet", 1.4, 0.92), ("lbe", 1.4, 0.92)])
 def test_fig5_7_ten_nodes(strategy, ratio, target):
-    """Fig. 5.7a: N = 100, until edge coverage, 100 random 10-node graphs (fig5_7.yaml's seed)."""
+    """Fig. 5.7a: N = 100, until edge coverage, 100 random 10-node graphs (fig5_7.yaml's seed).  Measured
+    100 / 100 / 100 / 98 / 99%; a fresh 100 worlds at a true 98% fall below 92% with probability < 0.1%."""
     assert _fraction(strategy, ratio) >= target
 
 
-@pytest.mark.xfail(strict=True, reason="BFT keeps the true map in 78-89% of 10-node graphs at ratio 1.4 "
-                                       "(thesis: >= 92%); see README")
-def test_fig5_7_bft_ratio_1_4():
-    assert _fraction("bft", 1.4) >= 0.92
+def test_fig5_7_bft_ratio_1_4_on_1000_worlds(tmp_path):
+    """What holds of the thesis' BFT >= 92% at ratio 1.4 (fig5_7_bft_1000.yaml, seed 7): at least 84% of
+    1000 worlds.  Measured 86.2%; Monte Carlo sd of a 1000-world fraction there is 1.1 points, so 84% is
+    2 sd below the measurement and a fresh set of 1000 worlds falls below it about 2% of the time."""
+    s = _run_config("configs/exploration/fig5_7_bft_1000.yaml", tmp_path)
+    (row,) = s["results"]
+    assert row["trials"] == 1000 and row["strategy"] == "BFT" and row["x"] == 1.4
+    assert s["checks"]["n10_BFT_x1.4"]["pass"], row["fraction"]
 
 
-def _mcnemar_exact_p(b, c):
-    """Two-sided exact McNemar p-value for b and c discordant pairs (binomial(b + c, 1/2))."""
-    from math import comb
-
-    n = b + c
-    if n == 0:
-        return 1.0
-    return min(1.0, 2 * sum(comb(n, k) for k in range(min(b, c) + 1)) / 2 ** n)
-
-
-def test_weighted_search_matches_dst_at_equal_memory():
-    """Table 5.1 at ratios 1.2 and 1.4: per trial DST first, then the weighted search with N = DST's memory.
-    Both solve >= 90%, and McNemar's exact test finds no significant difference (p >= 0.05) between them:
-    the thesis' "weighted >= DST" holds here as a tie (see README)."""
-    search = {"gamma": 1.05, "c": 2.0, "max_models": 500_000, "planar": False}
-    for ratio in (1.2, 1.4):
-        recs = [drv.job_dst_vs_beam({"key": 0, "seed": 51, "trial": t, "n_nodes": 10, "edge_ratio": ratio,
-                                     "strategy": SPEC["bft"], "run": RUN, "search": search}) for t in range(100)]
-        dst_only = sum(r["dst_solved"] and not r["beam_solved"] for r in recs)
-        beam_only = sum(r["beam_solved"] and not r["dst_solved"] for r in recs)
-        assert _mcnemar_exact_p(dst_only, beam_only) >= 0.05, (ratio, dst_only, beam_only)
-        assert sum(r["beam_solved"] for r in recs) >= 90
-        assert sum(r["dst_solved"] for r in recs) >= 90
+def test_weighted_search_not_worse_than_dst_at_equal_memory(tmp_path):
+    """Table 5.1 at ratios 1.2 and 1.4 (table5_1.yaml's seed; 1.6 is left to the config, it takes minutes):
+    per trial DST first, then the weighted search with N = DST's memory on the same trace.  Weighted not worse:
+    the one-sided exact McNemar test (binomial on the discordant pairs; alternative: weighted worse) does not
+    reject at p = 0.05.  False-alarm rate at most 5% per ratio (exact test, conservative), at most 10% for the
+    two, if the searches are equally good.  Both also solve >= 90% (measured 93-98%)."""
+    s = _run_config("configs/exploration/table5_1.yaml", tmp_path, values=[1.2, 1.4])
+    for r in s["results"]:
+        c = s["checks"][f"weighted_not_worse_x{r['edge_ratio']}"]
+        assert c["pass"] and c["value"]["p"] >= 0.05, (r["edge_ratio"], c)
+        assert r["beam_solved"] >= 90 and r["dst_solved"] >= 90, r
 
 
-@pytest.mark.xfail(strict=True, reason="N = 1 dies at the first NEW-LOOKS-OLD merge on the stand-in worlds "
-                                       "(thesis: both Dudek graphs solved with N = 1); see README")
-def test_fig5_8_stand_in_solved_with_one_model():
-    w = load_world("configs/exploration/worlds/dudek_a.json")
-    m = WorldMatcher(w)
-    solved = 0
-    for t in range(20):
-        ex = explore(w, LBE(0.99), rng=np.random.default_rng([58, t, 1]))
-        solved += evaluate(beam_search(*ex.trace, 1).models, m)[1] is not None
-    assert solved == 20
-
-
-def test_fig5_8_stand_ins_need_few_models():
-    """What the stand-in worlds do need: every start solved by the doubling search with N <= 64."""
-    for name in ("a", "b"):
-        w = load_world(f"configs/exploration/worlds/dudek_{name}.json")
-        m = WorldMatcher(w)
-        for t in range(20):
-            ex = explore(w, LBE(0.99), rng=np.random.default_rng([58, t, 1]))
-            _, att = doubling_search(*ex.trace, lambda r: evaluate(r.models, m)[1] is not None, n_max=64)
-            assert att[-1]["solved"], (name, t, att)
+@pytest.mark.parametrize("name", ["a", "b"])
+def test_fig5_8_stand_ins_solved_with_doubling(tmp_path, name):
+    """Fig. 5.8 stand-ins (fig5_8*_doubling.yaml): every one of the 20 random starts solved by doubling N,
+    each with N <= 64.  20 / 20 bounds the per-start failure rate below 14% (one-sided 95%, 1 - 0.05^(1/20))."""
+    s = _run_config(f"configs/exploration/fig5_8{name}_doubling.yaml", tmp_path)
+    assert s["checks"]["solved_fraction"]["pass"] and s["aggregate"]["solved"] == 20
+    assert max(t["n_used"] for t in s["per_trial"]) <= 64
 
 
 @pytest.mark.parametrize("strategy, ratio", [("bft", 1.4), ("bfet", 2.0), ("lbe", 2.0)])
 def test_fig5_7_with_planar_hypotheses(strategy, ratio):
     """Extension: keeping only planar hypotheses lifts BFT to the thesis' 92% at ratio 1.4, and BFET and LBE
-    to >= 97% even at ratio 2.0 (same worlds and walks as fig5_7.yaml)."""
+    to >= 97% even at ratio 2.0 (same worlds and walks as fig5_7.yaml; measured 100 / 100 / 100%)."""
     target = 0.92 if strategy == "bft" else 0.97
     assert _fraction(strategy, ratio, planar=True) >= target
 
@@ -102,12 +96,7 @@ def test_fig5_10_example_fifty_nodes():
          "strategy": {"name": "lbe", "p": 0.99}, "run": RUN,
          "search": {"method": "beam", "n": 1000, "planar": False, "gamma": 1.05, "c": 2.0, "max_models": None,
                     "n_start": 1, "n_max": 10_000, "stop_at": 1000}, "keep": False}
-    s, _ = drv.job_single(p)
+    s, _ = trials.single_trial(p)
     assert s["solved"] and s["true_rank"] == 1
     assert s["true_model_rank_one_from"] is not None and s["true_model_rank_one_from"] <= s["coverage_step"]
     assert s["runtime_s"] < 3600
-
-
-def test_mcnemar_helper():
-    assert _mcnemar_exact_p(4, 3) == 1.0 and _mcnemar_exact_p(0, 0) == 1.0
-    assert _mcnemar_exact_p(0, 8) < 0.01 and 0.2 < _mcnemar_exact_p(1, 4) < 0.4

@@ -1,4 +1,5 @@
-# Thesis Fig. 5.8 (a): a graph of Dudek et al. solved with N = 1 by LBE (p = 0.99).
+# Thesis Fig. 5.8 (a): a graph of Dudek et al. solved with N = 1 by LBE (p = 0.99); reported as
+# not reproduced on the stand-in (targets.not_reproduced; what holds: fig5_8a_doubling.yaml).
 # The original figures are not in our copy of the thesis; worlds/dudek_a.json is a
 # stand-in of comparable size and density (see README).  20 trials = 20 random starts
 # (start vertex, start reference edge and LBE's choices), each explored until edge coverage.
@@ -11,4 +12,11 @@ world: {file: configs/exploration/worlds/dudek_a.json}
 strategy: {name: lbe, p: 0.99}
 run: {until: coverage}
 search: {method: beam, n: 1}
-targets: {solved_min: 1.0}
+targets:
+  solved_min: 1.0
+  # thesis figure we report as not reproduced: the check stays FAIL, with this reading
+  not_reproduced:
+    solved_fraction: >-
+      thesis: the Dudek graph solved with N = 1; on this stand-in the single model merges a new vertex into an
+      old one of the same degree (fewer vertices) and the merge is refuted a move later; every start is solved
+      with doubling (N <= 4, fig5_8a_doubling.yaml); the thesis' graphs are not in our copy (README, Fig. 5.8)

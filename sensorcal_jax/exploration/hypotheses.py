@@ -29,7 +29,7 @@ razor): fewest vertices, then fewest dangling edges (:func:`model_key`).
 """
 from __future__ import annotations
 
-__all__ = ["Model", "initial_model", "expand", "candidates", "match_targets", "materialize", "replays", "model_key", "build_model",
+__all__ = ["Model", "initial_model", "expand", "candidates", "leaving_dart", "match_targets", "materialize", "replays", "model_key", "build_model",
            "FOLLOW", "NEW", "MATCH"]
 
 FOLLOW, NEW, MATCH = -1, 0, 1
@@ -116,6 +116,14 @@ def initial_model(d0: int) -> Model:
     return Model([-1] * d0, [0] * d0, [0], [d0], [0], 0, d0, {d0: (0,)})
 
 
+def leaving_dart(m: Model, cur: int, r: int) -> int:
+    """The dart by which action ``r`` leaves the vertex entered by dart ``cur`` (``r`` slots after ``cur``).
+
+    ``search`` inlines this in its per-model loop."""
+    o = m.off[m.owner[cur]]
+    return o + (cur - o + r) % m.deg[m.owner[cur]]
+
+
 def candidates(m: Model, r: int, d: int):
     """Consistent children of ``m`` for action ``r`` and sensed degree ``d``, not yet built.
 
@@ -123,16 +131,12 @@ def candidates(m: Model, r: int, d: int):
     (FOLLOW, MATCH or NEW), the leaving dart and the dart entered (MATCH/FOLLOW;
     -1 for NEW).  Order: follow; else matches by vertex then slot, then new.
     """
-    owner, off, deg, alpha = m.owner, m.off, m.deg, m.alpha
-    cur = m.cur
-    v = owner[cur]
-    o = off[v]
-    D = deg[v]
-    out = o + (cur - o + r) % D
-    e = alpha[out]
-    nv = len(off)
+    out = leaving_dart(m, m.cur, r)
+    e = m.alpha[out]
+    nv = len(m.off)
+    v = m.owner[out]
     if e >= 0:
-        return [(nv, m.nd, FOLLOW, out, e)] if deg[owner[e]] == d else []
+        return [(nv, m.nd, FOLLOW, out, e)] if m.deg[m.owner[e]] == d else []
     nd2 = m.nd - 2
     res = [(nv, nd2, MATCH, out, x) for x in match_targets(m, v, d)]
     res.append((nv + 1, m.nd + d - 2, NEW, out, -1))
@@ -198,10 +202,7 @@ def replays(m: Model, degrees, actions) -> bool:
         return False
     cur = 0
     for r, d in zip(actions, degrees[1:]):
-        v = m.owner[cur]
-        o = m.off[v]
-        out = o + (cur - o + r) % m.deg[v]
-        e = m.alpha[out]
+        e = m.alpha[leaving_dart(m, cur, r)]
         if e < 0 or m.deg[m.owner[e]] != d:
             return False
         cur = e

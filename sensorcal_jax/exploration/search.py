@@ -140,8 +140,7 @@ def _run(degrees, actions, method, select, params, truth=None, max_models=None, 
             alpha = m.alpha
             v = owner[cur]
             o = off[v]
-            D = deg[v]
-            out = o + (cur - o + r) % D
+            out = o + (cur - o + r) % deg[v]  # hypotheses.leaving_dart, inlined
             e = alpha[out]
             if e >= 0:
                 if deg[owner[e]] == d:

@@ -96,30 +96,33 @@ def _ears(D, cur):
     return cur
 
 
+class _Levels:
+    """Iterative deepening over levels ``first, first + 1, ...``; ``leaf`` runs at every vertex a level reaches."""
+
+    first = 1
+    leaf = None
+
+    def start(self, d0: int, rng=None):
+        cur, level = 0, self.first
+        while True:
+            cur = yield from _walk_levels(level, d0, True, cur, self.leaf)
+            level += 1
+
+
 @dataclass(frozen=True)
-class BFT:
+class BFT(_Levels):
     """Breadth-first traversal (iterative deepening over non-backtracking paths)."""
 
     name: str = "bft"
 
-    def start(self, d0: int, rng=None):
-        cur, level = 0, 1
-        while True:
-            cur = yield from _walk_levels(level, d0, True, cur, None)
-            level += 1
-
 
 @dataclass(frozen=True)
-class BFET:
-    """Breadth-first ears traversal: BFT with the ear sub-exploration at every vertex reached."""
+class BFET(_Levels):
+    """Breadth-first ears traversal: BFT with the ear sub-exploration at every vertex reached (from level 0)."""
 
     name: str = "bfet"
-
-    def start(self, d0: int, rng=None):
-        cur, level = 0, 0
-        while True:
-            cur = yield from _walk_levels(level, d0, True, cur, _ears)
-            level += 1
+    first = 0
+    leaf = staticmethod(_ears)
 
 
 @dataclass(frozen=True)

@@ -33,6 +33,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..sim.planar_graphs import as_points
+
 __all__ = ["EmbeddedGraph", "load_world", "save_world", "world_from_arrays"]
 
 
@@ -97,11 +99,7 @@ class EmbeddedGraph:
     def from_positions(cls, positions, edges, labels=None) -> "EmbeddedGraph":
         """Rotation from coordinates: neighbours sorted counter-clockwise by edge angle, slot 0 = the first
         edge counter-clockwise from the +x axis (angle in [0, 2 pi))."""
-        pos = np.asarray(positions, dtype=float)
-        if pos.ndim != 2 or pos.shape[1] != 2:
-            raise ValueError(f"positions must have shape (n, 2), got {pos.shape}")
-        if not np.all(np.isfinite(pos)):
-            raise ValueError("positions must be finite")
+        pos = as_points(positions, "positions")
         n = len(pos)
         names = tuple(labels) if labels is not None else tuple(range(n))
         if len(np.unique(pos, axis=0)) != n:
@@ -316,13 +314,13 @@ def _world_from_dict(d, where="world") -> EmbeddedGraph:
 def load_world(path: str | os.PathLike) -> EmbeddedGraph:
     """Read a ``world.json`` (see module docstring); ValueError naming the problem on bad input."""
     path = os.fspath(path)
-    if not os.path.exists(path):
-        raise ValueError(f"world file {path!r} does not exist")
-    with open(path) as f:
-        try:
+    try:
+        with open(path) as f:
             d = json.load(f)
-        except json.JSONDecodeError as e:
-            raise ValueError(f"world file {path!r} is not valid JSON: {e}") from None
+    except FileNotFoundError:
+        raise ValueError(f"world file {path!r} does not exist") from None
+    except json.JSONDecodeError as e:
+        raise ValueError(f"world file {path!r} is not valid JSON: {e}") from None
     return _world_from_dict(d, where=f"world file {path!r}")
 
 

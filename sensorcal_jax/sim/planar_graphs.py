@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["delaunay_edges", "random_planar_graph", "spanning_subgraph"]
+__all__ = ["as_points", "delaunay_edges", "random_planar_graph", "spanning_subgraph"]
 
 
 def _as_rng(rng=None, seed=None) -> np.random.Generator:
@@ -38,17 +38,23 @@ def _as_rng(rng=None, seed=None) -> np.random.Generator:
     return rng
 
 
+def as_points(points, name: str = "points") -> np.ndarray:
+    """``points`` as an (n, 2) float array of finite coordinates; ValueError naming ``name`` otherwise."""
+    pts = np.asarray(points, dtype=float)
+    if pts.ndim != 2 or pts.shape[1] != 2:
+        raise ValueError(f"{name} must have shape (n, 2), got {pts.shape}")
+    if not np.all(np.isfinite(pts)):
+        raise ValueError(f"{name} must be finite")
+    return pts
+
+
 def delaunay_edges(points) -> np.ndarray:
     """Undirected edges of the Delaunay triangulation of ``points`` (n x 2), as sorted (m, 2) int rows i < j.
 
     Two points give their one edge; three or more collinear points (no
     triangulation) give the path along the line.
     """
-    pts = np.asarray(points, dtype=float)
-    if pts.ndim != 2 or pts.shape[1] != 2:
-        raise ValueError(f"points must have shape (n, 2), got {pts.shape}")
-    if not np.all(np.isfinite(pts)):
-        raise ValueError("points must be finite")
+    pts = as_points(points)
     n = len(pts)
     if n < 2:
         return np.zeros((0, 2), dtype=np.int64)
