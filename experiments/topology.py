@@ -12,14 +12,17 @@ trials must be 1 and there is no truth).
 Inference: Level One (``infer_topology``) when ``inference.n_agents`` and
 ``inference.ln_ssl`` are both given; a null one is searched by Level Two
 (``level_two``) over ``n_agents_grid`` / ``ln_ssl_grid`` (the given one is a
-one-value grid).
+one-value grid).  The ``inference`` keys named like ``MCEMSettings`` fields
+(``K``, ``n_chains``, ``max_iter``, ...) are its Level-One settings, null
+meaning the library default.
 
 Writes to DIR (default ``runs/<config name>``): ``config.resolved.yaml``;
-``topology.json`` (trial 0: ``sensors`` in matrix order, ``transition_matrix``
-with the source/sink last, ``delay_mean``, ``delay_sd``, ``edges`` thresholded
-at 0.1 as [from, to] label pairs without the source/sink, ``n_agents``,
-``ln_ssl``, ``data_ratio``, with Level Two ``q_simp``, with truth
-``hamming_per_edge`` and ``err_a``); ``summary.json`` (per-trial records, the
+trial 0's ``TopologyResult.save``: ``topology.json`` (``sensors`` in matrix
+order, ``transition_matrix`` with the source/sink last, ``delay_mean``,
+``delay_sd``, ``edges`` thresholded at ``THRESHOLD`` as [from, to] label pairs
+without the source/sink, ``n_agents``, ``ln_ssl``, ``data_ratio``, with Level
+Two ``q_simp``, with truth ``hamming_per_edge`` and ``err_a``) and
+``result.npz`` (``TopologyResult.load(DIR)``); ``summary.json`` (per-trial records, the
 aggregate and ``checks`` against ``targets``); figures ``topology.png`` and,
 ``delays.png`` (delay histograms of the strongest edges with their fitted densities) and, with Level Two,
 ``level2.png`` (trial 0), unless --no-plots.
@@ -35,15 +38,14 @@ import time
 import numpy as np
 import yaml
 
+from dataclasses import asdict, fields
+
 from experiments._config import (ConfigError, config_from_args, driver_parser, enable_compile_cache, json_default,
                                   merge_defaults)
+from sensorcal_jax.topology import THRESHOLD, MCEMSettings
 
-THRESHOLD = 0.1
 _SIM_KEYS = ("n_nodes", "edge_ratio", "n_agents", "n_observations", "white_noise", "systematic_noise", "speed",
              "area", "systematic_factor")
-# keyword arguments passed through to infer_topology (and level_two) unchanged
-_LEVEL_ONE_KEYS = ("family", "n_chains", "max_iter", "tol", "patience", "stride", "n_single", "n_swap", "min_burnin",
-                   "max_burnin", "mu0", "sd0", "min_sd", "ss_pseudocount", "a_pseudocount")
 _LEVEL_TWO_KEYS = ("beta", "gamma", "tau", "kappa", "lam", "per", "sensors_only", "batch")
 _BASELINES = ("ellis", "mpz")
 
@@ -70,22 +72,7 @@ def _defaults():
             "ln_ssl": None,  # null: Level Two over ln_ssl_grid
             "n_agents_grid": [2, 3, 4, 5, 6, 7],
             "ln_ssl_grid": [-7.0, -5.0, -3.0],
-            "K": 20,
-            "family": "truncnorm",
-            "n_chains": 1,
-            "max_iter": 50,
-            "tol": 0.01,
-            "patience": 2,
-            "stride": None,
-            "n_single": 1,
-            "n_swap": 0,
-            "min_burnin": 1,
-            "max_burnin": 200,
-            "mu0": None,
-            "sd0": None,
-            "min_sd": None,
-            "ss_pseudocount": 1.0,
-            "a_pseudocount": 0.0,
+            **asdict(MCEMSettings()),  # Level One: K, family, n_chains, max_iter, ... (the library defaults)
             # Level Two shaping (thesis Table 3.2)
             "beta": 2.0, "gamma": 0.9, "tau": 0.2, "kappa": 2.0, "lam": 1.0, "per": "observation",
             "sensors_only": True,  # A_simp over the sensor block (see topology.level2)
@@ -146,6 +133,7 @@ def resolve_config(raw: dict) -> dict:
             raise ConfigError(f"config: inference.{k} must be a non-empty list, got {inf[k]!r}")
     if not _int(inf["K"], 1):
         raise ConfigError(f"config: inference.K must be an integer >= 1, got {inf['K']!r}")
+    mcem_settings(inf)  # the Level-One settings' own errors, before anything runs
     r = inf["reference_ln_ssl"]
     if r is not None and (isinstance(r, bool) or not isinstance(r, (int, float)) or math.isnan(r) or r == math.inf):
         raise ConfigError(f"config: inference.reference_ln_ssl must be null, a number or -.inf, got {r!r}")
@@ -191,9 +179,10 @@ def _world(cfg, trial):
 
 
 # -- one trial ----------------------------------------------------------------------------------------------------
-def _level_one_kwargs(inf: dict) -> dict:
-    """The given (non-null) ``inference`` keys that go to ``infer_topology`` unchanged."""
-    return {k: inf[k] for k in _LEVEL_ONE_KEYS if inf[k] is not None}
+def mcem_settings(inf: dict) -> MCEMSettings:
+    """The Level-One settings of an ``inference`` section: its ``MCEMSettings`` keys, a null one meaning the
+    library default."""
+    return MCEMSettings(**{f.name: inf[f.name] for f in fields(MCEMSettings) if inf[f.name] is not None})
 
 
 def _infer(cfg, events, positions, seed):
@@ -201,54 +190,15 @@ def _infer(cfg, events, positions, seed):
     from sensorcal_jax.topology import infer_topology, level_two
 
     inf = cfg["inference"]
-    l1 = _level_one_kwargs(inf)
+    settings = mcem_settings(inf)
     if inf["n_agents"] is not None and inf["ln_ssl"] is not None:
-        res = infer_topology(events, n_agents=int(inf["n_agents"]), ln_ssl=float(inf["ln_ssl"]), K=int(inf["K"]),
-                             seed=seed, positions=positions, **l1)
+        res = infer_topology(events, int(inf["n_agents"]), float(inf["ln_ssl"]), settings, seed, positions=positions)
         return res, None
     ng = [inf["n_agents"]] if inf["n_agents"] is not None else inf["n_agents_grid"]
     lg = [inf["ln_ssl"]] if inf["ln_ssl"] is not None else inf["ln_ssl_grid"]
     lg = [float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else v for v in lg]
-    l2 = level_two(events, ng, lg, K=int(inf["K"]), seed=seed, positions=positions,
-                   **{k: inf[k] for k in _LEVEL_TWO_KEYS}, **l1)
+    l2 = level_two(events, ng, lg, settings, seed, positions=positions, **{k: inf[k] for k in _LEVEL_TWO_KEYS})
     return l2.best, l2
-
-
-def _topology_record(res, l2, graph) -> dict:
-    m = res.n_sensors
-    A = np.asarray(res.theta.A, np.float64)
-    adj = A[:m, :m] > THRESHOLD
-    rec = {
-        "sensors": list(res.labels),
-        "source_sink": "last row/column of transition_matrix",
-        "transition_matrix": A.tolist(),
-        "delay_mean": np.asarray(res.theta.mu, np.float64).tolist(),
-        "delay_sd": np.asarray(res.theta.sd, np.float64).tolist(),
-        "threshold": THRESHOLD,
-        "edges": [[res.labels[i], res.labels[j]] for i, j in zip(*np.nonzero(adj))],
-        "n_agents": int(res.n_agents),
-        "ln_ssl": float(res.ln_ssl),
-        "data_ratio": float(res.r_data),
-        "n_observations": int(len(res.times)),
-        "n_iterations": int(res.n_iterations),
-        "total_sweeps": int(res.summary()["total_sweeps"]),
-        "converged": bool(res.converged),
-        "runtime_s": float(res.wall_time_s),
-    }
-    if l2 is not None:
-        s = l2.summary()
-        rec["q_simp"] = float(l2.q_simp[l2.best_index])
-        rec["level_two"] = {"n_agents_grid": s["n_agents_grid"], "ln_ssl_grid": s["ln_ssl_grid"],
-                            "q_simp": s["q_simp"], "r_data": np.asarray(l2.r_data).tolist(),
-                            "best_n_agents": s["best_n_agents"], "best_ln_ssl": s["best_ln_ssl"],
-                            "runtime_s": s["wall_time_s"]}
-        rec["runtime_s"] = float(l2.wall_time_s)
-    if graph is not None:
-        met = res.metrics(graph, THRESHOLD)
-        rec.update({k: met[k] for k in ("hamming_per_edge", "hamming_edges", "n_true_edges", "err_a", "delay_mse",
-                                        "delay_missing_edges")})
-        rec["true_edges"] = [[res.labels[int(i)], res.labels[int(j)]] for i, j in graph.edges]
-    return rec
 
 
 def _grid_truth(l2, graph, sensors_only: bool, shaping: dict) -> dict:
@@ -302,9 +252,8 @@ def _extras(cfg, events, graph, positions, res, l2, seed) -> dict:
     inf = cfg["inference"]
     out = {}
     if inf["reference_ln_ssl"] is not None:
-        l1 = _level_one_kwargs(inf)
-        ref = infer_topology(events, n_agents=int(inf["n_agents"]), ln_ssl=float(inf["reference_ln_ssl"]),
-                             K=int(inf["K"]), seed=seed, positions=positions, **l1)
+        ref = infer_topology(events, int(inf["n_agents"]), float(inf["reference_ln_ssl"]), mcem_settings(inf), seed,
+                             positions=positions)
         r = {"ln_ssl": float(ref.ln_ssl), "data_ratio": float(ref.r_data), "n_iterations": int(ref.n_iterations),
              "runtime_s": float(ref.wall_time_s)}
         if graph is not None:
@@ -329,11 +278,18 @@ def _extras(cfg, events, graph, positions, res, l2, seed) -> dict:
     return out
 
 
+def _nanmax(values) -> float:
+    v = np.asarray(values, float)
+    v = v[~np.isnan(v)]
+    return float(v.max()) if v.size else float("nan")
+
+
 def aggregate(records: list[dict]) -> dict:
     out = {"n_trials": len(records), "runtime_s": float(sum(r["runtime_s"] for r in records)),
            "runtime_s_mean": float(np.mean([r["runtime_s"] for r in records])),
            "mean_iterations": float(np.mean([r["n_iterations"] for r in records])),
-           "mean_total_sweeps": float(np.mean([r["total_sweeps"] for r in records]))}
+           "mean_total_sweeps": float(np.mean([r["total_sweeps"] for r in records])),
+           "max_edge_rhat": _nanmax([r["max_edge_rhat"] for r in records])}
     s = [r for r in records if "hamming_per_edge" in r]
     if s:
         ham = np.array([r["hamming_per_edge"] for r in s], float)
@@ -447,13 +403,12 @@ def run(cfg: dict, out_dir: str, progress: bool = True) -> dict:
     for t in range(cfg["trials"]):
         events, graph, pos = first if t == 0 else _world(cfg, t)
         res, l2 = _infer(cfg, events, pos, cfg["seed"] + t)
-        rec = _topology_record(res, l2, graph)
+        rec = res.record(graph, l2)
         rec.update(_extras(cfg, events, graph, pos, res, l2, cfg["seed"] + t))
         if graph is not None:
             rec["true_n_agents"] = int(cfg["data"]["n_agents"])
         if t == 0:
-            with open(os.path.join(out_dir, "topology.json"), "w") as f:
-                json.dump(rec, f, indent=1, default=json_default)
+            res.save(out_dir, rec)
             if cfg["output"]["plots"]:
                 _plot(out_dir, res, l2, graph, pos)
         records.append(rec)
@@ -462,8 +417,8 @@ def run(cfg: dict, out_dir: str, progress: bool = True) -> dict:
     if bar:
         bar.close()
     keep = ("hamming_per_edge", "hamming_edges", "n_true_edges", "err_a", "delay_mse", "n_agents", "true_n_agents",
-            "ln_ssl", "q_simp", "data_ratio", "n_iterations", "total_sweeps", "converged", "runtime_s", "edges", "reference",
-            "baselines", "level_two_truth")
+            "ln_ssl", "q_simp", "data_ratio", "n_iterations", "total_sweeps", "converged", "max_edge_rhat", "runtime_s",
+            "edges", "reference", "baselines", "level_two_truth")
     agg = aggregate(records)
     summary = {"config_name": cfg["name"], "trials": len(records), "wall_time_s": time.perf_counter() - t0,
                "aggregate": agg,
@@ -497,7 +452,7 @@ def main(argv=None):
               "mean_rejected_fraction", "reference_mean_hamming_per_edge", "reference_mean_delay_mse",
               "delay_mse_ratio", "ellis_mean_hamming_per_edge", "ellis_mean_ratio", "trials_worse_than_ellis",
               "mpz_mean_hamming_per_edge", "n_agents_correct_fraction", "selected_err_a_rank_mean",
-              "selected_in_best_20pct_fraction"):
+              "selected_in_best_20pct_fraction", "max_edge_rhat"):
         if k in agg and agg[k] is not None and not (isinstance(agg[k], float) and math.isnan(agg[k])):
             print(f"  {k:>26s} = {agg[k]:.4g}")
     if "alt_reading" in agg:

@@ -1,10 +1,10 @@
 """Batched Level One (``infer_topology_batch``: one N, several ln SSL as one vectorised run) and
 ``level_two(batch=True)``, against the unbatched runs they must reproduce.
 
-One 7-node planar graph, 3 agents, 1500 observations, K = 10, seed 1, for every test, so the two
-JIT compilations (batched and unbatched, ~10-20 s each on 2 cores) are shared by the tests.
-With tol = 0.01, patience = 2, max_iter = 15 the four ln SSL values stop at different iterations
-(on this data: -9 converges at iteration 10, -7 at 13, -5 runs to max_iter, -3 converges at 3).
+One 7-node planar graph, 3 agents, 1500 observations, K = 10, seed 1, the default 2 chains, for every
+test, so the two JIT compilations (batched and unbatched, ~10-20 s each on 2 cores) are shared by the
+tests.  With tol = 0.01, patience = 2, max_iter = 15 the four ln SSL values stop at different iterations
+(on this data: -9 converges at iteration 12, -7 at 10, -5 runs to max_iter, -3 converges at 3).
 """
 from __future__ import annotations
 
@@ -63,7 +63,7 @@ def test_batch_reproduces_unbatched_runs_cell_by_cell(runs):
         _assert_theta_close(rb, ru)
         np.testing.assert_allclose([h["change"] for h in rb.history], [h["change"] for h in ru.history],
                                    rtol=1e-4, atol=1e-6)
-        assert rb.samples.shape == ru.samples.shape == (KW["K"], len(tr.times), 1)
+        assert rb.samples.shape == ru.samples.shape == (KW["K"], len(tr.times), 2)  # 2 chains by default
         assert rb.settings == dict(ru.settings, batch_size=len(VALUES))
         assert set(rb.history[0]) == set(ru.history[0])
         if v == FLAT:
@@ -71,6 +71,7 @@ def test_batch_reproduces_unbatched_runs_cell_by_cell(runs):
             continue
         assert [h["n_burnin"] for h in rb.history] == [h["n_burnin"] for h in ru.history], v
         assert np.mean(rb.samples == ru.samples) >= 0.99, v
+        np.testing.assert_allclose(rb.edge_rhat, ru.edge_rhat, rtol=1e-4, equal_nan=True)
         for hb, hu in zip(rb.history, ru.history):
             np.testing.assert_allclose(hb["A"], hu["A"], rtol=1e-5, atol=1e-6)
             np.testing.assert_allclose(hb["sample_loglik"], hu["sample_loglik"], rtol=1e-5)
@@ -80,9 +81,9 @@ def test_batch_reproduces_unbatched_runs_cell_by_cell(runs):
 
 
 def test_a_cell_that_converges_early_stays_frozen(runs):
-    """ln SSL = -9 converges (iteration 10) while -5 runs on to max_iter = 15: the early cell's history
+    """ln SSL = -9 converges (iteration 12) while -5 runs on to max_iter = 15: the early cell's history
     stops at its own n_iterations, and its theta and samples are those of its unbatched run at that
-    iteration -- the five further batch iterations changed nothing in it."""
+    iteration -- the three further batch iterations changed nothing in it."""
     _, batch, single = runs
     by = dict(zip(VALUES, zip(batch, single)))
     early, late = by[-9.0], by[-5.0]

@@ -7,6 +7,7 @@ import pytest
 import yaml
 
 from experiments import topology
+from sensorcal_jax.topology import THRESHOLD, TopologyResult
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 QUICK = os.path.join(HERE, "..", "configs", "topology", "quick.yaml")
@@ -19,17 +20,17 @@ def _write(tmp_path, cfg, name="c.yaml"):
 
 
 def _check_topology(t, n_sensors):
-    assert t["sensors"] == [str(i) for i in range(n_sensors)] or len(t["sensors"]) == n_sensors
+    # the simulator's sensors are "0".."5"; an events file's labels come back in natural order, the same
+    assert t["sensors"] == [str(i) for i in range(n_sensors)]
     A = np.array(t["transition_matrix"])
     assert A.shape == (n_sensors + 1, n_sensors + 1)  # source/sink last
     assert np.all(A >= 0)
     np.testing.assert_allclose(A.sum(1), 1.0, atol=1e-5)
-    assert np.array(t["delay_mean"]).shape[0] >= n_sensors
-    assert np.array(t["delay_sd"]).shape[0] >= n_sensors
-    labels = set(t["sensors"])
-    assert t["edges"], "no edge inferred"
-    for e in t["edges"]:
-        assert isinstance(e, list) and len(e) == 2 and e[0] in labels and e[1] in labels
+    assert np.array(t["delay_mean"]).shape == np.array(t["delay_sd"]).shape == (n_sensors, n_sensors)
+    assert t["threshold"] == THRESHOLD
+    # the edges are exactly the sensor pairs above the threshold, in row-major order
+    want = [[t["sensors"][i], t["sensors"][j]] for i, j in zip(*np.nonzero(A[:-1, :-1] > THRESHOLD))]
+    assert t["edges"] == want and want, "no edge inferred"
     assert t["n_agents"] >= 1 and isinstance(t["ln_ssl"], float)
     assert 0.0 <= t["data_ratio"] <= 1.0
 
@@ -37,19 +38,24 @@ def _check_topology(t, n_sensors):
 def test_quick_config_writes_every_output(tmp_path):
     out = tmp_path / "out"
     assert topology.main([QUICK, "--out", str(out), "--no-plots", "--quiet"]) == 0
-    for f in ("config.resolved.yaml", "topology.json", "summary.json"):
+    for f in ("config.resolved.yaml", "topology.json", "result.npz", "summary.json"):
         assert (out / f).exists(), f
     assert not (out / "topology.png").exists()
     t = json.loads((out / "topology.json").read_text())
     _check_topology(t, 6)
-    assert 0.0 <= t["hamming_per_edge"] <= 1.0 and t["err_a"] >= 0
+    assert t["hamming_per_edge"] == t["hamming_edges"] / t["n_true_edges"] and t["err_a"] >= 0
     assert "q_simp" not in t  # N and ln SSL given: Level One only
+    # the saved result loads back as trial 0's result
+    res = TopologyResult.load(out)
+    assert res.record() == {k: t[k] for k in res.record()}
+    assert res.n_chains == 2 and res.samples.shape == (10, t["n_observations"], 2)
     s = json.loads((out / "summary.json").read_text())
     assert s["trials"] == 2 and len(s["per_trial"]) == 2
     agg = s["aggregate"]
     for k in ("perfect_fraction", "mean_hamming_per_edge", "max_hamming_per_edge", "mean_err_a", "runtime_s"):
         assert k in agg, k
-    assert 0.0 <= agg["perfect_fraction"] <= 1.0
+    assert agg["perfect_fraction"] == np.mean([r["hamming_per_edge"] == 0 for r in s["per_trial"]])
+    assert agg["max_edge_rhat"] == max(r["max_edge_rhat"] for r in s["per_trial"])
     resolved = yaml.safe_load((out / "config.resolved.yaml").read_text())
     assert resolved["inference"]["n_agents"] == 2 and resolved["output"]["plots"] is False
 
@@ -84,12 +90,16 @@ def test_events_file_round_trip_and_targets(tmp_path):
 def test_checks_against_targets(tmp_path):
     cfg = yaml.safe_load(open(QUICK))
     cfg["trials"] = 1
-    cfg["targets"] = {"perfect_fraction_min": 0.0, "worst_hamming_max": 1.0e9}
+    cfg["targets"] = {"perfect_fraction_min": 0.0, "worst_hamming_max": 1.0e9, "mean_err_a_max": -1.0}
     out = tmp_path / "o"
     assert topology.main([_write(tmp_path, cfg), "--out", str(out), "--no-plots", "--quiet"]) == 0
     s = json.loads((out / "summary.json").read_text())
-    assert s["checks"]["perfect_fraction"]["pass"] is True
-    assert s["checks"]["worst_hamming"]["pass"] is True
+    agg, checks = s["aggregate"], s["checks"]
+    assert set(checks) == {"perfect_fraction", "worst_hamming", "mean_err_a"}
+    assert checks["perfect_fraction"] == {"value": agg["perfect_fraction"], "target": ">= 0.0", "pass": True}
+    assert checks["worst_hamming"]["value"] == agg["max_hamming_per_edge"] and checks["worst_hamming"]["pass"]
+    assert checks["mean_err_a"]["value"] == agg["mean_err_a"]
+    assert checks["mean_err_a"]["pass"] is False  # Err_A >= 0 never meets a negative target
 
 
 def test_reference_run_and_baselines_are_scored_per_trial(tmp_path):
@@ -113,7 +123,7 @@ def test_reference_run_and_baselines_are_scored_per_trial(tmp_path):
     assert s["checks"]["delay_mse_ratio"]["pass"] is True
     for name in ("ellis", "mpz"):
         b = t0["baselines"][name]
-        assert 0.0 <= b["hamming_per_edge"] <= 1.0 and b["err_a"] >= 0 and b["n_edges"] >= 0
+        assert 0.0 <= b["hamming_per_edge"] <= 1.0 and b["err_a"] >= 0 and b["n_edges"] > 0
         assert agg[f"{name}_mean_hamming_per_edge"] == pytest.approx(b["hamming_per_edge"])
         assert agg[f"trials_worse_than_{name}"] == int(t0["hamming_per_edge"] > b["hamming_per_edge"])
     assert s["checks"]["ellis_never_better"]["value"] == agg["trials_worse_than_ellis"]

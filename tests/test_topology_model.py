@@ -81,13 +81,13 @@ def test_local_delta_equals_difference_of_full_logliks(seed, family, ln_ssl, zer
         old = ow.numpy_loglik(data, th, o, N_AG, family)
         new = ow.numpy_loglik(data, th, o2, N_AG, family)
         d = ow.numpy_local_delta(data, th, o, k, x, N_AG, family)
-        if math.isfinite(old):
-            want = new - old
-            assert _close(d, want, 1e-9), (d, want)
         # the reference sampler's fast scorer agrees with the oracle
         smp = NumpyOwnershipSampler(data, th, o, N_AG, family)
         assert _close(smp.logp, old, 1e-9)
-        assert _close(smp.delta(k, x), d, 1e-9) or not math.isfinite(old)
+        if math.isfinite(old):  # the delta of a state of zero likelihood is undefined
+            want = new - old
+            assert _close(d, want, 1e-9), (d, want)
+            assert _close(smp.delta(k, x), d, 1e-9)
     # JAX (float32) vs the oracle, all chains at once
     ll = np.asarray(_jit_loglik(dj, thj, jnp.asarray(owner, jnp.int32), n_agents=N_AG, family=family))
     for c in range(C):

@@ -1,8 +1,9 @@
 """Topology inference from non-discriminating detections (thesis Ch.3), Level One.
 
-    from sensorcal_jax.topology import infer_topology
-    res = infer_topology("events.csv", n_agents=4, ln_ssl=-10.0, K=20, seed=0)
+    from sensorcal_jax.topology import MCEMSettings, infer_topology
+    res = infer_topology("events.csv", n_agents=4, ln_ssl=-10.0, settings=MCEMSettings(K=20), seed=0)
     res.summary(); res.plot(); res.graph        # networkx DiGraph
+    res.save("out"); TopologyResult.load("out")
 
 - ``sensorcal_jax.models.ownership``: p(L, O | theta), its NumPy oracle, local deltas;
 - ``sampler``: the vectorised E-step (blocked parallel Observation Exchange Metropolis);
@@ -12,12 +13,12 @@
 - ``level2``: Level Two (§3), Q_simp over a grid of agent counts and ln(SSL);
 - ``baselines``: Ellis, Makris & Black delay histograms; Martin-Pryer-Zanetti estimator.
 """
-from .em import as_events, infer_topology, infer_topology_batch
-from .metrics import delay_error, err_a, hamming_error_per_edge, topology_metrics
+from .em import MCEMSettings, as_events, infer_topology, infer_topology_batch
+from .metrics import THRESHOLD, delay_error, edge_rhat, err_a, hamming_error_per_edge, topology_metrics
 from .result import SOURCE_SINK, TopologyResult
 from .baselines import ellis_topology, mpz_transition_matrix
 from .level2 import Level2Result, level_two, q_simp
 
-__all__ = ["infer_topology", "infer_topology_batch", "as_events", "TopologyResult", "SOURCE_SINK",
-           "hamming_error_per_edge", "err_a", "delay_error", "topology_metrics", "ellis_topology",
+__all__ = ["MCEMSettings", "infer_topology", "infer_topology_batch", "as_events", "TopologyResult", "SOURCE_SINK",
+           "THRESHOLD", "edge_rhat", "hamming_error_per_edge", "err_a", "delay_error", "topology_metrics", "ellis_topology",
            "mpz_transition_matrix", "level_two", "q_simp", "Level2Result"]

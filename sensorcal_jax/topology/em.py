@@ -13,6 +13,9 @@ Choices the thesis leaves open (documented, all overridable):
   the n detections -- and sd0 = mu0 (broad);
 * initial ownership: uniform at random (seeded);
 * each E-step starts from the previous E-step's last sample (warm start);
+* two chains by default (``MCEMSettings.n_chains``), in the sampler's trailing
+  axis; the M-step pools their samples, and every iteration records the R-hat
+  across chains of the per-sample edge probabilities (``metrics.edge_rhat``);
 * ``tol`` applies to ``mstep.theta_change``: the largest absolute change of an
   entry of A's sensor rows and the largest probability-weighted relative change
   of a mean delay; EM stops after ``patience`` (default 2) consecutive
@@ -26,6 +29,7 @@ import math
 import numbers
 import os
 import time
+from dataclasses import dataclass, fields, replace
 from functools import partial
 from typing import NamedTuple
 
@@ -35,11 +39,12 @@ import numpy as np
 
 from ..io.events import Events, events_from_arrays, load_events
 from ..models.ownership import FAMILIES, OwnershipParams, initial_params, loglik, make_data, validate_params
+from .metrics import edge_rhat, max_edge_rhat
 from .mstep import mstep, theta_change, transition_stats
 from .result import TopologyResult
 from .sampler import default_stride, estep
 
-__all__ = ["as_events", "infer_topology", "infer_topology_batch"]
+__all__ = ["MCEMSettings", "as_events", "infer_topology", "infer_topology_batch"]
 
 
 def _is_int(x) -> bool:
@@ -100,6 +105,86 @@ def _check_ln_ssl_values(values) -> tuple:
     return tuple(vals)
 
 
+def _real_at_least(name, v, lo, strict=False) -> float:
+    """A finite real (not a bool) >= lo (> lo with ``strict``), as float; ValueError naming ``name`` otherwise."""
+    ok = (not isinstance(v, (bool, np.bool_)) and isinstance(v, numbers.Real) and math.isfinite(v)
+          and (v > lo if strict else v >= lo))
+    if not ok:
+        raise ValueError(f"{name} must be a finite number {'>' if strict else '>='} {lo:g}, got {v!r}")
+    return float(v)
+
+
+# integer fields of MCEMSettings and their smallest allowed value
+_INT_MIN = {"K": 1, "n_chains": 1, "max_iter": 1, "patience": 1, "n_single": 0, "n_swap": 0, "min_burnin": 0,
+            "max_burnin": 1}
+
+
+@dataclass(frozen=True)
+class MCEMSettings:
+    """Level-One (MCEM) settings, validated on construction (a ValueError naming the field).
+
+    * ``K`` samples per chain per E-step (thesis default 20); ``n_chains`` chains in the
+      sampler's trailing axis: the M-step pools their K * n_chains samples, and with
+      two or more the result reports the R-hat of the edge probabilities across chains;
+    * ``max_iter``, ``tol``, ``patience``: the stopping rule (module docstring);
+    * ``stride``, ``n_single``, ``n_swap``, ``min_burnin``, ``max_burnin``: the E-step
+      (``sampler.estep``; ``stride`` None: ``sampler.default_stride(N)``; ``n_swap`` > 0
+      adds tail-swap steps, not in the thesis);
+    * ``mu0``, ``sd0``, ``min_sd``: initial delay mean and sd and the sd floor (None:
+      from the data, module docstring); ``ss_pseudocount``, ``a_pseudocount``: see ``mstep``.
+    """
+
+    K: int = 20
+    family: str = "truncnorm"
+    n_chains: int = 2
+    max_iter: int = 50
+    tol: float = 0.01
+    patience: int = 2
+    stride: int | None = None
+    n_single: int = 1
+    n_swap: int = 0
+    min_burnin: int = 1
+    max_burnin: int = 200
+    mu0: float | None = None
+    sd0: float | None = None
+    min_sd: float | None = None
+    ss_pseudocount: float = 1.0
+    a_pseudocount: float = 0.0
+
+    def __post_init__(self):
+        for name, lo in _INT_MIN.items():
+            v = getattr(self, name)
+            if not _is_int(v) or v < lo:
+                raise ValueError(f"{name} must be an integer >= {lo}, got {v!r}")
+            object.__setattr__(self, name, int(v))
+        if self.family not in FAMILIES:
+            raise ValueError(f"family must be one of {FAMILIES}, got {self.family!r}")
+        if self.stride is not None:
+            if not _is_int(self.stride) or self.stride < 2:
+                raise ValueError(f"stride must be an integer >= 2, got {self.stride!r}")
+            object.__setattr__(self, "stride", int(self.stride))
+        for name in ("tol", "ss_pseudocount", "a_pseudocount"):
+            object.__setattr__(self, name, _real_at_least(name, getattr(self, name), 0.0))
+        for name in ("mu0", "sd0", "min_sd"):
+            if getattr(self, name) is not None:
+                object.__setattr__(self, name, _real_at_least(name, getattr(self, name), 0.0, strict=True))
+
+    @classmethod
+    def resolve(cls, settings=None, **overrides) -> "MCEMSettings":
+        """``settings`` (default ``MCEMSettings()``) with the fields in ``overrides`` replaced.
+
+        TypeError for a keyword that is no field; ValueError for a bad value or a ``settings`` of another type."""
+        if settings is None:
+            settings = cls()
+        elif not isinstance(settings, cls):
+            raise ValueError(f"settings must be an MCEMSettings, got {type(settings).__name__}")
+        unknown = sorted(set(overrides) - {f.name for f in fields(cls)})
+        if unknown:
+            raise TypeError(f"unknown MCEMSettings field(s) {unknown}; the fields are "
+                            f"{[f.name for f in fields(cls)]}")
+        return replace(settings, **overrides) if overrides else settings
+
+
 class _Setup(NamedTuple):
     """Everything a Level-One run needs besides ln SSL (validated)."""
 
@@ -108,7 +193,8 @@ class _Setup(NamedTuple):
     n: int
     m: int
     owner: jax.Array  # (n, C) int32 initial ownership
-    settings: dict
+    mcem: MCEMSettings
+    settings: dict  # the resolved settings, as recorded in the result
     positions: np.ndarray | None
 
 
@@ -117,48 +203,7 @@ def _check_n_agents(n_agents):
         raise ValueError(f"n_agents must be an integer >= 1, got {n_agents!r}")
 
 
-def _setup(events, n_agents, K, seed, *, family, n_chains, max_iter, tol, patience, stride, n_single, n_swap,
-           min_burnin, max_burnin, mu0, sd0, min_sd, ss_pseudocount, a_pseudocount, init_owner, labels,
-           positions) -> _Setup:
-    """Validate the Level-One arguments (all but ``n_agents`` and ``ln_ssl``, checked first by the callers),
-    load the events, fill in the defaults and draw the initial ownership from ``np.random.default_rng(seed)``."""
-    for name, v, lo in (("K", K, 1), ("n_chains", n_chains, 1), ("max_iter", max_iter, 1), ("patience", patience, 1),
-                        ("n_single", n_single, 0), ("n_swap", n_swap, 0), ("min_burnin", min_burnin, 0),
-                        ("max_burnin", max_burnin, 1)):
-        if not _is_int(v) or v < lo:
-            raise ValueError(f"{name} must be an integer >= {lo}, got {v!r}")
-    if not _is_int(seed):
-        raise ValueError(f"seed must be an integer, got {seed!r}")
-    if family not in FAMILIES:
-        raise ValueError(f"family must be one of {FAMILIES}, got {family!r}")
-    if stride is not None and (not _is_int(stride) or stride < 2):
-        raise ValueError(f"stride must be an integer >= 2, got {stride!r}")
-    for name, v in (("tol", tol), ("ss_pseudocount", ss_pseudocount), ("a_pseudocount", a_pseudocount)):
-        if not isinstance(v, numbers.Real) or not math.isfinite(v) or v < 0:
-            raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
-    ev = as_events(events, labels)
-    n, m = len(ev), ev.n_sensors
-    if m < 2:
-        raise ValueError(f"events: only {m} distinct sensor(s); topology inference needs at least 2")
-    if n < n_agents:
-        raise ValueError(f"events: {n} events but n_agents = {n_agents}; need at least one event per agent")
-    span = float(ev.times[-1] - ev.times[0])
-    if not span > 0:
-        raise ValueError("events: all events have the same time; delays cannot be estimated")
-    mu0 = n_agents * span / n if mu0 is None else float(mu0)
-    sd0 = mu0 if sd0 is None else float(sd0)
-    min_sd = 0.01 * mu0 if min_sd is None else float(min_sd)
-    for name, v in (("mu0", mu0), ("sd0", sd0), ("min_sd", min_sd)):
-        if not (math.isfinite(v) and v > 0):
-            raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
-    stride = default_stride(n_agents) if stride is None else int(stride)
-    if positions is not None:
-        positions = np.asarray(positions, float)
-        if positions.shape != (m, 2):
-            raise ValueError(f"positions must have shape ({m}, 2), got {positions.shape}")
-
-    data = make_data(ev.times, ev.sensor, m)
-    rng = np.random.default_rng(seed)
+def _initial_owner(rng, init_owner, n, n_agents, n_chains) -> jax.Array:
     if init_owner is None:
         owner = rng.integers(0, n_agents, size=(n, n_chains))
     else:
@@ -170,12 +215,40 @@ def _setup(events, n_agents, K, seed, *, family, n_chains, max_iter, tol, patien
                              f"{owner.dtype} {owner.shape}")
         if owner.min() < 0 or owner.max() >= n_agents:
             raise ValueError(f"init_owner: agent labels must lie in 0..{n_agents - 1}")
-    owner = jnp.asarray(owner, jnp.int32)
-    settings = dict(seed=int(seed), tol=float(tol), patience=int(patience), max_iter=int(max_iter), stride=stride,
-                    n_single=int(n_single), n_swap=int(n_swap),
-                    min_burnin=int(min_burnin), max_burnin=int(max_burnin), mu0=mu0, sd0=sd0, min_sd=min_sd,
-                    ss_pseudocount=float(ss_pseudocount), a_pseudocount=float(a_pseudocount))
-    return _Setup(ev, data, n, m, owner, settings, positions)
+    return jnp.asarray(owner, jnp.int32)
+
+
+def _setup(events, n_agents, s: MCEMSettings, seed, init_owner, labels, positions) -> _Setup:
+    """Load the events, fill in the data-dependent defaults of ``s`` and draw the initial ownership from
+    ``np.random.default_rng(seed)`` (``n_agents`` and ``ln_ssl`` are checked first by the callers)."""
+    if not _is_int(seed):
+        raise ValueError(f"seed must be an integer, got {seed!r}")
+    ev = as_events(events, labels)
+    n, m = len(ev), ev.n_sensors
+    if m < 2:
+        raise ValueError(f"events: only {m} distinct sensor(s); topology inference needs at least 2")
+    if n < n_agents:
+        raise ValueError(f"events: {n} events but n_agents = {n_agents}; need at least one event per agent")
+    span = float(ev.times[-1] - ev.times[0])
+    if not span > 0:
+        raise ValueError("events: all events have the same time; delays cannot be estimated")
+    mu0 = n_agents * span / n if s.mu0 is None else s.mu0
+    sd0 = mu0 if s.sd0 is None else s.sd0
+    min_sd = 0.01 * mu0 if s.min_sd is None else s.min_sd
+    for name, v in (("mu0", mu0), ("sd0", sd0), ("min_sd", min_sd)):
+        if not (math.isfinite(v) and v > 0):
+            raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
+    if positions is not None:
+        positions = np.asarray(positions, float)
+        if positions.shape != (m, 2):
+            raise ValueError(f"positions must have shape ({m}, 2), got {positions.shape}")
+    owner = _initial_owner(np.random.default_rng(seed), init_owner, n, n_agents, s.n_chains)
+    stride = default_stride(n_agents) if s.stride is None else s.stride
+    settings = dict(seed=int(seed), tol=s.tol, patience=s.patience, max_iter=s.max_iter, stride=stride,
+                    n_single=s.n_single, n_swap=s.n_swap, min_burnin=s.min_burnin, max_burnin=s.max_burnin,
+                    mu0=mu0, sd0=sd0, min_sd=min_sd, ss_pseudocount=s.ss_pseudocount,
+                    a_pseudocount=s.a_pseudocount)
+    return _Setup(ev, make_data(ev.times, ev.sensor, m), n, m, owner, s, settings, positions)
 
 
 def _initial_theta(su: _Setup, n_agents, ln_ssl, family):
@@ -187,7 +260,7 @@ def _initial_theta(su: _Setup, n_agents, ln_ssl, family):
     return theta
 
 
-def _history_entry(it, change, res, stats, A_new, n_swap, seconds) -> dict:
+def _history_entry(it, change, res, stats, A_new, n_swap, seconds, rhat) -> dict:
     """One EM iteration's record, from one problem's E-step result and statistics (JAX or NumPy arrays)."""
     nb = int(res.n_burnin)
     burn = np.asarray(res.burnin_loglik)[: nb + 1].mean(1)
@@ -207,6 +280,7 @@ def _history_entry(it, change, res, stats, A_new, n_swap, seconds) -> dict:
         "proposals": int(prop),
         "swap_acceptance_rate": (float(np.asarray(res.swap_accepted).sum() / np.asarray(res.swap_proposed).sum())
                                  if n_swap else float("nan")),
+        "max_edge_rhat": max_edge_rhat(rhat, A_new),
         "A": np.asarray(A_new, np.float64),
         "seconds": seconds,
     }
@@ -215,72 +289,36 @@ def _history_entry(it, change, res, stats, A_new, n_swap, seconds) -> dict:
 def _print_entry(h, prefix=""):
     print(f"{prefix}iter {h['iteration']:3d}  change {h['change']:.4f}  burn-in {h['n_burnin']:3d}  "
           f"loglik {h['mean_sample_loglik']:.1f}  r_data {h['r_data']:.3f}  acc {h['acceptance_rate']:.3f}  "
-          f"{h['seconds']:.2f}s", flush=True)
+          f"edge R-hat {h['max_edge_rhat']:.3f}  {h['seconds']:.2f}s", flush=True)
 
 
-def _result(su: _Setup, theta, n_agents, family, K, n_chains, history, converged, wall, samples, settings):
+def _result(su: _Setup, theta, n_agents, history, converged, wall, samples, rhat, settings):
     theta_np = OwnershipParams(*(np.asarray(x, np.float64) for x in theta))
     validate_params(theta_np, su.m)
     return TopologyResult(
-        theta=theta_np, labels=tuple(su.ev.labels), n_agents=int(n_agents), family=family, K=int(K),
-        n_chains=int(n_chains), history=history, converged=bool(converged), wall_time_s=wall,
+        theta=theta_np, labels=tuple(su.ev.labels), n_agents=int(n_agents), family=su.mcem.family, K=su.mcem.K,
+        n_chains=su.mcem.n_chains, history=history, converged=bool(converged), wall_time_s=wall,
         samples=np.asarray(samples), times=np.asarray(su.ev.times), sensor=np.asarray(su.ev.sensor),
-        settings=settings, positions=su.positions)
+        settings=settings, positions=su.positions, edge_rhat=rhat)
 
 
-def infer_topology(events, n_agents: int, ln_ssl: float, K: int = 20, seed: int = 0, *,
-                   family: str = "truncnorm", n_chains: int = 1, max_iter: int = 50, tol: float = 0.01,
-                   patience: int = 2,
-                   stride: int | None = None, n_single: int = 1, n_swap: int = 0, min_burnin: int = 1,
-                   max_burnin: int = 200,
-                   mu0: float | None = None, sd0: float | None = None, min_sd: float | None = None,
-                   ss_pseudocount: float = 1.0, a_pseudocount: float = 0.0, init_owner=None, labels=None,
-                   positions=None, verbose: bool = False) -> TopologyResult:
+def infer_topology(events, n_agents: int, ln_ssl: float, settings: MCEMSettings | None = None, seed: int = 0, *,
+                   init_owner=None, labels=None, positions=None, verbose: bool = False,
+                   **overrides) -> TopologyResult:
     """Level-One topology inference with N = ``n_agents`` agents and source/sink likelihood exp(``ln_ssl``).
 
-    ``K`` samples per chain per E-step (thesis default 20), ``n_chains`` chains (in
-    the trailing axis; the M-step pools their K * n_chains samples).  ``n_swap`` > 0
-    adds that many tail-swap steps per sweep (``sampler.swap_step``; not in the
-    thesis, off by default) to the thesis' observation exchanges.  Returns a
-    ``TopologyResult`` (``.summary()``, ``.plot()``, ``.graph``).
-    Several ln SSL values at one N: ``infer_topology_batch`` (one vectorised run, same results).
+    ``settings``: an ``MCEMSettings`` (default ``MCEMSettings()``); keyword arguments
+    named like its fields replace them (``infer_topology(ev, 4, -10.0, K=20, n_swap=4)``).
+    ``init_owner``: the initial ownership ((n,) or (n, n_chains) agent labels; default
+    uniform at random from ``seed``); ``labels``: sensor names for a (times, sensors)
+    pair; ``positions``: (M, 2) sensor positions kept for plotting.
+    The batch of one of ``infer_topology_batch`` (same randomness, same results).
+    Returns a ``TopologyResult`` (``.summary()``, ``.plot()``, ``.graph``, ``.save(dir)``).
     """
     _check_n_agents(n_agents)
     ln_ssl = _check_ln_ssl("ln_ssl", ln_ssl)
-    su = _setup(events, n_agents, K, seed, family=family, n_chains=n_chains, max_iter=max_iter, tol=tol,
-                patience=patience, stride=stride, n_single=n_single, n_swap=n_swap, min_burnin=min_burnin,
-                max_burnin=max_burnin, mu0=mu0, sd0=sd0, min_sd=min_sd, ss_pseudocount=ss_pseudocount,
-                a_pseudocount=a_pseudocount, init_owner=init_owner, labels=labels, positions=positions)
-    data, n, owner, stride, min_sd = su.data, su.n, su.owner, su.settings["stride"], su.settings["min_sd"]
-    theta = _initial_theta(su, n_agents, ln_ssl, family)
-    key = jax.random.key(seed)
-    history = []
-    converged = False
-    calm = 0
-    t_start = time.perf_counter()
-    for it in range(max_iter):
-        t0 = time.perf_counter()
-        key, sub = jax.random.split(key)
-        res = estep(sub, owner, data, theta, n_agents=n_agents, K=K, stride=stride, n_single=n_single,
-                    n_swap=n_swap, family=family, min_burnin=min_burnin, max_burnin=max_burnin)
-        samples = res.samples  # (K, n, C)
-        pooled = jnp.transpose(samples, (1, 0, 2)).reshape(n, K * n_chains)
-        stats = transition_stats(data, theta, pooled, n_agents=n_agents, family=family)
-        new = mstep(stats, theta, min_sd, a_pseudocount, ss_pseudocount)
-        change = theta_change(theta, new)
-        h = _history_entry(it, change, res, stats, new.A, n_swap, 0.0)
-        h["seconds"] = time.perf_counter() - t0
-        history.append(h)
-        if verbose:
-            _print_entry(h)
-        theta = new
-        owner = samples[-1]
-        calm = calm + 1 if change < tol else 0
-        if calm >= patience:
-            converged = True
-            break
-    return _result(su, theta, n_agents, family, K, n_chains, history, converged, time.perf_counter() - t_start,
-                   samples, su.settings)
+    return infer_topology_batch(events, n_agents, [ln_ssl], settings, seed, init_owner=init_owner, labels=labels,
+                                positions=positions, verbose=verbose, **overrides)[0]
 
 
 def _cell(tree, b):
@@ -288,41 +326,55 @@ def _cell(tree, b):
     return type(tree)(*(None if x is None else x[b] for x in tree))
 
 
+def _one_cell(key, own, th, data, min_sd, a_pc, ss_pc, *, n_agents, K, stride, n_single, n_swap, family,
+              min_burnin, max_burnin):
+    """One MCEM iteration of one problem: (EStepResult, TransitionStats, new theta, per-sample edge
+    probabilities (C, K, M+1, M+1) or None with one chain).  A sample's edge probabilities are the transition
+    matrix the M-step fits from that one ownership sample."""
+    res = estep(key, own, data, th, n_agents=n_agents, K=K, stride=stride, n_single=n_single, n_swap=n_swap,
+                family=family, min_burnin=min_burnin, max_burnin=max_burnin)
+    k, n, c = res.samples.shape
+    pooled = jnp.transpose(res.samples, (1, 0, 2)).reshape(n, k * c)  # column k * c + chain
+    stats = transition_stats(data, th, pooled, n_agents=n_agents, family=family)
+    new = mstep(stats, th, min_sd, a_pc, ss_pc)
+    probs = None
+    if c > 1:
+        def sample_A(o):
+            return mstep(transition_stats(data, th, o, n_agents=n_agents, family=family), th, min_sd, a_pc,
+                         ss_pc).A
+        probs = jnp.swapaxes(jax.vmap(sample_A, in_axes=1)(pooled).reshape((k, c) + th.A.shape), 0, 1)
+    return res, stats, new, probs
+
+
 @partial(jax.jit, static_argnames=("n_agents", "K", "stride", "n_single", "n_swap", "family", "min_burnin",
                                    "max_burnin"))
-def _batch_iteration(key, owner, data, theta, live, min_sd, a_pseudocount, ss_pseudocount, *, n_agents, K, stride,
-                     n_single, n_swap, family, min_burnin, max_burnin):
-    """One MCEM iteration of every cell of a batch: ``estep``, ``transition_stats`` and ``mstep`` vmapped over the
-    leading cell axis of ``owner`` (B, n, C) and ``theta``; ``key`` is shared (every cell uses the key sequence of
-    its own unbatched run, and those are all the same: one seed).  ``live`` (B,) marks the cells whose update is
-    kept: the others keep their theta and owner (they are computed, and their results discarded).
-    Returns (EStepResult, TransitionStats, new theta, next theta, next owner), all with the leading cell axis."""
+def _batch_iteration(key, owner, data, theta, live, min_sd, a_pseudocount, ss_pseudocount, **kw):
+    """One MCEM iteration of every cell of a batch: ``_one_cell`` vmapped over the leading cell axis of
+    ``owner`` (B, n, C) and ``theta`` (a batch of one runs ``_one_cell`` itself); ``key`` is shared (every cell
+    uses the key sequence of its own unbatched run, and those are all the same: one seed).  ``live`` (B,)
+    marks the cells whose update is kept: the others keep their theta and owner (they are computed, and their
+    results discarded).  Returns (EStepResult, TransitionStats, new theta, edge probabilities or None, next
+    theta, next owner), all with the leading cell axis."""
     def one(own, th):
-        res = estep(key, own, data, th, n_agents=n_agents, K=K, stride=stride, n_single=n_single, n_swap=n_swap,
-                    family=family, min_burnin=min_burnin, max_burnin=max_burnin)
-        k, n, c = res.samples.shape
-        pooled = jnp.transpose(res.samples, (1, 0, 2)).reshape(n, k * c)
-        stats = transition_stats(data, th, pooled, n_agents=n_agents, family=family)
-        return res, stats, mstep(stats, th, min_sd, a_pseudocount, ss_pseudocount)
+        return _one_cell(key, own, th, data, min_sd, a_pseudocount, ss_pseudocount, **kw)
 
-    res, stats, new = jax.vmap(one)(owner, theta)
+    if owner.shape[0] == 1:
+        out = one(owner[0], jax.tree_util.tree_map(lambda x: x[0], theta))
+        res, stats, new, probs = jax.tree_util.tree_map(lambda x: x[None], out)
+    else:
+        res, stats, new, probs = jax.vmap(one)(owner, theta)
 
     def keep(a, b):
         return jnp.where(live.reshape((-1,) + (1,) * (a.ndim - 1)), a, b)
 
     theta_next = jax.tree_util.tree_map(keep, new, theta)
     owner_next = keep(res.samples[:, -1], owner)
-    return res, stats, new, theta_next, owner_next
+    return res, stats, new, probs, theta_next, owner_next
 
 
-def infer_topology_batch(events, n_agents: int, ln_ssl_values, K: int = 20, seed: int = 0, *,
-                         family: str = "truncnorm", n_chains: int = 1, max_iter: int = 50, tol: float = 0.01,
-                         patience: int = 2,
-                         stride: int | None = None, n_single: int = 1, n_swap: int = 0, min_burnin: int = 1,
-                         max_burnin: int = 200,
-                         mu0: float | None = None, sd0: float | None = None, min_sd: float | None = None,
-                         ss_pseudocount: float = 1.0, a_pseudocount: float = 0.0, init_owner=None, labels=None,
-                         positions=None, verbose: bool = False) -> list:
+def infer_topology_batch(events, n_agents: int, ln_ssl_values, settings: MCEMSettings | None = None,
+                         seed: int = 0, *, init_owner=None, labels=None, positions=None, verbose: bool = False,
+                         **overrides) -> list:
     """``infer_topology`` for every value of ``ln_ssl_values`` at one N, as one vectorised run.
 
     For one N every ln SSL shares every array shape, so the cells run together:
@@ -330,13 +382,12 @@ def infer_topology_batch(events, n_agents: int, ln_ssl_values, K: int = 20, seed
     leading cell axis of theta and the ownership (``_batch_iteration``).  Returns a
     list of ``TopologyResult``, one per value, in the given order.
 
-    * Randomness: cell v uses exactly what ``infer_topology(..., ln_ssl=v, seed=seed)``
-      uses -- the same initial ownership (``np.random.default_rng(seed)``, or
-      ``init_owner``) and the same key sequence (``jax.random.key(seed)``, split once
-      per iteration) -- so cell v reproduces the unbatched run up to floating-point
-      reassociation in the vectorised kernels (bit for bit on CPU in the tests).
-      Reassociation can flip a comparison that sits on a tie -- a Metropolis test, or
-      the burn-in rule's comparison of chain log likelihoods -- and let the chain part
+    * Randomness: every cell uses the same initial ownership (``np.random.default_rng(seed)``,
+      or ``init_owner``) and the same key sequence (``jax.random.key(seed)``, split once
+      per iteration), so cell v reproduces ``infer_topology(..., ln_ssl=v, seed=seed)`` up
+      to floating-point reassociation in the vectorised kernels (bit for bit on CPU in the
+      tests).  Reassociation can flip a comparison that sits on a tie -- a Metropolis test,
+      or the burn-in rule's comparison of chain log likelihoods -- and let the chain part
       from the unbatched one.  Seen: an ln SSL above the delay densities everywhere,
       where every transition goes through the source/sink and the likelihood is flat
       to float32 rounding; there the burn-in lengths and samples differ, theta (which
@@ -358,46 +409,46 @@ def infer_topology_batch(events, n_agents: int, ln_ssl_values, K: int = 20, seed
     """
     _check_n_agents(n_agents)
     values = _check_ln_ssl_values(ln_ssl_values)
-    su = _setup(events, n_agents, K, seed, family=family, n_chains=n_chains, max_iter=max_iter, tol=tol,
-                patience=patience, stride=stride, n_single=n_single, n_swap=n_swap, min_burnin=min_burnin,
-                max_burnin=max_burnin, mu0=mu0, sd0=sd0, min_sd=min_sd, ss_pseudocount=ss_pseudocount,
-                a_pseudocount=a_pseudocount, init_owner=init_owner, labels=labels, positions=positions)
-    data, stride, min_sd = su.data, su.settings["stride"], su.settings["min_sd"]
+    s = MCEMSettings.resolve(settings, **overrides)
+    su = _setup(events, n_agents, s, seed, init_owner, labels, positions)
     B = len(values)
-    thetas = [_initial_theta(su, n_agents, v, family) for v in values]
+    thetas = [_initial_theta(su, n_agents, v, s.family) for v in values]
     theta = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *thetas)
     owner = jnp.broadcast_to(su.owner, (B,) + su.owner.shape)
-    kw = dict(n_agents=n_agents, K=K, stride=stride, n_single=n_single, n_swap=n_swap, family=family,
-              min_burnin=min_burnin, max_burnin=max_burnin)
+    kw = dict(n_agents=n_agents, K=s.K, stride=su.settings["stride"], n_single=s.n_single, n_swap=s.n_swap,
+              family=s.family, min_burnin=s.min_burnin, max_burnin=s.max_burnin)
     key = jax.random.key(seed)
     histories = [[] for _ in range(B)]
     live = np.ones(B, bool)
     calm = np.zeros(B, int)
     converged = np.zeros(B, bool)
-    final_theta, final_samples = [None] * B, [None] * B
+    final = [None] * B  # (theta, samples, edge R-hat) of each cell once it stops
     t_start = time.perf_counter()
-    for it in range(max_iter):
+    for it in range(s.max_iter):
         t0 = time.perf_counter()
         key, sub = jax.random.split(key)
-        res, stats, new, theta_next, owner_next = _batch_iteration(
-            sub, owner, data, theta, jnp.asarray(live), min_sd, a_pseudocount, ss_pseudocount, **kw)
-        res_h, stats_h, old_h, new_h = jax.device_get((res._replace(samples=None), stats, theta, new))
+        res, stats, new, probs, theta_next, owner_next = _batch_iteration(
+            sub, owner, su.data, theta, jnp.asarray(live), su.settings["min_sd"], s.a_pseudocount,
+            s.ss_pseudocount, **kw)
+        res_h, stats_h, old_h, new_h, probs_h = jax.device_get((res._replace(samples=None), stats, theta, new,
+                                                                 probs))
         seconds = (time.perf_counter() - t0) / B
         for b in np.flatnonzero(live):
             new_b = _cell(new_h, b)
             change = theta_change(_cell(old_h, b), new_b)
-            h = _history_entry(it, change, _cell(res_h, b), _cell(stats_h, b), new_b.A, n_swap, seconds)
+            rhat = None if probs_h is None else edge_rhat(probs_h[b])
+            h = _history_entry(it, change, _cell(res_h, b), _cell(stats_h, b), new_b.A, s.n_swap, seconds, rhat)
             histories[b].append(h)
             if verbose:
-                _print_entry(h, f"ln SSL {values[b]:g}  ")
-            calm[b] = calm[b] + 1 if change < tol else 0
-            converged[b] = calm[b] >= patience
-            if converged[b] or it == max_iter - 1:
-                final_theta[b], final_samples[b] = new_b, np.asarray(res.samples[b])
+                _print_entry(h, f"ln SSL {values[b]:g}  " if B > 1 else "")
+            calm[b] = calm[b] + 1 if change < s.tol else 0
+            converged[b] = calm[b] >= s.patience
+            if converged[b] or it == s.max_iter - 1:
+                final[b] = (new_b, np.asarray(res.samples[b]), rhat)
                 live[b] = False
         theta, owner = theta_next, owner_next
         if not live.any():
             break
     wall = (time.perf_counter() - t_start) / B
-    return [_result(su, final_theta[b], n_agents, family, K, n_chains, histories[b], converged[b], wall,
-                    final_samples[b], dict(su.settings, batch_size=B)) for b in range(B)]
+    return [_result(su, final[b][0], n_agents, histories[b], converged[b], wall, final[b][1], final[b][2],
+                    dict(su.settings, batch_size=B)) for b in range(B)]

@@ -58,11 +58,11 @@ from __future__ import annotations
 import math
 import numbers
 import time
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from .em import as_events, infer_topology, infer_topology_batch
+from .em import MCEMSettings, as_events, infer_topology, infer_topology_batch
 from .result import TopologyResult
 
 __all__ = ["Q_SIMP_DEFAULTS", "a_simp", "r_adj", "explained_ratio", "q_simp_terms", "q_simp", "level_two",
@@ -217,21 +217,24 @@ def _grid(name, values, kind):
     return tuple(vals)
 
 
-def level_two(events, n_agents_grid, ln_ssl_grid, K: int = 20, seed: int = 0, *, beta: float = 2.0,
-              gamma: float = 0.9, tau: float = 0.2, kappa: float = 2.0, lam: float = 1.0,
+def level_two(events, n_agents_grid, ln_ssl_grid, settings: MCEMSettings | None = None, seed: int = 0, *,
+              beta: float = 2.0, gamma: float = 0.9, tau: float = 0.2, kappa: float = 2.0, lam: float = 1.0,
               per: str = "observation", sensors_only: bool = True, keep_results: bool = True,
-              batch: bool = False, verbose: bool = False, **level_one_kwargs) -> Level2Result:
+              batch: bool = False, labels=None, positions=None, init_owner=None, verbose: bool = False,
+              **overrides) -> Level2Result:
     """Run ``infer_topology`` on every (N, ln SSL) cell, score each with Q_simp, return the grid and the best cell.
 
-    ``level_one_kwargs`` go to ``infer_topology`` unchanged (``max_iter``, ``n_chains``, ...).  Ties in Q_simp
-    go to the first cell in row-major order (smaller N, then the earlier ln SSL); nan cells never win.
-    ``batch=True`` runs each N row as one ``infer_topology_batch`` call (its cells' ``wall_time_s`` are the
-    row's wall time / the number of ln SSL values); see the module docstring.
+    ``settings`` (an ``MCEMSettings``; keyword arguments named like its fields replace them, as in
+    ``infer_topology``), ``seed``, ``labels``, ``positions`` and ``init_owner`` go to every cell's Level-One
+    run.  Ties in Q_simp go to the first cell in row-major order (smaller N, then the earlier ln SSL); nan
+    cells never win.  ``batch=True`` runs each N row as one ``infer_topology_batch`` call (its cells'
+    ``wall_time_s`` are the row's wall time / the number of ln SSL values); see the module docstring.
     """
     if not isinstance(batch, (bool, np.bool_)):
         raise ValueError(f"batch must be True or False, got {batch!r}")
     ng = _grid("n_agents_grid", n_agents_grid, "int")
     lg = _grid("ln_ssl_grid", ln_ssl_grid, "real")
+    settings = MCEMSettings.resolve(settings, **overrides)
     shaping = dict(beta=beta, gamma=gamma, tau=tau, kappa=kappa, lam=lam, per=per, sensors_only=sensors_only)
     # validate the shaping parameters before the (long) grid runs
     for name, v, pos in (("beta", beta, True), ("gamma", gamma, False), ("tau", tau, True), ("kappa", kappa, False),
@@ -239,7 +242,8 @@ def level_two(events, n_agents_grid, ln_ssl_grid, K: int = 20, seed: int = 0, *,
         _real(name, v, pos)
     if per not in ("observation", "transition"):
         raise ValueError(f"per must be 'observation' or 'transition', got {per!r}")
-    ev = as_events(events, level_one_kwargs.pop("labels", None))
+    ev = as_events(events, labels)
+    level_one = dict(settings=settings, seed=seed, positions=positions, init_owner=init_owner)
     shape = (len(ng), len(lg))
     Q, AS, RD, RA = (np.full(shape, np.nan) for _ in range(4))
     summaries = [[None] * len(lg) for _ in ng]
@@ -247,9 +251,9 @@ def level_two(events, n_agents_grid, ln_ssl_grid, K: int = 20, seed: int = 0, *,
     t0 = time.perf_counter()
     for i, N in enumerate(ng):
         if batch:
-            row = infer_topology_batch(ev, n_agents=N, ln_ssl_values=lg, K=K, seed=seed, **level_one_kwargs)
+            row = infer_topology_batch(ev, N, lg, **level_one)
         else:
-            row = (infer_topology(ev, n_agents=N, ln_ssl=l, K=K, seed=seed, **level_one_kwargs) for l in lg)
+            row = (infer_topology(ev, N, l, **level_one) for l in lg)
         for j, (l, res) in enumerate(zip(lg, row)):
             terms = q_simp_terms(res, **shaping)
             Q[i, j], AS[i, j], RD[i, j], RA[i, j] = terms["q_simp"], terms["a_simp"], terms["r_data"], terms["r_adj"]
@@ -268,6 +272,6 @@ def level_two(events, n_agents_grid, ln_ssl_grid, K: int = 20, seed: int = 0, *,
     return Level2Result(n_agents_grid=ng, ln_ssl_grid=lg, q_simp=Q, a_simp=AS, r_data=RD, r_adj=RA,
                         summaries=summaries, best_index=(bi, bj), best=results[bi][bj],
                         results=results if keep_results else None,
-                        settings=dict(K=int(K), seed=int(seed), **shaping, batch=bool(batch),
-                                      level_one=dict(level_one_kwargs)),
+                        settings=dict(K=settings.K, seed=int(seed), **shaping, batch=bool(batch),
+                                      level_one=asdict(settings)),
                         wall_time_s=time.perf_counter() - t0)

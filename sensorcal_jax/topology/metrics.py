@@ -17,14 +17,25 @@ source/sink node) and the inferred A' (its sensor block when given M+1 x M+1):
   error of the inferred mean delay, (d_ij - mu'_ij)^2, over the true edges the
   inference also has (a'_ij > 0); the count of true edges without an estimate
   is returned beside it.  This is our definition, labelled as such.
+
+Convergence across chains (``edge_rhat``): each of the K ownership samples of a
+chain gives a transition matrix, the one the M-step fits from that sample
+alone; the Gelman-Rubin PSRF (``mcmc.diagnostics.psrf``) of every entry across
+the chains is the edge R-hat.  Entries far below the threshold that change in
+a few samples only are often constant within a chain (R-hat inf), so the
+summary (``max_edge_rhat``) takes the largest over the inferred edges.
 """
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["sensor_block", "hamming_error_per_edge", "err_a", "delay_error", "topology_metrics"]
+from ..mcmc.diagnostics import psrf
 
-THRESHOLD = 0.1
+__all__ = ["THRESHOLD", "sensor_block", "hamming_error_per_edge", "err_a", "delay_error", "topology_metrics",
+           "edge_rhat", "max_edge_rhat"]
+
+THRESHOLD = 0.1  # an edge is in the inferred graph when its transition probability is above this
+MIN_RHAT_DRAWS = 4  # psrf needs at least 4 draws per chain
 
 
 def sensor_block(A_est, n_sensors: int) -> np.ndarray:
@@ -87,3 +98,28 @@ def topology_metrics(graph, A_est, mu_est, threshold: float = THRESHOLD) -> dict
         "delay_missing_edges": d_missing,
         "threshold": threshold,
     }
+
+
+def edge_rhat(edge_probs) -> np.ndarray | None:
+    """PSRF across chains of every entry of per-sample transition matrices ``edge_probs`` (C, K, M+1, M+1).
+
+    None when there are fewer than 2 chains or fewer than ``MIN_RHAT_DRAWS`` samples per chain; an entry
+    constant over all samples is nan, one constant within each chain but not across them inf."""
+    p = np.asarray(edge_probs, np.float64)
+    if p.ndim != 4 or p.shape[2] != p.shape[3]:
+        raise ValueError(f"edge_probs must have shape (C, K, M+1, M+1), got {p.shape}")
+    if p.shape[0] < 2 or p.shape[1] < MIN_RHAT_DRAWS:
+        return None
+    return psrf(p)
+
+
+def max_edge_rhat(rhat, A_est, threshold: float = THRESHOLD) -> float:
+    """The largest edge R-hat over the inferred edges (sensor pairs with a'_ij > threshold; an inf counts,
+    a nan is skipped); nan when there is none or ``rhat`` is None."""
+    if rhat is None:
+        return float("nan")
+    r = np.asarray(rhat, np.float64)
+    m = r.shape[0] - 1
+    r = r[:m, :m][sensor_block(A_est, m) > threshold]
+    r = r[~np.isnan(r)]
+    return float(r.max()) if r.size else float("nan")

@@ -1,12 +1,22 @@
-"""TopologyResult: what ``infer_topology`` returns to a notebook user."""
+"""TopologyResult: what ``infer_topology`` returns to a notebook user.
+
+``save(dir)`` writes ``topology.json`` (``record()``: the graph for readers outside
+Python) and ``result.npz`` (everything ``load(dir)`` needs to rebuild the result).
+"""
 from __future__ import annotations
 
+import json
+import os
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..models.ownership import OwnershipParams
-from .metrics import THRESHOLD, topology_metrics
+from .metrics import THRESHOLD, max_edge_rhat, topology_metrics
+
+RECORD_FILE = "topology.json"
+ARRAYS_FILE = "result.npz"
+_ARRAY_FIELDS = ("samples", "times", "sensor", "positions", "edge_rhat")
 
 __all__ = ["TopologyResult", "SOURCE_SINK"]
 
@@ -19,7 +29,10 @@ class TopologyResult:
 
     ``theta.A`` is (M+1, M+1) with the source/sink node last; ``labels`` names the
     M sensors; ``samples`` (K, n, C) are the last E-step's ownership vectors;
-    ``history`` has one dict per EM iteration.
+    ``history`` has one dict per EM iteration; ``edge_rhat`` (M+1, M+1) is the last
+    E-step's R-hat of the edge probabilities across chains (``metrics.edge_rhat``;
+    None with one chain); ``summary()["max_edge_rhat"]`` is its largest value over the
+    inferred edges.
     """
 
     theta: OwnershipParams
@@ -36,6 +49,7 @@ class TopologyResult:
     sensor: np.ndarray
     settings: dict = field(default_factory=dict)
     positions: np.ndarray | None = None
+    edge_rhat: np.ndarray | None = None
 
     # -- accessors ---------------------------------------------------------------------------
     @property
@@ -122,9 +136,83 @@ class TopologyResult:
             "edges": [(self.labels[i], self.labels[j]) for i, j in zip(*np.nonzero(adj))],
             "mean_sample_loglik": last.get("mean_sample_loglik"),
             "acceptance_rate": last.get("acceptance_rate"),
+            "max_edge_rhat": max_edge_rhat(self.edge_rhat, self.theta.A),
             "total_sweeps": int(sum(h["n_burnin"] + self.K for h in self.history)),
             "wall_time_s": float(self.wall_time_s),
         }
+
+    # -- saving ----------------------------------------------------------------------------
+    def record(self, true_graph=None, level_two=None) -> dict:
+        """The ``topology.json`` content: sensors, the transition matrix (source/sink last), delays, the
+        edges above ``THRESHOLD``, run facts; with a ``Level2Result`` its grid and Q_simp; with a true
+        ``TrafficGraph`` the metrics against it and its edges."""
+        m = self.n_sensors
+        A = np.asarray(self.theta.A, np.float64)
+        adj = A[:m, :m] > THRESHOLD
+        rec = {
+            "sensors": list(self.labels),
+            "source_sink": "last row/column of transition_matrix",
+            "transition_matrix": A.tolist(),
+            "delay_mean": np.asarray(self.theta.mu, np.float64).tolist(),
+            "delay_sd": np.asarray(self.theta.sd, np.float64).tolist(),
+            "threshold": THRESHOLD,
+            "edges": [[self.labels[i], self.labels[j]] for i, j in zip(*np.nonzero(adj))],
+            "n_agents": int(self.n_agents),
+            "ln_ssl": float(self.ln_ssl),
+            "data_ratio": float(self.r_data),
+            "n_observations": int(len(self.times)),
+            "n_iterations": int(self.n_iterations),
+            "total_sweeps": int(self.summary()["total_sweeps"]),
+            "converged": bool(self.converged),
+            "max_edge_rhat": max_edge_rhat(self.edge_rhat, self.theta.A),
+            "runtime_s": float(self.wall_time_s),
+        }
+        if level_two is not None:
+            s = level_two.summary()
+            rec["q_simp"] = float(level_two.q_simp[level_two.best_index])
+            rec["level_two"] = {"n_agents_grid": s["n_agents_grid"], "ln_ssl_grid": s["ln_ssl_grid"],
+                                "q_simp": s["q_simp"], "r_data": np.asarray(level_two.r_data).tolist(),
+                                "best_n_agents": s["best_n_agents"], "best_ln_ssl": s["best_ln_ssl"],
+                                "runtime_s": s["wall_time_s"]}
+            rec["runtime_s"] = float(level_two.wall_time_s)
+        if true_graph is not None:
+            met = self.metrics(true_graph, THRESHOLD)
+            rec.update({k: met[k] for k in ("hamming_per_edge", "hamming_edges", "n_true_edges", "err_a",
+                                            "delay_mse", "delay_missing_edges")})
+            rec["true_edges"] = [[self.labels[int(i)], self.labels[int(j)]] for i, j in true_graph.edges]
+        return rec
+
+    def save(self, path, record: dict | None = None) -> str:
+        """Write ``topology.json`` (``record``, default ``self.record()``) and ``result.npz`` into the
+        directory ``path`` (created if missing); returns ``path``.  ``TopologyResult.load(path)`` reads it back."""
+        os.makedirs(path, exist_ok=True)
+        with open(os.path.join(path, RECORD_FILE), "w") as f:
+            json.dump(self.record() if record is None else record, f, indent=1, default=_json_default)
+        meta = {"labels": list(self.labels), "n_agents": int(self.n_agents), "family": self.family, "K": int(self.K),
+                "n_chains": int(self.n_chains), "converged": bool(self.converged),
+                "wall_time_s": float(self.wall_time_s), "settings": self.settings,
+                "history": [{k: v for k, v in h.items() if k != "A"} for h in self.history]}
+        arrays = {name: np.asarray(getattr(self, name)) for name in _ARRAY_FIELDS if getattr(self, name) is not None}
+        arrays.update({f"theta_{k}": np.asarray(v, np.float64) for k, v in self.theta._asdict().items()})
+        arrays["history_A"] = np.asarray([h["A"] for h in self.history], np.float64)
+        np.savez_compressed(os.path.join(path, ARRAYS_FILE), meta=np.asarray(json.dumps(meta, default=_json_default)),
+                            **arrays)
+        return path
+
+    @classmethod
+    def load(cls, path) -> "TopologyResult":
+        """The result ``save(path)`` wrote (ValueError when ``path`` holds none)."""
+        f = os.path.join(path, ARRAYS_FILE)
+        if not os.path.isfile(f):
+            raise ValueError(f"path: {f} does not exist (not a TopologyResult.save directory)")
+        with np.load(f, allow_pickle=False) as z:
+            meta = json.loads(str(z["meta"]))
+            arrays = {k: z[k] for k in z.files if k != "meta"}
+        theta = OwnershipParams(*(arrays.pop(f"theta_{k}") for k in OwnershipParams._fields))
+        history_A = arrays.pop("history_A")
+        history = [dict(h, A=a) for h, a in zip(meta.pop("history"), history_A)]
+        return cls(theta=theta, labels=tuple(meta.pop("labels")), history=history,
+                   **{k: arrays.get(k) for k in _ARRAY_FIELDS}, **meta)
 
     # -- plotting ---------------------------------------------------------------------------
     def plot(self, path=None, positions=None, threshold: float = THRESHOLD, true_graph=None):
@@ -237,3 +325,12 @@ class TopologyResult:
             fig.savefig(path, dpi=110)
         return fig
 
+
+
+def _json_default(o):
+    """NumPy scalars and arrays as JSON numbers and lists."""
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(f"{type(o).__name__} is not JSON serialisable")
