@@ -169,6 +169,19 @@ def test_serial_to_server_and_csv_then_clean_shutdown(server, tmp_path, sig):
     assert sorted((s, c) for s, _, _, c in _rows(db)) == [(f"mote-{n}", "basestation") for n in (1, 2, 3)]
     ev = load_events(csv_path)  # the tee wrote the same events to the CSV
     assert sorted(ev.sensor_labels()) == ["mote-1", "mote-2", "mote-3"]
+    # tail --follow prints the events as time,sensor,seq,client rows and stops cleanly on the signal
+    tail = subprocess.Popen([sys.executable, "-m", "sensorcal_jax.acquisition.server", "tail", "--db", str(db),
+                             "-f", "--interval", "0.1"], env=_env(), cwd=REPO, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        got = [tail.stdout.readline().strip().split(",") for _ in range(3)]
+        err = stop_with(tail, sig, within=5)
+    finally:
+        if tail.poll() is None:
+            tail.kill()
+    assert tail.returncode == 0 and err == ""
+    assert sorted((s_, q, c) for _, s_, q, c in got) == [(f"mote-{n}", "0", "basestation") for n in (1, 2, 3)]
+    assert sorted(float(t) for t, *_ in got) == sorted(t for _, _, t, _ in _rows(db))  # the stored doubles
     # the server shuts down cleanly on a signal too, and reports what it stored
     srv.send_signal(sig)
     out, _ = srv.communicate(timeout=30)

@@ -475,8 +475,11 @@ def test_not_a_database(tmp_path):
 
 def test_acquisition_imports_no_jax():
     code = ("import sys\n"
+            "import sensorcal_jax.acquisition.events_format, sensorcal_jax.acquisition.cmdline\n"
             "import sensorcal_jax.acquisition.server, sensorcal_jax.acquisition.client\n"
-            "import sensorcal_jax.acquisition.camera, sensorcal_jax.acquisition.serial\n"
+            "import sensorcal_jax.acquisition.serial\n"
+            "assert 'numpy' not in sys.modules, 'numpy imported'  # the standard library (and pyserial) only\n"
+            "import sensorcal_jax.acquisition.camera\n"
             "bad = [m for m in sys.modules if m == 'jax' or m.startswith(('jax.', 'jaxlib'))]\n"
             "assert not bad, bad\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)

@@ -51,6 +51,7 @@ from .protocol import (
     parse_client_line,
 )
 from .cmdline import ArgumentParser, add_token_args, load_token, run_main, stop_on_signals
+from .events_format import format_row
 from .store import EventStore, export_csv, iter_events, open_readonly, status_report
 
 __all__ = ["EventServer", "ServerThread", "load_token", "main"]
@@ -518,17 +519,18 @@ def _cmd_export(a) -> int:
 
 def _cmd_tail(a) -> int:
     db = open_readonly(a.db)
+    stop = threading.Event()
     try:
         last = db.execute("SELECT coalesce(max(id), 0) FROM events").fetchone()[0]
         last = max(0, last - a.lines)
         t_end = None if a.duration is None else time.time() + a.duration
-        while True:
-            for ev in iter_events(db, after_id=last):
-                print(f"{ev.t:.6f},{ev.sensor},{ev.seq},{ev.client}", flush=True)
-                last = ev.id
-            if not a.follow or (t_end is not None and time.time() > t_end):
-                return 0
-            time.sleep(a.interval)
+        with stop_on_signals(stop.set):
+            while True:
+                for ev in iter_events(db, after_id=last):
+                    print(f"{format_row(ev.t, ev.sensor)},{ev.seq},{ev.client}", flush=True)
+                    last = ev.id
+                if not a.follow or (t_end is not None and time.time() > t_end) or stop.wait(a.interval):
+                    return 0
     except KeyboardInterrupt:
         return 0
     finally:

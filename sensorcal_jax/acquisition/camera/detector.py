@@ -206,7 +206,7 @@ class Detection:
 
     frame_index:      index of the (first) triggering frame -- for :func:`run_camera`
                       the index among all frames read from the source.
-    t:                its time (see the module docstring for the clock).
+    t:                its time (the clock is explained in :mod:`.capture`).
     changed_fraction: fraction of working-image pixels changed in that frame.
     seq:              sequence number returned by ``sink.submit`` (run_camera only).
     snapshot:         path of the snapshot JPEG, if one was written.

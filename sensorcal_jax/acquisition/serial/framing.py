@@ -28,7 +28,7 @@ The CRC is TinyOS ``crcByte``: CRC-16/CCITT polynomial 0x1021, initial value
 ``7E 41 0E 05 04 03 02 01 00 01 8F 7E``, carries CRC 0x8F01 sent as ``01 8F``,
 which the tests check.
 
-Our detection payload (the layout this module decodes; big-endian, as nesC
+Our detection payload (the layout :mod:`.decoders` reads; big-endian, as nesC
 ``nx_`` types are)::
 
     +0..+1    node_id    nx_uint16  the detecting mote
