@@ -31,7 +31,7 @@ def _network(seed=0, n_sensors=6, area=20.0):
 
 def _crlb_rmse(problem, model):
     w = observation_weights(problem.ranges, problem.directional)
-    return crlb(problem.positions, problem.anchors, w, model.kind, model.fisher_params())["rmse"]
+    return crlb(problem.positions, problem.anchors, w, model)["rmse"]
 
 
 @pytest.mark.parametrize("kind", KINDS)

@@ -5,9 +5,10 @@ their known positions) by minimising
 
     sum over every reading that counts of  ((t(r_ij) - t(d_ij)) / sd(d_ij))^2
 
-with ``t`` the identity and ``sd`` the measurement model's standard deviation
-(Gaussian kinds; for ``gaussian_sqrt`` the residual is (r - d) / sqrt(c d)), or
-``t = log`` and ``sd = sigma_log`` (``lognormal``).  ``d_ij = sqrt(|x_i - x_j|^2 +
+with ``sd`` the measurement model's noise scale ``model.sd(d)`` and ``t`` the
+identity, or ``t = log`` for kinds whose readings are modelled in log space
+(``model.log_readings``: ``lognormal``, where sd is that of log r).  For
+``gaussian_sqrt`` the residual is (r - d) / sqrt(c d).  ``d_ij = sqrt(|x_i - x_j|^2 +
 1e-6)`` keeps the residual smooth at coincident nodes.  Readings are used as
 they are: a censored reading of 0 (Gaussian kinds) counts as a reading of 0.
 The fit is ``scipy.optimize.least_squares`` (Levenberg-Marquardt with an
@@ -90,7 +91,7 @@ class _Residuals:
         obs = observation_weights(ranges, directional) > 0
         self.ii, self.jj = np.nonzero(obs)
         self.model, self.base, self.free = model, base, free
-        self.log_space = model.kind == "lognormal"
+        self.log_space = model.log_readings
         self.tr = self._t(ranges[self.ii, self.jj])
         col = np.full(base.shape[0], -1)
         col[free] = np.arange(free.size)
@@ -165,8 +166,8 @@ def _validate(problem, model, n_starts, seed, init):
     model = MeasurementModel() if model is None else model
     if not isinstance(model, MeasurementModel):
         raise ValueError(f"model: expected a MeasurementModel, got {type(model).__name__}")
-    if model.kind == "lognormal" and np.any(problem.ranges[np.isfinite(problem.ranges)] <= 0):
-        raise ValueError("problem.ranges: a reading of 0 is impossible under the lognormal model")
+    if model.log_readings and np.any(problem.ranges[np.isfinite(problem.ranges)] <= 0):
+        raise ValueError(f"problem.ranges: a reading of 0 is impossible under the {model.kind} model")
     if isinstance(n_starts, bool) or not isinstance(n_starts, numbers.Integral) or n_starts < 1:
         raise ValueError(f"n_starts: must be a positive integer, got {n_starts!r}")
     if isinstance(seed, bool) or not isinstance(seed, numbers.Integral):
