@@ -29,12 +29,22 @@ from __future__ import annotations
 import serial  # pyserial (absolute import, not this package)
 
 from .cli import build_arg_parser, main
-from .decoders import DuplicateFilter, MoteEvent, ReaderStats, TextLineDecoder, TinyOSDecoder
+from .decoders import (
+    DEFAULT_MAX_FRAME,
+    DEFAULT_MAX_LINE,
+    DuplicateFilter,
+    MoteEvent,
+    ReaderStats,
+    TextLineDecoder,
+    TinyOSDecoder,
+)
 from .framing import (
     DEFAULT_AM_TYPE,
     DEFAULT_BAUDRATE,
+    DEFAULT_GROUP,
     HDLC_ESCAPE,
     HDLC_FLAG,
+    PAYLOAD_LEN,
     SERIAL_PROTO_ACK,
     SERIAL_PROTO_PACKET_ACK,
     SERIAL_PROTO_PACKET_NOACK,
@@ -58,6 +68,10 @@ __all__ = [
     "TOS_SERIAL_ACTIVE_MESSAGE_ID",
     "DEFAULT_AM_TYPE",
     "DEFAULT_BAUDRATE",
+    "DEFAULT_GROUP",
+    "DEFAULT_MAX_FRAME",
+    "DEFAULT_MAX_LINE",
+    "PAYLOAD_LEN",
     "MoteEvent",
     "ReaderStats",
     "crc16",
