@@ -11,7 +11,7 @@ from sensorcal_jax.io.ranges import validate_range_data
 from sensorcal_jax.localization import PSLPSettings, localize, localize_batch
 from sensorcal_jax.localization.proposals import ring_proposal
 from sensorcal_jax.mcmc.single_site import build_sweep, init
-from sensorcal_jax.models.range import MeasurementModel, build_range_data, local_delta, numpy_logdensity
+from sensorcal_jax.models.range import MeasurementModel, build_range_data, local_delta, logdensity, numpy_logdensity
 from sensorcal_jax.sim import simulate_range_network
 
 
@@ -68,7 +68,7 @@ def _chains(model, ranges, pos, free, lo, hi, p_rot, p_ref, C, n_sweeps, seed, x
     sweep = build_sweep(lambda x, i, new: local_delta(model, data, x, i, new), order="random", proposal=prop)
     start = np.repeat(pos[:, :, None], C, axis=2)
     start[free] = np.asarray(x0)[:, None]
-    st = init(jnp.asarray(start, jnp.float32))
+    st = init(jnp.asarray(start, jnp.float32), lambda x: logdensity(model, data, x))
     sites = jnp.asarray([free], jnp.int32)
 
     @jax.jit

@@ -32,18 +32,20 @@ def _run(sweep, key, state, scales, sites, n):
     return jax.lax.scan(body, state, jax.random.split(key, n))
 
 
-def gaussian_delta(mu, prec):
-    """local delta of a Gaussian over sites x dims, positions (n_sites, d, C)."""
+def gaussian_logp(mu, prec):
+    """log density of a Gaussian over sites x dims, positions (n_sites, d, C) -> (C,)."""
     n_sites, d = mu.shape
 
     def logp(x):
         z = (x - mu[..., None]).reshape(n_sites * d, -1)
         return -0.5 * jnp.einsum("ic,ij,jc->c", z, prec, z)
 
-    def delta(x, i, new):
-        return logp(x.at[i].set(new)) - logp(x)
+    return logp
 
-    return delta
+
+def delta_of(logp):
+    """The local delta of a full log density (for tests: O(N) per site, exact)."""
+    return lambda x, i, new: logp(x.at[i].set(new)) - logp(x)
 
 
 @pytest.mark.parametrize("order", ["systematic", "random"])
@@ -53,11 +55,11 @@ def test_gaussian_target_moments(order):
     a = rng.normal(size=(6, 6))
     cov = a @ a.T / 6 + 0.3 * np.eye(6)
     mu = rng.normal(size=(n_sites, d)) * 3
-    delta = gaussian_delta(jnp.asarray(mu, jnp.float32), jnp.asarray(np.linalg.inv(cov), jnp.float32))
-    sweep = jax.jit(build_sweep(delta, order=order))
+    logp = gaussian_logp(jnp.asarray(mu, jnp.float32), jnp.asarray(np.linalg.inv(cov), jnp.float32))
+    sweep = jax.jit(build_sweep(delta_of(logp), order=order))
     C = 4000
     x0 = jnp.asarray(rng.normal(size=(n_sites, d, C)) * 5, jnp.float32)
-    state = init(x0)
+    state = init(x0, logp)
     sd = np.sqrt(np.diag(cov)).reshape(n_sites, d)
     state, _ = _run(sweep, jax.random.key(1), state, jnp.asarray(sd, jnp.float32)[:, :1].repeat(1, 1) * 1.5,
                     jnp.arange(n_sites), 300)
@@ -95,7 +97,7 @@ def test_banana_target_with_ess_zscore():
     sweep = jax.jit(build_sweep(delta, order="systematic"))
     C, n = 64, 3000
     rng = np.random.default_rng(3)
-    state = init(jnp.asarray(rng.normal(size=(2, 1, C)) * 3, jnp.float32))
+    state = init(jnp.asarray(rng.normal(size=(2, 1, C)) * 3, jnp.float32), logp)
     state, _ = _run(sweep, jax.random.key(0), state, jnp.array([[2.5], [1.5]], jnp.float32), jnp.arange(2), 500)
 
     def body(st, k):
@@ -139,7 +141,7 @@ def test_discrete_target_chi_square():
     proposal = SiteProposal(prop_fn, n_aux=1, n_moves=1)
     sweep = jax.jit(build_sweep(delta, order="random", proposal=proposal))
     C = 6000
-    state = init(jnp.zeros((3, 1, C)))
+    state = init(jnp.zeros((3, 1, C)), logp)
     state, _ = _run(sweep, jax.random.key(7), state, jnp.ones((3, 1)), jnp.arange(3), 60)
     v = np.asarray(state.position)[:, 0, :].astype(int)
     idx = v[0] * 9 + v[1] * 3 + v[2]
@@ -156,24 +158,29 @@ def test_discrete_target_chi_square():
 
 
 def test_acceptance_counts_and_invalid_order():
-    delta = gaussian_delta(jnp.zeros((2, 2)), jnp.eye(4))
+    logp = gaussian_logp(jnp.zeros((2, 2)), jnp.eye(4))
+    delta = delta_of(logp)
     with pytest.raises(ValueError, match="order"):
         build_sweep(delta, order="diagonal")
     sweep = jax.jit(build_sweep(delta, order="systematic"))
-    st = init(jnp.zeros((2, 2, 5)))
+    st = init(jnp.zeros((2, 2, 5)), logp)
     st2, info = sweep(jax.random.key(0), st, jnp.ones((2, 1)), jnp.arange(2))
     assert info.proposed.shape == (1, 2, 5) and np.all(np.asarray(info.proposed) == 1)
     assert np.all((np.asarray(info.accepted) == 0) | (np.asarray(info.accepted) == 1))
     moved = np.any(np.asarray(st2.position) != 0, axis=1)  # (2, 5)
     assert np.array_equal(moved, np.asarray(info.accepted[0]) > 0)
-    with pytest.raises(ValueError):
-        init(jnp.zeros(3))
+    with pytest.raises(ValueError, match="position"):
+        init(jnp.zeros(3), logp)
+    with pytest.raises(ValueError, match="logdensity_fn must be callable"):
+        init(jnp.zeros((2, 2, 5)), jnp.zeros(5))
+    with pytest.raises(ValueError, match="one value per chain"):
+        init(jnp.zeros((2, 2, 5)), lambda x: jnp.zeros(3))
 
 
 def test_fixed_sites_never_move():
-    delta = gaussian_delta(jnp.zeros((3, 2)), jnp.eye(6))
-    sweep = jax.jit(build_sweep(delta, order="random"))
-    st = init(jnp.ones((3, 2, 4)))
+    logp = gaussian_logp(jnp.zeros((3, 2)), jnp.eye(6))
+    sweep = jax.jit(build_sweep(delta_of(logp), order="random"))
+    st = init(jnp.ones((3, 2, 4)), logp)
     st, _ = _run(sweep, jax.random.key(0), st, jnp.ones((3, 1)), jnp.array([0, 2]), 20)
     assert np.all(np.asarray(st.position)[1] == 1.0)
 
@@ -182,10 +189,10 @@ def test_scale_adaptation_reaches_target():
     """Per-component (multiplicative) tuning on a Gaussian whose widths span two decades."""
     widths = jnp.array([0.1, 1.0, 10.0])
     prec = jnp.diag(jnp.repeat(1.0 / widths**2, 2))
-    delta = gaussian_delta(jnp.zeros((3, 2)), prec)
-    sweep = jax.jit(build_sweep(delta, order="systematic"))
+    logp = gaussian_logp(jnp.zeros((3, 2)), prec)
+    sweep = jax.jit(build_sweep(delta_of(logp), order="systematic"))
     C = 200
-    st = init(jnp.zeros((3, 2, C)))
+    st = init(jnp.zeros((3, 2, C)), logp)
     adapt = scale_adaptation(target=0.44, alpha=0.5, delta=0.03)
     ad = adapt.init(jnp.ones(3))
     key = jax.random.key(0)

@@ -133,8 +133,8 @@ def test_blocked_sampler_leaves_exact_target_invariant(n, n_agents, stride):
     for n_single in (0, 2):  # the blocked steps alone, and with the single-site steps
         final, info = _run_jax(d, th, states, p, n_agents, stride, n_single, True, T=3, start="exact",
                                seed=10 + n_single)
-        prop = np.asarray(info.proposed).sum(0)
-        cand = np.asarray(info.candidates).sum(0)
+        prop = np.asarray(info.proposed[:, sp.EXCHANGE]).sum(0)
+        cand = np.asarray(info.candidates[:, sp.EXCHANGE]).sum(0)
         assert np.all(prop <= cand) and 0 < prop.mean() < cand.mean()  # some candidates were skipped
         pval, tv, tv0 = _gof(_encode(final, n_agents), p)
         assert pval > 1e-3, f"chi-square p = {pval:.2e}, TV = {tv:.4f} (expected under exact sampling {tv0:.4f})"
@@ -147,7 +147,7 @@ def test_tail_swaps_leave_exact_target_invariant(n, n_agents, stride):
     for swap_only in (True, False):
         final, info = _run_jax(d, th, states, p, n_agents, stride, 1, True, T=3, start="exact", seed=50 + swap_only,
                                n_swap=2, swap_only=swap_only)
-        sprop, sacc = np.asarray(info.swap_proposed).sum(0), np.asarray(info.swap_accepted).sum(0)
+        sprop, sacc = np.asarray(info.proposed[:, sp.SWAP]).sum(0), np.asarray(info.accepted[:, sp.SWAP]).sum(0)
         assert sprop.mean() > 0 and 0 < sacc.sum() < sprop.sum()
         pval, tv, tv0 = _gof(_encode(final, n_agents), p)
         assert pval > 1e-3, f"chi-square p = {pval:.2e}, TV = {tv:.4f} (expected under exact sampling {tv0:.4f})"
@@ -211,8 +211,9 @@ def test_jax_sweep_equals_sequential_numpy_replay(family, stride, n_agents):
     for ch in range(c):
         ref, prop, acc, sprop, sacc = numpy_sweep_replay(dn, th, own[:, ch], rnd, ch, n_agents, stride, family)
         np.testing.assert_array_equal(ref, out[:, ch])
-        assert (prop, acc, sprop, sacc) == tuple(int(x[ch]) for x in (info.proposed, info.accepted,
-                                                                        info.swap_proposed, info.swap_accepted))
+        assert (prop, acc, sprop, sacc) == tuple(int(x[ch]) for x in (info.proposed[sp.EXCHANGE],
+                                                                        info.accepted[sp.EXCHANGE],
+                                                                        info.proposed[sp.SWAP], info.accepted[sp.SWAP]))
         total += (acc, sacc)
     assert np.all(total > 0)  # both moves were accepted somewhere
 
@@ -265,3 +266,56 @@ def test_estep_burnin_heuristic_and_samples():
 def test_default_stride():
     assert sp.default_stride(4) == math.ceil(4 * math.log(80)) + 1
     assert sp.default_stride(1) >= 2
+
+
+@pytest.mark.parametrize("n,n_agents,stride", CASES[:1])
+def test_exchange_and_swap_kernels_leave_exact_target_invariant(n, n_agents, stride):
+    """The moves as ``(key, owner) -> (owner, MoveInfo)`` kernels (random offset each step), alternated from
+    exact draws: the final states are still exact draws (chi-square at p < 1e-3, as above)."""
+    d, th, states, p, _ = _tiny(n, n_agents)
+    dj, thj = ow.make_data(d.times, d.sensor, 2), ow.make_params(*th)
+    kw = dict(n_agents=n_agents, stride=stride)
+    exch, swap = sp.exchange_kernel(dj, thj, **kw), sp.swap_kernel(dj, thj, **kw)
+    own = states[np.random.default_rng(60).choice(len(p), size=C, p=p)].T
+
+    @jax.jit
+    def go(key, own):
+        def body(o, k):
+            k1, k2 = jax.random.split(k)
+            o, i1 = exch(k1, o)
+            o, i2 = swap(k2, o)
+            return o, (i1, i2)
+        return jax.lax.scan(body, own, jax.random.split(key, 6))
+
+    final, (i1, i2) = go(jax.random.key(61), jnp.asarray(own, jnp.int32))
+    assert i1.proposed.shape == (6, sp.N_MOVES, C)
+    assert np.all(np.asarray(i1.proposed[:, sp.SWAP]) == 0) and np.all(np.asarray(i2.proposed[:, sp.EXCHANGE]) == 0)
+    for info, move in ((i1, sp.EXCHANGE), (i2, sp.SWAP)):
+        acc, prop, cand = (np.asarray(x[:, move]).sum() for x in info)
+        assert 0 < acc < prop <= cand
+    pval, tv, tv0 = _gof(_encode(np.asarray(final).T, n_agents), p)
+    assert pval > 1e-3, f"chi-square p = {pval:.2e}, TV = {tv:.4f} (expected under exact sampling {tv0:.4f})"
+
+
+def test_estep_runs_several_chains_like_one():
+    """C = 2 chains in the trailing axis: each chain's sweeps do not depend on the other chain's state."""
+    rng = np.random.default_rng(4)
+    n, m, n_agents = 90, 3, 2
+    dj = ow.make_data(np.sort(rng.uniform(0, 110, n)), rng.integers(0, m, n), m)
+    th = ow.initial_params(m, 2.5, 2.0, -6.0)
+    tab = ow.edge_tables(th)
+    own = jnp.asarray(rng.integers(0, n_agents, (n, 2)), jnp.int32)
+    kern = sp.sweep_kernel(dj, tab, n_agents=n_agents, stride=4, n_single=1, n_swap=1)
+    st2, info2 = kern(jax.random.key(2), sp.OwnershipState(own, ow.loglik(dj, tab, own, n_agents)))
+    other = own.at[:, 1].set(1 - own[:, 1])  # change chain 1 only
+    st2b, info2b = kern(jax.random.key(2), sp.OwnershipState(other, ow.loglik(dj, tab, other, n_agents)))
+    np.testing.assert_array_equal(np.asarray(st2.owner[:, 0]), np.asarray(st2b.owner[:, 0]))
+    np.testing.assert_array_equal(np.asarray(info2.proposed[:, 0]), np.asarray(info2b.proposed[:, 0]))
+    np.testing.assert_allclose(np.asarray(st2.logdensity), np.asarray(ow.loglik(dj, tab, st2.owner, n_agents)),
+                               rtol=1e-6)
+    res = sp.estep(jax.random.key(0), own, dj, th, n_agents=n_agents, K=4, stride=4, n_single=1, n_swap=1,
+                   max_burnin=20)
+    assert res.samples.shape == (4, n, 2) and res.burnin_loglik.shape == (21, 2)
+    assert np.all(np.asarray(res.proposed) > 0) and np.all(np.asarray(res.swap_proposed) > 0)
+    with pytest.raises(ValueError, match="owner"):
+        sp.estep(jax.random.key(0), own[:, 0], dj, th, n_agents=n_agents, K=4)

@@ -39,8 +39,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..io.ranges import RangeProblem, validate_range_data
+from ..mcmc import runner
 from ..mcmc.adaptation import scale_adaptation
-from ..mcmc.single_site import SingleSiteState, build_sweep, gaussian_site_proposal
+from ..mcmc.single_site import gaussian_site_proposal, single_site
 from .proposals import ring_proposal
 from ..models.range import MeasurementModel, RangeData, build_range_data, data_terms, local_delta, logdensity
 
@@ -206,42 +207,17 @@ def _stage(model, terms, order, p_rotate, p_reflect, p_trilat, n_tune_windows, w
     delta = lambda x, i, new: local_delta(model, data, x, i, new, active, terms)
     proposal = (ring_proposal(data, active, p_rotate, p_reflect, p_trilat, model)
                 if (p_rotate + p_reflect + p_trilat) > 0 else gaussian_site_proposal)
-    sweep = build_sweep(delta, order=order, proposal=proposal)
-    adapt = scale_adaptation(target=target, alpha=rate, delta=0.05)
-    state = SingleSiteState(pos, logdensity(model, data, pos, active, terms))
-    z = jnp.zeros(pos.shape[0], pos.dtype)
-
-    def run(state, key, n, sc):
-        def body(j, carry):
-            st, acc, prop = carry
-            st, info = sweep(jax.random.fold_in(key, j), st, sc[:, None], sites, data.coord_mask)
-            # the random-walk move (type 0) drives the scale adaptation, pooled over particles
-            return st, acc + info.accepted[0].sum(-1), prop + info.proposed[0].sum(-1)
-
-        return jax.lax.fori_loop(0, n, body, (state, z, z))
-
-    def tune_body(carry, k):
-        st, ad = carry
-        st, acc, prop = run(st, k, window, ad.scale)
-        ad = adapt.update(ad, acc, prop)
-        return (st, ad), jnp.mean(st.logdensity)
-
-    k_tune, k_rest, k_draw = jax.random.split(key, 3)
-    (state, ad), trace_tune = jax.lax.scan(tune_body, (state, adapt.init(scales)),
-                                           jax.random.split(k_tune, n_tune_windows))
-    scales = ad.scale
-    state, acc, prop = run(state, k_rest, n_rest, scales)
-
-    def draw_body(st, k):
-        st, a, p = run(st, k, thin, scales)
-        return st, (st.position, jnp.mean(st.logdensity), a, p)
-
-    state, (draws, trace_draw, a_d, p_d) = jax.lax.scan(draw_body, state, jax.random.split(k_draw, n_draws))
-    acc = acc + a_d.sum(0)
-    prop = prop + p_d.sum(0)
-    accept_rate = acc / jnp.maximum(prop, 1.0)
-    trace = jnp.concatenate([trace_tune, jnp.mean(state.logdensity)[None], trace_draw])
-    return state.position, scales, accept_rate, trace, draws
+    algo = single_site(delta, lambda x: logdensity(model, data, x, active, terms), order=order, proposal=proposal)
+    kernel = lambda k, st, sc: algo.step(k, st, sc[:, None], sites, data.coord_mask)
+    # the random-walk move (type 0) drives the scale adaptation, pooled over particles
+    counts = runner.acceptance_counts(move=0, pool_axes=-1)
+    tuning = runner.Tuning(scale_adaptation(target=target, alpha=rate, delta=0.05), n_tune_windows, window, counts)
+    res = runner.run(kernel, key, algo.init(pos), scales, n_draws=n_draws, thin=thin, burn_in=n_rest,
+                     tuning=tuning, counts=counts, extract=lambda st: (st.position, runner.mean_logdensity(st)))
+    draws, trace_draw = res.draws
+    acc, prop = res.stats
+    trace = jnp.concatenate([res.tune_trace, res.burnin_trace, trace_draw])
+    return res.state.position, res.params, acc / jnp.maximum(prop, 1.0), trace, draws
 
 
 def _nuts_stage(model, terms, n_warmup, n_draws, thin, key, pos, data):

@@ -1,10 +1,15 @@
-"""Model-agnostic MCMC: single-site Metropolis, scale adaptation, multi-chain runner, diagnostics."""
-from . import adaptation, diagnostics, multi_chain, single_site
+"""Model-agnostic MCMC: single-site Metropolis, move-type kernels, scale adaptation, one runner, diagnostics."""
+from . import adaptation, diagnostics, moves, multi_chain, runner, single_site
 from .adaptation import scale_adaptation
+from .diagnostics import ess, psrf, split_rhat
+from .moves import MoveInfo
 from .multi_chain import sample_chains
-from .single_site import SingleSiteState, SweepInfo, build_sweep, sweep_randomness
+from .runner import Plateau, StopRule, Tuning, acceptance_counts, run, sample_until, stop_rule
+from .single_site import SamplingAlgorithm, SingleSiteState, SweepInfo, build_sweep, sweep_randomness
 
 __all__ = [
-    "adaptation", "diagnostics", "multi_chain", "single_site", "scale_adaptation",
-    "sample_chains", "SingleSiteState", "SweepInfo", "build_sweep", "sweep_randomness",
+    "adaptation", "diagnostics", "moves", "multi_chain", "runner", "single_site", "scale_adaptation",
+    "sample_chains", "SingleSiteState", "SweepInfo", "build_sweep", "sweep_randomness", "SamplingAlgorithm",
+    "MoveInfo", "Tuning", "Plateau", "StopRule", "acceptance_counts", "run", "sample_until", "stop_rule",
+    "psrf", "split_rhat", "ess",
 ]

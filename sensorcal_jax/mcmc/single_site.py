@@ -40,6 +40,8 @@ __all__ = [
     "SiteProposal",
     "build_sweep",
     "init",
+    "SamplingAlgorithm",
+    "single_site",
 ]
 
 
@@ -91,16 +93,31 @@ class SiteProposal(NamedTuple):
     n_shared_aux: int = 0
 
 
-def init(position: Array, logdensity: Array | None = None) -> SingleSiteState:
-    """Wrap a ``(n_sites, site_dim, *chains)`` position (and optionally its log density)."""
+class SamplingAlgorithm(NamedTuple):
+    """A kernel as an ``(init, step)`` pair (blackjax style).
+
+    init(position) -> state; step(key, state, *args) -> (state, info).
+    """
+
+    init: Callable
+    step: Callable
+
+
+def init(position: Array, logdensity_fn: Callable[[Array], Array]) -> SingleSiteState:
+    """State of a ``(n_sites, site_dim, *chains)`` position; ``logdensity_fn(position) -> (*chains,)``."""
     position = jnp.asarray(position)
     if position.ndim < 2:
         raise ValueError(
             f"position must have shape (n_sites, site_dim, *chains); got shape {position.shape}"
         )
-    if logdensity is None:
-        logdensity = jnp.zeros(position.shape[2:], dtype=position.dtype)
-    return SingleSiteState(position, jnp.asarray(logdensity, dtype=position.dtype))
+    if not callable(logdensity_fn):
+        raise ValueError(f"logdensity_fn must be callable, got {type(logdensity_fn).__name__}")
+    logdensity = jnp.asarray(logdensity_fn(position), dtype=position.dtype)
+    if logdensity.shape != position.shape[2:]:
+        raise ValueError(
+            f"logdensity_fn must return one value per chain, shape {position.shape[2:]}; got {logdensity.shape}"
+        )
+    return SingleSiteState(position, logdensity)
 
 
 def sweep_randomness(
@@ -209,3 +226,21 @@ def build_sweep(
         return SingleSiteState(pos, logd), SweepInfo(acc, prop)
 
     return sweep
+
+
+def single_site(
+    local_delta: Callable[[Array, Array, Array], Array],
+    logdensity_fn: Callable[[Array], Array],
+    order: str = "systematic",
+    proposal: SiteProposal = gaussian_site_proposal,
+    unroll: int = 1,
+) -> SamplingAlgorithm:
+    """Single-site Metropolis-Hastings as ``SamplingAlgorithm(init, step)``.
+
+    init(position) -> SingleSiteState with ``logdensity_fn(position)``;
+    step = :func:`build_sweep` ``(key, state, scales, sites, coord_mask=None) -> (state, SweepInfo)``.
+    ``local_delta`` must be the change of ``logdensity_fn`` (the state's log density is kept
+    as the running sum of accepted deltas).
+    """
+    step = build_sweep(local_delta, order=order, proposal=proposal, unroll=unroll)
+    return SamplingAlgorithm(lambda position: init(position, logdensity_fn), step)

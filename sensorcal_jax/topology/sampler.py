@@ -61,20 +61,33 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from ..mcmc import moves
+from ..mcmc.moves import MoveInfo
+from ..mcmc.runner import Plateau, burn_in_and_draw
 from ..models.ownership import OwnershipData, OwnershipParams, edge_tables, loglik, move_delta, swap_delta
 
 __all__ = [
+    "EXCHANGE",
+    "SWAP",
+    "N_MOVES",
     "default_stride",
     "n_blocks",
-    "StepInfo",
+    "OwnershipState",
     "SweepRandomness",
     "sweep_randomness",
     "blocked_step",
     "swap_step",
+    "exchange_kernel",
+    "swap_kernel",
     "sweep",
+    "sweep_kernel",
     "EStepResult",
     "estep",
 ]
+
+#: Move types, the rows of every ``MoveInfo`` of this module: (N_MOVES, C) counts.
+EXCHANGE, SWAP = 0, 1
+N_MOVES = 2
 
 
 def default_stride(n_agents: int) -> int:
@@ -88,17 +101,17 @@ def n_blocks(n: int, stride: int) -> int:
     return (n + 2 * stride - 1) // stride + 2
 
 
-class StepInfo(NamedTuple):
-    proposed: jax.Array  # (C,) observation-exchange Metropolis tests made (updatable candidates)
-    accepted: jax.Array  # (C,)
-    candidates: jax.Array  # (C,) real candidates (updatable or not)
-    swap_proposed: jax.Array  # (C,) tail-swap tests made (optional move, see swap_step)
-    swap_accepted: jax.Array  # (C,)
-    swap_candidates: jax.Array  # (C,)
+class OwnershipState(NamedTuple):
+    """owner: (n, C) int32 ownership, chains in the trailing axis; logdensity: (C,) log p(L, O | theta)."""
+
+    owner: jax.Array
+    logdensity: jax.Array
 
 
-def _zero_info(c):
-    return StepInfo(*(jnp.zeros((c,), jnp.int32) for _ in StepInfo._fields))
+def _info(move, c, accepted, proposed, candidates):
+    """MoveInfo (N_MOVES, C) with the (C,) counts of ``move``; the other row zero."""
+    return moves.move_info(move, N_MOVES, *(jnp.broadcast_to(jnp.asarray(x, jnp.int32), (c,))
+                                             for x in (accepted, proposed, candidates)))
 
 
 def blocked_step(data: OwnershipData, theta: OwnershipParams, owner, offset, u_x, log_u, *, n_agents: int,
@@ -110,7 +123,7 @@ def blocked_step(data: OwnershipData, theta: OwnershipParams, owner, offset, u_x
     uniform of the Metropolis test of the candidate in block b sit in row b - 1.
     Observation q lives at padded position q + stride + r, r = (stride - offset) % stride,
     and the blocks are the rows of the padded array reshaped to (B, stride).
-    Returns (owner, StepInfo).
+    Returns (owner, MoveInfo) with the counts in row ``EXCHANGE``.
 
     ``check_gaps=False`` updates every candidate regardless of its gaps (with
     neighbours searched only inside the two gaps): the naive simultaneous
@@ -164,10 +177,7 @@ def blocked_step(data: OwnershipData, theta: OwnershipParams, owner, offset, u_x
     new = jnp.where(accept, x, y)
     # write the candidates back (dummy candidates point past the end and are dropped)
     out = owner.at[jnp.where(real[1:-1], base[1:-1], n)].set(new.T, mode="drop")
-    z = jnp.zeros((c,), jnp.int32)
-    info = StepInfo(upd.sum(1).astype(jnp.int32), accept.sum(1).astype(jnp.int32),
-                    jnp.broadcast_to(real[None, 1:-1], upd.shape).sum(1).astype(jnp.int32), z, z, z)
-    return out, info
+    return out, _info(EXCHANGE, c, accept.sum(1), upd.sum(1), jnp.broadcast_to(real[None, 1:-1], upd.shape).sum(1))
 
 
 def swap_step(data: OwnershipData, theta: OwnershipParams, owner, offset, u_pair, log_u, *, n_agents: int,
@@ -189,7 +199,8 @@ def swap_step(data: OwnershipData, theta: OwnershipParams, owner, offset, u_pair
     the accepted swaps compose into one relabelling per segment (an
     associative scan of permutations), applied to every observation.
 
-    u_pair: (2, B - 2, C) uniforms choosing (x, y); log_u: (B - 2, C).  Returns (owner, StepInfo).
+    u_pair: (2, B - 2, C) uniforms choosing (x, y); log_u: (B - 2, C).  Returns (owner, MoveInfo) with the
+    counts in row ``SWAP``.
     """
     n, c = owner.shape
     s = int(stride)
@@ -235,10 +246,7 @@ def swap_step(data: OwnershipData, theta: OwnershipParams, owner, offset, u_pair
     relab = jnp.take_along_axis(jnp.transpose(sigma, (1, 0, 2)), jnp.clip(lb, 0, n_agents - 1), axis=-1)
     lb = jnp.where(lb >= 0, relab, lb)
     out = jax.lax.dynamic_slice(lb.reshape(c, total), (jnp.int32(0), s + r), (c, n)).T
-    z = jnp.zeros((c,), jnp.int32)
-    info = StepInfo(z, z, z, upd.sum(1).astype(jnp.int32), accept.sum(1).astype(jnp.int32),
-                    jnp.broadcast_to(is_cut[None], upd.shape).sum(1).astype(jnp.int32))
-    return out, info
+    return out, _info(SWAP, c, accept.sum(1), upd.sum(1), jnp.broadcast_to(is_cut[None], upd.shape).sum(1))
 
 
 class SweepRandomness(NamedTuple):
@@ -272,35 +280,66 @@ def sweep_randomness(key, n: int, n_chains: int, *, stride: int, n_single: int, 
     return SweepRandomness(offsets, u_x, log_u, sites, u_x1, log_u1, swap_offsets, swap_u, swap_log_u)
 
 
+def _uniforms(key, shape, dtype):
+    """(U(0, 1) of ``shape``, log U(0, 1) of ``shape[1:]``): a move's proposal and acceptance uniforms."""
+    k_u, k_log = jax.random.split(key)
+    return (jax.random.uniform(k_u, shape, dtype),
+            jnp.log(jax.random.uniform(k_log, shape[1:], dtype, minval=1e-38, maxval=1.0)))
+
+
+def exchange_kernel(data, theta, *, n_agents: int, stride: int, family: str = "truncnorm"):
+    """``(key, owner) -> (owner, MoveInfo)``: one ``blocked_step`` at a uniformly drawn offset."""
+    def draw(key, owner):
+        k_off, k_u = jax.random.split(key)
+        u_x, log_u = _uniforms(k_u, (1, n_blocks(owner.shape[0], stride) - 2, owner.shape[1]), data.times.dtype)
+        return jax.random.randint(k_off, (), 0, stride, jnp.int32), u_x[0], log_u
+
+    step = partial(blocked_step, data, theta, n_agents=n_agents, stride=stride, family=family)
+    return moves.kernel(step, draw)
+
+
+def swap_kernel(data, theta, *, n_agents: int, stride: int, family: str = "truncnorm"):
+    """``(key, owner) -> (owner, MoveInfo)``: one ``swap_step`` at a uniformly drawn offset."""
+    def draw(key, owner):
+        k_off, k_u = jax.random.split(key)
+        u_pair, log_u = _uniforms(k_u, (2, n_blocks(owner.shape[0], stride) - 2, owner.shape[1]), data.times.dtype)
+        return jax.random.randint(k_off, (), 0, stride, jnp.int32), u_pair, log_u
+
+    step = partial(swap_step, data, theta, n_agents=n_agents, stride=stride, family=family)
+    return moves.kernel(step, draw)
+
+
 def sweep(data, theta, owner, rnd: SweepRandomness, *, n_agents: int, stride: int, family: str = "truncnorm",
           check_gaps: bool = True):
     """The s blocked steps in the order ``rnd.offsets``, then the single-site steps, then the tail-swap steps
-    (none unless ``n_swap`` > 0 in ``sweep_randomness``).  Returns (owner, StepInfo)."""
+    (none unless ``n_swap`` > 0 in ``sweep_randomness``).  Returns (owner, MoveInfo (N_MOVES, C), summed)."""
     n, c = owner.shape
-    zero = _zero_info(c)
+    tot = moves.zero_info(N_MOVES, (c,))
     if n_agents < 2:
-        return owner, zero
-
-    def scan(step, owner, tot, xs):
-        """Apply ``step(own, *x) -> (own, info)`` for each x of ``xs``, summing the infos."""
-        def body(carry, inp):
-            own, t = carry
-            own, info = step(own, *inp)
-            return (own, StepInfo(*(x + y for x, y in zip(t, info)))), None
-
-        return jax.lax.scan(body, (owner, tot), xs)[0]
-
+        return owner, tot
     kw = dict(n_agents=n_agents, family=family)
-    owner, tot = scan(lambda own, off, ux, lu: blocked_step(data, theta, own, off, ux, lu, stride=stride,
-                                                            check_gaps=check_gaps, **kw),
-                      owner, zero, (rnd.offsets, rnd.u_x, rnd.log_u))
+    owner, tot = moves.scan_moves(partial(blocked_step, data, theta, stride=stride, check_gaps=check_gaps, **kw),
+                                  owner, (rnd.offsets, rnd.u_x, rnd.log_u), tot)
     if rnd.sites.shape[0]:
-        owner, tot = scan(lambda own, site, ux, lu: blocked_step(data, theta, own, site, ux, lu, stride=n, **kw),
-                          owner, tot, (rnd.sites, rnd.u_x1, rnd.log_u1))
+        owner, tot = moves.scan_moves(partial(blocked_step, data, theta, stride=n, **kw),
+                                      owner, (rnd.sites, rnd.u_x1, rnd.log_u1), tot)
     if rnd.swap_offsets.shape[0]:
-        owner, tot = scan(lambda own, off, up, lu: swap_step(data, theta, own, off, up, lu, stride=stride, **kw),
-                          owner, tot, (rnd.swap_offsets, rnd.swap_u, rnd.swap_log_u))
+        owner, tot = moves.scan_moves(partial(swap_step, data, theta, stride=stride, **kw),
+                                      owner, (rnd.swap_offsets, rnd.swap_u, rnd.swap_log_u), tot)
     return owner, tot
+
+
+def sweep_kernel(data, theta, *, n_agents: int, stride: int, n_single: int = 1, n_swap: int = 0,
+                 family: str = "truncnorm"):
+    """``(key, OwnershipState) -> (OwnershipState, MoveInfo)``: one sweep (``sweep_randomness`` from the key),
+    then the log likelihood of the new ownership.  ``theta`` may be ``edge_tables(theta)``."""
+    def kern(key, state):
+        n, c = state.owner.shape
+        rnd = sweep_randomness(key, n, c, stride=stride, n_single=n_single, n_swap=n_swap, dtype=data.times.dtype)
+        own, info = sweep(data, theta, state.owner, rnd, n_agents=n_agents, stride=stride, family=family)
+        return OwnershipState(own, loglik(data, theta, own, n_agents, family)), info
+
+    return kern
 
 
 class EStepResult(NamedTuple):
@@ -322,53 +361,20 @@ def estep(key, owner, data: OwnershipData, theta: OwnershipParams, *, n_agents: 
           min_burnin: int = 1, max_burnin: int = 200) -> EStepResult:
     """Burn-in by the §2.1 heuristic, then K sweeps, each giving one sample per chain.
 
-    owner: (n, C) int32 starting ownership (e.g. the previous E-step's last sample).
-    One ``lax.while_loop`` over sweeps (burn-in phase, then sampling phase), so the
-    sweep is traced once.  Pure and jit-compiled: vmap it over independent
-    problems (restarts, the Level-Two grid).
+    owner: (n, C) int32 starting ownership (e.g. the previous E-step's last sample), C >= 1 chains.
+    Runs ``sweep_kernel`` on ``mcmc.runner.burn_in_and_draw`` (one ``lax.while_loop`` over
+    sweeps, burn-in then sampling, so the sweep is traced once).  Pure and jit-compiled:
+    vmap it over independent problems (restarts, the Level-Two grid).
     """
-    n, c = owner.shape
+    if owner.ndim != 2:
+        raise ValueError(f"owner must have shape (n, C), got {owner.shape}")
     stride = default_stride(n_agents) if stride is None else int(stride)
-    dtype = data.times.dtype
     tab = edge_tables(theta, family)
-    ll0 = loglik(data, tab, owner, n_agents, family)
-    trace0 = jnp.full((max_burnin + 1, c), jnp.nan, ll0.dtype).at[0].set(ll0)
-    zero = _zero_info(c)
-
-    class St(NamedTuple):
-        key: jax.Array
-        owner: jax.Array
-        ll: jax.Array
-        t: jax.Array  # burn-in sweeps done
-        burning: jax.Array
-        k: jax.Array  # samples taken
-        samples: jax.Array
-        sll: jax.Array
-        trace: jax.Array
-        tot: StepInfo
-
-    def cond(st):
-        return st.k < K
-
-    def body(st):
-        key, sub = jax.random.split(st.key)
-        rnd = sweep_randomness(sub, n, c, stride=stride, n_single=n_single, n_swap=n_swap, dtype=dtype)
-        own, info = sweep(data, tab, st.owner, rnd, n_agents=n_agents, stride=stride, family=family)
-        ll = loglik(data, tab, own, n_agents, family)
-        tot = StepInfo(*(a + b for a, b in zip(st.tot, info)))
-        t = st.t + st.burning.astype(jnp.int32)
-        stop = (t >= min_burnin) & ~(jnp.mean(ll) > jnp.mean(st.ll))
-        still = st.burning & ~stop & (t < max_burnin)
-        trace = jnp.where(st.burning, st.trace.at[jnp.minimum(t, max_burnin)].set(ll), st.trace)
-        # a sweep made in the sampling phase is a sample
-        kk = jnp.minimum(st.k, K - 1)
-        samples = jnp.where(st.burning, st.samples, st.samples.at[kk].set(own))
-        sll = jnp.where(st.burning, st.sll, st.sll.at[kk].set(ll))
-        k = st.k + (~st.burning).astype(jnp.int32)
-        return St(key, own, ll, t, still, k, samples, sll, trace, tot)
-
-    st0 = St(key, owner, ll0, jnp.int32(0), jnp.bool_(max_burnin > 0), jnp.int32(0),
-             jnp.zeros((K, n, c), owner.dtype), jnp.zeros((K, c), ll0.dtype), trace0, zero)
-    st = jax.lax.while_loop(cond, body, st0)
-    return EStepResult(st.samples, st.sll, st.trace, st.t, st.tot.proposed, st.tot.accepted, st.tot.candidates,
-                       st.tot.swap_proposed, st.tot.swap_accepted)
+    kern = sweep_kernel(data, tab, n_agents=n_agents, stride=stride, n_single=n_single, n_swap=n_swap,
+                        family=family)
+    state = OwnershipState(owner, loglik(data, tab, owner, n_agents, family))
+    st, (samples, sll), tot, n_burnin, trace = burn_in_and_draw(
+        lambda k, s, _: kern(k, s), key, state, None, Plateau(min_burnin, max_burnin), K, 1, counts=lambda i: i,
+        extract=tuple, trace_fn=lambda s: s.logdensity)
+    return EStepResult(samples, sll, trace, n_burnin, tot.proposed[EXCHANGE], tot.accepted[EXCHANGE],
+                       tot.candidates[EXCHANGE], tot.proposed[SWAP], tot.accepted[SWAP])

@@ -1,0 +1,320 @@
+"""One runner for the schedule every sampler repeats: tuning windows, burn-in, draws, a stop rule.
+
+A sampler supplies a kernel ``kernel(key, state, params) -> (state, info)``
+(``params`` is what the tuning adapts, e.g. the proposal scales; ``None`` for a
+kernel with nothing to tune) and small functions of its own:
+
+* ``counts(info)``: the pytree of counts a run sums over its steps (the sampling
+  phase's statistics; for tuning, an ``(accepted, proposed)`` pair, e.g.
+  :func:`acceptance_counts`);
+* ``extract(state)``: what a draw records (default: the state);
+* ``trace_fn(state)``: what the log-density trace records (default: mean log density
+  over the chains).
+
+The pieces (each jittable and vmappable; step counts may be traced integers):
+
+* :func:`run_steps`: ``n`` steps, step ``j`` with key ``fold_in(key, j)``;
+* :func:`tune`: windows of :func:`run_steps`, ``scale_adaptation`` after each;
+* :func:`draw`: ``n_draws`` draws, every ``thin`` steps;
+* :func:`burn_in_and_draw`: the thesis' Ch.3 §2.1 burn-in (steps are discarded until
+  the mean log density stops increasing, min/max bounded), then the draws, in one
+  ``while_loop`` (the kernel is traced once); step keys chain ``key, sub = split(key)``;
+* :func:`run`: tuning, then a fixed or :class:`Plateau` burn-in, then draws, with the
+  key split in three (tuning, burn-in, draws);
+* :func:`sample_until`: a host loop over jitted chunks of draws until max PSRF or
+  split R-hat over the chosen coordinates falls below a threshold (:class:`StopRule`).
+"""
+from __future__ import annotations
+
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import diagnostics
+from .adaptation import ScaleAdaptation
+
+__all__ = ["Tuning", "Plateau", "RunResult", "StopRule", "UntilResult", "acceptance_counts", "mean_logdensity",
+           "run_steps", "tune", "draw", "burn_in_and_draw", "run", "stop_rule", "sample_until", "chains_last"]
+
+
+def mean_logdensity(state):
+    """Mean of ``state.logdensity`` over every chain axis (a scalar)."""
+    return jnp.mean(state.logdensity)
+
+
+def acceptance_counts(move: int = 0, pool_axes=-1) -> Callable:
+    """``info -> (accepted, proposed)`` of move type ``move`` of an info with ``(n_moves, ...)`` fields.
+
+    pool_axes: the axes of ``info.accepted[move]`` summed (pooled), e.g. -1 for the trailing
+    chain axis of ``SweepInfo`` ``(n_moves, n_sites, chains)``; ``None`` keeps every axis.
+    """
+    if not isinstance(move, (int, np.integer)) or move < 0:
+        raise ValueError(f"move must be a non-negative integer, got {move!r}")
+
+    def counts(info):
+        a, p = info.accepted[move], info.proposed[move]
+        if pool_axes is None:
+            return a, p
+        return a.sum(pool_axes), p.sum(pool_axes)
+
+    return counts
+
+
+class Tuning(NamedTuple):
+    """Tuning phase: ``n_windows`` windows of ``window_steps`` steps, then ``adaptation.update``.
+
+    counts(info) -> (accepted, proposed), broadcastable to the adapted scale.
+    """
+
+    adaptation: ScaleAdaptation
+    n_windows: int
+    window_steps: int
+    counts: Callable = acceptance_counts()
+
+
+class Plateau(NamedTuple):
+    """Burn-in until ``score(state)`` stops increasing: the first step t >= min_steps with
+    score(t) <= score(t - 1) ends it (that step is discarded too); at most ``max_steps``."""
+
+    min_steps: int = 1
+    max_steps: int = 200
+    score: Callable = mean_logdensity
+
+
+class RunResult(NamedTuple):
+    state: object  # final state
+    params: object  # the (tuned) kernel parameters
+    draws: object  # extract(state) stacked over draws: (n_draws, ...)
+    stats: object  # counts summed over burn-in and draws
+    tune_trace: object  # trace_fn after each tuning window: (n_windows, ...)
+    burnin_trace: object  # fixed burn-in: (1, ...) after it; Plateau: (max_steps + 1, ...), start + each step, NaN after
+    n_burnin: object  # burn-in steps made
+
+
+def _check_count(name, v, minimum):
+    if isinstance(v, (bool, np.bool_)):
+        raise ValueError(f"{name} must be an integer, got {v!r}")
+    if isinstance(v, (int, np.integer)):
+        if v < minimum:
+            raise ValueError(f"{name} must be >= {minimum}, got {v}")
+        return
+    if not isinstance(v, jax.Array) or v.ndim != 0 or not jnp.issubdtype(v.dtype, jnp.integer):
+        raise ValueError(f"{name} must be an integer (or a traced integer scalar), got {v!r}")
+
+
+def _zero_counts(kernel, counts, key, state, params):
+    """Zeros shaped like ``counts(info)`` (abstract evaluation: nothing runs)."""
+    shape = jax.eval_shape(lambda k, s, p: counts(kernel(k, s, p)[1]), key, state, params)
+    return jax.tree_util.tree_map(lambda x: jnp.zeros(x.shape, x.dtype), shape)
+
+
+def _add(a, b):
+    return jax.tree_util.tree_map(jnp.add, a, b)
+
+
+def run_steps(kernel, key, state, params, n_steps, counts, zero=None):
+    """``n_steps`` kernel steps (step ``j`` uses ``fold_in(key, j)``); returns (state, summed counts)."""
+    _check_count("n_steps", n_steps, 0)
+    zero = _zero_counts(kernel, counts, key, state, params) if zero is None else zero
+
+    def body(j, carry):
+        st, tot = carry
+        st, info = kernel(jax.random.fold_in(key, j), st, params)
+        return st, _add(tot, counts(info))
+
+    return jax.lax.fori_loop(0, n_steps, body, (state, zero))
+
+
+def tune(kernel, key, state, params, tuning: Tuning, trace_fn=mean_logdensity):
+    """Tuning windows; returns (state, adaptation state, trace_fn after each window)."""
+    _check_count("tuning.n_windows", tuning.n_windows, 0)
+    _check_count("tuning.window_steps", tuning.window_steps, 1)
+    adapt = tuning.adaptation
+    ad0 = adapt.init(params)
+    zero = _zero_counts(kernel, tuning.counts, key, state, ad0.scale)
+
+    def window(carry, k):
+        st, ad = carry
+        st, (acc, prop) = run_steps(kernel, k, st, ad.scale, tuning.window_steps, tuning.counts, zero)
+        ad = adapt.update(ad, acc, prop)
+        return (st, ad), trace_fn(st)
+
+    (state, ad), trace = jax.lax.scan(window, (state, ad0), jax.random.split(key, tuning.n_windows))
+    return state, ad, trace
+
+
+def draw(kernel, key, state, params, n_draws: int, thin, counts, extract=lambda s: s, zero=None):
+    """``n_draws`` draws, one after every ``thin`` steps (``thin`` may be traced; 0 repeats the state).
+
+    Returns (state, draws stacked on a leading axis, summed counts)."""
+    _check_count("n_draws", n_draws, 0)
+    _check_count("thin", thin, 0)
+    zero = _zero_counts(kernel, counts, key, state, params) if zero is None else zero
+
+    def body(st, k):
+        st, c = run_steps(kernel, k, st, params, thin, counts, zero)
+        return st, (extract(st), c)
+
+    state, (draws, c) = jax.lax.scan(body, state, jax.random.split(key, n_draws))
+    return state, draws, jax.tree_util.tree_map(lambda x: x.sum(0), c)
+
+
+class _Loop(NamedTuple):
+    key: jax.Array
+    state: object
+    score: jax.Array
+    t: jax.Array  # burn-in steps done
+    burning: jax.Array
+    j: jax.Array  # sampling steps done
+    draws: object
+    trace: jax.Array
+    tot: object
+
+
+def burn_in_and_draw(kernel, key, state, params, plateau: Plateau, n_draws: int, thin: int, counts,
+                     extract=lambda s: s, trace_fn=mean_logdensity, zero=None):
+    """Plateau burn-in, then ``n_draws`` draws every ``thin`` steps, in one ``while_loop``.
+
+    Step keys: ``key, sub = split(key)`` per step, ``sub`` to the kernel.  Returns
+    (state, draws, summed counts over burn-in and draws, burn-in steps, burn-in trace).
+    """
+    _check_count("plateau.min_steps", plateau.min_steps, 0)
+    _check_count("plateau.max_steps", plateau.max_steps, 0)
+    _check_count("n_draws", n_draws, 1)
+    _check_count("thin", thin, 1)
+    if plateau.min_steps > plateau.max_steps:
+        raise ValueError(f"plateau.min_steps ({plateau.min_steps}) must be <= max_steps ({plateau.max_steps})")
+    max_steps = int(plateau.max_steps)
+    zero = _zero_counts(kernel, counts, key, state, params) if zero is None else zero
+    tr0 = jnp.asarray(trace_fn(state))
+    trace0 = jnp.full((max_steps + 1,) + tr0.shape, jnp.nan, tr0.dtype).at[0].set(tr0)
+    one = jax.eval_shape(extract, state)
+    draws0 = jax.tree_util.tree_map(lambda x: jnp.zeros((n_draws,) + x.shape, x.dtype), one)
+
+    def body(lp: _Loop):
+        key, sub = jax.random.split(lp.key)
+        st, info = kernel(sub, lp.state, params)
+        score = plateau.score(st)
+        t = lp.t + lp.burning.astype(jnp.int32)
+        stop = (t >= plateau.min_steps) & ~(score > lp.score)
+        still = lp.burning & ~stop & (t < max_steps)
+        trace = jnp.where(lp.burning, lp.trace.at[jnp.minimum(t, max_steps)].set(trace_fn(st)), lp.trace)
+        # a step of the sampling phase; every thin-th is a draw
+        keep = ~lp.burning & ((lp.j + 1) % thin == 0)
+        d = jnp.minimum(lp.j // thin, n_draws - 1)
+        draws = jax.tree_util.tree_map(lambda buf, x: jnp.where(keep, buf.at[d].set(x), buf), lp.draws, extract(st))
+        j = lp.j + (~lp.burning).astype(jnp.int32)
+        return _Loop(key, st, score, t, still, j, draws, trace, _add(lp.tot, counts(info)))
+
+    lp0 = _Loop(key, state, plateau.score(state), jnp.int32(0), jnp.bool_(max_steps > 0), jnp.int32(0), draws0,
+                trace0, zero)
+    lp = jax.lax.while_loop(lambda lp: lp.j < n_draws * thin, body, lp0)
+    return lp.state, lp.draws, lp.tot, lp.t, lp.trace
+
+
+def run(kernel, key, state, params=None, *, n_draws: int, thin=1, burn_in=0, tuning: Tuning | None = None,
+        counts: Callable = acceptance_counts(), extract=lambda s: s, trace_fn=mean_logdensity) -> RunResult:
+    """Tuning (optional), burn-in (``int`` steps, may be traced, or a :class:`Plateau`), then draws.
+
+    The key is split in three: tuning, burn-in, draws (a Plateau burn-in and its draws share
+    one loop and the burn-in key).  Jittable and vmappable.
+    """
+    if tuning is not None and not isinstance(tuning, Tuning):
+        raise ValueError(f"tuning must be a Tuning or None, got {type(tuning).__name__}")
+    k_tune, k_burn, k_draw = jax.random.split(key, 3)
+    if tuning is not None:
+        state, ad, tune_trace = tune(kernel, k_tune, state, params, tuning, trace_fn)
+        params = ad.scale
+    else:
+        tr = jnp.asarray(trace_fn(state))
+        tune_trace = jnp.zeros((0,) + tr.shape, tr.dtype)
+    zero = _zero_counts(kernel, counts, key, state, params)
+    if isinstance(burn_in, Plateau):
+        state, draws, stats, n_burnin, burn_trace = burn_in_and_draw(
+            kernel, k_burn, state, params, burn_in, n_draws, thin, counts, extract, trace_fn, zero)
+    else:
+        _check_count("burn_in", burn_in, 0)
+        state, stats = run_steps(kernel, k_burn, state, params, burn_in, counts, zero)
+        burn_trace = jnp.asarray(trace_fn(state))[None]
+        state, draws, c = draw(kernel, k_draw, state, params, n_draws, thin, counts, extract, zero)
+        stats, n_burnin = _add(stats, c), burn_in
+    return RunResult(state, params, draws, stats, tune_trace, burn_trace, n_burnin)
+
+
+# ---------------------------------------------------------------------------
+# Stop rule (host loop over jitted chunks of draws)
+# ---------------------------------------------------------------------------
+
+def chains_last(draws) -> np.ndarray:
+    """(draw, ..., chain) draws -> (chain, draw, event) for the diagnostics (chains in the trailing axis)."""
+    x = np.asarray(draws)
+    if x.ndim < 2:
+        raise ValueError(f"draws must have a draw axis and a trailing chain axis, got shape {x.shape}")
+    x = np.moveaxis(x, -1, 0)  # (chain, draw, ...)
+    return x.reshape(x.shape[0], x.shape[1], -1)
+
+
+_DIAGNOSTICS = {"psrf": (diagnostics.psrf, 1.2), "split_rhat": (diagnostics.split_rhat, 1.01)}
+
+
+class StopRule(NamedTuple):
+    """Stop when ``max(diagnostic(select(draws))) < threshold`` (see :func:`stop_rule`)."""
+
+    diagnostic: str
+    threshold: float
+    select: Callable
+    chunk_draws: int
+    max_draws: int
+
+
+def stop_rule(diagnostic: str = "psrf", threshold: float | None = None, select: Callable = chains_last,
+              chunk_draws: int = 100, max_draws: int = 10_000) -> StopRule:
+    """Ch.7 §3.4: max classic PSRF (default threshold 1.2) or rank-normalised split R-hat (1.01).
+
+    select(draws) -> (chain, draw, *event) array of the coordinates checked, from the draws
+    stacked so far (the extract output with a leading draw axis).  Draws are taken
+    ``chunk_draws`` at a time up to ``max_draws``.
+    """
+    if diagnostic not in _DIAGNOSTICS:
+        raise ValueError(f"diagnostic must be one of {tuple(_DIAGNOSTICS)}, got {diagnostic!r}")
+    threshold = _DIAGNOSTICS[diagnostic][1] if threshold is None else threshold
+    if isinstance(threshold, bool) or not isinstance(threshold, (int, float)) or not threshold > 1.0:
+        raise ValueError(f"threshold must be a number > 1, got {threshold!r}")
+    if not callable(select):
+        raise ValueError("select must be callable")
+    _check_count("chunk_draws", chunk_draws, 4)
+    _check_count("max_draws", max_draws, chunk_draws)
+    return StopRule(diagnostic, float(threshold), select, int(chunk_draws), int(max_draws))
+
+
+class UntilResult(NamedTuple):
+    state: object
+    draws: object  # every draw taken, stacked on the leading axis
+    stats: object  # counts summed over every step
+    values: list  # the max diagnostic after each chunk
+    converged: bool
+
+
+def sample_until(kernel, key, state, params, rule: StopRule, *, thin: int = 1, counts: Callable = acceptance_counts(),
+                 extract=lambda s: s) -> UntilResult:
+    """Draw in chunks (chunk ``i`` with key ``fold_in(key, i)``, one compiled chunk function) until the rule
+    holds or ``rule.max_draws`` draws are taken."""
+    if not isinstance(rule, StopRule):
+        raise ValueError(f"rule must be a StopRule (see stop_rule), got {type(rule).__name__}")
+    _check_count("thin", thin, 1)
+    fn = _DIAGNOSTICS[rule.diagnostic][0]
+    chunk = jax.jit(lambda k, s: draw(kernel, k, s, params, rule.chunk_draws, thin, counts, extract))
+    parts, stats, values = [], None, []
+    converged = False
+    while len(parts) * rule.chunk_draws < rule.max_draws:
+        state, d, c = chunk(jax.random.fold_in(key, len(parts)), state)
+        parts.append(jax.tree_util.tree_map(np.asarray, d))
+        stats = c if stats is None else _add(stats, c)
+        drawn = jax.tree_util.tree_map(lambda *xs: np.concatenate(xs), *parts)
+        values.append(float(np.max(fn(rule.select(drawn)))))
+        if values[-1] < rule.threshold:  # nan (a constant coordinate) keeps drawing
+            converged = True
+            break
+    return UntilResult(state, drawn, stats, values, converged)
