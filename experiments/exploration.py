@@ -26,10 +26,15 @@
 * ``cover_time`` -- Fig. 5.12: steps to edge coverage per strategy along
   ``sweep.x: n_nodes``; ``cover_time.png``.
 
-Every output directory also gets ``config.resolved.yaml``.  Seeds: trial ``t``
-of a world with ``n`` nodes and edge ratio ``q`` uses world seed
-``[seed, n, round(1000 q), t]`` and walk seed ``[seed, n, round(1000 q), t, 1]``
-(the same worlds and starts for every strategy and N: common random numbers).
+Every output directory also gets ``config.resolved.yaml``.  ``targets`` become
+``checks`` in ``summary.json``: ``solved_min`` (single: a fraction; sweep: a list
+of ``{n_nodes, x, min}``), ``runtime_max_s``, ``weighted_ge_dst`` and
+``weighted_not_worse_p`` (dst_vs_beam: the one-sided exact McNemar test of
+"weighted worse" does not reject at that level), and ``not_reproduced``
+(check name -> reading: a thesis figure reported as not reproduced; its check
+keeps its verdict and carries the reading).  The trials and their seeds are
+:mod:`sensorcal_jax.exploration.trials`' (the same worlds and starts for every
+strategy and N: common random numbers).
 """
 from __future__ import annotations
 

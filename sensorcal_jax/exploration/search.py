@@ -140,7 +140,8 @@ def _run(degrees, actions, method, select, params, truth=None, max_models=None, 
             alpha = m.alpha
             v = owner[cur]
             o = off[v]
-            out = o + (cur - o + r) % deg[v]  # hypotheses.leaving_dart, inlined
+            D = deg[v]
+            out = o + (cur - o + r) % D
             e = alpha[out]
             if e >= 0:
                 if deg[owner[e]] == d:
@@ -152,17 +153,33 @@ def _run(degrees, actions, method, select, params, truth=None, max_models=None, 
                 continue
             lazy = True
             nv = len(off)
-            targets = match_targets(m, v, d)
-            if planar and targets:
-                # joining two stubs keeps the map planar iff they lie on the same face
-                face = _face_darts(alpha, owner, off, deg, out)
-                targets = [x for x in targets if x in face]
+            nd2 = m.nd - 2
             is_true = pi == ti
-            for x in targets:
-                item = (nv, m.nd - 2, pi, MATCH, out, x)
-                app(item)
-                if is_true and tdec[0] == "match" and tdec[1] == x:
-                    tc = item
+            same = m.bydeg.get(d)
+            if not same:
+                pass
+            elif planar:
+                # joining two stubs keeps the map planar iff they lie on the same face
+                targets = match_targets(m, v, d)
+                face = _face_darts(alpha, owner, off, deg, out) if targets else ()
+                for x in targets:
+                    if x in face:
+                        item = (nv, nd2, pi, MATCH, out, x)
+                        app(item)
+                        if is_true and tdec[0] == "match" and tdec[1] == x:
+                            tc = item
+            else:  # match_targets, inlined: the hot path
+                nbrs = {owner[alpha[o + i]] for i in range(D) if alpha[o + i] >= 0}
+                nbrs.add(v)
+                for u in same:
+                    if u not in nbrs:
+                        ou = off[u]
+                        for j in range(d):
+                            if alpha[ou + j] < 0:
+                                item = (nv, nd2, pi, MATCH, out, ou + j)
+                                app(item)
+                                if is_true and tdec[0] == "match" and tdec[1] == ou + j:
+                                    tc = item
             item = (nv + 1, m.nd + d - 2, pi, NEW, out, -1)
             app(item)
             if is_true and tdec[0] == "new":
