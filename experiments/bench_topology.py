@@ -22,7 +22,7 @@ observations.
     are NOT counted).  The machine is shared, so the phases are interleaved
     (segments round-robin).
 (b) Level-One runs (``infer_topology``, K = 20, ln_ssl = -10, true N = 4,
-    one chain) on G graphs: Hamming error per directed edge (threshold 0.1),
+    n_chains=1) on G graphs: Hamming error per directed edge (``THRESHOLD``),
     Err_A, delay MSE (our definition, see ``topology.metrics``), EM
     iterations, wall time (the first run includes jit compilation, reported
     separately), and the share of the true agent transitions (pairs of
@@ -31,7 +31,7 @@ observations.
     with 4 tail-swap steps per sweep (``n_swap=4``, our addition).
 
 (c) The whole Level-Two grid on one more graph (same size, 8000 observations):
-    N in 2..7 x ln SSL in -7..-2, K = 20, n_swap = 4, Q_simp with the library's
+    N in 2..7 x ln SSL in -7..-2, K = 20, n_swap = 4, n_chains=1, Q_simp with the library's
     default reading; wall time in all (compilation included: the first cell of
     each N compiles), the selected cell and its Hamming error.
 
@@ -153,8 +153,8 @@ def bench_level_one(cfg: dict, seed: int, n_swap: int = 0) -> list:
     for gi in range(cfg["graphs"]):
         g, tr, pos = _world(seed + 1000 + gi, 12, 4, cfg["n_obs"])
         t0 = time.perf_counter()
-        res = infer_topology(tr, n_agents=4, ln_ssl=-10.0, K=20, seed=gi, max_iter=cfg["max_iter"], positions=pos,
-                             n_swap=n_swap)
+        res = infer_topology(tr, 4, -10.0, seed=gi, positions=pos, K=20, max_iter=cfg["max_iter"], n_swap=n_swap,
+                             n_chains=1)
         wall = time.perf_counter() - t0
         met = res.metrics(g)
         rows.append({
@@ -178,8 +178,8 @@ def bench_level_two(cfg: dict, seed: int, batch: bool = False) -> dict:
 
     g, tr, pos = _world(seed + 2000, 12, 4, cfg["n_obs"])
     t0 = time.perf_counter()
-    l2 = level_two(tr, list(range(2, 8)), [-7.0, -6.0, -5.0, -4.0, -3.0, -2.0], K=20, seed=seed,
-                   max_iter=cfg["max_iter"], n_swap=4, batch=batch)
+    l2 = level_two(tr, list(range(2, 8)), [-7.0, -6.0, -5.0, -4.0, -3.0, -2.0], seed=seed, batch=batch, K=20,
+                   max_iter=cfg["max_iter"], n_swap=4, n_chains=1)
     wall = time.perf_counter() - t0
     best = l2.best
     met = best.metrics(g)

@@ -10,22 +10,22 @@ import numpy as np
 import pytest
 
 from sensorcal_jax.mcmc.diagnostics import psrf
-from sensorcal_jax.sim.planar_graphs import random_planar_graph
-from sensorcal_jax.sim.traffic import graph_from_undirected, simulate_traffic
 from sensorcal_jax.topology import THRESHOLD, MCEMSettings, TopologyResult, edge_rhat, infer_topology
 from sensorcal_jax.topology.metrics import max_edge_rhat
 
-# a tiny problem: 5-node planar graph, 2 agents, 600 observations; K = 6, 4 EM iterations
+# the tiny problem: 5-node planar graph, 2 agents, 600 observations; K = 6, 4 EM iterations
 SMALL = MCEMSettings(K=6, max_iter=4)
 
 
 @pytest.fixture(scope="module")
 def small():
-    rng = np.random.default_rng(3)
-    pos, und = random_planar_graph(5, edge_ratio=1.5, rng=rng)
-    g = graph_from_undirected(pos * 100.0, und)
-    tr = simulate_traffic(g, 2, 600, rng=rng)
-    return g, tr, pos, infer_topology(tr, 2, -10.0, SMALL, seed=4, positions=pos)
+    """(true graph, events, positions, result) of the tiny problem, simulated by the driver."""
+    from experiments import topology as T
+
+    cfg = T.resolve_config({"seed": 3, "data": {"n_nodes": 5, "edge_ratio": 1.5, "n_agents": 2,
+                                                "n_observations": 600}})
+    ev, g, pos = T._world(cfg, 0)
+    return g, ev, pos, infer_topology(ev, 2, -10.0, SMALL, seed=4, positions=pos)
 
 
 @pytest.mark.parametrize("kw, match", [
