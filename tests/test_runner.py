@@ -226,3 +226,23 @@ def test_move_infos_compose():
     np.testing.assert_array_equal(np.asarray(x2), [1.0, 1.0])
     with pytest.raises(ValueError, match="move"):
         move_info(2, 2, 0, 0, 0)
+
+
+def test_vmapped_restarts_with_the_stop_rule():
+    """Restarts on a leading axis (vmap_kernel): restart r equals the unbatched kernel with split(key, R)[r], and
+    the stop rule reads them as chains (select puts the restart axis first)."""
+    algo, kern = _bimodal(25.0)
+    R = 3
+    x0 = jnp.asarray(25.0 + np.random.default_rng(2).normal(size=(R, 1, 1, 2)), jnp.float32)
+    states = jax.vmap(algo.init)(x0)
+    vk = runner.vmap_kernel(kern)
+    out, info = vk(jax.random.key(4), states, jnp.ones(1))
+    one, _ = kern(jax.random.split(jax.random.key(4), R)[2], algo.init(x0[2]), jnp.ones(1))
+    np.testing.assert_array_equal(np.asarray(out.position[2]), np.asarray(one.position))
+    assert info.accepted.shape == (R, 1, 1, 2)
+    # (draw, R, 1, 1, 2) -> chains = R x 2 trailing chains
+    select = lambda d: np.moveaxis(np.asarray(d)[:, :, 0, 0, :], 0, -1).reshape(R * 2, -1)[..., None]
+    res = runner.sample_until(vk, jax.random.key(5), states, jnp.ones(1),
+                              runner.stop_rule("psrf", select=select, chunk_draws=40, max_draws=120), thin=3,
+                              counts=runner.acceptance_counts(0, pool_axes=None), extract=lambda s: s.position)
+    assert res.converged and res.draws.shape[1:] == (R, 1, 1, 2)

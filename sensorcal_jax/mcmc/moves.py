@@ -37,8 +37,9 @@ def move_info(move: int, n_moves: int, accepted, proposed, candidates) -> MoveIn
     if not 0 <= move < n_moves:
         raise ValueError(f"move must be in [0, n_moves = {n_moves}), got {move}")
 
-    def row(x):
-        return jnp.zeros((n_moves,) + x.shape, x.dtype).at[move].set(x)
+    def row(x):  # elementwise (fuses with the sum of a scan of moves), not a scatter
+        hot = (jnp.arange(n_moves) == move).reshape((n_moves,) + (1,) * x.ndim)
+        return jnp.where(hot, x[None], jnp.zeros((), x.dtype))
 
     counts = jnp.broadcast_arrays(jnp.asarray(accepted), jnp.asarray(proposed), jnp.asarray(candidates))
     return MoveInfo(*(row(x) for x in counts))

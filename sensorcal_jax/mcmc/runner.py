@@ -21,6 +21,7 @@ The pieces (each jittable and vmappable; step counts may be traced integers):
   ``while_loop`` (the kernel is traced once); step keys chain ``key, sub = split(key)``;
 * :func:`run`: tuning, then a fixed or :class:`Plateau` burn-in, then draws, with the
   key split in three (tuning, burn-in, draws);
+* :func:`vmap_kernel`: independent restarts (a leading axis of the state) as one kernel;
 * :func:`sample_until`: a host loop over jitted chunks of draws until max PSRF or
   split R-hat over the chosen coordinates falls below a threshold (:class:`StopRule`).
 """
@@ -36,7 +37,8 @@ from . import diagnostics
 from .adaptation import ScaleAdaptation
 
 __all__ = ["Tuning", "Plateau", "RunResult", "StopRule", "UntilResult", "acceptance_counts", "mean_logdensity",
-           "run_steps", "tune", "draw", "burn_in_and_draw", "run", "stop_rule", "sample_until", "chains_last"]
+           "run_steps", "tune", "draw", "burn_in_and_draw", "run", "stop_rule", "sample_until", "chains_last",
+           "vmap_kernel"]
 
 
 def mean_logdensity(state):
@@ -91,6 +93,17 @@ class RunResult(NamedTuple):
     tune_trace: object  # trace_fn after each tuning window: (n_windows, ...)
     burnin_trace: object  # fixed burn-in: (1, ...) after it; Plateau: (max_steps + 1, ...), start + each step, NaN after
     n_burnin: object  # burn-in steps made
+
+
+def vmap_kernel(kernel, params_axis=None):
+    """Kernel over a leading restart axis of the state: restart ``r`` steps with ``split(key, R)[r]``.
+
+    params_axis: ``None`` (one ``params`` shared by every restart) or 0 (per restart)."""
+    def step(key, state, params):
+        n = jax.tree_util.tree_leaves(state)[0].shape[0]
+        return jax.vmap(kernel, in_axes=(0, 0, params_axis))(jax.random.split(key, n), state, params)
+
+    return step
 
 
 def _check_count(name, v, minimum):

@@ -17,7 +17,9 @@ over the trailing chain axes, so the same function serves one chain
 independent problems (trials, restarts, grid points).
 
 States and infos are NamedTuples (pytrees), kernels are pure functions, in the
-style of ``blackjax.mcmc.random_walk``.  Randomness for a sweep is drawn up
+style of ``blackjax.mcmc.random_walk``: :func:`single_site` returns the
+``SamplingAlgorithm(init, step)`` pair (``init`` computes the log density,
+``step`` is the sweep of :func:`build_sweep`); ``mcmc.runner`` runs it.  Randomness for a sweep is drawn up
 front by :func:`sweep_randomness`, so a plain NumPy reference fed with the same
 draws must reproduce the chain exactly (see ``tests/test_single_site.py``).
 """

@@ -47,10 +47,14 @@ masked max/min reductions for the two agents involved, all vectorised) and
 makes ~n/s proposals; the default stride s = ceil(N ln(20 N)) + 1 makes a gap miss
 some agent with probability ~ N exp(-s/N) ~ 5% for agents interleaved at random.
 
-The burn-in heuristic of §2.1: sweeps are discarded until the log likelihood
-(mean over chains) stops increasing, i.e. the first sweep t >= min_burnin
-with mean L(t) <= mean L(t-1), capped at max_burnin; then K sweeps give K
-samples per chain.
+Kernels: ``blocked_step`` / ``swap_step`` take their random numbers explicitly
+(for the NumPy replay) and return ``mcmc.moves.MoveInfo`` counts in rows
+``EXCHANGE`` / ``SWAP``; ``exchange_kernel`` / ``swap_kernel`` / ``sweep_kernel``
+are the ``(key, state) -> (state, info)`` kernels.  ``estep`` runs
+``sweep_kernel`` on ``mcmc.runner.burn_in_and_draw``: the burn-in heuristic of
+§2.1 (sweeps are discarded until the log likelihood, mean over chains, stops
+increasing, i.e. the first sweep t >= min_burnin with mean L(t) <= mean L(t-1),
+capped at max_burnin), then K sweeps give K samples per chain.
 """
 from __future__ import annotations
 
@@ -62,7 +66,6 @@ import jax
 import jax.numpy as jnp
 
 from ..mcmc import moves
-from ..mcmc.moves import MoveInfo
 from ..mcmc.runner import Plateau, burn_in_and_draw
 from ..models.ownership import OwnershipData, OwnershipParams, edge_tables, loglik, move_delta, swap_delta
 
