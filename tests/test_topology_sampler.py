@@ -319,3 +319,16 @@ def test_estep_runs_several_chains_like_one():
     assert np.all(np.asarray(res.proposed) > 0) and np.all(np.asarray(res.swap_proposed) > 0)
     with pytest.raises(ValueError, match="owner"):
         sp.estep(jax.random.key(0), own[:, 0], dj, th, n_agents=n_agents, K=4)
+
+
+def test_estep_traces_the_sweep_once(monkeypatch):
+    """Burn-in and sampling share one while_loop: one trace of the sweep per compilation."""
+    calls = []
+    real = sp.sweep
+    monkeypatch.setattr(sp, "sweep", lambda *a, **k: calls.append(1) or real(*a, **k))
+    rng = np.random.default_rng(5)
+    n, m = 37, 3  # a shape no other test compiles
+    dj = ow.make_data(np.sort(rng.uniform(0, 40, n)), rng.integers(0, m, n), m)
+    own = jnp.asarray(rng.integers(0, 2, (n, 2)), jnp.int32)
+    sp.estep.lower(jax.random.key(0), own, dj, ow.initial_params(m, 2.0, 2.0, -6.0), n_agents=2, K=3, stride=5)
+    assert len(calls) == 1

@@ -366,7 +366,7 @@ def estep(key, owner, data: OwnershipData, theta: OwnershipParams, *, n_agents: 
 
     owner: (n, C) int32 starting ownership (e.g. the previous E-step's last sample), C >= 1 chains.
     Runs ``sweep_kernel`` on ``mcmc.runner.burn_in_and_draw`` (one ``lax.while_loop`` over
-    sweeps, burn-in then sampling, so the sweep is traced once).  Pure and jit-compiled:
+    sweeps, burn-in then sampling; with the zero counts given, the sweep is traced once).  Pure and jit-compiled:
     vmap it over independent problems (restarts, the Level-Two grid).
     """
     if owner.ndim != 2:
@@ -378,6 +378,6 @@ def estep(key, owner, data: OwnershipData, theta: OwnershipParams, *, n_agents: 
     state = OwnershipState(owner, loglik(data, tab, owner, n_agents, family))
     st, (samples, sll), tot, n_burnin, trace = burn_in_and_draw(
         lambda k, s, _: kern(k, s), key, state, None, Plateau(min_burnin, max_burnin), K, 1, counts=lambda i: i,
-        extract=tuple, trace_fn=lambda s: s.logdensity)
+        extract=tuple, trace_fn=lambda s: s.logdensity, zero=moves.zero_info(N_MOVES, owner.shape[1:]))
     return EStepResult(samples, sll, trace, n_burnin, tot.proposed[EXCHANGE], tot.accepted[EXCHANGE],
                        tot.candidates[EXCHANGE], tot.proposed[SWAP], tot.accepted[SWAP])
