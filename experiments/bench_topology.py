@@ -109,7 +109,7 @@ def bench_proposals(cfg: dict, seed: int) -> dict:
             def body(o, k):
                 rnd = sp.sweep_randomness(k, n, C, stride=stride, n_single=1)
                 o, info = sp.sweep(data, tab, o, rnd, n_agents=N, stride=stride)
-                return o, info.proposed.sum()
+                return o, info.proposed[sp.EXCHANGE].sum()
             o, p = jax.lax.scan(body, own, jax.random.split(key, cfg["jax_sweeps"]))
             return o, p.sum()
         own0 = jnp.asarray(np.repeat(start[:, None], C, 1), jnp.int32)

@@ -329,7 +329,7 @@ def localize_batch(problems, model: MeasurementModel | None = None, settings: PS
     n = probs[0].n_nodes
     if any(p.n_nodes != n for p in probs):
         raise ValueError("localize_batch: all problems in a batch must have the same number of nodes")
-    ln = model.kind == "lognormal"
+    ln = model.log_readings
     prepped0 = [prepare_problem(p, settings, lognormal=ln) for p in probs]
     k_pad = max(int(pp.data.nbr.shape[1]) for pp in prepped0)
     kc_pad = max(int(pp.data.cnbr.shape[1]) for pp in prepped0)
