@@ -3,12 +3,14 @@ from __future__ import annotations
 
 import argparse
 import copy
+import math
 import os
+import sys
 
 import yaml
 
 __all__ = ["load_config", "merge_defaults", "ConfigError", "driver_parser", "config_from_args", "json_default",
-           "enable_compile_cache"]
+           "enable_compile_cache", "run_driver", "print_aggregate", "print_checks"]
 
 
 class ConfigError(ValueError):
@@ -111,3 +113,41 @@ def enable_compile_cache():
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
     except Exception:  # an unwritable home must not stop a run
         pass
+
+
+def run_driver(prog: str, doc: str | None, config_dir: str, resolve, run, report, argv=None, *,
+               workers: bool = False, jax: bool = True) -> int:
+    """The ``main`` of every driver: parse, resolve the config, ``run(cfg, out, progress)``, ``report(summary, out)``.
+
+    Exit status 0; 2 with one ``error:`` line for a bad config or bad data (any ValueError); 130 on Ctrl-C.
+    ``jax=False`` skips the JAX compile cache (drivers that never import JAX).
+    """
+    args = driver_parser(prog, doc, config_dir, workers=workers).parse_args(argv)
+    try:
+        cfg, out = config_from_args(args, resolve)
+        if jax:
+            enable_compile_cache()
+        summary = run(cfg, out, progress=not args.quiet)
+    except ValueError as e:  # ConfigError and the library's data validation errors
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted: no summary written for the unfinished run", file=sys.stderr)
+        return 130
+    report(summary, out)
+    return 0
+
+
+def print_aggregate(agg: dict, keys, width: int = 24):
+    """One ``key = value`` line per aggregate figure present (None and NaN skipped)."""
+    for k in keys:
+        v = agg.get(k)
+        if v is not None and not (isinstance(v, float) and math.isnan(v)):
+            print(f"  {k:>{width}s} = {v:.4g}")
+
+
+def print_checks(checks: dict | None, indent: str = "  "):
+    """One line per target check; a check marked not reproduced carries its reading."""
+    for k, c in (checks or {}).items():
+        note = "" if "reading" not in c else f" -- thesis target reported as not reproduced: {c['reading']}"
+        print(f"{indent}check {k}: {'PASS' if c['pass'] else 'FAIL'} ({c['value']}, target {c['target']}){note}")

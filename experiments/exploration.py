@@ -48,7 +48,7 @@ import time
 
 import yaml
 
-from experiments._config import ConfigError, config_from_args, driver_parser, json_default, merge_defaults
+from experiments._config import ConfigError, json_default, merge_defaults, print_checks, run_driver
 from sensorcal_jax.exploration import trials
 from sensorcal_jax.exploration.search import METHODS
 
@@ -466,19 +466,8 @@ def run(cfg: dict, out_dir: str, progress: bool = True) -> dict:
 
 
 def main(argv=None):
-    args = driver_parser("python -m experiments.exploration", __doc__, "configs/exploration/",
-                         workers=True).parse_args(argv)
-    try:
-        cfg, out = config_from_args(args, resolve_config)
-        summary = run(cfg, out, progress=not args.quiet)
-    except ValueError as e:  # ConfigError and world validation errors
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
-    _print_summary(summary, out)
-    return 0
+    return run_driver("python -m experiments.exploration", __doc__, "configs/exploration/", resolve_config, run,
+                      _print_summary, argv, workers=True, jax=False)
 
 
 _ROW_LINE = {
@@ -509,9 +498,7 @@ def _print_summary(s, out):
     else:
         for r in s["results"]:
             print(_ROW_LINE[s["experiment"]](r, s))
-    for k, c in (s.get("checks") or {}).items():
-        note = "" if "reading" not in c else f" -- thesis target reported as not reproduced: {c['reading']}"
-        print(f"check {k}: {c['value']} (target {c['target']}): {'PASS' if c['pass'] else 'FAIL'}{note}")
+    print_checks(s.get("checks"), indent="")
     print(f"wrote {out}")
 
 

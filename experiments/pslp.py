@@ -20,8 +20,8 @@ from dataclasses import fields
 import numpy as np
 import yaml
 
-from experiments._config import (ConfigError, config_from_args, driver_parser, enable_compile_cache, json_default,
-                                  merge_defaults)
+from experiments._config import (ConfigError, json_default, merge_defaults, print_aggregate, print_checks,
+                                  run_driver)
 
 def _defaults():
     from sensorcal_jax.localization.pslp import PSLPSettings
@@ -307,29 +307,17 @@ def run(cfg: dict, out_dir: str, progress: bool = True) -> dict:
     return summary
 
 
-def main(argv=None):
-    args = driver_parser("python -m experiments.pslp", __doc__, "configs/pslp/").parse_args(argv)
-    try:
-        cfg, out = config_from_args(args, resolve_config)
-        enable_compile_cache()
-        summary = run(cfg, out, progress=not args.quiet)
-    except ValueError as e:  # ConfigError and data validation errors
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("interrupted: no summary written for the unfinished run", file=sys.stderr)
-        return 130
-    agg = summary.get("aggregate", {})
-    keys = ["mean_error", "initial_error", "final_initial_ratio", "worst_lt5_fraction", "ideal_worst_lt5_expected",
-            "rmse", "crlb_rmse", "rmse_over_crlb", "coverage_90"]
+def _report(summary, out):
     print(f"wrote {out}: {summary['trials']} trial(s), {summary['n_proposals']} proposals/particle, "
           f"{summary['wall_time_s']:.1f} s")
-    for k in keys:
-        if k in agg and agg[k] is not None:
-            print(f"  {k:>24s} = {agg[k]:.4g}")
-    for k, c in summary.get("checks", {}).items():
-        print(f"  check {k}: {'PASS' if c['pass'] else 'FAIL'} ({c['value']}, target {c['target']})")
-    return 0
+    print_aggregate(summary.get("aggregate", {}), ["mean_error", "initial_error", "final_initial_ratio",
+                                                   "worst_lt5_fraction", "ideal_worst_lt5_expected", "rmse",
+                                                   "crlb_rmse", "rmse_over_crlb", "coverage_90"])
+    print_checks(summary.get("checks"))
+
+
+def main(argv=None):
+    return run_driver("python -m experiments.pslp", __doc__, "configs/pslp/", resolve_config, run, _report, argv)
 
 
 if __name__ == "__main__":

@@ -40,8 +40,8 @@ import yaml
 
 from dataclasses import asdict, fields
 
-from experiments._config import (ConfigError, config_from_args, driver_parser, enable_compile_cache, json_default,
-                                  merge_defaults)
+from experiments._config import (ConfigError, json_default, merge_defaults, print_aggregate, print_checks,
+                                  run_driver)
 from sensorcal_jax.topology import THRESHOLD, MCEMSettings
 
 _SIM_KEYS = ("n_nodes", "edge_ratio", "n_agents", "n_observations", "white_noise", "systematic_noise", "speed",
@@ -431,38 +431,28 @@ def run(cfg: dict, out_dir: str, progress: bool = True) -> dict:
     return summary
 
 
-def main(argv=None):
-    args = driver_parser("python -m experiments.topology", __doc__, "configs/topology/").parse_args(argv)
-    try:
-        cfg, out = config_from_args(args, resolve_config)
-        enable_compile_cache()
-        summary = run(cfg, out, progress=not args.quiet)
-    except ValueError as e:  # ConfigError and the library's data validation errors
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("interrupted: no summary written for the unfinished run", file=sys.stderr)
-        return 130
+def _report(summary, out):
     agg = summary["aggregate"]
     print(f"wrote {out}: {summary['trials']} trial(s), {summary['wall_time_s']:.1f} s")
     t0 = summary["per_trial"][0]
     print(f"  trial 0: N = {t0['n_agents']}, ln SSL = {t0['ln_ssl']:g}, {len(t0['edges'])} edges, "
           f"data ratio {t0['data_ratio']:.3f}")
-    for k in ("perfect_fraction", "mean_hamming_per_edge", "max_hamming_per_edge", "mean_err_a", "mean_delay_mse",
+    print_aggregate(agg, ("perfect_fraction", "mean_hamming_per_edge", "max_hamming_per_edge", "mean_err_a", "mean_delay_mse",
               "mean_rejected_fraction", "reference_mean_hamming_per_edge", "reference_mean_delay_mse",
               "delay_mse_ratio", "ellis_mean_hamming_per_edge", "ellis_mean_ratio", "trials_worse_than_ellis",
               "mpz_mean_hamming_per_edge", "n_agents_correct_fraction", "selected_err_a_rank_mean",
-              "selected_in_best_20pct_fraction", "max_edge_rhat"):
-        if k in agg and agg[k] is not None and not (isinstance(agg[k], float) and math.isnan(agg[k])):
-            print(f"  {k:>26s} = {agg[k]:.4g}")
+              "selected_in_best_20pct_fraction", "max_edge_rhat"), width=26)
     if "alt_reading" in agg:
         a = agg["alt_reading"]
         print(f"  other A_simp reading (sensors_only={a['sensors_only']}): n_agents correct "
               f"{a['n_agents_correct_fraction']:.3g}, mean Err_A rank {a['selected_err_a_rank_mean']:.3g}, "
               f"mean Hamming {a['mean_hamming_per_edge']:.3g}")
-    for k, c in summary.get("checks", {}).items():
-        print(f"  check {k}: {'PASS' if c['pass'] else 'FAIL'} ({c['value']}, target {c['target']})")
-    return 0
+    print_checks(summary.get("checks"))
+
+
+def main(argv=None):
+    return run_driver("python -m experiments.topology", __doc__, "configs/topology/", resolve_config, run, _report,
+                      argv)
 
 
 if __name__ == "__main__":

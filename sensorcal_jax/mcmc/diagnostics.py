@@ -292,38 +292,21 @@ def split_rhat(samples) -> np.ndarray:
     the result is the *bulk* R-hat.  The same is done for the folded draws
     ``|x - median(x)|`` (the *tail* R-hat).  The result is
     ``max(bulk, tail)``; this matches ``arviz.rhat(..., method="rank")``.
-
-    Parameters
-    ----------
-    samples
-        Array of shape ``(chain, draw, *event_shape)`` with at least 2 chains
-        and 4 draws, all finite.
-
-    Returns
-    -------
-    Array of shape ``event_shape`` (0-d float for scalar draws).
+    ``samples``: as for :func:`psrf` (``(chain, draw, *event_shape)``, >= 2
+    chains, >= 4 draws, finite); returns an array of shape ``event_shape``.
     """
     x = _validate(samples, min_chains=2)
     return _out(_split_rhat(x))
 
 
 def ess(samples, method: str = "bulk") -> np.ndarray:
-    """Effective sample size.
+    """Effective sample size of ``samples`` (``(chain, draw, *event_shape)``, >= 1 chain, >= 4 draws, finite).
 
-    Parameters
-    ----------
-    samples
-        Array of shape ``(chain, draw, *event_shape)`` with at least 1 chain
-        and 4 draws, all finite.
-    method
-        ``"bulk"`` (default): rank-normalised split-chain ESS of Vehtari et
-        al. (2021), as ``arviz.ess(method="bulk")``.
-        ``"mean"``: plain split-chain ESS (Geyer's initial monotone sequence
-        on FFT autocorrelations), as ``arviz.ess(method="mean")``.
-
-    Returns
-    -------
-    Array of shape ``event_shape`` (0-d float for scalar draws).
+    ``method="bulk"`` (default): rank-normalised split-chain ESS of Vehtari et
+    al. (2021), as ``arviz.ess(method="bulk")``; ``"mean"``: plain split-chain
+    ESS (Geyer's initial monotone sequence on FFT autocorrelations), as
+    ``arviz.ess(method="mean")``.  Returns an array of shape ``event_shape``
+    (0-d float for scalar draws).
     """
     if method not in _ESS_METHODS:
         raise ValueError(

@@ -117,6 +117,20 @@ def _info(move, c, accepted, proposed, candidates):
                                              for x in (accepted, proposed, candidates)))
 
 
+def _blocks(owner, offset, s: int):
+    """The padded block layout of both blocked moves: (B, r, lb (C, B, s), base (B,)).
+
+    Observation q sits at padded position q + s + r, r = (s - offset) % s; ``lb`` is the padded owner array
+    (-1 = padding) reshaped to (C, B, s), so the gap reductions run along the last, contiguous axis; ``base[b]``
+    is the observation index of block b's position 0.
+    """
+    n, c = owner.shape
+    B = n_blocks(n, s)
+    r = ((s - jnp.asarray(offset, jnp.int32)) % s).astype(jnp.int32)
+    lp = jax.lax.dynamic_update_slice(jnp.full((c, B * s), -1, owner.dtype), owner.T, (jnp.int32(0), s + r))
+    return B, r, lp.reshape(c, B, s), jnp.arange(B, dtype=jnp.int32) * s - s - r
+
+
 def blocked_step(data: OwnershipData, theta: OwnershipParams, owner, offset, u_x, log_u, *, n_agents: int,
                  stride: int, family: str = "truncnorm", check_gaps: bool = True):
     """One parallel update of the candidates {offset + i * stride} (see module docstring).
@@ -135,13 +149,7 @@ def blocked_step(data: OwnershipData, theta: OwnershipParams, owner, offset, u_x
     """
     n, c = owner.shape
     s = int(stride)
-    B = n_blocks(n, s)
-    total = B * s
-    r = ((s - jnp.asarray(offset, jnp.int32)) % s).astype(jnp.int32)
-    # internal layout (C, B, s): the gap reductions run along the last, contiguous axis
-    lp = jax.lax.dynamic_update_slice(jnp.full((c, total), -1, owner.dtype), owner.T, (jnp.int32(0), s + r))
-    lb = lp.reshape(c, B, s)
-    base = jnp.arange(B, dtype=jnp.int32) * s - s - r  # observation index of each block's position 0
+    B, r, lb, base = _blocks(owner, offset, s)
     real = (base >= 0) & (base < n)  # (B,) the block's candidate is an observation
     cand = jnp.clip(base, 0, n - 1)
 
@@ -207,12 +215,8 @@ def swap_step(data: OwnershipData, theta: OwnershipParams, owner, offset, u_pair
     """
     n, c = owner.shape
     s = int(stride)
-    B = n_blocks(n, s)
+    B, r, lb, base = _blocks(owner, offset, s)  # block b holds observations base[b] .. base[b] + s - 1
     total = B * s
-    r = ((s - jnp.asarray(offset, jnp.int32)) % s).astype(jnp.int32)
-    lp = jax.lax.dynamic_update_slice(jnp.full((c, total), -1, owner.dtype), owner.T, (jnp.int32(0), s + r))
-    lb = lp.reshape(c, B, s)  # block b holds observations base[b] .. base[b] + s - 1
-    base = jnp.arange(B, dtype=jnp.int32) * s - s - r
     if n_agents <= 30:
         bits = jnp.where(lb >= 0, jnp.left_shift(jnp.int32(1), jnp.clip(lb, 0, 30)), 0)
         present = jax.lax.reduce(bits, jnp.int32(0), jax.lax.bitwise_or, (2,)) == (1 << n_agents) - 1

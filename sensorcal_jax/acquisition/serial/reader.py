@@ -32,15 +32,8 @@ if not hasattr(serial, "serial_for_url"):  # pragma: no cover - environment guar
     )
 
 from ..sink import EventSink, validate_sensor_label
-from .decoders import (
-    DEFAULT_MAX_FRAME,
-    DEFAULT_MAX_LINE,
-    DuplicateFilter,
-    MoteEvent,
-    ReaderStats,
-    TextLineDecoder,
-    TinyOSDecoder,
-)
+from .decoders import (DEFAULT_MAX_FRAME, DEFAULT_MAX_LINE, DuplicateFilter, MoteEvent, ReaderStats, TextLineDecoder,
+                       TinyOSDecoder)
 from .framing import DEFAULT_AM_TYPE, DEFAULT_BAUDRATE
 
 __all__ = ["SerialReader"]
