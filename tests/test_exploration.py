@@ -441,3 +441,15 @@ def test_unranked_tree_is_the_same_set_in_generation_order():
     assert [m.key for m in b.models] != sorted(m.key for m in b.models)  # generation order is not rank order
     assert sorted(m.alpha for m in a.models) == sorted(m.alpha for m in b.models)
     assert [m.key for m in a.models] == sorted(m.key for m in b.models)
+
+
+def test_rooted_code_against_a_short_or_long_target_is_false_not_an_error():
+    """Matching stops at the end of ``target`` (a shorter code) and at a code that ends early (a longer one)."""
+    from sensorcal_jax.exploration.isomorphism import rooted_code
+
+    w = random_world(8, edge_ratio=1.4, seed=3)
+    code = rooted_code(w, 0)
+    assert rooted_code(w, 0, code) is True
+    assert rooted_code(w, 0, code[:-1]) is False
+    assert rooted_code(w, 0, code[: len(code) // 2]) is False
+    assert rooted_code(w, 0, code + (0,)) is False

@@ -35,19 +35,15 @@ def rooted_code(g, root: int, target: tuple | None = None):
     code = []
     app = code.append
     i = 0
-    pos = 0
     tl = len(target) if target is not None else 0
     while i < len(order):
         v = order[i]
         s = start[i]
         D = deg[v]
         o = off[v]
-        if target is not None:
-            if pos >= tl or target[pos] != D:
-                return False
-            pos += 1
-        else:
-            app(D)
+        app(D)
+        if target is not None and (len(code) > tl or target[len(code) - 1] != D):
+            return False
         for k in range(D):
             e = alpha[o + (s + k) % D]
             if e < 0:
@@ -60,15 +56,12 @@ def rooted_code(g, root: int, target: tuple | None = None):
                     label[u] = lu
                     order.append(u)
                     start.append(e - off[u])
-            if target is not None:
-                if pos >= tl or target[pos] != lu:
-                    return False
-                pos += 1
-            else:
-                app(lu)
+            app(lu)
+            if target is not None and (len(code) > tl or target[len(code) - 1] != lu):
+                return False
         i += 1
     if target is not None:
-        return pos == tl
+        return len(code) == tl
     return tuple(code)
 
 
