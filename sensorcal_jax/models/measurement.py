@@ -79,7 +79,12 @@ class _Gaussian:
         return xp.where(r <= 0.0, _log_ndtr(xp)(-d / sd), dens)
 
     def pair_loglik(self, m, d, w, rbar, q, lsum, xp):
-        return -w * (self.log_scale(m, d, xp) + HALF_LOG_2PI) - 0.5 * (w * (rbar - d) ** 2 + q) / self.variance(m, d, xp)
+        var = self.variance(m, d, xp)
+        return -w * (self.log_scale_given_variance(m, d, var, xp) + HALF_LOG_2PI) - 0.5 * (w * (rbar - d) ** 2 + q) / var
+
+    def log_scale_given_variance(self, m, d, var, xp):
+        """log sd of a reading; a kind whose log sd is a function of ``var`` uses it, so autodiff sees one node."""
+        return self.log_scale(m, d, xp)
 
     def censored_loglik(self, m, d, count, xp):
         return xp.where(count > 0, count * _log_ndtr(xp)(-d / xp.sqrt(self.variance(m, d, xp))), 0.0)
@@ -104,6 +109,9 @@ class GaussianSqrt(_Gaussian):
 
     def log_scale(self, m, d, xp):
         return 0.5 * xp.log(m.c * d)
+
+    def log_scale_given_variance(self, m, d, var, xp):
+        return 0.5 * xp.log(var)
 
     def variance(self, m, d, xp):
         return m.c * d
