@@ -405,7 +405,7 @@ def _send_file(args) -> int:
 def main(argv=None) -> int:
     """``python -m sensorcal_jax.acquisition.client EVENTS.csv --server HOST:PORT``: send the
     rows of an events file (e.g. one a sensor wrote offline) to the server, each at its time."""
-    from .cmdline import ArgumentParser, add_token_args, run_main, server_address
+    from .cmdline import ArgumentParser, add_token_args, run_main, server_address, setup_logging
 
     p = ArgumentParser(prog="python -m sensorcal_jax.acquisition.client",
                        description="Send the events of an events file (time,sensor) to the event server "
@@ -417,7 +417,7 @@ def main(argv=None) -> int:
     p.add_argument("--outbox", metavar="PATH", help="durable outbox: what is not acknowledged stays there")
     p.add_argument("--timeout", type=float, default=60.0, help="seconds to wait for the acknowledgements")
     args = p.parse_args(argv)
-    logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    setup_logging(logging.WARNING)
     return run_main(_send_file, args)
 
 

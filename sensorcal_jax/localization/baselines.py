@@ -113,15 +113,20 @@ class _Residuals:
         dt = 1.0 / d if self.log_space else 1.0
         return e / s, -dt / s - e * ds / s ** 2
 
-    def _geometry(self, z):
+    def full(self, z):
+        """All positions, the free coordinates ``z`` filled in."""
         x = self.base.copy()
-        x[self.free] = z.reshape(-1, 2)
+        x[self.free] = np.reshape(z, (-1, 2))
+        return x
+
+    def _geometry(self, z):
+        x = self.full(z)
         diff = x[self.ii] - x[self.jj]
         return diff, np.sqrt(np.sum(diff * diff, 1) + _EPS_D2)
 
-    def __call__(self, z):
+    def __call__(self, z):  # scipy's residual function: no derivative needed here
         _, d = self._geometry(z)
-        return self._weighted(self.tr, d)[0]
+        return (self.tr - self._t(d)) / self.model.sd(d, np)
 
     def jacobian(self, z):
         diff, d = self._geometry(z)
@@ -147,7 +152,8 @@ class _Residuals:
         tr, pb = self._t(rb[ok]), pb[ok]
 
         def res(x):
-            return self._weighted(tr, np.sqrt(np.sum((pb - x) ** 2, 1) + _EPS_D2))[0]
+            d = np.sqrt(np.sum((pb - x) ** 2, 1) + _EPS_D2)
+            return (tr - self._t(d)) / self.model.sd(d, np)
 
         method = "lm" if tr.size >= 2 else "trf"
         off = width / 10.0
@@ -214,16 +220,11 @@ def least_squares_localize(problem, model: MeasurementModel | None = None, n_sta
     fits = [scipy.optimize.least_squares(res, s.reshape(-1), jac=res.jacobian, method=method) for s in starts]
     runtime = time.perf_counter() - t0
 
-    def full(z):
-        x = base.copy()
-        x[free] = np.reshape(z, (-1, 2))
-        return x
-
     costs = np.array([float(f.cost) for f in fits])
-    fitted = np.stack([full(f.x) for f in fits])
+    fitted = np.stack([res.full(f.x) for f in fits])
     best = int(np.argmin(costs))
     truth = None if problem.positions is None else np.asarray(problem.positions, float)
     return LeastSquaresResult(positions=fitted[best], cost=float(costs[best]), positions_per_start=fitted,
                               cost_per_start=costs, nfev_per_start=np.array([int(f.nfev) for f in fits]),
-                              starts=np.stack([full(s) for s in starts]), free=free, runtime_s=runtime,
+                              starts=np.stack([res.full(s) for s in starts]), free=free, runtime_s=runtime,
                               truth=truth)

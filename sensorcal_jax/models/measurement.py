@@ -80,11 +80,7 @@ class _Gaussian:
 
     def pair_loglik(self, m, d, w, rbar, q, lsum, xp):
         var = self.variance(m, d, xp)
-        return -w * (self.log_scale_given_variance(m, d, var, xp) + HALF_LOG_2PI) - 0.5 * (w * (rbar - d) ** 2 + q) / var
-
-    def log_scale_given_variance(self, m, d, var, xp):
-        """log sd of a reading; a kind whose log sd is a function of ``var`` uses it, so autodiff sees one node."""
-        return self.log_scale(m, d, xp)
+        return -w * (self.log_scale(m, d, var, xp) + HALF_LOG_2PI) - 0.5 * (w * (rbar - d) ** 2 + q) / var
 
     def censored_loglik(self, m, d, count, xp):
         return xp.where(count > 0, count * _log_ndtr(xp)(-d / xp.sqrt(self.variance(m, d, xp))), 0.0)
@@ -107,10 +103,8 @@ class GaussianSqrt(_Gaussian):
     def scale(self, m, d, xp):
         return xp.sqrt(m.c * d)
 
-    def log_scale(self, m, d, xp):
-        return 0.5 * xp.log(m.c * d)
-
-    def log_scale_given_variance(self, m, d, var, xp):
+    def log_scale(self, m, d, var, xp):
+        """log sd from the variance node itself, so autodiff sees one node (the gradient is then exact to before)."""
         return 0.5 * xp.log(var)
 
     def variance(self, m, d, xp):
@@ -128,7 +122,7 @@ class GaussianConst(_Gaussian):
     def scale(self, m, d, xp):
         return m.sigma + 0.0 * d
 
-    def log_scale(self, m, d, xp):
+    def log_scale(self, m, d, var, xp):
         return math.log(m.sigma)
 
     def variance(self, m, d, xp):
@@ -146,7 +140,7 @@ class GaussianProp(_Gaussian):
     def scale(self, m, d, xp):
         return m.k * d
 
-    def log_scale(self, m, d, xp):
+    def log_scale(self, m, d, var, xp):
         return math.log(m.k) + xp.log(d)
 
     def variance(self, m, d, xp):
