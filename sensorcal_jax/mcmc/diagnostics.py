@@ -62,7 +62,7 @@ __all__ = [
     "max_psrf",
 ]
 
-_MIN_DRAWS = 4
+MIN_DRAWS = 4  # per chain, for every diagnostic here
 _ESS_METHODS = ("bulk", "mean")
 
 
@@ -91,9 +91,9 @@ def _validate(samples, *, min_chains: int, name: str = "samples") -> np.ndarray:
             f"`{name}` must contain at least {min_chains} chain(s) (axis 0) for "
             f"this diagnostic; got {n_chain} (shape {x.shape})"
         )
-    if n_draw < _MIN_DRAWS:
+    if n_draw < MIN_DRAWS:
         raise ValueError(
-            f"`{name}` must contain at least {_MIN_DRAWS} draws per chain (axis 1); "
+            f"`{name}` must contain at least {MIN_DRAWS} draws per chain (axis 1); "
             f"got {n_draw} (shape {x.shape})"
         )
     if not np.all(np.isfinite(x)):

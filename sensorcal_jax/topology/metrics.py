@@ -29,13 +29,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..mcmc.diagnostics import psrf
+from ..mcmc.diagnostics import MIN_DRAWS as MIN_RHAT_DRAWS, psrf
 
 __all__ = ["THRESHOLD", "sensor_block", "hamming_error_per_edge", "err_a", "delay_error", "topology_metrics",
            "edge_rhat", "max_edge_rhat"]
 
 THRESHOLD = 0.1  # an edge is in the inferred graph when its transition probability is above this
-MIN_RHAT_DRAWS = 4  # psrf needs at least 4 draws per chain
 
 
 def sensor_block(A_est, n_sensors: int) -> np.ndarray:

@@ -149,6 +149,7 @@ class TopologyResult:
         m = self.n_sensors
         A = np.asarray(self.theta.A, np.float64)
         adj = A[:m, :m] > THRESHOLD
+        s = self.summary()
         rec = {
             "sensors": list(self.labels),
             "source_sink": "last row/column of transition_matrix",
@@ -162,9 +163,9 @@ class TopologyResult:
             "data_ratio": float(self.r_data),
             "n_observations": int(len(self.times)),
             "n_iterations": int(self.n_iterations),
-            "total_sweeps": int(self.summary()["total_sweeps"]),
+            "total_sweeps": s["total_sweeps"],
             "converged": bool(self.converged),
-            "max_edge_rhat": max_edge_rhat(self.edge_rhat, self.theta.A),
+            "max_edge_rhat": s["max_edge_rhat"],
             "runtime_s": float(self.wall_time_s),
         }
         if level_two is not None:
