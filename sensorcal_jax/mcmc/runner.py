@@ -311,9 +311,10 @@ class UntilResult(NamedTuple):
 
 
 def sample_until(kernel, key, state, params, rule: StopRule, *, thin: int = 1, counts: Callable = acceptance_counts(),
-                 extract=lambda s: s) -> UntilResult:
+                 extract=lambda s: s, callback: Callable | None = None) -> UntilResult:
     """Draw in chunks (chunk ``i`` with key ``fold_in(key, i)``, one compiled chunk function) until the rule
-    holds or ``rule.max_draws`` draws are taken."""
+    holds or ``rule.max_draws`` draws are taken.  ``callback(n_draws_so_far, value)`` after each chunk
+    (a progress bar)."""
     if not isinstance(rule, StopRule):
         raise ValueError(f"rule must be a StopRule (see stop_rule), got {type(rule).__name__}")
     _check_count("thin", thin, 1)
@@ -327,6 +328,8 @@ def sample_until(kernel, key, state, params, rule: StopRule, *, thin: int = 1, c
         stats = c if stats is None else _add(stats, c)
         drawn = jax.tree_util.tree_map(lambda *xs: np.concatenate(xs), *parts)
         values.append(float(np.max(fn(rule.select(drawn)))))
+        if callback is not None:
+            callback(len(parts) * rule.chunk_draws, values[-1])
         if values[-1] < rule.threshold:  # nan (a constant coordinate) keeps drawing
             converged = True
             break
