@@ -13,12 +13,14 @@ _WHERE = {
     "random_planar_graph": "planar_graphs",
     "simulate_traffic": "traffic",
     "graph_from_undirected": "traffic",
+    "simulate_robot": "robot",
+    "simulate_robot_with_world": "robot",
 }
 
 
 def __getattr__(name):
     if name in _WHERE:
         return getattr(importlib.import_module(f".{_WHERE[name]}", __name__), name)
-    if name in ("range_network", "planar_graphs", "traffic"):
+    if name in ("range_network", "planar_graphs", "traffic", "robot"):
         return importlib.import_module(f".{name}", __name__)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
