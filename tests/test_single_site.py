@@ -234,3 +234,41 @@ def test_sweep_randomness_orders():
     r = sweep_randomness(jax.random.key(0), jnp.array([3, 5, 7]), 2, (4,), "random")
     assert set(np.asarray(r.site).tolist()) <= {3, 5, 7}
     assert np.all(np.asarray(r.log_u) <= 0)
+
+
+def test_shuffle_order_visits_every_site_once_per_sweep():
+    from sensorcal_jax.mcmc.single_site import sweep_randomness
+
+    sites = jnp.arange(3, 23, dtype=jnp.int32)
+    seen = set()
+    for s in range(5):
+        r = sweep_randomness(jax.random.PRNGKey(s), sites, 2, (3,), "shuffle")
+        assert sorted(np.asarray(r.site).tolist()) == list(range(3, 23))  # a permutation: once each
+        seen.add(tuple(np.asarray(r.site).tolist()))
+    assert len(seen) == 5  # and a different round each sweep
+
+
+def test_full_density_delta_equals_local_delta_chain():
+    """local_delta=None (delta from the full density) runs the same chain as an exact local delta."""
+    from sensorcal_jax.mcmc.single_site import build_sweep, init
+
+    prec = jnp.asarray([1.0, 4.0, 0.25])
+
+    def logd(pos):  # independent Gaussian sites, pos (3, 2, chains)
+        return -0.5 * jnp.sum(prec[:, None, None] * pos**2, axis=(0, 1))
+
+    def local(pos, i, new):
+        return -0.5 * prec[i] * (jnp.sum(new**2, 0) - jnp.sum(pos[i] ** 2, 0))
+
+    st = init(jnp.ones((3, 2, 4)), logd)
+    a = build_sweep(local, order="shuffle")
+    b = build_sweep(None, order="shuffle", logdensity_fn=logd)
+    sa, sb = st, st
+    for k in range(20):
+        key = jax.random.PRNGKey(k)
+        sa, _ = a(key, sa, jnp.full(3, 1.5), jnp.arange(3))
+        sb, _ = b(key, sb, jnp.full(3, 1.5), jnp.arange(3))
+    np.testing.assert_allclose(np.asarray(sa.position), np.asarray(sb.position), rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(sb.logdensity), np.asarray(logd(sb.position)), rtol=1e-6)
+    with pytest.raises(ValueError, match="local_delta or logdensity_fn"):
+        build_sweep(None)

@@ -20,8 +20,8 @@ A composition of the core's pieces, not a new loop:
   range-bearing Gaussian otherwise) and drawn from their Gaussian conditional for every
   draw afterwards (the thesis' footnote to §5.2);
 * **tuning** (§3.3): ``mcmc.scale_adaptation`` per site (pooled over restarts) in windows;
-* **restarts** from over-dispersed starts around the optax MAP (``init_spread`` odometry
-  sds per increment), and **the stopping rule** of §3.4: ``mcmc.sample_until`` with max
+* **restarts** from over-dispersed starts around the optax MAP (``init_spread`` times a draw of
+  the Laplace approximation there, the full Hessian of the path density), and **the stopping rule** of §3.4: ``mcmc.sample_until`` with max
   PSRF over the sensors' x and y below 1.2 (or rank-normalised split R-hat < 1.01).
   With Rao-Blackwellization the PSRF is taken over the sensors' conditional means.
 """
@@ -59,9 +59,9 @@ class RobotSettings:
     chunk_draws: int = 50
     max_draws: int = 4000
     thin: int = 1  # sweeps per draw
-    init_spread: float = 1.0  # restarts: MAP + init_spread * odometry sd * N(0, 1) per increment
+    init_spread: float = 2.0  # restarts: MAP + init_spread * (Laplace draw - MAP)
     map_optimizer: str = "lbfgs"
-    map_steps: int = 500
+    map_steps: int = 2000
     max_pose_draws: int = 200  # pose draws kept per restart (evenly thinned)
 
     def __post_init__(self):
@@ -221,10 +221,56 @@ def build_target(model: rm.RobotModel, blocking: bool = True, rao_blackwell: boo
                        increments, extract, position_of)
 
 
+def start_spread(model, increments) -> np.ndarray:
+    """Per-increment sd of the path density's conditional at ``increments`` (1 / sqrt of the Hessian diagonal of
+    -log p(path | z, u) in whitened units, one Hessian-vector product per coordinate): (T, d), in whitened units."""
+    u, sd = model.odometry, model.odometry_sd
+
+    def f(w):
+        return -rm.rb_logdensity(u + sd * w, model)
+
+    w = (jnp.asarray(increments, u.dtype) - u) / sd
+    g = jax.grad(f)
+    shape = w.shape
+
+    def diag(i):
+        e = jnp.zeros(w.size, w.dtype).at[i].set(1.0).reshape(shape)
+        return jax.jvp(g, (w,), (e,))[1].reshape(-1)[i]
+
+    h = jax.jit(lambda: jax.lax.map(diag, jnp.arange(w.size)))()
+    return np.asarray(1.0 / jnp.sqrt(jnp.maximum(h, 1e-6))).reshape(shape)
+
+
+MAX_DENSE_LAPLACE = 3000  # path coordinates up to which the restarts are drawn from the full Laplace approximation
+
+
+def laplace_draws(model, increments, n: int, rng) -> np.ndarray:
+    """n draws (T, d, n) of whitened increments from the Laplace approximation of the path density at
+    ``increments``: N(w*, H^-1) with H the Hessian of -log p(path | z, u) in whitened units (dense; float64)."""
+    u, sd = model.odometry, model.odometry_sd
+    w = (jnp.asarray(increments, u.dtype) - u) / sd
+    H = np.asarray(jax.jit(jax.hessian(lambda x: -rm.rb_logdensity(u + sd * x.reshape(w.shape), model)))(
+        w.reshape(-1)), float)
+    H = 0.5 * (H + H.T)
+    vals, vecs = np.linalg.eigh(H)
+    vals = np.maximum(vals, 1e-6 * max(vals.max(), 1.0))  # a flat or negative direction gets a wide sd
+    eps = rng.standard_normal((w.size, n))
+    return (np.asarray(w).reshape(-1, 1) + vecs @ (eps / np.sqrt(vals)[:, None])).reshape(w.shape + (n,))
+
+
 def _starts(target, model, mapres, n_restarts, spread, rng, rao_blackwell):
+    """Over-dispersed restarts: MAP + spread x (a Laplace draw - MAP), from the full Hessian of the path density
+    (up to MAX_DENSE_LAPLACE coordinates), else from its diagonal (conditional sds: under-dispersed along the
+    path's correlated directions; the stop rule is then weaker, see the README)."""
     T, d = model.odometry.shape
     sd = np.asarray(model.odometry_sd)
-    inc = mapres.increments[..., None] + spread * sd[..., None] * rng.standard_normal((T, d, n_restarts))
+    w_map = (mapres.increments - np.asarray(model.odometry)) / sd
+    if T * d <= MAX_DENSE_LAPLACE:
+        w = w_map[..., None] + spread * (laplace_draws(model, mapres.increments, n_restarts, rng) - w_map[..., None])
+    else:
+        cond_sd = start_spread(model, mapres.increments)
+        w = w_map[..., None] + spread * cond_sd[..., None] * rng.standard_normal((T, d, n_restarts))
+    inc = np.asarray(model.odometry)[..., None] + sd[..., None] * w
     if d == 2:  # keep translations positive (a reversed step is another mode of the pose parameterisation)
         inc[:, 1] = np.abs(inc[:, 1])
     inc = jnp.asarray(inc, model.odometry.dtype)

@@ -49,47 +49,53 @@ def map_estimate(model: rm.RobotModel, optimizer: str = "lbfgs", max_steps: int 
     u, sd = model.odometry, model.odometry_sd
     w0 = jnp.zeros_like(u) if init_increments is None else (jnp.asarray(init_increments, u.dtype) - u) / sd
 
+    sunit = model.meas_sd[0]  # sensors in units of the sighting sd: comparable curvature in every coordinate
+
+    def f_rb(params):
+        return -rm.rb_logdensity(u + sd * params[0], model)
+
+    def f_joint(params):
+        w, v = params
+        return -rm.joint_logdensity(u + sd * w, v * sunit, model)
+
+    # the Rao-Blackwellized path density first: far smoother from dead reckoning (the sensors are integrated
+    # out); the exact joint is then polished from there (from dead reckoning L-BFGS on the joint stalls)
+    (w,), n_it, g = _minimize(f_rb, (w0,), optimizer, max_steps, tol, learning_rate)
+    value = -float(f_rb((w,)))
+    sensors = _sensor_init(model, u + sd * w)
     if exact:
-        def f(params):
-            w, m = params
-            return -rm.joint_logdensity(u + sd * w, m, model)
+        (w, v), n2, g = _minimize(f_joint, (w, sensors / sunit), optimizer, max_steps, tol, learning_rate)
+        n_it, sensors, value = n_it + n2, v * sunit, -float(f_joint((w, v)))
+    inc = u + sd * w
+    if not np.isfinite(value):
+        raise ValueError("MAP solve diverged (non-finite log density); check the noise model and the data")
+    return MAPResult(np.asarray(inc), np.asarray(rm.poses_from_increments(inc)), np.asarray(sensors), value,
+                     int(n_it), float(g), time.perf_counter() - t0)
 
-        params0 = (w0, _sensor_init(model, u + sd * w0))
-    else:
-        def f(params):
-            return -rm.rb_logdensity(u + sd * params[0], model)
 
-        params0 = (w0,)
+def _minimize(f, params0, optimizer, max_steps, tol, learning_rate):
+    """Minimise f from params0 (a tuple of arrays); returns (params, iterations, final gradient max-norm)."""
     opt = optax.lbfgs() if optimizer == "lbfgs" else optax.adam(learning_rate)
     value_and_grad = optax.value_and_grad_from_state(f) if optimizer == "lbfgs" else jax.value_and_grad(f)
+    dtype = params0[0].dtype
 
     def gnorm(g):
         return jnp.max(jnp.stack([jnp.max(jnp.abs(x)) for x in jax.tree_util.tree_leaves(g)]))
 
     def body(carry):
-        params, state, i, _, _ = carry
+        params, state, i, _ = carry
         if optimizer == "lbfgs":
             value, grad = value_and_grad(params, state=state)
             updates, state = opt.update(grad, state, params, value=value, grad=grad, value_fn=f)
         else:
             value, grad = value_and_grad(params)
             updates, state = opt.update(grad, state, params)
-        return optax.apply_updates(params, updates), state, i + 1, value, gnorm(grad)
-
-    def cond(carry):
-        _, _, i, _, g = carry
-        return (i < max_steps) & (g > tol)
+        return optax.apply_updates(params, updates), state, i + 1, gnorm(grad)
 
     @jax.jit
     def solve(params):
-        carry = (params, opt.init(params), jnp.int32(0), jnp.asarray(jnp.inf, u.dtype), jnp.asarray(jnp.inf, u.dtype))
-        return jax.lax.while_loop(cond, body, carry)
+        carry = (params, opt.init(params), jnp.int32(0), jnp.asarray(jnp.inf, dtype))
+        return jax.lax.while_loop(lambda c: (c[2] < max_steps) & (c[3] > tol), body, carry)
 
-    params, _, n_it, _, g = solve(params0)
-    inc = u + sd * params[0]
-    sensors = params[1] if exact else _sensor_init(model, inc)
-    value = -float(f(params))
-    if not np.isfinite(value):
-        raise ValueError("MAP solve diverged (non-finite log density); check the noise model and the data")
-    return MAPResult(np.asarray(inc), np.asarray(rm.poses_from_increments(inc)), np.asarray(sensors), value,
-                     int(n_it), float(g), time.perf_counter() - t0)
+    params, _, n_it, g = solve(tuple(params0))
+    return params, int(n_it), float(g)

@@ -131,6 +131,8 @@ def sweep_randomness(
     order="systematic": every site in ``sites`` once, in the given order.
     order="random": ``len(sites)`` sites drawn uniformly with replacement (the
     thesis' "choose a single sensor uniformly at random").
+    order="shuffle": every site once, in a random order (Ch.7 §3.1's "iterated rounds of
+    random selection without replacement": a sweep is one round).
     """
     sites = jnp.asarray(sites, dtype=jnp.int32)
     n_steps = sites.shape[0]
@@ -139,8 +141,10 @@ def sweep_randomness(
         site = sites
     elif order == "random":
         site = sites[jax.random.randint(k_order, (n_steps,), 0, n_steps)]
+    elif order == "shuffle":
+        site = jax.random.permutation(k_order, sites)
     else:
-        raise ValueError(f"order must be 'systematic' or 'random', got {order!r}")
+        raise ValueError(f"order must be 'systematic', 'random' or 'shuffle', got {order!r}")
     noise = jax.random.normal(k_noise, (n_steps, site_dim) + tuple(chain_shape), dtype)
     u = jax.random.uniform(k_u, (n_steps,) + tuple(chain_shape), dtype, minval=1e-38, maxval=1.0)
     aux = jax.random.uniform(k_aux, (n_steps, n_aux) + tuple(chain_shape), dtype)
@@ -167,11 +171,15 @@ def _gaussian_fn(position, site, current, noise, aux, scale, coord_mask):
 gaussian_site_proposal = SiteProposal(_gaussian_fn, n_aux=0, n_moves=1)
 
 
+ORDERS = ("systematic", "random", "shuffle")
+
+
 def build_sweep(
-    local_delta: Callable[[Array, Array, Array], Array],
+    local_delta: Callable[[Array, Array, Array], Array] | None,
     order: str = "systematic",
     proposal: SiteProposal = gaussian_site_proposal,
     unroll: int = 1,
+    logdensity_fn: Callable[[Array], Array] | None = None,
 ):
     """Build ``sweep(key, state, scales, sites, coord_mask) -> (state, SweepInfo)``.
 
@@ -182,9 +190,16 @@ def build_sweep(
         simply not listed).
     coord_mask: (n_sites, site_dim) 0/1, which coordinates of a site may move
         (e.g. a frame-fixing node that may only slide along the x axis).
+    local_delta=None: the delta is ``logdensity_fn(proposed position) - running log density``
+        and an accepted step stores the proposed position's full log density (no drift).  For
+        a model whose every site touches most terms (Ch.7's odometry increments move every
+        later pose), where a local term would cost as much as the whole density.
     """
-    if order not in ("systematic", "random"):
-        raise ValueError(f"order must be 'systematic' or 'random', got {order!r}")
+    if order not in ORDERS:
+        raise ValueError(f"order must be one of {ORDERS}, got {order!r}")
+    if local_delta is None:
+        if logdensity_fn is None:
+            raise ValueError("build_sweep needs local_delta or logdensity_fn")
 
     def sweep(key, state: SingleSiteState, scales, sites, coord_mask=None):
         position = state.position
@@ -205,12 +220,20 @@ def build_sweep(
             i, eps, aux, log_u = inp
             cur = pos[i]
             new, log_h, move = proposal.fn(pos, i, cur, eps, aux, scales[i], coord_mask[i])
-            delta = local_delta(pos, i, new)
+            if local_delta is None:
+                proposed = pos.at[i].set(new)
+                new_logd = logdensity_fn(proposed)
+                delta = new_logd - logd
+            else:
+                delta = local_delta(pos, i, new)
             log_ratio = jnp.where(jnp.isnan(delta), -jnp.inf, delta + log_h)
             accept = log_u < log_ratio
             ca = accept[None]
             pos = pos.at[i].set(jnp.where(ca, new, cur))
-            logd = logd + jnp.where(accept, delta, 0.0)
+            if local_delta is None:
+                logd = jnp.where(accept, new_logd, logd)
+            else:
+                logd = logd + jnp.where(accept, delta, 0.0)
             if n_moves == 1:
                 acc = acc.at[0, i].add(accept.astype(acc.dtype))
                 prop = prop.at[0, i].add(1.0)
@@ -231,7 +254,7 @@ def build_sweep(
 
 
 def single_site(
-    local_delta: Callable[[Array, Array, Array], Array],
+    local_delta: Callable[[Array, Array, Array], Array] | None,
     logdensity_fn: Callable[[Array], Array],
     order: str = "systematic",
     proposal: SiteProposal = gaussian_site_proposal,
@@ -242,7 +265,7 @@ def single_site(
     init(position) -> SingleSiteState with ``logdensity_fn(position)``;
     step = :func:`build_sweep` ``(key, state, scales, sites, coord_mask=None) -> (state, SweepInfo)``.
     ``local_delta`` must be the change of ``logdensity_fn`` (the state's log density is kept
-    as the running sum of accepted deltas).
+    as the running sum of accepted deltas); ``None`` evaluates ``logdensity_fn`` at each proposal.
     """
-    step = build_sweep(local_delta, order=order, proposal=proposal, unroll=unroll)
+    step = build_sweep(local_delta, order=order, proposal=proposal, unroll=unroll, logdensity_fn=logdensity_fn)
     return SamplingAlgorithm(lambda position: init(position, logdensity_fn), step)

@@ -1,0 +1,279 @@
+"""Network localization with a mobile robot (thesis Ch.7) from a YAML config.
+
+    python -m experiments.robot configs/robot/default.yaml [--out DIR] [--trials N] [--seed S]
+
+Data (``data:``, one of): the simulator (``simulate: {n_sensors, n_steps, noise, kind, area}``,
+the default); an MRCLAM folder (``mrclam: {path, robot, max_sightings, time_window}``); a generic
+folder (``folder: PATH``: odometry.csv, sightings.csv[, truth_sensors.csv], see the README).
+Writes to DIR (default ``runs/<config name>``): ``config.resolved.yaml``, ``summary.json``
+(trial 0's posterior summary with every baseline's scores; with several trials, per-trial rows
+and aggregates), ``posterior.nc`` (ArviZ, trial 0) and figures (``posterior.png``: sample clouds
+with EKF 3-sigma ellipses and the path; ``psrf.png``: the stop rule's value against draws).
+"""
+from __future__ import annotations
+
+import json
+import os
+import sys
+from dataclasses import fields
+
+import numpy as np
+import yaml
+
+from experiments._config import ConfigError, json_default, merge_defaults, print_aggregate, run_driver
+
+
+def _defaults():
+    from sensorcal_jax.localization.robot import RobotSettings
+
+    return {
+        "name": None, "seed": 0, "trials": 1,
+        "data": {"simulate": {"n_sensors": 6, "n_steps": 50, "noise": "moderate", "kind": "range_bearing",
+                              "area": 10.0, "min_separation": None},
+                 "mrclam": {"__open__": True}, "folder": None},
+        "noise": {"__open__": True},
+        "algorithm": {f.name: getattr(RobotSettings(), f.name) for f in fields(RobotSettings)},
+        "baselines": {"ekf": True, "rbpf": {"particles": [1000], "proposal": "motion"}, "map": True, "gtsam": False},
+        "hausdorff": False,
+        "output": {"plots": True, "levels": [0.90, 0.95]},
+        "targets": {"coverage_90_min": None, "coverage_90_max": None, "coverage_95_min": None,
+                    "rmse_over_gtsam_max": None, "psrf_max": None},
+    }
+
+
+def resolve_config(raw: dict) -> dict:
+    raw = dict(raw)
+    data = dict(raw.get("data") or {})
+    sources = [k for k in ("simulate", "mrclam", "folder") if data.get(k) is not None]
+    if len(sources) > 1:
+        raise ConfigError(f"config: data names several sources {sources}; give one of simulate, mrclam, folder")
+    cfg = merge_defaults(raw, _defaults())
+    cfg["data"]["source"] = sources[0] if sources else "simulate"
+    for k in ("simulate", "mrclam", "folder"):
+        if k != cfg["data"]["source"]:
+            cfg["data"][k] = None
+    cfg["data"]["mrclam"] = None if cfg["data"]["mrclam"] in (None, {}) else \
+        {k: v for k, v in cfg["data"]["mrclam"].items() if k != "__open__"}
+    if cfg["data"]["source"] == "mrclam":
+        m = cfg["data"]["mrclam"]
+        bad = sorted(set(m) - {"path", "robot", "max_sightings", "time_window"})
+        if bad or "path" not in m:
+            raise ConfigError(f"config: data.mrclam needs 'path' (and optionally robot, max_sightings, time_window); "
+                              f"unknown keys {bad}")
+    cfg["noise"] = {k: v for k, v in cfg["noise"].items() if k != "__open__"} or None
+    if not isinstance(cfg["trials"], int) or isinstance(cfg["trials"], bool) or cfg["trials"] < 1:
+        raise ConfigError(f"config: trials must be a positive integer, got {cfg['trials']!r}")
+    if cfg["data"]["source"] != "simulate" and cfg["trials"] != 1:
+        raise ConfigError("config: trials must be 1 when the data come from a file")
+    if not isinstance(cfg["seed"], int) or isinstance(cfg["seed"], bool):
+        raise ConfigError(f"config: seed must be an integer, got {cfg['seed']!r}")
+    cfg["algorithm"].pop("__open__", None)
+    try:
+        settings(cfg)
+        noise_of(cfg)
+    except ValueError as e:
+        raise ConfigError(f"config: {e}") from None
+    return cfg
+
+
+def settings(cfg):
+    from sensorcal_jax.localization.robot import RobotSettings
+
+    return RobotSettings(**cfg["algorithm"])
+
+
+def noise_of(cfg):
+    """The config's noise override: a Table 7.1 level name (``{level: moderate}``) and/or NoiseModel fields."""
+    from sensorcal_jax.models.robot import NoiseModel
+
+    n = cfg["noise"]
+    if not n:
+        return None
+    n = dict(n)
+    level = n.pop("level", None)
+    base = NoiseModel.table7_1(level).to_dict() if level else NoiseModel().to_dict()
+    bad = sorted(set(n) - set(base))
+    if bad:
+        raise ValueError(f"unknown noise key(s) {bad}; known: level, {', '.join(base)}")
+    base.update(n)
+    return NoiseModel(**base)
+
+
+def load_data(cfg, trial: int):
+    d = cfg["data"]
+    if d["source"] == "mrclam":
+        from sensorcal_jax.io.mrclam import load_mrclam
+
+        m = d["mrclam"]
+        tw = m.get("time_window")
+        return load_mrclam(m["path"], robot=m.get("robot", 1), max_sightings=m.get("max_sightings"),
+                           time_window=None if tw is None else tuple(tw))
+    if d["source"] == "folder":
+        from sensorcal_jax.io.robot_files import load_robot_folder
+
+        return load_robot_folder(d["folder"], noise=noise_of(cfg))
+    from sensorcal_jax.sim.robot import simulate_robot
+
+    return simulate_robot(seed=cfg["seed"] + trial, **d["simulate"])
+
+
+def run(cfg, out, progress=True) -> dict:
+    from sensorcal_jax.localization.robot import localize_robot
+    from sensorcal_jax.localization.robot_compare import hausdorff_table, run_baselines, score_all
+    from sensorcal_jax.models.robot import NoiseModel
+
+    os.makedirs(out, exist_ok=True)
+    with open(os.path.join(out, "config.resolved.yaml"), "w") as f:
+        yaml.safe_dump(cfg, f, sort_keys=False)
+    st = settings(cfg)
+    trials = []
+    for trial in range(cfg["trials"]):
+        log = load_data(cfg, trial)
+        noise = noise_of(cfg) or log.noise or NoiseModel()
+        bar = _bar(progress, f"trial {trial}" if cfg["trials"] > 1 else "MCMC", st)
+        post = localize_robot(log, st, noise=noise, seed=cfg["seed"] + trial, progress=bar)
+        if bar is not None:
+            bar.close()
+        base_cfg = {k: v for k, v in cfg["baselines"].items() if v}
+        base = run_baselines(log, noise, base_cfg, seed=cfg["seed"] + trial, map_result=post.map_result)
+        summ = post.summary()
+        summ["noise"] = noise.to_dict()
+        summ["baselines"] = score_all(log, base, cfg["output"]["levels"])
+        for lv in cfg["output"]["levels"]:
+            key = f"coverage_{int(round(lv * 100))}"
+            if log.truth_sensors is not None and key not in summ:
+                from sensorcal_jax.localization.robot_compare import score_gaussian
+
+                summ.update({k: v for k, v in score_gaussian(log, post.mean, post.cov, [lv]).items()
+                             if k.startswith("coverage")})
+        if cfg["hausdorff"]:
+            summ["hausdorff"] = hausdorff_table(post.flat_sensors, base, seed=cfg["seed"] + trial)
+        trials.append(summ)
+        if trial == 0:
+            post.to_netcdf(os.path.join(out, "posterior.nc"))
+            if cfg["output"]["plots"]:
+                _plots(post, base, out)
+        if progress:
+            _print_trial(trial, summ)
+    summary = dict(trials[0]) if cfg["trials"] == 1 else {"trials": trials, "aggregate": _aggregate(trials)}
+    summary["checks"] = _checks(cfg["targets"], trials)
+    with open(os.path.join(out, "summary.json"), "w") as f:
+        json.dump(summary, f, indent=1, default=json_default)
+    return summary
+
+
+def _bar(progress, desc, st):
+    if not progress:
+        return None
+    from tqdm import tqdm
+
+    bar = tqdm(total=st.max_draws, desc=desc, unit="draw", file=sys.stderr, leave=False)
+
+    def cb(n, value, bar=bar):
+        bar.update(n - bar.n)
+        bar.set_postfix_str(f"{st.stop} {value:.3f}")
+
+    cb.close = bar.close
+    return cb
+
+
+def _rmse_key(s):
+    return "sensor_rmse" if "sensor_rmse" in s else "sensor_rmse_aligned"
+
+
+def _aggregate(trials) -> dict:
+    out = {"n_trials": len(trials), "runtime_s": float(sum(t["runtime_s"] for t in trials))}
+    if _rmse_key(trials[0]) not in trials[0]:
+        return out
+    k = _rmse_key(trials[0])
+    out[k] = float(np.mean([t[k] for t in trials]))
+    per = {}
+    for name in ["mcmc"] + sorted(trials[0]["baselines"]):
+        rows = [t if name == "mcmc" else t["baselines"][name] for t in trials]
+        if any("skipped" in r for r in rows):
+            continue
+        for cov in ("coverage_90", "coverage_95"):
+            if cov in rows[0]:
+                # pooled over trials: fraction of (trial, sensor) pairs covered
+                n = np.array([len(r["per_sensor_error"]) for r in rows])
+                per.setdefault(name, {})[cov] = float(np.sum([r[cov] * m for r, m in zip(rows, n)]) / n.sum())
+        per.setdefault(name, {})[k] = float(np.mean([r[k] for r in rows]))
+    out["methods"] = per
+    out["psrf_max"] = float(max(t["psrf_max"] for t in trials))
+    out["converged"] = int(sum(bool(t["converged"]) for t in trials))
+    return out
+
+
+def _checks(targets, trials) -> dict:
+    agg = _aggregate(trials)
+    mc = agg.get("methods", {}).get("mcmc", {})
+    checks = {}
+    for key, cov, op in (("coverage_90_min", "coverage_90", ">="), ("coverage_90_max", "coverage_90", "<="),
+                         ("coverage_95_min", "coverage_95", ">=")):
+        t = targets[key]
+        if t is not None and cov in mc:
+            v = mc[cov]
+            checks[key] = {"value": v, "target": f"{op} {t}", "pass": bool(v >= t if op == ">=" else v <= t)}
+    t = targets["rmse_over_gtsam_max"]
+    g = agg.get("methods", {}).get("gtsam")
+    if t is not None and g is not None:
+        k = _rmse_key(trials[0])
+        v = mc[k] / g[k]
+        checks["rmse_over_gtsam_max"] = {"value": v, "target": f"<= {t}", "pass": bool(v <= t)}
+    if targets["psrf_max"] is not None:
+        v = agg.get("psrf_max", trials[0]["psrf_max"])
+        checks["psrf_max"] = {"value": v, "target": f"< {targets['psrf_max']}", "pass": bool(v < targets["psrf_max"])}
+    return checks
+
+
+def _plots(post, base, out):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ekf = base.get("ekf", {}).get("result")
+    fig, ax = plt.subplots(figsize=(7, 7))
+    post.plot(ax=ax, ekf=ekf)
+    fig.savefig(os.path.join(out, "posterior.png"), dpi=120, bbox_inches="tight")
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(5, 3.5))
+    st = post.settings
+    ax.plot(np.arange(1, len(post.psrf_trace) + 1) * st.chunk_draws, post.psrf_trace, "o-")
+    ax.axhline(st.threshold or (1.2 if st.stop == "psrf" else 1.01), color="r", ls="--")
+    ax.set_xlabel("draws per restart")
+    ax.set_ylabel(f"max {st.stop} over sensor x, y")
+    fig.savefig(os.path.join(out, "psrf.png"), dpi=120, bbox_inches="tight")
+    plt.close(fig)
+
+
+def _print_trial(trial, s):
+    k = _rmse_key(s)
+    line = f"trial {trial}: {s['n_steps']} steps, {s['n_sensors']} sensors, {s['stop_rule']} {s['psrf_max']:.3f} " \
+           f"({'converged' if s['converged'] else 'NOT converged'}) after {s['n_proposals']} proposals, " \
+           f"{s['runtime_s']:.1f} s"
+    if k in s:
+        line += f"; MCMC {k} {s[k]:.3f}, coverage_95 {s.get('coverage_95', float('nan')):.2f}"
+        for name, b in s["baselines"].items():
+            if k in b:
+                line += f"; {name} {b[k]:.3f}"
+    print(line, file=sys.stderr)
+
+
+def report(summary, out):
+    print(f"wrote {out}/summary.json")
+    agg = summary.get("aggregate")
+    if agg:
+        print_aggregate(agg, [k for k in agg if isinstance(agg[k], float)])
+        for name, row in agg.get("methods", {}).items():
+            print(f"  {name:>12s}: " + ", ".join(f"{k} {v:.3f}" for k, v in row.items()))
+    for k, c in summary.get("checks", {}).items():
+        print(f"  check {k}: {'PASS' if c['pass'] else 'FAIL'} ({c['value']:.4g}, target {c['target']})")
+
+
+def main(argv=None) -> int:
+    return run_driver("python -m experiments.robot", __doc__, "configs/robot/", resolve_config, run, report, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,122 @@
+"""Run the Ch.7 MCMC and the filters people use on one log, and score them the same way.
+
+Every method is reduced to a Gaussian sensor map (mean (n, 2), covariance (n, 2, 2)) in the
+start-pose frame and scored by :func:`robot_posterior.score_map` (rigid alignment when the truth
+lives in another frame, credible-ellipse coverage at each level).  The MCMC and the RBPF are
+sample clouds: their Gaussian is the clouds' mean and covariance.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from .robot_posterior import score_map
+
+__all__ = ["METHODS", "run_baselines", "score_gaussian", "score_all", "hausdorff_table"]
+
+METHODS = ("ekf", "rbpf", "map", "gtsam")
+
+
+def score_gaussian(log, mean, cov, levels=(0.90, 0.95)) -> dict | None:
+    if log.truth_sensors is None:
+        return None
+    out = {}
+    for lv in levels:
+        s = score_map(mean, cov, log.truth_sensors, log.truth_frame, level=lv)
+        s.pop("alignment")
+        out.update(s)
+    return out
+
+
+def _cloud_gaussian(samples):
+    x = np.asarray(samples, float)
+    m = x.mean(0)
+    d = x - m
+    return m, np.einsum("snc,snd->ncd", d, d) / max(x.shape[0] - 1, 1)
+
+
+def run_baselines(log, noise, methods: dict, seed: int = 0, map_result=None) -> dict:
+    """methods: ``{"ekf": {}, "rbpf": {"particles": [1000, 5000], "proposal": "motion"}, "map": {}, "gtsam": {}}``
+    (any subset). Returns ``{name: {"result": obj, "mean", "cov", "runtime_s"[, "samples"]}}``; RBPF entries are
+    named ``rbpf_K``.  gtsam is skipped (entry ``{"skipped": reason}``) when the package is not installed."""
+    unknown = sorted(set(methods) - set(METHODS))
+    if unknown:
+        raise ValueError(f"unknown baseline(s) {unknown}; known: {list(METHODS)}")
+    out = {}
+    if "ekf" in methods:
+        from .ekf import ekf_localize
+
+        t0 = time.perf_counter()
+        r = ekf_localize(log, noise)
+        out["ekf"] = {"result": r, "mean": r.sensor_mean, "cov": r.sensor_cov, "runtime_s": time.perf_counter() - t0}
+    if "rbpf" in methods:
+        from .rbpf import rbpf_localize
+
+        opts = dict(methods["rbpf"] or {})
+        ks = opts.pop("particles", [1000])
+        ks = [ks] if isinstance(ks, int) else list(ks)
+        n_samples = int(opts.pop("n_samples", 4000))
+        for k in ks:
+            t0 = time.perf_counter()
+            r = rbpf_localize(log, n_particles=int(k), noise=noise, seed=seed, **opts)
+            samples = r.sample_sensors(seed, n_samples)
+            m, c = _cloud_gaussian(samples)
+            out[f"rbpf_{k}"] = {"result": r, "mean": m, "cov": c, "samples": samples,
+                                "runtime_s": time.perf_counter() - t0}
+    if "map" in methods and map_result is not None:
+        out["map"] = {"result": map_result, "mean": map_result.sensors[:, :2], "cov": None,
+                      "runtime_s": map_result.runtime_s}
+    if "gtsam" in methods:
+        try:
+            from .gtsam_ml import gtsam_batch_ml
+
+            t0 = time.perf_counter()
+            r = gtsam_batch_ml(log, noise)
+            out["gtsam"] = {"result": r, "mean": r.sensor_mean, "cov": r.sensor_cov,
+                            "runtime_s": time.perf_counter() - t0}
+        except ImportError as e:
+            out["gtsam"] = {"skipped": str(e)}
+    return out
+
+
+def score_all(log, baselines: dict, levels=(0.90, 0.95)) -> dict:
+    """JSON-ready scores of every baseline (point estimates get an error only)."""
+    out = {}
+    for name, b in baselines.items():
+        if "skipped" in b:
+            out[name] = {"skipped": b["skipped"]}
+            continue
+        row = {"runtime_s": float(b["runtime_s"]),
+               "sensor_mean": {str(i): np.asarray(v).tolist() for i, v in zip(log.sensor_ids, b["mean"])}}
+        if b["cov"] is not None:
+            row["sensor_cov"] = {str(i): np.asarray(v).tolist() for i, v in zip(log.sensor_ids, b["cov"])}
+        if log.truth_sensors is not None:
+            cov = b["cov"] if b["cov"] is not None else np.broadcast_to(np.eye(2) * 1e-12, (log.n_sensors, 2, 2))
+            s = score_gaussian(log, b["mean"], cov, levels)
+            if b["cov"] is None:
+                s = {k: v for k, v in s.items() if not k.startswith("coverage")}
+            row.update(s)
+        out[name] = row
+    return out
+
+
+def hausdorff_table(mcmc_samples, baselines: dict, ekf_samples: int = 4000, M: int = 5, N: int = 480,
+                    q: float = 0.95, seed: int = 0) -> dict:
+    """Table 7.2: within-cloud calibration of the MCMC cloud and each baseline's distance to it in sd units."""
+    from .robot_metrics import hausdorff_score, within_cloud_calibration
+
+    mu, sigma, _ = within_cloud_calibration(mcmc_samples, M=M, N=N, q=q, seed=seed)
+    rows = {"mcmc_within_cloud": {"mu": float(mu), "sigma": float(sigma), "M": M, "N": N}}
+    for name, b in baselines.items():
+        if "skipped" in b:
+            continue
+        if "samples" in b:
+            cloud = b["samples"]
+        elif name == "ekf":
+            cloud = b["result"].sample_sensors(seed, ekf_samples)
+        else:
+            continue
+        s = hausdorff_score(mcmc_samples, cloud, M=M, N=N, q=q, seed=seed)
+        rows[name] = {"distance": float(s["distance"]), "z": float(s["z"])}
+    return rows
