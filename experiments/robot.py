@@ -28,7 +28,7 @@ def _defaults():
 
     return {
         "name": None, "seed": 0, "trials": 1,
-        "data": {"simulate": {"n_sensors": 6, "n_steps": 50, "noise": "moderate", "kind": "range_bearing",
+        "data": {"simulate": {"n_sensors": 6, "n_steps": 50, "noise": "moderate", "kind": "relative_pose",
                               "area": 10.0, "min_separation": None},
                  "mrclam": {"__open__": True}, "folder": None},
         "noise": {"__open__": True},

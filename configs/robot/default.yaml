@@ -4,4 +4,4 @@
 #   data: {mrclam: {path: ../shared/data/mrclam/MRCLAM_Dataset1, robot: 1, max_sightings: 300}}
 #   data: {folder: path/to/log}   # odometry.csv, sightings.csv[, truth_sensors.csv]
 data:
-  simulate: {n_sensors: 6, n_steps: 50, noise: moderate, kind: range_bearing}
+  simulate: {n_sensors: 6, n_steps: 50, noise: moderate, kind: relative_pose}   # the thesis' sightings

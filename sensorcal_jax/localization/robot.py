@@ -37,7 +37,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..io.robot import RobotLog
-from ..mcmc import runner, single_site
+from ..mcmc import block, runner, single_site
 from ..mcmc.adaptation import scale_adaptation
 from ..models import robot as rm
 from .robot_map import map_estimate
@@ -56,20 +56,22 @@ class RobotSettings:
     burn_in: int = 20  # sweeps after the tuning
     stop: str = "psrf"  # or "split_rhat"
     threshold: float | None = None  # default 1.2 (psrf) / 1.01 (split_rhat)
-    chunk_draws: int = 50
+    chunk_draws: int = 250  # draws per restart between stop-rule checks (the first check comes after these)
     max_draws: int = 4000
     thin: int = 1  # sweeps per draw
     init_spread: float = 2.0  # restarts: MAP + init_spread * (Laplace draw - MAP)
     map_optimizer: str = "lbfgs"
     map_steps: int = 2000
     max_pose_draws: int = 200  # pose draws kept per restart (evenly thinned)
+    block_moves: int = 10  # per sweep: whole-path moves along the Laplace covariance (0: the thesis' sampler)
 
     def __post_init__(self):
         for k in ("blocking", "rao_blackwell"):
             if not isinstance(getattr(self, k), bool):
                 raise ValueError(f"settings.{k} must be true or false, got {getattr(self, k)!r}")
         for k, lo in (("n_restarts", 2), ("tune_windows", 0), ("window_sweeps", 1), ("burn_in", 0),
-                      ("chunk_draws", 4), ("max_draws", 4), ("thin", 1), ("map_steps", 1), ("max_pose_draws", 1)):
+                      ("chunk_draws", 4), ("max_draws", 4), ("thin", 1), ("map_steps", 1), ("max_pose_draws", 1),
+                      ("block_moves", 0)):
             v = getattr(self, k)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
                 raise ValueError(f"settings.{k} must be an integer >= {lo}, got {v!r}")
@@ -224,41 +226,51 @@ def build_target(model: rm.RobotModel, blocking: bool = True, rao_blackwell: boo
 def start_spread(model, increments) -> np.ndarray:
     """Per-increment sd of the path density's conditional at ``increments`` (1 / sqrt of the Hessian diagonal of
     -log p(path | z, u) in whitened units, one Hessian-vector product per coordinate): (T, d), in whitened units."""
+    w = (jnp.asarray(increments, model.odometry.dtype) - model.odometry) / model.odometry_sd
+    return np.asarray(1.0 / jnp.sqrt(jnp.maximum(_hessian_diag(w, model), 1e-6)))
+
+
+@jax.jit
+def _hessian_diag(w, model):
     u, sd = model.odometry, model.odometry_sd
-
-    def f(w):
-        return -rm.rb_logdensity(u + sd * w, model)
-
-    w = (jnp.asarray(increments, u.dtype) - u) / sd
-    g = jax.grad(f)
-    shape = w.shape
+    g = jax.grad(lambda x: -rm.rb_logdensity(u + sd * x, model))
 
     def diag(i):
-        e = jnp.zeros(w.size, w.dtype).at[i].set(1.0).reshape(shape)
+        e = jnp.zeros(w.size, w.dtype).at[i].set(1.0).reshape(w.shape)
         return jax.jvp(g, (w,), (e,))[1].reshape(-1)[i]
 
-    h = jax.jit(lambda: jax.lax.map(diag, jnp.arange(w.size)))()
-    return np.asarray(1.0 / jnp.sqrt(jnp.maximum(h, 1e-6))).reshape(shape)
+    return jax.lax.map(diag, jnp.arange(w.size)).reshape(w.shape)
 
 
 MAX_DENSE_LAPLACE = 3000  # path coordinates up to which the restarts are drawn from the full Laplace approximation
 
 
-def laplace_draws(model, increments, n: int, rng) -> np.ndarray:
-    """n draws (T, d, n) of whitened increments from the Laplace approximation of the path density at
-    ``increments``: N(w*, H^-1) with H the Hessian of -log p(path | z, u) in whitened units (dense; float64)."""
+@jax.jit
+def _hessian(x, model):
+    u, sd = model.odometry, model.odometry_sd
+    return jax.hessian(lambda y: -rm.rb_logdensity(u + sd * y.reshape(u.shape), model))(x)
+
+
+def laplace_sqrt_cov(model, increments) -> np.ndarray:
+    """A square root S (P, P), S S^T = H^-1, of the Laplace covariance of the path density at ``increments`` in
+    whitened units (H the Hessian of -log p(path | z, u); dense, float64; P = T * d)."""
     u, sd = model.odometry, model.odometry_sd
     w = (jnp.asarray(increments, u.dtype) - u) / sd
-    H = np.asarray(jax.jit(jax.hessian(lambda x: -rm.rb_logdensity(u + sd * x.reshape(w.shape), model)))(
-        w.reshape(-1)), float)
-    H = 0.5 * (H + H.T)
-    vals, vecs = np.linalg.eigh(H)
+    H = np.asarray(_hessian(w.reshape(-1), model), float)
+    vals, vecs = np.linalg.eigh(0.5 * (H + H.T))
     vals = np.maximum(vals, 1e-6 * max(vals.max(), 1.0))  # a flat or negative direction gets a wide sd
-    eps = rng.standard_normal((w.size, n))
-    return (np.asarray(w).reshape(-1, 1) + vecs @ (eps / np.sqrt(vals)[:, None])).reshape(w.shape + (n,))
+    return vecs / np.sqrt(vals)[None, :]
 
 
-def _starts(target, model, mapres, n_restarts, spread, rng, rao_blackwell):
+def laplace_draws(model, increments, n: int, rng, sqrt_cov=None) -> np.ndarray:
+    """n draws (T, d, n) of whitened increments from the Laplace approximation N(w*, H^-1) at ``increments``."""
+    u, sd = np.asarray(model.odometry), np.asarray(model.odometry_sd)
+    w = (np.asarray(increments) - u) / sd
+    S = laplace_sqrt_cov(model, increments) if sqrt_cov is None else sqrt_cov
+    return (w.reshape(-1, 1) + S @ rng.standard_normal((w.size, n))).reshape(w.shape + (n,))
+
+
+def _starts(target, model, mapres, n_restarts, spread, rng, rao_blackwell, sqrt_cov=None):
     """Over-dispersed restarts: MAP + spread x (a Laplace draw - MAP), from the full Hessian of the path density
     (up to MAX_DENSE_LAPLACE coordinates), else from its diagonal (conditional sds: under-dispersed along the
     path's correlated directions; the stop rule is then weaker, see the README)."""
@@ -266,7 +278,8 @@ def _starts(target, model, mapres, n_restarts, spread, rng, rao_blackwell):
     sd = np.asarray(model.odometry_sd)
     w_map = (mapres.increments - np.asarray(model.odometry)) / sd
     if T * d <= MAX_DENSE_LAPLACE:
-        w = w_map[..., None] + spread * (laplace_draws(model, mapres.increments, n_restarts, rng) - w_map[..., None])
+        draws = laplace_draws(model, mapres.increments, n_restarts, rng, sqrt_cov)
+        w = w_map[..., None] + spread * (draws - w_map[..., None])
     else:
         cond_sd = start_spread(model, mapres.increments)
         w = w_map[..., None] + spread * cond_sd[..., None] * rng.standard_normal((T, d, n_restarts))
@@ -287,6 +300,38 @@ def _starts(target, model, mapres, n_restarts, spread, rng, rao_blackwell):
     return target.position(inc, jnp.asarray(np.concatenate(parts, axis=1), model.odometry.dtype))
 
 
+def _kernel(settings, use_block):
+    """The sampler's kernel ``(key, state, (scales, (model, sqrt_cov)))`` and its counts (sampling, tuning): the
+    target is built from the model *argument*, so one compiled program serves every log of a shape."""
+    def kernel(key, st, params):
+        scales, (model, sqrt_cov) = params
+        target = build_target(model, settings.blocking, settings.rao_blackwell)
+
+        def sweep(k, s, sc):
+            return target.algorithm.step(k, s, sc, target.sites, target.coord_mask)
+
+        if not use_block:
+            return sweep(key, st, scales)
+        return block.sweep_then_block(sweep, block.block_rw_kernel(target.logdensity, sqrt_cov,
+                                                                   settings.block_moves))(key, st, scales)
+
+    if use_block:
+        return kernel, block.counts, block.counts
+
+    def counts(info):  # (n_moves, n_sites) accepted / proposed, pooled over restarts
+        return info.accepted.sum(-1), info.proposed.sum(-1)
+
+    return kernel, counts, runner.acceptance_counts(0, pool_axes=-1)
+
+
+def _extractor(settings):
+    """``extract(state, model)``: what a draw records (the model an argument of the compiled chunk)."""
+    def extract(state, model):
+        return build_target(model, settings.blocking, settings.rao_blackwell).extract(state)
+
+    return extract
+
+
 def localize_robot(log: RobotLog, settings: RobotSettings = RobotSettings(), noise: rm.NoiseModel | None = None,
                    seed: int = 0, progress: Callable | None = None, map_result=None):
     """Sample p(map, path | z, u) with the Ch.7 MCMC; returns a :class:`RobotPosterior`.
@@ -304,34 +349,40 @@ def localize_robot(log: RobotLog, settings: RobotSettings = RobotSettings(), noi
     mapres = map_result if map_result is not None else map_estimate(model, settings.map_optimizer,
                                                                      settings.map_steps)
     target = build_target(model, settings.blocking, settings.rao_blackwell)
+    T, d = model.odometry.shape
+    use_block = settings.block_moves > 0 and settings.blocking and settings.rao_blackwell and \
+        T * d <= MAX_DENSE_LAPLACE
+    sqrt_cov = laplace_sqrt_cov(model, mapres.increments) if T * d <= MAX_DENSE_LAPLACE else None
     rng = np.random.default_rng(seed)
-    pos0 = _starts(target, model, mapres, settings.n_restarts, settings.init_spread, rng, settings.rao_blackwell)
+    pos0 = _starts(target, model, mapres, settings.n_restarts, settings.init_spread, rng, settings.rao_blackwell,
+                   sqrt_cov)
     state = target.algorithm.init(pos0)
-    sites, mask = target.sites, target.coord_mask
-
-    def kernel(key, st, scales):
-        return target.algorithm.step(key, st, scales, sites, mask)
-
-    def counts(info):  # (n_moves, n_sites) accepted / proposed, pooled over restarts
-        return info.accepted.sum(-1), info.proposed.sum(-1)
-
+    sites = target.sites
+    kernel, counts, tune_counts = _kernel(settings, use_block)
+    scales0 = target.scales
+    if use_block:
+        scales0 = jnp.concatenate([scales0, jnp.asarray([2.38 / math.sqrt(T * d)], scales0.dtype)])
+    extra = (model, None if not use_block else jnp.asarray(sqrt_cov, model.odometry.dtype))
     tuning = runner.Tuning(scale_adaptation(target=settings.target_accept), settings.tune_windows,
-                           settings.window_sweeps, runner.acceptance_counts(0, pool_axes=-1))
+                           settings.window_sweeps, tune_counts) if settings.tune_windows else None
     key = jax.random.PRNGKey(seed)
     k_run, k_draw = jax.random.split(key)
-    warm = jax.jit(lambda k, st, sc: runner.run(kernel, k, st, sc, n_draws=1, burn_in=settings.burn_in,
-                                                tuning=tuning if settings.tune_windows else None, counts=counts))
-    res = warm(k_run, state, target.scales)
+    state, scales, _ = runner.warm_up(kernel, k_run, state, scales0, tuning, settings.burn_in, extra)
     rule = runner.stop_rule(settings.stop, settings.threshold, select=lambda d: runner.chains_last(d["sensor"]),
                             chunk_draws=settings.chunk_draws, max_draws=settings.max_draws)
-    until = runner.sample_until(kernel, k_draw, res.state, res.params, rule, thin=settings.thin, counts=counts,
-                                extract=target.extract, callback=progress)
+    until = runner.sample_until(kernel, k_draw, state, (scales, extra), rule, thin=settings.thin, counts=counts,
+                                extract=_extractor(settings), callback=progress, extract_args=model)
     n_sites = int(sites.shape[0])
-    sweeps = settings.tune_windows * settings.window_sweeps + settings.burn_in + 1 * 1 + \
+    sweeps = settings.tune_windows * settings.window_sweeps + settings.burn_in + \
         len(until.values) * settings.chunk_draws * settings.thin
     acc, prop = (np.asarray(x) for x in until.stats)
+    rates = acc / np.maximum(prop, 1)
+    block_rate = None
+    if use_block:
+        rates, block_rate = rates[None, :-1], float(rates[-1])
+    per_sweep = n_sites + (settings.block_moves if use_block else 0)
     return RobotPosterior.from_draws(
         log=log, noise=noise if noise is not None else log.noise, settings=settings, draws=until.draws, map_result=mapres,
-        psrf_trace=until.values, converged=until.converged, n_proposals=sweeps * n_sites,
-        runtime_s=time.perf_counter() - t0, scales=np.asarray(res.params),
-        acceptance=acc / np.maximum(prop, 1), seed=seed)
+        psrf_trace=until.values, converged=until.converged, n_proposals=sweeps * per_sweep,
+        runtime_s=time.perf_counter() - t0, scales=np.asarray(scales), acceptance=rates,
+        block_acceptance=block_rate, seed=seed)

@@ -8,6 +8,7 @@ Rao-Blackwellized path density (Eq. 7.4) with the sensors at their conditional m
 from __future__ import annotations
 
 import time
+from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -24,10 +25,11 @@ class MAPResult(NamedTuple):
     increments: np.ndarray  # (T, d)
     poses: np.ndarray  # (T + 1, 3)
     sensors: np.ndarray  # (n, 2 | 3): positions (and orientations for relative pose)
-    logdensity: float  # the objective's value at the solution
+    logdensity: float  # the objective's value at the solution (the joint's when exact, else the path density's)
     n_iterations: int
     grad_norm: float
     runtime_s: float
+    polished: bool = False  # the exact joint polish was kept (else the Rao-Blackwellized solution)
 
 
 def _sensor_init(model, inc):
@@ -49,35 +51,45 @@ def map_estimate(model: rm.RobotModel, optimizer: str = "lbfgs", max_steps: int 
     u, sd = model.odometry, model.odometry_sd
     w0 = jnp.zeros_like(u) if init_increments is None else (jnp.asarray(init_increments, u.dtype) - u) / sd
 
-    sunit = model.meas_sd[0]  # sensors in units of the sighting sd: comparable curvature in every coordinate
-
-    def f_rb(params):
-        return -rm.rb_logdensity(u + sd * params[0], model)
-
-    def f_joint(params):
-        w, v = params
-        return -rm.joint_logdensity(u + sd * w, v * sunit, model)
-
     # the Rao-Blackwellized path density first: far smoother from dead reckoning (the sensors are integrated
-    # out); the exact joint is then polished from there (from dead reckoning L-BFGS on the joint stalls)
-    (w,), n_it, g = _minimize(f_rb, (w0,), optimizer, max_steps, tol, learning_rate)
-    value = -float(f_rb((w,)))
+    # out); the exact joint is then polished from there (from dead reckoning L-BFGS on the joint stalls).
+    # Sensors in units of the sighting sd: comparable curvature in every coordinate.
+    (w,), n_it, g = _minimize(_f_rb, (w0,), model, optimizer, max_steps, tol, learning_rate)
+    value = -float(_f_rb((w,), model))
     sensors = _sensor_init(model, u + sd * w)
-    if exact:
-        (w, v), n2, g = _minimize(f_joint, (w, sensors / sunit), optimizer, max_steps, tol, learning_rate)
-        n_it, sensors, value = n_it + n2, v * sunit, -float(f_joint((w, v)))
+    polished = False
+    if exact:  # kept only if it improves the joint density (on range-bearing data L-BFGS can leave for a
+        # sensor-on-a-pose singularity of the bearing and diverge; then the RB solution stands)
+        sunit = model.meas_sd[0]
+        start = -float(_f_joint((w, sensors / sunit), model))
+        (w2, v), n2, g2 = _minimize(_f_joint, (w, sensors / sunit), model, optimizer, max_steps, tol, learning_rate)
+        polished_value = -float(_f_joint((w2, v), model))
+        n_it += n2
+        if np.isfinite(polished_value) and polished_value >= start:
+            w, sensors, value, g, polished = w2, v * sunit, polished_value, g2, True
+        else:
+            value = start
     inc = u + sd * w
     if not np.isfinite(value):
         raise ValueError("MAP solve diverged (non-finite log density); check the noise model and the data")
     return MAPResult(np.asarray(inc), np.asarray(rm.poses_from_increments(inc)), np.asarray(sensors), value,
-                     int(n_it), float(g), time.perf_counter() - t0)
+                     int(n_it), float(g), time.perf_counter() - t0, polished)
 
 
-def _minimize(f, params0, optimizer, max_steps, tol, learning_rate):
-    """Minimise f from params0 (a tuple of arrays); returns (params, iterations, final gradient max-norm)."""
+def _f_rb(params, model):
+    return -rm.rb_logdensity(model.odometry + model.odometry_sd * params[0], model)
+
+
+def _f_joint(params, model):
+    w, v = params
+    return -rm.joint_logdensity(model.odometry + model.odometry_sd * w, v * model.meas_sd[0], model)
+
+
+@partial(jax.jit, static_argnums=(0, 3, 4))
+def _solve(f, params0, model, optimizer, max_steps, tol, learning_rate):
     opt = optax.lbfgs() if optimizer == "lbfgs" else optax.adam(learning_rate)
-    value_and_grad = optax.value_and_grad_from_state(f) if optimizer == "lbfgs" else jax.value_and_grad(f)
-    dtype = params0[0].dtype
+    fm = lambda p: f(p, model)
+    value_and_grad = optax.value_and_grad_from_state(fm) if optimizer == "lbfgs" else jax.value_and_grad(fm)
 
     def gnorm(g):
         return jnp.max(jnp.stack([jnp.max(jnp.abs(x)) for x in jax.tree_util.tree_leaves(g)]))
@@ -86,16 +98,20 @@ def _minimize(f, params0, optimizer, max_steps, tol, learning_rate):
         params, state, i, _ = carry
         if optimizer == "lbfgs":
             value, grad = value_and_grad(params, state=state)
-            updates, state = opt.update(grad, state, params, value=value, grad=grad, value_fn=f)
+            updates, state = opt.update(grad, state, params, value=value, grad=grad, value_fn=fm)
         else:
             value, grad = value_and_grad(params)
             updates, state = opt.update(grad, state, params)
         return optax.apply_updates(params, updates), state, i + 1, gnorm(grad)
 
-    @jax.jit
-    def solve(params):
-        carry = (params, opt.init(params), jnp.int32(0), jnp.asarray(jnp.inf, dtype))
-        return jax.lax.while_loop(lambda c: (c[2] < max_steps) & (c[3] > tol), body, carry)
+    carry = (params0, opt.init(params0), jnp.int32(0), jnp.asarray(jnp.inf, params0[0].dtype))
+    params, _, n_it, g = jax.lax.while_loop(lambda c: (c[2] < max_steps) & (c[3] > tol), body, carry)
+    return params, n_it, g
 
-    params, _, n_it, g = solve(tuple(params0))
+
+def _minimize(f, params0, model, optimizer, max_steps, tol, learning_rate):
+    """Minimise f(params, model) from params0 (a tuple of arrays); returns (params, iterations, final gradient
+    max-norm).  The model is an argument of the compiled solver (one program per shape)."""
+    params, n_it, g = _solve(f, tuple(params0), model, optimizer, int(max_steps), jnp.float32(tol),
+                             jnp.float32(learning_rate))
     return params, int(n_it), float(g)

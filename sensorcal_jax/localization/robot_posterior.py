@@ -49,11 +49,12 @@ class RobotPosterior:
     runtime_s: float
     scales: np.ndarray
     acceptance: np.ndarray  # (n_moves, n_sites) sampling-phase acceptance, pooled over restarts
+    block_acceptance: float | None = None  # the whole-path Laplace moves' acceptance (None: not used)
     seed: int = 0
 
     @classmethod
     def from_draws(cls, *, log, noise, settings, draws, map_result, psrf_trace, converged, n_proposals, runtime_s,
-                   scales, acceptance, seed):
+                   scales, acceptance, seed, block_acceptance=None):
         chains_first = lambda x: np.moveaxis(np.asarray(x), -1, 0)  # (draw, ..., chain) -> (chain, draw, ...)
         mean = chains_first(draws["sensor"])  # (C, D, n, 2)
         if "sensor_cov" in draws:  # Rao-Blackwellized: one draw from each sample's Gaussian conditional
@@ -68,7 +69,7 @@ class RobotPosterior:
         poses = chains_first(draws["poses"])[:, keep]
         return cls(sensors, poses.astype(float), keep, chains_first(draws["logdensity"]).astype(float), log,
                    settings, noise, map_result, list(psrf_trace), bool(converged),
-                   int(n_proposals), float(runtime_s), scales, acceptance, int(seed))
+                   int(n_proposals), float(runtime_s), scales, acceptance, block_acceptance, int(seed))
 
     # -- statistics -------------------------------------------------------------
     @property
@@ -108,6 +109,7 @@ class RobotPosterior:
             if np.any(self.acceptance[0] > 0) else None,
             "sensor_mean": {k: v.tolist() for k, v in zip(ids, self.mean)},
             "sensor_cov": {k: v.tolist() for k, v in zip(ids, self.cov)},
+            "block_acceptance": self.block_acceptance, "block_moves": self.settings.block_moves,
             "map_sensor": {k: v[:2].tolist() for k, v in zip(ids, self.map_result.sensors)},
             "dropped": dict(self.log.dropped),
         }

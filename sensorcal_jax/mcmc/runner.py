@@ -38,7 +38,7 @@ from .adaptation import ScaleAdaptation
 
 __all__ = ["Tuning", "Plateau", "RunResult", "StopRule", "UntilResult", "acceptance_counts", "mean_logdensity",
            "run_steps", "tune", "draw", "burn_in_and_draw", "run", "stop_rule", "sample_until", "chains_last",
-           "vmap_kernel"]
+           "vmap_kernel", "warm_up"]
 
 
 def mean_logdensity(state):
@@ -256,6 +256,34 @@ def run(kernel, key, state, params=None, *, n_draws: int, thin=1, burn_in=0, tun
     return RunResult(state, params, draws, stats, tune_trace, burn_trace, n_burnin)
 
 
+def warm_up(kernel, key, state, scales, tuning: Tuning | None, burn_in: int, extra=None):
+    """Tuning windows, then ``burn_in`` steps, as a host loop over *one* compiled function of ``n`` steps.
+
+    For kernels whose compilation dominates a run (``run`` traces the kernel once for the tuning and once per
+    phase).  ``kernel(key, state, (scales, extra))``: ``extra`` rides along untouched (e.g. the model's arrays,
+    passed as an argument so the program is compiled per shape, not per data set).  Window ``w`` uses key
+    ``fold_in(k_tune, w)``, the burn-in ``k_burn`` (``k_tune, k_burn = split(key)``).
+    Returns (state, tuned scales, trace_fn (mean log density) after each window)."""
+    _check_count("burn_in", burn_in, 0)
+    counts = tuning.counts if tuning is not None else acceptance_counts()
+    steps = jax.jit(lambda k, st, sc, ex, n: run_steps(kernel, k, st, (sc, ex), n, counts))
+    k_tune, k_burn = jax.random.split(key)
+    trace = []
+    if tuning is not None:
+        _check_count("tuning.n_windows", tuning.n_windows, 0)
+        _check_count("tuning.window_steps", tuning.window_steps, 1)
+        ad = tuning.adaptation.init(scales)
+        for w in range(tuning.n_windows):
+            state, (acc, prop) = steps(jax.random.fold_in(k_tune, w), state, ad.scale, extra,
+                                       jnp.int32(tuning.window_steps))
+            ad = tuning.adaptation.update(ad, acc, prop)
+            trace.append(float(mean_logdensity(state)))
+        scales = ad.scale
+    if burn_in:
+        state, _ = steps(k_burn, state, scales, extra, jnp.int32(burn_in))
+    return state, scales, np.asarray(trace)
+
+
 # ---------------------------------------------------------------------------
 # Stop rule (host loop over jitted chunks of draws)
 # ---------------------------------------------------------------------------
@@ -311,19 +339,25 @@ class UntilResult(NamedTuple):
 
 
 def sample_until(kernel, key, state, params, rule: StopRule, *, thin: int = 1, counts: Callable = acceptance_counts(),
-                 extract=lambda s: s, callback: Callable | None = None) -> UntilResult:
+                 extract=lambda s: s, callback: Callable | None = None, extract_args=None) -> UntilResult:
     """Draw in chunks (chunk ``i`` with key ``fold_in(key, i)``, one compiled chunk function) until the rule
     holds or ``rule.max_draws`` draws are taken.  ``callback(n_draws_so_far, value)`` after each chunk
-    (a progress bar)."""
+    (a progress bar).  ``params`` (and ``extract_args``, when given: ``extract(state, extract_args)``) are
+    arguments of the compiled chunk, not constants in it."""
     if not isinstance(rule, StopRule):
         raise ValueError(f"rule must be a StopRule (see stop_rule), got {type(rule).__name__}")
     _check_count("thin", thin, 1)
     fn = _DIAGNOSTICS[rule.diagnostic][0]
-    chunk = jax.jit(lambda k, s: draw(kernel, k, s, params, rule.chunk_draws, thin, counts, extract))
+
+    def one_chunk(k, s, p, ea):
+        ex = extract if extract_args is None else (lambda st: extract(st, ea))
+        return draw(kernel, k, s, p, rule.chunk_draws, thin, counts, ex)
+
+    chunk = jax.jit(one_chunk)
     parts, stats, values = [], None, []
     converged = False
     while len(parts) * rule.chunk_draws < rule.max_draws:
-        state, d, c = chunk(jax.random.fold_in(key, len(parts)), state)
+        state, d, c = chunk(jax.random.fold_in(key, len(parts)), state, params, extract_args)
         parts.append(jax.tree_util.tree_map(np.asarray, d))
         stats = c if stats is None else _add(stats, c)
         drawn = jax.tree_util.tree_map(lambda *xs: np.concatenate(xs), *parts)

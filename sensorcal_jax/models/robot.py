@@ -46,7 +46,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields
-from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -113,8 +112,11 @@ class NoiseModel:
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
-class RobotModel(NamedTuple):
-    """The data of one log as arrays (static sizes in the shapes); built by :func:`prepare`."""
+@dataclass(frozen=True)
+class RobotModel:
+    """The data of one log as arrays; built by :func:`prepare`.  A pytree whose leaves are the arrays and whose
+    static part is ``n_sensors`` and ``kind``: pass it to jitted functions as an argument (the compiled program
+    then depends on the shapes, not the data, and is reused across logs of one size)."""
 
     odometry: jax.Array  # (T, d) measured
     odometry_sd: jax.Array  # (T, d)
@@ -131,6 +133,11 @@ class RobotModel(NamedTuple):
     @property
     def n_steps(self) -> int:
         return self.odometry.shape[0]
+
+
+jax.tree_util.register_dataclass(
+    RobotModel, data_fields=["odometry", "odometry_sd", "step", "sensor", "z", "p_local", "info_local",
+                             "logdet_local", "meas_sd"], meta_fields=["n_sensors", "kind"])
 
 
 def prepare(odometry, step, sensor, z, kind: str, n_sensors: int, noise: NoiseModel, dtype=jnp.float32) -> RobotModel:

@@ -1,0 +1,91 @@
+"""A preconditioned Gaussian random walk on the whole position at once (a block Metropolis move).
+
+``x' = x + scale * (S @ eps)`` with ``S`` a fixed square root of a proposal covariance (e.g. the
+inverse Hessian of the negative log density at its mode, the Laplace approximation) and
+``eps ~ N(0, I)``; symmetric, so the Metropolis ratio is the density ratio.  Positions keep the
+core's layout ``(n_sites, site_dim, *chains)``; ``S`` acts on the flattened
+``n_sites * site_dim`` coordinates.  Single-site sweeps mix slowly along directions where many
+sites are strongly correlated (a robot path, where every increment moves every later pose); one
+block move along the Laplace covariance moves them together.  Combine it with a sweep in one
+kernel (:func:`sweep_then_block`) so the runner tunes both scales.
+"""
+from __future__ import annotations
+
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from .moves import MoveInfo
+from .single_site import SingleSiteState
+
+__all__ = ["BlockNoise", "block_noise", "block_rw_step", "block_rw_kernel", "sweep_then_block"]
+
+
+class BlockNoise(NamedTuple):
+    eps: jax.Array  # (n_moves, P, *chains) standard normal
+    log_u: jax.Array  # (n_moves, *chains) log U(0, 1)
+
+
+def block_noise(key, n_moves: int, P: int, chain_shape: tuple, dtype=jnp.float32) -> BlockNoise:
+    k1, k2 = jax.random.split(key)
+    eps = jax.random.normal(k1, (n_moves, P) + tuple(chain_shape), dtype)
+    u = jax.random.uniform(k2, (n_moves,) + tuple(chain_shape), dtype, minval=1e-38, maxval=1.0)
+    return BlockNoise(eps, jnp.log(u))
+
+
+def block_rw_step(logdensity_fn: Callable, sqrt_cov, state: SingleSiteState, scale, noise: BlockNoise):
+    """``n_moves`` block proposals in turn with the given noise; returns (state, MoveInfo with one move row)."""
+    S = jnp.asarray(sqrt_cov)
+    shape = state.position.shape
+    P = shape[0] * shape[1]
+    if S.shape != (P, P):
+        raise ValueError(f"sqrt_cov must have shape ({P}, {P}) for positions {shape}, got {S.shape}")
+    chains = shape[2:]
+
+    def one(st, x):
+        eps, log_u = x
+        step = (S @ eps.reshape(P, -1)).reshape(shape)
+        new = st.position + scale * step
+        new_logd = logdensity_fn(new)
+        accept = log_u < jnp.where(jnp.isnan(new_logd), -jnp.inf, new_logd - st.logdensity)
+        pos = jnp.where(accept.reshape((1, 1) + chains), new, st.position)
+        return SingleSiteState(pos, jnp.where(accept, new_logd, st.logdensity)), accept.astype(jnp.int32)
+
+    state, acc = jax.lax.scan(one, state, (noise.eps, noise.log_u))
+    n = jnp.full(chains, acc.shape[0], jnp.int32)
+    return state, MoveInfo(acc.sum(0)[None], n[None], n[None])
+
+
+def block_rw_kernel(logdensity_fn: Callable, sqrt_cov, n_moves: int = 1):
+    """``kernel(key, state, scale) -> (state, MoveInfo)``: ``n_moves`` block proposals."""
+    P = jnp.asarray(sqrt_cov).shape[0]
+
+    def kernel(key, state, scale):
+        noise = block_noise(key, n_moves, P, state.position.shape[2:], state.position.dtype)
+        return block_rw_step(logdensity_fn, sqrt_cov, state, scale, noise)
+
+    return kernel
+
+
+def sweep_then_block(sweep_kernel: Callable, block_kernel: Callable):
+    """One kernel: a single-site sweep, then the block moves.  ``params = scales`` of shape ``(n_sites + 1,)``,
+    the last entry the block scale; info is ``(sweep info, block MoveInfo)``, and
+    :func:`counts` gives the ``(accepted, proposed)`` pair of the same shape for ``runner.Tuning``."""
+    def kernel(key, state, params):
+        k1, k2 = jax.random.split(key)
+        state, sinfo = sweep_kernel(k1, state, params[:-1])
+        state, binfo = block_kernel(k2, state, params[-1])
+        return state, (sinfo, binfo)
+
+    return kernel
+
+
+def counts(info):
+    """(accepted, proposed) per site plus the block move, pooled over the trailing chain axes."""
+    sinfo, binfo = info
+    a = jnp.concatenate([sinfo.accepted[0].reshape(sinfo.accepted.shape[1], -1).sum(-1),
+                         binfo.accepted.reshape(1, -1).sum(-1)])
+    p = jnp.concatenate([sinfo.proposed[0].reshape(sinfo.proposed.shape[1], -1).sum(-1),
+                         binfo.proposed.reshape(1, -1).sum(-1)])
+    return a.astype(jnp.float32), p.astype(jnp.float32)
