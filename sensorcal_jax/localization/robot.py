@@ -82,7 +82,12 @@ class RobotSettings:
         if isinstance(self.init_spread, bool) or not isinstance(self.init_spread, (int, float)) or \
                 not math.isfinite(self.init_spread) or self.init_spread < 0:
             raise ValueError(f"settings.init_spread must be a number >= 0, got {self.init_spread!r}")
-        runner.stop_rule(self.stop, self.threshold, chunk_draws=self.chunk_draws, max_draws=self.max_draws)
+        if self.stop not in ("psrf", "split_rhat"):
+            raise ValueError(f"settings.stop must be 'psrf' or 'split_rhat', got {self.stop!r}")
+        try:
+            runner.stop_rule(self.stop, self.threshold, chunk_draws=self.chunk_draws, max_draws=self.max_draws)
+        except ValueError as e:
+            raise ValueError(f"settings.threshold: {e}") from None
         if self.map_optimizer not in ("lbfgs", "adam"):
             raise ValueError(f"settings.map_optimizer must be 'lbfgs' or 'adam', got {self.map_optimizer!r}")
 

@@ -39,7 +39,7 @@ def _sensor_init(model, inc):
     return cond[0]
 
 
-def map_estimate(model: rm.RobotModel, optimizer: str = "lbfgs", max_steps: int = 500, tol: float = 1e-4,
+def map_estimate(model: rm.RobotModel, optimizer: str = "lbfgs", max_steps: int = 2000, tol: float = 1e-4,
                  exact: bool = True, learning_rate: float = 0.05, init_increments=None) -> MAPResult:
     """Maximise the log density from dead reckoning (or ``init_increments``); stops at ``max_steps`` or when the
     gradient's max-norm in whitened units is below ``tol``."""

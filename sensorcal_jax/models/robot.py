@@ -36,8 +36,10 @@ the robot frame with its covariance:
   with ``J`` the polar-to-Cartesian Jacobian *at the measured* ``(r, b)``.  This is the
   approximation: the banana-shaped range-bearing likelihood is replaced by its Gaussian
   linearised at the reading (so it does not depend on the state, and ``Sigma_k`` only
-  rotates with the pose).  Its error grows with ``r * ang_sd / pos_sd``;
-  ``tests/test_robot_model.py`` measures it against quadrature of the exact likelihood.
+  rotates with the pose).  Its error is first order in ``pos_sd / r`` (the tangential
+  width is taken at the measured range, and the radial tail reaches through the robot),
+  so it is large at short range: ``tests/test_robot_model.py`` measures it against
+  quadrature of the exact likelihood (about 0.1 nat at 2-4 m, order one nat inside 0.5 m).
 
 The sensor's conditional is the product of its sightings' Gaussians, and the marginal
 ``log p(z | path)`` is the log of the integral of that product (``rb_logmarginal``).

@@ -1,0 +1,69 @@
+"""python -m experiments.robot end to end on tiny logs: outputs, file data, bad configs."""
+import json
+
+import pytest
+import xarray as xr
+import yaml
+
+from experiments import robot as driver
+
+TINY = {"data": {"simulate": {"n_sensors": 3, "n_steps": 6, "noise": "moderate", "kind": "relative_pose"}},
+        "algorithm": {"tune_windows": 2, "window_sweeps": 2, "burn_in": 2, "chunk_draws": 20, "max_draws": 40,
+                      "map_steps": 200},
+        "baselines": {"ekf": True, "rbpf": {"particles": [50]}, "map": True, "gtsam": False}}
+
+
+def _write(tmp_path, cfg, name="c.yaml"):
+    p = tmp_path / name
+    p.write_text(yaml.safe_dump(cfg))
+    return str(p)
+
+
+def test_driver_writes_summary_posterior_and_figures(tmp_path):
+    out = tmp_path / "run"
+    assert driver.main([_write(tmp_path, TINY), "--out", str(out), "--quiet"]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    for k in ("n_steps", "n_sensors", "n_restarts", "psrf_max", "n_proposals", "runtime_s", "sensor_rmse",
+              "coverage_95", "coverage_90", "baselines"):
+        assert k in s, k
+    assert set(s["sensor_mean"]) == set(s["sensor_cov"]) and len(s["sensor_mean"]) == s["n_sensors"]
+    assert {"ekf", "rbpf_50", "map"} <= set(s["baselines"])
+    post = xr.open_dataset(out / "posterior.nc", group="posterior")
+    assert post["sensor"].dims == ("chain", "draw", "sensor_id", "coord")
+    assert post["pose"].dims == ("chain", "draw", "step", "pose_coord")
+    assert (out / "posterior.png").exists() and (out / "psrf.png").exists()
+    assert (out / "config.resolved.yaml").exists()
+
+
+@pytest.mark.slow
+def test_driver_reads_a_folder(tmp_path):
+    from sensorcal_jax.io.robot_files import save_robot_folder
+    from sensorcal_jax.sim.robot import simulate_robot
+
+    save_robot_folder(simulate_robot(n_sensors=3, n_steps=6, seed=3), tmp_path / "log")
+    cfg = dict(TINY, data={"folder": str(tmp_path / "log")}, noise={"level": "moderate"})
+    out = tmp_path / "run"
+    assert driver.main([_write(tmp_path, cfg), "--out", str(out), "--quiet", "--no-plots"]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["n_sensors"] == 3 and "sensor_rmse_aligned" in s  # a folder's truth is scored after alignment
+
+
+@pytest.mark.parametrize("bad, msg", [
+    ({"data": {"folder": "x", "simulate": {"n_steps": 3}}}, "several sources"),
+    ({"data": {"mrclam": {"robot": 1}}}, "needs 'path'"),
+    ({"algorithm": {"n_restarts": 1}}, "n_restarts"),
+    ({"algorithm": {"nonsense": 1}}, "unknown key"),
+    ({"noise": {"level": "extreme"}}, "noise level"),
+    ({"noise": {"rot_frac": -1}}, "rot_frac"),
+    ({"data": {"folder": "x"}, "trials": 2}, "trials must be 1"),
+])
+def test_bad_configs_get_one_line_errors(tmp_path, capsys, bad, msg):
+    assert driver.main([_write(tmp_path, bad), "--out", str(tmp_path / "o"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error:") and msg in err, err
+
+
+def test_missing_folder_is_named(tmp_path, capsys):
+    cfg = dict(TINY, data={"folder": str(tmp_path / "nope")})
+    assert driver.main([_write(tmp_path, cfg), "--out", str(tmp_path / "o"), "--quiet"]) == 2
+    assert "nope" in capsys.readouterr().err
