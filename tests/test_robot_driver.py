@@ -19,6 +19,7 @@ def _write(tmp_path, cfg, name="c.yaml"):
     return str(p)
 
 
+@pytest.mark.slow
 def test_driver_writes_summary_posterior_and_figures(tmp_path):
     out = tmp_path / "run"
     assert driver.main([_write(tmp_path, TINY), "--out", str(out), "--quiet"]) == 0

@@ -360,6 +360,7 @@ def _check_rb_case(level, geom, n_draws):
     return at_truth, spread
 
 
+@pytest.mark.slow
 def test_range_bearing_rb_error_low_noise():
     """range-bearing at the low level: the linearised-Gaussian RB marginal against quadrature of the exact
     likelihood (prepare() folds the polar Jacobian log r into the constant, so the two are on one scale).
