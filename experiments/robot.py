@@ -119,7 +119,7 @@ def load_data(cfg, trial: int):
 
 def run(cfg, out, progress=True) -> dict:
     from sensorcal_jax.localization.robot import localize_robot
-    from sensorcal_jax.localization.robot_compare import hausdorff_table, run_baselines, score_all
+    from sensorcal_jax.localization.robot_compare import hausdorff_table, run_baselines, score_all, score_gaussian
     from sensorcal_jax.models.robot import NoiseModel
 
     os.makedirs(out, exist_ok=True)
@@ -139,13 +139,10 @@ def run(cfg, out, progress=True) -> dict:
         summ = post.summary()
         summ["noise"] = noise.to_dict()
         summ["baselines"] = score_all(log, base, cfg["output"]["levels"])
-        for lv in cfg["output"]["levels"]:
-            key = f"coverage_{int(round(lv * 100))}"
-            if log.truth_sensors is not None and key not in summ:
-                from sensorcal_jax.localization.robot_compare import score_gaussian
-
-                summ.update({k: v for k, v in score_gaussian(log, post.mean, post.cov, [lv]).items()
-                             if k.startswith("coverage")})
+        missing = [lv for lv in cfg["output"]["levels"] if f"coverage_{int(round(lv * 100))}" not in summ]
+        if log.truth_sensors is not None and missing:  # summary() scores the 95% level; the other levels here
+            summ.update({k: v for k, v in score_gaussian(log, post.mean, post.cov, missing).items()
+                         if k.startswith("coverage")})
         if cfg["hausdorff"]:
             summ["hausdorff"] = hausdorff_table(post.flat_sensors, base, seed=cfg["seed"] + trial)
         trials.append(summ)

@@ -11,6 +11,7 @@ import time
 
 import numpy as np
 
+from .robot_metrics import cloud_gaussian
 from .robot_posterior import score_map
 
 __all__ = ["METHODS", "run_baselines", "score_gaussian", "score_all", "hausdorff_table"]
@@ -27,13 +28,6 @@ def score_gaussian(log, mean, cov, levels=(0.90, 0.95)) -> dict | None:
         s.pop("alignment")
         out.update(s)
     return out
-
-
-def _cloud_gaussian(samples):
-    x = np.asarray(samples, float)
-    m = x.mean(0)
-    d = x - m
-    return m, np.einsum("snc,snd->ncd", d, d) / max(x.shape[0] - 1, 1)
 
 
 def run_baselines(log, noise, methods: dict, seed: int = 0, map_result=None) -> dict:
@@ -61,7 +55,7 @@ def run_baselines(log, noise, methods: dict, seed: int = 0, map_result=None) -> 
             t0 = time.perf_counter()
             r = rbpf_localize(log, n_particles=int(k), noise=noise, seed=seed, **opts)
             samples = r.sample_sensors(seed, n_samples)
-            m, c = _cloud_gaussian(samples)
+            m, c = cloud_gaussian(samples)
             out[f"rbpf_{k}"] = {"result": r, "mean": m, "cov": c, "samples": samples,
                                 "runtime_s": time.perf_counter() - t0}
     if "map" in methods and map_result is not None:

@@ -209,3 +209,11 @@ def squared_error(estimate, truth):
         raise ValueError(f"estimate and truth must hold the same n points, got {e.shape[0]} and {g.shape[0]}")
     per = np.sum((e - g) ** 2, axis=1)
     return per, float(per.sum())
+
+
+def cloud_gaussian(samples):
+    """Mean (n, k) and per-sensor covariance (n, k, k) of a sample cloud (S, n, k) (unbiased, ddof 1)."""
+    x = np.asarray(samples, float)
+    m = x.mean(0)
+    d = x - m
+    return m, np.einsum("snc,snd->ncd", d, d) / max(x.shape[0] - 1, 1)

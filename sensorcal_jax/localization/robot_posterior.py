@@ -82,8 +82,9 @@ class RobotPosterior:
 
     @property
     def cov(self) -> np.ndarray:
-        x = self.flat_sensors - self.mean
-        return np.einsum("snc,snd->ncd", x, x) / max(x.shape[0] - 1, 1)
+        from .robot_metrics import cloud_gaussian
+
+        return cloud_gaussian(self.flat_sensors)[1]
 
     @property
     def psrf_max(self) -> float:
