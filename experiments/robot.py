@@ -33,11 +33,13 @@ def _defaults():
                  "mrclam": {"__open__": True}, "folder": None},
         "noise": {"__open__": True},
         "algorithm": {f.name: getattr(RobotSettings(), f.name) for f in fields(RobotSettings)},
-        "baselines": {"ekf": True, "rbpf": {"particles": [1000], "proposal": "motion"}, "map": True, "gtsam": False},
+        "baselines": {"ekf": True, "rbpf": {"particles": [1000], "proposal": "motion"}, "map": True, "laplace": False,
+                      "gtsam": False},
         "hausdorff": False,
         "output": {"plots": True, "levels": [0.90, 0.95]},
         "targets": {"coverage_90_min": None, "coverage_90_max": None, "coverage_95_min": None,
-                    "rmse_over_gtsam_max": None, "psrf_max": None},
+                    "coverage_95_each_min": None, "rmse_over_gtsam_max": None, "psrf_max": None,
+                    "hausdorff_z_max": None, "hausdorff_z_min": None},
     }
 
 
@@ -63,8 +65,21 @@ def resolve_config(raw: dict) -> dict:
     cfg["noise"] = {k: v for k, v in cfg["noise"].items() if k != "__open__"} or None
     if not isinstance(cfg["trials"], int) or isinstance(cfg["trials"], bool) or cfg["trials"] < 1:
         raise ConfigError(f"config: trials must be a positive integer, got {cfg['trials']!r}")
-    if cfg["data"]["source"] != "simulate" and cfg["trials"] != 1:
-        raise ConfigError("config: trials must be 1 when the data come from a file")
+    robots = (cfg["data"]["mrclam"] or {}).get("robot", 1)
+    if isinstance(robots, list):
+        if not robots or not all(isinstance(r, int) and not isinstance(r, bool) for r in robots):
+            raise ConfigError(f"config: data.mrclam.robot must be an integer or a list of integers, got {robots!r}")
+        if raw.get("trials") not in (None, len(robots)):
+            raise ConfigError(f"config: trials ({raw['trials']!r}) must be left out with a list of robots "
+                              f"(one trial per robot)")
+        cfg["trials"] = len(robots)
+    elif cfg["data"]["source"] != "simulate" and cfg["trials"] != 1:
+        raise ConfigError("config: trials must be 1 when the data come from a file (or give data.mrclam.robot "
+                          "as a list: one trial per robot)")
+    for key in ("hausdorff_z_max", "hausdorff_z_min"):
+        t = cfg["targets"][key]
+        if t is not None and not (isinstance(t, dict) and all(isinstance(v, (int, float)) for v in t.values())):
+            raise ConfigError(f"config: targets.{key} must map a method name (ekf, rbpf_K) to a number, got {t!r}")
     if not isinstance(cfg["seed"], int) or isinstance(cfg["seed"], bool):
         raise ConfigError(f"config: seed must be an integer, got {cfg['seed']!r}")
     cfg["algorithm"].pop("__open__", None)
@@ -106,7 +121,9 @@ def load_data(cfg, trial: int):
 
         m = d["mrclam"]
         tw = m.get("time_window")
-        return load_mrclam(m["path"], robot=m.get("robot", 1), max_sightings=m.get("max_sightings"),
+        robot = m.get("robot", 1)
+        return load_mrclam(m["path"], robot=robot[trial] if isinstance(robot, list) else robot,
+                           max_sightings=m.get("max_sightings"),
                            time_window=None if tw is None else tuple(tw))
     if d["source"] == "folder":
         from sensorcal_jax.io.robot_files import load_robot_folder
@@ -211,12 +228,28 @@ def _checks(targets, trials) -> dict:
         if t is not None and cov in mc:
             v = mc[cov]
             checks[key] = {"value": v, "target": f"{op} {t}", "pass": bool(v >= t if op == ">=" else v <= t)}
+    t = targets["coverage_95_each_min"]
+    if t is not None and "coverage_95" in trials[0]:
+        per = [float(tr["coverage_95"]) for tr in trials]
+        checks["coverage_95_each_min"] = {"value": min(per), "per_trial": per, "target": f">= {t} in every trial",
+                                          "pass": bool(min(per) >= t)}
     t = targets["rmse_over_gtsam_max"]
-    g = agg.get("methods", {}).get("gtsam")
-    if t is not None and g is not None:
+    if t is not None and all("sensor_rmse_aligned" in tr.get("baselines", {}).get("gtsam", {}) or
+                             "sensor_rmse" in tr.get("baselines", {}).get("gtsam", {}) for tr in trials):
         k = _rmse_key(trials[0])
-        v = mc[k] / g[k]
-        checks["rmse_over_gtsam_max"] = {"value": v, "target": f"<= {t}", "pass": bool(v <= t)}
+        per = [float(tr[k] / tr["baselines"]["gtsam"][k]) for tr in trials]  # every trial (e.g. every robot)
+        checks["rmse_over_gtsam_max"] = {"value": max(per), "per_trial": per, "target": f"<= {t} in every trial",
+                                         "pass": bool(max(per) <= t)}
+    for key, op in (("hausdorff_z_max", "<="), ("hausdorff_z_min", ">")):
+        for name, t in (targets[key] or {}).items():
+            zs = [tr.get("hausdorff", {}).get(name, {}).get("z") for tr in trials]
+            if any(z is None for z in zs):
+                checks[f"{key}.{name}"] = {"value": float("nan"), "target": f"{op} {t}", "pass": False,
+                                           "missing": "no Hausdorff score (hausdorff: true and the baseline run?)"}
+                continue
+            v = max(zs) if op == "<=" else min(zs)
+            checks[f"{key}.{name}"] = {"value": float(v), "target": f"{op} {t} sd",
+                                       "pass": bool(v <= t if op == "<=" else v > t)}
     if targets["psrf_max"] is not None:
         v = agg.get("psrf_max", trials[0]["psrf_max"])
         checks["psrf_max"] = {"value": v, "target": f"< {targets['psrf_max']}", "pass": bool(v < targets["psrf_max"])}

@@ -57,6 +57,9 @@ def test_driver_reads_a_folder(tmp_path):
     ({"noise": {"level": "extreme"}}, "noise level"),
     ({"noise": {"rot_frac": -1}}, "rot_frac"),
     ({"data": {"folder": "x"}, "trials": 2}, "trials must be 1"),
+    ({"data": {"mrclam": {"path": "x", "robot": [1, "two"]}}}, "list of integers"),
+    ({"data": {"mrclam": {"path": "x", "robot": [1, 2]}}, "trials": 3}, "one trial per robot"),
+    ({"targets": {"hausdorff_z_max": 3}}, "targets.hausdorff_z_max"),
 ])
 def test_bad_configs_get_one_line_errors(tmp_path, capsys, bad, msg):
     assert driver.main([_write(tmp_path, bad), "--out", str(tmp_path / "o"), "--quiet"]) == 2
@@ -68,3 +71,30 @@ def test_missing_folder_is_named(tmp_path, capsys):
     cfg = dict(TINY, data={"folder": str(tmp_path / "nope")})
     assert driver.main([_write(tmp_path, cfg), "--out", str(tmp_path / "o"), "--quiet"]) == 2
     assert "nope" in capsys.readouterr().err
+
+
+def test_a_list_of_mrclam_robots_is_one_trial_each():
+    cfg = driver.resolve_config({"data": {"mrclam": {"path": "x", "robot": [1, 3, 5]}}})
+    assert cfg["trials"] == 3 and cfg["data"]["mrclam"]["robot"] == [1, 3, 5]
+
+
+def _trial(rmse, gtsam, cov95, z=None):
+    t = {"sensor_rmse_aligned": rmse, "coverage_95": cov95, "psrf_max": 1.0, "converged": True, "runtime_s": 1.0,
+         "per_sensor_error": [0.0], "baselines": {"gtsam": {"sensor_rmse_aligned": gtsam, "per_sensor_error": [0.0]}}}
+    if z is not None:
+        t["hausdorff"] = {"ekf": {"z": z}}
+    return t
+
+
+def test_checks_hold_in_every_trial():
+    targets = dict(driver._defaults()["targets"], rmse_over_gtsam_max=1.1, coverage_95_each_min=0.8,
+                   hausdorff_z_min={"ekf": 20})
+    good, bad = _trial(0.10, 0.10, 0.9, z=25.0), _trial(0.13, 0.10, 0.7, z=5.0)  # bad: 1.3x GTSAM, 70 %, 5 sd
+    c = driver._checks(targets, [good, good])
+    assert all(v["pass"] for v in c.values()), c
+    c = driver._checks(targets, [good, bad])
+    assert not c["rmse_over_gtsam_max"]["pass"] and c["rmse_over_gtsam_max"]["value"] == pytest.approx(1.3)
+    assert not c["coverage_95_each_min"]["pass"] and c["coverage_95_each_min"]["per_trial"] == [0.9, 0.7]
+    assert not c["hausdorff_z_min.ekf"]["pass"] and c["hausdorff_z_min.ekf"]["value"] == 5.0
+    c = driver._checks(dict(targets, hausdorff_z_min={"rbpf_20000": 1}), [good])
+    assert not c["hausdorff_z_min.rbpf_20000"]["pass"] and "missing" in c["hausdorff_z_min.rbpf_20000"]

@@ -246,3 +246,23 @@ def test_vmapped_restarts_with_the_stop_rule():
                               runner.stop_rule("psrf", select=select, chunk_draws=40, max_draws=120), thin=3,
                               counts=runner.acceptance_counts(0, pool_axes=None), extract=lambda s: s.position)
     assert res.converged and res.draws.shape[1:] == (R, 1, 1, 2)
+
+
+@pytest.mark.parametrize("diagnostic", ["psrf", "split_rhat"])
+def test_stop_value_leaves_out_a_coordinate_fixed_in_every_draw_but_not_a_stuck_chain(diagnostic):
+    fn = runner._DIAGNOSTICS[diagnostic][0]
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(4, 100, 2))  # (chain, draw, coord): coordinate 1 mixes, coordinate 0 replaced below
+    mixing = float(np.max(np.asarray(fn(x[..., 1:]))))
+    fixed = x.copy()
+    fixed[..., 0] = 0.25  # one value everywhere: known exactly, 0 / 0 in the diagnostic
+    assert np.isnan(np.asarray(fn(fixed))[0])
+    assert runner._max_diagnostic(fn, fixed) == pytest.approx(mixing)
+    stuck = x.copy()
+    stuck[..., 0] = np.arange(4)[:, None]  # each chain constant at its own value: not converged
+    assert runner._max_diagnostic(fn, stuck) > 10 or np.isinf(runner._max_diagnostic(fn, stuck))
+    nan = x.copy()
+    nan[0, 5, 0] = np.nan  # a non-finite draw is not "fixed": the diagnostic refuses it, naming it
+    with pytest.raises(ValueError, match="non-finite"):
+        runner._max_diagnostic(fn, nan)
+    assert runner._max_diagnostic(fn, np.zeros((4, 10, 3))) == 1.0

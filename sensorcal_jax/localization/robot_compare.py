@@ -16,7 +16,7 @@ from .robot_posterior import score_map
 
 __all__ = ["METHODS", "run_baselines", "score_gaussian", "score_all", "hausdorff_table"]
 
-METHODS = ("ekf", "rbpf", "map", "gtsam")
+METHODS = ("ekf", "rbpf", "map", "laplace", "gtsam")
 
 
 def score_gaussian(log, mean, cov, levels=(0.90, 0.95)) -> dict | None:
@@ -61,6 +61,13 @@ def run_baselines(log, noise, methods: dict, seed: int = 0, map_result=None) -> 
     if "map" in methods and map_result is not None:
         out["map"] = {"result": map_result, "mean": map_result.sensors[:, :2], "cov": None,
                       "runtime_s": map_result.runtime_s}
+    if "laplace" in methods and map_result is not None:
+        t0 = time.perf_counter()
+        opts = methods["laplace"] if isinstance(methods["laplace"], dict) else {}
+        samples = laplace_sensor_samples(log, noise, map_result, int(opts.get("n_samples", 4000)), seed)
+        m, c = cloud_gaussian(samples)
+        out["laplace"] = {"result": None, "mean": m, "cov": c, "samples": samples,
+                          "runtime_s": time.perf_counter() - t0 + map_result.runtime_s}
     if "gtsam" in methods:
         try:
             from .gtsam_ml import gtsam_batch_ml
@@ -72,6 +79,25 @@ def run_baselines(log, noise, methods: dict, seed: int = 0, map_result=None) -> 
         except ImportError as e:
             out["gtsam"] = {"skipped": str(e)}
     return out
+
+
+def laplace_sensor_samples(log, noise, map_result, n: int = 4000, seed: int = 0) -> np.ndarray:
+    """A Gaussian oracle (n, n_sensors, 2): paths from the Laplace approximation of the path density at the MAP
+    (its full Hessian), each path's sensors drawn from their Gaussian conditional (Eq. 7.4), as the MCMC's are.
+    What a perfect linearisation at the mode gives: the distance of the MCMC cloud from it measures how far the
+    posterior is from Gaussian on these data."""
+    import jax.numpy as jnp
+
+    from ..models import robot as rm
+    from .robot import laplace_draws, model_of
+
+    model = model_of(log, noise)
+    rng = np.random.default_rng(seed)
+    w = laplace_draws(model, map_result.increments, n, rng)
+    inc = np.asarray(model.odometry)[..., None] + np.asarray(model.odometry_sd)[..., None] * w
+    mean, cov = rm.sensor_conditional(rm.poses_from_increments(jnp.asarray(inc, model.odometry.dtype)), model)[:2]
+    mean, cov = np.moveaxis(np.asarray(mean, float), -1, 0), np.moveaxis(np.asarray(cov, float), -1, 0)
+    return mean + np.einsum("knij,knj->kni", np.linalg.cholesky(cov), rng.standard_normal(mean.shape))
 
 
 def score_all(log, baselines: dict, levels=(0.90, 0.95)) -> dict:

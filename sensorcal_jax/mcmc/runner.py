@@ -330,6 +330,19 @@ def stop_rule(diagnostic: str = "psrf", threshold: float | None = None, select: 
     return StopRule(diagnostic, float(threshold), select, int(chunk_draws), int(max_draws))
 
 
+def _max_diagnostic(fn, x) -> float:
+    """max of the diagnostic over the coordinates of ``x`` (chain, draw, *event), leaving out a coordinate that
+    takes one value in every draw of every chain (a quantity the data fix exactly, e.g. a sensor seen only from
+    the fixed start pose: its PSRF is 0 / 0, and there is nothing to converge); 1.0 when every one is such."""
+    x = np.asarray(x)
+    flat = x.reshape(x.shape[:2] + (-1,))
+    varies = ~(np.ptp(flat, axis=(0, 1)) == 0)  # a non-finite draw counts as varying (the diagnostic refuses it)
+    if not varies.any():
+        return 1.0
+    v = np.asarray(fn(x)).reshape(-1)
+    return float(np.max(v[varies]))
+
+
 class UntilResult(NamedTuple):
     state: object
     draws: object  # every draw taken, stacked on the leading axis
@@ -361,10 +374,10 @@ def sample_until(kernel, key, state, params, rule: StopRule, *, thin: int = 1, c
         parts.append(jax.tree_util.tree_map(np.asarray, d))
         stats = c if stats is None else _add(stats, c)
         drawn = jax.tree_util.tree_map(lambda *xs: np.concatenate(xs), *parts)
-        values.append(float(np.max(fn(rule.select(drawn)))))
+        values.append(_max_diagnostic(fn, rule.select(drawn)))
         if callback is not None:
             callback(len(parts) * rule.chunk_draws, values[-1])
-        if values[-1] < rule.threshold:  # nan (a constant coordinate) keeps drawing
+        if values[-1] < rule.threshold:  # nan keeps drawing
             converged = True
             break
     return UntilResult(state, drawn, stats, values, converged)
