@@ -78,3 +78,71 @@ def test_warm_up_tunes_toward_target_and_is_deterministic():
     np.testing.assert_array_equal(np.asarray(out[0][0].position), np.asarray(out[1][0].position))
     assert float(out[0][1][0]) > 0.5  # a step of 0.05 sd accepts nearly everything: the tuning widens it
     assert out[0][2].shape == (20,)
+
+
+def _numpy_pcn(pos, center, L, beta, eps, log_u, lp_fn):
+    """Plain NumPy preconditioned Crank-Nicolson with the same noise (whitened z = L^T (x - c))."""
+    x = np.asarray(pos, float).reshape(4, -1).copy()
+    c = np.asarray(center, float).reshape(4)
+    acc = np.zeros(x.shape[1], int)
+    for e, lu in zip(eps, log_u):
+        for k in range(x.shape[1]):
+            z = L.T @ (x[:, k] - c)
+            zn = np.sqrt(1 - beta ** 2) * z + beta * e[:, k]
+            new = c + np.linalg.solve(L.T, zn)
+            log_a = lp_fn(new) - lp_fn(x[:, k]) + 0.5 * (zn @ zn - z @ z)
+            if lu[k] < log_a:
+                x[:, k] = new
+                acc[k] += 1
+    return x.reshape(np.shape(pos)), acc
+
+
+def _quartic(x):  # a non-Gaussian target on the flattened 4 coordinates
+    return -0.5 * x @ PREC @ x - 0.1 * np.sum(x ** 4)
+
+
+def logd_quartic(pos):
+    x = pos.reshape(4, -1)
+    return (-0.5 * jnp.einsum("ic,ij,jc->c", x, jnp.asarray(PREC, pos.dtype), x)
+            - 0.1 * jnp.sum(x ** 4, 0)).reshape(pos.shape[2:])
+
+
+def test_pcn_step_matches_numpy_replay_and_is_exact_on_its_gaussian():
+    with jax.enable_x64(True):
+        L = np.linalg.cholesky(PREC + 0.5 * np.eye(4))  # a reference Gaussian that is not the target
+        center = np.array([0.1, -0.2, 0.0, 0.3]).reshape(2, 2)
+        pos = jax.random.normal(jax.random.PRNGKey(0), (2, 2, 3), jnp.float64)
+        noise = block.block_noise(jax.random.PRNGKey(1), 25, 4, (3,), jnp.float64)
+        st = init(pos, logd_quartic)
+        out, info = block.block_pcn_step(logd_quartic, center, jnp.asarray(L), st, 0.6, noise)
+        ref, acc = _numpy_pcn(pos, center, L, 0.6, np.asarray(noise.eps), np.asarray(noise.log_u), _quartic)
+        np.testing.assert_allclose(np.asarray(out.position), ref, rtol=1e-9, atol=1e-11)
+        np.testing.assert_array_equal(np.asarray(info.accepted[0]), acc)
+        assert 0 < acc.sum() < 75
+        # on the target that *is* its reference Gaussian every proposal is accepted, at any beta
+        Lp = np.linalg.cholesky(PREC)
+        st = init(pos, logd)
+        out, info = block.block_pcn_step(logd, np.zeros((2, 2)), jnp.asarray(Lp), st, 1.0, noise)
+        assert int(np.asarray(info.accepted).sum()) == 75
+    with pytest.raises(ValueError, match="chol_prec must have shape"):
+        block.block_pcn_step(logd, np.zeros((2, 2)), jnp.eye(3), st, 1.0, noise)
+
+
+def test_pcn_chain_samples_a_non_gaussian_target():
+    """Means of x^2 under the quartic target: pCN chains (64 x 350 draws) vs importance sampling from the
+    reference Gaussian (exact weights, 400k draws); MC error from the spread of the chains' estimates."""
+    rng = np.random.default_rng(0)
+    Lq = np.linalg.cholesky(PREC + 0.5 * np.eye(4))
+    z = rng.standard_normal((400_000, 4))
+    x = np.linalg.solve(Lq.T, z.T).T
+    lw = -0.5 * np.einsum("ni,ij,nj->n", x, PREC, x) - 0.1 * (x ** 4).sum(1) + 0.5 * (z ** 2).sum(1)
+    w = np.exp(lw - lw.max())
+    ref = (w[:, None] * x ** 2).sum(0) / w.sum()
+    k = block.block_pcn_kernel(logd_quartic, np.zeros((2, 2)), jnp.asarray(Lq, jnp.float32), n_moves=3)
+    st = init(jnp.zeros((2, 2, 64)), logd_quartic)
+    st, draws, _ = jax.jit(lambda key, s: runner.draw(k, key, s, 0.7, 400, 1, lambda i: i.accepted.sum(),
+                                                      lambda s: s.position))(jax.random.PRNGKey(3), st)
+    d = np.asarray(draws).reshape(400, 4, 64)[50:] ** 2
+    per_chain = d.mean(0)  # (4, 64)
+    se = per_chain.std(1) / np.sqrt(64)
+    assert np.all(np.abs(per_chain.mean(1) - ref) < 5 * se + 1e-3), (per_chain.mean(1), ref, se)

@@ -142,6 +142,40 @@ def test_rb_blocked_sampler_matches_reference(rb_run, reference):
     assert np.all(n_eff > 500)
 
 
+def test_long_path_mode_matches_reference(tiny_log, tiny_map, reference, monkeypatch):
+    """Above MAX_DENSE_LAPLACE path coordinates a draw is block pCN moves around the Cholesky Laplace (no
+    single-site sweep): forced here on the tiny log, it samples the same posterior (Z = 4 combined sds)."""
+    import sensorcal_jax.localization.robot as robot_mod
+
+    monkeypatch.setattr(robot_mod, "MAX_DENSE_LAPLACE", 0)
+    post = localize_robot(tiny_log, _fixed_length(1000), seed=5, map_result=tiny_map)
+    assert post.n_proposals == (RobotSettings().tune_windows * RobotSettings().window_sweeps +
+                                RobotSettings().burn_in + 1000) * RobotSettings().block_moves
+    assert 0.2 < post.block_acceptance <= 1.0 and post.scales.shape == (1,) and 0 < float(post.scales[0]) <= 1
+    _, _, n_eff = _check_against_reference(post, reference)
+    assert np.all(n_eff > 500)
+
+
+def test_hessian_columns_and_cholesky_match_the_dense_hessian(tiny_log, tiny_map):
+    from sensorcal_jax.localization import robot_laplace as rl
+
+    model = model_of(tiny_log)
+    u, sd = model.odometry, model.odometry_sd
+    w = ((jnp.asarray(tiny_map.increments, u.dtype) - u) / sd).reshape(-1)
+    dense = np.asarray(rl._hessian(w, model), float)
+    H = rl.hessian_columns(model, tiny_map.increments, batch=4)  # P = 9: three blocks, the last one partial
+    np.testing.assert_allclose(H, 0.5 * (dense + dense.T), rtol=1e-4, atol=1e-4 * np.abs(dense).max())
+    L, shift = rl.laplace_cholesky(model, tiny_map.increments, batch=4)
+    assert shift == 0.0
+    np.testing.assert_allclose(L @ L.T, H, rtol=1e-10, atol=1e-10 * np.abs(H).max())
+    draws = rl.cholesky_draws(model, tiny_map.increments, L, 20000, np.random.default_rng(0))  # (T, d, n)
+    x = draws.reshape(-1, 20000)
+    cov = np.cov(x)
+    target = np.linalg.inv(H)
+    se = np.sqrt((target ** 2 + np.outer(np.diag(target), np.diag(target))) / 20000)  # Wishart sd of each entry
+    assert np.all(np.abs(cov - target) < 5 * se), np.abs(cov - target) / se
+
+
 VARIANTS = [dict(blocking=b, rao_blackwell=r, block_moves=0) for b in (True, False) for r in (True, False)]
 
 

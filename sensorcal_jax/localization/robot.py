@@ -23,7 +23,13 @@ A composition of the core's pieces, not a new loop:
 * **restarts** from over-dispersed starts around the optax MAP (``init_spread`` times a draw of
   the Laplace approximation there, the full Hessian of the path density), and **the stopping rule** of §3.4: ``mcmc.sample_until`` with max
   PSRF over the sensors' x and y below 1.2 (or rank-normalised split R-hat < 1.01).
-  With Rao-Blackwellization the PSRF is taken over the sensors' conditional means.
+  With Rao-Blackwellization the PSRF is taken over the sensors' conditional means;
+* our addition (``block_moves > 0``, blocked and Rao-Blackwellized): whole-path moves along the
+  Laplace covariance after each sweep (``mcmc.block.block_rw_step``); on a long path (over
+  ``MAX_DENSE_LAPLACE`` path coordinates, e.g. a whole MRCLAM log) a draw is ``block_moves``
+  preconditioned Crank-Nicolson moves around the Laplace Gaussian (``mcmc.block.block_pcn_step``,
+  Cholesky factor of the Hessian, :mod:`robot_laplace`) and no single-site sweep, which would cost
+  O(T K) per draw there.
 """
 from __future__ import annotations
 
@@ -40,6 +46,7 @@ from ..io.robot import RobotLog
 from ..mcmc import block, runner, single_site
 from ..mcmc.adaptation import scale_adaptation
 from ..models import robot as rm
+from .robot_laplace import MAX_DENSE_LAPLACE, cholesky_draws, laplace_cholesky, laplace_draws, laplace_sqrt_cov
 from .robot_map import map_estimate
 
 __all__ = ["RobotSettings", "RobotTarget", "build_target", "model_of", "localize_robot"]
@@ -63,7 +70,7 @@ class RobotSettings:
     map_optimizer: str = "lbfgs"
     map_steps: int = 2000
     max_pose_draws: int = 200  # pose draws kept per restart (evenly thinned)
-    block_moves: int = 10  # per sweep: whole-path moves along the Laplace covariance (0: the thesis' sampler)
+    block_moves: int = 10  # per sweep: whole-path Laplace moves (0: the thesis' sampler); a long path's whole draw
 
     def __post_init__(self):
         for k in ("blocking", "rao_blackwell"):
@@ -228,66 +235,17 @@ def build_target(model: rm.RobotModel, blocking: bool = True, rao_blackwell: boo
                        increments, extract, position_of)
 
 
-def start_spread(model, increments) -> np.ndarray:
-    """Per-increment sd of the path density's conditional at ``increments`` (1 / sqrt of the Hessian diagonal of
-    -log p(path | z, u) in whitened units, one Hessian-vector product per coordinate): (T, d), in whitened units."""
-    w = (jnp.asarray(increments, model.odometry.dtype) - model.odometry) / model.odometry_sd
-    return np.asarray(1.0 / jnp.sqrt(jnp.maximum(_hessian_diag(w, model), 1e-6)))
-
-
-@jax.jit
-def _hessian_diag(w, model):
-    u, sd = model.odometry, model.odometry_sd
-    g = jax.grad(lambda x: -rm.rb_logdensity(u + sd * x, model))
-
-    def diag(i):
-        e = jnp.zeros(w.size, w.dtype).at[i].set(1.0).reshape(w.shape)
-        return jax.jvp(g, (w,), (e,))[1].reshape(-1)[i]
-
-    return jax.lax.map(diag, jnp.arange(w.size)).reshape(w.shape)
-
-
-MAX_DENSE_LAPLACE = 3000  # path coordinates up to which the restarts are drawn from the full Laplace approximation
-
-
-@jax.jit
-def _hessian(x, model):
-    u, sd = model.odometry, model.odometry_sd
-    return jax.hessian(lambda y: -rm.rb_logdensity(u + sd * y.reshape(u.shape), model))(x)
-
-
-def laplace_sqrt_cov(model, increments) -> np.ndarray:
-    """A square root S (P, P), S S^T = H^-1, of the Laplace covariance of the path density at ``increments`` in
-    whitened units (H the Hessian of -log p(path | z, u); dense, float64; P = T * d)."""
-    u, sd = model.odometry, model.odometry_sd
-    w = (jnp.asarray(increments, u.dtype) - u) / sd
-    H = np.asarray(_hessian(w.reshape(-1), model), float)
-    vals, vecs = np.linalg.eigh(0.5 * (H + H.T))
-    vals = np.maximum(vals, 1e-6 * max(vals.max(), 1.0))  # a flat or negative direction gets a wide sd
-    return vecs / np.sqrt(vals)[None, :]
-
-
-def laplace_draws(model, increments, n: int, rng, sqrt_cov=None) -> np.ndarray:
-    """n draws (T, d, n) of whitened increments from the Laplace approximation N(w*, H^-1) at ``increments``."""
-    u, sd = np.asarray(model.odometry), np.asarray(model.odometry_sd)
-    w = (np.asarray(increments) - u) / sd
-    S = laplace_sqrt_cov(model, increments) if sqrt_cov is None else sqrt_cov
-    return (w.reshape(-1, 1) + S @ rng.standard_normal((w.size, n))).reshape(w.shape + (n,))
-
-
-def _starts(target, model, mapres, n_restarts, spread, rng, rao_blackwell, sqrt_cov=None):
+def _starts(target, model, mapres, n_restarts, spread, rng, rao_blackwell, sqrt_cov=None, chol=None):
     """Over-dispersed restarts: MAP + spread x (a Laplace draw - MAP), from the full Hessian of the path density
-    (up to MAX_DENSE_LAPLACE coordinates), else from its diagonal (conditional sds: under-dispersed along the
-    path's correlated directions; the stop rule is then weaker, see the README)."""
+    (its eigen square root ``sqrt_cov``, or its Cholesky factor ``chol`` on a long path)."""
     T, d = model.odometry.shape
     sd = np.asarray(model.odometry_sd)
     w_map = (mapres.increments - np.asarray(model.odometry)) / sd
-    if T * d <= MAX_DENSE_LAPLACE:
-        draws = laplace_draws(model, mapres.increments, n_restarts, rng, sqrt_cov)
-        w = w_map[..., None] + spread * (draws - w_map[..., None])
+    if chol is not None:
+        draws = cholesky_draws(model, mapres.increments, chol, n_restarts, rng)
     else:
-        cond_sd = start_spread(model, mapres.increments)
-        w = w_map[..., None] + spread * cond_sd[..., None] * rng.standard_normal((T, d, n_restarts))
+        draws = laplace_draws(model, mapres.increments, n_restarts, rng, sqrt_cov)
+    w = w_map[..., None] + spread * (draws - w_map[..., None])
     inc = np.asarray(model.odometry)[..., None] + sd[..., None] * w
     if d == 2:  # keep translations positive (a reversed step is another mode of the pose parameterisation)
         inc[:, 1] = np.abs(inc[:, 1])
@@ -305,23 +263,35 @@ def _starts(target, model, mapres, n_restarts, spread, rng, rao_blackwell, sqrt_
     return target.position(inc, jnp.asarray(np.concatenate(parts, axis=1), model.odometry.dtype))
 
 
-def _kernel(settings, use_block):
-    """The sampler's kernel ``(key, state, (scales, (model, sqrt_cov)))`` and its counts (sampling, tuning): the
-    target is built from the model *argument*, so one compiled program serves every log of a shape."""
+def _kernel(settings, mode):
+    """The sampler's kernel ``(key, state, (scales, (model, block_args)))`` and its counts (sampling, tuning):
+    the target is built from the model *argument*, so one compiled program serves every log of a shape.
+    mode: "sweep" (single-site sweeps), "sweep+rw" (a sweep, then block random-walk moves along the Laplace
+    square root ``block_args``) or "pcn" (a long path: only block pCN moves around the Laplace Gaussian,
+    ``block_args = (center, chol)``; a single-site sweep costs O(T K) there)."""
     def kernel(key, st, params):
-        scales, (model, sqrt_cov) = params
+        scales, (model, block_args) = params
         target = build_target(model, settings.blocking, settings.rao_blackwell)
 
         def sweep(k, s, sc):
             return target.algorithm.step(k, s, sc, target.sites, target.coord_mask)
 
-        if not use_block:
+        if mode == "sweep":
             return sweep(key, st, scales)
-        return block.sweep_then_block(sweep, block.block_rw_kernel(target.logdensity, sqrt_cov,
+        if mode == "pcn":
+            center, chol = block_args
+            return block.block_pcn_kernel(target.logdensity, center, chol, settings.block_moves)(key, st, scales[-1])
+        return block.sweep_then_block(sweep, block.block_rw_kernel(target.logdensity, block_args,
                                                                    settings.block_moves))(key, st, scales)
 
-    if use_block:
+    if mode == "sweep+rw":
         return kernel, block.counts, block.counts
+    if mode == "pcn":
+        def pcn_counts(info):
+            a, p = info.accepted.reshape(1, -1).sum(-1), info.proposed.reshape(1, -1).sum(-1)
+            return a.astype(jnp.float32), p.astype(jnp.float32)
+
+        return kernel, pcn_counts, pcn_counts
 
     def counts(info):  # (n_moves, n_sites) accepted / proposed, pooled over restarts
         return info.accepted.sum(-1), info.proposed.sum(-1)
@@ -355,24 +325,37 @@ def localize_robot(log: RobotLog, settings: RobotSettings = RobotSettings(), noi
                                                                      settings.map_steps)
     target = build_target(model, settings.blocking, settings.rao_blackwell)
     T, d = model.odometry.shape
-    use_block = settings.block_moves > 0 and settings.blocking and settings.rao_blackwell and \
-        T * d <= MAX_DENSE_LAPLACE
-    sqrt_cov = laplace_sqrt_cov(model, mapres.increments) if T * d <= MAX_DENSE_LAPLACE else None
+    dense = T * d <= MAX_DENSE_LAPLACE
+    blockable = settings.block_moves > 0 and settings.blocking and settings.rao_blackwell
+    mode = "sweep" if not blockable else ("sweep+rw" if dense else "pcn")
+    sqrt_cov = chol = None
+    if dense:
+        sqrt_cov = laplace_sqrt_cov(model, mapres.increments)
+    else:
+        chol, _ = laplace_cholesky(model, mapres.increments)
     rng = np.random.default_rng(seed)
     pos0 = _starts(target, model, mapres, settings.n_restarts, settings.init_spread, rng, settings.rao_blackwell,
-                   sqrt_cov)
+                   sqrt_cov, chol)
     state = target.algorithm.init(pos0)
     sites = target.sites
-    kernel, counts, tune_counts = _kernel(settings, use_block)
+    kernel, counts, tune_counts = _kernel(settings, mode)
+    dt = model.odometry.dtype
     scales0 = target.scales
-    if use_block:
-        scales0 = jnp.concatenate([scales0, jnp.asarray([2.38 / math.sqrt(T * d)], scales0.dtype)])
-    extra = (model, None if not use_block else jnp.asarray(sqrt_cov, model.odometry.dtype))
+    if mode == "sweep+rw":
+        scales0 = jnp.concatenate([scales0, jnp.asarray([2.38 / math.sqrt(T * d)], dt)])
+        extra = (model, jnp.asarray(sqrt_cov, dt))
+    elif mode == "pcn":
+        scales0 = jnp.asarray([0.5], dt)  # beta
+        extra = (model, (jnp.asarray(target.position(jnp.asarray(mapres.increments, dt)), dt), jnp.asarray(chol, dt)))
+    else:
+        extra = (model, None)
     tuning = runner.Tuning(scale_adaptation(target=settings.target_accept), settings.tune_windows,
                            settings.window_sweeps, tune_counts) if settings.tune_windows else None
     key = jax.random.PRNGKey(seed)
     k_run, k_draw = jax.random.split(key)
     state, scales, _ = runner.warm_up(kernel, k_run, state, scales0, tuning, settings.burn_in, extra)
+    if mode == "pcn":
+        scales = jnp.minimum(scales, 1.0)  # beta: the tuning may push it past 1 (the move clips it there)
     rule = runner.stop_rule(settings.stop, settings.threshold, select=lambda d: runner.chains_last(d["sensor"]),
                             chunk_draws=settings.chunk_draws, max_draws=settings.max_draws)
     until = runner.sample_until(kernel, k_draw, state, (scales, extra), rule, thin=settings.thin, counts=counts,
@@ -383,9 +366,11 @@ def localize_robot(log: RobotLog, settings: RobotSettings = RobotSettings(), noi
     acc, prop = (np.asarray(x) for x in until.stats)
     rates = acc / np.maximum(prop, 1)
     block_rate = None
-    if use_block:
+    if mode == "sweep+rw":
         rates, block_rate = rates[None, :-1], float(rates[-1])
-    per_sweep = n_sites + (settings.block_moves if use_block else 0)
+    elif mode == "pcn":
+        rates, block_rate = np.zeros((1, 0)), float(rates[-1])
+    per_sweep = {"sweep": n_sites, "sweep+rw": n_sites + settings.block_moves, "pcn": settings.block_moves}[mode]
     return RobotPosterior.from_draws(
         log=log, noise=noise if noise is not None else log.noise, settings=settings, draws=until.draws, map_result=mapres,
         psrf_trace=until.values, converged=until.converged, n_proposals=sweeps * per_sweep,

@@ -89,7 +89,8 @@ def laplace_sensor_samples(log, noise, map_result, n: int = 4000, seed: int = 0)
     import jax.numpy as jnp
 
     from ..models import robot as rm
-    from .robot import laplace_draws, model_of
+    from .robot import model_of
+    from .robot_laplace import laplace_draws
 
     model = model_of(log, noise)
     rng = np.random.default_rng(seed)

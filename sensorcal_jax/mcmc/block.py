@@ -8,6 +8,13 @@ core's layout ``(n_sites, site_dim, *chains)``; ``S`` acts on the flattened
 sites are strongly correlated (a robot path, where every increment moves every later pose); one
 block move along the Laplace covariance moves them together.  Combine it with a sweep in one
 kernel (:func:`sweep_then_block`) so the runner tunes both scales.
+
+For a target close to a known Gaussian ``N(c, (L L^T)^-1)`` in many dimensions (a long robot path
+around its Laplace approximation), :func:`block_pcn_step` is the preconditioned Crank-Nicolson
+move: in whitened coordinates ``z = L^T (x - c)``, ``z' = sqrt(1 - beta^2) z + beta eps``; it is
+reversible with respect to the Gaussian, so the Metropolis ratio is the ratio of the target to the
+Gaussian, and its acceptance does not fall with the dimension as a random walk's does (``beta = 1``
+is the independence sampler from the Gaussian).  The tuned scale is ``beta`` (clipped to (0, 1]).
 """
 from __future__ import annotations
 
@@ -19,7 +26,8 @@ import jax.numpy as jnp
 from .moves import MoveInfo
 from .single_site import SingleSiteState
 
-__all__ = ["BlockNoise", "block_noise", "block_rw_step", "block_rw_kernel", "sweep_then_block"]
+__all__ = ["BlockNoise", "block_noise", "block_rw_step", "block_rw_kernel", "block_pcn_step", "block_pcn_kernel",
+           "sweep_then_block"]
 
 
 class BlockNoise(NamedTuple):
@@ -64,6 +72,49 @@ def block_rw_kernel(logdensity_fn: Callable, sqrt_cov, n_moves: int = 1):
     def kernel(key, state, scale):
         noise = block_noise(key, n_moves, P, state.position.shape[2:], state.position.dtype)
         return block_rw_step(logdensity_fn, sqrt_cov, state, scale, noise)
+
+    return kernel
+
+
+def block_pcn_step(logdensity_fn: Callable, center, chol_prec, state: SingleSiteState, beta, noise: BlockNoise):
+    """``n_moves`` preconditioned Crank-Nicolson proposals around ``N(center, (L L^T)^-1)``, ``L = chol_prec``
+    lower triangular (P, P), ``center`` of the positions' shape without the chain axes; returns (state,
+    MoveInfo with one move row)."""
+    L = jnp.asarray(chol_prec)
+    shape = state.position.shape
+    P = shape[0] * shape[1]
+    if L.shape != (P, P):
+        raise ValueError(f"chol_prec must have shape ({P}, {P}) for positions {shape}, got {L.shape}")
+    chains = shape[2:]
+    c = jnp.asarray(center, state.position.dtype).reshape(P, 1)
+    beta = jnp.clip(beta, 1e-6, 1.0)
+    rho = jnp.sqrt(1.0 - beta * beta)
+    z0 = L.T @ (state.position.reshape(P, -1) - c)  # (P, C) whitened
+
+    def one(carry, x):
+        st, z = carry
+        eps, log_u = x
+        z_new = rho * z + beta * eps.reshape(P, -1)
+        new = (c + jax.scipy.linalg.solve_triangular(L, z_new, trans="T", lower=True)).reshape(shape)
+        new_logd = logdensity_fn(new)
+        log_ref = 0.5 * (jnp.sum(z_new * z_new, 0) - jnp.sum(z * z, 0)).reshape(chains)  # log N(x) - log N(x')
+        accept = log_u < jnp.where(jnp.isnan(new_logd), -jnp.inf, new_logd - st.logdensity + log_ref)
+        pos = jnp.where(accept.reshape((1, 1) + chains), new, st.position)
+        z = jnp.where(accept.reshape(1, -1), z_new, z)
+        return (SingleSiteState(pos, jnp.where(accept, new_logd, st.logdensity)), z), accept.astype(jnp.int32)
+
+    (state, _), acc = jax.lax.scan(one, (state, z0), (noise.eps, noise.log_u))
+    n = jnp.full(chains, acc.shape[0], jnp.int32)
+    return state, MoveInfo(acc.sum(0)[None], n[None], n[None])
+
+
+def block_pcn_kernel(logdensity_fn: Callable, center, chol_prec, n_moves: int = 1):
+    """``kernel(key, state, beta) -> (state, MoveInfo)``: ``n_moves`` pCN proposals (:func:`block_pcn_step`)."""
+    P = jnp.asarray(chol_prec).shape[0]
+
+    def kernel(key, state, beta):
+        noise = block_noise(key, n_moves, P, state.position.shape[2:], state.position.dtype)
+        return block_pcn_step(logdensity_fn, center, chol_prec, state, beta, noise)
 
     return kernel
 

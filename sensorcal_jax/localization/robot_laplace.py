@@ -1,0 +1,92 @@
+"""The Laplace approximation of a robot log's path density (Ch.7), in whitened increments ``w = (inc - u) / sd``.
+
+At the MAP, ``H`` is the Hessian of ``-log p(path | z, u)`` (Rao-Blackwellized, Eq. 7.4).  Up to
+:data:`MAX_DENSE_LAPLACE` path coordinates it is formed by ``jax.hessian`` and factorised by ``eigh``
+(a flat or negative direction gets a wide sd); above, column blocks of Hessian-vector products
+(memory ``O(P * batch)`` while forming it) and a Cholesky factor ``H = L L^T`` (``eigh`` of a 10k x 10k
+matrix takes minutes; a Cholesky tens of seconds), with a diagonal shift if ``H`` is not positive
+definite.  The sampler uses it for over-dispersed starts and for its whole-path block moves.
+"""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..models import robot as rm
+
+__all__ = ["MAX_DENSE_LAPLACE", "laplace_sqrt_cov", "laplace_draws", "hessian_columns",
+           "laplace_cholesky", "cholesky_draws"]
+
+
+MAX_DENSE_LAPLACE = 3000  # path coordinates up to which H is formed by jax.hessian and factorised by eigh
+
+
+@jax.jit
+def _hessian(x, model):
+    u, sd = model.odometry, model.odometry_sd
+    return jax.hessian(lambda y: -rm.rb_logdensity(u + sd * y.reshape(u.shape), model))(x)
+
+
+def laplace_sqrt_cov(model, increments) -> np.ndarray:
+    """A square root S (P, P), S S^T = H^-1, of the Laplace covariance of the path density at ``increments`` in
+    whitened units (H the Hessian of -log p(path | z, u); dense, float64; P = T * d)."""
+    u, sd = model.odometry, model.odometry_sd
+    w = (jnp.asarray(increments, u.dtype) - u) / sd
+    H = np.asarray(_hessian(w.reshape(-1), model), float)
+    vals, vecs = np.linalg.eigh(0.5 * (H + H.T))
+    vals = np.maximum(vals, 1e-6 * max(vals.max(), 1.0))  # a flat or negative direction gets a wide sd
+    return vecs / np.sqrt(vals)[None, :]
+
+
+def laplace_draws(model, increments, n: int, rng, sqrt_cov=None) -> np.ndarray:
+    """n draws (T, d, n) of whitened increments from the Laplace approximation N(w*, H^-1) at ``increments``."""
+    u, sd = np.asarray(model.odometry), np.asarray(model.odometry_sd)
+    w = (np.asarray(increments) - u) / sd
+    S = laplace_sqrt_cov(model, increments) if sqrt_cov is None else sqrt_cov
+    return (w.reshape(-1, 1) + S @ rng.standard_normal((w.size, n))).reshape(w.shape + (n,))
+
+
+def hessian_columns(model, increments, batch: int = 128) -> np.ndarray:
+    """H (P, P) float64 in whitened units from blocks of ``batch`` Hessian-vector products (forward over reverse),
+    symmetrised; what :func:`laplace_cholesky` factorises."""
+    u = model.odometry
+    w = ((jnp.asarray(increments, u.dtype) - u) / model.odometry_sd).reshape(-1)
+    P = w.size
+    H = np.empty((P, P), np.float64)
+    for s in range(0, P, batch):
+        idx = np.arange(s, s + batch) % P
+        E = jnp.zeros((P, batch), u.dtype).at[idx, np.arange(batch)].set(1.0)
+        H[:, s:s + batch] = np.asarray(_hvp_columns(w, E, model), np.float64)[:, :min(batch, P - s)]
+    return 0.5 * (H + H.T)
+
+
+@jax.jit
+def _hvp_columns(w, E, model):
+    u, sd = model.odometry, model.odometry_sd
+    g = jax.grad(lambda x: -rm.rb_logdensity(u + sd * x.reshape(u.shape), model))
+    return jax.vmap(lambda e: jax.jvp(g, (w,), (e,))[1], in_axes=1, out_axes=1)(E)
+
+
+def laplace_cholesky(model, increments, batch: int = 128) -> tuple[np.ndarray, float]:
+    """(L, shift): the lower Cholesky factor of ``H + shift I`` (float64), the smallest shift in 0, 1e-6, 1e-4, ...
+    (relative to the largest diagonal entry) that makes it positive definite."""
+    H = hessian_columns(model, increments, batch)
+    top = max(float(np.max(np.diag(H))), 1.0)
+    for rel in (0.0, 1e-6, 1e-4, 1e-2, 1.0):
+        try:
+            return np.linalg.cholesky(H + rel * top * np.eye(H.shape[0])), rel * top
+        except np.linalg.LinAlgError:
+            continue
+    raise ValueError("the path density's Hessian at the MAP is not positive definite even after a diagonal shift "
+                     "of its largest entry: the MAP did not converge (check map_steps) or the log is degenerate")
+
+
+def cholesky_draws(model, increments, L, n: int, rng) -> np.ndarray:
+    """n draws (T, d, n) of whitened increments from N(w*, (L L^T)^-1)."""
+    import scipy.linalg as sl
+
+    u, sd = np.asarray(model.odometry), np.asarray(model.odometry_sd)
+    w = (np.asarray(increments) - u) / sd
+    x = sl.solve_triangular(L, rng.standard_normal((w.size, n)), trans="T", lower=True)
+    return (w.reshape(-1, 1) + x).reshape(w.shape + (n,))
