@@ -1,0 +1,236 @@
+"""Thesis Fig. 7.14: PSRF against the number of proposals for the four Ch.7 MCMC variants.
+
+    python -m experiments.robot_mixing configs/robot/fig7_14.yaml [--out DIR] [--trials N] [--seed S]
+
+Variants: odometry blocking (increment moves) or single-component MH on the poses, times sensors
+Rao-Blackwellized or sampled with the Eq. 7.3 proposal; always ``block_moves = 0`` (the thesis' sampler).
+Every trial simulates one log and runs every variant on it (same seed).  A run's cost is the number of
+proposals at the first stop-rule check with max PSRF below the threshold (tuning and burn-in sweeps
+included, as ``RobotPosterior.n_proposals`` counts them; no interpolation); a run that never gets there is
+censored at its last check.  Writes ``config.resolved.yaml``, ``summary.json`` (per-trial rows, per-variant
+median and quartiles, the ratio blocked+RB / single-component, ``checks``) and ``fig7_14.png``.
+"""
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from dataclasses import fields, replace
+
+import numpy as np
+import yaml
+
+from experiments._config import ConfigError, json_default, merge_defaults, print_checks, run_driver
+
+VARIANTS = {"blocked_rb": (True, True), "blocked": (True, False), "single_rb": (False, True), "single": (False, False)}
+LABELS = {"blocked_rb": "odometry blocking + RB", "blocked": "odometry blocking", "single_rb": "single-component + RB",
+          "single": "single-component MH"}
+_FIXED = ("blocking", "rao_blackwell", "block_moves")  # set by the variant / by the figure, not by the config
+
+
+def _defaults():
+    from sensorcal_jax.localization.robot import RobotSettings
+
+    return {
+        "name": None, "seed": 0, "trials": 10, "variants": list(VARIANTS),
+        "data": {"simulate": {"n_sensors": 4, "n_steps": 12, "noise": "moderate", "kind": "relative_pose",
+                              "area": 10.0, "min_separation": None}},
+        "algorithm": {f.name: getattr(RobotSettings(), f.name) for f in fields(RobotSettings) if f.name not in _FIXED},
+        "output": {"plots": True, "full_traces": True, "trace_trial": 0},
+        "targets": {"ratio_max": None},
+    }
+
+
+def resolve_config(raw: dict) -> dict:
+    cfg = merge_defaults(raw, _defaults())
+    t = cfg["trials"]
+    if isinstance(t, bool) or not isinstance(t, int) or t < 1:
+        raise ConfigError(f"config: trials must be a positive integer, got {t!r}")
+    if isinstance(cfg["seed"], bool) or not isinstance(cfg["seed"], int) or cfg["seed"] < 0:
+        raise ConfigError(f"config: seed must be a non-negative integer, got {cfg['seed']!r}")
+    v = cfg["variants"]
+    if not isinstance(v, list) or not v or len(set(map(str, v))) != len(v):
+        raise ConfigError(f"config: variants must be a non-empty list without repeats, got {v!r}")
+    bad = [x for x in v if x not in VARIANTS]
+    if bad:
+        raise ConfigError(f"config: variants: unknown variant {bad[0]!r} (known: {', '.join(VARIANTS)})")
+    tt = cfg["output"]["trace_trial"]
+    if isinstance(tt, bool) or not isinstance(tt, int) or not 0 <= tt < t:
+        raise ConfigError(f"config: output.trace_trial must be an integer in [0, trials), got {tt!r}")
+    r = cfg["targets"]["ratio_max"]
+    if r is not None and (isinstance(r, bool) or not isinstance(r, (int, float)) or not r > 0):
+        raise ConfigError(f"config: targets.ratio_max must be a positive number or null, got {r!r}")
+    try:
+        settings(cfg, v[0])
+    except ValueError as e:
+        raise ConfigError(f"config: algorithm: {e}") from None
+    try:
+        _simulate(cfg, 0)
+    except (ValueError, TypeError) as e:
+        raise ConfigError(f"config: data.simulate: {e}") from None
+    return cfg
+
+
+def settings(cfg, variant):
+    from sensorcal_jax.localization.robot import RobotSettings
+
+    b, rb = VARIANTS[variant]
+    return RobotSettings(blocking=b, rao_blackwell=rb, block_moves=0, **cfg["algorithm"])
+
+
+def _simulate(cfg, trial):
+    from sensorcal_jax.sim.robot import simulate_robot
+
+    return simulate_robot(seed=cfg["seed"] + trial, **cfg["data"]["simulate"])
+
+
+def check_proposals(post) -> np.ndarray:
+    """Proposals per restart at each stop-rule check of a run (the last equals ``post.n_proposals``)."""
+    st = post.settings
+    warm = st.tune_windows * st.window_sweeps + st.burn_in
+    per_check = st.chunk_draws * st.thin
+    k = np.arange(1, len(post.psrf_trace) + 1)
+    sites, rem = divmod(post.n_proposals, warm + len(k) * per_check)
+    if rem:
+        raise ValueError(f"n_proposals {post.n_proposals} is not sweeps x sites (warm-up {warm}, checks {len(k)})")
+    return (warm + k * per_check) * sites
+
+
+def proposals_to_threshold(trace, proposals, threshold) -> tuple[int, bool]:
+    """(proposals at the first check with value < threshold, False), or (proposals at the last check, True)
+    when no check gets there (censored).  NaN never counts as below."""
+    trace, proposals = np.asarray(trace, float), np.asarray(proposals)
+    if trace.shape != proposals.shape or trace.size == 0:
+        raise ValueError(f"trace and proposals must be non-empty and of one length, got {trace.shape}, "
+                         f"{proposals.shape}")
+    below = np.flatnonzero(trace < threshold)
+    return (int(proposals[below[0]]), False) if below.size else (int(proposals[-1]), True)
+
+
+def _row(post, threshold):
+    from sensorcal_jax.mcmc.diagnostics import psrf
+
+    props = check_proposals(post)
+    n, cens = proposals_to_threshold(post.psrf_trace, props, threshold)
+    st, T = post.settings, post.log.n_steps
+    warm = st.tune_windows * st.window_sweeps + st.burn_in
+    sites = int(props[0]) // (warm + st.chunk_draws * st.thin)
+    row = {"proposals": n, "censored": cens, "proposals_after_warmup": n - warm * sites, "psrf_trace": post.psrf_trace,
+           "check_proposals": props.tolist(), "runtime_s": post.runtime_s,
+           "mean_pose_scale": float(np.mean(np.asarray(post.scales)[:T])),
+           "mean_pose_acceptance": float(np.mean(post.acceptance[0][:T]))}
+    if st.rao_blackwell:  # PSRF over the drawn sensors (conditional mean + its Gaussian) instead of the means
+        x = post.sensor_samples.reshape(*post.sensor_samples.shape[:2], -1)
+        tr = [float(np.max(psrf(x[:, :(i + 1) * st.chunk_draws]))) for i in range(len(props))]
+        row["proposals_drawn_sensor_psrf"] = proposals_to_threshold(tr, props, threshold)[0]
+    return row
+
+
+def _stats(rows):
+    n = np.array([r["proposals"] for r in rows], float)
+    q = np.percentile(n, [25, 50, 75])
+    out = {"median": float(q[1]), "q25": float(q[0]), "q75": float(q[2]),
+           "censored": int(sum(r["censored"] for r in rows)), "n": len(rows),
+           "median_after_warmup": float(np.median([r["proposals_after_warmup"] for r in rows])),
+           "mean_pose_scale": float(np.median([r["mean_pose_scale"] for r in rows])),
+           "runtime_s": float(sum(r["runtime_s"] for r in rows))}
+    if "proposals_drawn_sensor_psrf" in rows[0]:
+        out["median_drawn_sensor_psrf"] = float(np.median([r["proposals_drawn_sensor_psrf"] for r in rows]))
+    out["median_is_lower_bound"] = bool(2 * out["censored"] >= len(rows))  # censored runs sort last
+    return out
+
+
+def run(cfg, out, progress=True) -> dict:
+    from sensorcal_jax.localization.robot import localize_robot, model_of
+    from sensorcal_jax.localization.robot_map import map_estimate
+    from sensorcal_jax.mcmc import runner
+
+    os.makedirs(out, exist_ok=True)
+    with open(os.path.join(out, "config.resolved.yaml"), "w") as f:
+        yaml.safe_dump(cfg, f, sort_keys=False)
+    t0 = time.perf_counter()
+    st0 = settings(cfg, cfg["variants"][0])
+    thr = runner.stop_rule(st0.stop, st0.threshold, chunk_draws=st0.chunk_draws, max_draws=st0.max_draws).threshold
+    trials, full = [], {}
+    for trial in range(cfg["trials"]):
+        log = _simulate(cfg, trial)
+        seed = cfg["seed"] + trial
+        # one MAP, so every variant draws its path starts alike
+        mapres = map_estimate(model_of(log), st0.map_optimizer, st0.map_steps)
+
+        def post(v, **kw):
+            return localize_robot(log, replace(settings(cfg, v), **kw), seed=seed, map_result=mapres)
+
+        rows = {v: _row(post(v), thr) for v in cfg["variants"]}
+        trials.append({"trial": trial, "seed": seed, "n_sensors": log.n_sensors, "variants": rows})
+        if trial == cfg["output"]["trace_trial"] and cfg["output"]["full_traces"]:
+            for v in cfg["variants"]:  # same seed, no stop: the same chain, continued to max_draws
+                p = post(v, threshold=1.0 + 1e-9)
+                full[v] = {"proposals": check_proposals(p).tolist(), "psrf": p.psrf_trace}
+        if progress:
+            print(f"trial {trial}: " + ", ".join(f"{v} {r['proposals']}{'+' if r['censored'] else ''}"
+                                                 for v, r in rows.items()), file=sys.stderr)
+    per = {v: _stats([t["variants"][v] for t in trials]) for v in cfg["variants"]}
+    summary = {"threshold": thr, "n_trials": cfg["trials"], "variants": per, "trials": trials,
+               "full_traces": full, "runtime_s": time.perf_counter() - t0, "checks": {}}
+    if "blocked_rb" in per and "single" in per:
+        summary["ratio"] = per["blocked_rb"]["median"] / per["single"]["median"]
+        lb = per["blocked_rb"]["median_is_lower_bound"], per["single"]["median_is_lower_bound"]
+        summary["ratio_is"] = "unknown" if lb[0] else ("an upper bound" if lb[1] else "exact")
+        summary["ratio_per_trial_median"] = float(np.median(
+            [t["variants"]["blocked_rb"]["proposals"] / t["variants"]["single"]["proposals"] for t in trials]))
+        tgt = cfg["targets"]["ratio_max"]
+        if tgt is not None:
+            summary["checks"]["ratio_max"] = {"value": summary["ratio"], "target": f"<= {tgt:.4g}",
+                                              "pass": bool(summary["ratio"] <= tgt)}
+    with open(os.path.join(out, "summary.json"), "w") as f:
+        json.dump(summary, f, indent=1, default=json_default)
+    if cfg["output"]["plots"]:
+        _plot(summary, cfg, out)
+    return summary
+
+
+def _plot(summary, cfg, out):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    tr = summary["trials"][cfg["output"]["trace_trial"]]["variants"]
+    for v in cfg["variants"]:
+        c = summary["full_traces"].get(v) or {"proposals": tr[v]["check_proposals"], "psrf": tr[v]["psrf_trace"]}
+        line, = ax.plot(c["proposals"], c["psrf"], label=LABELS[v], lw=1.2)
+        ax.axvline(summary["variants"][v]["median"], color=line.get_color(), ls=":", lw=1)
+    ax.axhline(summary["threshold"], color="k", ls="--", lw=0.8)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("proposals per restart (tuning and burn-in included)")
+    stat = {"psrf": "PSRF", "split_rhat": "split R-hat"}[cfg["algorithm"]["stop"]]
+    ax.set_ylabel(f"max {stat} over sensor x, y")
+    ax.set_title(f"trial {cfg['output']['trace_trial']} traces; dotted: median proposals to PSRF < "
+                 f"{summary['threshold']:g} over {summary['n_trials']} trials", fontsize=8)
+    ax.legend(fontsize=8)
+    fig.savefig(os.path.join(out, "fig7_14.png"), dpi=120, bbox_inches="tight")
+    plt.close(fig)
+
+
+def report(summary, out):
+    print(f"wrote {out}/summary.json ({summary['runtime_s']:.0f} s)")
+    for v, s in summary["variants"].items():
+        lb = " [median is a lower bound]" if s["median_is_lower_bound"] else ""
+        print(f"  {v:>10s}: median {s['median']:.0f} proposals (IQR {s['q25']:.0f}-{s['q75']:.0f}), "
+              f"{s['censored']}/{s['n']} censored{lb}")
+    if "ratio" in summary:
+        print(f"  ratio blocked_rb / single = {summary['ratio']:.3f} ({summary['ratio_is']})")
+    print_checks(summary["checks"])
+
+
+def main(argv=None) -> int:
+    return run_driver("python -m experiments.robot_mixing", __doc__, "configs/robot/", resolve_config, run, report,
+                      argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
