@@ -114,7 +114,8 @@ def test_pcn_step_matches_numpy_replay_and_is_exact_on_its_gaussian():
         pos = jax.random.normal(jax.random.PRNGKey(0), (2, 2, 3), jnp.float64)
         noise = block.block_noise(jax.random.PRNGKey(1), 25, 4, (3,), jnp.float64)
         st = init(pos, logd_quartic)
-        out, info = block.block_pcn_step(logd_quartic, center, jnp.asarray(L), st, 0.6, noise)
+        S, W = np.linalg.inv(L).T, L.T
+        out, info = block.block_pcn_step(logd_quartic, center, jnp.asarray(S), jnp.asarray(W), st, 0.6, noise)
         ref, acc = _numpy_pcn(pos, center, L, 0.6, np.asarray(noise.eps), np.asarray(noise.log_u), _quartic)
         np.testing.assert_allclose(np.asarray(out.position), ref, rtol=1e-9, atol=1e-11)
         np.testing.assert_array_equal(np.asarray(info.accepted[0]), acc)
@@ -122,10 +123,11 @@ def test_pcn_step_matches_numpy_replay_and_is_exact_on_its_gaussian():
         # on the target that *is* its reference Gaussian every proposal is accepted, at any beta
         Lp = np.linalg.cholesky(PREC)
         st = init(pos, logd)
-        out, info = block.block_pcn_step(logd, np.zeros((2, 2)), jnp.asarray(Lp), st, 1.0, noise)
+        out, info = block.block_pcn_step(logd, np.zeros((2, 2)), jnp.asarray(np.linalg.inv(Lp).T),
+                                         jnp.asarray(Lp.T), st, 1.0, noise)
         assert int(np.asarray(info.accepted).sum()) == 75
-    with pytest.raises(ValueError, match="chol_prec must have shape"):
-        block.block_pcn_step(logd, np.zeros((2, 2)), jnp.eye(3), st, 1.0, noise)
+    with pytest.raises(ValueError, match="whiten must have shape"):
+        block.block_pcn_step(logd, np.zeros((2, 2)), jnp.eye(4), jnp.eye(3), st, 1.0, noise)
 
 
 def test_pcn_chain_samples_a_non_gaussian_target():
@@ -138,7 +140,8 @@ def test_pcn_chain_samples_a_non_gaussian_target():
     lw = -0.5 * np.einsum("ni,ij,nj->n", x, PREC, x) - 0.1 * (x ** 4).sum(1) + 0.5 * (z ** 2).sum(1)
     w = np.exp(lw - lw.max())
     ref = (w[:, None] * x ** 2).sum(0) / w.sum()
-    k = block.block_pcn_kernel(logd_quartic, np.zeros((2, 2)), jnp.asarray(Lq, jnp.float32), n_moves=3)
+    k = block.block_pcn_kernel(logd_quartic, np.zeros((2, 2)), jnp.asarray(np.linalg.inv(Lq).T, jnp.float32),
+                               jnp.asarray(Lq.T, jnp.float32), n_moves=3)
     st = init(jnp.zeros((2, 2, 64)), logd_quartic)
     st, draws, _ = jax.jit(lambda key, s: runner.draw(k, key, s, 0.7, 400, 1, lambda i: i.accepted.sum(),
                                                       lambda s: s.position))(jax.random.PRNGKey(3), st)

@@ -168,7 +168,10 @@ def test_hessian_columns_and_cholesky_match_the_dense_hessian(tiny_log, tiny_map
     L, shift = rl.laplace_cholesky(model, tiny_map.increments, batch=4)
     assert shift == 0.0
     np.testing.assert_allclose(L @ L.T, H, rtol=1e-10, atol=1e-10 * np.abs(H).max())
-    draws = rl.cholesky_draws(model, tiny_map.increments, L, 20000, np.random.default_rng(0))  # (T, d, n)
+    S, W, _ = rl.laplace_pcn_factors(model, tiny_map.increments, batch=4)
+    np.testing.assert_allclose(S @ W, np.eye(H.shape[0]), atol=1e-9)
+    np.testing.assert_allclose(W, L.T)
+    draws = rl.laplace_draws(model, tiny_map.increments, 20000, np.random.default_rng(0), S)  # (T, d, n)
     x = draws.reshape(-1, 20000)
     cov = np.cov(x)
     target = np.linalg.inv(H)

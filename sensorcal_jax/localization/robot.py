@@ -46,7 +46,7 @@ from ..io.robot import RobotLog
 from ..mcmc import block, runner, single_site
 from ..mcmc.adaptation import scale_adaptation
 from ..models import robot as rm
-from .robot_laplace import MAX_DENSE_LAPLACE, cholesky_draws, laplace_cholesky, laplace_draws, laplace_sqrt_cov
+from .robot_laplace import MAX_DENSE_LAPLACE, laplace_draws, laplace_pcn_factors, laplace_sqrt_cov
 from .robot_map import map_estimate
 
 __all__ = ["RobotSettings", "RobotTarget", "build_target", "model_of", "localize_robot"]
@@ -235,16 +235,13 @@ def build_target(model: rm.RobotModel, blocking: bool = True, rao_blackwell: boo
                        increments, extract, position_of)
 
 
-def _starts(target, model, mapres, n_restarts, spread, rng, rao_blackwell, sqrt_cov=None, chol=None):
+def _starts(target, model, mapres, n_restarts, spread, rng, rao_blackwell, sqrt_cov):
     """Over-dispersed restarts: MAP + spread x (a Laplace draw - MAP), from the full Hessian of the path density
-    (its eigen square root ``sqrt_cov``, or its Cholesky factor ``chol`` on a long path)."""
+    (``sqrt_cov``: its eigen square root, or ``L^-T`` of its Cholesky factor on a long path)."""
     T, d = model.odometry.shape
     sd = np.asarray(model.odometry_sd)
     w_map = (mapres.increments - np.asarray(model.odometry)) / sd
-    if chol is not None:
-        draws = cholesky_draws(model, mapres.increments, chol, n_restarts, rng)
-    else:
-        draws = laplace_draws(model, mapres.increments, n_restarts, rng, sqrt_cov)
+    draws = laplace_draws(model, mapres.increments, n_restarts, rng, sqrt_cov)
     w = w_map[..., None] + spread * (draws - w_map[..., None])
     inc = np.asarray(model.odometry)[..., None] + sd[..., None] * w
     if d == 2:  # keep translations positive (a reversed step is another mode of the pose parameterisation)
@@ -268,7 +265,7 @@ def _kernel(settings, mode):
     the target is built from the model *argument*, so one compiled program serves every log of a shape.
     mode: "sweep" (single-site sweeps), "sweep+rw" (a sweep, then block random-walk moves along the Laplace
     square root ``block_args``) or "pcn" (a long path: only block pCN moves around the Laplace Gaussian,
-    ``block_args = (center, chol)``; a single-site sweep costs O(T K) there)."""
+    ``block_args = (center, S, W)``; a single-site sweep costs O(T K) there)."""
     def kernel(key, st, params):
         scales, (model, block_args) = params
         target = build_target(model, settings.blocking, settings.rao_blackwell)
@@ -279,8 +276,8 @@ def _kernel(settings, mode):
         if mode == "sweep":
             return sweep(key, st, scales)
         if mode == "pcn":
-            center, chol = block_args
-            return block.block_pcn_kernel(target.logdensity, center, chol, settings.block_moves)(key, st, scales[-1])
+            center, S, W = block_args
+            return block.block_pcn_kernel(target.logdensity, center, S, W, settings.block_moves)(key, st, scales[-1])
         return block.sweep_then_block(sweep, block.block_rw_kernel(target.logdensity, block_args,
                                                                    settings.block_moves))(key, st, scales)
 
@@ -328,14 +325,14 @@ def localize_robot(log: RobotLog, settings: RobotSettings = RobotSettings(), noi
     dense = T * d <= MAX_DENSE_LAPLACE
     blockable = settings.block_moves > 0 and settings.blocking and settings.rao_blackwell
     mode = "sweep" if not blockable else ("sweep+rw" if dense else "pcn")
-    sqrt_cov = chol = None
+    whiten = None
     if dense:
         sqrt_cov = laplace_sqrt_cov(model, mapres.increments)
     else:
-        chol, _ = laplace_cholesky(model, mapres.increments)
+        sqrt_cov, whiten, _ = laplace_pcn_factors(model, mapres.increments)
     rng = np.random.default_rng(seed)
     pos0 = _starts(target, model, mapres, settings.n_restarts, settings.init_spread, rng, settings.rao_blackwell,
-                   sqrt_cov, chol)
+                   sqrt_cov)
     state = target.algorithm.init(pos0)
     sites = target.sites
     kernel, counts, tune_counts = _kernel(settings, mode)
@@ -346,7 +343,8 @@ def localize_robot(log: RobotLog, settings: RobotSettings = RobotSettings(), noi
         extra = (model, jnp.asarray(sqrt_cov, dt))
     elif mode == "pcn":
         scales0 = jnp.asarray([0.5], dt)  # beta
-        extra = (model, (jnp.asarray(target.position(jnp.asarray(mapres.increments, dt)), dt), jnp.asarray(chol, dt)))
+        extra = (model, (target.position(jnp.asarray(mapres.increments, dt)), jnp.asarray(sqrt_cov, dt),
+                         jnp.asarray(whiten, dt)))
     else:
         extra = (model, None)
     tuning = runner.Tuning(scale_adaptation(target=settings.target_accept), settings.tune_windows,

@@ -16,7 +16,7 @@ import numpy as np
 from ..models import robot as rm
 
 __all__ = ["MAX_DENSE_LAPLACE", "laplace_sqrt_cov", "laplace_draws", "hessian_columns",
-           "laplace_cholesky", "cholesky_draws"]
+           "laplace_cholesky", "laplace_pcn_factors"]
 
 
 MAX_DENSE_LAPLACE = 3000  # path coordinates up to which H is formed by jax.hessian and factorised by eigh
@@ -82,11 +82,14 @@ def laplace_cholesky(model, increments, batch: int = 128) -> tuple[np.ndarray, f
                      "of its largest entry: the MAP did not converge (check map_steps) or the log is degenerate")
 
 
-def cholesky_draws(model, increments, L, n: int, rng) -> np.ndarray:
-    """n draws (T, d, n) of whitened increments from N(w*, (L L^T)^-1)."""
-    import scipy.linalg as sl
+def laplace_pcn_factors(model, increments, batch: int = 128) -> tuple[np.ndarray, np.ndarray, float]:
+    """(S, W, shift) for :func:`mcmc.block.block_pcn_step`: ``S = L^-T`` (a square root of the Laplace covariance,
+    upper triangular, by LAPACK ``trtri``) and ``W = L^T`` (its inverse), L from :func:`laplace_cholesky`; both
+    stored so that the move multiplies without a transpose (a transposed 10k x 10k product copies the matrix)."""
+    from scipy.linalg import lapack
 
-    u, sd = np.asarray(model.odometry), np.asarray(model.odometry_sd)
-    w = (np.asarray(increments) - u) / sd
-    x = sl.solve_triangular(L, rng.standard_normal((w.size, n)), trans="T", lower=True)
-    return (w.reshape(-1, 1) + x).reshape(w.shape + (n,))
+    L, shift = laplace_cholesky(model, increments, batch)
+    inv, info = lapack.dtrtri(L, lower=1)
+    if info != 0:
+        raise ValueError(f"the Laplace Cholesky factor is singular (LAPACK trtri info {info})")
+    return np.ascontiguousarray(inv.T), np.ascontiguousarray(L.T), shift

@@ -9,9 +9,9 @@ sites are strongly correlated (a robot path, where every increment moves every l
 block move along the Laplace covariance moves them together.  Combine it with a sweep in one
 kernel (:func:`sweep_then_block`) so the runner tunes both scales.
 
-For a target close to a known Gaussian ``N(c, (L L^T)^-1)`` in many dimensions (a long robot path
+For a target close to a known Gaussian ``N(c, S S^T)`` in many dimensions (a long robot path
 around its Laplace approximation), :func:`block_pcn_step` is the preconditioned Crank-Nicolson
-move: in whitened coordinates ``z = L^T (x - c)``, ``z' = sqrt(1 - beta^2) z + beta eps``; it is
+move: in whitened coordinates ``z = S^-1 (x - c)``, ``z' = sqrt(1 - beta^2) z + beta eps``; it is
 reversible with respect to the Gaussian, so the Metropolis ratio is the ratio of the target to the
 Gaussian, and its acceptance does not fall with the dimension as a random walk's does (``beta = 1``
 is the independence sampler from the Gaussian).  The tuned scale is ``beta`` (clipped to (0, 1]).
@@ -76,26 +76,31 @@ def block_rw_kernel(logdensity_fn: Callable, sqrt_cov, n_moves: int = 1):
     return kernel
 
 
-def block_pcn_step(logdensity_fn: Callable, center, chol_prec, state: SingleSiteState, beta, noise: BlockNoise):
-    """``n_moves`` preconditioned Crank-Nicolson proposals around ``N(center, (L L^T)^-1)``, ``L = chol_prec``
-    lower triangular (P, P), ``center`` of the positions' shape without the chain axes; returns (state,
-    MoveInfo with one move row)."""
-    L = jnp.asarray(chol_prec)
+def block_pcn_step(logdensity_fn: Callable, center, sqrt_cov, whiten, state: SingleSiteState, beta,
+                   noise: BlockNoise):
+    """``n_moves`` preconditioned Crank-Nicolson proposals around ``N(center, S S^T)``: ``sqrt_cov`` S (P, P) and
+    ``whiten`` its inverse W (e.g. ``S = L^-T``, ``W = L^T`` for the Cholesky factor L of the precision);
+    ``center`` of the positions' shape without the chain axes.  With ``z = W (x - c)``, the proposal is
+    ``x' = c + rho (x - c) + beta S eps`` (one product with S per move; z is carried), rho = sqrt(1 - beta^2).
+    Returns (state, MoveInfo with one move row)."""
+    S, W = jnp.asarray(sqrt_cov), jnp.asarray(whiten)
     shape = state.position.shape
     P = shape[0] * shape[1]
-    if L.shape != (P, P):
-        raise ValueError(f"chol_prec must have shape ({P}, {P}) for positions {shape}, got {L.shape}")
+    for name, m in (("sqrt_cov", S), ("whiten", W)):
+        if m.shape != (P, P):
+            raise ValueError(f"{name} must have shape ({P}, {P}) for positions {shape}, got {m.shape}")
     chains = shape[2:]
     c = jnp.asarray(center, state.position.dtype).reshape(P, 1)
     beta = jnp.clip(beta, 1e-6, 1.0)
     rho = jnp.sqrt(1.0 - beta * beta)
-    z0 = L.T @ (state.position.reshape(P, -1) - c)  # (P, C) whitened
+    z0 = W @ (state.position.reshape(P, -1) - c)  # (P, C) whitened
 
     def one(carry, x):
         st, z = carry
         eps, log_u = x
-        z_new = rho * z + beta * eps.reshape(P, -1)
-        new = (c + jax.scipy.linalg.solve_triangular(L, z_new, trans="T", lower=True)).reshape(shape)
+        e = eps.reshape(P, -1)
+        z_new = rho * z + beta * e
+        new = (c + rho * (st.position.reshape(P, -1) - c) + beta * (S @ e)).reshape(shape)
         new_logd = logdensity_fn(new)
         log_ref = 0.5 * (jnp.sum(z_new * z_new, 0) - jnp.sum(z * z, 0)).reshape(chains)  # log N(x) - log N(x')
         accept = log_u < jnp.where(jnp.isnan(new_logd), -jnp.inf, new_logd - st.logdensity + log_ref)
@@ -108,13 +113,13 @@ def block_pcn_step(logdensity_fn: Callable, center, chol_prec, state: SingleSite
     return state, MoveInfo(acc.sum(0)[None], n[None], n[None])
 
 
-def block_pcn_kernel(logdensity_fn: Callable, center, chol_prec, n_moves: int = 1):
+def block_pcn_kernel(logdensity_fn: Callable, center, sqrt_cov, whiten, n_moves: int = 1):
     """``kernel(key, state, beta) -> (state, MoveInfo)``: ``n_moves`` pCN proposals (:func:`block_pcn_step`)."""
-    P = jnp.asarray(chol_prec).shape[0]
+    P = jnp.asarray(sqrt_cov).shape[0]
 
     def kernel(key, state, beta):
         noise = block_noise(key, n_moves, P, state.position.shape[2:], state.position.dtype)
-        return block_pcn_step(logdensity_fn, center, chol_prec, state, beta, noise)
+        return block_pcn_step(logdensity_fn, center, sqrt_cov, whiten, state, beta, noise)
 
     return kernel
 
