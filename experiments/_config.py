@@ -110,7 +110,7 @@ def enable_compile_cache():
     try:
         os.makedirs(path, exist_ok=True)
         jax.config.update("jax_compilation_cache_dir", path)
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)  # the many small ones add up
     except Exception:  # an unwritable home must not stop a run
         pass
 

@@ -266,3 +266,17 @@ def test_stop_value_leaves_out_a_coordinate_fixed_in_every_draw_but_not_a_stuck_
     with pytest.raises(ValueError, match="non-finite"):
         runner._max_diagnostic(fn, nan)
     assert runner._max_diagnostic(fn, np.zeros((4, 10, 3))) == 1.0
+
+
+def test_a_second_call_with_the_same_kernel_reuses_the_compiled_program():
+    algo, kern = _gaussian()
+    kernel = lambda k, st, p: kern(k, st, p[0])  # noqa: E731  (scales, extra) params
+    st = algo.init(jnp.zeros((3, 1, 2)))
+    rule = runner.stop_rule("psrf", chunk_draws=10, max_draws=10)
+    extract = lambda s: s.position  # noqa: E731
+    for _ in range(2):
+        runner.warm_up(kernel, jax.random.key(0), st, jnp.ones(3), None, 5, None)
+        runner.sample_until(kernel, jax.random.key(1), st, (jnp.ones(3), None), rule, extract=extract)
+    fns = [v for k, v in runner._COMPILED.items() if k[1] is kernel]
+    assert len(fns) == 2  # one warm-up program, one chunk program, each compiled once
+    assert all(f._cache_size() == 1 for f in fns)

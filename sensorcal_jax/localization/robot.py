@@ -33,6 +33,7 @@ A composition of the core's pieces, not a new loop:
 """
 from __future__ import annotations
 
+import functools
 import math
 import time
 from dataclasses import asdict, dataclass
@@ -260,6 +261,7 @@ def _starts(target, model, mapres, n_restarts, spread, rng, rao_blackwell, sqrt_
     return target.position(inc, jnp.asarray(np.concatenate(parts, axis=1), model.odometry.dtype))
 
 
+@functools.lru_cache(maxsize=16)
 def _kernel(settings, mode):
     """The sampler's kernel ``(key, state, (scales, (model, block_args)))`` and its counts (sampling, tuning):
     the target is built from the model *argument*, so one compiled program serves every log of a shape.
@@ -296,6 +298,7 @@ def _kernel(settings, mode):
     return kernel, counts, runner.acceptance_counts(0, pool_axes=-1)
 
 
+@functools.lru_cache(maxsize=16)
 def _extractor(settings):
     """``extract(state, model)``: what a draw records (the model an argument of the compiled chunk)."""
     def extract(state, model):

@@ -27,6 +27,8 @@ The pieces (each jittable and vmappable; step counts may be traced integers):
 """
 from __future__ import annotations
 
+import functools
+from collections import OrderedDict
 from typing import Callable, NamedTuple
 
 import jax
@@ -46,8 +48,10 @@ def mean_logdensity(state):
     return jnp.mean(state.logdensity)
 
 
+@functools.lru_cache(maxsize=None)
 def acceptance_counts(move: int = 0, pool_axes=-1) -> Callable:
-    """``info -> (accepted, proposed)`` of move type ``move`` of an info with ``(n_moves, ...)`` fields.
+    """``info -> (accepted, proposed)`` of move type ``move`` of an info with ``(n_moves, ...)`` fields
+    (one function per argument pair, so compiled programs keyed on it are shared across calls).
 
     pool_axes: the axes of ``info.accepted[move]`` summed (pooled), e.g. -1 for the trailing
     chain axis of ``SweepInfo`` ``(n_moves, n_sites, chains)``; ``None`` keeps every axis.
@@ -256,6 +260,22 @@ def run(kernel, key, state, params=None, *, n_draws: int, thin=1, burn_in=0, tun
     return RunResult(state, params, draws, stats, tune_trace, burn_trace, n_burnin)
 
 
+_COMPILED: "OrderedDict[tuple, Callable]" = OrderedDict()
+
+
+def _compiled(key: tuple, build: Callable) -> Callable:
+    """One jitted function per (entry point, kernel, ...) key: a second call with the same kernel object reuses
+    the compiled program instead of tracing a fresh closure (the last 32 kept)."""
+    fn = _COMPILED.get(key)
+    if fn is None:
+        fn = _COMPILED[key] = build()
+        if len(_COMPILED) > 32:
+            _COMPILED.popitem(last=False)
+    else:
+        _COMPILED.move_to_end(key)
+    return fn
+
+
 def warm_up(kernel, key, state, scales, tuning: Tuning | None, burn_in: int, extra=None):
     """Tuning windows, then ``burn_in`` steps, as a host loop over *one* compiled function of ``n`` steps.
 
@@ -266,7 +286,8 @@ def warm_up(kernel, key, state, scales, tuning: Tuning | None, burn_in: int, ext
     Returns (state, tuned scales, trace_fn (mean log density) after each window)."""
     _check_count("burn_in", burn_in, 0)
     counts = tuning.counts if tuning is not None else acceptance_counts()
-    steps = jax.jit(lambda k, st, sc, ex, n: run_steps(kernel, k, st, (sc, ex), n, counts))
+    steps = _compiled(("warm_up", kernel, counts),
+                      lambda: jax.jit(lambda k, st, sc, ex, n: run_steps(kernel, k, st, (sc, ex), n, counts)))
     k_tune, k_burn = jax.random.split(key)
     trace = []
     if tuning is not None:
@@ -366,7 +387,8 @@ def sample_until(kernel, key, state, params, rule: StopRule, *, thin: int = 1, c
         ex = extract if extract_args is None else (lambda st: extract(st, ea))
         return draw(kernel, k, s, p, rule.chunk_draws, thin, counts, ex)
 
-    chunk = jax.jit(one_chunk)
+    chunk = _compiled(("sample_until", kernel, extract, counts, rule.chunk_draws, thin, extract_args is None),
+                      lambda: jax.jit(one_chunk))
     parts, stats, values = [], None, []
     converged = False
     while len(parts) * rule.chunk_draws < rule.max_draws:
