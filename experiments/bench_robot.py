@@ -38,6 +38,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # as bench_pslp: no BLAS thr
 import numpy as np
 
 from experiments._bench_robot_psrf import run_variants
+from experiments._config import json_default
 from experiments._bench_robot_samplers import jax_kernel, numpy_kernel, nuts, ours, problem
 
 CONFIGS = {
@@ -194,18 +195,6 @@ def run(out_dir: str, seed: int = 0, quick: bool = False, log=print) -> dict:
     return summarize(P, R, psrf, cfg, quick, t_start, load_start)
 
 
-def _jsonable(x):
-    if isinstance(x, dict):
-        return {k: _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    if isinstance(x, (np.floating, np.integer, np.bool_)):
-        return x.item()
-    return x
-
-
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", default="runs/bench_robot", help="output directory (default runs/bench_robot)")
@@ -215,7 +204,7 @@ def main(argv=None):
     os.makedirs(a.out, exist_ok=True)
     out = run(a.out, seed=a.seed, quick=a.quick, log=lambda m: print(m, flush=True))
     with open(os.path.join(a.out, "bench_robot.json"), "w") as f:
-        json.dump(_jsonable(out), f, indent=1)
+        json.dump(out, f, indent=1, default=json_default)
     md = table(out)
     with open(os.path.join(a.out, "bench_robot.md"), "w") as f:
         f.write(f"# bench_robot ({out['mode']})\n\n{md}\n")

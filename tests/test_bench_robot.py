@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from experiments import bench_robot
+from experiments._config import json_default
 from experiments._bench_robot_samplers import CompileMeter, _rb_draws, sensor_stats
 
 
@@ -111,7 +112,7 @@ def test_summary_ratios_targets_and_table():
     assert f[-1].startswith("(c) warm_cache call 1: 12.0 s wall")
     md = bench_robot.table(out)
     assert "**25.0x**" in md and "NOT met" in md and "| no_cache | 2 | 59 |" in md
-    json.dumps(bench_robot._jsonable(out))  # serialisable
+    json.dumps(out, default=json_default)  # serialisable
 
 
 @pytest.mark.slow

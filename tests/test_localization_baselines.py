@@ -51,6 +51,7 @@ def test_noise_free_network_is_recovered(kind):
     assert multi.n_starts_reaching_best >= 1
 
 
+@pytest.mark.slow
 def test_noisy_rmse_is_close_to_the_crlb():
     """Small noise (sd = 0.1 sqrt(d)): WLS is nearly efficient, so its RMSE over replicate readings is ~ CRLB.
 

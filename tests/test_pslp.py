@@ -82,6 +82,7 @@ def _chains(model, ranges, pos, free, lo, hi, p_rot, p_ref, C, n_sweeps, seed, x
     return np.asarray(run(jax.random.key(seed), st).position)[free].T  # (C, 2)
 
 
+@pytest.mark.slow
 def test_ring_moves_keep_the_exact_posterior_two_beacon_mirror_modes():
     """Two beacons: the posterior of a sensor has two mirror modes across the beacon line.
 
@@ -111,6 +112,7 @@ def test_ring_moves_keep_the_exact_posterior_two_beacon_mirror_modes():
     assert np.mean(x_rw[:, 1] > 50.0) < 0.05
 
 
+@pytest.mark.slow
 def test_ring_moves_keep_the_exact_posterior_three_beacons():
     """Three beacons, sqrt-distance noise: mean and covariance of iid final states vs grid quadrature."""
     model = MeasurementModel("gaussian_sqrt")
@@ -136,6 +138,7 @@ def _four_central_beacons(seed):
     return pos, ranges
 
 
+@pytest.mark.slow
 def test_trilateration_move_keeps_the_exact_posterior_and_escapes_a_far_corner():
     """Trilateration alone (no walk-breaking ring moves), all chains started in the OPPOSITE
     corner (2, 98), where the box makes a local maximum: the iid final states of C chains must
@@ -155,6 +158,7 @@ def test_trilateration_move_keeps_the_exact_posterior_and_escapes_a_far_corner()
     assert np.mean(np.linalg.norm(x_rw - [2.0, 98.0], axis=1) < 40) > 0.9
 
 
+@pytest.mark.slow
 def test_trilateration_hastings_factor_on_an_elongated_posterior():
     """Two beacons seen almost head-on: the sensor's posterior is long across the beacon line
     (sd 0.56 x 5.0) while the trilateration proposal is a round Gaussian, so q varies strongly
@@ -205,6 +209,7 @@ def test_trilateration_settings_are_validated():
         PSLPSettings(p_rotate=0.4, p_reflect=0.4, p_trilat=0.3)
 
 
+@pytest.mark.slow
 def test_nuts_final_stage_samples_the_exact_box_truncated_posterior():
     """final_moves="nuts": the sigmoid transform of the box prior (with its Jacobian) is
     exact.  The box [0, 62]^2 cuts the posterior of a sensor at (62, 58), so a missing

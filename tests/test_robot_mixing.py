@@ -72,6 +72,7 @@ def _run(tmp_path, full_traces):
     return s
 
 
+@pytest.mark.slow
 def test_driver_end_to_end_writes_outputs(tmp_path):
     assert _run(tmp_path, full_traces=False)["full_traces"] == {}
 

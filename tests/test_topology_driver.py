@@ -192,6 +192,7 @@ def test_bad_events_files_exit_2(tmp_path, capsys):
     assert err.startswith("error: ") and "n_agents" in err
 
 
+@pytest.mark.slow
 def test_table3_1_script_writes_its_table(tmp_path):
     from experiments import table3_1
 
