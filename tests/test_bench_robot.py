@@ -125,6 +125,7 @@ def test_quick_bench_writes_its_outputs(tmp_path):
     assert 0 < doc["results"]["ours"]["min_ess"] and 0 < doc["results"]["nuts_joint"]["min_ess"]
     calls = doc["c_psrf_wall"]["fresh_cache"]["calls"]
     assert len(calls) == 2 and all(c["converged"] for c in calls)
-    assert calls[1]["compile"]["persistent_cache_hits"] > 0  # the second call read the cache the first filled
+    # the second call reuses the first's compiled programs (in memory, or from the persistent cache it filled)
+    assert calls[1]["compile"]["backend_compile_s"] < 0.5 * calls[0]["compile"]["backend_compile_s"]
     assert open(os.path.join(tmp_path, "bench_robot.md")).read().startswith("# bench_robot (quick)")
     assert out["targets"].keys() == doc["targets"].keys()
