@@ -47,11 +47,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..io.robot import RobotLog
-from ..mcmc import block, runner
+from ..mcmc import runner
 from ..mcmc.adaptation import scale_adaptation
 from ..models import robot as rm
 from .ekf import EKFResult, EKFState, ekf_init, ekf_localize, ekf_replace_mean, ekf_run, filter_arrays, resolve_noise
-from .robot import MAX_DENSE_LAPLACE, RobotSettings, build_target, laplace_draws, laplace_sqrt_cov, model_of
+from .robot import RobotSettings, build_target, model_of
+from .robot import _kernel as robot_kernel
+from .robot_laplace import MAX_DENSE_LAPLACE, laplace_draws, laplace_sqrt_cov
 
 __all__ = ["DEFAULT_SETTINGS", "CorrectedEKFResult", "corrected_ekf", "padded_prefix", "sensor_error_trace"]
 
@@ -132,18 +134,10 @@ def padded_prefix(log: RobotLog, t: int) -> RobotLog:
 
 
 def _kernel(settings, model, sqrt_cov):
-    """The Ch.7 kernel ``(key, state, scales)`` (as ``robot.localize_robot`` composes it): odometry-blocked
-    Rao-Blackwellized single-site sweeps, then ``block_moves`` whole-path moves along ``sqrt_cov`` (when given);
-    and its ``(accepted, proposed)`` counts pooled over the chains."""
-    target = build_target(model, True, True)
-
-    def sweep(k, s, sc):
-        return target.algorithm.step(k, s, sc, target.sites, target.coord_mask)
-
-    if sqrt_cov is None:
-        return sweep, runner.acceptance_counts(0, pool_axes=-1)
-    return block.sweep_then_block(sweep, block.block_rw_kernel(target.logdensity, sqrt_cov,
-                                                               settings.block_moves)), block.counts
+    """``robot.localize_robot``'s kernel (odometry-blocked Rao-Blackwellized sweeps, then ``block_moves``
+    whole-path moves along ``sqrt_cov`` when given) as ``(key, state, scales)``, with its tuning counts."""
+    kernel, _, tune_counts = robot_kernel(settings, "sweep" if sqrt_cov is None else "sweep+rw")
+    return (lambda k, st, sc: kernel(k, st, (sc, (model, sqrt_cov)))), tune_counts
 
 
 @partial(jax.jit, static_argnums=(0,))
