@@ -98,3 +98,17 @@ def test_checks_hold_in_every_trial():
     assert not c["hausdorff_z_min.ekf"]["pass"] and c["hausdorff_z_min.ekf"]["value"] == 5.0
     c = driver._checks(dict(targets, hausdorff_z_min={"rbpf_20000": 1}), [good])
     assert not c["hausdorff_z_min.rbpf_20000"]["pass"] and "missing" in c["hausdorff_z_min.rbpf_20000"]
+
+
+def test_evidence_driver_writes_its_grid_and_refuses_bad_factors(tmp_path, capsys):
+    from experiments import robot_evidence
+
+    cfg = _write(tmp_path, {"data": TINY["data"]})
+    out = tmp_path / "ev"
+    assert robot_evidence.main([cfg, "--out", str(out), "--odometry", "1", "4", "--measurement", "1"]) == 0
+    doc = json.loads((out / "evidence.json").read_text())
+    row = doc["trials"][0]
+    assert set(row["log_evidence"]) == {"1,1", "4,1"} and row["best"] in ([1.0, 1.0], [4.0, 1.0])
+    assert row["best_minus_given"] >= 0
+    assert robot_evidence.main([cfg, "--out", str(out), "--odometry", "0"]) == 2
+    assert "must be > 0" in capsys.readouterr().err

@@ -495,3 +495,36 @@ def test_posterior_plot_headless(converged_run):
     ax = converged_run.plot()
     assert len(ax.lines) >= converged_run.log.n_sensors + 1
     plt.close("all")
+
+
+def test_laplace_log_evidence_matches_importance_sampling(tiny_log, tiny_map):
+    """log p(z, u) by Laplace vs importance sampling of the path integral (2e5 draws from 1.5x the Laplace
+    Gaussian, float64; its MC error from the weights' spread): within 0.05 nat on this near-Gaussian log; and the
+    evidence prefers the simulator's own noise level to 3x or 1/3x it."""
+    from sensorcal_jax.localization import robot_laplace as rl
+
+    with jax.enable_x64(True):
+        model = _model64(tiny_log)
+        mode, _ = _newton_mode(lambda x: rm.rb_logdensity(x, model), jnp.asarray(tiny_map.increments, jnp.float64))
+        ev = rl.laplace_log_evidence(model, mode)
+        S = np.asarray(rl.laplace_sqrt_cov(model, mode), float) * 1.5  # whitened units
+        sd = np.asarray(model.odometry_sd, float)
+        rng = np.random.default_rng(0)
+        eps = rng.standard_normal((S.shape[0], 200_000))
+        w = ((np.asarray(mode) - np.asarray(model.odometry)) / sd).reshape(-1, 1) + S @ eps
+        inc = np.asarray(model.odometry)[..., None] + sd[..., None] * w.reshape(mode.shape + (-1,))
+        lp = np.asarray(rm.rb_logdensity(jnp.asarray(inc), model), float)
+        _, logdet_S = np.linalg.slogdet(S)
+        logq = -0.5 * np.sum(eps ** 2, 0) - 0.5 * S.shape[0] * np.log(2 * np.pi) - logdet_S - np.sum(np.log(sd))
+        lw = lp - logq
+        m = lw.max()
+        is_ev = m + np.log(np.mean(np.exp(lw - m)))
+        se = np.std(np.exp(lw - m)) / np.mean(np.exp(lw - m)) / np.sqrt(lw.size)
+        assert se < 0.01 and abs(ev - is_ev) < 0.05 + 4 * se, (ev, is_ev, se)
+    from experiments.robot_evidence import scaled
+
+    evs = {}
+    for k in (1 / 3, 1.0, 3.0):
+        m = model_of(tiny_log, scaled(tiny_log.noise, k, k))
+        evs[k] = rl.laplace_log_evidence(m, map_estimate(m, "lbfgs").increments)
+    assert evs[1.0] > max(evs[1 / 3], evs[3.0]), evs

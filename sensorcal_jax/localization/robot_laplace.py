@@ -16,7 +16,7 @@ import numpy as np
 from ..models import robot as rm
 
 __all__ = ["MAX_DENSE_LAPLACE", "laplace_sqrt_cov", "laplace_draws", "hessian_columns",
-           "laplace_cholesky", "laplace_pcn_factors"]
+           "laplace_cholesky", "laplace_pcn_factors", "laplace_log_evidence"]
 
 
 MAX_DENSE_LAPLACE = 3000  # path coordinates up to which H is formed by jax.hessian and factorised by eigh
@@ -93,3 +93,19 @@ def laplace_pcn_factors(model, increments, batch: int = 128) -> tuple[np.ndarray
     if info != 0:
         raise ValueError(f"the Laplace Cholesky factor is singular (LAPACK trtri info {info})")
     return np.ascontiguousarray(inv.T), np.ascontiguousarray(L.T), shift
+
+
+def laplace_log_evidence(model, increments) -> float:
+    """log p(z, u | noise model) by the Laplace approximation of the Rao-Blackwellized path density at
+    ``increments`` (its mode): flat priors on the increments and the sensors, as the model's; dense Hessian.
+    Comparable across noise models of one log (a data-only check of the noise model: no truth needed)."""
+    u, sd = model.odometry, model.odometry_sd
+    inc = jnp.asarray(increments, u.dtype)
+    f = float(rm.rb_logdensity(inc, model))
+    w = ((inc - u) / sd).reshape(-1)
+    H = np.asarray(_hessian(w, model), float) if w.size <= MAX_DENSE_LAPLACE else \
+        hessian_columns(model, increments)
+    sign, logdet = np.linalg.slogdet(0.5 * (H + H.T))
+    if sign <= 0:
+        raise ValueError("the Hessian at the mode is not positive definite: not a mode (check the MAP)")
+    return f + 0.5 * w.size * np.log(2 * np.pi) - 0.5 * logdet + float(np.sum(np.log(np.asarray(sd, float))))

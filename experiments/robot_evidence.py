@@ -1,0 +1,84 @@
+"""Does the noise model fit the data?  The Laplace log evidence log p(z, u | noise) of each trial's log for the
+config's noise model scaled by a grid of factors (odometry sds x k_odo, sighting sds x k_meas); no truth needed.
+
+    python -m experiments.robot_evidence configs/robot/mrclam.yaml [--out DIR] [--odometry 0.5 1 2 3]
+                                        [--measurement 1 2]
+
+Reads the same configs as ``experiments.robot`` (its data and noise sections); writes ``evidence.json`` with,
+per trial, the log evidence of every grid point and the best one.  A best factor far from 1 says the noise
+model is over- (> 1) or under-confident (< 1), and every method's credible regions built on it with it.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from dataclasses import replace
+
+from experiments import robot as driver
+from experiments._config import ConfigError, enable_compile_cache, load_config
+
+
+def scaled(noise, k_odo: float, k_meas: float):
+    return replace(noise, rot_frac=noise.rot_frac * k_odo, trans_frac=noise.trans_frac * k_odo,
+                   rot_floor=noise.rot_floor * k_odo, trans_floor=noise.trans_floor * k_odo,
+                   meas_pos_sd=noise.meas_pos_sd * k_meas, meas_ang_sd=noise.meas_ang_sd * k_meas)
+
+
+def evidence_grid(log, noise, k_odo, k_meas, map_steps: int = 2000) -> dict:
+    from sensorcal_jax.localization.robot import model_of
+    from sensorcal_jax.localization.robot_laplace import laplace_log_evidence
+    from sensorcal_jax.localization.robot_map import map_estimate
+
+    grid = {}
+    for ko in k_odo:
+        for km in k_meas:
+            model = model_of(log, scaled(noise, ko, km))
+            grid[f"{ko:g},{km:g}"] = laplace_log_evidence(model, map_estimate(model, "lbfgs", map_steps).increments)
+    best = max(grid, key=grid.get)
+    return {"log_evidence": grid, "best": [float(x) for x in best.split(",")],
+            "best_minus_given": grid[best] - grid.get("1,1", float("nan"))}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m experiments.robot_evidence", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("config")
+    ap.add_argument("--out", help="output directory (default runs/<config name>_evidence)")
+    ap.add_argument("--odometry", type=float, nargs="+", default=[0.5, 1.0, 2.0, 3.0])
+    ap.add_argument("--measurement", type=float, nargs="+", default=[1.0, 2.0])
+    a = ap.parse_args(argv)
+    if any(k <= 0 for k in a.odometry + a.measurement):
+        print("error: every factor must be > 0", file=sys.stderr)
+        return 2
+    try:
+        cfg = driver.resolve_config(load_config(a.config))
+    except (ConfigError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    from sensorcal_jax.models.robot import NoiseModel
+
+    enable_compile_cache()
+    out = a.out or os.path.join("runs", os.path.splitext(os.path.basename(a.config))[0] + "_evidence")
+    os.makedirs(out, exist_ok=True)
+    rows = []
+    for trial in range(cfg["trials"]):
+        t0 = time.perf_counter()
+        log = driver.load_data(cfg, trial)
+        noise = driver.noise_of(cfg) or log.noise or NoiseModel()
+        row = {"trial": trial, "source": log.source, **evidence_grid(log, noise, a.odometry, a.measurement),
+               "runtime_s": time.perf_counter() - t0}
+        rows.append(row)
+        print(f"trial {trial}: best (k_odo, k_meas) = {tuple(row['best'])}, "
+              f"{row['best_minus_given']:.1f} nats over the given noise model", flush=True)
+    with open(os.path.join(out, "evidence.json"), "w") as f:
+        json.dump({"config": a.config, "k_odometry": a.odometry, "k_measurement": a.measurement, "trials": rows},
+                  f, indent=1)
+    print(f"wrote {out}/evidence.json")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
