@@ -36,6 +36,7 @@ def _defaults():
         "baselines": {"ekf": True, "rbpf": {"particles": [1000], "proposal": "motion"}, "map": True, "laplace": False,
                       "gtsam": False},
         "hausdorff": False,
+        "noise_fit": None,  # {odometry: [factors], measurement: [factors]}: noise chosen by the evidence first
         "output": {"plots": True, "levels": [0.90, 0.95]},
         "targets": {"coverage_90_min": None, "coverage_90_max": None, "coverage_95_min": None,
                     "coverage_95_each_min": None, "rmse_over_gtsam_max": None, "psrf_max": None,
@@ -76,6 +77,13 @@ def resolve_config(raw: dict) -> dict:
     elif cfg["data"]["source"] != "simulate" and cfg["trials"] != 1:
         raise ConfigError("config: trials must be 1 when the data come from a file (or give data.mrclam.robot "
                           "as a list: one trial per robot)")
+    nf = cfg["noise_fit"]
+    if nf is not None:
+        ok = isinstance(nf, dict) and set(nf) <= {"odometry", "measurement"} and all(
+            isinstance(v, list) and v and all(isinstance(x, (int, float)) and not isinstance(x, bool) and x > 0
+                                              for x in v) for v in nf.values())
+        if not ok:
+            raise ConfigError(f"config: noise_fit must map odometry / measurement to lists of factors > 0, got {nf!r}")
     for key in ("hausdorff_z_max", "hausdorff_z_min"):
         t = cfg["targets"][key]
         if t is not None and not (isinstance(t, dict) and all(isinstance(v, (int, float)) for v in t.values())):
@@ -136,7 +144,8 @@ def load_data(cfg, trial: int):
 
 def run(cfg, out, progress=True) -> dict:
     from sensorcal_jax.localization.robot import localize_robot
-    from sensorcal_jax.localization.robot_compare import hausdorff_table, run_baselines, score_all, score_gaussian
+    from sensorcal_jax.localization.robot_compare import (hausdorff_table, noise_evidence_grid, run_baselines,
+                                                          scaled_noise, score_all, score_gaussian)
     from sensorcal_jax.models.robot import NoiseModel
 
     os.makedirs(out, exist_ok=True)
@@ -147,6 +156,11 @@ def run(cfg, out, progress=True) -> dict:
     for trial in range(cfg["trials"]):
         log = load_data(cfg, trial)
         noise = noise_of(cfg) or log.noise or NoiseModel()
+        fit = None
+        if cfg["noise_fit"]:  # empirical Bayes: the noise scale the data prefer, before any method runs
+            nf = cfg["noise_fit"]
+            fit = noise_evidence_grid(log, noise, nf.get("odometry", [1.0]), nf.get("measurement", [1.0]))
+            noise = scaled_noise(noise, *fit["best"])
         bar = _bar(progress, f"trial {trial}" if cfg["trials"] > 1 else "MCMC", st)
         post = localize_robot(log, st, noise=noise, seed=cfg["seed"] + trial, progress=bar)
         if bar is not None:
@@ -155,6 +169,8 @@ def run(cfg, out, progress=True) -> dict:
         base = run_baselines(log, noise, base_cfg, seed=cfg["seed"] + trial, map_result=post.map_result)
         summ = post.summary()
         summ["noise"] = noise.to_dict()
+        if fit is not None:
+            summ["noise_fit"] = fit
         summ["baselines"] = score_all(log, base, cfg["output"]["levels"])
         missing = [lv for lv in cfg["output"]["levels"] if f"coverage_{int(round(lv * 100))}" not in summ]
         if log.truth_sensors is not None and missing:  # summary() scores the 95% level; the other levels here

@@ -15,31 +15,10 @@ import json
 import os
 import sys
 import time
-from dataclasses import replace
 
 from experiments import robot as driver
 from experiments._config import ConfigError, enable_compile_cache, load_config
-
-
-def scaled(noise, k_odo: float, k_meas: float):
-    return replace(noise, rot_frac=noise.rot_frac * k_odo, trans_frac=noise.trans_frac * k_odo,
-                   rot_floor=noise.rot_floor * k_odo, trans_floor=noise.trans_floor * k_odo,
-                   meas_pos_sd=noise.meas_pos_sd * k_meas, meas_ang_sd=noise.meas_ang_sd * k_meas)
-
-
-def evidence_grid(log, noise, k_odo, k_meas, map_steps: int = 2000) -> dict:
-    from sensorcal_jax.localization.robot import model_of
-    from sensorcal_jax.localization.robot_laplace import laplace_log_evidence
-    from sensorcal_jax.localization.robot_map import map_estimate
-
-    grid = {}
-    for ko in k_odo:
-        for km in k_meas:
-            model = model_of(log, scaled(noise, ko, km))
-            grid[f"{ko:g},{km:g}"] = laplace_log_evidence(model, map_estimate(model, "lbfgs", map_steps).increments)
-    best = max(grid, key=grid.get)
-    return {"log_evidence": grid, "best": [float(x) for x in best.split(",")],
-            "best_minus_given": grid[best] - grid.get("1,1", float("nan"))}
+from sensorcal_jax.localization.robot_compare import noise_evidence_grid
 
 
 def main(argv=None) -> int:
@@ -68,7 +47,7 @@ def main(argv=None) -> int:
         t0 = time.perf_counter()
         log = driver.load_data(cfg, trial)
         noise = driver.noise_of(cfg) or log.noise or NoiseModel()
-        row = {"trial": trial, "source": log.source, **evidence_grid(log, noise, a.odometry, a.measurement),
+        row = {"trial": trial, "source": log.source, **noise_evidence_grid(log, noise, a.odometry, a.measurement),
                "runtime_s": time.perf_counter() - t0}
         rows.append(row)
         print(f"trial {trial}: best (k_odo, k_meas) = {tuple(row['best'])}, "

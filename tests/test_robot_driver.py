@@ -60,6 +60,8 @@ def test_driver_reads_a_folder(tmp_path):
     ({"data": {"mrclam": {"path": "x", "robot": [1, "two"]}}}, "list of integers"),
     ({"data": {"mrclam": {"path": "x", "robot": [1, 2]}}, "trials": 3}, "one trial per robot"),
     ({"targets": {"hausdorff_z_max": 3}}, "targets.hausdorff_z_max"),
+    ({"noise_fit": {"odometry": [1, -2]}}, "noise_fit"),
+    ({"noise_fit": {"odometry": [1], "range": [2]}}, "noise_fit"),
 ])
 def test_bad_configs_get_one_line_errors(tmp_path, capsys, bad, msg):
     assert driver.main([_write(tmp_path, bad), "--out", str(tmp_path / "o"), "--quiet"]) == 2
@@ -112,3 +114,17 @@ def test_evidence_driver_writes_its_grid_and_refuses_bad_factors(tmp_path, capsy
     assert row["best_minus_given"] >= 0
     assert robot_evidence.main([cfg, "--out", str(out), "--odometry", "0"]) == 2
     assert "must be > 0" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_noise_fit_runs_every_method_with_the_evidence_choice(tmp_path):
+    cfg = dict(TINY, noise_fit={"odometry": [1.0, 3.0], "measurement": [1.0]})
+    out = tmp_path / "run"
+    assert driver.main([_write(tmp_path, cfg), "--out", str(out), "--quiet", "--no-plots"]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    k_odo = s["noise_fit"]["best"][0]
+    from sensorcal_jax.models.robot import NoiseModel
+
+    base = NoiseModel.table7_1("moderate")
+    assert s["noise"]["rot_frac"] == pytest.approx(base.rot_frac * k_odo)
+    assert s["noise"]["meas_pos_sd"] == pytest.approx(base.meas_pos_sd)

@@ -521,7 +521,7 @@ def test_laplace_log_evidence_matches_importance_sampling(tiny_log, tiny_map):
         is_ev = m + np.log(np.mean(np.exp(lw - m)))
         se = np.std(np.exp(lw - m)) / np.mean(np.exp(lw - m)) / np.sqrt(lw.size)
         assert se < 0.01 and abs(ev - is_ev) < 0.05 + 4 * se, (ev, is_ev, se)
-    from experiments.robot_evidence import scaled
+    from sensorcal_jax.localization.robot_compare import scaled_noise as scaled
 
     evs = {}
     for k in (1 / 3, 1.0, 3.0):

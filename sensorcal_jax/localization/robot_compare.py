@@ -8,13 +8,15 @@ sample clouds: their Gaussian is the clouds' mean and covariance.
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 import numpy as np
 
 from .robot_metrics import cloud_gaussian
 from .robot_posterior import score_map
 
-__all__ = ["METHODS", "run_baselines", "score_gaussian", "score_all", "hausdorff_table"]
+__all__ = ["METHODS", "run_baselines", "score_gaussian", "score_all", "hausdorff_table", "laplace_sensor_samples",
+           "scaled_noise", "noise_evidence_grid"]
 
 METHODS = ("ekf", "rbpf", "map", "laplace", "gtsam")
 
@@ -141,3 +143,28 @@ def hausdorff_table(mcmc_samples, baselines: dict, ekf_samples: int = 4000, M: i
         s = hausdorff_score(mcmc_samples, cloud, M=M, N=N, q=q, seed=seed)
         rows[name] = {"distance": float(s["distance"]), "z": float(s["z"])}
     return rows
+
+
+def scaled_noise(noise, k_odo: float, k_meas: float):
+    """The noise model with its odometry sds (fractions and floors) x k_odo and its sighting sds x k_meas."""
+    return replace(noise, rot_frac=noise.rot_frac * k_odo, trans_frac=noise.trans_frac * k_odo,
+                   rot_floor=noise.rot_floor * k_odo, trans_floor=noise.trans_floor * k_odo,
+                   meas_pos_sd=noise.meas_pos_sd * k_meas, meas_ang_sd=noise.meas_ang_sd * k_meas)
+
+
+def noise_evidence_grid(log, noise, k_odo, k_meas, map_steps: int = 2000) -> dict:
+    """The Laplace log evidence (:func:`robot_laplace.laplace_log_evidence`) of ``log`` under ``noise`` scaled by
+    every pair of factors (``scaled_noise``): {"log_evidence": {"k_odo,k_meas": value}, "best": [k_odo, k_meas],
+    "best_minus_given": nats of the best over the unscaled model}.  No truth is used."""
+    from .robot import model_of
+    from .robot_laplace import laplace_log_evidence
+    from .robot_map import map_estimate
+
+    grid = {}
+    for ko in k_odo:
+        for km in k_meas:
+            model = model_of(log, scaled_noise(noise, ko, km))
+            grid[f"{ko:g},{km:g}"] = laplace_log_evidence(model, map_estimate(model, "lbfgs", map_steps).increments)
+    best = max(grid, key=grid.get)
+    return {"log_evidence": grid, "best": [float(x) for x in best.split(",")],
+            "best_minus_given": grid[best] - grid.get("1,1", float("nan"))}
