@@ -42,38 +42,54 @@ def block_noise(key, n_moves: int, P: int, chain_shape: tuple, dtype=jnp.float32
     return BlockNoise(eps, jnp.log(u))
 
 
+def _check_square(name: str, m, shape) -> int:
+    P = shape[0] * shape[1]
+    if m.shape != (P, P):
+        raise ValueError(f"{name} must have shape ({P}, {P}) for positions {shape}, got {m.shape}")
+    return P
+
+
+def _metropolis(st: SingleSiteState, new, new_logd, log_u, log_ratio_extra=0.0):
+    """Accept ``new`` where ``log_u`` < its log-density gain (+ a Hastings term); a nan density is a rejection."""
+    chains = st.position.shape[2:]
+    accept = log_u < jnp.where(jnp.isnan(new_logd), -jnp.inf, new_logd - st.logdensity + log_ratio_extra)
+    pos = jnp.where(accept.reshape((1, 1) + chains), new, st.position)
+    return SingleSiteState(pos, jnp.where(accept, new_logd, st.logdensity)), accept
+
+
+def _move_info(acc, chains) -> MoveInfo:
+    n = jnp.full(chains, acc.shape[0], jnp.int32)
+    return MoveInfo(acc.sum(0)[None], n[None], n[None])
+
+
+def _kernel(step: Callable, P: int, n_moves: int):
+    """``kernel(key, state, scale)``: ``step(state, scale, noise)`` with ``n_moves`` moves' noise drawn from key."""
+    def kernel(key, state, scale):
+        return step(state, scale, block_noise(key, n_moves, P, state.position.shape[2:], state.position.dtype))
+
+    return kernel
+
+
 def block_rw_step(logdensity_fn: Callable, sqrt_cov, state: SingleSiteState, scale, noise: BlockNoise):
     """``n_moves`` block proposals in turn with the given noise; returns (state, MoveInfo with one move row)."""
     S = jnp.asarray(sqrt_cov)
     shape = state.position.shape
-    P = shape[0] * shape[1]
-    if S.shape != (P, P):
-        raise ValueError(f"sqrt_cov must have shape ({P}, {P}) for positions {shape}, got {S.shape}")
-    chains = shape[2:]
+    P = _check_square("sqrt_cov", S, shape)
 
     def one(st, x):
         eps, log_u = x
-        step = (S @ eps.reshape(P, -1)).reshape(shape)
-        new = st.position + scale * step
-        new_logd = logdensity_fn(new)
-        accept = log_u < jnp.where(jnp.isnan(new_logd), -jnp.inf, new_logd - st.logdensity)
-        pos = jnp.where(accept.reshape((1, 1) + chains), new, st.position)
-        return SingleSiteState(pos, jnp.where(accept, new_logd, st.logdensity)), accept.astype(jnp.int32)
+        new = st.position + scale * (S @ eps.reshape(P, -1)).reshape(shape)
+        st, accept = _metropolis(st, new, logdensity_fn(new), log_u)
+        return st, accept.astype(jnp.int32)
 
     state, acc = jax.lax.scan(one, state, (noise.eps, noise.log_u))
-    n = jnp.full(chains, acc.shape[0], jnp.int32)
-    return state, MoveInfo(acc.sum(0)[None], n[None], n[None])
+    return state, _move_info(acc, shape[2:])
 
 
 def block_rw_kernel(logdensity_fn: Callable, sqrt_cov, n_moves: int = 1):
     """``kernel(key, state, scale) -> (state, MoveInfo)``: ``n_moves`` block proposals."""
-    P = jnp.asarray(sqrt_cov).shape[0]
-
-    def kernel(key, state, scale):
-        noise = block_noise(key, n_moves, P, state.position.shape[2:], state.position.dtype)
-        return block_rw_step(logdensity_fn, sqrt_cov, state, scale, noise)
-
-    return kernel
+    return _kernel(lambda st, scale, noise: block_rw_step(logdensity_fn, sqrt_cov, st, scale, noise),
+                   jnp.asarray(sqrt_cov).shape[0], n_moves)
 
 
 def block_pcn_step(logdensity_fn: Callable, center, sqrt_cov, whiten, state: SingleSiteState, beta,
@@ -85,10 +101,8 @@ def block_pcn_step(logdensity_fn: Callable, center, sqrt_cov, whiten, state: Sin
     Returns (state, MoveInfo with one move row)."""
     S, W = jnp.asarray(sqrt_cov), jnp.asarray(whiten)
     shape = state.position.shape
-    P = shape[0] * shape[1]
-    for name, m in (("sqrt_cov", S), ("whiten", W)):
-        if m.shape != (P, P):
-            raise ValueError(f"{name} must have shape ({P}, {P}) for positions {shape}, got {m.shape}")
+    P = _check_square("sqrt_cov", S, shape)
+    _check_square("whiten", W, shape)
     chains = shape[2:]
     c = jnp.asarray(center, state.position.dtype).reshape(P, 1)
     beta = jnp.clip(beta, 1e-6, 1.0)
@@ -101,27 +115,19 @@ def block_pcn_step(logdensity_fn: Callable, center, sqrt_cov, whiten, state: Sin
         e = eps.reshape(P, -1)
         z_new = rho * z + beta * e
         new = (c + rho * (st.position.reshape(P, -1) - c) + beta * (S @ e)).reshape(shape)
-        new_logd = logdensity_fn(new)
         log_ref = 0.5 * (jnp.sum(z_new * z_new, 0) - jnp.sum(z * z, 0)).reshape(chains)  # log N(x) - log N(x')
-        accept = log_u < jnp.where(jnp.isnan(new_logd), -jnp.inf, new_logd - st.logdensity + log_ref)
-        pos = jnp.where(accept.reshape((1, 1) + chains), new, st.position)
+        st, accept = _metropolis(st, new, logdensity_fn(new), log_u, log_ref)
         z = jnp.where(accept.reshape(1, -1), z_new, z)
-        return (SingleSiteState(pos, jnp.where(accept, new_logd, st.logdensity)), z), accept.astype(jnp.int32)
+        return (st, z), accept.astype(jnp.int32)
 
     (state, _), acc = jax.lax.scan(one, (state, z0), (noise.eps, noise.log_u))
-    n = jnp.full(chains, acc.shape[0], jnp.int32)
-    return state, MoveInfo(acc.sum(0)[None], n[None], n[None])
+    return state, _move_info(acc, chains)
 
 
 def block_pcn_kernel(logdensity_fn: Callable, center, sqrt_cov, whiten, n_moves: int = 1):
     """``kernel(key, state, beta) -> (state, MoveInfo)``: ``n_moves`` pCN proposals (:func:`block_pcn_step`)."""
-    P = jnp.asarray(sqrt_cov).shape[0]
-
-    def kernel(key, state, beta):
-        noise = block_noise(key, n_moves, P, state.position.shape[2:], state.position.dtype)
-        return block_pcn_step(logdensity_fn, center, sqrt_cov, whiten, state, beta, noise)
-
-    return kernel
+    return _kernel(lambda st, beta, noise: block_pcn_step(logdensity_fn, center, sqrt_cov, whiten, st, beta, noise),
+                   jnp.asarray(sqrt_cov).shape[0], n_moves)
 
 
 def sweep_then_block(sweep_kernel: Callable, block_kernel: Callable):
