@@ -28,7 +28,6 @@ The pieces (each jittable and vmappable; step counts may be traced integers):
 from __future__ import annotations
 
 import functools
-from collections import OrderedDict
 from typing import Callable, NamedTuple
 
 import jax
@@ -260,20 +259,21 @@ def run(kernel, key, state, params=None, *, n_draws: int, thin=1, burn_in=0, tun
     return RunResult(state, params, draws, stats, tune_trace, burn_trace, n_burnin)
 
 
-_COMPILED: "OrderedDict[tuple, Callable]" = OrderedDict()
+@functools.lru_cache(maxsize=32)
+def _warm_up_steps(kernel, counts):
+    """The compiled ``n``-step function of :func:`warm_up`, one per (kernel, counts): a second call with the same
+    kernel object reuses the program instead of tracing a fresh closure."""
+    return jax.jit(lambda k, st, sc, ex, n: run_steps(kernel, k, st, (sc, ex), n, counts))
 
 
-def _compiled(key: tuple, build: Callable) -> Callable:
-    """One jitted function per (entry point, kernel, ...) key: a second call with the same kernel object reuses
-    the compiled program instead of tracing a fresh closure (the last 32 kept)."""
-    fn = _COMPILED.get(key)
-    if fn is None:
-        fn = _COMPILED[key] = build()
-        if len(_COMPILED) > 32:
-            _COMPILED.popitem(last=False)
-    else:
-        _COMPILED.move_to_end(key)
-    return fn
+@functools.lru_cache(maxsize=32)
+def _chunk_fn(kernel, extract, counts, chunk_draws: int, thin: int, with_args: bool):
+    """The compiled chunk of :func:`sample_until`, one per kernel / extract / counts / sizes (as above)."""
+    def one_chunk(k, s, p, ea):
+        ex = (lambda st: extract(st, ea)) if with_args else extract
+        return draw(kernel, k, s, p, chunk_draws, thin, counts, ex)
+
+    return jax.jit(one_chunk)
 
 
 def warm_up(kernel, key, state, scales, tuning: Tuning | None, burn_in: int, extra=None):
@@ -286,8 +286,7 @@ def warm_up(kernel, key, state, scales, tuning: Tuning | None, burn_in: int, ext
     Returns (state, tuned scales, trace_fn (mean log density) after each window)."""
     _check_count("burn_in", burn_in, 0)
     counts = tuning.counts if tuning is not None else acceptance_counts()
-    steps = _compiled(("warm_up", kernel, counts),
-                      lambda: jax.jit(lambda k, st, sc, ex, n: run_steps(kernel, k, st, (sc, ex), n, counts)))
+    steps = _warm_up_steps(kernel, counts)
     k_tune, k_burn = jax.random.split(key)
     trace = []
     if tuning is not None:
@@ -383,12 +382,7 @@ def sample_until(kernel, key, state, params, rule: StopRule, *, thin: int = 1, c
     _check_count("thin", thin, 1)
     fn = _DIAGNOSTICS[rule.diagnostic][0]
 
-    def one_chunk(k, s, p, ea):
-        ex = extract if extract_args is None else (lambda st: extract(st, ea))
-        return draw(kernel, k, s, p, rule.chunk_draws, thin, counts, ex)
-
-    chunk = _compiled(("sample_until", kernel, extract, counts, rule.chunk_draws, thin, extract_args is None),
-                      lambda: jax.jit(one_chunk))
+    chunk = _chunk_fn(kernel, extract, counts, rule.chunk_draws, thin, extract_args is not None)
     parts, stats, values = [], None, []
     converged = False
     while len(parts) * rule.chunk_draws < rule.max_draws:
