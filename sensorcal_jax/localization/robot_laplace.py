@@ -15,26 +15,44 @@ import numpy as np
 
 from ..models import robot as rm
 
-__all__ = ["MAX_DENSE_LAPLACE", "laplace_sqrt_cov", "laplace_draws", "hessian_columns",
+__all__ = ["MAX_DENSE_LAPLACE", "path_hessian", "laplace_sqrt_cov", "laplace_draws", "hessian_columns",
            "laplace_cholesky", "laplace_pcn_factors", "laplace_log_evidence"]
 
 
 MAX_DENSE_LAPLACE = 3000  # path coordinates up to which H is formed by jax.hessian and factorised by eigh
 
 
+def _neg_path_logdensity(x, model):
+    """-log p(path | z, u) at flattened whitened increments x."""
+    u, sd = model.odometry, model.odometry_sd
+    return -rm.rb_logdensity(u + sd * x.reshape(u.shape), model)
+
+
+def _whitened(model, increments):
+    """Flattened whitened increments (P,) of ``increments`` (T, d), in the model's dtype."""
+    u = model.odometry
+    return ((jnp.asarray(increments, u.dtype) - u) / model.odometry_sd).reshape(-1)
+
+
 @jax.jit
 def _hessian(x, model):
-    u, sd = model.odometry, model.odometry_sd
-    return jax.hessian(lambda y: -rm.rb_logdensity(u + sd * y.reshape(u.shape), model))(x)
+    return jax.hessian(_neg_path_logdensity)(x, model)
+
+
+def path_hessian(model, increments) -> np.ndarray:
+    """H (P, P) float64, symmetrised: by ``jax.hessian`` up to MAX_DENSE_LAPLACE coordinates, else
+    :func:`hessian_columns`."""
+    w = _whitened(model, increments)
+    if w.size > MAX_DENSE_LAPLACE:
+        return hessian_columns(model, increments)
+    H = np.asarray(_hessian(w, model), float)
+    return 0.5 * (H + H.T)
 
 
 def laplace_sqrt_cov(model, increments) -> np.ndarray:
     """A square root S (P, P), S S^T = H^-1, of the Laplace covariance of the path density at ``increments`` in
     whitened units (H the Hessian of -log p(path | z, u); dense, float64; P = T * d)."""
-    u, sd = model.odometry, model.odometry_sd
-    w = (jnp.asarray(increments, u.dtype) - u) / sd
-    H = np.asarray(_hessian(w.reshape(-1), model), float)
-    vals, vecs = np.linalg.eigh(0.5 * (H + H.T))
+    vals, vecs = np.linalg.eigh(path_hessian(model, increments))
     vals = np.maximum(vals, 1e-6 * max(vals.max(), 1.0))  # a flat or negative direction gets a wide sd
     return vecs / np.sqrt(vals)[None, :]
 
@@ -51,7 +69,7 @@ def hessian_columns(model, increments, batch: int = 128) -> np.ndarray:
     """H (P, P) float64 in whitened units from blocks of ``batch`` Hessian-vector products (forward over reverse),
     symmetrised; what :func:`laplace_cholesky` factorises."""
     u = model.odometry
-    w = ((jnp.asarray(increments, u.dtype) - u) / model.odometry_sd).reshape(-1)
+    w = _whitened(model, increments)
     P = w.size
     H = np.empty((P, P), np.float64)
     for s in range(0, P, batch):
@@ -63,9 +81,8 @@ def hessian_columns(model, increments, batch: int = 128) -> np.ndarray:
 
 @jax.jit
 def _hvp_columns(w, E, model):
-    u, sd = model.odometry, model.odometry_sd
-    g = jax.grad(lambda x: -rm.rb_logdensity(u + sd * x.reshape(u.shape), model))
-    return jax.vmap(lambda e: jax.jvp(g, (w,), (e,))[1], in_axes=1, out_axes=1)(E)
+    g = jax.grad(_neg_path_logdensity)
+    return jax.vmap(lambda e: jax.jvp(lambda x: g(x, model), (w,), (e,))[1], in_axes=1, out_axes=1)(E)
 
 
 def laplace_cholesky(model, increments, batch: int = 128) -> tuple[np.ndarray, float]:
@@ -99,13 +116,10 @@ def laplace_log_evidence(model, increments) -> float:
     """log p(z, u | noise model) by the Laplace approximation of the Rao-Blackwellized path density at
     ``increments`` (its mode): flat priors on the increments and the sensors, as the model's; dense Hessian.
     Comparable across noise models of one log (a data-only check of the noise model: no truth needed)."""
-    u, sd = model.odometry, model.odometry_sd
-    inc = jnp.asarray(increments, u.dtype)
-    f = float(rm.rb_logdensity(inc, model))
-    w = ((inc - u) / sd).reshape(-1)
-    H = np.asarray(_hessian(w, model), float) if w.size <= MAX_DENSE_LAPLACE else \
-        hessian_columns(model, increments)
-    sign, logdet = np.linalg.slogdet(0.5 * (H + H.T))
+    w = _whitened(model, increments)
+    f = float(rm.rb_logdensity(jnp.asarray(increments, model.odometry.dtype), model))
+    sign, logdet = np.linalg.slogdet(path_hessian(model, increments))
     if sign <= 0:
         raise ValueError("the Hessian at the mode is not positive definite: not a mode (check the MAP)")
-    return f + 0.5 * w.size * np.log(2 * np.pi) - 0.5 * logdet + float(np.sum(np.log(np.asarray(sd, float))))
+    return f + 0.5 * w.size * np.log(2 * np.pi) - 0.5 * logdet + \
+        float(np.sum(np.log(np.asarray(model.odometry_sd, float))))
