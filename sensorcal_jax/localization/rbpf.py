@@ -47,6 +47,7 @@ from ..io.robot import RobotLog
 from ..models.robot import NoiseModel, wrap
 from .ekf import (FilterArrays, _chol_small, _gauss_logpdf, _mm, _mv, _t, _innovation, _inv_small, _inverse,
                   _meas_cov, _meas_jac, _motion, _motion_jac, _predict, filter_arrays)
+from .robot_metrics import gaussian_draws
 
 __all__ = ["PROPOSALS", "RESAMPLERS", "RBPFResult", "rbpf_localize", "rbpf_draws", "systematic_indices"]
 
@@ -286,8 +287,7 @@ class RBPFResult:
             u, eps = float(jax.random.uniform(k1)), np.asarray(jax.random.normal(k2, shape), float)
         c = np.cumsum(self.weights)
         idx = np.minimum(np.searchsorted(c, (np.arange(n) + u) / n * c[-1], side="right"), len(c) - 1)
-        L = np.linalg.cholesky(self.sensor_cov[idx].astype(float))
-        return self.sensor_mean[idx] + np.einsum("knij,knj->kni", L, eps)
+        return gaussian_draws(self.sensor_mean[idx], self.sensor_cov[idx], eps)
 
     def paths(self) -> np.ndarray:
         """(K, T + 1, 3) every final particle's path, traced back through the resampling ancestors."""

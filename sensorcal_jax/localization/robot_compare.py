@@ -12,7 +12,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from .robot_metrics import cloud_gaussian
+from .robot_metrics import cloud_gaussian, gaussian_draws
 from .robot_posterior import score_map
 
 __all__ = ["METHODS", "run_baselines", "score_gaussian", "score_all", "hausdorff_table", "laplace_sensor_samples",
@@ -100,7 +100,7 @@ def laplace_sensor_samples(log, noise, map_result, n: int = 4000, seed: int = 0)
     inc = np.asarray(model.odometry)[..., None] + np.asarray(model.odometry_sd)[..., None] * w
     mean, cov = rm.sensor_conditional(rm.poses_from_increments(jnp.asarray(inc, model.odometry.dtype)), model)[:2]
     mean, cov = np.moveaxis(np.asarray(mean, float), -1, 0), np.moveaxis(np.asarray(cov, float), -1, 0)
-    return mean + np.einsum("knij,knj->kni", np.linalg.cholesky(cov), rng.standard_normal(mean.shape))
+    return gaussian_draws(mean, cov, rng.standard_normal(mean.shape))
 
 
 def score_all(log, baselines: dict, levels=(0.90, 0.95)) -> dict:

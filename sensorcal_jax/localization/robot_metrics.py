@@ -16,7 +16,7 @@ from scipy.stats import chi2
 
 __all__ = ["flatten_cloud", "hausdorff_quantile", "within_cloud_calibration", "hausdorff_score", "rigid_align",
            "apply_rigid", "aligned_rmse", "mahalanobis2", "ellipse_inside", "ellipse_coverage",
-           "sample_ellipse_coverage", "squared_error"]
+           "sample_ellipse_coverage", "squared_error", "cloud_gaussian", "gaussian_draws"]
 
 
 def flatten_cloud(cloud, name: str = "cloud") -> np.ndarray:
@@ -217,3 +217,9 @@ def cloud_gaussian(samples):
     m = x.mean(0)
     d = x - m
     return m, np.einsum("snc,snd->ncd", d, d) / max(x.shape[0] - 1, 1)
+
+
+def gaussian_draws(mean, cov, eps):
+    """Draws ``mean + L eps`` (..., k) from Gaussians (mean (..., k), cov (..., k, k)) given standard normals eps
+    (..., k), L the lower Cholesky factor of each cov (float64)."""
+    return mean + np.einsum("...ij,...j->...i", np.linalg.cholesky(np.asarray(cov, float)), eps)

@@ -7,6 +7,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .robot_metrics import gaussian_draws
+
 __all__ = ["RobotPosterior", "score_map"]
 
 
@@ -59,9 +61,8 @@ class RobotPosterior:
         mean = chains_first(draws["sensor"])  # (C, D, n, 2)
         if "sensor_cov" in draws:  # Rao-Blackwellized: one draw from each sample's Gaussian conditional
             cov = chains_first(draws["sensor_cov"])
-            L = np.linalg.cholesky(cov.astype(float))
             eps = np.random.default_rng([seed, 7]).standard_normal(mean.shape)
-            sensors = mean + np.einsum("cdnij,cdnj->cdni", L, eps)
+            sensors = gaussian_draws(mean, cov, eps)
         else:
             sensors = mean.astype(float)
         n_draws = mean.shape[1]
