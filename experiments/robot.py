@@ -250,9 +250,8 @@ def _checks(targets, trials) -> dict:
         checks["coverage_95_each_min"] = {"value": min(per), "per_trial": per, "target": f">= {t} in every trial",
                                           "pass": bool(min(per) >= t)}
     t = targets["rmse_over_gtsam_max"]
-    if t is not None and all("sensor_rmse_aligned" in tr.get("baselines", {}).get("gtsam", {}) or
-                             "sensor_rmse" in tr.get("baselines", {}).get("gtsam", {}) for tr in trials):
-        k = _rmse_key(trials[0])
+    k = _rmse_key(trials[0])
+    if t is not None and all(k in tr.get("baselines", {}).get("gtsam", {}) for tr in trials):
         per = [float(tr[k] / tr["baselines"]["gtsam"][k]) for tr in trials]  # every trial (e.g. every robot)
         checks["rmse_over_gtsam_max"] = {"value": max(per), "per_trial": per, "target": f"<= {t} in every trial",
                                          "pass": bool(max(per) <= t)}

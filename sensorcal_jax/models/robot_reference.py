@@ -202,19 +202,27 @@ def _unwrapped_angles(P, log, i):
     return np.array([a[0] + float(wrap(ak - a[0])) for ak in a])
 
 
+def _information(P, log, noise, i):
+    """Sensor i's information matrix L and vector eta summed over its sightings' Gaussians, and the per-sighting
+    terms (k, mu, S, S^-1)."""
+    L, eta, terms = np.zeros((2, 2)), np.zeros(2), []
+    for k in range(len(log.step)):
+        if log.sensor[k] != i:
+            continue
+        mu, S = sighting_gaussian(P[log.step[k]], np.asarray(log.z[k], float), log.kind, noise)
+        A = np.linalg.inv(S)
+        L += A
+        eta += A @ mu
+        terms.append((k, mu, S, A))
+    return L, eta, terms
+
+
 def _conditional_one(P, log, noise):
     n = log.n_sensors
     mean, cov = np.zeros((n, 2)), np.zeros((n, 2, 2))
     phi, phi_sd = np.zeros(n), np.zeros(n)
     for i in range(n):
-        L, eta = np.zeros((2, 2)), np.zeros(2)
-        for k in range(len(log.step)):
-            if log.sensor[k] != i:
-                continue
-            mu, S = sighting_gaussian(P[log.step[k]], np.asarray(log.z[k], float), log.kind, noise)
-            A = np.linalg.inv(S)
-            L += A
-            eta += A @ mu
+        L, eta, _ = _information(P, log, noise, i)
         cov[i] = np.linalg.inv(L)
         mean[i] = cov[i] @ eta
         if log.kind == "relative_pose":
@@ -242,14 +250,9 @@ def sensor_conditional(poses, log, noise):
 def _rb_one(P, log, noise):
     total = 0.0
     for i in range(log.n_sensors):
-        L, eta, acc = np.zeros((2, 2)), np.zeros(2), 0.0
-        for k in range(len(log.step)):
-            if log.sensor[k] != i:
-                continue
-            mu, S = sighting_gaussian(P[log.step[k]], np.asarray(log.z[k], float), log.kind, noise)
-            A = np.linalg.inv(S)
-            L += A
-            eta += A @ mu
+        L, eta, terms = _information(P, log, noise, i)
+        acc = 0.0
+        for k, mu, S, A in terms:
             acc += -0.5 * np.linalg.slogdet(2 * np.pi * S)[1] - 0.5 * mu @ A @ mu
             if log.kind == "range_bearing":
                 acc += math.log(log.z[k, 0])  # density of (r, b): the polar Jacobian
