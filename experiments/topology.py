@@ -6,8 +6,13 @@
 Data: the Ch.3 §4.1 traffic simulator on random planar graphs (``data: {n_nodes,
 edge_ratio, n_agents, n_observations, white_noise, systematic_noise, speed}``;
 positions uniform in [0, area]^2, mean transit time = edge length / speed), or
-an events CSV (``data: {file: PATH}``, header ``time,sensor``; one network, so
-trials must be 1 and there is no truth).
+an events CSV (``data: {file: PATH, min_events, dead_time}``, header ``time,sensor``;
+one network, so trials must be 1 and there is no truth).  A file's exact duplicate
+(time, sensor) rows are dropped and its sensors with fewer than ``min_events``
+(default 5) detections left out, near-duplicates (one sensor, less than
+``dead_time`` seconds apart; default 0 = not checked) counted, each with a warning
+(``sensorcal_jax.io.events.clean_events``); the counts are the summary's
+``data_hygiene``.
 
 Inference: Level One (``infer_topology``) when ``inference.n_agents`` and
 ``inference.ln_ssl`` are both given; a null one is searched by Level Two
@@ -42,6 +47,7 @@ from dataclasses import asdict, fields
 
 from experiments._config import (ConfigError, json_default, merge_defaults, print_aggregate, print_checks,
                                   run_driver)
+from sensorcal_jax.io.events import DEFAULT_MIN_EVENTS
 from sensorcal_jax.topology import THRESHOLD, MCEMSettings
 
 _SIM_KEYS = ("n_nodes", "edge_ratio", "n_agents", "n_observations", "white_noise", "systematic_noise", "speed",
@@ -57,6 +63,8 @@ def _defaults():
         "trials": 1,
         "data": {
             "file": None,
+            "min_events": DEFAULT_MIN_EVENTS,  # data.file: sensors with fewer detections are left out
+            "dead_time": 0.0,  # data.file: detections of one sensor closer than this are counted (0: off)
             "n_nodes": 12,
             "edge_ratio": 2.0,  # undirected edges per node; both directions simulated: 4 directed edges per node
             "n_agents": 4,
@@ -104,14 +112,23 @@ def resolve_config(raw: dict) -> dict:
     cfg = merge_defaults(raw, _defaults())
     d = raw.get("data") or {}
     if cfg["data"]["file"] is not None:
-        sim_keys = [k for k in d if k != "file"]
+        sim_keys = [k for k in d if k not in ("file", "min_events", "dead_time")]
         if sim_keys:
             raise ConfigError(f"config: data.file given together with simulator keys {sim_keys}; use one or the other")
         if not isinstance(cfg["data"]["file"], str):
             raise ConfigError(f"config: data.file must be a path, got {cfg['data']['file']!r}")
         if cfg["trials"] != 1:
             raise ConfigError("config: trials must be 1 when data.file names one network")
+        if not _int(cfg["data"]["min_events"], 1):
+            raise ConfigError(f"config: data.min_events must be an integer >= 1, got {cfg['data']['min_events']!r}")
+        dt = cfg["data"]["dead_time"]
+        if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not (math.isfinite(dt) and dt >= 0):
+            raise ConfigError(f"config: data.dead_time must be a finite number >= 0 (seconds), got {dt!r}")
     else:
+        for k in ("min_events", "dead_time"):
+            if k in d:
+                raise ConfigError(f"config: data.{k} applies to data.file only (the simulator writes no "
+                                  "duplicates or stray sensors)")
         dd = cfg["data"]
         for k, lo in (("n_nodes", 2), ("n_agents", 1), ("n_observations", 1)):
             if not _int(dd[k], lo):
@@ -154,6 +171,27 @@ def resolve_config(raw: dict) -> dict:
 
 
 # -- data ---------------------------------------------------------------------------------------------------------
+def _load_file(path, min_events, dead_time, n_agents):
+    """The events file without exact duplicates, then without its stray sensors (``clean_events``); a file
+    with fewer events than ``n_agents`` is refused first (no filtering can mend that)."""
+    from sensorcal_jax.io.events import clean_events, load_events
+
+    ev = load_events(path, min_sensors=1, dead_time=dead_time)  # exact duplicates dropped, near ones counted
+    where = f"events file {os.fspath(path)!r}"
+    if n_agents is not None and len(ev) < n_agents:
+        raise ValueError(f"{where}: {len(ev)} events but inference.n_agents = {n_agents}; need at least one "
+                         "event per agent")
+    out = clean_events(ev, min_events, 0.0, where)
+    hyg = dict(ev.hygiene)
+    hyg.update({k: out.hygiene[k] for k in ("min_events", "sensors_dropped", "stray_events_dropped", "n_events")})
+    if out.n_sensors < 2:
+        left = hyg["sensors_dropped"]
+        why = f" after leaving out {sorted(left)} (fewer than data.min_events = {min_events} detections)" if left else ""
+        raise ValueError(f"{where}: only {out.n_sensors} distinct sensor(s) ({list(out.labels)}){why}; topology "
+                         "inference needs at least 2")
+    return type(out)(out.times, out.sensor, out.labels, hyg)
+
+
 def _world(cfg, trial):
     """(events, true TrafficGraph or None, positions or None) of one trial."""
     from sensorcal_jax.io.events import load_events
@@ -161,7 +199,19 @@ def _world(cfg, trial):
 
     d = cfg["data"]
     if d["file"] is not None:
-        return load_events(d["file"]), None, None
+        import warnings
+
+        from sensorcal_jax.io.events import EventsWarning
+
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", EventsWarning)
+            ev = _load_file(d["file"], d["min_events"], float(d["dead_time"]), cfg["inference"]["n_agents"])
+        for w in caught:  # one plain line each (the counts are also in the summary's data_hygiene)
+            if issubclass(w.category, EventsWarning):
+                print(f"warning: {w.message}", file=sys.stderr)
+            else:
+                warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+        return ev, None, None
     from sensorcal_jax.sim.planar_graphs import random_planar_graph
     from sensorcal_jax.sim.traffic import graph_from_undirected, simulate_traffic
 
@@ -423,6 +473,8 @@ def run(cfg: dict, out_dir: str, progress: bool = True) -> dict:
     summary = {"config_name": cfg["name"], "trials": len(records), "wall_time_s": time.perf_counter() - t0,
                "aggregate": agg,
                "per_trial": [{"trial": i, **{k: r[k] for k in keep if k in r}} for i, r in enumerate(records)]}
+    if first[0].hygiene is not None:
+        summary["data_hygiene"] = first[0].hygiene
     checks = _checks(cfg, agg)
     if checks:
         summary["checks"] = checks
@@ -434,6 +486,12 @@ def run(cfg: dict, out_dir: str, progress: bool = True) -> dict:
 def _report(summary, out):
     agg = summary["aggregate"]
     print(f"wrote {out}: {summary['trials']} trial(s), {summary['wall_time_s']:.1f} s")
+    h = summary.get("data_hygiene")
+    if h is not None:
+        print(f"  data: {h['n_events']} events kept of {h['n_rows']} rows; {h['exact_duplicates_dropped']} exact "
+              f"duplicate(s) dropped, {len(h['sensors_dropped'])} sensor(s) with fewer than {h['min_events']} "
+              f"detections left out {sorted(h['sensors_dropped'])}, {h['near_duplicates']} near-duplicate(s) "
+              f"within dead_time = {h['dead_time']:g} s")
     t0 = summary["per_trial"][0]
     print(f"  trial 0: N = {t0['n_agents']}, ln SSL = {t0['ln_ssl']:g}, {len(t0['edges'])} edges, "
           f"data ratio {t0['data_ratio']:.3f}")

@@ -2,6 +2,10 @@
 
 ``save(dir)`` writes ``topology.json`` (``record()``: the graph for readers outside
 Python) and ``result.npz`` (everything ``load(dir)`` needs to rebuild the result).
+Every edge in ``topology.json`` carries its support (``support.edge_support``: the mean
+number of direct transitions per stored sample and the share of the last E-step's
+samples that have the edge), in ``edge_support`` beside ``edges`` and as full matrices
+``edge_transitions`` / ``edge_posterior_probability``.
 """
 from __future__ import annotations
 
@@ -50,6 +54,12 @@ class TopologyResult:
     settings: dict = field(default_factory=dict)
     positions: np.ndarray | None = None
     edge_rhat: np.ndarray | None = None
+
+    def __repr__(self) -> str:
+        n_edges = int(self.adjacency().sum())
+        return (f"TopologyResult({self.n_sensors} sensors, {len(self.times)} observations, N = {self.n_agents}, "
+                f"ln SSL = {self.ln_ssl:g}, {n_edges} edges, {self.n_iterations} EM iterations, "
+                f"{'converged' if self.converged else 'not converged'}, samples {tuple(np.shape(self.samples))})")
 
     # -- accessors ---------------------------------------------------------------------------
     @property
@@ -146,10 +156,14 @@ class TopologyResult:
         """The ``topology.json`` content: sensors, the transition matrix (source/sink last), delays, the
         edges above ``THRESHOLD``, run facts; with a ``Level2Result`` its grid and Q_simp; with a true
         ``TrafficGraph`` the metrics against it and its edges."""
+        from .support import edge_support
+
         m = self.n_sensors
         A = np.asarray(self.theta.A, np.float64)
         adj = A[:m, :m] > THRESHOLD
         s = self.summary()
+        sup = edge_support(self, THRESHOLD)
+        tr, pp = sup["transitions"], sup["posterior_probability"]
         rec = {
             "sensors": list(self.labels),
             "source_sink": "last row/column of transition_matrix",
@@ -158,6 +172,16 @@ class TopologyResult:
             "delay_sd": np.asarray(self.theta.sd, np.float64).tolist(),
             "threshold": THRESHOLD,
             "edges": [[self.labels[i], self.labels[j]] for i, j in zip(*np.nonzero(adj))],
+            "edge_support": [{"from": self.labels[i], "to": self.labels[j], "probability": float(A[i, j]),
+                              "transitions": None if tr is None else float(tr[i, j]),
+                              "posterior_probability": None if pp is None else float(pp[i, j])}
+                             for i, j in zip(*np.nonzero(adj))],
+            "edge_support_reading": ("transitions: mean direct i -> j transitions per sample of the last E-step; "
+                                     "posterior_probability: share of its samples whose own transition matrix has "
+                                     f"a_ij > {THRESHOLD}"),
+            "edge_support_samples": sup["n_samples"],
+            "edge_transitions": None if tr is None else tr.tolist(),
+            "edge_posterior_probability": None if pp is None else pp.tolist(),
             "n_agents": int(self.n_agents),
             "ln_ssl": float(self.ln_ssl),
             "data_ratio": float(self.r_data),
