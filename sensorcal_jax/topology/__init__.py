@@ -11,14 +11,19 @@
 - ``mstep``: closed-form M-step; ``em``: the MCEM loop (``infer_topology_batch``: several ln SSL at one N
   as one vectorised run); ``metrics``: §4.1 errors;
 - ``level2``: Level Two (§3), Q_simp over a grid of agent counts and ln(SSL);
-- ``baselines``: Ellis, Makris & Black delay histograms; Martin-Pryer-Zanetti estimator.
+- ``baselines``: Ellis, Makris & Black delay histograms; Martin-Pryer-Zanetti estimator;
+- Ch.4, the order of detections alone: ``ordering`` (windows, greedy / exact set cover, tally),
+  ``ordering_nico`` (NICO's co-occurrence EM), ``ordering_infer.order_topology`` (one N or the search over N),
+  ``ordering_result.OrderingResult`` (its ``initial_A()`` warm-starts ``infer_topology``).
 """
 from .em import MCEMSettings, as_events, infer_topology, infer_topology_batch
 from .metrics import THRESHOLD, delay_error, edge_rhat, err_a, hamming_error_per_edge, topology_metrics
 from .result import SOURCE_SINK, TopologyResult
 from .baselines import ellis_topology, mpz_transition_matrix
 from .level2 import Level2Result, level_two, q_simp
+from .ordering_infer import order_topology
+from .ordering_result import OrderingResult
 
 __all__ = ["MCEMSettings", "infer_topology", "infer_topology_batch", "as_events", "TopologyResult", "SOURCE_SINK",
            "THRESHOLD", "edge_rhat", "hamming_error_per_edge", "err_a", "delay_error", "topology_metrics", "ellis_topology",
-           "mpz_transition_matrix", "level_two", "q_simp", "Level2Result"]
+           "mpz_transition_matrix", "level_two", "q_simp", "Level2Result", "order_topology", "OrderingResult"]

@@ -1,0 +1,67 @@
+"""Ch.4 input files: the Ch.3 time,sensor CSV (times only order) and the sensor-only CSV; errors name file/line."""
+import numpy as np
+import pytest
+
+from sensorcal_jax.io.ordering import load_order, save_order
+from sensorcal_jax.topology.ordering_infer import order_topology
+
+
+def _write(tmp_path, name, text):
+    p = tmp_path / name
+    p.write_text(text)
+    return str(p)
+
+
+def test_time_sensor_file_is_ordered_by_time(tmp_path):
+    p = _write(tmp_path, "ev.csv", "time,sensor\n3.0,b\n1.0,a\n2.0,c\n2.0,a\n")
+    o = load_order(p)
+    assert o.has_times and o.labels == ("a", "b", "c")
+    assert [o.labels[i] for i in o.sensor] == ["a", "c", "a", "b"]  # tie at 2.0 keeps file order
+
+
+def test_sensor_only_file_keeps_row_order(tmp_path):
+    p = _write(tmp_path, "seq.csv", "sensor,extra\ns10,x\ns2,y\n\ns10,z\n")
+    o = load_order(p)
+    assert not o.has_times and o.labels == ("s2", "s10")  # natural label order, as io.events
+    assert [o.labels[i] for i in o.sensor] == ["s10", "s2", "s10"]
+
+
+def test_save_order_round_trip(tmp_path):
+    p = str(tmp_path / "s.csv")
+    save_order(p, [2, 0, 1, 0], labels=["a", "b", "c"])
+    o = load_order(p)
+    assert [o.labels[i] for i in o.sensor] == ["c", "a", "b", "a"]
+
+
+@pytest.mark.parametrize("text, match", [
+    ("", "is empty"),
+    ("when,where\n1,a\n", r"line 1: no 'sensor' column; unknown column\(s\) \['when', 'where'\]"),
+    ("sensor\n", "no detections"),
+    ("sensor,x\na,1\n\n,2\n", "line 4: field 'sensor' is empty"),
+    ("time,sensor\n1.0,a\nnoon,b\n", "line 3: time 'noon' is not a number"),
+    ("sensor\na\na\na\n", "only 1 distinct sensor"),
+    ("time,sensor\n1.0,a\n2.0,a\n", "only 1 distinct sensor"),
+])
+def test_bad_files_name_file_line_field(tmp_path, text, match):
+    p = _write(tmp_path, "bad.csv", text)
+    with pytest.raises(ValueError, match=match) as e:
+        load_order(p)
+    assert "bad.csv" in str(e.value)
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(ValueError, match="does not exist"):
+        load_order(str(tmp_path / "nope.csv"))
+
+
+def test_order_topology_reads_a_path(tmp_path):
+    rng = np.random.default_rng(0)
+    seq = np.tile([0, 1, 2, 3], 50)
+    p = str(tmp_path / "s.csv")
+    save_order(p, seq, labels=["n0", "n1", "n2", "n3"])
+    r = order_topology(p, 1)
+    assert r.labels == ("n0", "n1", "n2", "n3")
+    assert sorted(r.edges) == [("n0", "n1"), ("n1", "n2"), ("n2", "n3"), ("n3", "n0")]
+    with pytest.raises(ValueError, match="longer than the sequence"):
+        save_order(p, [0, 1, 0], labels=["a", "b"])
+        order_topology(p, 5)
