@@ -7,15 +7,26 @@
 
 Methods: ``greedy`` (§3.1), ``threshold`` (§3.2, T = mu), ``exact`` (minimum cover by
 integer programming; small instances), ``nico`` (the co-occurrence EM of Rabbat,
-Figueiredo & Nowak on the windows' node sets, ``ordering_nico``).
+Figueiredo & Nowak on the windows' node sets, ``ordering_nico``), ``greedy_prune``
+(ours, not the thesis': the greedy cover less its redundant edges, ``ordering.prune_cover``).
 
 The search over N (Theorem 3, §2: "run the algorithm for larger and larger values
-of N until the graph that is computed stops decreasing in size"): N = 1, 2, ...;
-the chosen N is the first whose graph has no more than ``tol`` edges more than the
-graph of N + 1 (``tol = 0``: the size stopped decreasing).  The curve holds every
-N tried, up to the chosen N + 1 (``full_curve=True``: up to ``n_max``).  If the
-size still decreases at ``n_max`` the chosen N is ``n_max`` and ``search_stopped``
-is False.
+of N until the graph that is computed stops decreasing in size"), N = 1, 2, ...:
+
+* ``rule="stop"`` (the thesis'): the chosen N is the first whose graph has no more
+  than ``tol`` edges more than the graph of N + 1 (``tol = 0``: the size stopped
+  decreasing).  The curve holds every N tried, up to the chosen N + 1
+  (``full_curve=True``: up to ``n_max``).  If the size still decreases at ``n_max``
+  the chosen N is ``n_max`` and ``search_stopped`` is False.  With finite data it
+  rarely stops: a longer window always has more candidates per list, so the
+  cover keeps shrinking past the true N, one edge or a few per step (measured,
+  docs/results_ch4.md);
+* ``rule="knee"`` (ours): the curve to ``n_max``, and the N that ends its largest
+  drop, ``argmax_N (|G_{N-1}| - |G_N|)`` (ties: the smaller N).  Reading: below
+  the true N the windows cannot hold both ends of an agent's transition, and the
+  cover must add an edge for every interleaving; at the true N it becomes the
+  smallest consistent graph (Lemma 2), and beyond it shrinks only by what finite
+  data leaves unexplained.
 """
 from __future__ import annotations
 
@@ -25,12 +36,12 @@ import time
 import numpy as np
 
 from .ordering import (_int_at_least, as_sequence, candidate_lists, edges_to_adjacency, exact_cover, greedy_cover,
-                       tally, threshold_edges, threshold_mu)
+                       prune_cover, tally, threshold_edges, threshold_mu)
 from .ordering_result import OrderingResult
 
 __all__ = ["METHODS", "as_order", "graph_at", "order_topology"]
 
-METHODS = ("greedy", "threshold", "exact", "nico")
+METHODS = ("greedy", "threshold", "exact", "nico", "greedy_prune")
 
 
 def as_order(data, labels=None) -> tuple[np.ndarray, tuple[str, ...]]:
@@ -65,8 +76,12 @@ def graph_at(seq, n_agents: int, n_sensors: int, method: str = "greedy", self_lo
     t = tally(lists)
     out = {"tally": t, "order": None, "gains": None, "threshold": None, "n_windows": lists.n_windows,
            "n_empty": lists.n_empty, "n_lists": lists.n_lists, "extra": {}}
-    if method == "greedy":
+    if method in ("greedy", "greedy_prune"):
         order, gains = greedy_cover(lists)
+        if method == "greedy_prune":
+            kept = set(prune_cover(lists, order).tolist())
+            gains = np.array([g for e, g in zip(order, gains) if int(e) in kept], np.int64)
+            order = np.array([e for e in order if int(e) in kept], np.int64)
         out.update(adjacency=edges_to_adjacency(order, n_sensors), order=order, gains=gains)
     elif method == "threshold":
         T = threshold_mu(len(seq), lists.window, n_sensors, mu_reading)
@@ -87,11 +102,14 @@ def graph_at(seq, n_agents: int, n_sensors: int, method: str = "greedy", self_lo
 
 
 def order_topology(data, n_agents: int | None = None, *, method: str = "greedy", self_loops: bool = False,
-                   n_max: int = 10, tol: int = 0, full_curve: bool = False, mu_reading: str = "derived",
+                   n_max: int = 10, tol: int = 0, full_curve: bool = False, rule: str = "stop",
+                   mu_reading: str = "derived",
                    labels=None, positions=None, nico_settings: dict | None = None) -> OrderingResult:
     """The smallest graph consistent with the order of the detections (Ch.4); module docstring."""
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    if rule not in ("stop", "knee"):
+        raise ValueError(f"rule must be 'stop' or 'knee', got {rule!r}")
     if mu_reading not in ("printed", "derived"):
         raise ValueError(f"mu_reading must be 'printed' or 'derived', got {mu_reading!r}")
     seq, labs = as_order(data, labels)
@@ -127,15 +145,20 @@ def order_topology(data, n_agents: int | None = None, *, method: str = "greedy",
         run(1)
         for N in range(2, top + 1):
             run(N)
-            if not stopped and curve[-2]["n_edges"] - curve[-1]["n_edges"] <= tol:
+            if rule == "stop" and not stopped and curve[-2]["n_edges"] - curve[-1]["n_edges"] <= tol:
                 chosen, stopped = N - 1, True
                 if not full_curve:
                     break
+        if rule == "knee":
+            sizes = [c["n_edges"] for c in curve]
+            drops = [sizes[k - 1] - sizes[k] for k in range(1, len(sizes))]
+            chosen, stopped = (int(np.argmax(drops)) + 2, True) if drops else (1, True)
     g = graphs[chosen]
     return OrderingResult(labels=labs, n_agents=int(chosen), method=method, adjacency=g["adjacency"],
                           tally=g["tally"], greedy_order=g["order"], greedy_gains=g["gains"], threshold=g["threshold"],
                           n_observations=int(len(seq)), n_windows=int(g["n_windows"]), n_empty=int(g["n_empty"]),
                           n_lists=int(g["n_lists"]), self_loops=bool(self_loops), searched=n_agents is None,
                           search_stopped=stopped, curve=curve, wall_time_s=time.perf_counter() - t0,
-                          settings=dict(n_max=n_max, tol=tol, mu_reading=mu_reading, full_curve=bool(full_curve)),
+                          settings=dict(n_max=n_max, tol=tol, rule=rule, mu_reading=mu_reading,
+                                        full_curve=bool(full_curve)),
                           positions=positions, nico=g["extra"].get("nico"))

@@ -1,0 +1,419 @@
+"""Topology from the order of detections alone (thesis Ch.4) from a YAML config.
+
+    python -m experiments.ordering configs/ordering/default.yaml [--out DIR] [--trials N] [--seed S]
+                                   [--no-plots] [--quiet]
+
+Data: the Ch.3 traffic simulator with the time stamps dropped (``data: {n_nodes,
+n_edges, n_agents, n_observations, speed, area}``: a random planar graph with
+``n_edges`` undirected connections, both directions walked, so 2 * n_edges
+directed edges), or a file (``data: {file: PATH}``): the Ch.3 ``time,sensor``
+events CSV (times only order the rows) or a CSV with a ``sensor`` column alone,
+in arrival order (``sensorcal_jax.io.ordering``).  A file is one network:
+trials must be 1, there is no truth and no sweep.
+
+Inference (``sensorcal_jax.topology.order_topology``): every method of
+``inference.methods`` (greedy, threshold, exact, nico, greedy_prune); the first
+is the main one.  ``inference.n_agents``: an integer, ``null`` (search N,
+Theorem 3: ``n_max``, ``tol``, ``rule`` stop (the thesis') or knee (ours), see
+``topology.ordering_infer``) or ``true`` (the simulator's number of agents).
+
+Sweeps (the figures): ``sweep`` maps up to two of ``data.n_edges``,
+``data.n_agents``, ``data.n_observations`` and ``inference.n_agents`` to value
+lists; every combination is a cell, run on ``trials`` graphs.  A trial's graph
+and traffic depend on the seed, the trial and the swept data keys other than
+``data.n_observations`` (the observation counts are prefixes of one simulated
+sequence: the first n detections), so cells differ only in what is swept.
+``needed`` (with ``data.n_observations`` swept): per trial, the smallest swept
+count whose Hamming distance is <= ``needed.hamming_max`` (censored at the
+largest when none is).
+
+Writes to DIR (default ``runs/<config name>``): ``config.resolved.yaml``;
+``topology.json`` (the main method on trial 0 of the first cell: ``sensors``,
+``edges`` as [from, to] labels, per-edge ``tally``, ``n_agents`` used,
+``n_curve``, with truth ``hamming``; the other methods under ``methods``);
+``summary.json`` (per cell and method: mean / sd Hamming over the trials,
+missed / extra edges, seconds; the ``needed`` counts; ``checks`` against
+``targets``); figures ``topology.png`` (inferred graph and N curve) and, with a
+sweep, ``sweep.png``, unless --no-plots.
+
+Hamming distance: the number of ordered sensor pairs on which the inferred and
+the true directed graphs differ (Ch.3 §4.1 without the division by m).
+"""
+from __future__ import annotations
+
+import itertools
+import json
+import os
+import sys
+import time
+
+import numpy as np
+import yaml
+
+from experiments._config import ConfigError, json_default, merge_defaults, print_checks, run_driver
+
+_METHODS = ("greedy", "threshold", "exact", "nico", "greedy_prune")
+_SWEEPABLE = ("data.n_edges", "data.n_agents", "data.n_observations", "inference.n_agents")
+
+
+def _defaults():
+    return {
+        "name": None,
+        "seed": 0,
+        "trials": 1,
+        "data": {"file": None, "n_nodes": 10, "n_edges": 12, "n_agents": 4, "n_observations": 10000,
+                 "speed": 1.0, "area": 100.0},
+        "inference": {"methods": ["greedy"], "n_agents": None, "n_max": 10, "tol": 0, "rule": "stop", "full_curve": True,
+                      "self_loops": False, "mu_reading": "derived"},
+        "sweep": {"__open__": True},
+        "needed": {"hamming_max": None},
+        # each: {method, metric (mean_hamming | needed_mean), cell: {key: value}, max: x} or
+        #       {method, metric, less: {key: value}, than: {key: value}} (metric of the first cell < the second's)
+        "targets": [],
+        "output": {"plots": True},
+    }
+
+
+def _int(v, lo):
+    return isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v >= lo
+
+
+def resolve_config(raw: dict) -> dict:
+    cfg = merge_defaults(raw, _defaults())
+    cfg["sweep"].pop("__open__", None)
+    d, inf = cfg["data"], cfg["inference"]
+    given = raw.get("data") or {}
+    if d["file"] is not None:
+        extra = [k for k in given if k != "file"]
+        if extra:
+            raise ConfigError(f"config: data.file given together with simulator keys {extra}; use one or the other")
+        if not isinstance(d["file"], str):
+            raise ConfigError(f"config: data.file must be a path, got {d['file']!r}")
+        if cfg["trials"] != 1:
+            raise ConfigError("config: trials must be 1 when data.file names one network")
+        if cfg["sweep"]:
+            raise ConfigError("config: sweep needs the simulator (data.file names one network)")
+        if inf["n_agents"] is True:
+            raise ConfigError("config: inference.n_agents: true needs the simulator (a file has no true N)")
+    for k, lo in (("n_nodes", 2), ("n_edges", 1), ("n_agents", 1), ("n_observations", 2)):
+        if d["file"] is None and not _int(d[k], lo):
+            raise ConfigError(f"config: data.{k} must be an integer >= {lo}, got {d[k]!r}")
+    for k in ("trials", "seed"):
+        if not _int(cfg[k], 1 if k == "trials" else 0):
+            raise ConfigError(f"config: {k} must be an integer >= {1 if k == 'trials' else 0}, got {cfg[k]!r}")
+    m = inf["methods"]
+    if not isinstance(m, list) or not m or any(x not in _METHODS for x in m) or len(set(m)) != len(m):
+        raise ConfigError(f"config: inference.methods must be a non-empty list of distinct names from "
+                          f"{list(_METHODS)}, got {m!r}")
+    n = inf["n_agents"]
+    if not (n is None or n is True or _int(n, 1)):
+        raise ConfigError(f"config: inference.n_agents must be null (search), true (the simulator's) or an "
+                          f"integer >= 1, got {n!r}")
+    for k, lo in (("n_max", 1), ("tol", 0)):
+        if not _int(inf[k], lo):
+            raise ConfigError(f"config: inference.{k} must be an integer >= {lo}, got {inf[k]!r}")
+    if inf["rule"] not in ("stop", "knee"):
+        raise ConfigError(f"config: inference.rule must be 'stop' (the thesis') or 'knee', got {inf['rule']!r}")
+    if inf["mu_reading"] not in ("printed", "derived"):
+        raise ConfigError(f"config: inference.mu_reading must be 'printed' or 'derived', got {inf['mu_reading']!r}")
+    sw = cfg["sweep"]
+    if len(sw) > 2:
+        raise ConfigError(f"config: sweep takes at most two keys, got {list(sw)}")
+    for k, vals in sw.items():
+        if k not in _SWEEPABLE:
+            raise ConfigError(f"config: sweep.{k}: unknown key (sweepable: {list(_SWEEPABLE)})")
+        lo = 2 if k == "data.n_observations" else 1
+        if not isinstance(vals, list) or not vals or not all(_int(v, lo) for v in vals) or len(set(vals)) != len(vals):
+            raise ConfigError(f"config: sweep.{k} must be a non-empty list of distinct integers >= {lo}, got {vals!r}")
+    h = cfg["needed"]["hamming_max"]
+    if h is not None and ("data.n_observations" not in sw or not _int(h, 0)):
+        raise ConfigError("config: needed.hamming_max must be an integer >= 0 and needs sweep.data.n_observations")
+    if not isinstance(cfg["targets"], list):
+        raise ConfigError(f"config: targets must be a list, got {cfg['targets']!r}")
+    for i, t in enumerate(cfg["targets"]):
+        ok = isinstance(t, dict) and t.get("method") in m and t.get("metric") in ("mean_hamming", "needed_mean")
+        ok = ok and (set(t) == {"method", "metric", "cell", "max"} or set(t) == {"method", "metric", "less", "than"})
+        if not ok:
+            raise ConfigError(f"config: targets[{i}] must be {{method (one of inference.methods), metric "
+                              f"(mean_hamming | needed_mean), cell, max}} or {{method, metric, less, than}}, got {t!r}")
+    return cfg
+
+
+# -- data ---------------------------------------------------------------------------------------------------------
+def _cells(cfg) -> list[dict]:
+    sw = cfg["sweep"]
+    keys = list(sw)
+    return [dict(zip(keys, vals)) for vals in itertools.product(*(sw[k] for k in keys))] or [{}]
+
+
+def _value(cfg, cell, key):
+    if key in cell:
+        return cell[key]
+    sec, k = key.split(".")
+    return cfg[sec][k]
+
+
+def _world(cfg, cell, trial):
+    """(true TrafficGraph, positions, full sensor sequence) of one trial for the data keys of ``cell``."""
+    from sensorcal_jax.sim.planar_graphs import random_planar_graph
+    from sensorcal_jax.sim.traffic import graph_from_undirected, simulate_traffic
+
+    d = cfg["data"]
+    n_edges, n_agents = int(_value(cfg, cell, "data.n_edges")), int(_value(cfg, cell, "data.n_agents"))
+    n_obs = max(cfg["sweep"].get("data.n_observations", [d["n_observations"]]))
+    rng = np.random.default_rng([cfg["seed"], trial, n_edges, n_agents])
+    try:
+        pos, und = random_planar_graph(int(d["n_nodes"]), n_edges=n_edges, rng=rng, area=float(d["area"]))
+        g = graph_from_undirected(pos, und, speed=float(d["speed"]))
+        tr = simulate_traffic(g, n_agents, int(n_obs), rng=rng)
+    except (TypeError, ValueError) as e:
+        raise ConfigError(f"config: data: {e}") from None
+    return g, pos, np.asarray(tr.sensor, np.int64)
+
+
+def _infer(cfg, data, n_agents, method, positions=None, labels=None):
+    from sensorcal_jax.topology.ordering_infer import order_topology
+
+    inf = cfg["inference"]
+    return order_topology(data, n_agents, method=method, self_loops=inf["self_loops"], n_max=inf["n_max"],
+                          tol=inf["tol"], full_curve=inf["full_curve"], rule=inf["rule"], mu_reading=inf["mu_reading"],
+                          positions=positions, labels=labels)
+
+
+def _n_agents(cfg, cell):
+    n = _value(cfg, cell, "inference.n_agents")
+    return int(_value(cfg, cell, "data.n_agents")) if n is True else n
+
+
+# -- runs ---------------------------------------------------------------------------------------------------------
+def _run_file(cfg, out_dir):
+    from sensorcal_jax.io.ordering import load_order
+
+    path = cfg["data"]["file"]
+    data = load_order(path)
+    first, results = None, {}
+    for m in cfg["inference"]["methods"]:
+        try:
+            r = _infer(cfg, data, cfg["inference"]["n_agents"], m)
+        except ValueError as e:
+            raise ValueError(f"data file {path!r}: {e}") from None
+        results[m] = r
+        first = first or r
+    rec = first.record()
+    rec["data_file"] = path
+    rec["file_has_times"] = bool(data.has_times)
+    rec["methods"] = {m: r.record() for m, r in results.items() if r is not first}
+    return rec, first, None, None, {"file": path, "methods": {m: r.summary() for m, r in results.items()}}
+
+
+def _stats(rows):
+    h = np.array([r["hamming"] for r in rows], float)
+    return {"mean_hamming": float(h.mean()), "sd_hamming": float(h.std(ddof=1)) if h.size > 1 else 0.0,
+            "max_hamming": float(h.max()), "perfect_fraction": float(np.mean(h == 0)),
+            "mean_missed": float(np.mean([r["missed"] for r in rows])),
+            "mean_extra": float(np.mean([r["extra"] for r in rows])),
+            "mean_n_agents": float(np.mean([r["n_agents"] for r in rows])),
+            "n_agents_correct_fraction": float(np.mean([r["n_agents"] == r["true_n_agents"] for r in rows])),
+            "mean_seconds": float(np.mean([r["seconds"] for r in rows])), "n_trials": int(h.size),
+            "hamming": h.tolist()}
+
+
+def _run_sim(cfg, out_dir, progress):
+    from sensorcal_jax.topology.ordering_result import true_adjacency
+
+    cells = _cells(cfg)
+    methods = cfg["inference"]["methods"]
+    rows = {(i, m): [] for i in range(len(cells)) for m in methods}
+    first = None
+    worlds = {}
+    bar = None
+    if progress and len(cells) * cfg["trials"] > 1:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(cells) * cfg["trials"], desc="ordering cells x trials", mininterval=1.0)
+    for t in range(cfg["trials"]):
+        worlds.clear()
+        for i, cell in enumerate(cells):
+            wkey = (int(_value(cfg, cell, "data.n_edges")), int(_value(cfg, cell, "data.n_agents")))
+            if wkey not in worlds:
+                worlds[wkey] = _world(cfg, cell, t)
+            g, pos, seq = worlds[wkey]
+            n_obs = int(_value(cfg, cell, "data.n_observations"))
+            ta = true_adjacency(g, g.n_nodes)
+            for m in methods:
+                t0 = time.perf_counter()
+                r = _infer(cfg, seq[:n_obs], _n_agents(cfg, cell), m, positions=pos,
+                           labels=[str(k) for k in range(g.n_nodes)])
+                sec = time.perf_counter() - t0
+                rows[(i, m)].append({"hamming": r.hamming(g), "missed": int(np.sum(ta & ~r.adjacency)),
+                                     "extra": int(np.sum(~ta & r.adjacency)), "n_agents": r.n_agents, "seconds": sec,
+                                     "n_edges": r.n_edges, "n_true_edges": int(ta.sum()),
+                                     "true_n_agents": int(_value(cfg, cell, "data.n_agents"))})
+                if t == 0 and i == 0 and first is None:
+                    first = (r, g, pos, {})
+                if t == 0 and i == 0 and r is not first[0]:
+                    first[3][m] = r.record(g)
+            if bar:
+                bar.update()
+    if bar:
+        bar.close()
+    out_cells = []
+    for i, cell in enumerate(cells):
+        entry = {"cell": cell, "methods": {m: _stats(rows[(i, m)]) for m in methods}}
+        out_cells.append(entry)
+    needed = _needed(cfg, cells, rows, methods)
+    r, g, pos, others = first
+    rec = r.record(g)
+    rec["methods"] = others
+    rec["true_n_agents"] = int(_value(cfg, cells[0], "data.n_agents"))
+    return rec, r, g, pos, {"cells": out_cells, "needed": needed}
+
+
+def _needed(cfg, cells, rows, methods):
+    """Per (cell without n_observations, method): the smallest swept count reaching hamming_max, per trial."""
+    hmax = cfg["needed"]["hamming_max"]
+    if hmax is None:
+        return None
+    grid = cfg["sweep"]["data.n_observations"]
+    groups = {}
+    for i, cell in enumerate(cells):
+        key = tuple((k, v) for k, v in cell.items() if k != "data.n_observations")
+        groups.setdefault(key, []).append((cell["data.n_observations"], i))
+    out = []
+    for key, members in groups.items():
+        members.sort()
+        ent = {"cell": dict(key), "hamming_max": hmax, "methods": {}}
+        for m in methods:
+            per_trial, censored = [], 0
+            for t in range(cfg["trials"]):
+                hit = [n for n, i in members if rows[(i, m)][t]["hamming"] <= hmax]
+                if hit:
+                    per_trial.append(hit[0])
+                else:
+                    per_trial.append(max(grid))
+                    censored += 1
+            a = np.array(per_trial, float)
+            ent["methods"][m] = {"needed_mean": float(a.mean()), "needed_sd": float(a.std(ddof=1)) if a.size > 1
+                                 else 0.0, "censored": censored, "needed": per_trial}
+        out.append(ent)
+    return out
+
+
+def _lookup(summary, method, metric, cell):
+    pools = summary.get("needed") if metric == "needed_mean" else summary.get("cells")
+    for e in pools or []:
+        if {k: v for k, v in e["cell"].items()} == cell:
+            return e["methods"][method][metric]
+    raise ConfigError(f"config: targets: no cell {cell} with {metric} in the sweep")
+
+
+def _checks(cfg, summary):
+    checks = {}
+    for i, t in enumerate(cfg["targets"]):
+        if "max" in t:
+            v = _lookup(summary, t["method"], t["metric"], t["cell"])
+            name = f"{t['method']}_{t['metric']}_" + "_".join(f"{k.split('.')[1]}{v2}" for k, v2 in t["cell"].items())
+            checks[name] = {"value": v, "target": f"< {t['max']}", "pass": bool(v < t["max"])}
+        else:
+            a = _lookup(summary, t["method"], t["metric"], t["less"])
+            b = _lookup(summary, t["method"], t["metric"], t["than"])
+            name = (f"{t['method']}_{t['metric']}_" + "_".join(f"{k.split('.')[1]}{v}" for k, v in t["less"].items())
+                    + "_lt_" + "_".join(f"{k.split('.')[1]}{v}" for k, v in t["than"].items()))
+            checks[name] = {"value": [a, b], "target": f"{t['less']} < {t['than']}", "pass": bool(a < b)}
+    return checks
+
+
+# -- figures ------------------------------------------------------------------------------------------------------
+def _plot_sweep(cfg, summary, path):
+    import matplotlib.pyplot as plt
+
+    keys = list(cfg["sweep"])
+    x = "data.n_observations" if "data.n_observations" in keys else keys[-1]
+    other = [k for k in keys if k != x]
+    panels = cfg["sweep"][other[0]] if other else [None]
+    has_needed = bool(summary.get("needed")) and bool(other)
+    ncols = len(panels) + (1 if has_needed else 0)
+    fig, axes = plt.subplots(1, ncols, figsize=(4.6 * ncols, 3.8), squeeze=False)
+    for ax, pv in zip(axes[0], panels):
+        for m in cfg["inference"]["methods"]:
+            pts = [(e["cell"][x], e["methods"][m]["mean_hamming"], e["methods"][m]["sd_hamming"])
+                   for e in summary["cells"] if pv is None or e["cell"][other[0]] == pv]
+            pts.sort()
+            xs, ys, es = zip(*pts)
+            ax.errorbar(xs, ys, yerr=es, marker="o", ms=3, capsize=2, label=m)
+        ax.set_xlabel(x.split(".")[1] + (" (assumed N)" if x == "inference.n_agents" else ""))
+        ax.set_ylabel(f"mean Hamming distance ({cfg['trials']} graphs, +- 1 sd)")
+        if pv is not None:
+            ax.set_title(f"{other[0].split('.')[1]} = {pv}")
+        ax.legend(fontsize=8)
+    if has_needed:
+        ax = axes[0][-1]
+        for m in cfg["inference"]["methods"]:
+            pts = sorted((e["cell"][other[0]], e["methods"][m]["needed_mean"], e["methods"][m]["needed_sd"])
+                         for e in summary["needed"])
+            xs, ys, es = zip(*pts)
+            ax.errorbar(xs, ys, yerr=es, marker="o", ms=3, capsize=2, label=m)
+        ax.set_xlabel(other[0].split(".")[1])
+        ax.set_ylabel(f"observations to Hamming <= {cfg['needed']['hamming_max']}")
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def run(cfg: dict, out_dir: str, progress: bool = True) -> dict:
+    if cfg["data"]["file"] is not None:
+        from sensorcal_jax.io.ordering import load_order
+
+        load_order(cfg["data"]["file"])  # data errors before anything is written
+    os.makedirs(out_dir, exist_ok=True)
+    with open(os.path.join(out_dir, "config.resolved.yaml"), "w") as f:
+        yaml.safe_dump(cfg, f, sort_keys=False)
+    t0 = time.perf_counter()
+    if cfg["data"]["file"] is not None:
+        rec, res, g, pos, body = _run_file(cfg, out_dir)
+    else:
+        rec, res, g, pos, body = _run_sim(cfg, out_dir, progress)
+    res.save(out_dir, rec)
+    summary = {"config_name": cfg["name"], "trials": cfg["trials"], "wall_time_s": time.perf_counter() - t0, **body}
+    checks = _checks(cfg, summary)
+    if checks:
+        summary["checks"] = checks
+    with open(os.path.join(out_dir, "summary.json"), "w") as f:
+        json.dump(summary, f, indent=1, default=json_default)
+    if cfg["output"]["plots"]:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        plt.close(res.plot(path=os.path.join(out_dir, "topology.png"), true_graph=g))
+        if cfg["sweep"]:
+            _plot_sweep(cfg, summary, os.path.join(out_dir, "sweep.png"))
+    return summary
+
+
+def _report(summary, out):
+    print(f"wrote {out}: {summary['wall_time_s']:.1f} s")
+    if "file" in summary:
+        for m, s in summary["methods"].items():
+            print(f"  {m}: N = {s['n_agents']}{' (searched)' if s['searched'] else ''}, {s['n_edges']} edges, "
+                  f"N curve {s['n_curve']}")
+    for e in summary.get("cells", []):
+        cell = ", ".join(f"{k.split('.')[1]}={v}" for k, v in e["cell"].items()) or "(one cell)"
+        parts = [f"{m} {s['mean_hamming']:.2f} +- {s['sd_hamming']:.2f}" for m, s in e["methods"].items()]
+        print(f"  {cell}: mean Hamming " + "; ".join(parts))
+    for e in summary.get("needed") or []:
+        cell = ", ".join(f"{k.split('.')[1]}={v}" for k, v in e["cell"].items())
+        parts = [f"{m} {s['needed_mean']:.0f} ({s['censored']} censored)" for m, s in e["methods"].items()]
+        print(f"  {cell}: observations to Hamming <= {e['hamming_max']}: " + "; ".join(parts))
+    print_checks(summary.get("checks"))
+
+
+def main(argv=None):
+    return run_driver("python -m experiments.ordering", __doc__, "configs/ordering/", resolve_config, run, _report,
+                      argv, jax=False)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

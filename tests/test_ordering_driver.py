@@ -1,0 +1,122 @@
+"""python -m experiments.ordering end to end (real subprocesses, real files)."""
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import yaml
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def _run(args, cwd=ROOT):
+    return subprocess.run([sys.executable, "-m", "experiments.ordering", *args, "--quiet"], cwd=cwd,
+                          capture_output=True, text=True, timeout=300)
+
+
+def test_quick_config_end_to_end(tmp_path):
+    out = tmp_path / "q"
+    p = _run(["configs/ordering/quick.yaml", "--out", str(out)])
+    assert p.returncode == 0, p.stderr
+    for f in ("config.resolved.yaml", "topology.json", "summary.json", "topology.png", "sweep.png"):
+        assert (out / f).is_file(), f
+    rec = json.loads((out / "topology.json").read_text())
+    assert {"sensors", "edges", "tally", "n_agents", "n_curve", "hamming"} <= set(rec)
+    assert all(f"{a}->{b}" in rec["tally"] for a, b in rec["edges"])
+    assert rec["hamming"] == rec["missed_edges"] + rec["extra_edges"]
+    assert set(rec["methods"]) == {"threshold", "nico", "exact", "greedy_prune"}
+    s = json.loads((out / "summary.json").read_text())
+    assert len(s["cells"]) == 2 and s["checks"]
+    for c in s["cells"]:
+        for m, st in c["methods"].items():
+            assert st["n_trials"] == 2 and len(st["hamming"]) == 2
+            assert st["mean_hamming"] == pytest.approx(np.mean(st["hamming"]))
+    # the exact cover is never larger than the greedy's (same lists)
+    assert "check" in p.stdout
+
+
+def _file_config(tmp_path, data_file, **inference):
+    cfg = {"name": "f", "data": {"file": str(data_file)}, "inference": {"methods": ["greedy", "threshold"],
+                                                                          **inference}}
+    p = tmp_path / "f.yaml"
+    p.write_text(yaml.safe_dump(cfg))
+    return p
+
+
+def _simulated_sequence(n=3000):
+    from sensorcal_jax.sim.planar_graphs import random_planar_graph
+    from sensorcal_jax.sim.traffic import graph_from_undirected, simulate_traffic
+
+    rng = np.random.default_rng(0)
+    pos, und = random_planar_graph(6, n_edges=7, rng=rng, area=100.0)
+    g = graph_from_undirected(pos, und)
+    return g, simulate_traffic(g, 2, n, rng=rng)
+
+
+def _file_run(tmp_path, form):
+    g, tr = _simulated_sequence()
+    tmp_path.mkdir(exist_ok=True)
+    f = tmp_path / "data.csv"
+    if form == "sensor":
+        f.write_text("sensor\n" + "".join(f"s{s}\n" for s in tr.sensor))
+    else:
+        rows = list(zip(tr.times, tr.sensor))
+        np.random.default_rng(1).shuffle(rows)  # rows in any order: the times order them
+        f.write_text("time,sensor\n" + "".join(f"{float(t)!r},s{s}\n" for t, s in rows))
+    out = tmp_path / "out"
+    p = _run([str(_file_config(tmp_path, f, rule="knee")), "--out", str(out)])
+    assert p.returncode == 0, p.stderr
+    return g, json.loads((out / "topology.json").read_text())
+
+
+def test_file_input_both_forms_search_n(tmp_path):
+    recs = {}
+    for form in ("sensor", "time,sensor"):
+        g, rec = _file_run(tmp_path / form.replace(",", "_"), form)
+        assert rec["n_agents_searched"] and [c["n_agents"] for c in rec["n_curve"]] == list(range(1, 11))
+        assert rec["file_has_times"] == (form == "time,sensor")
+        truth = {(f"s{a}", f"s{b}") for a, b in g.edges}
+        got = {tuple(e) for e in rec["edges"]}
+        assert rec["n_agents"] == 2 and len(truth ^ got) <= 2  # 2 agents, 3000 detections
+        recs[form] = rec
+    a, b = recs.values()
+    assert a["edges"] == b["edges"] and a["tally"] == b["tally"] and a["n_curve"][0]["n_edges"] == \
+        b["n_curve"][0]["n_edges"]
+
+
+@pytest.mark.parametrize("text, match", [
+    ("", "is empty"),
+    ("when,where\n1,a\n", "line 1: no 'sensor' column"),
+    ("time,sensor\n1.0,a\n2.0,a\n3.0,a\n", "only 1 distinct sensor"),
+    ("time,sensor\n1.0,a\nlater,b\n", "line 3: time 'later' is not a number"),
+    ("sensor\na\nb\na\n", "longer than the sequence"),
+])
+def test_bad_files_exit_2_naming_file_and_line(tmp_path, text, match):
+    f = tmp_path / "bad.csv"
+    f.write_text(text)
+    p = _run([str(_file_config(tmp_path, f, n_agents=4)), "--out", str(tmp_path / "o")])
+    assert p.returncode == 2
+    assert "bad.csv" in p.stderr and match in p.stderr, p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("cfg, match", [
+    ({"inference": {"methods": ["greedy", "magic"]}}, "inference.methods"),
+    ({"sweep": {"data.n_nodes": [5, 6]}}, "sweep.data.n_nodes: unknown key"),
+    ({"inference": {"rule": "elbow"}}, "inference.rule"),
+    ({"targets": [{"method": "greedy", "metric": "mean_hamming"}]}, "targets[0]"),
+    ({"data": {"file": "x.csv", "n_nodes": 5}}, "data.file given together"),
+    ({"needed": {"hamming_max": 2}}, "needed.hamming_max"),
+    ({"colour": "red"}, "unknown key 'colour'"),
+])
+def test_bad_configs_exit_2(tmp_path, capsys, cfg, match):
+    """In process (the subprocess path of the same main is covered above)."""
+    from experiments.ordering import main
+
+    p = tmp_path / "c.yaml"
+    p.write_text(yaml.safe_dump(cfg))
+    assert main([str(p), "--out", str(tmp_path / "o"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert match in err, err
