@@ -9,7 +9,7 @@ import sys
 
 import yaml
 
-__all__ = ["load_config", "merge_defaults", "ConfigError", "driver_parser", "config_from_args", "json_default",
+__all__ = ["load_config", "merge_defaults", "check_type", "ConfigError", "driver_parser", "config_from_args", "json_default",
            "enable_compile_cache", "run_driver", "print_aggregate", "print_checks"]
 
 
@@ -36,8 +36,11 @@ def load_config(path: str | os.PathLike) -> dict:
 def merge_defaults(cfg: dict, defaults: dict, where: str = "") -> dict:
     """Recursively fill ``cfg`` from ``defaults``; any key not in ``defaults`` is an error.
 
-    A default of ``None`` or a leaf accepts any value; a dict default requires a dict
-    (or None, meaning "use the defaults").
+    A dict default requires a dict (or None, meaning "use the defaults").  A leaf's value must
+    have its default's type (:func:`check_type`): a boolean default takes true/false only, an
+    integer default an integer (not a boolean, not a float), a float default any number (not a
+    boolean), a string default a string, a list default a list; null is passed on (the driver
+    decides what null means) and a default of ``None`` accepts any value.  Messages name the key.
     """
     out = copy.deepcopy(defaults)
     if cfg is None:
@@ -53,8 +56,44 @@ def merge_defaults(cfg: dict, defaults: dict, where: str = "") -> dict:
         if isinstance(d, dict) and d.get("__open__") is not True:
             out[k] = merge_defaults(v, d, key)
         else:
+            check_type(key, v, d)
             out[k] = copy.deepcopy(v)
     return out
+
+
+def _kind(v) -> str:
+    if isinstance(v, bool):
+        return "true/false"
+    if isinstance(v, str):
+        return f"text {v!r}"
+    return type(v).__name__
+
+
+def check_type(key: str, value, default) -> None:
+    """ConfigError naming ``key`` when ``value`` is not of ``default``'s kind (see :func:`merge_defaults`)."""
+    if value is None or default is None:
+        return
+    hint = ""
+    if isinstance(value, str):
+        try:
+            float(value)
+            hint = " (quoted, or YAML read it as text: write 1.0e+3, not 1e3)"
+        except ValueError:
+            pass
+    if isinstance(default, bool):
+        ok, want = isinstance(value, bool), "true or false"
+    elif isinstance(default, int):
+        ok, want = isinstance(value, int) and not isinstance(value, bool), "an integer"
+    elif isinstance(default, float):
+        ok, want = isinstance(value, (int, float)) and not isinstance(value, bool), "a number"
+    elif isinstance(default, str):
+        ok, want = isinstance(value, str), "a string"
+    elif isinstance(default, (list, tuple)):
+        ok, want = isinstance(value, (list, tuple)), "a list"
+    else:
+        return
+    if not ok:
+        raise ConfigError(f"config: {key} must be {want}, got {_kind(value)}{hint}")
 
 
 def driver_parser(prog: str, doc: str | None, config_dir: str, workers: bool = False) -> argparse.ArgumentParser:

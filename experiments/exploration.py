@@ -68,7 +68,8 @@ def _defaults():
         "search": {"method": "beam", "n": 100, "gamma": 1.05, "c": 2.0, "max_models": 200_000,
                    "n_start": 1, "n_max": 10_000, "stop_at": 1000, "planar": False},
         "sweep": {"x": "edge_ratio", "values": None, "panels": None, "strategies": None},
-        "output": {"plots": True, "top_k": 3, "max_hypotheses": None, "plot_trial": 0},
+        "output": {"plots": True, "top_k": 3, "max_hypotheses": None,
+                   "plot_trial": None},  # null: 0 (None here so the trial index or 'first_solved' pass the type check)
         "targets": {"solved_min": None, "weighted_ge_dst": None, "weighted_not_worse_p": None,
                     "runtime_max_s": None, "not_reproduced": None},
     }
@@ -210,6 +211,8 @@ def _resolve_output(cfg):
     _require(_is_int(o["top_k"], 1), f"output.top_k must be a positive integer, got {o['top_k']!r}")
     _require(o["max_hypotheses"] is None or _is_int(o["max_hypotheses"], 0),
              "output.max_hypotheses must be a non-negative integer or null")
+    if o["plot_trial"] is None:
+        o["plot_trial"] = 0
     pt = o["plot_trial"]
     _require(pt == "first_solved" or (_is_int(pt, 0) and pt < cfg["trials"]),
              f"output.plot_trial must be a trial index < trials or 'first_solved', got {pt!r}")

@@ -76,10 +76,36 @@ def resolve_config(raw: dict) -> dict:
         if not cfg["output"]["ideal"]:
             raise ConfigError("config: targets.worst_lt5_ideal_sd needs output.ideal: true (the exact-sampler "
                               "reference it is measured against)")
+    if cfg["data"]["file"] is None:
+        _check_simulator(cfg["data"])
+    if cfg["batch_size"] is not None and (isinstance(cfg["batch_size"], bool) or not isinstance(cfg["batch_size"], int)
+                                          or cfg["batch_size"] < 1):
+        raise ConfigError(f"config: batch_size must be null or a positive integer, got {cfg['batch_size']!r}")
     if cfg["compare"] is not None:
         if not isinstance(cfg["compare"], list) or not cfg["compare"]:
             raise ConfigError("config: compare must be a non-empty list of algorithm names")
     return cfg
+
+
+def _number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _check_simulator(d):
+    """The simulator keys of ``data``, each error naming its key."""
+    for k, lo in (("n_sensors", 1), ("n_beacons", 0)):
+        if isinstance(d[k], bool) or not isinstance(d[k], int) or d[k] < lo:
+            raise ConfigError(f"config: data.{k} must be an integer >= {lo}, got {d[k]!r}")
+    if not (_number(d["area"]) and d["area"] > 0):
+        raise ConfigError(f"config: data.area must be a number > 0 (the side of the square), got {d['area']!r}")
+    if d["sensing_range"] is not None and not (_number(d["sensing_range"]) and d["sensing_range"] > 0):
+        raise ConfigError(f"config: data.sensing_range must be null (unlimited) or a number > 0, "
+                          f"got {d['sensing_range']!r}")
+    if not isinstance(d["directional"], bool):
+        raise ConfigError(f"config: data.directional must be true or false, got {d['directional']!r}")
+    b = d["beacon_spread"]
+    if not (isinstance(b, list) and len(b) == 2 and all(_number(x) and x >= 0 for x in b) and b[0] <= b[1]):
+        raise ConfigError(f"config: data.beacon_spread must be [lo, hi] with 0 <= lo <= hi, got {b!r}")
 
 
 def _settings(cfg, name=None):
@@ -313,7 +339,29 @@ def _report(summary, out):
     print_aggregate(summary.get("aggregate", {}), ["mean_error", "initial_error", "final_initial_ratio",
                                                    "worst_lt5_fraction", "ideal_worst_lt5_expected", "rmse",
                                                    "crlb_rmse", "rmse_over_crlb", "coverage_90"])
+    _print_rhat(summary)
+    if summary.get("unconnected_nodes"):
+        print(f"  warning: nodes {summary['unconnected_nodes']} reach no anchor through readings "
+              "(allow_unconnected): their posterior is the prior box")
     print_checks(summary.get("checks"))
+
+
+RHAT_WARN = 1.1
+
+
+def _print_rhat(summary):
+    """The largest split R-hat of trial 0, what it means here, and the fix when it is high."""
+    r = summary.get("max_split_rhat")
+    if r is None:
+        return
+    print(f"  max_split_rhat = {r:.3g} (node {summary.get('max_split_rhat_node')}): split R-hat across the particles, "
+          "each particle its own chain started from the previous stage, so ~1 means the particles agree on "
+          "the final stage's posterior")
+    if not r <= RHAT_WARN:
+        print(f"  warning: max_split_rhat {r:.3g} > {RHAT_WARN}: the particles have not mixed over the final "
+              "stage (some sit in other modes, e.g. a reflection); the posterior spread and coverage may be "
+              "wrong.  Fix: a longer final stage (algorithm.final_sweeps, n_draws x thin), or run the core's "
+              "split_rhat stop rule (sensorcal_jax.mcmc.runner.stop_rule('split_rhat')) on the final stage")
 
 
 def main(argv=None):

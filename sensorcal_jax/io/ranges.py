@@ -54,6 +54,9 @@ class RangeProblem:
 
 
 def _float_array(name, value, ndim=None):
+    kind = np.asarray(value).dtype.kind
+    if kind not in "iuf":  # text, booleans, objects, complex numbers are not readings
+        raise ValueError(f"{name}: must be a numeric array, got {np.asarray(value).dtype} values")
     try:
         a = np.asarray(value, dtype=float)
     except (TypeError, ValueError) as e:
@@ -111,6 +114,8 @@ def validate_range_data(data: dict, *, symmetric_tol: float = 1e-6, allow_no_anc
             )
     try:
         anchors = np.asarray(data["anchors"]).reshape(-1)
+        if anchors.dtype.kind not in "iuf" and anchors.size:
+            raise ValueError
         if anchors.size and not np.all(np.mod(anchors, 1) == 0):
             raise ValueError
         anchors = anchors.astype(int)
@@ -142,6 +147,8 @@ def validate_range_data(data: dict, *, symmetric_tol: float = 1e-6, allow_no_anc
             raise ValueError("positions: contains NaN or inf")
     mr = data.get("max_range", np.inf)
     try:
+        if np.asarray(mr).dtype.kind not in "iuf":
+            raise ValueError
         mr_arr = np.asarray(mr, dtype=float)
         if mr_arr.shape != ():
             raise ValueError
@@ -173,10 +180,28 @@ def load_ranges(path: str | os.PathLike, **kw) -> RangeProblem:
     path = os.fspath(path)
     if not os.path.exists(path):
         raise ValueError(f"data file {path!r} does not exist")
+    import zipfile
+
+    if not os.path.isfile(path):
+        raise ValueError(f"data file {path!r} is not a readable .npz archive: not a file")
+    if not zipfile.is_zipfile(path):  # np.load would try to unpickle text and complain about pickles
+        with open(path, "rb") as f:
+            head = f.read(6)
+        what = "a single .npy array" if head == b"\x93NUMPY" else "text or another format"
+        raise ValueError(f"data file {path!r} is not a readable .npz archive (it is {what}; write one with "
+                         "np.savez(path, ranges=..., anchors=..., anchor_positions=...) or save_ranges)")
     try:
         with np.load(path, allow_pickle=False) as z:
-            data = {k: z[k] for k in z.files}
-    except Exception as e:  # zipfile.BadZipFile, OSError, ValueError from a pickled object
+            data = {}
+            for k in z.files:
+                try:
+                    data[k] = z[k]
+                except ValueError as e:  # an object (pickled) array
+                    raise ValueError(f"data file {path!r} is not a readable .npz archive: field {k!r} holds "
+                                     f"pickled objects ({e}); store plain numeric arrays") from None
+    except ValueError:
+        raise
+    except Exception as e:  # zipfile.BadZipFile, OSError, a damaged member
         raise ValueError(f"data file {path!r} is not a readable .npz archive: {e}") from None
     return validate_range_data(data, **kw)
 

@@ -27,6 +27,15 @@ class RangePosterior:
     acceptance: np.ndarray | None = None  # (N,) final-stage acceptance rates
     scales: np.ndarray | None = None  # (N,) final proposal scales
     kernel_info: dict | None = None  # final stage run by NUTS: acceptance, divergences, step size...
+    log_density: np.ndarray | None = None  # (particles, draws) log density (up to a constant) of each draw
+    unconnected: list = field(default_factory=list)  # nodes no reading links to an anchor: prior-box posterior
+
+    def __repr__(self) -> str:
+        p, d, n, _ = self.samples.shape
+        s = (f"RangePosterior({n} nodes ({int(self.fixed.sum())} fixed), {p} particles x {d} draws, "
+             f"{self.settings.algorithm}, {self.model.kind}, {self.n_proposals} proposals/particle, "
+             f"{self.runtime_s:.1f} s")
+        return s + (f", {len(self.unconnected)} unconnected" if self.unconnected else "") + ")"
 
     # -- basic statistics -------------------------------------------------------
     @property
@@ -87,9 +96,13 @@ class RangePosterior:
             "posterior_cov": self.cov.tolist(),
         }
         free = ~self.fixed
+        if self.unconnected:
+            out["unconnected_nodes"] = list(self.unconnected)
+            out["unconnected_reading"] = "no reading links these nodes to an anchor: their posterior is the prior box"
         if self.samples.shape[1] >= 4:
             rh = diagnostics.split_rhat(self.samples[:, :, free, :])
             out["max_split_rhat"] = float(np.max(rh))
+            out["max_split_rhat_node"] = int(np.flatnonzero(free)[np.argmax(np.max(rh, axis=-1))])
         if self.acceptance is not None:
             out["mean_acceptance"] = float(np.mean(self.acceptance[free]))
         if self.kernel_info is not None:
@@ -111,21 +124,64 @@ class RangePosterior:
         return out
 
     # -- output -----------------------------------------------------------------
+    def moved_fraction(self) -> np.ndarray:
+        """(particles, draws): share of the free nodes whose position changed since the particle's previous
+        draw (nan for the first draw) -- what the kept draws show of the acceptance (a lower bound of "some
+        proposal of the node was accepted in between")."""
+        free = ~self.fixed
+        x = self.samples[:, :, free, :]
+        out = np.full(self.samples.shape[:2], np.nan)
+        if x.shape[1] > 1 and x.shape[2]:
+            out[:, 1:] = np.mean(np.any(x[:, 1:] != x[:, :-1], axis=-1), axis=-1)
+        return out
+
     def to_inference_data(self):
+        """ArviZ InferenceData: ``posterior.position`` (chain = particle, draw, node, coord) with a boolean
+        ``beacon`` coordinate along ``node`` (``az.summary(idata, coords={"node": free_nodes})`` leaves the
+        fixed nodes' NaN R-hat rows out); ``sample_stats``: ``lp`` (log density of each draw, up to a
+        constant) and ``moved_fraction``; ``constant_data``: ``fixed``, ``anchor_positions`` (the fixed
+        nodes' positions, NaN elsewhere), ``unconnected``, ``final_stage_acceptance`` per node and, where
+        known, ``truth`` (in the posterior's frame), so a notebook can score a run without the simulator."""
         import warnings
 
         import arviz as az
 
+        n = self.n_nodes
+        coords = {"node": np.arange(n), "coord": ["x", "y"]}
+        ss = {"moved_fraction": self.moved_fraction()}
+        if self.log_density is not None:
+            ss["lp"] = np.asarray(self.log_density, float)
+        anchors = np.full((n, 2), np.nan)
+        fixed_idx = np.flatnonzero(self.fixed)
+        anchors[fixed_idx] = self.samples[0, 0, fixed_idx]
+        unc = np.zeros(n, bool)
+        unc[list(self.unconnected)] = True
+        const = {"fixed": np.asarray(self.fixed, bool), "anchor_positions": anchors, "unconnected": unc}
+        cdims = {"fixed": ["node"], "anchor_positions": ["node", "coord"], "unconnected": ["node"]}
+        if self.acceptance is not None:
+            const["final_stage_acceptance"] = np.asarray(self.acceptance, float)
+            cdims["final_stage_acceptance"] = ["node"]
+        if self.truth is not None:
+            const["truth"] = np.asarray(self.truth, float)
+            cdims["truth"] = ["node", "coord"]
         with warnings.catch_warnings():  # fewer draws than particles is normal here
             warnings.filterwarnings("ignore", message="More chains")
-            return az.from_dict(
-                posterior={"position": self.samples},
-                dims={"position": ["node", "coord"]},
-                coords={"node": np.arange(self.n_nodes), "coord": ["x", "y"]},
+            idata = az.from_dict(
+                posterior={"position": self.samples}, sample_stats=ss, constant_data=const,
+                dims={"position": ["node", "coord"], **cdims}, coords=coords,
             )
+        idata.posterior = idata.posterior.assign_coords(beacon=("node", np.asarray(self.fixed, bool)))
+        idata.posterior.attrs.update(chains="particles (each its own chain, started from the previous stage)",
+                                     algorithm=self.settings.algorithm, measurement_model=self.model.kind,
+                                     frame="beacon-free frame " + str(tuple(self.settings.frame))
+                                     if self.settings.frame is not None else "beacons")
+        idata.sample_stats.attrs.update(moved_fraction="share of free nodes whose position changed since the "
+                                                       "previous draw of the particle (nan at the first draw)")
+        return idata
 
     def to_netcdf(self, path) -> None:
-        """ArviZ posterior group: ``position`` with dims (chain, draw, node, coord); chains = particles."""
+        """ArviZ groups (see :meth:`to_inference_data`): ``posterior`` (``position``: chain, draw, node, coord;
+        chains = particles), ``sample_stats``, ``constant_data``."""
         self.to_inference_data().to_netcdf(str(path))
 
     def plot(self, ax=None, show_truth: bool = True, title: str | None = None):

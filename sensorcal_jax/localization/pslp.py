@@ -25,6 +25,16 @@ the thesis' plain sampler.
 Beacon-free mode (``frame=(a, b, c)``): node a is fixed at the origin, b slides
 on the positive x axis, c is kept in the upper half plane; the posterior is in
 that frame.
+
+What the data must give (:func:`check_anchoring`, run by :func:`prepare_problem`):
+with beacons, at least three that are not collinear (one or two leave the network
+free to rotate or reflect about them, so absolute errors are meaningless: the run is
+refused, pointing at the beacon-free mode); every node must reach a beacon (in the
+beacon-free mode a frame node) through readings.  A node with no reading at all, or
+a group of nodes connected to no anchor, is named in the error; with
+``allow_unconnected=True`` they are sampled from their prior box instead (their
+posterior *is* the prior box: said so by a warning and in the summary's
+``unconnected_nodes``).
 """
 from __future__ import annotations
 
@@ -45,7 +55,8 @@ from ..mcmc.single_site import gaussian_site_proposal, single_site
 from .proposals import ring_proposal
 from ..models.range import MeasurementModel, RangeData, build_range_data, data_terms, local_delta, logdensity
 
-__all__ = ["PSLPSettings", "prepare_problem", "localize", "localize_batch", "frame_transform"]
+__all__ = ["PSLPSettings", "prepare_problem", "localize", "localize_batch", "frame_transform", "check_anchoring",
+           "unconnected_nodes"]
 
 ALGORITHMS = ("iterative", "standard", "random_order")
 FINAL_MOVES = ("ring", "random_walk", "nuts")
@@ -76,6 +87,7 @@ class PSLPSettings:
     negative_information: bool = False
     neg_width: float = 1.0
     frame: tuple | None = None  # beacon-free mode: (a, b, c)
+    allow_unconnected: bool = False  # True: nodes that reach no anchor are sampled from their prior box (warned)
 
     def __post_init__(self):
         if self.algorithm not in ALGORITHMS:
@@ -86,12 +98,23 @@ class PSLPSettings:
             raise ValueError(f"order must be 'random' or 'systematic', got {self.order!r}")
         for name in ("n_particles", "sensors_per_iteration", "n_draws", "thin", "tune_window_sweeps", "nuts_thin"):
             v = getattr(self, name)
-            if not isinstance(v, (int, np.integer)) or v < 1:
+            if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)) or v < 1:
                 raise ValueError(f"{name} must be a positive integer, got {v!r}")
         for name in ("sweeps_per_stage", "final_sweeps", "tune_windows", "nuts_warmup"):
             v = getattr(self, name)
-            if not isinstance(v, (int, np.integer)) or v < 0:
+            if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)) or v < 0:
                 raise ValueError(f"{name} must be a non-negative integer, got {v!r}")
+        for name in ("target_accept", "adapt_rate", "neg_width"):
+            v = getattr(self, name)
+            if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.floating)) or not v > 0:
+                raise ValueError(f"{name} must be a number > 0, got {v!r}")
+        if self.init_scale is not None and (isinstance(self.init_scale, (bool, np.bool_)) or not isinstance(
+                self.init_scale, (int, float, np.floating)) or not (math.isfinite(self.init_scale)
+                                                                    and self.init_scale > 0)):
+            raise ValueError(f"init_scale must be null or a finite number > 0, got {self.init_scale!r}")
+        for name in ("negative_information", "allow_unconnected"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}")
         for name in ("p_rotate", "p_reflect", "p_trilat"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float, np.floating)) or not 0.0 <= v < 1.0:
@@ -107,6 +130,9 @@ class PSLPSettings:
                 f"exceeds sweeps_per_stage = {self.sweeps_per_stage}"
             )
         if self.frame is not None:
+            if isinstance(self.frame, (str, bytes)) or not hasattr(self.frame, "__len__") or any(
+                    isinstance(x, (bool, np.bool_)) or not isinstance(x, (int, np.integer)) for x in self.frame):
+                raise ValueError(f"frame must be three distinct node indices, got {self.frame!r}")
             f = tuple(int(x) for x in self.frame)
             if len(f) != 3 or len(set(f)) != 3:
                 raise ValueError(f"frame must be three distinct node indices, got {self.frame!r}")
@@ -126,6 +152,7 @@ class PreparedProblem:
     coord_mask: np.ndarray
     truth: np.ndarray | None  # truth in the posterior's frame
     initial_active: np.ndarray
+    unconnected: list = None  # nodes no reading links to an anchor (allow_unconnected): prior-box posterior
 
 
 def frame_transform(positions: np.ndarray, frame) -> np.ndarray:
@@ -140,11 +167,76 @@ def frame_transform(positions: np.ndarray, frame) -> np.ndarray:
     return p
 
 
+def _named(nodes, limit=12) -> str:
+    nodes = [int(i) for i in nodes]
+    return ", ".join(map(str, nodes[:limit])) + (f" ... ({len(nodes)} in all)" if len(nodes) > limit else "")
+
+
+def unconnected_nodes(problem, roots) -> tuple[np.ndarray, np.ndarray]:
+    """(nodes with no reading at all, other nodes that no path of readings links to a node of ``roots``)."""
+    r = np.asarray(problem.ranges, float)
+    n = r.shape[0]
+    adj = np.isfinite(r) | np.isfinite(r.T)
+    np.fill_diagonal(adj, False)
+    isolated = np.flatnonzero(~adj.any(1))
+    reached = np.zeros(n, bool)
+    reached[list(roots)] = True
+    frontier = reached.copy()
+    while frontier.any():
+        new = adj[frontier].any(0) & ~reached
+        reached |= new
+        frontier = new
+    cut = np.flatnonzero(~reached & adj.any(1))
+    return isolated, cut
+
+
+def check_anchoring(problem, settings: PSLPSettings) -> list[int]:
+    """ValueError unless the anchors fix a 2-D frame and every node reaches one through readings; returns the
+    unconnected nodes (empty unless ``settings.allow_unconnected``, then they are warned about)."""
+    import warnings
+
+    if settings.frame is None:
+        k = int(problem.anchors.size)
+        if k < 3:
+            why = ("rotate about it (and reflect)" if k == 1 else "reflect across the line through them")
+            raise ValueError(
+                f"anchors: {k} beacon(s) (node {_named(problem.anchors)}) cannot fix a 2-D frame: the network could "
+                f"{why}; it takes at least 3 non-collinear beacons.  With fewer, drop the beacons and use the "
+                "beacon-free mode (algorithm.frame: [a, b, c], three nodes with readings between them), whose "
+                "posterior is the shape in that frame")
+        ap = np.asarray(problem.anchor_positions, float)
+        sv = np.linalg.svd(ap - ap.mean(0), compute_uv=False)
+        if not sv[1] > 1e-9 * max(sv[0], 1e-300):
+            raise ValueError(f"anchor_positions: the {k} beacons (nodes {_named(problem.anchors)}) are collinear: "
+                             "the network could reflect across their line; it takes 3 non-collinear beacons "
+                             "(or the beacon-free mode, algorithm.frame: [a, b, c])")
+        roots, what = problem.anchors, "beacon"
+    else:
+        roots, what = settings.frame, "frame node"
+    isolated, cut = unconnected_nodes(problem, roots)
+    if not isolated.size and not cut.size:
+        return []
+    parts = []
+    if isolated.size:
+        parts.append(f"node(s) {_named(isolated)} have no reading to any node")
+    if cut.size:
+        parts.append(f"node(s) {_named(cut)} are linked by readings to no {what}")
+    msg = "ranges: " + "; ".join(parts)
+    if not settings.allow_unconnected:
+        raise ValueError(msg + "; their positions are not determined by the data (set algorithm.allow_unconnected: "
+                               "true to sample them from the prior box, i.e. report the prior box as their posterior)")
+    warnings.warn(msg + "; allow_unconnected: their posterior is the prior box (no data)", UserWarning, stacklevel=3)
+    return sorted(int(i) for i in np.concatenate([isolated, cut]))
+
+
 def prepare_problem(problem, settings: PSLPSettings, k_pad: int | None = None,
                     lognormal: bool = False, kc_pad: int | None = None) -> PreparedProblem:
     if isinstance(problem, dict):
         problem = validate_range_data(problem, allow_no_anchors=settings.frame is not None)
     n = problem.n_nodes
+    if settings.frame is not None and max(settings.frame) >= n:
+        raise ValueError(f"frame: node index out of range for N = {n}")
+    unconnected = check_anchoring(problem, settings)
     fixed = np.zeros(n, bool)
     fixed_pos = np.zeros((n, 2))
     lower = np.tile(problem.area[0], (n, 1)).astype(float)
@@ -187,7 +279,8 @@ def prepare_problem(problem, settings: PSLPSettings, k_pad: int | None = None,
         neg_width=settings.neg_width, coord_mask=coord_mask, k_pad=k_pad, kc_pad=kc_pad,
         lognormal=lognormal,
     )
-    return PreparedProblem(problem, data, fixed, fixed_pos, lower, upper, coord_mask, truth, initial_active)
+    return PreparedProblem(problem, data, fixed, fixed_pos, lower, upper, coord_mask, truth, initial_active,
+                           unconnected)
 
 
 # ---------------------------------------------------------------------------
@@ -436,6 +529,7 @@ def localize_batch(problems, model: MeasurementModel | None = None, settings: PS
     runtime = time.perf_counter() - t0
     out = []
     samples = np.transpose(draws, (0, 4, 1, 2, 3))  # (T, P, D, N, 2)
+    lp = _draw_logdensity(model, terms, samples, data)  # (T, P, D)
     for t, pp in enumerate(prepped):
         hist = [{"proposals": h["proposals"], "positions": np.transpose(h["positions"][t], (2, 0, 1)),
                  "n_active": int(h["n_active"][t])} for h in history]
@@ -444,8 +538,17 @@ def localize_batch(problems, model: MeasurementModel | None = None, settings: PS
             settings=s, n_proposals=int(proposals), runtime_s=runtime / T, stage_history=hist,
             trace=np.concatenate([tr[t] for tr in traces]) if traces else None, acceptance=np.asarray(accept[t]),
             scales=np.asarray(scales[t]), kernel_info=None if kernel_info is None else kernel_info[t],
+            log_density=lp[t], unconnected=list(pp.unconnected or []),
         ))
     return out
+
+
+def _draw_logdensity(model, terms, samples, data) -> np.ndarray:
+    """Full log density (all readings) of every draw: samples (T, P, D, N, 2) -> (T, P, D)."""
+    T, P, D, N, _ = samples.shape
+    x = jnp.asarray(np.transpose(samples, (0, 3, 4, 1, 2)).reshape(T, N, 2, P * D), jnp.float32)
+    f = jax.jit(jax.vmap(lambda xx, dd: logdensity(model, dd, xx, None, terms)))
+    return np.asarray(f(x, data), np.float64).reshape(T, P, D)
 
 
 def localize(problem, model: MeasurementModel | None = None, settings: PSLPSettings | None = None,
