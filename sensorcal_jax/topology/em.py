@@ -11,6 +11,9 @@ Choices the thesis leaves open (documented, all overridable):
   every edge the same truncated normal with mean mu0 = N * (t_last - t_first) / n
   -- the mean time between two detections of one agent when N agents share
   the n detections -- and sd0 = mu0 (broad);
+  or a warm start (``init_A``, ``init_mu``, ``init_sd``; thesis Ch.8 §2): ``init_A="ordering"``
+  takes A from the Ch.4 ordering-only estimate of the same events (``ordering_infer.order_topology``,
+  greedy, N = ``n_agents``; ``OrderingResult.initial_A``), or pass an ``OrderingResult`` or a matrix;
 * initial ownership: uniform at random (seeded);
 * each E-step starts from the previous E-step's last sample (warm start);
 * two chains by default (``MCEMSettings.n_chains``), in the sampler's trailing
@@ -38,7 +41,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..io.events import Events, events_from_arrays, load_events
-from ..models.ownership import FAMILIES, OwnershipParams, initial_params, loglik, make_data, validate_params
+from ..models.ownership import (FAMILIES, OwnershipParams, initial_params, loglik, make_data, make_params,
+                               validate_params)
 from .metrics import edge_rhat, max_edge_rhat
 from .mstep import mstep, theta_change, transition_stats
 from .result import TopologyResult
@@ -251,13 +255,66 @@ def _setup(events, n_agents, s: MCEMSettings, seed, init_owner, labels, position
     return _Setup(ev, make_data(ev.times, ev.sensor, m), n, m, owner, s, settings, positions)
 
 
-def _initial_theta(su: _Setup, n_agents, ln_ssl, family):
-    """theta_0 for one ln SSL; ValueError when the initial ownership has zero likelihood under it."""
+def _initial_theta(su: _Setup, n_agents, ln_ssl, family, init=None):
+    """theta_0 for one ln SSL (``init``: the (A, mu, sd) overrides of ``_warm_start``, None entries meaning
+    the uniform start); ValueError when the initial ownership has zero likelihood under it."""
     theta = initial_params(su.m, su.settings["mu0"], su.settings["sd0"], float(ln_ssl))
+    if init is not None and any(x is not None for x in init):
+        parts = [theta.A, theta.mu, theta.sd]
+        for k, x in enumerate(init):
+            if x is not None:
+                parts[k] = x
+        theta = make_params(*parts, float(ln_ssl))
     ll0 = np.asarray(loglik(su.data, theta, su.owner, n_agents, family))
     if not np.all(np.isfinite(ll0)):
         raise ValueError("init_owner has zero likelihood under the initial theta")
     return theta
+
+
+def _warm_start(su: _Setup, n_agents, init_A, init_mu, init_sd):
+    """Validated (A (M+1, M+1) or None, mu, sd) of a warm start and its name for the settings.
+
+    ``init_A``: None (uniform), ``"ordering"`` (the Ch.4 greedy estimate of these events at N = ``n_agents``),
+    an object with ``initial_A()`` (an ``OrderingResult``), or a matrix: (M+1, M+1) with the source/sink
+    last, or the (M, M) sensor block, whose rows' missing mass goes to the source/sink (the source/sink row
+    is then uniform over the sensors)."""
+    m = su.m
+    name = "uniform"
+    A = None
+    if isinstance(init_A, str):
+        if init_A != "ordering":
+            raise ValueError(f"init_A must be None, 'ordering', an OrderingResult or a matrix, got {init_A!r}")
+        from .ordering_infer import order_topology
+
+        init_A = order_topology(np.asarray(su.ev.sensor, np.int64), n_agents, labels=list(su.ev.labels))
+        name = "ordering"
+    if init_A is not None and hasattr(init_A, "initial_A"):
+        if tuple(init_A.labels) != tuple(su.ev.labels):
+            raise ValueError(f"init_A: the ordering result's sensors {list(init_A.labels)[:5]} are not the "
+                             f"events' {list(su.ev.labels)[:5]}")
+        init_A, name = init_A.initial_A(), "ordering" if name == "ordering" else "ordering_result"
+    if init_A is not None:
+        A = np.asarray(init_A, np.float64)
+        if A.shape == (m, m):
+            full = np.zeros((m + 1, m + 1))
+            full[:m, :m] = A
+            full[:m, m] = 1.0 - A.sum(1)
+            full[m, :m] = 1.0 / m
+            A = full
+        if A.shape != (m + 1, m + 1):
+            raise ValueError(f"init_A must have shape ({m}, {m}) or ({m + 1}, {m + 1}), got {A.shape}")
+        if not np.all(np.isfinite(A)) or np.any(A < -1e-12) or np.any(np.abs(A.sum(1) - 1.0) > 1e-6):
+            raise ValueError("init_A must be finite, >= 0, with rows summing to 1 (an (M, M) block: row sums <= 1)")
+        A = np.clip(A, 0.0, None)
+        name = "matrix" if name == "uniform" else name
+    out = [A]
+    for label, x in (("init_mu", init_mu), ("init_sd", init_sd)):
+        if x is not None:
+            x = np.asarray(x, np.float64)
+            if x.shape != (m, m) or not np.all(np.isfinite(x)) or np.any(x <= 0):
+                raise ValueError(f"{label} must be a ({m}, {m}) array of finite values > 0")
+        out.append(x)
+    return tuple(out), name
 
 
 def _history_entry(it, change, res, stats, A_new, n_swap, seconds, rhat) -> dict:
@@ -303,22 +360,25 @@ def _result(su: _Setup, theta, n_agents, history, converged, wall, samples, rhat
 
 
 def infer_topology(events, n_agents: int, ln_ssl: float, settings: MCEMSettings | None = None, seed: int = 0, *,
-                   init_owner=None, labels=None, positions=None, verbose: bool = False,
-                   **overrides) -> TopologyResult:
+                   init_owner=None, labels=None, positions=None, verbose: bool = False, init_A=None, init_mu=None,
+                   init_sd=None, **overrides) -> TopologyResult:
     """Level-One topology inference with N = ``n_agents`` agents and source/sink likelihood exp(``ln_ssl``).
 
     ``settings``: an ``MCEMSettings`` (default ``MCEMSettings()``); keyword arguments
     named like its fields replace them (``infer_topology(ev, 4, -10.0, K=20, n_swap=4)``).
     ``init_owner``: the initial ownership ((n,) or (n, n_chains) agent labels; default
     uniform at random from ``seed``); ``labels``: sensor names for a (times, sensors)
-    pair; ``positions``: (M, 2) sensor positions kept for plotting.
+    pair; ``positions``: (M, 2) sensor positions kept for plotting; ``init_A``, ``init_mu``,
+    ``init_sd``: a warm start (``_warm_start``; ``init_A="ordering"``: the Ch.4 ordering-only
+    estimate), recorded as ``settings["init_A"]``.
     The batch of one of ``infer_topology_batch`` (same randomness, same results).
     Returns a ``TopologyResult`` (``.summary()``, ``.plot()``, ``.graph``, ``.save(dir)``).
     """
     _check_n_agents(n_agents)
     ln_ssl = _check_ln_ssl("ln_ssl", ln_ssl)
     return infer_topology_batch(events, n_agents, [ln_ssl], settings, seed, init_owner=init_owner, labels=labels,
-                                positions=positions, verbose=verbose, **overrides)[0]
+                                positions=positions, verbose=verbose, init_A=init_A, init_mu=init_mu,
+                                init_sd=init_sd, **overrides)[0]
 
 
 def _cell(tree, b):
@@ -374,7 +434,7 @@ def _batch_iteration(key, owner, data, theta, live, min_sd, a_pseudocount, ss_ps
 
 def infer_topology_batch(events, n_agents: int, ln_ssl_values, settings: MCEMSettings | None = None,
                          seed: int = 0, *, init_owner=None, labels=None, positions=None, verbose: bool = False,
-                         **overrides) -> list:
+                         init_A=None, init_mu=None, init_sd=None, **overrides) -> list:
     """``infer_topology`` for every value of ``ln_ssl_values`` at one N, as one vectorised run.
 
     For one N every ln SSL shares every array shape, so the cells run together:
@@ -412,7 +472,10 @@ def infer_topology_batch(events, n_agents: int, ln_ssl_values, settings: MCEMSet
     s = MCEMSettings.resolve(settings, **overrides)
     su = _setup(events, n_agents, s, seed, init_owner, labels, positions)
     B = len(values)
-    thetas = [_initial_theta(su, n_agents, v, s.family) for v in values]
+    init, init_name = _warm_start(su, n_agents, init_A, init_mu, init_sd)
+    su.settings["init_A"] = init_name
+    su.settings["init_delays"] = init_mu is not None or init_sd is not None
+    thetas = [_initial_theta(su, n_agents, v, s.family, init) for v in values]
     theta = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *thetas)
     owner = jnp.broadcast_to(su.owner, (B,) + su.owner.shape)
     kw = dict(n_agents=n_agents, K=s.K, stride=su.settings["stride"], n_single=s.n_single, n_swap=s.n_swap,

@@ -221,7 +221,7 @@ def level_two(events, n_agents_grid, ln_ssl_grid, settings: MCEMSettings | None 
               beta: float = 2.0, gamma: float = 0.9, tau: float = 0.2, kappa: float = 2.0, lam: float = 1.0,
               per: str = "observation", sensors_only: bool = True, keep_results: bool = True,
               batch: bool = False, labels=None, positions=None, init_owner=None, verbose: bool = False,
-              **overrides) -> Level2Result:
+              init_A=None, init_mu=None, init_sd=None, **overrides) -> Level2Result:
     """Run ``infer_topology`` on every (N, ln SSL) cell, score each with Q_simp, return the grid and the best cell.
 
     ``settings`` (an ``MCEMSettings``; keyword arguments named like its fields replace them, as in
@@ -229,6 +229,8 @@ def level_two(events, n_agents_grid, ln_ssl_grid, settings: MCEMSettings | None 
     run.  Ties in Q_simp go to the first cell in row-major order (smaller N, then the earlier ln SSL); nan
     cells never win.  ``batch=True`` runs each N row as one ``infer_topology_batch`` call (its cells'
     ``wall_time_s`` are the row's wall time / the number of ln SSL values); see the module docstring.
+    ``init_A``, ``init_mu``, ``init_sd``: every cell's warm start (``em.infer_topology``); ``init_A="ordering"``
+    takes each row's A from the Ch.4 ordering-only estimate at that row's N.
     """
     if not isinstance(batch, (bool, np.bool_)):
         raise ValueError(f"batch must be True or False, got {batch!r}")
@@ -243,7 +245,8 @@ def level_two(events, n_agents_grid, ln_ssl_grid, settings: MCEMSettings | None 
     if per not in ("observation", "transition"):
         raise ValueError(f"per must be 'observation' or 'transition', got {per!r}")
     ev = as_events(events, labels)
-    level_one = dict(settings=settings, seed=seed, positions=positions, init_owner=init_owner)
+    level_one = dict(settings=settings, seed=seed, positions=positions, init_owner=init_owner, init_A=init_A,
+                     init_mu=init_mu, init_sd=init_sd)
     shape = (len(ng), len(lg))
     Q, AS, RD, RA = (np.full(shape, np.nan) for _ in range(4))
     summaries = [[None] * len(lg) for _ in ng]
