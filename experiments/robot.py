@@ -13,6 +13,7 @@ with EKF 3-sigma ellipses and the path; ``psrf.png``: the stop rule's value agai
 from __future__ import annotations
 
 import json
+import math
 import os
 import sys
 from dataclasses import fields
@@ -36,7 +37,8 @@ def _defaults():
         "baselines": {"ekf": True, "rbpf": {"particles": [1000], "proposal": "motion"}, "map": True, "laplace": False,
                       "gtsam": False},
         "hausdorff": False,
-        "noise_fit": None,  # {odometry: [factors], measurement: [factors]}: noise chosen by the evidence first
+        "noise_fit": None,  # {odometry: [factors], measurement: [factors], odometry_bias: [[sd, corr], ...]}:
+        # the noise model chosen by the Laplace evidence first
         "output": {"plots": True, "levels": [0.90, 0.95]},
         "targets": {"coverage_90_min": None, "coverage_90_max": None, "coverage_95_min": None,
                     "coverage_95_each_min": None, "rmse_over_gtsam_max": None, "psrf_max": None,
@@ -79,11 +81,18 @@ def resolve_config(raw: dict) -> dict:
                           "as a list: one trial per robot)")
     nf = cfg["noise_fit"]
     if nf is not None:
-        ok = isinstance(nf, dict) and set(nf) <= {"odometry", "measurement"} and all(
-            isinstance(v, list) and v and all(isinstance(x, (int, float)) and not isinstance(x, bool) and x > 0
-                                              for x in v) for v in nf.values())
+        num = lambda x: isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)  # noqa: E731
+        ok = isinstance(nf, dict) and set(nf) <= {"odometry", "measurement", "odometry_bias"} and all(
+            isinstance(v, list) and v and all(num(x) and x > 0 for x in v)
+            for k, v in nf.items() if k != "odometry_bias")
         if not ok:
             raise ConfigError(f"config: noise_fit must map odometry / measurement to lists of factors > 0, got {nf!r}")
+        bias = nf.get("odometry_bias")
+        if bias is not None and not (isinstance(bias, list) and bias and all(
+                isinstance(p, list) and len(p) == 2 and all(num(x) for x in p) and p[0] >= 0 and 0 <= p[1] < 1
+                for p in bias)):
+            raise ConfigError(f"config: noise_fit.odometry_bias must be a list of [sd >= 0, corr in [0, 1)] pairs, "
+                              f"got {bias!r}")
     for key in ("hausdorff_z_max", "hausdorff_z_min"):
         t = cfg["targets"][key]
         if t is not None and not (isinstance(t, dict) and all(isinstance(v, (int, float)) for v in t.values())):
@@ -159,7 +168,8 @@ def run(cfg, out, progress=True) -> dict:
         fit = None
         if cfg["noise_fit"]:  # empirical Bayes: the noise scale the data prefer, before any method runs
             nf = cfg["noise_fit"]
-            fit = noise_evidence_grid(log, noise, nf.get("odometry", [1.0]), nf.get("measurement", [1.0]))
+            fit = noise_evidence_grid(log, noise, nf.get("odometry", [1.0]), nf.get("measurement", [1.0]),
+                                      bias=nf.get("odometry_bias"))
             noise = scaled_noise(noise, *fit["best"])
         bar = _bar(progress, f"trial {trial}" if cfg["trials"] > 1 else "MCMC", st)
         post = localize_robot(log, st, noise=noise, seed=cfg["seed"] + trial, progress=bar)

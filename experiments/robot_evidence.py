@@ -2,7 +2,7 @@
 config's noise model scaled by a grid of factors (odometry sds x k_odo, sighting sds x k_meas); no truth needed.
 
     python -m experiments.robot_evidence configs/robot/mrclam.yaml [--out DIR] [--odometry 0.5 1 2 3]
-                                        [--measurement 1 2]
+                                        [--measurement 1 2] [--odometry-bias 0,0 1,0.9 2,0.97]
 
 Reads the same configs as ``experiments.robot`` (its data and noise sections); writes ``evidence.json`` with,
 per trial, the log evidence of every grid point and the best one.  A best factor far from 1 says the noise
@@ -28,10 +28,23 @@ def main(argv=None) -> int:
     ap.add_argument("--out", help="output directory (default runs/<config name>_evidence)")
     ap.add_argument("--odometry", type=float, nargs="+", default=[0.5, 1.0, 2.0, 3.0])
     ap.add_argument("--measurement", type=float, nargs="+", default=[1.0, 2.0])
+    ap.add_argument("--odometry-bias", nargs="+", metavar="SD,CORR",
+                    help="also cross the correlated odometry bias (models.odometry_bias) at these sd,corr pairs "
+                         "(0,0: the white model)")
     a = ap.parse_args(argv)
     if any(k <= 0 for k in a.odometry + a.measurement):
         print("error: every factor must be > 0", file=sys.stderr)
         return 2
+    bias = None
+    if a.odometry_bias:
+        try:
+            bias = [tuple(float(x) for x in p.split(",")) for p in a.odometry_bias]
+            if not all(len(p) == 2 and p[0] >= 0 and 0 <= p[1] < 1 for p in bias):
+                raise ValueError
+        except ValueError:
+            print(f"error: --odometry-bias takes SD,CORR pairs with SD >= 0 and 0 <= CORR < 1, got "
+                  f"{a.odometry_bias}", file=sys.stderr)
+            return 2
     try:
         cfg = driver.resolve_config(load_config(a.config))
     except (ConfigError, ValueError) as e:
@@ -47,13 +60,14 @@ def main(argv=None) -> int:
         t0 = time.perf_counter()
         log = driver.load_data(cfg, trial)
         noise = driver.noise_of(cfg) or log.noise or NoiseModel()
-        row = {"trial": trial, "source": log.source, **noise_evidence_grid(log, noise, a.odometry, a.measurement),
+        row = {"trial": trial, "source": log.source, **noise_evidence_grid(log, noise, a.odometry, a.measurement, bias=bias),
                "runtime_s": time.perf_counter() - t0}
         rows.append(row)
-        print(f"trial {trial}: best (k_odo, k_meas) = {tuple(row['best'])}, "
+        print(f"trial {trial}: best (k_odo, k_meas{', bias sd, corr' if bias else ''}) = {tuple(row['best'])}, "
               f"{row['best_minus_given']:.1f} nats over the given noise model", flush=True)
     with open(os.path.join(out, "evidence.json"), "w") as f:
-        json.dump({"config": a.config, "k_odometry": a.odometry, "k_measurement": a.measurement, "trials": rows},
+        json.dump({"config": a.config, "k_odometry": a.odometry, "k_measurement": a.measurement,
+                   "odometry_bias": bias, "trials": rows},
                   f, indent=1)
     print(f"wrote {out}/evidence.json")
     return 0

@@ -62,6 +62,9 @@ def test_driver_reads_a_folder(tmp_path):
     ({"targets": {"hausdorff_z_max": 3}}, "targets.hausdorff_z_max"),
     ({"noise_fit": {"odometry": [1, -2]}}, "noise_fit"),
     ({"noise_fit": {"odometry": [1], "range": [2]}}, "noise_fit"),
+    ({"noise_fit": {"odometry_bias": [[1.0, 1.0]]}}, "noise_fit.odometry_bias"),
+    ({"noise_fit": {"odometry_bias": [1.0, 0.9]}}, "noise_fit.odometry_bias"),
+    ({"noise_fit": {"odometry_bias": [[-1, 0.5]]}}, "noise_fit.odometry_bias"),
 ])
 def test_bad_configs_get_one_line_errors(tmp_path, capsys, bad, msg):
     assert driver.main([_write(tmp_path, bad), "--out", str(tmp_path / "o"), "--quiet"]) == 2
@@ -114,6 +117,14 @@ def test_evidence_driver_writes_its_grid_and_refuses_bad_factors(tmp_path, capsy
     assert row["best_minus_given"] >= 0
     assert robot_evidence.main([cfg, "--out", str(out), "--odometry", "0"]) == 2
     assert "must be > 0" in capsys.readouterr().err
+    # with the correlated odometry bias crossed in: (0, 0) is the white model, the given one
+    assert robot_evidence.main([cfg, "--out", str(out), "--odometry", "1", "--measurement", "1",
+                                "--odometry-bias", "0,0", "2,0.9"]) == 0
+    row = json.loads((out / "evidence.json").read_text())["trials"][0]
+    assert set(row["log_evidence"]) == {"1,1,0,0", "1,1,2,0.9"} and len(row["best"]) == 4
+    assert row["best_minus_given"] >= 0
+    assert robot_evidence.main([cfg, "--out", str(out), "--odometry-bias", "1,1"]) == 2
+    assert "odometry-bias" in capsys.readouterr().err
 
 
 @pytest.mark.slow

@@ -156,6 +156,21 @@ def test_long_path_mode_matches_reference(tiny_log, tiny_map, reference, monkeyp
     assert np.all(n_eff > 500)
 
 
+def test_correlated_odometry_sampler_matches_reference(tiny_log):
+    """With the slowly varying odometry bias (models.odometry_bias: sd 1.5 step sds, correlation 0.8) the default
+    sampler still samples the posterior of that model: Z = 4 combined sds of its own importance-sampling reference."""
+    from dataclasses import replace
+
+    noise = replace(tiny_log.noise, odo_bias_sd=1.5, odo_bias_corr=0.8)
+    log = replace(tiny_log, noise=noise)
+    r = importance_reference(log)
+    white = importance_reference(tiny_log)
+    assert np.any(np.abs(r["var"] - white["var"]) > 10 * np.hypot(r["se_var"], white["se_var"]))  # a different model
+    post = localize_robot(log, _fixed_length(1000), seed=7)
+    _, _, n_eff = _check_against_reference(post, r)
+    assert np.all(n_eff > 500)
+
+
 def test_hessian_columns_and_cholesky_match_the_dense_hessian(tiny_log, tiny_map):
     from sensorcal_jax.localization import robot_laplace as rl
 

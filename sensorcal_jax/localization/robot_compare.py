@@ -35,10 +35,18 @@ def score_gaussian(log, mean, cov, levels=(0.90, 0.95)) -> dict | None:
 def run_baselines(log, noise, methods: dict, seed: int = 0, map_result=None) -> dict:
     """methods: ``{"ekf": {}, "rbpf": {"particles": [1000, 5000], "proposal": "motion"}, "map": {}, "gtsam": {}}``
     (any subset). Returns ``{name: {"result": obj, "mean", "cov", "runtime_s"[, "samples"]}}``; RBPF entries are
-    named ``rbpf_K``.  gtsam is skipped (entry ``{"skipped": reason}``) when the package is not installed."""
+    named ``rbpf_K``.  gtsam is skipped (entry ``{"skipped": reason}``) when the package is not installed.
+    With a correlated odometry noise (``noise.correlated``) the filters and GTSAM, whose motion models are white,
+    run its white part (a warning says so; the MAP and the Laplace oracle use the whole model)."""
     unknown = sorted(set(methods) - set(METHODS))
     if unknown:
         raise ValueError(f"unknown baseline(s) {unknown}; known: {list(METHODS)}")
+    if noise.correlated and set(methods) & {"ekf", "rbpf", "gtsam"}:
+        import warnings
+
+        warnings.warn(f"the EKF, RBPF and GTSAM baselines model white odometry noise: they run without the "
+                      f"correlated bias (odo_bias_sd {noise.odo_bias_sd:g}, odo_bias_corr {noise.odo_bias_corr:g})",
+                      stacklevel=2)
     out = {}
     if "ekf" in methods:
         from .ekf import ekf_localize
@@ -145,26 +153,36 @@ def hausdorff_table(mcmc_samples, baselines: dict, ekf_samples: int = 4000, M: i
     return rows
 
 
-def scaled_noise(noise, k_odo: float, k_meas: float):
-    """The noise model with its odometry sds (fractions and floors) x k_odo and its sighting sds x k_meas."""
-    return replace(noise, rot_frac=noise.rot_frac * k_odo, trans_frac=noise.trans_frac * k_odo,
-                   rot_floor=noise.rot_floor * k_odo, trans_floor=noise.trans_floor * k_odo,
-                   meas_pos_sd=noise.meas_pos_sd * k_meas, meas_ang_sd=noise.meas_ang_sd * k_meas)
+def scaled_noise(noise, k_odo: float, k_meas: float, bias_sd: float | None = None, bias_corr: float | None = None):
+    """The noise model with its odometry sds (fractions and floors) x k_odo and its sighting sds x k_meas; with
+    ``bias_sd`` / ``bias_corr`` also the correlated odometry bias of ``models.odometry_bias`` set to them."""
+    out = replace(noise, rot_frac=noise.rot_frac * k_odo, trans_frac=noise.trans_frac * k_odo,
+                  rot_floor=noise.rot_floor * k_odo, trans_floor=noise.trans_floor * k_odo,
+                  meas_pos_sd=noise.meas_pos_sd * k_meas, meas_ang_sd=noise.meas_ang_sd * k_meas)
+    if bias_sd is not None:
+        out = replace(out, odo_bias_sd=float(bias_sd), odo_bias_corr=float(bias_corr or 0.0))
+    return out
 
 
-def noise_evidence_grid(log, noise, k_odo, k_meas, map_steps: int = 2000) -> dict:
+def noise_evidence_grid(log, noise, k_odo, k_meas, map_steps: int = 2000, bias=None) -> dict:
     """The Laplace log evidence (:func:`robot_laplace.laplace_log_evidence`) of ``log`` under ``noise`` scaled by
     every pair of factors (``scaled_noise``): {"log_evidence": {"k_odo,k_meas": value}, "best": [k_odo, k_meas],
-    "best_minus_given": nats of the best over the unscaled model}.  No truth is used."""
+    "best_minus_given": nats of the best over the unscaled model}.  bias: optional ``[(sd, corr), ...]`` of the
+    correlated odometry bias, crossed with the factors (keys and ``best`` then carry ``sd, corr`` too; ``(0, 0)``
+    is the white model).  No truth is used."""
     from .robot import model_of
     from .robot_laplace import laplace_log_evidence
     from .robot_map import map_estimate
 
+    points = [(ko, km) for ko in k_odo for km in k_meas]
+    if bias is not None:
+        points = [p + (float(sd), float(rho)) for p in points for sd, rho in bias]
     grid = {}
-    for ko in k_odo:
-        for km in k_meas:
-            model = model_of(log, scaled_noise(noise, ko, km))
-            grid[f"{ko:g},{km:g}"] = laplace_log_evidence(model, map_estimate(model, "lbfgs", map_steps).increments)
+    for p in points:
+        model = model_of(log, scaled_noise(noise, *p))
+        grid[",".join(f"{x:g}" for x in p)] = laplace_log_evidence(model, map_estimate(model, "lbfgs",
+                                                                                       map_steps).increments)
     best = max(grid, key=grid.get)
+    given = ",".join(["1", "1"] + (["0", "0"] if bias is not None else []))
     return {"log_evidence": grid, "best": [float(x) for x in best.split(",")],
-            "best_minus_given": grid[best] - grid.get("1,1", float("nan"))}
+            "best_minus_given": grid[best] - grid.get(given, float("nan"))}

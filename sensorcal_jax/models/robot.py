@@ -82,17 +82,28 @@ class NoiseModel:
     trans_floor: float = 1e-3
     meas_pos_sd: float = 0.10
     meas_ang_sd: float = 0.025
+    odo_bias_sd: float = 0.0  # sd of a slowly varying odometry bias, in units of each step's sd (0: white noise)
+    odo_bias_corr: float = 0.0  # its correlation from one step to the next (models.odometry_bias)
 
     def __post_init__(self):
         for f in fields(self):
             v = getattr(self, f.name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
                 raise ValueError(f"noise.{f.name} must be a finite number, got {v!r}")
-            if f.name.endswith("_frac") and v < 0:
-                raise ValueError(f"noise.{f.name} must be >= 0, got {v}")
-            if not f.name.endswith("_frac") and v <= 0:
+            if f.name.endswith("_frac") or f.name == "odo_bias_sd":
+                if v < 0:
+                    raise ValueError(f"noise.{f.name} must be >= 0, got {v}")
+            elif f.name == "odo_bias_corr":
+                if not 0.0 <= v < 1.0:
+                    raise ValueError(f"noise.{f.name} must be in [0, 1), got {v}")
+            elif v <= 0:
                 raise ValueError(f"noise.{f.name} must be > 0, got {v}")
             object.__setattr__(self, f.name, float(v))
+
+    @property
+    def correlated(self) -> bool:
+        """Whether the odometry noise has the slowly varying bias (``odo_bias_sd > 0``)."""
+        return self.odo_bias_sd > 0.0
 
     @classmethod
     def table7_1(cls, level: str, rot_floor: float = 1e-3, trans_floor: float = 1e-3) -> "NoiseModel":
@@ -131,6 +142,7 @@ class RobotModel:
     meas_sd: jax.Array  # (2,) pos_sd, ang_sd
     n_sensors: int
     kind: str
+    odo_bias: jax.Array | None = None  # (T, 3) filter constants of a correlated odometry noise (odometry_bias)
 
     @property
     def n_steps(self) -> int:
@@ -139,7 +151,7 @@ class RobotModel:
 
 jax.tree_util.register_dataclass(
     RobotModel, data_fields=["odometry", "odometry_sd", "step", "sensor", "z", "p_local", "info_local",
-                             "logdet_local", "meas_sd"], meta_fields=["n_sensors", "kind"])
+                             "logdet_local", "meas_sd", "odo_bias"], meta_fields=["n_sensors", "kind"])
 
 
 def prepare(odometry, step, sensor, z, kind: str, n_sensors: int, noise: NoiseModel, dtype=jnp.float32) -> RobotModel:
@@ -164,8 +176,13 @@ def prepare(odometry, step, sensor, z, kind: str, n_sensors: int, noise: NoiseMo
     if kind == "range_bearing":  # density of (r, b) = Cartesian density * r: fold the Jacobian into the constant
         logdet = logdet - 2.0 * np.log(z[:, 0])
     c = lambda a: jnp.asarray(a, dtype)
+    bias = None
+    if noise.correlated:
+        from .odometry_bias import filter_constants
+
+        bias = c(filter_constants(len(u), noise.odo_bias_sd, noise.odo_bias_corr))
     return RobotModel(c(u), c(noise.odometry_sd(u)), jnp.asarray(step, jnp.int32), jnp.asarray(sensor, jnp.int32),
-                      c(z), c(p), c(info), c(logdet), c([sd_pos, sd_ang]), int(n_sensors), kind)
+                      c(z), c(p), c(info), c(logdet), c([sd_pos, sd_ang]), int(n_sensors), kind, bias)
 
 
 def wrap(a):
@@ -213,13 +230,18 @@ def _bcast(a, ref):
 
 
 def odometry_logdensity(inc, model: RobotModel):
-    """sum_t log N(u_t; inc_t, sd_t^2) over every component, (*chains,)."""
+    """sum_t log N(u_t; inc_t, sd_t^2) over every component, (*chains,); with a correlated odometry noise
+    (``model.odo_bias``) the residuals of each component are one Gaussian series (``models.odometry_bias``)."""
     u, sd = _bcast(model.odometry, inc), _bcast(model.odometry_sd, inc)
     diff = inc - u
     d = inc.shape[1]
     is_rot = jnp.array([True, False, True][:d]).reshape((1, d) + (1,) * (inc.ndim - 2))
     diff = jnp.where(is_rot, wrap(diff), diff)
     r = diff / sd
+    if model.odo_bias is not None:
+        from .odometry_bias import ar_logdensity
+
+        return ar_logdensity(r, model.odo_bias) - jnp.sum(jnp.log(sd), axis=(0, 1))
     return jnp.sum(-0.5 * r * r - jnp.log(sd) - 0.5 * _LOG2PI, axis=(0, 1))
 
 

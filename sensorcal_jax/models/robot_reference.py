@@ -120,6 +120,8 @@ def odometry_logdensity(inc, odometry, noise):
     inc = np.asarray(inc, float)
     u = np.asarray(odometry, float)
     sd = odometry_sd(u, noise)
+    if getattr(noise, "odo_bias_sd", 0.0) > 0.0:
+        return _correlated_odometry_logdensity(inc, u, sd, noise.odo_bias_sd, noise.odo_bias_corr)
     out = np.zeros(inc.shape[2:])
     for t in range(u.shape[0]):
         for j in range(u.shape[1]):
@@ -127,6 +129,25 @@ def odometry_logdensity(inc, odometry, noise):
             if j != 1:
                 r = wrap(r)
             out = out + _normal_logpdf(r, sd[t, j])
+    return out
+
+
+def _correlated_odometry_logdensity(inc, u, sd, sigma, rho):
+    """Each component's standardized residuals r ~ N(0, I + sigma^2 rho^|i-k|) (``models.odometry_bias``),
+    by the dense covariance: log N(r; 0, C) - sum log sd."""
+    T, d = u.shape
+    lag = np.abs(np.subtract.outer(np.arange(T), np.arange(T)))
+    C = np.eye(T) + sigma * sigma * rho ** lag
+    sign, logdet = np.linalg.slogdet(C)
+    Ci = np.linalg.inv(C)
+    out = np.zeros(inc.shape[2:])
+    for c in np.ndindex(*inc.shape[2:]):
+        total = 0.0
+        for j in range(d):
+            r = np.array([(wrap(inc[t, j][c] - u[t, j]) if j != 1 else inc[t, j][c] - u[t, j]) for t in range(T)])
+            r = r / sd[:, j]
+            total += -0.5 * (r @ Ci @ r) - 0.5 * logdet - 0.5 * T * math.log(2 * math.pi) - np.sum(np.log(sd[:, j]))
+        out[c] = total
     return out
 
 
