@@ -70,6 +70,13 @@ def _defaults():
         # each: {method, metric (mean_hamming | needed_mean), cell: {key: value}, max: x} or
         #       {method, metric, less: {key: value}, than: {key: value}} (metric of the first cell < the second's)
         "targets": [],
+        # the Ch.8 §2 warm start: Ch.3 configs whose simulated sets (configs/topology/*.yaml, their own data and
+        # inference sections) are run twice, from the uniform start and from the ordering estimate
+        "warm_start": {"level_one_config": None, "level_one_trials": None, "level_two_config": None,
+                       "level_two_trials": 1},
+        # solver wall time on one long simulated sequence (sensorcal_jax.topology.ordering_bench); null: no bench
+        "bench": {"n_observations": None, "n_nodes": 20, "n_edges": 40, "n_agents": 4,
+                  "methods": ["greedy", "threshold", "nico"], "repeats": 3, "greedy_max_s": None},
         "output": {"plots": True},
     }
 
@@ -128,6 +135,24 @@ def resolve_config(raw: dict) -> dict:
     h = cfg["needed"]["hamming_max"]
     if h is not None and ("data.n_observations" not in sw or not _int(h, 0)):
         raise ConfigError("config: needed.hamming_max must be an integer >= 0 and needs sweep.data.n_observations")
+    ws = cfg["warm_start"]
+    for k in ("level_one_config", "level_two_config"):
+        if ws[k] is not None and not isinstance(ws[k], str):
+            raise ConfigError(f"config: warm_start.{k} must be a path to a configs/topology YAML, got {ws[k]!r}")
+    if ws["level_one_trials"] is not None and not _int(ws["level_one_trials"], 1):
+        raise ConfigError(f"config: warm_start.level_one_trials must be null or an integer >= 1, got "
+                          f"{ws['level_one_trials']!r}")
+    if not _int(ws["level_two_trials"], 1):
+        raise ConfigError(f"config: warm_start.level_two_trials must be an integer >= 1, got {ws['level_two_trials']!r}")
+    if (ws["level_one_config"] or ws["level_two_config"]) and (cfg["sweep"] or d["file"] is not None):
+        raise ConfigError("config: warm_start runs the Ch.3 configs' own data; no sweep or data.file with it")
+    b = cfg["bench"]
+    if b["n_observations"] is not None:
+        for k, lo in (("n_observations", 2), ("n_nodes", 2), ("n_edges", 1), ("n_agents", 1), ("repeats", 1)):
+            if not _int(b[k], lo):
+                raise ConfigError(f"config: bench.{k} must be an integer >= {lo}, got {b[k]!r}")
+        if not isinstance(b["methods"], list) or any(x not in _METHODS for x in b["methods"]):
+            raise ConfigError(f"config: bench.methods must be a list of names from {list(_METHODS)}")
     if not isinstance(cfg["targets"], list):
         raise ConfigError(f"config: targets must be a list, got {cfg['targets']!r}")
     for i, t in enumerate(cfg["targets"]):
@@ -323,6 +348,71 @@ def _checks(cfg, summary):
     return checks
 
 
+# -- warm start (Ch.8 §2) -------------------------------------------------------------------------------------------
+def _topology_cfg(path, trials=None):
+    import experiments.topology as T
+
+    from experiments._config import load_config
+
+    raw = load_config(path)
+    if trials is not None:
+        raw["trials"] = min(int(trials), int(raw.get("trials", 1)))
+    return T, T.resolve_config(raw)
+
+
+def _run_warm(cfg, progress):
+    """Both starts on every set of the Level-One config (its N and ln SSL) and on the first
+    ``level_two_trials`` sets of the Level-Two config (its grid)."""
+    from sensorcal_jax.topology.ordering_warm import compare_level_one, compare_level_two, paired
+
+    ws, out = cfg["warm_start"], {}
+    if ws["level_one_config"]:
+        T, tc = _topology_cfg(ws["level_one_config"], ws["level_one_trials"])
+        inf = tc["inference"]
+        if inf["n_agents"] is None or inf["ln_ssl"] is None:
+            raise ConfigError(f"config: warm_start.level_one_config {ws['level_one_config']!r} must give "
+                              f"inference.n_agents and inference.ln_ssl")
+        settings = T.mcem_settings(inf)
+        ev0, g0, _ = T._world(tc, 0)
+        from sensorcal_jax.topology import infer_topology
+
+        infer_topology(ev0, int(inf["n_agents"]), float(inf["ln_ssl"]), settings, tc["seed"], max_iter=1)  # compile
+        rows = []
+        for t in range(tc["trials"]):
+            ev, g, _ = (ev0, g0, None) if t == 0 else T._world(tc, t)
+            rows.append(compare_level_one(ev, int(inf["n_agents"]), float(inf["ln_ssl"]), settings,
+                                          tc["seed"] + t, g))
+            if progress:
+                c, w = rows[-1]["cold"], rows[-1]["warm"]
+                print(f"  level one trial {t}: iterations {c['n_iterations']} -> {w['n_iterations']}, "
+                      f"{c['wall_time_s']:.1f} -> {w['wall_time_s']:.1f} s, Hamming {c['hamming_edges']} -> "
+                      f"{w['hamming_edges']}", flush=True)
+        agg = {k: paired([r["cold"][k] for r in rows], [r["warm"][k] for r in rows])
+               for k in ("n_iterations", "proposals", "total_sweeps", "wall_time_s", "hamming_edges", "err_a")}
+        agg["warm_hamming_no_worse_fraction"] = float(np.mean([r["warm"]["hamming_edges"] <= r["cold"]["hamming_edges"]
+                                                               for r in rows]))
+        agg["converged"] = {"cold": int(sum(r["cold"]["converged"] for r in rows)),
+                            "warm": int(sum(r["warm"]["converged"] for r in rows))}
+        out["level_one"] = {"config": ws["level_one_config"], "trials": len(rows), "aggregate": agg, "per_trial": rows}
+    if ws["level_two_config"]:
+        T, tc = _topology_cfg(ws["level_two_config"], ws["level_two_trials"])
+        inf = tc["inference"]
+        settings = T.mcem_settings(inf)
+        shaping = {k: inf[k] for k in T._LEVEL_TWO_KEYS}
+        rows = []
+        for t in range(tc["trials"]):
+            ev, g, _ = T._world(tc, t)
+            if t == 0:  # compile every N's programs first, so that neither start pays for it
+                from sensorcal_jax.topology import level_two
+
+                level_two(ev, inf["n_agents_grid"], [float(v) for v in inf["ln_ssl_grid"]][:1], settings,
+                          tc["seed"], max_iter=1, keep_results=False)
+            rows.append(compare_level_two(ev, inf["n_agents_grid"], [float(v) for v in inf["ln_ssl_grid"]], settings,
+                                          tc["seed"] + t, g, **shaping))
+        out["level_two"] = {"config": ws["level_two_config"], "trials": len(rows), "per_trial": rows}
+    return out
+
+
 # -- figures ------------------------------------------------------------------------------------------------------
 def _plot_sweep(cfg, summary, path):
     import matplotlib.pyplot as plt
@@ -370,6 +460,25 @@ def run(cfg: dict, out_dir: str, progress: bool = True) -> dict:
     with open(os.path.join(out_dir, "config.resolved.yaml"), "w") as f:
         yaml.safe_dump(cfg, f, sort_keys=False)
     t0 = time.perf_counter()
+    if cfg["bench"]["n_observations"] is not None:
+        from sensorcal_jax.topology.ordering_bench import bench_ordering
+
+        b = {k: v for k, v in cfg["bench"].items() if k != "greedy_max_s"}
+        summary = {"config_name": cfg["name"], "bench": bench_ordering(**b, seed=cfg["seed"])}
+        lim = cfg["bench"]["greedy_max_s"]
+        if lim is not None and "greedy" in summary["bench"]["methods"]:
+            v = summary["bench"]["methods"]["greedy"]["best_s"]
+            summary["checks"] = {"greedy_wall_time": {"value": v, "target": f"< {lim} s", "pass": bool(v < lim)}}
+        summary["wall_time_s"] = time.perf_counter() - t0
+        with open(os.path.join(out_dir, "summary.json"), "w") as f:
+            json.dump(summary, f, indent=1, default=json_default)
+        return summary
+    if cfg["warm_start"]["level_one_config"] or cfg["warm_start"]["level_two_config"]:
+        summary = {"config_name": cfg["name"], "warm_start": _run_warm(cfg, progress)}
+        summary["wall_time_s"] = time.perf_counter() - t0
+        with open(os.path.join(out_dir, "summary.json"), "w") as f:
+            json.dump(summary, f, indent=1, default=json_default)
+        return summary
     if cfg["data"]["file"] is not None:
         rec, res, g, pos, body = _run_file(cfg, out_dir)
     else:
@@ -395,6 +504,25 @@ def run(cfg: dict, out_dir: str, progress: bool = True) -> dict:
 
 def _report(summary, out):
     print(f"wrote {out}: {summary['wall_time_s']:.1f} s")
+    if "bench" in summary:
+        b = summary["bench"]
+        print(f"  {b['n_observations']} observations, {b['n_nodes']} nodes, N = {b['n_agents']} "
+              f"(simulation {b['simulate_s']:.1f} s, not counted)")
+        for m, x in b["methods"].items():
+            print(f"  {m}: {x['best_s']:.2f} s (best of {len(x['times_s'])}), Hamming {x['hamming']}")
+    ws = summary.get("warm_start", {})
+    if "level_one" in ws:
+        a = ws["level_one"]["aggregate"]
+        for k in ("n_iterations", "proposals", "wall_time_s", "hamming_edges"):
+            print(f"  level one {k}: uniform {a[k]['cold_mean']:.4g}, ordering start {a[k]['warm_mean']:.4g} "
+                  f"(paired diff {a[k]['diff_mean']:.4g} +- {a[k]['diff_se']:.2g})")
+        print(f"  ordering start no worse in Hamming on {a['warm_hamming_no_worse_fraction']:.0%} of the sets")
+    for t, r in enumerate(ws.get("level_two", {}).get("per_trial", [])):
+        for name in ("cold", "warm"):
+            x = r[name]
+            print(f"  level two set {t} {name}: {x['total_iterations']} iterations, {x['total_proposals']} proposals, "
+                  f"{x['wall_time_s']:.1f} s, best N {x['best_n_agents']} ln SSL {x['best_ln_ssl']:g}, "
+                  f"Hamming {x['best'].get('hamming_edges')}")
     if "file" in summary:
         for m, s in summary["methods"].items():
             print(f"  {m}: N = {s['n_agents']}{' (searched)' if s['searched'] else ''}, {s['n_edges']} edges, "

@@ -120,3 +120,36 @@ def test_bad_configs_exit_2(tmp_path, capsys, cfg, match):
     assert main([str(p), "--out", str(tmp_path / "o"), "--quiet"]) == 2
     err = capsys.readouterr().err
     assert match in err, err
+
+
+def test_bench_mode(tmp_path, capsys):
+    from experiments.ordering import main
+
+    p = tmp_path / "b.yaml"
+    p.write_text(yaml.safe_dump({"name": "b", "bench": {"n_observations": 5000, "n_nodes": 6, "n_edges": 8,
+                                                         "n_agents": 2, "repeats": 2, "greedy_max_s": 60.0}}))
+    assert main([str(p), "--out", str(tmp_path / "o"), "--quiet"]) == 0
+    s = json.loads((tmp_path / "o" / "summary.json").read_text())
+    b = s["bench"]
+    assert set(b["methods"]) == {"greedy", "threshold", "nico"} and len(b["methods"]["greedy"]["times_s"]) == 2
+    assert s["checks"]["greedy_wall_time"]["pass"]
+
+
+@pytest.mark.slow
+def test_warm_start_mode(tmp_path):
+    l2 = tmp_path / "l2.yaml"
+    l2.write_text(yaml.safe_dump({"name": "l2", "seed": 1, "trials": 1,
+                                  "data": {"n_nodes": 6, "edge_ratio": 1.5, "n_agents": 2, "n_observations": 1000},
+                                  "inference": {"n_agents_grid": [2, 3], "ln_ssl_grid": [-10.0], "K": 6,
+                                                "max_iter": 4}}))
+    cfg = tmp_path / "w.yaml"
+    cfg.write_text(yaml.safe_dump({"name": "w", "warm_start": {"level_one_config": "configs/topology/quick.yaml",
+                                                               "level_two_config": str(l2)}}))
+    p = _run([str(cfg), "--out", str(tmp_path / "o")])
+    assert p.returncode == 0, p.stderr
+    ws = json.loads((tmp_path / "o" / "summary.json").read_text())["warm_start"]
+    assert ws["level_one"]["trials"] == 2 and len(ws["level_one"]["per_trial"]) == 2
+    for r in ws["level_one"]["per_trial"]:
+        assert r["cold"]["n_iterations"] >= 1 and r["warm"]["n_iterations"] >= 1
+    lt = ws["level_two"]["per_trial"][0]
+    assert lt["cold"]["n_cells"] == lt["warm"]["n_cells"] == 2
