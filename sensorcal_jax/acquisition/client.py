@@ -16,6 +16,10 @@ live in memory only (lost if the client process dies) and sequence numbers
 start at the current time in microseconds, which keeps them unique across
 restarts too.
 
+An event the server refuses for good (``ERR ... (event <sensor> <seq> not stored)``,
+e.g. an age above the server's ``--max-age``) is dropped from the outbox with a
+warning and counted in ``stats["refused"]``: resending it would be refused again.
+
 The outbox commits with ``synchronous=NORMAL``: it survives the client process
 being killed, but not necessarily a power cut of the sensor's computer.
 """
@@ -31,7 +35,7 @@ import sys
 import threading
 import time
 
-from .protocol import MAX_IMAGE_BYTES, format_event, format_hello
+from .protocol import MAX_IMAGE_BYTES, format_event, format_hello, refused_event
 from .sink import validate_event, validate_sensor_label
 
 __all__ = ["EventClient", "Outbox", "AuthError", "main"]
@@ -142,7 +146,7 @@ class EventClient:
         self.latencies: list[float] = []
         self.acked_keys: set[tuple[str, int]] | None = set() if record_latency else None
         self.stats = dict(submitted=0, sent=0, resent=0, acked=0, reconnects=0, errors=0, connected=False,
-                          last_error=None, auth_failed=False)
+                          last_error=None, auth_failed=False, refused=0)
         for sensor, seq, t in self.outbox.load_pending():
             self._pending[(sensor, seq)] = t
         if self._pending:
@@ -267,6 +271,12 @@ class EventClient:
                             self.stats["errors"] += 1
                             self.stats["last_error"] = line.decode("ascii", "replace").strip()
                             log.warning("server said %s", self.stats["last_error"])
+                            key = refused_event(line)
+                            if key is not None and key in self._pending:  # refused for good: a resend
+                                del self._pending[key]  # would be refused again (e.g. too old)
+                                self._inflight.pop(key, None)
+                                self.stats["refused"] += 1
+                                done.append(key)
                     self._cv.notify_all()
                 # outside the lock: the outbox may lag the in-memory state by one
                 # batch; at worst an acknowledged event is resent after a crash

@@ -51,6 +51,11 @@ def write_events_file(path: str | os.PathLike, rows: Iterable[tuple[float, str]]
     reader never sees half a file.  Returns the number of rows.
     """
     path = os.fspath(path)
+    d = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(d):
+        raise ValueError(f"cannot write {path!r}: directory {d!r} does not exist")
+    if os.path.isdir(path):
+        raise ValueError(f"cannot write {path!r}: it is a directory")
     tmp = path + ".tmp"
     n = 0
     try:

@@ -30,11 +30,17 @@ Fields:
   sensor's lifetime (clients keep the counter in their outbox file).  An event's
   identity is ``(sensor, seq)``: a resend after a reconnect is stored once.
 - ``age`` is the number of seconds between the detection and the moment the
-  line was sent, measured on the client's clock (finite, ``>= 0``).  The server
+  line was sent, measured on the client's clock (finite, ``>= 0`` and at most the
+  server's ``max_age``, default :data:`DEFAULT_MAX_AGE` = one week: a larger one is
+  a client clock or unit error, and the event would be stored decades in the past).  The server
   stamps the event ``t = t_receipt - age`` on its own clock.  This keeps the
   server the single time base (thesis Ch.3 §5.1: events are time-stamped by the
   server) and still gives correct times to events a client buffered while the
   server was down; only the client clock's *rate* matters, never its offset.
+
+An ``EV`` whose sensor and seq parse but whose age is refused gets
+``ERR bad-field <text> (event <sensor> <seq> not stored)``: the client can drop that
+event from its outbox, since a resend would be refused again.
 
 The server sends ``ACK`` only after the event is committed to disk (SQLite
 WAL, ``synchronous=FULL``), so an acknowledged event survives the server being
@@ -61,12 +67,17 @@ __all__ = [
     "format_hello",
     "validate_token",
     "LABEL_RE",
+    "DEFAULT_MAX_AGE",
+    "refused_event",
 ]
 
 PROTOCOL_VERSION = 1
 MAX_LINE = 512
 MAX_IMAGE_BYTES = 256 * 1024
 MAX_SEQ = 2**63
+DEFAULT_MAX_AGE = 7 * 86400.0  # seconds: one week
+_LABEL_RULE = "1-64 characters from A-Z a-z 0-9 _ . : -"
+_REFUSED_RE = re.compile(r"\(event (\S+) (\d+) not stored\)\s*$")
 LABEL_RE = re.compile(r"^[A-Za-z0-9_.:\-]{1,64}$")
 _TOKEN_RE = re.compile(r"^[\x21-\x7e]{1,256}$")
 
@@ -105,25 +116,36 @@ class Simple:
     verb: str  # PING or BYE
 
 
-def _label(s: str, what: str) -> str:
+def _label(s: str, what: str, code: str = "bad-field") -> str:
     if not LABEL_RE.match(s):
-        raise ProtocolError("bad-field", f"{what} {s[:70]!r} is not a valid label")
+        raise ProtocolError(code, f"{what} {s[:70]!r} is not a valid label ({_LABEL_RULE})")
     return s
 
 
+def _digits(s: str) -> bool:
+    return s.isascii() and s.isdigit()
+
+
 def _seq(s: str) -> int:
-    if not s.isdigit() or len(s) > 19:
+    if not _digits(s):
         raise ProtocolError("bad-field", f"seq {s[:30]!r} is not a non-negative integer")
-    v = int(s)
-    if v >= MAX_SEQ:
-        raise ProtocolError("bad-field", f"seq {s[:30]!r} is out of range")
-    return v
+    if len(s) > 19 or int(s) >= MAX_SEQ:
+        raise ProtocolError("bad-field", f"seq {s[:30]!r} exceeds the limit {MAX_SEQ - 1} (2**63 - 1)")
+    return int(s)
 
 
-def parse_client_line(raw: bytes):
+def refused_event(line: bytes | str) -> tuple[str, int] | None:
+    """``(sensor, seq)`` of the event an ``ERR ... (event S Q not stored)`` line refuses, else None."""
+    text = line.decode("ascii", "replace") if isinstance(line, bytes) else line
+    m = _REFUSED_RE.search(text) if text.startswith("ERR ") else None
+    return None if m is None else (m.group(1), int(m.group(2)))
+
+
+def parse_client_line(raw: bytes, max_age: float | None = DEFAULT_MAX_AGE):
     """Decode one client line (without its ``\\n``) into a message object.
 
-    Raises :class:`ProtocolError` with a code for anything malformed.
+    Raises :class:`ProtocolError` with a code for anything malformed; an EV age above
+    ``max_age`` seconds (None: no bound) is refused naming the event.
     """
     if raw.endswith(b"\r"):
         raw = raw[:-1]
@@ -138,30 +160,35 @@ def parse_client_line(raw: bytes):
             raise ProtocolError("bad-syntax", "EV needs: EV <sensor> <seq> <age>")
         sensor = _label(parts[1], "sensor")
         seq = _seq(parts[2])
+        which = f"(event {sensor} {seq} not stored)"
         try:
             age = float(parts[3])
         except ValueError:
-            raise ProtocolError("bad-field", f"age {parts[3][:30]!r} is not a number") from None
+            raise ProtocolError("bad-field", f"age {parts[3][:30]!r} is not a number {which}") from None
         if not math.isfinite(age) or age < 0:
-            raise ProtocolError("bad-field", f"age {parts[3][:30]!r} must be finite and >= 0")
+            raise ProtocolError("bad-field", f"age {parts[3][:30]!r} must be finite and >= 0 {which}")
+        if max_age is not None and age > max_age:
+            raise ProtocolError("bad-field", f"age {parts[3][:30]!r} exceeds the limit of {max_age:g} s "
+                                             f"(the server's --max-age) {which}")
         return Event(sensor, seq, age)
     if verb == "HELLO":
         if len(parts) != 3:
             raise ProtocolError("bad-syntax", "HELLO needs: HELLO <client_id> <token>")
         cid = _label(parts[1], "client_id")
         if not _TOKEN_RE.match(parts[2]):
-            raise ProtocolError("bad-field", "token must be 1-256 printable characters")
+            raise ProtocolError("bad-field", "token must be 1-256 printable characters without spaces")
         return Hello(cid, parts[2])
     if verb == "IMG":
         if len(parts) != 4:
             raise ProtocolError("bad-syntax", "IMG needs: IMG <sensor> <seq> <nbytes>")
         sensor = _label(parts[1], "sensor")
         seq = _seq(parts[2])
-        if not parts[3].isdigit() or len(parts[3]) > 9:
-            raise ProtocolError("bad-field", "nbytes must be a non-negative integer")
+        if not _digits(parts[3]):
+            raise ProtocolError("bad-field", f"nbytes {parts[3][:30]!r} is not a non-negative integer")
+        if len(parts[3]) > 9 or int(parts[3]) > MAX_IMAGE_BYTES:
+            raise ProtocolError("too-large", f"snapshot of {parts[3][:30]} bytes exceeds the limit of "
+                                             f"{MAX_IMAGE_BYTES} bytes")
         n = int(parts[3])
-        if n > MAX_IMAGE_BYTES:
-            raise ProtocolError("too-large", f"snapshot of {n} bytes exceeds {MAX_IMAGE_BYTES}")
         return Image(sensor, seq, n)
     if verb in ("PING", "BYE") and len(parts) == 1:
         return Simple(verb)

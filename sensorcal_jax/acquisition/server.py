@@ -23,6 +23,13 @@ The wire protocol is in :mod:`sensorcal_jax.acquisition.protocol`, the storage i
   client silent for ``idle_timeout`` seconds (a half-open connection), is closed.
   A client that disconnects in the middle of a line loses only that partial line,
   which was never acknowledged, so it resends it.
+- Bad input: an ``EV`` whose age exceeds ``max_age`` (default one week, ``--max-age``) gets
+  ``ERR bad-field`` naming the event and is not stored.  Every refusal and close is logged
+  (auth at WARNING, closes for too many errors / oversize lines / idle at INFO, each bad
+  line at DEBUG with ``-v``).
+- One server per database: the store holds an exclusive lock (``<db>.lock``) while it is
+  open, so a second ``serve`` on the same ``--db`` is refused, and ``status`` reports a
+  server as running only while that lock is held (a killed server releases it).
 - Listens on 127.0.0.1 unless told otherwise.
 """
 
@@ -41,6 +48,7 @@ import time
 from typing import Callable
 
 from .protocol import (
+    DEFAULT_MAX_AGE,
     MAX_LINE,
     PROTOCOL_VERSION,
     Event,
@@ -167,14 +175,17 @@ class EventServer:
         hello_timeout: float = 10.0,
         idle_timeout: float = 300.0,
         max_errors: int = 20,
+        max_age: float | None = DEFAULT_MAX_AGE,
     ):
         if not isinstance(token, str) or not token or any(c.isspace() for c in token):
             raise ValueError("token must be a non-empty string without whitespace")
         if not (0 <= int(port) < 65536):
             raise ValueError(f"port {port!r} is out of range")
-        for name, v in (("hello_timeout", hello_timeout), ("idle_timeout", idle_timeout)):
+        for name, v in (("hello_timeout", hello_timeout), ("idle_timeout", idle_timeout)) + (
+                (("max_age", max_age),) if max_age is not None else ()):
             if not v > 0:
                 raise ValueError(f"{name} must be > 0, got {v!r}")
+        self.max_age = None if max_age is None else float(max_age)
         self.db_path = os.fspath(db_path)
         self.token = token
         self.host = host
@@ -259,14 +270,14 @@ class EventServer:
             await self._session(reader, writer, client_id)
         except asyncio.TimeoutError:  # (a subclass of OSError: must come first)
             self.stats["closed_idle"] += 1
+            limit = self.hello_timeout if client_id is None else self.idle_timeout
+            log.info("closed idle connection from %s (client %s): silent for %g s", peer, client_id, limit)
             await self._send_close(writer, b"ERR timeout connection idle\n")
         except (ConnectionError, OSError, asyncio.IncompleteReadError):
             pass  # the client went away (mid-snapshot too): nothing unacknowledged is lost
-        except asyncio.LimitOverrunError:
+        except (asyncio.LimitOverrunError, ValueError):  # ValueError: the limit exceeded mid-line
             self.stats["closed_oversize"] += 1
-            await self._send_close(writer, b"ERR line-too-long lines are limited to %d bytes\n" % MAX_LINE)
-        except ValueError:  # StreamReader raises ValueError when the limit is exceeded mid-line
-            self.stats["closed_oversize"] += 1
+            log.info("closed connection from %s (client %s): a line over %d bytes", peer, client_id, MAX_LINE)
             await self._send_close(writer, b"ERR line-too-long lines are limited to %d bytes\n" % MAX_LINE)
         finally:
             self._conns.discard(writer)
@@ -290,18 +301,23 @@ class EventServer:
         if raw is None:
             return None
         try:
-            msg = parse_client_line(raw)
+            msg = parse_client_line(raw, self.max_age)
         except ProtocolError as e:
             msg = e
         if not isinstance(msg, Hello) or not hmac.compare_digest(msg.token.encode(), self.token.encode()):
             self.stats["rejected"] += 1
             cid = msg.client_id if isinstance(msg, Hello) else None
-            log.warning("rejected connection from %s (client %s): %s", peer, cid,
-                        "wrong token" if isinstance(msg, Hello) else "no HELLO")
+            if isinstance(msg, Hello):
+                why = "wrong token"
+            elif isinstance(msg, ProtocolError) and raw.startswith(b"HELLO "):
+                why = f"bad HELLO: {msg.message}"  # the id or the token's form: say which
+            else:
+                why = "the first line must be HELLO <client_id> <token>"
+            log.warning("rejected connection from %s (client %s): %s", peer, cid, why)
             if cid is not None and self._writer is not None:
                 now = time.time()
                 self._writer.submit_call(lambda s: s.client_rejected(cid, peer, now))
-            await self._send_close(writer, b"ERR auth HELLO with a valid token required\n")
+            await self._send_close(writer, b"ERR auth %s\n" % why.encode("ascii", "replace"))
             return None
         now = time.time()
         self._writer.submit_call(lambda s: s.client_connected(msg.client_id, peer, now))
@@ -345,13 +361,16 @@ class EventServer:
                 return
             t_recv = time.time()
             try:
-                msg = parse_client_line(raw)
+                msg = parse_client_line(raw, self.max_age)
             except ProtocolError as e:
                 errors += 1
                 self.stats["bad_lines"] += 1
+                log.debug("client %s: bad line %r: %s", client_id, raw[:80], e)
                 if errors > self.max_errors:
                     self.stats["closed_errors"] += 1
-                    await self._send_close(writer, b"ERR too-many-errors closing\n")
+                    log.info("closed connection of client %s: more than %d bad lines", client_id, self.max_errors)
+                    await self._send_close(writer, b"ERR too-many-errors more than %d bad lines on this "
+                                                   b"connection (the limit), closing\n" % self.max_errors)
                     return
                 writer.write(b"ERR %s %s\n" % (e.code.encode(), e.message.encode("ascii", "replace")))
                 await writer.drain()
@@ -468,7 +487,8 @@ def _cmd_serve(a) -> int:
     if a.host not in ("127.0.0.1", "localhost", "::1"):
         log.warning("listening on %s: reachable from other machines", a.host)
     srv = EventServer(a.db, token, host=a.host, port=a.port, snapshot_dir=a.snapshot_dir,
-                      hello_timeout=a.hello_timeout, idle_timeout=a.idle_timeout)
+                      hello_timeout=a.hello_timeout, idle_timeout=a.idle_timeout,
+                      max_age=None if a.max_age == 0 else a.max_age)
 
     async def main_async():
         await srv.start()
@@ -550,7 +570,10 @@ def main(argv=None) -> int:
     p.add_argument("--snapshot-dir", help="store low-resolution snapshots sent by cameras here")
     p.add_argument("--hello-timeout", type=float, default=10.0)
     p.add_argument("--idle-timeout", type=float, default=300.0, help="close clients silent this long (half-open)")
-    p.add_argument("-v", "--verbose", action="store_true")
+    p.add_argument("--max-age", type=float, default=DEFAULT_MAX_AGE,
+                   help=f"refuse events older than this many seconds (default {DEFAULT_MAX_AGE:g}: one week; "
+                        "0 = no bound)")
+    p.add_argument("-v", "--verbose", action="store_true", help="log every bad line too (DEBUG)")
     p.set_defaults(fn=_cmd_serve)
     p = sub.add_parser("status", help="clients, events per sensor, last seen")
     p.add_argument("--db", required=True)
@@ -570,8 +593,8 @@ def main(argv=None) -> int:
     p.add_argument("--duration", type=float, help="with --follow: stop after this many seconds")
     p.set_defaults(fn=_cmd_tail)
     a = ap.parse_args(argv)
-    logging.basicConfig(level=logging.INFO if getattr(a, "verbose", False) or a.cmd == "serve" else logging.WARNING,
-                        format="%(asctime)s %(levelname)s %(message)s")
+    level = logging.DEBUG if getattr(a, "verbose", False) else logging.INFO if a.cmd == "serve" else logging.WARNING
+    logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(message)s")
     return run_main(a.fn, a)
 
 

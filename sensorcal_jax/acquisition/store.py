@@ -17,19 +17,31 @@ Schema (version 1)::
 
 ``t`` is the detection time on the server's clock (receipt time minus the age the
 client reported), ``t_recv`` the receipt time; both are seconds since the epoch.
+
+One writer per database: :class:`EventStore` takes an exclusive ``flock`` on
+``<db>.lock`` (holding the writer's pid) for as long as it is open, so a second
+server on the same file is refused; :func:`status_report` says ``running`` only while
+that lock is held, which a killed server's kernel releases, so ``status`` never names
+a dead server as running (the heartbeat age is reported beside it).
 """
 
 from __future__ import annotations
 
 import os
 import sqlite3
+
+try:
+    import fcntl
+except ImportError:  # pragma: no cover - not POSIX: no lock, status falls back on the heartbeat
+    fcntl = None
 import time
 from dataclasses import dataclass
 from typing import Iterable, Sequence
 
 from .events_format import write_events_file
 
-__all__ = ["EventStore", "StoredEvent", "open_readonly", "export_csv", "status_report", "SCHEMA_VERSION"]
+__all__ = ["EventStore", "StoredEvent", "open_readonly", "export_csv", "status_report", "SCHEMA_VERSION", "lock_held",
+           "lock_path"]
 
 SCHEMA_VERSION = 1
 
@@ -74,14 +86,74 @@ class StoredEvent:
     client: str
 
 
+def lock_path(db_path: str | os.PathLike) -> str:
+    return os.fspath(db_path) + ".lock"
+
+
+def _acquire_lock(db_path: str) -> int | None:
+    """An fd holding the exclusive lock of ``db_path``; ValueError naming the holder when it is taken."""
+    if fcntl is None:
+        return None
+    lp = lock_path(db_path)
+    try:
+        fd = os.open(lp, os.O_RDWR | os.O_CREAT, 0o644)
+    except OSError as e:
+        raise ValueError(f"cannot create the lock file {lp!r}: {e}") from None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        try:
+            holder = os.read(fd, 64).decode("ascii", "replace").strip() or "?"
+        finally:
+            os.close(fd)
+        raise ValueError(f"event database {db_path!r} is in use by another server (pid {holder}, lock {lp!r}); "
+                         "stop that one first, or give this one another --db") from None
+    os.ftruncate(fd, 0)
+    os.write(fd, f"{os.getpid()}\n".encode())
+    return fd
+
+
+def lock_held(db_path: str | os.PathLike) -> bool | None:
+    """Whether a writer (a server) holds ``db_path``'s lock now; None where there are no locks."""
+    if fcntl is None:
+        return None
+    try:
+        fd = os.open(lock_path(db_path), os.O_RDONLY)
+    except FileNotFoundError:
+        return False
+    except OSError:
+        return None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except OSError:
+        return True
+    finally:
+        os.close(fd)  # (closing releases a lock we got)
+    return False
+
+
 class EventStore:
-    """Read-write access for the server (one writer thread owns it)."""
+    """Read-write access for the server (one writer thread owns it; one writer per file, see ``lock_held``)."""
 
     def __init__(self, path: str | os.PathLike):
         self.path = os.fspath(path)
+        self._lock_fd = None
         d = os.path.dirname(os.path.abspath(self.path))
         if not os.path.isdir(d):
             raise ValueError(f"database directory {d!r} does not exist")
+        self._lock_fd = _acquire_lock(self.path)
+        try:
+            self._open()
+        except BaseException:
+            self._release()
+            raise
+
+    def _release(self) -> None:
+        if self._lock_fd is not None:
+            os.close(self._lock_fd)
+            self._lock_fd = None
+
+    def _open(self) -> None:
         try:
             self.db = sqlite3.connect(self.path, isolation_level=None, check_same_thread=False)
             mode = self.db.execute("PRAGMA journal_mode=WAL").fetchone()[0]
@@ -171,6 +243,8 @@ class EventStore:
             self.db.close()
         except sqlite3.Error:
             pass
+        finally:
+            self._release()
 
 
 def open_readonly(path: str | os.PathLike) -> sqlite3.Connection:
@@ -228,7 +302,11 @@ def status_report(db_path: str | os.PathLike, now: float | None = None) -> dict:
     try:
         info = dict(db.execute("SELECT key, value FROM server").fetchall())
         hb = float(info["heartbeat"]) if "heartbeat" in info else None
-        running = info.get("running") == "1" and hb is not None and now - hb < 10.0
+        held = lock_held(db_path)
+        if held is None:  # no locks here: the heartbeat alone
+            running = info.get("running") == "1" and hb is not None and now - hb < 10.0
+        else:  # the lock is the truth: a killed server holds none, whatever its last heartbeat said
+            running = held
         clients = [
             dict(client_id=c, peer=p, connected=bool(k) and running, first_seen=f, last_seen=l,
                  n_events=n, n_rejected=r)
