@@ -293,6 +293,8 @@ def _world_from_dict(d, where="world") -> EmbeddedGraph:
         if (not isinstance(p, (list, tuple)) or len(p) != 2
                 or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in p)):
             raise ValueError(f"{where}: nodes[{nid!r}] must be [x, y] numbers, got {p!r}")
+        if not all(math.isfinite(float(x)) for x in p):
+            raise ValueError(f"{where}: nodes[{nid!r}] must be finite [x, y] numbers, got {p!r}")
         pos.append([float(p[0]), float(p[1])])
     edges = d["edges"]
     if not isinstance(edges, list):
@@ -314,14 +316,29 @@ def _world_from_dict(d, where="world") -> EmbeddedGraph:
 def load_world(path: str | os.PathLike) -> EmbeddedGraph:
     """Read a ``world.json`` (see module docstring); ValueError naming the problem on bad input."""
     path = os.fspath(path)
+    where = f"world file {path!r}"
+
+    def no_duplicates(pairs):  # json keeps the last of two equal keys silently: a node defined twice
+        keys = [k for k, _ in pairs]
+        dup = sorted({k for k in keys if keys.count(k) > 1})
+        if dup:
+            raise ValueError(f"{where}: key(s) {dup} appear more than once in one mapping")
+        return dict(pairs)
+
     try:
-        with open(path) as f:
-            d = json.load(f)
+        with open(path, encoding="utf-8") as f:
+            d = json.load(f, object_pairs_hook=no_duplicates)
     except FileNotFoundError:
-        raise ValueError(f"world file {path!r} does not exist") from None
+        raise ValueError(f"{where} does not exist") from None
     except json.JSONDecodeError as e:
-        raise ValueError(f"world file {path!r} is not valid JSON: {e}") from None
-    return _world_from_dict(d, where=f"world file {path!r}")
+        raise ValueError(f"{where} is not valid JSON: {e}") from None
+    except UnicodeDecodeError as e:
+        raise ValueError(f"{where} is not UTF-8 text: {e}") from None
+    except RecursionError:
+        raise ValueError(f"{where}: nested too deeply") from None
+    except OSError as e:
+        raise ValueError(f"{where} cannot be read: {e}") from None
+    return _world_from_dict(d, where=where)
 
 
 def save_world(path: str | os.PathLike, world: EmbeddedGraph) -> None:
