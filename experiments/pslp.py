@@ -3,8 +3,11 @@
     python -m experiments.pslp configs/pslp/default.yaml [--out DIR] [--trials N] [--seed S]
 
 Writes to DIR (default ``runs/<config name>``): ``config.resolved.yaml``,
-``summary.json``, ``posterior.nc`` (ArviZ posterior of trial 0: ``position``
-with dims chain/draw/node/coord, chains = particles), and figures
+``summary.json``, ``posterior.nc`` (ArviZ, trial 0: ``posterior.position``
+with dims chain/draw/node/coord, chains = particles, and a boolean ``beacon``
+coordinate; ``sample_stats`` ``lp`` and ``moved_fraction`` per draw;
+``constant_data`` ``fixed``, ``anchor_positions``, ``unconnected``,
+``final_stage_acceptance`` and, with a known truth, ``truth``), and figures
 (``fig6_1.png`` stages of trial 0, ``posterior.png``; with several trials
 ``fig6_3.png``; with ``compare`` ``fig6_2.png``).
 """
@@ -22,6 +25,11 @@ import yaml
 
 from experiments._config import (ConfigError, json_default, merge_defaults, print_aggregate, print_checks,
                                   run_driver)
+
+# The report prints trial 0's max_split_rhat (split R-hat across the particles over the final stage's draws)
+# with its reading, and a warning with the fix above RHAT_WARN.  Data checks (localization.pslp.check_anchoring):
+# fewer than 3 or collinear beacons are refused; nodes no reading links to an anchor are named, or with
+# algorithm.allow_unconnected: true sampled from the prior box (summary unconnected_nodes).
 
 def _defaults():
     from sensorcal_jax.localization.pslp import PSLPSettings

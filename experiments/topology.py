@@ -25,7 +25,11 @@ Writes to DIR (default ``runs/<config name>``): ``config.resolved.yaml``;
 trial 0's ``TopologyResult.save``: ``topology.json`` (``sensors`` in matrix
 order, ``transition_matrix`` with the source/sink last, ``delay_mean``,
 ``delay_sd``, ``edges`` thresholded at ``THRESHOLD`` as [from, to] label pairs
-without the source/sink, ``n_agents``, ``ln_ssl``, ``data_ratio``, with Level
+without the source/sink, ``edge_support`` (per edge: ``probability`` a_ij,
+``transitions`` = mean direct transitions per sample of the last E-step,
+``posterior_probability`` = share of those samples whose own transition matrix
+has the edge; ``edge_transitions`` / ``edge_posterior_probability`` as full
+matrices), ``n_agents``, ``ln_ssl``, ``data_ratio``, with Level
 Two ``q_simp``, with truth ``hamming_per_edge`` and ``err_a``) and
 ``result.npz`` (``TopologyResult.load(DIR)``); ``summary.json`` (per-trial records, the
 aggregate and ``checks`` against ``targets``); figures ``topology.png`` and,
