@@ -39,6 +39,7 @@ def test_simulated_traffic_through_server_to_events_csv_to_topology(tmp_path):
                 clients[v].submit(labels[v], base + t)
 
         ths = [threading.Thread(target=camera, args=(v,)) for v in range(6)]
+        t_start = time.time()
         for t in ths:
             t.start()
         for t in ths:
@@ -46,21 +47,27 @@ def test_simulated_traffic_through_server_to_events_csv_to_topology(tmp_path):
         for c in clients.values():
             assert c.flush(30)
             c.close()
+        delivery = time.time() - t_start  # every event was stamped by the server within this interval
         out = subprocess.run([sys.executable, "-m", "sensorcal_jax.acquisition.server", "export", "--db",
                               str(tmp_path / "events.db"), "--out", str(tmp_path / "events.csv")],
                              capture_output=True, text=True, timeout=60)
         assert out.returncode == 0, out.stderr
     ev = load_events(tmp_path / "events.csv")
     assert len(ev) == 600
-    # per sensor, the same detections at the same times: server time = receipt - age, so only transit and
-    # clock rate separate them (the global order of two detections at different sensors closer than that
-    # can flip, so it is compared per sensor)
+    # per sensor, the same detections at the same times: server time = receipt - age, so only the time between
+    # the client computing the age and the server reading the event separates them: never negative (beyond clock
+    # resolution), never longer than the whole delivery took, and a small fraction of a second for the typical
+    # event (a bound on every event would measure this machine's load: with the tests in two worker processes
+    # the slowest of 600 was seen at 0.25-0.33 s).  The global order of two detections at different sensors
+    # closer than that can flip, so it is compared per sensor.
     got = np.array(ev.sensor_labels())
     for v in range(6):
         t_got = np.sort(ev.times[got == labels[v]]) - base
         t_sim = np.sort(tr.times[tr.sensor == v])
         assert t_got.shape == t_sim.shape, labels[v]
-        assert np.max(np.abs(t_got - t_sim)) < 0.25, labels[v]
+        lag = t_got - t_sim
+        assert lag.min() > -1e-3 and lag.max() <= delivery + 1e-3, (labels[v], lag.min(), lag.max(), delivery)
+        assert np.median(lag) < 0.1, (labels[v], np.median(lag))
 
     # the exported file through the topology driver: Level One with the true N (3 agents)
     cfg = tmp_path / "topo.yaml"
