@@ -131,8 +131,12 @@ def test_min_events_left_alone_for_the_simulator(tmp_path):
 
     with pytest.raises(ConfigError, match="data.min_events applies to data.file only"):
         topology.resolve_config({"data": {"min_events": 3}})
-    with pytest.raises(ConfigError, match="data.dead_time must be a finite number"):
+    with pytest.raises(ConfigError, match="data.dead_time must be a number, got text '1s'"):
         topology.resolve_config({"data": {"file": "x.csv", "dead_time": "1s"}})
+    with pytest.raises(ConfigError, match=r"data.dead_time must be a finite number >= 0 \(seconds\), got -1"):
+        topology.resolve_config({"data": {"file": "x.csv", "dead_time": -1}})
+    with pytest.raises(ConfigError, match="data.min_events must be an integer, got true/false"):
+        topology.resolve_config({"data": {"file": "x.csv", "min_events": True}})
 
 
 def _synthetic_result(rng, m=4, n=60, n_agents=3, K=3, C=2):
