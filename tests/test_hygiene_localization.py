@@ -69,7 +69,8 @@ def test_all_nan_ranges_name_the_nodes(tmp_path, capsys):
     data["ranges"] = np.full_like(data["ranges"], np.nan)
     save_ranges(tmp_path / "nan.npz", data)
     rc, _, err = _run(tmp_path, {"data": {"file": str(tmp_path / "nan.npz")}, "algorithm": TINY}, capsys)
-    assert rc == 2 and err.startswith("error: ranges: node(s) 0, 1, 2, 3, 4, 5, 6, 7 have no reading to any node")
+    # the beacons 0-2 need no reading (their positions are given); the sensors 3-7 do
+    assert rc == 2 and err.startswith("error: ranges: node(s) 3, 4, 5, 6, 7 have no reading to any node")
     assert "allow_unconnected: true" in err
 
 

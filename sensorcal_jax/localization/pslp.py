@@ -173,14 +173,15 @@ def _named(nodes, limit=12) -> str:
 
 
 def unconnected_nodes(problem, roots) -> tuple[np.ndarray, np.ndarray]:
-    """(nodes with no reading at all, other nodes that no path of readings links to a node of ``roots``)."""
+    """(nodes with no reading at all, other nodes that no path of readings links to a node of ``roots``); the
+    roots themselves (beacons, frame nodes) are never listed."""
     r = np.asarray(problem.ranges, float)
     n = r.shape[0]
     adj = np.isfinite(r) | np.isfinite(r.T)
     np.fill_diagonal(adj, False)
-    isolated = np.flatnonzero(~adj.any(1))
     reached = np.zeros(n, bool)
     reached[list(roots)] = True
+    isolated = np.flatnonzero(~adj.any(1) & ~reached)
     frontier = reached.copy()
     while frontier.any():
         new = adj[frontier].any(0) & ~reached
