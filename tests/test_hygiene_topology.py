@@ -187,7 +187,7 @@ def _base():
 @st.composite
 def _mutations(draw):
     lines = _VALID.splitlines(True)
-    kind = draw(st.sampled_from(["shuffle", "duplicate", "blank", "extra_col", "crlf", "swap_cols",
+    kind = draw(st.sampled_from(["shuffle", "duplicate", "blank", "extra_col", "crlf", "swap_cols", "bom",
                                  "byte", "delete", "truncate", "insert"]))
     body = lines[1:]
     if kind == "shuffle":
@@ -200,6 +200,8 @@ def _mutations(draw):
         return True, "".join(lines[:i] + ["\n"] + lines[i:])
     if kind == "extra_col":
         return True, "".join(l.rstrip("\n") + ",x\n" for l in lines)
+    if kind == "bom":
+        return True, "\ufeff" + _VALID
     if kind == "crlf":
         return True, _VALID.replace("\n", "\r\n")
     if kind == "swap_cols":

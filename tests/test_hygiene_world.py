@@ -66,7 +66,7 @@ _NAMES = ("nodes", "edges", "node", "world", "JSON", "key", "edge", "vertex", "p
 @st.composite
 def _world_mutation(draw):
     d = _valid()
-    kind = draw(st.sampled_from(["edge_order", "flip_edge", "reformat", "drop_key", "extra_key", "coord",
+    kind = draw(st.sampled_from(["edge_order", "flip_edge", "reformat", "bom", "drop_key", "extra_key", "coord",
                                  "drop_node", "edge_name", "dup_edge", "self_loop", "edge_shape", "text_byte"]))
     names = list(d["nodes"])
     k = draw(st.integers(0, len(d["edges"]) - 1))
@@ -76,6 +76,8 @@ def _world_mutation(draw):
     if kind == "flip_edge":
         d["edges"][k] = d["edges"][k][::-1]
         return True, json.dumps(d)
+    if kind == "bom":
+        return True, "\ufeff" + json.dumps(d)
     if kind == "reformat":
         return True, json.dumps(d, indent=draw(st.integers(0, 4)), sort_keys=False)
     if kind == "drop_key":
@@ -109,7 +111,7 @@ def _world_mutation(draw):
 def test_world_mutations_give_a_clean_error_or_the_same_world(tmp_path, mutation):
     same, text = mutation
     p = tmp_path / "w.json"
-    p.write_text(text)
+    p.write_text(text, encoding="utf-8")
     base = load_world(DUDEK)
     try:
         w = load_world(p)

@@ -112,7 +112,7 @@ def read_events_file(path: str | os.PathLike) -> tuple[list[float], list[str]]:
         raise ValueError(f"{where} does not exist")
     times: list[float] = []
     sensors: list[str] = []
-    with open(path, newline="") as f:
+    with open(path, newline="", encoding="utf-8-sig") as f:  # (a BOM, as spreadsheets write, is skipped)
         try:
             reader = csv.reader(f)
             header = next(reader, None)

@@ -326,7 +326,7 @@ def load_world(path: str | os.PathLike) -> EmbeddedGraph:
         return dict(pairs)
 
     try:
-        with open(path, encoding="utf-8") as f:
+        with open(path, encoding="utf-8-sig") as f:  # (a BOM is skipped)
             d = json.load(f, object_pairs_hook=no_duplicates)
     except FileNotFoundError:
         raise ValueError(f"{where} does not exist") from None
