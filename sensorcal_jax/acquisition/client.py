@@ -230,7 +230,8 @@ class EventClient:
         if not line.startswith(b"OK "):
             s.close()
             if line.startswith(b"ERR auth"):
-                raise AuthError(f"server {self.host}:{self.port} rejected client {self.client_id!r}: wrong token")
+                why = line[len(b"ERR auth"):].decode("ascii", "replace").strip() or "wrong token"
+                raise AuthError(f"server {self.host}:{self.port} rejected client {self.client_id!r}: {why}")
             raise ConnectionError(f"unexpected greeting {line[:80]!r}")
         s.settimeout(None)
         return s
