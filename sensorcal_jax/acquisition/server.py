@@ -492,10 +492,11 @@ def _cmd_serve(a) -> int:
 
     async def main_async():
         await srv.start()
-        print(f"listening on {srv.host}:{srv.port} database {srv.db_path}", flush=True)
         loop = asyncio.get_running_loop()
         stop = asyncio.Event()
         with stop_on_signals(lambda: loop.call_soon_threadsafe(stop.set)):
+            # ready only once a SIGTERM would shut it down cleanly
+            print(f"listening on {srv.host}:{srv.port} database {srv.db_path}", flush=True)
             task = asyncio.create_task(srv.serve_forever())
             await stop.wait()
             task.cancel()
