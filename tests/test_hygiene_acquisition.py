@@ -57,7 +57,7 @@ class Raw:
 
 @pytest.fixture
 def server(tmp_path):
-    st_ = ServerThread(tmp_path / "events.db", TOKEN, port=0, hello_timeout=2.0, idle_timeout=0.5, max_errors=3)
+    st_ = ServerThread(tmp_path / "events.db", TOKEN, port=0, hello_timeout=5.0, idle_timeout=5.0, max_errors=3)
     st_.start()
     yield st_
     st_.stop()
@@ -150,7 +150,7 @@ def test_one_server_per_database_and_status_never_names_a_dead_one(tmp_path):
 
 
 # -- item 10 ---------------------------------------------------------------------------------------------------
-def test_messages_name_the_real_problem(server, caplog):
+def test_messages_name_the_real_problem(server, caplog, tmp_path):
     caplog.set_level(logging.DEBUG, logger="sensorcal_jax.acquisition.server")
     r = Raw(server.port)
     assert r.hello(cid="b@d") == (b"ERR auth bad HELLO: client_id 'b@d' is not a valid label "
@@ -170,11 +170,12 @@ def test_messages_name_the_real_problem(server, caplog):
     assert r.line() == b"ERR too-many-errors more than 3 bad lines on this connection (the limit), closing\n"
     assert r.line() == b""
     r.close()
-    r = Raw(server.port)
-    assert r.hello().startswith(b"OK ")
-    assert r.line() == b"ERR timeout connection idle\n"  # idle_timeout 0.5 s
-    r.close()
-    time.sleep(0.1)
+    with ServerThread(tmp_path / "idle.db", TOKEN, port=0, idle_timeout=0.5) as idle:
+        r = Raw(idle.port)
+        assert r.hello().startswith(b"OK ")
+        assert r.line() == b"ERR timeout connection idle\n"  # silent for idle_timeout = 0.5 s
+        r.close()
+        time.sleep(0.1)
     text = caplog.text
     assert "bad HELLO: client_id 'b@d'" in text and "wrong token" in text
     assert "more than 3 bad lines" in text and "closed idle connection" in text and "silent for 0.5 s" in text
