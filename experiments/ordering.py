@@ -37,7 +37,11 @@ missed / extra edges, seconds; the ``needed`` counts; ``checks`` against
 sweep, ``sweep.png``, unless --no-plots.
 
 Hamming distance: the number of ordered sensor pairs on which the inferred and
-the true directed graphs differ (Ch.3 §4.1 without the division by m).
+the true directed graphs differ (Ch.3 §4.1 without the division by m; the
+figures' and targets' metric).  Beside it ``mean_hamming_undirected``: the
+unordered pairs on which the graphs differ once each is made undirected (an
+edge either way), the other reading of "the Hamming distance between the true
+and inferred graph" for graphs whose every connection is walked both ways.
 """
 from __future__ import annotations
 
@@ -235,6 +239,7 @@ def _stats(rows):
     h = np.array([r["hamming"] for r in rows], float)
     return {"mean_hamming": float(h.mean()), "sd_hamming": float(h.std(ddof=1)) if h.size > 1 else 0.0,
             "max_hamming": float(h.max()), "perfect_fraction": float(np.mean(h == 0)),
+            "mean_hamming_undirected": float(np.mean([r["hamming_undirected"] for r in rows])),
             "mean_missed": float(np.mean([r["missed"] for r in rows])),
             "mean_extra": float(np.mean([r["extra"] for r in rows])),
             "mean_n_agents": float(np.mean([r["n_agents"] for r in rows])),
@@ -270,7 +275,9 @@ def _run_sim(cfg, out_dir, progress):
                 r = _infer(cfg, seq[:n_obs], _n_agents(cfg, cell), m, positions=pos,
                            labels=[str(k) for k in range(g.n_nodes)])
                 sec = time.perf_counter() - t0
-                rows[(i, m)].append({"hamming": r.hamming(g), "missed": int(np.sum(ta & ~r.adjacency)),
+                und = np.triu((r.adjacency | r.adjacency.T) != (ta | ta.T), 1)
+                rows[(i, m)].append({"hamming": r.hamming(g), "hamming_undirected": int(und.sum()),
+                                     "missed": int(np.sum(ta & ~r.adjacency)),
                                      "extra": int(np.sum(~ta & r.adjacency)), "n_agents": r.n_agents, "seconds": sec,
                                      "n_edges": r.n_edges, "n_true_edges": int(ta.sum()),
                                      "true_n_agents": int(_value(cfg, cell, "data.n_agents"))})

@@ -33,6 +33,7 @@ def test_quick_config_end_to_end(tmp_path):
         for m, st in c["methods"].items():
             assert st["n_trials"] == 2 and len(st["hamming"]) == 2
             assert st["mean_hamming"] == pytest.approx(np.mean(st["hamming"]))
+            assert 0 <= st["mean_hamming_undirected"] <= st["mean_hamming"]
     # the exact cover is never larger than the greedy's (same lists)
     assert "check" in p.stdout
 
