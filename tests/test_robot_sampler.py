@@ -423,7 +423,7 @@ def test_map_matches_scipy_on_the_numpy_reference(tiny_log, tiny_map):
     _check_map_against_scipy(tiny_log, tiny_map)
 
 
-def _check_rb_map(log):
+def _check_rb_map(log, stationary: bool = True):
     model = model_of(log)
     r = map_estimate(model, "lbfgs", exact=False)
     cond = rm.sensor_conditional(jnp.asarray(r.poses, jnp.float32), model)
@@ -432,7 +432,15 @@ def _check_rb_map(log):
         np.testing.assert_allclose(ref.wrap(r.sensors[:, 2] - np.asarray(cond[2])), 0.0, atol=1e-5)
     np.testing.assert_allclose(r.poses, np.asarray(rm.poses_from_increments(jnp.asarray(r.increments))), atol=1e-5)
     assert r.logdensity >= float(rm.rb_logdensity(model.odometry, model))
-    assert r.grad_norm < 1e-2
+    if stationary:
+        assert r.grad_norm < 1e-2
+    else:  # float32 L-BFGS can stall short of tol: the float64 solve of the same objective says how far that is
+        with jax.enable_x64(True):
+            r64 = map_estimate(_model64(log), "lbfgs", max_steps=5000, tol=1e-8, exact=False)
+        assert r64.grad_norm < 1e-6
+        sd = log.noise.odometry_sd(log.odometry)
+        assert np.max(np.abs(r.increments - r64.increments) / sd) < 0.05
+    return r
 
 
 def test_map_rb_objective_gives_conditional_means(tiny_log):
@@ -442,11 +450,12 @@ def test_map_rb_objective_gives_conditional_means(tiny_log):
 @pytest.mark.slow
 def test_map_range_bearing(small_log):
     """The same MAP checks on an 8-step, 3-sensor range-bearing log, with localize_robot's map_steps = 2000
-    (L-BFGS stops at max_steps there: its float32 gradient does not get below tol = 1e-4; with
-    map_estimate's default max_steps = 500 it stops at gradient max-norm 0.3, 0.05 sds from the optimum)."""
+    (L-BFGS stops at max_steps there: its float32 gradient does not get below tol = 1e-4, and on the
+    Rao-Blackwellized objective it stalls at gradient max-norm ~0.035: checked instead to be within 0.05 odometry
+    sds of the float64 solve, which does reach a stationary point)."""
     a = map_estimate(model_of(small_log), "lbfgs", max_steps=2000)
     _check_map_against_scipy(small_log, a)
-    _check_rb_map(small_log)
+    _check_rb_map(small_log, stationary=False)
 
 
 def test_map_input_errors(tiny_log):
