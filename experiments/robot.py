@@ -188,11 +188,16 @@ def run(cfg, out, progress=True) -> dict:
                          if k.startswith("coverage")})
         if cfg["hausdorff"]:
             summ["hausdorff"] = hausdorff_table(post.flat_sensors, base, seed=cfg["seed"] + trial)
+        rel = _relative_logliks(log, noise, post, base, cfg["seed"] + trial)
+        if rel:
+            summ["relative_loglik"] = {k: _quantiles(v) for k, v in rel.items()}
         trials.append(summ)
         if trial == 0:
             post.to_netcdf(os.path.join(out, "posterior.nc"))
             if cfg["output"]["plots"]:
                 _plots(post, base, out)
+                if rel:
+                    _plot_relative_loglik(rel, out)
         if progress:
             _print_trial(trial, summ)
     summary = dict(trials[0]) if cfg["trials"] == 1 else {"trials": trials, "aggregate": _aggregate(trials)}
@@ -200,6 +205,46 @@ def run(cfg, out, progress=True) -> dict:
     with open(os.path.join(out, "summary.json"), "w") as f:
         json.dump(summary, f, indent=1, default=json_default)
     return summary
+
+
+def _relative_logliks(log, noise, post, base, seed) -> dict:
+    """Fig. 7.12, where the true path is known: final configurations' log likelihood relative to the truth, per
+    method with configurations (the MCMC's kept pose draws with their sensor draws; each RBPF's particles)."""
+    from sensorcal_jax.localization.robot_compare import rbpf_configurations, relative_loglik
+
+    if log.truth_poses is None or log.truth_frame != "start":
+        return {}
+    T1, n = log.n_steps + 1, log.n_sensors
+    out = {"mcmc": relative_loglik(log, noise, post.pose_samples.reshape(-1, T1, 3),
+                                   post.sensor_samples[:, post.pose_draw_index].reshape(-1, n, 2))}
+    for name, b in base.items():
+        if name.startswith("rbpf_") and "result" in b:
+            out[name] = relative_loglik(log, noise, *rbpf_configurations(b["result"], 2000, seed))
+    return out
+
+
+def _quantiles(v) -> dict:
+    return {"median": float(np.median(v)), "q05": float(np.quantile(v, 0.05)), "q95": float(np.quantile(v, 0.95)),
+            "n": int(np.size(v))}
+
+
+def _plot_relative_loglik(rel, out):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    lo = min(np.quantile(v, 0.01) for v in rel.values())
+    bins = np.linspace(lo, max(np.max(v) for v in rel.values()), 50)
+    for name, v in rel.items():
+        ax.hist(v, bins=bins, alpha=0.5, density=True, label=name)
+    ax.axvline(0.0, color="k", ls="--", lw=1)
+    ax.set_xlabel("log likelihood relative to the ground truth")
+    ax.legend(fontsize=8)
+    ax.set_title("Fig. 7.12: final configurations")
+    fig.savefig(os.path.join(out, "fig7_12.png"), dpi=120, bbox_inches="tight")
+    plt.close(fig)
 
 
 def _bar(progress, desc, st):
@@ -239,6 +284,9 @@ def _aggregate(trials) -> dict:
                 per.setdefault(name, {})[cov] = float(np.sum([r[cov] * m for r, m in zip(rows, n)]) / n.sum())
         per.setdefault(name, {})[k] = float(np.mean([r[k] for r in rows]))
     out["methods"] = per
+    if "relative_loglik" in trials[0]:  # Fig. 7.12 over trials: the median of each trial's median
+        out["relative_loglik_median"] = {m: float(np.median([t["relative_loglik"][m]["median"] for t in trials]))
+                                         for m in trials[0]["relative_loglik"]}
     out["psrf_max"] = float(max(t["psrf_max"] for t in trials))
     out["converged"] = int(sum(bool(t["converged"]) for t in trials))
     return out

@@ -34,6 +34,9 @@ def test_driver_writes_summary_posterior_and_figures(tmp_path):
     assert post["pose"].dims == ("chain", "draw", "step", "pose_coord")
     assert (out / "posterior.png").exists() and (out / "psrf.png").exists()
     assert (out / "config.resolved.yaml").exists()
+    # Fig. 7.12 (the simulator knows the true path): final configurations relative to the truth
+    assert set(s["relative_loglik"]) == {"mcmc", "rbpf_50"} and (out / "fig7_12.png").exists()
+    assert all(r["q05"] <= r["median"] <= r["q95"] for r in s["relative_loglik"].values())
 
 
 @pytest.mark.slow

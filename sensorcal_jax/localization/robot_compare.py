@@ -16,7 +16,7 @@ from .robot_metrics import cloud_gaussian, gaussian_draws
 from .robot_posterior import score_map
 
 __all__ = ["METHODS", "run_baselines", "score_gaussian", "score_all", "hausdorff_table", "laplace_sensor_samples",
-           "scaled_noise", "noise_evidence_grid"]
+           "scaled_noise", "noise_evidence_grid", "relative_loglik", "rbpf_configurations"]
 
 METHODS = ("ekf", "rbpf", "map", "laplace", "gtsam")
 
@@ -186,3 +186,52 @@ def noise_evidence_grid(log, noise, k_odo, k_meas, map_steps: int = 2000, bias=N
     given = ",".join(["1", "1"] + (["0", "0"] if bias is not None else []))
     return {"log_evidence": grid, "best": [float(x) for x in best.split(",")],
             "best_minus_given": grid[best] - grid.get(given, float("nan"))}
+
+
+def relative_loglik(log, noise, poses, sensors) -> np.ndarray:
+    """Fig. 7.12: the log likelihood of configurations (path and map) minus that of the ground truth, (S,).
+
+    poses (S, T + 1, 3) with pose 0 at the origin, sensors (S, n, 2), in the start frame; the log needs
+    ``truth_poses`` and start-frame ``truth_sensors``.  The likelihood is the model's exact joint density
+    (Eq. 7.1, float64); for relative-pose logs, whose sensor orientations are not part of the truth, every
+    configuration's (the truth's too) orientations are those of its path's sensor conditional."""
+    import jax
+    import jax.numpy as jnp
+
+    from ..models import robot as rm
+
+    if log.truth_poses is None or log.truth_sensors is None or log.truth_frame != "start":
+        raise ValueError("relative_loglik needs the true path and the true sensors in the start frame")
+    poses, sensors = np.asarray(poses, float), np.asarray(sensors, float)
+    S = poses.shape[0]
+    if poses.shape != (S, log.n_steps + 1, 3) or sensors.shape != (S, log.n_sensors, 2):
+        raise ValueError(f"poses must be (S, {log.n_steps + 1}, 3) and sensors (S, {log.n_sensors}, 2), got "
+                         f"{poses.shape} and {sensors.shape}")
+    d = log.odometry.shape[1]
+    with jax.enable_x64(True):
+        model = rm.prepare(log.odometry, log.step, log.sensor, log.z, log.kind, log.n_sensors, noise,
+                           dtype=jnp.float64)
+
+        @jax.jit
+        def joint(p, m):  # p (T + 1, 3, c), m (n, 2, c)
+            inc = rm.increments_from_poses(p, d)
+            if log.kind == "relative_pose":
+                phi = rm.sensor_conditional(rm.poses_from_increments(inc), model)[2]
+                m = jnp.concatenate([m, phi[:, None]], axis=1)
+            return rm.joint_logdensity(inc, m, model)
+
+        values = np.asarray(joint(jnp.moveaxis(jnp.asarray(poses), 0, -1), jnp.moveaxis(jnp.asarray(sensors), 0, -1)))
+        truth = float(joint(jnp.asarray(log.truth_poses, float)[..., None],
+                            jnp.asarray(log.truth_sensors, float)[:, :2, None])[0])
+    return values - truth
+
+
+def rbpf_configurations(result, n: int, seed: int = 0):
+    """n final RBPF configurations (paths (n, T + 1, 3), sensors (n, n_sensors, 2)): particles drawn on their
+    weights, each with its path traced back through the resampling and its sensors drawn from its Gaussians."""
+    rng = np.random.default_rng(seed)
+    w = np.exp(result.log_weights - np.max(result.log_weights))
+    idx = rng.choice(w.size, size=n, p=w / w.sum())
+    paths = result.paths()[idx]
+    mean, cov = result.sensor_mean[idx], result.sensor_cov[idx]
+    return paths, gaussian_draws(mean, cov, rng.standard_normal(mean.shape))
