@@ -390,16 +390,20 @@ def _run_warm(cfg, progress):
             rows.append(compare_level_one(ev, int(inf["n_agents"]), float(inf["ln_ssl"]), settings,
                                           tc["seed"] + t, g))
             if progress:
-                c, w = rows[-1]["cold"], rows[-1]["warm"]
-                print(f"  level one trial {t}: iterations {c['n_iterations']} -> {w['n_iterations']}, "
-                      f"{c['wall_time_s']:.1f} -> {w['wall_time_s']:.1f} s, Hamming {c['hamming_edges']} -> "
-                      f"{w['hamming_edges']}", flush=True)
-        agg = {k: paired([r["cold"][k] for r in rows], [r["warm"][k] for r in rows])
-               for k in ("n_iterations", "proposals", "total_sweeps", "wall_time_s", "hamming_edges", "err_a")}
-        agg["warm_hamming_no_worse_fraction"] = float(np.mean([r["warm"]["hamming_edges"] <= r["cold"]["hamming_edges"]
-                                                               for r in rows]))
-        agg["converged"] = {"cold": int(sum(r["cold"]["converged"] for r in rows)),
-                            "warm": int(sum(r["warm"]["converged"] for r in rows))}
+                c, w, d = rows[-1]["cold"], rows[-1]["warm"], rows[-1]["warm_delays"]
+                print(f"  level one trial {t}: iterations {c['n_iterations']} / {w['n_iterations']} / "
+                      f"{d['n_iterations']}, {c['wall_time_s']:.1f} / {w['wall_time_s']:.1f} / {d['wall_time_s']:.1f} s, "
+                      f"Hamming {c['hamming_edges']} / {w['hamming_edges']} / {d['hamming_edges']} "
+                      f"(uniform / ordering A / A + delays)", flush=True)
+        agg = {}
+        for start in ("warm", "warm_delays"):
+            a = {k: paired([r["cold"][k] for r in rows], [r[start][k] for r in rows])
+                 for k in ("n_iterations", "proposals", "total_sweeps", "wall_time_s", "hamming_edges", "err_a")}
+            a["hamming_no_worse_fraction"] = float(np.mean([r[start]["hamming_edges"] <= r["cold"]["hamming_edges"]
+                                                            for r in rows]))
+            a["converged"] = int(sum(r[start]["converged"] for r in rows))
+            agg[start] = a
+        agg["cold_converged"] = int(sum(r["cold"]["converged"] for r in rows))
         out["level_one"] = {"config": ws["level_one_config"], "trials": len(rows), "aggregate": agg, "per_trial": rows}
     if ws["level_two_config"]:
         T, tc = _topology_cfg(ws["level_two_config"], ws["level_two_trials"])
@@ -519,13 +523,14 @@ def _report(summary, out):
             print(f"  {m}: {x['best_s']:.2f} s (best of {len(x['times_s'])}), Hamming {x['hamming']}")
     ws = summary.get("warm_start", {})
     if "level_one" in ws:
-        a = ws["level_one"]["aggregate"]
-        for k in ("n_iterations", "proposals", "wall_time_s", "hamming_edges"):
-            print(f"  level one {k}: uniform {a[k]['cold_mean']:.4g}, ordering start {a[k]['warm_mean']:.4g} "
-                  f"(paired diff {a[k]['diff_mean']:.4g} +- {a[k]['diff_se']:.2g})")
-        print(f"  ordering start no worse in Hamming on {a['warm_hamming_no_worse_fraction']:.0%} of the sets")
+        for start, label in (("warm", "ordering A"), ("warm_delays", "ordering A + delays")):
+            a = ws["level_one"]["aggregate"][start]
+            for k in ("n_iterations", "proposals", "wall_time_s", "hamming_edges"):
+                print(f"  level one {k}: uniform {a[k]['cold_mean']:.4g}, {label} {a[k]['warm_mean']:.4g} "
+                      f"(paired diff {a[k]['diff_mean']:.4g} +- {a[k]['diff_se']:.2g})")
+            print(f"  {label}: Hamming no worse on {a['hamming_no_worse_fraction']:.0%} of the sets")
     for t, r in enumerate(ws.get("level_two", {}).get("per_trial", [])):
-        for name in ("cold", "warm"):
+        for name in ("cold", "warm", "warm_delays"):
             x = r[name]
             print(f"  level two set {t} {name}: {x['total_iterations']} iterations, {x['total_proposals']} proposals, "
                   f"{x['wall_time_s']:.1f} s, best N {x['best_n_agents']} ln SSL {x['best_ln_ssl']:g}, "

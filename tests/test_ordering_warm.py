@@ -43,6 +43,13 @@ def test_ordering_start_is_used_and_no_worse(world):
     assert np.array_equal(np.asarray(again.theta.A), np.asarray(warm.theta.A))
 
 
+def test_ordering_delays_start(world):
+    g, tr = world
+    res = infer_topology(tr, 2, -10.0, S, seed=0, init_A="ordering", init_mu="ordering")
+    assert res.settings["init_A"] == "ordering" and res.settings["init_delays"] == "ordering"
+    assert res.metrics(g)["hamming_edges"] == 0
+
+
 def test_sensor_block_and_delays(world):
     g, tr = world
     m = g.n_nodes
@@ -59,6 +66,8 @@ def test_sensor_block_and_delays(world):
     ({"init_A": np.full((7, 7), 0.5)}, "rows summing to 1"),
     ({"init_mu": np.ones((2, 2))}, "init_mu must be a"),
     ({"init_sd": -np.ones((6, 6))}, "init_sd must be a"),
+    ({"init_mu": "ordering"}, "needs init_A='ordering'"),
+    ({"init_A": "ordering", "init_mu": "guess"}, "init_mu must be None, 'ordering'"),
 ])
 def test_bad_warm_starts(world, kw, match):
     g, tr = world
@@ -77,3 +86,24 @@ def test_level_two_passes_the_warm_start(world):
     g, tr = world
     l2 = level_two(tr, [2, 3], [-10.0], MCEMSettings(K=4, max_iter=2), seed=0, init_A="ordering")
     assert all(r.settings["init_A"] == "ordering" for row in l2.results for r in row)
+
+
+def test_ordering_delays_match_reference_and_truth(world):
+    from sensorcal_jax.topology.ordering_warm import ordering_delays, ordering_delays_reference
+
+    g, tr = world
+    r = order_topology(tr, 2)
+    rng = np.random.default_rng(0)
+    for n in (40, 300):
+        t, s = tr.times[:n], tr.sensor[:n]
+        adj = r.adjacency | (rng.random(r.adjacency.shape) < 0.2)
+        got = ordering_delays(t, s, adj, 2, min_count=1)
+        ref = ordering_delays_reference(list(t), [int(x) for x in s], adj.tolist(), 2, min_count=1)
+        for x, y in zip(got, ref):
+            assert np.allclose(x, y, equal_nan=True)
+    mu, sd, cnt = ordering_delays(tr.times, tr.sensor, r.adjacency, 2)
+    D = g.delay_matrix()
+    ok = np.isfinite(mu) & np.isfinite(D)
+    assert ok.sum() >= 0.8 * np.isfinite(D).sum()
+    # the medians sit near the true mean transit times (sd = sqrt(mean) per transition)
+    assert np.median(np.abs(mu[ok] - D[ok]) / D[ok]) < 0.2

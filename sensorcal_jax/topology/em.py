@@ -14,6 +14,8 @@ Choices the thesis leaves open (documented, all overridable):
   or a warm start (``init_A``, ``init_mu``, ``init_sd``; thesis Ch.8 §2): ``init_A="ordering"``
   takes A from the Ch.4 ordering-only estimate of the same events (``ordering_infer.order_topology``,
   greedy, N = ``n_agents``; ``OrderingResult.initial_A``), or pass an ``OrderingResult`` or a matrix;
+  ``init_mu="ordering"`` adds its edges' delays from the events' times (``ordering_warm.ordering_delays``:
+  median and MAD of the windows the inferred graph explains one way; other edges keep mu0, sd0);
 * initial ownership: uniform at random (seeded);
 * each E-step starts from the previous E-step's last sample (warm start);
 * two chains by default (``MCEMSettings.n_chains``), in the sampler's trailing
@@ -281,6 +283,11 @@ def _warm_start(su: _Setup, n_agents, init_A, init_mu, init_sd):
     m = su.m
     name = "uniform"
     A = None
+    if isinstance(init_mu, str):
+        if init_mu != "ordering" or init_sd is not None:
+            raise ValueError(f"init_mu must be None, 'ordering' (then without init_sd) or an array, got {init_mu!r}")
+        if not (isinstance(init_A, str) and init_A == "ordering") and not hasattr(init_A, "initial_A"):
+            raise ValueError("init_mu='ordering' needs init_A='ordering' or an OrderingResult")
     if isinstance(init_A, str):
         if init_A != "ordering":
             raise ValueError(f"init_A must be None, 'ordering', an OrderingResult or a matrix, got {init_A!r}")
@@ -288,6 +295,13 @@ def _warm_start(su: _Setup, n_agents, init_A, init_mu, init_sd):
 
         init_A = order_topology(np.asarray(su.ev.sensor, np.int64), n_agents, labels=list(su.ev.labels))
         name = "ordering"
+    if isinstance(init_mu, str):  # delays of the ordering estimate's edges from the events' times
+        from .ordering_warm import ordering_delays
+
+        mu_o, sd_o, _ = ordering_delays(su.ev.times, su.ev.sensor, init_A.adjacency, init_A.n_agents)
+        have = np.isfinite(mu_o) & (mu_o > 0)
+        init_mu = np.where(have, mu_o, su.settings["mu0"])
+        init_sd = np.where(have, np.maximum(np.nan_to_num(sd_o), su.settings["min_sd"]), su.settings["sd0"])
     if init_A is not None and hasattr(init_A, "initial_A"):
         if tuple(init_A.labels) != tuple(su.ev.labels):
             raise ValueError(f"init_A: the ordering result's sensors {list(init_A.labels)[:5]} are not the "
@@ -474,7 +488,8 @@ def infer_topology_batch(events, n_agents: int, ln_ssl_values, settings: MCEMSet
     B = len(values)
     init, init_name = _warm_start(su, n_agents, init_A, init_mu, init_sd)
     su.settings["init_A"] = init_name
-    su.settings["init_delays"] = init_mu is not None or init_sd is not None
+    su.settings["init_delays"] = ("ordering" if isinstance(init_mu, str) else
+                                  bool(init_mu is not None or init_sd is not None))
     thetas = [_initial_theta(su, n_agents, v, s.family, init) for v in values]
     theta = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *thetas)
     owner = jnp.broadcast_to(su.owner, (B,) + su.owner.shape)

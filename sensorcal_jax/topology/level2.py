@@ -230,7 +230,7 @@ def level_two(events, n_agents_grid, ln_ssl_grid, settings: MCEMSettings | None 
     cells never win.  ``batch=True`` runs each N row as one ``infer_topology_batch`` call (its cells'
     ``wall_time_s`` are the row's wall time / the number of ln SSL values); see the module docstring.
     ``init_A``, ``init_mu``, ``init_sd``: every cell's warm start (``em.infer_topology``); ``init_A="ordering"``
-    takes each row's A from the Ch.4 ordering-only estimate at that row's N.
+    takes each row's A from the Ch.4 ordering-only estimate at that row's N (``init_mu="ordering"``: its delays too).
     """
     if not isinstance(batch, (bool, np.bool_)):
         raise ValueError(f"batch must be True or False, got {batch!r}")
