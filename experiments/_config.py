@@ -10,7 +10,7 @@ import sys
 import yaml
 
 __all__ = ["load_config", "merge_defaults", "check_type", "ConfigError", "driver_parser", "config_from_args", "json_default",
-           "enable_compile_cache", "run_driver", "print_aggregate", "print_checks"]
+           "enable_compile_cache", "run_driver", "raw_from_args", "print_aggregate", "print_checks"]
 
 
 class ConfigError(ValueError):
@@ -100,28 +100,52 @@ def driver_parser(prog: str, doc: str | None, config_dir: str, workers: bool = F
     """The command line every ``python -m experiments.X CONFIG.yaml`` driver shares."""
     ap = argparse.ArgumentParser(prog=prog, description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("config", help=f"YAML config (see {config_dir})")
-    ap.add_argument("--out", help="output directory (default runs/<config name>)")
+    ap.add_argument("--out", help="output directory (default runs/<config name>); a sweep's run store")
     ap.add_argument("--trials", type=int, help="override the number of trials")
-    ap.add_argument("--seed", type=int, help="override the seed")
+    ap.add_argument("--seed", type=int, help="override the seed (a sweep's seed)")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a config key (dotted, e.g. algorithm.n_particles=32; the value read as YAML); "
+                         "repeatable")
     if workers:
-        ap.add_argument("--workers", type=int, help="worker processes for the trials (default from config: 1)")
+        ap.add_argument("--workers", type=int, help="worker processes for the trials (default from config: 1); "
+                                                    "with --executor dask the number of Dask workers")
+    else:
+        ap.add_argument("--workers", type=int, help="with --executor dask: the number of Dask workers (default 2)")
+    ap.add_argument("--executor", choices=("local", "dask"), default="local",
+                    help="how a sweep's points run (docs/sweeps.md): local (in-process, default) or dask")
+    ap.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                    help="with --executor dask: an existing Dask scheduler instead of a LocalCluster")
     ap.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     return ap
 
 
-def config_from_args(args, resolve) -> tuple[dict, str]:
-    """Load ``args.config``, apply the command-line overrides, resolve; returns (cfg, out_dir)."""
+def raw_from_args(args, sweep_workers: bool = False) -> dict:
+    """``args.config`` loaded with the command-line overrides (--trials, --seed, --workers, --no-plots, --set)."""
+    from experiments._sweep import parse_set, set_dotted
+
     raw = load_config(args.config)
     for key in ("trials", "seed", "workers"):
+        if key == "workers" and sweep_workers:
+            continue
         if getattr(args, key, None) is not None:
             raw[key] = getattr(args, key)
     if args.no_plots:
         raw.setdefault("output", {})["plots"] = False
-    cfg = resolve(raw)
+    for item in getattr(args, "set", None) or []:
+        set_dotted(raw, *parse_set(item))
+    return raw
+
+
+def _finish(cfg: dict, args) -> tuple[dict, str]:
     if cfg["name"] is None:
         cfg["name"] = os.path.splitext(os.path.basename(args.config))[0]
     return cfg, args.out or os.path.join("runs", cfg["name"])
+
+
+def config_from_args(args, resolve) -> tuple[dict, str]:
+    """Load ``args.config``, apply the command-line overrides, resolve; returns (cfg, out_dir)."""
+    return _finish(resolve(raw_from_args(args)), args)
 
 
 def json_default(o):
@@ -158,12 +182,34 @@ def run_driver(prog: str, doc: str | None, config_dir: str, resolve, run, report
                workers: bool = False, jax: bool = True) -> int:
     """The ``main`` of every driver: parse, resolve the config, ``run(cfg, out, progress)``, ``report(summary, out)``.
 
+    A config whose ``sweep:`` holds ``grid`` / ``variants`` / ``seeds`` runs as a sweep instead
+    (:func:`experiments._executors.run_sweep`, docs/sweeps.md): one point per resolved config, each in its own
+    folder under ``--out``, and ``points.csv``; exit status 1 when a point failed.
     Exit status 0; 2 with one ``error:`` line for a bad config or bad data (any ValueError); 130 on Ctrl-C.
     ``jax=False`` skips the JAX compile cache (drivers that never import JAX).
     """
+    from experiments._sweep import split_sweep
+
     args = driver_parser(prog, doc, config_dir, workers=workers).parse_args(argv)
     try:
-        cfg, out = config_from_args(args, resolve)
+        if args.executor == "local" and args.scheduler:
+            raise ConfigError("--scheduler needs --executor dask")
+        sweep_workers = args.executor == "dask" or not workers
+        if not workers and args.workers is not None and args.executor != "dask":
+            raise ConfigError("--workers needs --executor dask (this driver has no worker processes of its own)")
+        raw = raw_from_args(args, sweep_workers=sweep_workers)
+        base, spec = split_sweep(raw)
+        if spec is not None:
+            from experiments._executors import run_sweep
+
+            if jax:
+                enable_compile_cache()
+            return run_sweep(args, base, spec, resolve, run, jax=jax,
+                             name=os.path.splitext(os.path.basename(args.config))[0])
+        if args.executor != "local":
+            print(f"note: {args.config} has no sweep: (grid/variants/seeds); one run, in this process",
+                  file=sys.stderr)
+        cfg, out = _finish(resolve(raw), args)
         if jax:
             enable_compile_cache()
         summary = run(cfg, out, progress=not args.quiet)
@@ -171,7 +217,8 @@ def run_driver(prog: str, doc: str | None, config_dir: str, resolve, run, report
         print(f"error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("interrupted: no summary written for the unfinished run", file=sys.stderr)
+        print("interrupted: no summary written for the unfinished run (a sweep reruns only its missing points)",
+              file=sys.stderr)
         return 130
     report(summary, out)
     return 0

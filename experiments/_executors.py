@@ -1,0 +1,162 @@
+"""Executors of a sweep's points: ``local`` (in-process, one after another) and ``dask`` (dask.distributed).
+
+Both call :func:`execute_point` on the same tasks (the point's raw config, its folder), so they give the same
+numbers for the same config and seeds; a point that raises is recorded as ``failed`` with its traceback and
+the other points go on.  :func:`run_sweep` is what ``run_driver`` calls for a config with a ``sweep:`` block.
+"""
+from __future__ import annotations
+
+import importlib
+import logging
+import os
+import sys
+import time
+import traceback
+
+from experiments._config import ConfigError, enable_compile_cache, json_default
+from experiments._store import RunStore, clear_point_dir, flatten, new_record
+
+__all__ = ["execute_point", "run_local", "run_dask", "run_sweep", "importable"]
+
+
+def importable(fn):
+    """``fn`` itself, or when it was defined in ``__main__`` (``python -m experiments.X``) the same function of
+    the module imported by its name, so Dask can send it to a worker by reference."""
+    if getattr(fn, "__module__", None) != "__main__":
+        return fn
+    spec = getattr(sys.modules["__main__"], "__spec__", None)
+    if spec is None or not spec.name:
+        return fn
+    return getattr(importlib.import_module(spec.name), fn.__name__)
+
+
+def execute_point(task: dict) -> dict:
+    """Resolve and run one point into its folder; the ``point.json`` record, written atomically, last."""
+    import json
+
+    point, out = task["point"], task["out"]
+    d = clear_point_dir(out, point.id)
+    if task.get("jax", True):
+        enable_compile_cache()
+    t0 = time.time()
+    try:
+        cfg = task["resolve"](task["raw"])
+        if cfg.get("name") is None:
+            cfg["name"] = task["name"]
+        summary = task["run"](cfg, d, progress=False)
+        row = flatten(json.loads(json.dumps(summary, default=json_default)))
+        rec = new_record(point, "ok", row, t0, time.time())
+    except Exception as e:  # the point failed; the sweep goes on
+        rec = new_record(point, "failed", {}, t0, time.time(), error=f"{type(e).__name__}: {e}",
+                         tb=traceback.format_exc())
+    from experiments._store import write_json_atomic
+
+    write_json_atomic(os.path.join(d, "point.json"), rec)
+    return rec
+
+
+class _Table:
+    """Rewrites points.csv at most every ``every`` seconds, and at the end."""
+
+    def __init__(self, store, every=2.0):
+        self.store, self.every, self.last = store, every, 0.0
+
+    def add(self, rec):
+        self.store.add(rec)
+        if time.monotonic() - self.last > self.every:
+            self.flush()
+
+    def flush(self):
+        self.store.write_table()
+        self.last = time.monotonic()
+
+
+def _bar(n, progress, desc):
+    if not progress:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=n, desc=desc, unit="point", mininterval=0.5)
+
+
+def run_local(tasks, store, progress=True):
+    table, bar = _Table(store), _bar(len(tasks), progress, "sweep points")
+    try:
+        for t in tasks:
+            table.add(execute_point(t))
+            if bar:
+                bar.update()
+    finally:
+        if bar:
+            bar.close()
+        table.flush()
+
+
+def run_dask(tasks, store, progress=True, workers=None, scheduler=None):
+    try:
+        from distributed import Client, LocalCluster, as_completed
+    except ImportError:
+        raise ConfigError("--executor dask needs dask.distributed: pip install -e '.[dask]'") from None
+    cluster = None
+    if scheduler:
+        try:
+            client = Client(scheduler, timeout="20s")
+        except OSError as e:
+            raise ConfigError(f"--scheduler {scheduler}: cannot connect ({e})") from None
+    else:
+        cluster = LocalCluster(n_workers=workers or 2, threads_per_worker=1, processes=True,
+                               dashboard_address=None, silence_logs=logging.ERROR)
+        client = Client(cluster)
+    table, bar = _Table(store), _bar(len(tasks), progress, "sweep points (dask)")
+    futures = []
+    try:
+        futures = client.map(execute_point, tasks, pure=False, key=[f"point-{t['point'].id}" for t in tasks])
+        for fut in as_completed(futures):
+            table.add(fut.result())
+            if bar:
+                bar.update()
+    finally:
+        if bar:
+            bar.close()
+        table.flush()
+        try:
+            client.cancel(futures)
+            client.close()
+            if cluster is not None:
+                cluster.close()
+        except Exception:  # shutting down after Ctrl-C: the cluster may already be gone
+            pass
+
+
+def run_sweep(args, base: dict, spec: dict, resolve, run, *, name: str, jax: bool = True) -> int:
+    """Expand ``spec``, check every point resolves, run the missing ones, write the table; the exit status."""
+    from experiments._sweep import apply_overrides, check_keys, expand
+
+    points = expand(spec, base.get("seed", 0) if base.get("seed") is not None else 0)
+    base_cfg = resolve(base)
+    check_keys(points, base_cfg)
+    for p in points:  # every point's config is checked before anything runs
+        try:
+            resolve(apply_overrides(base, dict(p.overrides, seed=p.seed)))
+        except ConfigError as e:
+            raise ConfigError(f"{e} (in the sweep point {p.overrides}, seed {p.seed})") from None
+    out = args.out or os.path.join("runs", base_cfg.get("name") or name)
+    swept = list(dict.fromkeys(k for p in points for k in p.overrides))
+    store = RunStore(out, points, swept)
+    todo = store.todo()
+    stale = store.stale_folders()
+    print(f"sweep: {len(points)} point(s) into {out}: {len(points) - len(todo)} done, {len(todo)} to run"
+          f" ({args.executor})" + (f"; {len(stale)} folder(s) of other points left alone" if stale else ""),
+          file=sys.stderr)
+    res, rn = (resolve, run) if args.executor == "local" else (importable(resolve), importable(run))
+    tasks = [{"point": p, "out": out, "name": name, "resolve": res, "run": rn, "jax": jax,
+              "raw": apply_overrides(base, dict(p.overrides, seed=p.seed))} for p in todo]
+    if args.executor == "local":
+        run_local(tasks, store, progress=not args.quiet)
+    else:
+        run_dask(tasks, store, progress=not args.quiet, workers=args.workers, scheduler=args.scheduler)
+    failed = [r for r in store.records.values() if r["status"] != "ok" and r["point"] in {p.id for p in points}]
+    print(f"wrote {os.path.join(out, 'points.csv')}: {len(points) - len(failed)} ok, {len(failed)} failed")
+    for r in failed:
+        print(f"  failed {r['point']}: {r['error']} (traceback in {os.path.join(out, r['point'], 'point.json')})")
+    return 1 if failed else 0
