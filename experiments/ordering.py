@@ -81,7 +81,9 @@ def _defaults():
         # solver wall time on one long simulated sequence (sensorcal_jax.topology.ordering_bench); null: no bench
         "bench": {"n_observations": None, "n_nodes": 20, "n_edges": 40, "n_agents": 4,
                   "methods": ["greedy", "threshold", "nico"], "repeats": 3, "greedy_max_s": None},
-        "output": {"plots": True},
+        # sweep.png: x the sweep key on the x-axis (default data.n_observations when swept, else the last key),
+        # fix {key: value} the cells drawn (e.g. one observation count), one panel per value of the other key
+        "output": {"plots": True, "x": None, "fix": None},
     }
 
 
@@ -157,6 +159,12 @@ def resolve_config(raw: dict) -> dict:
                 raise ConfigError(f"config: bench.{k} must be an integer >= {lo}, got {b[k]!r}")
         if not isinstance(b["methods"], list) or any(x not in _METHODS for x in b["methods"]):
             raise ConfigError(f"config: bench.methods must be a list of names from {list(_METHODS)}")
+    o = cfg["output"]
+    if o["x"] is not None and o["x"] not in sw:
+        raise ConfigError(f"config: output.x must be one of the sweep keys {list(sw)}, got {o['x']!r}")
+    if o["fix"] is not None and (not isinstance(o["fix"], dict) or any(k not in sw or v not in sw[k]
+                                                                       for k, v in o["fix"].items())):
+        raise ConfigError(f"config: output.fix must map sweep keys to swept values, got {o['fix']!r}")
     if not isinstance(cfg["targets"], list):
         raise ConfigError(f"config: targets must be a list, got {cfg['targets']!r}")
     for i, t in enumerate(cfg["targets"]):
@@ -429,32 +437,36 @@ def _plot_sweep(cfg, summary, path):
     import matplotlib.pyplot as plt
 
     keys = list(cfg["sweep"])
-    x = "data.n_observations" if "data.n_observations" in keys else keys[-1]
-    other = [k for k in keys if k != x]
+    fix = cfg["output"]["fix"] or {}
+    x = cfg["output"]["x"] or ("data.n_observations" if "data.n_observations" in keys else keys[-1])
+    other = [k for k in keys if k != x and k not in fix]
+    cells = [e for e in summary["cells"] if all(e["cell"].get(k) == v for k, v in fix.items())]
     panels = cfg["sweep"][other[0]] if other else [None]
-    has_needed = bool(summary.get("needed")) and bool(other)
+    needed_key = [k for k in keys if k != "data.n_observations"]
+    has_needed = bool(summary.get("needed")) and bool(needed_key)
     ncols = len(panels) + (1 if has_needed else 0)
     fig, axes = plt.subplots(1, ncols, figsize=(4.6 * ncols, 3.8), squeeze=False)
     for ax, pv in zip(axes[0], panels):
         for m in cfg["inference"]["methods"]:
             pts = [(e["cell"][x], e["methods"][m]["mean_hamming"], e["methods"][m]["sd_hamming"])
-                   for e in summary["cells"] if pv is None or e["cell"][other[0]] == pv]
+                   for e in cells if pv is None or e["cell"][other[0]] == pv]
             pts.sort()
             xs, ys, es = zip(*pts)
             ax.errorbar(xs, ys, yerr=es, marker="o", ms=3, capsize=2, label=m)
         ax.set_xlabel(x.split(".")[1] + (" (assumed N)" if x == "inference.n_agents" else ""))
         ax.set_ylabel(f"mean Hamming distance ({cfg['trials']} graphs, +- 1 sd)")
-        if pv is not None:
-            ax.set_title(f"{other[0].split('.')[1]} = {pv}")
+        title = ", ".join([f"{k.split('.')[1]} = {v}" for k, v in fix.items()]
+                          + ([f"{other[0].split('.')[1]} = {pv}"] if pv is not None else []))
+        ax.set_title(title)
         ax.legend(fontsize=8)
     if has_needed:
         ax = axes[0][-1]
         for m in cfg["inference"]["methods"]:
-            pts = sorted((e["cell"][other[0]], e["methods"][m]["needed_mean"], e["methods"][m]["needed_sd"])
+            pts = sorted((e["cell"][needed_key[0]], e["methods"][m]["needed_mean"], e["methods"][m]["needed_sd"])
                          for e in summary["needed"])
             xs, ys, es = zip(*pts)
             ax.errorbar(xs, ys, yerr=es, marker="o", ms=3, capsize=2, label=m)
-        ax.set_xlabel(other[0].split(".")[1])
+        ax.set_xlabel(needed_key[0].split(".")[1])
         ax.set_ylabel(f"observations to Hamming <= {cfg['needed']['hamming_max']}")
         ax.legend(fontsize=8)
     fig.tight_layout()

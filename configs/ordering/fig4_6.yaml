@@ -21,3 +21,6 @@ targets:
      than: {data.n_agents: 8, data.n_observations: 10000}}
   - {method: greedy, metric: needed_mean, less: {data.n_agents: 2}, than: {data.n_agents: 8}}
   - {method: greedy, metric: needed_mean, less: {data.n_agents: 4}, than: {data.n_agents: 10}}
+output:
+  x: data.n_agents
+  fix: {data.n_observations: 10000}
