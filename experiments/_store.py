@@ -27,7 +27,8 @@ import time
 __all__ = ["flatten", "write_json_atomic", "provenance", "RunStore", "read_table", "compare_tables", "TIMING"]
 
 # columns that measure time (differ between any two runs); compare_tables leaves them out
-TIMING = re.compile(r"(^|[._])(wall_time|runtime|elapsed|duration|time|wall|seconds)(_s|_ms)?$|_time_s$|_wall_s$")
+TIMING = re.compile(r"(^|[._])(wall_time|runtime|elapsed|duration|time|wall|seconds)(_s|_ms)?"
+                    r"(_(mean|sd|std|total|sum|max|min|median))?$|_(time|wall)_s$")
 
 
 def flatten(d: dict, prefix: str = "") -> dict:

@@ -1,0 +1,171 @@
+"""Sweeps through the drivers' command line, as subprocesses: both executors, resume after SIGINT / SIGKILL,
+a failing point, the one-point layout without sweep:, and bad specs naming the field."""
+import csv
+import glob
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import yaml
+
+from experiments._store import TIMING, compare_tables
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def _cli(driver, *args, timeout=300):
+    return subprocess.run([sys.executable, "-m", f"experiments.{driver}", *map(str, args)], cwd=ROOT,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def _table(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def _write(tmp_path, name, cfg):
+    p = tmp_path / name
+    p.write_text(yaml.safe_dump(cfg, sort_keys=False))
+    return p
+
+
+def test_topology_sweep_same_table_on_local_and_dask_and_a_failing_point_is_recorded(tmp_path):
+    bad = tmp_path / "broken.csv"
+    bad.write_text("time,sensor\n1.0,a\nnot-a-time,b\n")
+    sim = {"data.n_nodes": 5, "data.edge_ratio": 1.5, "data.n_agents": 2, "data.n_observations": 400}
+    cfg = _write(tmp_path, "topo.yaml", {
+        "seed": 4, "inference": {"n_agents": 2, "ln_ssl": -10.0, "K": 4, "max_iter": 3}, "output": {"plots": False},
+        "sweep": {"grid": {"inference.max_iter": [3]}, "variants": [sim, {"data.file": str(bad)}], "seeds": [4, 9]}})
+    runs = {}
+    for ex in ("local", "dask"):
+        out = tmp_path / ex
+        extra = ["--workers", 2] if ex == "dask" else []
+        r = _cli("topology", cfg, "--out", out, "--quiet", "--executor", ex, *extra)
+        assert r.returncode == 1, r.stderr  # a point failed; the others ran
+        assert "6 ok" not in r.stdout and "2 ok, 2 failed" in r.stdout, r.stdout + r.stderr
+        runs[ex] = out
+    rows = _table(runs["local"] / "points.csv")
+    assert len(rows) == 4 and len({r["point"] for r in rows}) == 4
+    failed = [r for r in rows if r["status"] == "failed"]
+    assert {r["data.file"] for r in failed} == {str(bad)} and all("broken.csv" in r["error"] for r in failed)
+    rec = json.loads((runs["local"] / failed[0]["point"] / "point.json").read_text())
+    assert rec["traceback"].startswith("Traceback") and "broken.csv" in rec["traceback"]
+    ok = [r for r in rows if r["status"] == "ok"]
+    assert all(r["aggregate.mean_hamming_per_edge"] != "" for r in ok) and [r["seed"] for r in ok] == ["4", "9"]
+    # the point folder: the driver's files and the provenance
+    d = runs["dask"] / ok[0]["point"]
+    assert {"summary.json", "config.resolved.yaml", "point.json"} <= set(os.listdir(d))
+    prov = json.loads((d / "point.json").read_text())
+    assert prov["status"] == "ok" and prov["seed"] == int(ok[0]["seed"])
+    assert yaml.safe_load((d / "config.resolved.yaml").read_text())["seed"] == prov["seed"]
+    for k in ("git_commit", "versions", "host", "pid"):
+        assert k in prov["provenance"]
+    assert prov["started"] <= prov["ended"] and "jax" in prov["provenance"]["versions"]
+    # the same numbers on both executors, timing columns aside; and a real difference is seen
+    assert compare_tables(runs["local"] / "points.csv", runs["dask"] / "points.csv") == []
+    cols = list(rows[0])
+    assert [c for c in cols if TIMING.search(c)] and "aggregate.mean_err_a" in cols
+    r = _cli("_store", "compare", runs["local"] / "points.csv", runs["dask"] / "points.csv")
+    assert r.returncode == 0 and "equal: 4 rows" in r.stdout
+    changed = tmp_path / "changed.csv"
+    text = (runs["dask"] / "points.csv").read_text().splitlines()
+    i = cols.index("aggregate.mean_err_a")
+    first_ok = next(n for n, line in enumerate(text) if ",ok," in line)
+    cells = next(csv.reader([text[first_ok]]))
+    cells[i] = repr(float(cells[i]) * (1 + 1e-15) + 1e-300)
+    text[first_ok] = ",".join(f'"{c}"' if "," in c else c for c in cells)
+    changed.write_text("\n".join(text) + "\n")
+    assert any("aggregate.mean_err_a" in x for x in compare_tables(runs["local"] / "points.csv", changed))
+
+
+def _exploration_cfg(tmp_path):
+    return _write(tmp_path, "expl.yaml", {
+        "seed": 3, "experiment": "single", "run": {"until": "coverage", "max_steps": 20000},
+        "search": {"method": "beam", "n": 200}, "output": {"plots": False},
+        "sweep": {"grid": {"world.n_nodes": [9, 10, 11]}, "seeds": 3}})
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL])
+def test_interrupted_sweep_reruns_only_the_missing_points(tmp_path, sig):
+    cfg, out = _exploration_cfg(tmp_path), tmp_path / "run"
+    p = subprocess.Popen([sys.executable, "-m", "experiments.exploration", str(cfg), "--out", str(out), "--quiet"],
+                         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    t0 = time.monotonic()
+    while len(glob.glob(str(out / "*" / "point.json"))) < 2:
+        assert p.poll() is None, p.communicate()
+        assert time.monotonic() - t0 < 120
+        time.sleep(0.02)
+    p.send_signal(sig)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == (130 if sig == signal.SIGINT else -signal.SIGKILL), err
+    first = {os.path.basename(os.path.dirname(f)): json.load(open(f)) for f in glob.glob(str(out / "*" / "point.json"))}
+    assert 2 <= len(first) < 9, "the sweep finished before the signal: make its points slower"
+    if sig == signal.SIGINT:  # the table was written on the way out, with the finished points only
+        assert {r["point"] for r in _table(out / "points.csv")} == set(first)
+    r = _cli("exploration", cfg, "--out", out, "--quiet")
+    assert r.returncode == 0, r.stderr
+    assert f"{len(first)} done, {9 - len(first)} to run" in r.stderr
+    rows = _table(out / "points.csv")
+    assert len(rows) == 9 and len({x["point"] for x in rows}) == 9 and all(x["status"] == "ok" for x in rows)
+    second_pid = None
+    for x in rows:
+        rec = json.loads((out / x["point"] / "point.json").read_text())
+        if x["point"] in first:  # not rerun
+            assert rec == first[x["point"]]
+        else:
+            assert second_pid in (None, rec["provenance"]["pid"])
+            second_pid = rec["provenance"]["pid"]
+            assert rec["provenance"]["pid"] not in {f["provenance"]["pid"] for f in first.values()}
+    assert not glob.glob(str(out / "**" / "*.tmp*"), recursive=True)
+    # a third run has nothing to do and leaves the table as it is
+    before = (out / "points.csv").read_text()
+    r = _cli("exploration", cfg, "--out", out, "--quiet")
+    assert r.returncode == 0 and "9 done, 0 to run" in r.stderr and (out / "points.csv").read_text() == before
+
+
+def test_without_sweep_one_run_as_before_and_set_applies(tmp_path):
+    cfg = _write(tmp_path, "one.yaml", {"seed": 3, "experiment": "single", "world": {"n_nodes": 6},
+                                        "search": {"method": "beam", "n": 20}, "output": {"plots": False}})
+    out = tmp_path / "one"
+    r = _cli("exploration", cfg, "--out", out, "--set", "world.n_nodes=7", "--set", "seed=12")
+    assert r.returncode == 0, r.stderr
+    assert not (out / "points.csv").exists() and (out / "summary.json").exists()
+    resolved = yaml.safe_load((out / "config.resolved.yaml").read_text())
+    assert resolved["world"]["n_nodes"] == 7 and resolved["seed"] == 12 and resolved["name"] == "one"
+    r = _cli("exploration", cfg, "--out", out, "--set", "world.n_nodez=7")
+    assert r.returncode == 2 and "unknown key 'world.n_nodez'" in r.stderr
+    r = _cli("exploration", cfg, "--out", out, "--set", "world.n_nodes=seven")
+    assert r.returncode == 2 and "world.n_nodes" in r.stderr
+    r = _cli("exploration", cfg, "--out", out, "--set", "world.n_nodes")
+    assert r.returncode == 2 and "--set 'world.n_nodes': expected key=value" in r.stderr
+    # --set can make a sweep of a plain config
+    r = _cli("exploration", cfg, "--out", tmp_path / "sw", "--quiet", "--set", "sweep.grid.world.n_nodes=[5, 6]",
+             "--set", "sweep.seeds=2")
+    assert r.returncode == 0, r.stderr
+    assert [x["world.n_nodes"] for x in _table(tmp_path / "sw" / "points.csv")] == ["5", "5", "6", "6"]
+
+
+@pytest.mark.parametrize("sweep, msg", [
+    ({"grid": {"world.n_nodez": [5, 6]}}, "config: sweep: unknown key 'world.n_nodez' (allowed under world:"),
+    ({"grid": {"world.n_nodes": []}}, "config: sweep.grid.world.n_nodes must be a non-empty list"),
+    ({"seeds": 0}, "config: sweep.seeds must be a positive count"),
+    ({"grid": {"world.n_nodes": [5, 1]}}, "world.n_nodes must be an integer >= 2, got 1 (in the sweep point "
+                                          "{'world.n_nodes': 1}"),
+])
+def test_bad_sweep_specs_exit_2_naming_the_field(tmp_path, sweep, msg):
+    cfg = _write(tmp_path, "bad.yaml", {"experiment": "single", "output": {"plots": False}, "sweep": sweep})
+    r = _cli("exploration", cfg, "--out", tmp_path / "o")
+    assert r.returncode == 2 and msg in r.stderr, r.stderr
+    assert not (tmp_path / "o").exists()  # nothing ran
+
+
+def test_executor_flags_are_checked(tmp_path):
+    cfg = _write(tmp_path, "c.yaml", {"data": {"n_sensors": 5}})
+    r = _cli("pslp", cfg, "--workers", 2)
+    assert r.returncode == 2 and "--workers needs --executor dask" in r.stderr
+    r = _cli("pslp", cfg, "--scheduler", "tcp://127.0.0.1:1")
+    assert r.returncode == 2 and "--scheduler needs --executor dask" in r.stderr
