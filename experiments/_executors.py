@@ -43,9 +43,12 @@ def execute_point(task: dict) -> dict:
         cfg = task["resolve"](task["raw"])
         if cfg.get("name") is None:
             cfg["name"] = task["name"]
+        t1 = time.perf_counter()
         summary = task["run"](cfg, d, progress=False)
+        run_s = time.perf_counter() - t1
         row = flatten(json.loads(json.dumps(summary, default=json_default)))
         rec = new_record(point, "ok", row, t0, time.time())
+        rec["run_s"] = run_s  # the driver's own work, for the overhead figure in sweep.json
     except Exception as e:  # the point failed; the sweep goes on
         rec = new_record(point, "failed", {}, t0, time.time(), error=f"{type(e).__name__}: {e}",
                          tb=traceback.format_exc())
@@ -80,6 +83,7 @@ def _bar(n, progress, desc):
 
 
 def run_local(tasks, store, progress=True):
+    stats = {"n_workers": 1}
     table, bar = _Table(store), _bar(len(tasks), progress, "sweep points")
     try:
         for t in tasks:
@@ -90,6 +94,7 @@ def run_local(tasks, store, progress=True):
         if bar:
             bar.close()
         table.flush()
+    return stats
 
 
 def run_dask(tasks, store, progress=True, workers=None, scheduler=None):
@@ -97,7 +102,7 @@ def run_dask(tasks, store, progress=True, workers=None, scheduler=None):
         from distributed import Client, LocalCluster, as_completed
     except ImportError:
         raise ConfigError("--executor dask needs dask.distributed: pip install -e '.[dask]'") from None
-    cluster = None
+    cluster, t0 = None, time.perf_counter()
     if scheduler:
         try:
             client = Client(scheduler, timeout="20s")
@@ -107,6 +112,8 @@ def run_dask(tasks, store, progress=True, workers=None, scheduler=None):
         cluster = LocalCluster(n_workers=workers or 2, threads_per_worker=1, processes=True,
                                dashboard_address=None, silence_logs=logging.ERROR)
         client = Client(cluster)
+    stats = {"cluster_start_s": time.perf_counter() - t0,
+             "n_workers": len(client.scheduler_info().get("workers", {}))}
     table, bar = _Table(store), _bar(len(tasks), progress, "sweep points (dask)")
     futures = []
     try:
@@ -126,12 +133,40 @@ def run_dask(tasks, store, progress=True, workers=None, scheduler=None):
                 cluster.close()
         except Exception:  # shutting down after Ctrl-C: the cluster may already be gone
             pass
+    return stats
+
+
+def _log_invocation(out, args, points, todo, store, wall, started, stats):
+    """Append this invocation to DIR/sweep.json: what ran, on which executor, and the overhead per point."""
+    import json
+
+    from experiments._store import _iso, provenance, write_json_atomic
+
+    ran = [store.records[p.id] for p in todo if p.id in store.records]
+    own = sum(r.get("run_s") or 0.0 for r in ran)
+    entry = {"config": os.path.abspath(args.config), "executor": args.executor, "workers": args.workers,
+             "scheduler": args.scheduler, "n_points": len(points), "n_to_run": len(todo), "n_ran": len(ran),
+             "n_failed": sum(r["status"] != "ok" for r in ran), "started": _iso(started),
+             "wall_s": wall, "points_run_s": own,
+             **stats, "provenance": provenance()}
+    # overhead per point: the wall time beyond the points' own run() time, per worker (local: one worker)
+    n = stats.get("n_workers") or 1
+    entry["overhead_per_point_s"] = (wall - own / n) / len(ran) if ran else None
+    path = os.path.join(out, "sweep.json")
+    try:
+        with open(path) as f:
+            log = json.load(f)
+    except (OSError, ValueError):
+        log = {"invocations": []}
+    log["invocations"].append(entry)
+    write_json_atomic(path, log)
 
 
 def run_sweep(args, base: dict, spec: dict, resolve, run, *, name: str, jax: bool = True) -> int:
     """Expand ``spec``, check every point resolves, run the missing ones, write the table; the exit status."""
     from experiments._sweep import apply_overrides, check_keys, expand
 
+    t0, started = time.perf_counter(), time.time()  # the overhead counts the checks of every point too
     points = expand(spec, base.get("seed", 0) if base.get("seed") is not None else 0)
     base_cfg = resolve(base)
     check_keys(points, base_cfg)
@@ -151,10 +186,14 @@ def run_sweep(args, base: dict, spec: dict, resolve, run, *, name: str, jax: boo
     res, rn = (resolve, run) if args.executor == "local" else (importable(resolve), importable(run))
     tasks = [{"point": p, "out": out, "name": name, "resolve": res, "run": rn, "jax": jax,
               "raw": apply_overrides(base, dict(p.overrides, seed=p.seed))} for p in todo]
-    if args.executor == "local":
-        run_local(tasks, store, progress=not args.quiet)
-    else:
-        run_dask(tasks, store, progress=not args.quiet, workers=args.workers, scheduler=args.scheduler)
+    stats = {}
+    try:
+        if args.executor == "local":
+            stats = run_local(tasks, store, progress=not args.quiet)
+        else:
+            stats = run_dask(tasks, store, progress=not args.quiet, workers=args.workers, scheduler=args.scheduler)
+    finally:
+        _log_invocation(out, args, points, todo, store, time.perf_counter() - t0, started, stats or {})
     failed = [r for r in store.records.values() if r["status"] != "ok" and r["point"] in {p.id for p in points}]
     print(f"wrote {os.path.join(out, 'points.csv')}: {len(points) - len(failed)} ok, {len(failed)} failed")
     for r in failed:
