@@ -406,7 +406,12 @@ def _run_warm(cfg, progress):
         agg = {}
         for start in ("warm", "warm_delays"):
             a = {k: paired([r["cold"][k] for r in rows], [r[start][k] for r in rows])
-                 for k in ("n_iterations", "proposals", "total_sweeps", "wall_time_s", "hamming_edges", "err_a")}
+                 for k in ("n_iterations", "proposals", "total_sweeps", "wall_time_s", "hamming_edges", "err_a",
+                           "iterations_to_final_graph")}
+            both = [r for r in rows if r["cold"]["first_true_iteration"] and r[start]["first_true_iteration"]]
+            a["first_true_iteration"] = paired([r["cold"]["first_true_iteration"] for r in both],
+                                               [r[start]["first_true_iteration"] for r in both]) if both else None
+            a["first_true_iteration_sets"] = len(both)
             a["hamming_no_worse_fraction"] = float(np.mean([r[start]["hamming_edges"] <= r["cold"]["hamming_edges"]
                                                             for r in rows]))
             a["converged"] = int(sum(r[start]["converged"] for r in rows))
@@ -537,7 +542,10 @@ def _report(summary, out):
     if "level_one" in ws:
         for start, label in (("warm", "ordering A"), ("warm_delays", "ordering A + delays")):
             a = ws["level_one"]["aggregate"][start]
-            for k in ("n_iterations", "proposals", "wall_time_s", "hamming_edges"):
+            for k in ("n_iterations", "iterations_to_final_graph", "first_true_iteration", "proposals",
+                      "wall_time_s", "hamming_edges"):
+                if a.get(k) is None:
+                    continue
                 print(f"  level one {k}: uniform {a[k]['cold_mean']:.4g}, {label} {a[k]['warm_mean']:.4g} "
                       f"(paired diff {a[k]['diff_mean']:.4g} +- {a[k]['diff_se']:.2g})")
             print(f"  {label}: Hamming no worse on {a['hamming_no_worse_fraction']:.0%} of the sets")

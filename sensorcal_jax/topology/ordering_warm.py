@@ -16,6 +16,7 @@ import numpy as np
 
 from .em import infer_topology
 from .level2 import level_two
+from .metrics import THRESHOLD
 
 __all__ = ["ordering_delays", "ordering_delays_reference", "run_facts", "compare_level_one", "compare_level_two",
            "paired"]
@@ -89,15 +90,27 @@ def ordering_delays_reference(times, seq, adjacency, n_agents: int, min_count: i
 
 
 def run_facts(res, true_graph=None) -> dict:
-    """Iterations, proposals, sweeps, wall time (and errors against a ``TrafficGraph``) of a TopologyResult."""
+    """Iterations, proposals, sweeps, wall time, the iteration from which the thresholded graph stays as it
+    ends (``iterations_to_final_graph``), and with a ``TrafficGraph`` the errors and the first iteration whose
+    graph is the true one (``first_true_iteration``, None when none is) of a TopologyResult."""
     s = res.summary()
     out = {"n_iterations": int(res.n_iterations), "converged": bool(res.converged),
            "proposals": int(sum(h["proposals"] for h in res.history)), "total_sweeps": int(s["total_sweeps"]),
            "wall_time_s": float(res.wall_time_s), "n_edges": int(s["n_edges_inferred"])}
+    graphs = [np.asarray(h["A"])[:res.n_sensors, :res.n_sensors] > THRESHOLD for h in res.history]
+    final = graphs[-1]
+    # the first iteration from which the thresholded graph no longer changes
+    k = len(graphs)
+    while k > 1 and np.array_equal(graphs[k - 2], final):
+        k -= 1
+    out["iterations_to_final_graph"] = k
     if true_graph is not None:
         m = res.metrics(true_graph)
         out.update(hamming_edges=int(m["hamming_edges"]), hamming_per_edge=float(m["hamming_per_edge"]),
                    err_a=float(m["err_a"]))
+        truth = true_graph.transition_matrix() > THRESHOLD
+        hit = [i + 1 for i, g in enumerate(graphs) if np.array_equal(g, truth)]
+        out["first_true_iteration"] = hit[0] if hit else None  # None: never the true graph
     return out
 
 
