@@ -67,7 +67,8 @@ def _defaults():
         "trials": 1,
         "data": {"file": None, "n_nodes": 10, "n_edges": 12, "n_agents": 4, "n_observations": 10000,
                  "speed": 1.0, "area": 100.0},
-        "inference": {"methods": ["greedy"], "n_agents": None, "n_max": 10, "tol": 0, "rule": "stop", "full_curve": True,
+        "inference": {"methods": ["greedy"], "n_agents": None, "n_max": 10, "tol": 0, "rule": "stop",
+                      "full_curve": True,
                       "self_loops": False, "mu_reading": "derived"},
         "sweep": {"__open__": True},
         "needed": {"hamming_max": None},
@@ -149,7 +150,8 @@ def resolve_config(raw: dict) -> dict:
         raise ConfigError(f"config: warm_start.level_one_trials must be null or an integer >= 1, got "
                           f"{ws['level_one_trials']!r}")
     if not _int(ws["level_two_trials"], 1):
-        raise ConfigError(f"config: warm_start.level_two_trials must be an integer >= 1, got {ws['level_two_trials']!r}")
+        raise ConfigError(f"config: warm_start.level_two_trials must be an integer >= 1, got "
+                          f"{ws['level_two_trials']!r}")
     if (ws["level_one_config"] or ws["level_two_config"]) and (cfg["sweep"] or d["file"] is not None):
         raise ConfigError("config: warm_start runs the Ch.3 configs' own data; no sweep or data.file with it")
     b = cfg["bench"]
@@ -400,7 +402,8 @@ def _run_warm(cfg, progress):
             if progress:
                 c, w, d = rows[-1]["cold"], rows[-1]["warm"], rows[-1]["warm_delays"]
                 print(f"  level one trial {t}: iterations {c['n_iterations']} / {w['n_iterations']} / "
-                      f"{d['n_iterations']}, {c['wall_time_s']:.1f} / {w['wall_time_s']:.1f} / {d['wall_time_s']:.1f} s, "
+                      f"{d['n_iterations']}, {c['wall_time_s']:.1f} / {w['wall_time_s']:.1f} / "
+                      f"{d['wall_time_s']:.1f} s, "
                       f"Hamming {c['hamming_edges']} / {w['hamming_edges']} / {d['hamming_edges']} "
                       f"(uniform / ordering A / A + delays)", flush=True)
         agg = {}
