@@ -167,6 +167,18 @@ def test_search_rule():
             assert r.n_edges == sizes[first]
 
 
+def test_knee_rule_takes_the_end_of_the_largest_drop():
+    g, tr = _sim(8, 10, 2, 3000, 7)
+    r = order_topology(tr, None, rule="knee", n_max=6)
+    sizes = [c["n_edges"] for c in r.curve]
+    assert [c["n_agents"] for c in r.curve] == list(range(1, 7))
+    drops = [a - b for a, b in zip(sizes, sizes[1:])]
+    assert r.n_agents == int(np.argmax(drops)) + 2 and r.n_edges == sizes[r.n_agents - 1]
+    assert r.n_agents == 2 and r.hamming(g) <= 2  # two agents, 3000 detections
+    with pytest.raises(ValueError, match="rule"):
+        order_topology(tr, None, rule="elbow")
+
+
 def test_search_on_simulated_traffic_curve_shape():
     """Theorem 3 with finite data: the graph shrinks (weakly) as the assumed N grows, for the exact cover."""
     g, tr = _sim(8, 10, 2, 3000, 5)
