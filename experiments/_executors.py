@@ -6,6 +6,7 @@ the other points go on.  :func:`run_sweep` is what ``run_driver`` calls for a co
 """
 from __future__ import annotations
 
+import copy
 import importlib
 import logging
 import os
@@ -118,8 +119,16 @@ def run_dask(tasks, store, progress=True, workers=None, scheduler=None):
     futures = []
     try:
         futures = client.map(execute_point, tasks, pure=False, key=[f"point-{t['point'].id}" for t in tasks])
+        by_key = {f.key: t for f, t in zip(futures, tasks)}
         for fut in as_completed(futures):
-            table.add(fut.result())
+            try:
+                rec = fut.result()
+            except Exception as e:  # the worker died under the point (killed, out of memory): record it here
+                t = by_key[fut.key]
+                now = time.time()
+                rec = new_record(t["point"], "failed", {}, now, now, error=f"{type(e).__name__}: {e}",
+                                 tb=traceback.format_exc())
+            table.add(rec)
             if bar:
                 bar.update()
     finally:
@@ -168,13 +177,21 @@ def run_sweep(args, base: dict, spec: dict, resolve, run, *, name: str, jax: boo
 
     t0, started = time.perf_counter(), time.time()  # the overhead counts the checks of every point too
     points = expand(spec, base.get("seed", 0) if base.get("seed") is not None else 0)
-    base_cfg = resolve(base)
-    check_keys(points, base_cfg)
+    try:  # swept keys are checked against the config without its points, or (when that alone is not
+        # valid, e.g. every variant sets data.file) against the first point's
+        base_cfg = resolve(copy.deepcopy(base))
+    except ConfigError:
+        base_cfg = None
+    if base_cfg is not None:
+        check_keys(points, base_cfg)
     for p in points:  # every point's config is checked before anything runs
         try:
-            resolve(apply_overrides(base, dict(p.overrides, seed=p.seed)))
+            cfg = resolve(apply_overrides(base, dict(p.overrides, seed=p.seed)))
         except ConfigError as e:
             raise ConfigError(f"{e} (in the sweep point {p.overrides}, seed {p.seed})") from None
+        if base_cfg is None:
+            base_cfg = cfg
+            check_keys(points, base_cfg)
     out = args.out or os.path.join("runs", base_cfg.get("name") or name)
     swept = list(dict.fromkeys(k for p in points for k in p.overrides))
     store = RunStore(out, points, swept)
