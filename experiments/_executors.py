@@ -70,7 +70,9 @@ class _Table:
         if time.monotonic() - self.last > self.every:
             self.flush()
 
-    def flush(self):
+    def flush(self, refresh=False):
+        if refresh:
+            self.store.refresh()
         self.store.write_table()
         self.last = time.monotonic()
 
@@ -94,7 +96,7 @@ def run_local(tasks, store, progress=True):
     finally:
         if bar:
             bar.close()
-        table.flush()
+        table.flush(refresh=True)
     return stats
 
 
@@ -134,7 +136,7 @@ def run_dask(tasks, store, progress=True, workers=None, scheduler=None):
     finally:
         if bar:
             bar.close()
-        table.flush()
+        table.flush(refresh=True)
         try:
             client.cancel(futures)
             client.close()

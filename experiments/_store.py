@@ -98,6 +98,16 @@ class RunStore:
             if rec is not None:
                 self.records[p.id] = rec
 
+    def refresh(self) -> None:
+        """Pick up the records written to disk but not yet seen here (a worker's, or one an interrupt cut off)."""
+        for p in self.points:
+            if self.records.get(p.id, {}).get("status") != "ok":
+                rec = self._load(p.id)
+                if rec is not None:
+                    self.records[p.id] = rec
+                else:  # cleared for a rerun that did not finish
+                    self.records.pop(p.id, None)
+
     def point_dir(self, pid: str) -> str:
         return os.path.join(self.out, pid)
 

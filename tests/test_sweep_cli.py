@@ -169,3 +169,37 @@ def test_executor_flags_are_checked(tmp_path):
     assert r.returncode == 2 and "--workers needs --executor dask" in r.stderr
     r = _cli("pslp", cfg, "--scheduler", "tcp://127.0.0.1:1")
     assert r.returncode == 2 and "--scheduler needs --executor dask" in r.stderr
+
+
+def test_a_point_is_done_only_with_its_record_and_growing_a_sweep_keeps_the_points_run(tmp_path):
+    cfg = _write(tmp_path, "grow.yaml", {
+        "seed": 8, "experiment": "single", "world": {"n_nodes": 6}, "search": {"method": "beam", "n": 20},
+        "output": {"plots": False}, "sweep": {"grid": {"world.n_nodes": [5, 6]}, "seeds": 2}})
+    out = tmp_path / "run"
+    assert _cli("exploration", cfg, "--out", out, "--quiet").returncode == 0
+    rows = _table(out / "points.csv")
+    assert len(rows) == 4
+    # what a kill between the driver's summary.json and point.json leaves: the point runs again, afresh
+    half = out / rows[1]["point"]
+    (half / "point.json").unlink()
+    (half / "stray.txt").write_text("left by a killed run")
+    r = _cli("exploration", cfg, "--out", out, "--quiet")
+    assert r.returncode == 0 and "3 done, 1 to run" in r.stderr, r.stderr
+    assert not (half / "stray.txt").exists() and (half / "point.json").exists()
+    again = _table(out / "points.csv")
+    assert [x["point"] for x in again] == [x["point"] for x in rows]
+    assert compare_tables(out / "points.csv", out / "points.csv") == []
+    assert {k: v for k, v in again[1].items() if not TIMING.search(k)} == \
+           {k: v for k, v in rows[1].items() if not TIMING.search(k)}  # the same numbers again
+    # more seeds and one more grid value: the four points run are kept, only the new ones run
+    r = _cli("exploration", cfg, "--out", out, "--quiet", "--set", "sweep.seeds=3",
+             "--set", "sweep.grid.world.n_nodes=[5, 6, 7]")
+    assert r.returncode == 0 and "4 done, 5 to run" in r.stderr, r.stderr
+    grown = _table(out / "points.csv")
+    assert len(grown) == 9 and {x["point"] for x in rows} <= {x["point"] for x in grown}
+    log = json.loads((out / "sweep.json").read_text())["invocations"]
+    assert [e["n_ran"] for e in log] == [4, 1, 5] and all(e["overhead_per_point_s"] > 0 for e in log)
+    # a smaller sweep into the same folder: the other points' folders are left alone, not in its table
+    r = _cli("exploration", cfg, "--out", out, "--quiet", "--set", "sweep.seeds=1")
+    assert r.returncode == 0 and "2 done, 0 to run" in r.stderr and "7 folder(s) of other points left alone" in r.stderr
+    assert len(_table(out / "points.csv")) == 2
