@@ -91,7 +91,7 @@ def test_full_traces_continue_the_stopped_chains(tmp_path):
     ({"variants": ["blocked_rb", "gibbs"]}, "variants: unknown variant 'gibbs'"),
     ({"variants": []}, "variants must be a non-empty list"),
     ({"trials": 0}, "trials must be a positive integer"),
-    ({"trials": 2.5}, "trials must be a positive integer"),
+    ({"trials": 2.5}, "trials must be an integer, got float"),  # the shared config type check
     ({"algorithm": {"block_moves": 10}}, "unknown key 'algorithm.block_moves'"),
     ({"algorithm": {"chunk_draws": 2}}, "chunk_draws must be an integer >= 4"),
     ({"trials": 2, "output": {"trace_trial": 2}}, "output.trace_trial"),
