@@ -126,7 +126,13 @@ CASES = [  # (n, N, stride): stride 3 leaves gaps of 2 (N = 2), stride 4 gaps of
 ]
 
 
-@pytest.mark.parametrize("n,n_agents,stride", CASES)
+def _one_case_slow(slow_index):
+    """CASES with one of them in the slow run only: each property keeps a case in the default run (each costs
+    20-40 s of compilation on 2 cores), the other gap structure is checked with ``-m slow``."""
+    return [pytest.param(*c, marks=pytest.mark.slow) if i == slow_index else c for i, c in enumerate(CASES)]
+
+
+@pytest.mark.parametrize("n,n_agents,stride", _one_case_slow(1))
 def test_blocked_sampler_leaves_exact_target_invariant(n, n_agents, stride):
     d, th, states, p, p_outlier = _tiny(n, n_agents)
     assert 0.05 < p_outlier < 0.95  # the target really mixes direct and through-SS explanations
@@ -140,7 +146,7 @@ def test_blocked_sampler_leaves_exact_target_invariant(n, n_agents, stride):
         assert pval > 1e-3, f"chi-square p = {pval:.2e}, TV = {tv:.4f} (expected under exact sampling {tv0:.4f})"
 
 
-@pytest.mark.parametrize("n,n_agents,stride", CASES)
+@pytest.mark.parametrize("n,n_agents,stride", _one_case_slow(0))
 def test_tail_swaps_leave_exact_target_invariant(n, n_agents, stride):
     """The optional tail-swap steps, alone and inside full sweeps."""
     d, th, states, p, _ = _tiny(n, n_agents)
@@ -162,8 +168,9 @@ def test_naive_parallel_update_is_detected(n, n_agents, stride):
     assert pval < 1e-9, (pval, tv, tv0)
 
 
-@pytest.mark.parametrize("n,n_agents,stride", CASES)
-@pytest.mark.parametrize("n_swap", [0, 1])
+@pytest.mark.parametrize("n,n_agents,stride,n_swap", [
+    (*CASES[0], 0), (*CASES[1], 1),  # each gap structure once, with and without tail swaps; the rest slow
+    pytest.param(*CASES[0], 1, marks=pytest.mark.slow), pytest.param(*CASES[1], 0, marks=pytest.mark.slow)])
 def test_blocked_sampler_converges_to_exact_target(n, n_agents, stride, n_swap):
     d, th, states, p, _ = _tiny(n, n_agents)
     final, _ = _run_jax(d, th, states, p, n_agents, stride, 2, True, T=40, start="zero", seed=30, n_swap=n_swap)
@@ -188,7 +195,8 @@ def test_numpy_reference_sampler_leaves_exact_target_invariant():
     assert pval > 1e-3, f"chi-square p = {pval:.2e}, TV = {tv:.4f} (expected {tv0:.4f})"
 
 
-@pytest.mark.parametrize("family,stride,n_agents", [("truncnorm", 5, 3), ("gamma", 7, 4), ("truncnorm", 2, 2)])
+@pytest.mark.parametrize("family,stride,n_agents", [("truncnorm", 5, 3), ("gamma", 7, 4),
+                                                     pytest.param("truncnorm", 2, 2, marks=pytest.mark.slow)])
 def test_jax_sweep_equals_sequential_numpy_replay(family, stride, n_agents):
     """Simultaneous (JAX) == one-after-the-other (NumPy) for the updatable candidates, same random numbers."""
     rng = np.random.default_rng(stride)
