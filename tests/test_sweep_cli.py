@@ -203,3 +203,29 @@ def test_a_point_is_done_only_with_its_record_and_growing_a_sweep_keeps_the_poin
     r = _cli("exploration", cfg, "--out", out, "--quiet", "--set", "sweep.seeds=1")
     assert r.returncode == 0 and "2 done, 0 to run" in r.stderr and "7 folder(s) of other points left alone" in r.stderr
     assert len(_table(out / "points.csv")) == 2
+
+
+@pytest.mark.slow
+def test_scheduler_sends_the_points_to_an_existing_cluster(tmp_path):
+    code = ("from distributed import LocalCluster; import time\n"
+            "c = LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None)\n"
+            "print(c.scheduler_address, flush=True); time.sleep(300)\n")
+    cluster = subprocess.Popen([sys.executable, "-c", code], cwd=ROOT, stdout=subprocess.PIPE, text=True)
+    try:
+        address = cluster.stdout.readline().strip()
+        assert address.startswith("tcp://"), address
+        cfg = _write(tmp_path, "c.yaml", {
+            "seed": 2, "experiment": "single", "search": {"method": "beam", "n": 20}, "output": {"plots": False},
+            "sweep": {"grid": {"world.n_nodes": [5, 6]}, "seeds": 3}})
+        r = _cli("exploration", cfg, "--out", tmp_path / "remote", "--quiet", "--executor", "dask",
+                 "--scheduler", address)
+        assert r.returncode == 0, r.stderr
+        assert _cli("exploration", cfg, "--out", tmp_path / "here", "--quiet").returncode == 0
+        assert compare_tables(tmp_path / "here" / "points.csv", tmp_path / "remote" / "points.csv") == []
+        log = json.loads((tmp_path / "remote" / "sweep.json").read_text())["invocations"][0]
+        assert log["scheduler"] == address and log["n_workers"] == 2 and log["n_ran"] == 6
+    finally:
+        cluster.kill()
+        cluster.wait()
+    r = _cli("exploration", cfg, "--out", tmp_path / "x", "--executor", "dask", "--scheduler", address)
+    assert r.returncode == 2 and f"--scheduler {address}: cannot connect" in r.stderr, r.stderr
