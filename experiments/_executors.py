@@ -136,7 +136,6 @@ def run_dask(tasks, store, progress=True, workers=None, scheduler=None):
     finally:
         if bar:
             bar.close()
-        table.flush(refresh=True)
         try:
             client.cancel(futures)
             client.close()
@@ -144,6 +143,7 @@ def run_dask(tasks, store, progress=True, workers=None, scheduler=None):
                 cluster.close()
         except Exception:  # shutting down after Ctrl-C: the cluster may already be gone
             pass
+        table.flush(refresh=True)  # after the workers stopped: the points they finished meanwhile are in
     return stats
 
 

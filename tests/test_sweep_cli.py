@@ -89,11 +89,12 @@ def _exploration_cfg(tmp_path):
         "sweep": {"grid": {"world.n_nodes": [9, 10, 11]}, "seeds": 3}})
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL])
-def test_interrupted_sweep_reruns_only_the_missing_points(tmp_path, sig):
+@pytest.mark.parametrize("sig, executor", [(signal.SIGINT, "local"), (signal.SIGKILL, "local"),
+                                           pytest.param(signal.SIGINT, "dask", marks=pytest.mark.slow)])
+def test_interrupted_sweep_reruns_only_the_missing_points(tmp_path, sig, executor):
     cfg, out = _exploration_cfg(tmp_path), tmp_path / "run"
-    p = subprocess.Popen([sys.executable, "-m", "experiments.exploration", str(cfg), "--out", str(out), "--quiet"],
-                         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    p = subprocess.Popen([sys.executable, "-m", "experiments.exploration", str(cfg), "--out", str(out), "--quiet",
+                          "--executor", executor], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     t0 = time.monotonic()
     while len(glob.glob(str(out / "*" / "point.json"))) < 2:
         assert p.poll() is None, p.communicate()
