@@ -288,12 +288,12 @@ def test_stop_rule_converges_below_threshold(converged_run):
 
 def test_stop_rule_split_rhat(tiny_log, tiny_map):
     """stop="split_rhat" (RB: the rule reads the sensors' conditional means, which the result does not keep, so
-    only the bookkeeping is checked here, at threshold 1.05 so that it takes a few 250-draw chunks, not 3000 draws):
+    only the bookkeeping is checked here, at threshold 1.004 with 250-draw chunks: two chunks for this seed, ~10 s):
     converged, the last value below the threshold, the earlier ones not."""
-    post = localize_robot(tiny_log, RobotSettings(stop="split_rhat", threshold=1.05, chunk_draws=250, max_draws=3000),
+    post = localize_robot(tiny_log, RobotSettings(stop="split_rhat", threshold=1.004, chunk_draws=250, max_draws=3000),
                           seed=4, map_result=tiny_map)
-    assert post.converged and post.psrf_trace[-1] < 1.05
-    assert all(v >= 1.05 for v in post.psrf_trace[:-1])
+    assert post.converged and post.psrf_trace[-1] < 1.004
+    assert all(v >= 1.004 for v in post.psrf_trace[:-1])
     assert post.sensor_samples.shape[1] == 250 * len(post.psrf_trace)
     assert post.summary()["stop_rule"] == "split_rhat"
 
