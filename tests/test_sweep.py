@@ -138,3 +138,26 @@ def test_split_sweep_leaves_a_drivers_own_sweep_keys_and_configs_without_one_alo
     base, spec = split_sweep({"sweep": {"grid": {"a": [1]}}})
     assert base == {} and spec == {"grid": {"a": [1]}}
     assert apply_overrides({"a": {"b": 1}}, {"a.c": 2, "seed": 9}) == {"a": {"b": 1, "c": 2}, "seed": 9}
+
+
+def test_shipped_sweep_configs_expand_and_every_point_resolves():
+    import glob
+    import os
+
+    import yaml
+
+    from experiments import exploration
+
+    drivers = {"fig6_3_particles": pslp, "overhead_200": exploration}
+    paths = sorted(glob.glob(os.path.join(os.path.dirname(__file__), "..", "configs", "sweeps", "*.yaml")))
+    assert sorted(os.path.basename(p)[:-5] for p in paths) == sorted(drivers)
+    sizes = {}
+    for path in paths:
+        name = os.path.basename(path)[:-5]
+        base, spec = split_sweep(yaml.safe_load(open(path)))
+        pts = expand(spec, base["seed"])
+        check_keys(pts, drivers[name].resolve_config(base))
+        for p in pts:
+            drivers[name].resolve_config(apply_overrides(base, dict(p.overrides, seed=p.seed)))
+        sizes[name] = len(pts)
+    assert sizes == {"fig6_3_particles": 60, "overhead_200": 200}
