@@ -216,7 +216,8 @@ def compare_tables(a: str, b: str, ignore=TIMING) -> list[str]:
     ka = [c for c in ca if not ignore.search(c)]
     kb = [c for c in cb if not ignore.search(c)]
     if ka != kb:
-        diffs.append(f"columns differ: only in {a}: {sorted(set(ka) - set(kb))}, only in {b}: {sorted(set(kb) - set(ka))}")
+        diffs.append(f"columns differ: only in {a}: {sorted(set(ka) - set(kb))}, "
+                     f"only in {b}: {sorted(set(kb) - set(ka))}")
     if len(ra) != len(rb):
         diffs.append(f"{len(ra)} rows in {a}, {len(rb)} in {b}")
     for i, (x, y) in enumerate(zip(ra, rb)):

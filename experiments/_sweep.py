@@ -44,7 +44,7 @@ class Point:
 
 
 def parse_set(text: str) -> tuple[str, object]:
-    """``"a.b=VALUE"`` -> ``("a.b", value)`` with VALUE read as YAML (``16`` int, ``1.5`` float, ``null``, ``[1, 2]``)."""
+    """``"a.b=VALUE"`` -> ``("a.b", value)``, VALUE read as YAML (``16`` int, ``1.5`` float, ``null``, ``[1, 2]``)."""
     if "=" not in text:
         raise ConfigError(f"--set {text!r}: expected key=value (dotted key, YAML value), e.g. algorithm.n_particles=32")
     key, val = text.split("=", 1)

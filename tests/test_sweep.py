@@ -1,4 +1,4 @@
-"""Sweep grammar, seed derivation and --set parsing (experiments._sweep), in-process; the CLI is in test_sweep_cli.py."""
+"""Sweep grammar, seed derivation and --set parsing (experiments._sweep), in-process; the CLI: test_sweep_cli.py."""
 import numpy as np
 import pytest
 
@@ -78,7 +78,8 @@ def test_bad_sweep_specs_name_the_field(spec, field):
 def test_unknown_swept_key_is_named_with_what_is_allowed():
     base = pslp.resolve_config({})
     pts = expand({"grid": {"algorithm.n_particlez": [1, 2]}}, 0)
-    with pytest.raises(ConfigError, match=r"unknown key 'algorithm.n_particlez' \(allowed under algorithm: .*n_particles"):
+    with pytest.raises(ConfigError,
+                       match=r"unknown key 'algorithm.n_particlez' \(allowed under algorithm: .*n_particles"):
         check_keys(pts, base)
     with pytest.raises(ConfigError, match="unknown key 'dta.area'"):
         check_keys(expand({"variants": [{"dta.area": 5}]}, 0), base)

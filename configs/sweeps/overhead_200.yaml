@@ -1,4 +1,4 @@
-# 200 trivially small points (exploration of a 5-node world, a 20-model beam, ~5 ms each): the sweep
+# 200 trivially small points (exploration of a 5- or 6-node world, 50 steps, a 20-model beam, ~10 ms each): the sweep
 # engine's overhead per point, read from DIR/sweep.json (overhead_per_point_s = (wall - the points' own
 # run time) / points).  docs/sweeps.md has the commands and the numbers measured.
 #   python -m experiments.exploration configs/sweeps/overhead_200.yaml --out runs/overhead_local --quiet
