@@ -122,10 +122,6 @@ def test_interrupted_sweep_reruns_only_the_missing_points(tmp_path, sig, executo
             second_pid = rec["provenance"]["pid"]
             assert rec["provenance"]["pid"] not in {f["provenance"]["pid"] for f in first.values()}
     assert not glob.glob(str(out / "**" / "*.tmp*"), recursive=True)
-    # a third run has nothing to do and leaves the table as it is
-    before = (out / "points.csv").read_text()
-    r = _cli("exploration", cfg, "--out", out, "--quiet")
-    assert r.returncode == 0 and "9 done, 0 to run" in r.stderr and (out / "points.csv").read_text() == before
 
 
 def test_without_sweep_one_run_as_before_and_set_applies(tmp_path):
@@ -200,10 +196,13 @@ def test_a_point_is_done_only_with_its_record_and_growing_a_sweep_keeps_the_poin
     assert len(grown) == 9 and {x["point"] for x in rows} <= {x["point"] for x in grown}
     log = json.loads((out / "sweep.json").read_text())["invocations"]
     assert [e["n_ran"] for e in log] == [4, 1, 5] and all(e["overhead_per_point_s"] > 0 for e in log)
-    # a smaller sweep into the same folder: the other points' folders are left alone, not in its table
+    # a smaller sweep into the same folder: nothing to run, the other points' folders are left alone and
+    # are not in its table; the points' records are untouched
+    before = {x["point"]: (out / x["point"] / "point.json").read_text() for x in grown}
     r = _cli("exploration", cfg, "--out", out, "--quiet", "--set", "sweep.seeds=1")
     assert r.returncode == 0 and "2 done, 0 to run" in r.stderr and "7 folder(s) of other points left alone" in r.stderr
     assert len(_table(out / "points.csv")) == 2
+    assert before == {k: (out / k / "point.json").read_text() for k in before}
 
 
 @pytest.mark.slow
