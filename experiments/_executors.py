@@ -197,6 +197,7 @@ def run_sweep(args, base: dict, spec: dict, resolve, run, *, name: str, jax: boo
     out = args.out or os.path.join("runs", base_cfg.get("name") or name)
     swept = list(dict.fromkeys(k for p in points for k in p.overrides))
     store = RunStore(out, points, swept)
+    store.lock()
     todo = store.todo()
     stale = store.stale_folders()
     print(f"sweep: {len(points)} point(s) into {out}: {len(points) - len(todo)} done, {len(todo)} to run"

@@ -98,6 +98,28 @@ class RunStore:
             if rec is not None:
                 self.records[p.id] = rec
 
+    def lock(self):
+        """Hold DIR/sweep.lock (released when the process ends): a second sweep into DIR is refused."""
+        import fcntl
+
+        from experiments._config import ConfigError
+
+        f = open(os.path.join(self.out, "sweep.lock"), "a+")
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            f.seek(0)
+            holder = f.read().strip() or "unknown"
+            f.close()
+            raise ConfigError(f"--out {self.out}: another sweep (pid {holder}) is writing to it; wait for it "
+                              "or pick another --out") from None
+        f.seek(0)
+        f.truncate()
+        f.write(str(os.getpid()))
+        f.flush()
+        self._lock = f
+        return f
+
     def refresh(self) -> None:
         """Pick up the records written to disk but not yet seen here (a worker's, or one an interrupt cut off)."""
         for p in self.points:

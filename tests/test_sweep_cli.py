@@ -229,3 +229,20 @@ def test_scheduler_sends_the_points_to_an_existing_cluster(tmp_path):
         cluster.wait()
     r = _cli("exploration", cfg, "--out", tmp_path / "x", "--executor", "dask", "--scheduler", address)
     assert r.returncode == 2 and f"--scheduler {address}: cannot connect" in r.stderr, r.stderr
+
+
+def test_a_second_sweep_into_the_same_out_is_refused_naming_the_holder(tmp_path):
+    import fcntl
+
+    cfg = _write(tmp_path, "l.yaml", {"experiment": "single", "search": {"method": "beam", "n": 20},
+                                      "output": {"plots": False}, "sweep": {"seeds": 1}})
+    out = tmp_path / "o"
+    out.mkdir()
+    with open(out / "sweep.lock", "w") as f:  # as a running sweep holds it
+        fcntl.flock(f, fcntl.LOCK_EX)
+        f.write("4242")
+        f.flush()
+        r = _cli("exploration", cfg, "--out", out, "--quiet")
+        assert r.returncode == 2 and f"--out {out}: another sweep (pid 4242) is writing to it" in r.stderr, r.stderr
+    r = _cli("exploration", cfg, "--out", out, "--quiet")  # released: runs
+    assert r.returncode == 0 and len(_table(out / "points.csv")) == 1
