@@ -87,6 +87,21 @@ def test_file_input_both_forms_search_n(tmp_path):
         b["n_curve"][0]["n_edges"]
 
 
+def test_default_config_on_a_file_with_one_added_key(tmp_path):
+    """configs/ordering/default.yaml runs on a file given as data: {file: PATH} and nothing else."""
+    g, tr = _simulated_sequence()
+    f = tmp_path / "seq.csv"
+    f.write_text("sensor\n" + "".join(f"s{s}\n" for s in tr.sensor))
+    cfg = yaml.safe_load(open(os.path.join(ROOT, "configs/ordering/default.yaml")))
+    cfg["data"] = {"file": str(f)}
+    p = tmp_path / "d.yaml"
+    p.write_text(yaml.safe_dump(cfg))
+    r = _run([str(p), "--out", str(tmp_path / "o")])
+    assert r.returncode == 0, r.stderr
+    rec = json.loads((tmp_path / "o" / "topology.json").read_text())
+    assert rec["n_agents_searched"] and rec["n_agents"] == 2 and "threshold" in rec["methods"]
+
+
 @pytest.mark.parametrize("text, match", [
     ("", "is empty"),
     ("when,where\n1,a\n", "line 1: no 'sensor' column"),
