@@ -81,3 +81,30 @@ def test_disconnected_reading_graph_is_named():
     d["ranges"] = r
     with pytest.raises(ValueError, match=r"connected components: nodes \[9\]"):
         ri.mds_map(validate_range_data(d))
+
+
+def test_pslp_start_map_runs_only_the_final_stage(small_problem):
+    """settings.start = "map": every particle starts at the MAP point and only the final all-data stage runs; the
+    posterior mean stays within 1.5x the CRLB on the 80-sensor network."""
+    from sensorcal_jax.localization.pslp import PSLPSettings, localize
+
+    p = small_problem
+    st = PSLPSettings(algorithm="standard", start="map", n_particles=4, final_sweeps=20, n_draws=5, thin=2,
+                      tune_windows=2, tune_window_sweeps=5)
+    post = localize(p, settings=st, seed=0, progress=False)
+    free = np.setdiff1d(np.arange(p.n_nodes), p.anchors)
+    n_free = free.size
+    assert post.n_proposals == (2 * 5 + 20 + 5 * 2) * n_free
+    cr = metrics.crlb(p.positions, p.anchors, observation_weights(p.ranges, p.directional),
+                      MeasurementModel("gaussian_sqrt"))
+    rmse = float(np.sqrt(np.mean(np.sum((post.mean[free] - p.positions[free]) ** 2, axis=1))))
+    assert rmse < 1.5 * cr["rmse"], (rmse, cr["rmse"])
+
+
+def test_start_setting_is_checked():
+    from sensorcal_jax.localization.pslp import PSLPSettings
+
+    with pytest.raises(ValueError, match="start must be"):
+        PSLPSettings(start="mds")
+    with pytest.raises(ValueError, match="start 'map' needs anchors"):
+        PSLPSettings(start="map", frame=(0, 1, 2))

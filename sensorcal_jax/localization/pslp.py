@@ -88,12 +88,18 @@ class PSLPSettings:
     neg_width: float = 1.0
     frame: tuple | None = None  # beacon-free mode: (a, b, c)
     allow_unconnected: bool = False  # True: nodes that reach no anchor are sampled from their prior box (warned)
+    start: str = "uniform"  # particles start uniform in the prior box, or "map": at localization.range_init's
+    # MDS-MAP + MAP point (large networks), and then only the final all-data stage runs (nothing to grow)
 
     def __post_init__(self):
         if self.algorithm not in ALGORITHMS:
             raise ValueError(f"algorithm must be one of {ALGORITHMS}, got {self.algorithm!r}")
         if self.final_moves not in FINAL_MOVES:
             raise ValueError(f"final_moves must be one of {FINAL_MOVES}, got {self.final_moves!r}")
+        if self.start not in ("uniform", "map"):
+            raise ValueError(f"start must be 'uniform' or 'map', got {self.start!r}")
+        if self.start == "map" and self.frame is not None:
+            raise ValueError("start 'map' needs anchors (the MDS map is placed on them), not the beacon-free frame")
         if self.order not in ("random", "systematic"):
             raise ValueError(f"order must be 'random' or 'systematic', got {self.order!r}")
         for name in ("n_particles", "sensors_per_iteration", "n_draws", "thin", "tune_window_sweeps", "nuts_thin"):
@@ -447,9 +453,16 @@ def localize_batch(problems, model: MeasurementModel | None = None, settings: PS
     pos0 = lo[..., None] + u * (hi - lo)[..., None]
     pos0 = np.where(np.stack([pp.fixed for pp in prepped])[:, :, None, None],
                     np.stack([pp.fixed_positions for pp in prepped])[..., None], pos0)
-    pos = jnp.asarray(pos0, jnp.float32)
     width = float(np.max(probs[0].area[1] - probs[0].area[0]))
-    scales = jnp.full((T, n), settings.init_scale or width / 10.0, jnp.float32)
+    init_scale = settings.init_scale or width / 10.0
+    if settings.start == "map":  # every particle at the network's MAP point (the sampler's tuning spreads them)
+        from .range_init import initialize
+
+        starts = [initialize(p, model, settings, seed=seed + k).refined for k, p in enumerate(probs)]
+        pos0 = np.broadcast_to(np.stack(starts)[..., None], pos0.shape).copy()
+        init_scale = settings.init_scale or 1.0
+    pos = jnp.asarray(pos0, jnp.float32)
+    scales = jnp.full((T, n), init_scale, jnp.float32)
 
     s = settings
     if s.algorithm == "standard":
@@ -458,6 +471,9 @@ def localize_batch(problems, model: MeasurementModel | None = None, settings: PS
         active = jnp.asarray(np.stack([pp.initial_active for pp in prepped]), jnp.float32)
     n_to_add = int(n_free - (np.sum(prepped[0].initial_active) - np.sum(prepped[0].fixed)))
     n_stages = int(math.ceil(max(n_to_add, 0) / s.sensors_per_iteration))  # stages before all are in
+    if s.start == "map":  # every node starts at the global MAP point: nothing to grow, straight to the final stage
+        n_stages = 0
+        active = jnp.ones((T, n), jnp.float32)
     tune_sweeps = s.tune_windows * s.tune_window_sweeps
 
     rest = (int(s.tune_windows), int(s.tune_window_sweeps), int(s.n_draws), float(s.target_accept),

@@ -197,6 +197,6 @@ def initialize(problem, model=None, settings=None, landmark_above: int = 1500, n
     t0 = time.perf_counter()
     X, anchored, used = mds_map(problem, landmark_above, n_landmarks, seed)
     t1 = time.perf_counter()
-    prep = prepare_problem(problem, settings)
+    prep = prepare_problem(problem, settings, lognormal=model.log_readings)
     refined, n_it, g = refine_map(model, prep.data, X, map_steps)
     return InitResult(X, refined, anchored, used, n_it, g, t1 - t0, time.perf_counter() - t1)
