@@ -169,3 +169,19 @@ def test_warm_start_mode(tmp_path):
         assert r["cold"]["n_iterations"] >= 1 and r["warm"]["n_iterations"] >= 1
     lt = ws["level_two"]["per_trial"][0]
     assert lt["cold"]["n_cells"] == lt["warm"]["n_cells"] == 2
+
+
+def test_bench_ordering_entry_point_runs_the_bench_config(tmp_path):
+    """python -m experiments.bench_ordering is the ordering driver on configs/ordering/bench.yaml (a small size here)."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    repo = Path(__file__).resolve().parents[1]
+    out = subprocess.run([sys.executable, "-m", "experiments.bench_ordering", "--out", str(tmp_path / "b"), "--quiet",
+                          "--no-plots", "--set", "bench.n_observations=5000", "--set", "bench.repeats=1",
+                          "--set", "bench.methods=[greedy]"], capture_output=True, text=True, timeout=300, cwd=repo)
+    assert out.returncode == 0, out.stderr
+    s = json.loads((tmp_path / "b" / "summary.json").read_text())
+    assert "greedy" in json.dumps(s)
