@@ -509,6 +509,11 @@ def test_posterior_netcdf_round_trip(converged_run, tmp_path, tiny_log):
     ds = xr.open_dataset(str(path), group="posterior")
     np.testing.assert_allclose(ds["sensor"].values, sensor.values)
     ds.close()
+    # the truth travels with the run (scoring without the simulator), and the log density per kept draw
+    np.testing.assert_allclose(idata.constant_data["truth_sensor"].values, tiny_log.truth_sensors[:, :2])
+    np.testing.assert_allclose(idata.constant_data["truth_pose"].values, tiny_log.truth_poses)
+    np.testing.assert_allclose(idata.sample_stats["lp"].values, converged_run.logdensity[:, keep])
+    assert any(getattr(idata, g).attrs.get("truth_frame") == "start" for g in idata.groups())
 
 
 def test_posterior_plot_headless(converged_run):

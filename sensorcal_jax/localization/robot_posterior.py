@@ -127,22 +127,34 @@ class RobotPosterior:
         import arviz as az
 
         T1 = self.pose_samples.shape[2]
+        constant, cdims = {}, {}
+        if self.log.truth_sensors is not None:  # a notebook can score the run without the simulator
+            constant["truth_sensor"] = np.asarray(self.log.truth_sensors, float)[:, :2]
+            cdims["truth_sensor"] = ["sensor_id", "coord"]
+        if self.log.truth_poses is not None:
+            constant["truth_pose"] = np.asarray(self.log.truth_poses, float)
+            cdims["truth_pose"] = ["step", "pose_coord"]
         with warnings.catch_warnings():
             warnings.filterwarnings("ignore", message="More chains")
             idata = az.from_dict(
                 posterior={"sensor": self.sensor_samples[:, self.pose_draw_index], "pose": self.pose_samples},
                 sample_stats={"lp": self.logdensity[:, self.pose_draw_index]},
-                dims={"sensor": ["sensor_id", "coord"], "pose": ["step", "pose_coord"]},
+                constant_data=constant or None,
+                dims={"sensor": ["sensor_id", "coord"], "pose": ["step", "pose_coord"], **cdims},
                 coords={"sensor_id": [str(i) for i in self.log.sensor_ids], "coord": ["x", "y"],
                         "step": np.arange(T1), "pose_coord": ["x", "y", "theta"]},
                 attrs={"draws_thinned_to": int(len(self.pose_draw_index)),
-                       "draws_total": int(self.sensor_samples.shape[1])},
+                       "draws_total": int(self.sensor_samples.shape[1]), "truth_frame": str(self.log.truth_frame),
+                       "block_acceptance": float("nan") if self.block_acceptance is None
+                       else float(self.block_acceptance)},
             )
         return idata
 
     def to_netcdf(self, path) -> None:
         """ArviZ: ``sensor`` (chain, draw, sensor_id, coord) and ``pose`` (chain, draw, step, pose_coord), both at
-        the kept (evenly thinned) draws; the summary is computed from every draw."""
+        the kept (evenly thinned) draws; ``sample_stats.lp`` (the sampled state's log density); where known
+        ``constant_data.truth_sensor`` / ``truth_pose`` (in the frame ``attrs["truth_frame"]`` names); the
+        summary is computed from every draw."""
         self.to_inference_data().to_netcdf(str(path))
 
     def save_summary(self, path) -> None:
