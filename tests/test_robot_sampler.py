@@ -471,6 +471,8 @@ def test_map_input_errors(tiny_log):
 
 def test_posterior_summary(converged_run, tiny_log):
     s = converged_run.summary()
+    r = repr(converged_run)  # one line, not every array
+    assert r.startswith("RobotPosterior(2 sensors, 3 steps, 4 restarts") and "\n" not in r and len(r) < 200
     for k in ("n_steps", "n_sensors", "n_restarts", "psrf_max", "n_proposals", "runtime_s", "sensor_mean",
               "sensor_cov"):
         assert k in s, k

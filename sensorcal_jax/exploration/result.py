@@ -74,6 +74,10 @@ class MappingResult:
     search_s: float = 0.0
     extra: dict = field(default_factory=dict)
 
+    def __repr__(self) -> str:
+        state = f"true model ranked {self.true_rank}" if self.solved else "true model not among the kept"
+        return f"MappingResult({len(self.search.models)} models kept, {state}, {self.setup_s + self.search_s:.2f} s)"
+
     @property
     def solved(self) -> bool:
         return self.true_rank is not None

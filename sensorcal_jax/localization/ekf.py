@@ -380,6 +380,9 @@ class EKFResult:
     state: EKFState  # the final joint mean and covariance
     kind: str
 
+    def __repr__(self) -> str:
+        return f"EKFResult({self.sensor_mean.shape[0]} sensors, {self.pose_mean.shape[0] - 1} steps, {self.kind})"
+
     @property
     def sensor_orientation(self) -> np.ndarray | None:
         """relative_pose: each sensor's orientation mean (n,) and variance (n,); None for range_bearing."""

@@ -86,6 +86,10 @@ class CorrectedEKFResult:
     ekf_runtime_s: float  # the plain EKF
     settings: RobotSettings
 
+    def __repr__(self) -> str:
+        return (f"CorrectedEKFResult({self.sensor_mean.shape[0]} sensors, {self.path.shape[0] - 1} steps, every "
+                f"{self.every_k}: {len(self.correction_steps)} corrections, {self.runtime_s:.1f} s)")
+
     @property
     def n_corrections(self) -> int:
         return len(self.correction_steps)

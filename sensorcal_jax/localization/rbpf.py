@@ -253,6 +253,11 @@ class RBPFResult:
     kind: str
     proposal: str
 
+    def __repr__(self) -> str:
+        K, n = self.sensor_mean.shape[:2]
+        return (f"RBPFResult({K} particles, {n} sensors, {self.ess.shape[0] - 1} steps, "
+                f"{int(np.sum(self.resampled))} resamplings)")
+
     @property
     def weights(self) -> np.ndarray:
         w = np.exp(self.log_weights - np.max(self.log_weights))

@@ -54,6 +54,11 @@ class RobotPosterior:
     block_acceptance: float | None = None  # the whole-path Laplace moves' acceptance (None: not used)
     seed: int = 0
 
+    def __repr__(self) -> str:
+        r, d, n, _ = self.sensor_samples.shape
+        return (f"RobotPosterior({n} sensors, {self.pose_samples.shape[2] - 1} steps, {r} restarts x {d} draws, "
+                f"{'converged' if self.converged else 'not converged'}, {self.runtime_s:.1f} s)")
+
     @classmethod
     def from_draws(cls, *, log, noise, settings, draws, map_result, psrf_trace, converged, n_proposals, runtime_s,
                    scales, acceptance, seed, block_acceptance=None):

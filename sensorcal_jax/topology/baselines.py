@@ -104,6 +104,9 @@ def delay_histograms(times, sensor, n_sensors: int, window: float, bin_width: fl
 class _MatrixEstimate:
     """What both baselines offer: ``A`` (M, M) in the result's sensor order, scored like Level One."""
 
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({self.n_sensors} sensors, {int(self.adjacency().sum())} edges)"
+
     @property
     def n_sensors(self) -> int:
         return len(self.labels)
@@ -121,7 +124,7 @@ class _MatrixEstimate:
         return topology_metrics(true_graph, self.A, self._delay_means(), threshold)
 
 
-@dataclass
+@dataclass(repr=False)  # _MatrixEstimate's one-line repr
 class EllisResult(_MatrixEstimate):
     """Ellis et al. delay-histogram topology: ``A`` (M, M), ``links`` (M, M) bool, the histograms."""
 
@@ -177,7 +180,7 @@ def ellis_topology(events, window: float | None = None, bin_width: float | None 
                                      self_loops=bool(self_loops), n_observations=int(n)))
 
 
-@dataclass
+@dataclass(repr=False)
 class MPZResult(_MatrixEstimate):
     """Anonymous-Markov-chain estimate: ``A`` (M, M, clipped + renormalised), ``raw`` (unclipped), the counts."""
 

@@ -149,6 +149,10 @@ class Level2Result:
     settings: dict = field(default_factory=dict)
     wall_time_s: float = 0.0
 
+    def __repr__(self) -> str:
+        return (f"Level2Result({len(self.n_agents_grid)} x {len(self.ln_ssl_grid)} grid, best N = {self.best_n_agents}, "
+                f"ln SSL = {self.best_ln_ssl:g}, {self.wall_time_s:.1f} s)")
+
     @property
     def best_n_agents(self) -> int:
         return int(self.n_agents_grid[self.best_index[0]])
