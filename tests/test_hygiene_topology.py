@@ -241,3 +241,21 @@ def test_events_csv_mutations_give_a_clean_error_or_the_same_events(tmp_path, mu
         assert ev.sensor_labels() == base.sensor_labels() and ev.labels == base.labels
     else:  # a corrupted file that still parses: every event is one of its rows
         assert len(ev) >= 1 and np.all(np.isfinite(ev.times)) and ev.n_sensors >= 2
+
+
+def test_arrays_with_exact_duplicates_are_deduplicated_with_a_warning():
+    """The library path (arrays in a notebook) follows the CSV rule: exact duplicate (time, sensor) rows dropped
+    and warned about; a sensor with few events is kept (only the file loader drops sparse sensors)."""
+    import numpy as np
+
+    from sensorcal_jax.io.events import EventsWarning
+    from sensorcal_jax.topology.em import as_events
+
+    t = np.array([0.5, 1.0, 2.0, 3.0, 4.0])
+    s = np.array([0, 1, 2, 0, 1])
+    clean = as_events((t, s))
+    with pytest.warns(EventsWarning, match="dropped 3 exact duplicate"):
+        dup = as_events((np.r_[t, t[:3]], np.r_[s, s[:3]]))
+    np.testing.assert_array_equal(dup.times, clean.times)
+    np.testing.assert_array_equal(dup.sensor, clean.sensor)
+    assert dup.labels == clean.labels == ("0", "1", "2")

@@ -86,7 +86,26 @@ def as_events(events, labels=None) -> Events:
                 raise ValueError("events: integer sensor indices must be >= 0")
             labels = [str(i) for i in range(int(s.max()) + 1)]
         ev = events_from_arrays(t, s.tolist(), labels=labels)
+        ev = _drop_exact_duplicates(ev)
     return ev
+
+
+def _drop_exact_duplicates(ev: Events) -> Events:
+    """Arrays passed in a notebook get the CSV loader's rule for exact duplicate (time, sensor) rows: dropped,
+    with a warning (a detector cannot fire twice at one instant, and the copy would invent a zero-delay
+    self-loop); sensors are kept as given (``io.events.clean_events`` also drops sparse ones, for files)."""
+    import warnings
+
+    from ..io.events import EventsWarning
+
+    t, s = np.asarray(ev.times, float), np.asarray(ev.sensor, np.int64)
+    _, first = np.unique(np.stack([t, s.astype(float)], 1), axis=0, return_index=True)
+    if first.size == t.size:
+        return ev
+    keep = np.sort(first)
+    warnings.warn(f"events: dropped {t.size - keep.size} exact duplicate (time, sensor) row(s)", EventsWarning,
+                  stacklevel=3)
+    return events_from_arrays(t[keep], [ev.labels[i] for i in s[keep]], labels=list(ev.labels))
 
 
 def _check_ln_ssl(name, v) -> float:
