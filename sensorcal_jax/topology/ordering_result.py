@@ -12,6 +12,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .result import _json_default
+
 __all__ = ["OrderingResult", "true_adjacency", "hamming_edges"]
 
 
@@ -200,10 +202,3 @@ class OrderingResult:
             fig.savefig(path, dpi=120)
         return fig
 
-
-def _json_default(o):
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    raise TypeError(f"{type(o).__name__} is not JSON serialisable")
