@@ -85,8 +85,8 @@ def test_topology_sweep_same_table_on_local_and_dask_and_a_failing_point_is_reco
 def _exploration_cfg(tmp_path):
     return _write(tmp_path, "expl.yaml", {
         "seed": 3, "experiment": "single", "run": {"until": "coverage", "max_steps": 20000},
-        "search": {"method": "beam", "n": 200}, "output": {"plots": False},
-        "sweep": {"grid": {"world.n_nodes": [9, 10, 11]}, "seeds": 3}})
+        "search": {"method": "beam", "n": 400}, "output": {"plots": False},
+        "sweep": {"grid": {"world.n_nodes": [9, 10, 11]}, "seeds": 3}})  # ~0.2-2 s a point
 
 
 @pytest.mark.parametrize("sig, executor", [(signal.SIGINT, "local"), (signal.SIGKILL, "local"),
@@ -96,7 +96,8 @@ def test_interrupted_sweep_reruns_only_the_missing_points(tmp_path, sig, executo
     p = subprocess.Popen([sys.executable, "-m", "experiments.exploration", str(cfg), "--out", str(out), "--quiet",
                           "--executor", executor], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     t0 = time.monotonic()
-    while len(glob.glob(str(out / "*" / "point.json"))) < 2:
+    while len(glob.glob(str(out / "*" / "point.json"))) < 1:  # the signal as soon as one point is done: the
+        # other eight take seconds, so a loaded machine's scheduling delay does not let the sweep finish first
         assert p.poll() is None, p.communicate()
         assert time.monotonic() - t0 < 120
         time.sleep(0.02)
@@ -104,7 +105,7 @@ def test_interrupted_sweep_reruns_only_the_missing_points(tmp_path, sig, executo
     _, err = p.communicate(timeout=60)
     assert p.returncode == (130 if sig == signal.SIGINT else -signal.SIGKILL), err
     first = {os.path.basename(os.path.dirname(f)): json.load(open(f)) for f in glob.glob(str(out / "*" / "point.json"))}
-    assert 2 <= len(first) < 9, "the sweep finished before the signal: make its points slower"
+    assert 1 <= len(first) < 9, "the sweep finished before the signal: make its points slower"
     if sig == signal.SIGINT:  # the table was written on the way out, with the finished points only
         assert {r["point"] for r in _table(out / "points.csv")} == set(first)
     r = _cli("exploration", cfg, "--out", out, "--quiet")
