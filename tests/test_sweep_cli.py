@@ -93,8 +93,11 @@ def _exploration_cfg(tmp_path):
                                            pytest.param(signal.SIGINT, "dask", marks=pytest.mark.slow)])
 def test_interrupted_sweep_reruns_only_the_missing_points(tmp_path, sig, executor):
     cfg, out = _exploration_cfg(tmp_path), tmp_path / "run"
+    # SIGINT back to its default in the child: a pytest-xdist worker ignores SIGINT, children inherit an ignored
+    # signal and Python then leaves it ignored (the sweep ran to the end: returncode 0 under -n 2)
     p = subprocess.Popen([sys.executable, "-m", "experiments.exploration", str(cfg), "--out", str(out), "--quiet",
-                          "--executor", executor], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                          "--executor", executor], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     t0 = time.monotonic()
     while len(glob.glob(str(out / "*" / "point.json"))) < 1:  # the signal as soon as one point is done: the
         # other eight take seconds, so a loaded machine's scheduling delay does not let the sweep finish first

@@ -255,7 +255,7 @@ class EventClient:
                     for line in lines:
                         if line.startswith(b"ACK "):
                             parts = line.split()
-                            if len(parts) != 3 or not parts[2].isdigit():
+                            if len(parts) != 3 or not (parts[2].isascii() and parts[2].isdigit()):
                                 continue
                             key = (parts[1].decode("ascii", "replace"), int(parts[2]))
                             if key in self._pending:

@@ -68,7 +68,8 @@ class Events:
 def _natural_key(s: str):
     import re
 
-    return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", s)]
+    # ASCII digits only: str.isdigit() is also true of '¹', which int() refuses (a property test found it)
+    return [int(t) if t.isascii() and t.isdigit() else t for t in re.split(r"([0-9]+)", s)]
 
 
 def events_from_arrays(times, sensors, labels=None, where: str = "events") -> Events:

@@ -44,7 +44,7 @@ def _camera_index(source: object) -> int | None:
         return None
     if isinstance(source, numbers.Integral):
         return int(source)
-    if isinstance(source, str) and source.strip().isdigit():
+    if isinstance(source, str) and source.strip().isascii() and source.strip().isdigit():
         return int(source.strip())
     return None
 
