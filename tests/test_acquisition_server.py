@@ -25,8 +25,7 @@ from sensorcal_jax.acquisition.protocol import (
 )
 from sensorcal_jax.acquisition.server import ServerThread, load_token
 from sensorcal_jax.acquisition.store import export_csv, status_report
-
-TOKEN = "t0ken-for-tests"
+from acquisition_raw import TOKEN, Raw
 
 
 def _events(db):
@@ -35,31 +34,6 @@ def _events(db):
         return con.execute("SELECT sensor, seq, t, t_recv, client FROM events ORDER BY id").fetchall()
     finally:
         con.close()
-
-
-class Raw:
-    """A raw protocol connection (for bad-input tests)."""
-
-    def __init__(self, port, timeout=5.0):
-        self.s = socket.create_connection(("127.0.0.1", port), timeout=timeout)
-        self.f = self.s.makefile("rb")
-
-    def send(self, data: bytes):
-        self.s.sendall(data)
-
-    def line(self) -> bytes:
-        """The next line; b"" once the server has closed (EOF or reset)."""
-        try:
-            return self.f.readline()
-        except ConnectionResetError:
-            return b""
-
-    def hello(self, token=TOKEN, cid="raw"):
-        self.send(f"HELLO {cid} {token}\n".encode())
-        return self.line()
-
-    def close(self):
-        self.s.close()
 
 
 @pytest.fixture

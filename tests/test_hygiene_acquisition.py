@@ -5,7 +5,6 @@ from __future__ import annotations
 import logging
 import os
 import signal
-import socket
 import sqlite3
 import subprocess
 import sys
@@ -20,8 +19,8 @@ from sensorcal_jax.acquisition.protocol import (MAX_IMAGE_BYTES, Event, Hello, I
                                                 parse_client_line, refused_event)
 from sensorcal_jax.acquisition.server import ServerThread
 from sensorcal_jax.acquisition.store import status_report
+from acquisition_raw import TOKEN, Raw
 
-TOKEN = "t0ken-hygiene"
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
@@ -31,28 +30,6 @@ def _events(db):
         return con.execute("SELECT sensor, seq, t FROM events ORDER BY id").fetchall()
     finally:
         con.close()
-
-
-class Raw:
-    def __init__(self, port, timeout=5.0):
-        self.s = socket.create_connection(("127.0.0.1", port), timeout=timeout)
-        self.f = self.s.makefile("rb")
-
-    def send(self, data: bytes):
-        self.s.sendall(data)
-
-    def line(self) -> bytes:
-        try:
-            return self.f.readline()
-        except ConnectionResetError:
-            return b""
-
-    def hello(self, cid="raw", token=TOKEN):
-        self.send(f"HELLO {cid} {token}\n".encode())
-        return self.line()
-
-    def close(self):
-        self.s.close()
 
 
 @pytest.fixture
