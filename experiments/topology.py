@@ -198,7 +198,6 @@ def _load_file(path, min_events, dead_time, n_agents):
 
 def _world(cfg, trial):
     """(events, true TrafficGraph or None, positions or None) of one trial."""
-    from sensorcal_jax.io.events import load_events
     from sensorcal_jax.topology import as_events
 
     d = cfg["data"]

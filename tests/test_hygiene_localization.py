@@ -110,7 +110,6 @@ def test_an_island_of_sensors_is_named_and_allow_unconnected_gives_the_prior_box
 # -- items 6, 7, 8, 11 on one small run --------------------------------------------------------------------------
 def test_rhat_reading_and_complete_posterior_file(tmp_path, capsys):
     import arviz as az
-    import xarray as xr
 
     from sensorcal_jax.models.range import MeasurementModel, numpy_logdensity
 

@@ -13,7 +13,7 @@ import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from sensorcal_jax.io.events import Events, EventsWarning, clean_events, events_from_arrays, load_events, save_events
+from sensorcal_jax.io.events import EventsWarning, clean_events, events_from_arrays, load_events, save_events
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 

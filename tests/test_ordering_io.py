@@ -55,7 +55,6 @@ def test_missing_file(tmp_path):
 
 
 def test_order_topology_reads_a_path(tmp_path):
-    rng = np.random.default_rng(0)
     seq = np.tile([0, 1, 2, 3], 50)
     p = str(tmp_path / "s.csv")
     save_order(p, seq, labels=["n0", "n1", "n2", "n3"])

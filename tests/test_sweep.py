@@ -4,7 +4,7 @@ import pytest
 
 from experiments import pslp
 from experiments._config import ConfigError
-from experiments._sweep import (apply_overrides, check_keys, derive_seed, expand, parse_set, point_id, set_dotted,
+from experiments._sweep import (apply_overrides, check_keys, expand, parse_set, point_id, set_dotted,
                                 split_sweep)
 
 
