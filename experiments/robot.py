@@ -81,6 +81,8 @@ def resolve_config(raw: dict) -> dict:
                           "as a list: one trial per robot)")
     nf = cfg["noise_fit"]
     if nf is not None:
+        from sensorcal_jax.localization.robot_compare import check_bias_pairs
+
         num = lambda x: isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)  # noqa: E731
         ok = isinstance(nf, dict) and set(nf) <= {"odometry", "measurement", "odometry_bias"} and all(
             isinstance(v, list) and v and all(num(x) and x > 0 for x in v)
@@ -88,11 +90,14 @@ def resolve_config(raw: dict) -> dict:
         if not ok:
             raise ConfigError(f"config: noise_fit must map odometry / measurement to lists of factors > 0, got {nf!r}")
         bias = nf.get("odometry_bias")
-        if bias is not None and not (isinstance(bias, list) and bias and all(
-                isinstance(p, list) and len(p) == 2 and all(num(x) for x in p) and p[0] >= 0 and 0 <= p[1] < 1
-                for p in bias)):
-            raise ConfigError(f"config: noise_fit.odometry_bias must be a list of [sd >= 0, corr in [0, 1)] pairs, "
-                              f"got {bias!r}")
+        if bias is not None:
+            try:
+                if not (isinstance(bias, list) and bias and all(isinstance(p, list) and len(p) == 2 for p in bias)):
+                    raise ValueError("not a list of pairs")
+                check_bias_pairs(bias)
+            except ValueError as e:
+                raise ConfigError(f"config: noise_fit.odometry_bias must be a list of [sd >= 0, corr in [0, 1)] "
+                                  f"pairs, got {bias!r} ({e})") from None
     for key in ("hausdorff_z_max", "hausdorff_z_min"):
         t = cfg["targets"][key]
         if t is not None and not (isinstance(t, dict) and all(isinstance(v, (int, float)) for v in t.values())):

@@ -18,7 +18,7 @@ import time
 
 from experiments import robot as driver
 from experiments._config import ConfigError, enable_compile_cache, load_config
-from sensorcal_jax.localization.robot_compare import noise_evidence_grid
+from sensorcal_jax.localization.robot_compare import check_bias_pairs, noise_evidence_grid
 
 
 def main(argv=None) -> int:
@@ -39,8 +39,9 @@ def main(argv=None) -> int:
     if a.odometry_bias:
         try:
             bias = [tuple(float(x) for x in p.split(",")) for p in a.odometry_bias]
-            if not all(len(p) == 2 and p[0] >= 0 and 0 <= p[1] < 1 for p in bias):
+            if not all(len(p) == 2 for p in bias):
                 raise ValueError
+            check_bias_pairs(bias)
         except ValueError:
             print(f"error: --odometry-bias takes SD,CORR pairs with SD >= 0 and 0 <= CORR < 1, got "
                   f"{a.odometry_bias}", file=sys.stderr)
@@ -60,7 +61,8 @@ def main(argv=None) -> int:
         t0 = time.perf_counter()
         log = driver.load_data(cfg, trial)
         noise = driver.noise_of(cfg) or log.noise or NoiseModel()
-        row = {"trial": trial, "source": log.source, **noise_evidence_grid(log, noise, a.odometry, a.measurement, bias=bias),
+        row = {"trial": trial, "source": log.source,
+               **noise_evidence_grid(log, noise, a.odometry, a.measurement, bias=bias),
                "runtime_s": time.perf_counter() - t0}
         rows.append(row)
         print(f"trial {trial}: best (k_odo, k_meas{', bias sd, corr' if bias else ''}) = {tuple(row['best'])}, "

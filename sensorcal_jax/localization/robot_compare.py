@@ -10,8 +10,11 @@ from __future__ import annotations
 import time
 from dataclasses import replace
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
+from ..models import robot as rm
 from .robot_metrics import cloud_gaussian, gaussian_draws
 from .robot_posterior import score_map
 
@@ -96,9 +99,6 @@ def laplace_sensor_samples(log, noise, map_result, n: int = 4000, seed: int = 0)
     (its full Hessian), each path's sensors drawn from their Gaussian conditional (Eq. 7.4), as the MCMC's are.
     What a perfect linearisation at the mode gives: the distance of the MCMC cloud from it measures how far the
     posterior is from Gaussian on these data."""
-    import jax.numpy as jnp
-
-    from ..models import robot as rm
     from .robot import model_of
     from .robot_laplace import laplace_draws
 
@@ -164,6 +164,15 @@ def scaled_noise(noise, k_odo: float, k_meas: float, bias_sd: float | None = Non
     return out
 
 
+def check_bias_pairs(pairs) -> None:
+    """ValueError (naming the field) unless every ``(sd, corr)`` is a valid correlated odometry bias: the noise
+    model's own check (``NoiseModel.odo_bias_sd`` >= 0, ``odo_bias_corr`` in [0, 1), finite numbers)."""
+    from ..models.robot import NoiseModel
+
+    for sd, corr in pairs:
+        NoiseModel(odo_bias_sd=sd, odo_bias_corr=corr)
+
+
 def noise_evidence_grid(log, noise, k_odo, k_meas, map_steps: int = 2000, bias=None) -> dict:
     """The Laplace log evidence (:func:`robot_laplace.laplace_log_evidence`) of ``log`` under ``noise`` scaled by
     every pair of factors (``scaled_noise``): {"log_evidence": {"k_odo,k_meas": value}, "best": [k_odo, k_meas],
@@ -195,11 +204,6 @@ def relative_loglik(log, noise, poses, sensors) -> np.ndarray:
     ``truth_poses`` and start-frame ``truth_sensors``.  The likelihood is the model's exact joint density
     (Eq. 7.1, float64); for relative-pose logs, whose sensor orientations are not part of the truth, every
     configuration's (the truth's too) orientations are those of its path's sensor conditional."""
-    import jax
-    import jax.numpy as jnp
-
-    from ..models import robot as rm
-
     if log.truth_poses is None or log.truth_sensors is None or log.truth_frame != "start":
         raise ValueError("relative_loglik needs the true path and the true sensors in the start frame")
     poses, sensors = np.asarray(poses, float), np.asarray(sensors, float)
@@ -207,23 +211,25 @@ def relative_loglik(log, noise, poses, sensors) -> np.ndarray:
     if poses.shape != (S, log.n_steps + 1, 3) or sensors.shape != (S, log.n_sensors, 2):
         raise ValueError(f"poses must be (S, {log.n_steps + 1}, 3) and sensors (S, {log.n_sensors}, 2), got "
                          f"{poses.shape} and {sensors.shape}")
-    d = log.odometry.shape[1]
     with jax.enable_x64(True):
         model = rm.prepare(log.odometry, log.step, log.sensor, log.z, log.kind, log.n_sensors, noise,
                            dtype=jnp.float64)
+        # the truth as one more chain: one program per log shape, shared by every trial and method
+        p = np.concatenate([poses, np.asarray(log.truth_poses, float)[None]])
+        m = np.concatenate([sensors, np.asarray(log.truth_sensors, float)[None, :, :2]])
+        values = np.asarray(_configuration_loglik(jnp.moveaxis(jnp.asarray(p), 0, -1),
+                                                  jnp.moveaxis(jnp.asarray(m), 0, -1), model))
+    return values[:-1] - values[-1]
 
-        @jax.jit
-        def joint(p, m):  # p (T + 1, 3, c), m (n, 2, c)
-            inc = rm.increments_from_poses(p, d)
-            if log.kind == "relative_pose":
-                phi = rm.sensor_conditional(rm.poses_from_increments(inc), model)[2]
-                m = jnp.concatenate([m, phi[:, None]], axis=1)
-            return rm.joint_logdensity(inc, m, model)
 
-        values = np.asarray(joint(jnp.moveaxis(jnp.asarray(poses), 0, -1), jnp.moveaxis(jnp.asarray(sensors), 0, -1)))
-        truth = float(joint(jnp.asarray(log.truth_poses, float)[..., None],
-                            jnp.asarray(log.truth_sensors, float)[:, :2, None])[0])
-    return values - truth
+@jax.jit
+def _configuration_loglik(poses, sensors, model):
+    """Exact joint log density of configurations: poses (T + 1, 3, c), sensors (n, 2, c) -> (c,)."""
+    inc = rm.increments_from_poses(poses, model.odometry.shape[1])
+    if model.kind == "relative_pose":
+        phi = rm.sensor_conditional(rm.poses_from_increments(inc), model)[2]
+        sensors = jnp.concatenate([sensors, phi[:, None]], axis=1)
+    return rm.joint_logdensity(inc, sensors, model)
 
 
 def rbpf_configurations(result, n: int, seed: int = 0):
