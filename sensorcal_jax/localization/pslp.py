@@ -456,16 +456,17 @@ def localize_batch(problems, model: MeasurementModel | None = None, settings: PS
     width = float(np.max(probs[0].area[1] - probs[0].area[0]))
     init_scale = settings.init_scale or width / 10.0
     if settings.start == "map":  # every particle at the network's MAP point (the sampler's tuning spreads them)
-        from .range_init import initialize
+        from .range_init import mds_map, refine_map  # on the data prepared above (range_init.initialize's steps)
 
-        starts = [initialize(p, model, settings, seed=seed + k).refined for k, p in enumerate(probs)]
+        starts = [refine_map(model, pp.data, mds_map(p, seed=seed + k)[0])[0]
+                  for k, (p, pp) in enumerate(zip(probs, prepped))]
         pos0 = np.broadcast_to(np.stack(starts)[..., None], pos0.shape).copy()
         init_scale = settings.init_scale or 1.0
     pos = jnp.asarray(pos0, jnp.float32)
     scales = jnp.full((T, n), init_scale, jnp.float32)
 
     s = settings
-    if s.algorithm == "standard":
+    if s.algorithm == "standard" or s.start == "map":
         active = jnp.ones((T, n), jnp.float32)
     else:
         active = jnp.asarray(np.stack([pp.initial_active for pp in prepped]), jnp.float32)
@@ -473,7 +474,6 @@ def localize_batch(problems, model: MeasurementModel | None = None, settings: PS
     n_stages = int(math.ceil(max(n_to_add, 0) / s.sensors_per_iteration))  # stages before all are in
     if s.start == "map":  # every node starts at the global MAP point: nothing to grow, straight to the final stage
         n_stages = 0
-        active = jnp.ones((T, n), jnp.float32)
     tune_sweeps = s.tune_windows * s.tune_window_sweeps
 
     rest = (int(s.tune_windows), int(s.tune_window_sweeps), int(s.n_draws), float(s.target_accept),
