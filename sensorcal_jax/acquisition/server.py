@@ -59,8 +59,8 @@ from .protocol import (
     parse_client_line,
 )
 from .cmdline import ArgumentParser, add_token_args, load_token, run_main, stop_on_signals
-from .events_format import format_row
-from .store import EventStore, export_csv, iter_events, open_readonly, status_report
+from . import store_cli
+from .store import EventStore
 
 __all__ = ["EventServer", "ServerThread", "load_token", "main"]
 
@@ -507,60 +507,9 @@ def _cmd_serve(a) -> int:
     return 0
 
 
-def _fmt_t(t):
-    return "-" if t is None else time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(float(t)))
-
-
-def _cmd_status(a) -> int:
-    rep = status_report(a.db)
-    if a.json:
-        print(json.dumps(rep, indent=2))
-        return 0
-    s = rep["server"]
-    state = "running" if s["running"] else "not running"
-    hb = s["heartbeat_age_s"]
-    print(f"server: {state} (pid {s['pid']}, {s['address']}, heartbeat "
-          f"{'-' if hb is None else f'{hb:.1f} s ago'})")
-    print(f"events: {rep['n_events']}")
-    print("clients:")
-    for c in rep["clients"]:
-        print(f"  {c['client_id']:<24} {'connected' if c['connected'] else 'offline':<10} "
-              f"events {c['n_events']:<8} rejected {c['n_rejected']:<4} last seen {_fmt_t(c['last_seen'])} ({c['peer']})")
-    print("sensors:")
-    for r in rep["sensors"]:
-        print(f"  {r['sensor']:<24} events {r['n_events']:<8} last {_fmt_t(r['last_seen'])}")
-    return 0
-
-
-def _cmd_export(a) -> int:
-    n = export_csv(a.db, a.out, since=a.since, until=a.until)
-    print(f"wrote {n} events to {a.out}")
-    return 0
-
-
-def _cmd_tail(a) -> int:
-    db = open_readonly(a.db)
-    stop = threading.Event()
-    try:
-        last = db.execute("SELECT coalesce(max(id), 0) FROM events").fetchone()[0]
-        last = max(0, last - a.lines)
-        t_end = None if a.duration is None else time.time() + a.duration
-        with stop_on_signals(stop.set):
-            while True:
-                for ev in iter_events(db, after_id=last):
-                    print(f"{format_row(ev.t, ev.sensor)},{ev.seq},{ev.client}", flush=True)
-                    last = ev.id
-                if not a.follow or (t_end is not None and time.time() > t_end) or stop.wait(a.interval):
-                    return 0
-    except KeyboardInterrupt:
-        return 0
-    finally:
-        db.close()
-
-
 def main(argv=None) -> int:
     ap = ArgumentParser(prog="python -m sensorcal_jax.acquisition.server",
-                                 description="Durable TCP event server for sensor detections.")
+                        description="Durable TCP event server for sensor detections.")
     sub = ap.add_subparsers(dest="cmd", required=True)
     p = sub.add_parser("serve", help="run the server")
     p.add_argument("--db", required=True, help="SQLite event database (created if missing)")
@@ -579,20 +528,20 @@ def main(argv=None) -> int:
     p = sub.add_parser("status", help="clients, events per sensor, last seen")
     p.add_argument("--db", required=True)
     p.add_argument("--json", action="store_true")
-    p.set_defaults(fn=_cmd_status)
+    p.set_defaults(fn=store_cli.cmd_status)
     p = sub.add_parser("export", help="write events.csv (time,sensor) for the topology experiments")
     p.add_argument("--db", required=True)
     p.add_argument("--out", default="events.csv")
     p.add_argument("--since", type=float, help="only events with time >= this (epoch seconds)")
     p.add_argument("--until", type=float, help="only events with time < this")
-    p.set_defaults(fn=_cmd_export)
+    p.set_defaults(fn=store_cli.cmd_export)
     p = sub.add_parser("tail", help="print the newest events (time,sensor,seq,client); --follow for live")
     p.add_argument("--db", required=True)
     p.add_argument("-n", "--lines", type=int, default=10)
     p.add_argument("-f", "--follow", action="store_true")
     p.add_argument("--interval", type=float, default=0.5)
     p.add_argument("--duration", type=float, help="with --follow: stop after this many seconds")
-    p.set_defaults(fn=_cmd_tail)
+    p.set_defaults(fn=store_cli.cmd_tail)
     a = ap.parse_args(argv)
     level = logging.DEBUG if getattr(a, "verbose", False) else logging.INFO if a.cmd == "serve" else logging.WARNING
     logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(message)s")
