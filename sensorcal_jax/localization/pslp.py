@@ -26,15 +26,7 @@ Beacon-free mode (``frame=(a, b, c)``): node a is fixed at the origin, b slides
 on the positive x axis, c is kept in the upper half plane; the posterior is in
 that frame.
 
-What the data must give (:func:`check_anchoring`, run by :func:`prepare_problem`):
-with beacons, at least three that are not collinear (one or two leave the network
-free to rotate or reflect about them, so absolute errors are meaningless: the run is
-refused, pointing at the beacon-free mode); every node must reach a beacon (in the
-beacon-free mode a frame node) through readings.  A node with no reading at all, or
-a group of nodes connected to no anchor, is named in the error; with
-``allow_unconnected=True`` they are sampled from their prior box instead (their
-posterior *is* the prior box: said so by a warning and in the summary's
-``unconnected_nodes``).
+What the data must give, and how a data set becomes the algorithm's terms: ``localization/prepare.py``.
 """
 from __future__ import annotations
 
@@ -53,7 +45,9 @@ from ..mcmc import runner
 from ..mcmc.adaptation import scale_adaptation
 from ..mcmc.single_site import gaussian_site_proposal, single_site
 from .proposals import ring_proposal
-from ..models.range import MeasurementModel, RangeData, build_range_data, data_terms, local_delta, logdensity
+from ..models.range import MeasurementModel, data_terms, local_delta, logdensity
+from .prepare import (PreparedProblem, check_anchoring, frame_transform, prepare_problem,  # noqa: F401 (re-exported)
+                      unconnected_nodes)
 
 __all__ = ["PSLPSettings", "prepare_problem", "localize", "localize_batch", "frame_transform", "check_anchoring",
            "unconnected_nodes"]
@@ -143,151 +137,6 @@ class PSLPSettings:
             if len(f) != 3 or len(set(f)) != 3:
                 raise ValueError(f"frame must be three distinct node indices, got {self.frame!r}")
             self.frame = f
-
-
-@dataclass
-class PreparedProblem:
-    """A problem in the algorithm's terms: fixed nodes, box prior, initial boxes."""
-
-    problem: RangeProblem
-    data: RangeData
-    fixed: np.ndarray
-    fixed_positions: np.ndarray  # (N, 2), valid where fixed
-    lower: np.ndarray
-    upper: np.ndarray
-    coord_mask: np.ndarray
-    truth: np.ndarray | None  # truth in the posterior's frame
-    initial_active: np.ndarray
-    unconnected: list = None  # nodes no reading links to an anchor (allow_unconnected): prior-box posterior
-
-
-def frame_transform(positions: np.ndarray, frame) -> np.ndarray:
-    """Express positions in the frame of (a, b, c): a at 0, b on +x, c with y > 0."""
-    a, b, c = frame
-    p = np.asarray(positions, float) - positions[a]
-    ang = math.atan2(p[b, 1], p[b, 0])
-    rot = np.array([[math.cos(-ang), -math.sin(-ang)], [math.sin(-ang), math.cos(-ang)]])
-    p = p @ rot.T
-    if p[c, 1] < 0:
-        p[:, 1] = -p[:, 1]
-    return p
-
-
-def _named(nodes, limit=12) -> str:
-    nodes = [int(i) for i in nodes]
-    return ", ".join(map(str, nodes[:limit])) + (f" ... ({len(nodes)} in all)" if len(nodes) > limit else "")
-
-
-def unconnected_nodes(problem, roots) -> tuple[np.ndarray, np.ndarray]:
-    """(nodes with no reading at all, other nodes that no path of readings links to a node of ``roots``); the
-    roots themselves (beacons, frame nodes) are never listed."""
-    r = np.asarray(problem.ranges, float)
-    n = r.shape[0]
-    adj = np.isfinite(r) | np.isfinite(r.T)
-    np.fill_diagonal(adj, False)
-    reached = np.zeros(n, bool)
-    reached[list(roots)] = True
-    isolated = np.flatnonzero(~adj.any(1) & ~reached)
-    frontier = reached.copy()
-    while frontier.any():
-        new = adj[frontier].any(0) & ~reached
-        reached |= new
-        frontier = new
-    cut = np.flatnonzero(~reached & adj.any(1))
-    return isolated, cut
-
-
-def check_anchoring(problem, settings: PSLPSettings) -> list[int]:
-    """ValueError unless the anchors fix a 2-D frame and every node reaches one through readings; returns the
-    unconnected nodes (empty unless ``settings.allow_unconnected``, then they are warned about)."""
-    import warnings
-
-    if settings.frame is None:
-        k = int(problem.anchors.size)
-        if k < 3:
-            why = ("rotate about it (and reflect)" if k == 1 else "reflect across the line through them")
-            raise ValueError(
-                f"anchors: {k} beacon(s) (node {_named(problem.anchors)}) cannot fix a 2-D frame: the network could "
-                f"{why}; it takes at least 3 non-collinear beacons.  With fewer, drop the beacons and use the "
-                "beacon-free mode (algorithm.frame: [a, b, c], three nodes with readings between them), whose "
-                "posterior is the shape in that frame")
-        ap = np.asarray(problem.anchor_positions, float)
-        sv = np.linalg.svd(ap - ap.mean(0), compute_uv=False)
-        if not sv[1] > 1e-9 * max(sv[0], 1e-300):
-            raise ValueError(f"anchor_positions: the {k} beacons (nodes {_named(problem.anchors)}) are collinear: "
-                             "the network could reflect across their line; it takes 3 non-collinear beacons "
-                             "(or the beacon-free mode, algorithm.frame: [a, b, c])")
-        roots, what = problem.anchors, "beacon"
-    else:
-        roots, what = settings.frame, "frame node"
-    isolated, cut = unconnected_nodes(problem, roots)
-    if not isolated.size and not cut.size:
-        return []
-    parts = []
-    if isolated.size:
-        parts.append(f"node(s) {_named(isolated)} have no reading to any node")
-    if cut.size:
-        parts.append(f"node(s) {_named(cut)} are linked by readings to no {what}")
-    msg = "ranges: " + "; ".join(parts)
-    if not settings.allow_unconnected:
-        raise ValueError(msg + "; their positions are not determined by the data (set algorithm.allow_unconnected: "
-                               "true to sample them from the prior box, i.e. report the prior box as their posterior)")
-    warnings.warn(msg + "; allow_unconnected: their posterior is the prior box (no data)", UserWarning, stacklevel=3)
-    return sorted(int(i) for i in np.concatenate([isolated, cut]))
-
-
-def prepare_problem(problem, settings: PSLPSettings, k_pad: int | None = None,
-                    lognormal: bool = False, kc_pad: int | None = None) -> PreparedProblem:
-    if isinstance(problem, dict):
-        problem = validate_range_data(problem, allow_no_anchors=settings.frame is not None)
-    n = problem.n_nodes
-    if settings.frame is not None and max(settings.frame) >= n:
-        raise ValueError(f"frame: node index out of range for N = {n}")
-    unconnected = check_anchoring(problem, settings)
-    fixed = np.zeros(n, bool)
-    fixed_pos = np.zeros((n, 2))
-    lower = np.tile(problem.area[0], (n, 1)).astype(float)
-    upper = np.tile(problem.area[1], (n, 1)).astype(float)
-    coord_mask = np.ones((n, 2))
-    truth = problem.positions
-    if settings.frame is not None:
-        a, b, c = settings.frame
-        if max(settings.frame) >= n:
-            raise ValueError(f"frame: node index out of range for N = {n}")
-        if problem.anchors.size:
-            raise ValueError("frame: the beacon-free mode needs a data set without anchors")
-        for u, v in ((a, b), (a, c), (b, c)):
-            if not (np.isfinite(problem.ranges[u, v]) or np.isfinite(problem.ranges[v, u])):
-                raise ValueError(f"frame: nodes {u} and {v} have no reading between them")
-        # the frame's origin sits at node a: every node lies within a network diameter of it
-        span = 1.5 * float(np.linalg.norm(problem.area[1] - problem.area[0]))
-        lower[:] = -span
-        upper[:] = span
-        fixed[a] = True
-        lower[b] = [0.0, 0.0]
-        upper[b] = [span, 0.0]
-        coord_mask[b] = [1.0, 0.0]
-        lower[c, 1] = 0.0
-        if truth is not None:
-            truth = frame_transform(truth, settings.frame)
-        initial_active = np.zeros(n, bool)
-        initial_active[[a, b, c]] = True
-    else:
-        fixed[problem.anchors] = True
-        fixed_pos[problem.anchors] = problem.anchor_positions
-        initial_active = fixed.copy()
-    lower[fixed] = fixed_pos[fixed]
-    upper[fixed] = fixed_pos[fixed]
-    data = build_range_data(
-        problem.ranges, fixed, lower, upper,
-        directional=problem.directional,
-        max_range=problem.max_range if np.isfinite(problem.max_range) else None,
-        negative_information=settings.negative_information,
-        neg_width=settings.neg_width, coord_mask=coord_mask, k_pad=k_pad, kc_pad=kc_pad,
-        lognormal=lognormal,
-    )
-    return PreparedProblem(problem, data, fixed, fixed_pos, lower, upper, coord_mask, truth, initial_active,
-                           unconnected)
 
 
 # ---------------------------------------------------------------------------
