@@ -144,6 +144,10 @@ def test_rhat_reading_and_complete_posterior_file(tmp_path, capsys):
     np.testing.assert_allclose(diff, diff.flat[0], atol=2e-2 * max(1.0, np.abs(ref).max() * 1e-4))
     mf = idata.sample_stats["moved_fraction"].values
     assert np.all(np.isnan(mf[:, 0])) and np.all((mf[:, 1:] >= 0) & (mf[:, 1:] <= 1))
+    # acceptance per draw (the runner's per-draw counts): a rate, and a particle that moved accepted something
+    acc = idata.sample_stats["acceptance_rate"].values
+    assert acc.shape == (6, 4) and np.all((acc >= 0) & (acc <= 1)) and 0 < acc.mean() < 1
+    assert np.all(acc[:, 1:][mf[:, 1:] > 0] > 0) and np.all(mf[:, 1:][acc[:, 1:] == 0] == 0)
     # az.summary over the sensors only: no beacon rows
     free = post.node.values[~post["beacon"].values]
     summ = az.summary(idata, var_names=["position"], coords={"node": free})

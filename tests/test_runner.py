@@ -140,6 +140,43 @@ def test_plateau_burn_in_then_draws():
         np.testing.assert_array_equal(np.asarray(res.stats[1]), (nb + 15) * C)
 
 
+def test_draw_counts_are_recorded_per_draw_on_both_burn_in_paths():
+    """``draw_counts`` (here per chain, pooled over sites) is summed over each draw's ``thin`` steps: the hand-
+    written loop's counts on the fixed schedule; on a Plateau burn-in the draws' counts add up to the sampling
+    phase's proposals (thin steps x sites per chain and draw) and never exceed them."""
+    algo, kern = _gaussian()
+    C, n_burn, n_draws, thin = 4, 3, 5, 2
+    x0 = jnp.asarray(np.random.default_rng(2).normal(size=(3, 1, C)), jnp.float32)
+    per_chain = runner.acceptance_counts(move=0, pool_axes=0)
+    key, scales = jax.random.key(5), jnp.asarray([0.3, 2.0, 30.0], jnp.float32)  # rates far from 0 and 1
+    res = runner.run(kern, key, algo.init(x0), scales, n_draws=n_draws, thin=thin, burn_in=n_burn, counts=COUNTS,
+                     draw_counts=per_chain)
+    _, k_burn, k_draw = jax.random.split(key, 3)
+    st = algo.init(x0)
+    for j in range(n_burn):
+        st, _ = kern(jax.random.fold_in(k_burn, j), st, scales)
+    acc, prop = [], []
+    for kd in jax.random.split(k_draw, n_draws):
+        a = p = 0.0
+        for j in range(thin):
+            st, info = kern(jax.random.fold_in(kd, j), st, scales)
+            a, p = a + info.accepted[0].sum(0), p + info.proposed[0].sum(0)
+        acc.append(a)
+        prop.append(p)
+    np.testing.assert_array_equal(np.asarray(res.draw_stats[0]), np.stack(acc))
+    np.testing.assert_array_equal(np.asarray(res.draw_stats[1]), np.stack(prop))
+    assert 0 < np.asarray(res.draw_stats[0]).sum() < np.asarray(res.draw_stats[1]).sum()
+    assert runner.run(kern, key, algo.init(x0), scales, n_draws=2, counts=COUNTS).draw_stats is None
+    res = runner.run(kern, key, algo.init(x0 + 50.0), scales, n_draws=n_draws, thin=thin,
+                     burn_in=runner.Plateau(2, 20), counts=COUNTS, draw_counts=per_chain)
+    a, p = np.asarray(res.draw_stats[0]), np.asarray(res.draw_stats[1])
+    assert a.shape == p.shape == (n_draws, C)
+    np.testing.assert_array_equal(p, thin * 3)
+    assert np.all(a <= p) and 0 < a.sum() < p.sum()
+    # the draws' acceptances are part of the run's totals (which also hold the burn-in's)
+    assert a.sum() <= float(np.asarray(res.stats[0]).sum())
+
+
 def _bimodal(sep):
     """One site, x ~ 0.5 N(-sep, 1) + 0.5 N(sep, 1) per chain."""
     def logp(x):

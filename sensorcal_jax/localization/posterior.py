@@ -29,6 +29,7 @@ class RangePosterior:
     kernel_info: dict | None = None  # final stage run by NUTS: acceptance, divergences, step size...
     log_density: np.ndarray | None = None  # (particles, draws) log density (up to a constant) of each draw
     unconnected: list = field(default_factory=list)  # nodes no reading links to an anchor: prior-box posterior
+    draw_acceptance: np.ndarray | None = None  # (particles, draws) share of proposals accepted since the last draw
 
     def __repr__(self) -> str:
         p, d, n, _ = self.samples.shape
@@ -139,8 +140,9 @@ class RangePosterior:
         """ArviZ InferenceData: ``posterior.position`` (chain = particle, draw, node, coord) with a boolean
         ``beacon`` coordinate along ``node`` (``az.summary(idata, coords={"node": free_nodes})`` leaves the
         fixed nodes' NaN R-hat rows out); ``sample_stats``: ``lp`` (log density of each draw, up to a
-        constant) and ``moved_fraction``; ``constant_data``: ``fixed``, ``anchor_positions`` (the fixed
-        nodes' positions, NaN elsewhere), ``unconnected``, ``final_stage_acceptance`` per node and, where
+        constant), ``acceptance_rate`` (per draw: the share of proposals accepted in the sweeps that led to
+        it; not for a NUTS final stage, whose acceptance is in ``kernel_info``) and ``moved_fraction``;
+        ``constant_data``: ``fixed``, ``anchor_positions`` (the fixed nodes' positions, NaN elsewhere), ``unconnected``, ``final_stage_acceptance`` per node and, where
         known, ``truth`` (in the posterior's frame), so a notebook can score a run without the simulator."""
         import warnings
 
@@ -149,6 +151,8 @@ class RangePosterior:
         n = self.n_nodes
         coords = {"node": np.arange(n), "coord": ["x", "y"]}
         ss = {"moved_fraction": self.moved_fraction()}
+        if self.draw_acceptance is not None:
+            ss["acceptance_rate"] = np.asarray(self.draw_acceptance, float)
         if self.log_density is not None:
             ss["lp"] = np.asarray(self.log_density, float)
         anchors = np.full((n, 2), np.nan)
@@ -176,7 +180,9 @@ class RangePosterior:
                                      frame="beacon-free frame " + str(tuple(self.settings.frame))
                                      if self.settings.frame is not None else "beacons")
         idata.sample_stats.attrs.update(moved_fraction="share of free nodes whose position changed since the "
-                                                       "previous draw of the particle (nan at the first draw)")
+                                                       "previous draw of the particle (nan at the first draw)",
+                                        acceptance_rate="share of the particle's proposals (every move type, every "
+                                                        "free node) accepted in the thin sweeps before the draw")
         return idata
 
     def to_netcdf(self, path) -> None:

@@ -150,8 +150,8 @@ def _stage(model, terms, order, p_rotate, p_reflect, p_trilat, n_tune_windows, w
     pos: (N, 2, P); scales: (N,); active: (N,) float; n_rest, thin: traced ints
     (so every stage, intermediate or final, shares one compiled function).
     Returns the new position, scales, acceptance rates of the sampling phase (N,),
-    a log density trace (mean over particles, per window/draw) and the draws
-    (n_draws, N, 2, P).
+    a log density trace (mean over particles, per window/draw) and (the draws (n_draws, N, 2, P), the
+    acceptance rate of every draw (n_draws, P): all moves over its ``thin`` sweeps; NaN when ``thin`` is 0).
     """
     delta = lambda x, i, new: local_delta(model, data, x, i, new, active, terms)
     proposal = (ring_proposal(data, active, p_rotate, p_reflect, p_trilat, model)
@@ -162,11 +162,19 @@ def _stage(model, terms, order, p_rotate, p_reflect, p_trilat, n_tune_windows, w
     counts = runner.acceptance_counts(move=0, pool_axes=-1)
     tuning = runner.Tuning(scale_adaptation(target=target, alpha=rate, delta=0.05), n_tune_windows, window, counts)
     res = runner.run(kernel, key, algo.init(pos), scales, n_draws=n_draws, thin=thin, burn_in=n_rest,
-                     tuning=tuning, counts=counts, extract=lambda st: (st.position, runner.mean_logdensity(st)))
+                     tuning=tuning, counts=counts, extract=lambda st: (st.position, runner.mean_logdensity(st)),
+                     draw_counts=_per_particle_counts)
     draws, trace_draw = res.draws
     acc, prop = res.stats
+    d_acc, d_prop = res.draw_stats  # (n_draws, P): every move type, every site, over the draw's thin sweeps
+    draw_rate = jnp.where(d_prop > 0, d_acc / jnp.maximum(d_prop, 1.0), jnp.nan)
     trace = jnp.concatenate([res.tune_trace, res.burnin_trace, trace_draw])
-    return res.state.position, res.params, acc / jnp.maximum(prop, 1.0), trace, draws
+    return res.state.position, res.params, acc / jnp.maximum(prop, 1.0), trace, (draws, draw_rate)
+
+
+def _per_particle_counts(info):
+    """(accepted, proposed) per particle, pooled over move types and sites: the per-draw acceptance."""
+    return info.accepted.sum((0, 1)), info.proposed.sum((0, 1))
 
 
 def _nuts_stage(model, terms, n_warmup, n_draws, thin, key, pos, data):
@@ -344,6 +352,7 @@ def localize_batch(problems, model: MeasurementModel | None = None, settings: PS
     traces = []
     accept = None
     kernel_info = None
+    draw_acc = None  # (T, P, D) per-draw acceptance of the ring / random-walk final stage (NUTS: in kernel_info)
     try:
         for stage in range(n_stages):
             key, k1, k2 = jax.random.split(key, 3)
@@ -379,10 +388,11 @@ def localize_batch(problems, model: MeasurementModel | None = None, settings: PS
                                 mean_integration_steps=float(np.mean(n_lf[t])), step_size=float(n_step[t]))
                            for t in range(T)]
         else:
-            pos, scales, accept, trace, draws = final_fn(jax.random.split(k1, T), pos, scales, active, data, sites,
-                                                         jnp.asarray(s.final_sweeps, jnp.int32),
-                                                         jnp.asarray(s.thin, jnp.int32))
+            pos, scales, accept, trace, (draws, draw_acc) = final_fn(
+                jax.random.split(k1, T), pos, scales, active, data, sites, jnp.asarray(s.final_sweeps, jnp.int32),
+                jnp.asarray(s.thin, jnp.int32))
             draws = np.asarray(draws)  # (T, D, N, 2, P)
+            draw_acc = np.transpose(np.asarray(draw_acc, float), (0, 2, 1))  # (T, P, D)
             proposals += (tune_sweeps + s.final_sweeps + s.n_draws * s.thin) * n_free
             traces.append(np.asarray(trace))
         if record_stages:
@@ -405,6 +415,7 @@ def localize_batch(problems, model: MeasurementModel | None = None, settings: PS
             trace=np.concatenate([tr[t] for tr in traces]) if traces else None, acceptance=np.asarray(accept[t]),
             scales=np.asarray(scales[t]), kernel_info=None if kernel_info is None else kernel_info[t],
             log_density=lp[t], unconnected=list(pp.unconnected or []),
+            draw_acceptance=None if draw_acc is None else draw_acc[t],
         ))
     return out
 

@@ -96,6 +96,7 @@ class RunResult(NamedTuple):
     tune_trace: object  # trace_fn after each tuning window: (n_windows, ...)
     burnin_trace: object  # fixed burn-in: (1, ...) after it; Plateau: (max_steps + 1, ...), start + each step, NaN after
     n_burnin: object  # burn-in steps made
+    draw_stats: object = None  # draw_counts (when given) summed over each draw's thin steps: (n_draws, ...)
 
 
 def vmap_kernel(kernel, params_axis=None):
@@ -161,20 +162,33 @@ def tune(kernel, key, state, params, tuning: Tuning, trace_fn=mean_logdensity):
     return state, ad, trace
 
 
-def draw(kernel, key, state, params, n_draws: int, thin, counts, extract=lambda s: s, zero=None):
+def draw(kernel, key, state, params, n_draws: int, thin, counts, extract=lambda s: s, zero=None,
+         draw_counts: Callable | None = None):
     """``n_draws`` draws, one after every ``thin`` steps (``thin`` may be traced; 0 repeats the state).
 
-    Returns (state, draws stacked on a leading axis, summed counts)."""
+    Returns (state, draws stacked on a leading axis, summed counts); with ``draw_counts`` (a second
+    ``info -> counts`` function) a fourth value: its counts over each draw's ``thin`` steps, stacked
+    ``(n_draws, ...)`` (e.g. per-chain acceptance of every draw)."""
     _check_count("n_draws", n_draws, 0)
     _check_count("thin", thin, 0)
+    if draw_counts is not None:
+        both = lambda info: (counts(info), draw_counts(info))
+        zero = (_zero_counts(kernel, counts, key, state, params) if zero is None else zero,
+                _zero_counts(kernel, draw_counts, key, state, params))
+        state, draws, (c, per) = _draw(kernel, key, state, params, n_draws, thin, both, extract, zero)
+        return state, draws, jax.tree_util.tree_map(lambda x: x.sum(0), c), per
     zero = _zero_counts(kernel, counts, key, state, params) if zero is None else zero
+    state, draws, c = _draw(kernel, key, state, params, n_draws, thin, counts, extract, zero)
+    return state, draws, jax.tree_util.tree_map(lambda x: x.sum(0), c)
 
+
+def _draw(kernel, key, state, params, n_draws, thin, counts, extract, zero):
     def body(st, k):
         st, c = run_steps(kernel, k, st, params, thin, counts, zero)
         return st, (extract(st), c)
 
     state, (draws, c) = jax.lax.scan(body, state, jax.random.split(key, n_draws))
-    return state, draws, jax.tree_util.tree_map(lambda x: x.sum(0), c)
+    return state, draws, c
 
 
 class _Loop(NamedTuple):
@@ -187,14 +201,16 @@ class _Loop(NamedTuple):
     draws: object
     trace: jax.Array
     tot: object
+    per: object  # draw_counts per draw (n_draws, ...), or () without them
 
 
 def burn_in_and_draw(kernel, key, state, params, plateau: Plateau, n_draws: int, thin: int, counts,
-                     extract=lambda s: s, trace_fn=mean_logdensity, zero=None):
+                     extract=lambda s: s, trace_fn=mean_logdensity, zero=None, draw_counts: Callable | None = None):
     """Plateau burn-in, then ``n_draws`` draws every ``thin`` steps, in one ``while_loop``.
 
     Step keys: ``key, sub = split(key)`` per step, ``sub`` to the kernel.  Returns
-    (state, draws, summed counts over burn-in and draws, burn-in steps, burn-in trace).
+    (state, draws, summed counts over burn-in and draws, burn-in steps, burn-in trace); with
+    ``draw_counts`` a sixth value, its counts over each draw's ``thin`` steps stacked ``(n_draws, ...)``.
     """
     _check_count("plateau.min_steps", plateau.min_steps, 0)
     _check_count("plateau.max_steps", plateau.max_steps, 0)
@@ -208,6 +224,8 @@ def burn_in_and_draw(kernel, key, state, params, plateau: Plateau, n_draws: int,
     trace0 = jnp.full((max_steps + 1,) + tr0.shape, jnp.nan, tr0.dtype).at[0].set(tr0)
     one = jax.eval_shape(extract, state)
     draws0 = jax.tree_util.tree_map(lambda x: jnp.zeros((n_draws,) + x.shape, x.dtype), one)
+    per0 = () if draw_counts is None else jax.tree_util.tree_map(
+        lambda x: jnp.zeros((n_draws,) + x.shape, x.dtype), _zero_counts(kernel, draw_counts, key, state, params))
 
     def body(lp: _Loop):
         key, sub = jax.random.split(lp.key)
@@ -222,20 +240,29 @@ def burn_in_and_draw(kernel, key, state, params, plateau: Plateau, n_draws: int,
         d = jnp.minimum(lp.j // thin, n_draws - 1)
         draws = jax.tree_util.tree_map(lambda buf, x: jnp.where(keep, buf.at[d].set(x), buf), lp.draws, extract(st))
         j = lp.j + (~lp.burning).astype(jnp.int32)
-        return _Loop(key, st, score, t, still, j, draws, trace, _add(lp.tot, counts(info)))
+        per = lp.per
+        if draw_counts is not None:  # a sampling step counts towards the draw it leads to
+            per = jax.tree_util.tree_map(lambda buf, x: jnp.where(lp.burning, buf, buf.at[d].add(x)), per,
+                                         draw_counts(info))
+        return _Loop(key, st, score, t, still, j, draws, trace, _add(lp.tot, counts(info)), per)
 
     lp0 = _Loop(key, state, plateau.score(state), jnp.int32(0), jnp.bool_(max_steps > 0), jnp.int32(0), draws0,
-                trace0, zero)
+                trace0, zero, per0)
     lp = jax.lax.while_loop(lambda lp: lp.j < n_draws * thin, body, lp0)
+    if draw_counts is not None:
+        return lp.state, lp.draws, lp.tot, lp.t, lp.trace, lp.per
     return lp.state, lp.draws, lp.tot, lp.t, lp.trace
 
 
 def run(kernel, key, state, params=None, *, n_draws: int, thin=1, burn_in=0, tuning: Tuning | None = None,
-        counts: Callable = acceptance_counts(), extract=lambda s: s, trace_fn=mean_logdensity) -> RunResult:
+        counts: Callable = acceptance_counts(), extract=lambda s: s, trace_fn=mean_logdensity,
+        draw_counts: Callable | None = None) -> RunResult:
     """Tuning (optional), burn-in (``int`` steps, may be traced, or a :class:`Plateau`), then draws.
 
     The key is split in three: tuning, burn-in, draws (a Plateau burn-in and its draws share
-    one loop and the burn-in key).  Jittable and vmappable.
+    one loop and the burn-in key).  Jittable and vmappable.  ``draw_counts`` (an ``info -> counts``
+    function, e.g. ``acceptance_counts(pool_axes=0)`` for per-chain counts pooled over sites) is recorded
+    per draw, over the ``thin`` steps that lead to it: ``RunResult.draw_stats`` ``(n_draws, ...)``.
     """
     if tuning is not None and not isinstance(tuning, Tuning):
         raise ValueError(f"tuning must be a Tuning or None, got {type(tuning).__name__}")
@@ -248,15 +275,19 @@ def run(kernel, key, state, params=None, *, n_draws: int, thin=1, burn_in=0, tun
         tune_trace = jnp.zeros((0,) + tr.shape, tr.dtype)
     zero = _zero_counts(kernel, counts, key, state, params)
     if isinstance(burn_in, Plateau):
-        state, draws, stats, n_burnin, burn_trace = burn_in_and_draw(
-            kernel, k_burn, state, params, burn_in, n_draws, thin, counts, extract, trace_fn, zero)
+        out = burn_in_and_draw(kernel, k_burn, state, params, burn_in, n_draws, thin, counts, extract, trace_fn,
+                               zero, draw_counts)
+        state, draws, stats, n_burnin, burn_trace = out[:5]
+        per = out[5] if draw_counts is not None else None
     else:
         _check_count("burn_in", burn_in, 0)
         state, stats = run_steps(kernel, k_burn, state, params, burn_in, counts, zero)
         burn_trace = jnp.asarray(trace_fn(state))[None]
-        state, draws, c = draw(kernel, k_draw, state, params, n_draws, thin, counts, extract, zero)
+        out = draw(kernel, k_draw, state, params, n_draws, thin, counts, extract, zero, draw_counts)
+        state, draws, c = out[:3]
+        per = out[3] if draw_counts is not None else None
         stats, n_burnin = _add(stats, c), burn_in
-    return RunResult(state, params, draws, stats, tune_trace, burn_trace, n_burnin)
+    return RunResult(state, params, draws, stats, tune_trace, burn_trace, n_burnin, per)
 
 
 @functools.lru_cache(maxsize=32)
