@@ -9,6 +9,7 @@ Subpackages load on first attribute access (``sc.sim``, ``sc.localization``,
 ``sc.topology``, ``sc.exploration``, ``sc.io``, ``sc.mcmc``, ``sc.models``,
 ``sc.metrics``, ``sc.plots``, ``sc.acquisition``), so ``import sensorcal_jax``
 alone imports no JAX, and the acquisition side stays JAX-free on small boards.
+``sc.load_run(path)`` (``sensorcal_jax.runs``) reads a run folder back (docs/notebooks.md).
 """
 import importlib
 
@@ -17,14 +18,18 @@ __version__ = "0.1.0"
 _SUBMODULES = ("sim", "localization", "topology", "exploration", "io", "mcmc", "models", "metrics", "plots",
                "acquisition")
 
-__all__ = list(_SUBMODULES) + ["__version__"]
+_FUNCTIONS = {"load_run": "runs"}  # name -> module, imported on first use
+
+__all__ = list(_SUBMODULES) + list(_FUNCTIONS) + ["__version__"]
 
 
 def __getattr__(name):
     if name in _SUBMODULES:
         return importlib.import_module(f".{name}", __name__)
+    if name in _FUNCTIONS:
+        return getattr(importlib.import_module(f".{_FUNCTIONS[name]}", __name__), name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def __dir__():
-    return sorted(set(globals()) | set(_SUBMODULES))
+    return sorted(set(globals()) | set(_SUBMODULES) | set(_FUNCTIONS))

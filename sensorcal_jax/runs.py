@@ -1,0 +1,455 @@
+"""Read a run folder back, so a notebook looks at a run without running its sampler again.
+
+    import sensorcal_jax as sc
+    run = sc.load_run("runs/quick")     # what `python -m experiments.pslp ... --out runs/quick` wrote
+    run.kind, run.config, run.summary   # "pslp", config.resolved.yaml, summary.json
+    run.idata                           # ArviZ InferenceData of posterior.nc (pslp and robot runs)
+    run.result.az_summary()             # az.summary of the free sensors' positions (R-hat, ESS)
+    run.plot(level=0.9)                 # posterior clouds with 90% credible ellipses, the truth
+    sweep = sc.load_run("runs/sweep")   # points.csv and one folder per point (docs/sweeps.md)
+    sweep.table; sweep.run(0); sweep.plot("mean_error")
+
+What a folder holds is read from its files: ``points.csv`` is a sweep (:class:`Sweep`); otherwise the
+driver's ``config.resolved.yaml`` says which driver wrote it (pslp, robot, topology, ordering, exploration;
+any other driver's folder is kind ``"run"``) and the kind's files must be there (:data:`FILES`);
+without the config the files decide.  :class:`Run` holds the config, the summary, the InferenceData and
+``result``: a :class:`PosteriorCloud` (pslp, robot), ``TopologyResult.load(path)`` (topology), an
+``OrderingResult`` rebuilt from ``topology.json`` (ordering) or None.  A folder that is not a run, a
+missing file or a file that does not parse raises :class:`RunError` naming the path and what is missing.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+from types import SimpleNamespace
+
+import numpy as np
+
+__all__ = ["load_run", "Run", "Sweep", "PosteriorCloud", "RunError", "FILES", "ellipse_axes"]
+
+# the files each kind of run folder must hold (ordering: topology.json too unless a bench / warm-start run;
+# exploration: hypotheses.json too for experiment: single)
+FILES = {"pslp": ("config.resolved.yaml", "summary.json", "posterior.nc"),
+         "robot": ("config.resolved.yaml", "summary.json", "posterior.nc"),
+         "topology": ("config.resolved.yaml", "summary.json", "topology.json", "result.npz"),
+         "ordering": ("config.resolved.yaml", "summary.json"),
+         "exploration": ("config.resolved.yaml", "summary.json"),
+         "run": ("config.resolved.yaml", "summary.json")}
+DRIVER = {"pslp": "experiments.pslp", "robot": "experiments.robot", "topology": "experiments.topology",
+          "ordering": "experiments.ordering", "exploration": "experiments.exploration", "run": "an experiments driver"}
+
+
+class RunError(ValueError):
+    """A folder that is not a run, or a run file that is missing or does not parse (the message names it)."""
+
+
+def load_run(path):
+    """The :class:`Run` (or :class:`Sweep`, for a folder with ``points.csv``) stored in the folder ``path``."""
+    path = os.fspath(path)
+    if not os.path.exists(path):
+        raise RunError(f"{path}: no such folder")
+    if not os.path.isdir(path):
+        raise RunError(f"{path}: is a file; load_run takes the run folder (what a driver's --out names)")
+    has = lambda name: os.path.isfile(os.path.join(path, name))
+    if has("points.csv"):
+        return Sweep(path)
+    known = ("config.resolved.yaml", "summary.json", "posterior.nc", "topology.json", "hypotheses.json", "point.json")
+    if not any(has(n) for n in known):
+        raise RunError(f"{path}: not a run folder (none of config.resolved.yaml, summary.json, points.csv in it; "
+                       "a run folder is what `python -m experiments.<driver> CONFIG --out DIR` writes)")
+    point = _read_json(os.path.join(path, "point.json")) if has("point.json") else None
+    if point is not None and point.get("status") == "failed":
+        raise RunError(f"{path}: this sweep point failed, nothing to load: {point.get('error')}")
+    config = _read_yaml(os.path.join(path, "config.resolved.yaml")) if has("config.resolved.yaml") else None
+    kind = _kind_of_config(config) if config is not None else _kind_of_files(has)
+    missing = [n for n in FILES[kind] if not has(n)]
+    if missing:
+        raise RunError(f"{path}: {' and '.join(missing)} missing: a {kind} run folder ({DRIVER[kind]}) holds "
+                       f"{', '.join(FILES[kind])} (an unfinished run writes its summary last)")
+    run = Run(path, kind, config, _read_json(os.path.join(path, "summary.json")), point)
+    if has("posterior.nc"):
+        run.idata  # read now: a corrupt file or the wrong driver's posterior surfaces here, named
+    return run
+
+
+def _kind_of_config(cfg: dict) -> str:
+    alg, inf = cfg.get("algorithm"), cfg.get("inference")
+    if "experiment" in cfg and "world" in cfg:
+        return "exploration"
+    if isinstance(inf, dict) and "methods" in inf:
+        return "ordering"
+    if isinstance(inf, dict) and "ln_ssl" in inf:
+        return "topology"
+    if isinstance(alg, dict) and "sensors_per_iteration" in alg:
+        return "pslp"
+    if "baselines" in cfg and "hausdorff" in cfg:
+        return "robot"
+    return "run"
+
+
+def _kind_of_files(has) -> str:
+    for name, kind in (("result.npz", "topology"), ("topology.json", "ordering"), ("hypotheses.json", "exploration"),
+                       ("posterior.nc", "pslp")):
+        if has(name):
+            return kind
+    return "run"
+
+
+def _read_json(path):
+    try:
+        with open(path) as f:
+            return json.load(f)
+    except json.JSONDecodeError as e:
+        raise RunError(f"{path}: not valid JSON (line {e.lineno}, column {e.colno}: {e.msg})") from None
+    except OSError as e:
+        raise RunError(f"{path}: cannot be read ({e.strerror})") from None
+
+
+def _read_yaml(path):
+    import yaml
+
+    try:
+        with open(path) as f:
+            cfg = yaml.safe_load(f)
+    except yaml.YAMLError as e:
+        raise RunError(f"{path}: not valid YAML ({e})".replace("\n", " ")) from None
+    except OSError as e:
+        raise RunError(f"{path}: cannot be read ({e.strerror})") from None
+    if not isinstance(cfg, dict):
+        raise RunError(f"{path}: a resolved config is a mapping, got {type(cfg).__name__}")
+    return cfg
+
+
+class Run:
+    """One run folder: ``kind``, ``config`` (config.resolved.yaml), ``summary`` (summary.json), ``point``
+    (point.json in a sweep, else None), ``files``, ``figures`` (the PNGs), ``idata`` (posterior.nc, or None),
+    ``record`` (topology.json / hypotheses.json, or None), ``result`` (see the module docstring), ``plot()``."""
+
+    def __init__(self, path, kind, config, summary, point=None):
+        self.path, self.kind, self.config, self.summary, self.point = path, kind, config, summary, point
+        self._cache = {}
+
+    def __repr__(self) -> str:
+        extra = f", point {self.point.get('overrides')} seed {self.point.get('seed')}" if self.point else ""
+        return f"Run({self.kind}, {self.path!r}{extra}, files: {', '.join(self.files)})"
+
+    def _file(self, name):
+        return os.path.join(self.path, name)
+
+    @property
+    def files(self) -> list:
+        return sorted(os.listdir(self.path))
+
+    @property
+    def figures(self) -> list:
+        return [self._file(n) for n in self.files if n.endswith(".png")]
+
+    def _cached(self, key, make):
+        if key not in self._cache:
+            self._cache[key] = make()
+        return self._cache[key]
+
+    @property
+    def idata(self):
+        """posterior.nc as ArviZ InferenceData (read into memory once), or None when the run wrote none."""
+        return self._cached("idata", self._read_idata)
+
+    def _read_idata(self):
+        f = self._file("posterior.nc")
+        if not os.path.isfile(f):
+            return None
+        import arviz as az
+
+        try:
+            idata = az.from_netcdf(f)
+            for g in idata.groups():
+                getattr(idata, g).load()
+        except Exception as e:  # h5py / xarray errors of a truncated or foreign file
+            raise RunError(f"{f}: cannot be read as ArviZ netCDF ({type(e).__name__}: {e})") from None
+        want = {"pslp": "position", "robot": "sensor"}.get(self.kind)
+        if want is not None and ("posterior" not in idata.groups() or want not in idata.posterior):
+            raise RunError(f"{f}: no posterior.{want} (a {self.kind} run's posterior.nc has one)")
+        return idata
+
+    @property
+    def record(self):
+        """topology.json (topology, ordering) or hypotheses.json (exploration) as a dict; None without one."""
+        for name in ("topology.json", "hypotheses.json"):
+            if os.path.isfile(self._file(name)):
+                return self._cached(name, lambda: _read_json(self._file(name)))
+        return None
+
+    @property
+    def result(self):
+        return self._cached("result", self._make_result)
+
+    def _make_result(self):
+        if self.kind in ("pslp", "robot"):
+            return PosteriorCloud.from_run(self)
+        if self.kind == "topology":
+            from .topology.result import TopologyResult
+
+            try:
+                return TopologyResult.load(self.path)
+            except (KeyError, OSError, ValueError) as e:
+                raise RunError(f"{self._file('result.npz')}: cannot be read as a TopologyResult ({e})") from None
+        if self.kind == "ordering" and self.record is not None:
+            return _ordering_result(self.record, self._file("topology.json"))
+        return None
+
+    @property
+    def true_adjacency(self):
+        """(M, M) bool adjacency of the true graph in topology.json's sensor order (None when not known)."""
+        rec = self.record if self.kind in ("topology", "ordering") else None
+        if rec is None or rec.get("true_edges") is None:
+            return None
+        idx = {s: i for i, s in enumerate(rec["sensors"])}
+        adj = np.zeros((len(idx), len(idx)), bool)
+        for a, b in rec["true_edges"]:
+            adj[idx[a], idx[b]] = True
+        return adj
+
+    def plot(self, **kw):
+        """pslp / robot: the posterior clouds (:meth:`PosteriorCloud.plot`); topology / ordering: the inferred
+        graph over the truth (the result's own ``plot``: red dotted = not a true edge, grey dashed = missed)."""
+        res = self.result
+        if self.kind in ("pslp", "robot"):
+            return res.plot(**kw)
+        if self.kind in ("topology", "ordering") and res is not None:
+            adj = self.true_adjacency
+            if self.kind == "topology" and adj is not None:
+                m = adj.astype(float)
+                adj = SimpleNamespace(transition_matrix=lambda: m)  # what TopologyResult.plot reads of a graph
+            return res.plot(true_graph=adj, **kw)
+        raise RunError(f"{self.path}: a {self.kind} run has no plot here; its figures: {self.figures}")
+
+
+def _ordering_result(rec: dict, where: str):
+    """An OrderingResult from its ``topology.json`` (``n_lists`` is not stored there: None)."""
+    from .topology.ordering_result import OrderingResult
+
+    try:
+        labels = tuple(rec["sensors"])
+        idx = {s: i for i, s in enumerate(labels)}
+        V = len(labels)
+        adj = np.zeros((V, V), bool)
+        for a, b in rec["edges"]:
+            adj[idx[a], idx[b]] = True
+        order = rec.get("greedy_order")
+        return OrderingResult(
+            labels=labels, n_agents=rec["n_agents"], method=rec["method"], adjacency=adj,
+            tally=np.asarray(rec["tally_matrix"], int), threshold=rec["threshold"],
+            greedy_order=None if order is None else np.array([idx[a] * V + idx[b] for a, b in order], int),
+            greedy_gains=None if order is None else np.asarray(rec["greedy_gains"], int),
+            n_observations=rec["n_observations"], n_windows=rec["n_windows"], n_empty=rec["n_empty_windows"],
+            n_lists=None, self_loops=rec["self_loops"], searched=rec["n_agents_searched"],
+            search_stopped=rec["search_stopped"], curve=rec["n_curve"], wall_time_s=rec["runtime_s"])
+    except (KeyError, TypeError, ValueError) as e:
+        raise RunError(f"{where}: not an ordering topology.json ({type(e).__name__}: {e})") from None
+
+
+def ellipse_axes(cov, level: float = 0.9):
+    """(width, height, angle in degrees) of the ``level`` credible ellipse of a 2-D Gaussian with covariance
+    ``cov``: the points at squared Mahalanobis distance -2 ln(1 - level) (the chi-square(2) quantile)."""
+    r2 = -2.0 * math.log1p(-level)
+    vals, vecs = np.linalg.eigh(np.asarray(cov, float))
+    w, h = 2.0 * np.sqrt(r2 * np.maximum(vals[::-1], 0.0))
+    return float(w), float(h), float(np.degrees(np.arctan2(vecs[1, 1], vecs[0, 1])))
+
+
+class PosteriorCloud:
+    """A saved sample posterior, read-only: pslp positions (``posterior.position``, beacons fixed) or a robot
+    run's sensor map (``posterior.sensor``).  ``samples`` (chain, draw, node, 2); ``labels``, ``fixed``,
+    ``truth`` (None when unknown or, for a robot run, not in the start frame), ``mean``, ``cov``, ``summary()``
+    (the run's summary.json), ``az_summary()``, ``inside(level)``, ``plot(level)``."""
+
+    def __init__(self, samples, labels, fixed, truth, *, var, dim, title, summary=None, idata=None, path=None):
+        self.samples = np.asarray(samples, float)
+        self.labels, self.fixed = list(labels), np.asarray(fixed, bool)
+        self.truth = None if truth is None else np.asarray(truth, float)
+        self.var, self.dim, self.title, self.idata, self.path = var, dim, title, idata, path
+        self._summary = summary or {}
+        self.settings = SimpleNamespace(algorithm=title)  # what plots.plot_range_posterior reads
+
+    @classmethod
+    def from_run(cls, run: Run) -> "PosteriorCloud":
+        idata = run.idata
+        const = idata.constant_data if "constant_data" in idata.groups() else {}
+        if run.kind == "pslp":
+            pos = idata.posterior["position"]
+            fixed = np.asarray(const["fixed"]) if "fixed" in const else np.asarray(pos["beacon"])
+            truth = np.asarray(const["truth"]) if "truth" in const else None
+            return cls(pos.values, pos["node"].values, fixed, truth, var="position", dim="node", idata=idata,
+                       title=f"{idata.posterior.attrs.get('algorithm', 'pslp')}: {pos.sizes['chain']} particles",
+                       summary=run.summary)
+        s = idata.posterior["sensor"]
+        frame = next((getattr(idata, g).attrs["truth_frame"] for g in idata.groups()
+                      if "truth_frame" in getattr(idata, g).attrs), None)
+        truth = np.asarray(const["truth_sensor"]) if "truth_sensor" in const and frame == "start" else None
+        path = idata.posterior["pose"].mean(("chain", "draw")).values[:, :2] if "pose" in idata.posterior else None
+        return cls(s.values, s["sensor_id"].values, np.zeros(s.sizes["sensor_id"], bool), truth, var="sensor",
+                   dim="sensor_id", idata=idata, path=path, summary=run.summary,
+                   title=f"robot: {s.sizes['chain']} restarts x {s.sizes['draw']} draws")
+
+    def __repr__(self) -> str:
+        c, d, n, _ = self.samples.shape
+        return (f"PosteriorCloud({self.var}: {n} nodes ({int(self.fixed.sum())} fixed), {c} chains x {d} draws"
+                f"{', truth known' if self.truth is not None else ''})")
+
+    @property
+    def n_nodes(self) -> int:
+        return self.samples.shape[2]
+
+    @property
+    def free(self) -> list:
+        """Labels of the nodes that are sampled (not beacons)."""
+        return [lab for lab, f in zip(self.labels, self.fixed) if not f]
+
+    @property
+    def flat_samples(self) -> np.ndarray:
+        return self.samples.reshape(-1, self.n_nodes, 2)
+
+    @property
+    def mean(self) -> np.ndarray:
+        return self.flat_samples.mean(0)
+
+    @property
+    def cov(self) -> np.ndarray:
+        x = self.flat_samples - self.mean
+        return np.einsum("snc,snd->ncd", x, x) / max(x.shape[0] - 1, 1)
+
+    def summary(self) -> dict:
+        return self._summary
+
+    def az_summary(self, **kw):
+        """``az.summary`` of the free nodes (beacons left out: their R-hat is undefined), one row per coordinate."""
+        import warnings
+
+        import arviz as az
+
+        with warnings.catch_warnings():  # fewer draws than chains is normal for particles
+            warnings.filterwarnings("ignore", message="More chains")
+            return az.summary(self.idata, var_names=[self.var], coords={self.dim: self.free}, **kw)
+
+    def inside(self, level: float = 0.9):
+        """Per free node: is the truth inside its ``level`` credible ellipse (None without the truth)?"""
+        if self.truth is None:
+            return None
+        free = ~self.fixed
+        d = self.truth[free] - self.mean[free]
+        m2 = np.einsum("nc,ncd,nd->n", d, np.linalg.inv(self.cov[free]), d)
+        return m2 <= -2.0 * math.log1p(-level)
+
+    def plot(self, ax=None, level: float | None = 0.9, show_truth: bool = True, title: str | None = None):
+        """Each free node's draws (plots.plot_range_posterior), its ``level`` credible ellipse (Gaussian fit of
+        the draws: a multimodal cloud's ellipse covers its modes), the truth (x) and beacons (*), a robot's
+        posterior-mean path."""
+        from matplotlib.patches import Ellipse
+
+        from .plots import plot_range_posterior
+
+        ax = plot_range_posterior(self, ax=ax, show_truth=show_truth, title=title or self.title)
+        if level is not None:
+            for i in np.flatnonzero(~self.fixed):
+                w, h, ang = ellipse_axes(self.cov[i], level)
+                ax.add_patch(Ellipse(tuple(self.mean[i]), w, h, angle=ang, fill=False, lw=0.8, color="0.3"))
+            ax.plot([], [], color="0.3", lw=0.8, label=f"{level:.0%} credible ellipse")
+        if self.path is not None:
+            ax.plot(self.path[:, 0], self.path[:, 1], "-", color="0.5", lw=0.8, label="posterior-mean path")
+        ax.legend(loc="upper right", fontsize=7)
+        ax.autoscale_view()
+        return ax
+
+
+class Sweep:
+    """A sweep's run store: ``table`` (points.csv as a pandas DataFrame), ``swept`` (the swept keys),
+    ``invocations`` (sweep.json), ``run(i or point id)`` (that point's :class:`Run`, loaded on first use),
+    ``runs()``, ``plot(metric, x)`` (mean and sd over the seeds against a swept key)."""
+
+    kind = "sweep"
+
+    def __init__(self, path):
+        import pandas as pd
+
+        self.path = path
+        f = os.path.join(path, "points.csv")
+        try:
+            self.table = pd.read_csv(f)
+        except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as e:
+            raise RunError(f"{f}: cannot be read as a points table ({type(e).__name__}: {e})") from None
+        cols = list(self.table.columns)
+        if "point" not in cols or "seed" not in cols or cols.index("seed") < cols.index("point"):
+            raise RunError(f"{f}: not a sweep's points table (columns point, the swept keys, seed, ... expected; "
+                           f"got {cols[:6]})")
+        self.swept = cols[cols.index("point") + 1:cols.index("seed")]
+        sj = os.path.join(path, "sweep.json")
+        self.invocations = _read_json(sj) if os.path.isfile(sj) else []
+        self._runs = {}
+
+    def __len__(self) -> int:
+        return len(self.table)
+
+    @property
+    def metrics(self) -> list:
+        """The numeric columns of the points' summaries (after ``status``), timing columns left out."""
+        from pandas.api.types import is_numeric_dtype
+
+        cols = list(self.table.columns)
+        start = cols.index("status") + 1 if "status" in cols else cols.index("seed") + 1
+        timing = lambda c: "time" in c or c.endswith("_s") or "_s_" in c
+        return [c for c in cols[start:] if c != "error" and not timing(c)
+                and is_numeric_dtype(self.table[c])]
+
+    def __repr__(self) -> str:
+        ok = int((self.table["status"] == "ok").sum()) if "status" in self.table else len(self)
+        return f"Sweep({self.path!r}: {len(self)} points ({ok} ok), swept {self.swept})"
+
+    def run(self, which) -> Run:
+        """Point ``which`` (a row number of ``table`` or a point id) as a :class:`Run`."""
+        ids = list(self.table["point"])
+        if isinstance(which, (int, np.integer)):
+            if not -len(ids) <= which < len(ids):
+                raise IndexError(f"{self.path}: {len(ids)} points, no row {which}")
+            which = ids[which]
+        if which not in ids:
+            raise RunError(f"{self.path}: no point {which!r} in points.csv")
+        if which not in self._runs:
+            self._runs[which] = load_run(os.path.join(self.path, which))
+        return self._runs[which]
+
+    def runs(self):
+        """The points whose status is ok, one :class:`Run` at a time."""
+        for i, st in enumerate(self.table.get("status", ["ok"] * len(self))):
+            if st == "ok":
+                yield self.run(i)
+
+    def plot(self, metric: str, x: str | None = None, ax=None):
+        """``metric`` (a points.csv column) against the swept key ``x`` (default the first): mean and one sd over
+        the seeds of the ok points, one line per value of the other swept keys."""
+        import matplotlib.pyplot as plt
+        from pandas.api.types import is_numeric_dtype
+
+        t = self.table[self.table["status"] == "ok"] if "status" in self.table else self.table
+        x = x or (self.swept[0] if self.swept else "seed")
+        for name in (metric, x):
+            if name not in t:
+                raise RunError(f"{self.path}/points.csv: no column {name!r} (columns: {list(t.columns)})")
+        if ax is None:
+            _, ax = plt.subplots(figsize=(5.5, 3.8))
+        others = [k for k in self.swept if k != x]
+        groups = t.groupby(others, dropna=False) if others else [((), t)]
+        for key, g in groups:
+            s = g.groupby(x, dropna=False)[metric].agg(["mean", "std", "count"])
+            xs = s.index.to_numpy()
+            xpos = xs if is_numeric_dtype(xs) and xs.dtype != bool else np.arange(len(xs))
+            key = key if isinstance(key, tuple) else (key,)
+            label = ", ".join(f"{k}={v}" for k, v in zip(others, key)) or None
+            ax.errorbar(xpos, s["mean"], yerr=s["std"].fillna(0.0), marker="o", capsize=3, label=label)
+            if xpos is not xs:
+                ax.set_xticks(xpos, [str(v) for v in xs])
+        ax.set_xlabel(x)
+        ax.set_ylabel(f"{metric} (mean, sd over seeds)")
+        if others:
+            ax.legend(fontsize=7)
+        return ax
