@@ -55,6 +55,8 @@ import numpy as np
 import yaml
 
 from experiments._config import ConfigError, json_default, merge_defaults, print_checks, run_driver
+from experiments._ordering_plot import plot_sweep
+from experiments._ordering_warm import report_warm, run_warm
 
 _METHODS = ("greedy", "threshold", "exact", "nico", "greedy_prune")
 _SWEEPABLE = ("data.n_edges", "data.n_agents", "data.n_observations", "inference.n_agents")
@@ -365,123 +367,6 @@ def _checks(cfg, summary):
     return checks
 
 
-# -- warm start (Ch.8 §2) -------------------------------------------------------------------------------------------
-def _topology_cfg(path, trials=None):
-    import experiments.topology as T
-
-    from experiments._config import load_config
-
-    raw = load_config(path)
-    if trials is not None:
-        raw["trials"] = min(int(trials), int(raw.get("trials", 1)))
-    return T, T.resolve_config(raw)
-
-
-def _run_warm(cfg, progress):
-    """Both starts on every set of the Level-One config (its N and ln SSL) and on the first
-    ``level_two_trials`` sets of the Level-Two config (its grid)."""
-    from sensorcal_jax.topology.ordering_warm import compare_level_one, compare_level_two, paired
-
-    ws, out = cfg["warm_start"], {}
-    if ws["level_one_config"]:
-        T, tc = _topology_cfg(ws["level_one_config"], ws["level_one_trials"])
-        inf = tc["inference"]
-        if inf["n_agents"] is None or inf["ln_ssl"] is None:
-            raise ConfigError(f"config: warm_start.level_one_config {ws['level_one_config']!r} must give "
-                              f"inference.n_agents and inference.ln_ssl")
-        settings = T.mcem_settings(inf)
-        ev0, g0, _ = T._world(tc, 0)
-        from sensorcal_jax.topology import infer_topology
-
-        infer_topology(ev0, int(inf["n_agents"]), float(inf["ln_ssl"]), settings, tc["seed"], max_iter=1)  # compile
-        rows = []
-        for t in range(tc["trials"]):
-            ev, g, _ = (ev0, g0, None) if t == 0 else T._world(tc, t)
-            rows.append(compare_level_one(ev, int(inf["n_agents"]), float(inf["ln_ssl"]), settings,
-                                          tc["seed"] + t, g))
-            if progress:
-                c, w, d = rows[-1]["cold"], rows[-1]["warm"], rows[-1]["warm_delays"]
-                print(f"  level one trial {t}: iterations {c['n_iterations']} / {w['n_iterations']} / "
-                      f"{d['n_iterations']}, {c['wall_time_s']:.1f} / {w['wall_time_s']:.1f} / "
-                      f"{d['wall_time_s']:.1f} s, "
-                      f"Hamming {c['hamming_edges']} / {w['hamming_edges']} / {d['hamming_edges']} "
-                      f"(uniform / ordering A / A + delays)", flush=True)
-        agg = {}
-        for start in ("warm", "warm_delays"):
-            a = {k: paired([r["cold"][k] for r in rows], [r[start][k] for r in rows])
-                 for k in ("n_iterations", "proposals", "total_sweeps", "wall_time_s", "hamming_edges", "err_a",
-                           "iterations_to_final_graph")}
-            both = [r for r in rows if r["cold"]["first_true_iteration"] and r[start]["first_true_iteration"]]
-            a["first_true_iteration"] = paired([r["cold"]["first_true_iteration"] for r in both],
-                                               [r[start]["first_true_iteration"] for r in both]) if both else None
-            a["first_true_iteration_sets"] = len(both)
-            a["hamming_no_worse_fraction"] = float(np.mean([r[start]["hamming_edges"] <= r["cold"]["hamming_edges"]
-                                                            for r in rows]))
-            a["converged"] = int(sum(r[start]["converged"] for r in rows))
-            agg[start] = a
-        agg["cold_converged"] = int(sum(r["cold"]["converged"] for r in rows))
-        out["level_one"] = {"config": ws["level_one_config"], "trials": len(rows), "aggregate": agg, "per_trial": rows}
-    if ws["level_two_config"]:
-        T, tc = _topology_cfg(ws["level_two_config"], ws["level_two_trials"])
-        inf = tc["inference"]
-        settings = T.mcem_settings(inf)
-        shaping = {k: inf[k] for k in T._LEVEL_TWO_KEYS}
-        rows = []
-        for t in range(tc["trials"]):
-            ev, g, _ = T._world(tc, t)
-            if t == 0:  # compile every N's programs first, so that neither start pays for it
-                from sensorcal_jax.topology import level_two
-
-                level_two(ev, inf["n_agents_grid"], [float(v) for v in inf["ln_ssl_grid"]][:1], settings,
-                          tc["seed"], max_iter=1, keep_results=False)
-            rows.append(compare_level_two(ev, inf["n_agents_grid"], [float(v) for v in inf["ln_ssl_grid"]], settings,
-                                          tc["seed"] + t, g, **shaping))
-        out["level_two"] = {"config": ws["level_two_config"], "trials": len(rows), "per_trial": rows}
-    return out
-
-
-# -- figures ------------------------------------------------------------------------------------------------------
-def _plot_sweep(cfg, summary, path):
-    import matplotlib.pyplot as plt
-
-    keys = list(cfg["sweep"])
-    fix = cfg["output"]["fix"] or {}
-    x = cfg["output"]["x"] or ("data.n_observations" if "data.n_observations" in keys else keys[-1])
-    other = [k for k in keys if k != x and k not in fix]
-    cells = [e for e in summary["cells"] if all(e["cell"].get(k) == v for k, v in fix.items())]
-    panels = cfg["sweep"][other[0]] if other else [None]
-    needed_key = [k for k in keys if k != "data.n_observations"]
-    has_needed = bool(summary.get("needed")) and bool(needed_key)
-    ncols = len(panels) + (1 if has_needed else 0)
-    fig, axes = plt.subplots(1, ncols, figsize=(4.6 * ncols, 3.8), squeeze=False)
-    for ax, pv in zip(axes[0], panels):
-        for m in cfg["inference"]["methods"]:
-            pts = [(e["cell"][x], e["methods"][m]["mean_hamming"], e["methods"][m]["sd_hamming"])
-                   for e in cells if pv is None or e["cell"][other[0]] == pv]
-            pts.sort()
-            xs, ys, es = zip(*pts)
-            ax.errorbar(xs, ys, yerr=es, marker="o", ms=3, capsize=2, label=m)
-        ax.set_xlabel(x.split(".")[1] + (" (assumed N)" if x == "inference.n_agents" else ""))
-        ax.set_ylabel(f"mean Hamming distance ({cfg['trials']} graphs, +- 1 sd)")
-        title = ", ".join([f"{k.split('.')[1]} = {v}" for k, v in fix.items()]
-                          + ([f"{other[0].split('.')[1]} = {pv}"] if pv is not None else []))
-        ax.set_title(title)
-        ax.legend(fontsize=8)
-    if has_needed:
-        ax = axes[0][-1]
-        for m in cfg["inference"]["methods"]:
-            pts = sorted((e["cell"][needed_key[0]], e["methods"][m]["needed_mean"], e["methods"][m]["needed_sd"])
-                         for e in summary["needed"])
-            xs, ys, es = zip(*pts)
-            ax.errorbar(xs, ys, yerr=es, marker="o", ms=3, capsize=2, label=m)
-        ax.set_xlabel(needed_key[0].split(".")[1])
-        ax.set_ylabel(f"observations to Hamming <= {cfg['needed']['hamming_max']}")
-        ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-
-
 def run(cfg: dict, out_dir: str, progress: bool = True) -> dict:
     if cfg["data"]["file"] is not None:
         from sensorcal_jax.io.ordering import load_order
@@ -505,7 +390,7 @@ def run(cfg: dict, out_dir: str, progress: bool = True) -> dict:
             json.dump(summary, f, indent=1, default=json_default)
         return summary
     if cfg["warm_start"]["level_one_config"] or cfg["warm_start"]["level_two_config"]:
-        summary = {"config_name": cfg["name"], "warm_start": _run_warm(cfg, progress)}
+        summary = {"config_name": cfg["name"], "warm_start": run_warm(cfg, progress)}
         summary["wall_time_s"] = time.perf_counter() - t0
         with open(os.path.join(out_dir, "summary.json"), "w") as f:
             json.dump(summary, f, indent=1, default=json_default)
@@ -529,7 +414,7 @@ def run(cfg: dict, out_dir: str, progress: bool = True) -> dict:
 
         plt.close(res.plot(path=os.path.join(out_dir, "topology.png"), true_graph=g))
         if cfg["sweep"]:
-            _plot_sweep(cfg, summary, os.path.join(out_dir, "sweep.png"))
+            plot_sweep(cfg, summary, os.path.join(out_dir, "sweep.png"))
     return summary
 
 
@@ -541,23 +426,7 @@ def _report(summary, out):
               f"(simulation {b['simulate_s']:.1f} s, not counted)")
         for m, x in b["methods"].items():
             print(f"  {m}: {x['best_s']:.2f} s (best of {len(x['times_s'])}), Hamming {x['hamming']}")
-    ws = summary.get("warm_start", {})
-    if "level_one" in ws:
-        for start, label in (("warm", "ordering A"), ("warm_delays", "ordering A + delays")):
-            a = ws["level_one"]["aggregate"][start]
-            for k in ("n_iterations", "iterations_to_final_graph", "first_true_iteration", "proposals",
-                      "wall_time_s", "hamming_edges"):
-                if a.get(k) is None:
-                    continue
-                print(f"  level one {k}: uniform {a[k]['cold_mean']:.4g}, {label} {a[k]['warm_mean']:.4g} "
-                      f"(paired diff {a[k]['diff_mean']:.4g} +- {a[k]['diff_se']:.2g})")
-            print(f"  {label}: Hamming no worse on {a['hamming_no_worse_fraction']:.0%} of the sets")
-    for t, r in enumerate(ws.get("level_two", {}).get("per_trial", [])):
-        for name in ("cold", "warm", "warm_delays"):
-            x = r[name]
-            print(f"  level two set {t} {name}: {x['total_iterations']} iterations, {x['total_proposals']} proposals, "
-                  f"{x['wall_time_s']:.1f} s, best N {x['best_n_agents']} ln SSL {x['best_ln_ssl']:g}, "
-                  f"Hamming {x['best'].get('hamming_edges')}")
+    report_warm(summary.get("warm_start", {}))
     if "file" in summary:
         for m, s in summary["methods"].items():
             print(f"  {m}: N = {s['n_agents']}{' (searched)' if s['searched'] else ''}, {s['n_edges']} edges, "
