@@ -46,6 +46,7 @@ import numpy as np
 from ..io.robot import RobotLog
 from ..mcmc import block, runner, single_site
 from ..mcmc.adaptation import scale_adaptation
+from ..mcmc.sharding import shard_axis
 from ..models import robot as rm
 from .robot_laplace import MAX_DENSE_LAPLACE, laplace_draws, laplace_pcn_factors, laplace_sqrt_cov
 from .robot_map import map_estimate
@@ -336,7 +337,8 @@ def localize_robot(log: RobotLog, settings: RobotSettings = RobotSettings(), noi
     rng = np.random.default_rng(seed)
     pos0 = _starts(target, model, mapres, settings.n_restarts, settings.init_spread, rng, settings.rao_blackwell,
                    sqrt_cov)
-    state = target.algorithm.init(pos0)
+    state = target.algorithm.init(pos0)  # several devices: the restarts (trailing axis) split over them
+    state = shard_axis(state, -1, size=settings.n_restarts, what="the robot restarts (n_restarts)")
     sites = target.sites
     kernel, counts, tune_counts = _kernel(settings, mode)
     dt = model.odometry.dtype

@@ -1,10 +1,13 @@
-"""Run any blackjax-style kernel on many chains: ``vmap`` over chains, ``lax.scan`` over steps."""
+"""Run any blackjax-style kernel on many chains: ``vmap`` over chains, ``lax.scan`` over steps; with several
+devices the chains are split over them (:mod:`.sharding`)."""
 from __future__ import annotations
 
 from typing import Callable
 
 import jax
 import jax.numpy as jnp
+
+from .sharding import shard_axis
 
 __all__ = ["sample_chains"]
 
@@ -20,6 +23,7 @@ def sample_chains(step: Callable, key, states, n_samples: int, thin: int = 1,
     the kernel's info has ``acceptance_rate``/``is_accepted``.
     """
     n_chains = jax.tree_util.tree_leaves(states)[0].shape[0]
+    states = shard_axis(states, 0, size=n_chains, what="the chains")  # several devices: chains split over them
     vstep = jax.vmap(step)
 
     def one_draw(carry, k):

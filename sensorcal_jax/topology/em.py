@@ -45,6 +45,7 @@ import numpy as np
 from ..io.events import Events, events_from_arrays, load_events
 from ..models.ownership import (FAMILIES, OwnershipParams, initial_params, loglik, make_data, make_params,
                                validate_params)
+from ..mcmc.sharding import shard_axis
 from .metrics import edge_rhat, max_edge_rhat
 from .mstep import mstep, theta_change, transition_stats
 from .result import TopologyResult
@@ -512,6 +513,7 @@ def infer_topology_batch(events, n_agents: int, ln_ssl_values, settings: MCEMSet
     thetas = [_initial_theta(su, n_agents, v, s.family, init) for v in values]
     theta = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *thetas)
     owner = jnp.broadcast_to(su.owner, (B,) + su.owner.shape)
+    owner = shard_axis(owner, -1, what="the MCEM chains (n_chains)")  # several devices: chains split over them
     kw = dict(n_agents=n_agents, K=s.K, stride=su.settings["stride"], n_single=s.n_single, n_swap=s.n_swap,
               family=s.family, min_burnin=s.min_burnin, max_burnin=s.max_burnin)
     key = jax.random.key(seed)
