@@ -149,9 +149,10 @@ def fmt(v) -> str:
             return "nan"
         if math.isinf(v):
             return "inf" if v > 0 else "-inf"
-        if v != 0 and (abs(v) >= 1e5 or abs(v) < 1e-3):
-            return f"{v:.3g}"
-        return f"{v:.4g}"
+        if v.is_integer() and abs(v) < 1e7:
+            return fmt(int(v))
+        text = f"{v:.3g}" if v != 0 and (abs(v) >= 1e5 or abs(v) < 1e-3) else f"{v:.4g}"
+        return text.replace("e+0", "e").replace("e+", "e").replace("e-0", "e-")
     if isinstance(v, list):
         return " / ".join(fmt(x) for x in v)
     if isinstance(v, dict):
@@ -199,6 +200,8 @@ def _provenance_line(e) -> str:
             bits.append(f"{label} {p[key]}")
     if p.get("wall_s") is not None:
         bits.append(f"wall {fmt(float(p['wall_s']))} s")
+    if p.get("load_average_end"):
+        bits.append(f"load average at the end {p['load_average_end']} (1, 5, 15 min)")
     return "; ".join(bits) + "."
 
 
@@ -253,6 +256,15 @@ def render(entries) -> str:
         lines.append(f"| [`{e['name']}`](#{slug(', '.join(e['reproduces']) + ' — ' + e['name'])}) | "
                      f"{', '.join(e['reproduces'])} | {e['source']} | {met} | {_commit(e['provenance'])} |")
     lines.append("")
+    misses = [(e, r) for e in entries for r in e["rows"] if r.get("pass") is False]
+    n_checked = sum(_outcome(e)[1] for e in entries)
+    lines += [f"**Targets**: {n_checked - len(misses)} of {n_checked} met. Not met ({len(misses)}):", ""]
+    for e, r in misses:
+        anchor = slug(", ".join(e["reproduces"]) + " — " + e["name"])
+        src = " (transcribed)" if e["source"] == "transcribed" else ""
+        lines.append(f"- [`{e['name']}`](#{anchor}) {', '.join(e['reproduces'])}: {fmt(r['quantity'])} = "
+                     f"{fmt(r['ours'])}{src}, target {fmt(r.get('target'))}")
+    lines.append("")
     for key, title in SECTIONS:
         group = [e for e in entries if e["chapter"] == key]
         if not group:
@@ -285,7 +297,13 @@ def lookup(obj, path, where: str):
     """``path``: a list of dict keys, list indices, or ``{key: value}`` selecting the list element that matches."""
     cur = obj
     for step in path:
-        if isinstance(step, dict) and isinstance(cur, list):
+        if isinstance(step, dict) and "__mean__" in step and isinstance(cur, list):  # mean of a column over rows
+            col, match = step["__mean__"], {k: v for k, v in step.items() if k != "__mean__"}
+            vals = [x.get(col) for x in cur if isinstance(x, dict) and all(x.get(k) == v for k, v in match.items())]
+            if not vals or any(not isinstance(v, (int, float)) or isinstance(v, bool) for v in vals):
+                raise ReportError(f"{where}: no numeric {col!r} in the rows matching {match} (path {path})")
+            cur = sum(vals) / len(vals)
+        elif isinstance(step, dict) and isinstance(cur, list):
             hits = [x for x in cur if isinstance(x, dict) and all(x.get(k) == v for k, v in step.items())]
             if len(hits) != 1:
                 raise ReportError(f"{where}: {len(hits)} elements match {step} (path {path})")
@@ -392,7 +410,8 @@ def _config_facts(run_dir: str) -> dict:
     return out
 
 
-def _points(run_dir: str):
+def _points(run_dir: str, columns=None):
+    """A sweep's table (timing columns left out; with ``columns`` only those, the point id, seed and status)."""
     path = os.path.join(run_dir, "points.csv")
     if not os.path.isfile(path):
         return None
@@ -400,7 +419,11 @@ def _points(run_dir: str):
 
     with open(path, newline="") as f:
         rows = list(csv.DictReader(f))
-    keep = lambda k: k != "error" and not TIMING.search(k)  # noqa: E731
+    if columns is not None:
+        want = {"point", "seed", "seed_index", "status", *columns}
+        keep = want.__contains__
+    else:
+        keep = lambda k: k != "error" and not TIMING.search(k)  # noqa: E731
     return [{k: _number(v) for k, v in r.items() if keep(k)} for r in rows]
 
 
@@ -449,17 +472,25 @@ def build_rows(spec: dict, summary: dict, where: str) -> list:
 def collect(run_dir: str, name: str, catalog: dict | None = None, command: str | None = None) -> dict:
     """Condense a run folder into a results file's content (validated)."""
     summary_path = os.path.join(run_dir, "summary.json")
-    points = _points(run_dir)
-    if os.path.isfile(summary_path):
-        summary = _read_json(summary_path)
-    elif points is not None:
-        summary = {"points": points}
-    else:
-        raise ReportError(f"{run_dir}: no summary.json (nor a sweep's points.csv) in the run folder")
     catalog = load_catalog() if catalog is None else catalog
     if name not in catalog:
         raise ReportError(f"{CATALOG}: no entry {name!r} (add the thesis' numbers and rows for it first)")
     spec = catalog[name]
+    points = _points(run_dir, spec.get("point_columns"))
+    if os.path.isfile(summary_path):
+        summary = _read_json(summary_path)
+    elif points is not None:
+        sweep = os.path.join(run_dir, "sweep.json")
+        if not os.path.isfile(sweep):
+            raise ReportError(f"{run_dir}: points.csv without sweep.json: the sweep has not finished")
+        n = (_read_json(sweep).get("invocations") or [{}])[-1].get("n_points")
+        bad = [p.get("point") for p in points if p.get("status") != "ok"]
+        if n != len(points) or bad:
+            raise ReportError(f"{os.path.join(run_dir, 'points.csv')}: {len(points)} rows for {n} points"
+                              + (f", not ok: {bad[:3]}" if bad else ""))
+        summary = {"points": points}
+    else:
+        raise ReportError(f"{run_dir}: no summary.json (nor a sweep's points.csv) in the run folder")
     prov, cmd = _provenance(run_dir, summary_path if os.path.isfile(summary_path) else
                             os.path.join(run_dir, "points.csv"))
     cmd = command or cmd or spec.get("command")

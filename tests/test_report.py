@@ -134,6 +134,9 @@ def test_collect_reads_a_sweep_point_and_a_sweep_table(tmp_path):
         table = list(csv.DictReader(f))
     assert len(got["points"]) == len(table) == 2
     assert got["rows"][0]["ours"] == float(table[1]["aggregate.solved_fraction"])
+    os.remove(run / "sweep.json")  # a sweep still running (or killed) has no sweep.json yet: refused, not half-read
+    r = _cli("experiments.report", "--collect", run, "--name", "tiny_sweep", "--results-dir", res, "--catalog", catalog)
+    assert r.returncode == 2 and "has not finished" in r.stderr, r.stderr
 
 
 def _write(tmp_path, name, obj):
@@ -183,3 +186,8 @@ def test_collect_refuses_a_folder_without_a_summary_and_an_unknown_name(tmp_path
     (run / "summary.json").write_text('{"checks": {"solved_fraction": ')
     r = _cli("experiments.report", "--collect", run, "--name", "fig5_8a_doubling", "--results-dir", tmp_path)
     assert r.returncode == 2 and "summary.json" in r.stderr and "not valid JSON" in r.stderr
+
+
+def test_numbers_are_printed_one_way():
+    got = [R.fmt(x) for x in (80000.0, 0.0625, 2.97e5 + 0.2, 1.234e-5, [1, 2.5], {"a": True}, None, "a|b")]
+    assert got == ["80,000", "0.0625", "2.97e5", "1.23e-5", "1 / 2.5", "a: yes", "–", "a\\|b"]
