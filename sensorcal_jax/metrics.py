@@ -277,14 +277,48 @@ def fisher_information_range(d, model: MeasurementModel, d_min: float = D_MIN):
     return float(out) if scalar else out
 
 
+def _measured_coo(measured, n):
+    """(i, j, counts) of a COO ``measured``: a tuple (pairs (M, 2), counts (M,)) or a scipy.sparse matrix."""
+    import scipy.sparse as sps
+
+    if sps.issparse(measured):
+        m = measured.tocoo()
+        if m.shape != (n, n):
+            raise ValueError(f"measured must have shape ({n}, {n}); got {m.shape}")
+        i, j, c = m.row.astype(np.int64), m.col.astype(np.int64), np.asarray(m.data, float)
+    else:
+        pairs, c = measured
+        pairs = np.asarray(pairs)
+        c = np.asarray(c, float).reshape(-1)
+        if pairs.ndim != 2 or pairs.shape[1] != 2 or pairs.shape[0] != c.size or pairs.dtype.kind not in "iu":
+            raise ValueError(f"measured: (pairs, counts) needs integer pairs of shape (M, 2) and M counts; got "
+                             f"{pairs.shape} {pairs.dtype} and {c.shape}")
+        i, j = pairs[:, 0].astype(np.int64), pairs[:, 1].astype(np.int64)
+        if i.size and (min(i.min(), j.min()) < 0 or max(i.max(), j.max()) >= n):
+            raise ValueError(f"measured: a pair names a node outside 0..{n - 1}")
+    if not np.all(np.isfinite(c)) or np.any(c < 0):
+        raise ValueError("measured must be finite and non-negative")
+    return i, j, c
+
+
 def crlb(positions, anchors, measured, model: MeasurementModel,
-         d_min: float = D_MIN, cond_max: float = 1e12) -> dict:
+         d_min: float = D_MIN, cond_max: float = 1e12, method: str = "auto") -> dict:
     """Cramer-Rao lower bound for the non-anchor positions, readings distributed as ``model``.
 
     ``measured[i, j]`` (N x N, float) is the number of independent range
     measurements of the pair (i, j) counted in that entry (a directional data
     set has ``measured[i, j] = measured[j, i] = 1``; a symmetric one stores
     each pair once, e.g. upper triangle only).  The diagonal is ignored.
+    ``measured`` may also be COO, never N x N: a tuple ``(pairs (M, 2) int,
+    counts (M,))`` (row k: ``counts[k]`` readings of the pair, e.g.
+    ``(problem.pairs, np.ones(M))``) or a scipy.sparse matrix.
+
+    ``method``: "dense" (the reference below), "sparse" (Fisher information as
+    scipy.sparse and the exact 2x2 blocks of J^-1 by domain decomposition,
+    :mod:`sensorcal_jax.metrics_sparse`; ``fim`` is then a sparse matrix, and
+    ``fim_sqrt`` and ``solve`` are added), or "auto": dense for an N x N
+    ``measured``, for COO dense up to ``SPARSE_CRLB_ABOVE`` unknown nodes and
+    sparse above.
 
     Each measurement adds ``I(d_ij) u u^T`` (``u = (x_i - x_j) / d_ij``) to the
     (i, i) and (j, j) blocks of the Fisher information J and ``-I u u^T`` to
@@ -301,9 +335,32 @@ def crlb(positions, anchors, measured, model: MeasurementModel,
     * ``unknown``      the int indices of the non-anchor nodes,
     * ``cond``         the condition number of J.
     """
+    from . import metrics_sparse
+
     _check_model(model)
+    if method not in ("auto", "dense", "sparse"):
+        raise ValueError(f"method must be 'auto', 'dense' or 'sparse', got {method!r}")
     p = _as_positions(positions)
     n = p.shape[0]
+    coo = isinstance(measured, tuple) or hasattr(measured, "tocoo")
+    if coo:
+        i, j, c = _measured_coo(measured, n)
+        unknown = _unknown_mask(anchors, n)
+        if method == "sparse" or (method == "auto" and unknown.sum() > metrics_sparse.SPARSE_CRLB_ABOVE):
+            if not unknown.any():
+                return {"cov": np.zeros((n, 2, 2)), "rmse": 0.0, "identifiable": True, "fim": np.zeros((0, 0)),
+                        "unknown": np.flatnonzero(unknown), "cond": 1.0}
+            return metrics_sparse.crlb_sparse(p, unknown, i, j, c,
+                                              lambda d: fisher_information_range(d, model, d_min=d_min),
+                                              cond_max=cond_max)
+        measured = np.zeros((n, n))
+        np.add.at(measured, (i, j), c)
+    elif method == "sparse":
+        W = np.asarray(measured, dtype=float)
+        if W.shape != (n, n):
+            raise ValueError(f"measured must have shape ({n}, {n}); got {W.shape}")
+        i, j = np.nonzero(W)
+        return crlb(positions, anchors, (np.stack([i, j], 1), W[i, j]), model, d_min, cond_max, "sparse")
     W = np.asarray(measured, dtype=float)
     if W.shape != (n, n):
         raise ValueError(f"measured must have shape ({n}, {n}); got {W.shape}")
@@ -359,7 +416,8 @@ def ideal_posterior_scores(positions, crlb_result: dict, lower=None, upper=None,
     The reference a sampler's Eq. 6.3 errors should be judged against: the
     posterior of an efficient estimator is approximated as N(mu, C) with C =
     J^-1 (the joint CRLB of ``crlb_result``) and mu - truth ~ N(0, C) over data
-    sets; each sensor's posterior is then truncated to its prior box
+    sets (a sparse ``crlb_result`` draws them as J^-1 A^T e, e ~ N(0, I), with
+    J = A^T A, never forming J^-1); each sensor's posterior is then truncated to its prior box
     [lower, upper] (N x 2, optional) by rejection.  For ``n_data`` simulated
     data sets, E_i = mean over ``n_samples`` posterior draws of |x - truth_i|.
 
@@ -373,16 +431,22 @@ def ideal_posterior_scores(positions, crlb_result: dict, lower=None, upper=None,
     if not crlb_result["identifiable"] or uidx.size == 0:
         return {"p_worst_lt": nan, "mean_error": nan, "worst_error": nan, "n_data": int(n_data)}
     rng = np.random.default_rng(rng)
-    C = np.linalg.inv(crlb_result["fim"])
-    C = 0.5 * (C + C.T)
-    L = np.linalg.cholesky(C)
-    Lb = np.stack([np.linalg.cholesky(C[2 * a:2 * a + 2, 2 * a:2 * a + 2]) for a in range(uidx.size)])
+    if crlb_result.get("solve") is not None:  # sparse CRLB: mu - truth = J^-1 A^T e ~ N(0, J^-1), J = A^T A
+        A, solve = crlb_result["fim_sqrt"], crlb_result["solve"]
+        draw = lambda: solve(A.T @ rng.standard_normal(A.shape[0]))  # noqa: E731
+        Lb = np.linalg.cholesky(np.asarray(crlb_result["cov"], float)[uidx])
+    else:
+        C = np.linalg.inv(crlb_result["fim"])
+        C = 0.5 * (C + C.T)
+        L = np.linalg.cholesky(C)
+        draw = lambda: L @ rng.standard_normal(L.shape[0])  # noqa: E731
+        Lb = np.stack([np.linalg.cholesky(C[2 * a:2 * a + 2, 2 * a:2 * a + 2]) for a in range(uidx.size)])
     truth = p[uidx]
     lo = None if lower is None else np.asarray(lower, float)[uidx]
     hi = None if upper is None else np.asarray(upper, float)[uidx]
     worst, means = [], []
     for _ in range(int(n_data)):
-        mu = truth + (L @ rng.standard_normal(L.shape[0])).reshape(-1, 2)
+        mu = truth + draw().reshape(-1, 2)
         z = mu[:, None, :] + np.einsum("acd,asd->asc", Lb, rng.standard_normal((uidx.size, n_samples, 2)))
         dist = np.linalg.norm(z - truth[:, None, :], axis=-1)  # (n_unknown, n_samples)
         if lo is not None:

@@ -1,6 +1,10 @@
 """Range data sets: validation at the boundary and the ``.npz`` file format.
 
-File format (``np.savez``):
+Two forms, one file format (``np.savez``): *dense* (``ranges``, N x N) or *sparse* (``pairs``, ``readings``,
+``n_nodes``, for large networks: nothing N x N is ever built); a file holds one of the two.  The full key
+list, the rules and examples: ``docs/formats_ranges.md``.
+
+Dense form:
 
 =================  ========================================================
 ``ranges``         N x N float, ``ranges[i, j]`` = distance node i measured
@@ -14,6 +18,19 @@ File format (``np.savez``):
 ``area``           optional 2 x 2 [[xmin, ymin], [xmax, ymax]] prior box
 =================  ========================================================
 
+Sparse form (instead of ``ranges``; :mod:`sensorcal_jax.io.ranges_sparse`):
+
+=================  ========================================================
+``pairs``          M x 2 int, row k: node ``pairs[k, 0]`` measured node ``pairs[k, 1]``
+``readings``       M float, the distance of row k (finite, >= 0; 0 = censored)
+``n_nodes``        int N (node indices are 0..N-1)
+=================  ========================================================
+
+Each row is one independent reading; a pair listed twice is refused.  With ``directional=False`` an unordered
+pair is listed once, in either orientation.  Every ``RangeProblem`` answers :meth:`RangeProblem.readings_coo`
+(the counted readings as COO, for dense problems too); ``RangeProblem.ranges`` of a sparse problem is built on
+request up to ``DENSE_LIMIT`` nodes and refused above.
+
 ``directional`` defaults to False, and then the matrix must be symmetric (each
 pair one reading stored twice).  A file whose r_ij and r_ji differ must say
 ``directional=True``; silently treating a symmetric matrix as two readings per
@@ -22,32 +39,74 @@ pair would double-count the data.
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["RangeProblem", "validate_range_data", "load_ranges", "save_ranges"]
+from .ranges_sparse import DENSE_LIMIT, coo_to_dense, dense_to_coo, validate_sparse_readings
 
-_KNOWN_KEYS = {"ranges", "anchors", "anchor_positions", "positions", "max_range", "directional", "area"}
+__all__ = ["RangeProblem", "validate_range_data", "load_ranges", "save_ranges", "DENSE_LIMIT"]
+
+_SPARSE_KEYS = {"pairs", "readings", "n_nodes"}
+_KNOWN_KEYS = {"ranges", "anchors", "anchor_positions", "positions", "max_range", "directional", "area"} | _SPARSE_KEYS
 
 
 @dataclass
 class RangeProblem:
-    ranges: np.ndarray
+    """A validated range data set.  ``pairs`` (M, 2) / ``readings`` (M,): the counted readings, one independent
+    reading per row (both forms); ``dense``: the N x N matrix of a dense file, None for a sparse one."""
+
     anchors: np.ndarray
     anchor_positions: np.ndarray
     positions: np.ndarray | None
     max_range: float
     directional: bool
     area: np.ndarray  # (2, 2) [[xmin, ymin], [xmax, ymax]]
+    n_nodes: int
+    pairs: np.ndarray
+    readings: np.ndarray
+    dense: np.ndarray | None = None
+    _built: np.ndarray | None = field(default=None, repr=False, compare=False)
 
     @property
-    def n_nodes(self) -> int:
-        return self.ranges.shape[0]
+    def is_sparse(self) -> bool:
+        return self.dense is None
 
-    def to_dict(self) -> dict:
-        d = {"ranges": self.ranges, "anchors": self.anchors, "anchor_positions": self.anchor_positions,
+    @property
+    def ranges(self) -> np.ndarray:
+        """The N x N matrix (NaN = no reading).  A sparse problem builds it on first use, up to DENSE_LIMIT nodes."""
+        if self.dense is not None:
+            return self.dense
+        if self._built is None:
+            n = self.n_nodes
+            if n > DENSE_LIMIT:
+                raise ValueError(
+                    f"ranges: this sparse range problem has N = {n} nodes; its N x N matrix would take "
+                    f"{n * n * 8 / 2**20:.0f} MiB (built only up to DENSE_LIMIT = {DENSE_LIMIT} nodes): use "
+                    "problem.readings_coo() (pairs, readings) or the sparse-aware functions instead")
+            self._built = coo_to_dense(n, self.pairs, self.readings, self.directional)
+        return self._built
+
+    def readings_coo(self) -> tuple[np.ndarray, np.ndarray]:
+        """(pairs (M, 2) int64, readings (M,)): every reading that counts, once (a symmetric dense matrix's
+        upper-triangle entries)."""
+        return self.pairs, self.readings
+
+    @property
+    def n_readings(self) -> int:
+        return int(self.readings.shape[0])
+
+    def to_dict(self, form: str | None = None) -> dict:
+        """The data dict of the ``.npz`` format, in this problem's form or ``form`` ("dense" / "sparse")."""
+        form = form or ("sparse" if self.is_sparse else "dense")
+        if form not in ("dense", "sparse"):
+            raise ValueError(f"form: must be 'dense' or 'sparse', got {form!r}")
+        d = {"anchors": self.anchors, "anchor_positions": self.anchor_positions,
              "max_range": self.max_range, "directional": self.directional, "area": self.area}
+        if form == "dense":
+            d["ranges"] = self.ranges
+        else:
+            d.update(pairs=self.pairs, readings=self.readings, n_nodes=np.int64(self.n_nodes))
         if self.positions is not None:
             d["positions"] = self.positions
         return d
@@ -74,9 +133,18 @@ def validate_range_data(data: dict, *, symmetric_tol: float = 1e-6, allow_no_anc
     unknown = set(data) - _KNOWN_KEYS
     if unknown:
         raise ValueError(f"range data: unknown fields {sorted(unknown)}; allowed: {sorted(_KNOWN_KEYS)}")
-    for req in ("ranges", "anchors", "anchor_positions"):
+    sparse = bool(_SPARSE_KEYS & set(data))
+    if sparse and "ranges" in data:
+        raise ValueError(f"range data: both the dense field 'ranges' and the sparse fields "
+                         f"{sorted(_SPARSE_KEYS & set(data))} given; a data set holds one form")
+    for req in ("anchors", "anchor_positions") if sparse else ("ranges", "anchors", "anchor_positions"):
         if req not in data:
-            raise ValueError(f"range data: missing required field {req!r}")
+            raise ValueError(f"range data: missing required field {req!r}"
+                             + (" (or the sparse form: pairs, readings, n_nodes)" if req == "ranges" else ""))
+    directional = _directional(data)
+    if sparse:
+        n, pairs, readings = validate_sparse_readings(data, directional)
+        return _finish(data, n, pairs, readings, None, directional, allow_no_anchors)
     r = _float_array("ranges", data["ranges"], 2)
     n = r.shape[0]
     if r.shape != (n, n):
@@ -92,10 +160,6 @@ def validate_range_data(data: dict, *, symmetric_tol: float = 1e-6, allow_no_anc
     if np.any(neg):
         i, j = np.argwhere(neg)[0]
         raise ValueError(f"ranges: negative distance {r[i, j]} at [{i}, {j}]")
-    directional = np.asarray(data.get("directional", False))
-    if directional.shape != () or directional.dtype.kind not in "biu" or directional.item() not in (0, 1):
-        raise ValueError(f"directional: must be a boolean, got {data.get('directional')!r}")
-    directional = bool(directional.item())
     if not directional:
         fin = np.isfinite(r)
         pattern = fin != fin.T
@@ -112,6 +176,19 @@ def validate_range_data(data: dict, *, symmetric_tol: float = 1e-6, allow_no_anc
                 f"ranges: matrix is not symmetric ({why}); if each node took its own readings "
                 f"(r_ij and r_ji independent) set directional=True"
             )
+    pairs, readings = dense_to_coo(r, directional)
+    return _finish(data, n, pairs, readings, r, directional, allow_no_anchors)
+
+
+def _directional(data) -> bool:
+    directional = np.asarray(data.get("directional", False))
+    if directional.shape != () or directional.dtype.kind not in "biu" or directional.item() not in (0, 1):
+        raise ValueError(f"directional: must be a boolean, got {data.get('directional')!r}")
+    return bool(directional.item())
+
+
+def _finish(data, n, pairs, readings, r, directional, allow_no_anchors) -> RangeProblem:
+    """The fields both forms share (anchors, positions, max_range, area), checked against N and the readings."""
     try:
         anchors = np.asarray(data["anchors"]).reshape(-1)
         if anchors.dtype.kind not in "iuf" and anchors.size:
@@ -157,7 +234,7 @@ def validate_range_data(data: dict, *, symmetric_tol: float = 1e-6, allow_no_anc
         raise ValueError(f"max_range: must be a single positive number (inf = unlimited), got {mr!r}") from None
     if np.isnan(max_range) or max_range <= 0:
         raise ValueError(f"max_range: must be positive (inf = unlimited), got {max_range}")
-    fin = r[np.isfinite(r)]
+    fin = readings if r is None else r[np.isfinite(r)]  # (a dense matrix's every entry, as before)
     if np.isfinite(max_range) and fin.size and fin.max() > 3 * max_range:
         raise ValueError(f"max_range: {max_range} but a reading of {fin.max():.4g} exists")
     if data.get("area") is not None:
@@ -172,7 +249,7 @@ def validate_range_data(data: dict, *, symmetric_tol: float = 1e-6, allow_no_anc
         area = np.array([ref.min(0) - reach, ref.max(0) + reach])
     if anchors.size and (np.any(ap < area[0]) or np.any(ap > area[1])):
         raise ValueError("anchor_positions: a beacon lies outside the prior area box")
-    return RangeProblem(r, anchors, ap, positions, max_range, directional, area)
+    return RangeProblem(anchors, ap, positions, max_range, directional, area, int(n), pairs, readings, r)
 
 
 def load_ranges(path: str | os.PathLike, **kw) -> RangeProblem:
@@ -206,7 +283,8 @@ def load_ranges(path: str | os.PathLike, **kw) -> RangeProblem:
     return validate_range_data(data, **kw)
 
 
-def save_ranges(path, data: dict) -> None:
-    """Write a data dict (validated first) to ``.npz``."""
-    prob = validate_range_data(data, allow_no_anchors=True)
-    np.savez(path, **{k: np.asarray(v) for k, v in prob.to_dict().items()})
+def save_ranges(path, data, form: str | None = None) -> None:
+    """Write a data dict or ``RangeProblem`` (validated first) to ``.npz``, in its own form or ``form``
+    ("dense": the N x N ``ranges``; "sparse": ``pairs``, ``readings``, ``n_nodes``)."""
+    prob = data if isinstance(data, RangeProblem) else validate_range_data(data, allow_no_anchors=True)
+    np.savez(path, **{k: np.asarray(v) for k, v in prob.to_dict(form).items()})

@@ -6,6 +6,10 @@ meaningless: the run is refused, pointing at the beacon-free mode); every node m
 beacon-free mode a frame node) through readings.  A node with no reading at all, or a group of nodes connected to
 no anchor, is named in the error; with ``settings.allow_unconnected`` they are sampled from their prior box instead.
 
+Both data forms (dense and sparse, ``io/ranges.py``) are read through ``problem.readings_coo()``: the checks are a
+connected-components pass over the sparse reading graph and the neighbour tables come from
+``build_range_data_coo``, O(readings), never N x N (negative information alone needs the dense matrix).
+
 ``settings`` is a :class:`sensorcal_jax.localization.pslp.PSLPSettings` (only ``frame``, ``allow_unconnected``,
 ``negative_information`` and ``neg_width`` are read here).
 """
@@ -16,10 +20,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..io.ranges import RangeProblem, validate_range_data
-from ..models.range import RangeData, build_range_data
+from ..io.ranges import DENSE_LIMIT, RangeProblem, validate_range_data
+from ..models.range import RangeData, build_range_data, build_range_data_coo
 
-__all__ = ["PreparedProblem", "prepare_problem", "frame_transform", "check_anchoring", "unconnected_nodes"]
+__all__ = ["PreparedProblem", "prepare_problem", "frame_transform", "check_anchoring", "unconnected_nodes",
+           "has_reading"]
 
 
 @dataclass
@@ -58,20 +63,29 @@ def _named(nodes, limit=12) -> str:
 def unconnected_nodes(problem, roots) -> tuple[np.ndarray, np.ndarray]:
     """(nodes with no reading at all, other nodes that no path of readings links to a node of ``roots``); the
     roots themselves (beacons, frame nodes) are never listed."""
-    r = np.asarray(problem.ranges, float)
-    n = r.shape[0]
-    adj = np.isfinite(r) | np.isfinite(r.T)
-    np.fill_diagonal(adj, False)
-    reached = np.zeros(n, bool)
-    reached[list(roots)] = True
-    isolated = np.flatnonzero(~adj.any(1) & ~reached)
-    frontier = reached.copy()
-    while frontier.any():
-        new = adj[frontier].any(0) & ~reached
-        reached |= new
-        frontier = new
-    cut = np.flatnonzero(~reached & adj.any(1))
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    n = problem.n_nodes
+    pairs, _ = problem.readings_coo()
+    i, j = pairs[:, 0], pairs[:, 1]
+    g = coo_matrix((np.ones(i.size, np.int8), (i, j)), shape=(n, n)).tocsr()
+    has = np.zeros(n, bool)
+    has[i] = True
+    has[j] = True
+    _, labels = connected_components(g, directed=False)
+    roots = np.asarray(list(roots), int)
+    reached = np.isin(labels, labels[roots])
+    reached[roots] = True
+    isolated = np.flatnonzero(~has & ~reached)
+    cut = np.flatnonzero(~reached & has)
     return isolated, cut
+
+
+def has_reading(problem, u: int, v: int) -> bool:
+    """Whether a reading links nodes u and v (either direction), from the COO readings."""
+    p, _ = problem.readings_coo()
+    return bool(np.any(((p[:, 0] == u) & (p[:, 1] == v)) | ((p[:, 0] == v) & (p[:, 1] == u))))
 
 
 def check_anchoring(problem, settings) -> list[int]:
@@ -134,7 +148,7 @@ def prepare_problem(problem, settings, k_pad: int | None = None,
         if problem.anchors.size:
             raise ValueError("frame: the beacon-free mode needs a data set without anchors")
         for u, v in ((a, b), (a, c), (b, c)):
-            if not (np.isfinite(problem.ranges[u, v]) or np.isfinite(problem.ranges[v, u])):
+            if not has_reading(problem, u, v):
                 raise ValueError(f"frame: nodes {u} and {v} have no reading between them")
         # the frame's origin sits at node a: every node lies within a network diameter of it
         span = 1.5 * float(np.linalg.norm(problem.area[1] - problem.area[0]))
@@ -155,13 +169,19 @@ def prepare_problem(problem, settings, k_pad: int | None = None,
         initial_active = fixed.copy()
     lower[fixed] = fixed_pos[fixed]
     upper[fixed] = fixed_pos[fixed]
-    data = build_range_data(
-        problem.ranges, fixed, lower, upper,
-        directional=problem.directional,
-        max_range=problem.max_range if np.isfinite(problem.max_range) else None,
-        negative_information=settings.negative_information,
-        neg_width=settings.neg_width, coord_mask=coord_mask, k_pad=k_pad, kc_pad=kc_pad,
-        lognormal=lognormal,
-    )
+    max_range = problem.max_range if np.isfinite(problem.max_range) else None
+    if settings.negative_information:  # every unmeasured pair: the dense matrix
+        if problem.is_sparse and n > DENSE_LIMIT:
+            raise ValueError(f"negative_information: scores every unmeasured pair (O(N^2)); not supported for a "
+                             f"sparse data set of N = {n} > {DENSE_LIMIT} nodes: set "
+                             "algorithm.negative_information: false")
+        data = build_range_data(
+            problem.ranges, fixed, lower, upper, directional=problem.directional, max_range=max_range,
+            negative_information=True, neg_width=settings.neg_width, coord_mask=coord_mask, k_pad=k_pad,
+            kc_pad=kc_pad, lognormal=lognormal)
+    else:  # O(readings); the same RangeData as build_range_data (tests/test_sparse_ranges.py)
+        data = build_range_data_coo(
+            n, *problem.readings_coo(), fixed, lower, upper, max_range=max_range, neg_width=settings.neg_width,
+            coord_mask=coord_mask, k_pad=k_pad, kc_pad=kc_pad, lognormal=lognormal)
     return PreparedProblem(problem, data, fixed, fixed_pos, lower, upper, coord_mask, truth, initial_active,
                            unconnected)

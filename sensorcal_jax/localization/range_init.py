@@ -35,7 +35,7 @@ from scipy.sparse.csgraph import connected_components, dijkstra
 
 from ..models import range as rg
 
-__all__ = ["InitResult", "reading_graph", "classical_mds", "landmark_mds", "similarity_align", "mds_map",
+__all__ = ["InitResult", "reading_graph", "reading_graph_coo", "classical_mds", "landmark_mds", "similarity_align", "mds_map",
            "refine_map", "initialize"]
 
 
@@ -63,6 +63,20 @@ def reading_graph(ranges, directional: bool = True):
     w = np.maximum(mean[i, j], 1e-9)  # a zero reading is still an edge (csgraph drops explicit zeros)
     g = coo_matrix((np.r_[w, w], (np.r_[i, j], np.r_[j, i])), shape=(n, n)).tocsr()
     return g
+
+
+def reading_graph_coo(n: int, pairs, readings):
+    """:func:`reading_graph` from the counted readings as COO (``RangeProblem.readings_coo()``), O(M log M): an
+    edge per measured pair, weight = the mean of its readings (one per direction or one per pair)."""
+    p = np.asarray(pairs, np.int64).reshape(-1, 2)
+    lo, hi = np.minimum(p[:, 0], p[:, 1]), np.maximum(p[:, 0], p[:, 1])
+    key, inv = np.unique(lo * n + hi, return_inverse=True)
+    cnt = np.bincount(inv, minlength=key.size)
+    tot = np.bincount(inv, np.asarray(readings, float), key.size)
+    mean = np.where(cnt == 2, 0.5 * tot, tot)  # 0.5 (a + b) as the dense graph, exactly
+    i, j = key // n, key % n
+    w = np.maximum(mean, 1e-9)
+    return coo_matrix((np.r_[w, w], (np.r_[i, j], np.r_[j, i])), shape=(n, n)).tocsr()
 
 
 def classical_mds(D) -> np.ndarray:
@@ -119,9 +133,10 @@ def similarity_align(src, dst):
 
 def mds_map(problem, landmark_above: int = 1500, n_landmarks: int = 100, seed: int = 0):
     """MDS-MAP positions (N, 2) of a ``RangeProblem`` (steps 1-2 of the module docstring); returns
-    (positions, anchored, n_landmarks used)."""
-    g = reading_graph(problem.ranges, problem.directional)
-    n = g.shape[0]
+    (positions, anchored, n_landmarks used).  Reads the problem as COO (dense or sparse form); above
+    ``landmark_above`` nodes only (L, N) shortest-path rows are computed, never N x N."""
+    n = problem.n_nodes
+    g = reading_graph_coo(n, *problem.readings_coo())
     n_comp, labels = connected_components(g, directed=False)
     if n_comp > 1:
         sizes = np.bincount(labels)

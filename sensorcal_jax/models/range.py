@@ -26,7 +26,10 @@ log sigmoid((d - max_range) / width), a soft step that says "probably farther
 than max_range".
 
 The model is stored as padded neighbour lists (N x K), so the local term of one
-node costs O(K) = O(neighbours), not O(N^2).  ``numpy_logdensity`` is a plain
+node costs O(K) = O(neighbours), not O(N^2).  ``build_range_data`` builds them
+from the N x N matrix (the NumPy reference); ``build_range_data_coo`` from the
+readings as COO (``RangeProblem.readings_coo()``) in O(M log M) for M readings,
+with no N x N array, giving the same ``RangeData`` exactly.  ``numpy_logdensity`` is a plain
 dense NumPy oracle of the same density.
 """
 from __future__ import annotations
@@ -51,6 +54,7 @@ __all__ = [
     "PairStatistics",
     "pair_statistics",
     "build_range_data",
+    "build_range_data_coo",
     "logdensity",
     "local_delta",
     "make_local_delta",
@@ -213,6 +217,96 @@ def build_range_data(
         nbr=jnp.asarray(nbr, jnp.int32),
         w=jnp.asarray(g(st.w), f), rbar=jnp.asarray(g(st.rbar), f), q=jnp.asarray(g(st.q), f),
         lsum=jnp.asarray(g(st.lsum), f), neg=jnp.asarray(g(neg_p), f),
+        cnbr=jnp.asarray(cnbr, jnp.int32), ccount=jnp.asarray(ccount, f),
+        lower=jnp.asarray(lower, f), upper=jnp.asarray(upper, f),
+        coord_mask=jnp.asarray(coord_mask, f), fixed=jnp.asarray(fixed, bool),
+        max_range=jnp.asarray(np.inf if max_range is None else max_range, f),
+        neg_width=jnp.asarray(neg_width, f),
+    )
+
+
+def _coo_rows(n, row, col, vals, pad, what):
+    """Padded (N, K) tables from (row, col, value...) triples: slots in ascending col order per row, as
+    ``_padded_rows`` on a dense pattern; padding slots point at the row itself with value 0."""
+    order = np.lexsort((col, row))
+    row, col = row[order], col[order]
+    counts = np.bincount(row, minlength=n)
+    k = max(int(counts.max()) if counts.size else 0, 1)
+    if pad is not None:
+        if pad < k:
+            raise ValueError(f"{what[0]}={pad} smaller than the largest {what[1]} count {k}")
+        k = pad
+    slot = np.arange(row.size) - np.repeat(np.cumsum(counts) - counts, counts)
+    idx = np.tile(np.arange(n)[:, None], (1, k))
+    idx[row, slot] = col
+    tables = []
+    for v in vals:
+        t = np.zeros((n, k))
+        t[row, slot] = v[order]
+        tables.append(t)
+    return idx, tables
+
+
+def build_range_data_coo(
+    n: int,
+    pairs: np.ndarray,
+    readings: np.ndarray,
+    fixed: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    *,
+    max_range: float | None = None,
+    negative_information: bool = False,
+    neg_width: float = 1.0,
+    coord_mask: np.ndarray | None = None,
+    k_pad: int | None = None,
+    kc_pad: int | None = None,
+    lognormal: bool = False,
+) -> RangeData:
+    """:func:`build_range_data` from the counted readings as COO: row k of ``pairs`` (M, 2) is one independent
+    reading ``readings[k]`` (``RangeProblem.readings_coo()``; each directed reading at most once).  O(M log M)
+    time, O(N K + M) memory.  Negative information needs every unmeasured pair (O(N^2)) and is refused here:
+    use the dense :func:`build_range_data` (``RangeProblem.ranges``) for it."""
+    if negative_information:
+        raise ValueError("negative_information: scores every unmeasured pair (O(N^2)); the sparse (COO) builder "
+                         "does not support it: set negative_information: false, or use the dense "
+                         "build_range_data on problem.ranges (small networks)")
+    pairs = np.asarray(pairs, np.int64).reshape(-1, 2)
+    r = np.asarray(readings, float).reshape(-1)
+    i, j = pairs[:, 0], pairs[:, 1]
+    lo, hi = np.minimum(i, j), np.maximum(i, j)
+    uniq, inv = np.unique(lo * n + hi, return_inverse=True)
+    zero = r <= 0
+    if lognormal and np.any(zero):
+        z = np.flatnonzero(zero)
+        k = z[np.lexsort((j[z], i[z]))[0]]
+        raise ValueError(f"ranges: reading [{i[k]}, {j[k]}] is 0, impossible under the lognormal model")
+    cens = (zero & (not lognormal)).astype(float)
+    unc = 1.0 - cens
+    val = np.where(unc > 0, np.log(np.where(unc > 0, np.maximum(r, 1e-300), 1.0)) if lognormal else r, 0.0)
+    m = uniq.size
+    w_p = np.bincount(inv, unc, m)
+    s1 = np.bincount(inv, val, m)
+    rbar_p = np.where(w_p > 0, s1 / np.maximum(w_p, 1), 0.0)
+    q_p = np.bincount(inv, np.where(unc > 0, (val - rbar_p[inv]) ** 2, 0.0), m)
+    lsum_p = s1 if lognormal else np.zeros(m)
+    c_p = np.bincount(inv, cens, m)
+    plo, phi = uniq // n, uniq % n
+    both = lambda a: np.concatenate([a, a])  # noqa: E731  (row lo -> hi and row hi -> lo)
+    nbr, (w, rbar, q, lsum) = _coo_rows(n, np.concatenate([plo, phi]),
+                                        np.concatenate([phi, plo]),
+                                        [both(w_p), both(rbar_p), both(q_p), both(lsum_p)], k_pad,
+                                        ("k_pad", "neighbour"))
+    c = c_p > 0
+    cnbr, (ccount,) = _coo_rows(n, np.concatenate([plo[c], phi[c]]), np.concatenate([phi[c], plo[c]]),
+                                [both(c_p[c])], kc_pad, ("kc_pad", "censored-partner"))
+    if coord_mask is None:
+        coord_mask = np.ones((n, 2))
+    f = jnp.float32
+    return RangeData(
+        nbr=jnp.asarray(nbr, jnp.int32),
+        w=jnp.asarray(w, f), rbar=jnp.asarray(rbar, f), q=jnp.asarray(q, f),
+        lsum=jnp.asarray(lsum, f), neg=jnp.zeros(nbr.shape, f),
         cnbr=jnp.asarray(cnbr, jnp.int32), ccount=jnp.asarray(ccount, f),
         lower=jnp.asarray(lower, f), upper=jnp.asarray(upper, f),
         coord_mask=jnp.asarray(coord_mask, f), fixed=jnp.asarray(fixed, bool),
