@@ -175,6 +175,14 @@ def test_draw_counts_are_recorded_per_draw_on_both_burn_in_paths():
     assert np.all(a <= p) and 0 < a.sum() < p.sum()
     # the draws' acceptances are part of the run's totals (which also hold the burn-in's)
     assert a.sum() <= float(np.asarray(res.stats[0]).sum())
+    # sample_until: per-draw counts over every chunk, adding up to its totals (it has no burn-in)
+    rule = runner.StopRule("psrf", 0.0, runner.chains_last, 4, 8)  # a threshold no R-hat is below: two chunks
+    out = runner.sample_until(kern, key, algo.init(x0), scales, rule, thin=thin, counts=COUNTS, draw_counts=per_chain,
+                              extract=lambda s: s.position)
+    a, p = (np.asarray(x) for x in out.draw_stats)
+    assert a.shape == p.shape == (8, C) and out.draws.shape[0] == 8
+    np.testing.assert_array_equal(p, thin * 3)
+    assert a.sum() == float(np.asarray(out.stats[0]).sum()) and p.sum() == float(np.asarray(out.stats[1]).sum())
 
 
 def _bimodal(sep):

@@ -298,11 +298,11 @@ def _warm_up_steps(kernel, counts):
 
 
 @functools.lru_cache(maxsize=32)
-def _chunk_fn(kernel, extract, counts, chunk_draws: int, thin: int, with_args: bool):
+def _chunk_fn(kernel, extract, counts, chunk_draws: int, thin: int, with_args: bool, draw_counts=None):
     """The compiled chunk of :func:`sample_until`, one per kernel / extract / counts / sizes (as above)."""
     def one_chunk(k, s, p, ea):
         ex = (lambda st: extract(st, ea)) if with_args else extract
-        return draw(kernel, k, s, p, chunk_draws, thin, counts, ex)
+        return draw(kernel, k, s, p, chunk_draws, thin, counts, ex, draw_counts=draw_counts)
 
     return jax.jit(one_chunk)
 
@@ -400,24 +400,30 @@ class UntilResult(NamedTuple):
     stats: object  # counts summed over every step
     values: list  # the max diagnostic after each chunk
     converged: bool
+    draw_stats: object = None  # draw_counts (when given) per draw, stacked like draws
 
 
 def sample_until(kernel, key, state, params, rule: StopRule, *, thin: int = 1, counts: Callable = acceptance_counts(),
-                 extract=lambda s: s, callback: Callable | None = None, extract_args=None) -> UntilResult:
+                 extract=lambda s: s, callback: Callable | None = None, extract_args=None,
+                 draw_counts: Callable | None = None) -> UntilResult:
     """Draw in chunks (chunk ``i`` with key ``fold_in(key, i)``, one compiled chunk function) until the rule
     holds or ``rule.max_draws`` draws are taken.  ``callback(n_draws_so_far, value)`` after each chunk
     (a progress bar).  ``params`` (and ``extract_args``, when given: ``extract(state, extract_args)``) are
-    arguments of the compiled chunk, not constants in it."""
+    arguments of the compiled chunk, not constants in it.  ``draw_counts`` as in :func:`run`: recorded per
+    draw (``UntilResult.draw_stats``, stacked like the draws)."""
     if not isinstance(rule, StopRule):
         raise ValueError(f"rule must be a StopRule (see stop_rule), got {type(rule).__name__}")
     _check_count("thin", thin, 1)
     fn = _DIAGNOSTICS[rule.diagnostic][0]
 
-    chunk = _chunk_fn(kernel, extract, counts, rule.chunk_draws, thin, extract_args is not None)
-    parts, stats, values = [], None, []
+    chunk = _chunk_fn(kernel, extract, counts, rule.chunk_draws, thin, extract_args is not None, draw_counts)
+    parts, per, stats, values = [], [], None, []
     converged = False
     while len(parts) * rule.chunk_draws < rule.max_draws:
-        state, d, c = chunk(jax.random.fold_in(key, len(parts)), state, params, extract_args)
+        out = chunk(jax.random.fold_in(key, len(parts)), state, params, extract_args)
+        state, d, c = out[:3]
+        if draw_counts is not None:
+            per.append(jax.tree_util.tree_map(np.asarray, out[3]))
         parts.append(jax.tree_util.tree_map(np.asarray, d))
         stats = c if stats is None else _add(stats, c)
         drawn = jax.tree_util.tree_map(lambda *xs: np.concatenate(xs), *parts)
@@ -427,4 +433,5 @@ def sample_until(kernel, key, state, params, rule: StopRule, *, thin: int = 1, c
         if values[-1] < rule.threshold:  # nan keeps drawing
             converged = True
             break
-    return UntilResult(state, drawn, stats, values, converged)
+    per = jax.tree_util.tree_map(lambda *xs: np.concatenate(xs), *per) if per else None
+    return UntilResult(state, drawn, stats, values, converged, per)
