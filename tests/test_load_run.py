@@ -12,15 +12,22 @@ import yaml
 import sensorcal_jax as sc
 from sensorcal_jax.runs import PosteriorCloud, Run, RunError, Sweep, ellipse_axes
 
-# configs/pslp/quick.yaml shrunk to one 8-sensor network, 4 particles, the one-stage algorithm, no exact-sampler
-# reference: seconds, not minutes (tests/test_notebook.py runs the same)
+# configs/pslp/quick.yaml shrunk to one 8-sensor network, 4 particles, the one-stage algorithm with random-walk
+# moves only, no exact-sampler reference: fewer programs to compile (about 13 s of CPU with an empty JAX cache
+# instead of 20); tests/test_notebook.py runs the same
 PSLP_TINY = ["--trials", "1", "--set", "data.n_sensors=8", "--set", "algorithm.name=standard",
              "--set", "algorithm.n_particles=4", "--set", "algorithm.sweeps_per_stage=20",
              "--set", "algorithm.tune_windows=2", "--set", "algorithm.tune_window_sweeps=5",
              "--set", "algorithm.final_sweeps=20", "--set", "algorithm.n_draws=8", "--set", "algorithm.thin=1",
-             "--set", "output.ideal=false", "--quiet"]
+             "--set", "algorithm.p_rotate=0", "--set", "algorithm.p_reflect=0", "--set", "algorithm.p_trilat=0",
+             "--set", "algorithm.final_moves=random_walk", "--set", "output.ideal=false", "--quiet"]
 EXPLORATION_SINGLE = {"name": "tiny", "seed": 1, "trials": 1, "experiment": "single",
                       "world": {"n_nodes": 6, "edge_ratio": 1.4}, "search": {"method": "beam", "n": 20}}
+# tests/test_robot_driver.py's tiny log, no baselines but a 50-particle RBPF (the driver runs one by default)
+ROBOT_TINY = {"data": {"simulate": {"n_sensors": 3, "n_steps": 6, "noise": "moderate", "kind": "relative_pose"}},
+              "algorithm": {"tune_windows": 2, "window_sweeps": 2, "burn_in": 2, "chunk_draws": 20, "max_draws": 40,
+                            "map_steps": 200},
+              "baselines": {"ekf": False, "rbpf": {"particles": [50]}, "map": False, "gtsam": False}}
 
 
 def _yaml(path, cfg):
@@ -209,12 +216,8 @@ def test_sweep_plot_is_the_table_mean_against_the_swept_key(sweep_dir):
 def test_robot_run_loads_the_sensor_map(tmp_path):
     from experiments import robot
 
-    cfg = {"data": {"simulate": {"n_sensors": 3, "n_steps": 6, "noise": "moderate", "kind": "relative_pose"}},
-           "algorithm": {"tune_windows": 2, "window_sweeps": 2, "burn_in": 2, "chunk_draws": 20, "max_draws": 40,
-                         "map_steps": 200},
-           "baselines": {"ekf": False, "rbpf": {"particles": [50]}, "map": False, "gtsam": False}}
     out = tmp_path / "robot"
-    assert robot.main([_yaml(tmp_path / "r.yaml", cfg), "--out", str(out), "--quiet", "--no-plots"]) == 0
+    assert robot.main([_yaml(tmp_path / "r.yaml", ROBOT_TINY), "--out", str(out), "--quiet", "--no-plots"]) == 0
     run = sc.load_run(out)
     post = run.result
     assert run.kind == "robot" and post.var == "sensor" and not post.fixed.any()

@@ -9,7 +9,7 @@ import pytest
 import yaml
 from nbclient import NotebookClient
 
-from test_load_run import EXPLORATION_SINGLE, PSLP_TINY
+from test_load_run import EXPLORATION_SINGLE, PSLP_TINY, ROBOT_TINY
 
 NOTEBOOK = os.path.join(os.path.dirname(__file__), "..", "experiments", "notebooks", "explore_posterior.ipynb")
 
@@ -94,6 +94,20 @@ def test_notebook_on_a_topology_run(tmp_path, monkeypatch, driver):
     outs, text = _execute(tmp_path, monkeypatch, RUN=str(out), MAKE_DEMO=False)
     assert len(_images(outs)) == 1  # the inferred graph over the truth
     assert "'n_agents': 2" in text
+
+
+@pytest.mark.slow
+def test_notebook_on_a_robot_run(tmp_path, monkeypatch):
+    from experiments import robot
+
+    cfg = tmp_path / "r.yaml"
+    cfg.write_text(yaml.safe_dump(ROBOT_TINY))
+    out = tmp_path / "robot"
+    assert robot.main([str(cfg), "--out", str(out), "--quiet", "--no-plots"]) == 0
+    outs, text = _execute(tmp_path, monkeypatch, RUN=str(out), MAKE_DEMO=False)
+    tables = [t for t in _html(outs) if "r_hat" in t]
+    assert len(tables) == 1 and len(re.findall(r"<th>sensor\[", tables[0])) == 2 * 3
+    assert "6 rows (3 free nodes x 2)" in text and len(_images(outs)) == 1
 
 
 @pytest.mark.slow
