@@ -437,17 +437,22 @@ class Sweep:
                 raise RunError(f"{self.path}/points.csv: no column {name!r} (columns: {list(t.columns)})")
         if ax is None:
             _, ax = plt.subplots(figsize=(5.5, 3.8))
+        col = t[x]
+        numeric = is_numeric_dtype(col) and col.dtype != bool and not col.isna().any()
+        if numeric:
+            t = t.assign(_x=col.to_numpy(float))
+        else:  # text, true/false or a null among the values: one tick per value, in the sweep's order
+            names = col.map(lambda v: "null" if v is None or (isinstance(v, float) and math.isnan(v)) else str(v))
+            levels = list(dict.fromkeys(names))
+            t = t.assign(_x=names.map({v: i for i, v in enumerate(levels)}).to_numpy(float))
+            ax.set_xticks(range(len(levels)), levels)
         others = [k for k in self.swept if k != x]
         groups = t.groupby(others, dropna=False) if others else [((), t)]
         for key, g in groups:
-            s = g.groupby(x, dropna=False)[metric].agg(["mean", "std", "count"])
-            xs = s.index.to_numpy()
-            xpos = xs if is_numeric_dtype(xs) and xs.dtype != bool else np.arange(len(xs))
+            s = g.groupby("_x")[metric].agg(["mean", "std"])
             key = key if isinstance(key, tuple) else (key,)
             label = ", ".join(f"{k}={v}" for k, v in zip(others, key)) or None
-            ax.errorbar(xpos, s["mean"], yerr=s["std"].fillna(0.0), marker="o", capsize=3, label=label)
-            if xpos is not xs:
-                ax.set_xticks(xpos, [str(v) for v in xs])
+            ax.errorbar(s.index.to_numpy(), s["mean"], yerr=s["std"].fillna(0.0), marker="o", capsize=3, label=label)
         ax.set_xlabel(x)
         ax.set_ylabel(f"{metric} (mean, sd over seeds)")
         if others:

@@ -213,6 +213,29 @@ def test_sweep_plot_is_the_table_mean_against_the_swept_key(sweep_dir):
 
 
 @pytest.mark.slow
+def test_pslp_sweep_points_load_their_posteriors_and_a_null_value_is_a_tick(tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from experiments import pslp
+
+    out = tmp_path / "sweep"
+    assert pslp.main(["configs/pslp/quick.yaml", *PSLP_TINY, "--no-plots", "--out", str(out),
+                      "--set", "sweep.grid.data.sensing_range=[null, 60]", "--set", "sweep.seeds=[5]"]) == 0
+    sw = sc.load_run(out)
+    assert sw.swept == ["data.sensing_range"] and len(sw) == 2 and sw.table["data.sensing_range"].isna()[0]
+    for i, run in enumerate(sw.runs()):
+        assert run.kind == "pslp" and run.config["data"]["sensing_range"] == [None, 60][i]
+        assert run.summary["mean_error"] == sw.table["mean_error"][i]
+        np.testing.assert_allclose(run.result.mean, np.array(run.summary["posterior_mean"]), rtol=1e-6)
+    ax = sw.plot("mean_error")
+    x, y = ax.lines[0].get_data()
+    np.testing.assert_array_equal(x, [0, 1])
+    np.testing.assert_array_equal(np.asarray(y, float), sw.table["mean_error"].to_numpy(float))
+    assert [t.get_text() for t in ax.get_xticklabels()] == ["null", "60.0"]
+
+
+@pytest.mark.slow
 def test_robot_run_loads_the_sensor_map(tmp_path):
     from experiments import robot
 
