@@ -343,6 +343,8 @@ def _command(argv) -> str:
     rel = os.path.relpath(os.path.abspath(mod), ROOT) if mod.endswith(".py") else mod
     if rel.endswith(".py") and not rel.startswith(".."):
         mod = rel[:-3].replace(os.sep, ".")
+    elif mod.endswith(".py") and os.path.basename(os.path.dirname(mod)) == "experiments":  # another checkout
+        mod = "experiments." + os.path.basename(mod)[:-3]
     args = list(argv[1:])
     for i, a in enumerate(args[:-1]):
         if a == "--out":
@@ -499,11 +501,15 @@ def collect(run_dir: str, name: str, catalog: dict | None = None, command: str |
     cmd = cmd.replace(os.path.abspath(run_dir), "OUT")
     if spec.get("machine") and not prov.get("machine"):
         prov["machine"] = spec["machine"]
+    if spec.get("commit_note") and not prov.get("git_commit"):
+        prov["commit_note"] = spec["commit_note"]
     prov = {k: v for k, v in prov.items() if v is not None or k == "git_commit"}
     where = f"{summary_path} (entry {name!r})"
     out = {"name": name, "source": "regenerated", "command": cmd, "provenance": prov,
            "rows": build_rows(spec, summary, where), "checks": summary.get("checks") or {},
            "summary": condense(summary), "config_facts": _config_facts(run_dir)}
+    for key in spec.get("keep", ()):  # parts condense() drops that the catalog's rows read
+        out["summary"][key] = lookup(summary, [key], where)
     if points is not None:
         out["points"] = points
     for key in ("chapter", "order", "reproduces", "title", "config", "figure", "evidence"):
