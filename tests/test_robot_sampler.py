@@ -515,6 +515,12 @@ def test_posterior_netcdf_round_trip(converged_run, tmp_path, tiny_log):
     np.testing.assert_allclose(idata.constant_data["truth_sensor"].values, tiny_log.truth_sensors[:, :2])
     np.testing.assert_allclose(idata.constant_data["truth_pose"].values, tiny_log.truth_poses)
     np.testing.assert_allclose(idata.sample_stats["lp"].values, converged_run.logdensity[:, keep])
+    # acceptance per draw (the runner's per-draw counts): a rate; a restart whose state changed accepted something
+    acc = converged_run.draw_acceptance
+    assert acc.shape == converged_run.logdensity.shape and np.all((acc >= 0) & (acc <= 1)) and 0 < acc.mean() < 1
+    moved = converged_run.logdensity[:, 1:] != converged_run.logdensity[:, :-1]
+    assert np.all(acc[:, 1:][moved] > 0)
+    np.testing.assert_allclose(idata.sample_stats["acceptance_rate"].values, acc[:, keep])
     assert any(getattr(idata, g).attrs.get("truth_frame") == "start" for g in idata.groups())
 
 

@@ -262,6 +262,15 @@ def _starts(target, model, mapres, n_restarts, spread, rng, rao_blackwell, sqrt_
     return target.position(inc, jnp.asarray(np.concatenate(parts, axis=1), model.odometry.dtype))
 
 
+def _per_restart_counts(info):
+    """(accepted, proposed) per restart (the trailing chain axis), pooled over every move and site of a step: a
+    sweep's SweepInfo, a block move's MoveInfo, or the (sweep, block) pair of ``sweep+rw``."""
+    parts = (info,) if hasattr(info, "accepted") else tuple(info)
+    a = sum(i.accepted.reshape(-1, i.accepted.shape[-1]).sum(0).astype(jnp.float32) for i in parts)
+    p = sum(i.proposed.reshape(-1, i.proposed.shape[-1]).sum(0).astype(jnp.float32) for i in parts)
+    return a, p
+
+
 @functools.lru_cache(maxsize=16)
 def _kernel(settings, mode):
     """The sampler's kernel ``(key, state, (scales, (model, block_args)))`` and its counts (sampling, tuning):
@@ -362,7 +371,10 @@ def localize_robot(log: RobotLog, settings: RobotSettings = RobotSettings(), noi
     rule = runner.stop_rule(settings.stop, settings.threshold, select=lambda d: runner.chains_last(d["sensor"]),
                             chunk_draws=settings.chunk_draws, max_draws=settings.max_draws)
     until = runner.sample_until(kernel, k_draw, state, (scales, extra), rule, thin=settings.thin, counts=counts,
-                                extract=_extractor(settings), callback=progress, extract_args=model)
+                                extract=_extractor(settings), callback=progress, extract_args=model,
+                                draw_counts=_per_restart_counts)
+    d_acc, d_prop = (np.asarray(x, float) for x in until.draw_stats)  # (draws, restarts)
+    draw_rate = np.where(d_prop > 0, d_acc / np.maximum(d_prop, 1.0), np.nan)
     n_sites = int(sites.shape[0])
     sweeps = settings.tune_windows * settings.window_sweeps + settings.burn_in + \
         len(until.values) * settings.chunk_draws * settings.thin
@@ -378,4 +390,4 @@ def localize_robot(log: RobotLog, settings: RobotSettings = RobotSettings(), noi
         log=log, noise=noise if noise is not None else log.noise, settings=settings, draws=until.draws, map_result=mapres,
         psrf_trace=until.values, converged=until.converged, n_proposals=sweeps * per_sweep,
         runtime_s=time.perf_counter() - t0, scales=np.asarray(scales), acceptance=rates,
-        block_acceptance=block_rate, seed=seed)
+        block_acceptance=block_rate, seed=seed, draw_acceptance=draw_rate.T)

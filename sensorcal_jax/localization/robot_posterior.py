@@ -53,6 +53,7 @@ class RobotPosterior:
     acceptance: np.ndarray  # (n_moves, n_sites) sampling-phase acceptance, pooled over restarts
     block_acceptance: float | None = None  # the whole-path Laplace moves' acceptance (None: not used)
     seed: int = 0
+    draw_acceptance: np.ndarray | None = None  # (restarts, draws) share of proposals accepted in the draw's steps
 
     def __repr__(self) -> str:
         r, d, n, _ = self.sensor_samples.shape
@@ -61,7 +62,7 @@ class RobotPosterior:
 
     @classmethod
     def from_draws(cls, *, log, noise, settings, draws, map_result, psrf_trace, converged, n_proposals, runtime_s,
-                   scales, acceptance, seed, block_acceptance=None):
+                   scales, acceptance, seed, block_acceptance=None, draw_acceptance=None):
         chains_first = lambda x: np.moveaxis(np.asarray(x), -1, 0)  # (draw, ..., chain) -> (chain, draw, ...)
         mean = chains_first(draws["sensor"])  # (C, D, n, 2)
         if "sensor_cov" in draws:  # Rao-Blackwellized: one draw from each sample's Gaussian conditional
@@ -75,7 +76,8 @@ class RobotPosterior:
         poses = chains_first(draws["poses"])[:, keep]
         return cls(sensors, poses.astype(float), keep, chains_first(draws["logdensity"]).astype(float), log,
                    settings, noise, map_result, list(psrf_trace), bool(converged),
-                   int(n_proposals), float(runtime_s), scales, acceptance, block_acceptance, int(seed))
+                   int(n_proposals), float(runtime_s), scales, acceptance, block_acceptance, int(seed),
+                   None if draw_acceptance is None else np.asarray(draw_acceptance, float))
 
     # -- statistics -------------------------------------------------------------
     @property
@@ -143,7 +145,9 @@ class RobotPosterior:
             warnings.filterwarnings("ignore", message="More chains")
             idata = az.from_dict(
                 posterior={"sensor": self.sensor_samples[:, self.pose_draw_index], "pose": self.pose_samples},
-                sample_stats={"lp": self.logdensity[:, self.pose_draw_index]},
+                sample_stats={"lp": self.logdensity[:, self.pose_draw_index],
+                              **({} if self.draw_acceptance is None else
+                                 {"acceptance_rate": self.draw_acceptance[:, self.pose_draw_index]})},
                 constant_data=constant or None,
                 dims={"sensor": ["sensor_id", "coord"], "pose": ["step", "pose_coord"], **cdims},
                 coords={"sensor_id": [str(i) for i in self.log.sensor_ids], "coord": ["x", "y"],
@@ -157,7 +161,8 @@ class RobotPosterior:
 
     def to_netcdf(self, path) -> None:
         """ArviZ: ``sensor`` (chain, draw, sensor_id, coord) and ``pose`` (chain, draw, step, pose_coord), both at
-        the kept (evenly thinned) draws; ``sample_stats.lp`` (the sampled state's log density); where known
+        the kept (evenly thinned) draws; ``sample_stats.lp`` (the sampled state's log density) and
+        ``acceptance_rate`` (the share of proposals accepted in the steps before each kept draw); where known
         ``constant_data.truth_sensor`` / ``truth_pose`` (in the frame ``attrs["truth_frame"]`` names); the
         summary is computed from every draw."""
         self.to_inference_data().to_netcdf(str(path))
