@@ -1,0 +1,42 @@
+"""points.parquet (written beside points.csv when pyarrow is installed, as it is by the [dev] install): the same
+table as points.csv, read back by pandas with the swept keys and seed as columns and the numbers exact."""
+import csv
+import os
+import subprocess
+import sys
+
+import pytest
+import yaml
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def test_points_parquet_is_the_points_csv_table(tmp_path):
+    pd = pytest.importorskip("pandas")
+    pytest.importorskip("pyarrow")
+    cfg = tmp_path / "expl.yaml"
+    cfg.write_text(yaml.safe_dump({
+        "seed": 3, "experiment": "single", "run": {"until": "coverage", "max_steps": 20000},
+        "search": {"method": "beam", "n": 200}, "output": {"plots": False},
+        "sweep": {"grid": {"world.n_nodes": [8, 9]}, "seeds": 2}}, sort_keys=False))
+    out = tmp_path / "sw"
+    r = subprocess.run([sys.executable, "-m", "experiments.exploration", str(cfg), "--out", str(out), "--quiet"],
+                       cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    with open(out / "points.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    df = pd.read_parquet(out / "points.parquet")
+    assert len(rows) == len(df) == 4 and list(df.columns) == list(rows[0])
+    assert {"world.n_nodes", "seed"} <= set(df.columns)
+    assert sorted(df["world.n_nodes"].tolist()) == [8, 8, 9, 9]
+    for row, (_, rec) in zip(rows, df.iterrows()):
+        for k, text in row.items():
+            v = rec[k]
+            if text == "":
+                assert v is None or v != v, (k, v)  # empty cell: None / NaN
+            elif isinstance(v, float):
+                assert float(text) == v, (k, text, v)  # repr in the CSV: exact
+            elif isinstance(v, (bool,)) or str(v) in ("True", "False"):
+                assert text in ("True", "False", "true", "false") and text.lower() == str(v).lower(), (k, text, v)
+            else:
+                assert str(v) == text or float(text) == float(v), (k, text, v)
