@@ -158,6 +158,7 @@ def _good():
     (lambda o: o.update(source="guessed"), "'source'"),
     (lambda o: o.update(source="transcribed"), "'transcribed_from'"),
     (lambda o: o["rows"][0].update(passed=True), "'rows[0].passed'"),
+    (lambda o: o.update(evidence={"text": "see there", "link": "entry:no_such_run"}), "'evidence.link'"),
 ])
 def test_a_bad_results_file_is_named_with_its_key(tmp_path, mutate, key):
     obj = _good()
