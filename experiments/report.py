@@ -18,6 +18,7 @@ import os
 import sys
 
 from experiments import _report as R
+from experiments import _report_collect as C
 
 
 def main(argv=None) -> int:
@@ -37,10 +38,10 @@ def main(argv=None) -> int:
                 ap.error("--collect needs --name")
             if args.results:
                 ap.error("--collect takes no results files")
-            obj = R.collect(args.collect, args.name, R.load_catalog(args.catalog), command=args.command)
+            obj = C.collect(args.collect, args.name, C.load_catalog(args.catalog), command=args.command)
             os.makedirs(args.results_dir, exist_ok=True)
             path = os.path.join(args.results_dir, f"{args.name}.json")
-            R.write_json(path, obj)
+            C.write_json(path, obj)
             ok, n = R._outcome(obj)
             print(f"wrote {path} ({len(obj['rows'])} rows, {ok}/{n} targets met)")
             return 0
