@@ -7,7 +7,10 @@ Writes to DIR (default ``runs/<config name>``): ``config.resolved.yaml``,
 with dims chain/draw/node/coord, chains = particles, and a boolean ``beacon``
 coordinate; ``sample_stats`` ``lp`` and ``moved_fraction`` per draw;
 ``constant_data`` ``fixed``, ``anchor_positions``, ``unconnected``,
-``final_stage_acceptance`` and, with a known truth, ``truth``), and figures
+``final_stage_acceptance``, the all-draw summary ``posterior_mean``, ``posterior_cov``,
+``ellipse_90`` and, with a known truth, ``truth`` and ``covered_90``;
+``output.posterior_draws: K`` keeps at most K draws per particle, thinned evenly,
+and says so in ``posterior.attrs``), and figures
 (``fig6_1.png`` stages of trial 0, ``posterior.png``; with several trials
 ``fig6_3.png``; with ``compare`` ``fig6_2.png``).
 """
@@ -49,12 +52,15 @@ def _defaults():
             "sensing_range": None,
             "directional": True,
             "beacon_spread": [5.0, 25.0],
+            "anchor_layout": "centre",  # centre | grid | random (sim/range_network.py)
+            "anchor_fraction": None,  # a number in (0, 1): round(fraction x n_sensors) beacons instead of n_beacons
+            "format": "auto",  # dense | sparse | auto (sparse above sim.range_network.SPARSE_ABOVE nodes)
         },
         "measurement": {"kind": "gaussian_sqrt", "c": None, "sigma": None, "k": None, "sigma_log": None,
                         "sigma_db": None, "path_loss_exponent": None},
         "algorithm": algo,
         "compare": None,
-        "output": {"plots": True, "ideal": True},
+        "output": {"plots": True, "ideal": True, "posterior_draws": None},
         "targets": {"mean_error_max": None, "final_initial_ratio_max": None, "worst_lt5_min": None,
                     "worst_lt5_ideal_sd": None, "rmse_over_crlb_max": None, "coverage_90_min": None, "coverage_90_max": None,
                     "iterative_beats_others": None},
@@ -77,6 +83,10 @@ def resolve_config(raw: dict) -> dict:
     for k in ("plots", "ideal"):
         if not isinstance(cfg["output"][k], bool):
             raise ConfigError(f"config: output.{k} must be true or false, got {cfg['output'][k]!r}")
+    pd = cfg["output"]["posterior_draws"]
+    if pd is not None and (isinstance(pd, bool) or not isinstance(pd, int) or pd < 1):
+        raise ConfigError(f"config: output.posterior_draws must be null (keep every draw) or a positive integer "
+                          f"(the most draws per particle posterior.nc keeps, thinned evenly), got {pd!r}")
     k = cfg["targets"]["worst_lt5_ideal_sd"]
     if k is not None:
         if isinstance(k, bool) or not isinstance(k, (int, float)) or not math.isfinite(k) or k < 0:
@@ -114,6 +124,17 @@ def _check_simulator(d):
     b = d["beacon_spread"]
     if not (isinstance(b, list) and len(b) == 2 and all(_number(x) and x >= 0 for x in b) and b[0] <= b[1]):
         raise ConfigError(f"config: data.beacon_spread must be [lo, hi] with 0 <= lo <= hi, got {b!r}")
+    from sensorcal_jax.sim.range_network import ANCHOR_LAYOUTS
+
+    if d["anchor_layout"] not in ANCHOR_LAYOUTS:
+        raise ConfigError(f"config: data.anchor_layout must be one of {list(ANCHOR_LAYOUTS)}, "
+                          f"got {d['anchor_layout']!r}")
+    f = d["anchor_fraction"]
+    if f is not None and not (_number(f) and 0 < f < 1):
+        raise ConfigError(f"config: data.anchor_fraction must be null or a number in (0, 1) (beacons = "
+                          f"round(fraction x n_sensors), at least 3; replaces n_beacons), got {f!r}")
+    if d["format"] not in ("dense", "sparse", "auto"):
+        raise ConfigError(f"config: data.format must be dense, sparse or auto, got {d['format']!r}")
 
 
 def _settings(cfg, name=None):
@@ -154,6 +175,7 @@ def _problems(cfg, frame):
                 seed=cfg["seed"] * 100003 + t, n_sensors=int(d["n_sensors"]), n_beacons=int(d["n_beacons"]),
                 area=float(d["area"]), sensing_range=d["sensing_range"], directional=bool(d["directional"]),
                 measurement=_model(cfg), beacon_spread=tuple(d["beacon_spread"]),
+                anchor_layout=d["anchor_layout"], anchor_fraction=d["anchor_fraction"], format=d["format"],
             )
         except (TypeError, ValueError) as e:
             raise ConfigError(f"config: data: {e}") from None
@@ -300,6 +322,8 @@ def run(cfg: dict, out_dir: str, progress: bool = True) -> dict:
     summary["config_name"] = cfg["name"]
     summary["trials"] = len(main)
     summary["wall_time_s"] = wall
+    summary["data_form"] = "sparse" if problems[0].is_sparse else "dense"
+    summary["n_readings"] = int(problems[0].n_readings)
     agg = aggregate(trial_summaries)
     if agg:
         summary["aggregate"] = agg
@@ -321,7 +345,7 @@ def run(cfg: dict, out_dir: str, progress: bool = True) -> dict:
         summary["checks"] = checks
     with open(os.path.join(out_dir, "summary.json"), "w") as f:
         json.dump(summary, f, indent=1, default=json_default)
-    main[0].to_netcdf(os.path.join(out_dir, "posterior.nc"))
+    main[0].to_netcdf(os.path.join(out_dir, "posterior.nc"), max_draws=cfg["output"]["posterior_draws"])
     if cfg["output"]["plots"]:
         import matplotlib
 

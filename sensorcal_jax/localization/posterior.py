@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import metrics
-from ..models.range import MeasurementModel, observation_weights
+from ..models.range import MeasurementModel
 
 __all__ = ["RangePosterior"]
 
@@ -30,6 +30,7 @@ class RangePosterior:
     log_density: np.ndarray | None = None  # (particles, draws) log density (up to a constant) of each draw
     unconnected: list = field(default_factory=list)  # nodes no reading links to an anchor: prior-box posterior
     draw_acceptance: np.ndarray | None = None  # (particles, draws) share of proposals accepted since the last draw
+    _crlb: dict | None = field(default=None, repr=False, compare=False)  # crlb() computed once
 
     def __repr__(self) -> str:
         p, d, n, _ = self.samples.shape
@@ -57,10 +58,15 @@ class RangePosterior:
         return np.einsum("snc,snd->ncd", x, x) / max(x.shape[0] - 1, 1)
 
     def crlb(self) -> dict | None:
+        """``metrics.crlb`` of the truth from the counted readings as COO (no N x N array; the dense reference
+        up to ``metrics_sparse.SPARSE_CRLB_ABOVE`` unknown nodes), computed once."""
         if self.truth is None or self.settings.frame is not None:
             return None
-        w = observation_weights(self.problem.ranges, self.problem.directional)
-        return metrics.crlb(self.truth, np.flatnonzero(self.fixed), w, self.model)
+        if self._crlb is None:
+            pairs, _ = self.problem.readings_coo()
+            self._crlb = metrics.crlb(self.truth, np.flatnonzero(self.fixed), (pairs, np.ones(len(pairs))),
+                                      self.model)
+        return self._crlb
 
     def initial_errors(self) -> np.ndarray | None:
         """Per-sensor Eq. 6.3 error after the beacon-only stage (iterative algorithms only)."""
@@ -136,25 +142,62 @@ class RangePosterior:
             out[:, 1:] = np.mean(np.any(x[:, 1:] != x[:, :-1], axis=-1), axis=-1)
         return out
 
-    def to_inference_data(self):
+    def thin_step(self, max_draws: int | None = None, thin: int | None = None) -> int:
+        """The draw step that keeps at most ``max_draws`` draws per particle (or every ``thin``-th draw)."""
+        d = self.samples.shape[1]
+        step = 1 if thin is None else int(thin)
+        if max_draws is not None:
+            if int(max_draws) < 1:
+                raise ValueError(f"max_draws must be a positive integer, got {max_draws!r}")
+            step = max(step, -(-d // int(max_draws)))
+        if step < 1:
+            raise ValueError(f"thin must be a positive integer, got {thin!r}")
+        return step
+
+    def summary_arrays(self, level: float = 0.9) -> dict:
+        """Per-node posterior mean (N, 2), covariance (N, 2, 2), the ``level`` credible ellipse (N, 3: semi-major,
+        semi-minor axis, angle of the major axis in radians) of the Gaussian fit, and, with a known truth, whether
+        it covers the truth (N,) -- from all draws."""
+        from scipy import stats
+
+        cov = self.cov
+        w, V = np.linalg.eigh(0.5 * (cov + np.swapaxes(cov, 1, 2)))
+        k = stats.chi2.ppf(level, 2)
+        ell = np.stack([np.sqrt(k * np.maximum(w[:, 1], 0)), np.sqrt(k * np.maximum(w[:, 0], 0)),
+                        np.arctan2(V[:, 1, 1], V[:, 0, 1])], 1)
+        out = {"mean": self.mean, "cov": cov, "ellipse": ell}
+        if self.truth is not None:
+            out["covered"] = metrics.coverage_mask(self.flat_samples, self.truth, level)
+        return out
+
+    def to_inference_data(self, max_draws: int | None = None, thin: int | None = None):
         """ArviZ InferenceData: ``posterior.position`` (chain = particle, draw, node, coord) with a boolean
         ``beacon`` coordinate along ``node`` (``az.summary(idata, coords={"node": free_nodes})`` leaves the
         fixed nodes' NaN R-hat rows out); ``sample_stats``: ``lp`` (log density of each draw, up to a
         constant), ``acceptance_rate`` (per draw: the share of proposals accepted in the sweeps that led to
         it; not for a NUTS final stage, whose acceptance is in ``kernel_info``) and ``moved_fraction``;
         ``constant_data``: ``fixed``, ``anchor_positions`` (the fixed nodes' positions, NaN elsewhere), ``unconnected``, ``final_stage_acceptance`` per node and, where
-        known, ``truth`` (in the posterior's frame), so a notebook can score a run without the simulator."""
+        known, ``truth`` (in the posterior's frame), so a notebook can score a run without the simulator;
+        and the summary of *all* draws (:meth:`summary_arrays`): ``posterior_mean``, ``posterior_cov``,
+        ``ellipse_90`` (semi-major, semi-minor, angle) and, with a truth, ``covered_90``.
+
+        ``max_draws`` / ``thin`` (large networks): keep every k-th draw of each particle (k = ``thin``, or the
+        least k that keeps at most ``max_draws``); the per-draw ``sample_stats`` are thinned alike, the summary
+        arrays are not, and ``posterior.attrs`` say ``thinned``, ``thin_step``, ``draws_total``, ``draws_kept``."""
         import warnings
 
         import arviz as az
 
         n = self.n_nodes
-        coords = {"node": np.arange(n), "coord": ["x", "y"]}
-        ss = {"moved_fraction": self.moved_fraction()}
+        step = self.thin_step(max_draws, thin)
+        keep = slice(None, None, step)
+        coords = {"node": np.arange(n), "coord": ["x", "y"], "coord_b": ["x", "y"],
+                  "ellipse": ["semi_major", "semi_minor", "angle"]}
+        ss = {"moved_fraction": self.moved_fraction()[:, keep]}
         if self.draw_acceptance is not None:
-            ss["acceptance_rate"] = np.asarray(self.draw_acceptance, float)
+            ss["acceptance_rate"] = np.asarray(self.draw_acceptance, float)[:, keep]
         if self.log_density is not None:
-            ss["lp"] = np.asarray(self.log_density, float)
+            ss["lp"] = np.asarray(self.log_density, float)[:, keep]
         anchors = np.full((n, 2), np.nan)
         fixed_idx = np.flatnonzero(self.fixed)
         anchors[fixed_idx] = self.samples[0, 0, fixed_idx]
@@ -168,27 +211,39 @@ class RangePosterior:
         if self.truth is not None:
             const["truth"] = np.asarray(self.truth, float)
             cdims["truth"] = ["node", "coord"]
+        sa = self.summary_arrays(0.9)
+        const.update(posterior_mean=sa["mean"], posterior_cov=sa["cov"], ellipse_90=sa["ellipse"])
+        cdims.update(posterior_mean=["node", "coord"], posterior_cov=["node", "coord", "coord_b"],
+                     ellipse_90=["node", "ellipse"])
+        if "covered" in sa:
+            const["covered_90"] = np.asarray(sa["covered"], bool)
+            cdims["covered_90"] = ["node"]
         with warnings.catch_warnings():  # fewer draws than particles is normal here
             warnings.filterwarnings("ignore", message="More chains")
             idata = az.from_dict(
-                posterior={"position": self.samples}, sample_stats=ss, constant_data=const,
+                posterior={"position": self.samples[:, keep]}, sample_stats=ss, constant_data=const,
                 dims={"position": ["node", "coord"], **cdims}, coords=coords,
             )
         idata.posterior = idata.posterior.assign_coords(beacon=("node", np.asarray(self.fixed, bool)))
         idata.posterior.attrs.update(chains="particles (each its own chain, started from the previous stage)",
                                      algorithm=self.settings.algorithm, measurement_model=self.model.kind,
                                      frame="beacon-free frame " + str(tuple(self.settings.frame))
-                                     if self.settings.frame is not None else "beacons")
+                                     if self.settings.frame is not None else "beacons",
+                                     thinned=int(step > 1), thin_step=int(step),
+                                     draws_total=int(self.samples.shape[1]),
+                                     draws_kept=int(self.samples[:, keep].shape[1]),
+                                     summary="constant_data posterior_mean, posterior_cov, ellipse_90, covered_90: "
+                                             "from all draws_total draws of every particle")
         idata.sample_stats.attrs.update(moved_fraction="share of free nodes whose position changed since the "
-                                                       "previous draw of the particle (nan at the first draw)",
+                                                       "previous draw of the particle (before any thinning; nan at the first draw)",
                                         acceptance_rate="share of the particle's proposals (every move type, every "
                                                         "free node) accepted in the thin sweeps before the draw")
         return idata
 
-    def to_netcdf(self, path) -> None:
+    def to_netcdf(self, path, max_draws: int | None = None, thin: int | None = None) -> None:
         """ArviZ groups (see :meth:`to_inference_data`): ``posterior`` (``position``: chain, draw, node, coord;
-        chains = particles), ``sample_stats``, ``constant_data``."""
-        self.to_inference_data().to_netcdf(str(path))
+        chains = particles), ``sample_stats``, ``constant_data``; ``max_draws`` / ``thin`` thin the draws."""
+        self.to_inference_data(max_draws, thin).to_netcdf(str(path))
 
     def plot(self, ax=None, show_truth: bool = True, title: str | None = None):
         from ..plots import plot_range_posterior
