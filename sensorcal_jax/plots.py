@@ -7,13 +7,20 @@ __all__ = ["plot_range_posterior", "plot_fig6_1_stages", "plot_error_curves", "p
 
 
 def _plt():
+    """pyplot, switched to Agg only when the backend is a GUI one that needs an X display and there is none (a
+    notebook's inline backend, file backends and macOS's own are kept)."""
     import matplotlib
 
-    if matplotlib.get_backend().lower() not in ("agg", "pdf", "svg") and not _has_display():
+    if _needs_display(matplotlib.get_backend()) and not _has_display():
         matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     return plt
+
+
+def _needs_display(backend: str) -> bool:
+    """An X11 GUI backend (GTK, Qt, Tk, wx); not Agg / PDF / SVG, a notebook's inline or nbAgg, WebAgg, macOS."""
+    return backend.lower().startswith(("gtk", "qt", "tk", "wx"))
 
 
 def _has_display():
