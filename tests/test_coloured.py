@@ -253,3 +253,27 @@ def test_a_class_holding_two_neighbours_is_detected_by_the_exact_target():
         z[name] = (dd.var(ddof=1) - var_d) / (var_d * math.sqrt(2 / (Cn - 1)))
     assert abs(z["two classes"]) < 4.5, z
     assert abs(z["one class"]) > 10, z
+
+
+@pytest.mark.slow
+def test_pslp_coloured_sweep_and_patch_moves_end_to_end():
+    """PSLPSettings.sweep = 'coloured' (with patch moves) runs every stage of the iterative algorithm
+    on a sparse network and localizes it as well as a small budget allows; bad settings are named."""
+    from sensorcal_jax.localization import localize_batch
+
+    sim = simulate_range_network(4, n_sensors=24, n_beacons=4, sensing_range=45.0)
+    st = PSLPSettings(n_particles=4, sensors_per_iteration=8, sweeps_per_stage=60, final_sweeps=60, n_draws=4,
+                      thin=2, sweep="coloured", patch_moves=0.1)
+    post = localize_batch([sim], settings=st, seed=1, progress=False)[0]
+    free = ~post.fixed
+    err = np.linalg.norm(post.samples.mean((0, 1))[free] - post.truth[free], axis=1)
+    assert np.median(err) < 5.0, err  # area 100, sqrt-distance noise: a localized network
+    np.testing.assert_allclose(post.samples[..., post.fixed, :], np.broadcast_to(
+        post.truth[post.fixed], post.samples[..., post.fixed, :].shape), atol=1e-4)
+    assert len(post.stage_history) > 2  # stages ran (the classes serve every active set)
+    with pytest.raises(ValueError, match="sweep must be one of"):
+        PSLPSettings(sweep="parallel")
+    with pytest.raises(ValueError, match="patch_moves must be a number >= 0"):
+        PSLPSettings(patch_moves=-1)
+    with pytest.raises(ValueError, match="patch_radius must be a positive integer"):
+        PSLPSettings(patch_radius=0)

@@ -43,8 +43,9 @@ import numpy as np
 from ..io.ranges import RangeProblem, validate_range_data
 from ..mcmc import runner
 from ..mcmc.adaptation import scale_adaptation
-from ..mcmc.single_site import gaussian_site_proposal, single_site
-from .proposals import ring_proposal
+from ..mcmc.coloured import colour_classes, coloured, pad_classes
+from ..mcmc.single_site import SweepInfo, gaussian_site_proposal, single_site
+from .proposals import patch_sweep, patch_table, ring_moves, ring_proposal
 from ..models.range import MeasurementModel, data_terms, local_delta, logdensity
 from .prepare import (PreparedProblem, check_anchoring, frame_transform, prepare_problem,  # noqa: F401 (re-exported)
                       unconnected_nodes)
@@ -54,6 +55,7 @@ __all__ = ["PSLPSettings", "prepare_problem", "localize", "localize_batch", "fra
 
 ALGORITHMS = ("iterative", "standard", "random_order")
 FINAL_MOVES = ("ring", "random_walk", "nuts")
+SWEEPS = ("sequential", "coloured")
 
 
 @dataclass
@@ -84,6 +86,11 @@ class PSLPSettings:
     allow_unconnected: bool = False  # True: nodes that reach no anchor are sampled from their prior box (warned)
     start: str = "uniform"  # particles start uniform in the prior box, or "map": at localization.range_init's
     # MDS-MAP + MAP point (large networks), and then only the final all-data stage runs (nothing to grow)
+    sweep: str = "sequential"  # "sequential": one site after another; "coloured": the reading graph's colour
+    # classes one vectorised step each (mcmc.coloured; the same exact MwG chain, class order random / systematic
+    # as ``order``, the move type drawn once per class)
+    patch_moves: float = 0.0  # patch rotate/reflect moves per sweep, as a fraction of the free sensors (0 = off)
+    patch_radius: int = 1  # a patch: the free sensors within this many reading hops of its centre
 
     def __post_init__(self):
         if self.algorithm not in ALGORITHMS:
@@ -92,11 +99,18 @@ class PSLPSettings:
             raise ValueError(f"final_moves must be one of {FINAL_MOVES}, got {self.final_moves!r}")
         if self.start not in ("uniform", "map"):
             raise ValueError(f"start must be 'uniform' or 'map', got {self.start!r}")
+        if self.sweep not in SWEEPS:
+            raise ValueError(f"sweep must be one of {SWEEPS}, got {self.sweep!r}")
+        if isinstance(self.patch_moves, (bool, np.bool_)) or not isinstance(
+                self.patch_moves, (int, float, np.integer, np.floating)) or not (
+                math.isfinite(self.patch_moves) and self.patch_moves >= 0):
+            raise ValueError(f"patch_moves must be a number >= 0, got {self.patch_moves!r}")
         if self.start == "map" and self.frame is not None:
             raise ValueError("start 'map' needs anchors (the MDS map is placed on them), not the beacon-free frame")
         if self.order not in ("random", "systematic"):
             raise ValueError(f"order must be 'random' or 'systematic', got {self.order!r}")
-        for name in ("n_particles", "sensors_per_iteration", "n_draws", "thin", "tune_window_sweeps", "nuts_thin"):
+        for name in ("n_particles", "sensors_per_iteration", "n_draws", "thin", "tune_window_sweeps", "nuts_thin",
+                     "patch_radius"):
             v = getattr(self, name)
             if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)) or v < 1:
                 raise ValueError(f"{name} must be a positive integer, got {v!r}")
@@ -143,8 +157,8 @@ class PSLPSettings:
 # Jitted stage kernels (one trial; vmapped over trials by the caller)
 # ---------------------------------------------------------------------------
 
-def _stage(model, terms, order, p_rotate, p_reflect, p_trilat, n_tune_windows, window, n_draws, target, rate,
-           key, pos, scales, active, data, sites, n_rest, thin):
+def _stage(model, terms, order, p_rotate, p_reflect, p_trilat, sweep_kind, patch_steps, n_tune_windows, window,
+           n_draws, target, rate, key, pos, scales, active, data, sites, n_rest, thin):
     """Tune, run ``n_rest`` more sweeps, then record ``n_draws`` draws every ``thin`` sweeps.
 
     pos: (N, 2, P); scales: (N,); active: (N,) float; n_rest, thin: traced ints
@@ -153,11 +167,28 @@ def _stage(model, terms, order, p_rotate, p_reflect, p_trilat, n_tune_windows, w
     a log density trace (mean over particles, per window/draw) and (the draws (n_draws, N, 2, P), the
     acceptance rate of every draw (n_draws, P): all moves over its ``thin`` sweeps; NaN when ``thin`` is 0).
     """
+    sites, classes, patches = sites  # free sites (S,); colour classes; patch table (see localize_batch)
     delta = lambda x, i, new: local_delta(model, data, x, i, new, active, terms)
-    proposal = (ring_proposal(data, active, p_rotate, p_reflect, p_trilat, model)
-                if (p_rotate + p_reflect + p_trilat) > 0 else gaussian_site_proposal)
-    algo = single_site(delta, lambda x: logdensity(model, data, x, active, terms), order=order, proposal=proposal)
-    kernel = lambda k, st, sc: algo.step(k, st, sc[:, None], sites, data.coord_mask)
+    logd = lambda x: logdensity(model, data, x, active, terms)
+    ring = (p_rotate + p_reflect + p_trilat) > 0
+    if sweep_kind == "coloured":
+        proposal = ring_moves(data, active, p_rotate, p_reflect, p_trilat, model) if ring else gaussian_site_proposal
+        algo = coloured(delta, logd, order="shuffle" if order == "random" else "systematic", proposal=proposal)
+        site_kernel = lambda k, st, sc: algo.step(k, st, sc[:, None], classes, data.coord_mask)
+    else:
+        proposal = ring_proposal(data, active, p_rotate, p_reflect, p_trilat, model) if ring else gaussian_site_proposal
+        algo = single_site(delta, logd, order=order, proposal=proposal)
+        site_kernel = lambda k, st, sc: algo.step(k, st, sc[:, None], sites, data.coord_mask)
+    if patch_steps > 0:  # then patch_steps patch moves; their counts are move types n_moves, n_moves + 1
+        patch = patch_sweep(model, data, patches, sites, patch_steps, active, terms)
+
+        def kernel(k, st, sc):
+            k1, k2 = jax.random.split(k)
+            st, info = site_kernel(k1, st, sc)
+            st, (pa, pp) = patch(k2, st)
+            return st, SweepInfo(jnp.concatenate([info.accepted, pa]), jnp.concatenate([info.proposed, pp]))
+    else:
+        kernel = site_kernel
     # the random-walk move (type 0) drives the scale adaptation, pooled over particles
     counts = runner.acceptance_counts(move=0, pool_axes=-1)
     tuning = runner.Tuning(scale_adaptation(target=target, alpha=rate, delta=0.05), n_tune_windows, window, counts)
@@ -265,6 +296,21 @@ def _compiled_select(mode, k):
 # Driver
 # ---------------------------------------------------------------------------
 
+def _stacked_classes(prepped, free, n):
+    """(T, n_colours, width) colour classes of every trial's reading graph (its free sites), padded with n."""
+    tables = [colour_classes(np.asarray(pp.data.nbr), f, n_sites=n) for pp, f in zip(prepped, free)]
+    nc, w = max(t.shape[0] for t in tables), max(t.shape[1] for t in tables)
+    return jnp.asarray(np.stack([pad_classes(t, nc, w, n) for t in tables]), jnp.int32)
+
+
+def _stacked_patches(prepped, radius, n):
+    """(T, N, M) patch tables (localization.proposals.patch_table), padded with n."""
+    tables = [patch_table(np.asarray(pp.data.nbr), pp.fixed, radius) for pp in prepped]
+    m = max(t.shape[1] for t in tables)
+    return jnp.asarray(np.stack([np.pad(t, ((0, 0), (0, m - t.shape[1])), constant_values=n) for t in tables]),
+                       jnp.int32)
+
+
 def _stack(trees):
     return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *trees)
 
@@ -300,6 +346,10 @@ def localize_batch(problems, model: MeasurementModel | None = None, settings: PS
     T, P = len(prepped), settings.n_particles
     data = _stack([pp.data for pp in prepped])
     sites = jnp.asarray(np.stack(free), jnp.int32)
+    s = settings
+    patch_steps = int(math.ceil(s.patch_moves * n_free)) if n_free else 0
+    sites = (sites, _stacked_classes(prepped, free, n) if s.sweep == "coloured" else jnp.zeros((len(free), 1, 1), jnp.int32),
+             _stacked_patches(prepped, s.patch_radius, n) if patch_steps else jnp.zeros((len(free), 1, 1), jnp.int32))
     fixed = jnp.asarray(np.stack([pp.fixed for pp in prepped]))
 
     rng = np.random.default_rng(seed)
@@ -335,8 +385,11 @@ def localize_batch(problems, model: MeasurementModel | None = None, settings: PS
 
     rest = (int(s.tune_windows), int(s.tune_window_sweeps), int(s.n_draws), float(s.target_accept),
             float(s.adapt_rate))
-    stage_fn = _compiled_stage(model, terms, s.order, float(s.p_rotate), float(s.p_reflect), float(s.p_trilat), *rest)
-    final_fn = stage_fn if s.final_moves == "ring" else _compiled_stage(model, terms, s.order, 0.0, 0.0, 0.0, *rest)
+    kind = (s.sweep, patch_steps)
+    stage_fn = _compiled_stage(model, terms, s.order, float(s.p_rotate), float(s.p_reflect), float(s.p_trilat), *kind,
+                               *rest)
+    final_fn = stage_fn if s.final_moves == "ring" else _compiled_stage(model, terms, s.order, 0.0, 0.0, 0.0, *kind,
+                                                                        *rest)
     n_rest_stage = jnp.asarray(max(s.sweeps_per_stage - tune_sweeps, 0), jnp.int32)
     select_fn = _compiled_select("iterative" if s.algorithm != "random_order" else "random_order",
                                  int(s.sensors_per_iteration))

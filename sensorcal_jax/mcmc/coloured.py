@@ -18,19 +18,22 @@ per-site scales, ``coord_mask``); ``proposal.fn`` and ``local_delta`` are
 single_site: positions ``(n_sites, site_dim, *chains)``, chains in the trailing axes.
 
 Classes are a padded ``(n_colours, max_size)`` int32 table (:func:`colour_classes`):
-padding slots hold ``n_sites`` (one past the last site), whose updates are dropped
-(``mode="drop"``), so a padded class costs its width but changes nothing.  Pad the
+padding slots hold ``n_sites`` (one past the last site), whose proposals are never accepted,
+so a padded class costs its width but changes nothing.  Pad the
 table further (:func:`pad_classes`) to stack problems with different colourings
 and ``jax.vmap`` over them.
 
 Randomness of a sweep is drawn up front by :func:`coloured_randomness`: the colour
 order (fixed, or a random permutation of the classes each sweep), and per slot the
 normal noise, the proposal's uniforms and log U.  The proposal's shared rows
-(``n_shared_aux``) are shared by every chain at a slot, as in single_site; they are
-*not* shared across the sites of a class (each site draws its own move type).
+(``n_shared_aux``) are shared by every chain and every site of a colour step (single_site
+shares them by the chains of a step): a mixture's move type is drawn once per class, so a
+:class:`BranchProposal` runs one branch per step.  Each site's update is still a Metropolis-
+Hastings step for its own conditional (the move type is drawn independently of the state).
 """
 from __future__ import annotations
 
+import functools
 from typing import Callable, NamedTuple
 
 import jax
@@ -41,10 +44,45 @@ from .single_site import SamplingAlgorithm, SingleSiteState, SiteProposal, Sweep
 
 Array = jax.Array
 
-__all__ = ["colour_classes", "pad_classes", "check_colouring", "interaction_graph", "ColouredRandomness",
+__all__ = ["BranchProposal", "site_proposal", "colour_classes", "pad_classes", "check_colouring", "interaction_graph", "ColouredRandomness",
            "coloured_randomness", "build_coloured_sweep", "coloured", "COLOUR_ORDERS"]
 
 COLOUR_ORDERS = ("systematic", "shuffle")
+
+
+class BranchProposal(NamedTuple):
+    """A mixture of moves whose type is drawn from the shared uniforms (the same for every chain).
+
+    select(shared) -> int32 scalar, the branch, from ``shared`` (n_shared_aux,) uniforms;
+    branches[k](position, site, current, noise, aux, scale, coord_mask) -> (new, log_hastings, move),
+    as ``SiteProposal.fn`` (a branch falls back to another move where its own is impossible for
+    the site, and says so in ``move``).  In the coloured sweep the shared uniforms are drawn once
+    per colour step, so the whole class makes one branch and ``lax.switch`` runs only that one,
+    vmapped over the sites (a per-site switch under vmap computes every branch: 4x slower for
+    the ring mixture).  :func:`site_proposal` is the same mixture as a single-site ``SiteProposal``.
+    """
+
+    select: Callable
+    branches: tuple
+    n_aux: int
+    n_moves: int
+    n_shared_aux: int
+
+
+def site_proposal(bp: BranchProposal) -> SiteProposal:
+    """The mixture as a ``SiteProposal`` (for ``single_site.build_sweep``); one chain or many."""
+    if bp.n_shared_aux < 1:
+        raise ValueError("a BranchProposal draws its branch from n_shared_aux >= 1 shared uniforms")
+
+    def fn(position, i, cur, noise, aux, scale, coord_mask):
+        if cur.ndim == 1:  # a single chain: add a chain axis of 1
+            new, lh, mv = fn(position[..., None], i, cur[:, None], noise[:, None], aux[:, None],
+                             jnp.reshape(scale, (1,)), coord_mask)
+            return new[:, 0], lh[0], mv[0]
+        b = bp.select(aux[: bp.n_shared_aux].reshape(bp.n_shared_aux, -1)[:, 0])
+        return jax.lax.switch(b, bp.branches, position, i, cur, noise, aux, scale, coord_mask)
+
+    return SiteProposal(fn, n_aux=bp.n_aux, n_moves=bp.n_moves, n_shared_aux=bp.n_shared_aux)
 
 
 def interaction_graph(neighbours, n_sites: int | None = None):
@@ -152,15 +190,15 @@ def coloured_randomness(key, classes_shape, site_dim, chain_shape, order="system
     noise = jax.random.normal(k_noise, (n_col, width, site_dim) + cs, dtype)
     u = jax.random.uniform(k_u, (n_col, width) + cs, dtype, minval=1e-38, maxval=1.0)
     aux = jax.random.uniform(k_aux, (n_col, width, n_aux) + cs, dtype)
-    if n_shared_aux:
-        shared = jax.random.uniform(jax.random.fold_in(k_aux, 1), (n_col, width, n_shared_aux), dtype)
+    if n_shared_aux:  # one value per colour step: shared by the class's sites and by the chains
+        shared = jax.random.uniform(jax.random.fold_in(k_aux, 1), (n_col, 1, n_shared_aux), dtype)
         shared = jnp.broadcast_to(shared.reshape(shared.shape + (1,) * len(cs)), (n_col, width, n_shared_aux) + cs)
         aux = aux.at[:, :, :n_shared_aux].set(shared)
     return ColouredRandomness(colour, noise, aux, jnp.log(u))
 
 
 def build_coloured_sweep(local_delta: Callable, order: str = "systematic",
-                         proposal: SiteProposal = gaussian_site_proposal, unroll: int = 1):
+                         proposal: SiteProposal | BranchProposal = gaussian_site_proposal, unroll: int = 1):
     """Build ``sweep(key, state, scales, classes, coord_mask) -> (state, SweepInfo)``.
 
     local_delta(position, site, new_value) -> (*chains,), as for single_site.build_sweep; it
@@ -170,6 +208,9 @@ def build_coloured_sweep(local_delta: Callable, order: str = "systematic",
     """
     if order not in COLOUR_ORDERS:
         raise ValueError(f"order must be one of {COLOUR_ORDERS}, got {order!r}")
+    branched = isinstance(proposal, BranchProposal)
+    if branched and proposal.n_shared_aux < 1:
+        raise ValueError("a BranchProposal draws its branch from n_shared_aux >= 1 shared uniforms")
     if local_delta is None:
         raise ValueError("build_coloured_sweep needs a local_delta (the coloured sweep is for sparse models)")
 
@@ -188,32 +229,45 @@ def build_coloured_sweep(local_delta: Callable, order: str = "systematic",
                                   proposal.n_aux, proposal.n_shared_aux)
         n_moves = proposal.n_moves
 
-        def one_site(pos, i, eps, aux, log_u):
-            ic = jnp.minimum(i, n_sites - 1)  # padding slot: computed on the last site, then dropped
+        def one_site(fn, pos, i, eps, aux, log_u):
+            ic = jnp.minimum(i, n_sites - 1)  # padding slot: computed on the last site, never accepted
             cur = pos[ic]
-            new, log_h, move = proposal.fn(pos, ic, cur, eps, aux, scales[ic], coord_mask[ic])
+            new, log_h, move = fn(pos, ic, cur, eps, aux, scales[ic], coord_mask[ic])
             delta = local_delta(pos, ic, new)
             log_ratio = jnp.where(jnp.isnan(delta), -jnp.inf, delta + log_h)
             accept = (log_u < log_ratio) & (i < n_sites)
             return jnp.where(accept[None], new, cur), jnp.where(accept, delta, 0.0), accept, move
 
-        vsite = jax.vmap(one_site, in_axes=(None, 0, 0, 0, 0))
+        fns = proposal.branches if branched else (proposal.fn,)
+        vsites = [jax.vmap(functools.partial(one_site, f), in_axes=(None, 0, 0, 0, 0)) for f in fns]
+        bshape = (-1,) + (1,) * (1 + len(chain_shape))
 
         def step(carry, c):
             pos, logd, acc, prop = carry
             idx = classes[c]
-            new, d, accept, move = vsite(pos, idx, rnd.noise[c], rnd.aux[c], rnd.log_u[c])
-            pos = pos.at[idx].set(new, mode="drop")
+            args = (pos, idx, rnd.noise[c], rnd.aux[c], rnd.log_u[c])
+            if branched:  # one branch for the class (the shared uniforms of slot 0, chain 0)
+                b = proposal.select(rnd.aux[c, 0, : proposal.n_shared_aux].reshape(proposal.n_shared_aux, -1)[:, 0])
+                out, d, accept, move = jax.lax.switch(b, vsites, *args)
+            else:
+                out, d, accept, move = vsites[0](*args)
+            # padding slots write slot 0's result to slot 0's site (duplicates of one value: a plain
+            # in-place scatter; XLA's mode="drop" scatter ran ~3x slower on CPU).  In an empty class
+            # slot 0 is padding itself and writes the unchanged last site.
+            real = idx < n_sites
+            tgt = jnp.where(real, idx, jnp.minimum(idx[0], n_sites - 1))
+            out = jnp.where(real.reshape(bshape), out, out[0][None])
+            pos = pos.at[tgt].set(out)
             logd = logd + jnp.sum(d, axis=0)
-            real = (idx < n_sites).astype(acc.dtype).reshape((-1,) + (1,) * len(chain_shape))
+            realc = real.astype(acc.dtype).reshape((-1,) + (1,) * len(chain_shape))
             if n_moves == 1:
-                acc = acc.at[0, idx].add(accept.astype(acc.dtype), mode="drop")
-                prop = prop.at[0, idx].add(jnp.broadcast_to(real, accept.shape), mode="drop")
+                acc = acc.at[0, tgt].add(accept.astype(acc.dtype))
+                prop = prop.at[0, tgt].add(jnp.broadcast_to(realc, accept.shape))
             else:
                 onehot = (jnp.arange(n_moves).reshape((-1, 1) + (1,) * len(chain_shape)) == move[None])
                 onehot = onehot.astype(acc.dtype)
-                acc = acc.at[:, idx].add(onehot * accept.astype(acc.dtype)[None], mode="drop")
-                prop = prop.at[:, idx].add(onehot * real[None], mode="drop")
+                acc = acc.at[:, tgt].add(onehot * accept.astype(acc.dtype)[None])
+                prop = prop.at[:, tgt].add(onehot * realc[None])
             return (pos, logd, acc, prop), None
 
         z = jnp.zeros((n_moves, n_sites) + chain_shape, position.dtype)
@@ -225,7 +279,7 @@ def build_coloured_sweep(local_delta: Callable, order: str = "systematic",
 
 
 def coloured(local_delta: Callable, logdensity_fn: Callable, order: str = "systematic",
-             proposal: SiteProposal = gaussian_site_proposal, unroll: int = 1) -> SamplingAlgorithm:
+             proposal: SiteProposal | BranchProposal = gaussian_site_proposal, unroll: int = 1) -> SamplingAlgorithm:
     """Coloured Metropolis-within-Gibbs as ``SamplingAlgorithm(init, step)``.
 
     step = :func:`build_coloured_sweep` ``(key, state, scales, classes, coord_mask=None)``.
