@@ -6,6 +6,7 @@ import copy
 import math
 import os
 import sys
+import time
 
 import yaml
 
@@ -212,7 +213,9 @@ def run_driver(prog: str, doc: str | None, config_dir: str, resolve, run, report
         cfg, out = _finish(resolve(raw), args)
         if jax:
             enable_compile_cache()
+        started = time.time()
         summary = run(cfg, out, progress=not args.quiet)
+        write_provenance(out, prog, argv, started)
     except ValueError as e:  # ConfigError and the library's data validation errors
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -222,6 +225,36 @@ def run_driver(prog: str, doc: str | None, config_dir: str, resolve, run, report
         return 130
     report(summary, out)
     return 0
+
+
+def write_provenance(out: str, prog: str, argv, started: float) -> None:
+    """``out/provenance.json`` of a finished single run (a sweep's points carry theirs in ``point.json``): the
+    command, git commit and dirty files, package versions, host and machine, start / end time, wall seconds,
+    load average -- what ``python -m experiments.report --collect`` records beside the numbers."""
+    import json
+    import platform
+    import subprocess
+
+    from experiments._store import _iso, provenance, write_json_atomic
+
+    p = provenance()
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    try:
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
+                               capture_output=True, text=True, timeout=10).stdout.split("\n")
+        dirty = sorted(line[3:] for line in dirty if line.strip())
+    except (OSError, subprocess.SubprocessError):
+        dirty = None
+    args = list(sys.argv[1:] if argv is None else argv)
+    ended = time.time()
+    rec = {"git_commit": p["git_commit"], "git_dirty": p["git_dirty"], "dirty_files": dirty,
+           "started": _iso(started), "ended": _iso(ended), "exit_status": 0,
+           "command": " ".join([prog, *args]), "argv": p["argv"] if argv is None else [prog.split()[-1], *args],
+           "wall_s": round(ended - started, 3), "host": p["host"],
+           "machine": f"{platform.machine()}, {os.cpu_count()} CPU cores, {platform.system()} {platform.release()}",
+           "load_average_end": " ".join(f"{x:.2f}" for x in os.getloadavg()) if hasattr(os, "getloadavg")
+           else None, "python": p["python"], "versions": p["versions"]}
+    write_json_atomic(os.path.join(out, "provenance.json"), json.loads(json.dumps(rec)))
 
 
 def print_aggregate(agg: dict, keys, width: int = 24):

@@ -125,7 +125,7 @@ def _provenance(run_dir: str, summary_path: str) -> tuple:
         prov = {k: p.get(k) for k in ("git_commit", "git_dirty", "dirty_files", "host", "machine", "wall_s",
                                       "load_average_end")}
         prov["date"] = p.get("ended") or p.get("date")
-        return prov, p.get("command")
+        return prov, _command(p["argv"]) if p.get("argv") else p.get("command")
     mtime = os.path.getmtime(summary_path)
     before = _git("log", "-1", f"--before={_iso(mtime)}", "--format=%H")
     return ({"git_commit": before, "git_dirty": None, "date": _iso(mtime),

@@ -105,9 +105,23 @@ def test_collect_condenses_a_real_run_folder(tmp_path):
     with open(run / "config.resolved.yaml") as f:
         assert got["config_facts"]["seed"] == yaml.safe_load(f)["seed"]
     assert got["config_facts"]["targets"]["solved_min"] == 1.0
+    # the driver wrote provenance.json beside its summary (experiments._config.write_provenance): collected as is
+    prov = json.loads((run / "provenance.json").read_text())
+    head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
+    assert prov["git_commit"] == (head or None) and prov["exit_status"] == 0 and prov["wall_s"] > 0
+    assert prov["started"] <= prov["ended"] and prov["versions"]["numpy"]
+    assert prov["command"].startswith("python -m experiments.exploration configs/exploration/fig5_8a_doubling.yaml")
+    assert got["provenance"]["git_commit"] == prov["git_commit"]
+    assert got["command"] == prov["command"].replace(str(run), "OUT")  # the run's folder written as OUT
+    assert "commit_note" not in got["provenance"]
+    # without it (a folder from before), the last commit before the summary, and said so, not invented
+    os.remove(run / "provenance.json")
+    r = _cli("experiments.report", "--collect", run, "--name", "fig5_8a_doubling", "--results-dir", res)
+    assert r.returncode == 0, r.stderr
+    got = json.loads((res / "fig5_8a_doubling.json").read_text())
     commit = got["provenance"]["git_commit"]
     assert commit is None or re.fullmatch(r"[0-9a-f]{40}", commit)
-    assert "no provenance" in got["provenance"]["commit_note"]  # a plain run folder: said so, not invented
+    assert "no provenance" in got["provenance"]["commit_note"]
     r = _cli("experiments.report", res, "--out", "-")
     assert r.returncode == 0, r.stderr
     assert "fig5_8a_doubling" in r.stdout and "| PASS |" in r.stdout and "**Regenerated**" in r.stdout
