@@ -24,7 +24,7 @@ from scipy.sparse.linalg import ArpackNoConvergence, LinearOperator, eigsh
 __all__ = ["SPARSE_CRLB_ABOVE", "sparse_fim", "crlb_sparse", "diag_blocks_of_inverse"]
 
 #: ``metrics.crlb`` with COO readings uses this module above this many unknown nodes (else the dense reference)
-SPARSE_CRLB_ABOVE = 1000
+SPARSE_CRLB_ABOVE = 500
 
 
 def sparse_fim(p, unknown, i, j, counts, info_fn):
