@@ -450,3 +450,22 @@ def test_sparse_crlb_draws_have_covariance_j_inverse():
     assert np.all(np.abs(var / c - 1) < 5 * np.sqrt(2 / 4000))
     r = metrics.ideal_posterior_scores(pos, sp, n_data=5, n_samples=20, rng=1)
     assert np.isfinite(r["mean_error"]) and 0 < r["mean_error"] < 10
+
+
+@pytest.mark.slow
+def test_sparse_crlb_at_scale_equals_dense_reference():
+    """2,448 nodes (the issue's density, 2% grid anchors): the default tiling (2 x 2 tiles) against the dense
+    inverse of the 4,800 x 4,800 Fisher information."""
+    from sensorcal_jax import metrics
+    from sensorcal_jax.models.measurement import MeasurementModel
+
+    prob = validate_range_data(simulate_range_network(seed=8, n_sensors=2400, area=200 * np.sqrt(12), sensing_range=50.0,
+                                                      anchor_layout="grid", anchor_fraction=0.02, format="sparse"))
+    model = MeasurementModel("gaussian_sqrt")
+    m = (prob.pairs, np.ones(prob.n_readings))
+    sp = metrics.crlb(prob.positions, prob.anchors, m, model)
+    ref = metrics.crlb(prob.positions, prob.anchors, m, model, method="dense")
+    assert "solve" in sp and sp["identifiable"] and ref["identifiable"]
+    np.testing.assert_allclose(sp["cov"], ref["cov"], rtol=1e-8, atol=1e-12 * np.abs(ref["cov"]).max())
+    assert sp["rmse"] == pytest.approx(ref["rmse"], rel=1e-10)
+    assert sp["cond"] == pytest.approx(ref["cond"], rel=1e-5)
