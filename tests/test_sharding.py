@@ -16,7 +16,7 @@ unsharded), the Ch.3 MCEM (``topology.em.infer_topology``, 2 chains), the Ch.6 P
 ``localize_batch`` hook this module proposes, applied here by wrapping ``pslp._compiled_stage``: positions
 (trials, N, 2, particles) split on the trailing particle axis) and the Ch.7 robot sampler (4 restarts).  The
 last three compile a real sampler twice (one and two devices): minutes on 2 shared cores, so they are marked
-slow; the default run has the no-op and the two ``sample_chains`` cases.
+slow; the default run has the no-op, the two ``sample_chains`` cases and ``SENSORCAL_SHARDING=off``.
 """
 from __future__ import annotations
 
@@ -156,10 +156,11 @@ CASES = {"multi_chain": case_multi_chain, "multi_chain3": lambda: case_multi_cha
 
 # ----------------------------------------------------------------------------- parent side
 
-def _start_child(case, tmp_path):
+def _start_child(case, tmp_path, **env_extra):
     out = str(tmp_path / f"{case}.npz")
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", JAX_PLATFORMS="cpu",
-               PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    env = {k: v for k, v in os.environ.items() if k != "SENSORCAL_SHARDING"}  # only what the test sets
+    env.update(XLA_FLAGS="--xla_force_host_platform_device_count=2", JAX_PLATFORMS="cpu",
+               PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""), **env_extra)
     p = subprocess.Popen([sys.executable, os.path.abspath(__file__), case, out], env=env, cwd=ROOT,
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     return p, out
@@ -174,12 +175,12 @@ def _finish_child(p, out, timeout=600):
     return arrays, info, se
 
 
-def _run(case, tmp_path):
+def _run(case, tmp_path, **env_extra):
     """(child's arrays, child's info, child's stderr), and this process' (one device) arrays of the case."""
     import jax
 
     assert jax.device_count() == 1, "the parent must be the single-device run"
-    p, out = _start_child(case, tmp_path)  # the child compiles while the parent does (2 cores)
+    p, out = _start_child(case, tmp_path, **env_extra)  # the child compiles while the parent does (2 cores)
     try:
         single, _ = CASES[case]()
     except BaseException:
@@ -223,6 +224,13 @@ def test_multi_chain_not_divisible_warns_and_runs_unsharded(tmp_path):
     assert info["device_count"] == 2
     assert not info["final"] and info["devices"] == 1
     assert "not divisible by the 2 devices; not sharded" in err
+    _assert_equal(sharded, single)
+
+
+def test_sharding_off_in_the_environment(tmp_path):
+    sharded, info, _, single = _run("multi_chain", tmp_path, SENSORCAL_SHARDING="off")
+    assert info["device_count"] == 2
+    assert not info["final"] and info["devices"] == 1, info
     _assert_equal(sharded, single)
 
 

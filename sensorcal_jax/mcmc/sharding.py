@@ -11,6 +11,9 @@ The rule (:func:`shard_axis`):
 * several devices and the axis' size divisible by their number: every leaf that has the axis with that
   size is placed with ``NamedSharding(mesh, P(None, ..., "chains", ...))`` over a 1-D mesh of all local
   devices; the other leaves (scalars, per-site arrays) are replicated over the mesh;
+* ``SENSORCAL_SHARDING=off`` in the environment: a no-op as on one device (several CPU host devices share
+  the same cores, and there the sharded PSLP stage ran 4-5x slower than the single-device one: see
+  docs/sweeps.md, "Several devices");
 * several devices and the size *not* divisible: nothing is sharded (the arrays stay where they are, so the
   run is the single-device one) and a warning is issued once per (what, size, device count).  No padding:
   padded chains would enter every cross-chain statistic (R-hat, pooled acceptance, the M-step's pooled
@@ -22,6 +25,7 @@ arrays span both devices and the samplers' results equal the single-device run f
 from __future__ import annotations
 
 import functools
+import os
 import warnings
 
 import jax
@@ -34,7 +38,9 @@ _WARNED: set = set()
 
 
 def n_devices() -> int:
-    """The number of local devices JAX sees (``jax.local_device_count()``)."""
+    """The number of local devices JAX sees (``jax.local_device_count()``); 1 when ``SENSORCAL_SHARDING=off``."""
+    if os.environ.get("SENSORCAL_SHARDING", "on").strip().lower() in ("off", "0", "false", "no"):
+        return 1
     return jax.local_device_count()
 
 
