@@ -2,6 +2,7 @@
 import json
 import subprocess
 import sys
+import warnings
 
 import numpy as np
 import pytest
@@ -101,6 +102,23 @@ def test_shipped_configs_resolve():
         cfg = pslp.resolve_config(yaml.safe_load(open(path)))
         pslp._settings(cfg)
         pslp._model(cfg)
+
+
+def test_shipped_configs_pass_their_own_data_checks():
+    """Every shipped config's simulated networks pass the localizer's data checks (three non-collinear beacons,
+    every node linked to one, or allow_unconnected said): a config the checks refuse would stop at its first
+    network (fig6_2.yaml did, after the checks arrived, at range 30)."""
+    import glob
+
+    from sensorcal_jax.localization.prepare import check_anchoring
+
+    for path in sorted(glob.glob("configs/pslp/*.yaml")):
+        cfg = pslp.resolve_config(yaml.safe_load(open(path)))
+        settings = pslp._settings(cfg)
+        for prob in pslp._problems(cfg, settings.frame):
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # allow_unconnected warns; it must not raise
+                check_anchoring(prob, settings)
 
 
 @pytest.mark.parametrize("fraction, passes", [(0.80, True), (0.75, True), (0.7499, False), (0.60, False)])

@@ -20,6 +20,10 @@ algorithm:
   final_sweeps: 200
   n_draws: 20
   thin: 5
+  # At range 30 some of the 20 networks have a sensor with no reading, or a group linked to no beacon (the
+  # thesis' set-up includes them: "some networks are not identifiable"); they are sampled from the prior
+  # box, as they were before the data checks refused such networks, and listed in unconnected_nodes.
+  allow_unconnected: true
 compare: [iterative, standard, random_order]
 targets:
   iterative_beats_others: true
