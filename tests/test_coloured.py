@@ -265,6 +265,9 @@ def test_pslp_coloured_sweep_and_patch_moves_end_to_end():
     st = PSLPSettings(n_particles=4, sensors_per_iteration=8, sweeps_per_stage=60, final_sweeps=60, n_draws=4,
                       thin=2, sweep="coloured", patch_moves=0.1)
     post = localize_batch([sim], settings=st, seed=1, progress=False)[0]
+    oracle = localize_batch([sim], settings=PSLPSettings(n_particles=4, final_sweeps=10, n_draws=2, thin=1,
+                                                         start="truth", tune_windows=1), seed=1, progress=False)[0]
+    assert len(oracle.stage_history) == 1  # the truth start runs the final stage only
     free = ~post.fixed
     err = np.linalg.norm(post.samples.mean((0, 1))[free] - post.truth[free], axis=1)
     assert np.median(err) < 5.0, err  # area 100, sqrt-distance noise: a localized network
@@ -273,6 +276,8 @@ def test_pslp_coloured_sweep_and_patch_moves_end_to_end():
     assert len(post.stage_history) > 2  # stages ran (the classes serve every active set)
     with pytest.raises(ValueError, match="sweep must be one of"):
         PSLPSettings(sweep="parallel")
+    with pytest.raises(ValueError, match="'truth' \\(an oracle\\)"):
+        PSLPSettings(start="oracle")
     with pytest.raises(ValueError, match="patch_moves must be a number >= 0"):
         PSLPSettings(patch_moves=-1)
     with pytest.raises(ValueError, match="patch_radius must be a positive integer"):

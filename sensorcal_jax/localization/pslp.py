@@ -85,7 +85,8 @@ class PSLPSettings:
     frame: tuple | None = None  # beacon-free mode: (a, b, c)
     allow_unconnected: bool = False  # True: nodes that reach no anchor are sampled from their prior box (warned)
     start: str = "uniform"  # particles start uniform in the prior box, or "map": at localization.range_init's
-    # MDS-MAP + MAP point (large networks), and then only the final all-data stage runs (nothing to grow)
+    # MDS-MAP + MAP point (large networks), and then only the final all-data stage runs (nothing to grow);
+    # "truth": at the simulated truth, likewise (an oracle: separates mixing from the model and the CRLB)
     sweep: str = "sequential"  # "sequential": one site after another; "coloured": the reading graph's colour
     # classes one vectorised step each (mcmc.coloured; the same exact MwG chain, class order random / systematic
     # as ``order``, the move type drawn once per class)
@@ -97,8 +98,8 @@ class PSLPSettings:
             raise ValueError(f"algorithm must be one of {ALGORITHMS}, got {self.algorithm!r}")
         if self.final_moves not in FINAL_MOVES:
             raise ValueError(f"final_moves must be one of {FINAL_MOVES}, got {self.final_moves!r}")
-        if self.start not in ("uniform", "map"):
-            raise ValueError(f"start must be 'uniform' or 'map', got {self.start!r}")
+        if self.start not in ("uniform", "map", "truth"):
+            raise ValueError(f"start must be 'uniform', 'map' or 'truth' (an oracle), got {self.start!r}")
         if self.sweep not in SWEEPS:
             raise ValueError(f"sweep must be one of {SWEEPS}, got {self.sweep!r}")
         if isinstance(self.patch_moves, (bool, np.bool_)) or not isinstance(
@@ -369,17 +370,22 @@ def localize_batch(problems, model: MeasurementModel | None = None, settings: PS
                   for k, (p, pp) in enumerate(zip(probs, prepped))]
         pos0 = np.broadcast_to(np.stack(starts)[..., None], pos0.shape).copy()
         init_scale = settings.init_scale or 1.0
+    elif settings.start == "truth":  # the oracle start: every particle at the simulated truth
+        if any(pp.truth is None for pp in prepped):
+            raise ValueError("start 'truth' needs the true positions (simulated data with 'positions')")
+        pos0 = np.broadcast_to(np.stack([pp.truth for pp in prepped])[..., None], pos0.shape).copy()
+        init_scale = settings.init_scale or 1.0
     pos = jnp.asarray(pos0, jnp.float32)
     scales = jnp.full((T, n), init_scale, jnp.float32)
 
     s = settings
-    if s.algorithm == "standard" or s.start == "map":
+    if s.algorithm == "standard" or s.start in ("map", "truth"):
         active = jnp.ones((T, n), jnp.float32)
     else:
         active = jnp.asarray(np.stack([pp.initial_active for pp in prepped]), jnp.float32)
     n_to_add = int(n_free - (np.sum(prepped[0].initial_active) - np.sum(prepped[0].fixed)))
     n_stages = int(math.ceil(max(n_to_add, 0) / s.sensors_per_iteration))  # stages before all are in
-    if s.start == "map":  # every node starts at the global MAP point: nothing to grow, straight to the final stage
+    if s.start in ("map", "truth"):  # every node starts at one global point: nothing to grow, straight to the final stage
         n_stages = 0
     tune_sweeps = s.tune_windows * s.tune_window_sweeps
 
