@@ -26,4 +26,4 @@ targets:
   not_reproduced:
     n10_BFT_x1.4: >-
       thesis >= 92%; BFT keeps the true map in 86.2% of 1000 worlds (Wilson 95% [83.9, 88.2]; checked
-      >= 84% by fig5_7_bft_1000.yaml); neither the world generator nor tie-breaking closes the gap (README, Fig. 5.7)
+      >= 84% by fig5_7_bft_1000.yaml); neither the world generator nor tie-breaking closes the gap (docs/results_ch5.md, Fig. 5.7)

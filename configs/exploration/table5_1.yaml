@@ -21,4 +21,4 @@ targets:
   not_reproduced:
     weighted_ge_dst_x1.4: >-
       a tie, not a loss: DST 94, weighted 93 of 100 with 4 / 3 discordant trials (one-sided McNemar p = 0.5);
-      pooled over four sets of worlds at 1.4 both solve 381 of 400 (README, Table 5.1)
+      pooled over four sets of worlds at 1.4 both solve 381 of 400 (docs/results_ch5.md, Table 5.1)

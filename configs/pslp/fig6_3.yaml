@@ -2,7 +2,7 @@
 # ran 200 trials (mean final error 2.34, final/beacon-only ratio 0.31, worst sensor
 # < 5 units in 98% of networks); the issue asks for >= 50 trials within 15 minutes.
 # Beacons "near the centre, one per quadrant" read literally: offsets U(5, 25) per axis.
-# Worst sensor < 5: on these networks an exact sampler scores ~90%, not 98% (README,
+# Worst sensor < 5: on these networks an exact sampler scores ~90%, not 98% (docs/results_ch6.md,
 # Fig. 6.3), so the target is the exact-sampler expectation on the same networks minus
 # 2 of its sd (output.ideal), not the thesis' figure.
 #   python -m experiments.pslp configs/pslp/fig6_3.yaml

@@ -3,7 +3,7 @@
 # centre (beacons inside the central 50 x 50); here the beacons sit around the quadrant centres,
 # offsets U(15, 35).  Everything else, and the targets, as fig6_3.yaml, plus the thesis' own
 # worst-sensor figure (>= 95%), which an exact sampler reaches with this placement.  NOT the specified
-# geometry: a labelled alternative reading (see README, Fig. 6.3).
+# geometry: a labelled alternative reading (see docs/results_ch6.md, Fig. 6.3).
 #   python -m experiments.pslp configs/pslp/fig6_3_quadrant_beacons.yaml
 name: fig6_3_quadrant_beacons
 seed: 63
