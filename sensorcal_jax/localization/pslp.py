@@ -22,6 +22,12 @@ intersections of two neighbours' measured circles (``p_trilat``), all exact
 Metropolis-Hastings moves (``localization/proposals.py``); set the three to 0 for
 the thesis' plain sampler.
 
+Large sparse networks: ``sweep="coloured"`` updates the reading graph's colour classes one
+vectorised step each (``mcmc.coloured``: the same exact Metropolis-within-Gibbs chain, class
+by class); ``patch_moves`` adds rotations / reflections of whole BFS balls of sensors as block
+Metropolis moves (``proposals.patch_sweep``); ``start="map"`` starts every particle at the
+MDS-MAP + MAP point, ``start="truth"`` at the simulated truth (an oracle for diagnosis).
+
 Beacon-free mode (``frame=(a, b, c)``): node a is fixed at the origin, b slides
 on the positive x axis, c is kept in the upper half plane; the posterior is in
 that frame.
