@@ -13,8 +13,8 @@ computation, and on a Metropolis chain it does not stay small, so no tolerance i
 
 The cases: ``mcmc.multi_chain.sample_chains`` (4 chains, and 3 chains: not divisible, warned and run
 unsharded), the Ch.3 MCEM (``topology.em.infer_topology``, 2 chains), the Ch.6 PSLP particles (the
-``localize_batch`` hook this module proposes, applied here by wrapping ``pslp._compiled_stage``: positions
-(trials, N, 2, particles) split on the trailing particle axis) and the Ch.7 robot sampler (4 restarts).  The
+``localize_batch`` hook: positions (trials, N, 2, particles) split on the trailing particle axis, seen by a spy
+on ``pslp._compiled_stage``) and the Ch.7 robot sampler (4 restarts).  The
 last three compile a real sampler twice (one and two devices): minutes on 2 shared cores, so they are marked
 slow; the default run has the no-op, the two ``sample_chains`` cases and ``SENSORCAL_SHARDING=off``.
 """
@@ -101,11 +101,10 @@ def case_pslp():
 
     seen, orig = [], pslp._compiled_stage
 
-    def compiled_stage(*a, **k):  # the proposed hook, applied where the stage program receives the positions
+    def compiled_stage(*a, **k):  # a spy: how the positions the stage program receives are placed
         fn = orig(*a, **k)
 
         def staged(keys, pos, *rest):
-            pos = sharding.shard_axis(pos, -1, size=int(pos.shape[-1]), what="the PSLP particles")
             seen.append((sharding.is_sharded(pos), len(pos.sharding.device_set)))
             return fn(keys, pos, *rest)
 

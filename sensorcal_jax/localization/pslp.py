@@ -50,6 +50,7 @@ from ..io.ranges import RangeProblem, validate_range_data
 from ..mcmc import runner
 from ..mcmc.adaptation import scale_adaptation
 from ..mcmc.coloured import colour_classes, coloured, pad_classes
+from ..mcmc.sharding import shard_axis
 from ..mcmc.single_site import SweepInfo, gaussian_site_proposal, single_site
 from .proposals import patch_sweep, patch_table, ring_moves, ring_proposal
 from ..models.range import MeasurementModel, data_terms, local_delta, logdensity
@@ -382,6 +383,7 @@ def localize_batch(problems, model: MeasurementModel | None = None, settings: PS
         pos0 = np.broadcast_to(np.stack([pp.truth for pp in prepped])[..., None], pos0.shape).copy()
         init_scale = settings.init_scale or 1.0
     pos = jnp.asarray(pos0, jnp.float32)
+    pos = shard_axis(pos, -1, size=P, what="the PSLP particles (n_particles)")  # several devices: particles split
     scales = jnp.full((T, n), init_scale, jnp.float32)
 
     s = settings
