@@ -35,6 +35,7 @@ from scipy import stats
 from .models.measurement import KINDS, MeasurementModel
 
 __all__ = [
+    "CloudMoments",
     "D_MIN",
     "RANGE_MODELS",
     "per_sensor_error",
@@ -45,6 +46,28 @@ __all__ = [
     "crlb",
     "ideal_posterior_scores",
 ]
+
+
+class CloudMoments:
+    """Moments of a sample posterior held as ``self.samples`` (chains, draws, N, 2): the pooled draws, the
+    per-node mean and 2 x 2 covariance (shared by ``RangePosterior`` and the read-back ``PosteriorCloud``)."""
+
+    @property
+    def n_nodes(self) -> int:
+        return self.samples.shape[2]
+
+    @property
+    def flat_samples(self) -> np.ndarray:
+        return self.samples.reshape(-1, self.n_nodes, 2)
+
+    @property
+    def mean(self) -> np.ndarray:
+        return self.flat_samples.mean(0)
+
+    @property
+    def cov(self) -> np.ndarray:
+        x = self.flat_samples - self.mean
+        return np.einsum("snc,snd->ncd", x, x) / max(x.shape[0] - 1, 1)
 
 #: distances are clamped to at least this value before evaluating I(d)
 D_MIN = 1e-3

@@ -7,6 +7,8 @@ from types import SimpleNamespace
 
 import numpy as np
 
+from .metrics import CloudMoments
+
 __all__ = ["PosteriorCloud", "ellipse_axes"]
 
 
@@ -19,7 +21,7 @@ def ellipse_axes(cov, level: float = 0.9):
     return float(w), float(h), float(np.degrees(np.arctan2(vecs[1, 1], vecs[0, 1])))
 
 
-class PosteriorCloud:
+class PosteriorCloud(CloudMoments):
     """A saved sample posterior, read-only: pslp positions (``posterior.position``, beacons fixed) or a robot
     run's sensor map (``posterior.sensor``).  ``samples`` (chain, draw, node, 2); ``labels``, ``fixed``,
     ``truth`` (None when unknown or, for a robot run, not in the start frame), ``mean``, ``cov``, ``summary()``
@@ -59,27 +61,12 @@ class PosteriorCloud:
         return (f"PosteriorCloud({self.var}: {n} nodes ({int(self.fixed.sum())} fixed), {c} chains x {d} draws"
                 f"{', truth known' if self.truth is not None else ''})")
 
-    @property
-    def n_nodes(self) -> int:
-        return self.samples.shape[2]
 
     @property
     def free(self) -> list:
         """Labels of the nodes that are sampled (not beacons)."""
         return [lab for lab, f in zip(self.labels, self.fixed) if not f]
 
-    @property
-    def flat_samples(self) -> np.ndarray:
-        return self.samples.reshape(-1, self.n_nodes, 2)
-
-    @property
-    def mean(self) -> np.ndarray:
-        return self.flat_samples.mean(0)
-
-    @property
-    def cov(self) -> np.ndarray:
-        x = self.flat_samples - self.mean
-        return np.einsum("snc,snd->ncd", x, x) / max(x.shape[0] - 1, 1)
 
     def summary(self) -> dict:
         return self._summary

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from sensorcal_jax.io.ranges import validate_range_data
-from sensorcal_jax.localization.proposals import (_patch_transform, patch_delta, patch_randomness, patch_sweep,
+from sensorcal_jax.localization.proposals import (_patch_transform, patch_delta, patch_sweep,
                                                   patch_table, ring_proposal)
 from sensorcal_jax.localization.pslp import PSLPSettings, prepare_problem
 from sensorcal_jax.mcmc.single_site import SingleSiteState, build_sweep
@@ -126,7 +126,6 @@ def test_patch_sweep_running_density_and_counts():
     prob, pp = _net(3)
     data = pp.data
     terms = data_terms(data)
-    n = prob.n_nodes
     C = 6
     free = np.flatnonzero(~pp.fixed)
     table = jnp.asarray(patch_table(np.asarray(data.nbr), pp.fixed, 1))

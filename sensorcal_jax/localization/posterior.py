@@ -13,7 +13,7 @@ __all__ = ["RangePosterior"]
 
 
 @dataclass
-class RangePosterior:
+class RangePosterior(metrics.CloudMoments):
     samples: np.ndarray  # (particles, draws, N, 2): chains = particles
     problem: object  # RangeProblem
     truth: np.ndarray | None  # ground truth in the posterior's frame (None if unknown)
@@ -40,22 +40,7 @@ class RangePosterior:
         return s + (f", {len(self.unconnected)} unconnected" if self.unconnected else "") + ")"
 
     # -- basic statistics -------------------------------------------------------
-    @property
-    def n_nodes(self) -> int:
-        return self.samples.shape[2]
 
-    @property
-    def flat_samples(self) -> np.ndarray:
-        return self.samples.reshape(-1, self.n_nodes, 2)
-
-    @property
-    def mean(self) -> np.ndarray:
-        return self.flat_samples.mean(0)
-
-    @property
-    def cov(self) -> np.ndarray:
-        x = self.flat_samples - self.mean
-        return np.einsum("snc,snd->ncd", x, x) / max(x.shape[0] - 1, 1)
 
     def crlb(self) -> dict | None:
         """``metrics.crlb`` of the truth from the counted readings as COO (no N x N array; the dense reference
