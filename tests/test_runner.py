@@ -323,6 +323,6 @@ def test_a_second_call_with_the_same_kernel_reuses_the_compiled_program():
         runner.warm_up(kernel, jax.random.key(0), st, jnp.ones(3), None, 5, None)
         runner.sample_until(kernel, jax.random.key(1), st, (jnp.ones(3), None), rule, extract=extract)
     counts = runner.acceptance_counts()
-    fns = [runner._warm_up_steps(kernel, counts), runner._chunk_fn(kernel, extract, counts, 10, 1, False)]
+    fns = [runner._warm_up_steps(kernel, counts), runner._chunk_fn(kernel, extract, counts, 10, 1, False, None)]
     assert len({id(f) for f in fns}) == 2  # one warm-up program, one chunk program, each compiled once
     assert all(f._cache_size() == 1 for f in fns)
