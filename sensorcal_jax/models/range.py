@@ -159,13 +159,34 @@ def pair_statistics(ranges: np.ndarray, directional: bool = True, log_readings: 
     return PairStatistics(w_p, rbar_p, dev + dev.T, lsum_p, cens_dir + cens_dir.T)
 
 
-def _padded_rows(rows, n, pad, what):
-    """(N, K) index lists from per-row index arrays (padding slots point at the row itself), and their mask."""
-    k = max([len(r) for r in rows] + [1])
+def _slots(k, pad, what):
+    """Slots per row: the largest row count ``k``, or ``pad`` when given (an error when it is smaller)."""
     if pad is not None:
         if pad < k:
             raise ValueError(f"{what[0]}={pad} smaller than the largest {what[1]} count {k}")
-        k = pad
+        return pad
+    return k
+
+
+def _pack(nbr, stats, cnbr, ccount, fixed, lower, upper, coord_mask, max_range, neg_width) -> RangeData:
+    """The float32 / int32 RangeData of both builders; ``stats`` = the (N, K) w, rbar, q, lsum, neg tables."""
+    n = nbr.shape[0]
+    f = jnp.float32
+    w, rbar, q, lsum, neg = (jnp.asarray(t, f) for t in stats)
+    return RangeData(
+        nbr=jnp.asarray(nbr, jnp.int32), w=w, rbar=rbar, q=q, lsum=lsum, neg=neg,
+        cnbr=jnp.asarray(cnbr, jnp.int32), ccount=jnp.asarray(ccount, f),
+        lower=jnp.asarray(lower, f), upper=jnp.asarray(upper, f),
+        coord_mask=jnp.asarray(np.ones((n, 2)) if coord_mask is None else coord_mask, f),
+        fixed=jnp.asarray(fixed, bool),
+        max_range=jnp.asarray(np.inf if max_range is None else max_range, f),
+        neg_width=jnp.asarray(neg_width, f),
+    )
+
+
+def _padded_rows(rows, n, pad, what):
+    """(N, K) index lists from per-row index arrays (padding slots point at the row itself), and their mask."""
+    k = _slots(max([len(r) for r in rows] + [1]), pad, what)
     idx = np.tile(np.arange(n)[:, None], (1, k))
     valid = np.zeros((n, k), bool)
     for i, r in enumerate(rows):
@@ -210,19 +231,8 @@ def build_range_data(
     cnbr, cvalid = _padded_rows([np.flatnonzero(st.cens[i] > 0) for i in range(n)], n, kc_pad,
                                 ("kc_pad", "censored-partner"))
     ccount = np.where(cvalid, st.cens[ii, cnbr], 0.0)
-    if coord_mask is None:
-        coord_mask = np.ones((n, 2))
-    f = jnp.float32
-    return RangeData(
-        nbr=jnp.asarray(nbr, jnp.int32),
-        w=jnp.asarray(g(st.w), f), rbar=jnp.asarray(g(st.rbar), f), q=jnp.asarray(g(st.q), f),
-        lsum=jnp.asarray(g(st.lsum), f), neg=jnp.asarray(g(neg_p), f),
-        cnbr=jnp.asarray(cnbr, jnp.int32), ccount=jnp.asarray(ccount, f),
-        lower=jnp.asarray(lower, f), upper=jnp.asarray(upper, f),
-        coord_mask=jnp.asarray(coord_mask, f), fixed=jnp.asarray(fixed, bool),
-        max_range=jnp.asarray(np.inf if max_range is None else max_range, f),
-        neg_width=jnp.asarray(neg_width, f),
-    )
+    return _pack(nbr, (g(st.w), g(st.rbar), g(st.q), g(st.lsum), g(neg_p)), cnbr, ccount, fixed, lower, upper,
+                 coord_mask, max_range, neg_width)
 
 
 def _coo_rows(n, row, col, vals, pad, what):
@@ -231,11 +241,7 @@ def _coo_rows(n, row, col, vals, pad, what):
     order = np.lexsort((col, row))
     row, col = row[order], col[order]
     counts = np.bincount(row, minlength=n)
-    k = max(int(counts.max()) if counts.size else 0, 1)
-    if pad is not None:
-        if pad < k:
-            raise ValueError(f"{what[0]}={pad} smaller than the largest {what[1]} count {k}")
-        k = pad
+    k = _slots(max(int(counts.max()) if counts.size else 0, 1), pad, what)
     slot = np.arange(row.size) - np.repeat(np.cumsum(counts) - counts, counts)
     idx = np.tile(np.arange(n)[:, None], (1, k))
     idx[row, slot] = col
@@ -300,19 +306,8 @@ def build_range_data_coo(
     c = c_p > 0
     cnbr, (ccount,) = _coo_rows(n, np.concatenate([plo[c], phi[c]]), np.concatenate([phi[c], plo[c]]),
                                 [both(c_p[c])], kc_pad, ("kc_pad", "censored-partner"))
-    if coord_mask is None:
-        coord_mask = np.ones((n, 2))
-    f = jnp.float32
-    return RangeData(
-        nbr=jnp.asarray(nbr, jnp.int32),
-        w=jnp.asarray(w, f), rbar=jnp.asarray(rbar, f), q=jnp.asarray(q, f),
-        lsum=jnp.asarray(lsum, f), neg=jnp.zeros(nbr.shape, f),
-        cnbr=jnp.asarray(cnbr, jnp.int32), ccount=jnp.asarray(ccount, f),
-        lower=jnp.asarray(lower, f), upper=jnp.asarray(upper, f),
-        coord_mask=jnp.asarray(coord_mask, f), fixed=jnp.asarray(fixed, bool),
-        max_range=jnp.asarray(np.inf if max_range is None else max_range, f),
-        neg_width=jnp.asarray(neg_width, f),
-    )
+    return _pack(nbr, (w, rbar, q, lsum, np.zeros(nbr.shape)), cnbr, ccount, fixed, lower, upper, coord_mask,
+                 max_range, neg_width)
 
 
 def data_terms(data: RangeData) -> tuple[bool, bool]:
