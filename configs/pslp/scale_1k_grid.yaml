@@ -3,11 +3,14 @@
 #
 #   nice -n 10 python -m experiments.pslp configs/pslp/scale_1k_grid.yaml --out runs/scale_1k_grid
 # Settings chosen from the budget before any run (5 minutes per network on 2 cores): the MDS-MAP + MAP
-# start (~30 s), then one all-data stage.  A sweep of 20 particles costs ~50-100 ms at this size
-# (experiments.bench_scale, coloured ~ sequential on this CPU) and the patch moves (1% of the sensors
-# per sweep, each a ~36-sensor ball) ~ +40%, so ~2,000 sweeps fit: 1,500 burn-in + 50 draws x 10.
-# The slowest (low-frequency) distortion modes of a network ~9 ranges across need O(hops^2 x 10)
-# sweeps for a single-site sampler, i.e. about this many: the budget, not a tuned number.
+# start (~40-80 s), the Laplace factor (~6 s), then one all-data stage.  Single-site sweeps alone do not mix the
+# slow, network-wide distortion modes (scale_1k.yaml at its earlier settings, 2,000 sweeps: split R-hat ~1.7, coverage
+# below 0.85, and the same from the truth), so every sweep ends with one whole-network HMC trajectory
+# (laplace_moves: 1; 8 leapfrog steps of a step size tuned to 65% acceptance, the Laplace covariance at the MAP
+# point as mass matrix: one trajectory crosses ~1-2 standard deviations of every direction, i.e. about one
+# independent draw).  Measured costs at this size, 20 particles, one network, idle machine: a coloured sweep
+# with its patch moves ~70 ms, an HMC trajectory ~500 ms; so ~260 sweeps (~150 s) fit beside the start:
+# 60 tuning sweeps + 100 burn-in + 50 draws x 2.
 name: scale_1k_grid
 seed: 1602
 trials: 5
@@ -24,12 +27,14 @@ algorithm:
   name: standard
   start: map
   n_particles: 20
-  final_sweeps: 1500
+  final_sweeps: 100
   n_draws: 50
-  thin: 10
+  thin: 2
   sweep: coloured
   patch_moves: 0.01
   patch_radius: 1
+  laplace_moves: 1
+  laplace_steps: 8
 output:
   plots: false
   ideal: false

@@ -54,6 +54,7 @@ from ..mcmc.sharding import shard_axis
 from ..mcmc.single_site import SweepInfo, gaussian_site_proposal, single_site
 from .proposals import patch_sweep, patch_table, ring_moves, ring_proposal
 from ..models.range import MeasurementModel, data_terms, local_delta, logdensity
+from .range_laplace import TARGET_ACCEPT, laplace_kernel
 from .prepare import (PreparedProblem, check_anchoring, frame_transform, prepare_problem,  # noqa: F401 (re-exported)
                       unconnected_nodes)
 
@@ -99,6 +100,10 @@ class PSLPSettings:
     # as ``order``, the move type drawn once per class)
     patch_moves: float = 0.0  # patch rotate/reflect moves per sweep, as a fraction of the free sensors (0 = off)
     patch_radius: int = 1  # a patch: the free sensors within this many reading hops of its centre
+    laplace_moves: int = 0  # whole-network HMC moves per sweep, the Laplace covariance at the MAP point as mass
+    # matrix (localization.range_laplace; start map or truth; up to range_laplace.MAX_FREE free sensors): they move
+    # the network's smooth large-scale distortions at once; the step size is tuned with the sweeps' scales
+    laplace_steps: int = 8  # leapfrog steps per trajectory of a Laplace move
 
     def __post_init__(self):
         if self.algorithm not in ALGORITHMS:
@@ -118,14 +123,19 @@ class PSLPSettings:
         if self.order not in ("random", "systematic"):
             raise ValueError(f"order must be 'random' or 'systematic', got {self.order!r}")
         for name in ("n_particles", "sensors_per_iteration", "n_draws", "thin", "tune_window_sweeps", "nuts_thin",
-                     "patch_radius"):
+                     "patch_radius", "laplace_steps"):
             v = getattr(self, name)
             if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)) or v < 1:
                 raise ValueError(f"{name} must be a positive integer, got {v!r}")
-        for name in ("sweeps_per_stage", "final_sweeps", "tune_windows", "nuts_warmup"):
+        for name in ("sweeps_per_stage", "final_sweeps", "tune_windows", "nuts_warmup", "laplace_moves"):
             v = getattr(self, name)
             if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)) or v < 0:
                 raise ValueError(f"{name} must be a non-negative integer, got {v!r}")
+        if self.laplace_moves and self.start not in ("map", "truth"):
+            raise ValueError(f"laplace_moves needs start 'map' or 'truth' (its Gaussian sits at the MAP point), "
+                             f"got start {self.start!r}")
+        if self.laplace_moves and self.final_moves == "nuts":
+            raise ValueError("laplace_moves is a move of the ring / random-walk final stage, not of final_moves 'nuts'")
         for name in ("target_accept", "adapt_rate", "neg_width"):
             v = getattr(self, name)
             if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.floating)) or not v > 0:
@@ -165,17 +175,19 @@ class PSLPSettings:
 # Jitted stage kernels (one trial; vmapped over trials by the caller)
 # ---------------------------------------------------------------------------
 
-def _stage(model, terms, order, p_rotate, p_reflect, p_trilat, sweep_kind, patch_steps, n_tune_windows, window,
-           n_draws, target, rate, key, pos, scales, active, data, sites, n_rest, thin):
+def _stage(model, terms, order, p_rotate, p_reflect, p_trilat, sweep_kind, patch_steps, lap_moves, laplace_steps,
+           n_tune_windows, window, n_draws, target, rate, key, pos, scales, active, data, sites, n_rest,
+           thin):
     """Tune, run ``n_rest`` more sweeps, then record ``n_draws`` draws every ``thin`` sweeps.
 
-    pos: (N, 2, P); scales: (N,); active: (N,) float; n_rest, thin: traced ints
+    pos: (N, 2, P); scales: (N,), or (N + 1,) with ``lap_moves`` (the last the Laplace HMC step size); active: (N,) float;
+    n_rest, thin: traced ints
     (so every stage, intermediate or final, shares one compiled function).
     Returns the new position, scales, acceptance rates of the sampling phase (N,),
     a log density trace (mean over particles, per window/draw) and (the draws (n_draws, N, 2, P), the
     acceptance rate of every draw (n_draws, P): all moves over its ``thin`` sweeps; NaN when ``thin`` is 0).
     """
-    sites, classes, patches = sites  # free sites (S,); colour classes; patch table (see localize_batch)
+    sites, classes, patches, laplace = sites  # free sites (S,); colour classes; patch table; Laplace factor S
     delta = lambda x, i, new: local_delta(model, data, x, i, new, active, terms)
     logd = lambda x: logdensity(model, data, x, active, terms)
     ring = (p_rotate + p_reflect + p_trilat) > 0
@@ -199,10 +211,32 @@ def _stage(model, terms, order, p_rotate, p_reflect, p_trilat, sweep_kind, patch
         kernel = site_kernel
     # the random-walk move (type 0) drives the scale adaptation, pooled over particles
     counts = runner.acceptance_counts(move=0, pool_axes=-1)
+    draw_counts = _per_particle_counts
+    if lap_moves > 0:  # then lap_moves moves on the Laplace Gaussian (range_laplace), its step size the last scale
+        lap = laplace_kernel(model, data, laplace, lap_moves, laplace_steps, active, terms)
+        sweep_kernel, site_counts = kernel, counts
+
+        def kernel(k, st, sc):
+            k1, k2 = jax.random.split(k)
+            st, info = sweep_kernel(k1, st, sc[:-1])
+            st, binfo = lap(k2, st, sc[-1])
+            return st, (info, binfo)
+
+        def counts(info):
+            (a, p), b = site_counts(info[0]), info[1]
+            return jnp.concatenate([a, b.accepted.sum()[None]]), jnp.concatenate([p, b.proposed.sum()[None]])
+
+        def all_counts(info):
+            (a, p), b = _per_particle_counts(info[0]), info[1]
+            return a + b.accepted[0], p + b.proposed[0]
+
+        draw_counts = all_counts
+    if lap_moves > 0:  # the Laplace move's own acceptance target (its scale is the last)
+        target = np.append(np.full(pos.shape[0], target), TARGET_ACCEPT)
     tuning = runner.Tuning(scale_adaptation(target=target, alpha=rate, delta=0.05), n_tune_windows, window, counts)
     res = runner.run(kernel, key, algo.init(pos), scales, n_draws=n_draws, thin=thin, burn_in=n_rest,
                      tuning=tuning, counts=counts, extract=lambda st: (st.position, runner.mean_logdensity(st)),
-                     draw_counts=_per_particle_counts)
+                     draw_counts=draw_counts)
     draws, trace_draw = res.draws
     acc, prop = res.stats
     d_acc, d_prop = res.draw_stats  # (n_draws, P): every move type, every site, over the draw's thin sweeps
@@ -319,6 +353,22 @@ def _stacked_patches(prepped, radius, n):
                        jnp.int32)
 
 
+HMC_STEP0 = 0.2  # the Laplace HMC step size (whitened units) before tuning
+
+
+def _stacked_laplace(model, prepped, starts=None):
+    """(S (T, 2N, F) float32, [precision kind] per trial): each trial's Laplace factor
+    (localization.range_laplace) at its MAP point, ``starts``, or (None) at the MAP found from its truth."""
+    from .range_init import refine_map
+    from .range_laplace import laplace_factor
+
+    out = []
+    for t, pp in enumerate(prepped):
+        x = starts[t] if starts is not None else refine_map(model, pp.data, pp.truth)[0]
+        out.append(laplace_factor(pp.data, x, pp.fixed, model))
+    return jnp.asarray(np.stack([o[0] for o in out]), jnp.float32), [o[1] for o in out]
+
+
 def _stack(trees):
     return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *trees)
 
@@ -357,7 +407,8 @@ def localize_batch(problems, model: MeasurementModel | None = None, settings: PS
     s = settings
     patch_steps = int(math.ceil(s.patch_moves * n_free)) if n_free else 0
     sites = (sites, _stacked_classes(prepped, free, n) if s.sweep == "coloured" else jnp.zeros((len(free), 1, 1), jnp.int32),
-             _stacked_patches(prepped, s.patch_radius, n) if patch_steps else jnp.zeros((len(free), 1, 1), jnp.int32))
+             _stacked_patches(prepped, s.patch_radius, n) if patch_steps else jnp.zeros((len(free), 1, 1), jnp.int32),
+             None)
     fixed = jnp.asarray(np.stack([pp.fixed for pp in prepped]))
 
     rng = np.random.default_rng(seed)
@@ -382,9 +433,15 @@ def localize_batch(problems, model: MeasurementModel | None = None, settings: PS
             raise ValueError("start 'truth' needs the true positions (simulated data with 'positions')")
         pos0 = np.broadcast_to(np.stack([pp.truth for pp in prepped])[..., None], pos0.shape).copy()
         init_scale = settings.init_scale or 1.0
+    lap_moves = int(s.laplace_moves)
+    if lap_moves:  # the Laplace Gaussian at the MAP point (from the truth too: the oracle's sampler is the same)
+        factors, lap_info = _stacked_laplace(model, prepped, starts if settings.start == "map" else None)
+        sites = sites[:3] + (factors,)  # S per trial
     pos = jnp.asarray(pos0, jnp.float32)
     pos = shard_axis(pos, -1, size=P, what="the PSLP particles (n_particles)")  # several devices: particles split
     scales = jnp.full((T, n), init_scale, jnp.float32)
+    if lap_moves:  # the HMC step size, tuned with the site scales
+        scales = jnp.concatenate([scales, jnp.full((T, 1), HMC_STEP0, jnp.float32)], axis=1)
 
     s = settings
     if s.algorithm == "standard" or s.start in ("map", "truth"):
@@ -399,7 +456,7 @@ def localize_batch(problems, model: MeasurementModel | None = None, settings: PS
 
     rest = (int(s.tune_windows), int(s.tune_window_sweeps), int(s.n_draws), float(s.target_accept),
             float(s.adapt_rate))
-    kind = (s.sweep, patch_steps)
+    kind = (s.sweep, patch_steps, lap_moves, int(s.laplace_steps))
     stage_fn = _compiled_stage(model, terms, s.order, float(s.p_rotate), float(s.p_reflect), float(s.p_trilat), *kind,
                                *rest)
     final_fn = stage_fn if s.final_moves == "ring" else _compiled_stage(model, terms, s.order, 0.0, 0.0, 0.0, *kind,
@@ -458,6 +515,12 @@ def localize_batch(problems, model: MeasurementModel | None = None, settings: PS
             pos, scales, accept, trace, (draws, draw_acc) = final_fn(
                 jax.random.split(k1, T), pos, scales, active, data, sites, jnp.asarray(s.final_sweeps, jnp.int32),
                 jnp.asarray(s.thin, jnp.int32))
+            if lap_moves:  # the last scale / rate are the Laplace move's
+                sweeps = tune_sweeps + s.final_sweeps + s.n_draws * s.thin
+                kernel_info = [dict(kernel="laplace_hmc", moves_per_sweep=lap_moves, moves=sweeps * lap_moves,
+                                    leapfrog_steps=int(s.laplace_steps), step_size=float(scales[t, -1]),
+                                    acceptance=float(accept[t, -1]), precision=lap_info[t]) for t in range(T)]
+                scales, accept = scales[:, :-1], accept[:, :-1]
             draws = np.asarray(draws)  # (T, D, N, 2, P)
             draw_acc = np.transpose(np.asarray(draw_acc, float), (0, 2, 1))  # (T, P, D)
             proposals += (tune_sweeps + s.final_sweeps + s.n_draws * s.thin) * n_free

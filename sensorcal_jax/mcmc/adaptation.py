@@ -24,6 +24,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import jax.numpy as jnp
+import numpy as np
 
 __all__ = ["ScaleAdaptState", "ScaleAdaptation", "scale_adaptation"]
 
@@ -54,8 +55,10 @@ def scale_adaptation(
     are the counts of the window just finished (broadcastable to ``scale``);
     components with no proposal in the window keep their scale.
     """
-    if not 0.0 < target < 1.0:
+    t = np.asarray(target, float)
+    if t.size == 0 or not np.all((t > 0.0) & (t < 1.0)):  # also a per-component array (broadcast to the scales)
         raise ValueError(f"target acceptance must be in (0, 1), got {target}")
+    target = float(t) if t.ndim == 0 else t
     if not 0.0 < alpha <= 1.0:
         raise ValueError(f"alpha must be in (0, 1], got {alpha}")
     if delta < 0:

@@ -1,0 +1,289 @@
+"""The Laplace Gaussian of a range network about its MAP point, as the mass matrix of a whole-network HMC move.
+
+A network localized from a few anchors is floppy at large scale: a far region can bend or turn by
+a little as a whole at almost no cost in any one reading, so the posterior's widest directions
+are smooth distortions shared by hundreds of sensors.  A site-by-site sweep (or a patch move) only
+drifts along them, about one hop per many sweeps.  This move follows them: blackjax HMC on all
+free sensors at once, in coordinates whitened by the Laplace precision H at the MAP point
+(``x = x_now + S delta``, ``S = L^-T`` for H = L L^T, a linear map: no Jacobian), so the mass
+matrix is the Laplace covariance and one trajectory of ``n_steps`` leapfrog steps crosses the
+posterior's widest directions as easily as its narrowest.  The target is the model's own density;
+H only shapes the proposal, so the chain is exact for any H.
+
+H is the exact Hessian of the pair potentials (uncensored and censored readings, negative
+information) at the MAP point, or where that is not positive definite the Fisher information of
+the readings plus the censored readings' Hessian (positive semi-definite term by term).  The box
+priors are hard walls: a trajectory that meets a sensor's box edge is reflected there (the
+momentum mirrored in the wall's plane, Neal 2011 §5.1), which keeps the leapfrog map reversible
+and volume-preserving, so the move stays exact and a sensor near the edge of the area moves with
+the rest instead of ending every trajectory outside its box.
+
+The factor is dense (2F x 2F floats for F moving sensors): offered up to :data:`MAX_FREE` free
+sensors (268 MB there).
+"""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import scipy.linalg
+
+from .. import metrics
+from .. import metrics_sparse
+from ..mcmc.moves import MoveInfo
+from ..mcmc.single_site import SingleSiteState
+from ..models.range import logdensity
+
+__all__ = ["MAX_FREE", "TARGET_ACCEPT", "MAX_REFLECTIONS", "reading_pairs", "range_fim", "laplace_precision",
+           "laplace_factor", "reflective_drift", "numpy_reflective_drift", "reflective_verlet", "laplace_kernel"]
+
+#: the acceptance the HMC step size is tuned to
+TARGET_ACCEPT = 0.65
+#: a leapfrog step meeting more box walls than this is rejected (the reverse step meets as many: still exact)
+MAX_REFLECTIONS = 32
+
+#: the dense Laplace factors are offered up to this many free sensors
+MAX_FREE = 4096
+
+
+def reading_pairs(data):
+    """(i, j, counts) of every pair with uncensored readings, i < j, from a RangeData's neighbour tables
+    (each pair sits in both rows; ``w`` is the pair's count of readings)."""
+    nbr, w = np.asarray(data.nbr), np.asarray(data.w, float)
+    n = nbr.shape[0]
+    i = np.repeat(np.arange(n), nbr.shape[1])
+    j, c = nbr.reshape(-1), w.reshape(-1)
+    keep = (i < j) & (j < n) & (c > 0)
+    return i[keep], j[keep], c[keep]
+
+
+def range_fim(data, x, fixed, model):
+    """The Fisher information (sparse, 2F x 2F over the free nodes' (x, y), in node order) of the readings
+    at positions x (N, 2)."""
+    i, j, c = reading_pairs(data)
+    J, _ = metrics_sparse.sparse_fim(np.asarray(x, float), ~np.asarray(fixed, bool), i, j, c,
+                                     lambda d: metrics.fisher_information_range(d, model))
+    return J
+
+
+def _pair_blocks(x, i, j, d1, d2):
+    """2 x 2 Hessian blocks h (M, 2, 2) of -phi(|x_i - x_j|) for pair potentials with derivatives d1 = phi',
+    d2 = phi'' at the pairs' distances: h = -(phi'' u u^T + phi' / d (I - u u^T))."""
+    diff = x[i] - x[j]
+    d = np.maximum(np.linalg.norm(diff, axis=1), 1e-9)
+    u = diff / d[:, None]
+    uu = u[:, :, None] * u[:, None, :]
+    return -(d2[:, None, None] * uu + (d1 / d)[:, None, None] * (np.eye(2) - uu))
+
+
+def _potential_derivatives(model, data, x):
+    """(i, j, phi', phi'') of every uncensored and (separately) censored pair slot, i < j, at positions x, from
+    the model's own pair potentials (``models.range``), each pair once."""
+    import jax
+
+    from ..models.range import censored_potential, pair_potential
+
+    out = []
+    n = x.shape[0]
+    for nbr, stats, fn in (
+            (data.nbr, (data.w, data.rbar, data.q, data.lsum, data.neg),
+             lambda d, w, rb, q, ls, ng: pair_potential(model, d, w, rb, q, ls, ng, data.max_range, data.neg_width,
+                                                        True)),
+            (data.cnbr, (data.ccount,), lambda d, c: censored_potential(model, d, c))):
+        nbr = np.asarray(nbr)
+        i = np.repeat(np.arange(n), nbr.shape[1])
+        j = nbr.reshape(-1)
+        st = [np.asarray(a, np.float64).reshape(-1) for a in stats]
+        keep = (i < j) & (j < n) & (st[0] > 0)
+        i, j, st = i[keep], j[keep], [a[keep] for a in st]
+        d = np.linalg.norm(x[i] - x[j], axis=1)
+        with jax.enable_x64(True):
+            g = jax.vmap(jax.grad(fn))
+            h = jax.vmap(jax.grad(jax.grad(fn)))
+            out.append((i, j, np.asarray(g(d, *st)), np.asarray(h(d, *st))))
+    return out
+
+
+def _assemble(blocks_list, n, free):
+    """Dense (2F, 2F) matrix over the free coordinates from pair blocks [(i, j, h (M, 2, 2))]."""
+    pos = -np.ones(n, np.int64)
+    pos[free] = np.arange(free.size)
+    H = np.zeros((2 * free.size, 2 * free.size))
+    for i, j, h in blocks_list:
+        for a, b, sign in ((i, i, 1.0), (j, j, 1.0), (i, j, -1.0), (j, i, -1.0)):
+            ok = (pos[a] >= 0) & (pos[b] >= 0)
+            r = 2 * pos[a[ok]][:, None, None] + np.arange(2)[None, :, None]
+            c = 2 * pos[b[ok]][:, None, None] + np.arange(2)[None, None, :]
+            np.add.at(H, (np.broadcast_to(r, h[ok].shape), np.broadcast_to(c, h[ok].shape)), sign * h[ok])
+    return 0.5 * (H + H.T)
+
+
+def laplace_precision(data, x, fixed, model):
+    """(precision (2F, 2F) dense over the free coordinates, Cholesky factor L, which) at positions x (N, 2):
+    the exact Hessian of the negative log density without its box priors (every pair potential's
+    phi'' u u^T + phi'/d (I - u u^T), the censored readings' and negative information's included) when it is
+    positive definite there ("hessian"); else the Fisher information of the uncensored readings plus the
+    censored readings' Hessian, positive semi-definite term by term ("fisher"); ValueError when that is
+    singular too."""
+    fixed = np.asarray(fixed, bool)
+    free = np.flatnonzero(~fixed)
+    n = fixed.size
+    (i, j, g1, g2), (ci, cj, c1, c2) = _potential_derivatives(model, data, x)
+    cens = (ci, cj, _pair_blocks(x, ci, cj, c1, c2))
+    H = _assemble([(i, j, _pair_blocks(x, i, j, g1, g2)), cens], n, free)
+    try:
+        return H, np.linalg.cholesky(H), "hessian"
+    except np.linalg.LinAlgError:
+        pass
+    J = range_fim(data, x, fixed, model).toarray() + _assemble([cens], n, free)
+    J = 0.5 * (J + J.T)
+    try:
+        return J, np.linalg.cholesky(J), "fisher"
+    except np.linalg.LinAlgError:
+        dead = [int(free[k // 2]) for k in np.flatnonzero(np.diag(J) <= 0)[::2]]
+        raise ValueError("laplace moves: the Fisher information of the readings at the MAP point is singular "
+                         + (f"(nodes {dead[:10]} have no reading)" if dead else
+                            "(some direction is pinned by no reading: a sensor with one partner, or a part of "
+                            "the network joined to the rest by fewer than 3 readings)")
+                         + "; set laplace_moves: 0") from None
+
+
+def laplace_factor(data, x, fixed, model, max_free: int = MAX_FREE):
+    """(S (2N, 2F), which) for :func:`laplace_kernel` on positions (N, 2, chains): ``S S^T`` the Laplace covariance
+    H^-1 of the F free sensors' coordinates (H of :func:`laplace_precision` at x (N, 2), ``which`` its kind), zero
+    rows for the fixed nodes.  Raises ValueError above ``max_free`` free sensors or when no positive definite
+    precision is found."""
+    fixed = np.asarray(fixed, bool)
+    x = np.asarray(x, float)
+    n = fixed.size
+    if x.shape != (n, 2) or not np.all(np.isfinite(x)):
+        raise ValueError(f"laplace_factor: the point must be finite of shape ({n}, 2), got {x.shape}")
+    free = np.flatnonzero(~fixed)
+    if free.size == 0:
+        raise ValueError("laplace_factor: no free sensor")
+    if free.size > max_free:
+        raise ValueError(f"laplace moves: {free.size} free sensors; the dense Laplace factor is offered up to "
+                         f"{max_free} ({(2 * free.size) ** 2 * 4 / 2 ** 30:.1f} GiB here); set laplace_moves: 0")
+    _, L, which = laplace_precision(data, x, fixed, model)
+    S_f = scipy.linalg.solve_triangular(L.T, np.eye(L.shape[0]), lower=False)  # L^-T
+    rows = (2 * free[:, None] + np.arange(2)).reshape(-1)  # free coordinate k -> flat position row
+    S = np.zeros((2 * n, S_f.shape[1]))
+    S[rows] = S_f
+    return S, which
+
+
+def _hit_times(y, v, lo, hi):
+    """Time until each coordinate y + t v meets its wall (inf when it moves along no wall)."""
+    with np.errstate(divide="ignore", invalid="ignore") if isinstance(y, np.ndarray) else _nullctx():
+        xp = np if isinstance(y, np.ndarray) else jnp
+        t = xp.where(v > 0, (hi - y) / xp.where(v > 0, v, 1.0), xp.where(v < 0, (lo - y) / xp.where(v < 0, v, 1.0),
+                                                                          xp.inf))
+    return xp.maximum(t, 0.0)
+
+
+class _nullctx:
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *a):
+        return False
+
+
+def reflective_drift(S, y0, lo, hi, delta, p, tau, max_reflections: int = MAX_REFLECTIONS):
+    """The position half of a leapfrog step in ``delta`` (F,) with momentum p (F,) over time ``tau``, the
+    coordinates ``y = y0 + S delta`` (2N,) kept in their box [lo, hi] by reflection: at the first wall a
+    straight path meets, p is mirrored in that wall's plane (normal ``S[k]`` in delta-space) and the rest of the
+    time runs on.  Returns (delta, p, ok): ok False after ``max_reflections`` (the step is then rejected)."""
+    def cond(c):
+        return (c[2] > 0) & (c[3] < max_reflections)
+
+    def body(c):
+        d, q, left, n = c
+        t = _hit_times(y0 + S @ d, S @ q, lo, hi)
+        k = jnp.argmin(t)
+        hit = t[k] < left
+        go = jnp.where(hit, t[k], left)
+        d = d + go * q
+        a = S[k]
+        q = jnp.where(hit, q - 2.0 * (a @ q) / jnp.maximum(a @ a, 1e-30) * a, q)
+        return d, q, jnp.where(hit, left - go, 0.0), n + hit.astype(jnp.int32)
+
+    d, q, left, n = jax.lax.while_loop(cond, body, (delta, p, jnp.asarray(tau, delta.dtype), jnp.zeros((), jnp.int32)))
+    return d, q, left <= 0
+
+
+def numpy_reflective_drift(S, y0, lo, hi, delta, p, tau, max_reflections: int = MAX_REFLECTIONS):
+    """Plain NumPy reference of :func:`reflective_drift` (float64, a Python loop)."""
+    d, q, left = np.array(delta, float), np.array(p, float), float(tau)
+    for _ in range(max_reflections):
+        t = _hit_times(y0 + S @ d, S @ q, lo, hi)
+        k = int(np.argmin(t))
+        if t[k] >= left:
+            return d + left * q, q, True
+        d = d + t[k] * q
+        a = S[k]
+        q = q - 2.0 * (a @ q) / (a @ a) * a
+        left -= t[k]
+    return d, q, False
+
+
+def reflective_verlet(S, y0, lo, hi, max_reflections: int = MAX_REFLECTIONS):
+    """A blackjax integrator factory (``integrator(logdensity_fn, kinetic_energy_fn) -> one_step``): velocity
+    Verlet with :func:`reflective_drift` as its position update, identity mass matrix in delta.  A step that
+    runs out of reflections gets log density -inf (rejected)."""
+    from blackjax.mcmc.integrators import IntegratorState
+
+    def factory(logdensity_fn, kinetic_energy_fn):
+        del kinetic_energy_fn  # identity mass matrix: the velocity is the momentum
+        value_and_grad = jax.value_and_grad(logdensity_fn)
+
+        def one_step(state, step_size):
+            p = state.momentum + 0.5 * step_size * state.logdensity_grad
+            d, p, ok = reflective_drift(S, y0, lo, hi, state.position, p, step_size, max_reflections)
+            logd, g = value_and_grad(d)
+            p = p + 0.5 * step_size * g
+            return IntegratorState(d, p, jnp.where(ok, logd, -jnp.inf), g)
+
+        return one_step
+
+    return factory
+
+
+def laplace_kernel(model, data, S, n_moves: int, n_steps: int = 8, active=None, terms=(True, True)):
+    """``kernel(key, state, step_size) -> (state, MoveInfo)``: ``n_moves`` HMC moves (``n_steps`` leapfrog steps
+    each) of every particle of positions (N, 2, P), one chain per particle, in the whitened displacement
+    ``delta`` of ``x = x_now + S delta`` (S (2N, F) of :func:`laplace_factor`), identity mass matrix there,
+    trajectories reflected at the box walls (:func:`reflective_verlet`).
+    MoveInfo: one row, accepted and proposed per particle (a divergent trajectory is a rejected one)."""
+    import blackjax
+
+    n = data.nbr.shape[0]
+    F = S.shape[1]
+    lo, hi = data.lower.reshape(-1), data.upper.reshape(-1)
+
+    def kernel(key, state, step_size):
+        def one_move(st, k):
+            x = st.position
+            P = x.shape[-1]
+
+            def chain(kk, xc):  # xc (N, 2): one particle
+                def logd(delta):
+                    return logdensity(model, data, (xc + (S @ delta).reshape(n, 2))[..., None], active, terms)[0]
+
+                y0 = xc.reshape(-1)
+                hmc = blackjax.hmc(logd, step_size=step_size, inverse_mass_matrix=jnp.ones(F, x.dtype),
+                                   num_integration_steps=n_steps, integrator=reflective_verlet(S, y0, lo, hi))
+                s0 = hmc.init(jnp.zeros(F, x.dtype))
+                s1, info = hmc.step(kk, s0)
+                return xc + (S @ s1.position).reshape(n, 2), s1.logdensity - s0.logdensity, info.is_accepted
+
+            x1, gain, acc = jax.vmap(chain, in_axes=(0, 2), out_axes=(2, 0, 0))(jax.random.split(k, P), x)
+            x = jnp.where(acc[None, None, :], x1, x)  # rejected: the old position bit for bit
+            logd = st.logdensity + jnp.where(acc, gain, 0.0)
+            return SingleSiteState(x, logd), acc.astype(jnp.int32)
+
+        state, acc = jax.lax.scan(one_move, state, jax.random.split(key, n_moves))
+        nm = jnp.full(acc.shape[1:], n_moves, jnp.int32)
+        return state, MoveInfo(acc.sum(0)[None], nm[None], nm[None])
+
+    return kernel
