@@ -32,9 +32,9 @@ from .. import metrics
 from .. import metrics_sparse
 from ..mcmc.moves import MoveInfo
 from ..mcmc.single_site import SingleSiteState
-from ..models.range import logdensity
+from ..models.range import _EPS_D, logdensity
 
-__all__ = ["MAX_FREE", "TARGET_ACCEPT", "MAX_REFLECTIONS", "reading_pairs", "range_fim", "laplace_precision",
+__all__ = ["MAX_FREE", "TARGET_ACCEPT", "MAX_REFLECTIONS", "reading_pairs", "range_fim", "pair_hessian", "laplace_precision",
            "laplace_factor", "reflective_drift", "numpy_reflective_drift", "reflective_verlet", "laplace_kernel"]
 
 #: the acceptance the HMC step size is tuned to
@@ -70,8 +70,8 @@ def _pair_blocks(x, i, j, d1, d2):
     """2 x 2 Hessian blocks h (M, 2, 2) of -phi(|x_i - x_j|) for pair potentials with derivatives d1 = phi',
     d2 = phi'' at the pairs' distances: h = -(phi'' u u^T + phi' / d (I - u u^T))."""
     diff = x[i] - x[j]
-    d = np.maximum(np.linalg.norm(diff, axis=1), 1e-9)
-    u = diff / d[:, None]
+    d = np.sqrt(np.sum(diff * diff, axis=1) + _EPS_D ** 2)  # the model's smoothed distance
+    u = diff / d[:, None]  # its gradient (|u| < 1), and (I - u u^T) / d its Hessian
     uu = u[:, :, None] * u[:, None, :]
     return -(d2[:, None, None] * uu + (d1 / d)[:, None, None] * (np.eye(2) - uu))
 
@@ -96,7 +96,7 @@ def _potential_derivatives(model, data, x):
         st = [np.asarray(a, np.float64).reshape(-1) for a in stats]
         keep = (i < j) & (j < n) & (st[0] > 0)
         i, j, st = i[keep], j[keep], [a[keep] for a in st]
-        d = np.linalg.norm(x[i] - x[j], axis=1)
+        d = np.sqrt(np.sum((x[i] - x[j]) ** 2, axis=1) + _EPS_D ** 2)
         with jax.enable_x64(True):
             g = jax.vmap(jax.grad(fn))
             h = jax.vmap(jax.grad(jax.grad(fn)))
@@ -118,6 +118,22 @@ def _assemble(blocks_list, n, free):
     return 0.5 * (H + H.T)
 
 
+def _hessian(data, x, fixed, model):
+    fixed = np.asarray(fixed, bool)
+    x = np.asarray(x, float)
+    free = np.flatnonzero(~fixed)
+    (i, j, g1, g2), (ci, cj, c1, c2) = _potential_derivatives(model, data, x)
+    cens = (ci, cj, _pair_blocks(x, ci, cj, c1, c2))
+    return _assemble([(i, j, _pair_blocks(x, i, j, g1, g2)), cens], fixed.size, free), cens
+
+
+def pair_hessian(data, x, fixed, model):
+    """The exact Hessian (dense, 2F x 2F over the free nodes' (x, y), node order) of the negative log density at
+    positions x (N, 2), box priors aside: what ``jax.hessian`` of ``-models.range.logdensity`` gives inside the
+    boxes, in O(readings) from each pair potential's first two derivatives."""
+    return _hessian(data, x, fixed, model)[0]
+
+
 def laplace_precision(data, x, fixed, model):
     """(precision (2F, 2F) dense over the free coordinates, Cholesky factor L, which) at positions x (N, 2):
     the exact Hessian of the negative log density without its box priors (every pair potential's
@@ -127,15 +143,12 @@ def laplace_precision(data, x, fixed, model):
     singular too."""
     fixed = np.asarray(fixed, bool)
     free = np.flatnonzero(~fixed)
-    n = fixed.size
-    (i, j, g1, g2), (ci, cj, c1, c2) = _potential_derivatives(model, data, x)
-    cens = (ci, cj, _pair_blocks(x, ci, cj, c1, c2))
-    H = _assemble([(i, j, _pair_blocks(x, i, j, g1, g2)), cens], n, free)
+    H, cens = _hessian(data, x, fixed, model)
     try:
         return H, np.linalg.cholesky(H), "hessian"
     except np.linalg.LinAlgError:
         pass
-    J = range_fim(data, x, fixed, model).toarray() + _assemble([cens], n, free)
+    J = range_fim(data, x, fixed, model).toarray() + _assemble([cens], fixed.size, free)
     J = 0.5 * (J + J.T)
     try:
         return J, np.linalg.cholesky(J), "fisher"
