@@ -94,7 +94,7 @@ def _potential_derivatives(model, data, x):
         i = np.repeat(np.arange(n), nbr.shape[1])
         j = nbr.reshape(-1)
         st = [np.asarray(a, np.float64).reshape(-1) for a in stats]
-        keep = (i < j) & (j < n) & (st[0] > 0)
+        keep = (i < j) & (j < n) & ((st[0] > 0) | (st[-1] > 0))  # readings, or (w, ..., neg) negative information
         i, j, st = i[keep], j[keep], [a[keep] for a in st]
         d = np.sqrt(np.sum((x[i] - x[j]) ** 2, axis=1) + _EPS_D ** 2)
         with jax.enable_x64(True):
