@@ -153,7 +153,7 @@ def laplace_precision(data, x, fixed, model):
     try:
         return J, np.linalg.cholesky(J), "fisher"
     except np.linalg.LinAlgError:
-        dead = [int(free[k // 2]) for k in np.flatnonzero(np.diag(J) <= 0)[::2]]
+        dead = sorted({int(free[k // 2]) for k in np.flatnonzero(np.diag(J) <= 0)})
         raise ValueError("laplace moves: the Fisher information of the readings at the MAP point is singular "
                          + (f"(nodes {dead[:10]} have no reading)" if dead else
                             "(some direction is pinned by no reading: a sensor with one partner, or a part of "
@@ -186,20 +186,11 @@ def laplace_factor(data, x, fixed, model, max_free: int = MAX_FREE):
 
 
 def _hit_times(y, v, lo, hi):
-    """Time until each coordinate y + t v meets its wall (inf when it moves along no wall)."""
-    with np.errstate(divide="ignore", invalid="ignore") if isinstance(y, np.ndarray) else _nullctx():
-        xp = np if isinstance(y, np.ndarray) else jnp
-        t = xp.where(v > 0, (hi - y) / xp.where(v > 0, v, 1.0), xp.where(v < 0, (lo - y) / xp.where(v < 0, v, 1.0),
-                                                                          xp.inf))
+    """Time until each coordinate y + t v meets its wall (inf when it moves along no wall); NumPy or JAX."""
+    xp = np if isinstance(y, np.ndarray) else jnp
+    up, down = v > 0, v < 0  # the divisions below never see a zero
+    t = xp.where(up, (hi - y) / xp.where(up, v, 1.0), xp.where(down, (lo - y) / xp.where(down, v, 1.0), xp.inf))
     return xp.maximum(t, 0.0)
-
-
-class _nullctx:
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *a):
-        return False
 
 
 def reflective_drift(S, y0, lo, hi, delta, p, tau, max_reflections: int = MAX_REFLECTIONS):
