@@ -231,8 +231,7 @@ def _stage(model, terms, order, p_rotate, p_reflect, p_trilat, sweep_kind, patch
             return a + b.accepted[0], p + b.proposed[0]
 
         draw_counts = all_counts
-    if lap_moves > 0:  # the Laplace move's own acceptance target (its scale is the last)
-        target = np.append(np.full(pos.shape[0], target), TARGET_ACCEPT)
+        target = np.append(np.full(pos.shape[0], target), TARGET_ACCEPT)  # the Laplace move's own target
     tuning = runner.Tuning(scale_adaptation(target=target, alpha=rate, delta=0.05), n_tune_windows, window, counts)
     res = runner.run(kernel, key, algo.init(pos), scales, n_draws=n_draws, thin=thin, burn_in=n_rest,
                      tuning=tuning, counts=counts, extract=lambda st: (st.position, runner.mean_logdensity(st)),

@@ -46,15 +46,22 @@ MAX_REFLECTIONS = 32
 MAX_FREE = 4096
 
 
-def reading_pairs(data):
-    """(i, j, counts) of every pair with uncensored readings, i < j, from a RangeData's neighbour tables
-    (each pair sits in both rows; ``w`` is the pair's count of readings)."""
-    nbr, w = np.asarray(data.nbr), np.asarray(data.w, float)
+def _slot_pairs(nbr, *tables):
+    """(i, j, [table values]) of the neighbour-table slots (i, nbr[i, k]) with i < j, i.e. each pair once (it
+    sits in both rows), padding slots (j = i) dropped; the (N, K) tables flattened alike, float64."""
+    nbr = np.asarray(nbr)
     n = nbr.shape[0]
     i = np.repeat(np.arange(n), nbr.shape[1])
-    j, c = nbr.reshape(-1), w.reshape(-1)
-    keep = (i < j) & (j < n) & (c > 0)
-    return i[keep], j[keep], c[keep]
+    j = nbr.reshape(-1)
+    keep = (i < j) & (j < n)
+    return i[keep], j[keep], [np.asarray(t, np.float64).reshape(-1)[keep] for t in tables]
+
+
+def reading_pairs(data):
+    """(i, j, counts) of every pair with uncensored readings, i < j, from a RangeData's neighbour tables
+    (``w`` is the pair's count of readings)."""
+    i, j, (c,) = _slot_pairs(data.nbr, data.w)
+    return i[c > 0], j[c > 0], c[c > 0]
 
 
 def range_fim(data, x, fixed, model):
@@ -84,17 +91,13 @@ def _potential_derivatives(model, data, x):
     from ..models.range import censored_potential, pair_potential
 
     out = []
-    n = x.shape[0]
     for nbr, stats, fn in (
             (data.nbr, (data.w, data.rbar, data.q, data.lsum, data.neg),
              lambda d, w, rb, q, ls, ng: pair_potential(model, d, w, rb, q, ls, ng, data.max_range, data.neg_width,
                                                         True)),
             (data.cnbr, (data.ccount,), lambda d, c: censored_potential(model, d, c))):
-        nbr = np.asarray(nbr)
-        i = np.repeat(np.arange(n), nbr.shape[1])
-        j = nbr.reshape(-1)
-        st = [np.asarray(a, np.float64).reshape(-1) for a in stats]
-        keep = (i < j) & (j < n) & ((st[0] > 0) | (st[-1] > 0))  # readings, or (w, ..., neg) negative information
+        i, j, st = _slot_pairs(nbr, *stats)
+        keep = (st[0] > 0) | (st[-1] > 0)  # readings, or (w, ..., neg) negative information
         i, j, st = i[keep], j[keep], [a[keep] for a in st]
         d = np.sqrt(np.sum((x[i] - x[j]) ** 2, axis=1) + _EPS_D ** 2)
         with jax.enable_x64(True):
