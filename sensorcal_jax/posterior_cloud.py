@@ -61,12 +61,10 @@ class PosteriorCloud(CloudMoments):
         return (f"PosteriorCloud({self.var}: {n} nodes ({int(self.fixed.sum())} fixed), {c} chains x {d} draws"
                 f"{', truth known' if self.truth is not None else ''})")
 
-
     @property
     def free(self) -> list:
         """Labels of the nodes that are sampled (not beacons)."""
         return [lab for lab, f in zip(self.labels, self.fixed) if not f]
-
 
     def summary(self) -> dict:
         return self._summary

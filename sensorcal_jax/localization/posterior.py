@@ -39,8 +39,7 @@ class RangePosterior(metrics.CloudMoments):
              f"{self.runtime_s:.1f} s")
         return s + (f", {len(self.unconnected)} unconnected" if self.unconnected else "") + ")"
 
-    # -- basic statistics -------------------------------------------------------
-
+    # -- basic statistics (n_nodes, flat_samples, mean, cov: metrics.CloudMoments) ---------
 
     def crlb(self) -> dict | None:
         """``metrics.crlb`` of the truth from the counted readings as COO (no N x N array; the dense reference
