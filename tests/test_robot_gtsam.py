@@ -3,7 +3,6 @@
 Noiseless logs are recovered exactly; on a noisy log GTSAM's optimum and landmark marginals agree with a
 scipy.optimize.least_squares solve of the same factors written in NumPy (the reference); the real MRCLAM
 data is a slow test."""
-import os
 
 import jax
 import numpy as np
@@ -18,7 +17,7 @@ from sensorcal_jax.models import robot as M
 gtsam = pytest.importorskip("gtsam")
 from sensorcal_jax.localization.gtsam_ml import build_graph, gtsam_batch_ml  # noqa: E402
 
-MRCLAM = "/work/shared/data/mrclam/MRCLAM_Dataset1"
+from mrclam_data import MRCLAM, needs_mrclam  # noqa: E402
 
 
 # ---------------------------------------------------------------- NumPy Pose2 algebra (the reference)
@@ -210,12 +209,13 @@ def test_bad_input():
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(not os.path.isdir(MRCLAM), reason="MRCLAM Dataset 1 not present")
+@needs_mrclam
 def test_mrclam_robot1_first_300_sightings():
     """Robot 1's first 300 landmark sightings: the data README reports an aligned landmark RMSE of about
     0.12 m for a GTSAM batch solve (ground truth with landmarks 11 and 17 swapped, as load_mrclam does)."""
-    mrclam = pytest.importorskip("sensorcal_jax.io.mrclam")
-    log = mrclam.load_mrclam(MRCLAM, robot=1, max_sightings=300)
+    from sensorcal_jax.io.mrclam import load_mrclam  # our own module: an import error is a failure, not a skip
+
+    log = load_mrclam(MRCLAM, robot=1, max_sightings=300)
     assert log.truth_frame == "other" and log.noise is not None
     r = gtsam_batch_ml(log)
     rmse = aligned_rmse(r.sensor_mean, log.truth_sensors[:, :2])

@@ -2,7 +2,6 @@
 (sensorcal_jax.io.mrclam) on the real data in /work/shared (skipped when it is not there)."""
 import math
 import shutil
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,8 +12,8 @@ from sensorcal_jax.io.robot_files import load_robot_folder, save_robot_folder
 from sensorcal_jax.models.robot import NoiseModel
 from sensorcal_jax.sim.robot import simulate_robot
 
-MRCLAM = Path(__file__).resolve().parents[2] / "shared" / "data" / "mrclam" / "MRCLAM_Dataset1"
-needs_data = pytest.mark.skipif(not MRCLAM.is_dir(), reason=f"MRCLAM data not found at {MRCLAM}")
+from mrclam_data import MRCLAM, needs_mrclam as needs_data
+
 FIELDS = ("odometry", "step", "sensor", "z", "truth_sensors", "truth_poses")
 ROBOT_BARCODES = {5, 14, 41, 32, 23}
 

@@ -1,6 +1,5 @@
 """experiments.robot_oracle: residuals with the sensors pinned at the truth (needs GTSAM)."""
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -10,7 +9,7 @@ pytest.importorskip("gtsam")
 from experiments import robot_oracle  # noqa: E402
 from sensorcal_jax.sim.robot import simulate_robot  # noqa: E402
 
-MRCLAM = Path(__file__).resolve().parents[2] / "shared" / "data" / "mrclam" / "MRCLAM_Dataset1"
+from mrclam_data import MRCLAM, needs_mrclam  # noqa: E402
 
 
 @pytest.mark.parametrize("seed", [1, 2, 3])
@@ -30,9 +29,8 @@ def test_white_noise_simulation_passes_the_oracle_check(seed):
     assert r["gtsam_gls_chi2"] >= 0 and r["chi2_dof"] == 2 * log.n_sensors - 3
 
 
+@needs_mrclam
 def test_cli_on_mrclam_writes_json_and_refuses_bad_chunk(tmp_path, capsys):
-    if not MRCLAM.is_dir():
-        pytest.skip("MRCLAM data not beside the repository")
     cfg = tmp_path / "c.yaml"
     cfg.write_text(f"data:\n  mrclam: {{path: {MRCLAM}, robot: 3, max_sightings: 150}}\n")
     assert robot_oracle.main([str(cfg), "--out", str(tmp_path / "o")]) == 0
