@@ -3,20 +3,21 @@
 Each returns a ``Sampler``: its sampling phase as a generator (one interleaved
 segment per ``next``) and ``finish()``, its results once the phase has run.
 """
+
 from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from types import SimpleNamespace
-from typing import Callable, Iterator
 
 import numpy as np
-
 
 # ---------------------------------------------------------------------------
 # helpers
 # ---------------------------------------------------------------------------
+
 
 def _compile(fn, *args):
     """AOT-compile ``jax.jit(fn)`` for these arguments; returns (compiled, seconds)."""
@@ -106,6 +107,7 @@ def _phase(n_chunks, K, state, chunk, rec):
 # the posterior
 # ---------------------------------------------------------------------------
 
+
 def posterior(seed, cfg, log) -> SimpleNamespace:
     """The Fig. 6.3 network, its box-free density, the common starting points and the samplers' keys."""
     import jax
@@ -118,8 +120,9 @@ def posterior(seed, cfg, log) -> SimpleNamespace:
     from sensorcal_jax.sim.range_network import simulate_range_network
 
     C = cfg["n_chains"]
-    prob = validate_range_data(simulate_range_network(seed, n_sensors=40, n_beacons=4, sensing_range=None,
-                                                      directional=True))
+    prob = validate_range_data(
+        simulate_range_network(seed, n_sensors=40, n_beacons=4, sensing_range=None, directional=True)
+    )
     settings = PSLPSettings()
     pp = prepare_problem(prob, settings)
     free = np.flatnonzero(~pp.fixed)
@@ -127,8 +130,7 @@ def posterior(seed, cfg, log) -> SimpleNamespace:
     # the density every compared sampler uses: the free nodes' box widened to [-1e4, 1e4] (box removed)
     lo_w = np.where(pp.fixed[:, None], pp.lower, -1e4)
     hi_w = np.where(pp.fixed[:, None], pp.upper, 1e4)
-    data = build_range_data(prob.ranges, pp.fixed, lo_w, hi_w, directional=prob.directional,
-                            coord_mask=pp.coord_mask)
+    data = build_range_data(prob.ranges, pp.fixed, lo_w, hi_w, directional=prob.directional, coord_mask=pp.coord_mask)
     # common starting points: truth + N(0, init_noise^2) per sensor coordinate
     rng = np.random.default_rng(seed + 1)
     X0 = np.repeat(truth[None], C, axis=0)  # (C, N, 2)
@@ -137,15 +139,41 @@ def posterior(seed, cfg, log) -> SimpleNamespace:
     k_a, k_ring, k_rmh, k_nuts = jax.random.split(jax.random.key(seed), 4)
     adapt = scale_adaptation(target=settings.target_accept, alpha=settings.adapt_rate, delta=0.05)
     P = SimpleNamespace(
-        cfg=cfg, seed=seed, C=C, K=cfg["segments"], B=cfg["tune_window_sweeps"], prob=prob, pp=pp,
-        settings=settings, model=MeasurementModel("gaussian_sqrt"), data=data, data_box=pp.data,
-        terms=data_terms(pp.data), n=prob.n_nodes, free=free, nf=free.size, dim=2 * free.size, truth=truth,
-        truth_free=truth[free], width=float(np.max(prob.area[1] - prob.area[0])), lo_w=lo_w, hi_w=hi_w,
-        X0=X0, z0=X0[:, free].reshape(C, 2 * free.size), sites=jnp.asarray(free, jnp.int32),
-        k_a=k_a, k_ring=k_ring, k_rmh=k_rmh, k_nuts=k_nuts, adapt=adapt, adapt_update=jax.jit(adapt.update),
+        cfg=cfg,
+        seed=seed,
+        C=C,
+        K=cfg["segments"],
+        B=cfg["tune_window_sweeps"],
+        prob=prob,
+        pp=pp,
+        settings=settings,
+        model=MeasurementModel("gaussian_sqrt"),
+        data=data,
+        data_box=pp.data,
+        terms=data_terms(pp.data),
+        n=prob.n_nodes,
+        free=free,
+        nf=free.size,
+        dim=2 * free.size,
+        truth=truth,
+        truth_free=truth[free],
+        width=float(np.max(prob.area[1] - prob.area[0])),
+        lo_w=lo_w,
+        hi_w=hi_w,
+        X0=X0,
+        z0=X0[:, free].reshape(C, 2 * free.size),
+        sites=jnp.asarray(free, jnp.int32),
+        k_a=k_a,
+        k_ring=k_ring,
+        k_rmh=k_rmh,
+        k_nuts=k_nuts,
+        adapt=adapt,
+        adapt_update=jax.jit(adapt.update),
     )
-    log(f"posterior: N={P.n} nodes ({P.nf} free), {int(np.sum(observation_weights(prob.ranges, True)))} readings, "
-        f"terms(censored, negative)={P.terms}, chains={C}, mode={cfg['mode']}")
+    log(
+        f"posterior: N={P.n} nodes ({P.nf} free), {int(np.sum(observation_weights(prob.ranges, True)))} readings, "
+        f"terms(censored, negative)={P.terms}, chains={C}, mode={cfg['mode']}"
+    )
     return P
 
 
@@ -167,6 +195,7 @@ def logdens_fn(P):
 # (a) ours: single-site kernel, chains in the trailing axis
 # ---------------------------------------------------------------------------
 
+
 def _ours_block(P, proposal, dat):
     """One compiled-to-be block of B sweeps (recording every sweep); tuning, burn-in and sampling call it."""
     import jax
@@ -175,8 +204,9 @@ def _ours_block(P, proposal, dat):
     from sensorcal_jax.mcmc.single_site import build_sweep
     from sensorcal_jax.models.range import local_delta
 
-    sweep = build_sweep(lambda x, i, new: local_delta(P.model, dat, x, i, new, None, P.terms),
-                        order=P.cfg["order"], proposal=proposal)
+    sweep = build_sweep(
+        lambda x, i, new: local_delta(P.model, dat, x, i, new, None, P.terms), order=P.cfg["order"], proposal=proposal
+    )
 
     def block(key, st, scales):
         def body(carry, k):
@@ -198,11 +228,23 @@ def ours_variants(P):
     from sensorcal_jax.localization.proposals import ring_proposal
     from sensorcal_jax.mcmc.single_site import gaussian_site_proposal
 
-    v = [("ours_rw", gaussian_site_proposal, P.data, P.k_a, "Gaussian random walk"),
-         ("ours_ring", ring_proposal(P.data, None, 0.1, 0.1, 0.1, P.model), P.data, P.k_ring,
-          "ring mixture (p_rot=p_ref=p_tri=0.1, the PSLP default)"),
-         ("ours_rw_box", gaussian_site_proposal, P.data_box, jax.random.fold_in(P.k_a, 7),
-          "Gaussian random walk, library box prior [0, area]^2 (reference, different posterior)")]
+    v = [
+        ("ours_rw", gaussian_site_proposal, P.data, P.k_a, "Gaussian random walk"),
+        (
+            "ours_ring",
+            ring_proposal(P.data, None, 0.1, 0.1, 0.1, P.model),
+            P.data,
+            P.k_ring,
+            "ring mixture (p_rot=p_ref=p_tri=0.1, the PSLP default)",
+        ),
+        (
+            "ours_rw_box",
+            gaussian_site_proposal,
+            P.data_box,
+            jax.random.fold_in(P.k_a, 7),
+            "Gaussian random walk, library box prior [0, area]^2 (reference, different posterior)",
+        ),
+    ]
     return v if P.cfg["box_variant"] else v[:2]
 
 
@@ -232,7 +274,7 @@ def ours(P, name, proposal, dat, key, label, log) -> Sampler:
     jax.block_until_ready(st)
     t_tune = time.perf_counter() - t0
     log(f"{name}: compiled in {t_c:.1f}s, tuned + burned in {t_tune:.2f}s")
-    samp_keys = keys[n_tune + n_burn:]
+    samp_keys = keys[n_tune + n_burn :]
     rec = dict(block_c=block_c, st=st, scales=scales)
 
     def chunk(w, s):
@@ -245,19 +287,30 @@ def ours(P, name, proposal, dat, key, label, log) -> Sampler:
         draws = np.concatenate([np.asarray(d) for _, _, d in rec["outs"]])  # (D, nf, 2, C)
         cdk = np.transpose(draws, (3, 0, 1, 2)).reshape(P.C, draws.shape[0], P.dim)
         n_prop, sc = float(prop.sum()), np.asarray(scales)[P.free]
-        r = {"what": f"JAX single-site MH, {label}, {cfg['order']} scan, {P.C} chains in the trailing axis, "
-                     f"compiled blocks of {B} sweeps (lax.scan)",
-             "compile_s": t_c, "tune_s": t_tune, "tune_sweeps": (n_tune + n_burn) * B, **_timing(rec["chunk_times"]),
-             "sweeps": draws.shape[0], "proposals": n_prop}
-        r.update(proposals_per_s=n_prop / r["sample_s"], proposals_per_s_robust=n_prop / r["sample_s_robust"],
-                 acceptance=float(acc.sum() / max(n_prop, 1)),
-                 acceptance_per_move=[float(a) for a in acc.sum(-1) / np.maximum(prop.sum(-1), 1)],
-                 proposals_per_move=[float(p) for p in prop.sum(-1)],
-                 scales={"min": float(sc.min()), "median": float(np.median(sc)), "max": float(sc.max())})
+        r = {
+            "what": f"JAX single-site MH, {label}, {cfg['order']} scan, {P.C} chains in the trailing axis, "
+            f"compiled blocks of {B} sweeps (lax.scan)",
+            "compile_s": t_c,
+            "tune_s": t_tune,
+            "tune_sweeps": (n_tune + n_burn) * B,
+            **_timing(rec["chunk_times"]),
+            "sweeps": draws.shape[0],
+            "proposals": n_prop,
+        }
+        r.update(
+            proposals_per_s=n_prop / r["sample_s"],
+            proposals_per_s_robust=n_prop / r["sample_s_robust"],
+            acceptance=float(acc.sum() / max(n_prop, 1)),
+            acceptance_per_move=[float(a) for a in acc.sum(-1) / np.maximum(prop.sum(-1), 1)],
+            proposals_per_move=[float(p) for p in prop.sum(-1)],
+            scales={"min": float(sc.min()), "median": float(np.median(sc)), "max": float(sc.max())},
+        )
         _draw_stats(P, r, cdk)
         r["ess_per_sweep_min"] = r["min_ess"] / r["sweeps"]
-        log(f"{name}: sample {r['sample_s']:.2f}s ({r['sweeps']} sweeps), {r['proposals_per_s']:.3g} prop/s, "
-            f"min ESS {r['min_ess']:.0f} -> {r['min_ess_per_s']:.3g}/s, acc {r['acceptance']:.2f}")
+        log(
+            f"{name}: sample {r['sample_s']:.2f}s ({r['sweeps']} sweeps), {r['proposals_per_s']:.3g} prop/s, "
+            f"min ESS {r['min_ess']:.0f} -> {r['min_ess_per_s']:.3g}/s, acc {r['acceptance']:.2f}"
+        )
         return r
 
     return Sampler(name, _phase(n_samp, P.K, st, chunk, rec), finish, rec)
@@ -267,12 +320,22 @@ def ours(P, name, proposal, dat, key, label, log) -> Sampler:
 # (b) the plain NumPy reference kernel, one chain at a time, from ours' tuned states
 # ---------------------------------------------------------------------------
 
+
 def numpy_reference(P, name, src: Sampler, p_rot, p_ref, p_tri, seconds) -> Sampler:
     """Sweeps of every chain in turn until each segment's share of the time budget is spent."""
     from sensorcal_jax.localization.reference import NumpyRangeKernel
 
-    kern = NumpyRangeKernel(P.model, P.prob.ranges, P.lo_w, P.hi_w, directional=P.prob.directional,
-                            p_rotate=p_rot, p_reflect=p_ref, p_trilat=p_tri, coord_mask=P.pp.coord_mask)
+    kern = NumpyRangeKernel(
+        P.model,
+        P.prob.ranges,
+        P.lo_w,
+        P.hi_w,
+        directional=P.prob.directional,
+        p_rotate=p_rot,
+        p_reflect=p_ref,
+        p_trilat=p_tri,
+        coord_mask=P.pp.coord_mask,
+    )
     rec = dict(chunk_times=[], proposals=0, accepted=0)
 
     def phase():
@@ -298,11 +361,18 @@ def numpy_reference(P, name, src: Sampler, p_rot, p_ref, p_tri, seconds) -> Samp
 
     def finish():
         ct, n_prop = rec["chunk_times"], rec["proposals"]
-        r = {"what": f"NumPy NumpyRangeKernel.sweep ({'ring mixture' if p_rot else 'Gaussian random walk'}), one "
-                     f"chain at a time, looped over {P.C} chains, same posterior / scales as {src.name}",
-             **_timing(ct), "sweeps_per_chain": len(ct), "proposals": n_prop}
-        r.update(proposals_per_s=n_prop / r["sample_s"], proposals_per_s_robust=n_prop / r["sample_s_robust"],
-                 acceptance=rec["accepted"] / max(n_prop, 1))
+        r = {
+            "what": f"NumPy NumpyRangeKernel.sweep ({'ring mixture' if p_rot else 'Gaussian random walk'}), one "
+            f"chain at a time, looped over {P.C} chains, same posterior / scales as {src.name}",
+            **_timing(ct),
+            "sweeps_per_chain": len(ct),
+            "proposals": n_prop,
+        }
+        r.update(
+            proposals_per_s=n_prop / r["sample_s"],
+            proposals_per_s_robust=n_prop / r["sample_s_robust"],
+            acceptance=rec["accepted"] / max(n_prop, 1),
+        )
         return r
 
     return Sampler(name, phase(), finish, rec)
@@ -311,6 +381,7 @@ def numpy_reference(P, name, src: Sampler, p_rot, p_ref, p_tri, seconds) -> Samp
 # ---------------------------------------------------------------------------
 # (c) blackjax RMH on the joint 80-d density, chains vmapped
 # ---------------------------------------------------------------------------
+
 
 def _rmh_loop(chunk_c, states, sigma, keys, steps_per_chunk):
     """Chunks in turn from ``states``; returns the last states, acceptance per chain, draws (C, D, 80)."""
@@ -333,16 +404,28 @@ def _rmh_grid(P, chunk_c, states, base_sigma, sd_pilot, key, log):
     steps_per_chunk = cfg["rmh_chunk_draws"] * cfg["rmh_thin"]
     for f in cfg["rmh_grid"]:
         t0 = time.perf_counter()
-        _, acc, dr = _rmh_loop(chunk_c, states, f * base_sigma,
-                               list(jax.random.split(key, cfg["rmh_grid_steps"] // steps_per_chunk)), steps_per_chunk)
+        _, acc, dr = _rmh_loop(
+            chunk_c,
+            states,
+            f * base_sigma,
+            list(jax.random.split(key, cfg["rmh_grid_steps"] // steps_per_chunk)),
+            steps_per_chunk,
+        )
         ts = time.perf_counter() - t0
         # squared jump between consecutive (thinned) draws in posterior-sd units, averaged over coordinates;
         # the short runs are far shorter than RMH's autocorrelation time, so their ESS is noise, while the
         # jump distance is a stable proxy (for RWM every component diffuses at the same rate h * acc(h))
-        esjd = float(np.mean(np.diff(dr, axis=1) ** 2 / sd_pilot ** 2))
-        grid.append({"factor": f, "esjd_per_s": esjd * dr.shape[1] / ts,
-                     "min_ess_per_s_short_run": _ess_stats(dr, ts)["min_ess_per_s"],
-                     "acceptance": float(np.mean(acc)), "sample_s": ts, "steps": cfg["rmh_grid_steps"]})
+        esjd = float(np.mean(np.diff(dr, axis=1) ** 2 / sd_pilot**2))
+        grid.append(
+            {
+                "factor": f,
+                "esjd_per_s": esjd * dr.shape[1] / ts,
+                "min_ess_per_s_short_run": _ess_stats(dr, ts)["min_ess_per_s"],
+                "acceptance": float(np.mean(acc)),
+                "sample_s": ts,
+                "steps": cfg["rmh_grid_steps"],
+            }
+        )
         log(f"  rmh grid f={f}: acc {grid[-1]['acceptance']:.2f}, ESJD/s {grid[-1]['esjd_per_s']:.3g}")
     return grid
 
@@ -386,8 +469,9 @@ def rmh(P, src: Sampler, log) -> Sampler:
     states = jax.jit(jax.vmap(blackjax.normal_random_walk(logdens, base_sigma).init))(jnp.asarray(P.z0, jnp.float32))
     chunk_c, t_c = _compile(rmh_chunk, kb, states, base_sigma)
     t0 = time.perf_counter()
-    states, _, _ = _rmh_loop(chunk_c, states, base_sigma, list(jax.random.split(kb, cfg["rmh_burn"] // (RB * thin))),
-                             RB * thin)
+    states, _, _ = _rmh_loop(
+        chunk_c, states, base_sigma, list(jax.random.split(kb, cfg["rmh_burn"] // (RB * thin))), RB * thin
+    )
     t_burn = time.perf_counter() - t0
     grid = _rmh_grid(P, chunk_c, states, base_sigma, sd_pilot, kg, log)
     best = max(grid, key=lambda g: g["esjd_per_s"])
@@ -406,17 +490,31 @@ def rmh(P, src: Sampler, log) -> Sampler:
         steps = len(ct) * RB * thin
         acc = sum(np.asarray(a, np.float64) for a, _ in rec["outs"]) / steps
         dr = np.swapaxes(np.concatenate([np.asarray(d) for _, d in rec["outs"]]), 0, 1)  # (C, D, 80)
-        r = {"what": f"blackjax.normal_random_walk on the joint {P.dim}-d density, {C} chains vmapped, sigma = f * "
-                     f"2.38/sqrt({P.dim}) * posterior sd (pilot sd from {cfg['rmh_pilot_sweeps']} sweeps of "
-                     "ours_rw), f from a grid by expected squared jump distance per second",
-             "grid": grid, "factor": best["factor"], "tune_s": tune_s, "burn_steps": cfg["rmh_burn"],
-             "compile_s": t_c, **_timing(ct), "steps": steps, "thin": thin, "proposals": float(steps * C)}
-        r.update(proposals_per_s=steps * C / r["sample_s"], proposals_per_s_robust=steps * C / r["sample_s_robust"],
-                 proposal_unit=f"one joint {P.dim}-d move (vs one 2-d site move for the single-site kernels)",
-                 acceptance=float(np.mean(acc)))
+        r = {
+            "what": f"blackjax.normal_random_walk on the joint {P.dim}-d density, {C} chains vmapped, sigma = f * "
+            f"2.38/sqrt({P.dim}) * posterior sd (pilot sd from {cfg['rmh_pilot_sweeps']} sweeps of "
+            "ours_rw), f from a grid by expected squared jump distance per second",
+            "grid": grid,
+            "factor": best["factor"],
+            "tune_s": tune_s,
+            "burn_steps": cfg["rmh_burn"],
+            "compile_s": t_c,
+            **_timing(ct),
+            "steps": steps,
+            "thin": thin,
+            "proposals": float(steps * C),
+        }
+        r.update(
+            proposals_per_s=steps * C / r["sample_s"],
+            proposals_per_s_robust=steps * C / r["sample_s_robust"],
+            proposal_unit=f"one joint {P.dim}-d move (vs one 2-d site move for the single-site kernels)",
+            acceptance=float(np.mean(acc)),
+        )
         _draw_stats(P, r, dr)
-        log(f"blackjax_rmh: sample {r['sample_s']:.2f}s ({steps} steps), acc {r['acceptance']:.2f}, "
-            f"min ESS {r['min_ess']:.0f} -> {r['min_ess_per_s']:.3g}/s")
+        log(
+            f"blackjax_rmh: sample {r['sample_s']:.2f}s ({steps} steps), acc {r['acceptance']:.2f}, "
+            f"min ESS {r['min_ess']:.0f} -> {r['min_ess_per_s']:.3g}/s"
+        )
         return r
 
     return Sampler("blackjax_rmh", _phase(len(keys), P.K, states, chunk, rec), finish, rec)
@@ -425,6 +523,7 @@ def rmh(P, src: Sampler, log) -> Sampler:
 # ---------------------------------------------------------------------------
 # (d) blackjax NUTS, adapted on chain 0, chains vmapped; (d') the same chain by chain
 # ---------------------------------------------------------------------------
+
 
 def _divergence_geometry(P, div, left, right):
     """Smallest node-pair distance at the two ends of each transition's (valid) trajectory."""
@@ -477,8 +576,14 @@ def nuts(P, log) -> Sampler:
     def nuts_chunk(key, states):
         def body(s, k):
             s, info = jax.vmap(kernel.step)(jax.random.split(k, C), s)
-            return s, (s.position, info.num_integration_steps, info.acceptance_rate, info.is_divergent,
-                       info.trajectory_leftmost_state.position, info.trajectory_rightmost_state.position)
+            return s, (
+                s.position,
+                info.num_integration_steps,
+                info.acceptance_rate,
+                info.is_divergent,
+                info.trajectory_leftmost_state.position,
+                info.trajectory_rightmost_state.position,
+            )
 
         return jax.lax.scan(body, states, jax.random.split(key, NB))
 
@@ -489,8 +594,10 @@ def nuts(P, log) -> Sampler:
         states, _ = chunk_c(k, states)
     states = jax.block_until_ready(states)
     t_burn = time.perf_counter() - t0
-    log(f"blackjax_nuts: warmup {t_warm:.1f}s (incl. compile), step size {float(params['step_size']):.3g}, "
-        f"chunk compiled in {t_c:.1f}s, burn-in {t_burn:.1f}s")
+    log(
+        f"blackjax_nuts: warmup {t_warm:.1f}s (incl. compile), step size {float(params['step_size']):.3g}, "
+        f"chunk compiled in {t_c:.1f}s, burn-in {t_burn:.1f}s"
+    )
     keys = list(jax.random.split(ks, cfg["nuts_draws"] // NB))
     rec = dict(kernel=kernel, params=params, burned=states, key=ks, tune_s=t_warm + t_burn)
 
@@ -498,32 +605,45 @@ def nuts(P, log) -> Sampler:
         cat = lambda j: np.concatenate([np.asarray(o[j]) for o in rec["outs"]])
         dr, nsteps, accr, div = np.swapaxes(cat(0), 0, 1), cat(1), cat(2), cat(3)  # dr (C, D, 80); others (D, C)
         grads, imm = float(nsteps.sum()), params["inverse_mass_matrix"]
-        r = {"what": f"blackjax NUTS on the joint {P.dim}-d density, window_adaptation on chain 0 "
-                     f"({cfg['nuts_warmup']} steps, diagonal mass matrix), parameters shared by {C} vmapped chains, "
-                     f"{cfg['nuts_burn']} burn-in steps per chain",
-             "adaptation": "one chain (chain 0), shared step size + diagonal inverse mass matrix",
-             "warmup_s": t_warm, "warmup_includes_compile": True,
-             "warmup_mean_leapfrog_per_step": float(np.asarray(winfo.info.num_integration_steps).mean()),
-             "burn_s": t_burn, "tune_s": t_warm + t_burn, "burn_steps": cfg["nuts_burn"], "compile_s": t_c,
-             "step_size": float(params["step_size"]),
-             "inverse_mass_matrix_range": [float(np.min(imm)), float(np.max(imm))],
-             **_timing(rec["chunk_times"]), "steps": int(nsteps.shape[0]),
-             "mean_leapfrog_per_step": float(nsteps.mean()), "max_leapfrog_per_step": int(nsteps.max()),
-             "mean_over_steps_of_max_leapfrog_across_chains": float(nsteps.max(axis=1).mean()),
-             "gradient_evals": grads}
-        r.update(gradient_evals_per_s=grads / r["sample_s"], acceptance=float(np.mean(accr)),
-                 divergences=int(div.sum()), divergent_transitions_fraction=float(div.mean()))
+        r = {
+            "what": f"blackjax NUTS on the joint {P.dim}-d density, window_adaptation on chain 0 "
+            f"({cfg['nuts_warmup']} steps, diagonal mass matrix), parameters shared by {C} vmapped chains, "
+            f"{cfg['nuts_burn']} burn-in steps per chain",
+            "adaptation": "one chain (chain 0), shared step size + diagonal inverse mass matrix",
+            "warmup_s": t_warm,
+            "warmup_includes_compile": True,
+            "warmup_mean_leapfrog_per_step": float(np.asarray(winfo.info.num_integration_steps).mean()),
+            "burn_s": t_burn,
+            "tune_s": t_warm + t_burn,
+            "burn_steps": cfg["nuts_burn"],
+            "compile_s": t_c,
+            "step_size": float(params["step_size"]),
+            "inverse_mass_matrix_range": [float(np.min(imm)), float(np.max(imm))],
+            **_timing(rec["chunk_times"]),
+            "steps": int(nsteps.shape[0]),
+            "mean_leapfrog_per_step": float(nsteps.mean()),
+            "max_leapfrog_per_step": int(nsteps.max()),
+            "mean_over_steps_of_max_leapfrog_across_chains": float(nsteps.max(axis=1).mean()),
+            "gradient_evals": grads,
+        }
+        r.update(
+            gradient_evals_per_s=grads / r["sample_s"],
+            acceptance=float(np.mean(accr)),
+            divergences=int(div.sum()),
+            divergent_transitions_fraction=float(div.mean()),
+        )
         _draw_stats(P, r, dr)
         geometry = _divergence_geometry(P, div, cat(4), cat(5))
         if geometry is not None:
             r["divergence_geometry"] = geometry
-        log(f"blackjax_nuts: sample {r['sample_s']:.2f}s ({r['steps']} draws), {r['mean_leapfrog_per_step']:.1f} "
+        log(
+            f"blackjax_nuts: sample {r['sample_s']:.2f}s ({r['steps']} draws), {r['mean_leapfrog_per_step']:.1f} "
             f"lf/step (vmapped max {r['mean_over_steps_of_max_leapfrog_across_chains']:.1f}), min ESS "
-            f"{r['min_ess']:.0f} -> {r['min_ess_per_s']:.3g}/s, divergences {r['divergences']}")
+            f"{r['min_ess']:.0f} -> {r['min_ess_per_s']:.3g}/s, divergences {r['divergences']}"
+        )
         return r
 
-    return Sampler("blackjax_nuts", _phase(len(keys), P.K, states, lambda w, s: chunk_c(keys[w], s), rec),
-                   finish, rec)
+    return Sampler("blackjax_nuts", _phase(len(keys), P.K, states, lambda w, s: chunk_c(keys[w], s), rec), finish, rec)
 
 
 def nuts_sequential(P, src: Sampler, log) -> Sampler:
@@ -546,15 +666,27 @@ def nuts_sequential(P, src: Sampler, log) -> Sampler:
 
     def finish():
         dr, lf, div = (np.stack([np.asarray(o[j]) for o in rec["outs"]]) for j in range(3))  # (C, D, ...)
-        r = {"what": "the same blackjax NUTS kernel (same step size / mass matrix, same burned-in states), "
-                     f"run chain by chain without vmap ({P.C} jitted single-chain scans in turn)",
-             "tune_s": src.rec["tune_s"], "compile_s": t_c, **_timing(rec["chunk_times"]),
-             "steps": int(dr.shape[1]), "mean_leapfrog_per_step": float(lf.mean()), "gradient_evals": float(lf.sum())}
+        r = {
+            "what": "the same blackjax NUTS kernel (same step size / mass matrix, same burned-in states), "
+            f"run chain by chain without vmap ({P.C} jitted single-chain scans in turn)",
+            "tune_s": src.rec["tune_s"],
+            "compile_s": t_c,
+            **_timing(rec["chunk_times"]),
+            "steps": int(dr.shape[1]),
+            "mean_leapfrog_per_step": float(lf.mean()),
+            "gradient_evals": float(lf.sum()),
+        }
         r.update(gradient_evals_per_s=float(lf.sum()) / r["sample_s"], acceptance=None, divergences=int(div.sum()))
         _draw_stats(P, r, dr, with_rmse=False)
-        log(f"blackjax_nuts_seq: sample {r['sample_s']:.2f}s, {r['gradient_evals_per_s']:.3g} grads/s, min ESS "
-            f"{r['min_ess']:.0f} -> {r['min_ess_per_s']:.3g}/s")
+        log(
+            f"blackjax_nuts_seq: sample {r['sample_s']:.2f}s, {r['gradient_evals_per_s']:.3g} grads/s, min ESS "
+            f"{r['min_ess']:.0f} -> {r['min_ess_per_s']:.3g}/s"
+        )
         return r
 
-    return Sampler("blackjax_nuts_seq",
-                   _phase(P.C, P.K, None, lambda c, _: (None, one_c(kq[c], chain_states[c])[1]), rec), finish, rec)
+    return Sampler(
+        "blackjax_nuts_seq",
+        _phase(P.C, P.K, None, lambda c, _: (None, one_c(kq[c], chain_states[c])[1]), rec),
+        finish,
+        rec,
+    )

@@ -10,6 +10,7 @@ and records its wall time and this process's CPU time (all threads: on the share
 includes waiting for a core), ``localize_robot``'s own runtime and MAP time, the stop rule's trace, and JAX's
 compile-pipeline time spent inside it (tracing, lowering, backend compile; persistent-cache hits).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -39,14 +40,30 @@ def calls(n_steps: int, n_sensors: int, seed: int, n_calls: int) -> dict:
         snap, t1, c1 = meter.snapshot(), time.perf_counter(), time.process_time()
         post = localize_robot(log, RobotSettings(), seed=seed)
         wall, cpu = time.perf_counter() - t1, time.process_time() - c1
-        out.append({"call": i + 1, "wall_s": wall, "cpu_s": cpu, "runtime_s": post.runtime_s,
-                    "map_s": post.map_result.runtime_s,
-                    "converged": post.converged, "psrf_trace": [float(v) for v in post.psrf_trace],
-                    "draws_per_restart": int(post.sensor_samples.shape[1]), "n_proposals": post.n_proposals,
-                    "compile": meter.since(snap), "load_average_after": list(os.getloadavg())})
+        out.append(
+            {
+                "call": i + 1,
+                "wall_s": wall,
+                "cpu_s": cpu,
+                "runtime_s": post.runtime_s,
+                "map_s": post.map_result.runtime_s,
+                "converged": post.converged,
+                "psrf_trace": [float(v) for v in post.psrf_trace],
+                "draws_per_restart": int(post.sensor_samples.shape[1]),
+                "n_proposals": post.n_proposals,
+                "compile": meter.since(snap),
+                "load_average_after": list(os.getloadavg()),
+            }
+        )
         print(f"call {i + 1}: {wall:.1f}s, PSRF {post.psrf_trace}, compile {out[-1]['compile']}", flush=True)
-    return {"import_s": import_s, "n_steps": log.n_steps, "n_sensors": log.n_sensors, "seed": seed,
-            "compilation_cache_dir": jax.config.jax_compilation_cache_dir, "calls": out}
+    return {
+        "import_s": import_s,
+        "n_steps": log.n_steps,
+        "n_sensors": log.n_sensors,
+        "seed": seed,
+        "compilation_cache_dir": jax.config.jax_compilation_cache_dir,
+        "calls": out,
+    }
 
 
 def run_variants(cfg: dict, seed: int, log=print) -> dict:
@@ -59,9 +76,21 @@ def run_variants(cfg: dict, seed: int, log=print) -> dict:
             n_calls = 1 if variant == "warm_cache" else cfg["psrf_calls"]
             fd, path = tempfile.mkstemp(suffix=".json")
             os.close(fd)
-            cmd = [sys.executable, "-m", "experiments._bench_robot_psrf", "--out", path, "--steps",
-                   str(cfg["n_steps"]), "--sensors", str(cfg["n_sensors"]), "--seed", str(seed),
-                   "--calls", str(n_calls)]
+            cmd = [
+                sys.executable,
+                "-m",
+                "experiments._bench_robot_psrf",
+                "--out",
+                path,
+                "--steps",
+                str(cfg["n_steps"]),
+                "--sensors",
+                str(cfg["n_sensors"]),
+                "--seed",
+                str(seed),
+                "--calls",
+                str(n_calls),
+            ]
             env = {k: v for k, v in os.environ.items() if k not in ("JAX_COMPILATION_CACHE_DIR",)}
             if variant != "no_cache":
                 cmd += ["--cache", cache]
@@ -74,9 +103,14 @@ def run_variants(cfg: dict, seed: int, log=print) -> dict:
                 res[variant] = json.load(f)
             os.remove(path)
             res[variant]["process_wall_s"] = time.perf_counter() - t0
-            log("  " + ", ".join(f"call {c['call']}: {c['wall_s']:.1f}s (backend compile "
-                                 f"{c['compile']['backend_compile_s']:.1f}s, PSRF {c['psrf_trace'][-1]:.3f})"
-                                 for c in res[variant]["calls"]))
+            log(
+                "  "
+                + ", ".join(
+                    f"call {c['call']}: {c['wall_s']:.1f}s (backend compile "
+                    f"{c['compile']['backend_compile_s']:.1f}s, PSRF {c['psrf_trace'][-1]:.3f})"
+                    for c in res[variant]["calls"]
+                )
+            )
     return res
 
 

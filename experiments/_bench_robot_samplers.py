@@ -3,6 +3,7 @@
 Each returns a ``Sampler`` of ``experiments._bench_pslp_samplers`` (its sampling phase as a generator, one
 interleaved segment per ``next``, and ``finish()``), so the phases run round-robin like the pslp bench's.
 """
+
 from __future__ import annotations
 
 import math
@@ -35,10 +36,12 @@ class CompileMeter:
 
     def since(self, snap) -> dict:
         get = lambda k: self._totals.get(k, 0.0) - snap.get(k, 0.0)
-        return {"trace_s": get("/jax/core/compile/jaxpr_trace_duration"),
-                "lower_s": get("/jax/core/compile/jaxpr_to_mlir_module_duration"),
-                "backend_compile_s": get("/jax/core/compile/backend_compile_duration"),
-                "persistent_cache_hits": int(get("/jax/compilation_cache/cache_hits"))}
+        return {
+            "trace_s": get("/jax/core/compile/jaxpr_trace_duration"),
+            "lower_s": get("/jax/core/compile/jaxpr_to_mlir_module_duration"),
+            "backend_compile_s": get("/jax/core/compile/backend_compile_duration"),
+            "persistent_cache_hits": int(get("/jax/compilation_cache/cache_hits")),
+        }
 
 
 def _timed(fn, *a):
@@ -64,8 +67,9 @@ def problem(cfg, seed, log) -> SimpleNamespace:
     meter, snap, ph = CompileMeter(), None, {}
     snap = meter.snapshot()
     st = R.RobotSettings()
-    rlog = simulate_robot(n_sensors=cfg["n_sensors"], n_steps=cfg["n_steps"], noise="moderate",
-                          kind="relative_pose", seed=seed)
+    rlog = simulate_robot(
+        n_sensors=cfg["n_sensors"], n_steps=cfg["n_steps"], noise="moderate", kind="relative_pose", seed=seed
+    )
     model = R.model_of(rlog)
     T, d = model.odometry.shape
     if T * d > R.MAX_DENSE_LAPLACE:
@@ -73,12 +77,23 @@ def problem(cfg, seed, log) -> SimpleNamespace:
     mapres, ph["map_s"] = _timed(lambda: map_estimate(model, st.map_optimizer, st.map_steps))
     sqrt_cov, ph["laplace_s"] = _timed(lambda: R.laplace_sqrt_cov(model, mapres.increments))
     target = R.build_target(model)
-    pos0, ph["starts_s"] = _timed(lambda: R._starts(target, model, mapres, st.n_restarts, st.init_spread,
-                                                    np.random.default_rng(seed), True, sqrt_cov))
+    pos0, ph["starts_s"] = _timed(
+        lambda: R._starts(
+            target, model, mapres, st.n_restarts, st.init_spread, np.random.default_rng(seed), True, sqrt_cov
+        )
+    )
     # the joint (non-RB) sampler's starts: the same path starts (same rng stream first), sensors drawn around
     # their conditional given each start path
-    joint0 = R._starts(R.build_target(model, True, False), model, mapres, st.n_restarts, st.init_spread,
-                       np.random.default_rng(seed), False, sqrt_cov)
+    joint0 = R._starts(
+        R.build_target(model, True, False),
+        model,
+        mapres,
+        st.n_restarts,
+        st.init_spread,
+        np.random.default_rng(seed),
+        False,
+        sqrt_cov,
+    )
     state = jax.jit(target.algorithm.init)(pos0)
     # "sweep+rw": a sweep, then the block moves (localize_robot's mode for a dense Laplace, as here)
     kernel, counts, tune_counts = R._kernel(st, "sweep+rw")
@@ -87,21 +102,46 @@ def problem(cfg, seed, log) -> SimpleNamespace:
     extra = (model, jnp.asarray(sqrt_cov, dt))
     tuning = runner.Tuning(scale_adaptation(target=st.target_accept), st.tune_windows, st.window_sweeps, tune_counts)
     k_run, k_draw = jax.random.split(jax.random.PRNGKey(seed))
-    (state, scales, _), ph["warm_up_s"] = _timed(lambda: runner.warm_up(kernel, k_run, state, scales0, tuning,
-                                                                        st.burn_in, extra))
+    (state, scales, _), ph["warm_up_s"] = _timed(
+        lambda: runner.warm_up(kernel, k_run, state, scales0, tuning, st.burn_in, extra)
+    )
     ph["setup_compile"] = meter.since(snap)
-    log(f"problem: {T} steps, {model.n_sensors} sensors, {rlog.n_sightings} sightings; MAP {ph['map_s']:.1f}s, "
-        f"Laplace {ph['laplace_s']:.1f}s, warm-up {ph['warm_up_s']:.1f}s (all incl. compile)")
-    return SimpleNamespace(cfg=cfg, seed=seed, K=cfg["segments"], settings=st, log=rlog, model=model, T=T, d=d,
-                           n=model.n_sensors, C=st.n_restarts, mapres=mapres, sqrt_cov=sqrt_cov, target=target,
-                           pos0=pos0, joint0=joint0, kernel=kernel, counts=counts, state=state, scales=scales,
-                           extra=extra, k_draw=k_draw, phases=ph, meter=meter,
-                           per_sweep=T + st.block_moves)
+    log(
+        f"problem: {T} steps, {model.n_sensors} sensors, {rlog.n_sightings} sightings; MAP {ph['map_s']:.1f}s, "
+        f"Laplace {ph['laplace_s']:.1f}s, warm-up {ph['warm_up_s']:.1f}s (all incl. compile)"
+    )
+    return SimpleNamespace(
+        cfg=cfg,
+        seed=seed,
+        K=cfg["segments"],
+        settings=st,
+        log=rlog,
+        model=model,
+        T=T,
+        d=d,
+        n=model.n_sensors,
+        C=st.n_restarts,
+        mapres=mapres,
+        sqrt_cov=sqrt_cov,
+        target=target,
+        pos0=pos0,
+        joint0=joint0,
+        kernel=kernel,
+        counts=counts,
+        state=state,
+        scales=scales,
+        extra=extra,
+        k_draw=k_draw,
+        phases=ph,
+        meter=meter,
+        per_sweep=T + st.block_moves,
+    )
 
 
 # ---------------------------------------------------------------------------
 # (a) proposals per second: the JAX kernel vs the NumPy reference of the same kernel
 # ---------------------------------------------------------------------------
+
 
 def jax_kernel(P, log) -> Sampler:
     """Compiled chunks of ``kernel_chunk_sweeps`` kernel steps (runner.run_steps), 4 restarts in the trailing axis."""
@@ -118,17 +158,34 @@ def jax_kernel(P, log) -> Sampler:
 
     def finish():
         n_prop = len(rec["chunk_times"]) * n * P.per_sweep * P.C
-        r = {"what": f"localization.robot._kernel (sweep of {P.T} whitened increments in shuffled order + "
-                     f"{P.settings.block_moves} block moves), {P.C} restarts in the trailing axis, compiled chunks "
-                     f"of {n} steps (runner.run_steps), float32", "compile_s": t_c, **_timing(rec["chunk_times"]),
-             "sweeps_per_chain": len(rec["chunk_times"]) * n, "proposals": n_prop}
-        r.update(proposals_per_s=n_prop / r["sample_s"], proposals_per_s_robust=n_prop / r["sample_s_robust"],
-                 seconds_per_sweep=r["sample_s"] / r["sweeps_per_chain"])
+        r = {
+            "what": f"localization.robot._kernel (sweep of {P.T} whitened increments in shuffled order + "
+            f"{P.settings.block_moves} block moves), {P.C} restarts in the trailing axis, compiled chunks "
+            f"of {n} steps (runner.run_steps), float32",
+            "compile_s": t_c,
+            **_timing(rec["chunk_times"]),
+            "sweeps_per_chain": len(rec["chunk_times"]) * n,
+            "proposals": n_prop,
+        }
+        r.update(
+            proposals_per_s=n_prop / r["sample_s"],
+            proposals_per_s_robust=n_prop / r["sample_s_robust"],
+            seconds_per_sweep=r["sample_s"] / r["sweeps_per_chain"],
+        )
         return r
 
-    return Sampler("jax_kernel", _phase(P.cfg["kernel_chunks"], P.K, P.state,
-                                        lambda w, s: chunk_c(jax.random.fold_in(key, w), s, P.scales, P.extra),
-                                        rec), finish, rec)
+    return Sampler(
+        "jax_kernel",
+        _phase(
+            P.cfg["kernel_chunks"],
+            P.K,
+            P.state,
+            lambda w, s: chunk_c(jax.random.fold_in(key, w), s, P.scales, P.extra),
+            rec,
+        ),
+        finish,
+        rec,
+    )
 
 
 def numpy_kernel(P, log) -> Sampler:
@@ -162,13 +219,21 @@ def numpy_kernel(P, log) -> Sampler:
     def finish():
         ct = rec["chunk_times"]
         n_prop = len(ct) * P.per_sweep * P.C
-        r = {"what": "robot_sampler_reference.kernel_step (plain NumPy, loop densities of "
-                     "models/robot_reference.py, chain by chain, float64), same state / scales / Laplace square "
-                     "root as jax_kernel; its exactness against the JAX kernel: tests/test_robot_sampler_reference.py",
-             **_timing(ct), "sweeps_per_chain": len(ct), "proposals": n_prop}
-        r.update(proposals_per_s=n_prop / r["sample_s"], proposals_per_s_robust=n_prop / r["sample_s_robust"],
-                 seconds_per_sweep=r["sample_s"] / max(len(ct), 1), acceptance=rec["accepted"] / max(n_prop, 1),
-                 logdensity_s_one_chain=rec["logdensity_s"])
+        r = {
+            "what": "robot_sampler_reference.kernel_step (plain NumPy, loop densities of "
+            "models/robot_reference.py, chain by chain, float64), same state / scales / Laplace square "
+            "root as jax_kernel; its exactness against the JAX kernel: tests/test_robot_sampler_reference.py",
+            **_timing(ct),
+            "sweeps_per_chain": len(ct),
+            "proposals": n_prop,
+        }
+        r.update(
+            proposals_per_s=n_prop / r["sample_s"],
+            proposals_per_s_robust=n_prop / r["sample_s_robust"],
+            seconds_per_sweep=r["sample_s"] / max(len(ct), 1),
+            acceptance=rec["accepted"] / max(n_prop, 1),
+            logdensity_s_one_chain=rec["logdensity_s"],
+        )
         return r
 
     return Sampler("numpy_kernel", phase(), finish, rec)
@@ -178,6 +243,7 @@ def numpy_kernel(P, log) -> Sampler:
 # (b) min-ESS per second over the sensors' x, y
 # ---------------------------------------------------------------------------
 
+
 def sensor_stats(xy, seconds, means=None) -> dict:
     """(chain, draw, n, 2) sensor draws -> min / median bulk ESS, min ESS/s, max split R-hat, mean, sd, MCSE;
     ``means`` (same shape, RB conditional means): their ESS and the stop rule's PSRF too."""
@@ -186,14 +252,24 @@ def sensor_stats(xy, seconds, means=None) -> dict:
     x = np.asarray(xy, np.float64).reshape(xy.shape[0], xy.shape[1], -1)
     e = np.asarray(ess(x, "bulk"))
     sd = x.reshape(-1, x.shape[-1]).std(0, ddof=1)
-    r = {"chains": int(x.shape[0]), "draws_per_chain": int(x.shape[1]), "min_ess": float(e.min()),
-         "median_ess": float(np.median(e)), "min_ess_per_s": float(e.min() / seconds),
-         "max_split_rhat": float(np.nanmax(split_rhat(x))), "worst_coord": int(np.argmin(e)),
-         "mean": x.reshape(-1, x.shape[-1]).mean(0), "sd": sd, "mcse": sd / np.sqrt(e)}
+    r = {
+        "chains": int(x.shape[0]),
+        "draws_per_chain": int(x.shape[1]),
+        "min_ess": float(e.min()),
+        "median_ess": float(np.median(e)),
+        "min_ess_per_s": float(e.min() / seconds),
+        "max_split_rhat": float(np.nanmax(split_rhat(x))),
+        "worst_coord": int(np.argmin(e)),
+        "mean": x.reshape(-1, x.shape[-1]).mean(0),
+        "sd": sd,
+        "mcse": sd / np.sqrt(e),
+    }
     if means is not None:
         m = np.asarray(means, np.float64).reshape(x.shape)
-        r.update(min_ess_conditional_means=float(np.asarray(ess(m, "bulk")).min()),
-                 psrf_conditional_means=float(np.nanmax(psrf(m))))
+        r.update(
+            min_ess_conditional_means=float(np.asarray(ess(m, "bulk")).min()),
+            psrf_conditional_means=float(np.nanmax(psrf(m))),
+        )
     return r
 
 
@@ -227,18 +303,26 @@ def ours(P, log) -> Sampler:
         ch = lambda j: np.moveaxis(np.concatenate([np.asarray(o[j]) for o in rec["outs"]]), -1, 0)
         mean, cov = ch(0), ch(1)  # (C, D, n, 2), (C, D, n, 2, 2)
         ph = P.phases
-        r = {"what": f"localize_robot's sampler (RobotSettings() defaults) for a fixed {mean.shape[1]} draws per "
-                     f"restart: runner.draw chunks of {cd} with its kernel / extractor / keys from its tuned state; "
-                     "sensor draws = one draw from each draw's RB conditional (RobotPosterior.from_draws)",
-             "compile_s": t_c, **_timing(rec["chunk_times"]), "setup": {k: ph[k] for k in
-                                                                       ("map_s", "laplace_s", "starts_s", "warm_up_s")},
-             "setup_compile": ph["setup_compile"], "sweeps": mean.shape[1] * st.thin}
+        r = {
+            "what": f"localize_robot's sampler (RobotSettings() defaults) for a fixed {mean.shape[1]} draws per "
+            f"restart: runner.draw chunks of {cd} with its kernel / extractor / keys from its tuned state; "
+            "sensor draws = one draw from each draw's RB conditional (RobotPosterior.from_draws)",
+            "compile_s": t_c,
+            **_timing(rec["chunk_times"]),
+            "setup": {k: ph[k] for k in ("map_s", "laplace_s", "starts_s", "warm_up_s")},
+            "setup_compile": ph["setup_compile"],
+            "sweeps": mean.shape[1] * st.thin,
+        }
         r["tune_s"] = sum(r["setup"].values())
         acc, prop = (sum(np.asarray(o[2][j], np.float64) for o in rec["outs"]) for j in (0, 1))
         rate = acc / np.maximum(prop, 1)  # per site, then the block move (block.counts), pooled over restarts
-        r.update(acceptance_sites_mean=float(rate[:-1].mean()), acceptance_sites_min=float(rate[:-1].min()),
-                 acceptance_block=float(rate[-1]), block_scale=float(np.asarray(P.scales)[-1]),
-                 density_evals=float(prop.sum()))
+        r.update(
+            acceptance_sites_mean=float(rate[:-1].mean()),
+            acceptance_sites_min=float(rate[:-1].min()),
+            acceptance_block=float(rate[-1]),
+            block_scale=float(np.asarray(P.scales)[-1]),
+            density_evals=float(prop.sum()),
+        )
         r.update(sensor_stats(_rb_draws(mean, cov, P.seed), r["sample_s"], mean))
         if cd == st.chunk_draws:  # localize_robot's first stop-rule check: the same draws give the same value
             from sensorcal_jax.mcmc.diagnostics import psrf
@@ -271,13 +355,18 @@ def nuts(P, log, rb: bool) -> Sampler:
         logdens = lambda z: rm.rb_logdensity(inc(z), m)
         z0 = jnp.moveaxis(P.pos0[:T, :d], -1, 0).reshape(C, Pw)
         record = lambda z: rm.sensor_conditional(rm.poses_from_increments(inc(z)), m)[:2]
-        density = f"the RB path density (Eq. 7.4) of the {Pw} whitened increments (sensors drawn from their " \
-                  "conditional per draw)"
+        density = (
+            f"the RB path density (Eq. 7.4) of the {Pw} whitened increments (sensors drawn from their "
+            "conditional per draw)"
+        )
     else:
         logdens = lambda z: rm.joint_logdensity(inc(z), z[Pw:].reshape(n, sdim), m)
         j = np.asarray(P.joint0)
-        z0 = jnp.asarray(np.concatenate([np.moveaxis(j[:T, :d], -1, 0).reshape(C, Pw),
-                                         np.moveaxis(j[T:, :sdim], -1, 0).reshape(C, n * sdim)], 1))
+        z0 = jnp.asarray(
+            np.concatenate(
+                [np.moveaxis(j[:T, :d], -1, 0).reshape(C, Pw), np.moveaxis(j[T:, :sdim], -1, 0).reshape(C, n * sdim)], 1
+            )
+        )
         record = lambda z: (z[Pw:].reshape(n, sdim)[:, :2],)
         density = f"the exact joint density (Eq. 7.1) of the {Pw} whitened increments and {n * sdim} sensor coordinates"
     name = "nuts_rb" if rb else "nuts_joint"
@@ -302,8 +391,10 @@ def nuts(P, log, rb: bool) -> Sampler:
         states, _ = chunk_c(k, states)
     states = jax.block_until_ready(states)
     t_burn = time.perf_counter() - t0
-    log(f"{name}: warmup {t_warm:.1f}s (incl. compile), step {float(params['step_size']):.3g}, chunk compiled in "
-        f"{t_c:.1f}s, burn-in {t_burn:.1f}s")
+    log(
+        f"{name}: warmup {t_warm:.1f}s (incl. compile), step {float(params['step_size']):.3g}, chunk compiled in "
+        f"{t_c:.1f}s, burn-in {t_burn:.1f}s"
+    )
     keys = list(jax.random.split(ks, cfg["nuts_draws"] // NB))
     rec = {}
 
@@ -311,13 +402,21 @@ def nuts(P, log, rb: bool) -> Sampler:
         outs = rec["outs"]  # per chunk: ((recorded...), leapfrogs, divergent), each (NB, C, ...)
         lf, div = (np.concatenate([np.asarray(o[j]) for o in outs]) for j in (1, 2))
         got = lambda i: np.moveaxis(np.concatenate([np.asarray(o[0][i]) for o in outs]), 1, 0)  # (C, D, ...)
-        r = {"what": f"blackjax NUTS on {density}, "
-                     f"window_adaptation on chain 0 ({cfg['nuts_warmup']} steps), parameters shared by {C} vmapped "
-                     f"chains started at ours' starts, {cfg['nuts_burn']} burn-in steps", "warmup_s": t_warm,
-             "warmup_includes_compile": True, "burn_s": t_burn, "tune_s": t_warm + t_burn, "compile_s": t_c,
-             "step_size": float(params["step_size"]), **_timing(rec["chunk_times"]),
-             "mean_leapfrog_per_step": float(lf.mean()), "divergences": int(div.sum()),
-             "gradient_evals": float(lf.sum())}
+        r = {
+            "what": f"blackjax NUTS on {density}, "
+            f"window_adaptation on chain 0 ({cfg['nuts_warmup']} steps), parameters shared by {C} vmapped "
+            f"chains started at ours' starts, {cfg['nuts_burn']} burn-in steps",
+            "warmup_s": t_warm,
+            "warmup_includes_compile": True,
+            "burn_s": t_burn,
+            "tune_s": t_warm + t_burn,
+            "compile_s": t_c,
+            "step_size": float(params["step_size"]),
+            **_timing(rec["chunk_times"]),
+            "mean_leapfrog_per_step": float(lf.mean()),
+            "divergences": int(div.sum()),
+            "gradient_evals": float(lf.sum()),
+        }
         r["gradient_evals_per_s"] = r["gradient_evals"] / r["sample_s"]
         if rb:
             mean, cov = got(0), got(1)
@@ -327,8 +426,10 @@ def nuts(P, log, rb: bool) -> Sampler:
         r["total_s"] = r["tune_s"] + t_c + r["sample_s"]
         r["min_ess_per_total_s"] = r["min_ess"] / r["total_s"]
         r["min_ess_per_1000_evals"] = 1000 * r["min_ess"] / r["gradient_evals"]  # leapfrogs over every chain
-        log(f"{name}: sample {r['sample_s']:.1f}s, {r['mean_leapfrog_per_step']:.1f} lf/step, min ESS "
-            f"{r['min_ess']:.0f} -> {r['min_ess_per_s']:.3g}/s, divergences {r['divergences']}")
+        log(
+            f"{name}: sample {r['sample_s']:.1f}s, {r['mean_leapfrog_per_step']:.1f} lf/step, min ESS "
+            f"{r['min_ess']:.0f} -> {r['min_ess_per_s']:.3g}/s, divergences {r['divergences']}"
+        )
         return r
 
     return Sampler(name, _phase(len(keys), P.K, states, lambda w, s: chunk_c(keys[w], s), rec), finish, rec)

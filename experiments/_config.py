@@ -1,4 +1,5 @@
 """Config loading for the experiment drivers: YAML in, validated nested dict out, unknown keys refused."""
+
 from __future__ import annotations
 
 import argparse
@@ -10,8 +11,20 @@ import time
 
 import yaml
 
-__all__ = ["load_config", "merge_defaults", "check_type", "ConfigError", "driver_parser", "config_from_args", "json_default",
-           "enable_compile_cache", "run_driver", "raw_from_args", "print_aggregate", "print_checks"]
+__all__ = [
+    "load_config",
+    "merge_defaults",
+    "check_type",
+    "ConfigError",
+    "driver_parser",
+    "config_from_args",
+    "json_default",
+    "enable_compile_cache",
+    "run_driver",
+    "raw_from_args",
+    "print_aggregate",
+    "print_checks",
+]
 
 
 class ConfigError(ValueError):
@@ -104,18 +117,33 @@ def driver_parser(prog: str, doc: str | None, config_dir: str, workers: bool = F
     ap.add_argument("--out", help="output directory (default runs/<config name>); a sweep's run store")
     ap.add_argument("--trials", type=int, help="override the number of trials")
     ap.add_argument("--seed", type=int, help="override the seed (a sweep's seed)")
-    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                    help="override a config key (dotted, e.g. algorithm.n_particles=32; the value read as YAML); "
-                         "repeatable")
+    ap.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a config key (dotted, e.g. algorithm.n_particles=32; the value read as YAML); repeatable",
+    )
     if workers:
-        ap.add_argument("--workers", type=int, help="worker processes for the trials (default from config: 1); "
-                                                    "with --executor dask the number of Dask workers")
+        ap.add_argument(
+            "--workers",
+            type=int,
+            help="worker processes for the trials (default from config: 1); "
+            "with --executor dask the number of Dask workers",
+        )
     else:
         ap.add_argument("--workers", type=int, help="with --executor dask: the number of Dask workers (default 2)")
-    ap.add_argument("--executor", choices=("local", "dask"), default="local",
-                    help="how a sweep's points run (docs/sweeps.md): local (in-process, default) or dask")
-    ap.add_argument("--scheduler", metavar="tcp://HOST:PORT",
-                    help="with --executor dask: an existing Dask scheduler instead of a LocalCluster")
+    ap.add_argument(
+        "--executor",
+        choices=("local", "dask"),
+        default="local",
+        help="how a sweep's points run (docs/sweeps.md): local (in-process, default) or dask",
+    )
+    ap.add_argument(
+        "--scheduler",
+        metavar="tcp://HOST:PORT",
+        help="with --executor dask: an existing Dask scheduler instead of a LocalCluster",
+    )
     ap.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     return ap
@@ -179,8 +207,18 @@ def enable_compile_cache():
         pass
 
 
-def run_driver(prog: str, doc: str | None, config_dir: str, resolve, run, report, argv=None, *,
-               workers: bool = False, jax: bool = True) -> int:
+def run_driver(
+    prog: str,
+    doc: str | None,
+    config_dir: str,
+    resolve,
+    run,
+    report,
+    argv=None,
+    *,
+    workers: bool = False,
+    jax: bool = True,
+) -> int:
     """The ``main`` of every driver: parse, resolve the config, ``run(cfg, out, progress)``, ``report(summary, out)``.
 
     A config whose ``sweep:`` holds ``grid`` / ``variants`` / ``seeds`` runs as a sweep instead
@@ -205,11 +243,11 @@ def run_driver(prog: str, doc: str | None, config_dir: str, resolve, run, report
 
             if jax:
                 enable_compile_cache()
-            return run_sweep(args, base, spec, resolve, run, jax=jax,
-                             name=os.path.splitext(os.path.basename(args.config))[0])
+            return run_sweep(
+                args, base, spec, resolve, run, jax=jax, name=os.path.splitext(os.path.basename(args.config))[0]
+            )
         if args.executor != "local":
-            print(f"note: {args.config} has no sweep: (grid/variants/seeds); one run, in this process",
-                  file=sys.stderr)
+            print(f"note: {args.config} has no sweep: (grid/variants/seeds); one run, in this process", file=sys.stderr)
         cfg, out = _finish(resolve(raw), args)
         if jax:
             enable_compile_cache()
@@ -220,8 +258,10 @@ def run_driver(prog: str, doc: str | None, config_dir: str, resolve, run, report
         print(f"error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("interrupted: no summary written for the unfinished run (a sweep reruns only its missing points)",
-              file=sys.stderr)
+        print(
+            "interrupted: no summary written for the unfinished run (a sweep reruns only its missing points)",
+            file=sys.stderr,
+        )
         return 130
     report(summary, out)
     return 0
@@ -240,20 +280,34 @@ def write_provenance(out: str, prog: str, argv, started: float) -> None:
     p = provenance()
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     try:
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
-                               capture_output=True, text=True, timeout=10).stdout.split("\n")
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            cwd=root,
+            capture_output=True,
+            text=True,
+            timeout=10,
+        ).stdout.split("\n")
         dirty = sorted(line[3:] for line in dirty if line.strip())
     except (OSError, subprocess.SubprocessError):
         dirty = None
     args = list(sys.argv[1:] if argv is None else argv)
     ended = time.time()
-    rec = {"git_commit": p["git_commit"], "git_dirty": p["git_dirty"], "dirty_files": dirty,
-           "started": _iso(started), "ended": _iso(ended), "exit_status": 0,
-           "command": " ".join([prog, *args]), "argv": p["argv"] if argv is None else [prog.split()[-1], *args],
-           "wall_s": round(ended - started, 3), "host": p["host"],
-           "machine": f"{platform.machine()}, {os.cpu_count()} CPU cores, {platform.system()} {platform.release()}",
-           "load_average_end": " ".join(f"{x:.2f}" for x in os.getloadavg()) if hasattr(os, "getloadavg")
-           else None, "python": p["python"], "versions": p["versions"]}
+    rec = {
+        "git_commit": p["git_commit"],
+        "git_dirty": p["git_dirty"],
+        "dirty_files": dirty,
+        "started": _iso(started),
+        "ended": _iso(ended),
+        "exit_status": 0,
+        "command": " ".join([prog, *args]),
+        "argv": p["argv"] if argv is None else [prog.split()[-1], *args],
+        "wall_s": round(ended - started, 3),
+        "host": p["host"],
+        "machine": f"{platform.machine()}, {os.cpu_count()} CPU cores, {platform.system()} {platform.release()}",
+        "load_average_end": " ".join(f"{x:.2f}" for x in os.getloadavg()) if hasattr(os, "getloadavg") else None,
+        "python": p["python"],
+        "versions": p["versions"],
+    }
     write_json_atomic(os.path.join(out, "provenance.json"), json.loads(json.dumps(rec)))
 
 

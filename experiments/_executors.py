@@ -4,6 +4,7 @@ Both call :func:`execute_point` on the same tasks (the point's raw config, its f
 numbers for the same config and seeds; a point that raises is recorded as ``failed`` with its traceback and
 the other points go on.  :func:`run_sweep` is what ``run_driver`` calls for a config with a ``sweep:`` block.
 """
+
 from __future__ import annotations
 
 import copy
@@ -51,8 +52,9 @@ def execute_point(task: dict) -> dict:
         rec = new_record(point, "ok", row, t0, time.time())
         rec["run_s"] = run_s  # the driver's own work, for the overhead figure in sweep.json
     except Exception as e:  # the point failed; the sweep goes on
-        rec = new_record(point, "failed", {}, t0, time.time(), error=f"{type(e).__name__}: {e}",
-                         tb=traceback.format_exc())
+        rec = new_record(
+            point, "failed", {}, t0, time.time(), error=f"{type(e).__name__}: {e}", tb=traceback.format_exc()
+        )
     from experiments._store import write_json_atomic
 
     write_json_atomic(os.path.join(d, "point.json"), rec)
@@ -112,11 +114,15 @@ def run_dask(tasks, store, progress=True, workers=None, scheduler=None):
         except OSError as e:
             raise ConfigError(f"--scheduler {scheduler}: cannot connect ({e})") from None
     else:
-        cluster = LocalCluster(n_workers=workers or 2, threads_per_worker=1, processes=True,
-                               dashboard_address=None, silence_logs=logging.ERROR)
+        cluster = LocalCluster(
+            n_workers=workers or 2,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=None,
+            silence_logs=logging.ERROR,
+        )
         client = Client(cluster)
-    stats = {"cluster_start_s": time.perf_counter() - t0,
-             "n_workers": len(client.scheduler_info().get("workers", {}))}
+    stats = {"cluster_start_s": time.perf_counter() - t0, "n_workers": len(client.scheduler_info().get("workers", {}))}
     table, bar = _Table(store), _bar(len(tasks), progress, "sweep points (dask)")
     futures = []
     try:
@@ -128,8 +134,9 @@ def run_dask(tasks, store, progress=True, workers=None, scheduler=None):
             except Exception as e:  # the worker died under the point (killed, out of memory): record it here
                 t = by_key[fut.key]
                 now = time.time()
-                rec = new_record(t["point"], "failed", {}, now, now, error=f"{type(e).__name__}: {e}",
-                                 tb=traceback.format_exc())
+                rec = new_record(
+                    t["point"], "failed", {}, now, now, error=f"{type(e).__name__}: {e}", tb=traceback.format_exc()
+                )
             table.add(rec)
             if bar:
                 bar.update()
@@ -155,11 +162,21 @@ def _log_invocation(out, args, points, todo, store, wall, started, stats):
 
     ran = [store.records[p.id] for p in todo if p.id in store.records]
     own = sum(r.get("run_s") or 0.0 for r in ran)
-    entry = {"config": os.path.abspath(args.config), "executor": args.executor, "workers": args.workers,
-             "scheduler": args.scheduler, "n_points": len(points), "n_to_run": len(todo), "n_ran": len(ran),
-             "n_failed": sum(r["status"] != "ok" for r in ran), "started": _iso(started),
-             "wall_s": wall, "points_run_s": own,
-             **stats, "provenance": provenance()}
+    entry = {
+        "config": os.path.abspath(args.config),
+        "executor": args.executor,
+        "workers": args.workers,
+        "scheduler": args.scheduler,
+        "n_points": len(points),
+        "n_to_run": len(todo),
+        "n_ran": len(ran),
+        "n_failed": sum(r["status"] != "ok" for r in ran),
+        "started": _iso(started),
+        "wall_s": wall,
+        "points_run_s": own,
+        **stats,
+        "provenance": provenance(),
+    }
     # overhead per point: the wall time beyond the points' own run() time, per worker (local: one worker)
     n = stats.get("n_workers") or 1
     entry["overhead_per_point_s"] = (wall - own / n) / len(ran) if ran else None
@@ -200,12 +217,24 @@ def run_sweep(args, base: dict, spec: dict, resolve, run, *, name: str, jax: boo
     store.lock()
     todo = store.todo()
     stale = store.stale_folders()
-    print(f"sweep: {len(points)} point(s) into {out}: {len(points) - len(todo)} done, {len(todo)} to run"
-          f" ({args.executor})" + (f"; {len(stale)} folder(s) of other points left alone" if stale else ""),
-          file=sys.stderr)
+    print(
+        f"sweep: {len(points)} point(s) into {out}: {len(points) - len(todo)} done, {len(todo)} to run"
+        f" ({args.executor})" + (f"; {len(stale)} folder(s) of other points left alone" if stale else ""),
+        file=sys.stderr,
+    )
     res, rn = (resolve, run) if args.executor == "local" else (importable(resolve), importable(run))
-    tasks = [{"point": p, "out": out, "name": name, "resolve": res, "run": rn, "jax": jax,
-              "raw": apply_overrides(base, dict(p.overrides, seed=p.seed))} for p in todo]
+    tasks = [
+        {
+            "point": p,
+            "out": out,
+            "name": name,
+            "resolve": res,
+            "run": rn,
+            "jax": jax,
+            "raw": apply_overrides(base, dict(p.overrides, seed=p.seed)),
+        }
+        for p in todo
+    ]
     stats = {}
     try:
         if args.executor == "local":

@@ -10,6 +10,7 @@ a path being dict keys, list indices, ``{key: value}`` selecting the list elemen
 ``{"__mean__": column, key: value}`` averaging a column over a sweep's matching points).  A run folder without
 provenance is said to be so, with the last commit before its summary was written.
 """
+
 from __future__ import annotations
 
 import csv
@@ -25,11 +26,15 @@ from experiments._report import CATALOG, ROOT, ReportError, validate
 DROP = {"posterior_mean", "posterior_cov", "per_sensor_error", "per_trial", "hamming", "trials_detail"}
 MAX_LIST = 40
 
+
 def condense(obj, depth: int = 0):
     """A summary without its large parts: per-trial records and arrays dropped, short lists kept."""
     if isinstance(obj, dict):
-        return {k: condense(v, depth + 1) for k, v in obj.items() if k not in DROP
-                and not (isinstance(v, list) and len(v) > MAX_LIST)}
+        return {
+            k: condense(v, depth + 1)
+            for k, v in obj.items()
+            if k not in DROP and not (isinstance(v, list) and len(v) > MAX_LIST)
+        }
     if isinstance(obj, list):
         return [condense(v, depth + 1) for v in obj]
     return obj
@@ -76,7 +81,7 @@ def _git(*args):
 
 
 def _iso(t: float) -> str:
-    return _dt.datetime.fromtimestamp(t, _dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
+    return _dt.datetime.fromtimestamp(t, _dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
 
 
 def _command(argv) -> str:
@@ -106,31 +111,53 @@ def _provenance(run_dir: str, summary_path: str) -> tuple:
         if inv.get("n_failed"):
             raise ReportError(f"{sweep}: key 'invocations[-1].n_failed' is {inv['n_failed']}: some points failed")
         p = inv.get("provenance", {})
-        prov = {"git_commit": p.get("git_commit"), "git_dirty": p.get("git_dirty"), "host": p.get("host"),
-                "date": inv.get("started"), "versions": p.get("versions"), "wall_s": inv.get("wall_s"),
-                "executor": inv.get("executor"), "workers": inv.get("n_workers")}
+        prov = {
+            "git_commit": p.get("git_commit"),
+            "git_dirty": p.get("git_dirty"),
+            "host": p.get("host"),
+            "date": inv.get("started"),
+            "versions": p.get("versions"),
+            "wall_s": inv.get("wall_s"),
+            "executor": inv.get("executor"),
+            "workers": inv.get("n_workers"),
+        }
         return prov, _command(p["argv"]) if p.get("argv") else None
     if os.path.isfile(point):
         rec = _read_json(point)
         if rec.get("status") != "ok":
             raise ReportError(f"{point}: key 'status' is {rec.get('status')!r}: the point did not finish")
         p = rec.get("provenance", {})
-        prov = {"git_commit": p.get("git_commit"), "git_dirty": p.get("git_dirty"), "host": p.get("host"),
-                "date": rec.get("ended"), "versions": p.get("versions"), "wall_s": rec.get("run_s")}
+        prov = {
+            "git_commit": p.get("git_commit"),
+            "git_dirty": p.get("git_dirty"),
+            "host": p.get("host"),
+            "date": rec.get("ended"),
+            "versions": p.get("versions"),
+            "wall_s": rec.get("run_s"),
+        }
         return prov, _command(p["argv"]) if p.get("argv") else None
     if os.path.isfile(prov_file):
         p = _read_json(prov_file)
         if p.get("exit_status", 0) != 0:
             raise ReportError(f"{prov_file}: key 'exit_status' is {p['exit_status']}: the run did not finish")
-        prov = {k: p.get(k) for k in ("git_commit", "git_dirty", "dirty_files", "host", "machine", "wall_s",
-                                      "load_average_end")}
+        prov = {
+            k: p.get(k)
+            for k in ("git_commit", "git_dirty", "dirty_files", "host", "machine", "wall_s", "load_average_end")
+        }
         prov["date"] = p.get("ended") or p.get("date")
         return prov, _command(p["argv"]) if p.get("argv") else p.get("command")
     mtime = os.path.getmtime(summary_path)
     before = _git("log", "-1", f"--before={_iso(mtime)}", "--format=%H")
-    return ({"git_commit": before, "git_dirty": None, "date": _iso(mtime),
-             "commit_note": "the run folder holds no provenance: the last commit before summary.json was "
-                            "written; the working tree may have differed"}, None)
+    return (
+        {
+            "git_commit": before,
+            "git_dirty": None,
+            "date": _iso(mtime),
+            "commit_note": "the run folder holds no provenance: the last commit before summary.json was "
+            "written; the working tree may have differed",
+        },
+        None,
+    )
 
 
 def _config_facts(run_dir: str) -> dict:
@@ -167,7 +194,7 @@ def _points(run_dir: str, columns=None):
         want = {"point", "seed", "seed_index", "status", *columns}
         keep = want.__contains__
     else:
-        keep = lambda k: k != "error" and not TIMING.search(k)  # noqa: E731
+        keep = lambda k: k != "error" and not TIMING.search(k)
     return [{k: _number(v) for k, v in r.items() if keep(k)} for r in rows]
 
 
@@ -199,17 +226,41 @@ def build_rows(spec: dict, summary: dict, where: str) -> list:
                 raise ReportError(f"{where}: missing key 'checks.{r['check']}' (catalog rows[{i}])")
             c = checks[r["check"]]
             used.add(r["check"])
-            rows.append({"quantity": r.get("quantity", r["check"]), "thesis": r.get("thesis"), "ours": c["value"],
-                         "target": c["target"], "pass": bool(c["pass"]), "check": r["check"],
-                         "note": c.get("reading", r.get("note"))})
+            rows.append(
+                {
+                    "quantity": r.get("quantity", r["check"]),
+                    "thesis": r.get("thesis"),
+                    "ours": c["value"],
+                    "target": c["target"],
+                    "pass": bool(c["pass"]),
+                    "check": r["check"],
+                    "note": c.get("reading", r.get("note")),
+                }
+            )
         else:
-            rows.append({"quantity": r["quantity"], "thesis": r.get("thesis"),
-                         "ours": lookup(summary, r["path"], where), "target": None, "pass": None,
-                         "note": r.get("note")})
+            rows.append(
+                {
+                    "quantity": r["quantity"],
+                    "thesis": r.get("thesis"),
+                    "ours": lookup(summary, r["path"], where),
+                    "target": None,
+                    "pass": None,
+                    "note": r.get("note"),
+                }
+            )
     for name in sorted(set(checks) - used):
         c = checks[name]
-        rows.append({"quantity": name, "thesis": None, "ours": c["value"], "target": c["target"],
-                     "pass": bool(c["pass"]), "check": name, "note": c.get("reading")})
+        rows.append(
+            {
+                "quantity": name,
+                "thesis": None,
+                "ours": c["value"],
+                "target": c["target"],
+                "pass": bool(c["pass"]),
+                "check": name,
+                "note": c.get("reading"),
+            }
+        )
     return [{k: v for k, v in r.items() if v is not None or k in ("ours", "pass")} for r in rows]
 
 
@@ -230,13 +281,16 @@ def collect(run_dir: str, name: str, catalog: dict | None = None, command: str |
         n = (_read_json(sweep).get("invocations") or [{}])[-1].get("n_points")
         bad = [p.get("point") for p in points if p.get("status") != "ok"]
         if n != len(points) or bad:
-            raise ReportError(f"{os.path.join(run_dir, 'points.csv')}: {len(points)} rows for {n} points"
-                              + (f", not ok: {bad[:3]}" if bad else ""))
+            raise ReportError(
+                f"{os.path.join(run_dir, 'points.csv')}: {len(points)} rows for {n} points"
+                + (f", not ok: {bad[:3]}" if bad else "")
+            )
         summary = {"points": points}
     else:
         raise ReportError(f"{run_dir}: no summary.json (nor a sweep's points.csv) in the run folder")
-    prov, cmd = _provenance(run_dir, summary_path if os.path.isfile(summary_path) else
-                            os.path.join(run_dir, "points.csv"))
+    prov, cmd = _provenance(
+        run_dir, summary_path if os.path.isfile(summary_path) else os.path.join(run_dir, "points.csv")
+    )
     cmd = command or cmd or spec.get("command")
     if not cmd:
         raise ReportError(f"{run_dir}: no command recorded; pass --command")
@@ -247,9 +301,16 @@ def collect(run_dir: str, name: str, catalog: dict | None = None, command: str |
         prov["commit_note"] = spec["commit_note"]
     prov = {k: v for k, v in prov.items() if v is not None or k == "git_commit"}
     where = f"{summary_path} (entry {name!r})"
-    out = {"name": name, "source": "regenerated", "command": cmd, "provenance": prov,
-           "rows": build_rows(spec, summary, where), "checks": summary.get("checks") or {},
-           "summary": condense(summary), "config_facts": _config_facts(run_dir)}
+    out = {
+        "name": name,
+        "source": "regenerated",
+        "command": cmd,
+        "provenance": prov,
+        "rows": build_rows(spec, summary, where),
+        "checks": summary.get("checks") or {},
+        "summary": condense(summary),
+        "config_facts": _config_facts(run_dir),
+    }
     for key in spec.get("keep", ()):  # parts condense() drops that the catalog's rows read
         out["summary"][key] = lookup(summary, [key], where)
     if points is not None:

@@ -9,6 +9,7 @@ rebuilt from those records, one row per point of the sweep, in the sweep's order
 
     python -m experiments._store compare A/points.csv B/points.csv   # equal but for the timing columns?
 """
+
 from __future__ import annotations
 
 import csv
@@ -27,8 +28,10 @@ import time
 __all__ = ["flatten", "write_json_atomic", "provenance", "RunStore", "read_table", "compare_tables", "TIMING"]
 
 # columns that measure time (differ between any two runs); compare_tables leaves them out
-TIMING = re.compile(r"(^|[._])(wall_time|runtime|elapsed|duration|time|wall|seconds)(_s|_ms)?"
-                    r"(_(mean|sd|std|total|sum|max|min|median))?$|_(time|wall)_s$")
+TIMING = re.compile(
+    r"(^|[._])(wall_time|runtime|elapsed|duration|time|wall|seconds)(_s|_ms)?"
+    r"(_(mean|sd|std|total|sum|max|min|median))?$|_(time|wall)_s$"
+)
 
 
 def flatten(d: dict, prefix: str = "") -> dict:
@@ -62,10 +65,21 @@ def _static_provenance() -> dict:
 
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     try:
-        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True,
-                                timeout=10).stdout.strip() or None
-        dirty = bool(subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
-                                    capture_output=True, text=True, timeout=10).stdout.strip())
+        commit = (
+            subprocess.run(
+                ["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=10
+            ).stdout.strip()
+            or None
+        )
+        dirty = bool(
+            subprocess.run(
+                ["git", "status", "--porcelain", "--untracked-files=no"],
+                cwd=root,
+                capture_output=True,
+                text=True,
+                timeout=10,
+            ).stdout.strip()
+        )
     except (OSError, subprocess.SubprocessError):
         commit, dirty = None, None
     versions = {}
@@ -74,8 +88,13 @@ def _static_provenance() -> dict:
             versions[pkg] = metadata.version(pkg)
         except metadata.PackageNotFoundError:
             pass
-    return {"git_commit": commit, "git_dirty": dirty, "versions": versions, "python": platform.python_version(),
-            "host": socket.gethostname()}
+    return {
+        "git_commit": commit,
+        "git_dirty": dirty,
+        "versions": versions,
+        "python": platform.python_version(),
+        "host": socket.gethostname(),
+    }
 
 
 def provenance() -> dict:
@@ -111,8 +130,9 @@ class RunStore:
             f.seek(0)
             holder = f.read().strip() or "unknown"
             f.close()
-            raise ConfigError(f"--out {self.out}: another sweep (pid {holder}) is writing to it; wait for it "
-                              "or pick another --out") from None
+            raise ConfigError(
+                f"--out {self.out}: another sweep (pid {holder}) is writing to it; wait for it or pick another --out"
+            ) from None
         f.seek(0)
         f.truncate()
         f.write(str(os.getpid()))
@@ -150,8 +170,9 @@ class RunStore:
 
     def stale_folders(self) -> list[str]:
         ids = {p.id for p in self.points}
-        return sorted(n for n in os.listdir(self.out)
-                      if os.path.isfile(os.path.join(self.out, n, "point.json")) and n not in ids)
+        return sorted(
+            n for n in os.listdir(self.out) if os.path.isfile(os.path.join(self.out, n, "point.json")) and n not in ids
+        )
 
     def add(self, rec: dict) -> None:
         self.records[rec["point"]] = rec
@@ -166,8 +187,13 @@ class RunStore:
             rec = self.records.get(p.id)
             if rec is None:
                 continue
-            row = {"point": p.id, **{k: p.overrides.get(k) for k in self.swept_keys}, "seed": p.seed,
-                   "seed_index": p.seed_index, "status": rec["status"]}
+            row = {
+                "point": p.id,
+                **{k: p.overrides.get(k) for k in self.swept_keys},
+                "seed": p.seed,
+                "seed_index": p.seed_index,
+                "status": rec["status"],
+            }
             for k, v in rec.get("row", {}).items():
                 row.setdefault(k, v)
             row["error"] = rec.get("error")
@@ -209,10 +235,20 @@ def _cell(v):
 
 
 def new_record(point, status: str, row: dict, started: float, ended: float, error=None, tb=None) -> dict:
-    return {"point": point.id, "overrides": point.overrides, "seed": point.seed, "seed_index": point.seed_index,
-            "status": status, "error": error, "traceback": tb, "row": row,
-            "started": _iso(started), "ended": _iso(ended), "elapsed_s": ended - started,
-            "provenance": provenance()}
+    return {
+        "point": point.id,
+        "overrides": point.overrides,
+        "seed": point.seed,
+        "seed_index": point.seed_index,
+        "status": status,
+        "error": error,
+        "traceback": tb,
+        "row": row,
+        "started": _iso(started),
+        "ended": _iso(ended),
+        "elapsed_s": ended - started,
+        "provenance": provenance(),
+    }
 
 
 def clear_point_dir(store_out: str, pid: str) -> str:
@@ -238,8 +274,9 @@ def compare_tables(a: str, b: str, ignore=TIMING) -> list[str]:
     ka = [c for c in ca if not ignore.search(c)]
     kb = [c for c in cb if not ignore.search(c)]
     if ka != kb:
-        diffs.append(f"columns differ: only in {a}: {sorted(set(ka) - set(kb))}, "
-                     f"only in {b}: {sorted(set(kb) - set(ka))}")
+        diffs.append(
+            f"columns differ: only in {a}: {sorted(set(ka) - set(kb))}, only in {b}: {sorted(set(kb) - set(ka))}"
+        )
     if len(ra) != len(rb):
         diffs.append(f"{len(ra)} rows in {a}, {len(rb)} in {b}")
     for i, (x, y) in enumerate(zip(ra, rb)):
@@ -260,8 +297,9 @@ def _both_nan(x, y):
 def main(argv=None) -> int:
     import argparse
 
-    ap = argparse.ArgumentParser(prog="python -m experiments._store", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        prog="python -m experiments._store", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     sub = ap.add_subparsers(dest="cmd", required=True)
     c = sub.add_parser("compare", help="compare two points.csv tables, timing columns left out")
     c.add_argument("a")

@@ -14,6 +14,7 @@ them into :class:`Point`\\ s.  A derived seed comes from the config's ``seed`` (
 overrides (unless ``common_seeds``) and the seed's index, through ``numpy.random.SeedSequence``: a point's
 seed, and so its numbers, do not depend on which other points exist or run.
 """
+
 from __future__ import annotations
 
 import copy
@@ -28,8 +29,18 @@ import yaml
 
 from experiments._config import ConfigError
 
-__all__ = ["ENGINE_KEYS", "Point", "parse_set", "set_dotted", "apply_overrides", "split_sweep", "expand",
-           "derive_seed", "check_keys", "point_id"]
+__all__ = [
+    "ENGINE_KEYS",
+    "Point",
+    "parse_set",
+    "set_dotted",
+    "apply_overrides",
+    "split_sweep",
+    "expand",
+    "derive_seed",
+    "check_keys",
+    "point_id",
+]
 
 ENGINE_KEYS = ("grid", "variants", "seeds", "common_seeds")
 
@@ -37,6 +48,7 @@ ENGINE_KEYS = ("grid", "variants", "seeds", "common_seeds")
 @dataclass(frozen=True)
 class Point:
     """One resolved run of a sweep: the dotted overrides (grid then variant keys), the seed and its index."""
+
     overrides: dict
     seed: int
     seed_index: int
@@ -73,7 +85,7 @@ def set_dotted(raw: dict, key: str, value, where: str = "--set") -> None:
         if nxt is None:
             nxt = d[p] = {}
         elif not isinstance(nxt, dict):
-            raise ConfigError(f"{where} {key}: {'.'.join(parts[:i + 1])} is {nxt!r}, not a mapping")
+            raise ConfigError(f"{where} {key}: {'.'.join(parts[: i + 1])} is {nxt!r}, not a mapping")
         d = nxt
     d[parts[-1]] = copy.deepcopy(value)
 
@@ -111,7 +123,7 @@ def derive_seed(sweep_seed: int, overrides: dict | None, index: int) -> int:
     words = [int(sweep_seed) % 2**64, int(index)]
     if overrides is not None:
         h = hashlib.sha256(_canon(overrides).encode()).digest()
-        words += [int.from_bytes(h[i:i + 4], "little") for i in range(0, 16, 4)]
+        words += [int.from_bytes(h[i : i + 4], "little") for i in range(0, 16, 4)]
     return int(np.random.SeedSequence(words).generate_state(1, np.uint32)[0] >> 1)
 
 
@@ -174,8 +186,10 @@ def expand(spec: dict, sweep_seed) -> list[Point]:
                 s = seeds[i] if explicit else derive_seed(sweep_seed, None if common else ov, i)
                 pid = point_id(ov, s)
                 if pid in seen:
-                    raise ConfigError(f"config: sweep: the point {ov} with seed {s} occurs twice "
-                                      "(a value listed twice in sweep.grid, or two equal sweep.variants)")
+                    raise ConfigError(
+                        f"config: sweep: the point {ov} with seed {s} occurs twice "
+                        "(a value listed twice in sweep.grid, or two equal sweep.variants)"
+                    )
                 seen.add(pid)
                 points.append(Point(ov, s, i, pid))
     return points

@@ -18,6 +18,7 @@
 
 Prints a table and writes ``bench_acquisition.json`` in DIR.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -42,8 +43,13 @@ TOKEN = "bench-token"
 
 def _server(db, port=0):
     env = dict(os.environ, SENSORCAL_TOKEN=TOKEN)
-    p = subprocess.Popen([sys.executable, "-m", "sensorcal_jax.acquisition.server", "serve", "--db", str(db),
-                          "--port", str(port)], env=env, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    p = subprocess.Popen(
+        [sys.executable, "-m", "sensorcal_jax.acquisition.server", "serve", "--db", str(db), "--port", str(port)],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+    )
     line = p.stdout.readline()
     if not line.startswith("listening on"):
         p.kill()
@@ -57,19 +63,36 @@ def _db_check(db, n_clients, n_events):
     con.close()
     keys = set(rows)
     expected = {(f"s{i:02d}", q) for i in range(n_clients) for q in range(n_events)}
-    return dict(stored=len(rows), distinct=len(keys), lost=len(expected - keys), duplicated=len(rows) - len(keys),
-                unexpected=len(keys - expected)), keys
+    return dict(
+        stored=len(rows),
+        distinct=len(keys),
+        lost=len(expected - keys),
+        duplicated=len(rows) - len(keys),
+        unexpected=len(keys - expected),
+    ), keys
 
 
 def _clients(tmp, port, n_clients, tag):
-    return [EventClient("127.0.0.1", port, f"s{i:02d}", TOKEN, outbox=os.path.join(tmp, f"{tag}_ob{i}.db"),
-                        window=64, backoff_initial=0.05, backoff_max=0.5, record_latency=True)
-            for i in range(n_clients)]
+    return [
+        EventClient(
+            "127.0.0.1",
+            port,
+            f"s{i:02d}",
+            TOKEN,
+            outbox=os.path.join(tmp, f"{tag}_ob{i}.db"),
+            window=64,
+            backoff_initial=0.05,
+            backoff_max=0.5,
+            record_latency=True,
+        )
+        for i in range(n_clients)
+    ]
 
 
 def _submit_all(clients, n_events, rate_hz=None):
     """One thread per client submitting ``n_events``: as fast as it can, or paced at ``rate_hz``
     (clients phase-shifted evenly).  Returns the started threads."""
+
     def work(c, phase):
         time.sleep(phase)
         t_next = time.perf_counter()
@@ -104,10 +127,16 @@ def _run_clients(tmp, tag, n_clients, n_events, rate_hz=None, flush_s=600):
         p.send_signal(signal.SIGTERM)
         p.wait(30)
     chk, _ = _db_check(db, n_clients, n_events)
-    return dict(clients=n_clients, events_per_client=n_events, all_flushed=ok, wall_s=wall,
-                ack_latency_p50_ms=float(np.percentile(lat, 50) * 1e3),
-                ack_latency_p99_ms=float(np.percentile(lat, 99) * 1e3), **chk,
-                passed=bool(ok and chk["lost"] == 0 and chk["duplicated"] == 0 and chk["unexpected"] == 0))
+    return dict(
+        clients=n_clients,
+        events_per_client=n_events,
+        all_flushed=ok,
+        wall_s=wall,
+        ack_latency_p50_ms=float(np.percentile(lat, 50) * 1e3),
+        ack_latency_p99_ms=float(np.percentile(lat, 99) * 1e3),
+        **chk,
+        passed=bool(ok and chk["lost"] == 0 and chk["duplicated"] == 0 and chk["unexpected"] == 0),
+    )
 
 
 def bench_load(tmp, n_clients, n_events):
@@ -156,12 +185,23 @@ def bench_crash(tmp, n_clients, n_events, kill_fraction=1 / 3):
             storage = json.loads(line).get("storage", {})
     chk, keys = _db_check(db, n_clients, n_events)
     missing_acked = len(acked_before - keys)
-    return dict(clients=n_clients, events_per_client=n_events, killed_at_s=t_kill, restarted_at_s=t_restart,
-                acked_before_kill=len(acked_before), acked_before_kill_missing=missing_acked,
-                resent_after_restart=resent, reconnects=reconnects,
-                duplicates_recognised_by_server=storage.get("duplicates"), all_flushed=ok, wall_s=wall, **chk,
-                passed=bool(ok and missing_acked == 0 and chk["lost"] == 0 and chk["duplicated"] == 0
-                            and chk["unexpected"] == 0))
+    return dict(
+        clients=n_clients,
+        events_per_client=n_events,
+        killed_at_s=t_kill,
+        restarted_at_s=t_restart,
+        acked_before_kill=len(acked_before),
+        acked_before_kill_missing=missing_acked,
+        resent_after_restart=resent,
+        reconnects=reconnects,
+        duplicates_recognised_by_server=storage.get("duplicates"),
+        all_flushed=ok,
+        wall_s=wall,
+        **chk,
+        passed=bool(
+            ok and missing_acked == 0 and chk["lost"] == 0 and chk["duplicated"] == 0 and chk["unexpected"] == 0
+        ),
+    )
 
 
 def bench_fuzz(tmp, n_examples):
@@ -175,8 +215,7 @@ def bench_fuzz(tmp, n_examples):
     with ServerThread(os.path.join(tmp, "fuzz.db"), TOKEN, port=0, hello_timeout=2, idle_timeout=2) as srv:
         count = dict(n=0, good=0)
 
-        @settings(max_examples=n_examples, deadline=None, database=None,
-                  suppress_health_check=list(HealthCheck))
+        @settings(max_examples=n_examples, deadline=None, database=None, suppress_health_check=list(HealthCheck))
         @given(junk=st.binary(max_size=4000), authed=st.booleans(), newline=st.booleans())
         def one(junk, authed, newline):
             s = socket.create_connection(("127.0.0.1", srv.port), timeout=10)
@@ -199,9 +238,13 @@ def bench_fuzz(tmp, n_examples):
 
         t0 = time.perf_counter()
         one()
-        res["server"] = dict(examples=count["n"], good_events_accepted=count["good"],
-                             wall_s=time.perf_counter() - t0, stats=dict(srv.server.stats),
-                             passed=count["good"] == count["n"] and count["n"] > 0)
+        res["server"] = dict(
+            examples=count["n"],
+            good_events_accepted=count["good"],
+            wall_s=time.perf_counter() - t0,
+            stats=dict(srv.server.stats),
+            passed=count["good"] == count["n"] and count["n"] > 0,
+        )
     from sensorcal_jax.acquisition.serial import TextLineDecoder, TinyOSDecoder, encode_frame, encode_text_line
 
     def fuzz_decoder(make, valid):
@@ -216,7 +259,7 @@ def bench_fuzz(tmp, n_examples):
             t1 = time.perf_counter()
             evs = []
             for i in range(0, len(stream), chunk):
-                evs += dec.feed(stream[i:i + chunk])
+                evs += dec.feed(stream[i : i + chunk])
             cnt["worst_s"] = max(cnt["worst_s"], time.perf_counter() - t1)
             cnt["n"] += 1
             assert evs and evs[-1].node_id == k % 65536  # the well-formed frame after the junk is decoded
@@ -224,8 +267,13 @@ def bench_fuzz(tmp, n_examples):
 
         t0 = time.perf_counter()
         one()
-        return dict(examples=cnt["n"], valid_frame_decoded=cnt["good"], worst_feed_s=cnt["worst_s"],
-                    wall_s=time.perf_counter() - t0, passed=cnt["good"] == cnt["n"] and cnt["n"] > 0)
+        return dict(
+            examples=cnt["n"],
+            valid_frame_decoded=cnt["good"],
+            worst_feed_s=cnt["worst_s"],
+            wall_s=time.perf_counter() - t0,
+            passed=cnt["good"] == cnt["n"] and cnt["n"] > 0,
+        )
 
     res["serial_tinyos"] = fuzz_decoder(TinyOSDecoder, lambda k: b"\x7e" + encode_frame(k % 65536, k % 65536, k))
     res["serial_text"] = fuzz_decoder(TextLineDecoder, lambda k: b"\n" + encode_text_line(k % 65536, k % 65536))
@@ -233,8 +281,11 @@ def bench_fuzz(tmp, n_examples):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(prog="python -m experiments.bench_acquisition", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        prog="python -m experiments.bench_acquisition",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     ap.add_argument("--clients", type=int, default=50)
     ap.add_argument("--events", type=int, default=2000)
     ap.add_argument("--fuzz-examples", type=int, default=300)
@@ -265,29 +316,38 @@ def main(argv=None):
     print(f"{'part':<8} {'result':<7} figures")
     if "load" in out:
         L = out["load"]
-        print(f"{'load':<8} {'PASS' if L['passed'] else 'FAIL':<7} {L['clients']}x{L['events_per_client']} events: "
-              f"lost {L['lost']}, duplicated {L['duplicated']}, {L['events_per_s']:.0f} events/s, ack latency "
-              f"p50 {L['ack_latency_p50_ms']:.1f} ms, p99 {L['ack_latency_p99_ms']:.1f} ms")
+        print(
+            f"{'load':<8} {'PASS' if L['passed'] else 'FAIL':<7} {L['clients']}x{L['events_per_client']} events: "
+            f"lost {L['lost']}, duplicated {L['duplicated']}, {L['events_per_s']:.0f} events/s, ack latency "
+            f"p50 {L['ack_latency_p50_ms']:.1f} ms, p99 {L['ack_latency_p99_ms']:.1f} ms"
+        )
     if "paced" in out:
         L = out["paced"]
-        print(f"{'paced':<8} {'PASS' if L['passed'] else 'FAIL':<7} {L['clients']}x{L['events_per_client']} events at "
-              f"{L['rate_hz_per_client']:g} Hz each: lost {L['lost']}, duplicated {L['duplicated']}, ACK latency "
-              f"p50 {L['ack_latency_p50_ms']:.1f} ms, p99 {L['ack_latency_p99_ms']:.1f} ms")
+        print(
+            f"{'paced':<8} {'PASS' if L['passed'] else 'FAIL':<7} {L['clients']}x{L['events_per_client']} events at "
+            f"{L['rate_hz_per_client']:g} Hz each: lost {L['lost']}, duplicated {L['duplicated']}, ACK latency "
+            f"p50 {L['ack_latency_p50_ms']:.1f} ms, p99 {L['ack_latency_p99_ms']:.1f} ms"
+        )
     if "crash" in out:
         C = out["crash"]
-        print(f"{'crash':<8} {'PASS' if C['passed'] else 'FAIL':<7} SIGKILL at {C['killed_at_s']:.1f} s after "
-              f"{C['acked_before_kill']} ACKs: {C['acked_before_kill_missing']} of them missing; final lost "
-              f"{C['lost']}, duplicated {C['duplicated']}, resent {C['resent_after_restart']}, "
-              f"duplicates recognised {C['duplicates_recognised_by_server']}")
+        print(
+            f"{'crash':<8} {'PASS' if C['passed'] else 'FAIL':<7} SIGKILL at {C['killed_at_s']:.1f} s after "
+            f"{C['acked_before_kill']} ACKs: {C['acked_before_kill_missing']} of them missing; final lost "
+            f"{C['lost']}, duplicated {C['duplicated']}, resent {C['resent_after_restart']}, "
+            f"duplicates recognised {C['duplicates_recognised_by_server']}"
+        )
     if "fuzz" in out:
         for k, v in out["fuzz"].items():
-            print(f"{'fuzz':<8} {'PASS' if v.get('passed') else 'FAIL':<7} {k}: {json.dumps({x: y for x, y in v.items() if x != 'stats'}, default=float)}")
+            print(
+                f"{'fuzz':<8} {'PASS' if v.get('passed') else 'FAIL':<7} {k}: {json.dumps({x: y for x, y in v.items() if x != 'stats'}, default=float)}"
+            )
     if "camera" in out:
         c = out["camera"]
         print(f"{'camera':<8} {'PASS' if c.get('passed') else 'FAIL':<7} {json.dumps(c, default=float)}")
     print(f"wrote {os.path.join(a.out, 'bench_acquisition.json')}")
     ok = all(v.get("passed", False) for k, v in out.items() if k in ("load", "paced", "crash", "camera")) and all(
-        v.get("passed", False) for v in out.get("fuzz", {}).values())
+        v.get("passed", False) for v in out.get("fuzz", {}).values()
+    )
     return 0 if ok else 1
 
 

@@ -7,6 +7,7 @@ Two figures: the detector alone on synthetic 640x480 BGR frames
 MJPG file (capture, JPEG decode, calibration, detection; :func:`bench_camera`,
 also part 4 of ``python -m experiments.bench_acquisition``).  Target: 30 frames/s.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -44,8 +45,14 @@ def _synthetic_frames(width, height, n_calib, rng, n_pool=16):
     return pool, calib
 
 
-def benchmark_fps(width: int = 640, height: int = 480, n_frames: int = 600, threads: int = 1,
-                  config: DetectorConfig | None = None, seed: int = 0) -> dict:
+def benchmark_fps(
+    width: int = 640,
+    height: int = 480,
+    n_frames: int = 600,
+    threads: int = 1,
+    config: DetectorConfig | None = None,
+    seed: int = 0,
+) -> dict:
     """Time :meth:`MotionDetector.process` on synthetic ``width`` x ``height`` BGR frames.
 
     Frames (textured background + sensor noise + a blob on every other frame) are
@@ -110,16 +117,23 @@ def bench_camera(n_file_frames: int = 450) -> dict:
         t0 = time.perf_counter()
         res = run_camera(path, "bench-cam", sink, DetectorConfig())
         dt = time.perf_counter() - t0
-    r["file_loop"] = dict(frames=res.frames, fps=res.frames / dt, events=len(sink.events), note=
-                          "cv2.VideoCapture of a 640x480 MJPG file, decode + calibration + detection, 1 thread")
+    r["file_loop"] = dict(
+        frames=res.frames,
+        fps=res.frames / dt,
+        events=len(sink.events),
+        note="cv2.VideoCapture of a 640x480 MJPG file, decode + calibration + detection, 1 thread",
+    )
     r["fps"] = min(r["detector_only"]["fps"], r["file_loop"]["fps"])
     r["passed"] = bool(r["fps"] >= TARGET_FPS and len(sink.events) == 1)
     return r
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m experiments.bench_camera", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        prog="python -m experiments.bench_camera",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     ap.add_argument("--frames", type=int, default=600, help="timed frames of the detector-only figure")
     ap.add_argument("--width", type=int, default=640)
     ap.add_argument("--height", type=int, default=480)

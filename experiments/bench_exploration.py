@@ -17,6 +17,7 @@
 Writes ``DIR/bench_exploration.json`` and prints a table.  Timings are wall
 clock on a shared machine: compare within one run only.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -41,7 +42,7 @@ def bench_search(quick):
     rows = []
     sizes = [(10, 1.6), (30, 1.2)] if quick else [(10, 1.2), (10, 1.6), (30, 1.2), (30, 1.6), (50, 1.2)]
     for n_nodes, ratio in sizes:
-        for N in ([100] if quick else [100, 1000]):
+        for N in [100] if quick else [100, 1000]:
             steps = ms = wall = 0.0
             for t in range(2 if quick else 3):
                 w = random_world(n_nodes, ratio, seed=t)
@@ -50,26 +51,42 @@ def bench_search(quick):
                 steps += ex.n_steps
                 ms += sum(res.n_models)
                 wall += res.runtime_s
-            rows.append({"n_nodes": n_nodes, "edge_ratio": ratio, "n": N, "moves": int(steps),
-                         "model_steps": int(ms), "wall_s": wall, "model_steps_per_s": ms / wall,
-                         "us_per_move": 1e6 * wall / steps})
+            rows.append(
+                {
+                    "n_nodes": n_nodes,
+                    "edge_ratio": ratio,
+                    "n": N,
+                    "moves": int(steps),
+                    "model_steps": int(ms),
+                    "wall_s": wall,
+                    "model_steps_per_s": ms / wall,
+                    "us_per_move": 1e6 * wall / steps,
+                }
+            )
     return rows
 
 
 def bench_iso(quick):
     import networkx as nx
 
-    from sensorcal_jax.exploration import EmbeddedGraph, WorldMatcher, canonical_form, dart_digraph, is_isomorphic
-    from sensorcal_jax.exploration import random_world
+    from sensorcal_jax.exploration import (
+        EmbeddedGraph,
+        WorldMatcher,
+        canonical_form,
+        dart_digraph,
+        is_isomorphic,
+        random_world,
+    )
 
     em = nx.algorithms.isomorphism.categorical_edge_match("kind", None)
     rows = []
-    for n in ([10, 30] if quick else [10, 30, 50, 100]):
+    for n in [10, 30] if quick else [10, 30, 50, 100]:
         w = random_world(n, 1.6, seed=n)
         rng = np.random.default_rng(n)
         g = w.relabel(rng.permutation(w.n))
-        g = EmbeddedGraph.from_rotation([r[k:] + r[:k] for r, k in
-                                         zip(g.rotation, (int(rng.integers(len(r))) for r in g.rotation))])
+        g = EmbeddedGraph.from_rotation(
+            [r[k:] + r[:k] for r, k in zip(g.rotation, (int(rng.integers(len(r))) for r in g.rotation))]
+        )
         assert is_isomorphic(w, g)
         wm = WorldMatcher(w)
         reps = 20 if n <= 30 else 5
@@ -81,16 +98,29 @@ def bench_iso(quick):
         t_vf2 = _time(lambda: nx.is_isomorphic(dw, dg, edge_match=em), max(1, reps // 5))
         gw, gg = w.to_networkx(), g.to_networkx()
         t_plain = _time(lambda: nx.is_isomorphic(gw, gg), max(1, reps // 5))
-        rows.append({"n_nodes": n, "n_edges": w.m, "ours_is_isomorphic_s": t_ours, "world_matcher_query_s": t_match,
-                     "world_matcher_setup_s": t_setup, "canonical_form_s": t_canon, "nx_vf2_dart_graph_s": t_vf2,
-                     "nx_plain_graph_iso_s": t_plain, "speedup_vs_vf2": t_vf2 / t_ours,
-                     "matcher_speedup_vs_vf2": t_vf2 / t_match})
+        rows.append(
+            {
+                "n_nodes": n,
+                "n_edges": w.m,
+                "ours_is_isomorphic_s": t_ours,
+                "world_matcher_query_s": t_match,
+                "world_matcher_setup_s": t_setup,
+                "canonical_form_s": t_canon,
+                "nx_vf2_dart_graph_s": t_vf2,
+                "nx_plain_graph_iso_s": t_plain,
+                "speedup_vs_vf2": t_vf2 / t_ours,
+                "matcher_speedup_vs_vf2": t_vf2 / t_match,
+            }
+        )
     return rows
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(prog="python -m experiments.bench_exploration", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        prog="python -m experiments.bench_exploration",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     ap.add_argument("--out", default="runs/bench_exploration")
     ap.add_argument("--quick", action="store_true")
     args = ap.parse_args(argv)
@@ -107,18 +137,32 @@ def main(argv=None):
     print("beam search (LBE p=0.99 until edge coverage)")
     print(f"{'nodes':>5} {'ratio':>5} {'N':>5} {'moves':>8} {'model-steps/s':>14} {'us/move':>9}")
     for r in search:
-        print(f"{r['n_nodes']:5d} {r['edge_ratio']:5.1f} {r['n']:5d} {r['moves']:8d} {r['model_steps_per_s']:14.3g} "
-              f"{r['us_per_move']:9.1f}")
+        print(
+            f"{r['n_nodes']:5d} {r['edge_ratio']:5.1f} {r['n']:5d} {r['moves']:8d} {r['model_steps_per_s']:14.3g} "
+            f"{r['us_per_move']:9.1f}"
+        )
     print("\nembedded isomorphism, world vs random relabelling (seconds per test)")
-    print(f"{'nodes':>5} {'edges':>5} {'ours':>9} {'matcher':>9} {'canonical':>9} {'nx VF2 darts':>12} "
-          f"{'nx plain':>9} {'VF2/ours':>8}")
+    print(
+        f"{'nodes':>5} {'edges':>5} {'ours':>9} {'matcher':>9} {'canonical':>9} {'nx VF2 darts':>12} "
+        f"{'nx plain':>9} {'VF2/ours':>8}"
+    )
     for r in iso:
-        print(f"{r['n_nodes']:5d} {r['n_edges']:5d} {r['ours_is_isomorphic_s']:9.2e} {r['world_matcher_query_s']:9.2e} "
-              f"{r['canonical_form_s']:9.2e} {r['nx_vf2_dart_graph_s']:12.2e} {r['nx_plain_graph_iso_s']:9.2e} "
-              f"{r['speedup_vs_vf2']:8.1f}")
-    out = {"machine": {"platform": platform.platform(), "python": platform.python_version(), "cpus": os.cpu_count(),
-                       "python_loop_ns_per_iteration": loop_ns, "loadavg": os.getloadavg()},
-           "search": search, "isomorphism": iso}
+        print(
+            f"{r['n_nodes']:5d} {r['n_edges']:5d} {r['ours_is_isomorphic_s']:9.2e} {r['world_matcher_query_s']:9.2e} "
+            f"{r['canonical_form_s']:9.2e} {r['nx_vf2_dart_graph_s']:12.2e} {r['nx_plain_graph_iso_s']:9.2e} "
+            f"{r['speedup_vs_vf2']:8.1f}"
+        )
+    out = {
+        "machine": {
+            "platform": platform.platform(),
+            "python": platform.python_version(),
+            "cpus": os.cpu_count(),
+            "python_loop_ns_per_iteration": loop_ns,
+            "loadavg": os.getloadavg(),
+        },
+        "search": search,
+        "isomorphism": iso,
+    }
     with open(os.path.join(args.out, "bench_exploration.json"), "w") as f:
         json.dump(out, f, indent=1)
     print(f"\nwrote {os.path.join(args.out, 'bench_exploration.json')}")

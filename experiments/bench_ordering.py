@@ -6,6 +6,7 @@ detections from 20 nodes, N = 4 (issue 12's target: the greedy under 10 s on 2 c
 The ordering driver's bench mode on ``configs/ordering/bench.yaml`` (any of the drivers' options pass through);
 writes ``DIR/summary.json`` (default ``runs/bench``) with each method's best-of-repeats wall time and the check.
 """
+
 from __future__ import annotations
 
 import os

@@ -39,6 +39,7 @@ load from other processes then hits every sampler alike.
 
 Writes ``DIR/bench_pslp.json`` and prints a table.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -55,29 +56,70 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np
 
 from experiments._bench_pslp_report import findings, protocol, table
-from experiments._bench_pslp_samplers import (nuts, nuts_sequential, numpy_reference, ours, ours_variants,
-                                              posterior, rmh)
+from experiments._bench_pslp_samplers import numpy_reference, nuts, nuts_sequential, ours, ours_variants, posterior, rmh
 
-METHODS = ("ours_rw", "ours_ring", "ours_rw_box", "numpy_rw", "numpy_ring", "blackjax_rmh", "blackjax_nuts",
-           "blackjax_nuts_seq")
+METHODS = (
+    "ours_rw",
+    "ours_ring",
+    "ours_rw_box",
+    "numpy_rw",
+    "numpy_ring",
+    "blackjax_rmh",
+    "blackjax_nuts",
+    "blackjax_nuts_seq",
+)
 
 CONFIGS = {
     "full": dict(
-        n_chains=50, order="systematic", init_noise=1.0, segments=10,
-        tune_windows=20, tune_window_sweeps=10, burn_sweeps=50, sweeps=3000, box_variant=True,
-        numpy_seconds=5.0, numpy_ring_seconds=3.0,
-        rmh_pilot_sweeps=500, rmh_grid=(0.5, 0.75, 1.0), rmh_grid_steps=2000, rmh_burn=1000, rmh_steps=30000,
-        rmh_thin=10, rmh_chunk_draws=50,
-        nuts_warmup=1000, nuts_burn=100, nuts_draws=300, nuts_chunk=25, nuts_sequential=True,
+        n_chains=50,
+        order="systematic",
+        init_noise=1.0,
+        segments=10,
+        tune_windows=20,
+        tune_window_sweeps=10,
+        burn_sweeps=50,
+        sweeps=3000,
+        box_variant=True,
+        numpy_seconds=5.0,
+        numpy_ring_seconds=3.0,
+        rmh_pilot_sweeps=500,
+        rmh_grid=(0.5, 0.75, 1.0),
+        rmh_grid_steps=2000,
+        rmh_burn=1000,
+        rmh_steps=30000,
+        rmh_thin=10,
+        rmh_chunk_draws=50,
+        nuts_warmup=1000,
+        nuts_burn=100,
+        nuts_draws=300,
+        nuts_chunk=25,
+        nuts_sequential=True,
         lsq_starts=10,
     ),
     "quick": dict(
-        n_chains=50, order="systematic", init_noise=1.0, segments=4,
-        tune_windows=10, tune_window_sweeps=10, burn_sweeps=20, sweeps=200, box_variant=False,
-        numpy_seconds=0.5, numpy_ring_seconds=0.3,
-        rmh_pilot_sweeps=100, rmh_grid=(0.75,), rmh_grid_steps=500, rmh_burn=500, rmh_steps=1000,
-        rmh_thin=5, rmh_chunk_draws=100,
-        nuts_warmup=100, nuts_burn=0, nuts_draws=50, nuts_chunk=25, nuts_sequential=False,
+        n_chains=50,
+        order="systematic",
+        init_noise=1.0,
+        segments=4,
+        tune_windows=10,
+        tune_window_sweeps=10,
+        burn_sweeps=20,
+        sweeps=200,
+        box_variant=False,
+        numpy_seconds=0.5,
+        numpy_ring_seconds=0.3,
+        rmh_pilot_sweeps=100,
+        rmh_grid=(0.75,),
+        rmh_grid_steps=500,
+        rmh_burn=500,
+        rmh_steps=1000,
+        rmh_thin=5,
+        rmh_chunk_draws=100,
+        nuts_warmup=100,
+        nuts_burn=0,
+        nuts_draws=50,
+        nuts_chunk=25,
+        nuts_sequential=False,
         lsq_starts=2,
     ),
 }
@@ -86,6 +128,7 @@ CONFIGS = {
 # ---------------------------------------------------------------------------
 # (e) weighted least squares; CRLB
 # ---------------------------------------------------------------------------
+
 
 def least_squares(P, log) -> dict:
     """Multi-start weighted least squares from uniform starts, from beacon trilateration, from the truth."""
@@ -99,14 +142,23 @@ def least_squares(P, log) -> dict:
     s = fit.summary()
     lsq = {
         "what": f"localization.least_squares_localize: scipy.optimize.least_squares (method='lm', analytic "
-                f"Jacobian), {P.cfg['lsq_starts']} starts uniform in the area, residuals (r - d)/sqrt(d) over every "
-                "reading that counts; lowest cost kept",
-        "runtime_s": s["runtime_s"], "rmse": s["rmse"], "best_cost": s["cost"], "rmse_per_start": s["rmse_per_start"],
-        "cost_per_start": s["cost_per_start"], "nfev_per_start": s["nfev_per_start"],
+        f"Jacobian), {P.cfg['lsq_starts']} starts uniform in the area, residuals (r - d)/sqrt(d) over every "
+        "reading that counts; lowest cost kept",
+        "runtime_s": s["runtime_s"],
+        "rmse": s["rmse"],
+        "best_cost": s["cost"],
+        "rmse_per_start": s["rmse_per_start"],
+        "cost_per_start": s["cost_per_start"],
+        "nfev_per_start": s["nfev_per_start"],
         "n_starts_reaching_best": s["n_starts_reaching_best"],
-        "rmse_started_at_truth": at_truth.rmse(), "cost_started_at_truth": at_truth.cost,
-        "beacon_trilateration_init": {"runtime_s": tri.runtime_s, "rmse_init": tri.rmse(tri.starts[0]),
-                                      "rmse": tri.rmse(), "cost": tri.cost},
+        "rmse_started_at_truth": at_truth.rmse(),
+        "cost_started_at_truth": at_truth.cost,
+        "beacon_trilateration_init": {
+            "runtime_s": tri.runtime_s,
+            "rmse_init": tri.rmse(tri.starts[0]),
+            "rmse": tri.rmse(),
+            "cost": tri.cost,
+        },
     }
     cr = crlb(P.truth, np.flatnonzero(P.pp.fixed), observation_weights(P.prob.ranges, P.prob.directional), P.model)
     log(f"least squares: {lsq['runtime_s']:.2f}s, RMSE {lsq['rmse']:.3f}; CRLB RMSE {cr['rmse']:.3f}")
@@ -116,6 +168,7 @@ def least_squares(P, log) -> dict:
 # ---------------------------------------------------------------------------
 # summary: ratios, consistency, targets
 # ---------------------------------------------------------------------------
+
 
 def _ratios(results):
     """Speed-up ratios of every method (in place) and the load-robust ones of ours."""
@@ -142,9 +195,11 @@ def _ratios(results):
         r["min_ess_per_s_vs_nuts_seq"] = es / seq["min_ess_per_s"] if seq else None
         if nm.startswith("ours"):
             er = r["min_ess_per_s_robust"]
-            robust[nm] = {"proposals_per_s_vs_numpy": r["proposals_per_s_robust"] / nb["proposals_per_s_robust"],
-                          "min_ess_per_s_vs_rmh": er / results["blackjax_rmh"]["min_ess_per_s_robust"],
-                          "min_ess_per_s_vs_nuts": er / results["blackjax_nuts"]["min_ess_per_s_robust"]}
+            robust[nm] = {
+                "proposals_per_s_vs_numpy": r["proposals_per_s_robust"] / nb["proposals_per_s_robust"],
+                "min_ess_per_s_vs_rmh": er / results["blackjax_rmh"]["min_ess_per_s_robust"],
+                "min_ess_per_s_vs_nuts": er / results["blackjax_nuts"]["min_ess_per_s_robust"],
+            }
             if seq:
                 robust[nm]["min_ess_per_s_vs_nuts_seq"] = er / seq["min_ess_per_s_robust"]
     return robust
@@ -153,23 +208,35 @@ def _ratios(results):
 def _consistency(results):
     """Do all samplers see the same posterior?  |mean difference| / sd and sd ratios vs NUTS, per coordinate."""
     ref_mean, ref_sd = results["blackjax_nuts"]["mean_free"].reshape(-1), results["blackjax_nuts"]["sd_free"]
-    return {nm: {"max_abs_mean_diff_over_sd": float(np.max(np.abs(results[nm]["mean_free"].reshape(-1) - ref_mean)
-                                                           / ref_sd)),
-                 "sd_ratio_range": [float(np.min(results[nm]["sd_free"] / ref_sd)),
-                                    float(np.max(results[nm]["sd_free"] / ref_sd))]}
-            for nm in ("ours_rw", "ours_ring", "ours_rw_box", "blackjax_rmh", "blackjax_nuts_seq") if nm in results}
+    return {
+        nm: {
+            "max_abs_mean_diff_over_sd": float(
+                np.max(np.abs(results[nm]["mean_free"].reshape(-1) - ref_mean) / ref_sd)
+            ),
+            "sd_ratio_range": [
+                float(np.min(results[nm]["sd_free"] / ref_sd)),
+                float(np.max(results[nm]["sd_free"] / ref_sd)),
+            ],
+        }
+        for nm in ("ours_rw", "ours_ring", "ours_rw_box", "blackjax_rmh", "blackjax_nuts_seq")
+        if nm in results
+    }
 
 
 def _targets(results):
     targets = {}
     for nm in ("ours_rw", "ours_ring"):
         r = results[nm]
-        t = {f"{k}_ge_{lim:g}": {"value": r[k], "met": bool(r[k] >= lim)}
-             for k, lim in (("proposals_per_s_vs_numpy", 30), ("min_ess_per_s_vs_rmh", 5), ("min_ess_per_s_vs_nuts", 1))}
+        t = {
+            f"{k}_ge_{lim:g}": {"value": r[k], "met": bool(r[k] >= lim)}
+            for k, lim in (("proposals_per_s_vs_numpy", 30), ("min_ess_per_s_vs_rmh", 5), ("min_ess_per_s_vs_nuts", 1))
+        }
         if r["min_ess_per_s_vs_nuts_seq"] is not None:
             t["extra_min_ess_per_s_vs_nuts_seq_ge_1"] = {
-                "value": r["min_ess_per_s_vs_nuts_seq"], "met": bool(r["min_ess_per_s_vs_nuts_seq"] >= 1),
-                "note": "not a stated target: NUTS run chain by chain without vmap (faster on this CPU)"}
+                "value": r["min_ess_per_s_vs_nuts_seq"],
+                "met": bool(r["min_ess_per_s_vs_nuts_seq"] >= 1),
+                "note": "not a stated target: NUTS run chain by chain without vmap (faster on this CPU)",
+            }
         targets[nm] = t
     return targets
 
@@ -182,27 +249,45 @@ def summarize(P, results, quick, t_interleaved, t_start, load_start) -> dict:
 
     from sensorcal_jax.models.range import observation_weights
 
-    results["posterior_mean_rmse"] = {nm: results[nm]["posterior_mean_rmse"] for nm in
-                                      ("ours_rw", "ours_ring", "ours_rw_box", "blackjax_rmh", "blackjax_nuts")
-                                      if nm in results}
+    results["posterior_mean_rmse"] = {
+        nm: results[nm]["posterior_mean_rmse"]
+        for nm in ("ours_rw", "ours_ring", "ours_rw_box", "blackjax_rmh", "blackjax_nuts")
+        if nm in results
+    }
     robust = _ratios(results)
     consistency = _consistency(results)
     wobs = observation_weights(P.prob.ranges, P.prob.directional) > 0
     cfg = {k: v for k, v in P.cfg.items() if k != "mode"}
     return {
-        "benchmark": "bench_pslp", "mode": "quick" if quick else "full", "seed": P.seed, "config": cfg,
+        "benchmark": "bench_pslp",
+        "mode": "quick" if quick else "full",
+        "seed": P.seed,
+        "config": cfg,
         "environment": {
-            "python": sys.version.split()[0], "jax": jax.__version__, "blackjax": blackjax.__version__,
-            "numpy": np.__version__, "scipy": scipy.__version__, "backend": jax.default_backend(),
-            "devices": [str(d) for d in jax.devices()], "cpu_count": os.cpu_count(),
-            "platform": platform.platform(), "dtype": "float32 (JAX), float64 (NumPy / scipy)",
+            "python": sys.version.split()[0],
+            "jax": jax.__version__,
+            "blackjax": blackjax.__version__,
+            "numpy": np.__version__,
+            "scipy": scipy.__version__,
+            "backend": jax.default_backend(),
+            "devices": [str(d) for d in jax.devices()],
+            "cpu_count": os.cpu_count(),
+            "platform": platform.platform(),
+            "dtype": "float32 (JAX), float64 (NumPy / scipy)",
             "OPENBLAS_NUM_THREADS": os.environ.get("OPENBLAS_NUM_THREADS"),
         },
         "problem": {
-            "figure": "thesis Fig. 6.3 posterior", "n_beacons": 4, "n_sensors": int(P.nf), "area": P.width,
-            "sensing_range": None, "directional": True, "model": "gaussian_sqrt (sd = sqrt(d))",
-            "free_coordinates": int(P.dim), "readings": int(wobs.sum()),
-            "censored_readings": int(np.sum(wobs & (P.prob.ranges <= 0))), "terms": list(P.terms),
+            "figure": "thesis Fig. 6.3 posterior",
+            "n_beacons": 4,
+            "n_sensors": int(P.nf),
+            "area": P.width,
+            "sensing_range": None,
+            "directional": True,
+            "model": "gaussian_sqrt (sd = sqrt(d))",
+            "free_coordinates": int(P.dim),
+            "readings": int(wobs.sum()),
+            "censored_readings": int(np.sum(wobs & (P.prob.ranges <= 0))),
+            "terms": list(P.terms),
         },
         "protocol": protocol(P),
         "results": results,
@@ -220,15 +305,19 @@ def summarize(P, results, quick, t_interleaved, t_start, load_start) -> dict:
 # the benchmark
 # ---------------------------------------------------------------------------
 
+
 def run(out_dir: str, seed: int = 0, quick: bool = False, log=print) -> dict:
     """Set every sampler up, run their sampling phases interleaved, then least squares and the summary."""
     t_start, load_start = time.perf_counter(), os.getloadavg()
     cfg = dict(CONFIGS["quick" if quick else "full"], mode="quick" if quick else "full")
     P = posterior(seed, cfg, log)
     samplers = [ours(P, *v, log=log) for v in ours_variants(P)]
-    samplers += [numpy_reference(P, "numpy_rw", samplers[0], 0.0, 0.0, 0.0, cfg["numpy_seconds"]),
-                 numpy_reference(P, "numpy_ring", samplers[1], 0.1, 0.1, 0.1, cfg["numpy_ring_seconds"]),
-                 rmh(P, samplers[0], log), nuts(P, log)]
+    samplers += [
+        numpy_reference(P, "numpy_rw", samplers[0], 0.0, 0.0, 0.0, cfg["numpy_seconds"]),
+        numpy_reference(P, "numpy_ring", samplers[1], 0.1, 0.1, 0.1, cfg["numpy_ring_seconds"]),
+        rmh(P, samplers[0], log),
+        nuts(P, log),
+    ]
     if cfg["nuts_sequential"]:
         samplers.append(nuts_sequential(P, samplers[-1], log))
     log(f"sampling: {len(samplers)} samplers x {P.K} interleaved segments ...")

@@ -30,6 +30,7 @@ chain-sweep beside the JAX kernels' time per sweep / particles.
 
 Writes ``DIR/bench_scale.json`` and ``DIR/bench_scale.png``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -94,11 +95,22 @@ def range_data(net):
     upper = np.where(fixed[:, None], pos, net["side"])
     f = jnp.float32
     z = jnp.zeros((n, k), f)
-    return RangeData(nbr=jnp.asarray(nbr, jnp.int32), w=jnp.asarray(w, f), rbar=jnp.asarray(rb, f),
-                     q=jnp.asarray(qq, f), lsum=z, neg=z, cnbr=jnp.asarray(np.arange(n)[:, None], jnp.int32),
-                     ccount=jnp.zeros((n, 1), f), lower=jnp.asarray(lower, f), upper=jnp.asarray(upper, f),
-                     coord_mask=jnp.ones((n, 2), f), fixed=jnp.asarray(fixed),
-                     max_range=jnp.asarray(np.inf, f), neg_width=jnp.asarray(1.0, f))
+    return RangeData(
+        nbr=jnp.asarray(nbr, jnp.int32),
+        w=jnp.asarray(w, f),
+        rbar=jnp.asarray(rb, f),
+        q=jnp.asarray(qq, f),
+        lsum=z,
+        neg=z,
+        cnbr=jnp.asarray(np.arange(n)[:, None], jnp.int32),
+        ccount=jnp.zeros((n, 1), f),
+        lower=jnp.asarray(lower, f),
+        upper=jnp.asarray(upper, f),
+        coord_mask=jnp.ones((n, 2), f),
+        fixed=jnp.asarray(fixed),
+        max_range=jnp.asarray(np.inf, f),
+        neg_width=jnp.asarray(1.0, f),
+    )
 
 
 def _kernels(data, model, classes, free):
@@ -122,6 +134,7 @@ def _kernels(data, model, classes, free):
         def run(key, state, n_sweeps):
             body = lambda t, st: sweep(jax.random.fold_in(key, t), st, scales, sites, data.coord_mask)[0]
             return jax.lax.fori_loop(0, n_sweeps, body, state)
+
         return jax.jit(run)
 
     return runner(seq, jax.numpy.asarray(free, jax.numpy.int32)), runner(col, jax.numpy.asarray(classes))
@@ -176,17 +189,32 @@ def time_size(n, particles, seed, repeats, target_s, log):
         d = np.asarray(st[name].position) - net["positions"][:, :, None]
         acc[name] = float(np.sqrt(np.mean(np.sum(d[free] ** 2, 1))))
     deg = np.asarray(data.w > 0).sum(1)
-    res = dict(n_nodes=n, n_anchors=int(net["n_anchors"]), area_side=net["side"], n_pairs=int(len(net["pairs"])),
-               mean_degree=float(deg.mean()), max_degree=int(deg.max()), n_colours=int(classes.shape[0]),
-               class_width=int(classes.shape[1]), particles=particles, sweeps_per_call=n_sweeps, repeats=repeats,
-               build_s=build_s, colour_s=colour_s,
-               compile_s={k: comp[k + "_compile_s"] for k in ("sequential", "coloured")},
-               sweep_s=med, sweep_s_all=times, speedup_coloured_vs_sequential=med["sequential"] / med["coloured"],
-               site_update_us={k: 1e6 * v / len(free) for k, v in med.items()},
-               rms_from_truth_after=acc)
-    log(f"n={n}: {len(free)} free, degree {deg.mean():.1f}, {classes.shape[0]} colours (width {classes.shape[1]}); "
+    res = dict(
+        n_nodes=n,
+        n_anchors=int(net["n_anchors"]),
+        area_side=net["side"],
+        n_pairs=int(len(net["pairs"])),
+        mean_degree=float(deg.mean()),
+        max_degree=int(deg.max()),
+        n_colours=int(classes.shape[0]),
+        class_width=int(classes.shape[1]),
+        particles=particles,
+        sweeps_per_call=n_sweeps,
+        repeats=repeats,
+        build_s=build_s,
+        colour_s=colour_s,
+        compile_s={k: comp[k + "_compile_s"] for k in ("sequential", "coloured")},
+        sweep_s=med,
+        sweep_s_all=times,
+        speedup_coloured_vs_sequential=med["sequential"] / med["coloured"],
+        site_update_us={k: 1e6 * v / len(free) for k, v in med.items()},
+        rms_from_truth_after=acc,
+    )
+    log(
+        f"n={n}: {len(free)} free, degree {deg.mean():.1f}, {classes.shape[0]} colours (width {classes.shape[1]}); "
         f"per sweep: sequential {med['sequential'] * 1e3:.1f} ms, coloured {med['coloured'] * 1e3:.1f} ms "
-        f"(x{res['speedup_coloured_vs_sequential']:.1f}); {n_sweeps} sweeps x {repeats}")
+        f"(x{res['speedup_coloured_vs_sequential']:.1f}); {n_sweeps} sweeps x {repeats}"
+    )
     return res
 
 
@@ -208,8 +236,16 @@ def numpy_reference(n, particles, seed, n_sweeps, log):
     p = net["pairs"]
     ranges[p[:, 0], p[:, 1]] = net["readings"][:, 0]
     ranges[p[:, 1], p[:, 0]] = net["readings"][:, 1]
-    kern = NumpyRangeKernel(model, ranges, np.asarray(data.lower), np.asarray(data.upper), directional=True,
-                            p_rotate=0.1, p_reflect=0.1, p_trilat=0.1)
+    kern = NumpyRangeKernel(
+        model,
+        ranges,
+        np.asarray(data.lower),
+        np.asarray(data.upper),
+        directional=True,
+        p_rotate=0.1,
+        p_reflect=0.1,
+        p_trilat=0.1,
+    )
     X = net["positions"].astype(float).copy()
     X[free] += np.random.default_rng(seed + 1).normal(0, 1.0, (len(free), 2))
     X = np.clip(X, np.asarray(data.lower), np.asarray(data.upper))
@@ -270,10 +306,18 @@ def main(argv=None) -> int:
     log = lambda m: print(m, flush=True)
     t0 = time.perf_counter()
     results = [time_size(n, a.particles, a.seed + k, a.repeats, a.target_s, log) for k, n in enumerate(sorted(a.sizes))]
-    out = dict(what=__doc__.split("\n\n")[0], density_per_unit2=DENSITY, sensing_range=RANGE,
-               machine=dict(platform=platform.platform(), cpus=os.cpu_count(), python=sys.version.split()[0],
-                            note="2 cores shared with other agents"),
-               sizes=results)
+    out = dict(
+        what=__doc__.split("\n\n")[0],
+        density_per_unit2=DENSITY,
+        sensing_range=RANGE,
+        machine=dict(
+            platform=platform.platform(),
+            cpus=os.cpu_count(),
+            python=sys.version.split()[0],
+            note="2 cores shared with other agents",
+        ),
+        sizes=results,
+    )
     if a.numpy_size:
         ref = numpy_reference(a.numpy_size, a.particles, a.seed + 100, a.numpy_sweeps, log)
         jx = time_size(a.numpy_size, a.particles, a.seed + 100, a.repeats, min(a.target_s, 1.0), log)
@@ -281,12 +325,16 @@ def main(argv=None) -> int:
             ref[f"jax_{name}_chain_sweep_s"] = jx["sweep_s"][name] / a.particles
             ref[f"speedup_jax_{name}_vs_numpy"] = ref["numpy_chain_sweep_s"] / ref[f"jax_{name}_chain_sweep_s"]
         out["numpy_reference"] = ref
-        log(f"JAX vs NumPy per chain-sweep at n={a.numpy_size}: sequential x{ref['speedup_jax_sequential_vs_numpy']:.0f}, "
-            f"coloured x{ref['speedup_jax_coloured_vs_numpy']:.0f}")
+        log(
+            f"JAX vs NumPy per chain-sweep at n={a.numpy_size}: sequential x{ref['speedup_jax_sequential_vs_numpy']:.0f}, "
+            f"coloured x{ref['speedup_jax_coloured_vs_numpy']:.0f}"
+        )
     if len(results) > 1:
         r0, r1 = results[0], results[-1]
-        out["growth_exponent"] = {k: math.log(r1["sweep_s"][k] / r0["sweep_s"][k]) / math.log(r1["n_nodes"] / r0["n_nodes"])
-                                  for k in ("sequential", "coloured")}
+        out["growth_exponent"] = {
+            k: math.log(r1["sweep_s"][k] / r0["sweep_s"][k]) / math.log(r1["n_nodes"] / r0["n_nodes"])
+            for k in ("sequential", "coloured")
+        }
     out["wall_s"] = time.perf_counter() - t0
     with open(os.path.join(a.out, "bench_scale.json"), "w") as fh:
         json.dump(out, fh, indent=1)

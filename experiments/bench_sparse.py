@@ -10,6 +10,7 @@ and metrics.crlb (COO readings: sparse Fisher information, exact 2x2 blocks of J
 MAP refinement (optax L-BFGS, JAX).  Peak RSS is the process's own ``ru_maxrss`` (JAX imported, so ~0.3 GB of
 it is the runtime).  Writes ``DIR/bench_sparse.json`` and prints a table.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -45,9 +46,20 @@ def one(n_sensors: int, seed: int, do_map: bool) -> dict:
         t[name] = time.perf_counter() - t0
         return out
 
-    data = timed("simulate", lambda: simulate_range_network(
-        seed=seed, n_sensors=n_sensors, area=side, sensing_range=50.0, directional=True, measurement=model,
-        anchor_layout="grid", anchor_fraction=0.02, format="sparse"))
+    data = timed(
+        "simulate",
+        lambda: simulate_range_network(
+            seed=seed,
+            n_sensors=n_sensors,
+            area=side,
+            sensing_range=50.0,
+            directional=True,
+            measurement=model,
+            anchor_layout="grid",
+            anchor_fraction=0.02,
+            format="sparse",
+        ),
+    )
     with tempfile.TemporaryDirectory() as d:
         path = os.path.join(d, "net.npz")
         timed("save", lambda: save_ranges(path, data))
@@ -62,17 +74,30 @@ def one(n_sensors: int, seed: int, do_map: bool) -> dict:
     lo = np.tile(prob.area[0], (n, 1)).astype(float)
     hi = np.tile(prob.area[1], (n, 1)).astype(float)
     lo[fixed] = hi[fixed] = prob.anchor_positions
-    rd = timed("build_range_data", lambda: build_range_data_coo(n, *prob.readings_coo(), fixed, lo, hi,
-                                                                max_range=prob.max_range))
+    rd = timed(
+        "build_range_data",
+        lambda: build_range_data_coo(n, *prob.readings_coo(), fixed, lo, hi, max_range=prob.max_range),
+    )
     X, anchored, used = timed("mds_map", lambda: mds_map(prob))
     pairs = prob.pairs
     cr = timed("crlb", lambda: metrics.crlb(prob.positions, prob.anchors, (pairs, np.ones(len(pairs))), model))
     free = ~fixed
-    rmse = lambda Y: float(np.sqrt(np.mean(np.sum((Y[free] - prob.positions[free]) ** 2, axis=1))))  # noqa: E731
-    out = {"n_sensors": n_sensors, "n_nodes": n, "n_anchors": int(prob.anchors.size), "area_side": side,
-           "n_readings": prob.n_readings, "k_neighbours": int(rd.nbr.shape[1]), "file_bytes": size,
-           "landmarks": used, "anchored": anchored, "mds_rmse": rmse(X), "crlb_rmse": cr["rmse"],
-           "crlb_cond": cr["cond"], "crlb_method": "sparse" if "solve" in cr else "dense"}
+    rmse = lambda Y: float(np.sqrt(np.mean(np.sum((Y[free] - prob.positions[free]) ** 2, axis=1))))
+    out = {
+        "n_sensors": n_sensors,
+        "n_nodes": n,
+        "n_anchors": int(prob.anchors.size),
+        "area_side": side,
+        "n_readings": prob.n_readings,
+        "k_neighbours": int(rd.nbr.shape[1]),
+        "file_bytes": size,
+        "landmarks": used,
+        "anchored": anchored,
+        "mds_rmse": rmse(X),
+        "crlb_rmse": cr["rmse"],
+        "crlb_cond": cr["cond"],
+        "crlb_method": "sparse" if "solve" in cr else "dense",
+    }
     if do_map:
         Y, it, g = timed("map_refine", lambda: refine_map(model, rd, X))
         out.update(map_rmse=rmse(Y), map_iterations=it)
@@ -88,9 +113,13 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default="runs/bench_sparse")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--map", action="store_true", help="also time the MAP refinement (JAX L-BFGS)")
-    ap.add_argument("--blas-threads", type=int, default=None,
-                    help="OPENBLAS/OMP/MKL_NUM_THREADS for the runs (default: as the environment says; on a "
-                         "shared machine 1 avoids spinning BLAS threads)")
+    ap.add_argument(
+        "--blas-threads",
+        type=int,
+        default=None,
+        help="OPENBLAS/OMP/MKL_NUM_THREADS for the runs (default: as the environment says; on a "
+        "shared machine 1 avoids spinning BLAS threads)",
+    )
     ap.add_argument("--one", type=int, help=argparse.SUPPRESS)  # the per-size child process
     a = ap.parse_args(argv)
     if a.one is not None:
@@ -112,13 +141,23 @@ def main(argv=None) -> int:
         rows.append(json.loads(p.stdout.strip().splitlines()[-1]))
         r = rows[-1]
         steps = "  ".join(f"{k} {v:.2f}" for k, v in r["seconds"].items())
-        print(f"N={r['n_sensors']:6d} readings {r['n_readings']:7d}  total {r['total_s']:6.1f} s  peak RSS "
-              f"{r['peak_rss_mb']:6.0f} MB  mds/crlb rmse {r['mds_rmse']:.2f}/{r['crlb_rmse']:.3f}  | {steps}",
-              flush=True)
+        print(
+            f"N={r['n_sensors']:6d} readings {r['n_readings']:7d}  total {r['total_s']:6.1f} s  peak RSS "
+            f"{r['peak_rss_mb']:6.0f} MB  mds/crlb rmse {r['mds_rmse']:.2f}/{r['crlb_rmse']:.3f}  | {steps}",
+            flush=True,
+        )
     os.makedirs(a.out, exist_ok=True)
     with open(os.path.join(a.out, "bench_sparse.json"), "w") as f:
-        json.dump({"command": "python -m experiments.bench_sparse " + " ".join(argv or sys.argv[1:]),
-                   "blas_threads": a.blas_threads, "cpus": os.cpu_count(), "rows": rows}, f, indent=1)
+        json.dump(
+            {
+                "command": "python -m experiments.bench_sparse " + " ".join(argv or sys.argv[1:]),
+                "blas_threads": a.blas_threads,
+                "cpus": os.cpu_count(),
+                "rows": rows,
+            },
+            f,
+            indent=1,
+        )
     print(f"wrote {os.path.join(a.out, 'bench_sparse.json')}")
     return 0
 

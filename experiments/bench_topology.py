@@ -37,6 +37,7 @@ observations.
 
 Writes ``DIR/bench_topology.json`` and prints a table.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -48,7 +49,7 @@ import time
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-import numpy as np  # noqa: E402
+import numpy as np
 
 
 def _world(seed: int, n_nodes: int, n_agents: int, n_obs: int):
@@ -93,8 +94,7 @@ def bench_proposals(cfg: dict, seed: int) -> dict:
     st = transition_stats(data, th0, jnp.asarray(tr.agent[:, None], jnp.int32), n_agents=N)
     # two M-steps from the truth: the second classifies the true transitions under a fitted theta
     th = mstep(st, th0, 0.35, 0.0, 1.0)
-    th = mstep(transition_stats(data, th, jnp.asarray(tr.agent[:, None], jnp.int32), n_agents=N), th, 0.35, 0.0,
-               1.0)
+    th = mstep(transition_stats(data, th, jnp.asarray(tr.agent[:, None], jnp.int32), n_agents=N), th, 0.35, 0.0, 1.0)
     th_np = ow.OwnershipParams(*(np.asarray(x, np.float64) for x in th))
     data_np = ow.make_data(tr.times, tr.sensor, m, xp=np)
     rng = np.random.default_rng(seed + 1)
@@ -105,13 +105,16 @@ def bench_proposals(cfg: dict, seed: int) -> dict:
     out = {"n_observations": n, "n_agents": N, "n_sensors": m, "stride": stride, "n_single": 1}
     runners = {}
     for C in cfg["chains"]:
+
         def run(key, own, C=C):
             def body(o, k):
                 rnd = sp.sweep_randomness(k, n, C, stride=stride, n_single=1)
                 o, info = sp.sweep(data, tab, o, rnd, n_agents=N, stride=stride)
                 return o, info.proposed[sp.EXCHANGE].sum()
+
             o, p = jax.lax.scan(body, own, jax.random.split(key, cfg["jax_sweeps"]))
             return o, p.sum()
+
         own0 = jnp.asarray(np.repeat(start[:, None], C, 1), jnp.int32)
         t0 = time.perf_counter()
         f = jax.jit(run).lower(jax.random.key(0), own0).compile()
@@ -133,14 +136,23 @@ def bench_proposals(cfg: dict, seed: int) -> dict:
             smp.sweep(rng)
         np_time += time.perf_counter() - t0
         np_prop += smp.proposed - p0
-    out["numpy"] = {"proposals": np_prop, "seconds": np_time, "per_second": np_prop / np_time,
-                    "acceptance": smp.accepted / smp.proposed}
+    out["numpy"] = {
+        "proposals": np_prop,
+        "seconds": np_time,
+        "per_second": np_prop / np_time,
+        "acceptance": smp.accepted / smp.proposed,
+    }
     for C, (f, own, p, t) in runners.items():
         ll_j = np.asarray(ow.loglik(data, th, own, N))
         ll_n = ow.numpy_loglik(data_np, th_np, np.asarray(own)[:, 0], N)
-        out[f"jax_C{C}"] = {"proposals": p, "seconds": t, "per_second": p / t,
-                            "speedup_vs_numpy": (p / t) / out["numpy"]["per_second"],
-                            "final_loglik_jax_chain0": float(ll_j[0]), "final_loglik_numpy_oracle_chain0": ll_n}
+        out[f"jax_C{C}"] = {
+            "proposals": p,
+            "seconds": t,
+            "per_second": p / t,
+            "speedup_vs_numpy": (p / t) / out["numpy"]["per_second"],
+            "final_loglik_jax_chain0": float(ll_j[0]),
+            "final_loglik_numpy_oracle_chain0": ll_n,
+        }
     out["true_ownership_loglik"] = ow.numpy_loglik(data_np, th_np, tr.agent, N)
     out["numpy_final_loglik"] = smp.logp
     return out
@@ -153,22 +165,33 @@ def bench_level_one(cfg: dict, seed: int, n_swap: int = 0) -> list:
     for gi in range(cfg["graphs"]):
         g, tr, pos = _world(seed + 1000 + gi, 12, 4, cfg["n_obs"])
         t0 = time.perf_counter()
-        res = infer_topology(tr, 4, -10.0, seed=gi, positions=pos, K=20, max_iter=cfg["max_iter"], n_swap=n_swap,
-                             n_chains=1)
+        res = infer_topology(
+            tr, 4, -10.0, seed=gi, positions=pos, K=20, max_iter=cfg["max_iter"], n_swap=n_swap, n_chains=1
+        )
         wall = time.perf_counter() - t0
         met = res.metrics(g)
-        rows.append({
-            "graph": gi, **met, "iterations": res.n_iterations, "converged": res.converged, "wall_s": wall,
-            "first_iteration_s": res.history[0]["seconds"],
-            "link_recall_final_sample": link_recall(tr.agent, res.samples[-1][:, 0]),
-            "r_data": res.r_data, "final_change": res.history[-1]["change"],
-            "acceptance_last": res.history[-1]["acceptance_rate"],
-            "skipped_fraction_last": res.history[-1]["skipped_fraction"],
-            "total_sweeps": res.summary()["total_sweeps"],
-        })
-        print(f"  graph {gi:2d}: hamming/edge {met['hamming_per_edge']:.4f} ({met['hamming_edges']} edges)  "
-              f"Err_A {met['err_a']:.3f}  delay MSE {met['delay_mse']:.2f}  iters {res.n_iterations:2d}  "
-              f"{wall:6.1f} s  links {rows[-1]['link_recall_final_sample']:.3f}", flush=True)
+        rows.append(
+            {
+                "graph": gi,
+                **met,
+                "iterations": res.n_iterations,
+                "converged": res.converged,
+                "wall_s": wall,
+                "first_iteration_s": res.history[0]["seconds"],
+                "link_recall_final_sample": link_recall(tr.agent, res.samples[-1][:, 0]),
+                "r_data": res.r_data,
+                "final_change": res.history[-1]["change"],
+                "acceptance_last": res.history[-1]["acceptance_rate"],
+                "skipped_fraction_last": res.history[-1]["skipped_fraction"],
+                "total_sweeps": res.summary()["total_sweeps"],
+            }
+        )
+        print(
+            f"  graph {gi:2d}: hamming/edge {met['hamming_per_edge']:.4f} ({met['hamming_edges']} edges)  "
+            f"Err_A {met['err_a']:.3f}  delay MSE {met['delay_mse']:.2f}  iters {res.n_iterations:2d}  "
+            f"{wall:6.1f} s  links {rows[-1]['link_recall_final_sample']:.3f}",
+            flush=True,
+        )
     return rows
 
 
@@ -178,19 +201,34 @@ def bench_level_two(cfg: dict, seed: int, batch: bool = False) -> dict:
 
     g, tr, pos = _world(seed + 2000, 12, 4, cfg["n_obs"])
     t0 = time.perf_counter()
-    l2 = level_two(tr, list(range(2, 8)), [-7.0, -6.0, -5.0, -4.0, -3.0, -2.0], seed=seed, batch=batch, K=20,
-                   max_iter=cfg["max_iter"], n_swap=4, n_chains=1)
+    l2 = level_two(
+        tr,
+        list(range(2, 8)),
+        [-7.0, -6.0, -5.0, -4.0, -3.0, -2.0],
+        seed=seed,
+        batch=batch,
+        K=20,
+        max_iter=cfg["max_iter"],
+        n_swap=4,
+        n_chains=1,
+    )
     wall = time.perf_counter() - t0
     best = l2.best
     met = best.metrics(g)
     cells = [c for row in l2.summaries for c in row]
     first = [c["wall_time_s"] for c in cells[:: len(l2.ln_ssl_grid)]]  # the first cell of each N compiles
-    return {"batch": batch, "wall_s": wall, "cells": len(cells),
-            "cell_wall_s_median": float(np.median([c["wall_time_s"] for c in cells])),
-            "first_cell_of_each_n_wall_s": first,
-            "total_iterations": int(sum(c["n_iterations"] for c in cells)),
-            "best_n_agents": l2.best_n_agents, "best_ln_ssl": l2.best_ln_ssl,
-            "best_hamming_per_edge": met["hamming_per_edge"], "best_err_a": met["err_a"]}
+    return {
+        "batch": batch,
+        "wall_s": wall,
+        "cells": len(cells),
+        "cell_wall_s_median": float(np.median([c["wall_time_s"] for c in cells])),
+        "first_cell_of_each_n_wall_s": first,
+        "total_iterations": int(sum(c["n_iterations"] for c in cells)),
+        "best_n_agents": l2.best_n_agents,
+        "best_ln_ssl": l2.best_ln_ssl,
+        "best_hamming_per_edge": met["hamming_per_edge"],
+        "best_err_a": met["err_a"],
+    }
 
 
 CONFIGS = {
@@ -216,26 +254,44 @@ def main(argv=None):
     import jax
 
     os.makedirs(a.out, exist_ok=True)
-    result = {"config": {k: list(v) if isinstance(v, tuple) else v for k, v in cfg.items()}, "seed": a.seed,
-              "machine": {"platform": platform.platform(), "python": sys.version.split()[0], "jax": jax.__version__,
-                          "cpu_count": os.cpu_count(), "devices": [str(d) for d in jax.devices()]}}
+    result = {
+        "config": {k: list(v) if isinstance(v, tuple) else v for k, v in cfg.items()},
+        "seed": a.seed,
+        "machine": {
+            "platform": platform.platform(),
+            "python": sys.version.split()[0],
+            "jax": jax.__version__,
+            "cpu_count": os.cpu_count(),
+            "devices": [str(d) for d in jax.devices()],
+        },
+    }
     if not a.skip_proposals:
         print("(a) observation-exchange proposals per second, same data, same target, one run")
         pb = bench_proposals(cfg, a.seed)
         result["proposals"] = pb
         print(f"  {'sampler':<22}{'proposals':>12}{'seconds':>10}{'per second':>14}{'vs NumPy':>10}")
-        print(f"  {'numpy reference':<22}{pb['numpy']['proposals']:>12d}{pb['numpy']['seconds']:>10.2f}"
-              f"{pb['numpy']['per_second']:>14.0f}{1.0:>10.1f}")
+        print(
+            f"  {'numpy reference':<22}{pb['numpy']['proposals']:>12d}{pb['numpy']['seconds']:>10.2f}"
+            f"{pb['numpy']['per_second']:>14.0f}{1.0:>10.1f}"
+        )
         for C in cfg["chains"]:
             r = pb[f"jax_C{C}"]
-            print(f"  {'jax blocked, C=' + str(C):<22}{r['proposals']:>12d}{r['seconds']:>10.2f}"
-                  f"{r['per_second']:>14.0f}{r['speedup_vs_numpy']:>10.1f}")
+            print(
+                f"  {'jax blocked, C=' + str(C):<22}{r['proposals']:>12d}{r['seconds']:>10.2f}"
+                f"{r['per_second']:>14.0f}{r['speedup_vs_numpy']:>10.1f}"
+            )
     for variant, n_swap in (("level_one", 0), ("level_one_swap4", 4)):
         if a.skip_level_one:
             break
-        print(f"(b) Level One, 12 nodes / 48 directed edges / 4 agents / {cfg['n_obs']} observations, K = 20, "
-              f"ln SSL = -10, " + ("thesis sampler (observation exchanges only)" if not n_swap else
-                                   f"+ {n_swap} tail-swap steps per sweep (not in the thesis)"))
+        print(
+            f"(b) Level One, 12 nodes / 48 directed edges / 4 agents / {cfg['n_obs']} observations, K = 20, "
+            f"ln SSL = -10, "
+            + (
+                "thesis sampler (observation exchanges only)"
+                if not n_swap
+                else f"+ {n_swap} tail-swap steps per sweep (not in the thesis)"
+            )
+        )
         rows = bench_level_one(cfg, a.seed, n_swap)
         ham = np.array([r["hamming_per_edge"] for r in rows])
         walls = np.array([r["wall_s"] for r in rows])
@@ -250,18 +306,25 @@ def main(argv=None):
             "wall_s_first_run_incl_compile": float(walls[0]),
         }
         lo = result[variant]
-        print(f"  zero Hamming error: {lo['share_zero_hamming'] * 100:.0f}% of {len(rows)} graphs; mean Hamming/edge "
-              f"{lo['mean_hamming_per_edge']:.4f}; mean Err_A {lo['mean_err_a']:.3f}; median wall "
-              f"{lo['wall_s_median']:.1f} s (first run incl. compile {lo['wall_s_first_run_incl_compile']:.1f} s)")
+        print(
+            f"  zero Hamming error: {lo['share_zero_hamming'] * 100:.0f}% of {len(rows)} graphs; mean Hamming/edge "
+            f"{lo['mean_hamming_per_edge']:.4f}; mean Err_A {lo['mean_err_a']:.3f}; median wall "
+            f"{lo['wall_s_median']:.1f} s (first run incl. compile {lo['wall_s_first_run_incl_compile']:.1f} s)"
+        )
     if not a.skip_level_two:
-        print(f"(c) the whole Level-Two grid, N in 2..7 x ln SSL in -7..-2 (36 Level-One runs), 12 nodes / 4 agents / "
-              f"{cfg['n_obs']} observations, K = 20, n_swap = 4, cells in a Python loop")
+        print(
+            f"(c) the whole Level-Two grid, N in 2..7 x ln SSL in -7..-2 (36 Level-One runs), 12 nodes / 4 agents / "
+            f"{cfg['n_obs']} observations, K = 20, n_swap = 4, cells in a Python loop"
+        )
         r = bench_level_two(cfg, a.seed)
         result["level_two"] = r
-        print(f"  {r['wall_s']:.0f} s for {r['cells']} cells ({r['total_iterations']} EM iterations; median cell "
-              f"{r['cell_wall_s_median']:.1f} s; first cell of each N, with compilation: "
-              + ", ".join(f"{x:.0f}" for x in r["first_cell_of_each_n_wall_s"]) + " s); selected N = "
-              f"{r['best_n_agents']}, ln SSL = {r['best_ln_ssl']:g}, Hamming/edge {r['best_hamming_per_edge']:.4f}")
+        print(
+            f"  {r['wall_s']:.0f} s for {r['cells']} cells ({r['total_iterations']} EM iterations; median cell "
+            f"{r['cell_wall_s_median']:.1f} s; first cell of each N, with compilation: "
+            + ", ".join(f"{x:.0f}" for x in r["first_cell_of_each_n_wall_s"])
+            + " s); selected N = "
+            f"{r['best_n_agents']}, ln SSL = {r['best_ln_ssl']:g}, Hamming/edge {r['best_hamming_per_edge']:.4f}"
+        )
     path = os.path.join(a.out, "bench_topology.json")
     with open(path, "w") as f:
         json.dump(result, f, indent=1, default=float)

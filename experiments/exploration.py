@@ -36,7 +36,6 @@ keeps its verdict and carries the reading).  The trials and their seeds are
 :mod:`sensorcal_jax.exploration.trials`' (the same worlds and starts for every
 strategy and N: common random numbers).
 """
-from __future__ import annotations
 
 from __future__ import annotations
 
@@ -65,13 +64,31 @@ def _defaults():
         "world": {"file": None, "n_nodes": 10, "edge_ratio": 1.4},
         "strategy": {"name": "lbe", "p": 0.99},
         "run": {"until": "coverage", "steps": 1000, "max_steps": 200_000},
-        "search": {"method": "beam", "n": 100, "gamma": 1.05, "c": 2.0, "max_models": 200_000,
-                   "n_start": 1, "n_max": 10_000, "stop_at": 1000, "planar": False},
+        "search": {
+            "method": "beam",
+            "n": 100,
+            "gamma": 1.05,
+            "c": 2.0,
+            "max_models": 200_000,
+            "n_start": 1,
+            "n_max": 10_000,
+            "stop_at": 1000,
+            "planar": False,
+        },
         "sweep": {"x": "edge_ratio", "values": None, "panels": None, "strategies": None},
-        "output": {"plots": True, "top_k": 3, "max_hypotheses": None,
-                   "plot_trial": None},  # null: 0 (None here so the trial index or 'first_solved' pass the type check)
-        "targets": {"solved_min": None, "weighted_ge_dst": None, "weighted_not_worse_p": None,
-                    "runtime_max_s": None, "not_reproduced": None},
+        "output": {
+            "plots": True,
+            "top_k": 3,
+            "max_hypotheses": None,
+            "plot_trial": None,
+        },  # null: 0 (None here so the trial index or 'first_solved' pass the type check)
+        "targets": {
+            "solved_min": None,
+            "weighted_ge_dst": None,
+            "weighted_not_worse_p": None,
+            "runtime_max_s": None,
+            "not_reproduced": None,
+        },
     }
 
 
@@ -114,8 +131,10 @@ def _resolve_world(cfg, given):
     w = cfg["world"]
     if w["file"] is None:
         _require(_is_int(w["n_nodes"], 2), f"world.n_nodes must be an integer >= 2, got {w['n_nodes']!r}")
-        _require(_is_num(w["edge_ratio"]) and w["edge_ratio"] > 0,
-                 f"world.edge_ratio must be a positive number, got {w['edge_ratio']!r}")
+        _require(
+            _is_num(w["edge_ratio"]) and w["edge_ratio"] > 0,
+            f"world.edge_ratio must be a positive number, got {w['edge_ratio']!r}",
+        )
         return
     sim_keys = [k for k in given if k != "file"]
     _require(not sim_keys, f"world.file given together with generator keys {sim_keys}; use one or the other")
@@ -136,8 +155,10 @@ def _resolve_run_search(cfg):
     _require(s["method"] in METHODS, f"search.method must be one of {', '.join(METHODS)}, got {s['method']!r}")
     for k in ("n", "n_start", "n_max", "stop_at"):
         _require(_is_int(s[k], 1), f"search.{k} must be a positive integer, got {s[k]!r}")
-    _require(s["max_models"] is None or _is_int(s["max_models"], 1),
-             f"search.max_models must be a positive integer or null, got {s['max_models']!r}")
+    _require(
+        s["max_models"] is None or _is_int(s["max_models"], 1),
+        f"search.max_models must be a positive integer or null, got {s['max_models']!r}",
+    )
     _require(isinstance(s["planar"], bool), f"search.planar must be true or false, got {s['planar']!r}")
     _require(_is_num(s["gamma"]) and s["gamma"] >= 1, f"search.gamma must be a number >= 1, got {s['gamma']!r}")
     _require(_is_num(s["c"]) and s["c"] >= 0, f"search.c must be a number >= 0, got {s['c']!r}")
@@ -145,31 +166,44 @@ def _resolve_run_search(cfg):
 
 def _resolve_panels(cfg):
     sw, w, p = cfg["sweep"], cfg["world"], cfg["strategy"].get("p") or 0.99
-    _require(isinstance(sw["panels"], list) and sw["panels"],
-             "sweep.panels must be a non-empty list of {n_nodes, strategies}")
+    _require(
+        isinstance(sw["panels"], list) and sw["panels"],
+        "sweep.panels must be a non-empty list of {n_nodes, strategies}",
+    )
     panels = []
     for k, pnl in enumerate(sw["panels"]):
-        _require(isinstance(pnl, dict) and not set(pnl) - {"n_nodes", "strategies", "edge_ratio"},
-                 f"sweep.panels[{k}] must be a mapping with keys n_nodes, strategies (and edge_ratio when "
-                 f"sweep.x = n)")
+        _require(
+            isinstance(pnl, dict) and not set(pnl) - {"n_nodes", "strategies", "edge_ratio"},
+            f"sweep.panels[{k}] must be a mapping with keys n_nodes, strategies (and edge_ratio when sweep.x = n)",
+        )
         n_nodes = pnl.get("n_nodes", w["n_nodes"])
         _require(_is_int(n_nodes, 2), f"sweep.panels[{k}].n_nodes must be an integer >= 2")
         er = pnl.get("edge_ratio", w["edge_ratio"])
         _require(_is_num(er) and er > 0, f"sweep.panels[{k}].edge_ratio must be a positive number")
         strs = pnl.get("strategies")
         _require(isinstance(strs, list) and strs, f"sweep.panels[{k}].strategies must be a non-empty list")
-        panels.append({"n_nodes": n_nodes, "edge_ratio": er,
-                       "strategies": [_strategy_spec(x, p, f"sweep.panels[{k}].strategies[{i}]")
-                                      for i, x in enumerate(strs)]})
+        panels.append(
+            {
+                "n_nodes": n_nodes,
+                "edge_ratio": er,
+                "strategies": [_strategy_spec(x, p, f"sweep.panels[{k}].strategies[{i}]") for i, x in enumerate(strs)],
+            }
+        )
     sw["panels"] = panels
 
 
 def _resolve_sweep(cfg):
     sw, exp = cfg["sweep"], cfg["experiment"]
-    allowed_x = {"sweep": ("edge_ratio", "n"), "dst_vs_beam": ("edge_ratio",), "doubling": ("edge_ratio",),
-                 "tree_growth": ("edge_ratio",), "cover_time": ("n_nodes",)}[exp]
-    _require(sw["x"] in allowed_x, f"sweep.x must be one of {', '.join(allowed_x)} for experiment {exp}, "
-                                   f"got {sw['x']!r}")
+    allowed_x = {
+        "sweep": ("edge_ratio", "n"),
+        "dst_vs_beam": ("edge_ratio",),
+        "doubling": ("edge_ratio",),
+        "tree_growth": ("edge_ratio",),
+        "cover_time": ("n_nodes",),
+    }[exp]
+    _require(
+        sw["x"] in allowed_x, f"sweep.x must be one of {', '.join(allowed_x)} for experiment {exp}, got {sw['x']!r}"
+    )
     if exp != "tree_growth":
         _require(isinstance(sw["values"], list) and sw["values"], "sweep.values must be a non-empty list")
         for v in sw["values"]:
@@ -180,8 +214,9 @@ def _resolve_sweep(cfg):
     elif exp in ("doubling", "tree_growth", "cover_time"):
         strs = sw["strategies"]
         _require(isinstance(strs, list) and strs, f"sweep.strategies must be a non-empty list for experiment {exp}")
-        sw["strategies"] = [_strategy_spec(x, cfg["strategy"].get("p") or 0.99, f"sweep.strategies[{i}]")
-                            for i, x in enumerate(strs)]
+        sw["strategies"] = [
+            _strategy_spec(x, cfg["strategy"].get("p") or 0.99, f"sweep.strategies[{i}]") for i, x in enumerate(strs)
+        ]
 
 
 def _resolve_targets(cfg):
@@ -189,12 +224,14 @@ def _resolve_targets(cfg):
     sm = t["solved_min"]
     if sm is not None:
         if exp == "single":
-            _require(_is_num(sm) and 0 <= sm <= 1,
-                     "targets.solved_min must be a fraction in [0, 1] for experiment single")
+            _require(
+                _is_num(sm) and 0 <= sm <= 1, "targets.solved_min must be a fraction in [0, 1] for experiment single"
+            )
         elif exp == "sweep":
-            _require(isinstance(sm, list) and all(isinstance(x, dict) and set(x) == {"n_nodes", "x", "min"}
-                                                  for x in sm),
-                     "targets.solved_min must be a list of {n_nodes, x, min} for a sweep")
+            _require(
+                isinstance(sm, list) and all(isinstance(x, dict) and set(x) == {"n_nodes", "x", "min"} for x in sm),
+                "targets.solved_min must be a list of {n_nodes, x, min} for a sweep",
+            )
         else:
             raise ConfigError(f"config: targets.solved_min does not apply to experiment {exp}")
     a = t["weighted_not_worse_p"]
@@ -202,28 +239,39 @@ def _resolve_targets(cfg):
         _require(exp == "dst_vs_beam", "targets.weighted_not_worse_p applies to experiment dst_vs_beam only")
         _require(_is_num(a) and 0 < a < 1, f"targets.weighted_not_worse_p must be a level in (0, 1), got {a!r}")
     nr = t["not_reproduced"]
-    _require(nr is None or (isinstance(nr, dict) and all(isinstance(v, str) for v in nr.values())),
-             "targets.not_reproduced must map check names to the reading (text)")
+    _require(
+        nr is None or (isinstance(nr, dict) and all(isinstance(v, str) for v in nr.values())),
+        "targets.not_reproduced must map check names to the reading (text)",
+    )
 
 
 def _resolve_output(cfg):
     o = cfg["output"]
     _require(_is_int(o["top_k"], 1), f"output.top_k must be a positive integer, got {o['top_k']!r}")
-    _require(o["max_hypotheses"] is None or _is_int(o["max_hypotheses"], 0),
-             "output.max_hypotheses must be a non-negative integer or null")
+    _require(
+        o["max_hypotheses"] is None or _is_int(o["max_hypotheses"], 0),
+        "output.max_hypotheses must be a non-negative integer or null",
+    )
     if o["plot_trial"] is None:
         o["plot_trial"] = 0
     pt = o["plot_trial"]
-    _require(pt == "first_solved" or (_is_int(pt, 0) and pt < cfg["trials"]),
-             f"output.plot_trial must be a trial index < trials or 'first_solved', got {pt!r}")
+    _require(
+        pt == "first_solved" or (_is_int(pt, 0) and pt < cfg["trials"]),
+        f"output.plot_trial must be a trial index < trials or 'first_solved', got {pt!r}",
+    )
 
 
 def resolve_config(raw: dict) -> dict:
     cfg = merge_defaults(raw, _defaults())
-    _require(cfg["experiment"] in EXPERIMENTS,
-             f"experiment must be one of {', '.join(EXPERIMENTS)}, got {cfg['experiment']!r}")
-    for key, lo, what in (("seed", None, "an integer"), ("trials", 1, "a positive integer"),
-                          ("workers", 1, "a positive integer")):
+    _require(
+        cfg["experiment"] in EXPERIMENTS,
+        f"experiment must be one of {', '.join(EXPERIMENTS)}, got {cfg['experiment']!r}",
+    )
+    for key, lo, what in (
+        ("seed", None, "an integer"),
+        ("trials", 1, "a positive integer"),
+        ("workers", 1, "a positive integer"),
+    ):
         _require(_is_int(cfg[key], lo), f"{key} must be {what}, got {cfg[key]!r}")
     _resolve_world(cfg, raw.get("world") or {})
     st_raw = dict(cfg["strategy"])
@@ -292,9 +340,20 @@ def _check(value, target, ok):
 
 def run_single(cfg, out_dir, progress):
     w = cfg["world"]
-    params = [{"seed": cfg["seed"], "trial": t, "world_file": w["file"], "n_nodes": w["n_nodes"],
-               "edge_ratio": w["edge_ratio"], "strategy": cfg["strategy"], "run": cfg["run"],
-               "search": cfg["search"], "keep": t == 0} for t in range(cfg["trials"])]
+    params = [
+        {
+            "seed": cfg["seed"],
+            "trial": t,
+            "world_file": w["file"],
+            "n_nodes": w["n_nodes"],
+            "edge_ratio": w["edge_ratio"],
+            "strategy": cfg["strategy"],
+            "run": cfg["run"],
+            "search": cfg["search"],
+            "keep": t == 0,
+        }
+        for t in range(cfg["trials"])
+    ]
     first = trials.single_trial(params[0])
     rest = _map("single", params[1:], cfg["workers"], progress, "trials") if len(params) > 1 else []
     summaries = [first[0]] + [r[0] for r in rest]
@@ -303,8 +362,9 @@ def run_single(cfg, out_dir, progress):
     if shown == "first_solved":
         shown = next((s["trial"] for s in summaries if s["solved"]), 0)
     mr = first[1] if shown == 0 else trials.single_trial(dict(params[shown], keep=True))[1]
-    summary = dict(summaries[shown], shown_trial=shown, config_name=cfg["name"], experiment="single",
-                   trials=len(summaries))
+    summary = dict(
+        summaries[shown], shown_trial=shown, config_name=cfg["name"], experiment="single", trials=len(summaries)
+    )
     if len(summaries) > 1:
         summary["aggregate"] = trials.aggregate_trials(summaries)
         summary["per_trial"] = summaries
@@ -333,22 +393,54 @@ def run_sweep(cfg, out_dir, progress):
             for x in sw["values"]:
                 ratio = x if sw["x"] == "edge_ratio" else pnl["edge_ratio"]
                 N = x if sw["x"] == "n" else cfg["search"]["n"]
-                cells.append({"panel": pi, "n_nodes": pnl["n_nodes"], "strategy": _label(spec), "x": x,
-                              "edge_ratio": ratio, "n": N})
-                jobs.append({"n_nodes": pnl["n_nodes"], "edge_ratio": ratio, "strategy": spec, "run": cfg["run"],
-                             "n": N, "planar": cfg["search"]["planar"]})
+                cells.append(
+                    {
+                        "panel": pi,
+                        "n_nodes": pnl["n_nodes"],
+                        "strategy": _label(spec),
+                        "x": x,
+                        "edge_ratio": ratio,
+                        "n": N,
+                    }
+                )
+                jobs.append(
+                    {
+                        "n_nodes": pnl["n_nodes"],
+                        "edge_ratio": ratio,
+                        "strategy": spec,
+                        "run": cfg["run"],
+                        "n": N,
+                        "planar": cfg["search"]["planar"],
+                    }
+                )
     recs = _trials("cell", cfg, jobs, progress, "sweep trials")
     rows = [dict(c, **trials.solved_row([r for r in recs if r["key"] == key])) for key, c in enumerate(cells)]
-    summary = {"config_name": cfg["name"], "experiment": "sweep", "x": sw["x"], "trials": cfg["trials"],
-               "n": cfg["search"]["n"], "planar": cfg["search"]["planar"], "results": rows, "per_trial": recs}
+    summary = {
+        "config_name": cfg["name"],
+        "experiment": "sweep",
+        "x": sw["x"],
+        "trials": cfg["trials"],
+        "n": cfg["search"]["n"],
+        "planar": cfg["search"]["planar"],
+        "results": rows,
+        "per_trial": recs,
+    }
     checks = {}
     for tg in cfg["targets"]["solved_min"] or ():
         for r in rows:
             if r["n_nodes"] == tg["n_nodes"] and math.isclose(r["x"], tg["x"]):
                 checks[f"n{r['n_nodes']}_{r['strategy']}_x{r['x']}"] = _check(
-                    r["fraction"], f">= {tg['min']}", r["fraction"] >= tg["min"])
-    plot = (lambda: plot_sweep(rows, os.path.join(out_dir, "sweep.png"), x=sw["x"], n=cfg["search"]["n"],
-                               trials=cfg["trials"])) if cfg["output"]["plots"] else None
+                    r["fraction"], f">= {tg['min']}", r["fraction"] >= tg["min"]
+                )
+    plot = (
+        (
+            lambda: plot_sweep(
+                rows, os.path.join(out_dir, "sweep.png"), x=sw["x"], n=cfg["search"]["n"], trials=cfg["trials"]
+            )
+        )
+        if cfg["output"]["plots"]
+        else None
+    )
     return summary, checks, plot
 
 
@@ -356,26 +448,46 @@ def run_dst_vs_beam(cfg, out_dir, progress):
     from sensorcal_jax.exploration import mcnemar_worse_p, plot_dst_vs_beam
 
     sw, t = cfg["sweep"], cfg["targets"]
-    jobs = [{"n_nodes": cfg["world"]["n_nodes"], "edge_ratio": x, "strategy": cfg["strategy"], "run": cfg["run"],
-             "search": cfg["search"]} for x in sw["values"]]
+    jobs = [
+        {
+            "n_nodes": cfg["world"]["n_nodes"],
+            "edge_ratio": x,
+            "strategy": cfg["strategy"],
+            "run": cfg["run"],
+            "search": cfg["search"],
+        }
+        for x in sw["values"]
+    ]
     recs = _trials("dst_vs_beam", cfg, jobs, progress, "DST + weighted trials")
     rows = [trials.dst_row(x, [r for r in recs if r["key"] == key]) for key, x in enumerate(sw["values"])]
-    summary = {"config_name": cfg["name"], "experiment": "dst_vs_beam", "strategy": _label(cfg["strategy"]),
-               "n_nodes": cfg["world"]["n_nodes"], "gamma": cfg["search"]["gamma"], "c": cfg["search"]["c"],
-               "results": rows, "per_trial": recs}
+    summary = {
+        "config_name": cfg["name"],
+        "experiment": "dst_vs_beam",
+        "strategy": _label(cfg["strategy"]),
+        "n_nodes": cfg["world"]["n_nodes"],
+        "gamma": cfg["search"]["gamma"],
+        "c": cfg["search"]["c"],
+        "results": rows,
+        "per_trial": recs,
+    }
     checks = {}
     for r in rows:
         if t["weighted_ge_dst"]:
             checks[f"weighted_ge_dst_x{r['edge_ratio']}"] = _check(
-                {"weighted": r["beam_solved"], "dst": r["dst_solved"]}, "weighted >= DST",
-                r["beam_solved"] >= r["dst_solved"])
+                {"weighted": r["beam_solved"], "dst": r["dst_solved"]},
+                "weighted >= DST",
+                r["beam_solved"] >= r["dst_solved"],
+            )
         if t["weighted_not_worse_p"] is not None:
             pv = mcnemar_worse_p(r["dst_only"], r["beam_only"])
             checks[f"weighted_not_worse_x{r['edge_ratio']}"] = _check(
                 {"dst_only": r["dst_only"], "weighted_only": r["beam_only"], "p": pv},
-                f"one-sided exact McNemar p >= {t['weighted_not_worse_p']}", pv >= t["weighted_not_worse_p"])
-    plot = (lambda: plot_dst_vs_beam(rows, os.path.join(out_dir, "dst_vs_beam.png"))) if cfg["output"]["plots"] \
-        else None
+                f"one-sided exact McNemar p >= {t['weighted_not_worse_p']}",
+                pv >= t["weighted_not_worse_p"],
+            )
+    plot = (
+        (lambda: plot_dst_vs_beam(rows, os.path.join(out_dir, "dst_vs_beam.png"))) if cfg["output"]["plots"] else None
+    )
     return summary, checks, plot
 
 
@@ -384,18 +496,35 @@ def run_doubling(cfg, out_dir, progress):
 
     sw = cfg["sweep"]
     cells = [(_label(spec), x) for spec in sw["strategies"] for x in sw["values"]]
-    jobs = [{"n_nodes": cfg["world"]["n_nodes"], "edge_ratio": x, "strategy": spec, "run": cfg["run"],
-             "search": cfg["search"]} for spec in sw["strategies"] for x in sw["values"]]
+    jobs = [
+        {
+            "n_nodes": cfg["world"]["n_nodes"],
+            "edge_ratio": x,
+            "strategy": spec,
+            "run": cfg["run"],
+            "search": cfg["search"],
+        }
+        for spec in sw["strategies"]
+        for x in sw["values"]
+    ]
     recs = _trials("doubling", cfg, jobs, progress, "doubling trials")
     labels = [_label(s) for s in sw["strategies"]]
     rows = []
     for x in sw["values"]:
         by = {l: {r["trial"]: r for r in recs if r["key"] == key} for key, (l, cx) in enumerate(cells) if cx == x}
         rows.append(trials.doubling_row(x, by, labels, cfg["trials"]))
-    summary = {"config_name": cfg["name"], "experiment": "doubling", "n_nodes": cfg["world"]["n_nodes"],
-               "n_max": cfg["search"]["n_max"], "strategies": labels, "results": rows, "per_trial": recs}
-    plot = ((lambda: plot_doubling(rows, labels, os.path.join(out_dir, "doubling.png")))
-            if cfg["output"]["plots"] else None)
+    summary = {
+        "config_name": cfg["name"],
+        "experiment": "doubling",
+        "n_nodes": cfg["world"]["n_nodes"],
+        "n_max": cfg["search"]["n_max"],
+        "strategies": labels,
+        "results": rows,
+        "per_trial": recs,
+    }
+    plot = (
+        (lambda: plot_doubling(rows, labels, os.path.join(out_dir, "doubling.png"))) if cfg["output"]["plots"] else None
+    )
     return summary, {}, plot
 
 
@@ -403,17 +532,43 @@ def run_tree_growth(cfg, out_dir, progress):
     from sensorcal_jax.exploration import plot_model_sizes
 
     sw = cfg["sweep"]
-    jobs = [{"n_nodes": cfg["world"]["n_nodes"], "edge_ratio": cfg["world"]["edge_ratio"], "strategy": spec,
-             "run": cfg["run"], "search": cfg["search"]} for spec in sw["strategies"]]
+    jobs = [
+        {
+            "n_nodes": cfg["world"]["n_nodes"],
+            "edge_ratio": cfg["world"]["edge_ratio"],
+            "strategy": spec,
+            "run": cfg["run"],
+            "search": cfg["search"],
+        }
+        for spec in sw["strategies"]
+    ]
     recs = _trials("tree_growth", cfg, jobs, progress, "tree growth trials")
-    rows = [trials.tree_growth_row(_label(spec), [r for r in recs if r["key"] == key and r["reached"]], cfg["trials"])
-            for key, spec in enumerate(sw["strategies"])]
-    summary = {"config_name": cfg["name"], "experiment": "tree_growth", "n_nodes": cfg["world"]["n_nodes"],
-               "edge_ratio": cfg["world"]["edge_ratio"], "stop_at": cfg["search"]["stop_at"], "results": rows,
-               "per_trial": [{k: v for k, v in r.items() if k != "sizes"} for r in recs]}
+    rows = [
+        trials.tree_growth_row(_label(spec), [r for r in recs if r["key"] == key and r["reached"]], cfg["trials"])
+        for key, spec in enumerate(sw["strategies"])
+    ]
+    summary = {
+        "config_name": cfg["name"],
+        "experiment": "tree_growth",
+        "n_nodes": cfg["world"]["n_nodes"],
+        "edge_ratio": cfg["world"]["edge_ratio"],
+        "stop_at": cfg["search"]["stop_at"],
+        "results": rows,
+        "per_trial": [{k: v for k, v in r.items() if k != "sizes"} for r in recs],
+    }
     first = [next((r for r in recs if r["key"] == k and r["trial"] == 0), None) for k in range(len(sw["strategies"]))]
-    plot = ((lambda: plot_model_sizes(first, [_label(s) for s in sw["strategies"]], cfg["world"]["n_nodes"],
-                                      os.path.join(out_dir, "model_sizes.png"))) if cfg["output"]["plots"] else None)
+    plot = (
+        (
+            lambda: plot_model_sizes(
+                first,
+                [_label(s) for s in sw["strategies"]],
+                cfg["world"]["n_nodes"],
+                os.path.join(out_dir, "model_sizes.png"),
+            )
+        )
+        if cfg["output"]["plots"]
+        else None
+    )
     return summary, {}, plot
 
 
@@ -422,20 +577,34 @@ def run_cover_time(cfg, out_dir, progress):
 
     sw = cfg["sweep"]
     cells = [{"strategy": _label(spec), "n_nodes": x} for spec in sw["strategies"] for x in sw["values"]]
-    jobs = [{"n_nodes": x, "edge_ratio": cfg["world"]["edge_ratio"], "strategy": spec, "run": cfg["run"]}
-            for spec in sw["strategies"] for x in sw["values"]]
+    jobs = [
+        {"n_nodes": x, "edge_ratio": cfg["world"]["edge_ratio"], "strategy": spec, "run": cfg["run"]}
+        for spec in sw["strategies"]
+        for x in sw["values"]
+    ]
     recs = _trials("cover_time", cfg, jobs, progress, "cover-time trials")
-    rows = [trials.cover_time_row(c, [r["coverage_step"] for r in recs if r["key"] == key])
-            for key, c in enumerate(cells)]
-    summary = {"config_name": cfg["name"], "experiment": "cover_time", "edge_ratio": cfg["world"]["edge_ratio"],
-               "max_steps": cfg["run"]["max_steps"], "results": rows}
-    plot = (lambda: plot_cover_time(rows, os.path.join(out_dir, "cover_time.png"))) if cfg["output"]["plots"] \
-        else None
+    rows = [
+        trials.cover_time_row(c, [r["coverage_step"] for r in recs if r["key"] == key]) for key, c in enumerate(cells)
+    ]
+    summary = {
+        "config_name": cfg["name"],
+        "experiment": "cover_time",
+        "edge_ratio": cfg["world"]["edge_ratio"],
+        "max_steps": cfg["run"]["max_steps"],
+        "results": rows,
+    }
+    plot = (lambda: plot_cover_time(rows, os.path.join(out_dir, "cover_time.png"))) if cfg["output"]["plots"] else None
     return summary, {}, plot
 
 
-RUNNERS = {"single": run_single, "sweep": run_sweep, "dst_vs_beam": run_dst_vs_beam, "doubling": run_doubling,
-           "tree_growth": run_tree_growth, "cover_time": run_cover_time}
+RUNNERS = {
+    "single": run_single,
+    "sweep": run_sweep,
+    "dst_vs_beam": run_dst_vs_beam,
+    "doubling": run_doubling,
+    "tree_growth": run_tree_growth,
+    "cover_time": run_cover_time,
+}
 
 
 def _mark_not_reproduced(checks, readings):
@@ -469,32 +638,54 @@ def run(cfg: dict, out_dir: str, progress: bool = True) -> dict:
 
 
 def main(argv=None):
-    return run_driver("python -m experiments.exploration", __doc__, "configs/exploration/", resolve_config, run,
-                      _print_summary, argv, workers=True, jax=False)
+    return run_driver(
+        "python -m experiments.exploration",
+        __doc__,
+        "configs/exploration/",
+        resolve_config,
+        run,
+        _print_summary,
+        argv,
+        workers=True,
+        jax=False,
+    )
 
 
 _ROW_LINE = {
-    "sweep": lambda r, s: (f"n={r['n_nodes']:3d} {r['strategy']:14s} x={r['x']:<6} solved {r['solved']:3d}/"
-                           f"{r['trials']} mean cover {r['mean_coverage_step'] or float('nan'):8.1f} "
-                           f"time {r['runtime_s_total']:.1f}s"),
-    "dst_vs_beam": lambda r, s: (f"ratio {r['edge_ratio']}: DST memory mean {r['dst_memory_mean']:.1f} (median "
-                                 f"{r['dst_memory_median']:.0f}), solved DST {r['dst_solved']} weighted "
-                                 f"{r['beam_solved']} of {r['trials']}"),
-    "doubling": lambda r, s: f"ratio {r['edge_ratio']}: " + "; ".join(
-        f"{l}: solved {r[l]['solved']}, effort {r[l]['mean_effort_common'] or float('nan'):.3g}"
-        for l in s["strategies"]),
-    "tree_growth": lambda r, s: (f"{r['strategy']:14s} coverage {r['node_coverage_mean']:.2f} +/- "
-                                 f"{r['node_coverage_sd'] or 0:.2f}, normalized size {r['normalized_size_mean']:.2f}"
-                                 f" +/- {r['normalized_size_sd'] or 0:.2f}"),
-    "cover_time": lambda r, s: (f"{r['strategy']:14s} n={r['n_nodes']:3d} mean steps to coverage "
-                                f"{r['mean'] or float('nan'):.1f}"),
+    "sweep": lambda r, s: (
+        f"n={r['n_nodes']:3d} {r['strategy']:14s} x={r['x']:<6} solved {r['solved']:3d}/"
+        f"{r['trials']} mean cover {r['mean_coverage_step'] or float('nan'):8.1f} "
+        f"time {r['runtime_s_total']:.1f}s"
+    ),
+    "dst_vs_beam": lambda r, s: (
+        f"ratio {r['edge_ratio']}: DST memory mean {r['dst_memory_mean']:.1f} (median "
+        f"{r['dst_memory_median']:.0f}), solved DST {r['dst_solved']} weighted "
+        f"{r['beam_solved']} of {r['trials']}"
+    ),
+    "doubling": lambda r, s: (
+        f"ratio {r['edge_ratio']}: "
+        + "; ".join(
+            f"{l}: solved {r[l]['solved']}, effort {r[l]['mean_effort_common'] or float('nan'):.3g}"
+            for l in s["strategies"]
+        )
+    ),
+    "tree_growth": lambda r, s: (
+        f"{r['strategy']:14s} coverage {r['node_coverage_mean']:.2f} +/- "
+        f"{r['node_coverage_sd'] or 0:.2f}, normalized size {r['normalized_size_mean']:.2f}"
+        f" +/- {r['normalized_size_sd'] or 0:.2f}"
+    ),
+    "cover_time": lambda r, s: (
+        f"{r['strategy']:14s} n={r['n_nodes']:3d} mean steps to coverage {r['mean'] or float('nan'):.1f}"
+    ),
 }
 
 
 def _print_summary(s, out):
     if s["experiment"] == "single":
-        line = (f"solved={s['solved']} true_rank={s['true_rank']} coverage_step={s['coverage_step']} "
-                f"max_models={s['max_models']} runtime_s={s['runtime_s']:.2f}")
+        line = (
+            f"solved={s['solved']} true_rank={s['true_rank']} coverage_step={s['coverage_step']} "
+            f"max_models={s['max_models']} runtime_s={s['runtime_s']:.2f}"
+        )
         if "aggregate" in s:
             line += f" | {s['aggregate']['solved']}/{s['aggregate']['n_trials']} trials solved"
         print(line)

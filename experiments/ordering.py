@@ -43,6 +43,7 @@ unordered pairs on which the graphs differ once each is made undirected (an
 edge either way), the other reading of "the Hamming distance between the true
 and inferred graph" for graphs whose every connection is walked both ways.
 """
+
 from __future__ import annotations
 
 import itertools
@@ -67,11 +68,25 @@ def _defaults():
         "name": None,
         "seed": 0,
         "trials": 1,
-        "data": {"file": None, "n_nodes": 10, "n_edges": 12, "n_agents": 4, "n_observations": 10000,
-                 "speed": 1.0, "area": 100.0},
-        "inference": {"methods": ["greedy"], "n_agents": None, "n_max": 10, "tol": 0, "rule": "stop",
-                      "full_curve": True,
-                      "self_loops": False, "mu_reading": "derived"},
+        "data": {
+            "file": None,
+            "n_nodes": 10,
+            "n_edges": 12,
+            "n_agents": 4,
+            "n_observations": 10000,
+            "speed": 1.0,
+            "area": 100.0,
+        },
+        "inference": {
+            "methods": ["greedy"],
+            "n_agents": None,
+            "n_max": 10,
+            "tol": 0,
+            "rule": "stop",
+            "full_curve": True,
+            "self_loops": False,
+            "mu_reading": "derived",
+        },
         "sweep": {"__open__": True},
         "needed": {"hamming_max": None},
         # each: {method, metric (mean_hamming | needed_mean), cell: {key: value}, max: x} or
@@ -79,11 +94,22 @@ def _defaults():
         "targets": [],
         # the Ch.8 §2 warm start: Ch.3 configs whose simulated sets (configs/topology/*.yaml, their own data and
         # inference sections) are run twice, from the uniform start and from the ordering estimate
-        "warm_start": {"level_one_config": None, "level_one_trials": None, "level_two_config": None,
-                       "level_two_trials": 1},
+        "warm_start": {
+            "level_one_config": None,
+            "level_one_trials": None,
+            "level_two_config": None,
+            "level_two_trials": 1,
+        },
         # solver wall time on one long simulated sequence (sensorcal_jax.topology.ordering_bench); null: no bench
-        "bench": {"n_observations": None, "n_nodes": 20, "n_edges": 40, "n_agents": 4,
-                  "methods": ["greedy", "threshold", "nico"], "repeats": 3, "greedy_max_s": None},
+        "bench": {
+            "n_observations": None,
+            "n_nodes": 20,
+            "n_edges": 40,
+            "n_agents": 4,
+            "methods": ["greedy", "threshold", "nico"],
+            "repeats": 3,
+            "greedy_max_s": None,
+        },
         # sweep.png: x the sweep key on the x-axis (default data.n_observations when swept, else the last key),
         # fix {key: value} the cells drawn (e.g. one observation count), one panel per value of the other key
         "output": {"plots": True, "x": None, "fix": None},
@@ -119,12 +145,14 @@ def resolve_config(raw: dict) -> dict:
             raise ConfigError(f"config: {k} must be an integer >= {1 if k == 'trials' else 0}, got {cfg[k]!r}")
     m = inf["methods"]
     if not isinstance(m, list) or not m or any(x not in _METHODS for x in m) or len(set(m)) != len(m):
-        raise ConfigError(f"config: inference.methods must be a non-empty list of distinct names from "
-                          f"{list(_METHODS)}, got {m!r}")
+        raise ConfigError(
+            f"config: inference.methods must be a non-empty list of distinct names from {list(_METHODS)}, got {m!r}"
+        )
     n = inf["n_agents"]
     if not (n is None or n is True or _int(n, 1)):
-        raise ConfigError(f"config: inference.n_agents must be null (search), true (the simulator's) or an "
-                          f"integer >= 1, got {n!r}")
+        raise ConfigError(
+            f"config: inference.n_agents must be null (search), true (the simulator's) or an integer >= 1, got {n!r}"
+        )
     for k, lo in (("n_max", 1), ("tol", 0)):
         if not _int(inf[k], lo):
             raise ConfigError(f"config: inference.{k} must be an integer >= {lo}, got {inf[k]!r}")
@@ -149,11 +177,13 @@ def resolve_config(raw: dict) -> dict:
         if ws[k] is not None and not isinstance(ws[k], str):
             raise ConfigError(f"config: warm_start.{k} must be a path to a configs/topology YAML, got {ws[k]!r}")
     if ws["level_one_trials"] is not None and not _int(ws["level_one_trials"], 1):
-        raise ConfigError(f"config: warm_start.level_one_trials must be null or an integer >= 1, got "
-                          f"{ws['level_one_trials']!r}")
+        raise ConfigError(
+            f"config: warm_start.level_one_trials must be null or an integer >= 1, got {ws['level_one_trials']!r}"
+        )
     if not _int(ws["level_two_trials"], 1):
-        raise ConfigError(f"config: warm_start.level_two_trials must be an integer >= 1, got "
-                          f"{ws['level_two_trials']!r}")
+        raise ConfigError(
+            f"config: warm_start.level_two_trials must be an integer >= 1, got {ws['level_two_trials']!r}"
+        )
     if (ws["level_one_config"] or ws["level_two_config"]) and (cfg["sweep"] or d["file"] is not None):
         raise ConfigError("config: warm_start runs the Ch.3 configs' own data; no sweep or data.file with it")
     b = cfg["bench"]
@@ -166,8 +196,9 @@ def resolve_config(raw: dict) -> dict:
     o = cfg["output"]
     if o["x"] is not None and o["x"] not in sw:
         raise ConfigError(f"config: output.x must be one of the sweep keys {list(sw)}, got {o['x']!r}")
-    if o["fix"] is not None and (not isinstance(o["fix"], dict) or any(k not in sw or v not in sw[k]
-                                                                       for k, v in o["fix"].items())):
+    if o["fix"] is not None and (
+        not isinstance(o["fix"], dict) or any(k not in sw or v not in sw[k] for k, v in o["fix"].items())
+    ):
         raise ConfigError(f"config: output.fix must map sweep keys to swept values, got {o['fix']!r}")
     if not isinstance(cfg["targets"], list):
         raise ConfigError(f"config: targets must be a list, got {cfg['targets']!r}")
@@ -175,8 +206,10 @@ def resolve_config(raw: dict) -> dict:
         ok = isinstance(t, dict) and t.get("method") in m and t.get("metric") in ("mean_hamming", "needed_mean")
         ok = ok and (set(t) == {"method", "metric", "cell", "max"} or set(t) == {"method", "metric", "less", "than"})
         if not ok:
-            raise ConfigError(f"config: targets[{i}] must be {{method (one of inference.methods), metric "
-                              f"(mean_hamming | needed_mean), cell, max}} or {{method, metric, less, than}}, got {t!r}")
+            raise ConfigError(
+                f"config: targets[{i}] must be {{method (one of inference.methods), metric "
+                f"(mean_hamming | needed_mean), cell, max}} or {{method, metric, less, than}}, got {t!r}"
+            )
     return cfg
 
 
@@ -216,9 +249,19 @@ def _infer(cfg, data, n_agents, method, positions=None, labels=None):
     from sensorcal_jax.topology.ordering_infer import order_topology
 
     inf = cfg["inference"]
-    return order_topology(data, n_agents, method=method, self_loops=inf["self_loops"], n_max=inf["n_max"],
-                          tol=inf["tol"], full_curve=inf["full_curve"], rule=inf["rule"], mu_reading=inf["mu_reading"],
-                          positions=positions, labels=labels)
+    return order_topology(
+        data,
+        n_agents,
+        method=method,
+        self_loops=inf["self_loops"],
+        n_max=inf["n_max"],
+        tol=inf["tol"],
+        full_curve=inf["full_curve"],
+        rule=inf["rule"],
+        mu_reading=inf["mu_reading"],
+        positions=positions,
+        labels=labels,
+    )
 
 
 def _n_agents(cfg, cell):
@@ -249,15 +292,20 @@ def _run_file(cfg, out_dir):
 
 def _stats(rows):
     h = np.array([r["hamming"] for r in rows], float)
-    return {"mean_hamming": float(h.mean()), "sd_hamming": float(h.std(ddof=1)) if h.size > 1 else 0.0,
-            "max_hamming": float(h.max()), "perfect_fraction": float(np.mean(h == 0)),
-            "mean_hamming_undirected": float(np.mean([r["hamming_undirected"] for r in rows])),
-            "mean_missed": float(np.mean([r["missed"] for r in rows])),
-            "mean_extra": float(np.mean([r["extra"] for r in rows])),
-            "mean_n_agents": float(np.mean([r["n_agents"] for r in rows])),
-            "n_agents_correct_fraction": float(np.mean([r["n_agents"] == r["true_n_agents"] for r in rows])),
-            "mean_seconds": float(np.mean([r["seconds"] for r in rows])), "n_trials": int(h.size),
-            "hamming": h.tolist()}
+    return {
+        "mean_hamming": float(h.mean()),
+        "sd_hamming": float(h.std(ddof=1)) if h.size > 1 else 0.0,
+        "max_hamming": float(h.max()),
+        "perfect_fraction": float(np.mean(h == 0)),
+        "mean_hamming_undirected": float(np.mean([r["hamming_undirected"] for r in rows])),
+        "mean_missed": float(np.mean([r["missed"] for r in rows])),
+        "mean_extra": float(np.mean([r["extra"] for r in rows])),
+        "mean_n_agents": float(np.mean([r["n_agents"] for r in rows])),
+        "n_agents_correct_fraction": float(np.mean([r["n_agents"] == r["true_n_agents"] for r in rows])),
+        "mean_seconds": float(np.mean([r["seconds"] for r in rows])),
+        "n_trials": int(h.size),
+        "hamming": h.tolist(),
+    }
 
 
 def _run_sim(cfg, out_dir, progress):
@@ -284,15 +332,24 @@ def _run_sim(cfg, out_dir, progress):
             ta = true_adjacency(g, g.n_nodes)
             for m in methods:
                 t0 = time.perf_counter()
-                r = _infer(cfg, seq[:n_obs], _n_agents(cfg, cell), m, positions=pos,
-                           labels=[str(k) for k in range(g.n_nodes)])
+                r = _infer(
+                    cfg, seq[:n_obs], _n_agents(cfg, cell), m, positions=pos, labels=[str(k) for k in range(g.n_nodes)]
+                )
                 sec = time.perf_counter() - t0
                 und = np.triu((r.adjacency | r.adjacency.T) != (ta | ta.T), 1)
-                rows[(i, m)].append({"hamming": r.hamming(g), "hamming_undirected": int(und.sum()),
-                                     "missed": int(np.sum(ta & ~r.adjacency)),
-                                     "extra": int(np.sum(~ta & r.adjacency)), "n_agents": r.n_agents, "seconds": sec,
-                                     "n_edges": r.n_edges, "n_true_edges": int(ta.sum()),
-                                     "true_n_agents": int(_value(cfg, cell, "data.n_agents"))})
+                rows[(i, m)].append(
+                    {
+                        "hamming": r.hamming(g),
+                        "hamming_undirected": int(und.sum()),
+                        "missed": int(np.sum(ta & ~r.adjacency)),
+                        "extra": int(np.sum(~ta & r.adjacency)),
+                        "n_agents": r.n_agents,
+                        "seconds": sec,
+                        "n_edges": r.n_edges,
+                        "n_true_edges": int(ta.sum()),
+                        "true_n_agents": int(_value(cfg, cell, "data.n_agents")),
+                    }
+                )
                 if t == 0 and i == 0 and first is None:
                     first = (r, g, pos, {})
                 if t == 0 and i == 0 and r is not first[0]:
@@ -337,8 +394,12 @@ def _needed(cfg, cells, rows, methods):
                     per_trial.append(max(grid))
                     censored += 1
             a = np.array(per_trial, float)
-            ent["methods"][m] = {"needed_mean": float(a.mean()), "needed_sd": float(a.std(ddof=1)) if a.size > 1
-                                 else 0.0, "censored": censored, "needed": per_trial}
+            ent["methods"][m] = {
+                "needed_mean": float(a.mean()),
+                "needed_sd": float(a.std(ddof=1)) if a.size > 1 else 0.0,
+                "censored": censored,
+                "needed": per_trial,
+            }
         out.append(ent)
     return out
 
@@ -361,8 +422,12 @@ def _checks(cfg, summary):
         else:
             a = _lookup(summary, t["method"], t["metric"], t["less"])
             b = _lookup(summary, t["method"], t["metric"], t["than"])
-            name = (f"{t['method']}_{t['metric']}_" + "_".join(f"{k.split('.')[1]}{v}" for k, v in t["less"].items())
-                    + "_lt_" + "_".join(f"{k.split('.')[1]}{v}" for k, v in t["than"].items()))
+            name = (
+                f"{t['method']}_{t['metric']}_"
+                + "_".join(f"{k.split('.')[1]}{v}" for k, v in t["less"].items())
+                + "_lt_"
+                + "_".join(f"{k.split('.')[1]}{v}" for k, v in t["than"].items())
+            )
             checks[name] = {"value": [a, b], "target": f"{t['less']} < {t['than']}", "pass": bool(a < b)}
     return checks
 
@@ -422,15 +487,19 @@ def _report(summary, out):
     print(f"wrote {out}: {summary['wall_time_s']:.1f} s")
     if "bench" in summary:
         b = summary["bench"]
-        print(f"  {b['n_observations']} observations, {b['n_nodes']} nodes, N = {b['n_agents']} "
-              f"(simulation {b['simulate_s']:.1f} s, not counted)")
+        print(
+            f"  {b['n_observations']} observations, {b['n_nodes']} nodes, N = {b['n_agents']} "
+            f"(simulation {b['simulate_s']:.1f} s, not counted)"
+        )
         for m, x in b["methods"].items():
             print(f"  {m}: {x['best_s']:.2f} s (best of {len(x['times_s'])}), Hamming {x['hamming']}")
     report_warm(summary.get("warm_start", {}))
     if "file" in summary:
         for m, s in summary["methods"].items():
-            print(f"  {m}: N = {s['n_agents']}{' (searched)' if s['searched'] else ''}, {s['n_edges']} edges, "
-                  f"N curve {s['n_curve']}")
+            print(
+                f"  {m}: N = {s['n_agents']}{' (searched)' if s['searched'] else ''}, {s['n_edges']} edges, "
+                f"N curve {s['n_curve']}"
+            )
     for e in summary.get("cells", []):
         cell = ", ".join(f"{k.split('.')[1]}={v}" for k, v in e["cell"].items()) or "(one cell)"
         parts = [f"{m} {s['mean_hamming']:.2f} +- {s['sd_hamming']:.2f}" for m, s in e["methods"].items()]
@@ -443,8 +512,9 @@ def _report(summary, out):
 
 
 def main(argv=None):
-    return run_driver("python -m experiments.ordering", __doc__, "configs/ordering/", resolve_config, run, _report,
-                      argv, jax=False)
+    return run_driver(
+        "python -m experiments.ordering", __doc__, "configs/ordering/", resolve_config, run, _report, argv, jax=False
+    )
 
 
 if __name__ == "__main__":

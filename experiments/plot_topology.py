@@ -7,6 +7,7 @@ fig3_8: one histogram of the Hamming error per directed edge per run (Fig. 3.8);
 fig3_14: ours against the Ellis et al. baseline on the same trials (Fig. 3.14; the runs must have
 ``baselines: [ellis, ...]``).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -79,8 +80,11 @@ def fig3_14(runs, out):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(prog="python -m experiments.plot_topology", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        prog="python -m experiments.plot_topology",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     ap.add_argument("figure", choices=["fig3_8", "fig3_14"])
     ap.add_argument("runs", nargs="+", help="experiments.topology output directories")
     ap.add_argument("--out", required=True)

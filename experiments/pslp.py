@@ -14,6 +14,7 @@ and says so in ``posterior.attrs``), and figures
 (``fig6_1.png`` stages of trial 0, ``posterior.png``; with several trials
 ``fig6_3.png``; with ``compare`` ``fig6_2.png``).
 """
+
 from __future__ import annotations
 
 import json
@@ -26,13 +27,13 @@ from dataclasses import fields
 import numpy as np
 import yaml
 
-from experiments._config import (ConfigError, json_default, merge_defaults, print_aggregate, print_checks,
-                                  run_driver)
+from experiments._config import ConfigError, json_default, merge_defaults, print_aggregate, print_checks, run_driver
 
 # The report prints trial 0's max_split_rhat (split R-hat across the particles over the final stage's draws)
 # with its reading, and a warning with the fix above RHAT_WARN.  Data checks (localization.pslp.check_anchoring):
 # fewer than 3 or collinear beacons are refused; nodes no reading links to an anchor are named, or with
 # algorithm.allow_unconnected: true sampled from the prior box (summary unconnected_nodes).
+
 
 def _defaults():
     from sensorcal_jax.localization.pslp import PSLPSettings
@@ -56,14 +57,28 @@ def _defaults():
             "anchor_fraction": None,  # a number in (0, 1): round(fraction x n_sensors) beacons instead of n_beacons
             "format": "auto",  # dense | sparse | auto (sparse above sim.range_network.SPARSE_ABOVE nodes)
         },
-        "measurement": {"kind": "gaussian_sqrt", "c": None, "sigma": None, "k": None, "sigma_log": None,
-                        "sigma_db": None, "path_loss_exponent": None},
+        "measurement": {
+            "kind": "gaussian_sqrt",
+            "c": None,
+            "sigma": None,
+            "k": None,
+            "sigma_log": None,
+            "sigma_db": None,
+            "path_loss_exponent": None,
+        },
         "algorithm": algo,
         "compare": None,
         "output": {"plots": True, "ideal": True, "posterior_draws": None},
-        "targets": {"mean_error_max": None, "final_initial_ratio_max": None, "worst_lt5_min": None,
-                    "worst_lt5_ideal_sd": None, "rmse_over_crlb_max": None, "coverage_90_min": None, "coverage_90_max": None,
-                    "iterative_beats_others": None},
+        "targets": {
+            "mean_error_max": None,
+            "final_initial_ratio_max": None,
+            "worst_lt5_min": None,
+            "worst_lt5_ideal_sd": None,
+            "rmse_over_crlb_max": None,
+            "coverage_90_min": None,
+            "coverage_90_max": None,
+            "iterative_beats_others": None,
+        },
     }
 
 
@@ -85,19 +100,24 @@ def resolve_config(raw: dict) -> dict:
             raise ConfigError(f"config: output.{k} must be true or false, got {cfg['output'][k]!r}")
     pd = cfg["output"]["posterior_draws"]
     if pd is not None and (isinstance(pd, bool) or not isinstance(pd, int) or pd < 1):
-        raise ConfigError(f"config: output.posterior_draws must be null (keep every draw) or a positive integer "
-                          f"(the most draws per particle posterior.nc keeps, thinned evenly), got {pd!r}")
+        raise ConfigError(
+            f"config: output.posterior_draws must be null (keep every draw) or a positive integer "
+            f"(the most draws per particle posterior.nc keeps, thinned evenly), got {pd!r}"
+        )
     k = cfg["targets"]["worst_lt5_ideal_sd"]
     if k is not None:
         if isinstance(k, bool) or not isinstance(k, (int, float)) or not math.isfinite(k) or k < 0:
             raise ConfigError(f"config: targets.worst_lt5_ideal_sd must be a number >= 0, got {k!r}")
         if not cfg["output"]["ideal"]:
-            raise ConfigError("config: targets.worst_lt5_ideal_sd needs output.ideal: true (the exact-sampler "
-                              "reference it is measured against)")
+            raise ConfigError(
+                "config: targets.worst_lt5_ideal_sd needs output.ideal: true (the exact-sampler "
+                "reference it is measured against)"
+            )
     if cfg["data"]["file"] is None:
         _check_simulator(cfg["data"])
-    if cfg["batch_size"] is not None and (isinstance(cfg["batch_size"], bool) or not isinstance(cfg["batch_size"], int)
-                                          or cfg["batch_size"] < 1):
+    if cfg["batch_size"] is not None and (
+        isinstance(cfg["batch_size"], bool) or not isinstance(cfg["batch_size"], int) or cfg["batch_size"] < 1
+    ):
         raise ConfigError(f"config: batch_size must be null or a positive integer, got {cfg['batch_size']!r}")
     if cfg["compare"] is not None:
         if not isinstance(cfg["compare"], list) or not cfg["compare"]:
@@ -117,8 +137,9 @@ def _check_simulator(d):
     if not (_number(d["area"]) and d["area"] > 0):
         raise ConfigError(f"config: data.area must be a number > 0 (the side of the square), got {d['area']!r}")
     if d["sensing_range"] is not None and not (_number(d["sensing_range"]) and d["sensing_range"] > 0):
-        raise ConfigError(f"config: data.sensing_range must be null (unlimited) or a number > 0, "
-                          f"got {d['sensing_range']!r}")
+        raise ConfigError(
+            f"config: data.sensing_range must be null (unlimited) or a number > 0, got {d['sensing_range']!r}"
+        )
     if not isinstance(d["directional"], bool):
         raise ConfigError(f"config: data.directional must be true or false, got {d['directional']!r}")
     b = d["beacon_spread"]
@@ -127,12 +148,15 @@ def _check_simulator(d):
     from sensorcal_jax.sim.range_network import ANCHOR_LAYOUTS
 
     if d["anchor_layout"] not in ANCHOR_LAYOUTS:
-        raise ConfigError(f"config: data.anchor_layout must be one of {list(ANCHOR_LAYOUTS)}, "
-                          f"got {d['anchor_layout']!r}")
+        raise ConfigError(
+            f"config: data.anchor_layout must be one of {list(ANCHOR_LAYOUTS)}, got {d['anchor_layout']!r}"
+        )
     f = d["anchor_fraction"]
     if f is not None and not (_number(f) and 0 < f < 1):
-        raise ConfigError(f"config: data.anchor_fraction must be null or a number in (0, 1) (beacons = "
-                          f"round(fraction x n_sensors), at least 3; replaces n_beacons), got {f!r}")
+        raise ConfigError(
+            f"config: data.anchor_fraction must be null or a number in (0, 1) (beacons = "
+            f"round(fraction x n_sensors), at least 3; replaces n_beacons), got {f!r}"
+        )
     if d["format"] not in ("dense", "sparse", "auto"):
         raise ConfigError(f"config: data.format must be dense, sparse or auto, got {d['format']!r}")
 
@@ -172,10 +196,17 @@ def _problems(cfg, frame):
     for t in range(cfg["trials"]):
         try:
             data = simulate_range_network(
-                seed=cfg["seed"] * 100003 + t, n_sensors=int(d["n_sensors"]), n_beacons=int(d["n_beacons"]),
-                area=float(d["area"]), sensing_range=d["sensing_range"], directional=bool(d["directional"]),
-                measurement=_model(cfg), beacon_spread=tuple(d["beacon_spread"]),
-                anchor_layout=d["anchor_layout"], anchor_fraction=d["anchor_fraction"], format=d["format"],
+                seed=cfg["seed"] * 100003 + t,
+                n_sensors=int(d["n_sensors"]),
+                n_beacons=int(d["n_beacons"]),
+                area=float(d["area"]),
+                sensing_range=d["sensing_range"],
+                directional=bool(d["directional"]),
+                measurement=_model(cfg),
+                beacon_spread=tuple(d["beacon_spread"]),
+                anchor_layout=d["anchor_layout"],
+                anchor_fraction=d["anchor_fraction"],
+                format=d["format"],
             )
         except (TypeError, ValueError) as e:
             raise ConfigError(f"config: data: {e}") from None
@@ -189,7 +220,7 @@ def _run_algorithm(problems, model, settings, seed, batch_size, progress):
     bs = batch_size or len(problems)
     posts = []
     for start in range(0, len(problems), bs):
-        posts += localize_batch(problems[start:start + bs], model, settings, seed=seed + start, progress=progress)
+        posts += localize_batch(problems[start : start + bs], model, settings, seed=seed + start, progress=progress)
     return posts
 
 
@@ -239,8 +270,9 @@ def _ideal(post, seed) -> dict:
         return {}
     n = post.n_nodes
     area = np.asarray(post.problem.area, float)
-    r = metrics.ideal_posterior_scores(post.truth, cr, np.tile(area[0], (n, 1)), np.tile(area[1], (n, 1)),
-                                       threshold=5.0, rng=seed)
+    r = metrics.ideal_posterior_scores(
+        post.truth, cr, np.tile(area[0], (n, 1)), np.tile(area[1], (n, 1)), threshold=5.0, rng=seed
+    )
     return {"ideal_p_worst_lt5": r["p_worst_lt"], "ideal_mean_error": r["mean_error"]}
 
 
@@ -267,9 +299,13 @@ def _checks(cfg, agg, compare_agg=None):
             add("worst_lt5_vs_exact_sampler", v, False, f"exact-sampler expectation - {k} sd (not available)")
         else:
             bound = agg["ideal_worst_lt5_expected"] - k * agg["ideal_worst_lt5_sd"]
-            add("worst_lt5_vs_exact_sampler", v, v >= bound,
+            add(
+                "worst_lt5_vs_exact_sampler",
+                v,
+                v >= bound,
                 f">= exact-sampler expectation {agg['ideal_worst_lt5_expected']:.4f} - {k} sd "
-                f"({agg['ideal_worst_lt5_sd']:.4f}) = {bound:.4f}")
+                f"({agg['ideal_worst_lt5_sd']:.4f}) = {bound:.4f}",
+            )
     if t["rmse_over_crlb_max"] is not None and "rmse_over_crlb" in agg:
         v = agg["rmse_over_crlb"]
         add("rmse_over_crlb", v, v <= t["rmse_over_crlb_max"], f"<= {t['rmse_over_crlb_max']}")
@@ -281,8 +317,12 @@ def _checks(cfg, agg, compare_agg=None):
     if t["iterative_beats_others"] and compare_agg and "iterative" in compare_agg:
         it = compare_agg["iterative"]["mean_error"]
         others = {k: v["mean_error"] for k, v in compare_agg.items() if k != "iterative"}
-        add("iterative_beats_others", {"iterative": it, **others}, all(it < o for o in others.values()),
-            "iterative mean error below every other algorithm at equal proposals")
+        add(
+            "iterative_beats_others",
+            {"iterative": it, **others},
+            all(it < o for o in others.values()),
+            "iterative mean error below every other algorithm at equal proposals",
+        )
     return checks
 
 
@@ -328,9 +368,10 @@ def run(cfg: dict, out_dir: str, progress: bool = True) -> dict:
     if agg:
         summary["aggregate"] = agg
     if len(main) > 1:
-        summary["per_trial"] = [{k: v for k, v in s.items() if k not in ("posterior_mean", "posterior_cov",
-                                                                         "per_sensor_error")}
-                                for s in trial_summaries]
+        summary["per_trial"] = [
+            {k: v for k, v in s.items() if k not in ("posterior_mean", "posterior_cov", "per_sensor_error")}
+            for s in trial_summaries
+        ]
     compare_agg = None
     if cfg["compare"]:
         compare_agg = {}
@@ -359,22 +400,40 @@ def run(cfg: dict, out_dir: str, progress: bool = True) -> dict:
         if len(main) > 1 and agg:
             plots.plot_fig6_3(main, os.path.join(out_dir, "fig6_3.png"))
         if compare_agg:
-            curves = {k: (v["error_curve"]["proposals"], v["error_curve"]["mean"], v["error_curve"]["sd"])
-                      for k, v in compare_agg.items() if v.get("error_curve")}
+            curves = {
+                k: (v["error_curve"]["proposals"], v["error_curve"]["mean"], v["error_curve"]["sd"])
+                for k, v in compare_agg.items()
+                if v.get("error_curve")
+            }
             plots.plot_error_curves(curves, os.path.join(out_dir, "fig6_2.png"))
     return summary
 
 
 def _report(summary, out):
-    print(f"wrote {out}: {summary['trials']} trial(s), {summary['n_proposals']} proposals/particle, "
-          f"{summary['wall_time_s']:.1f} s")
-    print_aggregate(summary.get("aggregate", {}), ["mean_error", "initial_error", "final_initial_ratio",
-                                                   "worst_lt5_fraction", "ideal_worst_lt5_expected", "rmse",
-                                                   "crlb_rmse", "rmse_over_crlb", "coverage_90"])
+    print(
+        f"wrote {out}: {summary['trials']} trial(s), {summary['n_proposals']} proposals/particle, "
+        f"{summary['wall_time_s']:.1f} s"
+    )
+    print_aggregate(
+        summary.get("aggregate", {}),
+        [
+            "mean_error",
+            "initial_error",
+            "final_initial_ratio",
+            "worst_lt5_fraction",
+            "ideal_worst_lt5_expected",
+            "rmse",
+            "crlb_rmse",
+            "rmse_over_crlb",
+            "coverage_90",
+        ],
+    )
     _print_rhat(summary)
     if summary.get("unconnected_nodes"):
-        print(f"  warning: nodes {summary['unconnected_nodes']} reach no anchor through readings "
-              "(allow_unconnected): their posterior is the prior box")
+        print(
+            f"  warning: nodes {summary['unconnected_nodes']} reach no anchor through readings "
+            "(allow_unconnected): their posterior is the prior box"
+        )
     print_checks(summary.get("checks"))
 
 
@@ -386,14 +445,18 @@ def _print_rhat(summary):
     r = summary.get("max_split_rhat")
     if r is None:
         return
-    print(f"  max_split_rhat = {r:.3g} (node {summary.get('max_split_rhat_node')}): split R-hat across the particles, "
-          "each particle its own chain started from the previous stage, so ~1 means the particles agree on "
-          "the final stage's posterior")
+    print(
+        f"  max_split_rhat = {r:.3g} (node {summary.get('max_split_rhat_node')}): split R-hat across the particles, "
+        "each particle its own chain started from the previous stage, so ~1 means the particles agree on "
+        "the final stage's posterior"
+    )
     if not r <= RHAT_WARN:
-        print(f"  warning: max_split_rhat {r:.3g} > {RHAT_WARN}: the particles have not mixed over the final "
-              "stage (some sit in other modes, e.g. a reflection); the posterior spread and coverage may be "
-              "wrong.  Fix: a longer final stage (algorithm.final_sweeps, n_draws x thin), or run the core's "
-              "split_rhat stop rule (sensorcal_jax.mcmc.runner.stop_rule('split_rhat')) on the final stage")
+        print(
+            f"  warning: max_split_rhat {r:.3g} > {RHAT_WARN}: the particles have not mixed over the final "
+            "stage (some sit in other modes, e.g. a reflection); the posterior spread and coverage may be "
+            "wrong.  Fix: a longer final stage (algorithm.final_sweeps, n_draws x thin), or run the core's "
+            "split_rhat stop rule (sensorcal_jax.mcmc.runner.stop_rule('split_rhat')) on the final stage"
+        )
 
 
 def main(argv=None):

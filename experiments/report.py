@@ -11,6 +11,7 @@ run folder a driver wrote (``summary.json``, ``config.resolved.yaml``, the prove
 thesis' numbers and which summary fields become rows.  Exit status 2 with one ``error:`` line naming the
 file and key for a bad results file or run folder.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -22,8 +23,9 @@ from experiments import _report_collect as C
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m experiments.report", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        prog="python -m experiments.report", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("results", nargs="*", help="results files or folders (default: experiments/results)")
     ap.add_argument("--out", default=os.path.join(R.ROOT, "REPRODUCTION.md"), help="report path, '-' = stdout")
     ap.add_argument("--collect", metavar="RUN_DIR", help="condense this run folder into a results file")

@@ -10,6 +10,7 @@ Writes to DIR (default ``runs/<config name>``): ``config.resolved.yaml``, ``summ
 and aggregates), ``posterior.nc`` (ArviZ, trial 0) and figures (``posterior.png``: sample clouds
 with EKF 3-sigma ellipses and the path; ``psrf.png``: the stop rule's value against draws).
 """
+
 from __future__ import annotations
 
 import json
@@ -28,21 +29,44 @@ def _defaults():
     from sensorcal_jax.localization.robot import RobotSettings
 
     return {
-        "name": None, "seed": 0, "trials": 1,
-        "data": {"simulate": {"n_sensors": 6, "n_steps": 50, "noise": "moderate", "kind": "relative_pose",
-                              "area": 10.0, "min_separation": None},
-                 "mrclam": {"__open__": True}, "folder": None},
+        "name": None,
+        "seed": 0,
+        "trials": 1,
+        "data": {
+            "simulate": {
+                "n_sensors": 6,
+                "n_steps": 50,
+                "noise": "moderate",
+                "kind": "relative_pose",
+                "area": 10.0,
+                "min_separation": None,
+            },
+            "mrclam": {"__open__": True},
+            "folder": None,
+        },
         "noise": {"__open__": True},
         "algorithm": {f.name: getattr(RobotSettings(), f.name) for f in fields(RobotSettings)},
-        "baselines": {"ekf": True, "rbpf": {"particles": [1000], "proposal": "motion"}, "map": True, "laplace": False,
-                      "gtsam": False},
+        "baselines": {
+            "ekf": True,
+            "rbpf": {"particles": [1000], "proposal": "motion"},
+            "map": True,
+            "laplace": False,
+            "gtsam": False,
+        },
         "hausdorff": False,
         "noise_fit": None,  # {odometry: [factors], measurement: [factors], odometry_bias: [[sd, corr], ...]}:
         # the noise model chosen by the Laplace evidence first
         "output": {"plots": True, "levels": [0.90, 0.95]},
-        "targets": {"coverage_90_min": None, "coverage_90_max": None, "coverage_95_min": None,
-                    "coverage_95_each_min": None, "rmse_over_gtsam_max": None, "psrf_max": None,
-                    "hausdorff_z_max": None, "hausdorff_z_min": None},
+        "targets": {
+            "coverage_90_min": None,
+            "coverage_90_max": None,
+            "coverage_95_min": None,
+            "coverage_95_each_min": None,
+            "rmse_over_gtsam_max": None,
+            "psrf_max": None,
+            "hausdorff_z_max": None,
+            "hausdorff_z_min": None,
+        },
     }
 
 
@@ -57,14 +81,19 @@ def resolve_config(raw: dict) -> dict:
     for k in ("simulate", "mrclam", "folder"):
         if k != cfg["data"]["source"]:
             cfg["data"][k] = None
-    cfg["data"]["mrclam"] = None if cfg["data"]["mrclam"] in (None, {}) else \
-        {k: v for k, v in cfg["data"]["mrclam"].items() if k != "__open__"}
+    cfg["data"]["mrclam"] = (
+        None
+        if cfg["data"]["mrclam"] in (None, {})
+        else {k: v for k, v in cfg["data"]["mrclam"].items() if k != "__open__"}
+    )
     if cfg["data"]["source"] == "mrclam":
         m = cfg["data"]["mrclam"]
         bad = sorted(set(m) - {"path", "robot", "max_sightings", "time_window"})
         if bad or "path" not in m:
-            raise ConfigError(f"config: data.mrclam needs 'path' (and optionally robot, max_sightings, time_window); "
-                              f"unknown keys {bad}")
+            raise ConfigError(
+                f"config: data.mrclam needs 'path' (and optionally robot, max_sightings, time_window); "
+                f"unknown keys {bad}"
+            )
     cfg["noise"] = {k: v for k, v in cfg["noise"].items() if k != "__open__"} or None
     if not isinstance(cfg["trials"], int) or isinstance(cfg["trials"], bool) or cfg["trials"] < 1:
         raise ConfigError(f"config: trials must be a positive integer, got {cfg['trials']!r}")
@@ -73,20 +102,29 @@ def resolve_config(raw: dict) -> dict:
         if not robots or not all(isinstance(r, int) and not isinstance(r, bool) for r in robots):
             raise ConfigError(f"config: data.mrclam.robot must be an integer or a list of integers, got {robots!r}")
         if raw.get("trials") not in (None, len(robots)):
-            raise ConfigError(f"config: trials ({raw['trials']!r}) must be left out with a list of robots "
-                              f"(one trial per robot)")
+            raise ConfigError(
+                f"config: trials ({raw['trials']!r}) must be left out with a list of robots (one trial per robot)"
+            )
         cfg["trials"] = len(robots)
     elif cfg["data"]["source"] != "simulate" and cfg["trials"] != 1:
-        raise ConfigError("config: trials must be 1 when the data come from a file (or give data.mrclam.robot "
-                          "as a list: one trial per robot)")
+        raise ConfigError(
+            "config: trials must be 1 when the data come from a file (or give data.mrclam.robot "
+            "as a list: one trial per robot)"
+        )
     nf = cfg["noise_fit"]
     if nf is not None:
         from sensorcal_jax.localization.robot_compare import check_bias_pairs
 
-        num = lambda x: isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)  # noqa: E731
-        ok = isinstance(nf, dict) and set(nf) <= {"odometry", "measurement", "odometry_bias"} and all(
-            isinstance(v, list) and v and all(num(x) and x > 0 for x in v)
-            for k, v in nf.items() if k != "odometry_bias")
+        num = lambda x: isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+        ok = (
+            isinstance(nf, dict)
+            and set(nf) <= {"odometry", "measurement", "odometry_bias"}
+            and all(
+                isinstance(v, list) and v and all(num(x) and x > 0 for x in v)
+                for k, v in nf.items()
+                if k != "odometry_bias"
+            )
+        )
         if not ok:
             raise ConfigError(f"config: noise_fit must map odometry / measurement to lists of factors > 0, got {nf!r}")
         bias = nf.get("odometry_bias")
@@ -96,8 +134,10 @@ def resolve_config(raw: dict) -> dict:
                     raise ValueError("not a list of pairs")
                 check_bias_pairs(bias)
             except ValueError as e:
-                raise ConfigError(f"config: noise_fit.odometry_bias must be a list of [sd >= 0, corr in [0, 1)] "
-                                  f"pairs, got {bias!r} ({e})") from None
+                raise ConfigError(
+                    f"config: noise_fit.odometry_bias must be a list of [sd >= 0, corr in [0, 1)] "
+                    f"pairs, got {bias!r} ({e})"
+                ) from None
     for key in ("hausdorff_z_max", "hausdorff_z_min"):
         t = cfg["targets"][key]
         if t is not None and not (isinstance(t, dict) and all(isinstance(v, (int, float)) for v in t.values())):
@@ -144,9 +184,12 @@ def load_data(cfg, trial: int):
         m = d["mrclam"]
         tw = m.get("time_window")
         robot = m.get("robot", 1)
-        return load_mrclam(m["path"], robot=robot[trial] if isinstance(robot, list) else robot,
-                           max_sightings=m.get("max_sightings"),
-                           time_window=None if tw is None else tuple(tw))
+        return load_mrclam(
+            m["path"],
+            robot=robot[trial] if isinstance(robot, list) else robot,
+            max_sightings=m.get("max_sightings"),
+            time_window=None if tw is None else tuple(tw),
+        )
     if d["source"] == "folder":
         from sensorcal_jax.io.robot_files import load_robot_folder
 
@@ -158,8 +201,14 @@ def load_data(cfg, trial: int):
 
 def run(cfg, out, progress=True) -> dict:
     from sensorcal_jax.localization.robot import localize_robot
-    from sensorcal_jax.localization.robot_compare import (hausdorff_table, noise_evidence_grid, run_baselines,
-                                                          scaled_noise, score_all, score_gaussian)
+    from sensorcal_jax.localization.robot_compare import (
+        hausdorff_table,
+        noise_evidence_grid,
+        run_baselines,
+        scaled_noise,
+        score_all,
+        score_gaussian,
+    )
     from sensorcal_jax.models.robot import NoiseModel
 
     os.makedirs(out, exist_ok=True)
@@ -173,8 +222,9 @@ def run(cfg, out, progress=True) -> dict:
         fit = None
         if cfg["noise_fit"]:  # empirical Bayes: the noise scale the data prefer, before any method runs
             nf = cfg["noise_fit"]
-            fit = noise_evidence_grid(log, noise, nf.get("odometry", [1.0]), nf.get("measurement", [1.0]),
-                                      bias=nf.get("odometry_bias"))
+            fit = noise_evidence_grid(
+                log, noise, nf.get("odometry", [1.0]), nf.get("measurement", [1.0]), bias=nf.get("odometry_bias")
+            )
             noise = scaled_noise(noise, *fit["best"])
         bar = _bar(progress, f"trial {trial}" if cfg["trials"] > 1 else "MCMC", st)
         post = localize_robot(log, st, noise=noise, seed=cfg["seed"] + trial, progress=bar)
@@ -189,8 +239,9 @@ def run(cfg, out, progress=True) -> dict:
         summ["baselines"] = score_all(log, base, cfg["output"]["levels"])
         missing = [lv for lv in cfg["output"]["levels"] if f"coverage_{int(round(lv * 100))}" not in summ]
         if log.truth_sensors is not None and missing:  # summary() scores the 95% level; the other levels here
-            summ.update({k: v for k, v in score_gaussian(log, post.mean, post.cov, missing).items()
-                         if k.startswith("coverage")})
+            summ.update(
+                {k: v for k, v in score_gaussian(log, post.mean, post.cov, missing).items() if k.startswith("coverage")}
+            )
         if cfg["hausdorff"]:
             summ["hausdorff"] = hausdorff_table(post.flat_sensors, base, seed=cfg["seed"] + trial)
         rel = _relative_logliks(log, noise, post, base, cfg["seed"] + trial)
@@ -220,8 +271,14 @@ def _relative_logliks(log, noise, post, base, seed) -> dict:
     if log.truth_poses is None or log.truth_frame != "start":
         return {}
     T1, n = log.n_steps + 1, log.n_sensors
-    out = {"mcmc": relative_loglik(log, noise, post.pose_samples.reshape(-1, T1, 3),
-                                   post.sensor_samples[:, post.pose_draw_index].reshape(-1, n, 2))}
+    out = {
+        "mcmc": relative_loglik(
+            log,
+            noise,
+            post.pose_samples.reshape(-1, T1, 3),
+            post.sensor_samples[:, post.pose_draw_index].reshape(-1, n, 2),
+        )
+    }
     for name, b in base.items():
         if name.startswith("rbpf_") and "result" in b:
             out[name] = relative_loglik(log, noise, *rbpf_configurations(b["result"], 2000, seed))
@@ -229,8 +286,12 @@ def _relative_logliks(log, noise, post, base, seed) -> dict:
 
 
 def _quantiles(v) -> dict:
-    return {"median": float(np.median(v)), "q05": float(np.quantile(v, 0.05)), "q95": float(np.quantile(v, 0.95)),
-            "n": int(np.size(v))}
+    return {
+        "median": float(np.median(v)),
+        "q05": float(np.quantile(v, 0.05)),
+        "q95": float(np.quantile(v, 0.95)),
+        "n": int(np.size(v)),
+    }
 
 
 def _plot_relative_loglik(rel, out):
@@ -290,8 +351,10 @@ def _aggregate(trials) -> dict:
         per.setdefault(name, {})[k] = float(np.mean([r[k] for r in rows]))
     out["methods"] = per
     if "relative_loglik" in trials[0]:  # Fig. 7.12 over trials: the median of each trial's median
-        out["relative_loglik_median"] = {m: float(np.median([t["relative_loglik"][m]["median"] for t in trials]))
-                                         for m in trials[0]["relative_loglik"]}
+        out["relative_loglik_median"] = {
+            m: float(np.median([t["relative_loglik"][m]["median"] for t in trials]))
+            for m in trials[0]["relative_loglik"]
+        }
     out["psrf_max"] = float(max(t["psrf_max"] for t in trials))
     out["converged"] = int(sum(bool(t["converged"]) for t in trials))
     return out
@@ -301,8 +364,11 @@ def _checks(targets, trials) -> dict:
     agg = _aggregate(trials)
     mc = agg.get("methods", {}).get("mcmc", {})
     checks = {}
-    for key, cov, op in (("coverage_90_min", "coverage_90", ">="), ("coverage_90_max", "coverage_90", "<="),
-                         ("coverage_95_min", "coverage_95", ">=")):
+    for key, cov, op in (
+        ("coverage_90_min", "coverage_90", ">="),
+        ("coverage_90_max", "coverage_90", "<="),
+        ("coverage_95_min", "coverage_95", ">="),
+    ):
         t = targets[key]
         if t is not None and cov in mc:
             v = mc[cov]
@@ -310,24 +376,39 @@ def _checks(targets, trials) -> dict:
     t = targets["coverage_95_each_min"]
     if t is not None and "coverage_95" in trials[0]:
         per = [float(tr["coverage_95"]) for tr in trials]
-        checks["coverage_95_each_min"] = {"value": min(per), "per_trial": per, "target": f">= {t} in every trial",
-                                          "pass": bool(min(per) >= t)}
+        checks["coverage_95_each_min"] = {
+            "value": min(per),
+            "per_trial": per,
+            "target": f">= {t} in every trial",
+            "pass": bool(min(per) >= t),
+        }
     t = targets["rmse_over_gtsam_max"]
     k = _rmse_key(trials[0])
     if t is not None and all(k in tr.get("baselines", {}).get("gtsam", {}) for tr in trials):
         per = [float(tr[k] / tr["baselines"]["gtsam"][k]) for tr in trials]  # every trial (e.g. every robot)
-        checks["rmse_over_gtsam_max"] = {"value": max(per), "per_trial": per, "target": f"<= {t} in every trial",
-                                         "pass": bool(max(per) <= t)}
+        checks["rmse_over_gtsam_max"] = {
+            "value": max(per),
+            "per_trial": per,
+            "target": f"<= {t} in every trial",
+            "pass": bool(max(per) <= t),
+        }
     for key, op in (("hausdorff_z_max", "<="), ("hausdorff_z_min", ">")):
         for name, t in (targets[key] or {}).items():
             zs = [tr.get("hausdorff", {}).get(name, {}).get("z") for tr in trials]
             if any(z is None for z in zs):
-                checks[f"{key}.{name}"] = {"value": float("nan"), "target": f"{op} {t}", "pass": False,
-                                           "missing": "no Hausdorff score (hausdorff: true and the baseline run?)"}
+                checks[f"{key}.{name}"] = {
+                    "value": float("nan"),
+                    "target": f"{op} {t}",
+                    "pass": False,
+                    "missing": "no Hausdorff score (hausdorff: true and the baseline run?)",
+                }
                 continue
             v = max(zs) if op == "<=" else min(zs)
-            checks[f"{key}.{name}"] = {"value": float(v), "target": f"{op} {t} sd",
-                                       "pass": bool(v <= t if op == "<=" else v > t)}
+            checks[f"{key}.{name}"] = {
+                "value": float(v),
+                "target": f"{op} {t} sd",
+                "pass": bool(v <= t if op == "<=" else v > t),
+            }
     if targets["psrf_max"] is not None:
         v = agg.get("psrf_max", trials[0]["psrf_max"])
         checks["psrf_max"] = {"value": v, "target": f"< {targets['psrf_max']}", "pass": bool(v < targets["psrf_max"])}
@@ -357,9 +438,11 @@ def _plots(post, base, out):
 
 def _print_trial(trial, s):
     k = _rmse_key(s)
-    line = f"trial {trial}: {s['n_steps']} steps, {s['n_sensors']} sensors, {s['stop_rule']} {s['psrf_max']:.3f} " \
-           f"({'converged' if s['converged'] else 'NOT converged'}) after {s['n_proposals']} proposals, " \
-           f"{s['runtime_s']:.1f} s"
+    line = (
+        f"trial {trial}: {s['n_steps']} steps, {s['n_sensors']} sensors, {s['stop_rule']} {s['psrf_max']:.3f} "
+        f"({'converged' if s['converged'] else 'NOT converged'}) after {s['n_proposals']} proposals, "
+        f"{s['runtime_s']:.1f} s"
+    )
     if k in s:
         line += f"; MCMC {k} {s[k]:.3f}, coverage_95 {s.get('coverage_95', float('nan')):.2f}"
         for name, b in s["baselines"].items():

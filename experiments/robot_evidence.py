@@ -8,6 +8,7 @@ Reads the same configs as ``experiments.robot`` (its data and noise sections); w
 per trial, the log evidence of every grid point and the best one.  A best factor far from 1 says the noise
 model is over- (> 1) or under-confident (< 1), and every method's credible regions built on it with it.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -22,15 +23,22 @@ from sensorcal_jax.localization.robot_compare import check_bias_pairs, noise_evi
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m experiments.robot_evidence", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        prog="python -m experiments.robot_evidence",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     ap.add_argument("config")
     ap.add_argument("--out", help="output directory (default runs/<config name>_evidence)")
     ap.add_argument("--odometry", type=float, nargs="+", default=[0.5, 1.0, 2.0, 3.0])
     ap.add_argument("--measurement", type=float, nargs="+", default=[1.0, 2.0])
-    ap.add_argument("--odometry-bias", nargs="+", metavar="SD,CORR",
-                    help="also cross the correlated odometry bias (models.odometry_bias) at these sd,corr pairs "
-                         "(0,0: the white model)")
+    ap.add_argument(
+        "--odometry-bias",
+        nargs="+",
+        metavar="SD,CORR",
+        help="also cross the correlated odometry bias (models.odometry_bias) at these sd,corr pairs "
+        "(0,0: the white model)",
+    )
     a = ap.parse_args(argv)
     if any(k <= 0 for k in a.odometry + a.measurement):
         print("error: every factor must be > 0", file=sys.stderr)
@@ -43,8 +51,10 @@ def main(argv=None) -> int:
                 raise ValueError
             check_bias_pairs(bias)
         except ValueError:
-            print(f"error: --odometry-bias takes SD,CORR pairs with SD >= 0 and 0 <= CORR < 1, got "
-                  f"{a.odometry_bias}", file=sys.stderr)
+            print(
+                f"error: --odometry-bias takes SD,CORR pairs with SD >= 0 and 0 <= CORR < 1, got {a.odometry_bias}",
+                file=sys.stderr,
+            )
             return 2
     try:
         cfg = driver.resolve_config(load_config(a.config))
@@ -61,16 +71,30 @@ def main(argv=None) -> int:
         t0 = time.perf_counter()
         log = driver.load_data(cfg, trial)
         noise = driver.noise_of(cfg) or log.noise or NoiseModel()
-        row = {"trial": trial, "source": log.source,
-               **noise_evidence_grid(log, noise, a.odometry, a.measurement, bias=bias),
-               "runtime_s": time.perf_counter() - t0}
+        row = {
+            "trial": trial,
+            "source": log.source,
+            **noise_evidence_grid(log, noise, a.odometry, a.measurement, bias=bias),
+            "runtime_s": time.perf_counter() - t0,
+        }
         rows.append(row)
-        print(f"trial {trial}: best (k_odo, k_meas{', bias sd, corr' if bias else ''}) = {tuple(row['best'])}, "
-              f"{row['best_minus_given']:.1f} nats over the given noise model", flush=True)
+        print(
+            f"trial {trial}: best (k_odo, k_meas{', bias sd, corr' if bias else ''}) = {tuple(row['best'])}, "
+            f"{row['best_minus_given']:.1f} nats over the given noise model",
+            flush=True,
+        )
     with open(os.path.join(out, "evidence.json"), "w") as f:
-        json.dump({"config": a.config, "k_odometry": a.odometry, "k_measurement": a.measurement,
-                   "odometry_bias": bias, "trials": rows},
-                  f, indent=1)
+        json.dump(
+            {
+                "config": a.config,
+                "k_odometry": a.odometry,
+                "k_measurement": a.measurement,
+                "odometry_bias": bias,
+                "trials": rows,
+            },
+            f,
+            indent=1,
+        )
     print(f"wrote {out}/evidence.json")
     return 0
 

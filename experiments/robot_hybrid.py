@@ -12,6 +12,7 @@ trial-mean error at every step for both, least-squares slopes of that mean again
 (every trial's two error traces); ``fig7_16.png`` (mean error against step, bands of one standard error of
 the mean over trials, correction steps marked).
 """
+
 from __future__ import annotations
 
 import json
@@ -31,9 +32,20 @@ def _defaults():
     from sensorcal_jax.localization.ekf_mcmc import DEFAULT_SETTINGS
 
     return {
-        "name": None, "seed": 0, "trials": 30, "every_k": 10,
-        "data": {"simulate": {"n_sensors": 10, "n_steps": 100, "noise": "moderate", "kind": "relative_pose",
-                              "area": 10.0, "min_separation": None}},
+        "name": None,
+        "seed": 0,
+        "trials": 30,
+        "every_k": 10,
+        "data": {
+            "simulate": {
+                "n_sensors": 10,
+                "n_steps": 100,
+                "noise": "moderate",
+                "kind": "relative_pose",
+                "area": 10.0,
+                "min_separation": None,
+            }
+        },
         "algorithm": {f.name: getattr(DEFAULT_SETTINGS, f.name) for f in fields(DEFAULT_SETTINGS)},
         "slope_from": None,  # first step of the slope fit (default every_k: from the first correction on)
         "output": {"plots": True},
@@ -108,26 +120,38 @@ def run(cfg, out, progress=True) -> dict:
         steps = np.arange(log.n_steps + 1)
         ekf_tr.append(res.ekf_error_trace)
         cor_tr.append(res.error_trace)
-        rows.append({
-            "trial": trial, "seed": seed, "n_sensors": log.n_sensors, "n_steps": log.n_steps,
-            "final_error_ekf": res.ekf_final_error, "final_error_corrected": res.final_error,
-            "last_k_mean_error_ekf": float(np.nanmean(res.ekf_error_trace[-k:])),
-            "last_k_mean_error_corrected": float(np.nanmean(res.error_trace[-k:])),
-            "slope_ekf": slope(steps[sf:], res.ekf_error_trace[sf:]),
-            "slope_corrected": slope(steps[sf:], res.error_trace[sf:]),
-            "n_corrections": res.n_corrections, "runtime_s": res.runtime_s, "mcmc_runtime_s": res.mcmc_runtime_s,
-            "ekf_runtime_s": res.ekf_runtime_s,
-            "burn_in_sweeps": [c["burn_in_sweeps"] for c in res.corrections],
-            "burn_in_at_max": int(sum(c["burn_in_sweeps"] >= st.burn_in - st.burn_in % st.window_sweeps
-                                      for c in res.corrections)),
-            "logdensity_start": [c["logdensity_start"] for c in res.corrections],
-            "logdensity_final": [c["logdensity_final"] for c in res.corrections],
-        })
+        rows.append(
+            {
+                "trial": trial,
+                "seed": seed,
+                "n_sensors": log.n_sensors,
+                "n_steps": log.n_steps,
+                "final_error_ekf": res.ekf_final_error,
+                "final_error_corrected": res.final_error,
+                "last_k_mean_error_ekf": float(np.nanmean(res.ekf_error_trace[-k:])),
+                "last_k_mean_error_corrected": float(np.nanmean(res.error_trace[-k:])),
+                "slope_ekf": slope(steps[sf:], res.ekf_error_trace[sf:]),
+                "slope_corrected": slope(steps[sf:], res.error_trace[sf:]),
+                "n_corrections": res.n_corrections,
+                "runtime_s": res.runtime_s,
+                "mcmc_runtime_s": res.mcmc_runtime_s,
+                "ekf_runtime_s": res.ekf_runtime_s,
+                "burn_in_sweeps": [c["burn_in_sweeps"] for c in res.corrections],
+                "burn_in_at_max": int(
+                    sum(c["burn_in_sweeps"] >= st.burn_in - st.burn_in % st.window_sweeps for c in res.corrections)
+                ),
+                "logdensity_start": [c["logdensity_start"] for c in res.corrections],
+                "logdensity_final": [c["logdensity_final"] for c in res.corrections],
+            }
+        )
         if progress:
             r = rows[-1]
-            print(f"trial {trial}: {r['n_sensors']} sensors, {r['n_steps']} steps, final error EKF "
-                  f"{r['final_error_ekf']:.3f} m, corrected {r['final_error_corrected']:.3f} m "
-                  f"({r['n_corrections']} corrections, {r['runtime_s']:.1f} s)", file=sys.stderr)
+            print(
+                f"trial {trial}: {r['n_sensors']} sensors, {r['n_steps']} steps, final error EKF "
+                f"{r['final_error_ekf']:.3f} m, corrected {r['final_error_corrected']:.3f} m "
+                f"({r['n_corrections']} corrections, {r['runtime_s']:.1f} s)",
+                file=sys.stderr,
+            )
     runtime = time.perf_counter() - t_all
     summary = _summarise(cfg, rows, np.array(ekf_tr), np.array(cor_tr), runtime)
     np.savez(os.path.join(out, "traces.npz"), ekf=np.array(ekf_tr), corrected=np.array(cor_tr))
@@ -146,40 +170,66 @@ def _summarise(cfg, rows, ekf_tr, cor_tr, runtime) -> dict:
     n = len(rows)
     sem = lambda tr: (np.nanstd(tr, 0, ddof=1) / math.sqrt(n)) if n > 1 else np.full(tr.shape[1], np.nan)
     mean_e, mean_c = np.nanmean(ekf_tr, 0), np.nanmean(cor_tr, 0)
-    slopes = {"from_step": sf, "ekf": slope(steps[sf:], mean_e[sf:]), "corrected": slope(steps[sf:], mean_c[sf:]),
-              "per_trial_difference": _paired([r["slope_corrected"] for r in rows], [r["slope_ekf"] for r in rows]),
-              "fraction_trials_corrected_lower": float(np.mean([r["slope_corrected"] < r["slope_ekf"] for r in rows]))}
-    final = {"ekf_mean": float(fe.mean()), "corrected_mean": float(fc.mean()),
-             "ekf_median": float(np.median(fe)), "corrected_median": float(np.median(fc)),
-             "fraction_trials_corrected_lower": float(np.mean(fc < fe)), "paired_difference": _paired(fc, fe),
-             "last_k_mean": {"ekf": float(np.mean([r["last_k_mean_error_ekf"] for r in rows])),
-                             "corrected": float(np.mean([r["last_k_mean_error_corrected"] for r in rows]))}}
+    slopes = {
+        "from_step": sf,
+        "ekf": slope(steps[sf:], mean_e[sf:]),
+        "corrected": slope(steps[sf:], mean_c[sf:]),
+        "per_trial_difference": _paired([r["slope_corrected"] for r in rows], [r["slope_ekf"] for r in rows]),
+        "fraction_trials_corrected_lower": float(np.mean([r["slope_corrected"] < r["slope_ekf"] for r in rows])),
+    }
+    final = {
+        "ekf_mean": float(fe.mean()),
+        "corrected_mean": float(fc.mean()),
+        "ekf_median": float(np.median(fe)),
+        "corrected_median": float(np.median(fc)),
+        "fraction_trials_corrected_lower": float(np.mean(fc < fe)),
+        "paired_difference": _paired(fc, fe),
+        "last_k_mean": {
+            "ekf": float(np.mean([r["last_k_mean_error_ekf"] for r in rows])),
+            "corrected": float(np.mean([r["last_k_mean_error_corrected"] for r in rows])),
+        },
+    }
     checks = {}
     if cfg["targets"]["final_error_below_ekf"]:
         checks["final_error_below_ekf"] = {
             "value": f"corrected {final['corrected_mean']:.4f} m vs EKF {final['ekf_mean']:.4f} m (mean over {n} "
-                     f"trials; lower in {final['fraction_trials_corrected_lower']:.0%} of trials; paired difference "
-                     f"{final['paired_difference']['mean']:+.4f} +- {final['paired_difference']['se']:.4f} m)",
-            "target": "corrected mean final error < EKF's", "pass": bool(final["corrected_mean"] < final["ekf_mean"])}
+            f"trials; lower in {final['fraction_trials_corrected_lower']:.0%} of trials; paired difference "
+            f"{final['paired_difference']['mean']:+.4f} +- {final['paired_difference']['se']:.4f} m)",
+            "target": "corrected mean final error < EKF's",
+            "pass": bool(final["corrected_mean"] < final["ekf_mean"]),
+        }
     if cfg["targets"]["slope_below_ekf"]:
         checks["slope_below_ekf"] = {
             "value": f"corrected {slopes['corrected']:+.5f} m/step vs EKF {slopes['ekf']:+.5f} m/step (steps "
-                     f"{sf}..{steps[-1]}; per-trial difference {slopes['per_trial_difference']['mean']:+.5f} +- "
-                     f"{slopes['per_trial_difference']['se']:.5f})",
+            f"{sf}..{steps[-1]}; per-trial difference {slopes['per_trial_difference']['mean']:+.5f} +- "
+            f"{slopes['per_trial_difference']['se']:.5f})",
             "target": "slope of the trial-mean error against the step: corrected < EKF",
-            "pass": bool(slopes["corrected"] < slopes["ekf"])}
+            "pass": bool(slopes["corrected"] < slopes["ekf"]),
+        }
         if slopes["ekf"] <= 0:  # the comparison holds or not, but the thesis' premise (the EKF's error grows) fails
             checks["slope_below_ekf"]["reading"] = (
                 f"the EKF's mean error does not grow from step {sf} on (slope {slopes['ekf']:+.5f} m/step), so "
-                f"'grows more slowly' can only read 'falls faster' here")
+                f"'grows more slowly' can only read 'falls faster' here"
+            )
     every = list(range(0, len(steps), k)) + ([len(steps) - 1] if (len(steps) - 1) % k else [])
     return {
-        "n_trials": n, "every_k": k, "n_steps": int(steps[-1]), "settings": cfg["algorithm"],
-        "final_error": final, "slope": slopes,
-        "mean_error_by_step": {"step": steps.tolist(), "ekf": mean_e.tolist(), "corrected": mean_c.tolist(),
-                               "ekf_sem": sem(ekf_tr).tolist(), "corrected_sem": sem(cor_tr).tolist()},
+        "n_trials": n,
+        "every_k": k,
+        "n_steps": int(steps[-1]),
+        "settings": cfg["algorithm"],
+        "final_error": final,
+        "slope": slopes,
+        "mean_error_by_step": {
+            "step": steps.tolist(),
+            "ekf": mean_e.tolist(),
+            "corrected": mean_c.tolist(),
+            "ekf_sem": sem(ekf_tr).tolist(),
+            "corrected_sem": sem(cor_tr).tolist(),
+        },
         "mean_error_every_k": {str(s): {"ekf": float(mean_e[s]), "corrected": float(mean_c[s])} for s in every},
-        "checks": checks, "trials": rows, "runtime_s": runtime,
+        "checks": checks,
+        "trials": rows,
+        "runtime_s": runtime,
         "mcmc_runtime_s": float(sum(r["mcmc_runtime_s"] for r in rows)),
         "corrections_at_burn_in_max": int(sum(r["burn_in_at_max"] for r in rows)),
     }
@@ -212,16 +262,19 @@ def _plot(summary, path):
 def report(summary, out):
     print(f"wrote {out}/summary.json")
     f, s = summary["final_error"], summary["slope"]
-    print(f"  final error (mean over {summary['n_trials']} trials): EKF {f['ekf_mean']:.4f} m, corrected "
-          f"{f['corrected_mean']:.4f} m; corrected lower in {f['fraction_trials_corrected_lower']:.0%} of trials")
+    print(
+        f"  final error (mean over {summary['n_trials']} trials): EKF {f['ekf_mean']:.4f} m, corrected "
+        f"{f['corrected_mean']:.4f} m; corrected lower in {f['fraction_trials_corrected_lower']:.0%} of trials"
+    )
     print(f"  slope from step {s['from_step']}: EKF {s['ekf']:+.5f} m/step, corrected {s['corrected']:+.5f} m/step")
     print(f"  runtime {summary['runtime_s']:.1f} s (MCMC {summary['mcmc_runtime_s']:.1f} s)")
     print_checks(summary["checks"])
 
 
 def main(argv=None) -> int:
-    return run_driver("python -m experiments.robot_hybrid", __doc__, "configs/robot/", resolve_config, run, report,
-                      argv)
+    return run_driver(
+        "python -m experiments.robot_hybrid", __doc__, "configs/robot/", resolve_config, run, report, argv
+    )
 
 
 if __name__ == "__main__":

@@ -10,6 +10,7 @@ included, as ``RobotPosterior.n_proposals`` counts them; no interpolation); a ru
 censored at its last check.  Writes ``config.resolved.yaml``, ``summary.json`` (per-trial rows, per-variant
 median and quartiles, the ratio blocked+RB / single-component, ``checks``) and ``fig7_14.png``.
 """
+
 from __future__ import annotations
 
 import json
@@ -24,8 +25,12 @@ import yaml
 from experiments._config import ConfigError, json_default, merge_defaults, print_checks, run_driver
 
 VARIANTS = {"blocked_rb": (True, True), "blocked": (True, False), "single_rb": (False, True), "single": (False, False)}
-LABELS = {"blocked_rb": "odometry blocking + RB", "blocked": "odometry blocking", "single_rb": "single-component + RB",
-          "single": "single-component MH"}
+LABELS = {
+    "blocked_rb": "odometry blocking + RB",
+    "blocked": "odometry blocking",
+    "single_rb": "single-component + RB",
+    "single": "single-component MH",
+}
 _FIXED = ("blocking", "rao_blackwell", "block_moves")  # set by the variant / by the figure, not by the config
 
 
@@ -33,9 +38,20 @@ def _defaults():
     from sensorcal_jax.localization.robot import RobotSettings
 
     return {
-        "name": None, "seed": 0, "trials": 10, "variants": list(VARIANTS),
-        "data": {"simulate": {"n_sensors": 4, "n_steps": 12, "noise": "moderate", "kind": "relative_pose",
-                              "area": 10.0, "min_separation": None}},
+        "name": None,
+        "seed": 0,
+        "trials": 10,
+        "variants": list(VARIANTS),
+        "data": {
+            "simulate": {
+                "n_sensors": 4,
+                "n_steps": 12,
+                "noise": "moderate",
+                "kind": "relative_pose",
+                "area": 10.0,
+                "min_separation": None,
+            }
+        },
         "algorithm": {f.name: getattr(RobotSettings(), f.name) for f in fields(RobotSettings) if f.name not in _FIXED},
         "output": {"plots": True, "full_traces": True, "trace_trial": 0},
         "targets": {"ratio_max": None},
@@ -102,8 +118,9 @@ def proposals_to_threshold(trace, proposals, threshold) -> tuple[int, bool]:
     when no check gets there (censored).  NaN never counts as below."""
     trace, proposals = np.asarray(trace, float), np.asarray(proposals)
     if trace.shape != proposals.shape or trace.size == 0:
-        raise ValueError(f"trace and proposals must be non-empty and of one length, got {trace.shape}, "
-                         f"{proposals.shape}")
+        raise ValueError(
+            f"trace and proposals must be non-empty and of one length, got {trace.shape}, {proposals.shape}"
+        )
     below = np.flatnonzero(trace < threshold)
     return (int(proposals[below[0]]), False) if below.size else (int(proposals[-1]), True)
 
@@ -116,13 +133,19 @@ def _row(post, threshold):
     st, T = post.settings, post.log.n_steps
     warm = st.tune_windows * st.window_sweeps + st.burn_in
     sites = int(props[0]) // (warm + st.chunk_draws * st.thin)
-    row = {"proposals": n, "censored": cens, "proposals_after_warmup": n - warm * sites, "psrf_trace": post.psrf_trace,
-           "check_proposals": props.tolist(), "runtime_s": post.runtime_s,
-           "mean_pose_scale": float(np.mean(np.asarray(post.scales)[:T])),
-           "mean_pose_acceptance": float(np.mean(post.acceptance[0][:T]))}
+    row = {
+        "proposals": n,
+        "censored": cens,
+        "proposals_after_warmup": n - warm * sites,
+        "psrf_trace": post.psrf_trace,
+        "check_proposals": props.tolist(),
+        "runtime_s": post.runtime_s,
+        "mean_pose_scale": float(np.mean(np.asarray(post.scales)[:T])),
+        "mean_pose_acceptance": float(np.mean(post.acceptance[0][:T])),
+    }
     if st.rao_blackwell:  # PSRF over the drawn sensors (conditional mean + its Gaussian) instead of the means
         x = post.sensor_samples.reshape(*post.sensor_samples.shape[:2], -1)
-        tr = [float(np.max(psrf(x[:, :(i + 1) * st.chunk_draws]))) for i in range(len(props))]
+        tr = [float(np.max(psrf(x[:, : (i + 1) * st.chunk_draws]))) for i in range(len(props))]
         row["proposals_drawn_sensor_psrf"] = proposals_to_threshold(tr, props, threshold)[0]
     return row
 
@@ -130,11 +153,16 @@ def _row(post, threshold):
 def _stats(rows):
     n = np.array([r["proposals"] for r in rows], float)
     q = np.percentile(n, [25, 50, 75])
-    out = {"median": float(q[1]), "q25": float(q[0]), "q75": float(q[2]),
-           "censored": int(sum(r["censored"] for r in rows)), "n": len(rows),
-           "median_after_warmup": float(np.median([r["proposals_after_warmup"] for r in rows])),
-           "mean_pose_scale": float(np.median([r["mean_pose_scale"] for r in rows])),
-           "runtime_s": float(sum(r["runtime_s"] for r in rows))}
+    out = {
+        "median": float(q[1]),
+        "q25": float(q[0]),
+        "q75": float(q[2]),
+        "censored": int(sum(r["censored"] for r in rows)),
+        "n": len(rows),
+        "median_after_warmup": float(np.median([r["proposals_after_warmup"] for r in rows])),
+        "mean_pose_scale": float(np.median([r["mean_pose_scale"] for r in rows])),
+        "runtime_s": float(sum(r["runtime_s"] for r in rows)),
+    }
     if "proposals_drawn_sensor_psrf" in rows[0]:
         out["median_drawn_sensor_psrf"] = float(np.median([r["proposals_drawn_sensor_psrf"] for r in rows]))
     out["median_is_lower_bound"] = bool(2 * out["censored"] >= len(rows))  # censored runs sort last
@@ -169,21 +197,35 @@ def run(cfg, out, progress=True) -> dict:
                 p = post(v, threshold=1.0 + 1e-9)
                 full[v] = {"proposals": check_proposals(p).tolist(), "psrf": p.psrf_trace}
         if progress:
-            print(f"trial {trial}: " + ", ".join(f"{v} {r['proposals']}{'+' if r['censored'] else ''}"
-                                                 for v, r in rows.items()), file=sys.stderr)
+            print(
+                f"trial {trial}: "
+                + ", ".join(f"{v} {r['proposals']}{'+' if r['censored'] else ''}" for v, r in rows.items()),
+                file=sys.stderr,
+            )
     per = {v: _stats([t["variants"][v] for t in trials]) for v in cfg["variants"]}
-    summary = {"threshold": thr, "n_trials": cfg["trials"], "variants": per, "trials": trials,
-               "full_traces": full, "runtime_s": time.perf_counter() - t0, "checks": {}}
+    summary = {
+        "threshold": thr,
+        "n_trials": cfg["trials"],
+        "variants": per,
+        "trials": trials,
+        "full_traces": full,
+        "runtime_s": time.perf_counter() - t0,
+        "checks": {},
+    }
     if "blocked_rb" in per and "single" in per:
         summary["ratio"] = per["blocked_rb"]["median"] / per["single"]["median"]
         lb = per["blocked_rb"]["median_is_lower_bound"], per["single"]["median_is_lower_bound"]
         summary["ratio_is"] = "unknown" if lb[0] else ("an upper bound" if lb[1] else "exact")
-        summary["ratio_per_trial_median"] = float(np.median(
-            [t["variants"]["blocked_rb"]["proposals"] / t["variants"]["single"]["proposals"] for t in trials]))
+        summary["ratio_per_trial_median"] = float(
+            np.median([t["variants"]["blocked_rb"]["proposals"] / t["variants"]["single"]["proposals"] for t in trials])
+        )
         tgt = cfg["targets"]["ratio_max"]
         if tgt is not None:
-            summary["checks"]["ratio_max"] = {"value": summary["ratio"], "target": f"<= {tgt:.4g}",
-                                              "pass": bool(summary["ratio"] <= tgt)}
+            summary["checks"]["ratio_max"] = {
+                "value": summary["ratio"],
+                "target": f"<= {tgt:.4g}",
+                "pass": bool(summary["ratio"] <= tgt),
+            }
     with open(os.path.join(out, "summary.json"), "w") as f:
         json.dump(summary, f, indent=1, default=json_default)
     if cfg["output"]["plots"]:
@@ -201,7 +243,7 @@ def _plot(summary, cfg, out):
     tr = summary["trials"][cfg["output"]["trace_trial"]]["variants"]
     for v in cfg["variants"]:
         c = summary["full_traces"].get(v) or {"proposals": tr[v]["check_proposals"], "psrf": tr[v]["psrf_trace"]}
-        line, = ax.plot(c["proposals"], c["psrf"], label=LABELS[v], lw=1.2)
+        (line,) = ax.plot(c["proposals"], c["psrf"], label=LABELS[v], lw=1.2)
         ax.axvline(summary["variants"][v]["median"], color=line.get_color(), ls=":", lw=1)
     ax.axhline(summary["threshold"], color="k", ls="--", lw=0.8)
     ax.set_xscale("log")
@@ -209,8 +251,11 @@ def _plot(summary, cfg, out):
     ax.set_xlabel("proposals per restart (tuning and burn-in included)")
     stat = {"psrf": "PSRF", "split_rhat": "split R-hat"}[cfg["algorithm"]["stop"]]
     ax.set_ylabel(f"max {stat} over sensor x, y")
-    ax.set_title(f"trial {cfg['output']['trace_trial']} traces; dotted: median proposals to PSRF < "
-                 f"{summary['threshold']:g} over {summary['n_trials']} trials", fontsize=8)
+    ax.set_title(
+        f"trial {cfg['output']['trace_trial']} traces; dotted: median proposals to PSRF < "
+        f"{summary['threshold']:g} over {summary['n_trials']} trials",
+        fontsize=8,
+    )
     ax.legend(fontsize=8)
     fig.savefig(os.path.join(out, "fig7_14.png"), dpi=120, bbox_inches="tight")
     plt.close(fig)
@@ -220,16 +265,19 @@ def report(summary, out):
     print(f"wrote {out}/summary.json ({summary['runtime_s']:.0f} s)")
     for v, s in summary["variants"].items():
         lb = " [median is a lower bound]" if s["median_is_lower_bound"] else ""
-        print(f"  {v:>10s}: median {s['median']:.0f} proposals (IQR {s['q25']:.0f}-{s['q75']:.0f}), "
-              f"{s['censored']}/{s['n']} censored{lb}")
+        print(
+            f"  {v:>10s}: median {s['median']:.0f} proposals (IQR {s['q25']:.0f}-{s['q75']:.0f}), "
+            f"{s['censored']}/{s['n']} censored{lb}"
+        )
     if "ratio" in summary:
         print(f"  ratio blocked_rb / single = {summary['ratio']:.3f} ({summary['ratio_is']})")
     print_checks(summary["checks"])
 
 
 def main(argv=None) -> int:
-    return run_driver("python -m experiments.robot_mixing", __doc__, "configs/robot/", resolve_config, run, report,
-                      argv)
+    return run_driver(
+        "python -m experiments.robot_mixing", __doc__, "configs/robot/", resolve_config, run, report, argv
+    )
 
 
 if __name__ == "__main__":

@@ -19,6 +19,7 @@ into the start-pose frame, and the path is re-solved with the sensors pinned the
 
 Writes ``oracle.json``; needs GTSAM (``pip install -e ".[bench]"``).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -92,9 +93,14 @@ def oracle_residuals(log, noise, chunk: int = 20) -> dict:
     chunks = []
     for a in range(0, log.n_steps - chunk + 1, chunk):
         sl = slice(a, a + chunk)
-        heading = lambda v: np.sum(_wrap(v[sl, 0] + (v[sl, 2] if v.shape[1] > 2 else 0.0)))  # noqa: E731
-        chunks.append({"steps": [a, a + chunk], "translation_ratio": float(inc[sl, 1].sum() / max(u[sl, 1].sum(), 1e-9)),
-                       "heading_error": float(heading(inc) - heading(u))})
+        heading = lambda v: np.sum(_wrap(v[sl, 0] + (v[sl, 2] if v.shape[1] > 2 else 0.0)))
+        chunks.append(
+            {
+                "steps": [a, a + chunk],
+                "translation_ratio": float(inc[sl, 1].sum() / max(u[sl, 1].sum(), 1e-9)),
+                "heading_error": float(heading(inc) - heading(u)),
+            }
+        )
     d2 = gls_chi2(ml.sensor_mean, ml.sensor_cov, log.truth_sensors)
     dof = 2 * log.n_sensors - 3
     zs = [abs(r[k]) for r in per_sensor for k in ("range_z", "bearing_z") if r.get(k) is not None]
@@ -102,20 +108,34 @@ def oracle_residuals(log, noise, chunk: int = 20) -> dict:
     if not ok:
         import warnings
 
-        warnings.warn(f"{log.source}: the pinned-sensor path solve did not fit the sightings (residual sds "
-                      f"{r_res.std():.3g} m, {b_res.std():.3g} rad against the model's {noise.meas_pos_sd:g}, "
-                      f"{noise.meas_ang_sd:g}): GTSAM's map, its starting point, is likely wrong; the report is not "
-                      f"meaningful", stacklevel=2)
-    return {"solve_ok": ok, "gtsam_iterations": ml.iterations, "per_sensor": per_sensor, "odometry_chunks": chunks,
-            "range_residual_sd": float(r_res.std()), "bearing_residual_sd": float(b_res.std()),
-            "max_abs_mean_z": float(max(zs)) if zs else None,
-            "gtsam_gls_chi2": float(d2.sum()), "chi2_dof": dof, "chi2_q95": float(chi2.ppf(0.95, dof)),
-            "gtsam_gls_coverage_95": float(np.mean(d2 < chi2.ppf(0.95, 2)))}
+        warnings.warn(
+            f"{log.source}: the pinned-sensor path solve did not fit the sightings (residual sds "
+            f"{r_res.std():.3g} m, {b_res.std():.3g} rad against the model's {noise.meas_pos_sd:g}, "
+            f"{noise.meas_ang_sd:g}): GTSAM's map, its starting point, is likely wrong; the report is not "
+            f"meaningful",
+            stacklevel=2,
+        )
+    return {
+        "solve_ok": ok,
+        "gtsam_iterations": ml.iterations,
+        "per_sensor": per_sensor,
+        "odometry_chunks": chunks,
+        "range_residual_sd": float(r_res.std()),
+        "bearing_residual_sd": float(b_res.std()),
+        "max_abs_mean_z": float(max(zs)) if zs else None,
+        "gtsam_gls_chi2": float(d2.sum()),
+        "chi2_dof": dof,
+        "chi2_q95": float(chi2.ppf(0.95, dof)),
+        "gtsam_gls_coverage_95": float(np.mean(d2 < chi2.ppf(0.95, 2))),
+    }
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m experiments.robot_oracle", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        prog="python -m experiments.robot_oracle",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     ap.add_argument("config")
     ap.add_argument("--out", help="output directory (default runs/<config name>_oracle)")
     ap.add_argument("--chunk", type=int, default=20, help="odometry stretch length in steps (default 20)")
@@ -141,9 +161,12 @@ def main(argv=None) -> int:
             row = {"trial": trial, "source": log.source, **oracle_residuals(log, noise, a.chunk)}
             rows.append(row)
             ratios = [c["translation_ratio"] for c in row["odometry_chunks"]]
-            print(f"trial {trial}: |mean residual| up to {row['max_abs_mean_z']:.1f} standard errors; "
-                  f"{a.chunk}-step translation ratios {min(ratios):.2f}-{max(ratios):.2f}; GTSAM chi2 "
-                  f"{row['gtsam_gls_chi2']:.0f} (95% of a calibrated map under {row['chi2_q95']:.0f})", flush=True)
+            print(
+                f"trial {trial}: |mean residual| up to {row['max_abs_mean_z']:.1f} standard errors; "
+                f"{a.chunk}-step translation ratios {min(ratios):.2f}-{max(ratios):.2f}; GTSAM chi2 "
+                f"{row['gtsam_gls_chi2']:.0f} (95% of a calibrated map under {row['chi2_q95']:.0f})",
+                flush=True,
+            )
     except (ConfigError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -10,6 +10,7 @@ max_split_rhat, mean_error and the wall time.  The network is trial ``--trial`` 
 ``seed * 100003 + trial``), the sampler's key ``seed + trial`` (trial-by-trial, as the driver with a
 batch_size of 1 would seed it).
 """
+
 from __future__ import annotations
 
 import argparse

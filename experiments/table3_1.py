@@ -14,6 +14,7 @@ the ownership vector drawn until convergence, burn-in included (``TopologyResult
 
 Writes DIR/table3_1.json (and each cell's driver output under DIR/N<agents>_K<K>/) and prints the table.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -32,16 +33,21 @@ THESIS = {  # Table 3.1: K -> (Err_A, Err_D, total samples), 4 agents and 10 age
 
 
 def cell_config(n_agents: int, K: int, graphs: int, seed: int) -> dict:
-    raw = {"name": f"table3_1_N{n_agents}_K{K}", "seed": seed, "trials": graphs,
-           "data": {"n_nodes": 12, "edge_ratio": 2.0, "n_agents": n_agents, "n_observations": 4000},
-           "inference": {"n_agents": n_agents, "ln_ssl": -10.0, "K": K, "max_iter": 50, "n_swap": 4},
-           "output": {"plots": False}}
+    raw = {
+        "name": f"table3_1_N{n_agents}_K{K}",
+        "seed": seed,
+        "trials": graphs,
+        "data": {"n_nodes": 12, "edge_ratio": 2.0, "n_agents": n_agents, "n_observations": 4000},
+        "inference": {"n_agents": n_agents, "ln_ssl": -10.0, "K": K, "max_iter": 50, "n_swap": 4},
+        "output": {"plots": False},
+    }
     return T.resolve_config(raw)
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(prog="python -m experiments.table3_1", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        prog="python -m experiments.table3_1", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--out", default="runs/table3_1")
     ap.add_argument("--graphs", type=int, default=10, help="graphs per cell (thesis: 10)")
     ap.add_argument("--seed", type=int, default=0)
@@ -59,16 +65,27 @@ def main(argv=None):
             cfg = cell_config(a, K, args.graphs, args.seed)
             s = T.run(cfg, os.path.join(args.out, f"N{a}_K{K}"), progress=False)
             g = s["aggregate"]
-            row = {"n_agents": a, "K": K, "graphs": args.graphs, "err_a": g["mean_err_a"],
-                   "err_d": g.get("mean_delay_mse", float("nan")), "total_samples": g["mean_total_sweeps"],
-                   "hamming_per_edge": g["mean_hamming_per_edge"], "perfect_fraction": g["perfect_fraction"],
-                   "iterations": g["mean_iterations"], "runtime_s_mean": g["runtime_s_mean"],
-                   "thesis": dict(zip(("err_a", "err_d", "total_samples"), THESIS.get(a, {}).get(K, (None,) * 3)))}
+            row = {
+                "n_agents": a,
+                "K": K,
+                "graphs": args.graphs,
+                "err_a": g["mean_err_a"],
+                "err_d": g.get("mean_delay_mse", float("nan")),
+                "total_samples": g["mean_total_sweeps"],
+                "hamming_per_edge": g["mean_hamming_per_edge"],
+                "perfect_fraction": g["perfect_fraction"],
+                "iterations": g["mean_iterations"],
+                "runtime_s_mean": g["runtime_s_mean"],
+                "thesis": dict(zip(("err_a", "err_d", "total_samples"), THESIS.get(a, {}).get(K, (None,) * 3))),
+            }
             rows.append(row)
-            print(f"N={a:2d} K={K:3d}: Err_A {row['err_a']:.3f}  Err_D {row['err_d']:.3f}  total samples "
-                  f"{row['total_samples']:.1f}  Hamming {row['hamming_per_edge']:.4f}  perfect "
-                  f"{row['perfect_fraction']:.2f}  iterations {row['iterations']:.1f}  "
-                  f"{row['runtime_s_mean']:.1f} s/graph", flush=True)
+            print(
+                f"N={a:2d} K={K:3d}: Err_A {row['err_a']:.3f}  Err_D {row['err_d']:.3f}  total samples "
+                f"{row['total_samples']:.1f}  Hamming {row['hamming_per_edge']:.4f}  perfect "
+                f"{row['perfect_fraction']:.2f}  iterations {row['iterations']:.1f}  "
+                f"{row['runtime_s_mean']:.1f} s/graph",
+                flush=True,
+            )
     out = {"rows": rows, "wall_time_s": time.perf_counter() - t0, "graphs": args.graphs, "seed": args.seed}
     with open(os.path.join(args.out, "table3_1.json"), "w") as f:
         json.dump(out, f, indent=1, default=json_default)

@@ -36,6 +36,7 @@ aggregate and ``checks`` against ``targets``); figures ``topology.png`` and,
 ``delays.png`` (delay histograms of the strongest edges with their fitted densities) and, with Level Two,
 ``level2.png`` (trial 0), unless --no-plots.
 """
+
 from __future__ import annotations
 
 import json
@@ -43,19 +44,26 @@ import math
 import os
 import sys
 import time
+from dataclasses import asdict, fields
 
 import numpy as np
 import yaml
 
-from dataclasses import asdict, fields
-
-from experiments._config import (ConfigError, json_default, merge_defaults, print_aggregate, print_checks,
-                                  run_driver)
+from experiments._config import ConfigError, json_default, merge_defaults, print_aggregate, print_checks, run_driver
 from sensorcal_jax.io.events import DEFAULT_MIN_EVENTS
 from sensorcal_jax.topology import THRESHOLD, MCEMSettings
 
-_SIM_KEYS = ("n_nodes", "edge_ratio", "n_agents", "n_observations", "white_noise", "systematic_noise", "speed",
-             "area", "systematic_factor")
+_SIM_KEYS = (
+    "n_nodes",
+    "edge_ratio",
+    "n_agents",
+    "n_observations",
+    "white_noise",
+    "systematic_noise",
+    "speed",
+    "area",
+    "systematic_factor",
+)
 _LEVEL_TWO_KEYS = ("beta", "gamma", "tau", "kappa", "lam", "per", "sensors_only", "batch")
 _BASELINES = ("ellis", "mpz")
 
@@ -86,7 +94,12 @@ def _defaults():
             "ln_ssl_grid": [-7.0, -5.0, -3.0],
             **asdict(MCEMSettings()),  # Level One: K, family, n_chains, max_iter, ... (the library defaults)
             # Level Two shaping (thesis Table 3.2)
-            "beta": 2.0, "gamma": 0.9, "tau": 0.2, "kappa": 2.0, "lam": 1.0, "per": "observation",
+            "beta": 2.0,
+            "gamma": 0.9,
+            "tau": 0.2,
+            "kappa": 2.0,
+            "lam": 1.0,
+            "per": "observation",
             "sensors_only": True,  # A_simp over the sensor block (see topology.level2)
             "batch": False,  # true: each N row of the Level-Two grid as one vmapped run (slower on 2 CPU cores)
             # a second Level-One run per trial with this ln SSL (e.g. -.inf: no source/sink outlier
@@ -101,10 +114,18 @@ def _defaults():
         # bin width = window / bins; null: the library defaults of ellis_topology
         "ellis": {"window_factor": None, "bins": None, "weight": None},
         "output": {"plots": True},
-        "targets": {"perfect_fraction_min": None, "worst_hamming_max": None, "mean_hamming_max": None,
-                    "mean_err_a_max": None, "mean_delay_mse_max": None, "delay_mse_ratio_max": None,
-                    "ellis_mean_ratio_max": None, "ellis_never_better": None, "n_agents_correct_min": None,
-                    "selected_err_a_rank_max": None},
+        "targets": {
+            "perfect_fraction_min": None,
+            "worst_hamming_max": None,
+            "mean_hamming_max": None,
+            "mean_err_a_max": None,
+            "mean_delay_mse_max": None,
+            "delay_mse_ratio_max": None,
+            "ellis_mean_ratio_max": None,
+            "ellis_never_better": None,
+            "n_agents_correct_min": None,
+            "selected_err_a_rank_max": None,
+        },
     }
 
 
@@ -131,8 +152,9 @@ def resolve_config(raw: dict) -> dict:
     else:
         for k in ("min_events", "dead_time"):
             if k in d:
-                raise ConfigError(f"config: data.{k} applies to data.file only (the simulator writes no "
-                                  "duplicates or stray sensors)")
+                raise ConfigError(
+                    f"config: data.{k} applies to data.file only (the simulator writes no duplicates or stray sensors)"
+                )
         dd = cfg["data"]
         for k, lo in (("n_nodes", 2), ("n_agents", 1), ("n_observations", 1)):
             if not _int(dd[k], lo):
@@ -159,12 +181,15 @@ def resolve_config(raw: dict) -> dict:
     if r is not None and (isinstance(r, bool) or not isinstance(r, (int, float)) or math.isnan(r) or r == math.inf):
         raise ConfigError(f"config: inference.reference_ln_ssl must be null, a number or -.inf, got {r!r}")
     if r is not None and (inf["n_agents"] is None or inf["ln_ssl"] is None):
-        raise ConfigError("config: inference.reference_ln_ssl needs both inference.n_agents and inference.ln_ssl "
-                          "(it compares two Level-One runs)")
+        raise ConfigError(
+            "config: inference.reference_ln_ssl needs both inference.n_agents and inference.ln_ssl "
+            "(it compares two Level-One runs)"
+        )
     for k in ("window_factor", "bins", "weight"):
         v = cfg["ellis"][k]
-        if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0
-                              or not math.isfinite(v)):
+        if v is not None and (
+            isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0 or not math.isfinite(v)
+        ):
             raise ConfigError(f"config: ellis.{k} must be null or a finite number > 0, got {v!r}")
     if cfg["ellis"]["bins"] is not None and cfg["ellis"]["window_factor"] is None:
         raise ConfigError("config: ellis.bins needs ellis.window_factor")
@@ -183,16 +208,21 @@ def _load_file(path, min_events, dead_time, n_agents):
     ev = load_events(path, min_sensors=1, dead_time=dead_time)  # exact duplicates dropped, near ones counted
     where = f"events file {os.fspath(path)!r}"
     if n_agents is not None and len(ev) < n_agents:
-        raise ValueError(f"{where}: {len(ev)} events but inference.n_agents = {n_agents}; need at least one "
-                         "event per agent")
+        raise ValueError(
+            f"{where}: {len(ev)} events but inference.n_agents = {n_agents}; need at least one event per agent"
+        )
     out = clean_events(ev, min_events, 0.0, where)
     hyg = dict(ev.hygiene)
     hyg.update({k: out.hygiene[k] for k in ("min_events", "sensors_dropped", "stray_events_dropped", "n_events")})
     if out.n_sensors < 2:
         left = hyg["sensors_dropped"]
-        why = f" after leaving out {sorted(left)} (fewer than data.min_events = {min_events} detections)" if left else ""
-        raise ValueError(f"{where}: only {out.n_sensors} distinct sensor(s) ({list(out.labels)}){why}; topology "
-                         "inference needs at least 2")
+        why = (
+            f" after leaving out {sorted(left)} (fewer than data.min_events = {min_events} detections)" if left else ""
+        )
+        raise ValueError(
+            f"{where}: only {out.n_sensors} distinct sensor(s) ({list(out.labels)}){why}; topology "
+            "inference needs at least 2"
+        )
     return type(out)(out.times, out.sensor, out.labels, hyg)
 
 
@@ -220,12 +250,19 @@ def _world(cfg, trial):
 
     rng = np.random.default_rng(cfg["seed"] * 100003 + trial)
     try:
-        pos, und = random_planar_graph(int(d["n_nodes"]), edge_ratio=float(d["edge_ratio"]), rng=rng,
-                                       area=float(d["area"]))
+        pos, und = random_planar_graph(
+            int(d["n_nodes"]), edge_ratio=float(d["edge_ratio"]), rng=rng, area=float(d["area"])
+        )
         g = graph_from_undirected(pos, und, speed=float(d["speed"]))
-        tr = simulate_traffic(g, int(d["n_agents"]), int(d["n_observations"]), rng=rng,
-                              white_noise=float(d["white_noise"]), systematic_noise=float(d["systematic_noise"]),
-                              systematic_factor=float(d["systematic_factor"]))
+        tr = simulate_traffic(
+            g,
+            int(d["n_agents"]),
+            int(d["n_observations"]),
+            rng=rng,
+            white_noise=float(d["white_noise"]),
+            systematic_noise=float(d["systematic_noise"]),
+            systematic_factor=float(d["systematic_factor"]),
+        )
     except (TypeError, ValueError) as e:
         raise ConfigError(f"config: data: {e}") from None
     return as_events(tr), g, pos
@@ -261,24 +298,40 @@ def _grid_truth(l2, graph, sensors_only: bool, shaping: dict) -> dict:
 
     cells = [(i, j) for i in range(len(l2.n_agents_grid)) for j in range(len(l2.ln_ssl_grid))]
     mets = {c: l2.results[c[0]][c[1]].metrics(graph, THRESHOLD) for c in cells}
-    err = np.array([[mets[(i, j)]["err_a"] for j in range(len(l2.ln_ssl_grid))]
-                    for i in range(len(l2.n_agents_grid))])
-    ham = np.array([[mets[(i, j)]["hamming_per_edge"] for j in range(len(l2.ln_ssl_grid))]
-                    for i in range(len(l2.n_agents_grid))])
+    err = np.array([[mets[(i, j)]["err_a"] for j in range(len(l2.ln_ssl_grid))] for i in range(len(l2.n_agents_grid))])
+    ham = np.array(
+        [[mets[(i, j)]["hamming_per_edge"] for j in range(len(l2.ln_ssl_grid))] for i in range(len(l2.n_agents_grid))]
+    )
 
     def rank(c):  # (1 + number of cells with a strictly smaller Err_A) / number of cells
         return float((1 + np.sum(err < err[c])) / err.size)
 
     alt = not sensors_only
-    q_alt = np.array([[q_simp_terms(l2.results[i][j], **{**shaping, "sensors_only": alt})["q_simp"]
-                       for j in range(len(l2.ln_ssl_grid))] for i in range(len(l2.n_agents_grid))])
+    q_alt = np.array(
+        [
+            [
+                q_simp_terms(l2.results[i][j], **{**shaping, "sensors_only": alt})["q_simp"]
+                for j in range(len(l2.ln_ssl_grid))
+            ]
+            for i in range(len(l2.n_agents_grid))
+        ]
+    )
     ai, aj = divmod(int(np.argmax(np.where(np.isfinite(q_alt), q_alt, -np.inf))), len(l2.ln_ssl_grid))
-    return {"err_a_grid": err.tolist(), "hamming_grid": ham.tolist(),
-            "selected_err_a_rank": rank(l2.best_index), "best_err_a": float(err.min()),
-            "alt_reading": {"sensors_only": alt, "q_simp": q_alt.tolist(),
-                            "n_agents": int(l2.n_agents_grid[ai]), "ln_ssl": float(l2.ln_ssl_grid[aj]),
-                            "err_a": float(err[ai, aj]), "hamming_per_edge": float(ham[ai, aj]),
-                            "err_a_rank": rank((ai, aj))}}
+    return {
+        "err_a_grid": err.tolist(),
+        "hamming_grid": ham.tolist(),
+        "selected_err_a_rank": rank(l2.best_index),
+        "best_err_a": float(err.min()),
+        "alt_reading": {
+            "sensors_only": alt,
+            "q_simp": q_alt.tolist(),
+            "n_agents": int(l2.n_agents_grid[ai]),
+            "ln_ssl": float(l2.ln_ssl_grid[aj]),
+            "err_a": float(err[ai, aj]),
+            "hamming_per_edge": float(ham[ai, aj]),
+            "err_a_rank": rank((ai, aj)),
+        },
+    }
 
 
 def _ellis(cfg, events):
@@ -305,10 +358,15 @@ def _extras(cfg, events, graph, positions, res, l2, seed) -> dict:
     inf = cfg["inference"]
     out = {}
     if inf["reference_ln_ssl"] is not None:
-        ref = infer_topology(events, int(inf["n_agents"]), float(inf["reference_ln_ssl"]), mcem_settings(inf), seed,
-                             positions=positions)
-        r = {"ln_ssl": float(ref.ln_ssl), "data_ratio": float(ref.r_data), "n_iterations": int(ref.n_iterations),
-             "runtime_s": float(ref.wall_time_s)}
+        ref = infer_topology(
+            events, int(inf["n_agents"]), float(inf["reference_ln_ssl"]), mcem_settings(inf), seed, positions=positions
+        )
+        r = {
+            "ln_ssl": float(ref.ln_ssl),
+            "data_ratio": float(ref.r_data),
+            "n_iterations": int(ref.n_iterations),
+            "runtime_s": float(ref.wall_time_s),
+        }
         if graph is not None:
             met = ref.metrics(graph, THRESHOLD)
             r.update({k: met[k] for k in ("hamming_per_edge", "err_a", "delay_mse")})
@@ -319,8 +377,7 @@ def _extras(cfg, events, graph, positions, res, l2, seed) -> dict:
         for name in cfg["baselines"]:
             t0 = time.perf_counter()
             est = _ellis(cfg, events) if name == "ellis" else mpz_transition_matrix(events, k)
-            b = {"runtime_s": time.perf_counter() - t0,
-                 "n_edges": int(est.adjacency(THRESHOLD).sum())}
+            b = {"runtime_s": time.perf_counter() - t0, "n_edges": int(est.adjacency(THRESHOLD).sum())}
             if graph is not None:
                 met = est.metrics(graph, THRESHOLD)
                 b.update({kk: met[kk] for kk in ("hamming_per_edge", "err_a", "delay_mse")})
@@ -338,21 +395,26 @@ def _nanmax(values) -> float:
 
 
 def aggregate(records: list[dict]) -> dict:
-    out = {"n_trials": len(records), "runtime_s": float(sum(r["runtime_s"] for r in records)),
-           "runtime_s_mean": float(np.mean([r["runtime_s"] for r in records])),
-           "mean_iterations": float(np.mean([r["n_iterations"] for r in records])),
-           "mean_total_sweeps": float(np.mean([r["total_sweeps"] for r in records])),
-           "max_edge_rhat": _nanmax([r["max_edge_rhat"] for r in records])}
+    out = {
+        "n_trials": len(records),
+        "runtime_s": float(sum(r["runtime_s"] for r in records)),
+        "runtime_s_mean": float(np.mean([r["runtime_s"] for r in records])),
+        "mean_iterations": float(np.mean([r["n_iterations"] for r in records])),
+        "mean_total_sweeps": float(np.mean([r["total_sweeps"] for r in records])),
+        "max_edge_rhat": _nanmax([r["max_edge_rhat"] for r in records]),
+    }
     s = [r for r in records if "hamming_per_edge" in r]
     if s:
         ham = np.array([r["hamming_per_edge"] for r in s], float)
-        out.update({
-            "n_trials_with_truth": len(s),
-            "perfect_fraction": float(np.mean(ham == 0)),
-            "mean_hamming_per_edge": float(ham.mean()),
-            "max_hamming_per_edge": float(ham.max()),
-            "mean_err_a": float(np.mean([r["err_a"] for r in s])),
-        })
+        out.update(
+            {
+                "n_trials_with_truth": len(s),
+                "perfect_fraction": float(np.mean(ham == 0)),
+                "mean_hamming_per_edge": float(ham.mean()),
+                "max_hamming_per_edge": float(ham.max()),
+                "mean_err_a": float(np.mean([r["err_a"] for r in s])),
+            }
+        )
         if all("true_n_agents" in r for r in s) and any("q_simp" in r for r in s):
             out["n_agents_correct_fraction"] = float(np.mean([r["n_agents"] == r["true_n_agents"] for r in s]))
         d = np.array([r["delay_mse"] for r in s], float)  # nan where no true edge got an estimate
@@ -387,12 +449,14 @@ def aggregate(records: list[dict]) -> dict:
             alt = [x["alt_reading"] for x in lt]
             out["alt_reading"] = {
                 "sensors_only": alt[0]["sensors_only"],
-                "n_agents_correct_fraction": float(np.mean([a["n_agents"] == r["true_n_agents"]
-                                                            for a, r in zip(alt, s)])),
+                "n_agents_correct_fraction": float(
+                    np.mean([a["n_agents"] == r["true_n_agents"] for a, r in zip(alt, s)])
+                ),
                 "mean_hamming_per_edge": float(np.mean([a["hamming_per_edge"] for a in alt])),
                 "mean_err_a": float(np.mean([a["err_a"] for a in alt])),
                 "selected_err_a_rank_mean": float(np.mean([a["err_a_rank"] for a in alt])),
-                "selected_in_best_20pct_fraction": float(np.mean([a["err_a_rank"] <= 0.2 for a in alt]))}
+                "selected_in_best_20pct_fraction": float(np.mean([a["err_a_rank"] <= 0.2 for a in alt])),
+            }
     return out
 
 
@@ -406,8 +470,13 @@ _CHECKS = (
     ("delay_mse_ratio", "delay_mse_ratio_max", "delay_mse_ratio", "<=", " (vs reference_ln_ssl run)"),
     ("ellis_mean_ratio", "ellis_mean_ratio_max", "ellis_mean_ratio", "<=", " (ours / Ellis mean Hamming)"),
     ("n_agents_correct", "n_agents_correct_min", "n_agents_correct_fraction", ">=", ""),
-    ("selected_err_a_rank", "selected_err_a_rank_max", "selected_err_a_rank_mean", "<=",
-     " (mean over graphs of the selected cell's Err_A rank in the grid)"),
+    (
+        "selected_err_a_rank",
+        "selected_err_a_rank_max",
+        "selected_err_a_rank_mean",
+        "<=",
+        " (mean over graphs of the selected cell's Err_A rank in the grid)",
+    ),
 )
 
 
@@ -420,9 +489,11 @@ def _checks(cfg, agg):
             ok = agg[akey] >= t[tkey] if op == ">=" else agg[akey] <= t[tkey]
             checks[name] = {"value": agg[akey], "target": f"{op} {t[tkey]}{note}", "pass": bool(ok)}
     if t["ellis_never_better"] and "trials_worse_than_ellis" in agg:
-        checks["ellis_never_better"] = {"value": agg["trials_worse_than_ellis"],
-                                        "target": "== 0 trials where Ellis beats ours",
-                                        "pass": agg["trials_worse_than_ellis"] == 0}
+        checks["ellis_never_better"] = {
+            "value": agg["trials_worse_than_ellis"],
+            "target": "== 0 trials where Ellis beats ours",
+            "pass": agg["trials_worse_than_ellis"] == 0,
+        }
     return checks
 
 
@@ -469,13 +540,35 @@ def run(cfg: dict, out_dir: str, progress: bool = True) -> dict:
             bar.update()
     if bar:
         bar.close()
-    keep = ("hamming_per_edge", "hamming_edges", "n_true_edges", "err_a", "delay_mse", "n_agents", "true_n_agents",
-            "ln_ssl", "q_simp", "data_ratio", "n_iterations", "total_sweeps", "converged", "max_edge_rhat", "runtime_s",
-            "edges", "reference", "baselines", "level_two_truth")
+    keep = (
+        "hamming_per_edge",
+        "hamming_edges",
+        "n_true_edges",
+        "err_a",
+        "delay_mse",
+        "n_agents",
+        "true_n_agents",
+        "ln_ssl",
+        "q_simp",
+        "data_ratio",
+        "n_iterations",
+        "total_sweeps",
+        "converged",
+        "max_edge_rhat",
+        "runtime_s",
+        "edges",
+        "reference",
+        "baselines",
+        "level_two_truth",
+    )
     agg = aggregate(records)
-    summary = {"config_name": cfg["name"], "trials": len(records), "wall_time_s": time.perf_counter() - t0,
-               "aggregate": agg,
-               "per_trial": [{"trial": i, **{k: r[k] for k in keep if k in r}} for i, r in enumerate(records)]}
+    summary = {
+        "config_name": cfg["name"],
+        "trials": len(records),
+        "wall_time_s": time.perf_counter() - t0,
+        "aggregate": agg,
+        "per_trial": [{"trial": i, **{k: r[k] for k in keep if k in r}} for i, r in enumerate(records)],
+    }
     if first[0].hygiene is not None:
         summary["data_hygiene"] = first[0].hygiene
     checks = _checks(cfg, agg)
@@ -491,29 +584,54 @@ def _report(summary, out):
     print(f"wrote {out}: {summary['trials']} trial(s), {summary['wall_time_s']:.1f} s")
     h = summary.get("data_hygiene")
     if h is not None:
-        print(f"  data: {h['n_events']} events kept of {h['n_rows']} rows; {h['exact_duplicates_dropped']} exact "
-              f"duplicate(s) dropped, {len(h['sensors_dropped'])} sensor(s) with fewer than {h['min_events']} "
-              f"detections left out {sorted(h['sensors_dropped'])}, {h['near_duplicates']} near-duplicate(s) "
-              f"within dead_time = {h['dead_time']:g} s")
+        print(
+            f"  data: {h['n_events']} events kept of {h['n_rows']} rows; {h['exact_duplicates_dropped']} exact "
+            f"duplicate(s) dropped, {len(h['sensors_dropped'])} sensor(s) with fewer than {h['min_events']} "
+            f"detections left out {sorted(h['sensors_dropped'])}, {h['near_duplicates']} near-duplicate(s) "
+            f"within dead_time = {h['dead_time']:g} s"
+        )
     t0 = summary["per_trial"][0]
-    print(f"  trial 0: N = {t0['n_agents']}, ln SSL = {t0['ln_ssl']:g}, {len(t0['edges'])} edges, "
-          f"data ratio {t0['data_ratio']:.3f}")
-    print_aggregate(agg, ("perfect_fraction", "mean_hamming_per_edge", "max_hamming_per_edge", "mean_err_a", "mean_delay_mse",
-              "mean_rejected_fraction", "reference_mean_hamming_per_edge", "reference_mean_delay_mse",
-              "delay_mse_ratio", "ellis_mean_hamming_per_edge", "ellis_mean_ratio", "trials_worse_than_ellis",
-              "mpz_mean_hamming_per_edge", "n_agents_correct_fraction", "selected_err_a_rank_mean",
-              "selected_in_best_20pct_fraction", "max_edge_rhat"), width=26)
+    print(
+        f"  trial 0: N = {t0['n_agents']}, ln SSL = {t0['ln_ssl']:g}, {len(t0['edges'])} edges, "
+        f"data ratio {t0['data_ratio']:.3f}"
+    )
+    print_aggregate(
+        agg,
+        (
+            "perfect_fraction",
+            "mean_hamming_per_edge",
+            "max_hamming_per_edge",
+            "mean_err_a",
+            "mean_delay_mse",
+            "mean_rejected_fraction",
+            "reference_mean_hamming_per_edge",
+            "reference_mean_delay_mse",
+            "delay_mse_ratio",
+            "ellis_mean_hamming_per_edge",
+            "ellis_mean_ratio",
+            "trials_worse_than_ellis",
+            "mpz_mean_hamming_per_edge",
+            "n_agents_correct_fraction",
+            "selected_err_a_rank_mean",
+            "selected_in_best_20pct_fraction",
+            "max_edge_rhat",
+        ),
+        width=26,
+    )
     if "alt_reading" in agg:
         a = agg["alt_reading"]
-        print(f"  other A_simp reading (sensors_only={a['sensors_only']}): n_agents correct "
-              f"{a['n_agents_correct_fraction']:.3g}, mean Err_A rank {a['selected_err_a_rank_mean']:.3g}, "
-              f"mean Hamming {a['mean_hamming_per_edge']:.3g}")
+        print(
+            f"  other A_simp reading (sensors_only={a['sensors_only']}): n_agents correct "
+            f"{a['n_agents_correct_fraction']:.3g}, mean Err_A rank {a['selected_err_a_rank_mean']:.3g}, "
+            f"mean Hamming {a['mean_hamming_per_edge']:.3g}"
+        )
     print_checks(summary.get("checks"))
 
 
 def main(argv=None):
-    return run_driver("python -m experiments.topology", __doc__, "configs/topology/", resolve_config, run, _report,
-                      argv)
+    return run_driver(
+        "python -m experiments.topology", __doc__, "configs/topology/", resolve_config, run, _report, argv
+    )
 
 
 if __name__ == "__main__":

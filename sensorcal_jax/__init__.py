@@ -11,12 +11,23 @@ Subpackages load on first attribute access (``sc.sim``, ``sc.localization``,
 alone imports no JAX, and the acquisition side stays JAX-free on small boards.
 ``sc.load_run(path)`` (``sensorcal_jax.runs``) reads a run folder back (docs/notebooks.md).
 """
+
 import importlib
 
 __version__ = "0.1.0"
 
-_SUBMODULES = ("sim", "localization", "topology", "exploration", "io", "mcmc", "models", "metrics", "plots",
-               "acquisition")
+_SUBMODULES = (
+    "sim",
+    "localization",
+    "topology",
+    "exploration",
+    "io",
+    "mcmc",
+    "models",
+    "metrics",
+    "plots",
+    "acquisition",
+)
 
 _FUNCTIONS = {"load_run": "runs"}  # name -> module, imported on first use
 

@@ -27,7 +27,8 @@ crlb(positions, anchors, measured, model)           -> dict
 from __future__ import annotations
 
 import math
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 from scipy import stats
@@ -69,6 +70,7 @@ class CloudMoments:
         x = self.flat_samples - self.mean
         return np.einsum("snc,snd->ncd", x, x) / max(x.shape[0] - 1, 1)
 
+
 #: distances are clamped to at least this value before evaluating I(d)
 D_MIN = 1e-3
 
@@ -99,8 +101,7 @@ def _as_positions(positions, n: int | None = None) -> np.ndarray:
     if p.ndim != 2 or p.shape[-1] != 2:
         raise ValueError(f"positions must have shape (N, 2); got {p.shape}")
     if n is not None and p.shape[0] != n:
-        raise ValueError(
-            f"positions has {p.shape[0]} nodes but samples have {n}")
+        raise ValueError(f"positions has {p.shape[0]} nodes but samples have {n}")
     return p
 
 
@@ -176,11 +177,10 @@ def _mahalanobis_sq(cov: np.ndarray, diff: np.ndarray):
     pos = (w > _COV_RTOL * wmax[:, None]) & (wmax[:, None] > 0)
     proj = np.einsum("nij,ni->nj", V, diff)  # coordinates in eigenbasis
     w_safe = np.where(pos, w, 1.0)
-    m2 = np.sum(np.where(pos, proj ** 2 / w_safe, 0.0), axis=1)
+    m2 = np.sum(np.where(pos, proj**2 / w_safe, 0.0), axis=1)
     # offsets orthogonal to the support of the degenerate Gaussian
-    off = np.sqrt(np.sum(np.where(pos, 0.0, proj ** 2), axis=1))
-    scale = np.maximum.reduce([np.ones(n), np.linalg.norm(diff, axis=1),
-                               np.sqrt(np.maximum(wmax, 0.0))])
+    off = np.sqrt(np.sum(np.where(pos, 0.0, proj**2), axis=1))
+    scale = np.maximum.reduce([np.ones(n), np.linalg.norm(diff, axis=1), np.sqrt(np.maximum(wmax, 0.0))])
     outside = off > 1e-12 * scale
     m2 = np.where(outside | ~finite, np.inf, m2)
     rank = pos.sum(axis=1)
@@ -220,8 +220,7 @@ def _crlb_blocks(crlb_cov, unknown: np.ndarray) -> np.ndarray:
         return c[unknown]
     if c.shape[0] == nu:
         return c
-    raise ValueError(
-        f"crlb_cov has {c.shape[0]} blocks; expected {nu} (unknown) or {n} (all)")
+    raise ValueError(f"crlb_cov has {c.shape[0]} blocks; expected {nu} (unknown) or {n} (all)")
 
 
 def localization_summary(samples, positions, anchors, crlb_cov=None) -> dict:
@@ -272,8 +271,7 @@ def localization_summary(samples, positions, anchors, crlb_cov=None) -> dict:
             out["crlb_rmse"] = 0.0
         else:
             tr = np.trace(blocks, axis1=1, axis2=2)
-            out["crlb_rmse"] = (_f(math.sqrt(max(tr.mean(), 0.0)))
-                                if np.all(np.isfinite(tr)) else float("inf"))
+            out["crlb_rmse"] = _f(math.sqrt(max(tr.mean(), 0.0))) if np.all(np.isfinite(tr)) else float("inf")
     return out
 
 
@@ -282,8 +280,9 @@ def localization_summary(samples, positions, anchors, crlb_cov=None) -> dict:
 # --------------------------------------------------------------------------
 def _check_model(model):
     if not isinstance(model, MeasurementModel):
-        raise ValueError(f"model must be a MeasurementModel (e.g. MeasurementModel('gaussian_sqrt', c=1.0)), "
-                         f"got {model!r}")
+        raise ValueError(
+            f"model must be a MeasurementModel (e.g. MeasurementModel('gaussian_sqrt', c=1.0)), got {model!r}"
+        )
 
 
 def fisher_information_range(d, model: MeasurementModel, d_min: float = D_MIN):
@@ -314,8 +313,10 @@ def _measured_coo(measured, n):
         pairs = np.asarray(pairs)
         c = np.asarray(c, float).reshape(-1)
         if pairs.ndim != 2 or pairs.shape[1] != 2 or pairs.shape[0] != c.size or pairs.dtype.kind not in "iu":
-            raise ValueError(f"measured: (pairs, counts) needs integer pairs of shape (M, 2) and M counts; got "
-                             f"{pairs.shape} {pairs.dtype} and {c.shape}")
+            raise ValueError(
+                f"measured: (pairs, counts) needs integer pairs of shape (M, 2) and M counts; got "
+                f"{pairs.shape} {pairs.dtype} and {c.shape}"
+            )
         i, j = pairs[:, 0].astype(np.int64), pairs[:, 1].astype(np.int64)
         if i.size and (min(i.min(), j.min()) < 0 or max(i.max(), j.max()) >= n):
             raise ValueError(f"measured: a pair names a node outside 0..{n - 1}")
@@ -324,8 +325,15 @@ def _measured_coo(measured, n):
     return i, j, c
 
 
-def crlb(positions, anchors, measured, model: MeasurementModel,
-         d_min: float = D_MIN, cond_max: float = 1e12, method: str = "auto") -> dict:
+def crlb(
+    positions,
+    anchors,
+    measured,
+    model: MeasurementModel,
+    d_min: float = D_MIN,
+    cond_max: float = 1e12,
+    method: str = "auto",
+) -> dict:
     """Cramer-Rao lower bound for the non-anchor positions, readings distributed as ``model``.
 
     ``measured[i, j]`` (N x N, float) is the number of independent range
@@ -371,11 +379,17 @@ def crlb(positions, anchors, measured, model: MeasurementModel,
         unknown = _unknown_mask(anchors, n)
         if method == "sparse" or (method == "auto" and unknown.sum() > metrics_sparse.SPARSE_CRLB_ABOVE):
             if not unknown.any():
-                return {"cov": np.zeros((n, 2, 2)), "rmse": 0.0, "identifiable": True, "fim": np.zeros((0, 0)),
-                        "unknown": np.flatnonzero(unknown), "cond": 1.0}
-            return metrics_sparse.crlb_sparse(p, unknown, i, j, c,
-                                              lambda d: fisher_information_range(d, model, d_min=d_min),
-                                              cond_max=cond_max)
+                return {
+                    "cov": np.zeros((n, 2, 2)),
+                    "rmse": 0.0,
+                    "identifiable": True,
+                    "fim": np.zeros((0, 0)),
+                    "unknown": np.flatnonzero(unknown),
+                    "cond": 1.0,
+                }
+            return metrics_sparse.crlb_sparse(
+                p, unknown, i, j, c, lambda d: fisher_information_range(d, model, d_min=d_min), cond_max=cond_max
+            )
         measured = np.zeros((n, n))
         np.add.at(measured, (i, j), c)
     elif method == "sparse":
@@ -397,8 +411,7 @@ def crlb(positions, anchors, measured, model: MeasurementModel,
 
     cov = np.zeros((n, 2, 2))
     if nu == 0:
-        return {"cov": cov, "rmse": 0.0, "identifiable": True,
-                "fim": np.zeros((0, 0)), "unknown": uidx, "cond": 1.0}
+        return {"cov": cov, "rmse": 0.0, "identifiable": True, "fim": np.zeros((0, 0)), "unknown": uidx, "cond": 1.0}
 
     diff = p[:, None, :] - p[None, :, :]  # (N, N, 2)
     dist = np.linalg.norm(diff, axis=-1)
@@ -422,18 +435,26 @@ def crlb(positions, anchors, measured, model: MeasurementModel,
     if identifiable:
         Jinv = np.linalg.inv(J)
         Jinv = 0.5 * (Jinv + Jinv.T)
-        blocks = np.stack([Jinv[2 * a:2 * a + 2, 2 * a:2 * a + 2] for a in range(nu)])
+        blocks = np.stack([Jinv[2 * a : 2 * a + 2, 2 * a : 2 * a + 2] for a in range(nu)])
         cov[uidx] = blocks
         rmse = float(math.sqrt(max(np.trace(Jinv), 0.0) / nu))
     else:
         cov[uidx] = np.inf
         rmse = float("inf")
-    return {"cov": cov, "rmse": rmse, "identifiable": identifiable,
-            "fim": J, "unknown": uidx, "cond": cond}
+    return {"cov": cov, "rmse": rmse, "identifiable": identifiable, "fim": J, "unknown": uidx, "cond": cond}
 
 
-def ideal_posterior_scores(positions, crlb_result: dict, lower=None, upper=None, *, threshold: float = 5.0,
-                           n_data: int = 40, n_samples: int = 200, rng=None) -> dict:
+def ideal_posterior_scores(
+    positions,
+    crlb_result: dict,
+    lower=None,
+    upper=None,
+    *,
+    threshold: float = 5.0,
+    n_data: int = 40,
+    n_samples: int = 200,
+    rng=None,
+) -> dict:
     """What an exact sampler would score on this network, by Monte Carlo under the CRLB.
 
     The reference a sampler's Eq. 6.3 errors should be judged against: the
@@ -456,14 +477,14 @@ def ideal_posterior_scores(positions, crlb_result: dict, lower=None, upper=None,
     rng = np.random.default_rng(rng)
     if crlb_result.get("solve") is not None:  # sparse CRLB: mu - truth = J^-1 A^T e ~ N(0, J^-1), J = A^T A
         A, solve = crlb_result["fim_sqrt"], crlb_result["solve"]
-        draw = lambda: solve(A.T @ rng.standard_normal(A.shape[0]))  # noqa: E731
+        draw = lambda: solve(A.T @ rng.standard_normal(A.shape[0]))
         Lb = np.linalg.cholesky(np.asarray(crlb_result["cov"], float)[uidx])
     else:
         C = np.linalg.inv(crlb_result["fim"])
         C = 0.5 * (C + C.T)
         L = np.linalg.cholesky(C)
-        draw = lambda: L @ rng.standard_normal(L.shape[0])  # noqa: E731
-        Lb = np.stack([np.linalg.cholesky(C[2 * a:2 * a + 2, 2 * a:2 * a + 2]) for a in range(uidx.size)])
+        draw = lambda: L @ rng.standard_normal(L.shape[0])
+        Lb = np.stack([np.linalg.cholesky(C[2 * a : 2 * a + 2, 2 * a : 2 * a + 2]) for a in range(uidx.size)])
     truth = p[uidx]
     lo = None if lower is None else np.asarray(lower, float)[uidx]
     hi = None if upper is None else np.asarray(upper, float)[uidx]
@@ -481,5 +502,9 @@ def ideal_posterior_scores(positions, crlb_result: dict, lower=None, upper=None,
         worst.append(E.max())
         means.append(E.mean())
     worst = np.array(worst)
-    return {"p_worst_lt": float(np.mean(worst < threshold)), "mean_error": float(np.mean(means)),
-            "worst_error": float(worst.mean()), "n_data": int(n_data)}
+    return {
+        "p_worst_lt": float(np.mean(worst < threshold)),
+        "mean_error": float(np.mean(means)),
+        "worst_error": float(worst.mean()),
+        "n_data": int(n_data),
+    }

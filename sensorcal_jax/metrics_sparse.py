@@ -12,6 +12,7 @@ diagonal: O(N / tile * tile^3 + |S|^3) with |S| ~ a sensing-range strip along th
 J's condition number: its largest eigenvalue (ARPACK on J) over its smallest (ARPACK on J^-1 applied by the
 same decomposition); a Cholesky factorisation that fails means J is singular (cond = inf).
 """
+
 from __future__ import annotations
 
 import math
@@ -92,8 +93,11 @@ class _Decomposition:
             if cols.size:
                 Sc[np.ix_(cols, cols)] -= Bd.T @ W
             self.parts.append((nodes, dof, 0.5 * (Ainv + Ainv.T), cols, W))
-        self.Zs = (sla.cho_solve(sla.cho_factor(0.5 * (Sc + Sc.T), lower=True), np.eye(sdof.size))
-                   if sdof.size else np.zeros((0, 0)))
+        self.Zs = (
+            sla.cho_solve(sla.cho_factor(0.5 * (Sc + Sc.T), lower=True), np.eye(sdof.size))
+            if sdof.size
+            else np.zeros((0, 0))
+        )
         self.Zs = 0.5 * (self.Zs + self.Zs.T)
         self.n2 = 2 * nn
 
@@ -144,12 +148,18 @@ def crlb_sparse(p, unknown, i, j, counts, info_fn, cond_max=1e12, tile_nodes=600
     out = {"cov": cov, "fim": J, "fim_sqrt": A, "unknown": uidx, "solve": None}
     try:
         dec = _Decomposition(J, p[uidx], tile_nodes, tiles)
-        lam_max = float(eigsh(J, k=1, which="LA", return_eigenvectors=False, tol=1e-8)[0]) if J.shape[0] > 2 \
+        lam_max = (
+            float(eigsh(J, k=1, which="LA", return_eigenvectors=False, tol=1e-8)[0])
+            if J.shape[0] > 2
             else float(np.linalg.eigvalsh(J.toarray())[-1])
+        )
         op = LinearOperator(J.shape, matvec=dec.solve, dtype=float)
         try:
-            inv_max = float(eigsh(op, k=1, which="LA", return_eigenvectors=False, tol=1e-8)[0]) \
-                if J.shape[0] > 2 else float(np.linalg.eigvalsh(np.linalg.inv(J.toarray()))[-1])
+            inv_max = (
+                float(eigsh(op, k=1, which="LA", return_eigenvectors=False, tol=1e-8)[0])
+                if J.shape[0] > 2
+                else float(np.linalg.eigvalsh(np.linalg.inv(J.toarray()))[-1])
+            )
         except ArpackNoConvergence as e:  # the best Ritz value is a lower bound of lam_max(J^-1)
             inv_max = float(np.max(e.eigenvalues)) if len(e.eigenvalues) else float("inf")
         cond = lam_max * inv_max if inv_max > 0 else float("inf")

@@ -1,4 +1,5 @@
 """Matplotlib figures for every result type (imported lazily; uses the Agg backend when headless)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -35,16 +36,32 @@ def _scatter_particles(ax, particles, fixed, truth, circled=None):
     for i in range(n):
         if fixed[i]:
             continue
-        ax.scatter(particles[:, i, 0], particles[:, i, 1], s=3 if len(particles) > 200 else 8,
-                   alpha=0.35 if len(particles) > 200 else 0.7, color=cmap(i % 20), lw=0)
+        ax.scatter(
+            particles[:, i, 0],
+            particles[:, i, 1],
+            s=3 if len(particles) > 200 else 8,
+            alpha=0.35 if len(particles) > 200 else 0.7,
+            color=cmap(i % 20),
+            lw=0,
+        )
     if truth is not None:
         free = ~fixed
         ax.scatter(truth[free, 0], truth[free, 1], marker="x", s=30, color="k", lw=1, label="true sensor")
-        ax.scatter(truth[fixed, 0], truth[fixed, 1], marker="*", s=140, color="gold", edgecolor="k",
-                   lw=0.7, label="beacon", zorder=5)
+        ax.scatter(
+            truth[fixed, 0],
+            truth[fixed, 1],
+            marker="*",
+            s=140,
+            color="gold",
+            edgecolor="k",
+            lw=0.7,
+            label="beacon",
+            zorder=5,
+        )
     if circled is not None and truth is not None and len(circled):
-        ax.scatter(truth[circled, 0], truth[circled, 1], s=160, facecolor="none", edgecolor="r", lw=1.2,
-                   label="in LocNodes")
+        ax.scatter(
+            truth[circled, 0], truth[circled, 1], s=160, facecolor="none", edgecolor="r", lw=1.2, label="in LocNodes"
+        )
     ax.set_aspect("equal")
 
 

@@ -1,5 +1,6 @@
 """A saved sample posterior read back from a run folder (``load_run``): pslp positions or a robot run's sensor map,
 read-only, with the ArviZ summary of its free nodes, credible ellipses and a plot."""
+
 from __future__ import annotations
 
 import math
@@ -36,7 +37,7 @@ class PosteriorCloud(CloudMoments):
         self.settings = SimpleNamespace(algorithm=title)  # what plots.plot_range_posterior reads
 
     @classmethod
-    def from_run(cls, run) -> "PosteriorCloud":
+    def from_run(cls, run) -> PosteriorCloud:
         """From a :class:`sensorcal_jax.runs.Run` of kind pslp or robot."""
         idata = run.idata
         const = idata.constant_data if "constant_data" in idata.groups() else {}
@@ -44,22 +45,47 @@ class PosteriorCloud(CloudMoments):
             pos = idata.posterior["position"]
             fixed = np.asarray(const["fixed"]) if "fixed" in const else np.asarray(pos["beacon"])
             truth = np.asarray(const["truth"]) if "truth" in const else None
-            return cls(pos.values, pos["node"].values, fixed, truth, var="position", dim="node", idata=idata,
-                       title=f"{idata.posterior.attrs.get('algorithm', 'pslp')}: {pos.sizes['chain']} particles",
-                       summary=run.summary)
+            return cls(
+                pos.values,
+                pos["node"].values,
+                fixed,
+                truth,
+                var="position",
+                dim="node",
+                idata=idata,
+                title=f"{idata.posterior.attrs.get('algorithm', 'pslp')}: {pos.sizes['chain']} particles",
+                summary=run.summary,
+            )
         s = idata.posterior["sensor"]
-        frame = next((getattr(idata, g).attrs["truth_frame"] for g in idata.groups()
-                      if "truth_frame" in getattr(idata, g).attrs), None)
+        frame = next(
+            (
+                getattr(idata, g).attrs["truth_frame"]
+                for g in idata.groups()
+                if "truth_frame" in getattr(idata, g).attrs
+            ),
+            None,
+        )
         truth = np.asarray(const["truth_sensor"]) if "truth_sensor" in const and frame == "start" else None
         path = idata.posterior["pose"].mean(("chain", "draw")).values[:, :2] if "pose" in idata.posterior else None
-        return cls(s.values, s["sensor_id"].values, np.zeros(s.sizes["sensor_id"], bool), truth, var="sensor",
-                   dim="sensor_id", idata=idata, path=path, summary=run.summary,
-                   title=f"robot: {s.sizes['chain']} restarts x {s.sizes['draw']} draws")
+        return cls(
+            s.values,
+            s["sensor_id"].values,
+            np.zeros(s.sizes["sensor_id"], bool),
+            truth,
+            var="sensor",
+            dim="sensor_id",
+            idata=idata,
+            path=path,
+            summary=run.summary,
+            title=f"robot: {s.sizes['chain']} restarts x {s.sizes['draw']} draws",
+        )
 
     def __repr__(self) -> str:
         c, d, n, _ = self.samples.shape
-        return (f"PosteriorCloud({self.var}: {n} nodes ({int(self.fixed.sum())} fixed), {c} chains x {d} draws"
-                f"{', truth known' if self.truth is not None else ''})")
+        return (
+            f"PosteriorCloud({self.var}: {n} nodes ({int(self.fixed.sum())} fixed), {c} chains x {d} draws"
+            f"{', truth known' if self.truth is not None else ''})"
+        )
 
     @property
     def free(self) -> list:

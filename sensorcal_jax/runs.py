@@ -17,6 +17,7 @@ without the config the files decide.  :class:`Run` holds the config, the summary
 ``OrderingResult`` rebuilt from ``topology.json`` (ordering) or None.  A folder that is not a run, a
 missing file or a file that does not parse raises :class:`RunError` naming the path and what is missing.
 """
+
 from __future__ import annotations
 
 import json
@@ -26,20 +27,28 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from .posterior_cloud import PosteriorCloud, ellipse_axes  # noqa: F401 (re-exported)
+from .posterior_cloud import PosteriorCloud, ellipse_axes
 
 __all__ = ["load_run", "Run", "Sweep", "PosteriorCloud", "RunError", "FILES", "ellipse_axes"]
 
 # the files each kind of run folder must hold (ordering: topology.json too unless a bench / warm-start run;
 # exploration: hypotheses.json too for experiment: single)
-FILES = {"pslp": ("config.resolved.yaml", "summary.json", "posterior.nc"),
-         "robot": ("config.resolved.yaml", "summary.json", "posterior.nc"),
-         "topology": ("config.resolved.yaml", "summary.json", "topology.json", "result.npz"),
-         "ordering": ("config.resolved.yaml", "summary.json"),
-         "exploration": ("config.resolved.yaml", "summary.json"),
-         "run": ("config.resolved.yaml", "summary.json")}
-DRIVER = {"pslp": "experiments.pslp", "robot": "experiments.robot", "topology": "experiments.topology",
-          "ordering": "experiments.ordering", "exploration": "experiments.exploration", "run": "an experiments driver"}
+FILES = {
+    "pslp": ("config.resolved.yaml", "summary.json", "posterior.nc"),
+    "robot": ("config.resolved.yaml", "summary.json", "posterior.nc"),
+    "topology": ("config.resolved.yaml", "summary.json", "topology.json", "result.npz"),
+    "ordering": ("config.resolved.yaml", "summary.json"),
+    "exploration": ("config.resolved.yaml", "summary.json"),
+    "run": ("config.resolved.yaml", "summary.json"),
+}
+DRIVER = {
+    "pslp": "experiments.pslp",
+    "robot": "experiments.robot",
+    "topology": "experiments.topology",
+    "ordering": "experiments.ordering",
+    "exploration": "experiments.exploration",
+    "run": "an experiments driver",
+}
 
 
 class RunError(ValueError):
@@ -58,8 +67,10 @@ def load_run(path):
         return Sweep(path)
     known = ("config.resolved.yaml", "summary.json", "posterior.nc", "topology.json", "hypotheses.json", "point.json")
     if not any(has(n) for n in known):
-        raise RunError(f"{path}: not a run folder (none of config.resolved.yaml, summary.json, points.csv in it; "
-                       "a run folder is what `python -m experiments.<driver> CONFIG --out DIR` writes)")
+        raise RunError(
+            f"{path}: not a run folder (none of config.resolved.yaml, summary.json, points.csv in it; "
+            "a run folder is what `python -m experiments.<driver> CONFIG --out DIR` writes)"
+        )
     point = _read_json(os.path.join(path, "point.json")) if has("point.json") else None
     if point is not None and point.get("status") == "failed":
         raise RunError(f"{path}: this sweep point failed, nothing to load: {point.get('error')}")
@@ -67,8 +78,10 @@ def load_run(path):
     kind = _kind_of_config(config) if config is not None else _kind_of_files(has)
     missing = [n for n in FILES[kind] if not has(n)]
     if missing:
-        raise RunError(f"{path}: {' and '.join(missing)} missing: a {kind} run folder ({DRIVER[kind]}) holds "
-                       f"{', '.join(FILES[kind])} (an unfinished run writes its summary last)")
+        raise RunError(
+            f"{path}: {' and '.join(missing)} missing: a {kind} run folder ({DRIVER[kind]}) holds "
+            f"{', '.join(FILES[kind])} (an unfinished run writes its summary last)"
+        )
     run = Run(path, kind, config, _read_json(os.path.join(path, "summary.json")), point)
     if has("posterior.nc"):
         run.idata  # read now: a corrupt file or the wrong driver's posterior surfaces here, named
@@ -91,8 +104,12 @@ def _kind_of_config(cfg: dict) -> str:
 
 
 def _kind_of_files(has) -> str:
-    for name, kind in (("result.npz", "topology"), ("topology.json", "ordering"), ("hypotheses.json", "exploration"),
-                       ("posterior.nc", "pslp")):
+    for name, kind in (
+        ("result.npz", "topology"),
+        ("topology.json", "ordering"),
+        ("hypotheses.json", "exploration"),
+        ("posterior.nc", "pslp"),
+    ):
         if has(name):
             return kind
     return "run"
@@ -240,13 +257,24 @@ def _ordering_result(rec: dict, where: str):
             adj[idx[a], idx[b]] = True
         order = rec.get("greedy_order")
         return OrderingResult(
-            labels=labels, n_agents=rec["n_agents"], method=rec["method"], adjacency=adj,
-            tally=np.asarray(rec["tally_matrix"], int), threshold=rec["threshold"],
+            labels=labels,
+            n_agents=rec["n_agents"],
+            method=rec["method"],
+            adjacency=adj,
+            tally=np.asarray(rec["tally_matrix"], int),
+            threshold=rec["threshold"],
             greedy_order=None if order is None else np.array([idx[a] * V + idx[b] for a, b in order], int),
             greedy_gains=None if order is None else np.asarray(rec["greedy_gains"], int),
-            n_observations=rec["n_observations"], n_windows=rec["n_windows"], n_empty=rec["n_empty_windows"],
-            n_lists=None, self_loops=rec["self_loops"], searched=rec["n_agents_searched"],
-            search_stopped=rec["search_stopped"], curve=rec["n_curve"], wall_time_s=rec["runtime_s"])
+            n_observations=rec["n_observations"],
+            n_windows=rec["n_windows"],
+            n_empty=rec["n_empty_windows"],
+            n_lists=None,
+            self_loops=rec["self_loops"],
+            searched=rec["n_agents_searched"],
+            search_stopped=rec["search_stopped"],
+            curve=rec["n_curve"],
+            wall_time_s=rec["runtime_s"],
+        )
     except (KeyError, TypeError, ValueError) as e:
         raise RunError(f"{where}: not an ordering topology.json ({type(e).__name__}: {e})") from None
 
@@ -269,9 +297,10 @@ class Sweep:
             raise RunError(f"{f}: cannot be read as a points table ({type(e).__name__}: {e})") from None
         cols = list(self.table.columns)
         if "point" not in cols or "seed" not in cols or cols.index("seed") < cols.index("point"):
-            raise RunError(f"{f}: not a sweep's points table (columns point, the swept keys, seed, ... expected; "
-                           f"got {cols[:6]})")
-        self.swept = cols[cols.index("point") + 1:cols.index("seed")]
+            raise RunError(
+                f"{f}: not a sweep's points table (columns point, the swept keys, seed, ... expected; got {cols[:6]})"
+            )
+        self.swept = cols[cols.index("point") + 1 : cols.index("seed")]
         sj = os.path.join(path, "sweep.json")
         self.invocations = _read_json(sj) if os.path.isfile(sj) else []
         self._runs = {}
@@ -287,8 +316,7 @@ class Sweep:
         cols = list(self.table.columns)
         start = cols.index("status") + 1 if "status" in cols else cols.index("seed") + 1
         timing = lambda c: "time" in c or c.endswith("_s") or "_s_" in c
-        return [c for c in cols[start:] if c != "error" and not timing(c)
-                and is_numeric_dtype(self.table[c])]
+        return [c for c in cols[start:] if c != "error" and not timing(c) and is_numeric_dtype(self.table[c])]
 
     def __repr__(self) -> str:
         ok = int((self.table["status"] == "ok").sum()) if "status" in self.table else len(self)

@@ -1,5 +1,6 @@
 """A raw protocol connection to the event server, for the bad-input tests of test_acquisition_server.py and
 test_hygiene_acquisition.py (one copy)."""
+
 import socket
 
 TOKEN = "t0ken-for-tests"

@@ -5,6 +5,7 @@ in-memory cache cannot share but the persistent cache, keyed by the compiled pro
 with an empty cache the first test that compiles a program fills it for the rest of the session.
 ``SENSORCAL_NO_JAX_CACHE=1`` disables it, ``SENSORCAL_JAX_CACHE=DIR`` moves it.
 """
+
 from experiments._config import enable_compile_cache
 
 enable_compile_cache()

@@ -1,5 +1,6 @@
 """Where the tests find the real MRCLAM data (``../shared/data/mrclam`` beside the repository, as CI has it),
 and the one marker for tests that need it, so every such test declares the condition up front."""
+
 from pathlib import Path
 
 import pytest

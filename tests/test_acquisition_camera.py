@@ -240,8 +240,13 @@ def test_live_source_that_stops_is_reopened_with_backoff(tmp_path):
     # reopened (and the detector re-calibrated) instead of ending the run.
     video = crossings_video(tmp_path / "live.avi", [4.0], duration=6.0)
     res = run_camera(
-        video, "cam1", ListSink(), live=True, max_frames=160,
-        reconnect_initial_s=0.01, reconnect_max_s=0.02,
+        video,
+        "cam1",
+        ListSink(),
+        live=True,
+        max_frames=160,
+        reconnect_initial_s=0.01,
+        reconnect_max_s=0.02,
     )
     assert res.live and res.frames == 160 and res.stopped_by == "max_frames"
     assert res.reconnects == 2 and res.calibrations == 3
@@ -288,13 +293,27 @@ def test_invalid_sensor_label(tmp_path):
 @pytest.mark.parametrize(
     "field, value",
     [
-        ("C", 0.0), ("C", -1.0), ("C", float("nan")),
-        ("alpha", 0.0), ("alpha", 1.0), ("alpha", 1.5),
-        ("quiet_s", -0.1), ("min_area", 1.0), ("min_area", -0.01),
-        ("min_threshold", -1.0), ("max_threshold", 4.0),  # below min_threshold 8
-        ("n_calib", 1), ("n_calib", 2.5), ("proc_width", 4), ("blur_ksize", 4),
-        ("confirm_frames", 0), ("relearn_s", 0.0), ("warmup_frames", -1),
-        ("normalize_brightness", 1), ("snapshot_size", (0, 10)), ("snapshot_quality", 101),
+        ("C", 0.0),
+        ("C", -1.0),
+        ("C", float("nan")),
+        ("alpha", 0.0),
+        ("alpha", 1.0),
+        ("alpha", 1.5),
+        ("quiet_s", -0.1),
+        ("min_area", 1.0),
+        ("min_area", -0.01),
+        ("min_threshold", -1.0),
+        ("max_threshold", 4.0),  # below min_threshold 8
+        ("n_calib", 1),
+        ("n_calib", 2.5),
+        ("proc_width", 4),
+        ("blur_ksize", 4),
+        ("confirm_frames", 0),
+        ("relearn_s", 0.0),
+        ("warmup_frames", -1),
+        ("normalize_brightness", 1),
+        ("snapshot_size", (0, 10)),
+        ("snapshot_quality", 101),
     ],
 )
 def test_invalid_config_raises_valueerror_naming_field(field, value):
@@ -353,8 +372,7 @@ def test_threshold_is_C_times_std_per_channel():
     rng = np.random.default_rng(1)
     base = np.full((H, W, 3), 100.0)
     sig = np.array([6.0, 12.0, 24.0])  # per-channel noise levels
-    frames = [np.clip(base + rng.normal(0, 1, base.shape) * sig, 0, 255).astype(np.uint8)
-              for _ in range(10)]
+    frames = [np.clip(base + rng.normal(0, 1, base.shape) * sig, 0, 255).astype(np.uint8) for _ in range(10)]
     cfg = DetectorConfig(C=3.0, min_threshold=0.0, max_threshold=None, blur_ksize=0, proc_width=None)
     cal = MotionDetector(cfg).calibrate(frames)
     stack = np.stack(frames).astype(np.float64)
@@ -435,8 +453,17 @@ def test_grayscale_frames_work():
 def test_benchmark_fps_reports_what_it_timed():
     # the throughput figure itself is experiments/bench_camera.py's; here: what it measured
     r = benchmark_fps(640, 480, n_frames=60, threads=1)
-    assert set(r) == {"fps", "ms_per_frame", "width", "height", "n_frames", "threads", "work_shape",
-                      "motion_frames", "events"}
+    assert set(r) == {
+        "fps",
+        "ms_per_frame",
+        "width",
+        "height",
+        "n_frames",
+        "threads",
+        "work_shape",
+        "motion_frames",
+        "events",
+    }
     assert (r["width"], r["height"], r["n_frames"], r["threads"]) == (640, 480, 60, 1)
     assert r["work_shape"] == (120, 160, 3)  # 640x480 downscaled to proc_width 160
     # the blob is on every other frame, so half the timed frames are motion frames; the
@@ -471,15 +498,31 @@ def _cli(*args, **kw):
     env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
     return subprocess.run(
         [sys.executable, "-m", "sensorcal_jax.acquisition.camera", *args],
-        capture_output=True, text=True, env=env, timeout=60, cwd=kw.get("cwd"),
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=60,
+        cwd=kw.get("cwd"),
     )
 
 
 def test_cli_help_and_no_jax_import():
     r = _cli("--help")
     assert r.returncode == 0, r.stderr
-    for opt in ("--sensor", "--server", "--token", "--token-file", "--outbox", "--C", "--alpha",
-                "--quiet", "--min-area", "--snapshot-dir", "--max-frames", "--events-csv"):
+    for opt in (
+        "--sensor",
+        "--server",
+        "--token",
+        "--token-file",
+        "--outbox",
+        "--C",
+        "--alpha",
+        "--quiet",
+        "--min-area",
+        "--snapshot-dir",
+        "--max-frames",
+        "--events-csv",
+    ):
         assert opt in r.stdout
     env = dict(os.environ, PYTHONPATH=str(REPO))
     code = "import sys, sensorcal_jax.acquisition.camera; print('jax' in sys.modules)"
@@ -500,8 +543,17 @@ def test_cli_offline_events_csv(tmp_path):
     assert [n for _, n in rows[1:]] == ["hall.cam"] * 3
     assert all(0 <= t - s <= 0.4 for t, s in zip(times, starts))
     # a second run appends (header once) and continues the snapshot numbering
-    r = _cli(str(video), "--sensor", "hall.cam", "--events-csv", str(out), "--snapshot-dir",
-             str(snaps), "--max-frames", "100")
+    r = _cli(
+        str(video),
+        "--sensor",
+        "hall.cam",
+        "--events-csv",
+        str(out),
+        "--snapshot-dir",
+        str(snaps),
+        "--max-frames",
+        "100",
+    )
     assert r.returncode == 0, r.stderr
     rows = list(csv.reader(open(out)))
     assert rows[0] == ["time", "sensor"] and len(rows) == 1 + 3 + 2

@@ -1,6 +1,7 @@
 """The acquisition command lines as real processes: one token rule, one address rule,
 one-line errors (exit 2), sinks and clean shutdown on SIGINT/SIGTERM, against a real
 server process on loopback and real files."""
+
 from __future__ import annotations
 
 import json
@@ -41,8 +42,9 @@ def _cmd(prog, *args):
 
 
 def _run(prog, *args, env=None, timeout=60):
-    return subprocess.run(_cmd(prog, *args), capture_output=True, text=True, timeout=timeout, cwd=REPO,
-                          env=env or _env())
+    return subprocess.run(
+        _cmd(prog, *args), capture_output=True, text=True, timeout=timeout, cwd=REPO, env=env or _env()
+    )
 
 
 def _one_error_line(out, *words):
@@ -75,8 +77,10 @@ def test_bad_server_address_is_one_error_line(tmp_path, prog, address):
 
 
 @pytest.mark.parametrize("prog", ["server", "client", "serial", "camera"])
-@pytest.mark.parametrize("content, words", [(None, ["does not exist"]), ("\n", ["is empty"]),
-                                            ("two words\n", ["printable"]), ("dir", ["cannot be read"])])
+@pytest.mark.parametrize(
+    "content, words",
+    [(None, ["does not exist"]), ("\n", ["is empty"]), ("two words\n", ["printable"]), ("dir", ["cannot be read"])],
+)
 def test_bad_token_file_is_one_error_line(tmp_path, prog, content, words):
     tok = tmp_path / "tok"
     if content == "dir":
@@ -91,8 +95,14 @@ def test_bad_token_file_is_one_error_line(tmp_path, prog, content, words):
 @pytest.mark.parametrize("prog", ["server", "client", "serial", "camera"])
 def test_token_and_token_file_together_is_an_error(tmp_path, prog):
     (tmp_path / "tok").write_text(TOKEN)
-    out = _run(prog, *_program_args(prog, tmp_path, "--server", "127.0.0.1:9"), "--token", TOKEN,
-               "--token-file", str(tmp_path / "tok"))
+    out = _run(
+        prog,
+        *_program_args(prog, tmp_path, "--server", "127.0.0.1:9"),
+        "--token",
+        TOKEN,
+        "--token-file",
+        str(tmp_path / "tok"),
+    )
     _one_error_line(out, "--token")
 
 
@@ -115,9 +125,14 @@ def server(tmp_path):
     """``server serve`` on a free port, its token from a file; yields (port, db path, process)."""
     (tmp_path / "server.token").write_text(TOKEN + "\n")
     db = tmp_path / "events.db"
-    p = subprocess.Popen(_cmd("server", "--db", str(db), "--port", "0", "--token-file",
-                              str(tmp_path / "server.token")),
-                         env=_env(), cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    p = subprocess.Popen(
+        _cmd("server", "--db", str(db), "--port", "0", "--token-file", str(tmp_path / "server.token")),
+        env=_env(),
+        cwd=REPO,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+    )
     line = p.stdout.readline()
     assert line.startswith("listening on 127.0.0.1:"), line
     yield int(line.split()[2].rsplit(":", 1)[1]), db, p
@@ -137,9 +152,19 @@ def test_client_sends_an_events_file_token_precedence(server, tmp_path):
     events.write_text("time,sensor\n" + "".join(f"{now - 30 + k!r},cam-{k % 3}\n" for k in range(12)))
     (tmp_path / "good").write_text(TOKEN + "\n")
     # a wrong $SENSORCAL_TOKEN loses against --token-file ...
-    out = _run("client", str(events), "--server", f"127.0.0.1:{port}", "--token-file", str(tmp_path / "good"),
-               "--client-id", "uploader", "--outbox", str(tmp_path / "up.outbox"),
-               env=_env(SENSORCAL_TOKEN="wrong-token"))
+    out = _run(
+        "client",
+        str(events),
+        "--server",
+        f"127.0.0.1:{port}",
+        "--token-file",
+        str(tmp_path / "good"),
+        "--client-id",
+        "uploader",
+        "--outbox",
+        str(tmp_path / "up.outbox"),
+        env=_env(SENSORCAL_TOKEN="wrong-token"),
+    )
     assert out.returncode == 0, out.stderr
     assert "12 of 12 events submitted, 12 acknowledged" in out.stderr
     rows = _rows(db)
@@ -148,8 +173,15 @@ def test_client_sends_an_events_file_token_precedence(server, tmp_path):
     for (s, q, t, _), k in zip(sorted(rows, key=lambda r: r[2]), range(12)):
         assert abs(t - (now - 30 + k)) < 1.0  # server time = receipt - age
     # ... and is used when it is the only source; a wrong one is refused by the server
-    out = _run("client", str(events), "--server", f"127.0.0.1:{port}", "--timeout", "1",
-               env=_env(SENSORCAL_TOKEN="wrong-token"))
+    out = _run(
+        "client",
+        str(events),
+        "--server",
+        f"127.0.0.1:{port}",
+        "--timeout",
+        "1",
+        env=_env(SENSORCAL_TOKEN="wrong-token"),
+    )
     assert out.returncode == 1 and "0 acknowledged" in out.stderr and "wrong token" in out.stderr
     assert len(_rows(db)) == 12
 
@@ -159,9 +191,17 @@ def test_serial_to_server_and_csv_then_clean_shutdown(server, tmp_path, sig):
     port, db, srv = server
     csv_path = tmp_path / "base.csv"
     frames = b"".join(encode_frame(n, 3, 100 * n) for n in (1, 2, 3))
-    with serial_process("--server", f"127.0.0.1:{port}", "--events-csv", str(csv_path), "--outbox",
-                        str(tmp_path / "base.outbox"), "--stats-interval", "0",
-                        env=_env(SENSORCAL_TOKEN=TOKEN)) as (proc, master):
+    with serial_process(
+        "--server",
+        f"127.0.0.1:{port}",
+        "--events-csv",
+        str(csv_path),
+        "--outbox",
+        str(tmp_path / "base.outbox"),
+        "--stats-interval",
+        "0",
+        env=_env(SENSORCAL_TOKEN=TOKEN),
+    ) as (proc, master):
         assert feed_until(proc, master, frames, lambda: len(_rows(db)) == 3)
         err = stop_with(proc, sig, within=8)
     assert proc.returncode == 0, err
@@ -170,9 +210,14 @@ def test_serial_to_server_and_csv_then_clean_shutdown(server, tmp_path, sig):
     ev = load_events(csv_path)  # the tee wrote the same events to the CSV
     assert sorted(ev.sensor_labels()) == ["mote-1", "mote-2", "mote-3"]
     # tail --follow prints the events as time,sensor,seq,client rows and stops cleanly on the signal
-    tail = subprocess.Popen([sys.executable, "-m", "sensorcal_jax.acquisition.server", "tail", "--db", str(db),
-                             "-f", "--interval", "0.1"], env=_env(), cwd=REPO, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+    tail = subprocess.Popen(
+        [sys.executable, "-m", "sensorcal_jax.acquisition.server", "tail", "--db", str(db), "-f", "--interval", "0.1"],
+        env=_env(),
+        cwd=REPO,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         got = [tail.stdout.readline().strip().split(",") for _ in range(3)]
         err = stop_with(tail, sig, within=5)
@@ -195,9 +240,14 @@ def test_camera_sigterm_stops_a_live_source_cleanly(tmp_path):
 
     video = crossings_video(tmp_path / "cam.avi", [3.0], duration=5.0)
     # a file played as a live source (--live): reopened at its end, so it runs until stopped
-    proc = subprocess.Popen(_cmd("camera", str(video), "--sensor", "cam-1", "--events-csv", str(tmp_path / "e.csv"),
-                                 "--live"), env=_env(), cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
+    proc = subprocess.Popen(
+        _cmd("camera", str(video), "--sensor", "cam-1", "--events-csv", str(tmp_path / "e.csv"), "--live"),
+        env=_env(),
+        cwd=REPO,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         t_end = time.monotonic() + 30
         while not (tmp_path / "e.csv").exists() and time.monotonic() < t_end:

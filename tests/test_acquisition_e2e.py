@@ -3,6 +3,7 @@ camera-style client per sensor sends the detections to a real server on
 loopback, the CLI exports events.csv, the export matches the simulation, and
 the topology driver (``python -m experiments.topology``) recovers the graph
 from the exported file."""
+
 from __future__ import annotations
 
 import json
@@ -31,8 +32,9 @@ def test_simulated_traffic_through_server_to_events_csv_to_topology(tmp_path):
     base = time.time() - tr.times[-1] - 60.0  # the walk happened in the last few minutes
     labels = [f"cam-{v}" for v in range(6)]
     with ServerThread(tmp_path / "events.db", TOKEN, port=0) as srv:
-        clients = {v: EventClient("127.0.0.1", srv.port, labels[v], TOKEN, outbox=tmp_path / f"ob{v}.db")
-                   for v in range(6)}
+        clients = {
+            v: EventClient("127.0.0.1", srv.port, labels[v], TOKEN, outbox=tmp_path / f"ob{v}.db") for v in range(6)
+        }
 
         def camera(v):  # each camera reports its own detections, in its own thread
             for t in tr.times[tr.sensor == v]:
@@ -48,9 +50,21 @@ def test_simulated_traffic_through_server_to_events_csv_to_topology(tmp_path):
             assert c.flush(30)
             c.close()
         delivery = time.time() - t_start  # every event was stamped by the server within this interval
-        out = subprocess.run([sys.executable, "-m", "sensorcal_jax.acquisition.server", "export", "--db",
-                              str(tmp_path / "events.db"), "--out", str(tmp_path / "events.csv")],
-                             capture_output=True, text=True, timeout=60)
+        out = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "sensorcal_jax.acquisition.server",
+                "export",
+                "--db",
+                str(tmp_path / "events.db"),
+                "--out",
+                str(tmp_path / "events.csv"),
+            ],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
         assert out.returncode == 0, out.stderr
     ev = load_events(tmp_path / "events.csv")
     assert len(ev) == 600
@@ -69,10 +83,26 @@ def test_simulated_traffic_through_server_to_events_csv_to_topology(tmp_path):
 
     # the exported file through the topology driver: Level One with the true N (3 agents)
     cfg = tmp_path / "topo.yaml"
-    cfg.write_text(f"name: e2e\ndata: {{file: {tmp_path / 'events.csv'}}}\n"
-                   "inference: {n_agents: 3, ln_ssl: -10.0, K: 20, max_iter: 30, n_swap: 4}\n")
-    out = subprocess.run([sys.executable, "-m", "experiments.topology", str(cfg), "--out", str(tmp_path / "topo"),
-                          "--no-plots", "--quiet"], capture_output=True, text=True, timeout=300, cwd=REPO)
+    cfg.write_text(
+        f"name: e2e\ndata: {{file: {tmp_path / 'events.csv'}}}\n"
+        "inference: {n_agents: 3, ln_ssl: -10.0, K: 20, max_iter: 30, n_swap: 4}\n"
+    )
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "experiments.topology",
+            str(cfg),
+            "--out",
+            str(tmp_path / "topo"),
+            "--no-plots",
+            "--quiet",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=REPO,
+    )
     assert out.returncode == 0, out.stderr
     topo = json.loads((tmp_path / "topo" / "topology.json").read_text())
     assert sorted(topo["sensors"]) == sorted(labels)
@@ -91,10 +121,28 @@ def test_camera_cli_sends_events_and_snapshots_to_server(tmp_path):
     t0 = time.time() - 120.0
     with ServerThread(tmp_path / "events.db", TOKEN, port=0, snapshot_dir=tmp_path / "snaps") as srv:
         (tmp_path / "token").write_text(TOKEN + "\n")
-        out = subprocess.run([sys.executable, "-m", "sensorcal_jax.acquisition.camera", str(video), "--sensor",
-                              "cam-7", "--server", f"127.0.0.1:{srv.port}", "--token-file", str(tmp_path / "token"),
-                              "--outbox", str(tmp_path / "outbox.db"), "--upload-snapshots", "--t0", repr(t0)],
-                             capture_output=True, text=True, timeout=120)
+        out = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "sensorcal_jax.acquisition.camera",
+                str(video),
+                "--sensor",
+                "cam-7",
+                "--server",
+                f"127.0.0.1:{srv.port}",
+                "--token-file",
+                str(tmp_path / "token"),
+                "--outbox",
+                str(tmp_path / "outbox.db"),
+                "--upload-snapshots",
+                "--t0",
+                repr(t0),
+            ],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
         assert out.returncode == 0, out.stderr[-2000:]
         deadline = time.time() + 10
         while time.time() < deadline and len(list((tmp_path / "snaps").glob("*.jpg"))) < 3:

@@ -146,7 +146,7 @@ def test_escaped_bytes_roundtrip():
                 f = sr.encode_frame(1, 2, counter)
                 # byte by byte, so the escape straddles chunk boundaries
                 d = sr.TinyOSDecoder()
-                got = [e for i in range(len(f)) for e in d.feed(f[i:i + 1])]
+                got = [e for i in range(len(f)) for e in d.feed(f[i : i + 1])]
                 assert got == [_ev(1, 2, counter)]
         if found == {0x7E, 0x7D}:
             break
@@ -194,7 +194,7 @@ def test_corrupted_frames_counted_exactly():
     d = sr.TinyOSDecoder()
     got = []
     for i in range(0, len(stream), 7):
-        got += d.feed(stream[i:i + 7])
+        got += d.feed(stream[i : i + 7])
     assert got == [_ev(i, i, 1000 + i) for i in range(1, 7)]
     s = d.stats
     assert s.garbage_bytes == len(b"junk before sync")
@@ -215,8 +215,13 @@ def test_decoder_memory_bounded_and_reset_counts_partial():
 
 
 @settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(st.binary(max_size=3000), st.lists(st.integers(0, 5000), max_size=10),
-       st.integers(0, 0xFFFF), st.integers(0, 0xFFFF), st.integers(0, 0xFFFFFFFF))
+@given(
+    st.binary(max_size=3000),
+    st.lists(st.integers(0, 5000), max_size=10),
+    st.integers(0, 0xFFFF),
+    st.integers(0, 0xFFFF),
+    st.integers(0, 0xFFFFFFFF),
+)
 def test_fuzz_tinyos_never_raises_and_resyncs(garbage, cuts, node, seq, counter):
     d = sr.TinyOSDecoder()
     t0 = time.monotonic()
@@ -230,16 +235,37 @@ def test_fuzz_tinyos_never_raises_and_resyncs(garbage, cuts, node, seq, counter)
 
 _FRAME = sr.encode_frame(0x7E7D, 0x7D7E, 0x7D7E7E7D)
 _hostile = st.lists(
-    st.sampled_from([b"\x7e", b"\x7d", b"\x7d\x5e", b"\x45", b"\x44", b"\x43", b"\x00", b"\n", b"\r", b"1,",
-                     _FRAME, _FRAME[:7], _FRAME[7:], b"\x11" * 300])
+    st.sampled_from(
+        [
+            b"\x7e",
+            b"\x7d",
+            b"\x7d\x5e",
+            b"\x45",
+            b"\x44",
+            b"\x43",
+            b"\x00",
+            b"\n",
+            b"\r",
+            b"1,",
+            _FRAME,
+            _FRAME[:7],
+            _FRAME[7:],
+            b"\x11" * 300,
+        ]
+    )
     | st.binary(max_size=16),
     max_size=60,
 ).map(b"".join)
 
 
 @settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(_hostile, st.lists(st.integers(0, 5000), max_size=10),
-       st.integers(0, 0xFFFF), st.integers(0, 0xFFFF), st.integers(0, 0xFFFFFFFF))
+@given(
+    _hostile,
+    st.lists(st.integers(0, 5000), max_size=10),
+    st.integers(0, 0xFFFF),
+    st.integers(0, 0xFFFF),
+    st.integers(0, 0xFFFFFFFF),
+)
 def test_fuzz_tinyos_structured(garbage, cuts, node, seq, counter):
     d = sr.TinyOSDecoder()
     n_before = 0
@@ -252,8 +278,12 @@ def test_fuzz_tinyos_structured(garbage, cuts, node, seq, counter):
 
 
 @settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(st.one_of(st.binary(max_size=3000), _hostile), st.lists(st.integers(0, 5000), max_size=10),
-       st.integers(0, 2**32 - 1), st.none() | st.integers(0, 2**32 - 1))
+@given(
+    st.one_of(st.binary(max_size=3000), _hostile),
+    st.lists(st.integers(0, 5000), max_size=10),
+    st.integers(0, 2**32 - 1),
+    st.none() | st.integers(0, 2**32 - 1),
+)
 def test_fuzz_text_never_raises_and_resyncs(garbage, cuts, node, seq):
     d = sr.TextLineDecoder()
     for chunk in _split(garbage, cuts):
@@ -280,7 +310,8 @@ def test_text_lines():
         b"1.5\n"
         + "\u0661\u0662\n".encode()  # Arabic-Indic digits: not ASCII decimal
         + b"\xff\xfe\n"  # invalid UTF-8
-        + b"9" * 200 + b"\n"  # over-long line
+        + b"9" * 200
+        + b"\n"  # over-long line
         + b"4294967296\n"  # 2**32: out of range
         + b"4294967295,0\n"
         + b"15\r\r\n"  # embedded CR
@@ -288,10 +319,13 @@ def test_text_lines():
     )
     got = []
     for i in range(len(stream)):  # byte by byte
-        got += d.feed(stream[i:i + 1])
+        got += d.feed(stream[i : i + 1])
     assert got == [
-        sr.MoteEvent(12), sr.MoteEvent(13, 7), sr.MoteEvent(14, 8),
-        sr.MoteEvent(4294967295, 0), sr.MoteEvent(7, 10),
+        sr.MoteEvent(12),
+        sr.MoteEvent(13, 7),
+        sr.MoteEvent(14, 8),
+        sr.MoteEvent(4294967295, 0),
+        sr.MoteEvent(7, 10),
     ]
     assert d.stats.frames_ok == 5
     assert d.stats.malformed == 9
@@ -361,8 +395,13 @@ def test_reboot_text_seq_reset():
 def test_reader_process_dedup_and_allowed_nodes(caplog):
     sink = ListSink()
     r = sr.SerialReader("loop://", sink=sink, allowed_nodes={1, 2}, clock=lambda: 1234.5)
-    frames = [sr.encode_frame(1, 0, 10), sr.encode_frame(1, 0, 10), sr.encode_frame(99, 0, 10),
-              sr.encode_frame(2, 0, 11), sr.encode_frame(99, 1, 10)]
+    frames = [
+        sr.encode_frame(1, 0, 10),
+        sr.encode_frame(1, 0, 10),
+        sr.encode_frame(99, 0, 10),
+        sr.encode_frame(2, 0, 11),
+        sr.encode_frame(99, 1, 10),
+    ]
     with caplog.at_level(logging.WARNING, logger="sensorcal_jax.acquisition.serial"):
         out = r.process(b"".join(frames))
     assert [e.node_id for e in out] == [1, 2]
@@ -400,8 +439,13 @@ def test_loop_port_tinyos():
     r = sr.SerialReader("loop://", sink=sink, read_timeout=0.05)
     assert r.open()
     t0 = time.time()
-    r.port.write(b"\x00\xff" + sr.encode_frame(1, 1, 5) + sr.encode_frame(2, 1, 6)
-                 + sr.encode_frame(1, 1, 5) + sr.encode_frame(3, 9, 7))
+    r.port.write(
+        b"\x00\xff"
+        + sr.encode_frame(1, 1, 5)
+        + sr.encode_frame(2, 1, 6)
+        + sr.encode_frame(1, 1, 5)
+        + sr.encode_frame(3, 9, 7)
+    )
     stats = r.run(max_events=3, duration=5.0)
     t1 = time.time()
     r.close()
@@ -474,8 +518,11 @@ def test_pty_port_vanishes_and_comes_back(tmp_path, caplog):
             if fd is not None:
                 os.close(fd)
     assert [e.sensor for e in sink.events] == ["mote-1", "mote-2", "mote-3", "mote-4", "mote-5"]
-    delays = [float(m.group(1)) for rec in caplog.records
-              if (m := re.search(r"retrying serial port .* in ([0-9.]+) s", rec.getMessage()))]
+    delays = [
+        float(m.group(1))
+        for rec in caplog.records
+        if (m := re.search(r"retrying serial port .* in ([0-9.]+) s", rec.getMessage()))
+    ]
     assert delays[:3] == [0.05, 0.1, 0.2] and max(delays) == 0.2
     assert any("cannot open serial port" in rec.getMessage() for rec in caplog.records)
 
@@ -503,28 +550,51 @@ def test_stop_event_during_backoff():
 
 
 def test_module_imports_pyserial_not_jax():
-    code = ("import sys, sensorcal_jax.acquisition.serial as m; "
-            "assert m.serial.__name__ == 'serial' and hasattr(m.serial, 'serial_for_url'); "
-            "assert 'jax' not in sys.modules, 'jax imported'; print('ok')")
-    out = subprocess.run([sys.executable, "-c", code], env=_env(), cwd=REPO,
-                         capture_output=True, text=True, timeout=30)
+    code = (
+        "import sys, sensorcal_jax.acquisition.serial as m; "
+        "assert m.serial.__name__ == 'serial' and hasattr(m.serial, 'serial_for_url'); "
+        "assert 'jax' not in sys.modules, 'jax imported'; print('ok')"
+    )
+    out = subprocess.run([sys.executable, "-c", code], env=_env(), cwd=REPO, capture_output=True, text=True, timeout=30)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "ok"
 
 
 def test_cli_help():
-    out = subprocess.run([sys.executable, "-m", "sensorcal_jax.acquisition.serial", "--help"],
-                         env=_env(), cwd=REPO, capture_output=True, text=True, timeout=30)
+    out = subprocess.run(
+        [sys.executable, "-m", "sensorcal_jax.acquisition.serial", "--help"],
+        env=_env(),
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
     assert out.returncode == 0, out.stderr
-    for opt in ("--baud", "--protocol", "--prefix", "--server", "--token", "--token-file",
-                "--client-id", "--outbox", "--events-csv", "--am-type", "--stats-interval"):
+    for opt in (
+        "--baud",
+        "--protocol",
+        "--prefix",
+        "--server",
+        "--token",
+        "--token-file",
+        "--client-id",
+        "--outbox",
+        "--events-csv",
+        "--am-type",
+        "--stats-interval",
+    ):
         assert opt in out.stdout
 
 
 def test_cli_server_needs_token():
-    out = subprocess.run([sys.executable, "-m", "sensorcal_jax.acquisition.serial", "loop://",
-                          "--server", "localhost:7070"],
-                         env=_env(), cwd=REPO, capture_output=True, text=True, timeout=30)
+    out = subprocess.run(
+        [sys.executable, "-m", "sensorcal_jax.acquisition.serial", "loop://", "--server", "localhost:7070"],
+        env=_env(),
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
     assert out.returncode == 2 and "token" in out.stderr
 
 
@@ -539,8 +609,14 @@ def _read_rows(path):
 def serial_process(*args, env=None):
     """The serial command line reading a fresh pty: yields (process, pty master fd)."""
     master, slave, name = _new_pty()
-    proc = subprocess.Popen([sys.executable, "-m", "sensorcal_jax.acquisition.serial", name, *args],
-                            env=env or _env(), cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "sensorcal_jax.acquisition.serial", name, *args],
+        env=env or _env(),
+        cwd=REPO,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         yield proc, master
     finally:
@@ -573,8 +649,9 @@ def stop_with(proc, sig, within):
 def test_cli_events_csv_through_pty(tmp_path):
     csv_path = tmp_path / "events.csv"
     frames = b"".join(sr.encode_frame(n, 7, 100 * n) for n in (1, 2, 3))
-    with serial_process("--events-csv", str(csv_path), "--max-events", "3", "--duration", "20",
-                        "--stats-interval", "0") as (proc, master):
+    with serial_process(
+        "--events-csv", str(csv_path), "--max-events", "3", "--duration", "20", "--stats-interval", "0"
+    ) as (proc, master):
         feed_until(proc, master, frames)
         _out, err = proc.communicate(timeout=10)
     assert proc.returncode == 0, err

@@ -1,5 +1,6 @@
 """The event server and client with real sockets on loopback, real SQLite files,
 and a real server process killed with SIGKILL."""
+
 from __future__ import annotations
 
 import os
@@ -12,6 +13,7 @@ import threading
 import time
 
 import pytest
+from acquisition_raw import TOKEN, Raw
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -25,7 +27,6 @@ from sensorcal_jax.acquisition.protocol import (
 )
 from sensorcal_jax.acquisition.server import ServerThread, load_token
 from sensorcal_jax.acquisition.store import export_csv, status_report
-from acquisition_raw import TOKEN, Raw
 
 
 def _events(db):
@@ -38,8 +39,9 @@ def _events(db):
 
 @pytest.fixture
 def server(tmp_path):
-    st_ = ServerThread(tmp_path / "events.db", TOKEN, port=0, hello_timeout=2.0, idle_timeout=3.0,
-                       snapshot_dir=tmp_path / "snaps")
+    st_ = ServerThread(
+        tmp_path / "events.db", TOKEN, port=0, hello_timeout=2.0, idle_timeout=3.0, snapshot_dir=tmp_path / "snaps"
+    )
     st_.start()
     yield st_
     st_.stop()
@@ -318,8 +320,13 @@ SERVER_CMD = [sys.executable, "-m", "sensorcal_jax.acquisition.server", "serve"]
 
 def _start_server_process(db, port):
     env = dict(os.environ, SENSORCAL_TOKEN=TOKEN)
-    p = subprocess.Popen(SERVER_CMD + ["--db", str(db), "--port", str(port)], env=env,
-                         stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    p = subprocess.Popen(
+        SERVER_CMD + ["--db", str(db), "--port", str(port)],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+    )
     line = p.stdout.readline()
     assert line.startswith("listening on 127.0.0.1:"), line
     return p, int(line.split()[2].rsplit(":", 1)[1])
@@ -329,8 +336,20 @@ def test_sigkill_mid_load_loses_no_acknowledged_event(tmp_path):
     db = tmp_path / "events.db"
     p, port = _start_server_process(db, 0)
     n_clients, n_ev = 8, 400
-    clients = [EventClient("127.0.0.1", port, f"s{i}", TOKEN, outbox=tmp_path / f"ob{i}.db", window=32,
-                           backoff_initial=0.05, backoff_max=0.3, record_latency=True) for i in range(n_clients)]
+    clients = [
+        EventClient(
+            "127.0.0.1",
+            port,
+            f"s{i}",
+            TOKEN,
+            outbox=tmp_path / f"ob{i}.db",
+            window=32,
+            backoff_initial=0.05,
+            backoff_max=0.3,
+            record_latency=True,
+        )
+        for i in range(n_clients)
+    ]
 
     def work(c):
         for _ in range(n_ev):
@@ -388,8 +407,9 @@ def test_resend_after_disconnect_is_exactly_the_unacknowledged(tmp_path):
 
     th = threading.Thread(target=peer, daemon=True)
     th.start()
-    c = EventClient("127.0.0.1", port, "cam", TOKEN, outbox=tmp_path / "ob.db", window=64,
-                    backoff_initial=0.05, backoff_max=0.2)
+    c = EventClient(
+        "127.0.0.1", port, "cam", TOKEN, outbox=tmp_path / "ob.db", window=64, backoff_initial=0.05, backoff_max=0.2
+    )
     for _ in range(10):
         c.submit("cam", time.time())
     th.join(10)
@@ -414,8 +434,9 @@ def test_cli_status_export_tail(server, tmp_path):
     c.submit("cam-y", base + 0.5)
     assert c.flush(10)
     db = str(server.server.db_path)
-    run = lambda *a: subprocess.run([sys.executable, "-m", "sensorcal_jax.acquisition.server", *a],
-                                    capture_output=True, text=True, timeout=60)
+    run = lambda *a: subprocess.run(
+        [sys.executable, "-m", "sensorcal_jax.acquisition.server", *a], capture_output=True, text=True, timeout=60
+    )
     out = run("status", "--db", db)
     assert out.returncode == 0, out.stderr
     assert "server: running" in out.stdout and "cam-x" in out.stdout and "connected" in out.stdout
@@ -448,13 +469,15 @@ def test_not_a_database(tmp_path):
 
 
 def test_acquisition_imports_no_jax():
-    code = ("import sys\n"
-            "import sensorcal_jax.acquisition.events_format, sensorcal_jax.acquisition.cmdline\n"
-            "import sensorcal_jax.acquisition.server, sensorcal_jax.acquisition.client\n"
-            "import sensorcal_jax.acquisition.serial\n"
-            "assert 'numpy' not in sys.modules, 'numpy imported'  # the standard library (and pyserial) only\n"
-            "import sensorcal_jax.acquisition.camera\n"
-            "bad = [m for m in sys.modules if m == 'jax' or m.startswith(('jax.', 'jaxlib'))]\n"
-            "assert not bad, bad\n")
+    code = (
+        "import sys\n"
+        "import sensorcal_jax.acquisition.events_format, sensorcal_jax.acquisition.cmdline\n"
+        "import sensorcal_jax.acquisition.server, sensorcal_jax.acquisition.client\n"
+        "import sensorcal_jax.acquisition.serial\n"
+        "assert 'numpy' not in sys.modules, 'numpy imported'  # the standard library (and pyserial) only\n"
+        "import sensorcal_jax.acquisition.camera\n"
+        "bad = [m for m in sys.modules if m == 'jax' or m.startswith(('jax.', 'jaxlib'))]\n"
+        "assert not bad, bad\n"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr

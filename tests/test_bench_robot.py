@@ -1,6 +1,7 @@
 """The Ch.7 sampler benchmark (experiments.bench_robot): its statistics, ratios, targets and table from hand-made
 results (default run), and the --quick bench end to end (slow: compiling the sampler, NUTS and the fresh-process
 localize_robot calls takes minutes on 2 cores)."""
+
 from __future__ import annotations
 
 import json
@@ -13,8 +14,8 @@ import numpy as np
 import pytest
 
 from experiments import bench_robot
-from experiments._config import json_default
 from experiments._bench_robot_samplers import CompileMeter, _rb_draws, sensor_stats
+from experiments._config import json_default
 
 
 def _ar1(rng, rho, shape):
@@ -65,28 +66,63 @@ def test_compile_meter_sees_a_compile():
 
 def _hand_made():
     """Results with known ratios: JAX 25x the NumPy proposals/s; ours 2x nuts_joint's ESS/s, 4x nuts_rb's."""
-    def sampler(min_ess, sample_s, total_s, mean):
-        return {"min_ess": min_ess, "min_ess_per_s": min_ess / sample_s, "sample_s": sample_s,
-                "sample_s_robust": sample_s, "min_ess_per_total_s": min_ess / total_s, "tune_s": 1.0,
-                "compile_s": 2.0, "draws_per_chain": 100, "max_split_rhat": 1.01, "mean": np.asarray(mean),
-                "sd": np.array([1.0, 2.0]), "mcse": np.array([0.1, 0.1])}
 
-    R = {"jax_kernel": {"proposals_per_s": 2.5e5, "proposals_per_s_robust": 2.5e5, "compile_s": 3.0, "sample_s": 1.0,
-                        "sweeps_per_chain": 400, "seconds_per_sweep": 0.0025},
-         "numpy_kernel": {"proposals_per_s": 1e4, "proposals_per_s_robust": 1.25e4, "sample_s": 4.0,
-                          "sweeps_per_chain": 10, "seconds_per_sweep": 0.4, "logdensity_s_one_chain": 0.01},
-         "ours": sampler(200.0, 1.0, 10.0, [0.0, 0.0]) | {"psrf_first_chunk": 1.03, "density_evals": 1e4,
-                                                         "min_ess_per_1000_evals": 20.0},
-         "nuts_joint": sampler(200.0, 2.0, 5.0, [0.3, 0.0]), "nuts_rb": sampler(100.0, 2.0, 10.0, [0.3, 0.2])}
+    def sampler(min_ess, sample_s, total_s, mean):
+        return {
+            "min_ess": min_ess,
+            "min_ess_per_s": min_ess / sample_s,
+            "sample_s": sample_s,
+            "sample_s_robust": sample_s,
+            "min_ess_per_total_s": min_ess / total_s,
+            "tune_s": 1.0,
+            "compile_s": 2.0,
+            "draws_per_chain": 100,
+            "max_split_rhat": 1.01,
+            "mean": np.asarray(mean),
+            "sd": np.array([1.0, 2.0]),
+            "mcse": np.array([0.1, 0.1]),
+        }
+
+    R = {
+        "jax_kernel": {
+            "proposals_per_s": 2.5e5,
+            "proposals_per_s_robust": 2.5e5,
+            "compile_s": 3.0,
+            "sample_s": 1.0,
+            "sweeps_per_chain": 400,
+            "seconds_per_sweep": 0.0025,
+        },
+        "numpy_kernel": {
+            "proposals_per_s": 1e4,
+            "proposals_per_s_robust": 1.25e4,
+            "sample_s": 4.0,
+            "sweeps_per_chain": 10,
+            "seconds_per_sweep": 0.4,
+            "logdensity_s_one_chain": 0.01,
+        },
+        "ours": sampler(200.0, 1.0, 10.0, [0.0, 0.0])
+        | {"psrf_first_chunk": 1.03, "density_evals": 1e4, "min_ess_per_1000_evals": 20.0},
+        "nuts_joint": sampler(200.0, 2.0, 5.0, [0.3, 0.0]),
+        "nuts_rb": sampler(100.0, 2.0, 10.0, [0.3, 0.2]),
+    }
     for nm in ("nuts_joint", "nuts_rb"):
         R[nm].update(gradient_evals=4e4, mean_leapfrog_per_step=100.0, min_ess_per_1000_evals=R[nm]["min_ess"] / 40)
-    call = lambda i, wall, comp: {"call": i, "wall_s": wall, "cpu_s": wall, "converged": True, "draws_per_restart": 250,
-                                  "psrf_trace": [1.03], "compile": {"backend_compile_s": comp, "trace_s": 1.0,
-                                                                    "lower_s": 0.5}}
-    psrf = {"no_cache": {"calls": [call(1, 130.0, 100.0), call(2, 59.0, 45.0)]},
-            "warm_cache": {"calls": [call(1, 12.0, 1.0)]}}
-    P = SimpleNamespace(seed=0, T=50, n=6, d=2, C=4, per_sweep=60,
-                        log=SimpleNamespace(n_sightings=51, kind="relative_pose"))
+    call = lambda i, wall, comp: {
+        "call": i,
+        "wall_s": wall,
+        "cpu_s": wall,
+        "converged": True,
+        "draws_per_restart": 250,
+        "psrf_trace": [1.03],
+        "compile": {"backend_compile_s": comp, "trace_s": 1.0, "lower_s": 0.5},
+    }
+    psrf = {
+        "no_cache": {"calls": [call(1, 130.0, 100.0), call(2, 59.0, 45.0)]},
+        "warm_cache": {"calls": [call(1, 12.0, 1.0)]},
+    }
+    P = SimpleNamespace(
+        seed=0, T=50, n=6, d=2, C=4, per_sweep=60, log=SimpleNamespace(n_sightings=51, kind="relative_pose")
+    )
     return P, R, psrf
 
 

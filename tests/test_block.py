@@ -1,4 +1,5 @@
 """The block (whole-position) preconditioned random walk and the host-loop warm-up of mcmc."""
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -52,8 +53,9 @@ def test_block_chain_samples_the_target():
     S = jnp.asarray(np.linalg.cholesky(np.linalg.inv(PREC)), jnp.float32)
     k = block.block_rw_kernel(logd, S, n_moves=5)
     st = init(jnp.zeros((2, 2, 64)), logd)
-    st, draws, _ = jax.jit(lambda key, s: runner.draw(k, key, s, 0.9, 400, 1, lambda i: i.accepted.sum(),
-                                                      lambda s: s.position))(jax.random.PRNGKey(3), st)
+    st, draws, _ = jax.jit(
+        lambda key, s: runner.draw(k, key, s, 0.9, 400, 1, lambda i: i.accepted.sum(), lambda s: s.position)
+    )(jax.random.PRNGKey(3), st)
     x = np.asarray(draws).reshape(400, 4, 64)[100:]
     cov = np.einsum("dic,djc->ij", x, x) / (x.shape[0] * x.shape[2])
     target = np.linalg.inv(PREC)
@@ -88,7 +90,7 @@ def _numpy_pcn(pos, center, L, beta, eps, log_u, lp_fn):
     for e, lu in zip(eps, log_u):
         for k in range(x.shape[1]):
             z = L.T @ (x[:, k] - c)
-            zn = np.sqrt(1 - beta ** 2) * z + beta * e[:, k]
+            zn = np.sqrt(1 - beta**2) * z + beta * e[:, k]
             new = c + np.linalg.solve(L.T, zn)
             log_a = lp_fn(new) - lp_fn(x[:, k]) + 0.5 * (zn @ zn - z @ z)
             if lu[k] < log_a:
@@ -98,13 +100,14 @@ def _numpy_pcn(pos, center, L, beta, eps, log_u, lp_fn):
 
 
 def _quartic(x):  # a non-Gaussian target on the flattened 4 coordinates
-    return -0.5 * x @ PREC @ x - 0.1 * np.sum(x ** 4)
+    return -0.5 * x @ PREC @ x - 0.1 * np.sum(x**4)
 
 
 def logd_quartic(pos):
     x = pos.reshape(4, -1)
-    return (-0.5 * jnp.einsum("ic,ij,jc->c", x, jnp.asarray(PREC, pos.dtype), x)
-            - 0.1 * jnp.sum(x ** 4, 0)).reshape(pos.shape[2:])
+    return (-0.5 * jnp.einsum("ic,ij,jc->c", x, jnp.asarray(PREC, pos.dtype), x) - 0.1 * jnp.sum(x**4, 0)).reshape(
+        pos.shape[2:]
+    )
 
 
 def test_pcn_step_matches_numpy_replay_and_is_exact_on_its_gaussian():
@@ -123,8 +126,9 @@ def test_pcn_step_matches_numpy_replay_and_is_exact_on_its_gaussian():
         # on the target that *is* its reference Gaussian every proposal is accepted, at any beta
         Lp = np.linalg.cholesky(PREC)
         st = init(pos, logd)
-        out, info = block.block_pcn_step(logd, np.zeros((2, 2)), jnp.asarray(np.linalg.inv(Lp).T),
-                                         jnp.asarray(Lp.T), st, 1.0, noise)
+        out, info = block.block_pcn_step(
+            logd, np.zeros((2, 2)), jnp.asarray(np.linalg.inv(Lp).T), jnp.asarray(Lp.T), st, 1.0, noise
+        )
         assert int(np.asarray(info.accepted).sum()) == 75
     with pytest.raises(ValueError, match="whiten must have shape"):
         block.block_pcn_step(logd, np.zeros((2, 2)), jnp.eye(4), jnp.eye(3), st, 1.0, noise)
@@ -137,14 +141,20 @@ def test_pcn_chain_samples_a_non_gaussian_target():
     Lq = np.linalg.cholesky(PREC + 0.5 * np.eye(4))
     z = rng.standard_normal((400_000, 4))
     x = np.linalg.solve(Lq.T, z.T).T
-    lw = -0.5 * np.einsum("ni,ij,nj->n", x, PREC, x) - 0.1 * (x ** 4).sum(1) + 0.5 * (z ** 2).sum(1)
+    lw = -0.5 * np.einsum("ni,ij,nj->n", x, PREC, x) - 0.1 * (x**4).sum(1) + 0.5 * (z**2).sum(1)
     w = np.exp(lw - lw.max())
-    ref = (w[:, None] * x ** 2).sum(0) / w.sum()
-    k = block.block_pcn_kernel(logd_quartic, np.zeros((2, 2)), jnp.asarray(np.linalg.inv(Lq).T, jnp.float32),
-                               jnp.asarray(Lq.T, jnp.float32), n_moves=3)
+    ref = (w[:, None] * x**2).sum(0) / w.sum()
+    k = block.block_pcn_kernel(
+        logd_quartic,
+        np.zeros((2, 2)),
+        jnp.asarray(np.linalg.inv(Lq).T, jnp.float32),
+        jnp.asarray(Lq.T, jnp.float32),
+        n_moves=3,
+    )
     st = init(jnp.zeros((2, 2, 64)), logd_quartic)
-    st, draws, _ = jax.jit(lambda key, s: runner.draw(k, key, s, 0.7, 400, 1, lambda i: i.accepted.sum(),
-                                                      lambda s: s.position))(jax.random.PRNGKey(3), st)
+    st, draws, _ = jax.jit(
+        lambda key, s: runner.draw(k, key, s, 0.7, 400, 1, lambda i: i.accepted.sum(), lambda s: s.position)
+    )(jax.random.PRNGKey(3), st)
     d = np.asarray(draws).reshape(400, 4, 64)[50:] ** 2
     per_chain = d.mean(0)  # (4, 64)
     se = per_chain.std(1) / np.sqrt(64)

@@ -6,6 +6,7 @@ var * sqrt(2 / (C - 1)) (stated per test); each test asserts |z| < 4.5, which a 
 passes ~always, while the typical bug (a class holding two neighbours, a dropped padding update
 applied, a wrong running density) moves the moments by tens of sigmas.
 """
+
 from __future__ import annotations
 
 import functools
@@ -21,16 +22,23 @@ from sensorcal_jax.io.ranges import validate_range_data
 from sensorcal_jax.localization.proposals import ring_proposal
 from sensorcal_jax.localization.pslp import PSLPSettings, prepare_problem
 from sensorcal_jax.localization.reference import NumpyRangeKernel
-from sensorcal_jax.mcmc.coloured import (build_coloured_sweep, check_colouring, colour_classes, coloured,
-                                         coloured_randomness, interaction_graph, pad_classes)
+from sensorcal_jax.mcmc.coloured import (
+    build_coloured_sweep,
+    check_colouring,
+    colour_classes,
+    coloured,
+    coloured_randomness,
+    interaction_graph,
+    pad_classes,
+)
 from sensorcal_jax.mcmc.single_site import SingleSiteState, build_sweep, gaussian_site_proposal, init
 from sensorcal_jax.models.range import MeasurementModel, data_terms, local_delta, logdensity
 from sensorcal_jax.sim import simulate_range_network
 
-
 # ---------------------------------------------------------------------------
 # (b) colourings
 # ---------------------------------------------------------------------------
+
 
 @pytest.mark.parametrize("seed", range(6))
 def test_colouring_is_proper_on_random_graphs(seed):
@@ -78,7 +86,7 @@ MODEL = MeasurementModel("gaussian_sqrt")
 C = 3
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _sparse_problem(seed):
     sim = simulate_range_network(seed, n_sensors=40, n_beacons=4, sensing_range=35.0, directional=True)
     prob = validate_range_data(sim)
@@ -120,15 +128,25 @@ def test_coloured_sweep_matches_a_numpy_site_by_site_replay(ring, order):
     prop = ring_proposal(data, None, p, p, p, MODEL) if ring else gaussian_site_proposal
     terms = data_terms(data)
     assert terms[0]  # censored readings (r = 0) present: their terms are in the replay too
-    sweep = jax.jit(build_coloured_sweep(lambda x, i, new: local_delta(MODEL, data, x, i, new, None, terms),
-                                         order, proposal=prop))
+    sweep = jax.jit(
+        build_coloured_sweep(lambda x, i, new: local_delta(MODEL, data, x, i, new, None, terms), order, proposal=prop)
+    )
     rng = np.random.default_rng(0)
     x0 = np.repeat(pp.truth[:, :, None], C, axis=2)
     x0[free] += rng.normal(0, 6.0 if ring else 1.0, (free.size, 2, C))
     x0 = np.clip(x0, np.asarray(data.lower)[..., None], np.asarray(data.upper)[..., None]).astype(np.float32)
     scales = rng.uniform(0.5, 3.0, n).astype(np.float32)
-    kernel = NumpyRangeKernel(MODEL, prob.ranges, np.asarray(data.lower), np.asarray(data.upper), directional=True,
-                              p_rotate=p, p_reflect=p, p_trilat=p, coord_mask=np.asarray(data.coord_mask))
+    kernel = NumpyRangeKernel(
+        MODEL,
+        prob.ranges,
+        np.asarray(data.lower),
+        np.asarray(data.upper),
+        directional=True,
+        p_rotate=p,
+        p_reflect=p,
+        p_trilat=p,
+        coord_mask=np.asarray(data.coord_mask),
+    )
     state = SingleSiteState(jnp.asarray(x0), logdensity(MODEL, data, jnp.asarray(x0), None, terms))
     xs = [x0[:, :, c].astype(np.float64) for c in range(C)]
     total_acc = 0
@@ -140,15 +158,19 @@ def test_coloured_sweep_matches_a_numpy_site_by_site_replay(ring, order):
             np.testing.assert_array_equal(np.asarray(info.accepted.sum(0))[:, c], acc, err_msg=f"sweep {t} chain {c}")
             np.testing.assert_allclose(np.asarray(state.position[:, :, c]), xs[c], atol=2e-4, rtol=0)
             total_acc += acc.sum()
-        assert np.all(np.asarray(info.proposed.sum(0))[free] == 1) and np.all(np.asarray(info.proposed)[:, pp.fixed] == 0)
+        assert np.all(np.asarray(info.proposed.sum(0))[free] == 1) and np.all(
+            np.asarray(info.proposed)[:, pp.fixed] == 0
+        )
     assert 0 < total_acc < 4 * C * len(free)
-    np.testing.assert_allclose(np.asarray(state.logdensity),
-                               np.asarray(logdensity(MODEL, data, state.position, None, terms)), rtol=1e-5)
+    np.testing.assert_allclose(
+        np.asarray(state.logdensity), np.asarray(logdensity(MODEL, data, state.position, None, terms)), rtol=1e-5
+    )
 
 
 # ---------------------------------------------------------------------------
 # (c) the exact target: a Gaussian Markov random field on a ring, and the sequential sweep
 # ---------------------------------------------------------------------------
+
 
 def _ring_mrf(n_sites=6, d=2, seed=0, coupling=0.9):
     """Precision of a ring MRF on sites (site_dim d): strong neighbour coupling, exact covariance."""
@@ -159,8 +181,8 @@ def _ring_mrf(n_sites=6, d=2, seed=0, coupling=0.9):
             prec[i * d + a, i * d + a] = 2.5 + rng.uniform(0, 1)
         j = (i + 1) % n_sites
         coup = rng.uniform(-coupling, coupling, (d, d))
-        prec[i * d:(i + 1) * d, j * d:(j + 1) * d] = coup
-        prec[j * d:(j + 1) * d, i * d:(i + 1) * d] = coup.T
+        prec[i * d : (i + 1) * d, j * d : (j + 1) * d] = coup
+        prec[j * d : (j + 1) * d, i * d : (i + 1) * d] = coup.T
     assert np.all(np.linalg.eigvalsh(prec) > 0)
     mu = rng.normal(size=(n_sites, d)) * 3
     return mu, prec
@@ -246,8 +268,14 @@ def test_a_class_holding_two_neighbours_is_detected_by_the_exact_target():
     var_d = cov[0, 0] + cov[1, 1] - 2 * cov[0, 1]
     z = {}
     for name, classes in (("one class", [[0, 1]]), ("two classes", [[0], [1]])):
-        st = _run(sweep, jax.random.key(2), init(x0, logp), jnp.full((2, 1), 0.3, jnp.float32),
-                  jnp.asarray(classes, jnp.int32), 300)
+        st = _run(
+            sweep,
+            jax.random.key(2),
+            init(x0, logp),
+            jnp.full((2, 1), 0.3, jnp.float32),
+            jnp.asarray(classes, jnp.int32),
+            300,
+        )
         x = np.asarray(st.position)[:, 0, :].astype(np.float64)
         dd = x[0] - x[1]
         z[name] = (dd.var(ddof=1) - var_d) / (var_d * math.sqrt(2 / (Cn - 1)))
@@ -262,17 +290,32 @@ def test_pslp_coloured_sweep_and_patch_moves_end_to_end():
     from sensorcal_jax.localization import localize_batch
 
     sim = simulate_range_network(4, n_sensors=24, n_beacons=4, sensing_range=45.0)
-    st = PSLPSettings(n_particles=4, sensors_per_iteration=8, sweeps_per_stage=60, final_sweeps=60, n_draws=4,
-                      thin=2, sweep="coloured", patch_moves=0.1)
+    st = PSLPSettings(
+        n_particles=4,
+        sensors_per_iteration=8,
+        sweeps_per_stage=60,
+        final_sweeps=60,
+        n_draws=4,
+        thin=2,
+        sweep="coloured",
+        patch_moves=0.1,
+    )
     post = localize_batch([sim], settings=st, seed=1, progress=False)[0]
-    oracle = localize_batch([sim], settings=PSLPSettings(n_particles=4, final_sweeps=10, n_draws=2, thin=1,
-                                                         start="truth", tune_windows=1), seed=1, progress=False)[0]
+    oracle = localize_batch(
+        [sim],
+        settings=PSLPSettings(n_particles=4, final_sweeps=10, n_draws=2, thin=1, start="truth", tune_windows=1),
+        seed=1,
+        progress=False,
+    )[0]
     assert len(oracle.stage_history) == 1  # the truth start runs the final stage only
     free = ~post.fixed
     err = np.linalg.norm(post.samples.mean((0, 1))[free] - post.truth[free], axis=1)
     assert np.median(err) < 5.0, err  # area 100, sqrt-distance noise: a localized network
-    np.testing.assert_allclose(post.samples[..., post.fixed, :], np.broadcast_to(
-        post.truth[post.fixed], post.samples[..., post.fixed, :].shape), atol=1e-4)
+    np.testing.assert_allclose(
+        post.samples[..., post.fixed, :],
+        np.broadcast_to(post.truth[post.fixed], post.samples[..., post.fixed, :].shape),
+        atol=1e-4,
+    )
     assert len(post.stage_history) > 2  # stages ran (the classes serve every active set)
     with pytest.raises(ValueError, match="sweep must be one of"):
         PSLPSettings(sweep="parallel")

@@ -169,9 +169,7 @@ def test_split_rhat_matches_arviz_with_ties():
     rng = np.random.default_rng(13)
     x = rng.integers(0, 5, size=(4, 200, 3)).astype(float)
     x[3] += rng.integers(0, 2, size=(200, 3))
-    np.testing.assert_allclose(
-        diag.split_rhat(x), arviz_call(az.rhat, x, method="rank"), rtol=RTOL_EXACT
-    )
+    np.testing.assert_allclose(diag.split_rhat(x), arviz_call(az.rhat, x, method="rank"), rtol=RTOL_EXACT)
 
 
 def test_split_rhat_matches_blackjax(blackjax_diag):
@@ -188,8 +186,7 @@ def test_split_rhat_matches_blackjax(blackjax_diag):
         # odd number of draws: blackjax drops the last draw, arviz/ours the middle one
         ref_odd = np.asarray(rhat_jit(jax.numpy.asarray(x)))
     np.testing.assert_allclose(diag.split_rhat(x[:, :-1]), ref_odd, rtol=RTOL_EXACT)
-    np.testing.assert_allclose(diag.split_rhat(x), arviz_call(az.rhat, x, method="rank"),
-                               rtol=RTOL_EXACT)
+    np.testing.assert_allclose(diag.split_rhat(x), arviz_call(az.rhat, x, method="rank"), rtol=RTOL_EXACT)
 
 
 # ---------------------------------------------------------------------------
@@ -213,17 +210,13 @@ def test_ess_matches_arviz(method, n_chain, n_draw, event_shape, phi):
 def test_ess_matches_arviz_mixed_autocorrelations(method, seed):
     x = mixed_ar1(seed, n_chain=4, n_draw=300, event_shape=(4, 3))
     x[..., 0, 0] *= 1e-3  # scale must not matter
-    np.testing.assert_allclose(
-        diag.ess(x, method=method), arviz_call(az.ess, x, method=method), rtol=RTOL_EXACT
-    )
+    np.testing.assert_allclose(diag.ess(x, method=method), arviz_call(az.ess, x, method=method), rtol=RTOL_EXACT)
 
 
 @pytest.mark.parametrize("method", ["bulk", "mean"])
 def test_ess_single_chain_matches_arviz(method):
     x = ar1(np.random.default_rng(15), 1, 400, 0.7, (2,))
-    np.testing.assert_allclose(
-        diag.ess(x, method=method), arviz_call(az.ess, x, method=method), rtol=RTOL_EXACT
-    )
+    np.testing.assert_allclose(diag.ess(x, method=method), arviz_call(az.ess, x, method=method), rtol=RTOL_EXACT)
 
 
 def test_ess_matches_blackjax(blackjax_diag):
@@ -265,9 +258,7 @@ def test_mcse_mean_matches_arviz(n_chain, n_draw, event_shape, phi):
     ours = diag.mcse_mean(x)
     np.testing.assert_allclose(ours, arviz_call(az.mcse, x, method="mean"), rtol=RTOL_EXACT)
     pooled = x.reshape(n_chain * n_draw, *event_shape)
-    np.testing.assert_allclose(
-        ours, pooled.std(axis=0, ddof=1) / np.sqrt(diag.ess(x, method="mean")), rtol=1e-12
-    )
+    np.testing.assert_allclose(ours, pooled.std(axis=0, ddof=1) / np.sqrt(diag.ess(x, method="mean")), rtol=1e-12)
 
 
 def test_constant_component():

@@ -2,6 +2,7 @@
 
 One short sampler setting (FAST) and one padded shape (4 sensors, 12 steps) serve every MCMC test here, so the
 file compiles the correction's program once (about 40 s from an empty compile cache on 2 shared cores)."""
+
 from __future__ import annotations
 
 import json
@@ -20,10 +21,18 @@ from sensorcal_jax.localization.robot import RobotSettings, model_of
 from sensorcal_jax.models import robot as rm
 from sensorcal_jax.sim.robot import simulate_robot
 
-FAST = RobotSettings(n_restarts=2, tune_windows=0, window_sweeps=2, burn_in=10, chunk_draws=4, max_draws=4,
-                     init_spread=0.0)
-FAST_CFG = {"n_restarts": 2, "tune_windows": 0, "window_sweeps": 2, "burn_in": 10, "chunk_draws": 4, "max_draws": 4,
-            "init_spread": 0.0}
+FAST = RobotSettings(
+    n_restarts=2, tune_windows=0, window_sweeps=2, burn_in=10, chunk_draws=4, max_draws=4, init_spread=0.0
+)
+FAST_CFG = {
+    "n_restarts": 2,
+    "tune_windows": 0,
+    "window_sweeps": 2,
+    "burn_in": 10,
+    "chunk_draws": 4,
+    "max_draws": 4,
+    "init_spread": 0.0,
+}
 
 
 def _log(seed=0, n=4, T=12, kind="relative_pose"):
@@ -38,9 +47,15 @@ def test_every_k_beyond_the_log_is_the_plain_ekf_exactly(kind):
     r = corrected_ekf(log, 16)
     plain = ekf_localize(log)
     assert r.n_corrections == 0 and r.correction_steps == () and r.corrections == ()
-    for a, b in ((r.sensor_mean, plain.sensor_mean), (r.sensor_cov, plain.sensor_cov),
-                 (r.state.mean, plain.state.mean), (r.state.cov, plain.state.cov), (r.pose_mean, plain.pose_mean),
-                 (r.sensor_mean_history, plain.sensor_mean_history), (r.error_trace, r.ekf_error_trace)):
+    for a, b in (
+        (r.sensor_mean, plain.sensor_mean),
+        (r.sensor_cov, plain.sensor_cov),
+        (r.state.mean, plain.state.mean),
+        (r.state.cov, plain.state.cov),
+        (r.pose_mean, plain.pose_mean),
+        (r.sensor_mean_history, plain.sensor_mean_history),
+        (r.error_trace, r.ekf_error_trace),
+    ):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     assert r.final_error == r.ekf_final_error and r.mcmc_runtime_s == 0.0
 
@@ -108,13 +123,17 @@ def test_a_correction_replaces_the_mean_by_the_final_sample():
     np.testing.assert_allclose(block[:, :2], np.asarray(cond[0]), atol=2e-4)
     assert np.max(np.abs(np.asarray(rm.wrap(block[:, 2] - np.asarray(cond[2]))))) < 1e-4
     np.testing.assert_allclose(r.sensor_mean, block[:, :2], atol=1e-6)
-    np.testing.assert_allclose(r.error_trace[T], np.mean(np.linalg.norm(block[:, :2] - log.truth_sensors, axis=1)),
-                               atol=1e-6)
+    np.testing.assert_allclose(
+        r.error_trace[T], np.mean(np.linalg.norm(block[:, :2] - log.truth_sensors, axis=1)), atol=1e-6
+    )
     # the record's prefix log densities differ as the unpadded log density of the start and final paths do
     lp = lambda poses: float(rm.rb_logdensity(rm.increments_from_poses(jnp.asarray(poses, jnp.float32), 2), model))
     start_path = r.ekf.pose_mean
-    np.testing.assert_allclose(rec["logdensity_final"] - rec["logdensity_start"], lp(r.path) - lp(start_path),
-                               atol=0.05 + 1e-5 * abs(lp(start_path)))
+    np.testing.assert_allclose(
+        rec["logdensity_final"] - rec["logdensity_start"],
+        lp(r.path) - lp(start_path),
+        atol=0.05 + 1e-5 * abs(lp(start_path)),
+    )
     assert rec["chain"] in (0, 1) and 0 <= rec["burn_in_sweeps"] <= FAST.burn_in and 0 < rec["acceptance"] < 1
 
 
@@ -123,19 +142,30 @@ def test_sensor_error_trace_matches_a_loop():
     plain = ekf_localize(log)
     got = sensor_error_trace(log, plain.sensor_mean_history, plain.seen_history)
     for t in range(log.n_steps + 1):
-        errs = [math.dist(plain.sensor_mean_history[t, i], log.truth_sensors[i])
-                for i in range(log.n_sensors) if plain.seen_history[t, i]]
+        errs = [
+            math.dist(plain.sensor_mean_history[t, i], log.truth_sensors[i])
+            for i in range(log.n_sensors)
+            if plain.seen_history[t, i]
+        ]
         assert got[t] == pytest.approx(sum(errs) / len(errs), rel=1e-12)
     assert sensor_error_trace(replace(log, truth_frame="other"), plain.sensor_mean_history, plain.seen_history) is None
 
 
-@pytest.mark.parametrize("kwargs, field", [
-    ({"every_k": 0}, "every_k"), ({"every_k": -3}, "every_k"), ({"every_k": 2.5}, "every_k"),
-    ({"every_k": True}, "every_k"), ({"settings": "fast"}, "settings"),
-    ({"settings": RobotSettings(rao_blackwell=False)}, "settings.rao_blackwell"),
-    ({"settings": RobotSettings(blocking=False)}, "settings.blocking"), ({"seed": -1}, "seed"),
-    ({"seed": 1.5}, "seed"), ({"noise": "moderate"}, "noise"),
-])
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [
+        ({"every_k": 0}, "every_k"),
+        ({"every_k": -3}, "every_k"),
+        ({"every_k": 2.5}, "every_k"),
+        ({"every_k": True}, "every_k"),
+        ({"settings": "fast"}, "settings"),
+        ({"settings": RobotSettings(rao_blackwell=False)}, "settings.rao_blackwell"),
+        ({"settings": RobotSettings(blocking=False)}, "settings.blocking"),
+        ({"seed": -1}, "seed"),
+        ({"seed": 1.5}, "seed"),
+        ({"noise": "moderate"}, "noise"),
+    ],
+)
 def test_bad_arguments_name_the_field(kwargs, field):
     args = {"every_k": 5, **kwargs}
     with pytest.raises(ValueError, match=field):
@@ -161,8 +191,13 @@ def _write(path, cfg):
 def test_driver_end_to_end(tmp_path):
     from experiments import robot_hybrid
 
-    cfg = {"trials": 2, "seed": 0, "every_k": 5, "data": {"simulate": {"n_sensors": 4, "n_steps": 12}},
-           "algorithm": FAST_CFG}
+    cfg = {
+        "trials": 2,
+        "seed": 0,
+        "every_k": 5,
+        "data": {"simulate": {"n_sensors": 4, "n_steps": 12}},
+        "algorithm": FAST_CFG,
+    }
     out = tmp_path / "out"
     assert robot_hybrid.main([_write(tmp_path / "tiny.yaml", cfg), "--out", str(out), "--quiet"]) == 0
     s = json.loads((out / "summary.json").read_text())
@@ -187,11 +222,17 @@ def test_driver_end_to_end(tmp_path):
         assert s["slope"][key] == pytest.approx(want, rel=1e-9, abs=1e-12)
 
 
-@pytest.mark.parametrize("patch, field", [({"every_k": 0}, "every_k"),
-                                          ({"algorithm": {"rao_blackwell": False}}, "settings.rao_blackwell"),
-                                          ({"algorithm": {"n_restarts": 1}}, "settings.n_restarts"),
-                                          ({"slope_from": 99}, "slope_from"), ({"bogus": 1}, "bogus"),
-                                          ({"targets": {"slope_below_ekf": "yes"}}, "targets.slope_below_ekf")])
+@pytest.mark.parametrize(
+    "patch, field",
+    [
+        ({"every_k": 0}, "every_k"),
+        ({"algorithm": {"rao_blackwell": False}}, "settings.rao_blackwell"),
+        ({"algorithm": {"n_restarts": 1}}, "settings.n_restarts"),
+        ({"slope_from": 99}, "slope_from"),
+        ({"bogus": 1}, "bogus"),
+        ({"targets": {"slope_below_ekf": "yes"}}, "targets.slope_below_ekf"),
+    ],
+)
 def test_driver_config_errors_are_one_line(tmp_path, capsys, patch, field):
     from experiments import robot_hybrid
 
@@ -224,10 +265,19 @@ def test_driver_checks_on_synthetic_traces():
     steps = np.arange(21.0)
     ekf = np.stack([0.1 + 0.02 * steps + 0.01 * i for i in range(3)])  # grows 0.02 m/step
     cor = np.stack([0.1 + 0.005 * steps + 0.02 * i for i in range(3)])  # grows 0.005 m/step
-    rows = [{"final_error_ekf": e[-1], "final_error_corrected": c[-1], "last_k_mean_error_ekf": e[-5:].mean(),
-             "last_k_mean_error_corrected": c[-5:].mean(), "slope_ekf": robot_hybrid.slope(steps[5:], e[5:]),
-             "slope_corrected": robot_hybrid.slope(steps[5:], c[5:]), "mcmc_runtime_s": 1.0, "burn_in_at_max": 0}
-            for e, c in zip(ekf, cor)]
+    rows = [
+        {
+            "final_error_ekf": e[-1],
+            "final_error_corrected": c[-1],
+            "last_k_mean_error_ekf": e[-5:].mean(),
+            "last_k_mean_error_corrected": c[-5:].mean(),
+            "slope_ekf": robot_hybrid.slope(steps[5:], e[5:]),
+            "slope_corrected": robot_hybrid.slope(steps[5:], c[5:]),
+            "mcmc_runtime_s": 1.0,
+            "burn_in_at_max": 0,
+        }
+        for e, c in zip(ekf, cor)
+    ]
     s = robot_hybrid._summarise(cfg, rows, ekf, cor, 3.0)
     assert s["slope"]["ekf"] == pytest.approx(0.02) and s["slope"]["corrected"] == pytest.approx(0.005)
     assert s["slope"]["per_trial_difference"]["mean"] == pytest.approx(-0.015)

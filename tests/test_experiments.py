@@ -1,4 +1,5 @@
 """The experiment runner end to end: real config files, real output files on disk."""
+
 import json
 import subprocess
 import sys
@@ -18,8 +19,14 @@ TINY = {
     "seed": 2,
     "trials": 2,
     "data": {"n_sensors": 6, "n_beacons": 4},
-    "algorithm": {"n_particles": 6, "sensors_per_iteration": 3, "sweeps_per_stage": 60, "final_sweeps": 30,
-                  "n_draws": 4, "thin": 2},
+    "algorithm": {
+        "n_particles": 6,
+        "sensors_per_iteration": 3,
+        "sweeps_per_stage": 60,
+        "final_sweeps": 30,
+        "n_draws": 4,
+        "thin": 2,
+    },
     "targets": {"mean_error_max": 50.0},
 }
 
@@ -37,8 +44,19 @@ def test_runner_writes_every_output(tmp_path):
     for f in ("config.resolved.yaml", "summary.json", "posterior.nc", "fig6_1.png", "posterior.png", "fig6_3.png"):
         assert (out / f).exists(), f
     s = json.loads((out / "summary.json").read_text())
-    for k in ("n_nodes", "n_particles", "n_proposals", "runtime_s", "posterior_mean", "posterior_cov",
-              "mean_error", "worst_error", "rmse", "crlb_rmse", "coverage_90"):
+    for k in (
+        "n_nodes",
+        "n_particles",
+        "n_proposals",
+        "runtime_s",
+        "posterior_mean",
+        "posterior_cov",
+        "mean_error",
+        "worst_error",
+        "rmse",
+        "crlb_rmse",
+        "coverage_90",
+    ):
         assert k in s, k
     assert np.array(s["posterior_mean"]).shape == (10, 2)
     assert np.array(s["posterior_cov"]).shape == (10, 2, 2)
@@ -60,21 +78,24 @@ def test_runner_reads_a_data_file(tmp_path):
     assert s["n_nodes"] == 10 and "mean_error" in s  # the file carried the truth
 
 
-@pytest.mark.parametrize("cfg, msg", [
-    ({"algoritm": {}}, "unknown key 'algoritm'"),
-    ({"algorithm": {"n_particle": 3}}, "unknown key 'algorithm.n_particle'"),
-    ({"algorithm": {"name": "gibbs"}}, "algorithm"),
-    ({"measurement": {"kind": "laplace"}}, "measurement"),
-    ({"data": {"file": "x.npz", "n_sensors": 5}}, "data.file given together"),
-    ({"data": {"file": "missing.npz"}}, "does not exist"),
-    ({"trials": 0}, "trials"),
-    ({"output": {"ideal": "yes"}}, "output.ideal"),
-    ({"algorithm": {"p_trilat": 1.5}}, "p_trilat"),
-    ({"algorithm": {"p_rotate": 0.5, "p_reflect": 0.3, "p_trilat": 0.3}}, "p_trilat must be < 1"),
-    ({"targets": {"worst_lt5_ideal_sd": -1}}, "targets.worst_lt5_ideal_sd must be a number >= 0"),
-    ({"targets": {"worst_lt5_ideal_sd": True}}, "targets.worst_lt5_ideal_sd must be a number >= 0"),
-    ({"targets": {"worst_lt5_ideal_sd": 2}, "output": {"ideal": False}}, "needs output.ideal: true"),
-])
+@pytest.mark.parametrize(
+    "cfg, msg",
+    [
+        ({"algoritm": {}}, "unknown key 'algoritm'"),
+        ({"algorithm": {"n_particle": 3}}, "unknown key 'algorithm.n_particle'"),
+        ({"algorithm": {"name": "gibbs"}}, "algorithm"),
+        ({"measurement": {"kind": "laplace"}}, "measurement"),
+        ({"data": {"file": "x.npz", "n_sensors": 5}}, "data.file given together"),
+        ({"data": {"file": "missing.npz"}}, "does not exist"),
+        ({"trials": 0}, "trials"),
+        ({"output": {"ideal": "yes"}}, "output.ideal"),
+        ({"algorithm": {"p_trilat": 1.5}}, "p_trilat"),
+        ({"algorithm": {"p_rotate": 0.5, "p_reflect": 0.3, "p_trilat": 0.3}}, "p_trilat must be < 1"),
+        ({"targets": {"worst_lt5_ideal_sd": -1}}, "targets.worst_lt5_ideal_sd must be a number >= 0"),
+        ({"targets": {"worst_lt5_ideal_sd": True}}, "targets.worst_lt5_ideal_sd must be a number >= 0"),
+        ({"targets": {"worst_lt5_ideal_sd": 2}, "output": {"ideal": False}}, "needs output.ideal: true"),
+    ],
+)
 def test_runner_rejects_bad_configs(tmp_path, capsys, cfg, msg):
     rc = pslp.main([_write(tmp_path, cfg), "--out", str(tmp_path / "o"), "--quiet"])
     assert rc == 2

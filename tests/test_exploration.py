@@ -1,4 +1,5 @@
 """Ch.5 topological mapping: worlds, delta, embedded isomorphism, strategies, hypothesis expansion, search."""
+
 import json
 
 import networkx as nx
@@ -8,9 +9,30 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sensorcal_jax.exploration import (
-    BFET, BFT, LBE, EmbeddedGraph, WorldMatcher, beam_search, build_model, canonical_form, dart_digraph,
-    doubling_search, dst_search, evaluate, explore, infer_map, is_isomorphic, load_world, make_strategy,
-    mcnemar_worse_p, random_world, replays, rooted_code, run_search, save_world, unbounded_search,
+    BFET,
+    BFT,
+    LBE,
+    EmbeddedGraph,
+    WorldMatcher,
+    beam_search,
+    build_model,
+    canonical_form,
+    dart_digraph,
+    doubling_search,
+    dst_search,
+    evaluate,
+    explore,
+    infer_map,
+    is_isomorphic,
+    load_world,
+    make_strategy,
+    mcnemar_worse_p,
+    random_world,
+    replays,
+    rooted_code,
+    run_search,
+    save_world,
+    unbounded_search,
 )
 from sensorcal_jax.exploration.hypotheses import expand, initial_model
 from sensorcal_jax.sim.planar_graphs import delaunay_edges, random_planar_graph
@@ -50,8 +72,10 @@ def test_random_planar_graph_rejects_bad_arguments():
 
 
 # ---- worlds -----------------------------------------------------------------------------------------------
-SQUARE = {"nodes": {"a": [0, 0], "b": [1, 0], "c": [1, 1], "d": [0, 1]}, "edges": [["a", "b"], ["b", "c"], ["c", "d"],
-                                                                                   ["d", "a"], ["a", "c"]]}
+SQUARE = {
+    "nodes": {"a": [0, 0], "b": [1, 0], "c": [1, 1], "d": [0, 1]},
+    "edges": [["a", "b"], ["b", "c"], ["c", "d"], ["d", "a"], ["a", "c"]],
+}
 
 
 def test_rotation_from_coordinates_is_counter_clockwise():
@@ -60,17 +84,20 @@ def test_rotation_from_coordinates_is_counter_clockwise():
     assert w.delta(0, 0, 1) == (2, 0) and w.delta(0, 0, -1) == (4, 0) and w.delta(0, 2, 3) == (2, 0)
 
 
-@pytest.mark.parametrize("d, msg", [
-    ({"nodes": {"a": [0, 0], "b": [1, 0], "c": [5, 5]}, "edges": [["a", "b"]]}, "not connected"),
-    ({"nodes": {"a": [0, 0], "b": [1, 0]}, "edges": [["a", "b"], ["b", "a"]]}, "not simple"),
-    ({"nodes": {"a": [0, 0], "b": [1, 0]}, "edges": [["a", "a"], ["a", "b"]]}, "not simple"),
-    ({"nodes": {"a": [0, 0], "b": [1, 0], "c": [2, 0]}, "edges": [["a", "b"], ["a", "c"]]}, "same direction"),
-    ({"nodes": {"a": [0, 0], "b": [0, 0]}, "edges": [["a", "b"]]}, "same position"),
-    ({"nodes": {"a": [0, 0], "b": [1, 0]}, "edges": [["a", "z"]]}, "unknown node"),
-    ({"nodes": {"a": [0, "x"], "b": [1, 0]}, "edges": [["a", "b"]]}, r"nodes\['a'\]"),
-    ({"nodes": {"a": [0, 0], "b": [1, 0]}, "edges": [["a", "b"]], "rot": 1}, "unknown key"),
-    ({"nodes": {"a": [0, 0]}}, "missing key 'edges'"),
-])
+@pytest.mark.parametrize(
+    "d, msg",
+    [
+        ({"nodes": {"a": [0, 0], "b": [1, 0], "c": [5, 5]}, "edges": [["a", "b"]]}, "not connected"),
+        ({"nodes": {"a": [0, 0], "b": [1, 0]}, "edges": [["a", "b"], ["b", "a"]]}, "not simple"),
+        ({"nodes": {"a": [0, 0], "b": [1, 0]}, "edges": [["a", "a"], ["a", "b"]]}, "not simple"),
+        ({"nodes": {"a": [0, 0], "b": [1, 0], "c": [2, 0]}, "edges": [["a", "b"], ["a", "c"]]}, "same direction"),
+        ({"nodes": {"a": [0, 0], "b": [0, 0]}, "edges": [["a", "b"]]}, "same position"),
+        ({"nodes": {"a": [0, 0], "b": [1, 0]}, "edges": [["a", "z"]]}, "unknown node"),
+        ({"nodes": {"a": [0, "x"], "b": [1, 0]}, "edges": [["a", "b"]]}, r"nodes\['a'\]"),
+        ({"nodes": {"a": [0, 0], "b": [1, 0]}, "edges": [["a", "b"]], "rot": 1}, "unknown key"),
+        ({"nodes": {"a": [0, 0]}}, "missing key 'edges'"),
+    ],
+)
 def test_bad_worlds_are_refused(tmp_path, d, msg):
     p = tmp_path / "w.json"
     p.write_text(json.dumps(d))
@@ -236,8 +263,11 @@ def test_strategies_reach_edge_coverage(name):
 # ---- hypotheses and search ---------------------------------------------------------------------------------
 def _lift_world(w, rng):
     cross = {e: bool(rng.integers(2)) for e in w.edges()}
-    rot = [tuple(u + w.n * (layer ^ cross[(min(u, v), max(u, v))]) for u in w.rotation[v])
-           for layer in (0, 1) for v in range(w.n)]
+    rot = [
+        tuple(u + w.n * (layer ^ cross[(min(u, v), max(u, v))]) for u in w.rotation[v])
+        for layer in (0, 1)
+        for v in range(w.n)
+    ]
     # keep the component of vertex 0 (the lift may be disconnected)
     g = nx.Graph([(v, u) for v, r in enumerate(rot) for u in r])
     comp = sorted(nx.node_connected_component(g, 0))
@@ -249,8 +279,10 @@ def _same_model(a, b):
     return a.alpha == b.alpha and a.deg == b.deg and a.cur == b.cur
 
 
-@pytest.mark.parametrize("name, ratio, seed", [("bft", 1.2, 0), ("bft", 1.4, 1), ("lbe", 1.2, 2), ("bfet", 1.2, 3),
-                                               ("lbe", 1.4, 4), ("bft", 1.0, 5)])
+@pytest.mark.parametrize(
+    "name, ratio, seed",
+    [("bft", 1.2, 0), ("bft", 1.4, 1), ("lbe", 1.2, 2), ("bfet", 1.2, 3), ("lbe", 1.4, 4), ("bft", 1.0, 5)],
+)
 def test_unbounded_tree_is_complete_and_sound(name, ratio, seed):
     """With unbounded N: the true map is kept, so is the map of a different world with the same trace (a 2-lift),
     every kept model reproduces the trace, and no two models are the same rooted map."""
@@ -272,8 +304,13 @@ def test_unbounded_tree_is_complete_and_sound(name, ratio, seed):
     # the lifted world sees the same trace from the lifted start; its walked map is a kept model too
     lift, comp = _lift_world(w, np.random.default_rng(seed + 99))
     v0 = comp.index(ex.vertices[0]) if ex.vertices[0] in comp else comp.index(ex.vertices[0] + w.n)
-    exl = explore(lift, make_strategy(name), rng=np.random.default_rng(0), until="steps", steps=T,
-                  start=(v0, ex.arrivals[0])) if name != "lbe" else None
+    exl = (
+        explore(
+            lift, make_strategy(name), rng=np.random.default_rng(0), until="steps", steps=T, start=(v0, ex.arrivals[0])
+        )
+        if name != "lbe"
+        else None
+    )
     if exl is None:  # LBE draws its own choices: replay the same actions on the lift by hand
         v, a = v0, ex.arrivals[0]
         verts, arrs = [v], [a]
@@ -292,11 +329,11 @@ def test_unbounded_tree_is_complete_and_sound(name, ratio, seed):
 def test_expand_enumerates_old_and_new():
     # at a degree-3 vertex, leave by slot 1; the trace so far: start (deg 3) -> deg 3 -> deg 3
     m = initial_model(3)
-    (m1,) = expand(m, 0, 3)          # first move: necessarily a new vertex
+    (m1,) = expand(m, 0, 3)  # first move: necessarily a new vertex
     assert m1.nv == 2 and m1.nd == 4
-    kids = expand(m1, 1, 3)          # vertex 0 is a neighbour already (simple graph): only new
+    kids = expand(m1, 1, 3)  # vertex 0 is a neighbour already (simple graph): only new
     assert [k.nv for k in kids] == [3]
-    kids2 = expand(kids[0], 1, 3)    # vertex 0 (2 dangling slots) is now a candidate, or new
+    kids2 = expand(kids[0], 1, 3)  # vertex 0 (2 dangling slots) is now a candidate, or new
     assert sorted(k.key for k in kids2) == [(3, 3), (3, 3), (4, 6)]  # 12 slots - 2 x 3 edges
     assert all(replays(k, [3, 3, 3, 3], [0, 1, 1]) for k in kids2)
     assert expand(kids2[0], 0, 2) == []  # going back along a known edge must see degree 3
@@ -306,7 +343,7 @@ def test_beam_keeps_the_n_simplest_and_equals_unbounded_when_wide():
     w = random_world(8, 1.5, seed=11)
     ex = explore(w, BFT(), rng=np.random.default_rng(1))
     un = unbounded_search(*ex.trace)
-    wide = beam_search(*ex.trace, 10 ** 9)
+    wide = beam_search(*ex.trace, 10**9)
     assert [(m.alpha, m.cur) for m in wide.models] == [(m.alpha, m.cur) for m in un.models]
     keys = [m.key for m in un.models]
     assert keys == sorted(keys)
@@ -342,11 +379,12 @@ def test_doubling_finds_the_smallest_power_of_two():
 
     res, att = doubling_search(*ex.trace, solved, n_max=4096)
     ns = [a["n"] for a in att]
-    assert ns == [2 ** k for k in range(len(ns))]
+    assert ns == [2**k for k in range(len(ns))]
     assert all(not a["solved"] for a in att[:-1])
     if att[-1]["solved"]:
-        assert solved(beam_search(*ex.trace, att[-1]["n"])) and (len(ns) == 1 or not solved(
-            beam_search(*ex.trace, att[-1]["n"] // 2)))
+        assert solved(beam_search(*ex.trace, att[-1]["n"])) and (
+            len(ns) == 1 or not solved(beam_search(*ex.trace, att[-1]["n"] // 2))
+        )
 
 
 def test_run_search_doubling_is_the_doubling_search():
@@ -355,10 +393,10 @@ def test_run_search_doubling_is_the_doubling_search():
     w = random_world(10, 1.6, seed=2)
     ex = explore(w, BFT(), rng=np.random.default_rng(2))
     m = WorldMatcher(w)
-    solved = lambda r: evaluate(r.models, m)[1] is not None  # noqa: E731
+    solved = lambda r: evaluate(r.models, m)[1] is not None
     ref, att = doubling_search(*ex.trace, solved, n_max=4096)
     res = run_search(*ex.trace, "doubling", solved=solved, n_max=4096)
-    strip = lambda a: [{k: v for k, v in x.items() if k != "runtime_s"} for x in a]  # noqa: E731
+    strip = lambda a: [{k: v for k, v in x.items() if k != "runtime_s"} for x in a]
     assert strip(res.extra["doubling_attempts"]) == strip(att) and len(att) > 1
     assert [x.alpha for x in res.models] == [x.alpha for x in ref.models]
     assert res.runtime_s == pytest.approx(sum(a["runtime_s"] for a in res.extra["doubling_attempts"]))
@@ -376,7 +414,7 @@ def test_mcnemar_worse_p_is_the_binomial_tail():
 
     for b, c in [(0, 0), (4, 3), (3, 4), (0, 8), (8, 0), (5, 1), (12, 30)]:
         n = b + c
-        want = 1.0 if n == 0 else sum(comb(n, k) for k in range(b, n + 1)) / 2 ** n
+        want = 1.0 if n == 0 else sum(comb(n, k) for k in range(b, n + 1)) / 2**n
         assert mcnemar_worse_p(b, c) == pytest.approx(want, rel=1e-12), (b, c)
     assert mcnemar_worse_p(8, 0) < 0.05 <= mcnemar_worse_p(5, 1)
     with pytest.raises(ValueError, match="b must be"):

@@ -1,4 +1,5 @@
 """The Ch.5 experiment driver end to end: real config files, real output files, clear errors on bad input."""
+
 import glob
 import json
 import subprocess
@@ -9,8 +10,16 @@ import pytest
 import yaml
 
 from experiments import exploration as drv
-from sensorcal_jax.exploration import (WorldMatcher, beam_search, evaluate, explore, make_strategy, plot_sweep,
-                                       random_world, wilson_interval)
+from sensorcal_jax.exploration import (
+    WorldMatcher,
+    beam_search,
+    evaluate,
+    explore,
+    make_strategy,
+    plot_sweep,
+    random_world,
+    wilson_interval,
+)
 
 
 def _write(tmp_path, cfg, name="c.yaml"):
@@ -25,13 +34,21 @@ def _world_file(tmp_path, d, name="w.json"):
     return str(p)
 
 
-HOUSE = {"nodes": {"a": [0, 0], "b": [2, 0], "c": [2, 2], "d": [0, 2], "e": [1, 3], "f": [3, 1]},
-         "edges": [["a", "b"], ["b", "c"], ["c", "d"], ["d", "a"], ["c", "e"], ["d", "e"], ["b", "f"]]}
+HOUSE = {
+    "nodes": {"a": [0, 0], "b": [2, 0], "c": [2, 2], "d": [0, 2], "e": [1, 3], "f": [3, 1]},
+    "edges": [["a", "b"], ["b", "c"], ["c", "d"], ["d", "a"], ["c", "e"], ["d", "e"], ["b", "f"]],
+}
 
 
 def test_single_run_writes_every_output(tmp_path):
-    cfg = {"name": "tiny", "seed": 3, "trials": 3, "world": {"n_nodes": 8, "edge_ratio": 1.25},
-           "strategy": {"name": "lbe", "p": 0.95}, "search": {"n": 30}}
+    cfg = {
+        "name": "tiny",
+        "seed": 3,
+        "trials": 3,
+        "world": {"n_nodes": 8, "edge_ratio": 1.25},
+        "strategy": {"name": "lbe", "p": 0.95},
+        "search": {"n": 30},
+    }
     out = tmp_path / "out"
     assert drv.main([_write(tmp_path, cfg), "--out", str(out), "--quiet"]) == 0
     for f in ("config.resolved.yaml", "summary.json", "hypotheses.json", "top_models.png"):
@@ -58,8 +75,12 @@ def test_single_run_writes_every_output(tmp_path):
 def test_single_run_on_a_world_file_with_each_method(tmp_path):
     wf = _world_file(tmp_path, HOUSE)
     for method in ("beam", "dst", "unbounded", "doubling"):
-        cfg = {"world": {"file": wf}, "strategy": {"name": "bft"}, "search": {"method": method, "n": 50},
-               "output": {"plots": False}}
+        cfg = {
+            "world": {"file": wf},
+            "strategy": {"name": "bft"},
+            "search": {"method": method, "n": 50},
+            "output": {"plots": False},
+        }
         out = tmp_path / method
         assert drv.main([_write(tmp_path, cfg, f"{method}.yaml"), "--out", str(out), "--quiet"]) == 0
         s = json.loads((out / "summary.json").read_text())
@@ -71,43 +92,58 @@ def test_single_run_on_a_world_file_with_each_method(tmp_path):
             assert s["search"]["method"] == "beam" and "doubling_attempts" in s
 
 
-@pytest.mark.parametrize("cfg, msg", [
-    ({"strategi": {}}, "unknown key 'strategi'"),
-    ({"search": {"beam": 3}}, "unknown key 'search.beam'"),
-    ({"strategy": {"name": "dfs"}}, "strategy.name must be one of"),
-    ({"strategy": {"name": "lbe", "p": 1.0}}, "strategy.p must be in (0, 1)"),
-    ({"strategy": {"name": "lbe", "p": 0}}, "strategy.p must be in (0, 1)"),
-    ({"strategy": {"name": "bft", "p": 0.5}}, "p applies to lbe only"),
-    ({"search": {"method": "astar"}}, "search.method"),
-    ({"search": {"n": 0}}, "search.n"),
-    ({"run": {"until": "forever"}}, "run.until"),
-    ({"trials": 0}, "trials"),
-    ({"experiment": "race"}, "experiment must be one of"),
-    ({"world": {"n_nodes": 1}}, "world.n_nodes"),
-    ({"world": {"file": "missing.json"}}, "does not exist"),
-    ({"world": {"file": "x.json", "n_nodes": 5}}, "world.file given together"),
-    ({"experiment": "sweep"}, "sweep.values"),
-    ({"experiment": "sweep", "sweep": {"values": [1.2], "panels": [{"n_nodes": 8, "strategies": ["bft", "lbfe"]}]}},
-     "sweep.panels[0].strategies[1]"),
-    ({"experiment": "doubling", "sweep": {"values": [1.2]}}, "sweep.strategies"),
-    ({"output": {"plot_trial": 5}}, "output.plot_trial"),
-    ({"targets": {"weighted_not_worse_p": 0.05}}, "applies to experiment dst_vs_beam only"),
-    ({"experiment": "dst_vs_beam", "sweep": {"values": [1.2]}, "targets": {"weighted_not_worse_p": 1.5}},
-     "targets.weighted_not_worse_p must be a level in (0, 1)"),
-    ({"targets": {"not_reproduced": ["solved_fraction"]}}, "targets.not_reproduced must map"),
-])
+@pytest.mark.parametrize(
+    "cfg, msg",
+    [
+        ({"strategi": {}}, "unknown key 'strategi'"),
+        ({"search": {"beam": 3}}, "unknown key 'search.beam'"),
+        ({"strategy": {"name": "dfs"}}, "strategy.name must be one of"),
+        ({"strategy": {"name": "lbe", "p": 1.0}}, "strategy.p must be in (0, 1)"),
+        ({"strategy": {"name": "lbe", "p": 0}}, "strategy.p must be in (0, 1)"),
+        ({"strategy": {"name": "bft", "p": 0.5}}, "p applies to lbe only"),
+        ({"search": {"method": "astar"}}, "search.method"),
+        ({"search": {"n": 0}}, "search.n"),
+        ({"run": {"until": "forever"}}, "run.until"),
+        ({"trials": 0}, "trials"),
+        ({"experiment": "race"}, "experiment must be one of"),
+        ({"world": {"n_nodes": 1}}, "world.n_nodes"),
+        ({"world": {"file": "missing.json"}}, "does not exist"),
+        ({"world": {"file": "x.json", "n_nodes": 5}}, "world.file given together"),
+        ({"experiment": "sweep"}, "sweep.values"),
+        (
+            {
+                "experiment": "sweep",
+                "sweep": {"values": [1.2], "panels": [{"n_nodes": 8, "strategies": ["bft", "lbfe"]}]},
+            },
+            "sweep.panels[0].strategies[1]",
+        ),
+        ({"experiment": "doubling", "sweep": {"values": [1.2]}}, "sweep.strategies"),
+        ({"output": {"plot_trial": 5}}, "output.plot_trial"),
+        ({"targets": {"weighted_not_worse_p": 0.05}}, "applies to experiment dst_vs_beam only"),
+        (
+            {"experiment": "dst_vs_beam", "sweep": {"values": [1.2]}, "targets": {"weighted_not_worse_p": 1.5}},
+            "targets.weighted_not_worse_p must be a level in (0, 1)",
+        ),
+        ({"targets": {"not_reproduced": ["solved_fraction"]}}, "targets.not_reproduced must map"),
+    ],
+)
 def test_runner_rejects_bad_configs(tmp_path, capsys, cfg, msg):
     rc = drv.main([_write(tmp_path, cfg), "--out", str(tmp_path / "o"), "--quiet"])
     assert rc == 2
     assert msg in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("world, msg", [
-    ({"nodes": {"a": [0, 0], "b": [1, 0], "c": [3, 3], "d": [4, 3]}, "edges": [["a", "b"], ["c", "d"]]},
-     "not connected"),
-    ({"nodes": {"a": [0, 0], "b": [1, 0]}, "edges": [["a", "b"], ["a", "b"]]}, "not simple"),
-    ({"nodes": {"a": [0, 0], "b": [1, 0]}, "edges": [["a", "b"], ["b", "b"]]}, "not simple"),
-])
+@pytest.mark.parametrize(
+    "world, msg",
+    [
+        (
+            {"nodes": {"a": [0, 0], "b": [1, 0], "c": [3, 3], "d": [4, 3]}, "edges": [["a", "b"], ["c", "d"]]},
+            "not connected",
+        ),
+        ({"nodes": {"a": [0, 0], "b": [1, 0]}, "edges": [["a", "b"], ["a", "b"]]}, "not simple"),
+        ({"nodes": {"a": [0, 0], "b": [1, 0]}, "edges": [["a", "b"], ["b", "b"]]}, "not simple"),
+    ],
+)
 def test_runner_rejects_bad_worlds(tmp_path, capsys, world, msg):
     cfg = {"world": {"file": _world_file(tmp_path, world)}}
     assert drv.main([_write(tmp_path, cfg), "--out", str(tmp_path / "o"), "--quiet"]) == 2
@@ -118,25 +154,54 @@ def test_runner_rejects_bad_worlds(tmp_path, capsys, world, msg):
 def test_small_sweep_and_tables_end_to_end(tmp_path):
     base = {"seed": 4, "trials": 2, "world": {"n_nodes": 7, "edge_ratio": 1.3}}
     runs = {
-        "sweep": {"experiment": "sweep", "search": {"n": 10},
-                  "sweep": {"x": "edge_ratio", "values": [1.0, 1.3],
-                            "panels": [{"n_nodes": 7, "strategies": ["bft", {"name": "lbe", "p": 0.9}]}]},
-                  "targets": {"solved_min": [{"n_nodes": 7, "x": 1.0, "min": 0.0}]}},
-        "sweep_n": {"experiment": "sweep", "sweep": {"x": "n", "values": [1, 8],
-                                                     "panels": [{"n_nodes": 7, "edge_ratio": 1.3,
-                                                                 "strategies": ["bfet"]}]}},
-        "dst_vs_beam": {"experiment": "dst_vs_beam", "strategy": {"name": "bft"},
-                        "sweep": {"values": [1.2]}, "targets": {"weighted_ge_dst": True,
-                                                               "weighted_not_worse_p": 0.05}},
-        "doubling": {"experiment": "doubling", "search": {"n_max": 64},
-                     "sweep": {"values": [1.3], "strategies": ["bft", "lbe"]}},
-        "tree_growth": {"experiment": "tree_growth", "search": {"stop_at": 50}, "run": {"max_steps": 2000},
-                        "sweep": {"strategies": ["bft", "bfet", {"name": "lbe", "p": 0.95}]}},
-        "cover_time": {"experiment": "cover_time", "sweep": {"x": "n_nodes", "values": [6, 8],
-                                                             "strategies": ["bft", "lbe"]}},
+        "sweep": {
+            "experiment": "sweep",
+            "search": {"n": 10},
+            "sweep": {
+                "x": "edge_ratio",
+                "values": [1.0, 1.3],
+                "panels": [{"n_nodes": 7, "strategies": ["bft", {"name": "lbe", "p": 0.9}]}],
+            },
+            "targets": {"solved_min": [{"n_nodes": 7, "x": 1.0, "min": 0.0}]},
+        },
+        "sweep_n": {
+            "experiment": "sweep",
+            "sweep": {
+                "x": "n",
+                "values": [1, 8],
+                "panels": [{"n_nodes": 7, "edge_ratio": 1.3, "strategies": ["bfet"]}],
+            },
+        },
+        "dst_vs_beam": {
+            "experiment": "dst_vs_beam",
+            "strategy": {"name": "bft"},
+            "sweep": {"values": [1.2]},
+            "targets": {"weighted_ge_dst": True, "weighted_not_worse_p": 0.05},
+        },
+        "doubling": {
+            "experiment": "doubling",
+            "search": {"n_max": 64},
+            "sweep": {"values": [1.3], "strategies": ["bft", "lbe"]},
+        },
+        "tree_growth": {
+            "experiment": "tree_growth",
+            "search": {"stop_at": 50},
+            "run": {"max_steps": 2000},
+            "sweep": {"strategies": ["bft", "bfet", {"name": "lbe", "p": 0.95}]},
+        },
+        "cover_time": {
+            "experiment": "cover_time",
+            "sweep": {"x": "n_nodes", "values": [6, 8], "strategies": ["bft", "lbe"]},
+        },
     }
-    figs = {"sweep": "sweep.png", "sweep_n": "sweep.png", "dst_vs_beam": "dst_vs_beam.png",
-            "doubling": "doubling.png", "tree_growth": "model_sizes.png", "cover_time": "cover_time.png"}
+    figs = {
+        "sweep": "sweep.png",
+        "sweep_n": "sweep.png",
+        "dst_vs_beam": "dst_vs_beam.png",
+        "doubling": "doubling.png",
+        "tree_growth": "model_sizes.png",
+        "cover_time": "cover_time.png",
+    }
     for name, extra in runs.items():
         cfg = dict(base, **extra)
         out = tmp_path / name
@@ -161,10 +226,18 @@ def test_small_sweep_and_tables_end_to_end(tmp_path):
 
 def test_not_reproduced_targets_keep_their_verdict_and_carry_the_reading(tmp_path, capsys):
     wf = _world_file(tmp_path, HOUSE)
-    cfg = {"trials": 2, "world": {"file": wf}, "strategy": {"name": "bft"}, "search": {"n": 1},
-           "output": {"plots": False},
-           "targets": {"solved_min": 1.0, "runtime_max_s": 3600,
-                       "not_reproduced": {"solved_fraction": "why", "no_such_check": "typo"}}}
+    cfg = {
+        "trials": 2,
+        "world": {"file": wf},
+        "strategy": {"name": "bft"},
+        "search": {"n": 1},
+        "output": {"plots": False},
+        "targets": {
+            "solved_min": 1.0,
+            "runtime_max_s": 3600,
+            "not_reproduced": {"solved_fraction": "why", "no_such_check": "typo"},
+        },
+    }
     out = tmp_path / "o"
     assert drv.main([_write(tmp_path, cfg), "--out", str(out)]) == 0
     ch = json.loads((out / "summary.json").read_text())["checks"]
@@ -177,9 +250,14 @@ def test_not_reproduced_targets_keep_their_verdict_and_carry_the_reading(tmp_pat
 
 
 def test_workers_give_the_same_numbers(tmp_path):
-    cfg = {"seed": 9, "trials": 4, "experiment": "sweep", "search": {"n": 10},
-           "sweep": {"values": [1.4], "panels": [{"n_nodes": 7, "strategies": ["bft", "lbe"]}]},
-           "output": {"plots": False}}
+    cfg = {
+        "seed": 9,
+        "trials": 4,
+        "experiment": "sweep",
+        "search": {"n": 10},
+        "sweep": {"values": [1.4], "panels": [{"n_nodes": 7, "strategies": ["bft", "lbe"]}]},
+        "output": {"plots": False},
+    }
     p = _write(tmp_path, cfg)
     assert drv.main([p, "--out", str(tmp_path / "a"), "--quiet"]) == 0
     assert drv.main([p, "--out", str(tmp_path / "b"), "--quiet", "--workers", "2"]) == 0
@@ -205,8 +283,18 @@ def test_sweep_plot_with_all_or_nothing_fractions(tmp_path):
     """Wilson bounds at 0/n and n/n round just inside [0, 1]; the error bars must still be non-negative."""
     rows = []
     for k, x in [(20, 1.2), (0, 1.4), (19, 1.6)]:
-        rows.append({"panel": 0, "n_nodes": 10, "strategy": "BFT", "x": x, "edge_ratio": x, "n": 100,
-                     "fraction": k / 20, "ci95": wilson_interval(k, 20)})
+        rows.append(
+            {
+                "panel": 0,
+                "n_nodes": 10,
+                "strategy": "BFT",
+                "x": x,
+                "edge_ratio": x,
+                "n": 100,
+                "fraction": k / 20,
+                "ci95": wilson_interval(k, 20),
+            }
+        )
     lo, hi = wilson_interval(20, 20)
     assert 0.8 < lo < 1.0 and hi <= 1.0
     plot_sweep(rows, str(tmp_path / "s.png"), x="edge_ratio", n=100, trials=20)

@@ -12,6 +12,7 @@ Every test uses fixed seeds, so it is deterministic: it fails only if the
 code changes what it computes.  The false-alarm rates quoted are those of a
 fresh set of worlds (another seed) drawn from the measured success rate.
 """
+
 import pytest
 import yaml
 
@@ -26,9 +27,22 @@ RUN = {"until": "coverage", "steps": 0, "max_steps": 200_000}
 
 
 def _fraction(strategy, ratio, n_nodes=10, n=100, n_trials=100, seed=57, planar=False):
-    recs = [trials.sweep_trial({"key": 0, "seed": seed, "trial": t, "n_nodes": n_nodes, "edge_ratio": ratio,
-                                "strategy": SPEC[strategy], "run": RUN, "n": n, "planar": planar})
-            for t in range(n_trials)]
+    recs = [
+        trials.sweep_trial(
+            {
+                "key": 0,
+                "seed": seed,
+                "trial": t,
+                "n_nodes": n_nodes,
+                "edge_ratio": ratio,
+                "strategy": SPEC[strategy],
+                "run": RUN,
+                "n": n,
+                "planar": planar,
+            }
+        )
+        for t in range(n_trials)
+    ]
     return sum(r["solved"] for r in recs) / n_trials
 
 
@@ -41,8 +55,10 @@ def _run_config(path, tmp_path, values=None):
     return drv.run(drv.resolve_config(raw), str(tmp_path), progress=False)
 
 
-@pytest.mark.parametrize("strategy, ratio, target", [
-    ("bft", 1.2, 0.97), ("bfet", 1.2, 0.97), ("lbe", 1.2, 0.97), ("bfet", 1.4, 0.92), ("lbe", 1.4, 0.92)])
+@pytest.mark.parametrize(
+    "strategy, ratio, target",
+    [("bft", 1.2, 0.97), ("bfet", 1.2, 0.97), ("lbe", 1.2, 0.97), ("bfet", 1.4, 0.92), ("lbe", 1.4, 0.92)],
+)
 def test_fig5_7_ten_nodes(strategy, ratio, target):
     """Fig. 5.7a: N = 100, until edge coverage, 100 random 10-node graphs (fig5_7.yaml's seed).  Measured
     100 / 100 / 100 / 98 / 99%; a fresh 100 worlds at a true 98% fall below 92% with probability < 0.1%."""
@@ -92,10 +108,27 @@ def test_fig5_7_with_planar_hypotheses(strategy, ratio):
 def test_fig5_10_example_fifty_nodes():
     """The example of docs/fig5_10.png (fig5_10.yaml, trial 3): 50 nodes, ratio 1.2, LBE, N = 1000 -- solved,
     the true map ranked first from before coverage onwards, in well under the thesis' hour."""
-    p = {"seed": 510, "trial": 3, "world_file": None, "n_nodes": 50, "edge_ratio": 1.2,
-         "strategy": {"name": "lbe", "p": 0.99}, "run": RUN,
-         "search": {"method": "beam", "n": 1000, "planar": False, "gamma": 1.05, "c": 2.0, "max_models": None,
-                    "n_start": 1, "n_max": 10_000, "stop_at": 1000}, "keep": False}
+    p = {
+        "seed": 510,
+        "trial": 3,
+        "world_file": None,
+        "n_nodes": 50,
+        "edge_ratio": 1.2,
+        "strategy": {"name": "lbe", "p": 0.99},
+        "run": RUN,
+        "search": {
+            "method": "beam",
+            "n": 1000,
+            "planar": False,
+            "gamma": 1.05,
+            "c": 2.0,
+            "max_models": None,
+            "n_start": 1,
+            "n_max": 10_000,
+            "stop_at": 1000,
+        },
+        "keep": False,
+    }
     s, _ = trials.single_trial(p)
     assert s["solved"] and s["true_rank"] == 1
     assert s["true_model_rank_one_from"] is not None and s["true_model_rank_one_from"] <= s["coverage_step"]

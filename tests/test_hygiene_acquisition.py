@@ -1,5 +1,6 @@
 """Issue 15 items 5, 9, 10 (event server): absurd ages, CLI errors instead of tracebacks, one server per
 database, messages that name the real problem; a property test of the wire protocol on a live server."""
+
 from __future__ import annotations
 
 import logging
@@ -11,15 +12,23 @@ import sys
 import time
 
 import pytest
+from acquisition_raw import TOKEN, Raw
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from sensorcal_jax.acquisition.client import EventClient
-from sensorcal_jax.acquisition.protocol import (MAX_IMAGE_BYTES, Event, Hello, Image, ProtocolError, Simple,
-                                                parse_client_line, refused_event)
+from sensorcal_jax.acquisition.protocol import (
+    MAX_IMAGE_BYTES,
+    Event,
+    Hello,
+    Image,
+    ProtocolError,
+    Simple,
+    parse_client_line,
+    refused_event,
+)
 from sensorcal_jax.acquisition.server import ServerThread
 from sensorcal_jax.acquisition.store import status_report
-from acquisition_raw import TOKEN, Raw
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -41,9 +50,14 @@ def server(tmp_path):
 
 
 def _cli(*args, env=None, timeout=60):
-    return subprocess.run([sys.executable, "-m", "sensorcal_jax.acquisition.server", *args], cwd=ROOT,
-                          capture_output=True, text=True, timeout=timeout,
-                          env=dict(os.environ, SENSORCAL_TOKEN=TOKEN, **(env or {})))
+    return subprocess.run(
+        [sys.executable, "-m", "sensorcal_jax.acquisition.server", *args],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=dict(os.environ, SENSORCAL_TOKEN=TOKEN, **(env or {})),
+    )
 
 
 def _one_error_line(p):
@@ -60,8 +74,9 @@ def test_absurd_ages_are_refused_and_not_stored(server):
     assert r.hello().startswith(b"OK ")
     r.send(b"EV cam 1 1e12\nEV cam 2 604801\nEV cam 3 1.5\nPING\n")
     a, b = r.line(), r.line()
-    assert a == (b"ERR bad-field age '1e12' exceeds the limit of 604800 s (the server's --max-age) "
-                 b"(event cam 1 not stored)\n")
+    assert a == (
+        b"ERR bad-field age '1e12' exceeds the limit of 604800 s (the server's --max-age) (event cam 1 not stored)\n"
+    )
     assert b.startswith(b"ERR bad-field age '604801' exceeds") and refused_event(b) == ("cam", 2)
     assert r.line() == b"ACK cam 3\n" and r.line().startswith(b"PONG ")
     r.close()
@@ -94,9 +109,14 @@ def test_export_into_a_missing_directory_is_one_error_line(tmp_path, server):
 
 
 def _serve(db, port="0"):
-    p = subprocess.Popen([sys.executable, "-m", "sensorcal_jax.acquisition.server", "serve", "--db", str(db),
-                          "--port", port], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                         env=dict(os.environ, SENSORCAL_TOKEN=TOKEN))
+    p = subprocess.Popen(
+        [sys.executable, "-m", "sensorcal_jax.acquisition.server", "serve", "--db", str(db), "--port", port],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=dict(os.environ, SENSORCAL_TOKEN=TOKEN),
+    )
     line = p.stdout.readline()
     assert line.startswith("listening on "), (line, p.stderr.read() if p.poll() is not None else "")
     return p, int(line.split()[2].rsplit(":", 1)[1])
@@ -130,8 +150,9 @@ def test_one_server_per_database_and_status_never_names_a_dead_one(tmp_path):
 def test_messages_name_the_real_problem(server, caplog, tmp_path):
     caplog.set_level(logging.DEBUG, logger="sensorcal_jax.acquisition.server")
     r = Raw(server.port)
-    assert r.hello(cid="b@d") == (b"ERR auth bad HELLO: client_id 'b@d' is not a valid label "
-                                  b"(1-64 characters from A-Z a-z 0-9 _ . : -)\n")
+    assert r.hello(cid="b@d") == (
+        b"ERR auth bad HELLO: client_id 'b@d' is not a valid label (1-64 characters from A-Z a-z 0-9 _ . : -)\n"
+    )
     r.close()
     r = Raw(server.port)
     assert r.hello(token="wrong") == b"ERR auth wrong token\n"
@@ -160,8 +181,7 @@ def test_messages_name_the_real_problem(server, caplog, tmp_path):
 
 
 # -- the property test of the wire protocol ----------------------------------------------------------------------
-_VALID_LINES = [b"EV cam-1 12 0.25", b"EV mote:3 0 0", b"EV a.b 7 3600.5", b"PING", b"HELLO cam-1 tok",
-                b"IMG cam 5 10"]
+_VALID_LINES = [b"EV cam-1 12 0.25", b"EV mote:3 0 0", b"EV a.b 7 3600.5", b"PING", b"HELLO cam-1 tok", b"IMG cam 5 10"]
 _CODES = {"bad-field", "bad-syntax", "bad-encoding", "unknown-verb", "too-large"}
 _NAMES = ("sensor", "seq", "age", "client_id", "token", "nbytes", "needs", "snapshot", "message", "line")
 
@@ -176,8 +196,26 @@ def _line_mutation(draw):
         if kind == "flip" and line:
             line[i] = draw(st.integers(0, 255))
         elif kind == "insert":
-            line[i:i] = draw(st.sampled_from([b" ", b"  ", b"-", b"1e400", b"nan", b"inf", b"\r", b"\xff", b"9" * 25,
-                                              b"-1", b"1e12", b"0x10", b"\t", b"\x00"]))
+            line[i:i] = draw(
+                st.sampled_from(
+                    [
+                        b" ",
+                        b"  ",
+                        b"-",
+                        b"1e400",
+                        b"nan",
+                        b"inf",
+                        b"\r",
+                        b"\xff",
+                        b"9" * 25,
+                        b"-1",
+                        b"1e12",
+                        b"0x10",
+                        b"\t",
+                        b"\x00",
+                    ]
+                )
+            )
         elif kind == "delete" and line:
             del line[i]
         elif kind == "token":
@@ -207,8 +245,9 @@ def test_wire_mutations_parse_to_a_message_or_an_error_naming_a_field(raw):
             assert msg.age >= 0 and msg.age <= 7 * 86400 and 0 <= msg.seq < 2**63
 
 
-@settings(max_examples=60, deadline=5000, suppress_health_check=[HealthCheck.function_scoped_fixture,
-                                                                  HealthCheck.too_slow])
+@settings(
+    max_examples=60, deadline=5000, suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow]
+)
 @given(st.lists(_line_mutation(), min_size=1, max_size=4))
 def test_a_live_server_answers_every_mutated_line_and_never_hangs(server, lines):
     """Each line gets exactly the answer parse_client_line predicts, then PING gets PONG: no hang, no crash,

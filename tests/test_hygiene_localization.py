@@ -1,6 +1,7 @@
 """Issue 15 items 3, 4, 6, 7, 8, 11 (localization): too few or collinear beacons, nodes no reading links to an
 anchor, the split R-hat reading, the complete posterior.nc, config value types; a property test of the
 range .npz reader."""
+
 import json
 import os
 import subprocess
@@ -19,8 +20,15 @@ from sensorcal_jax.localization.pslp import PSLPSettings, check_anchoring
 from sensorcal_jax.sim import simulate_range_network
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-TINY = {"n_particles": 6, "sweeps_per_stage": 20, "final_sweeps": 20, "n_draws": 4, "thin": 1, "tune_windows": 1,
-        "tune_window_sweeps": 5}
+TINY = {
+    "n_particles": 6,
+    "sweeps_per_stage": 20,
+    "final_sweeps": 20,
+    "n_draws": 4,
+    "thin": 1,
+    "tune_windows": 1,
+    "tune_window_sweeps": 5,
+}
 
 
 def _cfg(tmp_path, cfg, name="c.yaml"):
@@ -38,8 +46,13 @@ def _run(tmp_path, cfg, capsys):
 # -- item 3: one or two beacons, collinear beacons ------------------------------------------------------------
 def test_one_beacon_is_refused_by_the_cli_pointing_at_the_beacon_free_mode(tmp_path):
     cfg = {"data": {"n_sensors": 6, "n_beacons": 1}, "algorithm": TINY, "output": {"plots": False}}
-    p = subprocess.run([sys.executable, "-m", "experiments.pslp", _cfg(tmp_path, cfg), "--out", str(tmp_path / "o"),
-                        "--quiet"], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    p = subprocess.run(
+        [sys.executable, "-m", "experiments.pslp", _cfg(tmp_path, cfg), "--out", str(tmp_path / "o"), "--quiet"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert p.returncode == 2
     lines = [l for l in p.stderr.splitlines() if l.startswith("error:")]
     assert len(lines) == 1 and "Traceback" not in p.stderr
@@ -137,9 +150,22 @@ def test_rhat_reading_and_complete_posterior_file(tmp_path, capsys):
     np.testing.assert_allclose(cd["anchor_positions"].values[:4], data["anchor_positions"], atol=1e-5)
     assert np.all(np.isnan(cd["anchor_positions"].values[4:]))
     X = post["position"].values
-    ref = np.array([[numpy_logdensity(MeasurementModel("gaussian_sqrt"), X[c, d], data["ranges"], directional=True,
-                                      lower=np.tile(data["area"][0], (10, 1)), upper=np.tile(data["area"][1], (10, 1)))
-                     for d in range(4)] for c in range(6)])
+    ref = np.array(
+        [
+            [
+                numpy_logdensity(
+                    MeasurementModel("gaussian_sqrt"),
+                    X[c, d],
+                    data["ranges"],
+                    directional=True,
+                    lower=np.tile(data["area"][0], (10, 1)),
+                    upper=np.tile(data["area"][1], (10, 1)),
+                )
+                for d in range(4)
+            ]
+            for c in range(6)
+        ]
+    )
     diff = lp - ref
     np.testing.assert_allclose(diff, diff.flat[0], atol=2e-2 * max(1.0, np.abs(ref).max() * 1e-4))
     mf = idata.sample_stats["moved_fraction"].values
@@ -156,8 +182,7 @@ def test_rhat_reading_and_complete_posterior_file(tmp_path, capsys):
 
 def test_mcmc_exports_and_short_reprs():
     from sensorcal_jax.localization import localize
-    from sensorcal_jax.mcmc import ess, psrf, split_rhat  # noqa: F401 (the README's import)
-    from sensorcal_jax.mcmc import diagnostics
+    from sensorcal_jax.mcmc import diagnostics, ess, psrf, split_rhat
 
     assert split_rhat is diagnostics.split_rhat and ess is diagnostics.ess and psrf is diagnostics.psrf
     post = localize(simulate_range_network(seed=5, n_sensors=6), settings=PSLPSettings(**TINY), progress=False)
@@ -165,16 +190,19 @@ def test_mcmc_exports_and_short_reprs():
     assert r.startswith("RangePosterior(10 nodes (4 fixed), 6 particles x 4 draws, iterative") and len(r) < 200
 
 
-@pytest.mark.parametrize("cfg,msg", [
-    ({"algorithm": {"n_particles": True}}, "algorithm.n_particles must be an integer, got true/false"),
-    ({"data": {"n_sensors": "12"}}, "data.n_sensors must be an integer, got text '12' (quoted"),
-    ({"data": {"area": "big"}}, "data.area must be a number, got text 'big'"),
-    ({"data": {"directional": 1}}, "data.directional must be true or false, got int"),
-    ({"algorithm": {"target_accept": "0.4"}}, "algorithm.target_accept must be a number"),
-    ({"trials": 2.0}, "trials must be an integer, got float"),
-    ({"data": {"beacon_spread": [30, 5]}}, "data.beacon_spread must be [lo, hi]"),
-    ({"data": {"sensing_range": -1}}, "data.sensing_range must be null"),
-])
+@pytest.mark.parametrize(
+    "cfg,msg",
+    [
+        ({"algorithm": {"n_particles": True}}, "algorithm.n_particles must be an integer, got true/false"),
+        ({"data": {"n_sensors": "12"}}, "data.n_sensors must be an integer, got text '12' (quoted"),
+        ({"data": {"area": "big"}}, "data.area must be a number, got text 'big'"),
+        ({"data": {"directional": 1}}, "data.directional must be true or false, got int"),
+        ({"algorithm": {"target_accept": "0.4"}}, "algorithm.target_accept must be a number"),
+        ({"trials": 2.0}, "trials must be an integer, got float"),
+        ({"data": {"beacon_spread": [30, 5]}}, "data.beacon_spread must be [lo, hi]"),
+        ({"data": {"sensing_range": -1}}, "data.sensing_range must be null"),
+    ],
+)
 def test_config_values_of_the_wrong_type_name_the_key(tmp_path, capsys, cfg, msg):
     rc, _, err = _run(tmp_path, cfg, capsys)
     assert rc == 2 and err.startswith("error: config: ") and msg in err, err
@@ -198,8 +226,23 @@ def _valid():
 @st.composite
 def _npz_mutation(draw):
     d = _valid()
-    kind = draw(st.sampled_from(["anchors_float", "reorder", "drop", "text", "shape", "value", "bool", "object",
-                                 "unknown", "anchor_index", "scalar"]))
+    kind = draw(
+        st.sampled_from(
+            [
+                "anchors_float",
+                "reorder",
+                "drop",
+                "text",
+                "shape",
+                "value",
+                "bool",
+                "object",
+                "unknown",
+                "anchor_index",
+                "scalar",
+            ]
+        )
+    )
     if kind == "anchors_float":
         d["anchors"] = d["anchors"].astype(float)
         return True, d
@@ -231,8 +274,9 @@ def _npz_mutation(draw):
     return False, d
 
 
-@settings(max_examples=120, deadline=3000, suppress_health_check=[HealthCheck.too_slow,
-                                                                   HealthCheck.function_scoped_fixture])
+@settings(
+    max_examples=120, deadline=3000, suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture]
+)
 @given(_npz_mutation())
 def test_npz_mutations_give_a_clean_error_naming_a_field_or_the_same_problem(tmp_path, mutation):
     same, d = mutation

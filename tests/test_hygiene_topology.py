@@ -1,5 +1,6 @@
 """Issue 15 items 1, 2, 7 (topology): duplicated rows and stray sensors in an events file, and the edge
 support every edge of topology.json carries; a property test of the events CSV reader."""
+
 import json
 import os
 import subprocess
@@ -60,8 +61,11 @@ def _near_reference(times, sensors, dead_time):
 
 
 @settings(max_examples=40, deadline=2000, suppress_health_check=[HealthCheck.too_slow])
-@given(st.lists(st.tuples(st.integers(0, 30), st.sampled_from(["a", "b", "c", "d"])), min_size=1, max_size=40),
-       st.sampled_from([0.0, 0.5, 1.5, 4.0]), st.integers(1, 6))
+@given(
+    st.lists(st.tuples(st.integers(0, 30), st.sampled_from(["a", "b", "c", "d"])), min_size=1, max_size=40),
+    st.sampled_from([0.0, 0.5, 1.5, 4.0]),
+    st.integers(1, 6),
+)
 def test_clean_events_against_a_plain_loop(rows, dead_time, min_events):
     times = [t * 0.5 for t, _ in rows]
     sensors = [s for _, s in rows]
@@ -91,12 +95,28 @@ def test_driver_drops_duplicates_and_strays_and_reports_support(tmp_path):
     lines = text.splitlines(True)
     bad = text + "".join(lines[1:]) + f"{float(lines[5].split(',')[0]) + 0.3},ghost\n" + "1.0,zz-unknown\n"
     (tmp_path / "bad.csv").write_text(bad)
-    cfg = {"data": {"file": str(tmp_path / "bad.csv"), "dead_time": 1e-9},
-           "inference": {"n_agents": 2, "ln_ssl": -10.0, "K": 4, "max_iter": 2}}
+    cfg = {
+        "data": {"file": str(tmp_path / "bad.csv"), "dead_time": 1e-9},
+        "inference": {"n_agents": 2, "ln_ssl": -10.0, "K": 4, "max_iter": 2},
+    }
     (tmp_path / "c.yaml").write_text(yaml.safe_dump(cfg))
     out = tmp_path / "out"
-    p = subprocess.run([sys.executable, "-m", "experiments.topology", str(tmp_path / "c.yaml"), "--out", str(out),
-                        "--no-plots", "--quiet"], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "experiments.topology",
+            str(tmp_path / "c.yaml"),
+            "--out",
+            str(out),
+            "--no-plots",
+            "--quiet",
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert p.returncode == 0, p.stderr
     assert "warning: " in p.stderr and "dropped 300 exact duplicate" in p.stderr
     assert "'ghost' (1), 'zz-unknown' (1)" in p.stderr and "Traceback" not in p.stderr
@@ -152,10 +172,21 @@ def _synthetic_result(rng, m=4, n=60, n_agents=3, K=3, C=2):
     sd = rng.uniform(1, 8, (m, m))
     theta = OwnershipParams(A, mu, sd, np.float64(rng.choice([-8.0, -5.0, -3.0])))
     samples = rng.integers(0, n_agents, (K, n, C)).astype(np.int32)
-    return TopologyResult(theta=theta, labels=tuple(f"s{i}" for i in range(m)), n_agents=n_agents,
-                          family=str(rng.choice(["truncnorm", "gamma"])), K=K, n_chains=C, history=[],
-                          converged=False, wall_time_s=0.0, samples=samples, times=times, sensor=sensor,
-                          settings={"min_sd": 0.5, "a_pseudocount": 0.0, "ss_pseudocount": 1.0})
+    return TopologyResult(
+        theta=theta,
+        labels=tuple(f"s{i}" for i in range(m)),
+        n_agents=n_agents,
+        family=str(rng.choice(["truncnorm", "gamma"])),
+        K=K,
+        n_chains=C,
+        history=[],
+        converged=False,
+        wall_time_s=0.0,
+        samples=samples,
+        times=times,
+        sensor=sensor,
+        settings={"min_sd": 0.5, "a_pseudocount": 0.0, "ss_pseudocount": 1.0},
+    )
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -176,8 +207,9 @@ def test_sample_edge_stats_match_the_numpy_reference(seed):
 
 
 # -- the property test of the events CSV reader ---------------------------------------------------------------
-_VALID = "time,sensor\n" + "".join(f"{t!r},{s}\n" for t, s in [(1.5, "a"), (0.25, "b"), (3.0, "a"), (2.0, "c"),
-                                                               (2.5, "b"), (4.75, "c")])
+_VALID = "time,sensor\n" + "".join(
+    f"{t!r},{s}\n" for t, s in [(1.5, "a"), (0.25, "b"), (3.0, "a"), (2.0, "c"), (2.5, "b"), (4.75, "c")]
+)
 
 
 def _base():
@@ -187,8 +219,23 @@ def _base():
 @st.composite
 def _mutations(draw):
     lines = _VALID.splitlines(True)
-    kind = draw(st.sampled_from(["shuffle", "duplicate", "blank", "extra_col", "crlf", "swap_cols", "bom",
-                                 "byte", "delete", "truncate", "insert"]))
+    kind = draw(
+        st.sampled_from(
+            [
+                "shuffle",
+                "duplicate",
+                "blank",
+                "extra_col",
+                "crlf",
+                "swap_cols",
+                "bom",
+                "byte",
+                "delete",
+                "truncate",
+                "insert",
+            ]
+        )
+    )
     body = lines[1:]
     if kind == "shuffle":
         return True, lines[0] + "".join(draw(st.permutations(body)))
@@ -210,17 +257,18 @@ def _mutations(draw):
     i = draw(st.integers(0, len(text) - 1))
     if kind == "byte":
         c = draw(st.characters(min_codepoint=0, max_codepoint=0x2FF))
-        return False, text[:i] + c + text[i + 1:]
+        return False, text[:i] + c + text[i + 1 :]
     if kind == "delete":
-        return False, text[:i] + text[i + 1:]
+        return False, text[:i] + text[i + 1 :]
     if kind == "truncate":
         return False, text[:i]
-    c = draw(st.sampled_from(list(",\"\n\r x-.e9+") + ["nan", "inf", "1e400", "\x00"]))
+    c = draw(st.sampled_from(list(',"\n\r x-.e9+') + ["nan", "inf", "1e400", "\x00"]))
     return False, text[:i] + c + text[i:]
 
 
-@settings(max_examples=150, deadline=2000, suppress_health_check=[HealthCheck.too_slow,
-                                                                   HealthCheck.function_scoped_fixture])
+@settings(
+    max_examples=150, deadline=2000, suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture]
+)
 @given(_mutations())
 def test_events_csv_mutations_give_a_clean_error_or_the_same_events(tmp_path, mutation):
     same, text = mutation
@@ -233,8 +281,9 @@ def test_events_csv_mutations_give_a_clean_error_or_the_same_events(tmp_path, mu
         assert not same, f"a harmless change was refused: {e}"
         msg = str(e)
         assert "m.csv" in msg, msg
-        assert any(w in msg for w in ("line ", "header", "column", "sensor", "time", "empty", "no events",
-                                      "CSV", "min_events")), msg
+        assert any(
+            w in msg for w in ("line ", "header", "column", "sensor", "time", "empty", "no events", "CSV", "min_events")
+        ), msg
         return
     if same:
         np.testing.assert_array_equal(ev.times, base.times)

@@ -1,5 +1,6 @@
 """Issue 15 item 11 (world.json): a non-finite coordinate names the node, a node defined twice is refused, a
 binary file or a directory is one error line; a property test of the world.json reader."""
+
 import copy
 import json
 import os
@@ -26,19 +27,36 @@ def _valid() -> dict:
 def test_a_non_finite_coordinate_names_the_node_through_the_cli(tmp_path):
     text = open(DUDEK).read().replace('"D": [4, 2]', '"D": [4, NaN]')
     (tmp_path / "w.json").write_text(text)
-    (tmp_path / "c.yaml").write_text(yaml.safe_dump({"world": {"file": str(tmp_path / "w.json")},
-                                                     "strategy": {"name": "bft"}}))
-    p = subprocess.run([sys.executable, "-m", "experiments.exploration", str(tmp_path / "c.yaml"), "--out",
-                        str(tmp_path / "o"), "--quiet"], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    (tmp_path / "c.yaml").write_text(
+        yaml.safe_dump({"world": {"file": str(tmp_path / "w.json")}, "strategy": {"name": "bft"}})
+    )
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "experiments.exploration",
+            str(tmp_path / "c.yaml"),
+            "--out",
+            str(tmp_path / "o"),
+            "--quiet",
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert p.returncode == 2 and "Traceback" not in p.stderr
     assert "nodes['D'] must be finite [x, y] numbers, got [4, nan]" in p.stderr
 
 
-@pytest.mark.parametrize("text,match", [
-    ('{"nodes": {"A": [0, 0], "B": [1, 0], "A": [5, 5]}, "edges": [["A", "B"]]}', r"key\(s\) \['A'\] appear more"),
-    ('{"nodes": {"A": [0, 1e400], "B": [1, 0]}, "edges": [["A", "B"]]}', r"nodes\['A'\] must be finite"),
-    ('{"nodes": {"A": [0, Infinity], "B": [1, 0]}, "edges": [["A", "B"]]}', r"nodes\['A'\] must be finite"),
-])
+@pytest.mark.parametrize(
+    "text,match",
+    [
+        ('{"nodes": {"A": [0, 0], "B": [1, 0], "A": [5, 5]}, "edges": [["A", "B"]]}', r"key\(s\) \['A'\] appear more"),
+        ('{"nodes": {"A": [0, 1e400], "B": [1, 0]}, "edges": [["A", "B"]]}', r"nodes\['A'\] must be finite"),
+        ('{"nodes": {"A": [0, Infinity], "B": [1, 0]}, "edges": [["A", "B"]]}', r"nodes\['A'\] must be finite"),
+    ],
+)
 def test_silent_json_quirks_are_refused(tmp_path, text, match):
     (tmp_path / "w.json").write_text(text)
     with pytest.raises(ValueError, match=match) as e:
@@ -55,19 +73,52 @@ def test_binary_file_and_directory_name_the_file(tmp_path):
 
 
 def _same(a, b):
-    return (a.rotation == b.rotation and a.labels == b.labels
-            and np.array_equal(np.asarray(a.positions), np.asarray(b.positions)))
+    return (
+        a.rotation == b.rotation
+        and a.labels == b.labels
+        and np.array_equal(np.asarray(a.positions), np.asarray(b.positions))
+    )
 
 
-_NAMES = ("nodes", "edges", "node", "world", "JSON", "key", "edge", "vertex", "position", "simple", "connected",
-          "direction", "UTF-8")
+_NAMES = (
+    "nodes",
+    "edges",
+    "node",
+    "world",
+    "JSON",
+    "key",
+    "edge",
+    "vertex",
+    "position",
+    "simple",
+    "connected",
+    "direction",
+    "UTF-8",
+)
 
 
 @st.composite
 def _world_mutation(draw):
     d = _valid()
-    kind = draw(st.sampled_from(["edge_order", "flip_edge", "reformat", "bom", "drop_key", "extra_key", "coord",
-                                 "drop_node", "edge_name", "dup_edge", "self_loop", "edge_shape", "text_byte"]))
+    kind = draw(
+        st.sampled_from(
+            [
+                "edge_order",
+                "flip_edge",
+                "reformat",
+                "bom",
+                "drop_key",
+                "extra_key",
+                "coord",
+                "drop_node",
+                "edge_name",
+                "dup_edge",
+                "self_loop",
+                "edge_shape",
+                "text_byte",
+            ]
+        )
+    )
     names = list(d["nodes"])
     k = draw(st.integers(0, len(d["edges"]) - 1))
     if kind == "edge_order":
@@ -86,8 +137,9 @@ def _world_mutation(draw):
         d[draw(st.sampled_from(["positions", "Nodes", ""]))] = 1
     elif kind == "coord":
         n = draw(st.sampled_from(names))
-        d["nodes"][n][draw(st.integers(0, 1))] = draw(st.sampled_from(
-            [float("nan"), float("inf"), "1", None, True, [1], 1e308, -0.0, 2]))
+        d["nodes"][n][draw(st.integers(0, 1))] = draw(
+            st.sampled_from([float("nan"), float("inf"), "1", None, True, [1], 1e308, -0.0, 2])
+        )
     elif kind == "drop_node":
         d["nodes"].pop(draw(st.sampled_from(names)))
     elif kind == "edge_name":
@@ -101,12 +153,13 @@ def _world_mutation(draw):
     text = json.dumps(d)
     if kind == "text_byte":
         i = draw(st.integers(0, len(text) - 1))
-        text = text[:i] + draw(st.sampled_from(list('{}[],:"0-.e ') + ["\x00", "NaN"])) + text[i + 1:]
+        text = text[:i] + draw(st.sampled_from(list('{}[],:"0-.e ') + ["\x00", "NaN"])) + text[i + 1 :]
     return False, text
 
 
-@settings(max_examples=150, deadline=2000, suppress_health_check=[HealthCheck.function_scoped_fixture,
-                                                                   HealthCheck.too_slow])
+@settings(
+    max_examples=150, deadline=2000, suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow]
+)
 @given(_world_mutation())
 def test_world_mutations_give_a_clean_error_or_the_same_world(tmp_path, mutation):
     same, text = mutation

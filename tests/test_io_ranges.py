@@ -4,6 +4,7 @@ Contract tested: a valid data set survives save -> load unchanged, and every bad
 input raises ValueError whose message names the offending field (or, for a bad
 file, the file).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -14,8 +15,9 @@ from sensorcal_jax.sim import simulate_range_network
 
 
 def _sim(directional=True, sensing_range=15.0, seed=0):
-    return simulate_range_network(seed=seed, n_sensors=6, n_beacons=3, area=20.0,
-                                  sensing_range=sensing_range, directional=directional)
+    return simulate_range_network(
+        seed=seed, n_sensors=6, n_beacons=3, area=20.0, sensing_range=sensing_range, directional=directional
+    )
 
 
 def _with(data, **changes):
@@ -45,6 +47,7 @@ def _assert_same_problem(a: RangeProblem, b: RangeProblem):
 # ---------------------------------------------------------------------------
 # round trip
 # ---------------------------------------------------------------------------
+
 
 @pytest.mark.parametrize("directional, sensing_range", [(True, 15.0), (False, 15.0), (True, None)])
 def test_save_load_round_trip(tmp_path, directional, sensing_range):
@@ -128,6 +131,7 @@ def test_accepted_edge_cases():
 # every bad input: ValueError naming the field
 # ---------------------------------------------------------------------------
 
+
 def _bad_cases():
     d = _sim()  # directional simulated network, 9 nodes, 3 beacons
     s = _sim(directional=False)
@@ -159,12 +163,16 @@ def _bad_cases():
         "anchor_positions too few rows": (_with(d, anchor_positions=d["anchor_positions"][:2]), "anchor_positions"),
         "anchor_positions transposed": (_with(d, anchor_positions=np.zeros((2, 3)) + 10), "anchor_positions"),
         "anchor_positions 3-D": (_with(d, anchor_positions=d["anchor_positions"][..., None]), "anchor_positions"),
-        "anchor_positions NaN": (_with(d, anchor_positions=np.where([[0, 0], [1, 0], [0, 0]], np.nan,
-                                                                    d["anchor_positions"])), "anchor_positions"),
+        "anchor_positions NaN": (
+            _with(d, anchor_positions=np.where([[0, 0], [1, 0], [0, 0]], np.nan, d["anchor_positions"])),
+            "anchor_positions",
+        ),
         "anchor_positions inf": (_with(d, anchor_positions=np.full((3, 2), np.inf)), "anchor_positions"),
         "anchor_positions non-numeric": (_with(d, anchor_positions=[["a", "b"]] * 3), "anchor_positions"),
-        "anchor_positions outside area": (_with(d, anchor_positions=d["anchor_positions"] + [30.0, 0.0]),
-                                          "anchor_positions"),
+        "anchor_positions outside area": (
+            _with(d, anchor_positions=d["anchor_positions"] + [30.0, 0.0]),
+            "anchor_positions",
+        ),
         "positions wrong rows": (_with(d, positions=d["positions"][:8]), "positions"),
         "positions wrong columns": (_with(d, positions=np.zeros((9, 3))), "positions"),
         "positions 1-D": (_with(d, positions=np.zeros(18)), "positions"),
@@ -199,8 +207,10 @@ def test_bad_input_raises_valueerror_naming_field(case):
     assert field in str(info.value), f"{case}: message {str(info.value)!r} does not name {field!r}"
 
 
-@pytest.mark.parametrize("case", ["ranges negative", "anchors duplicate", "positions NaN", "area flat",
-                                  "ranges asymmetric values, not directional"])
+@pytest.mark.parametrize(
+    "case",
+    ["ranges negative", "anchors duplicate", "positions NaN", "area flat", "ranges asymmetric values, not directional"],
+)
 def test_bad_input_is_refused_by_save_and_load(tmp_path, case):
     data, field = BAD[case]
     path = tmp_path / "bad.npz"
@@ -248,6 +258,7 @@ def test_malformed_max_range_names_field(value):
 # bad files
 # ---------------------------------------------------------------------------
 
+
 def test_missing_file(tmp_path):
     path = tmp_path / "nope.npz"
     with pytest.raises(ValueError, match="does not exist") as info:
@@ -260,8 +271,11 @@ def test_directory_is_not_a_data_file(tmp_path):
         load_ranges(tmp_path)
 
 
-@pytest.mark.parametrize("content", [b"this is not an npz file\x00\x01\x02" * 10, b"", b"PK\x03\x04 truncated zip"],
-                         ids=["garbage", "empty", "truncated-zip"])
+@pytest.mark.parametrize(
+    "content",
+    [b"this is not an npz file\x00\x01\x02" * 10, b"", b"PK\x03\x04 truncated zip"],
+    ids=["garbage", "empty", "truncated-zip"],
+)
 def test_garbage_file(tmp_path, content):
     path = tmp_path / "garbage.npz"
     path.write_bytes(content)

@@ -10,6 +10,7 @@ random numbers the JAX sweep drew (``sweep_randomness``), makes the same decisio
 ends within float32 rounding of the JAX chain, sweep after sweep.  tests/test_range_model.py
 checks the same on sparse networks with active masks, other models and random scans.
 """
+
 from __future__ import annotations
 
 import functools
@@ -33,7 +34,7 @@ MODEL = MeasurementModel("gaussian_sqrt")
 TERMS = (True, False)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _problem(seed, init_sd):
     """The benchmark's posterior, smaller: box-free data, starting states near the truth, per-site scales."""
     sim = simulate_range_network(seed, n_sensors=12, n_beacons=4, sensing_range=None, directional=True)
@@ -61,8 +62,7 @@ def _sweeps(ring, data, key, pos, scales, sites):
     """N_SWEEPS JAX sweeps (systematic scan) and the random numbers each consumed."""
     terms = TERMS
     prop = ring_proposal(data, None, 0.1, 0.1, 0.1, MODEL) if ring else gaussian_site_proposal
-    sweep = build_sweep(lambda x, i, new: local_delta(MODEL, data, x, i, new, None, terms), "systematic",
-                        proposal=prop)
+    sweep = build_sweep(lambda x, i, new: local_delta(MODEL, data, x, i, new, None, terms), "systematic", proposal=prop)
     state = SingleSiteState(pos, logdensity(MODEL, data, pos, None, terms))
     out = []
     for k in jax.random.split(key, N_SWEEPS):
@@ -77,10 +77,12 @@ def _replay(seed, ring, aux_mode="as_drawn", init_sd=1.0):
     prob, pp, lo, hi, data, free, x0, scales = _problem(seed, init_sd)
     assert data_terms(data) == TERMS  # censored readings, no negative information: the benchmark's terms
     p = 0.1 if ring else 0.0
-    kernel = NumpyRangeKernel(MODEL, prob.ranges, lo, hi, directional=True, p_rotate=p, p_reflect=p,
-                              p_trilat=p, coord_mask=pp.coord_mask)
-    out, running, final = _sweeps(ring, data, jax.random.PRNGKey(seed), jnp.asarray(x0),
-                                  jnp.asarray(scales), jnp.asarray(free, jnp.int32))
+    kernel = NumpyRangeKernel(
+        MODEL, prob.ranges, lo, hi, directional=True, p_rotate=p, p_reflect=p, p_trilat=p, coord_mask=pp.coord_mask
+    )
+    out, running, final = _sweeps(
+        ring, data, jax.random.PRNGKey(seed), jnp.asarray(x0), jnp.asarray(scales), jnp.asarray(free, jnp.int32)
+    )
     xs = [x0[:, :, c].astype(np.float64) for c in range(C)]
     seen = dict(margin=np.inf, decisions=0, accepted=0, moves=set(), accepted_moves=np.zeros(4))
     for t, (pos, acc_site, acc_move, rnd) in enumerate(out):
@@ -102,8 +104,9 @@ def _replay(seed, ring, aux_mode="as_drawn", init_sd=1.0):
             xs[c], acc_np, _ = kernel.sweep(xs[c], site, noise[:, :, c], aux[:, :, c], log_u[:, c], scales)
             np.testing.assert_array_equal(xs[c], X)
             np.testing.assert_array_equal(np.asarray(acc_site)[:, c], acc_np, err_msg=f"sweep {t} chain {c}")
-            np.testing.assert_allclose(np.asarray(pos[:, :, c]), xs[c], atol=2e-4, rtol=0,
-                                       err_msg=f"sweep {t} chain {c}")
+            np.testing.assert_allclose(
+                np.asarray(pos[:, :, c]), xs[c], atol=2e-4, rtol=0, err_msg=f"sweep {t} chain {c}"
+            )
             seen["decisions"] += site.size
             seen["accepted"] += int(acc_np.sum())
         seen["accepted_moves"] += np.asarray(acc_move).sum(axis=(1, 2))[:4] if ring else 0

@@ -1,4 +1,5 @@
 """sensorcal_jax.load_run on folders the real drivers wrote (tiny configs), a 2-point sweep, and bad folders."""
+
 import json
 import math
 import os
@@ -15,19 +16,60 @@ from sensorcal_jax.runs import PosteriorCloud, Run, RunError, Sweep, ellipse_axe
 # configs/pslp/quick.yaml shrunk to one 8-sensor network, 4 particles, the one-stage algorithm with random-walk
 # moves only, no exact-sampler reference: fewer programs to compile (about 13 s of CPU with an empty JAX cache
 # instead of 20); tests/test_notebook.py runs the same
-PSLP_TINY = ["--trials", "1", "--set", "data.n_sensors=8", "--set", "algorithm.name=standard",
-             "--set", "algorithm.n_particles=4", "--set", "algorithm.sweeps_per_stage=20",
-             "--set", "algorithm.tune_windows=2", "--set", "algorithm.tune_window_sweeps=5",
-             "--set", "algorithm.final_sweeps=20", "--set", "algorithm.n_draws=8", "--set", "algorithm.thin=1",
-             "--set", "algorithm.p_rotate=0", "--set", "algorithm.p_reflect=0", "--set", "algorithm.p_trilat=0",
-             "--set", "algorithm.final_moves=random_walk", "--set", "output.ideal=false", "--quiet"]
-EXPLORATION_SINGLE = {"name": "tiny", "seed": 1, "trials": 1, "experiment": "single",
-                      "world": {"n_nodes": 6, "edge_ratio": 1.4}, "search": {"method": "beam", "n": 20}}
+PSLP_TINY = [
+    "--trials",
+    "1",
+    "--set",
+    "data.n_sensors=8",
+    "--set",
+    "algorithm.name=standard",
+    "--set",
+    "algorithm.n_particles=4",
+    "--set",
+    "algorithm.sweeps_per_stage=20",
+    "--set",
+    "algorithm.tune_windows=2",
+    "--set",
+    "algorithm.tune_window_sweeps=5",
+    "--set",
+    "algorithm.final_sweeps=20",
+    "--set",
+    "algorithm.n_draws=8",
+    "--set",
+    "algorithm.thin=1",
+    "--set",
+    "algorithm.p_rotate=0",
+    "--set",
+    "algorithm.p_reflect=0",
+    "--set",
+    "algorithm.p_trilat=0",
+    "--set",
+    "algorithm.final_moves=random_walk",
+    "--set",
+    "output.ideal=false",
+    "--quiet",
+]
+EXPLORATION_SINGLE = {
+    "name": "tiny",
+    "seed": 1,
+    "trials": 1,
+    "experiment": "single",
+    "world": {"n_nodes": 6, "edge_ratio": 1.4},
+    "search": {"method": "beam", "n": 20},
+}
 # tests/test_robot_driver.py's tiny log, no baselines but a 50-particle RBPF (the driver runs one by default)
-ROBOT_TINY = {"data": {"simulate": {"n_sensors": 3, "n_steps": 6, "noise": "moderate", "kind": "relative_pose"}},
-              "algorithm": {"tune_windows": 2, "window_sweeps": 2, "burn_in": 2, "chunk_draws": 20, "max_draws": 40,
-                            "map_steps": 200},
-              "baselines": {"ekf": False, "rbpf": {"particles": [50]}, "map": False, "gtsam": False}}
+ROBOT_TINY = {
+    "data": {"simulate": {"n_sensors": 3, "n_steps": 6, "noise": "moderate", "kind": "relative_pose"}},
+    "algorithm": {
+        "tune_windows": 2,
+        "window_sweeps": 2,
+        "burn_in": 2,
+        "chunk_draws": 20,
+        "max_draws": 40,
+        "map_steps": 200,
+    },
+    "baselines": {"ekf": False, "rbpf": {"particles": [50]}, "map": False, "gtsam": False},
+}
 
 
 def _yaml(path, cfg):
@@ -51,8 +93,22 @@ def sweep_dir(tmp_path_factory):
     d = tmp_path_factory.mktemp("sweep")
     out = d / "sweep"
     cfg = _yaml(d / "c.yaml", EXPLORATION_SINGLE)
-    assert exploration.main([cfg, "--out", str(out), "--quiet", "--no-plots",
-                             "--set", "sweep.grid.world.n_nodes=[5, 6]", "--set", "sweep.seeds=[3]"]) == 0
+    assert (
+        exploration.main(
+            [
+                cfg,
+                "--out",
+                str(out),
+                "--quiet",
+                "--no-plots",
+                "--set",
+                "sweep.grid.world.n_nodes=[5, 6]",
+                "--set",
+                "sweep.seeds=[3]",
+            ]
+        )
+        == 0
+    )
     return out
 
 
@@ -64,8 +120,10 @@ def test_pslp_run_loads_config_summary_posterior_and_a_view(pslp_dir):
     assert run.figures == []  # --no-plots
     post = run.result
     assert isinstance(post, PosteriorCloud) and post.summary() is run.summary
-    with xr.open_dataset(pslp_dir / "posterior.nc", group="posterior") as p, \
-            xr.open_dataset(pslp_dir / "posterior.nc", group="constant_data") as c:
+    with (
+        xr.open_dataset(pslp_dir / "posterior.nc", group="posterior") as p,
+        xr.open_dataset(pslp_dir / "posterior.nc", group="constant_data") as c,
+    ):
         x = p["position"].values.astype(float)
         fixed, truth = c["fixed"].values, c["truth"].values
     assert x.shape == (4, 8, 12, 2) and post.samples.shape == x.shape
@@ -135,9 +193,26 @@ def test_topology_run_loads_the_result_and_the_true_graph(tmp_path):
     from sensorcal_jax.topology import TopologyResult
 
     out = tmp_path / "topo"
-    assert topology.main(["configs/topology/quick.yaml", "--trials", "1", "--set", "data.n_observations=400",
-                          "--set", "inference.K=4", "--set", "inference.max_iter=2", "--out", str(out),
-                          "--quiet", "--no-plots"]) == 0
+    assert (
+        topology.main(
+            [
+                "configs/topology/quick.yaml",
+                "--trials",
+                "1",
+                "--set",
+                "data.n_observations=400",
+                "--set",
+                "inference.K=4",
+                "--set",
+                "inference.max_iter=2",
+                "--out",
+                str(out),
+                "--quiet",
+                "--no-plots",
+            ]
+        )
+        == 0
+    )
     run = sc.load_run(out)
     assert run.kind == "topology"
     ref = TopologyResult.load(out)
@@ -161,8 +236,9 @@ def test_ordering_run_rebuilds_the_ordering_result(tmp_path):
     from experiments import ordering
 
     out = tmp_path / "ord"
-    assert ordering.main(["configs/ordering/quick.yaml", "--trials", "1", "--out", str(out), "--quiet",
-                          "--no-plots"]) == 0
+    assert (
+        ordering.main(["configs/ordering/quick.yaml", "--trials", "1", "--out", str(out), "--quiet", "--no-plots"]) == 0
+    )
     run = sc.load_run(out)
     assert run.kind == "ordering"
     res, rec = run.result, run.record
@@ -176,8 +252,10 @@ def test_exploration_run_and_a_two_point_sweep(tmp_path, sweep_dir):
     from experiments import exploration
 
     out = tmp_path / "expl"
-    assert exploration.main([_yaml(tmp_path / "c.yaml", EXPLORATION_SINGLE), "--out", str(out), "--quiet",
-                             "--no-plots"]) == 0
+    assert (
+        exploration.main([_yaml(tmp_path / "c.yaml", EXPLORATION_SINGLE), "--out", str(out), "--quiet", "--no-plots"])
+        == 0
+    )
     run = sc.load_run(out)
     assert run.kind == "exploration" and run.result is None and run.idata is None
     assert run.record["summary"]["solved"] == run.summary["solved"]
@@ -220,8 +298,22 @@ def test_pslp_sweep_points_load_their_posteriors_and_a_null_value_is_a_tick(tmp_
     from experiments import pslp
 
     out = tmp_path / "sweep"
-    assert pslp.main(["configs/pslp/quick.yaml", *PSLP_TINY, "--no-plots", "--out", str(out),
-                      "--set", "sweep.grid.data.sensing_range=[null, 60]", "--set", "sweep.seeds=[5]"]) == 0
+    assert (
+        pslp.main(
+            [
+                "configs/pslp/quick.yaml",
+                *PSLP_TINY,
+                "--no-plots",
+                "--out",
+                str(out),
+                "--set",
+                "sweep.grid.data.sensing_range=[null, 60]",
+                "--set",
+                "sweep.seeds=[5]",
+            ]
+        )
+        == 0
+    )
     sw = sc.load_run(out)
     assert sw.swept == ["data.sensing_range"] and len(sw) == 2 and sw.table["data.sensing_range"].isna()[0]
     for i, run in enumerate(sw.runs()):
@@ -249,6 +341,7 @@ def test_robot_run_loads_the_sensor_map(tmp_path):
 
 
 # -- bad folders -------------------------------------------------------------------------------------------
+
 
 def _copy(src, dst):
     shutil.copytree(src, dst)
@@ -281,7 +374,7 @@ def test_missing_and_corrupt_files_are_named(tmp_path, pslp_dir):
         sc.load_run(d)
     d = _copy(pslp_dir, tmp_path / "d")
     data = (d / "posterior.nc").read_bytes()
-    (d / "posterior.nc").write_bytes(data[:len(data) // 3])
+    (d / "posterior.nc").write_bytes(data[: len(data) // 3])
     with pytest.raises(RunError, match="d/posterior.nc: cannot be read as ArviZ netCDF"):
         sc.load_run(d)
     d = _copy(pslp_dir, tmp_path / "e")
@@ -289,8 +382,9 @@ def test_missing_and_corrupt_files_are_named(tmp_path, pslp_dir):
     with pytest.raises(RunError, match="e/config.resolved.yaml: not valid YAML"):
         sc.load_run(d)
     d = _copy(pslp_dir, tmp_path / "f")  # another driver's posterior under a pslp config
-    xr.Dataset({"sensor": (("chain", "draw"), np.zeros((2, 3)))}).to_netcdf(d / "posterior.nc", group="posterior",
-                                                                           engine="h5netcdf")
+    xr.Dataset({"sensor": (("chain", "draw"), np.zeros((2, 3)))}).to_netcdf(
+        d / "posterior.nc", group="posterior", engine="h5netcdf"
+    )
     with pytest.raises(RunError, match="f/posterior.nc: no posterior.position"):
         sc.load_run(d)
 

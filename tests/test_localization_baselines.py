@@ -1,4 +1,5 @@
 """The weighted least-squares baseline (``localization.least_squares_localize``)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -21,8 +22,9 @@ MODELS = {
 
 def _network(seed=0, n_sensors=6, area=20.0):
     """4 beacons + n_sensors, every directed pair measured (readings left to the caller)."""
-    sim = simulate_range_network(seed, n_sensors=n_sensors, n_beacons=4, area=area, sensing_range=None,
-                                 directional=True)
+    sim = simulate_range_network(
+        seed, n_sensors=n_sensors, n_beacons=4, area=area, sensing_range=None, directional=True
+    )
     pos = sim["positions"]
     d = np.linalg.norm(pos[:, None] - pos[None], axis=-1)
     np.fill_diagonal(d, np.nan)
@@ -113,8 +115,9 @@ def test_bad_inputs_name_the_field():
         least_squares_localize([1, 2, 3])
     with pytest.raises(ValueError, match="anchors"):
         least_squares_localize({**sim, "anchors": [], "anchor_positions": np.zeros((0, 2))})
-    no_beacons = validate_range_data({**sim, "anchors": [], "anchor_positions": np.zeros((0, 2))},
-                                     allow_no_anchors=True)
+    no_beacons = validate_range_data(
+        {**sim, "anchors": [], "anchor_positions": np.zeros((0, 2))}, allow_no_anchors=True
+    )
     with pytest.raises(ValueError, match="anchors"):
         least_squares_localize(no_beacons)
     with pytest.raises(ValueError, match="model"):

@@ -7,6 +7,7 @@ log densities; the range estimate the trilateration proposal uses is unbiased fo
 d (for log-normal: for log d) with the stated variance; the censored term is the
 sampler's probability of a 0 reading.  Monte Carlo errors are stated per test.
 """
+
 import math
 import pickle
 import subprocess
@@ -100,8 +101,9 @@ def test_mean_and_variance_match_the_sampler(kind):
 def test_logpdf_integrates_to_one_with_the_censored_mass(kind, d):
     """int_0^inf p(r | d) dr + P(reading = 0 | d) = 1 (quadrature, ~1e-9)."""
     m, _ = CASES[kind]
-    dens, _ = integrate.quad(lambda r: math.exp(float(m.logpdf(np.float64(r), np.float64(d), xp=np))),
-                             0.0, np.inf, points=None, limit=200)
+    dens, _ = integrate.quad(
+        lambda r: math.exp(float(m.logpdf(np.float64(r), np.float64(d), xp=np))), 0.0, np.inf, points=None, limit=200
+    )
     cens = math.exp(float(m.censored_loglik(np.float64(d), np.float64(1.0), xp=np)))
     if m.log_readings:
         assert cens == 1.0  # no censored term: log P = 0 contributes nothing
@@ -166,9 +168,14 @@ def test_range_estimate_is_unbiased_with_its_stated_variance(kind):
     np.testing.assert_allclose(np.asarray(var32), var[:50], rtol=1e-4)
 
 
-@pytest.mark.parametrize("model, d", [(MeasurementModel("gaussian_sqrt", c=1.7), 1.0),
-                                      (MeasurementModel("gaussian_const", sigma=0.8), 0.5),
-                                      (MeasurementModel("gaussian_prop", k=0.6), 2.0)])
+@pytest.mark.parametrize(
+    "model, d",
+    [
+        (MeasurementModel("gaussian_sqrt", c=1.7), 1.0),
+        (MeasurementModel("gaussian_const", sigma=0.8), 0.5),
+        (MeasurementModel("gaussian_prop", k=0.6), 2.0),
+    ],
+)
 def test_censored_term_is_the_samplers_probability_of_zero(model, d):
     """exp(censored_loglik(d, 1)) = P(sample == 0); binomial se sqrt(p(1-p)/n), n = 200000, tolerance 5 se."""
     n = 200_000
@@ -197,6 +204,8 @@ def test_crlb_takes_the_model():
 
 
 def test_metrics_and_measurement_import_no_jax():
-    code = ("import sys, sensorcal_jax.metrics, sensorcal_jax.models.measurement; "
-            "assert 'jax' not in sys.modules, 'jax imported'")
+    code = (
+        "import sys, sensorcal_jax.metrics, sensorcal_jax.models.measurement; "
+        "assert 'jax' not in sys.modules, 'jax imported'"
+    )
     subprocess.run([sys.executable, "-c", code], check=True)

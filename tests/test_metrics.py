@@ -38,15 +38,17 @@ def _fisher_quad(model, params, d, h=1e-5):
 
     def integrand(r):
         score = (lp(r, d + h) - lp(r, d - h)) / (2 * h)
-        return math.exp(lp(r, d)) * score ** 2
+        return math.exp(lp(r, d)) * score**2
 
     if model == "lognormal":
         s = params["sigma_log"]
         lo, hi = d * math.exp(-12 * s), d * math.exp(12 * s)
     else:
-        sd = {"gaussian_sqrt": math.sqrt(params.get("c", 1.0) * d),
-              "gaussian_const": params.get("sigma", 1.0),
-              "gaussian_prop": params.get("k", 1.0) * d}[model]
+        sd = {
+            "gaussian_sqrt": math.sqrt(params.get("c", 1.0) * d),
+            "gaussian_const": params.get("sigma", 1.0),
+            "gaussian_prop": params.get("k", 1.0) * d,
+        }[model]
         lo, hi = d - 12 * sd, d + 12 * sd
     val, _ = integrate.quad(integrand, lo, hi, limit=200, points=[d])
     return val
@@ -76,14 +78,15 @@ def test_fisher_information_gaussian_general_rule():
     # I = 1/sigma^2 + 2 (sigma'/sigma)^2 with sigma' by finite differences
     d = np.linspace(0.2, 10.0, 25)
     h = 1e-6
-    sds = {"gaussian_sqrt": (lambda x: np.sqrt(0.4 * x), {"c": 0.4}),
-           "gaussian_const": (lambda x: 0.3 + 0 * x, {"sigma": 0.3}),
-           "gaussian_prop": (lambda x: 0.2 * x, {"k": 0.2})}
+    sds = {
+        "gaussian_sqrt": (lambda x: np.sqrt(0.4 * x), {"c": 0.4}),
+        "gaussian_const": (lambda x: 0.3 + 0 * x, {"sigma": 0.3}),
+        "gaussian_prop": (lambda x: 0.2 * x, {"k": 0.2}),
+    }
     for model, (sd, params) in sds.items():
         dsd = (sd(d + h) - sd(d - h)) / (2 * h)
         ref = 1 / sd(d) ** 2 + 2 * (dsd / sd(d)) ** 2
-        np.testing.assert_allclose(M.fisher_information_range(d, MeasurementModel(model, **params)), ref,
-                                   rtol=1e-6)
+        np.testing.assert_allclose(M.fisher_information_range(d, MeasurementModel(model, **params)), ref, rtol=1e-6)
 
 
 def test_fisher_information_monte_carlo_lognormal():
@@ -92,10 +95,9 @@ def test_fisher_information_monte_carlo_lognormal():
     rng = np.random.default_rng(0)
     d, s = 3.0, 0.25
     r = d * np.exp(s * rng.standard_normal(200_000))
-    score = (np.log(r) - np.log(d)) / (s ** 2 * d)
-    est = np.mean(score ** 2)
-    assert M.fisher_information_range(d, MeasurementModel("lognormal", sigma_log=s)) == pytest.approx(
-        est, rel=0.02)
+    score = (np.log(r) - np.log(d)) / (s**2 * d)
+    est = np.mean(score**2)
+    assert M.fisher_information_range(d, MeasurementModel("lognormal", sigma_log=s)) == pytest.approx(est, rel=0.02)
 
 
 def test_fisher_information_vectorised_clamped_and_defaults():
@@ -150,7 +152,7 @@ def test_crlb_matches_jacobian_formula():
     G = np.stack([(dists(th + h * e) - dists(th - h * e)) / (2 * h) for e in np.eye(4)], 1)
     dd = dists(th)
     w = np.array([meas[i, j] for i, j in pairs])
-    Iv = 1 / (0.1 ** 2 * dd ** 2) + 2 / dd ** 2
+    Iv = 1 / (0.1**2 * dd**2) + 2 / dd**2
     J = G.T @ np.diag(w * Iv) @ G
     Jinv = np.linalg.inv(J)
 
@@ -257,17 +259,18 @@ def test_crlb_no_anchors_and_unmeasured_and_coincident():
 # --------------------------------------------------------------------------
 def test_per_sensor_error_and_variance_hand_cases():
     pos = np.array([[0.0, 0.0], [1.0, 1.0]])
-    samples = np.array([
-        [[3.0, 0.0], [1.0, 1.0]],
-        [[0.0, 4.0], [1.0, 1.0]],
-    ])
+    samples = np.array(
+        [
+            [[3.0, 0.0], [1.0, 1.0]],
+            [[0.0, 4.0], [1.0, 1.0]],
+        ]
+    )
     np.testing.assert_allclose(M.per_sensor_error(samples, pos), [3.5, 0.0])
     # node 0: mean (1.5, 2); distances to both samples = sqrt(1.5^2 + 2^2) = 2.5
     np.testing.assert_allclose(M.variance_metric(samples), [2.5, 0.0])
     sq = np.array([[[1.0, 1.0]], [[-1.0, 1.0]], [[1.0, -1.0]], [[-1.0, -1.0]]])
     np.testing.assert_allclose(M.variance_metric(sq), [math.sqrt(2)])
-    np.testing.assert_allclose(M.per_sensor_error(sq, [[1.0, 1.0]]),
-                               [(0 + 2 + 2 + math.sqrt(8)) / 4])
+    np.testing.assert_allclose(M.per_sensor_error(sq, [[1.0, 1.0]]), [(0 + 2 + 2 + math.sqrt(8)) / 4])
 
 
 def test_coverage_hand_case():
@@ -295,11 +298,9 @@ def test_coverage_singular_covariance_never_crashes():
     samples[:, 3] = np.stack([t, 0 * t], 1)  # a segment containing the truth
     samples[:, 4] = np.stack([t, 0 * t + 0.1], 1)  # a segment off the truth
     for level in (0.5, 0.9):
-        np.testing.assert_array_equal(M.coverage_mask(samples, truth, level),
-                                      [True, False, True, True, False])
+        np.testing.assert_array_equal(M.coverage_mask(samples, truth, level), [True, False, True, True, False])
     # a single sample is a point too
-    np.testing.assert_array_equal(M.coverage_mask(samples[:1], truth, 0.9),
-                                  [True, False, True, False, False])
+    np.testing.assert_array_equal(M.coverage_mask(samples[:1], truth, 0.9), [True, False, True, False, False])
     s = M.localization_summary(samples, truth, [2])
     assert s["coverage_90"] == pytest.approx(0.5)
     # nan samples: not covered, no exception
@@ -350,8 +351,7 @@ def test_localization_summary_values_and_json():
     assert s["rmse"] == pytest.approx(math.sqrt((0 + 4) / 2))
     assert s["mean_variance_metric"] == pytest.approx((3.0 + 1.0) / 2)
     assert "crlb_rmse" not in s
-    for k in ("mean_error", "worst_error", "rmse", "coverage_90", "coverage_50",
-              "mean_variance_metric"):
+    for k in ("mean_error", "worst_error", "rmse", "coverage_90", "coverage_50", "mean_variance_metric"):
         assert type(s[k]) is float
     assert all(type(x) is float for x in s["per_sensor_error"])
     back = json.loads(json.dumps(s, allow_nan=False))
@@ -427,8 +427,9 @@ def test_ideal_posterior_scores_truncate_to_the_box_and_take_the_worst_sensor():
     assert boxed["mean_error"] < free["mean_error"] - 0.5
     assert boxed["p_worst_lt"] > free["p_worst_lt"]
     # the worst of two sensors is scored: p(worst < 5) is below one sensor's own chance
-    one = ideal_posterior_scores(pos, {"unknown": np.array([2]), "identifiable": True, "fim": np.eye(2) / 9.0},
-                                 threshold=5.0, n_data=300, rng=3)
+    one = ideal_posterior_scores(
+        pos, {"unknown": np.array([2]), "identifiable": True, "fim": np.eye(2) / 9.0}, threshold=5.0, n_data=300, rng=3
+    )
     assert free["p_worst_lt"] < one["p_worst_lt"] - 0.1
     assert free["worst_error"] > free["mean_error"]
     nid = ideal_posterior_scores(pos, {"unknown": np.array([1, 2]), "identifiable": False, "fim": np.eye(4)})

@@ -1,5 +1,5 @@
 """sample_chains runs any blackjax kernel on many chains (vmap) inside one scan."""
-import math
+
 
 import blackjax
 import jax

@@ -1,5 +1,6 @@
 """experiments/notebooks/explore_posterior.ipynb executed headless (nbclient, the ipykernel ``python3`` kernel:
 this interpreter) on tiny runs the real drivers write here; the run's path goes into the parameters cell."""
+
 import os
 import re
 import sys
@@ -8,7 +9,6 @@ import nbformat
 import pytest
 import yaml
 from nbclient import NotebookClient
-
 from test_load_run import EXPLORATION_SINGLE, PSLP_TINY, ROBOT_TINY
 
 NOTEBOOK = os.path.join(os.path.dirname(__file__), "..", "experiments", "notebooks", "explore_posterior.ipynb")
@@ -24,8 +24,9 @@ def _execute(tmp_path, monkeypatch, **params):
     assert len(tagged) == 1, "one cell tagged 'parameters'"
     nb.cells.insert(tagged[0] + 1, nbformat.v4.new_code_cell("\n".join(f"{k} = {v!r}" for k, v in params.items())))
     nb.cells.append(nbformat.v4.new_code_cell("import sys; print('kernel prefix', sys.prefix)"))
-    NotebookClient(nb, kernel_name="python3", timeout=600,
-                   resources={"metadata": {"path": os.path.dirname(NOTEBOOK)}}).execute()  # raises on a cell error
+    NotebookClient(
+        nb, kernel_name="python3", timeout=600, resources={"metadata": {"path": os.path.dirname(NOTEBOOK)}}
+    ).execute()  # raises on a cell error
     nbformat.write(nb, str(tmp_path / "out.ipynb"))
     outs = [o for c in nb.cells if c.cell_type == "code" for o in c.outputs]
     assert not [o for o in outs if o.output_type == "error"]
@@ -71,8 +72,22 @@ def test_notebook_on_a_two_point_sweep(tmp_path, monkeypatch):
     cfg = tmp_path / "c.yaml"
     cfg.write_text(yaml.safe_dump(EXPLORATION_SINGLE))
     out = tmp_path / "sweep"
-    assert exploration.main([str(cfg), "--out", str(out), "--quiet", "--no-plots",
-                             "--set", "sweep.grid.world.n_nodes=[5, 6]", "--set", "sweep.seeds=[3]"]) == 0
+    assert (
+        exploration.main(
+            [
+                str(cfg),
+                "--out",
+                str(out),
+                "--quiet",
+                "--no-plots",
+                "--set",
+                "sweep.grid.world.n_nodes=[5, 6]",
+                "--set",
+                "sweep.seeds=[3]",
+            ]
+        )
+        == 0
+    )
     outs, text = _execute(tmp_path, monkeypatch, RUN=str(out), METRIC="coverage_step", MAKE_DEMO=False)
     html = _html(outs)
     assert len(html) == 1 and html[0].count("n_nodes-5_s3_") == 1 and html[0].count("n_nodes-6_s3_") == 1
@@ -86,9 +101,18 @@ def test_notebook_on_a_topology_run(tmp_path, monkeypatch, driver):
     from experiments import ordering, topology
 
     out = tmp_path / driver
-    args = {"topology": ["configs/topology/quick.yaml", "--set", "data.n_observations=400", "--set", "inference.K=4",
-                         "--set", "inference.max_iter=2"],
-            "ordering": ["configs/ordering/quick.yaml"]}[driver]
+    args = {
+        "topology": [
+            "configs/topology/quick.yaml",
+            "--set",
+            "data.n_observations=400",
+            "--set",
+            "inference.K=4",
+            "--set",
+            "inference.max_iter=2",
+        ],
+        "ordering": ["configs/ordering/quick.yaml"],
+    }[driver]
     main = {"topology": topology.main, "ordering": ordering.main}[driver]
     assert main([*args, "--trials", "1", "--out", str(out), "--quiet", "--no-plots"]) == 0
     outs, text = _execute(tmp_path, monkeypatch, RUN=str(out), MAKE_DEMO=False)

@@ -1,4 +1,5 @@
 """Ch.4 ordering-only topology: kernels against plain-Python references, greedy against the exact oracle."""
+
 from collections import Counter
 
 import numpy as np
@@ -6,11 +7,23 @@ import pytest
 
 from sensorcal_jax.sim.planar_graphs import random_planar_graph
 from sensorcal_jax.sim.traffic import graph_from_undirected, simulate_traffic
-from sensorcal_jax.topology.ordering import (candidate_lists, covers_all, edges_to_adjacency, exact_cover,
-                                             greedy_cover, prune_cover, tally, threshold_mu)
+from sensorcal_jax.topology.ordering import (
+    candidate_lists,
+    covers_all,
+    edges_to_adjacency,
+    exact_cover,
+    greedy_cover,
+    prune_cover,
+    tally,
+    threshold_mu,
+)
 from sensorcal_jax.topology.ordering_infer import order_topology
-from sensorcal_jax.topology.ordering_reference import (reference_exact, reference_greedy, reference_lists,
-                                                       reference_tally)
+from sensorcal_jax.topology.ordering_reference import (
+    reference_exact,
+    reference_greedy,
+    reference_lists,
+    reference_tally,
+)
 from sensorcal_jax.topology.ordering_result import true_adjacency
 
 

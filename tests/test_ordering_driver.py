@@ -1,4 +1,5 @@
 """python -m experiments.ordering end to end (real subprocesses, real files)."""
+
 import json
 import os
 import subprocess
@@ -12,8 +13,13 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def _run(args, cwd=ROOT):
-    return subprocess.run([sys.executable, "-m", "experiments.ordering", *args, "--quiet"], cwd=cwd,
-                          capture_output=True, text=True, timeout=300)
+    return subprocess.run(
+        [sys.executable, "-m", "experiments.ordering", *args, "--quiet"],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
 
 
 def test_quick_config_end_to_end(tmp_path):
@@ -39,8 +45,11 @@ def test_quick_config_end_to_end(tmp_path):
 
 
 def _file_config(tmp_path, data_file, **inference):
-    cfg = {"name": "f", "data": {"file": str(data_file)}, "inference": {"methods": ["greedy", "threshold"],
-                                                                          **inference}}
+    cfg = {
+        "name": "f",
+        "data": {"file": str(data_file)},
+        "inference": {"methods": ["greedy", "threshold"], **inference},
+    }
     p = tmp_path / "f.yaml"
     p.write_text(yaml.safe_dump(cfg))
     return p
@@ -83,8 +92,11 @@ def test_file_input_both_forms_search_n(tmp_path):
         assert rec["n_agents"] == 2 and len(truth ^ got) <= 2  # 2 agents, 3000 detections
         recs[form] = rec
     a, b = recs.values()
-    assert a["edges"] == b["edges"] and a["tally"] == b["tally"] and a["n_curve"][0]["n_edges"] == \
-        b["n_curve"][0]["n_edges"]
+    assert (
+        a["edges"] == b["edges"]
+        and a["tally"] == b["tally"]
+        and a["n_curve"][0]["n_edges"] == b["n_curve"][0]["n_edges"]
+    )
 
 
 def test_default_config_on_a_file_with_one_added_key(tmp_path):
@@ -102,13 +114,16 @@ def test_default_config_on_a_file_with_one_added_key(tmp_path):
     assert rec["n_agents_searched"] and rec["n_agents"] == 2 and "threshold" in rec["methods"]
 
 
-@pytest.mark.parametrize("text, match", [
-    ("", "is empty"),
-    ("when,where\n1,a\n", "line 1: no 'sensor' column"),
-    ("time,sensor\n1.0,a\n2.0,a\n3.0,a\n", "only 1 distinct sensor"),
-    ("time,sensor\n1.0,a\nlater,b\n", "line 3: time 'later' is not a number"),
-    ("sensor\na\nb\na\n", "longer than the sequence"),
-])
+@pytest.mark.parametrize(
+    "text, match",
+    [
+        ("", "is empty"),
+        ("when,where\n1,a\n", "line 1: no 'sensor' column"),
+        ("time,sensor\n1.0,a\n2.0,a\n3.0,a\n", "only 1 distinct sensor"),
+        ("time,sensor\n1.0,a\nlater,b\n", "line 3: time 'later' is not a number"),
+        ("sensor\na\nb\na\n", "longer than the sequence"),
+    ],
+)
 def test_bad_files_exit_2_naming_file_and_line(tmp_path, text, match):
     f = tmp_path / "bad.csv"
     f.write_text(text)
@@ -118,15 +133,18 @@ def test_bad_files_exit_2_naming_file_and_line(tmp_path, text, match):
     assert len(p.stderr.strip().splitlines()) == 1
 
 
-@pytest.mark.parametrize("cfg, match", [
-    ({"inference": {"methods": ["greedy", "magic"]}}, "inference.methods"),
-    ({"sweep": {"data.n_nodes": [5, 6]}}, "sweep.data.n_nodes: unknown key"),
-    ({"inference": {"rule": "elbow"}}, "inference.rule"),
-    ({"targets": [{"method": "greedy", "metric": "mean_hamming"}]}, "targets[0]"),
-    ({"data": {"file": "x.csv", "n_nodes": 5}}, "data.file given together"),
-    ({"needed": {"hamming_max": 2}}, "needed.hamming_max"),
-    ({"colour": "red"}, "unknown key 'colour'"),
-])
+@pytest.mark.parametrize(
+    "cfg, match",
+    [
+        ({"inference": {"methods": ["greedy", "magic"]}}, "inference.methods"),
+        ({"sweep": {"data.n_nodes": [5, 6]}}, "sweep.data.n_nodes: unknown key"),
+        ({"inference": {"rule": "elbow"}}, "inference.rule"),
+        ({"targets": [{"method": "greedy", "metric": "mean_hamming"}]}, "targets[0]"),
+        ({"data": {"file": "x.csv", "n_nodes": 5}}, "data.file given together"),
+        ({"needed": {"hamming_max": 2}}, "needed.hamming_max"),
+        ({"colour": "red"}, "unknown key 'colour'"),
+    ],
+)
 def test_bad_configs_exit_2(tmp_path, capsys, cfg, match):
     """In process (the subprocess path of the same main is covered above)."""
     from experiments.ordering import main
@@ -142,8 +160,21 @@ def test_bench_mode(tmp_path, capsys):
     from experiments.ordering import main
 
     p = tmp_path / "b.yaml"
-    p.write_text(yaml.safe_dump({"name": "b", "bench": {"n_observations": 5000, "n_nodes": 6, "n_edges": 8,
-                                                         "n_agents": 2, "repeats": 2, "greedy_max_s": 60.0}}))
+    p.write_text(
+        yaml.safe_dump(
+            {
+                "name": "b",
+                "bench": {
+                    "n_observations": 5000,
+                    "n_nodes": 6,
+                    "n_edges": 8,
+                    "n_agents": 2,
+                    "repeats": 2,
+                    "greedy_max_s": 60.0,
+                },
+            }
+        )
+    )
     assert main([str(p), "--out", str(tmp_path / "o"), "--quiet"]) == 0
     s = json.loads((tmp_path / "o" / "summary.json").read_text())
     b = s["bench"]
@@ -154,13 +185,26 @@ def test_bench_mode(tmp_path, capsys):
 @pytest.mark.slow
 def test_warm_start_mode(tmp_path):
     l2 = tmp_path / "l2.yaml"
-    l2.write_text(yaml.safe_dump({"name": "l2", "seed": 1, "trials": 1,
-                                  "data": {"n_nodes": 6, "edge_ratio": 1.5, "n_agents": 2, "n_observations": 1000},
-                                  "inference": {"n_agents_grid": [2, 3], "ln_ssl_grid": [-10.0], "K": 6,
-                                                "max_iter": 4}}))
+    l2.write_text(
+        yaml.safe_dump(
+            {
+                "name": "l2",
+                "seed": 1,
+                "trials": 1,
+                "data": {"n_nodes": 6, "edge_ratio": 1.5, "n_agents": 2, "n_observations": 1000},
+                "inference": {"n_agents_grid": [2, 3], "ln_ssl_grid": [-10.0], "K": 6, "max_iter": 4},
+            }
+        )
+    )
     cfg = tmp_path / "w.yaml"
-    cfg.write_text(yaml.safe_dump({"name": "w", "warm_start": {"level_one_config": "configs/topology/quick.yaml",
-                                                               "level_two_config": str(l2)}}))
+    cfg.write_text(
+        yaml.safe_dump(
+            {
+                "name": "w",
+                "warm_start": {"level_one_config": "configs/topology/quick.yaml", "level_two_config": str(l2)},
+            }
+        )
+    )
     p = _run([str(cfg), "--out", str(tmp_path / "o")])
     assert p.returncode == 0, p.stderr
     ws = json.loads((tmp_path / "o" / "summary.json").read_text())["warm_start"]
@@ -179,9 +223,27 @@ def test_bench_ordering_entry_point_runs_the_bench_config(tmp_path):
     from pathlib import Path
 
     repo = Path(__file__).resolve().parents[1]
-    out = subprocess.run([sys.executable, "-m", "experiments.bench_ordering", "--out", str(tmp_path / "b"), "--quiet",
-                          "--no-plots", "--set", "bench.n_observations=5000", "--set", "bench.repeats=1",
-                          "--set", "bench.methods=[greedy]"], capture_output=True, text=True, timeout=300, cwd=repo)
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "experiments.bench_ordering",
+            "--out",
+            str(tmp_path / "b"),
+            "--quiet",
+            "--no-plots",
+            "--set",
+            "bench.n_observations=5000",
+            "--set",
+            "bench.repeats=1",
+            "--set",
+            "bench.methods=[greedy]",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=repo,
+    )
     assert out.returncode == 0, out.stderr
     s = json.loads((tmp_path / "b" / "summary.json").read_text())
     assert "greedy" in json.dumps(s)

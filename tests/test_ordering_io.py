@@ -1,4 +1,5 @@
 """Ch.4 input files: the Ch.3 time,sensor CSV (times only order) and the sensor-only CSV; errors name file/line."""
+
 import numpy as np
 import pytest
 
@@ -33,15 +34,18 @@ def test_save_order_round_trip(tmp_path):
     assert [o.labels[i] for i in o.sensor] == ["c", "a", "b", "a"]
 
 
-@pytest.mark.parametrize("text, match", [
-    ("", "is empty"),
-    ("when,where\n1,a\n", r"line 1: no 'sensor' column; unknown column\(s\) \['when', 'where'\]"),
-    ("sensor\n", "no detections"),
-    ("sensor,x\na,1\n\n,2\n", "line 4: field 'sensor' is empty"),
-    ("time,sensor\n1.0,a\nnoon,b\n", "line 3: time 'noon' is not a number"),
-    ("sensor\na\na\na\n", "only 1 distinct sensor"),
-    ("time,sensor\n1.0,a\n2.0,a\n", "only 1 distinct sensor"),
-])
+@pytest.mark.parametrize(
+    "text, match",
+    [
+        ("", "is empty"),
+        ("when,where\n1,a\n", r"line 1: no 'sensor' column; unknown column\(s\) \['when', 'where'\]"),
+        ("sensor\n", "no detections"),
+        ("sensor,x\na,1\n\n,2\n", "line 4: field 'sensor' is empty"),
+        ("time,sensor\n1.0,a\nnoon,b\n", "line 3: time 'noon' is not a number"),
+        ("sensor\na\na\na\n", "only 1 distinct sensor"),
+        ("time,sensor\n1.0,a\n2.0,a\n", "only 1 distinct sensor"),
+    ],
+)
 def test_bad_files_name_file_line_field(tmp_path, text, match):
     p = _write(tmp_path, "bad.csv", text)
     with pytest.raises(ValueError, match=match) as e:

@@ -1,5 +1,6 @@
 """NICO (Rabbat, Figueiredo & Nowak 2008) on co-occurrence sets: E-step against a plain-Python likelihood,
 EM monotone, its own model's graph recovered; on the Ch.4 windows it runs end to end."""
+
 import numpy as np
 
 from sensorcal_jax.topology.ordering_infer import order_topology
@@ -12,7 +13,7 @@ def test_window_sets_are_the_distinct_sensors_of_each_window():
     groups, K = window_sets(seq, 4, 5)
     from collections import Counter
 
-    ref = Counter(tuple(sorted(set(seq[t:t + 4].tolist()))) for t in range(len(seq) - 3))
+    ref = Counter(tuple(sorted(set(seq[t : t + 4].tolist()))) for t in range(len(seq) - 3))
     got = Counter()
     for T, (sets, w) in groups.items():
         for row, c in zip(sets, w):
@@ -30,7 +31,7 @@ def test_estep_loglik_matches_reference():
     A = rng.dirichlet(np.ones(V), size=V)
     orders = {T: _orderings(T, 7, 0, rng) for T in groups}
     _, _, ll = _estep(groups, np.log(pi), np.log(A), V, orders)
-    sets = [tuple(seq[t:t + 4].tolist()) for t in range(len(seq) - 3)]
+    sets = [tuple(seq[t : t + 4].tolist()) for t in range(len(seq) - 3)]
     assert np.isclose(ll, nico_loglik_reference([set(s) for s in sets], pi, A))
 
 

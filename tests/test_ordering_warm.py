@@ -1,4 +1,5 @@
 """Warm start of the Ch.3 MCEM from the Ch.4 ordering-only estimate (thesis Ch.8 §2)."""
+
 import numpy as np
 import pytest
 
@@ -55,20 +56,24 @@ def test_sensor_block_and_delays(world):
     m = g.n_nodes
     block = np.full((m, m), 0.8 / m)
     mu = np.full((m, m), 30.0)
-    res = infer_topology(tr, 2, -10.0, MCEMSettings(K=4, max_iter=1), seed=0, init_A=block, init_mu=mu,
-                         init_sd=np.sqrt(mu))
+    res = infer_topology(
+        tr, 2, -10.0, MCEMSettings(K=4, max_iter=1), seed=0, init_A=block, init_mu=mu, init_sd=np.sqrt(mu)
+    )
     assert res.settings["init_delays"] and res.n_iterations == 1
 
 
-@pytest.mark.parametrize("kw, match", [
-    ({"init_A": "magic"}, "init_A must be None, 'ordering'"),
-    ({"init_A": np.ones((3, 3))}, "init_A must have shape"),
-    ({"init_A": np.full((7, 7), 0.5)}, "rows summing to 1"),
-    ({"init_mu": np.ones((2, 2))}, "init_mu must be a"),
-    ({"init_sd": -np.ones((6, 6))}, "init_sd must be a"),
-    ({"init_mu": "ordering"}, "needs init_A='ordering'"),
-    ({"init_A": "ordering", "init_mu": "guess"}, "init_mu must be None, 'ordering'"),
-])
+@pytest.mark.parametrize(
+    "kw, match",
+    [
+        ({"init_A": "magic"}, "init_A must be None, 'ordering'"),
+        ({"init_A": np.ones((3, 3))}, "init_A must have shape"),
+        ({"init_A": np.full((7, 7), 0.5)}, "rows summing to 1"),
+        ({"init_mu": np.ones((2, 2))}, "init_mu must be a"),
+        ({"init_sd": -np.ones((6, 6))}, "init_sd must be a"),
+        ({"init_mu": "ordering"}, "needs init_A='ordering'"),
+        ({"init_A": "ordering", "init_mu": "guess"}, "init_mu must be None, 'ordering'"),
+    ],
+)
 def test_bad_warm_starts(world, kw, match):
     g, tr = world
     with pytest.raises(ValueError, match=match):

@@ -5,6 +5,7 @@ The statistical test runs C independent chains side by side; final states of ind
 are iid, so a two-sample difference of means has sd sqrt(2 var / C) (stated in the test); it
 asserts |z| < 4.5.
 """
+
 from __future__ import annotations
 
 import functools
@@ -17,18 +18,23 @@ import numpy as np
 import pytest
 
 from sensorcal_jax.io.ranges import validate_range_data
-from sensorcal_jax.localization.proposals import (_patch_transform, patch_delta, patch_sweep,
-                                                  patch_table, ring_proposal)
+from sensorcal_jax.localization.proposals import _patch_transform, patch_delta, patch_sweep, patch_table, ring_proposal
 from sensorcal_jax.localization.pslp import PSLPSettings, prepare_problem
 from sensorcal_jax.mcmc.single_site import SingleSiteState, build_sweep
-from sensorcal_jax.models.range import (MeasurementModel, build_range_data, data_terms, local_delta, logdensity,
-                                        numpy_logdensity)
+from sensorcal_jax.models.range import (
+    MeasurementModel,
+    build_range_data,
+    data_terms,
+    local_delta,
+    logdensity,
+    numpy_logdensity,
+)
 from sensorcal_jax.sim import simulate_range_network
 
 MODEL = MeasurementModel("gaussian_sqrt")
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _net(seed, n_sensors=30, sensing_range=35.0):
     sim = simulate_range_network(seed, n_sensors=n_sensors, n_beacons=4, sensing_range=sensing_range)
     prob = validate_range_data(sim)
@@ -69,8 +75,9 @@ def test_patch_delta_equals_the_dense_numpy_density_change(neg):
     ranges[i0, j0] = 0.0  # a censored reading
     lo = np.where(pp.fixed[:, None], pp.lower, 0.0)
     hi = np.where(pp.fixed[:, None], pp.upper, 100.0)
-    data = build_range_data(ranges, pp.fixed, lo, hi, directional=True, max_range=35.0,
-                            negative_information=neg, neg_width=2.0)
+    data = build_range_data(
+        ranges, pp.fixed, lo, hi, directional=True, max_range=35.0, negative_information=neg, neg_width=2.0
+    )
     terms = data_terms(data)
     assert terms == (True, neg)
     rng = np.random.default_rng(0)
@@ -86,17 +93,40 @@ def test_patch_delta_equals_the_dense_numpy_density_change(neg):
             b = int(np.asarray(data.nbr)[c][0])
             Xi = X[idx][..., None]
             if kind < 2:
-                Y = np.asarray(_patch_transform(kind, jnp.asarray(Xi), jnp.asarray(X[c][:, None]),
-                                                jnp.asarray(X[b][:, None]), jnp.asarray([0.2])))[..., 0]
+                Y = np.asarray(
+                    _patch_transform(
+                        kind,
+                        jnp.asarray(Xi),
+                        jnp.asarray(X[c][:, None]),
+                        jnp.asarray(X[b][:, None]),
+                        jnp.asarray([0.2]),
+                    )
+                )[..., 0]
             else:
                 Y = X[idx] + rng.normal(0, 1.0, (len(idx), 2))
             Xn = X.copy()
             Xn[idx] = Y
-            kw = dict(directional=True, lower=lo, upper=hi, active=active, max_range=35.0,
-                      negative_information=neg, neg_width=2.0)
+            kw = dict(
+                directional=True,
+                lower=lo,
+                upper=hi,
+                active=active,
+                max_range=35.0,
+                negative_information=neg,
+                neg_width=2.0,
+            )
             want = numpy_logdensity(MODEL, Xn, ranges, **kw) - numpy_logdensity(MODEL, X, ranges, **kw)
-            got = float(patch_delta(MODEL, data, jnp.asarray(X[..., None], jnp.float32), jnp.asarray(idx),
-                                    jnp.asarray(Y[..., None], jnp.float32), jnp.asarray(active), terms)[0])
+            got = float(
+                patch_delta(
+                    MODEL,
+                    data,
+                    jnp.asarray(X[..., None], jnp.float32),
+                    jnp.asarray(idx),
+                    jnp.asarray(Y[..., None], jnp.float32),
+                    jnp.asarray(active),
+                    terms,
+                )[0]
+            )
             if np.isfinite(want):
                 assert abs(got - want) < 2e-3 * max(1.0, abs(want)), (c, kind, got, want)
                 checked += 1
@@ -139,8 +169,9 @@ def test_patch_sweep_running_density_and_counts():
         st, (a, p) = sweep(k, st)
         acc += float(a.sum())
         assert float(p.sum()) == 40 * C and float(np.asarray(p)[:, pp.fixed].sum()) == 0
-    np.testing.assert_allclose(np.asarray(st.logdensity), np.asarray(logdensity(MODEL, data, st.position, None, terms)),
-                               rtol=1e-5, atol=1e-2)
+    np.testing.assert_allclose(
+        np.asarray(st.logdensity), np.asarray(logdensity(MODEL, data, st.position, None, terms)), rtol=1e-5, atol=1e-2
+    )
     assert acc > 0  # small-angle / near-identity patch moves do get accepted
     assert np.all(np.asarray(st.position)[pp.fixed] == np.asarray(x0)[pp.fixed])
 
@@ -175,6 +206,7 @@ def test_patch_moves_leave_the_posterior_invariant():
                 s, ap = patch(k2, s)
                 return s, ap[0].sum()
             return s, 0.0
+
         return jax.lax.scan(body, st, jax.random.split(key, 300))
 
     a, acc_a = run(jax.random.key(1), st0, True)

@@ -1,5 +1,6 @@
 """plots._plt() falls back to Agg only for a GUI backend without an X display: a notebook's inline backend (on a
 server with no DISPLAY) keeps drawing inline."""
+
 import os
 import subprocess
 import sys
@@ -15,9 +16,14 @@ print(matplotlib.get_backend().lower())
 """
 
 
-@pytest.mark.parametrize("backend, expected", [
-    ("module://matplotlib_inline.backend_inline", "module://matplotlib_inline.backend_inline"),
-    ("TkAgg", "agg"), ("svg", "svg")])
+@pytest.mark.parametrize(
+    "backend, expected",
+    [
+        ("module://matplotlib_inline.backend_inline", "module://matplotlib_inline.backend_inline"),
+        ("TkAgg", "agg"),
+        ("svg", "svg"),
+    ],
+)
 def test_backend_kept_unless_it_needs_a_display(backend, expected):
     if backend.startswith("module://"):
         pytest.importorskip("matplotlib_inline")

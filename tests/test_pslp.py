@@ -1,4 +1,5 @@
 """Ch.6 localization: the ring proposal leaves the exact posterior invariant, and the algorithms run end to end."""
+
 import math
 
 import jax
@@ -7,7 +8,6 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from sensorcal_jax.io.ranges import validate_range_data
 from sensorcal_jax.localization import PSLPSettings, localize, localize_batch
 from sensorcal_jax.localization.proposals import ring_proposal
 from sensorcal_jax.mcmc.single_site import build_sweep, init
@@ -176,8 +176,9 @@ def test_trilateration_hastings_factor_on_an_elongated_posterior():
 
     good = z_scores(_chains(model, ranges, pos, 2, 0.0, 100.0, 0.0, 0.0, C, 150, 5, [50.0, 40.0], p_tri=0.6))
     assert np.all(good < 4.5), good
-    bad = z_scores(_chains(model, ranges, pos, 2, 0.0, 100.0, 0.0, 0.0, C, 150, 5, [50.0, 40.0], p_tri=0.6,
-                           drop_hastings=True))
+    bad = z_scores(
+        _chains(model, ranges, pos, 2, 0.0, 100.0, 0.0, 0.0, C, 150, 5, [50.0, 40.0], p_tri=0.6, drop_hastings=True)
+    )
     assert bad.max() > 5.0, bad
 
 
@@ -194,7 +195,7 @@ def test_trilateration_proposal_density_is_normalised():
     X, Y = np.meshgrid(g, g, indexing="ij")
     y = np.stack([X.ravel(), Y.ravel()])
     q = np.exp(trilateration_log_q(y, cp[:, None], cm[:, None], 9.0, lo, hi, np))
-    assert abs(q.sum() * 0.05 ** 2 - 1.0) < 1e-3
+    assert abs(q.sum() * 0.05**2 - 1.0) < 1e-3
     # circles that miss: both points are the radical-line foot, on the centre line
     a, b = circle_points(xj, xk, 5.0, 5.0, np)
     np.testing.assert_allclose(a, b)
@@ -253,8 +254,9 @@ def test_nuts_final_stage_samples_the_exact_box_truncated_posterior():
 def test_nuts_final_stage_end_to_end():
     prob = simulate_range_network(seed=3, n_sensors=8, n_beacons=4)
     st = dict(n_particles=8, sensors_per_iteration=4, sweeps_per_stage=60, n_draws=6)
-    post = localize(prob, settings=PSLPSettings(final_moves="nuts", nuts_warmup=100, nuts_thin=2, **st), seed=0,
-                    progress=False)
+    post = localize(
+        prob, settings=PSLPSettings(final_moves="nuts", nuts_warmup=100, nuts_thin=2, **st), seed=0, progress=False
+    )
     assert post.samples.shape == (8, 6, 12, 2)
     summ = post.summary()
     k = summ["final_kernel"]
@@ -267,8 +269,7 @@ def test_nuts_final_stage_end_to_end():
 @pytest.fixture(scope="module")
 def small_runs():
     probs = [simulate_range_network(seed=s, n_sensors=10) for s in (11, 12)]
-    st = PSLPSettings(n_particles=12, sensors_per_iteration=4, sweeps_per_stage=120, final_sweeps=80,
-                      n_draws=8, thin=3)
+    st = PSLPSettings(n_particles=12, sensors_per_iteration=4, sweeps_per_stage=120, final_sweeps=80, n_draws=8, thin=3)
     posts = localize_batch(probs, settings=st, seed=5, progress=False)
     again = localize_batch(probs, settings=st, seed=5, progress=False)
     return probs, st, posts, again
@@ -279,8 +280,20 @@ def test_iterative_localizes_small_networks(small_runs):
     for p in posts:
         s = p.summary()
         assert p.samples.shape == (12, 8, 14, 2)
-        for key in ("n_nodes", "n_particles", "n_proposals", "runtime_s", "posterior_mean", "posterior_cov",
-                    "mean_error", "worst_error", "rmse", "crlb_rmse", "coverage_90", "initial_error"):
+        for key in (
+            "n_nodes",
+            "n_particles",
+            "n_proposals",
+            "runtime_s",
+            "posterior_mean",
+            "posterior_cov",
+            "mean_error",
+            "worst_error",
+            "rmse",
+            "crlb_rmse",
+            "coverage_90",
+            "initial_error",
+        ):
             assert key in s
         # beacons never move
         assert np.all(p.samples[:, :, :4, :] == p.truth[None, None, :4, :].astype(np.float32))
@@ -315,8 +328,9 @@ def test_posterior_file_and_plot(small_runs, tmp_path):
 def test_other_algorithms_and_beacon_free_mode():
     prob = simulate_range_network(seed=3, n_sensors=8, n_beacons=4)
     st = dict(n_particles=8, sensors_per_iteration=4, sweeps_per_stage=60, final_sweeps=60, n_draws=4, thin=2)
-    std = localize(prob, settings=PSLPSettings(algorithm="standard", final_moves="random_walk", **st), seed=0,
-                   progress=False)
+    std = localize(
+        prob, settings=PSLPSettings(algorithm="standard", final_moves="random_walk", **st), seed=0, progress=False
+    )
     rnd = localize(prob, settings=PSLPSettings(algorithm="random_order", **st), seed=0, progress=False)
     assert std.n_proposals == rnd.n_proposals  # equal budgets
     assert "initial_error" not in std.summary()
@@ -361,8 +375,9 @@ def test_bad_settings_and_inputs():
     with pytest.raises(ValueError, match="lognormal"):
         localize(prob, model=MeasurementModel("lognormal"), progress=False)
     with pytest.raises(ValueError, match="same number of nodes"):
-        localize_batch([simulate_range_network(seed=0, n_sensors=5), simulate_range_network(seed=0, n_sensors=6)],
-                       progress=False)
+        localize_batch(
+            [simulate_range_network(seed=0, n_sensors=5), simulate_range_network(seed=0, n_sensors=6)], progress=False
+        )
     prob = simulate_range_network(seed=0, n_sensors=5)
     with pytest.raises(ValueError, match="frame"):
         localize(prob, settings=PSLPSettings(frame=(4, 5, 6)), progress=False)

@@ -1,5 +1,6 @@
 """The global initialization for large range networks (localization.range_init): MDS-MAP pieces on exact
 distances, the anchoring, and the MAP refinement on a small simulated network."""
+
 import numpy as np
 import pytest
 from scipy.sparse.csgraph import dijkstra
@@ -48,8 +49,9 @@ def test_reading_graph_edges_and_weights():
 
 @pytest.fixture(scope="module")
 def small_problem():
-    d = simulate_range_network(seed=3, n_sensors=80, n_beacons=4, area=100.0, sensing_range=35.0,
-                               beacon_spread=(15, 35))
+    d = simulate_range_network(
+        seed=3, n_sensors=80, n_beacons=4, area=100.0, sensing_range=35.0, beacon_spread=(15, 35)
+    )
     return validate_range_data(d)
 
 
@@ -60,9 +62,10 @@ def test_initialize_small_network_reaches_the_crlb(small_problem):
     p = small_problem
     r = ri.initialize(p)
     free = np.setdiff1d(np.arange(p.n_nodes), p.anchors)
-    rmse = lambda X: float(np.sqrt(np.mean(np.sum((X[free] - p.positions[free]) ** 2, axis=1))))  # noqa: E731
-    cr = metrics.crlb(p.positions, p.anchors, observation_weights(p.ranges, p.directional),
-                      MeasurementModel("gaussian_sqrt"))
+    rmse = lambda X: float(np.sqrt(np.mean(np.sum((X[free] - p.positions[free]) ** 2, axis=1))))
+    cr = metrics.crlb(
+        p.positions, p.anchors, observation_weights(p.ranges, p.directional), MeasurementModel("gaussian_sqrt")
+    )
     assert r.anchored and r.landmarks == 0
     np.testing.assert_allclose(r.refined[p.anchors], p.anchor_positions)
     assert rmse(r.refined) < 1.5 * cr["rmse"], (rmse(r.refined), cr["rmse"])
@@ -89,14 +92,23 @@ def test_pslp_start_map_runs_only_the_final_stage(small_problem):
     from sensorcal_jax.localization.pslp import PSLPSettings, localize
 
     p = small_problem
-    st = PSLPSettings(algorithm="standard", start="map", n_particles=4, final_sweeps=20, n_draws=5, thin=2,
-                      tune_windows=2, tune_window_sweeps=5)
+    st = PSLPSettings(
+        algorithm="standard",
+        start="map",
+        n_particles=4,
+        final_sweeps=20,
+        n_draws=5,
+        thin=2,
+        tune_windows=2,
+        tune_window_sweeps=5,
+    )
     post = localize(p, settings=st, seed=0, progress=False)
     free = np.setdiff1d(np.arange(p.n_nodes), p.anchors)
     n_free = free.size
     assert post.n_proposals == (2 * 5 + 20 + 5 * 2) * n_free
-    cr = metrics.crlb(p.positions, p.anchors, observation_weights(p.ranges, p.directional),
-                      MeasurementModel("gaussian_sqrt"))
+    cr = metrics.crlb(
+        p.positions, p.anchors, observation_weights(p.ranges, p.directional), MeasurementModel("gaussian_sqrt")
+    )
     rmse = float(np.sqrt(np.mean(np.sum((post.mean[free] - p.positions[free]) ** 2, axis=1))))
     assert rmse < 1.5 * cr["rmse"], (rmse, cr["rmse"])
 

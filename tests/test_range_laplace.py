@@ -6,13 +6,13 @@
 * HMC with it samples a correlated Gaussian truncated to a box: moments against quadrature;
 * PSLP with ``laplace_moves`` on a small network, and what bad settings get.
 """
-from __future__ import annotations
 
-import numpy as np
-import pytest
+from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
+import pytest
 
 from sensorcal_jax.localization import range_laplace as rl
 from sensorcal_jax.models.range import MeasurementModel, build_range_data, logdensity
@@ -30,14 +30,16 @@ def _network(seed, n=10, n_fixed=3, p_zero=0.1, negative=False):
     fixed = np.zeros(n, bool)
     fixed[:n_fixed] = True
     lower, upper = np.full((n, 2), -1.0), np.full((n, 2), 11.0)
-    data = build_range_data(r, fixed, lower, upper, k_pad=n - 1, max_range=8.0 if negative else None,
-                            negative_information=negative)
+    data = build_range_data(
+        r, fixed, lower, upper, k_pad=n - 1, max_range=8.0 if negative else None, negative_information=negative
+    )
     return model, data, truth, fixed
 
 
 def _as64(data):
     return jax.tree_util.tree_map(
-        lambda a: jnp.asarray(a, jnp.float64) if jnp.issubdtype(jnp.asarray(a).dtype, jnp.floating) else a, data)
+        lambda a: jnp.asarray(a, jnp.float64) if jnp.issubdtype(jnp.asarray(a).dtype, jnp.floating) else a, data
+    )
 
 
 @pytest.mark.parametrize("seed,negative", [(0, False), (1, True), (2, False)])
@@ -79,11 +81,11 @@ def test_laplace_factor_whitens_the_hessian_and_refuses_bad_input():
     r[0, 1] = r[1, 0] = 3.0
     r[0, 2] = r[2, 0] = 4.0
     r[1, 2] = r[2, 1] = 5.0
-    d2 = build_range_data(r, np.array([True, True, False, False]), np.full((4, 2), -1.0), np.full((4, 2), 11.0),
-                          k_pad=3)
+    d2 = build_range_data(
+        r, np.array([True, True, False, False]), np.full((4, 2), -1.0), np.full((4, 2), 11.0), k_pad=3
+    )
     with pytest.raises(ValueError, match=r"nodes \[3\] have no reading"):
-        rl.laplace_factor(d2, np.array([[0, 0], [3, 0], [0, 4], [5, 5]], float), np.array([1, 1, 0, 0], bool),
-                          model)
+        rl.laplace_factor(d2, np.array([[0, 0], [3, 0], [0, 4], [5, 5]], float), np.array([1, 1, 0, 0], bool), model)
 
 
 def _random_walls(seed, F=4, m=6):
@@ -102,8 +104,9 @@ def test_reflective_drift_matches_numpy_and_stays_in_the_box():
             S, y0, lo, hi, rng = _random_walls(seed)
             d0, p = np.zeros(S.shape[1]), rng.normal(size=S.shape[1]) * 3.0
             tau = rng.uniform(0.2, 2.0)
-            d, q, ok = rl.reflective_drift(jnp.asarray(S), jnp.asarray(y0), jnp.asarray(lo), jnp.asarray(hi),
-                                           jnp.asarray(d0), jnp.asarray(p), tau)
+            d, q, ok = rl.reflective_drift(
+                jnp.asarray(S), jnp.asarray(y0), jnp.asarray(lo), jnp.asarray(hi), jnp.asarray(d0), jnp.asarray(p), tau
+            )
             dr, qr, okr = rl.numpy_reflective_drift(S, y0, lo, hi, d0, p, tau)
             assert bool(ok) == okr
             np.testing.assert_allclose(np.asarray(d), dr, rtol=1e-10, atol=1e-12)
@@ -112,7 +115,7 @@ def test_reflective_drift_matches_numpy_and_stays_in_the_box():
             assert np.all(y >= lo - 1e-9) and np.all(y <= hi + 1e-9)
             n_reflected += not np.allclose(qr, p)
             # kinetic energy is kept by a reflection
-            np.testing.assert_allclose(np.sum(qr ** 2), np.sum(p ** 2), rtol=1e-10)
+            np.testing.assert_allclose(np.sum(qr**2), np.sum(p**2), rtol=1e-10)
     assert n_reflected >= 6  # the walls were met, not just avoided
 
 
@@ -149,17 +152,24 @@ def test_reflective_hmc_samples_a_truncated_gaussian():
     Y = np.stack(np.meshgrid(*g, indexing="ij"), -1)
     w = np.exp(-0.5 * np.einsum("...i,ij,...j->...", Y, np.linalg.inv(C), Y))
     w /= w.sum()
-    ref = np.array([(w * Y[..., 0]).sum(), (w * Y[..., 1]).sum(), (w * Y[..., 0] ** 2).sum(),
-                    (w * Y[..., 1] ** 2).sum()])
+    ref = np.array(
+        [(w * Y[..., 0]).sum(), (w * Y[..., 1]).sum(), (w * Y[..., 0] ** 2).sum(), (w * Y[..., 1] ** 2).sum()]
+    )
     S = jnp.asarray(np.linalg.cholesky(C))
     Ci = jnp.asarray(np.linalg.inv(C))
 
     with jax.enable_x64(True):
+
         def one_chain(key):
             def step(y, k):
                 logd = lambda d: -0.5 * (y + S @ d) @ Ci @ (y + S @ d)
-                hmc = blackjax.hmc(logd, step_size=0.3, inverse_mass_matrix=jnp.ones(2), num_integration_steps=5,
-                                   integrator=rl.reflective_verlet(S, y, jnp.asarray(lo), jnp.asarray(hi)))
+                hmc = blackjax.hmc(
+                    logd,
+                    step_size=0.3,
+                    inverse_mass_matrix=jnp.ones(2),
+                    num_integration_steps=5,
+                    integrator=rl.reflective_verlet(S, y, jnp.asarray(lo), jnp.asarray(hi)),
+                )
                 s1, info = hmc.step(k, hmc.init(jnp.zeros(2)))
                 y = jnp.where(info.is_accepted, y + S @ s1.position, y)
                 return y, y
@@ -168,7 +178,7 @@ def test_reflective_hmc_samples_a_truncated_gaussian():
             return ys[200:]
 
         ys = np.asarray(jax.jit(jax.vmap(one_chain))(jax.random.split(jax.random.PRNGKey(0), 64)))
-    est = np.concatenate([ys.mean(1), (ys ** 2).mean(1)], axis=1)  # (64, 4) per chain
+    est = np.concatenate([ys.mean(1), (ys**2).mean(1)], axis=1)  # (64, 4) per chain
     assert np.all(ys[..., 0] >= lo[0] - 1e-9) and np.all(ys[..., 1] <= hi[1] + 1e-9)
     se = est.std(0, ddof=1) / np.sqrt(est.shape[0])
     assert np.all(np.abs(est.mean(0) - ref) < 5 * se), (est.mean(0), ref, se)
@@ -181,11 +191,27 @@ def laplace_run():
     from sensorcal_jax.localization.pslp import PSLPSettings, localize_batch
     from sensorcal_jax.sim.range_network import simulate_range_network
 
-    probs = [validate_range_data(simulate_range_network(seed=s, n_sensors=60, n_beacons=4, area=100.0,
-                                                        sensing_range=35.0, beacon_spread=(15, 35)))
-             for s in (3, 4)]
-    st = PSLPSettings(algorithm="standard", start="map", n_particles=4, final_sweeps=10, n_draws=6, thin=2,
-                      tune_windows=3, tune_window_sweeps=4, sweep="coloured", laplace_moves=2, laplace_steps=5)
+    probs = [
+        validate_range_data(
+            simulate_range_network(
+                seed=s, n_sensors=60, n_beacons=4, area=100.0, sensing_range=35.0, beacon_spread=(15, 35)
+            )
+        )
+        for s in (3, 4)
+    ]
+    st = PSLPSettings(
+        algorithm="standard",
+        start="map",
+        n_particles=4,
+        final_sweeps=10,
+        n_draws=6,
+        thin=2,
+        tune_windows=3,
+        tune_window_sweeps=4,
+        sweep="coloured",
+        laplace_moves=2,
+        laplace_steps=5,
+    )
     return probs, st, localize_batch(probs, settings=st, seed=1, progress=False)
 
 

@@ -16,6 +16,7 @@ uses for its own padding), so shapes repeat across hypothesis examples and each
 (model, N) pair compiles once; the property test draws (kind, N) from ``KIND_N``.
 Under those conditions the file runs in ~30 s of CPU time.
 """
+
 from __future__ import annotations
 
 import math
@@ -30,11 +31,18 @@ from scipy import stats
 
 from sensorcal_jax.localization.proposals import ring_proposal
 from sensorcal_jax.localization.reference import NumpyRangeKernel
-from sensorcal_jax.mcmc.single_site import (build_sweep, gaussian_site_proposal, init,
-                                            sweep_randomness)
-from sensorcal_jax.models.range import (ALL_TERMS, KINDS, MeasurementModel, build_range_data,
-                                        data_terms, local_delta, logdensity, numpy_local_delta,
-                                        numpy_logdensity)
+from sensorcal_jax.mcmc.single_site import build_sweep, gaussian_site_proposal, init, sweep_randomness
+from sensorcal_jax.models.range import (
+    ALL_TERMS,
+    KINDS,
+    MeasurementModel,
+    build_range_data,
+    data_terms,
+    local_delta,
+    logdensity,
+    numpy_local_delta,
+    numpy_logdensity,
+)
 from sensorcal_jax.sim import simulate_range_network
 
 # One non-default parameter set per kind (non-default so a parameter that is
@@ -90,8 +98,12 @@ def _delta(model, data, x, i, new, active):
 def _jax_eval_variants(model, data, x, i, new):
     """active=None with all terms, and active=None with terms=(False, False)."""
     no = (False, False)
-    return (logdensity(model, data, x), local_delta(model, data, x, i, new),
-            logdensity(model, data, x, None, no), local_delta(model, data, x, i, new, None, no))
+    return (
+        logdensity(model, data, x),
+        local_delta(model, data, x, i, new),
+        logdensity(model, data, x, None, no),
+        local_delta(model, data, x, i, new, None, no),
+    )
 
 
 def _pad_censored(data, width):
@@ -102,13 +114,16 @@ def _pad_censored(data, width):
         return data
     assert kc < width
     pad_n = np.tile(np.arange(n, dtype=cnbr.dtype)[:, None], (1, width - kc))
-    return data._replace(cnbr=jnp.asarray(np.concatenate([cnbr, pad_n], 1)),
-                         ccount=jnp.asarray(np.concatenate([ccount, np.zeros((n, width - kc), ccount.dtype)], 1)))
+    return data._replace(
+        cnbr=jnp.asarray(np.concatenate([cnbr, pad_n], 1)),
+        ccount=jnp.asarray(np.concatenate([ccount, np.zeros((n, width - kc), ccount.dtype)], 1)),
+    )
 
 
 # ---------------------------------------------------------------------------
 # random networks
 # ---------------------------------------------------------------------------
+
 
 def make_network(seed, n, kind, directional, p_missing, p_zero, one_sided_missing):
     """Readings simulated from true positions; evaluation happens at other positions."""
@@ -139,8 +154,16 @@ def make_network(seed, n, kind, directional, p_missing, p_zero, one_sided_missin
 # (kind, N) pairs the property test draws from: every N in 3..8 and every kind with two
 # network sizes, 8 jit compilations in all (drawing kind and N independently would compile
 # for almost every example and take ~4x longer).
-KIND_N = [("gaussian_sqrt", 3), ("gaussian_sqrt", 8), ("gaussian_const", 4), ("gaussian_const", 7),
-          ("gaussian_prop", 5), ("gaussian_prop", 8), ("lognormal", 6), ("lognormal", 3)]
+KIND_N = [
+    ("gaussian_sqrt", 3),
+    ("gaussian_sqrt", 8),
+    ("gaussian_const", 4),
+    ("gaussian_const", 7),
+    ("gaussian_prop", 5),
+    ("gaussian_prop", 8),
+    ("lognormal", 6),
+    ("lognormal", 3),
+]
 N_OF = {"gaussian_sqrt": 8, "gaussian_const": 7, "gaussian_prop": 5, "lognormal": 6}  # reuse compilations
 
 
@@ -148,7 +171,9 @@ N_OF = {"gaussian_sqrt": 8, "gaussian_const": 7, "gaussian_prop": 5, "lognormal"
 def scenarios(draw):
     kind, n = draw(st.sampled_from(KIND_N))
     sc = dict(
-        seed=draw(st.integers(0, 2**32 - 1)), n=n, kind=kind,
+        seed=draw(st.integers(0, 2**32 - 1)),
+        n=n,
+        kind=kind,
         directional=draw(st.booleans()),
         p_missing=draw(st.sampled_from([0.0, 0.3, 0.7])),
         p_zero=draw(st.sampled_from([0.0, 0.2])),
@@ -165,14 +190,18 @@ def scenarios(draw):
 
 
 def _setup(sc):
-    model, r, lower, upper = make_network(sc["seed"], sc["n"], sc["kind"], sc["directional"],
-                                          sc["p_missing"], sc["p_zero"], sc["one_sided_missing"])
+    model, r, lower, upper = make_network(
+        sc["seed"], sc["n"], sc["kind"], sc["directional"], sc["p_missing"], sc["p_zero"], sc["one_sided_missing"]
+    )
     n = sc["n"]
     rng = np.random.default_rng(sc["seed"] + 1)
-    kw = dict(directional=sc["directional"], max_range=sc["max_range"] if sc["negative"] else None,
-              negative_information=sc["negative"], neg_width=sc["neg_width"])
-    data = build_range_data(r, np.zeros(n, bool), lower, upper, k_pad=n - 1,
-                            lognormal=sc["kind"] == "lognormal", **kw)
+    kw = dict(
+        directional=sc["directional"],
+        max_range=sc["max_range"] if sc["negative"] else None,
+        negative_information=sc["negative"],
+        neg_width=sc["neg_width"],
+    )
+    data = build_range_data(r, np.zeros(n, bool), lower, upper, k_pad=n - 1, lognormal=sc["kind"] == "lognormal", **kw)
     data = _pad_censored(data, n - 1)
     act = np.ones(n) if sc["active"] == "all" else (rng.random(n) < 0.5).astype(float)
     # float32 positions, and the oracle sees exactly the same (rounded) numbers
@@ -200,6 +229,7 @@ def _close(got, want, scale, rtol=1e-4):
 # 1. JAX density == dense oracle; local term == difference of full densities
 # ---------------------------------------------------------------------------
 
+
 @HYP
 @given(sc=scenarios())
 def test_logdensity_and_local_delta_match_oracle(sc):
@@ -211,8 +241,9 @@ def test_logdensity_and_local_delta_match_oracle(sc):
     ref_old = numpy_logdensity(model, x64, r, **okw)
     ref_new = numpy_logdensity(model, x_new, r, **okw)
     ref_local = numpy_local_delta(model, x64, i, new.astype(float), r, **okw)
-    j_old, j_new, j_delta = (float(v) for v in _jax_eval(model, data, jnp.asarray(x), i, jnp.asarray(new),
-                                                          jnp.asarray(act, jnp.float32)))
+    j_old, j_new, j_delta = (
+        float(v) for v in _jax_eval(model, data, jnp.asarray(x), i, jnp.asarray(new), jnp.asarray(act, jnp.float32))
+    )
 
     scale = abs(ref_old) if np.isfinite(ref_old) else 0.0
     scale_new = abs(ref_new) if np.isfinite(ref_new) else 0.0
@@ -245,9 +276,22 @@ def test_logdensity_and_local_delta_match_oracle(sc):
 def test_active_none_equals_all_active_and_terms_flags():
     """active=None is "all active"; terms=(False, False) is exact when data_terms says so."""
     n = 8
-    sc = dict(seed=3, n=n, kind="gaussian_sqrt", directional=True, p_missing=0.3, p_zero=0.0,
-              one_sided_missing=False, negative=False, max_range=5.0, neg_width=1.0, active="all",
-              node=2, new_outside=False, x_outside=False)
+    sc = dict(
+        seed=3,
+        n=n,
+        kind="gaussian_sqrt",
+        directional=True,
+        p_missing=0.3,
+        p_zero=0.0,
+        one_sided_missing=False,
+        negative=False,
+        max_range=5.0,
+        neg_width=1.0,
+        active="all",
+        node=2,
+        new_outside=False,
+        x_outside=False,
+    )
     model, r, data, act, x, new, okw = _setup(sc)
     r = np.where(r == 0, 0.5, r)  # the sampler truncates some small-distance draws to 0
     data = _pad_censored(build_range_data(r, np.zeros(n, bool), okw["lower"], okw["upper"], k_pad=n - 1), n - 1)
@@ -266,12 +310,33 @@ def test_active_none_equals_all_active_and_terms_flags():
 
 def test_unpadded_censored_list_gives_same_values():
     """The tests pad the censored list; the builder's own (narrower) list gives the same density."""
-    sc = dict(seed=11, n=7, kind="gaussian_const", directional=True, p_missing=0.3, p_zero=0.2,
-              one_sided_missing=False, negative=True, max_range=4.0, neg_width=1.0, active="random",
-              node=4, new_outside=False, x_outside=False)
+    sc = dict(
+        seed=11,
+        n=7,
+        kind="gaussian_const",
+        directional=True,
+        p_missing=0.3,
+        p_zero=0.2,
+        one_sided_missing=False,
+        negative=True,
+        max_range=4.0,
+        neg_width=1.0,
+        active="random",
+        node=4,
+        new_outside=False,
+        x_outside=False,
+    )
     model, r, data, act, x, new, okw = _setup(sc)
-    raw = build_range_data(r, np.zeros(7, bool), okw["lower"], okw["upper"], directional=True, max_range=4.0,
-                           negative_information=True, neg_width=1.0)
+    raw = build_range_data(
+        r,
+        np.zeros(7, bool),
+        okw["lower"],
+        okw["upper"],
+        directional=True,
+        max_range=4.0,
+        negative_information=True,
+        neg_width=1.0,
+    )
     assert raw.cnbr.shape[1] < 6  # the padding really changed the shape
     assert np.any(np.asarray(raw.ccount) > 0)
     # logdensity runs the same row function as local_delta, censored list included
@@ -280,8 +345,9 @@ def test_unpadded_censored_list_gives_same_values():
     assert a == pytest.approx(b, rel=1e-6, abs=1e-4)
     x2 = x.copy()
     x2[4] = new
-    assert float(_ld(model, data, jnp.asarray(x2))) == pytest.approx(float(_ld(model, raw, jnp.asarray(x2))),
-                                                                     rel=1e-6, abs=1e-4)
+    assert float(_ld(model, data, jnp.asarray(x2))) == pytest.approx(
+        float(_ld(model, raw, jnp.asarray(x2))), rel=1e-6, abs=1e-4
+    )
 
 
 def test_lognormal_zero_reading_is_refused():
@@ -296,13 +362,27 @@ def test_lognormal_zero_reading_is_refused():
 # 2. batched chains
 # ---------------------------------------------------------------------------
 
+
 def test_batched_chains_equal_per_chain():
     """Chains in trailing axes (here a 2-D chain shape; the sweep tests below use 1-D chains)."""
     chain_shape = (2, 3)
     n = 8
-    sc = dict(seed=21, n=n, kind="gaussian_sqrt", directional=True, p_missing=0.3, p_zero=0.2,
-              one_sided_missing=False, negative=True, max_range=5.0, neg_width=1.0, active="random",
-              node=1, new_outside=False, x_outside=False)
+    sc = dict(
+        seed=21,
+        n=n,
+        kind="gaussian_sqrt",
+        directional=True,
+        p_missing=0.3,
+        p_zero=0.2,
+        one_sided_missing=False,
+        negative=True,
+        max_range=5.0,
+        neg_width=1.0,
+        active="random",
+        node=1,
+        new_outside=False,
+        x_outside=False,
+    )
     model, r, data, act, _, _, okw = _setup(sc)
     rng = np.random.default_rng(5)
     xs = rng.uniform(0, BOX, (n, 2) + chain_shape).astype(np.float32)
@@ -315,7 +395,9 @@ def test_batched_chains_equal_per_chain():
     assert b_old.shape == chain_shape and b_delta.shape == chain_shape
     for c in np.ndindex(*chain_shape):
         idx = (slice(None), slice(None)) + c
-        s_old, s_new, s_delta = _jax_eval(model, data, jnp.asarray(xs[idx]), 1, jnp.asarray(news[(slice(None),) + c]), a)
+        s_old, s_new, s_delta = _jax_eval(
+            model, data, jnp.asarray(xs[idx]), 1, jnp.asarray(news[(slice(None),) + c]), a
+        )
         np.testing.assert_allclose(float(b_old[c]), float(s_old), rtol=1e-6)
         np.testing.assert_allclose(float(b_new[c]), float(s_new), rtol=1e-6)
         np.testing.assert_allclose(float(b_delta[c]), float(s_delta), rtol=1e-5, atol=1e-4)
@@ -328,6 +410,7 @@ def test_batched_chains_equal_per_chain():
 # ---------------------------------------------------------------------------
 # 3. symmetric data count each pair once
 # ---------------------------------------------------------------------------
+
 
 @pytest.mark.parametrize("kind", KINDS)
 @pytest.mark.parametrize("negative", [False, True])
@@ -352,14 +435,25 @@ def test_symmetric_data_counts_each_pair_once(kind, negative):
     kw = dict(max_range=5.0 if negative else None, negative_information=negative, neg_width=1.0)
     vals = {}
     for directional in (True, False):
-        data = build_range_data(r, np.zeros(n, bool), lower, upper, directional=directional, k_pad=n - 1,
-                                lognormal=kind == "lognormal", **kw)
+        data = build_range_data(
+            r,
+            np.zeros(n, bool),
+            lower,
+            upper,
+            directional=directional,
+            k_pad=n - 1,
+            lognormal=kind == "lognormal",
+            **kw,
+        )
         data = _pad_censored(data, n - 1)
         j_old, _, j_delta = _jax_eval(model, data, jnp.asarray(x), 3, jnp.asarray(new), jnp.asarray(act, jnp.float32))
         okw = dict(kw, directional=directional, lower=lower, upper=upper, active=act)
-        vals[directional] = (float(j_old), float(j_delta),
-                             numpy_logdensity(model, x.astype(float), r, **okw),
-                             numpy_local_delta(model, x.astype(float), 3, new.astype(float), r, **okw))
+        vals[directional] = (
+            float(j_old),
+            float(j_delta),
+            numpy_logdensity(model, x.astype(float), r, **okw),
+            numpy_local_delta(model, x.astype(float), 3, new.astype(float), r, **okw),
+        )
     sym, dirn = vals[False], vals[True]
     # oracle: exact to float64 rounding
     assert sym[2] == pytest.approx(0.5 * dirn[2], rel=1e-12, abs=1e-9)
@@ -388,6 +482,7 @@ def test_symmetric_one_sided_reading_counts_once():
 # ---------------------------------------------------------------------------
 # 4. censoring
 # ---------------------------------------------------------------------------
+
 
 @pytest.mark.parametrize("c", [1.0, 2.5])
 @pytest.mark.parametrize("dist", [0.7, 3.0, 12.0])
@@ -419,8 +514,10 @@ def test_censored_readings_other_gaussian_models():
     r = np.array([[np.nan, 0.0], [0.0, np.nan]])
     lo, hi = np.full((2, 2), -20.0), np.full((2, 2), 20.0)
     data = build_range_data(r, np.zeros(2, bool), lo, hi, directional=False)
-    for model, sd in [(MeasurementModel("gaussian_const", sigma=1.5), 1.5),
-                      (MeasurementModel("gaussian_prop", k=0.6), 0.6 * d)]:
+    for model, sd in [
+        (MeasurementModel("gaussian_const", sigma=1.5), 1.5),
+        (MeasurementModel("gaussian_prop", k=0.6), 0.6 * d),
+    ]:
         want = stats.norm.logcdf(-d / sd)
         assert float(_ld(model, data, jnp.asarray(x))) == pytest.approx(want, rel=1e-5)
 
@@ -429,11 +526,16 @@ def test_censored_readings_other_gaussian_models():
 # 5. MeasurementModel
 # ---------------------------------------------------------------------------
 
+
 def test_measurement_model_validation():
     with pytest.raises(ValueError, match="kind"):
         MeasurementModel("gaussian")
-    for kind, name in (("gaussian_sqrt", "c"), ("gaussian_const", "sigma"), ("gaussian_prop", "k"),
-                       ("lognormal", "sigma_log")):
+    for kind, name in (
+        ("gaussian_sqrt", "c"),
+        ("gaussian_const", "sigma"),
+        ("gaussian_prop", "k"),
+        ("lognormal", "sigma_log"),
+    ):
         for bad in (0.0, -1.0, float("nan"), float("inf"), "1.0", None):
             with pytest.raises(ValueError, match=name):
                 MeasurementModel(kind, **{name: bad})
@@ -471,13 +573,16 @@ def test_from_rssi_formula():
     assert np.std(np.log(d_hat)) == pytest.approx(MeasurementModel.from_rssi(sdb, n).sigma_log, rel=0.01)
 
 
-@pytest.mark.parametrize("model, sd_of", [
-    (MeasurementModel("gaussian_sqrt", c=1.0), lambda d: np.sqrt(d)),
-    (MeasurementModel("gaussian_sqrt", c=2.0), lambda d: np.sqrt(2 * d)),
-    (MeasurementModel("gaussian_const", sigma=3.0), lambda d: 3.0),
-    (MeasurementModel("gaussian_prop", k=0.1), lambda d: 0.1 * d),
-    (MeasurementModel("lognormal", sigma_log=0.2), None),
-])
+@pytest.mark.parametrize(
+    "model, sd_of",
+    [
+        (MeasurementModel("gaussian_sqrt", c=1.0), lambda d: np.sqrt(d)),
+        (MeasurementModel("gaussian_sqrt", c=2.0), lambda d: np.sqrt(2 * d)),
+        (MeasurementModel("gaussian_const", sigma=3.0), lambda d: 3.0),
+        (MeasurementModel("gaussian_prop", k=0.1), lambda d: 0.1 * d),
+        (MeasurementModel("lognormal", sigma_log=0.2), None),
+    ],
+)
 def test_sample_nonnegative_and_moments(model, sd_of):
     rng = np.random.default_rng(1)
     # never negative, even at d = 0 and tiny d where the Gaussian draws are often < 0
@@ -513,8 +618,7 @@ N_SWEEPS = 3
 def _sweep_problem(seed, kind):
     """A simulated network (beacons fixed), a random active mask, initial states near the truth."""
     model = MODELS[kind] if kind != "gaussian_sqrt" else MeasurementModel("gaussian_sqrt")
-    sim = simulate_range_network(seed=seed, n_sensors=6, n_beacons=3, area=20.0, sensing_range=14.0,
-                                 measurement=model)
+    sim = simulate_range_network(seed=seed, n_sensors=6, n_beacons=3, area=20.0, sensing_range=14.0, measurement=model)
     r = sim["ranges"]
     if kind == "lognormal":
         r = np.where(r == 0, np.nan, r)
@@ -542,8 +646,7 @@ def _run_sweep(model, order, p_rotate, p_reflect, p_trilat, gaussian, data, acti
     order, dtype, proposal.n_aux); the same call here returns those draws for the reference.
     """
     prop = gaussian_site_proposal if gaussian else ring_proposal(data, active, p_rotate, p_reflect, p_trilat, model)
-    sweep = build_sweep(lambda x, i, new: local_delta(model, data, x, i, new, active, ALL_TERMS),
-                        order, proposal=prop)
+    sweep = build_sweep(lambda x, i, new: local_delta(model, data, x, i, new, active, ALL_TERMS), order, proposal=prop)
     state, info = sweep(key, init(pos, lambda x: logdensity(model, data, x, active)), scales, sites)
     rnd = sweep_randomness(key, sites, 2, pos.shape[2:], order, pos.dtype, prop.n_aux, prop.n_shared_aux)
     return state.position, info.accepted, info.proposed, rnd
@@ -558,8 +661,17 @@ def _sweep_data(r, fixed, lower, upper, kind):
 def _compare_sweeps(seed, kind, order, p_rotate, p_reflect, gaussian=False, p_trilat=0.0):
     model, r, fixed, lower, upper, active, x0, scales, sites = _sweep_problem(seed, kind)
     data = _sweep_data(r, fixed, lower, upper, kind)
-    kernel = NumpyRangeKernel(model, r, lower, upper, directional=True, active=active,
-                              p_rotate=p_rotate, p_reflect=p_reflect, p_trilat=p_trilat)
+    kernel = NumpyRangeKernel(
+        model,
+        r,
+        lower,
+        upper,
+        directional=True,
+        active=active,
+        p_rotate=p_rotate,
+        p_reflect=p_reflect,
+        p_trilat=p_trilat,
+    )
     n_aux = 0 if gaussian else 4
     pos = jnp.asarray(x0)
     xs = [x0[:, :, c].astype(np.float64) for c in range(C_SWEEP)]
@@ -567,9 +679,20 @@ def _compare_sweeps(seed, kind, order, p_rotate, p_reflect, gaussian=False, p_tr
     n_decisions = n_accepted = 0
     moves_seen = set()
     for t, key in enumerate(jax.random.split(jax.random.PRNGKey(seed), N_SWEEPS)):
-        pos, acc, prop, rnd = _run_sweep(model, order, p_rotate, p_reflect, p_trilat, gaussian, data,
-                                         jnp.asarray(active),
-                                         key, pos, jnp.asarray(scales)[:, None], jnp.asarray(sites))
+        pos, acc, prop, rnd = _run_sweep(
+            model,
+            order,
+            p_rotate,
+            p_reflect,
+            p_trilat,
+            gaussian,
+            data,
+            jnp.asarray(active),
+            key,
+            pos,
+            jnp.asarray(scales)[:, None],
+            jnp.asarray(sites),
+        )
         assert rnd.aux.shape == (len(sites), n_aux, C_SWEEP)
         site, noise, aux, log_u = (np.asarray(v, np.float64) for v in rnd)
         site = site.astype(int)
@@ -592,8 +715,9 @@ def _compare_sweeps(seed, kind, order, p_rotate, p_reflect, gaussian=False, p_tr
             np.testing.assert_array_equal(xs[c], X)  # the replay is the reference sweep
             np.testing.assert_array_equal(acc[:, :, c].sum(0), acc_np, err_msg=f"sweep {t} chain {c}")
             np.testing.assert_array_equal(prop[:, :, c].sum(0), prop_np)
-            np.testing.assert_allclose(np.asarray(pos[:, :, c]), xs[c], atol=2e-4, rtol=0,
-                                       err_msg=f"sweep {t} chain {c}")
+            np.testing.assert_allclose(
+                np.asarray(pos[:, :, c]), xs[c], atol=2e-4, rtol=0, err_msg=f"sweep {t} chain {c}"
+            )
             n_decisions += len(site)
             n_accepted += int(acc_np.sum())
     # Seeds are chosen so that no decision is a near tie. Checked off-line (move type shared across
@@ -603,14 +727,17 @@ def _compare_sweeps(seed, kind, order, p_rotate, p_reflect, gaussian=False, p_tr
     return n_decisions, n_accepted, moves_seen, acc
 
 
-@pytest.mark.parametrize("seed, kind, order, p_rotate, p_reflect, p_trilat", [
-    (1, "gaussian_sqrt", "systematic", 0.2, 0.2, 0.0),
-    (2, "lognormal", "random", 0.3, 0.3, 0.0),
-    (3, "gaussian_const", "random", 0.0, 0.0, 0.0),  # no ring moves: plain random walk through ring_proposal
-    (7, "gaussian_sqrt", "random", 0.2, 0.2, 0.3),  # with trilateration (Hastings factor)
-    (8, "lognormal", "systematic", 0.1, 0.1, 0.4),
-    (6, "gaussian_prop", "random", 0.0, 0.0, 0.5),
-])
+@pytest.mark.parametrize(
+    "seed, kind, order, p_rotate, p_reflect, p_trilat",
+    [
+        (1, "gaussian_sqrt", "systematic", 0.2, 0.2, 0.0),
+        (2, "lognormal", "random", 0.3, 0.3, 0.0),
+        (3, "gaussian_const", "random", 0.0, 0.0, 0.0),  # no ring moves: plain random walk through ring_proposal
+        (7, "gaussian_sqrt", "random", 0.2, 0.2, 0.3),  # with trilateration (Hastings factor)
+        (8, "lognormal", "systematic", 0.1, 0.1, 0.4),
+        (6, "gaussian_prop", "random", 0.0, 0.0, 0.5),
+    ],
+)
 def test_jax_sweep_matches_numpy_reference(seed, kind, order, p_rotate, p_reflect, p_trilat):
     n_dec, n_acc, moves, acc = _compare_sweeps(seed, kind, order, p_rotate, p_reflect, p_trilat=p_trilat)
     # the comparison is not vacuous: both accepts and rejects happened, and the ring moves ran
@@ -626,8 +753,14 @@ def test_ring_proposal_without_ring_moves_is_the_gaussian_walk():
     log u from the key (only aux differs), so their JAX chains coincide."""
     model, r, fixed, lower, upper, active, x0, scales, sites = _sweep_problem(3, "gaussian_const")
     data = _sweep_data(r, fixed, lower, upper, "gaussian_const")
-    args = (data, jnp.asarray(active), jax.random.PRNGKey(7), jnp.asarray(x0), jnp.asarray(scales)[:, None],
-            jnp.asarray(sites))
+    args = (
+        data,
+        jnp.asarray(active),
+        jax.random.PRNGKey(7),
+        jnp.asarray(x0),
+        jnp.asarray(scales)[:, None],
+        jnp.asarray(sites),
+    )
     a = _run_sweep(model, "random", 0.0, 0.0, 0.0, False, *args)
     b = _run_sweep(model, "random", 0.0, 0.0, 0.0, True, *args)
     np.testing.assert_array_equal(np.asarray(a[0]), np.asarray(b[0]))
@@ -638,8 +771,20 @@ def test_jax_gaussian_walk_matches_numpy_reference_without_aux():
     model, r, fixed, lower, upper, active, x0, scales, sites = _sweep_problem(3, "gaussian_const")
     kernel = NumpyRangeKernel(model, r, lower, upper, directional=True, active=active)  # p_rotate = p_reflect = 0
     data = _sweep_data(r, fixed, lower, upper, "gaussian_const")
-    *_, rnd = _run_sweep(model, "random", 0.0, 0.0, 0.0, True, data, jnp.asarray(active), jax.random.PRNGKey(3),
-                         jnp.asarray(x0), jnp.asarray(scales)[:, None], jnp.asarray(sites))
+    *_, rnd = _run_sweep(
+        model,
+        "random",
+        0.0,
+        0.0,
+        0.0,
+        True,
+        data,
+        jnp.asarray(active),
+        jax.random.PRNGKey(3),
+        jnp.asarray(x0),
+        jnp.asarray(scales)[:, None],
+        jnp.asarray(sites),
+    )
     site, noise, aux, log_u = (np.asarray(v, np.float64) for v in rnd)
     assert aux.shape[1] == 0
     # a pure random walk: every step that moves a node moves it by scale * noise
@@ -648,10 +793,21 @@ def test_jax_gaussian_walk_matches_numpy_reference_without_aux():
         for s in range(len(site)):
             i = int(site[s])
             before = X[i].copy()
-            kernel.sweep(X, site[s:s + 1].astype(int), noise[s:s + 1, :, c], aux[s:s + 1, :, c], log_u[s:s + 1, c], scales)
+            kernel.sweep(
+                X,
+                site[s : s + 1].astype(int),
+                noise[s : s + 1, :, c],
+                aux[s : s + 1, :, c],
+                log_u[s : s + 1, c],
+                scales,
+            )
             if not np.array_equal(X[i], before):
-                np.testing.assert_allclose(X[i], before + scales[i] * noise[s, :, c], rtol=1e-12,
-                                           err_msg=f"chain {c} step {s}: not a random-walk move")
+                np.testing.assert_allclose(
+                    X[i],
+                    before + scales[i] * noise[s, :, c],
+                    rtol=1e-12,
+                    err_msg=f"chain {c} step {s}: not a random-walk move",
+                )
     # and the full comparison with the JAX gaussian_site_proposal sweep
     _compare_sweeps(3, "gaussian_const", "random", 0.0, 0.0, gaussian=True)
 

@@ -1,5 +1,6 @@
 """The reproduction report: REPRODUCTION.md regenerated from experiments/results/ byte for byte, --collect on real
 run folders a driver wrote (a single run and a sweep), and bad results files named with their key."""
+
 import csv
 import glob
 import json
@@ -19,8 +20,9 @@ RESULTS = os.path.join(ROOT, "experiments", "results")
 
 
 def _cli(module, *args, timeout=120):
-    return subprocess.run([sys.executable, "-m", module, *map(str, args)], cwd=ROOT, capture_output=True, text=True,
-                          timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-m", module, *map(str, args)], cwd=ROOT, capture_output=True, text=True, timeout=timeout
+    )
 
 
 def test_committed_report_is_regenerated_byte_for_byte(tmp_path):
@@ -29,8 +31,10 @@ def test_committed_report_is_regenerated_byte_for_byte(tmp_path):
     assert r.returncode == 0, r.stderr
     with open(os.path.join(ROOT, "REPRODUCTION.md"), "rb") as f:
         committed = f.read()
-    assert out.read_bytes() == committed, ("REPRODUCTION.md is not what `python -m experiments.report` writes from "
-                                           "experiments/results/: regenerate it and commit both")
+    assert out.read_bytes() == committed, (
+        "REPRODUCTION.md is not what `python -m experiments.report` writes from "
+        "experiments/results/: regenerate it and commit both"
+    )
 
 
 def test_render_does_not_depend_on_the_order_files_are_read():
@@ -84,8 +88,15 @@ def test_regenerated_rows_match_the_checks_and_summary_they_were_condensed_from(
 
 def _run_driver(tmp_path, *extra):
     out = tmp_path / "run"
-    r = _cli("experiments.exploration", "configs/exploration/fig5_8a_doubling.yaml", "--out", out, "--no-plots",
-             "--quiet", *extra)
+    r = _cli(
+        "experiments.exploration",
+        "configs/exploration/fig5_8a_doubling.yaml",
+        "--out",
+        out,
+        "--no-plots",
+        "--quiet",
+        *extra,
+    )
     assert r.returncode == 0, r.stderr
     return out
 
@@ -101,7 +112,7 @@ def test_collect_condenses_a_real_run_folder(tmp_path):
     row = next(x for x in got["rows"] if x.get("check") == "solved_fraction")
     assert row["ours"] == summary["checks"]["solved_fraction"]["value"] and row["pass"] is True
     assert got["summary"]["aggregate"]["mean_max_models"] == summary["aggregate"]["mean_max_models"]
-    assert "per_trial" not in got["summary"]                     # condensed: no per-trial records
+    assert "per_trial" not in got["summary"]  # condensed: no per-trial records
     with open(run / "config.resolved.yaml") as f:
         assert got["config_facts"]["seed"] == yaml.safe_load(f)["seed"]
     assert got["config_facts"]["targets"]["solved_min"] == 1.0
@@ -138,9 +149,22 @@ def test_collect_reads_a_sweep_point_and_a_sweep_table(tmp_path):
     assert got["provenance"]["git_commit"] == rec["provenance"]["git_commit"]
     assert got["command"].startswith("python -m experiments.exploration configs/exploration/fig5_8a_doubling.yaml")
     catalog = tmp_path / "catalog.json"
-    catalog.write_text(json.dumps({"tiny_sweep": {
-        "chapter": "5", "order": 1, "reproduces": ["Fig. 5.8a (sweep)"], "title": "two seeds", "config": None,
-        "rows": [{"quantity": "solved fraction, point 1", "path": ["points", 1, "aggregate.solved_fraction"]}]}}))
+    catalog.write_text(
+        json.dumps(
+            {
+                "tiny_sweep": {
+                    "chapter": "5",
+                    "order": 1,
+                    "reproduces": ["Fig. 5.8a (sweep)"],
+                    "title": "two seeds",
+                    "config": None,
+                    "rows": [
+                        {"quantity": "solved fraction, point 1", "path": ["points", 1, "aggregate.solved_fraction"]}
+                    ],
+                }
+            }
+        )
+    )
     r = _cli("experiments.report", "--collect", run, "--name", "tiny_sweep", "--results-dir", res, "--catalog", catalog)
     assert r.returncode == 0, r.stderr
     got = json.loads((res / "tiny_sweep.json").read_text())
@@ -164,16 +188,19 @@ def _good():
         return json.load(f)
 
 
-@pytest.mark.parametrize("mutate, key", [
-    (lambda o: o.pop("command"), "'command'"),
-    (lambda o: o["provenance"].pop("git_commit"), "'provenance.git_commit'"),
-    (lambda o: o["rows"][0].pop("ours"), "'rows[0].ours'"),
-    (lambda o: o.update(chapter="8"), "'chapter'"),
-    (lambda o: o.update(source="guessed"), "'source'"),
-    (lambda o: o.update(source="transcribed"), "'transcribed_from'"),
-    (lambda o: o["rows"][0].update(passed=True), "'rows[0].passed'"),
-    (lambda o: o.update(evidence={"text": "see there", "link": "entry:no_such_run"}), "'evidence.link'"),
-])
+@pytest.mark.parametrize(
+    "mutate, key",
+    [
+        (lambda o: o.pop("command"), "'command'"),
+        (lambda o: o["provenance"].pop("git_commit"), "'provenance.git_commit'"),
+        (lambda o: o["rows"][0].pop("ours"), "'rows[0].ours'"),
+        (lambda o: o.update(chapter="8"), "'chapter'"),
+        (lambda o: o.update(source="guessed"), "'source'"),
+        (lambda o: o.update(source="transcribed"), "'transcribed_from'"),
+        (lambda o: o["rows"][0].update(passed=True), "'rows[0].passed'"),
+        (lambda o: o.update(evidence={"text": "see there", "link": "entry:no_such_run"}), "'evidence.link'"),
+    ],
+)
 def test_a_bad_results_file_is_named_with_its_key(tmp_path, mutate, key):
     obj = _good()
     mutate(obj)

@@ -1,4 +1,5 @@
 """Result objects print as one short line (issue 15 item 8), not every array."""
+
 import numpy as np
 
 from sensorcal_jax.localization.ekf import ekf_localize

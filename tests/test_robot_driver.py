@@ -1,4 +1,5 @@
 """python -m experiments.robot end to end on tiny logs: outputs, file data, bad configs."""
+
 import json
 
 import pytest
@@ -7,10 +8,18 @@ import yaml
 
 from experiments import robot as driver
 
-TINY = {"data": {"simulate": {"n_sensors": 3, "n_steps": 6, "noise": "moderate", "kind": "relative_pose"}},
-        "algorithm": {"tune_windows": 2, "window_sweeps": 2, "burn_in": 2, "chunk_draws": 20, "max_draws": 40,
-                      "map_steps": 200},
-        "baselines": {"ekf": True, "rbpf": {"particles": [50]}, "map": True, "gtsam": False}}
+TINY = {
+    "data": {"simulate": {"n_sensors": 3, "n_steps": 6, "noise": "moderate", "kind": "relative_pose"}},
+    "algorithm": {
+        "tune_windows": 2,
+        "window_sweeps": 2,
+        "burn_in": 2,
+        "chunk_draws": 20,
+        "max_draws": 40,
+        "map_steps": 200,
+    },
+    "baselines": {"ekf": True, "rbpf": {"particles": [50]}, "map": True, "gtsam": False},
+}
 
 
 def _write(tmp_path, cfg, name="c.yaml"):
@@ -24,8 +33,18 @@ def test_driver_writes_summary_posterior_and_figures(tmp_path):
     out = tmp_path / "run"
     assert driver.main([_write(tmp_path, TINY), "--out", str(out), "--quiet"]) == 0
     s = json.loads((out / "summary.json").read_text())
-    for k in ("n_steps", "n_sensors", "n_restarts", "psrf_max", "n_proposals", "runtime_s", "sensor_rmse",
-              "coverage_95", "coverage_90", "baselines"):
+    for k in (
+        "n_steps",
+        "n_sensors",
+        "n_restarts",
+        "psrf_max",
+        "n_proposals",
+        "runtime_s",
+        "sensor_rmse",
+        "coverage_95",
+        "coverage_90",
+        "baselines",
+    ):
         assert k in s, k
     assert set(s["sensor_mean"]) == set(s["sensor_cov"]) and len(s["sensor_mean"]) == s["n_sensors"]
     assert {"ekf", "rbpf_50", "map"} <= set(s["baselines"])
@@ -52,23 +71,26 @@ def test_driver_reads_a_folder(tmp_path):
     assert s["n_sensors"] == 3 and "sensor_rmse_aligned" in s  # a folder's truth is scored after alignment
 
 
-@pytest.mark.parametrize("bad, msg", [
-    ({"data": {"folder": "x", "simulate": {"n_steps": 3}}}, "several sources"),
-    ({"data": {"mrclam": {"robot": 1}}}, "needs 'path'"),
-    ({"algorithm": {"n_restarts": 1}}, "n_restarts"),
-    ({"algorithm": {"nonsense": 1}}, "unknown key"),
-    ({"noise": {"level": "extreme"}}, "noise level"),
-    ({"noise": {"rot_frac": -1}}, "rot_frac"),
-    ({"data": {"folder": "x"}, "trials": 2}, "trials must be 1"),
-    ({"data": {"mrclam": {"path": "x", "robot": [1, "two"]}}}, "list of integers"),
-    ({"data": {"mrclam": {"path": "x", "robot": [1, 2]}}, "trials": 3}, "one trial per robot"),
-    ({"targets": {"hausdorff_z_max": 3}}, "targets.hausdorff_z_max"),
-    ({"noise_fit": {"odometry": [1, -2]}}, "noise_fit"),
-    ({"noise_fit": {"odometry": [1], "range": [2]}}, "noise_fit"),
-    ({"noise_fit": {"odometry_bias": [[1.0, 1.0]]}}, "noise_fit.odometry_bias"),
-    ({"noise_fit": {"odometry_bias": [1.0, 0.9]}}, "noise_fit.odometry_bias"),
-    ({"noise_fit": {"odometry_bias": [[-1, 0.5]]}}, "noise_fit.odometry_bias"),
-])
+@pytest.mark.parametrize(
+    "bad, msg",
+    [
+        ({"data": {"folder": "x", "simulate": {"n_steps": 3}}}, "several sources"),
+        ({"data": {"mrclam": {"robot": 1}}}, "needs 'path'"),
+        ({"algorithm": {"n_restarts": 1}}, "n_restarts"),
+        ({"algorithm": {"nonsense": 1}}, "unknown key"),
+        ({"noise": {"level": "extreme"}}, "noise level"),
+        ({"noise": {"rot_frac": -1}}, "rot_frac"),
+        ({"data": {"folder": "x"}, "trials": 2}, "trials must be 1"),
+        ({"data": {"mrclam": {"path": "x", "robot": [1, "two"]}}}, "list of integers"),
+        ({"data": {"mrclam": {"path": "x", "robot": [1, 2]}}, "trials": 3}, "one trial per robot"),
+        ({"targets": {"hausdorff_z_max": 3}}, "targets.hausdorff_z_max"),
+        ({"noise_fit": {"odometry": [1, -2]}}, "noise_fit"),
+        ({"noise_fit": {"odometry": [1], "range": [2]}}, "noise_fit"),
+        ({"noise_fit": {"odometry_bias": [[1.0, 1.0]]}}, "noise_fit.odometry_bias"),
+        ({"noise_fit": {"odometry_bias": [1.0, 0.9]}}, "noise_fit.odometry_bias"),
+        ({"noise_fit": {"odometry_bias": [[-1, 0.5]]}}, "noise_fit.odometry_bias"),
+    ],
+)
 def test_bad_configs_get_one_line_errors(tmp_path, capsys, bad, msg):
     assert driver.main([_write(tmp_path, bad), "--out", str(tmp_path / "o"), "--quiet"]) == 2
     err = capsys.readouterr().err
@@ -87,16 +109,24 @@ def test_a_list_of_mrclam_robots_is_one_trial_each():
 
 
 def _trial(rmse, gtsam, cov95, z=None):
-    t = {"sensor_rmse_aligned": rmse, "coverage_95": cov95, "psrf_max": 1.0, "converged": True, "runtime_s": 1.0,
-         "per_sensor_error": [0.0], "baselines": {"gtsam": {"sensor_rmse_aligned": gtsam, "per_sensor_error": [0.0]}}}
+    t = {
+        "sensor_rmse_aligned": rmse,
+        "coverage_95": cov95,
+        "psrf_max": 1.0,
+        "converged": True,
+        "runtime_s": 1.0,
+        "per_sensor_error": [0.0],
+        "baselines": {"gtsam": {"sensor_rmse_aligned": gtsam, "per_sensor_error": [0.0]}},
+    }
     if z is not None:
         t["hausdorff"] = {"ekf": {"z": z}}
     return t
 
 
 def test_checks_hold_in_every_trial():
-    targets = dict(driver._defaults()["targets"], rmse_over_gtsam_max=1.1, coverage_95_each_min=0.8,
-                   hausdorff_z_min={"ekf": 20})
+    targets = dict(
+        driver._defaults()["targets"], rmse_over_gtsam_max=1.1, coverage_95_each_min=0.8, hausdorff_z_min={"ekf": 20}
+    )
     good, bad = _trial(0.10, 0.10, 0.9, z=25.0), _trial(0.13, 0.10, 0.7, z=5.0)  # bad: 1.3x GTSAM, 70 %, 5 sd
     c = driver._checks(targets, [good, good])
     assert all(v["pass"] for v in c.values()), c
@@ -121,8 +151,12 @@ def test_evidence_driver_writes_its_grid_and_refuses_bad_factors(tmp_path, capsy
     assert robot_evidence.main([cfg, "--out", str(out), "--odometry", "0"]) == 2
     assert "must be > 0" in capsys.readouterr().err
     # with the correlated odometry bias crossed in: (0, 0) is the white model, the given one
-    assert robot_evidence.main([cfg, "--out", str(out), "--odometry", "1", "--measurement", "1",
-                                "--odometry-bias", "0,0", "2,0.9"]) == 0
+    assert (
+        robot_evidence.main(
+            [cfg, "--out", str(out), "--odometry", "1", "--measurement", "1", "--odometry-bias", "0,0", "2,0.9"]
+        )
+        == 0
+    )
     row = json.loads((out / "evidence.json").read_text())["trials"][0]
     assert set(row["log_evidence"]) == {"1,1,0,0", "1,1,2,0.9"} and len(row["best"]) == 4
     assert row["best_minus_given"] >= 0

@@ -7,6 +7,7 @@ importance weights (log-evidence of the two proposals), its ancestry against the
 input validation.  Logs share shapes (3 sensors, 6 steps, up to 2 sightings a pose) so that programs
 compile once per configuration.
 """
+
 from __future__ import annotations
 
 import math
@@ -17,8 +18,7 @@ import numpy as np
 import pytest
 
 from sensorcal_jax.io.robot import RobotLog
-from sensorcal_jax.localization.ekf import (EKFState, ekf_init, ekf_localize, ekf_replace_mean, ekf_run,
-                                            filter_arrays)
+from sensorcal_jax.localization.ekf import EKFState, ekf_init, ekf_localize, ekf_replace_mean, ekf_run, filter_arrays
 from sensorcal_jax.localization.filters_reference import ekf_reference, rbpf_reference, resample_reference
 from sensorcal_jax.localization.rbpf import rbpf_draws, rbpf_localize, systematic_indices
 from sensorcal_jax.models.robot import NoiseModel, increments_from_poses, prepare, rb_logdensity
@@ -63,23 +63,34 @@ def _log(kind="range_bearing", d=3, seed=0, noise=None, n_sensors=3, n_steps=6, 
             dx, dy = pos[j] - p[:2]
             c, s = np.cos(p[2]), np.sin(p[2])
             if kind == "range_bearing":
-                zz = [np.hypot(dx, dy) + rng.normal(0, noise.meas_pos_sd),
-                      _wrap(np.arctan2(dy, dx) - p[2] + rng.normal(0, noise.meas_ang_sd))]
+                zz = [
+                    np.hypot(dx, dy) + rng.normal(0, noise.meas_pos_sd),
+                    _wrap(np.arctan2(dy, dx) - p[2] + rng.normal(0, noise.meas_ang_sd)),
+                ]
             else:
-                zz = [c * dx + s * dy + rng.normal(0, noise.meas_pos_sd),
-                      -s * dx + c * dy + rng.normal(0, noise.meas_pos_sd),
-                      _wrap(phi[j] - p[2] + rng.normal(0, noise.meas_ang_sd))]
+                zz = [
+                    c * dx + s * dy + rng.normal(0, noise.meas_pos_sd),
+                    -s * dx + c * dy + rng.normal(0, noise.meas_pos_sd),
+                    _wrap(phi[j] - p[2] + rng.normal(0, noise.meas_ang_sd)),
+                ]
             step.append(t)
             sensor.append(j)
             z.append(zz)
-    return RobotLog(np.array(odo), np.array(step), np.array(sensor), np.array(z), kind, tuple(range(n_sensors)),
-                    truth_sensors=np.column_stack([pos, phi]) if kind == "relative_pose" else pos,
-                    truth_poses=np.array(poses), noise=noise)
+    return RobotLog(
+        np.array(odo),
+        np.array(step),
+        np.array(sensor),
+        np.array(z),
+        kind,
+        tuple(range(n_sensors)),
+        truth_sensors=np.column_stack([pos, phi]) if kind == "relative_pose" else pos,
+        truth_poses=np.array(poses),
+        noise=noise,
+    )
 
 
 # rotations known (sd 1e-9 rad): relative-pose sightings and the translations are then linear-Gaussian
-LINEAR = NoiseModel(rot_frac=0.0, rot_floor=1e-9, trans_frac=0.05, trans_floor=1e-3, meas_pos_sd=0.1,
-                    meas_ang_sd=0.025)
+LINEAR = NoiseModel(rot_frac=0.0, rot_floor=1e-9, trans_frac=0.05, trans_floor=1e-3, meas_pos_sd=0.1, meas_ang_sd=0.025)
 
 
 def _exact_linear_posterior(log, noise):
@@ -113,14 +124,14 @@ def _exact_linear_posterior(log, noise):
         Rt = np.array([[c, s], [-s, c]])
         blk = np.zeros((2, N))
         blk[:, :T] = -Rt @ S[t]
-        blk[:, T + 3 * j: T + 3 * j + 2] = Rt
+        blk[:, T + 3 * j : T + 3 * j + 2] = Rt
         for i in range(2):
-            rows.append(blk[i]), rhs.append(z[i]), var.append(noise.meas_pos_sd ** 2)
+            rows.append(blk[i]), rhs.append(z[i]), var.append(noise.meas_pos_sd**2)
         a = z[2] + heading[t]
         ref.setdefault(j, a)
         r = np.zeros(N)
         r[T + 3 * j + 2] = 1.0
-        rows.append(r), rhs.append(ref[j] + _wrap(a - ref[j])), var.append(noise.meas_ang_sd ** 2)
+        rows.append(r), rhs.append(ref[j] + _wrap(a - ref[j])), var.append(noise.meas_ang_sd**2)
     A, b, W = np.array(rows), np.array(rhs), 1.0 / np.array(var)
     cov = np.linalg.inv(A.T @ (W[:, None] * A))
     mean = cov @ A.T @ (W * b)
@@ -150,8 +161,7 @@ def test_ekf_matches_numpy_reference(kind):
         np.testing.assert_allclose(r32.sensor_cov, ref["sensor_cov"], rtol=1e-3, atol=1e-7)
 
 
-TINY = NoiseModel(rot_frac=1e-6, trans_frac=1e-6, rot_floor=1e-7, trans_floor=1e-7, meas_pos_sd=1e-6,
-                  meas_ang_sd=1e-7)
+TINY = NoiseModel(rot_frac=1e-6, trans_frac=1e-6, rot_floor=1e-7, trans_floor=1e-7, meas_pos_sd=1e-6, meas_ang_sd=1e-7)
 
 
 @pytest.mark.parametrize("kind", ["range_bearing", "relative_pose"])
@@ -191,15 +201,16 @@ def test_ekf_equals_the_exact_posterior_in_the_linear_gaussian_case():
     with jax.enable_x64(True):
         r = ekf_localize(log)
     n = log.n_sensors
-    keep = np.r_[0, 1, 3:3 + 3 * n]  # drop the (known) heading
+    keep = np.r_[0, 1, 3 : 3 + 3 * n]  # drop the (known) heading
     m_ekf, c_ekf = np.asarray(r.state.mean)[keep], np.asarray(r.state.cov)[np.ix_(keep, keep)]
     ang = 2 + 3 * np.arange(n) + 2
     d = m_ekf - mean
     d[ang] = _wrap(d[ang])
     np.testing.assert_allclose(d, 0.0, atol=1e-8)
     np.testing.assert_allclose(c_ekf, cov, rtol=1e-6, atol=1e-12)
-    np.testing.assert_allclose(r.sensor_cov, np.array([cov[2 + 3 * j: 4 + 3 * j, 2 + 3 * j: 4 + 3 * j]
-                                                       for j in range(n)]), rtol=1e-6)
+    np.testing.assert_allclose(
+        r.sensor_cov, np.array([cov[2 + 3 * j : 4 + 3 * j, 2 + 3 * j : 4 + 3 * j] for j in range(n)]), rtol=1e-6
+    )
     assert np.abs(cov[:2, 2:]).max() > 1e-3  # the pose-sensor cross-covariances are far from zero
 
 
@@ -211,8 +222,9 @@ def test_ekf_run_restarts_and_replaced_means():
         mid, h1 = ekf_run(arrays, ekf_init(arrays), 0, 1)
         end, h2 = ekf_run(arrays, mid, 1, arrays.n_steps)
         np.testing.assert_allclose(np.asarray(end.cov), np.asarray(full.cov), rtol=1e-12, atol=1e-14)
-        np.testing.assert_allclose(np.concatenate([h1.sensor_mean, h2.sensor_mean]), h_full.sensor_mean,
-                                   rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(
+            np.concatenate([h1.sensor_mean, h2.sensor_mean]), h_full.sensor_mean, rtol=1e-12, atol=1e-14
+        )
         # replace the mean after step 0 (as the MCMC correction does): only seen sensors take the new values
         new_pose, new_sensors = np.array([1.0, -2.0, 7.0]), np.arange(6.0).reshape(3, 2)
         rep = ekf_replace_mean(arrays, mid, pose=new_pose, sensors=new_sensors)
@@ -249,10 +261,12 @@ def test_ekf_samples_follow_its_joint_gaussian():
 
 
 # ----------------------------------------------------------------------------------------------- RBPF
-RBPF_CASES = [("range_bearing", "motion", "systematic", 40, 1),
-              ("relative_pose", "linearized", "multinomial", 200, 2),
-              pytest.param("range_bearing", "linearized", "systematic", 40, 1, marks=pytest.mark.slow),
-              pytest.param("range_bearing", "linearized", "systematic", 40, 3, marks=pytest.mark.slow)]
+RBPF_CASES = [
+    ("range_bearing", "motion", "systematic", 40, 1),
+    ("relative_pose", "linearized", "multinomial", 200, 2),
+    pytest.param("range_bearing", "linearized", "systematic", 40, 1, marks=pytest.mark.slow),
+    pytest.param("range_bearing", "linearized", "systematic", 40, 3, marks=pytest.mark.slow),
+]
 
 
 @pytest.mark.parametrize("kind,proposal,resample,K,iters", RBPF_CASES)
@@ -260,8 +274,9 @@ def test_rbpf_matches_numpy_reference(kind, proposal, resample, K, iters):
     d = 3
     log = _log(kind, d=d, seed=2)
     with jax.enable_x64(True):
-        r = rbpf_localize(log, K, proposal=proposal, seed=3, resample=resample, ess_threshold=0.7,
-                          linearize_iters=iters)
+        r = rbpf_localize(
+            log, K, proposal=proposal, seed=3, resample=resample, ess_threshold=0.7, linearize_iters=iters
+        )
         eps, uni = rbpf_draws(3, K, log.n_steps, d, resample)
     ref = rbpf_reference(log, log.noise, K, proposal, eps, uni, resample, 0.7, iters)
     assert 0 < r.resampled.sum() < len(r.resampled)  # both branches of the resampling are exercised
@@ -328,8 +343,9 @@ def test_rbpf_log_path_is_the_rao_blackwellized_density():
     log = _log("relative_pose", d=3, seed=2)
     with jax.enable_x64(True):
         r = rbpf_localize(log, 200, proposal="linearized", seed=3, resample="multinomial", ess_threshold=0.7)
-        model = prepare(log.odometry, log.step, log.sensor, log.z, log.kind, log.n_sensors, log.noise,
-                        dtype=jnp.float64)
+        model = prepare(
+            log.odometry, log.step, log.sensor, log.z, log.kind, log.n_sensors, log.noise, dtype=jnp.float64
+        )
         density = jax.jit(lambda p: rb_logdensity(increments_from_poses(p, 3), model))
         lp = np.asarray(density(jnp.asarray(np.moveaxis(r.paths(), 0, -1))))
     diff = r.log_path - lp
@@ -342,9 +358,13 @@ def test_rbpf_log_path_is_the_rao_blackwellized_density():
 # <= 0.018 m (linearized, K = 200) and <= 0.015 m (motion, K = 2000); the ratio of a mixture sd to the exact
 # one has bias >= -0.015 and sd <= 0.08 (linearized, K = 200), bias >= -0.023 and sd <= 0.07 (motion,
 # K = 2000).  The test averages S seeds (sd / sqrt(S)) and asserts |bias| + about 5 sd of the average.
-@pytest.mark.parametrize("proposal,resample,K,S,mean_tol,sd_rtol", [
-    ("linearized", "multinomial", 200, 40, 0.015, 0.08),
-    pytest.param("motion", "systematic", 2000, 10, 0.025, 0.14, marks=pytest.mark.slow)])
+@pytest.mark.parametrize(
+    "proposal,resample,K,S,mean_tol,sd_rtol",
+    [
+        ("linearized", "multinomial", 200, 40, 0.015, 0.08),
+        pytest.param("motion", "systematic", 2000, 10, 0.025, 0.14, marks=pytest.mark.slow),
+    ],
+)
 def test_rbpf_mixture_matches_the_exact_posterior(proposal, resample, K, S, mean_tol, sd_rtol):
     log = _log("relative_pose", seed=4, noise=LINEAR)
     mean, cov = _exact_linear_posterior(log, LINEAR)
@@ -369,8 +389,7 @@ def test_rbpf_mixture_matches_the_exact_posterior(proposal, resample, K, S, mean
     s = r.sample_sensors(0, 20000)
     assert s.shape == (20000, n, 2)
     np.testing.assert_allclose(s.mean(0), r.weighted_mean(), atol=0.006)
-    np.testing.assert_allclose(np.sqrt(s.var(0)), np.sqrt(np.diagonal(r.weighted_cov(), axis1=1, axis2=2)),
-                               rtol=0.05)
+    np.testing.assert_allclose(np.sqrt(s.var(0)), np.sqrt(np.diagonal(r.weighted_cov(), axis1=1, axis2=2)), rtol=0.05)
 
 
 @pytest.mark.slow
@@ -384,12 +403,25 @@ def test_linearized_proposal_weights_are_unbiased():
     p1 = tr * np.array([np.cos(th), np.sin(th)])
     m = p1 + np.array([0.8, 0.5])
     z1 = [np.hypot(*(m - p1)), np.arctan2(*(m - p1)[::-1]) - th]
-    log = RobotLog(np.array([[th, tr]]), np.array([0, 1]), np.array([0, 0]),
-                   np.array([[np.hypot(*m), np.arctan2(m[1], m[0])], z1]), "range_bearing", ("s",), noise=noise)
+    log = RobotLog(
+        np.array([[th, tr]]),
+        np.array([0, 1]),
+        np.array([0, 0]),
+        np.array([[np.hypot(*m), np.arctan2(m[1], m[0])], z1]),
+        "range_bearing",
+        ("s",),
+        noise=noise,
+    )
     with jax.enable_x64(True):
-        ev = {(p, i): np.mean([rbpf_localize(log, 100000, proposal=p, seed=s, ess_threshold=0.0,
-                                             linearize_iters=i).log_evidence for s in range(4)])
-              for p, i in (("motion", 1), ("linearized", 1), ("linearized", 3))}
+        ev = {
+            (p, i): np.mean(
+                [
+                    rbpf_localize(log, 100000, proposal=p, seed=s, ess_threshold=0.0, linearize_iters=i).log_evidence
+                    for s in range(4)
+                ]
+            )
+            for p, i in (("motion", 1), ("linearized", 1), ("linearized", 3))
+        }
     assert abs(ev["motion", 1] - ev["linearized", 1]) < 0.03
     assert abs(ev["motion", 1] - ev["linearized", 3]) < 0.03
 

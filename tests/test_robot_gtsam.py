@@ -15,9 +15,9 @@ from sensorcal_jax.localization.robot_metrics import aligned_rmse
 from sensorcal_jax.models import robot as M
 
 gtsam = pytest.importorskip("gtsam")
-from sensorcal_jax.localization.gtsam_ml import build_graph, gtsam_batch_ml  # noqa: E402
-
 from mrclam_data import MRCLAM, needs_mrclam  # noqa: E402
+
+from sensorcal_jax.localization.gtsam_ml import build_graph, gtsam_batch_ml  # noqa: E402
 
 
 # ---------------------------------------------------------------- NumPy Pose2 algebra (the reference)
@@ -78,12 +78,24 @@ def _make_log(kind, d, rng=None, noise=M.NoiseModel(), laps=1, per_side=1):
     odo = inc.copy()
     if rng is not None:
         odo = inc + rng.normal(size=inc.shape) * noise.odometry_sd(inc)
-        sd = [noise.meas_pos_sd, noise.meas_ang_sd] if kind == "range_bearing" else \
-            [noise.meas_pos_sd, noise.meas_pos_sd, noise.meas_ang_sd]
+        sd = (
+            [noise.meas_pos_sd, noise.meas_ang_sd]
+            if kind == "range_bearing"
+            else [noise.meas_pos_sd, noise.meas_pos_sd, noise.meas_ang_sd]
+        )
         z = z + rng.normal(size=z.shape) * sd
         z[:, -1] = _wrap(z[:, -1])
-    log = RobotLog(odometry=odo, step=step, sensor=sensor, z=z, kind=kind, sensor_ids=tuple(range(len(sensors))),
-                   truth_sensors=sensors[:, :2], truth_poses=poses, noise=noise)
+    log = RobotLog(
+        odometry=odo,
+        step=step,
+        sensor=sensor,
+        z=z,
+        kind=kind,
+        sensor_ids=tuple(range(len(sensors))),
+        truth_sensors=sensors[:, :2],
+        truth_poses=poses,
+        noise=noise,
+    )
     return log, poses, sensors
 
 
@@ -107,8 +119,12 @@ def test_odometry_covariance_is_the_linearized_model(d):
     h = 1e-6
     for t in range(len(u)):
         assert np.allclose(rel[t], f(u[t]))
-        J = np.column_stack([(_logmap(_between(rel[t], f(u[t] + h * e))) - _logmap(_between(rel[t], f(u[t] - h * e))))
-                             / (2 * h) for e in np.eye(d)])
+        J = np.column_stack(
+            [
+                (_logmap(_between(rel[t], f(u[t] + h * e))) - _logmap(_between(rel[t], f(u[t] - h * e)))) / (2 * h)
+                for e in np.eye(d)
+            ]
+        )
         expect = J @ np.diag(sd[t] ** 2) @ J.T
         if d == 2:
             expect[2, 2] += 1e-4**2  # the tiny sd tying the heading to rot1
@@ -145,7 +161,7 @@ def _numpy_residuals(log, noise, prior_sd=1e-6, tiny_sd=1e-4):
 
     def res(x):
         P = x[: 3 * (T + 1)].reshape(T + 1, 3)
-        S = x[3 * (T + 1):].reshape(n, 2)
+        S = x[3 * (T + 1) :].reshape(n, 2)
         out = [_logmap(P[0]) / prior_sd]
         for t in range(T):
             out.append(Linv[t] @ _logmap(_between(rel[t], _between(P[t], P[t + 1]))))
@@ -173,15 +189,16 @@ def test_noisy_log_matches_scipy_least_squares(d):
     T = log.n_steps
     v1 = gtsam.Values()
     from gtsam.symbol_shorthand import L, X
+
     for t in range(T + 1):
-        v1.insert(X(t), gtsam.Pose2(*x1[3 * t: 3 * t + 3]))
+        v1.insert(X(t), gtsam.Pose2(*x1[3 * t : 3 * t + 3]))
     for i in range(log.n_sensors):
-        v1.insert(L(i), x1[3 * (T + 1) + 2 * i: 3 * (T + 1) + 2 * i + 2].copy())
+        v1.insert(L(i), x1[3 * (T + 1) + 2 * i : 3 * (T + 1) + 2 * i + 2].copy())
     assert graph.error(v1) == pytest.approx(0.5 * np.sum(res(x1) ** 2), rel=1e-9)
 
     r = gtsam_batch_ml(log)
     ref = least_squares(res, x0, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15)
-    S_ref = ref.x[3 * (T + 1):].reshape(-1, 2)
+    S_ref = ref.x[3 * (T + 1) :].reshape(-1, 2)
     P_ref = ref.x[: 3 * (T + 1)].reshape(-1, 3)
     assert r.error == pytest.approx(ref.cost, rel=1e-6)
     assert np.allclose(r.sensor_mean, S_ref, atol=1e-6)
@@ -189,8 +206,8 @@ def test_noisy_log_matches_scipy_least_squares(d):
     assert np.allclose(_wrap(r.pose_mean[:, 2] - P_ref[:, 2]), 0.0, atol=1e-6)
     # Laplace covariance of the landmarks: (J^T J)^-1 at the optimum (the landmark block does not depend on
     # how the poses are parameterized)
-    cov = np.linalg.inv(ref.jac.T @ ref.jac)[3 * (T + 1):, 3 * (T + 1):]
-    blocks = np.stack([cov[2 * i: 2 * i + 2, 2 * i: 2 * i + 2] for i in range(log.n_sensors)])
+    cov = np.linalg.inv(ref.jac.T @ ref.jac)[3 * (T + 1) :, 3 * (T + 1) :]
+    blocks = np.stack([cov[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] for i in range(log.n_sensors)])
     assert np.allclose(r.sensor_cov, blocks, rtol=1e-4, atol=1e-10)
     # and the estimate is a sensible one: within a few sd of the truth
     assert np.max(np.abs(r.sensor_mean - sensors) / np.sqrt(np.diagonal(r.sensor_cov, axis1=1, axis2=2))) < 5
@@ -198,8 +215,9 @@ def test_noisy_log_matches_scipy_least_squares(d):
 
 def test_bad_input():
     log, _, _ = _make_log("range_bearing", 3)
-    bare = RobotLog(odometry=log.odometry, step=log.step, sensor=log.sensor, z=log.z, kind=log.kind,
-                    sensor_ids=log.sensor_ids)
+    bare = RobotLog(
+        odometry=log.odometry, step=log.step, sensor=log.sensor, z=log.z, kind=log.kind, sensor_ids=log.sensor_ids
+    )
     with pytest.raises(ValueError, match="noise"):
         gtsam_batch_ml(bare)
     with pytest.raises(ValueError, match=r"initial\['sensors'\]"):
@@ -219,6 +237,8 @@ def test_mrclam_robot1_first_300_sightings():
     assert log.truth_frame == "other" and log.noise is not None
     r = gtsam_batch_ml(log)
     rmse = aligned_rmse(r.sensor_mean, log.truth_sensors[:, :2])
-    print(f"MRCLAM robot 1, {log.n_sightings} sightings, {log.n_steps + 1} poses, {log.n_sensors} landmarks: "
-          f"aligned RMSE {rmse:.3f} m, {r.iterations} LM iterations, {r.runtime_s:.2f} s")
+    print(
+        f"MRCLAM robot 1, {log.n_sightings} sightings, {log.n_steps + 1} poses, {log.n_sensors} landmarks: "
+        f"aligned RMSE {rmse:.3f} m, {r.iterations} LM iterations, {r.runtime_s:.2f} s"
+    )
     assert rmse < 0.3

@@ -1,18 +1,19 @@
 """Robot log files: the generic CSV folder format (sensorcal_jax.io.robot_files) and the MRCLAM loader
 (sensorcal_jax.io.mrclam) on the real data in /work/shared (skipped when it is not there)."""
+
 import math
 import shutil
 
 import numpy as np
 import pytest
+from mrclam_data import MRCLAM
+from mrclam_data import needs_mrclam as needs_data
 
 from sensorcal_jax.io.mrclam import MRCLAM_NOISE, SWAPPED, _relative_odometry, integrate_unicycle, load_mrclam
 from sensorcal_jax.io.robot import RobotLog
 from sensorcal_jax.io.robot_files import load_robot_folder, save_robot_folder
 from sensorcal_jax.models.robot import NoiseModel
 from sensorcal_jax.sim.robot import simulate_robot
-
-from mrclam_data import MRCLAM, needs_mrclam as needs_data
 
 FIELDS = ("odometry", "step", "sensor", "z", "truth_sensors", "truth_poses")
 ROBOT_BARCODES = {5, 14, 41, 32, 23}
@@ -44,21 +45,35 @@ def test_folder_round_trip_is_exact(tmp_path, kind):
 
 def test_folder_round_trip_three_component_odometry_oriented_truth_and_no_truth(tmp_path):
     rng = np.random.default_rng(0)
-    log = RobotLog(odometry=rng.normal(size=(4, 3)) * [1, 1e-7, 1e-300], step=np.array([0, 0, 2, 4]),
-                   sensor=np.array([0, 1, 0, 2]), z=rng.normal(size=(4, 3)), kind="relative_pose",
-                   sensor_ids=("b, with comma", 7, "a"), truth_sensors=rng.normal(size=(3, 3)) * 1e5)
+    log = RobotLog(
+        odometry=rng.normal(size=(4, 3)) * [1, 1e-7, 1e-300],
+        step=np.array([0, 0, 2, 4]),
+        sensor=np.array([0, 1, 0, 2]),
+        z=rng.normal(size=(4, 3)),
+        kind="relative_pose",
+        sensor_ids=("b, with comma", 7, "a"),
+        truth_sensors=rng.normal(size=(3, 3)) * 1e5,
+    )
     save_robot_folder(log, tmp_path)
     _same(log, load_robot_folder(tmp_path))
-    bare = RobotLog(odometry=log.odometry, step=log.step, sensor=log.sensor, z=log.z, kind=log.kind,
-                    sensor_ids=log.sensor_ids)
+    bare = RobotLog(
+        odometry=log.odometry, step=log.step, sensor=log.sensor, z=log.z, kind=log.kind, sensor_ids=log.sensor_ids
+    )
     save_robot_folder(bare, tmp_path)  # the stale truth file goes, so the folder reads back as `bare`
     assert not (tmp_path / "truth_sensors.csv").exists()
     _same(bare, load_robot_folder(tmp_path))
 
 
 def test_folder_sensor_numbering_is_first_sighting(tmp_path):
-    log = RobotLog(odometry=np.ones((2, 2)), step=np.array([0, 1, 2]), sensor=np.array([1, 0, 1]),
-                   z=np.ones((3, 2)), kind="range_bearing", sensor_ids=("x", "y"), truth_sensors=np.eye(2))
+    log = RobotLog(
+        odometry=np.ones((2, 2)),
+        step=np.array([0, 1, 2]),
+        sensor=np.array([1, 0, 1]),
+        z=np.ones((3, 2)),
+        kind="range_bearing",
+        sensor_ids=("x", "y"),
+        truth_sensors=np.eye(2),
+    )
     save_robot_folder(log, tmp_path)
     back = load_robot_folder(tmp_path)
     assert back.sensor_ids == ("y", "x") and np.array_equal(back.sensor, [0, 1, 0])
@@ -73,9 +88,11 @@ def test_folder_tolerates_spaces_and_blank_lines(tmp_path):
     assert log.sensor_ids == ("s1", "s2") and np.array_equal(log.step, [0, 2])
 
 
-GOOD = {"odometry.csv": "step,rotation,translation\n1,0.1,1.0\n2,0.2,1.0\n3,0.3,1.0\n",
-        "sightings.csv": "step,sensor,range,bearing\n0,a,1.0,0.1\n1,b,2.0,0.2\n1,a,1.5,0.0\n3,c,1.0,0.3\n",
-        "truth_sensors.csv": "sensor,x,y\na,0,0\nb,1,0\nc,2,0\n"}
+GOOD = {
+    "odometry.csv": "step,rotation,translation\n1,0.1,1.0\n2,0.2,1.0\n3,0.3,1.0\n",
+    "sightings.csv": "step,sensor,range,bearing\n0,a,1.0,0.1\n1,b,2.0,0.2\n1,a,1.5,0.0\n3,c,1.0,0.3\n",
+    "truth_sensors.csv": "sensor,x,y\na,0,0\nb,1,0\nc,2,0\n",
+}
 
 BAD = [  # (file, replaced content, message pieces)
     ("odometry.csv", None, ["odometry.csv", "file not found"]),
@@ -94,18 +111,19 @@ BAD = [  # (file, replaced content, message pieces)
     ("odometry.csv", "step,rotation,translation\n2,0.1,1\n", ["line 2", "'step'", "expected 1"]),
     ("odometry.csv", "step,rotation,translation\n1,0,1\n3,0,1\n2,0,1\n", ["line 3", "'step'", "expected 2"]),
     ("odometry.csv", "step,rotation,translation\n1,0,1\n1,0,1\n", ["line 3", "'step'", "expected 2"]),
-    ("sightings.csv", "step,sensor,range,bearing,dtheta\n0,a,1,0,0\n", ["sightings.csv", "unknown column",
-                                                                       "dtheta"]),
+    ("sightings.csv", "step,sensor,range,bearing,dtheta\n0,a,1,0,0\n", ["sightings.csv", "unknown column", "dtheta"]),
     ("sightings.csv", "step,sensor,dx,dy\n0,a,1,0\n", ["sightings.csv", "missing column"]),
-    ("sightings.csv", "step,sensor,range,bearing\n0,a,1,0\n2,b,1,0\n1,c,1,0\n", ["line 4", "'step'",
-                                                                                 "non-decreasing"]),
+    ("sightings.csv", "step,sensor,range,bearing\n0,a,1,0\n2,b,1,0\n1,c,1,0\n", ["line 4", "'step'", "non-decreasing"]),
     ("sightings.csv", "step,sensor,range,bearing\n0,a,1,0\n4,b,1,0\n", ["line 3", "'step'", "0..3"]),
     ("sightings.csv", "step,sensor,range,bearing\n-1,a,1,0\n", ["line 2", "'step'", "0..3"]),
     ("sightings.csv", "step,sensor,range,bearing\n0,a,0.0,0\n", ["line 2", "'range'", "> 0"]),
     ("sightings.csv", "step,sensor,range,bearing\n0,,1.0,0\n", ["line 2", "'sensor'", "empty"]),
     ("sightings.csv", "step,sensor,dx,dy,dtheta\n0,a,1,x,0\n", ["line 2", "'dy'", "not a number"]),
-    ("truth_sensors.csv", "sensor,x,y\na,0,0\nb,1,0\nc,2,0\nd,3,0\n", ["truth_sensors.csv", "line 5",
-                                                                       "'sensor'", "'d'"]),
+    (
+        "truth_sensors.csv",
+        "sensor,x,y\na,0,0\nb,1,0\nc,2,0\nd,3,0\n",
+        ["truth_sensors.csv", "line 5", "'sensor'", "'d'"],
+    ),
     ("truth_sensors.csv", "sensor,x,y\na,0,0\nb,1,0\na,2,0\n", ["line 4", "repeated", "line 2"]),
     ("truth_sensors.csv", "sensor,x,y\na,0,0\n", ["truth_sensors.csv", "['b', 'c']"]),
     ("truth_sensors.csv", "sensor,x,y\na,0,0\nb,1,-inf\nc,2,0\n", ["line 3", "'y'", "not finite"]),
@@ -318,26 +336,29 @@ def _broken_copy(tmp_path, name=None, line=None, field=None, value=None, drop=No
         lines = lines[:4000] if "Odometry" in f.name else lines[:300] if "Measurement" in f.name else lines
         if f.name == name:
             parts = lines[line - 1].split()
-            parts[field: field + 1] = [] if value is None else [value]
+            parts[field : field + 1] = [] if value is None else [value]
             lines[line - 1] = " \t ".join(parts) + "\n"
         (tmp_path / f.name).write_text("".join(lines))
     return tmp_path
 
 
 @needs_data
-@pytest.mark.parametrize("name,line,field,value,pieces", [
-    ("Robot1_Measurement.dat", 10, 2, "abc", ["line 10", "'range'", "not a number"]),
-    ("Robot1_Measurement.dat", 12, 1, "90.5", ["line 12", "'barcode'", "not an integer"]),
-    ("Robot1_Measurement.dat", 20, 3, None, ["line 20", "3 fields"]),
-    ("Robot1_Measurement.dat", 30, 0, "1248272270.0", ["line 30", "'time'", "earlier"]),
-    ("Robot1_Measurement.dat", 31, 2, "-1.0", ["line 31", "'range'", "> 0"]),
-    ("Robot1_Odometry.dat", 100, 2, "nan", ["line 100", "'angular_velocity'", "not finite"]),
-    ("Robot1_Odometry.dat", 200, 0, "1248272200.0", ["line 200", "'time'", "earlier"]),
-    ("Barcodes.dat", 8, 1, "xx", ["line 8", "'barcode'", "not an integer"]),
-    ("Barcodes.dat", 9, 1, "72", ["line 10", "'barcode'", "72 repeated (first on line 9)"]),
-    ("Landmark_Groundtruth.dat", 7, 0, "6", ["line 7", "'subject'", "6 repeated (first on line 5)"]),
-    ("Landmark_Groundtruth.dat", 6, 2, "inf", ["line 6", "'y'", "not finite"]),
-])
+@pytest.mark.parametrize(
+    "name,line,field,value,pieces",
+    [
+        ("Robot1_Measurement.dat", 10, 2, "abc", ["line 10", "'range'", "not a number"]),
+        ("Robot1_Measurement.dat", 12, 1, "90.5", ["line 12", "'barcode'", "not an integer"]),
+        ("Robot1_Measurement.dat", 20, 3, None, ["line 20", "3 fields"]),
+        ("Robot1_Measurement.dat", 30, 0, "1248272270.0", ["line 30", "'time'", "earlier"]),
+        ("Robot1_Measurement.dat", 31, 2, "-1.0", ["line 31", "'range'", "> 0"]),
+        ("Robot1_Odometry.dat", 100, 2, "nan", ["line 100", "'angular_velocity'", "not finite"]),
+        ("Robot1_Odometry.dat", 200, 0, "1248272200.0", ["line 200", "'time'", "earlier"]),
+        ("Barcodes.dat", 8, 1, "xx", ["line 8", "'barcode'", "not an integer"]),
+        ("Barcodes.dat", 9, 1, "72", ["line 10", "'barcode'", "72 repeated (first on line 9)"]),
+        ("Landmark_Groundtruth.dat", 7, 0, "6", ["line 7", "'subject'", "6 repeated (first on line 5)"]),
+        ("Landmark_Groundtruth.dat", 6, 2, "inf", ["line 6", "'y'", "not finite"]),
+    ],
+)
 def test_mrclam_malformed_copies_name_file_and_line(tmp_path, name, line, field, value, pieces):
     folder = _broken_copy(tmp_path, name, line, field, value)
     with pytest.raises(ValueError) as e:
@@ -354,9 +375,18 @@ def test_mrclam_bad_arguments_and_missing_files(tmp_path):
     for robot in (0, 6, "1", True, 1.0):
         with pytest.raises(ValueError, match="robot must be one of"):
             load_mrclam(MRCLAM, robot=robot)
-    for kw in ({"max_sightings": 0}, {"max_sightings": 2.5}, {"max_sightings": "9"}, {"time_window": (5, 1)},
-               {"time_window": "x"}, {"time_window": (0, float("inf"))}, {"swap": (11,)}, {"swap": (11, 11)},
-               {"swap": "ab"}, {"noise": "moderate"}):
+    for kw in (
+        {"max_sightings": 0},
+        {"max_sightings": 2.5},
+        {"max_sightings": "9"},
+        {"time_window": (5, 1)},
+        {"time_window": "x"},
+        {"time_window": (0, float("inf"))},
+        {"swap": (11,)},
+        {"swap": (11, 11)},
+        {"swap": "ab"},
+        {"noise": "moderate"},
+    ):
         with pytest.raises(ValueError, match=next(iter(kw))):
             load_mrclam(MRCLAM, **kw)
     with pytest.raises(ValueError, match="no row for subject 3"):

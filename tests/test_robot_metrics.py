@@ -1,13 +1,25 @@
 """localization.robot_metrics: generalized Hausdorff distance (against a loop reference), its within-cloud
 calibration (Table 7.2), rigid alignment and credible-ellipse coverage."""
+
 import numpy as np
 import pytest
 from scipy.spatial.distance import directed_hausdorff
-from scipy.stats import chi2, f as fdist
+from scipy.stats import chi2
+from scipy.stats import f as fdist
 
-from sensorcal_jax.localization.robot_metrics import (aligned_rmse, apply_rigid, ellipse_coverage, ellipse_inside,
-                                                      hausdorff_quantile, hausdorff_score, mahalanobis2, rigid_align,
-                                                      sample_ellipse_coverage, squared_error, within_cloud_calibration)
+from sensorcal_jax.localization.robot_metrics import (
+    aligned_rmse,
+    apply_rigid,
+    ellipse_coverage,
+    ellipse_inside,
+    hausdorff_quantile,
+    hausdorff_score,
+    mahalanobis2,
+    rigid_align,
+    sample_ellipse_coverage,
+    squared_error,
+    within_cloud_calibration,
+)
 
 
 def _hausdorff_loop(A, B, q):

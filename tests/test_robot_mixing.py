@@ -1,4 +1,5 @@
 """python -m experiments.robot_mixing (Fig. 7.14): proposals-to-threshold extraction, end-to-end run, config errors."""
+
 import json
 
 import numpy as np
@@ -7,11 +8,20 @@ import yaml
 
 from experiments import robot_mixing as driver
 
-TINY = {"trials": 1, "variants": ["blocked_rb", "single"],
-        "data": {"simulate": {"n_sensors": 2, "n_steps": 3, "noise": "moderate", "kind": "relative_pose"}},
-        "algorithm": {"tune_windows": 1, "window_sweeps": 2, "burn_in": 2, "chunk_draws": 4, "max_draws": 12,
-                      "map_steps": 100},
-        "targets": {"ratio_max": 0.5}}
+TINY = {
+    "trials": 1,
+    "variants": ["blocked_rb", "single"],
+    "data": {"simulate": {"n_sensors": 2, "n_steps": 3, "noise": "moderate", "kind": "relative_pose"}},
+    "algorithm": {
+        "tune_windows": 1,
+        "window_sweeps": 2,
+        "burn_in": 2,
+        "chunk_draws": 4,
+        "max_draws": 12,
+        "map_steps": 100,
+    },
+    "targets": {"ratio_max": 0.5},
+}
 
 
 def _write(tmp_path, cfg, name="c.yaml"):
@@ -87,18 +97,21 @@ def test_full_traces_continue_the_stopped_chains(tmp_path):
         assert len(full["psrf"]) == 3 and full["proposals"][:n] == row["check_proposals"]
 
 
-@pytest.mark.parametrize("bad,msg", [
-    ({"variants": ["blocked_rb", "gibbs"]}, "variants: unknown variant 'gibbs'"),
-    ({"variants": []}, "variants must be a non-empty list"),
-    ({"trials": 0}, "trials must be a positive integer"),
-    ({"trials": 2.5}, "trials must be an integer, got float"),  # the shared config type check
-    ({"algorithm": {"block_moves": 10}}, "unknown key 'algorithm.block_moves'"),
-    ({"algorithm": {"chunk_draws": 2}}, "chunk_draws must be an integer >= 4"),
-    ({"trials": 2, "output": {"trace_trial": 2}}, "output.trace_trial"),
-    ({"targets": {"ratio_max": -1}}, "targets.ratio_max"),
-    ({"data": {"simulate": {"n_sensors": 1}}}, "n_sensors"),
-    ({"extra": 1}, "unknown key 'extra'"),
-])
+@pytest.mark.parametrize(
+    "bad,msg",
+    [
+        ({"variants": ["blocked_rb", "gibbs"]}, "variants: unknown variant 'gibbs'"),
+        ({"variants": []}, "variants must be a non-empty list"),
+        ({"trials": 0}, "trials must be a positive integer"),
+        ({"trials": 2.5}, "trials must be an integer, got float"),  # the shared config type check
+        ({"algorithm": {"block_moves": 10}}, "unknown key 'algorithm.block_moves'"),
+        ({"algorithm": {"chunk_draws": 2}}, "chunk_draws must be an integer >= 4"),
+        ({"trials": 2, "output": {"trace_trial": 2}}, "output.trace_trial"),
+        ({"targets": {"ratio_max": -1}}, "targets.ratio_max"),
+        ({"data": {"simulate": {"n_sensors": 1}}}, "n_sensors"),
+        ({"extra": 1}, "unknown key 'extra'"),
+    ],
+)
 def test_bad_configs_get_one_line_errors(tmp_path, capsys, bad, msg):
     assert driver.main([_write(tmp_path, bad), "--out", str(tmp_path / "o"), "--quiet"]) == 2
     err = capsys.readouterr().err.strip()
@@ -106,8 +119,10 @@ def test_bad_configs_get_one_line_errors(tmp_path, capsys, bad, msg):
 
 
 def test_censored_median_is_flagged_as_a_lower_bound():
-    rows = [{"proposals": p, "censored": c, "proposals_after_warmup": p, "mean_pose_scale": 1.0, "runtime_s": 0.0}
-            for p, c in ((10, False), (20, False), (30, True), (30, True))]
+    rows = [
+        {"proposals": p, "censored": c, "proposals_after_warmup": p, "mean_pose_scale": 1.0, "runtime_s": 0.0}
+        for p, c in ((10, False), (20, False), (30, True), (30, True))
+    ]
     s = driver._stats(rows)
     assert s["median"] == 25 and s["censored"] == 2 and s["median_is_lower_bound"]
     assert not driver._stats(rows[:3])["median_is_lower_bound"]  # median 20: exact

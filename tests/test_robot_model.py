@@ -21,6 +21,7 @@ docstring): it is largest at *short* range.  The linearised Gaussian's tangentia
 the factor |m - s| / r_k, an error of first order in pos_sd / r on the direction that is the precise one; and
 the Gaussian's symmetric radial tail reaches through the robot, where the exact bearing likelihood vanishes.
 """
+
 import math
 
 import jax
@@ -32,16 +33,18 @@ from scipy.special import logsumexp
 from sensorcal_jax.models import robot as rm
 from sensorcal_jax.models import robot_reference as ref
 
-NOISE = rm.NoiseModel(rot_frac=0.04, trans_frac=0.06, rot_floor=2e-3, trans_floor=3e-3, meas_pos_sd=0.12,
-                      meas_ang_sd=0.03)
+NOISE = rm.NoiseModel(
+    rot_frac=0.04, trans_frac=0.06, rot_floor=2e-3, trans_floor=3e-3, meas_pos_sd=0.12, meas_ang_sd=0.03
+)
 
 
 def _random_problem(kind, d, chains, seed=0, T=5, n=3, K=9):
     """Random increments (with chains: small perturbations of one path, one chain's rotation shifted by 2 pi),
     sensors, and readings near the prediction (sensor 0's orientation near pi so its readings straddle the cut)."""
     rng = np.random.default_rng(seed)
-    base = np.column_stack([rng.normal(0, 0.8, T), rng.uniform(0.3, 2.0, T)] +
-                           ([rng.normal(0, 0.5, T)] if d == 3 else []))
+    base = np.column_stack(
+        [rng.normal(0, 0.8, T), rng.uniform(0.3, 2.0, T)] + ([rng.normal(0, 0.5, T)] if d == 3 else [])
+    )
     u = base + 0.05 * rng.standard_normal(base.shape)
     step = np.sort(rng.integers(0, T + 1, K))
     sensor = np.concatenate([np.arange(n), rng.integers(0, n, K - n)])
@@ -67,8 +70,9 @@ def _random_problem(kind, d, chains, seed=0, T=5, n=3, K=9):
 
 
 def _model(data, noise=NOISE):
-    return rm.prepare(data.odometry, data.step, data.sensor, data.z, data.kind, data.n_sensors, noise,
-                      dtype=jnp.float64)
+    return rm.prepare(
+        data.odometry, data.step, data.sensor, data.z, data.kind, data.n_sensors, noise, dtype=jnp.float64
+    )
 
 
 # the library's kernels compiled (the model is a pytree argument), for the quadrature's large grids
@@ -97,16 +101,21 @@ def test_model_matches_numpy_reference(kind, d, chains):
         back = np.asarray(rm.increments_from_poses(jnp.asarray(poses), d))
         np.testing.assert_allclose(back, ref.increments_from_poses(poses, d), rtol=0, atol=1e-12)
         P, Sj = jnp.asarray(poses), jnp.asarray(S)
-        np.testing.assert_allclose(np.asarray(rm.odometry_logdensity(J, m)),
-                                   ref.odometry_logdensity(inc, data.odometry, NOISE), rtol=1e-12)
+        np.testing.assert_allclose(
+            np.asarray(rm.odometry_logdensity(J, m)), ref.odometry_logdensity(inc, data.odometry, NOISE), rtol=1e-12
+        )
         pred_j = np.asarray(rm.predict_measurement(P, Sj, m))
         pred_r = ref.predict_measurement(poses, S, data.step, data.sensor, kind)
         np.testing.assert_allclose(pred_j[:, :-1], pred_r[:, :-1], rtol=0, atol=1e-12)
         np.testing.assert_allclose(ref.wrap(pred_j[:, -1] - pred_r[:, -1]), 0.0, atol=1e-12)
-        np.testing.assert_allclose(np.asarray(rm.measurement_logdensity(P, Sj, m)),
-                                   ref.measurement_logdensity(poses, S, data, NOISE), rtol=1e-12)
-        np.testing.assert_allclose(np.asarray(rm.joint_logdensity(J, Sj, m)),
-                                   ref.joint_logdensity(inc, S, data, NOISE), rtol=1e-12)
+        np.testing.assert_allclose(
+            np.asarray(rm.measurement_logdensity(P, Sj, m)),
+            ref.measurement_logdensity(poses, S, data, NOISE),
+            rtol=1e-12,
+        )
+        np.testing.assert_allclose(
+            np.asarray(rm.joint_logdensity(J, Sj, m)), ref.joint_logdensity(inc, S, data, NOISE), rtol=1e-12
+        )
         cj = [np.asarray(x) for x in rm.sensor_conditional(P, m)]
         cr = ref.sensor_conditional(poses, data, NOISE)
         assert len(cj) == len(cr) == (4 if kind == "relative_pose" else 2)
@@ -115,10 +124,10 @@ def test_model_matches_numpy_reference(kind, d, chains):
         if kind == "relative_pose":
             np.testing.assert_allclose(ref.wrap(cj[2] - cr[2]), 0.0, atol=1e-12)
             np.testing.assert_allclose(cj[3], cr[3], rtol=1e-12)
-        np.testing.assert_allclose(np.asarray(rm.rb_logmarginal(P, m)), ref.rb_logmarginal(poses, data, NOISE),
-                                   rtol=1e-10)
-        np.testing.assert_allclose(np.asarray(rm.rb_logdensity(J, m)), ref.rb_logdensity(inc, data, NOISE),
-                                   rtol=1e-10)
+        np.testing.assert_allclose(
+            np.asarray(rm.rb_logmarginal(P, m)), ref.rb_logmarginal(poses, data, NOISE), rtol=1e-10
+        )
+        np.testing.assert_allclose(np.asarray(rm.rb_logdensity(J, m)), ref.rb_logdensity(inc, data, NOISE), rtol=1e-10)
 
 
 def test_reference_checks_are_sharp():
@@ -130,16 +139,21 @@ def test_reference_checks_are_sharp():
         poses = ref.poses_from_increments(inc)
         assert abs(float(J_rb_logmarginal(jnp.asarray(poses), other)) - ref.rb_logmarginal(poses, data, NOISE)) > 1e-3
         swapped = data._replace(sensor=np.roll(data.sensor, 1))
-        assert abs(float(J_rb_logmarginal(jnp.asarray(poses), _model(data))) -
-                   ref.rb_logmarginal(poses, swapped, NOISE)) > 1e-3
+        assert (
+            abs(float(J_rb_logmarginal(jnp.asarray(poses), _model(data))) - ref.rb_logmarginal(poses, swapped, NOISE))
+            > 1e-3
+        )
 
 
 @pytest.mark.parametrize("d", [2, 3])
 def test_increments_from_poses_inverts_poses_from_increments(d):
     rng = np.random.default_rng(d)
     T, C = 7, 5
-    inc = np.stack([rng.uniform(-3.1, 3.1, (T, C)), rng.uniform(0.05, 3.0, (T, C))] +
-                   ([rng.uniform(-3.1, 3.1, (T, C))] if d == 3 else []), axis=1)
+    inc = np.stack(
+        [rng.uniform(-3.1, 3.1, (T, C)), rng.uniform(0.05, 3.0, (T, C))]
+        + ([rng.uniform(-3.1, 3.1, (T, C))] if d == 3 else []),
+        axis=1,
+    )
     with jax.enable_x64(True):
         back = np.asarray(J_increments_from_poses(J_poses_from_increments(jnp.asarray(inc)), d))
     np.testing.assert_allclose(back, inc, rtol=0, atol=1e-12)
@@ -152,6 +166,7 @@ def test_increments_from_poses_inverts_poses_from_increments(d):
 
 
 # --- Rao-Blackwellization against quadrature ------------------------------------------------------------
+
 
 def _true_log(kind, noise, T=12, n=3, r_range=(0.2, 0.5), seed=0):
     """A log drawn from a true configuration: the robot walks sensors 0, 1, ..., n-1, 0, ... stopping at a
@@ -245,7 +260,7 @@ def _quadrature_logmarginal(poses, data, noise, width=12.0, n_grid=241, tol=1e-7
         A = V / np.sqrt(lam)  # grid unit -> coords
         w, ng = width, n_grid
         for _ in range(6):
-            if ng ** len(coords) > 801 ** 2:
+            if ng ** len(coords) > 801**2:
                 raise AssertionError(f"quadrature of sensor {i} {coords}: grid too large")
             g = np.linspace(-w, w, ng)
             G = np.stack([a.ravel() for a in np.meshgrid(*([g] * len(coords)), indexing="ij")])
@@ -346,9 +361,14 @@ def _rb_errors(level, r_range, n_draws, seed=11):
 # numbers measured (module docstring).  Not measured: near at moderate / high and mid at high, where readings
 # within ~pos_sd of the robot put the exact likelihood's wedge apex next to the sensor and no finite grid in the
 # test's budget settles (the quadrature raises instead of reporting a number).
-RB_CASES = {("low", "near"): ((0.2, 0.5), 0.3, 8.0), ("low", "mid"): ((0.5, 1.0), 0.4, 2.5),
-            ("low", "far"): ((2.0, 4.0), 0.1, 0.2), ("moderate", "mid"): ((0.5, 1.0), 0.5, 7.0),
-            ("moderate", "far"): ((2.0, 4.0), 0.15, 0.4), ("high", "far"): ((2.0, 4.0), 0.25, 0.9)}
+RB_CASES = {
+    ("low", "near"): ((0.2, 0.5), 0.3, 8.0),
+    ("low", "mid"): ((0.5, 1.0), 0.4, 2.5),
+    ("low", "far"): ((2.0, 4.0), 0.1, 0.2),
+    ("moderate", "mid"): ((0.5, 1.0), 0.5, 7.0),
+    ("moderate", "far"): ((2.0, 4.0), 0.15, 0.4),
+    ("high", "far"): ((2.0, 4.0), 0.25, 0.9),
+}
 
 
 def _check_rb_case(level, geom, n_draws):

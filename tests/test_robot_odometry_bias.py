@@ -1,4 +1,5 @@
 """The correlated odometry noise (models.odometry_bias): JAX filter vs the dense-covariance NumPy reference."""
+
 from dataclasses import replace
 
 import jax
@@ -25,8 +26,9 @@ def test_odometry_logdensity_matches_dense_reference(d, T, sigma, rho):
     inc = u[..., None] + sd[..., None] * rng.normal(0, 2.0, (T, d, 3))  # 3 chains, residuals beyond wrapping too
     inc[0, 0, 1] += 2 * np.pi
     with jax.enable_x64(True):
-        m = rm.prepare(u, np.zeros(1, int), np.zeros(1, int), np.array([[1.0, 0.0]]), "range_bearing", 1, noise,
-                       dtype=jnp.float64)
+        m = rm.prepare(
+            u, np.zeros(1, int), np.zeros(1, int), np.array([[1.0, 0.0]]), "range_bearing", 1, noise, dtype=jnp.float64
+        )
         got = np.asarray(rm.odometry_logdensity(jnp.asarray(inc), m))
     want = ref.odometry_logdensity(inc, u, noise)
     np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-9)
@@ -43,11 +45,15 @@ def test_zero_bias_is_the_white_model():
         # rho = 0: C = (1 + sigma^2) I, a white noise of sd s sqrt(1 + sigma^2)
         sig = 0.7
         corr = rm.odometry_logdensity(inc, _model64(log, replace(log.noise, odo_bias_sd=sig)))
-    r2 = np.sum(((np.asarray(inc) - log.odometry[..., None]) / log.noise.odometry_sd(log.odometry)[..., None]) ** 2,
-                axis=(0, 1))
+    r2 = np.sum(
+        ((np.asarray(inc) - log.odometry[..., None]) / log.noise.odometry_sd(log.odometry)[..., None]) ** 2, axis=(0, 1)
+    )
     n = log.odometry.size
-    np.testing.assert_allclose(np.asarray(corr) - np.asarray(white),
-                               0.5 * r2 * (1 - 1 / (1 + sig**2)) - 0.5 * n * np.log(1 + sig**2), rtol=1e-9)
+    np.testing.assert_allclose(
+        np.asarray(corr) - np.asarray(white),
+        0.5 * r2 * (1 - 1 / (1 + sig**2)) - 0.5 * n * np.log(1 + sig**2),
+        rtol=1e-9,
+    )
 
 
 def test_filter_constants_are_stationary_kalman():
@@ -65,16 +71,23 @@ def test_long_series_is_finite_and_matches_reference():
     noise = rm.NoiseModel(odo_bias_sd=4.0, odo_bias_corr=0.995)
     inc = u + noise.odometry_sd(u) * (rng.normal(size=(T, 2)) + np.cumsum(rng.normal(0, 0.3, (T, 2)), axis=0))
     with jax.enable_x64(True):
-        m = rm.prepare(u, np.zeros(1, int), np.zeros(1, int), np.array([[1.0, 0.0]]), "range_bearing", 1, noise,
-                       dtype=jnp.float64)
+        m = rm.prepare(
+            u, np.zeros(1, int), np.zeros(1, int), np.array([[1.0, 0.0]]), "range_bearing", 1, noise, dtype=jnp.float64
+        )
         got = float(rm.odometry_logdensity(jnp.asarray(inc), m))
     assert got == pytest.approx(float(ref.odometry_logdensity(inc, u, noise)), rel=1e-9)
 
 
-@pytest.mark.parametrize("kw,field", [({"odo_bias_sd": -1.0}, "odo_bias_sd"), ({"odo_bias_corr": 1.0}, "odo_bias_corr"),
-                                      ({"odo_bias_corr": -0.1}, "odo_bias_corr"),
-                                      ({"odo_bias_sd": float("nan")}, "odo_bias_sd"),
-                                      ({"odo_bias_corr": True}, "odo_bias_corr")])
+@pytest.mark.parametrize(
+    "kw,field",
+    [
+        ({"odo_bias_sd": -1.0}, "odo_bias_sd"),
+        ({"odo_bias_corr": 1.0}, "odo_bias_corr"),
+        ({"odo_bias_corr": -0.1}, "odo_bias_corr"),
+        ({"odo_bias_sd": float("nan")}, "odo_bias_sd"),
+        ({"odo_bias_corr": True}, "odo_bias_corr"),
+    ],
+)
 def test_noise_model_validation(kw, field):
     with pytest.raises(ValueError, match=field):
         rm.NoiseModel(**kw)

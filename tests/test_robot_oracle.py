@@ -1,4 +1,5 @@
 """experiments.robot_oracle: residuals with the sensors pinned at the truth (needs GTSAM)."""
+
 import json
 
 import numpy as np
@@ -6,10 +7,10 @@ import pytest
 
 pytest.importorskip("gtsam")
 
-from experiments import robot_oracle  # noqa: E402
-from sensorcal_jax.sim.robot import simulate_robot  # noqa: E402
+from mrclam_data import MRCLAM, needs_mrclam
 
-from mrclam_data import MRCLAM, needs_mrclam  # noqa: E402
+from experiments import robot_oracle
+from sensorcal_jax.sim.robot import simulate_robot
 
 
 @pytest.mark.parametrize("seed", [1, 2, 3])
@@ -17,8 +18,9 @@ def test_white_noise_simulation_passes_the_oracle_check(seed):
     """On data from the model itself (low noise, where GTSAM's map is a good start) the per-sensor residual means
     sit within a few standard errors of 0 (each a t statistic; only sensors with >= 10 sightings, where |t| > 4.5
     has probability < 2e-3) and the odometry stretches stay near 1."""
-    log = simulate_robot(n_sensors=5, n_steps=80, noise="low", kind="range_bearing", area=10.0, seed=seed,
-                         visit_radius=2.0)
+    log = simulate_robot(
+        n_sensors=5, n_steps=80, noise="low", kind="range_bearing", area=10.0, seed=seed, visit_radius=2.0
+    )
     r = robot_oracle.oracle_residuals(log, log.noise, chunk=20)
     assert r["solve_ok"]
     assert len(r["per_sensor"]) == log.n_sensors and len(r["odometry_chunks"]) == 4
@@ -36,6 +38,10 @@ def test_cli_on_mrclam_writes_json_and_refuses_bad_chunk(tmp_path, capsys):
     assert robot_oracle.main([str(cfg), "--out", str(tmp_path / "o")]) == 0
     doc = json.loads((tmp_path / "o" / "oracle.json").read_text())
     row = doc["trials"][0]
-    assert row["solve_ok"] and row["per_sensor"] and all(np.isfinite(c["translation_ratio"]) for c in row["odometry_chunks"])
+    assert (
+        row["solve_ok"]
+        and row["per_sensor"]
+        and all(np.isfinite(c["translation_ratio"]) for c in row["odometry_chunks"])
+    )
     assert robot_oracle.main([str(cfg), "--chunk", "0"]) == 2
     assert "--chunk" in capsys.readouterr().err

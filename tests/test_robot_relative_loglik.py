@@ -1,4 +1,5 @@
 """Fig. 7.12's metric (robot_compare.relative_loglik) against the NumPy reference joint density."""
+
 import numpy as np
 import pytest
 
@@ -42,5 +43,6 @@ def test_needs_the_truth_and_shapes():
     with pytest.raises(ValueError, match="poses must be"):
         relative_loglik(log, log.noise, log.truth_poses, log.truth_sensors)
     from dataclasses import replace
+
     with pytest.raises(ValueError, match="true path"):
         relative_loglik(replace(log, truth_poses=None), log.noise, log.truth_poses[None], log.truth_sensors[None])

@@ -8,6 +8,7 @@ importance sampling from a Gaussian (1.2 x the Laplace sds at the mode; 2e5 draw
 The samplers' errors are ESS-based (``mcmc.ess``, bulk) and every comparison is
 |MCMC - reference| < Z * sqrt(se_mcmc^2 + se_ref^2), Z = 4 (8 or 16 comparisons per variant).
 """
+
 import warnings
 
 import jax
@@ -38,8 +39,7 @@ def tiny_map(tiny_log):
 
 
 def _model64(log):
-    return rm.prepare(log.odometry, log.step, log.sensor, log.z, log.kind, log.n_sensors, log.noise,
-                      dtype=jnp.float64)
+    return rm.prepare(log.odometry, log.step, log.sensor, log.z, log.kind, log.n_sensors, log.noise, dtype=jnp.float64)
 
 
 def _newton_mode(f, x0, iters=50):
@@ -119,8 +119,10 @@ def _check_against_reference(post, r, z=Z):
     mean, se_mean, var, se_var, n_eff = _mcmc_moments(post)
     dm = np.abs(mean - r["mean"]) / np.hypot(se_mean, r["se_mean"])
     dv = np.abs(var - r["var"]) / np.hypot(se_var, r["se_var"])
-    msg = (f"mean {mean.tolist()} ref {r['mean'].tolist()} (z {dm.round(2).tolist()}); var {var.tolist()} ref "
-           f"{r['var'].tolist()} (z {dv.round(2).tolist()}); ess {n_eff.round(0).tolist()}")
+    msg = (
+        f"mean {mean.tolist()} ref {r['mean'].tolist()} (z {dm.round(2).tolist()}); var {var.tolist()} ref "
+        f"{r['var'].tolist()} (z {dv.round(2).tolist()}); ess {n_eff.round(0).tolist()}"
+    )
     assert np.all(dm < z) and np.all(dv < z), msg
     return dm, dv, n_eff
 
@@ -149,8 +151,11 @@ def test_long_path_mode_matches_reference(tiny_log, tiny_map, reference, monkeyp
 
     monkeypatch.setattr(robot_mod, "MAX_DENSE_LAPLACE", 0)
     post = localize_robot(tiny_log, _fixed_length(1000), seed=5, map_result=tiny_map)
-    assert post.n_proposals == (RobotSettings().tune_windows * RobotSettings().window_sweeps +
-                                RobotSettings().burn_in + 1000) * RobotSettings().block_moves
+    assert (
+        post.n_proposals
+        == (RobotSettings().tune_windows * RobotSettings().window_sweeps + RobotSettings().burn_in + 1000)
+        * RobotSettings().block_moves
+    )
     assert 0.2 < post.block_acceptance <= 1.0 and post.scales.shape == (1,) and 0 < float(post.scales[0]) <= 1
     _, _, n_eff = _check_against_reference(post, reference)
     assert np.all(n_eff > 500)
@@ -190,7 +195,7 @@ def test_hessian_columns_and_cholesky_match_the_dense_hessian(tiny_log, tiny_map
     x = draws.reshape(-1, 20000)
     cov = np.cov(x)
     target = np.linalg.inv(H)
-    se = np.sqrt((target ** 2 + np.outer(np.diag(target), np.diag(target))) / 20000)  # Wishart sd of each entry
+    se = np.sqrt((target**2 + np.outer(np.diag(target), np.diag(target))) / 20000)  # Wishart sd of each entry
     assert np.all(np.abs(cov - target) < 5 * se), np.abs(cov - target) / se
 
 
@@ -198,8 +203,11 @@ VARIANTS = [dict(blocking=b, rao_blackwell=r, block_moves=0) for b in (True, Fal
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("variant", VARIANTS + [dict(blocking=True, rao_blackwell=True, block_moves=10)],
-                         ids=lambda v: f"blocking={v['blocking']},rb={v['rao_blackwell']},block={v['block_moves']}")
+@pytest.mark.parametrize(
+    "variant",
+    VARIANTS + [dict(blocking=True, rao_blackwell=True, block_moves=10)],
+    ids=lambda v: f"blocking={v['blocking']},rb={v['rao_blackwell']},block={v['block_moves']}",
+)
 def test_each_variant_matches_reference(tiny_log, tiny_map, reference, variant):
     """The thesis' four samplers (block_moves=0: single-site moves only) and the default, 4 restarts x 20000
     draws (thin 2): every mean and variance within Z = 4 combined sds of the importance-sampling reference."""
@@ -209,6 +217,7 @@ def test_each_variant_matches_reference(tiny_log, tiny_map, reference, variant):
 
 
 # --- the two parameterisations -----------------------------------------------------------------------
+
 
 def _random_model(d, kind, seed=0, T=4, n=2):
     rng = np.random.default_rng(seed)
@@ -223,9 +232,15 @@ def _random_model(d, kind, seed=0, T=4, n=2):
     return rm.prepare(u, step, sensor, z, kind, n, noise, dtype=jnp.float64), truth
 
 
-@pytest.mark.parametrize("d,rao_blackwell", [(2, True), (3, False),
-                                             pytest.param(2, False, marks=pytest.mark.slow),
-                                             pytest.param(3, True, marks=pytest.mark.slow)])
+@pytest.mark.parametrize(
+    "d,rao_blackwell",
+    [
+        (2, True),
+        (3, False),
+        pytest.param(2, False, marks=pytest.mark.slow),
+        pytest.param(3, True, marks=pytest.mark.slow),
+    ],
+)
 def test_single_component_target_is_blocked_target_plus_jacobian(d, rao_blackwell):
     """blocking=False's log density = blocking=True's at the same path + the Jacobian term -sum log translation,
     and that term is right: differences of it between paths equal differences of log |det d w / d x| (w the
@@ -247,10 +262,22 @@ def test_single_component_target_is_blocked_target_plus_jacobian(d, rao_blackwel
         diff = np.asarray(jax.jit(single.logdensity)(xs)) - np.asarray(jax.jit(blocked.logdensity)(xb))
         np.testing.assert_allclose(diff, -np.log(inc[:, 1]).sum(0), rtol=0, atol=1e-10)
         if rao_blackwell:
-            np.testing.assert_allclose(np.asarray(jax.jit(blocked.logdensity)(xb)), ref.rb_logdensity(
-                inc, ref.RefData(np.asarray(model.odometry), np.asarray(model.step), np.asarray(model.sensor),
-                                 np.asarray(model.z), kind, model.n_sensors), rm.NoiseModel.table7_1("moderate")),
-                rtol=1e-10)
+            np.testing.assert_allclose(
+                np.asarray(jax.jit(blocked.logdensity)(xb)),
+                ref.rb_logdensity(
+                    inc,
+                    ref.RefData(
+                        np.asarray(model.odometry),
+                        np.asarray(model.step),
+                        np.asarray(model.sensor),
+                        np.asarray(model.z),
+                        kind,
+                        model.n_sensors,
+                    ),
+                    rm.NoiseModel.table7_1("moderate"),
+                ),
+                rtol=1e-10,
+            )
         T = model.n_steps
         pdim = 2 if d == 2 else 3
 
@@ -268,11 +295,16 @@ def test_single_component_target_is_blocked_target_plus_jacobian(d, rao_blackwel
 
 # --- stop rule and settings ----------------------------------------------------------------------------
 
+
 @pytest.fixture(scope="module")
 def converged_run(tiny_log, tiny_map):
     """Non-RB, blocked (the sensor draws are the chain's own states, so the trace can be recomputed)."""
-    return localize_robot(tiny_log, RobotSettings(rao_blackwell=False, threshold=1.1, chunk_draws=100,
-                                                  max_draws=3000), seed=2, map_result=tiny_map)
+    return localize_robot(
+        tiny_log,
+        RobotSettings(rao_blackwell=False, threshold=1.1, chunk_draws=100, max_draws=3000),
+        seed=2,
+        map_result=tiny_map,
+    )
 
 
 def test_stop_rule_converges_below_threshold(converged_run):
@@ -290,8 +322,12 @@ def test_stop_rule_split_rhat(tiny_log, tiny_map):
     """stop="split_rhat" (RB: the rule reads the sensors' conditional means, which the result does not keep, so
     only the bookkeeping is checked here, at threshold 1.004 with 250-draw chunks: two chunks for this seed, ~10 s):
     converged, the last value below the threshold, the earlier ones not."""
-    post = localize_robot(tiny_log, RobotSettings(stop="split_rhat", threshold=1.004, chunk_draws=250, max_draws=3000),
-                          seed=4, map_result=tiny_map)
+    post = localize_robot(
+        tiny_log,
+        RobotSettings(stop="split_rhat", threshold=1.004, chunk_draws=250, max_draws=3000),
+        seed=4,
+        map_result=tiny_map,
+    )
     assert post.converged and post.psrf_trace[-1] < 1.004
     assert all(v >= 1.004 for v in post.psrf_trace[:-1])
     assert post.sensor_samples.shape[1] == 250 * len(post.psrf_trace)
@@ -299,8 +335,12 @@ def test_stop_rule_split_rhat(tiny_log, tiny_map):
 
 
 def test_unconverged_run_reports_it(tiny_log, tiny_map):
-    post = localize_robot(tiny_log, RobotSettings(rao_blackwell=False, threshold=1.0000001, chunk_draws=100,
-                                                  max_draws=200), seed=0, map_result=tiny_map)
+    post = localize_robot(
+        tiny_log,
+        RobotSettings(rao_blackwell=False, threshold=1.0000001, chunk_draws=100, max_draws=200),
+        seed=0,
+        map_result=tiny_map,
+    )
     # 100 draws rarely get every PSRF below 1 + 1e-7: either way the flag matches the trace
     assert post.converged == (post.psrf_trace[-1] < 1.0000001)
     assert len(post.psrf_trace) == post.sensor_samples.shape[1] // 100
@@ -308,13 +348,23 @@ def test_unconverged_run_reports_it(tiny_log, tiny_map):
         assert post.sensor_samples.shape[1] == 200 and not post.summary()["converged"]
 
 
-@pytest.mark.parametrize("kwargs,field", [
-    (dict(n_restarts=1), "n_restarts"), (dict(n_restarts=2.5), "n_restarts"), (dict(n_restarts=True), "n_restarts"),
-    (dict(blocking=1), "blocking"), (dict(rao_blackwell="yes"), "rao_blackwell"), (dict(thin=0), "thin"),
-    (dict(chunk_draws=100, max_draws=50), "max_draws"), (dict(target_accept=1.5), "target_accept"),
-    (dict(init_spread=-1.0), "init_spread"), (dict(map_optimizer="sgd"), "map_optimizer"),
-    (dict(block_moves=-1), "block_moves"), (dict(threshold=0.9), "threshold"),
-])
+@pytest.mark.parametrize(
+    "kwargs,field",
+    [
+        (dict(n_restarts=1), "n_restarts"),
+        (dict(n_restarts=2.5), "n_restarts"),
+        (dict(n_restarts=True), "n_restarts"),
+        (dict(blocking=1), "blocking"),
+        (dict(rao_blackwell="yes"), "rao_blackwell"),
+        (dict(thin=0), "thin"),
+        (dict(chunk_draws=100, max_draws=50), "max_draws"),
+        (dict(target_accept=1.5), "target_accept"),
+        (dict(init_spread=-1.0), "init_spread"),
+        (dict(map_optimizer="sgd"), "map_optimizer"),
+        (dict(block_moves=-1), "block_moves"),
+        (dict(threshold=0.9), "threshold"),
+    ],
+)
 def test_settings_validation_names_the_field(kwargs, field):
     with pytest.raises(ValueError, match=field):
         RobotSettings(**kwargs)
@@ -327,8 +377,7 @@ def test_settings_bad_stop_name_names_the_field():
 
 
 def test_localize_robot_input_errors(tiny_log):
-    bare = RobotLog(tiny_log.odometry, tiny_log.step, tiny_log.sensor, tiny_log.z, tiny_log.kind,
-                    tiny_log.sensor_ids)
+    bare = RobotLog(tiny_log.odometry, tiny_log.step, tiny_log.sensor, tiny_log.z, tiny_log.kind, tiny_log.sensor_ids)
     with pytest.raises(ValueError, match="noise"):
         localize_robot(bare)
     with pytest.raises(ValueError, match="settings"):
@@ -340,6 +389,7 @@ def test_localize_robot_input_errors(tiny_log):
 
 
 # --- MAP ------------------------------------------------------------------------------------------------
+
 
 @pytest.fixture(scope="module")
 def small_log():
@@ -398,12 +448,12 @@ def _scipy_map(log, start_inc, start_sensors):
     n, sdim = start_sensors.shape
 
     def f(p):
-        inc = u + sd * p[:T * d].reshape(T, d)
-        return -float(ref.joint_logdensity(inc, p[T * d:].reshape(n, sdim), log, log.noise))
+        inc = u + sd * p[: T * d].reshape(T, d)
+        return -float(ref.joint_logdensity(inc, p[T * d :].reshape(n, sdim), log, log.noise))
 
     p0 = np.concatenate([((start_inc - u) / sd).ravel(), start_sensors.ravel()])
     res = minimize(f, p0, method="BFGS", options={"gtol": 1e-6})
-    return u + sd * res.x[:T * d].reshape(T, d), res.x[T * d:].reshape(n, sdim), -res.fun
+    return u + sd * res.x[: T * d].reshape(T, d), res.x[T * d :].reshape(n, sdim), -res.fun
 
 
 def _check_map_against_scipy(log, a):
@@ -411,8 +461,11 @@ def _check_map_against_scipy(log, a):
     within 2 mm (and 2 mrad), log density not higher by more than 1e-2."""
     rng = np.random.default_rng(0)
     sd = log.noise.odometry_sd(log.odometry)
-    inc, sens, value = _scipy_map(log, a.increments + 0.3 * sd * rng.standard_normal(sd.shape),
-                                  a.sensors + 0.02 * rng.standard_normal(a.sensors.shape))
+    inc, sens, value = _scipy_map(
+        log,
+        a.increments + 0.3 * sd * rng.standard_normal(sd.shape),
+        a.sensors + 0.02 * rng.standard_normal(a.sensors.shape),
+    )
     assert np.max(np.abs(inc - a.increments) / sd) < 0.02
     assert np.max(np.abs(sens[:, :2] - a.sensors[:, :2])) < 2e-3
     if sens.shape[1] == 3:
@@ -469,12 +522,21 @@ def test_map_input_errors(tiny_log):
 
 # --- RobotPosterior ------------------------------------------------------------------------------------
 
+
 def test_posterior_summary(converged_run, tiny_log):
     s = converged_run.summary()
     r = repr(converged_run)  # one line, not every array
     assert r.startswith("RobotPosterior(2 sensors, 3 steps, 4 restarts") and "\n" not in r and len(r) < 200
-    for k in ("n_steps", "n_sensors", "n_restarts", "psrf_max", "n_proposals", "runtime_s", "sensor_mean",
-              "sensor_cov"):
+    for k in (
+        "n_steps",
+        "n_sensors",
+        "n_restarts",
+        "psrf_max",
+        "n_proposals",
+        "runtime_s",
+        "sensor_mean",
+        "sensor_cov",
+    ):
         assert k in s, k
     assert s["n_steps"] == 3 and s["n_sensors"] == 2 and s["n_restarts"] == 4
     assert s["psrf_max"] == converged_run.psrf_trace[-1]
@@ -553,7 +615,7 @@ def test_laplace_log_evidence_matches_importance_sampling(tiny_log, tiny_map):
         inc = np.asarray(model.odometry)[..., None] + sd[..., None] * w.reshape(mode.shape + (-1,))
         lp = np.asarray(rm.rb_logdensity(jnp.asarray(inc), model), float)
         _, logdet_S = np.linalg.slogdet(S)
-        logq = -0.5 * np.sum(eps ** 2, 0) - 0.5 * S.shape[0] * np.log(2 * np.pi) - logdet_S - np.sum(np.log(sd))
+        logq = -0.5 * np.sum(eps**2, 0) - 0.5 * S.shape[0] * np.log(2 * np.pi) - logdet_S - np.sum(np.log(sd))
         lw = lp - logq
         m = lw.max()
         is_ev = m + np.log(np.mean(np.exp(lw - m)))

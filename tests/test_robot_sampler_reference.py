@@ -3,6 +3,7 @@ sweep in shuffled order, then 10 whole-path block moves) against its plain NumPy
 (localization.robot_sampler_reference), fed the same random numbers: the JAX step draws them from its key with
 ``single_site.sweep_randomness`` and ``block.block_noise`` (the sweep gets the first half of ``split(key)``, the
 block moves the second, as ``block.sweep_then_block``), and the reference replays them.  float64 throughout."""
+
 from functools import partial
 
 import jax
@@ -33,8 +34,9 @@ def _random_log(d, kind, seed, T=5, n=2):
 
 
 CASES = {
-    "sim_relative_pose_d2": lambda: simulate_robot(n_sensors=3, n_steps=6, noise="moderate", kind="relative_pose",
-                                                   seed=1),
+    "sim_relative_pose_d2": lambda: simulate_robot(
+        n_sensors=3, n_steps=6, noise="moderate", kind="relative_pose", seed=1
+    ),
     "random_range_bearing_d3": lambda: _random_log(3, "range_bearing", seed=2),
 }
 
@@ -65,8 +67,7 @@ def test_jax_kernel_equals_numpy_reference(case):
     settings = RobotSettings()
     rng = np.random.default_rng(7)
     with jax.enable_x64(True):
-        model = rm.prepare(log.odometry, log.step, log.sensor, log.z, log.kind, log.n_sensors, NOISE,
-                           dtype=jnp.float64)
+        model = rm.prepare(log.odometry, log.step, log.sensor, log.z, log.kind, log.n_sensors, NOISE, dtype=jnp.float64)
         target = build_target(model)
         kernel = _default_kernel(settings)
         A = rng.standard_normal((T * d, T * d))

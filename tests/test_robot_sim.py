@@ -1,5 +1,6 @@
 """The Ch.7 robot simulator (sensorcal_jax.sim.robot): determinism, shapes, the world it draws, the quasi-random
 walk, and the noise of the odometry and the sightings against plain NumPy references."""
+
 import math
 
 import jax
@@ -164,11 +165,20 @@ def test_min_separation_and_nearest_sensor():
         simulate_robot(n_sensors=30, area=1.0, min_separation=0.9)
 
 
-@pytest.mark.parametrize("kw,field", [({"n_sensors": 1}, "n_sensors"), ({"n_steps": 0}, "n_steps"),
-                                      ({"noise": "extreme"}, "noise"), ({"noise": 0.1}, "noise"),
-                                      ({"kind": "bearing"}, "kind"), ({"area": -1.0}, "area"),
-                                      ({"visit_radius": 0.0}, "visit_radius"), ({"seed": 1.5}, "seed"),
-                                      ({"min_separation": float("nan")}, "min_separation")])
+@pytest.mark.parametrize(
+    "kw,field",
+    [
+        ({"n_sensors": 1}, "n_sensors"),
+        ({"n_steps": 0}, "n_steps"),
+        ({"noise": "extreme"}, "noise"),
+        ({"noise": 0.1}, "noise"),
+        ({"kind": "bearing"}, "kind"),
+        ({"area": -1.0}, "area"),
+        ({"visit_radius": 0.0}, "visit_radius"),
+        ({"seed": 1.5}, "seed"),
+        ({"min_separation": float("nan")}, "min_separation"),
+    ],
+)
 def test_bad_arguments(kw, field):
     with pytest.raises(ValueError, match=field):
         simulate_robot(**kw)

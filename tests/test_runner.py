@@ -5,6 +5,7 @@ over (chain, draw), acceptance rates against the binomial sd, with bands of 4.5 
 (a correct sampler fails one in ~150,000 runs; seeds are fixed, so the tests are
 deterministic).
 """
+
 import math
 
 import jax
@@ -14,7 +15,8 @@ import pytest
 
 from sensorcal_jax.mcmc import diagnostics, runner
 from sensorcal_jax.mcmc.adaptation import scale_adaptation
-from sensorcal_jax.mcmc.moves import MoveInfo, add_info, kernel as move_kernel, move_info, scan_moves, zero_info
+from sensorcal_jax.mcmc.moves import MoveInfo, add_info, move_info, scan_moves, zero_info
+from sensorcal_jax.mcmc.moves import kernel as move_kernel
 from sensorcal_jax.mcmc.single_site import single_site
 
 WIDTHS = np.array([0.1, 1.0, 10.0])  # independent N(mu_i, w_i^2) sites, site_dim 1
@@ -54,8 +56,18 @@ def test_fixed_schedule_equals_hand_written_loop():
 
     @jax.jit
     def go(key, x0, n_burn, thin):
-        return runner.run(kern, key, algo.init(x0), jnp.ones(3), n_draws=n_draws, thin=thin, burn_in=n_burn,
-                          tuning=tuning, counts=COUNTS, extract=lambda s: s.position)
+        return runner.run(
+            kern,
+            key,
+            algo.init(x0),
+            jnp.ones(3),
+            n_draws=n_draws,
+            thin=thin,
+            burn_in=n_burn,
+            tuning=tuning,
+            counts=COUNTS,
+            extract=lambda s: s.position,
+        )
 
     res = go(key, x0, jnp.int32(n_burn), jnp.int32(thin))  # burn-in and thin traced
 
@@ -86,13 +98,15 @@ def test_fixed_schedule_equals_hand_written_loop():
     assert res.tune_trace.shape == (n_win,) and res.burnin_trace.shape == (1,)
     np.testing.assert_allclose(float(res.burnin_trace[0]), float(ld_burn), rtol=1e-6)
     # the state's running log density is the log density of its position (init computes it, steps add deltas)
-    np.testing.assert_allclose(np.asarray(res.state.logdensity), np.asarray(algo.init(res.state.position).logdensity),
-                               rtol=1e-4, atol=1e-3)
+    np.testing.assert_allclose(
+        np.asarray(res.state.logdensity), np.asarray(algo.init(res.state.position).logdensity), rtol=1e-4, atol=1e-3
+    )
     # vmapped over keys (independent problems): one run per key, the same as the unbatched ones
     keys = jax.random.split(jax.random.key(7), 2)
     batched = jax.vmap(lambda k: go(k, x0, jnp.int32(n_burn), jnp.int32(thin)).draws)(keys)
-    np.testing.assert_array_equal(np.asarray(batched[1]), np.asarray(go(keys[1], x0, jnp.int32(n_burn),
-                                                                         jnp.int32(thin)).draws))
+    np.testing.assert_array_equal(
+        np.asarray(batched[1]), np.asarray(go(keys[1], x0, jnp.int32(n_burn), jnp.int32(thin)).draws)
+    )
 
 
 def test_tuning_reaches_target_and_draws_match_the_gaussian():
@@ -100,11 +114,23 @@ def test_tuning_reaches_target_and_draws_match_the_gaussian():
     the draws' means and variances match the target within their MC error."""
     algo, kern = _gaussian()
     C, n_draws = 64, 400
-    x0 = jnp.asarray(MU[:, None, None] + 3 * WIDTHS[:, None, None] * np.random.default_rng(1).normal(size=(3, 1, C)),
-                     jnp.float32)
-    res = jax.jit(lambda k, x: runner.run(kern, k, algo.init(x), jnp.ones(3), n_draws=n_draws, thin=2, burn_in=50,
-                                          tuning=_tuning(40, 5), counts=COUNTS, extract=lambda s: s.position))(
-        jax.random.key(3), x0)
+    x0 = jnp.asarray(
+        MU[:, None, None] + 3 * WIDTHS[:, None, None] * np.random.default_rng(1).normal(size=(3, 1, C)), jnp.float32
+    )
+    res = jax.jit(
+        lambda k, x: runner.run(
+            kern,
+            k,
+            algo.init(x),
+            jnp.ones(3),
+            n_draws=n_draws,
+            thin=2,
+            burn_in=50,
+            tuning=_tuning(40, 5),
+            counts=COUNTS,
+            extract=lambda s: s.position,
+        )
+    )(jax.random.key(3), x0)
     acc, prop = np.asarray(res.stats[0]), np.asarray(res.stats[1])
     rate = acc / prop
     # binomial sd of a rate over >= 50 000 proposals (correlated, so x3): < 0.007; the dead band is +-0.03
@@ -126,12 +152,20 @@ def test_plateau_burn_in_then_draws():
     x0 = jnp.asarray(MU[:, None, None] + 30 * WIDTHS[:, None, None] * np.ones((3, 1, C)), jnp.float32)
     scales = jnp.asarray(WIDTHS * 2.0, jnp.float32)
     for lo, hi in ((1, 60), (1, 3), (10, 60)):
-        res = runner.run(kern, jax.random.key(0), algo.init(x0), scales, n_draws=5, thin=3,
-                         burn_in=runner.Plateau(lo, hi), counts=COUNTS)
+        res = runner.run(
+            kern,
+            jax.random.key(0),
+            algo.init(x0),
+            scales,
+            n_draws=5,
+            thin=3,
+            burn_in=runner.Plateau(lo, hi),
+            counts=COUNTS,
+        )
         nb = int(res.n_burnin)
         trace = np.asarray(res.burnin_trace)
         assert lo <= nb <= hi and trace.shape == (hi + 1,)
-        assert np.all(np.isfinite(trace[:nb + 1])) and np.all(np.isnan(trace[nb + 1:]))
+        assert np.all(np.isfinite(trace[: nb + 1])) and np.all(np.isnan(trace[nb + 1 :]))
         if lo == 1:
             assert np.all(np.diff(trace[:nb]) > 0)  # discarded while the trace increased
         assert nb == hi or nb == lo or trace[nb] <= trace[nb - 1]
@@ -149,8 +183,17 @@ def test_draw_counts_are_recorded_per_draw_on_both_burn_in_paths():
     x0 = jnp.asarray(np.random.default_rng(2).normal(size=(3, 1, C)), jnp.float32)
     per_chain = runner.acceptance_counts(move=0, pool_axes=0)
     key, scales = jax.random.key(5), jnp.asarray([0.3, 2.0, 30.0], jnp.float32)  # rates far from 0 and 1
-    res = runner.run(kern, key, algo.init(x0), scales, n_draws=n_draws, thin=thin, burn_in=n_burn, counts=COUNTS,
-                     draw_counts=per_chain)
+    res = runner.run(
+        kern,
+        key,
+        algo.init(x0),
+        scales,
+        n_draws=n_draws,
+        thin=thin,
+        burn_in=n_burn,
+        counts=COUNTS,
+        draw_counts=per_chain,
+    )
     _, k_burn, k_draw = jax.random.split(key, 3)
     st = algo.init(x0)
     for j in range(n_burn):
@@ -167,8 +210,17 @@ def test_draw_counts_are_recorded_per_draw_on_both_burn_in_paths():
     np.testing.assert_array_equal(np.asarray(res.draw_stats[1]), np.stack(prop))
     assert 0 < np.asarray(res.draw_stats[0]).sum() < np.asarray(res.draw_stats[1]).sum()
     assert runner.run(kern, key, algo.init(x0), scales, n_draws=2, counts=COUNTS).draw_stats is None
-    res = runner.run(kern, key, algo.init(x0 + 50.0), scales, n_draws=n_draws, thin=thin,
-                     burn_in=runner.Plateau(2, 20), counts=COUNTS, draw_counts=per_chain)
+    res = runner.run(
+        kern,
+        key,
+        algo.init(x0 + 50.0),
+        scales,
+        n_draws=n_draws,
+        thin=thin,
+        burn_in=runner.Plateau(2, 20),
+        counts=COUNTS,
+        draw_counts=per_chain,
+    )
     a, p = np.asarray(res.draw_stats[0]), np.asarray(res.draw_stats[1])
     assert a.shape == p.shape == (n_draws, C)
     np.testing.assert_array_equal(p, thin * 3)
@@ -177,8 +229,17 @@ def test_draw_counts_are_recorded_per_draw_on_both_burn_in_paths():
     assert a.sum() <= float(np.asarray(res.stats[0]).sum())
     # sample_until: per-draw counts over every chunk, adding up to its totals (it has no burn-in)
     rule = runner.StopRule("psrf", 0.0, runner.chains_last, 4, 8)  # a threshold no R-hat is below: two chunks
-    out = runner.sample_until(kern, key, algo.init(x0), scales, rule, thin=thin, counts=COUNTS, draw_counts=per_chain,
-                              extract=lambda s: s.position)
+    out = runner.sample_until(
+        kern,
+        key,
+        algo.init(x0),
+        scales,
+        rule,
+        thin=thin,
+        counts=COUNTS,
+        draw_counts=per_chain,
+        extract=lambda s: s.position,
+    )
     a, p = (np.asarray(x) for x in out.draw_stats)
     assert a.shape == p.shape == (8, C) and out.draws.shape[0] == 8
     np.testing.assert_array_equal(p, thin * 3)
@@ -187,6 +248,7 @@ def test_draw_counts_are_recorded_per_draw_on_both_burn_in_paths():
 
 def _bimodal(sep):
     """One site, x ~ 0.5 N(-sep, 1) + 0.5 N(sep, 1) per chain."""
+
     def logp(x):
         v = x[0, 0]
         return jnp.logaddexp(-0.5 * (v - sep) ** 2, -0.5 * (v + sep) ** 2)
@@ -202,14 +264,16 @@ def test_stop_rule_stops_when_chains_agree_and_continues_when_they_do_not(diagno
     assert rule.threshold == {"psrf": 1.2, "split_rhat": 1.01}[diagnostic]
     # chains started in one mode: they agree, the rule holds after the first chunk
     x0 = jnp.full((1, 1, 4), 25.0) + jnp.asarray(np.random.default_rng(0).normal(size=(1, 1, 4)), jnp.float32)
-    out = runner.sample_until(kern, jax.random.key(1), algo.init(x0), jnp.ones(1), rule, thin=5,
-                              extract=lambda s: s.position)
+    out = runner.sample_until(
+        kern, jax.random.key(1), algo.init(x0), jnp.ones(1), rule, thin=5, extract=lambda s: s.position
+    )
     assert out.converged and len(out.values) <= 2 and out.values[-1] < rule.threshold
     assert out.draws.shape == (50 * len(out.values), 1, 1, 4)
     # chains started in both modes never cross (25 sd apart): the rule never holds, drawing stops at the cap
     x0 = jnp.asarray([[[-25.0, 25.0, -25.0, 25.0]]])
-    out = runner.sample_until(kern, jax.random.key(1), algo.init(x0), jnp.ones(1), rule, thin=5,
-                              extract=lambda s: s.position)
+    out = runner.sample_until(
+        kern, jax.random.key(1), algo.init(x0), jnp.ones(1), rule, thin=5, extract=lambda s: s.position
+    )
     assert not out.converged and len(out.values) == 4 and min(out.values) > 1.5  # rank-based R-hat: ~1.75 at most
     assert out.draws.shape == (200, 1, 1, 4) and int(np.asarray(out.stats[1]).sum()) == 200 * 5 * 4
     # the draws continue the chains: chunk i + 1 starts where chunk i ended (no restart from x0)
@@ -251,6 +315,7 @@ def test_validation_errors():
 
 def test_move_infos_compose():
     """Two moves, each writing its own row of (n_moves, C); a scan of moves sums them; kernel() draws the noise."""
+
     def up(x, u):
         new = x + 1
         return new, move_info(0, 2, (u > 0.5).astype(jnp.int32), jnp.ones(2, jnp.int32), jnp.ones(2, jnp.int32))
@@ -287,9 +352,16 @@ def test_vmapped_restarts_with_the_stop_rule():
     assert info.accepted.shape == (R, 1, 1, 2)
     # (draw, R, 1, 1, 2) -> chains = R x 2 trailing chains
     select = lambda d: np.moveaxis(np.asarray(d)[:, :, 0, 0, :], 0, -1).reshape(R * 2, -1)[..., None]
-    res = runner.sample_until(vk, jax.random.key(5), states, jnp.ones(1),
-                              runner.stop_rule("psrf", select=select, chunk_draws=40, max_draws=120), thin=3,
-                              counts=runner.acceptance_counts(0, pool_axes=None), extract=lambda s: s.position)
+    res = runner.sample_until(
+        vk,
+        jax.random.key(5),
+        states,
+        jnp.ones(1),
+        runner.stop_rule("psrf", select=select, chunk_draws=40, max_draws=120),
+        thin=3,
+        counts=runner.acceptance_counts(0, pool_axes=None),
+        extract=lambda s: s.position,
+    )
     assert res.converged and res.draws.shape[1:] == (R, 1, 1, 2)
 
 
@@ -315,10 +387,10 @@ def test_stop_value_leaves_out_a_coordinate_fixed_in_every_draw_but_not_a_stuck_
 
 def test_a_second_call_with_the_same_kernel_reuses_the_compiled_program():
     algo, kern = _gaussian()
-    kernel = lambda k, st, p: kern(k, st, p[0])  # noqa: E731  (scales, extra) params
+    kernel = lambda k, st, p: kern(k, st, p[0])
     st = algo.init(jnp.zeros((3, 1, 2)))
     rule = runner.stop_rule("psrf", chunk_draws=10, max_draws=10)
-    extract = lambda s: s.position  # noqa: E731
+    extract = lambda s: s.position
     for _ in range(2):
         runner.warm_up(kernel, jax.random.key(0), st, jnp.ones(3), None, 5, None)
         runner.sample_until(kernel, jax.random.key(1), st, (jnp.ones(3), None), rule, extract=extract)

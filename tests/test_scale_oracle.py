@@ -1,4 +1,5 @@
 """experiments.scale_oracle: one network of a pslp config from the truth (the large-network runs' oracle)."""
+
 import json
 import os
 import subprocess
@@ -10,8 +11,13 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def _cli(*args):
-    return subprocess.run([sys.executable, "-m", "experiments.scale_oracle", *map(str, args)], cwd=ROOT,
-                          capture_output=True, text=True, timeout=600)
+    return subprocess.run(
+        [sys.executable, "-m", "experiments.scale_oracle", *map(str, args)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
 
 
 def test_a_trial_outside_the_config_is_named():

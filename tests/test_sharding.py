@@ -18,6 +18,7 @@ on ``pslp._compiled_stage``) and the Ch.7 robot sampler (4 restarts).  The
 last three compile a real sampler twice (one and two devices): minutes on 2 shared cores, so they are marked
 slow; the default run has the no-op, the two ``sample_chains`` cases and ``SENSORCAL_SHARDING=off``.
 """
+
 from __future__ import annotations
 
 import json
@@ -34,6 +35,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 # ----------------------------------------------------------------------------- the cases (parent and child)
+
 
 def case_multi_chain(n_chains=4):
     import jax
@@ -59,9 +61,14 @@ def case_multi_chain(n_chains=4):
     x0 = jnp.linspace(-3.0, 3.0, 2 * n_chains).reshape(n_chains, 2)
     st0 = (x0, jax.vmap(logp)(x0))
     final, draws, _ = sample_chains(step, jax.random.key(7), st0, 200, thin=2, extract=lambda s: s[0])
-    return ({"draws": np.asarray(draws), "final": np.asarray(final[0])},
-            {"final": sharding.is_sharded(final[0]), "draws": sharding.is_sharded(draws),
-             "devices": len(final[0].sharding.device_set)})
+    return (
+        {"draws": np.asarray(draws), "final": np.asarray(final[0])},
+        {
+            "final": sharding.is_sharded(final[0]),
+            "draws": sharding.is_sharded(draws),
+            "devices": len(final[0].sharding.device_set),
+        },
+    )
 
 
 def case_topology():
@@ -86,11 +93,19 @@ def case_topology():
         r = em.infer_topology(tr, 3, -7.0, K=5, seed=1, max_iter=2, n_chains=2)
     finally:
         em._batch_iteration = orig
-    arrays = {"A": r.theta.A, "mu": r.theta.mu, "sd": r.theta.sd, "samples": r.samples,
-              "n_burnin": np.array([h["n_burnin"] for h in r.history]),
-              "change": np.array([h["change"] for h in r.history])}
-    return arrays, {"owner_in": [s for s, _ in seen[0::2]], "owner_out": [s for s, _ in seen[1::2]],
-                    "devices": seen[0][1]}
+    arrays = {
+        "A": r.theta.A,
+        "mu": r.theta.mu,
+        "sd": r.theta.sd,
+        "samples": r.samples,
+        "n_burnin": np.array([h["n_burnin"] for h in r.history]),
+        "change": np.array([h["change"] for h in r.history]),
+    }
+    return arrays, {
+        "owner_in": [s for s, _ in seen[0::2]],
+        "owner_out": [s for s, _ in seen[1::2]],
+        "devices": seen[0][1],
+    }
 
 
 def case_pslp():
@@ -111,10 +126,19 @@ def case_pslp():
         return staged
 
     model = MeasurementModel()
-    probs = [simulate_range_network(seed=s, n_sensors=8, n_beacons=4, sensing_range=None, measurement=model)
-             for s in (3, 4)]
-    st = pslp.PSLPSettings(n_particles=4, sensors_per_iteration=4, sweeps_per_stage=12, final_sweeps=12,
-                           n_draws=4, thin=2, tune_windows=1, tune_window_sweeps=4)
+    probs = [
+        simulate_range_network(seed=s, n_sensors=8, n_beacons=4, sensing_range=None, measurement=model) for s in (3, 4)
+    ]
+    st = pslp.PSLPSettings(
+        n_particles=4,
+        sensors_per_iteration=4,
+        sweeps_per_stage=12,
+        final_sweeps=12,
+        n_draws=4,
+        thin=2,
+        tune_windows=1,
+        tune_window_sweeps=4,
+    )
     pslp._compiled_stage = compiled_stage
     try:
         posts = pslp.localize_batch(probs, model, st, seed=5, progress=False)
@@ -141,27 +165,51 @@ def case_robot():
 
     robot.runner.warm_up = spy
     try:
-        post = localize_robot(log, RobotSettings(chunk_draws=50, max_draws=50, n_restarts=4, tune_windows=2,
-                                                 map_steps=200), seed=3)
+        post = localize_robot(
+            log, RobotSettings(chunk_draws=50, max_draws=50, n_restarts=4, tune_windows=2, map_steps=200), seed=3
+        )
     finally:
         robot.runner.warm_up = orig
-    return ({"sensor": post.sensor_samples, "pose": post.pose_samples, "scales": post.scales,
-             "acceptance": post.acceptance}, {"state": [s for s, _ in seen], "devices": seen[0][1]})
+    return (
+        {
+            "sensor": post.sensor_samples,
+            "pose": post.pose_samples,
+            "scales": post.scales,
+            "acceptance": post.acceptance,
+        },
+        {"state": [s for s, _ in seen], "devices": seen[0][1]},
+    )
 
 
-CASES = {"multi_chain": case_multi_chain, "multi_chain3": lambda: case_multi_chain(3), "topology": case_topology,
-         "pslp": case_pslp, "robot": case_robot}
+CASES = {
+    "multi_chain": case_multi_chain,
+    "multi_chain3": lambda: case_multi_chain(3),
+    "topology": case_topology,
+    "pslp": case_pslp,
+    "robot": case_robot,
+}
 
 
 # ----------------------------------------------------------------------------- parent side
 
+
 def _start_child(case, tmp_path, **env_extra):
     out = str(tmp_path / f"{case}.npz")
     env = {k: v for k, v in os.environ.items() if k != "SENSORCAL_SHARDING"}  # only what the test sets
-    env.update(XLA_FLAGS="--xla_force_host_platform_device_count=2", JAX_PLATFORMS="cpu",
-               PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""), **env_extra)
-    p = subprocess.Popen([sys.executable, os.path.abspath(__file__), case, out], env=env, cwd=ROOT,
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    env.update(
+        XLA_FLAGS="--xla_force_host_platform_device_count=2",
+        JAX_PLATFORMS="cpu",
+        PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""),
+        **env_extra,
+    )
+    p = subprocess.Popen(
+        [sys.executable, os.path.abspath(__file__), case, out],
+        env=env,
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     return p, out
 
 
@@ -193,8 +241,9 @@ def _assert_equal(sharded, single):
     for k in single:
         a, b = np.asarray(single[k]), np.asarray(sharded[k])
         assert a.shape == b.shape and a.dtype == b.dtype, k
-        assert np.array_equal(a, b, equal_nan=True), \
+        assert np.array_equal(a, b, equal_nan=True), (
             f"{k}: sharded differs from single-device, max |diff| {np.nanmax(np.abs(a.astype(float) - b)):.3g}"
+        )
 
 
 def test_shard_axis_is_a_noop_on_one_device(monkeypatch):

@@ -6,7 +6,9 @@ Monte Carlo error is the plain sd / sqrt(n_chains) (stated per test), and each
 test sits well outside it (|z| < 4.5 for a test that passes ~always when the
 kernel is right, while the typical bug moves the moments by tens of sigmas).
 """
+
 import math
+from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -16,11 +18,12 @@ from scipy import stats
 
 from sensorcal_jax.mcmc import diagnostics
 from sensorcal_jax.mcmc.adaptation import scale_adaptation
-from sensorcal_jax.mcmc.single_site import (SingleSiteState, SiteProposal, build_sweep,
-                                            gaussian_site_proposal, init, sweep_randomness)
-
-
-from functools import partial
+from sensorcal_jax.mcmc.single_site import (
+    SiteProposal,
+    build_sweep,
+    init,
+    sweep_randomness,
+)
 
 
 @partial(jax.jit, static_argnums=(0, 5))
@@ -61,8 +64,14 @@ def test_gaussian_target_moments(order):
     x0 = jnp.asarray(rng.normal(size=(n_sites, d, C)) * 5, jnp.float32)
     state = init(x0, logp)
     sd = np.sqrt(np.diag(cov)).reshape(n_sites, d)
-    state, _ = _run(sweep, jax.random.key(1), state, jnp.asarray(sd, jnp.float32)[:, :1].repeat(1, 1) * 1.5,
-                    jnp.arange(n_sites), 300)
+    state, _ = _run(
+        sweep,
+        jax.random.key(1),
+        state,
+        jnp.asarray(sd, jnp.float32)[:, :1].repeat(1, 1) * 1.5,
+        jnp.arange(n_sites),
+        300,
+    )
     x = np.asarray(state.position).reshape(6, C).T  # iid draws (independent chains)
     # means: MC sd of the mean = sd / sqrt(C)
     z_mean = (x.mean(0) - mu.reshape(-1)) / (np.sqrt(np.diag(cov)) / math.sqrt(C))

@@ -4,6 +4,7 @@ Contract tested: a sparse file (pairs, readings, n_nodes) validates like the den
 key and the row), converts to and from the dense form without loss, and every consumer (build_range_data, the
 anchoring checks, MDS-MAP, the CRLB) gives on it exactly what the dense reference gives on the same data.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -28,8 +29,15 @@ def _random_dense(rng, directional, n=None, p_read=0.4, zeros=True):
         r = np.where(np.triu(np.ones((n, n), bool), 1), r, r.T)
     np.fill_diagonal(r, np.nan)
     b = 3
-    return {"ranges": r, "anchors": np.arange(b), "anchor_positions": pos[:b], "positions": pos,
-            "max_range": np.inf, "directional": directional, "area": np.array([[-5.0, -5.0], [35.0, 35.0]])}
+    return {
+        "ranges": r,
+        "anchors": np.arange(b),
+        "anchor_positions": pos[:b],
+        "positions": pos,
+        "max_range": np.inf,
+        "directional": directional,
+        "area": np.array([[-5.0, -5.0], [35.0, 35.0]]),
+    }
 
 
 def _sparse_of(data, rng=None, swap=False):
@@ -58,6 +66,7 @@ def _assert_same_data(a, b):
 # build_range_data: COO against the dense reference
 # ---------------------------------------------------------------------------
 
+
 @pytest.mark.parametrize("seed", range(6))
 @pytest.mark.parametrize("directional", [True, False])
 @pytest.mark.parametrize("lognormal", [False, True])
@@ -75,8 +84,9 @@ def test_coo_builder_equals_dense_builder(seed, directional, lognormal):
     # and from the sparse file form, rows shuffled and (non-directional) turned round
     sp = validate_range_data(_sparse_of(data, rng, swap=True))
     assert sp.is_sparse
-    _assert_same_data(ref, build_range_data_coo(n, *sp.readings_coo(), fixed, lo, hi, lognormal=lognormal,
-                                                max_range=50.0))
+    _assert_same_data(
+        ref, build_range_data_coo(n, *sp.readings_coo(), fixed, lo, hi, lognormal=lognormal, max_range=50.0)
+    )
     if not lognormal:  # the censored list is really exercised
         assert np.asarray(ref.ccount).sum() > 0 or not np.any(prob.readings == 0)
 
@@ -105,10 +115,12 @@ def test_coo_builder_pads_and_refuses_like_the_dense_one():
 # the file format
 # ---------------------------------------------------------------------------
 
+
 @pytest.mark.parametrize("directional", [True, False])
 def test_sparse_file_round_trip_and_dense_equivalence(tmp_path, directional):
-    data = simulate_range_network(seed=3, n_sensors=30, n_beacons=4, area=60.0, sensing_range=25.0,
-                                  directional=directional, format="dense")
+    data = simulate_range_network(
+        seed=3, n_sensors=30, n_beacons=4, area=60.0, sensing_range=25.0, directional=directional, format="dense"
+    )
     dense = validate_range_data(data)
     save_ranges(tmp_path / "s.npz", data, form="sparse")
     with np.load(tmp_path / "s.npz") as z:
@@ -130,18 +142,31 @@ def test_sparse_file_round_trip_and_dense_equivalence(tmp_path, directional):
 
 def test_sparse_ranges_guard_for_large_n():
     n = DENSE_LIMIT + 1
-    prob = validate_range_data({"pairs": np.array([[0, 1], [1, 2]]), "readings": np.array([1.0, 2.0]),
-                                "n_nodes": n, "anchors": np.arange(3),
-                                "anchor_positions": np.array([[0.0, 0], [1, 0], [0, 1]]), "directional": True})
+    prob = validate_range_data(
+        {
+            "pairs": np.array([[0, 1], [1, 2]]),
+            "readings": np.array([1.0, 2.0]),
+            "n_nodes": n,
+            "anchors": np.arange(3),
+            "anchor_positions": np.array([[0.0, 0], [1, 0], [0, 1]]),
+            "directional": True,
+        }
+    )
     assert prob.n_nodes == n and prob.n_readings == 2
     with pytest.raises(ValueError, match=r"readings_coo\(\)"):
         prob.ranges
 
 
 def _sparse_base():
-    return {"pairs": np.array([[0, 1], [1, 0], [2, 3], [3, 4]]), "readings": np.array([1.0, 1.1, 2.0, 0.0]),
-            "n_nodes": 5, "anchors": np.arange(3), "anchor_positions": np.array([[0.0, 0], [1, 0], [0, 1]]),
-            "directional": True, "area": np.array([[-5.0, -5], [5, 5]])}
+    return {
+        "pairs": np.array([[0, 1], [1, 0], [2, 3], [3, 4]]),
+        "readings": np.array([1.0, 1.1, 2.0, 0.0]),
+        "n_nodes": 5,
+        "anchors": np.arange(3),
+        "anchor_positions": np.array([[0.0, 0], [1, 0], [0, 1]]),
+        "directional": True,
+        "area": np.array([[-5.0, -5], [5, 5]]),
+    }
 
 
 def _w(**ch):
@@ -155,23 +180,37 @@ def _w(**ch):
 
 
 SPARSE_BAD = {
-    "index out of range": (_w(pairs=np.array([[0, 1], [1, 0], [2, 3], [3, 5]])), r"pairs: row 3 names node 5, out of range for n_nodes = 5"),
+    "index out of range": (
+        _w(pairs=np.array([[0, 1], [1, 0], [2, 3], [3, 5]])),
+        r"pairs: row 3 names node 5, out of range for n_nodes = 5",
+    ),
     "negative index": (_w(pairs=np.array([[0, 1], [-1, 0], [2, 3], [3, 4]])), r"pairs: row 1 names node -1"),
     "self pair": (_w(pairs=np.array([[0, 1], [1, 0], [2, 2], [3, 4]])), r"pairs: row 2 pairs node 2 with itself"),
     "NaN reading": (_w(readings=np.array([1.0, np.nan, 2.0, 0.0])), r"readings: row 1 \(pair 1 -> 0\) is nan"),
     "inf reading": (_w(readings=np.array([1.0, 1.0, np.inf, 0.0])), r"readings: row 2 \(pair 2 -> 3\) is inf"),
     "negative reading": (_w(readings=np.array([1.0, 1.0, 2.0, -0.5])), r"readings: negative distance -0.5 at row 3"),
-    "directed duplicate": (_w(pairs=np.array([[0, 1], [2, 3], [1, 0], [2, 3]])), r"pairs: rows 1 and 3 both hold the reading 2 -> 3"),
-    "undirected duplicate": (_w(directional=False, readings=np.array([1.0, 1.0, 2.0, 0.0])),
-                             r"pairs: rows 0 and 1 both hold the pair \{0, 1\} \(directional=False"),
-    "float pairs non-integer": (_w(pairs=np.array([[0, 1], [1, 0], [2, 3.5], [3, 4]])), r"pairs: row 2 holds the non-integer index 3.5"),
+    "directed duplicate": (
+        _w(pairs=np.array([[0, 1], [2, 3], [1, 0], [2, 3]])),
+        r"pairs: rows 1 and 3 both hold the reading 2 -> 3",
+    ),
+    "undirected duplicate": (
+        _w(directional=False, readings=np.array([1.0, 1.0, 2.0, 0.0])),
+        r"pairs: rows 0 and 1 both hold the pair \{0, 1\} \(directional=False",
+    ),
+    "float pairs non-integer": (
+        _w(pairs=np.array([[0, 1], [1, 0], [2, 3.5], [3, 4]])),
+        r"pairs: row 2 holds the non-integer index 3.5",
+    ),
     "string pairs": (_w(pairs=np.array([["a", "b"]] * 4)), r"pairs: must be integer node indices"),
     "pairs 1-D": (_w(pairs=np.arange(8)), r"pairs: expected an \(M, 2\) array"),
     "readings wrong length": (_w(readings=np.array([1.0, 2.0])), r"readings: expected shape \(4,\)"),
     "readings text": (_w(readings=np.array(["1", "2", "3", "4"])), r"readings: must be a numeric array"),
     "n_nodes missing": (_w(n_nodes=...), r"needs the field 'n_nodes'"),
     "readings missing": (_w(readings=...), r"needs the field 'readings'"),
-    "n_nodes too small": (_w(n_nodes=4), r"pairs: row 3 names node 4, out of range for n_nodes = 4 \(n_nodes too small"),
+    "n_nodes too small": (
+        _w(n_nodes=4),
+        r"pairs: row 3 names node 4, out of range for n_nodes = 4 \(n_nodes too small",
+    ),
     "n_nodes not an integer": (_w(n_nodes=4.5), r"n_nodes: must be a single integer"),
     "n_nodes an array": (_w(n_nodes=np.array([5, 5])), r"n_nodes: must be a single integer"),
     "both forms": (_w(ranges=np.zeros((5, 5))), r"both the dense field 'ranges' and the sparse fields"),
@@ -207,6 +246,7 @@ def test_sparse_accepted_forms():
 # the simulator's sparse form and anchor layouts
 # ---------------------------------------------------------------------------
 
+
 @pytest.mark.parametrize("directional", [True, False])
 def test_sparse_simulator_same_network_as_dense(directional):
     kw = dict(seed=11, n_sensors=300, n_beacons=4, area=200.0, sensing_range=40.0, directional=directional)
@@ -228,8 +268,9 @@ def test_sparse_simulator_same_network_as_dense(directional):
 def test_auto_format_and_anchor_layouts():
     small = simulate_range_network(seed=0, n_sensors=50, sensing_range=30.0)
     assert "ranges" in small  # auto: dense at small N
-    big = simulate_range_network(seed=0, n_sensors=2100, area=640.0, sensing_range=50.0,
-                                 anchor_layout="grid", anchor_fraction=0.02)
+    big = simulate_range_network(
+        seed=0, n_sensors=2100, area=640.0, sensing_range=50.0, anchor_layout="grid", anchor_fraction=0.02
+    )
     assert "pairs" in big and "ranges" not in big and int(big["n_nodes"]) == 2100 + 42
     ap = big["anchor_positions"]
     # 42 anchors: 7 columns x 6 rows of cell centres over the area
@@ -237,8 +278,9 @@ def test_auto_format_and_anchor_layouts():
     np.testing.assert_allclose(np.unique(ap[:, 1]), (np.arange(6) + 0.5) * 640.0 / 6)
     np.testing.assert_array_equal(big["anchors"], np.arange(42))
     rnd = simulate_range_network(seed=1, n_sensors=20, n_beacons=9, anchor_layout="random")
-    assert rnd["anchor_positions"].shape == (9, 2) and np.all((rnd["anchor_positions"] >= 0)
-                                                             & (rnd["anchor_positions"] <= 100))
+    assert rnd["anchor_positions"].shape == (9, 2) and np.all(
+        (rnd["anchor_positions"] >= 0) & (rnd["anchor_positions"] <= 100)
+    )
     with pytest.raises(ValueError, match="anchor_layout"):
         simulate_range_network(anchor_layout="ring")
     with pytest.raises(ValueError, match="anchor_fraction"):
@@ -255,8 +297,9 @@ def test_sparse_path_never_builds_an_n_by_n_array():
     from sensorcal_jax.localization.pslp import PSLPSettings, prepare_problem
 
     tracemalloc.start()
-    data = simulate_range_network(seed=2, n_sensors=5000, area=1000.0, sensing_range=50.0,
-                                  anchor_layout="grid", anchor_fraction=0.02)
+    data = simulate_range_network(
+        seed=2, n_sensors=5000, area=1000.0, sensing_range=50.0, anchor_layout="grid", anchor_fraction=0.02
+    )
     prob = validate_range_data(data)
     prep = prepare_problem(prob, PSLPSettings())
     _, peak = tracemalloc.get_traced_memory()
@@ -268,6 +311,7 @@ def test_sparse_path_never_builds_an_n_by_n_array():
 # ---------------------------------------------------------------------------
 # anchoring checks from the sparse adjacency
 # ---------------------------------------------------------------------------
+
 
 def _dense_unconnected(r, roots):
     """The dense BFS reference (the former prepare.unconnected_nodes)."""
@@ -313,8 +357,12 @@ def test_unconnected_nodes_and_messages_match_the_dense_reference(seed):
 def test_frame_check_reads_the_sparse_pairs():
     from sensorcal_jax.localization.pslp import PSLPSettings, prepare_problem
 
-    d = _w(anchors=np.array([], int), anchor_positions=np.zeros((0, 2)),
-           pairs=np.array([[0, 1], [2, 1], [0, 2], [3, 4], [4, 0]]), readings=np.array([1.0, 1.0, 1.2, 2.0, 1.0]))
+    d = _w(
+        anchors=np.array([], int),
+        anchor_positions=np.zeros((0, 2)),
+        pairs=np.array([[0, 1], [2, 1], [0, 2], [3, 4], [4, 0]]),
+        readings=np.array([1.0, 1.0, 1.2, 2.0, 1.0]),
+    )
     prob = validate_range_data(d, allow_no_anchors=True)
     prep = prepare_problem(prob, PSLPSettings(frame=(0, 1, 2)))
     assert prep.fixed[0] and not prep.fixed[1:].any()
@@ -325,6 +373,7 @@ def test_frame_check_reads_the_sparse_pairs():
 # ---------------------------------------------------------------------------
 # MDS-MAP from COO
 # ---------------------------------------------------------------------------
+
 
 @pytest.mark.parametrize("seed", range(4))
 def test_reading_graph_coo_equals_the_dense_graph(seed):
@@ -346,8 +395,15 @@ def test_landmark_mds_map_computes_only_landmark_rows(monkeypatch):
 
     from sensorcal_jax.localization import range_init
 
-    data = simulate_range_network(seed=4, n_sensors=3000, area=775.0, sensing_range=50.0, anchor_layout="grid",
-                                  anchor_fraction=0.02, format="sparse")
+    data = simulate_range_network(
+        seed=4,
+        n_sensors=3000,
+        area=775.0,
+        sensing_range=50.0,
+        anchor_layout="grid",
+        anchor_fraction=0.02,
+        format="sparse",
+    )
     prob = validate_range_data(data)
     shapes = []
     real = range_init.dijkstra
@@ -374,6 +430,7 @@ def test_landmark_mds_map_computes_only_landmark_rows(monkeypatch):
 # the CRLB from COO: the sparse decomposition against the dense reference
 # ---------------------------------------------------------------------------
 
+
 def _crlb_case(seed, n=80, reach=35.0, p=0.8):
     rng = np.random.default_rng(seed)
     pos = rng.uniform(0, 100, (n, 2))
@@ -398,8 +455,9 @@ def test_sparse_crlb_equals_dense_reference(seed, kind):
     unknown = np.ones(len(pos), bool)
     unknown[anchors] = False
     for tiles in (1, 3, 4):  # one tile = the plain dense inverse; 3 x 3, 4 x 4: real separators
-        got = crlb_sparse(pos, unknown, i, j, W[i, j], lambda x: metrics.fisher_information_range(x, model),
-                          tiles=tiles)
+        got = crlb_sparse(
+            pos, unknown, i, j, W[i, j], lambda x: metrics.fisher_information_range(x, model), tiles=tiles
+        )
         assert got["identifiable"]
         np.testing.assert_allclose(got["cov"], ref["cov"], rtol=1e-9, atol=1e-12 * np.abs(ref["cov"]).max())
         assert got["rmse"] == pytest.approx(ref["rmse"], rel=1e-10)
@@ -459,8 +517,17 @@ def test_sparse_crlb_at_scale_equals_dense_reference():
     from sensorcal_jax import metrics
     from sensorcal_jax.models.measurement import MeasurementModel
 
-    prob = validate_range_data(simulate_range_network(seed=8, n_sensors=2400, area=200 * np.sqrt(12), sensing_range=50.0,
-                                                      anchor_layout="grid", anchor_fraction=0.02, format="sparse"))
+    prob = validate_range_data(
+        simulate_range_network(
+            seed=8,
+            n_sensors=2400,
+            area=200 * np.sqrt(12),
+            sensing_range=50.0,
+            anchor_layout="grid",
+            anchor_fraction=0.02,
+            format="sparse",
+        )
+    )
     model = MeasurementModel("gaussian_sqrt")
     m = (prob.pairs, np.ones(prob.n_readings))
     sp = metrics.crlb(prob.positions, prob.anchors, m, model)

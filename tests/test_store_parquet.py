@@ -1,5 +1,6 @@
 """points.parquet (written beside points.csv when pyarrow is installed, as it is by the [dev] install): the same
 table as points.csv, read back by pandas with the swept keys and seed as columns and the numbers exact."""
+
 import csv
 import os
 import subprocess
@@ -15,13 +16,27 @@ def test_points_parquet_is_the_points_csv_table(tmp_path):
     pd = pytest.importorskip("pandas")
     pytest.importorskip("pyarrow")
     cfg = tmp_path / "expl.yaml"
-    cfg.write_text(yaml.safe_dump({
-        "seed": 3, "experiment": "single", "run": {"until": "coverage", "max_steps": 20000},
-        "search": {"method": "beam", "n": 200}, "output": {"plots": False},
-        "sweep": {"grid": {"world.n_nodes": [8, 9]}, "seeds": 2}}, sort_keys=False))
+    cfg.write_text(
+        yaml.safe_dump(
+            {
+                "seed": 3,
+                "experiment": "single",
+                "run": {"until": "coverage", "max_steps": 20000},
+                "search": {"method": "beam", "n": 200},
+                "output": {"plots": False},
+                "sweep": {"grid": {"world.n_nodes": [8, 9]}, "seeds": 2},
+            },
+            sort_keys=False,
+        )
+    )
     out = tmp_path / "sw"
-    r = subprocess.run([sys.executable, "-m", "experiments.exploration", str(cfg), "--out", str(out), "--quiet"],
-                       cwd=ROOT, capture_output=True, text=True, timeout=300)
+    r = subprocess.run(
+        [sys.executable, "-m", "experiments.exploration", str(cfg), "--out", str(out), "--quiet"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert r.returncode == 0, r.stderr
     with open(out / "points.csv", newline="") as f:
         rows = list(csv.DictReader(f))

@@ -1,11 +1,11 @@
 """Sweep grammar, seed derivation and --set parsing (experiments._sweep), in-process; the CLI: test_sweep_cli.py."""
+
 import numpy as np
 import pytest
 
 from experiments import pslp
 from experiments._config import ConfigError
-from experiments._sweep import (apply_overrides, check_keys, expand, parse_set, point_id, set_dotted,
-                                split_sweep)
+from experiments._sweep import apply_overrides, check_keys, expand, parse_set, point_id, set_dotted, split_sweep
 
 
 def _ref_seed(sweep_seed, overrides, index):
@@ -16,7 +16,7 @@ def _ref_seed(sweep_seed, overrides, index):
     words = [sweep_seed, index]
     if overrides is not None:
         h = hashlib.sha256(json.dumps(overrides, sort_keys=True, separators=(",", ":")).encode()).digest()
-        words += [int.from_bytes(h[i:i + 4], "little") for i in range(0, 16, 4)]
+        words += [int.from_bytes(h[i : i + 4], "little") for i in range(0, 16, 4)]
     return int(np.random.SeedSequence(words).generate_state(1, np.uint32)[0]) // 2
 
 
@@ -24,8 +24,9 @@ def test_grid_variants_seeds_product_in_order():
     spec = {"grid": {"a.x": [1, 2, 3], "b": [None, 30]}, "variants": [{"c": "s"}, {"c": "i", "d.e": 1}], "seeds": 2}
     pts = expand(spec, 7)
     assert len(pts) == 3 * 2 * 2 * 2
-    assert [p.overrides for p in pts[:4]] == [{"a.x": 1, "b": None, "c": "s"}] * 2 + [{"a.x": 1, "b": None, "c": "i",
-                                                                                           "d.e": 1}] * 2
+    assert [p.overrides for p in pts[:4]] == [{"a.x": 1, "b": None, "c": "s"}] * 2 + [
+        {"a.x": 1, "b": None, "c": "i", "d.e": 1}
+    ] * 2
     assert [p.seed_index for p in pts[:4]] == [0, 1, 0, 1]
     assert pts[4].overrides == {"a.x": 1, "b": 30, "c": "s"}
     assert len({p.id for p in pts}) == len(pts)
@@ -54,22 +55,25 @@ def test_explicit_seeds_are_used_as_given_and_no_grid_is_seeds_only():
     assert pts[0].id == point_id({}, 63)
 
 
-@pytest.mark.parametrize("spec, field", [
-    ({"grid": {"algorithm.n_particles": []}}, "sweep.grid.algorithm.n_particles"),
-    ({"grid": {"a": 3}}, "sweep.grid.a"),
-    ({"grid": [1, 2]}, "sweep.grid"),
-    ({"seeds": 0}, "sweep.seeds"),
-    ({"seeds": True}, "sweep.seeds"),
-    ({"seeds": [1, 1]}, "sweep.seeds"),
-    ({"seeds": []}, "sweep.seeds"),
-    ({"seeds": [-1]}, "sweep.seeds"),
-    ({"variants": []}, "sweep.variants"),
-    ({"variants": [3]}, "sweep.variants[0]"),
-    ({"grid": {"a": [1]}, "variants": [{"a": 2}]}, "sweep.variants[0]"),
-    ({"grid": {"a": [1, 1]}}, "occurs twice"),
-    ({"grid": {"seed": [1, 2]}}, "sweep.seeds"),
-    ({"common_seeds": 1}, "sweep.common_seeds"),
-])
+@pytest.mark.parametrize(
+    "spec, field",
+    [
+        ({"grid": {"algorithm.n_particles": []}}, "sweep.grid.algorithm.n_particles"),
+        ({"grid": {"a": 3}}, "sweep.grid.a"),
+        ({"grid": [1, 2]}, "sweep.grid"),
+        ({"seeds": 0}, "sweep.seeds"),
+        ({"seeds": True}, "sweep.seeds"),
+        ({"seeds": [1, 1]}, "sweep.seeds"),
+        ({"seeds": []}, "sweep.seeds"),
+        ({"seeds": [-1]}, "sweep.seeds"),
+        ({"variants": []}, "sweep.variants"),
+        ({"variants": [3]}, "sweep.variants[0]"),
+        ({"grid": {"a": [1]}, "variants": [{"a": 2}]}, "sweep.variants[0]"),
+        ({"grid": {"a": [1, 1]}}, "occurs twice"),
+        ({"grid": {"seed": [1, 2]}}, "sweep.seeds"),
+        ({"common_seeds": 1}, "sweep.common_seeds"),
+    ],
+)
 def test_bad_sweep_specs_name_the_field(spec, field):
     with pytest.raises(ConfigError, match=field.replace("[", r"\[").replace("]", r"\]")):
         expand(spec, 0)
@@ -78,36 +82,43 @@ def test_bad_sweep_specs_name_the_field(spec, field):
 def test_unknown_swept_key_is_named_with_what_is_allowed():
     base = pslp.resolve_config({})
     pts = expand({"grid": {"algorithm.n_particlez": [1, 2]}}, 0)
-    with pytest.raises(ConfigError,
-                       match=r"unknown key 'algorithm.n_particlez' \(allowed under algorithm: .*n_particles"):
+    with pytest.raises(
+        ConfigError, match=r"unknown key 'algorithm.n_particlez' \(allowed under algorithm: .*n_particles"
+    ):
         check_keys(pts, base)
     with pytest.raises(ConfigError, match="unknown key 'dta.area'"):
         check_keys(expand({"variants": [{"dta.area": 5}]}, 0), base)
     check_keys(expand({"grid": {"algorithm.n_particles": [4], "data.sensing_range": [None, 30]}}, 0), base)
 
 
-@pytest.mark.parametrize("text, key, value", [
-    ("algorithm.n_particles=32", "algorithm.n_particles", 32),
-    ("data.area=1.5e+2", "data.area", 150.0),
-    ("data.sensing_range=null", "data.sensing_range", None),
-    ("data.sensing_range=", "data.sensing_range", None),
-    ("output.plots=false", "output.plots", False),
-    ("algorithm.name=standard", "algorithm.name", "standard"),
-    ("data.beacon_spread=[5, 25.0]", "data.beacon_spread", [5, 25.0]),
-    ("name='007'", "name", "007"),
-    ("x=a=b", "x", "a=b"),
-])
+@pytest.mark.parametrize(
+    "text, key, value",
+    [
+        ("algorithm.n_particles=32", "algorithm.n_particles", 32),
+        ("data.area=1.5e+2", "data.area", 150.0),
+        ("data.sensing_range=null", "data.sensing_range", None),
+        ("data.sensing_range=", "data.sensing_range", None),
+        ("output.plots=false", "output.plots", False),
+        ("algorithm.name=standard", "algorithm.name", "standard"),
+        ("data.beacon_spread=[5, 25.0]", "data.beacon_spread", [5, 25.0]),
+        ("name='007'", "name", "007"),
+        ("x=a=b", "x", "a=b"),
+    ],
+)
 def test_set_values_are_yaml_typed(text, key, value):
     k, v = parse_set(text)
     assert (k, v) == (key, value) and type(v) is type(value)
 
 
-@pytest.mark.parametrize("text, msg", [
-    ("algorithm.n_particles", "expected key=value"),
-    ("=3", "key '' is empty"),
-    ("a..b=3", "key 'a..b' is empty or has an empty part"),
-    ("algorithm.n_particles=[1, 2", "--set algorithm.n_particles: the value '\\[1, 2' is not valid YAML"),
-])
+@pytest.mark.parametrize(
+    "text, msg",
+    [
+        ("algorithm.n_particles", "expected key=value"),
+        ("=3", "key '' is empty"),
+        ("a..b=3", "key 'a..b' is empty or has an empty part"),
+        ("algorithm.n_particles=[1, 2", "--set algorithm.n_particles: the value '\\[1, 2' is not valid YAML"),
+    ],
+)
 def test_set_errors_name_the_key(text, msg):
     with pytest.raises(ConfigError, match=msg):
         parse_set(text)

@@ -1,5 +1,6 @@
 """Sweeps through the drivers' command line, as subprocesses: both executors, resume after SIGINT / SIGKILL,
 a failing point, the one-point layout without sweep:, and bad specs naming the field."""
+
 import csv
 import glob
 import json
@@ -18,8 +19,13 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def _cli(driver, *args, timeout=300):
-    return subprocess.run([sys.executable, "-m", f"experiments.{driver}", *map(str, args)], cwd=ROOT,
-                          capture_output=True, text=True, timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-m", f"experiments.{driver}", *map(str, args)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
 
 
 def _table(path):
@@ -37,9 +43,16 @@ def test_topology_sweep_same_table_on_local_and_dask_and_a_failing_point_is_reco
     bad = tmp_path / "broken.csv"
     bad.write_text("time,sensor\n1.0,a\nnot-a-time,b\n")
     sim = {"data.n_nodes": 5, "data.edge_ratio": 1.5, "data.n_agents": 2, "data.n_observations": 400}
-    cfg = _write(tmp_path, "topo.yaml", {
-        "seed": 4, "inference": {"n_agents": 2, "ln_ssl": -10.0, "K": 4, "max_iter": 3}, "output": {"plots": False},
-        "sweep": {"grid": {"inference.max_iter": [3]}, "variants": [sim, {"data.file": str(bad)}], "seeds": [4, 9]}})
+    cfg = _write(
+        tmp_path,
+        "topo.yaml",
+        {
+            "seed": 4,
+            "inference": {"n_agents": 2, "ln_ssl": -10.0, "K": 4, "max_iter": 3},
+            "output": {"plots": False},
+            "sweep": {"grid": {"inference.max_iter": [3]}, "variants": [sim, {"data.file": str(bad)}], "seeds": [4, 9]},
+        },
+    )
     runs = {}
     for ex in ("local", "dask"):
         out = tmp_path / ex
@@ -83,21 +96,46 @@ def test_topology_sweep_same_table_on_local_and_dask_and_a_failing_point_is_reco
 
 
 def _exploration_cfg(tmp_path):
-    return _write(tmp_path, "expl.yaml", {
-        "seed": 3, "experiment": "single", "run": {"until": "coverage", "max_steps": 20000},
-        "search": {"method": "beam", "n": 400}, "output": {"plots": False},
-        "sweep": {"grid": {"world.n_nodes": [9, 10, 11]}, "seeds": 3}})  # ~0.2-2 s a point
+    return _write(
+        tmp_path,
+        "expl.yaml",
+        {
+            "seed": 3,
+            "experiment": "single",
+            "run": {"until": "coverage", "max_steps": 20000},
+            "search": {"method": "beam", "n": 400},
+            "output": {"plots": False},
+            "sweep": {"grid": {"world.n_nodes": [9, 10, 11]}, "seeds": 3},
+        },
+    )  # ~0.2-2 s a point
 
 
-@pytest.mark.parametrize("sig, executor", [(signal.SIGINT, "local"), (signal.SIGKILL, "local"),
-                                           pytest.param(signal.SIGINT, "dask", marks=pytest.mark.slow)])
+@pytest.mark.parametrize(
+    "sig, executor",
+    [(signal.SIGINT, "local"), (signal.SIGKILL, "local"), pytest.param(signal.SIGINT, "dask", marks=pytest.mark.slow)],
+)
 def test_interrupted_sweep_reruns_only_the_missing_points(tmp_path, sig, executor):
     cfg, out = _exploration_cfg(tmp_path), tmp_path / "run"
     # SIGINT back to its default in the child: a pytest-xdist worker ignores SIGINT, children inherit an ignored
     # signal and Python then leaves it ignored (the sweep ran to the end: returncode 0 under -n 2)
-    p = subprocess.Popen([sys.executable, "-m", "experiments.exploration", str(cfg), "--out", str(out), "--quiet",
-                          "--executor", executor], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    p = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "experiments.exploration",
+            str(cfg),
+            "--out",
+            str(out),
+            "--quiet",
+            "--executor",
+            executor,
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
     t0 = time.monotonic()
     while len(glob.glob(str(out / "*" / "point.json"))) < 1:  # the signal as soon as one point is done: the
         # other eight take seconds, so a loaded machine's scheduling delay does not let the sweep finish first
@@ -129,8 +167,17 @@ def test_interrupted_sweep_reruns_only_the_missing_points(tmp_path, sig, executo
 
 
 def test_without_sweep_one_run_as_before_and_set_applies(tmp_path):
-    cfg = _write(tmp_path, "one.yaml", {"seed": 3, "experiment": "single", "world": {"n_nodes": 6},
-                                        "search": {"method": "beam", "n": 20}, "output": {"plots": False}})
+    cfg = _write(
+        tmp_path,
+        "one.yaml",
+        {
+            "seed": 3,
+            "experiment": "single",
+            "world": {"n_nodes": 6},
+            "search": {"method": "beam", "n": 20},
+            "output": {"plots": False},
+        },
+    )
     out = tmp_path / "one"
     r = _cli("exploration", cfg, "--out", out, "--set", "world.n_nodes=7", "--set", "seed=12")
     assert r.returncode == 0, r.stderr
@@ -144,19 +191,33 @@ def test_without_sweep_one_run_as_before_and_set_applies(tmp_path):
     r = _cli("exploration", cfg, "--out", out, "--set", "world.n_nodes")
     assert r.returncode == 2 and "--set 'world.n_nodes': expected key=value" in r.stderr
     # --set can make a sweep of a plain config
-    r = _cli("exploration", cfg, "--out", tmp_path / "sw", "--quiet", "--set", "sweep.grid.world.n_nodes=[5, 6]",
-             "--set", "sweep.seeds=2")
+    r = _cli(
+        "exploration",
+        cfg,
+        "--out",
+        tmp_path / "sw",
+        "--quiet",
+        "--set",
+        "sweep.grid.world.n_nodes=[5, 6]",
+        "--set",
+        "sweep.seeds=2",
+    )
     assert r.returncode == 0, r.stderr
     assert [x["world.n_nodes"] for x in _table(tmp_path / "sw" / "points.csv")] == ["5", "5", "6", "6"]
 
 
-@pytest.mark.parametrize("sweep, msg", [
-    ({"grid": {"world.n_nodez": [5, 6]}}, "config: sweep: unknown key 'world.n_nodez' (allowed under world:"),
-    ({"grid": {"world.n_nodes": []}}, "config: sweep.grid.world.n_nodes must be a non-empty list"),
-    ({"seeds": 0}, "config: sweep.seeds must be a positive count"),
-    ({"grid": {"world.n_nodes": [5, 1]}}, "world.n_nodes must be an integer >= 2, got 1 (in the sweep point "
-                                          "{'world.n_nodes': 1}"),
-])
+@pytest.mark.parametrize(
+    "sweep, msg",
+    [
+        ({"grid": {"world.n_nodez": [5, 6]}}, "config: sweep: unknown key 'world.n_nodez' (allowed under world:"),
+        ({"grid": {"world.n_nodes": []}}, "config: sweep.grid.world.n_nodes must be a non-empty list"),
+        ({"seeds": 0}, "config: sweep.seeds must be a positive count"),
+        (
+            {"grid": {"world.n_nodes": [5, 1]}},
+            "world.n_nodes must be an integer >= 2, got 1 (in the sweep point {'world.n_nodes': 1}",
+        ),
+    ],
+)
 def test_bad_sweep_specs_exit_2_naming_the_field(tmp_path, sweep, msg):
     cfg = _write(tmp_path, "bad.yaml", {"experiment": "single", "output": {"plots": False}, "sweep": sweep})
     r = _cli("exploration", cfg, "--out", tmp_path / "o")
@@ -173,9 +234,18 @@ def test_executor_flags_are_checked(tmp_path):
 
 
 def test_a_point_is_done_only_with_its_record_and_growing_a_sweep_keeps_the_points_run(tmp_path):
-    cfg = _write(tmp_path, "grow.yaml", {
-        "seed": 8, "experiment": "single", "world": {"n_nodes": 6}, "search": {"method": "beam", "n": 20},
-        "output": {"plots": False}, "sweep": {"grid": {"world.n_nodes": [5, 6]}, "seeds": 2}})
+    cfg = _write(
+        tmp_path,
+        "grow.yaml",
+        {
+            "seed": 8,
+            "experiment": "single",
+            "world": {"n_nodes": 6},
+            "search": {"method": "beam", "n": 20},
+            "output": {"plots": False},
+            "sweep": {"grid": {"world.n_nodes": [5, 6]}, "seeds": 2},
+        },
+    )
     out = tmp_path / "run"
     assert _cli("exploration", cfg, "--out", out, "--quiet").returncode == 0
     rows = _table(out / "points.csv")
@@ -190,11 +260,21 @@ def test_a_point_is_done_only_with_its_record_and_growing_a_sweep_keeps_the_poin
     again = _table(out / "points.csv")
     assert [x["point"] for x in again] == [x["point"] for x in rows]
     assert compare_tables(out / "points.csv", out / "points.csv") == []
-    assert {k: v for k, v in again[1].items() if not TIMING.search(k)} == \
-           {k: v for k, v in rows[1].items() if not TIMING.search(k)}  # the same numbers again
+    assert {k: v for k, v in again[1].items() if not TIMING.search(k)} == {
+        k: v for k, v in rows[1].items() if not TIMING.search(k)
+    }  # the same numbers again
     # more seeds and one more grid value: the four points run are kept, only the new ones run
-    r = _cli("exploration", cfg, "--out", out, "--quiet", "--set", "sweep.seeds=3",
-             "--set", "sweep.grid.world.n_nodes=[5, 6, 7]")
+    r = _cli(
+        "exploration",
+        cfg,
+        "--out",
+        out,
+        "--quiet",
+        "--set",
+        "sweep.seeds=3",
+        "--set",
+        "sweep.grid.world.n_nodes=[5, 6, 7]",
+    )
     assert r.returncode == 0 and "4 done, 5 to run" in r.stderr, r.stderr
     grown = _table(out / "points.csv")
     assert len(grown) == 9 and {x["point"] for x in rows} <= {x["point"] for x in grown}
@@ -211,18 +291,29 @@ def test_a_point_is_done_only_with_its_record_and_growing_a_sweep_keeps_the_poin
 
 @pytest.mark.slow
 def test_scheduler_sends_the_points_to_an_existing_cluster(tmp_path):
-    code = ("from distributed import LocalCluster; import time\n"
-            "c = LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None)\n"
-            "print(c.scheduler_address, flush=True); time.sleep(300)\n")
+    code = (
+        "from distributed import LocalCluster; import time\n"
+        "c = LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None)\n"
+        "print(c.scheduler_address, flush=True); time.sleep(300)\n"
+    )
     cluster = subprocess.Popen([sys.executable, "-c", code], cwd=ROOT, stdout=subprocess.PIPE, text=True)
     try:
         address = cluster.stdout.readline().strip()
         assert address.startswith("tcp://"), address
-        cfg = _write(tmp_path, "c.yaml", {
-            "seed": 2, "experiment": "single", "search": {"method": "beam", "n": 20}, "output": {"plots": False},
-            "sweep": {"grid": {"world.n_nodes": [5, 6]}, "seeds": 3}})
-        r = _cli("exploration", cfg, "--out", tmp_path / "remote", "--quiet", "--executor", "dask",
-                 "--scheduler", address)
+        cfg = _write(
+            tmp_path,
+            "c.yaml",
+            {
+                "seed": 2,
+                "experiment": "single",
+                "search": {"method": "beam", "n": 20},
+                "output": {"plots": False},
+                "sweep": {"grid": {"world.n_nodes": [5, 6]}, "seeds": 3},
+            },
+        )
+        r = _cli(
+            "exploration", cfg, "--out", tmp_path / "remote", "--quiet", "--executor", "dask", "--scheduler", address
+        )
         assert r.returncode == 0, r.stderr
         assert _cli("exploration", cfg, "--out", tmp_path / "here", "--quiet").returncode == 0
         assert compare_tables(tmp_path / "here" / "points.csv", tmp_path / "remote" / "points.csv") == []
@@ -238,8 +329,16 @@ def test_scheduler_sends_the_points_to_an_existing_cluster(tmp_path):
 def test_a_second_sweep_into_the_same_out_is_refused_naming_the_holder(tmp_path):
     import fcntl
 
-    cfg = _write(tmp_path, "l.yaml", {"experiment": "single", "search": {"method": "beam", "n": 20},
-                                      "output": {"plots": False}, "sweep": {"seeds": 1}})
+    cfg = _write(
+        tmp_path,
+        "l.yaml",
+        {
+            "experiment": "single",
+            "search": {"method": "beam", "n": 20},
+            "output": {"plots": False},
+            "sweep": {"seeds": 1},
+        },
+    )
     out = tmp_path / "o"
     out.mkdir()
     with open(out / "sweep.lock", "w") as f:  # as a running sweep holds it

@@ -1,5 +1,6 @@
 """The Level-One API: ``MCEMSettings`` (validation, keyword overrides), the edge R-hat across chains,
 ``TopologyResult.save`` / ``load``, and the driver's settings from a config's ``inference`` section."""
+
 from __future__ import annotations
 
 import json
@@ -22,25 +23,40 @@ def small():
     """(true graph, events, positions, result) of the tiny problem, simulated by the driver."""
     from experiments import topology as T
 
-    cfg = T.resolve_config({"seed": 3, "data": {"n_nodes": 5, "edge_ratio": 1.5, "n_agents": 2,
-                                                "n_observations": 600}})
+    cfg = T.resolve_config({"seed": 3, "data": {"n_nodes": 5, "edge_ratio": 1.5, "n_agents": 2, "n_observations": 600}})
     ev, g, pos = T._world(cfg, 0)
     return g, ev, pos, infer_topology(ev, 2, -10.0, SMALL, seed=4, positions=pos)
 
 
-@pytest.mark.parametrize("kw, match", [
-    ({"K": 0}, "K must be an integer >= 1"), ({"K": 2.0}, "K must be an integer"), ({"K": True}, "K must be"),
-    ({"n_chains": 0}, "n_chains must be an integer >= 1"), ({"n_chains": False}, "n_chains must be"),
-    ({"max_iter": 0}, "max_iter must be"), ({"patience": 0}, "patience must be"),
-    ({"n_single": -1}, "n_single must be an integer >= 0"), ({"n_swap": 1.5}, "n_swap must be"),
-    ({"min_burnin": -1}, "min_burnin must be"), ({"max_burnin": 0}, "max_burnin must be an integer >= 1"),
-    ({"family": "weibull"}, "family must be one of"), ({"stride": 1}, "stride must be an integer >= 2"),
-    ({"stride": True}, "stride must be"), ({"tol": -0.1}, "tol must be a finite number >= 0"),
-    ({"tol": math.nan}, "tol must be"), ({"tol": True}, "tol must be"), ({"tol": "0.1"}, "tol must be"),
-    ({"ss_pseudocount": math.inf}, "ss_pseudocount must be"), ({"a_pseudocount": -1.0}, "a_pseudocount must be"),
-    ({"mu0": 0.0}, "mu0 must be a finite number > 0"), ({"sd0": -1.0}, "sd0 must be"),
-    ({"min_sd": math.inf}, "min_sd must be"), ({"mu0": False}, "mu0 must be"),
-])
+@pytest.mark.parametrize(
+    "kw, match",
+    [
+        ({"K": 0}, "K must be an integer >= 1"),
+        ({"K": 2.0}, "K must be an integer"),
+        ({"K": True}, "K must be"),
+        ({"n_chains": 0}, "n_chains must be an integer >= 1"),
+        ({"n_chains": False}, "n_chains must be"),
+        ({"max_iter": 0}, "max_iter must be"),
+        ({"patience": 0}, "patience must be"),
+        ({"n_single": -1}, "n_single must be an integer >= 0"),
+        ({"n_swap": 1.5}, "n_swap must be"),
+        ({"min_burnin": -1}, "min_burnin must be"),
+        ({"max_burnin": 0}, "max_burnin must be an integer >= 1"),
+        ({"family": "weibull"}, "family must be one of"),
+        ({"stride": 1}, "stride must be an integer >= 2"),
+        ({"stride": True}, "stride must be"),
+        ({"tol": -0.1}, "tol must be a finite number >= 0"),
+        ({"tol": math.nan}, "tol must be"),
+        ({"tol": True}, "tol must be"),
+        ({"tol": "0.1"}, "tol must be"),
+        ({"ss_pseudocount": math.inf}, "ss_pseudocount must be"),
+        ({"a_pseudocount": -1.0}, "a_pseudocount must be"),
+        ({"mu0": 0.0}, "mu0 must be a finite number > 0"),
+        ({"sd0": -1.0}, "sd0 must be"),
+        ({"min_sd": math.inf}, "min_sd must be"),
+        ({"mu0": False}, "mu0 must be"),
+    ],
+)
 def test_settings_reject_bad_values_naming_the_field(kw, match):
     with pytest.raises(ValueError, match=match):
         MCEMSettings(**kw)
@@ -143,8 +159,15 @@ def test_save_load_round_trip(small, tmp_path):
         np.testing.assert_array_equal(a, b, err_msg=name)
     for x, y in zip(res.theta, back.theta):
         np.testing.assert_array_equal(x, y)
-    assert (back.labels, back.n_agents, back.family, back.K, back.n_chains, back.converged, back.wall_time_s) == \
-        (res.labels, res.n_agents, res.family, res.K, res.n_chains, res.converged, res.wall_time_s)
+    assert (back.labels, back.n_agents, back.family, back.K, back.n_chains, back.converged, back.wall_time_s) == (
+        res.labels,
+        res.n_agents,
+        res.family,
+        res.K,
+        res.n_chains,
+        res.converged,
+        res.wall_time_s,
+    )
     assert back.settings == res.settings
     assert len(back.history) == len(res.history)
     for h, k in zip(back.history, res.history):
@@ -157,8 +180,9 @@ def test_save_load_round_trip(small, tmp_path):
     assert t["threshold"] == THRESHOLD
     assert t["edges"] == [list(e) for e in res.summary()["edges"]]
     # a given record replaces the default one; a one-chain result (no R-hat, no positions) round-trips too
-    one = TopologyResult(**{**res.__dict__, "edge_rhat": None, "positions": None, "n_chains": 1,
-                            "samples": res.samples[:, :, :1]})
+    one = TopologyResult(
+        **{**res.__dict__, "edge_rhat": None, "positions": None, "n_chains": 1, "samples": res.samples[:, :, :1]}
+    )
     one.save(tmp_path / "one", record={"x": 1})
     assert json.loads((tmp_path / "one" / "topology.json").read_text()) == {"x": 1}
     b1 = TopologyResult.load(tmp_path / "one")
@@ -176,7 +200,10 @@ def test_driver_builds_the_settings_from_the_inference_section():
     # the config's Level-One defaults are the library's
     inf0 = T.resolve_config({})["inference"]
     assert {f.name: inf0[f.name] for f in fields(MCEMSettings)} == asdict(MCEMSettings())
-    for bad, msg in (({"n_chains": 0}, "n_chains must be an integer >= 1"), ({"tol": "x"}, "tol must be"),
-                     ({"family": "x"}, "family must be one of")):
+    for bad, msg in (
+        ({"n_chains": 0}, "n_chains must be an integer >= 1"),
+        ({"tol": "x"}, "tol must be"),
+        ({"family": "x"}, "family must be one of"),
+    ):
         with pytest.raises(ValueError, match=msg):
             T.resolve_config({"inference": bad})

@@ -1,4 +1,5 @@
 """Baselines: Ellis et al. delay histograms (thesis Ch.2 §1.4), the Martin-Pryer-Zanetti anonymous-chain estimator."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -100,11 +101,15 @@ def _merged_chains(P, k, n, rng):
 
 def test_mpz_recovers_P_on_its_generative_model():
     rng = np.random.default_rng(3)
-    P = np.array([[0.0, 0.6, 0.4, 0.0, 0.0],
-                  [0.3, 0.0, 0.0, 0.7, 0.0],
-                  [0.0, 0.2, 0.0, 0.3, 0.5],
-                  [0.5, 0.0, 0.0, 0.0, 0.5],
-                  [0.0, 0.0, 0.9, 0.1, 0.0]])
+    P = np.array(
+        [
+            [0.0, 0.6, 0.4, 0.0, 0.0],
+            [0.3, 0.0, 0.0, 0.7, 0.0],
+            [0.0, 0.2, 0.0, 0.3, 0.5],
+            [0.5, 0.0, 0.0, 0.0, 0.5],
+            [0.0, 0.0, 0.9, 0.1, 0.0],
+        ]
+    )
     k, n = 3, 120_000
     seq, pi = _merged_chains(P, k, n, rng)
     res = mpz_transition_matrix(seq, k, clip=False)

@@ -6,6 +6,7 @@ test, so the two JIT compilations (batched and unbatched, ~10-20 s each on 2 cor
 tests.  With tol = 0.01, patience = 2, max_iter = 15 the four ln SSL values stop at different iterations
 (on this data: -9 converges at iteration 12, -7 at 10, -5 runs to max_iter, -3 converges at 3).
 """
+
 from __future__ import annotations
 
 import math
@@ -61,8 +62,9 @@ def test_batch_reproduces_unbatched_runs_cell_by_cell(runs):
         assert rb.ln_ssl == v == ru.ln_ssl
         assert (rb.n_iterations, rb.converged) == (ru.n_iterations, ru.converged), v
         _assert_theta_close(rb, ru)
-        np.testing.assert_allclose([h["change"] for h in rb.history], [h["change"] for h in ru.history],
-                                   rtol=1e-4, atol=1e-6)
+        np.testing.assert_allclose(
+            [h["change"] for h in rb.history], [h["change"] for h in ru.history], rtol=1e-4, atol=1e-6
+        )
         assert rb.samples.shape == ru.samples.shape == (KW["K"], len(tr.times), 2)  # 2 chains by default
         assert rb.settings == dict(ru.settings, batch_size=len(VALUES))
         assert set(rb.history[0]) == set(ru.history[0])

@@ -1,4 +1,5 @@
 """experiments.topology end to end: the quick config, an events file round trip, bad input exits."""
+
 import json
 import os
 
@@ -141,8 +142,9 @@ def test_reference_run_and_baselines_are_scored_per_trial(tmp_path):
 def test_level_two_grid_is_scored_against_the_truth(tmp_path):
     cfg = yaml.safe_load(open(QUICK))
     cfg["trials"] = 1
-    cfg["inference"].update({"n_agents": None, "ln_ssl": None, "n_agents_grid": [1, 2], "ln_ssl_grid": [-8, -4],
-                             "max_iter": 4})
+    cfg["inference"].update(
+        {"n_agents": None, "ln_ssl": None, "n_agents_grid": [1, 2], "ln_ssl_grid": [-8, -4], "max_iter": 4}
+    )
     cfg["targets"] = {"n_agents_correct_min": 0.0, "selected_err_a_rank_max": 1.0}
     out = tmp_path / "o"
     assert topology.main([_write(tmp_path, cfg), "--out", str(out), "--no-plots", "--quiet"]) == 0
@@ -159,18 +161,21 @@ def test_level_two_grid_is_scored_against_the_truth(tmp_path):
     assert set(s["checks"]) == {"n_agents_correct", "selected_err_a_rank"}
 
 
-@pytest.mark.parametrize("cfg, msg", [
-    ({"baselines": ["ellis", "foo"]}, "baselines must be a list"),
-    ({"ellis": {"weight": -1.0}}, "ellis.weight must be"),
-    ({"ellis": {"bins": 50}, "baselines": ["ellis"]}, "ellis.bins needs ellis.window_factor"),
-    ({"inference": {"reference_ln_ssl": -1.0}}, "reference_ln_ssl needs"),
-    ({"inference": {"n_agents": 2, "ln_ssl": -5.0, "reference_ln_ssl": "x"}}, "reference_ln_ssl must be"),
-    ({"inferense": {}}, "unknown key 'inferense'"),
-    ({"inference": {"n_agent": 3}}, "unknown key 'inference.n_agent'"),
-    ({"data": {"file": "missing.csv"}}, "does not exist"),
-    ({"data": {"file": "x.csv", "n_nodes": 5}}, "data.file given together"),
-    ({"trials": 0}, "trials"),
-])
+@pytest.mark.parametrize(
+    "cfg, msg",
+    [
+        ({"baselines": ["ellis", "foo"]}, "baselines must be a list"),
+        ({"ellis": {"weight": -1.0}}, "ellis.weight must be"),
+        ({"ellis": {"bins": 50}, "baselines": ["ellis"]}, "ellis.bins needs ellis.window_factor"),
+        ({"inference": {"reference_ln_ssl": -1.0}}, "reference_ln_ssl needs"),
+        ({"inference": {"n_agents": 2, "ln_ssl": -5.0, "reference_ln_ssl": "x"}}, "reference_ln_ssl must be"),
+        ({"inferense": {}}, "unknown key 'inferense'"),
+        ({"inference": {"n_agent": 3}}, "unknown key 'inference.n_agent'"),
+        ({"data": {"file": "missing.csv"}}, "does not exist"),
+        ({"data": {"file": "x.csv", "n_nodes": 5}}, "data.file given together"),
+        ({"trials": 0}, "trials"),
+    ],
+)
 def test_bad_configs_exit_2(tmp_path, capsys, cfg, msg):
     rc = topology.main([_write(tmp_path, cfg), "--out", str(tmp_path / "o"), "--quiet"])
     assert rc == 2
@@ -181,8 +186,7 @@ def test_bad_configs_exit_2(tmp_path, capsys, cfg, msg):
 def test_bad_events_files_exit_2(tmp_path, capsys):
     bad = tmp_path / "bad.csv"
     bad.write_text("time,sensor\n1.0,a\nnot-a-number,b\n")
-    assert topology.main([_write(tmp_path, {"data": {"file": str(bad)}}), "--out", str(tmp_path / "o"),
-                          "--quiet"]) == 2
+    assert topology.main([_write(tmp_path, {"data": {"file": str(bad)}}), "--out", str(tmp_path / "o"), "--quiet"]) == 2
     assert "not a number" in capsys.readouterr().err
     few = tmp_path / "few.csv"
     few.write_text("time,sensor\n1.0,a\n2.0,b\n3.0,a\n")

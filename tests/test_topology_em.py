@@ -1,4 +1,5 @@
 """M-step, EM loop, metrics, result object and input validation (thesis Ch.3 §2.1, §2.3, §4.1)."""
+
 from __future__ import annotations
 
 import math
@@ -7,17 +8,27 @@ import matplotlib
 
 matplotlib.use("Agg")
 
-import jax.numpy as jnp  # noqa: E402
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
+import jax.numpy as jnp
+import numpy as np
+import pytest
 
-from sensorcal_jax.models import ownership as ow  # noqa: E402
-from sensorcal_jax.sim.planar_graphs import random_planar_graph  # noqa: E402
-from sensorcal_jax.sim.traffic import graph_from_undirected, simulate_traffic  # noqa: E402
-from sensorcal_jax.topology import (SOURCE_SINK, delay_error, err_a, hamming_error_per_edge,  # noqa: E402
-                                    infer_topology)
-from sensorcal_jax.topology.mstep import (mstep, numpy_mstep, numpy_transition_stats, theta_change,  # noqa: E402
-                                          transition_stats)
+from sensorcal_jax.models import ownership as ow
+from sensorcal_jax.sim.planar_graphs import random_planar_graph
+from sensorcal_jax.sim.traffic import graph_from_undirected, simulate_traffic
+from sensorcal_jax.topology import (
+    SOURCE_SINK,
+    delay_error,
+    err_a,
+    hamming_error_per_edge,
+    infer_topology,
+)
+from sensorcal_jax.topology.mstep import (
+    mstep,
+    numpy_mstep,
+    numpy_transition_stats,
+    theta_change,
+    transition_stats,
+)
 
 
 @pytest.mark.parametrize("family,a_pc,ss_pc", [("truncnorm", 0.0, 0.0), ("truncnorm", 0.5, 1.0), ("gamma", 0.0, 1.0)])
@@ -34,8 +45,9 @@ def test_mstep_matches_numpy_reference(family, a_pc, ss_pc):
     samples = rng.integers(0, n_agents, (K, n))
     ref = numpy_transition_stats(dn, th, samples, n_agents, family)
     assert 0 < ref["n_outlier"] < ref["n_inner"]  # both branches of the mixture occur
-    st = transition_stats(ow.make_data(t, s, m), ow.make_params(*th), jnp.asarray(samples.T, jnp.int32),
-                          n_agents=n_agents, family=family)
+    st = transition_stats(
+        ow.make_data(t, s, m), ow.make_params(*th), jnp.asarray(samples.T, jnp.int32), n_agents=n_agents, family=family
+    )
     np.testing.assert_array_equal(np.asarray(st.counts), ref["counts"])
     assert int(st.n_inner) == ref["n_inner"] and int(st.n_outlier) == ref["n_outlier"]
     nd = np.zeros((m, m))
@@ -59,9 +71,13 @@ def test_outlier_transitions_are_excluded_from_delay_fit():
     th = ow.make_params(A, np.full((2, 2), 2.0), np.full((2, 2), 0.5), -8.0)
     st = transition_stats(ow.make_data(times, sensor, 2), th, jnp.zeros((6, 1), jnp.int32), n_agents=1)
     c = np.asarray(st.counts)
-    want = np.array([[0, 2, 1],  # 0->1 twice direct; the 50 s one counts as 0 -> SS ...
-                     [2, 0, 1],  # ... 1->0 twice; the end: 1 -> SS
-                     [1, 1, 0]])  # start SS -> 0; and SS -> 1, the second half of the outlier
+    want = np.array(
+        [
+            [0, 2, 1],  # 0->1 twice direct; the 50 s one counts as 0 -> SS ...
+            [2, 0, 1],  # ... 1->0 twice; the end: 1 -> SS
+            [1, 1, 0],
+        ]
+    )  # start SS -> 0; and SS -> 1, the second half of the outlier
     np.testing.assert_array_equal(c, want)
     new = mstep(st, th, 0.01)
     np.testing.assert_allclose(np.asarray(new.mu)[0, 1], 2.05, rtol=1e-6)  # 50.0 not in the fit
@@ -75,10 +91,14 @@ def test_outlier_transitions_are_excluded_from_delay_fit():
 
 def test_metrics_by_hand():
     A = np.array([[0, 0.5, 0.5], [1.0, 0, 0], [0.5, 0.5, 0]])  # 5 directed edges
-    B = np.array([[0, 0.92, 0.05, 0.03],  # edge 0->2 missed (0.05 <= 0.1)
-                  [0.7, 0.0, 0.3, 0.0],  # spurious 1->2 (0.3 > 0.1)
-                  [0.5, 0.45, 0.0, 0.05],
-                  [0.3, 0.3, 0.4, 0.0]])
+    B = np.array(
+        [
+            [0, 0.92, 0.05, 0.03],  # edge 0->2 missed (0.05 <= 0.1)
+            [0.7, 0.0, 0.3, 0.0],  # spurious 1->2 (0.3 > 0.1)
+            [0.5, 0.45, 0.0, 0.05],
+            [0.3, 0.3, 0.4, 0.0],
+        ]
+    )
     assert hamming_error_per_edge(A, B) == pytest.approx(2 / 5)
     assert hamming_error_per_edge(A, B, threshold=0.02) == pytest.approx(1 / 5)  # now only 1->2 differs
     assert err_a(A, B) == pytest.approx(0.42**2 + 0.45**2 + 0.3**2 + 0.3**2 + 0.05**2)
@@ -131,12 +151,15 @@ def test_infer_topology_recovers_small_random_planar_graphs():
     assert res.history[-1]["mean_sample_loglik"] > res.history[0]["mean_sample_loglik"]
 
 
-@pytest.mark.parametrize("text,match", [
-    ("t,sensor\n1,a\n2,b\n", "missing column"),
-    ("time,sensor\n1,a\nxyz,b\n", "not a number"),
-    ("time,sensor\n1,a\ninf,b\n", "not finite"),
-    ("time,sensor\n1,a\n2,a\n3,a\n", "distinct sensor"),
-])
+@pytest.mark.parametrize(
+    "text,match",
+    [
+        ("t,sensor\n1,a\n2,b\n", "missing column"),
+        ("time,sensor\n1,a\nxyz,b\n", "not a number"),
+        ("time,sensor\n1,a\ninf,b\n", "not finite"),
+        ("time,sensor\n1,a\n2,a\n3,a\n", "distinct sensor"),
+    ],
+)
 def test_bad_event_files(tmp_path, text, match):
     p = tmp_path / "ev.csv"
     p.write_text(text)
@@ -154,9 +177,16 @@ def test_bad_arguments():
         infer_topology(([0.0, math.nan, 2.0], s), n_agents=1, ln_ssl=-5.0)
     with pytest.raises(ValueError, match="times must be numbers"):
         infer_topology((["0", "x", "2"], s), n_agents=1, ln_ssl=-5.0)
-    for kw, match in [({"n_agents": 0}, "n_agents"), ({"ln_ssl": math.nan}, "ln_ssl"), ({"ln_ssl": "a"}, "ln_ssl"),
-                      ({"K": 0}, "K must"), ({"family": "weibull"}, "family"), ({"tol": -1.0}, "tol"),
-                      ({"stride": 1}, "stride"), ({"init_owner": [0, 1]}, "init_owner")]:
+    for kw, match in [
+        ({"n_agents": 0}, "n_agents"),
+        ({"ln_ssl": math.nan}, "ln_ssl"),
+        ({"ln_ssl": "a"}, "ln_ssl"),
+        ({"K": 0}, "K must"),
+        ({"family": "weibull"}, "family"),
+        ({"tol": -1.0}, "tol"),
+        ({"stride": 1}, "stride"),
+        ({"init_owner": [0, 1]}, "init_owner"),
+    ]:
         args = {"n_agents": 2, "ln_ssl": -5.0, **kw}
         with pytest.raises(ValueError, match=match):
             infer_topology((t, s), **args)

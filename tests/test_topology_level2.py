@@ -1,4 +1,5 @@
 """Level Two (thesis Ch.3 §3): the simplicity quotient Q_simp and the grid search over (N, ln SSL)."""
+
 from __future__ import annotations
 
 import math
@@ -7,15 +8,22 @@ import matplotlib
 
 matplotlib.use("Agg")
 
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
+import numpy as np
+import pytest
 
-from sensorcal_jax.models.ownership import OwnershipParams  # noqa: E402
-from sensorcal_jax.sim.planar_graphs import random_planar_graph  # noqa: E402
-from sensorcal_jax.sim.traffic import graph_from_undirected, simulate_traffic  # noqa: E402
-from sensorcal_jax.topology import TopologyResult  # noqa: E402
-from sensorcal_jax.topology.level2 import (Q_SIMP_DEFAULTS, a_simp, explained_ratio, level_two, q_simp,  # noqa: E402
-                                           q_simp_terms, r_adj)
+from sensorcal_jax.models.ownership import OwnershipParams
+from sensorcal_jax.sim.planar_graphs import random_planar_graph
+from sensorcal_jax.sim.traffic import graph_from_undirected, simulate_traffic
+from sensorcal_jax.topology import TopologyResult
+from sensorcal_jax.topology.level2 import (
+    Q_SIMP_DEFAULTS,
+    a_simp,
+    explained_ratio,
+    level_two,
+    q_simp,
+    q_simp_terms,
+    r_adj,
+)
 
 
 def _result(A, r_data, samples):
@@ -24,10 +32,20 @@ def _result(A, r_data, samples):
     theta = OwnershipParams(A, np.ones((m, m)), np.ones((m, m)), np.float64(-5.0))
     samples = np.asarray(samples)
     n = samples.shape[1]
-    return TopologyResult(theta=theta, labels=tuple(str(i) for i in range(m)), n_agents=2, family="truncnorm",
-                          K=samples.shape[0], n_chains=samples.shape[2], history=[{"r_data": r_data}],
-                          converged=True, wall_time_s=0.0, samples=samples, times=np.arange(n, dtype=float),
-                          sensor=np.zeros(n, np.int32))
+    return TopologyResult(
+        theta=theta,
+        labels=tuple(str(i) for i in range(m)),
+        n_agents=2,
+        family="truncnorm",
+        K=samples.shape[0],
+        n_chains=samples.shape[2],
+        history=[{"r_data": r_data}],
+        converged=True,
+        wall_time_s=0.0,
+        samples=samples,
+        times=np.arange(n, dtype=float),
+        sensor=np.zeros(n, np.int32),
+    )
 
 
 def test_table_3_2_defaults():
@@ -74,17 +92,20 @@ def test_q_simp_each_term_on_a_hand_built_result():
     assert explained_ratio(res, per="transition") == pytest.approx(0.8)
     t = q_simp_terms(res)
     assert t["a_simp"] == pytest.approx(a_sens) and t["r_data"] == pytest.approx(r_obs)
-    assert t["r_adj"] == pytest.approx(math.exp(-(r_obs - 0.9) ** 2 / 0.2))
-    assert t["q_simp"] == pytest.approx(a_sens ** 2 * math.exp(-(r_obs - 0.9) ** 2 / 0.2))
+    assert t["r_adj"] == pytest.approx(math.exp(-((r_obs - 0.9) ** 2) / 0.2))
+    assert t["q_simp"] == pytest.approx(a_sens**2 * math.exp(-((r_obs - 0.9) ** 2) / 0.2))
     assert q_simp(res) == t["q_simp"]
     # the options: the full A, Level One's r_data, other shaping values, an explicit r_data
     assert q_simp(res, sensors_only=False, per="transition") == pytest.approx(
-        a_full ** 2 * math.exp(-(0.8 - 0.9) ** 2 / 0.2))
+        a_full**2 * math.exp(-((0.8 - 0.9) ** 2) / 0.2)
+    )
     assert q_simp(res, beta=1, kappa=1, lam=2, gamma=0.5, tau=1.0) == pytest.approx(
-        1.4 * math.exp(-(r_obs - 0.5) ** 2) ** 2)  # beta = 1: the block sums to 0.8 + 0.6
+        1.4 * math.exp(-((r_obs - 0.5) ** 2)) ** 2
+    )  # beta = 1: the block sums to 0.8 + 0.6
     assert q_simp(res, sensors_only=False, beta=1, kappa=1, lam=2, gamma=0.5, tau=1.0) == pytest.approx(
-        3.0 * math.exp(-(r_obs - 0.5) ** 2) ** 2)
-    assert q_simp(res, r_data=0.9) == pytest.approx(a_sens ** 2)
+        3.0 * math.exp(-((r_obs - 0.5) ** 2)) ** 2
+    )
+    assert q_simp(res, r_data=0.9) == pytest.approx(a_sens**2)
     with pytest.raises(ValueError, match="per must be"):
         explained_ratio(res, per="edge")
 
@@ -122,9 +143,11 @@ def test_level_two_grid_search_on_a_small_simulation(capsys):
     assert s["best_n_agents"] == l2.best_n_agents and len(s["q_simp"]) == 3
     hams = [[l2.results[i][j].metrics(g)["hamming_per_edge"] for j in range(2)] for i in range(3)]
     with capsys.disabled():  # reported, not asserted: whether Q_simp picked the true N = 3
-        print(f"\n[level two] true N = 3, selected N = {l2.best_n_agents}, ln SSL = {l2.best_ln_ssl:g}; "
-              f"Q_simp = {np.round(l2.q_simp, 3).tolist()}; A_simp = {np.round(l2.a_simp, 3).tolist()}; "
-              f"R_data = {np.round(l2.r_data, 4).tolist()}; Hamming/edge = {hams}")
+        print(
+            f"\n[level two] true N = 3, selected N = {l2.best_n_agents}, ln SSL = {l2.best_ln_ssl:g}; "
+            f"Q_simp = {np.round(l2.q_simp, 3).tolist()}; A_simp = {np.round(l2.a_simp, 3).tolist()}; "
+            f"R_data = {np.round(l2.r_data, 4).tolist()}; Hamming/edge = {hams}"
+        )
 
 
 def test_level_two_input_validation():
@@ -154,9 +177,20 @@ def test_edge_delays_and_delay_plot_on_a_hand_built_result(tmp_path):
     times = np.array([0.0, 1.0, 10.0, 11.5, 20.0, 60.0])
     sensor = np.array([0, 1, 1, 0, 0, 1], np.int32)
     owner = np.array([0, 1, 0, 1, 0, 0])  # agent 0: 0 -> 10 -> 20 -> 60 (s 0, 1, 0, 1); agent 1: 1 -> 11.5 (1, 0)
-    res = TopologyResult(theta=theta, labels=("a", "b"), n_agents=2, family="truncnorm", K=1, n_chains=1,
-                         history=[], converged=True, wall_time_s=0.0, samples=owner[None, :, None], times=times,
-                         sensor=sensor)
+    res = TopologyResult(
+        theta=theta,
+        labels=("a", "b"),
+        n_agents=2,
+        family="truncnorm",
+        K=1,
+        n_chains=1,
+        history=[],
+        converged=True,
+        wall_time_s=0.0,
+        samples=owner[None, :, None],
+        times=times,
+        sensor=sensor,
+    )
     d = res.edge_delays()
     # agent 0: a->b 10 (direct), b->a 10 (direct), a->b 40 (density ~ e^-450 < SSL: through the source/sink)
     # agent 1: b->a 10.5 (direct)

@@ -14,6 +14,7 @@ Properties:
 Shapes are fixed (n = 9 observations, M = 3 sensors, N = 3 agents, 4 chains)
 so each JAX function compiles once per family.
 """
+
 from __future__ import annotations
 
 import math
@@ -66,9 +67,14 @@ _jit_delta = jax.jit(ow.local_delta, static_argnames=("n_agents", "family"))
 
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(seed=st.integers(0, 10**6), family=st.sampled_from(ow.FAMILIES),
-       ln_ssl=st.sampled_from([-math.inf, -6.0, -3.0, -1.5]), zero_frac=st.sampled_from([0.0, 0.3]),
-       k=st.integers(0, N_OBS - 1), shift=st.integers(1, N_AG - 1))
+@given(
+    seed=st.integers(0, 10**6),
+    family=st.sampled_from(ow.FAMILIES),
+    ln_ssl=st.sampled_from([-math.inf, -6.0, -3.0, -1.5]),
+    zero_frac=st.sampled_from([0.0, 0.3]),
+    k=st.integers(0, N_OBS - 1),
+    shift=st.integers(1, N_AG - 1),
+)
 def test_local_delta_equals_difference_of_full_logliks(seed, family, ln_ssl, zero_frac, k, shift):
     data, th, owner, _ = _problem(seed, family, ln_ssl, zero_frac)
     dj = ow.make_data(data.times, data.sensor, M)
@@ -93,8 +99,9 @@ def test_local_delta_equals_difference_of_full_logliks(seed, family, ln_ssl, zer
     for c in range(C):
         assert _close(ll[c], ow.numpy_loglik(data, th, owner[:, c], N_AG, family)), (c, ll[c])
     xs = (owner[k] + shift) % N_AG
-    dl = np.asarray(_jit_delta(dj, thj, jnp.asarray(owner, jnp.int32), k, jnp.asarray(xs, jnp.int32),
-                               n_agents=N_AG, family=family))
+    dl = np.asarray(
+        _jit_delta(dj, thj, jnp.asarray(owner, jnp.int32), k, jnp.asarray(xs, jnp.int32), n_agents=N_AG, family=family)
+    )
     for c in range(C):
         ref = ow.numpy_local_delta(data, th, owner[:, c], k, int(xs[c]), N_AG, family)
         if math.isfinite(ow.numpy_loglik(data, th, owner[:, c], N_AG, family)):
@@ -105,9 +112,14 @@ _jit_swap = jax.jit(ow.swap_delta, static_argnames=("family",))
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(seed=st.integers(0, 10**6), family=st.sampled_from(ow.FAMILIES),
-       ln_ssl=st.sampled_from([-math.inf, -4.0, -2.0]), cut=st.integers(0, N_OBS), x=st.integers(0, N_AG - 1),
-       shift=st.integers(1, N_AG - 1))
+@given(
+    seed=st.integers(0, 10**6),
+    family=st.sampled_from(ow.FAMILIES),
+    ln_ssl=st.sampled_from([-math.inf, -4.0, -2.0]),
+    cut=st.integers(0, N_OBS),
+    x=st.integers(0, N_AG - 1),
+    shift=st.integers(1, N_AG - 1),
+)
 def test_swap_delta_equals_difference_of_full_logliks(seed, family, ln_ssl, cut, x, shift):
     """Agents x and y exchange all their observations from index ``cut`` on (the optional tail-swap move)."""
     data, th, owner, _ = _problem(seed, family, ln_ssl, 0.3)
@@ -129,8 +141,7 @@ def test_swap_delta_equals_difference_of_full_logliks(seed, family, ln_ssl, cut,
             e += [int(before[-1]) if before.size else -1, int(after[0]) + cut if after.size else N_OBS]
         ends.append(e)
     ends = np.array(ends).T  # (4, C): p_x, f_x, p_y, f_y
-    dj = _jit_swap(ow.make_data(data.times, data.sensor, M), ow.make_params(*th), *jnp.asarray(ends),
-                   family=family)
+    dj = _jit_swap(ow.make_data(data.times, data.sensor, M), ow.make_params(*th), *jnp.asarray(ends), family=family)
     for c in range(C):
         if math.isfinite(ow.numpy_loglik(data, th, owner[:, c], N_AG, family)):
             assert _close(dj[c], ow.numpy_swap_delta(data, th, owner[:, c], cut, x, y, N_AG, family), 1e-4)
@@ -175,12 +186,17 @@ def test_ssl_rule_by_hand():
     ln_ssl = -8.0
     th = ow.make_params(A, mu, sd, ln_ssl, xp=np)
     data = ow.make_data([0.0, 2.0, 32.0], [0, 1, 0], 2, xp=np)
-    lf = lambda d: scipy.stats.truncnorm(-2.0, np.inf, loc=2.0, scale=1.0).logpdf(d)  # noqa: E731
+    lf = lambda d: scipy.stats.truncnorm(-2.0, np.inf, loc=2.0, scale=1.0).logpdf(d)
     assert lf(30.0) < ln_ssl < lf(2.0)
-    want = (math.log(0.4)  # SS -> sensor 0
-            + math.log(0.6) + lf(2.0)  # direct 0 -> 1
-            + math.log(0.3) + ln_ssl + math.log(0.4)  # 1 -> SS -> 0, delay scored at the SSL
-            + math.log(0.3))  # sensor 0 -> SS at the end
+    want = (
+        math.log(0.4)  # SS -> sensor 0
+        + math.log(0.6)
+        + lf(2.0)  # direct 0 -> 1
+        + math.log(0.3)
+        + ln_ssl
+        + math.log(0.4)  # 1 -> SS -> 0, delay scored at the SSL
+        + math.log(0.3)
+    )  # sensor 0 -> SS at the end
     ll, edges = ow.numpy_loglik(data, th, np.array([0, 0, 0]), 1, return_edges=True)
     assert ll == pytest.approx(want, rel=1e-12)
     assert [e[4] for e in edges] == [ow.KIND_START, ow.KIND_DIRECT, ow.KIND_OUTLIER, ow.KIND_END]
@@ -202,9 +218,14 @@ def test_validation_names_the_field():
     A = np.full((3, 3), 1 / 3)
     good = dict(A=A, mu=np.ones((2, 2)), sd=np.ones((2, 2)), ln_ssl=-5.0)
     ow.make_params(**good)
-    for field, bad, match in [("A", np.ones((3, 3)), "A rows"), ("A", np.ones((3, 2)), "A must be square"),
-                              ("mu", -np.ones((2, 2)), "mu"), ("sd", np.ones((3, 3)), "sd must have shape"),
-                              ("ln_ssl", float("nan"), "ln_ssl"), ("ln_ssl", math.inf, "ln_ssl")]:
+    for field, bad, match in [
+        ("A", np.ones((3, 3)), "A rows"),
+        ("A", np.ones((3, 2)), "A must be square"),
+        ("mu", -np.ones((2, 2)), "mu"),
+        ("sd", np.ones((3, 3)), "sd must have shape"),
+        ("ln_ssl", float("nan"), "ln_ssl"),
+        ("ln_ssl", math.inf, "ln_ssl"),
+    ]:
         with pytest.raises(ValueError, match=match):
             ow.make_params(**{**good, field: bad})
     with pytest.raises(ValueError, match="times: not sorted"):

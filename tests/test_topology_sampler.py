@@ -26,6 +26,7 @@ Also: the JAX sweep (both moves) reproduces, move for move, the sequential
 NumPy reference fed with the same random numbers (float64), and the burn-in
 heuristic of §2.1.
 """
+
 from __future__ import annotations
 
 import itertools
@@ -39,8 +40,13 @@ import scipy.stats
 
 from sensorcal_jax.models import ownership as ow
 from sensorcal_jax.topology import sampler as sp
-from sensorcal_jax.topology.reference import (NumpyOwnershipSampler, numpy_blocked_step, numpy_swap_step,
-                                              numpy_sweep_replay, numpy_updatable)
+from sensorcal_jax.topology.reference import (
+    NumpyOwnershipSampler,
+    numpy_blocked_step,
+    numpy_swap_step,
+    numpy_sweep_replay,
+    numpy_updatable,
+)
 
 C = 4000
 
@@ -61,9 +67,12 @@ def _tiny(n: int, n_agents: int, seed: int = 1):
     p = np.exp(ll - ll.max())
     p /= p.sum()
     # mass of the states that use the SSL branch (an outlier transition through SS)
-    has_out = np.array([any(e[4] == ow.KIND_OUTLIER for e in ow.numpy_loglik(d, th, x, n_agents,
-                                                                             return_edges=True)[1])
-                        for x in states])
+    has_out = np.array(
+        [
+            any(e[4] == ow.KIND_OUTLIER for e in ow.numpy_loglik(d, th, x, n_agents, return_edges=True)[1])
+            for x in states
+        ]
+    )
     return d, th, states, p, float(p[has_out].sum())
 
 
@@ -106,14 +115,24 @@ def _run_jax(d, th, states, p, n_agents, stride, n_single, check_gaps, T, start,
             if swap_only:  # the tail-swap steps alone
                 info = None
                 for t in range(n_swap):
-                    o, info = sp.swap_step(dj, thj, o, rnd.swap_offsets[t], rnd.swap_u[t], rnd.swap_log_u[t],
-                                           n_agents=n_agents, stride=stride)
+                    o, info = sp.swap_step(
+                        dj,
+                        thj,
+                        o,
+                        rnd.swap_offsets[t],
+                        rnd.swap_u[t],
+                        rnd.swap_log_u[t],
+                        n_agents=n_agents,
+                        stride=stride,
+                    )
                 return o, info
             if not n_swap:
-                rnd = rnd._replace(swap_offsets=rnd.swap_offsets[:0], swap_u=rnd.swap_u[:0],
-                                   swap_log_u=rnd.swap_log_u[:0])
+                rnd = rnd._replace(
+                    swap_offsets=rnd.swap_offsets[:0], swap_u=rnd.swap_u[:0], swap_log_u=rnd.swap_log_u[:0]
+                )
             o, info = sp.sweep(dj, thj, o, rnd, n_agents=n_agents, stride=stride, check_gaps=check_gaps)
             return o, info
+
         return jax.lax.scan(body, own, jax.random.split(key, T))
 
     final, info = go(jax.random.key(seed), jnp.asarray(own, jnp.int32))
@@ -137,8 +156,9 @@ def test_blocked_sampler_leaves_exact_target_invariant(n, n_agents, stride):
     d, th, states, p, p_outlier = _tiny(n, n_agents)
     assert 0.05 < p_outlier < 0.95  # the target really mixes direct and through-SS explanations
     for n_single in (0, 2):  # the blocked steps alone, and with the single-site steps
-        final, info = _run_jax(d, th, states, p, n_agents, stride, n_single, True, T=3, start="exact",
-                               seed=10 + n_single)
+        final, info = _run_jax(
+            d, th, states, p, n_agents, stride, n_single, True, T=3, start="exact", seed=10 + n_single
+        )
         prop = np.asarray(info.proposed[:, sp.EXCHANGE]).sum(0)
         cand = np.asarray(info.candidates[:, sp.EXCHANGE]).sum(0)
         assert np.all(prop <= cand) and 0 < prop.mean() < cand.mean()  # some candidates were skipped
@@ -151,8 +171,21 @@ def test_tail_swaps_leave_exact_target_invariant(n, n_agents, stride):
     """The optional tail-swap steps, alone and inside full sweeps."""
     d, th, states, p, _ = _tiny(n, n_agents)
     for swap_only in (True, False):
-        final, info = _run_jax(d, th, states, p, n_agents, stride, 1, True, T=3, start="exact", seed=50 + swap_only,
-                               n_swap=2, swap_only=swap_only)
+        final, info = _run_jax(
+            d,
+            th,
+            states,
+            p,
+            n_agents,
+            stride,
+            1,
+            True,
+            T=3,
+            start="exact",
+            seed=50 + swap_only,
+            n_swap=2,
+            swap_only=swap_only,
+        )
         sprop, sacc = np.asarray(info.proposed[:, sp.SWAP]).sum(0), np.asarray(info.accepted[:, sp.SWAP]).sum(0)
         assert sprop.mean() > 0 and 0 < sacc.sum() < sprop.sum()
         pval, tv, tv0 = _gof(_encode(final, n_agents), p)
@@ -168,9 +201,15 @@ def test_naive_parallel_update_is_detected(n, n_agents, stride):
     assert pval < 1e-9, (pval, tv, tv0)
 
 
-@pytest.mark.parametrize("n,n_agents,stride,n_swap", [
-    (*CASES[0], 0), (*CASES[1], 1),  # each gap structure once, with and without tail swaps; the rest slow
-    pytest.param(*CASES[0], 1, marks=pytest.mark.slow), pytest.param(*CASES[1], 0, marks=pytest.mark.slow)])
+@pytest.mark.parametrize(
+    "n,n_agents,stride,n_swap",
+    [
+        (*CASES[0], 0),
+        (*CASES[1], 1),  # each gap structure once, with and without tail swaps; the rest slow
+        pytest.param(*CASES[0], 1, marks=pytest.mark.slow),
+        pytest.param(*CASES[1], 0, marks=pytest.mark.slow),
+    ],
+)
 def test_blocked_sampler_converges_to_exact_target(n, n_agents, stride, n_swap):
     d, th, states, p, _ = _tiny(n, n_agents)
     final, _ = _run_jax(d, th, states, p, n_agents, stride, 2, True, T=40, start="zero", seed=30, n_swap=n_swap)
@@ -195,8 +234,10 @@ def test_numpy_reference_sampler_leaves_exact_target_invariant():
     assert pval > 1e-3, f"chi-square p = {pval:.2e}, TV = {tv:.4f} (expected {tv0:.4f})"
 
 
-@pytest.mark.parametrize("family,stride,n_agents", [("truncnorm", 5, 3), ("gamma", 7, 4),
-                                                     pytest.param("truncnorm", 2, 2, marks=pytest.mark.slow)])
+@pytest.mark.parametrize(
+    "family,stride,n_agents",
+    [("truncnorm", 5, 3), ("gamma", 7, 4), pytest.param("truncnorm", 2, 2, marks=pytest.mark.slow)],
+)
 def test_jax_sweep_equals_sequential_numpy_replay(family, stride, n_agents):
     """Simultaneous (JAX) == one-after-the-other (NumPy) for the updatable candidates, same random numbers."""
     rng = np.random.default_rng(stride)
@@ -210,8 +251,7 @@ def test_jax_sweep_equals_sequential_numpy_replay(family, stride, n_agents):
     with jax.enable_x64(True):
         dj = ow.make_data(t, s, m)
         thj = ow.make_params(*th)
-        rnd = sp.sweep_randomness(jax.random.key(stride), n, c, stride=stride, n_single=3, n_swap=3,
-                                  dtype=jnp.float64)
+        rnd = sp.sweep_randomness(jax.random.key(stride), n, c, stride=stride, n_single=3, n_swap=3, dtype=jnp.float64)
         out, info = sp.sweep(dj, thj, jnp.asarray(own), rnd, n_agents=n_agents, stride=stride, family=family)
         out = np.asarray(out)
         rnd = jax.tree_util.tree_map(np.asarray, rnd)
@@ -219,9 +259,15 @@ def test_jax_sweep_equals_sequential_numpy_replay(family, stride, n_agents):
     for ch in range(c):
         ref, prop, acc, sprop, sacc = numpy_sweep_replay(dn, th, own[:, ch], rnd, ch, n_agents, stride, family)
         np.testing.assert_array_equal(ref, out[:, ch])
-        assert (prop, acc, sprop, sacc) == tuple(int(x[ch]) for x in (info.proposed[sp.EXCHANGE],
-                                                                        info.accepted[sp.EXCHANGE],
-                                                                        info.proposed[sp.SWAP], info.accepted[sp.SWAP]))
+        assert (prop, acc, sprop, sacc) == tuple(
+            int(x[ch])
+            for x in (
+                info.proposed[sp.EXCHANGE],
+                info.accepted[sp.EXCHANGE],
+                info.proposed[sp.SWAP],
+                info.accepted[sp.SWAP],
+            )
+        )
         total += (acc, sacc)
     assert np.all(total > 0)  # both moves were accepted somewhere
 
@@ -253,7 +299,7 @@ def test_estep_burnin_heuristic_and_samples():
     nb = int(res.n_burnin)
     trace = np.asarray(res.burnin_loglik).mean(1)
     assert 1 <= nb <= 50, nb
-    assert np.all(np.isfinite(trace[:nb + 1])) and np.all(np.isnan(trace[nb + 1:]))  # unused sweeps stay nan
+    assert np.all(np.isfinite(trace[: nb + 1])) and np.all(np.isnan(trace[nb + 1 :]))  # unused sweeps stay nan
     # discarded while the (chain-mean) log likelihood increased; the last burn-in sweep did not increase it
     assert np.all(np.diff(trace[:nb]) > 0)
     assert nb == 50 or trace[nb] <= trace[nb - 1]
@@ -265,8 +311,9 @@ def test_estep_burnin_heuristic_and_samples():
     assert 0 < acc < 1
     # restarts vmapped: the batched E-step equals the unbatched one key by key
     keys = jax.random.split(jax.random.key(1), 2)
-    batched = jax.vmap(lambda k: sp.estep(k, own, dj, th, n_agents=n_agents, K=K, stride=4, n_single=2,
-                                          max_burnin=50).samples)(keys)
+    batched = jax.vmap(
+        lambda k: sp.estep(k, own, dj, th, n_agents=n_agents, K=K, stride=4, n_single=2, max_burnin=50).samples
+    )(keys)
     one = sp.estep(keys[1], own, dj, th, n_agents=n_agents, K=K, stride=4, n_single=2, max_burnin=50).samples
     np.testing.assert_array_equal(np.asarray(batched[1]), np.asarray(one))
 
@@ -293,6 +340,7 @@ def test_exchange_and_swap_kernels_leave_exact_target_invariant(n, n_agents, str
             o, i1 = exch(k1, o)
             o, i2 = swap(k2, o)
             return o, (i1, i2)
+
         return jax.lax.scan(body, own, jax.random.split(key, 6))
 
     final, (i1, i2) = go(jax.random.key(61), jnp.asarray(own, jnp.int32))
@@ -319,10 +367,12 @@ def test_estep_runs_several_chains_like_one():
     st2b, info2b = kern(jax.random.key(2), sp.OwnershipState(other, ow.loglik(dj, tab, other, n_agents)))
     np.testing.assert_array_equal(np.asarray(st2.owner[:, 0]), np.asarray(st2b.owner[:, 0]))
     np.testing.assert_array_equal(np.asarray(info2.proposed[:, 0]), np.asarray(info2b.proposed[:, 0]))
-    np.testing.assert_allclose(np.asarray(st2.logdensity), np.asarray(ow.loglik(dj, tab, st2.owner, n_agents)),
-                               rtol=1e-6)
-    res = sp.estep(jax.random.key(0), own, dj, th, n_agents=n_agents, K=4, stride=4, n_single=1, n_swap=1,
-                   max_burnin=20)
+    np.testing.assert_allclose(
+        np.asarray(st2.logdensity), np.asarray(ow.loglik(dj, tab, st2.owner, n_agents)), rtol=1e-6
+    )
+    res = sp.estep(
+        jax.random.key(0), own, dj, th, n_agents=n_agents, K=4, stride=4, n_single=1, n_swap=1, max_burnin=20
+    )
     assert res.samples.shape == (4, n, 2) and res.burnin_loglik.shape == (21, 2)
     assert np.all(np.asarray(res.proposed) > 0) and np.all(np.asarray(res.swap_proposed) > 0)
     with pytest.raises(ValueError, match="owner"):

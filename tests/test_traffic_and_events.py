@@ -1,4 +1,5 @@
 """The Ch.3 traffic simulator and the events CSV format."""
+
 from __future__ import annotations
 
 import numpy as np

@@ -120,9 +120,19 @@ class EventClient:
     to ``backoff_max`` seconds.  ``submit`` never blocks on the network.
     """
 
-    def __init__(self, host: str, port: int, client_id: str, token: str, outbox=None, window: int = 256,
-                 connect_timeout: float = 5.0, backoff_initial: float = 0.2, backoff_max: float = 10.0,
-                 record_latency: bool = False):
+    def __init__(
+        self,
+        host: str,
+        port: int,
+        client_id: str,
+        token: str,
+        outbox=None,
+        window: int = 256,
+        connect_timeout: float = 5.0,
+        backoff_initial: float = 0.2,
+        backoff_max: float = 10.0,
+        record_latency: bool = False,
+    ):
         validate_sensor_label(client_id)
         format_hello(client_id, token)  # validates the token
         if not (0 < int(port) < 65536):
@@ -145,8 +155,18 @@ class EventClient:
         self.record_latency = record_latency
         self.latencies: list[float] = []
         self.acked_keys: set[tuple[str, int]] | None = set() if record_latency else None
-        self.stats = dict(submitted=0, sent=0, resent=0, acked=0, reconnects=0, errors=0, connected=False,
-                          last_error=None, auth_failed=False, refused=0)
+        self.stats = dict(
+            submitted=0,
+            sent=0,
+            resent=0,
+            acked=0,
+            reconnects=0,
+            errors=0,
+            connected=False,
+            last_error=None,
+            auth_failed=False,
+            refused=0,
+        )
         for sensor, seq, t in self.outbox.load_pending():
             self._pending[(sensor, seq)] = t
         if self._pending:
@@ -208,8 +228,12 @@ class EventClient:
         self._thread.join(timeout + 5)
         n = self.pending
         if n:
-            log.warning("client %s closed with %d unacknowledged events (kept in the outbox %s)",
-                        self.client_id, n, self.outbox.path)
+            log.warning(
+                "client %s closed with %d unacknowledged events (kept in the outbox %s)",
+                self.client_id,
+                n,
+                self.outbox.path,
+            )
         self.outbox.close()
         return ok
 
@@ -230,7 +254,7 @@ class EventClient:
         if not line.startswith(b"OK "):
             s.close()
             if line.startswith(b"ERR auth"):
-                why = line[len(b"ERR auth"):].decode("ascii", "replace").strip() or "wrong token"
+                why = line[len(b"ERR auth") :].decode("ascii", "replace").strip() or "wrong token"
                 raise AuthError(f"server {self.host}:{self.port} rejected client {self.client_id!r}: {why}")
             raise ConnectionError(f"unexpected greeting {line[:80]!r}")
         s.settimeout(None)
@@ -302,7 +326,13 @@ class EventClient:
             with self._cv:
                 if self._closing:
                     return
-                while not self._pending and not self._images and not self._closing and first is False and self._sock is None:
+                while (
+                    not self._pending
+                    and not self._images
+                    and not self._closing
+                    and first is False
+                    and self._sock is None
+                ):
                     # nothing to send: stay disconnected until there is
                     self._cv.wait(1.0)
                 if self._closing:
@@ -408,8 +438,11 @@ def _send_file(args) -> int:
             client.flush(0.2)
         left = client.pending
         client.close(timeout=0.5)
-    print(f"{args.events}: {n} of {len(times)} events submitted, {n - left} acknowledged by {host}:{port}"
-          + (f", {left} kept in the outbox {args.outbox}" if left and args.outbox else ""), file=sys.stderr)
+    print(
+        f"{args.events}: {n} of {len(times)} events submitted, {n - left} acknowledged by {host}:{port}"
+        + (f", {left} kept in the outbox {args.outbox}" if left and args.outbox else ""),
+        file=sys.stderr,
+    )
     return 0 if n == len(times) and left == 0 else 1
 
 
@@ -418,9 +451,11 @@ def main(argv=None) -> int:
     rows of an events file (e.g. one a sensor wrote offline) to the server, each at its time."""
     from .cmdline import ArgumentParser, add_token_args, run_main, server_address, setup_logging
 
-    p = ArgumentParser(prog="python -m sensorcal_jax.acquisition.client",
-                       description="Send the events of an events file (time,sensor) to the event server "
-                                   "and wait until they are acknowledged. Every run sends every row again.")
+    p = ArgumentParser(
+        prog="python -m sensorcal_jax.acquisition.client",
+        description="Send the events of an events file (time,sensor) to the event server "
+        "and wait until they are acknowledged. Every run sends every row again.",
+    )
     p.add_argument("events", help="events CSV (header time,sensor; e.g. written by --events-csv)")
     p.add_argument("--server", type=server_address, required=True, metavar="HOST:PORT", help="event server")
     add_token_args(p, "file holding the server token")

@@ -25,15 +25,27 @@ import secrets
 import signal
 import sys
 import threading
-from typing import Callable, Iterator
+from collections.abc import Callable, Iterator
 
 from .client import EventClient
 from .protocol import validate_token
 from .sink import CsvSink, TeeSink
 
-__all__ = ["ENV_TOKEN", "ArgumentParser", "parse_server", "server_address", "add_token_args", "load_token",
-           "add_sink_args", "open_sink", "stop_on_signals", "add_log_level", "setup_logging", "run_main",
-           "run_program"]
+__all__ = [
+    "ENV_TOKEN",
+    "ArgumentParser",
+    "parse_server",
+    "server_address",
+    "add_token_args",
+    "load_token",
+    "add_sink_args",
+    "open_sink",
+    "stop_on_signals",
+    "add_log_level",
+    "setup_logging",
+    "run_main",
+    "run_program",
+]
 
 log = logging.getLogger("sensorcal_jax.acquisition")
 
@@ -117,8 +129,9 @@ def _token_beside(db_path: str) -> str:
     return token
 
 
-def load_token(token: str | None = None, token_file: str | None = None, env: str = ENV_TOKEN,
-               create_beside: str | None = None) -> str:
+def load_token(
+    token: str | None = None, token_file: str | None = None, env: str = ENV_TOKEN, create_beside: str | None = None
+) -> str:
     """The shared secret: ``token``, else ``token_file``, else ``$SENSORCAL_TOKEN``; with
     ``create_beside`` (the server's database path), else ``<db>.token``, created when missing.
 
@@ -197,10 +210,18 @@ def stop_on_signals(on_stop: Callable[[], None]) -> Iterator[None]:
 
 
 def add_log_level(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"),
-                        type=str.upper, help="logging level (default INFO)")
+    parser.add_argument(
+        "--log-level",
+        default="INFO",
+        choices=("DEBUG", "INFO", "WARNING", "ERROR"),
+        type=str.upper,
+        help="logging level (default INFO)",
+    )
 
 
 def setup_logging(level: str | int) -> None:
-    logging.basicConfig(level=getattr(logging, level) if isinstance(level, str) else level, stream=sys.stderr,
-                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    logging.basicConfig(
+        level=getattr(logging, level) if isinstance(level, str) else level,
+        stream=sys.stderr,
+        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+    )

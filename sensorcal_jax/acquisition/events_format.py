@@ -18,10 +18,17 @@ from __future__ import annotations
 import csv
 import math
 import os
-from typing import Iterable
+from collections.abc import Iterable
 
-__all__ = ["HEADER", "HEADER_LINE", "format_time", "format_row", "header_columns",
-           "read_events_file", "write_events_file"]
+__all__ = [
+    "HEADER",
+    "HEADER_LINE",
+    "format_time",
+    "format_row",
+    "header_columns",
+    "read_events_file",
+    "write_events_file",
+]
 
 HEADER = ("time", "sensor")
 HEADER_LINE = ",".join(HEADER)

@@ -168,8 +168,10 @@ def parse_client_line(raw: bytes, max_age: float | None = DEFAULT_MAX_AGE):
         if not math.isfinite(age) or age < 0:
             raise ProtocolError("bad-field", f"age {parts[3][:30]!r} must be finite and >= 0 {which}")
         if max_age is not None and age > max_age:
-            raise ProtocolError("bad-field", f"age {parts[3][:30]!r} exceeds the limit of {max_age:g} s "
-                                             f"(the server's --max-age) {which}")
+            raise ProtocolError(
+                "bad-field",
+                f"age {parts[3][:30]!r} exceeds the limit of {max_age:g} s (the server's --max-age) {which}",
+            )
         return Event(sensor, seq, age)
     if verb == "HELLO":
         if len(parts) != 3:
@@ -186,8 +188,9 @@ def parse_client_line(raw: bytes, max_age: float | None = DEFAULT_MAX_AGE):
         if not _digits(parts[3]):
             raise ProtocolError("bad-field", f"nbytes {parts[3][:30]!r} is not a non-negative integer")
         if len(parts[3]) > 9 or int(parts[3]) > MAX_IMAGE_BYTES:
-            raise ProtocolError("too-large", f"snapshot of {parts[3][:30]} bytes exceeds the limit of "
-                                             f"{MAX_IMAGE_BYTES} bytes")
+            raise ProtocolError(
+                "too-large", f"snapshot of {parts[3][:30]} bytes exceeds the limit of {MAX_IMAGE_BYTES} bytes"
+            )
         n = int(parts[3])
         return Image(sensor, seq, n)
     if verb in ("PING", "BYE") and len(parts) == 1:

@@ -45,8 +45,10 @@ import socket
 import sys
 import threading
 import time
-from typing import Callable
+from collections.abc import Callable
 
+from . import store_cli
+from .cmdline import ArgumentParser, add_token_args, load_token, run_main, stop_on_signals
 from .protocol import (
     DEFAULT_MAX_AGE,
     MAX_LINE,
@@ -58,8 +60,6 @@ from .protocol import (
     Simple,
     parse_client_line,
 )
-from .cmdline import ArgumentParser, add_token_args, load_token, run_main, stop_on_signals
-from . import store_cli
 from .store import EventStore
 
 __all__ = ["EventServer", "ServerThread", "load_token", "main"]
@@ -182,7 +182,8 @@ class EventServer:
         if not (0 <= int(port) < 65536):
             raise ValueError(f"port {port!r} is out of range")
         for name, v in (("hello_timeout", hello_timeout), ("idle_timeout", idle_timeout)) + (
-                (("max_age", max_age),) if max_age is not None else ()):
+            (("max_age", max_age),) if max_age is not None else ()
+        ):
             if not v > 0:
                 raise ValueError(f"{name} must be > 0, got {v!r}")
         self.max_age = None if max_age is None else float(max_age)
@@ -196,8 +197,9 @@ class EventServer:
         self.hello_timeout = float(hello_timeout)
         self.idle_timeout = float(idle_timeout)
         self.max_errors = int(max_errors)
-        self.stats = dict(connections=0, rejected=0, bad_lines=0, closed_oversize=0, closed_idle=0,
-                          closed_errors=0, events_received=0)
+        self.stats = dict(
+            connections=0, rejected=0, bad_lines=0, closed_oversize=0, closed_idle=0, closed_errors=0, events_received=0
+        )
         self._store: EventStore | None = None
         self._writer: _Writer | None = None
         self._server: asyncio.base_events.Server | None = None
@@ -211,8 +213,15 @@ class EventServer:
         self._writer = _Writer(self._store, loop)
         self._server = await asyncio.start_server(self._handle, self.host, self.port, limit=MAX_LINE + 2)
         self.port = self._server.sockets[0].getsockname()[1]
-        self._store.server_started(dict(pid=os.getpid(), address=f"{self.host}:{self.port}", started=repr(time.time()),
-                                        running="1", heartbeat=repr(time.time())))
+        self._store.server_started(
+            dict(
+                pid=os.getpid(),
+                address=f"{self.host}:{self.port}",
+                started=repr(time.time()),
+                running="1",
+                heartbeat=repr(time.time()),
+            )
+        )
         self._writer.start()
         log.info("listening on %s:%d, database %s", self.host, self.port, self.db_path)
 
@@ -229,7 +238,7 @@ class EventServer:
         if self._server is not None:
             try:
                 await asyncio.wait_for(self._server.wait_closed(), 5.0)
-            except (asyncio.TimeoutError, Exception):
+            except (TimeoutError, Exception):
                 pass
         if self._writer is not None:
             self._writer.stop()
@@ -268,7 +277,7 @@ class EventServer:
             if client_id is None:
                 return
             await self._session(reader, writer, client_id)
-        except asyncio.TimeoutError:  # (a subclass of OSError: must come first)
+        except TimeoutError:  # (a subclass of OSError: must come first)
             self.stats["closed_idle"] += 1
             limit = self.hello_timeout if client_id is None else self.idle_timeout
             log.info("closed idle connection from %s (client %s): silent for %g s", peer, client_id, limit)
@@ -369,8 +378,11 @@ class EventServer:
                 if errors > self.max_errors:
                     self.stats["closed_errors"] += 1
                     log.info("closed connection of client %s: more than %d bad lines", client_id, self.max_errors)
-                    await self._send_close(writer, b"ERR too-many-errors more than %d bad lines on this "
-                                                   b"connection (the limit), closing\n" % self.max_errors)
+                    await self._send_close(
+                        writer,
+                        b"ERR too-many-errors more than %d bad lines on this "
+                        b"connection (the limit), closing\n" % self.max_errors,
+                    )
                     return
                 writer.write(b"ERR %s %s\n" % (e.code.encode(), e.message.encode("ascii", "replace")))
                 await writer.drain()
@@ -458,7 +470,7 @@ class ServerThread:
             self._started.set()
             self._loop.close()
 
-    def start(self) -> "ServerThread":
+    def start(self) -> ServerThread:
         self._thread.start()
         self._started.wait(30)
         if self._error is not None:
@@ -486,9 +498,16 @@ def _cmd_serve(a) -> int:
     token = load_token(a.token, a.token_file, create_beside=a.db)
     if a.host not in ("127.0.0.1", "localhost", "::1"):
         log.warning("listening on %s: reachable from other machines", a.host)
-    srv = EventServer(a.db, token, host=a.host, port=a.port, snapshot_dir=a.snapshot_dir,
-                      hello_timeout=a.hello_timeout, idle_timeout=a.idle_timeout,
-                      max_age=None if a.max_age == 0 else a.max_age)
+    srv = EventServer(
+        a.db,
+        token,
+        host=a.host,
+        port=a.port,
+        snapshot_dir=a.snapshot_dir,
+        hello_timeout=a.hello_timeout,
+        idle_timeout=a.idle_timeout,
+        max_age=None if a.max_age == 0 else a.max_age,
+    )
 
     async def main_async():
         await srv.start()
@@ -508,21 +527,24 @@ def _cmd_serve(a) -> int:
 
 
 def main(argv=None) -> int:
-    ap = ArgumentParser(prog="python -m sensorcal_jax.acquisition.server",
-                        description="Durable TCP event server for sensor detections.")
+    ap = ArgumentParser(
+        prog="python -m sensorcal_jax.acquisition.server", description="Durable TCP event server for sensor detections."
+    )
     sub = ap.add_subparsers(dest="cmd", required=True)
     p = sub.add_parser("serve", help="run the server")
     p.add_argument("--db", required=True, help="SQLite event database (created if missing)")
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
     p.add_argument("--port", type=int, default=DEFAULT_PORT, help=f"TCP port (default {DEFAULT_PORT}; 0 = any free)")
-    add_token_args(p, "file holding the shared secret; default: $SENSORCAL_TOKEN, else <db>.token, "
-                      "created if missing")
+    add_token_args(p, "file holding the shared secret; default: $SENSORCAL_TOKEN, else <db>.token, created if missing")
     p.add_argument("--snapshot-dir", help="store low-resolution snapshots sent by cameras here")
     p.add_argument("--hello-timeout", type=float, default=10.0)
     p.add_argument("--idle-timeout", type=float, default=300.0, help="close clients silent this long (half-open)")
-    p.add_argument("--max-age", type=float, default=DEFAULT_MAX_AGE,
-                   help=f"refuse events older than this many seconds (default {DEFAULT_MAX_AGE:g}: one week; "
-                        "0 = no bound)")
+    p.add_argument(
+        "--max-age",
+        type=float,
+        default=DEFAULT_MAX_AGE,
+        help=f"refuse events older than this many seconds (default {DEFAULT_MAX_AGE:g}: one week; 0 = no bound)",
+    )
     p.add_argument("-v", "--verbose", action="store_true", help="log every bad line too (DEBUG)")
     p.set_defaults(fn=_cmd_serve)
     p = sub.add_parser("status", help="clients, events per sensor, last seen")

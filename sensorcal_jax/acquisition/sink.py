@@ -23,8 +23,7 @@ from typing import Protocol, runtime_checkable
 
 from .events_format import HEADER, HEADER_LINE, format_row
 
-__all__ = ["EventSink", "ListSink", "CsvSink", "TeeSink", "SubmittedEvent", "validate_sensor_label",
-           "validate_event"]
+__all__ = ["EventSink", "ListSink", "CsvSink", "TeeSink", "SubmittedEvent", "validate_sensor_label", "validate_event"]
 
 _LABEL = re.compile(r"^[A-Za-z0-9_.:\-]{1,64}$")
 
@@ -33,8 +32,7 @@ def validate_sensor_label(sensor: object) -> str:
     """Return ``sensor`` if it is a valid label, else raise ValueError naming it."""
     if not isinstance(sensor, str) or not _LABEL.match(sensor):
         raise ValueError(
-            f"sensor label {sensor!r} is invalid: use 1-64 characters from "
-            "A-Z a-z 0-9 _ . : - (no whitespace)"
+            f"sensor label {sensor!r} is invalid: use 1-64 characters from A-Z a-z 0-9 _ . : - (no whitespace)"
         )
     return sensor
 

@@ -35,13 +35,21 @@ try:
 except ImportError:  # pragma: no cover - not POSIX: no lock, status falls back on the heartbeat
     fcntl = None
 import time
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from typing import Iterable, Sequence
 
 from .events_format import write_events_file
 
-__all__ = ["EventStore", "StoredEvent", "open_readonly", "export_csv", "status_report", "SCHEMA_VERSION", "lock_held",
-           "lock_path"]
+__all__ = [
+    "EventStore",
+    "StoredEvent",
+    "open_readonly",
+    "export_csv",
+    "status_report",
+    "SCHEMA_VERSION",
+    "lock_held",
+    "lock_path",
+]
 
 SCHEMA_VERSION = 1
 
@@ -106,8 +114,10 @@ def _acquire_lock(db_path: str) -> int | None:
             holder = os.read(fd, 64).decode("ascii", "replace").strip() or "?"
         finally:
             os.close(fd)
-        raise ValueError(f"event database {db_path!r} is in use by another server (pid {holder}, lock {lp!r}); "
-                         "stop that one first, or give this one another --db") from None
+        raise ValueError(
+            f"event database {db_path!r} is in use by another server (pid {holder}, lock {lp!r}); "
+            "stop that one first, or give this one another --db"
+        ) from None
     os.ftruncate(fd, 0)
     os.write(fd, f"{os.getpid()}\n".encode())
     return fd
@@ -230,7 +240,9 @@ class EventStore:
 
     def server_started(self, info: dict) -> None:
         self.db.execute("UPDATE clients SET connected=0")  # connections of a previous (crashed) run
-        self.db.executemany("INSERT OR REPLACE INTO server(key, value) VALUES (?,?)", [(k, str(v)) for k, v in info.items()])
+        self.db.executemany(
+            "INSERT OR REPLACE INTO server(key, value) VALUES (?,?)", [(k, str(v)) for k, v in info.items()]
+        )
 
     def heartbeat(self, now: float, running: bool = True) -> None:
         self.db.executemany(
@@ -269,8 +281,9 @@ def iter_events(db: sqlite3.Connection, after_id: int = 0, order: str = "id"):
         yield StoredEvent(*row)
 
 
-def export_csv(db_path: str | os.PathLike, out_path: str | os.PathLike, since: float | None = None,
-               until: float | None = None) -> int:
+def export_csv(
+    db_path: str | os.PathLike, out_path: str | os.PathLike, since: float | None = None, until: float | None = None
+) -> int:
     """Write the events file (:mod:`~sensorcal_jax.acquisition.events_format`), rows sorted by time.
 
     ``time`` is the server-clock detection time in seconds since the epoch.  The file
@@ -308,8 +321,9 @@ def status_report(db_path: str | os.PathLike, now: float | None = None) -> dict:
         else:  # the lock is the truth: a killed server holds none, whatever its last heartbeat said
             running = held
         clients = [
-            dict(client_id=c, peer=p, connected=bool(k) and running, first_seen=f, last_seen=l,
-                 n_events=n, n_rejected=r)
+            dict(
+                client_id=c, peer=p, connected=bool(k) and running, first_seen=f, last_seen=l, n_events=n, n_rejected=r
+            )
             for c, p, k, f, l, n, r in db.execute(
                 "SELECT client_id, peer, connected, first_seen, last_seen, n_events, n_rejected FROM clients ORDER BY client_id"
             )
@@ -324,7 +338,14 @@ def status_report(db_path: str | os.PathLike, now: float | None = None) -> dict:
     finally:
         db.close()
     return dict(
-        server=dict(running=running, pid=info.get("pid"), address=info.get("address"),
-                    started=info.get("started"), heartbeat_age_s=None if hb is None else now - hb),
-        n_events=total, clients=clients, sensors=sensors,
+        server=dict(
+            running=running,
+            pid=info.get("pid"),
+            address=info.get("address"),
+            started=info.get("started"),
+            heartbeat_age_s=None if hb is None else now - hb,
+        ),
+        n_events=total,
+        clients=clients,
+        sensors=sensors,
     )

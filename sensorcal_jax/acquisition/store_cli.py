@@ -1,5 +1,6 @@
 """The read-only commands on an event database (``python -m sensorcal_jax.acquisition.server status | export |
 tail``): they open the store, not the server (:mod:`sensorcal_jax.acquisition.server` builds the command line)."""
+
 from __future__ import annotations
 
 import json
@@ -25,13 +26,14 @@ def cmd_status(a) -> int:
     s = rep["server"]
     state = "running" if s["running"] else "not running"
     hb = s["heartbeat_age_s"]
-    print(f"server: {state} (pid {s['pid']}, {s['address']}, heartbeat "
-          f"{'-' if hb is None else f'{hb:.1f} s ago'})")
+    print(f"server: {state} (pid {s['pid']}, {s['address']}, heartbeat {'-' if hb is None else f'{hb:.1f} s ago'})")
     print(f"events: {rep['n_events']}")
     print("clients:")
     for c in rep["clients"]:
-        print(f"  {c['client_id']:<24} {'connected' if c['connected'] else 'offline':<10} "
-              f"events {c['n_events']:<8} rejected {c['n_rejected']:<4} last seen {_fmt_t(c['last_seen'])} ({c['peer']})")
+        print(
+            f"  {c['client_id']:<24} {'connected' if c['connected'] else 'offline':<10} "
+            f"events {c['n_events']:<8} rejected {c['n_rejected']:<4} last seen {_fmt_t(c['last_seen'])} ({c['peer']})"
+        )
     print("sensors:")
     for r in rep["sensors"]:
         print(f"  {r['sensor']:<24} events {r['n_events']:<8} last {_fmt_t(r['last_seen'])}")

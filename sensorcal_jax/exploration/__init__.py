@@ -18,12 +18,25 @@ expansion), ``search`` (beam, DST, unbounded, doubling), ``isomorphism``
 experiments' figures), ``trials`` (one trial of each Ch.5 experiment, table rows).
 Plain Python / NumPy; no JAX.
 """
+
 import numpy as _np
 
 from .hypotheses import Model, build_model, candidates, expand, initial_model, materialize, model_key, replays
 from .isomorphism import WorldMatcher, canonical_form, dart_digraph, is_isomorphic, rooted_code
-from .result import (MappingResult, evaluate, infer_map, mcnemar_worse_p, model_world_map, plot_cover_time,
-                     plot_doubling, plot_dst_vs_beam, plot_model_sizes, plot_sweep, wilson_interval, wrong_edges)
+from .result import (
+    MappingResult,
+    evaluate,
+    infer_map,
+    mcnemar_worse_p,
+    model_world_map,
+    plot_cover_time,
+    plot_doubling,
+    plot_dst_vs_beam,
+    plot_model_sizes,
+    plot_sweep,
+    wilson_interval,
+    wrong_edges,
+)
 from .search import METHODS, SearchResult, beam_search, doubling_search, dst_search, run_search, unbounded_search
 from .strategies import BFET, BFT, LBE, STRATEGIES, Exploration, explore, make_strategy, strategy_label
 from .world import EmbeddedGraph, load_world, save_world, world_from_arrays
@@ -42,13 +55,51 @@ def random_world(n_nodes: int, edge_ratio: float, *, seed: int | None = None, rn
 
 from . import trials  # noqa: E402  (its trials call random_world)
 
-
 __all__ = [
-    "EmbeddedGraph", "load_world", "save_world", "world_from_arrays", "random_world",
-    "BFT", "BFET", "LBE", "STRATEGIES", "make_strategy", "strategy_label", "explore", "Exploration",
-    "Model", "initial_model", "candidates", "materialize", "expand", "replays", "model_key", "build_model",
-    "METHODS", "SearchResult", "beam_search", "dst_search", "unbounded_search", "doubling_search", "run_search",
-    "rooted_code", "canonical_form", "is_isomorphic", "WorldMatcher", "dart_digraph",
-    "MappingResult", "evaluate", "infer_map", "model_world_map", "wrong_edges", "wilson_interval", "mcnemar_worse_p",
-    "plot_sweep", "plot_dst_vs_beam", "plot_doubling", "plot_model_sizes", "plot_cover_time", "trials",
+    "EmbeddedGraph",
+    "load_world",
+    "save_world",
+    "world_from_arrays",
+    "random_world",
+    "BFT",
+    "BFET",
+    "LBE",
+    "STRATEGIES",
+    "make_strategy",
+    "strategy_label",
+    "explore",
+    "Exploration",
+    "Model",
+    "initial_model",
+    "candidates",
+    "materialize",
+    "expand",
+    "replays",
+    "model_key",
+    "build_model",
+    "METHODS",
+    "SearchResult",
+    "beam_search",
+    "dst_search",
+    "unbounded_search",
+    "doubling_search",
+    "run_search",
+    "rooted_code",
+    "canonical_form",
+    "is_isomorphic",
+    "WorldMatcher",
+    "dart_digraph",
+    "MappingResult",
+    "evaluate",
+    "infer_map",
+    "model_world_map",
+    "wrong_edges",
+    "wilson_interval",
+    "mcnemar_worse_p",
+    "plot_sweep",
+    "plot_dst_vs_beam",
+    "plot_doubling",
+    "plot_model_sizes",
+    "plot_cover_time",
+    "trials",
 ]

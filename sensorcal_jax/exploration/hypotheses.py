@@ -27,10 +27,24 @@ the trace (:func:`replays`), and different models are different
 correspondences (no duplicates arise; see the tests).  Ranking (§4, Occam's
 razor): fewest vertices, then fewest dangling edges (:func:`model_key`).
 """
+
 from __future__ import annotations
 
-__all__ = ["Model", "initial_model", "expand", "candidates", "leaving_dart", "match_targets", "materialize", "replays", "model_key", "build_model",
-           "FOLLOW", "NEW", "MATCH"]
+__all__ = [
+    "Model",
+    "initial_model",
+    "expand",
+    "candidates",
+    "leaving_dart",
+    "match_targets",
+    "materialize",
+    "replays",
+    "model_key",
+    "build_model",
+    "FOLLOW",
+    "NEW",
+    "MATCH",
+]
 
 FOLLOW, NEW, MATCH = -1, 0, 1
 
@@ -48,7 +62,14 @@ class Model:
 
     def __init__(self, alpha, owner, off, deg, vtime, cur, nd, bydeg=None):
         self.alpha, self.owner, self.off, self.deg, self.vtime, self.cur, self.nd = (
-            alpha, owner, off, deg, vtime, cur, nd)
+            alpha,
+            owner,
+            off,
+            deg,
+            vtime,
+            cur,
+            nd,
+        )
         if bydeg is None:
             bydeg = {}
             for u, du in enumerate(deg):
@@ -76,7 +97,7 @@ class Model:
     def key(self) -> tuple[int, int]:
         return (len(self.off), self.nd)
 
-    def copy(self) -> "Model":
+    def copy(self) -> Model:
         return Model(self.alpha[:], self.owner, self.off, self.deg, self.vtime, self.cur, self.nd, self.bydeg)
 
     def rotation(self) -> list[list[int | None]]:
@@ -158,8 +179,11 @@ def match_targets(m: Model, v: int, d: int) -> list:
 
 def materialize(m: Model, kind: int, out: int, target: int, d: int, t: int, inplace: bool) -> Model:
     """Build the child of ``m`` described by a candidate (``inplace`` reuses ``m``'s storage)."""
-    c = m if inplace else (m.copy() if kind != NEW else
-                           Model(m.alpha, m.owner, m.off, m.deg, m.vtime, m.cur, m.nd, m.bydeg))
+    c = (
+        m
+        if inplace
+        else (m.copy() if kind != NEW else Model(m.alpha, m.owner, m.off, m.deg, m.vtime, m.cur, m.nd, m.bydeg))
+    )
     if kind == FOLLOW:
         c.cur = target
     elif kind == MATCH:
@@ -224,8 +248,11 @@ def build_model(degrees, actions, decisions) -> Model:
         pick = None
         for c in cs:
             kind = c[2]
-            if (dec[0] == "follow" and kind == FOLLOW) or (dec[0] == "new" and kind == NEW) or (
-                    dec[0] == "match" and kind == MATCH and c[4] == dec[1]):
+            if (
+                (dec[0] == "follow" and kind == FOLLOW)
+                or (dec[0] == "new" and kind == NEW)
+                or (dec[0] == "match" and kind == MATCH and c[4] == dec[1])
+            ):
                 pick = c
                 break
         if pick is None:

@@ -20,6 +20,7 @@ Every function here takes any object with the dart arrays ``off``, ``deg``,
 :class:`~sensorcal_jax.exploration.world.EmbeddedGraph` or a hypothesis
 :class:`~sensorcal_jax.exploration.hypotheses.Model`.
 """
+
 from __future__ import annotations
 
 __all__ = ["rooted_code", "canonical_form", "is_isomorphic", "WorldMatcher", "dart_digraph"]

@@ -13,6 +13,7 @@ generation order).  Diagnostics that use the truth (which model is the true
 correspondence, which edges are wrong) map each model vertex to the world
 vertex the robot was at when the model created it.
 """
+
 from __future__ import annotations
 
 import json
@@ -27,8 +28,20 @@ from .isomorphism import WorldMatcher
 from .search import SearchResult, run_search
 from .strategies import Exploration, explore, make_strategy, strategy_label
 
-__all__ = ["MappingResult", "evaluate", "infer_map", "model_world_map", "wrong_edges", "wilson_interval", "mcnemar_worse_p",
-           "plot_sweep", "plot_dst_vs_beam", "plot_doubling", "plot_model_sizes", "plot_cover_time"]
+__all__ = [
+    "MappingResult",
+    "evaluate",
+    "infer_map",
+    "model_world_map",
+    "wrong_edges",
+    "wilson_interval",
+    "mcnemar_worse_p",
+    "plot_sweep",
+    "plot_dst_vs_beam",
+    "plot_doubling",
+    "plot_model_sizes",
+    "plot_cover_time",
+]
 
 
 def model_world_map(model: Model, ex: Exploration):
@@ -103,8 +116,11 @@ class MappingResult:
             "solved": self.solved,
             "true_rank": self.true_rank,
             "true_position": self.true_position,
-            "n_tied_with_true": (None if self.true_position is None else
-                                 sum(1 for m in s.models if m.key == s.models[self.true_position].key) - 1),
+            "n_tied_with_true": (
+                None
+                if self.true_position is None
+                else sum(1 for m in s.models if m.key == s.models[self.true_position].key) - 1
+            ),
             "coverage_step": ex.coverage_step,
             "node_coverage_step": ex.node_coverage_step,
             "n_steps": ex.n_steps,
@@ -136,21 +152,23 @@ class MappingResult:
             rank = 1 + sum(1 for x in self.search.models[:i] if x.key < k)
             wrong = wrong_edges(m, ex)
             mp = model_world_map(m, ex)
-            out.append({
-                "rank": rank,
-                "position": i,
-                "n_vertices": m.nv,
-                "n_edges": m.n_edges,
-                "n_dangling": m.nd,
-                "closed": m.closed,
-                "isomorphic_to_world": bool(self.iso[i]),
-                "n_wrong_edges": int(sum(wrong)),
-                "degrees": list(m.deg),
-                "rotation": m.rotation(),
-                "created_at_step": list(m.vtime),
-                "world_vertex_at_creation": [str(w.labels[v]) for v, _ in mp],
-                "robot_at": list(m.current()),
-            })
+            out.append(
+                {
+                    "rank": rank,
+                    "position": i,
+                    "n_vertices": m.nv,
+                    "n_edges": m.n_edges,
+                    "n_dangling": m.nd,
+                    "closed": m.closed,
+                    "isomorphic_to_world": bool(self.iso[i]),
+                    "n_wrong_edges": int(sum(wrong)),
+                    "degrees": list(m.deg),
+                    "rotation": m.rotation(),
+                    "created_at_step": list(m.vtime),
+                    "world_vertex_at_creation": [str(w.labels[v]) for v, _ in mp],
+                    "robot_at": list(m.current()),
+                }
+            )
         return out
 
     def to_json(self, path, limit: int | None = None):
@@ -197,8 +215,13 @@ class MappingResult:
                 xy.append(P[v] + (0.0 if c == 0 else 0.06 * span) * np.array([np.cos(ang), np.sin(ang)]))
             xy = np.array(xy)
             for (u, su, x, sx), bad in zip(m.edges(), wrong_edges(m, ex)):
-                ax.plot(*xy[[u, x]].T, color="tab:red" if bad else "k", ls=":" if bad else "-", lw=1.6 if bad else 1.3,
-                        zorder=1)
+                ax.plot(
+                    *xy[[u, x]].T,
+                    color="tab:red" if bad else "k",
+                    ls=":" if bad else "-",
+                    lw=1.6 if bad else 1.3,
+                    zorder=1,
+                )
             for u in range(m.nv):
                 U, au = mp[u]
                 for s in range(m.deg[u]):
@@ -206,18 +229,29 @@ class MappingResult:
                         tgt = w.rotation[U][(au + s) % w.deg[U]]
                         vec = P[tgt] - P[U]
                         vec = vec / (np.linalg.norm(vec) or 1.0) * 0.12 * span
-                        ax.plot([xy[u, 0], xy[u, 0] + vec[0]], [xy[u, 1], xy[u, 1] + vec[1]], color="tab:orange",
-                                lw=1.3, zorder=1)
+                        ax.plot(
+                            [xy[u, 0], xy[u, 0] + vec[0]],
+                            [xy[u, 1], xy[u, 1] + vec[1]],
+                            color="tab:orange",
+                            lw=1.3,
+                            zorder=1,
+                        )
             dup = np.array([count[v] > 1 for v, _ in mp])
             ax.scatter(xy[~dup, 0], xy[~dup, 1], s=36, c="k", zorder=2)
             if dup.any():
                 ax.scatter(xy[dup, 0], xy[dup, 1], s=36, c="tab:red", zorder=2)
             flag = "  = world" if self.iso[i] else ""
-            ax.set_title(f"{chr(ord('a') + i)}) rank {1 + sum(1 for x in models[:i] if x.key < m.key)}: "
-                         f"{m.nv} vertices, {m.nd} dangling{flag}", fontsize=9)
+            ax.set_title(
+                f"{chr(ord('a') + i)}) rank {1 + sum(1 for x in models[:i] if x.key < m.key)}: "
+                f"{m.nv} vertices, {m.nd} dangling{flag}",
+                fontsize=9,
+            )
         s = self.summary()
-        fig.suptitle(f"{s['strategy']}, N = {self.search.params.get('n', '-')}, {ex.n_steps} steps "
-                     f"(edge coverage at {ex.coverage_step}); wrong edges dotted red", fontsize=10)
+        fig.suptitle(
+            f"{s['strategy']}, N = {self.search.params.get('n', '-')}, {ex.n_steps} steps "
+            f"(edge coverage at {ex.coverage_step}); wrong edges dotted red",
+            fontsize=10,
+        )
         if path is None:
             fig.tight_layout()
         else:
@@ -225,11 +259,28 @@ class MappingResult:
         return axes
 
 
-def infer_map(world, strategy="lbe", *, p: float | None = None, method: str = "beam", n: int = 100,
-              planar: bool = False, gamma: float = 1.05, c: float = 2.0, max_models: int | None = 200_000,
-              n_start: int = 1, n_max: int = 10_000, until: str = "coverage", steps: int | None = None,
-              max_steps: int = 100_000, seed: int | None = None, rng: np.random.Generator | None = None,
-              start=None, track_truth: bool = True, progress: bool = False) -> MappingResult:
+def infer_map(
+    world,
+    strategy="lbe",
+    *,
+    p: float | None = None,
+    method: str = "beam",
+    n: int = 100,
+    planar: bool = False,
+    gamma: float = 1.05,
+    c: float = 2.0,
+    max_models: int | None = 200_000,
+    n_start: int = 1,
+    n_max: int = 10_000,
+    until: str = "coverage",
+    steps: int | None = None,
+    max_steps: int = 100_000,
+    seed: int | None = None,
+    rng: np.random.Generator | None = None,
+    start=None,
+    track_truth: bool = True,
+    progress: bool = False,
+) -> MappingResult:
     """Explore ``world`` with ``strategy`` and search the exploration tree; evaluate against the world.
 
     ``method`` (see :func:`run_search`): 'beam' (keep ``n``), 'dst' (Eq. 5.1
@@ -249,9 +300,20 @@ def infer_map(world, strategy="lbe", *, p: float | None = None, method: str = "b
     truth = ex.true_decisions() if track_truth else None
     matcher = WorldMatcher(world)
     t1 = time.perf_counter()
-    s = run_search(*ex.trace, method, n=n, gamma=gamma, c=c, max_models=max_models, planar=planar,
-                   solved=lambda r: evaluate(r.models, matcher)[1] is not None, n_start=n_start, n_max=n_max,
-                   truth=truth, progress=progress)
+    s = run_search(
+        *ex.trace,
+        method,
+        n=n,
+        gamma=gamma,
+        c=c,
+        max_models=max_models,
+        planar=planar,
+        solved=lambda r: evaluate(r.models, matcher)[1] is not None,
+        n_start=n_start,
+        n_max=n_max,
+        truth=truth,
+        progress=progress,
+    )
     t2 = time.perf_counter()
     flags, rank, pos = evaluate(s.models, matcher)
     return MappingResult(ex, s, flags, rank, pos, setup_s=t1 - t0, search_s=t2 - t1)
@@ -317,8 +379,15 @@ def plot_sweep(rows, path, *, x: str, n: int, trials: int):
             s = [r for r in rr if r["strategy"] == lab]
             lo = [max(0.0, r["fraction"] - r["ci95"][0]) for r in s]
             hi = [max(0.0, r["ci95"][1] - r["fraction"]) for r in s]
-            ax.errorbar([r["x"] for r in s], [r["fraction"] for r in s], yerr=[lo, hi], marker="o", capsize=3,
-                        label=lab, color=col[lab])
+            ax.errorbar(
+                [r["x"] for r in s],
+                [r["fraction"] for r in s],
+                yerr=[lo, hi],
+                marker="o",
+                capsize=3,
+                label=lab,
+                color=col[lab],
+            )
         if x == "n":
             ax.set_xscale("log")
         ax.set_ylim(-0.02, 1.02)

@@ -29,6 +29,7 @@ survivors are built (the last survivor of a parent reuses the parent's
 storage).  The per-move cost is O(models x vertices) on branching moves and
 O(models) otherwise.
 """
+
 from __future__ import annotations
 
 import heapq
@@ -82,8 +83,7 @@ class SearchResult:
 
 def _check_trace(degrees, actions):
     if len(degrees) != len(actions) + 1:
-        raise ValueError(f"trace: degrees must have one more entry than actions, got {len(degrees)} and "
-                         f"{len(actions)}")
+        raise ValueError(f"trace: degrees must have one more entry than actions, got {len(degrees)} and {len(actions)}")
     for t, d in enumerate(degrees):
         if not isinstance(d, int) or d < 1:
             raise ValueError(f"trace: degrees[{t}] must be a positive integer, got {d!r}")
@@ -104,8 +104,9 @@ def _face_darts(alpha, owner, off, deg, d0):
     return out
 
 
-def _run(degrees, actions, method, select, params, truth=None, max_models=None, stop_at=None, progress=False,
-         planar=False):
+def _run(
+    degrees, actions, method, select, params, truth=None, max_models=None, stop_at=None, progress=False, planar=False
+):
     _check_trace(degrees, actions)
     if truth is not None and len(truth) != len(actions):
         raise ValueError("truth must have one decision per move")
@@ -243,10 +244,22 @@ def _run(degrees, actions, method, select, params, truth=None, max_models=None, 
         if stop_at is not None and len(models) >= stop_at:
             stopped = t
             break
-    return SearchResult(method=method, params=params, models=models, max_models=maxm, n_models=n_models,
-                        n_candidates=n_cand, n_steps=T, runtime_s=time.perf_counter() - t0, died_step=died,
-                        aborted_step=aborted, stopped_step=stopped, true_lost_step=lost, true_rank=ranks,
-                        true_index=ti)
+    return SearchResult(
+        method=method,
+        params=params,
+        models=models,
+        max_models=maxm,
+        n_models=n_models,
+        n_candidates=n_cand,
+        n_steps=T,
+        runtime_s=time.perf_counter() - t0,
+        died_step=died,
+        aborted_step=aborted,
+        stopped_step=stopped,
+        true_lost_step=lost,
+        true_rank=ranks,
+        true_index=ti,
+    )
 
 
 def _check_int(name, v, lo=1):
@@ -268,12 +281,22 @@ def beam_search(degrees, actions, n: int, *, planar: bool = False, truth=None, p
             return heapq.nsmallest(n, cands, key=_key)
         return sorted(cands, key=_key)
 
-    return _run(degrees, actions, "beam", select, {"n": n, "planar": planar}, truth=truth, progress=progress,
-                planar=planar)
+    return _run(
+        degrees, actions, "beam", select, {"n": n, "planar": planar}, truth=truth, progress=progress, planar=planar
+    )
 
 
-def dst_search(degrees, actions, gamma: float = 1.05, c: float = 2.0, *, max_models: int | None = 200_000,
-               planar: bool = False, truth=None, progress=False) -> SearchResult:
+def dst_search(
+    degrees,
+    actions,
+    gamma: float = 1.05,
+    c: float = 2.0,
+    *,
+    max_models: int | None = 200_000,
+    planar: bool = False,
+    truth=None,
+    progress=False,
+) -> SearchResult:
     """Dudek size threshold pruning (Eq. 5.1): drop children with more than gamma * s + C vertices."""
     if isinstance(gamma, bool) or not isinstance(gamma, (int, float)) or not gamma >= 1.0:
         raise ValueError(f"search.gamma must be a number >= 1, got {gamma!r}")
@@ -292,12 +315,30 @@ def dst_search(degrees, actions, gamma: float = 1.05, c: float = 2.0, *, max_mod
             return sel
         return [x for x in sel if x[0] <= thr]
 
-    return _run(degrees, actions, "dst", select, {"gamma": g, "c": cc, "max_models": max_models, "planar": planar},
-                truth=truth, max_models=max_models, progress=progress, planar=planar)
+    return _run(
+        degrees,
+        actions,
+        "dst",
+        select,
+        {"gamma": g, "c": cc, "max_models": max_models, "planar": planar},
+        truth=truth,
+        max_models=max_models,
+        progress=progress,
+        planar=planar,
+    )
 
 
-def unbounded_search(degrees, actions, *, max_models: int | None = 200_000, stop_at: int | None = None,
-                     planar: bool = False, ranked: bool = True, truth=None, progress=False) -> SearchResult:
+def unbounded_search(
+    degrees,
+    actions,
+    *,
+    max_models: int | None = 200_000,
+    stop_at: int | None = None,
+    planar: bool = False,
+    ranked: bool = True,
+    truth=None,
+    progress=False,
+) -> SearchResult:
     """The full exploration tree: every consistent model (``max_models`` aborts, ``stop_at`` stops).
 
     ``ranked=False`` keeps each level in generation order (the tree's left-to-right order:
@@ -309,13 +350,32 @@ def unbounded_search(degrees, actions, *, max_models: int | None = 200_000, stop
     if stop_at is not None:
         _check_int("stop_at", stop_at)
     select = (lambda cands: sorted(cands, key=_key)) if ranked else (lambda cands: cands)
-    return _run(degrees, actions, "unbounded", select,
-                {"max_models": max_models, "stop_at": stop_at, "planar": planar}, truth=truth, max_models=max_models,
-                stop_at=stop_at, progress=progress, planar=planar)
+    return _run(
+        degrees,
+        actions,
+        "unbounded",
+        select,
+        {"max_models": max_models, "stop_at": stop_at, "planar": planar},
+        truth=truth,
+        max_models=max_models,
+        stop_at=stop_at,
+        progress=progress,
+        planar=planar,
+    )
 
 
-def doubling_search(degrees, actions, solved, *, n_start: int = 1, n_max: int = 10_000, factor: int = 2,
-                    planar: bool = False, truth=None, progress=False):
+def doubling_search(
+    degrees,
+    actions,
+    solved,
+    *,
+    n_start: int = 1,
+    n_max: int = 10_000,
+    factor: int = 2,
+    planar: bool = False,
+    truth=None,
+    progress=False,
+):
     """Off-line doubling of N (Table 5.3): beam search with N = n_start, n_start * factor, ... <= n_max.
 
     ``solved(result) -> bool`` decides success (e.g. a model isomorphic to the
@@ -341,9 +401,22 @@ def doubling_search(degrees, actions, solved, *, n_start: int = 1, n_max: int = 
 METHODS = ("beam", "dst", "unbounded", "doubling")
 
 
-def run_search(degrees, actions, method: str = "beam", *, n: int = 100, gamma: float = 1.05, c: float = 2.0,
-               max_models: int | None = 200_000, planar: bool = False, solved=None, n_start: int = 1,
-               n_max: int = 10_000, truth=None, progress=False) -> SearchResult:
+def run_search(
+    degrees,
+    actions,
+    method: str = "beam",
+    *,
+    n: int = 100,
+    gamma: float = 1.05,
+    c: float = 2.0,
+    max_models: int | None = 200_000,
+    planar: bool = False,
+    solved=None,
+    n_start: int = 1,
+    n_max: int = 10_000,
+    truth=None,
+    progress=False,
+) -> SearchResult:
     """One search of the trace by ``method``: 'beam' (``n``), 'dst' (``gamma``, ``c``, ``max_models``),
     'unbounded' (``max_models``) or 'doubling' (beam with N = ``n_start``, 2 ``n_start``, ... <= ``n_max``
     until ``solved(result)``).
@@ -354,16 +427,17 @@ def run_search(degrees, actions, method: str = "beam", *, n: int = 100, gamma: f
     if method == "beam":
         return beam_search(degrees, actions, n, planar=planar, truth=truth, progress=progress)
     if method == "dst":
-        return dst_search(degrees, actions, gamma, c, max_models=max_models, planar=planar, truth=truth,
-                          progress=progress)
+        return dst_search(
+            degrees, actions, gamma, c, max_models=max_models, planar=planar, truth=truth, progress=progress
+        )
     if method == "unbounded":
-        return unbounded_search(degrees, actions, max_models=max_models, planar=planar, truth=truth,
-                                progress=progress)
+        return unbounded_search(degrees, actions, max_models=max_models, planar=planar, truth=truth, progress=progress)
     if method == "doubling":
         if not callable(solved):
             raise ValueError("search.method 'doubling' needs solved(result) -> bool")
-        res, att = doubling_search(degrees, actions, solved, n_start=n_start, n_max=n_max, planar=planar,
-                                   truth=truth, progress=progress)
+        res, att = doubling_search(
+            degrees, actions, solved, n_start=n_start, n_max=n_max, planar=planar, truth=truth, progress=progress
+        )
         if res is None:
             raise ValueError(f"search.n_start must be <= search.n_max, got {n_start} and {n_max}")
         res.runtime_s = sum(a["runtime_s"] for a in att)

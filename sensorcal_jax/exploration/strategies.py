@@ -29,6 +29,7 @@ with the degree ``d`` of the vertex reached.
   probability ``p`` and ``r = 2`` otherwise; at degree 2 the edge that is not
   the reference (``r = 1``); at degree 1 go back (``r = 0``).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -51,10 +52,10 @@ def _walk_levels(level, D, is_root, cur, leaf):
         return (yield from leaf(D, cur))
     children = range(D) if is_root else range(1, D)
     for c in children:
-        d = yield (c - cur) % D                      # go to the child: entered by its slot 0
+        d = yield (c - cur) % D  # go to the child: entered by its slot 0
         cc = yield from _walk_levels(level - 1, d, False, 0, leaf)
-        yield (0 - cc) % d                          # back along the child's slot 0
-        cur = c                                     # re-entered by the slot we left on
+        yield (0 - cc) % d  # back along the child's slot 0
+        cur = c  # re-entered by the slot we left on
     return cur
 
 
@@ -225,8 +226,8 @@ class Exploration:
         the true model's darts are determined by the walk alone.
         """
         w = self.world
-        first = {}           # world vertex -> (model index, slot offset)
-        moff = []            # model vertex -> dart offset
+        first = {}  # world vertex -> (model index, slot offset)
+        moff = []  # model vertex -> dart offset
         acc = 0
         v0 = self.vertices[0]
         first[v0] = (0, self.arrivals[0])
@@ -261,8 +262,16 @@ class Exploration:
         return order
 
 
-def explore(world, strategy, *, rng: np.random.Generator, until: str = "coverage", steps: int | None = None,
-            max_steps: int = 100_000, start: tuple[int, int] | None = None) -> Exploration:
+def explore(
+    world,
+    strategy,
+    *,
+    rng: np.random.Generator,
+    until: str = "coverage",
+    steps: int | None = None,
+    max_steps: int = 100_000,
+    start: tuple[int, int] | None = None,
+) -> Exploration:
     """Walk ``strategy`` through ``world``.
 
     ``until='coverage'``: stop at the move that completes edge coverage (or at
@@ -321,5 +330,14 @@ def explore(world, strategy, *, rng: np.random.Generator, until: str = "coverage
                 node_cov = t
         r = gen.send(deg[v])
     gen.close()
-    return Exploration(world, strategy, degrees, actions, vertices, arrivals, cov, node_cov,
-                       meta={"start": (vertices[0], arrivals[0]), "until": until})
+    return Exploration(
+        world,
+        strategy,
+        degrees,
+        actions,
+        vertices,
+        arrivals,
+        cov,
+        node_cov,
+        meta={"start": (vertices[0], arrivals[0]), "until": until},
+    )

@@ -11,6 +11,7 @@ edge ratio ``q`` uses world seed ``[seed, n, round(1000 q), t]`` and walk seed
 ``[seed, n, round(1000 q), t, 1]``, so every strategy and N sees the same
 worlds and starts; a ``world_file`` is walked with ``[seed, t, 1]``.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -21,9 +22,23 @@ from .search import run_search, unbounded_search
 from .strategies import explore, make_strategy
 from .world import load_world
 
-__all__ = ["trial_seeds", "trial_world", "single_trial", "sweep_trial", "dst_vs_beam_trial", "doubling_trial",
-           "tree_growth_trial", "cover_time_trial", "TRIALS", "aggregate_trials", "solved_row", "dst_row",
-           "doubling_row", "tree_growth_row", "cover_time_row"]
+__all__ = [
+    "trial_seeds",
+    "trial_world",
+    "single_trial",
+    "sweep_trial",
+    "dst_vs_beam_trial",
+    "doubling_trial",
+    "tree_growth_trial",
+    "cover_time_trial",
+    "TRIALS",
+    "aggregate_trials",
+    "solved_row",
+    "dst_row",
+    "doubling_row",
+    "tree_growth_row",
+    "cover_time_row",
+]
 
 SEARCH_ARGS = ("n", "gamma", "c", "max_models", "planar", "n_start", "n_max")
 
@@ -57,8 +72,17 @@ def _explore(p, run):
 def _infer(p, method, track_truth=False, **search):
     world, rng = trial_world(p)
     run = p["run"]
-    return infer_map(world, _strategy(p), rng=rng, method=method, until=run["until"], steps=run["steps"],
-                     max_steps=run["max_steps"], track_truth=track_truth, **search)
+    return infer_map(
+        world,
+        _strategy(p),
+        rng=rng,
+        method=method,
+        until=run["until"],
+        steps=run["steps"],
+        max_steps=run["max_steps"],
+        track_truth=track_truth,
+        **search,
+    )
 
 
 def _rec(p, **fields):
@@ -80,8 +104,16 @@ def sweep_trial(p):
     """Beam search with N = ``p["n"]`` (``p["planar"]``): solved, rank, cover time, memory."""
     mr = _infer(p, "beam", n=p["n"], planar=p["planar"])
     ex, res = mr.exploration, mr.search
-    return _rec(p, solved=mr.solved, true_rank=mr.true_rank, coverage_step=ex.coverage_step, n_steps=ex.n_steps,
-                max_models=res.max_models, died_step=res.died_step, runtime_s=res.runtime_s)
+    return _rec(
+        p,
+        solved=mr.solved,
+        true_rank=mr.true_rank,
+        coverage_step=ex.coverage_step,
+        n_steps=ex.n_steps,
+        max_models=res.max_models,
+        died_step=res.died_step,
+        runtime_s=res.runtime_s,
+    )
 
 
 def dst_vs_beam_trial(p):
@@ -92,9 +124,17 @@ def dst_vs_beam_trial(p):
     d = mr.search
     b = run_search(*mr.exploration.trace, "beam", n=d.max_models, planar=s["planar"])
     beam_ok = evaluate(b.models, WorldMatcher(mr.exploration.world))[1] is not None
-    return _rec(p, coverage_step=mr.exploration.coverage_step, dst_memory=d.max_models,
-                dst_aborted=d.aborted_step is not None, dst_solved=mr.solved, dst_runtime_s=d.runtime_s,
-                beam_n=d.max_models, beam_solved=beam_ok, beam_runtime_s=b.runtime_s)
+    return _rec(
+        p,
+        coverage_step=mr.exploration.coverage_step,
+        dst_memory=d.max_models,
+        dst_aborted=d.aborted_step is not None,
+        dst_solved=mr.solved,
+        dst_runtime_s=d.runtime_s,
+        beam_n=d.max_models,
+        beam_solved=beam_ok,
+        beam_runtime_s=b.runtime_s,
+    )
 
 
 def doubling_trial(p):
@@ -102,9 +142,16 @@ def doubling_trial(p):
     s = p["search"]
     mr = _infer(p, "doubling", n_start=s["n_start"], n_max=s["n_max"], planar=s["planar"])
     ex, att = mr.exploration, mr.search.extra["doubling_attempts"]
-    return _rec(p, solved=mr.solved, n_used=mr.search.extra["n_used"], coverage_step=ex.coverage_step,
-                n_steps=ex.n_steps, effort=att[-1]["n"] * ex.n_steps if mr.solved else None,
-                runtime_s=mr.search.runtime_s, attempts=len(att))
+    return _rec(
+        p,
+        solved=mr.solved,
+        n_used=mr.search.extra["n_used"],
+        coverage_step=ex.coverage_step,
+        n_steps=ex.n_steps,
+        effort=att[-1]["n"] * ex.n_steps if mr.solved else None,
+        runtime_s=mr.search.runtime_s,
+        attempts=len(att),
+    )
 
 
 def tree_growth_trial(p):
@@ -117,9 +164,17 @@ def tree_growth_trial(p):
     # Table 5.2's "first 1000 hypotheses generated": the first stop_at models, in generation order, of the first
     # level of the un-pruned tree that holds at least stop_at models
     sz = np.array([m.nv for m in res.models[:k]], float)
-    return _rec(p, step=t, reached=res.stopped_step is not None, n_models=len(res.models), node_coverage=cov,
-                mean_size=float(sz.mean()), normalized_size=float(sz.mean() / cov), sizes=[int(x) for x in sz],
-                runtime_s=res.runtime_s)
+    return _rec(
+        p,
+        step=t,
+        reached=res.stopped_step is not None,
+        n_models=len(res.models),
+        node_coverage=cov,
+        mean_size=float(sz.mean()),
+        normalized_size=float(sz.mean() / cov),
+        sizes=[int(x) for x in sz],
+        runtime_s=res.runtime_s,
+    )
 
 
 def cover_time_trial(p):
@@ -128,8 +183,14 @@ def cover_time_trial(p):
     return _rec(p, coverage_step=ex.coverage_step, node_coverage_step=ex.node_coverage_step)
 
 
-TRIALS = {"single": single_trial, "cell": sweep_trial, "dst_vs_beam": dst_vs_beam_trial, "doubling": doubling_trial,
-          "tree_growth": tree_growth_trial, "cover_time": cover_time_trial}
+TRIALS = {
+    "single": single_trial,
+    "cell": sweep_trial,
+    "dst_vs_beam": dst_vs_beam_trial,
+    "doubling": doubling_trial,
+    "tree_growth": tree_growth_trial,
+    "cover_time": cover_time_trial,
+}
 
 
 # ---- rows over trials -------------------------------------------------------------------------------------------
@@ -141,36 +202,55 @@ def aggregate_trials(summaries):
     """Over ``single_trial`` summaries: solved (Wilson 95%), rank one, cover time, memory, runtimes."""
     k = sum(s["solved"] for s in summaries)
     rt = np.array([s["runtime_s"] for s in summaries])
-    return {"n_trials": len(summaries), "solved": k, "solved_fraction": k / len(summaries),
-            "solved_ci95": wilson_interval(k, len(summaries)),
-            "rank_one": sum(1 for s in summaries if s["true_rank"] == 1),
-            "mean_coverage_step": _mean([s["coverage_step"] for s in summaries if s["coverage_step"] is not None]),
-            "mean_max_models": float(np.mean([s["max_models"] for s in summaries])),
-            "runtime_s_mean": float(rt.mean()), "runtime_s_max": float(rt.max()), "runtime_s_total": float(rt.sum())}
+    return {
+        "n_trials": len(summaries),
+        "solved": k,
+        "solved_fraction": k / len(summaries),
+        "solved_ci95": wilson_interval(k, len(summaries)),
+        "rank_one": sum(1 for s in summaries if s["true_rank"] == 1),
+        "mean_coverage_step": _mean([s["coverage_step"] for s in summaries if s["coverage_step"] is not None]),
+        "mean_max_models": float(np.mean([s["max_models"] for s in summaries])),
+        "runtime_s_mean": float(rt.mean()),
+        "runtime_s_max": float(rt.max()),
+        "runtime_s_total": float(rt.sum()),
+    }
 
 
 def solved_row(rr):
     """Over ``sweep_trial`` records: solved (Wilson 95%), rank one, cover time, memory, runtimes."""
     k = sum(r["solved"] for r in rr)
     cov = [r["coverage_step"] for r in rr if r["coverage_step"] is not None]
-    return dict(trials=len(rr), solved=k, fraction=k / len(rr), ci95=wilson_interval(k, len(rr)),
-                rank_one=sum(1 for r in rr if r["true_rank"] == 1), covered=len(cov), mean_coverage_step=_mean(cov),
-                mean_max_models=float(np.mean([r["max_models"] for r in rr])),
-                runtime_s_total=float(sum(r["runtime_s"] for r in rr)),
-                runtime_s_mean=float(np.mean([r["runtime_s"] for r in rr])))
+    return dict(
+        trials=len(rr),
+        solved=k,
+        fraction=k / len(rr),
+        ci95=wilson_interval(k, len(rr)),
+        rank_one=sum(1 for r in rr if r["true_rank"] == 1),
+        covered=len(cov),
+        mean_coverage_step=_mean(cov),
+        mean_max_models=float(np.mean([r["max_models"] for r in rr])),
+        runtime_s_total=float(sum(r["runtime_s"] for r in rr)),
+        runtime_s_mean=float(np.mean([r["runtime_s"] for r in rr])),
+    )
 
 
 def dst_row(x, rr):
     """Table 5.1 row over ``dst_vs_beam_trial`` records: DST memory, solved by each, discordant pairs."""
     mem = np.array([r["dst_memory"] for r in rr], float)
-    return {"edge_ratio": x, "trials": len(rr), "dst_memory_mean": float(mem.mean()),
-            "dst_memory_median": float(np.median(mem)), "dst_memory_max": int(mem.max()),
-            "dst_aborted": sum(r["dst_aborted"] for r in rr),
-            "dst_solved": sum(r["dst_solved"] for r in rr), "beam_solved": sum(r["beam_solved"] for r in rr),
-            "dst_only": sum(r["dst_solved"] and not r["beam_solved"] for r in rr),
-            "beam_only": sum(r["beam_solved"] and not r["dst_solved"] for r in rr),
-            "dst_runtime_s": float(sum(r["dst_runtime_s"] for r in rr)),
-            "beam_runtime_s": float(sum(r["beam_runtime_s"] for r in rr))}
+    return {
+        "edge_ratio": x,
+        "trials": len(rr),
+        "dst_memory_mean": float(mem.mean()),
+        "dst_memory_median": float(np.median(mem)),
+        "dst_memory_max": int(mem.max()),
+        "dst_aborted": sum(r["dst_aborted"] for r in rr),
+        "dst_solved": sum(r["dst_solved"] for r in rr),
+        "beam_solved": sum(r["beam_solved"] for r in rr),
+        "dst_only": sum(r["dst_solved"] and not r["beam_solved"] for r in rr),
+        "beam_only": sum(r["beam_solved"] and not r["dst_solved"] for r in rr),
+        "dst_runtime_s": float(sum(r["dst_runtime_s"] for r in rr)),
+        "beam_runtime_s": float(sum(r["beam_runtime_s"] for r in rr)),
+    }
 
 
 def doubling_row(x, by, labels, trials):
@@ -179,11 +259,13 @@ def doubling_row(x, by, labels, trials):
     row = {"edge_ratio": x, "trials": trials, "solved_by_all": len(both)}
     for l in labels:
         rr = list(by[l].values())
-        row[l] = {"solved": sum(r["solved"] for r in rr),
-                  "mean_effort_common": _mean([by[l][t]["effort"] for t in both]),
-                  "mean_n_common": _mean([by[l][t]["n_used"] for t in both]),
-                  "mean_cover_time": float(np.mean([r["n_steps"] for r in rr])),
-                  "runtime_s_total": float(sum(r["runtime_s"] for r in rr))}
+        row[l] = {
+            "solved": sum(r["solved"] for r in rr),
+            "mean_effort_common": _mean([by[l][t]["effort"] for t in both]),
+            "mean_n_common": _mean([by[l][t]["n_used"] for t in both]),
+            "mean_cover_time": float(np.mean([r["n_steps"] for r in rr])),
+            "runtime_s_total": float(sum(r["runtime_s"] for r in rr)),
+        }
     return row
 
 
@@ -201,5 +283,6 @@ def tree_growth_row(label, rr, trials):
 def cover_time_row(cell, steps):
     """Fig. 5.12 point: ``steps`` = coverage steps of the trials (None = not covered)."""
     cov = [x for x in steps if x is not None]
-    return dict(cell, trials=len(steps), covered=len(cov), mean=_mean(cov),
-                median=float(np.median(cov)) if cov else None)
+    return dict(
+        cell, trials=len(steps), covered=len(cov), mean=_mean(cov), median=float(np.median(cov)) if cov else None
+    )

@@ -24,6 +24,7 @@ JSON file (``world.json``)::
 Node ids may be strings or integers (JSON keys are strings; an edge may name a
 node by the same string or by the integer it spells).
 """
+
 from __future__ import annotations
 
 import json
@@ -65,13 +66,16 @@ class EmbeddedGraph:
                     raise ValueError(f"world is not simple: self-loop at vertex {self._name(v)}")
             if len(set(r)) != len(r):
                 dup = next(u for u in r if r.count(u) > 1)
-                raise ValueError(f"world is not simple: more than one edge between {self._name(v)} and "
-                                 f"{self._name(dup)}")
+                raise ValueError(
+                    f"world is not simple: more than one edge between {self._name(v)} and {self._name(dup)}"
+                )
         for v, r in enumerate(rot):
             for u in r:
                 if v not in rot[u]:
-                    raise ValueError(f"world: edge {self._name(v)}-{self._name(u)} appears in the rotation of "
-                                     f"{self._name(v)} but not of {self._name(u)}")
+                    raise ValueError(
+                        f"world: edge {self._name(v)}-{self._name(u)} appears in the rotation of "
+                        f"{self._name(v)} but not of {self._name(u)}"
+                    )
         object.__setattr__(self, "rotation", rot)
         if self.labels is None:
             self.labels = tuple(range(n))
@@ -96,7 +100,7 @@ class EmbeddedGraph:
 
     # ---- construction -------------------------------------------------------------------------------
     @classmethod
-    def from_positions(cls, positions, edges, labels=None) -> "EmbeddedGraph":
+    def from_positions(cls, positions, edges, labels=None) -> EmbeddedGraph:
         """Rotation from coordinates: neighbours sorted counter-clockwise by edge angle, slot 0 = the first
         edge counter-clockwise from the +x axis (angle in [0, 2 pi))."""
         pos = as_points(positions, "positions")
@@ -134,14 +138,16 @@ class EmbeddedGraph:
             for k1, k2 in zip(order, order[1:] + order[:1]):
                 gap = (ang[k2] - ang[k1]) % (2 * math.pi)
                 if k1 != k2 and min(gap, 2 * math.pi - gap) < 1e-12:
-                    raise ValueError(f"world: edges {names[v]!r}-{names[nbrs[v][k1]]!r} and "
-                                     f"{names[v]!r}-{names[nbrs[v][k2]]!r} leave in the same direction; "
-                                     f"the cyclic edge order is undefined")
+                    raise ValueError(
+                        f"world: edges {names[v]!r}-{names[nbrs[v][k1]]!r} and "
+                        f"{names[v]!r}-{names[nbrs[v][k2]]!r} leave in the same direction; "
+                        f"the cyclic edge order is undefined"
+                    )
             rot.append(tuple(nbrs[v][k] for k in order))
         return cls(tuple(rot), pos, names)
 
     @classmethod
-    def from_rotation(cls, rotation, positions=None, labels=None) -> "EmbeddedGraph":
+    def from_rotation(cls, rotation, positions=None, labels=None) -> EmbeddedGraph:
         return cls(tuple(tuple(r) for r in rotation), positions, labels)
 
     def _name(self, v):
@@ -185,8 +191,10 @@ class EmbeddedGraph:
         """Index of the undirected edge of ``dart`` in ``edges()``."""
         if not hasattr(self, "_eid"):
             idx = {e: k for k, e in enumerate(self.edges())}
-            self._eid = tuple(idx[(min(self.owner[d], self.owner[self.alpha[d]]),
-                                   max(self.owner[d], self.owner[self.alpha[d]]))] for d in range(self.n_darts))
+            self._eid = tuple(
+                idx[(min(self.owner[d], self.owner[self.alpha[d]]), max(self.owner[d], self.owner[self.alpha[d]]))]
+                for d in range(self.n_darts)
+            )
         return self._eid[dart]
 
     def delta(self, v: int, ref: int, r: int) -> tuple[int, int]:
@@ -223,13 +231,15 @@ class EmbeddedGraph:
     def n_faces(self) -> int:
         return len(self.faces())
 
-    def mirror(self) -> "EmbeddedGraph":
+    def mirror(self) -> EmbeddedGraph:
         """The mirror image (every rotation reversed): what a robot with the opposite sense of turning sees."""
-        return EmbeddedGraph(tuple(tuple(reversed(r)) for r in self.rotation),
-                             None if self.positions is None else self.positions * np.array([-1.0, 1.0]),
-                             self.labels)
+        return EmbeddedGraph(
+            tuple(tuple(reversed(r)) for r in self.rotation),
+            None if self.positions is None else self.positions * np.array([-1.0, 1.0]),
+            self.labels,
+        )
 
-    def relabel(self, perm) -> "EmbeddedGraph":
+    def relabel(self, perm) -> EmbeddedGraph:
         """Same embedded graph with vertex v renamed perm[v] (rotations preserved)."""
         perm = list(perm)
         if sorted(perm) != list(range(self.n)):
@@ -259,8 +269,10 @@ class EmbeddedGraph:
         if self.positions is None:
             raise ValueError("world has no positions; world.json needs node coordinates")
         lab = [str(x) for x in self.labels]
-        return {"nodes": {lab[v]: [float(self.positions[v, 0]), float(self.positions[v, 1])] for v in range(self.n)},
-                "edges": [[lab[a], lab[b]] for a, b in self.edges()]}
+        return {
+            "nodes": {lab[v]: [float(self.positions[v, 0]), float(self.positions[v, 1])] for v in range(self.n)},
+            "edges": [[lab[a], lab[b]] for a, b in self.edges()],
+        }
 
     def __repr__(self):
         return f"EmbeddedGraph(n={self.n}, m={self.m}, genus={self.genus()})"
@@ -290,8 +302,11 @@ def _world_from_dict(d, where="world") -> EmbeddedGraph:
     pos = []
     for nid in ids:
         p = nodes[nid]
-        if (not isinstance(p, (list, tuple)) or len(p) != 2
-                or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in p)):
+        if (
+            not isinstance(p, (list, tuple))
+            or len(p) != 2
+            or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in p)
+        ):
             raise ValueError(f"{where}: nodes[{nid!r}] must be [x, y] numbers, got {p!r}")
         if not all(math.isfinite(float(x)) for x in p):
             raise ValueError(f"{where}: nodes[{nid!r}] must be finite [x, y] numbers, got {p!r}")

@@ -25,6 +25,7 @@ What a file can hold that the model cannot (:func:`clean_events`, run by :func:`
   1 (keep every sensor); the topology driver's ``data.min_events`` defaults to
   :data:`DEFAULT_MIN_EVENTS`.
 """
+
 from __future__ import annotations
 
 import os
@@ -35,8 +36,15 @@ import numpy as np
 
 from ..acquisition.events_format import read_events_file, write_events_file
 
-__all__ = ["Events", "load_events", "save_events", "events_from_arrays", "clean_events", "EventsWarning",
-           "DEFAULT_MIN_EVENTS"]
+__all__ = [
+    "Events",
+    "load_events",
+    "save_events",
+    "events_from_arrays",
+    "clean_events",
+    "EventsWarning",
+    "DEFAULT_MIN_EVENTS",
+]
 
 DEFAULT_MIN_EVENTS = 5  # the topology driver's data.min_events: fewer detections cannot support an edge
 
@@ -120,8 +128,11 @@ def clean_events(ev: Events, min_events: int = 1, dead_time: float = 0.0, where:
     ``n_rows``, ``exact_duplicates_dropped``, ``near_duplicates``, ``dead_time``, ``min_events``,
     ``sensors_dropped`` ({label: detections}), ``stray_events_dropped``, ``n_events``."""
     min_events = _check_count("min_events", min_events, 1)
-    if isinstance(dead_time, (bool, np.bool_)) or not isinstance(dead_time, (int, float, np.floating, np.integer)) \
-            or not (np.isfinite(dead_time) and dead_time >= 0):
+    if (
+        isinstance(dead_time, (bool, np.bool_))
+        or not isinstance(dead_time, (int, float, np.floating, np.integer))
+        or not (np.isfinite(dead_time) and dead_time >= 0)
+    ):
         raise ValueError(f"dead_time must be a finite number >= 0 (seconds), got {dead_time!r}")
     t, s = np.asarray(ev.times, float), np.asarray(ev.sensor, np.int64)
     n_rows = len(t)
@@ -136,23 +147,40 @@ def clean_events(ev: Events, min_events: int = 1, dead_time: float = 0.0, where:
     counts = np.bincount(s[keep], minlength=ev.n_sensors)
     stray = [i for i in range(ev.n_sensors) if counts[i] < min_events]
     keep &= ~np.isin(s, stray)
-    report = {"n_rows": int(n_rows), "exact_duplicates_dropped": int(dup.sum()), "near_duplicates": near,
-              "dead_time": float(dead_time), "min_events": min_events,
-              "sensors_dropped": {ev.labels[i]: int(counts[i]) for i in stray},
-              "stray_events_dropped": int(np.sum(np.isin(s, stray) & ~dup)), "n_events": int(keep.sum())}
+    report = {
+        "n_rows": int(n_rows),
+        "exact_duplicates_dropped": int(dup.sum()),
+        "near_duplicates": near,
+        "dead_time": float(dead_time),
+        "min_events": min_events,
+        "sensors_dropped": {ev.labels[i]: int(counts[i]) for i in stray},
+        "stray_events_dropped": int(np.sum(np.isin(s, stray) & ~dup)),
+        "n_events": int(keep.sum()),
+    }
     if report["exact_duplicates_dropped"]:
         first = int(np.flatnonzero(dup)[0])
-        warnings.warn(f"{where}: dropped {report['exact_duplicates_dropped']} exact duplicate (time, sensor) "
-                      f"row(s) of {n_rows} (first: time {float(t[first])!r}, sensor {ev.labels[s[first]]!r}); a file "
-                      "appended to itself? kept one of each", EventsWarning, stacklevel=2)
+        warnings.warn(
+            f"{where}: dropped {report['exact_duplicates_dropped']} exact duplicate (time, sensor) "
+            f"row(s) of {n_rows} (first: time {float(t[first])!r}, sensor {ev.labels[s[first]]!r}); a file "
+            "appended to itself? kept one of each",
+            EventsWarning,
+            stacklevel=2,
+        )
     if near:
-        warnings.warn(f"{where}: {near} pair(s) of detections of one sensor less than dead_time = {dead_time:g} s "
-                      "apart (kept; one object seen twice?)", EventsWarning, stacklevel=2)
+        warnings.warn(
+            f"{where}: {near} pair(s) of detections of one sensor less than dead_time = {dead_time:g} s "
+            "apart (kept; one object seen twice?)",
+            EventsWarning,
+            stacklevel=2,
+        )
     if stray:
         named = ", ".join(f"{ev.labels[i]!r} ({int(counts[i])})" for i in stray[:10])
-        warnings.warn(f"{where}: left out {len(stray)} sensor(s) with fewer than min_events = {min_events} "
-                      f"detections, too few to support an edge: {named}{' ...' if len(stray) > 10 else ''}",
-                      EventsWarning, stacklevel=2)
+        warnings.warn(
+            f"{where}: left out {len(stray)} sensor(s) with fewer than min_events = {min_events} "
+            f"detections, too few to support an edge: {named}{' ...' if len(stray) > 10 else ''}",
+            EventsWarning,
+            stacklevel=2,
+        )
     kept_sensors = [i for i in range(ev.n_sensors) if i not in set(stray)]
     if not kept_sensors or not keep.any():
         raise ValueError(f"{where}: no sensor has min_events = {min_events} detections")
@@ -161,8 +189,9 @@ def clean_events(ev: Events, min_events: int = 1, dead_time: float = 0.0, where:
     return Events(t[keep], remap[s[keep]].astype(np.int32), tuple(ev.labels[i] for i in kept_sensors), report)
 
 
-def load_events(path: str | os.PathLike, min_sensors: int = 2, *, min_events: int = 1,
-                dead_time: float = 0.0) -> Events:
+def load_events(
+    path: str | os.PathLike, min_sensors: int = 2, *, min_events: int = 1, dead_time: float = 0.0
+) -> Events:
     """Read an events CSV; a clear error naming the row/field for anything malformed.
 
     Exact duplicate rows are dropped, near-duplicates within ``dead_time`` counted and sensors with fewer
@@ -175,8 +204,10 @@ def load_events(path: str | os.PathLike, min_sensors: int = 2, *, min_events: in
     if ev.n_sensors < min_sensors:
         left = ev.hygiene["sensors_dropped"]
         why = f" after leaving out {sorted(left)} (fewer than min_events = {min_events} detections)" if left else ""
-        raise ValueError(f"events file {path!r}: only {ev.n_sensors} distinct sensor(s) ({list(ev.labels)}){why}; "
-                         f"topology inference needs at least {min_sensors}")
+        raise ValueError(
+            f"events file {path!r}: only {ev.n_sensors} distinct sensor(s) ({list(ev.labels)}){why}; "
+            f"topology inference needs at least {min_sensors}"
+        )
     return ev
 
 

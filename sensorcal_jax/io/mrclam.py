@@ -36,6 +36,7 @@ What :func:`load_mrclam` does:
 * ``noise`` defaults to :data:`MRCLAM_NOISE`, the data README's GTSAM set-up: odometry sd 5 % of the
   motion + 1 cm, bearing sd 0.05 rad, range sd 0.10 m.  It is a documented choice, not a fit.
 """
+
 from __future__ import annotations
 
 import os
@@ -51,8 +52,9 @@ __all__ = ["load_mrclam", "integrate_unicycle", "MRCLAM_NOISE", "SWAPPED", "ROBO
 
 SWAPPED = (11, 17)
 ROBOT_SUBJECTS = (1, 2, 3, 4, 5)
-MRCLAM_NOISE = NoiseModel(rot_frac=0.05, trans_frac=0.05, rot_floor=0.01, trans_floor=0.01,
-                          meas_pos_sd=0.10, meas_ang_sd=0.05)
+MRCLAM_NOISE = NoiseModel(
+    rot_frac=0.05, trans_frac=0.05, rot_floor=0.01, trans_floor=0.01, meas_pos_sd=0.10, meas_ang_sd=0.05
+)
 _MIN_TRANS = 1e-9
 
 
@@ -70,8 +72,12 @@ def _read(path: Path, fields: tuple) -> tuple[np.ndarray, np.ndarray]:
             warnings.simplefilter("ignore")  # an empty file: the slow path says so
             data = np.loadtxt(path, comments="#", ndmin=2, dtype=float)
         ints = [k for k, (_, is_int) in enumerate(fields) if is_int]
-        if len(lines) and data.shape == (len(lines), len(fields)) and np.isfinite(data).all() \
-                and np.all(data[:, ints] == np.round(data[:, ints])):
+        if (
+            len(lines)
+            and data.shape == (len(lines), len(fields))
+            and np.isfinite(data).all()
+            and np.all(data[:, ints] == np.round(data[:, ints]))
+        ):
             return data, lines
     except ValueError:
         pass
@@ -86,8 +92,10 @@ def _read_slow(path: Path, fields: tuple) -> tuple[np.ndarray, np.ndarray]:
             if not text:
                 continue
             if len(text) != len(fields):
-                raise ValueError(f"{path}: line {line_no}: {len(text)} fields, expected {len(fields)} "
-                                 f"({', '.join(n for n, _ in fields)})")
+                raise ValueError(
+                    f"{path}: line {line_no}: {len(text)} fields, expected {len(fields)} "
+                    f"({', '.join(n for n, _ in fields)})"
+                )
             row = []
             for (name, is_int), t in zip(fields, text):
                 try:
@@ -137,8 +145,15 @@ def _relative_odometry(poses) -> np.ndarray:
     return np.stack([rot, trans, _wrap(np.diff(poses[:, 2]) - rot)], 1)
 
 
-def load_mrclam(path, robot: int = 1, max_sightings: int | None = None, time_window=None,
-                noise: NoiseModel | None = None, *, swap: tuple | None = SWAPPED) -> RobotLog:
+def load_mrclam(
+    path,
+    robot: int = 1,
+    max_sightings: int | None = None,
+    time_window=None,
+    noise: NoiseModel | None = None,
+    *,
+    swap: tuple | None = SWAPPED,
+) -> RobotLog:
     """One robot of an MRCLAM data set folder (see the module docstring).
 
     max_sightings: keep the first K landmark sightings (after the other drops).  time_window: ``(t0, t1)``
@@ -186,8 +201,9 @@ def load_mrclam(path, robot: int = 1, max_sightings: int | None = None, time_win
     barcode_to_subject, first_line = {}, {}
     for (subj, code), line in zip(bc.astype(int), bc_lines):
         if code in barcode_to_subject:
-            raise ValueError(f"{bc_path}: line {line}: field 'barcode': {code} repeated (first on line "
-                             f"{first_line[code]})")
+            raise ValueError(
+                f"{bc_path}: line {line}: field 'barcode': {code} repeated (first on line {first_line[code]})"
+            )
         barcode_to_subject[int(code)], first_line[code] = int(subj), line
     truth, first_line = {}, {}
     for row, line in zip(gt, gt_lines):
@@ -239,8 +255,16 @@ def load_mrclam(path, robot: int = 1, max_sightings: int | None = None, time_win
     poses = integrate_unicycle(odo[:, 0] - ref, odo[:, 1], odo[:, 2], times - ref)
     ids = list(dict.fromkeys(int(s) for s in subj[rows]))  # landmarks in order of first sighting
     index = {s: i for i, s in enumerate(ids)}
-    return RobotLog(odometry=_relative_odometry(poses), step=step.astype(np.int64),
-                    sensor=np.array([index[int(s)] for s in subj[rows]], dtype=np.int64),
-                    z=meas[rows][:, 2:4].copy(), kind="range_bearing", sensor_ids=tuple(str(s) for s in ids),
-                    truth_sensors=np.array([truth[s] for s in ids]), truth_frame="other", noise=noise,
-                    dropped=dropped, source=f"{folder} robot {robot}")
+    return RobotLog(
+        odometry=_relative_odometry(poses),
+        step=step.astype(np.int64),
+        sensor=np.array([index[int(s)] for s in subj[rows]], dtype=np.int64),
+        z=meas[rows][:, 2:4].copy(),
+        kind="range_bearing",
+        sensor_ids=tuple(str(s) for s in ids),
+        truth_sensors=np.array([truth[s] for s in ids]),
+        truth_frame="other",
+        noise=noise,
+        dropped=dropped,
+        source=f"{folder} robot {robot}",
+    )

@@ -9,6 +9,7 @@ and the field: a missing or empty file, a header without a ``sensor`` column (th
 columns it has are listed), an empty sensor, a non-numeric time (from
 ``io.events``), fewer than two distinct sensors.
 """
+
 from __future__ import annotations
 
 import csv
@@ -64,8 +65,9 @@ def _read_sensor_only(path, isen, n_cols):
                 if not row or all(not x.strip() for x in row):
                     continue
                 if len(row) <= isen:
-                    raise ValueError(f"{where} line {lineno}: expected {n_cols} fields, got {len(row)} "
-                                     f"(no 'sensor' field)")
+                    raise ValueError(
+                        f"{where} line {lineno}: expected {n_cols} fields, got {len(row)} (no 'sensor' field)"
+                    )
                 lab = row[isen].strip()
                 if not lab:
                     raise ValueError(f"{where} line {lineno}: field 'sensor' is empty")
@@ -83,8 +85,9 @@ def load_order(path: str | os.PathLike, min_sensors: int = 2) -> OrderData:
     cols, raw = _header(path)
     where = f"data file {path!r}"
     if "sensor" not in cols:
-        raise ValueError(f"{where} line 1: no 'sensor' column; unknown column(s) {raw!r} (expected 'sensor', "
-                         f"optionally 'time')")
+        raise ValueError(
+            f"{where} line 1: no 'sensor' column; unknown column(s) {raw!r} (expected 'sensor', optionally 'time')"
+        )
     if "time" in cols:
         ev = load_events(path, min_sensors=1)
         sensor, labels, has_times = np.asarray(ev.sensor, np.int64), ev.labels, True
@@ -93,8 +96,10 @@ def load_order(path: str | os.PathLike, min_sensors: int = 2) -> OrderData:
         ev = events_from_arrays(np.arange(len(labs), dtype=float), labs, where=where)
         sensor, labels, has_times = np.asarray(ev.sensor, np.int64), ev.labels, False
     if len(labels) < min_sensors:
-        raise ValueError(f"{where}: only {len(labels)} distinct sensor(s) ({list(labels)}); topology inference "
-                         f"needs at least {min_sensors}")
+        raise ValueError(
+            f"{where}: only {len(labels)} distinct sensor(s) ({list(labels)}); topology inference "
+            f"needs at least {min_sensors}"
+        )
     return OrderData(sensor, tuple(labels), has_times, path)
 
 

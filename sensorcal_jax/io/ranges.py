@@ -36,6 +36,7 @@ pair one reading stored twice).  A file whose r_ij and r_ji differ must say
 ``directional=True``; silently treating a symmetric matrix as two readings per
 pair would double-count the data.
 """
+
 from __future__ import annotations
 
 import os
@@ -83,7 +84,8 @@ class RangeProblem:
                 raise ValueError(
                     f"ranges: this sparse range problem has N = {n} nodes; its N x N matrix would take "
                     f"{n * n * 8 / 2**20:.0f} MiB (built only up to DENSE_LIMIT = {DENSE_LIMIT} nodes): use "
-                    "problem.readings_coo() (pairs, readings) or the sparse-aware functions instead")
+                    "problem.readings_coo() (pairs, readings) or the sparse-aware functions instead"
+                )
             self._built = coo_to_dense(n, self.pairs, self.readings, self.directional)
         return self._built
 
@@ -101,8 +103,13 @@ class RangeProblem:
         form = form or ("sparse" if self.is_sparse else "dense")
         if form not in ("dense", "sparse"):
             raise ValueError(f"form: must be 'dense' or 'sparse', got {form!r}")
-        d = {"anchors": self.anchors, "anchor_positions": self.anchor_positions,
-             "max_range": self.max_range, "directional": self.directional, "area": self.area}
+        d = {
+            "anchors": self.anchors,
+            "anchor_positions": self.anchor_positions,
+            "max_range": self.max_range,
+            "directional": self.directional,
+            "area": self.area,
+        }
         if form == "dense":
             d["ranges"] = self.ranges
         else:
@@ -135,12 +142,16 @@ def validate_range_data(data: dict, *, symmetric_tol: float = 1e-6, allow_no_anc
         raise ValueError(f"range data: unknown fields {sorted(unknown)}; allowed: {sorted(_KNOWN_KEYS)}")
     sparse = bool(_SPARSE_KEYS & set(data))
     if sparse and "ranges" in data:
-        raise ValueError(f"range data: both the dense field 'ranges' and the sparse fields "
-                         f"{sorted(_SPARSE_KEYS & set(data))} given; a data set holds one form")
+        raise ValueError(
+            f"range data: both the dense field 'ranges' and the sparse fields "
+            f"{sorted(_SPARSE_KEYS & set(data))} given; a data set holds one form"
+        )
     for req in ("anchors", "anchor_positions") if sparse else ("ranges", "anchors", "anchor_positions"):
         if req not in data:
-            raise ValueError(f"range data: missing required field {req!r}"
-                             + (" (or the sparse form: pairs, readings, n_nodes)" if req == "ranges" else ""))
+            raise ValueError(
+                f"range data: missing required field {req!r}"
+                + (" (or the sparse form: pairs, readings, n_nodes)" if req == "ranges" else "")
+            )
     directional = _directional(data)
     if sparse:
         n, pairs, readings = validate_sparse_readings(data, directional)
@@ -265,8 +276,10 @@ def load_ranges(path: str | os.PathLike, **kw) -> RangeProblem:
         with open(path, "rb") as f:
             head = f.read(6)
         what = "a single .npy array" if head == b"\x93NUMPY" else "text or another format"
-        raise ValueError(f"data file {path!r} is not a readable .npz archive (it is {what}; write one with "
-                         "np.savez(path, ranges=..., anchors=..., anchor_positions=...) or save_ranges)")
+        raise ValueError(
+            f"data file {path!r} is not a readable .npz archive (it is {what}; write one with "
+            "np.savez(path, ranges=..., anchors=..., anchor_positions=...) or save_ranges)"
+        )
     try:
         with np.load(path, allow_pickle=False) as z:
             data = {}
@@ -274,8 +287,10 @@ def load_ranges(path: str | os.PathLike, **kw) -> RangeProblem:
                 try:
                     data[k] = z[k]
                 except ValueError as e:  # an object (pickled) array
-                    raise ValueError(f"data file {path!r} is not a readable .npz archive: field {k!r} holds "
-                                     f"pickled objects ({e}); store plain numeric arrays") from None
+                    raise ValueError(
+                        f"data file {path!r} is not a readable .npz archive: field {k!r} holds "
+                        f"pickled objects ({e}); store plain numeric arrays"
+                    ) from None
     except ValueError:
         raise
     except Exception as e:  # zipfile.BadZipFile, OSError, a damaged member

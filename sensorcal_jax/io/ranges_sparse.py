@@ -6,6 +6,7 @@ once.  ``directional=False``: one reading per unordered pair, listed once in eit
 twice is refused (not averaged, not counted twice): the sparse and the dense file then hold the same data sets
 and convert into each other without loss.  Every check is O(M log M); nothing N x N is built.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -28,8 +29,10 @@ def validate_sparse_readings(data: dict, directional: bool):
     the row and the value."""
     for req in ("pairs", "readings", "n_nodes"):
         if req not in data:
-            raise ValueError(f"range data: sparse form (pairs, readings) needs the field {req!r} "
-                             f"(fields pairs (M, 2) node indices, readings (M,), n_nodes)")
+            raise ValueError(
+                f"range data: sparse form (pairs, readings) needs the field {req!r} "
+                f"(fields pairs (M, 2) node indices, readings (M,), n_nodes)"
+            )
     n = _int_scalar("n_nodes", data["n_nodes"])
     if n < 2:
         raise ValueError(f"n_nodes: need at least 2 nodes, got {n}")
@@ -53,15 +56,18 @@ def validate_sparse_readings(data: dict, directional: bool):
     out = (p < 0) | (p >= n)
     if out.any():
         k, c = np.argwhere(out)[0]
-        raise ValueError(f"pairs: row {k} names node {p[k, c]}, out of range for n_nodes = {n}"
-                         + (" (n_nodes too small?)" if p[k, c] >= n else ""))
+        raise ValueError(
+            f"pairs: row {k} names node {p[k, c]}, out of range for n_nodes = {n}"
+            + (" (n_nodes too small?)" if p[k, c] >= n else "")
+        )
     self_ = np.flatnonzero(p[:, 0] == p[:, 1])
     if self_.size:
         k = self_[0]
         raise ValueError(f"pairs: row {k} pairs node {p[k, 0]} with itself")
     for k in np.flatnonzero(~np.isfinite(r))[:1]:
-        raise ValueError(f"readings: row {k} (pair {p[k, 0]} -> {p[k, 1]}) is {r[k]}; leave a pair out of "
-                         "pairs for 'no reading'")
+        raise ValueError(
+            f"readings: row {k} (pair {p[k, 0]} -> {p[k, 1]}) is {r[k]}; leave a pair out of pairs for 'no reading'"
+        )
     for k in np.flatnonzero(r < 0)[:1]:
         raise ValueError(f"readings: negative distance {r[k]} at row {k} (pair {p[k, 0]} -> {p[k, 1]})")
     if directional:
@@ -72,10 +78,15 @@ def validate_sparse_readings(data: dict, directional: bool):
     dup = np.flatnonzero(key[order][1:] == key[order][:-1])
     if dup.size:
         a, b = sorted((int(order[dup[0]]), int(order[dup[0] + 1])))
-        what = (f"the reading {p[a, 0]} -> {p[a, 1]}" if directional else
-                f"the pair {{{min(p[a])}, {max(p[a])}}} (directional=False: one reading per pair)")
-        raise ValueError(f"pairs: rows {a} and {b} both hold {what}; each reading is listed once (average or "
-                         "drop repeats before saving)")
+        what = (
+            f"the reading {p[a, 0]} -> {p[a, 1]}"
+            if directional
+            else f"the pair {{{min(p[a])}, {max(p[a])}}} (directional=False: one reading per pair)"
+        )
+        raise ValueError(
+            f"pairs: rows {a} and {b} both hold {what}; each reading is listed once (average or "
+            "drop repeats before saving)"
+        )
     return n, p, r
 
 

@@ -5,6 +5,7 @@ filter consumes; the conventions (pose 0 at the origin, odometry row ``t - 1`` t
 from pose ``t - 1`` to pose ``t``, sighting kinds) are those of
 :mod:`sensorcal_jax.models.robot`.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
@@ -56,7 +57,7 @@ class RobotLog:
     def n_sightings(self) -> int:
         return int(self.step.shape[0])
 
-    def first(self, n_sightings: int) -> "RobotLog":
+    def first(self, n_sightings: int) -> RobotLog:
         """The log up to its first ``n_sightings`` sightings (odometry cut at the last pose used;
         sensors never seen in that prefix are dropped and counted)."""
         if not isinstance(n_sightings, (int, np.integer)) or n_sightings < 1:
@@ -65,19 +66,28 @@ class RobotLog:
         last = int(self.step[k - 1])
         return self._subset(np.arange(k), last)
 
-    def _subset(self, rows, last_step) -> "RobotLog":
+    def _subset(self, rows, last_step) -> RobotLog:
         seen = np.unique(self.sensor[rows])
         remap = -np.ones(self.n_sensors, int)
         remap[seen] = np.arange(len(seen))
         dropped = dict(self.dropped)
         if len(seen) < self.n_sensors:
-            dropped["sensors_not_seen_in_prefix"] = dropped.get("sensors_not_seen_in_prefix", 0) + \
-                self.n_sensors - len(seen)
+            dropped["sensors_not_seen_in_prefix"] = (
+                dropped.get("sensors_not_seen_in_prefix", 0) + self.n_sensors - len(seen)
+            )
         truth = None if self.truth_sensors is None else self.truth_sensors[seen]
         poses = None if self.truth_poses is None else self.truth_poses[: last_step + 1]
-        return replace(self, odometry=self.odometry[:last_step], step=self.step[rows], sensor=remap[self.sensor[rows]],
-                       z=self.z[rows], sensor_ids=tuple(self.sensor_ids[i] for i in seen), truth_sensors=truth,
-                       truth_poses=poses, dropped=dropped)
+        return replace(
+            self,
+            odometry=self.odometry[:last_step],
+            step=self.step[rows],
+            sensor=remap[self.sensor[rows]],
+            z=self.z[rows],
+            sensor_ids=tuple(self.sensor_ids[i] for i in seen),
+            truth_sensors=truth,
+            truth_poses=poses,
+            dropped=dropped,
+        )
 
 
 def _finite(name, a):

@@ -24,6 +24,7 @@ the line and the field; nothing is dropped.  ``save_robot_folder`` writes floats
 save and a load give the same numbers bit for bit.  The noise model, ``dropped`` and ``source`` are
 not stored: the caller of ``load_robot_folder`` gives the noise model and the truth frame.
 """
+
 from __future__ import annotations
 
 import csv
@@ -39,8 +40,10 @@ from .robot import RobotLog
 __all__ = ["load_robot_folder", "save_robot_folder", "ODOMETRY_HEADERS", "SIGHTING_HEADERS"]
 
 ODOMETRY_HEADERS = (("step", "rotation", "translation"), ("step", "rotation", "translation", "rotation2"))
-SIGHTING_HEADERS = {"range_bearing": ("step", "sensor", "range", "bearing"),
-                    "relative_pose": ("step", "sensor", "dx", "dy", "dtheta")}
+SIGHTING_HEADERS = {
+    "range_bearing": ("step", "sensor", "range", "bearing"),
+    "relative_pose": ("step", "sensor", "dx", "dy", "dtheta"),
+}
 _TRUTH_HEADERS = (("sensor", "x", "y"), ("sensor", "x", "y", "orientation"))
 _POSE_HEADER = ("step", "x", "y", "theta")
 
@@ -69,8 +72,12 @@ def _read_table(path: Path, headers) -> tuple[tuple, list]:
     if not match:
         best = max(headers, key=lambda h: len(set(h) & set(head)))  # the header it is nearest to
         unknown, missing = [h for h in head if h not in best], [h for h in best if h not in head]
-        why = "; ".join(filter(None, [unknown and f"unknown column(s) {unknown}",
-                                      missing and f"missing column(s) {missing}"])) or f"columns {head}"
+        why = (
+            "; ".join(
+                filter(None, [unknown and f"unknown column(s) {unknown}", missing and f"missing column(s) {missing}"])
+            )
+            or f"columns {head}"
+        )
         raise ValueError(f"{path}: line {line}: {why}; the header must be {_fmt(headers)}")
     out = []
     for i, r in rows[1:]:
@@ -111,8 +118,10 @@ def _contiguous(path, rows, first):
     for k, (i, r) in enumerate(rows):
         s = _int(path, i, "step", r["step"])
         if s != first + k:
-            raise ValueError(f"{path}: line {i}: field 'step': expected {first + k} (steps {first}, {first + 1}, ... "
-                             f"contiguous and in order), got {s}")
+            raise ValueError(
+                f"{path}: line {i}: field 'step': expected {first + k} (steps {first}, {first + 1}, ... "
+                f"contiguous and in order), got {s}"
+            )
         steps.append(s)
     return steps
 
@@ -142,8 +151,9 @@ def load_robot_folder(path, noise: NoiseModel | None = None, truth_frame: str = 
     for i, r in rows:
         s = _int(p, i, "step", r["step"])
         if not 0 <= s <= T:
-            raise ValueError(f"{p}: line {i}: field 'step': {s} is not a pose of the log (0..{T}, T = {T} "
-                             f"odometry rows)")
+            raise ValueError(
+                f"{p}: line {i}: field 'step': {s} is not a pose of the log (0..{T}, T = {T} odometry rows)"
+            )
         if step and s < step[-1]:
             raise ValueError(f"{p}: line {i}: field 'step': {s} after {step[-1]} (steps must be non-decreasing)")
         lab = _label(p, i, "sensor", r["sensor"])
@@ -174,8 +184,9 @@ def load_robot_folder(path, noise: NoiseModel | None = None, truth_frame: str = 
             truth[index[lab]] = [_num(p, i, c, r[c]) for c in tcols]
         missing = [lab for lab in ids if lab not in line_of]
         if missing:
-            raise ValueError(f"{p}: no row for sighted sensor(s) {missing} (give every sighted sensor a row, or "
-                             f"remove the file)")
+            raise ValueError(
+                f"{p}: no row for sighted sensor(s) {missing} (give every sighted sensor a row, or remove the file)"
+            )
 
     poses = None
     p = folder / "truth_poses.csv"
@@ -186,9 +197,19 @@ def load_robot_folder(path, noise: NoiseModel | None = None, truth_frame: str = 
             raise ValueError(f"{p}: line {rows[-1][0]}: {len(rows)} poses, the log has T + 1 = {T + 1}")
         poses = np.array([[_num(p, i, c, r[c]) for c in _POSE_HEADER[1:]] for i, r in rows])
 
-    return RobotLog(odometry=odometry, step=np.array(step, dtype=np.int64), sensor=np.array(sensor, dtype=np.int64),
-                    z=np.array(z, float), kind=kind, sensor_ids=tuple(ids), truth_sensors=truth,
-                    truth_frame=truth_frame, truth_poses=poses, noise=noise, source=str(folder))
+    return RobotLog(
+        odometry=odometry,
+        step=np.array(step, dtype=np.int64),
+        sensor=np.array(sensor, dtype=np.int64),
+        z=np.array(z, float),
+        kind=kind,
+        sensor_ids=tuple(ids),
+        truth_sensors=truth,
+        truth_frame=truth_frame,
+        truth_poses=poses,
+        noise=noise,
+        source=str(folder),
+    )
 
 
 def _write(path: Path, header, rows) -> None:
@@ -214,17 +235,24 @@ def save_robot_folder(log: RobotLog, path) -> None:
         raise ValueError(f"sensor_ids: labels not unique as strings: {labels}")
     folder = Path(os.fspath(path))
     folder.mkdir(parents=True, exist_ok=True)
-    r = lambda v: repr(float(v))  # noqa: E731  shortest string that reads back to the same float
+    r = lambda v: repr(float(v))
     u = np.asarray(log.odometry, float)
-    _write(folder / "odometry.csv", ODOMETRY_HEADERS[u.shape[1] - 2],
-           [[t + 1, *map(r, row)] for t, row in enumerate(u)])
-    _write(folder / "sightings.csv", SIGHTING_HEADERS[log.kind],
-           [[int(s), labels[int(j)], *map(r, zr)] for s, j, zr in zip(log.step, log.sensor, np.asarray(log.z, float))])
+    _write(
+        folder / "odometry.csv", ODOMETRY_HEADERS[u.shape[1] - 2], [[t + 1, *map(r, row)] for t, row in enumerate(u)]
+    )
+    _write(
+        folder / "sightings.csv",
+        SIGHTING_HEADERS[log.kind],
+        [[int(s), labels[int(j)], *map(r, zr)] for s, j, zr in zip(log.step, log.sensor, np.asarray(log.z, float))],
+    )
     for name, data, make in (
-            ("truth_sensors.csv", log.truth_sensors,
-             lambda t: (_TRUTH_HEADERS[t.shape[1] - 2], [[labels[j], *map(r, row)] for j, row in enumerate(t)])),
-            ("truth_poses.csv", log.truth_poses,
-             lambda t: (_POSE_HEADER, [[k, *map(r, row)] for k, row in enumerate(t)]))):
+        (
+            "truth_sensors.csv",
+            log.truth_sensors,
+            lambda t: (_TRUTH_HEADERS[t.shape[1] - 2], [[labels[j], *map(r, row)] for j, row in enumerate(t)]),
+        ),
+        ("truth_poses.csv", log.truth_poses, lambda t: (_POSE_HEADER, [[k, *map(r, row)] for k, row in enumerate(t)])),
+    ):
         if data is None:
             (folder / name).unlink(missing_ok=True)
         else:

@@ -21,6 +21,7 @@ where each sensor is first trilaterated from its own beacon readings alone
 (best of four starts around the beacons' centroid); an array gives the starts
 explicitly.
 """
+
 from __future__ import annotations
 
 import numbers
@@ -64,7 +65,7 @@ class LeastSquaresResult:
             raise ValueError("truth: the data carry no ground-truth positions")
         x = self.positions if positions is None else np.asarray(positions, float)
         diff = x[self.free] - self.truth[self.free]
-        return float(np.sqrt(np.mean(np.sum(diff ** 2, axis=-1))))
+        return float(np.sqrt(np.mean(np.sum(diff**2, axis=-1))))
 
     def summary(self) -> dict:
         """JSON-ready dict: costs, function evaluations, runtime, and RMSEs where the truth is known."""
@@ -111,7 +112,7 @@ class _Residuals:
         ds = (self.model.sd(d + h, np) - self.model.sd(d - h, np)) / (2 * h)
         e = tr - self._t(d)
         dt = 1.0 / d if self.log_space else 1.0
-        return e / s, -dt / s - e * ds / s ** 2
+        return e / s, -dt / s - e * ds / s**2
 
     def full(self, z):
         """All positions, the free coordinates ``z`` filled in."""
@@ -157,8 +158,10 @@ class _Residuals:
 
         method = "lm" if tr.size >= 2 else "trf"
         off = width / 10.0
-        fits = [scipy.optimize.least_squares(res, centre + o, method=method)
-                for o in ((off, off), (-off, off), (-off, -off), (off, -off))]
+        fits = [
+            scipy.optimize.least_squares(res, centre + o, method=method)
+            for o in ((off, off), (-off, off), (-off, -off), (off, -off))
+        ]
         return min(fits, key=lambda f: f.cost).x
 
 
@@ -189,8 +192,9 @@ def _validate(problem, model, n_starts, seed, init):
     return problem, model, init
 
 
-def least_squares_localize(problem, model: MeasurementModel | None = None, n_starts: int = 10, seed: int = 0,
-                           *, init="uniform") -> LeastSquaresResult:
+def least_squares_localize(
+    problem, model: MeasurementModel | None = None, n_starts: int = 10, seed: int = 0, *, init="uniform"
+) -> LeastSquaresResult:
     """Multi-start weighted least-squares positions of the non-beacon nodes (see the module docstring).
 
     problem: a ``RangeProblem`` or a range data dict (validated); model: default ``gaussian_sqrt``;
@@ -224,7 +228,14 @@ def least_squares_localize(problem, model: MeasurementModel | None = None, n_sta
     fitted = np.stack([res.full(f.x) for f in fits])
     best = int(np.argmin(costs))
     truth = None if problem.positions is None else np.asarray(problem.positions, float)
-    return LeastSquaresResult(positions=fitted[best], cost=float(costs[best]), positions_per_start=fitted,
-                              cost_per_start=costs, nfev_per_start=np.array([int(f.nfev) for f in fits]),
-                              starts=np.stack([res.full(s) for s in starts]), free=free, runtime_s=runtime,
-                              truth=truth)
+    return LeastSquaresResult(
+        positions=fitted[best],
+        cost=float(costs[best]),
+        positions_per_start=fitted,
+        cost_per_start=costs,
+        nfev_per_start=np.array([int(f.nfev) for f in fits]),
+        starts=np.stack([res.full(s) for s in starts]),
+        free=free,
+        runtime_s=runtime,
+        truth=truth,
+    )

@@ -22,6 +22,7 @@ on with ``[10, 20)``; the window's bounds are traced (a ``fori_loop``), so one c
 every window of a log.  The geometry helpers here (``_motion``, ``_predict``, ...) are shared with
 :mod:`.rbpf`; every function takes any leading batch axes.
 """
+
 from __future__ import annotations
 
 import math
@@ -37,16 +38,28 @@ from jax import lax
 from ..io.robot import RobotLog
 from ..models.robot import NoiseModel, wrap
 
-__all__ = ["FilterArrays", "filter_arrays", "EKFState", "EKFHistory", "EKFResult", "ekf_init", "ekf_step",
-           "ekf_run", "ekf_replace_mean", "ekf_localize"]
+__all__ = [
+    "FilterArrays",
+    "filter_arrays",
+    "EKFState",
+    "EKFHistory",
+    "EKFResult",
+    "ekf_init",
+    "ekf_step",
+    "ekf_run",
+    "ekf_replace_mean",
+    "ekf_localize",
+]
 
 _LOG2PI = math.log(2.0 * math.pi)
 _EPS_R2 = 1e-12  # added to a range-bearing squared distance in the Jacobians (a pose on top of a sensor)
 
 
-@partial(jax.tree_util.register_dataclass, data_fields=["odometry", "odometry_sd", "slot_sensor", "slot_z",
-                                                        "slot_valid", "meas_sd"],
-         meta_fields=["kind", "n_sensors"])
+@partial(
+    jax.tree_util.register_dataclass,
+    data_fields=["odometry", "odometry_sd", "slot_sensor", "slot_z", "slot_valid", "meas_sd"],
+    meta_fields=["kind", "n_sensors"],
+)
 @dataclass(frozen=True)
 class FilterArrays:
     """A log as the filters' per-step arrays (a pytree; ``kind`` and ``n_sensors`` are static).
@@ -107,8 +120,16 @@ def filter_arrays(log: RobotLog, noise: NoiseModel | None = None, dtype=None) ->
     sl_z[step, slot] = z
     sl_valid[step, slot] = True
     c = lambda a: jnp.asarray(a, dtype)
-    return FilterArrays(c(u_pad), c(sd_pad), jnp.asarray(sl_sensor), c(sl_z), jnp.asarray(sl_valid),
-                        c([noise.meas_pos_sd, noise.meas_ang_sd]), log.kind, log.n_sensors)
+    return FilterArrays(
+        c(u_pad),
+        c(sd_pad),
+        jnp.asarray(sl_sensor),
+        c(sl_z),
+        jnp.asarray(sl_valid),
+        c([noise.meas_pos_sd, noise.meas_ang_sd]),
+        log.kind,
+        log.n_sensors,
+    )
 
 
 # ---------------------------------------------------------------- geometry (any leading batch axes)
@@ -120,8 +141,9 @@ def _motion(pose, inc):
     """Pose after the increment (rotation, translation[, rotation2])."""
     th = pose[..., 2] + inc[..., 0]
     rot2 = inc[..., 2] if inc.shape[-1] == 3 else 0.0
-    return jnp.stack([pose[..., 0] + inc[..., 1] * jnp.cos(th), pose[..., 1] + inc[..., 1] * jnp.sin(th),
-                      wrap(th + rot2)], -1)
+    return jnp.stack(
+        [pose[..., 0] + inc[..., 1] * jnp.cos(th), pose[..., 1] + inc[..., 1] * jnp.sin(th), wrap(th + rot2)], -1
+    )
 
 
 def _motion_jac(pose, inc):
@@ -150,12 +172,10 @@ def _meas_jac(kind, pose, m):
     if kind == "range_bearing":
         q2 = dx * dx + dy * dy + _EPS_R2
         r = jnp.sqrt(q2)
-        return (_mat([[-dx / r, -dy / r, z], [dy / q2, -dx / q2, -o]]),
-                _mat([[dx / r, dy / r], [-dy / q2, dx / q2]]))
+        return (_mat([[-dx / r, -dy / r, z], [dy / q2, -dx / q2, -o]]), _mat([[dx / r, dy / r], [-dy / q2, dx / q2]]))
     c, s = jnp.cos(th), jnp.sin(th)
     lx, ly = c * dx + s * dy, -s * dx + c * dy
-    return (_mat([[-c, -s, ly], [s, -c, -lx], [z, z, -o]]),
-            _mat([[c, s, z], [-s, c, z], [z, z, o]]))
+    return (_mat([[-c, -s, ly], [s, -c, -lx], [z, z, -o]]), _mat([[c, s, z], [-s, c, z], [z, z, o]]))
 
 
 def _inverse(kind, pose, zr):
@@ -194,8 +214,14 @@ def _inv_small(A):
         a, b, c, d = A[..., 0, 0], A[..., 0, 1], A[..., 1, 0], A[..., 1, 1]
         det = a * d - b * c
         return _mat([[d, -b], [-c, a]]) / det[..., None, None], det
-    cof = [[A[..., (i + 1) % 3, (j + 1) % 3] * A[..., (i + 2) % 3, (j + 2) % 3]
-            - A[..., (i + 1) % 3, (j + 2) % 3] * A[..., (i + 2) % 3, (j + 1) % 3] for j in range(3)] for i in range(3)]
+    cof = [
+        [
+            A[..., (i + 1) % 3, (j + 1) % 3] * A[..., (i + 2) % 3, (j + 2) % 3]
+            - A[..., (i + 1) % 3, (j + 2) % 3] * A[..., (i + 2) % 3, (j + 1) % 3]
+            for j in range(3)
+        ]
+        for i in range(3)
+    ]
     det = A[..., 0, 0] * cof[0][0] + A[..., 0, 1] * cof[0][1] + A[..., 0, 2] * cof[0][2]
     adj = _mat([[cof[j][i] for j in range(3)] for i in range(3)])
     return adj / det[..., None, None], det
@@ -318,8 +344,13 @@ def ekf_step(arrays: FilterArrays, state: EKFState, t) -> tuple[EKFState, EKFHis
 def _ekf_run(arrays, state, start, stop):
     """Steps [start, stop) (traced bounds: one program per log shape); the record has a row for every step."""
     n, T1, dt = arrays.n_sensors, arrays.n_steps + 1, state.mean.dtype
-    hist = EKFHistory(jnp.zeros((T1, 3), dt), jnp.zeros((T1, 3, 3), dt), jnp.zeros((T1, n, 2), dt),
-                      jnp.zeros((T1, n, 2, 2), dt), jnp.zeros((T1, n), bool))
+    hist = EKFHistory(
+        jnp.zeros((T1, 3), dt),
+        jnp.zeros((T1, 3, 3), dt),
+        jnp.zeros((T1, n, 2), dt),
+        jnp.zeros((T1, n, 2, 2), dt),
+        jnp.zeros((T1, n), bool),
+    )
 
     def body(t, carry):
         st, rec = ekf_step(arrays, carry[0], t)
@@ -337,10 +368,12 @@ def ekf_run(arrays: FilterArrays, state: EKFState, start_step: int, n_steps: int
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
             raise ValueError(f"{name} must be an integer, got {v!r}")
     if n_steps < 1 or start_step < 0 or start_step + n_steps > T + 1:
-        raise ValueError(f"steps [start_step, start_step + n_steps) = [{start_step}, {start_step + n_steps}) "
-                         f"must lie in [0, {T + 1}) with n_steps >= 1")
+        raise ValueError(
+            f"steps [start_step, start_step + n_steps) = [{start_step}, {start_step + n_steps}) "
+            f"must lie in [0, {T + 1}) with n_steps >= 1"
+        )
     state, hist = _ekf_run(arrays, state, jnp.int32(start_step), jnp.int32(start_step + n_steps))
-    return state, EKFHistory(*(h[start_step:start_step + n_steps] for h in hist))
+    return state, EKFHistory(*(h[start_step : start_step + n_steps] for h in hist))
 
 
 def ekf_replace_mean(arrays: FilterArrays, state: EKFState, pose=None, sensors=None) -> EKFState:
@@ -421,5 +454,14 @@ def ekf_localize(log: RobotLog, noise: NoiseModel | None = None) -> EKFResult:
     arrays = filter_arrays(log, noise)
     state, h = ekf_run(arrays, ekf_init(arrays), 0, arrays.n_steps + 1)
     a = lambda x: np.asarray(x)
-    return EKFResult(a(h.sensor_mean[-1]), a(h.sensor_cov[-1]), a(h.pose_mean), a(h.pose_cov), a(h.sensor_mean),
-                     a(h.sensor_cov), a(h.seen), state, log.kind)
+    return EKFResult(
+        a(h.sensor_mean[-1]),
+        a(h.sensor_cov[-1]),
+        a(h.pose_mean),
+        a(h.pose_cov),
+        a(h.sensor_mean),
+        a(h.sensor_cov),
+        a(h.seen),
+        state,
+        log.kind,
+    )

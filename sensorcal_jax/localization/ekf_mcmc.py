@@ -35,6 +35,7 @@ Choices (the thesis gives the idea, not these details):
 * **The error trace** (truth known in the start frame): at each step the mean Euclidean error (m) of the
   sensors seen so far (Eq. 6.3's measure on the filter's mean), after the correction at a correction step.
 """
+
 from __future__ import annotations
 
 import math
@@ -60,8 +61,9 @@ __all__ = ["DEFAULT_SETTINGS", "CorrectedEKFResult", "corrected_ekf", "padded_pr
 # a short MCMC per correction from the filter's path: 2 chains, windows of 5 sweeps: 4 tuning windows, a burn-in
 # until a window does not raise the log density (at most 200 sweeps), then 4 draws a window apart (the last: the
 # final sample); RobotSettings asks max_draws >= 4
-DEFAULT_SETTINGS = RobotSettings(n_restarts=2, tune_windows=4, window_sweeps=5, burn_in=200, chunk_draws=4,
-                                 max_draws=4, init_spread=0.0)
+DEFAULT_SETTINGS = RobotSettings(
+    n_restarts=2, tune_windows=4, window_sweeps=5, burn_in=200, chunk_draws=4, max_draws=4, init_spread=0.0
+)
 
 
 @dataclass(frozen=True)
@@ -87,8 +89,10 @@ class CorrectedEKFResult:
     settings: RobotSettings
 
     def __repr__(self) -> str:
-        return (f"CorrectedEKFResult({self.sensor_mean.shape[0]} sensors, {self.path.shape[0] - 1} steps, every "
-                f"{self.every_k}: {len(self.correction_steps)} corrections, {self.runtime_s:.1f} s)")
+        return (
+            f"CorrectedEKFResult({self.sensor_mean.shape[0]} sensors, {self.path.shape[0] - 1} steps, every "
+            f"{self.every_k}: {len(self.correction_steps)} corrections, {self.runtime_s:.1f} s)"
+        )
 
     @property
     def n_corrections(self) -> int:
@@ -129,12 +133,18 @@ def padded_prefix(log: RobotLog, t: int) -> RobotLog:
     pad_sensor = np.concatenate([unseen, np.full(n_pad - unseen.size, n)])
     pad_z = np.zeros((n_pad, log.z.shape[1]))
     pad_z[:, 0] = 1.0  # range 1 m, bearing 0 / (dx, dy, dtheta) = (1, 0, 0)
-    return replace(log, odometry=np.concatenate([u[:t], dummy]),
-                   step=np.concatenate([np.asarray(log.step)[rows], np.full(n_pad, T + 1)]),
-                   sensor=np.concatenate([np.asarray(log.sensor)[rows], pad_sensor]).astype(int),
-                   z=np.concatenate([np.asarray(log.z, float)[rows], pad_z]),
-                   sensor_ids=tuple(log.sensor_ids) + ("__phantom__",), truth_sensors=None, truth_poses=None,
-                   dropped={}, source=f"padded prefix through pose {t} of {log.source}")
+    return replace(
+        log,
+        odometry=np.concatenate([u[:t], dummy]),
+        step=np.concatenate([np.asarray(log.step)[rows], np.full(n_pad, T + 1)]),
+        sensor=np.concatenate([np.asarray(log.sensor)[rows], pad_sensor]).astype(int),
+        z=np.concatenate([np.asarray(log.z, float)[rows], pad_z]),
+        sensor_ids=tuple(log.sensor_ids) + ("__phantom__",),
+        truth_sensors=None,
+        truth_poses=None,
+        dropped={},
+        source=f"padded prefix through pose {t} of {log.source}",
+    )
 
 
 def _kernel(settings, model, sqrt_cov):
@@ -161,19 +171,38 @@ def _short_mcmc(settings, key, w0, model, sqrt_cov, pad):
         scales0 = jnp.concatenate([scales0, jnp.full((1,), 2.38 / math.sqrt(T * d), scales0.dtype)])
     prefix_lp = lambda st: st.logdensity + 0.5 * jnp.sum(pad[:, :, None] * st.position[:T, :d] ** 2, axis=(0, 1))
     score = lambda st: jnp.mean(prefix_lp(st))
-    tuning = runner.Tuning(scale_adaptation(target=settings.target_accept), settings.tune_windows, 1, same) \
-        if settings.tune_windows else None
+    tuning = (
+        runner.Tuning(scale_adaptation(target=settings.target_accept), settings.tune_windows, 1, same)
+        if settings.tune_windows
+        else None
+    )
     n_burn = settings.burn_in // settings.window_sweeps
     extract = lambda st: {"poses": rm.poses_from_increments(target.increments(st.position)), "lp": prefix_lp(st)}
     state0 = target.algorithm.init(w0)
-    res = runner.run(window, key, state0, scales0, n_draws=settings.max_draws, thin=settings.thin,
-                     burn_in=runner.Plateau(min(1, n_burn), n_burn, score), tuning=tuning, counts=same,
-                     extract=extract, trace_fn=score)
+    res = runner.run(
+        window,
+        key,
+        state0,
+        scales0,
+        n_draws=settings.max_draws,
+        thin=settings.thin,
+        burn_in=runner.Plateau(min(1, n_burn), n_burn, score),
+        tuning=tuning,
+        counts=same,
+        extract=extract,
+        trace_fn=score,
+    )
     poses = res.draws["poses"][-1]
     acc, prop = res.stats
-    return {"poses": poses, "sensors": _sensors(poses, model), "lp": res.draws["lp"], "lp0": score(state0),
-            "tune_trace": res.tune_trace, "burn_in_sweeps": res.n_burnin * settings.window_sweeps,
-            "acceptance": jnp.sum(acc) / jnp.sum(prop)}
+    return {
+        "poses": poses,
+        "sensors": _sensors(poses, model),
+        "lp": res.draws["lp"],
+        "lp0": score(state0),
+        "tune_trace": res.tune_trace,
+        "burn_in_sweeps": res.n_burnin * settings.window_sweeps,
+        "acceptance": jnp.sum(acc) / jnp.sum(prop),
+    }
 
 
 def _correct(log, noise, settings, path, t, seed):
@@ -186,8 +215,9 @@ def _correct(log, noise, settings, path, t, seed):
     u, sd = np.asarray(model.odometry, float), np.asarray(model.odometry_sd, float)
     inc = np.concatenate([np.asarray(rm.increments_from_poses(jnp.asarray(path, jnp.float32), d)), u[t:]])
     dense = T1 * d <= MAX_DENSE_LAPLACE
-    sqrt_cov = laplace_sqrt_cov(model, inc) if dense and (settings.block_moves > 0 or settings.init_spread > 0) \
-        else None
+    sqrt_cov = (
+        laplace_sqrt_cov(model, inc) if dense and (settings.block_moves > 0 or settings.init_spread > 0) else None
+    )
     rng = np.random.default_rng(seed)
     w = np.repeat(((inc - u) / sd)[..., None], settings.n_restarts, axis=-1)
     if settings.init_spread > 0 and dense:  # over-dispersed around the filter's path (as robot._starts)
@@ -198,16 +228,27 @@ def _correct(log, noise, settings, path, t, seed):
     pad = np.zeros((T1, d), np.float32)
     pad[t:] = 1.0
     dt = model.odometry.dtype
-    out = _short_mcmc(settings, jax.random.PRNGKey(seed), jnp.asarray(w, dt), model,
-                      jnp.asarray(sqrt_cov, dt) if sqrt_cov is not None and settings.block_moves > 0 else None,
-                      jnp.asarray(pad))
+    out = _short_mcmc(
+        settings,
+        jax.random.PRNGKey(seed),
+        jnp.asarray(w, dt),
+        model,
+        jnp.asarray(sqrt_cov, dt) if sqrt_cov is not None and settings.block_moves > 0 else None,
+        jnp.asarray(pad),
+    )
     out = jax.tree_util.tree_map(np.asarray, out)
     c = int(np.argmax(out["lp"][-1]))
-    rec = {"step": int(t), "chain": c, "logdensity_start": float(out["lp0"]),
-           "logdensity_after_tuning": float(out["tune_trace"][-1]) if out["tune_trace"].size else None,
-           "burn_in_sweeps": int(out["burn_in_sweeps"]), "logdensity_first_draw": float(out["lp"][0].mean()),
-           "logdensity_final": float(out["lp"][-1, c]), "acceptance": float(out["acceptance"]),
-           "runtime_s": time.perf_counter() - t_start}
+    rec = {
+        "step": int(t),
+        "chain": c,
+        "logdensity_start": float(out["lp0"]),
+        "logdensity_after_tuning": float(out["tune_trace"][-1]) if out["tune_trace"].size else None,
+        "burn_in_sweeps": int(out["burn_in_sweeps"]),
+        "logdensity_first_draw": float(out["lp"][0].mean()),
+        "logdensity_final": float(out["lp"][-1, c]),
+        "acceptance": float(out["acceptance"]),
+        "runtime_s": time.perf_counter() - t_start,
+    }
     return out["poses"][: t + 1, :, c].astype(float), out["sensors"][: log.n_sensors, :, c].astype(float), rec
 
 
@@ -216,8 +257,13 @@ def _sensors(poses, model):
     return cond[0] if model.kind != "relative_pose" else jnp.concatenate([cond[0], cond[2][:, None]], axis=1)
 
 
-def corrected_ekf(log: RobotLog, every_k: int, settings: RobotSettings = DEFAULT_SETTINGS,
-                  noise: rm.NoiseModel | None = None, seed: int = 0) -> CorrectedEKFResult:
+def corrected_ekf(
+    log: RobotLog,
+    every_k: int,
+    settings: RobotSettings = DEFAULT_SETTINGS,
+    noise: rm.NoiseModel | None = None,
+    seed: int = 0,
+) -> CorrectedEKFResult:
     """Run the MCMC-corrected EKF over ``log`` (module docstring); the MCMC of the ``j``-th correction
     (``j = 0, 1, ...``) uses seed ``seed * 1009 + j``.  ``every_k > T``: no correction, the plain EKF."""
     noise = resolve_noise(log, noise)
@@ -227,8 +273,10 @@ def corrected_ekf(log: RobotLog, every_k: int, settings: RobotSettings = DEFAULT
         raise ValueError(f"settings must be a RobotSettings, got {type(settings).__name__}")
     for k in ("blocking", "rao_blackwell"):
         if not getattr(settings, k):
-            raise ValueError(f"settings.{k} must be true: the correction runs the odometry-blocked, "
-                             f"Rao-Blackwellized sampler (the padding is exact for it)")
+            raise ValueError(
+                f"settings.{k} must be true: the correction runs the odometry-blocked, "
+                f"Rao-Blackwellized sampler (the padding is exact for it)"
+            )
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
     t_ekf = time.perf_counter()
@@ -246,8 +294,8 @@ def corrected_ekf(log: RobotLog, every_k: int, settings: RobotSettings = DEFAULT
     for j, stop in enumerate(steps + (T,)):
         if stop >= start:  # steps [start, stop]
             state, h = ekf_run(arrays, state, start, stop - start + 1)
-            pose_mean[start:stop + 1] = path[start:stop + 1] = np.asarray(h.pose_mean)
-            s_hist[start:stop + 1], seen_hist[start:stop + 1] = np.asarray(h.sensor_mean), np.asarray(h.seen)
+            pose_mean[start : stop + 1] = path[start : stop + 1] = np.asarray(h.pose_mean)
+            s_hist[start : stop + 1], seen_hist[start : stop + 1] = np.asarray(h.sensor_mean), np.asarray(h.seen)
         if j == len(steps):
             break
         tc = time.perf_counter()
@@ -264,8 +312,21 @@ def corrected_ekf(log: RobotLog, every_k: int, settings: RobotSettings = DEFAULT
     idx = 3 + q * np.arange(n)[:, None] + np.arange(2)
     cov = np.asarray(state.cov)
     return CorrectedEKFResult(
-        sensor_mean=s_hist[-1].copy(), sensor_cov=cov[idx[:, :, None], idx[:, None, :]], state=state,
-        pose_mean=pose_mean, path=path, sensor_mean_history=s_hist, seen_history=seen_hist, every_k=int(every_k),
-        correction_steps=steps, corrections=tuple(records), error_trace=sensor_error_trace(log, s_hist, seen_hist),
-        ekf=plain, ekf_error_trace=sensor_error_trace(log, plain.sensor_mean_history, plain.seen_history),
-        runtime_s=runtime, mcmc_runtime_s=mcmc_s, ekf_runtime_s=t_ekf, settings=settings)
+        sensor_mean=s_hist[-1].copy(),
+        sensor_cov=cov[idx[:, :, None], idx[:, None, :]],
+        state=state,
+        pose_mean=pose_mean,
+        path=path,
+        sensor_mean_history=s_hist,
+        seen_history=seen_hist,
+        every_k=int(every_k),
+        correction_steps=steps,
+        corrections=tuple(records),
+        error_trace=sensor_error_trace(log, s_hist, seen_hist),
+        ekf=plain,
+        ekf_error_trace=sensor_error_trace(log, plain.sensor_mean_history, plain.seen_history),
+        runtime_s=runtime,
+        mcmc_runtime_s=mcmc_s,
+        ekf_runtime_s=t_ekf,
+        settings=settings,
+    )

@@ -6,6 +6,7 @@ and the RBPF loops over particles and keeps each particle's map as a dict.  Same
 formulas (Joseph-form updates, wrapped angle innovations); the RBPF takes the random numbers from
 ``rbpf.rbpf_draws``.
 """
+
 from __future__ import annotations
 
 import math
@@ -41,8 +42,11 @@ def _measure(kind, pose, m):
         q = dx * dx + dy * dy + _EPS_R2
         r = math.sqrt(q)
         zhat = np.array([math.sqrt(dx * dx + dy * dy), _wrap(math.atan2(dy, dx) - th)])
-        return zhat, np.array([[-dx / r, -dy / r, 0], [dy / q, -dx / q, -1]]), np.array([[dx / r, dy / r],
-                                                                                      [-dy / q, dx / q]])
+        return (
+            zhat,
+            np.array([[-dx / r, -dy / r, 0], [dy / q, -dx / q, -1]]),
+            np.array([[dx / r, dy / r], [-dy / q, dx / q]]),
+        )
     c, s = math.cos(th), math.sin(th)
     Rt = np.array([[c, s], [-s, c]])
     loc = Rt @ np.array([dx, dy])
@@ -81,7 +85,7 @@ def _angle(kind):
 
 
 def _meas_cov(kind, noise):
-    p, a = noise.meas_pos_sd ** 2, noise.meas_ang_sd ** 2
+    p, a = noise.meas_pos_sd**2, noise.meas_ang_sd**2
     return np.diag([p, a] if kind == "range_bearing" else [p, p, a])
 
 
@@ -119,9 +123,9 @@ def ekf_reference(log: RobotLog, noise: NoiseModel) -> dict:
                 order.append(j)
                 continue
             o = 3 + q * order.index(j)
-            zhat, Hs, Hm = _measure(kind, x[:3], x[o:o + q])
+            zhat, Hs, Hm = _measure(kind, x[:3], x[o : o + q])
             H = np.zeros((len(zhat), len(x)))
-            H[:, :3], H[:, o:o + q] = Hs, Hm
+            H[:, :3], H[:, o : o + q] = Hs, Hm
             nu = z - zhat
             nu[_angle(kind)] = _wrap(nu[_angle(kind)])
             Kg = P @ H.T @ np.linalg.inv(H @ P @ H.T + R)
@@ -134,7 +138,7 @@ def ekf_reference(log: RobotLog, noise: NoiseModel) -> dict:
             P = 0.5 * (P + P.T)
         hist, seen = np.zeros((n, 2)), np.zeros(n, bool)
         for i, j in enumerate(order):
-            hist[j], seen[j] = x[3 + q * i: 5 + q * i], True
+            hist[j], seen[j] = x[3 + q * i : 5 + q * i], True
         out["pose_mean"].append(x[:3].copy())
         out["pose_cov"].append(P[:3, :3].copy())
         out["sensor_mean_history"].append(hist)
@@ -143,7 +147,7 @@ def ekf_reference(log: RobotLog, noise: NoiseModel) -> dict:
     out = {k: np.array(v) for k, v in out.items()}
     out["mean"], out["cov"] = x[perm], P[np.ix_(perm, perm)]
     out["sensor_mean"] = out["sensor_mean_history"][-1]
-    out["sensor_cov"] = np.array([out["cov"][3 + q * j: 5 + q * j, 3 + q * j: 5 + q * j] for j in range(n)])
+    out["sensor_cov"] = np.array([out["cov"][3 + q * j : 5 + q * j, 3 + q * j : 5 + q * j] for j in range(n)])
     return out
 
 
@@ -161,8 +165,17 @@ def resample_reference(w, uni, resample: str = "systematic"):
     return idx
 
 
-def rbpf_reference(log: RobotLog, noise: NoiseModel, n_particles: int, proposal: str, eps, uni,
-                   resample: str = "systematic", ess_threshold: float = 0.5, linearize_iters: int = 1) -> dict:
+def rbpf_reference(
+    log: RobotLog,
+    noise: NoiseModel,
+    n_particles: int,
+    proposal: str,
+    eps,
+    uni,
+    resample: str = "systematic",
+    ess_threshold: float = 0.5,
+    linearize_iters: int = 1,
+) -> dict:
     """FastSLAM with loops over steps, particles and sightings; ``eps`` (T+1, K, d), ``uni`` (T+1,) or
     (T+1, K) the random numbers of ``rbpf.rbpf_draws``.  Returns poses, sensor_mean (K, n, q),
     sensor_cov (K, n, q, q), log_weights, ess, resampled, mean_history, log_path, log_evidence."""
@@ -255,6 +268,14 @@ def rbpf_reference(log: RobotLog, noise: NoiseModel, n_particles: int, proposal:
     for k in range(K):
         for j, (m, C) in maps[k].items():
             mu[k, j], S[k, j] = m, C
-    return {"poses": poses, "sensor_mean": mu, "sensor_cov": S, "log_weights": logw, "ess": np.array(ess_h),
-            "resampled": np.array(res_h), "mean_history": np.array(mean_h), "log_path": log_path,
-            "log_evidence": log_ev}
+    return {
+        "poses": poses,
+        "sensor_mean": mu,
+        "sensor_cov": S,
+        "log_weights": logw,
+        "ess": np.array(ess_h),
+        "resampled": np.array(res_h),
+        "mean_history": np.array(mean_h),
+        "log_path": log_path,
+        "log_evidence": log_ev,
+    }

@@ -28,6 +28,7 @@ at the optimum); for Pose2 landmarks the position block is rotated to the world 
 
 ``pip install -e ".[bench]"`` installs GTSAM.
 """
+
 from __future__ import annotations
 
 import time
@@ -38,8 +39,7 @@ import numpy as np
 from ..io.robot import RobotLog
 from ..models.robot import NoiseModel
 
-__all__ = ["GTSAMResult", "gtsam_batch_ml", "build_graph", "odometry_pose2", "dead_reckoning",
-           "first_sighting_sensors"]
+__all__ = ["GTSAMResult", "gtsam_batch_ml", "build_graph", "odometry_pose2", "dead_reckoning", "first_sighting_sensors"]
 
 
 @dataclass(frozen=True)
@@ -135,8 +135,9 @@ def _initial(log, initial):
     width = 2 if log.kind == "range_bearing" else 3
     sensors = first_sighting_sensors(log, poses) if sensors is None else np.asarray(sensors, float)
     if sensors.shape != (log.n_sensors, width) or not np.all(np.isfinite(sensors)):
-        raise ValueError(f"initial['sensors'] must be finite with shape ({log.n_sensors}, {width}), "
-                         f"got {sensors.shape}")
+        raise ValueError(
+            f"initial['sensors'] must be finite with shape ({log.n_sensors}, {width}), got {sensors.shape}"
+        )
     return poses, sensors
 
 
@@ -146,18 +147,21 @@ def build_graph(log: RobotLog, noise: NoiseModel, initial=None, prior_sd: float 
     from gtsam.symbol_shorthand import L, X
 
     graph = gtsam.NonlinearFactorGraph()
-    graph.add(gtsam.PriorFactorPose2(X(0), gtsam.Pose2(0.0, 0.0, 0.0),
-                                     gtsam.noiseModel.Isotropic.Sigma(3, float(prior_sd))))
+    graph.add(
+        gtsam.PriorFactorPose2(X(0), gtsam.Pose2(0.0, 0.0, 0.0), gtsam.noiseModel.Isotropic.Sigma(3, float(prior_sd)))
+    )
     rel, cov = odometry_pose2(log.odometry, noise.odometry_sd(log.odometry), tiny_sd)
     for t in range(log.n_steps):
-        graph.add(gtsam.BetweenFactorPose2(X(t), X(t + 1), gtsam.Pose2(*rel[t]),
-                                           gtsam.noiseModel.Gaussian.Covariance(cov[t])))
+        graph.add(
+            gtsam.BetweenFactorPose2(X(t), X(t + 1), gtsam.Pose2(*rel[t]), gtsam.noiseModel.Gaussian.Covariance(cov[t]))
+        )
     z = np.asarray(log.z, float)
     if log.kind == "range_bearing":
         nm = gtsam.noiseModel.Diagonal.Sigmas(np.array([noise.meas_ang_sd, noise.meas_pos_sd]))
         for k in range(log.n_sightings):
-            graph.add(gtsam.BearingRangeFactor2D(X(int(log.step[k])), L(int(log.sensor[k])), gtsam.Rot2(z[k, 1]),
-                                                 z[k, 0], nm))
+            graph.add(
+                gtsam.BearingRangeFactor2D(X(int(log.step[k])), L(int(log.sensor[k])), gtsam.Rot2(z[k, 1]), z[k, 0], nm)
+            )
     else:
         nm = gtsam.noiseModel.Diagonal.Sigmas(np.array([noise.meas_pos_sd, noise.meas_pos_sd, noise.meas_ang_sd]))
         for k in range(log.n_sightings):
@@ -171,8 +175,15 @@ def build_graph(log: RobotLog, noise: NoiseModel, initial=None, prior_sd: float 
     return graph, values
 
 
-def gtsam_batch_ml(log: RobotLog, noise: NoiseModel | None = None, initial=None, max_iterations: int = 100,
-                   tol: float = 1e-10, prior_sd: float = 1e-6, tiny_sd: float = 1e-4) -> GTSAMResult:
+def gtsam_batch_ml(
+    log: RobotLog,
+    noise: NoiseModel | None = None,
+    initial=None,
+    max_iterations: int = 100,
+    tol: float = 1e-10,
+    prior_sd: float = 1e-6,
+    tiny_sd: float = 1e-4,
+) -> GTSAMResult:
     """Maximum-likelihood path and sensor map of ``log`` by Levenberg-Marquardt on its factor graph.
 
     noise: the noise model (default ``log.noise``; ValueError if neither is given).  initial: None
@@ -184,12 +195,16 @@ def gtsam_batch_ml(log: RobotLog, noise: NoiseModel | None = None, initial=None,
     """
     gtsam = _import_gtsam()
     from gtsam.symbol_shorthand import L, X
+
     if not isinstance(log, RobotLog):
         raise ValueError(f"log must be a RobotLog, got {type(log).__name__}")
     noise = log.noise if noise is None else noise
     if not isinstance(noise, NoiseModel):
-        raise ValueError("noise: pass a NoiseModel (the log carries none)" if noise is None else
-                         f"noise must be a NoiseModel, got {type(noise).__name__}")
+        raise ValueError(
+            "noise: pass a NoiseModel (the log carries none)"
+            if noise is None
+            else f"noise must be a NoiseModel, got {type(noise).__name__}"
+        )
     t0 = time.perf_counter()
     graph, values = build_graph(log, noise, initial, prior_sd, tiny_sd)
     params = gtsam.LevenbergMarquardtParams()
@@ -215,6 +230,13 @@ def gtsam_batch_ml(log: RobotLog, noise: NoiseModel | None = None, initial=None,
             c, s = np.cos(theta[i]), np.sin(theta[i])
             R = np.array([[c, -s], [s, c]])  # tangent (landmark frame) -> world
             cov[i] = R @ marginals.marginalCovariance(L(i))[:2, :2] @ R.T
-    return GTSAMResult(sensor_mean=mean, sensor_cov=cov, pose_mean=poses, error=float(graph.error(result)),
-                       initial_error=float(graph.error(values)), iterations=int(opt.iterations()),
-                       runtime_s=time.perf_counter() - t0, sensor_theta=theta)
+    return GTSAMResult(
+        sensor_mean=mean,
+        sensor_cov=cov,
+        pose_mean=poses,
+        error=float(graph.error(result)),
+        initial_error=float(graph.error(values)),
+        iterations=int(opt.iterations()),
+        runtime_s=time.perf_counter() - t0,
+        sensor_theta=theta,
+    )

@@ -1,4 +1,5 @@
 """The result of a range-only localization: a particle posterior that summarises, plots and saves itself."""
+
 from __future__ import annotations
 
 import json
@@ -34,9 +35,11 @@ class RangePosterior(metrics.CloudMoments):
 
     def __repr__(self) -> str:
         p, d, n, _ = self.samples.shape
-        s = (f"RangePosterior({n} nodes ({int(self.fixed.sum())} fixed), {p} particles x {d} draws, "
-             f"{self.settings.algorithm}, {self.model.kind}, {self.n_proposals} proposals/particle, "
-             f"{self.runtime_s:.1f} s")
+        s = (
+            f"RangePosterior({n} nodes ({int(self.fixed.sum())} fixed), {p} particles x {d} draws, "
+            f"{self.settings.algorithm}, {self.model.kind}, {self.n_proposals} proposals/particle, "
+            f"{self.runtime_s:.1f} s"
+        )
         return s + (f", {len(self.unconnected)} unconnected" if self.unconnected else "") + ")"
 
     # -- basic statistics (n_nodes, flat_samples, mean, cov: metrics.CloudMoments) ---------
@@ -48,8 +51,7 @@ class RangePosterior(metrics.CloudMoments):
             return None
         if self._crlb is None:
             pairs, _ = self.problem.readings_coo()
-            self._crlb = metrics.crlb(self.truth, np.flatnonzero(self.fixed), (pairs, np.ones(len(pairs))),
-                                      self.model)
+            self._crlb = metrics.crlb(self.truth, np.flatnonzero(self.fixed), (pairs, np.ones(len(pairs))), self.model)
         return self._crlb
 
     def initial_errors(self) -> np.ndarray | None:
@@ -68,8 +70,10 @@ class RangePosterior(metrics.CloudMoments):
         """(proposals per particle, mean Eq. 6.3 error) after every stage (Fig. 6.2)."""
         if self.truth is None:
             return []
-        return [(h["proposals"], float(np.mean(metrics.per_sensor_error(h["positions"], self.truth)[~self.fixed])))
-                for h in self.stage_history]
+        return [
+            (h["proposals"], float(np.mean(metrics.per_sensor_error(h["positions"], self.truth)[~self.fixed])))
+            for h in self.stage_history
+        ]
 
     def summary(self) -> dict:
         """JSON-ready dict: sizes, runtime, posterior mean/cov, and scores where the truth is known."""
@@ -100,10 +104,26 @@ class RangePosterior(metrics.CloudMoments):
             out["final_kernel"] = dict(self.kernel_info)
         if self.truth is not None:
             cr = self.crlb()
-            summ = metrics.localization_summary(self.flat_samples, self.truth, np.flatnonzero(self.fixed),
-                                                crlb_cov=cr if (cr is not None and cr["identifiable"]) else None)
-            out.update({k: summ[k] for k in ("mean_error", "worst_error", "rmse", "coverage_90", "coverage_50",
-                                             "mean_variance_metric", "per_sensor_error")})
+            summ = metrics.localization_summary(
+                self.flat_samples,
+                self.truth,
+                np.flatnonzero(self.fixed),
+                crlb_cov=cr if (cr is not None and cr["identifiable"]) else None,
+            )
+            out.update(
+                {
+                    k: summ[k]
+                    for k in (
+                        "mean_error",
+                        "worst_error",
+                        "rmse",
+                        "coverage_90",
+                        "coverage_50",
+                        "mean_variance_metric",
+                        "per_sensor_error",
+                    )
+                }
+            )
             if cr is not None:
                 out["crlb_rmse"] = float(cr["rmse"])
             ie_all = self.initial_errors()
@@ -147,8 +167,14 @@ class RangePosterior(metrics.CloudMoments):
         cov = self.cov
         w, V = np.linalg.eigh(0.5 * (cov + np.swapaxes(cov, 1, 2)))
         k = stats.chi2.ppf(level, 2)
-        ell = np.stack([np.sqrt(k * np.maximum(w[:, 1], 0)), np.sqrt(k * np.maximum(w[:, 0], 0)),
-                        np.arctan2(V[:, 1, 1], V[:, 0, 1])], 1)
+        ell = np.stack(
+            [
+                np.sqrt(k * np.maximum(w[:, 1], 0)),
+                np.sqrt(k * np.maximum(w[:, 0], 0)),
+                np.arctan2(V[:, 1, 1], V[:, 0, 1]),
+            ],
+            1,
+        )
         out = {"mean": self.mean, "cov": cov, "ellipse": ell}
         if self.truth is not None:
             out["covered"] = metrics.coverage_mask(self.flat_samples, self.truth, level)
@@ -175,8 +201,12 @@ class RangePosterior(metrics.CloudMoments):
         n = self.n_nodes
         step = self.thin_step(max_draws, thin)
         keep = slice(None, None, step)
-        coords = {"node": np.arange(n), "coord": ["x", "y"], "coord_b": ["x", "y"],
-                  "ellipse": ["semi_major", "semi_minor", "angle"]}
+        coords = {
+            "node": np.arange(n),
+            "coord": ["x", "y"],
+            "coord_b": ["x", "y"],
+            "ellipse": ["semi_major", "semi_minor", "angle"],
+        }
         ss = {"moved_fraction": self.moved_fraction()[:, keep]}
         if self.draw_acceptance is not None:
             ss["acceptance_rate"] = np.asarray(self.draw_acceptance, float)[:, keep]
@@ -197,31 +227,42 @@ class RangePosterior(metrics.CloudMoments):
             cdims["truth"] = ["node", "coord"]
         sa = self.summary_arrays(0.9)
         const.update(posterior_mean=sa["mean"], posterior_cov=sa["cov"], ellipse_90=sa["ellipse"])
-        cdims.update(posterior_mean=["node", "coord"], posterior_cov=["node", "coord", "coord_b"],
-                     ellipse_90=["node", "ellipse"])
+        cdims.update(
+            posterior_mean=["node", "coord"], posterior_cov=["node", "coord", "coord_b"], ellipse_90=["node", "ellipse"]
+        )
         if "covered" in sa:
             const["covered_90"] = np.asarray(sa["covered"], bool)
             cdims["covered_90"] = ["node"]
         with warnings.catch_warnings():  # fewer draws than particles is normal here
             warnings.filterwarnings("ignore", message="More chains")
             idata = az.from_dict(
-                posterior={"position": self.samples[:, keep]}, sample_stats=ss, constant_data=const,
-                dims={"position": ["node", "coord"], **cdims}, coords=coords,
+                posterior={"position": self.samples[:, keep]},
+                sample_stats=ss,
+                constant_data=const,
+                dims={"position": ["node", "coord"], **cdims},
+                coords=coords,
             )
         idata.posterior = idata.posterior.assign_coords(beacon=("node", np.asarray(self.fixed, bool)))
-        idata.posterior.attrs.update(chains="particles (each its own chain, started from the previous stage)",
-                                     algorithm=self.settings.algorithm, measurement_model=self.model.kind,
-                                     frame="beacon-free frame " + str(tuple(self.settings.frame))
-                                     if self.settings.frame is not None else "beacons",
-                                     thinned=int(step > 1), thin_step=int(step),
-                                     draws_total=int(self.samples.shape[1]),
-                                     draws_kept=int(self.samples[:, keep].shape[1]),
-                                     summary="constant_data posterior_mean, posterior_cov, ellipse_90, covered_90: "
-                                             "from all draws_total draws of every particle")
-        idata.sample_stats.attrs.update(moved_fraction="share of free nodes whose position changed since the "
-                                                       "previous draw of the particle (before any thinning; nan at the first draw)",
-                                        acceptance_rate="share of the particle's proposals (every move type, every "
-                                                        "free node) accepted in the thin sweeps before the draw")
+        idata.posterior.attrs.update(
+            chains="particles (each its own chain, started from the previous stage)",
+            algorithm=self.settings.algorithm,
+            measurement_model=self.model.kind,
+            frame="beacon-free frame " + str(tuple(self.settings.frame))
+            if self.settings.frame is not None
+            else "beacons",
+            thinned=int(step > 1),
+            thin_step=int(step),
+            draws_total=int(self.samples.shape[1]),
+            draws_kept=int(self.samples[:, keep].shape[1]),
+            summary="constant_data posterior_mean, posterior_cov, ellipse_90, covered_90: "
+            "from all draws_total draws of every particle",
+        )
+        idata.sample_stats.attrs.update(
+            moved_fraction="share of free nodes whose position changed since the "
+            "previous draw of the particle (before any thinning; nan at the first draw)",
+            acceptance_rate="share of the particle's proposals (every move type, every "
+            "free node) accepted in the thin sweeps before the draw",
+        )
         return idata
 
     def to_netcdf(self, path, max_draws: int | None = None, thin: int | None = None) -> None:

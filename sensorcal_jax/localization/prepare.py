@@ -13,6 +13,7 @@ connected-components pass over the sparse reading graph and the neighbour tables
 ``settings`` is a :class:`sensorcal_jax.localization.pslp.PSLPSettings` (only ``frame``, ``allow_unconnected``,
 ``negative_information`` and ``neg_width`` are read here).
 """
+
 from __future__ import annotations
 
 import math
@@ -23,8 +24,14 @@ import numpy as np
 from ..io.ranges import DENSE_LIMIT, RangeProblem, validate_range_data
 from ..models.range import RangeData, build_range_data, build_range_data_coo
 
-__all__ = ["PreparedProblem", "prepare_problem", "frame_transform", "check_anchoring", "unconnected_nodes",
-           "has_reading"]
+__all__ = [
+    "PreparedProblem",
+    "prepare_problem",
+    "frame_transform",
+    "check_anchoring",
+    "unconnected_nodes",
+    "has_reading",
+]
 
 
 @dataclass
@@ -96,18 +103,21 @@ def check_anchoring(problem, settings) -> list[int]:
     if settings.frame is None:
         k = int(problem.anchors.size)
         if k < 3:
-            why = ("rotate about it (and reflect)" if k == 1 else "reflect across the line through them")
+            why = "rotate about it (and reflect)" if k == 1 else "reflect across the line through them"
             raise ValueError(
                 f"anchors: {k} beacon(s) (node {_named(problem.anchors)}) cannot fix a 2-D frame: the network could "
                 f"{why}; it takes at least 3 non-collinear beacons.  With fewer, drop the beacons and use the "
                 "beacon-free mode (algorithm.frame: [a, b, c], three nodes with readings between them), whose "
-                "posterior is the shape in that frame")
+                "posterior is the shape in that frame"
+            )
         ap = np.asarray(problem.anchor_positions, float)
         sv = np.linalg.svd(ap - ap.mean(0), compute_uv=False)
         if not sv[1] > 1e-9 * max(sv[0], 1e-300):
-            raise ValueError(f"anchor_positions: the {k} beacons (nodes {_named(problem.anchors)}) are collinear: "
-                             "the network could reflect across their line; it takes 3 non-collinear beacons "
-                             "(or the beacon-free mode, algorithm.frame: [a, b, c])")
+            raise ValueError(
+                f"anchor_positions: the {k} beacons (nodes {_named(problem.anchors)}) are collinear: "
+                "the network could reflect across their line; it takes 3 non-collinear beacons "
+                "(or the beacon-free mode, algorithm.frame: [a, b, c])"
+            )
         roots, what = problem.anchors, "beacon"
     else:
         roots, what = settings.frame, "frame node"
@@ -121,14 +131,17 @@ def check_anchoring(problem, settings) -> list[int]:
         parts.append(f"node(s) {_named(cut)} are linked by readings to no {what}")
     msg = "ranges: " + "; ".join(parts)
     if not settings.allow_unconnected:
-        raise ValueError(msg + "; their positions are not determined by the data (set algorithm.allow_unconnected: "
-                               "true to sample them from the prior box, i.e. report the prior box as their posterior)")
+        raise ValueError(
+            msg + "; their positions are not determined by the data (set algorithm.allow_unconnected: "
+            "true to sample them from the prior box, i.e. report the prior box as their posterior)"
+        )
     warnings.warn(msg + "; allow_unconnected: their posterior is the prior box (no data)", UserWarning, stacklevel=3)
     return sorted(int(i) for i in np.concatenate([isolated, cut]))
 
 
-def prepare_problem(problem, settings, k_pad: int | None = None,
-                    lognormal: bool = False, kc_pad: int | None = None) -> PreparedProblem:
+def prepare_problem(
+    problem, settings, k_pad: int | None = None, lognormal: bool = False, kc_pad: int | None = None
+) -> PreparedProblem:
     if isinstance(problem, dict):
         problem = validate_range_data(problem, allow_no_anchors=settings.frame is not None)
     n = problem.n_nodes
@@ -172,16 +185,39 @@ def prepare_problem(problem, settings, k_pad: int | None = None,
     max_range = problem.max_range if np.isfinite(problem.max_range) else None
     if settings.negative_information:  # every unmeasured pair: the dense matrix
         if problem.is_sparse and n > DENSE_LIMIT:
-            raise ValueError(f"negative_information: scores every unmeasured pair (O(N^2)); not supported for a "
-                             f"sparse data set of N = {n} > {DENSE_LIMIT} nodes: set "
-                             "algorithm.negative_information: false")
+            raise ValueError(
+                f"negative_information: scores every unmeasured pair (O(N^2)); not supported for a "
+                f"sparse data set of N = {n} > {DENSE_LIMIT} nodes: set "
+                "algorithm.negative_information: false"
+            )
         data = build_range_data(
-            problem.ranges, fixed, lower, upper, directional=problem.directional, max_range=max_range,
-            negative_information=True, neg_width=settings.neg_width, coord_mask=coord_mask, k_pad=k_pad,
-            kc_pad=kc_pad, lognormal=lognormal)
+            problem.ranges,
+            fixed,
+            lower,
+            upper,
+            directional=problem.directional,
+            max_range=max_range,
+            negative_information=True,
+            neg_width=settings.neg_width,
+            coord_mask=coord_mask,
+            k_pad=k_pad,
+            kc_pad=kc_pad,
+            lognormal=lognormal,
+        )
     else:  # O(readings); the same RangeData as build_range_data (tests/test_sparse_ranges.py)
         data = build_range_data_coo(
-            n, *problem.readings_coo(), fixed, lower, upper, max_range=max_range, neg_width=settings.neg_width,
-            coord_mask=coord_mask, k_pad=k_pad, kc_pad=kc_pad, lognormal=lognormal)
-    return PreparedProblem(problem, data, fixed, fixed_pos, lower, upper, coord_mask, truth, initial_active,
-                           unconnected)
+            n,
+            *problem.readings_coo(),
+            fixed,
+            lower,
+            upper,
+            max_range=max_range,
+            neg_width=settings.neg_width,
+            coord_mask=coord_mask,
+            k_pad=k_pad,
+            kc_pad=kc_pad,
+            lognormal=lognormal,
+        )
+    return PreparedProblem(
+        problem, data, fixed, fixed_pos, lower, upper, coord_mask, truth, initial_active, unconnected
+    )

@@ -39,6 +39,7 @@ Hastings factor.  ``tests/test_pslp.py`` checks invariance against a
 grid-quadrature posterior.  A site with fewer eligible neighbours than a move
 needs falls back to the random walk (and is counted as move 0).
 """
+
 from __future__ import annotations
 
 import math
@@ -52,7 +53,18 @@ from ..mcmc.coloured import BranchProposal, site_proposal
 from ..mcmc.single_site import SiteProposal, random_walk_move
 from ..models.range import MeasurementModel, RangeData
 
-__all__ = ["ring_proposal", "ring_moves", "patch_table", "patch_delta", "patch_sweep", "patch_randomness", "circle_points", "range_estimate", "trilateration_log_q", "TRI_UNIFORM"]
+__all__ = [
+    "ring_proposal",
+    "ring_moves",
+    "patch_table",
+    "patch_delta",
+    "patch_sweep",
+    "patch_randomness",
+    "circle_points",
+    "range_estimate",
+    "trilateration_log_q",
+    "TRI_UNIFORM",
+]
 
 #: weight of the uniform-over-the-box component of the trilateration proposal
 TRI_UNIFORM = 0.1
@@ -125,12 +137,19 @@ def _np_ndtr(x):
 
 def _check_probs(p_rotate, p_reflect, p_trilat):
     if not (0 <= p_rotate and 0 <= p_reflect and 0 <= p_trilat and p_rotate + p_reflect + p_trilat < 1):
-        raise ValueError(f"need p_rotate, p_reflect, p_trilat >= 0 with sum < 1, got {p_rotate}, {p_reflect}, "
-                         f"{p_trilat}")
+        raise ValueError(
+            f"need p_rotate, p_reflect, p_trilat >= 0 with sum < 1, got {p_rotate}, {p_reflect}, {p_trilat}"
+        )
 
 
-def ring_moves(data: RangeData, active=None, p_rotate: float = 0.1, p_reflect: float = 0.1,
-               p_trilat: float = 0.0, model: MeasurementModel | None = None) -> BranchProposal:
+def ring_moves(
+    data: RangeData,
+    active=None,
+    p_rotate: float = 0.1,
+    p_reflect: float = 0.1,
+    p_trilat: float = 0.0,
+    model: MeasurementModel | None = None,
+) -> BranchProposal:
     """The move mixture above as a :class:`~sensorcal_jax.mcmc.coloured.BranchProposal`.
 
     The move type comes from the shared uniform aux[0] (``select``); each branch falls back to
@@ -142,8 +161,13 @@ def ring_moves(data: RangeData, active=None, p_rotate: float = 0.1, p_reflect: f
 
     def select(shared):
         sel = shared[0]
-        return jnp.where(sel >= 1.0 - p_reflect, 2, jnp.where(sel >= 1.0 - p_rotate - p_reflect, 1,
-                         jnp.where(sel >= 1.0 - p_rotate - p_reflect - p_trilat, 3, 0))).astype(jnp.int32)
+        return jnp.where(
+            sel >= 1.0 - p_reflect,
+            2,
+            jnp.where(
+                sel >= 1.0 - p_rotate - p_reflect, 1, jnp.where(sel >= 1.0 - p_rotate - p_reflect - p_trilat, 3, 0)
+            ),
+        ).astype(jnp.int32)
 
     def eligible(i):
         nb = data.nbr[i]
@@ -156,8 +180,11 @@ def ring_moves(data: RangeData, active=None, p_rotate: float = 0.1, p_reflect: f
         new, log_h = move_new
         rw = random_walk_move(cur, noise, scale, coord_mask)
         zero = jnp.zeros(cur.shape[1:], cur.dtype)
-        return (jnp.where(ok, new, rw), jnp.where(ok, log_h, zero),
-                jnp.where(ok, jnp.full_like(zero, k, jnp.int32), zero.astype(jnp.int32)))
+        return (
+            jnp.where(ok, new, rw),
+            jnp.where(ok, log_h, zero),
+            jnp.where(ok, jnp.full_like(zero, k, jnp.int32), zero.astype(jnp.int32)),
+        )
 
     def rw_move(position, i, cur, noise, aux, scale, coord_mask):
         zero = jnp.zeros(cur.shape[1:], cur.dtype)
@@ -207,8 +234,7 @@ def ring_moves(data: RangeData, active=None, p_rotate: float = 0.1, p_reflect: f
         u = (aux[3] - TRI_UNIFORM) / (1.0 - TRI_UNIFORM)
         gauss = jnp.where(u < 0.5, cp, cm) + jnp.sqrt(var) * noise
         new = jnp.where(aux[3] < TRI_UNIFORM, uniform_in_box(noise, lo, hi), gauss)
-        log_h = (trilateration_log_q(cur, cp, cm, var, lo, hi)
-                 - trilateration_log_q(new, cp, cm, var, lo, hi))
+        log_h = trilateration_log_q(cur, cp, cm, var, lo, hi) - trilateration_log_q(new, cp, cm, var, lo, hi)
         return fallback((n >= 2) & ~frozen, (new, log_h), 3, cur, noise, scale, coord_mask)
 
     branches = (rw_move, rot_move, ref_move, tri_move)
@@ -216,8 +242,14 @@ def ring_moves(data: RangeData, active=None, p_rotate: float = 0.1, p_reflect: f
     return BranchProposal(select, branches[:n_moves], n_aux=4, n_moves=n_moves, n_shared_aux=1)
 
 
-def ring_proposal(data: RangeData, active=None, p_rotate: float = 0.1, p_reflect: float = 0.1,
-                  p_trilat: float = 0.0, model: MeasurementModel | None = None) -> SiteProposal:
+def ring_proposal(
+    data: RangeData,
+    active=None,
+    p_rotate: float = 0.1,
+    p_reflect: float = 0.1,
+    p_trilat: float = 0.0,
+    model: MeasurementModel | None = None,
+) -> SiteProposal:
     """The move mixture above for the single-site sweep; ``model`` (for move 3's range estimates)
     defaults to gaussian_sqrt."""
     return site_proposal(ring_moves(data, active, p_rotate, p_reflect, p_trilat, model))
@@ -298,7 +330,7 @@ def patch_delta(model, data: RangeData, position, idx, new, active=None, terms=(
 
 
 def _patch_delta(model, data, position, idx, real, new, active, terms):
-    from ..models.range import censored_potential, pair_potential, _EPS_D
+    from ..models.range import _EPS_D, censored_potential, pair_potential
 
     n = position.shape[0]
     m = idx.shape[0]
@@ -320,8 +352,18 @@ def _patch_delta(model, data, position, idx, real, new, active, terms):
     nb = data.nbr[idx]
     old_j, new_j, inside = side(nb)
     g = lambda a: a[idx].reshape(bsh)
-    pot = lambda d: pair_potential(model, d, g(data.w), g(data.rbar), g(data.q), g(data.lsum), g(data.neg),
-                                   data.max_range, data.neg_width, terms[1])
+    pot = lambda d: pair_potential(
+        model,
+        d,
+        g(data.w),
+        g(data.rbar),
+        g(data.q),
+        g(data.lsum),
+        g(data.neg),
+        data.max_range,
+        data.neg_width,
+        terms[1],
+    )
     wt = (1.0 - 0.5 * inside).reshape(bsh)
     if active is not None:
         wt = wt * jnp.maximum(active[idx][:, None], active[nb]).astype(position.dtype).reshape(bsh)
@@ -333,8 +375,9 @@ def _patch_delta(model, data, position, idx, real, new, active, terms):
         if active is not None:
             wc = wc * jnp.maximum(active[idx][:, None], active[cn]).astype(position.dtype).reshape(bsh)
         cc = data.ccount[idx].reshape(bsh)
-        out = out + jnp.sum(wc * (censored_potential(model, dist(new, ncn), cc)
-                                  - censored_potential(model, dist(X, oc), cc)), axis=1)
+        out = out + jnp.sum(
+            wc * (censored_potential(model, dist(new, ncn), cc) - censored_potential(model, dist(X, oc), cc)), axis=1
+        )
     lo = data.lower[idx].reshape((m, 2) + (1,) * len(cs))
     hi = data.upper[idx].reshape((m, 2) + (1,) * len(cs))
     ok = jnp.all((new >= lo) & (new <= hi), axis=1)  # (M, *C)
@@ -363,8 +406,9 @@ def patch_randomness(key, centres, n_steps, chain_shape, p_reflect=0.5, dtype=jn
     return PatchRandomness(c, kind, b, theta, jnp.log(u))
 
 
-def patch_sweep(model, data: RangeData, patches, centres, n_steps: int, active=None, terms=(True, True),
-                p_reflect: float = 0.5):
+def patch_sweep(
+    model, data: RangeData, patches, centres, n_steps: int, active=None, terms=(True, True), p_reflect: float = 0.5
+):
     """``sweep(key, state) -> (state, (accepted, proposed))``: ``n_steps`` patch moves, one after another.
 
     patches: :func:`patch_table`; centres: the free sensors (int array); accepted / proposed:
@@ -393,8 +437,9 @@ def patch_sweep(model, data: RangeData, patches, centres, n_steps: int, active=N
             bi = nb[jnp.searchsorted(jnp.cumsum(elig.astype(jnp.int32)), sel + 1, side="left")]
             xb = pos[bi]
             kind = jnp.where(jnp.sum(elig) > 0, kind, 0)  # a centre without neighbours only rotates
-            Y = jax.lax.switch(kind, [lambda: _patch_transform(0, X, xc, xb, theta),
-                                      lambda: _patch_transform(1, X, xc, xb, theta)])
+            Y = jax.lax.switch(
+                kind, [lambda: _patch_transform(0, X, xc, xb, theta), lambda: _patch_transform(1, X, xc, xb, theta)]
+            )
             delta = _patch_delta(model, data, pos, idc, real, Y, active, terms)
             accept = log_u < jnp.where(jnp.isnan(delta), -jnp.inf, delta)
             pos = pos.at[idc].set(jnp.where(accept[None, None], Y, X))

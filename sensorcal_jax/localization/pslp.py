@@ -34,6 +34,7 @@ that frame.
 
 What the data must give, and how a data set becomes the algorithm's terms: ``localization/prepare.py``.
 """
+
 from __future__ import annotations
 
 import functools
@@ -52,14 +53,25 @@ from ..mcmc.adaptation import scale_adaptation
 from ..mcmc.coloured import colour_classes, coloured, pad_classes
 from ..mcmc.sharding import shard_axis
 from ..mcmc.single_site import SweepInfo, gaussian_site_proposal, single_site
-from .proposals import patch_sweep, patch_table, ring_moves, ring_proposal
 from ..models.range import MeasurementModel, data_terms, local_delta, logdensity
+from .prepare import (
+    check_anchoring,
+    frame_transform,
+    prepare_problem,
+    unconnected_nodes,
+)
+from .proposals import patch_sweep, patch_table, ring_moves, ring_proposal
 from .range_laplace import TARGET_ACCEPT, laplace_kernel
-from .prepare import (PreparedProblem, check_anchoring, frame_transform, prepare_problem,  # noqa: F401 (re-exported)
-                      unconnected_nodes)
 
-__all__ = ["PSLPSettings", "prepare_problem", "localize", "localize_batch", "frame_transform", "check_anchoring",
-           "unconnected_nodes"]
+__all__ = [
+    "PSLPSettings",
+    "prepare_problem",
+    "localize",
+    "localize_batch",
+    "frame_transform",
+    "check_anchoring",
+    "unconnected_nodes",
+]
 
 ALGORITHMS = ("iterative", "standard", "random_order")
 FINAL_MOVES = ("ring", "random_walk", "nuts")
@@ -114,16 +126,26 @@ class PSLPSettings:
             raise ValueError(f"start must be 'uniform', 'map' or 'truth' (an oracle), got {self.start!r}")
         if self.sweep not in SWEEPS:
             raise ValueError(f"sweep must be one of {SWEEPS}, got {self.sweep!r}")
-        if isinstance(self.patch_moves, (bool, np.bool_)) or not isinstance(
-                self.patch_moves, (int, float, np.integer, np.floating)) or not (
-                math.isfinite(self.patch_moves) and self.patch_moves >= 0):
+        if (
+            isinstance(self.patch_moves, (bool, np.bool_))
+            or not isinstance(self.patch_moves, (int, float, np.integer, np.floating))
+            or not (math.isfinite(self.patch_moves) and self.patch_moves >= 0)
+        ):
             raise ValueError(f"patch_moves must be a number >= 0, got {self.patch_moves!r}")
         if self.start == "map" and self.frame is not None:
             raise ValueError("start 'map' needs anchors (the MDS map is placed on them), not the beacon-free frame")
         if self.order not in ("random", "systematic"):
             raise ValueError(f"order must be 'random' or 'systematic', got {self.order!r}")
-        for name in ("n_particles", "sensors_per_iteration", "n_draws", "thin", "tune_window_sweeps", "nuts_thin",
-                     "patch_radius", "laplace_steps"):
+        for name in (
+            "n_particles",
+            "sensors_per_iteration",
+            "n_draws",
+            "thin",
+            "tune_window_sweeps",
+            "nuts_thin",
+            "patch_radius",
+            "laplace_steps",
+        ):
             v = getattr(self, name)
             if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)) or v < 1:
                 raise ValueError(f"{name} must be a positive integer, got {v!r}")
@@ -132,17 +154,21 @@ class PSLPSettings:
             if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)) or v < 0:
                 raise ValueError(f"{name} must be a non-negative integer, got {v!r}")
         if self.laplace_moves and self.start not in ("map", "truth"):
-            raise ValueError(f"laplace_moves needs start 'map' or 'truth' (its Gaussian sits at the MAP point), "
-                             f"got start {self.start!r}")
+            raise ValueError(
+                f"laplace_moves needs start 'map' or 'truth' (its Gaussian sits at the MAP point), "
+                f"got start {self.start!r}"
+            )
         if self.laplace_moves and self.final_moves == "nuts":
             raise ValueError("laplace_moves is a move of the ring / random-walk final stage, not of final_moves 'nuts'")
         for name in ("target_accept", "adapt_rate", "neg_width"):
             v = getattr(self, name)
             if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.floating)) or not v > 0:
                 raise ValueError(f"{name} must be a number > 0, got {v!r}")
-        if self.init_scale is not None and (isinstance(self.init_scale, (bool, np.bool_)) or not isinstance(
-                self.init_scale, (int, float, np.floating)) or not (math.isfinite(self.init_scale)
-                                                                    and self.init_scale > 0)):
+        if self.init_scale is not None and (
+            isinstance(self.init_scale, (bool, np.bool_))
+            or not isinstance(self.init_scale, (int, float, np.floating))
+            or not (math.isfinite(self.init_scale) and self.init_scale > 0)
+        ):
             raise ValueError(f"init_scale must be null or a finite number > 0, got {self.init_scale!r}")
         for name in ("negative_information", "allow_unconnected"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
@@ -152,8 +178,10 @@ class PSLPSettings:
             if isinstance(v, bool) or not isinstance(v, (int, float, np.floating)) or not 0.0 <= v < 1.0:
                 raise ValueError(f"{name} must be a number in [0, 1), got {v!r}")
         if self.p_rotate + self.p_reflect + self.p_trilat >= 1.0:
-            raise ValueError(f"p_rotate + p_reflect + p_trilat must be < 1 (the rest is the random walk), got "
-                             f"{self.p_rotate + self.p_reflect + self.p_trilat}")
+            raise ValueError(
+                f"p_rotate + p_reflect + p_trilat must be < 1 (the rest is the random walk), got "
+                f"{self.p_rotate + self.p_reflect + self.p_trilat}"
+            )
         if self.n_particles < 2:
             raise ValueError("n_particles must be >= 2 (the variance metric needs several particles)")
         if self.tune_windows * self.tune_window_sweeps > self.sweeps_per_stage and self.sweeps_per_stage > 0:
@@ -162,8 +190,11 @@ class PSLPSettings:
                 f"exceeds sweeps_per_stage = {self.sweeps_per_stage}"
             )
         if self.frame is not None:
-            if isinstance(self.frame, (str, bytes)) or not hasattr(self.frame, "__len__") or any(
-                    isinstance(x, (bool, np.bool_)) or not isinstance(x, (int, np.integer)) for x in self.frame):
+            if (
+                isinstance(self.frame, (str, bytes))
+                or not hasattr(self.frame, "__len__")
+                or any(isinstance(x, (bool, np.bool_)) or not isinstance(x, (int, np.integer)) for x in self.frame)
+            ):
                 raise ValueError(f"frame must be three distinct node indices, got {self.frame!r}")
             f = tuple(int(x) for x in self.frame)
             if len(f) != 3 or len(set(f)) != 3:
@@ -175,9 +206,32 @@ class PSLPSettings:
 # Jitted stage kernels (one trial; vmapped over trials by the caller)
 # ---------------------------------------------------------------------------
 
-def _stage(model, terms, order, p_rotate, p_reflect, p_trilat, sweep_kind, patch_steps, lap_moves, laplace_steps,
-           n_tune_windows, window, n_draws, target, rate, key, pos, scales, active, data, sites, n_rest,
-           thin):
+
+def _stage(
+    model,
+    terms,
+    order,
+    p_rotate,
+    p_reflect,
+    p_trilat,
+    sweep_kind,
+    patch_steps,
+    lap_moves,
+    laplace_steps,
+    n_tune_windows,
+    window,
+    n_draws,
+    target,
+    rate,
+    key,
+    pos,
+    scales,
+    active,
+    data,
+    sites,
+    n_rest,
+    thin,
+):
     """Tune, run ``n_rest`` more sweeps, then record ``n_draws`` draws every ``thin`` sweeps.
 
     pos: (N, 2, P); scales: (N,), or (N + 1,) with ``lap_moves`` (the last the Laplace HMC step size); active: (N,) float;
@@ -233,9 +287,19 @@ def _stage(model, terms, order, p_rotate, p_reflect, p_trilat, sweep_kind, patch
         draw_counts = all_counts
         target = np.append(np.full(pos.shape[0], target), TARGET_ACCEPT)  # the Laplace move's own target
     tuning = runner.Tuning(scale_adaptation(target=target, alpha=rate, delta=0.05), n_tune_windows, window, counts)
-    res = runner.run(kernel, key, algo.init(pos), scales, n_draws=n_draws, thin=thin, burn_in=n_rest,
-                     tuning=tuning, counts=counts, extract=lambda st: (st.position, runner.mean_logdensity(st)),
-                     draw_counts=draw_counts)
+    res = runner.run(
+        kernel,
+        key,
+        algo.init(pos),
+        scales,
+        n_draws=n_draws,
+        thin=thin,
+        burn_in=n_rest,
+        tuning=tuning,
+        counts=counts,
+        extract=lambda st: (st.position, runner.mean_logdensity(st)),
+        draw_counts=draw_counts,
+    )
     draws, trace_draw = res.draws
     acc, prop = res.stats
     d_acc, d_prop = res.draw_stats  # (n_draws, P): every move type, every site, over the draw's thin sweeps
@@ -337,6 +401,7 @@ def _compiled_select(mode, k):
 # Driver
 # ---------------------------------------------------------------------------
 
+
 def _stacked_classes(prepped, free, n):
     """(T, n_colours, width) colour classes of every trial's reading graph (its free sites), padded with n."""
     tables = [colour_classes(np.asarray(pp.data.nbr), f, n_sites=n) for pp, f in zip(prepped, free)]
@@ -348,8 +413,9 @@ def _stacked_patches(prepped, radius, n):
     """(T, N, M) patch tables (localization.proposals.patch_table), padded with n."""
     tables = [patch_table(np.asarray(pp.data.nbr), pp.fixed, radius) for pp in prepped]
     m = max(t.shape[1] for t in tables)
-    return jnp.asarray(np.stack([np.pad(t, ((0, 0), (0, m - t.shape[1])), constant_values=n) for t in tables]),
-                       jnp.int32)
+    return jnp.asarray(
+        np.stack([np.pad(t, ((0, 0), (0, m - t.shape[1])), constant_values=n) for t in tables]), jnp.int32
+    )
 
 
 HMC_STEP0 = 0.2  # the Laplace HMC step size (whitened units) before tuning
@@ -372,8 +438,14 @@ def _stack(trees):
     return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *trees)
 
 
-def localize_batch(problems, model: MeasurementModel | None = None, settings: PSLPSettings | None = None,
-                   seed: int = 0, progress: bool = True, record_stages: bool = True):
+def localize_batch(
+    problems,
+    model: MeasurementModel | None = None,
+    settings: PSLPSettings | None = None,
+    seed: int = 0,
+    progress: bool = True,
+    record_stages: bool = True,
+):
     """Localize several networks of the same size at once (trials vmapped).
 
     Returns a list of :class:`~sensorcal_jax.localization.posterior.RangePosterior`.
@@ -382,8 +454,10 @@ def localize_batch(problems, model: MeasurementModel | None = None, settings: PS
 
     settings = settings or PSLPSettings()
     model = model or MeasurementModel()
-    probs = [p if isinstance(p, RangeProblem) else validate_range_data(p, allow_no_anchors=settings.frame is not None)
-             for p in problems]
+    probs = [
+        p if isinstance(p, RangeProblem) else validate_range_data(p, allow_no_anchors=settings.frame is not None)
+        for p in problems
+    ]
     if not probs:
         raise ValueError("localize_batch: no problems given")
     n = probs[0].n_nodes
@@ -405,9 +479,12 @@ def localize_batch(problems, model: MeasurementModel | None = None, settings: PS
     sites = jnp.asarray(np.stack(free), jnp.int32)
     s = settings
     patch_steps = int(math.ceil(s.patch_moves * n_free)) if n_free else 0
-    sites = (sites, _stacked_classes(prepped, free, n) if s.sweep == "coloured" else jnp.zeros((len(free), 1, 1), jnp.int32),
-             _stacked_patches(prepped, s.patch_radius, n) if patch_steps else jnp.zeros((len(free), 1, 1), jnp.int32),
-             None)
+    sites = (
+        sites,
+        _stacked_classes(prepped, free, n) if s.sweep == "coloured" else jnp.zeros((len(free), 1, 1), jnp.int32),
+        _stacked_patches(prepped, s.patch_radius, n) if patch_steps else jnp.zeros((len(free), 1, 1), jnp.int32),
+        None,
+    )
     fixed = jnp.asarray(np.stack([pp.fixed for pp in prepped]))
 
     rng = np.random.default_rng(seed)
@@ -416,15 +493,19 @@ def localize_batch(problems, model: MeasurementModel | None = None, settings: PS
     hi = np.stack([pp.upper for pp in prepped])
     u = rng.uniform(size=(T, n, 2, P))
     pos0 = lo[..., None] + u * (hi - lo)[..., None]
-    pos0 = np.where(np.stack([pp.fixed for pp in prepped])[:, :, None, None],
-                    np.stack([pp.fixed_positions for pp in prepped])[..., None], pos0)
+    pos0 = np.where(
+        np.stack([pp.fixed for pp in prepped])[:, :, None, None],
+        np.stack([pp.fixed_positions for pp in prepped])[..., None],
+        pos0,
+    )
     width = float(np.max(probs[0].area[1] - probs[0].area[0]))
     init_scale = settings.init_scale or width / 10.0
     if settings.start == "map":  # every particle at the network's MAP point (the sampler's tuning spreads them)
         from .range_init import mds_map, refine_map  # on the data prepared above (range_init.initialize's steps)
 
-        starts = [refine_map(model, pp.data, mds_map(p, seed=seed + k)[0])[0]
-                  for k, (p, pp) in enumerate(zip(probs, prepped))]
+        starts = [
+            refine_map(model, pp.data, mds_map(p, seed=seed + k)[0])[0] for k, (p, pp) in enumerate(zip(probs, prepped))
+        ]
         pos0 = np.broadcast_to(np.stack(starts)[..., None], pos0.shape).copy()
         init_scale = settings.init_scale or 1.0
     elif settings.start == "truth":  # the oracle start: every particle at the simulated truth
@@ -449,26 +530,32 @@ def localize_batch(problems, model: MeasurementModel | None = None, settings: PS
         active = jnp.asarray(np.stack([pp.initial_active for pp in prepped]), jnp.float32)
     n_to_add = int(n_free - (np.sum(prepped[0].initial_active) - np.sum(prepped[0].fixed)))
     n_stages = int(math.ceil(max(n_to_add, 0) / s.sensors_per_iteration))  # stages before all are in
-    if s.start in ("map", "truth"):  # every node starts at one global point: nothing to grow, straight to the final stage
+    if s.start in (
+        "map",
+        "truth",
+    ):  # every node starts at one global point: nothing to grow, straight to the final stage
         n_stages = 0
     tune_sweeps = s.tune_windows * s.tune_window_sweeps
 
-    rest = (int(s.tune_windows), int(s.tune_window_sweeps), int(s.n_draws), float(s.target_accept),
-            float(s.adapt_rate))
+    rest = (int(s.tune_windows), int(s.tune_window_sweeps), int(s.n_draws), float(s.target_accept), float(s.adapt_rate))
     kind = (s.sweep, patch_steps, lap_moves, int(s.laplace_steps))
-    stage_fn = _compiled_stage(model, terms, s.order, float(s.p_rotate), float(s.p_reflect), float(s.p_trilat), *kind,
-                               *rest)
-    final_fn = stage_fn if s.final_moves == "ring" else _compiled_stage(model, terms, s.order, 0.0, 0.0, 0.0, *kind,
-                                                                        *rest)
+    stage_fn = _compiled_stage(
+        model, terms, s.order, float(s.p_rotate), float(s.p_reflect), float(s.p_trilat), *kind, *rest
+    )
+    final_fn = (
+        stage_fn if s.final_moves == "ring" else _compiled_stage(model, terms, s.order, 0.0, 0.0, 0.0, *kind, *rest)
+    )
     n_rest_stage = jnp.asarray(max(s.sweeps_per_stage - tune_sweeps, 0), jnp.int32)
-    select_fn = _compiled_select("iterative" if s.algorithm != "random_order" else "random_order",
-                                 int(s.sensors_per_iteration))
+    select_fn = _compiled_select(
+        "iterative" if s.algorithm != "random_order" else "random_order", int(s.sensors_per_iteration)
+    )
 
     history = []  # per stage: cumulative proposals per particle, mean positions...
     proposals = 0
     t0 = time.perf_counter()
     try:
         from tqdm.auto import tqdm
+
         bar = tqdm(total=n_stages + 1, desc=f"pslp[{s.algorithm}] x{T}", disable=not progress, leave=False)
     except ImportError:  # pragma: no cover
         bar = None
@@ -479,13 +566,15 @@ def localize_batch(problems, model: MeasurementModel | None = None, settings: PS
     try:
         for stage in range(n_stages):
             key, k1, k2 = jax.random.split(key, 3)
-            pos, scales, accept, trace, _ = stage_fn(jax.random.split(k1, T), pos, scales, active, data, sites,
-                                                     n_rest_stage, jnp.asarray(0, jnp.int32))
+            pos, scales, accept, trace, _ = stage_fn(
+                jax.random.split(k1, T), pos, scales, active, data, sites, n_rest_stage, jnp.asarray(0, jnp.int32)
+            )
             proposals += (tune_sweeps + max(s.sweeps_per_stage - tune_sweeps, 0)) * n_free
             traces.append(np.asarray(trace))
             if record_stages:
-                history.append({"proposals": proposals, "positions": np.asarray(pos),
-                                "n_active": np.asarray(active.sum(-1))})
+                history.append(
+                    {"proposals": proposals, "positions": np.asarray(pos), "n_active": np.asarray(active.sum(-1))}
+                )
             if s.algorithm != "standard":
                 active, _ = select_fn(jax.random.split(k2, T), pos, active, fixed)
             if bar is not None:
@@ -495,9 +584,16 @@ def localize_batch(problems, model: MeasurementModel | None = None, settings: PS
         if s.final_moves == "nuts":
             # the sensors added last have not moved yet: burn in with the ring sampler on all
             # data (final_sweeps), then NUTS from there
-            pos, scales, accept, trace, _ = stage_fn(jax.random.split(k1, T), pos, scales, active, data, sites,
-                                                     jnp.asarray(s.final_sweeps, jnp.int32),
-                                                     jnp.asarray(0, jnp.int32))
+            pos, scales, accept, trace, _ = stage_fn(
+                jax.random.split(k1, T),
+                pos,
+                scales,
+                active,
+                data,
+                sites,
+                jnp.asarray(s.final_sweeps, jnp.int32),
+                jnp.asarray(0, jnp.int32),
+            )
             proposals += (tune_sweeps + s.final_sweeps) * n_free
             traces.append(np.asarray(trace))
             k1 = jax.random.fold_in(k1, 1)
@@ -506,19 +602,43 @@ def localize_batch(problems, model: MeasurementModel | None = None, settings: PS
             draws = np.asarray(draws)
             pos = draws[:, -1]
             accept = np.repeat(np.asarray(n_acc).mean(-1, keepdims=True), n, axis=1)
-            kernel_info = [dict(kernel="nuts", warmup_steps=int(s.nuts_warmup), steps_per_particle=int(s.n_draws * s.nuts_thin),
-                                acceptance=float(np.mean(n_acc[t])), divergences=int(np.sum(n_div[t])),
-                                mean_integration_steps=float(np.mean(n_lf[t])), step_size=float(n_step[t]))
-                           for t in range(T)]
+            kernel_info = [
+                dict(
+                    kernel="nuts",
+                    warmup_steps=int(s.nuts_warmup),
+                    steps_per_particle=int(s.n_draws * s.nuts_thin),
+                    acceptance=float(np.mean(n_acc[t])),
+                    divergences=int(np.sum(n_div[t])),
+                    mean_integration_steps=float(np.mean(n_lf[t])),
+                    step_size=float(n_step[t]),
+                )
+                for t in range(T)
+            ]
         else:
             pos, scales, accept, trace, (draws, draw_acc) = final_fn(
-                jax.random.split(k1, T), pos, scales, active, data, sites, jnp.asarray(s.final_sweeps, jnp.int32),
-                jnp.asarray(s.thin, jnp.int32))
+                jax.random.split(k1, T),
+                pos,
+                scales,
+                active,
+                data,
+                sites,
+                jnp.asarray(s.final_sweeps, jnp.int32),
+                jnp.asarray(s.thin, jnp.int32),
+            )
             if lap_moves:  # the last scale / rate are the Laplace move's
                 sweeps = tune_sweeps + s.final_sweeps + s.n_draws * s.thin
-                kernel_info = [dict(kernel="laplace_hmc", moves_per_sweep=lap_moves, moves=sweeps * lap_moves,
-                                    leapfrog_steps=int(s.laplace_steps), step_size=float(scales[t, -1]),
-                                    acceptance=float(accept[t, -1]), precision=lap_info[t]) for t in range(T)]
+                kernel_info = [
+                    dict(
+                        kernel="laplace_hmc",
+                        moves_per_sweep=lap_moves,
+                        moves=sweeps * lap_moves,
+                        leapfrog_steps=int(s.laplace_steps),
+                        step_size=float(scales[t, -1]),
+                        acceptance=float(accept[t, -1]),
+                        precision=lap_info[t],
+                    )
+                    for t in range(T)
+                ]
                 scales, accept = scales[:, :-1], accept[:, :-1]
             draws = np.asarray(draws)  # (T, D, N, 2, P)
             draw_acc = np.transpose(np.asarray(draw_acc, float), (0, 2, 1))  # (T, P, D)
@@ -536,16 +656,34 @@ def localize_batch(problems, model: MeasurementModel | None = None, settings: PS
     samples = np.transpose(draws, (0, 4, 1, 2, 3))  # (T, P, D, N, 2)
     lp = _draw_logdensity(model, terms, samples, data)  # (T, P, D)
     for t, pp in enumerate(prepped):
-        hist = [{"proposals": h["proposals"], "positions": np.transpose(h["positions"][t], (2, 0, 1)),
-                 "n_active": int(h["n_active"][t])} for h in history]
-        out.append(RangePosterior(
-            samples=samples[t], problem=pp.problem, truth=pp.truth, fixed=pp.fixed, model=model,
-            settings=s, n_proposals=int(proposals), runtime_s=runtime / T, stage_history=hist,
-            trace=np.concatenate([tr[t] for tr in traces]) if traces else None, acceptance=np.asarray(accept[t]),
-            scales=np.asarray(scales[t]), kernel_info=None if kernel_info is None else kernel_info[t],
-            log_density=lp[t], unconnected=list(pp.unconnected or []),
-            draw_acceptance=None if draw_acc is None else draw_acc[t],
-        ))
+        hist = [
+            {
+                "proposals": h["proposals"],
+                "positions": np.transpose(h["positions"][t], (2, 0, 1)),
+                "n_active": int(h["n_active"][t]),
+            }
+            for h in history
+        ]
+        out.append(
+            RangePosterior(
+                samples=samples[t],
+                problem=pp.problem,
+                truth=pp.truth,
+                fixed=pp.fixed,
+                model=model,
+                settings=s,
+                n_proposals=int(proposals),
+                runtime_s=runtime / T,
+                stage_history=hist,
+                trace=np.concatenate([tr[t] for tr in traces]) if traces else None,
+                acceptance=np.asarray(accept[t]),
+                scales=np.asarray(scales[t]),
+                kernel_info=None if kernel_info is None else kernel_info[t],
+                log_density=lp[t],
+                unconnected=list(pp.unconnected or []),
+                draw_acceptance=None if draw_acc is None else draw_acc[t],
+            )
+        )
     return out
 
 
@@ -557,7 +695,12 @@ def _draw_logdensity(model, terms, samples, data) -> np.ndarray:
     return np.asarray(f(x, data), np.float64).reshape(T, P, D)
 
 
-def localize(problem, model: MeasurementModel | None = None, settings: PSLPSettings | None = None,
-             seed: int = 0, progress: bool = True):
+def localize(
+    problem,
+    model: MeasurementModel | None = None,
+    settings: PSLPSettings | None = None,
+    seed: int = 0,
+    progress: bool = True,
+):
     """Localize one network; returns a :class:`RangePosterior`."""
     return localize_batch([problem], model, settings, seed, progress)[0]

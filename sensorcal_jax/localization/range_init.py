@@ -20,6 +20,7 @@ the CRLB is 1.9).  This module places every node at once, before any sampling:
 against the CRLB.  The NumPy pieces (shortest paths, MDS, Procrustes) are plain SciPy; the refinement
 is JAX (float32, jitted, one compiled program per network shape).
 """
+
 from __future__ import annotations
 
 import time
@@ -35,8 +36,17 @@ from scipy.sparse.csgraph import connected_components, dijkstra
 
 from ..models import range as rg
 
-__all__ = ["InitResult", "reading_graph", "reading_graph_coo", "classical_mds", "landmark_mds", "similarity_align", "mds_map",
-           "refine_map", "initialize"]
+__all__ = [
+    "InitResult",
+    "reading_graph",
+    "reading_graph_coo",
+    "classical_mds",
+    "landmark_mds",
+    "similarity_align",
+    "mds_map",
+    "refine_map",
+    "initialize",
+]
 
 
 class InitResult(NamedTuple):
@@ -141,8 +151,10 @@ def mds_map(problem, landmark_above: int = 1500, n_landmarks: int = 100, seed: i
     if n_comp > 1:
         sizes = np.bincount(labels)
         small = np.flatnonzero(labels != np.argmax(sizes))
-        raise ValueError(f"the reading graph has {n_comp} connected components: nodes {small[:12].tolist()}"
-                         f"{' ...' if small.size > 12 else ''} share no chain of readings with the rest")
+        raise ValueError(
+            f"the reading graph has {n_comp} connected components: nodes {small[:12].tolist()}"
+            f"{' ...' if small.size > 12 else ''} share no chain of readings with the rest"
+        )
     if n <= landmark_above:
         X = classical_mds(dijkstra(g))
         used = 0
@@ -168,12 +180,15 @@ def refine_map(model, data: rg.RangeData, x0, max_steps: int = 2000, tol: float 
     at the end.  Returns (positions (N, 2), iterations, final gradient max-norm)."""
     fixed = np.asarray(data.fixed, bool)
     lo, hi = np.asarray(data.lower, float), np.asarray(data.upper, float)
-    open_data = data._replace(lower=jnp.asarray(np.where(fixed[:, None], lo, -1e9), data.lower.dtype),
-                              upper=jnp.asarray(np.where(fixed[:, None], hi, 1e9), data.upper.dtype))
+    open_data = data._replace(
+        lower=jnp.asarray(np.where(fixed[:, None], lo, -1e9), data.lower.dtype),
+        upper=jnp.asarray(np.where(fixed[:, None], hi, 1e9), data.upper.dtype),
+    )
     x0 = np.asarray(x0, float).copy()
     x0[fixed] = lo[fixed]
-    x, n_it, g = _solve(model, open_data, jnp.asarray(x0, jnp.float32), jnp.asarray(fixed), int(max_steps),
-                        jnp.float32(tol))
+    x, n_it, g = _solve(
+        model, open_data, jnp.asarray(x0, jnp.float32), jnp.asarray(fixed), int(max_steps), jnp.float32(tol)
+    )
     x = np.clip(np.array(x, float), lo, hi)
     x[fixed] = lo[fixed]
     return x, int(n_it), float(g)
@@ -186,7 +201,7 @@ def _objective(x, model, data, fixed):
 
 @partial(jax.jit, static_argnums=(0, 4))
 def _solve(model, data, x0, fixed, max_steps, tol):
-    f = lambda x: _objective(x, model, data, fixed)  # noqa: E731
+    f = lambda x: _objective(x, model, data, fixed)
     opt = optax.lbfgs()
     vg = optax.value_and_grad_from_state(f)
 
@@ -202,8 +217,15 @@ def _solve(model, data, x0, fixed, max_steps, tol):
     return x, n, g
 
 
-def initialize(problem, model=None, settings=None, landmark_above: int = 1500, n_landmarks: int = 100,
-               map_steps: int = 2000, seed: int = 0) -> InitResult:
+def initialize(
+    problem,
+    model=None,
+    settings=None,
+    landmark_above: int = 1500,
+    n_landmarks: int = 100,
+    map_steps: int = 2000,
+    seed: int = 0,
+) -> InitResult:
     """MDS-MAP, anchoring and the MAP refinement of a ``RangeProblem`` (module docstring)."""
     from .pslp import PSLPSettings, prepare_problem
 

@@ -21,6 +21,7 @@ the rest instead of ending every trajectory outside its box.
 The factor is dense (2F x 2F floats for F moving sensors): offered up to :data:`MAX_FREE` free
 sensors (268 MB there).
 """
+
 from __future__ import annotations
 
 import jax
@@ -28,14 +29,25 @@ import jax.numpy as jnp
 import numpy as np
 import scipy.linalg
 
-from .. import metrics
-from .. import metrics_sparse
+from .. import metrics, metrics_sparse
 from ..mcmc.moves import MoveInfo
 from ..mcmc.single_site import SingleSiteState
 from ..models.range import _EPS_D, logdensity
 
-__all__ = ["MAX_FREE", "TARGET_ACCEPT", "MAX_REFLECTIONS", "reading_pairs", "range_fim", "pair_hessian", "laplace_precision",
-           "laplace_factor", "reflective_drift", "numpy_reflective_drift", "reflective_verlet", "laplace_kernel"]
+__all__ = [
+    "MAX_FREE",
+    "TARGET_ACCEPT",
+    "MAX_REFLECTIONS",
+    "reading_pairs",
+    "range_fim",
+    "pair_hessian",
+    "laplace_precision",
+    "laplace_factor",
+    "reflective_drift",
+    "numpy_reflective_drift",
+    "reflective_verlet",
+    "laplace_kernel",
+]
 
 #: the acceptance the HMC step size is tuned to
 TARGET_ACCEPT = 0.65
@@ -68,8 +80,9 @@ def range_fim(data, x, fixed, model):
     """The Fisher information (sparse, 2F x 2F over the free nodes' (x, y), in node order) of the readings
     at positions x (N, 2)."""
     i, j, c = reading_pairs(data)
-    J, _ = metrics_sparse.sparse_fim(np.asarray(x, float), ~np.asarray(fixed, bool), i, j, c,
-                                     lambda d: metrics.fisher_information_range(d, model))
+    J, _ = metrics_sparse.sparse_fim(
+        np.asarray(x, float), ~np.asarray(fixed, bool), i, j, c, lambda d: metrics.fisher_information_range(d, model)
+    )
     return J
 
 
@@ -77,7 +90,7 @@ def _pair_blocks(x, i, j, d1, d2):
     """2 x 2 Hessian blocks h (M, 2, 2) of -phi(|x_i - x_j|) for pair potentials with derivatives d1 = phi',
     d2 = phi'' at the pairs' distances: h = -(phi'' u u^T + phi' / d (I - u u^T))."""
     diff = x[i] - x[j]
-    d = np.sqrt(np.sum(diff * diff, axis=1) + _EPS_D ** 2)  # the model's smoothed distance
+    d = np.sqrt(np.sum(diff * diff, axis=1) + _EPS_D**2)  # the model's smoothed distance
     u = diff / d[:, None]  # its gradient (|u| < 1), and (I - u u^T) / d its Hessian
     uu = u[:, :, None] * u[:, None, :]
     return -(d2[:, None, None] * uu + (d1 / d)[:, None, None] * (np.eye(2) - uu))
@@ -92,14 +105,19 @@ def _potential_derivatives(model, data, x):
 
     out = []
     for nbr, stats, fn in (
-            (data.nbr, (data.w, data.rbar, data.q, data.lsum, data.neg),
-             lambda d, w, rb, q, ls, ng: pair_potential(model, d, w, rb, q, ls, ng, data.max_range, data.neg_width,
-                                                        True)),
-            (data.cnbr, (data.ccount,), lambda d, c: censored_potential(model, d, c))):
+        (
+            data.nbr,
+            (data.w, data.rbar, data.q, data.lsum, data.neg),
+            lambda d, w, rb, q, ls, ng: pair_potential(
+                model, d, w, rb, q, ls, ng, data.max_range, data.neg_width, True
+            ),
+        ),
+        (data.cnbr, (data.ccount,), lambda d, c: censored_potential(model, d, c)),
+    ):
         i, j, st = _slot_pairs(nbr, *stats)
         keep = (st[0] > 0) | (st[-1] > 0)  # readings, or (w, ..., neg) negative information
         i, j, st = i[keep], j[keep], [a[keep] for a in st]
-        d = np.sqrt(np.sum((x[i] - x[j]) ** 2, axis=1) + _EPS_D ** 2)
+        d = np.sqrt(np.sum((x[i] - x[j]) ** 2, axis=1) + _EPS_D**2)
         with jax.enable_x64(True):
             g = jax.vmap(jax.grad(fn))
             h = jax.vmap(jax.grad(jax.grad(fn)))
@@ -157,11 +175,16 @@ def laplace_precision(data, x, fixed, model):
         return J, np.linalg.cholesky(J), "fisher"
     except np.linalg.LinAlgError:
         dead = sorted({int(free[k // 2]) for k in np.flatnonzero(np.diag(J) <= 0)})
-        raise ValueError("laplace moves: the Fisher information of the readings at the MAP point is singular "
-                         + (f"(nodes {dead[:10]} have no reading)" if dead else
-                            "(some direction is pinned by no reading: a sensor with one partner, or a part of "
-                            "the network joined to the rest by fewer than 3 readings)")
-                         + "; set laplace_moves: 0") from None
+        raise ValueError(
+            "laplace moves: the Fisher information of the readings at the MAP point is singular "
+            + (
+                f"(nodes {dead[:10]} have no reading)"
+                if dead
+                else "(some direction is pinned by no reading: a sensor with one partner, or a part of "
+                "the network joined to the rest by fewer than 3 readings)"
+            )
+            + "; set laplace_moves: 0"
+        ) from None
 
 
 def laplace_factor(data, x, fixed, model, max_free: int = MAX_FREE):
@@ -178,8 +201,10 @@ def laplace_factor(data, x, fixed, model, max_free: int = MAX_FREE):
     if free.size == 0:
         raise ValueError("laplace_factor: no free sensor")
     if free.size > max_free:
-        raise ValueError(f"laplace moves: {free.size} free sensors; the dense Laplace factor is offered up to "
-                         f"{max_free} ({(2 * free.size) ** 2 * 4 / 2 ** 30:.1f} GiB here); set laplace_moves: 0")
+        raise ValueError(
+            f"laplace moves: {free.size} free sensors; the dense Laplace factor is offered up to "
+            f"{max_free} ({(2 * free.size) ** 2 * 4 / 2**30:.1f} GiB here); set laplace_moves: 0"
+        )
     _, L, which = laplace_precision(data, x, fixed, model)
     S_f = scipy.linalg.solve_triangular(L.T, np.eye(L.shape[0]), lower=False)  # L^-T
     rows = (2 * free[:, None] + np.arange(2)).reshape(-1)  # free coordinate k -> flat position row
@@ -201,6 +226,7 @@ def reflective_drift(S, y0, lo, hi, delta, p, tau, max_reflections: int = MAX_RE
     coordinates ``y = y0 + S delta`` (2N,) kept in their box [lo, hi] by reflection: at the first wall a
     straight path meets, p is mirrored in that wall's plane (normal ``S[k]`` in delta-space) and the rest of the
     time runs on.  Returns (delta, p, ok): ok False after ``max_reflections`` (the step is then rejected)."""
+
     def cond(c):
         return (c[2] > 0) & (c[3] < max_reflections)
 
@@ -278,8 +304,13 @@ def laplace_kernel(model, data, S, n_moves: int, n_steps: int = 8, active=None, 
                     return logdensity(model, data, (xc + (S @ delta).reshape(n, 2))[..., None], active, terms)[0]
 
                 y0 = xc.reshape(-1)
-                hmc = blackjax.hmc(logd, step_size=step_size, inverse_mass_matrix=jnp.ones(F, x.dtype),
-                                   num_integration_steps=n_steps, integrator=reflective_verlet(S, y0, lo, hi))
+                hmc = blackjax.hmc(
+                    logd,
+                    step_size=step_size,
+                    inverse_mass_matrix=jnp.ones(F, x.dtype),
+                    num_integration_steps=n_steps,
+                    integrator=reflective_verlet(S, y0, lo, hi),
+                )
                 s0 = hmc.init(jnp.zeros(F, x.dtype))
                 s1, info = hmc.step(kk, s0)
                 return xc + (S @ s1.position).reshape(n, 2), s1.logdensity - s0.logdensity, info.is_accepted

@@ -30,6 +30,7 @@ Random numbers: step ``t`` draws a standard normal ``(K, d + 1)`` from ``fold_in
 (``()`` systematic: row 0, ``(K,)`` multinomial); :func:`rbpf_draws` returns the same numbers (for the
 NumPy reference in :mod:`.filters_reference`).
 """
+
 from __future__ import annotations
 
 import math
@@ -45,8 +46,23 @@ from jax import lax
 
 from ..io.robot import RobotLog
 from ..models.robot import NoiseModel, wrap
-from .ekf import (FilterArrays, _chol_small, _gauss_logpdf, _mm, _mv, _t, _innovation, _inv_small, _inverse,
-                  _meas_cov, _meas_jac, _motion, _motion_jac, _predict, filter_arrays)
+from .ekf import (
+    FilterArrays,
+    _chol_small,
+    _gauss_logpdf,
+    _innovation,
+    _inv_small,
+    _inverse,
+    _meas_cov,
+    _meas_jac,
+    _mm,
+    _motion,
+    _motion_jac,
+    _mv,
+    _predict,
+    _t,
+    filter_arrays,
+)
 from .robot_metrics import gaussian_draws
 
 __all__ = ["PROPOSALS", "RESAMPLERS", "RBPFResult", "rbpf_localize", "rbpf_draws", "systematic_indices"]
@@ -181,8 +197,15 @@ def _rbpf_run(arrays: FilterArrays, key, ess_threshold, n_iter, n_particles, pro
     dt = arrays.odometry.dtype
     d = arrays.odometry.shape[1]
     R = _meas_cov(arrays.kind, arrays.meas_sd)
-    c0 = _Carry(jnp.zeros((K, 3), dt), jnp.zeros((K, n, q), dt), jnp.zeros((K, n, q, q), dt),
-                jnp.zeros(n, bool), jnp.full(K, -math.log(K), dt), jnp.zeros(K, dt), jnp.zeros((), dt))
+    c0 = _Carry(
+        jnp.zeros((K, 3), dt),
+        jnp.zeros((K, n, q), dt),
+        jnp.zeros((K, n, q, q), dt),
+        jnp.zeros(n, bool),
+        jnp.full(K, -math.log(K), dt),
+        jnp.zeros(K, dt),
+        jnp.zeros((), dt),
+    )
 
     def step(c, t):
         eps, uni = _step_draws(key, t, K, d, resample, dt)
@@ -255,8 +278,10 @@ class RBPFResult:
 
     def __repr__(self) -> str:
         K, n = self.sensor_mean.shape[:2]
-        return (f"RBPFResult({K} particles, {n} sensors, {self.ess.shape[0] - 1} steps, "
-                f"{int(np.sum(self.resampled))} resamplings)")
+        return (
+            f"RBPFResult({K} particles, {n} sensors, {self.ess.shape[0] - 1} steps, "
+            f"{int(np.sum(self.resampled))} resamplings)"
+        )
 
     @property
     def weights(self) -> np.ndarray:
@@ -312,9 +337,17 @@ class RBPFResult:
         return int(np.argmax(self.log_path))
 
 
-def rbpf_localize(log: RobotLog, n_particles: int = 1000, noise: NoiseModel | None = None, proposal: str = "motion",
-                  seed=0, resample: str = "systematic", ess_threshold: float = 0.5, keep_paths: bool = True,
-                  linearize_iters: int = 1) -> RBPFResult:
+def rbpf_localize(
+    log: RobotLog,
+    n_particles: int = 1000,
+    noise: NoiseModel | None = None,
+    proposal: str = "motion",
+    seed=0,
+    resample: str = "systematic",
+    ess_threshold: float = 0.5,
+    keep_paths: bool = True,
+    linearize_iters: int = 1,
+) -> RBPFResult:
     """FastSLAM over a whole log (``noise`` defaults to ``log.noise``; ``seed`` an integer or a JAX key).
 
     ``linearize_iters`` (``proposal="linearized"`` only): how many times the proposal is linearized, first
@@ -325,20 +358,45 @@ def rbpf_localize(log: RobotLog, n_particles: int = 1000, noise: NoiseModel | No
         raise ValueError(f"proposal must be one of {PROPOSALS}, got {proposal!r}")
     if resample not in RESAMPLERS:
         raise ValueError(f"resample must be one of {RESAMPLERS}, got {resample!r}")
-    if isinstance(ess_threshold, bool) or not isinstance(ess_threshold, numbers.Real) \
-            or not 0.0 <= float(ess_threshold) <= 1.0:
+    if (
+        isinstance(ess_threshold, bool)
+        or not isinstance(ess_threshold, numbers.Real)
+        or not 0.0 <= float(ess_threshold) <= 1.0
+    ):
         raise ValueError(f"ess_threshold must be a number in [0, 1], got {ess_threshold!r}")
-    if isinstance(linearize_iters, bool) or not isinstance(linearize_iters, (int, np.integer)) \
-            or linearize_iters < 1:
+    if isinstance(linearize_iters, bool) or not isinstance(linearize_iters, (int, np.integer)) or linearize_iters < 1:
         raise ValueError(f"linearize_iters must be a positive integer, got {linearize_iters!r}")
     arrays = filter_arrays(log, noise)
     key = _as_key(seed)
-    c, rec = _rbpf_run(arrays, key, jnp.asarray(ess_threshold, arrays.odometry.dtype), jnp.int32(linearize_iters),
-                       int(n_particles), proposal, resample, bool(keep_paths))
+    c, rec = _rbpf_run(
+        arrays,
+        key,
+        jnp.asarray(ess_threshold, arrays.odometry.dtype),
+        jnp.int32(linearize_iters),
+        int(n_particles),
+        proposal,
+        resample,
+        bool(keep_paths),
+    )
     a = lambda x: np.asarray(x)
     mu, sig = a(c.mu), a(c.sig)
     rp = log.kind == "relative_pose"
-    return RBPFResult(a(c.poses), mu[:, :, :2], sig[:, :, :2, :2], mu[:, :, 2] if rp else None,
-                      sig[:, :, 2, 2] if rp else None, a(c.logw), a(rec[0]), a(rec[1]), a(rec[2]), a(rec[3]),
-                      float(c.log_evidence), a(rec[4]), a(c.log_path), a(rec[5]) if keep_paths else None,
-                      a(rec[6]) if keep_paths else None, log.kind, proposal)
+    return RBPFResult(
+        a(c.poses),
+        mu[:, :, :2],
+        sig[:, :, :2, :2],
+        mu[:, :, 2] if rp else None,
+        sig[:, :, 2, 2] if rp else None,
+        a(c.logw),
+        a(rec[0]),
+        a(rec[1]),
+        a(rec[2]),
+        a(rec[3]),
+        float(c.log_evidence),
+        a(rec[4]),
+        a(c.log_path),
+        a(rec[5]) if keep_paths else None,
+        a(rec[6]) if keep_paths else None,
+        log.kind,
+        proposal,
+    )

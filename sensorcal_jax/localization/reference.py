@@ -7,6 +7,7 @@ performs, for ONE chain, from the same random numbers
 matrix instead of padded neighbour lists.  The tests compare the two chain by
 chain; ``experiments/bench_pslp.py`` times both.
 """
+
 from __future__ import annotations
 
 import math
@@ -27,8 +28,20 @@ class NumpyRangeKernel:
     (slower, reading-by-reading) remains available as a second oracle.
     """
 
-    def __init__(self, model: MeasurementModel, ranges, lower, upper, *, directional=True, active=None,
-                 p_rotate=0.0, p_reflect=0.0, p_trilat=0.0, coord_mask=None):
+    def __init__(
+        self,
+        model: MeasurementModel,
+        ranges,
+        lower,
+        upper,
+        *,
+        directional=True,
+        active=None,
+        p_rotate=0.0,
+        p_reflect=0.0,
+        p_trilat=0.0,
+        coord_mask=None,
+    ):
         self.model = model
         r = np.asarray(ranges, float)
         n = r.shape[0]
@@ -90,8 +103,10 @@ class NumpyRangeKernel:
                 else:
                     u = (aux[3] - TRI_UNIFORM) / (1.0 - TRI_UNIFORM)
                     new = (cp if u < 0.5 else cm) + math.sqrt(var) * noise
-                log_h = float(trilateration_log_q(cur, cp, cm, var, lo, hi, np)
-                              - trilateration_log_q(new, cp, cm, var, lo, hi, np))
+                log_h = float(
+                    trilateration_log_q(cur, cp, cm, var, lo, hi, np)
+                    - trilateration_log_q(new, cp, cm, var, lo, hi, np)
+                )
                 return new, 3, log_h
             u = X[k] - X[j]
             u = u / math.sqrt(float(u @ u) + 1e-12)
@@ -120,5 +135,14 @@ class NumpyRangeKernel:
 
     def oracle_delta(self, X, i, new):
         """The reading-by-reading oracle (models.range.numpy_local_delta) for the same change."""
-        return numpy_local_delta(self.model, X, i, new, self.ranges, directional=self.directional,
-                                 lower=self.lower, upper=self.upper, active=self.active)
+        return numpy_local_delta(
+            self.model,
+            X,
+            i,
+            new,
+            self.ranges,
+            directional=self.directional,
+            lower=self.lower,
+            upper=self.upper,
+            active=self.active,
+        )

@@ -31,13 +31,15 @@ A composition of the core's pieces, not a new loop:
   Cholesky factor of the Hessian, :mod:`robot_laplace`) and no single-site sweep, which would cost
   O(T K) per draw there.
 """
+
 from __future__ import annotations
 
 import functools
 import math
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
-from typing import Callable, NamedTuple
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -78,9 +80,18 @@ class RobotSettings:
         for k in ("blocking", "rao_blackwell"):
             if not isinstance(getattr(self, k), bool):
                 raise ValueError(f"settings.{k} must be true or false, got {getattr(self, k)!r}")
-        for k, lo in (("n_restarts", 2), ("tune_windows", 0), ("window_sweeps", 1), ("burn_in", 0),
-                      ("chunk_draws", 4), ("max_draws", 4), ("thin", 1), ("map_steps", 1), ("max_pose_draws", 1),
-                      ("block_moves", 0)):
+        for k, lo in (
+            ("n_restarts", 2),
+            ("tune_windows", 0),
+            ("window_sweeps", 1),
+            ("burn_in", 0),
+            ("chunk_draws", 4),
+            ("max_draws", 4),
+            ("thin", 1),
+            ("map_steps", 1),
+            ("max_pose_draws", 1),
+            ("block_moves", 0),
+        ):
             v = getattr(self, k)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
                 raise ValueError(f"settings.{k} must be an integer >= {lo}, got {v!r}")
@@ -88,8 +99,12 @@ class RobotSettings:
             raise ValueError(f"settings.max_draws ({self.max_draws}) must be >= chunk_draws ({self.chunk_draws})")
         if not 0.0 < self.target_accept < 1.0:
             raise ValueError(f"settings.target_accept must be in (0, 1), got {self.target_accept!r}")
-        if isinstance(self.init_spread, bool) or not isinstance(self.init_spread, (int, float)) or \
-                not math.isfinite(self.init_spread) or self.init_spread < 0:
+        if (
+            isinstance(self.init_spread, bool)
+            or not isinstance(self.init_spread, (int, float))
+            or not math.isfinite(self.init_spread)
+            or self.init_spread < 0
+        ):
             raise ValueError(f"settings.init_spread must be a number >= 0, got {self.init_spread!r}")
         if self.stop not in ("psrf", "split_rhat"):
             raise ValueError(f"settings.stop must be 'psrf' or 'split_rhat', got {self.stop!r}")
@@ -174,8 +189,13 @@ def build_target(model: rm.RobotModel, blocking: bool = True, rao_blackwell: boo
             p = jnp.concatenate([p, jnp.zeros((T, D - p.shape[1]) + p.shape[2:], p.dtype)], axis=1)
         if rao_blackwell:
             return p
-        s = sensors if sensors.shape[1] == D else jnp.concatenate(
-            [sensors, jnp.zeros((n, D - sensors.shape[1]) + sensors.shape[2:], sensors.dtype)], axis=1)
+        s = (
+            sensors
+            if sensors.shape[1] == D
+            else jnp.concatenate(
+                [sensors, jnp.zeros((n, D - sensors.shape[1]) + sensors.shape[2:], sensors.dtype)], axis=1
+            )
+        )
         return jnp.concatenate([p, s], axis=0)
 
     def sensor_move(position, site, current, noise):
@@ -210,8 +230,7 @@ def build_target(model: rm.RobotModel, blocking: bool = True, rao_blackwell: boo
         if rao_blackwell:
             return rw, zero, zero.astype(jnp.int32)
         is_sensor = site >= T
-        new, log_h = jax.lax.cond(is_sensor, lambda: sensor_move(position, site, current, noise),
-                                  lambda: (rw, zero))
+        new, log_h = jax.lax.cond(is_sensor, lambda: sensor_move(position, site, current, noise), lambda: (rw, zero))
         return new, log_h, jnp.broadcast_to(is_sensor.astype(jnp.int32), zero.shape)
 
     proposal = single_site.SiteProposal(fn, n_aux=0, n_moves=1 if rao_blackwell else 2)
@@ -233,8 +252,16 @@ def build_target(model: rm.RobotModel, blocking: bool = True, rao_blackwell: boo
             out["sensor"] = state.position[T:, :2]
         return out
 
-    return RobotTarget(logdensity, algorithm, jnp.arange(n_sites, dtype=jnp.int32), jnp.asarray(mask), scales,
-                       increments, extract, position_of)
+    return RobotTarget(
+        logdensity,
+        algorithm,
+        jnp.arange(n_sites, dtype=jnp.int32),
+        jnp.asarray(mask),
+        scales,
+        increments,
+        extract,
+        position_of,
+    )
 
 
 def _starts(target, model, mapres, n_restarts, spread, rng, rao_blackwell, sqrt_cov):
@@ -257,8 +284,12 @@ def _starts(target, model, mapres, n_restarts, spread, rng, rao_blackwell, sqrt_
     xy = np.asarray(cond[0]) + spread * np.einsum("ncij,njc->nic", L, eps)
     parts = [xy]
     if model.kind == "relative_pose":
-        parts.append((np.asarray(cond[2]) + spread * np.asarray(cond[3])[:, None] *
-                      rng.standard_normal(np.asarray(cond[2]).shape))[:, None])
+        parts.append(
+            (
+                np.asarray(cond[2])
+                + spread * np.asarray(cond[3])[:, None] * rng.standard_normal(np.asarray(cond[2]).shape)
+            )[:, None]
+        )
     return target.position(inc, jnp.asarray(np.concatenate(parts, axis=1), model.odometry.dtype))
 
 
@@ -278,6 +309,7 @@ def _kernel(settings, mode):
     mode: "sweep" (single-site sweeps), "sweep+rw" (a sweep, then block random-walk moves along the Laplace
     square root ``block_args``) or "pcn" (a long path: only block pCN moves around the Laplace Gaussian,
     ``block_args = (center, S, W)``; a single-site sweep costs O(T K) there)."""
+
     def kernel(key, st, params):
         scales, (model, block_args) = params
         target = build_target(model, settings.blocking, settings.rao_blackwell)
@@ -290,12 +322,14 @@ def _kernel(settings, mode):
         if mode == "pcn":
             center, S, W = block_args
             return block.block_pcn_kernel(target.logdensity, center, S, W, settings.block_moves)(key, st, scales[-1])
-        return block.sweep_then_block(sweep, block.block_rw_kernel(target.logdensity, block_args,
-                                                                   settings.block_moves))(key, st, scales)
+        return block.sweep_then_block(
+            sweep, block.block_rw_kernel(target.logdensity, block_args, settings.block_moves)
+        )(key, st, scales)
 
     if mode == "sweep+rw":
         return kernel, block.counts, block.counts
     if mode == "pcn":
+
         def pcn_counts(info):
             a, p = info.accepted.reshape(1, -1).sum(-1), info.proposed.reshape(1, -1).sum(-1)
             return a.astype(jnp.float32), p.astype(jnp.float32)
@@ -311,14 +345,21 @@ def _kernel(settings, mode):
 @functools.lru_cache(maxsize=16)
 def _extractor(settings):
     """``extract(state, model)``: what a draw records (the model an argument of the compiled chunk)."""
+
     def extract(state, model):
         return build_target(model, settings.blocking, settings.rao_blackwell).extract(state)
 
     return extract
 
 
-def localize_robot(log: RobotLog, settings: RobotSettings = RobotSettings(), noise: rm.NoiseModel | None = None,
-                   seed: int = 0, progress: Callable | None = None, map_result=None):
+def localize_robot(
+    log: RobotLog,
+    settings: RobotSettings = RobotSettings(),
+    noise: rm.NoiseModel | None = None,
+    seed: int = 0,
+    progress: Callable | None = None,
+    map_result=None,
+):
     """Sample p(map, path | z, u) with the Ch.7 MCMC; returns a :class:`RobotPosterior`.
 
     progress(n_draws, value): called after every chunk of draws with the stop rule's current value.
@@ -331,8 +372,7 @@ def localize_robot(log: RobotLog, settings: RobotSettings = RobotSettings(), noi
         raise ValueError(f"seed must be an integer, got {seed!r}")
     t0 = time.perf_counter()
     model = model_of(log, noise)
-    mapres = map_result if map_result is not None else map_estimate(model, settings.map_optimizer,
-                                                                     settings.map_steps)
+    mapres = map_result if map_result is not None else map_estimate(model, settings.map_optimizer, settings.map_steps)
     target = build_target(model, settings.blocking, settings.rao_blackwell)
     T, d = model.odometry.shape
     dense = T * d <= MAX_DENSE_LAPLACE
@@ -344,8 +384,9 @@ def localize_robot(log: RobotLog, settings: RobotSettings = RobotSettings(), noi
     else:
         sqrt_cov, whiten, _ = laplace_pcn_factors(model, mapres.increments)
     rng = np.random.default_rng(seed)
-    pos0 = _starts(target, model, mapres, settings.n_restarts, settings.init_spread, rng, settings.rao_blackwell,
-                   sqrt_cov)
+    pos0 = _starts(
+        target, model, mapres, settings.n_restarts, settings.init_spread, rng, settings.rao_blackwell, sqrt_cov
+    )
     state = target.algorithm.init(pos0)  # several devices: the restarts (trailing axis) split over them
     state = shard_axis(state, -1, size=settings.n_restarts, what="the robot restarts (n_restarts)")
     sites = target.sites
@@ -357,27 +398,52 @@ def localize_robot(log: RobotLog, settings: RobotSettings = RobotSettings(), noi
         extra = (model, jnp.asarray(sqrt_cov, dt))
     elif mode == "pcn":
         scales0 = jnp.asarray([0.5], dt)  # beta
-        extra = (model, (target.position(jnp.asarray(mapres.increments, dt)), jnp.asarray(sqrt_cov, dt),
-                         jnp.asarray(whiten, dt)))
+        extra = (
+            model,
+            (target.position(jnp.asarray(mapres.increments, dt)), jnp.asarray(sqrt_cov, dt), jnp.asarray(whiten, dt)),
+        )
     else:
         extra = (model, None)
-    tuning = runner.Tuning(scale_adaptation(target=settings.target_accept), settings.tune_windows,
-                           settings.window_sweeps, tune_counts) if settings.tune_windows else None
+    tuning = (
+        runner.Tuning(
+            scale_adaptation(target=settings.target_accept), settings.tune_windows, settings.window_sweeps, tune_counts
+        )
+        if settings.tune_windows
+        else None
+    )
     key = jax.random.PRNGKey(seed)
     k_run, k_draw = jax.random.split(key)
     state, scales, _ = runner.warm_up(kernel, k_run, state, scales0, tuning, settings.burn_in, extra)
     if mode == "pcn":
         scales = jnp.minimum(scales, 1.0)  # beta: the tuning may push it past 1 (the move clips it there)
-    rule = runner.stop_rule(settings.stop, settings.threshold, select=lambda d: runner.chains_last(d["sensor"]),
-                            chunk_draws=settings.chunk_draws, max_draws=settings.max_draws)
-    until = runner.sample_until(kernel, k_draw, state, (scales, extra), rule, thin=settings.thin, counts=counts,
-                                extract=_extractor(settings), callback=progress, extract_args=model,
-                                draw_counts=_per_restart_counts)
+    rule = runner.stop_rule(
+        settings.stop,
+        settings.threshold,
+        select=lambda d: runner.chains_last(d["sensor"]),
+        chunk_draws=settings.chunk_draws,
+        max_draws=settings.max_draws,
+    )
+    until = runner.sample_until(
+        kernel,
+        k_draw,
+        state,
+        (scales, extra),
+        rule,
+        thin=settings.thin,
+        counts=counts,
+        extract=_extractor(settings),
+        callback=progress,
+        extract_args=model,
+        draw_counts=_per_restart_counts,
+    )
     d_acc, d_prop = (np.asarray(x, float) for x in until.draw_stats)  # (draws, restarts)
     draw_rate = np.where(d_prop > 0, d_acc / np.maximum(d_prop, 1.0), np.nan)
     n_sites = int(sites.shape[0])
-    sweeps = settings.tune_windows * settings.window_sweeps + settings.burn_in + \
-        len(until.values) * settings.chunk_draws * settings.thin
+    sweeps = (
+        settings.tune_windows * settings.window_sweeps
+        + settings.burn_in
+        + len(until.values) * settings.chunk_draws * settings.thin
+    )
     acc, prop = (np.asarray(x) for x in until.stats)
     rates = acc / np.maximum(prop, 1)
     block_rate = None
@@ -387,7 +453,18 @@ def localize_robot(log: RobotLog, settings: RobotSettings = RobotSettings(), noi
         rates, block_rate = np.zeros((1, 0)), float(rates[-1])
     per_sweep = {"sweep": n_sites, "sweep+rw": n_sites + settings.block_moves, "pcn": settings.block_moves}[mode]
     return RobotPosterior.from_draws(
-        log=log, noise=noise if noise is not None else log.noise, settings=settings, draws=until.draws, map_result=mapres,
-        psrf_trace=until.values, converged=until.converged, n_proposals=sweeps * per_sweep,
-        runtime_s=time.perf_counter() - t0, scales=np.asarray(scales), acceptance=rates,
-        block_acceptance=block_rate, seed=seed, draw_acceptance=draw_rate.T)
+        log=log,
+        noise=noise if noise is not None else log.noise,
+        settings=settings,
+        draws=until.draws,
+        map_result=mapres,
+        psrf_trace=until.values,
+        converged=until.converged,
+        n_proposals=sweeps * per_sweep,
+        runtime_s=time.perf_counter() - t0,
+        scales=np.asarray(scales),
+        acceptance=rates,
+        block_acceptance=block_rate,
+        seed=seed,
+        draw_acceptance=draw_rate.T,
+    )

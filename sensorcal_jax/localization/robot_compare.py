@@ -5,6 +5,7 @@ start-pose frame and scored by :func:`robot_posterior.score_map` (rigid alignmen
 lives in another frame, credible-ellipse coverage at each level).  The MCMC and the RBPF are
 sample clouds: their Gaussian is the clouds' mean and covariance.
 """
+
 from __future__ import annotations
 
 import time
@@ -18,8 +19,18 @@ from ..models import robot as rm
 from .robot_metrics import cloud_gaussian, gaussian_draws
 from .robot_posterior import score_map
 
-__all__ = ["METHODS", "run_baselines", "score_gaussian", "score_all", "hausdorff_table", "laplace_sensor_samples",
-           "scaled_noise", "noise_evidence_grid", "relative_loglik", "rbpf_configurations"]
+__all__ = [
+    "METHODS",
+    "run_baselines",
+    "score_gaussian",
+    "score_all",
+    "hausdorff_table",
+    "laplace_sensor_samples",
+    "scaled_noise",
+    "noise_evidence_grid",
+    "relative_loglik",
+    "rbpf_configurations",
+]
 
 METHODS = ("ekf", "rbpf", "map", "laplace", "gtsam")
 
@@ -47,9 +58,11 @@ def run_baselines(log, noise, methods: dict, seed: int = 0, map_result=None) -> 
     if noise.correlated and set(methods) & {"ekf", "rbpf", "gtsam"}:
         import warnings
 
-        warnings.warn(f"the EKF, RBPF and GTSAM baselines model white odometry noise: they run without the "
-                      f"correlated bias (odo_bias_sd {noise.odo_bias_sd:g}, odo_bias_corr {noise.odo_bias_corr:g})",
-                      stacklevel=2)
+        warnings.warn(
+            f"the EKF, RBPF and GTSAM baselines model white odometry noise: they run without the "
+            f"correlated bias (odo_bias_sd {noise.odo_bias_sd:g}, odo_bias_corr {noise.odo_bias_corr:g})",
+            stacklevel=2,
+        )
     out = {}
     if "ekf" in methods:
         from .ekf import ekf_localize
@@ -69,26 +82,44 @@ def run_baselines(log, noise, methods: dict, seed: int = 0, map_result=None) -> 
             r = rbpf_localize(log, n_particles=int(k), noise=noise, seed=seed, **opts)
             samples = r.sample_sensors(seed, n_samples)
             m, c = cloud_gaussian(samples)
-            out[f"rbpf_{k}"] = {"result": r, "mean": m, "cov": c, "samples": samples,
-                                "runtime_s": time.perf_counter() - t0}
+            out[f"rbpf_{k}"] = {
+                "result": r,
+                "mean": m,
+                "cov": c,
+                "samples": samples,
+                "runtime_s": time.perf_counter() - t0,
+            }
     if "map" in methods and map_result is not None:
-        out["map"] = {"result": map_result, "mean": map_result.sensors[:, :2], "cov": None,
-                      "runtime_s": map_result.runtime_s}
+        out["map"] = {
+            "result": map_result,
+            "mean": map_result.sensors[:, :2],
+            "cov": None,
+            "runtime_s": map_result.runtime_s,
+        }
     if "laplace" in methods and map_result is not None:
         t0 = time.perf_counter()
         opts = methods["laplace"] if isinstance(methods["laplace"], dict) else {}
         samples = laplace_sensor_samples(log, noise, map_result, int(opts.get("n_samples", 4000)), seed)
         m, c = cloud_gaussian(samples)
-        out["laplace"] = {"result": None, "mean": m, "cov": c, "samples": samples,
-                          "runtime_s": time.perf_counter() - t0 + map_result.runtime_s}
+        out["laplace"] = {
+            "result": None,
+            "mean": m,
+            "cov": c,
+            "samples": samples,
+            "runtime_s": time.perf_counter() - t0 + map_result.runtime_s,
+        }
     if "gtsam" in methods:
         try:
             from .gtsam_ml import gtsam_batch_ml
 
             t0 = time.perf_counter()
             r = gtsam_batch_ml(log, noise)
-            out["gtsam"] = {"result": r, "mean": r.sensor_mean, "cov": r.sensor_cov,
-                            "runtime_s": time.perf_counter() - t0}
+            out["gtsam"] = {
+                "result": r,
+                "mean": r.sensor_mean,
+                "cov": r.sensor_cov,
+                "runtime_s": time.perf_counter() - t0,
+            }
         except ImportError as e:
             out["gtsam"] = {"skipped": str(e)}
     return out
@@ -118,8 +149,10 @@ def score_all(log, baselines: dict, levels=(0.90, 0.95)) -> dict:
         if "skipped" in b:
             out[name] = {"skipped": b["skipped"]}
             continue
-        row = {"runtime_s": float(b["runtime_s"]),
-               "sensor_mean": {str(i): np.asarray(v).tolist() for i, v in zip(log.sensor_ids, b["mean"])}}
+        row = {
+            "runtime_s": float(b["runtime_s"]),
+            "sensor_mean": {str(i): np.asarray(v).tolist() for i, v in zip(log.sensor_ids, b["mean"])},
+        }
         if b["cov"] is not None:
             row["sensor_cov"] = {str(i): np.asarray(v).tolist() for i, v in zip(log.sensor_ids, b["cov"])}
         if log.truth_sensors is not None:
@@ -132,8 +165,9 @@ def score_all(log, baselines: dict, levels=(0.90, 0.95)) -> dict:
     return out
 
 
-def hausdorff_table(mcmc_samples, baselines: dict, ekf_samples: int = 4000, M: int = 5, N: int = 480,
-                    q: float = 0.95, seed: int = 0) -> dict:
+def hausdorff_table(
+    mcmc_samples, baselines: dict, ekf_samples: int = 4000, M: int = 5, N: int = 480, q: float = 0.95, seed: int = 0
+) -> dict:
     """Table 7.2: within-cloud calibration of the MCMC cloud and each baseline's distance to it in sd units."""
     from .robot_metrics import hausdorff_score, within_cloud_calibration
 
@@ -156,9 +190,15 @@ def hausdorff_table(mcmc_samples, baselines: dict, ekf_samples: int = 4000, M: i
 def scaled_noise(noise, k_odo: float, k_meas: float, bias_sd: float | None = None, bias_corr: float | None = None):
     """The noise model with its odometry sds (fractions and floors) x k_odo and its sighting sds x k_meas; with
     ``bias_sd`` / ``bias_corr`` also the correlated odometry bias of ``models.odometry_bias`` set to them."""
-    out = replace(noise, rot_frac=noise.rot_frac * k_odo, trans_frac=noise.trans_frac * k_odo,
-                  rot_floor=noise.rot_floor * k_odo, trans_floor=noise.trans_floor * k_odo,
-                  meas_pos_sd=noise.meas_pos_sd * k_meas, meas_ang_sd=noise.meas_ang_sd * k_meas)
+    out = replace(
+        noise,
+        rot_frac=noise.rot_frac * k_odo,
+        trans_frac=noise.trans_frac * k_odo,
+        rot_floor=noise.rot_floor * k_odo,
+        trans_floor=noise.trans_floor * k_odo,
+        meas_pos_sd=noise.meas_pos_sd * k_meas,
+        meas_ang_sd=noise.meas_ang_sd * k_meas,
+    )
     if bias_sd is not None:
         out = replace(out, odo_bias_sd=float(bias_sd), odo_bias_corr=float(bias_corr or 0.0))
     return out
@@ -189,12 +229,16 @@ def noise_evidence_grid(log, noise, k_odo, k_meas, map_steps: int = 2000, bias=N
     grid = {}
     for p in points:
         model = model_of(log, scaled_noise(noise, *p))
-        grid[",".join(f"{x:g}" for x in p)] = laplace_log_evidence(model, map_estimate(model, "lbfgs",
-                                                                                       map_steps).increments)
+        grid[",".join(f"{x:g}" for x in p)] = laplace_log_evidence(
+            model, map_estimate(model, "lbfgs", map_steps).increments
+        )
     best = max(grid, key=grid.get)
     given = ",".join(["1", "1"] + (["0", "0"] if bias is not None else []))
-    return {"log_evidence": grid, "best": [float(x) for x in best.split(",")],
-            "best_minus_given": grid[best] - grid.get(given, float("nan"))}
+    return {
+        "log_evidence": grid,
+        "best": [float(x) for x in best.split(",")],
+        "best_minus_given": grid[best] - grid.get(given, float("nan")),
+    }
 
 
 def relative_loglik(log, noise, poses, sensors) -> np.ndarray:
@@ -209,16 +253,18 @@ def relative_loglik(log, noise, poses, sensors) -> np.ndarray:
     poses, sensors = np.asarray(poses, float), np.asarray(sensors, float)
     S = poses.shape[0]
     if poses.shape != (S, log.n_steps + 1, 3) or sensors.shape != (S, log.n_sensors, 2):
-        raise ValueError(f"poses must be (S, {log.n_steps + 1}, 3) and sensors (S, {log.n_sensors}, 2), got "
-                         f"{poses.shape} and {sensors.shape}")
+        raise ValueError(
+            f"poses must be (S, {log.n_steps + 1}, 3) and sensors (S, {log.n_sensors}, 2), got "
+            f"{poses.shape} and {sensors.shape}"
+        )
     with jax.enable_x64(True):
-        model = rm.prepare(log.odometry, log.step, log.sensor, log.z, log.kind, log.n_sensors, noise,
-                           dtype=jnp.float64)
+        model = rm.prepare(log.odometry, log.step, log.sensor, log.z, log.kind, log.n_sensors, noise, dtype=jnp.float64)
         # the truth as one more chain: one program per log shape, shared by every trial and method
         p = np.concatenate([poses, np.asarray(log.truth_poses, float)[None]])
         m = np.concatenate([sensors, np.asarray(log.truth_sensors, float)[None, :, :2]])
-        values = np.asarray(_configuration_loglik(jnp.moveaxis(jnp.asarray(p), 0, -1),
-                                                  jnp.moveaxis(jnp.asarray(m), 0, -1), model))
+        values = np.asarray(
+            _configuration_loglik(jnp.moveaxis(jnp.asarray(p), 0, -1), jnp.moveaxis(jnp.asarray(m), 0, -1), model)
+        )
     return values[:-1] - values[-1]
 
 

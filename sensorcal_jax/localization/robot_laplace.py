@@ -7,6 +7,7 @@ At the MAP, ``H`` is the Hessian of ``-log p(path | z, u)`` (Rao-Blackwellized, 
 matrix takes minutes; a Cholesky tens of seconds), with a diagonal shift if ``H`` is not positive
 definite.  The sampler uses it for over-dispersed starts and for its whole-path block moves.
 """
+
 from __future__ import annotations
 
 import jax
@@ -15,8 +16,16 @@ import numpy as np
 
 from ..models import robot as rm
 
-__all__ = ["MAX_DENSE_LAPLACE", "path_hessian", "laplace_sqrt_cov", "laplace_draws", "hessian_columns",
-           "laplace_cholesky", "laplace_pcn_factors", "laplace_log_evidence"]
+__all__ = [
+    "MAX_DENSE_LAPLACE",
+    "path_hessian",
+    "laplace_sqrt_cov",
+    "laplace_draws",
+    "hessian_columns",
+    "laplace_cholesky",
+    "laplace_pcn_factors",
+    "laplace_log_evidence",
+]
 
 
 MAX_DENSE_LAPLACE = 3000  # path coordinates up to which H is formed by jax.hessian and factorised by eigh
@@ -75,7 +84,7 @@ def hessian_columns(model, increments, batch: int = 128) -> np.ndarray:
     for s in range(0, P, batch):
         idx = np.arange(s, s + batch) % P
         E = jnp.zeros((P, batch), u.dtype).at[idx, np.arange(batch)].set(1.0)
-        H[:, s:s + batch] = np.asarray(_hvp_columns(w, E, model), np.float64)[:, :min(batch, P - s)]
+        H[:, s : s + batch] = np.asarray(_hvp_columns(w, E, model), np.float64)[:, : min(batch, P - s)]
     return 0.5 * (H + H.T)
 
 
@@ -95,8 +104,10 @@ def laplace_cholesky(model, increments, batch: int = 128) -> tuple[np.ndarray, f
             return np.linalg.cholesky(H + rel * top * np.eye(H.shape[0])), rel * top
         except np.linalg.LinAlgError:
             continue
-    raise ValueError("the path density's Hessian at the MAP is not positive definite even after a diagonal shift "
-                     "of its largest entry: the MAP did not converge (check map_steps) or the log is degenerate")
+    raise ValueError(
+        "the path density's Hessian at the MAP is not positive definite even after a diagonal shift "
+        "of its largest entry: the MAP did not converge (check map_steps) or the log is degenerate"
+    )
 
 
 def laplace_pcn_factors(model, increments, batch: int = 128) -> tuple[np.ndarray, np.ndarray, float]:
@@ -121,5 +132,9 @@ def laplace_log_evidence(model, increments) -> float:
     sign, logdet = np.linalg.slogdet(path_hessian(model, increments))
     if sign <= 0:
         raise ValueError("the Hessian at the mode is not positive definite: not a mode (check the MAP)")
-    return f + 0.5 * w.size * np.log(2 * np.pi) - 0.5 * logdet + \
-        float(np.sum(np.log(np.asarray(model.odometry_sd, float))))
+    return (
+        f
+        + 0.5 * w.size * np.log(2 * np.pi)
+        - 0.5 * logdet
+        + float(np.sum(np.log(np.asarray(model.odometry_sd, float))))
+    )

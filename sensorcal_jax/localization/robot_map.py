@@ -5,6 +5,7 @@ The variables are the odometry increments in *whitened* units, ``w = (inc - u) /
 is the exact joint log density (Eq. 7.1) when ``exact=True`` (the default), else the
 Rao-Blackwellized path density (Eq. 7.4) with the sensors at their conditional means.
 """
+
 from __future__ import annotations
 
 import time
@@ -39,8 +40,15 @@ def _sensor_init(model, inc):
     return cond[0]
 
 
-def map_estimate(model: rm.RobotModel, optimizer: str = "lbfgs", max_steps: int = 2000, tol: float = 1e-4,
-                 exact: bool = True, learning_rate: float = 0.05, init_increments=None) -> MAPResult:
+def map_estimate(
+    model: rm.RobotModel,
+    optimizer: str = "lbfgs",
+    max_steps: int = 2000,
+    tol: float = 1e-4,
+    exact: bool = True,
+    learning_rate: float = 0.05,
+    init_increments=None,
+) -> MAPResult:
     """Maximise the log density from dead reckoning (or ``init_increments``); stops at ``max_steps`` or when the
     gradient's max-norm in whitened units is below ``tol``."""
     if optimizer not in ("lbfgs", "adam"):
@@ -72,8 +80,16 @@ def map_estimate(model: rm.RobotModel, optimizer: str = "lbfgs", max_steps: int 
     inc = u + sd * w
     if not np.isfinite(value):
         raise ValueError("MAP solve diverged (non-finite log density); check the noise model and the data")
-    return MAPResult(np.asarray(inc), np.asarray(rm.poses_from_increments(inc)), np.asarray(sensors), value,
-                     int(n_it), float(g), time.perf_counter() - t0, polished)
+    return MAPResult(
+        np.asarray(inc),
+        np.asarray(rm.poses_from_increments(inc)),
+        np.asarray(sensors),
+        value,
+        int(n_it),
+        float(g),
+        time.perf_counter() - t0,
+        polished,
+    )
 
 
 def _f_rb(params, model):
@@ -112,6 +128,7 @@ def _solve(f, params0, model, optimizer, max_steps, tol, learning_rate):
 def _minimize(f, params0, model, optimizer, max_steps, tol, learning_rate):
     """Minimise f(params, model) from params0 (a tuple of arrays); returns (params, iterations, final gradient
     max-norm).  The model is an argument of the compiled solver (one program per shape)."""
-    params, n_it, g = _solve(f, tuple(params0), model, optimizer, int(max_steps), jnp.float32(tol),
-                             jnp.float32(learning_rate))
+    params, n_it, g = _solve(
+        f, tuple(params0), model, optimizer, int(max_steps), jnp.float32(tol), jnp.float32(learning_rate)
+    )
     return params, int(n_it), float(g)

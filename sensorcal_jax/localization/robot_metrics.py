@@ -8,15 +8,29 @@ the L2 norm over every coordinate of every sensor (thesis §5.2: 3 sensors x 2 =
 NumPy / SciPy only; nearest neighbours through :class:`scipy.spatial.cKDTree` (no Python loop
 over samples).
 """
+
 from __future__ import annotations
 
 import numpy as np
 from scipy.spatial import cKDTree
 from scipy.stats import chi2
 
-__all__ = ["flatten_cloud", "hausdorff_quantile", "within_cloud_calibration", "hausdorff_score", "rigid_align",
-           "apply_rigid", "aligned_rmse", "mahalanobis2", "ellipse_inside", "ellipse_coverage",
-           "sample_ellipse_coverage", "squared_error", "cloud_gaussian", "gaussian_draws"]
+__all__ = [
+    "flatten_cloud",
+    "hausdorff_quantile",
+    "within_cloud_calibration",
+    "hausdorff_score",
+    "rigid_align",
+    "apply_rigid",
+    "aligned_rmse",
+    "mahalanobis2",
+    "ellipse_inside",
+    "ellipse_coverage",
+    "sample_ellipse_coverage",
+    "squared_error",
+    "cloud_gaussian",
+    "gaussian_draws",
+]
 
 
 def flatten_cloud(cloud, name: str = "cloud") -> np.ndarray:

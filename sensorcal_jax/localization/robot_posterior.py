@@ -1,5 +1,6 @@
 """The result of a robot-assisted localization (Ch.7): sensor-map and path draws that summarise, plot and save
 themselves."""
+
 from __future__ import annotations
 
 import json
@@ -27,9 +28,12 @@ def score_map(mean, cov, truth, truth_frame: str, samples=None, level: float = 0
     m = apply_rigid(mean, R, t)
     c = R @ cov @ R.T
     err = np.linalg.norm(m - truth, axis=1)
-    out = {"sensor_rmse" + ("" if truth_frame == "start" else "_aligned"): float(np.sqrt(np.mean(err**2))),
-           f"coverage_{int(round(level * 100))}": float(ellipse_coverage(m, c, truth, level)),
-           "per_sensor_error": err.tolist(), "alignment": {"R": R.tolist(), "t": t.tolist()}}
+    out = {
+        "sensor_rmse" + ("" if truth_frame == "start" else "_aligned"): float(np.sqrt(np.mean(err**2))),
+        f"coverage_{int(round(level * 100))}": float(ellipse_coverage(m, c, truth, level)),
+        "per_sensor_error": err.tolist(),
+        "alignment": {"R": R.tolist(), "t": t.tolist()},
+    }
     if samples is not None:
         out["_aligned_samples"] = apply_rigid(np.asarray(samples, float), R, t)
     return out
@@ -57,12 +61,30 @@ class RobotPosterior:
 
     def __repr__(self) -> str:
         r, d, n, _ = self.sensor_samples.shape
-        return (f"RobotPosterior({n} sensors, {self.pose_samples.shape[2] - 1} steps, {r} restarts x {d} draws, "
-                f"{'converged' if self.converged else 'not converged'}, {self.runtime_s:.1f} s)")
+        return (
+            f"RobotPosterior({n} sensors, {self.pose_samples.shape[2] - 1} steps, {r} restarts x {d} draws, "
+            f"{'converged' if self.converged else 'not converged'}, {self.runtime_s:.1f} s)"
+        )
 
     @classmethod
-    def from_draws(cls, *, log, noise, settings, draws, map_result, psrf_trace, converged, n_proposals, runtime_s,
-                   scales, acceptance, seed, block_acceptance=None, draw_acceptance=None):
+    def from_draws(
+        cls,
+        *,
+        log,
+        noise,
+        settings,
+        draws,
+        map_result,
+        psrf_trace,
+        converged,
+        n_proposals,
+        runtime_s,
+        scales,
+        acceptance,
+        seed,
+        block_acceptance=None,
+        draw_acceptance=None,
+    ):
         chains_first = lambda x: np.moveaxis(np.asarray(x), -1, 0)  # (draw, ..., chain) -> (chain, draw, ...)
         mean = chains_first(draws["sensor"])  # (C, D, n, 2)
         if "sensor_cov" in draws:  # Rao-Blackwellized: one draw from each sample's Gaussian conditional
@@ -74,10 +96,25 @@ class RobotPosterior:
         n_draws = mean.shape[1]
         keep = np.unique(np.linspace(0, n_draws - 1, min(n_draws, settings.max_pose_draws)).round().astype(int))
         poses = chains_first(draws["poses"])[:, keep]
-        return cls(sensors, poses.astype(float), keep, chains_first(draws["logdensity"]).astype(float), log,
-                   settings, noise, map_result, list(psrf_trace), bool(converged),
-                   int(n_proposals), float(runtime_s), scales, acceptance, block_acceptance, int(seed),
-                   None if draw_acceptance is None else np.asarray(draw_acceptance, float))
+        return cls(
+            sensors,
+            poses.astype(float),
+            keep,
+            chains_first(draws["logdensity"]).astype(float),
+            log,
+            settings,
+            noise,
+            map_result,
+            list(psrf_trace),
+            bool(converged),
+            int(n_proposals),
+            float(runtime_s),
+            scales,
+            acceptance,
+            block_acceptance,
+            int(seed),
+            None if draw_acceptance is None else np.asarray(draw_acceptance, float),
+        )
 
     # -- statistics -------------------------------------------------------------
     @property
@@ -108,17 +145,27 @@ class RobotPosterior:
     def summary(self) -> dict:
         ids = [str(i) for i in self.log.sensor_ids]
         out = {
-            "n_steps": self.log.n_steps, "n_sensors": self.log.n_sensors, "n_sightings": self.log.n_sightings,
-            "n_restarts": int(self.sensor_samples.shape[0]), "n_draws": int(self.sensor_samples.shape[1]),
-            "psrf_max": self.psrf_max, "stop_rule": self.settings.stop, "converged": self.converged,
-            "psrf_trace": [float(v) for v in self.psrf_trace], "n_proposals": self.n_proposals,
-            "runtime_s": self.runtime_s, "kind": self.log.kind,
-            "blocking": self.settings.blocking, "rao_blackwell": self.settings.rao_blackwell,
+            "n_steps": self.log.n_steps,
+            "n_sensors": self.log.n_sensors,
+            "n_sightings": self.log.n_sightings,
+            "n_restarts": int(self.sensor_samples.shape[0]),
+            "n_draws": int(self.sensor_samples.shape[1]),
+            "psrf_max": self.psrf_max,
+            "stop_rule": self.settings.stop,
+            "converged": self.converged,
+            "psrf_trace": [float(v) for v in self.psrf_trace],
+            "n_proposals": self.n_proposals,
+            "runtime_s": self.runtime_s,
+            "kind": self.log.kind,
+            "blocking": self.settings.blocking,
+            "rao_blackwell": self.settings.rao_blackwell,
             "mean_acceptance": float(np.mean(self.acceptance[0][self.acceptance[0] > 0]))
-            if np.any(self.acceptance[0] > 0) else None,
+            if np.any(self.acceptance[0] > 0)
+            else None,
             "sensor_mean": {k: v.tolist() for k, v in zip(ids, self.mean)},
             "sensor_cov": {k: v.tolist() for k, v in zip(ids, self.cov)},
-            "block_acceptance": self.block_acceptance, "block_moves": self.settings.block_moves,
+            "block_acceptance": self.block_acceptance,
+            "block_moves": self.settings.block_moves,
             "map_sensor": {k: v[:2].tolist() for k, v in zip(ids, self.map_result.sensors)},
             "dropped": dict(self.log.dropped),
         }
@@ -145,17 +192,28 @@ class RobotPosterior:
             warnings.filterwarnings("ignore", message="More chains")
             idata = az.from_dict(
                 posterior={"sensor": self.sensor_samples[:, self.pose_draw_index], "pose": self.pose_samples},
-                sample_stats={"lp": self.logdensity[:, self.pose_draw_index],
-                              **({} if self.draw_acceptance is None else
-                                 {"acceptance_rate": self.draw_acceptance[:, self.pose_draw_index]})},
+                sample_stats={
+                    "lp": self.logdensity[:, self.pose_draw_index],
+                    **(
+                        {}
+                        if self.draw_acceptance is None
+                        else {"acceptance_rate": self.draw_acceptance[:, self.pose_draw_index]}
+                    ),
+                },
                 constant_data=constant or None,
                 dims={"sensor": ["sensor_id", "coord"], "pose": ["step", "pose_coord"], **cdims},
-                coords={"sensor_id": [str(i) for i in self.log.sensor_ids], "coord": ["x", "y"],
-                        "step": np.arange(T1), "pose_coord": ["x", "y", "theta"]},
-                attrs={"draws_thinned_to": int(len(self.pose_draw_index)),
-                       "draws_total": int(self.sensor_samples.shape[1]), "truth_frame": str(self.log.truth_frame),
-                       "block_acceptance": float("nan") if self.block_acceptance is None
-                       else float(self.block_acceptance)},
+                coords={
+                    "sensor_id": [str(i) for i in self.log.sensor_ids],
+                    "coord": ["x", "y"],
+                    "step": np.arange(T1),
+                    "pose_coord": ["x", "y", "theta"],
+                },
+                attrs={
+                    "draws_thinned_to": int(len(self.pose_draw_index)),
+                    "draws_total": int(self.sensor_samples.shape[1]),
+                    "truth_frame": str(self.log.truth_frame),
+                    "block_acceptance": float("nan") if self.block_acceptance is None else float(self.block_acceptance),
+                },
             )
         return idata
 
@@ -202,7 +260,6 @@ class RobotPosterior:
         ax.legend(loc="best", fontsize=7)
         ax.set_title(title or f"MCMC posterior ({self.sensor_samples.shape[0]} restarts, PSRF {self.psrf_max:.2f})")
         return ax
-
 
 
 def _ellipse(ax, mean, cov, n_sd=3.0, **kw):

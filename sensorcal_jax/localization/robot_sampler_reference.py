@@ -21,6 +21,7 @@ exactly (``tests/test_robot_sampler_reference.py``); :func:`draw_randomness` dra
 ``log`` is anything with ``odometry, step, sensor, z, kind, n_sensors`` (an ``io.robot.RobotLog`` or a
 ``models.robot_reference.RefData``); ``noise`` a ``models.robot.NoiseModel``.
 """
+
 from __future__ import annotations
 
 import math
@@ -73,8 +74,10 @@ def sweep(w, logd, log, noise, scales, order, eps, log_u):
     order = np.asarray(order, int)
     eps, log_u = np.asarray(eps, float), np.asarray(log_u, float)
     if eps.shape != (order.size, d, C) or log_u.shape != (order.size, C):
-        raise ValueError(f"eps must have shape ({order.size}, {d}, {C}) and log_u ({order.size}, {C}); "
-                         f"got {eps.shape} and {log_u.shape}")
+        raise ValueError(
+            f"eps must have shape ({order.size}, {d}, {C}) and log_u ({order.size}, {C}); "
+            f"got {eps.shape} and {log_u.shape}"
+        )
     if order.size and (order.min() < 0 or order.max() >= T):
         raise ValueError(f"order holds sites outside [0, {T}): {order.tolist()}")
     sc = np.broadcast_to(np.asarray(scales, float).reshape(T, -1), (T, C))
@@ -102,8 +105,9 @@ def block_moves(w, logd, log, noise, sqrt_cov, scale, eps, log_u):
     if S.shape != (P, P):
         raise ValueError(f"sqrt_cov must have shape ({P}, {P}), got {S.shape}")
     if eps.ndim != 3 or eps.shape[1:] != (P, C) or log_u.shape != (eps.shape[0], C):
-        raise ValueError(f"eps must have shape (n_moves, {P}, {C}) and log_u (n_moves, {C}); got {eps.shape} "
-                         f"and {log_u.shape}")
+        raise ValueError(
+            f"eps must have shape (n_moves, {P}, {C}) and log_u (n_moves, {C}); got {eps.shape} and {log_u.shape}"
+        )
     logd = logdensity(w, log, noise) if logd is None else np.array(logd, dtype=float)
     accepted = np.zeros((eps.shape[0], C), bool)
     for j in range(eps.shape[0]):

@@ -1,18 +1,44 @@
 """Model-agnostic MCMC: single-site and coloured (class-parallel) Metropolis, move-type kernels, scale adaptation, one runner, diagnostics."""
+
 from . import adaptation, coloured, diagnostics, moves, multi_chain, runner, sharding, single_site
 from .adaptation import scale_adaptation
 from .coloured import build_coloured_sweep, colour_classes, coloured_randomness
 from .diagnostics import ess, psrf, split_rhat
 from .moves import MoveInfo
 from .multi_chain import sample_chains
-from .sharding import shard_axis
 from .runner import Plateau, StopRule, Tuning, acceptance_counts, run, sample_until, stop_rule
+from .sharding import shard_axis
 from .single_site import SamplingAlgorithm, SingleSiteState, SweepInfo, build_sweep, sweep_randomness
 
 __all__ = [
-    "adaptation", "coloured", "build_coloured_sweep", "colour_classes", "coloured_randomness", "diagnostics",
-    "moves", "multi_chain", "runner", "sharding", "shard_axis", "single_site", "scale_adaptation",
-    "sample_chains", "SingleSiteState", "SweepInfo", "build_sweep", "sweep_randomness", "SamplingAlgorithm",
-    "MoveInfo", "Tuning", "Plateau", "StopRule", "acceptance_counts", "run", "sample_until", "stop_rule",
-    "psrf", "split_rhat", "ess",
+    "adaptation",
+    "coloured",
+    "build_coloured_sweep",
+    "colour_classes",
+    "coloured_randomness",
+    "diagnostics",
+    "moves",
+    "multi_chain",
+    "runner",
+    "sharding",
+    "shard_axis",
+    "single_site",
+    "scale_adaptation",
+    "sample_chains",
+    "SingleSiteState",
+    "SweepInfo",
+    "build_sweep",
+    "sweep_randomness",
+    "SamplingAlgorithm",
+    "MoveInfo",
+    "Tuning",
+    "Plateau",
+    "StopRule",
+    "acceptance_counts",
+    "run",
+    "sample_until",
+    "stop_rule",
+    "psrf",
+    "split_rhat",
+    "ess",
 ]

@@ -19,6 +19,7 @@ Two rules:
 
 Usable by any kernel that reports accepted/proposed counts per component.
 """
+
 from __future__ import annotations
 
 from typing import NamedTuple

@@ -16,9 +16,11 @@ reversible with respect to the Gaussian, so the Metropolis ratio is the ratio of
 Gaussian, and its acceptance does not fall with the dimension as a random walk's does (``beta = 1``
 is the independence sampler from the Gaussian).  The tuned scale is ``beta`` (clipped to (0, 1]).
 """
+
 from __future__ import annotations
 
-from typing import Callable, NamedTuple
+from collections.abc import Callable
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -26,8 +28,15 @@ import jax.numpy as jnp
 from .moves import MoveInfo
 from .single_site import SingleSiteState
 
-__all__ = ["BlockNoise", "block_noise", "block_rw_step", "block_rw_kernel", "block_pcn_step", "block_pcn_kernel",
-           "sweep_then_block"]
+__all__ = [
+    "BlockNoise",
+    "block_noise",
+    "block_rw_step",
+    "block_rw_kernel",
+    "block_pcn_step",
+    "block_pcn_kernel",
+    "sweep_then_block",
+]
 
 
 class BlockNoise(NamedTuple):
@@ -64,6 +73,7 @@ def _move_info(acc, chains) -> MoveInfo:
 
 def _kernel(step: Callable, P: int, n_moves: int):
     """``kernel(key, state, scale)``: ``step(state, scale, noise)`` with ``n_moves`` moves' noise drawn from key."""
+
     def kernel(key, state, scale):
         return step(state, scale, block_noise(key, n_moves, P, state.position.shape[2:], state.position.dtype))
 
@@ -88,12 +98,14 @@ def block_rw_step(logdensity_fn: Callable, sqrt_cov, state: SingleSiteState, sca
 
 def block_rw_kernel(logdensity_fn: Callable, sqrt_cov, n_moves: int = 1):
     """``kernel(key, state, scale) -> (state, MoveInfo)``: ``n_moves`` block proposals."""
-    return _kernel(lambda st, scale, noise: block_rw_step(logdensity_fn, sqrt_cov, st, scale, noise),
-                   jnp.asarray(sqrt_cov).shape[0], n_moves)
+    return _kernel(
+        lambda st, scale, noise: block_rw_step(logdensity_fn, sqrt_cov, st, scale, noise),
+        jnp.asarray(sqrt_cov).shape[0],
+        n_moves,
+    )
 
 
-def block_pcn_step(logdensity_fn: Callable, center, sqrt_cov, whiten, state: SingleSiteState, beta,
-                   noise: BlockNoise):
+def block_pcn_step(logdensity_fn: Callable, center, sqrt_cov, whiten, state: SingleSiteState, beta, noise: BlockNoise):
     """``n_moves`` preconditioned Crank-Nicolson proposals around ``N(center, S S^T)``: ``sqrt_cov`` S (P, P) and
     ``whiten`` its inverse W (e.g. ``S = L^-T``, ``W = L^T`` for the Cholesky factor L of the precision);
     ``center`` of the positions' shape without the chain axes.  With ``z = W (x - c)``, the proposal is
@@ -126,14 +138,18 @@ def block_pcn_step(logdensity_fn: Callable, center, sqrt_cov, whiten, state: Sin
 
 def block_pcn_kernel(logdensity_fn: Callable, center, sqrt_cov, whiten, n_moves: int = 1):
     """``kernel(key, state, beta) -> (state, MoveInfo)``: ``n_moves`` pCN proposals (:func:`block_pcn_step`)."""
-    return _kernel(lambda st, beta, noise: block_pcn_step(logdensity_fn, center, sqrt_cov, whiten, st, beta, noise),
-                   jnp.asarray(sqrt_cov).shape[0], n_moves)
+    return _kernel(
+        lambda st, beta, noise: block_pcn_step(logdensity_fn, center, sqrt_cov, whiten, st, beta, noise),
+        jnp.asarray(sqrt_cov).shape[0],
+        n_moves,
+    )
 
 
 def sweep_then_block(sweep_kernel: Callable, block_kernel: Callable):
     """One kernel: a single-site sweep, then the block moves.  ``params = scales`` of shape ``(n_sites + 1,)``,
     the last entry the block scale; info is ``(sweep info, block MoveInfo)``, and
     :func:`counts` gives the ``(accepted, proposed)`` pair of the same shape for ``runner.Tuning``."""
+
     def kernel(key, state, params):
         k1, k2 = jax.random.split(key)
         state, sinfo = sweep_kernel(k1, state, params[:-1])
@@ -146,8 +162,10 @@ def sweep_then_block(sweep_kernel: Callable, block_kernel: Callable):
 def counts(info):
     """(accepted, proposed) per site plus the block move, pooled over the trailing chain axes."""
     sinfo, binfo = info
-    a = jnp.concatenate([sinfo.accepted[0].reshape(sinfo.accepted.shape[1], -1).sum(-1),
-                         binfo.accepted.reshape(1, -1).sum(-1)])
-    p = jnp.concatenate([sinfo.proposed[0].reshape(sinfo.proposed.shape[1], -1).sum(-1),
-                         binfo.proposed.reshape(1, -1).sum(-1)])
+    a = jnp.concatenate(
+        [sinfo.accepted[0].reshape(sinfo.accepted.shape[1], -1).sum(-1), binfo.accepted.reshape(1, -1).sum(-1)]
+    )
+    p = jnp.concatenate(
+        [sinfo.proposed[0].reshape(sinfo.proposed.shape[1], -1).sum(-1), binfo.proposed.reshape(1, -1).sum(-1)]
+    )
     return a.astype(jnp.float32), p.astype(jnp.float32)

@@ -31,10 +31,12 @@ shares them by the chains of a step): a mixture's move type is drawn once per cl
 :class:`BranchProposal` runs one branch per step.  Each site's update is still a Metropolis-
 Hastings step for its own conditional (the move type is drawn independently of the state).
 """
+
 from __future__ import annotations
 
 import functools
-from typing import Callable, NamedTuple
+from collections.abc import Callable
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -44,8 +46,19 @@ from .single_site import SamplingAlgorithm, SingleSiteState, SiteProposal, Sweep
 
 Array = jax.Array
 
-__all__ = ["BranchProposal", "site_proposal", "colour_classes", "pad_classes", "check_colouring", "interaction_graph", "ColouredRandomness",
-           "coloured_randomness", "build_coloured_sweep", "coloured", "COLOUR_ORDERS"]
+__all__ = [
+    "BranchProposal",
+    "site_proposal",
+    "colour_classes",
+    "pad_classes",
+    "check_colouring",
+    "interaction_graph",
+    "ColouredRandomness",
+    "coloured_randomness",
+    "build_coloured_sweep",
+    "coloured",
+    "COLOUR_ORDERS",
+]
 
 COLOUR_ORDERS = ("systematic", "shuffle")
 
@@ -76,8 +89,9 @@ def site_proposal(bp: BranchProposal) -> SiteProposal:
 
     def fn(position, i, cur, noise, aux, scale, coord_mask):
         if cur.ndim == 1:  # a single chain: add a chain axis of 1
-            new, lh, mv = fn(position[..., None], i, cur[:, None], noise[:, None], aux[:, None],
-                             jnp.reshape(scale, (1,)), coord_mask)
+            new, lh, mv = fn(
+                position[..., None], i, cur[:, None], noise[:, None], aux[:, None], jnp.reshape(scale, (1,)), coord_mask
+            )
             return new[:, 0], lh[0], mv[0]
         b = bp.select(aux[: bp.n_shared_aux].reshape(bp.n_shared_aux, -1)[:, 0])
         return jax.lax.switch(b, bp.branches, position, i, cur, noise, aux, scale, coord_mask)
@@ -100,8 +114,10 @@ def interaction_graph(neighbours, n_sites: int | None = None):
         return g
     a = np.asarray(neighbours)
     if a.ndim != 2 or not np.issubdtype(a.dtype, np.integer):
-        raise ValueError(f"neighbours must be an integer (N, K) neighbour table or a networkx Graph; "
-                         f"got dtype {a.dtype} shape {a.shape}")
+        raise ValueError(
+            f"neighbours must be an integer (N, K) neighbour table or a networkx Graph; "
+            f"got dtype {a.dtype} shape {a.shape}"
+        )
     if a.size and a.max() >= a.shape[0]:
         raise ValueError(f"neighbour table of {a.shape[0]} rows names node {int(a.max())}")
     g = nx.Graph()
@@ -175,8 +191,9 @@ class ColouredRandomness(NamedTuple):
     log_u: Array  # (n_colours, width, *chains) log U(0, 1)
 
 
-def coloured_randomness(key, classes_shape, site_dim, chain_shape, order="systematic", dtype=jnp.float32,
-                        n_aux=0, n_shared_aux=0) -> ColouredRandomness:
+def coloured_randomness(
+    key, classes_shape, site_dim, chain_shape, order="systematic", dtype=jnp.float32, n_aux=0, n_shared_aux=0
+) -> ColouredRandomness:
     """Draw the colour order and the noise of one sweep; slot (c, s) belongs to ``classes[c, s]``."""
     n_col, width = classes_shape
     k_order, k_noise, k_u, k_aux = jax.random.split(key, 4)
@@ -197,8 +214,12 @@ def coloured_randomness(key, classes_shape, site_dim, chain_shape, order="system
     return ColouredRandomness(colour, noise, aux, jnp.log(u))
 
 
-def build_coloured_sweep(local_delta: Callable, order: str = "systematic",
-                         proposal: SiteProposal | BranchProposal = gaussian_site_proposal, unroll: int = 1):
+def build_coloured_sweep(
+    local_delta: Callable,
+    order: str = "systematic",
+    proposal: SiteProposal | BranchProposal = gaussian_site_proposal,
+    unroll: int = 1,
+):
     """Build ``sweep(key, state, scales, classes, coord_mask) -> (state, SweepInfo)``.
 
     local_delta(position, site, new_value) -> (*chains,), as for single_site.build_sweep; it
@@ -225,8 +246,9 @@ def build_coloured_sweep(local_delta: Callable, order: str = "systematic",
             scales = scales.reshape((n_sites,) + (1,) * len(chain_shape))
         scales = jnp.broadcast_to(scales, (n_sites,) + chain_shape)
         classes = jnp.asarray(classes, jnp.int32)
-        rnd = coloured_randomness(key, classes.shape, site_dim, chain_shape, order, position.dtype,
-                                  proposal.n_aux, proposal.n_shared_aux)
+        rnd = coloured_randomness(
+            key, classes.shape, site_dim, chain_shape, order, position.dtype, proposal.n_aux, proposal.n_shared_aux
+        )
         n_moves = proposal.n_moves
 
         def one_site(fn, pos, i, eps, aux, log_u):
@@ -264,22 +286,26 @@ def build_coloured_sweep(local_delta: Callable, order: str = "systematic",
                 acc = acc.at[0, tgt].add(accept.astype(acc.dtype))
                 prop = prop.at[0, tgt].add(jnp.broadcast_to(realc, accept.shape))
             else:
-                onehot = (jnp.arange(n_moves).reshape((-1, 1) + (1,) * len(chain_shape)) == move[None])
+                onehot = jnp.arange(n_moves).reshape((-1, 1) + (1,) * len(chain_shape)) == move[None]
                 onehot = onehot.astype(acc.dtype)
                 acc = acc.at[:, tgt].add(onehot * accept.astype(acc.dtype)[None])
                 prop = prop.at[:, tgt].add(onehot * realc[None])
             return (pos, logd, acc, prop), None
 
         z = jnp.zeros((n_moves, n_sites) + chain_shape, position.dtype)
-        (pos, logd, acc, prop), _ = jax.lax.scan(step, (position, state.logdensity, z, z), rnd.colour,
-                                                 unroll=unroll)
+        (pos, logd, acc, prop), _ = jax.lax.scan(step, (position, state.logdensity, z, z), rnd.colour, unroll=unroll)
         return SingleSiteState(pos, logd), SweepInfo(acc, prop)
 
     return sweep
 
 
-def coloured(local_delta: Callable, logdensity_fn: Callable, order: str = "systematic",
-             proposal: SiteProposal | BranchProposal = gaussian_site_proposal, unroll: int = 1) -> SamplingAlgorithm:
+def coloured(
+    local_delta: Callable,
+    logdensity_fn: Callable,
+    order: str = "systematic",
+    proposal: SiteProposal | BranchProposal = gaussian_site_proposal,
+    unroll: int = 1,
+) -> SamplingAlgorithm:
     """Coloured Metropolis-within-Gibbs as ``SamplingAlgorithm(init, step)``.
 
     step = :func:`build_coloured_sweep` ``(key, state, scales, classes, coord_mask=None)``.

@@ -46,8 +46,6 @@ Conventions copied from ArviZ so the numbers agree exactly:
 
 from __future__ import annotations
 
-from typing import Dict
-
 import numpy as np
 from scipy import fft as _sp_fft
 from scipy import special as _sp_special
@@ -93,15 +91,11 @@ def _validate(samples, *, min_chains: int, name: str = "samples") -> np.ndarray:
         )
     if n_draw < MIN_DRAWS:
         raise ValueError(
-            f"`{name}` must contain at least {MIN_DRAWS} draws per chain (axis 1); "
-            f"got {n_draw} (shape {x.shape})"
+            f"`{name}` must contain at least {MIN_DRAWS} draws per chain (axis 1); got {n_draw} (shape {x.shape})"
         )
     if not np.all(np.isfinite(x)):
         n_bad = int(np.size(x) - np.count_nonzero(np.isfinite(x)))
-        raise ValueError(
-            f"`{name}` contains {n_bad} non-finite value(s) (NaN or +/-inf); "
-            "all draws must be finite"
-        )
+        raise ValueError(f"`{name}` contains {n_bad} non-finite value(s) (NaN or +/-inf); all draws must be finite")
     return x
 
 
@@ -309,9 +303,7 @@ def ess(samples, method: str = "bulk") -> np.ndarray:
     (0-d float for scalar draws).
     """
     if method not in _ESS_METHODS:
-        raise ValueError(
-            f"`method` must be one of {_ESS_METHODS!r}; got {method!r}"
-        )
+        raise ValueError(f"`method` must be one of {_ESS_METHODS!r}; got {method!r}")
     x = _validate(samples, min_chains=1)
     if method == "bulk":
         return _out(_ess_bulk(x))
@@ -335,7 +327,7 @@ def mcse_mean(samples) -> np.ndarray:
     return _out(_mcse_mean(x))
 
 
-def summarize(samples) -> Dict[str, np.ndarray]:
+def summarize(samples) -> dict[str, np.ndarray]:
     """Per-component summary of ``samples`` shaped ``(chain, draw, *event)``.
 
     Returns a dict with keys ``"mean"``, ``"sd"`` (pooled, ``ddof=1``),
@@ -367,7 +359,5 @@ def max_psrf(samples) -> float:
     x = _validate(samples, min_chains=2)
     values = np.asarray(_psrf_raw(x))
     if values.size == 0:
-        raise ValueError(
-            f"`samples` has an empty event shape {x.shape[2:]}; no PSRF to maximise"
-        )
+        raise ValueError(f"`samples` has an empty event shape {x.shape[2:]}; no PSRF to maximise")
     return float(np.max(values))

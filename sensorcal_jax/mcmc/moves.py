@@ -8,9 +8,11 @@ share one shape, ``(n_moves, *chains)`` per field, so a sweep made of several mo
 sums them (:func:`scan_moves`) and a runner counts them like the single-site
 kernel's ``SweepInfo`` (move type first).
 """
+
 from __future__ import annotations
 
-from typing import Callable, NamedTuple
+from collections.abc import Callable
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -57,6 +59,7 @@ def add_info(a, b):
 
 def scan_moves(step: Callable, state, xs, info):
     """Apply ``step(state, *x) -> (state, info)`` for each ``x`` of ``xs`` in turn; returns (state, summed info)."""
+
     def body(carry, x):
         st, tot = carry
         st, inf = step(st, *x)
@@ -67,6 +70,7 @@ def scan_moves(step: Callable, state, xs, info):
 
 def kernel(step: Callable, draw: Callable) -> Callable:
     """``(key, state) -> step(state, *draw(key, state))``: a move with its randomness drawn from a key."""
+
     def k(key, state):
         return step(state, *draw(key, state))
 

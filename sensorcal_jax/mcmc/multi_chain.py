@@ -1,8 +1,9 @@
 """Run any blackjax-style kernel on many chains: ``vmap`` over chains, ``lax.scan`` over steps; with several
 devices the chains are split over them (:mod:`.sharding`)."""
+
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
@@ -12,8 +13,7 @@ from .sharding import shard_axis
 __all__ = ["sample_chains"]
 
 
-def sample_chains(step: Callable, key, states, n_samples: int, thin: int = 1,
-                  extract: Callable = lambda s: s.position):
+def sample_chains(step: Callable, key, states, n_samples: int, thin: int = 1, extract: Callable = lambda s: s.position):
     """Draw ``n_samples`` (every ``thin``-th state) from each chain.
 
     step(key, state) -> (state, info) for ONE chain (e.g.

@@ -25,10 +25,12 @@ The pieces (each jittable and vmappable; step counts may be traced integers):
 * :func:`sample_until`: a host loop over jitted chunks of draws until max PSRF or
   split R-hat over the chosen coordinates falls below a threshold (:class:`StopRule`).
 """
+
 from __future__ import annotations
 
 import functools
-from typing import Callable, NamedTuple
+from collections.abc import Callable
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -37,9 +39,25 @@ import numpy as np
 from . import diagnostics
 from .adaptation import ScaleAdaptation
 
-__all__ = ["Tuning", "Plateau", "RunResult", "StopRule", "UntilResult", "acceptance_counts", "mean_logdensity",
-           "run_steps", "tune", "draw", "burn_in_and_draw", "run", "stop_rule", "sample_until", "chains_last",
-           "vmap_kernel", "warm_up"]
+__all__ = [
+    "Tuning",
+    "Plateau",
+    "RunResult",
+    "StopRule",
+    "UntilResult",
+    "acceptance_counts",
+    "mean_logdensity",
+    "run_steps",
+    "tune",
+    "draw",
+    "burn_in_and_draw",
+    "run",
+    "stop_rule",
+    "sample_until",
+    "chains_last",
+    "vmap_kernel",
+    "warm_up",
+]
 
 
 def mean_logdensity(state):
@@ -47,7 +65,7 @@ def mean_logdensity(state):
     return jnp.mean(state.logdensity)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def acceptance_counts(move: int = 0, pool_axes=-1) -> Callable:
     """``info -> (accepted, proposed)`` of move type ``move`` of an info with ``(n_moves, ...)`` fields
     (one function per argument pair, so compiled programs keyed on it are shared across calls).
@@ -94,7 +112,9 @@ class RunResult(NamedTuple):
     draws: object  # extract(state) stacked over draws: (n_draws, ...)
     stats: object  # counts summed over burn-in and draws
     tune_trace: object  # trace_fn after each tuning window: (n_windows, ...)
-    burnin_trace: object  # fixed burn-in: (1, ...) after it; Plateau: (max_steps + 1, ...), start + each step, NaN after
+    burnin_trace: (
+        object  # fixed burn-in: (1, ...) after it; Plateau: (max_steps + 1, ...), start + each step, NaN after
+    )
     n_burnin: object  # burn-in steps made
     draw_stats: object = None  # draw_counts (when given) summed over each draw's thin steps: (n_draws, ...)
 
@@ -103,6 +123,7 @@ def vmap_kernel(kernel, params_axis=None):
     """Kernel over a leading restart axis of the state: restart ``r`` steps with ``split(key, R)[r]``.
 
     params_axis: ``None`` (one ``params`` shared by every restart) or 0 (per restart)."""
+
     def step(key, state, params):
         n = jax.tree_util.tree_leaves(state)[0].shape[0]
         return jax.vmap(kernel, in_axes=(0, 0, params_axis))(jax.random.split(key, n), state, params)
@@ -162,8 +183,18 @@ def tune(kernel, key, state, params, tuning: Tuning, trace_fn=mean_logdensity):
     return state, ad, trace
 
 
-def draw(kernel, key, state, params, n_draws: int, thin, counts, extract=lambda s: s, zero=None,
-         draw_counts: Callable | None = None):
+def draw(
+    kernel,
+    key,
+    state,
+    params,
+    n_draws: int,
+    thin,
+    counts,
+    extract=lambda s: s,
+    zero=None,
+    draw_counts: Callable | None = None,
+):
     """``n_draws`` draws, one after every ``thin`` steps (``thin`` may be traced; 0 repeats the state).
 
     Returns (state, draws stacked on a leading axis, summed counts); with ``draw_counts`` (a second
@@ -173,8 +204,10 @@ def draw(kernel, key, state, params, n_draws: int, thin, counts, extract=lambda 
     _check_count("thin", thin, 0)
     if draw_counts is not None:
         both = lambda info: (counts(info), draw_counts(info))
-        zero = (_zero_counts(kernel, counts, key, state, params) if zero is None else zero,
-                _zero_counts(kernel, draw_counts, key, state, params))
+        zero = (
+            _zero_counts(kernel, counts, key, state, params) if zero is None else zero,
+            _zero_counts(kernel, draw_counts, key, state, params),
+        )
         state, draws, (c, per) = _draw(kernel, key, state, params, n_draws, thin, both, extract, zero)
         return state, draws, jax.tree_util.tree_map(lambda x: x.sum(0), c), per
     zero = _zero_counts(kernel, counts, key, state, params) if zero is None else zero
@@ -204,8 +237,20 @@ class _Loop(NamedTuple):
     per: object  # draw_counts per draw (n_draws, ...), or () without them
 
 
-def burn_in_and_draw(kernel, key, state, params, plateau: Plateau, n_draws: int, thin: int, counts,
-                     extract=lambda s: s, trace_fn=mean_logdensity, zero=None, draw_counts: Callable | None = None):
+def burn_in_and_draw(
+    kernel,
+    key,
+    state,
+    params,
+    plateau: Plateau,
+    n_draws: int,
+    thin: int,
+    counts,
+    extract=lambda s: s,
+    trace_fn=mean_logdensity,
+    zero=None,
+    draw_counts: Callable | None = None,
+):
     """Plateau burn-in, then ``n_draws`` draws every ``thin`` steps, in one ``while_loop``.
 
     Step keys: ``key, sub = split(key)`` per step, ``sub`` to the kernel.  Returns
@@ -224,8 +269,13 @@ def burn_in_and_draw(kernel, key, state, params, plateau: Plateau, n_draws: int,
     trace0 = jnp.full((max_steps + 1,) + tr0.shape, jnp.nan, tr0.dtype).at[0].set(tr0)
     one = jax.eval_shape(extract, state)
     draws0 = jax.tree_util.tree_map(lambda x: jnp.zeros((n_draws,) + x.shape, x.dtype), one)
-    per0 = () if draw_counts is None else jax.tree_util.tree_map(
-        lambda x: jnp.zeros((n_draws,) + x.shape, x.dtype), _zero_counts(kernel, draw_counts, key, state, params))
+    per0 = (
+        ()
+        if draw_counts is None
+        else jax.tree_util.tree_map(
+            lambda x: jnp.zeros((n_draws,) + x.shape, x.dtype), _zero_counts(kernel, draw_counts, key, state, params)
+        )
+    )
 
     def body(lp: _Loop):
         key, sub = jax.random.split(lp.key)
@@ -242,21 +292,44 @@ def burn_in_and_draw(kernel, key, state, params, plateau: Plateau, n_draws: int,
         j = lp.j + (~lp.burning).astype(jnp.int32)
         per = lp.per
         if draw_counts is not None:  # a sampling step counts towards the draw it leads to
-            per = jax.tree_util.tree_map(lambda buf, x: jnp.where(lp.burning, buf, buf.at[d].add(x)), per,
-                                         draw_counts(info))
+            per = jax.tree_util.tree_map(
+                lambda buf, x: jnp.where(lp.burning, buf, buf.at[d].add(x)), per, draw_counts(info)
+            )
         return _Loop(key, st, score, t, still, j, draws, trace, _add(lp.tot, counts(info)), per)
 
-    lp0 = _Loop(key, state, plateau.score(state), jnp.int32(0), jnp.bool_(max_steps > 0), jnp.int32(0), draws0,
-                trace0, zero, per0)
+    lp0 = _Loop(
+        key,
+        state,
+        plateau.score(state),
+        jnp.int32(0),
+        jnp.bool_(max_steps > 0),
+        jnp.int32(0),
+        draws0,
+        trace0,
+        zero,
+        per0,
+    )
     lp = jax.lax.while_loop(lambda lp: lp.j < n_draws * thin, body, lp0)
     if draw_counts is not None:
         return lp.state, lp.draws, lp.tot, lp.t, lp.trace, lp.per
     return lp.state, lp.draws, lp.tot, lp.t, lp.trace
 
 
-def run(kernel, key, state, params=None, *, n_draws: int, thin=1, burn_in=0, tuning: Tuning | None = None,
-        counts: Callable = acceptance_counts(), extract=lambda s: s, trace_fn=mean_logdensity,
-        draw_counts: Callable | None = None) -> RunResult:
+def run(
+    kernel,
+    key,
+    state,
+    params=None,
+    *,
+    n_draws: int,
+    thin=1,
+    burn_in=0,
+    tuning: Tuning | None = None,
+    counts: Callable = acceptance_counts(),
+    extract=lambda s: s,
+    trace_fn=mean_logdensity,
+    draw_counts: Callable | None = None,
+) -> RunResult:
     """Tuning (optional), burn-in (``int`` steps, may be traced, or a :class:`Plateau`), then draws.
 
     The key is split in three: tuning, burn-in, draws (a Plateau burn-in and its draws share
@@ -275,8 +348,9 @@ def run(kernel, key, state, params=None, *, n_draws: int, thin=1, burn_in=0, tun
         tune_trace = jnp.zeros((0,) + tr.shape, tr.dtype)
     zero = _zero_counts(kernel, counts, key, state, params)
     if isinstance(burn_in, Plateau):
-        out = burn_in_and_draw(kernel, k_burn, state, params, burn_in, n_draws, thin, counts, extract, trace_fn,
-                               zero, draw_counts)
+        out = burn_in_and_draw(
+            kernel, k_burn, state, params, burn_in, n_draws, thin, counts, extract, trace_fn, zero, draw_counts
+        )
         state, draws, stats, n_burnin, burn_trace = out[:5]
         per = out[5] if draw_counts is not None else None
     else:
@@ -300,6 +374,7 @@ def _warm_up_steps(kernel, counts):
 @functools.lru_cache(maxsize=32)
 def _chunk_fn(kernel, extract, counts, chunk_draws: int, thin: int, with_args: bool, draw_counts=None):
     """The compiled chunk of :func:`sample_until`, one per kernel / extract / counts / sizes (as above)."""
+
     def one_chunk(k, s, p, ea):
         ex = (lambda st: extract(st, ea)) if with_args else extract
         return draw(kernel, k, s, p, chunk_draws, thin, counts, ex, draw_counts=draw_counts)
@@ -325,8 +400,9 @@ def warm_up(kernel, key, state, scales, tuning: Tuning | None, burn_in: int, ext
         _check_count("tuning.window_steps", tuning.window_steps, 1)
         ad = tuning.adaptation.init(scales)
         for w in range(tuning.n_windows):
-            state, (acc, prop) = steps(jax.random.fold_in(k_tune, w), state, ad.scale, extra,
-                                       jnp.int32(tuning.window_steps))
+            state, (acc, prop) = steps(
+                jax.random.fold_in(k_tune, w), state, ad.scale, extra, jnp.int32(tuning.window_steps)
+            )
             ad = tuning.adaptation.update(ad, acc, prop)
             trace.append(float(mean_logdensity(state)))
         scales = ad.scale
@@ -338,6 +414,7 @@ def warm_up(kernel, key, state, scales, tuning: Tuning | None, burn_in: int, ext
 # ---------------------------------------------------------------------------
 # Stop rule (host loop over jitted chunks of draws)
 # ---------------------------------------------------------------------------
+
 
 def chains_last(draws) -> np.ndarray:
     """(draw, ..., chain) draws -> (chain, draw, event) for the diagnostics (chains in the trailing axis)."""
@@ -361,8 +438,13 @@ class StopRule(NamedTuple):
     max_draws: int
 
 
-def stop_rule(diagnostic: str = "psrf", threshold: float | None = None, select: Callable = chains_last,
-              chunk_draws: int = 100, max_draws: int = 10_000) -> StopRule:
+def stop_rule(
+    diagnostic: str = "psrf",
+    threshold: float | None = None,
+    select: Callable = chains_last,
+    chunk_draws: int = 100,
+    max_draws: int = 10_000,
+) -> StopRule:
     """Ch.7 §3.4: max classic PSRF (default threshold 1.2) or rank-normalised split R-hat (1.01).
 
     select(draws) -> (chain, draw, *event) array of the coordinates checked, from the draws
@@ -403,9 +485,20 @@ class UntilResult(NamedTuple):
     draw_stats: object = None  # draw_counts (when given) per draw, stacked like draws
 
 
-def sample_until(kernel, key, state, params, rule: StopRule, *, thin: int = 1, counts: Callable = acceptance_counts(),
-                 extract=lambda s: s, callback: Callable | None = None, extract_args=None,
-                 draw_counts: Callable | None = None) -> UntilResult:
+def sample_until(
+    kernel,
+    key,
+    state,
+    params,
+    rule: StopRule,
+    *,
+    thin: int = 1,
+    counts: Callable = acceptance_counts(),
+    extract=lambda s: s,
+    callback: Callable | None = None,
+    extract_args=None,
+    draw_counts: Callable | None = None,
+) -> UntilResult:
     """Draw in chunks (chunk ``i`` with key ``fold_in(key, i)``, one compiled chunk function) until the rule
     holds or ``rule.max_draws`` draws are taken.  ``callback(n_draws_so_far, value)`` after each chunk
     (a progress bar).  ``params`` (and ``extract_args``, when given: ``extract(state, extract_args)``) are

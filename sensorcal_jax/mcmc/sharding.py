@@ -22,6 +22,7 @@ The rule (:func:`shard_axis`):
 Tested on CPU with ``XLA_FLAGS=--xla_force_host_platform_device_count=2`` (tests/test_sharding.py): the
 arrays span both devices and the samplers' results equal the single-device run for the same keys.
 """
+
 from __future__ import annotations
 
 import functools
@@ -59,8 +60,12 @@ def _warn_once(what, size, n):
     k = (what, size, n)
     if k not in _WARNED:
         _WARNED.add(k)
-        warnings.warn(f"sharding: {what} has {size} along the sharded axis, not divisible by the {n} devices; "
-                      f"not sharded (runs as on one device)", RuntimeWarning, stacklevel=3)
+        warnings.warn(
+            f"sharding: {what} has {size} along the sharded axis, not divisible by the {n} devices; "
+            f"not sharded (runs as on one device)",
+            RuntimeWarning,
+            stacklevel=3,
+        )
 
 
 def shard_axis(tree, axis: int = -1, *, size: int | None = None, name: str = "chains", what: str = "the chains"):

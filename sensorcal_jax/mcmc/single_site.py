@@ -23,9 +23,11 @@ style of ``blackjax.mcmc.random_walk``: :func:`single_site` returns the
 front by :func:`sweep_randomness`, so a plain NumPy reference fed with the same
 draws must reproduce the chain exactly (see ``tests/test_single_site.py``).
 """
+
 from __future__ import annotations
 
-from typing import Callable, NamedTuple
+from collections.abc import Callable
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -109,9 +111,7 @@ def init(position: Array, logdensity_fn: Callable[[Array], Array]) -> SingleSite
     """State of a ``(n_sites, site_dim, *chains)`` position; ``logdensity_fn(position) -> (*chains,)``."""
     position = jnp.asarray(position)
     if position.ndim < 2:
-        raise ValueError(
-            f"position must have shape (n_sites, site_dim, *chains); got shape {position.shape}"
-        )
+        raise ValueError(f"position must have shape (n_sites, site_dim, *chains); got shape {position.shape}")
     if not callable(logdensity_fn):
         raise ValueError(f"logdensity_fn must be callable, got {type(logdensity_fn).__name__}")
     logdensity = jnp.asarray(logdensity_fn(position), dtype=position.dtype)
@@ -123,8 +123,14 @@ def init(position: Array, logdensity_fn: Callable[[Array], Array]) -> SingleSite
 
 
 def sweep_randomness(
-    key: Array, sites: Array, site_dim: int, chain_shape: tuple, order: str, dtype=jnp.float32,
-    n_aux: int = 0, n_shared_aux: int = 0,
+    key: Array,
+    sites: Array,
+    site_dim: int,
+    chain_shape: tuple,
+    order: str,
+    dtype=jnp.float32,
+    n_aux: int = 0,
+    n_shared_aux: int = 0,
 ) -> SweepRandomness:
     """Draw the visiting order and the noise for one sweep of ``len(sites)`` steps.
 
@@ -150,8 +156,9 @@ def sweep_randomness(
     aux = jax.random.uniform(k_aux, (n_steps, n_aux) + tuple(chain_shape), dtype)
     if n_shared_aux:
         shared = jax.random.uniform(jax.random.fold_in(k_aux, 1), (n_steps, n_shared_aux), dtype)
-        shared = jnp.broadcast_to(shared.reshape(shared.shape + (1,) * len(chain_shape)),
-                                  (n_steps, n_shared_aux) + tuple(chain_shape))
+        shared = jnp.broadcast_to(
+            shared.reshape(shared.shape + (1,) * len(chain_shape)), (n_steps, n_shared_aux) + tuple(chain_shape)
+        )
         aux = aux.at[:, :n_shared_aux].set(shared)
     return SweepRandomness(site, noise, aux, jnp.log(u))
 
@@ -211,8 +218,9 @@ def build_sweep(
         if scales.ndim == 1:  # one scale per site, shared by all chains
             scales = scales.reshape((n_sites,) + (1,) * len(chain_shape))
         scales = jnp.broadcast_to(scales, (n_sites,) + tuple(chain_shape))
-        rnd = sweep_randomness(key, sites, site_dim, chain_shape, order, position.dtype, proposal.n_aux,
-                               proposal.n_shared_aux)
+        rnd = sweep_randomness(
+            key, sites, site_dim, chain_shape, order, position.dtype, proposal.n_aux, proposal.n_shared_aux
+        )
         n_moves = proposal.n_moves
 
         def step(carry, inp):
@@ -245,7 +253,9 @@ def build_sweep(
 
         z = jnp.zeros((n_moves, n_sites) + tuple(chain_shape), position.dtype)
         (pos, logd, acc, prop), _ = jax.lax.scan(
-            step, (position, state.logdensity, z, z), (rnd.site, rnd.noise, rnd.aux, rnd.log_u),
+            step,
+            (position, state.logdensity, z, z),
+            (rnd.site, rnd.noise, rnd.aux, rnd.log_u),
             unroll=unroll,
         )
         return SingleSiteState(pos, logd), SweepInfo(acc, prop)

@@ -39,6 +39,7 @@ Adding a kind is one class here, one entry in ``REGISTRY``, and its tests.  This
 module imports no JAX (``metrics`` uses it); JAX is imported only when ``xp`` is
 not NumPy.
 """
+
 from __future__ import annotations
 
 import math
@@ -254,7 +255,7 @@ class MeasurementModel:
         return self.spec.log_readings
 
     @classmethod
-    def from_config(cls, cfg) -> "MeasurementModel":
+    def from_config(cls, cfg) -> MeasurementModel:
         """From a kind name, None (the default), or a dict {kind, <its parameters>} (or sigma_db and
         path_loss_exponent for a lognormal model from RSSI)."""
         if isinstance(cfg, str):
@@ -274,7 +275,7 @@ class MeasurementModel:
         return cls(kind, **{k: float(v) for k, v in cfg.items()})
 
     @classmethod
-    def from_rssi(cls, sigma_db: float, path_loss_exponent: float) -> "MeasurementModel":
+    def from_rssi(cls, sigma_db: float, path_loss_exponent: float) -> MeasurementModel:
         """Log-normal shadowing: sigma_log = sigma_db ln(10) / (10 n) for path-loss exponent n."""
         return cls(kind="lognormal", sigma_log=_sigma_log_from_rssi(sigma_db, path_loss_exponent))
 

@@ -25,6 +25,7 @@ filtered mean, ``m_t = rho (1 - K_t) m_(t-1) + K_t r_t``, run as an associative 
 vectorized over components and chains).  ``models.robot_reference`` holds the dense-covariance
 reference the tests compare it with.
 """
+
 from __future__ import annotations
 
 import math

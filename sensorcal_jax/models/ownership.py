@@ -53,6 +53,7 @@ across the cut (``swap_delta`` / ``numpy_swap_delta``).
 Plain NumPy float64 oracles (``numpy_*``) sit beside every JAX function; the JAX
 versions broadcast over trailing chain axes (``owner`` of shape (n, *chains)).
 """
+
 from __future__ import annotations
 
 import math
@@ -66,7 +67,11 @@ import scipy.special
 
 __all__ = [
     "FAMILIES",
-    "KIND_EMPTY", "KIND_START", "KIND_END", "KIND_DIRECT", "KIND_OUTLIER",
+    "KIND_EMPTY",
+    "KIND_START",
+    "KIND_END",
+    "KIND_DIRECT",
+    "KIND_OUTLIER",
     "OwnershipData",
     "OwnershipParams",
     "EdgeTables",
@@ -164,8 +169,9 @@ def validate_params(theta: OwnershipParams, n_sensors: int | None = None) -> Non
         raise ValueError("A must be finite and >= 0")
     rs = A.sum(1)
     if np.any(np.abs(rs - 1.0) > 1e-4):
-        raise ValueError(f"A rows must sum to 1 (row {int(np.argmax(np.abs(rs - 1)))} sums to "
-                         f"{rs[np.argmax(np.abs(rs - 1))]:.6g})")
+        raise ValueError(
+            f"A rows must sum to 1 (row {int(np.argmax(np.abs(rs - 1)))} sums to {rs[np.argmax(np.abs(rs - 1))]:.6g})"
+        )
     for name in ("mu", "sd"):
         v = np.asarray(getattr(theta, name), dtype=np.float64)
         if v.shape != (m, m):
@@ -181,8 +187,12 @@ def make_params(A, mu, sd, ln_ssl, xp=jnp) -> OwnershipParams:
     """Validated theta (float64 NumPy with ``xp=np``, default-dtype JAX otherwise)."""
     if isinstance(ln_ssl, (bool, np.bool_)) or not isinstance(ln_ssl, (numbers.Real, np.ndarray, jax.Array)):
         raise ValueError(f"ln_ssl must be a real number (or -inf), got {ln_ssl!r}")
-    th = OwnershipParams(np.asarray(A, np.float64), np.asarray(mu, np.float64), np.asarray(sd, np.float64),
-                         np.asarray(ln_ssl, np.float64))
+    th = OwnershipParams(
+        np.asarray(A, np.float64),
+        np.asarray(mu, np.float64),
+        np.asarray(sd, np.float64),
+        np.asarray(ln_ssl, np.float64),
+    )
     validate_params(th)
     if xp is np:
         return th
@@ -261,7 +271,7 @@ def edge_tables(theta, family: str = "truncnorm") -> EdgeTables:
     def full(x):  # (M, M) -> (M+1, M+1), zeros on the SS row/column
         return jnp.zeros((m + 1, m + 1), x.dtype).at[:m, :m].set(x)
 
-    out = logA[:, m:m + 1] + ln_ssl + logA[m:m + 1, :]  # score of i -> SS -> j at the SSL
+    out = logA[:, m : m + 1] + ln_ssl + logA[m : m + 1, :]  # score of i -> SS -> j at the SSL
     ok = (theta.A > 0).astype(mu.dtype)
     if family == "truncnorm":
         feats = [logA, ok, out, full(mu), full(inv_sd), full(c0)]
@@ -311,8 +321,11 @@ def edge_terms(data: OwnershipData, theta, u, v, family: str = "truncnorm"):
     inner = jnp.where(direct, s_direct, s_out)
     # boundary edges: logA[i, j] is log a[s_u, SS] (v = n) or log a[SS, s_v] (u = -1) already
     score = jnp.where(both, inner, jnp.where(has_u | has_v, tab.logA[i, j], 0.0))
-    kind = jnp.where(both, jnp.where(direct, KIND_DIRECT, KIND_OUTLIER),
-                     jnp.where(has_u, KIND_END, jnp.where(has_v, KIND_START, KIND_EMPTY)))
+    kind = jnp.where(
+        both,
+        jnp.where(direct, KIND_DIRECT, KIND_OUTLIER),
+        jnp.where(has_u, KIND_END, jnp.where(has_v, KIND_START, KIND_EMPTY)),
+    )
     return score, kind, i, j, dt
 
 
@@ -484,8 +497,14 @@ def numpy_trajectories(owner, n_agents: int) -> list[np.ndarray]:
     return [np.flatnonzero(owner == a) for a in range(n_agents)]
 
 
-def numpy_loglik(data: OwnershipData, theta: OwnershipParams, owner, n_agents: int, family: str = "truncnorm",
-                 return_edges: bool = False):
+def numpy_loglik(
+    data: OwnershipData,
+    theta: OwnershipParams,
+    owner,
+    n_agents: int,
+    family: str = "truncnorm",
+    return_edges: bool = False,
+):
     """The oracle: build every agent's trajectory and score SS -> first, each transition, last -> SS.
 
     ``return_edges=True`` also returns the list of (agent, u, v, score, kind).
@@ -509,7 +528,7 @@ def numpy_neighbours(owner, k: int, n_agents: int):
     prev, nxt = [], []
     for a in range(n_agents):
         before = np.flatnonzero(owner[:k] == a)
-        after = np.flatnonzero(owner[k + 1:] == a)
+        after = np.flatnonzero(owner[k + 1 :] == a)
         prev.append(int(before[-1]) if before.size else -1)
         nxt.append(int(after[0]) + k + 1 if after.size else n)
     return prev, nxt

@@ -32,6 +32,7 @@ readings as COO (``RangeProblem.readings_coo()``) in O(M log M) for M readings,
 with no N x N array, giving the same ``RangeData`` exactly.  ``numpy_logdensity`` is a plain
 dense NumPy oracle of the same density.
 """
+
 from __future__ import annotations
 
 import math
@@ -69,22 +70,22 @@ _EPS_D = 1e-3  # distance smoothing: d = sqrt(dx^2 + dy^2 + eps^2)
 class RangeData(NamedTuple):
     """Padded neighbour-list form of a range data set (a pytree; stack it for batches).
 
-    Row i, slot k describes the unordered pair (i, j = nbr[i, k]) by sufficient
-    statistics of all readings of that pair that count (r_ij and/or r_ji):
+        Row i, slot k describes the unordered pair (i, j = nbr[i, k]) by sufficient
+        statistics of all readings of that pair that count (r_ij and/or r_ji):
 
-      w    number of uncensored readings        rbar  their mean (Gaussian models;
-      q    sum of squared deviations from rbar        for lognormal, of log r)
-      lsum sum of log r (lognormal constant)    neg   number of unmeasured directions
-                                                      carrying negative information
+          w    number of uncensored readings        rbar  their mean (Gaussian models;
+          q    sum of squared deviations from rbar        for lognormal, of log r)
+          lsum sum of log r (lognormal constant)    neg   number of unmeasured directions
+                                                          carrying negative information
 
-Censored readings (r = 0) are rare and cost a log Phi each, so they sit in a
-second, short padded list (cnbr, ccount: N x Kc) evaluated only when present.
+    Censored readings (r = 0) are rare and cost a log Phi each, so they sit in a
+    second, short padded list (cnbr, ccount: N x Kc) evaluated only when present.
 
-    so that sum_readings log p(r | d) = phi(d; stats) is a function of the one
-    distance d, evaluated once per pair with no float32 cancellation
-    (sum w (r - d)^2 = w (rbar - d)^2 + q).  The same pair appears in row i and
-    row j with the same statistics: the full density is half the sum over rows,
-    the local term of node i is the sum over row i.
+        so that sum_readings log p(r | d) = phi(d; stats) is a function of the one
+        distance d, evaluated once per pair with no float32 cancellation
+        (sum w (r - d)^2 = w (rbar - d)^2 + q).  The same pair appears in row i and
+        row j with the same statistics: the full density is half the sum over rows,
+        the local term of node i is the sum over row i.
     """
 
     nbr: jax.Array  # (N, K) int32 (padding slots point at i itself, all weights 0)
@@ -174,9 +175,16 @@ def _pack(nbr, stats, cnbr, ccount, fixed, lower, upper, coord_mask, max_range, 
     f = jnp.float32
     w, rbar, q, lsum, neg = (jnp.asarray(t, f) for t in stats)
     return RangeData(
-        nbr=jnp.asarray(nbr, jnp.int32), w=w, rbar=rbar, q=q, lsum=lsum, neg=neg,
-        cnbr=jnp.asarray(cnbr, jnp.int32), ccount=jnp.asarray(ccount, f),
-        lower=jnp.asarray(lower, f), upper=jnp.asarray(upper, f),
+        nbr=jnp.asarray(nbr, jnp.int32),
+        w=w,
+        rbar=rbar,
+        q=q,
+        lsum=lsum,
+        neg=neg,
+        cnbr=jnp.asarray(cnbr, jnp.int32),
+        ccount=jnp.asarray(ccount, f),
+        lower=jnp.asarray(lower, f),
+        upper=jnp.asarray(upper, f),
         coord_mask=jnp.asarray(np.ones((n, 2)) if coord_mask is None else coord_mask, f),
         fixed=jnp.asarray(fixed, bool),
         max_range=jnp.asarray(np.inf if max_range is None else max_range, f),
@@ -228,11 +236,22 @@ def build_range_data(
     nbr, valid = _padded_rows([np.flatnonzero(link[i]) for i in range(n)], n, k_pad, ("k_pad", "neighbour"))
     ii = np.arange(n)[:, None]
     g = lambda m: np.where(valid, m[ii, nbr], 0.0)
-    cnbr, cvalid = _padded_rows([np.flatnonzero(st.cens[i] > 0) for i in range(n)], n, kc_pad,
-                                ("kc_pad", "censored-partner"))
+    cnbr, cvalid = _padded_rows(
+        [np.flatnonzero(st.cens[i] > 0) for i in range(n)], n, kc_pad, ("kc_pad", "censored-partner")
+    )
     ccount = np.where(cvalid, st.cens[ii, cnbr], 0.0)
-    return _pack(nbr, (g(st.w), g(st.rbar), g(st.q), g(st.lsum), g(neg_p)), cnbr, ccount, fixed, lower, upper,
-                 coord_mask, max_range, neg_width)
+    return _pack(
+        nbr,
+        (g(st.w), g(st.rbar), g(st.q), g(st.lsum), g(neg_p)),
+        cnbr,
+        ccount,
+        fixed,
+        lower,
+        upper,
+        coord_mask,
+        max_range,
+        neg_width,
+    )
 
 
 def _coo_rows(n, row, col, vals, pad, what):
@@ -274,9 +293,11 @@ def build_range_data_coo(
     time, O(N K + M) memory.  Negative information needs every unmeasured pair (O(N^2)) and is refused here:
     use the dense :func:`build_range_data` (``RangeProblem.ranges``) for it."""
     if negative_information:
-        raise ValueError("negative_information: scores every unmeasured pair (O(N^2)); the sparse (COO) builder "
-                         "does not support it: set negative_information: false, or use the dense "
-                         "build_range_data on problem.ranges (small networks)")
+        raise ValueError(
+            "negative_information: scores every unmeasured pair (O(N^2)); the sparse (COO) builder "
+            "does not support it: set negative_information: false, or use the dense "
+            "build_range_data on problem.ranges (small networks)"
+        )
     pairs = np.asarray(pairs, np.int64).reshape(-1, 2)
     r = np.asarray(readings, float).reshape(-1)
     i, j = pairs[:, 0], pairs[:, 1]
@@ -298,16 +319,36 @@ def build_range_data_coo(
     lsum_p = s1 if lognormal else np.zeros(m)
     c_p = np.bincount(inv, cens, m)
     plo, phi = uniq // n, uniq % n
-    both = lambda a: np.concatenate([a, a])  # noqa: E731  (row lo -> hi and row hi -> lo)
-    nbr, (w, rbar, q, lsum) = _coo_rows(n, np.concatenate([plo, phi]),
-                                        np.concatenate([phi, plo]),
-                                        [both(w_p), both(rbar_p), both(q_p), both(lsum_p)], k_pad,
-                                        ("k_pad", "neighbour"))
+    both = lambda a: np.concatenate([a, a])
+    nbr, (w, rbar, q, lsum) = _coo_rows(
+        n,
+        np.concatenate([plo, phi]),
+        np.concatenate([phi, plo]),
+        [both(w_p), both(rbar_p), both(q_p), both(lsum_p)],
+        k_pad,
+        ("k_pad", "neighbour"),
+    )
     c = c_p > 0
-    cnbr, (ccount,) = _coo_rows(n, np.concatenate([plo[c], phi[c]]), np.concatenate([phi[c], plo[c]]),
-                                [both(c_p[c])], kc_pad, ("kc_pad", "censored-partner"))
-    return _pack(nbr, (w, rbar, q, lsum, np.zeros(nbr.shape)), cnbr, ccount, fixed, lower, upper, coord_mask,
-                 max_range, neg_width)
+    cnbr, (ccount,) = _coo_rows(
+        n,
+        np.concatenate([plo[c], phi[c]]),
+        np.concatenate([phi[c], plo[c]]),
+        [both(c_p[c])],
+        kc_pad,
+        ("kc_pad", "censored-partner"),
+    )
+    return _pack(
+        nbr,
+        (w, rbar, q, lsum, np.zeros(nbr.shape)),
+        cnbr,
+        ccount,
+        fixed,
+        lower,
+        upper,
+        coord_mask,
+        max_range,
+        neg_width,
+    )
 
 
 def data_terms(data: RangeData) -> tuple[bool, bool]:
@@ -326,8 +367,7 @@ def censored_potential(model: MeasurementModel, d, count, xp=jnp):
     return model.censored_loglik(d, count, xp)
 
 
-def pair_potential(model: MeasurementModel, d, w, rbar, q, lsum, neg, max_range, neg_width,
-                   negative=True, xp=jnp):
+def pair_potential(model: MeasurementModel, d, w, rbar, q, lsum, neg, max_range, neg_width, negative=True, xp=jnp):
     """Sum of log p over the uncensored readings of a pair at distance d (plus negative information)."""
     out = model.pair_loglik(d, w, rbar, q, lsum, xp)
     if negative:
@@ -349,8 +389,18 @@ def _row_terms(model, data, i, xi, position, active, terms):
     d = _dists(xi, position[nb])  # (K, *chains)
     sh = (-1,) + (1,) * (d.ndim - 1)
     g = lambda a: a[i].reshape(sh)
-    phi = pair_potential(model, d, g(data.w), g(data.rbar), g(data.q), g(data.lsum),
-                         g(data.neg), data.max_range, data.neg_width, terms[1])
+    phi = pair_potential(
+        model,
+        d,
+        g(data.w),
+        g(data.rbar),
+        g(data.q),
+        g(data.lsum),
+        g(data.neg),
+        data.max_range,
+        data.neg_width,
+        terms[1],
+    )
     if active is not None:
         phi = jnp.maximum(active[i], active[nb]).astype(phi.dtype).reshape(sh) * phi
     out = jnp.sum(phi, axis=0)
@@ -372,8 +422,9 @@ def local_delta(model: MeasurementModel, data: RangeData, position, i, new, acti
     terms: static (censored, negative) flags; leave at ALL_TERMS unless you know
     the data set has none of them (``data_terms``).
     """
-    delta = (_row_terms(model, data, i, new, position, active, terms)
-             - _row_terms(model, data, i, position[i], position, active, terms))
+    delta = _row_terms(model, data, i, new, position, active, terms) - _row_terms(
+        model, data, i, position[i], position, active, terms
+    )
     ok = _in_box(new, data.lower[i], data.upper[i])
     return jnp.where(ok, delta, -jnp.inf)
 
@@ -399,8 +450,20 @@ def logdensity(model: MeasurementModel, data: RangeData, position, active=None, 
 # Plain NumPy oracle (dense, O(N^2)); used by the tests and the benchmark baseline.
 # ---------------------------------------------------------------------------
 
-def numpy_logdensity(model, X, ranges, *, directional=True, lower=None, upper=None,
-                     active=None, max_range=None, negative_information=False, neg_width=1.0):
+
+def numpy_logdensity(
+    model,
+    X,
+    ranges,
+    *,
+    directional=True,
+    lower=None,
+    upper=None,
+    active=None,
+    max_range=None,
+    negative_information=False,
+    neg_width=1.0,
+):
     """Dense reference of :func:`logdensity` for one configuration X (N, 2)."""
     X = np.asarray(X, float)
     ranges = np.asarray(ranges, float)
@@ -429,8 +492,21 @@ def numpy_logdensity(model, X, ranges, *, directional=True, lower=None, upper=No
     return total
 
 
-def numpy_local_delta(model, X, i, new, ranges, *, directional=True, lower=None, upper=None,
-                      active=None, max_range=None, negative_information=False, neg_width=1.0):
+def numpy_local_delta(
+    model,
+    X,
+    i,
+    new,
+    ranges,
+    *,
+    directional=True,
+    lower=None,
+    upper=None,
+    active=None,
+    max_range=None,
+    negative_information=False,
+    neg_width=1.0,
+):
     """Reference local delta computed in O(N) from the dense matrix for one chain."""
     X = np.asarray(X, float)
     ranges = np.asarray(ranges, float)

@@ -44,6 +44,7 @@ the robot frame with its covariance:
 The sensor's conditional is the product of its sightings' Gaussians, and the marginal
 ``log p(z | path)`` is the log of the integral of that product (``rb_logmarginal``).
 """
+
 from __future__ import annotations
 
 import math
@@ -53,10 +54,23 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["KINDS", "NoiseModel", "RobotModel", "prepare", "wrap", "poses_from_increments",
-           "increments_from_poses", "odometry_logdensity", "sighting_gaussians", "sensor_conditional",
-           "rb_logmarginal", "rb_logdensity", "joint_logdensity", "measurement_logdensity",
-           "predict_measurement"]
+__all__ = [
+    "KINDS",
+    "NoiseModel",
+    "RobotModel",
+    "prepare",
+    "wrap",
+    "poses_from_increments",
+    "increments_from_poses",
+    "odometry_logdensity",
+    "sighting_gaussians",
+    "sensor_conditional",
+    "rb_logmarginal",
+    "rb_logdensity",
+    "joint_logdensity",
+    "measurement_logdensity",
+    "predict_measurement",
+]
 
 KINDS = ("range_bearing", "relative_pose")
 _LOG2PI = math.log(2.0 * math.pi)
@@ -106,13 +120,19 @@ class NoiseModel:
         return self.odo_bias_sd > 0.0
 
     @classmethod
-    def table7_1(cls, level: str, rot_floor: float = 1e-3, trans_floor: float = 1e-3) -> "NoiseModel":
+    def table7_1(cls, level: str, rot_floor: float = 1e-3, trans_floor: float = 1e-3) -> NoiseModel:
         """The thesis' low / moderate / high noise levels (Table 7.1; floors keep a zero motion's sd > 0)."""
         if level not in _LEVELS:
             raise ValueError(f"noise level must be one of {sorted(_LEVELS)}, got {level!r}")
         pos, ang, trans, rot = _LEVELS[level]
-        return cls(rot_frac=rot, trans_frac=trans, rot_floor=rot_floor, trans_floor=trans_floor,
-                   meas_pos_sd=pos, meas_ang_sd=ang)
+        return cls(
+            rot_frac=rot,
+            trans_frac=trans,
+            rot_floor=rot_floor,
+            trans_floor=trans_floor,
+            meas_pos_sd=pos,
+            meas_ang_sd=ang,
+        )
 
     def odometry_sd(self, odometry) -> np.ndarray:
         """(T, d) measured odometry -> (T, d) sd of each component (columns: rotation, translation[, rotation2])."""
@@ -150,8 +170,21 @@ class RobotModel:
 
 
 jax.tree_util.register_dataclass(
-    RobotModel, data_fields=["odometry", "odometry_sd", "step", "sensor", "z", "p_local", "info_local",
-                             "logdet_local", "meas_sd", "odo_bias"], meta_fields=["n_sensors", "kind"])
+    RobotModel,
+    data_fields=[
+        "odometry",
+        "odometry_sd",
+        "step",
+        "sensor",
+        "z",
+        "p_local",
+        "info_local",
+        "logdet_local",
+        "meas_sd",
+        "odo_bias",
+    ],
+    meta_fields=["n_sensors", "kind"],
+)
 
 
 def prepare(odometry, step, sensor, z, kind: str, n_sensors: int, noise: NoiseModel, dtype=jnp.float32) -> RobotModel:
@@ -181,8 +214,20 @@ def prepare(odometry, step, sensor, z, kind: str, n_sensors: int, noise: NoiseMo
         from .odometry_bias import filter_constants
 
         bias = c(filter_constants(len(u), noise.odo_bias_sd, noise.odo_bias_corr))
-    return RobotModel(c(u), c(noise.odometry_sd(u)), jnp.asarray(step, jnp.int32), jnp.asarray(sensor, jnp.int32),
-                      c(z), c(p), c(info), c(logdet), c([sd_pos, sd_ang]), int(n_sensors), kind, bias)
+    return RobotModel(
+        c(u),
+        c(noise.odometry_sd(u)),
+        jnp.asarray(step, jnp.int32),
+        jnp.asarray(sensor, jnp.int32),
+        c(z),
+        c(p),
+        c(info),
+        c(logdet),
+        c([sd_pos, sd_ang]),
+        int(n_sensors),
+        kind,
+        bias,
+    )
 
 
 def wrap(a):
@@ -310,8 +355,11 @@ def rb_logmarginal(poses, model: RobotModel):
         mean_d = _seg(dv, model) / count.reshape((-1,) + (1,) * (dv.ndim - 1))
         resid = dv - mean_d[model.sensor]
         s2 = model.meas_sd[1] ** 2
-        out = out + (-0.5 * jnp.sum(resid**2, axis=0) / s2 - (model.step.shape[0] - model.n_sensors) * 0.5
-                     * jnp.log(2 * jnp.pi * s2) - 0.5 * jnp.sum(jnp.log(count)))
+        out = out + (
+            -0.5 * jnp.sum(resid**2, axis=0) / s2
+            - (model.step.shape[0] - model.n_sensors) * 0.5 * jnp.log(2 * jnp.pi * s2)
+            - 0.5 * jnp.sum(jnp.log(count))
+        )
     return out
 
 

@@ -18,6 +18,7 @@ library uses the circular mean; the two agree whenever a sensor's readings span 
 function takes trailing chain axes (``(T, d, *chains)`` increments, ``(T + 1, 3, *chains)`` poses,
 ``(n, 2 | 3, *chains)`` sensors) and loops over them.
 """
+
 from __future__ import annotations
 
 import math
@@ -25,9 +26,21 @@ from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ["RefData", "wrap", "poses_from_increments", "increments_from_poses", "odometry_sd",
-           "odometry_logdensity", "predict_measurement", "measurement_logdensity", "joint_logdensity",
-           "sighting_gaussian", "sensor_conditional", "rb_logmarginal", "rb_logdensity"]
+__all__ = [
+    "RefData",
+    "wrap",
+    "poses_from_increments",
+    "increments_from_poses",
+    "odometry_sd",
+    "odometry_logdensity",
+    "predict_measurement",
+    "measurement_logdensity",
+    "joint_logdensity",
+    "sighting_gaussian",
+    "sensor_conditional",
+    "rb_logmarginal",
+    "rb_logdensity",
+]
 
 _LOG2PI = math.log(2.0 * math.pi)
 
@@ -56,6 +69,7 @@ def _at(x, lead: int, idx):
 
 
 # --- path --------------------------------------------------------------------------------------------
+
 
 def poses_from_increments(inc):
     """(T, d, *c) (rotation, translation[, rotation2]) -> (T + 1, 3, *c), from (0, 0, 0); headings not wrapped."""
@@ -137,7 +151,7 @@ def _correlated_odometry_logdensity(inc, u, sd, sigma, rho):
     by the dense covariance: log N(r; 0, C) - sum log sd."""
     T, d = u.shape
     lag = np.abs(np.subtract.outer(np.arange(T), np.arange(T)))
-    C = np.eye(T) + sigma * sigma * rho ** lag
+    C = np.eye(T) + sigma * sigma * rho**lag
     sign, logdet = np.linalg.slogdet(C)
     Ci = np.linalg.inv(C)
     out = np.zeros(inc.shape[2:])
@@ -152,6 +166,7 @@ def _correlated_odometry_logdensity(inc, u, sd, sigma, rho):
 
 
 # --- sightings ---------------------------------------------------------------------------------------
+
 
 def _predict_one(pose, m, kind):
     dx, dy = m[0] - pose[0], m[1] - pose[1]
@@ -197,20 +212,21 @@ def measurement_logdensity(poses, sensors, log, noise):
 
 def joint_logdensity(inc, sensors, log, noise):
     """Eq. 7.1 up to a constant: odometry + exact sightings, (*c,)."""
-    return odometry_logdensity(inc, log.odometry, noise) + \
-        measurement_logdensity(poses_from_increments(inc), sensors, log, noise)
+    return odometry_logdensity(inc, log.odometry, noise) + measurement_logdensity(
+        poses_from_increments(inc), sensors, log, noise
+    )
 
 
 def sighting_gaussian(pose, z_k, kind, noise):
     """One sighting as a world-frame Gaussian for the sensor position: mu (2,), cov (2, 2)."""
     if kind == "relative_pose":
         p = np.array([z_k[0], z_k[1]])
-        C = np.eye(2) * noise.meas_pos_sd ** 2
+        C = np.eye(2) * noise.meas_pos_sd**2
     else:
         r, b = z_k[0], z_k[1]
         p = np.array([r * math.cos(b), r * math.sin(b)])
         J = np.array([[math.cos(b), -r * math.sin(b)], [math.sin(b), r * math.cos(b)]])
-        C = J @ np.diag([noise.meas_pos_sd ** 2, noise.meas_ang_sd ** 2]) @ J.T
+        C = J @ np.diag([noise.meas_pos_sd**2, noise.meas_ang_sd**2]) @ J.T
     c, s = math.cos(pose[2]), math.sin(pose[2])
     R = np.array([[c, -s], [s, c]])
     return np.array([pose[0], pose[1]]) + R @ p, R @ C @ R.T
@@ -281,10 +297,13 @@ def _rb_one(P, log, noise):
         total += acc + 0.5 * eta @ Linv @ eta + 0.5 * np.linalg.slogdet(2 * np.pi * Linv)[1]
         if log.kind == "relative_pose":
             a = _unwrapped_angles(P, log, i)
-            s2 = noise.meas_ang_sd ** 2
+            s2 = noise.meas_ang_sd**2
             lam, e = len(a) / s2, a.sum() / s2
-            total += np.sum(-0.5 * np.log(2 * np.pi * s2) - 0.5 * a * a / s2) + 0.5 * e * e / lam + \
-                0.5 * math.log(2 * np.pi / lam)
+            total += (
+                np.sum(-0.5 * np.log(2 * np.pi * s2) - 0.5 * a * a / s2)
+                + 0.5 * e * e / lam
+                + 0.5 * math.log(2 * np.pi / lam)
+            )
     return total
 
 

@@ -4,6 +4,7 @@ Submodules load on first use, so the JAX-free ones (``planar_graphs``,
 ``traffic``) stay JAX-free: ``from sensorcal_jax.sim.planar_graphs import
 random_planar_graph`` does not import JAX.
 """
+
 import importlib
 
 __all__ = ["simulate_range_network", "random_planar_graph", "simulate_traffic", "graph_from_undirected"]

@@ -19,6 +19,7 @@ remaining Delaunay edges in the same random order until the target count.  The
 straight-line drawing is planar, so the vertex coordinates define a planar
 rotation system (cyclic edge order around each vertex).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -85,8 +86,9 @@ def spanning_subgraph(n_nodes: int, candidate_edges, n_edges: int, rng: np.rando
     """
     cand = np.asarray(candidate_edges, dtype=np.int64).reshape(-1, 2)
     if not isinstance(n_edges, (int, np.integer)) or n_edges < n_nodes - 1:
-        raise ValueError(f"n_edges must be an integer >= n_nodes - 1 = {n_nodes - 1} for a connected graph, "
-                         f"got {n_edges!r}")
+        raise ValueError(
+            f"n_edges must be an integer >= n_nodes - 1 = {n_nodes - 1} for a connected graph, got {n_edges!r}"
+        )
     if n_edges > len(cand):
         raise ValueError(f"n_edges = {n_edges} exceeds the {len(cand)} candidate edges")
     parent = list(range(n_nodes))
@@ -114,9 +116,17 @@ def spanning_subgraph(n_nodes: int, candidate_edges, n_edges: int, rng: np.rando
     return e[np.lexsort((e[:, 1], e[:, 0]))]
 
 
-def random_planar_graph(n_nodes: int, n_edges: int | None = None, *, edge_ratio: float | None = None,
-                        rng: np.random.Generator | None = None, seed: int | None = None, area: float = 1.0,
-                        points=None, max_tries: int = 200) -> tuple[np.ndarray, np.ndarray]:
+def random_planar_graph(
+    n_nodes: int,
+    n_edges: int | None = None,
+    *,
+    edge_ratio: float | None = None,
+    rng: np.random.Generator | None = None,
+    seed: int | None = None,
+    area: float = 1.0,
+    points=None,
+    max_tries: int = 200,
+) -> tuple[np.ndarray, np.ndarray]:
     """Random connected planar graph: ``(positions (n, 2), edges (m, 2))``.
 
     Exactly one of ``n_edges`` and ``edge_ratio`` (m = round(edge_ratio * n)).
@@ -152,13 +162,15 @@ def random_planar_graph(n_nodes: int, n_edges: int | None = None, *, edge_ratio:
             raise ValueError(f"points must have shape ({n_nodes}, 2), got {pos.shape}")
         cand = delaunay_edges(pos)
         if len(cand) < n_edges:
-            raise ValueError(f"the Delaunay triangulation of the given points has {len(cand)} edges < n_edges = "
-                             f"{n_edges}")
+            raise ValueError(
+                f"the Delaunay triangulation of the given points has {len(cand)} edges < n_edges = {n_edges}"
+            )
         return pos, spanning_subgraph(n_nodes, cand, n_edges, rng)
     for _ in range(max_tries):
         pos = rng.uniform(0.0, area, size=(n_nodes, 2))
         cand = delaunay_edges(pos)
         if len(cand) >= n_edges:
             return pos, spanning_subgraph(n_nodes, cand, n_edges, rng)
-    raise ValueError(f"no point set out of {max_tries} draws had a triangulation with {n_edges} edges; "
-                     f"lower edge_ratio / n_edges")
+    raise ValueError(
+        f"no point set out of {max_tries} draws had a triangulation with {n_edges} edges; lower edge_ratio / n_edges"
+    )

@@ -18,6 +18,7 @@ else dense).  The dense path is the thesis simulator unchanged (same seed, same 
 the nodes identically (same seed, same positions, same measured pairs) but draws the readings' noise in another
 order, so its readings are another realisation of the same distribution.
 """
+
 from __future__ import annotations
 
 import math
@@ -129,8 +130,10 @@ def simulate_range_network(
         out.update(pairs=pairs, readings=readings, n_nodes=np.int64(n))
         return out
     if sparse and n > 4096:
-        raise ValueError(f"sensing_range: None (every pair measured) gives N^2 = {n * n} readings; the sparse "
-                         "form needs a finite sensing_range at this size")
+        raise ValueError(
+            f"sensing_range: None (every pair measured) gives N^2 = {n * n} readings; the sparse "
+            "form needs a finite sensing_range at this size"
+        )
     d = np.linalg.norm(pos[:, None, :] - pos[None, :, :], axis=-1)
     r = model.sample(rng, d)
     if not directional:

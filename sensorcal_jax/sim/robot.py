@@ -36,6 +36,7 @@ The world (thesis §5.1 and Figure 7.7):
 
 Same ``seed``, same log (one ``numpy.random.default_rng(seed)`` drives everything).
 """
+
 from __future__ import annotations
 
 import math
@@ -70,8 +71,12 @@ def _wrap(a):
 def _positive(name, v, allow_none=True):
     if v is None and allow_none:
         return None
-    if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not math.isfinite(v) \
-            or v <= 0:
+    if (
+        isinstance(v, bool)
+        or not isinstance(v, (int, float, np.integer, np.floating))
+        or not math.isfinite(v)
+        or v <= 0
+    ):
         raise ValueError(f"{name} must be a positive finite number{' or None' if allow_none else ''}, got {v!r}")
     return float(v)
 
@@ -90,8 +95,10 @@ def _sensor_positions(rng, n, area, min_sep, max_tries=10_000):
                 pos[i] = p
                 break
         else:
-            raise ValueError(f"min_separation = {min_sep} too large: could not place sensor {i} of {n} in a "
-                             f"{area} x {area} area after {max_tries} draws")
+            raise ValueError(
+                f"min_separation = {min_sep} too large: could not place sensor {i} of {n} in a "
+                f"{area} x {area} area after {max_tries} draws"
+            )
     return pos
 
 
@@ -107,15 +114,22 @@ def _readings(poses, sensors, step, sensor, kind, noise):
     width = 2 if kind == "range_bearing" else 3
     with jax.enable_x64(True):
         dummy = np.ones((len(step), width))
-        model = prepare(np.zeros((poses.shape[0] - 1, 2)), step, sensor, dummy, kind, len(sensors), noise,
-                        dtype=jnp.float64)
+        model = prepare(
+            np.zeros((poses.shape[0] - 1, 2)), step, sensor, dummy, kind, len(sensors), noise, dtype=jnp.float64
+        )
         return np.asarray(predict_measurement(jnp.asarray(poses), jnp.asarray(sensors), model), float)
 
 
-def simulate_robot_with_world(n_sensors: int = 6, n_steps: int = 50, noise: str | NoiseModel = "moderate",
-                              kind: str = "relative_pose", area: float = 10.0, seed: int = 0,
-                              min_separation: float | None = None,
-                              visit_radius: float | None = None) -> tuple[RobotLog, RobotWorld]:
+def simulate_robot_with_world(
+    n_sensors: int = 6,
+    n_steps: int = 50,
+    noise: str | NoiseModel = "moderate",
+    kind: str = "relative_pose",
+    area: float = 10.0,
+    seed: int = 0,
+    min_separation: float | None = None,
+    visit_radius: float | None = None,
+) -> tuple[RobotLog, RobotWorld]:
     """The simulated log and its world (see the module docstring)."""
     if isinstance(n_sensors, bool) or not isinstance(n_sensors, (int, np.integer)) or n_sensors < 2:
         raise ValueError(f"n_sensors must be an integer >= 2 (the robot needs a neighbour), got {n_sensors!r}")
@@ -178,8 +192,9 @@ def simulate_robot_with_world(n_sensors: int = 6, n_steps: int = 50, noise: str 
     clean = _readings(poses, sensors_in, step, sensor, kind, noise)
     K = T + 1
     if kind == "relative_pose":
-        z = clean + np.column_stack([noise.meas_pos_sd * rng.standard_normal((K, 2)),
-                                     noise.meas_ang_sd * rng.standard_normal(K)])
+        z = clean + np.column_stack(
+            [noise.meas_pos_sd * rng.standard_normal((K, 2)), noise.meas_ang_sd * rng.standard_normal(K)]
+        )
         z[:, 2] = _wrap(z[:, 2])
         redraws = 0
     else:
@@ -191,17 +206,40 @@ def simulate_robot_with_world(n_sensors: int = 6, n_steps: int = 50, noise: str 
                 e_r[k] = noise.meas_pos_sd * rng.standard_normal()
                 redraws += 1
         z = np.column_stack([clean[:, 0] + e_r, _wrap(clean[:, 1] + e_b)])
-    log = RobotLog(odometry=odometry, step=step, sensor=sensor, z=z, kind=kind,
-                   sensor_ids=tuple(str(i) for i in kept), truth_sensors=sensors_start, truth_frame="start",
-                   truth_poses=poses, noise=noise, dropped={"sensors_never_sighted": int(n - len(kept))},
-                   source=f"simulate_robot(n_sensors={n}, n_steps={T}, kind={kind!r}, area={area}, seed={seed})")
-    world = RobotWorld(positions=pos, orientations=phi, edges=edges, visited=np.array(visited),
-                       start=np.array([start_xy[0], start_xy[1], 0.0]), range_redraws=redraws)
+    log = RobotLog(
+        odometry=odometry,
+        step=step,
+        sensor=sensor,
+        z=z,
+        kind=kind,
+        sensor_ids=tuple(str(i) for i in kept),
+        truth_sensors=sensors_start,
+        truth_frame="start",
+        truth_poses=poses,
+        noise=noise,
+        dropped={"sensors_never_sighted": int(n - len(kept))},
+        source=f"simulate_robot(n_sensors={n}, n_steps={T}, kind={kind!r}, area={area}, seed={seed})",
+    )
+    world = RobotWorld(
+        positions=pos,
+        orientations=phi,
+        edges=edges,
+        visited=np.array(visited),
+        start=np.array([start_xy[0], start_xy[1], 0.0]),
+        range_redraws=redraws,
+    )
     return log, world
 
 
-def simulate_robot(n_sensors: int = 6, n_steps: int = 50, noise: str | NoiseModel = "moderate",
-                   kind: str = "relative_pose", area: float = 10.0, seed: int = 0,
-                   min_separation: float | None = None, visit_radius: float | None = None) -> RobotLog:
+def simulate_robot(
+    n_sensors: int = 6,
+    n_steps: int = 50,
+    noise: str | NoiseModel = "moderate",
+    kind: str = "relative_pose",
+    area: float = 10.0,
+    seed: int = 0,
+    min_separation: float | None = None,
+    visit_radius: float | None = None,
+) -> RobotLog:
     """A simulated :class:`~sensorcal_jax.io.robot.RobotLog` (thesis §5.1; see the module docstring)."""
     return simulate_robot_with_world(n_sensors, n_steps, noise, kind, area, seed, min_separation, visit_radius)[0]

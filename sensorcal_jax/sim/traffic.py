@@ -13,6 +13,7 @@ with the edge's mean and ``sd = sqrt(mean)``, negative draws rejected.  Noise:
 
 Everything is seeded through a NumPy ``Generator``.
 """
+
 from __future__ import annotations
 
 import heapq
@@ -48,7 +49,9 @@ class TrafficGraph:
             raise ValueError("mean_delay must be finite and > 0")
         outdeg = np.bincount(e[:, 0], minlength=self.n_nodes)
         if np.any(outdeg == 0):
-            raise ValueError(f"vertices {np.flatnonzero(outdeg == 0)[:5].tolist()} have no out-edge (agents would stop)")
+            raise ValueError(
+                f"vertices {np.flatnonzero(outdeg == 0)[:5].tolist()} have no out-edge (agents would stop)"
+            )
 
     @property
     def n_edges(self) -> int:
@@ -97,9 +100,16 @@ def _truncated_normal(rng, mean, sd):
             return x
 
 
-def simulate_traffic(graph: TrafficGraph, n_agents: int, n_observations: int, rng=None, white_noise: float = 0.0,
-                     systematic_noise: float = 0.0, systematic_factor: float = 20.0,
-                     start_spread: float | None = None) -> Traffic:
+def simulate_traffic(
+    graph: TrafficGraph,
+    n_agents: int,
+    n_observations: int,
+    rng=None,
+    white_noise: float = 0.0,
+    systematic_noise: float = 0.0,
+    systematic_factor: float = 20.0,
+    start_spread: float | None = None,
+) -> Traffic:
     """The first ``n_observations`` observations (in time) of ``n_agents`` random walkers.
 
     Agents start at uniformly random vertices at times ``U(0, start_spread)``

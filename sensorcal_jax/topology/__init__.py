@@ -16,14 +16,33 @@
   ``ordering_nico`` (NICO's co-occurrence EM), ``ordering_infer.order_topology`` (one N or the search over N),
   ``ordering_result.OrderingResult`` (its ``initial_A()`` warm-starts ``infer_topology``).
 """
-from .em import MCEMSettings, as_events, infer_topology, infer_topology_batch
-from .metrics import THRESHOLD, delay_error, edge_rhat, err_a, hamming_error_per_edge, topology_metrics
-from .result import SOURCE_SINK, TopologyResult
+
 from .baselines import ellis_topology, mpz_transition_matrix
+from .em import MCEMSettings, as_events, infer_topology, infer_topology_batch
 from .level2 import Level2Result, level_two, q_simp
+from .metrics import THRESHOLD, delay_error, edge_rhat, err_a, hamming_error_per_edge, topology_metrics
 from .ordering_infer import order_topology
 from .ordering_result import OrderingResult
+from .result import SOURCE_SINK, TopologyResult
 
-__all__ = ["MCEMSettings", "infer_topology", "infer_topology_batch", "as_events", "TopologyResult", "SOURCE_SINK",
-           "THRESHOLD", "edge_rhat", "hamming_error_per_edge", "err_a", "delay_error", "topology_metrics", "ellis_topology",
-           "mpz_transition_matrix", "level_two", "q_simp", "Level2Result", "order_topology", "OrderingResult"]
+__all__ = [
+    "MCEMSettings",
+    "infer_topology",
+    "infer_topology_batch",
+    "as_events",
+    "TopologyResult",
+    "SOURCE_SINK",
+    "THRESHOLD",
+    "edge_rhat",
+    "hamming_error_per_edge",
+    "err_a",
+    "delay_error",
+    "topology_metrics",
+    "ellis_topology",
+    "mpz_transition_matrix",
+    "level_two",
+    "q_simp",
+    "Level2Result",
+    "order_topology",
+    "OrderingResult",
+]

@@ -57,6 +57,7 @@ score ``TopologyResult.theta.A`` (``sensor_block`` accepts M x M).
    interleaving is by timing, not uniformly random, so there the estimator is an
    approximation).
 """
+
 from __future__ import annotations
 
 import math
@@ -142,8 +143,15 @@ class EllisResult(_MatrixEstimate):
         return self.mu
 
 
-def ellis_topology(events, window: float | None = None, bin_width: float | None = None, weight: float = 3.0, *,
-                   self_loops: bool = False, labels=None) -> EllisResult:
+def ellis_topology(
+    events,
+    window: float | None = None,
+    bin_width: float | None = None,
+    weight: float = 3.0,
+    *,
+    self_loops: bool = False,
+    labels=None,
+) -> EllisResult:
     """Threshold-based delay-histogram topology (Ellis, Makris & Black 2003); see the module docstring."""
     ev = as_events(events, labels)
     n, m = len(ev), ev.n_sensors
@@ -156,8 +164,12 @@ def ellis_topology(events, window: float | None = None, bin_width: float | None 
     bin_width = window / 50.0 if bin_width is None else _positive("bin_width", bin_width)
     if bin_width > window:
         raise ValueError(f"bin_width ({bin_width}) must not exceed window ({window})")
-    if isinstance(weight, (bool, np.bool_)) or not isinstance(weight, numbers.Real) or not math.isfinite(weight) \
-            or weight < 0:
+    if (
+        isinstance(weight, (bool, np.bool_))
+        or not isinstance(weight, numbers.Real)
+        or not math.isfinite(weight)
+        or weight < 0
+    ):
         raise ValueError(f"weight must be a finite number >= 0, got {weight!r}")
     H, edges = delay_histograms(ev.times, ev.sensor, m, window, bin_width)
     Hf = H.astype(np.float64)
@@ -174,10 +186,23 @@ def ellis_topology(events, window: float | None = None, bin_width: float | None 
         mu = np.where(links, (excess * centres).sum(-1) / excess.sum(-1), np.nan)
     deg = links.sum(1, keepdims=True)
     A = np.where(links, 1.0 / np.maximum(deg, 1), 0.0)
-    return EllisResult(labels=tuple(ev.labels), A=A, links=links, mu=mu, peak_excess=peak, threshold=thr,
-                       histograms=H, bin_edges=edges,
-                       settings=dict(window=float(window), bin_width=float(bin_width), weight=float(weight),
-                                     self_loops=bool(self_loops), n_observations=int(n)))
+    return EllisResult(
+        labels=tuple(ev.labels),
+        A=A,
+        links=links,
+        mu=mu,
+        peak_excess=peak,
+        threshold=thr,
+        histograms=H,
+        bin_edges=edges,
+        settings=dict(
+            window=float(window),
+            bin_width=float(bin_width),
+            weight=float(weight),
+            self_loops=bool(self_loops),
+            n_observations=int(n),
+        ),
+    )
 
 
 @dataclass(repr=False)

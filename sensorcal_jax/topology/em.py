@@ -28,6 +28,7 @@ Choices the thesis leaves open (documented, all overridable):
 * ``min_sd`` (default 0.01 mu0) floors every fitted delay sd;
 * ``ss_pseudocount = 1`` on the source/sink row and column (see ``mstep``).
 """
+
 from __future__ import annotations
 
 import math
@@ -43,9 +44,16 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..io.events import Events, events_from_arrays, load_events
-from ..models.ownership import (FAMILIES, OwnershipParams, initial_params, loglik, make_data, make_params,
-                               validate_params)
 from ..mcmc.sharding import shard_axis
+from ..models.ownership import (
+    FAMILIES,
+    OwnershipParams,
+    initial_params,
+    loglik,
+    make_data,
+    make_params,
+    validate_params,
+)
 from .metrics import edge_rhat, max_edge_rhat
 from .mstep import mstep, theta_change, transition_stats
 from .result import TopologyResult
@@ -73,8 +81,10 @@ def as_events(events, labels=None) -> Events:
         elif isinstance(events, (tuple, list)) and len(events) == 2:
             times, sensors = events
         else:
-            raise ValueError("events must be an Events, a CSV path, a Traffic, or a (times, sensors) pair; "
-                             f"got {type(events).__name__}")
+            raise ValueError(
+                "events must be an Events, a CSV path, a Traffic, or a (times, sensors) pair; "
+                f"got {type(events).__name__}"
+            )
         try:
             t = np.asarray(times, dtype=float)
         except (TypeError, ValueError):
@@ -104,8 +114,9 @@ def _drop_exact_duplicates(ev: Events) -> Events:
     if first.size == t.size:
         return ev
     keep = np.sort(first)
-    warnings.warn(f"events: dropped {t.size - keep.size} exact duplicate (time, sensor) row(s)", EventsWarning,
-                  stacklevel=3)
+    warnings.warn(
+        f"events: dropped {t.size - keep.size} exact duplicate (time, sensor) row(s)", EventsWarning, stacklevel=3
+    )
     return events_from_arrays(t[keep], [ev.labels[i] for i in s[keep]], labels=list(ev.labels))
 
 
@@ -133,16 +144,28 @@ def _check_ln_ssl_values(values) -> tuple:
 
 def _real_at_least(name, v, lo, strict=False) -> float:
     """A finite real (not a bool) >= lo (> lo with ``strict``), as float; ValueError naming ``name`` otherwise."""
-    ok = (not isinstance(v, (bool, np.bool_)) and isinstance(v, numbers.Real) and math.isfinite(v)
-          and (v > lo if strict else v >= lo))
+    ok = (
+        not isinstance(v, (bool, np.bool_))
+        and isinstance(v, numbers.Real)
+        and math.isfinite(v)
+        and (v > lo if strict else v >= lo)
+    )
     if not ok:
         raise ValueError(f"{name} must be a finite number {'>' if strict else '>='} {lo:g}, got {v!r}")
     return float(v)
 
 
 # integer fields of MCEMSettings and their smallest allowed value
-_INT_MIN = {"K": 1, "n_chains": 1, "max_iter": 1, "patience": 1, "n_single": 0, "n_swap": 0, "min_burnin": 0,
-            "max_burnin": 1}
+_INT_MIN = {
+    "K": 1,
+    "n_chains": 1,
+    "max_iter": 1,
+    "patience": 1,
+    "n_single": 0,
+    "n_swap": 0,
+    "min_burnin": 0,
+    "max_burnin": 1,
+}
 
 
 @dataclass(frozen=True)
@@ -196,7 +219,7 @@ class MCEMSettings:
                 object.__setattr__(self, name, _real_at_least(name, getattr(self, name), 0.0, strict=True))
 
     @classmethod
-    def resolve(cls, settings=None, **overrides) -> "MCEMSettings":
+    def resolve(cls, settings=None, **overrides) -> MCEMSettings:
         """``settings`` (default ``MCEMSettings()``) with the fields in ``overrides`` replaced.
 
         TypeError for a keyword that is no field; ValueError for a bad value or a ``settings`` of another type."""
@@ -206,8 +229,7 @@ class MCEMSettings:
             raise ValueError(f"settings must be an MCEMSettings, got {type(settings).__name__}")
         unknown = sorted(set(overrides) - {f.name for f in fields(cls)})
         if unknown:
-            raise TypeError(f"unknown MCEMSettings field(s) {unknown}; the fields are "
-                            f"{[f.name for f in fields(cls)]}")
+            raise TypeError(f"unknown MCEMSettings field(s) {unknown}; the fields are {[f.name for f in fields(cls)]}")
         return replace(settings, **overrides) if overrides else settings
 
 
@@ -237,8 +259,9 @@ def _initial_owner(rng, init_owner, n, n_agents, n_chains) -> jax.Array:
         if owner.shape == (n,):
             owner = np.repeat(owner[:, None], n_chains, axis=1)
         if owner.shape != (n, n_chains) or not np.issubdtype(owner.dtype, np.integer):
-            raise ValueError(f"init_owner must be integer with shape ({n},) or ({n}, {n_chains}), got "
-                             f"{owner.dtype} {owner.shape}")
+            raise ValueError(
+                f"init_owner must be integer with shape ({n},) or ({n}, {n_chains}), got {owner.dtype} {owner.shape}"
+            )
         if owner.min() < 0 or owner.max() >= n_agents:
             raise ValueError(f"init_owner: agent labels must lie in 0..{n_agents - 1}")
     return jnp.asarray(owner, jnp.int32)
@@ -270,10 +293,22 @@ def _setup(events, n_agents, s: MCEMSettings, seed, init_owner, labels, position
             raise ValueError(f"positions must have shape ({m}, 2), got {positions.shape}")
     owner = _initial_owner(np.random.default_rng(seed), init_owner, n, n_agents, s.n_chains)
     stride = default_stride(n_agents) if s.stride is None else s.stride
-    settings = dict(seed=int(seed), tol=s.tol, patience=s.patience, max_iter=s.max_iter, stride=stride,
-                    n_single=s.n_single, n_swap=s.n_swap, min_burnin=s.min_burnin, max_burnin=s.max_burnin,
-                    mu0=mu0, sd0=sd0, min_sd=min_sd, ss_pseudocount=s.ss_pseudocount,
-                    a_pseudocount=s.a_pseudocount)
+    settings = dict(
+        seed=int(seed),
+        tol=s.tol,
+        patience=s.patience,
+        max_iter=s.max_iter,
+        stride=stride,
+        n_single=s.n_single,
+        n_swap=s.n_swap,
+        min_burnin=s.min_burnin,
+        max_burnin=s.max_burnin,
+        mu0=mu0,
+        sd0=sd0,
+        min_sd=min_sd,
+        ss_pseudocount=s.ss_pseudocount,
+        a_pseudocount=s.a_pseudocount,
+    )
     return _Setup(ev, make_data(ev.times, ev.sensor, m), n, m, owner, s, settings, positions)
 
 
@@ -324,8 +359,10 @@ def _warm_start(su: _Setup, n_agents, init_A, init_mu, init_sd):
         init_sd = np.where(have, np.maximum(np.nan_to_num(sd_o), su.settings["min_sd"]), su.settings["sd0"])
     if init_A is not None and hasattr(init_A, "initial_A"):
         if tuple(init_A.labels) != tuple(su.ev.labels):
-            raise ValueError(f"init_A: the ordering result's sensors {list(init_A.labels)[:5]} are not the "
-                             f"events' {list(su.ev.labels)[:5]}")
+            raise ValueError(
+                f"init_A: the ordering result's sensors {list(init_A.labels)[:5]} are not the "
+                f"events' {list(su.ev.labels)[:5]}"
+            )
         init_A, name = init_A.initial_A(), "ordering" if name == "ordering" else "ordering_result"
     if init_A is not None:
         A = np.asarray(init_A, np.float64)
@@ -369,8 +406,9 @@ def _history_entry(it, change, res, stats, A_new, n_swap, seconds, rhat) -> dict
         "acceptance_rate": float(acc / prop) if prop else float("nan"),
         "skipped_fraction": float(1.0 - prop / cand) if cand else float("nan"),
         "proposals": int(prop),
-        "swap_acceptance_rate": (float(np.asarray(res.swap_accepted).sum() / np.asarray(res.swap_proposed).sum())
-                                 if n_swap else float("nan")),
+        "swap_acceptance_rate": (
+            float(np.asarray(res.swap_accepted).sum() / np.asarray(res.swap_proposed).sum()) if n_swap else float("nan")
+        ),
         "max_edge_rhat": max_edge_rhat(rhat, A_new),
         "A": np.asarray(A_new, np.float64),
         "seconds": seconds,
@@ -378,24 +416,52 @@ def _history_entry(it, change, res, stats, A_new, n_swap, seconds, rhat) -> dict
 
 
 def _print_entry(h, prefix=""):
-    print(f"{prefix}iter {h['iteration']:3d}  change {h['change']:.4f}  burn-in {h['n_burnin']:3d}  "
-          f"loglik {h['mean_sample_loglik']:.1f}  r_data {h['r_data']:.3f}  acc {h['acceptance_rate']:.3f}  "
-          f"edge R-hat {h['max_edge_rhat']:.3f}  {h['seconds']:.2f}s", flush=True)
+    print(
+        f"{prefix}iter {h['iteration']:3d}  change {h['change']:.4f}  burn-in {h['n_burnin']:3d}  "
+        f"loglik {h['mean_sample_loglik']:.1f}  r_data {h['r_data']:.3f}  acc {h['acceptance_rate']:.3f}  "
+        f"edge R-hat {h['max_edge_rhat']:.3f}  {h['seconds']:.2f}s",
+        flush=True,
+    )
 
 
 def _result(su: _Setup, theta, n_agents, history, converged, wall, samples, rhat, settings):
     theta_np = OwnershipParams(*(np.asarray(x, np.float64) for x in theta))
     validate_params(theta_np, su.m)
     return TopologyResult(
-        theta=theta_np, labels=tuple(su.ev.labels), n_agents=int(n_agents), family=su.mcem.family, K=su.mcem.K,
-        n_chains=su.mcem.n_chains, history=history, converged=bool(converged), wall_time_s=wall,
-        samples=np.asarray(samples), times=np.asarray(su.ev.times), sensor=np.asarray(su.ev.sensor),
-        settings=settings, positions=su.positions, edge_rhat=rhat)
+        theta=theta_np,
+        labels=tuple(su.ev.labels),
+        n_agents=int(n_agents),
+        family=su.mcem.family,
+        K=su.mcem.K,
+        n_chains=su.mcem.n_chains,
+        history=history,
+        converged=bool(converged),
+        wall_time_s=wall,
+        samples=np.asarray(samples),
+        times=np.asarray(su.ev.times),
+        sensor=np.asarray(su.ev.sensor),
+        settings=settings,
+        positions=su.positions,
+        edge_rhat=rhat,
+    )
 
 
-def infer_topology(events, n_agents: int, ln_ssl: float, settings: MCEMSettings | None = None, seed: int = 0, *,
-                   init_owner=None, labels=None, positions=None, verbose: bool = False, init_A=None, init_mu=None,
-                   init_sd=None, **overrides) -> TopologyResult:
+def infer_topology(
+    events,
+    n_agents: int,
+    ln_ssl: float,
+    settings: MCEMSettings | None = None,
+    seed: int = 0,
+    *,
+    init_owner=None,
+    labels=None,
+    positions=None,
+    verbose: bool = False,
+    init_A=None,
+    init_mu=None,
+    init_sd=None,
+    **overrides,
+) -> TopologyResult:
     """Level-One topology inference with N = ``n_agents`` agents and source/sink likelihood exp(``ln_ssl``).
 
     ``settings``: an ``MCEMSettings`` (default ``MCEMSettings()``); keyword arguments
@@ -410,9 +476,21 @@ def infer_topology(events, n_agents: int, ln_ssl: float, settings: MCEMSettings 
     """
     _check_n_agents(n_agents)
     ln_ssl = _check_ln_ssl("ln_ssl", ln_ssl)
-    return infer_topology_batch(events, n_agents, [ln_ssl], settings, seed, init_owner=init_owner, labels=labels,
-                                positions=positions, verbose=verbose, init_A=init_A, init_mu=init_mu,
-                                init_sd=init_sd, **overrides)[0]
+    return infer_topology_batch(
+        events,
+        n_agents,
+        [ln_ssl],
+        settings,
+        seed,
+        init_owner=init_owner,
+        labels=labels,
+        positions=positions,
+        verbose=verbose,
+        init_A=init_A,
+        init_mu=init_mu,
+        init_sd=init_sd,
+        **overrides,
+    )[0]
 
 
 def _cell(tree, b):
@@ -420,28 +498,43 @@ def _cell(tree, b):
     return type(tree)(*(None if x is None else x[b] for x in tree))
 
 
-def _one_cell(key, own, th, data, min_sd, a_pc, ss_pc, *, n_agents, K, stride, n_single, n_swap, family,
-              min_burnin, max_burnin):
+def _one_cell(
+    key, own, th, data, min_sd, a_pc, ss_pc, *, n_agents, K, stride, n_single, n_swap, family, min_burnin, max_burnin
+):
     """One MCEM iteration of one problem: (EStepResult, TransitionStats, new theta, per-sample edge
     probabilities (C, K, M+1, M+1) or None with one chain).  A sample's edge probabilities are the transition
     matrix the M-step fits from that one ownership sample."""
-    res = estep(key, own, data, th, n_agents=n_agents, K=K, stride=stride, n_single=n_single, n_swap=n_swap,
-                family=family, min_burnin=min_burnin, max_burnin=max_burnin)
+    res = estep(
+        key,
+        own,
+        data,
+        th,
+        n_agents=n_agents,
+        K=K,
+        stride=stride,
+        n_single=n_single,
+        n_swap=n_swap,
+        family=family,
+        min_burnin=min_burnin,
+        max_burnin=max_burnin,
+    )
     k, n, c = res.samples.shape
     pooled = jnp.transpose(res.samples, (1, 0, 2)).reshape(n, k * c)  # column k * c + chain
     stats = transition_stats(data, th, pooled, n_agents=n_agents, family=family)
     new = mstep(stats, th, min_sd, a_pc, ss_pc)
     probs = None
     if c > 1:
+
         def sample_A(o):
-            return mstep(transition_stats(data, th, o, n_agents=n_agents, family=family), th, min_sd, a_pc,
-                         ss_pc).A
+            return mstep(transition_stats(data, th, o, n_agents=n_agents, family=family), th, min_sd, a_pc, ss_pc).A
+
         probs = jnp.swapaxes(jax.vmap(sample_A, in_axes=1)(pooled).reshape((k, c) + th.A.shape), 0, 1)
     return res, stats, new, probs
 
 
-@partial(jax.jit, static_argnames=("n_agents", "K", "stride", "n_single", "n_swap", "family", "min_burnin",
-                                   "max_burnin"))
+@partial(
+    jax.jit, static_argnames=("n_agents", "K", "stride", "n_single", "n_swap", "family", "min_burnin", "max_burnin")
+)
 def _batch_iteration(key, owner, data, theta, live, min_sd, a_pseudocount, ss_pseudocount, **kw):
     """One MCEM iteration of every cell of a batch: ``_one_cell`` vmapped over the leading cell axis of
     ``owner`` (B, n, C) and ``theta`` (a batch of one runs ``_one_cell`` itself); ``key`` is shared (every cell
@@ -449,6 +542,7 @@ def _batch_iteration(key, owner, data, theta, live, min_sd, a_pseudocount, ss_ps
     marks the cells whose update is kept: the others keep their theta and owner (they are computed, and their
     results discarded).  Returns (EStepResult, TransitionStats, new theta, edge probabilities or None, next
     theta, next owner), all with the leading cell axis."""
+
     def one(own, th):
         return _one_cell(key, own, th, data, min_sd, a_pseudocount, ss_pseudocount, **kw)
 
@@ -466,9 +560,22 @@ def _batch_iteration(key, owner, data, theta, live, min_sd, a_pseudocount, ss_ps
     return res, stats, new, probs, theta_next, owner_next
 
 
-def infer_topology_batch(events, n_agents: int, ln_ssl_values, settings: MCEMSettings | None = None,
-                         seed: int = 0, *, init_owner=None, labels=None, positions=None, verbose: bool = False,
-                         init_A=None, init_mu=None, init_sd=None, **overrides) -> list:
+def infer_topology_batch(
+    events,
+    n_agents: int,
+    ln_ssl_values,
+    settings: MCEMSettings | None = None,
+    seed: int = 0,
+    *,
+    init_owner=None,
+    labels=None,
+    positions=None,
+    verbose: bool = False,
+    init_A=None,
+    init_mu=None,
+    init_sd=None,
+    **overrides,
+) -> list:
     """``infer_topology`` for every value of ``ln_ssl_values`` at one N, as one vectorised run.
 
     For one N every ln SSL shares every array shape, so the cells run together:
@@ -508,14 +615,23 @@ def infer_topology_batch(events, n_agents: int, ln_ssl_values, settings: MCEMSet
     B = len(values)
     init, init_name = _warm_start(su, n_agents, init_A, init_mu, init_sd)
     su.settings["init_A"] = init_name
-    su.settings["init_delays"] = ("ordering" if isinstance(init_mu, str) else
-                                  bool(init_mu is not None or init_sd is not None))
+    su.settings["init_delays"] = (
+        "ordering" if isinstance(init_mu, str) else bool(init_mu is not None or init_sd is not None)
+    )
     thetas = [_initial_theta(su, n_agents, v, s.family, init) for v in values]
     theta = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *thetas)
     owner = jnp.broadcast_to(su.owner, (B,) + su.owner.shape)
     owner = shard_axis(owner, -1, what="the MCEM chains (n_chains)")  # several devices: chains split over them
-    kw = dict(n_agents=n_agents, K=s.K, stride=su.settings["stride"], n_single=s.n_single, n_swap=s.n_swap,
-              family=s.family, min_burnin=s.min_burnin, max_burnin=s.max_burnin)
+    kw = dict(
+        n_agents=n_agents,
+        K=s.K,
+        stride=su.settings["stride"],
+        n_single=s.n_single,
+        n_swap=s.n_swap,
+        family=s.family,
+        min_burnin=s.min_burnin,
+        max_burnin=s.max_burnin,
+    )
     key = jax.random.key(seed)
     histories = [[] for _ in range(B)]
     live = np.ones(B, bool)
@@ -527,10 +643,17 @@ def infer_topology_batch(events, n_agents: int, ln_ssl_values, settings: MCEMSet
         t0 = time.perf_counter()
         key, sub = jax.random.split(key)
         res, stats, new, probs, theta_next, owner_next = _batch_iteration(
-            sub, owner, su.data, theta, jnp.asarray(live), su.settings["min_sd"], s.a_pseudocount,
-            s.ss_pseudocount, **kw)
-        res_h, stats_h, old_h, new_h, probs_h = jax.device_get((res._replace(samples=None), stats, theta, new,
-                                                                 probs))
+            sub,
+            owner,
+            su.data,
+            theta,
+            jnp.asarray(live),
+            su.settings["min_sd"],
+            s.a_pseudocount,
+            s.ss_pseudocount,
+            **kw,
+        )
+        res_h, stats_h, old_h, new_h, probs_h = jax.device_get((res._replace(samples=None), stats, theta, new, probs))
         seconds = (time.perf_counter() - t0) / B
         for b in np.flatnonzero(live):
             new_b = _cell(new_h, b)
@@ -549,5 +672,17 @@ def infer_topology_batch(events, n_agents: int, ln_ssl_values, settings: MCEMSet
         if not live.any():
             break
     wall = (time.perf_counter() - t_start) / B
-    return [_result(su, final[b][0], n_agents, histories[b], converged[b], wall, final[b][1], final[b][2],
-                    dict(su.settings, batch_size=B)) for b in range(B)]
+    return [
+        _result(
+            su,
+            final[b][0],
+            n_agents,
+            histories[b],
+            converged[b],
+            wall,
+            final[b][1],
+            final[b][2],
+            dict(su.settings, batch_size=B),
+        )
+        for b in range(B)
+    ]

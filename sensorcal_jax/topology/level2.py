@@ -53,6 +53,7 @@ costs about as much as one iteration of each cell in turn, its compilation
 takes ~25-35 s per N against ~20-25 s, and every cell of a row is computed
 until the row's slowest cell stops (2.4x the cell-iterations on that grid).
 """
+
 from __future__ import annotations
 
 import math
@@ -65,15 +66,27 @@ import numpy as np
 from .em import MCEMSettings, as_events, infer_topology, infer_topology_batch
 from .result import TopologyResult
 
-__all__ = ["Q_SIMP_DEFAULTS", "a_simp", "r_adj", "explained_ratio", "q_simp_terms", "q_simp", "level_two",
-           "Level2Result"]
+__all__ = [
+    "Q_SIMP_DEFAULTS",
+    "a_simp",
+    "r_adj",
+    "explained_ratio",
+    "q_simp_terms",
+    "q_simp",
+    "level_two",
+    "Level2Result",
+]
 
 Q_SIMP_DEFAULTS = dict(beta=2.0, gamma=0.9, tau=0.2, kappa=2.0, lam=1.0)  # thesis Table 3.2
 
 
 def _real(name, v, positive=False):
-    if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Real) or not math.isfinite(v) \
-            or (positive and v <= 0):
+    if (
+        isinstance(v, (bool, np.bool_))
+        or not isinstance(v, numbers.Real)
+        or not math.isfinite(v)
+        or (positive and v <= 0)
+    ):
         raise ValueError(f"{name} must be a finite number{' > 0' if positive else ''}, got {v!r}")
     return float(v)
 
@@ -86,7 +99,7 @@ def a_simp(A, beta: float = 2.0) -> float:
         raise ValueError(f"A must be a square matrix, got shape {A.shape}")
     if not np.all(np.isfinite(A)) or np.any(A < 0):
         raise ValueError("A must have finite entries >= 0")
-    return float(np.sum(A ** beta))
+    return float(np.sum(A**beta))
 
 
 def r_adj(r_data: float, gamma: float = 0.9, tau: float = 0.2) -> float:
@@ -115,16 +128,25 @@ def explained_ratio(result: TopologyResult, per: str = "observation") -> float:
     return r * inner / (n * K * C)
 
 
-def q_simp_terms(result: TopologyResult, *, beta: float = 2.0, gamma: float = 0.9, tau: float = 0.2,
-                 kappa: float = 2.0, lam: float = 1.0, per: str = "observation", sensors_only: bool = True,
-                 r_data: float | None = None) -> dict:
+def q_simp_terms(
+    result: TopologyResult,
+    *,
+    beta: float = 2.0,
+    gamma: float = 0.9,
+    tau: float = 0.2,
+    kappa: float = 2.0,
+    lam: float = 1.0,
+    per: str = "observation",
+    sensors_only: bool = True,
+    r_data: float | None = None,
+) -> dict:
     """{a_simp, r_data, r_adj, q_simp} of a Level-One result; ``r_data`` overrides the one from the result."""
     kappa, lam = _real("kappa", kappa), _real("lam", lam)
     A = result.transition_matrix(sensors_only=sensors_only)
     a = a_simp(A, beta)
     r = explained_ratio(result, per) if r_data is None else float(r_data)
     ra = r_adj(r, gamma, tau)
-    return {"a_simp": a, "r_data": r, "r_adj": ra, "q_simp": (a ** kappa) * (ra ** lam)}
+    return {"a_simp": a, "r_data": r, "r_adj": ra, "q_simp": (a**kappa) * (ra**lam)}
 
 
 def q_simp(result: TopologyResult, **kwargs) -> float:
@@ -150,8 +172,10 @@ class Level2Result:
     wall_time_s: float = 0.0
 
     def __repr__(self) -> str:
-        return (f"Level2Result({len(self.n_agents_grid)} x {len(self.ln_ssl_grid)} grid, best N = {self.best_n_agents}, "
-                f"ln SSL = {self.best_ln_ssl:g}, {self.wall_time_s:.1f} s)")
+        return (
+            f"Level2Result({len(self.n_agents_grid)} x {len(self.ln_ssl_grid)} grid, best N = {self.best_n_agents}, "
+            f"ln SSL = {self.best_ln_ssl:g}, {self.wall_time_s:.1f} s)"
+        )
 
     @property
     def best_n_agents(self) -> int:
@@ -166,10 +190,15 @@ class Level2Result:
         return self.q_simp.shape
 
     def summary(self) -> dict:
-        return {"n_agents_grid": list(self.n_agents_grid), "ln_ssl_grid": list(self.ln_ssl_grid),
-                "best_n_agents": self.best_n_agents, "best_ln_ssl": self.best_ln_ssl,
-                "best_q_simp": float(self.q_simp[self.best_index]), "q_simp": self.q_simp.tolist(),
-                "wall_time_s": float(self.wall_time_s)}
+        return {
+            "n_agents_grid": list(self.n_agents_grid),
+            "ln_ssl_grid": list(self.ln_ssl_grid),
+            "best_n_agents": self.best_n_agents,
+            "best_ln_ssl": self.best_ln_ssl,
+            "best_q_simp": float(self.q_simp[self.best_index]),
+            "q_simp": self.q_simp.tolist(),
+            "wall_time_s": float(self.wall_time_s),
+        }
 
     def plot(self, path=None, ax=None):
         """Heat map of Q_simp over (N, ln SSL), the best cell marked (cf. thesis Fig. 3.26)."""
@@ -189,8 +218,15 @@ class Level2Result:
         mid = 0.5 * (finite.min() + finite.max()) if finite.size else 0.0
         for i in range(q.shape[0]):
             for j in range(q.shape[1]):
-                ax.text(j, i, f"{q[i, j]:.3g}", ha="center", va="center", fontsize=8,
-                        color="black" if np.isfinite(q[i, j]) and q[i, j] > mid else "white")
+                ax.text(
+                    j,
+                    i,
+                    f"{q[i, j]:.3g}",
+                    ha="center",
+                    va="center",
+                    fontsize=8,
+                    color="black" if np.isfinite(q[i, j]) and q[i, j] > mid else "white",
+                )
         bi, bj = self.best_index
         ax.plot(bj, bi, marker="s", ms=22, mfc="none", mec="red", mew=2)
         ax.set_title(f"Q_simp; best N = {self.best_n_agents}, ln SSL = {self.best_ln_ssl:g}")
@@ -221,11 +257,31 @@ def _grid(name, values, kind):
     return tuple(vals)
 
 
-def level_two(events, n_agents_grid, ln_ssl_grid, settings: MCEMSettings | None = None, seed: int = 0, *,
-              beta: float = 2.0, gamma: float = 0.9, tau: float = 0.2, kappa: float = 2.0, lam: float = 1.0,
-              per: str = "observation", sensors_only: bool = True, keep_results: bool = True,
-              batch: bool = False, labels=None, positions=None, init_owner=None, verbose: bool = False,
-              init_A=None, init_mu=None, init_sd=None, **overrides) -> Level2Result:
+def level_two(
+    events,
+    n_agents_grid,
+    ln_ssl_grid,
+    settings: MCEMSettings | None = None,
+    seed: int = 0,
+    *,
+    beta: float = 2.0,
+    gamma: float = 0.9,
+    tau: float = 0.2,
+    kappa: float = 2.0,
+    lam: float = 1.0,
+    per: str = "observation",
+    sensors_only: bool = True,
+    keep_results: bool = True,
+    batch: bool = False,
+    labels=None,
+    positions=None,
+    init_owner=None,
+    verbose: bool = False,
+    init_A=None,
+    init_mu=None,
+    init_sd=None,
+    **overrides,
+) -> Level2Result:
     """Run ``infer_topology`` on every (N, ln SSL) cell, score each with Q_simp, return the grid and the best cell.
 
     ``settings`` (an ``MCEMSettings``; keyword arguments named like its fields replace them, as in
@@ -243,14 +299,26 @@ def level_two(events, n_agents_grid, ln_ssl_grid, settings: MCEMSettings | None 
     settings = MCEMSettings.resolve(settings, **overrides)
     shaping = dict(beta=beta, gamma=gamma, tau=tau, kappa=kappa, lam=lam, per=per, sensors_only=sensors_only)
     # validate the shaping parameters before the (long) grid runs
-    for name, v, pos in (("beta", beta, True), ("gamma", gamma, False), ("tau", tau, True), ("kappa", kappa, False),
-                         ("lam", lam, False)):
+    for name, v, pos in (
+        ("beta", beta, True),
+        ("gamma", gamma, False),
+        ("tau", tau, True),
+        ("kappa", kappa, False),
+        ("lam", lam, False),
+    ):
         _real(name, v, pos)
     if per not in ("observation", "transition"):
         raise ValueError(f"per must be 'observation' or 'transition', got {per!r}")
     ev = as_events(events, labels)
-    level_one = dict(settings=settings, seed=seed, positions=positions, init_owner=init_owner, init_A=init_A,
-                     init_mu=init_mu, init_sd=init_sd)
+    level_one = dict(
+        settings=settings,
+        seed=seed,
+        positions=positions,
+        init_owner=init_owner,
+        init_A=init_A,
+        init_mu=init_mu,
+        init_sd=init_sd,
+    )
     shape = (len(ng), len(lg))
     Q, AS, RD, RA = (np.full(shape, np.nan) for _ in range(4))
     summaries = [[None] * len(lg) for _ in ng]
@@ -265,20 +333,38 @@ def level_two(events, n_agents_grid, ln_ssl_grid, settings: MCEMSettings | None 
             terms = q_simp_terms(res, **shaping)
             Q[i, j], AS[i, j], RD[i, j], RA[i, j] = terms["q_simp"], terms["a_simp"], terms["r_data"], terms["r_adj"]
             s = res.summary()
-            summaries[i][j] = {"n_agents": N, "ln_ssl": l, **terms, "n_iterations": s["n_iterations"],
-                               "converged": s["converged"], "n_edges_inferred": s["n_edges_inferred"],
-                               "level_one_r_data": s["r_data"], "wall_time_s": s["wall_time_s"]}
+            summaries[i][j] = {
+                "n_agents": N,
+                "ln_ssl": l,
+                **terms,
+                "n_iterations": s["n_iterations"],
+                "converged": s["converged"],
+                "n_edges_inferred": s["n_edges_inferred"],
+                "level_one_r_data": s["r_data"],
+                "wall_time_s": s["wall_time_s"],
+            }
             results[i][j] = res
             if verbose:
-                print(f"N = {N}  ln SSL = {l:g}  Q_simp {terms['q_simp']:.4g}  A_simp {terms['a_simp']:.4g}  "
-                      f"R_data {terms['r_data']:.3f}  ({s['n_iterations']} it, {s['wall_time_s']:.1f}s)", flush=True)
+                print(
+                    f"N = {N}  ln SSL = {l:g}  Q_simp {terms['q_simp']:.4g}  A_simp {terms['a_simp']:.4g}  "
+                    f"R_data {terms['r_data']:.3f}  ({s['n_iterations']} it, {s['wall_time_s']:.1f}s)",
+                    flush=True,
+                )
     if not np.any(np.isfinite(Q)):
         raise ValueError("no grid cell has a finite Q_simp (R_data undefined everywhere)")
     flat = int(np.argmax(np.where(np.isfinite(Q), Q, -np.inf)))
     bi, bj = divmod(flat, len(lg))
-    return Level2Result(n_agents_grid=ng, ln_ssl_grid=lg, q_simp=Q, a_simp=AS, r_data=RD, r_adj=RA,
-                        summaries=summaries, best_index=(bi, bj), best=results[bi][bj],
-                        results=results if keep_results else None,
-                        settings=dict(K=settings.K, seed=int(seed), **shaping, batch=bool(batch),
-                                      level_one=asdict(settings)),
-                        wall_time_s=time.perf_counter() - t0)
+    return Level2Result(
+        n_agents_grid=ng,
+        ln_ssl_grid=lg,
+        q_simp=Q,
+        a_simp=AS,
+        r_data=RD,
+        r_adj=RA,
+        summaries=summaries,
+        best_index=(bi, bj),
+        best=results[bi][bj],
+        results=results if keep_results else None,
+        settings=dict(K=settings.K, seed=int(seed), **shaping, batch=bool(batch), level_one=asdict(settings)),
+        wall_time_s=time.perf_counter() - t0,
+    )

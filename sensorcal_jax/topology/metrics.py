@@ -25,14 +25,24 @@ the chains is the edge R-hat.  Entries far below the threshold that change in
 a few samples only are often constant within a chain (R-hat inf), so the
 summary (``max_edge_rhat``) takes the largest over the inferred edges.
 """
+
 from __future__ import annotations
 
 import numpy as np
 
-from ..mcmc.diagnostics import MIN_DRAWS as MIN_RHAT_DRAWS, psrf
+from ..mcmc.diagnostics import MIN_DRAWS as MIN_RHAT_DRAWS
+from ..mcmc.diagnostics import psrf
 
-__all__ = ["THRESHOLD", "sensor_block", "hamming_error_per_edge", "err_a", "delay_error", "topology_metrics",
-           "edge_rhat", "max_edge_rhat"]
+__all__ = [
+    "THRESHOLD",
+    "sensor_block",
+    "hamming_error_per_edge",
+    "err_a",
+    "delay_error",
+    "topology_metrics",
+    "edge_rhat",
+    "max_edge_rhat",
+]
 
 THRESHOLD = 0.1  # an edge is in the inferred graph when its transition probability is above this
 
@@ -43,8 +53,9 @@ def sensor_block(A_est, n_sensors: int) -> np.ndarray:
         return A_est[:n_sensors, :n_sensors]
     if A_est.shape == (n_sensors, n_sensors):
         return A_est
-    raise ValueError(f"A_est must have shape ({n_sensors}, {n_sensors}) or ({n_sensors + 1}, {n_sensors + 1}), "
-                     f"got {A_est.shape}")
+    raise ValueError(
+        f"A_est must have shape ({n_sensors}, {n_sensors}) or ({n_sensors + 1}, {n_sensors + 1}), got {A_est.shape}"
+    )
 
 
 def _true(A_true) -> np.ndarray:

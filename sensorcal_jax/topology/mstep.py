@@ -36,6 +36,7 @@ make the true trajectories impossible).  With ~10^4 counts per row it moves
 a_{i,SS} by ~1e-4.  ``a_pseudocount`` (default 0) does the same for the
 sensor-to-sensor entries.
 """
+
 from __future__ import annotations
 
 from functools import partial
@@ -45,11 +46,19 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..models.ownership import (KIND_DIRECT, KIND_END, KIND_OUTLIER, KIND_START, OwnershipData, OwnershipParams,
-                                edge_terms, numpy_loglik, successors)
+from ..models.ownership import (
+    KIND_DIRECT,
+    KIND_END,
+    KIND_OUTLIER,
+    KIND_START,
+    OwnershipData,
+    OwnershipParams,
+    edge_terms,
+    numpy_loglik,
+    successors,
+)
 
-__all__ = ["TransitionStats", "transition_stats", "mstep", "theta_change", "numpy_transition_stats",
-           "numpy_mstep"]
+__all__ = ["TransitionStats", "transition_stats", "mstep", "theta_change", "numpy_transition_stats", "numpy_mstep"]
 
 
 class TransitionStats(NamedTuple):
@@ -63,8 +72,9 @@ class TransitionStats(NamedTuple):
 
 
 @partial(jax.jit, static_argnames=("n_agents", "family"))
-def transition_stats(data: OwnershipData, theta: OwnershipParams, owner, *, n_agents: int,
-                     family: str = "truncnorm") -> TransitionStats:
+def transition_stats(
+    data: OwnershipData, theta: OwnershipParams, owner, *, n_agents: int, family: str = "truncnorm"
+) -> TransitionStats:
     """Sufficient statistics of the sampled ownerships ``owner`` (n, *samples), summed over the samples."""
     owner = jnp.asarray(owner)
     n = owner.shape[0]
@@ -94,8 +104,9 @@ def transition_stats(data: OwnershipData, theta: OwnershipParams, owner, *, n_ag
 
 
 @jax.jit
-def mstep(stats: TransitionStats, theta: OwnershipParams, min_sd, a_pseudocount=0.0,
-          ss_pseudocount=0.0) -> OwnershipParams:
+def mstep(
+    stats: TransitionStats, theta: OwnershipParams, min_sd, a_pseudocount=0.0, ss_pseudocount=0.0
+) -> OwnershipParams:
     """theta' from the statistics (see module docstring); ln_ssl is carried over."""
     m = theta.A.shape[0] - 1
     pc = _pseudo(m, a_pseudocount, ss_pseudocount).astype(stats.counts.dtype)
@@ -170,8 +181,9 @@ def numpy_transition_stats(data, theta, samples, n_agents: int, family: str = "t
     return {"counts": counts, "delays": delays, "n_inner": n_inner, "n_outlier": n_out}
 
 
-def numpy_mstep(stats: dict, theta, min_sd: float, a_pseudocount: float = 0.0,
-                ss_pseudocount: float = 0.0) -> OwnershipParams:
+def numpy_mstep(
+    stats: dict, theta, min_sd: float, a_pseudocount: float = 0.0, ss_pseudocount: float = 0.0
+) -> OwnershipParams:
     A_old = np.asarray(theta.A, np.float64)
     m = A_old.shape[0] - 1
     c = stats["counts"].copy()

@@ -36,6 +36,7 @@ Windows with the same ordered content have the same list; they are merged
 (``np.unique`` over the windows) and carry their multiplicity as a weight, which
 leaves the greedy choice, the tally and the exact cover unchanged.
 """
+
 from __future__ import annotations
 
 import numbers
@@ -43,8 +44,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["CandidateLists", "as_sequence", "candidate_lists", "tally", "threshold_mu", "threshold_edges",
-           "greedy_cover", "prune_cover", "exact_cover", "edges_to_adjacency", "covers_all"]
+__all__ = [
+    "CandidateLists",
+    "as_sequence",
+    "candidate_lists",
+    "tally",
+    "threshold_mu",
+    "threshold_edges",
+    "greedy_cover",
+    "prune_cover",
+    "exact_cover",
+    "edges_to_adjacency",
+    "covers_all",
+]
 
 
 def _int_at_least(name, v, lo) -> int:
@@ -104,7 +116,7 @@ def _window_pairs(W: int):
 def _unique_windows(seq: np.ndarray, V: int, W: int):
     """(distinct windows (U, W), multiplicity (U,)) of the K = n - W + 1 full windows."""
     win = np.lib.stride_tricks.sliding_window_view(seq, W)
-    if V ** W < 2 ** 62:
+    if V**W < 2**62:
         key = np.zeros(win.shape[0], np.int64)
         for a in range(W):
             key = key * V + win[:, a]
@@ -125,8 +137,10 @@ def candidate_lists(seq, n_agents: int, n_sensors: int | None = None, self_loops
     N = _int_at_least("n_agents", n_agents, 1)
     W = N + 1
     if s.size < W:
-        raise ValueError(f"sequence: the window of W = n_agents + 1 = {W} observations is longer than the "
-                         f"sequence ({s.size} observations)")
+        raise ValueError(
+            f"sequence: the window of W = n_agents + 1 = {W} observations is longer than the "
+            f"sequence ({s.size} observations)"
+        )
     win, cnt = _unique_windows(s, V, W)
     a, b = _window_pairs(W)
     src, dst = win[:, a], win[:, b]
@@ -197,12 +211,13 @@ def greedy_cover(lists: CandidateLists) -> tuple[np.ndarray, np.ndarray]:
         g = int(counts[e])
         if g <= 0:
             break
-        rows = order[starts[e]:starts[e + 1]] // Q
+        rows = order[starts[e] : starts[e + 1]] // Q
         rows = rows[alive[rows]]
         alive[rows] = False
         sub = lists.edges[rows]
-        counts -= np.bincount(np.where(sub >= 0, sub, E).ravel(), weights=np.repeat(lists.weight[rows], Q),
-                              minlength=E + 1).astype(np.int64)
+        counts -= np.bincount(
+            np.where(sub >= 0, sub, E).ravel(), weights=np.repeat(lists.weight[rows], Q), minlength=E + 1
+        ).astype(np.int64)
         counts[E] = 0
         chosen.append(e)
         gains.append(g)
@@ -250,8 +265,13 @@ def exact_cover(lists: CandidateLists, time_limit: float = 60.0) -> np.ndarray:
     col = np.searchsorted(used, lists.edges)
     r, c = np.nonzero(lists.edges >= 0)
     A = csr_matrix((np.ones(r.size), (r, col[r, c])), shape=(lists.n_lists, used.size))
-    res = milp(c=np.ones(used.size), constraints=LinearConstraint(A, lb=1, ub=np.inf),
-               integrality=np.ones(used.size), bounds=Bounds(0, 1), options={"time_limit": float(time_limit)})
+    res = milp(
+        c=np.ones(used.size),
+        constraints=LinearConstraint(A, lb=1, ub=np.inf),
+        integrality=np.ones(used.size),
+        bounds=Bounds(0, 1),
+        options={"time_limit": float(time_limit)},
+    )
     if res.status != 0 or res.x is None:
         raise RuntimeError(f"exact_cover: milp did not prove an optimum ({res.message})")
     return used[np.rint(res.x) > 0.5]

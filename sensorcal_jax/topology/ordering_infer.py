@@ -28,6 +28,7 @@ of N until the graph that is computed stops decreasing in size"), N = 1, 2, ...:
   smallest consistent graph (Lemma 2), and beyond it shrinks only by what finite
   data leaves unexplained.
 """
+
 from __future__ import annotations
 
 import os
@@ -35,8 +36,18 @@ import time
 
 import numpy as np
 
-from .ordering import (_int_at_least, as_sequence, candidate_lists, edges_to_adjacency, exact_cover, greedy_cover,
-                       prune_cover, tally, threshold_edges, threshold_mu)
+from .ordering import (
+    _int_at_least,
+    as_sequence,
+    candidate_lists,
+    edges_to_adjacency,
+    exact_cover,
+    greedy_cover,
+    prune_cover,
+    tally,
+    threshold_edges,
+    threshold_mu,
+)
 from .ordering_result import OrderingResult
 
 __all__ = ["METHODS", "as_order", "graph_at", "order_topology"]
@@ -69,13 +80,28 @@ def as_order(data, labels=None) -> tuple[np.ndarray, tuple[str, ...]]:
     return s, tuple(labels) if labels is not None else tuple(str(i) for i in range(V))
 
 
-def graph_at(seq, n_agents: int, n_sensors: int, method: str = "greedy", self_loops: bool = False,
-             mu_reading: str = "derived", nico_settings: dict | None = None) -> dict:
+def graph_at(
+    seq,
+    n_agents: int,
+    n_sensors: int,
+    method: str = "greedy",
+    self_loops: bool = False,
+    mu_reading: str = "derived",
+    nico_settings: dict | None = None,
+) -> dict:
     """One N: {adjacency (V, V) bool, tally (V, V), order, gains, threshold, n_windows, n_empty, extra}."""
     lists = candidate_lists(seq, n_agents, n_sensors, self_loops)
     t = tally(lists)
-    out = {"tally": t, "order": None, "gains": None, "threshold": None, "n_windows": lists.n_windows,
-           "n_empty": lists.n_empty, "n_lists": lists.n_lists, "extra": {}}
+    out = {
+        "tally": t,
+        "order": None,
+        "gains": None,
+        "threshold": None,
+        "n_windows": lists.n_windows,
+        "n_empty": lists.n_empty,
+        "n_lists": lists.n_lists,
+        "extra": {},
+    }
     if method in ("greedy", "greedy_prune"):
         order, gains = greedy_cover(lists)
         if method == "greedy_prune":
@@ -101,10 +127,21 @@ def graph_at(seq, n_agents: int, n_sensors: int, method: str = "greedy", self_lo
     return out
 
 
-def order_topology(data, n_agents: int | None = None, *, method: str = "greedy", self_loops: bool = False,
-                   n_max: int = 10, tol: int = 0, full_curve: bool = False, rule: str = "stop",
-                   mu_reading: str = "derived",
-                   labels=None, positions=None, nico_settings: dict | None = None) -> OrderingResult:
+def order_topology(
+    data,
+    n_agents: int | None = None,
+    *,
+    method: str = "greedy",
+    self_loops: bool = False,
+    n_max: int = 10,
+    tol: int = 0,
+    full_curve: bool = False,
+    rule: str = "stop",
+    mu_reading: str = "derived",
+    labels=None,
+    positions=None,
+    nico_settings: dict | None = None,
+) -> OrderingResult:
     """The smallest graph consistent with the order of the detections (Ch.4); module docstring."""
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
@@ -154,11 +191,25 @@ def order_topology(data, n_agents: int | None = None, *, method: str = "greedy",
             drops = [sizes[k - 1] - sizes[k] for k in range(1, len(sizes))]
             chosen, stopped = (int(np.argmax(drops)) + 2, True) if drops else (1, True)
     g = graphs[chosen]
-    return OrderingResult(labels=labs, n_agents=int(chosen), method=method, adjacency=g["adjacency"],
-                          tally=g["tally"], greedy_order=g["order"], greedy_gains=g["gains"], threshold=g["threshold"],
-                          n_observations=int(len(seq)), n_windows=int(g["n_windows"]), n_empty=int(g["n_empty"]),
-                          n_lists=int(g["n_lists"]), self_loops=bool(self_loops), searched=n_agents is None,
-                          search_stopped=stopped, curve=curve, wall_time_s=time.perf_counter() - t0,
-                          settings=dict(n_max=n_max, tol=tol, rule=rule, mu_reading=mu_reading,
-                                        full_curve=bool(full_curve)),
-                          positions=positions, nico=g["extra"].get("nico"))
+    return OrderingResult(
+        labels=labs,
+        n_agents=int(chosen),
+        method=method,
+        adjacency=g["adjacency"],
+        tally=g["tally"],
+        greedy_order=g["order"],
+        greedy_gains=g["gains"],
+        threshold=g["threshold"],
+        n_observations=int(len(seq)),
+        n_windows=int(g["n_windows"]),
+        n_empty=int(g["n_empty"]),
+        n_lists=int(g["n_lists"]),
+        self_loops=bool(self_loops),
+        searched=n_agents is None,
+        search_stopped=stopped,
+        curve=curve,
+        wall_time_s=time.perf_counter() - t0,
+        settings=dict(n_max=n_max, tol=tol, rule=rule, mu_reading=mu_reading, full_curve=bool(full_curve)),
+        positions=positions,
+        nico=g["extra"].get("nico"),
+    )

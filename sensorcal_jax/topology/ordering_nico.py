@@ -26,6 +26,7 @@ unordered sets, and EM settles on one orientation of each path (seen on data
 from NICO's own model, tests/test_ordering_nico.py).  The Ch.4 graphs are
 bidirectional, so the symmetrised graph is the fair comparison there.
 """
+
 from __future__ import annotations
 
 import itertools
@@ -59,8 +60,9 @@ def window_sets(seq, window: int, n_sensors: int) -> tuple[dict, int]:
     s = np.asarray(seq, np.int64)
     W = int(window)
     if s.size < W:
-        raise ValueError(f"sequence: the window of W = {W} observations is longer than the sequence "
-                         f"({s.size} observations)")
+        raise ValueError(
+            f"sequence: the window of W = {W} observations is longer than the sequence ({s.size} observations)"
+        )
     win = np.sort(np.lib.stride_tricks.sliding_window_view(s, W), axis=1)
     dup = np.zeros_like(win, bool)
     dup[:, 1:] = win[:, 1:] == win[:, :-1]
@@ -108,9 +110,19 @@ def _estep(groups, logpi, logA, V, orders):
     return c0, cA, ll
 
 
-def nico_em(seq, window: int, n_sensors: int, *, max_iter: int = 200, tol: float = 1e-4, max_exact: int = 7,
-            n_perm: int = 2000, seed: int = 0, threshold: float = NICO_THRESHOLD,
-            symmetric: bool = True) -> NicoFit:
+def nico_em(
+    seq,
+    window: int,
+    n_sensors: int,
+    *,
+    max_iter: int = 200,
+    tol: float = 1e-4,
+    max_exact: int = 7,
+    n_perm: int = 2000,
+    seed: int = 0,
+    threshold: float = NICO_THRESHOLD,
+    symmetric: bool = True,
+) -> NicoFit:
     """Fit NICO's (pi, A) to the windows' co-occurrence sets by EM (module docstring)."""
     V = int(n_sensors)
     groups, _ = window_sets(seq, window, V)

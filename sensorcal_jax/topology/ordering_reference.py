@@ -1,4 +1,5 @@
 """Plain-Python references of the Ch.4 kernels in ``ordering`` (loops over windows and sets; tests only)."""
+
 from __future__ import annotations
 
 import itertools
@@ -12,7 +13,7 @@ def reference_lists(seq, n_agents: int, n_sensors: int, self_loops: bool = False
     W = n_agents + 1
     out = []
     for t in range(len(seq) - W + 1):
-        w = seq[t:t + W]
+        w = seq[t : t + W]
         s = {w[a] * n_sensors + w[b] for a in range(W) for b in range(a + 1, W) if self_loops or w[a] != w[b]}
         if s:
             out.append(frozenset(s))

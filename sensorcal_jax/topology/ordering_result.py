@@ -4,6 +4,7 @@
 ``topology.json`` content), ``hamming(true_graph)``, and ``initial_A()``: a Ch.3
 transition matrix with the source/sink last, the warm start of ``infer_topology``.
 """
+
 from __future__ import annotations
 
 import json
@@ -124,25 +125,47 @@ class OrderingResult:
         return A
 
     def summary(self) -> dict:
-        return {"n_observations": self.n_observations, "n_sensors": self.n_sensors, "n_agents": self.n_agents,
-                "method": self.method, "searched": self.searched, "search_stopped": self.search_stopped,
-                "n_edges": self.n_edges, "edges": self.edges, "n_windows": self.n_windows,
-                "n_distinct_lists": self.n_lists, "n_empty_windows": self.n_empty, "threshold": self.threshold,
-                "self_loops": self.self_loops, "n_curve": [(c["n_agents"], c["n_edges"]) for c in self.curve],
-                "wall_time_s": float(self.wall_time_s)}
+        return {
+            "n_observations": self.n_observations,
+            "n_sensors": self.n_sensors,
+            "n_agents": self.n_agents,
+            "method": self.method,
+            "searched": self.searched,
+            "search_stopped": self.search_stopped,
+            "n_edges": self.n_edges,
+            "edges": self.edges,
+            "n_windows": self.n_windows,
+            "n_distinct_lists": self.n_lists,
+            "n_empty_windows": self.n_empty,
+            "threshold": self.threshold,
+            "self_loops": self.self_loops,
+            "n_curve": [(c["n_agents"], c["n_edges"]) for c in self.curve],
+            "wall_time_s": float(self.wall_time_s),
+        }
 
     def record(self, true_graph=None) -> dict:
         """The ``topology.json`` content; with a true graph (``TrafficGraph``) also ``hamming``."""
         V = self.n_sensors
-        rec = {"sensors": list(self.labels),
-               "edges": [[a, b] for a, b in self.edges],
-               "tally": {f"{self.labels[i]}->{self.labels[j]}": int(self.tally[i, j])
-                         for i, j in zip(*np.nonzero(self.adjacency))},
-               "tally_matrix": self.tally.tolist(),
-               "method": self.method, "n_agents": int(self.n_agents), "n_agents_searched": bool(self.searched),
-               "search_stopped": self.search_stopped, "n_curve": self.curve, "threshold": self.threshold,
-               "self_loops": self.self_loops, "n_observations": self.n_observations, "n_windows": self.n_windows,
-               "n_empty_windows": self.n_empty, "runtime_s": float(self.wall_time_s)}
+        rec = {
+            "sensors": list(self.labels),
+            "edges": [[a, b] for a, b in self.edges],
+            "tally": {
+                f"{self.labels[i]}->{self.labels[j]}": int(self.tally[i, j])
+                for i, j in zip(*np.nonzero(self.adjacency))
+            },
+            "tally_matrix": self.tally.tolist(),
+            "method": self.method,
+            "n_agents": int(self.n_agents),
+            "n_agents_searched": bool(self.searched),
+            "search_stopped": self.search_stopped,
+            "n_curve": self.curve,
+            "threshold": self.threshold,
+            "self_loops": self.self_loops,
+            "n_observations": self.n_observations,
+            "n_windows": self.n_windows,
+            "n_empty_windows": self.n_empty,
+            "runtime_s": float(self.wall_time_s),
+        }
         if self.greedy_order is not None:
             rec["greedy_order"] = [[self.labels[int(e) // V], self.labels[int(e) % V]] for e in self.greedy_order]
             rec["greedy_gains"] = [int(g) for g in self.greedy_gains]
@@ -170,20 +193,38 @@ class OrderingResult:
         fig, (ax_g, ax_c) = plt.subplots(1, 2, figsize=(11, 4.6))
         g = self.to_networkx()
         pos = positions if positions is not None else self.positions
-        pos = nx.circular_layout(g) if pos is None else {lab: tuple(np.asarray(pos)[i])
-                                                         for i, lab in enumerate(self.labels)}
+        pos = (
+            nx.circular_layout(g)
+            if pos is None
+            else {lab: tuple(np.asarray(pos)[i]) for i, lab in enumerate(self.labels)}
+        )
         ta = None if true_graph is None else true_adjacency(true_graph, self.n_sensors)
         wrong = [ta is not None and not ta[g.nodes[u]["index"], g.nodes[v]["index"]] for u, v in g.edges]
         nx.draw_networkx_nodes(g, pos, ax=ax_g, node_size=220, node_color="lightgray")
         nx.draw_networkx_labels(g, pos, ax=ax_g, font_size=7)
-        nx.draw_networkx_edges(g, pos, ax=ax_g, edge_color=["tab:red" if w else "tab:blue" for w in wrong],
-                               style=["dotted" if w else "solid" for w in wrong], connectionstyle="arc3,rad=0.12",
-                               arrows=True, arrowsize=8)
+        nx.draw_networkx_edges(
+            g,
+            pos,
+            ax=ax_g,
+            edge_color=["tab:red" if w else "tab:blue" for w in wrong],
+            style=["dotted" if w else "solid" for w in wrong],
+            connectionstyle="arc3,rad=0.12",
+            arrows=True,
+            arrowsize=8,
+        )
         if ta is not None:
             missed = [(self.labels[i], self.labels[j]) for i, j in zip(*np.nonzero(ta & ~self.adjacency))]
             if missed:
-                nx.draw_networkx_edges(g, pos, edgelist=missed, ax=ax_g, edge_color="gray", style="dashed",
-                                       connectionstyle="arc3,rad=0.12", arrows=True)
+                nx.draw_networkx_edges(
+                    g,
+                    pos,
+                    edgelist=missed,
+                    ax=ax_g,
+                    edge_color="gray",
+                    style="dashed",
+                    connectionstyle="arc3,rad=0.12",
+                    arrows=True,
+                )
         title = f"{self.method}: {self.n_edges} edges, N = {self.n_agents}"
         if ta is not None:
             title += f", Hamming {hamming_edges(ta, self.adjacency)}"
@@ -201,4 +242,3 @@ class OrderingResult:
         if path is not None:
             fig.savefig(path, dpi=120)
         return fig
-

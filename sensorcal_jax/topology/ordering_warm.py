@@ -8,6 +8,7 @@ the truth, the Hamming distance; the ordering estimate's own time is counted in
 the warm run's wall time.  ``compare_level_two`` does the same for a Level Two
 grid (totals over the cells; the selected cell and its errors).
 """
+
 from __future__ import annotations
 
 import time
@@ -18,8 +19,14 @@ from .em import infer_topology
 from .level2 import level_two
 from .metrics import THRESHOLD
 
-__all__ = ["ordering_delays", "ordering_delays_reference", "run_facts", "compare_level_one", "compare_level_two",
-           "paired"]
+__all__ = [
+    "ordering_delays",
+    "ordering_delays_reference",
+    "run_facts",
+    "compare_level_one",
+    "compare_level_two",
+    "paired",
+]
 
 
 def ordering_delays(times, seq, adjacency, n_agents: int, min_count: int = 3):
@@ -60,7 +67,7 @@ def ordering_delays(times, seq, adjacency, n_agents: int, min_count: int = 3):
     edge, dt = edge[order], dt[order]
     starts = np.searchsorted(edge, np.arange(V * V + 1))
     for k in np.flatnonzero(cnt >= int(min_count)):
-        x = dt[starts[k]:starts[k + 1]]
+        x = dt[starts[k] : starts[k + 1]]
         med = float(np.median(x))
         mu[k] = med
         sd[k] = 1.4826 * float(np.median(np.abs(x - med)))
@@ -94,10 +101,15 @@ def run_facts(res, true_graph=None) -> dict:
     ends (``iterations_to_final_graph``), and with a ``TrafficGraph`` the errors and the first iteration whose
     graph is the true one (``first_true_iteration``, None when none is) of a TopologyResult."""
     s = res.summary()
-    out = {"n_iterations": int(res.n_iterations), "converged": bool(res.converged),
-           "proposals": int(sum(h["proposals"] for h in res.history)), "total_sweeps": int(s["total_sweeps"]),
-           "wall_time_s": float(res.wall_time_s), "n_edges": int(s["n_edges_inferred"])}
-    graphs = [np.asarray(h["A"])[:res.n_sensors, :res.n_sensors] > THRESHOLD for h in res.history]
+    out = {
+        "n_iterations": int(res.n_iterations),
+        "converged": bool(res.converged),
+        "proposals": int(sum(h["proposals"] for h in res.history)),
+        "total_sweeps": int(s["total_sweeps"]),
+        "wall_time_s": float(res.wall_time_s),
+        "n_edges": int(s["n_edges_inferred"]),
+    }
+    graphs = [np.asarray(h["A"])[: res.n_sensors, : res.n_sensors] > THRESHOLD for h in res.history]
     final = graphs[-1]
     # the first iteration from which the thresholded graph no longer changes
     k = len(graphs)
@@ -106,8 +118,11 @@ def run_facts(res, true_graph=None) -> dict:
     out["iterations_to_final_graph"] = k
     if true_graph is not None:
         m = res.metrics(true_graph)
-        out.update(hamming_edges=int(m["hamming_edges"]), hamming_per_edge=float(m["hamming_per_edge"]),
-                   err_a=float(m["err_a"]))
+        out.update(
+            hamming_edges=int(m["hamming_edges"]),
+            hamming_per_edge=float(m["hamming_per_edge"]),
+            err_a=float(m["err_a"]),
+        )
         truth = true_graph.transition_matrix() > THRESHOLD
         hit = [i + 1 for i, g in enumerate(graphs) if np.array_equal(g, truth)]
         out["first_true_iteration"] = hit[0] if hit else None  # None: never the true graph
@@ -131,8 +146,9 @@ def compare_level_one(events, n_agents: int, ln_ssl: float, settings, seed: int 
     return out
 
 
-def compare_level_two(events, n_agents_grid, ln_ssl_grid, settings, seed: int = 0, true_graph=None,
-                      **level_two_kw) -> dict:
+def compare_level_two(
+    events, n_agents_grid, ln_ssl_grid, settings, seed: int = 0, true_graph=None, **level_two_kw
+) -> dict:
     """{"cold": ..., "warm": ...}: totals over the grid's cells and the selected cell's facts."""
     out = {}
     for name, kw in STARTS.items():
@@ -141,12 +157,17 @@ def compare_level_two(events, n_agents_grid, ln_ssl_grid, settings, seed: int = 
         wall = time.perf_counter() - t0
         cells = [r for row in l2.results for r in row]
         facts = [run_facts(r) for r in cells]
-        out[name] = {"total_iterations": int(sum(f["n_iterations"] for f in facts)),
-                     "total_proposals": int(sum(f["proposals"] for f in facts)),
-                     "total_sweeps": int(sum(f["total_sweeps"] for f in facts)),
-                     "converged_cells": int(sum(f["converged"] for f in facts)), "n_cells": len(cells),
-                     "wall_time_s": float(wall), "best_n_agents": l2.best_n_agents, "best_ln_ssl": l2.best_ln_ssl,
-                     "best": run_facts(l2.best, true_graph)}
+        out[name] = {
+            "total_iterations": int(sum(f["n_iterations"] for f in facts)),
+            "total_proposals": int(sum(f["proposals"] for f in facts)),
+            "total_sweeps": int(sum(f["total_sweeps"] for f in facts)),
+            "converged_cells": int(sum(f["converged"] for f in facts)),
+            "n_cells": len(cells),
+            "wall_time_s": float(wall),
+            "best_n_agents": l2.best_n_agents,
+            "best_ln_ssl": l2.best_ln_ssl,
+            "best": run_facts(l2.best, true_graph),
+        }
     return out
 
 
@@ -155,5 +176,10 @@ def paired(values_cold, values_warm) -> dict:
     c, w = np.asarray(values_cold, float), np.asarray(values_warm, float)
     d = w - c
     se = float(d.std(ddof=1) / np.sqrt(d.size)) if d.size > 1 else float("nan")
-    return {"cold_mean": float(c.mean()), "warm_mean": float(w.mean()), "diff_mean": float(d.mean()),
-            "diff_se": se, "ratio": float(w.mean() / c.mean()) if c.mean() else float("nan")}
+    return {
+        "cold_mean": float(c.mean()),
+        "warm_mean": float(w.mean()),
+        "diff_mean": float(d.mean()),
+        "diff_se": se,
+        "ratio": float(w.mean() / c.mean()) if c.mean() else float("nan"),
+    }

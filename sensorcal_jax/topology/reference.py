@@ -15,6 +15,7 @@
   the full-search local delta of ``numpy_local_delta``.  The JAX step applies
   them simultaneously; the two must agree move for move.
 """
+
 from __future__ import annotations
 
 import bisect
@@ -23,19 +24,23 @@ import math
 import numpy as np
 import scipy.special
 
-from ..models.ownership import _GAMMA_DT_FLOOR
-from ..models.ownership import (OwnershipData, OwnershipParams, numpy_local_delta, numpy_loglik, numpy_swap_delta,
-                                numpy_trajectories)
+from ..models.ownership import (
+    _GAMMA_DT_FLOOR,
+    OwnershipData,
+    OwnershipParams,
+    numpy_local_delta,
+    numpy_loglik,
+    numpy_swap_delta,
+    numpy_trajectories,
+)
 
-__all__ = ["NumpyOwnershipSampler", "numpy_blocked_step", "numpy_updatable", "numpy_swap_step",
-           "numpy_sweep_replay"]
+__all__ = ["NumpyOwnershipSampler", "numpy_blocked_step", "numpy_updatable", "numpy_swap_step", "numpy_sweep_replay"]
 
 
 class NumpyOwnershipSampler:
     """The thesis' Metropolis sampler over the ownership vector, one chain."""
 
-    def __init__(self, data: OwnershipData, theta: OwnershipParams, owner, n_agents: int,
-                 family: str = "truncnorm"):
+    def __init__(self, data: OwnershipData, theta: OwnershipParams, owner, n_agents: int, family: str = "truncnorm"):
         self.data = OwnershipData(np.asarray(data.times, np.float64), np.asarray(data.sensor, np.int64))
         self.theta = OwnershipParams(*(np.asarray(x, np.float64) for x in theta))
         self.n_agents = int(n_agents)
@@ -146,17 +151,18 @@ def numpy_updatable(owner, candidates, n_agents: int) -> list[bool]:
     for i, c in enumerate(cands):
         ok = True
         if i > 0:
-            gap = owner[cands[i - 1] + 1:c]
+            gap = owner[cands[i - 1] + 1 : c]
             ok &= all(np.any(gap == a) for a in range(n_agents))
         if i < len(cands) - 1:
-            gap = owner[c + 1:cands[i + 1]]
+            gap = owner[c + 1 : cands[i + 1]]
             ok &= all(np.any(gap == a) for a in range(n_agents))
         out.append(bool(ok))
     return out
 
 
-def numpy_blocked_step(data, theta, owner, offset: int, stride: int, u_x, log_u, n_agents: int,
-                       family: str = "truncnorm"):
+def numpy_blocked_step(
+    data, theta, owner, offset: int, stride: int, u_x, log_u, n_agents: int, family: str = "truncnorm"
+):
     """Sequential reference of ``sampler.blocked_step`` for one chain.
 
     u_x, log_u: (B - 2,) rows of the JAX layout (row b - 1 for block b).
@@ -183,8 +189,9 @@ def numpy_blocked_step(data, theta, owner, offset: int, stride: int, u_x, log_u,
     return owner, prop, acc
 
 
-def numpy_swap_step(data, theta, owner, offset: int, stride: int, u_pair, log_u, n_agents: int,
-                    family: str = "truncnorm"):
+def numpy_swap_step(
+    data, theta, owner, offset: int, stride: int, u_pair, log_u, n_agents: int, family: str = "truncnorm"
+):
     """Sequential reference of ``sampler.swap_step`` for one chain: the cuts one after the other.
 
     The updatable cuts are decided from the state the step starts from; at each
@@ -203,9 +210,10 @@ def numpy_swap_step(data, theta, owner, offset: int, stride: int, u_pair, log_u,
     f = list(range(n_agents))  # starting label -> current label, beyond the last cut processed
     prop = acc = 0
     for c in cuts:
-        before, after = start[max(c - s, 0):c], start[c:c + s]
-        ok = (c - s <= 0 or all(np.any(before == a) for a in range(n_agents))) and \
-             (c + s >= n or all(np.any(after == a) for a in range(n_agents)))
+        before, after = start[max(c - s, 0) : c], start[c : c + s]
+        ok = (c - s <= 0 or all(np.any(before == a) for a in range(n_agents))) and (
+            c + s >= n or all(np.any(after == a) for a in range(n_agents))
+        )
         if not ok:
             continue
         row = (c + s + r) // s - 1
@@ -223,23 +231,49 @@ def numpy_swap_step(data, theta, owner, offset: int, stride: int, u_pair, log_u,
     return owner, prop, acc
 
 
-def numpy_sweep_replay(data, theta, owner, rnd, chain: int, n_agents: int, stride: int,
-                       family: str = "truncnorm"):
+def numpy_sweep_replay(data, theta, owner, rnd, chain: int, n_agents: int, stride: int, family: str = "truncnorm"):
     """Replay one JAX sweep (``sampler.SweepRandomness``) for one chain with ``numpy_blocked_step``."""
     n = len(owner)
     own = np.array(owner, dtype=np.int64)
     prop = acc = 0
     for t, off in enumerate(np.asarray(rnd.offsets).tolist()):
-        own, p, a = numpy_blocked_step(data, theta, own, off, stride, np.asarray(rnd.u_x)[t, :, chain],
-                                       np.asarray(rnd.log_u)[t, :, chain], n_agents, family)
+        own, p, a = numpy_blocked_step(
+            data,
+            theta,
+            own,
+            off,
+            stride,
+            np.asarray(rnd.u_x)[t, :, chain],
+            np.asarray(rnd.log_u)[t, :, chain],
+            n_agents,
+            family,
+        )
         prop, acc = prop + p, acc + a
     for t, site in enumerate(np.asarray(rnd.sites).tolist()):
-        own, p, a = numpy_blocked_step(data, theta, own, site, n, np.asarray(rnd.u_x1)[t, :, chain],
-                                       np.asarray(rnd.log_u1)[t, :, chain], n_agents, family)
+        own, p, a = numpy_blocked_step(
+            data,
+            theta,
+            own,
+            site,
+            n,
+            np.asarray(rnd.u_x1)[t, :, chain],
+            np.asarray(rnd.log_u1)[t, :, chain],
+            n_agents,
+            family,
+        )
         prop, acc = prop + p, acc + a
     sprop = sacc = 0
     for t, off in enumerate(np.asarray(rnd.swap_offsets).tolist()):
-        own, p, a = numpy_swap_step(data, theta, own, off, stride, np.asarray(rnd.swap_u)[t, :, :, chain],
-                                    np.asarray(rnd.swap_log_u)[t, :, chain], n_agents, family)
+        own, p, a = numpy_swap_step(
+            data,
+            theta,
+            own,
+            off,
+            stride,
+            np.asarray(rnd.swap_u)[t, :, :, chain],
+            np.asarray(rnd.swap_log_u)[t, :, chain],
+            n_agents,
+            family,
+        )
         sprop, sacc = sprop + p, sacc + a
     return (own, prop, acc, sprop, sacc) if len(rnd.swap_offsets) else (own, prop, acc)

@@ -7,6 +7,7 @@ number of direct transitions per stored sample and the share of the last E-step'
 samples that have the edge), in ``edge_support`` beside ``edges`` and as full matrices
 ``edge_transitions`` / ``edge_posterior_probability``.
 """
+
 from __future__ import annotations
 
 import json
@@ -57,9 +58,11 @@ class TopologyResult:
 
     def __repr__(self) -> str:
         n_edges = int(self.adjacency().sum())
-        return (f"TopologyResult({self.n_sensors} sensors, {len(self.times)} observations, N = {self.n_agents}, "
-                f"ln SSL = {self.ln_ssl:g}, {n_edges} edges, {self.n_iterations} EM iterations, "
-                f"{'converged' if self.converged else 'not converged'}, samples {tuple(np.shape(self.samples))})")
+        return (
+            f"TopologyResult({self.n_sensors} sensors, {len(self.times)} observations, N = {self.n_agents}, "
+            f"ln SSL = {self.ln_ssl:g}, {n_edges} edges, {self.n_iterations} EM iterations, "
+            f"{'converged' if self.converged else 'not converged'}, samples {tuple(np.shape(self.samples))})"
+        )
 
     # -- accessors ---------------------------------------------------------------------------
     @property
@@ -81,7 +84,7 @@ class TopologyResult:
 
     def transition_matrix(self, sensors_only: bool = True) -> np.ndarray:
         A = np.asarray(self.theta.A)
-        return A[:self.n_sensors, :self.n_sensors] if sensors_only else A
+        return A[: self.n_sensors, : self.n_sensors] if sensors_only else A
 
     def adjacency(self, threshold: float = THRESHOLD) -> np.ndarray:
         """The inferred directed graph: a'_ij > threshold (sensors only)."""
@@ -172,13 +175,21 @@ class TopologyResult:
             "delay_sd": np.asarray(self.theta.sd, np.float64).tolist(),
             "threshold": THRESHOLD,
             "edges": [[self.labels[i], self.labels[j]] for i, j in zip(*np.nonzero(adj))],
-            "edge_support": [{"from": self.labels[i], "to": self.labels[j], "probability": float(A[i, j]),
-                              "transitions": None if tr is None else float(tr[i, j]),
-                              "posterior_probability": None if pp is None else float(pp[i, j])}
-                             for i, j in zip(*np.nonzero(adj))],
-            "edge_support_reading": ("transitions: mean direct i -> j transitions per sample of the last E-step; "
-                                     "posterior_probability: share of its samples whose own transition matrix has "
-                                     f"a_ij > {THRESHOLD}"),
+            "edge_support": [
+                {
+                    "from": self.labels[i],
+                    "to": self.labels[j],
+                    "probability": float(A[i, j]),
+                    "transitions": None if tr is None else float(tr[i, j]),
+                    "posterior_probability": None if pp is None else float(pp[i, j]),
+                }
+                for i, j in zip(*np.nonzero(adj))
+            ],
+            "edge_support_reading": (
+                "transitions: mean direct i -> j transitions per sample of the last E-step; "
+                "posterior_probability: share of its samples whose own transition matrix has "
+                f"a_ij > {THRESHOLD}"
+            ),
             "edge_support_samples": sup["n_samples"],
             "edge_transitions": None if tr is None else tr.tolist(),
             "edge_posterior_probability": None if pp is None else pp.tolist(),
@@ -195,15 +206,31 @@ class TopologyResult:
         if level_two is not None:
             s = level_two.summary()
             rec["q_simp"] = float(level_two.q_simp[level_two.best_index])
-            rec["level_two"] = {"n_agents_grid": s["n_agents_grid"], "ln_ssl_grid": s["ln_ssl_grid"],
-                                "q_simp": s["q_simp"], "r_data": np.asarray(level_two.r_data).tolist(),
-                                "best_n_agents": s["best_n_agents"], "best_ln_ssl": s["best_ln_ssl"],
-                                "runtime_s": s["wall_time_s"]}
+            rec["level_two"] = {
+                "n_agents_grid": s["n_agents_grid"],
+                "ln_ssl_grid": s["ln_ssl_grid"],
+                "q_simp": s["q_simp"],
+                "r_data": np.asarray(level_two.r_data).tolist(),
+                "best_n_agents": s["best_n_agents"],
+                "best_ln_ssl": s["best_ln_ssl"],
+                "runtime_s": s["wall_time_s"],
+            }
             rec["runtime_s"] = float(level_two.wall_time_s)
         if true_graph is not None:
             met = self.metrics(true_graph, THRESHOLD)
-            rec.update({k: met[k] for k in ("hamming_per_edge", "hamming_edges", "n_true_edges", "err_a",
-                                            "delay_mse", "delay_missing_edges")})
+            rec.update(
+                {
+                    k: met[k]
+                    for k in (
+                        "hamming_per_edge",
+                        "hamming_edges",
+                        "n_true_edges",
+                        "err_a",
+                        "delay_mse",
+                        "delay_missing_edges",
+                    )
+                }
+            )
             rec["true_edges"] = [[self.labels[int(i)], self.labels[int(j)]] for i, j in true_graph.edges]
         return rec
 
@@ -213,19 +240,27 @@ class TopologyResult:
         os.makedirs(path, exist_ok=True)
         with open(os.path.join(path, RECORD_FILE), "w") as f:
             json.dump(self.record() if record is None else record, f, indent=1, default=_json_default)
-        meta = {"labels": list(self.labels), "n_agents": int(self.n_agents), "family": self.family, "K": int(self.K),
-                "n_chains": int(self.n_chains), "converged": bool(self.converged),
-                "wall_time_s": float(self.wall_time_s), "settings": self.settings,
-                "history": [{k: v for k, v in h.items() if k != "A"} for h in self.history]}
+        meta = {
+            "labels": list(self.labels),
+            "n_agents": int(self.n_agents),
+            "family": self.family,
+            "K": int(self.K),
+            "n_chains": int(self.n_chains),
+            "converged": bool(self.converged),
+            "wall_time_s": float(self.wall_time_s),
+            "settings": self.settings,
+            "history": [{k: v for k, v in h.items() if k != "A"} for h in self.history],
+        }
         arrays = {name: np.asarray(getattr(self, name)) for name in _ARRAY_FIELDS if getattr(self, name) is not None}
         arrays.update({f"theta_{k}": np.asarray(v, np.float64) for k, v in self.theta._asdict().items()})
         arrays["history_A"] = np.asarray([h["A"] for h in self.history], np.float64)
-        np.savez_compressed(os.path.join(path, ARRAYS_FILE), meta=np.asarray(json.dumps(meta, default=_json_default)),
-                            **arrays)
+        np.savez_compressed(
+            os.path.join(path, ARRAYS_FILE), meta=np.asarray(json.dumps(meta, default=_json_default)), **arrays
+        )
         return path
 
     @classmethod
-    def load(cls, path) -> "TopologyResult":
+    def load(cls, path) -> TopologyResult:
         """The result ``save(path)`` wrote (ValueError when ``path`` holds none)."""
         f = os.path.join(path, ARRAYS_FILE)
         if not os.path.isfile(f):
@@ -236,8 +271,13 @@ class TopologyResult:
         theta = OwnershipParams(*(arrays.pop(f"theta_{k}") for k in OwnershipParams._fields))
         history_A = arrays.pop("history_A")
         history = [dict(h, A=a) for h, a in zip(meta.pop("history"), history_A)]
-        return cls(theta=theta, labels=tuple(meta.pop("labels")), history=history,
-                   **{k: arrays.get(k) for k in _ARRAY_FIELDS}, **meta)
+        return cls(
+            theta=theta,
+            labels=tuple(meta.pop("labels")),
+            history=history,
+            **{k: arrays.get(k) for k in _ARRAY_FIELDS},
+            **meta,
+        )
 
     # -- plotting ---------------------------------------------------------------------------
     def plot(self, path=None, positions=None, threshold: float = THRESHOLD, true_graph=None):
@@ -264,14 +304,31 @@ class TopologyResult:
             widths.append(0.5 + 3.0 * d["probability"])
         nx.draw_networkx_nodes(g, pos, ax=ax_g, node_size=220, node_color="lightgray")
         nx.draw_networkx_labels(g, pos, ax=ax_g, font_size=7)
-        nx.draw_networkx_edges(g, pos, ax=ax_g, edge_color=colors, style=styles, width=widths,
-                               connectionstyle="arc3,rad=0.12", arrows=True, arrowsize=8)
+        nx.draw_networkx_edges(
+            g,
+            pos,
+            ax=ax_g,
+            edge_color=colors,
+            style=styles,
+            width=widths,
+            connectionstyle="arc3,rad=0.12",
+            arrows=True,
+            arrowsize=8,
+        )
         if true_adj is not None:
             adj = self.adjacency(threshold)
             missed = [(self.labels[i], self.labels[j]) for i, j in zip(*np.nonzero(true_adj & ~adj))]
             if missed:
-                nx.draw_networkx_edges(g, pos, edgelist=missed, ax=ax_g, edge_color="gray", style="dashed",
-                                       connectionstyle="arc3,rad=0.12", arrows=True)
+                nx.draw_networkx_edges(
+                    g,
+                    pos,
+                    edgelist=missed,
+                    ax=ax_g,
+                    edge_color="gray",
+                    style="dashed",
+                    connectionstyle="arc3,rad=0.12",
+                    arrows=True,
+                )
         ax_g.set_title(f"inferred topology (a > {threshold}), N = {self.n_agents}, ln SSL = {self.ln_ssl:g}")
         ax_g.set_axis_off()
         x0 = 0
@@ -338,18 +395,18 @@ class TopologyResult:
             if d.size:
                 ax.hist(d, bins=20, range=(0, hi), density=True, color="0.7")
             x = np.linspace(0, hi, 200)
-            ax.plot(x, np.exp([numpy_delay_logpdf(v, mu[i, j], sd[i, j], self.family) for v in x]),
-                    color="tab:red", lw=1.5)
+            ax.plot(
+                x, np.exp([numpy_delay_logpdf(v, mu[i, j], sd[i, j], self.family) for v in x]), color="tab:red", lw=1.5
+            )
             ax.set_title(f"{self.labels[i]} -> {self.labels[j]}: a = {A[i, j]:.2f}, {d.size} delays", fontsize=8)
             ax.tick_params(labelsize=7)
-        for ax in list(axes.flat)[len(edges):]:
+        for ax in list(axes.flat)[len(edges) :]:
             ax.axis("off")
         fig.suptitle(f"delays of the {len(edges)} strongest edges; red: fitted {self.family}", fontsize=9)
         fig.tight_layout()
         if path is not None:
             fig.savefig(path, dpi=110)
         return fig
-
 
 
 def _json_default(o):

@@ -56,6 +56,7 @@ are the ``(key, state) -> (state, info)`` kernels.  ``estep`` runs
 increasing, i.e. the first sweep t >= min_burnin with mean L(t) <= mean L(t-1),
 capped at max_burnin), then K sweeps give K samples per chain.
 """
+
 from __future__ import annotations
 
 import math
@@ -113,8 +114,9 @@ class OwnershipState(NamedTuple):
 
 def _info(move, c, accepted, proposed, candidates):
     """MoveInfo (N_MOVES, C) with the (C,) counts of ``move``; the other row zero."""
-    return moves.move_info(move, N_MOVES, *(jnp.broadcast_to(jnp.asarray(x, jnp.int32), (c,))
-                                             for x in (accepted, proposed, candidates)))
+    return moves.move_info(
+        move, N_MOVES, *(jnp.broadcast_to(jnp.asarray(x, jnp.int32), (c,)) for x in (accepted, proposed, candidates))
+    )
 
 
 def _blocks(owner, offset, s: int):
@@ -131,8 +133,19 @@ def _blocks(owner, offset, s: int):
     return B, r, lp.reshape(c, B, s), jnp.arange(B, dtype=jnp.int32) * s - s - r
 
 
-def blocked_step(data: OwnershipData, theta: OwnershipParams, owner, offset, u_x, log_u, *, n_agents: int,
-                 stride: int, family: str = "truncnorm", check_gaps: bool = True):
+def blocked_step(
+    data: OwnershipData,
+    theta: OwnershipParams,
+    owner,
+    offset,
+    u_x,
+    log_u,
+    *,
+    n_agents: int,
+    stride: int,
+    family: str = "truncnorm",
+    check_gaps: bool = True,
+):
     """One parallel update of the candidates {offset + i * stride} (see module docstring).
 
     owner: (n, C) int32; offset: scalar int in [0, stride); u_x, log_u: (B - 2, C)
@@ -191,8 +204,18 @@ def blocked_step(data: OwnershipData, theta: OwnershipParams, owner, offset, u_x
     return out, _info(EXCHANGE, c, accept.sum(1), upd.sum(1), jnp.broadcast_to(real[None, 1:-1], upd.shape).sum(1))
 
 
-def swap_step(data: OwnershipData, theta: OwnershipParams, owner, offset, u_pair, log_u, *, n_agents: int,
-              stride: int, family: str = "truncnorm"):
+def swap_step(
+    data: OwnershipData,
+    theta: OwnershipParams,
+    owner,
+    offset,
+    u_pair,
+    log_u,
+    *,
+    n_agents: int,
+    stride: int,
+    family: str = "truncnorm",
+):
     """Tail swaps at the cuts {offset + i * stride}, all at once (an optional move, not in the thesis).
 
     At cut c (between observations c - 1 and c) two agents x != y, drawn
@@ -246,8 +269,9 @@ def swap_step(data: OwnershipData, theta: OwnershipParams, owner, offset, u_pair
     ident = jnp.broadcast_to(jnp.arange(n_agents, dtype=owner.dtype), (B, c, n_agents))
     a_t = accept.T[..., None]  # (B-2, C, 1)
     ar = ident[1:-1]
-    tau = jnp.where(a_t & (ar == x.T[..., None]), y.T[..., None], jnp.where(a_t & (ar == y.T[..., None]),
-                                                                              x.T[..., None], ar))
+    tau = jnp.where(
+        a_t & (ar == x.T[..., None]), y.T[..., None], jnp.where(a_t & (ar == y.T[..., None]), x.T[..., None], ar)
+    )
     tau = jnp.concatenate([ident[:1], tau, ident[-1:]], axis=0)  # (B, C, N)
     sigma = jax.lax.associative_scan(lambda f, g: jnp.take_along_axis(f, g, axis=-1), tau, axis=0)
     relab = jnp.take_along_axis(jnp.transpose(sigma, (1, 0, 2)), jnp.clip(lb, 0, n_agents - 1), axis=-1)
@@ -270,8 +294,7 @@ class SweepRandomness(NamedTuple):
     swap_log_u: jax.Array  # (n_swap, B-2, C)
 
 
-def sweep_randomness(key, n: int, n_chains: int, *, stride: int, n_single: int, n_swap: int = 0,
-                     dtype=jnp.float32):
+def sweep_randomness(key, n: int, n_chains: int, *, stride: int, n_single: int, n_swap: int = 0, dtype=jnp.float32):
     k1, k2, k3, k4, k5, k6, k7, k8, k9 = jax.random.split(key, 9)
     b = n_blocks(n, stride) - 2
     b1 = n_blocks(n, n) - 2
@@ -290,12 +313,15 @@ def sweep_randomness(key, n: int, n_chains: int, *, stride: int, n_single: int, 
 def _uniforms(key, shape, dtype):
     """(U(0, 1) of ``shape``, log U(0, 1) of ``shape[1:]``): a move's proposal and acceptance uniforms."""
     k_u, k_log = jax.random.split(key)
-    return (jax.random.uniform(k_u, shape, dtype),
-            jnp.log(jax.random.uniform(k_log, shape[1:], dtype, minval=1e-38, maxval=1.0)))
+    return (
+        jax.random.uniform(k_u, shape, dtype),
+        jnp.log(jax.random.uniform(k_log, shape[1:], dtype, minval=1e-38, maxval=1.0)),
+    )
 
 
 def exchange_kernel(data, theta, *, n_agents: int, stride: int, family: str = "truncnorm"):
     """``(key, owner) -> (owner, MoveInfo)``: one ``blocked_step`` at a uniformly drawn offset."""
+
     def draw(key, owner):
         k_off, k_u = jax.random.split(key)
         u_x, log_u = _uniforms(k_u, (1, n_blocks(owner.shape[0], stride) - 2, owner.shape[1]), data.times.dtype)
@@ -307,6 +333,7 @@ def exchange_kernel(data, theta, *, n_agents: int, stride: int, family: str = "t
 
 def swap_kernel(data, theta, *, n_agents: int, stride: int, family: str = "truncnorm"):
     """``(key, owner) -> (owner, MoveInfo)``: one ``swap_step`` at a uniformly drawn offset."""
+
     def draw(key, owner):
         k_off, k_u = jax.random.split(key)
         u_pair, log_u = _uniforms(k_u, (2, n_blocks(owner.shape[0], stride) - 2, owner.shape[1]), data.times.dtype)
@@ -316,8 +343,17 @@ def swap_kernel(data, theta, *, n_agents: int, stride: int, family: str = "trunc
     return moves.kernel(step, draw)
 
 
-def sweep(data, theta, owner, rnd: SweepRandomness, *, n_agents: int, stride: int, family: str = "truncnorm",
-          check_gaps: bool = True):
+def sweep(
+    data,
+    theta,
+    owner,
+    rnd: SweepRandomness,
+    *,
+    n_agents: int,
+    stride: int,
+    family: str = "truncnorm",
+    check_gaps: bool = True,
+):
     """The s blocked steps in the order ``rnd.offsets``, then the single-site steps, then the tail-swap steps
     (none unless ``n_swap`` > 0 in ``sweep_randomness``).  Returns (owner, MoveInfo (N_MOVES, C), summed)."""
     n, c = owner.shape
@@ -325,21 +361,32 @@ def sweep(data, theta, owner, rnd: SweepRandomness, *, n_agents: int, stride: in
     if n_agents < 2:
         return owner, tot
     kw = dict(n_agents=n_agents, family=family)
-    owner, tot = moves.scan_moves(partial(blocked_step, data, theta, stride=stride, check_gaps=check_gaps, **kw),
-                                  owner, (rnd.offsets, rnd.u_x, rnd.log_u), tot)
+    owner, tot = moves.scan_moves(
+        partial(blocked_step, data, theta, stride=stride, check_gaps=check_gaps, **kw),
+        owner,
+        (rnd.offsets, rnd.u_x, rnd.log_u),
+        tot,
+    )
     if rnd.sites.shape[0]:
-        owner, tot = moves.scan_moves(partial(blocked_step, data, theta, stride=n, **kw),
-                                      owner, (rnd.sites, rnd.u_x1, rnd.log_u1), tot)
+        owner, tot = moves.scan_moves(
+            partial(blocked_step, data, theta, stride=n, **kw), owner, (rnd.sites, rnd.u_x1, rnd.log_u1), tot
+        )
     if rnd.swap_offsets.shape[0]:
-        owner, tot = moves.scan_moves(partial(swap_step, data, theta, stride=stride, **kw),
-                                      owner, (rnd.swap_offsets, rnd.swap_u, rnd.swap_log_u), tot)
+        owner, tot = moves.scan_moves(
+            partial(swap_step, data, theta, stride=stride, **kw),
+            owner,
+            (rnd.swap_offsets, rnd.swap_u, rnd.swap_log_u),
+            tot,
+        )
     return owner, tot
 
 
-def sweep_kernel(data, theta, *, n_agents: int, stride: int, n_single: int = 1, n_swap: int = 0,
-                 family: str = "truncnorm"):
+def sweep_kernel(
+    data, theta, *, n_agents: int, stride: int, n_single: int = 1, n_swap: int = 0, family: str = "truncnorm"
+):
     """``(key, OwnershipState) -> (OwnershipState, MoveInfo)``: one sweep (``sweep_randomness`` from the key),
     then the log likelihood of the new ownership.  ``theta`` may be ``edge_tables(theta)``."""
+
     def kern(key, state):
         n, c = state.owner.shape
         rnd = sweep_randomness(key, n, c, stride=stride, n_single=n_single, n_swap=n_swap, dtype=data.times.dtype)
@@ -361,11 +408,24 @@ class EStepResult(NamedTuple):
     swap_accepted: jax.Array  # (C,)
 
 
-@partial(jax.jit, static_argnames=("n_agents", "K", "stride", "n_single", "n_swap", "family", "min_burnin",
-                                   "max_burnin"))
-def estep(key, owner, data: OwnershipData, theta: OwnershipParams, *, n_agents: int, K: int = 20,
-          stride: int | None = None, n_single: int = 1, n_swap: int = 0, family: str = "truncnorm",
-          min_burnin: int = 1, max_burnin: int = 200) -> EStepResult:
+@partial(
+    jax.jit, static_argnames=("n_agents", "K", "stride", "n_single", "n_swap", "family", "min_burnin", "max_burnin")
+)
+def estep(
+    key,
+    owner,
+    data: OwnershipData,
+    theta: OwnershipParams,
+    *,
+    n_agents: int,
+    K: int = 20,
+    stride: int | None = None,
+    n_single: int = 1,
+    n_swap: int = 0,
+    family: str = "truncnorm",
+    min_burnin: int = 1,
+    max_burnin: int = 200,
+) -> EStepResult:
     """Burn-in by the §2.1 heuristic, then K sweeps, each giving one sample per chain.
 
     owner: (n, C) int32 starting ownership (e.g. the previous E-step's last sample), C >= 1 chains.
@@ -377,11 +437,29 @@ def estep(key, owner, data: OwnershipData, theta: OwnershipParams, *, n_agents: 
         raise ValueError(f"owner must have shape (n, C), got {owner.shape}")
     stride = default_stride(n_agents) if stride is None else int(stride)
     tab = edge_tables(theta, family)
-    kern = sweep_kernel(data, tab, n_agents=n_agents, stride=stride, n_single=n_single, n_swap=n_swap,
-                        family=family)
+    kern = sweep_kernel(data, tab, n_agents=n_agents, stride=stride, n_single=n_single, n_swap=n_swap, family=family)
     state = OwnershipState(owner, loglik(data, tab, owner, n_agents, family))
     st, (samples, sll), tot, n_burnin, trace = burn_in_and_draw(
-        lambda k, s, _: kern(k, s), key, state, None, Plateau(min_burnin, max_burnin), K, 1, counts=lambda i: i,
-        extract=tuple, trace_fn=lambda s: s.logdensity, zero=moves.zero_info(N_MOVES, owner.shape[1:]))
-    return EStepResult(samples, sll, trace, n_burnin, tot.proposed[EXCHANGE], tot.accepted[EXCHANGE],
-                       tot.candidates[EXCHANGE], tot.proposed[SWAP], tot.accepted[SWAP])
+        lambda k, s, _: kern(k, s),
+        key,
+        state,
+        None,
+        Plateau(min_burnin, max_burnin),
+        K,
+        1,
+        counts=lambda i: i,
+        extract=tuple,
+        trace_fn=lambda s: s.logdensity,
+        zero=moves.zero_info(N_MOVES, owner.shape[1:]),
+    )
+    return EStepResult(
+        samples,
+        sll,
+        trace,
+        n_burnin,
+        tot.proposed[EXCHANGE],
+        tot.accepted[EXCHANGE],
+        tot.candidates[EXCHANGE],
+        tot.proposed[SWAP],
+        tot.accepted[SWAP],
+    )

@@ -19,6 +19,7 @@ its a_ij; these are the numbers ``topology.json`` carries next to each edge.
 The classification uses the final theta (the E-step ran under the previous one; after
 convergence the two agree to ``tol``), as ``TopologyResult.edge_delays`` does.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -78,8 +79,15 @@ def numpy_sample_edge_stats(result) -> tuple[np.ndarray, np.ndarray]:
         for (i, j), d in stats["delays"].items():
             t[i, j] = len(d)
         trans.append(t)
-        As.append(numpy_mstep(stats, theta, float(st.get("min_sd", 1e-6)), float(st.get("a_pseudocount", 0.0)),
-                              float(st.get("ss_pseudocount", 0.0))).A)
+        As.append(
+            numpy_mstep(
+                stats,
+                theta,
+                float(st.get("min_sd", 1e-6)),
+                float(st.get("a_pseudocount", 0.0)),
+                float(st.get("ss_pseudocount", 0.0)),
+            ).A
+        )
     return np.array(trans), np.array(As)
 
 
@@ -90,5 +98,9 @@ def edge_support(result, threshold: float = THRESHOLD) -> dict:
     if result.samples is None or np.asarray(result.samples).size == 0:
         return {"transitions": None, "posterior_probability": None, "n_samples": 0, "threshold": threshold}
     trans, A = sample_edge_stats(result)
-    return {"transitions": trans.mean(0), "posterior_probability": (A > threshold).mean(0),
-            "n_samples": int(trans.shape[0]), "threshold": threshold}
+    return {
+        "transitions": trans.mean(0),
+        "posterior_probability": (A > threshold).mean(0),
+        "n_samples": int(trans.shape[0]),
+        "threshold": threshold,
+    }

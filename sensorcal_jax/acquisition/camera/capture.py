@@ -79,9 +79,9 @@ def open_capture(source: int | str | os.PathLike, *, timeout_ms: int = 10000) ->
         if "://" in s:
             try:  # bounded open / read times, so a stalled stream cannot hang the loop
                 cap = cv2.VideoCapture(
-                    s, cv2.CAP_FFMPEG,
-                    [cv2.CAP_PROP_OPEN_TIMEOUT_MSEC, int(timeout_ms),
-                     cv2.CAP_PROP_READ_TIMEOUT_MSEC, int(timeout_ms)],
+                    s,
+                    cv2.CAP_FFMPEG,
+                    [cv2.CAP_PROP_OPEN_TIMEOUT_MSEC, int(timeout_ms), cv2.CAP_PROP_READ_TIMEOUT_MSEC, int(timeout_ms)],
                 )
             except (cv2.error, AttributeError, TypeError):  # pragma: no cover - old builds
                 cap = None
@@ -156,7 +156,6 @@ def _write_snapshot(frame: np.ndarray, path: Path, cfg: DetectorConfig) -> bool:
         return False
 
 
-
 def _check_run(sensor, config, max_frames, t0, reconnect_initial_s, reconnect_max_s) -> DetectorConfig:
     validate_sensor_label(sensor)
     cfg = DetectorConfig() if config is None else config
@@ -211,13 +210,21 @@ def _reopen(source, stop: threading.Event, backoff: float, backoff_max: float, r
     return None, backoff
 
 
-def _report(ev: Detection, frame: np.ndarray, sensor: str, sink: EventSink, cfg: DetectorConfig,
-            snap_dir: Path | None, upload: bool, n_before: int) -> Detection:
+def _report(
+    ev: Detection,
+    frame: np.ndarray,
+    sensor: str,
+    sink: EventSink,
+    cfg: DetectorConfig,
+    snap_dir: Path | None,
+    upload: bool,
+    n_before: int,
+) -> Detection:
     """Submit a detection, write / upload its snapshot; the Detection with its seq and snapshot."""
     seq: int | None = None
     try:
         seq = sink.submit(sensor, ev.t)
-    except Exception:  # noqa: BLE001 - an unattended detector must keep running
+    except Exception:
         log.exception("sink.submit failed for event at t=%.3f", ev.t)
     snap: str | None = None
     if snap_dir is not None:
@@ -230,7 +237,7 @@ def _report(ev: Detection, frame: np.ndarray, sensor: str, sink: EventSink, cfg:
         if jpeg is not None:
             try:
                 sink.submit_snapshot(sensor, seq, jpeg)
-            except Exception:  # noqa: BLE001 - best effort, never stop detecting
+            except Exception:
                 log.exception("snapshot upload failed for event %s", seq)
     log.info("detection %s at t=%.3f (%.2f %% changed)", seq, ev.t, 100 * ev.changed_fraction)
     return dataclasses.replace(ev, seq=seq if _is_int(seq) else None, snapshot=snap)
@@ -340,8 +347,9 @@ def run_camera(
             ev = det.process(frame, t, frame_index=idx)
             res.processed += 1
             if ev is not None:
-                res.detections.append(_report(ev, frame, sensor, sink, cfg, snap_dir, upload_snapshots,
-                                              len(res.detections)))
+                res.detections.append(
+                    _report(ev, frame, sensor, sink, cfg, snap_dir, upload_snapshots, len(res.detections))
+                )
     finally:
         cap.release()
     return res

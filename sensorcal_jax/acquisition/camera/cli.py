@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 import sys
 import threading
-from typing import Sequence
+from collections.abc import Sequence
 
 from ..cmdline import ArgumentParser, add_log_level, add_sink_args, open_sink, run_program, stop_on_signals
 from ..sink import validate_sensor_label
@@ -31,28 +31,49 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sensor", required=True, metavar="LABEL", help="this sensor's label")
     add_sink_args(p, "offline mode: append 'time,sensor' rows to this CSV")
     p.add_argument("--C", type=float, default=d.C, help=f"sensitivity, theta = C*std (default {d.C})")
-    p.add_argument("--alpha", type=float, default=d.alpha,
-                   help=f"background update rate per frame (default {d.alpha})")
-    p.add_argument("--quiet", type=float, default=d.quiet_s, metavar="SECONDS",
-                   help=f"inactivity before re-arming (default {d.quiet_s})")
-    p.add_argument("--min-area", type=float, default=d.min_area, metavar="FRACTION",
-                   help=f"changed-pixel fraction that counts as motion (default {d.min_area} = "
-                   f"{100 * d.min_area:g} %%)")
-    p.add_argument("--min-threshold", type=float, default=d.min_threshold,
-                   help=f"threshold floor in grey levels (default {d.min_threshold})")
-    p.add_argument("--max-threshold", type=float, default=d.max_threshold,
-                   help=f"threshold cap in grey levels, 0 = no cap (default {d.max_threshold})")
-    p.add_argument("--n-calib", type=int, default=d.n_calib,
-                   help=f"calibration frames (default {d.n_calib})")
+    p.add_argument("--alpha", type=float, default=d.alpha, help=f"background update rate per frame (default {d.alpha})")
+    p.add_argument(
+        "--quiet",
+        type=float,
+        default=d.quiet_s,
+        metavar="SECONDS",
+        help=f"inactivity before re-arming (default {d.quiet_s})",
+    )
+    p.add_argument(
+        "--min-area",
+        type=float,
+        default=d.min_area,
+        metavar="FRACTION",
+        help=f"changed-pixel fraction that counts as motion (default {d.min_area} = {100 * d.min_area:g} %%)",
+    )
+    p.add_argument(
+        "--min-threshold",
+        type=float,
+        default=d.min_threshold,
+        help=f"threshold floor in grey levels (default {d.min_threshold})",
+    )
+    p.add_argument(
+        "--max-threshold",
+        type=float,
+        default=d.max_threshold,
+        help=f"threshold cap in grey levels, 0 = no cap (default {d.max_threshold})",
+    )
+    p.add_argument("--n-calib", type=int, default=d.n_calib, help=f"calibration frames (default {d.n_calib})")
     p.add_argument("--snapshot-dir", metavar="DIR", help="write <sensor>_<seq>.jpg snapshots here")
-    p.add_argument("--upload-snapshots", action="store_true",
-                   help="send a low-resolution JPEG of each triggering frame to the server (with --server)")
+    p.add_argument(
+        "--upload-snapshots",
+        action="store_true",
+        help="send a low-resolution JPEG of each triggering frame to the server (with --server)",
+    )
     p.add_argument("--max-frames", type=int, metavar="N", help="stop after N frames")
-    p.add_argument("--live", action="store_true", default=None,
-                   help="treat SOURCE as live, reopened when it stops delivering frames "
-                   "(default: camera indices, /dev/* and URLs are live, files are not)")
-    p.add_argument("--t0", type=float, default=0.0,
-                   help="video files: time of the first frame, seconds (default 0)")
+    p.add_argument(
+        "--live",
+        action="store_true",
+        default=None,
+        help="treat SOURCE as live, reopened when it stops delivering frames "
+        "(default: camera indices, /dev/* and URLs are live, files are not)",
+    )
+    p.add_argument("--t0", type=float, default=0.0, help="video files: time of the first frame, seconds (default 0)")
     add_log_level(p)
     return p
 
@@ -60,7 +81,10 @@ def _build_parser() -> argparse.ArgumentParser:
 def _run(args: argparse.Namespace) -> int:
     validate_sensor_label(args.sensor)
     cfg = DetectorConfig(
-        C=args.C, alpha=args.alpha, quiet_s=args.quiet, min_area=args.min_area,
+        C=args.C,
+        alpha=args.alpha,
+        quiet_s=args.quiet,
+        min_area=args.min_area,
         min_threshold=args.min_threshold,
         max_threshold=args.max_threshold if args.max_threshold > 0 else None,
         n_calib=args.n_calib,
@@ -70,9 +94,16 @@ def _run(args: argparse.Namespace) -> int:
     try:
         with stop_on_signals(stop.set):
             res = run_camera(
-                args.source, args.sensor, sink, cfg, max_frames=args.max_frames,
-                stop_event=stop, snapshot_dir=args.snapshot_dir, upload_snapshots=args.upload_snapshots,
-                t0=args.t0, live=args.live,
+                args.source,
+                args.sensor,
+                sink,
+                cfg,
+                max_frames=args.max_frames,
+                stop_event=stop,
+                snapshot_dir=args.snapshot_dir,
+                upload_snapshots=args.upload_snapshots,
+                t0=args.t0,
+                live=args.live,
             )
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
@@ -81,8 +112,10 @@ def _run(args: argparse.Namespace) -> int:
         raise ValueError(str(exc)) from None
     finally:
         sink.close()
-    print(f"{args.sensor}: {len(res.detections)} events in {res.frames} frames ({res.stopped_by or 'stopped'})",
-          file=sys.stderr)
+    print(
+        f"{args.sensor}: {len(res.detections)} events in {res.frames} frames ({res.stopped_by or 'stopped'})",
+        file=sys.stderr,
+    )
     return 0
 
 

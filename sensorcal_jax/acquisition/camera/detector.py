@@ -75,8 +75,8 @@ from __future__ import annotations
 import logging
 import math
 import numbers
+from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Iterable
 
 import cv2
 import numpy as np
@@ -151,18 +151,14 @@ class DetectorConfig:
         if not _is_real(self.min_threshold) or self.min_threshold < 0:
             bad("min_threshold", "must be a finite number >= 0")
         if self.max_threshold is not None and (
-            not _is_real(self.max_threshold)
-            or self.max_threshold <= 0
-            or self.max_threshold < self.min_threshold
+            not _is_real(self.max_threshold) or self.max_threshold <= 0 or self.max_threshold < self.min_threshold
         ):
             bad("max_threshold", "must be None or a finite number > 0 and >= min_threshold")
         if not _is_int(self.n_calib) or self.n_calib < 2:
             bad("n_calib", "must be an integer >= 2")
         if self.proc_width is not None and (not _is_int(self.proc_width) or self.proc_width < 8):
             bad("proc_width", "must be None or an integer >= 8")
-        if not _is_int(self.blur_ksize) or self.blur_ksize < 0 or (
-            self.blur_ksize > 1 and self.blur_ksize % 2 == 0
-        ):
+        if not _is_int(self.blur_ksize) or self.blur_ksize < 0 or (self.blur_ksize > 1 and self.blur_ksize % 2 == 0):
             bad("blur_ksize", "must be 0 or 1 (no blur) or an odd integer >= 3")
         if not _is_int(self.confirm_frames) or self.confirm_frames < 1:
             bad("confirm_frames", "must be an integer >= 1")
@@ -170,16 +166,10 @@ class DetectorConfig:
             bad("relearn_s", "must be None or a finite number > 0")
         if not isinstance(self.normalize_brightness, bool):
             bad("normalize_brightness", "must be a bool")
-        if self.warmup_frames is not None and (
-            not _is_int(self.warmup_frames) or self.warmup_frames < 0
-        ):
+        if self.warmup_frames is not None and (not _is_int(self.warmup_frames) or self.warmup_frames < 0):
             bad("warmup_frames", "must be None or an integer >= 0")
         ss = self.snapshot_size
-        if not (
-            isinstance(ss, (tuple, list))
-            and len(ss) == 2
-            and all(_is_int(v) and v >= 1 for v in ss)
-        ):
+        if not (isinstance(ss, (tuple, list)) and len(ss) == 2 and all(_is_int(v) and v >= 1 for v in ss)):
             bad("snapshot_size", "must be a (width, height) pair of integers >= 1")
         if not _is_int(self.snapshot_quality) or not 1 <= self.snapshot_quality <= 100:
             bad("snapshot_quality", "must be an integer in 1..100")
@@ -341,9 +331,7 @@ class MotionDetector:
                 shape = a.shape
                 self._setup_geometry(shape)
             elif a.shape != shape:
-                raise ValueError(
-                    f"calibration frames differ in shape: {a.shape} after {shape}"
-                )
+                raise ValueError(f"calibration frames differ in shape: {a.shape} after {shape}")
             work.append(self._work(a))
         if len(work) < 2:
             raise ValueError(f"calibrate needs at least 2 frames, got {len(work)}")
@@ -383,13 +371,15 @@ class MotionDetector:
         if floored.any():
             log.info(
                 "calibration: C*std %s below the floor; threshold raised to min_threshold=%g",
-                np.round(raw, 2).tolist(), cfg.min_threshold,
+                np.round(raw, 2).tolist(),
+                cfg.min_threshold,
             )
         if capped.any():
             log.warning(
                 "calibration: C*std %s above the cap (noisy scene or motion during "
                 "calibration?); threshold lowered to max_threshold=%g",
-                np.round(raw, 2).tolist(), cfg.max_threshold,
+                np.round(raw, 2).tolist(),
+                cfg.max_threshold,
             )
         self._reset_state()
         return self.calibration
@@ -406,8 +396,7 @@ class MotionDetector:
     def _check_shape(self, a: np.ndarray) -> None:
         if a.shape != self._in_shape:
             raise ValueError(
-                f"frame shape {a.shape} differs from the calibration frames' {self._in_shape}; "
-                "re-calibrate"
+                f"frame shape {a.shape} differs from the calibration frames' {self._in_shape}; re-calibrate"
             )
 
     def _unchanged(self, f: np.ndarray) -> np.ndarray:
@@ -477,11 +466,7 @@ class MotionDetector:
             if t - self._last_motion_t >= cfg.quiet_s:
                 self._armed = True
                 self._busy_since = None
-        elif (
-            cfg.relearn_s is not None
-            and self._busy_since is not None
-            and t - self._busy_since >= cfg.relearn_s
-        ):
+        elif cfg.relearn_s is not None and self._busy_since is not None and t - self._busy_since >= cfg.relearn_s:
             log.warning(
                 "motion for %.1f s without a quiet gap: re-learning the background",
                 t - self._busy_since,

@@ -48,22 +48,25 @@ def build_arg_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("port", help="serial device or pyserial URL (/dev/ttyUSB0, /dev/pts/3, loop://)")
     p.add_argument("--baud", type=int, default=DEFAULT_BAUDRATE, help="baud rate (default 57600, MIB510)")
-    p.add_argument("--protocol", choices=("tinyos", "text"), default="tinyos",
-                   help="wire protocol (default tinyos)")
+    p.add_argument("--protocol", choices=("tinyos", "text"), default="tinyos", help="wire protocol (default tinyos)")
     p.add_argument("--prefix", default="mote-", help="sensor label prefix (default 'mote-')")
-    p.add_argument("--am-type", type=_uint8, default=DEFAULT_AM_TYPE,
-                   help="AM type of detection messages (default 0x93)")
-    p.add_argument("--allowed-nodes", type=_node_list, default=None,
-                   help="comma-separated node ids to accept (others are counted and dropped)")
-    add_sink_args(p, "append 'time,sensor' rows to PATH (offline mode; with --server, both; "
-                     "neither: rows to stdout)")
+    p.add_argument(
+        "--am-type", type=_uint8, default=DEFAULT_AM_TYPE, help="AM type of detection messages (default 0x93)"
+    )
+    p.add_argument(
+        "--allowed-nodes",
+        type=_node_list,
+        default=None,
+        help="comma-separated node ids to accept (others are counted and dropped)",
+    )
+    add_sink_args(p, "append 'time,sensor' rows to PATH (offline mode; with --server, both; neither: rows to stdout)")
     p.add_argument("--client-id", default="basestation", help="client id at the server (default basestation)")
-    p.add_argument("--stats-interval", type=float, default=60.0,
-                   help="log the counters every N seconds (0: never; default 60)")
+    p.add_argument(
+        "--stats-interval", type=float, default=60.0, help="log the counters every N seconds (0: never; default 60)"
+    )
     p.add_argument("--duration", type=float, default=None, help="stop after N seconds")
     p.add_argument("--max-events", type=int, default=None, help="stop after N submitted events")
-    p.add_argument("--reopen-max", type=float, default=30.0,
-                   help="cap of the reopen backoff in seconds (default 30)")
+    p.add_argument("--reopen-max", type=float, default=30.0, help="cap of the reopen backoff in seconds (default 30)")
     add_log_level(p)
     return p
 
@@ -84,8 +87,13 @@ def _run(args: argparse.Namespace) -> int:
     sink = open_sink(args, args.client_id, default=lambda: CsvSink(sys.stdout))
     try:
         reader = SerialReader(
-            args.port, args.baud, args.protocol, sink,
-            prefix=args.prefix, am_type=args.am_type, allowed_nodes=args.allowed_nodes,
+            args.port,
+            args.baud,
+            args.protocol,
+            sink,
+            prefix=args.prefix,
+            am_type=args.am_type,
+            allowed_nodes=args.allowed_nodes,
             reopen_max=max(args.reopen_max, 0.5),
             stats_interval=args.stats_interval or None,
         )

@@ -40,8 +40,8 @@ import logging
 import re
 import time
 from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass, fields
-from typing import Callable
 
 from .framing import (
     _HEADER,
@@ -57,8 +57,15 @@ from .framing import (
     crc16,
 )
 
-__all__ = ["MoteEvent", "ReaderStats", "TinyOSDecoder", "TextLineDecoder", "DuplicateFilter",
-           "DEFAULT_MAX_FRAME", "DEFAULT_MAX_LINE"]
+__all__ = [
+    "MoteEvent",
+    "ReaderStats",
+    "TinyOSDecoder",
+    "TextLineDecoder",
+    "DuplicateFilter",
+    "DEFAULT_MAX_FRAME",
+    "DEFAULT_MAX_LINE",
+]
 
 log = logging.getLogger("sensorcal_jax.acquisition.serial")
 

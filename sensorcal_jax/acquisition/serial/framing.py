@@ -47,9 +47,23 @@ from __future__ import annotations
 import struct
 
 __all__ = [
-    "HDLC_FLAG", "HDLC_ESCAPE", "SERIAL_PROTO_ACK", "SERIAL_PROTO_PACKET_ACK", "SERIAL_PROTO_PACKET_NOACK",
-    "TOS_SERIAL_ACTIVE_MESSAGE_ID", "DEFAULT_AM_TYPE", "DEFAULT_GROUP", "DEFAULT_BAUDRATE", "PAYLOAD_LEN",
-    "crc16", "crc_byte", "hdlc_frame", "encode_packet", "encode_frame", "encode_ack", "encode_text_line",
+    "HDLC_FLAG",
+    "HDLC_ESCAPE",
+    "SERIAL_PROTO_ACK",
+    "SERIAL_PROTO_PACKET_ACK",
+    "SERIAL_PROTO_PACKET_NOACK",
+    "TOS_SERIAL_ACTIVE_MESSAGE_ID",
+    "DEFAULT_AM_TYPE",
+    "DEFAULT_GROUP",
+    "DEFAULT_BAUDRATE",
+    "PAYLOAD_LEN",
+    "crc16",
+    "crc_byte",
+    "hdlc_frame",
+    "encode_packet",
+    "encode_frame",
+    "encode_ack",
+    "encode_text_line",
 ]
 
 HDLC_FLAG = 0x7E
@@ -134,9 +148,7 @@ def encode_packet(
     elif protocol == SERIAL_PROTO_PACKET_ACK:
         head = bytes((protocol, _check_uint("packet_seq", packet_seq, 8)))
     else:
-        raise ValueError(
-            f"protocol must be 0x45 (PACKET_NOACK) or 0x44 (PACKET_ACK), got {protocol!r}"
-        )
+        raise ValueError(f"protocol must be 0x45 (PACKET_NOACK) or 0x44 (PACKET_ACK), got {protocol!r}")
     body = head + bytes((dispatch,)) + _HEADER.pack(dest, src, len(payload), group, am_type) + payload
     return hdlc_frame(body)
 

@@ -21,7 +21,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from typing import Callable, Iterable
+from collections.abc import Callable, Iterable
 
 import serial  # pyserial (absolute import, not this package)
 
@@ -32,8 +32,15 @@ if not hasattr(serial, "serial_for_url"):  # pragma: no cover - environment guar
     )
 
 from ..sink import EventSink, validate_sensor_label
-from .decoders import (DEFAULT_MAX_FRAME, DEFAULT_MAX_LINE, DuplicateFilter, MoteEvent, ReaderStats, TextLineDecoder,
-                       TinyOSDecoder)
+from .decoders import (
+    DEFAULT_MAX_FRAME,
+    DEFAULT_MAX_LINE,
+    DuplicateFilter,
+    MoteEvent,
+    ReaderStats,
+    TextLineDecoder,
+    TinyOSDecoder,
+)
 from .framing import DEFAULT_AM_TYPE, DEFAULT_BAUDRATE
 
 __all__ = ["SerialReader"]
@@ -170,8 +177,7 @@ class SerialReader:
 
     def _port_failed(self, exc: BaseException) -> None:
         self.stats.read_errors += 1
-        log.warning("serial port %s failed (%s: %s); closing it, will reopen", self.url,
-                    type(exc).__name__, exc)
+        log.warning("serial port %s failed (%s: %s); closing it, will reopen", self.url, type(exc).__name__, exc)
         self.close()
         self.decoder.reset()
         self._schedule_reopen()
@@ -242,8 +248,9 @@ class SerialReader:
         chunk are submitted, so slightly more may be submitted.  The port stays
         open on return (call :meth:`close`).
         """
-        if max_events is not None and (isinstance(max_events, bool) or not isinstance(max_events, int)
-                                       or max_events < 0):
+        if max_events is not None and (
+            isinstance(max_events, bool) or not isinstance(max_events, int) or max_events < 0
+        ):
             raise ValueError(f"max_events must be a non-negative integer or None, got {max_events!r}")
         if duration is not None and not duration >= 0:
             raise ValueError(f"duration must be >= 0 seconds or None, got {duration!r}")
