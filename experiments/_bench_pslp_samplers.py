@@ -114,7 +114,7 @@ def posterior(seed, cfg, log) -> SimpleNamespace:
     import jax.numpy as jnp
 
     from sensorcal_jax.io.ranges import validate_range_data
-    from sensorcal_jax.localization.pslp import PSLPSettings, prepare_problem
+    from sensorcal_jax.localization.range.pslp import PSLPSettings, prepare_problem
     from sensorcal_jax.mcmc.adaptation import scale_adaptation
     from sensorcal_jax.models.range import MeasurementModel, build_range_data, data_terms, observation_weights
     from sensorcal_jax.sim.range_network import simulate_range_network
@@ -225,7 +225,7 @@ def ours_variants(P):
     """(name, proposal, data, key, label) of ours_rw, ours_ring and (full mode) ours_rw_box."""
     import jax
 
-    from sensorcal_jax.localization.proposals import ring_proposal
+    from sensorcal_jax.localization.range.proposals import ring_proposal
     from sensorcal_jax.mcmc.single_site import gaussian_site_proposal
 
     v = [
@@ -323,7 +323,7 @@ def ours(P, name, proposal, dat, key, label, log) -> Sampler:
 
 def numpy_reference(P, name, src: Sampler, p_rot, p_ref, p_tri, seconds) -> Sampler:
     """Sweeps of every chain in turn until each segment's share of the time budget is spent."""
-    from sensorcal_jax.localization.reference import NumpyRangeKernel
+    from sensorcal_jax.localization.range.reference import NumpyRangeKernel
 
     kern = NumpyRangeKernel(
         P.model,

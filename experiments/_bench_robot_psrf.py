@@ -29,7 +29,7 @@ def calls(n_steps: int, n_sensors: int, seed: int, n_calls: int) -> dict:
     import jax
 
     from experiments._bench_robot_samplers import CompileMeter
-    from sensorcal_jax.localization.robot import RobotSettings, localize_robot
+    from sensorcal_jax.localization.robot.sampler import RobotSettings, localize_robot
     from sensorcal_jax.sim import simulate_robot
 
     import_s = time.perf_counter() - t0

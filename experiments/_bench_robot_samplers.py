@@ -58,8 +58,8 @@ def problem(cfg, seed, log) -> SimpleNamespace:
     import jax
     import jax.numpy as jnp
 
-    from sensorcal_jax.localization import robot as R
-    from sensorcal_jax.localization.robot_map import map_estimate
+    from sensorcal_jax.localization.robot import sampler as R
+    from sensorcal_jax.localization.robot.optimize import map_estimate
     from sensorcal_jax.mcmc import runner
     from sensorcal_jax.mcmc.adaptation import scale_adaptation
     from sensorcal_jax.sim import simulate_robot
@@ -159,7 +159,7 @@ def jax_kernel(P, log) -> Sampler:
     def finish():
         n_prop = len(rec["chunk_times"]) * n * P.per_sweep * P.C
         r = {
-            "what": f"localization.robot._kernel (sweep of {P.T} whitened increments in shuffled order + "
+            "what": f"localization.robot.sampler._kernel (sweep of {P.T} whitened increments in shuffled order + "
             f"{P.settings.block_moves} block moves), {P.C} restarts in the trailing axis, compiled chunks "
             f"of {n} steps (runner.run_steps), float32",
             "compile_s": t_c,
@@ -189,9 +189,9 @@ def jax_kernel(P, log) -> Sampler:
 
 
 def numpy_kernel(P, log) -> Sampler:
-    """The NumPy reference step (robot_sampler_reference.kernel_step) of all 4 restarts, from ours' tuned state,
+    """The NumPy reference step (robot.sampler_reference.kernel_step) of all 4 restarts, from ours' tuned state,
     with its tuned scales and the same Laplace square root, for ``numpy_seconds`` in all."""
-    from sensorcal_jax.localization import robot_sampler_reference as sref
+    from sensorcal_jax.localization.robot import sampler_reference as sref
 
     rec = dict(chunk_times=[], accepted=0)
     budget = P.cfg["numpy_seconds"] / P.K
@@ -220,7 +220,7 @@ def numpy_kernel(P, log) -> Sampler:
         ct = rec["chunk_times"]
         n_prop = len(ct) * P.per_sweep * P.C
         r = {
-            "what": "robot_sampler_reference.kernel_step (plain NumPy, loop densities of "
+            "what": "robot.sampler_reference.kernel_step (plain NumPy, loop densities of "
             "models/robot_reference.py, chain by chain, float64), same state / scales / Laplace square "
             "root as jax_kernel; its exactness against the JAX kernel: tests/test_robot_sampler_reference.py",
             **_timing(ct),
@@ -285,7 +285,7 @@ def ours(P, log) -> Sampler:
     (chunk i: fold_in(k_draw, i)), from its tuned state; AOT-compiled first."""
     import jax
 
-    from sensorcal_jax.localization import robot as R
+    from sensorcal_jax.localization.robot import sampler as R
     from sensorcal_jax.mcmc import runner
 
     cd, st = P.cfg["ours_chunk_draws"], P.settings

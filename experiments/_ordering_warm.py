@@ -23,7 +23,7 @@ def _topology_cfg(path, trials=None):
 def run_warm(cfg, progress):
     """Both starts on every set of the Level-One config (its N and ln SSL) and on the first
     ``level_two_trials`` sets of the Level-Two config (its grid)."""
-    from sensorcal_jax.topology.ordering_warm import compare_level_one, compare_level_two, paired
+    from sensorcal_jax.topology.ordering.warm_start import compare_level_one, compare_level_two, paired
 
     ws, out = cfg["warm_start"], {}
     if ws["level_one_config"]:

@@ -132,8 +132,8 @@ CONFIGS = {
 
 def least_squares(P, log) -> dict:
     """Multi-start weighted least squares from uniform starts, from beacon trilateration, from the truth."""
-    from sensorcal_jax.localization.baselines import least_squares_localize
-    from sensorcal_jax.metrics import crlb
+    from sensorcal_jax.localization.range.baselines import least_squares_localize
+    from sensorcal_jax.localization.range.metrics import crlb
     from sensorcal_jax.models.range import observation_weights
 
     fit = least_squares_localize(P.prob, P.model, n_starts=P.cfg["lsq_starts"], seed=P.seed + 3)

@@ -5,10 +5,10 @@
 One simulated log (configs/robot/default.yaml's data: 50 steps, 6 sensors, moderate noise, relative-pose
 sightings; ``--quick``: 10 steps, 3 sensors and short runs, a smoke test), and
 
-(a) proposals per second of our JAX kernel (``localization.robot._kernel``, the default: a single-site sweep over
+(a) proposals per second of our JAX kernel (``localization.robot.sampler._kernel``, the default: a single-site sweep over
     the whitened increments in shuffled order, then 10 whole-path block moves; the 4 restarts in the trailing
     axis as the sampler runs them; compiled chunks, compile excluded) against the plain NumPy reference of the
-    SAME kernel (``localization.robot_sampler_reference.kernel_step``, from the same tuned state, scales and
+    SAME kernel (``localization.robot.sampler_reference.kernel_step``, from the same tuned state, scales and
     Laplace square root; target >= 20x);
 (b) min-ESS per second over the sensors' x, y: ``localize_robot``'s sampler with ``RobotSettings()`` for a fixed
     number of draws (its own chunks, keys and extractor from its tuned state; sensor draws are one draw of each

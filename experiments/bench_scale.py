@@ -24,7 +24,7 @@ call is AOT-compiled first and ends in ``block_until_ready``; the two are timed 
 median of the repeats is reported, with their ratio measured in the same run.
 
 NumPy reference (``--numpy-size``, default 250): the plain NumPy kernel
-(``localization.reference.NumpyRangeKernel``, dense, one chain) replaying the coloured sweep
+(``localization.range.reference.NumpyRangeKernel``, dense, one chain) replaying the coloured sweep
 site by site from the same random numbers (the loop tests/test_coloured.py checks), timed per
 chain-sweep beside the JAX kernels' time per sweep / particles.
 
@@ -117,7 +117,7 @@ def _kernels(data, model, classes, free):
     """Jitted runs of n sequential / coloured sweeps: f(key, state, n) -> state (n traced: one compile)."""
     import jax
 
-    from sensorcal_jax.localization.proposals import ring_moves, ring_proposal
+    from sensorcal_jax.localization.range.proposals import ring_moves, ring_proposal
     from sensorcal_jax.mcmc.coloured import build_coloured_sweep
     from sensorcal_jax.mcmc.single_site import build_sweep
     from sensorcal_jax.models.range import local_delta
@@ -223,7 +223,7 @@ def numpy_reference(n, particles, seed, n_sweeps, log):
     import jax
     import jax.numpy as jnp
 
-    from sensorcal_jax.localization.reference import NumpyRangeKernel
+    from sensorcal_jax.localization.range.reference import NumpyRangeKernel
     from sensorcal_jax.mcmc.coloured import colour_classes, coloured_randomness
     from sensorcal_jax.models.range import MeasurementModel
 

@@ -28,11 +28,11 @@ def one(n_sensors: int, seed: int, do_map: bool) -> dict:
     """Run the data path once for ``n_sensors`` in this process; returns timings (s), sizes and peak RSS."""
     import numpy as np
 
-    from sensorcal_jax import metrics
     from sensorcal_jax.io.ranges import load_ranges, save_ranges, validate_range_data
-    from sensorcal_jax.localization.prepare import check_anchoring
-    from sensorcal_jax.localization.pslp import PSLPSettings
-    from sensorcal_jax.localization.range_init import mds_map, refine_map
+    from sensorcal_jax.localization.range import metrics
+    from sensorcal_jax.localization.range.initial_map import mds_map, refine_map
+    from sensorcal_jax.localization.range.prepare import check_anchoring
+    from sensorcal_jax.localization.range.pslp import PSLPSettings
     from sensorcal_jax.models.range import MeasurementModel, build_range_data_coo
     from sensorcal_jax.sim import simulate_range_network
 

@@ -15,7 +15,7 @@ Inference (``sensorcal_jax.topology.order_topology``): every method of
 ``inference.methods`` (greedy, threshold, exact, nico, greedy_prune); the first
 is the main one.  ``inference.n_agents``: an integer, ``null`` (search N,
 Theorem 3: ``n_max``, ``tol``, ``rule`` stop (the thesis') or knee (ours), see
-``topology.ordering_infer``) or ``true`` (the simulator's number of agents).
+``topology.ordering.infer``) or ``true`` (the simulator's number of agents).
 
 Sweeps (the figures): ``sweep`` maps up to two of ``data.n_edges``,
 ``data.n_agents``, ``data.n_observations`` and ``inference.n_agents`` to value
@@ -100,7 +100,7 @@ def _defaults():
             "level_two_config": None,
             "level_two_trials": 1,
         },
-        # solver wall time on one long simulated sequence (sensorcal_jax.topology.ordering_bench); null: no bench
+        # solver wall time on one long simulated sequence (experiments._ordering_bench); null: no bench
         "bench": {
             "n_observations": None,
             "n_nodes": 20,
@@ -246,7 +246,7 @@ def _world(cfg, cell, trial):
 
 
 def _infer(cfg, data, n_agents, method, positions=None, labels=None):
-    from sensorcal_jax.topology.ordering_infer import order_topology
+    from sensorcal_jax.topology.ordering.infer import order_topology
 
     inf = cfg["inference"]
     return order_topology(
@@ -309,7 +309,7 @@ def _stats(rows):
 
 
 def _run_sim(cfg, out_dir, progress):
-    from sensorcal_jax.topology.ordering_result import true_adjacency
+    from sensorcal_jax.topology.ordering.result import true_adjacency
 
     cells = _cells(cfg)
     methods = cfg["inference"]["methods"]
@@ -442,7 +442,7 @@ def run(cfg: dict, out_dir: str, progress: bool = True) -> dict:
         yaml.safe_dump(cfg, f, sort_keys=False)
     t0 = time.perf_counter()
     if cfg["bench"]["n_observations"] is not None:
-        from sensorcal_jax.topology.ordering_bench import bench_ordering
+        from experiments._ordering_bench import bench_ordering
 
         b = {k: v for k, v in cfg["bench"].items() if k != "greedy_max_s"}
         summary = {"config_name": cfg["name"], "bench": bench_ordering(**b, seed=cfg["seed"])}

@@ -30,13 +30,13 @@ import yaml
 from experiments._config import ConfigError, json_default, merge_defaults, print_aggregate, print_checks, run_driver
 
 # The report prints trial 0's max_split_rhat (split R-hat across the particles over the final stage's draws)
-# with its reading, and a warning with the fix above RHAT_WARN.  Data checks (localization.pslp.check_anchoring):
+# with its reading, and a warning with the fix above RHAT_WARN.  Data checks (localization.range.pslp.check_anchoring):
 # fewer than 3 or collinear beacons are refused; nodes no reading links to an anchor are named, or with
 # algorithm.allow_unconnected: true sampled from the prior box (summary unconnected_nodes).
 
 
 def _defaults():
-    from sensorcal_jax.localization.pslp import PSLPSettings
+    from sensorcal_jax.localization.range.pslp import PSLPSettings
 
     algo = {f.name: getattr(PSLPSettings(), f.name) for f in fields(PSLPSettings)}
     algo["name"] = algo.pop("algorithm")
@@ -162,7 +162,7 @@ def _check_simulator(d):
 
 
 def _settings(cfg, name=None):
-    from sensorcal_jax.localization.pslp import PSLPSettings
+    from sensorcal_jax.localization.range.pslp import PSLPSettings
 
     a = dict(cfg["algorithm"])
     a["algorithm"] = name or a.pop("name")
@@ -263,7 +263,7 @@ def aggregate(summaries: list[dict]) -> dict:
 
 def _ideal(post, seed) -> dict:
     """The exact-sampler reference for one trial (metrics.ideal_posterior_scores), where the truth is known."""
-    from sensorcal_jax import metrics
+    from sensorcal_jax.localization.range import metrics
 
     cr = post.crlb()
     if cr is None or not cr["identifiable"]:
@@ -336,7 +336,7 @@ def _error_curve(posts):
 
 
 def run(cfg: dict, out_dir: str, progress: bool = True) -> dict:
-    from sensorcal_jax import plots
+    from sensorcal_jax.localization.range import plots
 
     os.makedirs(out_dir, exist_ok=True)
     settings = _settings(cfg)

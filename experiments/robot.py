@@ -26,7 +26,7 @@ from experiments._config import ConfigError, json_default, merge_defaults, print
 
 
 def _defaults():
-    from sensorcal_jax.localization.robot import RobotSettings
+    from sensorcal_jax.localization.robot.sampler import RobotSettings
 
     return {
         "name": None,
@@ -113,7 +113,7 @@ def resolve_config(raw: dict) -> dict:
         )
     nf = cfg["noise_fit"]
     if nf is not None:
-        from sensorcal_jax.localization.robot_compare import check_bias_pairs
+        from sensorcal_jax.localization.robot.compare import check_bias_pairs
 
         num = lambda x: isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
         ok = (
@@ -154,7 +154,7 @@ def resolve_config(raw: dict) -> dict:
 
 
 def settings(cfg):
-    from sensorcal_jax.localization.robot import RobotSettings
+    from sensorcal_jax.localization.robot.sampler import RobotSettings
 
     return RobotSettings(**cfg["algorithm"])
 
@@ -200,8 +200,7 @@ def load_data(cfg, trial: int):
 
 
 def run(cfg, out, progress=True) -> dict:
-    from sensorcal_jax.localization.robot import localize_robot
-    from sensorcal_jax.localization.robot_compare import (
+    from sensorcal_jax.localization.robot.compare import (
         hausdorff_table,
         noise_evidence_grid,
         run_baselines,
@@ -209,6 +208,7 @@ def run(cfg, out, progress=True) -> dict:
         score_all,
         score_gaussian,
     )
+    from sensorcal_jax.localization.robot.sampler import localize_robot
     from sensorcal_jax.models.robot import NoiseModel
 
     os.makedirs(out, exist_ok=True)
@@ -266,7 +266,7 @@ def run(cfg, out, progress=True) -> dict:
 def _relative_logliks(log, noise, post, base, seed) -> dict:
     """Fig. 7.12, where the true path is known: final configurations' log likelihood relative to the truth, per
     method with configurations (the MCMC's kept pose draws with their sensor draws; each RBPF's particles)."""
-    from sensorcal_jax.localization.robot_compare import rbpf_configurations, relative_loglik
+    from sensorcal_jax.localization.robot.compare import rbpf_configurations, relative_loglik
 
     if log.truth_poses is None or log.truth_frame != "start":
         return {}

@@ -19,7 +19,7 @@ import time
 
 from experiments import robot as driver
 from experiments._config import ConfigError, enable_compile_cache, load_config
-from sensorcal_jax.localization.robot_compare import check_bias_pairs, noise_evidence_grid
+from sensorcal_jax.localization.robot.compare import check_bias_pairs, noise_evidence_grid
 
 
 def main(argv=None) -> int:

@@ -3,7 +3,7 @@
     python -m experiments.robot_hybrid configs/robot/fig7_16.yaml [--out DIR] [--trials N] [--seed S]
 
 Each trial simulates a log (``data.simulate``, seed ``seed + trial``), runs the plain EKF and the corrected EKF
-(:func:`sensorcal_jax.localization.ekf_mcmc.corrected_ekf`, MCMC every ``every_k`` steps, seed ``seed + trial``)
+(:func:`sensorcal_jax.localization.robot.ekf_mcmc.corrected_ekf`, MCMC every ``every_k`` steps, seed ``seed + trial``)
 and scores both at every step: the mean Euclidean error (m) of the sensors seen so far.  Writes to DIR
 (default ``runs/<config name>``): ``config.resolved.yaml``; ``summary.json`` (per-trial final errors of both,
 the fraction of trials where the corrected one is lower, the paired difference with its standard error, the
@@ -29,7 +29,7 @@ from experiments._config import ConfigError, json_default, merge_defaults, print
 
 
 def _defaults():
-    from sensorcal_jax.localization.ekf_mcmc import DEFAULT_SETTINGS
+    from sensorcal_jax.localization.robot.ekf_mcmc import DEFAULT_SETTINGS
 
     return {
         "name": None,
@@ -78,7 +78,7 @@ def resolve_config(raw: dict) -> dict:
 
 
 def settings(cfg):
-    from sensorcal_jax.localization.robot import RobotSettings
+    from sensorcal_jax.localization.robot.sampler import RobotSettings
 
     st = RobotSettings(**cfg["algorithm"])
     for k in ("blocking", "rao_blackwell"):
@@ -104,7 +104,7 @@ def _paired(a, b) -> dict:
 
 
 def run(cfg, out, progress=True) -> dict:
-    from sensorcal_jax.localization.ekf_mcmc import corrected_ekf
+    from sensorcal_jax.localization.robot.ekf_mcmc import corrected_ekf
     from sensorcal_jax.sim.robot import simulate_robot
 
     os.makedirs(out, exist_ok=True)

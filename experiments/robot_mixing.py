@@ -35,7 +35,7 @@ _FIXED = ("blocking", "rao_blackwell", "block_moves")  # set by the variant / by
 
 
 def _defaults():
-    from sensorcal_jax.localization.robot import RobotSettings
+    from sensorcal_jax.localization.robot.sampler import RobotSettings
 
     return {
         "name": None,
@@ -89,7 +89,7 @@ def resolve_config(raw: dict) -> dict:
 
 
 def settings(cfg, variant):
-    from sensorcal_jax.localization.robot import RobotSettings
+    from sensorcal_jax.localization.robot.sampler import RobotSettings
 
     b, rb = VARIANTS[variant]
     return RobotSettings(blocking=b, rao_blackwell=rb, block_moves=0, **cfg["algorithm"])
@@ -170,8 +170,8 @@ def _stats(rows):
 
 
 def run(cfg, out, progress=True) -> dict:
-    from sensorcal_jax.localization.robot import localize_robot, model_of
-    from sensorcal_jax.localization.robot_map import map_estimate
+    from sensorcal_jax.localization.robot.optimize import map_estimate
+    from sensorcal_jax.localization.robot.sampler import localize_robot, model_of
     from sensorcal_jax.mcmc import runner
 
     os.makedirs(out, exist_ok=True)

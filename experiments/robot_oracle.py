@@ -39,7 +39,7 @@ def gls_chi2(mean, cov, truth) -> np.ndarray:
     the truth that minimises their sum (the truth's frame is unknown); starts from the unweighted alignment."""
     from scipy.optimize import least_squares
 
-    from sensorcal_jax.localization.robot_metrics import rigid_align
+    from sensorcal_jax.localization.robot.metrics import rigid_align
 
     Li = np.linalg.inv(np.linalg.cholesky(cov))
     R0, t0 = rigid_align(truth, mean)
@@ -59,8 +59,8 @@ def oracle_residuals(log, noise, chunk: int = 20) -> dict:
     from scipy.stats import chi2
 
     from sensorcal_jax.io.mrclam import _relative_odometry
-    from sensorcal_jax.localization.gtsam_ml import build_graph, gtsam_batch_ml
-    from sensorcal_jax.localization.robot_metrics import apply_rigid, rigid_align
+    from sensorcal_jax.localization.robot.gtsam_ml import build_graph, gtsam_batch_ml
+    from sensorcal_jax.localization.robot.metrics import apply_rigid, rigid_align
 
     if log.kind != "range_bearing" or log.truth_sensors is None:
         raise ValueError("the oracle check needs a range-bearing log with true sensor positions")

@@ -24,23 +24,27 @@ _SUBMODULES = (
     "io",
     "mcmc",
     "models",
-    "metrics",
-    "plots",
     "acquisition",
 )
 
+# Ch.6's scores and figures, which lived at the top level before the chapters got their rooms: ``sc.metrics``
+# and ``sc.plots`` stay short names for them (no warning; ``import sensorcal_jax.metrics`` is the deprecated path).
+_ALIASES = {"metrics": "localization.range.metrics", "plots": "localization.range.plots"}
+
 _FUNCTIONS = {"load_run": "runs"}  # name -> module, imported on first use
 
-__all__ = list(_SUBMODULES) + list(_FUNCTIONS) + ["__version__"]
+__all__ = list(_SUBMODULES) + list(_ALIASES) + list(_FUNCTIONS) + ["__version__"]
 
 
 def __getattr__(name):
     if name in _SUBMODULES:
         return importlib.import_module(f".{name}", __name__)
+    if name in _ALIASES:
+        return importlib.import_module(f".{_ALIASES[name]}", __name__)
     if name in _FUNCTIONS:
         return getattr(importlib.import_module(f".{_FUNCTIONS[name]}", __name__), name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def __dir__():
-    return sorted(set(globals()) | set(_SUBMODULES) | set(_FUNCTIONS))
+    return sorted(set(globals()) | set(_SUBMODULES) | set(_ALIASES) | set(_FUNCTIONS))

@@ -8,7 +8,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from .metrics import CloudMoments
+from .localization.range.metrics import CloudMoments
 
 __all__ = ["PosteriorCloud", "ellipse_axes"]
 
@@ -120,7 +120,7 @@ class PosteriorCloud(CloudMoments):
         posterior-mean path."""
         from matplotlib.patches import Ellipse
 
-        from .plots import plot_range_posterior
+        from .localization.range.plots import plot_range_posterior
 
         ax = plot_range_posterior(self, ax=ax, show_truth=show_truth, title=title or self.title)
         if level is not None:

@@ -19,9 +19,9 @@ import numpy as np
 import pytest
 
 from sensorcal_jax.io.ranges import validate_range_data
-from sensorcal_jax.localization.proposals import ring_proposal
-from sensorcal_jax.localization.pslp import PSLPSettings, prepare_problem
-from sensorcal_jax.localization.reference import NumpyRangeKernel
+from sensorcal_jax.localization.range.proposals import ring_proposal
+from sensorcal_jax.localization.range.pslp import PSLPSettings, prepare_problem
+from sensorcal_jax.localization.range.reference import NumpyRangeKernel
 from sensorcal_jax.mcmc.coloured import (
     build_coloured_sweep,
     check_colouring,

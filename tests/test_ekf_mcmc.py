@@ -1,4 +1,4 @@
-"""The MCMC-corrected EKF (localization/ekf_mcmc.py) and its driver (experiments/robot_hybrid.py).
+"""The MCMC-corrected EKF (localization/robot/ekf_mcmc.py) and its driver (experiments/robot_hybrid.py).
 
 One short sampler setting (FAST) and one padded shape (4 sensors, 12 steps) serve every MCMC test here, so the
 file compiles the correction's program once (about 40 s from an empty compile cache on 2 shared cores)."""
@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 import yaml
 
-from sensorcal_jax.localization.ekf import ekf_localize
-from sensorcal_jax.localization.ekf_mcmc import corrected_ekf, padded_prefix, sensor_error_trace
-from sensorcal_jax.localization.robot import RobotSettings, model_of
+from sensorcal_jax.localization.robot.ekf import ekf_localize
+from sensorcal_jax.localization.robot.ekf_mcmc import corrected_ekf, padded_prefix, sensor_error_trace
+from sensorcal_jax.localization.robot.sampler import RobotSettings, model_of
 from sensorcal_jax.models import robot as rm
 from sensorcal_jax.sim.robot import simulate_robot
 

@@ -131,7 +131,7 @@ def test_shipped_configs_pass_their_own_data_checks():
     network (fig6_2.yaml did, after the checks arrived, at range 30)."""
     import glob
 
-    from sensorcal_jax.localization.prepare import check_anchoring
+    from sensorcal_jax.localization.range.prepare import check_anchoring
 
     for path in sorted(glob.glob("configs/pslp/*.yaml")):
         cfg = pslp.resolve_config(yaml.safe_load(open(path)))

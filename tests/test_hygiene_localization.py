@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 
 from experiments import pslp
 from sensorcal_jax.io.ranges import load_ranges, save_ranges, validate_range_data
-from sensorcal_jax.localization.pslp import PSLPSettings, check_anchoring
+from sensorcal_jax.localization.range.pslp import PSLPSettings, check_anchoring
 from sensorcal_jax.sim import simulate_range_network
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

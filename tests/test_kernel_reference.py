@@ -21,9 +21,9 @@ import numpy as np
 import pytest
 
 from sensorcal_jax.io.ranges import validate_range_data
-from sensorcal_jax.localization.proposals import ring_proposal
-from sensorcal_jax.localization.pslp import PSLPSettings, prepare_problem
-from sensorcal_jax.localization.reference import NumpyRangeKernel
+from sensorcal_jax.localization.range.proposals import ring_proposal
+from sensorcal_jax.localization.range.pslp import PSLPSettings, prepare_problem
+from sensorcal_jax.localization.range.reference import NumpyRangeKernel
 from sensorcal_jax.mcmc.single_site import SingleSiteState, build_sweep, gaussian_site_proposal, sweep_randomness
 from sensorcal_jax.models.range import MeasurementModel, build_range_data, data_terms, local_delta, logdensity
 from sensorcal_jax.sim import simulate_range_network

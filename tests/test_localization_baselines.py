@@ -7,8 +7,8 @@ import pytest
 
 from sensorcal_jax.io.ranges import validate_range_data
 from sensorcal_jax.localization import least_squares_localize
-from sensorcal_jax.localization.baselines import _Residuals
-from sensorcal_jax.metrics import crlb
+from sensorcal_jax.localization.range.baselines import _Residuals
+from sensorcal_jax.localization.range.metrics import crlb
 from sensorcal_jax.models.range import KINDS, MeasurementModel, observation_weights
 from sensorcal_jax.sim import simulate_range_network
 

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 from scipy import integrate
 
-from sensorcal_jax import metrics
+from sensorcal_jax.localization.range import metrics
 from sensorcal_jax.models.measurement import KINDS, REGISTRY, MeasurementModel
 from sensorcal_jax.models.range import build_range_data, pair_statistics
 
@@ -205,7 +205,7 @@ def test_crlb_takes_the_model():
 
 def test_metrics_and_measurement_import_no_jax():
     code = (
-        "import sys, sensorcal_jax.metrics, sensorcal_jax.models.measurement; "
+        "import sys, sensorcal_jax.localization.range.metrics, sensorcal_jax.models.measurement; "
         "assert 'jax' not in sys.modules, 'jax imported'"
     )
     subprocess.run([sys.executable, "-c", code], check=True)

@@ -1,4 +1,4 @@
-"""Tests for sensorcal_jax.metrics (plain NumPy / SciPy; fast, fixed seeds)."""
+"""Tests for sensorcal_jax.localization.range.metrics (plain NumPy / SciPy; fast, fixed seeds)."""
 
 import json
 import math
@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy import integrate, optimize, stats
 
-from sensorcal_jax import metrics as M
+from sensorcal_jax.localization.range import metrics as M
 from sensorcal_jax.models.measurement import MeasurementModel
 
 
@@ -403,7 +403,7 @@ def test_ideal_posterior_scores_match_the_gaussian_closed_form():
     E_i averages E|N(0, 2 s^2 I)| = s sqrt(pi) over data sets.  MC sd of the estimate from
     the spread of E_i over data sets: well inside 4.5 sd.  Thresholds far above / below the
     error give p_worst_lt = 1 / 0."""
-    from sensorcal_jax.metrics import ideal_posterior_scores
+    from sensorcal_jax.localization.range.metrics import ideal_posterior_scores
 
     s = 1.7
     pos = np.array([[0.0, 0.0], [10.0, 5.0]])
@@ -416,7 +416,7 @@ def test_ideal_posterior_scores_match_the_gaussian_closed_form():
 
 
 def test_ideal_posterior_scores_truncate_to_the_box_and_take_the_worst_sensor():
-    from sensorcal_jax.metrics import ideal_posterior_scores
+    from sensorcal_jax.localization.range.metrics import ideal_posterior_scores
 
     pos = np.array([[0.0, 0.0], [1.0, 1.0], [50.0, 50.0]])
     cr = {"unknown": np.array([1, 2]), "identifiable": True, "fim": np.eye(4) / 9.0}  # sd 3

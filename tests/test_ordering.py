@@ -7,7 +7,7 @@ import pytest
 
 from sensorcal_jax.sim.planar_graphs import random_planar_graph
 from sensorcal_jax.sim.traffic import graph_from_undirected, simulate_traffic
-from sensorcal_jax.topology.ordering import (
+from sensorcal_jax.topology.ordering.cover import (
     candidate_lists,
     covers_all,
     edges_to_adjacency,
@@ -17,14 +17,14 @@ from sensorcal_jax.topology.ordering import (
     tally,
     threshold_mu,
 )
-from sensorcal_jax.topology.ordering_infer import order_topology
-from sensorcal_jax.topology.ordering_reference import (
+from sensorcal_jax.topology.ordering.infer import order_topology
+from sensorcal_jax.topology.ordering.reference import (
     reference_exact,
     reference_greedy,
     reference_lists,
     reference_tally,
 )
-from sensorcal_jax.topology.ordering_result import true_adjacency
+from sensorcal_jax.topology.ordering.result import true_adjacency
 
 
 def _expand(L):

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from sensorcal_jax.io.ordering import load_order, save_order
-from sensorcal_jax.topology.ordering_infer import order_topology
+from sensorcal_jax.topology.ordering.infer import order_topology
 
 
 def _write(tmp_path, name, text):

@@ -3,8 +3,8 @@ EM monotone, its own model's graph recovered; on the Ch.4 windows it runs end to
 
 import numpy as np
 
-from sensorcal_jax.topology.ordering_infer import order_topology
-from sensorcal_jax.topology.ordering_nico import _estep, _orderings, nico_em, nico_loglik_reference, window_sets
+from sensorcal_jax.topology.ordering.infer import order_topology
+from sensorcal_jax.topology.ordering.nico import _estep, _orderings, nico_em, nico_loglik_reference, window_sets
 
 
 def test_window_sets_are_the_distinct_sensors_of_each_window():
@@ -61,7 +61,7 @@ def test_em_recovers_its_own_model_and_increases_loglik():
     for z in paths:
         key = tuple(sorted(z))
         fit_groups[key] = fit_groups.get(key, 0) + 1
-    from sensorcal_jax.topology import ordering_nico as nm
+    from sensorcal_jax.topology.ordering import nico as nm
 
     groups = {}
     for key, c in fit_groups.items():

@@ -26,11 +26,19 @@ def test_acquisition_through_the_package_stays_jax_free():
 
 @pytest.mark.parametrize(
     "name",
-    ["sim", "localization", "topology", "exploration", "io", "mcmc", "models", "metrics", "plots", "acquisition"],
+    ["sim", "localization", "topology", "exploration", "io", "mcmc", "models", "acquisition"],
 )
 def test_every_subpackage_is_an_attribute(name):
     mod = getattr(sc, name)
     assert mod.__name__ == f"sensorcal_jax.{name}"
+    assert name in dir(sc)
+
+
+@pytest.mark.parametrize("name", ["metrics", "plots"])
+def test_ch6_short_names_are_its_modules(name):
+    """``sc.metrics`` / ``sc.plots``: Ch.6's scores and figures in their room, reached by the old short name."""
+    mod = getattr(sc, name)
+    assert mod.__name__ == f"sensorcal_jax.localization.range.{name}"
     assert name in dir(sc)
 
 

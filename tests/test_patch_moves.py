@@ -1,4 +1,4 @@
-"""Patch rotate / reflect moves (localization/proposals.py): the patch table, the exact block delta,
+"""Patch rotate / reflect moves (localization/range/proposals.py): the patch table, the exact block delta,
 the symmetric proposal, and invariance of the posterior.
 
 The statistical test runs C independent chains side by side; final states of independent chains
@@ -18,8 +18,14 @@ import numpy as np
 import pytest
 
 from sensorcal_jax.io.ranges import validate_range_data
-from sensorcal_jax.localization.proposals import _patch_transform, patch_delta, patch_sweep, patch_table, ring_proposal
-from sensorcal_jax.localization.pslp import PSLPSettings, prepare_problem
+from sensorcal_jax.localization.range.proposals import (
+    _patch_transform,
+    patch_delta,
+    patch_sweep,
+    patch_table,
+    ring_proposal,
+)
+from sensorcal_jax.localization.range.pslp import PSLPSettings, prepare_problem
 from sensorcal_jax.mcmc.single_site import SingleSiteState, build_sweep
 from sensorcal_jax.models.range import (
     MeasurementModel,

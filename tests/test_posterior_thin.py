@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from sensorcal_jax import metrics
 from sensorcal_jax.io.ranges import validate_range_data
-from sensorcal_jax.localization.posterior import RangePosterior
-from sensorcal_jax.localization.pslp import PSLPSettings
+from sensorcal_jax.localization.range import metrics
+from sensorcal_jax.localization.range.posterior import RangePosterior
+from sensorcal_jax.localization.range.pslp import PSLPSettings
 from sensorcal_jax.models.range import MeasurementModel
 from sensorcal_jax.sim import simulate_range_network
 

@@ -9,7 +9,7 @@ import pytest
 import xarray as xr
 
 from sensorcal_jax.localization import PSLPSettings, localize, localize_batch
-from sensorcal_jax.localization.proposals import ring_proposal
+from sensorcal_jax.localization.range.proposals import ring_proposal
 from sensorcal_jax.mcmc.single_site import build_sweep, init
 from sensorcal_jax.models.range import MeasurementModel, build_range_data, local_delta, logdensity, numpy_logdensity
 from sensorcal_jax.sim import simulate_range_network
@@ -185,7 +185,7 @@ def test_trilateration_hastings_factor_on_an_elongated_posterior():
 def test_trilateration_proposal_density_is_normalised():
     """q of move 3 (two Gaussians plus the uniform defensive part) integrates to 1 over the box
     when the Gaussians sit well inside: the Hastings factor uses its exact constants."""
-    from sensorcal_jax.localization.proposals import circle_points, trilateration_log_q
+    from sensorcal_jax.localization.range.proposals import circle_points, trilateration_log_q
 
     xj, xk = np.array([40.0, 45.0]), np.array([60.0, 52.0])
     cp, cm = circle_points(xj, xk, 18.0, 15.0, np)
@@ -216,7 +216,7 @@ def test_nuts_final_stage_samples_the_exact_box_truncated_posterior():
     exact.  The box [0, 62]^2 cuts the posterior of a sensor at (62, 58), so a missing
     or wrong Jacobian, or ignoring the box, moves the mean/variance by many MC sd.
     The last draws of C independent chains are iid."""
-    from sensorcal_jax.localization.pslp import _nuts_stage
+    from sensorcal_jax.localization.range.pslp import _nuts_stage
     from sensorcal_jax.models.range import data_terms
 
     model = MeasurementModel("gaussian_sqrt")

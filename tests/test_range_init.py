@@ -1,13 +1,13 @@
-"""The global initialization for large range networks (localization.range_init): MDS-MAP pieces on exact
+"""The global initialization for large range networks (localization.range.initial_map): MDS-MAP pieces on exact
 distances, the anchoring, and the MAP refinement on a small simulated network."""
 
 import numpy as np
 import pytest
 from scipy.sparse.csgraph import dijkstra
 
-from sensorcal_jax import metrics
 from sensorcal_jax.io.ranges import validate_range_data
-from sensorcal_jax.localization import range_init as ri
+from sensorcal_jax.localization.range import initial_map as ri
+from sensorcal_jax.localization.range import metrics
 from sensorcal_jax.models.range import MeasurementModel, observation_weights
 from sensorcal_jax.sim.range_network import simulate_range_network
 
@@ -89,7 +89,7 @@ def test_disconnected_reading_graph_is_named():
 def test_pslp_start_map_runs_only_the_final_stage(small_problem):
     """settings.start = "map": every particle starts at the MAP point and only the final all-data stage runs; the
     posterior mean stays within 1.5x the CRLB on the 80-sensor network."""
-    from sensorcal_jax.localization.pslp import PSLPSettings, localize
+    from sensorcal_jax.localization.range.pslp import PSLPSettings, localize
 
     p = small_problem
     st = PSLPSettings(
@@ -114,7 +114,7 @@ def test_pslp_start_map_runs_only_the_final_stage(small_problem):
 
 
 def test_start_setting_is_checked():
-    from sensorcal_jax.localization.pslp import PSLPSettings
+    from sensorcal_jax.localization.range.pslp import PSLPSettings
 
     with pytest.raises(ValueError, match="start must be"):
         PSLPSettings(start="mds")

@@ -1,4 +1,4 @@
-"""The Laplace HMC move of the range model (localization.range_laplace, PSLP ``laplace_moves``).
+"""The Laplace HMC move of the range model (localization.range.laplace, PSLP ``laplace_moves``).
 
 * the O(readings) pair Hessian equals ``jax.hessian`` of the model's own log density (float64);
 * the reflective drift equals its NumPy reference on random walls and momenta, keeps every coordinate in
@@ -14,7 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sensorcal_jax.localization import range_laplace as rl
+from sensorcal_jax.localization.range import laplace as rl
 from sensorcal_jax.models.range import MeasurementModel, build_range_data, logdensity
 
 
@@ -188,7 +188,7 @@ def test_reflective_hmc_samples_a_truncated_gaussian():
 @pytest.fixture(scope="module")
 def laplace_run():
     from sensorcal_jax.io.ranges import validate_range_data
-    from sensorcal_jax.localization.pslp import PSLPSettings, localize_batch
+    from sensorcal_jax.localization.range.pslp import PSLPSettings, localize_batch
     from sensorcal_jax.sim.range_network import simulate_range_network
 
     probs = [
@@ -236,7 +236,7 @@ def test_pslp_laplace_moves_run_and_report(laplace_run):
 
 @pytest.mark.slow
 def test_pslp_laplace_moves_same_seed_same_draws(laplace_run):
-    from sensorcal_jax.localization.pslp import localize_batch
+    from sensorcal_jax.localization.range.pslp import localize_batch
 
     probs, st, posts = laplace_run
     again = localize_batch(probs[:1] + probs[1:], settings=st, seed=1, progress=False)
@@ -244,7 +244,7 @@ def test_pslp_laplace_moves_same_seed_same_draws(laplace_run):
 
 
 def test_laplace_settings_are_checked():
-    from sensorcal_jax.localization.pslp import PSLPSettings
+    from sensorcal_jax.localization.range.pslp import PSLPSettings
 
     with pytest.raises(ValueError, match="laplace_moves needs start 'map' or 'truth'"):
         PSLPSettings(laplace_moves=1)

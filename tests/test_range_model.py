@@ -29,8 +29,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy import stats
 
-from sensorcal_jax.localization.proposals import ring_proposal
-from sensorcal_jax.localization.reference import NumpyRangeKernel
+from sensorcal_jax.localization.range.proposals import ring_proposal
+from sensorcal_jax.localization.range.reference import NumpyRangeKernel
 from sensorcal_jax.mcmc.single_site import build_sweep, gaussian_site_proposal, init, sweep_randomness
 from sensorcal_jax.models.range import (
     ALL_TERMS,

@@ -2,8 +2,8 @@
 
 import numpy as np
 
-from sensorcal_jax.localization.ekf import ekf_localize
-from sensorcal_jax.localization.rbpf import rbpf_localize
+from sensorcal_jax.localization.robot.ekf import ekf_localize
+from sensorcal_jax.localization.robot.rbpf import rbpf_localize
 from sensorcal_jax.sim.robot import simulate_robot
 from sensorcal_jax.sim.traffic import graph_from_undirected, simulate_traffic
 from sensorcal_jax.topology.baselines import ellis_topology, mpz_transition_matrix

@@ -1,6 +1,6 @@
-"""The Ch.7 filters: EKF-SLAM (``localization.ekf``) and the RBPF / FastSLAM (``localization.rbpf``).
+"""The Ch.7 filters: EKF-SLAM (``localization.robot.ekf``) and the RBPF / FastSLAM (``localization.robot.rbpf``).
 
-Kernels against the NumPy loop references of ``localization.filters_reference`` (float64, same random
+Kernels against the NumPy loop references of ``localization.robot.filters_reference`` (float64, same random
 numbers), the EKF against the exact Gaussian posterior where the model is linear-Gaussian, the RBPF's
 mixture against that exact posterior with many particles, resampling and ESS logic, the RBPF's
 importance weights (log-evidence of the two proposals), its ancestry against the model's density, and
@@ -18,9 +18,16 @@ import numpy as np
 import pytest
 
 from sensorcal_jax.io.robot import RobotLog
-from sensorcal_jax.localization.ekf import EKFState, ekf_init, ekf_localize, ekf_replace_mean, ekf_run, filter_arrays
-from sensorcal_jax.localization.filters_reference import ekf_reference, rbpf_reference, resample_reference
-from sensorcal_jax.localization.rbpf import rbpf_draws, rbpf_localize, systematic_indices
+from sensorcal_jax.localization.robot.ekf import (
+    EKFState,
+    ekf_init,
+    ekf_localize,
+    ekf_replace_mean,
+    ekf_run,
+    filter_arrays,
+)
+from sensorcal_jax.localization.robot.filters_reference import ekf_reference, rbpf_reference, resample_reference
+from sensorcal_jax.localization.robot.rbpf import rbpf_draws, rbpf_localize, systematic_indices
 from sensorcal_jax.models.robot import NoiseModel, increments_from_poses, prepare, rb_logdensity
 from sensorcal_jax.sim import simulate_robot
 

@@ -1,4 +1,4 @@
-"""localization.gtsam_ml: GTSAM batch maximum likelihood on robot logs.
+"""localization.robot.gtsam_ml: GTSAM batch maximum likelihood on robot logs.
 
 Noiseless logs are recovered exactly; on a noisy log GTSAM's optimum and landmark marginals agree with a
 scipy.optimize.least_squares solve of the same factors written in NumPy (the reference); the real MRCLAM
@@ -10,14 +10,14 @@ import pytest
 from scipy.optimize import least_squares
 
 from sensorcal_jax.io.robot import RobotLog
-from sensorcal_jax.localization.gtsam_ml import dead_reckoning, first_sighting_sensors, odometry_pose2
-from sensorcal_jax.localization.robot_metrics import aligned_rmse
+from sensorcal_jax.localization.robot.gtsam_ml import dead_reckoning, first_sighting_sensors, odometry_pose2
+from sensorcal_jax.localization.robot.metrics import aligned_rmse
 from sensorcal_jax.models import robot as M
 
 gtsam = pytest.importorskip("gtsam")
 from mrclam_data import MRCLAM, needs_mrclam  # noqa: E402
 
-from sensorcal_jax.localization.gtsam_ml import build_graph, gtsam_batch_ml  # noqa: E402
+from sensorcal_jax.localization.robot.gtsam_ml import build_graph, gtsam_batch_ml  # noqa: E402
 
 
 # ---------------------------------------------------------------- NumPy Pose2 algebra (the reference)

@@ -1,4 +1,4 @@
-"""localization.robot_metrics: generalized Hausdorff distance (against a loop reference), its within-cloud
+"""localization.robot.metrics: generalized Hausdorff distance (against a loop reference), its within-cloud
 calibration (Table 7.2), rigid alignment and credible-ellipse coverage."""
 
 import numpy as np
@@ -7,7 +7,7 @@ from scipy.spatial.distance import directed_hausdorff
 from scipy.stats import chi2
 from scipy.stats import f as fdist
 
-from sensorcal_jax.localization.robot_metrics import (
+from sensorcal_jax.localization.robot.metrics import (
     aligned_rmse,
     apply_rigid,
     ellipse_coverage,

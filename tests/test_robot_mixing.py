@@ -48,7 +48,7 @@ class _Post:  # the fields check_proposals reads, with hand-made counts
 
 
 def test_check_proposals_counts_warm_up_and_chunks():
-    from sensorcal_jax.localization.robot import RobotSettings
+    from sensorcal_jax.localization.robot.sampler import RobotSettings
 
     st = RobotSettings(tune_windows=3, window_sweeps=5, burn_in=7, chunk_draws=10, max_draws=100, thin=2)
     got = driver.check_proposals(_Post(st, 4, 16))

@@ -1,10 +1,10 @@
-"""Fig. 7.12's metric (robot_compare.relative_loglik) against the NumPy reference joint density."""
+"""Fig. 7.12's metric (localization.robot.compare.relative_loglik) against the NumPy reference joint density."""
 
 import numpy as np
 import pytest
 
-from sensorcal_jax.localization.rbpf import rbpf_localize
-from sensorcal_jax.localization.robot_compare import rbpf_configurations, relative_loglik
+from sensorcal_jax.localization.robot.compare import rbpf_configurations, relative_loglik
+from sensorcal_jax.localization.robot.rbpf import rbpf_localize
 from sensorcal_jax.models import robot_reference as ref
 from sensorcal_jax.sim.robot import simulate_robot
 

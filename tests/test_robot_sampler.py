@@ -1,4 +1,4 @@
-"""The Ch.7 sampler (localization.robot), its MAP (localization.robot_map) and its result (RobotPosterior).
+"""The Ch.7 sampler (localization.robot), its MAP (localization.robot.optimize) and its result (RobotPosterior).
 
 The correctness check: on a tiny relative-pose log (2 sensors, 3 steps, moderate noise, sim seed 0) the RB
 conditional is exact, so the sensors' posterior mean and variance are E_path[conditional mean] and
@@ -17,8 +17,8 @@ import numpy as np
 import pytest
 
 from sensorcal_jax.io.robot import RobotLog
-from sensorcal_jax.localization.robot import RobotSettings, build_target, localize_robot, model_of
-from sensorcal_jax.localization.robot_map import map_estimate
+from sensorcal_jax.localization.robot.optimize import map_estimate
+from sensorcal_jax.localization.robot.sampler import RobotSettings, build_target, localize_robot, model_of
 from sensorcal_jax.mcmc import ess, psrf
 from sensorcal_jax.models import robot as rm
 from sensorcal_jax.models import robot_reference as ref
@@ -147,7 +147,7 @@ def test_rb_blocked_sampler_matches_reference(rb_run, reference):
 def test_long_path_mode_matches_reference(tiny_log, tiny_map, reference, monkeypatch):
     """Above MAX_DENSE_LAPLACE path coordinates a draw is block pCN moves around the Cholesky Laplace (no
     single-site sweep): forced here on the tiny log, it samples the same posterior (Z = 4 combined sds)."""
-    import sensorcal_jax.localization.robot as robot_mod
+    import sensorcal_jax.localization.robot.sampler as robot_mod
 
     monkeypatch.setattr(robot_mod, "MAX_DENSE_LAPLACE", 0)
     post = localize_robot(tiny_log, _fixed_length(1000), seed=5, map_result=tiny_map)
@@ -177,7 +177,7 @@ def test_correlated_odometry_sampler_matches_reference(tiny_log):
 
 
 def test_hessian_columns_and_cholesky_match_the_dense_hessian(tiny_log, tiny_map):
-    from sensorcal_jax.localization import robot_laplace as rl
+    from sensorcal_jax.localization.robot import laplace as rl
 
     model = model_of(tiny_log)
     u, sd = model.odometry, model.odometry_sd
@@ -601,7 +601,7 @@ def test_laplace_log_evidence_matches_importance_sampling(tiny_log, tiny_map):
     """log p(z, u) by Laplace vs importance sampling of the path integral (2e5 draws from 1.5x the Laplace
     Gaussian, float64; its MC error from the weights' spread): within 0.05 nat on this near-Gaussian log; and the
     evidence prefers the simulator's own noise level to 3x or 1/3x it."""
-    from sensorcal_jax.localization import robot_laplace as rl
+    from sensorcal_jax.localization.robot import laplace as rl
 
     with jax.enable_x64(True):
         model = _model64(tiny_log)
@@ -621,7 +621,7 @@ def test_laplace_log_evidence_matches_importance_sampling(tiny_log, tiny_map):
         is_ev = m + np.log(np.mean(np.exp(lw - m)))
         se = np.std(np.exp(lw - m)) / np.mean(np.exp(lw - m)) / np.sqrt(lw.size)
         assert se < 0.01 and abs(ev - is_ev) < 0.05 + 4 * se, (ev, is_ev, se)
-    from sensorcal_jax.localization.robot_compare import scaled_noise as scaled
+    from sensorcal_jax.localization.robot.compare import scaled_noise as scaled
 
     evs = {}
     for k in (1 / 3, 1.0, 3.0):

@@ -1,6 +1,6 @@
-"""The Ch.7 default sampler kernel (localization.robot._kernel: odometry-blocked, Rao-Blackwellized single-site
+"""The Ch.7 default sampler kernel (localization.robot.sampler._kernel: odometry-blocked, Rao-Blackwellized single-site
 sweep in shuffled order, then 10 whole-path block moves) against its plain NumPy reference
-(localization.robot_sampler_reference), fed the same random numbers: the JAX step draws them from its key with
+(localization.robot.sampler_reference), fed the same random numbers: the JAX step draws them from its key with
 ``single_site.sweep_randomness`` and ``block.block_noise`` (the sweep gets the first half of ``split(key)``, the
 block moves the second, as ``block.sweep_then_block``), and the reference replays them.  float64 throughout."""
 
@@ -11,8 +11,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sensorcal_jax.localization import robot_sampler_reference as sref
-from sensorcal_jax.localization.robot import RobotSettings, _kernel, build_target
+from sensorcal_jax.localization.robot import sampler_reference as sref
+from sensorcal_jax.localization.robot.sampler import RobotSettings, _kernel, build_target
 from sensorcal_jax.mcmc import block
 from sensorcal_jax.mcmc.single_site import sweep_randomness
 from sensorcal_jax.models import robot as rm

@@ -109,7 +109,7 @@ def case_topology():
 
 
 def case_pslp():
-    from sensorcal_jax.localization import pslp
+    from sensorcal_jax.localization.range import pslp
     from sensorcal_jax.mcmc import sharding
     from sensorcal_jax.models.range import MeasurementModel
     from sensorcal_jax.sim import simulate_range_network
@@ -151,8 +151,8 @@ def case_pslp():
 
 
 def case_robot():
-    from sensorcal_jax.localization import robot
-    from sensorcal_jax.localization.robot import RobotSettings, localize_robot
+    from sensorcal_jax.localization.robot import sampler as robot
+    from sensorcal_jax.localization.robot.sampler import RobotSettings, localize_robot
     from sensorcal_jax.mcmc import sharding
     from sensorcal_jax.sim import simulate_robot
 

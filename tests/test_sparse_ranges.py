@@ -294,7 +294,7 @@ def test_sparse_path_never_builds_an_n_by_n_array():
     matrix alone would be 200 MB, the traced peak stays far below."""
     import tracemalloc
 
-    from sensorcal_jax.localization.pslp import PSLPSettings, prepare_problem
+    from sensorcal_jax.localization.range.pslp import PSLPSettings, prepare_problem
 
     tracemalloc.start()
     data = simulate_range_network(
@@ -331,7 +331,7 @@ def _dense_unconnected(r, roots):
 
 @pytest.mark.parametrize("seed", range(8))
 def test_unconnected_nodes_and_messages_match_the_dense_reference(seed):
-    from sensorcal_jax.localization.pslp import PSLPSettings, check_anchoring, unconnected_nodes
+    from sensorcal_jax.localization.range.pslp import PSLPSettings, check_anchoring, unconnected_nodes
 
     rng = np.random.default_rng(seed)
     directional = bool(seed % 2)
@@ -355,7 +355,7 @@ def test_unconnected_nodes_and_messages_match_the_dense_reference(seed):
 
 
 def test_frame_check_reads_the_sparse_pairs():
-    from sensorcal_jax.localization.pslp import PSLPSettings, prepare_problem
+    from sensorcal_jax.localization.range.pslp import PSLPSettings, prepare_problem
 
     d = _w(
         anchors=np.array([], int),
@@ -377,7 +377,7 @@ def test_frame_check_reads_the_sparse_pairs():
 
 @pytest.mark.parametrize("seed", range(4))
 def test_reading_graph_coo_equals_the_dense_graph(seed):
-    from sensorcal_jax.localization.range_init import reading_graph, reading_graph_coo
+    from sensorcal_jax.localization.range.initial_map import reading_graph, reading_graph_coo
 
     rng = np.random.default_rng(seed)
     data = _random_dense(rng, bool(seed % 2), n=20, p_read=0.5)
@@ -393,7 +393,7 @@ def test_landmark_mds_map_computes_only_landmark_rows(monkeypatch):
     the traced peak stays far below the 72 MB an N x N float matrix of 3,000 nodes takes."""
     import tracemalloc
 
-    from sensorcal_jax.localization import range_init
+    from sensorcal_jax.localization.range import initial_map as range_init
 
     data = simulate_range_network(
         seed=4,
@@ -442,8 +442,8 @@ def _crlb_case(seed, n=80, reach=35.0, p=0.8):
 
 @pytest.mark.parametrize("seed, kind", [(0, "gaussian_sqrt"), (1, "gaussian_sqrt"), (2, "lognormal")])
 def test_sparse_crlb_equals_dense_reference(seed, kind):
-    from sensorcal_jax import metrics
-    from sensorcal_jax.metrics_sparse import crlb_sparse
+    from sensorcal_jax.localization.range import metrics
+    from sensorcal_jax.localization.range.metrics_sparse import crlb_sparse
     from sensorcal_jax.models.measurement import MeasurementModel
 
     model = MeasurementModel(kind) if kind == "gaussian_sqrt" else MeasurementModel(kind, sigma_log=0.1)
@@ -474,7 +474,7 @@ def test_sparse_crlb_equals_dense_reference(seed, kind):
 
 
 def test_sparse_crlb_non_identifiable_like_dense():
-    from sensorcal_jax import metrics
+    from sensorcal_jax.localization.range import metrics
     from sensorcal_jax.models.measurement import MeasurementModel
 
     model = MeasurementModel("gaussian_sqrt")
@@ -492,7 +492,7 @@ def test_sparse_crlb_non_identifiable_like_dense():
 def test_sparse_crlb_draws_have_covariance_j_inverse():
     """ideal_posterior_scores' sparse draws J^-1 A^T e (e ~ N(0, I), J = A^T A) have covariance J^-1: the
     sample variances of 4000 draws within 5 sd (sd = sqrt(2 / 4000) relative) of diag(J^-1), every dof."""
-    from sensorcal_jax import metrics
+    from sensorcal_jax.localization.range import metrics
     from sensorcal_jax.models.measurement import MeasurementModel
 
     model = MeasurementModel("gaussian_sqrt")
@@ -514,7 +514,7 @@ def test_sparse_crlb_draws_have_covariance_j_inverse():
 def test_sparse_crlb_at_scale_equals_dense_reference():
     """2,448 nodes (the issue's density, 2% grid anchors): the default tiling (2 x 2 tiles) against the dense
     inverse of the 4,800 x 4,800 Fisher information."""
-    from sensorcal_jax import metrics
+    from sensorcal_jax.localization.range import metrics
     from sensorcal_jax.models.measurement import MeasurementModel
 
     prob = validate_range_data(

@@ -4,7 +4,7 @@
 # 6-sensor runs are 50 steps): here 30 seeded trials of 100 steps, chosen for a ~15-minute run on 2 cores.
 # Each correction: 2 chains from the filter's path, windows of 5 sweeps: 4 tuning windows, a burn-in until a
 # window does not raise the prefix log density (at most 200 sweeps), then 4 draws a window apart; the last draw
-# of the better chain replaces the EKF mean (localization/ekf_mcmc.py).  Chosen before the run; not tuned after.
+# of the better chain replaces the EKF mean (localization/robot/ekf_mcmc.py).  Chosen before the run; not tuned after.
 # Targets (issue): the corrected EKF's final sensor error below the EKF's, and growing more slowly with path
 # length (least-squares slope of the trial-mean error against the step, from the first correction on).
 trials: 30

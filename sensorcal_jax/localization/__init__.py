@@ -1,14 +1,11 @@
-"""Localization: Ch.6 range-only PSLP and a weighted least-squares baseline; Ch.7 robot-assisted localization
-(the MCMC, its filters and the MCMC-corrected EKF)."""
+"""Localization, one room per chapter with no import between them.
 
-from .baselines import LeastSquaresResult, least_squares_localize
-from .ekf import ekf_localize
-from .ekf_mcmc import corrected_ekf
-from .posterior import RangePosterior
-from .pslp import PSLPSettings, localize, localize_batch
-from .rbpf import rbpf_localize
-from .robot import RobotSettings, localize_robot
-from .robot_posterior import RobotPosterior
+- :mod:`.range`: Ch.6 range-only PSLP, a weighted least-squares baseline, CRLB and the chapter's figures;
+- :mod:`.robot`: Ch.7 robot-assisted localization (the MCMC, its filters and the MCMC-corrected EKF).
+"""
+
+from .range import LeastSquaresResult, PSLPSettings, RangePosterior, least_squares_localize, localize, localize_batch
+from .robot import RobotPosterior, RobotSettings, corrected_ekf, ekf_localize, localize_robot, rbpf_localize
 
 __all__ = [
     "PSLPSettings",

@@ -12,17 +12,16 @@
   as one vectorised run); ``metrics``: §4.1 errors;
 - ``level2``: Level Two (§3), Q_simp over a grid of agent counts and ln(SSL);
 - ``baselines``: Ellis, Makris & Black delay histograms; Martin-Pryer-Zanetti estimator;
-- Ch.4, the order of detections alone: ``ordering`` (windows, greedy / exact set cover, tally),
-  ``ordering_nico`` (NICO's co-occurrence EM), ``ordering_infer.order_topology`` (one N or the search over N),
-  ``ordering_result.OrderingResult`` (its ``initial_A()`` warm-starts ``infer_topology``).
+- Ch.4, the order of detections alone: the package ``ordering`` (``cover``: windows, greedy / exact set
+  cover, tally; ``nico``: NICO's co-occurrence EM; ``infer.order_topology``: one N or the search over N;
+  ``result.OrderingResult``: its ``initial_A()`` warm-starts ``infer_topology``).
 """
 
 from .baselines import ellis_topology, mpz_transition_matrix
 from .em import MCEMSettings, as_events, infer_topology, infer_topology_batch
 from .level2 import Level2Result, level_two, q_simp
 from .metrics import THRESHOLD, delay_error, edge_rhat, err_a, hamming_error_per_edge, topology_metrics
-from .ordering_infer import order_topology
-from .ordering_result import OrderingResult
+from .ordering import OrderingResult, order_topology
 from .result import SOURCE_SINK, TopologyResult
 
 __all__ = [

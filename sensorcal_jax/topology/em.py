@@ -12,9 +12,9 @@ Choices the thesis leaves open (documented, all overridable):
   -- the mean time between two detections of one agent when N agents share
   the n detections -- and sd0 = mu0 (broad);
   or a warm start (``init_A``, ``init_mu``, ``init_sd``; thesis Ch.8 §2): ``init_A="ordering"``
-  takes A from the Ch.4 ordering-only estimate of the same events (``ordering_infer.order_topology``,
+  takes A from the Ch.4 ordering-only estimate of the same events (``ordering.infer.order_topology``,
   greedy, N = ``n_agents``; ``OrderingResult.initial_A``), or pass an ``OrderingResult`` or a matrix;
-  ``init_mu="ordering"`` adds its edges' delays from the events' times (``ordering_warm.ordering_delays``:
+  ``init_mu="ordering"`` adds its edges' delays from the events' times (``ordering.warm_start.ordering_delays``:
   median and MAD of the windows the inferred graph explains one way; other edges keep mu0, sd0);
 * initial ownership: uniform at random (seeded);
 * each E-step starts from the previous E-step's last sample (warm start);
@@ -346,12 +346,12 @@ def _warm_start(su: _Setup, n_agents, init_A, init_mu, init_sd):
     if isinstance(init_A, str):
         if init_A != "ordering":
             raise ValueError(f"init_A must be None, 'ordering', an OrderingResult or a matrix, got {init_A!r}")
-        from .ordering_infer import order_topology
+        from .ordering.infer import order_topology
 
         init_A = order_topology(np.asarray(su.ev.sensor, np.int64), n_agents, labels=list(su.ev.labels))
         name = "ordering"
     if isinstance(init_mu, str):  # delays of the ordering estimate's edges from the events' times
-        from .ordering_warm import ordering_delays
+        from .ordering.warm_start import ordering_delays
 
         mu_o, sd_o, _ = ordering_delays(su.ev.times, su.ev.sensor, init_A.adjacency, init_A.n_agents)
         have = np.isfinite(mu_o) & (mu_o > 0)

@@ -19,7 +19,7 @@ the particles (Ch.7 §3.3), then frozen for the rest of the stage.  Besides the
 thesis' Gaussian random walk, the proposal mixes rotations about and flips across
 localized neighbours (``p_rotate``, ``p_reflect``) and trilateration jumps to the
 intersections of two neighbours' measured circles (``p_trilat``), all exact
-Metropolis-Hastings moves (``localization/proposals.py``); set the three to 0 for
+Metropolis-Hastings moves (``localization/range/proposals.py``); set the three to 0 for
 the thesis' plain sampler.
 
 Large sparse networks: ``sweep="coloured"`` updates the reading graph's colour classes one
@@ -32,7 +32,7 @@ Beacon-free mode (``frame=(a, b, c)``): node a is fixed at the origin, b slides
 on the positive x axis, c is kept in the upper half plane; the posterior is in
 that frame.
 
-What the data must give, and how a data set becomes the algorithm's terms: ``localization/prepare.py``.
+What the data must give, and how a data set becomes the algorithm's terms: ``localization/range/prepare.py``.
 """
 
 from __future__ import annotations
@@ -47,13 +47,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..io.ranges import RangeProblem, validate_range_data
-from ..mcmc import runner
-from ..mcmc.adaptation import scale_adaptation
-from ..mcmc.coloured import colour_classes, coloured, pad_classes
-from ..mcmc.sharding import shard_axis
-from ..mcmc.single_site import SweepInfo, gaussian_site_proposal, single_site
-from ..models.range import MeasurementModel, data_terms, local_delta, logdensity
+from ...io.ranges import RangeProblem, validate_range_data
+from ...mcmc import runner
+from ...mcmc.adaptation import scale_adaptation
+from ...mcmc.coloured import colour_classes, coloured, pad_classes
+from ...mcmc.sharding import shard_axis
+from ...mcmc.single_site import SweepInfo, gaussian_site_proposal, single_site
+from ...models.range import MeasurementModel, data_terms, local_delta, logdensity
+from .laplace import TARGET_ACCEPT, laplace_kernel
 from .prepare import (
     check_anchoring,
     frame_transform,
@@ -61,7 +62,6 @@ from .prepare import (
     unconnected_nodes,
 )
 from .proposals import patch_sweep, patch_table, ring_moves, ring_proposal
-from .range_laplace import TARGET_ACCEPT, laplace_kernel
 
 __all__ = [
     "PSLPSettings",
@@ -424,8 +424,8 @@ HMC_STEP0 = 0.2  # the Laplace HMC step size (whitened units) before tuning
 def _stacked_laplace(model, prepped, starts=None):
     """(S (T, 2N, F) float32, [precision kind] per trial): each trial's Laplace factor
     (localization.range_laplace) at its MAP point, ``starts``, or (None) at the MAP found from its truth."""
-    from .range_init import refine_map
-    from .range_laplace import laplace_factor
+    from .initial_map import refine_map
+    from .laplace import laplace_factor
 
     out = []
     for t, pp in enumerate(prepped):
@@ -501,7 +501,7 @@ def localize_batch(
     width = float(np.max(probs[0].area[1] - probs[0].area[0]))
     init_scale = settings.init_scale or width / 10.0
     if settings.start == "map":  # every particle at the network's MAP point (the sampler's tuning spreads them)
-        from .range_init import mds_map, refine_map  # on the data prepared above (range_init.initialize's steps)
+        from .initial_map import mds_map, refine_map  # on the data prepared above (range_init.initialize's steps)
 
         starts = [
             refine_map(model, pp.data, mds_map(p, seed=seed + k)[0])[0] for k, (p, pp) in enumerate(zip(probs, prepped))

@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from ..models import robot as rm
+from ...models import robot as rm
 
 __all__ = ["MAPResult", "map_estimate"]
 

@@ -1,13 +1,13 @@
 """Ch.4 entry point: ``order_topology`` (one N, or the search over N), returning an ``OrderingResult``.
 
-    from sensorcal_jax.topology.ordering_infer import order_topology
+    from sensorcal_jax.topology.ordering.infer import order_topology
     r = order_topology("events.csv")              # N searched; a time,sensor or sensor-only CSV
     r = order_topology(seq, n_agents=4, method="threshold")
     r.summary(); r.plot(); r.graph                # networkx DiGraph, edge attribute ``tally``
 
 Methods: ``greedy`` (§3.1), ``threshold`` (§3.2, T = mu), ``exact`` (minimum cover by
 integer programming; small instances), ``nico`` (the co-occurrence EM of Rabbat,
-Figueiredo & Nowak on the windows' node sets, ``ordering_nico``), ``greedy_prune``
+Figueiredo & Nowak on the windows' node sets, ``nico``), ``greedy_prune``
 (ours, not the thesis': the greedy cover less its redundant edges, ``ordering.prune_cover``).
 
 The search over N (Theorem 3, §2: "run the algorithm for larger and larger values
@@ -36,7 +36,7 @@ import time
 
 import numpy as np
 
-from .ordering import (
+from .cover import (
     _int_at_least,
     as_sequence,
     candidate_lists,
@@ -48,7 +48,7 @@ from .ordering import (
     threshold_edges,
     threshold_mu,
 )
-from .ordering_result import OrderingResult
+from .result import OrderingResult
 
 __all__ = ["METHODS", "as_order", "graph_at", "order_topology"]
 
@@ -59,7 +59,7 @@ def as_order(data, labels=None) -> tuple[np.ndarray, tuple[str, ...]]:
     """(sensor index sequence in arrival order, labels) from: a CSV path (``io.ordering.load_order``); an
     ``Events`` or ``Traffic`` (times only order the rows); an integer sequence; or a sequence of labels."""
     if isinstance(data, (str, os.PathLike)):
-        from ..io.ordering import load_order
+        from ...io.ordering import load_order
 
         o = load_order(data)
         return o.sensor, o.labels
@@ -115,7 +115,7 @@ def graph_at(
     elif method == "exact":
         out.update(adjacency=edges_to_adjacency(exact_cover(lists), n_sensors))
     elif method == "nico":
-        from .ordering_nico import nico_em
+        from .nico import nico_em
 
         fit = nico_em(seq, n_agents + 1, n_sensors, **(nico_settings or {}))
         adj = fit.adjacency()

@@ -13,8 +13,8 @@ import math
 
 import numpy as np
 
-from ..io.robot import RobotLog
-from ..models.robot import NoiseModel
+from ...io.robot import RobotLog
+from ...models.robot import NoiseModel
 
 __all__ = ["ekf_reference", "rbpf_reference", "resample_reference"]
 

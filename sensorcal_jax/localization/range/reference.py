@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from ..models.range import MeasurementModel, numpy_local_delta, pair_statistics
+from ...models.range import MeasurementModel, numpy_local_delta, pair_statistics
 from .proposals import TRI_UNIFORM, circle_points, range_estimate, trilateration_log_q, uniform_in_box
 
 __all__ = ["NumpyRangeKernel"]

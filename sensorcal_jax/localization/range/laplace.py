@@ -29,10 +29,10 @@ import jax.numpy as jnp
 import numpy as np
 import scipy.linalg
 
-from .. import metrics, metrics_sparse
-from ..mcmc.moves import MoveInfo
-from ..mcmc.single_site import SingleSiteState
-from ..models.range import _EPS_D, logdensity
+from ...mcmc.moves import MoveInfo
+from ...mcmc.single_site import SingleSiteState
+from ...models.range import _EPS_D, logdensity
+from . import metrics, metrics_sparse
 
 __all__ = [
     "MAX_FREE",
@@ -101,7 +101,7 @@ def _potential_derivatives(model, data, x):
     the model's own pair potentials (``models.range``), each pair once."""
     import jax
 
-    from ..models.range import censored_potential, pair_potential
+    from ...models.range import censored_potential, pair_potential
 
     out = []
     for nbr, stats, fn in (

@@ -23,9 +23,9 @@ def bench_ordering(
     repeats: int = 3,
     seed: int = 0,
 ) -> dict:
-    from ..sim.planar_graphs import random_planar_graph
-    from ..sim.traffic import graph_from_undirected, simulate_traffic
-    from .ordering_infer import order_topology
+    from sensorcal_jax.sim.planar_graphs import random_planar_graph
+    from sensorcal_jax.sim.traffic import graph_from_undirected, simulate_traffic
+    from sensorcal_jax.topology.ordering.infer import order_topology
 
     rng = np.random.default_rng(seed)
     pos, und = random_planar_graph(int(n_nodes), n_edges=int(n_edges), rng=rng, area=100.0)

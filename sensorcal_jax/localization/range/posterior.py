@@ -7,8 +7,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .. import metrics
-from ..models.range import MeasurementModel
+from ...models.range import MeasurementModel
+from . import metrics
 
 __all__ = ["RangePosterior"]
 
@@ -77,7 +77,7 @@ class RangePosterior(metrics.CloudMoments):
 
     def summary(self) -> dict:
         """JSON-ready dict: sizes, runtime, posterior mean/cov, and scores where the truth is known."""
-        from ..mcmc import diagnostics
+        from ...mcmc import diagnostics
 
         out = {
             "n_nodes": int(self.n_nodes),
@@ -271,7 +271,7 @@ class RangePosterior(metrics.CloudMoments):
         self.to_inference_data(max_draws, thin).to_netcdf(str(path))
 
     def plot(self, ax=None, show_truth: bool = True, title: str | None = None):
-        from ..plots import plot_range_posterior
+        from .plots import plot_range_posterior
 
         return plot_range_posterior(self, ax=ax, show_truth=show_truth, title=title)
 

@@ -30,8 +30,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..io.ranges import RangeProblem, validate_range_data
-from ..models.range import MeasurementModel, observation_weights
+from ...io.ranges import RangeProblem, validate_range_data
+from ...models.range import MeasurementModel, observation_weights
 
 __all__ = ["LeastSquaresResult", "least_squares_localize"]
 

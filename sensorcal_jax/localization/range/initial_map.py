@@ -34,7 +34,7 @@ import optax
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components, dijkstra
 
-from ..models import range as rg
+from ...models import range as rg
 
 __all__ = [
     "InitResult",

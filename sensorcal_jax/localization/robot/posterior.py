@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .robot_metrics import gaussian_draws
+from .metrics import gaussian_draws
 
 __all__ = ["RobotPosterior", "score_map"]
 
@@ -17,7 +17,7 @@ def score_map(mean, cov, truth, truth_frame: str, samples=None, level: float = 0
     """Error of a Gaussian sensor map (mean (n, 2), cov (n, 2, 2)) against the truth: in the start frame
     directly, otherwise after the rigid alignment of the mean onto the truth (the same transform is applied to
     the covariances and to ``samples`` (..., n, 2), which are returned aligned)."""
-    from .robot_metrics import apply_rigid, ellipse_coverage, rigid_align
+    from .metrics import apply_rigid, ellipse_coverage, rigid_align
 
     mean, cov, truth = (np.asarray(a, float) for a in (mean, cov, truth))
     truth = truth[:, :2]
@@ -127,7 +127,7 @@ class RobotPosterior:
 
     @property
     def cov(self) -> np.ndarray:
-        from .robot_metrics import cloud_gaussian
+        from .metrics import cloud_gaussian
 
         return cloud_gaussian(self.flat_sensors)[1]
 

@@ -28,7 +28,7 @@ A composition of the core's pieces, not a new loop:
   Laplace covariance after each sweep (``mcmc.block.block_rw_step``); on a long path (over
   ``MAX_DENSE_LAPLACE`` path coordinates, e.g. a whole MRCLAM log) a draw is ``block_moves``
   preconditioned Crank-Nicolson moves around the Laplace Gaussian (``mcmc.block.block_pcn_step``,
-  Cholesky factor of the Hessian, :mod:`robot_laplace`) and no single-site sweep, which would cost
+  Cholesky factor of the Hessian, :mod:`.laplace`) and no single-site sweep, which would cost
   O(T K) per draw there.
 """
 
@@ -45,13 +45,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..io.robot import RobotLog
-from ..mcmc import block, runner, single_site
-from ..mcmc.adaptation import scale_adaptation
-from ..mcmc.sharding import shard_axis
-from ..models import robot as rm
-from .robot_laplace import MAX_DENSE_LAPLACE, laplace_draws, laplace_pcn_factors, laplace_sqrt_cov
-from .robot_map import map_estimate
+from ...io.robot import RobotLog
+from ...mcmc import block, runner, single_site
+from ...mcmc.adaptation import scale_adaptation
+from ...mcmc.sharding import shard_axis
+from ...models import robot as rm
+from .laplace import MAX_DENSE_LAPLACE, laplace_draws, laplace_pcn_factors, laplace_sqrt_cov
+from .optimize import map_estimate
 
 __all__ = ["RobotSettings", "RobotTarget", "build_target", "model_of", "localize_robot"]
 
@@ -364,7 +364,7 @@ def localize_robot(
 
     progress(n_draws, value): called after every chunk of draws with the stop rule's current value.
     map_result: a :class:`MAPResult` to start from (computed here when None)."""
-    from .robot_posterior import RobotPosterior
+    from .posterior import RobotPosterior
 
     if not isinstance(settings, RobotSettings):
         raise ValueError(f"settings must be a RobotSettings, got {type(settings).__name__}")

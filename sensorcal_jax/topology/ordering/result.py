@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .result import _json_default
+from ..result import _json_default
 
 __all__ = ["OrderingResult", "true_adjacency", "hamming_edges"]
 

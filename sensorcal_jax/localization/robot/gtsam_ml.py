@@ -36,8 +36,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..io.robot import RobotLog
-from ..models.robot import NoiseModel
+from ...io.robot import RobotLog
+from ...models.robot import NoiseModel
 
 __all__ = ["GTSAMResult", "gtsam_batch_ml", "build_graph", "odometry_pose2", "dead_reckoning", "first_sighting_sensors"]
 

@@ -29,7 +29,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..models import robot_reference as ref
+from ...models import robot_reference as ref
 
 __all__ = ["KernelRandomness", "logdensity", "sweep", "block_moves", "kernel_step", "draw_randomness"]
 

@@ -14,7 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..models import robot as rm
+from ...models import robot as rm
 
 __all__ = [
     "MAX_DENSE_LAPLACE",

@@ -49,9 +49,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..mcmc.coloured import BranchProposal, site_proposal
-from ..mcmc.single_site import SiteProposal, random_walk_move
-from ..models.range import MeasurementModel, RangeData
+from ...mcmc.coloured import BranchProposal, site_proposal
+from ...mcmc.single_site import SiteProposal, random_walk_move
+from ...models.range import MeasurementModel, RangeData
 
 __all__ = [
     "ring_proposal",
@@ -330,7 +330,7 @@ def patch_delta(model, data: RangeData, position, idx, new, active=None, terms=(
 
 
 def _patch_delta(model, data, position, idx, real, new, active, terms):
-    from ..models.range import _EPS_D, censored_potential, pair_potential
+    from ...models.range import _EPS_D, censored_potential, pair_potential
 
     n = position.shape[0]
     m = idx.shape[0]
@@ -414,7 +414,7 @@ def patch_sweep(
     patches: :func:`patch_table`; centres: the free sensors (int array); accepted / proposed:
     (2, N, *C) per move type (rotate, reflect), counted at the centre.
     """
-    from ..mcmc.single_site import SingleSiteState
+    from ...mcmc.single_site import SingleSiteState
 
     def sweep(key, state):
         pos = state.position

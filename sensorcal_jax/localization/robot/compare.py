@@ -1,7 +1,7 @@
 """Run the Ch.7 MCMC and the filters people use on one log, and score them the same way.
 
 Every method is reduced to a Gaussian sensor map (mean (n, 2), covariance (n, 2, 2)) in the
-start-pose frame and scored by :func:`robot_posterior.score_map` (rigid alignment when the truth
+start-pose frame and scored by :func:`.posterior.score_map` (rigid alignment when the truth
 lives in another frame, credible-ellipse coverage at each level).  The MCMC and the RBPF are
 sample clouds: their Gaussian is the clouds' mean and covariance.
 """
@@ -15,9 +15,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..models import robot as rm
-from .robot_metrics import cloud_gaussian, gaussian_draws
-from .robot_posterior import score_map
+from ...models import robot as rm
+from .metrics import cloud_gaussian, gaussian_draws
+from .posterior import score_map
 
 __all__ = [
     "METHODS",
@@ -130,8 +130,8 @@ def laplace_sensor_samples(log, noise, map_result, n: int = 4000, seed: int = 0)
     (its full Hessian), each path's sensors drawn from their Gaussian conditional (Eq. 7.4), as the MCMC's are.
     What a perfect linearisation at the mode gives: the distance of the MCMC cloud from it measures how far the
     posterior is from Gaussian on these data."""
-    from .robot import model_of
-    from .robot_laplace import laplace_draws
+    from .laplace import laplace_draws
+    from .sampler import model_of
 
     model = model_of(log, noise)
     rng = np.random.default_rng(seed)
@@ -169,7 +169,7 @@ def hausdorff_table(
     mcmc_samples, baselines: dict, ekf_samples: int = 4000, M: int = 5, N: int = 480, q: float = 0.95, seed: int = 0
 ) -> dict:
     """Table 7.2: within-cloud calibration of the MCMC cloud and each baseline's distance to it in sd units."""
-    from .robot_metrics import hausdorff_score, within_cloud_calibration
+    from .metrics import hausdorff_score, within_cloud_calibration
 
     mu, sigma, _ = within_cloud_calibration(mcmc_samples, M=M, N=N, q=q, seed=seed)
     rows = {"mcmc_within_cloud": {"mu": float(mu), "sigma": float(sigma), "M": M, "N": N}}
@@ -207,21 +207,21 @@ def scaled_noise(noise, k_odo: float, k_meas: float, bias_sd: float | None = Non
 def check_bias_pairs(pairs) -> None:
     """ValueError (naming the field) unless every ``(sd, corr)`` is a valid correlated odometry bias: the noise
     model's own check (``NoiseModel.odo_bias_sd`` >= 0, ``odo_bias_corr`` in [0, 1), finite numbers)."""
-    from ..models.robot import NoiseModel
+    from ...models.robot import NoiseModel
 
     for sd, corr in pairs:
         NoiseModel(odo_bias_sd=sd, odo_bias_corr=corr)
 
 
 def noise_evidence_grid(log, noise, k_odo, k_meas, map_steps: int = 2000, bias=None) -> dict:
-    """The Laplace log evidence (:func:`robot_laplace.laplace_log_evidence`) of ``log`` under ``noise`` scaled by
+    """The Laplace log evidence (:func:`.laplace.laplace_log_evidence`) of ``log`` under ``noise`` scaled by
     every pair of factors (``scaled_noise``): {"log_evidence": {"k_odo,k_meas": value}, "best": [k_odo, k_meas],
     "best_minus_given": nats of the best over the unscaled model}.  bias: optional ``[(sd, corr), ...]`` of the
     correlated odometry bias, crossed with the factors (keys and ``best`` then carry ``sd, corr`` too; ``(0, 0)``
     is the white model).  No truth is used."""
-    from .robot import model_of
-    from .robot_laplace import laplace_log_evidence
-    from .robot_map import map_estimate
+    from .laplace import laplace_log_evidence
+    from .optimize import map_estimate
+    from .sampler import model_of
 
     points = [(ko, km) for ko in k_odo for km in k_meas]
     if bias is not None:

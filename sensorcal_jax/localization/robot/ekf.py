@@ -35,8 +35,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from ..io.robot import RobotLog
-from ..models.robot import NoiseModel, wrap
+from ...io.robot import RobotLog
+from ...models.robot import NoiseModel, wrap
 
 __all__ = [
     "FilterArrays",

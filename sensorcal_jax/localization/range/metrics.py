@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
-from .models.measurement import KINDS, MeasurementModel
+from ...models.measurement import KINDS, MeasurementModel
 
 __all__ = [
     "CloudMoments",

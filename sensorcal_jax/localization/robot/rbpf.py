@@ -44,8 +44,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from ..io.robot import RobotLog
-from ..models.robot import NoiseModel, wrap
+from ...io.robot import RobotLog
+from ...models.robot import NoiseModel, wrap
 from .ekf import (
     FilterArrays,
     _chol_small,
@@ -63,7 +63,7 @@ from .ekf import (
     _t,
     filter_arrays,
 )
-from .robot_metrics import gaussian_draws
+from .metrics import gaussian_draws
 
 __all__ = ["PROPOSALS", "RESAMPLERS", "RBPFResult", "rbpf_localize", "rbpf_draws", "systematic_indices"]
 

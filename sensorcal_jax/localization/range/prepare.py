@@ -10,7 +10,7 @@ Both data forms (dense and sparse, ``io/ranges.py``) are read through ``problem.
 connected-components pass over the sparse reading graph and the neighbour tables come from
 ``build_range_data_coo``, O(readings), never N x N (negative information alone needs the dense matrix).
 
-``settings`` is a :class:`sensorcal_jax.localization.pslp.PSLPSettings` (only ``frame``, ``allow_unconnected``,
+``settings`` is a :class:`sensorcal_jax.localization.range.pslp.PSLPSettings` (only ``frame``, ``allow_unconnected``,
 ``negative_information`` and ``neg_width`` are read here).
 """
 
@@ -21,8 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..io.ranges import DENSE_LIMIT, RangeProblem, validate_range_data
-from ..models.range import RangeData, build_range_data, build_range_data_coo
+from ...io.ranges import DENSE_LIMIT, RangeProblem, validate_range_data
+from ...models.range import RangeData, build_range_data, build_range_data_coo
 
 __all__ = [
     "PreparedProblem",

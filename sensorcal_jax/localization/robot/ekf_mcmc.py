@@ -1,7 +1,7 @@
 """The MCMC-corrected EKF (thesis Ch.7 §4, Fig. 7.3; measured in Fig. 7.16): a composition of existing pieces.
 
 The EKF (:mod:`.ekf`) runs along the log; after step ``t = every_k, 2 every_k, ...`` (``t <= T``) the Ch.7
-MCMC (the kernel :mod:`.robot` composes: odometry-blocked, Rao-Blackwellized single-site sweeps plus the
+MCMC (the kernel :mod:`.sampler` composes: odometry-blocked, Rao-Blackwellized single-site sweeps plus the
 whole-path Laplace block move, here run by ``mcmc.runner.run``) is run on the log so far (odometry into poses
 ``1..t``, the sightings at poses ``0..t``), bootstrapped with the filter's path and "only run until shortly
 after the probability of the samples levels off"; its *final sample* replaces the EKF mean (the current pose
@@ -47,14 +47,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..io.robot import RobotLog
-from ..mcmc import runner
-from ..mcmc.adaptation import scale_adaptation
-from ..models import robot as rm
+from ...io.robot import RobotLog
+from ...mcmc import runner
+from ...mcmc.adaptation import scale_adaptation
+from ...models import robot as rm
 from .ekf import EKFResult, EKFState, ekf_init, ekf_localize, ekf_replace_mean, ekf_run, filter_arrays, resolve_noise
-from .robot import RobotSettings, build_target, model_of
-from .robot import _kernel as robot_kernel
-from .robot_laplace import MAX_DENSE_LAPLACE, laplace_draws, laplace_sqrt_cov
+from .laplace import MAX_DENSE_LAPLACE, laplace_draws, laplace_sqrt_cov
+from .sampler import RobotSettings, build_target, model_of
+from .sampler import _kernel as robot_kernel
 
 __all__ = ["DEFAULT_SETTINGS", "CorrectedEKFResult", "corrected_ekf", "padded_prefix", "sensor_error_trace"]
 

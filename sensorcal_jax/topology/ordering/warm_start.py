@@ -15,9 +15,9 @@ import time
 
 import numpy as np
 
-from .em import infer_topology
-from .level2 import level_two
-from .metrics import THRESHOLD
+from ..em import infer_topology
+from ..level2 import level_two
+from ..metrics import THRESHOLD
 
 __all__ = [
     "ordering_delays",
