@@ -14,6 +14,7 @@
 - ``compare``: every method on one log, scored the same way.
 """
 
+from ..._deprecated import moved_attribute
 from .ekf import ekf_localize
 from .ekf_mcmc import corrected_ekf
 from .posterior import RobotPosterior
@@ -28,3 +29,8 @@ __all__ = [
     "rbpf_localize",
     "corrected_ekf",
 ]
+
+
+def __getattr__(name):
+    """The other names of the module this package was (``robot.py``), with a DeprecationWarning, for one release."""
+    return moved_attribute(__name__, name)

@@ -12,7 +12,13 @@
 - ``reference``: plain-Python references of the ``cover`` kernels (tests).
 """
 
+from ..._deprecated import moved_attribute
 from .infer import order_topology
 from .result import OrderingResult
 
 __all__ = ["order_topology", "OrderingResult"]
+
+
+def __getattr__(name):
+    """The other names of the module this package was (``ordering.py``), with a DeprecationWarning, for one release."""
+    return moved_attribute(__name__, name)
