@@ -14,15 +14,30 @@
   networks), ``plots`` (the chapter's figures).
 """
 
-from .baselines import LeastSquaresResult, least_squares_localize
-from .posterior import RangePosterior
-from .pslp import PSLPSettings, localize, localize_batch
+import importlib
+import importlib.util
 
-__all__ = [
-    "PSLPSettings",
-    "localize",
-    "localize_batch",
-    "RangePosterior",
-    "LeastSquaresResult",
-    "least_squares_localize",
-]
+_EXPORTS = {
+    # name -> submodule, imported on first use, so that ``import sensorcal_jax.localization.range.metrics``
+    # stays JAX-free (NumPy, SciPy) as it was at the top level
+    "PSLPSettings": "pslp",
+    "localize": "pslp",
+    "localize_batch": "pslp",
+    "RangePosterior": "posterior",
+    "LeastSquaresResult": "baselines",
+    "least_squares_localize": "baselines",
+}
+
+__all__ = list(_EXPORTS)
+
+
+def __getattr__(name):
+    if name in _EXPORTS:
+        return getattr(importlib.import_module(f".{_EXPORTS[name]}", __name__), name)
+    if importlib.util.find_spec(f"{__name__}.{name}") is not None:  # a submodule not imported yet
+        return importlib.import_module(f".{name}", __name__)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_EXPORTS))
