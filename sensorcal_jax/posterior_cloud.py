@@ -4,11 +4,13 @@ read-only, with the ArviZ summary of its free nodes, credible ellipses and a plo
 from __future__ import annotations
 
 import math
+import warnings
 from types import SimpleNamespace
 
 import numpy as np
 
 from .localization.range.metrics import CloudMoments
+from .localization.range.plots import plot_range_posterior
 
 __all__ = ["PosteriorCloud", "ellipse_axes"]
 
@@ -97,9 +99,7 @@ class PosteriorCloud(CloudMoments):
 
     def az_summary(self, **kw):
         """``az.summary`` of the free nodes (beacons left out: their R-hat is undefined), one row per coordinate."""
-        import warnings
-
-        import arviz as az
+        import arviz as az  # deferred: arviz (xarray, netCDF: about 1 s) only for InferenceData
 
         with warnings.catch_warnings():  # fewer draws than chains is normal for particles
             warnings.filterwarnings("ignore", message="More chains")
@@ -118,9 +118,7 @@ class PosteriorCloud(CloudMoments):
         """Each free node's draws (plots.plot_range_posterior), its ``level`` credible ellipse (Gaussian fit of
         the draws: a multimodal cloud's ellipse covers its modes), the truth (x) and beacons (*), a robot's
         posterior-mean path."""
-        from matplotlib.patches import Ellipse
-
-        from .localization.range.plots import plot_range_posterior
+        from matplotlib.patches import Ellipse  # deferred: matplotlib only when plotting
 
         ax = plot_range_posterior(self, ax=ax, show_truth=show_truth, title=title or self.title)
         if level is not None:

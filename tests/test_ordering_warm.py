@@ -94,7 +94,7 @@ def test_level_two_passes_the_warm_start(world):
 
 
 def test_ordering_delays_match_reference_and_truth(world):
-    from sensorcal_jax.topology.ordering.warm_start import ordering_delays, ordering_delays_reference
+    from sensorcal_jax.topology.ordering.delays import ordering_delays, ordering_delays_reference
 
     g, tr = world
     r = order_topology(tr, 2)

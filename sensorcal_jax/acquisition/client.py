@@ -35,6 +35,16 @@ import sys
 import threading
 import time
 
+from .cmdline import (
+    ArgumentParser,
+    add_token_args,
+    load_token,
+    run_main,
+    server_address,
+    setup_logging,
+    stop_on_signals,
+)
+from .events_format import read_events_file
 from .protocol import MAX_IMAGE_BYTES, format_event, format_hello, refused_event
 from .sink import validate_event, validate_sensor_label
 
@@ -416,9 +426,6 @@ class EventClient:
 
 # --- the command line: send an events file ----------------------------------------------
 def _send_file(args) -> int:
-    from .cmdline import load_token, stop_on_signals
-    from .events_format import read_events_file
-
     times, sensors = read_events_file(args.events)
     for s in set(sensors):
         validate_sensor_label(s)
@@ -449,8 +456,6 @@ def _send_file(args) -> int:
 def main(argv=None) -> int:
     """``python -m sensorcal_jax.acquisition.client EVENTS.csv --server HOST:PORT``: send the
     rows of an events file (e.g. one a sensor wrote offline) to the server, each at its time."""
-    from .cmdline import ArgumentParser, add_token_args, run_main, server_address, setup_logging
-
     p = ArgumentParser(
         prog="python -m sensorcal_jax.acquisition.client",
         description="Send the events of an events file (time,sensor) to the event server "

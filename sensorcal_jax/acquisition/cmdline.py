@@ -8,9 +8,8 @@
   falls back to ``<db>.token``, created (random, mode 0600) when missing.  A token
   file that is missing, unreadable or empty, and a token that is not 1-256
   printable characters without whitespace, is an error naming where it came from.
-- The sink (:func:`add_sink_args`, :func:`open_sink`): ``--server`` gives an
-  :class:`~sensorcal_jax.acquisition.client.EventClient` (durable with ``--outbox``),
-  ``--events-csv`` a :class:`~sensorcal_jax.acquisition.sink.CsvSink`, both a tee.
+- The sink options (``--server``, ``--events-csv``, ``--outbox``) are :mod:`.sink_cli`'s: they open an
+  :class:`~sensorcal_jax.acquisition.client.EventClient`, whose own program uses this module.
 - Signals (:func:`stop_on_signals`): SIGINT or SIGTERM asks for a clean shutdown
   (finish, close the sinks, print the summary); a second SIGINT interrupts at once.
 """
@@ -27,9 +26,7 @@ import sys
 import threading
 from collections.abc import Callable, Iterator
 
-from .client import EventClient
 from .protocol import validate_token
-from .sink import CsvSink, TeeSink
 
 __all__ = [
     "ENV_TOKEN",
@@ -38,8 +35,6 @@ __all__ = [
     "server_address",
     "add_token_args",
     "load_token",
-    "add_sink_args",
-    "open_sink",
     "stop_on_signals",
     "add_log_level",
     "setup_logging",
@@ -150,41 +145,6 @@ def load_token(
     if create_beside is not None:
         return _token_beside(os.fspath(create_beside))
     raise ValueError(f"no token: give --token, --token-file or set ${env}")
-
-
-# --- the sink ----------------------------------------------------------------------------
-def add_sink_args(parser: argparse.ArgumentParser, csv_help: str) -> None:
-    parser.add_argument("--server", type=server_address, metavar="HOST:PORT", help="event server to send events to")
-    add_token_args(parser, "file holding the server token")
-    parser.add_argument("--outbox", metavar="PATH", help="durable outbox file of the event client (with --server)")
-    parser.add_argument("--events-csv", metavar="PATH", help=csv_help)
-
-
-def open_sink(args: argparse.Namespace, client_id: str, default: Callable[[], object] | None = None):
-    """The sink ``args`` ask for (:func:`add_sink_args`): an EventClient for ``--server``, a
-    CsvSink for ``--events-csv``, a TeeSink for both, ``default()`` for neither (ValueError
-    without a default).  The caller closes it."""
-    if args.server is None and args.events_csv is None and default is None:
-        raise ValueError("give --server HOST:PORT, --events-csv PATH, or both")
-    sinks: list = []
-    try:
-        if args.server is not None:
-            token = load_token(args.token, args.token_file)
-            if args.outbox is None:
-                log.warning("no --outbox: events not yet acknowledged are lost if this process dies")
-            host, port = args.server
-            sinks.append(EventClient(host, port, client_id=client_id, token=token, outbox=args.outbox))
-        elif args.outbox is not None:
-            log.warning("--outbox is ignored without --server")
-        if args.events_csv is not None:
-            sinks.append(CsvSink(args.events_csv))
-    except BaseException:
-        for s in sinks:
-            s.close()
-        raise
-    if not sinks:
-        return default()
-    return sinks[0] if len(sinks) == 1 else TeeSink(sinks)
 
 
 # --- signals and logging -----------------------------------------------------------------

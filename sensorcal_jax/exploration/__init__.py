@@ -19,8 +19,7 @@ experiments' figures), ``trials`` (one trial of each Ch.5 experiment, table rows
 Plain Python / NumPy; no JAX.
 """
 
-import numpy as _np
-
+from . import trials
 from .hypotheses import Model, build_model, candidates, expand, initial_model, materialize, model_key, replays
 from .isomorphism import WorldMatcher, canonical_form, dart_digraph, is_isomorphic, rooted_code
 from .result import (
@@ -39,21 +38,7 @@ from .result import (
 )
 from .search import METHODS, SearchResult, beam_search, doubling_search, dst_search, run_search, unbounded_search
 from .strategies import BFET, BFT, LBE, STRATEGIES, Exploration, explore, make_strategy, strategy_label
-from .world import EmbeddedGraph, load_world, save_world, world_from_arrays
-
-
-def random_world(n_nodes: int, edge_ratio: float, *, seed: int | None = None, rng=None) -> EmbeddedGraph:
-    """Random planar world: connected Delaunay sub-graph (``sensorcal_jax.sim.planar_graphs``) with its embedding."""
-    from ..sim.planar_graphs import random_planar_graph
-
-    if rng is None:
-        if seed is None:
-            raise ValueError("random_world needs an explicit seed or rng")
-        rng = _np.random.default_rng(seed)
-    return world_from_arrays(*random_planar_graph(n_nodes, edge_ratio=edge_ratio, rng=rng))
-
-
-from . import trials  # noqa: E402  (its trials call random_world)
+from .world import EmbeddedGraph, load_world, random_world, save_world, world_from_arrays
 
 __all__ = [
     "EmbeddedGraph",

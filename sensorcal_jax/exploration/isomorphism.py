@@ -23,6 +23,8 @@ Every function here takes any object with the dart arrays ``off``, ``deg``,
 
 from __future__ import annotations
 
+import networkx as nx
+
 __all__ = ["rooted_code", "canonical_form", "is_isomorphic", "WorldMatcher", "dart_digraph"]
 
 
@@ -160,8 +162,6 @@ def dart_digraph(g):
     digraphs are isomorphic (a map is the pair of permutations sigma, alpha on
     its darts).  Dangling darts get a self-arc of kind ``'dangling'``.
     """
-    import networkx as nx
-
     G = nx.DiGraph()
     n = _n_vertices(g)
     G.add_nodes_from(range(len(g.alpha)))

@@ -22,6 +22,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.stats import binomtest
 
 from .hypotheses import Model
 from .isomorphism import WorldMatcher
@@ -178,7 +179,7 @@ class MappingResult:
     def plot(self, path=None, top: int = 3, axes=None):
         """Fig. 5.6 style: the top models drawn on the world's coordinates; wrong edges dotted red,
         dangling edges as short orange stubs along the world edge they stand for."""
-        import matplotlib.pyplot as plt
+        import matplotlib.pyplot as plt  # deferred: pyplot is slow and picks a backend; only plots need it
 
         ex = self.exploration
         w = ex.world
@@ -338,14 +339,13 @@ def mcnemar_worse_p(b: int, c: int) -> float:
             raise ValueError(f"{name} must be a non-negative integer count, got {v!r}")
     if b + c == 0:
         return 1.0
-    from scipy.stats import binomtest
 
     return float(binomtest(int(b), int(b + c), 0.5, alternative="greater").pvalue)
 
 
 # ---- figures of the experiments (rows as in experiments/exploration.py's summary.json) -----------------------
 def _save(fig, path):
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # deferred: pyplot is slow and picks a backend; only plots need it
 
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -368,7 +368,7 @@ def _colours(labels):
 def plot_sweep(rows, path, *, x: str, n: int, trials: int):
     """Figs. 5.7 / 5.9: fraction solved (Wilson 95% bars) along ``x`` ('edge_ratio' or 'n'), one panel per
     ``row["panel"]``, one line per strategy."""
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # deferred: pyplot is slow and picks a backend; only plots need it
 
     panels = sorted({r["panel"] for r in rows})
     col = _colours(r["strategy"] for r in rows)
@@ -400,7 +400,7 @@ def plot_sweep(rows, path, *, x: str, n: int, trials: int):
 
 def plot_dst_vs_beam(rows, path):
     """Table 5.1: trials solved by DST and by the weighted search at DST's memory; DST's memory."""
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # deferred: pyplot is slow and picks a backend; only plots need it
 
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(9, 3.6))
     x = [r["edge_ratio"] for r in rows]
@@ -415,7 +415,7 @@ def plot_dst_vs_beam(rows, path):
 
 def plot_doubling(rows, labels, path):
     """Table 5.3: mean effort N x |O| over the trials solved by every strategy."""
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # deferred: pyplot is slow and picks a backend; only plots need it
 
     fig, ax = plt.subplots(figsize=(5.2, 3.8))
     x = [r["edge_ratio"] for r in rows]
@@ -428,7 +428,7 @@ def plot_doubling(rows, labels, path):
 
 def plot_model_sizes(recs, labels, n_nodes, path):
     """Fig. 5.11: histogram of model sizes in the un-pruned tree, one panel per strategy (``None`` skipped)."""
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # deferred: pyplot is slow and picks a backend; only plots need it
 
     recs = [(r, l) for r, l in zip(recs, labels) if r is not None]
     fig, axes = plt.subplots(1, len(recs), figsize=(4 * len(recs), 3.3), squeeze=False)
@@ -443,7 +443,7 @@ def plot_model_sizes(recs, labels, n_nodes, path):
 
 def plot_cover_time(rows, path):
     """Fig. 5.12: mean steps to edge coverage against the number of nodes, per strategy."""
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # deferred: pyplot is slow and picks a backend; only plots need it
 
     fig, ax = plt.subplots(figsize=(5.2, 3.8))
     col = _colours(r["strategy"] for r in rows)

@@ -37,6 +37,8 @@ import time
 from dataclasses import dataclass, field
 from operator import itemgetter
 
+from tqdm import tqdm
+
 from .hypotheses import MATCH, NEW, initial_model, match_targets, materialize
 
 __all__ = ["METHODS", "SearchResult", "beam_search", "dst_search", "unbounded_search", "doubling_search", "run_search"]
@@ -122,8 +124,6 @@ def _run(
     T = len(actions)
     it = range(1, T + 1)
     if progress:
-        from tqdm import tqdm
-
         it = tqdm(it, desc=f"{method} search", leave=False, mininterval=0.5)
     for t in it:
         r = actions[t - 1]

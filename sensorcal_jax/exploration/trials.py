@@ -20,7 +20,7 @@ from .isomorphism import WorldMatcher
 from .result import evaluate, infer_map, wilson_interval
 from .search import run_search, unbounded_search
 from .strategies import explore, make_strategy
-from .world import load_world
+from .world import load_world, random_world
 
 __all__ = [
     "trial_seeds",
@@ -51,8 +51,6 @@ def trial_seeds(seed, n_nodes, ratio, trial):
 
 def trial_world(p):
     """Trial ``p``'s world and the walk's Generator."""
-    from . import random_world
-
     if p.get("world_file") is not None:
         return load_world(p["world_file"]), np.random.default_rng([p["seed"], p["trial"], 1])
     wseed, xseed = trial_seeds(p["seed"], p["n_nodes"], p["edge_ratio"], p["trial"])

@@ -32,11 +32,12 @@ import math
 import os
 from dataclasses import dataclass
 
+import networkx as nx
 import numpy as np
 
-from ..sim.planar_graphs import as_points
+from ..sim.planar_graphs import as_points, random_planar_graph
 
-__all__ = ["EmbeddedGraph", "load_world", "save_world", "world_from_arrays"]
+__all__ = ["EmbeddedGraph", "load_world", "save_world", "world_from_arrays", "random_world"]
 
 
 @dataclass(eq=False)
@@ -257,8 +258,6 @@ class EmbeddedGraph:
         return EmbeddedGraph(tuple(rot), pos, tuple(lab))
 
     def to_networkx(self):
-        import networkx as nx
-
         g = nx.Graph()
         for v in range(self.n):
             g.add_node(v, label=self.labels[v], **({} if self.positions is None else {"pos": tuple(self.positions[v])}))
@@ -359,3 +358,12 @@ def load_world(path: str | os.PathLike) -> EmbeddedGraph:
 def save_world(path: str | os.PathLike, world: EmbeddedGraph) -> None:
     with open(path, "w") as f:
         json.dump(world.to_dict(), f, indent=1)
+
+
+def random_world(n_nodes: int, edge_ratio: float, *, seed: int | None = None, rng=None) -> EmbeddedGraph:
+    """Random planar world: connected Delaunay sub-graph (``sensorcal_jax.sim.planar_graphs``) with its embedding."""
+    if rng is None:
+        if seed is None:
+            raise ValueError("random_world needs an explicit seed or rng")
+        rng = np.random.default_rng(seed)
+    return world_from_arrays(*random_planar_graph(n_nodes, edge_ratio=edge_ratio, rng=rng))

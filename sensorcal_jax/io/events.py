@@ -29,6 +29,7 @@ What a file can hold that the model cannot (:func:`clean_events`, run by :func:`
 from __future__ import annotations
 
 import os
+import re
 import warnings
 from dataclasses import dataclass, field
 
@@ -74,8 +75,6 @@ class Events:
 
 
 def _natural_key(s: str):
-    import re
-
     # ASCII digits only: str.isdigit() is also true of '¹', which int() refuses (a property test found it)
     return [int(t) if t.isascii() and t.isdigit() else t for t in re.split(r"([0-9]+)", s)]
 

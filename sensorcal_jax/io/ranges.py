@@ -40,6 +40,7 @@ pair would double-count the data.
 from __future__ import annotations
 
 import os
+import zipfile
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -268,7 +269,6 @@ def load_ranges(path: str | os.PathLike, **kw) -> RangeProblem:
     path = os.fspath(path)
     if not os.path.exists(path):
         raise ValueError(f"data file {path!r} does not exist")
-    import zipfile
 
     if not os.path.isfile(path):
         raise ValueError(f"data file {path!r} is not a readable .npz archive: not a file")

@@ -40,6 +40,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import networkx as nx
 import numpy as np
 
 from .single_site import SamplingAlgorithm, SingleSiteState, SiteProposal, SweepInfo, gaussian_site_proposal, init
@@ -105,8 +106,6 @@ def interaction_graph(neighbours, n_sites: int | None = None):
     Table: row i lists i's neighbours; entries equal to i (padding, as in ``RangeData.nbr``)
     or negative are ignored.  The graph is made symmetric (an edge either way counts).
     """
-    import networkx as nx
-
     if isinstance(neighbours, nx.Graph):
         g = nx.Graph(neighbours)
         if n_sites is not None:
@@ -138,8 +137,6 @@ def colour_classes(graph, sites=None, strategy: str = "largest_first", n_sites: 
     each row one class in increasing site order, padded with ``n_sites`` (the pad value;
     default the number of rows of the table / nodes of the graph).
     """
-    import networkx as nx
-
     g = interaction_graph(graph, n_sites)
     n = g.number_of_nodes() if n_sites is None else n_sites
     nodes = list(range(n)) if sites is None else [int(s) for s in np.asarray(sites).reshape(-1)]

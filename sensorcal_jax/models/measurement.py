@@ -59,7 +59,7 @@ D_FLOOR = 1e-3
 def _log_ndtr(xp):
     if xp is np:
         return scipy.special.log_ndtr
-    import jax.scipy.special
+    import jax.scipy.special  # deferred: the NumPy path (metrics) stays JAX-free
 
     return jax.scipy.special.log_ndtr
 
@@ -320,6 +320,6 @@ class MeasurementModel:
 def _xp(xp):
     if xp is not None:
         return xp
-    import jax.numpy as jnp
+    import jax.numpy as jnp  # deferred: the NumPy path (metrics) stays JAX-free
 
     return jnp

@@ -54,6 +54,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .odometry_bias import ar_logdensity, filter_constants
+
 __all__ = [
     "KINDS",
     "NoiseModel",
@@ -211,8 +213,6 @@ def prepare(odometry, step, sensor, z, kind: str, n_sensors: int, noise: NoiseMo
     c = lambda a: jnp.asarray(a, dtype)
     bias = None
     if noise.correlated:
-        from .odometry_bias import filter_constants
-
         bias = c(filter_constants(len(u), noise.odo_bias_sd, noise.odo_bias_corr))
     return RobotModel(
         c(u),
@@ -284,8 +284,6 @@ def odometry_logdensity(inc, model: RobotModel):
     diff = jnp.where(is_rot, wrap(diff), diff)
     r = diff / sd
     if model.odo_bias is not None:
-        from .odometry_bias import ar_logdensity
-
         return ar_logdensity(r, model.odo_bias) - jnp.sum(jnp.log(sd), axis=(0, 1))
     return jnp.sum(-0.5 * r * r - jnp.log(sd) - 0.5 * _LOG2PI, axis=(0, 1))
 

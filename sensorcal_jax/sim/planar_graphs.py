@@ -23,6 +23,7 @@ rotation system (cyclic edge order around each vertex).
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial import Delaunay
 
 __all__ = ["as_points", "delaunay_edges", "random_planar_graph", "spanning_subgraph"]
 
@@ -68,7 +69,6 @@ def delaunay_edges(points) -> np.ndarray:
         order = np.lexsort((pts[:, 1], pts[:, 0]))
         e = np.sort(np.stack([order[:-1], order[1:]], 1), axis=1)
         return e[np.lexsort((e[:, 1], e[:, 0]))].astype(np.int64)
-    from scipy.spatial import Delaunay
 
     tri = Delaunay(pts)
     s = tri.simplices

@@ -24,7 +24,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy.spatial import cKDTree
 
+from ..io.ranges_sparse import dense_to_coo
 from ..models.range import MeasurementModel
 
 __all__ = ["simulate_range_network", "beacon_positions", "grid_positions", "ANCHOR_LAYOUTS", "SPARSE_ABOVE"]
@@ -65,8 +67,6 @@ def _n_beacons(n_beacons, anchor_fraction, n_sensors):
 
 
 def _sparse_readings(rng, model, pos, sensing_range, directional):
-    from scipy.spatial import cKDTree
-
     pr = cKDTree(pos).query_pairs(float(sensing_range), output_type="ndarray").astype(np.int64)
     pr = pr[np.lexsort((pr[:, 1], pr[:, 0]))]
     if directional:
@@ -143,8 +143,6 @@ def simulate_range_network(
         r = np.where(d <= sensing_range, r, np.nan)
     np.fill_diagonal(r, np.nan)
     if sparse:  # every pair measured, small N: the dense draws in the sparse form
-        from ..io.ranges_sparse import dense_to_coo
-
         pairs, readings = dense_to_coo(r, directional)
         out.update(pairs=pairs, readings=readings, n_nodes=np.int64(n))
     else:

@@ -14,7 +14,7 @@ Choices the thesis leaves open (documented, all overridable):
   or a warm start (``init_A``, ``init_mu``, ``init_sd``; thesis Ch.8 §2): ``init_A="ordering"``
   takes A from the Ch.4 ordering-only estimate of the same events (``ordering.infer.order_topology``,
   greedy, N = ``n_agents``; ``OrderingResult.initial_A``), or pass an ``OrderingResult`` or a matrix;
-  ``init_mu="ordering"`` adds its edges' delays from the events' times (``ordering.warm_start.ordering_delays``:
+  ``init_mu="ordering"`` adds its edges' delays from the events' times (``ordering.delays.ordering_delays``:
   median and MAD of the windows the inferred graph explains one way; other edges keep mu0, sd0);
 * initial ownership: uniform at random (seeded);
 * each E-step starts from the previous E-step's last sample (warm start);
@@ -35,6 +35,7 @@ import math
 import numbers
 import os
 import time
+import warnings
 from dataclasses import dataclass, fields, replace
 from functools import partial
 from typing import NamedTuple
@@ -43,7 +44,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..io.events import Events, events_from_arrays, load_events
+from ..io.events import Events, EventsWarning, events_from_arrays, load_events
 from ..mcmc.sharding import shard_axis
 from ..models.ownership import (
     FAMILIES,
@@ -56,6 +57,8 @@ from ..models.ownership import (
 )
 from .metrics import edge_rhat, max_edge_rhat
 from .mstep import mstep, theta_change, transition_stats
+from .ordering.delays import ordering_delays
+from .ordering.infer import order_topology
 from .result import TopologyResult
 from .sampler import default_stride, estep
 
@@ -105,10 +108,6 @@ def _drop_exact_duplicates(ev: Events) -> Events:
     """Arrays passed in a notebook get the CSV loader's rule for exact duplicate (time, sensor) rows: dropped,
     with a warning (a detector cannot fire twice at one instant, and the copy would invent a zero-delay
     self-loop); sensors are kept as given (``io.events.clean_events`` also drops sparse ones, for files)."""
-    import warnings
-
-    from ..io.events import EventsWarning
-
     t, s = np.asarray(ev.times, float), np.asarray(ev.sensor, np.int64)
     _, first = np.unique(np.stack([t, s.astype(float)], 1), axis=0, return_index=True)
     if first.size == t.size:
@@ -346,13 +345,10 @@ def _warm_start(su: _Setup, n_agents, init_A, init_mu, init_sd):
     if isinstance(init_A, str):
         if init_A != "ordering":
             raise ValueError(f"init_A must be None, 'ordering', an OrderingResult or a matrix, got {init_A!r}")
-        from .ordering.infer import order_topology
 
         init_A = order_topology(np.asarray(su.ev.sensor, np.int64), n_agents, labels=list(su.ev.labels))
         name = "ordering"
     if isinstance(init_mu, str):  # delays of the ordering estimate's edges from the events' times
-        from .ordering.warm_start import ordering_delays
-
         mu_o, sd_o, _ = ordering_delays(su.ev.times, su.ev.sensor, init_A.adjacency, init_A.n_agents)
         have = np.isfinite(mu_o) & (mu_o > 0)
         init_mu = np.where(have, mu_o, su.settings["mu0"])

@@ -202,7 +202,7 @@ class Level2Result:
 
     def plot(self, path=None, ax=None):
         """Heat map of Q_simp over (N, ln SSL), the best cell marked (cf. thesis Fig. 3.26)."""
-        import matplotlib.pyplot as plt
+        import matplotlib.pyplot as plt  # deferred: pyplot is slow and picks a backend; only plots need it
 
         if ax is None:
             fig, ax = plt.subplots(figsize=(1.2 * len(self.ln_ssl_grid) + 3, 0.8 * len(self.n_agents_grid) + 2.2))

@@ -14,10 +14,12 @@ import json
 import os
 from dataclasses import dataclass, field
 
+import networkx as nx
 import numpy as np
 
-from ..models.ownership import OwnershipParams
+from ..models.ownership import OwnershipParams, numpy_delay_logpdf
 from .metrics import THRESHOLD, max_edge_rhat, topology_metrics
+from .support import edge_support
 
 RECORD_FILE = "topology.json"
 ARRAYS_FILE = "result.npz"
@@ -100,8 +102,6 @@ class TopologyResult:
         Edge attributes: ``probability``; sensor-to-sensor edges also ``delay_mean``, ``delay_sd``.
         Nodes are the sensor labels (attribute ``index``) and, if included, ``SOURCE_SINK``.
         """
-        import networkx as nx
-
         A = np.asarray(self.theta.A)
         mu, sd = np.asarray(self.theta.mu), np.asarray(self.theta.sd)
         m = self.n_sensors
@@ -159,8 +159,6 @@ class TopologyResult:
         """The ``topology.json`` content: sensors, the transition matrix (source/sink last), delays, the
         edges above ``THRESHOLD``, run facts; with a ``Level2Result`` its grid and Q_simp; with a true
         ``TrafficGraph`` the metrics against it and its edges."""
-        from .support import edge_support
-
         m = self.n_sensors
         A = np.asarray(self.theta.A, np.float64)
         adj = A[:m, :m] > THRESHOLD
@@ -284,8 +282,7 @@ class TopologyResult:
         """Two panels: the inferred graph (edge width ~ probability; dotted red = not in ``true_graph``,
         grey dashed = missed true edges) and the sample log likelihood per EM iteration (Fig. 3.11 style:
         burn-in sweeps, then the K kept samples)."""
-        import matplotlib.pyplot as plt
-        import networkx as nx
+        import matplotlib.pyplot as plt  # deferred: pyplot is slow and picks a backend; only plots need it
 
         fig, (ax_g, ax_l) = plt.subplots(1, 2, figsize=(11, 4.6))
         g = self.to_networkx(threshold, include_source_sink=False)
@@ -354,8 +351,6 @@ class TopologyResult:
         explains through the source/sink (density below SSL under the fitted theta) are left out, as the
         M-step leaves them out of the delay fits.
         """
-        from ..models.ownership import numpy_delay_logpdf
-
         own = np.asarray(self.samples)[sample, :, chain]
         t, s = np.asarray(self.times, float), np.asarray(self.sensor, int)
         mu, sd = np.asarray(self.theta.mu, float), np.asarray(self.theta.sd, float)
@@ -375,9 +370,7 @@ class TopologyResult:
         The histogram is of the delays the final sampled ownership assigns to each edge (the data of the last
         M-step, without the source/sink transitions); the curve is the fitted delay density.
         """
-        import matplotlib.pyplot as plt
-
-        from ..models.ownership import numpy_delay_logpdf
+        import matplotlib.pyplot as plt  # deferred: pyplot is slow and picks a backend; only plots need it
 
         m = self.n_sensors
         A = np.asarray(self.theta.A, float)[:m, :m]

@@ -22,16 +22,18 @@ convergence the two agree to ``tol``), as ``TopologyResult.edge_delays`` does.
 
 from __future__ import annotations
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
+from ..models.ownership import OwnershipParams, make_data
 from .metrics import THRESHOLD
+from .mstep import mstep, numpy_mstep, numpy_transition_stats, transition_stats
 
 __all__ = ["sample_edge_stats", "edge_support", "numpy_sample_edge_stats"]
 
 
 def _setup(result):
-    from ..models.ownership import OwnershipParams, make_data
-
     m = result.n_sensors
     data = make_data(result.times, result.sensor, m)
     theta = OwnershipParams(*(np.asarray(x, np.float64) for x in result.theta))
@@ -44,11 +46,6 @@ def _setup(result):
 def sample_edge_stats(result) -> tuple[np.ndarray, np.ndarray]:
     """(transitions (S, M, M), sample_A (S, M+1, M+1)) for the S = K * n_chains stored samples (sample
     k of chain c is row k * n_chains + c); float64 NumPy."""
-    import jax
-    import jax.numpy as jnp
-
-    from .mstep import mstep, transition_stats
-
     data, theta, pooled = _setup(result)
     st = result.settings or {}
     th = type(theta)(*(jnp.asarray(x) for x in theta))
@@ -65,9 +62,6 @@ def sample_edge_stats(result) -> tuple[np.ndarray, np.ndarray]:
 
 def numpy_sample_edge_stats(result) -> tuple[np.ndarray, np.ndarray]:
     """Plain-loop reference of :func:`sample_edge_stats` (``mstep.numpy_transition_stats`` per sample)."""
-    from ..models.ownership import make_data
-    from .mstep import numpy_mstep, numpy_transition_stats
-
     _, theta, pooled = _setup(result)
     data = make_data(result.times, result.sensor, result.n_sensors, xp=np)
     st = result.settings or {}

@@ -12,8 +12,9 @@ import sys
 import threading
 from collections.abc import Sequence
 
-from ..cmdline import ArgumentParser, add_log_level, add_sink_args, open_sink, run_program, stop_on_signals
+from ..cmdline import ArgumentParser, add_log_level, run_program, stop_on_signals
 from ..sink import validate_sensor_label
+from ..sink_cli import add_sink_args, open_sink
 from .capture import run_camera
 from .detector import DetectorConfig
 

@@ -12,8 +12,9 @@ import logging
 import sys
 import threading
 
-from ..cmdline import ArgumentParser, add_log_level, add_sink_args, open_sink, run_program, stop_on_signals
+from ..cmdline import ArgumentParser, add_log_level, run_program, stop_on_signals
 from ..sink import CsvSink, validate_sensor_label
+from ..sink_cli import add_sink_args, open_sink
 from .framing import DEFAULT_AM_TYPE, DEFAULT_BAUDRATE
 from .reader import SerialReader
 

@@ -29,6 +29,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.optimize
 
 from ...io.ranges import RangeProblem, validate_range_data
 from ...models.range import MeasurementModel, observation_weights
@@ -142,8 +143,6 @@ class _Residuals:
 
     def trilaterate(self, ranges, beacons, i, width):
         """Sensor i from its own readings to and from the beacons alone (best of 4 starts)."""
-        import scipy.optimize
-
         rb = np.concatenate([ranges[i, beacons], ranges[beacons, i]])
         pb = np.concatenate([self.base[beacons], self.base[beacons]])
         ok = np.isfinite(rb)
@@ -201,8 +200,6 @@ def least_squares_localize(
     n_starts, seed: the uniform starts (``init="uniform"`` only); init: ``"uniform"``, ``"beacons"``
     or an (S, N, 2) array of starting configurations (beacon rows are ignored).
     """
-    import scipy.optimize
-
     problem, model, init = _validate(problem, model, n_starts, seed, init)
     n = problem.n_nodes
     fixed = np.zeros(n, bool)

@@ -35,6 +35,8 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components, dijkstra
 
 from ...models import range as rg
+from .prepare import prepare_problem
+from .settings import PSLPSettings
 
 __all__ = [
     "InitResult",
@@ -227,8 +229,6 @@ def initialize(
     seed: int = 0,
 ) -> InitResult:
     """MDS-MAP, anchoring and the MAP refinement of a ``RangeProblem`` (module docstring)."""
-    from .pslp import PSLPSettings, prepare_problem
-
     model = model or rg.MeasurementModel("gaussian_sqrt")
     settings = settings or PSLPSettings()
     t0 = time.perf_counter()

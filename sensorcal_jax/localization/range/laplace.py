@@ -24,14 +24,16 @@ sensors (268 MB there).
 
 from __future__ import annotations
 
+import blackjax
 import jax
 import jax.numpy as jnp
 import numpy as np
 import scipy.linalg
+from blackjax.mcmc.integrators import IntegratorState
 
 from ...mcmc.moves import MoveInfo
 from ...mcmc.single_site import SingleSiteState
-from ...models.range import _EPS_D, logdensity
+from ...models.range import _EPS_D, censored_potential, logdensity, pair_potential
 from . import metrics, metrics_sparse
 
 __all__ = [
@@ -99,10 +101,6 @@ def _pair_blocks(x, i, j, d1, d2):
 def _potential_derivatives(model, data, x):
     """(i, j, phi', phi'') of every uncensored and (separately) censored pair slot, i < j, at positions x, from
     the model's own pair potentials (``models.range``), each pair once."""
-    import jax
-
-    from ...models.range import censored_potential, pair_potential
-
     out = []
     for nbr, stats, fn in (
         (
@@ -264,7 +262,6 @@ def reflective_verlet(S, y0, lo, hi, max_reflections: int = MAX_REFLECTIONS):
     """A blackjax integrator factory (``integrator(logdensity_fn, kinetic_energy_fn) -> one_step``): velocity
     Verlet with :func:`reflective_drift` as its position update, identity mass matrix in delta.  A step that
     runs out of reflections gets log density -inf (rejected)."""
-    from blackjax.mcmc.integrators import IntegratorState
 
     def factory(logdensity_fn, kinetic_energy_fn):
         del kinetic_energy_fn  # identity mass matrix: the velocity is the momentum
@@ -288,8 +285,6 @@ def laplace_kernel(model, data, S, n_moves: int, n_steps: int = 8, active=None, 
     ``delta`` of ``x = x_now + S delta`` (S (2N, F) of :func:`laplace_factor`), identity mass matrix there,
     trajectories reflected at the box walls (:func:`reflective_verlet`).
     MoveInfo: one row, accepted and proposed per particle (a divergent trajectory is a rejected one)."""
-    import blackjax
-
     n = data.nbr.shape[0]
     F = S.shape[1]
     lo, hi = data.lower.reshape(-1), data.upper.reshape(-1)

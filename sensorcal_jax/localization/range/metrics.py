@@ -31,9 +31,11 @@ from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
+import scipy.sparse as sps
 from scipy import stats
 
 from ...models.measurement import KINDS, MeasurementModel
+from . import metrics_sparse
 
 __all__ = [
     "CloudMoments",
@@ -301,8 +303,6 @@ def fisher_information_range(d, model: MeasurementModel, d_min: float = D_MIN):
 
 def _measured_coo(measured, n):
     """(i, j, counts) of a COO ``measured``: a tuple (pairs (M, 2), counts (M,)) or a scipy.sparse matrix."""
-    import scipy.sparse as sps
-
     if sps.issparse(measured):
         m = measured.tocoo()
         if m.shape != (n, n):
@@ -366,8 +366,6 @@ def crlb(
     * ``unknown``      the int indices of the non-anchor nodes,
     * ``cond``         the condition number of J.
     """
-    from . import metrics_sparse
-
     _check_model(model)
     if method not in ("auto", "dense", "sparse"):
         raise ValueError(f"method must be 'auto', 'dense' or 'sparse', got {method!r}")

@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
+
+from .metrics import per_sensor_error
 
 __all__ = ["plot_range_posterior", "plot_fig6_1_stages", "plot_error_curves", "plot_fig6_3"]
 
@@ -10,11 +14,11 @@ __all__ = ["plot_range_posterior", "plot_fig6_1_stages", "plot_error_curves", "p
 def _plt():
     """pyplot, switched to Agg only when the backend is a GUI one that needs an X display and there is none (a
     notebook's inline backend, file backends and macOS's own are kept)."""
-    import matplotlib
+    import matplotlib  # deferred: the backend is chosen here, before pyplot loads
 
     if _needs_display(matplotlib.get_backend()) and not _has_display():
         matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # deferred: pyplot is slow and picks a backend; only plots need it
 
     return plt
 
@@ -25,8 +29,6 @@ def _needs_display(backend: str) -> bool:
 
 
 def _has_display():
-    import os
-
     return bool(os.environ.get("DISPLAY"))
 
 
@@ -119,8 +121,6 @@ def plot_error_curves(curves: dict, path=None, ylabel="mean sensor error (Eq. 6.
 def plot_fig6_3(posts, path=None):
     """Fig. 6.3: (a) final vs beacon-only error per network, (b) histogram of final sensor
     errors over all networks, (c) worst sensor per network, beacon-only vs final."""
-    from .metrics import per_sensor_error
-
     plt = _plt()
     init, fin, worst_f, worst_i, all_e = [], [], [], [], []
     for p in posts:

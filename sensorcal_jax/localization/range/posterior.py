@@ -3,12 +3,16 @@
 from __future__ import annotations
 
 import json
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy import stats
 
+from ...mcmc import diagnostics
 from ...models.range import MeasurementModel
 from . import metrics
+from .plots import plot_range_posterior
 
 __all__ = ["RangePosterior"]
 
@@ -77,8 +81,6 @@ class RangePosterior(metrics.CloudMoments):
 
     def summary(self) -> dict:
         """JSON-ready dict: sizes, runtime, posterior mean/cov, and scores where the truth is known."""
-        from ...mcmc import diagnostics
-
         out = {
             "n_nodes": int(self.n_nodes),
             "n_particles": int(self.samples.shape[0]),
@@ -162,8 +164,6 @@ class RangePosterior(metrics.CloudMoments):
         """Per-node posterior mean (N, 2), covariance (N, 2, 2), the ``level`` credible ellipse (N, 3: semi-major,
         semi-minor axis, angle of the major axis in radians) of the Gaussian fit, and, with a known truth, whether
         it covers the truth (N,) -- from all draws."""
-        from scipy import stats
-
         cov = self.cov
         w, V = np.linalg.eigh(0.5 * (cov + np.swapaxes(cov, 1, 2)))
         k = stats.chi2.ppf(level, 2)
@@ -194,9 +194,7 @@ class RangePosterior(metrics.CloudMoments):
         ``max_draws`` / ``thin`` (large networks): keep every k-th draw of each particle (k = ``thin``, or the
         least k that keeps at most ``max_draws``); the per-draw ``sample_stats`` are thinned alike, the summary
         arrays are not, and ``posterior.attrs`` say ``thinned``, ``thin_step``, ``draws_total``, ``draws_kept``."""
-        import warnings
-
-        import arviz as az
+        import arviz as az  # deferred: arviz (xarray, netCDF: about 1 s) only for InferenceData
 
         n = self.n_nodes
         step = self.thin_step(max_draws, thin)
@@ -271,8 +269,6 @@ class RangePosterior(metrics.CloudMoments):
         self.to_inference_data(max_draws, thin).to_netcdf(str(path))
 
     def plot(self, ax=None, show_truth: bool = True, title: str | None = None):
-        from .plots import plot_range_posterior
-
         return plot_range_posterior(self, ax=ax, show_truth=show_truth, title=title)
 
     def save_summary(self, path) -> None:

@@ -10,16 +10,19 @@ Both data forms (dense and sparse, ``io/ranges.py``) are read through ``problem.
 connected-components pass over the sparse reading graph and the neighbour tables come from
 ``build_range_data_coo``, O(readings), never N x N (negative information alone needs the dense matrix).
 
-``settings`` is a :class:`sensorcal_jax.localization.range.pslp.PSLPSettings` (only ``frame``, ``allow_unconnected``,
-``negative_information`` and ``neg_width`` are read here).
+``settings`` is a :class:`~sensorcal_jax.localization.range.settings.PSLPSettings` (only ``frame``,
+``allow_unconnected``, ``negative_information`` and ``neg_width`` are read here).
 """
 
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 
 from ...io.ranges import DENSE_LIMIT, RangeProblem, validate_range_data
 from ...models.range import RangeData, build_range_data, build_range_data_coo
@@ -70,9 +73,6 @@ def _named(nodes, limit=12) -> str:
 def unconnected_nodes(problem, roots) -> tuple[np.ndarray, np.ndarray]:
     """(nodes with no reading at all, other nodes that no path of readings links to a node of ``roots``); the
     roots themselves (beacons, frame nodes) are never listed."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
     n = problem.n_nodes
     pairs, _ = problem.readings_coo()
     i, j = pairs[:, 0], pairs[:, 1]
@@ -98,8 +98,6 @@ def has_reading(problem, u: int, v: int) -> bool:
 def check_anchoring(problem, settings) -> list[int]:
     """ValueError unless the anchors fix a 2-D frame and every node reaches one through readings; returns the
     unconnected nodes (empty unless ``settings.allow_unconnected``, then they are warned about)."""
-    import warnings
-
     if settings.frame is None:
         k = int(problem.anchors.size)
         if k < 3:

@@ -48,10 +48,11 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
+from scipy.special import ndtr
 
 from ...mcmc.coloured import BranchProposal, site_proposal
-from ...mcmc.single_site import SiteProposal, random_walk_move
-from ...models.range import MeasurementModel, RangeData
+from ...mcmc.single_site import SingleSiteState, SiteProposal, random_walk_move
+from ...models.range import _EPS_D, MeasurementModel, RangeData, censored_potential, pair_potential
 
 __all__ = [
     "ring_proposal",
@@ -130,8 +131,6 @@ def uniform_in_box(noise, lo, hi, xp=jnp):
 
 
 def _np_ndtr(x):
-    from scipy.special import ndtr
-
     return ndtr(x)
 
 
@@ -330,8 +329,6 @@ def patch_delta(model, data: RangeData, position, idx, new, active=None, terms=(
 
 
 def _patch_delta(model, data, position, idx, real, new, active, terms):
-    from ...models.range import _EPS_D, censored_potential, pair_potential
-
     n = position.shape[0]
     m = idx.shape[0]
     member = jnp.zeros((n,), position.dtype).at[idx].max(real)
@@ -414,7 +411,6 @@ def patch_sweep(
     patches: :func:`patch_table`; centres: the free sensors (int array); accepted / proposed:
     (2, N, *C) per move type (rotate, reflect), counted at the centre.
     """
-    from ...mcmc.single_site import SingleSiteState
 
     def sweep(key, state):
         pos = state.position

@@ -40,9 +40,9 @@ from __future__ import annotations
 import functools
 import math
 import time
-from dataclasses import dataclass
 from functools import partial
 
+import blackjax
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -54,7 +54,9 @@ from ...mcmc.coloured import colour_classes, coloured, pad_classes
 from ...mcmc.sharding import shard_axis
 from ...mcmc.single_site import SweepInfo, gaussian_site_proposal, single_site
 from ...models.range import MeasurementModel, data_terms, local_delta, logdensity
-from .laplace import TARGET_ACCEPT, laplace_kernel
+from .initial_map import mds_map, refine_map
+from .laplace import TARGET_ACCEPT, laplace_factor, laplace_kernel
+from .posterior import RangePosterior
 from .prepare import (
     check_anchoring,
     frame_transform,
@@ -62,6 +64,7 @@ from .prepare import (
     unconnected_nodes,
 )
 from .proposals import patch_sweep, patch_table, ring_moves, ring_proposal
+from .settings import PSLPSettings
 
 __all__ = [
     "PSLPSettings",
@@ -72,135 +75,6 @@ __all__ = [
     "check_anchoring",
     "unconnected_nodes",
 ]
-
-ALGORITHMS = ("iterative", "standard", "random_order")
-FINAL_MOVES = ("ring", "random_walk", "nuts")
-SWEEPS = ("sequential", "coloured")
-
-
-@dataclass
-class PSLPSettings:
-    algorithm: str = "iterative"
-    n_particles: int = 50
-    sensors_per_iteration: int = 4  # k
-    sweeps_per_stage: int = 100  # one sweep = one proposal per free sensor
-    final_sweeps: int = 200  # burn-in of the all-data stage before the draws
-    n_draws: int = 20  # draws kept per particle from the final stage
-    thin: int = 5  # sweeps between kept draws
-    tune_windows: int = 6  # adaptation windows at the start of every stage
-    tune_window_sweeps: int = 10
-    target_accept: float = 0.44
-    adapt_rate: float = 0.7
-    order: str = "random"  # "random" (thesis) or "systematic" site order
-    p_rotate: float = 0.1  # share of ring-rotation moves (0 = plain random walk, as the thesis)
-    p_reflect: float = 0.1  # share of flip (reflection) moves
-    p_trilat: float = 0.1  # share of trilateration (two-circle intersection) moves: jumps between ring modes
-    final_moves: str = "ring"  # final all-data stage: "ring" (same mixture), "random_walk", or "nuts"
-    # ("nuts": final_sweeps of the ring sampler as burn-in, then blackjax NUTS, chain by chain)
-    nuts_warmup: int = 300  # final_moves="nuts": blackjax window-adaptation steps (on particle 0 of each trial)
-    nuts_thin: int = 1  # final_moves="nuts": NUTS steps between kept draws
-    init_scale: float | None = None  # default: 1/10 of the prior box width
-    negative_information: bool = False
-    neg_width: float = 1.0
-    frame: tuple | None = None  # beacon-free mode: (a, b, c)
-    allow_unconnected: bool = False  # True: nodes that reach no anchor are sampled from their prior box (warned)
-    start: str = "uniform"  # particles start uniform in the prior box, or "map": at localization.range_init's
-    # MDS-MAP + MAP point (large networks), and then only the final all-data stage runs (nothing to grow);
-    # "truth": at the simulated truth, likewise (an oracle: separates mixing from the model and the CRLB)
-    sweep: str = "sequential"  # "sequential": one site after another; "coloured": the reading graph's colour
-    # classes one vectorised step each (mcmc.coloured; the same exact MwG chain, class order random / systematic
-    # as ``order``, the move type drawn once per class)
-    patch_moves: float = 0.0  # patch rotate/reflect moves per sweep, as a fraction of the free sensors (0 = off)
-    patch_radius: int = 1  # a patch: the free sensors within this many reading hops of its centre
-    laplace_moves: int = 0  # whole-network HMC moves per sweep, the Laplace covariance at the MAP point as mass
-    # matrix (localization.range_laplace; start map or truth; up to range_laplace.MAX_FREE free sensors): they move
-    # the network's smooth large-scale distortions at once; the step size is tuned with the sweeps' scales
-    laplace_steps: int = 8  # leapfrog steps per trajectory of a Laplace move
-
-    def __post_init__(self):
-        if self.algorithm not in ALGORITHMS:
-            raise ValueError(f"algorithm must be one of {ALGORITHMS}, got {self.algorithm!r}")
-        if self.final_moves not in FINAL_MOVES:
-            raise ValueError(f"final_moves must be one of {FINAL_MOVES}, got {self.final_moves!r}")
-        if self.start not in ("uniform", "map", "truth"):
-            raise ValueError(f"start must be 'uniform', 'map' or 'truth' (an oracle), got {self.start!r}")
-        if self.sweep not in SWEEPS:
-            raise ValueError(f"sweep must be one of {SWEEPS}, got {self.sweep!r}")
-        if (
-            isinstance(self.patch_moves, (bool, np.bool_))
-            or not isinstance(self.patch_moves, (int, float, np.integer, np.floating))
-            or not (math.isfinite(self.patch_moves) and self.patch_moves >= 0)
-        ):
-            raise ValueError(f"patch_moves must be a number >= 0, got {self.patch_moves!r}")
-        if self.start == "map" and self.frame is not None:
-            raise ValueError("start 'map' needs anchors (the MDS map is placed on them), not the beacon-free frame")
-        if self.order not in ("random", "systematic"):
-            raise ValueError(f"order must be 'random' or 'systematic', got {self.order!r}")
-        for name in (
-            "n_particles",
-            "sensors_per_iteration",
-            "n_draws",
-            "thin",
-            "tune_window_sweeps",
-            "nuts_thin",
-            "patch_radius",
-            "laplace_steps",
-        ):
-            v = getattr(self, name)
-            if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)) or v < 1:
-                raise ValueError(f"{name} must be a positive integer, got {v!r}")
-        for name in ("sweeps_per_stage", "final_sweeps", "tune_windows", "nuts_warmup", "laplace_moves"):
-            v = getattr(self, name)
-            if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)) or v < 0:
-                raise ValueError(f"{name} must be a non-negative integer, got {v!r}")
-        if self.laplace_moves and self.start not in ("map", "truth"):
-            raise ValueError(
-                f"laplace_moves needs start 'map' or 'truth' (its Gaussian sits at the MAP point), "
-                f"got start {self.start!r}"
-            )
-        if self.laplace_moves and self.final_moves == "nuts":
-            raise ValueError("laplace_moves is a move of the ring / random-walk final stage, not of final_moves 'nuts'")
-        for name in ("target_accept", "adapt_rate", "neg_width"):
-            v = getattr(self, name)
-            if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.floating)) or not v > 0:
-                raise ValueError(f"{name} must be a number > 0, got {v!r}")
-        if self.init_scale is not None and (
-            isinstance(self.init_scale, (bool, np.bool_))
-            or not isinstance(self.init_scale, (int, float, np.floating))
-            or not (math.isfinite(self.init_scale) and self.init_scale > 0)
-        ):
-            raise ValueError(f"init_scale must be null or a finite number > 0, got {self.init_scale!r}")
-        for name in ("negative_information", "allow_unconnected"):
-            if not isinstance(getattr(self, name), (bool, np.bool_)):
-                raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}")
-        for name in ("p_rotate", "p_reflect", "p_trilat"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float, np.floating)) or not 0.0 <= v < 1.0:
-                raise ValueError(f"{name} must be a number in [0, 1), got {v!r}")
-        if self.p_rotate + self.p_reflect + self.p_trilat >= 1.0:
-            raise ValueError(
-                f"p_rotate + p_reflect + p_trilat must be < 1 (the rest is the random walk), got "
-                f"{self.p_rotate + self.p_reflect + self.p_trilat}"
-            )
-        if self.n_particles < 2:
-            raise ValueError("n_particles must be >= 2 (the variance metric needs several particles)")
-        if self.tune_windows * self.tune_window_sweeps > self.sweeps_per_stage and self.sweeps_per_stage > 0:
-            raise ValueError(
-                f"tune_windows * tune_window_sweeps = {self.tune_windows * self.tune_window_sweeps} "
-                f"exceeds sweeps_per_stage = {self.sweeps_per_stage}"
-            )
-        if self.frame is not None:
-            if (
-                isinstance(self.frame, (str, bytes))
-                or not hasattr(self.frame, "__len__")
-                or any(isinstance(x, (bool, np.bool_)) or not isinstance(x, (int, np.integer)) for x in self.frame)
-            ):
-                raise ValueError(f"frame must be three distinct node indices, got {self.frame!r}")
-            f = tuple(int(x) for x in self.frame)
-            if len(f) != 3 or len(set(f)) != 3:
-                raise ValueError(f"frame must be three distinct node indices, got {self.frame!r}")
-            self.frame = f
-
 
 # ---------------------------------------------------------------------------
 # Jitted stage kernels (one trial; vmapped over trials by the caller)
@@ -324,8 +198,6 @@ def _nuts_stage(model, terms, n_warmup, n_draws, thin, key, pos, data):
     pos: (N, 2, P).  Returns draws (n_draws, N, 2, P) and (acceptance, divergences,
     mean integration steps) per particle.
     """
-    import blackjax
-
     lo, hi = data.lower, data.upper
     width = hi - lo
     free = (width > 0) & (data.coord_mask > 0)
@@ -424,9 +296,6 @@ HMC_STEP0 = 0.2  # the Laplace HMC step size (whitened units) before tuning
 def _stacked_laplace(model, prepped, starts=None):
     """(S (T, 2N, F) float32, [precision kind] per trial): each trial's Laplace factor
     (localization.range_laplace) at its MAP point, ``starts``, or (None) at the MAP found from its truth."""
-    from .initial_map import refine_map
-    from .laplace import laplace_factor
-
     out = []
     for t, pp in enumerate(prepped):
         x = starts[t] if starts is not None else refine_map(model, pp.data, pp.truth)[0]
@@ -450,8 +319,6 @@ def localize_batch(
 
     Returns a list of :class:`~sensorcal_jax.localization.posterior.RangePosterior`.
     """
-    from .posterior import RangePosterior  # local import: posterior imports plots lazily
-
     settings = settings or PSLPSettings()
     model = model or MeasurementModel()
     probs = [
@@ -501,8 +368,6 @@ def localize_batch(
     width = float(np.max(probs[0].area[1] - probs[0].area[0]))
     init_scale = settings.init_scale or width / 10.0
     if settings.start == "map":  # every particle at the network's MAP point (the sampler's tuning spreads them)
-        from .initial_map import mds_map, refine_map  # on the data prepared above (range_init.initialize's steps)
-
         starts = [
             refine_map(model, pp.data, mds_map(p, seed=seed + k)[0])[0] for k, (p, pp) in enumerate(zip(probs, prepped))
         ]
@@ -554,7 +419,7 @@ def localize_batch(
     proposals = 0
     t0 = time.perf_counter()
     try:
-        from tqdm.auto import tqdm
+        from tqdm.auto import tqdm  # deferred: the bar is optional (ImportError: none)
 
         bar = tqdm(total=n_stages + 1, desc=f"pslp[{s.algorithm}] x{T}", disable=not progress, leave=False)
     except ImportError:  # pragma: no cover

@@ -9,6 +9,7 @@ sample clouds: their Gaussian is the clouds' mean and covariance.
 from __future__ import annotations
 
 import time
+import warnings
 from dataclasses import replace
 
 import jax
@@ -16,8 +17,15 @@ import jax.numpy as jnp
 import numpy as np
 
 from ...models import robot as rm
-from .metrics import cloud_gaussian, gaussian_draws
+from ...models.robot import NoiseModel
+from .ekf import ekf_localize
+from .gtsam_ml import gtsam_batch_ml
+from .laplace import laplace_draws, laplace_log_evidence
+from .metrics import cloud_gaussian, gaussian_draws, hausdorff_score, within_cloud_calibration
+from .optimize import map_estimate
 from .posterior import score_map
+from .rbpf import rbpf_localize
+from .sampler import model_of
 
 __all__ = [
     "METHODS",
@@ -56,8 +64,6 @@ def run_baselines(log, noise, methods: dict, seed: int = 0, map_result=None) -> 
     if unknown:
         raise ValueError(f"unknown baseline(s) {unknown}; known: {list(METHODS)}")
     if noise.correlated and set(methods) & {"ekf", "rbpf", "gtsam"}:
-        import warnings
-
         warnings.warn(
             f"the EKF, RBPF and GTSAM baselines model white odometry noise: they run without the "
             f"correlated bias (odo_bias_sd {noise.odo_bias_sd:g}, odo_bias_corr {noise.odo_bias_corr:g})",
@@ -65,14 +71,10 @@ def run_baselines(log, noise, methods: dict, seed: int = 0, map_result=None) -> 
         )
     out = {}
     if "ekf" in methods:
-        from .ekf import ekf_localize
-
         t0 = time.perf_counter()
         r = ekf_localize(log, noise)
         out["ekf"] = {"result": r, "mean": r.sensor_mean, "cov": r.sensor_cov, "runtime_s": time.perf_counter() - t0}
     if "rbpf" in methods:
-        from .rbpf import rbpf_localize
-
         opts = dict(methods["rbpf"] or {})
         ks = opts.pop("particles", [1000])
         ks = [ks] if isinstance(ks, int) else list(ks)
@@ -110,8 +112,6 @@ def run_baselines(log, noise, methods: dict, seed: int = 0, map_result=None) -> 
         }
     if "gtsam" in methods:
         try:
-            from .gtsam_ml import gtsam_batch_ml
-
             t0 = time.perf_counter()
             r = gtsam_batch_ml(log, noise)
             out["gtsam"] = {
@@ -130,9 +130,6 @@ def laplace_sensor_samples(log, noise, map_result, n: int = 4000, seed: int = 0)
     (its full Hessian), each path's sensors drawn from their Gaussian conditional (Eq. 7.4), as the MCMC's are.
     What a perfect linearisation at the mode gives: the distance of the MCMC cloud from it measures how far the
     posterior is from Gaussian on these data."""
-    from .laplace import laplace_draws
-    from .sampler import model_of
-
     model = model_of(log, noise)
     rng = np.random.default_rng(seed)
     w = laplace_draws(model, map_result.increments, n, rng)
@@ -169,8 +166,6 @@ def hausdorff_table(
     mcmc_samples, baselines: dict, ekf_samples: int = 4000, M: int = 5, N: int = 480, q: float = 0.95, seed: int = 0
 ) -> dict:
     """Table 7.2: within-cloud calibration of the MCMC cloud and each baseline's distance to it in sd units."""
-    from .metrics import hausdorff_score, within_cloud_calibration
-
     mu, sigma, _ = within_cloud_calibration(mcmc_samples, M=M, N=N, q=q, seed=seed)
     rows = {"mcmc_within_cloud": {"mu": float(mu), "sigma": float(sigma), "M": M, "N": N}}
     for name, b in baselines.items():
@@ -207,8 +202,6 @@ def scaled_noise(noise, k_odo: float, k_meas: float, bias_sd: float | None = Non
 def check_bias_pairs(pairs) -> None:
     """ValueError (naming the field) unless every ``(sd, corr)`` is a valid correlated odometry bias: the noise
     model's own check (``NoiseModel.odo_bias_sd`` >= 0, ``odo_bias_corr`` in [0, 1), finite numbers)."""
-    from ...models.robot import NoiseModel
-
     for sd, corr in pairs:
         NoiseModel(odo_bias_sd=sd, odo_bias_corr=corr)
 
@@ -219,10 +212,6 @@ def noise_evidence_grid(log, noise, k_odo, k_meas, map_steps: int = 2000, bias=N
     "best_minus_given": nats of the best over the unscaled model}.  bias: optional ``[(sd, corr), ...]`` of the
     correlated odometry bias, crossed with the factors (keys and ``best`` then carry ``sd, corr`` too; ``(0, 0)``
     is the white model).  No truth is used."""
-    from .laplace import laplace_log_evidence
-    from .optimize import map_estimate
-    from .sampler import model_of
-
     points = [(ko, km) for ko in k_odo for km in k_meas]
     if bias is not None:
         points = [p + (float(sd), float(rho)) for p in points for sd, rho in bias]

@@ -61,7 +61,7 @@ class GTSAMResult:
 
 def _import_gtsam():
     try:
-        import gtsam
+        import gtsam  # deferred: gtsam is optional (the [bench] extra)
     except ImportError as exc:  # pragma: no cover - exercised only without gtsam
         raise ImportError('the GTSAM baseline needs GTSAM: pip install -e ".[bench]"') from exc
     return gtsam
@@ -144,7 +144,7 @@ def _initial(log, initial):
 def build_graph(log: RobotLog, noise: NoiseModel, initial=None, prior_sd: float = 1e-6, tiny_sd: float = 1e-4):
     """(gtsam.NonlinearFactorGraph, gtsam.Values) of the log (see the module docstring)."""
     gtsam = _import_gtsam()
-    from gtsam.symbol_shorthand import L, X
+    from gtsam.symbol_shorthand import L, X  # deferred: gtsam is optional (the [bench] extra)
 
     graph = gtsam.NonlinearFactorGraph()
     graph.add(
@@ -194,7 +194,7 @@ def gtsam_batch_ml(
     indeterminate system on a small square log).
     """
     gtsam = _import_gtsam()
-    from gtsam.symbol_shorthand import L, X
+    from gtsam.symbol_shorthand import L, X  # deferred: gtsam is optional (the [bench] extra)
 
     if not isinstance(log, RobotLog):
         raise ValueError(f"log must be a RobotLog, got {type(log).__name__}")

@@ -13,6 +13,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import numpy as np
+from scipy.linalg import lapack
 
 from ...models import robot as rm
 
@@ -114,8 +115,6 @@ def laplace_pcn_factors(model, increments, batch: int = 128) -> tuple[np.ndarray
     """(S, W, shift) for :func:`mcmc.block.block_pcn_step`: ``S = L^-T`` (a square root of the Laplace covariance,
     upper triangular, by LAPACK ``trtri``) and ``W = L^T`` (its inverse), L from :func:`laplace_cholesky`; both
     stored so that the move multiplies without a transpose (a transposed 10k x 10k product copies the matrix)."""
-    from scipy.linalg import lapack
-
     L, shift = laplace_cholesky(model, increments, batch)
     inv, info = lapack.dtrtri(L, lower=1)
     if info != 0:

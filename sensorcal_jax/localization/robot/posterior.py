@@ -4,11 +4,12 @@ themselves."""
 from __future__ import annotations
 
 import json
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
 
-from .metrics import gaussian_draws
+from .metrics import apply_rigid, cloud_gaussian, ellipse_coverage, gaussian_draws, rigid_align
 
 __all__ = ["RobotPosterior", "score_map"]
 
@@ -17,8 +18,6 @@ def score_map(mean, cov, truth, truth_frame: str, samples=None, level: float = 0
     """Error of a Gaussian sensor map (mean (n, 2), cov (n, 2, 2)) against the truth: in the start frame
     directly, otherwise after the rigid alignment of the mean onto the truth (the same transform is applied to
     the covariances and to ``samples`` (..., n, 2), which are returned aligned)."""
-    from .metrics import apply_rigid, ellipse_coverage, rigid_align
-
     mean, cov, truth = (np.asarray(a, float) for a in (mean, cov, truth))
     truth = truth[:, :2]
     if truth_frame == "start":
@@ -127,8 +126,6 @@ class RobotPosterior:
 
     @property
     def cov(self) -> np.ndarray:
-        from .metrics import cloud_gaussian
-
         return cloud_gaussian(self.flat_sensors)[1]
 
     @property
@@ -176,9 +173,7 @@ class RobotPosterior:
 
     # -- output -----------------------------------------------------------------
     def to_inference_data(self):
-        import warnings
-
-        import arviz as az
+        import arviz as az  # deferred: arviz (xarray, netCDF: about 1 s) only for InferenceData
 
         T1 = self.pose_samples.shape[2]
         constant, cdims = {}, {}
@@ -232,7 +227,7 @@ class RobotPosterior:
     def plot(self, ax=None, ekf=None, title: str | None = None, max_points: int = 4000):
         """Sample clouds (Figs. 7.4-7.11): each sensor's draws, the truth (crosses), the posterior-mean path;
         ``ekf``: an object with ``sensor_mean``/``sensor_cov`` drawn as 3-sigma ellipses."""
-        import matplotlib.pyplot as plt
+        import matplotlib.pyplot as plt  # deferred: pyplot is slow and picks a backend; only plots need it
 
         if ax is None:
             _, ax = plt.subplots(figsize=(6, 6))
@@ -263,7 +258,7 @@ class RobotPosterior:
 
 
 def _ellipse(ax, mean, cov, n_sd=3.0, **kw):
-    from matplotlib.patches import Ellipse
+    from matplotlib.patches import Ellipse  # deferred: matplotlib only when plotting
 
     vals, vecs = np.linalg.eigh(np.asarray(cov, float))
     angle = np.degrees(np.arctan2(vecs[1, 1], vecs[0, 1]))

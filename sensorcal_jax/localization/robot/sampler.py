@@ -52,6 +52,7 @@ from ...mcmc.sharding import shard_axis
 from ...models import robot as rm
 from .laplace import MAX_DENSE_LAPLACE, laplace_draws, laplace_pcn_factors, laplace_sqrt_cov
 from .optimize import map_estimate
+from .posterior import RobotPosterior
 
 __all__ = ["RobotSettings", "RobotTarget", "build_target", "model_of", "localize_robot"]
 
@@ -364,8 +365,6 @@ def localize_robot(
 
     progress(n_draws, value): called after every chunk of draws with the stop rule's current value.
     map_result: a :class:`MAPResult` to start from (computed here when None)."""
-    from .posterior import RobotPosterior
-
     if not isinstance(settings, RobotSettings):
         raise ValueError(f"settings must be a RobotSettings, got {type(settings).__name__}")
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):

@@ -43,6 +43,8 @@ import numbers
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.optimize import Bounds, LinearConstraint, milp
+from scipy.sparse import csr_matrix
 
 __all__ = [
     "CandidateLists",
@@ -256,9 +258,6 @@ def exact_cover(lists: CandidateLists, time_limit: float = 60.0) -> np.ndarray:
     """A minimum set cover (sorted edge ids) by integer programming; for small instances (tests' oracle).
 
     RuntimeError when the solver does not prove optimality within ``time_limit`` seconds."""
-    from scipy.optimize import Bounds, LinearConstraint, milp
-    from scipy.sparse import csr_matrix
-
     used = np.unique(lists.edges[lists.edges >= 0])
     if used.size == 0:
         return used

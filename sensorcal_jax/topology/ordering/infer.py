@@ -36,6 +36,7 @@ import time
 
 import numpy as np
 
+from ...io.ordering import load_order
 from .cover import (
     _int_at_least,
     as_sequence,
@@ -48,6 +49,7 @@ from .cover import (
     threshold_edges,
     threshold_mu,
 )
+from .nico import nico_em
 from .result import OrderingResult
 
 __all__ = ["METHODS", "as_order", "graph_at", "order_topology"]
@@ -59,8 +61,6 @@ def as_order(data, labels=None) -> tuple[np.ndarray, tuple[str, ...]]:
     """(sensor index sequence in arrival order, labels) from: a CSV path (``io.ordering.load_order``); an
     ``Events`` or ``Traffic`` (times only order the rows); an integer sequence; or a sequence of labels."""
     if isinstance(data, (str, os.PathLike)):
-        from ...io.ordering import load_order
-
         o = load_order(data)
         return o.sensor, o.labels
     if hasattr(data, "sensor") and hasattr(data, "labels"):  # Events / OrderData: already in order
@@ -115,8 +115,6 @@ def graph_at(
     elif method == "exact":
         out.update(adjacency=edges_to_adjacency(exact_cover(lists), n_sensors))
     elif method == "nico":
-        from .nico import nico_em
-
         fit = nico_em(seq, n_agents + 1, n_sensors, **(nico_settings or {}))
         adj = fit.adjacency()
         if not self_loops:

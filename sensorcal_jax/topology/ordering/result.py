@@ -11,6 +11,7 @@ import json
 import os
 from dataclasses import dataclass, field
 
+import networkx as nx
 import numpy as np
 
 from ..result import _json_default
@@ -80,8 +81,6 @@ class OrderingResult:
     def to_networkx(self):
         """DiGraph of the inferred edges; nodes are the labels (attribute ``index``, ``pos`` when known),
         edges carry ``tally`` (and ``order``, the greedy pick number, for the greedy)."""
-        import networkx as nx
-
         g = nx.DiGraph(n_agents=self.n_agents, method=self.method)
         for i, lab in enumerate(self.labels):
             attrs = {"index": i}
@@ -187,8 +186,7 @@ class OrderingResult:
     def plot(self, path=None, positions=None, true_graph=None):
         """Two panels: the inferred graph (red dotted: not in ``true_graph``; grey dashed: missed true
         edges) and the N curve (number of edges against the assumed number of agents)."""
-        import matplotlib.pyplot as plt
-        import networkx as nx
+        import matplotlib.pyplot as plt  # deferred: pyplot is slow and picks a backend; only plots need it
 
         fig, (ax_g, ax_c) = plt.subplots(1, 2, figsize=(11, 4.6))
         g = self.to_networkx()
