@@ -8,8 +8,8 @@ import pytest
 import sensorcal_jax as sc
 
 
-def _run(code: str) -> str:
-    return subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True).stdout
+def _run(code: str, *flags: str) -> str:
+    return subprocess.run([sys.executable, *flags, "-c", code], check=True, capture_output=True, text=True).stdout
 
 
 def test_import_alone_loads_no_jax():
@@ -36,10 +36,11 @@ def test_every_subpackage_is_an_attribute(name):
 
 @pytest.mark.parametrize("name", ["metrics", "plots"])
 def test_ch6_short_names_are_its_modules(name):
-    """``sc.metrics`` / ``sc.plots``: Ch.6's scores and figures in their room, reached by the old short name."""
-    mod = getattr(sc, name)
-    assert mod.__name__ == f"sensorcal_jax.localization.range.{name}"
-    assert name in dir(sc)
+    """``sc.metrics`` / ``sc.plots``: Ch.6's scores and figures in their room, reached by the old short name
+    without a warning (in a fresh process: importing the deprecated ``sensorcal_jax.metrics`` module, as the
+    shim tests do, binds that name on the package instead, and it forwards to the same objects)."""
+    out = _run(f"import sensorcal_jax as sc; print(sc.{name}.__name__, {name!r} in dir(sc))", "-W", "error")
+    assert out.split() == [f"sensorcal_jax.localization.range.{name}", "True"]
 
 
 def test_unknown_attribute_is_an_attribute_error():
