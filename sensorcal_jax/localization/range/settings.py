@@ -45,7 +45,7 @@ class PSLPSettings:
     neg_width: float = 1.0
     frame: tuple | None = None  # beacon-free mode: (a, b, c)
     allow_unconnected: bool = False  # True: nodes that reach no anchor are sampled from their prior box (warned)
-    start: str = "uniform"  # particles start uniform in the prior box, or "map": at localization.range_init's
+    start: str = "uniform"  # particles start uniform in the prior box, or "map": at initial_map's
     # MDS-MAP + MAP point (large networks), and then only the final all-data stage runs (nothing to grow);
     # "truth": at the simulated truth, likewise (an oracle: separates mixing from the model and the CRLB)
     sweep: str = "sequential"  # "sequential": one site after another; "coloured": the reading graph's colour
@@ -54,7 +54,7 @@ class PSLPSettings:
     patch_moves: float = 0.0  # patch rotate/reflect moves per sweep, as a fraction of the free sensors (0 = off)
     patch_radius: int = 1  # a patch: the free sensors within this many reading hops of its centre
     laplace_moves: int = 0  # whole-network HMC moves per sweep, the Laplace covariance at the MAP point as mass
-    # matrix (localization.range_laplace; start map or truth; up to range_laplace.MAX_FREE free sensors): they move
+    # matrix (laplace; start map or truth; up to laplace.MAX_FREE free sensors): they move
     # the network's smooth large-scale distortions at once; the step size is tuned with the sweeps' scales
     laplace_steps: int = 8  # leapfrog steps per trajectory of a Laplace move
 
