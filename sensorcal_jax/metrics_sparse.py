@@ -106,7 +106,7 @@ class _Decomposition:
         if self.sep.size:
             z = self.Zs.reshape(self.sep.size, 2, self.sep.size, 2)
             out[self.sep] = z[np.arange(self.sep.size), :, np.arange(self.sep.size), :]
-        for nodes, dof, Ainv, cols, W in self.parts:
+        for nodes, _dof, Ainv, cols, W in self.parts:
             m = nodes.size
             blk = Ainv.reshape(m, 2, m, 2)[np.arange(m), :, np.arange(m), :]
             if cols.size:
@@ -121,14 +121,14 @@ class _Decomposition:
         x = np.zeros_like(rhs)
         bs = rhs[self.sdof].copy()
         ys = []
-        for nodes, dof, Ainv, cols, W in self.parts:
+        for _nodes, dof, Ainv, cols, W in self.parts:
             y = Ainv @ rhs[dof]
             ys.append(y)
             if cols.size:
                 bs[cols] -= W.T @ rhs[dof]
         xs = self.Zs @ bs
         x[self.sdof] = xs
-        for (nodes, dof, Ainv, cols, W), y in zip(self.parts, ys):
+        for (_nodes, dof, _Ainv, cols, W), y in zip(self.parts, ys):
             x[dof] = y - (W @ xs[cols] if cols.size else 0.0)
         return x
 

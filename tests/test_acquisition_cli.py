@@ -170,7 +170,7 @@ def test_client_sends_an_events_file_token_precedence(server, tmp_path):
     rows = _rows(db)
     assert sorted((s, q) for s, q, _, _ in rows) == sorted((f"cam-{k}", q) for k in range(3) for q in range(4))
     assert {c for *_, c in rows} == {"uploader"}
-    for (s, q, t, _), k in zip(sorted(rows, key=lambda r: r[2]), range(12)):
+    for (_s, _q, t, _), k in zip(sorted(rows, key=lambda r: r[2]), range(12)):
         assert abs(t - (now - 30 + k)) < 1.0  # server time = receipt - age
     # ... and is used when it is the only source; a wrong one is refused by the server
     out = _run(

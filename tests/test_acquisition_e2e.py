@@ -71,8 +71,9 @@ def test_simulated_traffic_through_server_to_events_csv_to_topology(tmp_path):
     # per sensor, the same detections at the same times: server time = receipt - age, so only the time between
     # the client computing the age and the server reading the event separates them: never negative (beyond clock
     # resolution) and never longer than the whole delivery took (a fixed bound measures this machine's load: with
-    # the tests in two worker processes on a cold CI machine the lag grew to 0.2 s over the run, median 0.15 s).  The global order of two detections at different sensors
-    # closer than that can flip, so it is compared per sensor.
+    # the tests in two worker processes on a cold CI machine the lag grew to 0.2 s over the run, median 0.15 s).
+    # The global order of two detections at different sensors closer than that can flip, so it is compared per
+    # sensor.
     got = np.array(ev.sensor_labels())
     for v in range(6):
         t_got = np.sort(ev.times[got == labels[v]]) - base

@@ -204,7 +204,7 @@ def test_crlb_vs_monte_carlo_least_squares():
     est = np.empty((n_mc, 4))
     for t in range(n_mc):
         r = d0 + sigma * rng.standard_normal(d0.size)
-        sol = optimize.least_squares(lambda th: model_d(th) - r, truth, method="lm")
+        sol = optimize.least_squares(lambda th, r=r: model_d(th) - r, truth, method="lm")
         est[t] = sol.x
     C = np.cov(est, rowvar=False)
     crlb_full = np.zeros((4, 4))

@@ -19,7 +19,8 @@ def test_import_alone_loads_no_jax():
 
 def test_acquisition_through_the_package_stays_jax_free():
     out = _run(
-        "import sys, sensorcal_jax as sc; sc.acquisition; import sensorcal_jax.acquisition.server; print('jax' in sys.modules)"
+        "import sys, sensorcal_jax as sc; _ = sc.acquisition; import sensorcal_jax.acquisition.server; "
+        "print('jax' in sys.modules)"
     )
     assert out.strip() == "False"
 
@@ -36,7 +37,7 @@ def test_every_subpackage_is_an_attribute(name):
 
 def test_unknown_attribute_is_an_attribute_error():
     with pytest.raises(AttributeError, match="no attribute 'nope'"):
-        sc.nope
+        _ = sc.nope
 
 
 def test_docstring_example_runs(tmp_path):

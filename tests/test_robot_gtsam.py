@@ -60,7 +60,10 @@ def _square_truth(d, laps=1, per_side=1):
     return np.column_stack([pts, heading])
 
 
-def _make_log(kind, d, rng=None, noise=M.NoiseModel(), laps=1, per_side=1):
+_DEFAULT_NOISE = M.NoiseModel()
+
+
+def _make_log(kind, d, rng=None, noise=_DEFAULT_NOISE, laps=1, per_side=1):
     """A square path, 3 (or 4) landmarks, every landmark seen from every other pose; noiseless when rng is None."""
     truth_poses = _square_truth(d, laps, per_side)
     with jax.enable_x64(True):

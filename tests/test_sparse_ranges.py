@@ -154,7 +154,7 @@ def test_sparse_ranges_guard_for_large_n():
     )
     assert prob.n_nodes == n and prob.n_readings == 2
     with pytest.raises(ValueError, match=r"readings_coo\(\)"):
-        prob.ranges
+        _ = prob.ranges
 
 
 def _sparse_base():

@@ -261,7 +261,8 @@ class EventServer:
         return raw[:-1]
 
     async def _handle(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
-        peer = "%s:%s" % writer.get_extra_info("peername")[:2]
+        host, port = writer.get_extra_info("peername")[:2]
+        peer = f"{host}:{port}"
         sock = writer.get_extra_info("socket")
         if sock is not None:
             try:

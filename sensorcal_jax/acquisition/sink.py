@@ -7,8 +7,9 @@ and ``t_detect`` is the detection time in seconds since the Unix epoch on the
 detector's own clock (``time.time()``).  ``submit`` returns the event's
 sequence number, unique per sensor.
 
-Three sinks live here (a list, the events CSV, and a tee to several); the network one is :class:`sensorcal_jax.acquisition.client.EventClient`
-(durable outbox, reconnect and resend).  This module is pure Python (no JAX).
+Three sinks live here (a list, the events CSV, and a tee to several); the network one is
+:class:`sensorcal_jax.acquisition.client.EventClient` (durable outbox, reconnect and resend).  This module is
+pure Python (no JAX).
 """
 
 from __future__ import annotations

@@ -219,7 +219,8 @@ class EventStore:
     def client_connected(self, client_id: str, peer: str, now: float) -> None:
         self.db.execute(
             "INSERT INTO clients(client_id, peer, connected, first_seen, last_seen) VALUES (?,?,1,?,?) "
-            "ON CONFLICT(client_id) DO UPDATE SET peer=excluded.peer, connected=connected+1, last_seen=excluded.last_seen",
+            "ON CONFLICT(client_id) DO UPDATE SET peer=excluded.peer, connected=connected+1, "
+            "last_seen=excluded.last_seen",
             (client_id, peer, now, now),
         )
 
@@ -325,7 +326,8 @@ def status_report(db_path: str | os.PathLike, now: float | None = None) -> dict:
                 client_id=c, peer=p, connected=bool(k) and running, first_seen=f, last_seen=l, n_events=n, n_rejected=r
             )
             for c, p, k, f, l, n, r in db.execute(
-                "SELECT client_id, peer, connected, first_seen, last_seen, n_events, n_rejected FROM clients ORDER BY client_id"
+                "SELECT client_id, peer, connected, first_seen, last_seen, n_events, n_rejected "
+                "FROM clients ORDER BY client_id"
             )
         ]
         sensors = [

@@ -214,7 +214,7 @@ class MappingResult:
                 ang = 2.4 * c
                 xy.append(P[v] + (0.0 if c == 0 else 0.06 * span) * np.array([np.cos(ang), np.sin(ang)]))
             xy = np.array(xy)
-            for (u, su, x, sx), bad in zip(m.edges(), wrong_edges(m, ex)):
+            for (u, _su, x, _sx), bad in zip(m.edges(), wrong_edges(m, ex)):
                 ax.plot(
                     *xy[[u, x]].T,
                     color="tab:red" if bad else "k",

@@ -21,8 +21,9 @@ A composition of the core's pieces, not a new loop:
   draw afterwards (the thesis' footnote to §5.2);
 * **tuning** (§3.3): ``mcmc.scale_adaptation`` per site (pooled over restarts) in windows;
 * **restarts** from over-dispersed starts around the optax MAP (``init_spread`` times a draw of
-  the Laplace approximation there, the full Hessian of the path density), and **the stopping rule** of §3.4: ``mcmc.sample_until`` with max
-  PSRF over the sensors' x and y below 1.2 (or rank-normalised split R-hat < 1.01).
+  the Laplace approximation there, the full Hessian of the path density), and **the stopping rule**
+  of §3.4: ``mcmc.sample_until`` with max PSRF over the sensors' x and y below 1.2 (or rank-normalised
+  split R-hat < 1.01).
   With Rao-Blackwellization the PSRF is taken over the sensors' conditional means;
 * our addition (``block_moves > 0``, blocked and Rao-Blackwellized): whole-path moves along the
   Laplace covariance after each sweep (``mcmc.block.block_rw_step``); on a long path (over

@@ -26,7 +26,9 @@ but is *not* used as time: mote clocks are unsynchronised and reset on reboot.
 
 from __future__ import annotations
 
-import serial  # pyserial (absolute import, not this package)
+# pyserial (absolute import, not this package), kept as this package's `serial` attribute: callers and
+# test_module_imports_pyserial_not_jax check that m.serial is pyserial, so it is imported though unused here.
+import serial  # noqa: F401
 
 from .cli import build_arg_parser, main
 from .decoders import (

@@ -33,7 +33,7 @@ def _node_list(text: str) -> frozenset[int]:
     try:
         nodes = frozenset(int(x) for x in text.split(",") if x.strip())
     except ValueError:
-        raise argparse.ArgumentTypeError(f"--allowed-nodes must be comma-separated ids, got {text!r}")
+        raise argparse.ArgumentTypeError(f"--allowed-nodes must be comma-separated ids, got {text!r}") from None
     if not nodes or min(nodes) < 0:
         raise argparse.ArgumentTypeError(f"--allowed-nodes must be non-negative ids, got {text!r}")
     return nodes
