@@ -37,7 +37,8 @@ FAST_CFG = {
 
 def _log(seed=0, n=4, T=12, kind="relative_pose"):
     log = simulate_robot(n_sensors=n, n_steps=T, noise="moderate", kind=kind, seed=seed)
-    assert (n, T) != (4, 12) or log.n_sensors == n  # every sensor sighted: one padded shape for the MCMC tests
+    if (n, T) == (4, 12):
+        assert log.n_sensors == n  # every sensor sighted: one padded shape for the MCMC tests
     return log
 
 

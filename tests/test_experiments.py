@@ -4,6 +4,7 @@ import json
 import subprocess
 import sys
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,6 +14,8 @@ import yaml
 from experiments import pslp
 from sensorcal_jax.io.ranges import save_ranges
 from sensorcal_jax.sim import simulate_range_network
+
+ROOT = Path(__file__).resolve().parent.parent  # the repository: the shipped configs, from any directory
 
 TINY = {
     "name": "tiny",
@@ -117,9 +120,9 @@ def test_cli_entry_point_help():
 
 def test_shipped_configs_resolve():
     """Every shipped config passes validation (without running it)."""
-    import glob
-
-    for path in glob.glob("configs/pslp/*.yaml"):
+    paths = sorted(ROOT.glob("configs/pslp/*.yaml"))
+    assert paths, ROOT
+    for path in paths:
         cfg = pslp.resolve_config(yaml.safe_load(open(path)))
         pslp._settings(cfg)
         pslp._model(cfg)
@@ -129,11 +132,11 @@ def test_shipped_configs_pass_their_own_data_checks():
     """Every shipped config's simulated networks pass the localizer's data checks (three non-collinear beacons,
     every node linked to one, or allow_unconnected said): a config the checks refuse would stop at its first
     network (fig6_2.yaml did, after the checks arrived, at range 30)."""
-    import glob
-
     from sensorcal_jax.localization.prepare import check_anchoring
 
-    for path in sorted(glob.glob("configs/pslp/*.yaml")):
+    paths = sorted(ROOT.glob("configs/pslp/*.yaml"))
+    assert paths, ROOT
+    for path in paths:
         cfg = pslp.resolve_config(yaml.safe_load(open(path)))
         settings = pslp._settings(cfg)
         for prob in pslp._problems(cfg, settings.frame):

@@ -1,9 +1,9 @@
 """The Ch.5 experiment driver end to end: real config files, real output files, clear errors on bad input."""
 
-import glob
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -221,7 +221,10 @@ def test_small_sweep_and_tables_end_to_end(tmp_path):
             assert c["pass"] == (c["value"]["p"] >= 0.05)
         if name == "tree_growth":
             for r in s["results"]:
-                assert r["reached"] == 0 or r["normalized_size_mean"] >= 1.0  # a model has >= the visited vertices
+                if r["reached"]:
+                    assert r["normalized_size_mean"] >= 1.0  # a model has >= the visited vertices
+                else:
+                    assert r["normalized_size_mean"] is None  # no trial reached stop_at: no mean to take
 
 
 def test_not_reproduced_targets_keep_their_verdict_and_carry_the_reading(tmp_path, capsys):
@@ -273,8 +276,9 @@ def test_cli_entry_point_help():
 
 
 def test_shipped_configs_resolve():
-    paths = glob.glob("configs/exploration/*.yaml")
-    assert len(paths) >= 8
+    root = Path(__file__).resolve().parent.parent  # the repository: the shipped configs, from any directory
+    paths = sorted(root.glob("configs/exploration/*.yaml"))
+    assert len(paths) >= 8, root
     for path in paths:
         drv.resolve_config(yaml.safe_load(open(path)))
 

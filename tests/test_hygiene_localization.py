@@ -177,7 +177,8 @@ def test_rhat_reading_and_complete_posterior_file(tmp_path, capsys):
     # az.summary over the sensors only: no beacon rows
     free = post.node.values[~post["beacon"].values]
     summ = az.summary(idata, var_names=["position"], coords={"node": free})
-    assert len(summ) == 6 * 2 and not any("[0," in i or "[3," in i for i in summ.index)
+    assert len(summ) == 6 * 2
+    assert {i.split("[")[1].split(",")[0] for i in summ.index} == {str(k) for k in free}  # one row pair a sensor
 
 
 def test_mcmc_exports_and_short_reprs():
@@ -211,7 +212,10 @@ def test_config_values_of_the_wrong_type_name_the_key(tmp_path, capsys, cfg, msg
 def test_text_passed_as_npz_names_the_format(tmp_path, capsys):
     (tmp_path / "net.npz").write_text("ranges: 1 2 3\n")
     rc, _, err = _run(tmp_path, {"data": {"file": str(tmp_path / "net.npz")}}, capsys)
-    assert rc == 2 and "is not a readable .npz archive (it is text or another format" in err and "pickle" not in err
+    msg = "is not a readable .npz archive (it is text or another format"
+    assert rc == 2
+    assert msg in err
+    assert "pickle" not in err
 
 
 # -- the property test of the range .npz reader -----------------------------------------------------------------

@@ -170,7 +170,8 @@ def test_world_mutations_give_a_clean_error_or_the_same_world(tmp_path, mutation
         w = load_world(p)
     except ValueError as e:
         assert not same, f"a harmless change was refused: {e}"
-        assert "w.json" in str(e) or "world" in str(e), str(e)
+        # the loader's errors name the file ("world file '.../w.json'"), the graph's own checks say "world ..."
+        assert str(e).startswith("world"), str(e)
         assert any(n in str(e) for n in _NAMES), str(e)
         return
     if same:

@@ -212,7 +212,8 @@ def test_result_graph_record_and_initial_A():
     assert len(rec["edges"]) == r.n_edges and set(rec["tally"]) == {f"{a}->{b}" for a, b in rec["edges"]}
     A = r.initial_A()
     assert A.shape == (9, 9) and np.allclose(A.sum(1), 1.0) and A[8, 8] == 0
-    i, j = np.argwhere(r.adjacency)[0]
-    assert A[i, j] > A[i, (j + 1) % 8] or r.adjacency[i, (j + 1) % 8]
+    i = np.argwhere(r.adjacency)[0][0]
+    out = r.adjacency[i]
+    assert A[i, :8][out].min() > A[i, :8][~out].max()  # each inferred out-edge outweighs every other sensor
     s = r.summary()
     assert s["n_edges"] == r.n_edges and s["n_curve"] == [(2, r.n_edges)]

@@ -311,7 +311,7 @@ def test_stop_rule_converges_below_threshold(converged_run):
     post = converged_run
     assert post.converged
     assert post.psrf_trace[-1] < 1.1 and post.psrf_max == post.psrf_trace[-1]
-    assert all(v >= 1.1 or not np.isfinite(v) for v in post.psrf_trace[:-1])  # it stopped at the first pass
+    assert not any(v < 1.1 for v in post.psrf_trace[:-1])  # it stopped at the first pass (nan/inf: not a pass)
     assert post.sensor_samples.shape[1] == 100 * len(post.psrf_trace)
     # the trace is the max classic PSRF over the sensors' x and y of the draws so far
     x = post.sensor_samples.reshape(post.sensor_samples.shape[:2] + (-1,))

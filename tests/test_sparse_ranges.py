@@ -87,8 +87,10 @@ def test_coo_builder_equals_dense_builder(seed, directional, lognormal):
     _assert_same_data(
         ref, build_range_data_coo(n, *sp.readings_coo(), fixed, lo, hi, lognormal=lognormal, max_range=50.0)
     )
-    if not lognormal:  # the censored list is really exercised
-        assert np.asarray(ref.ccount).sum() > 0 or not np.any(prob.readings == 0)
+    if not lognormal:  # the censored list holds both ends of every zero reading (a symmetric pair once)
+        zero = prob.ranges == 0
+        n_zero = int(zero.sum() if directional else np.triu(zero, 1).sum())
+        assert np.asarray(ref.ccount).sum() == 2 * n_zero
 
 
 def test_coo_builder_pads_and_refuses_like_the_dense_one():

@@ -48,10 +48,10 @@ def test_points_parquet_is_the_points_csv_table(tmp_path):
         for k, text in row.items():
             v = rec[k]
             if text == "":
-                assert v is None or v != v, (k, v)  # empty cell: None / NaN
+                assert pd.isna(v), (k, v)  # empty cell: missing (None in a text column, NaN in a number one)
             elif isinstance(v, float):
                 assert float(text) == v, (k, text, v)  # repr in the CSV: exact
             elif isinstance(v, (bool,)) or str(v) in ("True", "False"):
                 assert text in ("True", "False", "true", "false") and text.lower() == str(v).lower(), (k, text, v)
             else:
-                assert str(v) == text or float(text) == float(v), (k, text, v)
+                assert str(v) == text, (k, text, v)

@@ -302,7 +302,7 @@ def test_estep_burnin_heuristic_and_samples():
     assert np.all(np.isfinite(trace[: nb + 1])) and np.all(np.isnan(trace[nb + 1 :]))  # unused sweeps stay nan
     # discarded while the (chain-mean) log likelihood increased; the last burn-in sweep did not increase it
     assert np.all(np.diff(trace[:nb]) > 0)
-    assert nb == 50 or trace[nb] <= trace[nb - 1]
+    assert nb < 50 and trace[nb] <= trace[nb - 1]
     assert res.samples.shape == (K, n, c)
     ll = np.asarray(jax.vmap(lambda o: ow.loglik(dj, th, o, n_agents))(res.samples))
     np.testing.assert_allclose(ll, np.asarray(res.sample_loglik), rtol=1e-6)
