@@ -31,301 +31,31 @@ Choices the thesis leaves open (documented, all overridable):
 
 from __future__ import annotations
 
-import math
-import numbers
-import os
 import time
-from dataclasses import dataclass, fields, replace
 from functools import partial
-from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..io.events import Events, events_from_arrays, load_events
 from ..mcmc.sharding import shard_axis
-from ..models.ownership import (
-    FAMILIES,
-    OwnershipParams,
-    initial_params,
-    loglik,
-    make_data,
-    make_params,
-    validate_params,
+from ..models.ownership import OwnershipParams, validate_params
+from .em_setup import (
+    MCEMSettings,
+    _check_ln_ssl,
+    _check_ln_ssl_values,
+    _check_n_agents,
+    _initial_theta,
+    _Setup,
+    _setup,
+    as_events,
 )
 from .metrics import edge_rhat, max_edge_rhat
 from .mstep import mstep, theta_change, transition_stats
 from .result import TopologyResult
-from .sampler import default_stride, estep
+from .sampler import estep
 
 __all__ = ["MCEMSettings", "as_events", "infer_topology", "infer_topology_batch"]
-
-
-def _is_int(x) -> bool:
-    return isinstance(x, (numbers.Integral, np.integer)) and not isinstance(x, (bool, np.bool_))
-
-
-def as_events(events, labels=None) -> Events:
-    """An ``Events`` from: an ``Events``; a CSV path; a ``Traffic`` (or anything with ``times`` and
-    ``sensor``); or a pair ``(times, sensors)`` of sensor labels or integer indices."""
-    if isinstance(events, Events):
-        ev = events
-    elif isinstance(events, (str, os.PathLike)):
-        ev = load_events(events)
-    else:
-        if hasattr(events, "times") and hasattr(events, "sensor"):
-            times, sensors = events.times, events.sensor
-            if labels is None and hasattr(events, "graph"):
-                labels = [str(i) for i in range(events.graph.n_nodes)]
-        elif isinstance(events, (tuple, list)) and len(events) == 2:
-            times, sensors = events
-        else:
-            raise ValueError(
-                "events must be an Events, a CSV path, a Traffic, or a (times, sensors) pair; "
-                f"got {type(events).__name__}"
-            )
-        try:
-            t = np.asarray(times, dtype=float)
-        except (TypeError, ValueError):
-            raise ValueError("events: times must be numbers") from None
-        s = np.asarray(sensors)
-        if s.ndim != 1:
-            raise ValueError(f"events: sensors must be 1-d, got shape {s.shape}")
-        if labels is None and s.size and np.issubdtype(s.dtype, np.integer):
-            if s.min() < 0:
-                raise ValueError("events: integer sensor indices must be >= 0")
-            labels = [str(i) for i in range(int(s.max()) + 1)]
-        ev = events_from_arrays(t, s.tolist(), labels=labels)
-        ev = _drop_exact_duplicates(ev)
-    return ev
-
-
-def _drop_exact_duplicates(ev: Events) -> Events:
-    """Arrays passed in a notebook get the CSV loader's rule for exact duplicate (time, sensor) rows: dropped,
-    with a warning (a detector cannot fire twice at one instant, and the copy would invent a zero-delay
-    self-loop); sensors are kept as given (``io.events.clean_events`` also drops sparse ones, for files)."""
-    import warnings
-
-    from ..io.events import EventsWarning
-
-    t, s = np.asarray(ev.times, float), np.asarray(ev.sensor, np.int64)
-    _, first = np.unique(np.stack([t, s.astype(float)], 1), axis=0, return_index=True)
-    if first.size == t.size:
-        return ev
-    keep = np.sort(first)
-    warnings.warn(
-        f"events: dropped {t.size - keep.size} exact duplicate (time, sensor) row(s)", EventsWarning, stacklevel=3
-    )
-    return events_from_arrays(t[keep], [ev.labels[i] for i in s[keep]], labels=list(ev.labels))
-
-
-def _check_ln_ssl(name, v) -> float:
-    if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Real) or math.isnan(v) or v == math.inf:
-        raise ValueError(f"{name} must be a real number or -inf, got {v!r}")
-    return float(v)
-
-
-def _check_ln_ssl_values(values) -> tuple:
-    """The ln SSL values of a batch: a non-empty sequence of distinct reals or -inf."""
-    if isinstance(values, (str, bytes)) or isinstance(values, numbers.Number):
-        raise ValueError(f"ln_ssl_values must be a non-empty sequence, got {values!r}")
-    try:
-        vals = list(values)
-    except TypeError:
-        raise ValueError(f"ln_ssl_values must be a non-empty sequence, got {values!r}") from None
-    if not vals:
-        raise ValueError("ln_ssl_values must be non-empty")
-    vals = [_check_ln_ssl("ln_ssl_values: every value", v) for v in vals]
-    if len(set(vals)) != len(vals):
-        raise ValueError(f"ln_ssl_values has duplicate values: {vals}")
-    return tuple(vals)
-
-
-def _real_at_least(name, v, lo, strict=False) -> float:
-    """A finite real (not a bool) >= lo (> lo with ``strict``), as float; ValueError naming ``name`` otherwise."""
-    ok = (
-        not isinstance(v, (bool, np.bool_))
-        and isinstance(v, numbers.Real)
-        and math.isfinite(v)
-        and (v > lo if strict else v >= lo)
-    )
-    if not ok:
-        raise ValueError(f"{name} must be a finite number {'>' if strict else '>='} {lo:g}, got {v!r}")
-    return float(v)
-
-
-# integer fields of MCEMSettings and their smallest allowed value
-_INT_MIN = {
-    "K": 1,
-    "n_chains": 1,
-    "max_iter": 1,
-    "patience": 1,
-    "n_single": 0,
-    "n_swap": 0,
-    "min_burnin": 0,
-    "max_burnin": 1,
-}
-
-
-@dataclass(frozen=True)
-class MCEMSettings:
-    """Level-One (MCEM) settings, validated on construction (a ValueError naming the field).
-
-    * ``K`` samples per chain per E-step (thesis default 20); ``n_chains`` chains in the
-      sampler's trailing axis: the M-step pools their K * n_chains samples, and with
-      two or more the result reports the R-hat of the edge probabilities across chains;
-    * ``max_iter``, ``tol``, ``patience``: the stopping rule (module docstring);
-    * ``stride``, ``n_single``, ``n_swap``, ``min_burnin``, ``max_burnin``: the E-step
-      (``sampler.estep``; ``stride`` None: ``sampler.default_stride(N)``; ``n_swap`` > 0
-      adds tail-swap steps, not in the thesis);
-    * ``mu0``, ``sd0``, ``min_sd``: initial delay mean and sd and the sd floor (None:
-      from the data, module docstring); ``ss_pseudocount``, ``a_pseudocount``: see ``mstep``.
-    """
-
-    K: int = 20
-    family: str = "truncnorm"
-    n_chains: int = 2
-    max_iter: int = 50
-    tol: float = 0.01
-    patience: int = 2
-    stride: int | None = None
-    n_single: int = 1
-    n_swap: int = 0
-    min_burnin: int = 1
-    max_burnin: int = 200
-    mu0: float | None = None
-    sd0: float | None = None
-    min_sd: float | None = None
-    ss_pseudocount: float = 1.0
-    a_pseudocount: float = 0.0
-
-    def __post_init__(self):
-        for name, lo in _INT_MIN.items():
-            v = getattr(self, name)
-            if not _is_int(v) or v < lo:
-                raise ValueError(f"{name} must be an integer >= {lo}, got {v!r}")
-            object.__setattr__(self, name, int(v))
-        if self.family not in FAMILIES:
-            raise ValueError(f"family must be one of {FAMILIES}, got {self.family!r}")
-        if self.stride is not None:
-            if not _is_int(self.stride) or self.stride < 2:
-                raise ValueError(f"stride must be an integer >= 2, got {self.stride!r}")
-            object.__setattr__(self, "stride", int(self.stride))
-        for name in ("tol", "ss_pseudocount", "a_pseudocount"):
-            object.__setattr__(self, name, _real_at_least(name, getattr(self, name), 0.0))
-        for name in ("mu0", "sd0", "min_sd"):
-            if getattr(self, name) is not None:
-                object.__setattr__(self, name, _real_at_least(name, getattr(self, name), 0.0, strict=True))
-
-    @classmethod
-    def resolve(cls, settings=None, **overrides) -> MCEMSettings:
-        """``settings`` (default ``MCEMSettings()``) with the fields in ``overrides`` replaced.
-
-        TypeError for a keyword that is no field; ValueError for a bad value or a ``settings`` of another type."""
-        if settings is None:
-            settings = cls()
-        elif not isinstance(settings, cls):
-            raise ValueError(f"settings must be an MCEMSettings, got {type(settings).__name__}")
-        unknown = sorted(set(overrides) - {f.name for f in fields(cls)})
-        if unknown:
-            raise TypeError(f"unknown MCEMSettings field(s) {unknown}; the fields are {[f.name for f in fields(cls)]}")
-        return replace(settings, **overrides) if overrides else settings
-
-
-class _Setup(NamedTuple):
-    """Everything a Level-One run needs besides ln SSL (validated)."""
-
-    ev: Events
-    data: object  # OwnershipData
-    n: int
-    m: int
-    owner: jax.Array  # (n, C) int32 initial ownership
-    mcem: MCEMSettings
-    settings: dict  # the resolved settings, as recorded in the result
-    positions: np.ndarray | None
-
-
-def _check_n_agents(n_agents):
-    if not _is_int(n_agents) or n_agents < 1:
-        raise ValueError(f"n_agents must be an integer >= 1, got {n_agents!r}")
-
-
-def _initial_owner(rng, init_owner, n, n_agents, n_chains) -> jax.Array:
-    if init_owner is None:
-        owner = rng.integers(0, n_agents, size=(n, n_chains))
-    else:
-        owner = np.asarray(init_owner)
-        if owner.shape == (n,):
-            owner = np.repeat(owner[:, None], n_chains, axis=1)
-        if owner.shape != (n, n_chains) or not np.issubdtype(owner.dtype, np.integer):
-            raise ValueError(
-                f"init_owner must be integer with shape ({n},) or ({n}, {n_chains}), got {owner.dtype} {owner.shape}"
-            )
-        if owner.min() < 0 or owner.max() >= n_agents:
-            raise ValueError(f"init_owner: agent labels must lie in 0..{n_agents - 1}")
-    return jnp.asarray(owner, jnp.int32)
-
-
-def _setup(events, n_agents, s: MCEMSettings, seed, init_owner, labels, positions) -> _Setup:
-    """Load the events, fill in the data-dependent defaults of ``s`` and draw the initial ownership from
-    ``np.random.default_rng(seed)`` (``n_agents`` and ``ln_ssl`` are checked first by the callers)."""
-    if not _is_int(seed):
-        raise ValueError(f"seed must be an integer, got {seed!r}")
-    ev = as_events(events, labels)
-    n, m = len(ev), ev.n_sensors
-    if m < 2:
-        raise ValueError(f"events: only {m} distinct sensor(s); topology inference needs at least 2")
-    if n < n_agents:
-        raise ValueError(f"events: {n} events but n_agents = {n_agents}; need at least one event per agent")
-    span = float(ev.times[-1] - ev.times[0])
-    if not span > 0:
-        raise ValueError("events: all events have the same time; delays cannot be estimated")
-    mu0 = n_agents * span / n if s.mu0 is None else s.mu0
-    sd0 = mu0 if s.sd0 is None else s.sd0
-    min_sd = 0.01 * mu0 if s.min_sd is None else s.min_sd
-    for name, v in (("mu0", mu0), ("sd0", sd0), ("min_sd", min_sd)):
-        if not (math.isfinite(v) and v > 0):
-            raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
-    if positions is not None:
-        positions = np.asarray(positions, float)
-        if positions.shape != (m, 2):
-            raise ValueError(f"positions must have shape ({m}, 2), got {positions.shape}")
-    owner = _initial_owner(np.random.default_rng(seed), init_owner, n, n_agents, s.n_chains)
-    stride = default_stride(n_agents) if s.stride is None else s.stride
-    settings = dict(
-        seed=int(seed),
-        tol=s.tol,
-        patience=s.patience,
-        max_iter=s.max_iter,
-        stride=stride,
-        n_single=s.n_single,
-        n_swap=s.n_swap,
-        min_burnin=s.min_burnin,
-        max_burnin=s.max_burnin,
-        mu0=mu0,
-        sd0=sd0,
-        min_sd=min_sd,
-        ss_pseudocount=s.ss_pseudocount,
-        a_pseudocount=s.a_pseudocount,
-    )
-    return _Setup(ev, make_data(ev.times, ev.sensor, m), n, m, owner, s, settings, positions)
-
-
-def _initial_theta(su: _Setup, n_agents, ln_ssl, family, init=None):
-    """theta_0 for one ln SSL (``init``: the (A, mu, sd) overrides of ``_warm_start``, None entries meaning
-    the uniform start); ValueError when the initial ownership has zero likelihood under it."""
-    theta = initial_params(su.m, su.settings["mu0"], su.settings["sd0"], float(ln_ssl))
-    if init is not None and any(x is not None for x in init):
-        parts = [theta.A, theta.mu, theta.sd]
-        for k, x in enumerate(init):
-            if x is not None:
-                parts[k] = x
-        theta = make_params(*parts, float(ln_ssl))
-    ll0 = np.asarray(loglik(su.data, theta, su.owner, n_agents, family))
-    if not np.all(np.isfinite(ll0)):
-        raise ValueError("init_owner has zero likelihood under the initial theta")
-    return theta
 
 
 def _warm_start(su: _Setup, n_agents, init_A, init_mu, init_sd):
@@ -447,50 +177,23 @@ def _result(su: _Setup, theta, n_agents, history, converged, wall, samples, rhat
 
 
 def infer_topology(
-    events,
-    n_agents: int,
-    ln_ssl: float,
-    settings: MCEMSettings | None = None,
-    seed: int = 0,
-    *,
-    init_owner=None,
-    labels=None,
-    positions=None,
-    verbose: bool = False,
-    init_A=None,
-    init_mu=None,
-    init_sd=None,
-    **overrides,
+    events, n_agents: int, ln_ssl: float, settings: MCEMSettings | None = None, seed: int = 0, **options
 ) -> TopologyResult:
     """Level-One topology inference with N = ``n_agents`` agents and source/sink likelihood exp(``ln_ssl``).
 
     ``settings``: an ``MCEMSettings`` (default ``MCEMSettings()``); keyword arguments
     named like its fields replace them (``infer_topology(ev, 4, -10.0, K=20, n_swap=4)``).
-    ``init_owner``: the initial ownership ((n,) or (n, n_chains) agent labels; default
-    uniform at random from ``seed``); ``labels``: sensor names for a (times, sensors)
-    pair; ``positions``: (M, 2) sensor positions kept for plotting; ``init_A``, ``init_mu``,
-    ``init_sd``: a warm start (``_warm_start``; ``init_A="ordering"``: the Ch.4 ordering-only
-    estimate), recorded as ``settings["init_A"]``.
+    ``options``, keyword-only as in ``infer_topology_batch``: ``init_owner``: the initial ownership
+    ((n,) or (n, n_chains) agent labels; default uniform at random from ``seed``); ``labels``: sensor
+    names for a (times, sensors) pair; ``positions``: (M, 2) sensor positions kept for plotting;
+    ``verbose``; ``init_A``, ``init_mu``, ``init_sd``: a warm start (``_warm_start``; ``init_A="ordering"``:
+    the Ch.4 ordering-only estimate), recorded as ``settings["init_A"]``; and the settings' fields.
     The batch of one of ``infer_topology_batch`` (same randomness, same results).
     Returns a ``TopologyResult`` (``.summary()``, ``.plot()``, ``.graph``, ``.save(dir)``).
     """
     _check_n_agents(n_agents)
     ln_ssl = _check_ln_ssl("ln_ssl", ln_ssl)
-    return infer_topology_batch(
-        events,
-        n_agents,
-        [ln_ssl],
-        settings,
-        seed,
-        init_owner=init_owner,
-        labels=labels,
-        positions=positions,
-        verbose=verbose,
-        init_A=init_A,
-        init_mu=init_mu,
-        init_sd=init_sd,
-        **overrides,
-    )[0]
+    return infer_topology_batch(events, n_agents, [ln_ssl], settings, seed, **options)[0]
 
 
 def _cell(tree, b):
@@ -612,16 +315,8 @@ def infer_topology_batch(
     values = _check_ln_ssl_values(ln_ssl_values)
     s = MCEMSettings.resolve(settings, **overrides)
     su = _setup(events, n_agents, s, seed, init_owner, labels, positions)
-    B = len(values)
-    init, init_name = _warm_start(su, n_agents, init_A, init_mu, init_sd)
-    su.settings["init_A"] = init_name
-    su.settings["init_delays"] = (
-        "ordering" if isinstance(init_mu, str) else bool(init_mu is not None or init_sd is not None)
-    )
-    thetas = [_initial_theta(su, n_agents, v, s.family, init) for v in values]
-    theta = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *thetas)
-    owner = jnp.broadcast_to(su.owner, (B,) + su.owner.shape)
-    owner = shard_axis(owner, -1, what="the MCEM chains (n_chains)")  # several devices: chains split over them
+    theta, owner = _batch_start(su, n_agents, values, init_A, init_mu, init_sd)
+    run = _BatchRun(len(values), s, values if verbose else None)
     kw = dict(
         n_agents=n_agents,
         K=s.K,
@@ -633,56 +328,76 @@ def infer_topology_batch(
         max_burnin=s.max_burnin,
     )
     key = jax.random.key(seed)
-    histories = [[] for _ in range(B)]
-    live = np.ones(B, bool)
-    calm = np.zeros(B, int)
-    converged = np.zeros(B, bool)
-    final = [None] * B  # (theta, samples, edge R-hat) of each cell once it stops
     t_start = time.perf_counter()
     for it in range(s.max_iter):
         t0 = time.perf_counter()
         key, sub = jax.random.split(key)
-        res, stats, new, probs, theta_next, owner_next = _batch_iteration(
+        out = _batch_iteration(
             sub,
             owner,
             su.data,
             theta,
-            jnp.asarray(live),
+            jnp.asarray(run.live),
             su.settings["min_sd"],
             s.a_pseudocount,
             s.ss_pseudocount,
             **kw,
         )
+        run.record(it, theta, out[:4], (time.perf_counter() - t0) / run.B)
+        theta, owner = out[4], out[5]
+        if not run.live.any():
+            break
+    wall = (time.perf_counter() - t_start) / run.B
+    settings_b = dict(su.settings, batch_size=run.B)
+    return [
+        _result(su, th, n_agents, run.histories[b], run.converged[b], wall, samples, rhat, settings_b)
+        for b, (th, samples, rhat) in enumerate(run.final)
+    ]
+
+
+def _batch_start(su: _Setup, n_agents, values, init_A, init_mu, init_sd):
+    """The batch's theta_0 (stacked over the ln SSL values) and initial ownership (B, n, C), and the warm
+    start's names recorded in ``su.settings``."""
+    init, init_name = _warm_start(su, n_agents, init_A, init_mu, init_sd)
+    su.settings["init_A"] = init_name
+    su.settings["init_delays"] = (
+        "ordering" if isinstance(init_mu, str) else bool(init_mu is not None or init_sd is not None)
+    )
+    thetas = [_initial_theta(su, n_agents, v, su.mcem.family, init) for v in values]
+    theta = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *thetas)
+    owner = jnp.broadcast_to(su.owner, (len(values),) + su.owner.shape)
+    owner = shard_axis(owner, -1, what="the MCEM chains (n_chains)")  # several devices: chains split over them
+    return theta, owner
+
+
+class _BatchRun:
+    """The per-cell bookkeeping of ``infer_topology_batch``: histories, the stopping rule, and each cell's
+    (theta, samples, edge R-hat) once it stops.  ``values``: the ln SSL values to print with (None: quiet)."""
+
+    def __init__(self, B, s: MCEMSettings, values=None):
+        self.B, self.s, self.values = B, s, values
+        self.histories = [[] for _ in range(B)]
+        self.live = np.ones(B, bool)
+        self.calm = np.zeros(B, int)
+        self.converged = np.zeros(B, bool)
+        self.final = [None] * B
+
+    def record(self, it, theta, out, seconds):
+        """Iteration ``it`` of the live cells, from ``theta`` (before) and ``_batch_iteration``'s
+        (EStepResult, TransitionStats, new theta, edge probabilities)."""
+        s = self.s
+        res, stats, new, probs = out
         res_h, stats_h, old_h, new_h, probs_h = jax.device_get((res._replace(samples=None), stats, theta, new, probs))
-        seconds = (time.perf_counter() - t0) / B
-        for b in np.flatnonzero(live):
+        for b in np.flatnonzero(self.live):
             new_b = _cell(new_h, b)
             change = theta_change(_cell(old_h, b), new_b)
             rhat = None if probs_h is None else edge_rhat(probs_h[b])
             h = _history_entry(it, change, _cell(res_h, b), _cell(stats_h, b), new_b.A, s.n_swap, seconds, rhat)
-            histories[b].append(h)
-            if verbose:
-                _print_entry(h, f"ln SSL {values[b]:g}  " if B > 1 else "")
-            calm[b] = calm[b] + 1 if change < s.tol else 0
-            converged[b] = calm[b] >= s.patience
-            if converged[b] or it == s.max_iter - 1:
-                final[b] = (new_b, np.asarray(res.samples[b]), rhat)
-                live[b] = False
-        theta, owner = theta_next, owner_next
-        if not live.any():
-            break
-    wall = (time.perf_counter() - t_start) / B
-    return [
-        _result(
-            su,
-            final[b][0],
-            n_agents,
-            histories[b],
-            converged[b],
-            wall,
-            final[b][1],
-            final[b][2],
-            dict(su.settings, batch_size=B),
-        )
-        for b in range(B)
-    ]
+            self.histories[b].append(h)
+            if self.values is not None:
+                _print_entry(h, f"ln SSL {self.values[b]:g}  " if self.B > 1 else "")
+            self.calm[b] = self.calm[b] + 1 if change < s.tol else 0
+            self.converged[b] = self.calm[b] >= s.patience
+            if self.converged[b] or it == s.max_iter - 1:
+                self.final[b] = (new_b, np.asarray(res.samples[b]), rhat)
+                self.live[b] = False
