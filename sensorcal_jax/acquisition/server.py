@@ -36,130 +36,31 @@ The wire protocol is in :mod:`sensorcal_jax.acquisition.protocol`, the storage i
 from __future__ import annotations
 
 import asyncio
-import hmac
 import json
 import logging
 import os
-import queue
-import socket
 import sys
 import threading
 import time
-from collections.abc import Callable
 
 from . import store_cli
 from .cmdline import ArgumentParser, add_token_args, load_token, run_main, stop_on_signals
 from .protocol import (
     DEFAULT_MAX_AGE,
     MAX_LINE,
-    PROTOCOL_VERSION,
-    Event,
-    Hello,
-    Image,
-    ProtocolError,
-    Simple,
-    parse_client_line,
 )
+from .session import _Connections
 from .store import EventStore
+from .writer import _Writer
 
 __all__ = ["EventServer", "ServerThread", "load_token", "main"]
 
 log = logging.getLogger("sensorcal_jax.acquisition.server")
 
 DEFAULT_PORT = 5050
-_MAX_INFLIGHT = 4096  # per connection: events read but not yet committed
 
 
-class _Writer(threading.Thread):
-    """The only thread that writes the database: group commits, then callbacks."""
-
-    def __init__(self, store: EventStore, loop: asyncio.AbstractEventLoop, batch_max: int = 5000):
-        super().__init__(name="event-writer", daemon=True)
-        self.store = store
-        self.loop = loop
-        self.q: queue.Queue = queue.Queue()
-        self.batch_max = batch_max
-        self.failed: BaseException | None = None
-        self.n_commits = 0
-        self.n_stored = 0
-        self.n_duplicates = 0
-        self._stopping = threading.Event()
-
-    def submit_event(self, row, callback: Callable[[bool | None], None]) -> None:
-        self.q.put(("ev", row, callback))
-
-    def submit_call(self, fn: Callable[[EventStore], object], callback=None) -> None:
-        self.q.put(("call", fn, callback))
-
-    def stop(self) -> None:
-        self._stopping.set()
-        self.q.put(("stop", None, None))
-
-    def _done(self, cb, value) -> None:
-        if cb is None:
-            return
-        try:
-            self.loop.call_soon_threadsafe(cb, value)
-        except RuntimeError:  # loop closed during shutdown
-            pass
-
-    def run(self) -> None:
-        last_hb = 0.0
-        stopping = False
-        while True:
-            try:
-                item = self.q.get(timeout=1.0)
-            except queue.Empty:
-                item = None
-            batch = [] if item is None else [item]
-            while len(batch) < self.batch_max:
-                try:
-                    batch.append(self.q.get_nowait())
-                except queue.Empty:
-                    break
-            evs = [b for b in batch if b[0] == "ev"]
-            if evs:
-                if self.failed is not None:
-                    for _, _, cb in evs:
-                        self._done(cb, None)
-                else:
-                    try:
-                        new = self.store.insert_events([row for _, row, _ in evs])
-                    except Exception as e:  # disk full, I/O error: never ack
-                        log.error("storage failure, events are not acknowledged: %s", e)
-                        self.failed = e
-                        for _, _, cb in evs:
-                            self._done(cb, None)
-                    else:
-                        self.n_commits += 1
-                        for (_, _, cb), ok in zip(evs, new):
-                            if ok:
-                                self.n_stored += 1
-                            else:
-                                self.n_duplicates += 1
-                            self._done(cb, ok)
-            for kind, fn, cb in batch:
-                if kind == "call":
-                    try:
-                        res = fn(self.store)
-                    except Exception as e:
-                        log.error("storage call failed: %s", e)
-                        res = e
-                    self._done(cb, res)
-                elif kind == "stop":
-                    stopping = True
-            now = time.time()
-            if self.failed is None and (now - last_hb >= 1.0 or stopping):
-                try:
-                    self.store.heartbeat(now, running=not stopping)
-                except Exception as e:
-                    log.error("heartbeat failed: %s", e)
-                last_hb = now
-            if stopping and self.q.empty():
-                return
-
-
-class EventServer:
+class EventServer(_Connections):
     """The asyncio TCP server.  ``await start()``, then ``await serve_forever()``.
 
     ``port=0`` binds a free port (read it back from ``.port``).
@@ -250,195 +151,6 @@ class EventServer:
     def storage_stats(self) -> dict:
         w = self._writer
         return {} if w is None else dict(commits=w.n_commits, stored=w.n_stored, duplicates=w.n_duplicates)
-
-    # --- one connection ---------------------------------------------------------------
-    async def _readline(self, reader: asyncio.StreamReader, timeout: float) -> bytes | None:
-        """One line without its newline; None at a clean EOF.  Raises on oversize/timeout."""
-        try:
-            raw = await asyncio.wait_for(reader.readuntil(b"\n"), timeout)
-        except asyncio.IncompleteReadError:
-            return None  # EOF (a partial line, if any, is dropped: it was never acknowledged)
-        return raw[:-1]
-
-    async def _handle(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
-        host, port = writer.get_extra_info("peername")[:2]
-        peer = f"{host}:{port}"
-        sock = writer.get_extra_info("socket")
-        if sock is not None:
-            try:
-                sock.setsockopt(socket.SOL_SOCKET, socket.SO_KEEPALIVE, 1)
-                sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-            except OSError:
-                pass
-        self._conns.add(writer)
-        self.stats["connections"] += 1
-        client_id = None
-        try:
-            client_id = await self._authenticate(reader, writer, peer)
-            if client_id is None:
-                return
-            await self._session(reader, writer, client_id)
-        except TimeoutError:  # (a subclass of OSError: must come first)
-            self.stats["closed_idle"] += 1
-            limit = self.hello_timeout if client_id is None else self.idle_timeout
-            log.info("closed idle connection from %s (client %s): silent for %g s", peer, client_id, limit)
-            await self._send_close(writer, b"ERR timeout connection idle\n")
-        except (ConnectionError, OSError, asyncio.IncompleteReadError):
-            pass  # the client went away (mid-snapshot too): nothing unacknowledged is lost
-        except (asyncio.LimitOverrunError, ValueError):  # ValueError: the limit exceeded mid-line
-            self.stats["closed_oversize"] += 1
-            log.info("closed connection from %s (client %s): a line over %d bytes", peer, client_id, MAX_LINE)
-            await self._send_close(writer, b"ERR line-too-long lines are limited to %d bytes\n" % MAX_LINE)
-        finally:
-            self._conns.discard(writer)
-            if client_id is not None and self._writer is not None:
-                now = time.time()
-                self._writer.submit_call(lambda s: s.client_disconnected(client_id, now))
-            try:
-                writer.close()
-            except Exception:
-                pass
-
-    async def _send_close(self, writer: asyncio.StreamWriter, msg: bytes) -> None:
-        try:
-            writer.write(msg)
-            await asyncio.wait_for(writer.drain(), 2.0)
-        except Exception:
-            pass
-
-    async def _authenticate(self, reader, writer, peer) -> str | None:
-        raw = await self._readline(reader, self.hello_timeout)
-        if raw is None:
-            return None
-        try:
-            msg = parse_client_line(raw, self.max_age)
-        except ProtocolError as e:
-            msg = e
-        if not isinstance(msg, Hello) or not hmac.compare_digest(msg.token.encode(), self.token.encode()):
-            self.stats["rejected"] += 1
-            cid = msg.client_id if isinstance(msg, Hello) else None
-            if isinstance(msg, Hello):
-                why = "wrong token"
-            elif isinstance(msg, ProtocolError) and raw.startswith(b"HELLO "):
-                why = f"bad HELLO: {msg.message}"  # the id or the token's form: say which
-            else:
-                why = "the first line must be HELLO <client_id> <token>"
-            log.warning("rejected connection from %s (client %s): %s", peer, cid, why)
-            if cid is not None and self._writer is not None:
-                now = time.time()
-                self._writer.submit_call(lambda s: s.client_rejected(cid, peer, now))
-            await self._send_close(writer, b"ERR auth %s\n" % why.encode("ascii", "replace"))
-            return None
-        now = time.time()
-        self._writer.submit_call(lambda s: s.client_connected(msg.client_id, peer, now))
-        writer.write(b"OK %.6f %d\n" % (now, PROTOCOL_VERSION))
-        await writer.drain()
-        log.info("client %s connected from %s", msg.client_id, peer)
-        return msg.client_id
-
-    async def _session(self, reader, writer, client_id: str) -> None:
-        loop = asyncio.get_running_loop()
-        inflight = 0
-        room = asyncio.Event()  # set while fewer than _MAX_INFLIGHT events await their commit
-        room.set()
-        drained = asyncio.Event()  # set while no event awaits its commit
-        drained.set()
-        errors = 0
-        storage_failed = False
-
-        def acked(sensor: str, seq: int, ok: bool | None) -> None:
-            nonlocal inflight, storage_failed
-            inflight -= 1
-            if inflight < _MAX_INFLIGHT:
-                room.set()
-            if inflight == 0:
-                drained.set()
-            if ok is None:
-                if not storage_failed:
-                    storage_failed = True
-                    try:
-                        writer.write(b"ERR storage the server cannot store events now\n")
-                    except Exception:
-                        pass
-                    writer.close()
-                return
-            if not writer.is_closing():
-                writer.write(b"ACK %s %d\n" % (sensor.encode(), seq))
-
-        while True:
-            raw = await self._readline(reader, self.idle_timeout)
-            if raw is None:
-                return
-            t_recv = time.time()
-            try:
-                msg = parse_client_line(raw, self.max_age)
-            except ProtocolError as e:
-                errors += 1
-                self.stats["bad_lines"] += 1
-                log.debug("client %s: bad line %r: %s", client_id, raw[:80], e)
-                if errors > self.max_errors:
-                    self.stats["closed_errors"] += 1
-                    log.info("closed connection of client %s: more than %d bad lines", client_id, self.max_errors)
-                    await self._send_close(
-                        writer,
-                        b"ERR too-many-errors more than %d bad lines on this "
-                        b"connection (the limit), closing\n" % self.max_errors,
-                    )
-                    return
-                writer.write(b"ERR %s %s\n" % (e.code.encode(), e.message.encode("ascii", "replace")))
-                await writer.drain()
-                continue
-            if isinstance(msg, Event):
-                self.stats["events_received"] += 1
-                if self._writer.failed is not None:
-                    await self._send_close(writer, b"ERR storage the server cannot store events now\n")
-                    return
-                inflight += 1
-                drained.clear()
-                if inflight >= _MAX_INFLIGHT:
-                    room.clear()
-                row = (msg.sensor, msg.seq, t_recv - msg.age, t_recv, client_id)
-                self._writer.submit_event(row, lambda ok, s=msg.sensor, q=msg.seq: acked(s, q, ok))
-                if not room.is_set():
-                    await room.wait()
-                # let ACK writes flush without waiting for every single one
-                if writer.transport.get_write_buffer_size() > 1 << 16:
-                    await writer.drain()
-            elif isinstance(msg, Image):
-                data = await asyncio.wait_for(reader.readexactly(msg.nbytes), self.idle_timeout)
-                if self.snapshot_dir is None:
-                    writer.write(b"ERR no-snapshots this server does not store snapshots\n")
-                    continue
-                path = os.path.join(self.snapshot_dir, f"{msg.sensor}_{msg.seq}.jpg")
-                fut = loop.create_future()
-
-                def save(store, path=path, data=data, m=msg, t=t_recv):
-                    tmp = path + ".tmp"
-                    with open(tmp, "wb") as f:
-                        f.write(data)
-                        f.flush()
-                        os.fsync(f.fileno())
-                    os.replace(tmp, path)
-                    store.insert_snapshot(m.sensor, m.seq, path, t)
-                    return True
-
-                self._writer.submit_call(save, lambda r, fut=fut: fut.done() or fut.set_result(r))
-                r = await fut
-                if r is True:
-                    writer.write(b"ACKIMG %s %d\n" % (msg.sensor.encode(), msg.seq))
-                else:
-                    writer.write(b"ERR storage could not store the snapshot\n")
-            elif isinstance(msg, Simple):
-                # PING and BYE are barriers: every event before them is acknowledged first
-                await drained.wait()
-                if msg.verb == "PING":
-                    writer.write(b"PONG %.6f\n" % time.time())
-                else:
-                    await writer.drain()
-                    return
-            else:  # a second HELLO
-                errors += 1
-                writer.write(b"ERR bad-syntax already authenticated\n")
 
 
 class ServerThread:
