@@ -243,6 +243,49 @@ def _report(
     return dataclasses.replace(ev, seq=seq if _is_int(seq) else None, snapshot=snap)
 
 
+def _stop_reason(stop: threading.Event, max_frames: int | None, res: RunResult) -> str | None:
+    """Why the loop stops before reading the next frame (None: it goes on)."""
+    if stop.is_set():
+        return "stop_event"
+    if max_frames is not None and res.frames >= max_frames:
+        return "max_frames"
+    return None
+
+
+class _Startup:
+    """The frames before detection: ``warmup`` dropped, then ``n_calib`` collected to calibrate the detector;
+    again after a reopen (``restart``), and a re-calibration when the frame shape changes."""
+
+    def __init__(self, warmup: int):
+        self.warmup = warmup
+        self.calib: list[np.ndarray] = []
+        self.need_calib = True
+        self.skip = warmup
+
+    def restart(self) -> None:
+        self.calib, self.skip, self.need_calib = [], self.warmup, True
+
+    def consume(self, frame, det: MotionDetector, cfg: DetectorConfig, res: RunResult) -> bool:
+        """True when ``frame`` went to the warm-up or the calibration, not to the detector."""
+        if self.skip > 0:
+            self.skip -= 1
+            return True
+        if self.need_calib:
+            if self.calib and frame.shape != self.calib[0].shape:
+                self.calib = []
+            self.calib.append(frame.copy())
+            if len(self.calib) >= cfg.n_calib:
+                res.calibration = det.calibrate(self.calib)
+                res.calibrations += 1
+                self.calib, self.need_calib = [], False
+            return True
+        if frame.shape != det.input_shape:
+            log.warning("frame shape changed to %s: re-calibrating", frame.shape)
+            self.calib, self.need_calib = [frame.copy()], True
+            return True
+        return False
+
+
 def run_camera(
     source: int | str | os.PathLike,
     sensor: str,
@@ -296,17 +339,13 @@ def run_camera(
     fps = cap.get(cv2.CAP_PROP_FPS)
     file_time = _FileClock(fps if (fps == fps and 0 < fps < 1000) else 0.0)
     backoff = float(reconnect_initial_s)
-    calib: list[np.ndarray] = []
-    need_calib = True
-    skip = warmup
+    startup = _Startup(warmup)
 
     try:
         while True:
-            if stop.is_set():
-                res.stopped_by = "stop_event"
-                break
-            if max_frames is not None and res.frames >= max_frames:
-                res.stopped_by = "max_frames"
+            why = _stop_reason(stop, max_frames, res)
+            if why is not None:
+                res.stopped_by = why
                 break
             ok, frame = cap.read()
             if not ok or frame is None:
@@ -317,7 +356,7 @@ def run_camera(
                 new_cap, backoff = _reopen(source, stop, backoff, float(reconnect_max_s), res)
                 if new_cap is not None:
                     cap = new_cap
-                calib, skip, need_calib = [], warmup, True
+                startup.restart()
                 continue
             t = time.time() if is_live else float(t0) + file_time(cap)
             idx = res.frames
@@ -326,24 +365,8 @@ def run_camera(
                 res.t_first = t
             res.t_last = t
             backoff = float(reconnect_initial_s)
-
-            if skip > 0:
-                skip -= 1
+            if startup.consume(frame, det, cfg, res):
                 continue
-            if need_calib:
-                if calib and frame.shape != calib[0].shape:
-                    calib = []
-                calib.append(frame.copy())
-                if len(calib) >= cfg.n_calib:
-                    res.calibration = det.calibrate(calib)
-                    res.calibrations += 1
-                    calib, need_calib = [], False
-                continue
-            if frame.shape != det.input_shape:
-                log.warning("frame shape changed to %s: re-calibrating", frame.shape)
-                calib, need_calib = [frame.copy()], True
-                continue
-
             ev = det.process(frame, t, frame_index=idx)
             res.processed += 1
             if ev is not None:

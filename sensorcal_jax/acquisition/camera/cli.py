@@ -30,34 +30,26 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("source", help="camera index (0, 1, ...), video file path or stream URL")
     p.add_argument("--sensor", required=True, metavar="LABEL", help="this sensor's label")
     add_sink_args(p, "offline mode: append 'time,sensor' rows to this CSV")
-    p.add_argument("--C", type=float, default=d.C, help=f"sensitivity, theta = C*std (default {d.C})")
-    p.add_argument("--alpha", type=float, default=d.alpha, help=f"background update rate per frame (default {d.alpha})")
-    p.add_argument(
-        "--quiet",
-        type=float,
-        default=d.quiet_s,
-        metavar="SECONDS",
-        help=f"inactivity before re-arming (default {d.quiet_s})",
+    detector_options = (  # (flag, default, metavar, help) of the detector's real-valued settings
+        ("--C", d.C, None, f"sensitivity, theta = C*std (default {d.C})"),
+        ("--alpha", d.alpha, None, f"background update rate per frame (default {d.alpha})"),
+        ("--quiet", d.quiet_s, "SECONDS", f"inactivity before re-arming (default {d.quiet_s})"),
+        (
+            "--min-area",
+            d.min_area,
+            "FRACTION",
+            f"changed-pixel fraction that counts as motion (default {d.min_area} = {100 * d.min_area:g} %%)",
+        ),
+        ("--min-threshold", d.min_threshold, None, f"threshold floor in grey levels (default {d.min_threshold})"),
+        (
+            "--max-threshold",
+            d.max_threshold,
+            None,
+            f"threshold cap in grey levels, 0 = no cap (default {d.max_threshold})",
+        ),
     )
-    p.add_argument(
-        "--min-area",
-        type=float,
-        default=d.min_area,
-        metavar="FRACTION",
-        help=f"changed-pixel fraction that counts as motion (default {d.min_area} = {100 * d.min_area:g} %%)",
-    )
-    p.add_argument(
-        "--min-threshold",
-        type=float,
-        default=d.min_threshold,
-        help=f"threshold floor in grey levels (default {d.min_threshold})",
-    )
-    p.add_argument(
-        "--max-threshold",
-        type=float,
-        default=d.max_threshold,
-        help=f"threshold cap in grey levels, 0 = no cap (default {d.max_threshold})",
-    )
+    for flag, default, metavar, text in detector_options:
+        p.add_argument(flag, type=float, default=default, metavar=metavar, help=text)
     p.add_argument("--n-calib", type=int, default=d.n_calib, help=f"calibration frames (default {d.n_calib})")
     p.add_argument("--snapshot-dir", metavar="DIR", help="write <sensor>_<seq>.jpg snapshots here")
     p.add_argument(
