@@ -145,6 +145,99 @@ def _relative_odometry(poses) -> np.ndarray:
     return np.stack([rot, trans, _wrap(np.diff(poses[:, 2]) - rot)], 1)
 
 
+def _check_arguments(path, robot, max_sightings, time_window, swap, noise):
+    """``load_mrclam``'s arguments checked: (folder, robot, (t0, t1) or None, swap pair or None, noise)."""
+    folder = Path(os.fspath(path))
+    if not folder.is_dir():
+        raise ValueError(f"{folder}: MRCLAM data set folder not found")
+    if isinstance(robot, bool) or not isinstance(robot, (int, np.integer)) or int(robot) not in ROBOT_SUBJECTS:
+        raise ValueError(f"robot must be one of {ROBOT_SUBJECTS}, got {robot!r}")
+    is_int = isinstance(max_sightings, (int, np.integer)) and not isinstance(max_sightings, bool)
+    if max_sightings is not None and not (is_int and max_sightings >= 1):
+        raise ValueError(f"max_sightings must be a positive integer or None, got {max_sightings!r}")
+    window = None
+    if time_window is not None:
+        try:
+            t0, t1 = (float(a) for a in time_window)
+        except (TypeError, ValueError):
+            raise ValueError(f"time_window must be (t0, t1) in seconds, got {time_window!r}") from None
+        if not (np.isfinite(t0) and np.isfinite(t1) and t0 < t1):
+            raise ValueError(f"time_window must be finite with t0 < t1, got {time_window!r}")
+        window = (t0, t1)
+    if swap is not None:
+        try:
+            pair = tuple(int(c) for c in swap)
+        except (TypeError, ValueError):
+            pair = ()
+        if len(pair) != 2 or pair[0] == pair[1]:
+            raise ValueError(f"swap must be two distinct subject ids or None, got {swap!r}")
+        swap = pair
+    noise = MRCLAM_NOISE if noise is None else noise
+    if not isinstance(noise, NoiseModel):
+        raise ValueError(f"noise must be a NoiseModel or None, got {type(noise).__name__}")
+    return folder, int(robot), window, swap, noise
+
+
+def _barcode_subjects(bc, bc_lines, bc_path) -> dict:
+    """Barcode -> subject id, from Barcodes.dat's rows (a barcode listed twice is an error)."""
+    barcode_to_subject, first_line = {}, {}
+    for (subj, code), line in zip(bc.astype(int), bc_lines):
+        if code in barcode_to_subject:
+            raise ValueError(
+                f"{bc_path}: line {line}: field 'barcode': {code} repeated (first on line {first_line[code]})"
+            )
+        barcode_to_subject[int(code)], first_line[code] = int(subj), line
+    return barcode_to_subject
+
+
+def _landmark_truth(gt, gt_lines, gt_path, swap) -> dict:
+    """Subject id -> true (x, y), from Landmark_Groundtruth.dat's rows, the ``swap`` pair exchanged."""
+    truth, first_line = {}, {}
+    for row, line in zip(gt, gt_lines):
+        s = int(row[0])
+        if s in truth:
+            raise ValueError(f"{gt_path}: line {line}: field 'subject': {s} repeated (first on line {first_line[s]})")
+        truth[s], first_line[s] = row[1:3].copy(), line
+    if swap is not None:
+        a, b = swap
+        for c in (a, b):
+            if c not in truth:
+                raise ValueError(f"{gt_path}: no row for subject {c} of swap={swap}")
+        truth[a], truth[b] = truth[b], truth[a]
+    return truth
+
+
+def _check_increasing(t, lines, path) -> None:
+    """A file's times never go back (the line that does is named)."""
+    bad = np.flatnonzero(np.diff(t) < 0)
+    if bad.size:
+        raise ValueError(f"{path}: line {lines[bad[0] + 1]}: field 'time': earlier than the line before")
+
+
+def _kept_sightings(t_meas, subj, truth, odo, window, max_sightings):
+    """The measurement rows kept (landmark sightings within the odometry's span, the time window and the
+    first ``max_sightings``) and the count of each drop."""
+    is_robot = np.isin(subj, ROBOT_SUBJECTS)
+    is_landmark = np.array([s in truth and not r for s, r in zip(subj, is_robot)])
+    dropped = {"other_robot": int(is_robot.sum()), "unknown_barcode": int((~is_robot & ~is_landmark).sum())}
+    keep = is_landmark.copy()
+    early, late = t_meas < odo[0, 0], t_meas > odo[-1, 0]
+    dropped["before_first_odometry"] = int((keep & early).sum())
+    dropped["after_last_odometry"] = int((keep & late).sum())
+    keep &= ~early & ~late
+    if window is not None:
+        t0, t1 = window
+        rel = t_meas - odo[0, 0]
+        outside = keep & ((rel < t0) | (rel > t1))
+        dropped["outside_time_window"] = int(outside.sum())
+        keep &= ~outside
+    rows = np.flatnonzero(keep)
+    if max_sightings is not None:
+        dropped["beyond_max_sightings"] = int(max(0, len(rows) - max_sightings))
+        rows = rows[:max_sightings]
+    return rows, dropped
+
+
 def load_mrclam(
     path,
     robot: int = 1,
@@ -161,34 +254,7 @@ def load_mrclam(
     swap: the two subjects whose ground-truth rows are exchanged (Dataset 1's error); ``None`` for a
     data set without it (the other MRCLAM data sets are not known to have it).
     """
-    folder = Path(os.fspath(path))
-    if not folder.is_dir():
-        raise ValueError(f"{folder}: MRCLAM data set folder not found")
-    if isinstance(robot, bool) or not isinstance(robot, (int, np.integer)) or int(robot) not in ROBOT_SUBJECTS:
-        raise ValueError(f"robot must be one of {ROBOT_SUBJECTS}, got {robot!r}")
-    robot = int(robot)
-    is_int = isinstance(max_sightings, (int, np.integer)) and not isinstance(max_sightings, bool)
-    if max_sightings is not None and not (is_int and max_sightings >= 1):
-        raise ValueError(f"max_sightings must be a positive integer or None, got {max_sightings!r}")
-    if time_window is not None:
-        try:
-            t0, t1 = (float(a) for a in time_window)
-        except (TypeError, ValueError):
-            raise ValueError(f"time_window must be (t0, t1) in seconds, got {time_window!r}") from None
-        if not (np.isfinite(t0) and np.isfinite(t1) and t0 < t1):
-            raise ValueError(f"time_window must be finite with t0 < t1, got {time_window!r}")
-    if swap is not None:
-        try:
-            pair = tuple(int(c) for c in swap)
-        except (TypeError, ValueError):
-            pair = ()
-        if len(pair) != 2 or pair[0] == pair[1]:
-            raise ValueError(f"swap must be two distinct subject ids or None, got {swap!r}")
-        swap = pair
-    noise = MRCLAM_NOISE if noise is None else noise
-    if not isinstance(noise, NoiseModel):
-        raise ValueError(f"noise must be a NoiseModel or None, got {type(noise).__name__}")
-
+    folder, robot, window, swap, noise = _check_arguments(path, robot, max_sightings, time_window, swap, noise)
     bc_path = folder / "Barcodes.dat"
     bc, bc_lines = _read(bc_path, (("subject", True), ("barcode", True)))
     gt_path = folder / "Landmark_Groundtruth.dat"
@@ -197,54 +263,15 @@ def load_mrclam(
     odo, odo_lines = _read(odo_path, (("time", False), ("forward_velocity", False), ("angular_velocity", False)))
     meas_path = folder / f"Robot{robot}_Measurement.dat"
     meas, meas_lines = _read(meas_path, (("time", False), ("barcode", True), ("range", False), ("bearing", False)))
-
-    barcode_to_subject, first_line = {}, {}
-    for (subj, code), line in zip(bc.astype(int), bc_lines):
-        if code in barcode_to_subject:
-            raise ValueError(
-                f"{bc_path}: line {line}: field 'barcode': {code} repeated (first on line {first_line[code]})"
-            )
-        barcode_to_subject[int(code)], first_line[code] = int(subj), line
-    truth, first_line = {}, {}
-    for row, line in zip(gt, gt_lines):
-        s = int(row[0])
-        if s in truth:
-            raise ValueError(f"{gt_path}: line {line}: field 'subject': {s} repeated (first on line {first_line[s]})")
-        truth[s], first_line[s] = row[1:3].copy(), line
-    if swap is not None:
-        a, b = swap
-        for c in (a, b):
-            if c not in truth:
-                raise ValueError(f"{gt_path}: no row for subject {c} of swap={swap}")
-        truth[a], truth[b] = truth[b], truth[a]
-    bad = np.flatnonzero(np.diff(odo[:, 0]) < 0)
-    if bad.size:
-        raise ValueError(f"{odo_path}: line {odo_lines[bad[0] + 1]}: field 'time': earlier than the line before")
-
+    barcode_to_subject = _barcode_subjects(bc, bc_lines, bc_path)
+    truth = _landmark_truth(gt, gt_lines, gt_path, swap)
+    _check_increasing(odo[:, 0], odo_lines, odo_path)
     t_meas, subj = meas[:, 0], np.array([barcode_to_subject.get(int(c), -1) for c in meas[:, 1]])
-    bad = np.flatnonzero(np.diff(t_meas) < 0)
-    if bad.size:
-        raise ValueError(f"{meas_path}: line {meas_lines[bad[0] + 1]}: field 'time': earlier than the line before")
+    _check_increasing(t_meas, meas_lines, meas_path)
     bad = np.flatnonzero(meas[:, 2] <= 0)
     if bad.size:
         raise ValueError(f"{meas_path}: line {meas_lines[bad[0]]}: field 'range': must be > 0, got {meas[bad[0], 2]}")
-    is_robot = np.isin(subj, ROBOT_SUBJECTS)
-    is_landmark = np.array([s in truth and not r for s, r in zip(subj, is_robot)])
-    dropped = {"other_robot": int(is_robot.sum()), "unknown_barcode": int((~is_robot & ~is_landmark).sum())}
-    keep = is_landmark.copy()
-    early, late = t_meas < odo[0, 0], t_meas > odo[-1, 0]
-    dropped["before_first_odometry"] = int((keep & early).sum())
-    dropped["after_last_odometry"] = int((keep & late).sum())
-    keep &= ~early & ~late
-    if time_window is not None:
-        rel = t_meas - odo[0, 0]
-        outside = keep & ((rel < t0) | (rel > t1))
-        dropped["outside_time_window"] = int(outside.sum())
-        keep &= ~outside
-    rows = np.flatnonzero(keep)
-    if max_sightings is not None:
-        dropped["beyond_max_sightings"] = int(max(0, len(rows) - max_sightings))
-        rows = rows[:max_sightings]
+    rows, dropped = _kept_sightings(t_meas, subj, truth, odo, window, max_sightings)
     if len(rows) == 0:
         raise ValueError(f"{meas_path}: no landmark sightings left after the drops {dropped}")
 
