@@ -120,17 +120,8 @@ def _readings(poses, sensors, step, sensor, kind, noise):
         return np.asarray(predict_measurement(jnp.asarray(poses), jnp.asarray(sensors), model), float)
 
 
-def simulate_robot_with_world(
-    n_sensors: int = 6,
-    n_steps: int = 50,
-    noise: str | NoiseModel = "moderate",
-    kind: str = "relative_pose",
-    area: float = 10.0,
-    seed: int = 0,
-    min_separation: float | None = None,
-    visit_radius: float | None = None,
-) -> tuple[RobotLog, RobotWorld]:
-    """The simulated log and its world (see the module docstring)."""
+def _check_arguments(n_sensors, n_steps, noise, kind, area, seed, min_separation, visit_radius):
+    """The simulator's arguments checked: (noise model, area, min separation or None, visit radius)."""
     if isinstance(n_sensors, bool) or not isinstance(n_sensors, (int, np.integer)) or n_sensors < 2:
         raise ValueError(f"n_sensors must be an integer >= 2 (the robot needs a neighbour), got {n_sensors!r}")
     if isinstance(n_steps, bool) or not isinstance(n_steps, (int, np.integer)) or n_steps < 1:
@@ -146,18 +137,16 @@ def simulate_robot_with_world(
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
     min_sep = _positive("min_separation", min_separation)
     radius = _positive("visit_radius", visit_radius)
-    radius = area / 20.0 if radius is None else radius
-    n, T = int(n_sensors), int(n_steps)
-    rng = np.random.default_rng(int(seed))
+    return noise, area, min_sep, area / 20.0 if radius is None else radius
 
-    pos = _sensor_positions(rng, n, area, min_sep)
-    phi = rng.uniform(-np.pi, np.pi, size=n)
-    edges = _pathways(rng, pos)
-    nbrs = [[] for _ in range(n)]
+
+def _walk(rng, pos, edges, radius, T):
+    """The robot's T moves along the pathways from a point near sensor 0, to a fresh neighbour when there is
+    one: (start (2,), visited sensors (T + 1), world poses (x, y, heading) (T + 1), true increments (T, 2))."""
+    nbrs = [[] for _ in range(len(pos))]
     for a, b in edges:
         nbrs[a].append(int(b))
         nbrs[b].append(int(a))
-
     start_xy = _disc_point(rng, pos[0], radius)
     xy, heading = start_xy.copy(), 0.0
     visited, seen = [0], {0}
@@ -176,6 +165,49 @@ def simulate_robot_with_world(
         visited.append(dest)
         seen.add(dest)
         world_poses.append((xy[0], xy[1], heading))
+    return start_xy, visited, world_poses, true_inc
+
+
+def _noisy(rng, clean, kind, noise):
+    """The readings with measurement noise, and the number of range errors redrawn (a range must be > 0)."""
+    K = len(clean)
+    if kind == "relative_pose":
+        z = clean + np.column_stack(
+            [noise.meas_pos_sd * rng.standard_normal((K, 2)), noise.meas_ang_sd * rng.standard_normal(K)]
+        )
+        z[:, 2] = _wrap(z[:, 2])
+        return z, 0
+    e_r = noise.meas_pos_sd * rng.standard_normal(K)
+    e_b = noise.meas_ang_sd * rng.standard_normal(K)
+    redraws = 0
+    for k in range(K):
+        while clean[k, 0] + e_r[k] <= 0:
+            e_r[k] = noise.meas_pos_sd * rng.standard_normal()
+            redraws += 1
+    return np.column_stack([clean[:, 0] + e_r, _wrap(clean[:, 1] + e_b)]), redraws
+
+
+def simulate_robot_with_world(
+    n_sensors: int = 6,
+    n_steps: int = 50,
+    noise: str | NoiseModel = "moderate",
+    kind: str = "relative_pose",
+    area: float = 10.0,
+    seed: int = 0,
+    min_separation: float | None = None,
+    visit_radius: float | None = None,
+) -> tuple[RobotLog, RobotWorld]:
+    """The simulated log and its world (see the module docstring)."""
+    noise, area, min_sep, radius = _check_arguments(
+        n_sensors, n_steps, noise, kind, area, seed, min_separation, visit_radius
+    )
+    n, T = int(n_sensors), int(n_steps)
+    rng = np.random.default_rng(int(seed))
+
+    pos = _sensor_positions(rng, n, area, min_sep)
+    phi = rng.uniform(-np.pi, np.pi, size=n)
+    edges = _pathways(rng, pos)
+    start_xy, visited, world_poses, true_inc = _walk(rng, pos, edges, radius, T)
     sd = noise.odometry_sd(true_inc)
     odometry = true_inc + sd * rng.standard_normal((T, 2))
 
@@ -189,23 +221,7 @@ def simulate_robot_with_world(
     poses[:, 2] = _wrap(poses[:, 2])
     sensors_start = pos[kept] - start_xy
     sensors_in = np.column_stack([sensors_start, phi[kept]]) if kind == "relative_pose" else sensors_start
-    clean = _readings(poses, sensors_in, step, sensor, kind, noise)
-    K = T + 1
-    if kind == "relative_pose":
-        z = clean + np.column_stack(
-            [noise.meas_pos_sd * rng.standard_normal((K, 2)), noise.meas_ang_sd * rng.standard_normal(K)]
-        )
-        z[:, 2] = _wrap(z[:, 2])
-        redraws = 0
-    else:
-        e_r = noise.meas_pos_sd * rng.standard_normal(K)
-        e_b = noise.meas_ang_sd * rng.standard_normal(K)
-        redraws = 0
-        for k in range(K):
-            while clean[k, 0] + e_r[k] <= 0:
-                e_r[k] = noise.meas_pos_sd * rng.standard_normal()
-                redraws += 1
-        z = np.column_stack([clean[:, 0] + e_r, _wrap(clean[:, 1] + e_b)])
+    z, redraws = _noisy(rng, _readings(poses, sensors_in, step, sensor, kind, noise), kind, noise)
     log = RobotLog(
         odometry=odometry,
         step=step,
@@ -231,15 +247,7 @@ def simulate_robot_with_world(
     return log, world
 
 
-def simulate_robot(
-    n_sensors: int = 6,
-    n_steps: int = 50,
-    noise: str | NoiseModel = "moderate",
-    kind: str = "relative_pose",
-    area: float = 10.0,
-    seed: int = 0,
-    min_separation: float | None = None,
-    visit_radius: float | None = None,
-) -> RobotLog:
-    """A simulated :class:`~sensorcal_jax.io.robot.RobotLog` (thesis §5.1; see the module docstring)."""
-    return simulate_robot_with_world(n_sensors, n_steps, noise, kind, area, seed, min_separation, visit_radius)[0]
+def simulate_robot(*args, **kwargs) -> RobotLog:
+    """A simulated :class:`~sensorcal_jax.io.robot.RobotLog` (thesis §5.1; see the module docstring): the log
+    of :func:`simulate_robot_with_world`, which takes the same arguments."""
+    return simulate_robot_with_world(*args, **kwargs)[0]
