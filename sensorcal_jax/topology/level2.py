@@ -264,13 +264,6 @@ def level_two(
     settings: MCEMSettings | None = None,
     seed: int = 0,
     *,
-    beta: float = 2.0,
-    gamma: float = 0.9,
-    tau: float = 0.2,
-    kappa: float = 2.0,
-    lam: float = 1.0,
-    per: str = "observation",
-    sensors_only: bool = True,
     keep_results: bool = True,
     batch: bool = False,
     labels=None,
@@ -280,12 +273,14 @@ def level_two(
     init_A=None,
     init_mu=None,
     init_sd=None,
-    **overrides,
+    **options,
 ) -> Level2Result:
     """Run ``infer_topology`` on every (N, ln SSL) cell, score each with Q_simp, return the grid and the best cell.
 
-    ``settings`` (an ``MCEMSettings``; keyword arguments named like its fields replace them, as in
-    ``infer_topology``), ``seed``, ``labels``, ``positions`` and ``init_owner`` go to every cell's Level-One
+    ``options``: the Q_simp shaping of ``q_simp_terms`` (``beta``, ``gamma``, ``tau``, ``kappa``, ``lam``,
+    ``per``, ``sensors_only``, same defaults) and fields of ``settings`` (an ``MCEMSettings``; keyword
+    arguments named like its fields replace them, as in ``infer_topology``).  ``settings``, ``seed``,
+    ``labels``, ``positions`` and ``init_owner`` go to every cell's Level-One
     run.  Ties in Q_simp go to the first cell in row-major order (smaller N, then the earlier ln SSL); nan
     cells never win.  ``batch=True`` runs each N row as one ``infer_topology_batch`` call (its cells'
     ``wall_time_s`` are the row's wall time / the number of ln SSL values); see the module docstring.
@@ -296,19 +291,9 @@ def level_two(
         raise ValueError(f"batch must be True or False, got {batch!r}")
     ng = _grid("n_agents_grid", n_agents_grid, "int")
     lg = _grid("ln_ssl_grid", ln_ssl_grid, "real")
-    settings = MCEMSettings.resolve(settings, **overrides)
-    shaping = dict(beta=beta, gamma=gamma, tau=tau, kappa=kappa, lam=lam, per=per, sensors_only=sensors_only)
-    # validate the shaping parameters before the (long) grid runs
-    for name, v, pos in (
-        ("beta", beta, True),
-        ("gamma", gamma, False),
-        ("tau", tau, True),
-        ("kappa", kappa, False),
-        ("lam", lam, False),
-    ):
-        _real(name, v, pos)
-    if per not in ("observation", "transition"):
-        raise ValueError(f"per must be 'observation' or 'transition', got {per!r}")
+    shaping = {k: options.pop(k, v) for k, v in _SHAPING_DEFAULTS.items()}
+    settings = MCEMSettings.resolve(settings, **options)
+    _check_shaping(shaping)  # before the (long) grid runs
     ev = as_events(events, labels)
     level_one = dict(
         settings=settings,
@@ -319,10 +304,7 @@ def level_two(
         init_mu=init_mu,
         init_sd=init_sd,
     )
-    shape = (len(ng), len(lg))
-    Q, AS, RD, RA = (np.full(shape, np.nan) for _ in range(4))
-    summaries = [[None] * len(lg) for _ in ng]
-    results = [[None] * len(lg) for _ in ng]
+    grid = _GridScores(len(ng), len(lg))
     t0 = time.perf_counter()
     for i, N in enumerate(ng):
         if batch:
@@ -330,26 +312,8 @@ def level_two(
         else:
             row = (infer_topology(ev, N, l, **level_one) for l in lg)
         for j, (l, res) in enumerate(zip(lg, row)):
-            terms = q_simp_terms(res, **shaping)
-            Q[i, j], AS[i, j], RD[i, j], RA[i, j] = terms["q_simp"], terms["a_simp"], terms["r_data"], terms["r_adj"]
-            s = res.summary()
-            summaries[i][j] = {
-                "n_agents": N,
-                "ln_ssl": l,
-                **terms,
-                "n_iterations": s["n_iterations"],
-                "converged": s["converged"],
-                "n_edges_inferred": s["n_edges_inferred"],
-                "level_one_r_data": s["r_data"],
-                "wall_time_s": s["wall_time_s"],
-            }
-            results[i][j] = res
-            if verbose:
-                print(
-                    f"N = {N}  ln SSL = {l:g}  Q_simp {terms['q_simp']:.4g}  A_simp {terms['a_simp']:.4g}  "
-                    f"R_data {terms['r_data']:.3f}  ({s['n_iterations']} it, {s['wall_time_s']:.1f}s)",
-                    flush=True,
-                )
+            grid.add(i, j, N, l, res, q_simp_terms(res, **shaping), verbose)
+    Q = grid.Q
     if not np.any(np.isfinite(Q)):
         raise ValueError("no grid cell has a finite Q_simp (R_data undefined everywhere)")
     flat = int(np.argmax(np.where(np.isfinite(Q), Q, -np.inf)))
@@ -358,13 +322,59 @@ def level_two(
         n_agents_grid=ng,
         ln_ssl_grid=lg,
         q_simp=Q,
-        a_simp=AS,
-        r_data=RD,
-        r_adj=RA,
-        summaries=summaries,
+        a_simp=grid.AS,
+        r_data=grid.RD,
+        r_adj=grid.RA,
+        summaries=grid.summaries,
         best_index=(bi, bj),
-        best=results[bi][bj],
-        results=results if keep_results else None,
+        best=grid.results[bi][bj],
+        results=grid.results if keep_results else None,
         settings=dict(K=settings.K, seed=int(seed), **shaping, batch=bool(batch), level_one=asdict(settings)),
         wall_time_s=time.perf_counter() - t0,
     )
+
+
+# the Q_simp shaping parameters of q_simp_terms and their defaults (level_two takes them as keywords)
+_SHAPING_DEFAULTS = dict(Q_SIMP_DEFAULTS, per="observation", sensors_only=True)
+
+
+def _check_shaping(shaping: dict) -> None:
+    for name, pos in (("beta", True), ("gamma", False), ("tau", True), ("kappa", False), ("lam", False)):
+        _real(name, shaping[name], pos)
+    if shaping["per"] not in ("observation", "transition"):
+        raise ValueError(f"per must be 'observation' or 'transition', got {shaping['per']!r}")
+
+
+class _GridScores:
+    """The Q_simp terms, summaries and results of ``level_two``'s cells as they come in."""
+
+    def __init__(self, n_rows: int, n_cols: int):
+        self.Q, self.AS, self.RD, self.RA = (np.full((n_rows, n_cols), np.nan) for _ in range(4))
+        self.summaries = [[None] * n_cols for _ in range(n_rows)]
+        self.results = [[None] * n_cols for _ in range(n_rows)]
+
+    def add(self, i, j, N, l, res: TopologyResult, terms: dict, verbose: bool) -> None:
+        self.Q[i, j], self.AS[i, j], self.RD[i, j], self.RA[i, j] = (
+            terms["q_simp"],
+            terms["a_simp"],
+            terms["r_data"],
+            terms["r_adj"],
+        )
+        s = res.summary()
+        self.summaries[i][j] = {
+            "n_agents": N,
+            "ln_ssl": l,
+            **terms,
+            "n_iterations": s["n_iterations"],
+            "converged": s["converged"],
+            "n_edges_inferred": s["n_edges_inferred"],
+            "level_one_r_data": s["r_data"],
+            "wall_time_s": s["wall_time_s"],
+        }
+        self.results[i][j] = res
+        if verbose:
+            print(
+                f"N = {N}  ln SSL = {l:g}  Q_simp {terms['q_simp']:.4g}  A_simp {terms['a_simp']:.4g}  "
+                f"R_data {terms['r_data']:.3f}  ({s['n_iterations']} it, {s['wall_time_s']:.1f}s)",
+                flush=True,
+            )
