@@ -165,6 +165,60 @@ def resample_reference(w, uni, resample: str = "systematic"):
     return idx
 
 
+def _linearized_proposal(log, rows, seen, mapk, pose, u_t, sd_t, R, linearize_iters):
+    """(mean, covariance) of the linearized proposal over the step's standardized increment noise, given the
+    particle's map ``mapk`` of the sensors ``seen`` before the step: ``linearize_iters`` Gauss-Newton passes,
+    linearized at u + sd * mean (the odometry's pose first)."""
+    kind, d = log.kind, u_t.shape[0]
+    mv = np.zeros(d)
+    for _ in range(linearize_iters):
+        s_lin, _, G = _motion(pose, u_t + sd_t * mv)
+        Gv = G * sd_t
+        A, b = np.zeros((d, d)), np.zeros(d)
+        for r in rows:
+            j = int(log.sensor[r])
+            if j not in seen:
+                continue
+            mu, S = mapk[j]
+            zhat, Hs, Hm = _measure(kind, s_lin, mu)
+            Zi = np.linalg.inv(Hm @ S @ Hm.T + R)
+            nu = np.asarray(log.z[r], float) - zhat
+            nu[_angle(kind)] = _wrap(nu[_angle(kind)])
+            Hv = Hs @ Gv
+            A += Hv.T @ Zi @ Hv
+            b += Hv.T @ Zi @ (nu + Hv @ mv)
+        Sv = np.linalg.inv(np.eye(d) + A)
+        mv = Sv @ b
+    return mv, Sv
+
+
+def _sighting_update(kind, q, mapk, j, pose, z, R) -> float:
+    """EKF update (Joseph form) of sensor ``j``'s Gaussian in the particle's map by the reading ``z`` from
+    ``pose``; returns the reading's log likelihood."""
+    mu, S = mapk[j]
+    zhat, _, Hm = _measure(kind, pose, mu)
+    nu = z - zhat
+    nu[_angle(kind)] = _wrap(nu[_angle(kind)])
+    Z = Hm @ S @ Hm.T + R
+    Kg = S @ Hm.T @ np.linalg.inv(Z)
+    mu = mu + Kg @ nu
+    if q == 3:
+        mu[2] = _wrap(mu[2])
+    IKH = np.eye(q) - Kg @ Hm
+    S = IKH @ S @ IKH.T + Kg @ R @ Kg.T
+    mapk[j] = (mu, 0.5 * (S + S.T))
+    return _logpdf(nu, Z)
+
+
+def _weighted_mean(maps, w, n) -> np.ndarray:
+    """(n, 2) the particles' sensor positions averaged with weights ``w`` (a sensor not yet seen: 0)."""
+    mean = np.zeros((n, 2))
+    for k in range(len(maps)):
+        for j, (mu, _) in maps[k].items():
+            mean[j] += w[k] * mu[:2]
+    return mean
+
+
 def rbpf_reference(
     log: RobotLog,
     noise: NoiseModel,
@@ -197,25 +251,9 @@ def rbpf_reference(
             if t > 0:
                 v, lr = eps[t, k].astype(float), 0.0
                 if proposal == "linearized":
-                    mv = np.zeros(d)
-                    for _ in range(linearize_iters):  # linearize at u + sd * mv: the odometry's pose first
-                        s_lin, _, G = _motion(poses[k], u[t - 1] + sd[t - 1] * mv)
-                        Gv = G * sd[t - 1]
-                        A, b = np.zeros((d, d)), np.zeros(d)
-                        for r in rows:
-                            j = int(log.sensor[r])
-                            if j not in seen:
-                                continue
-                            mu, S = maps[k][j]
-                            zhat, Hs, Hm = _measure(kind, s_lin, mu)
-                            Zi = np.linalg.inv(Hm @ S @ Hm.T + R)
-                            nu = np.asarray(log.z[r], float) - zhat
-                            nu[_angle(kind)] = _wrap(nu[_angle(kind)])
-                            Hv = Hs @ Gv
-                            A += Hv.T @ Zi @ Hv
-                            b += Hv.T @ Zi @ (nu + Hv @ mv)
-                        Sv = np.linalg.inv(np.eye(d) + A)
-                        mv = Sv @ b
+                    mv, Sv = _linearized_proposal(
+                        log, rows, seen, maps[k], poses[k], u[t - 1], sd[t - 1], R, linearize_iters
+                    )
                     v = mv + np.linalg.cholesky(Sv) @ v
                     lr = _logpdf(v, np.eye(d)) - _logpdf(v - mv, Sv)
                 poses[k] = _motion(poses[k], u[t - 1] + sd[t - 1] * v)[0]
@@ -227,19 +265,7 @@ def rbpf_reference(
                     m, _, Jz = _invert(kind, poses[k], z)
                     maps[k][j] = (m, Jz @ R @ Jz.T)
                     continue
-                mu, S = maps[k][j]
-                zhat, _, Hm = _measure(kind, poses[k], mu)
-                nu = z - zhat
-                nu[_angle(kind)] = _wrap(nu[_angle(kind)])
-                Z = Hm @ S @ Hm.T + R
-                Kg = S @ Hm.T @ np.linalg.inv(Z)
-                mu = mu + Kg @ nu
-                if q == 3:
-                    mu[2] = _wrap(mu[2])
-                IKH = np.eye(q) - Kg @ Hm
-                S = IKH @ S @ IKH.T + Kg @ R @ Kg.T
-                maps[k][j] = (mu, 0.5 * (S + S.T))
-                ll = _logpdf(nu, Z)
+                ll = _sighting_update(kind, q, maps[k], j, poses[k], z, R)
                 incr[k] += ll
                 log_path[k] += ll
         seen |= set(int(j) for j in log.sensor[rows])
@@ -250,12 +276,8 @@ def rbpf_reference(
         logw = lw - lse
         w = np.exp(logw)
         ess = 1.0 / np.sum(w * w)
-        mean = np.zeros((n, 2))
-        for k in range(K):
-            for j, (mu, _) in maps[k].items():
-                mean[j] += w[k] * mu[:2]
         ess_h.append(ess)
-        mean_h.append(mean)
+        mean_h.append(_weighted_mean(maps, w, n))
         do = ess < ess_threshold * K
         res_h.append(do)
         if do:
