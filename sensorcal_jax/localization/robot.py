@@ -149,6 +149,58 @@ def _chol2(cov):
     return la, b / la, jnp.sqrt(jnp.maximum(d - b * b / a, 0.0))
 
 
+def _sensor_move(model: rm.RobotModel, increments, T: int, sdim: int, D: int):
+    """The sensor sites' independence proposal of ``build_target`` (without Rao-Blackwellization), given the
+    target's ``increments`` of a position: ``sensor_move(position, site, current, noise) -> (new, log_h)``."""
+    n = model.n_sensors
+
+    def sensor_move(position, site, current, noise):
+        """Eq. 7.3: the sensor's linearised Gaussian given the current path (independence proposal)."""
+        cond = rm.sensor_conditional(rm.poses_from_increments(increments(position)), model)
+        i = jnp.clip(site - T, 0, n - 1)
+        mean, cov = cond[0][i], cond[1][i]  # (2, *c), (2, 2, *c)
+        l11, l21, l22 = _chol2(cov[None])
+        l11, l21, l22 = l11[0], l21[0], l22[0]
+        new_xy = jnp.stack([mean[0] + l11 * noise[0], mean[1] + l21 * noise[0] + l22 * noise[1]])
+
+        def logq(x):
+            r0 = (x[0] - mean[0]) / l11
+            r1 = (x[1] - mean[1] - l21 * r0) / l22
+            return -0.5 * (r0 * r0 + r1 * r1)
+
+        log_h = logq(current[:2]) - logq(new_xy)
+        parts = [new_xy]
+        if sdim == 3:
+            phi, phi_sd = cond[2][i], cond[3][i]
+            new_phi = rm.wrap(phi + phi_sd * noise[2])
+            log_h = log_h - 0.5 * (rm.wrap(current[2] - phi) / phi_sd) ** 2 + 0.5 * (noise[2]) ** 2
+            parts.append(new_phi[None])
+        if D > sdim:
+            parts.append(current[sdim:])
+        new = jnp.concatenate(parts, axis=0)
+        return new, log_h
+
+    return sensor_move
+
+
+def _target_extract(model: rm.RobotModel, increments, T: int, rao_blackwell: bool):
+    """``build_target``'s extractor: a state's poses, log density and sensors (their conditional mean and
+    covariance given the path with Rao-Blackwellization, the sampled ones without)."""
+
+    def extract(state):
+        inc = increments(state.position)
+        poses = rm.poses_from_increments(inc)
+        out = {"poses": poses, "logdensity": state.logdensity}
+        if rao_blackwell:
+            cond = rm.sensor_conditional(poses, model)
+            out["sensor"], out["sensor_cov"] = cond[0], cond[1]
+        else:
+            out["sensor"] = state.position[T:, :2]
+        return out
+
+    return extract
+
+
 def build_target(model: rm.RobotModel, blocking: bool = True, rao_blackwell: bool = True) -> RobotTarget:
     T, d = model.odometry.shape
     n = model.n_sensors
@@ -199,31 +251,7 @@ def build_target(model: rm.RobotModel, blocking: bool = True, rao_blackwell: boo
         )
         return jnp.concatenate([p, s], axis=0)
 
-    def sensor_move(position, site, current, noise):
-        """Eq. 7.3: the sensor's linearised Gaussian given the current path (independence proposal)."""
-        cond = rm.sensor_conditional(rm.poses_from_increments(increments(position)), model)
-        i = jnp.clip(site - T, 0, n - 1)
-        mean, cov = cond[0][i], cond[1][i]  # (2, *c), (2, 2, *c)
-        l11, l21, l22 = _chol2(cov[None])
-        l11, l21, l22 = l11[0], l21[0], l22[0]
-        new_xy = jnp.stack([mean[0] + l11 * noise[0], mean[1] + l21 * noise[0] + l22 * noise[1]])
-
-        def logq(x):
-            r0 = (x[0] - mean[0]) / l11
-            r1 = (x[1] - mean[1] - l21 * r0) / l22
-            return -0.5 * (r0 * r0 + r1 * r1)
-
-        log_h = logq(current[:2]) - logq(new_xy)
-        parts = [new_xy]
-        if sdim == 3:
-            phi, phi_sd = cond[2][i], cond[3][i]
-            new_phi = rm.wrap(phi + phi_sd * noise[2])
-            log_h = log_h - 0.5 * (rm.wrap(current[2] - phi) / phi_sd) ** 2 + 0.5 * (noise[2]) ** 2
-            parts.append(new_phi[None])
-        if D > sdim:
-            parts.append(current[sdim:])
-        new = jnp.concatenate(parts, axis=0)
-        return new, log_h
+    sensor_move = _sensor_move(model, increments, T, sdim, D)
 
     def fn(position, site, current, noise, aux, scale, coord_mask):
         rw = single_site.random_walk_move(current, noise, scale, coord_mask)
@@ -242,16 +270,7 @@ def build_target(model: rm.RobotModel, blocking: bool = True, rao_blackwell: boo
     mask[T:, :sdim] = 1.0
     scales = jnp.full((n_sites,), 0.5, u.dtype)
 
-    def extract(state):
-        inc = increments(state.position)
-        poses = rm.poses_from_increments(inc)
-        out = {"poses": poses, "logdensity": state.logdensity}
-        if rao_blackwell:
-            cond = rm.sensor_conditional(poses, model)
-            out["sensor"], out["sensor_cov"] = cond[0], cond[1]
-        else:
-            out["sensor"] = state.position[T:, :2]
-        return out
+    extract = _target_extract(model, increments, T, rao_blackwell)
 
     return RobotTarget(
         logdensity,
@@ -353,6 +372,48 @@ def _extractor(settings):
     return extract
 
 
+def _initial_scales(mode, target, model, mapres, sqrt_cov, whiten):
+    """The kernel's initial scales and its extra arguments (model, the block move's factors) for ``mode``."""
+    T, d = model.odometry.shape
+    dt = model.odometry.dtype
+    scales0 = target.scales
+    if mode == "sweep+rw":
+        scales0 = jnp.concatenate([scales0, jnp.asarray([2.38 / math.sqrt(T * d)], dt)])
+        extra = (model, jnp.asarray(sqrt_cov, dt))
+    elif mode == "pcn":
+        scales0 = jnp.asarray([0.5], dt)  # beta
+        extra = (
+            model,
+            (target.position(jnp.asarray(mapres.increments, dt)), jnp.asarray(sqrt_cov, dt), jnp.asarray(whiten, dt)),
+        )
+    else:
+        extra = (model, None)
+    return scales0, extra
+
+
+def _acceptance(mode, until):
+    """(per-site acceptance rates, the block move's rate or None) of a ``sample_until`` run."""
+    acc, prop = (np.asarray(x) for x in until.stats)
+    rates = acc / np.maximum(prop, 1)
+    block_rate = None
+    if mode == "sweep+rw":
+        rates, block_rate = rates[None, :-1], float(rates[-1])
+    elif mode == "pcn":
+        rates, block_rate = np.zeros((1, 0)), float(rates[-1])
+    return rates, block_rate
+
+
+def _n_proposals(settings, mode, n_chunks: int, n_sites: int) -> int:
+    """Proposals made per restart: every sweep of tuning, burn-in and the ``n_chunks`` chunks of draws."""
+    sweeps = (
+        settings.tune_windows * settings.window_sweeps
+        + settings.burn_in
+        + n_chunks * settings.chunk_draws * settings.thin
+    )
+    per_sweep = {"sweep": n_sites, "sweep+rw": n_sites + settings.block_moves, "pcn": settings.block_moves}[mode]
+    return sweeps * per_sweep
+
+
 def localize_robot(
     log: RobotLog,
     settings: RobotSettings = RobotSettings(),
@@ -392,19 +453,7 @@ def localize_robot(
     state = shard_axis(state, -1, size=settings.n_restarts, what="the robot restarts (n_restarts)")
     sites = target.sites
     kernel, counts, tune_counts = _kernel(settings, mode)
-    dt = model.odometry.dtype
-    scales0 = target.scales
-    if mode == "sweep+rw":
-        scales0 = jnp.concatenate([scales0, jnp.asarray([2.38 / math.sqrt(T * d)], dt)])
-        extra = (model, jnp.asarray(sqrt_cov, dt))
-    elif mode == "pcn":
-        scales0 = jnp.asarray([0.5], dt)  # beta
-        extra = (
-            model,
-            (target.position(jnp.asarray(mapres.increments, dt)), jnp.asarray(sqrt_cov, dt), jnp.asarray(whiten, dt)),
-        )
-    else:
-        extra = (model, None)
+    scales0, extra = _initial_scales(mode, target, model, mapres, sqrt_cov, whiten)
     tuning = (
         runner.Tuning(
             scale_adaptation(target=settings.target_accept), settings.tune_windows, settings.window_sweeps, tune_counts
@@ -439,20 +488,7 @@ def localize_robot(
     )
     d_acc, d_prop = (np.asarray(x, float) for x in until.draw_stats)  # (draws, restarts)
     draw_rate = np.where(d_prop > 0, d_acc / np.maximum(d_prop, 1.0), np.nan)
-    n_sites = int(sites.shape[0])
-    sweeps = (
-        settings.tune_windows * settings.window_sweeps
-        + settings.burn_in
-        + len(until.values) * settings.chunk_draws * settings.thin
-    )
-    acc, prop = (np.asarray(x) for x in until.stats)
-    rates = acc / np.maximum(prop, 1)
-    block_rate = None
-    if mode == "sweep+rw":
-        rates, block_rate = rates[None, :-1], float(rates[-1])
-    elif mode == "pcn":
-        rates, block_rate = np.zeros((1, 0)), float(rates[-1])
-    per_sweep = {"sweep": n_sites, "sweep+rw": n_sites + settings.block_moves, "pcn": settings.block_moves}[mode]
+    rates, block_rate = _acceptance(mode, until)
     return RobotPosterior.from_draws(
         log=log,
         noise=noise if noise is not None else log.noise,
@@ -461,7 +497,7 @@ def localize_robot(
         map_result=mapres,
         psrf_trace=until.values,
         converged=until.converged,
-        n_proposals=sweeps * per_sweep,
+        n_proposals=_n_proposals(settings, mode, len(until.values), int(sites.shape[0])),
         runtime_s=time.perf_counter() - t0,
         scales=np.asarray(scales),
         acceptance=rates,
