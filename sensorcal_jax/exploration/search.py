@@ -104,6 +104,96 @@ def _face_darts(alpha, owner, off, deg, d0):
     return out
 
 
+def _children(models, r, d, ti, tdec, planar):
+    """Every model's consistent children for the move out of its current vertex's port ``r`` into a vertex of
+    degree ``d``: (candidates, whether any is lazy (a new edge: a match or a new vertex, built only if
+    selected), the true model's child or None).  A candidate is (n_vertices, n_free_darts, model) for a
+    known edge (the model moved on in place) or (n_vertices, n_free_darts, parent index, kind, dart, target)
+    for a new one; ``ti``/``tdec``: the true model's index and decision (None without truth)."""
+    cands = []
+    app = cands.append
+    lazy = False
+    tc = None
+    for pi, m in enumerate(models):
+        cur = m.cur
+        owner = m.owner
+        off = m.off
+        deg = m.deg
+        alpha = m.alpha
+        v = owner[cur]
+        o = off[v]
+        D = deg[v]
+        out = o + (cur - o + r) % D
+        e = alpha[out]
+        if e >= 0:
+            if deg[owner[e]] == d:
+                m.cur = e
+                item = (len(off), m.nd, m)
+                app(item)
+                if pi == ti:
+                    tc = item
+            continue
+        lazy = True
+        nv = len(off)
+        nd2 = m.nd - 2
+        is_true = pi == ti
+        same = m.bydeg.get(d)
+        if not same:
+            pass
+        elif planar:
+            # joining two stubs keeps the map planar iff they lie on the same face
+            targets = match_targets(m, v, d)
+            face = _face_darts(alpha, owner, off, deg, out) if targets else ()
+            for x in targets:
+                if x in face:
+                    item = (nv, nd2, pi, MATCH, out, x)
+                    app(item)
+                    if is_true and tdec[0] == "match" and tdec[1] == x:
+                        tc = item
+        else:  # match_targets, inlined: the hot path
+            nbrs = {owner[alpha[o + i]] for i in range(D) if alpha[o + i] >= 0}
+            nbrs.add(v)
+            for u in same:
+                if u not in nbrs:
+                    ou = off[u]
+                    for j in range(d):
+                        if alpha[ou + j] < 0:
+                            item = (nv, nd2, pi, MATCH, out, ou + j)
+                            app(item)
+                            if is_true and tdec[0] == "match" and tdec[1] == ou + j:
+                                tc = item
+        item = (nv + 1, m.nd + d - 2, pi, NEW, out, -1)
+        app(item)
+        if is_true and tdec[0] == "new":
+            tc = item
+    return cands, lazy, tc
+
+
+def _materialize_all(models, sel, d, t):
+    """The selected candidates as models: known-edge ones as they are, the lazy ones built (a parent's last
+    selected child reuses the parent in place)."""
+    last = {}
+    for k, c in enumerate(sel):
+        if len(c) == 6:
+            last[c[2]] = k
+    new = []
+    for k, c in enumerate(sel):
+        if len(c) == 3:
+            new.append(c[2])
+        else:
+            new.append(materialize(models[c[2]], c[3], c[4], c[5], d, t, inplace=last[c[2]] == k))
+    return new
+
+
+def _rank(models, ti) -> int:
+    """The true model's rank: 1 + the number of models before it with a different key (ties share a rank)."""
+    k = ti
+    kt = models[ti].key
+    while k > 0 and models[k - 1].key == kt:
+        k -= 1
+    return k + 1
+
+
 def _run(
     degrees, actions, method, select, params, truth=None, max_models=None, stop_at=None, progress=False, planar=False
 ):
@@ -128,63 +218,8 @@ def _run(
     for t in it:
         r = actions[t - 1]
         d = degrees[t]
-        cands = []
-        app = cands.append
-        lazy = False
-        tc = None
         tdec = truth[t - 1] if ti is not None else None
-        for pi, m in enumerate(models):
-            cur = m.cur
-            owner = m.owner
-            off = m.off
-            deg = m.deg
-            alpha = m.alpha
-            v = owner[cur]
-            o = off[v]
-            D = deg[v]
-            out = o + (cur - o + r) % D
-            e = alpha[out]
-            if e >= 0:
-                if deg[owner[e]] == d:
-                    m.cur = e
-                    item = (len(off), m.nd, m)
-                    app(item)
-                    if pi == ti:
-                        tc = item
-                continue
-            lazy = True
-            nv = len(off)
-            nd2 = m.nd - 2
-            is_true = pi == ti
-            same = m.bydeg.get(d)
-            if not same:
-                pass
-            elif planar:
-                # joining two stubs keeps the map planar iff they lie on the same face
-                targets = match_targets(m, v, d)
-                face = _face_darts(alpha, owner, off, deg, out) if targets else ()
-                for x in targets:
-                    if x in face:
-                        item = (nv, nd2, pi, MATCH, out, x)
-                        app(item)
-                        if is_true and tdec[0] == "match" and tdec[1] == x:
-                            tc = item
-            else:  # match_targets, inlined: the hot path
-                nbrs = {owner[alpha[o + i]] for i in range(D) if alpha[o + i] >= 0}
-                nbrs.add(v)
-                for u in same:
-                    if u not in nbrs:
-                        ou = off[u]
-                        for j in range(d):
-                            if alpha[ou + j] < 0:
-                                item = (nv, nd2, pi, MATCH, out, ou + j)
-                                app(item)
-                                if is_true and tdec[0] == "match" and tdec[1] == ou + j:
-                                    tc = item
-            item = (nv + 1, m.nd + d - 2, pi, NEW, out, -1)
-            app(item)
-            if is_true and tdec[0] == "new":
-                tc = item
+        cands, lazy, tc = _children(models, r, d, ti, tdec, planar)
         n_cand += len(cands)
         if ti is not None and tc is None:
             raise AssertionError(f"internal error: the true model has no consistent child at move {t}")
@@ -209,16 +244,7 @@ def _run(
                     lost = lost or t
                     ti = None
                 break
-            last = {}
-            for k, c in enumerate(sel):
-                if len(c) == 6:
-                    last[c[2]] = k
-            new = []
-            for k, c in enumerate(sel):
-                if len(c) == 3:
-                    new.append(c[2])
-                else:
-                    new.append(materialize(models[c[2]], c[3], c[4], c[5], d, t, inplace=last[c[2]] == k))
+            new = _materialize_all(models, sel, d, t)
             if ti is not None:
                 ti = next((k for k, c in enumerate(sel) if c is tc), None)
                 if ti is None:
@@ -230,14 +256,7 @@ def _run(
                 ti = next(k for k, c in enumerate(cands) if c is tc)
             models = [c[2] for c in cands]
         if ranks is not None:
-            if ti is None:
-                ranks.append(None)
-            else:
-                k = ti
-                kt = models[ti].key
-                while k > 0 and models[k - 1].key == kt:
-                    k -= 1
-                ranks.append(k + 1)
+            ranks.append(None if ti is None else _rank(models, ti))
         n_models.append(len(models))
         if len(models) > maxm:
             maxm = len(models)
