@@ -1,6 +1,5 @@
 """sample_chains runs any blackjax kernel on many chains (vmap) inside one scan."""
 
-
 import blackjax
 import jax
 import jax.numpy as jnp
