@@ -150,14 +150,12 @@ def _chol2(cov):
 
 
 def _sensor_move(model: rm.RobotModel, increments, T: int, sdim: int, D: int):
-    """The sensor sites' independence proposal of ``build_target`` (without Rao-Blackwellization), given the
-    target's ``increments`` of a position: ``sensor_move(position, site, current, noise) -> (new, log_h)``."""
-    n = model.n_sensors
+    """``build_target``'s sensor move (no RB): ``(position, site, current, noise) -> (new, log_h)``."""
 
     def sensor_move(position, site, current, noise):
         """Eq. 7.3: the sensor's linearised Gaussian given the current path (independence proposal)."""
         cond = rm.sensor_conditional(rm.poses_from_increments(increments(position)), model)
-        i = jnp.clip(site - T, 0, n - 1)
+        i = jnp.clip(site - T, 0, model.n_sensors - 1)
         mean, cov = cond[0][i], cond[1][i]  # (2, *c), (2, 2, *c)
         l11, l21, l22 = _chol2(cov[None])
         l11, l21, l22 = l11[0], l21[0], l22[0]
@@ -184,8 +182,7 @@ def _sensor_move(model: rm.RobotModel, increments, T: int, sdim: int, D: int):
 
 
 def _target_extract(model: rm.RobotModel, increments, T: int, rao_blackwell: bool):
-    """``build_target``'s extractor: a state's poses, log density and sensors (their conditional mean and
-    covariance given the path with Rao-Blackwellization, the sampled ones without)."""
+    """``build_target``'s extractor: poses, log density, sensors (conditional mean and covariance with RB)."""
 
     def extract(state):
         inc = increments(state.position)
@@ -376,41 +373,29 @@ def _initial_scales(mode, target, model, mapres, sqrt_cov, whiten):
     """The kernel's initial scales and its extra arguments (model, the block move's factors) for ``mode``."""
     T, d = model.odometry.shape
     dt = model.odometry.dtype
-    scales0 = target.scales
     if mode == "sweep+rw":
-        scales0 = jnp.concatenate([scales0, jnp.asarray([2.38 / math.sqrt(T * d)], dt)])
-        extra = (model, jnp.asarray(sqrt_cov, dt))
-    elif mode == "pcn":
-        scales0 = jnp.asarray([0.5], dt)  # beta
-        extra = (
-            model,
-            (target.position(jnp.asarray(mapres.increments, dt)), jnp.asarray(sqrt_cov, dt), jnp.asarray(whiten, dt)),
-        )
-    else:
-        extra = (model, None)
-    return scales0, extra
+        rw_scale = jnp.asarray([2.38 / math.sqrt(T * d)], dt)
+        return jnp.concatenate([target.scales, rw_scale]), (model, jnp.asarray(sqrt_cov, dt))
+    if mode == "pcn":  # scale: beta
+        start = target.position(jnp.asarray(mapres.increments, dt))
+        return jnp.asarray([0.5], dt), (model, (start, jnp.asarray(sqrt_cov, dt), jnp.asarray(whiten, dt)))
+    return target.scales, (model, None)
 
 
 def _acceptance(mode, until):
     """(per-site acceptance rates, the block move's rate or None) of a ``sample_until`` run."""
     acc, prop = (np.asarray(x) for x in until.stats)
     rates = acc / np.maximum(prop, 1)
-    block_rate = None
-    if mode == "sweep+rw":
-        rates, block_rate = rates[None, :-1], float(rates[-1])
-    elif mode == "pcn":
-        rates, block_rate = np.zeros((1, 0)), float(rates[-1])
-    return rates, block_rate
+    if mode == "sweep":
+        return rates, None
+    return (rates[None, :-1] if mode == "sweep+rw" else np.zeros((1, 0))), float(rates[-1])
 
 
 def _n_proposals(settings, mode, n_chunks: int, n_sites: int) -> int:
     """Proposals made per restart: every sweep of tuning, burn-in and the ``n_chunks`` chunks of draws."""
-    sweeps = (
-        settings.tune_windows * settings.window_sweeps
-        + settings.burn_in
-        + n_chunks * settings.chunk_draws * settings.thin
-    )
-    per_sweep = {"sweep": n_sites, "sweep+rw": n_sites + settings.block_moves, "pcn": settings.block_moves}[mode]
+    s = settings
+    sweeps = s.tune_windows * s.window_sweeps + s.burn_in + n_chunks * s.chunk_draws * s.thin
+    per_sweep = {"sweep": n_sites, "sweep+rw": n_sites + s.block_moves, "pcn": s.block_moves}[mode]
     return sweeps * per_sweep
 
 
