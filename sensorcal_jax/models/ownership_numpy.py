@@ -9,18 +9,7 @@ import math
 import numpy as np
 import scipy.special
 
-from .ownership_types import (
-    _GAMMA_DT_FLOOR,
-    _LOG_SQRT_2PI,
-    KIND_DIRECT,
-    KIND_EMPTY,
-    KIND_END,
-    KIND_OUTLIER,
-    KIND_START,
-    OwnershipData,
-    OwnershipParams,
-    _check_family,
-)
+from . import ownership_types as ot
 
 __all__ = [
     "numpy_delay_logpdf",
@@ -34,15 +23,15 @@ __all__ = [
 
 
 def numpy_delay_logpdf(dt: float, mu: float, sd: float, family: str = "truncnorm") -> float:
-    _check_family(family)
+    ot._check_family(family)
     if dt < 0:
         return -math.inf
     if family == "truncnorm":
         z = (dt - mu) / sd
-        return -0.5 * z * z - math.log(sd) - _LOG_SQRT_2PI - float(scipy.special.log_ndtr(mu / sd))
+        return -0.5 * z * z - math.log(sd) - ot._LOG_SQRT_2PI - float(scipy.special.log_ndtr(mu / sd))
     k = (mu / sd) ** 2
     scale = sd * sd / mu
-    x = max(dt, _GAMMA_DT_FLOOR * mu)
+    x = max(dt, ot._GAMMA_DT_FLOOR * mu)
     return (k - 1.0) * math.log(x) - x / scale - k * math.log(scale) - math.lgamma(k)
 
 
@@ -50,24 +39,24 @@ def _log(a: float) -> float:
     return math.log(a) if a > 0 else -math.inf
 
 
-def numpy_edge(data: OwnershipData, theta: OwnershipParams, u: int, v: int, family: str = "truncnorm"):
+def numpy_edge(data: ot.OwnershipData, theta: ot.OwnershipParams, u: int, v: int, family: str = "truncnorm"):
     """(score, kind) of the edge u -> v, as in ``edge_terms``; plain Python floats."""
     n = len(data.times)
     A = theta.A
     m = A.shape[0] - 1
     ln_ssl = float(theta.ln_ssl)
     if u < 0 and v >= n:
-        return 0.0, KIND_EMPTY
+        return 0.0, ot.KIND_EMPTY
     if u < 0:
-        return _log(A[m, data.sensor[v]]), KIND_START
+        return _log(A[m, data.sensor[v]]), ot.KIND_START
     if v >= n:
-        return _log(A[data.sensor[u], m]), KIND_END
+        return _log(A[data.sensor[u], m]), ot.KIND_END
     i, j = int(data.sensor[u]), int(data.sensor[v])
     dt = float(data.times[v]) - float(data.times[u])
     lf = numpy_delay_logpdf(dt, float(theta.mu[i, j]), float(theta.sd[i, j]), family)
     if A[i, j] > 0 and lf >= ln_ssl:
-        return _log(A[i, j]) + lf, KIND_DIRECT
-    return _log(A[i, m]) + ln_ssl + _log(A[m, j]), KIND_OUTLIER
+        return _log(A[i, j]) + lf, ot.KIND_DIRECT
+    return _log(A[i, m]) + ln_ssl + _log(A[m, j]), ot.KIND_OUTLIER
 
 
 def numpy_trajectories(owner, n_agents: int) -> list[np.ndarray]:
@@ -81,8 +70,8 @@ def numpy_trajectories(owner, n_agents: int) -> list[np.ndarray]:
 
 
 def numpy_loglik(
-    data: OwnershipData,
-    theta: OwnershipParams,
+    data: ot.OwnershipData,
+    theta: ot.OwnershipParams,
     owner,
     n_agents: int,
     family: str = "truncnorm",
