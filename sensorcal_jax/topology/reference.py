@@ -231,49 +231,34 @@ def numpy_swap_step(
     return owner, prop, acc
 
 
+def _replay_steps(step, own, starts, block, u, log_u, data, theta, chain, n_agents, family):
+    """``step`` (``numpy_blocked_step`` or ``numpy_swap_step``) at each of ``starts`` in turn with block length
+    ``block`` and chain ``chain``'s random numbers of that step (``u[t]``, ``log_u[t]``); returns
+    (owner, proposed, accepted)."""
+    prop = acc = 0
+    for t, start in enumerate(np.asarray(starts).tolist()):
+        own, p, a = step(
+            data,
+            theta,
+            own,
+            start,
+            block,
+            np.asarray(u)[t, ..., chain],
+            np.asarray(log_u)[t, ..., chain],
+            n_agents,
+            family,
+        )
+        prop, acc = prop + p, acc + a
+    return own, prop, acc
+
+
 def numpy_sweep_replay(data, theta, owner, rnd, chain: int, n_agents: int, stride: int, family: str = "truncnorm"):
     """Replay one JAX sweep (``sampler.SweepRandomness``) for one chain with ``numpy_blocked_step``."""
     n = len(owner)
     own = np.array(owner, dtype=np.int64)
-    prop = acc = 0
-    for t, off in enumerate(np.asarray(rnd.offsets).tolist()):
-        own, p, a = numpy_blocked_step(
-            data,
-            theta,
-            own,
-            off,
-            stride,
-            np.asarray(rnd.u_x)[t, :, chain],
-            np.asarray(rnd.log_u)[t, :, chain],
-            n_agents,
-            family,
-        )
-        prop, acc = prop + p, acc + a
-    for t, site in enumerate(np.asarray(rnd.sites).tolist()):
-        own, p, a = numpy_blocked_step(
-            data,
-            theta,
-            own,
-            site,
-            n,
-            np.asarray(rnd.u_x1)[t, :, chain],
-            np.asarray(rnd.log_u1)[t, :, chain],
-            n_agents,
-            family,
-        )
-        prop, acc = prop + p, acc + a
-    sprop = sacc = 0
-    for t, off in enumerate(np.asarray(rnd.swap_offsets).tolist()):
-        own, p, a = numpy_swap_step(
-            data,
-            theta,
-            own,
-            off,
-            stride,
-            np.asarray(rnd.swap_u)[t, :, :, chain],
-            np.asarray(rnd.swap_log_u)[t, :, chain],
-            n_agents,
-            family,
-        )
-        sprop, sacc = sprop + p, sacc + a
+    args = (data, theta, chain, n_agents, family)
+    own, prop, acc = _replay_steps(numpy_blocked_step, own, rnd.offsets, stride, rnd.u_x, rnd.log_u, *args)
+    own, p, a = _replay_steps(numpy_blocked_step, own, rnd.sites, n, rnd.u_x1, rnd.log_u1, *args)
+    prop, acc = prop + p, acc + a
+    own, sprop, sacc = _replay_steps(numpy_swap_step, own, rnd.swap_offsets, stride, rnd.swap_u, rnd.swap_log_u, *args)
     return (own, prop, acc, sprop, sacc) if len(rnd.swap_offsets) else (own, prop, acc)
