@@ -11,16 +11,6 @@ import scipy.special
 
 from . import ownership_types as ot
 
-__all__ = [
-    "numpy_delay_logpdf",
-    "numpy_edge",
-    "numpy_trajectories",
-    "numpy_loglik",
-    "numpy_neighbours",
-    "numpy_local_delta",
-    "numpy_swap_delta",
-]
-
 
 def numpy_delay_logpdf(dt: float, mu: float, sd: float, family: str = "truncnorm") -> float:
     ot._check_family(family)
