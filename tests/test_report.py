@@ -119,7 +119,8 @@ def test_collect_condenses_a_real_run_folder(tmp_path):
     # the driver wrote provenance.json beside its summary (experiments._config.write_provenance): collected as is
     prov = json.loads((run / "provenance.json").read_text())
     head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
-    assert prov["git_commit"] == (head or None) and prov["exit_status"] == 0 and prov["wall_s"] > 0
+    assert prov["git_commit"] == (head if head else None)  # outside a git checkout: no commit, not ""
+    assert prov["exit_status"] == 0 and prov["wall_s"] > 0
     assert prov["started"] <= prov["ended"] and prov["versions"]["numpy"]
     assert prov["command"].startswith("python -m experiments.exploration configs/exploration/fig5_8a_doubling.yaml")
     assert got["provenance"]["git_commit"] == prov["git_commit"]
@@ -131,7 +132,10 @@ def test_collect_condenses_a_real_run_folder(tmp_path):
     assert r.returncode == 0, r.stderr
     got = json.loads((res / "fig5_8a_doubling.json").read_text())
     commit = got["provenance"]["git_commit"]
-    assert commit is None or re.fullmatch(r"[0-9a-f]{40}", commit)
+    if head:  # a checkout: its last commit before the summary was written
+        assert re.fullmatch(r"[0-9a-f]{40}", commit), commit
+    else:
+        assert commit is None
     assert "no provenance" in got["provenance"]["commit_note"]
     r = _cli("experiments.report", res, "--out", "-")
     assert r.returncode == 0, r.stderr
