@@ -39,6 +39,7 @@ Same ``seed``, same log (one ``numpy.random.default_rng(seed)`` drives everythin
 
 from __future__ import annotations
 
+import inspect
 import math
 from typing import NamedTuple
 
@@ -251,3 +252,7 @@ def simulate_robot(*args, **kwargs) -> RobotLog:
     """A simulated :class:`~sensorcal_jax.io.robot.RobotLog` (thesis §5.1; see the module docstring): the log
     of :func:`simulate_robot_with_world`, which takes the same arguments."""
     return simulate_robot_with_world(*args, **kwargs)[0]
+
+
+# help() and inspect.signature show the parameters the call takes, not (*args, **kwargs)
+simulate_robot.__signature__ = inspect.signature(simulate_robot_with_world).replace(return_annotation=RobotLog)
