@@ -4,7 +4,7 @@ fresh process, so that "first call" means a cold start of the compiled programs.
     python -m experiments._bench_robot_psrf --out FILE [--steps 50] [--sensors 6] [--seed 0] [--calls 2] [--cache DIR]
 
 ``--cache DIR``: JAX's persistent compile cache in DIR (what ``experiments.robot`` and the tests use, via
-``experiments._config.enable_compile_cache``); without it, no persistent cache.  Each call runs on the same
+``sensorcal_jax.runs.config.enable_compile_cache``); without it, no persistent cache.  Each call runs on the same
 simulated log (moderate noise, relative-pose sightings: configs/robot/default.yaml's data) with the same seed,
 and records its wall time and this process's CPU time (all threads: on the shared machine wall time
 includes waiting for a core), ``localize_robot``'s own runtime and MAP time, the stop rule's trace, and JAX's
@@ -126,7 +126,7 @@ def main(argv=None) -> int:
     if a.cache:
         os.environ["SENSORCAL_JAX_CACHE"] = a.cache
         os.environ.pop("SENSORCAL_NO_JAX_CACHE", None)
-        from experiments._config import enable_compile_cache
+        from sensorcal_jax.runs.config import enable_compile_cache
 
         enable_compile_cache()
     out = calls(a.steps, a.sensors, a.seed, a.calls)

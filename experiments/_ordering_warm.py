@@ -5,14 +5,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from experiments._config import ConfigError
+from sensorcal_jax.runs.config import ConfigError
 
 __all__ = ["run_warm", "report_warm"]
 
 
 def _topology_cfg(path, trials=None):
     import experiments.topology as T
-    from experiments._config import load_config
+    from sensorcal_jax.runs.config import load_config
 
     raw = load_config(path)
     if trials is not None:

@@ -186,7 +186,7 @@ def _points(run_dir: str, columns=None):
     path = os.path.join(run_dir, "points.csv")
     if not os.path.isfile(path):
         return None
-    from experiments._store import TIMING
+    from sensorcal_jax.runs.store import TIMING
 
     with open(path, newline="") as f:
         rows = list(csv.DictReader(f))

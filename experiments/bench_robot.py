@@ -40,7 +40,7 @@ import numpy as np
 
 from experiments._bench_robot_psrf import run_variants
 from experiments._bench_robot_samplers import jax_kernel, numpy_kernel, nuts, ours, problem
-from experiments._config import json_default
+from sensorcal_jax.runs.config import json_default
 
 CONFIGS = {
     "full": dict(

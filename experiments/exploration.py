@@ -47,9 +47,10 @@ import time
 
 import yaml
 
-from experiments._config import ConfigError, json_default, merge_defaults, print_checks, run_driver
 from sensorcal_jax.exploration import trials
 from sensorcal_jax.exploration.search import METHODS
+from sensorcal_jax.runs.cli import run_driver
+from sensorcal_jax.runs.config import ConfigError, json_default, merge_defaults, print_checks
 
 EXPERIMENTS = ("single", "sweep", "dst_vs_beam", "doubling", "tree_growth", "cover_time")
 

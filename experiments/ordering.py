@@ -55,9 +55,10 @@ import time
 import numpy as np
 import yaml
 
-from experiments._config import ConfigError, json_default, merge_defaults, print_checks, run_driver
 from experiments._ordering_plot import plot_sweep
 from experiments._ordering_warm import report_warm, run_warm
+from sensorcal_jax.runs.cli import run_driver
+from sensorcal_jax.runs.config import ConfigError, json_default, merge_defaults, print_checks
 
 _METHODS = ("greedy", "threshold", "exact", "nico", "greedy_prune")
 _SWEEPABLE = ("data.n_edges", "data.n_agents", "data.n_observations", "inference.n_agents")

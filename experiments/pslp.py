@@ -27,7 +27,8 @@ from dataclasses import fields
 import numpy as np
 import yaml
 
-from experiments._config import ConfigError, json_default, merge_defaults, print_aggregate, print_checks, run_driver
+from sensorcal_jax.runs.cli import run_driver
+from sensorcal_jax.runs.config import ConfigError, json_default, merge_defaults, print_aggregate, print_checks
 
 # The report prints trial 0's max_split_rhat (split R-hat across the particles over the final stage's draws)
 # with its reading, and a warning with the fix above RHAT_WARN.  Data checks (localization.pslp.check_anchoring):

@@ -22,7 +22,8 @@ from dataclasses import fields
 import numpy as np
 import yaml
 
-from experiments._config import ConfigError, json_default, merge_defaults, print_aggregate, run_driver
+from sensorcal_jax.runs.cli import run_driver
+from sensorcal_jax.runs.config import ConfigError, json_default, merge_defaults, print_aggregate
 
 
 def _defaults():

@@ -18,8 +18,8 @@ import sys
 import time
 
 from experiments import robot as driver
-from experiments._config import ConfigError, enable_compile_cache, load_config
 from sensorcal_jax.localization.robot_compare import check_bias_pairs, noise_evidence_grid
+from sensorcal_jax.runs.config import ConfigError, enable_compile_cache, load_config
 
 
 def main(argv=None) -> int:

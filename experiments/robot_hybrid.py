@@ -25,7 +25,8 @@ from dataclasses import fields
 import numpy as np
 import yaml
 
-from experiments._config import ConfigError, json_default, merge_defaults, print_checks, run_driver
+from sensorcal_jax.runs.cli import run_driver
+from sensorcal_jax.runs.config import ConfigError, json_default, merge_defaults, print_checks
 
 
 def _defaults():

@@ -22,7 +22,8 @@ from dataclasses import fields, replace
 import numpy as np
 import yaml
 
-from experiments._config import ConfigError, json_default, merge_defaults, print_checks, run_driver
+from sensorcal_jax.runs.cli import run_driver
+from sensorcal_jax.runs.config import ConfigError, json_default, merge_defaults, print_checks
 
 VARIANTS = {"blocked_rb": (True, True), "blocked": (True, False), "single_rb": (False, True), "single": (False, False)}
 LABELS = {

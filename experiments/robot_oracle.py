@@ -141,8 +141,8 @@ def main(argv=None) -> int:
     ap.add_argument("--chunk", type=int, default=20, help="odometry stretch length in steps (default 20)")
     a = ap.parse_args(argv)
     from experiments import robot as driver
-    from experiments._config import ConfigError, load_config
     from sensorcal_jax.models.robot import NoiseModel
+    from sensorcal_jax.runs.config import ConfigError, load_config
 
     if a.chunk < 1:
         print("error: --chunk must be >= 1", file=sys.stderr)

@@ -27,8 +27,8 @@ def main(argv=None) -> int:
     ap.add_argument("--out")
     args = ap.parse_args(argv)
     import experiments.pslp as D
-    from experiments._config import ConfigError, enable_compile_cache, load_config
     from sensorcal_jax.localization import localize_batch
+    from sensorcal_jax.runs.config import ConfigError, enable_compile_cache, load_config
 
     try:
         raw = load_config(args.config)

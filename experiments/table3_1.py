@@ -24,7 +24,7 @@ import sys
 import time
 
 from experiments import topology as T
-from experiments._config import enable_compile_cache, json_default
+from sensorcal_jax.runs.config import enable_compile_cache, json_default
 
 THESIS = {  # Table 3.1: K -> (Err_A, Err_D, total samples), 4 agents and 10 agents
     4: {3: (0.187, 0.592, 70.5), 20: (0.141, 0.593, 179.1), 40: (0.121, 0.454, 314.3)},

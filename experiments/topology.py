@@ -49,8 +49,9 @@ from dataclasses import asdict, fields
 import numpy as np
 import yaml
 
-from experiments._config import ConfigError, json_default, merge_defaults, print_aggregate, print_checks, run_driver
 from sensorcal_jax.io.events import DEFAULT_MIN_EVENTS
+from sensorcal_jax.runs.cli import run_driver
+from sensorcal_jax.runs.config import ConfigError, json_default, merge_defaults, print_aggregate, print_checks
 from sensorcal_jax.topology import THRESHOLD, MCEMSettings
 
 _SIM_KEYS = (

@@ -13,7 +13,7 @@ import xarray as xr
 import yaml
 
 from experiments import pslp
-from experiments._config import ConfigError
+from sensorcal_jax.runs.config import ConfigError
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TINY = {

@@ -15,7 +15,7 @@ import pytest
 
 from experiments import bench_robot
 from experiments._bench_robot_samplers import CompileMeter, _rb_draws, sensor_stats
-from experiments._config import json_default
+from sensorcal_jax.runs.config import json_default
 
 
 def _ar1(rng, rho, shape):

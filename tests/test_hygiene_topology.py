@@ -147,7 +147,7 @@ def test_driver_drops_duplicates_and_strays_and_reports_support(tmp_path):
 
 def test_min_events_left_alone_for_the_simulator(tmp_path):
     from experiments import topology
-    from experiments._config import ConfigError
+    from sensorcal_jax.runs.config import ConfigError
 
     with pytest.raises(ConfigError, match="data.min_events applies to data.file only"):
         topology.resolve_config({"data": {"min_events": 3}})

@@ -116,7 +116,7 @@ def test_collect_condenses_a_real_run_folder(tmp_path):
     with open(run / "config.resolved.yaml") as f:
         assert got["config_facts"]["seed"] == yaml.safe_load(f)["seed"]
     assert got["config_facts"]["targets"]["solved_min"] == 1.0
-    # the driver wrote provenance.json beside its summary (experiments._config.write_provenance): collected as is
+    # the driver wrote provenance.json beside its summary (sensorcal_jax.runs.folder.write_run_folder): collected as is
     prov = json.loads((run / "provenance.json").read_text())
     head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
     assert prov["git_commit"] == (head or None) and prov["exit_status"] == 0 and prov["wall_s"] > 0

@@ -1,11 +1,11 @@
-"""Sweep grammar, seed derivation and --set parsing (experiments._sweep), in-process; the CLI: test_sweep_cli.py."""
+"""Sweep grammar, seed derivation and --set parsing (sensorcal_jax.runs.sweep), in-process; CLI: test_sweep_cli.py."""
 
 import numpy as np
 import pytest
 
 from experiments import pslp
-from experiments._config import ConfigError
-from experiments._sweep import apply_overrides, check_keys, expand, parse_set, point_id, set_dotted, split_sweep
+from sensorcal_jax.runs.config import ConfigError
+from sensorcal_jax.runs.sweep import apply_overrides, check_keys, expand, parse_set, point_id, set_dotted, split_sweep
 
 
 def _ref_seed(sweep_seed, overrides, index):

@@ -13,7 +13,7 @@ import time
 import pytest
 import yaml
 
-from experiments._store import TIMING, compare_tables
+from sensorcal_jax.runs.store import TIMING, compare_tables
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 

@@ -27,7 +27,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from .posterior_cloud import PosteriorCloud, ellipse_axes
+from ..posterior_cloud import PosteriorCloud, ellipse_axes
 
 __all__ = ["load_run", "Run", "Sweep", "PosteriorCloud", "RunError", "FILES", "ellipse_axes"]
 
@@ -84,7 +84,7 @@ def load_run(path):
         )
     run = Run(path, kind, config, _read_json(os.path.join(path, "summary.json")), point)
     if has("posterior.nc"):
-        run.idata  # read now: a corrupt file or the wrong driver's posterior surfaces here, named
+        _ = run.idata  # read now: a corrupt file or the wrong driver's posterior surfaces here, named
     return run
 
 
@@ -196,7 +196,7 @@ class Run:
         """topology.json (topology, ordering) or hypotheses.json (exploration) as a dict; None without one."""
         for name in ("topology.json", "hypotheses.json"):
             if os.path.isfile(self._file(name)):
-                return self._cached(name, lambda: _read_json(self._file(name)))
+                return self._cached(name, lambda name=name: _read_json(self._file(name)))
         return None
 
     @property
@@ -207,7 +207,7 @@ class Run:
         if self.kind in ("pslp", "robot"):
             return PosteriorCloud.from_run(self)
         if self.kind == "topology":
-            from .topology.result import TopologyResult
+            from ..topology.result import TopologyResult
 
             try:
                 return TopologyResult.load(self.path)
@@ -246,7 +246,7 @@ class Run:
 
 def _ordering_result(rec: dict, where: str):
     """An OrderingResult from its ``topology.json`` (``n_lists`` is not stored there: None)."""
-    from .topology.ordering_result import OrderingResult
+    from ..topology.ordering_result import OrderingResult
 
     try:
         labels = tuple(rec["sensors"])
