@@ -39,18 +39,16 @@ strategy and N: common random numbers).
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import sys
 import time
 
-import yaml
-
 from sensorcal_jax.exploration import trials
 from sensorcal_jax.exploration.search import METHODS
 from sensorcal_jax.runs.cli import run_driver
-from sensorcal_jax.runs.config import ConfigError, json_default, merge_defaults, print_checks
+from sensorcal_jax.runs.config import ConfigError, merge_defaults, print_checks
+from sensorcal_jax.runs.folder import write_run_folder
 
 EXPERIMENTS = ("single", "sweep", "dst_vs_beam", "doubling", "tree_growth", "cover_time")
 
@@ -619,8 +617,7 @@ def _mark_not_reproduced(checks, readings):
 
 def run(cfg: dict, out_dir: str, progress: bool = True) -> dict:
     os.makedirs(out_dir, exist_ok=True)
-    with open(os.path.join(out_dir, "config.resolved.yaml"), "w") as f:
-        yaml.safe_dump(cfg, f, sort_keys=False)
+    write_run_folder(out_dir, config=cfg)
     t0 = time.perf_counter()
     summary, checks, plot = RUNNERS[cfg["experiment"]](cfg, out_dir, progress)
     summary["wall_time_s"] = time.perf_counter() - t0
@@ -628,8 +625,7 @@ def run(cfg: dict, out_dir: str, progress: bool = True) -> dict:
     _mark_not_reproduced(checks, cfg["targets"]["not_reproduced"])
     if checks:
         summary["checks"] = checks
-    with open(os.path.join(out_dir, "summary.json"), "w") as f:  # numbers first: a figure cannot lose them
-        json.dump(summary, f, indent=1, default=json_default)
+    write_run_folder(out_dir, summary=summary)  # numbers first: a figure cannot lose them
     if plot is not None:
         import matplotlib
 

@@ -47,18 +47,17 @@ and inferred graph" for graphs whose every connection is walked both ways.
 from __future__ import annotations
 
 import itertools
-import json
 import os
 import sys
 import time
 
 import numpy as np
-import yaml
 
 from experiments._ordering_plot import plot_sweep
 from experiments._ordering_warm import report_warm, run_warm
 from sensorcal_jax.runs.cli import run_driver
-from sensorcal_jax.runs.config import ConfigError, json_default, merge_defaults, print_checks
+from sensorcal_jax.runs.config import ConfigError, merge_defaults, print_checks
+from sensorcal_jax.runs.folder import write_run_folder
 
 _METHODS = ("greedy", "threshold", "exact", "nico", "greedy_prune")
 _SWEEPABLE = ("data.n_edges", "data.n_agents", "data.n_observations", "inference.n_agents")
@@ -439,8 +438,7 @@ def run(cfg: dict, out_dir: str, progress: bool = True) -> dict:
 
         load_order(cfg["data"]["file"])  # data errors before anything is written
     os.makedirs(out_dir, exist_ok=True)
-    with open(os.path.join(out_dir, "config.resolved.yaml"), "w") as f:
-        yaml.safe_dump(cfg, f, sort_keys=False)
+    write_run_folder(out_dir, config=cfg)
     t0 = time.perf_counter()
     if cfg["bench"]["n_observations"] is not None:
         from sensorcal_jax.topology.ordering_bench import bench_ordering
@@ -452,14 +450,12 @@ def run(cfg: dict, out_dir: str, progress: bool = True) -> dict:
             v = summary["bench"]["methods"]["greedy"]["best_s"]
             summary["checks"] = {"greedy_wall_time": {"value": v, "target": f"< {lim} s", "pass": bool(v < lim)}}
         summary["wall_time_s"] = time.perf_counter() - t0
-        with open(os.path.join(out_dir, "summary.json"), "w") as f:
-            json.dump(summary, f, indent=1, default=json_default)
+        write_run_folder(out_dir, summary=summary)
         return summary
     if cfg["warm_start"]["level_one_config"] or cfg["warm_start"]["level_two_config"]:
         summary = {"config_name": cfg["name"], "warm_start": run_warm(cfg, progress)}
         summary["wall_time_s"] = time.perf_counter() - t0
-        with open(os.path.join(out_dir, "summary.json"), "w") as f:
-            json.dump(summary, f, indent=1, default=json_default)
+        write_run_folder(out_dir, summary=summary)
         return summary
     if cfg["data"]["file"] is not None:
         rec, res, g, pos, body = _run_file(cfg, out_dir)
@@ -470,8 +466,7 @@ def run(cfg: dict, out_dir: str, progress: bool = True) -> dict:
     checks = _checks(cfg, summary)
     if checks:
         summary["checks"] = checks
-    with open(os.path.join(out_dir, "summary.json"), "w") as f:
-        json.dump(summary, f, indent=1, default=json_default)
+    write_run_folder(out_dir, summary=summary)
     if cfg["output"]["plots"]:
         import matplotlib
 

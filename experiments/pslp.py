@@ -17,7 +17,6 @@ and says so in ``posterior.attrs``), and figures
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import sys
@@ -25,10 +24,10 @@ import time
 from dataclasses import fields
 
 import numpy as np
-import yaml
 
 from sensorcal_jax.runs.cli import run_driver
-from sensorcal_jax.runs.config import ConfigError, json_default, merge_defaults, print_aggregate, print_checks
+from sensorcal_jax.runs.config import ConfigError, merge_defaults, print_aggregate, print_checks
+from sensorcal_jax.runs.folder import write_run_folder
 
 # The report prints trial 0's max_split_rhat (split R-hat across the particles over the final stage's draws)
 # with its reading, and a warning with the fix above RHAT_WARN.  Data checks (localization.pslp.check_anchoring):
@@ -343,8 +342,7 @@ def run(cfg: dict, out_dir: str, progress: bool = True) -> dict:
     settings = _settings(cfg)
     model = _model(cfg)
     problems = _problems(cfg, settings.frame)
-    with open(os.path.join(out_dir, "config.resolved.yaml"), "w") as f:
-        yaml.safe_dump(cfg, f, sort_keys=False)
+    write_run_folder(out_dir, config=cfg)
     t0 = time.perf_counter()
     algos = cfg["compare"] or [settings.algorithm]
     if settings.algorithm not in algos:
@@ -385,8 +383,7 @@ def run(cfg: dict, out_dir: str, progress: bool = True) -> dict:
     checks = _checks(cfg, agg, compare_agg)
     if checks:
         summary["checks"] = checks
-    with open(os.path.join(out_dir, "summary.json"), "w") as f:
-        json.dump(summary, f, indent=1, default=json_default)
+    write_run_folder(out_dir, summary=summary)
     main[0].to_netcdf(os.path.join(out_dir, "posterior.nc"), max_draws=cfg["output"]["posterior_draws"])
     if cfg["output"]["plots"]:
         import matplotlib

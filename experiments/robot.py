@@ -13,17 +13,16 @@ with EKF 3-sigma ellipses and the path; ``psrf.png``: the stop rule's value agai
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import sys
 from dataclasses import fields
 
 import numpy as np
-import yaml
 
 from sensorcal_jax.runs.cli import run_driver
-from sensorcal_jax.runs.config import ConfigError, json_default, merge_defaults, print_aggregate
+from sensorcal_jax.runs.config import ConfigError, merge_defaults, print_aggregate
+from sensorcal_jax.runs.folder import write_run_folder
 
 
 def _defaults():
@@ -213,8 +212,7 @@ def run(cfg, out, progress=True) -> dict:
     from sensorcal_jax.models.robot import NoiseModel
 
     os.makedirs(out, exist_ok=True)
-    with open(os.path.join(out, "config.resolved.yaml"), "w") as f:
-        yaml.safe_dump(cfg, f, sort_keys=False)
+    write_run_folder(out, config=cfg)
     st = settings(cfg)
     trials = []
     for trial in range(cfg["trials"]):
@@ -259,8 +257,7 @@ def run(cfg, out, progress=True) -> dict:
             _print_trial(trial, summ)
     summary = dict(trials[0]) if cfg["trials"] == 1 else {"trials": trials, "aggregate": _aggregate(trials)}
     summary["checks"] = _checks(cfg["targets"], trials)
-    with open(os.path.join(out, "summary.json"), "w") as f:
-        json.dump(summary, f, indent=1, default=json_default)
+    write_run_folder(out, summary=summary)
     return summary
 
 

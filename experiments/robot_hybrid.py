@@ -15,7 +15,6 @@ the mean over trials, correction steps marked).
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import sys
@@ -23,10 +22,10 @@ import time
 from dataclasses import fields
 
 import numpy as np
-import yaml
 
 from sensorcal_jax.runs.cli import run_driver
-from sensorcal_jax.runs.config import ConfigError, json_default, merge_defaults, print_checks
+from sensorcal_jax.runs.config import ConfigError, merge_defaults, print_checks
+from sensorcal_jax.runs.folder import write_run_folder
 
 
 def _defaults():
@@ -109,8 +108,7 @@ def run(cfg, out, progress=True) -> dict:
     from sensorcal_jax.sim.robot import simulate_robot
 
     os.makedirs(out, exist_ok=True)
-    with open(os.path.join(out, "config.resolved.yaml"), "w") as f:
-        yaml.safe_dump(cfg, f, sort_keys=False)
+    write_run_folder(out, config=cfg)
     st, k, sf = settings(cfg), cfg["every_k"], cfg["slope_from"]
     t_all = time.perf_counter()
     rows, ekf_tr, cor_tr = [], [], []
@@ -156,8 +154,7 @@ def run(cfg, out, progress=True) -> dict:
     runtime = time.perf_counter() - t_all
     summary = _summarise(cfg, rows, np.array(ekf_tr), np.array(cor_tr), runtime)
     np.savez(os.path.join(out, "traces.npz"), ekf=np.array(ekf_tr), corrected=np.array(cor_tr))
-    with open(os.path.join(out, "summary.json"), "w") as f:
-        json.dump(summary, f, indent=1, default=json_default)
+    write_run_folder(out, summary=summary)
     if cfg["output"]["plots"]:
         _plot(summary, os.path.join(out, "fig7_16.png"))
     return summary

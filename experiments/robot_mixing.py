@@ -13,17 +13,16 @@ median and quartiles, the ratio blocked+RB / single-component, ``checks``) and `
 
 from __future__ import annotations
 
-import json
 import os
 import sys
 import time
 from dataclasses import fields, replace
 
 import numpy as np
-import yaml
 
 from sensorcal_jax.runs.cli import run_driver
-from sensorcal_jax.runs.config import ConfigError, json_default, merge_defaults, print_checks
+from sensorcal_jax.runs.config import ConfigError, merge_defaults, print_checks
+from sensorcal_jax.runs.folder import write_run_folder
 
 VARIANTS = {"blocked_rb": (True, True), "blocked": (True, False), "single_rb": (False, True), "single": (False, False)}
 LABELS = {
@@ -176,8 +175,7 @@ def run(cfg, out, progress=True) -> dict:
     from sensorcal_jax.mcmc import runner
 
     os.makedirs(out, exist_ok=True)
-    with open(os.path.join(out, "config.resolved.yaml"), "w") as f:
-        yaml.safe_dump(cfg, f, sort_keys=False)
+    write_run_folder(out, config=cfg)
     t0 = time.perf_counter()
     st0 = settings(cfg, cfg["variants"][0])
     thr = runner.stop_rule(st0.stop, st0.threshold, chunk_draws=st0.chunk_draws, max_draws=st0.max_draws).threshold
@@ -227,8 +225,7 @@ def run(cfg, out, progress=True) -> dict:
                 "target": f"<= {tgt:.4g}",
                 "pass": bool(summary["ratio"] <= tgt),
             }
-    with open(os.path.join(out, "summary.json"), "w") as f:
-        json.dump(summary, f, indent=1, default=json_default)
+    write_run_folder(out, summary=summary)
     if cfg["output"]["plots"]:
         _plot(summary, cfg, out)
     return summary

@@ -39,7 +39,6 @@ aggregate and ``checks`` against ``targets``); figures ``topology.png`` and,
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import sys
@@ -47,11 +46,11 @@ import time
 from dataclasses import asdict, fields
 
 import numpy as np
-import yaml
 
 from sensorcal_jax.io.events import DEFAULT_MIN_EVENTS
 from sensorcal_jax.runs.cli import run_driver
-from sensorcal_jax.runs.config import ConfigError, json_default, merge_defaults, print_aggregate, print_checks
+from sensorcal_jax.runs.config import ConfigError, merge_defaults, print_aggregate, print_checks
+from sensorcal_jax.runs.folder import write_run_folder
 from sensorcal_jax.topology import THRESHOLD, MCEMSettings
 
 _SIM_KEYS = (
@@ -516,8 +515,7 @@ def _plot(out_dir, res, l2, graph, positions):
 def run(cfg: dict, out_dir: str, progress: bool = True) -> dict:
     os.makedirs(out_dir, exist_ok=True)
     first = _world(cfg, 0)  # data errors surface before anything is written
-    with open(os.path.join(out_dir, "config.resolved.yaml"), "w") as f:
-        yaml.safe_dump(cfg, f, sort_keys=False)
+    write_run_folder(out_dir, config=cfg)
     bar = None
     if progress and cfg["trials"] > 1:
         from tqdm import tqdm
@@ -575,8 +573,7 @@ def run(cfg: dict, out_dir: str, progress: bool = True) -> dict:
     checks = _checks(cfg, agg)
     if checks:
         summary["checks"] = checks
-    with open(os.path.join(out_dir, "summary.json"), "w") as f:
-        json.dump(summary, f, indent=1, default=json_default)
+    write_run_folder(out_dir, summary=summary)
     return summary
 
 
