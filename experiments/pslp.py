@@ -17,16 +17,17 @@ and says so in ``posterior.attrs``), and figures
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import sys
 import time
-from dataclasses import fields
+from dataclasses import dataclass
 
 import numpy as np
 
 from sensorcal_jax.runs.cli import run_driver
-from sensorcal_jax.runs.config import ConfigError, merge_defaults, print_aggregate, print_checks
+from sensorcal_jax.runs.config import ConfigError, print_aggregate, print_checks
 from sensorcal_jax.runs.folder import write_run_folder
 
 # The report prints trial 0's max_split_rhat (split R-hat across the particles over the final stage's draws)
@@ -35,55 +36,233 @@ from sensorcal_jax.runs.folder import write_run_folder
 # algorithm.allow_unconnected: true sampled from the prior box (summary unconnected_nodes).
 
 
-def _defaults():
-    from sensorcal_jax.localization.pslp import PSLPSettings
+# ---- the config, declared once (sensorcal_jax.runs.settings): defaults, checks and docs/configs.md's table --------
 
-    algo = {f.name: getattr(PSLPSettings(), f.name) for f in fields(PSLPSettings)}
-    algo["name"] = algo.pop("algorithm")
-    return {
-        "name": None,
-        "seed": 0,
-        "trials": 1,
-        "batch_size": None,
-        "data": {
-            "file": None,
-            "n_sensors": 40,
-            "n_beacons": 4,
-            "area": 100.0,
-            "sensing_range": None,
-            "directional": True,
-            "beacon_spread": [5.0, 25.0],
-            "anchor_layout": "centre",  # centre | grid | random (sim/range_network.py)
-            "anchor_fraction": None,  # a number in (0, 1): round(fraction x n_sensors) beacons instead of n_beacons
-            "format": "auto",  # dense | sparse | auto (sparse above sim.range_network.SPARSE_ABOVE nodes)
-        },
-        "measurement": {
-            "kind": "gaussian_sqrt",
-            "c": None,
-            "sigma": None,
-            "k": None,
-            "sigma_log": None,
-            "sigma_db": None,
-            "path_loss_exponent": None,
-        },
-        "algorithm": algo,
-        "compare": None,
-        "output": {"plots": True, "ideal": True, "posterior_draws": None},
-        "targets": {
-            "mean_error_max": None,
-            "final_initial_ratio_max": None,
-            "worst_lt5_min": None,
-            "worst_lt5_ideal_sd": None,
-            "rmse_over_crlb_max": None,
-            "coverage_90_min": None,
-            "coverage_90_max": None,
-            "iterative_beats_others": None,
-        },
+_ALGORITHM_DOCS = {
+    "algorithm": "iterative (the thesis' PSLP: sensors join in stages) | standard (all at once) | random_order",
+    "n_particles": "particles (independent chains) per network",
+    "sensors_per_iteration": "k: sensors added per stage of the iterative algorithm",
+    "sweeps_per_stage": "sweeps per stage (one sweep = one proposal per free sensor)",
+    "final_sweeps": "burn-in sweeps of the all-data stage before the draws",
+    "n_draws": "draws kept per particle from the final stage",
+    "thin": "sweeps between kept draws",
+    "tune_windows": "step-size adaptation windows at the start of every stage",
+    "tune_window_sweeps": "sweeps per adaptation window",
+    "target_accept": "acceptance rate the random-walk step sizes are tuned to",
+    "adapt_rate": "how fast a window moves the step size towards target_accept",
+    "order": "random (the thesis) | systematic: the site order of a sweep",
+    "p_rotate": "share of ring-rotation moves (0 with p_reflect and p_trilat: a plain random walk, as the thesis)",
+    "p_reflect": "share of flip (reflection) moves",
+    "p_trilat": "share of trilateration (two-circle intersection) moves: jumps between ring modes",
+    "final_moves": "the final all-data stage: ring (the same mixture) | random_walk | nuts (final_sweeps of the ring "
+    "sampler as burn-in, then blackjax NUTS, chain by chain)",
+    "nuts_warmup": "final_moves nuts: blackjax window-adaptation steps (on particle 0 of each trial)",
+    "nuts_thin": "final_moves nuts: NUTS steps between kept draws",
+    "init_scale": "initial random-walk step; null: 1/10 of the prior box width",
+    "negative_information": "use the absence of a reading (out of sensing range) as information",
+    "neg_width": "width of the soft sensing-range edge of negative information",
+    "frame": "beacon-free mode: [a, b, c], the sensors that fix the frame; null: beacons fix it",
+    "allow_unconnected": "true: nodes that reach no anchor are sampled from their prior box (warned, summary "
+    "unconnected_nodes); false: they are an error naming them",
+    "start": "uniform (particles start uniform in the prior box) | map (at localization.range_init's MDS-MAP + MAP "
+    "point; only the final stage runs) | truth (at the simulated truth: an oracle)",
+    "sweep": "sequential (one site after another) | coloured (the reading graph's colour classes, one vectorised "
+    "step each: the same exact chain)",
+    "patch_moves": "patch rotate/reflect moves per sweep, as a fraction of the free sensors (0 = off)",
+    "patch_radius": "a patch: the free sensors within this many reading hops of its centre",
+    "laplace_moves": "whole-network HMC moves per sweep with the Laplace covariance at the MAP point as mass matrix "
+    "(start map or truth; localization.range_laplace)",
+    "laplace_steps": "leapfrog steps per trajectory of a Laplace move",
+}
+
+
+def _algorithm_checks(Check) -> dict:
+    """The ranges and choices ``PSLPSettings`` checks, declared for the table (the library checks them too)."""
+    from sensorcal_jax.localization.pslp import ALGORITHMS, FINAL_MOVES, SWEEPS
+
+    positive = Check(min=1, kind="int", want="a positive integer")
+    counts = Check(min=0, kind="int", want="a non-negative integer")
+    out = {
+        k: positive
+        for k in (
+            "n_particles",
+            "sensors_per_iteration",
+            "n_draws",
+            "thin",
+            "tune_window_sweeps",
+            "nuts_thin",
+            "patch_radius",
+            "laplace_steps",
+        )
     }
+    out.update(
+        {k: counts for k in ("sweeps_per_stage", "final_sweeps", "tune_windows", "nuts_warmup", "laplace_moves")}
+    )
+    out.update(
+        algorithm=Check(choices=ALGORITHMS),
+        final_moves=Check(choices=FINAL_MOVES),
+        start=Check(choices=("uniform", "map", "truth")),
+        sweep=Check(choices=SWEEPS),
+        order=Check(choices=("random", "systematic")),
+        patch_moves=Check(min=0, want="a number >= 0"),
+        init_scale=Check(kind="number", gt=0, want="null (1/10 of the prior box) or a number > 0"),
+        frame=Check(kind="list", want="null or a list of three sensor indices [a, b, c]"),
+    )
+    return out
+
+
+def _spread_ok(b) -> bool:
+    return isinstance(b, list) and len(b) == 2 and all(_number(x) and x >= 0 for x in b) and b[0] <= b[1]
+
+
+def _names_ok(v) -> bool:
+    return isinstance(v, list) and len(v) > 0
+
+
+@functools.cache
+def settings():
+    """The config of ``experiments.pslp``: sections declared once (the algorithm's from ``PSLPSettings``)."""
+    from sensorcal_jax.localization.pslp import PSLPSettings
+    from sensorcal_jax.runs.settings import Check, from_library, section, setting
+    from sensorcal_jax.sim.range_network import ANCHOR_LAYOUTS
+
+    @dataclass(frozen=True)
+    class Data:
+        """The network: the simulator's keys, or ``file`` (a ranges file, docs/formats.md) alone."""
+
+        file: str | None = setting(
+            None, "a ranges file (docs/formats.md) instead of the simulator; trials must be 1", kind="str"
+        )
+        n_sensors: int = setting(40, "nodes of the simulated network (beacons included)", min=1)
+        n_beacons: int = setting(4, "beacons (anchors) among them", min=0)
+        area: float = setting(
+            100.0,
+            "side of the square the nodes lie in",
+            check=Check(gt=0, want="a number > 0 (the side of the square)"),
+        )
+        sensing_range: float | None = setting(
+            None,
+            "readings only between nodes closer than this; null: unlimited",
+            check=Check(gt=0, want="null (unlimited) or a number > 0"),
+        )
+        directional: bool = setting(True, "one reading per ordered pair (true) or one per pair (false)")
+        beacon_spread: list = setting(
+            [5.0, 25.0],
+            "beacons placed at a distance in [lo, hi] from their layout point",
+            check=Check(fn=_spread_ok, want="[lo, hi] with 0 <= lo <= hi"),
+        )
+        anchor_layout: str = setting(
+            "centre", "where the beacons go (sim/range_network.py)", choices=tuple(ANCHOR_LAYOUTS)
+        )
+        anchor_fraction: float | None = setting(
+            None,
+            "round(fraction x n_sensors) beacons (at least 3) instead of n_beacons",
+            check=Check(
+                gt=0,
+                lt=1,
+                want="null or a number in (0, 1) (beacons = round(fraction x n_sensors), at least 3; "
+                "replaces n_beacons)",
+            ),
+        )
+        format: str = setting(
+            "auto",
+            "dense | sparse | auto (sparse above sim.range_network.SPARSE_ABOVE nodes)",
+            choices=("dense", "sparse", "auto"),
+        )
+
+    @dataclass(frozen=True)
+    class Measurement:
+        """The measurement model (models/range.py ``MeasurementModel.from_config``): ``kind`` and its parameter."""
+
+        kind: str = setting("gaussian_sqrt", "the range / RSS measurement model (docs/formats.md)")
+        c: float | None = setting(None, "gaussian_sqrt: noise variance per unit distance", kind="number")
+        sigma: float | None = setting(None, "gaussian: noise sd", kind="number")
+        k: float | None = setting(None, "multiplicative model: noise factor", kind="number")
+        sigma_log: float | None = setting(None, "lognormal: sd of the log range", kind="number")
+        sigma_db: float | None = setting(None, "RSS: shadowing sd in dB", kind="number")
+        path_loss_exponent: float | None = setting(None, "RSS: path-loss exponent", kind="number")
+
+    Algorithm = from_library(
+        "Algorithm",
+        PSLPSettings,
+        _ALGORITHM_DOCS,
+        rename={"algorithm": "name"},
+        checks=_algorithm_checks(Check),
+        doc="The sampler (``localization.pslp.PSLPSettings``; ``name`` is its ``algorithm``).",
+    )
+
+    @dataclass(frozen=True)
+    class Output:
+        """What the run writes besides the summary."""
+
+        plots: bool = setting(True, "write the PNG figures (--no-plots: false)", null=False)
+        ideal: bool = setting(True, "score an exact sampler on the same networks (results_ch6.md)", null=False)
+        posterior_draws: int | None = setting(
+            None,
+            "the most draws per particle posterior.nc keeps, thinned evenly; null: every draw",
+            check=Check(
+                min=1,
+                kind="int",
+                want="null (keep every draw) or a positive integer (the most draws per "
+                "particle posterior.nc keeps, thinned evenly)",
+            ),
+        )
+
+    @dataclass(frozen=True)
+    class Targets:
+        """The thesis' numbers a run is checked against (summary.json ``checks``); null: not checked."""
+
+        mean_error_max: float | None = setting(None, "check mean_error <= this", kind="number")
+        final_initial_ratio_max: float | None = setting(None, "check final_initial_ratio <= this", kind="number")
+        worst_lt5_min: float | None = setting(None, "check worst_lt5_fraction >= this", kind="number")
+        worst_lt5_ideal_sd: float | None = setting(
+            None,
+            "check worst_lt5_fraction >= the exact sampler's expectation minus this many of its sd (output.ideal)",
+            check=Check(min=0, want="a number >= 0"),
+        )
+        rmse_over_crlb_max: float | None = setting(None, "check rmse_over_crlb <= this", kind="number")
+        coverage_90_min: float | None = setting(None, "check coverage_90 >= this", kind="number")
+        coverage_90_max: float | None = setting(None, "check coverage_90 <= this", kind="number")
+        iterative_beats_others: bool | None = setting(
+            None, "check the iterative algorithm's mean error is below every other of compare", kind="bool"
+        )
+
+    @dataclass(frozen=True)
+    class Config:
+        """``python -m experiments.pslp CONFIG.yaml``."""
+
+        name: str | None = setting(None, "the run's name; null: the config file's name", kind="str")
+        seed: int = setting(0, "the random seed (a sweep's seed)", null=False)
+        trials: int = setting(
+            1, "simulated networks, stacked and vmapped", check=Check(min=1, kind="int", want="a positive integer")
+        )
+        batch_size: int | None = setting(
+            None,
+            "trials per compiled batch; null: all at once",
+            check=Check(min=1, kind="int", want="null or a positive integer"),
+        )
+        data: Data = section(Data, "the network")
+        measurement: Measurement = section(Measurement, "the measurement model")
+        algorithm: Algorithm = section(Algorithm, "the sampler")
+        compare: list | None = setting(
+            None,
+            "algorithm names run beside algorithm.name at equal proposals (fig6_2)",
+            check=Check(fn=_names_ok, want="a non-empty list of algorithm names"),
+        )
+        output: Output = section(Output, "what is written")
+        targets: Targets = section(Targets, "the checks")
+
+    return Config
 
 
 def resolve_config(raw: dict) -> dict:
-    cfg = merge_defaults(raw, _defaults())
+    from sensorcal_jax.runs.settings import resolve
+    from sensorcal_jax.runs.targets import split_listed
+
+    raw, listed = split_listed(raw)  # targets as data (sensorcal_jax.runs.targets) instead of named thresholds
+    cfg = resolve(raw, settings())
+    if listed is not None:
+        cfg["targets"] = listed
     d = raw.get("data") or {}
     if cfg["data"]["file"] is not None:
         sim_keys = [k for k in d if k not in ("file",)]
@@ -91,74 +270,16 @@ def resolve_config(raw: dict) -> dict:
             raise ConfigError(f"config: data.file given together with simulator keys {sim_keys}; use one or the other")
         if cfg["trials"] != 1:
             raise ConfigError("config: trials must be 1 when data.file names one network")
-    if not isinstance(cfg["trials"], int) or cfg["trials"] < 1:
-        raise ConfigError(f"config: trials must be a positive integer, got {cfg['trials']!r}")
-    if not isinstance(cfg["seed"], int):
-        raise ConfigError(f"config: seed must be an integer, got {cfg['seed']!r}")
-    for k in ("plots", "ideal"):
-        if not isinstance(cfg["output"][k], bool):
-            raise ConfigError(f"config: output.{k} must be true or false, got {cfg['output'][k]!r}")
-    pd = cfg["output"]["posterior_draws"]
-    if pd is not None and (isinstance(pd, bool) or not isinstance(pd, int) or pd < 1):
+    if listed is None and cfg["targets"]["worst_lt5_ideal_sd"] is not None and not cfg["output"]["ideal"]:
         raise ConfigError(
-            f"config: output.posterior_draws must be null (keep every draw) or a positive integer "
-            f"(the most draws per particle posterior.nc keeps, thinned evenly), got {pd!r}"
+            "config: targets.worst_lt5_ideal_sd needs output.ideal: true (the exact-sampler "
+            "reference it is measured against)"
         )
-    k = cfg["targets"]["worst_lt5_ideal_sd"]
-    if k is not None:
-        if isinstance(k, bool) or not isinstance(k, (int, float)) or not math.isfinite(k) or k < 0:
-            raise ConfigError(f"config: targets.worst_lt5_ideal_sd must be a number >= 0, got {k!r}")
-        if not cfg["output"]["ideal"]:
-            raise ConfigError(
-                "config: targets.worst_lt5_ideal_sd needs output.ideal: true (the exact-sampler "
-                "reference it is measured against)"
-            )
-    if cfg["data"]["file"] is None:
-        _check_simulator(cfg["data"])
-    if cfg["batch_size"] is not None and (
-        isinstance(cfg["batch_size"], bool) or not isinstance(cfg["batch_size"], int) or cfg["batch_size"] < 1
-    ):
-        raise ConfigError(f"config: batch_size must be null or a positive integer, got {cfg['batch_size']!r}")
-    if cfg["compare"] is not None:
-        if not isinstance(cfg["compare"], list) or not cfg["compare"]:
-            raise ConfigError("config: compare must be a non-empty list of algorithm names")
     return cfg
 
 
 def _number(v) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-
-
-def _check_simulator(d):
-    """The simulator keys of ``data``, each error naming its key."""
-    for k, lo in (("n_sensors", 1), ("n_beacons", 0)):
-        if isinstance(d[k], bool) or not isinstance(d[k], int) or d[k] < lo:
-            raise ConfigError(f"config: data.{k} must be an integer >= {lo}, got {d[k]!r}")
-    if not (_number(d["area"]) and d["area"] > 0):
-        raise ConfigError(f"config: data.area must be a number > 0 (the side of the square), got {d['area']!r}")
-    if d["sensing_range"] is not None and not (_number(d["sensing_range"]) and d["sensing_range"] > 0):
-        raise ConfigError(
-            f"config: data.sensing_range must be null (unlimited) or a number > 0, got {d['sensing_range']!r}"
-        )
-    if not isinstance(d["directional"], bool):
-        raise ConfigError(f"config: data.directional must be true or false, got {d['directional']!r}")
-    b = d["beacon_spread"]
-    if not (isinstance(b, list) and len(b) == 2 and all(_number(x) and x >= 0 for x in b) and b[0] <= b[1]):
-        raise ConfigError(f"config: data.beacon_spread must be [lo, hi] with 0 <= lo <= hi, got {b!r}")
-    from sensorcal_jax.sim.range_network import ANCHOR_LAYOUTS
-
-    if d["anchor_layout"] not in ANCHOR_LAYOUTS:
-        raise ConfigError(
-            f"config: data.anchor_layout must be one of {list(ANCHOR_LAYOUTS)}, got {d['anchor_layout']!r}"
-        )
-    f = d["anchor_fraction"]
-    if f is not None and not (_number(f) and 0 < f < 1):
-        raise ConfigError(
-            f"config: data.anchor_fraction must be null or a number in (0, 1) (beacons = "
-            f"round(fraction x n_sensors), at least 3; replaces n_beacons), got {f!r}"
-        )
-    if d["format"] not in ("dense", "sparse", "auto"):
-        raise ConfigError(f"config: data.format must be dense, sparse or auto, got {d['format']!r}")
 
 
 def _settings(cfg, name=None):
@@ -276,54 +397,62 @@ def _ideal(post, seed) -> dict:
     return {"ideal_p_worst_lt5": r["p_worst_lt"], "ideal_mean_error": r["mean_error"]}
 
 
+def legacy_targets(t: dict) -> list[dict]:
+    """The named thresholds of a ``targets:`` mapping (the shipped configs' form) as target data
+    (:mod:`sensorcal_jax.runs.targets`); a ``targets:`` list is used as it is."""
+    out = []
+    for key, metric, op in (
+        ("mean_error_max", "mean_error", "max"),
+        ("final_initial_ratio_max", "final_initial_ratio", "max"),
+        ("worst_lt5_min", "worst_lt5_fraction", "min"),
+    ):
+        if t.get(key) is not None:
+            out.append({"name": metric, "metric": metric, op: t[key]})
+    k = t.get("worst_lt5_ideal_sd")
+    if k is not None:  # at least what an exact sampler scores on the same networks, minus k of its sd (output.ideal)
+        out.append(
+            {
+                "name": "worst_lt5_vs_exact_sampler",
+                "metric": "worst_lt5_fraction",
+                "min": {"metric": "ideal_worst_lt5_expected", "sd": "ideal_worst_lt5_sd", "k": k},
+                "target": f">= exact-sampler expectation {{ideal_worst_lt5_expected:.4f}} - {k} sd "
+                "({ideal_worst_lt5_sd:.4f}) = {bound:.4f}",
+                # some network's CRLB is not identifiable: no reference
+                "unavailable": f"exact-sampler expectation - {k} sd (not available)",
+            }
+        )
+    if t.get("rmse_over_crlb_max") is not None:
+        out.append({"name": "rmse_over_crlb", "metric": "rmse_over_crlb", "max": t["rmse_over_crlb_max"]})
+    lo, hi = t.get("coverage_90_min"), t.get("coverage_90_max")
+    if lo is not None or hi is not None:
+        between = [lo if lo is not None else 0.0, hi if hi is not None else 1.0]
+        out.append({"name": "coverage_90", "metric": "coverage_90", "between": between})
+    if t.get("iterative_beats_others"):
+        out.append(
+            {
+                "name": "iterative_beats_others",
+                "metric": "iterative_beats_others",
+                "equals": True,
+                "value": "iterative_vs_others",
+                "target": "iterative mean error below every other algorithm at equal proposals",
+            }
+        )
+    return out
+
+
 def _checks(cfg, agg, compare_agg=None):
+    """The config's targets checked against the aggregate (and, with ``compare``, the iterative-vs-others
+    comparison) by :func:`sensorcal_jax.runs.targets.check_targets`."""
+    from sensorcal_jax.runs.targets import check_targets
+
     t = cfg["targets"]
-    checks = {}
-
-    def add(name, value, ok, target):
-        checks[name] = {"value": value, "target": target, "pass": bool(ok)}
-
-    if t["mean_error_max"] is not None and "mean_error" in agg:
-        add("mean_error", agg["mean_error"], agg["mean_error"] <= t["mean_error_max"], f"<= {t['mean_error_max']}")
-    if t["final_initial_ratio_max"] is not None and "final_initial_ratio" in agg:
-        v = agg["final_initial_ratio"]
-        add("final_initial_ratio", v, v <= t["final_initial_ratio_max"], f"<= {t['final_initial_ratio_max']}")
-    if t["worst_lt5_min"] is not None and "worst_lt5_fraction" in agg:
-        v = agg["worst_lt5_fraction"]
-        add("worst_lt5_fraction", v, v >= t["worst_lt5_min"], f">= {t['worst_lt5_min']}")
-    if t["worst_lt5_ideal_sd"] is not None and "worst_lt5_fraction" in agg:
-        # at least what an exact sampler scores on the same networks, minus k of its sd (output.ideal)
-        k = t["worst_lt5_ideal_sd"]
-        v = agg["worst_lt5_fraction"]
-        if "ideal_worst_lt5_expected" not in agg:  # some network's CRLB is not identifiable: no reference
-            add("worst_lt5_vs_exact_sampler", v, False, f"exact-sampler expectation - {k} sd (not available)")
-        else:
-            bound = agg["ideal_worst_lt5_expected"] - k * agg["ideal_worst_lt5_sd"]
-            add(
-                "worst_lt5_vs_exact_sampler",
-                v,
-                v >= bound,
-                f">= exact-sampler expectation {agg['ideal_worst_lt5_expected']:.4f} - {k} sd "
-                f"({agg['ideal_worst_lt5_sd']:.4f}) = {bound:.4f}",
-            )
-    if t["rmse_over_crlb_max"] is not None and "rmse_over_crlb" in agg:
-        v = agg["rmse_over_crlb"]
-        add("rmse_over_crlb", v, v <= t["rmse_over_crlb_max"], f"<= {t['rmse_over_crlb_max']}")
-    if (t["coverage_90_min"] is not None or t["coverage_90_max"] is not None) and "coverage_90" in agg:
-        lo = t["coverage_90_min"] if t["coverage_90_min"] is not None else 0.0
-        hi = t["coverage_90_max"] if t["coverage_90_max"] is not None else 1.0
-        v = agg["coverage_90"]
-        add("coverage_90", v, lo <= v <= hi, f"in [{lo}, {hi}]")
-    if t["iterative_beats_others"] and compare_agg and "iterative" in compare_agg:
+    values = dict(agg)
+    if compare_agg and "iterative" in compare_agg:
         it = compare_agg["iterative"]["mean_error"]
         others = {k: v["mean_error"] for k, v in compare_agg.items() if k != "iterative"}
-        add(
-            "iterative_beats_others",
-            {"iterative": it, **others},
-            all(it < o for o in others.values()),
-            "iterative mean error below every other algorithm at equal proposals",
-        )
-    return checks
+        values["iterative_vs_others"] = {"iterative": it, **others}
+        values["iterative_beats_others"] = all(it < o for o in others.values())
+    return check_targets(t if isinstance(t, list) else legacy_targets(t), values)
 
 
 def _error_curve(posts):

@@ -76,7 +76,12 @@ def resolve_config(raw: dict) -> dict:
     sources = [k for k in ("simulate", "mrclam", "folder") if data.get(k) is not None]
     if len(sources) > 1:
         raise ConfigError(f"config: data names several sources {sources}; give one of simulate, mrclam, folder")
+    from sensorcal_jax.runs.targets import split_listed
+
+    raw, listed = split_listed(raw)  # targets as data (sensorcal_jax.runs.targets) instead of named thresholds
     cfg = merge_defaults(raw, _defaults())
+    if listed is not None:
+        cfg["targets"] = listed
     cfg["data"]["source"] = sources[0] if sources else "simulate"
     for k in ("simulate", "mrclam", "folder"):
         if k != cfg["data"]["source"]:
@@ -138,7 +143,7 @@ def resolve_config(raw: dict) -> dict:
                     f"config: noise_fit.odometry_bias must be a list of [sd >= 0, corr in [0, 1)] "
                     f"pairs, got {bias!r} ({e})"
                 ) from None
-    for key in ("hausdorff_z_max", "hausdorff_z_min"):
+    for key in ("hausdorff_z_max", "hausdorff_z_min") if listed is None else ():
         t = cfg["targets"][key]
         if t is not None and not (isinstance(t, dict) and all(isinstance(v, (int, float)) for v in t.values())):
             raise ConfigError(f"config: targets.{key} must map a method name (ekf, rbpf_K) to a number, got {t!r}")
@@ -358,59 +363,85 @@ def _aggregate(trials) -> dict:
     return out
 
 
-def _checks(targets, trials) -> dict:
-    agg = _aggregate(trials)
-    mc = agg.get("methods", {}).get("mcmc", {})
-    checks = {}
+def legacy_targets(targets: dict) -> list[dict]:
+    """The named thresholds of a ``targets:`` mapping (the shipped configs' form) as target data
+    (:mod:`sensorcal_jax.runs.targets`), over the numbers :func:`_target_values` derives."""
+    out = []
     for key, cov, op in (
-        ("coverage_90_min", "coverage_90", ">="),
-        ("coverage_90_max", "coverage_90", "<="),
-        ("coverage_95_min", "coverage_95", ">="),
+        ("coverage_90_min", "coverage_90", "min"),
+        ("coverage_90_max", "coverage_90", "max"),
+        ("coverage_95_min", "coverage_95", "min"),
     ):
-        t = targets[key]
-        if t is not None and cov in mc:
-            v = mc[cov]
-            checks[key] = {"value": v, "target": f"{op} {t}", "pass": bool(v >= t if op == ">=" else v <= t)}
+        if targets[key] is not None:
+            out.append({"name": key, "metric": f"methods.mcmc.{cov}", op: targets[key]})
     t = targets["coverage_95_each_min"]
-    if t is not None and "coverage_95" in trials[0]:
-        per = [float(tr["coverage_95"]) for tr in trials]
-        checks["coverage_95_each_min"] = {
-            "value": min(per),
-            "per_trial": per,
-            "target": f">= {t} in every trial",
-            "pass": bool(min(per) >= t),
-        }
-    t = targets["rmse_over_gtsam_max"]
-    k = _rmse_key(trials[0])
-    if t is not None and all(k in tr.get("baselines", {}).get("gtsam", {}) for tr in trials):
-        per = [float(tr[k] / tr["baselines"]["gtsam"][k]) for tr in trials]  # every trial (e.g. every robot)
-        checks["rmse_over_gtsam_max"] = {
-            "value": max(per),
-            "per_trial": per,
-            "target": f"<= {t} in every trial",
-            "pass": bool(max(per) <= t),
-        }
-    for key, op in (("hausdorff_z_max", "<="), ("hausdorff_z_min", ">")):
-        for name, t in (targets[key] or {}).items():
-            zs = [tr.get("hausdorff", {}).get(name, {}).get("z") for tr in trials]
-            if any(z is None for z in zs):
-                checks[f"{key}.{name}"] = {
-                    "value": float("nan"),
-                    "target": f"{op} {t}",
-                    "pass": False,
-                    "missing": "no Hausdorff score (hausdorff: true and the baseline run?)",
-                }
-                continue
-            v = max(zs) if op == "<=" else min(zs)
-            checks[f"{key}.{name}"] = {
-                "value": float(v),
-                "target": f"{op} {t} sd",
-                "pass": bool(v <= t if op == "<=" else v > t),
+    if t is not None:
+        out.append(
+            {
+                "name": "coverage_95_each_min",
+                "metric": "coverage_95_each",
+                "min": t,
+                "target": f">= {t} in every trial",
+                "extra": {"per_trial": "coverage_95_per_trial"},
             }
+        )
+    t = targets["rmse_over_gtsam_max"]
+    if t is not None:
+        out.append(
+            {
+                "name": "rmse_over_gtsam_max",
+                "metric": "rmse_over_gtsam",
+                "max": t,
+                "target": f"<= {t} in every trial",
+                "extra": {"per_trial": "rmse_over_gtsam_per_trial"},
+            }
+        )
+    for key, op, sym in (("hausdorff_z_max", "max", "<="), ("hausdorff_z_min", "gt", ">")):
+        for name, t in (targets[key] or {}).items():
+            out.append(
+                {
+                    "name": f"{key}.{name}",
+                    "metric": f"{key}.{name}",
+                    op: t,
+                    "target": f"{sym} {t} sd",
+                    "if_missing": {
+                        "target": f"{sym} {t}",
+                        "missing": "no Hausdorff score (hausdorff: true and the baseline run?)",
+                    },
+                }
+            )
     if targets["psrf_max"] is not None:
-        v = agg.get("psrf_max", trials[0]["psrf_max"])
-        checks["psrf_max"] = {"value": v, "target": f"< {targets['psrf_max']}", "pass": bool(v < targets["psrf_max"])}
-    return checks
+        out.append({"name": "psrf_max", "metric": "psrf_max", "lt": targets["psrf_max"]})
+    return out
+
+
+def _target_values(trials) -> dict:
+    """The aggregate and the per-trial numbers the targets read (worst trial, every trial's value)."""
+    values = _aggregate(trials)
+    values.setdefault("psrf_max", trials[0]["psrf_max"])
+    if all("coverage_95" in tr for tr in trials):
+        per = [float(tr["coverage_95"]) for tr in trials]
+        values["coverage_95_each"], values["coverage_95_per_trial"] = min(per), per
+    k = _rmse_key(trials[0])
+    if all(k in tr.get("baselines", {}).get("gtsam", {}) for tr in trials):
+        per = [float(tr[k] / tr["baselines"]["gtsam"][k]) for tr in trials]  # every trial (e.g. every robot)
+        values["rmse_over_gtsam"], values["rmse_over_gtsam_per_trial"] = max(per), per
+    for key, pick in (("hausdorff_z_max", max), ("hausdorff_z_min", min)):
+        names = {n for tr in trials for n in tr.get("hausdorff", {})}
+        for name in names:
+            zs = [tr.get("hausdorff", {}).get(name, {}).get("z") for tr in trials]
+            if all(z is not None for z in zs):
+                values[f"{key}.{name}"] = float(pick(zs))
+    return values
+
+
+def _checks(targets, trials) -> dict:
+    """The config's targets (a list, or the named thresholds) checked by
+    :func:`sensorcal_jax.runs.targets.check_targets` against :func:`_target_values`."""
+    from sensorcal_jax.runs.targets import check_targets
+
+    specs = targets if isinstance(targets, list) else legacy_targets(targets)
+    return check_targets(specs, _target_values(trials))
 
 
 def _plots(post, base, out):

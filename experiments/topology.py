@@ -134,7 +134,12 @@ def _int(v, lo):
 
 
 def resolve_config(raw: dict) -> dict:
+    from sensorcal_jax.runs.targets import split_listed
+
+    raw, listed = split_listed(raw)  # targets as data (sensorcal_jax.runs.targets) instead of named thresholds
     cfg = merge_defaults(raw, _defaults())
+    if listed is not None:
+        cfg["targets"] = listed
     d = raw.get("data") or {}
     if cfg["data"]["file"] is not None:
         sim_keys = [k for k in d if k not in ("file", "min_events", "dead_time")]
@@ -480,21 +485,32 @@ _CHECKS = (
 )
 
 
+def legacy_targets(t: dict) -> list[dict]:
+    """The named thresholds of a ``targets:`` mapping (the shipped configs' form) as target data."""
+    out = [
+        {"name": name, "metric": akey, "max" if op == "<=" else "min": t[tkey], "target": f"{op} {t[tkey]}{note}"}
+        for name, tkey, akey, op, note in _CHECKS
+        if t.get(tkey) is not None
+    ]
+    if t.get("ellis_never_better"):
+        out.append(
+            {
+                "name": "ellis_never_better",
+                "metric": "trials_worse_than_ellis",
+                "equals": 0,
+                "target": "== 0 trials where Ellis beats ours",
+            }
+        )
+    return out
+
+
 def _checks(cfg, agg):
-    """{name: {value, target, pass}} for every target given whose aggregate exists (nan fails)."""
+    """{name: {value, target, pass}} for every target given whose aggregate exists (nan fails):
+    :func:`sensorcal_jax.runs.targets.check_targets` on the config's targets (a list, or the named thresholds)."""
+    from sensorcal_jax.runs.targets import check_targets
+
     t = cfg["targets"]
-    checks = {}
-    for name, tkey, akey, op, note in _CHECKS:
-        if t[tkey] is not None and akey in agg:
-            ok = agg[akey] >= t[tkey] if op == ">=" else agg[akey] <= t[tkey]
-            checks[name] = {"value": agg[akey], "target": f"{op} {t[tkey]}{note}", "pass": bool(ok)}
-    if t["ellis_never_better"] and "trials_worse_than_ellis" in agg:
-        checks["ellis_never_better"] = {
-            "value": agg["trials_worse_than_ellis"],
-            "target": "== 0 trials where Ellis beats ours",
-            "pass": agg["trials_worse_than_ellis"] == 0,
-        }
-    return checks
+    return check_targets(t if isinstance(t, list) else legacy_targets(t), agg)
 
 
 def _plot(out_dir, res, l2, graph, positions):

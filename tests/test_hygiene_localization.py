@@ -205,7 +205,7 @@ def test_mcmc_exports_and_short_reprs():
 )
 def test_config_values_of_the_wrong_type_name_the_key(tmp_path, capsys, cfg, msg):
     rc, _, err = _run(tmp_path, cfg, capsys)
-    assert rc == 2 and err.startswith("error: config: ") and msg in err, err
+    assert rc == 2 and err.startswith("error: ") and err.split(": ")[1].endswith(".yaml") and msg in err, err
 
 
 def test_text_passed_as_npz_names_the_format(tmp_path, capsys):

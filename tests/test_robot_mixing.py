@@ -115,7 +115,7 @@ def test_full_traces_continue_the_stopped_chains(tmp_path):
 def test_bad_configs_get_one_line_errors(tmp_path, capsys, bad, msg):
     assert driver.main([_write(tmp_path, bad), "--out", str(tmp_path / "o"), "--quiet"]) == 2
     err = capsys.readouterr().err.strip()
-    assert msg in err and err.startswith("error: config") and "\n" not in err
+    assert msg in err and err.startswith(f"error: {_write(tmp_path, bad)}: ") and "\n" not in err
 
 
 def test_censored_median_is_flagged_as_a_lower_bound():

@@ -209,9 +209,9 @@ def test_without_sweep_one_run_as_before_and_set_applies(tmp_path):
 @pytest.mark.parametrize(
     "sweep, msg",
     [
-        ({"grid": {"world.n_nodez": [5, 6]}}, "config: sweep: unknown key 'world.n_nodez' (allowed under world:"),
-        ({"grid": {"world.n_nodes": []}}, "config: sweep.grid.world.n_nodes must be a non-empty list"),
-        ({"seeds": 0}, "config: sweep.seeds must be a positive count"),
+        ({"grid": {"world.n_nodez": [5, 6]}}, "bad.yaml: sweep: unknown key 'world.n_nodez' (allowed under world:"),
+        ({"grid": {"world.n_nodes": []}}, "bad.yaml: sweep.grid.world.n_nodes must be a non-empty list"),
+        ({"seeds": 0}, "bad.yaml: sweep.seeds must be a positive count"),
         (
             {"grid": {"world.n_nodes": [5, 1]}},
             "world.n_nodes must be an integer >= 2, got 1 (in the sweep point {'world.n_nodes': 1}",
