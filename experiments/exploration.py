@@ -49,6 +49,7 @@ from sensorcal_jax.exploration.search import METHODS
 from sensorcal_jax.runs.cli import run_driver
 from sensorcal_jax.runs.config import ConfigError, merge_defaults, print_checks
 from sensorcal_jax.runs.folder import write_run_folder
+from sensorcal_jax.runs.targets import check_targets
 
 EXPERIMENTS = ("single", "sweep", "dst_vs_beam", "doubling", "tree_growth", "cover_time")
 
@@ -371,15 +372,15 @@ def run_single(cfg, out_dir, progress):
     plot = None
     if cfg["output"]["plots"] and mr.exploration.world.positions is not None:
         plot = lambda: mr.plot(os.path.join(out_dir, "top_models.png"), top=cfg["output"]["top_k"])
-    checks = {}
     t = cfg["targets"]
     frac = summary["aggregate"]["solved_fraction"] if len(summaries) > 1 else float(summary["solved"])
+    values = {"solved_fraction": frac, "runtime_s": max(s["runtime_s"] for s in summaries)}
+    specs = []
     if t["solved_min"] is not None:
-        checks["solved_fraction"] = _check(frac, f">= {t['solved_min']}", frac >= t["solved_min"])
+        specs.append({"name": "solved_fraction", "metric": "solved_fraction", "min": t["solved_min"]})
     if t["runtime_max_s"] is not None:
-        v = max(s["runtime_s"] for s in summaries)
-        checks["runtime_s"] = _check(v, f"<= {t['runtime_max_s']}", v <= t["runtime_max_s"])
-    return summary, checks, plot
+        specs.append({"name": "runtime_s", "metric": "runtime_s", "max": t["runtime_max_s"]})
+    return summary, check_targets(specs, values), plot
 
 
 def run_sweep(cfg, out_dir, progress):
@@ -424,13 +425,14 @@ def run_sweep(cfg, out_dir, progress):
         "results": rows,
         "per_trial": recs,
     }
-    checks = {}
+    specs, values = [], {}
     for tg in cfg["targets"]["solved_min"] or ():
         for r in rows:
             if r["n_nodes"] == tg["n_nodes"] and math.isclose(r["x"], tg["x"]):
-                checks[f"n{r['n_nodes']}_{r['strategy']}_x{r['x']}"] = _check(
-                    r["fraction"], f">= {tg['min']}", r["fraction"] >= tg["min"]
-                )
+                name = f"n{r['n_nodes']}_{r['strategy']}_x{r['x']}"
+                values[name] = r["fraction"]
+                specs.append({"name": name, "metric": name, "min": tg["min"]})
+    checks = check_targets(specs, values)
     plot = (
         (
             lambda: plot_sweep(
@@ -469,21 +471,34 @@ def run_dst_vs_beam(cfg, out_dir, progress):
         "results": rows,
         "per_trial": recs,
     }
-    checks = {}
+    specs, values = [], {}
     for r in rows:
         if t["weighted_ge_dst"]:
-            checks[f"weighted_ge_dst_x{r['edge_ratio']}"] = _check(
-                {"weighted": r["beam_solved"], "dst": r["dst_solved"]},
-                "weighted >= DST",
-                r["beam_solved"] >= r["dst_solved"],
+            name = f"weighted_ge_dst_x{r['edge_ratio']}"
+            values[name] = {"weighted": r["beam_solved"], "dst": r["dst_solved"]}
+            specs.append(
+                {
+                    "name": name,
+                    "metric": f"{name}.weighted",
+                    "min": {"metric": f"{name}.dst"},
+                    "value": name,
+                    "target": "weighted >= DST",
+                }
             )
         if t["weighted_not_worse_p"] is not None:
+            name = f"weighted_not_worse_x{r['edge_ratio']}"
             pv = mcnemar_worse_p(r["dst_only"], r["beam_only"])
-            checks[f"weighted_not_worse_x{r['edge_ratio']}"] = _check(
-                {"dst_only": r["dst_only"], "weighted_only": r["beam_only"], "p": pv},
-                f"one-sided exact McNemar p >= {t['weighted_not_worse_p']}",
-                pv >= t["weighted_not_worse_p"],
+            values[name] = {"dst_only": r["dst_only"], "weighted_only": r["beam_only"], "p": pv}
+            specs.append(
+                {
+                    "name": name,
+                    "metric": f"{name}.p",
+                    "min": t["weighted_not_worse_p"],
+                    "value": name,
+                    "target": f"one-sided exact McNemar p >= {t['weighted_not_worse_p']}",
+                }
             )
+    checks = check_targets(specs, values)
     plot = (
         (lambda: plot_dst_vs_beam(rows, os.path.join(out_dir, "dst_vs_beam.png"))) if cfg["output"]["plots"] else None
     )

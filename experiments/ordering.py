@@ -412,24 +412,41 @@ def _lookup(summary, method, metric, cell):
     raise ConfigError(f"config: targets: no cell {cell} with {metric} in the sweep")
 
 
-def _checks(cfg, summary):
-    checks = {}
-    for i, t in enumerate(cfg["targets"]):
+def _cell_name(cell: dict) -> str:
+    return "_".join(f"{k.split('.')[1]}{v}" for k, v in cell.items())
+
+
+def _target_data(targets, summary) -> tuple[list[dict], dict]:
+    """The config's targets (a method's metric in a sweep cell below a bound, or below the same in another cell)
+    as target data (:mod:`sensorcal_jax.runs.targets`) and the numbers they read."""
+    specs, values = [], {}
+    for t in targets:
         if "max" in t:
-            v = _lookup(summary, t["method"], t["metric"], t["cell"])
-            name = f"{t['method']}_{t['metric']}_" + "_".join(f"{k.split('.')[1]}{v2}" for k, v2 in t["cell"].items())
-            checks[name] = {"value": v, "target": f"< {t['max']}", "pass": bool(v < t["max"])}
+            name = f"{t['method']}_{t['metric']}_" + _cell_name(t["cell"])
+            values[name] = _lookup(summary, t["method"], t["metric"], t["cell"])
+            specs.append({"name": name, "metric": name, "lt": t["max"]})
         else:
+            name = f"{t['method']}_{t['metric']}_" + _cell_name(t["less"]) + "_lt_" + _cell_name(t["than"])
             a = _lookup(summary, t["method"], t["metric"], t["less"])
             b = _lookup(summary, t["method"], t["metric"], t["than"])
-            name = (
-                f"{t['method']}_{t['metric']}_"
-                + "_".join(f"{k.split('.')[1]}{v}" for k, v in t["less"].items())
-                + "_lt_"
-                + "_".join(f"{k.split('.')[1]}{v}" for k, v in t["than"].items())
+            values.update({f"{name}.less": a, f"{name}.than": b, f"{name}.pair": [a, b]})
+            text = f"{t['less']} < {t['than']}".replace("{", "{{").replace("}", "}}")
+            specs.append(
+                {
+                    "name": name,
+                    "metric": f"{name}.less",
+                    "lt": {"metric": f"{name}.than"},
+                    "value": f"{name}.pair",
+                    "target": text,
+                }
             )
-            checks[name] = {"value": [a, b], "target": f"{t['less']} < {t['than']}", "pass": bool(a < b)}
-    return checks
+    return specs, values
+
+
+def _checks(cfg, summary):
+    from sensorcal_jax.runs.targets import check_targets
+
+    return check_targets(*_target_data(cfg["targets"], summary))
 
 
 def run(cfg: dict, out_dir: str, progress: bool = True) -> dict:
