@@ -39,14 +39,16 @@ strategy and N: common random numbers).
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import sys
 import time
+from dataclasses import dataclass
 
 from sensorcal_jax.exploration import trials
 from sensorcal_jax.exploration.search import METHODS
-from sensorcal_jax.runs.cli import run_driver
+from sensorcal_jax.runs.cli import Driver
 from sensorcal_jax.runs.config import ConfigError, merge_defaults, print_checks
 from sensorcal_jax.runs.folder import write_run_folder
 from sensorcal_jax.runs.targets import check_targets
@@ -54,42 +56,125 @@ from sensorcal_jax.runs.targets import check_targets
 EXPERIMENTS = ("single", "sweep", "dst_vs_beam", "doubling", "tree_growth", "cover_time")
 
 
+@functools.cache
+def settings():
+    """The config of ``experiments.exploration``, declared once (docs/configs.md's table comes from it); the checks
+    that depend on the experiment (sweep, targets, output.plot_trial, strategies) are :func:`resolve_config`'s."""
+    from sensorcal_jax.runs.settings import Check, section, setting
+
+    positive = Check(kind="int", min=1, want="a positive integer")
+
+    @dataclass(frozen=True)
+    class World:
+        """The world explored: a random planar graph (n_nodes, edge_ratio) or ``file``."""
+
+        file: str | None = setting(None, "a world file (docs/formats.md; experiment single only)", kind="str")
+        n_nodes: int = setting(10, "nodes of the random world (>= 2)")
+        edge_ratio: float = setting(1.4, "edges per node of the random world (> 0)")
+
+    @dataclass(frozen=True)
+    class Strategy:
+        """The exploration strategy."""
+
+        name: str = setting("lbe", "bft | bfet | lbe")
+        p: float | None = setting(0.99, "lbe: the probability in (0, 1)")
+
+    @dataclass(frozen=True)
+    class Run:
+        """How long the agent walks."""
+
+        until: str = setting(
+            "coverage", "coverage | steps", check=Check(choices=("coverage", "steps"), want="'coverage' or 'steps'")
+        )
+        steps: int = setting(
+            1000, "until steps: the walk's length", check=Check(kind="int", min=0, want="a non-negative integer")
+        )
+        max_steps: int = setting(200_000, "until coverage: the most steps", check=positive)
+
+    @dataclass(frozen=True)
+    class Search:
+        """The hypothesis search (exploration.search)."""
+
+        method: str = setting(
+            "beam", f"{' | '.join(METHODS)}", check=Check(choices=tuple(METHODS), want=f"one of {', '.join(METHODS)}")
+        )
+        n: int = setting(100, "beam width", check=positive)
+        gamma: float = setting(1.05, "the weighted beam's gamma (>= 1)", check=Check(min=1, want="a number >= 1"))
+        c: float = setting(2.0, "the weighted beam's c (>= 0)", check=Check(min=0, want="a number >= 0"))
+        max_models: int | None = setting(
+            200_000,
+            "the most models kept",
+            check=Check(kind="int", min=1, null=True, want="a positive integer or null"),
+        )
+        n_start: int = setting(1, "doubling: the first beam width", check=positive)
+        n_max: int = setting(10_000, "doubling: the last beam width", check=positive)
+        stop_at: int = setting(1000, "tree_growth: steps", check=positive)
+        planar: bool = setting(False, "keep planar hypotheses only", null=False)
+
+    @dataclass(frozen=True)
+    class Sweep:
+        """The driver's own sweep (the engine's grid / variants / seeds are docs/sweeps.md's)."""
+
+        x: str = setting("edge_ratio", "the swept quantity: edge_ratio | n | n_nodes (by experiment)")
+        values: list | None = setting(None, "its values")
+        panels: list | None = setting(None, "experiment sweep: [{n_nodes, strategies, edge_ratio}] one panel each")
+        strategies: list | None = setting(None, "doubling / tree_growth / cover_time: the strategies compared")
+
+    @dataclass(frozen=True)
+    class Output:
+        """What the run writes besides the summary."""
+
+        plots: bool = setting(True, "write the PNG figures (--no-plots: false)")
+        top_k: int = setting(3, "top models drawn", check=positive)
+        max_hypotheses: int | None = setting(
+            None,
+            "the most hypotheses hypotheses.json keeps; null: all",
+            check=Check(kind="int", min=0, want="a non-negative integer or null"),
+        )
+        plot_trial: int | str | None = setting(None, "the trial drawn: an index < trials or 'first_solved'; null: 0")
+
+    @dataclass(frozen=True)
+    class Targets:
+        """The thesis' numbers checked (summary.json ``checks``)."""
+
+        solved_min: float | list | None = setting(
+            None, "single: fraction of trials solved >= this; sweep: a list of {n_nodes, x, min}"
+        )
+        weighted_ge_dst: bool | None = setting(None, "dst_vs_beam: the weighted beam solves at least what DST does")
+        weighted_not_worse_p: float | None = setting(
+            None, "dst_vs_beam: a level in (0, 1) of the one-sided exact McNemar test that weighted is not worse"
+        )
+        runtime_max_s: float | None = setting(None, "single: the slowest trial's runtime <= this (seconds)")
+        not_reproduced: dict | None = setting(None, "{check name: the reading shown beside its FAIL}")
+
+    @dataclass(frozen=True)
+    class Config:
+        """``python -m experiments.exploration CONFIG.yaml``."""
+
+        name: str | None = setting(None, "the run's name; null: the config file's name", kind="str")
+        seed: int = setting(0, "the random seed", null=False)
+        trials: int = setting(1, "random worlds (or starts, with world.file)", check=positive)
+        workers: int = setting(1, "worker processes for the trials", check=positive)
+        experiment: str = setting(
+            "single",
+            " | ".join(EXPERIMENTS),
+            check=Check(choices=EXPERIMENTS, want=f"one of {', '.join(EXPERIMENTS)}"),
+        )
+        world: World = section(World, "the world")
+        strategy: Strategy = section(Strategy, "the strategy")
+        run: Run = section(Run, "the walk")
+        search: Search = section(Search, "the search")
+        sweep: Sweep = section(Sweep, "the driver's sweep")
+        output: Output = section(Output, "what is written")
+        targets: Targets = section(Targets, "the checks")
+
+    return Config
+
+
 def _defaults():
-    return {
-        "name": None,
-        "seed": 0,
-        "trials": 1,
-        "workers": 1,
-        "experiment": "single",
-        "world": {"file": None, "n_nodes": 10, "edge_ratio": 1.4},
-        "strategy": {"name": "lbe", "p": 0.99},
-        "run": {"until": "coverage", "steps": 1000, "max_steps": 200_000},
-        "search": {
-            "method": "beam",
-            "n": 100,
-            "gamma": 1.05,
-            "c": 2.0,
-            "max_models": 200_000,
-            "n_start": 1,
-            "n_max": 10_000,
-            "stop_at": 1000,
-            "planar": False,
-        },
-        "sweep": {"x": "edge_ratio", "values": None, "panels": None, "strategies": None},
-        "output": {
-            "plots": True,
-            "top_k": 3,
-            "max_hypotheses": None,
-            "plot_trial": None,
-        },  # null: 0 (None here so the trial index or 'first_solved' pass the type check)
-        "targets": {
-            "solved_min": None,
-            "weighted_ge_dst": None,
-            "weighted_not_worse_p": None,
-            "runtime_max_s": None,
-            "not_reproduced": None,
-        },
-    }
+    from sensorcal_jax.runs.settings import defaults
+
+    return defaults(settings())
 
 
 def _is_int(v, lo=None):
@@ -145,23 +230,6 @@ def _resolve_world(cfg, given):
         load_world(w["file"])
     except ValueError as e:
         raise ConfigError(f"config: world.file: {e}") from None
-
-
-def _resolve_run_search(cfg):
-    r, s = cfg["run"], cfg["search"]
-    _require(r["until"] in ("coverage", "steps"), f"run.until must be 'coverage' or 'steps', got {r['until']!r}")
-    _require(_is_int(r["steps"], 0), f"run.steps must be a non-negative integer, got {r['steps']!r}")
-    _require(_is_int(r["max_steps"], 1), f"run.max_steps must be a positive integer, got {r['max_steps']!r}")
-    _require(s["method"] in METHODS, f"search.method must be one of {', '.join(METHODS)}, got {s['method']!r}")
-    for k in ("n", "n_start", "n_max", "stop_at"):
-        _require(_is_int(s[k], 1), f"search.{k} must be a positive integer, got {s[k]!r}")
-    _require(
-        s["max_models"] is None or _is_int(s["max_models"], 1),
-        f"search.max_models must be a positive integer or null, got {s['max_models']!r}",
-    )
-    _require(isinstance(s["planar"], bool), f"search.planar must be true or false, got {s['planar']!r}")
-    _require(_is_num(s["gamma"]) and s["gamma"] >= 1, f"search.gamma must be a number >= 1, got {s['gamma']!r}")
-    _require(_is_num(s["c"]) and s["c"] >= 0, f"search.c must be a number >= 0, got {s['c']!r}")
 
 
 def _resolve_panels(cfg):
@@ -262,24 +330,16 @@ def _resolve_output(cfg):
 
 
 def resolve_config(raw: dict) -> dict:
+    from sensorcal_jax.runs.settings import validate
+
     cfg = merge_defaults(raw, _defaults())
-    _require(
-        cfg["experiment"] in EXPERIMENTS,
-        f"experiment must be one of {', '.join(EXPERIMENTS)}, got {cfg['experiment']!r}",
-    )
-    for key, lo, what in (
-        ("seed", None, "an integer"),
-        ("trials", 1, "a positive integer"),
-        ("workers", 1, "a positive integer"),
-    ):
-        _require(_is_int(cfg[key], lo), f"{key} must be {what}, got {cfg[key]!r}")
+    validate(cfg, settings())
     _resolve_world(cfg, raw.get("world") or {})
     st_raw = dict(cfg["strategy"])
     if "p" not in (raw.get("strategy") or {}) and st_raw.get("name") != "lbe":
         st_raw.pop("p", None)  # the default p belongs to LBE only
     cfg["strategy"] = _strategy_spec(st_raw, 0.99, "strategy")
     cfg["strategy"].setdefault("p", None)
-    _resolve_run_search(cfg)
     if cfg["experiment"] != "single":
         _resolve_sweep(cfg)
     _resolve_targets(cfg)
@@ -649,20 +709,6 @@ def run(cfg: dict, out_dir: str, progress: bool = True) -> dict:
     return summary
 
 
-def main(argv=None):
-    return run_driver(
-        "python -m experiments.exploration",
-        __doc__,
-        "configs/exploration/",
-        resolve_config,
-        run,
-        _print_summary,
-        argv,
-        workers=True,
-        jax=False,
-    )
-
-
 _ROW_LINE = {
     "sweep": lambda r, s: (
         f"n={r['n_nodes']:3d} {r['strategy']:14s} x={r['x']:<6} solved {r['solved']:3d}/"
@@ -706,6 +752,23 @@ def _print_summary(s, out):
             print(_ROW_LINE[s["experiment"]](r, s))
     print_checks(s.get("checks"), indent="")
     print(f"wrote {out}")
+
+
+# the driver, declared once: its command line (main) and a Python entry (DRIVER(config, out) -> summary)
+DRIVER = Driver(
+    "experiments.exploration",
+    __doc__,
+    "configs/exploration/",
+    resolve_config,
+    run,
+    _print_summary,
+    workers=True,
+    jax=False,
+)
+
+
+def main(argv=None) -> int:
+    return DRIVER.main(argv)
 
 
 if __name__ == "__main__":

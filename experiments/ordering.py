@@ -46,16 +46,18 @@ and inferred graph" for graphs whose every connection is walked both ways.
 
 from __future__ import annotations
 
+import functools
 import itertools
 import os
 import sys
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
 from experiments._ordering_plot import plot_sweep
 from experiments._ordering_warm import report_warm, run_warm
-from sensorcal_jax.runs.cli import run_driver
+from sensorcal_jax.runs.cli import Driver
 from sensorcal_jax.runs.config import ConfigError, merge_defaults, print_checks
 from sensorcal_jax.runs.folder import write_run_folder
 
@@ -63,57 +65,128 @@ _METHODS = ("greedy", "threshold", "exact", "nico", "greedy_prune")
 _SWEEPABLE = ("data.n_edges", "data.n_agents", "data.n_observations", "inference.n_agents")
 
 
+def _methods_ok(m) -> bool:
+    return isinstance(m, list) and bool(m) and all(x in _METHODS for x in m) and len(set(m)) == len(m)
+
+
+def _n_agents_ok(n) -> bool:
+    return n is True or _int(n, 1)
+
+
+@functools.cache
+def settings():
+    """The config of ``experiments.ordering``, declared once (docs/configs.md's table comes from it)."""
+    from sensorcal_jax.runs.settings import Check, section, setting
+
+    @dataclass(frozen=True)
+    class Data:
+        """The detections: a simulated network (its keys, checked when there is no file) or ``file``."""
+
+        file: str | None = setting(
+            None, "an events / order file instead of the simulator (trials 1, no sweep)", kind="str", want="a path"
+        )
+        n_nodes: int = setting(10, "simulator: nodes (>= 2)")
+        n_edges: int = setting(12, "simulator: directed edges (>= 1)")
+        n_agents: int = setting(4, "simulator: agents (>= 1)")
+        n_observations: int = setting(10000, "simulator: detections (>= 2)")
+        speed: float = setting(1.0, "simulator: agents' speed")
+        area: float = setting(100.0, "simulator: side of the square")
+
+    @dataclass(frozen=True)
+    class Inference:
+        """The ordering solvers (topology.ordering) and the search over the number of agents."""
+
+        methods: list = setting(
+            ["greedy"],
+            f"solvers run on the same data: {' | '.join(_METHODS)}",
+            check=Check(fn=_methods_ok, want=f"a non-empty list of distinct names from {list(_METHODS)}"),
+        )
+        n_agents: int | None = setting(
+            None,
+            "agents; null: searched up to n_max; true: the simulator's",
+            check=Check(fn=_n_agents_ok, want="null (search), true (the simulator's) or an integer >= 1"),
+        )
+        n_max: int = setting(10, "the most agents the search tries", min=1)
+        tol: int = setting(0, "the search's tolerance (unexplained detections)", min=0)
+        rule: str = setting(
+            "stop", "the search's rule", check=Check(choices=("stop", "knee"), want="'stop' (the thesis') or 'knee'")
+        )
+        full_curve: bool = setting(True, "the whole N curve, not only up to the stop")
+        self_loops: bool = setting(False, "allow an edge from a sensor to itself")
+        mu_reading: str = setting(
+            "derived",
+            "the thesis' mu read as printed or derived",
+            check=Check(choices=("printed", "derived"), want="'printed' or 'derived'"),
+        )
+
+    @dataclass(frozen=True)
+    class Needed:
+        """Observations needed: the fewest n_observations of the sweep at which the Hamming error falls to this."""
+
+        hamming_max: int | None = setting(None, "Hamming error reached (needs sweep.data.n_observations)")
+
+    @dataclass(frozen=True)
+    class WarmStart:
+        """The Ch.8 §2 warm start: Ch.3 configs run twice, from the uniform start and from the ordering estimate."""
+
+        level_one_config: str | None = setting(
+            None, "a configs/topology YAML for Level One", kind="str", want="a path to a configs/topology YAML"
+        )
+        level_one_trials: int | None = setting(None, "its trials; null: the config's", kind="int", min=1)
+        level_two_config: str | None = setting(
+            None, "a configs/topology YAML for Level Two", kind="str", want="a path to a configs/topology YAML"
+        )
+        level_two_trials: int = setting(1, "its trials", min=1)
+
+    @dataclass(frozen=True)
+    class Bench:
+        """Solver wall time on one long simulated sequence (topology.ordering_bench); null n_observations: none."""
+
+        n_observations: int | None = setting(None, "detections of the bench sequence; null: no bench")
+        n_nodes: int = setting(20, "bench: nodes")
+        n_edges: int = setting(40, "bench: edges")
+        n_agents: int = setting(4, "bench: agents")
+        methods: list = setting(["greedy", "threshold", "nico"], "bench: solvers timed")
+        repeats: int = setting(3, "bench: repeats (best of)")
+        greedy_max_s: float | None = setting(None, "check: greedy's best wall time < this (seconds)")
+
+    @dataclass(frozen=True)
+    class Output:
+        """What the run writes besides the summary."""
+
+        plots: bool = setting(True, "write the PNG figures (--no-plots: false)")
+        x: str | None = setting(None, "sweep.png's x axis: a sweep key (default data.n_observations, else the last)")
+        fix: dict | None = setting(None, "{sweep key: value}: the cells drawn; one panel per value of the other key")
+
+    @dataclass(frozen=True)
+    class Config:
+        """``python -m experiments.ordering CONFIG.yaml``."""
+
+        name: str | None = setting(None, "the run's name; null: the config file's name", kind="str")
+        seed: int = setting(0, "the random seed", min=0)
+        trials: int = setting(1, "simulated sequences per cell", min=1)
+        data: Data = section(Data, "the detections")
+        inference: Inference = section(Inference, "the solvers")
+        sweep: dict = section(
+            dict, f"{{key: [values]}}, at most two of {list(_SWEEPABLE)}: one cell per combination", open=True
+        )
+        needed: Needed = section(Needed, "observations needed")
+        targets: list = setting(
+            [],
+            "each {method, metric (mean_hamming | needed_mean), cell: {key: value}, max} or {method, metric, "
+            "less: cell, than: cell} (the first cell's metric below the second's)",
+        )
+        warm_start: WarmStart = section(WarmStart, "the warm start")
+        bench: Bench = section(Bench, "the solver bench")
+        output: Output = section(Output, "what is written")
+
+    return Config
+
+
 def _defaults():
-    return {
-        "name": None,
-        "seed": 0,
-        "trials": 1,
-        "data": {
-            "file": None,
-            "n_nodes": 10,
-            "n_edges": 12,
-            "n_agents": 4,
-            "n_observations": 10000,
-            "speed": 1.0,
-            "area": 100.0,
-        },
-        "inference": {
-            "methods": ["greedy"],
-            "n_agents": None,
-            "n_max": 10,
-            "tol": 0,
-            "rule": "stop",
-            "full_curve": True,
-            "self_loops": False,
-            "mu_reading": "derived",
-        },
-        "sweep": {"__open__": True},
-        "needed": {"hamming_max": None},
-        # each: {method, metric (mean_hamming | needed_mean), cell: {key: value}, max: x} or
-        #       {method, metric, less: {key: value}, than: {key: value}} (metric of the first cell < the second's)
-        "targets": [],
-        # the Ch.8 §2 warm start: Ch.3 configs whose simulated sets (configs/topology/*.yaml, their own data and
-        # inference sections) are run twice, from the uniform start and from the ordering estimate
-        "warm_start": {
-            "level_one_config": None,
-            "level_one_trials": None,
-            "level_two_config": None,
-            "level_two_trials": 1,
-        },
-        # solver wall time on one long simulated sequence (sensorcal_jax.topology.ordering_bench); null: no bench
-        "bench": {
-            "n_observations": None,
-            "n_nodes": 20,
-            "n_edges": 40,
-            "n_agents": 4,
-            "methods": ["greedy", "threshold", "nico"],
-            "repeats": 3,
-            "greedy_max_s": None,
-        },
-        # sweep.png: x the sweep key on the x-axis (default data.n_observations when swept, else the last key),
-        # fix {key: value} the cells drawn (e.g. one observation count), one panel per value of the other key
-        "output": {"plots": True, "x": None, "fix": None},
-    }
+    from sensorcal_jax.runs.settings import defaults
+
+    return defaults(settings())
 
 
 def _int(v, lo):
@@ -121,6 +194,8 @@ def _int(v, lo):
 
 
 def resolve_config(raw: dict) -> dict:
+    from sensorcal_jax.runs.settings import validate
+
     cfg = merge_defaults(raw, _defaults())
     cfg["sweep"].pop("__open__", None)
     d, inf = cfg["data"], cfg["inference"]
@@ -129,8 +204,6 @@ def resolve_config(raw: dict) -> dict:
         extra = [k for k in given if k != "file"]
         if extra:
             raise ConfigError(f"config: data.file given together with simulator keys {extra}; use one or the other")
-        if not isinstance(d["file"], str):
-            raise ConfigError(f"config: data.file must be a path, got {d['file']!r}")
         if cfg["trials"] != 1:
             raise ConfigError("config: trials must be 1 when data.file names one network")
         if cfg["sweep"]:
@@ -140,26 +213,8 @@ def resolve_config(raw: dict) -> dict:
     for k, lo in (("n_nodes", 2), ("n_edges", 1), ("n_agents", 1), ("n_observations", 2)):
         if d["file"] is None and not _int(d[k], lo):
             raise ConfigError(f"config: data.{k} must be an integer >= {lo}, got {d[k]!r}")
-    for k in ("trials", "seed"):
-        if not _int(cfg[k], 1 if k == "trials" else 0):
-            raise ConfigError(f"config: {k} must be an integer >= {1 if k == 'trials' else 0}, got {cfg[k]!r}")
+    validate(cfg, settings())
     m = inf["methods"]
-    if not isinstance(m, list) or not m or any(x not in _METHODS for x in m) or len(set(m)) != len(m):
-        raise ConfigError(
-            f"config: inference.methods must be a non-empty list of distinct names from {list(_METHODS)}, got {m!r}"
-        )
-    n = inf["n_agents"]
-    if not (n is None or n is True or _int(n, 1)):
-        raise ConfigError(
-            f"config: inference.n_agents must be null (search), true (the simulator's) or an integer >= 1, got {n!r}"
-        )
-    for k, lo in (("n_max", 1), ("tol", 0)):
-        if not _int(inf[k], lo):
-            raise ConfigError(f"config: inference.{k} must be an integer >= {lo}, got {inf[k]!r}")
-    if inf["rule"] not in ("stop", "knee"):
-        raise ConfigError(f"config: inference.rule must be 'stop' (the thesis') or 'knee', got {inf['rule']!r}")
-    if inf["mu_reading"] not in ("printed", "derived"):
-        raise ConfigError(f"config: inference.mu_reading must be 'printed' or 'derived', got {inf['mu_reading']!r}")
     sw = cfg["sweep"]
     if len(sw) > 2:
         raise ConfigError(f"config: sweep takes at most two keys, got {list(sw)}")
@@ -173,17 +228,6 @@ def resolve_config(raw: dict) -> dict:
     if h is not None and ("data.n_observations" not in sw or not _int(h, 0)):
         raise ConfigError("config: needed.hamming_max must be an integer >= 0 and needs sweep.data.n_observations")
     ws = cfg["warm_start"]
-    for k in ("level_one_config", "level_two_config"):
-        if ws[k] is not None and not isinstance(ws[k], str):
-            raise ConfigError(f"config: warm_start.{k} must be a path to a configs/topology YAML, got {ws[k]!r}")
-    if ws["level_one_trials"] is not None and not _int(ws["level_one_trials"], 1):
-        raise ConfigError(
-            f"config: warm_start.level_one_trials must be null or an integer >= 1, got {ws['level_one_trials']!r}"
-        )
-    if not _int(ws["level_two_trials"], 1):
-        raise ConfigError(
-            f"config: warm_start.level_two_trials must be an integer >= 1, got {ws['level_two_trials']!r}"
-        )
     if (ws["level_one_config"] or ws["level_two_config"]) and (cfg["sweep"] or d["file"] is not None):
         raise ConfigError("config: warm_start runs the Ch.3 configs' own data; no sweep or data.file with it")
     b = cfg["bench"]
@@ -524,10 +568,12 @@ def _report(summary, out):
     print_checks(summary.get("checks"))
 
 
-def main(argv=None):
-    return run_driver(
-        "python -m experiments.ordering", __doc__, "configs/ordering/", resolve_config, run, _report, argv, jax=False
-    )
+# the driver, declared once: its command line (main) and a Python entry (DRIVER(config, out) -> summary)
+DRIVER = Driver("experiments.ordering", __doc__, "configs/ordering/", resolve_config, run, _report, jax=False)
+
+
+def main(argv=None) -> int:
+    return DRIVER.main(argv)
 
 
 if __name__ == "__main__":

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sensorcal_jax.runs.cli import run_driver
+from sensorcal_jax.runs.cli import Driver
 from sensorcal_jax.runs.config import ConfigError, print_aggregate, print_checks
 from sensorcal_jax.runs.folder import write_run_folder
 
@@ -586,8 +586,12 @@ def _print_rhat(summary):
         )
 
 
-def main(argv=None):
-    return run_driver("python -m experiments.pslp", __doc__, "configs/pslp/", resolve_config, run, _report, argv)
+# the driver, declared once: its command line (main) and a Python entry (DRIVER(config, out) -> summary)
+DRIVER = Driver("experiments.pslp", __doc__, "configs/pslp/", resolve_config, run, _report)
+
+
+def main(argv=None) -> int:
+    return DRIVER.main(argv)
 
 
 if __name__ == "__main__":

@@ -13,61 +13,141 @@ with EKF 3-sigma ellipses and the path; ``psrf.png``: the stop rule's value agai
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import sys
-from dataclasses import fields
+from dataclasses import dataclass
 
 import numpy as np
 
-from sensorcal_jax.runs.cli import run_driver
+from sensorcal_jax.runs.cli import Driver
 from sensorcal_jax.runs.config import ConfigError, merge_defaults, print_aggregate
 from sensorcal_jax.runs.folder import write_run_folder
 
+_ROBOT_DOCS = {
+    "blocking": "sample a sensor's position and the poses that see it as one block",
+    "rao_blackwell": "integrate the sensor positions out of the pose moves (Rao-Blackwellised)",
+    "n_restarts": "independent restarts (chains) around the MAP point",
+    "tune_windows": "step-size adaptation windows",
+    "window_sweeps": "sweeps per adaptation window",
+    "target_accept": "acceptance rate the step sizes are tuned to, in (0, 1)",
+    "burn_in": "sweeps after the tuning before draws are kept",
+    "stop": "the stop rule: psrf | split_rhat",
+    "threshold": "the stop rule's threshold; null: 1.2 (psrf) / 1.01 (split_rhat)",
+    "chunk_draws": "draws per restart between stop-rule checks (the first check comes after these)",
+    "max_draws": "most draws per restart (>= chunk_draws)",
+    "thin": "sweeps per draw",
+    "init_spread": "restarts start at MAP + init_spread x (Laplace draw - MAP)",
+    "map_optimizer": "the optimizer of the MAP point (optax): lbfgs | adam",
+    "map_steps": "most MAP optimizer steps",
+    "max_pose_draws": "pose draws kept per restart (evenly thinned)",
+    "block_moves": "whole-path Laplace (pCN) moves per sweep (0: the thesis' sampler); above 3000 path coordinates "
+    "a draw is these moves alone",
+}
+
+
+@functools.cache
+def config_settings():
+    """The config of ``experiments.robot``, declared once (the sampler's keys from ``RobotSettings``)."""
+    from sensorcal_jax.localization.robot import RobotSettings
+    from sensorcal_jax.runs.settings import Check, from_library, section, setting
+
+    @dataclass(frozen=True)
+    class Simulate:
+        """The simulator (sim/robot_path.py)."""
+
+        n_sensors: int = setting(6, "sensors (landmarks) of the simulated network")
+        n_steps: int = setting(50, "odometry steps of the robot's path")
+        noise: str = setting("moderate", "the simulator's noise level (sim/robot_path.py)")
+        kind: str = setting("relative_pose", "what a sighting measures (models/robot.py)")
+        area: float = setting(10.0, "side of the square the sensors lie in")
+        min_separation: float | None = setting(None, "least distance between two sensors; null: none", kind="number")
+
+    @dataclass(frozen=True)
+    class Data:
+        """One source: ``simulate`` (default), ``mrclam`` (the UTIAS MRCLAM dataset) or ``folder`` (CSV files)."""
+
+        simulate: Simulate = section(Simulate, "the simulator's keys")
+        mrclam: dict = section(
+            dict, "{path, robot (an integer or a list: one trial per robot), max_sightings, time_window}", open=True
+        )
+        folder: str | None = setting(None, "a folder of CSV files (docs/formats.md)", kind="str")
+
+    Algorithm = from_library(
+        "Algorithm", RobotSettings, _ROBOT_DOCS, doc="The sampler (``localization.robot.RobotSettings``)."
+    )
+
+    @dataclass(frozen=True)
+    class Rbpf:
+        """The Rao-Blackwellised particle filter baseline."""
+
+        particles: list = setting([1000], "particle counts, one RBPF run each")
+        proposal: str = setting("motion", "the RBPF's proposal")
+
+    @dataclass(frozen=True)
+    class Baselines:
+        """Estimators run beside the sampler on the same data."""
+
+        ekf: bool = setting(True, "the EKF")
+        rbpf: Rbpf = section(Rbpf, "the RBPF")
+        map: bool = setting(True, "the optax MAP point")
+        laplace: bool = setting(False, "the Laplace approximation at the MAP point")
+        gtsam: bool = setting(False, "GTSAM's batch ML with Marginals (pip install -e '.[bench]')")
+
+    @dataclass(frozen=True)
+    class Output:
+        """What the run writes besides the summary."""
+
+        plots: bool = setting(True, "write the PNG figures (--no-plots: false)")
+        levels: list = setting([0.90, 0.95], "credible levels of the coverage figures")
+
+    @dataclass(frozen=True)
+    class Targets:
+        """The thesis' numbers checked (summary.json ``checks``); null: not checked; or a list of targets."""
+
+        coverage_90_min: float | None = setting(None, "check the sampler's 90% coverage >= this", kind="number")
+        coverage_90_max: float | None = setting(None, "check the sampler's 90% coverage <= this", kind="number")
+        coverage_95_min: float | None = setting(None, "check the sampler's 95% coverage >= this", kind="number")
+        coverage_95_each_min: float | None = setting(None, "check every trial's 95% coverage >= this", kind="number")
+        rmse_over_gtsam_max: float | None = setting(
+            None, "check every trial's sensor RMSE / GTSAM's <= this", kind="number"
+        )
+        psrf_max: float | None = setting(None, "check the sampler's PSRF < this", kind="number")
+        hausdorff_z_max: dict | None = setting(None, "{method: z}: check each method's Hausdorff z-score <= z")
+        hausdorff_z_min: dict | None = setting(None, "{method: z}: check each method's Hausdorff z-score > z")
+
+    @dataclass(frozen=True)
+    class Config:
+        """``python -m experiments.robot CONFIG.yaml``."""
+
+        name: str | None = setting(None, "the run's name; null: the config file's name", kind="str")
+        seed: int = setting(0, "the random seed", null=False)
+        trials: int = setting(
+            1,
+            "simulated networks (a list of MRCLAM robots: one each)",
+            check=Check(kind="int", min=1, want="a positive integer"),
+        )
+        data: Data = section(Data, "the data source")
+        noise: dict = section(dict, "the noise model (models/robot.py NoiseModel keys); null: the data's", open=True)
+        algorithm: Algorithm = section(Algorithm, "the sampler")
+        baselines: Baselines = section(Baselines, "the baselines")
+        hausdorff: bool = setting(False, "score the posterior against the baselines by Hausdorff z-scores")
+        noise_fit: dict | None = setting(
+            None,
+            "{odometry: [factors], measurement: [factors], odometry_bias: [[sd, corr], ...]}: the noise model "
+            "chosen by the Laplace evidence first",
+        )
+        output: Output = section(Output, "what is written")
+        targets: Targets = section(Targets, "the checks")
+
+    return Config
+
 
 def _defaults():
-    from sensorcal_jax.localization.robot import RobotSettings
+    from sensorcal_jax.runs.settings import defaults
 
-    return {
-        "name": None,
-        "seed": 0,
-        "trials": 1,
-        "data": {
-            "simulate": {
-                "n_sensors": 6,
-                "n_steps": 50,
-                "noise": "moderate",
-                "kind": "relative_pose",
-                "area": 10.0,
-                "min_separation": None,
-            },
-            "mrclam": {"__open__": True},
-            "folder": None,
-        },
-        "noise": {"__open__": True},
-        "algorithm": {f.name: getattr(RobotSettings(), f.name) for f in fields(RobotSettings)},
-        "baselines": {
-            "ekf": True,
-            "rbpf": {"particles": [1000], "proposal": "motion"},
-            "map": True,
-            "laplace": False,
-            "gtsam": False,
-        },
-        "hausdorff": False,
-        "noise_fit": None,  # {odometry: [factors], measurement: [factors], odometry_bias: [[sd, corr], ...]}:
-        # the noise model chosen by the Laplace evidence first
-        "output": {"plots": True, "levels": [0.90, 0.95]},
-        "targets": {
-            "coverage_90_min": None,
-            "coverage_90_max": None,
-            "coverage_95_min": None,
-            "coverage_95_each_min": None,
-            "rmse_over_gtsam_max": None,
-            "psrf_max": None,
-            "hausdorff_z_max": None,
-            "hausdorff_z_min": None,
-        },
-    }
+    return defaults(config_settings())
 
 
 def resolve_config(raw: dict) -> dict:
@@ -76,12 +156,14 @@ def resolve_config(raw: dict) -> dict:
     sources = [k for k in ("simulate", "mrclam", "folder") if data.get(k) is not None]
     if len(sources) > 1:
         raise ConfigError(f"config: data names several sources {sources}; give one of simulate, mrclam, folder")
+    from sensorcal_jax.runs.settings import validate
     from sensorcal_jax.runs.targets import split_listed
 
     raw, listed = split_listed(raw)  # targets as data (sensorcal_jax.runs.targets) instead of named thresholds
     cfg = merge_defaults(raw, _defaults())
     if listed is not None:
         cfg["targets"] = listed
+    validate(cfg, config_settings())
     cfg["data"]["source"] = sources[0] if sources else "simulate"
     for k in ("simulate", "mrclam", "folder"):
         if k != cfg["data"]["source"]:
@@ -100,8 +182,6 @@ def resolve_config(raw: dict) -> dict:
                 f"unknown keys {bad}"
             )
     cfg["noise"] = {k: v for k, v in cfg["noise"].items() if k != "__open__"} or None
-    if not isinstance(cfg["trials"], int) or isinstance(cfg["trials"], bool) or cfg["trials"] < 1:
-        raise ConfigError(f"config: trials must be a positive integer, got {cfg['trials']!r}")
     robots = (cfg["data"]["mrclam"] or {}).get("robot", 1)
     if isinstance(robots, list):
         if not robots or not all(isinstance(r, int) and not isinstance(r, bool) for r in robots):
@@ -147,8 +227,6 @@ def resolve_config(raw: dict) -> dict:
         t = cfg["targets"][key]
         if t is not None and not (isinstance(t, dict) and all(isinstance(v, (int, float)) for v in t.values())):
             raise ConfigError(f"config: targets.{key} must map a method name (ekf, rbpf_K) to a number, got {t!r}")
-    if not isinstance(cfg["seed"], int) or isinstance(cfg["seed"], bool):
-        raise ConfigError(f"config: seed must be an integer, got {cfg['seed']!r}")
     cfg["algorithm"].pop("__open__", None)
     try:
         settings(cfg)
@@ -491,8 +569,12 @@ def report(summary, out):
         print(f"  check {k}: {'PASS' if c['pass'] else 'FAIL'} ({c['value']:.4g}, target {c['target']})")
 
 
+# the driver, declared once: its command line (main) and a Python entry (DRIVER(config, out) -> summary)
+DRIVER = Driver("experiments.robot", __doc__, "configs/robot/", resolve_config, run, report)
+
+
 def main(argv=None) -> int:
-    return run_driver("python -m experiments.robot", __doc__, "configs/robot/", resolve_config, run, report, argv)
+    return DRIVER.main(argv)
 
 
 if __name__ == "__main__":

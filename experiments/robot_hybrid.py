@@ -23,7 +23,7 @@ from dataclasses import fields
 
 import numpy as np
 
-from sensorcal_jax.runs.cli import run_driver
+from sensorcal_jax.runs.cli import Driver
 from sensorcal_jax.runs.config import ConfigError, merge_defaults, print_checks
 from sensorcal_jax.runs.folder import write_run_folder
 
@@ -269,10 +269,12 @@ def report(summary, out):
     print_checks(summary["checks"])
 
 
+# the driver, declared once: its command line (main) and a Python entry (DRIVER(config, out) -> summary)
+DRIVER = Driver("experiments.robot_hybrid", __doc__, "configs/robot/", resolve_config, run, report)
+
+
 def main(argv=None) -> int:
-    return run_driver(
-        "python -m experiments.robot_hybrid", __doc__, "configs/robot/", resolve_config, run, report, argv
-    )
+    return DRIVER.main(argv)
 
 
 if __name__ == "__main__":

@@ -39,16 +39,17 @@ aggregate and ``checks`` against ``targets``); figures ``topology.png`` and,
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import sys
 import time
-from dataclasses import asdict, fields
+from dataclasses import dataclass, fields
 
 import numpy as np
 
 from sensorcal_jax.io.events import DEFAULT_MIN_EVENTS
-from sensorcal_jax.runs.cli import run_driver
+from sensorcal_jax.runs.cli import Driver
 from sensorcal_jax.runs.config import ConfigError, merge_defaults, print_aggregate, print_checks
 from sensorcal_jax.runs.folder import write_run_folder
 from sensorcal_jax.topology import THRESHOLD, MCEMSettings
@@ -68,76 +69,173 @@ _LEVEL_TWO_KEYS = ("beta", "gamma", "tau", "kappa", "lam", "per", "sensors_only"
 _BASELINES = ("ellis", "mpz")
 
 
-def _defaults():
-    return {
-        "name": None,
-        "seed": 0,
-        "trials": 1,
-        "data": {
-            "file": None,
-            "min_events": DEFAULT_MIN_EVENTS,  # data.file: sensors with fewer detections are left out
-            "dead_time": 0.0,  # data.file: detections of one sensor closer than this are counted (0: off)
-            "n_nodes": 12,
-            "edge_ratio": 2.0,  # undirected edges per node; both directions simulated: 4 directed edges per node
-            "n_agents": 4,
-            "n_observations": 8000,
-            "white_noise": 0.0,
-            "systematic_noise": 0.0,
-            "systematic_factor": 20.0,
-            "speed": 1.0,
-            "area": 100.0,
-        },
-        "inference": {
-            "n_agents": None,  # null: Level Two over n_agents_grid
-            "ln_ssl": None,  # null: Level Two over ln_ssl_grid
-            "n_agents_grid": [2, 3, 4, 5, 6, 7],
-            "ln_ssl_grid": [-7.0, -5.0, -3.0],
-            **asdict(MCEMSettings()),  # Level One: K, family, n_chains, max_iter, ... (the library defaults)
-            # Level Two shaping (thesis Table 3.2)
-            "beta": 2.0,
-            "gamma": 0.9,
-            "tau": 0.2,
-            "kappa": 2.0,
-            "lam": 1.0,
-            "per": "observation",
-            "sensors_only": True,  # A_simp over the sensor block (see topology.level2)
-            "batch": False,  # true: each N row of the Level-Two grid as one vmapped run (slower on 2 CPU cores)
-            # a second Level-One run per trial with this ln SSL (e.g. -.inf: no source/sink outlier
-            # handling), scored beside the main run (Fig. 3.16: delay error with and without the SSL)
-            "reference_ln_ssl": None,
-        },
-        # baseline estimators scored on the same events, per trial: "ellis" (Ellis, Makris & Black 2003,
-        # defaults of topology.baselines.ellis_topology), "mpz" (Martin-Pryer-Zanetti with k = the true /
-        # given number of agents)
-        "baselines": [],
-        # Ellis et al. settings: window = window_factor * M * (t_n - t_1) / n (M sensors, n events),
-        # bin width = window / bins; null: the library defaults of ellis_topology
-        "ellis": {"window_factor": None, "bins": None, "weight": None},
-        "output": {"plots": True},
-        "targets": {
-            "perfect_fraction_min": None,
-            "worst_hamming_max": None,
-            "mean_hamming_max": None,
-            "mean_err_a_max": None,
-            "mean_delay_mse_max": None,
-            "delay_mse_ratio_max": None,
-            "ellis_mean_ratio_max": None,
-            "ellis_never_better": None,
-            "n_agents_correct_min": None,
-            "selected_err_a_rank_max": None,
-        },
-    }
+_MCEM_DOCS = {
+    "K": "Level One: samples per chain per E-step (thesis default 20)",
+    "family": "the delay distribution family of the MCEM model (topology.em.FAMILIES)",
+    "n_chains": "sampler chains; the M-step pools their K x n_chains samples (two or more: R-hat of the edges)",
+    "max_iter": "most EM iterations (the stopping rule: topology/em.py)",
+    "tol": "EM stops when the parameters change by less than this ...",
+    "patience": "... for this many iterations in a row",
+    "stride": "E-step sweep stride; null: sampler.default_stride(N)",
+    "n_single": "single-site moves per E-step sweep",
+    "n_swap": "tail-swap steps per sweep (> 0: not in the thesis)",
+    "min_burnin": "fewest burn-in sweeps of an E-step",
+    "max_burnin": "most burn-in sweeps of an E-step",
+    "mu0": "initial delay mean; null: from the data",
+    "sd0": "initial delay sd; null: from the data",
+    "min_sd": "floor of the delay sd; null: from the data",
+    "ss_pseudocount": "pseudocount of the source/sink counts in the M-step (topology.em.mstep)",
+    "a_pseudocount": "pseudocount of the transition counts in the M-step (topology.em.mstep)",
+}
 
 
-def _int(v, lo):
-    return isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v >= lo
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _nonempty(v) -> bool:
+    return isinstance(v, list) and len(v) > 0
+
+
+def _reference_ok(r) -> bool:
+    return _is_number(r) and not math.isnan(r) and r != math.inf
+
+
+def _baselines_ok(b) -> bool:
+    return isinstance(b, list) and all(x in _BASELINES for x in b) and len(set(b)) == len(b)
+
+
+@functools.cache
+def settings():
+    """The config of ``experiments.topology``, declared once (Level One's keys from ``MCEMSettings``)."""
+    from sensorcal_jax.runs.settings import Check, from_library, section, setting
+
+    positive = Check(kind="int", min=1, want="a positive integer")
+
+    @dataclass(frozen=True)
+    class Data:
+        """The events: a simulated network (the simulator's keys) or ``file`` (an events CSV, docs/formats.md)."""
+
+        file: str | None = setting(
+            None, "an events CSV (docs/formats.md) instead of the simulator", kind="str", want="a path"
+        )
+        min_events: int = setting(DEFAULT_MIN_EVENTS, "data.file: sensors with fewer detections are left out", min=1)
+        dead_time: float = setting(
+            0.0,
+            "data.file: detections of one sensor closer than this (seconds) are counted (0: off)",
+            check=Check(min=0, want="a finite number >= 0 (seconds)"),
+        )
+        n_nodes: int = setting(12, "nodes of the simulated planar graph", min=2)
+        edge_ratio: float = setting(
+            2.0, "undirected edges per node; both directions simulated: 2.0 = 4 directed edges per node", gt=0
+        )
+        n_agents: int = setting(4, "agents walking the graph", min=1)
+        n_observations: int = setting(8000, "detections simulated", min=1)
+        white_noise: float = setting(0.0, "share of detections replaced by uniform noise")
+        systematic_noise: float = setting(0.0, "share of detections from a systematic (stray) source")
+        systematic_factor: float = setting(20.0, "rate factor of the systematic source")
+        speed: float = setting(1.0, "agents' speed", gt=0)
+        area: float = setting(100.0, "side of the square the nodes lie in", gt=0)
+
+    Inference = from_library(
+        "Inference",
+        MCEMSettings,
+        _MCEM_DOCS,
+        checks={"K": Check(kind="int", min=1, null=False)},
+        null=True,  # null: the library default
+        before={
+            "n_agents": setting(None, "agents; null: Level Two over n_agents_grid", kind="int", min=1),
+            "ln_ssl": setting(None, "ln source/sink likelihood; null: Level Two over ln_ssl_grid", kind="number"),
+            "n_agents_grid": setting(
+                [2, 3, 4, 5, 6, 7], "Level Two's agent counts", check=Check(fn=_nonempty, want="a non-empty list")
+            ),
+            "ln_ssl_grid": setting(
+                [-7.0, -5.0, -3.0], "Level Two's ln SSL values", check=Check(fn=_nonempty, want="a non-empty list")
+            ),
+        },
+        extra={
+            "beta": setting(2.0, "Level Two shaping (thesis Table 3.2): beta"),
+            "gamma": setting(0.9, "Level Two shaping: gamma"),
+            "tau": setting(0.2, "Level Two shaping: tau"),
+            "kappa": setting(2.0, "Level Two shaping: kappa"),
+            "lam": setting(1.0, "Level Two shaping: lambda"),
+            "per": setting("observation", "Level Two: the evidence normalised per observation (topology.level2)"),
+            "sensors_only": setting(True, "A_simp over the sensor block (topology.level2)"),
+            "batch": setting(False, "each N row of the Level-Two grid as one vmapped run (slower on 2 CPU cores)"),
+            "reference_ln_ssl": setting(
+                None,
+                "a second Level-One run per trial with this ln SSL (e.g. -.inf: no source/sink outlier handling), "
+                "scored beside the main run (Fig. 3.16)",
+                check=Check(fn=_reference_ok, want="null, a number or -.inf"),
+            ),
+        },
+        doc="Level One (``topology.em.MCEMSettings``) and Level Two.",
+    )
+
+    @dataclass(frozen=True)
+    class Ellis:
+        """Ellis et al.: window = window_factor x M x (t_n - t_1) / n (M sensors, n events), bins = window / bins."""
+
+        window_factor: float | None = setting(None, "window factor; null: ellis_topology's default", **_POS)
+        bins: float | None = setting(None, "bins per window (needs window_factor)", **_POS)
+        weight: float | None = setting(None, "weight; null: ellis_topology's default", **_POS)
+
+    @dataclass(frozen=True)
+    class Output:
+        """What the run writes besides the summary."""
+
+        plots: bool = setting(True, "write the PNG figures (--no-plots: false)", null=False)
+
+    @dataclass(frozen=True)
+    class Targets:
+        """The thesis' numbers checked (summary.json ``checks``); null: not checked; or a list of targets."""
+
+        perfect_fraction_min: float | None = setting(None, "check perfect_fraction >= this", kind="number")
+        worst_hamming_max: float | None = setting(None, "check max_hamming_per_edge <= this", kind="number")
+        mean_hamming_max: float | None = setting(None, "check mean_hamming_per_edge <= this", kind="number")
+        mean_err_a_max: float | None = setting(None, "check mean_err_a <= this", kind="number")
+        mean_delay_mse_max: float | None = setting(None, "check mean_delay_mse <= this", kind="number")
+        delay_mse_ratio_max: float | None = setting(
+            None, "check delay_mse_ratio (vs reference_ln_ssl) <= this", kind="number"
+        )
+        ellis_mean_ratio_max: float | None = setting(None, "check ours / Ellis mean Hamming <= this", kind="number")
+        ellis_never_better: bool | None = setting(None, "check no trial where Ellis beats ours", kind="bool")
+        n_agents_correct_min: float | None = setting(None, "check n_agents_correct_fraction >= this", kind="number")
+        selected_err_a_rank_max: float | None = setting(
+            None, "check the selected cell's mean Err_A rank in the Level-Two grid <= this", kind="number"
+        )
+
+    @dataclass(frozen=True)
+    class Config:
+        """``python -m experiments.topology CONFIG.yaml``."""
+
+        name: str | None = setting(None, "the run's name; null: the config file's name", kind="str")
+        seed: int = setting(0, "the random seed", check=Check(kind="int", min=0, want="an integer >= 0"))
+        trials: int = setting(1, "simulated networks", check=positive)
+        data: Data = section(Data, "the events")
+        inference: Inference = section(Inference, "Level One and Level Two")
+        baselines: list = setting(
+            [],
+            "baseline estimators scored on the same events: ellis (Ellis, Makris & Black 2003), mpz "
+            "(Martin-Pryer-Zanetti with k = the true / given number of agents)",
+            check=Check(fn=_baselines_ok, want=f"a list of distinct names from {list(_BASELINES)}"),
+        )
+        ellis: Ellis = section(Ellis, "the Ellis baseline's settings")
+        output: Output = section(Output, "what is written")
+        targets: Targets = section(Targets, "the checks")
+
+    return Config
+
+
+_POS = {"check": None, "kind": "number", "gt": 0, "want": "null or a finite number > 0"}
 
 
 def resolve_config(raw: dict) -> dict:
+    from sensorcal_jax.runs.settings import defaults, validate
     from sensorcal_jax.runs.targets import split_listed
 
     raw, listed = split_listed(raw)  # targets as data (sensorcal_jax.runs.targets) instead of named thresholds
-    cfg = merge_defaults(raw, _defaults())
+    cfg = merge_defaults(raw, defaults(settings()))
     if listed is not None:
         cfg["targets"] = listed
     d = raw.get("data") or {}
@@ -145,62 +243,24 @@ def resolve_config(raw: dict) -> dict:
         sim_keys = [k for k in d if k not in ("file", "min_events", "dead_time")]
         if sim_keys:
             raise ConfigError(f"config: data.file given together with simulator keys {sim_keys}; use one or the other")
-        if not isinstance(cfg["data"]["file"], str):
-            raise ConfigError(f"config: data.file must be a path, got {cfg['data']['file']!r}")
         if cfg["trials"] != 1:
             raise ConfigError("config: trials must be 1 when data.file names one network")
-        if not _int(cfg["data"]["min_events"], 1):
-            raise ConfigError(f"config: data.min_events must be an integer >= 1, got {cfg['data']['min_events']!r}")
-        dt = cfg["data"]["dead_time"]
-        if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not (math.isfinite(dt) and dt >= 0):
-            raise ConfigError(f"config: data.dead_time must be a finite number >= 0 (seconds), got {dt!r}")
     else:
         for k in ("min_events", "dead_time"):
             if k in d:
                 raise ConfigError(
                     f"config: data.{k} applies to data.file only (the simulator writes no duplicates or stray sensors)"
                 )
-        dd = cfg["data"]
-        for k, lo in (("n_nodes", 2), ("n_agents", 1), ("n_observations", 1)):
-            if not _int(dd[k], lo):
-                raise ConfigError(f"config: data.{k} must be an integer >= {lo}, got {dd[k]!r}")
-        for k in ("edge_ratio", "speed", "area"):
-            if isinstance(dd[k], bool) or not isinstance(dd[k], (int, float)) or not dd[k] > 0:
-                raise ConfigError(f"config: data.{k} must be a number > 0, got {dd[k]!r}")
-    if not _int(cfg["trials"], 1):
-        raise ConfigError(f"config: trials must be a positive integer, got {cfg['trials']!r}")
-    if not _int(cfg["seed"], 0):
-        raise ConfigError(f"config: seed must be an integer >= 0, got {cfg['seed']!r}")
+    validate(cfg, settings())
     inf = cfg["inference"]
-    if inf["n_agents"] is not None and not _int(inf["n_agents"], 1):
-        raise ConfigError(f"config: inference.n_agents must be null or an integer >= 1, got {inf['n_agents']!r}")
-    if inf["ln_ssl"] is not None and (isinstance(inf["ln_ssl"], bool) or not isinstance(inf["ln_ssl"], (int, float))):
-        raise ConfigError(f"config: inference.ln_ssl must be null or a number, got {inf['ln_ssl']!r}")
-    for k in ("n_agents_grid", "ln_ssl_grid"):
-        if not isinstance(inf[k], list) or not inf[k]:
-            raise ConfigError(f"config: inference.{k} must be a non-empty list, got {inf[k]!r}")
-    if not _int(inf["K"], 1):
-        raise ConfigError(f"config: inference.K must be an integer >= 1, got {inf['K']!r}")
     mcem_settings(inf)  # the Level-One settings' own errors, before anything runs
-    r = inf["reference_ln_ssl"]
-    if r is not None and (isinstance(r, bool) or not isinstance(r, (int, float)) or math.isnan(r) or r == math.inf):
-        raise ConfigError(f"config: inference.reference_ln_ssl must be null, a number or -.inf, got {r!r}")
-    if r is not None and (inf["n_agents"] is None or inf["ln_ssl"] is None):
+    if inf["reference_ln_ssl"] is not None and (inf["n_agents"] is None or inf["ln_ssl"] is None):
         raise ConfigError(
             "config: inference.reference_ln_ssl needs both inference.n_agents and inference.ln_ssl "
             "(it compares two Level-One runs)"
         )
-    for k in ("window_factor", "bins", "weight"):
-        v = cfg["ellis"][k]
-        if v is not None and (
-            isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0 or not math.isfinite(v)
-        ):
-            raise ConfigError(f"config: ellis.{k} must be null or a finite number > 0, got {v!r}")
     if cfg["ellis"]["bins"] is not None and cfg["ellis"]["window_factor"] is None:
         raise ConfigError("config: ellis.bins needs ellis.window_factor")
-    b = cfg["baselines"]
-    if not isinstance(b, list) or any(x not in _BASELINES for x in b) or len(set(b)) != len(b):
-        raise ConfigError(f"config: baselines must be a list of distinct names from {list(_BASELINES)}, got {b!r}")
     return cfg
 
 
@@ -642,10 +702,12 @@ def _report(summary, out):
     print_checks(summary.get("checks"))
 
 
-def main(argv=None):
-    return run_driver(
-        "python -m experiments.topology", __doc__, "configs/topology/", resolve_config, run, _report, argv
-    )
+# the driver, declared once: its command line (main) and a Python entry (DRIVER(config, out) -> summary)
+DRIVER = Driver("experiments.topology", __doc__, "configs/topology/", resolve_config, run, _report)
+
+
+def main(argv=None) -> int:
+    return DRIVER.main(argv)
 
 
 if __name__ == "__main__":
