@@ -26,6 +26,7 @@ import numpy as np
 from sensorcal_jax.runs.cli import Driver
 from sensorcal_jax.runs.config import ConfigError, merge_defaults, print_checks
 from sensorcal_jax.runs.folder import write_run_folder
+from sensorcal_jax.runs.targets import check_targets
 
 
 def _defaults():
@@ -187,28 +188,51 @@ def _summarise(cfg, rows, ekf_tr, cor_tr, runtime) -> dict:
             "corrected": float(np.mean([r["last_k_mean_error_corrected"] for r in rows])),
         },
     }
-    checks = {}
+    # the targets as data (sensorcal_jax.runs.targets) over the numbers above, their readings as the shown values
+    values = {
+        "corrected_final": final["corrected_mean"],
+        "ekf_final": final["ekf_mean"],
+        "corrected_slope": slopes["corrected"],
+        "ekf_slope": slopes["ekf"],
+    }
+    specs = []
     if cfg["targets"]["final_error_below_ekf"]:
-        checks["final_error_below_ekf"] = {
-            "value": f"corrected {final['corrected_mean']:.4f} m vs EKF {final['ekf_mean']:.4f} m (mean over {n} "
+        values["final_text"] = (
+            f"corrected {final['corrected_mean']:.4f} m vs EKF {final['ekf_mean']:.4f} m (mean over {n} "
             f"trials; lower in {final['fraction_trials_corrected_lower']:.0%} of trials; paired difference "
-            f"{final['paired_difference']['mean']:+.4f} +- {final['paired_difference']['se']:.4f} m)",
-            "target": "corrected mean final error < EKF's",
-            "pass": bool(final["corrected_mean"] < final["ekf_mean"]),
-        }
+            f"{final['paired_difference']['mean']:+.4f} +- {final['paired_difference']['se']:.4f} m)"
+        )
+        specs.append(
+            {
+                "name": "final_error_below_ekf",
+                "metric": "corrected_final",
+                "lt": {"metric": "ekf_final"},
+                "value": "final_text",
+                "target": "corrected mean final error < EKF's",
+            }
+        )
     if cfg["targets"]["slope_below_ekf"]:
-        checks["slope_below_ekf"] = {
-            "value": f"corrected {slopes['corrected']:+.5f} m/step vs EKF {slopes['ekf']:+.5f} m/step (steps "
+        values["slope_text"] = (
+            f"corrected {slopes['corrected']:+.5f} m/step vs EKF {slopes['ekf']:+.5f} m/step (steps "
             f"{sf}..{steps[-1]}; per-trial difference {slopes['per_trial_difference']['mean']:+.5f} +- "
-            f"{slopes['per_trial_difference']['se']:.5f})",
-            "target": "slope of the trial-mean error against the step: corrected < EKF",
-            "pass": bool(slopes["corrected"] < slopes["ekf"]),
-        }
-        if slopes["ekf"] <= 0:  # the comparison holds or not, but the thesis' premise (the EKF's error grows) fails
-            checks["slope_below_ekf"]["reading"] = (
-                f"the EKF's mean error does not grow from step {sf} on (slope {slopes['ekf']:+.5f} m/step), so "
-                f"'grows more slowly' can only read 'falls faster' here"
-            )
+            f"{slopes['per_trial_difference']['se']:.5f})"
+        )
+        specs.append(
+            {
+                "name": "slope_below_ekf",
+                "metric": "corrected_slope",
+                "lt": {"metric": "ekf_slope"},
+                "value": "slope_text",
+                "target": "slope of the trial-mean error against the step: corrected < EKF",
+            }
+        )
+    checks = check_targets(specs, values)
+    if "slope_below_ekf" in checks and slopes["ekf"] <= 0:
+        # the comparison holds or not, but the thesis' premise (the EKF's error grows) fails
+        checks["slope_below_ekf"]["reading"] = (
+            f"the EKF's mean error does not grow from step {sf} on (slope {slopes['ekf']:+.5f} m/step), so "
+            f"'grows more slowly' can only read 'falls faster' here"
+        )
     every = list(range(0, len(steps), k)) + ([len(steps) - 1] if (len(steps) - 1) % k else [])
     return {
         "n_trials": n,

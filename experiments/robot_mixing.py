@@ -23,6 +23,7 @@ import numpy as np
 from sensorcal_jax.runs.cli import Driver
 from sensorcal_jax.runs.config import ConfigError, merge_defaults, print_checks
 from sensorcal_jax.runs.folder import write_run_folder
+from sensorcal_jax.runs.targets import check_targets
 
 VARIANTS = {"blocked_rb": (True, True), "blocked": (True, False), "single_rb": (False, True), "single": (False, False)}
 LABELS = {
@@ -219,12 +220,9 @@ def run(cfg, out, progress=True) -> dict:
             np.median([t["variants"]["blocked_rb"]["proposals"] / t["variants"]["single"]["proposals"] for t in trials])
         )
         tgt = cfg["targets"]["ratio_max"]
-        if tgt is not None:
-            summary["checks"]["ratio_max"] = {
-                "value": summary["ratio"],
-                "target": f"<= {tgt:.4g}",
-                "pass": bool(summary["ratio"] <= tgt),
-            }
+        if tgt is not None:  # target data (sensorcal_jax.runs.targets)
+            spec = {"name": "ratio_max", "metric": "ratio", "max": tgt, "target": f"<= {tgt:.4g}"}
+            summary["checks"] = check_targets([spec], summary)
     write_run_folder(out, summary=summary)
     if cfg["output"]["plots"]:
         _plot(summary, cfg, out)
