@@ -25,7 +25,7 @@ from sensorcal_jax.runs.cli import Driver
 from sensorcal_jax.runs.config import ConfigError, merge_defaults, print_aggregate
 from sensorcal_jax.runs.folder import write_run_folder
 
-_ROBOT_DOCS = {
+ROBOT_DOCS = {
     "blocking": "sample a sensor's position and the poses that see it as one block",
     "rao_blackwell": "integrate the sensor positions out of the pose moves (Rao-Blackwellised)",
     "n_restarts": "independent restarts (chains) around the MAP point",
@@ -47,22 +47,33 @@ _ROBOT_DOCS = {
 }
 
 
+def simulate_section(sensors: int, steps: int, check_steps: bool = False):
+    """The ``data.simulate`` section of the robot drivers (sim/robot_path.py), with a driver's defaults."""
+    from sensorcal_jax.runs.settings import Check, setting
+
+    steps_check = Check(kind="int", min=1, want="a positive integer") if check_steps else Check()
+
+    @dataclass(frozen=True)
+    class Simulate:
+        """The simulator (sim/robot_path.py)."""
+
+        n_sensors: int = setting(sensors, "sensors (landmarks) of the simulated network")
+        n_steps: int = setting(steps, "odometry steps of the robot's path", check=steps_check)
+        noise: str = setting("moderate", "the simulator's noise level (sim/robot_path.py)")
+        kind: str = setting("relative_pose", "what a sighting measures (models/robot.py)")
+        area: float = setting(10.0, "side of the square the sensors lie in")
+        min_separation: float | None = setting(None, "least distance between two sensors; null: none", kind="number")
+
+    return Simulate
+
+
 @functools.cache
 def config_settings():
     """The config of ``experiments.robot``, declared once (the sampler's keys from ``RobotSettings``)."""
     from sensorcal_jax.localization.robot import RobotSettings
     from sensorcal_jax.runs.settings import Check, from_library, section, setting
 
-    @dataclass(frozen=True)
-    class Simulate:
-        """The simulator (sim/robot_path.py)."""
-
-        n_sensors: int = setting(6, "sensors (landmarks) of the simulated network")
-        n_steps: int = setting(50, "odometry steps of the robot's path")
-        noise: str = setting("moderate", "the simulator's noise level (sim/robot_path.py)")
-        kind: str = setting("relative_pose", "what a sighting measures (models/robot.py)")
-        area: float = setting(10.0, "side of the square the sensors lie in")
-        min_separation: float | None = setting(None, "least distance between two sensors; null: none", kind="number")
+    Simulate = simulate_section(6, 50)
 
     @dataclass(frozen=True)
     class Data:
@@ -75,7 +86,7 @@ def config_settings():
         folder: str | None = setting(None, "a folder of CSV files (docs/formats.md)", kind="str")
 
     Algorithm = from_library(
-        "Algorithm", RobotSettings, _ROBOT_DOCS, doc="The sampler (``localization.robot.RobotSettings``)."
+        "Algorithm", RobotSettings, ROBOT_DOCS, doc="The sampler (``localization.robot.RobotSettings``)."
     )
 
     @dataclass(frozen=True)

@@ -15,11 +15,12 @@ the mean over trials, correction steps marked).
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import sys
 import time
-from dataclasses import fields
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -29,48 +30,72 @@ from sensorcal_jax.runs.folder import write_run_folder
 from sensorcal_jax.runs.targets import check_targets
 
 
-def _defaults():
+@functools.cache
+def config_settings():
+    """The config of ``experiments.robot_hybrid``, declared once (the MCMC correction's keys from
+    ``localization.ekf_mcmc.DEFAULT_SETTINGS``, a ``RobotSettings``)."""
+    from experiments.robot import ROBOT_DOCS, simulate_section
     from sensorcal_jax.localization.ekf_mcmc import DEFAULT_SETTINGS
+    from sensorcal_jax.runs.settings import from_library, section, setting
 
-    return {
-        "name": None,
-        "seed": 0,
-        "trials": 30,
-        "every_k": 10,
-        "data": {
-            "simulate": {
-                "n_sensors": 10,
-                "n_steps": 100,
-                "noise": "moderate",
-                "kind": "relative_pose",
-                "area": 10.0,
-                "min_separation": None,
-            }
-        },
-        "algorithm": {f.name: getattr(DEFAULT_SETTINGS, f.name) for f in fields(DEFAULT_SETTINGS)},
-        "slope_from": None,  # first step of the slope fit (default every_k: from the first correction on)
-        "output": {"plots": True},
-        "targets": {"final_error_below_ekf": True, "slope_below_ekf": True},
-    }
+    @dataclass(frozen=True)
+    class Data:
+        """Simulated networks only."""
+
+        simulate: object = section(simulate_section(10, 100, check_steps=True), "the simulator's keys")
+
+    Algorithm = from_library(
+        "Algorithm", DEFAULT_SETTINGS, ROBOT_DOCS, doc="The MCMC correction's sampler (``ekf_mcmc.DEFAULT_SETTINGS``)."
+    )
+
+    @dataclass(frozen=True)
+    class Output:
+        """What the run writes besides the summary."""
+
+        plots: bool = setting(True, "write the PNG figures (--no-plots: false)")
+
+    @dataclass(frozen=True)
+    class Targets:
+        """The thesis' claims checked (summary.json ``checks``)."""
+
+        final_error_below_ekf: bool = setting(True, "check the corrected mean final error < the EKF's", null=False)
+        slope_below_ekf: bool = setting(True, "check the corrected error grows more slowly than the EKF's", null=False)
+
+    @dataclass(frozen=True)
+    class Config:
+        """``python -m experiments.robot_hybrid CONFIG.yaml``."""
+
+        name: str | None = setting(None, "the run's name; null: the config file's name", kind="str")
+        seed: int = setting(0, "the random seed", min=0)
+        trials: int = setting(30, "simulated networks", min=1)
+        every_k: int = setting(10, "an MCMC correction of the EKF every k steps", min=1)
+        data: Data = section(Data, "the data")
+        algorithm: object = section(Algorithm, "the MCMC correction")
+        slope_from: int | None = setting(
+            None, "first step of the slope fit; null: every_k (from the first correction on)"
+        )
+        output: Output = section(Output, "what is written")
+        targets: Targets = section(Targets, "the checks")
+
+    return Config
+
+
+def _defaults():
+    from sensorcal_jax.runs.settings import defaults
+
+    return defaults(config_settings())
 
 
 def resolve_config(raw: dict) -> dict:
-    cfg = merge_defaults(raw, _defaults())
-    for key, lo in (("trials", 1), ("every_k", 1), ("seed", 0)):
-        v = cfg[key]
-        if isinstance(v, bool) or not isinstance(v, int) or v < lo:
-            raise ConfigError(f"config: {key} must be an integer >= {lo}, got {v!r}")
+    from sensorcal_jax.runs.settings import validate
+
+    cfg = validate(merge_defaults(raw, _defaults()), config_settings())
     T = cfg["data"]["simulate"]["n_steps"]
-    if isinstance(T, bool) or not isinstance(T, int) or T < 1:
-        raise ConfigError(f"config: data.simulate.n_steps must be a positive integer, got {T!r}")
     if cfg["slope_from"] is None:
         cfg["slope_from"] = cfg["every_k"]
     sf = cfg["slope_from"]
     if isinstance(sf, bool) or not isinstance(sf, int) or not 0 <= sf <= T - 1:
         raise ConfigError(f"config: slope_from must be an integer in [0, n_steps - 1 = {T - 1}], got {sf!r}")
-    for k, v in cfg["targets"].items():
-        if not isinstance(v, bool):
-            raise ConfigError(f"config: targets.{k} must be true or false, got {v!r}")
     try:
         settings(cfg)
     except ValueError as e:

@@ -13,10 +13,11 @@ median and quartiles, the ratio blocked+RB / single-component, ``checks``) and `
 
 from __future__ import annotations
 
+import functools
 import os
 import sys
 import time
-from dataclasses import fields, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -35,49 +36,83 @@ LABELS = {
 _FIXED = ("blocking", "rao_blackwell", "block_moves")  # set by the variant / by the figure, not by the config
 
 
-def _defaults():
-    from sensorcal_jax.localization.robot import RobotSettings
+def _variants_ok(v) -> bool:
+    return isinstance(v, list) and bool(v) and len(set(map(str, v))) == len(v)
 
-    return {
-        "name": None,
-        "seed": 0,
-        "trials": 10,
-        "variants": list(VARIANTS),
-        "data": {
-            "simulate": {
-                "n_sensors": 4,
-                "n_steps": 12,
-                "noise": "moderate",
-                "kind": "relative_pose",
-                "area": 10.0,
-                "min_separation": None,
-            }
-        },
-        "algorithm": {f.name: getattr(RobotSettings(), f.name) for f in fields(RobotSettings) if f.name not in _FIXED},
-        "output": {"plots": True, "full_traces": True, "trace_trial": 0},
-        "targets": {"ratio_max": None},
-    }
+
+@functools.cache
+def config_settings():
+    """The config of ``experiments.robot_mixing``, declared once (the sampler's keys from ``RobotSettings``
+    but those the variants set)."""
+    from experiments.robot import ROBOT_DOCS, simulate_section
+    from sensorcal_jax.localization.robot import RobotSettings
+    from sensorcal_jax.runs.settings import Check, from_library, section, setting
+
+    @dataclass(frozen=True)
+    class Data:
+        """Simulated networks only."""
+
+        simulate: object = section(simulate_section(4, 12), "the simulator's keys")
+
+    Algorithm = from_library(
+        "Algorithm", RobotSettings, ROBOT_DOCS, skip=_FIXED, doc="The sampler (``RobotSettings`` but the variants')."
+    )
+
+    @dataclass(frozen=True)
+    class Output:
+        """What the run writes besides the summary."""
+
+        plots: bool = setting(True, "write fig7_14.png (--no-plots: false)")
+        full_traces: bool = setting(True, "keep every trial's PSRF trace in summary.json")
+        trace_trial: int = setting(0, "the trial whose traces the figure draws (in [0, trials))")
+
+    @dataclass(frozen=True)
+    class Targets:
+        """The thesis' number checked (summary.json ``checks``)."""
+
+        ratio_max: float | None = setting(
+            None,
+            "check the median proposals to PSRF < threshold of blocked_rb / single <= this",
+            check=Check(kind="number", gt=0, want="a positive number or null"),
+        )
+
+    @dataclass(frozen=True)
+    class Config:
+        """``python -m experiments.robot_mixing CONFIG.yaml``."""
+
+        name: str | None = setting(None, "the run's name; null: the config file's name", kind="str")
+        seed: int = setting(0, "the random seed", check=Check(kind="int", min=0, want="a non-negative integer"))
+        trials: int = setting(10, "simulated networks", check=Check(kind="int", min=1, want="a positive integer"))
+        variants: list = setting(
+            list(VARIANTS),
+            f"the samplers compared: {' | '.join(VARIANTS)}",
+            check=Check(fn=_variants_ok, want="a non-empty list without repeats"),
+        )
+        data: Data = section(Data, "the data")
+        algorithm: object = section(Algorithm, "the sampler")
+        output: Output = section(Output, "what is written")
+        targets: Targets = section(Targets, "the checks")
+
+    return Config
+
+
+def _defaults():
+    from sensorcal_jax.runs.settings import defaults
+
+    return defaults(config_settings())
 
 
 def resolve_config(raw: dict) -> dict:
-    cfg = merge_defaults(raw, _defaults())
-    t = cfg["trials"]
-    if isinstance(t, bool) or not isinstance(t, int) or t < 1:
-        raise ConfigError(f"config: trials must be a positive integer, got {t!r}")
-    if isinstance(cfg["seed"], bool) or not isinstance(cfg["seed"], int) or cfg["seed"] < 0:
-        raise ConfigError(f"config: seed must be a non-negative integer, got {cfg['seed']!r}")
-    v = cfg["variants"]
-    if not isinstance(v, list) or not v or len(set(map(str, v))) != len(v):
-        raise ConfigError(f"config: variants must be a non-empty list without repeats, got {v!r}")
+    from sensorcal_jax.runs.settings import validate
+
+    cfg = validate(merge_defaults(raw, _defaults()), config_settings())
+    t, v = cfg["trials"], cfg["variants"]
     bad = [x for x in v if x not in VARIANTS]
     if bad:
         raise ConfigError(f"config: variants: unknown variant {bad[0]!r} (known: {', '.join(VARIANTS)})")
     tt = cfg["output"]["trace_trial"]
     if isinstance(tt, bool) or not isinstance(tt, int) or not 0 <= tt < t:
         raise ConfigError(f"config: output.trace_trial must be an integer in [0, trials), got {tt!r}")
-    r = cfg["targets"]["ratio_max"]
-    if r is not None and (isinstance(r, bool) or not isinstance(r, (int, float)) or not r > 0):
-        raise ConfigError(f"config: targets.ratio_max must be a positive number or null, got {r!r}")
     try:
         settings(cfg, v[0])
     except ValueError as e:
