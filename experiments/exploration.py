@@ -51,6 +51,7 @@ from sensorcal_jax.exploration.search import METHODS
 from sensorcal_jax.runs.cli import Driver
 from sensorcal_jax.runs.config import ConfigError, merge_defaults, print_checks
 from sensorcal_jax.runs.folder import write_run_folder
+from sensorcal_jax.runs.settings import is_int, is_number
 from sensorcal_jax.runs.targets import check_targets
 
 EXPERIMENTS = ("single", "sweep", "dst_vs_beam", "doubling", "tree_growth", "cover_time")
@@ -177,14 +178,6 @@ def _defaults():
     return defaults(settings())
 
 
-def _is_int(v, lo=None):
-    return isinstance(v, int) and not isinstance(v, bool) and (lo is None or v >= lo)
-
-
-def _is_num(v):
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-
-
 def _require(ok, msg):
     if not ok:
         raise ConfigError(f"config: {msg}")
@@ -215,9 +208,9 @@ def _strategy_spec(s, default_p, where):
 def _resolve_world(cfg, given):
     w = cfg["world"]
     if w["file"] is None:
-        _require(_is_int(w["n_nodes"], 2), f"world.n_nodes must be an integer >= 2, got {w['n_nodes']!r}")
+        _require(is_int(w["n_nodes"], 2), f"world.n_nodes must be an integer >= 2, got {w['n_nodes']!r}")
         _require(
-            _is_num(w["edge_ratio"]) and w["edge_ratio"] > 0,
+            is_number(w["edge_ratio"]) and w["edge_ratio"] > 0,
             f"world.edge_ratio must be a positive number, got {w['edge_ratio']!r}",
         )
         return
@@ -245,9 +238,9 @@ def _resolve_panels(cfg):
             f"sweep.panels[{k}] must be a mapping with keys n_nodes, strategies (and edge_ratio when sweep.x = n)",
         )
         n_nodes = pnl.get("n_nodes", w["n_nodes"])
-        _require(_is_int(n_nodes, 2), f"sweep.panels[{k}].n_nodes must be an integer >= 2")
+        _require(is_int(n_nodes, 2), f"sweep.panels[{k}].n_nodes must be an integer >= 2")
         er = pnl.get("edge_ratio", w["edge_ratio"])
-        _require(_is_num(er) and er > 0, f"sweep.panels[{k}].edge_ratio must be a positive number")
+        _require(is_number(er) and er > 0, f"sweep.panels[{k}].edge_ratio must be a positive number")
         strs = pnl.get("strategies")
         _require(isinstance(strs, list) and strs, f"sweep.panels[{k}].strategies must be a non-empty list")
         panels.append(
@@ -275,7 +268,7 @@ def _resolve_sweep(cfg):
     if exp != "tree_growth":
         _require(isinstance(sw["values"], list) and sw["values"], "sweep.values must be a non-empty list")
         for v in sw["values"]:
-            ok = _is_int(v, 1) if sw["x"] in ("n", "n_nodes") else (_is_num(v) and v > 0)
+            ok = is_int(v, 1) if sw["x"] in ("n", "n_nodes") else (is_number(v) and v > 0)
             _require(ok, f"sweep.values: bad value {v!r} for sweep.x = {sw['x']}")
     if exp == "sweep":
         _resolve_panels(cfg)
@@ -293,7 +286,7 @@ def _resolve_targets(cfg):
     if sm is not None:
         if exp == "single":
             _require(
-                _is_num(sm) and 0 <= sm <= 1, "targets.solved_min must be a fraction in [0, 1] for experiment single"
+                is_number(sm) and 0 <= sm <= 1, "targets.solved_min must be a fraction in [0, 1] for experiment single"
             )
         elif exp == "sweep":
             _require(
@@ -305,7 +298,7 @@ def _resolve_targets(cfg):
     a = t["weighted_not_worse_p"]
     if a is not None:
         _require(exp == "dst_vs_beam", "targets.weighted_not_worse_p applies to experiment dst_vs_beam only")
-        _require(_is_num(a) and 0 < a < 1, f"targets.weighted_not_worse_p must be a level in (0, 1), got {a!r}")
+        _require(is_number(a) and 0 < a < 1, f"targets.weighted_not_worse_p must be a level in (0, 1), got {a!r}")
     nr = t["not_reproduced"]
     _require(
         nr is None or (isinstance(nr, dict) and all(isinstance(v, str) for v in nr.values())),
@@ -314,17 +307,12 @@ def _resolve_targets(cfg):
 
 
 def _resolve_output(cfg):
-    o = cfg["output"]
-    _require(_is_int(o["top_k"], 1), f"output.top_k must be a positive integer, got {o['top_k']!r}")
-    _require(
-        o["max_hypotheses"] is None or _is_int(o["max_hypotheses"], 0),
-        "output.max_hypotheses must be a non-negative integer or null",
-    )
+    o = cfg["output"]  # top_k, max_hypotheses: the declaration's checks
     if o["plot_trial"] is None:
         o["plot_trial"] = 0
     pt = o["plot_trial"]
     _require(
-        pt == "first_solved" or (_is_int(pt, 0) and pt < cfg["trials"]),
+        pt == "first_solved" or (is_int(pt, 0) and pt < cfg["trials"]),
         f"output.plot_trial must be a trial index < trials or 'first_solved', got {pt!r}",
     )
 

@@ -60,6 +60,7 @@ from experiments._ordering_warm import report_warm, run_warm
 from sensorcal_jax.runs.cli import Driver
 from sensorcal_jax.runs.config import ConfigError, merge_defaults, print_checks
 from sensorcal_jax.runs.folder import write_run_folder
+from sensorcal_jax.runs.settings import is_int
 
 _METHODS = ("greedy", "threshold", "exact", "nico", "greedy_prune")
 _SWEEPABLE = ("data.n_edges", "data.n_agents", "data.n_observations", "inference.n_agents")
@@ -70,7 +71,7 @@ def _methods_ok(m) -> bool:
 
 
 def _n_agents_ok(n) -> bool:
-    return n is True or _int(n, 1)
+    return n is True or is_int(n, 1)
 
 
 @functools.cache
@@ -189,10 +190,6 @@ def _defaults():
     return defaults(settings())
 
 
-def _int(v, lo):
-    return isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v >= lo
-
-
 def resolve_config(raw: dict) -> dict:
     from sensorcal_jax.runs.settings import validate
 
@@ -211,7 +208,7 @@ def resolve_config(raw: dict) -> dict:
         if inf["n_agents"] is True:
             raise ConfigError("config: inference.n_agents: true needs the simulator (a file has no true N)")
     for k, lo in (("n_nodes", 2), ("n_edges", 1), ("n_agents", 1), ("n_observations", 2)):
-        if d["file"] is None and not _int(d[k], lo):
+        if d["file"] is None and not is_int(d[k], lo):
             raise ConfigError(f"config: data.{k} must be an integer >= {lo}, got {d[k]!r}")
     validate(cfg, settings())
     m = inf["methods"]
@@ -222,10 +219,15 @@ def resolve_config(raw: dict) -> dict:
         if k not in _SWEEPABLE:
             raise ConfigError(f"config: sweep.{k}: unknown key (sweepable: {list(_SWEEPABLE)})")
         lo = 2 if k == "data.n_observations" else 1
-        if not isinstance(vals, list) or not vals or not all(_int(v, lo) for v in vals) or len(set(vals)) != len(vals):
+        if (
+            not isinstance(vals, list)
+            or not vals
+            or not all(is_int(v, lo) for v in vals)
+            or len(set(vals)) != len(vals)
+        ):
             raise ConfigError(f"config: sweep.{k} must be a non-empty list of distinct integers >= {lo}, got {vals!r}")
     h = cfg["needed"]["hamming_max"]
-    if h is not None and ("data.n_observations" not in sw or not _int(h, 0)):
+    if h is not None and ("data.n_observations" not in sw or not is_int(h, 0)):
         raise ConfigError("config: needed.hamming_max must be an integer >= 0 and needs sweep.data.n_observations")
     ws = cfg["warm_start"]
     if (ws["level_one_config"] or ws["level_two_config"]) and (cfg["sweep"] or d["file"] is not None):
@@ -233,7 +235,7 @@ def resolve_config(raw: dict) -> dict:
     b = cfg["bench"]
     if b["n_observations"] is not None:
         for k, lo in (("n_observations", 2), ("n_nodes", 2), ("n_edges", 1), ("n_agents", 1), ("repeats", 1)):
-            if not _int(b[k], lo):
+            if not is_int(b[k], lo):
                 raise ConfigError(f"config: bench.{k} must be an integer >= {lo}, got {b[k]!r}")
         if not isinstance(b["methods"], list) or any(x not in _METHODS for x in b["methods"]):
             raise ConfigError(f"config: bench.methods must be a list of names from {list(_METHODS)}")

@@ -29,6 +29,7 @@ import numpy as np
 from sensorcal_jax.runs.cli import Driver
 from sensorcal_jax.runs.config import ConfigError, print_aggregate, print_checks
 from sensorcal_jax.runs.folder import write_run_folder
+from sensorcal_jax.runs.settings import is_number
 
 # The report prints trial 0's max_split_rhat (split R-hat across the particles over the final stage's draws)
 # with its reading, and a warning with the fix above RHAT_WARN.  Data checks (localization.pslp.check_anchoring):
@@ -112,7 +113,7 @@ def _algorithm_checks(Check) -> dict:
 
 
 def _spread_ok(b) -> bool:
-    return isinstance(b, list) and len(b) == 2 and all(_number(x) and x >= 0 for x in b) and b[0] <= b[1]
+    return isinstance(b, list) and len(b) == 2 and all(is_number(x) and x >= 0 for x in b) and b[0] <= b[1]
 
 
 def _names_ok(v) -> bool:
@@ -276,10 +277,6 @@ def resolve_config(raw: dict) -> dict:
             "reference it is measured against)"
         )
     return cfg
-
-
-def _number(v) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
 def _settings(cfg, name=None):

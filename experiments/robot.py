@@ -14,7 +14,6 @@ with EKF 3-sigma ellipses and the path; ``psrf.png``: the stop rule's value agai
 from __future__ import annotations
 
 import functools
-import math
 import os
 import sys
 from dataclasses import dataclass
@@ -24,6 +23,7 @@ import numpy as np
 from sensorcal_jax.runs.cli import Driver
 from sensorcal_jax.runs.config import ConfigError, merge_defaults, print_aggregate
 from sensorcal_jax.runs.folder import write_run_folder
+from sensorcal_jax.runs.settings import is_number
 
 ROBOT_DOCS = {
     "blocking": "sample a sensor's position and the poses that see it as one block",
@@ -211,12 +211,11 @@ def resolve_config(raw: dict) -> dict:
     if nf is not None:
         from sensorcal_jax.localization.robot_compare import check_bias_pairs
 
-        num = lambda x: isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
         ok = (
             isinstance(nf, dict)
             and set(nf) <= {"odometry", "measurement", "odometry_bias"}
             and all(
-                isinstance(v, list) and v and all(num(x) and x > 0 for x in v)
+                isinstance(v, list) and v and all(is_number(x) and x > 0 for x in v)
                 for k, v in nf.items()
                 if k != "odometry_bias"
             )

@@ -52,6 +52,7 @@ from sensorcal_jax.io.events import DEFAULT_MIN_EVENTS
 from sensorcal_jax.runs.cli import Driver
 from sensorcal_jax.runs.config import ConfigError, merge_defaults, print_aggregate, print_checks
 from sensorcal_jax.runs.folder import write_run_folder
+from sensorcal_jax.runs.settings import is_number
 from sensorcal_jax.topology import THRESHOLD, MCEMSettings
 
 _SIM_KEYS = (
@@ -89,16 +90,12 @@ _MCEM_DOCS = {
 }
 
 
-def _is_number(v) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool)
-
-
 def _nonempty(v) -> bool:
     return isinstance(v, list) and len(v) > 0
 
 
 def _reference_ok(r) -> bool:
-    return _is_number(r) and not math.isnan(r) and r != math.inf
+    return is_number(r, finite=False) and not math.isnan(r) and r != math.inf
 
 
 def _baselines_ok(b) -> bool:
