@@ -311,9 +311,7 @@ def _both_nan(x, y):
 def main(argv=None, prog="python -m sensorcal_jax.runs") -> int:
     import argparse
 
-    ap = argparse.ArgumentParser(
-        prog=prog, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
+    ap = argparse.ArgumentParser(prog=prog, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="cmd", required=True)
     c = sub.add_parser("compare", help="compare two points.csv tables, timing columns left out")
     c.add_argument("a")
@@ -328,4 +326,3 @@ def main(argv=None, prog="python -m sensorcal_jax.runs") -> int:
     left = [c for c in cols if TIMING.search(c)]
     print(f"equal: {len(rows)} rows x {len(cols) - len(left)} columns (timing columns left out: {left})")
     return 0
-
