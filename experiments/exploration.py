@@ -39,65 +39,143 @@ strategy and N: common random numbers).
 
 from __future__ import annotations
 
-import json
+import functools
 import math
 import os
 import sys
 import time
+from dataclasses import dataclass
 
-import yaml
-
-from experiments._config import ConfigError, json_default, merge_defaults, print_checks, run_driver
 from sensorcal_jax.exploration import trials
 from sensorcal_jax.exploration.search import METHODS
+from sensorcal_jax.runs.cli import Driver
+from sensorcal_jax.runs.config import ConfigError, merge_defaults, print_checks
+from sensorcal_jax.runs.folder import write_run_folder
+from sensorcal_jax.runs.settings import is_int, is_number
+from sensorcal_jax.runs.targets import check_targets
 
 EXPERIMENTS = ("single", "sweep", "dst_vs_beam", "doubling", "tree_growth", "cover_time")
 
 
+@functools.cache
+def settings():
+    """The config of ``experiments.exploration``, declared once (docs/configs.md's table comes from it); the checks
+    that depend on the experiment (sweep, targets, output.plot_trial, strategies) are :func:`resolve_config`'s."""
+    from sensorcal_jax.runs.settings import Check, section, setting
+
+    positive = Check(kind="int", min=1, want="a positive integer")
+
+    @dataclass(frozen=True)
+    class World:
+        """The world explored: a random planar graph (n_nodes, edge_ratio) or ``file``."""
+
+        file: str | None = setting(None, "a world file (docs/formats.md; experiment single only)", kind="str")
+        n_nodes: int = setting(10, "nodes of the random world (>= 2)")
+        edge_ratio: float = setting(1.4, "edges per node of the random world (> 0)")
+
+    @dataclass(frozen=True)
+    class Strategy:
+        """The exploration strategy."""
+
+        name: str = setting("lbe", "bft | bfet | lbe")
+        p: float | None = setting(0.99, "lbe: the probability in (0, 1)")
+
+    @dataclass(frozen=True)
+    class Run:
+        """How long the agent walks."""
+
+        until: str = setting(
+            "coverage", "coverage | steps", check=Check(choices=("coverage", "steps"), want="'coverage' or 'steps'")
+        )
+        steps: int = setting(
+            1000, "until steps: the walk's length", check=Check(kind="int", min=0, want="a non-negative integer")
+        )
+        max_steps: int = setting(200_000, "until coverage: the most steps", check=positive)
+
+    @dataclass(frozen=True)
+    class Search:
+        """The hypothesis search (exploration.search)."""
+
+        method: str = setting(
+            "beam", f"{' | '.join(METHODS)}", check=Check(choices=tuple(METHODS), want=f"one of {', '.join(METHODS)}")
+        )
+        n: int = setting(100, "beam width", check=positive)
+        gamma: float = setting(1.05, "the weighted beam's gamma (>= 1)", check=Check(min=1, want="a number >= 1"))
+        c: float = setting(2.0, "the weighted beam's c (>= 0)", check=Check(min=0, want="a number >= 0"))
+        max_models: int | None = setting(
+            200_000,
+            "the most models kept",
+            check=Check(kind="int", min=1, null=True, want="a positive integer or null"),
+        )
+        n_start: int = setting(1, "doubling: the first beam width", check=positive)
+        n_max: int = setting(10_000, "doubling: the last beam width", check=positive)
+        stop_at: int = setting(1000, "tree_growth: steps", check=positive)
+        planar: bool = setting(False, "keep planar hypotheses only", null=False)
+
+    @dataclass(frozen=True)
+    class Sweep:
+        """The driver's own sweep (the engine's grid / variants / seeds are docs/sweeps.md's)."""
+
+        x: str = setting("edge_ratio", "the swept quantity: edge_ratio | n | n_nodes (by experiment)")
+        values: list | None = setting(None, "its values")
+        panels: list | None = setting(None, "experiment sweep: [{n_nodes, strategies, edge_ratio}] one panel each")
+        strategies: list | None = setting(None, "doubling / tree_growth / cover_time: the strategies compared")
+
+    @dataclass(frozen=True)
+    class Output:
+        """What the run writes besides the summary."""
+
+        plots: bool = setting(True, "write the PNG figures (--no-plots: false)")
+        top_k: int = setting(3, "top models drawn", check=positive)
+        max_hypotheses: int | None = setting(
+            None,
+            "the most hypotheses hypotheses.json keeps; null: all",
+            check=Check(kind="int", min=0, want="a non-negative integer or null"),
+        )
+        plot_trial: int | str | None = setting(None, "the trial drawn: an index < trials or 'first_solved'; null: 0")
+
+    @dataclass(frozen=True)
+    class Targets:
+        """The thesis' numbers checked (summary.json ``checks``)."""
+
+        solved_min: float | list | None = setting(
+            None, "single: fraction of trials solved >= this; sweep: a list of {n_nodes, x, min}"
+        )
+        weighted_ge_dst: bool | None = setting(None, "dst_vs_beam: the weighted beam solves at least what DST does")
+        weighted_not_worse_p: float | None = setting(
+            None, "dst_vs_beam: a level in (0, 1) of the one-sided exact McNemar test that weighted is not worse"
+        )
+        runtime_max_s: float | None = setting(None, "single: the slowest trial's runtime <= this (seconds)")
+        not_reproduced: dict | None = setting(None, "{check name: the reading shown beside its FAIL}")
+
+    @dataclass(frozen=True)
+    class Config:
+        """``python -m experiments.exploration CONFIG.yaml``."""
+
+        name: str | None = setting(None, "the run's name; null: the config file's name", kind="str")
+        seed: int = setting(0, "the random seed", null=False)
+        trials: int = setting(1, "random worlds (or starts, with world.file)", check=positive)
+        workers: int = setting(1, "worker processes for the trials", check=positive)
+        experiment: str = setting(
+            "single",
+            " | ".join(EXPERIMENTS),
+            check=Check(choices=EXPERIMENTS, want=f"one of {', '.join(EXPERIMENTS)}"),
+        )
+        world: World = section(World, "the world")
+        strategy: Strategy = section(Strategy, "the strategy")
+        run: Run = section(Run, "the walk")
+        search: Search = section(Search, "the search")
+        sweep: Sweep = section(Sweep, "the driver's sweep")
+        output: Output = section(Output, "what is written")
+        targets: Targets = section(Targets, "the checks")
+
+    return Config
+
+
 def _defaults():
-    return {
-        "name": None,
-        "seed": 0,
-        "trials": 1,
-        "workers": 1,
-        "experiment": "single",
-        "world": {"file": None, "n_nodes": 10, "edge_ratio": 1.4},
-        "strategy": {"name": "lbe", "p": 0.99},
-        "run": {"until": "coverage", "steps": 1000, "max_steps": 200_000},
-        "search": {
-            "method": "beam",
-            "n": 100,
-            "gamma": 1.05,
-            "c": 2.0,
-            "max_models": 200_000,
-            "n_start": 1,
-            "n_max": 10_000,
-            "stop_at": 1000,
-            "planar": False,
-        },
-        "sweep": {"x": "edge_ratio", "values": None, "panels": None, "strategies": None},
-        "output": {
-            "plots": True,
-            "top_k": 3,
-            "max_hypotheses": None,
-            "plot_trial": None,
-        },  # null: 0 (None here so the trial index or 'first_solved' pass the type check)
-        "targets": {
-            "solved_min": None,
-            "weighted_ge_dst": None,
-            "weighted_not_worse_p": None,
-            "runtime_max_s": None,
-            "not_reproduced": None,
-        },
-    }
+    from sensorcal_jax.runs.settings import defaults
 
-
-def _is_int(v, lo=None):
-    return isinstance(v, int) and not isinstance(v, bool) and (lo is None or v >= lo)
-
-
-def _is_num(v):
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+    return defaults(settings())
 
 
 def _require(ok, msg):
@@ -130,9 +208,9 @@ def _strategy_spec(s, default_p, where):
 def _resolve_world(cfg, given):
     w = cfg["world"]
     if w["file"] is None:
-        _require(_is_int(w["n_nodes"], 2), f"world.n_nodes must be an integer >= 2, got {w['n_nodes']!r}")
+        _require(is_int(w["n_nodes"], 2), f"world.n_nodes must be an integer >= 2, got {w['n_nodes']!r}")
         _require(
-            _is_num(w["edge_ratio"]) and w["edge_ratio"] > 0,
+            is_number(w["edge_ratio"]) and w["edge_ratio"] > 0,
             f"world.edge_ratio must be a positive number, got {w['edge_ratio']!r}",
         )
         return
@@ -145,23 +223,6 @@ def _resolve_world(cfg, given):
         load_world(w["file"])
     except ValueError as e:
         raise ConfigError(f"config: world.file: {e}") from None
-
-
-def _resolve_run_search(cfg):
-    r, s = cfg["run"], cfg["search"]
-    _require(r["until"] in ("coverage", "steps"), f"run.until must be 'coverage' or 'steps', got {r['until']!r}")
-    _require(_is_int(r["steps"], 0), f"run.steps must be a non-negative integer, got {r['steps']!r}")
-    _require(_is_int(r["max_steps"], 1), f"run.max_steps must be a positive integer, got {r['max_steps']!r}")
-    _require(s["method"] in METHODS, f"search.method must be one of {', '.join(METHODS)}, got {s['method']!r}")
-    for k in ("n", "n_start", "n_max", "stop_at"):
-        _require(_is_int(s[k], 1), f"search.{k} must be a positive integer, got {s[k]!r}")
-    _require(
-        s["max_models"] is None or _is_int(s["max_models"], 1),
-        f"search.max_models must be a positive integer or null, got {s['max_models']!r}",
-    )
-    _require(isinstance(s["planar"], bool), f"search.planar must be true or false, got {s['planar']!r}")
-    _require(_is_num(s["gamma"]) and s["gamma"] >= 1, f"search.gamma must be a number >= 1, got {s['gamma']!r}")
-    _require(_is_num(s["c"]) and s["c"] >= 0, f"search.c must be a number >= 0, got {s['c']!r}")
 
 
 def _resolve_panels(cfg):
@@ -177,9 +238,9 @@ def _resolve_panels(cfg):
             f"sweep.panels[{k}] must be a mapping with keys n_nodes, strategies (and edge_ratio when sweep.x = n)",
         )
         n_nodes = pnl.get("n_nodes", w["n_nodes"])
-        _require(_is_int(n_nodes, 2), f"sweep.panels[{k}].n_nodes must be an integer >= 2")
+        _require(is_int(n_nodes, 2), f"sweep.panels[{k}].n_nodes must be an integer >= 2")
         er = pnl.get("edge_ratio", w["edge_ratio"])
-        _require(_is_num(er) and er > 0, f"sweep.panels[{k}].edge_ratio must be a positive number")
+        _require(is_number(er) and er > 0, f"sweep.panels[{k}].edge_ratio must be a positive number")
         strs = pnl.get("strategies")
         _require(isinstance(strs, list) and strs, f"sweep.panels[{k}].strategies must be a non-empty list")
         panels.append(
@@ -207,7 +268,7 @@ def _resolve_sweep(cfg):
     if exp != "tree_growth":
         _require(isinstance(sw["values"], list) and sw["values"], "sweep.values must be a non-empty list")
         for v in sw["values"]:
-            ok = _is_int(v, 1) if sw["x"] in ("n", "n_nodes") else (_is_num(v) and v > 0)
+            ok = is_int(v, 1) if sw["x"] in ("n", "n_nodes") else (is_number(v) and v > 0)
             _require(ok, f"sweep.values: bad value {v!r} for sweep.x = {sw['x']}")
     if exp == "sweep":
         _resolve_panels(cfg)
@@ -225,7 +286,7 @@ def _resolve_targets(cfg):
     if sm is not None:
         if exp == "single":
             _require(
-                _is_num(sm) and 0 <= sm <= 1, "targets.solved_min must be a fraction in [0, 1] for experiment single"
+                is_number(sm) and 0 <= sm <= 1, "targets.solved_min must be a fraction in [0, 1] for experiment single"
             )
         elif exp == "sweep":
             _require(
@@ -237,7 +298,7 @@ def _resolve_targets(cfg):
     a = t["weighted_not_worse_p"]
     if a is not None:
         _require(exp == "dst_vs_beam", "targets.weighted_not_worse_p applies to experiment dst_vs_beam only")
-        _require(_is_num(a) and 0 < a < 1, f"targets.weighted_not_worse_p must be a level in (0, 1), got {a!r}")
+        _require(is_number(a) and 0 < a < 1, f"targets.weighted_not_worse_p must be a level in (0, 1), got {a!r}")
     nr = t["not_reproduced"]
     _require(
         nr is None or (isinstance(nr, dict) and all(isinstance(v, str) for v in nr.values())),
@@ -246,40 +307,27 @@ def _resolve_targets(cfg):
 
 
 def _resolve_output(cfg):
-    o = cfg["output"]
-    _require(_is_int(o["top_k"], 1), f"output.top_k must be a positive integer, got {o['top_k']!r}")
-    _require(
-        o["max_hypotheses"] is None or _is_int(o["max_hypotheses"], 0),
-        "output.max_hypotheses must be a non-negative integer or null",
-    )
+    o = cfg["output"]  # top_k, max_hypotheses: the declaration's checks
     if o["plot_trial"] is None:
         o["plot_trial"] = 0
     pt = o["plot_trial"]
     _require(
-        pt == "first_solved" or (_is_int(pt, 0) and pt < cfg["trials"]),
+        pt == "first_solved" or (is_int(pt, 0) and pt < cfg["trials"]),
         f"output.plot_trial must be a trial index < trials or 'first_solved', got {pt!r}",
     )
 
 
 def resolve_config(raw: dict) -> dict:
+    from sensorcal_jax.runs.settings import validate
+
     cfg = merge_defaults(raw, _defaults())
-    _require(
-        cfg["experiment"] in EXPERIMENTS,
-        f"experiment must be one of {', '.join(EXPERIMENTS)}, got {cfg['experiment']!r}",
-    )
-    for key, lo, what in (
-        ("seed", None, "an integer"),
-        ("trials", 1, "a positive integer"),
-        ("workers", 1, "a positive integer"),
-    ):
-        _require(_is_int(cfg[key], lo), f"{key} must be {what}, got {cfg[key]!r}")
+    validate(cfg, settings())
     _resolve_world(cfg, raw.get("world") or {})
     st_raw = dict(cfg["strategy"])
     if "p" not in (raw.get("strategy") or {}) and st_raw.get("name") != "lbe":
         st_raw.pop("p", None)  # the default p belongs to LBE only
     cfg["strategy"] = _strategy_spec(st_raw, 0.99, "strategy")
     cfg["strategy"].setdefault("p", None)
-    _resolve_run_search(cfg)
     if cfg["experiment"] != "single":
         _resolve_sweep(cfg)
     _resolve_targets(cfg)
@@ -372,15 +420,15 @@ def run_single(cfg, out_dir, progress):
     plot = None
     if cfg["output"]["plots"] and mr.exploration.world.positions is not None:
         plot = lambda: mr.plot(os.path.join(out_dir, "top_models.png"), top=cfg["output"]["top_k"])
-    checks = {}
     t = cfg["targets"]
     frac = summary["aggregate"]["solved_fraction"] if len(summaries) > 1 else float(summary["solved"])
+    values = {"solved_fraction": frac, "runtime_s": max(s["runtime_s"] for s in summaries)}
+    specs = []
     if t["solved_min"] is not None:
-        checks["solved_fraction"] = _check(frac, f">= {t['solved_min']}", frac >= t["solved_min"])
+        specs.append({"name": "solved_fraction", "metric": "solved_fraction", "min": t["solved_min"]})
     if t["runtime_max_s"] is not None:
-        v = max(s["runtime_s"] for s in summaries)
-        checks["runtime_s"] = _check(v, f"<= {t['runtime_max_s']}", v <= t["runtime_max_s"])
-    return summary, checks, plot
+        specs.append({"name": "runtime_s", "metric": "runtime_s", "max": t["runtime_max_s"]})
+    return summary, check_targets(specs, values), plot
 
 
 def run_sweep(cfg, out_dir, progress):
@@ -425,13 +473,14 @@ def run_sweep(cfg, out_dir, progress):
         "results": rows,
         "per_trial": recs,
     }
-    checks = {}
+    specs, values = [], {}
     for tg in cfg["targets"]["solved_min"] or ():
         for r in rows:
             if r["n_nodes"] == tg["n_nodes"] and math.isclose(r["x"], tg["x"]):
-                checks[f"n{r['n_nodes']}_{r['strategy']}_x{r['x']}"] = _check(
-                    r["fraction"], f">= {tg['min']}", r["fraction"] >= tg["min"]
-                )
+                name = f"n{r['n_nodes']}_{r['strategy']}_x{r['x']}"
+                values[name] = r["fraction"]
+                specs.append({"name": name, "metric": name, "min": tg["min"]})
+    checks = check_targets(specs, values)
     plot = (
         (
             lambda: plot_sweep(
@@ -470,21 +519,34 @@ def run_dst_vs_beam(cfg, out_dir, progress):
         "results": rows,
         "per_trial": recs,
     }
-    checks = {}
+    specs, values = [], {}
     for r in rows:
         if t["weighted_ge_dst"]:
-            checks[f"weighted_ge_dst_x{r['edge_ratio']}"] = _check(
-                {"weighted": r["beam_solved"], "dst": r["dst_solved"]},
-                "weighted >= DST",
-                r["beam_solved"] >= r["dst_solved"],
+            name = f"weighted_ge_dst_x{r['edge_ratio']}"
+            values[name] = {"weighted": r["beam_solved"], "dst": r["dst_solved"]}
+            specs.append(
+                {
+                    "name": name,
+                    "metric": f"{name}.weighted",
+                    "min": {"metric": f"{name}.dst"},
+                    "value": name,
+                    "target": "weighted >= DST",
+                }
             )
         if t["weighted_not_worse_p"] is not None:
+            name = f"weighted_not_worse_x{r['edge_ratio']}"
             pv = mcnemar_worse_p(r["dst_only"], r["beam_only"])
-            checks[f"weighted_not_worse_x{r['edge_ratio']}"] = _check(
-                {"dst_only": r["dst_only"], "weighted_only": r["beam_only"], "p": pv},
-                f"one-sided exact McNemar p >= {t['weighted_not_worse_p']}",
-                pv >= t["weighted_not_worse_p"],
+            values[name] = {"dst_only": r["dst_only"], "weighted_only": r["beam_only"], "p": pv}
+            specs.append(
+                {
+                    "name": name,
+                    "metric": f"{name}.p",
+                    "min": t["weighted_not_worse_p"],
+                    "value": name,
+                    "target": f"one-sided exact McNemar p >= {t['weighted_not_worse_p']}",
+                }
             )
+    checks = check_targets(specs, values)
     plot = (
         (lambda: plot_dst_vs_beam(rows, os.path.join(out_dir, "dst_vs_beam.png"))) if cfg["output"]["plots"] else None
     )
@@ -618,8 +680,7 @@ def _mark_not_reproduced(checks, readings):
 
 def run(cfg: dict, out_dir: str, progress: bool = True) -> dict:
     os.makedirs(out_dir, exist_ok=True)
-    with open(os.path.join(out_dir, "config.resolved.yaml"), "w") as f:
-        yaml.safe_dump(cfg, f, sort_keys=False)
+    write_run_folder(out_dir, config=cfg)
     t0 = time.perf_counter()
     summary, checks, plot = RUNNERS[cfg["experiment"]](cfg, out_dir, progress)
     summary["wall_time_s"] = time.perf_counter() - t0
@@ -627,28 +688,13 @@ def run(cfg: dict, out_dir: str, progress: bool = True) -> dict:
     _mark_not_reproduced(checks, cfg["targets"]["not_reproduced"])
     if checks:
         summary["checks"] = checks
-    with open(os.path.join(out_dir, "summary.json"), "w") as f:  # numbers first: a figure cannot lose them
-        json.dump(summary, f, indent=1, default=json_default)
+    write_run_folder(out_dir, summary=summary)  # numbers first: a figure cannot lose them
     if plot is not None:
         import matplotlib
 
         matplotlib.use("Agg")
         plot()
     return summary
-
-
-def main(argv=None):
-    return run_driver(
-        "python -m experiments.exploration",
-        __doc__,
-        "configs/exploration/",
-        resolve_config,
-        run,
-        _print_summary,
-        argv,
-        workers=True,
-        jax=False,
-    )
 
 
 _ROW_LINE = {
@@ -694,6 +740,23 @@ def _print_summary(s, out):
             print(_ROW_LINE[s["experiment"]](r, s))
     print_checks(s.get("checks"), indent="")
     print(f"wrote {out}")
+
+
+# the driver, declared once: its command line (main) and a Python entry (DRIVER(config, out) -> summary)
+DRIVER = Driver(
+    "experiments.exploration",
+    __doc__,
+    "configs/exploration/",
+    resolve_config,
+    run,
+    _print_summary,
+    workers=True,
+    jax=False,
+)
+
+
+def main(argv=None) -> int:
+    return DRIVER.main(argv)
 
 
 if __name__ == "__main__":

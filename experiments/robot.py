@@ -13,61 +13,152 @@ with EKF 3-sigma ellipses and the path; ``psrf.png``: the stop rule's value agai
 
 from __future__ import annotations
 
-import json
-import math
+import functools
 import os
 import sys
-from dataclasses import fields
+from dataclasses import dataclass
 
 import numpy as np
-import yaml
 
-from experiments._config import ConfigError, json_default, merge_defaults, print_aggregate, run_driver
+from sensorcal_jax.runs.cli import Driver
+from sensorcal_jax.runs.config import ConfigError, merge_defaults, print_aggregate
+from sensorcal_jax.runs.folder import write_run_folder
+from sensorcal_jax.runs.settings import is_number
+
+ROBOT_DOCS = {
+    "blocking": "sample a sensor's position and the poses that see it as one block",
+    "rao_blackwell": "integrate the sensor positions out of the pose moves (Rao-Blackwellised)",
+    "n_restarts": "independent restarts (chains) around the MAP point",
+    "tune_windows": "step-size adaptation windows",
+    "window_sweeps": "sweeps per adaptation window",
+    "target_accept": "acceptance rate the step sizes are tuned to, in (0, 1)",
+    "burn_in": "sweeps after the tuning before draws are kept",
+    "stop": "the stop rule: psrf | split_rhat",
+    "threshold": "the stop rule's threshold; null: 1.2 (psrf) / 1.01 (split_rhat)",
+    "chunk_draws": "draws per restart between stop-rule checks (the first check comes after these)",
+    "max_draws": "most draws per restart (>= chunk_draws)",
+    "thin": "sweeps per draw",
+    "init_spread": "restarts start at MAP + init_spread x (Laplace draw - MAP)",
+    "map_optimizer": "the optimizer of the MAP point (optax): lbfgs | adam",
+    "map_steps": "most MAP optimizer steps",
+    "max_pose_draws": "pose draws kept per restart (evenly thinned)",
+    "block_moves": "whole-path Laplace (pCN) moves per sweep (0: the thesis' sampler); above 3000 path coordinates "
+    "a draw is these moves alone",
+}
+
+
+def simulate_section(sensors: int, steps: int, check_steps: bool = False):
+    """The ``data.simulate`` section of the robot drivers (sim/robot_path.py), with a driver's defaults."""
+    from sensorcal_jax.runs.settings import Check, setting
+
+    steps_check = Check(kind="int", min=1, want="a positive integer") if check_steps else Check()
+
+    @dataclass(frozen=True)
+    class Simulate:
+        """The simulator (sim/robot_path.py)."""
+
+        n_sensors: int = setting(sensors, "sensors (landmarks) of the simulated network")
+        n_steps: int = setting(steps, "odometry steps of the robot's path", check=steps_check)
+        noise: str = setting("moderate", "the simulator's noise level (sim/robot_path.py)")
+        kind: str = setting("relative_pose", "what a sighting measures (models/robot.py)")
+        area: float = setting(10.0, "side of the square the sensors lie in")
+        min_separation: float | None = setting(None, "least distance between two sensors; null: none", kind="number")
+
+    return Simulate
+
+
+@functools.cache
+def config_settings():
+    """The config of ``experiments.robot``, declared once (the sampler's keys from ``RobotSettings``)."""
+    from sensorcal_jax.localization.robot import RobotSettings
+    from sensorcal_jax.runs.settings import Check, from_library, section, setting
+
+    Simulate = simulate_section(6, 50)
+
+    @dataclass(frozen=True)
+    class Data:
+        """One source: ``simulate`` (default), ``mrclam`` (the UTIAS MRCLAM dataset) or ``folder`` (CSV files)."""
+
+        simulate: Simulate = section(Simulate, "the simulator's keys")
+        mrclam: dict = section(
+            dict, "{path, robot (an integer or a list: one trial per robot), max_sightings, time_window}", open=True
+        )
+        folder: str | None = setting(None, "a folder of CSV files (docs/formats.md)", kind="str")
+
+    Algorithm = from_library(
+        "Algorithm", RobotSettings, ROBOT_DOCS, doc="The sampler (``localization.robot.RobotSettings``)."
+    )
+
+    @dataclass(frozen=True)
+    class Rbpf:
+        """The Rao-Blackwellised particle filter baseline."""
+
+        particles: list = setting([1000], "particle counts, one RBPF run each")
+        proposal: str = setting("motion", "the RBPF's proposal")
+
+    @dataclass(frozen=True)
+    class Baselines:
+        """Estimators run beside the sampler on the same data."""
+
+        ekf: bool = setting(True, "the EKF")
+        rbpf: Rbpf = section(Rbpf, "the RBPF")
+        map: bool = setting(True, "the optax MAP point")
+        laplace: bool = setting(False, "the Laplace approximation at the MAP point")
+        gtsam: bool = setting(False, "GTSAM's batch ML with Marginals (pip install -e '.[bench]')")
+
+    @dataclass(frozen=True)
+    class Output:
+        """What the run writes besides the summary."""
+
+        plots: bool = setting(True, "write the PNG figures (--no-plots: false)")
+        levels: list = setting([0.90, 0.95], "credible levels of the coverage figures")
+
+    @dataclass(frozen=True)
+    class Targets:
+        """The thesis' numbers checked (summary.json ``checks``); null: not checked; or a list of targets."""
+
+        coverage_90_min: float | None = setting(None, "check the sampler's 90% coverage >= this", kind="number")
+        coverage_90_max: float | None = setting(None, "check the sampler's 90% coverage <= this", kind="number")
+        coverage_95_min: float | None = setting(None, "check the sampler's 95% coverage >= this", kind="number")
+        coverage_95_each_min: float | None = setting(None, "check every trial's 95% coverage >= this", kind="number")
+        rmse_over_gtsam_max: float | None = setting(
+            None, "check every trial's sensor RMSE / GTSAM's <= this", kind="number"
+        )
+        psrf_max: float | None = setting(None, "check the sampler's PSRF < this", kind="number")
+        hausdorff_z_max: dict | None = setting(None, "{method: z}: check each method's Hausdorff z-score <= z")
+        hausdorff_z_min: dict | None = setting(None, "{method: z}: check each method's Hausdorff z-score > z")
+
+    @dataclass(frozen=True)
+    class Config:
+        """``python -m experiments.robot CONFIG.yaml``."""
+
+        name: str | None = setting(None, "the run's name; null: the config file's name", kind="str")
+        seed: int = setting(0, "the random seed", null=False)
+        trials: int = setting(
+            1,
+            "simulated networks (a list of MRCLAM robots: one each)",
+            check=Check(kind="int", min=1, want="a positive integer"),
+        )
+        data: Data = section(Data, "the data source")
+        noise: dict = section(dict, "the noise model (models/robot.py NoiseModel keys); null: the data's", open=True)
+        algorithm: Algorithm = section(Algorithm, "the sampler")
+        baselines: Baselines = section(Baselines, "the baselines")
+        hausdorff: bool = setting(False, "score the posterior against the baselines by Hausdorff z-scores")
+        noise_fit: dict | None = setting(
+            None,
+            "{odometry: [factors], measurement: [factors], odometry_bias: [[sd, corr], ...]}: the noise model "
+            "chosen by the Laplace evidence first",
+        )
+        output: Output = section(Output, "what is written")
+        targets: Targets = section(Targets, "the checks")
+
+    return Config
 
 
 def _defaults():
-    from sensorcal_jax.localization.robot.sampler import RobotSettings
+    from sensorcal_jax.runs.settings import defaults
 
-    return {
-        "name": None,
-        "seed": 0,
-        "trials": 1,
-        "data": {
-            "simulate": {
-                "n_sensors": 6,
-                "n_steps": 50,
-                "noise": "moderate",
-                "kind": "relative_pose",
-                "area": 10.0,
-                "min_separation": None,
-            },
-            "mrclam": {"__open__": True},
-            "folder": None,
-        },
-        "noise": {"__open__": True},
-        "algorithm": {f.name: getattr(RobotSettings(), f.name) for f in fields(RobotSettings)},
-        "baselines": {
-            "ekf": True,
-            "rbpf": {"particles": [1000], "proposal": "motion"},
-            "map": True,
-            "laplace": False,
-            "gtsam": False,
-        },
-        "hausdorff": False,
-        "noise_fit": None,  # {odometry: [factors], measurement: [factors], odometry_bias: [[sd, corr], ...]}:
-        # the noise model chosen by the Laplace evidence first
-        "output": {"plots": True, "levels": [0.90, 0.95]},
-        "targets": {
-            "coverage_90_min": None,
-            "coverage_90_max": None,
-            "coverage_95_min": None,
-            "coverage_95_each_min": None,
-            "rmse_over_gtsam_max": None,
-            "psrf_max": None,
-            "hausdorff_z_max": None,
-            "hausdorff_z_min": None,
-        },
-    }
+    return defaults(config_settings())
 
 
 def resolve_config(raw: dict) -> dict:
@@ -76,7 +167,14 @@ def resolve_config(raw: dict) -> dict:
     sources = [k for k in ("simulate", "mrclam", "folder") if data.get(k) is not None]
     if len(sources) > 1:
         raise ConfigError(f"config: data names several sources {sources}; give one of simulate, mrclam, folder")
+    from sensorcal_jax.runs.settings import validate
+    from sensorcal_jax.runs.targets import split_listed
+
+    raw, listed = split_listed(raw)  # targets as data (sensorcal_jax.runs.targets) instead of named thresholds
     cfg = merge_defaults(raw, _defaults())
+    if listed is not None:
+        cfg["targets"] = listed
+    validate(cfg, config_settings())
     cfg["data"]["source"] = sources[0] if sources else "simulate"
     for k in ("simulate", "mrclam", "folder"):
         if k != cfg["data"]["source"]:
@@ -95,8 +193,6 @@ def resolve_config(raw: dict) -> dict:
                 f"unknown keys {bad}"
             )
     cfg["noise"] = {k: v for k, v in cfg["noise"].items() if k != "__open__"} or None
-    if not isinstance(cfg["trials"], int) or isinstance(cfg["trials"], bool) or cfg["trials"] < 1:
-        raise ConfigError(f"config: trials must be a positive integer, got {cfg['trials']!r}")
     robots = (cfg["data"]["mrclam"] or {}).get("robot", 1)
     if isinstance(robots, list):
         if not robots or not all(isinstance(r, int) and not isinstance(r, bool) for r in robots):
@@ -115,12 +211,11 @@ def resolve_config(raw: dict) -> dict:
     if nf is not None:
         from sensorcal_jax.localization.robot.compare import check_bias_pairs
 
-        num = lambda x: isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
         ok = (
             isinstance(nf, dict)
             and set(nf) <= {"odometry", "measurement", "odometry_bias"}
             and all(
-                isinstance(v, list) and v and all(num(x) and x > 0 for x in v)
+                isinstance(v, list) and v and all(is_number(x) and x > 0 for x in v)
                 for k, v in nf.items()
                 if k != "odometry_bias"
             )
@@ -138,12 +233,10 @@ def resolve_config(raw: dict) -> dict:
                     f"config: noise_fit.odometry_bias must be a list of [sd >= 0, corr in [0, 1)] "
                     f"pairs, got {bias!r} ({e})"
                 ) from None
-    for key in ("hausdorff_z_max", "hausdorff_z_min"):
+    for key in ("hausdorff_z_max", "hausdorff_z_min") if listed is None else ():
         t = cfg["targets"][key]
         if t is not None and not (isinstance(t, dict) and all(isinstance(v, (int, float)) for v in t.values())):
             raise ConfigError(f"config: targets.{key} must map a method name (ekf, rbpf_K) to a number, got {t!r}")
-    if not isinstance(cfg["seed"], int) or isinstance(cfg["seed"], bool):
-        raise ConfigError(f"config: seed must be an integer, got {cfg['seed']!r}")
     cfg["algorithm"].pop("__open__", None)
     try:
         settings(cfg)
@@ -212,8 +305,7 @@ def run(cfg, out, progress=True) -> dict:
     from sensorcal_jax.models.robot import NoiseModel
 
     os.makedirs(out, exist_ok=True)
-    with open(os.path.join(out, "config.resolved.yaml"), "w") as f:
-        yaml.safe_dump(cfg, f, sort_keys=False)
+    write_run_folder(out, config=cfg)
     st = settings(cfg)
     trials = []
     for trial in range(cfg["trials"]):
@@ -258,8 +350,7 @@ def run(cfg, out, progress=True) -> dict:
             _print_trial(trial, summ)
     summary = dict(trials[0]) if cfg["trials"] == 1 else {"trials": trials, "aggregate": _aggregate(trials)}
     summary["checks"] = _checks(cfg["targets"], trials)
-    with open(os.path.join(out, "summary.json"), "w") as f:
-        json.dump(summary, f, indent=1, default=json_default)
+    write_run_folder(out, summary=summary)
     return summary
 
 
@@ -360,59 +451,85 @@ def _aggregate(trials) -> dict:
     return out
 
 
-def _checks(targets, trials) -> dict:
-    agg = _aggregate(trials)
-    mc = agg.get("methods", {}).get("mcmc", {})
-    checks = {}
+def legacy_targets(targets: dict) -> list[dict]:
+    """The named thresholds of a ``targets:`` mapping (the shipped configs' form) as target data
+    (:mod:`sensorcal_jax.runs.targets`), over the numbers :func:`_target_values` derives."""
+    out = []
     for key, cov, op in (
-        ("coverage_90_min", "coverage_90", ">="),
-        ("coverage_90_max", "coverage_90", "<="),
-        ("coverage_95_min", "coverage_95", ">="),
+        ("coverage_90_min", "coverage_90", "min"),
+        ("coverage_90_max", "coverage_90", "max"),
+        ("coverage_95_min", "coverage_95", "min"),
     ):
-        t = targets[key]
-        if t is not None and cov in mc:
-            v = mc[cov]
-            checks[key] = {"value": v, "target": f"{op} {t}", "pass": bool(v >= t if op == ">=" else v <= t)}
+        if targets[key] is not None:
+            out.append({"name": key, "metric": f"methods.mcmc.{cov}", op: targets[key]})
     t = targets["coverage_95_each_min"]
-    if t is not None and "coverage_95" in trials[0]:
-        per = [float(tr["coverage_95"]) for tr in trials]
-        checks["coverage_95_each_min"] = {
-            "value": min(per),
-            "per_trial": per,
-            "target": f">= {t} in every trial",
-            "pass": bool(min(per) >= t),
-        }
-    t = targets["rmse_over_gtsam_max"]
-    k = _rmse_key(trials[0])
-    if t is not None and all(k in tr.get("baselines", {}).get("gtsam", {}) for tr in trials):
-        per = [float(tr[k] / tr["baselines"]["gtsam"][k]) for tr in trials]  # every trial (e.g. every robot)
-        checks["rmse_over_gtsam_max"] = {
-            "value": max(per),
-            "per_trial": per,
-            "target": f"<= {t} in every trial",
-            "pass": bool(max(per) <= t),
-        }
-    for key, op in (("hausdorff_z_max", "<="), ("hausdorff_z_min", ">")):
-        for name, t in (targets[key] or {}).items():
-            zs = [tr.get("hausdorff", {}).get(name, {}).get("z") for tr in trials]
-            if any(z is None for z in zs):
-                checks[f"{key}.{name}"] = {
-                    "value": float("nan"),
-                    "target": f"{op} {t}",
-                    "pass": False,
-                    "missing": "no Hausdorff score (hausdorff: true and the baseline run?)",
-                }
-                continue
-            v = max(zs) if op == "<=" else min(zs)
-            checks[f"{key}.{name}"] = {
-                "value": float(v),
-                "target": f"{op} {t} sd",
-                "pass": bool(v <= t if op == "<=" else v > t),
+    if t is not None:
+        out.append(
+            {
+                "name": "coverage_95_each_min",
+                "metric": "coverage_95_each",
+                "min": t,
+                "target": f">= {t} in every trial",
+                "extra": {"per_trial": "coverage_95_per_trial"},
             }
+        )
+    t = targets["rmse_over_gtsam_max"]
+    if t is not None:
+        out.append(
+            {
+                "name": "rmse_over_gtsam_max",
+                "metric": "rmse_over_gtsam",
+                "max": t,
+                "target": f"<= {t} in every trial",
+                "extra": {"per_trial": "rmse_over_gtsam_per_trial"},
+            }
+        )
+    for key, op, sym in (("hausdorff_z_max", "max", "<="), ("hausdorff_z_min", "gt", ">")):
+        for name, t in (targets[key] or {}).items():
+            out.append(
+                {
+                    "name": f"{key}.{name}",
+                    "metric": f"{key}.{name}",
+                    op: t,
+                    "target": f"{sym} {t} sd",
+                    "if_missing": {
+                        "target": f"{sym} {t}",
+                        "missing": "no Hausdorff score (hausdorff: true and the baseline run?)",
+                    },
+                }
+            )
     if targets["psrf_max"] is not None:
-        v = agg.get("psrf_max", trials[0]["psrf_max"])
-        checks["psrf_max"] = {"value": v, "target": f"< {targets['psrf_max']}", "pass": bool(v < targets["psrf_max"])}
-    return checks
+        out.append({"name": "psrf_max", "metric": "psrf_max", "lt": targets["psrf_max"]})
+    return out
+
+
+def _target_values(trials) -> dict:
+    """The aggregate and the per-trial numbers the targets read (worst trial, every trial's value)."""
+    values = _aggregate(trials)
+    values.setdefault("psrf_max", trials[0]["psrf_max"])
+    if all("coverage_95" in tr for tr in trials):
+        per = [float(tr["coverage_95"]) for tr in trials]
+        values["coverage_95_each"], values["coverage_95_per_trial"] = min(per), per
+    k = _rmse_key(trials[0])
+    if all(k in tr.get("baselines", {}).get("gtsam", {}) for tr in trials):
+        per = [float(tr[k] / tr["baselines"]["gtsam"][k]) for tr in trials]  # every trial (e.g. every robot)
+        values["rmse_over_gtsam"], values["rmse_over_gtsam_per_trial"] = max(per), per
+    for key, pick in (("hausdorff_z_max", max), ("hausdorff_z_min", min)):
+        names = {n for tr in trials for n in tr.get("hausdorff", {})}
+        for name in names:
+            zs = [tr.get("hausdorff", {}).get(name, {}).get("z") for tr in trials]
+            if all(z is not None for z in zs):
+                values[f"{key}.{name}"] = float(pick(zs))
+    return values
+
+
+def _checks(targets, trials) -> dict:
+    """The config's targets (a list, or the named thresholds) checked by
+    :func:`sensorcal_jax.runs.targets.check_targets` against :func:`_target_values`."""
+    from sensorcal_jax.runs.targets import check_targets
+
+    specs = targets if isinstance(targets, list) else legacy_targets(targets)
+    return check_targets(specs, _target_values(trials))
 
 
 def _plots(post, base, out):
@@ -462,8 +579,12 @@ def report(summary, out):
         print(f"  check {k}: {'PASS' if c['pass'] else 'FAIL'} ({c['value']:.4g}, target {c['target']})")
 
 
+# the driver, declared once: its command line (main) and a Python entry (DRIVER(config, out) -> summary)
+DRIVER = Driver("experiments.robot", __doc__, "configs/robot/", resolve_config, run, report)
+
+
 def main(argv=None) -> int:
-    return run_driver("python -m experiments.robot", __doc__, "configs/robot/", resolve_config, run, report, argv)
+    return DRIVER.main(argv)
 
 
 if __name__ == "__main__":

@@ -15,61 +15,87 @@ the mean over trials, correction steps marked).
 
 from __future__ import annotations
 
-import json
+import functools
 import math
 import os
 import sys
 import time
-from dataclasses import fields
+from dataclasses import dataclass
 
 import numpy as np
-import yaml
 
-from experiments._config import ConfigError, json_default, merge_defaults, print_checks, run_driver
+from sensorcal_jax.runs.cli import Driver
+from sensorcal_jax.runs.config import ConfigError, merge_defaults, print_checks
+from sensorcal_jax.runs.folder import write_run_folder
+from sensorcal_jax.runs.targets import check_targets
+
+
+@functools.cache
+def config_settings():
+    """The config of ``experiments.robot_hybrid``, declared once (the MCMC correction's keys from
+    ``localization.robot.ekf_mcmc.DEFAULT_SETTINGS``, a ``RobotSettings``)."""
+    from experiments.robot import ROBOT_DOCS, simulate_section
+    from sensorcal_jax.localization.robot.ekf_mcmc import DEFAULT_SETTINGS
+    from sensorcal_jax.runs.settings import from_library, section, setting
+
+    @dataclass(frozen=True)
+    class Data:
+        """Simulated networks only."""
+
+        simulate: object = section(simulate_section(10, 100, check_steps=True), "the simulator's keys")
+
+    Algorithm = from_library(
+        "Algorithm", DEFAULT_SETTINGS, ROBOT_DOCS, doc="The MCMC correction's sampler (``ekf_mcmc.DEFAULT_SETTINGS``)."
+    )
+
+    @dataclass(frozen=True)
+    class Output:
+        """What the run writes besides the summary."""
+
+        plots: bool = setting(True, "write the PNG figures (--no-plots: false)")
+
+    @dataclass(frozen=True)
+    class Targets:
+        """The thesis' claims checked (summary.json ``checks``)."""
+
+        final_error_below_ekf: bool = setting(True, "check the corrected mean final error < the EKF's", null=False)
+        slope_below_ekf: bool = setting(True, "check the corrected error grows more slowly than the EKF's", null=False)
+
+    @dataclass(frozen=True)
+    class Config:
+        """``python -m experiments.robot_hybrid CONFIG.yaml``."""
+
+        name: str | None = setting(None, "the run's name; null: the config file's name", kind="str")
+        seed: int = setting(0, "the random seed", min=0)
+        trials: int = setting(30, "simulated networks", min=1)
+        every_k: int = setting(10, "an MCMC correction of the EKF every k steps", min=1)
+        data: Data = section(Data, "the data")
+        algorithm: object = section(Algorithm, "the MCMC correction")
+        slope_from: int | None = setting(
+            None, "first step of the slope fit; null: every_k (from the first correction on)"
+        )
+        output: Output = section(Output, "what is written")
+        targets: Targets = section(Targets, "the checks")
+
+    return Config
 
 
 def _defaults():
-    from sensorcal_jax.localization.robot.ekf_mcmc import DEFAULT_SETTINGS
+    from sensorcal_jax.runs.settings import defaults
 
-    return {
-        "name": None,
-        "seed": 0,
-        "trials": 30,
-        "every_k": 10,
-        "data": {
-            "simulate": {
-                "n_sensors": 10,
-                "n_steps": 100,
-                "noise": "moderate",
-                "kind": "relative_pose",
-                "area": 10.0,
-                "min_separation": None,
-            }
-        },
-        "algorithm": {f.name: getattr(DEFAULT_SETTINGS, f.name) for f in fields(DEFAULT_SETTINGS)},
-        "slope_from": None,  # first step of the slope fit (default every_k: from the first correction on)
-        "output": {"plots": True},
-        "targets": {"final_error_below_ekf": True, "slope_below_ekf": True},
-    }
+    return defaults(config_settings())
 
 
 def resolve_config(raw: dict) -> dict:
-    cfg = merge_defaults(raw, _defaults())
-    for key, lo in (("trials", 1), ("every_k", 1), ("seed", 0)):
-        v = cfg[key]
-        if isinstance(v, bool) or not isinstance(v, int) or v < lo:
-            raise ConfigError(f"config: {key} must be an integer >= {lo}, got {v!r}")
+    from sensorcal_jax.runs.settings import validate
+
+    cfg = validate(merge_defaults(raw, _defaults()), config_settings())
     T = cfg["data"]["simulate"]["n_steps"]
-    if isinstance(T, bool) or not isinstance(T, int) or T < 1:
-        raise ConfigError(f"config: data.simulate.n_steps must be a positive integer, got {T!r}")
     if cfg["slope_from"] is None:
         cfg["slope_from"] = cfg["every_k"]
     sf = cfg["slope_from"]
     if isinstance(sf, bool) or not isinstance(sf, int) or not 0 <= sf <= T - 1:
         raise ConfigError(f"config: slope_from must be an integer in [0, n_steps - 1 = {T - 1}], got {sf!r}")
-    for k, v in cfg["targets"].items():
-        if not isinstance(v, bool):
-            raise ConfigError(f"config: targets.{k} must be true or false, got {v!r}")
     try:
         settings(cfg)
     except ValueError as e:
@@ -108,8 +134,7 @@ def run(cfg, out, progress=True) -> dict:
     from sensorcal_jax.sim.robot import simulate_robot
 
     os.makedirs(out, exist_ok=True)
-    with open(os.path.join(out, "config.resolved.yaml"), "w") as f:
-        yaml.safe_dump(cfg, f, sort_keys=False)
+    write_run_folder(out, config=cfg)
     st, k, sf = settings(cfg), cfg["every_k"], cfg["slope_from"]
     t_all = time.perf_counter()
     rows, ekf_tr, cor_tr = [], [], []
@@ -155,8 +180,7 @@ def run(cfg, out, progress=True) -> dict:
     runtime = time.perf_counter() - t_all
     summary = _summarise(cfg, rows, np.array(ekf_tr), np.array(cor_tr), runtime)
     np.savez(os.path.join(out, "traces.npz"), ekf=np.array(ekf_tr), corrected=np.array(cor_tr))
-    with open(os.path.join(out, "summary.json"), "w") as f:
-        json.dump(summary, f, indent=1, default=json_default)
+    write_run_folder(out, summary=summary)
     if cfg["output"]["plots"]:
         _plot(summary, os.path.join(out, "fig7_16.png"))
     return summary
@@ -189,28 +213,51 @@ def _summarise(cfg, rows, ekf_tr, cor_tr, runtime) -> dict:
             "corrected": float(np.mean([r["last_k_mean_error_corrected"] for r in rows])),
         },
     }
-    checks = {}
+    # the targets as data (sensorcal_jax.runs.targets) over the numbers above, their readings as the shown values
+    values = {
+        "corrected_final": final["corrected_mean"],
+        "ekf_final": final["ekf_mean"],
+        "corrected_slope": slopes["corrected"],
+        "ekf_slope": slopes["ekf"],
+    }
+    specs = []
     if cfg["targets"]["final_error_below_ekf"]:
-        checks["final_error_below_ekf"] = {
-            "value": f"corrected {final['corrected_mean']:.4f} m vs EKF {final['ekf_mean']:.4f} m (mean over {n} "
+        values["final_text"] = (
+            f"corrected {final['corrected_mean']:.4f} m vs EKF {final['ekf_mean']:.4f} m (mean over {n} "
             f"trials; lower in {final['fraction_trials_corrected_lower']:.0%} of trials; paired difference "
-            f"{final['paired_difference']['mean']:+.4f} +- {final['paired_difference']['se']:.4f} m)",
-            "target": "corrected mean final error < EKF's",
-            "pass": bool(final["corrected_mean"] < final["ekf_mean"]),
-        }
+            f"{final['paired_difference']['mean']:+.4f} +- {final['paired_difference']['se']:.4f} m)"
+        )
+        specs.append(
+            {
+                "name": "final_error_below_ekf",
+                "metric": "corrected_final",
+                "lt": {"metric": "ekf_final"},
+                "value": "final_text",
+                "target": "corrected mean final error < EKF's",
+            }
+        )
     if cfg["targets"]["slope_below_ekf"]:
-        checks["slope_below_ekf"] = {
-            "value": f"corrected {slopes['corrected']:+.5f} m/step vs EKF {slopes['ekf']:+.5f} m/step (steps "
+        values["slope_text"] = (
+            f"corrected {slopes['corrected']:+.5f} m/step vs EKF {slopes['ekf']:+.5f} m/step (steps "
             f"{sf}..{steps[-1]}; per-trial difference {slopes['per_trial_difference']['mean']:+.5f} +- "
-            f"{slopes['per_trial_difference']['se']:.5f})",
-            "target": "slope of the trial-mean error against the step: corrected < EKF",
-            "pass": bool(slopes["corrected"] < slopes["ekf"]),
-        }
-        if slopes["ekf"] <= 0:  # the comparison holds or not, but the thesis' premise (the EKF's error grows) fails
-            checks["slope_below_ekf"]["reading"] = (
-                f"the EKF's mean error does not grow from step {sf} on (slope {slopes['ekf']:+.5f} m/step), so "
-                f"'grows more slowly' can only read 'falls faster' here"
-            )
+            f"{slopes['per_trial_difference']['se']:.5f})"
+        )
+        specs.append(
+            {
+                "name": "slope_below_ekf",
+                "metric": "corrected_slope",
+                "lt": {"metric": "ekf_slope"},
+                "value": "slope_text",
+                "target": "slope of the trial-mean error against the step: corrected < EKF",
+            }
+        )
+    checks = check_targets(specs, values)
+    if "slope_below_ekf" in checks and slopes["ekf"] <= 0:
+        # the comparison holds or not, but the thesis' premise (the EKF's error grows) fails
+        checks["slope_below_ekf"]["reading"] = (
+            f"the EKF's mean error does not grow from step {sf} on (slope {slopes['ekf']:+.5f} m/step), so "
+            f"'grows more slowly' can only read 'falls faster' here"
+        )
     every = list(range(0, len(steps), k)) + ([len(steps) - 1] if (len(steps) - 1) % k else [])
     return {
         "n_trials": n,
@@ -271,10 +318,12 @@ def report(summary, out):
     print_checks(summary["checks"])
 
 
+# the driver, declared once: its command line (main) and a Python entry (DRIVER(config, out) -> summary)
+DRIVER = Driver("experiments.robot_hybrid", __doc__, "configs/robot/", resolve_config, run, report)
+
+
 def main(argv=None) -> int:
-    return run_driver(
-        "python -m experiments.robot_hybrid", __doc__, "configs/robot/", resolve_config, run, report, argv
-    )
+    return DRIVER.main(argv)
 
 
 if __name__ == "__main__":

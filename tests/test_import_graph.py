@@ -37,10 +37,6 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 PACKAGE = "sensorcal_jax"
 DEFERRED = re.compile(r"#\s*deferred:\s*\S")
 
-# Files whose deferred imports are pending another branch's move (issue 27): the driver framework moves
-# runs.py into sensorcal_jax/runs/; once it has, the rule holds there (the exemption names this path only).
-PENDING = {"sensorcal_jax/runs.py"}
-
 JAX = ("jax", "jaxlib", "blackjax", "optax")
 
 
@@ -207,7 +203,6 @@ def test_deferred_imports_say_why():
     bad = [
         f"{m.rel}:{node.lineno}: {m.lines[node.lineno - 1].strip()}"
         for m in MODULES.values()
-        if m.rel not in PENDING
         for node, deferred in m.imports
         if deferred and not _has_reason(m, node)
     ]
@@ -223,7 +218,6 @@ def test_no_deferred_import_of_our_own_modules_without_a_reason():
     bad = [
         f"{m.rel}:{node.lineno}: {m.lines[node.lineno - 1].strip()}"
         for m in MODULES.values()
-        if m.rel not in PENDING
         for node, deferred in m.imports
         if deferred and any(_resolve(mod, name) for mod, name in m.targets(node)) and not _has_reason(m, node)
     ]

@@ -26,8 +26,9 @@ import os
 from types import SimpleNamespace
 
 import numpy as np
+import yaml
 
-from .posterior_cloud import PosteriorCloud, ellipse_axes
+from ..posterior_cloud import PosteriorCloud, ellipse_axes
 
 __all__ = ["load_run", "Run", "Sweep", "PosteriorCloud", "RunError", "FILES", "ellipse_axes"]
 
@@ -84,7 +85,7 @@ def load_run(path):
         )
     run = Run(path, kind, config, _read_json(os.path.join(path, "summary.json")), point)
     if has("posterior.nc"):
-        run.idata  # read now: a corrupt file or the wrong driver's posterior surfaces here, named
+        _ = run.idata  # read now: a corrupt file or the wrong driver's posterior surfaces here, named
     return run
 
 
@@ -126,7 +127,6 @@ def _read_json(path):
 
 
 def _read_yaml(path):
-    import yaml
 
     try:
         with open(path) as f:
@@ -178,7 +178,7 @@ class Run:
         f = self._file("posterior.nc")
         if not os.path.isfile(f):
             return None
-        import arviz as az
+        import arviz as az  # deferred: arviz (and xarray) only when a posterior is read
 
         try:
             idata = az.from_netcdf(f)
@@ -196,7 +196,7 @@ class Run:
         """topology.json (topology, ordering) or hypotheses.json (exploration) as a dict; None without one."""
         for name in ("topology.json", "hypotheses.json"):
             if os.path.isfile(self._file(name)):
-                return self._cached(name, lambda: _read_json(self._file(name)))
+                return self._cached(name, lambda name=name: _read_json(self._file(name)))
         return None
 
     @property
@@ -207,7 +207,9 @@ class Run:
         if self.kind in ("pslp", "robot"):
             return PosteriorCloud.from_run(self)
         if self.kind == "topology":
-            from .topology.result import TopologyResult
+            from ..topology.result import (
+                TopologyResult,
+            )  # deferred: topology.result imports JAX; reading a pslp or robot run does not need it
 
             try:
                 return TopologyResult.load(self.path)
@@ -246,7 +248,9 @@ class Run:
 
 def _ordering_result(rec: dict, where: str):
     """An OrderingResult from its ``topology.json`` (``n_lists`` is not stored there: None)."""
-    from .topology.ordering_result import OrderingResult
+    from ..topology.ordering.result import (
+        OrderingResult,
+    )  # deferred: topology.ordering imports JAX through topology; only ordering runs need it
 
     try:
         labels = tuple(rec["sensors"])
@@ -287,7 +291,7 @@ class Sweep:
     kind = "sweep"
 
     def __init__(self, path):
-        import pandas as pd
+        import pandas as pd  # deferred: pandas only when a sweep table is read
 
         self.path = path
         f = os.path.join(path, "points.csv")
@@ -311,7 +315,7 @@ class Sweep:
     @property
     def metrics(self) -> list:
         """The numeric columns of the points' summaries (after ``status``), timing columns left out."""
-        from pandas.api.types import is_numeric_dtype
+        from pandas.api.types import is_numeric_dtype  # deferred: pandas only when a sweep table is read
 
         cols = list(self.table.columns)
         start = cols.index("status") + 1 if "status" in cols else cols.index("seed") + 1
@@ -344,8 +348,8 @@ class Sweep:
     def plot(self, metric: str, x: str | None = None, ax=None):
         """``metric`` (a points.csv column) against the swept key ``x`` (default the first): mean and one sd over
         the seeds of the ok points, one line per value of the other swept keys."""
-        import matplotlib.pyplot as plt
-        from pandas.api.types import is_numeric_dtype
+        import matplotlib.pyplot as plt  # deferred: pyplot only when something is drawn
+        from pandas.api.types import is_numeric_dtype  # deferred: pandas only when a sweep table is read
 
         t = self.table[self.table["status"] == "ok"] if "status" in self.table else self.table
         x = x or (self.swept[0] if self.swept else "seed")
