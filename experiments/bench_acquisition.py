@@ -338,9 +338,8 @@ def main(argv=None):
         )
     if "fuzz" in out:
         for k, v in out["fuzz"].items():
-            print(
-                f"{'fuzz':<8} {'PASS' if v.get('passed') else 'FAIL':<7} {k}: {json.dumps({x: y for x, y in v.items() if x != 'stats'}, default=float)}"
-            )
+            shown = json.dumps({x: y for x, y in v.items() if x != "stats"}, default=float)
+            print(f"{'fuzz':<8} {'PASS' if v.get('passed') else 'FAIL':<7} {k}: {shown}")
     if "camera" in out:
         c = out["camera"]
         print(f"{'camera':<8} {'PASS' if c.get('passed') else 'FAIL':<7} {json.dumps(c, default=float)}")

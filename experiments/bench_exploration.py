@@ -90,14 +90,14 @@ def bench_iso(quick):
         assert is_isomorphic(w, g)
         wm = WorldMatcher(w)
         reps = 20 if n <= 30 else 5
-        t_ours = _time(lambda: is_isomorphic(w, g), reps)
-        t_match = _time(lambda: wm.matches(g), reps * 10)
-        t_setup = _time(lambda: WorldMatcher(w), max(1, reps // 5))
-        t_canon = _time(lambda: canonical_form(g), max(1, reps // 5))
+        t_ours = _time(lambda w=w, g=g: is_isomorphic(w, g), reps)
+        t_match = _time(lambda wm=wm, g=g: wm.matches(g), reps * 10)
+        t_setup = _time(lambda w=w: WorldMatcher(w), max(1, reps // 5))
+        t_canon = _time(lambda g=g: canonical_form(g), max(1, reps // 5))
         dw, dg = dart_digraph(w), dart_digraph(g)
-        t_vf2 = _time(lambda: nx.is_isomorphic(dw, dg, edge_match=em), max(1, reps // 5))
+        t_vf2 = _time(lambda dw=dw, dg=dg: nx.is_isomorphic(dw, dg, edge_match=em), max(1, reps // 5))
         gw, gg = w.to_networkx(), g.to_networkx()
-        t_plain = _time(lambda: nx.is_isomorphic(gw, gg), max(1, reps // 5))
+        t_plain = _time(lambda gw=gw, gg=gg: nx.is_isomorphic(gw, gg), max(1, reps // 5))
         rows.append(
             {
                 "n_nodes": n,

@@ -5,8 +5,8 @@
 One simulated log (configs/robot/default.yaml's data: 50 steps, 6 sensors, moderate noise, relative-pose
 sightings; ``--quick``: 10 steps, 3 sensors and short runs, a smoke test), and
 
-(a) proposals per second of our JAX kernel (``localization.robot.sampler._kernel``, the default: a single-site sweep over
-    the whitened increments in shuffled order, then 10 whole-path block moves; the 4 restarts in the trailing
+(a) proposals per second of our JAX kernel (``localization.robot.sampler._kernel``, the default: a single-site sweep
+    over the whitened increments in shuffled order, then 10 whole-path block moves; the 4 restarts in the trailing
     axis as the sampler runs them; compiled chunks, compile excluded) against the plain NumPy reference of the
     SAME kernel (``localization.robot.sampler_reference.kernel_step``, from the same tuned state, scales and
     Laplace square root; target >= 20x);
@@ -290,7 +290,8 @@ def table(out) -> str:
         + [" - " + f for f in out["findings"]]
         + [
             f"\n{out['mode']} run, {out['environment']['cpu_count']} CPU cores shared with other jobs, load average "
-            f"{out['load_average_start_end'][0][0]:.1f} at the start, {out['load_average_start_end'][1][0]:.1f} at the end"
+            f"{out['load_average_start_end'][0][0]:.1f} at the start, "
+            f"{out['load_average_start_end'][1][0]:.1f} at the end"
         ]
     )
     return "\n".join(L)

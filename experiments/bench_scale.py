@@ -326,7 +326,8 @@ def main(argv=None) -> int:
             ref[f"speedup_jax_{name}_vs_numpy"] = ref["numpy_chain_sweep_s"] / ref[f"jax_{name}_chain_sweep_s"]
         out["numpy_reference"] = ref
         log(
-            f"JAX vs NumPy per chain-sweep at n={a.numpy_size}: sequential x{ref['speedup_jax_sequential_vs_numpy']:.0f}, "
+            f"JAX vs NumPy per chain-sweep at n={a.numpy_size}: "
+            f"sequential x{ref['speedup_jax_sequential_vs_numpy']:.0f}, "
             f"coloured x{ref['speedup_jax_coloured_vs_numpy']:.0f}"
         )
     if len(results) > 1:

@@ -123,7 +123,7 @@ def bench_proposals(cfg: dict, seed: int) -> dict:
     smp = NumpyOwnershipSampler(data_np, th_np, start, N)
     np_prop, np_time = 0, 0.0
     for seg in range(cfg["segments"]):
-        for C, r in runners.items():
+        for r in runners.values():
             f, own, _, _ = r
             t0 = time.perf_counter()
             own, p = f(jax.random.key(100 + seg), own)
@@ -142,7 +142,7 @@ def bench_proposals(cfg: dict, seed: int) -> dict:
         "per_second": np_prop / np_time,
         "acceptance": smp.accepted / smp.proposed,
     }
-    for C, (f, own, p, t) in runners.items():
+    for C, (_f, own, p, t) in runners.items():
         ll_j = np.asarray(ow.loglik(data, th, own, N))
         ll_n = ow.numpy_loglik(data_np, th_np, np.asarray(own)[:, 0], N)
         out[f"jax_C{C}"] = {

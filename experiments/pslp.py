@@ -65,8 +65,8 @@ _ALGORITHM_DOCS = {
     "frame": "beacon-free mode: [a, b, c], the sensors that fix the frame; null: beacons fix it",
     "allow_unconnected": "true: nodes that reach no anchor are sampled from their prior box (warned, summary "
     "unconnected_nodes); false: they are an error naming them",
-    "start": "uniform (particles start uniform in the prior box) | map (at localization.range.initial_map's MDS-MAP + MAP "
-    "point; only the final stage runs) | truth (at the simulated truth: an oracle)",
+    "start": "uniform (particles start uniform in the prior box) | map (at localization.range.initial_map's "
+    "MDS-MAP + MAP point; only the final stage runs) | truth (at the simulated truth: an oracle)",
     "sweep": "sequential (one site after another) | coloured (the reading graph's colour classes, one vectorised "
     "step each: the same exact chain)",
     "patch_moves": "patch rotate/reflect moves per sweep, as a fraction of the free sensors (0 = off)",

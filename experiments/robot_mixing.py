@@ -222,7 +222,7 @@ def run(cfg, out, progress=True) -> dict:
         # one MAP, so every variant draws its path starts alike
         mapres = map_estimate(model_of(log), st0.map_optimizer, st0.map_steps)
 
-        def post(v, **kw):
+        def post(v, log=log, seed=seed, mapres=mapres, **kw):
             return localize_robot(log, replace(settings(cfg, v), **kw), seed=seed, map_result=mapres)
 
         rows = {v: _row(post(v), thr) for v in cfg["variants"]}

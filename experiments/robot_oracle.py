@@ -93,7 +93,7 @@ def oracle_residuals(log, noise, chunk: int = 20) -> dict:
     chunks = []
     for a in range(0, log.n_steps - chunk + 1, chunk):
         sl = slice(a, a + chunk)
-        heading = lambda v: np.sum(_wrap(v[sl, 0] + (v[sl, 2] if v.shape[1] > 2 else 0.0)))
+        heading = lambda v, sl=sl: np.sum(_wrap(v[sl, 0] + (v[sl, 2] if v.shape[1] > 2 else 0.0)))
         chunks.append(
             {
                 "steps": [a, a + chunk],

@@ -36,7 +36,7 @@ def test_quick_config_end_to_end(tmp_path):
     s = json.loads((out / "summary.json").read_text())
     assert len(s["cells"]) == 2 and s["checks"]
     for c in s["cells"]:
-        for m, st in c["methods"].items():
+        for st in c["methods"].values():
             assert st["n_trials"] == 2 and len(st["hamming"]) == 2
             assert st["mean_hamming"] == pytest.approx(np.mean(st["hamming"]))
             assert 0 <= st["mean_hamming_undirected"] <= st["mean_hamming"]
@@ -216,7 +216,7 @@ def test_warm_start_mode(tmp_path):
 
 
 def test_bench_ordering_entry_point_runs_the_bench_config(tmp_path):
-    """python -m experiments.bench_ordering is the ordering driver on configs/ordering/bench.yaml (a small size here)."""
+    """python -m experiments.bench_ordering is the ordering driver on configs/ordering/bench.yaml (small here)."""
     import json
     import subprocess
     import sys

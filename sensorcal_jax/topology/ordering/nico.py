@@ -133,7 +133,7 @@ def nico_em(
     np.fill_diagonal(A, 0.0)
     hist, converged, it = [], False, 0
     with np.errstate(divide="ignore"):
-        for it in range(1, int(max_iter) + 1):
+        for it in range(1, int(max_iter) + 1):  # noqa: B007 -- read after the loop (iterations run)
             c0, cA, ll = _estep(groups, np.log(pi), np.log(A), V, orders)
             hist.append(ll)
             pi_new = c0 / c0.sum()
