@@ -238,3 +238,56 @@ def test_the_rule_catches_a_bare_deferred_import(tmp_path):
         f"{PACKAGE}.models.range",
         None,
     ]
+
+
+# The rooms and what each may import (docs/architecture.md shows this table). A room is a package of the
+# library, its sub-rooms listed separately; a top-level module is its own room; the deprecated shims
+# (``_deprecated`` and the old paths that call it) are outside the rule.
+ROOMS = {
+    "mcmc": set(),
+    "models": {"mcmc"},
+    "acquisition": set(),
+    "io": {"models", "acquisition"},
+    "sim": {"models", "io"},
+    "localization/range": {"mcmc", "models", "io", "sim"},
+    "localization/robot": {"mcmc", "models", "io", "sim"},
+    "topology": {"mcmc", "models", "io", "sim", "topology/ordering"},
+    "topology/ordering": {"mcmc", "models", "io", "sim", "topology"},
+    "exploration": {"mcmc", "models", "io", "sim"},
+    # "localization": the package __init__ on the way to localization/range (its exports load on first use)
+    "posterior_cloud": {"localization", "localization/range"},
+    "runs": {"posterior_cloud", "topology", "topology/ordering", "localization", "localization/range"},
+    "localization": {"localization/range", "localization/robot"},
+}
+SHIMS = {"_deprecated"}
+
+
+def _room(module: str) -> str:
+    parts = module.split(".")[1:]
+    if not parts:
+        return ""
+    if parts[0] in ("localization", "topology") and len(parts) > 1 and parts[1] in ("range", "robot", "ordering"):
+        return f"{parts[0]}/{parts[1]}"
+    return parts[0]
+
+
+def _is_shim(module: str) -> bool:
+    m = MODULES.get(module)
+    return m is not None and any(t == f"{PACKAGE}._deprecated" for t, _, _ in _edges(m) if not m.is_package)
+
+
+def test_every_room_imports_only_the_rooms_below_it():
+    """Each arrow between two rooms is in ROOMS (the package top ``sensorcal_jax/__init__`` may import any)."""
+    bad = []
+    for m in MODULES.values():
+        room = _room(m.name)
+        if room in ("", *SHIMS) or _is_shim(m.name):
+            continue
+        assert room in ROOMS, f"{m.rel}: room {room!r} is not in ROOMS: say what it may import"
+        for target, node, _ in _edges(m):
+            there = _room(target)
+            if there in (room, "", *SHIMS) or _is_shim(target):
+                continue
+            if there not in ROOMS[room]:
+                bad.append(f"{m.rel}:{node.lineno}: {room} imports {there} ({target})")
+    assert not bad, "an arrow the layering does not allow (ROOMS, docs/architecture.md):\n" + "\n".join(bad)
