@@ -296,7 +296,7 @@ def ours(P, log) -> Sampler:
     rec = {}
 
     def chunk(w, s):
-        s, d, c = chunk_c(jax.random.fold_in(P.k_draw, w), s, (P.scales, P.extra), P.model)
+        s, d, c, _ = chunk_c(jax.random.fold_in(P.k_draw, w), s, (P.scales, P.extra), P.model)
         return s, (d["sensor"], d["sensor_cov"], c)
 
     def finish():

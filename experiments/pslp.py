@@ -59,6 +59,8 @@ _ALGORITHM_DOCS = {
     "sampler as burn-in, then blackjax NUTS, chain by chain)",
     "nuts_warmup": "final_moves nuts: blackjax window-adaptation steps (on particle 0 of each trial)",
     "nuts_thin": "final_moves nuts: NUTS steps between kept draws",
+    "nuts_chain_method": "final_moves nuts: sequential (particle chains one after another: none waits for "
+    "another's longest trajectory) | vmap (side by side), as numpyro's MCMC(chain_method=...)",
     "init_scale": "initial random-walk step; null: 1/10 of the prior box width",
     "negative_information": "use the absence of a reading (out of sensing range) as information",
     "neg_width": "width of the soft sensing-range edge of negative information",
@@ -79,7 +81,7 @@ _ALGORITHM_DOCS = {
 
 def _algorithm_checks(Check) -> dict:
     """The ranges and choices ``PSLPSettings`` checks, declared for the table (the library checks them too)."""
-    from sensorcal_jax.localization.range.settings import ALGORITHMS, FINAL_MOVES, SWEEPS
+    from sensorcal_jax.localization.range.settings import ALGORITHMS, CHAIN_METHODS, FINAL_MOVES, SWEEPS
 
     positive = Check(min=1, kind="int", want="a positive integer")
     counts = Check(min=0, kind="int", want="a non-negative integer")
@@ -102,6 +104,7 @@ def _algorithm_checks(Check) -> dict:
     out.update(
         algorithm=Check(choices=ALGORITHMS),
         final_moves=Check(choices=FINAL_MOVES),
+        nuts_chain_method=Check(choices=CHAIN_METHODS),
         start=Check(choices=("uniform", "map", "truth")),
         sweep=Check(choices=SWEEPS),
         order=Check(choices=("random", "systematic")),

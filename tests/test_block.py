@@ -53,7 +53,7 @@ def test_block_chain_samples_the_target():
     S = jnp.asarray(np.linalg.cholesky(np.linalg.inv(PREC)), jnp.float32)
     k = block.block_rw_kernel(logd, S, n_moves=5)
     st = init(jnp.zeros((2, 2, 64)), logd)
-    st, draws, _ = jax.jit(
+    st, draws, _, _ = jax.jit(
         lambda key, s: runner.draw(k, key, s, 0.9, 400, 1, lambda i: i.accepted.sum(), lambda s: s.position)
     )(jax.random.PRNGKey(3), st)
     x = np.asarray(draws).reshape(400, 4, 64)[100:]
@@ -152,7 +152,7 @@ def test_pcn_chain_samples_a_non_gaussian_target():
         n_moves=3,
     )
     st = init(jnp.zeros((2, 2, 64)), logd_quartic)
-    st, draws, _ = jax.jit(
+    st, draws, _, _ = jax.jit(
         lambda key, s: runner.draw(k, key, s, 0.7, 400, 1, lambda i: i.accepted.sum(), lambda s: s.position)
     )(jax.random.PRNGKey(3), st)
     d = np.asarray(draws).reshape(400, 4, 64)[50:] ** 2

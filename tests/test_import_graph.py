@@ -129,7 +129,7 @@ def _raw_imports(m: Module):
 def test_the_graph_sees_every_module():
     g = _graph()
     assert "sensorcal_jax.localization.range.pslp" in g and "sensorcal_jax.mcmc.runner" in g
-    assert g.has_edge("sensorcal_jax.localization.range.pslp", "sensorcal_jax.mcmc.runner")
+    assert g.has_edge("sensorcal_jax.localization.range.pslp_stage", "sensorcal_jax.mcmc.runner")
     assert g.number_of_edges() > 200
 
 

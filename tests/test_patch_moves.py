@@ -172,7 +172,8 @@ def test_patch_sweep_running_density_and_counts():
     sweep = jax.jit(patch_sweep(MODEL, data, table, jnp.asarray(free, jnp.int32), 40, None, terms))
     acc = 0
     for k in jax.random.split(jax.random.key(0), 5):
-        st, (a, p) = sweep(k, st)
+        st, info = sweep(k, st)
+        a, p = info.accepted, info.proposed
         acc += float(a.sum())
         assert float(p.sum()) == 40 * C and float(np.asarray(p)[:, pp.fixed].sum()) == 0
     np.testing.assert_allclose(
@@ -210,7 +211,7 @@ def test_patch_moves_leave_the_posterior_invariant():
             s = site(k1, s, sc, sites, data.coord_mask)[0]
             if with_patch:
                 s, ap = patch(k2, s)
-                return s, ap[0].sum()
+                return s, ap.accepted.sum()
             return s, 0.0
 
         return jax.lax.scan(body, st, jax.random.split(key, 300))

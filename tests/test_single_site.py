@@ -205,7 +205,7 @@ def test_scale_adaptation_reaches_target():
     adapt = scale_adaptation(target=0.44, alpha=0.5, delta=0.03)
     ad = adapt.init(jnp.ones(3))
     key = jax.random.key(0)
-    for w in range(60):
+    for _ in range(60):
         key, k = jax.random.split(key)
         st, (acc, prop) = _run(sweep, k, st, ad.scale[:, None], jnp.arange(3), 5)
         ad = adapt.update(ad, acc.sum(0), prop.sum(0))

@@ -347,7 +347,7 @@ def test_exchange_and_swap_kernels_leave_exact_target_invariant(n, n_agents, str
     assert i1.proposed.shape == (6, sp.N_MOVES, C)
     assert np.all(np.asarray(i1.proposed[:, sp.SWAP]) == 0) and np.all(np.asarray(i2.proposed[:, sp.EXCHANGE]) == 0)
     for info, move in ((i1, sp.EXCHANGE), (i2, sp.SWAP)):
-        acc, prop, cand = (np.asarray(x[:, move]).sum() for x in info)
+        acc, prop, cand = (np.asarray(x[:, move]).sum() for x in (info.accepted, info.proposed, info.candidates))
         assert 0 < acc < prop <= cand
     pval, tv, tv0 = _gof(_encode(np.asarray(final).T, n_agents), p)
     assert pval > 1e-3, f"chi-square p = {pval:.2e}, TV = {tv:.4f} (expected under exact sampling {tv0:.4f})"

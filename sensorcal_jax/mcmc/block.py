@@ -25,6 +25,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from .base import compose, metropolis, split_last
 from .moves import MoveInfo
 from .single_site import SingleSiteState
 
@@ -58,11 +59,9 @@ def _check_square(name: str, m, shape) -> int:
     return P
 
 
-def _metropolis(st: SingleSiteState, new, new_logd, log_u, log_ratio_extra=0.0):
-    """Accept ``new`` where ``log_u`` < its log-density gain (+ a Hastings term); a nan density is a rejection."""
-    chains = st.position.shape[2:]
-    accept = log_u < jnp.where(jnp.isnan(new_logd), -jnp.inf, new_logd - st.logdensity + log_ratio_extra)
-    pos = jnp.where(accept.reshape((1, 1) + chains), new, st.position)
+def _metropolis(st: SingleSiteState, new, new_logd, log_u, log_hastings=None):
+    """Accept the whole position ``new`` by :func:`base.metropolis`; an accepted step stores its full density."""
+    pos, accept = metropolis(log_u, new_logd - st.logdensity, new, st.position, log_hastings)
     return SingleSiteState(pos, jnp.where(accept, new_logd, st.logdensity)), accept
 
 
@@ -150,13 +149,7 @@ def sweep_then_block(sweep_kernel: Callable, block_kernel: Callable):
     the last entry the block scale; info is ``(sweep info, block MoveInfo)``, and
     :func:`counts` gives the ``(accepted, proposed)`` pair of the same shape for ``runner.Tuning``."""
 
-    def kernel(key, state, params):
-        k1, k2 = jax.random.split(key)
-        state, sinfo = sweep_kernel(k1, state, params[:-1])
-        state, binfo = block_kernel(k2, state, params[-1])
-        return state, (sinfo, binfo)
-
-    return kernel
+    return compose(sweep_kernel, block_kernel, split=split_last)
 
 
 def counts(info):

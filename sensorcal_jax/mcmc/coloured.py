@@ -43,6 +43,7 @@ import jax.numpy as jnp
 import networkx as nx
 import numpy as np
 
+from .base import metropolis
 from .single_site import SamplingAlgorithm, SingleSiteState, SiteProposal, SweepInfo, gaussian_site_proposal, init
 
 Array = jax.Array
@@ -253,9 +254,8 @@ def build_coloured_sweep(
             cur = pos[ic]
             new, log_h, move = fn(pos, ic, cur, eps, aux, scales[ic], coord_mask[ic])
             delta = local_delta(pos, ic, new)
-            log_ratio = jnp.where(jnp.isnan(delta), -jnp.inf, delta + log_h)
-            accept = (log_u < log_ratio) & (i < n_sites)
-            return jnp.where(accept[None], new, cur), jnp.where(accept, delta, 0.0), accept, move
+            value, accept = metropolis(log_u, delta, new, cur, log_h, valid=i < n_sites)
+            return value, jnp.where(accept, delta, 0.0), accept, move
 
         fns = proposal.branches if branched else (proposal.fn,)
         vsites = [jax.vmap(functools.partial(one_site, f), in_axes=(None, 0, 0, 0, 0)) for f in fns]

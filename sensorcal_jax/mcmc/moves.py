@@ -12,25 +12,19 @@ kernel's ``SweepInfo`` (move type first).
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 
+from .base import Info
+
 __all__ = ["MoveInfo", "move_info", "zero_info", "add_info", "scan_moves", "kernel"]
 
 
-class MoveInfo(NamedTuple):
-    """Counts per move type, each field ``(n_moves, *chains)``.
-
-    accepted: accepted Metropolis tests; proposed: tests made; candidates: places a
-    move could have been tried (a blocked move skips candidates it cannot update
-    exactly, so ``proposed <= candidates``).
-    """
-
-    accepted: jax.Array
-    proposed: jax.Array
-    candidates: jax.Array
+#: Counts per move type, each field ``(n_moves, *chains)``: the core's ``base.Info`` with ``candidates`` set
+#: (places a move could have been tried; a blocked move skips candidates it cannot update exactly, so
+#: ``proposed <= candidates``).
+MoveInfo = Info
 
 
 def move_info(move: int, n_moves: int, accepted, proposed, candidates) -> MoveInfo:
@@ -57,21 +51,25 @@ def add_info(a, b):
     return jax.tree_util.tree_map(jnp.add, a, b)
 
 
-def scan_moves(step: Callable, state, xs, info):
-    """Apply ``step(state, *x) -> (state, info)`` for each ``x`` of ``xs`` in turn; returns (state, summed info)."""
+def scan_moves(step: Callable, state, xs, info, accumulate: Callable = add_info):
+    """Apply ``step(state, *x) -> (state, info)`` for each ``x`` of ``xs`` in turn; returns (state, summed info).
+
+    accumulate(total, info, x) -> total: how a step's info joins the running total (default: the field-wise
+    sum; a move whose info is the counts of one site can scatter them into a per-site total instead)."""
 
     def body(carry, x):
         st, tot = carry
         st, inf = step(st, *x)
-        return (st, add_info(tot, inf)), None
+        return (st, add_info(tot, inf) if accumulate is add_info else accumulate(tot, inf, x)), None
 
     return jax.lax.scan(body, (state, info), xs)[0]
 
 
 def kernel(step: Callable, draw: Callable) -> Callable:
-    """``(key, state) -> step(state, *draw(key, state))``: a move with its randomness drawn from a key."""
+    """``(key, state, params=None) -> step(state, *draw(key, state))``: a move with its randomness drawn from a
+    key, as a kernel of the core's contract (``base``; a move with nothing to tune ignores ``params``)."""
 
-    def k(key, state):
+    def k(key, state, params=None):
         return step(state, *draw(key, state))
 
     return k

@@ -32,6 +32,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from .base import Info, State, init, metropolis
+
 Array = jax.Array
 
 __all__ = [
@@ -49,23 +51,12 @@ __all__ = [
 ]
 
 
-class SingleSiteState(NamedTuple):
-    """position: (n_sites, site_dim, *chains); logdensity: (*chains,) running value."""
+#: The core's state (``base.State``): position (n_sites, site_dim, *chains), logdensity (*chains,).
+SingleSiteState = State
 
-    position: Array
-    logdensity: Array
-
-
-class SweepInfo(NamedTuple):
-    """Per-sweep acceptance statistics, per move type of the proposal.
-
-    accepted: (n_moves, n_sites, *chains) accepted proposals per move type and site.
-    proposed: (n_moves, n_sites, *chains) proposals per move type and site.
-    For a plain random walk n_moves == 1.
-    """
-
-    accepted: Array
-    proposed: Array
+#: A sweep's info is the core's ``base.Info``: accepted / proposed ``(n_moves, n_sites, *chains)`` per move
+#: type and site (``n_moves == 1`` for a plain random walk); candidates and extra are ``None``.
+SweepInfo = Info
 
 
 class SweepRandomness(NamedTuple):
@@ -105,21 +96,6 @@ class SamplingAlgorithm(NamedTuple):
 
     init: Callable
     step: Callable
-
-
-def init(position: Array, logdensity_fn: Callable[[Array], Array]) -> SingleSiteState:
-    """State of a ``(n_sites, site_dim, *chains)`` position; ``logdensity_fn(position) -> (*chains,)``."""
-    position = jnp.asarray(position)
-    if position.ndim < 2:
-        raise ValueError(f"position must have shape (n_sites, site_dim, *chains); got shape {position.shape}")
-    if not callable(logdensity_fn):
-        raise ValueError(f"logdensity_fn must be callable, got {type(logdensity_fn).__name__}")
-    logdensity = jnp.asarray(logdensity_fn(position), dtype=position.dtype)
-    if logdensity.shape != position.shape[2:]:
-        raise ValueError(
-            f"logdensity_fn must return one value per chain, shape {position.shape[2:]}; got {logdensity.shape}"
-        )
-    return SingleSiteState(position, logdensity)
 
 
 def sweep_randomness(
@@ -234,10 +210,8 @@ def build_sweep(
                 delta = new_logd - logd
             else:
                 delta = local_delta(pos, i, new)
-            log_ratio = jnp.where(jnp.isnan(delta), -jnp.inf, delta + log_h)
-            accept = log_u < log_ratio
-            ca = accept[None]
-            pos = pos.at[i].set(jnp.where(ca, new, cur))
+            value, accept = metropolis(log_u, delta, new, cur, log_h)
+            pos = pos.at[i].set(value)
             if local_delta is None:
                 logd = jnp.where(accept, new_logd, logd)
             else:

@@ -67,6 +67,7 @@ import jax
 import jax.numpy as jnp
 
 from ..mcmc import moves
+from ..mcmc.base import metropolis
 from ..mcmc.runner import Plateau, burn_in_and_draw
 from ..models.ownership import OwnershipData, OwnershipParams, edge_tables, loglik, move_delta, swap_delta
 
@@ -197,7 +198,7 @@ def blocked_step(
 
     k = jnp.broadcast_to(cand[1:-1], y.shape)
     delta = move_delta(data, theta, k, prev[0], nxt[0], prev[1], nxt[1], family)
-    accept = upd & (log_u.T < delta)  # NaN delta never accepts
+    accept = metropolis(log_u.T, delta, valid=upd)  # NaN delta never accepts
     new = jnp.where(accept, x, y)
     # write the candidates back (dummy candidates point past the end and are dropped)
     out = owner.at[jnp.where(real[1:-1], base[1:-1], n)].set(new.T, mode="drop")
@@ -263,7 +264,7 @@ def swap_step(
     prev = jnp.where(lpos > 0, base[:-2] + lpos - 1, -1)
     nxt = jnp.where(rpos < s, bb + rpos, n)
     delta = swap_delta(data, theta, prev[0], nxt[0], prev[1], nxt[1], family)
-    accept = upd & (log_u.T < delta)
+    accept = metropolis(log_u.T, delta, valid=upd)
 
     # per-block transposition (identity unless accepted), prefix-composed along the blocks
     ident = jnp.broadcast_to(jnp.arange(n_agents, dtype=owner.dtype), (B, c, n_agents))
@@ -320,7 +321,7 @@ def _uniforms(key, shape, dtype):
 
 
 def exchange_kernel(data, theta, *, n_agents: int, stride: int, family: str = "truncnorm"):
-    """``(key, owner) -> (owner, MoveInfo)``: one ``blocked_step`` at a uniformly drawn offset."""
+    """``(key, owner, params=None) -> (owner, MoveInfo)``: one ``blocked_step`` at a uniformly drawn offset."""
 
     def draw(key, owner):
         k_off, k_u = jax.random.split(key)
@@ -332,7 +333,7 @@ def exchange_kernel(data, theta, *, n_agents: int, stride: int, family: str = "t
 
 
 def swap_kernel(data, theta, *, n_agents: int, stride: int, family: str = "truncnorm"):
-    """``(key, owner) -> (owner, MoveInfo)``: one ``swap_step`` at a uniformly drawn offset."""
+    """``(key, owner, params=None) -> (owner, MoveInfo)``: one ``swap_step`` at a uniformly drawn offset."""
 
     def draw(key, owner):
         k_off, k_u = jax.random.split(key)
@@ -384,10 +385,11 @@ def sweep(
 def sweep_kernel(
     data, theta, *, n_agents: int, stride: int, n_single: int = 1, n_swap: int = 0, family: str = "truncnorm"
 ):
-    """``(key, OwnershipState) -> (OwnershipState, MoveInfo)``: one sweep (``sweep_randomness`` from the key),
-    then the log likelihood of the new ownership.  ``theta`` may be ``edge_tables(theta)``."""
+    """``(key, OwnershipState, params=None) -> (OwnershipState, MoveInfo)``: one sweep (``sweep_randomness`` from
+    the key), then the log likelihood of the new ownership, a kernel of the core's contract (nothing to tune:
+    ``params`` is ignored).  ``theta`` may be ``edge_tables(theta)``."""
 
-    def kern(key, state):
+    def kern(key, state, params=None):
         n, c = state.owner.shape
         rnd = sweep_randomness(key, n, c, stride=stride, n_single=n_single, n_swap=n_swap, dtype=data.times.dtype)
         own, info = sweep(data, theta, state.owner, rnd, n_agents=n_agents, stride=stride, family=family)
@@ -439,8 +441,8 @@ def estep(
     tab = edge_tables(theta, family)
     kern = sweep_kernel(data, tab, n_agents=n_agents, stride=stride, n_single=n_single, n_swap=n_swap, family=family)
     state = OwnershipState(owner, loglik(data, tab, owner, n_agents, family))
-    st, (samples, sll), tot, n_burnin, trace = burn_in_and_draw(
-        lambda k, s, _: kern(k, s),
+    st, (samples, sll), tot, n_burnin, trace, _ = burn_in_and_draw(
+        kern,
         key,
         state,
         None,

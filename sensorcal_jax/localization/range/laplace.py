@@ -31,6 +31,7 @@ import numpy as np
 import scipy.linalg
 from blackjax.mcmc.integrators import IntegratorState
 
+from ...mcmc import runner
 from ...mcmc.moves import MoveInfo
 from ...mcmc.single_site import SingleSiteState
 from ...models.range import _EPS_D, censored_potential, logdensity, pair_potential
@@ -49,6 +50,7 @@ __all__ = [
     "numpy_reflective_drift",
     "reflective_verlet",
     "laplace_kernel",
+    "laplace_move",
 ]
 
 #: the acceptance the HMC step size is tuned to
@@ -279,44 +281,52 @@ def reflective_verlet(S, y0, lo, hi, max_reflections: int = MAX_REFLECTIONS):
     return factory
 
 
-def laplace_kernel(model, data, S, n_moves: int, n_steps: int = 8, active=None, terms=(True, True)):
-    """``kernel(key, state, step_size) -> (state, MoveInfo)``: ``n_moves`` HMC moves (``n_steps`` leapfrog steps
-    each) of every particle of positions (N, 2, P), one chain per particle, in the whitened displacement
-    ``delta`` of ``x = x_now + S delta`` (S (2N, F) of :func:`laplace_factor`), identity mass matrix there,
-    trajectories reflected at the box walls (:func:`reflective_verlet`).
-    MoveInfo: one row, accepted and proposed per particle (a divergent trajectory is a rejected one)."""
+def laplace_move(model, data, S, n_steps: int = 8, active=None, terms=(True, True)):
+    """One HMC move of every particle: ``move(key, state, step_size) -> (state, Info)`` (a kernel of the core's
+    contract); ``n_steps`` leapfrog steps in the whitened displacement ``delta`` of ``x = x_now + S delta``
+    (S (2N, F) of :func:`laplace_factor`), identity mass matrix there, trajectories reflected at the box walls
+    (:func:`reflective_verlet`), accepted by blackjax's HMC test.  Info: one row, accepted and proposed (and
+    candidates) per particle (a divergent trajectory is a rejected one)."""
     n = data.nbr.shape[0]
     F = S.shape[1]
     lo, hi = data.lower.reshape(-1), data.upper.reshape(-1)
 
+    def move(k, st, step_size):
+        x = st.position
+        P = x.shape[-1]
+
+        def chain(kk, xc):  # xc (N, 2): one particle
+            def logd(delta):
+                return logdensity(model, data, (xc + (S @ delta).reshape(n, 2))[..., None], active, terms)[0]
+
+            y0 = xc.reshape(-1)
+            hmc = blackjax.hmc(
+                logd,
+                step_size=step_size,
+                inverse_mass_matrix=jnp.ones(F, x.dtype),
+                num_integration_steps=n_steps,
+                integrator=reflective_verlet(S, y0, lo, hi),
+            )
+            s0 = hmc.init(jnp.zeros(F, x.dtype))
+            s1, info = hmc.step(kk, s0)
+            return xc + (S @ s1.position).reshape(n, 2), s1.logdensity - s0.logdensity, info.is_accepted
+
+        x1, gain, acc = jax.vmap(chain, in_axes=(0, 2), out_axes=(2, 0, 0))(jax.random.split(k, P), x)
+        x = jnp.where(acc[None, None, :], x1, x)  # rejected: the old position bit for bit
+        logd = st.logdensity + jnp.where(acc, gain, 0.0)
+        one = jnp.ones(acc.shape, jnp.int32)[None]
+        return SingleSiteState(x, logd), MoveInfo(acc.astype(jnp.int32)[None], one, one)
+
+    return move
+
+
+def laplace_kernel(model, data, S, n_moves: int, n_steps: int = 8, active=None, terms=(True, True)):
+    """``kernel(key, state, step_size) -> (state, MoveInfo)``: ``n_moves`` :func:`laplace_move` moves of every
+    particle of positions (N, 2, P), one chain per particle, run by ``mcmc.runner.run_steps`` (move ``j``
+    keyed ``split(key, n_moves)[j]``).  MoveInfo: one row, accepted and proposed per particle, summed."""
+    move = laplace_move(model, data, S, n_steps, active, terms)
+
     def kernel(key, state, step_size):
-        def one_move(st, k):
-            x = st.position
-            P = x.shape[-1]
-
-            def chain(kk, xc):  # xc (N, 2): one particle
-                def logd(delta):
-                    return logdensity(model, data, (xc + (S @ delta).reshape(n, 2))[..., None], active, terms)[0]
-
-                y0 = xc.reshape(-1)
-                hmc = blackjax.hmc(
-                    logd,
-                    step_size=step_size,
-                    inverse_mass_matrix=jnp.ones(F, x.dtype),
-                    num_integration_steps=n_steps,
-                    integrator=reflective_verlet(S, y0, lo, hi),
-                )
-                s0 = hmc.init(jnp.zeros(F, x.dtype))
-                s1, info = hmc.step(kk, s0)
-                return xc + (S @ s1.position).reshape(n, 2), s1.logdensity - s0.logdensity, info.is_accepted
-
-            x1, gain, acc = jax.vmap(chain, in_axes=(0, 2), out_axes=(2, 0, 0))(jax.random.split(k, P), x)
-            x = jnp.where(acc[None, None, :], x1, x)  # rejected: the old position bit for bit
-            logd = st.logdensity + jnp.where(acc, gain, 0.0)
-            return SingleSiteState(x, logd), acc.astype(jnp.int32)
-
-        state, acc = jax.lax.scan(one_move, state, jax.random.split(key, n_moves))
-        nm = jnp.full(acc.shape[1:], n_moves, jnp.int32)
-        return state, MoveInfo(acc.sum(0)[None], nm[None], nm[None])
+        return runner.run_steps(move, key, state, step_size, n_moves, lambda info: info, split_keys=True)
 
     return kernel

@@ -186,8 +186,9 @@ class RangePosterior(metrics.CloudMoments):
         fixed nodes' NaN R-hat rows out); ``sample_stats``: ``lp`` (log density of each draw, up to a
         constant), ``acceptance_rate`` (per draw: the share of proposals accepted in the sweeps that led to
         it; not for a NUTS final stage, whose acceptance is in ``kernel_info``) and ``moved_fraction``;
-        ``constant_data``: ``fixed``, ``anchor_positions`` (the fixed nodes' positions, NaN elsewhere), ``unconnected``, ``final_stage_acceptance`` per node and, where
-        known, ``truth`` (in the posterior's frame), so a notebook can score a run without the simulator;
+        ``constant_data``: ``fixed``, ``anchor_positions`` (the fixed nodes' positions, NaN elsewhere),
+        ``unconnected``, ``final_stage_acceptance`` per node and, where known, ``truth`` (in the posterior's
+        frame), so a notebook can score a run without the simulator;
         and the summary of *all* draws (:meth:`summary_arrays`): ``posterior_mean``, ``posterior_cov``,
         ``ellipse_90`` (semi-major, semi-minor, angle) and, with a truth, ``covered_90``.
 

@@ -50,8 +50,10 @@ import jax.numpy as jnp
 import numpy as np
 from scipy.special import ndtr
 
+from ...mcmc.base import Info, State, metropolis
 from ...mcmc.coloured import BranchProposal, site_proposal
-from ...mcmc.single_site import SingleSiteState, SiteProposal, random_walk_move
+from ...mcmc.moves import scan_moves
+from ...mcmc.single_site import SiteProposal, random_walk_move
 from ...models.range import _EPS_D, MeasurementModel, RangeData, censored_potential, pair_potential
 
 __all__ = [
@@ -59,6 +61,7 @@ __all__ = [
     "ring_moves",
     "patch_table",
     "patch_delta",
+    "patch_move",
     "patch_sweep",
     "patch_randomness",
     "circle_points",
@@ -403,49 +406,65 @@ def patch_randomness(key, centres, n_steps, chain_shape, p_reflect=0.5, dtype=jn
     return PatchRandomness(c, kind, b, theta, jnp.log(u))
 
 
+def patch_move(model, data: RangeData, patches, active=None, terms=(True, True)):
+    """One patch move with its randomness given: ``step(state, centre, kind, b, theta, log_u) -> (state, Info)``.
+
+    Rotates (kind 0) the patch of sensor ``centre`` about it by ``theta``, or reflects it (kind 1) across the
+    line through the centre and one of its neighbours (picked by ``b``); accepted by ``mcmc.base.metropolis``.
+    Info: accepted / proposed (*C,) of this move, ``extra = (kind made, centre)`` (a centre without
+    neighbours only rotates)."""
+
+    def step(state, c, kind, ub, theta, log_u):
+        pos = state.position
+        n = pos.shape[0]
+        idx = patches[c]
+        real = (idx < n).astype(pos.dtype)
+        idc = jnp.where(idx < n, idx, c)  # padding rows: the centre again (the pivot: never moves)
+        X = pos[idc]
+        xc = pos[c]
+        nb = data.nbr[c]
+        elig = (nb != c) & (data.w[c] > 0)
+        k = jnp.maximum(jnp.sum(elig), 1)
+        sel = jnp.minimum(jnp.floor(ub * k).astype(jnp.int32), k - 1)
+        bi = nb[jnp.searchsorted(jnp.cumsum(elig.astype(jnp.int32)), sel + 1, side="left")]
+        xb = pos[bi]
+        kind = jnp.where(jnp.sum(elig) > 0, kind, 0)  # a centre without neighbours only rotates
+        Y = jax.lax.switch(
+            kind, [lambda: _patch_transform(0, X, xc, xb, theta), lambda: _patch_transform(1, X, xc, xb, theta)]
+        )
+        delta = _patch_delta(model, data, pos, idc, real, Y, active, terms)
+        value, accept = metropolis(log_u, delta, Y, X)
+        pos = pos.at[idc].set(value)
+        logd = state.logdensity + jnp.where(accept, delta, 0.0)
+        return State(pos, logd), Info(accept, jnp.ones((), pos.dtype), extra=(kind, c))
+
+    return step
+
+
+def _count_at_centre(tot: Info, info: Info, x) -> Info:
+    """Scatter one patch move's counts into the (2, N, *C) totals at (kind made, centre)."""
+    kind, c = info.extra
+    acc = tot.accepted.at[kind, c].add(info.accepted.astype(tot.accepted.dtype))
+    return Info(acc, tot.proposed.at[kind, c].add(info.proposed))
+
+
 def patch_sweep(
     model, data: RangeData, patches, centres, n_steps: int, active=None, terms=(True, True), p_reflect: float = 0.5
 ):
-    """``sweep(key, state) -> (state, (accepted, proposed))``: ``n_steps`` patch moves, one after another.
+    """``kernel(key, state, params=None) -> (state, Info)``: ``n_steps`` patch moves (:func:`patch_move`), one
+    after another (``mcmc.moves.scan_moves`` over :func:`patch_randomness` drawn from the key).
 
-    patches: :func:`patch_table`; centres: the free sensors (int array); accepted / proposed:
-    (2, N, *C) per move type (rotate, reflect), counted at the centre.
+    patches: :func:`patch_table`; centres: the free sensors (int array); Info accepted / proposed:
+    (2, N, *C) per move type (rotate, reflect), counted at the centre.  ``params`` is ignored (nothing to tune).
     """
+    step = patch_move(model, data, patches, active, terms)
 
-    def sweep(key, state):
+    def sweep(key, state, params=None):
         pos = state.position
-        n = pos.shape[0]
         cs = pos.shape[2:]
         rnd = patch_randomness(key, centres, n_steps, cs, p_reflect, pos.dtype)
-
-        def step(carry, inp):
-            pos, logd, acc, prop = carry
-            c, kind, ub, theta, log_u = inp
-            idx = patches[c]
-            real = (idx < n).astype(pos.dtype)
-            idc = jnp.where(idx < n, idx, c)  # padding rows: the centre again (the pivot: never moves)
-            X = pos[idc]
-            xc = pos[c]
-            nb = data.nbr[c]
-            elig = (nb != c) & (data.w[c] > 0)
-            k = jnp.maximum(jnp.sum(elig), 1)
-            sel = jnp.minimum(jnp.floor(ub * k).astype(jnp.int32), k - 1)
-            bi = nb[jnp.searchsorted(jnp.cumsum(elig.astype(jnp.int32)), sel + 1, side="left")]
-            xb = pos[bi]
-            kind = jnp.where(jnp.sum(elig) > 0, kind, 0)  # a centre without neighbours only rotates
-            Y = jax.lax.switch(
-                kind, [lambda: _patch_transform(0, X, xc, xb, theta), lambda: _patch_transform(1, X, xc, xb, theta)]
-            )
-            delta = _patch_delta(model, data, pos, idc, real, Y, active, terms)
-            accept = log_u < jnp.where(jnp.isnan(delta), -jnp.inf, delta)
-            pos = pos.at[idc].set(jnp.where(accept[None, None], Y, X))
-            logd = logd + jnp.where(accept, delta, 0.0)
-            acc = acc.at[kind, c].add(accept.astype(acc.dtype))
-            prop = prop.at[kind, c].add(1.0)
-            return (pos, logd, acc, prop), None
-
-        z = jnp.zeros((2, n) + tuple(cs), pos.dtype)
-        (pos, logd, acc, prop), _ = jax.lax.scan(step, (pos, state.logdensity, z, z), tuple(rnd))
-        return SingleSiteState(pos, logd), (acc, prop)
+        z = jnp.zeros((2, pos.shape[0]) + tuple(cs), pos.dtype)
+        state = State(pos, state.logdensity)
+        return scan_moves(step, state, tuple(rnd), Info(z, z), _count_at_centre)
 
     return sweep

@@ -1,4 +1,4 @@
-"""The settings of the Ch.6 sampler (:class:`PSLPSettings`), validated when made.
+"""The settings of the Ch.6 sampler (:class:`PSLPSettings`), validated when made, frozen and hashable.
 
 Their own module because the data preparation (:mod:`.prepare`: ``frame``, ``allow_unconnected``, the
 negative-information options) and the global start (:mod:`.initial_map`) read them as well as the sampler
@@ -12,15 +12,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["PSLPSettings", "ALGORITHMS", "FINAL_MOVES", "SWEEPS"]
+__all__ = ["PSLPSettings", "ALGORITHMS", "FINAL_MOVES", "SWEEPS", "CHAIN_METHODS"]
 
 ALGORITHMS = ("iterative", "standard", "random_order")
 FINAL_MOVES = ("ring", "random_walk", "nuts")
 SWEEPS = ("sequential", "coloured")
+CHAIN_METHODS = ("vmap", "sequential")
 
 
-@dataclass
+@dataclass(frozen=True)
 class PSLPSettings:
+    """Every setting of the Ch.6 sampler, validated; frozen (``dataclasses.replace`` makes a changed copy) and
+    hashable, so the stage programs are compiled per settings object (see ``pslp_stage.stage_key``)."""
+
     algorithm: str = "iterative"
     n_particles: int = 50
     sensors_per_iteration: int = 4  # k
@@ -40,6 +44,8 @@ class PSLPSettings:
     # ("nuts": final_sweeps of the ring sampler as burn-in, then blackjax NUTS, chain by chain)
     nuts_warmup: int = 300  # final_moves="nuts": blackjax window-adaptation steps (on particle 0 of each trial)
     nuts_thin: int = 1  # final_moves="nuts": NUTS steps between kept draws
+    nuts_chain_method: str = "sequential"  # final_moves="nuts": particle chains one after another (lax.map: no
+    # chain waits for another's longest trajectory) or "vmap" (side by side), as numpyro's MCMC(chain_method=)
     init_scale: float | None = None  # default: 1/10 of the prior box width
     negative_information: bool = False
     neg_width: float = 1.0
@@ -54,7 +60,7 @@ class PSLPSettings:
     patch_moves: float = 0.0  # patch rotate/reflect moves per sweep, as a fraction of the free sensors (0 = off)
     patch_radius: int = 1  # a patch: the free sensors within this many reading hops of its centre
     laplace_moves: int = 0  # whole-network HMC moves per sweep, the Laplace covariance at the MAP point as mass
-    # matrix (laplace; start map or truth; up to laplace.MAX_FREE free sensors): they move
+    # matrix (localization.range.laplace; start map or truth; up to laplace.MAX_FREE free sensors): they move
     # the network's smooth large-scale distortions at once; the step size is tuned with the sweeps' scales
     laplace_steps: int = 8  # leapfrog steps per trajectory of a Laplace move
 
@@ -65,6 +71,8 @@ class PSLPSettings:
             raise ValueError(f"final_moves must be one of {FINAL_MOVES}, got {self.final_moves!r}")
         if self.start not in ("uniform", "map", "truth"):
             raise ValueError(f"start must be 'uniform', 'map' or 'truth' (an oracle), got {self.start!r}")
+        if self.nuts_chain_method not in CHAIN_METHODS:
+            raise ValueError(f"nuts_chain_method must be one of {CHAIN_METHODS}, got {self.nuts_chain_method!r}")
         if self.sweep not in SWEEPS:
             raise ValueError(f"sweep must be one of {SWEEPS}, got {self.sweep!r}")
         if (
@@ -140,4 +148,4 @@ class PSLPSettings:
             f = tuple(int(x) for x in self.frame)
             if len(f) != 3 or len(set(f)) != 3:
                 raise ValueError(f"frame must be three distinct node indices, got {self.frame!r}")
-            self.frame = f
+            object.__setattr__(self, "frame", f)  # frozen: the normalised tuple
