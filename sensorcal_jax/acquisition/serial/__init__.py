@@ -30,63 +30,11 @@ from __future__ import annotations
 # test_module_imports_pyserial_not_jax check that m.serial is pyserial, so it is imported though unused here.
 import serial  # noqa: F401
 
-from .cli import build_arg_parser, main
-from .decoders import (
-    DEFAULT_MAX_FRAME,
-    DEFAULT_MAX_LINE,
-    DuplicateFilter,
-    MoteEvent,
-    ReaderStats,
-    TextLineDecoder,
-    TinyOSDecoder,
-)
-from .framing import (
-    DEFAULT_AM_TYPE,
-    DEFAULT_BAUDRATE,
-    DEFAULT_GROUP,
-    HDLC_ESCAPE,
-    HDLC_FLAG,
-    PAYLOAD_LEN,
-    SERIAL_PROTO_ACK,
-    SERIAL_PROTO_PACKET_ACK,
-    SERIAL_PROTO_PACKET_NOACK,
-    TOS_SERIAL_ACTIVE_MESSAGE_ID,
-    crc16,
-    crc_byte,
-    encode_ack,
-    encode_frame,
-    encode_packet,
-    encode_text_line,
-    hdlc_frame,
-)
-from .reader import SerialReader
+from . import cli, decoders, framing, reader
+from .cli import *  # noqa: F403
+from .decoders import *  # noqa: F403
+from .framing import *  # noqa: F403
+from .reader import *  # noqa: F403
 
-__all__ = [
-    "HDLC_FLAG",
-    "HDLC_ESCAPE",
-    "SERIAL_PROTO_ACK",
-    "SERIAL_PROTO_PACKET_ACK",
-    "SERIAL_PROTO_PACKET_NOACK",
-    "TOS_SERIAL_ACTIVE_MESSAGE_ID",
-    "DEFAULT_AM_TYPE",
-    "DEFAULT_BAUDRATE",
-    "DEFAULT_GROUP",
-    "DEFAULT_MAX_FRAME",
-    "DEFAULT_MAX_LINE",
-    "PAYLOAD_LEN",
-    "MoteEvent",
-    "ReaderStats",
-    "crc16",
-    "crc_byte",
-    "hdlc_frame",
-    "encode_packet",
-    "encode_frame",
-    "encode_ack",
-    "encode_text_line",
-    "TinyOSDecoder",
-    "TextLineDecoder",
-    "DuplicateFilter",
-    "SerialReader",
-    "build_arg_parser",
-    "main",
-]
+# the names are each module's own list, written once there
+__all__ = [*framing.__all__, *decoders.__all__, *reader.__all__, *cli.__all__]
