@@ -19,23 +19,10 @@ experiments' figures), ``trials`` (one trial of each Ch.5 experiment, table rows
 Plain Python / NumPy; no JAX.
 """
 
-from . import trials
+from . import result, trials
 from .hypotheses import Model, build_model, candidates, expand, initial_model, materialize, model_key, replays
 from .isomorphism import WorldMatcher, canonical_form, dart_digraph, is_isomorphic, rooted_code
-from .result import (
-    MappingResult,
-    evaluate,
-    infer_map,
-    mcnemar_worse_p,
-    model_world_map,
-    plot_cover_time,
-    plot_doubling,
-    plot_dst_vs_beam,
-    plot_model_sizes,
-    plot_sweep,
-    wilson_interval,
-    wrong_edges,
-)
+from .result import *  # noqa: F403  (its __all__: the names are written once, there)
 from .search import METHODS, SearchResult, beam_search, doubling_search, dst_search, run_search, unbounded_search
 from .strategies import BFET, BFT, LBE, STRATEGIES, Exploration, explore, make_strategy, strategy_label
 from .world import EmbeddedGraph, load_world, random_world, save_world, world_from_arrays
@@ -74,17 +61,6 @@ __all__ = [
     "is_isomorphic",
     "WorldMatcher",
     "dart_digraph",
-    "MappingResult",
-    "evaluate",
-    "infer_map",
-    "model_world_map",
-    "wrong_edges",
-    "wilson_interval",
-    "mcnemar_worse_p",
-    "plot_sweep",
-    "plot_dst_vs_beam",
-    "plot_doubling",
-    "plot_model_sizes",
-    "plot_cover_time",
+    *result.__all__,
     "trials",
 ]
