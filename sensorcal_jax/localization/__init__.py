@@ -4,36 +4,14 @@
 - :mod:`.robot`: Ch.7 robot-assisted localization (the MCMC, its filters and the MCMC-corrected EKF).
 """
 
-import importlib
-import importlib.util
+from .._lazy import lazy_exports
+from . import range as _range  # its __init__ is lazy too: importing it loads no JAX
 
-_EXPORTS = {
-    # name -> room, imported on first use, so that ``import sensorcal_jax.localization.range.metrics`` stays
-    # JAX-free (NumPy, SciPy) as it was at the top level
-    "PSLPSettings": "range",
-    "localize": "range",
-    "localize_batch": "range",
-    "RangePosterior": "range",
-    "LeastSquaresResult": "range",
-    "least_squares_localize": "range",
-    "RobotSettings": "robot",
-    "localize_robot": "robot",
-    "RobotPosterior": "robot",
-    "ekf_localize": "robot",
-    "rbpf_localize": "robot",
-    "corrected_ekf": "robot",
-}
+# name -> room, imported on first use, so that ``import sensorcal_jax.localization.range.metrics`` stays JAX-free
+# (NumPy, SciPy) as it was at the top level; the range room's names are its own ``__all__``
+_ROBOT = ("RobotSettings", "localize_robot", "RobotPosterior", "ekf_localize", "rbpf_localize", "corrected_ekf")
+_EXPORTS = {**dict.fromkeys(_range.__all__, "range"), **dict.fromkeys(_ROBOT, "robot")}
 
 __all__ = list(_EXPORTS)
 
-
-def __getattr__(name):
-    if name in _EXPORTS:
-        return getattr(importlib.import_module(f".{_EXPORTS[name]}", __name__), name)
-    if importlib.util.find_spec(f"{__name__}.{name}") is not None:  # a submodule not imported yet
-        return importlib.import_module(f".{name}", __name__)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def __dir__():
-    return sorted(set(globals()) | set(_EXPORTS))
+__getattr__, __dir__ = lazy_exports(__name__, globals(), _EXPORTS)

@@ -14,8 +14,7 @@
   networks), ``plots`` (the chapter's figures).
 """
 
-import importlib
-import importlib.util
+from ..._lazy import lazy_exports
 
 _EXPORTS = {
     # name -> submodule, imported on first use, so that ``import sensorcal_jax.localization.range.metrics``
@@ -30,14 +29,4 @@ _EXPORTS = {
 
 __all__ = list(_EXPORTS)
 
-
-def __getattr__(name):
-    if name in _EXPORTS:
-        return getattr(importlib.import_module(f".{_EXPORTS[name]}", __name__), name)
-    if importlib.util.find_spec(f"{__name__}.{name}") is not None:  # a submodule not imported yet
-        return importlib.import_module(f".{name}", __name__)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def __dir__():
-    return sorted(set(globals()) | set(_EXPORTS))
+__getattr__, __dir__ = lazy_exports(__name__, globals(), _EXPORTS)
