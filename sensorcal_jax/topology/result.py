@@ -286,46 +286,18 @@ class TopologyResult:
 
         fig, (ax_g, ax_l) = plt.subplots(1, 2, figsize=(11, 4.6))
         g = self.to_networkx(threshold, include_source_sink=False)
-        pos = positions if positions is not None else self.positions
-        if pos is None:
-            pos = nx.circular_layout(g)
-        else:
-            pos = {lab: tuple(np.asarray(pos)[i]) for i, lab in enumerate(self.labels)}
+        pos = _layout(g, positions if positions is not None else self.positions, self.labels)
         true_adj = None if true_graph is None else true_graph.transition_matrix() > threshold
-        colors, styles, widths = [], [], []
+        wrong, widths = [], []
         for u, v, d in g.edges(data=True):
             i, j = g.nodes[u]["index"], g.nodes[v]["index"]
-            wrong = true_adj is not None and not true_adj[i, j]
-            colors.append("tab:red" if wrong else "tab:blue")
-            styles.append("dotted" if wrong else "solid")
+            wrong.append(true_adj is not None and not true_adj[i, j])
             widths.append(0.5 + 3.0 * d["probability"])
-        nx.draw_networkx_nodes(g, pos, ax=ax_g, node_size=220, node_color="lightgray")
-        nx.draw_networkx_labels(g, pos, ax=ax_g, font_size=7)
-        nx.draw_networkx_edges(
-            g,
-            pos,
-            ax=ax_g,
-            edge_color=colors,
-            style=styles,
-            width=widths,
-            connectionstyle="arc3,rad=0.12",
-            arrows=True,
-            arrowsize=8,
-        )
+        missed = None
         if true_adj is not None:
             adj = self.adjacency(threshold)
             missed = [(self.labels[i], self.labels[j]) for i, j in zip(*np.nonzero(true_adj & ~adj))]
-            if missed:
-                nx.draw_networkx_edges(
-                    g,
-                    pos,
-                    edgelist=missed,
-                    ax=ax_g,
-                    edge_color="gray",
-                    style="dashed",
-                    connectionstyle="arc3,rad=0.12",
-                    arrows=True,
-                )
+        _draw_topology(ax_g, g, pos, wrong, missed, width=widths)
         ax_g.set_title(f"inferred topology (a > {threshold}), N = {self.n_agents}, ln SSL = {self.ln_ssl:g}")
         ax_g.set_axis_off()
         x0 = 0
@@ -409,3 +381,39 @@ def _json_default(o):
     if isinstance(o, np.ndarray):
         return o.tolist()
     raise TypeError(f"{type(o).__name__} is not JSON serialisable")
+
+
+def _layout(g, positions, labels):
+    """Node positions for a plot: ``positions`` (N, 2) by sensor index, or a circle when None."""
+    if positions is None:
+        return nx.circular_layout(g)
+    return {lab: tuple(np.asarray(positions)[i]) for i, lab in enumerate(labels)}
+
+
+def _draw_topology(ax, g, pos, wrong, missed, width=None):
+    """The graph panel of the topology results' plots: edges blue, red dotted where ``wrong`` (one flag per
+    ``g.edges``); ``missed`` true edges (label pairs) grey dashed; ``width``: per-edge widths (default 1)."""
+    nx.draw_networkx_nodes(g, pos, ax=ax, node_size=220, node_color="lightgray")
+    nx.draw_networkx_labels(g, pos, ax=ax, font_size=7)
+    nx.draw_networkx_edges(
+        g,
+        pos,
+        ax=ax,
+        edge_color=["tab:red" if w else "tab:blue" for w in wrong],
+        style=["dotted" if w else "solid" for w in wrong],
+        **({} if width is None else {"width": width}),
+        connectionstyle="arc3,rad=0.12",
+        arrows=True,
+        arrowsize=8,
+    )
+    if missed:
+        nx.draw_networkx_edges(
+            g,
+            pos,
+            edgelist=missed,
+            ax=ax,
+            edge_color="gray",
+            style="dashed",
+            connectionstyle="arc3,rad=0.12",
+            arrows=True,
+        )

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import networkx as nx
 import numpy as np
 
-from ..result import _json_default
+from ..result import _draw_topology, _json_default, _layout
 
 __all__ = ["OrderingResult", "true_adjacency", "hamming_edges"]
 
@@ -190,39 +190,13 @@ class OrderingResult:
 
         fig, (ax_g, ax_c) = plt.subplots(1, 2, figsize=(11, 4.6))
         g = self.to_networkx()
-        pos = positions if positions is not None else self.positions
-        pos = (
-            nx.circular_layout(g)
-            if pos is None
-            else {lab: tuple(np.asarray(pos)[i]) for i, lab in enumerate(self.labels)}
-        )
+        pos = _layout(g, positions if positions is not None else self.positions, self.labels)
         ta = None if true_graph is None else true_adjacency(true_graph, self.n_sensors)
         wrong = [ta is not None and not ta[g.nodes[u]["index"], g.nodes[v]["index"]] for u, v in g.edges]
-        nx.draw_networkx_nodes(g, pos, ax=ax_g, node_size=220, node_color="lightgray")
-        nx.draw_networkx_labels(g, pos, ax=ax_g, font_size=7)
-        nx.draw_networkx_edges(
-            g,
-            pos,
-            ax=ax_g,
-            edge_color=["tab:red" if w else "tab:blue" for w in wrong],
-            style=["dotted" if w else "solid" for w in wrong],
-            connectionstyle="arc3,rad=0.12",
-            arrows=True,
-            arrowsize=8,
-        )
+        missed = None
         if ta is not None:
             missed = [(self.labels[i], self.labels[j]) for i, j in zip(*np.nonzero(ta & ~self.adjacency))]
-            if missed:
-                nx.draw_networkx_edges(
-                    g,
-                    pos,
-                    edgelist=missed,
-                    ax=ax_g,
-                    edge_color="gray",
-                    style="dashed",
-                    connectionstyle="arc3,rad=0.12",
-                    arrows=True,
-                )
+        _draw_topology(ax_g, g, pos, wrong, missed)
         title = f"{self.method}: {self.n_edges} edges, N = {self.n_agents}"
         if ta is not None:
             title += f", Hamming {hamming_edges(ta, self.adjacency)}"
