@@ -193,18 +193,8 @@ def build_range_data(
         [np.flatnonzero(st.cens[i] > 0) for i in range(n)], n, kc_pad, ("kc_pad", "censored-partner")
     )
     ccount = np.where(cvalid, st.cens[ii, cnbr], 0.0)
-    return _pack(
-        nbr,
-        (g(st.w), g(st.rbar), g(st.q), g(st.lsum), g(neg_p)),
-        cnbr,
-        ccount,
-        fixed,
-        lower,
-        upper,
-        coord_mask,
-        max_range,
-        neg_width,
-    )
+    stats = (g(st.w), g(st.rbar), g(st.q), g(st.lsum), g(neg_p))
+    return _pack(nbr, stats, cnbr, ccount, fixed, lower, upper, coord_mask, max_range, neg_width)
 
 
 def _coo_rows(n, row, col, vals, pad, what):
@@ -273,7 +263,7 @@ def build_range_data_coo(
     c_p = np.bincount(inv, cens, m)
     plo, phi = uniq // n, uniq % n
     both = lambda a: np.concatenate([a, a])
-    nbr, (w, rbar, q, lsum) = _coo_rows(
+    nbr, stats = _coo_rows(
         n,
         np.concatenate([plo, phi]),
         np.concatenate([phi, plo]),
@@ -290,18 +280,8 @@ def build_range_data_coo(
         kc_pad,
         ("kc_pad", "censored-partner"),
     )
-    return _pack(
-        nbr,
-        (w, rbar, q, lsum, np.zeros(nbr.shape)),
-        cnbr,
-        ccount,
-        fixed,
-        lower,
-        upper,
-        coord_mask,
-        max_range,
-        neg_width,
-    )
+    stats = (*stats, np.zeros(nbr.shape))  # w, rbar, q, lsum; no negative information
+    return _pack(nbr, stats, cnbr, ccount, fixed, lower, upper, coord_mask, max_range, neg_width)
 
 
 def data_terms(data: RangeData) -> tuple[bool, bool]:
