@@ -57,7 +57,8 @@ EXPLORATION_SINGLE = {
     "world": {"n_nodes": 6, "edge_ratio": 1.4},
     "search": {"method": "beam", "n": 20},
 }
-# tests/test_robot_driver.py's tiny log, no baselines but a 50-particle RBPF (the driver runs one by default)
+# a tiny robot log, no baselines but a 50-particle RBPF (the driver runs one by default); tests/test_robot_driver.py
+# adds the EKF and MAP baselines
 ROBOT_TINY = {
     "data": {"simulate": {"n_sensors": 3, "n_steps": 6, "noise": "moderate", "kind": "relative_pose"}},
     "algorithm": {
@@ -86,11 +87,10 @@ def pslp_dir(tmp_path_factory):
     return out
 
 
-@pytest.fixture(scope="module")
-def sweep_dir(tmp_path_factory):
+def run_two_point_sweep(d):
+    """EXPLORATION_SINGLE swept over two world sizes (one seed) into ``d``/sweep (tests/test_notebook.py too)."""
     from experiments import exploration
 
-    d = tmp_path_factory.mktemp("sweep")
     out = d / "sweep"
     cfg = _yaml(d / "c.yaml", EXPLORATION_SINGLE)
     assert (
@@ -110,6 +110,11 @@ def sweep_dir(tmp_path_factory):
         == 0
     )
     return out
+
+
+@pytest.fixture(scope="module")
+def sweep_dir(tmp_path_factory):
+    return run_two_point_sweep(tmp_path_factory.mktemp("sweep"))
 
 
 def test_pslp_run_loads_config_summary_posterior_and_a_view(pslp_dir):

@@ -9,7 +9,7 @@ import nbformat
 import pytest
 import yaml
 from nbclient import NotebookClient
-from test_load_run import EXPLORATION_SINGLE, PSLP_TINY, ROBOT_TINY
+from test_load_run import PSLP_TINY, ROBOT_TINY, run_two_point_sweep
 
 NOTEBOOK = os.path.join(os.path.dirname(__file__), "..", "experiments", "notebooks", "explore_posterior.ipynb")
 
@@ -67,27 +67,7 @@ def test_notebook_on_a_pslp_run(tmp_path, monkeypatch):
 
 
 def test_notebook_on_a_two_point_sweep(tmp_path, monkeypatch):
-    from experiments import exploration
-
-    cfg = tmp_path / "c.yaml"
-    cfg.write_text(yaml.safe_dump(EXPLORATION_SINGLE))
-    out = tmp_path / "sweep"
-    assert (
-        exploration.main(
-            [
-                str(cfg),
-                "--out",
-                str(out),
-                "--quiet",
-                "--no-plots",
-                "--set",
-                "sweep.grid.world.n_nodes=[5, 6]",
-                "--set",
-                "sweep.seeds=[3]",
-            ]
-        )
-        == 0
-    )
+    out = run_two_point_sweep(tmp_path)
     outs, text = _execute(tmp_path, monkeypatch, RUN=str(out), METRIC="coverage_step", MAKE_DEMO=False)
     html = _html(outs)
     assert len(html) == 1 and html[0].count("n_nodes-5_s3_") == 1 and html[0].count("n_nodes-6_s3_") == 1

@@ -5,21 +5,12 @@ import json
 import pytest
 import xarray as xr
 import yaml
+from test_load_run import ROBOT_TINY
 
 from experiments import robot as driver
 
-TINY = {
-    "data": {"simulate": {"n_sensors": 3, "n_steps": 6, "noise": "moderate", "kind": "relative_pose"}},
-    "algorithm": {
-        "tune_windows": 2,
-        "window_sweeps": 2,
-        "burn_in": 2,
-        "chunk_draws": 20,
-        "max_draws": 40,
-        "map_steps": 200,
-    },
-    "baselines": {"ekf": True, "rbpf": {"particles": [50]}, "map": True, "gtsam": False},
-}
+# test_load_run.py's tiny log, with the EKF and MAP baselines as well
+TINY = {**ROBOT_TINY, "baselines": {"ekf": True, "rbpf": {"particles": [50]}, "map": True, "gtsam": False}}
 
 
 def _write(tmp_path, cfg, name="c.yaml"):
