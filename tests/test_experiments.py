@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import xarray as xr
 import yaml
+from summary_keys import RANGE_SUMMARY_KEYS
 
 from experiments import pslp
 from sensorcal_jax.io.ranges import save_ranges
@@ -47,19 +48,7 @@ def test_runner_writes_every_output(tmp_path):
     for f in ("config.resolved.yaml", "summary.json", "posterior.nc", "fig6_1.png", "posterior.png", "fig6_3.png"):
         assert (out / f).exists(), f
     s = json.loads((out / "summary.json").read_text())
-    for k in (
-        "n_nodes",
-        "n_particles",
-        "n_proposals",
-        "runtime_s",
-        "posterior_mean",
-        "posterior_cov",
-        "mean_error",
-        "worst_error",
-        "rmse",
-        "crlb_rmse",
-        "coverage_90",
-    ):
+    for k in RANGE_SUMMARY_KEYS:
         assert k in s, k
     assert np.array(s["posterior_mean"]).shape == (10, 2)
     assert np.array(s["posterior_cov"]).shape == (10, 2, 2)

@@ -7,6 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 import xarray as xr
+from summary_keys import RANGE_SUMMARY_KEYS
 
 from sensorcal_jax.localization import PSLPSettings, localize, localize_batch
 from sensorcal_jax.localization.range.proposals import ring_proposal
@@ -280,20 +281,7 @@ def test_iterative_localizes_small_networks(small_runs):
     for p in posts:
         s = p.summary()
         assert p.samples.shape == (12, 8, 14, 2)
-        for key in (
-            "n_nodes",
-            "n_particles",
-            "n_proposals",
-            "runtime_s",
-            "posterior_mean",
-            "posterior_cov",
-            "mean_error",
-            "worst_error",
-            "rmse",
-            "crlb_rmse",
-            "coverage_90",
-            "initial_error",
-        ):
+        for key in (*RANGE_SUMMARY_KEYS, "initial_error"):
             assert key in s
         # beacons never move
         assert np.all(p.samples[:, :, :4, :] == p.truth[None, None, :4, :].astype(np.float32))

@@ -5,6 +5,7 @@ import json
 import pytest
 import xarray as xr
 import yaml
+from summary_keys import ROBOT_SUMMARY_KEYS
 from test_load_run import ROBOT_TINY
 
 from experiments import robot as driver
@@ -24,18 +25,7 @@ def test_driver_writes_summary_posterior_and_figures(tmp_path):
     out = tmp_path / "run"
     assert driver.main([_write(tmp_path, TINY), "--out", str(out), "--quiet"]) == 0
     s = json.loads((out / "summary.json").read_text())
-    for k in (
-        "n_steps",
-        "n_sensors",
-        "n_restarts",
-        "psrf_max",
-        "n_proposals",
-        "runtime_s",
-        "sensor_rmse",
-        "coverage_95",
-        "coverage_90",
-        "baselines",
-    ):
+    for k in (*ROBOT_SUMMARY_KEYS, "sensor_rmse", "coverage_95", "coverage_90", "baselines"):
         assert k in s, k
     assert set(s["sensor_mean"]) == set(s["sensor_cov"]) and len(s["sensor_mean"]) == s["n_sensors"]
     assert {"ekf", "rbpf_50", "map"} <= set(s["baselines"])

@@ -15,6 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from summary_keys import ROBOT_SUMMARY_KEYS
 
 from sensorcal_jax.io.robot import RobotLog
 from sensorcal_jax.localization.robot.optimize import map_estimate
@@ -527,16 +528,7 @@ def test_posterior_summary(converged_run, tiny_log):
     s = converged_run.summary()
     r = repr(converged_run)  # one line, not every array
     assert r.startswith("RobotPosterior(2 sensors, 3 steps, 4 restarts") and "\n" not in r and len(r) < 200
-    for k in (
-        "n_steps",
-        "n_sensors",
-        "n_restarts",
-        "psrf_max",
-        "n_proposals",
-        "runtime_s",
-        "sensor_mean",
-        "sensor_cov",
-    ):
+    for k in (*ROBOT_SUMMARY_KEYS, "sensor_mean", "sensor_cov"):
         assert k in s, k
     assert s["n_steps"] == 3 and s["n_sensors"] == 2 and s["n_restarts"] == 4
     assert s["psrf_max"] == converged_run.psrf_trace[-1]
