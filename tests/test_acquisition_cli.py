@@ -41,6 +41,11 @@ def _cmd(prog, *args):
     return [sys.executable, "-m", *PROGRAMS[prog], *args]
 
 
+def _start(cmd, stderr=subprocess.PIPE):
+    """A program of ``_cmd`` started in the background, text stdout piped."""
+    return subprocess.Popen(cmd, env=_env(), cwd=REPO, stdout=subprocess.PIPE, stderr=stderr, text=True)
+
+
 def _run(prog, *args, env=None, timeout=60):
     return subprocess.run(
         _cmd(prog, *args), capture_output=True, text=True, timeout=timeout, cwd=REPO, env=env or _env()
@@ -125,13 +130,9 @@ def server(tmp_path):
     """``server serve`` on a free port, its token from a file; yields (port, db path, process)."""
     (tmp_path / "server.token").write_text(TOKEN + "\n")
     db = tmp_path / "events.db"
-    p = subprocess.Popen(
+    p = _start(
         _cmd("server", "--db", str(db), "--port", "0", "--token-file", str(tmp_path / "server.token")),
-        env=_env(),
-        cwd=REPO,
-        stdout=subprocess.PIPE,
         stderr=subprocess.DEVNULL,
-        text=True,
     )
     line = p.stdout.readline()
     assert line.startswith("listening on 127.0.0.1:"), line
@@ -210,13 +211,8 @@ def test_serial_to_server_and_csv_then_clean_shutdown(server, tmp_path, sig):
     ev = load_events(csv_path)  # the tee wrote the same events to the CSV
     assert sorted(ev.sensor_labels()) == ["mote-1", "mote-2", "mote-3"]
     # tail --follow prints the events as time,sensor,seq,client rows and stops cleanly on the signal
-    tail = subprocess.Popen(
-        [sys.executable, "-m", "sensorcal_jax.acquisition.server", "tail", "--db", str(db), "-f", "--interval", "0.1"],
-        env=_env(),
-        cwd=REPO,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
+    tail = _start(
+        [sys.executable, "-m", "sensorcal_jax.acquisition.server", "tail", "--db", str(db), "-f", "--interval", "0.1"]
     )
     try:
         got = [tail.stdout.readline().strip().split(",") for _ in range(3)]
@@ -240,14 +236,7 @@ def test_camera_sigterm_stops_a_live_source_cleanly(tmp_path):
 
     video = crossings_video(tmp_path / "cam.avi", [3.0], duration=5.0)
     # a file played as a live source (--live): reopened at its end, so it runs until stopped
-    proc = subprocess.Popen(
-        _cmd("camera", str(video), "--sensor", "cam-1", "--events-csv", str(tmp_path / "e.csv"), "--live"),
-        env=_env(),
-        cwd=REPO,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    proc = _start(_cmd("camera", str(video), "--sensor", "cam-1", "--events-csv", str(tmp_path / "e.csv"), "--live"))
     try:
         t_end = time.monotonic() + 30
         while not (tmp_path / "e.csv").exists() and time.monotonic() < t_end:
