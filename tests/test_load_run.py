@@ -57,6 +57,9 @@ EXPLORATION_SINGLE = {
     "world": {"n_nodes": 6, "edge_ratio": 1.4},
     "search": {"method": "beam", "n": 20},
 }
+# configs/topology/quick.yaml shrunk to 400 observations, 4 samples an E-step, 2 EM iterations; tests/test_notebook.py
+# runs the same
+TOPOLOGY_TINY = ["--set", "data.n_observations=400", "--set", "inference.K=4", "--set", "inference.max_iter=2"]
 # a tiny robot log, no baselines but a 50-particle RBPF (the driver runs one by default); tests/test_robot_driver.py
 # adds the EKF and MAP baselines
 ROBOT_TINY = {
@@ -202,14 +205,9 @@ def test_topology_run_loads_the_result_and_the_true_graph(tmp_path):
         topology.main(
             [
                 "configs/topology/quick.yaml",
+                *TOPOLOGY_TINY,
                 "--trials",
                 "1",
-                "--set",
-                "data.n_observations=400",
-                "--set",
-                "inference.K=4",
-                "--set",
-                "inference.max_iter=2",
                 "--out",
                 str(out),
                 "--quiet",

@@ -9,7 +9,7 @@ import nbformat
 import pytest
 import yaml
 from nbclient import NotebookClient
-from test_load_run import PSLP_TINY, ROBOT_TINY, run_two_point_sweep
+from test_load_run import PSLP_TINY, ROBOT_TINY, TOPOLOGY_TINY, run_two_point_sweep
 
 NOTEBOOK = os.path.join(os.path.dirname(__file__), "..", "experiments", "notebooks", "explore_posterior.ipynb")
 
@@ -82,15 +82,7 @@ def test_notebook_on_a_topology_run(tmp_path, monkeypatch, driver):
 
     out = tmp_path / driver
     args = {
-        "topology": [
-            "configs/topology/quick.yaml",
-            "--set",
-            "data.n_observations=400",
-            "--set",
-            "inference.K=4",
-            "--set",
-            "inference.max_iter=2",
-        ],
+        "topology": ["configs/topology/quick.yaml", *TOPOLOGY_TINY],
         "ordering": ["configs/ordering/quick.yaml"],
     }[driver]
     main = {"topology": topology.main, "ordering": ordering.main}[driver]
