@@ -189,6 +189,28 @@ def scenarios(draw):
     return sc
 
 
+def _scenario(seed, **changes):
+    """A fixed scenario, as ``scenarios`` draws them: 8 nodes, directional Gaussian-sqrt readings, 30% missing,
+    no zeros nor negative information, every node active, state and proposal in the box; ``changes`` override."""
+    base = dict(
+        seed=seed,
+        n=8,
+        kind="gaussian_sqrt",
+        directional=True,
+        p_missing=0.3,
+        p_zero=0.0,
+        one_sided_missing=False,
+        negative=False,
+        max_range=5.0,
+        neg_width=1.0,
+        active="all",
+        node=0,
+        new_outside=False,
+        x_outside=False,
+    )
+    return {**base, **changes}
+
+
 def _setup(sc):
     model, r, lower, upper = make_network(
         sc["seed"], sc["n"], sc["kind"], sc["directional"], sc["p_missing"], sc["p_zero"], sc["one_sided_missing"]
@@ -276,22 +298,7 @@ def test_logdensity_and_local_delta_match_oracle(sc):
 def test_active_none_equals_all_active_and_terms_flags():
     """active=None is "all active"; terms=(False, False) is exact when data_terms says so."""
     n = 8
-    sc = dict(
-        seed=3,
-        n=n,
-        kind="gaussian_sqrt",
-        directional=True,
-        p_missing=0.3,
-        p_zero=0.0,
-        one_sided_missing=False,
-        negative=False,
-        max_range=5.0,
-        neg_width=1.0,
-        active="all",
-        node=2,
-        new_outside=False,
-        x_outside=False,
-    )
+    sc = _scenario(3, node=2)
     model, r, data, act, x, new, okw = _setup(sc)
     r = np.where(r == 0, 0.5, r)  # the sampler truncates some small-distance draws to 0
     data = _pad_censored(build_range_data(r, np.zeros(n, bool), okw["lower"], okw["upper"], k_pad=n - 1), n - 1)
@@ -310,22 +317,7 @@ def test_active_none_equals_all_active_and_terms_flags():
 
 def test_unpadded_censored_list_gives_same_values():
     """The tests pad the censored list; the builder's own (narrower) list gives the same density."""
-    sc = dict(
-        seed=11,
-        n=7,
-        kind="gaussian_const",
-        directional=True,
-        p_missing=0.3,
-        p_zero=0.2,
-        one_sided_missing=False,
-        negative=True,
-        max_range=4.0,
-        neg_width=1.0,
-        active="random",
-        node=4,
-        new_outside=False,
-        x_outside=False,
-    )
+    sc = _scenario(11, n=7, kind="gaussian_const", p_zero=0.2, negative=True, max_range=4.0, active="random", node=4)
     model, r, data, act, x, new, okw = _setup(sc)
     raw = build_range_data(
         r,
@@ -367,22 +359,7 @@ def test_batched_chains_equal_per_chain():
     """Chains in trailing axes (here a 2-D chain shape; the sweep tests below use 1-D chains)."""
     chain_shape = (2, 3)
     n = 8
-    sc = dict(
-        seed=21,
-        n=n,
-        kind="gaussian_sqrt",
-        directional=True,
-        p_missing=0.3,
-        p_zero=0.2,
-        one_sided_missing=False,
-        negative=True,
-        max_range=5.0,
-        neg_width=1.0,
-        active="random",
-        node=1,
-        new_outside=False,
-        x_outside=False,
-    )
+    sc = _scenario(21, p_zero=0.2, negative=True, active="random", node=1)
     model, r, data, act, _, _, okw = _setup(sc)
     rng = np.random.default_rng(5)
     xs = rng.uniform(0, BOX, (n, 2) + chain_shape).astype(np.float32)
