@@ -5,21 +5,13 @@ import json
 import pytest
 import xarray as xr
 import yaml
+from summary_keys import ROBOT_SUMMARY_KEYS
+from test_load_run import ROBOT_TINY
 
 from experiments import robot as driver
 
-TINY = {
-    "data": {"simulate": {"n_sensors": 3, "n_steps": 6, "noise": "moderate", "kind": "relative_pose"}},
-    "algorithm": {
-        "tune_windows": 2,
-        "window_sweeps": 2,
-        "burn_in": 2,
-        "chunk_draws": 20,
-        "max_draws": 40,
-        "map_steps": 200,
-    },
-    "baselines": {"ekf": True, "rbpf": {"particles": [50]}, "map": True, "gtsam": False},
-}
+# test_load_run.py's tiny log, with the EKF and MAP baselines as well
+TINY = {**ROBOT_TINY, "baselines": {"ekf": True, "rbpf": {"particles": [50]}, "map": True, "gtsam": False}}
 
 
 def _write(tmp_path, cfg, name="c.yaml"):
@@ -33,18 +25,7 @@ def test_driver_writes_summary_posterior_and_figures(tmp_path):
     out = tmp_path / "run"
     assert driver.main([_write(tmp_path, TINY), "--out", str(out), "--quiet"]) == 0
     s = json.loads((out / "summary.json").read_text())
-    for k in (
-        "n_steps",
-        "n_sensors",
-        "n_restarts",
-        "psrf_max",
-        "n_proposals",
-        "runtime_s",
-        "sensor_rmse",
-        "coverage_95",
-        "coverage_90",
-        "baselines",
-    ):
+    for k in (*ROBOT_SUMMARY_KEYS, "sensor_rmse", "coverage_95", "coverage_90", "baselines"):
         assert k in s, k
     assert set(s["sensor_mean"]) == set(s["sensor_cov"]) and len(s["sensor_mean"]) == s["n_sensors"]
     assert {"ekf", "rbpf_50", "map"} <= set(s["baselines"])
