@@ -249,7 +249,7 @@ ROOMS = {
     "acquisition": set(),
     "io": {"models", "acquisition"},
     "sim": {"models", "io"},
-    "localization/range": {"mcmc", "models", "io", "sim"},
+    "localization/range": {"mcmc", "models", "io", "sim", "_lazy"},
     "localization/robot": {"mcmc", "models", "io", "sim"},
     "topology": {"mcmc", "models", "io", "sim", "topology/ordering"},
     "topology/ordering": {"mcmc", "models", "io", "sim", "topology"},
@@ -257,7 +257,8 @@ ROOMS = {
     # "localization": the package __init__ on the way to localization/range (its exports load on first use)
     "posterior_cloud": {"localization", "localization/range"},
     "runs": {"posterior_cloud", "topology", "topology/ordering", "localization", "localization/range"},
-    "localization": {"localization/range", "localization/robot"},
+    "localization": {"localization/range", "localization/robot", "_lazy"},
+    "_lazy": set(),  # the packages' lazy exports (plain importlib)
 }
 SHIMS = {"_deprecated"}
 
