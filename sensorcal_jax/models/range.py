@@ -101,6 +101,24 @@ def pair_potential(model: MeasurementModel, d, w, rbar, q, lsum, neg, max_range,
     return out
 
 
+def slot_potential(model: MeasurementModel, data, d, gather, negative=True):
+    """:func:`pair_potential` of neighbour slots at distances ``d``: ``gather(table)`` picks the slots' rows of
+    ``data``'s per-slot tables (w, rbar, q, lsum, neg), shaped to broadcast against ``d``."""
+    g = gather
+    return pair_potential(
+        model,
+        d,
+        g(data.w),
+        g(data.rbar),
+        g(data.q),
+        g(data.lsum),
+        g(data.neg),
+        data.max_range,
+        data.neg_width,
+        negative,
+    )
+
+
 def _in_box(x, lo, hi):
     """x: (2, *chains); lo, hi: (2,) -> (*chains,) bool."""
     sh = (2,) + (1,) * (x.ndim - 1)
@@ -113,18 +131,7 @@ def _row_terms(model, data, i, xi, position, active, terms):
     d = _dists(xi, position[nb])  # (K, *chains)
     sh = (-1,) + (1,) * (d.ndim - 1)
     g = lambda a: a[i].reshape(sh)
-    phi = pair_potential(
-        model,
-        d,
-        g(data.w),
-        g(data.rbar),
-        g(data.q),
-        g(data.lsum),
-        g(data.neg),
-        data.max_range,
-        data.neg_width,
-        terms[1],
-    )
+    phi = slot_potential(model, data, d, g, terms[1])
     if active is not None:
         phi = jnp.maximum(active[i], active[nb]).astype(phi.dtype).reshape(sh) * phi
     out = jnp.sum(phi, axis=0)

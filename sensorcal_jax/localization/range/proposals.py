@@ -42,6 +42,7 @@ needs falls back to the random walk (and is counted as move 0).
 
 from __future__ import annotations
 
+import inspect
 import math
 from typing import NamedTuple
 
@@ -54,7 +55,7 @@ from ...mcmc.base import Info, State, metropolis
 from ...mcmc.coloured import BranchProposal, site_proposal
 from ...mcmc.moves import scan_moves
 from ...mcmc.single_site import SiteProposal, random_walk_move
-from ...models.range import _EPS_D, MeasurementModel, RangeData, censored_potential, pair_potential
+from ...models.range import _EPS_D, MeasurementModel, RangeData, censored_potential, slot_potential
 
 __all__ = [
     "ring_proposal",
@@ -244,17 +245,14 @@ def ring_moves(
     return BranchProposal(select, branches[:n_moves], n_aux=4, n_moves=n_moves, n_shared_aux=1)
 
 
-def ring_proposal(
-    data: RangeData,
-    active=None,
-    p_rotate: float = 0.1,
-    p_reflect: float = 0.1,
-    p_trilat: float = 0.0,
-    model: MeasurementModel | None = None,
-) -> SiteProposal:
-    """The move mixture above for the single-site sweep; ``model`` (for move 3's range estimates)
-    defaults to gaussian_sqrt."""
-    return site_proposal(ring_moves(data, active, p_rotate, p_reflect, p_trilat, model))
+def ring_proposal(*args, **kwargs) -> SiteProposal:
+    """The move mixture above for the single-site sweep: :func:`ring_moves`'s arguments (``model``, for move
+    3's range estimates, defaults to gaussian_sqrt)."""
+    return site_proposal(ring_moves(*args, **kwargs))
+
+
+# help() and inspect.signature show ring_moves' parameters, not (*args, **kwargs)
+ring_proposal.__signature__ = inspect.signature(ring_moves).replace(return_annotation=SiteProposal)
 
 
 # ---------------------------------------------------------------------------
@@ -352,18 +350,7 @@ def _patch_delta(model, data, position, idx, real, new, active, terms):
     nb = data.nbr[idx]
     old_j, new_j, inside = side(nb)
     g = lambda a: a[idx].reshape(bsh)
-    pot = lambda d: pair_potential(
-        model,
-        d,
-        g(data.w),
-        g(data.rbar),
-        g(data.q),
-        g(data.lsum),
-        g(data.neg),
-        data.max_range,
-        data.neg_width,
-        terms[1],
-    )
+    pot = lambda d: slot_potential(model, data, d, g, terms[1])
     wt = (1.0 - 0.5 * inside).reshape(bsh)
     if active is not None:
         wt = wt * jnp.maximum(active[idx][:, None], active[nb]).astype(position.dtype).reshape(bsh)
