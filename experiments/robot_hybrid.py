@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sensorcal_jax.runs.cli import Driver
-from sensorcal_jax.runs.config import ConfigError, merge_defaults, print_checks
+from sensorcal_jax.runs.config import ConfigError, print_checks
 from sensorcal_jax.runs.folder import write_run_folder
 from sensorcal_jax.runs.targets import check_targets
 
@@ -34,7 +34,7 @@ from sensorcal_jax.runs.targets import check_targets
 def config_settings():
     """The config of ``experiments.robot_hybrid``, declared once (the MCMC correction's keys from
     ``localization.robot.ekf_mcmc.DEFAULT_SETTINGS``, a ``RobotSettings``)."""
-    from experiments.robot import ROBOT_DOCS, simulate_section
+    from experiments._robot_config import ROBOT_DOCS, simulate_section
     from sensorcal_jax.localization.robot.ekf_mcmc import DEFAULT_SETTINGS
     from sensorcal_jax.runs.settings import from_library, section, setting
 
@@ -80,16 +80,10 @@ def config_settings():
     return Config
 
 
-def _defaults():
-    from sensorcal_jax.runs.settings import defaults
-
-    return defaults(config_settings())
-
-
 def resolve_config(raw: dict) -> dict:
-    from sensorcal_jax.runs.settings import validate
+    from sensorcal_jax.runs.settings import resolve
 
-    cfg = validate(merge_defaults(raw, _defaults()), config_settings())
+    cfg = resolve(raw, config_settings())  # merged with the defaults, then validated (no open sections here)
     T = cfg["data"]["simulate"]["n_steps"]
     if cfg["slope_from"] is None:
         cfg["slope_from"] = cfg["every_k"]

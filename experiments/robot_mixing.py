@@ -22,7 +22,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from sensorcal_jax.runs.cli import Driver
-from sensorcal_jax.runs.config import ConfigError, merge_defaults, print_checks
+from sensorcal_jax.runs.config import ConfigError, print_checks
 from sensorcal_jax.runs.folder import write_run_folder
 from sensorcal_jax.runs.targets import check_targets
 
@@ -44,7 +44,7 @@ def _variants_ok(v) -> bool:
 def config_settings():
     """The config of ``experiments.robot_mixing``, declared once (the sampler's keys from ``RobotSettings``
     but those the variants set)."""
-    from experiments.robot import ROBOT_DOCS, simulate_section
+    from experiments._robot_config import ROBOT_DOCS, simulate_section
     from sensorcal_jax.localization.robot import RobotSettings
     from sensorcal_jax.runs.settings import Check, from_library, section, setting
 
@@ -96,16 +96,10 @@ def config_settings():
     return Config
 
 
-def _defaults():
-    from sensorcal_jax.runs.settings import defaults
-
-    return defaults(config_settings())
-
-
 def resolve_config(raw: dict) -> dict:
-    from sensorcal_jax.runs.settings import validate
+    from sensorcal_jax.runs.settings import resolve
 
-    cfg = validate(merge_defaults(raw, _defaults()), config_settings())
+    cfg = resolve(raw, config_settings())  # merged with the defaults, then validated (no open sections here)
     t, v = cfg["trials"], cfg["variants"]
     bad = [x for x in v if x not in VARIANTS]
     if bad:
