@@ -99,6 +99,19 @@ def _command(argv) -> str:
     return " ".join(["python", "-m", mod, *args])
 
 
+def _engine_provenance(rec: dict, date, wall_s) -> dict:
+    """The provenance of a sweep engine's record (an invocation of sweep.json, a point.json)."""
+    p = rec.get("provenance", {})
+    keys = ("git_commit", "git_dirty", "host")
+    return {**{k: p.get(k) for k in keys}, "date": date, "versions": p.get("versions"), "wall_s": wall_s}
+
+
+def _engine_command(rec: dict):
+    """The command line a sweep engine's record ran, or None."""
+    p = rec.get("provenance", {})
+    return _command(p["argv"]) if p.get("argv") else None
+
+
 def _provenance(run_dir: str, summary_path: str) -> tuple:
     """(provenance, command or None) of a run folder: point.json, provenance.json, else the file's time."""
     point, prov_file = os.path.join(run_dir, "point.json"), os.path.join(run_dir, "provenance.json")
@@ -110,32 +123,14 @@ def _provenance(run_dir: str, summary_path: str) -> tuple:
         inv = runs[-1]
         if inv.get("n_failed"):
             raise ReportError(f"{sweep}: key 'invocations[-1].n_failed' is {inv['n_failed']}: some points failed")
-        p = inv.get("provenance", {})
-        prov = {
-            "git_commit": p.get("git_commit"),
-            "git_dirty": p.get("git_dirty"),
-            "host": p.get("host"),
-            "date": inv.get("started"),
-            "versions": p.get("versions"),
-            "wall_s": inv.get("wall_s"),
-            "executor": inv.get("executor"),
-            "workers": inv.get("n_workers"),
-        }
-        return prov, _command(p["argv"]) if p.get("argv") else None
+        prov = _engine_provenance(inv, inv.get("started"), inv.get("wall_s"))
+        prov.update(executor=inv.get("executor"), workers=inv.get("n_workers"))
+        return prov, _engine_command(inv)
     if os.path.isfile(point):
         rec = _read_json(point)
         if rec.get("status") != "ok":
             raise ReportError(f"{point}: key 'status' is {rec.get('status')!r}: the point did not finish")
-        p = rec.get("provenance", {})
-        prov = {
-            "git_commit": p.get("git_commit"),
-            "git_dirty": p.get("git_dirty"),
-            "host": p.get("host"),
-            "date": rec.get("ended"),
-            "versions": p.get("versions"),
-            "wall_s": rec.get("run_s"),
-        }
-        return prov, _command(p["argv"]) if p.get("argv") else None
+        return _engine_provenance(rec, rec.get("ended"), rec.get("run_s")), _engine_command(rec)
     if os.path.isfile(prov_file):
         p = _read_json(prov_file)
         if p.get("exit_status", 0) != 0:
