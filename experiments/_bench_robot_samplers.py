@@ -12,7 +12,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from experiments._bench_pslp_samplers import Sampler, _compile, _phase, _timing
+from experiments._bench_sampler import Sampler, _compile, _phase, _timing, nuts_burn_in
 
 
 class CompileMeter:
@@ -377,20 +377,10 @@ def nuts(P, log, rb: bool) -> Sampler:
     t_warm = time.perf_counter() - t0
     kernel = blackjax.nuts(logdens, **params)
 
-    def nuts_chunk(key, states):
-        def body(s, k):
-            s, info = jax.vmap(kernel.step)(jax.random.split(k, C), s)
-            return s, (jax.vmap(record)(s.position), info.num_integration_steps, info.is_divergent)
+    def per_step(s, info):
+        return jax.vmap(record)(s.position), info.num_integration_steps, info.is_divergent
 
-        return jax.lax.scan(body, states, jax.random.split(key, NB))
-
-    states = jax.jit(jax.vmap(kernel.init))(z0)
-    chunk_c, t_c = _compile(nuts_chunk, kb, states)
-    t0 = time.perf_counter()
-    for k in jax.random.split(kb, cfg["nuts_burn"] // NB):
-        states, _ = chunk_c(k, states)
-    states = jax.block_until_ready(states)
-    t_burn = time.perf_counter() - t0
+    states, chunk_c, t_c, t_burn = nuts_burn_in(kernel, per_step, z0, kb, cfg["nuts_burn"] // NB, C, NB)
     log(
         f"{name}: warmup {t_warm:.1f}s (incl. compile), step {float(params['step_size']):.3g}, chunk compiled in "
         f"{t_c:.1f}s, burn-in {t_burn:.1f}s"

@@ -42,11 +42,8 @@ Writes ``DIR/bench_pslp.json`` and prints a table.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
-import platform
-import sys
 import time
 
 # single-threaded BLAS: on the shared 2-core machine a multi-threaded OpenBLAS made the least-squares
@@ -55,8 +52,10 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np
 
+from experiments._bench_common import bench_args, environment, interleave, log_line, wall_and_load
+from experiments._bench_pslp_nuts import nuts, nuts_sequential
 from experiments._bench_pslp_report import findings, protocol, table
-from experiments._bench_pslp_samplers import numpy_reference, nuts, nuts_sequential, ours, ours_variants, posterior, rmh
+from experiments._bench_pslp_samplers import numpy_reference, ours, ours_variants, posterior, rmh
 
 METHODS = (
     "ours_rw",
@@ -243,9 +242,6 @@ def _targets(results):
 
 def summarize(P, results, quick, t_interleaved, t_start, load_start) -> dict:
     """The JSON document: configuration, environment, problem, protocol, results, ratios, findings, targets."""
-    import blackjax
-    import jax
-    import scipy
 
     from sensorcal_jax.models.range import observation_weights
 
@@ -263,19 +259,12 @@ def summarize(P, results, quick, t_interleaved, t_start, load_start) -> dict:
         "mode": "quick" if quick else "full",
         "seed": P.seed,
         "config": cfg,
-        "environment": {
-            "python": sys.version.split()[0],
-            "jax": jax.__version__,
-            "blackjax": blackjax.__version__,
-            "numpy": np.__version__,
-            "scipy": scipy.__version__,
-            "backend": jax.default_backend(),
-            "devices": [str(d) for d in jax.devices()],
-            "cpu_count": os.cpu_count(),
-            "platform": platform.platform(),
-            "dtype": "float32 (JAX), float64 (NumPy / scipy)",
-            "OPENBLAS_NUM_THREADS": os.environ.get("OPENBLAS_NUM_THREADS"),
-        },
+        "environment": environment(
+            "float32 (JAX), float64 (NumPy / scipy)",
+            scipy=True,
+            devices=True,
+            OPENBLAS_NUM_THREADS=os.environ.get("OPENBLAS_NUM_THREADS"),
+        ),
         "problem": {
             "figure": "thesis Fig. 6.3 posterior",
             "n_beacons": 4,
@@ -296,8 +285,7 @@ def summarize(P, results, quick, t_interleaved, t_start, load_start) -> dict:
         "ratios_load_robust": robust,
         "targets": _targets(results),
         "interleaved_sampling_wall_s": t_interleaved,
-        "total_wall_s": time.perf_counter() - t_start,
-        "load_average_start_end": [list(load_start), list(os.getloadavg())],
+        **wall_and_load(t_start, load_start),
     }
 
 
@@ -320,11 +308,8 @@ def run(out_dir: str, seed: int = 0, quick: bool = False, log=print) -> dict:
     ]
     if cfg["nuts_sequential"]:
         samplers.append(nuts_sequential(P, samplers[-1], log))
-    log(f"sampling: {len(samplers)} samplers x {P.K} interleaved segments ...")
     t0 = time.perf_counter()
-    for _ in range(P.K + 1):  # segment s of every sampler, round-robin
-        for s in samplers:
-            next(s.phase, None)
+    interleave(samplers, P.K, log)
     t_interleaved = time.perf_counter() - t0
     log(f"sampling done in {t_interleaved:.1f}s (all samplers)")
     results = {s.name: s.finish() for s in samplers}
@@ -345,13 +330,8 @@ def _jsonable(x):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--out", default="runs/bench_pslp", help="output directory (default runs/bench_pslp)")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--quick", action="store_true", help="short chains (< 2 min)")
-    a = ap.parse_args(argv)
-    os.makedirs(a.out, exist_ok=True)
-    out = run(a.out, seed=a.seed, quick=a.quick, log=lambda m: print(m, flush=True))
+    a = bench_args("bench_pslp", __doc__, "short chains (< 2 min)", argv)
+    out = run(a.out, seed=a.seed, quick=a.quick, log=log_line)
     path = os.path.join(a.out, "bench_pslp.json")
     with open(path, "w") as f:
         json.dump(_jsonable(out), f, indent=2)

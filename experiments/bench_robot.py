@@ -27,17 +27,15 @@ shared machine hits every sampler alike; ``*_robust`` = median chunk time x chun
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
-import platform
-import sys
 import time
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # as bench_pslp: no BLAS thread oversubscription on 2 cores
 
 import numpy as np
 
+from experiments._bench_common import bench_args, environment, interleave, log_line, wall_and_load
 from experiments._bench_robot_psrf import run_variants
 from experiments._bench_robot_samplers import jax_kernel, numpy_kernel, nuts, ours, problem
 from sensorcal_jax.runs.config import json_default
@@ -129,7 +127,6 @@ def findings(R, c, per_sweep) -> list:
 
 
 def summarize(P, R, psrf, cfg, quick, t_start, load_start) -> dict:
-    import blackjax
     import jax
 
     a = {
@@ -185,19 +182,12 @@ def summarize(P, R, psrf, cfg, quick, t_start, load_start) -> dict:
         "mode": "quick" if quick else "full",
         "seed": P.seed,
         "config": cfg,
-        "environment": {
-            "python": sys.version.split()[0],
-            "jax": jax.__version__,
-            "blackjax": blackjax.__version__,
-            "numpy": np.__version__,
-            "backend": jax.default_backend(),
-            "cpu_count": os.cpu_count(),
-            "platform": platform.platform(),
-            "dtype": "float32 (JAX), float64 (NumPy reference)",
-            "persistent_compile_cache_main_process": jax.config.jax_compilation_cache_dir,
-            "machine_note": "2 CPU cores shared with other jobs: absolute times are noisy; ratios come from "
+        "environment": environment(
+            "float32 (JAX), float64 (NumPy reference)",
+            persistent_compile_cache_main_process=jax.config.jax_compilation_cache_dir,
+            machine_note="2 CPU cores shared with other jobs: absolute times are noisy; ratios come from "
             "interleaved phases of one run",
-        },
+        ),
         "problem": {
             "n_steps": P.T,
             "n_sensors": P.n,
@@ -217,8 +207,7 @@ def summarize(P, R, psrf, cfg, quick, t_start, load_start) -> dict:
         "consistency_vs_nuts_joint": _consistency(R),
         "ours_is_localize_robot": same,
         "targets": targets,
-        "total_wall_s": time.perf_counter() - t_start,
-        "load_average_start_end": [list(load_start), list(os.getloadavg())],
+        **wall_and_load(t_start, load_start),
     }
 
 
@@ -304,23 +293,15 @@ def run(out_dir: str, seed: int = 0, quick: bool = False, log=print) -> dict:
     samplers = [ours(P, log), jax_kernel(P, log), numpy_kernel(P, log), nuts(P, log, rb=False)]
     if cfg["nuts_rb"]:
         samplers.append(nuts(P, log, rb=True))
-    log(f"sampling: {len(samplers)} samplers x {P.K} interleaved segments ...")
-    for _ in range(P.K + 1):
-        for s in samplers:
-            next(s.phase, None)
+    interleave(samplers, P.K, log)
     R = {s.name: s.finish() for s in samplers}
     psrf = run_variants(cfg, seed, log)
     return summarize(P, R, psrf, cfg, quick, t_start, load_start)
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--out", default="runs/bench_robot", help="output directory (default runs/bench_robot)")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--quick", action="store_true", help="10-step log, short runs (a smoke test)")
-    a = ap.parse_args(argv)
-    os.makedirs(a.out, exist_ok=True)
-    out = run(a.out, seed=a.seed, quick=a.quick, log=lambda m: print(m, flush=True))
+    a = bench_args("bench_robot", __doc__, "10-step log, short runs (a smoke test)", argv)
+    out = run(a.out, seed=a.seed, quick=a.quick, log=log_line)
     with open(os.path.join(a.out, "bench_robot.json"), "w") as f:
         json.dump(out, f, indent=1, default=json_default)
     md = table(out)
