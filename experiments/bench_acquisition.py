@@ -21,7 +21,6 @@ Prints a table and writes ``bench_acquisition.json`` in DIR.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import platform
@@ -36,6 +35,7 @@ import time
 
 import numpy as np
 
+from experiments._scripts import script_parser
 from sensorcal_jax.acquisition.client import EventClient
 
 TOKEN = "bench-token"
@@ -281,11 +281,7 @@ def bench_fuzz(tmp, n_examples):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(
-        prog="python -m experiments.bench_acquisition",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    ap = script_parser("bench_acquisition", __doc__)
     ap.add_argument("--clients", type=int, default=50)
     ap.add_argument("--events", type=int, default=2000)
     ap.add_argument("--fuzz-examples", type=int, default=300)

@@ -10,7 +10,6 @@ also part 4 of ``python -m experiments.bench_acquisition``).  Target: 30 frames/
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import sys
@@ -20,6 +19,7 @@ import time
 import cv2
 import numpy as np
 
+from experiments._scripts import script_parser
 from sensorcal_jax.acquisition.camera import DetectorConfig, MotionDetector, run_camera
 from sensorcal_jax.acquisition.sink import ListSink
 
@@ -129,11 +129,7 @@ def bench_camera(n_file_frames: int = 450) -> dict:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(
-        prog="python -m experiments.bench_camera",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    ap = script_parser("bench_camera", __doc__)
     ap.add_argument("--frames", type=int, default=600, help="timed frames of the detector-only figure")
     ap.add_argument("--width", type=int, default=640)
     ap.add_argument("--height", type=int, default=480)

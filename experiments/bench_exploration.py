@@ -20,13 +20,14 @@ clock on a shared machine: compare within one run only.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import platform
 import time
 
 import numpy as np
+
+from experiments._scripts import script_parser
 
 
 def _time(fn, reps):
@@ -116,11 +117,7 @@ def bench_iso(quick):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(
-        prog="python -m experiments.bench_exploration",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    ap = script_parser("bench_exploration", __doc__)
     ap.add_argument("--out", default="runs/bench_exploration")
     ap.add_argument("--quick", action="store_true")
     args = ap.parse_args(argv)

@@ -10,12 +10,13 @@ fig3_14: ours against the Ellis et al. baseline on the same trials (Fig. 3.14; t
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import sys
 
 import numpy as np
+
+from experiments._scripts import script_parser
 
 
 def _load(run_dir):
@@ -80,11 +81,7 @@ def fig3_14(runs, out):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(
-        prog="python -m experiments.plot_topology",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    ap = script_parser("plot_topology", __doc__)
     ap.add_argument("figure", choices=["fig3_8", "fig3_14"])
     ap.add_argument("runs", nargs="+", help="experiments.topology output directories")
     ap.add_argument("--out", required=True)

@@ -14,18 +14,16 @@ file and key for a bad results file or run folder.
 
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 
 from experiments import _report as R
 from experiments import _report_collect as C
+from experiments._scripts import script_parser
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(
-        prog="python -m experiments.report", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
+    ap = script_parser("report", __doc__)
     ap.add_argument("results", nargs="*", help="results files or folders (default: experiments/results)")
     ap.add_argument("--out", default=os.path.join(R.ROOT, "REPRODUCTION.md"), help="report path, '-' = stdout")
     ap.add_argument("--collect", metavar="RUN_DIR", help="condense this run folder into a results file")

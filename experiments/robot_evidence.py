@@ -11,23 +11,19 @@ model is over- (> 1) or under-confident (< 1), and every method's credible regio
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import sys
 import time
 
 from experiments import robot as driver
+from experiments._scripts import script_parser
 from sensorcal_jax.localization.robot.compare import check_bias_pairs, noise_evidence_grid
 from sensorcal_jax.runs.config import ConfigError, enable_compile_cache, load_config
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(
-        prog="python -m experiments.robot_evidence",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    ap = script_parser("robot_evidence", __doc__)
     ap.add_argument("config")
     ap.add_argument("--out", help="output directory (default runs/<config name>_evidence)")
     ap.add_argument("--odometry", type=float, nargs="+", default=[0.5, 1.0, 2.0, 3.0])

@@ -22,12 +22,13 @@ Writes ``oracle.json``; needs GTSAM (``pip install -e ".[bench]"``).
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import sys
 
 import numpy as np
+
+from experiments._scripts import script_parser
 
 
 def _wrap(a):
@@ -131,11 +132,7 @@ def oracle_residuals(log, noise, chunk: int = 20) -> dict:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(
-        prog="python -m experiments.robot_oracle",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    ap = script_parser("robot_oracle", __doc__)
     ap.add_argument("config")
     ap.add_argument("--out", help="output directory (default runs/<config name>_oracle)")
     ap.add_argument("--chunk", type=int, default=20, help="odometry stretch length in steps (default 20)")

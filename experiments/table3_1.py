@@ -17,13 +17,13 @@ Writes DIR/table3_1.json (and each cell's driver output under DIR/N<agents>_K<K>
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import sys
 import time
 
 from experiments import topology as T
+from experiments._scripts import script_parser
 from sensorcal_jax.runs.config import enable_compile_cache, json_default
 
 THESIS = {  # Table 3.1: K -> (Err_A, Err_D, total samples), 4 agents and 10 agents
@@ -45,9 +45,7 @@ def cell_config(n_agents: int, K: int, graphs: int, seed: int) -> dict:
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(
-        prog="python -m experiments.table3_1", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
+    ap = script_parser("table3_1", __doc__)
     ap.add_argument("--out", default="runs/table3_1")
     ap.add_argument("--graphs", type=int, default=10, help="graphs per cell (thesis: 10)")
     ap.add_argument("--seed", type=int, default=0)
