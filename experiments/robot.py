@@ -221,28 +221,21 @@ def legacy_targets(targets: dict) -> list[dict]:
     ):
         if targets[key] is not None:
             out.append({"name": key, "metric": f"methods.mcmc.{cov}", op: targets[key]})
-    t = targets["coverage_95_each_min"]
-    if t is not None:
-        out.append(
-            {
-                "name": "coverage_95_each_min",
-                "metric": "coverage_95_each",
-                "min": t,
-                "target": f">= {t} in every trial",
-                "extra": {"per_trial": "coverage_95_per_trial"},
-            }
-        )
-    t = targets["rmse_over_gtsam_max"]
-    if t is not None:
-        out.append(
-            {
-                "name": "rmse_over_gtsam_max",
-                "metric": "rmse_over_gtsam",
-                "max": t,
-                "target": f"<= {t} in every trial",
-                "extra": {"per_trial": "rmse_over_gtsam_per_trial"},
-            }
-        )
+    for key, metric, per_trial, op, sign in (  # every trial's value checked
+        ("coverage_95_each_min", "coverage_95_each", "coverage_95_per_trial", "min", ">="),
+        ("rmse_over_gtsam_max", "rmse_over_gtsam", "rmse_over_gtsam_per_trial", "max", "<="),
+    ):
+        t = targets[key]
+        if t is not None:
+            out.append(
+                {
+                    "name": key,
+                    "metric": metric,
+                    op: t,
+                    "target": f"{sign} {t} in every trial",
+                    "extra": {"per_trial": per_trial},
+                }
+            )
     for key, op, sym in (("hausdorff_z_max", "max", "<="), ("hausdorff_z_min", "gt", ">")):
         for name, t in (targets[key] or {}).items():
             out.append(
