@@ -180,6 +180,17 @@ def run(cfg, out, progress=True) -> dict:
     return summary
 
 
+def _below_ekf(name: str, what: str, target: str) -> dict:
+    """The target spec ``corrected_WHAT < ekf_WHAT``, shown by the value ``WHAT_text``."""
+    return {
+        "name": name,
+        "metric": f"corrected_{what}",
+        "lt": {"metric": f"ekf_{what}"},
+        "value": f"{what}_text",
+        "target": target,
+    }
+
+
 def _summarise(cfg, rows, ekf_tr, cor_tr, runtime) -> dict:
     k, sf = cfg["every_k"], cfg["slope_from"]
     fe = np.array([r["final_error_ekf"] for r in rows])
@@ -221,15 +232,7 @@ def _summarise(cfg, rows, ekf_tr, cor_tr, runtime) -> dict:
             f"trials; lower in {final['fraction_trials_corrected_lower']:.0%} of trials; paired difference "
             f"{final['paired_difference']['mean']:+.4f} +- {final['paired_difference']['se']:.4f} m)"
         )
-        specs.append(
-            {
-                "name": "final_error_below_ekf",
-                "metric": "corrected_final",
-                "lt": {"metric": "ekf_final"},
-                "value": "final_text",
-                "target": "corrected mean final error < EKF's",
-            }
-        )
+        specs.append(_below_ekf("final_error_below_ekf", "final", "corrected mean final error < EKF's"))
     if cfg["targets"]["slope_below_ekf"]:
         values["slope_text"] = (
             f"corrected {slopes['corrected']:+.5f} m/step vs EKF {slopes['ekf']:+.5f} m/step (steps "
@@ -237,13 +240,7 @@ def _summarise(cfg, rows, ekf_tr, cor_tr, runtime) -> dict:
             f"{slopes['per_trial_difference']['se']:.5f})"
         )
         specs.append(
-            {
-                "name": "slope_below_ekf",
-                "metric": "corrected_slope",
-                "lt": {"metric": "ekf_slope"},
-                "value": "slope_text",
-                "target": "slope of the trial-mean error against the step: corrected < EKF",
-            }
+            _below_ekf("slope_below_ekf", "slope", "slope of the trial-mean error against the step: corrected < EKF")
         )
     checks = check_targets(specs, values)
     if "slope_below_ekf" in checks and slopes["ekf"] <= 0:
