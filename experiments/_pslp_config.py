@@ -9,14 +9,6 @@ from dataclasses import dataclass
 from sensorcal_jax.runs.config import ConfigError
 from sensorcal_jax.runs.settings import is_number
 
-# The report prints trial 0's max_split_rhat (split R-hat across the particles over the final stage's draws)
-# with its reading, and a warning with the fix above RHAT_WARN.  Data checks (localization.range.pslp.check_anchoring):
-# fewer than 3 or collinear beacons are refused; nodes no reading links to an anchor are named, or with
-# algorithm.allow_unconnected: true sampled from the prior box (summary unconnected_nodes).
-
-
-# ---- the config, declared once (sensorcal_jax.runs.settings): defaults, checks and docs/configs.md's table --------
-
 _ALGORITHM_DOCS = {
     "algorithm": "iterative (the thesis' PSLP: sensors join in stages) | standard (all at once) | random_order",
     "n_particles": "particles (independent chains) per network",

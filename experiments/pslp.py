@@ -29,6 +29,11 @@ from sensorcal_jax.runs.cli import Driver
 from sensorcal_jax.runs.config import ConfigError, print_aggregate, print_checks
 from sensorcal_jax.runs.folder import write_run_folder
 
+# The report prints trial 0's max_split_rhat (split R-hat across the particles over the final stage's draws)
+# with its reading, and a warning with the fix above RHAT_WARN.  Data checks (localization.range.pslp.check_anchoring):
+# fewer than 3 or collinear beacons are refused; nodes no reading links to an anchor are named, or with
+# algorithm.allow_unconnected: true sampled from the prior box (summary unconnected_nodes).
+
 # the config's declaration (docs/configs.md reads experiments.pslp:settings)
 resolve_config, settings = _pslp_config.resolve_config, _pslp_config.settings
 
