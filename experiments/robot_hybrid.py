@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sensorcal_jax.runs.cli import Driver
-from sensorcal_jax.runs.config import ConfigError, merge_defaults, print_checks
+from sensorcal_jax.runs.config import ConfigError, print_checks
 from sensorcal_jax.runs.folder import write_run_folder
 from sensorcal_jax.runs.targets import check_targets
 
@@ -34,7 +34,7 @@ from sensorcal_jax.runs.targets import check_targets
 def config_settings():
     """The config of ``experiments.robot_hybrid``, declared once (the MCMC correction's keys from
     ``localization.robot.ekf_mcmc.DEFAULT_SETTINGS``, a ``RobotSettings``)."""
-    from experiments.robot import ROBOT_DOCS, simulate_section
+    from experiments._robot_config import ROBOT_DOCS, simulate_section
     from sensorcal_jax.localization.robot.ekf_mcmc import DEFAULT_SETTINGS
     from sensorcal_jax.runs.settings import from_library, section, setting
 
@@ -80,16 +80,10 @@ def config_settings():
     return Config
 
 
-def _defaults():
-    from sensorcal_jax.runs.settings import defaults
-
-    return defaults(config_settings())
-
-
 def resolve_config(raw: dict) -> dict:
-    from sensorcal_jax.runs.settings import validate
+    from sensorcal_jax.runs.settings import resolve
 
-    cfg = validate(merge_defaults(raw, _defaults()), config_settings())
+    cfg = resolve(raw, config_settings())  # merged with the defaults, then validated (no open sections here)
     T = cfg["data"]["simulate"]["n_steps"]
     if cfg["slope_from"] is None:
         cfg["slope_from"] = cfg["every_k"]
@@ -186,6 +180,17 @@ def run(cfg, out, progress=True) -> dict:
     return summary
 
 
+def _below_ekf(name: str, what: str, target: str) -> dict:
+    """The target spec ``corrected_WHAT < ekf_WHAT``, shown by the value ``WHAT_text``."""
+    return {
+        "name": name,
+        "metric": f"corrected_{what}",
+        "lt": {"metric": f"ekf_{what}"},
+        "value": f"{what}_text",
+        "target": target,
+    }
+
+
 def _summarise(cfg, rows, ekf_tr, cor_tr, runtime) -> dict:
     k, sf = cfg["every_k"], cfg["slope_from"]
     fe = np.array([r["final_error_ekf"] for r in rows])
@@ -227,15 +232,7 @@ def _summarise(cfg, rows, ekf_tr, cor_tr, runtime) -> dict:
             f"trials; lower in {final['fraction_trials_corrected_lower']:.0%} of trials; paired difference "
             f"{final['paired_difference']['mean']:+.4f} +- {final['paired_difference']['se']:.4f} m)"
         )
-        specs.append(
-            {
-                "name": "final_error_below_ekf",
-                "metric": "corrected_final",
-                "lt": {"metric": "ekf_final"},
-                "value": "final_text",
-                "target": "corrected mean final error < EKF's",
-            }
-        )
+        specs.append(_below_ekf("final_error_below_ekf", "final", "corrected mean final error < EKF's"))
     if cfg["targets"]["slope_below_ekf"]:
         values["slope_text"] = (
             f"corrected {slopes['corrected']:+.5f} m/step vs EKF {slopes['ekf']:+.5f} m/step (steps "
@@ -243,13 +240,7 @@ def _summarise(cfg, rows, ekf_tr, cor_tr, runtime) -> dict:
             f"{slopes['per_trial_difference']['se']:.5f})"
         )
         specs.append(
-            {
-                "name": "slope_below_ekf",
-                "metric": "corrected_slope",
-                "lt": {"metric": "ekf_slope"},
-                "value": "slope_text",
-                "target": "slope of the trial-mean error against the step: corrected < EKF",
-            }
+            _below_ekf("slope_below_ekf", "slope", "slope of the trial-mean error against the step: corrected < EKF")
         )
     checks = check_targets(specs, values)
     if "slope_below_ekf" in checks and slopes["ekf"] <= 0:
