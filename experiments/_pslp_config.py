@@ -51,26 +51,19 @@ _ALGORITHM_DOCS = {
 
 def _algorithm_checks(Check) -> dict:
     """The ranges and choices ``PSLPSettings`` checks, declared for the table (the library checks them too)."""
-    from sensorcal_jax.localization.range.settings import ALGORITHMS, CHAIN_METHODS, FINAL_MOVES, SWEEPS
+    from sensorcal_jax.localization.range.settings import (
+        ALGORITHMS,
+        CHAIN_METHODS,
+        COUNTS,
+        FINAL_MOVES,
+        POSITIVE_INTS,
+        SWEEPS,
+    )
 
     positive = Check(min=1, kind="int", want="a positive integer")
     counts = Check(min=0, kind="int", want="a non-negative integer")
-    out = {
-        k: positive
-        for k in (
-            "n_particles",
-            "sensors_per_iteration",
-            "n_draws",
-            "thin",
-            "tune_window_sweeps",
-            "nuts_thin",
-            "patch_radius",
-            "laplace_steps",
-        )
-    }
-    out.update(
-        {k: counts for k in ("sweeps_per_stage", "final_sweeps", "tune_windows", "nuts_warmup", "laplace_moves")}
-    )
+    out = {k: positive for k in POSITIVE_INTS}
+    out.update({k: counts for k in COUNTS})
     out.update(
         algorithm=Check(choices=ALGORITHMS),
         final_moves=Check(choices=FINAL_MOVES),

@@ -1,27 +1,4 @@
 """Moved to :mod:`sensorcal_jax.runs.sweep`; this forward keeps ``from experiments._sweep import ...`` working."""
 
-from sensorcal_jax.runs.sweep import (
-    ENGINE_KEYS,
-    Point,
-    apply_overrides,
-    check_keys,
-    derive_seed,
-    expand,
-    parse_set,
-    point_id,
-    set_dotted,
-    split_sweep,
-)
-
-__all__ = [
-    "ENGINE_KEYS",
-    "Point",
-    "parse_set",
-    "set_dotted",
-    "apply_overrides",
-    "split_sweep",
-    "expand",
-    "derive_seed",
-    "check_keys",
-    "point_id",
-]
+from sensorcal_jax.runs.sweep import *  # noqa: F403 -- the forward re-exports the module's public names
+from sensorcal_jax.runs.sweep import __all__  # noqa: F401

@@ -18,6 +18,18 @@ ALGORITHMS = ("iterative", "standard", "random_order")
 FINAL_MOVES = ("ring", "random_walk", "nuts")
 SWEEPS = ("sequential", "coloured")
 CHAIN_METHODS = ("vmap", "sequential")
+#: the settings that must be positive integers, and those that may also be 0 (read by the config tables too)
+POSITIVE_INTS = (
+    "n_particles",
+    "sensors_per_iteration",
+    "n_draws",
+    "thin",
+    "tune_window_sweeps",
+    "nuts_thin",
+    "patch_radius",
+    "laplace_steps",
+)
+COUNTS = ("sweeps_per_stage", "final_sweeps", "tune_windows", "nuts_warmup", "laplace_moves")
 
 
 @dataclass(frozen=True)
@@ -85,20 +97,11 @@ class PSLPSettings:
             raise ValueError("start 'map' needs anchors (the MDS map is placed on them), not the beacon-free frame")
         if self.order not in ("random", "systematic"):
             raise ValueError(f"order must be 'random' or 'systematic', got {self.order!r}")
-        for name in (
-            "n_particles",
-            "sensors_per_iteration",
-            "n_draws",
-            "thin",
-            "tune_window_sweeps",
-            "nuts_thin",
-            "patch_radius",
-            "laplace_steps",
-        ):
+        for name in POSITIVE_INTS:
             v = getattr(self, name)
             if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)) or v < 1:
                 raise ValueError(f"{name} must be a positive integer, got {v!r}")
-        for name in ("sweeps_per_stage", "final_sweeps", "tune_windows", "nuts_warmup", "laplace_moves"):
+        for name in COUNTS:
             v = getattr(self, name)
             if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)) or v < 0:
                 raise ValueError(f"{name} must be a non-negative integer, got {v!r}")
