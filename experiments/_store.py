@@ -17,8 +17,6 @@ from sensorcal_jax.runs.store import (
 )
 from sensorcal_jax.runs.store import main as _main
 
-_iso = iso_time
-
 __all__ = ["flatten", "write_json_atomic", "provenance", "RunStore", "read_table", "compare_tables", "TIMING"]
 __all__ += ["new_record", "clear_point_dir", "iso_time", "main"]
 
