@@ -85,3 +85,15 @@ def test_old_private_modules_forward_and_store_compare_runs_from_both_names(tmp_
             timeout=120,
         )
         assert r.returncode == 0 and r.stdout.startswith("equal: 1 rows"), (mod, r.stdout, r.stderr)
+
+
+def test_a_sweep_store_removes_a_killed_writers_table_temporaries(tmp_path):
+    """A SIGKILL during the points.csv write leaves points.csv.tmp<pid>; the next sweep into the folder, once it
+    holds the lock (no other writer), removes it and the parquet temporary, and nothing else."""
+    from sensorcal_jax.runs.store import RunStore
+
+    for name in ("points.csv.tmp4242", "points.parquet.tmp", "points.csv", "notes.tmp"):
+        (tmp_path / name).write_text("x")
+    store = RunStore(str(tmp_path), [], [])
+    store.lock()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.tmp", "points.csv", "sweep.lock"]

@@ -153,6 +153,10 @@ class RunStore:
         f.write(str(os.getpid()))
         f.flush()
         self._lock = f
+        # with the lock held no other sweep writes here: a table's temporary file is a killed writer's leftover
+        for name in os.listdir(self.out):
+            if name.startswith(("points.csv.tmp", "points.parquet.tmp")):
+                os.remove(os.path.join(self.out, name))
         return f
 
     def refresh(self) -> None:
