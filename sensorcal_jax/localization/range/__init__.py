@@ -10,6 +10,8 @@
 - ``posterior``: ``RangePosterior``, the result that summarises, plots and saves itself;
 - ``reference``: the plain NumPy single-site kernel (oracle and benchmark baseline);
 - ``baselines``: multi-start weighted least squares;
+- ``rss_peers``: the RSS baselines (channel fit, MDS-MAP, ML with the channel estimated jointly) and the
+  RSS CRLB with correlated shadowing;
 - ``metrics`` (errors, coverage, Cramer-Rao bound), ``metrics_sparse`` (the CRLB of large sparse
   networks), ``plots`` (the chapter's figures).
 """
