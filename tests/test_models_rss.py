@@ -1,0 +1,94 @@
+"""The RSS density (models/rss.py) against its exact SciPy reference (models/rss_reference.py) on random
+networks, readings with repeats and one-way links, every variant; the local delta against the full density."""
+
+import numpy as np
+import pytest
+
+jax = pytest.importorskip("jax")
+import jax.numpy as jnp  # noqa: E402
+
+from sensorcal_jax.models import rss  # noqa: E402
+from sensorcal_jax.models.rss_reference import reference_loglik, reference_logprior  # noqa: E402
+
+
+def _network(seed, n=7, repeats=True):
+    rng = np.random.default_rng(seed)
+    x = rng.uniform(0, 10, (n, 2))
+    pairs = [(i, j) for i in range(n) for j in range(n) if i != j and rng.uniform() < 0.7]
+    tx, rx = [], []
+    for i, j in pairs:
+        k = rng.integers(1, 4) if repeats else 1
+        tx += [i] * k
+        rx += [j] * k
+    tx, rx = np.array(tx), np.array(rx)
+    y = -40 - 25 * np.log10(np.linalg.norm(x[tx] - x[rx], axis=1)) + rng.normal(0, 5, len(tx))
+    return x, tx, rx, y
+
+
+def _setup(x, tx, rx, y, variant):
+    n = len(x)
+    lower, upper = np.full((n, 2), -5.0), np.full((n, 2), 15.0)
+    data, rho_active = rss.build_rss_data(tx, rx, y, n, variant.shared, lower, upper, np.zeros(n, bool))
+    layout = rss.ChannelLayout(n, variant, rho_active)
+    return data, layout
+
+
+@pytest.mark.parametrize("variant", rss.VARIANTS, ids=lambda v: v.name)
+@pytest.mark.parametrize("seed", [0, 1])
+def test_density_equals_scipy_reference(variant, seed):
+    x, tx, rx, y = _network(seed)
+    data, layout = _setup(x, tx, rx, y, variant)
+    prior = rss.RSSPrior()
+    rng = np.random.default_rng(100 + seed)
+    z = rng.normal(0, 1, layout.size)
+    z[0] = rng.uniform(-60, -20)
+    ch = {k: np.asarray(v, float) for k, v in rss.channel_values(jnp.asarray(z, jnp.float32), layout, prior).items()}
+    ch = {k: (v if v.ndim else float(v)) for k, v in ch.items()}
+    ref = reference_loglik(x, ch, tx, rx, y, variant) + reference_logprior(ch, prior, variant, layout.rho_active)
+    pos = rss.pack(jnp.asarray(x, jnp.float32)[..., None], jnp.asarray(z, jnp.float32)[..., None])
+    got = float(rss.logdensity(pos, data, layout, prior)[0])
+    assert got == pytest.approx(ref, rel=2e-5, abs=2e-3)
+
+
+def test_rho_active_only_with_repeats():
+    x, tx, rx, y = _network(3, repeats=False)
+    _, lay_dir = _setup(x, tx, rx, y, rss.RSSVariant(shared=False))
+    _, lay_sh = _setup(x, tx, rx, y, rss.RSSVariant(shared=True))
+    assert not lay_dir.rho_active and "rho" not in lay_dir.names
+    assert lay_sh.rho_active  # some pair is measured both ways
+
+
+@pytest.mark.parametrize("variant", [rss.RSSVariant(True, True, "student"), rss.RSSVariant(False, False)])
+def test_local_delta_equals_difference_of_full_density(variant):
+    x, tx, rx, y = _network(4)
+    data, layout = _setup(x, tx, rx, y, variant)
+    prior = rss.RSSPrior()
+    rng = np.random.default_rng(5)
+    C = 3
+    z = rng.normal(0, 0.5, (layout.size, C))
+    z[0] = -40
+    pos = rss.pack(jnp.asarray(np.repeat(x[..., None], C, -1), jnp.float32), jnp.asarray(z, jnp.float32))
+    base = rss.logdensity(pos, data, layout, prior)
+    for site in range(len(x)):
+        new = pos[site] + jnp.asarray(rng.normal(0, 1.0, (2, C)), jnp.float32)
+        got = rss.local_delta(pos, site, new, data, layout, prior)
+        want = rss.logdensity(pos.at[site].set(new), data, layout, prior) - base
+        np.testing.assert_allclose(np.asarray(got), np.asarray(want), rtol=1e-4, atol=2e-3)
+    out = rss.local_delta(pos, 0, pos[0] + 100.0, data, layout, prior)  # outside the prior box
+    assert np.all(np.isneginf(np.asarray(out)))
+
+
+def test_channel_roundtrip_and_bad_variant():
+    layout = rss.ChannelLayout(4, rss.RSSVariant(True, True, "student"), True)
+    prior = rss.RSSPrior()
+    vals = {"p0": -37.0, "n": 2.4, "sigma": 5.4, "rho": 0.6, "nu": 7.0, "t": np.arange(4.0), "r": -np.arange(4.0)}
+    z = rss.channel_to_z(vals, layout, prior)
+    back = rss.channel_values(z, layout, prior, xp=np)
+    for k in ("p0", "n", "sigma", "rho", "nu"):
+        assert back[k] == pytest.approx(vals[k], rel=1e-9)
+    np.testing.assert_allclose(back["t"], vals["t"])
+    with pytest.raises(ValueError, match="tails"):
+        rss.RSSVariant(tails="cauchy")
+    with pytest.raises(ValueError, match="unknown name"):
+        rss.RSSVariant.from_name("nope")
+    assert {v.name for v in rss.VARIANTS} == {rss.RSSVariant.from_name(v.name).name for v in rss.VARIANTS}
