@@ -119,21 +119,27 @@ def _bounds(model: RSSModel):
 
 
 def fit_map(model: RSSModel, x0, channel0: dict, max_iter: int = 3000) -> MapResult:
-    """The posterior mode from positions x0 (N, 2) and channel values channel0 (p0, n, sigma[, rho, nu])."""
+    """The posterior mode from positions x0 (N, 2) (or a list of such starts: the best mode found is kept) and
+    channel values channel0 (p0, n, sigma[, rho, nu])."""
+    starts = [x0] if np.ndim(x0) == 2 else list(x0)
     with jax.enable_x64(True):
         fun = _value_and_grad(model)
         z0 = rss.channel_to_z(channel0, model.layout, model.prior)
         bounds = _bounds(model)
-        x0 = np.asarray(x0, float)[model.unknown].reshape(-1)
         lo, hi = np.array([b[0] for b in bounds]), np.array([b[1] for b in bounds])
-        t0 = np.clip(np.concatenate([x0, z0]), lo + 1e-9, hi - 1e-9)
         options = {"maxiter": max_iter, "maxfun": 2 * max_iter}
-        res = scipy.optimize.minimize(fun, t0, jac=True, method="L-BFGS-B", bounds=bounds, options=options)
-        theta = np.asarray(res.x, float)
+        best = None
+        for x in starts:
+            x = np.asarray(x, float)[model.unknown].reshape(-1)
+            t0 = np.clip(np.concatenate([x, z0]), lo + 1e-9, hi - 1e-9)
+            res = scipy.optimize.minimize(fun, t0, jac=True, method="L-BFGS-B", bounds=bounds, options=options)
+            if best is None or res.fun < best.fun:
+                best = res
+        theta = np.asarray(best.x, float)
         cov, log_ev = laplace(fun, theta)
         pos = np.asarray(free_to_position(model, jnp.asarray(theta)[:, None]))[..., 0]
     x, z = pos[: model.layout.n_nodes], theta[2 * len(model.unknown) :]
-    return MapResult(theta, x, z, float(-res.fun), cov, log_ev, bool(res.success), int(res.nit))
+    return MapResult(theta, x, z, float(-best.fun), cov, log_ev, bool(best.success), int(best.nit))
 
 
 def hessian_fd(fun, theta, h: float = 1e-5) -> np.ndarray:

@@ -48,14 +48,14 @@ class RSSSamplerSettings:
     tune_windows: int = 10
     tune_window_sweeps: int = 20
     burn_in: int = 200
-    thin: int = 2
+    thin: int = 1
     chunk_draws: int = 250
-    max_draws: int = 2000
+    max_draws: int = 1500
     rhat_target: float = 1.05
-    start_spread: float = 1.5
-    channel_moves: int = 2
-    joint_moves: int = 2
-    hmc_steps: int = 8
+    start_spread: float = 1.0
+    channel_moves: int = 0
+    joint_moves: int = 1
+    hmc_steps: int = 16
     sweeps: int = 1
 
     def __post_init__(self):
