@@ -88,8 +88,10 @@ def _names_ok(v) -> bool:
 
 def _data():
     """The ``data`` section."""
-    from sensorcal_jax.runs.settings import Check, setting
+    from sensorcal_jax.runs.settings import Check, section, setting
     from sensorcal_jax.sim.range_network import ANCHOR_LAYOUTS
+
+    from experiments._pslp_rss_config import RSSSim, RSSFolder, Utah44
 
     @dataclass(frozen=True)
     class Data:
@@ -134,6 +136,9 @@ def _data():
             "dense | sparse | auto (sparse above sim.range_network.SPARSE_ABOVE nodes)",
             choices=("dense", "sparse", "auto"),
         )
+        rss: RSSFolder = section(RSSFolder, "received signal strength from an RSS folder (docs/formats_rss.md)")
+        utah44: Utah44 = section(Utah44, "received signal strength in the Utah layout (shared/data/utah44)")
+        rss_sim: RSSSim = section(RSSSim, "simulated RSS networks with the model's own noise")
 
     return Data
 
@@ -213,7 +218,9 @@ def settings():
     from sensorcal_jax.localization.range.settings import PSLPSettings
     from sensorcal_jax.runs.settings import Check, from_library, section, setting
 
-    Data, Measurement, Output, Targets = _data(), _measurement(), _output(), _targets()
+    from experiments._pslp_rss_config import rss_section
+
+    Data, Measurement, Output, Targets, RSS = _data(), _measurement(), _output(), _targets(), rss_section()
     Algorithm = from_library(
         "Algorithm",
         PSLPSettings,
@@ -247,6 +254,7 @@ def settings():
         )
         output: Output = section(Output, "what is written")
         targets: Targets = section(Targets, "the checks")
+        rss: RSS = section(RSS, "RSS localization (an RSS data source: data.rss, data.utah44, data.rss_sim)")
 
     return Config
 
@@ -260,6 +268,10 @@ def resolve_config(raw: dict) -> dict:
     if listed is not None:
         cfg["targets"] = listed
     d = raw.get("data") or {}
+    from experiments._pslp_rss_config import source
+
+    if source(cfg) is not None:
+        return cfg
     if cfg["data"]["file"] is not None:
         sim_keys = [k for k in d if k not in ("file",)]
         if sim_keys:

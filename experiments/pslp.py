@@ -24,7 +24,7 @@ import time
 
 import numpy as np
 
-from experiments import _pslp_config
+from experiments import _pslp_config, _pslp_rss
 from sensorcal_jax.runs.cli import Driver
 from sensorcal_jax.runs.config import ConfigError, print_aggregate, print_checks
 from sensorcal_jax.runs.folder import write_run_folder
@@ -223,6 +223,8 @@ def _error_curve(posts):
 def run(cfg: dict, out_dir: str, progress: bool = True) -> dict:
     from sensorcal_jax.localization.range import plots
 
+    if _pslp_rss.source(cfg) is not None:  # received signal strength: experiments/_pslp_rss.py
+        return _pslp_rss.run(cfg, out_dir, progress)
     os.makedirs(out_dir, exist_ok=True)
     settings = _settings(cfg)
     model = _model(cfg)
@@ -293,6 +295,9 @@ def run(cfg: dict, out_dir: str, progress: bool = True) -> dict:
 
 
 def _report(summary, out):
+    if summary.get("kind") == "rss":
+        print(f"wrote {out}: {summary['trials']} network(s), {summary['wall_time_s']:.1f} s")
+        return _pslp_rss.report(summary)
     print(
         f"wrote {out}: {summary['trials']} trial(s), {summary['n_proposals']} proposals/particle, "
         f"{summary['wall_time_s']:.1f} s"
