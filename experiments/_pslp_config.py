@@ -88,10 +88,9 @@ def _names_ok(v) -> bool:
 
 def _data():
     """The ``data`` section."""
+    from experiments._pslp_rss_config import RSSFolder, RSSSim, Utah44
     from sensorcal_jax.runs.settings import Check, section, setting
     from sensorcal_jax.sim.range_network import ANCHOR_LAYOUTS
-
-    from experiments._pslp_rss_config import RSSSim, RSSFolder, Utah44
 
     @dataclass(frozen=True)
     class Data:
@@ -215,10 +214,9 @@ def _targets():
 @functools.cache
 def settings():
     """The config of ``experiments.pslp``: sections declared once (the algorithm's from ``PSLPSettings``)."""
+    from experiments._pslp_rss_config import rss_section
     from sensorcal_jax.localization.range.settings import PSLPSettings
     from sensorcal_jax.runs.settings import Check, from_library, section, setting
-
-    from experiments._pslp_rss_config import rss_section
 
     Data, Measurement, Output, Targets, RSS = _data(), _measurement(), _output(), _targets(), rss_section()
     Algorithm = from_library(

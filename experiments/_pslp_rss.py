@@ -35,14 +35,19 @@ def problems(cfg: dict) -> list:
         if src == "rss":
             r = d["rss"]
             area = None if r["area"] is None else np.asarray(r["area"], float)
-            return [load_rss_folder(r["folder"], allow_unconnected=r["allow_unconnected"],
-                                    max_rss_db=r["max_rss_db"], area=area)]
+            return [
+                load_rss_folder(
+                    r["folder"], allow_unconnected=r["allow_unconnected"], max_rss_db=r["max_rss_db"], area=area
+                )
+            ]
         if src == "utah44":
             return [load_utah44(d["utah44"]["path"], anchors=d["utah44"]["anchors"])]
         s = dict(d["rss_sim"])
         n_nodes, area = int(s.pop("n_nodes")), tuple(float(v) for v in s.pop("area"))
-        return [simulate_rss_network(seed=cfg["seed"] * 100003 + t, n_nodes=n_nodes, area=area, **s)
-                for t in range(cfg["trials"])]
+        return [
+            simulate_rss_network(seed=cfg["seed"] * 100003 + t, n_nodes=n_nodes, area=area, **s)
+            for t in range(cfg["trials"])
+        ]
     except (OSError, ValueError) as e:
         raise ConfigError(f"config: data.{src}: {e}") from None
 
@@ -54,13 +59,16 @@ def aggregate(summaries: list[dict]) -> dict:
         return {}
     arr = lambda f: np.array([f(x) for x in s], float)
     rmse = arr(lambda x: x["rmse"])
-    out = {"n_trials": len(s), "rmse": float(math.sqrt(np.mean(rmse**2))),
-           "coverage_90": float(arr(lambda x: x["coverage_90"]).mean()),
-           "ml_rmse": float(math.sqrt(np.mean(arr(lambda x: x["peers"]["ml"]["rmse"]) ** 2))),
-           "mds_map_rmse": float(math.sqrt(np.mean(arr(lambda x: x["peers"]["mds_map"]["rmse"]) ** 2))),
-           "max_split_rhat": float(arr(lambda x: x["max_split_rhat"]).max()),
-           "variants": dict(Counter(x["variant"] for x in s)),
-           "runtime_s": float(arr(lambda x: x["runtime_s"]).sum())}
+    out = {
+        "n_trials": len(s),
+        "rmse": float(math.sqrt(np.mean(rmse**2))),
+        "coverage_90": float(arr(lambda x: x["coverage_90"]).mean()),
+        "ml_rmse": float(math.sqrt(np.mean(arr(lambda x: x["peers"]["ml"]["rmse"]) ** 2))),
+        "mds_map_rmse": float(math.sqrt(np.mean(arr(lambda x: x["peers"]["mds_map"]["rmse"]) ** 2))),
+        "max_split_rhat": float(arr(lambda x: x["max_split_rhat"]).max()),
+        "variants": dict(Counter(x["variant"] for x in s)),
+        "runtime_s": float(arr(lambda x: x["runtime_s"]).sum()),
+    }
     if all(x.get("crlb_rmse") is not None and np.isfinite(x["crlb_rmse"]) for x in s):
         out["crlb_rmse"] = float(math.sqrt(np.mean(arr(lambda x: x["crlb_rmse"]) ** 2)))
         out["rmse_over_crlb"] = out["rmse"] / out["crlb_rmse"]
@@ -86,8 +94,13 @@ def run(cfg: dict, out_dir: str, progress: bool = True) -> dict:
             print(f"  network {t + 1}/{len(probs)}: {posts[-1].variant.name}, {posts[-1].runtime_s:.1f} s", flush=True)
     summaries = [p.summary() for p in posts]
     summary = dict(summaries[0])
-    summary.update(config_name=cfg["name"], trials=len(posts), wall_time_s=time.perf_counter() - t0,
-                   data_form="rss", source=str(getattr(probs[0], "source", "")))
+    summary.update(
+        config_name=cfg["name"],
+        trials=len(posts),
+        wall_time_s=time.perf_counter() - t0,
+        data_form="rss",
+        source=str(getattr(probs[0], "source", "")),
+    )
     agg = aggregate(summaries)
     if agg:
         summary["aggregate"] = agg
@@ -109,21 +122,31 @@ def run(cfg: dict, out_dir: str, progress: bool = True) -> dict:
 
 
 def report(summary: dict) -> None:
-    print(f"  RSS: {summary['n_nodes']} nodes, {summary['n_anchors']} anchors, {summary['n_readings']} readings; "
-          f"variant {summary['variant']} (largest evidence of {len(summary['evidence'])})")
+    print(
+        f"  RSS: {summary['n_nodes']} nodes, {summary['n_anchors']} anchors, {summary['n_readings']} readings; "
+        f"variant {summary['variant']} (largest evidence of {len(summary['evidence'])})"
+    )
     ch = summary["channel"]
-    print("  channel: " + ", ".join(f"{k} {v['mean']:.3g} +- {v['sd']:.2g}" for k, v in ch.items() if isinstance(v, dict)))
+    print(
+        "  channel: " + ", ".join(f"{k} {v['mean']:.3g} +- {v['sd']:.2g}" for k, v in ch.items() if isinstance(v, dict))
+    )
     if summary.get("rmse") is not None:
-        print(f"  rmse {summary['rmse']:.3f} m (ML peer {summary['peers']['ml']['rmse']:.3f}, MDS-MAP "
-              f"{summary['peers']['mds_map']['rmse']:.3f}, CRLB with the oracle channel {summary.get('crlb_rmse', float('nan')):.3f}); "
-              f"coverage_90 {summary['coverage_90']:.3f}")
+        peers, crlb = summary["peers"], summary.get("crlb_rmse", float("nan"))
+        print(
+            f"  rmse {summary['rmse']:.3f} m (ML peer {peers['ml']['rmse']:.3f}, "
+            f"MDS-MAP {peers['mds_map']['rmse']:.3f}, "
+            f"CRLB with the oracle channel {crlb:.3f}); coverage_90 {summary['coverage_90']:.3f}"
+        )
     print_aggregate(summary.get("aggregate", {}), ["rmse", "ml_rmse", "crlb_rmse", "rmse_over_crlb", "coverage_90"])
     r = summary["max_split_rhat"]
-    print(f"  max_split_rhat {r:.3g} over every free coordinate, {summary['n_chains']} chains x {summary['n_draws']} draws")
+    shape = f"{summary['n_chains']} chains x {summary['n_draws']} draws"
+    print(f"  max_split_rhat {r:.3g} over every free coordinate, {shape}")
     if not summary["converged"] or not r <= RHAT_WARN:
-        print(f"  warning: split R-hat {r:.3g} > {RHAT_WARN} after rss.max_draws draws: the chains disagree "
-              "(e.g. a node in another local mode); the posterior spread and coverage may be wrong.  Fix: a "
-              "larger rss.max_draws, or more rss.map_jitter starts")
+        print(
+            f"  warning: split R-hat {r:.3g} > {RHAT_WARN} after rss.max_draws draws: the chains disagree "
+            "(e.g. a node in another local mode); the posterior spread and coverage may be wrong.  Fix: a "
+            "larger rss.max_draws, or more rss.map_jitter starts"
+        )
     if summary.get("unconnected_nodes"):
         print(f"  warning: nodes {summary['unconnected_nodes']} have no reading: their posterior is the prior box")
     print_checks(summary.get("checks"))

@@ -42,16 +42,20 @@ class Utah44:
 class RSSSim:
     """Simulated RSS networks with the model's own noise (sim/rss_network.py); ``trials`` networks."""
 
-    n_nodes: int | None = setting(None, "nodes per network (4 corner anchors); null: not a simulated RSS run",
-                                  check=Check(kind="int", min=5, want="null or an integer >= 5"))
+    n_nodes: int | None = setting(
+        None,
+        "nodes per network (4 corner anchors); null: not a simulated RSS run",
+        check=Check(kind="int", min=5, want="null or an integer >= 5"),
+    )
     area: list = setting([14.0, 13.0], "the area's sides [w, h] in metres", kind="list")
     p0: float = setting(-37.0, "received power at 1 m (dB)")
     n: float = setting(2.4, "path-loss exponent")
     sigma_db: float = setting(5.4, "shadowing sd (dB)", check=Check(gt=0))
     rho: float = setting(0.6, "correlation of a link's two directions", check=Check(min=0, lt=1))
     gain_sd: float = setting(0.0, "sd of the per-radio gain offsets (dB)", check=Check(min=0))
-    nu: float | None = setting(None, "Student-t degrees of freedom of the pair shadowing; null: Gaussian",
-                               check=Check(kind="number", gt=0))
+    nu: float | None = setting(
+        None, "Student-t degrees of freedom of the pair shadowing; null: Gaussian", check=Check(kind="number", gt=0)
+    )
     repeats: int = setting(1, "readings per directed link", check=Check(kind="int", min=1))
 
 

@@ -127,11 +127,33 @@ def test_shipped_configs_pass_their_own_data_checks():
     assert paths, ROOT
     for path in paths:
         cfg = pslp.resolve_config(yaml.safe_load(open(path)))
+        if pslp._pslp_rss.source(cfg) is not None:  # RSS configs: test_shipped_rss_configs_load
+            continue
         settings = pslp._settings(cfg)
         for prob in pslp._problems(cfg, settings.frame):
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")  # allow_unconnected warns; it must not raise
                 check_anchoring(prob, settings)
+
+
+def test_shipped_rss_configs_load():
+    """The RSS configs name their data: utah44.yaml loads the shared campaign (where present), rss_sim.yaml
+    simulates its networks, rss.yaml names a folder the user sets (data.rss.folder)."""
+    from experiments import _pslp_rss
+
+    for name, src in (("utah44", "utah44"), ("rss_sim", "rss_sim"), ("rss", "rss")):
+        cfg = pslp.resolve_config(yaml.safe_load(open(ROOT / "configs" / "pslp" / f"{name}.yaml")))
+        assert _pslp_rss.source(cfg) == src
+        _pslp_rss.rss_settings(cfg)
+    cfg = pslp.resolve_config(yaml.safe_load(open(ROOT / "configs" / "pslp" / "rss_sim.yaml")))
+    cfg["trials"] = 1
+    (p,) = _pslp_rss.problems(cfg)
+    assert p.n_nodes == 44 and p.n_anchors == 4 and p.truth is not None
+    utah = ROOT.parent / "shared" / "data" / "utah44"
+    if utah.is_dir():
+        cfg = pslp.resolve_config({"data": {"utah44": {"path": str(utah)}}})
+        (p,) = _pslp_rss.problems(cfg)
+        assert p.n_nodes == 44 and p.n_readings == 44 * 43
 
 
 @pytest.mark.parametrize("fraction, passes", [(0.80, True), (0.75, True), (0.7499, False), (0.60, False)])

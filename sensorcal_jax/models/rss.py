@@ -377,7 +377,9 @@ def logdensity(position, data: RSSData, layout: ChannelLayout, prior: RSSPrior):
     ch = channel_values(z, layout, prior)
     d = _distance(x[data.gi], x[data.gj])
     ll = group_loglik(d, ch, _stats_of(data), data.gi, data.gj, layout.variant)
-    return jnp.sum(ll, axis=0) + channel_logprior(z, layout, prior) + _box_logprior(x, data.lower, data.upper, data.fixed)
+    return (
+        jnp.sum(ll, axis=0) + channel_logprior(z, layout, prior) + _box_logprior(x, data.lower, data.upper, data.fixed)
+    )
 
 
 def local_delta(position, site, new, data: RSSData, layout: ChannelLayout, prior: RSSPrior):

@@ -120,8 +120,15 @@ def _evidence(problem, start, ml, s: RSSSettings, seed: int):
         m = build_model(problem, v, s.prior)
         r = fit_map(m, starts, ch0)
         fits[name] = (m, r)
-        table.append({"variant": name, "log_evidence": r.log_evidence, "map_log_posterior": r.logpost,
-                      "n_params": int(len(r.theta)), "converged": r.converged})
+        table.append(
+            {
+                "variant": name,
+                "log_evidence": r.log_evidence,
+                "map_log_posterior": r.logpost,
+                "n_params": int(len(r.theta)),
+                "converged": r.converged,
+            }
+        )
     chosen = max(table, key=lambda row: row["log_evidence"])["variant"]
     return chosen, fits, sorted(table, key=lambda row: -row["log_evidence"])
 
@@ -149,8 +156,12 @@ def localize_rss(problem, settings: RSSSettings | None = None, seed: int = 0) ->
         run=run,
         mode=mode,
         evidence=table,
-        peers={"mds_map": start["positions"], "ml": ml, "start_channel": start["channel"],
-               "anchor_channel": start["anchor_channel"]},
+        peers={
+            "mds_map": start["positions"],
+            "ml": ml,
+            "start_channel": start["channel"],
+            "anchor_channel": start["anchor_channel"],
+        },
         oracle=oracle,
         runtime_s=time.perf_counter() - t0,
         timing=timing,

@@ -26,7 +26,16 @@ import scipy.optimize
 
 from ...models import rss
 
-__all__ = ["RSSModel", "MapResult", "build_model", "fit_map", "laplace", "hessian_fd", "free_to_position", "position_to_free"]
+__all__ = [
+    "RSSModel",
+    "MapResult",
+    "build_model",
+    "fit_map",
+    "laplace",
+    "hessian_fd",
+    "free_to_position",
+    "position_to_free",
+]
 
 
 class RSSModel(NamedTuple):

@@ -99,8 +99,12 @@ class RSSPosterior:
             if v.ndim != 2:
                 continue
             f = v.reshape(-1)
-            out[k] = {"mean": float(f.mean()), "sd": float(f.std(ddof=1)),
-                      "q05": float(np.quantile(f, 0.05)), "q95": float(np.quantile(f, 0.95))}
+            out[k] = {
+                "mean": float(f.mean()),
+                "sd": float(f.std(ddof=1)),
+                "q05": float(np.quantile(f, 0.05)),
+                "q95": float(np.quantile(f, 0.95)),
+            }
         if self.variant.gains:
             g = np.concatenate([self.channel_draws()["gain_tx"], self.channel_draws()["gain_rx"]], axis=-1)
             out["gains_sd_across_radios"] = float(np.std(g.reshape(-1, g.shape[-1]).mean(0)))
@@ -148,9 +152,14 @@ class RSSPosterior:
         cov = self.covered_90()
         out["coverage_90"] = float(np.mean(cov))
         out["covered_90"] = {self.problem.names[i]: bool(c) for i, c in zip(self._scored(), cov)}
-        out["peers"] = {"mds_map": {"rmse": self.rmse(self.peers["mds_map"])},
-                        "ml": {"rmse": self.rmse(self.peers["ml"]["positions"]),
-                               "n": float(self.peers["ml"]["n"]), "sigma": float(self.peers["ml"]["sigma"])}}
+        out["peers"] = {
+            "mds_map": {"rmse": self.rmse(self.peers["mds_map"])},
+            "ml": {
+                "rmse": self.rmse(self.peers["ml"]["positions"]),
+                "n": float(self.peers["ml"]["n"]),
+                "sigma": float(self.peers["ml"]["sigma"]),
+            },
+        }
         cr = self.crlb()
         if cr is not None:
             out["crlb_rmse"] = float(cr["crlb_rmse"])

@@ -19,7 +19,6 @@ start over-dispersed around the mode (``start_spread`` times the Laplace sd).
 from __future__ import annotations
 
 import functools
-import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -30,8 +29,8 @@ import numpy as np
 from ...mcmc import adaptation
 from ...mcmc.base import State, compose
 from ...mcmc.block import block_rw_kernel
-from ...mcmc.moves import MoveInfo
 from ...mcmc.chunked import chains_last, sample_until, stop_rule, warm_up
+from ...mcmc.moves import MoveInfo
 from ...mcmc.schedule import Tuning
 from ...mcmc.single_site import build_sweep
 from ...models import rss
@@ -93,7 +92,9 @@ def _embed(model: RSSModel, cov_free: np.ndarray) -> np.ndarray:
     (zero rows for anchors and the padding coordinate)."""
     U, K = len(model.unknown), model.layout.size
     S = model.layout.n_nodes + model.layout.n_sites
-    idx = np.concatenate([(2 * model.unknown[:, None] + np.arange(2)).reshape(-1), 2 * model.layout.n_nodes + np.arange(K)])
+    idx = np.concatenate(
+        [(2 * model.unknown[:, None] + np.arange(2)).reshape(-1), 2 * model.layout.n_nodes + np.arange(K)]
+    )
     assert len(idx) == 2 * U + K
     w, V = np.linalg.eigh(0.5 * (cov_free + cov_free.T))
     root = V * np.sqrt(np.maximum(w, 0.0))
@@ -155,8 +156,15 @@ def _hmc_kernel(data, layout, prior, inv_mass, n_moves: int, n_steps: int):
 
 
 @functools.cache
-def _kernel(layout: rss.ChannelLayout, prior: rss.RSSPrior, n_sites: int, channel_moves: int, joint_moves: int,
-            hmc_steps: int, sweeps: int):
+def _kernel(
+    layout: rss.ChannelLayout,
+    prior: rss.RSSPrior,
+    n_sites: int,
+    channel_moves: int,
+    joint_moves: int,
+    hmc_steps: int,
+    sweeps: int,
+):
     """``kernel(key, state, (scales, (data, sites, L_channel, L_joint)))``: one compiled program per layout."""
 
     def kernel(key, state, params):
