@@ -108,7 +108,7 @@ def run(cfg: dict, out_dir: str, progress: bool = True) -> dict:
         summary["per_trial"] = [{k: v for k, v in s.items() if k not in _PER_TRIAL_DROP} for s in summaries]
     t = cfg["targets"]
     if isinstance(t, list):
-        values = dict(agg or {k: v for k, v in summary.items() if isinstance(v, (int, float))})
+        values = dict(agg) if agg and len(posts) > 1 else dict(summary)
         checks = check_targets(t, values)
         if checks:
             summary["checks"] = checks
