@@ -24,6 +24,7 @@ import yaml
 from experiments._report import CATALOG, ROOT, ReportError, validate
 
 DROP = {"posterior_mean", "posterior_cov", "per_sensor_error", "per_trial", "hamming", "trials_detail"}
+DROP |= {"sensor_mean", "sensor_cov", "covered_90", "rhat_trace"}  # per-node maps
 MAX_LIST = 40
 
 

@@ -255,7 +255,11 @@ def run(cfg: dict, out_dir: str, progress: bool = True) -> dict:
         summary["aggregate"] = agg
     if len(main) > 1:
         summary["per_trial"] = [
-            {k: v for k, v in s.items() if k not in ("posterior_mean", "posterior_cov", "per_sensor_error")}
+            {
+                k: v
+                for k, v in s.items()
+                if k not in ("posterior_mean", "posterior_cov", "per_sensor_error", "sensor_mean", "sensor_cov")
+            }
             for s in trial_summaries
         ]
     compare_agg = None

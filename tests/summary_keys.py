@@ -9,6 +9,8 @@ RANGE_SUMMARY_KEYS = (
     "runtime_s",
     "posterior_mean",
     "posterior_cov",
+    "sensor_mean",
+    "sensor_cov",
     "mean_error",
     "worst_error",
     "rmse",

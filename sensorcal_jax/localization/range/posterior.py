@@ -92,6 +92,9 @@ class RangePosterior(metrics.CloudMoments):
             "posterior_mean": self.mean.tolist(),
             "posterior_cov": self.cov.tolist(),
         }
+        # by node name too, as the RSS summaries (range files have no names: a node's name is its index)
+        out["sensor_mean"] = {str(i): m for i, m in enumerate(out["posterior_mean"])}
+        out["sensor_cov"] = {str(i): c for i, c in enumerate(out["posterior_cov"])}
         free = ~self.fixed
         if self.unconnected:
             out["unconnected_nodes"] = list(self.unconnected)
