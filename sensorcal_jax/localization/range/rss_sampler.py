@@ -34,6 +34,7 @@ from ...mcmc.moves import MoveInfo
 from ...mcmc.schedule import Tuning
 from ...mcmc.single_site import build_sweep
 from ...models import rss
+from .laplace import reflective_verlet
 from .rss_map import RSSModel, free_to_position
 
 __all__ = ["RSSSamplerSettings", "SamplerRun", "run_sampler"]
@@ -52,7 +53,7 @@ class RSSSamplerSettings:
     max_draws: int = 1500
     rhat_target: float = 1.05
     start_spread: float = 1.0
-    channel_moves: int = 0
+    channel_moves: int = 2
     joint_moves: int = 1
     hmc_steps: int = 16
     sweeps: int = 1
@@ -116,13 +117,17 @@ def _channel_sqrt(model: RSSModel, cov: np.ndarray) -> np.ndarray:
 HMC_TARGET = 0.65
 
 
-def _hmc_kernel(data, layout, prior, inv_mass, n_moves: int, n_steps: int):
-    """``n_moves`` blackjax HMC moves of everything free (the unknown nodes and the channel) at once, the Laplace
-    covariance as the inverse mass matrix, each chain its own; ``kernel(key, state, step_size)``.  The box prior
-    is a wall the density reports as -inf: a trajectory that leaves the box is rejected (blackjax's accept)."""
+def _hmc_kernel(data, layout, prior, hmc_geom, n_moves: int, n_steps: int):
+    """``n_moves`` blackjax HMC moves of everything free (the unknown nodes and the channel) at once, each chain
+    its own: ``kernel(key, state, step_size)``.  In the whitened displacement delta of ``theta = theta_now + S
+    delta`` (S the Cholesky factor of the Laplace covariance), identity mass there, the trajectories reflected at
+    the prior box's walls (``laplace.reflective_verlet``: a node near the edge of its box moves with the rest
+    instead of ending every trajectory outside it), accepted by blackjax's HMC test."""
     import blackjax  # deferred: blackjax's import is slow and the model module needs none
 
-    U2 = inv_mass.shape[0] - layout.size
+    S, lo, hi = hmc_geom
+    F = S.shape[0]
+    U2 = F - layout.size
     unknown = jnp.nonzero(~data.fixed, size=U2 // 2)[0]
 
     def to_pos(template, theta):
@@ -133,12 +138,18 @@ def _hmc_kernel(data, layout, prior, inv_mass, n_moves: int, n_steps: int):
         C = state.position.shape[-1]
         pos = jnp.moveaxis(state.position, -1, 0)  # (C, S, 2)
 
-        def one_chain(k, p, ld):
+        def one_chain(k, p):
             x, z = rss.unpack(p, layout)
-            theta = jnp.concatenate([x[unknown].reshape(-1), z])
-            logd = lambda t: rss.logdensity(to_pos(p, t)[..., None], data, layout, prior)[0]
-            hmc = blackjax.hmc(logd, step_size, inv_mass, n_steps)
-            st = blackjax.mcmc.hmc.init(theta, logd)
+            theta0 = jnp.concatenate([x[unknown].reshape(-1), z])
+            logd = lambda d: rss.logdensity(to_pos(p, theta0 + S @ d)[..., None], data, layout, prior)[0]
+            hmc = blackjax.hmc(
+                logd,
+                step_size=step_size,
+                inverse_mass_matrix=jnp.ones(F, p.dtype),
+                num_integration_steps=n_steps,
+                integrator=reflective_verlet(S, theta0, lo, hi),
+            )
+            st = hmc.init(jnp.zeros(F, p.dtype))
 
             def move(carry, kk):
                 st, acc = carry
@@ -146,13 +157,28 @@ def _hmc_kernel(data, layout, prior, inv_mass, n_moves: int, n_steps: int):
                 return (st, acc + info.is_accepted.astype(jnp.int32)), None
 
             (st, acc), _ = jax.lax.scan(move, (st, jnp.int32(0)), jax.random.split(k, n_moves))
-            return to_pos(p, st.position), st.logdensity, acc
+            return to_pos(p, theta0 + S @ st.position), st.logdensity, acc
 
-        new, logd, acc = jax.vmap(one_chain)(jax.random.split(key, C), pos, state.logdensity)
+        new, logd, acc = jax.vmap(one_chain)(jax.random.split(key, C), pos)
         n = jnp.full((C,), n_moves, jnp.int32)
         return State(jnp.moveaxis(new, 0, -1), logd), MoveInfo(acc[None], n[None], n[None])
 
     return kernel
+
+
+def _hmc_geometry(model: RSSModel, cov: np.ndarray):
+    """(S, lo, hi) float32: the Laplace covariance's Cholesky factor and the free coordinates' walls (the unknown
+    nodes' box, P0's prior box; the other channel coordinates are unbounded)."""
+    k = cov.shape[0]
+    w, V = np.linalg.eigh(0.5 * (cov + cov.T))
+    S = np.linalg.cholesky((V * np.maximum(w, 1e-10 * w.max())) @ V.T)
+    U = len(model.unknown)
+    lo, hi = np.full(k, -1e30), np.full(k, 1e30)
+    lo[: 2 * U] = np.asarray(model.data.lower)[model.unknown].reshape(-1)
+    hi[: 2 * U] = np.asarray(model.data.upper)[model.unknown].reshape(-1)
+    lo[2 * U], hi[2 * U] = model.prior.p0
+    f = lambda a: jnp.asarray(a, jnp.float32)
+    return f(S), f(lo), f(hi)
 
 
 @functools.cache
@@ -168,14 +194,14 @@ def _kernel(
     """``kernel(key, state, (scales, (data, sites, L_channel, L_joint)))``: one compiled program per layout."""
 
     def kernel(key, state, params):
-        scales, (data, sites, l_ch, inv_mass) = params
+        scales, (data, sites, l_ch, hmc_geom) = params
         logd = lambda pos: rss.logdensity(pos, data, layout, prior)
         sweep = build_sweep(rss.make_local_delta(data, layout, prior), order="random")
         parts = [lambda k, s, sc: sweep(k, s, sc, jnp.tile(sites, sweeps))]
         if channel_moves:
             parts.append(block_rw_kernel(logd, l_ch, channel_moves))
         if joint_moves:
-            parts.append(_hmc_kernel(data, layout, prior, inv_mass, joint_moves, hmc_steps))
+            parts.append(_hmc_kernel(data, layout, prior, hmc_geom, joint_moves, hmc_steps))
         split = lambda sc: (sc[:n_sites],) + tuple(sc[n_sites + i] for i in range(len(parts) - 1))
         return compose(*parts, split=split)(key, state, scales)
 
@@ -222,8 +248,7 @@ def run_sampler(model: RSSModel, theta, cov, settings: RSSSamplerSettings | None
     data = model.data
     state = State(pos0, rss.logdensity(pos0, data, layout, prior))
     l_ch = jnp.asarray(_channel_sqrt(model, cov), jnp.float32)
-    inv_mass = jnp.asarray(0.5 * (cov + cov.T), jnp.float32)
-    extra = (data, jnp.asarray(model.unknown, jnp.int32), l_ch, inv_mass)
+    extra = (data, jnp.asarray(model.unknown, jnp.int32), l_ch, _hmc_geometry(model, np.asarray(cov, float)))
     kernel = _kernel(layout, prior, n_sites, int(s.channel_moves), int(s.joint_moves), int(s.hmc_steps), int(s.sweeps))
     n_blocks = int(s.channel_moves > 0) + int(s.joint_moves > 0)
     dim = 2 * len(model.unknown) + layout.size
