@@ -8,9 +8,9 @@ import pytest
 
 pytest.importorskip("jax")
 
-from sensorcal_jax.localization.range import rss_oracle  # noqa: E402
-from sensorcal_jax.models import rss  # noqa: E402
-from sensorcal_jax.sim.rss_network import simulate_rss_network  # noqa: E402
+from sensorcal_jax.localization.range import rss_oracle
+from sensorcal_jax.models import rss
+from sensorcal_jax.sim.rss_network import simulate_rss_network
 
 
 def test_no_angular_correlation_on_the_models_own_noise():
