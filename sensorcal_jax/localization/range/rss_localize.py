@@ -25,7 +25,7 @@ from .rss_map import build_model, fit_map
 from .rss_posterior import RSSPosterior
 from .rss_sampler import RSSSamplerSettings, run_sampler
 
-__all__ = ["RSSSettings", "localize_rss", "start_point", "oracle_channel"]
+__all__ = ["RSSSettings", "localize_rss", "start_point", "oracle_channel", "prior_box", "map_starts"]
 
 
 @dataclass(frozen=True)
@@ -96,6 +96,21 @@ def _channel0(ch: dict) -> dict:
     return {"p0": ch["p0"], "n": ch["n"], "sigma": ch["sigma"], "rho": 0.3 if not np.isfinite(rho) else rho, "nu": 10.0}
 
 
+def prior_box(problem, start_positions) -> tuple[np.ndarray, bool]:
+    """The unknown nodes' prior box and whether it was grown: a box the user gave is kept; the default one (the
+    anchors' box grown by 25% of its larger side, ``io.rss``) is grown to hold the MDS-MAP start's box grown the
+    same way too, so anchors bunched on one side of a network do not cut its far nodes off (no truth used)."""
+    from ...io.rss_check import default_area
+
+    area = np.asarray(problem.area, float)
+    anchors = np.asarray(problem.anchors, bool)
+    if not np.allclose(area, default_area(np.asarray(problem.anchor_positions, float)[anchors])):
+        return area, False
+    grown = default_area(np.asarray(start_positions, float))
+    box = np.array([np.minimum(area[0], grown[0]), np.maximum(area[1], grown[1])])
+    return box, not np.allclose(box, area)
+
+
 def map_starts(problem, start, ml, n_jitter: int, seed: int) -> list:
     """Where the mode is searched from (the likelihood has local optima: on Utah44 one L-BFGS run from MDS-MAP
     ends 9 log units below the best mode found): MDS-MAP, the ML peer, and ``n_jitter`` copies of the ML peer
@@ -109,15 +124,15 @@ def map_starts(problem, start, ml, n_jitter: int, seed: int) -> list:
     return [np.asarray(start["positions"], float), x] + jit
 
 
-def _evidence(problem, start, ml, s: RSSSettings, seed: int):
+def _evidence(problem, start, ml, s: RSSSettings, seed: int, area):
     """Each candidate's mode (best of :func:`map_starts`) and evidence, largest evidence first."""
     names = list(s.candidates) if s.variant == "auto" else [s.variant]
-    starts = map_starts(problem, start, ml, s.map_jitter, seed)
+    starts = [np.clip(x, area[0], area[1]) for x in map_starts(problem, start, ml, s.map_jitter, seed)]
     ch0 = _channel0({"p0": ml["p0"], "n": ml["n"], "sigma": ml["sigma"], "rho": start["channel"].get("rho", 0.3)})
     table, fits = [], {}
     for name in names:
         v = rss.RSSVariant.from_name(name)
-        m = build_model(problem, v, s.prior)
+        m = build_model(problem, v, s.prior, area)
         r = fit_map(m, starts, ch0)
         fits[name] = (m, r)
         table.append(
@@ -140,7 +155,8 @@ def localize_rss(problem, settings: RSSSettings | None = None, seed: int = 0) ->
     start = start_point(problem)
     ml = rss_peers.rss_ml(problem, start["positions"], start["channel"])
     t_start = time.perf_counter()
-    chosen, fits, table = _evidence(problem, start, ml, s, seed)
+    area, grown = prior_box(problem, start["positions"])
+    chosen, fits, table = _evidence(problem, start, ml, s, seed, area)
     model, mode = fits[chosen]
     t_ev = time.perf_counter()
     run = run_sampler(model, mode.theta, mode.cov, s.sampler, seed=seed)
@@ -156,6 +172,7 @@ def localize_rss(problem, settings: RSSSettings | None = None, seed: int = 0) ->
         run=run,
         mode=mode,
         evidence=table,
+        prior_box={"area": area.tolist(), "grown_from_default": bool(grown)},
         peers={
             "mds_map": start["positions"],
             "ml": ml,

@@ -60,12 +60,13 @@ class MapResult(NamedTuple):
     iterations: int
 
 
-def build_model(problem, variant: rss.RSSVariant, prior: rss.RSSPrior | None = None) -> RSSModel:
-    """The model of an ``RSSProblem`` (io/rss.py) under ``variant``."""
+def build_model(problem, variant: rss.RSSVariant, prior: rss.RSSPrior | None = None, area=None) -> RSSModel:
+    """The model of an ``RSSProblem`` (io/rss.py) under ``variant``; ``area`` the unknown nodes' prior box
+    (default: the problem's)."""
     prior = prior or rss.RSSPrior()
     n = problem.n_nodes
     anchors = np.asarray(problem.anchors, bool)
-    area = np.asarray(problem.area, float)
+    area = np.asarray(problem.area if area is None else area, float)
     lower, upper = np.tile(area[0], (n, 1)), np.tile(area[1], (n, 1))
     axy = np.asarray(problem.anchor_positions, float)
     lower[anchors], upper[anchors] = axy[anchors], axy[anchors]

@@ -30,6 +30,7 @@ class RSSPosterior:
     oracle: dict | None
     runtime_s: float
     timing: dict = field(default_factory=dict)
+    prior_box: dict = field(default_factory=dict)  # the unknown nodes' box and whether it was grown
 
     # -- draws -------------------------------------------------------------------------------------------
     @property
@@ -141,6 +142,7 @@ class RSSPosterior:
             "runtime_s": float(self.runtime_s),
             "timing": self.timing,
             "unconnected_nodes": list(getattr(p, "unconnected", ())),
+            "prior_box": self.prior_box,
         }
         s.update(self._truth_summary())
         return s
