@@ -147,6 +147,12 @@ def report(summary: dict) -> None:
             "(e.g. a node in another local mode); the posterior spread and coverage may be wrong.  Fix: a "
             "larger rss.max_draws, or more rss.map_jitter starts"
         )
+    far = (summary.get("prior_box") or {}).get("start_outside")
+    if far:
+        print(
+            f"  warning: the MDS-MAP start puts nodes {far} far outside the prior box "
+            f"{summary['prior_box']['area']}: if the anchors do not span the network, give data.rss.area"
+        )
     if summary.get("unconnected_nodes"):
         print(f"  warning: nodes {summary['unconnected_nodes']} have no reading: their posterior is the prior box")
     print_checks(summary.get("checks"))

@@ -153,14 +153,14 @@ def test_driver_on_an_rss_folder(tmp_path):
         DRIVER({"data": {"rss": {"folder": str(tmp_path / "missing")}}}, out=str(tmp_path / "o"))
 
 
-def test_prior_box_grows_the_default_only():
+def test_prior_box_is_the_problems_and_names_nodes_the_start_puts_far_outside():
     from sensorcal_jax.localization.range.rss_localize import prior_box, start_point
 
-    p = simulate_rss_network(seed=4, n_nodes=20, area=(20.0, 20.0), anchors=3)  # the area is given: kept
+    p = simulate_rss_network(seed=4, n_nodes=20, area=(20.0, 20.0), anchors=3)
     st = start_point(p)
-    box, grown = prior_box(p, st["positions"])
-    assert not grown and np.allclose(box, p.area)
-    q = RSSProblem.from_arrays(p.names, p.tx, p.rx, p.rss_db, p.anchors, p.anchor_positions, truth=p.truth)
-    box, grown = prior_box(q, st["positions"])  # default box: grown to hold the MDS-MAP start
-    assert np.all(box[0] <= q.area[0]) and np.all(box[1] >= q.area[1])
-    assert np.all(box[0] <= st["positions"].min(0)) and np.all(box[1] >= st["positions"].max(0))
+    box, outside = prior_box(p, st["positions"])
+    assert np.allclose(box, p.area) and outside == []
+    far = np.asarray(st["positions"], float).copy()
+    k = int(p.unknown[0])
+    far[k] = p.area[1] + 20.0
+    assert prior_box(p, far)[1] == [p.names[k]]

@@ -96,19 +96,18 @@ def _channel0(ch: dict) -> dict:
     return {"p0": ch["p0"], "n": ch["n"], "sigma": ch["sigma"], "rho": 0.3 if not np.isfinite(rho) else rho, "nu": 10.0}
 
 
-def prior_box(problem, start_positions) -> tuple[np.ndarray, bool]:
-    """The unknown nodes' prior box and whether it was grown: a box the user gave is kept; the default one (the
-    anchors' box grown by 25% of its larger side, ``io.rss``) is grown to hold the MDS-MAP start's box grown the
-    same way too, so anchors bunched on one side of a network do not cut its far nodes off (no truth used)."""
-    from ...io.rss_check import default_area
-
+def prior_box(problem, start_positions) -> tuple[np.ndarray, list]:
+    """The unknown nodes' prior box (the problem's: ``area.csv`` / ``data.rss.area`` or the anchors' box grown by
+    25% of its larger side) and the names of the unknown nodes the MDS-MAP start puts outside it by more than
+    that margin again: a hint that the anchors do not span the network and a box should be given.  The box is
+    not grown from the start: on Utah44 MDS-MAP's noise (RMSE 3.4 m) put its start past the default box on two
+    sides although every true position lies inside, and the box grown from it let chains wander off
+    (split R-hat 1.40 against 1.03)."""
     area = np.asarray(problem.area, float)
-    anchors = np.asarray(problem.anchors, bool)
-    if not np.allclose(area, default_area(np.asarray(problem.anchor_positions, float)[anchors])):
-        return area, False
-    grown = default_area(np.asarray(start_positions, float))
-    box = np.array([np.minimum(area[0], grown[0]), np.maximum(area[1], grown[1])])
-    return box, not np.allclose(box, area)
+    m = 0.25 * float(np.max(area[1] - area[0])) / 1.5  # the default box's margin: 25% of the anchors' side
+    x = np.asarray(start_positions, float)
+    out = np.any((x < area[0] - m) | (x > area[1] + m), axis=1) & ~np.asarray(problem.anchors, bool)
+    return area, [problem.names[i] for i in np.flatnonzero(out)]
 
 
 def map_starts(problem, start, ml, n_jitter: int, seed: int) -> list:
@@ -155,7 +154,7 @@ def localize_rss(problem, settings: RSSSettings | None = None, seed: int = 0) ->
     start = start_point(problem)
     ml = rss_peers.rss_ml(problem, start["positions"], start["channel"])
     t_start = time.perf_counter()
-    area, grown = prior_box(problem, start["positions"])
+    area, outside = prior_box(problem, start["positions"])
     chosen, fits, table = _evidence(problem, start, ml, s, seed, area)
     model, mode = fits[chosen]
     t_ev = time.perf_counter()
@@ -172,7 +171,7 @@ def localize_rss(problem, settings: RSSSettings | None = None, seed: int = 0) ->
         run=run,
         mode=mode,
         evidence=table,
-        prior_box={"area": area.tolist(), "grown_from_default": bool(grown)},
+        prior_box={"area": area.tolist(), "start_outside": outside},
         peers={
             "mds_map": start["positions"],
             "ml": ml,

@@ -30,7 +30,7 @@ class RSSPosterior:
     oracle: dict | None
     runtime_s: float
     timing: dict = field(default_factory=dict)
-    prior_box: dict = field(default_factory=dict)  # the unknown nodes' box and whether it was grown
+    prior_box: dict = field(default_factory=dict)  # the unknown nodes' box, the nodes the start put far outside
 
     # -- draws -------------------------------------------------------------------------------------------
     @property
