@@ -51,6 +51,7 @@ __all__ = [
     "reflective_verlet",
     "laplace_kernel",
     "laplace_move",
+    "whitened_hmc",
 ]
 
 #: the acceptance the HMC step size is tuned to
@@ -281,6 +282,19 @@ def reflective_verlet(S, y0, lo, hi, max_reflections: int = MAX_REFLECTIONS):
     return factory
 
 
+def whitened_hmc(logdensity_fn, S, y0, lo, hi, step_size, n_steps: int, dtype=jnp.float32):
+    """blackjax HMC in the whitened displacement delta of ``y = y0 + S delta`` (S (D, F)): identity mass matrix in
+    delta, trajectories reflected at the walls [lo, hi] of y (:func:`reflective_verlet`); ``logdensity_fn(delta)``.
+    """
+    return blackjax.hmc(
+        logdensity_fn,
+        step_size=step_size,
+        inverse_mass_matrix=jnp.ones(S.shape[1], dtype),
+        num_integration_steps=n_steps,
+        integrator=reflective_verlet(S, y0, lo, hi),
+    )
+
+
 def laplace_move(model, data, S, n_steps: int = 8, active=None, terms=(True, True)):
     """One HMC move of every particle: ``move(key, state, step_size) -> (state, Info)`` (a kernel of the core's
     contract); ``n_steps`` leapfrog steps in the whitened displacement ``delta`` of ``x = x_now + S delta``
@@ -299,14 +313,7 @@ def laplace_move(model, data, S, n_steps: int = 8, active=None, terms=(True, Tru
             def logd(delta):
                 return logdensity(model, data, (xc + (S @ delta).reshape(n, 2))[..., None], active, terms)[0]
 
-            y0 = xc.reshape(-1)
-            hmc = blackjax.hmc(
-                logd,
-                step_size=step_size,
-                inverse_mass_matrix=jnp.ones(F, x.dtype),
-                num_integration_steps=n_steps,
-                integrator=reflective_verlet(S, y0, lo, hi),
-            )
+            hmc = whitened_hmc(logd, S, xc.reshape(-1), lo, hi, step_size, n_steps, x.dtype)
             s0 = hmc.init(jnp.zeros(F, x.dtype))
             s1, info = hmc.step(kk, s0)
             return xc + (S @ s1.position).reshape(n, 2), s1.logdensity - s0.logdensity, info.is_accepted

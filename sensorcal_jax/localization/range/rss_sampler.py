@@ -34,7 +34,7 @@ from ...mcmc.moves import MoveInfo
 from ...mcmc.schedule import Tuning
 from ...mcmc.single_site import build_sweep
 from ...models import rss
-from .laplace import reflective_verlet
+from .laplace import whitened_hmc
 from .rss_map import RSSModel, free_to_position
 
 __all__ = ["RSSSamplerSettings", "SamplerRun", "run_sampler"]
@@ -123,8 +123,6 @@ def _hmc_kernel(data, layout, prior, hmc_geom, n_moves: int, n_steps: int):
     delta`` (S the Cholesky factor of the Laplace covariance), identity mass there, the trajectories reflected at
     the prior box's walls (``laplace.reflective_verlet``: a node near the edge of its box moves with the rest
     instead of ending every trajectory outside it), accepted by blackjax's HMC test."""
-    import blackjax  # deferred: blackjax's import is slow and the model module needs none
-
     S, lo, hi = hmc_geom
     F = S.shape[0]
     U2 = F - layout.size
@@ -142,13 +140,7 @@ def _hmc_kernel(data, layout, prior, hmc_geom, n_moves: int, n_steps: int):
             x, z = rss.unpack(p, layout)
             theta0 = jnp.concatenate([x[unknown].reshape(-1), z])
             logd = lambda d: rss.logdensity(to_pos(p, theta0 + S @ d)[..., None], data, layout, prior)[0]
-            hmc = blackjax.hmc(
-                logd,
-                step_size=step_size,
-                inverse_mass_matrix=jnp.ones(F, p.dtype),
-                num_integration_steps=n_steps,
-                integrator=reflective_verlet(S, theta0, lo, hi),
-            )
+            hmc = whitened_hmc(logd, S, theta0, lo, hi, step_size, n_steps, p.dtype)
             st = hmc.init(jnp.zeros(F, p.dtype))
 
             def move(carry, kk):
