@@ -56,6 +56,11 @@ def _model(cfg):
     from sensorcal_jax.models.range import MeasurementModel
 
     m = {k: v for k, v in cfg["measurement"].items() if v is not None}
+    if m.get("kind") == "rss":
+        raise ConfigError(
+            "config: measurement.kind rss reads dB, and range data hold distances: for received signal strength "
+            "give data.rss, data.utah44 or data.rss_sim (the channel is then sampled, section rss)"
+        )
     try:
         return MeasurementModel.from_config(m)
     except (TypeError, ValueError) as e:

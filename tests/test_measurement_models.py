@@ -29,6 +29,7 @@ CASES = {
     "gaussian_const": (MeasurementModel("gaussian_const", sigma=0.8), 6.0),
     "gaussian_prop": (MeasurementModel("gaussian_prop", k=0.15), 3.0),
     "lognormal": (MeasurementModel("lognormal", sigma_log=0.3), 3.0),
+    "rss": (MeasurementModel("rss", p0=-37.0, n=2.4, sigma_db=2.0), 6.0),
 }
 
 
@@ -99,8 +100,14 @@ def test_mean_and_variance_match_the_sampler(kind):
 @pytest.mark.parametrize("kind", KINDS)
 @pytest.mark.parametrize("d", [0.7, 4.0])
 def test_logpdf_integrates_to_one_with_the_censored_mass(kind, d):
-    """int_0^inf p(r | d) dr + P(reading = 0 | d) = 1 (quadrature, ~1e-9)."""
+    """int_0^inf p(r | d) dr + P(reading = 0 | d) = 1 (quadrature, ~1e-9); a dB reading (rss): int over R."""
     m, _ = CASES[kind]
+    if getattr(m.spec, "real_readings", False):
+        f = lambda r: math.exp(float(m.logpdf(np.float64(r), np.float64(d), xp=np)))
+        mu, sd = float(m.mean(np.float64(d), xp=np)), float(m.sd(np.float64(d), xp=np))
+        assert integrate.quad(f, mu - 40 * sd, mu + 40 * sd, limit=200)[0] == pytest.approx(1.0, abs=1e-7)
+        assert float(m.censored_loglik(np.float64(d), np.float64(1.0), xp=np)) == 0.0
+        return
     dens, _ = integrate.quad(
         lambda r: math.exp(float(m.logpdf(np.float64(r), np.float64(d), xp=np))), 0.0, np.inf, points=None, limit=200
     )
@@ -151,16 +158,17 @@ def test_pair_statistics_are_the_kinds_readings(kind):
 @pytest.mark.parametrize("kind", KINDS)
 def test_range_estimate_is_unbiased_with_its_stated_variance(kind):
     """rho from w = 2 readings of a pair: E[rho] = d for the Gaussians, E[log rho] = log d for
-    log-normal (se sd/sqrt(M), tolerance 5 se); the stated var = sd(rho)^2 / w is within 5 % of
+    log-normal and rss (se sd/sqrt(M), tolerance 5 se); the stated var = sd(rho)^2 / w is within 5 % of
     Var(rho) (its plug-in bias here: 0 for gaussian_sqrt/const, k^2/w = 1.1 % for gaussian_prop,
-    about 2.3 % for log-normal; the sample variance's MC error sqrt(2/M) = 0.7 %)."""
+    about 2.3 % for log-normal, about 1 % for rss at 2 dB; the sample variance's MC error sqrt(2/M) = 0.7 %)."""
     m, d = CASES[kind]
     M, w = 40_000, 2
     r = m.sample(np.random.default_rng(5), np.full((M, w), d))
+    in_log = m.log_readings or getattr(m.spec, "real_readings", False)  # rss: rho = 10^((p0 - rbar) / 10 n)
     rbar = np.mean(np.log(r) if m.log_readings else r, axis=1)
     rho, var = m.range_estimate(rbar, np.full(M, float(w)), xp=np)
-    centre = np.log(rho) if m.log_readings else rho
-    target = math.log(d) if m.log_readings else d
+    centre = np.log(rho) if in_log else rho
+    target = math.log(d) if in_log else d
     assert abs(centre.mean() - target) < 5 * centre.std() / math.sqrt(M)
     assert np.mean(var) == pytest.approx(np.var(rho), rel=0.05)
     rho32, var32 = m.range_estimate(jnp.asarray(rbar[:50], jnp.float32), jnp.full(50, float(w)), xp=jnp)

@@ -92,3 +92,33 @@ def test_channel_roundtrip_and_bad_variant():
     with pytest.raises(ValueError, match="unknown name"):
         rss.RSSVariant.from_name("nope")
     assert {v.name for v in rss.VARIANTS} == {rss.RSSVariant.from_name(v.name).name for v in rss.VARIANTS}
+
+
+def test_registry_rss_kind_is_the_iid_group_term():
+    """measurement.py's rss kind (known channel, iid readings) equals models.rss' directed Gaussian groups with
+    rho = 0, its logpdf scipy's, its Fisher information the CRLB peer's per-reading weight."""
+    import scipy.stats
+
+    from sensorcal_jax.localization.range.rss_peers import crlb_rss
+    from sensorcal_jax.models.measurement import MeasurementModel
+
+    m = MeasurementModel("rss", p0=-37.0, n=2.4, sigma_db=5.4)
+    rng = np.random.default_rng(0)
+    d = rng.uniform(1, 15, 50)
+    r = m.sample(rng, d)
+    np.testing.assert_allclose(m.logpdf(r, d, np), scipy.stats.norm(m.mean(d, np), 5.4).logpdf(r), rtol=1e-10)
+    # a group of 3 readings at one distance, through the pair statistics
+    y = np.array([-60.0, -57.5, -63.0])
+    got = m.pair_loglik(7.0, 3.0, y.mean(), np.sum((y - y.mean()) ** 2), 0.0, np)
+    ch = {"p0": -37.0, "n": 2.4, "sigma": 5.4, "rho": 0.0, "nu": np.inf, "t": np.zeros(2), "r": np.zeros(2)}
+    stats = tuple(np.array([v]) for v in (3.0, y.mean(), np.sum((y - y.mean()) ** 2), 0.0, 0.0, 0.0))
+    want = rss.group_loglik(np.array([7.0]), ch, stats, np.array([0]), np.array([1]), rss.RSSVariant(False), xp=np)
+    assert got == pytest.approx(float(want[0]), rel=1e-12)
+    # Fisher information of one reading = the CRLB's weight on one link (one anchor at distance 7, one unknown)
+    x = np.array([[0.0, 0.0], [7.0, 0.0]])
+    cr = crlb_rss(x, np.array([True, False]), np.array([0]), np.array([1]), 2.4, 5.4, rho=0.0, shared=False)
+    fim = np.asarray(cr["fim"])  # one link along x: I(d) u u^T with u = (1, 0)
+    assert fim[0, 0] == pytest.approx(float(m.fisher_information(7.0)), rel=1e-9) and abs(fim[1, 1]) < 1e-12
+    assert m.range_estimate(float(m.mean(7.0, np)), 1.0, np)[0] == pytest.approx(7.0)
+    with pytest.raises(ValueError, match="sigma_db must be a positive"):
+        MeasurementModel("rss", sigma_db=-1.0)

@@ -164,3 +164,11 @@ def test_prior_box_is_the_problems_and_names_nodes_the_start_puts_far_outside():
     k = int(p.unknown[0])
     far[k] = p.area[1] + 20.0
     assert prior_box(p, far)[1] == [p.names[k]]
+
+
+def test_range_runs_refuse_the_rss_kind():
+    from experiments import pslp
+    from sensorcal_jax.runs.config import ConfigError
+
+    with pytest.raises(ConfigError, match="reads dB"):
+        pslp._model(pslp.resolve_config({"measurement": {"kind": "rss"}}))

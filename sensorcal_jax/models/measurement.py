@@ -11,7 +11,14 @@ gaussian_const  r ~ N(d, sigma^2)  (sigma = 1) 1/sigma^2
 gaussian_prop   r ~ N(d, (k d)^2)  (k = 0.1)   1/(k^2 d^2) + 2/d^2
 lognormal       log r ~ N(log d, sigma_log^2)  1/(sigma_log^2 d^2)
                 (sigma_log = 0.1)
+rss             r ~ N(p0 - 10 n log10 d,       (10 n / (sigma_db ln 10 d))^2
+                sigma_db^2), r in dB
+                (p0 = -40, n = 2, sigma_db = 6)
 =============== ============================== =====================================
+
+``rss`` is the one kind whose reading is not a distance: received power in dB (any sign), with the channel
+*known*.  The channel sampled with the positions, shadowing shared by a link's two directions, gains and heavy
+tails are :mod:`sensorcal_jax.models.rss`, whose iid Gaussian group term is this kind's ``pair_loglik`` (tested).
 
 ``gaussian_sqrt`` is the thesis' simulator (sd = sqrt(d)); ``lognormal`` is
 log-normal shadowing of RSSI path loss (``MeasurementModel.from_rssi``).  For the
@@ -191,8 +198,49 @@ class LogNormal:
         return 1.0 / (m.sigma_log**2 * d**2)
 
 
+class RSS:
+    """Received power in dB with a known channel: r ~ N(p0 - 10 n log10 d, sigma_db^2) (log-normal shadowing)."""
+
+    name, params = "rss", (("p0", -40.0), ("n", 2.0), ("sigma_db", 6.0))
+    signed = ("p0",)  # received power at 1 m: any sign
+    log_readings = False
+    real_readings = True  # a reading is any real number (dB), not a distance >= 0
+
+    def mean(self, m, d, xp):
+        return m.p0 - 10.0 * m.n * xp.log10(d)
+
+    def scale(self, m, d, xp):
+        return m.sigma_db + 0.0 * d
+
+    def variance(self, m, d, xp):
+        return m.sigma_db**2 + 0.0 * d
+
+    def logpdf(self, m, r, d, xp):
+        z = (r - self.mean(m, d, xp)) / m.sigma_db
+        return -math.log(m.sigma_db) - HALF_LOG_2PI - 0.5 * z * z
+
+    def pair_loglik(self, m, d, w, rbar, q, lsum, xp):
+        s2 = m.sigma_db**2
+        return -w * (math.log(m.sigma_db) + HALF_LOG_2PI) - 0.5 * (w * (rbar - self.mean(m, d, xp)) ** 2 + q) / s2
+
+    def censored_loglik(self, m, d, count, xp):
+        return 0.0 * d
+
+    def sample(self, m, rng, d):
+        return self.mean(m, np.maximum(d, D_FLOOR), np) + m.sigma_db * rng.standard_normal(d.shape)
+
+    def range_estimate(self, m, rbar, w, xp):
+        """The distance at which the mean power is the pair's mean reading, and its delta-method variance."""
+        rho = 10.0 ** ((m.p0 - rbar) / (10.0 * m.n))
+        sd = rho * math.log(10.0) * m.sigma_db / (10.0 * m.n)
+        return rho, sd * sd / xp.maximum(w, 1.0)
+
+    def fisher(self, m, d):
+        return (10.0 * m.n / (m.sigma_db * math.log(10.0) * d)) ** 2
+
+
 #: every measurement kind, by name
-REGISTRY = {k.name: k for k in (GaussianSqrt(), GaussianConst(), GaussianProp(), LogNormal())}
+REGISTRY = {k.name: k for k in (GaussianSqrt(), GaussianConst(), GaussianProp(), LogNormal(), RSS())}
 KINDS = tuple(REGISTRY)
 
 
@@ -203,8 +251,11 @@ def _spec(kind):
     return spec
 
 
-def _check_param(name, v):
-    if isinstance(v, (bool, np.bool_)) or not (isinstance(v, numbers.Real) and math.isfinite(v) and v > 0):
+def _check_param(name, v, signed=()):
+    """A parameter's value: a positive number (any finite number for the kind's ``signed`` ones, e.g. rss' p0)."""
+    if isinstance(v, (bool, np.bool_)) or not (isinstance(v, numbers.Real) and math.isfinite(v)):
+        raise ValueError(f"measurement model parameter {name} must be a finite number, got {v!r}")
+    if name not in signed and not v > 0:
         raise ValueError(f"measurement model parameter {name} must be a positive number, got {v!r}")
     return float(v)
 
@@ -233,7 +284,9 @@ class MeasurementModel:
         if extra:
             raise ValueError(f"measurement model {kind!r} takes the parameters {names}, got {extra}")
         object.__setattr__(self, "kind", kind)
-        object.__setattr__(self, "params", tuple((n, _check_param(n, params.get(n, v))) for n, v in spec.params))
+        signed = getattr(spec, "signed", ())
+        checked = tuple((n, _check_param(n, params.get(n, v), signed)) for n, v in spec.params)
+        object.__setattr__(self, "params", checked)
 
     def __getattr__(self, name):
         for n, v in self.__dict__.get("params", ()):
