@@ -172,3 +172,12 @@ def test_range_runs_refuse_the_rss_kind():
 
     with pytest.raises(ConfigError, match="reads dB"):
         pslp._model(pslp.resolve_config({"measurement": {"kind": "rss"}}))
+
+
+def test_range_localize_refuses_the_rss_kind():
+    from sensorcal_jax.localization import localize
+    from sensorcal_jax.models.measurement import MeasurementModel
+    from sensorcal_jax.sim import simulate_range_network
+
+    with pytest.raises(ValueError, match="reads dB"):
+        localize(simulate_range_network(seed=0, n_sensors=8), MeasurementModel("rss"), progress=False)

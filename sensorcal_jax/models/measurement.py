@@ -56,7 +56,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.special
 
-__all__ = ["MeasurementModel", "KINDS", "REGISTRY", "D_FLOOR"]
+__all__ = ["MeasurementModel", "KINDS", "RANGE_KINDS", "REGISTRY", "D_FLOOR"]
 
 HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)
 #: a Gaussian draw at distance d uses sd(max(d, D_FLOOR)) (sd(0) = 0 for two kinds)
@@ -242,6 +242,8 @@ class RSS:
 #: every measurement kind, by name
 REGISTRY = {k.name: k for k in (GaussianSqrt(), GaussianConst(), GaussianProp(), LogNormal(), RSS())}
 KINDS = tuple(REGISTRY)
+#: the kinds whose reading is a distance (every kind but rss): what range data and the range pipeline take
+RANGE_KINDS = tuple(k for k, spec in REGISTRY.items() if not getattr(spec, "real_readings", False))
 
 
 def _spec(kind):

@@ -42,7 +42,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .measurement import KINDS, MeasurementModel
+from .measurement import RANGE_KINDS as KINDS  # range data: the distance kinds (not rss)
+from .measurement import MeasurementModel
 from .range_data import (
     PairStatistics,
     RangeData,

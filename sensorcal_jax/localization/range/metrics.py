@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
-from ...models.measurement import KINDS
+from ...models.measurement import RANGE_KINDS
 from .metrics_crlb import (
     D_MIN,
     _as_positions,
@@ -81,7 +81,7 @@ class CloudMoments:
 
 #: distances are clamped to at least this value before evaluating I(d)
 #: measurement model kinds understood by :func:`fisher_information_range`
-RANGE_MODELS = KINDS
+RANGE_MODELS = RANGE_KINDS
 
 # eigenvalues of a sample covariance below this fraction of the largest one
 # are treated as exactly zero (degenerate Gaussian fit)

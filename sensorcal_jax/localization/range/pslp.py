@@ -50,6 +50,7 @@ import numpy as np
 
 from ...io.ranges import RangeProblem, validate_range_data
 from ...mcmc.sharding import shard_axis
+from ...models.measurement import RANGE_KINDS
 from ...models.range import MeasurementModel, data_terms
 from .initial_map import mds_map, refine_map
 from .posterior import RangePosterior
@@ -126,6 +127,11 @@ def _check_problems(problems, settings):
 def _prepare_batch(problems, model, s: PSLPSettings) -> _Batch:
     """Validate and prepare every trial, padded to one neighbour-table width, and stack them."""
     probs, n = _check_problems(problems, s)
+    if model.kind not in RANGE_KINDS:
+        raise ValueError(
+            f"localize: measurement model {model.kind!r} reads dB, not distances; received signal strength is "
+            "localized by localization.range.rss_localize.localize_rss (the channel sampled)"
+        )
     ln = model.log_readings
     prepped0 = [prepare_problem(p, s, lognormal=ln) for p in probs]
     k_pad = max(int(pp.data.nbr.shape[1]) for pp in prepped0)
