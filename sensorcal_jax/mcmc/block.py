@@ -153,12 +153,13 @@ def sweep_then_block(sweep_kernel: Callable, block_kernel: Callable):
 
 
 def counts(info):
-    """(accepted, proposed) per site plus the block move, pooled over the trailing chain axes."""
-    sinfo, binfo = info
-    a = jnp.concatenate(
-        [sinfo.accepted[0].reshape(sinfo.accepted.shape[1], -1).sum(-1), binfo.accepted.reshape(1, -1).sum(-1)]
-    )
-    p = jnp.concatenate(
-        [sinfo.proposed[0].reshape(sinfo.proposed.shape[1], -1).sum(-1), binfo.proposed.reshape(1, -1).sum(-1)]
-    )
-    return a.astype(jnp.float32), p.astype(jnp.float32)
+    """(accepted, proposed) per site, then one entry per block move, pooled over the trailing chain axes: the info
+    of a sweep composed with any number of block kernels (``(sweep info, block MoveInfo, ...)``), the shape of
+    their scales."""
+    sinfo, *binfos = info
+    a = [sinfo.accepted[0].reshape(sinfo.accepted.shape[1], -1).sum(-1)]
+    p = [sinfo.proposed[0].reshape(sinfo.proposed.shape[1], -1).sum(-1)]
+    for b in binfos:
+        a.append(b.accepted.reshape(1, -1).sum(-1))
+        p.append(b.proposed.reshape(1, -1).sum(-1))
+    return jnp.concatenate(a).astype(jnp.float32), jnp.concatenate(p).astype(jnp.float32)

@@ -29,6 +29,7 @@ import numpy as np
 from ...mcmc import adaptation
 from ...mcmc.base import State, compose
 from ...mcmc.block import block_rw_kernel
+from ...mcmc.block import counts as block_counts
 from ...mcmc.chunked import chains_last, sample_until, stop_rule, warm_up
 from ...mcmc.moves import MoveInfo
 from ...mcmc.schedule import Tuning
@@ -204,17 +205,6 @@ def _extract(state):
     return state.position, state.logdensity
 
 
-def _counts(info):
-    """(accepted, proposed) per site, then per block, pooled over the chains: the shape of the scales."""
-    sweep, *blocks = info
-    a = [sweep.accepted[0].reshape(sweep.accepted.shape[1], -1).sum(-1)]
-    p = [sweep.proposed[0].reshape(sweep.proposed.shape[1], -1).sum(-1)]
-    for b in blocks:
-        a.append(b.accepted.reshape(1, -1).sum(-1))
-        p.append(b.proposed.reshape(1, -1).sum(-1))
-    return jnp.concatenate(a).astype(jnp.float32), jnp.concatenate(p).astype(jnp.float32)
-
-
 def _starts(model: RSSModel, theta, cov, s: RSSSamplerSettings, rng) -> jnp.ndarray:
     """Chains' starts: the mode plus start_spread x the Laplace draws, the positions clipped into the box."""
     C = s.n_chains
@@ -250,14 +240,14 @@ def run_sampler(model: RSSModel, theta, cov, settings: RSSSamplerSettings | None
     target = np.concatenate([np.full(n_sites, 0.44), np.full(n_blocks, 0.25)])
     if s.joint_moves:
         target[-1] = HMC_TARGET
-    tuning = Tuning(adaptation.scale_adaptation(target=target), s.tune_windows, s.tune_window_sweeps, _counts)
+    tuning = Tuning(adaptation.scale_adaptation(target=target), s.tune_windows, s.tune_window_sweeps, block_counts)
     key = jax.random.key(seed)
     k_warm, k_draw = jax.random.split(key)
     state, scales, _ = warm_up(kernel, k_warm, state, scales, tuning, s.burn_in, extra)
 
     select = lambda d: chains_last(d[0])  # (chain, draw, coordinates): anchors and padding never vary
     rule = stop_rule("split_rhat", s.rhat_target, select, s.chunk_draws, s.max_draws)
-    res = sample_until(kernel, k_draw, state, (scales, extra), rule, thin=s.thin, counts=_counts, extract=_extract)
+    res = sample_until(kernel, k_draw, state, (scales, extra), rule, thin=s.thin, counts=block_counts, extract=_extract)
     packed, logd = (np.asarray(v, float) for v in res.draws)  # (draw, S, 2, C), (draw, C)
     N, K = layout.n_nodes, layout.size
     x = np.transpose(packed[:, :N], (3, 0, 1, 2))  # (C, D, N, 2); the anchors sit at their positions
