@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -40,6 +41,10 @@ class RSSPosterior:
 
     def channel_draws(self) -> dict:
         """Each channel parameter's draws (chain, draw); gains t, r (chain, draw, N) with ``gains``."""
+        return self._channel_draws
+
+    @functools.cached_property
+    def _channel_draws(self) -> dict:  # the summary, its checks and the files all read them: computed once
         z = np.moveaxis(self.run.channel_z, -1, 0)  # (K, C, D)
         vals = rss.channel_values(z, self.layout, self.prior, xp=np)
         out = {k: np.asarray(vals[k], float) for k in CHANNEL_PARAMS if self._active(k)}
@@ -52,12 +57,19 @@ class RSSPosterior:
         return k in ("p0", "n", "sigma") or k in self.layout.names
 
     def mean(self) -> np.ndarray:
-        return self.samples.reshape(-1, self.problem.n_nodes, 2).mean(0)
+        """(N, 2) posterior mean over every draw."""
+        return self._moments[0]
 
     def cov(self) -> np.ndarray:
+        """(N, 2, 2) posterior covariance over every draw."""
+        return self._moments[1]
+
+    @functools.cached_property
+    def _moments(self):
         x = self.samples.reshape(-1, self.problem.n_nodes, 2)
-        d = x - x.mean(0)
-        return np.einsum("sni,snj->nij", d, d) / max(len(x) - 1, 1)
+        m = x.mean(0)
+        d = x - m
+        return m, np.einsum("sni,snj->nij", d, d) / max(len(x) - 1, 1)
 
     # -- scores ------------------------------------------------------------------------------------------
     def _scored(self):
@@ -107,7 +119,8 @@ class RSSPosterior:
                 "q95": float(np.quantile(f, 0.95)),
             }
         if self.variant.gains:
-            g = np.concatenate([self.channel_draws()["gain_tx"], self.channel_draws()["gain_rx"]], axis=-1)
+            draws = self.channel_draws()
+            g = np.concatenate([draws["gain_tx"], draws["gain_rx"]], axis=-1)
             out["gains_sd_across_radios"] = float(np.std(g.reshape(-1, g.shape[-1]).mean(0)))
         return out
 
