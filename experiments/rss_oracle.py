@@ -26,8 +26,8 @@ from experiments._scripts import script_parser
 
 
 def main(argv=None) -> int:
-    from sensorcal_jax.localization.range import rss_oracle, rss_peers
-    from sensorcal_jax.localization.range.rss_localize import map_starts, start_point
+    from sensorcal_jax.localization.range import rss_oracle
+    from sensorcal_jax.localization.range.rss_localize import RSSSettings, search_starts
     from sensorcal_jax.models import rss
 
     ap = script_parser("rss_oracle", __doc__)
@@ -42,9 +42,7 @@ def main(argv=None) -> int:
     problem = _pslp_rss.problems(cfg)[0]
     if problem.truth is None:
         ap.error(f"{args.config}: the network has no truth to check against")
-    start = start_point(problem)
-    ml = rss_peers.rss_ml(problem, start["positions"], start["channel"])
-    starts = map_starts(problem, start, ml, 4, cfg["seed"])
+    _, _, starts = search_starts(problem, RSSSettings().map_jitter, cfg["seed"])
     out = {"config": args.config, "angular_correlation": rss_oracle.angular_correlation(problem), "variants": []}
     for name in args.variant:
         out["variants"].append(rss_oracle.truth_vs_mode(problem, rss.RSSVariant.from_name(name), starts))

@@ -25,7 +25,7 @@ from .rss_map import build_model, fit_map
 from .rss_posterior import RSSPosterior
 from .rss_sampler import RSSSamplerSettings, run_sampler
 
-__all__ = ["RSSSettings", "localize_rss", "start_point", "oracle_channel", "prior_box", "map_starts"]
+__all__ = ["RSSSettings", "localize_rss", "start_point", "oracle_channel", "prior_box", "map_starts", "search_starts"]
 
 
 @dataclass(frozen=True)
@@ -123,10 +123,18 @@ def map_starts(problem, start, ml, n_jitter: int, seed: int) -> list:
     return [np.asarray(start["positions"], float), x] + jit
 
 
-def _evidence(problem, start, ml, s: RSSSettings, seed: int, area):
-    """Each candidate's mode (best of :func:`map_starts`) and evidence, largest evidence first."""
+def search_starts(problem, n_jitter: int, seed: int):
+    """The truth-free start (:func:`start_point`), the ML peer from it, and the places the mode is searched
+    from (:func:`map_starts`): what the pipeline and ``experiments.rss_oracle`` both begin with."""
+    start = start_point(problem)
+    ml = rss_peers.rss_ml(problem, start["positions"], start["channel"])
+    return start, ml, map_starts(problem, start, ml, n_jitter, seed)
+
+
+def _evidence(problem, start, ml, starts, s: RSSSettings, area):
+    """Each candidate's mode (the best of ``starts``; ``fit_map`` clips them into the box) and evidence, largest
+    evidence first."""
     names = list(s.candidates) if s.variant == "auto" else [s.variant]
-    starts = [np.clip(x, area[0], area[1]) for x in map_starts(problem, start, ml, s.map_jitter, seed)]
     ch0 = _channel0({"p0": ml["p0"], "n": ml["n"], "sigma": ml["sigma"], "rho": start["channel"].get("rho", 0.3)})
     table, fits = [], {}
     for name in names:
@@ -151,11 +159,10 @@ def localize_rss(problem, settings: RSSSettings | None = None, seed: int = 0) ->
     """The posterior over the unknown nodes' positions and the channel of an ``io.rss.RSSProblem``."""
     s = settings or RSSSettings()
     t0 = time.perf_counter()
-    start = start_point(problem)
-    ml = rss_peers.rss_ml(problem, start["positions"], start["channel"])
+    start, ml, starts = search_starts(problem, s.map_jitter, seed)
     t_start = time.perf_counter()
     area, outside = prior_box(problem, start["positions"])
-    chosen, fits, table = _evidence(problem, start, ml, s, seed, area)
+    chosen, fits, table = _evidence(problem, start, ml, starts, s, area)
     model, mode = fits[chosen]
     t_ev = time.perf_counter()
     run = run_sampler(model, mode.theta, mode.cov, s.sampler, seed=seed)
