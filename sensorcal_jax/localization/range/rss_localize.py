@@ -14,6 +14,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 
@@ -77,18 +78,9 @@ def oracle_channel(problem, variant: rss.RSSVariant, prior: rss.RSSPrior) -> dic
 
 def _all_anchors(problem):
     """The problem with every node an anchor at its true position (the channel alone is then free)."""
-
-    class _P:
-        pass
-
-    p = _P()
-    for k in ("tx", "rx", "rss_db", "n_nodes", "truth"):
-        setattr(p, k, getattr(problem, k))
-    p.anchors = np.ones(problem.n_nodes, bool)
-    p.anchor_positions = np.asarray(problem.truth, float)
-    lo, hi = p.anchor_positions.min(0) - 1.0, p.anchor_positions.max(0) + 1.0
-    p.area = np.array([lo, hi])
-    return p
+    truth = np.asarray(problem.truth, float)
+    area = np.array([truth.min(0) - 1.0, truth.max(0) + 1.0])
+    return dataclasses.replace(problem, anchors=np.ones(problem.n_nodes, bool), anchor_positions=truth, area=area)
 
 
 def _channel0(ch: dict) -> dict:
