@@ -86,7 +86,7 @@ J_sensor_conditional = jax.jit(rm.sensor_conditional)
 J_rb_logmarginal = jax.jit(rm.rb_logmarginal)
 J_rb_logdensity = jax.jit(rm.rb_logdensity)
 
-CASES = [(k, d, c) for k in rm.KINDS for d in (2, 3) for c in ((), (4,))]
+CASES = [(k, d, c) for k in rm.RB_KINDS for d in (2, 3) for c in ((), (4,))]
 
 
 @pytest.mark.parametrize("kind,d,chains", CASES)

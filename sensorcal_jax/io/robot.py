@@ -21,7 +21,7 @@ __all__ = ["RobotLog", "validate_log"]
 class RobotLog:
     """odometry (T, 2 | 3): rotation, translation[, rotation2] per step (rad, m);
     step (K,) pose index in [0, T] of each sighting, non-decreasing; sensor (K,) index into
-    ``sensor_ids``; z (K, 2) range, bearing or (K, 3) dx, dy, dtheta (``kind``).
+    ``sensor_ids``; z (K, 1) range, (K, 2) range, bearing or (K, 3) dx, dy, dtheta (``kind``).
 
     truth_sensors (n, 2): true sensor positions, in the start-pose frame when ``truth_frame ==
     "start"`` (the simulator) or in another frame (``"other"``, e.g. MRCLAM's Vicon frame: scored
@@ -114,7 +114,7 @@ def validate_log(log: RobotLog) -> None:
         raise ValueError("the log has no sightings: the robot saw no sensor")
     if not np.issubdtype(step.dtype, np.integer) or not np.issubdtype(sensor.dtype, np.integer):
         raise ValueError(f"step and sensor must be integer arrays, got {step.dtype} and {sensor.dtype}")
-    width = 2 if log.kind == "range_bearing" else 3
+    width = {"range": 1, "range_bearing": 2, "relative_pose": 3}[log.kind]
     if z.shape != (step.shape[0], width):
         raise ValueError(f"z must have shape ({step.shape[0]}, {width}) for kind {log.kind!r}, got {z.shape}")
     _finite("z", z.astype(float))
@@ -131,7 +131,7 @@ def validate_log(log: RobotLog) -> None:
     unseen = sorted(set(range(len(ids))) - set(np.unique(sensor).tolist()))
     if unseen:
         raise ValueError(f"sensors never sighted (drop them or add sightings): {[ids[i] for i in unseen]}")
-    if log.kind == "range_bearing" and np.any(z[:, 0] <= 0):
+    if log.kind in ("range", "range_bearing") and np.any(z[:, 0] <= 0):
         k = int(np.flatnonzero(z[:, 0] <= 0)[0])
         raise ValueError(f"z: range must be > 0, got {z[k, 0]} at sighting {k}")
     if log.truth_sensors is not None:

@@ -19,7 +19,11 @@ Conventions (shared by the simulator, the loaders, the samplers and the filters)
     ``(dx, dy) = R(theta)^T (m - s_xy) + N(0, pos_sd^2 I)``,
     ``dtheta = wrap(phi - theta) + N(0, ang_sd^2)`` (sensor orientation ``phi``);
   - ``range_bearing``: ``z = (r, b)``, ``r = |m - s_xy| + N(0, pos_sd^2)``,
-    ``b = wrap(atan2(m - s_xy) - theta) + N(0, ang_sd^2)``.
+    ``b = wrap(atan2(m - s_xy) - theta) + N(0, ang_sd^2)``;
+  - ``range`` (range-only, e.g. UWB / time-of-flight radios): ``z = (r,)``, ``r = |m - s_xy| + b_j +``
+    noise, with a per-sensor offset ``b_j`` and Gaussian or heavy-tailed noise; the sensor's posterior
+    given the path is a ring, so these logs are sampled by ``localization.robot.range_only``, never
+    Rao-Blackwellized here (``prepare`` refuses them).
 * Flat priors on the increments and the sensors (Eq. 7.1: the prior is constant).
 
 Rao-Blackwellization (Eq. 7.4)
@@ -58,6 +62,7 @@ from .odometry_bias import ar_logdensity, filter_constants
 
 __all__ = [
     "KINDS",
+    "RB_KINDS",
     "NoiseModel",
     "RobotModel",
     "prepare",
@@ -74,7 +79,8 @@ __all__ = [
     "predict_measurement",
 ]
 
-KINDS = ("range_bearing", "relative_pose")
+KINDS = ("range_bearing", "relative_pose", "range")
+RB_KINDS = ("range_bearing", "relative_pose")  # the kinds the Gaussian Rao-Blackwellization takes
 _LOG2PI = math.log(2.0 * math.pi)
 
 _LEVELS = {  # Table 7.1: measurement sd (m, rad) and motion noise (fraction of the motion)
@@ -191,6 +197,11 @@ jax.tree_util.register_dataclass(
 
 def prepare(odometry, step, sensor, z, kind: str, n_sensors: int, noise: NoiseModel, dtype=jnp.float32) -> RobotModel:
     """Arrays of a validated log (see ``io.robot.RobotLog``) in the model's form."""
+    if kind == "range":
+        raise ValueError(
+            "kind 'range' (range-only sightings) has no Gaussian sensor conditional: "
+            "use sensorcal_jax.localization.robot.range_only, not the Rao-Blackwellized sampler"
+        )
     if kind not in KINDS:
         raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
     if not isinstance(noise, NoiseModel):

@@ -48,7 +48,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..io.robot import RobotLog
-from ..models.robot import KINDS, NoiseModel, predict_measurement, prepare
+from ..models.robot import RB_KINDS as KINDS
+from ..models.robot import NoiseModel, predict_measurement, prepare
 from .planar_graphs import delaunay_edges, spanning_subgraph
 
 __all__ = ["RobotWorld", "simulate_robot", "simulate_robot_with_world"]
