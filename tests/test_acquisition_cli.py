@@ -4,6 +4,7 @@ server process on loopback and real files."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -125,8 +126,8 @@ def test_camera_needs_a_sink_and_client_a_valid_events_file(tmp_path):
 
 
 # --- against a real server process ----------------------------------------------------------
-@pytest.fixture
-def server(tmp_path):
+@contextlib.contextmanager
+def server_process(tmp_path):
     """``server serve`` on a free port, its token from a file; yields (port, db path, process)."""
     (tmp_path / "server.token").write_text(TOKEN + "\n")
     db = tmp_path / "events.db"
@@ -134,12 +135,20 @@ def server(tmp_path):
         _cmd("server", "--db", str(db), "--port", "0", "--token-file", str(tmp_path / "server.token")),
         stderr=subprocess.DEVNULL,
     )
-    line = p.stdout.readline()
-    assert line.startswith("listening on 127.0.0.1:"), line
-    yield int(line.split()[2].rsplit(":", 1)[1]), db, p
-    if p.poll() is None:
-        p.kill()
-        p.wait(10)
+    try:
+        line = p.stdout.readline()
+        assert line.startswith("listening on 127.0.0.1:"), line
+        yield int(line.split()[2].rsplit(":", 1)[1]), db, p
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait(10)
+
+
+@pytest.fixture
+def server(tmp_path):
+    with server_process(tmp_path) as s:
+        yield s
 
 
 def _rows(db):
@@ -167,23 +176,15 @@ def test_client_sends_an_events_file_token_precedence(server, tmp_path):
         env=_env(SENSORCAL_TOKEN="wrong-token"),
     )
     assert out.returncode == 0, out.stderr
-    assert "12 of 12 events submitted, 12 acknowledged" in out.stderr
+    assert out.stderr == f"{events}: 12 events; stored 12, refused 0, pending 0 (server 127.0.0.1:{port})\n"
     rows = _rows(db)
     assert sorted((s, q) for s, q, _, _ in rows) == sorted((f"cam-{k}", q) for k in range(3) for q in range(4))
     assert {c for *_, c in rows} == {"uploader"}
     for (_s, _q, t, _), k in zip(sorted(rows, key=lambda r: r[2]), range(12)):
         assert abs(t - (now - 30 + k)) < 1.0  # server time = receipt - age
-    # ... and is used when it is the only source; a wrong one is refused by the server
-    out = _run(
-        "client",
-        str(events),
-        "--server",
-        f"127.0.0.1:{port}",
-        "--timeout",
-        "1",
-        env=_env(SENSORCAL_TOKEN="wrong-token"),
-    )
-    assert out.returncode == 1 and "0 acknowledged" in out.stderr and "wrong token" in out.stderr
+    # ... and is used when it is the only source; a wrong one is refused by the server: one error line
+    out = _run("client", str(events), "--server", f"127.0.0.1:{port}", env=_env(SENSORCAL_TOKEN="wrong-token"))
+    _one_error_line(out, "wrong token", "12 events not acknowledged")
     assert len(_rows(db)) == 12
 
 

@@ -1,14 +1,15 @@
 """The sensor side of the event server: a durable outbox with reconnect and resend.
 
 ``EventClient.submit(sensor, t_detect)`` writes the event into the outbox (an
-SQLite file, WAL mode) and returns at once; a background thread keeps a TCP
+SQLite file, WAL mode: :mod:`.outbox`) and returns at once; a background thread keeps a TCP
 connection to the server, sends every event that is not yet acknowledged and
 removes it from the outbox when the server's ``ACK`` arrives.  If the server is
 down or the network drops, events wait in the outbox (on disk, so a restart of
 the client loses nothing either) and are resent on the next connection; the
 server stores ``(sensor, seq)`` once, so resends never duplicate.  Offline
 operation is the same thing with the server away for longer: the outbox is the
-local file, replayed on reconnection.
+local file, replayed on reconnection.  A connection that cannot be made is logged
+(``connection refused``, once per outage) as soon as it fails.
 
 Sequence numbers are per sensor and kept in the outbox, so they stay unique
 across client restarts.  Without an outbox file (``outbox=None``) pending events
@@ -16,9 +17,17 @@ live in memory only (lost if the client process dies) and sequence numbers
 start at the current time in microseconds, which keeps them unique across
 restarts too.
 
-An event the server refuses for good (``ERR ... (event <sensor> <seq> not stored)``,
-e.g. an age above the server's ``--max-age``) is dropped from the outbox with a
-warning and counted in ``stats["refused"]``: resending it would be refused again.
+What happened to each event is counted: ``stats["acked"]`` (stored by the server),
+``stats["refused"]`` (refused for good, ``ERR ... (event <sensor> <seq> not stored)``, e.g.
+an age above the server's ``--max-age``; dropped from the outbox, since a resend would be
+refused again, with the server's reasons in :attr:`EventClient.refusals`) and
+:attr:`EventClient.pending` (not acknowledged yet).
+
+Fatal errors stop the connection thread and are kept in :attr:`EventClient.error`
+(``flush`` returns at once): a wrong token (the server's ``ERR auth``; retrying cannot
+make it right) and, with ``wait_for_server=False``, a first connection that fails (a dead
+server).  Events stay in the outbox either way.  ``on_fatal(error)`` is called from the
+thread (the command lines stop on it); without it the error is logged.
 
 The outbox commits with ``synchronous=NORMAL``: it survives the client process
 being killed, but not necessarily a power cut of the sensor's computer.
@@ -28,12 +37,12 @@ from __future__ import annotations
 
 import collections
 import logging
-import os
+import re
 import socket
-import sqlite3
 import sys
 import threading
 import time
+from collections.abc import Callable
 
 from .cmdline import (
     ArgumentParser,
@@ -44,81 +53,21 @@ from .cmdline import (
     setup_logging,
     stop_on_signals,
 )
+from .delivery import delivery_report
 from .events_format import read_events_file
-from .protocol import MAX_IMAGE_BYTES, format_event, format_hello, refused_event
+from .outbox import Outbox
+from .protocol import MAX_IMAGE_BYTES, format_event, format_hello, refusal_reason, refused_event
 from .sink import validate_event, validate_sensor_label
 
 __all__ = ["EventClient", "Outbox", "AuthError", "main"]
 
 log = logging.getLogger("sensorcal_jax.acquisition.client")
 
+_QUOTED = re.compile(r"'[^']*'")  # the values in a server's reason: masked to group the refusals
+
 
 class AuthError(RuntimeError):
     pass
-
-
-class Outbox:
-    """Unacknowledged events and per-sensor sequence counters, on disk or in memory."""
-
-    def __init__(self, path: str | os.PathLike | None = None):
-        self.path = None if path is None else os.fspath(path)
-        self._lock = threading.Lock()
-        self._mem_next: dict[str, int] = {}
-        self.db = None
-        if self.path is not None:
-            try:
-                self.db = sqlite3.connect(self.path, isolation_level=None, check_same_thread=False)
-                self.db.execute("PRAGMA journal_mode=WAL")
-                self.db.execute("PRAGMA synchronous=NORMAL")
-                self.db.executescript(
-                    "CREATE TABLE IF NOT EXISTS outbox(sensor TEXT NOT NULL, seq INTEGER NOT NULL, "
-                    "t_detect REAL NOT NULL, PRIMARY KEY(sensor, seq));"
-                    "CREATE TABLE IF NOT EXISTS seqs(sensor TEXT PRIMARY KEY, next INTEGER NOT NULL);"
-                )
-            except sqlite3.DatabaseError as e:
-                raise ValueError(f"outbox {self.path!r} is not a usable outbox file: {e}") from None
-
-    def add(self, sensor: str, t_detect: float) -> int:
-        with self._lock:
-            if self.db is None:
-                seq = self._mem_next.get(sensor)
-                if seq is None:
-                    seq = time.time_ns() // 1000
-                self._mem_next[sensor] = seq + 1
-                return seq
-            cur = self.db.cursor()
-            cur.execute("BEGIN IMMEDIATE")
-            try:
-                row = cur.execute("SELECT next FROM seqs WHERE sensor=?", (sensor,)).fetchone()
-                seq = 0 if row is None else row[0]
-                cur.execute("INSERT OR REPLACE INTO seqs(sensor, next) VALUES (?,?)", (sensor, seq + 1))
-                cur.execute("INSERT INTO outbox(sensor, seq, t_detect) VALUES (?,?,?)", (sensor, seq, t_detect))
-                cur.execute("COMMIT")
-            except BaseException:
-                cur.execute("ROLLBACK")
-                raise
-            return seq
-
-    def remove(self, keys) -> None:
-        if self.db is None or not keys:
-            return
-        with self._lock:
-            cur = self.db.cursor()
-            cur.execute("BEGIN")
-            cur.executemany("DELETE FROM outbox WHERE sensor=? AND seq=?", keys)
-            cur.execute("COMMIT")
-
-    def load_pending(self) -> list[tuple[str, int, float]]:
-        if self.db is None:
-            return []
-        with self._lock:
-            return self.db.execute("SELECT sensor, seq, t_detect FROM outbox ORDER BY t_detect, seq").fetchall()
-
-    def close(self) -> None:
-        if self.db is not None:
-            with self._lock:
-                self.db.close()
-                self.db = None
 
 
 class EventClient:
@@ -127,7 +76,8 @@ class EventClient:
     Parameters: ``host``, ``port`` of the server; ``client_id`` (a label) and the
     shared ``token``; ``outbox`` file path (recommended) or None; ``window``: the most
     events in flight without an ACK; reconnect backoff from ``backoff_initial`` doubling
-    to ``backoff_max`` seconds.  ``submit`` never blocks on the network.
+    to ``backoff_max`` seconds; ``wait_for_server``: False makes a failed first connection
+    fatal (see the module doc, as ``on_fatal``).  ``submit`` never blocks on the network.
     """
 
     def __init__(
@@ -142,6 +92,8 @@ class EventClient:
         backoff_initial: float = 0.2,
         backoff_max: float = 10.0,
         record_latency: bool = False,
+        wait_for_server: bool = True,
+        on_fatal: Callable[[BaseException], None] | None = None,
     ):
         validate_sensor_label(client_id)
         format_hello(client_id, token)  # validates the token
@@ -153,6 +105,10 @@ class EventClient:
         self.window = int(window)
         self.connect_timeout = connect_timeout
         self.backoff_initial, self.backoff_max = backoff_initial, backoff_max
+        self.wait_for_server = bool(wait_for_server)
+        self.on_fatal = on_fatal
+        self.error: BaseException | None = None
+        self.refusals: dict[str, dict] = {}  # reason (values masked) -> n, example, t_min, t_max
         self.outbox = Outbox(outbox)
         self._cv = threading.Condition()
         self._pending: dict[tuple[str, int], float] = {}  # insertion-ordered
@@ -167,18 +123,20 @@ class EventClient:
         self.acked_keys: set[tuple[str, int]] | None = set() if record_latency else None
         self.stats = dict(
             submitted=0,
+            resumed=0,
             sent=0,
             resent=0,
             acked=0,
+            refused=0,
             reconnects=0,
             errors=0,
             connected=False,
             last_error=None,
             auth_failed=False,
-            refused=0,
         )
         for sensor, seq, t in self.outbox.load_pending():
             self._pending[(sensor, seq)] = t
+        self.stats["resumed"] = len(self._pending)
         if self._pending:
             log.info("outbox %s: %d events from an earlier run will be resent", outbox, len(self._pending))
         self._thread = threading.Thread(target=self._run, name=f"event-client-{client_id}", daemon=True)
@@ -211,20 +169,30 @@ class EventClient:
         with self._cv:
             return len(self._pending)
 
+    def _waiting(self) -> str:
+        path = self.outbox.path
+        return f"events wait in the outbox {path}" if path else "events wait in memory only (no outbox file)"
+
+    def unsent(self) -> str:
+        """Where the events not yet acknowledged are: ``N events not acknowledged, kept in the outbox PATH``."""
+        where = f"kept in the outbox {self.outbox.path}" if self.outbox.path else "not kept (no outbox file)"
+        return f"{self.pending} events not acknowledged, {where}"
+
     def flush(self, timeout: float | None = None) -> bool:
-        """Wait until every submitted event is acknowledged (and queued snapshots are
-        handed to the socket); False on timeout."""
+        """Wait until every submitted event is acknowledged or refused (and queued snapshots are
+        handed to the socket); False on timeout, and at once after a fatal error."""
         end = None if timeout is None else time.monotonic() + timeout
         with self._cv:
-            while self._pending or self._images:
+            while (self._pending or self._images) and self.error is None:
                 left = None if end is None else end - time.monotonic()
                 if left is not None and left <= 0:
                     return False
                 self._cv.wait(left if left is not None else 1.0)
-            return True
+            return not (self._pending or self._images)
 
-    def close(self, timeout: float = 10.0) -> bool:
-        """Flush (up to ``timeout``), then stop.  Unacknowledged events stay in the outbox."""
+    def close(self, timeout: float = 10.0, warn: bool = True) -> bool:
+        """Flush (up to ``timeout``), then stop.  Unacknowledged events stay in the outbox (a
+        warning says how many and where, unless ``warn`` is False)."""
         ok = self.flush(timeout)
         with self._cv:
             self._closing = True
@@ -236,14 +204,8 @@ class EventClient:
             except OSError:
                 pass
         self._thread.join(timeout + 5)
-        n = self.pending
-        if n:
-            log.warning(
-                "client %s closed with %d unacknowledged events (kept in the outbox %s)",
-                self.client_id,
-                n,
-                self.outbox.path,
-            )
+        if self.pending and warn:
+            log.warning("client %s closed: %s", self.client_id, self.unsent())
         self.outbox.close()
         return ok
 
@@ -252,6 +214,32 @@ class EventClient:
 
     def __exit__(self, *exc):
         self.close()
+
+    def _fail(self, error: BaseException) -> None:
+        """A fatal error: kept, waiters woken, the owner told (``on_fatal``) or the error logged."""
+        with self._cv:
+            self.error = error
+            self.stats["last_error"] = str(error)
+            self._cv.notify_all()
+        if self.on_fatal is not None:
+            self.on_fatal(error)
+        else:
+            log.error("%s; %s", error, self._waiting())
+
+    def _refused(self, line: bytes, key: tuple[str, int], t: float) -> None:
+        """Count an event the server refused for good, by the server's reason (called under the lock)."""
+        self.stats["refused"] += 1
+        reason = refusal_reason(line)
+        r = self.refusals.get(_QUOTED.sub("'...'", reason))
+        if r is None:
+            r = self.refusals[_QUOTED.sub("'...'", reason)] = dict(n=0, example=reason, t_min=t, t_max=t)
+            log.warning(
+                "server refused event %s %d: %s (more refused for this reason are counted, not logged)",
+                *key,
+                reason,
+            )
+        r["n"] += 1
+        r["t_min"], r["t_max"] = min(r["t_min"], t), max(r["t_max"], t)
 
     # --- the connection thread ------------------------------------------------------------
     def _connect(self) -> socket.socket:
@@ -305,12 +293,13 @@ class EventClient:
                         elif line.startswith(b"ERR "):
                             self.stats["errors"] += 1
                             self.stats["last_error"] = line.decode("ascii", "replace").strip()
-                            log.warning("server said %s", self.stats["last_error"])
                             key = refused_event(line)
-                            if key is not None and key in self._pending:  # refused for good: a resend
-                                del self._pending[key]  # would be refused again (e.g. too old)
+                            if key is None:
+                                log.warning("server said %s", self.stats["last_error"])
+                            elif key in self._pending:  # refused for good: a resend would be
+                                t = self._pending.pop(key)  # refused again (e.g. too old)
                                 self._inflight.pop(key, None)
-                                self.stats["refused"] += 1
+                                self._refused(line, key, t)
                                 done.append(key)
                     self._cv.notify_all()
                 # outside the lock: the outbox may lag the in-memory state by one
@@ -332,6 +321,7 @@ class EventClient:
     def _run(self) -> None:
         backoff = self.backoff_initial
         first = True
+        failures = 0  # connection attempts failed in a row
         while True:
             with self._cv:
                 if self._closing:
@@ -349,18 +339,26 @@ class EventClient:
                     return
             try:
                 s = self._connect()
-            except AuthError as e:
+            except AuthError as e:  # the token does not become right by retrying
                 self.stats["auth_failed"] = True
-                self.stats["last_error"] = str(e)
-                log.error("%s", e)
-                self._sleep(self.backoff_max)
-                continue
+                self._fail(e)
+                return
             except OSError as e:
-                self.stats["last_error"] = f"connect: {e}"
+                why = f"cannot connect to the event server {self.host}:{self.port}: {_why(e)}"
+                self.stats["last_error"] = why
+                if self._conn_id == 0 and not self.wait_for_server:
+                    self._fail(ConnectionError(f"{why} (is it running?)"))
+                    return
+                if failures == 0:
+                    log.warning("%s; %s, retrying", why, self._waiting())
+                failures += 1
                 self._sleep(backoff)
                 backoff = min(backoff * 2, self.backoff_max)
                 continue
+            if failures:
+                log.info("connected to the event server %s:%d after %d failed attempts", self.host, self.port, failures)
             first = False
+            failures = 0
             backoff = self.backoff_initial
             with self._cv:
                 self._conn_id += 1
@@ -424,15 +422,32 @@ class EventClient:
                 return
 
 
+def _why(e: OSError) -> str:
+    """An OSError in words: ``connection refused``, ``timed out``, ``name or service not known``."""
+    text = e.strerror if isinstance(e.strerror, str) and e.strerror else str(e) or type(e).__name__
+    return text[:1].lower() + text[1:]
+
+
 # --- the command line: send an events file ----------------------------------------------
 def _send_file(args) -> int:
-    times, sensors = read_events_file(args.events)
+    if args.events is None and args.outbox is None:
+        raise ValueError("give an events file, or --outbox PATH alone to send what that outbox holds")
+    times, sensors = read_events_file(args.events) if args.events is not None else ([], [])
     for s in set(sensors):
         validate_sensor_label(s)
     token = load_token(args.token, args.token_file)
     host, port = args.server
     stop = threading.Event()
-    client = EventClient(host, port, args.client_id, token, outbox=args.outbox)
+    # a fatal error (one line, below) does not stop the rows going into the outbox: the next run sends them
+    client = EventClient(
+        host,
+        port,
+        args.client_id,
+        token,
+        outbox=args.outbox,
+        wait_for_server=args.wait_for_server,
+        on_fatal=lambda e: None,
+    )
     n = 0
     with stop_on_signals(stop.set):
         for t, s in zip(times, sensors):
@@ -441,16 +456,16 @@ def _send_file(args) -> int:
             client.submit(s, t)
             n += 1
         end = time.monotonic() + args.timeout
-        while not stop.is_set() and client.pending and time.monotonic() < end:
+        while not stop.is_set() and client.error is None and client.pending and time.monotonic() < end:
             client.flush(0.2)
-        left = client.pending
-        client.close(timeout=0.5)
-    print(
-        f"{args.events}: {n} of {len(times)} events submitted, {n - left} acknowledged by {host}:{port}"
-        + (f", {left} kept in the outbox {args.outbox}" if left and args.outbox else ""),
-        file=sys.stderr,
-    )
-    return 0 if n == len(times) and left == 0 else 1
+        client.close(timeout=0.5, warn=False)
+    if client.error is not None:  # one line: the wrong token, the dead server
+        print(f"error: {client.error}; {client.unsent()}", file=sys.stderr, flush=True)
+        return 2
+    source = args.events if args.events is not None else f"outbox {args.outbox}"
+    lines = delivery_report(client, source, n_rows=len(times), n_submitted=n, timeout=args.timeout)
+    print("\n".join(lines), file=sys.stderr, flush=True)
+    return 0 if n == len(times) and client.pending == 0 and client.stats["refused"] == 0 else 1
 
 
 def main(argv=None) -> int:
@@ -458,15 +473,26 @@ def main(argv=None) -> int:
     rows of an events file (e.g. one a sensor wrote offline) to the server, each at its time."""
     p = ArgumentParser(
         prog="python -m sensorcal_jax.acquisition.client",
-        description="Send the events of an events file (time,sensor) to the event server "
-        "and wait until they are acknowledged. Every run sends every row again.",
+        description="Send the events of an events file (time,sensor) to the event server and wait until "
+        "they are acknowledged; print how many were stored, refused (with the server's reason) and left "
+        "pending. Every run sends every row again. Exit status: 0 all stored, 1 some refused or pending, "
+        "2 an error (usage, a wrong token, no server).",
     )
-    p.add_argument("events", help="events CSV (header time,sensor; e.g. written by --events-csv)")
+    p.add_argument(
+        "events",
+        nargs="?",
+        help="events CSV (header time,sensor; e.g. written by --events-csv); none: send only what --outbox holds",
+    )
     p.add_argument("--server", type=server_address, required=True, metavar="HOST:PORT", help="event server")
     add_token_args(p, "file holding the server token")
     p.add_argument("--client-id", default="replay", help="client id at the server (default replay)")
     p.add_argument("--outbox", metavar="PATH", help="durable outbox: what is not acknowledged stays there")
     p.add_argument("--timeout", type=float, default=60.0, help="seconds to wait for the acknowledgements")
+    p.add_argument(
+        "--wait-for-server",
+        action="store_true",
+        help="a server that cannot be reached is retried until --timeout (default: an error at once)",
+    )
     args = p.parse_args(argv)
     setup_logging(logging.WARNING)
     return run_main(_send_file, args)

@@ -35,6 +35,8 @@ __all__ = [
     "server_address",
     "add_token_args",
     "load_token",
+    "resolve_token",
+    "write_new_token",
     "stop_on_signals",
     "add_log_level",
     "setup_logging",
@@ -112,16 +114,35 @@ def _read_token_file(path: str) -> str:
     return validate_token(token, f"the token in {path!r}")
 
 
-def _token_beside(db_path: str) -> str:
-    path = db_path + ".token"
-    if os.path.exists(path):
-        return _read_token_file(path)
-    token = secrets.token_urlsafe(24)
+def write_new_token(path: str, token: str) -> None:
+    """Write a new token file (mode 0600; an existing one is an error) and say so on stderr."""
     fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
     with os.fdopen(fd, "w") as f:
         f.write(token + "\n")
     print(f"created a new token in {path} (give it to the clients with --token-file)", file=sys.stderr)
-    return token
+
+
+def resolve_token(
+    token: str | None = None, token_file: str | None = None, env: str = ENV_TOKEN, beside: str | None = None
+) -> tuple[str, str | None]:
+    """``(token, new_file)``: the token of :func:`load_token`, and where it is a new one for
+    ``<beside>.token`` the path to write it to (:func:`write_new_token`) once it is needed (the
+    server writes it once it listens, so a server that cannot start leaves no token file); else None."""
+    if token is not None and token_file is not None:
+        raise ValueError("give --token or --token-file, not both")
+    if token is not None:
+        return validate_token(token, "--token"), None
+    if token_file is not None:
+        return _read_token_file(os.fspath(token_file)), None
+    value = os.environ.get(env, "").strip()
+    if value:
+        return validate_token(value, f"${env}"), None
+    if beside is not None:
+        path = os.fspath(beside) + ".token"
+        if os.path.exists(path):
+            return _read_token_file(path), None
+        return secrets.token_urlsafe(24), path
+    raise ValueError(f"no token: give --token, --token-file or set ${env}")
 
 
 def load_token(
@@ -133,18 +154,10 @@ def load_token(
     ValueError naming the source: both ``token`` and ``token_file``, a token file that is
     missing, unreadable or empty, a token the protocol cannot carry, or no token at all.
     """
-    if token is not None and token_file is not None:
-        raise ValueError("give --token or --token-file, not both")
-    if token is not None:
-        return validate_token(token, "--token")
-    if token_file is not None:
-        return _read_token_file(os.fspath(token_file))
-    value = os.environ.get(env, "").strip()
-    if value:
-        return validate_token(value, f"${env}")
-    if create_beside is not None:
-        return _token_beside(os.fspath(create_beside))
-    raise ValueError(f"no token: give --token, --token-file or set ${env}")
+    value, new_file = resolve_token(token, token_file, env, beside=create_beside)
+    if new_file is not None:
+        write_new_token(new_file, value)
+    return value
 
 
 # --- signals and logging -----------------------------------------------------------------

@@ -40,7 +40,9 @@ Fields:
 
 An ``EV`` whose sensor and seq parse but whose age is refused gets
 ``ERR bad-field <text> (event <sensor> <seq> not stored)``: the client can drop that
-event from its outbox, since a resend would be refused again.
+event from its outbox, since a resend would be refused again.  Such a refusal is not a
+bad line: it does not count towards the connection's error limit, and the server counts
+it per client (``status``: ``refused``).
 
 The server sends ``ACK`` only after the event is committed to disk (SQLite
 WAL, ``synchronous=FULL``), so an acknowledged event survives the server being
@@ -69,6 +71,7 @@ __all__ = [
     "LABEL_RE",
     "DEFAULT_MAX_AGE",
     "refused_event",
+    "refusal_reason",
 ]
 
 PROTOCOL_VERSION = 1
@@ -83,12 +86,14 @@ _TOKEN_RE = re.compile(r"^[\x21-\x7e]{1,256}$")
 
 
 class ProtocolError(ValueError):
-    """A line that does not follow the protocol; ``code`` is the ERR code sent back."""
+    """A line that does not follow the protocol; ``code`` is the ERR code sent back.  ``event`` is
+    ``(sensor, seq)`` when the line is a well-formed EV the server refuses to store (its age)."""
 
-    def __init__(self, code: str, message: str):
+    def __init__(self, code: str, message: str, event: tuple[str, int] | None = None):
         super().__init__(f"{code}: {message}")
         self.code = code
         self.message = message
+        self.event = event
 
 
 @dataclass(frozen=True)
@@ -141,6 +146,15 @@ def refused_event(line: bytes | str) -> tuple[str, int] | None:
     return None if m is None else (m.group(1), int(m.group(2)))
 
 
+def refusal_reason(line: bytes | str) -> str:
+    """The server's reason in an ``ERR <code> <text> (event S Q not stored)`` line: ``<text>``, without the
+    code and the event (what a summary prints)."""
+    text = line.decode("ascii", "replace") if isinstance(line, bytes) else line
+    text = _REFUSED_RE.sub("", text.strip()).strip()
+    parts = text.split(" ", 2)
+    return parts[2] if len(parts) == 3 and parts[0] == "ERR" else text
+
+
 def parse_client_line(raw: bytes, max_age: float | None = DEFAULT_MAX_AGE):
     """Decode one client line (without its ``\\n``) into a message object.
 
@@ -164,13 +178,14 @@ def parse_client_line(raw: bytes, max_age: float | None = DEFAULT_MAX_AGE):
         try:
             age = float(parts[3])
         except ValueError:
-            raise ProtocolError("bad-field", f"age {parts[3][:30]!r} is not a number {which}") from None
+            raise ProtocolError("bad-field", f"age {parts[3][:30]!r} is not a number {which}", (sensor, seq)) from None
         if not math.isfinite(age) or age < 0:
-            raise ProtocolError("bad-field", f"age {parts[3][:30]!r} must be finite and >= 0 {which}")
+            raise ProtocolError("bad-field", f"age {parts[3][:30]!r} must be finite and >= 0 {which}", (sensor, seq))
         if max_age is not None and age > max_age:
             raise ProtocolError(
                 "bad-field",
                 f"age {parts[3][:30]!r} exceeds the limit of {max_age:g} s (the server's --max-age) {which}",
+                (sensor, seq),
             )
         return Event(sensor, seq, age)
     if verb == "HELLO":

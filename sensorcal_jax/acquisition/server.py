@@ -36,6 +36,7 @@ The wire protocol is in :mod:`sensorcal_jax.acquisition.protocol`, the storage i
 from __future__ import annotations
 
 import asyncio
+import errno
 import json
 import logging
 import os
@@ -44,7 +45,15 @@ import threading
 import time
 
 from . import store_cli
-from .cmdline import ArgumentParser, add_token_args, load_token, run_main, stop_on_signals
+from .cmdline import (
+    ArgumentParser,
+    add_token_args,
+    load_token,
+    resolve_token,
+    run_main,
+    stop_on_signals,
+    write_new_token,
+)
 from .protocol import (
     DEFAULT_MAX_AGE,
     MAX_LINE,
@@ -99,7 +108,14 @@ class EventServer(_Connections):
         self.idle_timeout = float(idle_timeout)
         self.max_errors = int(max_errors)
         self.stats = dict(
-            connections=0, rejected=0, bad_lines=0, closed_oversize=0, closed_idle=0, closed_errors=0, events_received=0
+            connections=0,
+            rejected=0,
+            events_refused=0,
+            bad_lines=0,
+            closed_oversize=0,
+            closed_idle=0,
+            closed_errors=0,
+            events_received=0,
         )
         self._store: EventStore | None = None
         self._writer: _Writer | None = None
@@ -109,10 +125,24 @@ class EventServer(_Connections):
 
     # --- lifecycle ------------------------------------------------------------------
     async def start(self) -> None:
+        """Bind the port, open the database, then accept connections.  A port that cannot be bound
+        (in use, not permitted) is an OSError naming it, raised before the database is touched; a
+        database that cannot be opened closes the port again.  Either way nothing is left behind."""
         loop = asyncio.get_running_loop()
-        self._store = EventStore(self.db_path)
+        try:
+            self._server = await asyncio.start_server(
+                self._handle, self.host, self.port, limit=MAX_LINE + 2, start_serving=False
+            )
+        except OSError as e:
+            err = OSError(_bind_error(self.host, self.port, e))
+            err.errno = e.errno
+            raise err from None
+        try:
+            self._store = EventStore(self.db_path)
+        except BaseException:
+            self._server.close()
+            raise
         self._writer = _Writer(self._store, loop)
-        self._server = await asyncio.start_server(self._handle, self.host, self.port, limit=MAX_LINE + 2)
         self.port = self._server.sockets[0].getsockname()[1]
         self._store.server_started(
             dict(
@@ -124,6 +154,7 @@ class EventServer(_Connections):
             )
         )
         self._writer.start()
+        await self._server.start_serving()
         log.info("listening on %s:%d, database %s", self.host, self.port, self.db_path)
 
     async def serve_forever(self) -> None:
@@ -151,6 +182,17 @@ class EventServer(_Connections):
     def storage_stats(self) -> dict:
         w = self._writer
         return {} if w is None else dict(commits=w.n_commits, stored=w.n_stored, duplicates=w.n_duplicates)
+
+
+def _bind_error(host: str, port: int, e: OSError) -> str:
+    """Why the server cannot listen on ``host:port``, in words, with what to do."""
+    why = {
+        errno.EADDRINUSE: "address already in use (another program, perhaps another server, listens there: "
+        "stop it, or give another --port; --port 0 takes any free one)",
+        errno.EACCES: "permission denied (ports below 1024 need privileges: give a --port above 1023)",
+        errno.EADDRNOTAVAIL: f"{host!r} is not an address of this machine (see --host)",
+    }.get(e.errno, e.strerror or str(e))
+    return f"cannot listen on {host}:{port}: {why}"
 
 
 class ServerThread:
@@ -208,7 +250,7 @@ class ServerThread:
 
 # --- the command line ---------------------------------------------------------------------
 def _cmd_serve(a) -> int:
-    token = load_token(a.token, a.token_file, create_beside=a.db)
+    token, new_token_file = resolve_token(a.token, a.token_file, beside=a.db)
     if a.host not in ("127.0.0.1", "localhost", "::1"):
         log.warning("listening on %s: reachable from other machines", a.host)
     srv = EventServer(
@@ -223,7 +265,13 @@ def _cmd_serve(a) -> int:
     )
 
     async def main_async():
-        await srv.start()
+        await srv.start()  # (nothing is created when it fails)
+        try:
+            if new_token_file is not None:
+                write_new_token(new_token_file, token)
+        except BaseException:
+            await srv.stop()
+            raise
         loop = asyncio.get_running_loop()
         stop = asyncio.Event()
         with stop_on_signals(lambda: loop.call_soon_threadsafe(stop.set)):

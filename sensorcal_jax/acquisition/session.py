@@ -117,6 +117,9 @@ class _Connections:
             try:
                 msg = parse_client_line(raw, self.max_age)
             except ProtocolError as e:
+                if e.event is not None:  # a well-formed event refused for good: counted, not a bad line
+                    await self._refused(client_id, e, acks)
+                    continue
                 errors += 1
                 if not await self._bad_line(writer, client_id, raw, e, errors):
                     return
@@ -154,6 +157,19 @@ class _Connections:
         writer.write(b"ERR %s %s\n" % (e.code.encode(), e.message.encode("ascii", "replace")))
         await writer.drain()
         return True
+
+    async def _refused(self, client_id: str, e: ProtocolError, acks: _Acks) -> None:
+        """Count an event the server will not store, in ``stats["events_refused"]`` and in the client's row
+        of the database (``status``); its ``ERR ... (event S Q not stored)`` follows the count's commit."""
+        self.stats["events_refused"] += 1
+        reason = f"{e.code} {e.message}"
+        level = logging.INFO if self.stats["events_refused"] == 1 else logging.DEBUG  # the others with -v
+        log.log(level, "client %s: %s", client_id, reason)
+        acks.add()
+        line = b"ERR %s\n" % reason.encode("ascii", "replace")
+        self._writer.submit_refused(client_id, reason, lambda _ok: acks.answer(line))
+        if not acks.room.is_set():
+            await acks.room.wait()
 
     async def _event(self, writer, client_id, msg: Event, t_recv: float, acks: _Acks) -> bool:
         """Hand an event to the writer (its ACK follows the commit); False when storage has failed."""
@@ -199,9 +215,10 @@ class _Connections:
 
 
 class _Acks:
-    """One connection's events read but not yet committed: back-pressure (``room``: set while fewer than
-    ``_MAX_INFLIGHT`` await their commit), the PING/BYE barrier (``drained``: set while none does) and the
-    ACK lines, written as the commits come back (a storage failure instead closes the connection)."""
+    """One connection's events read but not yet committed (or refusals not yet counted): back-pressure
+    (``room``: set while fewer than ``_MAX_INFLIGHT`` await their commit), the PING/BYE barrier (``drained``:
+    set while none does) and the ACK (or ERR) lines, written as the commits come back (a storage failure
+    instead closes the connection)."""
 
     def __init__(self, writer: asyncio.StreamWriter):
         self.writer = writer
@@ -218,12 +235,21 @@ class _Acks:
         if self.inflight >= _MAX_INFLIGHT:
             self.room.clear()
 
-    def acked(self, sensor: str, seq: int, ok: bool | None) -> None:
+    def _done(self) -> None:
         self.inflight -= 1
         if self.inflight < _MAX_INFLIGHT:
             self.room.set()
         if self.inflight == 0:
             self.drained.set()
+
+    def answer(self, line: bytes) -> None:
+        """A line that waited for a commit (a refusal's ERR, once the refusal is counted)."""
+        self._done()
+        if not self.writer.is_closing():
+            self.writer.write(line)
+
+    def acked(self, sensor: str, seq: int, ok: bool | None) -> None:
+        self._done()
         writer = self.writer
         if ok is None:
             if not self.storage_failed:

@@ -15,7 +15,7 @@ from .client import EventClient
 from .cmdline import add_token_args, load_token, log, server_address
 from .sink import CsvSink, TeeSink
 
-__all__ = ["add_sink_args", "open_sink"]
+__all__ = ["add_sink_args", "open_sink", "sink_error"]
 
 
 def add_sink_args(parser: argparse.ArgumentParser, csv_help: str) -> None:
@@ -25,10 +25,15 @@ def add_sink_args(parser: argparse.ArgumentParser, csv_help: str) -> None:
     parser.add_argument("--events-csv", metavar="PATH", help=csv_help)
 
 
-def open_sink(args: argparse.Namespace, client_id: str, default: Callable[[], object] | None = None):
-    """The sink ``args`` ask for (:func:`add_sink_args`): an EventClient for ``--server``, a
-    CsvSink for ``--events-csv``, a TeeSink for both, ``default()`` for neither (ValueError
-    without a default).  The caller closes it."""
+def open_sink(
+    args: argparse.Namespace,
+    client_id: str,
+    default: Callable[[], object] | None = None,
+    on_fatal: Callable[[BaseException], None] | None = None,
+):
+    """The sink ``args`` ask for (:func:`add_sink_args`): an EventClient for ``--server`` (``on_fatal``: its
+    ``on_fatal``, e.g. the program's stop; then :func:`sink_error` says why), a CsvSink for ``--events-csv``,
+    a TeeSink for both, ``default()`` for neither (ValueError without a default).  The caller closes it."""
     if args.server is None and args.events_csv is None and default is None:
         raise ValueError("give --server HOST:PORT, --events-csv PATH, or both")
     sinks: list = []
@@ -38,7 +43,9 @@ def open_sink(args: argparse.Namespace, client_id: str, default: Callable[[], ob
             if args.outbox is None:
                 log.warning("no --outbox: events not yet acknowledged are lost if this process dies")
             host, port = args.server
-            sinks.append(EventClient(host, port, client_id=client_id, token=token, outbox=args.outbox))
+            sinks.append(
+                EventClient(host, port, client_id=client_id, token=token, outbox=args.outbox, on_fatal=on_fatal)
+            )
         elif args.outbox is not None:
             log.warning("--outbox is ignored without --server")
         if args.events_csv is not None:
@@ -50,3 +57,12 @@ def open_sink(args: argparse.Namespace, client_id: str, default: Callable[[], ob
     if not sinks:
         return default()
     return sinks[0] if len(sinks) == 1 else TeeSink(sinks)
+
+
+def sink_error(sink) -> str | None:
+    """The fatal error of the EventClient in ``sink`` (itself or in a tee), with where its unsent events are
+    (``server ... rejected client ...: wrong token; 3 events not acknowledged, kept in the outbox X``); else None."""
+    for s in getattr(sink, "sinks", [sink]):
+        if isinstance(s, EventClient) and s.error is not None:
+            return f"{s.error}; {s.unsent()}"
+    return None

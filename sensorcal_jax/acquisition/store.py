@@ -11,12 +11,17 @@ Schema (version 1)::
     events(id INTEGER PRIMARY KEY, sensor TEXT, seq INTEGER, t REAL, t_recv REAL,
            client TEXT, UNIQUE(sensor, seq))
     clients(client_id TEXT PRIMARY KEY, peer TEXT, connected INTEGER,
-            first_seen REAL, last_seen REAL, n_events INTEGER, n_rejected INTEGER)
+            first_seen REAL, last_seen REAL, n_events INTEGER, n_rejected INTEGER,
+            n_refused INTEGER, last_refusal TEXT)
     snapshots(sensor TEXT, seq INTEGER, path TEXT, t_recv REAL, PRIMARY KEY(sensor, seq))
     server(key TEXT PRIMARY KEY, value TEXT)       -- pid, address, started, heartbeat
 
 ``t`` is the detection time on the server's clock (receipt time minus the age the
 client reported), ``t_recv`` the receipt time; both are seconds since the epoch.
+A client's ``n_rejected`` counts its refused connections (a wrong token), ``n_refused``
+its events the server refused to store (an age over ``--max-age``), ``last_refusal``
+the reason of the last one; a file written before these two columns existed gets them
+when a server opens it (readers take them as 0 until then).
 
 One writer per database: :class:`EventStore` takes an exclusive ``flock`` on
 ``<db>.lock`` (holding the writer's pid) for as long as it is open, so a second
@@ -71,7 +76,9 @@ CREATE TABLE IF NOT EXISTS clients(
     first_seen REAL,
     last_seen REAL,
     n_events INTEGER NOT NULL DEFAULT 0,
-    n_rejected INTEGER NOT NULL DEFAULT 0
+    n_rejected INTEGER NOT NULL DEFAULT 0,
+    n_refused INTEGER NOT NULL DEFAULT 0,
+    last_refusal TEXT
 );
 CREATE TABLE IF NOT EXISTS snapshots(
     sensor TEXT NOT NULL,
@@ -151,10 +158,18 @@ class EventStore:
         d = os.path.dirname(os.path.abspath(self.path))
         if not os.path.isdir(d):
             raise ValueError(f"database directory {d!r} does not exist")
+        files = [self.path, self.path + "-wal", self.path + "-shm", lock_path(self.path)]
+        new = [f for f in files if not os.path.exists(f)]
         self._lock_fd = _acquire_lock(self.path)
         try:
             self._open()
         except BaseException:
+            db = getattr(self, "db", None)
+            if db is not None:
+                db.close()
+            for f in new:  # what this failed open created (the lock last, still held): nothing left behind
+                if os.path.exists(f):
+                    os.remove(f)
             self._release()
             raise
 
@@ -174,6 +189,10 @@ class EventStore:
         self.db.execute("PRAGMA synchronous=FULL")
         self.db.execute("PRAGMA busy_timeout=5000")
         self.db.executescript(_SCHEMA)
+        have = {row[1] for row in self.db.execute("PRAGMA table_info(clients)")}
+        for col, decl in (("n_refused", "INTEGER NOT NULL DEFAULT 0"), ("last_refusal", "TEXT")):
+            if col not in have:  # a file written before the column existed
+                self.db.execute(f"ALTER TABLE clients ADD COLUMN {col} {decl}")
         ver = self.db.execute("PRAGMA user_version").fetchone()[0]
         if ver == 0:
             self.db.execute(f"PRAGMA user_version={SCHEMA_VERSION}")
@@ -235,6 +254,20 @@ class EventStore:
             "ON CONFLICT(client_id) DO UPDATE SET n_rejected=n_rejected+1, last_seen=excluded.last_seen",
             (client_id, peer, now, now),
         )
+
+    def count_refused(self, refused: dict[str, tuple[int, str]]) -> None:
+        """Add ``n`` refused events to each client's count, with the ``reason`` of the last, in one transaction."""
+        cur = self.db.cursor()
+        cur.execute("BEGIN IMMEDIATE")
+        try:
+            cur.executemany(
+                "UPDATE clients SET n_refused = n_refused + ?, last_refusal = ? WHERE client_id = ?",
+                [(n, reason, client) for client, (n, reason) in refused.items()],
+            )
+            cur.execute("COMMIT")
+        except BaseException:
+            cur.execute("ROLLBACK")
+            raise
 
     def touch_clients(self, client_ids: Iterable[str], now: float) -> None:
         self.db.executemany("UPDATE clients SET last_seen=? WHERE client_id=?", [(now, c) for c in client_ids])
@@ -321,12 +354,22 @@ def status_report(db_path: str | os.PathLike, now: float | None = None) -> dict:
             running = info.get("running") == "1" and hb is not None and now - hb < 10.0
         else:  # the lock is the truth: a killed server holds none, whatever its last heartbeat said
             running = held
+        have = {row[1] for row in db.execute("PRAGMA table_info(clients)")}
+        refused = "n_refused, last_refusal" if "n_refused" in have else "0, NULL"  # (a file from before them)
         clients = [
             dict(
-                client_id=c, peer=p, connected=bool(k) and running, first_seen=f, last_seen=l, n_events=n, n_rejected=r
+                client_id=c,
+                peer=p,
+                connected=bool(k) and running,
+                first_seen=f,
+                last_seen=l,
+                n_events=n,
+                n_rejected=r,
+                n_refused=nr,
+                last_refusal=why,
             )
-            for c, p, k, f, l, n, r in db.execute(
-                "SELECT client_id, peer, connected, first_seen, last_seen, n_events, n_rejected "
+            for c, p, k, f, l, n, r, nr, why in db.execute(
+                f"SELECT client_id, peer, connected, first_seen, last_seen, n_events, n_rejected, {refused} "
                 "FROM clients ORDER BY client_id"
             )
         ]
@@ -348,6 +391,7 @@ def status_report(db_path: str | os.PathLike, now: float | None = None) -> dict:
             heartbeat_age_s=None if hb is None else now - hb,
         ),
         n_events=total,
+        n_refused=sum(c["n_refused"] for c in clients),
         clients=clients,
         sensors=sensors,
     )

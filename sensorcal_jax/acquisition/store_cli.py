@@ -27,13 +27,16 @@ def cmd_status(a) -> int:
     state = "running" if s["running"] else "not running"
     hb = s["heartbeat_age_s"]
     print(f"server: {state} (pid {s['pid']}, {s['address']}, heartbeat {'-' if hb is None else f'{hb:.1f} s ago'})")
-    print(f"events: {rep['n_events']}")
-    print("clients:")
+    print(f"events: {rep['n_events']} stored, {rep['n_refused']} refused (not stored)")
+    print("clients (events stored and refused; connections rejected, e.g. a wrong token):")
     for c in rep["clients"]:
         print(
             f"  {c['client_id']:<24} {'connected' if c['connected'] else 'offline':<10} "
-            f"events {c['n_events']:<8} rejected {c['n_rejected']:<4} last seen {_fmt_t(c['last_seen'])} ({c['peer']})"
+            f"events {c['n_events']:<8} refused {c['n_refused']:<8} rejected {c['n_rejected']:<4} "
+            f"last seen {_fmt_t(c['last_seen'])} ({c['peer']})"
         )
+        if c["last_refusal"]:
+            print(f"  {'':<24} last refused: {c['last_refusal']}")
     print("sensors:")
     for r in rep["sensors"]:
         print(f"  {r['sensor']:<24} events {r['n_events']:<8} last {_fmt_t(r['last_seen'])}")

@@ -35,6 +35,11 @@ class _Writer(threading.Thread):
     def submit_event(self, row, callback: Callable[[bool | None], None]) -> None:
         self.q.put(("ev", row, callback))
 
+    def submit_refused(self, client_id: str, reason: str, callback: Callable[[bool], None]) -> None:
+        """Count an event the server refused for ``client_id`` (grouped with the others waiting);
+        ``callback(counted)`` once the count is committed (False: it could not be)."""
+        self.q.put(("refused", (client_id, reason), callback))
+
     def submit_call(self, fn: Callable[[EventStore], object], callback=None) -> None:
         self.q.put(("call", fn, callback))
 
@@ -50,6 +55,47 @@ class _Writer(threading.Thread):
         except RuntimeError:  # loop closed during shutdown
             pass
 
+    def _count_refused(self, items: list) -> None:
+        """Commit the refusals waiting, ``((client, reason), callback)``, as one count per client."""
+        if not items:
+            return
+        refused: dict[str, tuple[int, str]] = {}
+        for (client, reason), _ in items:
+            refused[client] = (refused.get(client, (0, ""))[0] + 1, reason)
+        ok = self.failed is None
+        if ok:
+            try:
+                self.store.count_refused(refused)
+            except Exception as e:
+                log.error("storage call failed: %s", e)
+                ok = False
+        for _, cb in items:
+            self._done(cb, ok)
+
+    def _commit_events(self, evs: list) -> None:
+        """Insert the events waiting in one transaction, then hand each its result (None: not stored)."""
+        if not evs:
+            return
+        if self.failed is not None:
+            for _, _, cb in evs:
+                self._done(cb, None)
+            return
+        try:
+            new = self.store.insert_events([row for _, row, _ in evs])
+        except Exception as e:  # disk full, I/O error: never ack
+            log.error("storage failure, events are not acknowledged: %s", e)
+            self.failed = e
+            for _, _, cb in evs:
+                self._done(cb, None)
+            return
+        self.n_commits += 1
+        for (_, _, cb), ok in zip(evs, new):
+            if ok:
+                self.n_stored += 1
+            else:
+                self.n_duplicates += 1
+            self._done(cb, ok)
+
     def run(self) -> None:
         last_hb = 0.0
         stopping = False
@@ -64,27 +110,7 @@ class _Writer(threading.Thread):
                     batch.append(self.q.get_nowait())
                 except queue.Empty:
                     break
-            evs = [b for b in batch if b[0] == "ev"]
-            if evs:
-                if self.failed is not None:
-                    for _, _, cb in evs:
-                        self._done(cb, None)
-                else:
-                    try:
-                        new = self.store.insert_events([row for _, row, _ in evs])
-                    except Exception as e:  # disk full, I/O error: never ack
-                        log.error("storage failure, events are not acknowledged: %s", e)
-                        self.failed = e
-                        for _, _, cb in evs:
-                            self._done(cb, None)
-                    else:
-                        self.n_commits += 1
-                        for (_, _, cb), ok in zip(evs, new):
-                            if ok:
-                                self.n_stored += 1
-                            else:
-                                self.n_duplicates += 1
-                            self._done(cb, ok)
+            # the calls first: a client's row (client_connected) exists before its events and refusals count
             for kind, fn, cb in batch:
                 if kind == "call":
                     try:
@@ -95,6 +121,9 @@ class _Writer(threading.Thread):
                     self._done(cb, res)
                 elif kind == "stop":
                     stopping = True
+            # refusals before events: an ERR goes out before the ACKs of the events after it
+            self._count_refused([(arg, cb) for kind, arg, cb in batch if kind == "refused"])
+            self._commit_events([b for b in batch if b[0] == "ev"])
             now = time.time()
             if self.failed is None and (now - last_hb >= 1.0 or stopping):
                 try:

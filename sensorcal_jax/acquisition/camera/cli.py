@@ -14,7 +14,7 @@ from collections.abc import Sequence
 
 from ..cmdline import ArgumentParser, add_log_level, run_program, stop_on_signals
 from ..sink import validate_sensor_label
-from ..sink_cli import add_sink_args, open_sink
+from ..sink_cli import add_sink_args, open_sink, sink_error
 from .capture import run_camera
 from .detector import DetectorConfig
 
@@ -82,8 +82,8 @@ def _run(args: argparse.Namespace) -> int:
         max_threshold=args.max_threshold if args.max_threshold > 0 else None,
         n_calib=args.n_calib,
     )
-    sink = open_sink(args, args.sensor)
     stop = threading.Event()
+    sink = open_sink(args, args.sensor, on_fatal=lambda e: stop.set())  # a wrong token stops the camera
     try:
         with stop_on_signals(stop.set):
             res = run_camera(
@@ -109,6 +109,9 @@ def _run(args: argparse.Namespace) -> int:
         f"{args.sensor}: {len(res.detections)} events in {res.frames} frames ({res.stopped_by or 'stopped'})",
         file=sys.stderr,
     )
+    error = sink_error(sink)
+    if error is not None:
+        raise ValueError(error)
     return 0
 
 

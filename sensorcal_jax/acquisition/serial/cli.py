@@ -14,9 +14,9 @@ import threading
 
 from ..cmdline import ArgumentParser, add_log_level, run_program, stop_on_signals
 from ..sink import CsvSink, validate_sensor_label
-from ..sink_cli import add_sink_args, open_sink
+from ..sink_cli import add_sink_args, open_sink, sink_error
 from .framing import DEFAULT_AM_TYPE, DEFAULT_BAUDRATE
-from .reader import SerialReader
+from .reader import PortUnavailable, SerialReader
 
 __all__ = ["build_arg_parser", "main"]
 
@@ -68,12 +68,25 @@ def build_arg_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, default=None, help="stop after N seconds")
     p.add_argument("--max-events", type=int, default=None, help="stop after N submitted events")
     p.add_argument("--reopen-max", type=float, default=30.0, help="cap of the reopen backoff in seconds (default 30)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument(
+        "--open-retries",
+        type=int,
+        default=3,
+        metavar="N",
+        help="a port that does not open is retried N times with the backoff, then an error (default 3: about 3.5 s)",
+    )
+    g.add_argument(
+        "--wait-for-device",
+        action="store_true",
+        help="wait however long it takes for a device that is not there yet (no --open-retries bound)",
+    )
     add_log_level(p)
     return p
 
 
 def _check(args: argparse.Namespace) -> None:
-    for name in ("stats_interval", "max_events", "duration"):
+    for name in ("stats_interval", "max_events", "duration", "open_retries"):
         v = getattr(args, name)
         if v is not None and v < 0:
             raise ValueError(f"--{name.replace('_', '-')} must be >= 0, got {v!r}")
@@ -85,7 +98,8 @@ def _check(args: argparse.Namespace) -> None:
 
 def _run(args: argparse.Namespace) -> int:
     _check(args)
-    sink = open_sink(args, args.client_id, default=lambda: CsvSink(sys.stdout))
+    stop = threading.Event()
+    sink = open_sink(args, args.client_id, default=lambda: CsvSink(sys.stdout), on_fatal=lambda e: stop.set())
     try:
         reader = SerialReader(
             args.port,
@@ -97,18 +111,20 @@ def _run(args: argparse.Namespace) -> int:
             allowed_nodes=args.allowed_nodes,
             reopen_max=max(args.reopen_max, 0.5),
             stats_interval=args.stats_interval or None,
+            open_retries=None if args.wait_for_device else args.open_retries,
         )
     except BaseException:
         sink.close()
         raise
     try:
-        stop = threading.Event()
         with stop_on_signals(stop.set):
             reader.run(stop_event=stop, max_events=args.max_events, duration=args.duration)
     except KeyboardInterrupt:
         pass
     except ValueError as exc:  # a configuration error reported by pyserial
         raise ValueError(f"{args.port}: {exc}") from None
+    except PortUnavailable as exc:
+        raise PortUnavailable(f"{exc} (--wait-for-device waits for it)") from None
     finally:
         reader.close()
         try:
@@ -116,6 +132,9 @@ def _run(args: argparse.Namespace) -> int:
         except Exception as exc:
             log.warning("closing sink: %s", exc)
         print(f"serial reader stats: {reader.stats.summary()}", file=sys.stderr, flush=True)
+    error = sink_error(sink)  # a wrong token stopped the reader
+    if error is not None:
+        raise ValueError(error)
     return 0
 
 

@@ -8,7 +8,10 @@ unplugged, pty master closed) closes the port, resets the decoder (a partial
 frame is counted in ``partial_discarded``) and reopens with exponential backoff
 (0.5 s doubling to ``reopen_max``, every attempt logged); events already decoded
 are already in the sink.  The read timeout (0.2 s) bounds how long a stop
-request waits.
+request waits.  A port that has never opened (no device at that name) is tried
+``open_retries`` more times (default 3: about 3.5 s), then ``run`` raises
+:class:`PortUnavailable`; ``open_retries=None`` waits for the device however long
+it takes.  Once the port has opened, a vanished one is reopened without a bound.
 
 Note: this package is ``sensorcal_jax.acquisition.serial``; ``import serial``
 below is an absolute import and gets pyserial.  Run the program with
@@ -43,9 +46,13 @@ from .decoders import (
 )
 from .framing import DEFAULT_AM_TYPE, DEFAULT_BAUDRATE
 
-__all__ = ["SerialReader"]
+__all__ = ["SerialReader", "PortUnavailable"]
 
 log = logging.getLogger("sensorcal_jax.acquisition.serial")
+
+
+class PortUnavailable(OSError):
+    """A serial port that did not open within the reader's ``open_retries``."""
 
 
 class SerialReader:
@@ -77,6 +84,7 @@ class SerialReader:
         stats_interval: float | None = None,
         clock: Callable[[], float] = time.time,
         serial_kwargs: dict | None = None,
+        open_retries: int | None = 3,
     ) -> None:
         if not isinstance(port, str) or not port:
             raise ValueError(f"port must be a non-empty string (device path or URL), got {port!r}")
@@ -95,6 +103,10 @@ class SerialReader:
             raise ValueError(f"reopen_initial must be > 0 seconds, got {reopen_initial!r}")
         if not reopen_max >= reopen_initial:
             raise ValueError(f"reopen_max must be >= reopen_initial, got {reopen_max!r}")
+        if open_retries is not None and (
+            isinstance(open_retries, bool) or not isinstance(open_retries, int) or open_retries < 0
+        ):
+            raise ValueError(f"open_retries must be a non-negative integer or None, got {open_retries!r}")
         if stats_interval is not None and not stats_interval > 0:
             raise ValueError(f"stats_interval must be > 0 seconds or None, got {stats_interval!r}")
         self.url = port
@@ -106,6 +118,8 @@ class SerialReader:
         self.reopen_initial = float(reopen_initial)
         self.reopen_max = float(reopen_max)
         self.stats_interval = stats_interval
+        self.open_retries = open_retries
+        self._open_error: BaseException | None = None
         self.allowed_nodes: frozenset[int] | None = None
         if allowed_nodes is not None:
             nodes = frozenset(allowed_nodes)
@@ -153,6 +167,7 @@ class SerialReader:
             )
         except (serial.SerialException, OSError) as exc:
             self.stats.reopen_attempts += 1
+            self._open_error = exc
             log.warning("cannot open serial port %s: %s", self.url, exc)
             return False
         self._port = p
@@ -186,6 +201,15 @@ class SerialReader:
         self._next_open = time.monotonic() + self._delay
         log.warning("retrying serial port %s in %.2f s", self.url, self._delay)
         self._delay = min(self._delay * 2, self.reopen_max)
+
+    def _give_up_unopened(self, t0: float) -> None:
+        """Raise :class:`PortUnavailable` once a port that never opened has failed ``1 + open_retries`` times."""
+        n = self.stats.reopen_attempts
+        if self.stats.opens == 0 and self.open_retries is not None and n > self.open_retries:
+            attempts = f"{n} attempt{'s' if n != 1 else ''} over {time.monotonic() - t0:.1f} s"
+            raise PortUnavailable(
+                f"serial port {self.url} did not open in {attempts} (no device there?): {self._open_error}"
+            )
 
     def _read_chunk(self) -> bytes:
         p = self._port
@@ -276,6 +300,7 @@ class SerialReader:
                     stop.wait(wait)
                     continue
                 if not self.open():
+                    self._give_up_unopened(t0)
                     self._schedule_reopen()
                     continue
             try:
