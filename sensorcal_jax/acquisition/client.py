@@ -37,7 +37,6 @@ from __future__ import annotations
 
 import collections
 import logging
-import re
 import socket
 import sys
 import threading
@@ -53,7 +52,7 @@ from .cmdline import (
     setup_logging,
     stop_on_signals,
 )
-from .delivery import delivery_report
+from .delivery import count_refusal, delivery_report, in_words
 from .events_format import read_events_file
 from .outbox import Outbox
 from .protocol import MAX_IMAGE_BYTES, format_event, format_hello, refusal_reason, refused_event
@@ -62,8 +61,6 @@ from .sink import validate_event, validate_sensor_label
 __all__ = ["EventClient", "Outbox", "AuthError", "main"]
 
 log = logging.getLogger("sensorcal_jax.acquisition.client")
-
-_QUOTED = re.compile(r"'[^']*'")  # the values in a server's reason: masked to group the refusals
 
 
 class AuthError(RuntimeError):
@@ -230,16 +227,8 @@ class EventClient:
         """Count an event the server refused for good, by the server's reason (called under the lock)."""
         self.stats["refused"] += 1
         reason = refusal_reason(line)
-        r = self.refusals.get(_QUOTED.sub("'...'", reason))
-        if r is None:
-            r = self.refusals[_QUOTED.sub("'...'", reason)] = dict(n=0, example=reason, t_min=t, t_max=t)
-            log.warning(
-                "server refused event %s %d: %s (more refused for this reason are counted, not logged)",
-                *key,
-                reason,
-            )
-        r["n"] += 1
-        r["t_min"], r["t_max"] = min(r["t_min"], t), max(r["t_max"], t)
+        if count_refusal(self.refusals, reason, t):  # the first for this reason
+            log.warning("server refused event %s %d: %s (more for this reason are counted, not logged)", *key, reason)
 
     # --- the connection thread ------------------------------------------------------------
     def _connect(self) -> socket.socket:
@@ -344,7 +333,7 @@ class EventClient:
                 self._fail(e)
                 return
             except OSError as e:
-                why = f"cannot connect to the event server {self.host}:{self.port}: {_why(e)}"
+                why = f"cannot connect to the event server {self.host}:{self.port}: {in_words(e)}"
                 self.stats["last_error"] = why
                 if self._conn_id == 0 and not self.wait_for_server:
                     self._fail(ConnectionError(f"{why} (is it running?)"))
@@ -420,12 +409,6 @@ class EventClient:
             except OSError as e:
                 self.stats["last_error"] = f"send: {e}"
                 return
-
-
-def _why(e: OSError) -> str:
-    """An OSError in words: ``connection refused``, ``timed out``, ``name or service not known``."""
-    text = e.strerror if isinstance(e.strerror, str) and e.strerror else str(e) or type(e).__name__
-    return text[:1].lower() + text[1:]
 
 
 # --- the command line: send an events file ----------------------------------------------

@@ -5,7 +5,8 @@
 - ``--server HOST:PORT`` (:func:`parse_server`; ``[::1]:5050`` for IPv6).
 - The token, one rule for every program (:func:`load_token`): ``--token`` or
   ``--token-file`` (not both), else ``$SENSORCAL_TOKEN``; the server alone then
-  falls back to ``<db>.token``, created (random, mode 0600) when missing.  A token
+  falls back to ``<db>.token``, created (random, mode 0600) when missing, once it listens
+  (:func:`resolve_token`, :func:`write_new_token`).  A token
   file that is missing, unreadable or empty, and a token that is not 1-256
   printable characters without whitespace, is an error naming where it came from.
 - The sink options (``--server``, ``--events-csv``, ``--outbox``) are :mod:`.sink_cli`'s: they open an

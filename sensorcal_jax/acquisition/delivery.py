@@ -3,9 +3,30 @@ the summary the client's program prints (stored, refused with the server's reaso
 
 from __future__ import annotations
 
+import re
 import time
 
-__all__ = ["delivery_report", "format_utc"]
+__all__ = ["delivery_report", "format_utc", "count_refusal", "in_words"]
+
+_QUOTED = re.compile(r"'[^']*'")  # the values in a server's reason: masked to group the refusals
+
+
+def count_refusal(refusals: dict, reason: str, t: float) -> bool:
+    """Count an event of time ``t`` refused for ``reason`` in ``refusals`` (reason with its quoted values
+    masked -> ``n``, ``example`` (the first reason in full), ``t_min``, ``t_max``); True for a new reason."""
+    key = _QUOTED.sub("'...'", reason)
+    r = refusals.get(key)
+    if r is None:
+        r = refusals[key] = dict(n=0, example=reason, t_min=t, t_max=t)
+    r["n"] += 1
+    r["t_min"], r["t_max"] = min(r["t_min"], t), max(r["t_max"], t)
+    return r["n"] == 1
+
+
+def in_words(e: OSError) -> str:
+    """An OSError in words: ``connection refused``, ``timed out``, ``name or service not known``."""
+    text = e.strerror if isinstance(e.strerror, str) and e.strerror else str(e) or type(e).__name__
+    return text[:1].lower() + text[1:]
 
 
 def format_utc(t: float) -> str:

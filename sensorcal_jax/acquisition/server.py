@@ -24,13 +24,17 @@ The wire protocol is in :mod:`sensorcal_jax.acquisition.protocol`, the storage i
   A client that disconnects in the middle of a line loses only that partial line,
   which was never acknowledged, so it resends it.
 - Bad input: an ``EV`` whose age exceeds ``max_age`` (default one week, ``--max-age``) gets
-  ``ERR bad-field`` naming the event and is not stored.  Every refusal and close is logged
+  ``ERR bad-field`` naming the event and is not stored; such refusals are counted per client
+  (``status``, ``stats["events_refused"]``), answered once the count is committed, and are not
+  bad lines (no ``max_errors`` close).  Every refusal and close is logged
   (auth at WARNING, closes for too many errors / oversize lines / idle at INFO, each bad
   line at DEBUG with ``-v``).
 - One server per database: the store holds an exclusive lock (``<db>.lock``) while it is
   open, so a second ``serve`` on the same ``--db`` is refused, and ``status`` reports a
   server as running only while that lock is held (a killed server releases it).
-- Listens on 127.0.0.1 unless told otherwise.
+- Listens on 127.0.0.1 unless told otherwise.  ``start`` binds the port before it opens the
+  database and ``serve`` writes a new ``<db>.token`` only once it listens, so a server that cannot
+  start (a busy port, a database in use) says why and leaves nothing behind.
 """
 
 from __future__ import annotations

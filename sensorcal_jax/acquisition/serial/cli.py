@@ -2,7 +2,9 @@
 
 Server address, token, sinks and signals follow :mod:`sensorcal_jax.acquisition.cmdline`;
 without ``--server`` or ``--events-csv`` the rows go to stdout.  SIGINT or SIGTERM stops
-the reader cleanly and prints its counters.
+the reader cleanly and prints its counters.  A port that never opens (no device there) is
+an error after ``--open-retries`` tries (default 3, about 3.5 s); ``--wait-for-device``
+waits for it.  A wrong token stops the reader with the server's refusal (exit 2).
 """
 
 from __future__ import annotations
