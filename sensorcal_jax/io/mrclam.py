@@ -99,10 +99,12 @@ def _read_slow(path: Path, fields: tuple) -> tuple[np.ndarray, np.ndarray]:
             row = []
             for (name, is_int), t in zip(fields, text):
                 try:
-                    v = int(t) if is_int else float(t)
+                    v = float(t)  # an integer field may be written as a float (Plaza: 2.0e+000), as loadtxt reads it
                 except ValueError:
+                    v = None
+                if v is None or (is_int and np.isfinite(v) and v != round(v)):
                     what = "an integer" if is_int else "a number"
-                    raise ValueError(f"{path}: line {line_no}: field {name!r}: not {what}: {t!r}") from None
+                    raise ValueError(f"{path}: line {line_no}: field {name!r}: not {what}: {t!r}")
                 if not np.isfinite(v):
                     raise ValueError(f"{path}: line {line_no}: field {name!r}: not finite: {t!r}")
                 row.append(v)
@@ -211,7 +213,11 @@ def _check_increasing(t, lines, path) -> None:
     """A file's times never go back (the line that does is named)."""
     bad = np.flatnonzero(np.diff(t) < 0)
     if bad.size:
-        raise ValueError(f"{path}: line {lines[bad[0] + 1]}: field 'time': earlier than the line before")
+        k = int(bad[0])
+        raise ValueError(
+            f"{path}: line {lines[k + 1]}: field 'time': {t[k + 1]} is earlier than line {lines[k]}'s "
+            f"{t[k]} (the time goes back here; rows must be in time order)"
+        )
 
 
 def _kept_sightings(t_meas, subj, truth, odo, window, max_sightings):

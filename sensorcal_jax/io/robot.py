@@ -27,7 +27,11 @@ class RobotLog:
     "start"`` (the simulator) or in another frame (``"other"``, e.g. MRCLAM's Vicon frame: scored
     after a rigid alignment).  truth_poses (T + 1, 3): the true path in the start frame, if known.
     noise: the data's noise model (the simulator's, or the loader's documented one); dropped: rows
-    a loader left out, by reason (every drop is counted here)."""
+    a loader left out, by reason (every drop is counted here).  pose_times (T + 1,): the time (s) of
+    each pose, where the log has times (e.g. Plaza), for plotting against time; finite and
+    non-decreasing.  notes: counted facts about the data that are not drops (e.g.
+    ``{"sensors_sighted_once": [...]}``: kept, but a sensor seen once constrains only a ring or a
+    point of its position); ``first()`` keeps both (``pose_times`` cut to the poses kept)."""
 
     odometry: np.ndarray
     step: np.ndarray
@@ -41,6 +45,8 @@ class RobotLog:
     noise: NoiseModel | None = None
     dropped: dict = field(default_factory=dict)
     source: str = ""
+    pose_times: np.ndarray | None = None
+    notes: dict = field(default_factory=dict)
 
     def __post_init__(self):
         validate_log(self)
@@ -77,6 +83,7 @@ class RobotLog:
             )
         truth = None if self.truth_sensors is None else self.truth_sensors[seen]
         poses = None if self.truth_poses is None else self.truth_poses[: last_step + 1]
+        times = None if self.pose_times is None else self.pose_times[: last_step + 1]
         return replace(
             self,
             odometry=self.odometry[:last_step],
@@ -86,6 +93,7 @@ class RobotLog:
             sensor_ids=tuple(self.sensor_ids[i] for i in seen),
             truth_sensors=truth,
             truth_poses=poses,
+            pose_times=times,
             dropped=dropped,
         )
 
@@ -146,5 +154,15 @@ def validate_log(log: RobotLog) -> None:
         if p.shape != (u.shape[0] + 1, 3):
             raise ValueError(f"truth_poses must have shape ({u.shape[0] + 1}, 3), got {p.shape}")
         _finite("truth_poses", p.astype(float))
+    if log.pose_times is not None:
+        pt = np.asarray(log.pose_times)
+        if pt.shape != (u.shape[0] + 1,):
+            raise ValueError(f"pose_times must have shape ({u.shape[0] + 1},), got {pt.shape}")
+        _finite("pose_times", pt.astype(float))
+        if np.any(np.diff(pt) < 0):
+            k = int(np.flatnonzero(np.diff(pt) < 0)[0]) + 1
+            raise ValueError(f"pose_times must be non-decreasing: pose {k} at {pt[k]} after {pt[k - 1]}")
+    if not isinstance(log.notes, dict):
+        raise ValueError(f"notes must be a dict, got {type(log.notes).__name__}")
     if log.noise is not None and not isinstance(log.noise, NoiseModel):
         raise ValueError(f"noise must be a NoiseModel or None, got {type(log.noise).__name__}")

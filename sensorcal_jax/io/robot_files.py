@@ -5,7 +5,8 @@
                        ``step,rotation,translation,rotation2``; one row per motion, the row with
                        ``step = t`` the motion from pose ``t - 1`` to pose ``t``; steps ``1..T``,
                        contiguous and in order (rad, m)
-``sightings.csv``      header ``step,sensor,range,bearing`` (kind ``range_bearing``) or
+``sightings.csv``      header ``step,sensor,range`` (kind ``range``: range-only, e.g. UWB radios),
+                       ``step,sensor,range,bearing`` (kind ``range_bearing``) or
                        ``step,sensor,dx,dy,dtheta`` (kind ``relative_pose``); ``step`` the pose
                        index in ``[0, T]``, non-decreasing; ``sensor`` any non-empty label
 ``truth_sensors.csv``  optional: ``sensor,x,y`` (or ``sensor,x,y,orientation``), one row per
@@ -17,12 +18,16 @@
 Columns may come in any order; every field is stripped of surrounding white space; blank lines
 carry nothing and are skipped.  A sensor's index is its order of first appearance in
 ``sightings.csv``.  Anything else (a missing or empty file, a missing, unknown or repeated column, a
-row with the wrong number of fields, a non-numeric or non-finite number, a non-integer step, steps
-out of order or not contiguous, a sighting step beyond the last pose, a range <= 0, a truth row for
-an unknown or repeated sensor, sighted sensors without a truth row) is a ValueError naming the file,
-the line and the field; nothing is dropped.  ``save_robot_folder`` writes floats with ``repr``, so a
-save and a load give the same numbers bit for bit.  The noise model, ``dropped`` and ``source`` are
-not stored: the caller of ``load_robot_folder`` gives the noise model and the truth frame.
+row with the wrong number of fields (too few or too many), a non-numeric or non-finite number, a
+non-integer step, steps out of order or not contiguous, a sighting step beyond the last pose, a
+range <= 0, a bearing or ``dtheta`` beyond 2 pi in magnitude (degrees?), an odometry step longer
+than plausible (the bound derived from the log, :mod:`sensorcal_jax.io.robot_checks`; ``max_step``
+sets it), a truth row for an unknown or repeated sensor, sighted sensors without a truth row) is a
+ValueError naming the file, the line and the field; nothing is dropped.  Sensors sighted once are
+kept and listed in ``notes["sensors_sighted_once"]``.  ``save_robot_folder`` writes floats with
+``repr``, so a save and a load give the same numbers bit for bit.  The noise model, ``dropped``,
+``notes``, ``pose_times`` and ``source`` are not stored: the caller of ``load_robot_folder`` gives
+the noise model and the truth frame.
 """
 
 from __future__ import annotations
@@ -36,11 +41,13 @@ import numpy as np
 
 from ..models.robot import NoiseModel
 from .robot import RobotLog
+from .robot_checks import check_angles, check_steps, sighting_notes, step_limit
 
 __all__ = ["load_robot_folder", "save_robot_folder", "ODOMETRY_HEADERS", "SIGHTING_HEADERS"]
 
 ODOMETRY_HEADERS = (("step", "rotation", "translation"), ("step", "rotation", "translation", "rotation2"))
 SIGHTING_HEADERS = {
+    "range": ("step", "sensor", "range"),
     "range_bearing": ("step", "sensor", "range", "bearing"),
     "relative_pose": ("step", "sensor", "dx", "dy", "dtheta"),
 }
@@ -126,8 +133,13 @@ def _contiguous(path, rows, first):
     return steps
 
 
-def load_robot_folder(path, noise: NoiseModel | None = None, truth_frame: str = "other") -> RobotLog:
-    """Read a folder in the format of the module docstring into a validated :class:`RobotLog`."""
+def load_robot_folder(
+    path, noise: NoiseModel | None = None, truth_frame: str = "other", *, max_step: float | None = None
+) -> RobotLog:
+    """Read a folder in the format of the module docstring into a validated :class:`RobotLog`.
+
+    max_step: the longest plausible odometry step (m); None: derived from the log
+    (:mod:`sensorcal_jax.io.robot_checks`), ``math.inf``: no check."""
     folder = Path(os.fspath(path))
     if not folder.is_dir():
         raise ValueError(f"{folder}: robot log folder not found")
@@ -135,6 +147,7 @@ def load_robot_folder(path, noise: NoiseModel | None = None, truth_frame: str = 
         raise ValueError(f"noise must be a NoiseModel or None, got {type(noise).__name__}")
     if truth_frame not in ("start", "other"):
         raise ValueError(f"truth_frame must be 'start' or 'other', got {truth_frame!r}")
+    max_step = step_limit(max_step, "max_step")
 
     p = folder / "odometry.csv"
     head, rows = _read_table(p, ODOMETRY_HEADERS)
@@ -142,6 +155,8 @@ def load_robot_folder(path, noise: NoiseModel | None = None, truth_frame: str = 
     cols = [c for c in ("rotation", "translation", "rotation2") if c in head]
     odometry = np.array([[_num(p, i, c, r[c]) for c in cols] for i, r in rows])
     T = len(odometry)
+    relax = "load_robot_folder(..., max_step=M) or the config key data.folder_max_step (m; inf: no check)"
+    check_steps(p, [i for i, _ in rows], "translation", odometry[:, 1], limit=max_step, relax=relax)
 
     p = folder / "sightings.csv"
     head, rows = _read_table(p, tuple(SIGHTING_HEADERS.values()))
@@ -158,8 +173,10 @@ def load_robot_folder(path, noise: NoiseModel | None = None, truth_frame: str = 
             raise ValueError(f"{p}: line {i}: field 'step': {s} after {step[-1]} (steps must be non-decreasing)")
         lab = _label(p, i, "sensor", r["sensor"])
         vals = [_num(p, i, c, r[c]) for c in zcols]
-        if kind == "range_bearing" and vals[0] <= 0:
+        if kind != "relative_pose" and vals[0] <= 0:
             raise ValueError(f"{p}: line {i}: field 'range': must be > 0, got {r['range']!r}")
+        if kind != "range":
+            check_angles(p, [i], zcols[-1], vals[-1:])
         if lab not in index:
             index[lab] = len(ids)
             ids.append(lab)
@@ -209,6 +226,7 @@ def load_robot_folder(path, noise: NoiseModel | None = None, truth_frame: str = 
         truth_poses=poses,
         noise=noise,
         source=str(folder),
+        notes=sighting_notes(sensor, ids),
     )
 
 
