@@ -10,6 +10,8 @@ from dataclasses import dataclass
 from sensorcal_jax.runs.config import ConfigError, merge_defaults
 from sensorcal_jax.runs.settings import is_number
 
+SOURCES = ("simulate", "mrclam", "plaza", "folder")
+
 ROBOT_DOCS = {
     "blocking": "sample a sensor's position and the poses that see it as one block",
     "rao_blackwell": "integrate the sensor positions out of the pose moves (Rao-Blackwellised)",
@@ -60,15 +62,34 @@ def config_settings():
 
     Simulate = simulate_section(6, 50)
 
+    bound = Check(kind="number", null=True, fn=lambda v: v > 0, want="null or a number > 0 (.inf: no check)")
+
+    @dataclass(frozen=True)
+    class Plaza:
+        """A Plaza range-only log (io/plaza.py: ``NAME_DR.txt``, ``NAME_TD.txt``, truth from ``NAME_.mat``)."""
+
+        path: str | None = setting(None, "the folder of the log's files", kind="str")
+        name: str = setting("Plaza2", "the log's file prefix (NAME of NAME_DR.txt)")
+        max_speed: float | None = setting(
+            None, "the fastest plausible motion (m/s); null: 10 x the log's 99th-percentile speed", check=bound
+        )
+
     @dataclass(frozen=True)
     class Data:
-        """One source: ``simulate`` (default), ``mrclam`` (the UTIAS MRCLAM dataset) or ``folder`` (CSV files)."""
+        """One source: ``simulate`` (default), ``mrclam`` (the UTIAS MRCLAM dataset), ``plaza`` (a Plaza
+        range-only log) or ``folder`` (CSV files)."""
 
         simulate: Simulate = section(Simulate, "the simulator's keys")
         mrclam: dict = section(
             dict, "{path, robot (an integer or a list: one trial per robot), max_sightings, time_window}", open=True
         )
+        plaza: Plaza = section(Plaza, "a Plaza log (give path)")
         folder: str | None = setting(None, "a folder of CSV files (docs/formats.md)", kind="str")
+        folder_max_step: float | None = setting(
+            None,
+            "data.folder's longest plausible odometry step (m); null: 100 x the log's 99th-percentile step",
+            check=bound,
+        )
 
     Algorithm = from_library(
         "Algorithm", RobotSettings, ROBOT_DOCS, doc="The sampler (``localization.robot.RobotSettings``)."
@@ -149,9 +170,11 @@ def _defaults():
 def resolve_config(raw: dict) -> dict:
     raw = dict(raw)
     data = dict(raw.get("data") or {})
-    sources = [k for k in ("simulate", "mrclam", "folder") if data.get(k) is not None]
+    sources = [k for k in SOURCES if data.get(k) is not None]
     if len(sources) > 1:
-        raise ConfigError(f"config: data names several sources {sources}; give one of simulate, mrclam, folder")
+        raise ConfigError(f"config: data names several sources {sources}; give one of {', '.join(SOURCES)}")
+    if data.get("folder_max_step") is not None and sources != ["folder"]:
+        raise ConfigError("config: data.folder_max_step applies to data.folder only (data.plaza: max_speed)")
     from sensorcal_jax.runs.settings import validate
     from sensorcal_jax.runs.targets import split_listed
 
@@ -161,9 +184,11 @@ def resolve_config(raw: dict) -> dict:
         cfg["targets"] = listed
     validate(cfg, config_settings())
     cfg["data"]["source"] = sources[0] if sources else "simulate"
-    for k in ("simulate", "mrclam", "folder"):
+    for k in SOURCES:
         if k != cfg["data"]["source"]:
             cfg["data"][k] = None
+    if cfg["data"]["source"] == "plaza" and not cfg["data"]["plaza"]["path"]:
+        raise ConfigError("config: data.plaza needs 'path' (the folder of NAME_DR.txt, NAME_TD.txt[, NAME_.mat])")
     cfg["data"]["mrclam"] = (
         None
         if cfg["data"]["mrclam"] in (None, {})
@@ -229,6 +254,22 @@ def resolve_config(raw: dict) -> dict:
     except ValueError as e:
         raise ConfigError(f"config: {e}") from None
     return cfg
+
+
+def file_log(cfg):
+    """The log of a ``plaza`` or ``folder`` data section (the config's noise override given to the folder's log),
+    None for the other sources (``experiments.robot.load_data`` reads those)."""
+    d = cfg["data"]
+    if d["source"] == "plaza":
+        from sensorcal_jax.io.plaza import load_plaza
+
+        p = d["plaza"]
+        return load_plaza(p["path"], p["name"], max_speed=p["max_speed"])
+    if d["source"] == "folder":
+        from sensorcal_jax.io.robot_files import load_robot_folder
+
+        return load_robot_folder(d["folder"], noise=noise_of(cfg), max_step=d["folder_max_step"])
+    return None
 
 
 def settings(cfg):
