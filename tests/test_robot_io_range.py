@@ -158,6 +158,8 @@ def test_plaza_small_log_attachment_frame_and_notes(tmp_path):
     assert log.notes["sensors_sighted_once"] == ["7"]  # kept, and counted
     bare = load_plaza(_write_plaza(tmp_path / "bare", mat=False), "P")
     assert bare.truth_poses is None and bare.truth_sensors is None and bare.n_sightings == 8
+    one = load_plaza(_write_plaza(tmp_path / "one", dr=["10.1\t0.35\t0.01"], td=["10.1\t2\t4\t3.0"], mat=False), "P")
+    assert one.n_steps == 1 and np.array_equal(one.step, [1]) and np.array_equal(one.pose_times, [10.1, 10.1])
 
 
 def test_plaza_ranges_outside_the_odometry_are_dropped_and_counted(tmp_path):

@@ -71,7 +71,8 @@ def _odometry(path: Path, max_speed):
     t = dr[:, 0]
     times = np.concatenate([[t[0] - (t[1] - t[0]) if len(t) > 1 else t[0]], t])
     relax = "load_plaza(..., max_speed=V) or the config key data.plaza.max_speed (m/s; inf: no check)"
-    check_steps(path, lines, "distance", dr[:, 1], dt=np.diff(times), limit=max_speed, relax=relax)
+    dt = np.diff(times) if len(t) > 1 else None  # one row: its duration is unknown, the bound a length
+    check_steps(path, lines, "distance", dr[:, 1], dt=dt, limit=max_speed, relax=relax)
     return np.stack([np.zeros(len(dr)), dr[:, 1], dr[:, 2]], 1), times
 
 
