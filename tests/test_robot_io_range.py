@@ -357,3 +357,23 @@ def test_folder_step_bound_passes_simulated_logs(tmp_path, kind):
     log = simulate_robot(n_sensors=6, n_steps=200, kind=kind, seed=1)
     save_robot_folder(log, tmp_path)
     assert load_robot_folder(tmp_path).n_steps == 200
+
+
+def test_robot_log_pose_times_and_notes_are_validated():
+    log = _range_log()
+    T = log.n_steps
+    ok = RobotLog(**{**_fields(log), "pose_times": np.arange(T + 1.0), "notes": {"x": 1}})
+    assert ok.first(3).pose_times.shape == (ok.first(3).n_steps + 1,) and ok.first(3).notes == {"x": 1}
+    for times, piece in [
+        (np.arange(T + 0.0), f"shape \\({T + 1},\\)"),
+        (np.r_[np.arange(T + 0.0), np.nan], "non-finite"),
+        (np.r_[np.arange(T + 0.0), 0.5], f"pose {T} at 0.5 after"),
+    ]:
+        with pytest.raises(ValueError, match=piece):
+            RobotLog(**{**_fields(log), "pose_times": times})
+    with pytest.raises(ValueError, match="notes must be a dict"):
+        RobotLog(**{**_fields(log), "notes": ["b"]})
+
+
+def _fields(log):
+    return {f: getattr(log, f) for f in ("odometry", "step", "sensor", "z", "kind", "sensor_ids")}
