@@ -3,10 +3,20 @@ other, and the observations needed to reach ``needed.hamming_max`` (Figs. 4.4-4.
 
 from __future__ import annotations
 
+from sensorcal_jax.figstyle import legend_below, save_figure
+
 __all__ = ["plot_sweep"]
 
 
+def _key_label(key: str) -> str:
+    """A plain axis label for a swept config key, with its unit."""
+    name = key.split(".")[1]
+    unit = {"n_observations": "observations", "n_agents": "agents"}.get(name)
+    return f"{name} ({unit})" if unit else f"{name} (config value)"
+
+
 def plot_sweep(cfg, summary, path):
+    """The sweep figure saved at ``path`` (one legend below the panels: the methods); returns the figure."""
     import matplotlib.pyplot as plt
 
     keys = list(cfg["sweep"])
@@ -28,15 +38,14 @@ def plot_sweep(cfg, summary, path):
             ]
             pts.sort()
             xs, ys, es = zip(*pts)
-            ax.errorbar(xs, ys, yerr=es, marker="o", ms=3, capsize=2, label=m)
-        ax.set_xlabel(x.split(".")[1] + (" (assumed N)" if x == "inference.n_agents" else ""))
-        ax.set_ylabel(f"mean Hamming distance ({cfg['trials']} graphs, +- 1 sd)")
+            ax.errorbar(xs, ys, yerr=es, marker="o", ms=3, capsize=2, label=f"{m} (mean +- 1 sd)")
+        ax.set_xlabel(_key_label(x) + (", assumed N" if x == "inference.n_agents" else ""))
+        ax.set_ylabel(f"mean Hamming distance over {cfg['trials']} graphs (edges)")
         title = ", ".join(
             [f"{k.split('.')[1]} = {v}" for k, v in fix.items()]
             + ([f"{other[0].split('.')[1]} = {pv}"] if pv is not None else [])
         )
-        ax.set_title(title)
-        ax.legend(fontsize=8)
+        ax.set_title(title or "edges wrong against the swept value", fontsize=9)
     if has_needed:
         ax = axes[0][-1]
         for m in cfg["inference"]["methods"]:
@@ -45,10 +54,11 @@ def plot_sweep(cfg, summary, path):
                 for e in summary["needed"]
             )
             xs, ys, es = zip(*pts)
-            ax.errorbar(xs, ys, yerr=es, marker="o", ms=3, capsize=2, label=m)
-        ax.set_xlabel(needed_key[0].split(".")[1])
-        ax.set_ylabel(f"observations to Hamming <= {cfg['needed']['hamming_max']}")
-        ax.legend(fontsize=8)
+            ax.errorbar(xs, ys, yerr=es, marker="o", ms=3, capsize=2, label=f"{m} (mean +- 1 sd)")
+        ax.set_xlabel(_key_label(needed_key[0]))
+        ax.set_ylabel(f"observations to Hamming <= {cfg['needed']['hamming_max']} (observations)")
+        ax.set_title("observations needed", fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    legend_below(fig)
+    save_figure(fig, path, dpi=120, close=True)
+    return fig

@@ -43,6 +43,8 @@ import time
 
 import numpy as np
 
+from sensorcal_jax.figstyle import legend_right, save_figure
+
 DENSITY = 200 / 200.0**2
 RANGE = 50.0
 
@@ -268,25 +270,30 @@ def numpy_reference(n, particles, seed, n_sweeps, log):
     return dict(n_nodes=n, sweeps=n_sweeps, numpy_chain_sweep_s=per)
 
 
-def plot(results, path):
+def figure(results):
+    """Wall time per sweep against the network size, sequential and coloured kernels, with a line linear in N."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     ns = [r["n_nodes"] for r in results]
-    fig, ax = plt.subplots(figsize=(5.5, 4))
+    fig, ax = plt.subplots(figsize=(7, 4))
     for name, mk in (("sequential", "o-"), ("coloured", "s-")):
-        ax.loglog(ns, [r["sweep_s"][name] for r in results], mk, label=name)
+        ax.loglog(ns, [r["sweep_s"][name] for r in results], mk, label=f"{name} sweep")
     ref = results[0]["sweep_s"]["sequential"]
-    ax.loglog(ns, [ref * n / ns[0] for n in ns], "k:", lw=0.8, label="linear in N")
-    ax.set_xlabel("nodes (fixed density, 2% grid anchors)")
-    ax.set_ylabel(f"wall time per sweep, {results[0]['particles']} particles [s]")
-    ax.legend()
+    ax.loglog(ns, [ref * n / ns[0] for n in ns], "k:", lw=0.8, label="linear in N (reference)")
+    ax.set_xlabel("nodes, fixed density, 2% grid anchors (nodes)")
+    ax.set_ylabel(f"wall time per sweep, {results[0]['particles']} particles (s)")
+    ax.set_title("time per sweep against network size", fontsize=9)
+    legend_right(ax, fontsize=8)
     ax.grid(True, which="both", alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    return fig
+
+
+def plot(results, path):
+    save_figure(figure(results), path, dpi=120, close=True)
 
 
 def main(argv=None) -> int:

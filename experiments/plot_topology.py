@@ -17,6 +17,7 @@ import sys
 import numpy as np
 
 from experiments._scripts import script_parser
+from sensorcal_jax.figstyle import legend_below, save_figure
 
 
 def _load(run_dir):
@@ -37,7 +38,8 @@ def _title(s):
 
 
 def _panels(runs, out, size, draw):
-    """One histogram panel per run directory, side by side: ``draw(ax, run_dir, summary, rows)`` fills each."""
+    """One histogram panel per run directory, side by side: ``draw(ax, run_dir, summary, rows)`` fills each;
+    one legend below; saved at ``out`` and returned."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -48,21 +50,22 @@ def _panels(runs, out, size, draw):
     for ax, d in zip(axes[0], runs):
         s, rows = _load(d)
         draw(ax, d, s, rows)
-        ax.set_xlabel("Hamming error per edge")
-    axes[0][0].set_ylabel("graphs")
+        ax.set_xlabel("Hamming error per edge (wrong edges / true edges)")
+        ax.set_ylabel("graphs (count)")
     fig.tight_layout()
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
+    legend_below(fig)
+    save_figure(fig, out, dpi=110, close=True)
+    return fig
 
 
 def fig3_8(runs, out):
     def draw(ax, d, s, rows):
         h = np.array([r["hamming_per_edge"] for r in rows])
         bins = np.arange(0, max(0.2, h.max()) + 0.0125, 0.0125)
-        ax.hist(h, bins=bins, color="tab:blue")
+        ax.hist(h, bins=bins, color="tab:blue", label="graphs inferred (MCEM)")
         ax.set_title(f"{_title(s)}\n{np.mean(h == 0) * 100:.0f}% perfect, worst {h.max():.3f}", fontsize=9)
 
-    _panels(runs, out, (3.2, 3.0), draw)
+    return _panels(runs, out, (3.2, 3.0), draw)
 
 
 def fig3_14(runs, out):
@@ -72,12 +75,13 @@ def fig3_14(runs, out):
         ours = np.array([r["hamming_per_edge"] for r in rows])
         ell = np.array([r["baselines"]["ellis"]["hamming_per_edge"] for r in rows])
         bins = np.linspace(0, max(ell.max(), ours.max()) + 1e-9, 30)
-        ax.hist(ell, bins=bins, alpha=0.6, label=f"Ellis et al. (mean {ell.mean():.3f})", color="tab:red")
-        ax.hist(ours, bins=bins, alpha=0.8, label=f"MCEM, ours (mean {ours.mean():.4f})", color="tab:blue")
-        ax.set_title(f"{_title(s)}: {len(rows)} graphs", fontsize=9)
-        ax.legend(fontsize=8)
+        ax.hist(ell, bins=bins, alpha=0.6, label="Ellis et al. baseline", color="tab:red")
+        ax.hist(ours, bins=bins, alpha=0.8, label="MCEM (ours)", color="tab:blue")
+        ax.set_title(
+            f"{_title(s)}: {len(rows)} graphs\nmean error: Ellis {ell.mean():.3f}, ours {ours.mean():.4f}", fontsize=9
+        )
 
-    _panels(runs, out, (4.2, 3.2), draw)
+    return _panels(runs, out, (4.2, 3.2), draw)
 
 
 def main(argv=None):

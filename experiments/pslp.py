@@ -25,6 +25,7 @@ import time
 import numpy as np
 
 from experiments import _pslp_config, _pslp_rss
+from sensorcal_jax.figstyle import save_figure
 from sensorcal_jax.runs.cli import Driver
 from sensorcal_jax.runs.config import ConfigError, print_aggregate, print_checks
 from sensorcal_jax.runs.folder import write_run_folder
@@ -285,12 +286,11 @@ def run(cfg: dict, out_dir: str, progress: bool = True) -> dict:
         import matplotlib
 
         matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
 
         plots.plot_fig6_1_stages(main[0], os.path.join(out_dir, "fig6_1.png"))
         ax = main[0].plot()
-        ax.figure.savefig(os.path.join(out_dir, "posterior.png"), dpi=110)
-        plt.close(ax.figure)
+        ax.figure.tight_layout()
+        save_figure(ax.figure, os.path.join(out_dir, "posterior.png"), close=True)
         if len(main) > 1 and agg:
             plots.plot_fig6_3(main, os.path.join(out_dir, "fig6_3.png"))
         if compare_agg:

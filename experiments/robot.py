@@ -20,6 +20,7 @@ import numpy as np
 
 from experiments import _robot_config
 from experiments._robot_config import noise_of, resolve_config, settings
+from sensorcal_jax.figstyle import legend_right, save_figure
 from sensorcal_jax.runs.cli import Driver
 from sensorcal_jax.runs.config import print_aggregate
 from sensorcal_jax.runs.folder import write_run_folder
@@ -144,23 +145,29 @@ def _quantiles(v) -> dict:
     }
 
 
-def _plot_relative_loglik(rel, out):
+def figure_relative_loglik(rel):
+    """Fig. 7.12: the log likelihood of each method's final configurations, relative to the truth's."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6, 3.5))
+    fig, ax = plt.subplots(figsize=(7.5, 3.5))
     lo = min(np.quantile(v, 0.01) for v in rel.values())
     bins = np.linspace(lo, max(np.max(v) for v in rel.values()), 50)
     for name, v in rel.items():
         ax.hist(v, bins=bins, alpha=0.5, density=True, label=name)
-    ax.axvline(0.0, color="k", ls="--", lw=1)
-    ax.set_xlabel("log likelihood relative to the ground truth")
-    ax.legend(fontsize=8)
-    ax.set_title("Fig. 7.12: final configurations")
-    fig.savefig(os.path.join(out, "fig7_12.png"), dpi=120, bbox_inches="tight")
-    plt.close(fig)
+    ax.axvline(0.0, color="k", ls="--", lw=1, label="truth (the true configuration)")
+    ax.set_xlabel("log likelihood relative to the truth (nats)")
+    ax.set_ylabel("density (1/nat)")
+    legend_right(ax, fontsize=8)
+    ax.set_title("how likely each method's final configurations are, against the truth", fontsize=9)
+    fig.tight_layout()
+    return fig
+
+
+def _plot_relative_loglik(rel, out):
+    save_figure(figure_relative_loglik(rel), os.path.join(out, "fig7_12.png"), dpi=120, close=True)
 
 
 def _bar(progress, desc, st):
@@ -284,25 +291,43 @@ def _checks(targets, trials) -> dict:
     return check_targets(specs, _target_values(trials))
 
 
-def _plots(post, base, out):
+def figure_posterior(post, base):
+    """posterior.png: the sample clouds, the EKF's 3-sigma ellipses (when the EKF ran) and the path."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    ekf = base.get("ekf", {}).get("result")
-    fig, ax = plt.subplots(figsize=(7, 7))
-    post.plot(ax=ax, ekf=ekf)
-    fig.savefig(os.path.join(out, "posterior.png"), dpi=120, bbox_inches="tight")
-    plt.close(fig)
-    fig, ax = plt.subplots(figsize=(5, 3.5))
+    fig, ax = plt.subplots(figsize=(8, 7))
+    post.plot(ax=ax, ekf=base.get("ekf", {}).get("result"))
+    fig.tight_layout()
+    return fig
+
+
+def figure_psrf(post):
+    """psrf.png: the stop rule's value at each check against the draws per restart, and its threshold."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.5, 3.5))
     st = post.settings
-    ax.plot(np.arange(1, len(post.psrf_trace) + 1) * st.chunk_draws, post.psrf_trace, "o-")
-    ax.axhline(st.threshold or (1.2 if st.stop == "psrf" else 1.01), color="r", ls="--")
-    ax.set_xlabel("draws per restart")
-    ax.set_ylabel(f"max {st.stop} over sensor x, y")
-    fig.savefig(os.path.join(out, "psrf.png"), dpi=120, bbox_inches="tight")
-    plt.close(fig)
+    name = {"psrf": "PSRF", "split_rhat": "split R-hat"}[st.stop]
+    ax.plot(np.arange(1, len(post.psrf_trace) + 1) * st.chunk_draws, post.psrf_trace, "o-", label=f"max {name}")
+    threshold = st.threshold or (1.2 if st.stop == "psrf" else 1.01)
+    ax.axhline(threshold, color="r", ls="--", label=f"stop below {threshold:g}")
+    ax.set_xlabel("draws per restart (draws)")
+    ax.set_ylabel(f"max {name} over sensor x, y (ratio)")
+    ax.set_title("convergence check: do the restarts agree?", fontsize=9)
+    legend_right(ax, fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def _plots(post, base, out):
+    save_figure(figure_posterior(post, base), os.path.join(out, "posterior.png"), dpi=120, close=True)
+    save_figure(figure_psrf(post), os.path.join(out, "psrf.png"), dpi=120, close=True)
 
 
 def _print_trial(trial, s):

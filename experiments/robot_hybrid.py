@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sensorcal_jax.figstyle import legend_right, save_figure
 from sensorcal_jax.runs.cli import Driver
 from sensorcal_jax.runs.config import ConfigError, print_checks
 from sensorcal_jax.runs.folder import write_run_folder
@@ -273,7 +274,9 @@ def _summarise(cfg, rows, ekf_tr, cor_tr, runtime) -> dict:
     }
 
 
-def _plot(summary, path):
+def figure_hybrid(summary):
+    """Fig. 7.16: mean sensor error against the path length, EKF and MCMC-corrected EKF, bands of one
+    standard error, the correction steps marked; the legend right of the axes."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -281,20 +284,24 @@ def _plot(summary, path):
 
     m = summary["mean_error_by_step"]
     steps = np.asarray(m["step"])
-    fig, ax = plt.subplots(figsize=(6.5, 4))
+    fig, ax = plt.subplots(figsize=(8.5, 4))
     for key, label, color in (("ekf", "EKF", "tab:blue"), ("corrected", "MCMC-corrected EKF", "tab:red")):
         y, e = np.asarray(m[key]), np.asarray(m[f"{key}_sem"])
-        ax.plot(steps, y, color=color, label=label)
-        ax.fill_between(steps, y - e, y + e, color=color, alpha=0.25, lw=0)
+        ax.plot(steps, y, color=color, label=f"{label}: mean")
+        ax.fill_between(steps, y - e, y + e, color=color, alpha=0.25, lw=0, label=f"{label}: +-1 s.e. of the mean")
     k = summary["every_k"]
     for s in range(k, int(steps[-1]) + 1, k):
-        ax.axvline(s, color="0.85", lw=0.6, zorder=0)
+        ax.axvline(s, color="0.85", lw=0.6, zorder=0, label=f"MCMC correction (every {k} steps)")
     ax.set_xlabel("robot path length (steps)")
     ax.set_ylabel("mean sensor position error (m)")
-    ax.set_title(f"{summary['n_trials']} trials; bands: +-1 s.e. of the mean; MCMC every {k} steps", fontsize=9)
-    ax.legend()
-    fig.savefig(path, dpi=120, bbox_inches="tight")
-    plt.close(fig)
+    ax.set_title(f"sensor error as the robot drives, {summary['n_trials']} trials", fontsize=9)
+    legend_right(ax, fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def _plot(summary, path):
+    save_figure(figure_hybrid(summary), path, dpi=120, close=True)
 
 
 def report(summary, out):

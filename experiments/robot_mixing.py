@@ -21,6 +21,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from sensorcal_jax.figstyle import legend_right, save_figure
 from sensorcal_jax.runs.cli import Driver
 from sensorcal_jax.runs.config import ConfigError, print_checks
 from sensorcal_jax.runs.folder import write_run_folder
@@ -258,32 +259,39 @@ def run(cfg, out, progress=True) -> dict:
     return summary
 
 
-def _plot(summary, cfg, out):
+def figure_mixing(summary, cfg):
+    """Fig. 7.14: each variant's max PSRF against proposals (one trial), its median proposals to the threshold
+    over the trials (dotted) and the threshold; the legend right of the axes."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6, 4))
+    fig, ax = plt.subplots(figsize=(8, 4))
     tr = summary["trials"][cfg["output"]["trace_trial"]]["variants"]
     for v in cfg["variants"]:
         c = summary["full_traces"].get(v) or {"proposals": tr[v]["check_proposals"], "psrf": tr[v]["psrf_trace"]}
         (line,) = ax.plot(c["proposals"], c["psrf"], label=LABELS[v], lw=1.2)
-        ax.axvline(summary["variants"][v]["median"], color=line.get_color(), ls=":", lw=1)
-    ax.axhline(summary["threshold"], color="k", ls="--", lw=0.8)
+        med = summary["variants"][v]["median"]
+        ax.axvline(med, color=line.get_color(), ls=":", lw=1, label=f"{LABELS[v]}: median proposals to threshold")
+    stat = {"psrf": "PSRF", "split_rhat": "split R-hat"}[cfg["algorithm"]["stop"]]
+    ax.axhline(summary["threshold"], color="k", ls="--", lw=0.8, label=f"threshold: {stat} {summary['threshold']:g}")
     ax.set_xscale("log")
     ax.set_yscale("log")
-    ax.set_xlabel("proposals per restart (tuning and burn-in included)")
-    stat = {"psrf": "PSRF", "split_rhat": "split R-hat"}[cfg["algorithm"]["stop"]]
-    ax.set_ylabel(f"max {stat} over sensor x, y")
+    ax.set_xlabel("proposals per restart, tuning and burn-in included (proposals)")
+    ax.set_ylabel(f"max {stat} over sensor x, y (ratio)")
     ax.set_title(
-        f"trial {cfg['output']['trace_trial']} traces; dotted: median proposals to PSRF < "
-        f"{summary['threshold']:g} over {summary['n_trials']} trials",
+        f"how fast each sampler's restarts agree: trial {cfg['output']['trace_trial']}; medians over "
+        f"{summary['n_trials']} trials",
         fontsize=8,
     )
-    ax.legend(fontsize=8)
-    fig.savefig(os.path.join(out, "fig7_14.png"), dpi=120, bbox_inches="tight")
-    plt.close(fig)
+    legend_right(ax, fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def _plot(summary, cfg, out):
+    save_figure(figure_mixing(summary, cfg), os.path.join(out, "fig7_14.png"), dpi=120, close=True)
 
 
 def report(summary, out):

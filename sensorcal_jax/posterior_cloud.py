@@ -9,6 +9,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
+from .figstyle import legend_right
 from .localization.range.metrics import CloudMoments
 from .localization.range.plots import plot_range_posterior
 
@@ -124,10 +125,10 @@ class PosteriorCloud(CloudMoments):
         if level is not None:
             for i in np.flatnonzero(~self.fixed):
                 w, h, ang = ellipse_axes(self.cov[i], level)
-                ax.add_patch(Ellipse(tuple(self.mean[i]), w, h, angle=ang, fill=False, lw=0.8, color="0.3"))
-            ax.plot([], [], color="0.3", lw=0.8, label=f"{level:.0%} credible ellipse")
+                ell = Ellipse(tuple(self.mean[i]), w, h, angle=ang, fill=False, lw=0.8, color="0.3")
+                ax.add_patch(ell).set_label(f"{level:.0%} credible ellipse")
         if self.path is not None:
             ax.plot(self.path[:, 0], self.path[:, 1], "-", color="0.5", lw=0.8, label="posterior-mean path")
-        ax.legend(loc="upper right", fontsize=7)
+        legend_right(ax)
         ax.autoscale_view()
         return ax

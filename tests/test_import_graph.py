@@ -249,16 +249,17 @@ ROOMS = {
     "acquisition": set(),
     "io": {"models", "acquisition"},
     "sim": {"models", "io"},
-    "localization/range": {"mcmc", "models", "io", "sim", "_lazy"},
-    "localization/robot": {"mcmc", "models", "io", "sim"},
-    "topology": {"mcmc", "models", "io", "sim", "topology/ordering"},
-    "topology/ordering": {"mcmc", "models", "io", "sim", "topology"},
-    "exploration": {"mcmc", "models", "io", "sim"},
+    "localization/range": {"mcmc", "models", "io", "sim", "_lazy", "figstyle"},
+    "localization/robot": {"mcmc", "models", "io", "sim", "figstyle"},
+    "topology": {"mcmc", "models", "io", "sim", "topology/ordering", "figstyle"},
+    "topology/ordering": {"mcmc", "models", "io", "sim", "topology", "figstyle"},
+    "exploration": {"mcmc", "models", "io", "sim", "figstyle"},
     # "localization": the package __init__ on the way to localization/range (its exports load on first use)
-    "posterior_cloud": {"localization", "localization/range"},
-    "runs": {"posterior_cloud", "topology", "topology/ordering", "localization", "localization/range"},
+    "posterior_cloud": {"localization", "localization/range", "figstyle"},
+    "runs": {"posterior_cloud", "topology", "topology/ordering", "localization", "localization/range", "figstyle"},
     "localization": {"localization/range", "localization/robot", "_lazy"},
     "_lazy": set(),  # the packages' lazy exports (plain importlib)
+    "figstyle": set(),  # the figures' legends and saving (matplotlib only, deferred)
 }
 SHIMS = {"_deprecated"}
 

@@ -126,3 +126,17 @@ def test_a_problem_without_truth_plots_without_truth_marks(post_no_truth, tmp_pa
     finally:
         plt.close(fig)
     assert len(rss_plots.save_rss_figures(post_no_truth, tmp_path)) == 2
+
+
+def test_both_figures_name_every_mark_off_the_data(post, post_no_truth):
+    """The checks every figure of the project passes (tests/test_figures.py), on the RSS posterior."""
+    from figure_checks import check_figure
+
+    for p, truth in ((post, True), (post_no_truth, False)):
+        for plot in (rss_plots.plot_rss_map, rss_plots.plot_rss_distance):
+            fig, ax = plt.subplots()
+            try:
+                plot(p, ax)
+                check_figure(fig, truth=truth if plot is rss_plots.plot_rss_map else None)
+            finally:
+                plt.close(fig)

@@ -24,6 +24,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.stats import binomtest
 
+from ..figstyle import legend_below
+from .figures import _save, plot_cover_time, plot_doubling, plot_dst_vs_beam, plot_model_sizes, plot_sweep
 from .hypotheses import Model
 from .isomorphism import WorldMatcher
 from .search import SearchResult, run_search
@@ -177,87 +179,106 @@ class MappingResult:
             json.dump({"summary": self.summary(), "hypotheses": self.hypotheses(limit)}, f, indent=1)
 
     def plot(self, path=None, top: int = 3, axes=None):
-        """Fig. 5.6 style: the top models drawn on the world's coordinates; wrong edges dotted red,
-        dangling edges as short orange stubs along the world edge they stand for."""
+        """Fig. 5.6 style: the ``top`` simplest kept models drawn on the world's layout (grey, the truth); model
+        edges black, red dotted where the world has no such edge, dangling edges as short orange stubs along
+        the world edge they stand for; one legend below naming every mark drawn."""
         import matplotlib.pyplot as plt  # deferred: pyplot is slow and picks a backend; only plots need it
 
-        ex = self.exploration
-        w = ex.world
+        w = self.exploration.world
         if w.positions is None:
             raise ValueError("the world has no positions to draw on")
         models = self.search.models[:top]
         k = max(1, len(models))
         if axes is None:
-            fig, axes = plt.subplots(1, k, figsize=(max(4.2 * k, 9.0), 4.2), squeeze=False)
+            fig, axes = plt.subplots(1, k, figsize=(max(4.2 * k, 9.0), 4.4), squeeze=False)
             axes = axes[0]
         else:
             fig = axes[0].figure
-        P = w.positions
-        span = float(np.ptp(P, axis=0).max()) or 1.0
         for i, ax in enumerate(axes):
-            ax.set_aspect("equal")
-            ax.set_xticks([])
-            ax.set_yticks([])
-            for a, b in w.edges():
-                ax.plot(*P[[a, b]].T, color="0.88", lw=5, zorder=0, solid_capstyle="round")
-            ax.scatter(P[:, 0], P[:, 1], s=70, c="0.85", zorder=0)
+            _draw_world(ax, w)
             if i >= len(models):
                 ax.set_title("(no model kept)")
                 continue
             m = models[i]
-            mp = model_world_map(m, ex)
-            # model vertices at their world vertex; several on one world vertex are fanned out
-            count = {}
-            xy = []
-            for v, _ in mp:
-                c = count.get(v, 0)
-                count[v] = c + 1
-                ang = 2.4 * c
-                xy.append(P[v] + (0.0 if c == 0 else 0.06 * span) * np.array([np.cos(ang), np.sin(ang)]))
-            xy = np.array(xy)
-            for (u, _su, x, _sx), bad in zip(m.edges(), wrong_edges(m, ex)):
-                ax.plot(
-                    *xy[[u, x]].T,
-                    color="tab:red" if bad else "k",
-                    ls=":" if bad else "-",
-                    lw=1.6 if bad else 1.3,
-                    zorder=1,
-                )
-            for u in range(m.nv):
-                U, au = mp[u]
-                for s in range(m.deg[u]):
-                    if m.alpha[m.off[u] + s] < 0:
-                        tgt = w.rotation[U][(au + s) % w.deg[U]]
-                        vec = P[tgt] - P[U]
-                        vec = vec / (np.linalg.norm(vec) or 1.0) * 0.12 * span
-                        ax.plot(
-                            [xy[u, 0], xy[u, 0] + vec[0]],
-                            [xy[u, 1], xy[u, 1] + vec[1]],
-                            color="tab:orange",
-                            lw=1.3,
-                            zorder=1,
-                        )
-            dup = np.array([count[v] > 1 for v, _ in mp])
-            ax.scatter(xy[~dup, 0], xy[~dup, 1], s=36, c="k", zorder=2)
-            if dup.any():
-                ax.scatter(xy[dup, 0], xy[dup, 1], s=36, c="tab:red", zorder=2)
-            flag = "  = world" if self.iso[i] else ""
+            _draw_model(ax, m, self.exploration)
+            flag = ", the same as the world" if self.iso[i] else ""
             ax.set_title(
                 f"{chr(ord('a') + i)}) rank {1 + sum(1 for x in models[:i] if x.key < m.key)}: "
-                f"{m.nv} vertices, {m.nd} dangling{flag}",
+                f"{m.nv} vertices, {m.nd} dangling edges{flag}",
                 fontsize=9,
             )
         s = self.summary()
+        ex = self.exploration
         fig.suptitle(
-            f"{s['strategy']}, N = {self.search.params.get('n', '-')}, {ex.n_steps} steps "
-            f"(edge coverage at {ex.coverage_step}); wrong edges dotted red",
+            f"the {len(models)} simplest maps kept by {s['strategy']} (N = {self.search.params.get('n', '-')} "
+            f"hypotheses, {ex.n_steps} steps; every edge seen by step {ex.coverage_step})",
             fontsize=10,
         )
-        if path is None:
-            fig.tight_layout()
-        else:
+        fig.tight_layout()
+        legend_below(fig, axes, ncol=3)
+        if path is not None:
             _save(fig, path)
         return axes
+
+
+def _draw_world(ax, w):
+    """The world's edges and vertices, thick and light grey, on its layout (no unit)."""
+    P = w.positions
+    ax.set_aspect("equal")
+    ax.set_xticks([])
+    ax.set_yticks([])
+    ax.set_xlabel("x (world layout, no unit)")
+    ax.set_ylabel("y (world layout, no unit)")
+    for a, b in w.edges():
+        ax.plot(*P[[a, b]].T, color="0.88", lw=5, zorder=0, solid_capstyle="round", label="truth: world edge")
+    ax.scatter(P[:, 0], P[:, 1], s=70, c="0.85", zorder=0, label="truth: world vertex")
+
+
+def _draw_model(ax, m, ex):
+    """One model on the world's layout: each model vertex at the world vertex the robot was at when it was made
+    (several on one world vertex fanned out, red), edges black or red dotted (not in the world), dangling
+    edges as orange stubs."""
+    w = ex.world
+    P = w.positions
+    span = float(np.ptp(P, axis=0).max()) or 1.0
+    mp = model_world_map(m, ex)
+    count = {}
+    xy = []
+    for v, _ in mp:
+        c = count.get(v, 0)
+        count[v] = c + 1
+        ang = 2.4 * c
+        xy.append(P[v] + (0.0 if c == 0 else 0.06 * span) * np.array([np.cos(ang), np.sin(ang)]))
+    xy = np.array(xy)
+    for (u, _su, x, _sx), bad in zip(m.edges(), wrong_edges(m, ex)):
+        ax.plot(
+            *xy[[u, x]].T,
+            color="tab:red" if bad else "k",
+            ls=":" if bad else "-",
+            lw=1.6 if bad else 1.3,
+            zorder=1,
+            label="model edge the world does not have" if bad else "model edge",
+        )
+    for u in range(m.nv):
+        U, au = mp[u]
+        for s in range(m.deg[u]):
+            if m.alpha[m.off[u] + s] < 0:
+                tgt = w.rotation[U][(au + s) % w.deg[U]]
+                vec = P[tgt] - P[U]
+                vec = vec / (np.linalg.norm(vec) or 1.0) * 0.12 * span
+                ax.plot(
+                    [xy[u, 0], xy[u, 0] + vec[0]],
+                    [xy[u, 1], xy[u, 1] + vec[1]],
+                    color="tab:orange",
+                    lw=1.3,
+                    zorder=1,
+                    label="dangling model edge (not yet joined)",
+                )
+    dup = np.array([count[v] > 1 for v, _ in mp])
+    if not dup.all():
+        ax.scatter(xy[~dup, 0], xy[~dup, 1], s=36, c="k", zorder=2, label="model vertex")
+    if dup.any():
+        ax.scatter(xy[dup, 0], xy[dup, 1], s=36, c="tab:red", zorder=2, label="model vertex, several on one place")
 
 
 def infer_map(
@@ -341,114 +362,3 @@ def mcnemar_worse_p(b: int, c: int) -> float:
         return 1.0
 
     return float(binomtest(int(b), int(b + c), 0.5, alternative="greater").pvalue)
-
-
-# ---- figures of the experiments (rows as in experiments/exploration.py's summary.json) -----------------------
-def _save(fig, path):
-    import matplotlib.pyplot as plt  # deferred: pyplot is slow and picks a backend; only plots need it
-
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-
-
-def _finish_axes(ax, xlabel, ylabel, **grid):
-    ax.set_xlabel(xlabel)
-    ax.set_ylabel(ylabel)
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3, **grid)
-
-
-def _colours(labels):
-    """One colour per strategy label, the same in every panel."""
-    cyc = ["tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown"]
-    return {l: cyc[i % len(cyc)] for i, l in enumerate(dict.fromkeys(labels))}
-
-
-def plot_sweep(rows, path, *, x: str, n: int, trials: int):
-    """Figs. 5.7 / 5.9: fraction solved (Wilson 95% bars) along ``x`` ('edge_ratio' or 'n'), one panel per
-    ``row["panel"]``, one line per strategy."""
-    import matplotlib.pyplot as plt  # deferred: pyplot is slow and picks a backend; only plots need it
-
-    panels = sorted({r["panel"] for r in rows})
-    col = _colours(r["strategy"] for r in rows)
-    fig, axes = plt.subplots(1, len(panels), figsize=(5.2 * len(panels), 4), squeeze=False)
-    for ax, pi in zip(axes[0], panels):
-        rr = [r for r in rows if r["panel"] == pi]
-        for lab in dict.fromkeys(r["strategy"] for r in rr):
-            s = [r for r in rr if r["strategy"] == lab]
-            lo = [max(0.0, r["fraction"] - r["ci95"][0]) for r in s]
-            hi = [max(0.0, r["ci95"][1] - r["fraction"]) for r in s]
-            ax.errorbar(
-                [r["x"] for r in s],
-                [r["fraction"] for r in s],
-                yerr=[lo, hi],
-                marker="o",
-                capsize=3,
-                label=lab,
-                color=col[lab],
-            )
-        if x == "n":
-            ax.set_xscale("log")
-        ax.set_ylim(-0.02, 1.02)
-        _finish_axes(ax, "edge to node ratio" if x == "edge_ratio" else "hypotheses maintained N", "fraction solved")
-        sub = f"{rr[0]['n_nodes']} nodes" + ("" if x == "edge_ratio" else f", edge ratio {rr[0]['edge_ratio']}")
-        extra = f", N = {n}" if x == "edge_ratio" else ""
-        ax.set_title(f"{chr(ord('a') + pi)}) {sub}{extra}, {trials} trials", fontsize=10)
-    _save(fig, path)
-
-
-def plot_dst_vs_beam(rows, path):
-    """Table 5.1: trials solved by DST and by the weighted search at DST's memory; DST's memory."""
-    import matplotlib.pyplot as plt  # deferred: pyplot is slow and picks a backend; only plots need it
-
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(9, 3.6))
-    x = [r["edge_ratio"] for r in rows]
-    a1.plot(x, [r["dst_solved"] for r in rows], "o-", label="DST (gamma=1.05, C=2)")
-    a1.plot(x, [r["beam_solved"] for r in rows], "s-", label="weighted search, same memory")
-    _finish_axes(a1, "edge to node ratio", f"trials solved (of {rows[0]['trials']})")
-    a2.semilogy(x, [r["dst_memory_mean"] for r in rows], "o-", label="mean")
-    a2.semilogy(x, [r["dst_memory_median"] for r in rows], "s--", label="median")
-    _finish_axes(a2, "edge to node ratio", "DST memory (max models at a level)")
-    _save(fig, path)
-
-
-def plot_doubling(rows, labels, path):
-    """Table 5.3: mean effort N x |O| over the trials solved by every strategy."""
-    import matplotlib.pyplot as plt  # deferred: pyplot is slow and picks a backend; only plots need it
-
-    fig, ax = plt.subplots(figsize=(5.2, 3.8))
-    x = [r["edge_ratio"] for r in rows]
-    col = _colours(labels)
-    for l in labels:
-        ax.semilogy(x, [r[l]["mean_effort_common"] for r in rows], "o-", label=l, color=col[l])
-    _finish_axes(ax, "edge to node ratio", "mean effort N x |O| (trials solved by all)")
-    _save(fig, path)
-
-
-def plot_model_sizes(recs, labels, n_nodes, path):
-    """Fig. 5.11: histogram of model sizes in the un-pruned tree, one panel per strategy (``None`` skipped)."""
-    import matplotlib.pyplot as plt  # deferred: pyplot is slow and picks a backend; only plots need it
-
-    recs = [(r, l) for r, l in zip(recs, labels) if r is not None]
-    fig, axes = plt.subplots(1, len(recs), figsize=(4 * len(recs), 3.3), squeeze=False)
-    for ax, (r, l) in zip(axes[0], recs):
-        sz = np.array(r["sizes"])
-        ax.hist(sz, bins=np.arange(sz.min() - 0.5, sz.max() + 1.5), color="tab:blue")
-        ax.set_title(f"{l}: coverage {r['node_coverage']} of {n_nodes} nodes", fontsize=9)
-        ax.set_xlabel("model size (vertices)")
-        ax.set_ylabel("hypotheses")
-    _save(fig, path)
-
-
-def plot_cover_time(rows, path):
-    """Fig. 5.12: mean steps to edge coverage against the number of nodes, per strategy."""
-    import matplotlib.pyplot as plt  # deferred: pyplot is slow and picks a backend; only plots need it
-
-    fig, ax = plt.subplots(figsize=(5.2, 3.8))
-    col = _colours(r["strategy"] for r in rows)
-    for lab in col:
-        s = [r for r in rows if r["strategy"] == lab and r["mean"] is not None]
-        ax.semilogy([r["n_nodes"] for r in s], [r["mean"] for r in s], "o-", label=lab, color=col[lab])
-    _finish_axes(ax, "nodes", "mean steps to edge coverage", which="both")
-    _save(fig, path)

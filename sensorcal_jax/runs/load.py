@@ -28,6 +28,7 @@ from types import SimpleNamespace
 import numpy as np
 import yaml
 
+from ..figstyle import legend_right
 from ..posterior_cloud import PosteriorCloud, ellipse_axes
 
 __all__ = ["load_run", "Run", "Sweep", "PosteriorCloud", "RunError", "FILES", "ellipse_axes"]
@@ -347,7 +348,7 @@ class Sweep:
 
     def plot(self, metric: str, x: str | None = None, ax=None):
         """``metric`` (a points.csv column) against the swept key ``x`` (default the first): mean and one sd over
-        the seeds of the ok points, one line per value of the other swept keys."""
+        the seeds of the ok points, one line per value of the other swept keys; the legend right of the axes."""
         import matplotlib.pyplot as plt  # deferred: pyplot only when something is drawn
         from pandas.api.types import is_numeric_dtype  # deferred: pandas only when a sweep table is read
 
@@ -372,10 +373,17 @@ class Sweep:
         for key, g in groups:
             s = g.groupby("_x")[metric].agg(["mean", "std"])
             key = key if isinstance(key, tuple) else (key,)
-            label = ", ".join(f"{k}={v}" for k, v in zip(others, key)) or None
-            ax.errorbar(s.index.to_numpy(), s["mean"], yerr=s["std"].fillna(0.0), marker="o", capsize=3, label=label)
-        ax.set_xlabel(x)
-        ax.set_ylabel(f"{metric} (mean, sd over seeds)")
-        if others:
-            ax.legend(fontsize=7)
+            label = ", ".join(f"{k}={v}" for k, v in zip(others, key)) or metric
+            ax.errorbar(
+                s.index.to_numpy(),
+                s["mean"],
+                yerr=s["std"].fillna(0.0),
+                marker="o",
+                capsize=3,
+                label=f"{label}, +- 1 sd",
+            )
+        ax.set_xlabel(f"{x} (swept config key)")
+        ax.set_ylabel(f"{metric} (points.csv column, mean over seeds)")
+        ax.set_title(f"{metric} against {x}, {len(t)} points", fontsize=9)
+        legend_right(ax)
         return ax

@@ -63,6 +63,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from ..figstyle import legend_below, save_figure
 from .em import MCEMSettings, as_events, infer_topology, infer_topology_batch
 from .result import TopologyResult
 
@@ -201,7 +202,7 @@ class Level2Result:
         }
 
     def plot(self, path=None, ax=None):
-        """Heat map of Q_simp over (N, ln SSL), the best cell marked (cf. thesis Fig. 3.26)."""
+        """Heat map of Q_simp over (N, ln SSL), the best cell marked (cf. thesis Fig. 3.26); the legend below."""
         import matplotlib.pyplot as plt  # deferred: pyplot is slow and picks a backend; only plots need it
 
         if ax is None:
@@ -212,8 +213,8 @@ class Level2Result:
         im = ax.imshow(q, origin="lower", aspect="auto", cmap="viridis")
         ax.set_xticks(range(len(self.ln_ssl_grid)), [f"{v:g}" for v in self.ln_ssl_grid])
         ax.set_yticks(range(len(self.n_agents_grid)), [str(v) for v in self.n_agents_grid])
-        ax.set_xlabel("ln(SSL)")
-        ax.set_ylabel("assumed number of agents N")
+        ax.set_xlabel("ln SSL, the source/sink log likelihood (nats)")
+        ax.set_ylabel("assumed number of agents N (agents)")
         finite = q[np.isfinite(q)]
         mid = 0.5 * (finite.min() + finite.max()) if finite.size else 0.0
         for i in range(q.shape[0]):
@@ -228,12 +229,15 @@ class Level2Result:
                     color="black" if np.isfinite(q[i, j]) and q[i, j] > mid else "white",
                 )
         bi, bj = self.best_index
-        ax.plot(bj, bi, marker="s", ms=22, mfc="none", mec="red", mew=2)
-        ax.set_title(f"Q_simp; best N = {self.best_n_agents}, ln SSL = {self.best_ln_ssl:g}")
-        fig.colorbar(im, ax=ax, label="Q_simp")
+        ax.plot(bj, bi, marker="s", ms=22, mfc="none", mec="red", mew=2, ls="none", label="best cell")
+        ax.set_title(
+            f"simplicity score Q_simp of each run; best N = {self.best_n_agents}, ln SSL = {self.best_ln_ssl:g}"
+        )
+        fig.colorbar(im, ax=ax, label="Q_simp (higher: simpler model that explains the data)")
         fig.tight_layout()
+        legend_below(fig, [ax])
         if path is not None:
-            fig.savefig(path, dpi=120)
+            save_figure(fig, path, dpi=120)
         return fig
 
 

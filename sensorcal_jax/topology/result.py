@@ -17,7 +17,9 @@ from dataclasses import dataclass, field
 import networkx as nx
 import numpy as np
 
+from ..figstyle import legend_below, save_figure, unique_handles
 from ..models.ownership import OwnershipParams, numpy_delay_logpdf
+from .drawing import draw_topology, layout
 from .metrics import THRESHOLD, max_edge_rhat, topology_metrics
 from .support import edge_support
 
@@ -281,12 +283,12 @@ class TopologyResult:
     def plot(self, path=None, positions=None, threshold: float = THRESHOLD, true_graph=None):
         """Two panels: the inferred graph (edge width ~ probability; dotted red = not in ``true_graph``,
         grey dashed = missed true edges) and the sample log likelihood per EM iteration (Fig. 3.11 style:
-        burn-in sweeps, then the K kept samples)."""
+        burn-in sweeps, then the K kept samples); one legend below naming every mark."""
         import matplotlib.pyplot as plt  # deferred: pyplot is slow and picks a backend; only plots need it
 
         fig, (ax_g, ax_l) = plt.subplots(1, 2, figsize=(11, 4.6))
         g = self.to_networkx(threshold, include_source_sink=False)
-        pos = _layout(g, positions if positions is not None else self.positions, self.labels)
+        pos = layout(g, positions if positions is not None else self.positions, self.labels)
         true_adj = None if true_graph is None else true_graph.transition_matrix() > threshold
         wrong, widths = [], []
         for u, v, d in g.edges(data=True):
@@ -297,23 +299,35 @@ class TopologyResult:
         if true_adj is not None:
             adj = self.adjacency(threshold)
             missed = [(self.labels[i], self.labels[j]) for i, j in zip(*np.nonzero(true_adj & ~adj))]
-        _draw_topology(ax_g, g, pos, wrong, missed, width=widths)
-        ax_g.set_title(f"inferred topology (a > {threshold}), N = {self.n_agents}, ln SSL = {self.ln_ssl:g}")
+        handles, labels = draw_topology(ax_g, g, pos, wrong, missed, width=widths, truth_known=true_adj is not None)
+        ax_g.set_title(
+            f"inferred topology: edges of probability > {threshold}, N = {self.n_agents} agents, "
+            f"ln SSL = {self.ln_ssl:g}",
+            fontsize=9,
+        )
         ax_g.set_axis_off()
         x0 = 0
         for h in self.history:
             burn = np.asarray(h["burnin_loglik"])
             kept = np.asarray(h["sample_loglik"])
             nb = len(burn)
-            ax_l.plot(np.arange(x0, x0 + nb), burn, color="0.6", lw=1)
-            ax_l.plot(np.arange(x0 + nb, x0 + nb + len(kept)), kept, color="tab:blue", lw=1)
+            ax_l.plot(np.arange(x0, x0 + nb), burn, color="0.6", lw=1, label="burn-in sweep (discarded)")
+            ax_l.plot(
+                np.arange(x0 + nb, x0 + nb + len(kept)),
+                kept,
+                color="tab:blue",
+                lw=1,
+                label=f"kept sample (K = {self.K})",
+            )
             x0 += nb + len(kept)
-        ax_l.set_xlabel("sweep (all EM iterations)")
-        ax_l.set_ylabel("log p(L, O | theta), chain mean")
-        ax_l.set_title("grey: burn-in (discarded), blue: the K samples")
+        ax_l.set_xlabel("sweep, the EM iterations in turn (sweeps)")
+        ax_l.set_ylabel("log p(L, O | theta), chain mean (nats)")
+        ax_l.set_title("log likelihood of the sampled agent paths", fontsize=9)
         fig.tight_layout()
+        h2, l2 = unique_handles([ax_l])
+        legend_below(fig, handles=handles + h2, labels=labels + l2, ncol=3)
         if path is not None:
-            fig.savefig(path, dpi=120)
+            save_figure(fig, path, dpi=120)
         return fig
 
     def edge_delays(self, sample: int = -1, chain: int = 0) -> dict:
@@ -353,24 +367,28 @@ class TopologyResult:
         delays = self.edge_delays(sample=sample)
         cols = min(4, max(1, len(edges)))
         rows = max(1, -(-len(edges) // cols))
-        fig, axes = plt.subplots(rows, cols, figsize=(3.0 * cols, 2.4 * rows), squeeze=False)
+        fig, axes = plt.subplots(rows, cols, figsize=(3.0 * cols, 2.4 * rows + 0.4), squeeze=False)
         for ax, (i, j) in zip(axes.flat, edges):
             d = delays.get((i, j), np.zeros(0))
             hi = max(mu[i, j] + 4 * sd[i, j], d.max() if d.size else 0.0)
             if d.size:
-                ax.hist(d, bins=20, range=(0, hi), density=True, color="0.7")
+                ax.hist(d, bins=20, range=(0, hi), density=True, color="0.7", label="delays of the last sample")
             x = np.linspace(0, hi, 200)
-            ax.plot(
-                x, np.exp([numpy_delay_logpdf(v, mu[i, j], sd[i, j], self.family) for v in x]), color="tab:red", lw=1.5
+            y = np.exp([numpy_delay_logpdf(v, mu[i, j], sd[i, j], self.family) for v in x])
+            ax.plot(x, y, color="tab:red", lw=1.5, label=f"fitted {self.family} density")
+            ax.set_title(
+                f"{self.labels[i]} -> {self.labels[j]}: probability {A[i, j]:.2f}, {d.size} delays", fontsize=8
             )
-            ax.set_title(f"{self.labels[i]} -> {self.labels[j]}: a = {A[i, j]:.2f}, {d.size} delays", fontsize=8)
+            ax.set_xlabel("delay (s)", fontsize=7)
+            ax.set_ylabel("density (1/s)", fontsize=7)
             ax.tick_params(labelsize=7)
         for ax in list(axes.flat)[len(edges) :]:
             ax.axis("off")
-        fig.suptitle(f"delays of the {len(edges)} strongest edges; red: fitted {self.family}", fontsize=9)
+        fig.suptitle(f"time between sensors along the {len(edges)} most probable edges", fontsize=9)
         fig.tight_layout()
+        legend_below(fig)
         if path is not None:
-            fig.savefig(path, dpi=110)
+            save_figure(fig, path)
         return fig
 
 
@@ -381,39 +399,3 @@ def _json_default(o):
     if isinstance(o, np.ndarray):
         return o.tolist()
     raise TypeError(f"{type(o).__name__} is not JSON serialisable")
-
-
-def _layout(g, positions, labels):
-    """Node positions for a plot: ``positions`` (N, 2) by sensor index, or a circle when None."""
-    if positions is None:
-        return nx.circular_layout(g)
-    return {lab: tuple(np.asarray(positions)[i]) for i, lab in enumerate(labels)}
-
-
-def _draw_topology(ax, g, pos, wrong, missed, width=None):
-    """The graph panel of the topology results' plots: edges blue, red dotted where ``wrong`` (one flag per
-    ``g.edges``); ``missed`` true edges (label pairs) grey dashed; ``width``: per-edge widths (default 1)."""
-    nx.draw_networkx_nodes(g, pos, ax=ax, node_size=220, node_color="lightgray")
-    nx.draw_networkx_labels(g, pos, ax=ax, font_size=7)
-    nx.draw_networkx_edges(
-        g,
-        pos,
-        ax=ax,
-        edge_color=["tab:red" if w else "tab:blue" for w in wrong],
-        style=["dotted" if w else "solid" for w in wrong],
-        **({} if width is None else {"width": width}),
-        connectionstyle="arc3,rad=0.12",
-        arrows=True,
-        arrowsize=8,
-    )
-    if missed:
-        nx.draw_networkx_edges(
-            g,
-            pos,
-            edgelist=missed,
-            ax=ax,
-            edge_color="gray",
-            style="dashed",
-            connectionstyle="arc3,rad=0.12",
-            arrows=True,
-        )

@@ -6,6 +6,7 @@ import os
 
 import numpy as np
 
+from ...figstyle import DRAWS_LABEL, legend_below, legend_right, save_figure
 from .metrics import per_sensor_error
 
 __all__ = ["plot_range_posterior", "plot_fig6_1_stages", "plot_error_curves", "plot_fig6_3"]
@@ -32,7 +33,9 @@ def _has_display():
     return bool(os.environ.get("DISPLAY"))
 
 
-def _scatter_particles(ax, particles, fixed, truth, circled=None):
+def _scatter_particles(ax, particles, fixed, truth):
+    """Each free node's draws in its own colour (one legend entry for all of them), the truth of the free nodes
+    (x) and the beacons (*), axes in metres."""
     n = particles.shape[1]
     cmap = _plt().get_cmap("tab20")
     for i in range(n):
@@ -45,10 +48,11 @@ def _scatter_particles(ax, particles, fixed, truth, circled=None):
             alpha=0.35 if len(particles) > 200 else 0.7,
             color=cmap(i % 20),
             lw=0,
+            label=DRAWS_LABEL,
         )
     if truth is not None:
         free = ~fixed
-        ax.scatter(truth[free, 0], truth[free, 1], marker="x", s=30, color="k", lw=1, label="true sensor")
+        ax.scatter(truth[free, 0], truth[free, 1], marker="x", s=30, color="k", lw=1, label="truth (sensor position)")
         ax.scatter(
             truth[fixed, 0],
             truth[fixed, 1],
@@ -57,70 +61,75 @@ def _scatter_particles(ax, particles, fixed, truth, circled=None):
             color="gold",
             edgecolor="k",
             lw=0.7,
-            label="beacon",
+            label="beacon (known position)",
             zorder=5,
         )
-    if circled is not None and truth is not None and len(circled):
-        ax.scatter(
-            truth[circled, 0], truth[circled, 1], s=160, facecolor="none", edgecolor="r", lw=1.2, label="in LocNodes"
-        )
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
     ax.set_aspect("equal")
 
 
 def plot_range_posterior(post, ax=None, show_truth=True, title=None):
-    """Fig. 6.1(d)-style: particle clouds per sensor, true positions (x) and beacons (*)."""
+    """Fig. 6.1(d)-style: particle clouds per sensor, true positions (x) and beacons (*); the legend right of
+    the axes."""
     plt = _plt()
     if ax is None:
-        _, ax = plt.subplots(figsize=(5.5, 5.5))
+        _, ax = plt.subplots(figsize=(6.8, 5.0))
     truth = post.truth if show_truth else None
     _scatter_particles(ax, post.flat_samples, post.fixed, truth)
-    ax.set_title(title or f"{post.settings.algorithm}: {post.samples.shape[0]} particles")
-    ax.legend(loc="upper right", fontsize=7)
+    n = post.samples.shape[0]
+    ax.set_title(title or f"sensor positions: {n} particles ({post.settings.algorithm} algorithm)")
+    legend_right(ax)
     return ax
 
 
 def plot_fig6_1_stages(post, path=None):
-    """Fig. 6.1: beacon-only estimate, two intermediate stages, and the final posterior."""
+    """Fig. 6.1: beacon-only estimate, two intermediate stages, and the final posterior; one legend below."""
     plt = _plt()
     hist = post.stage_history
+    n_nodes = post.fixed.shape[0]
     if len(hist) < 2:
-        fig, ax = plt.subplots(figsize=(5, 5))
+        fig, ax = plt.subplots(figsize=(6.8, 5))
         plot_range_posterior(post, ax)
+        fig.tight_layout()
     else:
         picks = [0, len(hist) // 3, 2 * len(hist) // 3]
         fig, axes = plt.subplots(1, 4, figsize=(18, 4.8))
         for ax, k, lab in zip(axes, picks, "abc"):
             h = hist[k]
             _scatter_particles(ax, h["positions"], post.fixed, post.truth)
-            ax.set_title(f"({lab}) stage {k}: {h['n_active']} nodes in LocNodes")
-        plot_range_posterior(post, axes[3], title="(d) final, all data")
-    fig.tight_layout()
+            ax.set_title(f"({lab}) stage {k}: ranges of {h['n_active']} of {n_nodes} nodes used")
+        plot_range_posterior(post, axes[3], title="(d) final: all ranges used")
+        axes[3].get_legend().remove()
+        fig.tight_layout()
+        legend_below(fig)
     if path is not None:
-        fig.savefig(path, dpi=110)
+        save_figure(fig, path)
         plt.close(fig)
     return fig
 
 
-def plot_error_curves(curves: dict, path=None, ylabel="mean sensor error (Eq. 6.3)"):
-    """Fig. 6.2: error vs proposals. curves: label -> (proposals, mean, sd)."""
+def plot_error_curves(curves: dict, path=None, ylabel="mean sensor error, Eq. 6.3 (m)"):
+    """Fig. 6.2: error vs proposals. curves: label -> (proposals, mean, sd); the legend right of the axes."""
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(6, 4))
+    fig, ax = plt.subplots(figsize=(7, 4))
     for label, (x, m, sd) in curves.items():
-        ax.errorbar(x, m, yerr=sd, capsize=2, label=label, marker="o", ms=3)
-    ax.set_xlabel("Markov chain proposals per particle")
+        ax.errorbar(x, m, yerr=sd, capsize=2, label=f"{label} (mean +- 1 sd)", marker="o", ms=3)
+    ax.set_xlabel("Markov chain proposals per particle (proposals)")
     ax.set_ylabel(ylabel)
     ax.set_yscale("log")
-    ax.legend()
+    ax.set_title("sensor error against the work done, per algorithm")
+    legend_right(ax)
     fig.tight_layout()
     if path is not None:
-        fig.savefig(path, dpi=110)
+        save_figure(fig, path)
         plt.close(fig)
     return fig
 
 
 def plot_fig6_3(posts, path=None):
     """Fig. 6.3: (a) final vs beacon-only error per network, (b) histogram of final sensor
-    errors over all networks, (c) worst sensor per network, beacon-only vs final."""
+    errors over all networks, (c) worst sensor per network, beacon-only vs final; one legend below."""
     plt = _plt()
     init, fin, worst_f, worst_i, all_e = [], [], [], [], []
     for p in posts:
@@ -134,24 +143,26 @@ def plot_fig6_3(posts, path=None):
     init = np.array(init, float)
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.3))
     ax = axes[0]
-    ax.scatter(init, fin, s=12)
+    ax.scatter(init, fin, s=12, label="network: final against beacon-only error")
     lim = np.nanmax(init) * 1.05 if np.any(np.isfinite(init)) else 1
-    ax.plot([0, lim], [0, lim], "k:", lw=0.8)
-    ax.set_xlabel("beacon-only mean error")
-    ax.set_ylabel("final mean error")
+    ax.plot([0, lim], [0, lim], "k:", lw=0.8, label="equal errors (no improvement)")
+    ax.set_xlabel("beacon-only mean error (m)")
+    ax.set_ylabel("final mean error (m)")
     ax.set_title(f"(a) {len(posts)} networks, ratio {np.mean(fin) / np.nanmean(init):.2f}")
-    axes[1].hist(np.concatenate(all_e), bins=40)
-    axes[1].set_xlabel("final sensor error")
-    axes[1].set_title(f"(b) {sum(len(e) for e in all_e)} sensors, mean {np.mean(np.concatenate(all_e)):.2f}")
+    axes[1].hist(np.concatenate(all_e), bins=40, color="tab:green", label="sensors: final error")
+    axes[1].set_xlabel("final sensor error (m)")
+    axes[1].set_ylabel("sensors (count)")
+    axes[1].set_title(f"(b) {sum(len(e) for e in all_e)} sensors, mean {np.mean(np.concatenate(all_e)):.2f} m")
     bins = np.linspace(0, max(np.nanmax(worst_i), np.max(worst_f)) * 1.02, 30)
-    axes[2].hist(worst_i, bins=bins, alpha=0.6, label="beacon data only")
-    axes[2].hist(worst_f, bins=bins, alpha=0.6, label="final")
-    axes[2].axvline(5.0, color="k", ls=":", lw=0.8)
-    axes[2].set_xlabel("error of the worst sensor per network")
-    axes[2].set_title(f"(c) worst < 5 in {np.mean(np.array(worst_f) < 5) * 100:.0f}% of networks")
-    axes[2].legend()
+    axes[2].hist(worst_i, bins=bins, alpha=0.6, color="tab:orange", label="worst sensor, beacon data only")
+    axes[2].hist(worst_f, bins=bins, alpha=0.6, color="tab:purple", label="worst sensor, final")
+    axes[2].axvline(5.0, color="k", ls=":", lw=0.8, label="5 m bound")
+    axes[2].set_xlabel("error of the worst sensor per network (m)")
+    axes[2].set_ylabel("networks (count)")
+    axes[2].set_title(f"(c) worst < 5 m in {np.mean(np.array(worst_f) < 5) * 100:.0f}% of networks")
     fig.tight_layout()
+    legend_below(fig)
     if path is not None:
-        fig.savefig(path, dpi=110)
+        save_figure(fig, path)
         plt.close(fig)
     return fig

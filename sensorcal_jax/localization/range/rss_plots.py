@@ -16,6 +16,7 @@ import os
 import numpy as np
 import scipy.stats
 
+from ...figstyle import legend_right
 from .plots import _plt
 
 __all__ = ["plot_rss_map", "plot_rss_distance", "save_rss_figures"]
@@ -49,7 +50,7 @@ def _ellipse(mean, cov, **kw):
 
 
 def _map_title(post, truth) -> str:
-    title = f"RSS posterior, {post.variant.name}"
+    title = f"node positions from received power, {post.variant.name}"
     rmse = post.rmse(post.mean()) if truth is not None else None
     if rmse is None:
         return title
@@ -68,7 +69,7 @@ def plot_rss_map(post, ax=None):
     anchors = np.asarray(p.anchors, bool)
     mean, cov = post.mean(), post.cov()
     truth = _known_truth(p)
-    for k, i in enumerate(unknown):
+    for i in unknown:
         ax.add_patch(
             _ellipse(
                 mean[i],
@@ -77,18 +78,18 @@ def plot_rss_map(post, ax=None):
                 alpha=0.15,
                 edgecolor="tab:blue",
                 lw=0.8,
-                label="90% ellipse" if k == 0 else "_nolegend_",
+                label="90% ellipse",
             )
         )
     if truth is not None:
         known = unknown[np.isfinite(truth[unknown]).all(axis=1)]
-        for j, i in enumerate(known):
+        for i in known:
             ax.plot(
                 *np.stack([truth[i], mean[i]]).T,
                 color="0.4",
                 lw=0.6,
                 zorder=2,
-                label="truth to mean" if j == 0 else "_nolegend_",
+                label="truth to mean",
             )
         ax.scatter(truth[known, 0], truth[known, 1], marker="x", s=30, color="k", lw=1.1, zorder=4, label="truth")
     ml = np.asarray(post.peers["ml"]["positions"], float)
@@ -101,7 +102,7 @@ def plot_rss_map(post, ax=None):
     ax.set_aspect("equal")
     ax.autoscale_view()
     ax.set_title(_map_title(post, truth), fontsize=9)
-    ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=7, borderaxespad=0.0)
+    legend_right(ax)
     return ax
 
 
@@ -164,8 +165,8 @@ def _metre_ticks(axis):
 def plot_rss_distance(post, ax=None):
     """Every reading's dB against distance (log axis, metres; true distances when the truth is known, the
     axis label says which), the channel posterior's median path-loss line, the 90% band of its mean and,
-    lighter, the 90% predictive band of one reading.  Returns the axes."""
-    ax = _axes(ax, (6.4, 4.4))
+    lighter, the 90% predictive band of one reading; the legend right of the axes.  Returns the axes."""
+    ax = _axes(ax, (7.6, 4.4))
     d, where = _distances(post)
     y = np.asarray(post.problem.rss_db, float)
     ok = d > 0
@@ -184,10 +185,11 @@ def plot_rss_distance(post, ax=None):
     ax.set_ylabel("received power (dB)")
     ch = post.channel_summary()
     ax.set_title(
-        f"RSS channel, {post.variant.name}: n {ch['n']['mean']:.2f}, sigma {ch['sigma']['mean']:.2f} dB",
+        f"received power against distance, {post.variant.name}: path-loss exponent {ch['n']['mean']:.2f}, "
+        f"noise sd {ch['sigma']['mean']:.2f} dB",
         fontsize=9,
     )
-    ax.legend(loc="lower left", fontsize=7)
+    legend_right(ax)
     return ax
 
 
@@ -201,7 +203,7 @@ def save_rss_figures(post, out_dir) -> list[str]:
     paths = []
     for name, plot, size in (
         ("rss_map.png", plot_rss_map, (7.2, 5.2)),
-        ("rss_distance.png", plot_rss_distance, (6.4, 4.4)),
+        ("rss_distance.png", plot_rss_distance, (7.6, 4.4)),
     ):
         fig = Figure(figsize=size)
         FigureCanvasAgg(fig)

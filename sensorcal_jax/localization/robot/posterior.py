@@ -9,6 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ...figstyle import DRAWS_LABEL, legend_right
 from .metrics import apply_rigid, cloud_gaussian, ellipse_coverage, gaussian_draws, rigid_align
 
 __all__ = ["RobotPosterior", "score_map"]
@@ -226,11 +227,12 @@ class RobotPosterior:
 
     def plot(self, ax=None, ekf=None, title: str | None = None, max_points: int = 4000):
         """Sample clouds (Figs. 7.4-7.11): each sensor's draws, the truth (crosses), the posterior-mean path;
-        ``ekf``: an object with ``sensor_mean``/``sensor_cov`` drawn as 3-sigma ellipses."""
+        ``ekf``: an object with ``sensor_mean``/``sensor_cov`` drawn as 3-sigma ellipses.  Axes in metres, the
+        legend right of the axes."""
         import matplotlib.pyplot as plt  # deferred: pyplot is slow and picks a backend; only plots need it
 
         if ax is None:
-            _, ax = plt.subplots(figsize=(6, 6))
+            _, ax = plt.subplots(figsize=(7.5, 6))
         sc = None
         aligned = self.flat_sensors
         if self.log.truth_sensors is not None:
@@ -240,20 +242,24 @@ class RobotPosterior:
         t = np.asarray(sc["alignment"]["t"]) if sc else np.zeros(2)
         idx = np.random.default_rng(0).permutation(aligned.shape[0])[:max_points]
         for i in range(aligned.shape[1]):
-            ax.plot(aligned[idx, i, 0], aligned[idx, i, 1], ".", ms=1.5, alpha=0.4)
+            ax.plot(aligned[idx, i, 0], aligned[idx, i, 1], ".", ms=1.5, alpha=0.4, label=DRAWS_LABEL)
         path = self.pose_samples.reshape(-1, *self.pose_samples.shape[2:]).mean(0)[:, :2] @ R.T + t
-        ax.plot(path[:, 0], path[:, 1], "-", color="0.5", lw=0.8, label="posterior-mean path")
+        ax.plot(path[:, 0], path[:, 1], "-", color="0.5", lw=0.8, label="posterior-mean robot path")
         if self.log.truth_poses is not None and self.log.truth_frame == "start":
-            ax.plot(self.log.truth_poses[:, 0], self.log.truth_poses[:, 1], ":", color="k", lw=0.8, label="true path")
+            tp = self.log.truth_poses
+            ax.plot(tp[:, 0], tp[:, 1], ":", color="k", lw=0.8, label="truth (robot path)")
         if self.log.truth_sensors is not None:
             tr = np.asarray(self.log.truth_sensors)[:, :2]
-            ax.plot(tr[:, 0], tr[:, 1], "rx", ms=8, mew=2, label="true sensors")
+            ax.plot(tr[:, 0], tr[:, 1], "rx", ms=8, mew=2, label="truth (sensor position)")
         if ekf is not None:
             for m, c in zip(np.asarray(ekf.sensor_mean), np.asarray(ekf.sensor_cov)):
-                _ellipse(ax, m @ R.T + t, R @ c @ R.T, n_sd=3.0, color="b")
+                _ellipse(ax, m @ R.T + t, R @ c @ R.T, n_sd=3.0, color="b", label="EKF 3-sigma ellipse")
         ax.set_aspect("equal")
-        ax.legend(loc="best", fontsize=7)
-        ax.set_title(title or f"MCMC posterior ({self.sensor_samples.shape[0]} restarts, PSRF {self.psrf_max:.2f})")
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+        legend_right(ax)
+        restarts = self.sensor_samples.shape[0]
+        ax.set_title(title or f"sensor positions: MCMC, {restarts} restarts (max PSRF {self.psrf_max:.2f})")
         return ax
 
 

@@ -14,7 +14,9 @@ from dataclasses import dataclass, field
 import networkx as nx
 import numpy as np
 
-from ..result import _draw_topology, _json_default, _layout
+from ...figstyle import legend_below, save_figure, unique_handles
+from ..drawing import draw_topology, layout
+from ..result import _json_default
 
 __all__ = ["OrderingResult", "true_adjacency", "hamming_edges"]
 
@@ -185,32 +187,34 @@ class OrderingResult:
 
     def plot(self, path=None, positions=None, true_graph=None):
         """Two panels: the inferred graph (red dotted: not in ``true_graph``; grey dashed: missed true
-        edges) and the N curve (number of edges against the assumed number of agents)."""
+        edges) and the N curve (number of edges against the assumed number of agents); one legend below."""
         import matplotlib.pyplot as plt  # deferred: pyplot is slow and picks a backend; only plots need it
 
         fig, (ax_g, ax_c) = plt.subplots(1, 2, figsize=(11, 4.6))
         g = self.to_networkx()
-        pos = _layout(g, positions if positions is not None else self.positions, self.labels)
+        pos = layout(g, positions if positions is not None else self.positions, self.labels)
         ta = None if true_graph is None else true_adjacency(true_graph, self.n_sensors)
         wrong = [ta is not None and not ta[g.nodes[u]["index"], g.nodes[v]["index"]] for u, v in g.edges]
         missed = None
         if ta is not None:
             missed = [(self.labels[i], self.labels[j]) for i, j in zip(*np.nonzero(ta & ~self.adjacency))]
-        _draw_topology(ax_g, g, pos, wrong, missed)
-        title = f"{self.method}: {self.n_edges} edges, N = {self.n_agents}"
+        handles, labels = draw_topology(ax_g, g, pos, wrong, missed, truth_known=ta is not None)
+        title = f"inferred topology, {self.method} method: {self.n_edges} edges, N = {self.n_agents} agents"
         if ta is not None:
-            title += f", Hamming {hamming_edges(ta, self.adjacency)}"
-        ax_g.set_title(title)
+            title += f", {hamming_edges(ta, self.adjacency)} edges wrong"
+        ax_g.set_title(title, fontsize=9)
         ax_g.set_axis_off()
         ns = [c["n_agents"] for c in self.curve]
-        ax_c.plot(ns, [c["n_edges"] for c in self.curve], "o-")
+        ax_c.plot(ns, [c["n_edges"] for c in self.curve], "o-", label="edges inferred with N agents assumed")
         ax_c.axvline(self.n_agents, color="tab:red", ls="--", lw=1, label=f"N used = {self.n_agents}")
         if ta is not None:
-            ax_c.axhline(int(ta.sum()), color="0.5", ls=":", lw=1, label="true edges")
-        ax_c.set_xlabel("assumed number of agents N")
-        ax_c.set_ylabel("edges in the inferred graph")
-        ax_c.legend(fontsize=8)
+            ax_c.axhline(int(ta.sum()), color="0.5", ls=":", lw=1, label="truth: edges of the true graph")
+        ax_c.set_xlabel("assumed number of agents N (agents)")
+        ax_c.set_ylabel("edges in the inferred graph (edges)")
+        ax_c.set_title("graph size against the assumed number of agents", fontsize=9)
         fig.tight_layout()
+        h2, l2 = unique_handles([ax_c])
+        legend_below(fig, handles=handles + h2, labels=labels + l2, ncol=3)
         if path is not None:
-            fig.savefig(path, dpi=120)
+            save_figure(fig, path, dpi=120)
         return fig
