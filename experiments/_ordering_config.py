@@ -32,6 +32,9 @@ def _data_section():
         file: str | None = setting(
             None, "an events / order file instead of the simulator (trials 1, no sweep)", kind="str", want="a path"
         )
+        allow_case_variants: bool = setting(
+            False, "data.file: labels that differ only in case (CAM-1, cam-1) are two sensors (false: an error)"
+        )
         n_nodes: int = setting(10, "simulator: nodes (>= 2)")
         n_edges: int = setting(12, "simulator: directed edges (>= 1)")
         n_agents: int = setting(4, "simulator: agents (>= 1)")
@@ -196,7 +199,7 @@ def resolve_config(raw: dict) -> dict:
     d, inf = cfg["data"], cfg["inference"]
     given = raw.get("data") or {}
     if d["file"] is not None:
-        extra = [k for k in given if k != "file"]
+        extra = [k for k in given if k not in ("file", "allow_case_variants")]
         if extra:
             raise ConfigError(f"config: data.file given together with simulator keys {extra}; use one or the other")
         if cfg["trials"] != 1:

@@ -89,6 +89,7 @@ def _names_ok(v) -> bool:
 def _data():
     """The ``data`` section."""
     from experiments._pslp_rss_config import RSSFolder, RSSSim, Utah44
+    from sensorcal_jax.io.ranges_plausible import DEFAULT_PLAUSIBLE_RATIO
     from sensorcal_jax.runs.settings import Check, section, setting
     from sensorcal_jax.sim.range_network import ANCHOR_LAYOUTS
 
@@ -134,6 +135,12 @@ def _data():
             "auto",
             "dense | sparse | auto (sparse above sim.range_network.SPARSE_ABOVE nodes)",
             choices=("dense", "sparse", "auto"),
+        )
+        plausible_ratio: float | None = setting(
+            DEFAULT_PLAUSIBLE_RATIO,
+            "range data: a reading more than this many times the path the other readings give between its nodes "
+            "(plus the median reading), or the area's diagonal, is refused (io/ranges_plausible.py); null: no check",
+            check=Check(min=1, null=True, kind="number", want="null (no check) or a number >= 1"),
         )
         rss: RSSFolder = section(RSSFolder, "received signal strength from an RSS folder (docs/formats_rss.md)")
         utah44: Utah44 = section(Utah44, "received signal strength in the Utah layout (shared/data/utah44)")
@@ -271,7 +278,7 @@ def resolve_config(raw: dict) -> dict:
     if source(cfg) is not None:
         return cfg
     if cfg["data"]["file"] is not None:
-        sim_keys = [k for k in d if k not in ("file",)]
+        sim_keys = [k for k in d if k not in ("file", "plausible_ratio")]
         if sim_keys:
             raise ConfigError(f"config: data.file given together with simulator keys {sim_keys}; use one or the other")
         if cfg["trials"] != 1:

@@ -76,6 +76,9 @@ def _data_section():
             "data.file: detections of one sensor closer than this (seconds) are counted (0: off)",
             check=Check(min=0, want="a finite number >= 0 (seconds)"),
         )
+        allow_case_variants: bool = setting(
+            False, "data.file: labels that differ only in case (CAM-1, cam-1) are two sensors (false: an error)"
+        )
         n_nodes: int = setting(12, "nodes of the simulated planar graph", min=2)
         edge_ratio: float = setting(
             2.0, "undirected edges per node; both directions simulated: 2.0 = 4 directed edges per node", gt=0
@@ -230,13 +233,13 @@ def resolve_config(raw: dict) -> dict:
         cfg["targets"] = listed
     d = raw.get("data") or {}
     if cfg["data"]["file"] is not None:
-        sim_keys = [k for k in d if k not in ("file", "min_events", "dead_time")]
+        sim_keys = [k for k in d if k not in ("file", "min_events", "dead_time", "allow_case_variants")]
         if sim_keys:
             raise ConfigError(f"config: data.file given together with simulator keys {sim_keys}; use one or the other")
         if cfg["trials"] != 1:
             raise ConfigError("config: trials must be 1 when data.file names one network")
     else:
-        for k in ("min_events", "dead_time"):
+        for k in ("min_events", "dead_time", "allow_case_variants"):
             if k in d:
                 raise ConfigError(
                     f"config: data.{k} applies to data.file only (the simulator writes no duplicates or stray sensors)"

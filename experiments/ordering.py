@@ -125,7 +125,7 @@ def _run_file(cfg, out_dir):
     from sensorcal_jax.io.ordering import load_order
 
     path = cfg["data"]["file"]
-    data = load_order(path)
+    data = load_order(path, allow_case_variants=cfg["data"]["allow_case_variants"])
     first, results = None, {}
     for m in cfg["inference"]["methods"]:
         try:
@@ -304,7 +304,8 @@ def run(cfg: dict, out_dir: str, progress: bool = True) -> dict:
     if cfg["data"]["file"] is not None:
         from sensorcal_jax.io.ordering import load_order
 
-        load_order(cfg["data"]["file"])  # data errors before anything is written
+        # data errors before anything is written
+        load_order(cfg["data"]["file"], allow_case_variants=cfg["data"]["allow_case_variants"])
     os.makedirs(out_dir, exist_ok=True)
     write_run_folder(out_dir, config=cfg)
     t0 = time.perf_counter()

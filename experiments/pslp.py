@@ -72,8 +72,9 @@ def _problems(cfg, frame):
     from sensorcal_jax.sim import simulate_range_network
 
     d = cfg["data"]
+    check = {"allow_no_anchors": frame is not None, "plausible_ratio": d["plausible_ratio"]}
     if d["file"] is not None:
-        return [load_ranges(d["file"], allow_no_anchors=frame is not None)]
+        return [load_ranges(d["file"], **check)]
     out = []
     for t in range(cfg["trials"]):
         try:
@@ -92,7 +93,7 @@ def _problems(cfg, frame):
             )
         except (TypeError, ValueError) as e:
             raise ConfigError(f"config: data: {e}") from None
-        out.append(validate_range_data(data, allow_no_anchors=frame is not None))
+        out.append(validate_range_data(data, **check))
     return out
 
 

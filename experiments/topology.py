@@ -56,12 +56,13 @@ settings = _topology_config.settings  # the declaration, where docs/configs.md r
 
 
 # -- data ---------------------------------------------------------------------------------------------------------
-def _load_file(path, min_events, dead_time, n_agents):
+def _load_file(path, min_events, dead_time, n_agents, allow_case_variants=False):
     """The events file without exact duplicates, then without its stray sensors (``clean_events``); a file
     with fewer events than ``n_agents`` is refused first (no filtering can mend that)."""
     from sensorcal_jax.io.events import clean_events, load_events
 
-    ev = load_events(path, min_sensors=1, dead_time=dead_time)  # exact duplicates dropped, near ones counted
+    # exact duplicates dropped, near ones counted
+    ev = load_events(path, min_sensors=1, dead_time=dead_time, allow_case_variants=allow_case_variants)
     where = f"events file {os.fspath(path)!r}"
     if n_agents is not None and len(ev) < n_agents:
         raise ValueError(
@@ -94,7 +95,13 @@ def _world(cfg, trial):
 
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", EventsWarning)
-            ev = _load_file(d["file"], d["min_events"], float(d["dead_time"]), cfg["inference"]["n_agents"])
+            ev = _load_file(
+                d["file"],
+                d["min_events"],
+                float(d["dead_time"]),
+                cfg["inference"]["n_agents"],
+                d["allow_case_variants"],
+            )
         for w in caught:  # one plain line each (the counts are also in the summary's data_hygiene)
             if issubclass(w.category, EventsWarning):
                 print(f"warning: {w.message}", file=sys.stderr)

@@ -21,7 +21,7 @@ def test_time_sensor_file_is_ordered_by_time(tmp_path):
 
 
 def test_sensor_only_file_keeps_row_order(tmp_path):
-    p = _write(tmp_path, "seq.csv", "sensor,extra\ns10,x\ns2,y\n\ns10,z\n")
+    p = _write(tmp_path, "seq.csv", "sensor,extra\n\ns10,x\ns2,y\ns10,z\n\n\n")  # (empty rows outside: ignored)
     o = load_order(p)
     assert not o.has_times and o.labels == ("s2", "s10")  # natural label order, as io.events
     assert [o.labels[i] for i in o.sensor] == ["s10", "s2", "s10"]

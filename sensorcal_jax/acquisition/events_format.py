@@ -4,8 +4,10 @@
 ``repr(float(t))``, the shortest text that reads back as the same double, so a
 file written here and read back gives the values exactly.  ``sensor`` is a
 string label (quoted as CSV quotes it when it holds a comma, quote or newline).
-Readers accept the two columns in any order, extra columns, blank lines and rows
-in any order; writers put ``time,sensor`` first.
+Readers accept the two columns in any order, extra columns (named in the header),
+blank lines and rows in any order; writers put ``time,sensor`` first.  A row with
+more fields than the header is refused like a short one (with a hint when the
+extra field is a decimal comma: ``12,3,cam-1``).
 
 Written by :class:`~sensorcal_jax.acquisition.sink.CsvSink` (appending),
 :func:`~sensorcal_jax.acquisition.store.export_csv` and
@@ -18,6 +20,7 @@ from __future__ import annotations
 import csv
 import math
 import os
+import re
 from collections.abc import Iterable
 
 __all__ = [
@@ -87,17 +90,35 @@ def header_columns(header: list[str] | None, where: str) -> tuple[int, int]:
     cols = [h.strip().lower() for h in header]
     missing = [c for c in HEADER if c not in cols]
     if missing:
-        raise ValueError(f"{where}: missing column(s) {missing} in header {header!r}")
+        hint = ""
+        if len(header) == 1 and ";" in header[0]:
+            hint = (
+                " (the file is ';'-separated, as a spreadsheet with decimal commas writes it: save it "
+                "comma-separated with '.' decimals)"
+            )
+        raise ValueError(f"{where}: missing column(s) {missing} in header {header!r}{hint}")
     return cols.index("time"), cols.index("sensor")
+
+
+_INT = re.compile(r"[+-]?[0-9]+")
+_DECIMAL_COMMA = re.compile(r"[+-]?[0-9]*,[0-9]+")
 
 
 def _parse_row(row: list[str], it: int, isen: int, n_cols: int, where: str) -> tuple[float, str]:
     if len(row) <= max(it, isen):
         raise ValueError(f"{where}: expected {n_cols} fields, got {len(row)}")
+    if len(row) > n_cols:
+        hint = f" (extra field(s) {row[n_cols:]!r}; name each column in the header)"
+        if it + 1 < len(row) and _INT.fullmatch(row[it].strip()) and row[it + 1].strip().isdigit():
+            hint = f" (decimal comma? the time {row[it]},{row[it + 1]} must be written {row[it]}.{row[it + 1]})"
+        raise ValueError(f"{where}: expected {n_cols} fields, got {len(row)}{hint}")
     try:
         tv = float(row[it])
     except ValueError:
-        raise ValueError(f"{where}: time {row[it]!r} is not a number") from None
+        hint = ""
+        if _DECIMAL_COMMA.fullmatch(row[it].strip()):
+            hint = f" (decimal comma? write {row[it].strip().replace(',', '.')})"
+        raise ValueError(f"{where}: time {row[it]!r} is not a number{hint}") from None
     if not math.isfinite(tv):
         raise ValueError(f"{where}: time {row[it]!r} is not finite")
     lab = row[isen].strip()
@@ -110,8 +131,9 @@ def read_events_file(path: str | os.PathLike) -> tuple[list[float], list[str]]:
     """Times and sensor labels of an events file, in file order.
 
     ValueError naming the file and the line for anything malformed: missing file,
-    no header, missing column, a short row, a time that is not a finite number, an
-    empty sensor, text that is not CSV, or no rows at all.
+    no header, missing column, a short row or one with more fields than the header,
+    a time that is not a finite number, an empty sensor, text that is not CSV, or no
+    rows at all.
     """
     path = os.fspath(path)
     where = f"events file {path!r}"

@@ -24,6 +24,18 @@ What a file can hold that the model cannot (:func:`clean_events`, run by :func:`
   in the warning and in ``Events.hygiene["sensors_dropped"]``.  The library default is
   1 (keep every sensor); the topology driver's ``data.min_events`` defaults to
   :data:`DEFAULT_MIN_EVENTS`.
+
+What no detector network can produce is refused, with what is wrong (issue 29):
+
+* **labels that differ only in case** (``CAM-1``, ``cam-1``): an error naming both, since
+  they would become two sensors, each with half the detections of the one they most likely
+  are; ``allow_case_variants=True`` keeps them apart when they are two sensors.  (An error,
+  not a warning: a wrong merge or a wrong split both change the inferred graph, and only
+  the user knows which one the file means.)
+* **every time equal** (a clock that was not set, or the wrong column read as ``time``):
+  the detections then carry no delays and no order.
+* a row with more fields than the header, and a decimal comma (``12,3,cam-1``), are refused
+  by the reader (:mod:`sensorcal_jax.acquisition.events_format`) naming the line.
 """
 
 from __future__ import annotations
@@ -79,8 +91,26 @@ def _natural_key(s: str):
     return [int(t) if t.isascii() and t.isdigit() else t for t in re.split(r"([0-9]+)", s)]
 
 
-def events_from_arrays(times, sensors, labels=None, where: str = "events") -> Events:
-    """Validate and sort.  ``sensors`` are labels (str) or integer indices into ``labels``."""
+def _no_case_variants(str_s, labels, where):
+    """ValueError naming the first two labels that differ only in case (``CAM-1``, ``cam-1``)."""
+    seen: dict[str, str] = {}
+    for lab in labels:
+        other = seen.setdefault(lab.casefold(), lab)
+        if other != lab:
+            n = {x: str_s.count(x) for x in (other, lab)}
+            raise ValueError(
+                f"{where}: sensor labels {other!r} ({n[other]} detection(s)) and {lab!r} ({n[lab]}) differ only "
+                "in case: one sensor written two ways? write it one way, or pass allow_case_variants=True "
+                "if they are two sensors"
+            )
+
+
+def events_from_arrays(
+    times, sensors, labels=None, where: str = "events", *, allow_case_variants: bool = False
+) -> Events:
+    """Validate and sort.  ``sensors`` are labels (str) or integer indices into ``labels``.  Labels read from
+    ``sensors`` that differ only in case are an error unless ``allow_case_variants`` (given ``labels`` are
+    taken as they are)."""
     t = np.asarray(times, dtype=float).reshape(-1)
     s = list(sensors)
     if len(s) != t.shape[0]:
@@ -93,6 +123,8 @@ def events_from_arrays(times, sensors, labels=None, where: str = "events") -> Ev
     if labels is None:
         str_s = [str(x) for x in s]
         labels = tuple(sorted(set(str_s), key=_natural_key))
+        if not allow_case_variants:
+            _no_case_variants(str_s, labels, where)
         index = {lab: i for i, lab in enumerate(labels)}
         idx = np.array([index[x] for x in str_s], dtype=np.int32)
     else:
@@ -182,24 +214,40 @@ def clean_events(ev: Events, min_events: int = 1, dead_time: float = 0.0, where:
         )
     kept_sensors = [i for i in range(ev.n_sensors) if i not in set(stray)]
     if not kept_sensors or not keep.any():
-        raise ValueError(f"{where}: no sensor has min_events = {min_events} detections")
+        dups = f", after dropping {report['exact_duplicates_dropped']} exact duplicate(s)" if dup.any() else ""
+        raise ValueError(
+            f"{where}: no sensor has min_events = {min_events} detections (the most of one sensor is "
+            f"{int(counts.max())}, of {ev.n_sensors} distinct sensor(s) in {n_rows} rows{dups})"
+        )
     remap = np.full(ev.n_sensors, -1, np.int64)
     remap[kept_sensors] = np.arange(len(kept_sensors))
     return Events(t[keep], remap[s[keep]].astype(np.int32), tuple(ev.labels[i] for i in kept_sensors), report)
 
 
 def load_events(
-    path: str | os.PathLike, min_sensors: int = 2, *, min_events: int = 1, dead_time: float = 0.0
+    path: str | os.PathLike,
+    min_sensors: int = 2,
+    *,
+    min_events: int = 1,
+    dead_time: float = 0.0,
+    allow_case_variants: bool = False,
 ) -> Events:
     """Read an events CSV; a clear error naming the row/field for anything malformed.
 
     Exact duplicate rows are dropped, near-duplicates within ``dead_time`` counted and sensors with fewer
     than ``min_events`` detections left out, each with a warning (:func:`clean_events`; the counts in
-    ``.hygiene``)."""
+    ``.hygiene``).  Labels differing only in case (unless ``allow_case_variants``) and a file whose every
+    time is equal are errors (module docstring)."""
     path = os.fspath(path)
     times, sensors = read_events_file(path)
     where = f"events file {path!r}"
-    ev = clean_events(events_from_arrays(times, sensors, where=where), min_events, dead_time, where)
+    if len(times) > 1 and min(times) == max(times):
+        raise ValueError(
+            f"{where}: every time is equal ({times[0]!r} in all {len(times)} rows): the detections carry no "
+            "delays and no order; a clock that was not set, or the wrong column named 'time'?"
+        )
+    ev = events_from_arrays(times, sensors, where=where, allow_case_variants=allow_case_variants)
+    ev = clean_events(ev, min_events, dead_time, where)
     if ev.n_sensors < min_sensors:
         left = ev.hygiene["sensors_dropped"]
         why = f" after leaving out {sorted(left)} (fewer than min_events = {min_events} detections)" if left else ""

@@ -35,6 +35,10 @@ request up to ``DENSE_LIMIT`` nodes and refused above.
 pair one reading stored twice).  A file whose r_ij and r_ji differ must say
 ``directional=True``; silently treating a symmetric matrix as two readings per
 pair would double-count the data.
+
+A reading beyond any plausible sensing range given the others (more than ``plausible_ratio`` times the length
+of a path of other readings between its two nodes, or than the ``area`` box's diagonal) is refused, naming it:
+:mod:`sensorcal_jax.io.ranges_plausible` (the rule, and why an error rather than down-weighting).
 """
 
 from __future__ import annotations
@@ -45,9 +49,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .ranges_plausible import DEFAULT_PLAUSIBLE_RATIO, check_plausible, plausible_ratio_value
 from .ranges_sparse import DENSE_LIMIT, coo_to_dense, dense_to_coo, validate_sparse_readings
 
-__all__ = ["RangeProblem", "validate_range_data", "load_ranges", "save_ranges", "DENSE_LIMIT"]
+__all__ = [
+    "RangeProblem",
+    "validate_range_data",
+    "load_ranges",
+    "save_ranges",
+    "DENSE_LIMIT",
+    "DEFAULT_PLAUSIBLE_RATIO",
+]
 
 _SPARSE_KEYS = {"pairs", "readings", "n_nodes"}
 _KNOWN_KEYS = {"ranges", "anchors", "anchor_positions", "positions", "max_range", "directional", "area"} | _SPARSE_KEYS
@@ -133,11 +145,19 @@ def _float_array(name, value, ndim=None):
     return a
 
 
-def validate_range_data(data: dict, *, symmetric_tol: float = 1e-6, allow_no_anchors: bool = False) -> RangeProblem:
+def validate_range_data(
+    data: dict,
+    *,
+    symmetric_tol: float = 1e-6,
+    allow_no_anchors: bool = False,
+    plausible_ratio: float | None = DEFAULT_PLAUSIBLE_RATIO,
+) -> RangeProblem:
     """Check a data dict (as loaded from ``.npz`` or made by the simulator).
 
-    Raises ValueError naming the offending field.
+    Raises ValueError naming the offending field.  ``plausible_ratio``: a reading more than this many times
+    the distance the other readings (and ``area``) allow is refused (``io.ranges_plausible``); None: no check.
     """
+    plausible_ratio = plausible_ratio_value(plausible_ratio)
     unknown = set(data) - _KNOWN_KEYS
     if unknown:
         raise ValueError(f"range data: unknown fields {sorted(unknown)}; allowed: {sorted(_KNOWN_KEYS)}")
@@ -156,7 +176,7 @@ def validate_range_data(data: dict, *, symmetric_tol: float = 1e-6, allow_no_anc
     directional = _directional(data)
     if sparse:
         n, pairs, readings = validate_sparse_readings(data, directional)
-        return _finish(data, n, pairs, readings, None, directional, allow_no_anchors)
+        return _finish(data, n, pairs, readings, None, directional, allow_no_anchors, plausible_ratio)
     r = _float_array("ranges", data["ranges"], 2)
     n = r.shape[0]
     if r.shape != (n, n):
@@ -189,7 +209,7 @@ def validate_range_data(data: dict, *, symmetric_tol: float = 1e-6, allow_no_anc
                 f"(r_ij and r_ji independent) set directional=True"
             )
     pairs, readings = dense_to_coo(r, directional)
-    return _finish(data, n, pairs, readings, r, directional, allow_no_anchors)
+    return _finish(data, n, pairs, readings, r, directional, allow_no_anchors, plausible_ratio)
 
 
 def _directional(data) -> bool:
@@ -199,7 +219,7 @@ def _directional(data) -> bool:
     return bool(directional.item())
 
 
-def _finish(data, n, pairs, readings, r, directional, allow_no_anchors) -> RangeProblem:
+def _finish(data, n, pairs, readings, r, directional, allow_no_anchors, plausible_ratio) -> RangeProblem:
     """The fields both forms share (anchors, positions, max_range, area), checked against N and the readings."""
     try:
         anchors = np.asarray(data["anchors"]).reshape(-1)
@@ -253,7 +273,9 @@ def _finish(data, n, pairs, readings, r, directional, allow_no_anchors) -> Range
         area = _float_array("area", data["area"])
         if area.shape != (2, 2) or not np.all(np.isfinite(area)) or np.any(area[1] <= area[0]):
             raise ValueError(f"area: expected [[xmin, ymin], [xmax, ymax]] with max > min, got {area.tolist()}")
+        check_plausible(n, pairs, readings, area, plausible_ratio, dense=r is not None, directional=directional)
     else:
+        check_plausible(n, pairs, readings, None, plausible_ratio, dense=r is not None, directional=directional)
         ref = ap if anchors.size else np.zeros((1, 2))
         reach = fin.max() if fin.size else 1.0
         if np.isfinite(max_range):
@@ -265,7 +287,8 @@ def _finish(data, n, pairs, readings, r, directional, allow_no_anchors) -> Range
 
 
 def load_ranges(path: str | os.PathLike, **kw) -> RangeProblem:
-    """Load and validate an ``.npz`` range data set."""
+    """Load and validate an ``.npz`` range data set (``kw``: :func:`validate_range_data`'s keywords); an error
+    names the file and the field."""
     path = os.fspath(path)
     if not os.path.exists(path):
         raise ValueError(f"data file {path!r} does not exist")
@@ -295,7 +318,10 @@ def load_ranges(path: str | os.PathLike, **kw) -> RangeProblem:
         raise
     except Exception as e:  # zipfile.BadZipFile, OSError, a damaged member
         raise ValueError(f"data file {path!r} is not a readable .npz archive: {e}") from None
-    return validate_range_data(data, **kw)
+    try:
+        return validate_range_data(data, **kw)
+    except ValueError as e:
+        raise ValueError(f"data file {path!r}: {e}") from None
 
 
 def save_ranges(path, data, form: str | None = None) -> None:
