@@ -1,6 +1,6 @@
 """Issue 15 items 3, 4, 6, 7, 8, 11 (localization): too few or collinear beacons, nodes no reading links to an
 anchor, the split R-hat reading, the complete posterior.nc, config value types; a property test of the
-range .npz reader."""
+range .npz reader (with issue 29's physically impossible reading)."""
 
 import json
 import os
@@ -244,9 +244,20 @@ def _npz_mutation(draw):
                 "unknown",
                 "anchor_index",
                 "scalar",
+                "implausible",
             ]
         )
     )
+    if kind == "implausible":  # issue 29: one reading far beyond what the others (and area) allow
+        r = d["ranges"].copy()
+        i, j = draw(st.sampled_from([(a, b) for a in range(r.shape[0]) for b in range(r.shape[0]) if a != b]))
+        r[i, j] = draw(st.sampled_from([5e4, 999999.0, 1e6, 1e9]))
+        if not d["directional"] or draw(st.booleans()):
+            r[j, i] = r[i, j]
+        d.update(ranges=r, max_range=np.float64(np.inf))  # (a finite max_range refuses it by another rule)
+        if draw(st.booleans()):
+            d.pop("area")
+        return "refused", d
     if kind == "anchors_float":
         d["anchors"] = d["anchors"].astype(float)
         return True, d
@@ -292,9 +303,12 @@ def test_npz_mutations_give_a_clean_error_naming_a_field_or_the_same_problem(tmp
         check_anchoring(prob, PSLPSettings())
     except ValueError as e:
         msg = str(e)
-        assert not same, f"a harmless change was refused: {msg}"
+        assert same is not True, f"a harmless change was refused: {msg}"
         assert any(f in msg for f in _FIELDS + ("rangez", "data file")), msg
+        if same == "refused":
+            assert "m.npz" in msg and "is beyond any plausible sensing range" in msg, msg
         return
+    assert same != "refused", "a physically impossible reading was accepted"
     if same:
         for k in ("ranges", "anchors", "anchor_positions", "positions", "area"):
             np.testing.assert_array_equal(getattr(prob, k), getattr(base, k), err_msg=k)

@@ -1,5 +1,6 @@
 """Issue 15 items 1, 2, 7 (topology): duplicated rows and stray sensors in an events file, and the edge
-support every edge of topology.json carries; a property test of the events CSV reader."""
+support every edge of topology.json carries; a property test of the events CSV reader (with issue 29's
+physically impossible files: extra fields, decimal commas, every time equal, labels differing only in case)."""
 
 import json
 import os
@@ -233,10 +234,29 @@ def _mutations(draw):
                 "delete",
                 "truncate",
                 "insert",
+                "extra_field",
+                "decimal_comma",
+                "equal_times",
+                "case",
             ]
         )
     )
     body = lines[1:]
+    k = draw(st.integers(0, len(body) - 1))  # issue 29: what no detector network writes, refused saying what
+    if kind == "extra_field":
+        extra = draw(st.lists(st.sampled_from(["extra", "more", "", "1"]), min_size=1, max_size=3))
+        body[k] = body[k].rstrip("\n") + "," + ",".join(extra) + "\n"
+        return ("refused", "fields, got"), lines[0] + "".join(body)
+    if kind == "decimal_comma":
+        return ("refused", "decimal comma?"), lines[0] + "".join(
+            body[:k] + [body[k].replace(".", ",", 1)] + body[k + 1 :]
+        )
+    if kind == "equal_times":
+        t = draw(st.sampled_from(["0.0", "1.5", "1e9"]))
+        return ("refused", "every time is equal"), lines[0] + "".join(t + "," + b.split(",")[1] for b in body)
+    if kind == "case":
+        body[k] = body[k].rstrip("\n").upper() + "\n"
+        return ("refused", "differ only in case"), lines[0] + "".join(body)
     if kind == "shuffle":
         return True, lines[0] + "".join(draw(st.permutations(body)))
     if kind == "duplicate":
@@ -278,13 +298,16 @@ def test_events_csv_mutations_give_a_clean_error_or_the_same_events(tmp_path, mu
     try:
         ev, _ = _quiet_load(p)
     except ValueError as e:
-        assert not same, f"a harmless change was refused: {e}"
+        assert same is not True, f"a harmless change was refused: {e}"
         msg = str(e)
         assert "m.csv" in msg, msg
         assert any(
             w in msg for w in ("line ", "header", "column", "sensor", "time", "empty", "no events", "CSV", "min_events")
         ), msg
+        if isinstance(same, tuple):
+            assert same[1] in msg, msg
         return
+    assert not isinstance(same, tuple), f"a physically impossible file was accepted ({same[1]!r} expected)"
     if same:
         np.testing.assert_array_equal(ev.times, base.times)
         assert ev.sensor_labels() == base.sensor_labels() and ev.labels == base.labels

@@ -1,7 +1,10 @@
-"""Ch.4 input files: the Ch.3 time,sensor CSV (times only order) and the sensor-only CSV; errors name file/line."""
+"""Ch.4 input files: the Ch.3 time,sensor CSV (times only order) and the sensor-only CSV; errors name file/line;
+a property test of the sensor-only reader (with issue 29's empty row, extra field, labels differing in case)."""
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from sensorcal_jax.io.ordering import load_order, save_order
 from sensorcal_jax.topology.ordering.infer import order_topology
@@ -68,3 +71,56 @@ def test_order_topology_reads_a_path(tmp_path):
     with pytest.raises(ValueError, match="longer than the sequence"):
         save_order(p, [0, 1, 0], labels=["a", "b"])
         order_topology(p, 5)
+
+
+# -- the property test of the sensor-only reader ----------------------------------------------------------------
+@st.composite
+def _order_mutations(draw):
+    seq = draw(st.lists(st.sampled_from(["s1", "s2", "s10", "gate-b"]), min_size=4, max_size=12))
+    seq = ["s1", "s2"] + seq  # (two distinct sensors at least)
+    rows = [lab + "\n" for lab in seq]
+    kind = draw(
+        st.sampled_from(
+            ["plain", "outside_blank", "crlf", "bom", "spaces", "declared", "inside_blank"] + ["extra_field", "case"]
+        )
+    )
+    k = draw(st.integers(1, len(rows) - 1))
+    same, head = True, "sensor\n"
+    if kind == "outside_blank":
+        rows = ["\n"] * draw(st.integers(0, 2)) + rows + ["\n", " \n"][: draw(st.integers(0, 2))]
+    elif kind == "crlf":
+        rows = [r.replace("\n", "\r\n") for r in rows]
+    elif kind == "bom":
+        head = "\ufeff" + head
+    elif kind == "spaces":
+        rows = [f"  {r.strip()} \n" for r in rows]
+    elif kind == "declared":
+        head, rows = "sensor,note\n", [r.strip() + ",x\n" for r in rows]
+    elif kind == "inside_blank":  # arrival order: an empty row between detections is a lost detection
+        rows.insert(k, "\n" * draw(st.integers(1, 3)))
+        same = ("empty row between the detections", f"line {k + 2}:")
+    elif kind == "extra_field":
+        rows[k] = rows[k].strip() + ",x\n"
+        same = ("extra field", f"line {k + 2}:")
+    elif kind == "case":
+        rows = ["S1\n"] + rows
+        same = ("differ only in case", "'S1'")
+    return same, seq, head + "".join(rows)
+
+
+@settings(
+    max_examples=80, deadline=2000, suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture]
+)
+@given(_order_mutations())
+def test_sensor_only_mutations_give_the_same_order_or_an_error_saying_what(tmp_path, mutation):
+    same, seq, text = mutation
+    p = tmp_path / "o.csv"
+    p.write_text(text, encoding="utf-8", newline="")
+    try:
+        o = load_order(str(p))
+    except ValueError as e:
+        assert same is not True, f"a harmless change was refused: {e}"
+        assert "o.csv" in str(e) and all(w in str(e) for w in same), str(e)
+        return
+    assert same is True, f"a physically impossible order was accepted ({same[0]!r} expected)"
+    assert [o.labels[i] for i in o.sensor] == seq and not o.has_times

@@ -52,7 +52,7 @@ def _header(path):
     where = f"data file {path!r}"
     if not os.path.exists(path):
         raise ValueError(f"{where} does not exist")
-    with open(path, newline="") as f:
+    with open(path, newline="", encoding="utf-8-sig") as f:  # (a BOM is skipped, as io.events)
         try:
             header = next(csv.reader(f), None)
         except (UnicodeDecodeError, csv.Error) as e:
@@ -65,7 +65,7 @@ def _header(path):
 def _read_sensor_only(path, isen, n_cols):
     where = f"data file {path!r}"
     labels, empty, last = [], None, None  # empty: the first empty row's line since the last detection's, last
-    with open(path, newline="") as f:
+    with open(path, newline="", encoding="utf-8-sig") as f:  # (a BOM is skipped, as io.events)
         try:
             reader = csv.reader(f)
             next(reader)
