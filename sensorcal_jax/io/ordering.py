@@ -5,10 +5,10 @@
 * a file with a ``sensor`` column and no ``time``: the rows are already in arrival order.
 
 Other columns named in the header are ignored (as in the Ch.3 format).  Errors name the file, the line
-and the field: a missing or empty file, a header without a ``sensor`` column (the
-columns it has are listed), a row with more fields than the header, an empty sensor, a non-numeric time
-(from ``io.events``), labels that differ only in case (``allow_case_variants=True`` keeps them apart),
-fewer than two distinct sensors.
+and the field: a missing or empty file, a header without a ``sensor`` column (the columns it has are
+listed), a row with more fields than the header, an empty sensor, a non-numeric time or every time equal
+(from ``io.events``), labels that differ only in case (``allow_case_variants=True`` keeps them apart), fewer
+than two distinct sensors.
 
 An empty row *between two detections* of a sensor-only file is an error naming its line, not skipped: the
 rows are the arrival order, so the empty row is a detection whose sensor was lost (or a line broken in two),

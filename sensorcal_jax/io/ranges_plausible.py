@@ -32,6 +32,8 @@ reading, or correct its unit) once the error has named it.
 from __future__ import annotations
 
 import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components, dijkstra
 
 __all__ = ["DEFAULT_PLAUSIBLE_RATIO", "check_plausible", "plausible_ratio_value"]
 
@@ -51,9 +53,6 @@ def plausible_ratio_value(v) -> float | None:
 def _path_bounds(n, pairs, readings):
     """(P (M,), via (M,)): per reading, the length of a path of readings between its two nodes through a
     landmark, and that landmark."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components, dijkstra
-
     pos = readings > 0  # a 0 (censored) reading is no edge (scipy drops explicit zeros anyway)
     g = coo_matrix((readings[pos], (pairs[pos, 0], pairs[pos, 1])), shape=(n, n)).tocsr()
     _, comp = connected_components(g, directed=False)
