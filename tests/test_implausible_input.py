@@ -148,8 +148,10 @@ def test_comma_decimals_say_decimal_comma(tmp_path, text, match):
 
 def test_every_time_equal_is_named_not_min_events(tmp_path):
     rows = "".join(f"0.0,cam-{k}\n" for k in range(3) for _ in range(6))
-    with pytest.raises(ValueError, match=r"every time is equal \(0.0 in all 18 rows\)"):
+    with pytest.raises(ValueError, match=r"every time is equal \(0.0 in all 18 rows, 3 sensors\)"):
         load_events(_write(tmp_path, "eq.csv", "time,sensor\n" + rows), min_events=5)
+    batch = _write(tmp_path, "batch.csv", "time,sensor\n5.0,a\n5.0,b\n5.0,c\n")  # one instant, one row each
+    assert load_events(batch).labels == ("a", "b", "c")
     few = _write(tmp_path, "few.csv", "time,sensor\n1.0,a\n2.0,b\n3.0,a\n")  # the remaining case says why
     with pytest.raises(ValueError, match=r"no sensor has min_events = 5 detections \(the most of one sensor is 2, "):
         with pytest.warns(EventsWarning, match="left out 2 sensor"):

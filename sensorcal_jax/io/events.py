@@ -32,8 +32,10 @@ What no detector network can produce is refused, with what is wrong (issue 29):
   are; ``allow_case_variants=True`` keeps them apart when they are two sensors.  (An error,
   not a warning: a wrong merge or a wrong split both change the inferred graph, and only
   the user knows which one the file means.)
-* **every time equal** (a clock that was not set, or the wrong column read as ``time``):
-  the detections then carry no delays and no order.
+* **every time equal** with some sensor in more than one row (a clock that was not set, or
+  the wrong column read as ``time``): a detector cannot fire twice at one instant, and the
+  detections carry no delays and no order.  (One row per sensor at one instant is a batch
+  the server stamped at once, and is read.)
 * a row with more fields than the header, and a decimal comma (``12,3,cam-1``), are refused
   by the reader (:mod:`sensorcal_jax.acquisition.events_format`) naming the line.
 """
@@ -237,14 +239,15 @@ def load_events(
     Exact duplicate rows are dropped, near-duplicates within ``dead_time`` counted and sensors with fewer
     than ``min_events`` detections left out, each with a warning (:func:`clean_events`; the counts in
     ``.hygiene``).  Labels differing only in case (unless ``allow_case_variants``) and a file whose every
-    time is equal are errors (module docstring)."""
+    time is equal while a sensor repeats are errors (module docstring)."""
     path = os.fspath(path)
     times, sensors = read_events_file(path)
     where = f"events file {path!r}"
-    if len(times) > 1 and min(times) == max(times):
+    if len(times) > len(set(sensors)) and min(times) == max(times):
         raise ValueError(
-            f"{where}: every time is equal ({times[0]!r} in all {len(times)} rows): the detections carry no "
-            "delays and no order; a clock that was not set, or the wrong column named 'time'?"
+            f"{where}: every time is equal ({times[0]!r} in all {len(times)} rows, {len(set(sensors))} sensors): a "
+            "detector cannot fire twice at one instant, and the detections carry no delays and no order; a clock "
+            "that was not set, or the wrong column named 'time'?"
         )
     ev = events_from_arrays(times, sensors, where=where, allow_case_variants=allow_case_variants)
     ev = clean_events(ev, min_events, dead_time, where)
