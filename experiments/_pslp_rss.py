@@ -19,6 +19,7 @@ import numpy as np
 from experiments._pslp_rss_config import rss_settings, source
 from sensorcal_jax.runs.config import ConfigError, print_aggregate, print_checks
 from sensorcal_jax.runs.folder import write_run_folder
+from sensorcal_jax.runs.warn import add_warning
 
 RHAT_WARN = 1.05
 _PER_TRIAL_DROP = ("sensor_mean", "sensor_cov", "posterior_mean", "posterior_cov", "covered_90", "rhat_trace")
@@ -112,6 +113,7 @@ def run(cfg: dict, out_dir: str, progress: bool = True) -> dict:
         checks = check_targets(t, values)
         if checks:
             summary["checks"] = checks
+    _warnings(summary)
     write_run_folder(out_dir, summary=summary)
     posts[0].to_netcdf(os.path.join(out_dir, "posterior.nc"), max_draws=cfg["output"]["posterior_draws"])
     if cfg["output"]["plots"]:
@@ -119,6 +121,34 @@ def run(cfg: dict, out_dir: str, progress: bool = True) -> dict:
 
         save_rss_figures(posts[0], out_dir)
     return summary
+
+
+def _warnings(summary: dict) -> None:
+    """Trial 0's warnings into the summary (sensorcal_jax.runs.warn prints them once)."""
+    r = summary["max_split_rhat"]
+    if not summary["converged"] or not r <= RHAT_WARN:
+        add_warning(
+            summary,
+            "max_split_rhat",
+            f"split R-hat {r:.3g} > {RHAT_WARN} after rss.max_draws draws: the chains disagree "
+            "(e.g. a node in another local mode); the posterior spread and coverage may be wrong.  Fix: a "
+            "larger rss.max_draws, or more rss.map_jitter starts",
+            r,
+        )
+    far = (summary.get("prior_box") or {}).get("start_outside")
+    if far:
+        add_warning(
+            summary,
+            "start_outside",
+            f"the MDS-MAP start puts nodes {far} far outside the prior box "
+            f"{summary['prior_box']['area']}: if the anchors do not span the network, give data.rss.area",
+        )
+    if summary.get("unconnected_nodes"):
+        add_warning(
+            summary,
+            "unconnected",
+            f"nodes {summary['unconnected_nodes']} have no reading: their posterior is the prior box",
+        )
 
 
 def report(summary: dict) -> None:
@@ -141,18 +171,4 @@ def report(summary: dict) -> None:
     r = summary["max_split_rhat"]
     shape = f"{summary['n_chains']} chains x {summary['n_draws']} draws"
     print(f"  max_split_rhat {r:.3g} over every free coordinate, {shape}")
-    if not summary["converged"] or not r <= RHAT_WARN:
-        print(
-            f"  warning: split R-hat {r:.3g} > {RHAT_WARN} after rss.max_draws draws: the chains disagree "
-            "(e.g. a node in another local mode); the posterior spread and coverage may be wrong.  Fix: a "
-            "larger rss.max_draws, or more rss.map_jitter starts"
-        )
-    far = (summary.get("prior_box") or {}).get("start_outside")
-    if far:
-        print(
-            f"  warning: the MDS-MAP start puts nodes {far} far outside the prior box "
-            f"{summary['prior_box']['area']}: if the anchors do not span the network, give data.rss.area"
-        )
-    if summary.get("unconnected_nodes"):
-        print(f"  warning: nodes {summary['unconnected_nodes']} have no reading: their posterior is the prior box")
     print_checks(summary.get("checks"))

@@ -28,9 +28,11 @@ from experiments import _pslp_config, _pslp_rss
 from sensorcal_jax.runs.cli import Driver
 from sensorcal_jax.runs.config import ConfigError, print_aggregate, print_checks
 from sensorcal_jax.runs.folder import write_run_folder
+from sensorcal_jax.runs.warn import add_warning
 
 # The report prints trial 0's max_split_rhat (split R-hat across the particles over the final stage's draws)
-# with its reading, and a warning with the fix above RHAT_WARN.  Data checks (localization.range.pslp.check_anchoring):
+# with its reading; above RHAT_WARN the run adds a warning with the fix to the summary (sensorcal_jax.runs.warn
+# prints it once).  Data checks (localization.range.pslp.check_anchoring):
 # fewer than 3 or collinear beacons are refused; nodes no reading links to an anchor are named, or with
 # algorithm.allow_unconnected: true sampled from the prior box (summary unconnected_nodes).
 
@@ -279,6 +281,7 @@ def run(cfg: dict, out_dir: str, progress: bool = True) -> dict:
     checks = _checks(cfg, agg, compare_agg)
     if checks:
         summary["checks"] = checks
+    _warn_rhat(summary, trial_summaries)
     write_run_folder(out_dir, summary=summary)
     main[0].to_netcdf(os.path.join(out_dir, "posterior.nc"), max_draws=cfg["output"]["posterior_draws"])
     if cfg["output"]["plots"]:
@@ -326,11 +329,6 @@ def _report(summary, out):
         ],
     )
     _print_rhat(summary)
-    if summary.get("unconnected_nodes"):
-        print(
-            f"  warning: nodes {summary['unconnected_nodes']} reach no anchor through readings "
-            "(allow_unconnected): their posterior is the prior box"
-        )
     print_checks(summary.get("checks"))
 
 
@@ -347,13 +345,26 @@ def _print_rhat(summary):
         "each particle its own chain started from the previous stage, so ~1 means the particles agree on "
         "the final stage's posterior"
     )
-    if not r <= RHAT_WARN:
-        print(
-            f"  warning: max_split_rhat {r:.3g} > {RHAT_WARN}: the particles have not mixed over the final "
-            "stage (some sit in other modes, e.g. a reflection); the posterior spread and coverage may be "
-            "wrong.  Fix: a longer final stage (algorithm.final_sweeps, n_draws x thin), or run the core's "
-            "split_rhat stop rule (sensorcal_jax.mcmc.runner.stop_rule('split_rhat')) on the final stage"
-        )
+
+
+def _warn_rhat(summary, trial_summaries):
+    """The summary's warning when a trial's max_split_rhat is above RHAT_WARN, with the fix (one per run; the
+    value is the worst trial's).  The unconnected nodes are the library's own warning (allow_unconnected)."""
+    rh = [s.get("max_split_rhat") for s in trial_summaries]
+    bad = [t for t, r in enumerate(rh) if r is not None and not r <= RHAT_WARN]
+    if not bad:
+        return
+    worst = max((rh[t] for t in bad), key=lambda r: r if r == r else math.inf)
+    where = f"trial {bad[0]}" if len(trial_summaries) == 1 else f"trial(s) {bad} of {len(trial_summaries)}"
+    add_warning(
+        summary,
+        "max_split_rhat",
+        f"max_split_rhat {worst:.3g} > {RHAT_WARN} in {where}: the particles have not mixed over the final "
+        "stage (some sit in other modes, e.g. a reflection); the posterior spread and coverage may be wrong.  "
+        "Fix: a longer final stage (algorithm.final_sweeps, n_draws x thin), or run the core's split_rhat stop "
+        "rule (sensorcal_jax.mcmc.runner.stop_rule('split_rhat')) on the final stage",
+        worst,
+    )
 
 
 # the driver, declared once: its command line (main) and a Python entry (DRIVER(config, out) -> summary)

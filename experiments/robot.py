@@ -23,6 +23,7 @@ from experiments._robot_config import noise_of, resolve_config, settings
 from sensorcal_jax.runs.cli import Driver
 from sensorcal_jax.runs.config import print_aggregate
 from sensorcal_jax.runs.folder import write_run_folder
+from sensorcal_jax.runs.warn import add_warning
 
 config_settings = _robot_config.config_settings  # the declaration, where docs/configs.md reads it
 _defaults = _robot_config._defaults  # the resolved defaults (tests read experiments.robot._defaults)
@@ -109,6 +110,15 @@ def run(cfg, out, progress=True) -> dict:
             _print_trial(trial, summ)
     summary = dict(trials[0]) if cfg["trials"] == 1 else {"trials": trials, "aggregate": _aggregate(trials)}
     summary["checks"] = _checks(cfg["targets"], trials)
+    for t, s in enumerate(trials):  # what --quiet's hidden trial lines said: a stop rule that ran out of draws
+        if not s["converged"]:
+            add_warning(
+                summary,
+                "not_converged",
+                f"trial {t}: NOT converged: {s['stop_rule']} {s['psrf_max']:.3f} is above its threshold after "
+                f"{s['n_proposals']} proposals (algorithm.max_draws reached); the posterior may not have mixed",
+                s["psrf_max"],
+            )
     write_run_folder(out, summary=summary)
     return summary
 

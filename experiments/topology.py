@@ -11,8 +11,8 @@ one network, so trials must be 1 and there is no truth).  A file's exact duplica
 (time, sensor) rows are dropped and its sensors with fewer than ``min_events``
 (default 5) detections left out, near-duplicates (one sensor, less than
 ``dead_time`` seconds apart; default 0 = not checked) counted, each with a warning
-(``sensorcal_jax.io.events.clean_events``); the counts are the summary's
-``data_hygiene``.
+(``sensorcal_jax.io.events.clean_events``; printed once, one line, by ``sensorcal_jax.runs.warn``); the
+counts are the summary's ``data_hygiene``.
 
 Inference: Level One (``infer_topology``) when ``inference.n_agents`` and
 ``inference.ln_ssl`` are both given; a null one is searched by Level Two
@@ -50,6 +50,7 @@ from experiments._topology_config import _BASELINES, _LEVEL_TWO_KEYS, legacy_tar
 from sensorcal_jax.runs.cli import Driver
 from sensorcal_jax.runs.config import ConfigError, print_aggregate, print_checks
 from sensorcal_jax.runs.folder import write_run_folder
+from sensorcal_jax.runs.warn import add_warning
 from sensorcal_jax.topology import THRESHOLD
 
 settings = _topology_config.settings  # the declaration, where docs/configs.md reads it
@@ -87,19 +88,8 @@ def _world(cfg, trial):
     from sensorcal_jax.topology import as_events
 
     d = cfg["data"]
-    if d["file"] is not None:
-        import warnings
-
-        from sensorcal_jax.io.events import EventsWarning
-
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always", EventsWarning)
-            ev = _load_file(d["file"], d["min_events"], float(d["dead_time"]), cfg["inference"]["n_agents"])
-        for w in caught:  # one plain line each (the counts are also in the summary's data_hygiene)
-            if issubclass(w.category, EventsWarning):
-                print(f"warning: {w.message}", file=sys.stderr)
-            else:
-                warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    if d["file"] is not None:  # its EventsWarnings (rows dropped or flagged) reach the user through runs.warn
+        ev = _load_file(d["file"], d["min_events"], float(d["dead_time"]), cfg["inference"]["n_agents"])
         return ev, None, None
     from sensorcal_jax.sim.planar_graphs import random_planar_graph
     from sensorcal_jax.sim.traffic import graph_from_undirected, simulate_traffic
@@ -397,6 +387,14 @@ def run(cfg: dict, out_dir: str, progress: bool = True) -> dict:
     checks = _checks(cfg, agg)
     if checks:
         summary["checks"] = checks
+    stopped = [i for i, r in enumerate(records) if r.get("converged") is False]
+    if stopped:
+        add_warning(
+            summary,
+            "not_converged",
+            f"trial(s) {stopped} of {len(records)}: Monte Carlo EM stopped at inference.max_iter before its "
+            "estimate settled; the topology may change with more iterations (a larger inference.max_iter)",
+        )
     write_run_folder(out_dir, summary=summary)
     return summary
 

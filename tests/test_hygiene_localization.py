@@ -104,12 +104,19 @@ def test_an_island_of_sensors_is_named_and_allow_unconnected_gives_the_prior_box
     cfg["algorithm"] = dict(TINY, allow_unconnected=True)
     with warnings.catch_warnings(record=True) as w:
         warnings.simplefilter("always")
-        rc, out, _ = _run(tmp_path, cfg, capsys)
+        rc, out, err = _run(tmp_path, cfg, capsys)
     assert rc == 0
-    assert any("their posterior is the prior box" in str(x.message) for x in w)
-    assert "warning: nodes [5, 7, 8] reach no anchor" in out
+    # the library's UserWarning reaches the user once, as one line without its source line (issue 29)
+    assert not any("their posterior is the prior box" in str(x.message) for x in w)
+    lines = [line for line in (out + err).splitlines() if "their posterior is the prior box" in line]
+    assert lines == [
+        "warning: ranges: node(s) 5 have no reading to any node; node(s) 7, 8 are linked by readings to no "
+        "beacon; allow_unconnected: their posterior is the prior box (no data)"
+    ]
+    assert "UserWarning" not in err and "warnings.warn" not in err
     s = json.loads((tmp_path / "o" / "summary.json").read_text())
     assert s["unconnected_nodes"] == [5, 7, 8]
+    assert [w["kind"] for w in s["warnings"]].count("UserWarning") == 1
     import xarray as xr
 
     cd = xr.open_dataset(tmp_path / "o" / "posterior.nc", group="constant_data")
@@ -127,15 +134,15 @@ def test_rhat_reading_and_complete_posterior_file(tmp_path, capsys):
     from sensorcal_jax.models.range import MeasurementModel, numpy_logdensity
 
     cfg = {"data": {"n_sensors": 6, "n_beacons": 4}, "algorithm": TINY}
-    rc, out, _ = _run(tmp_path, cfg, capsys)
+    rc, out, err = _run(tmp_path, cfg, capsys)
     assert rc == 0
     s = json.loads((tmp_path / "o" / "summary.json").read_text())
     r = s["max_split_rhat"]
     assert f"max_split_rhat = {r:.3g} (node {s['max_split_rhat_node']})" in out
     assert "each particle its own chain started from the previous stage" in out
-    assert ("warning: max_split_rhat" in out) == (not r <= 1.1)
+    assert ("warning: max_split_rhat" in err) == (not r <= 1.1)
     if not r <= 1.1:
-        assert "algorithm.final_sweeps" in out and "stop_rule('split_rhat')" in out
+        assert "algorithm.final_sweeps" in err and "stop_rule('split_rhat')" in err
     path = tmp_path / "o" / "posterior.nc"
     idata = az.from_netcdf(path)
     assert {"posterior", "sample_stats", "constant_data"} <= set(idata.groups())

@@ -52,7 +52,7 @@ def test_driver_call_refuses_a_sweep_and_names_bad_keys(tmp_path):
 def test_the_package_imports_without_jax_and_in_one_direction():
     code = (
         "import sys, importlib\n"
-        "order = ['config', 'settings', 'targets', 'sweep', 'store', 'folder', 'executors', 'cli', 'load']\n"
+        "order = ['config', 'settings', 'targets', 'sweep', 'store', 'folder', 'warn', 'executors', 'cli', 'load']\n"
         "seen = set()\n"
         "for m in order:\n"
         "    before = set(sys.modules)\n"

@@ -2,7 +2,7 @@
 # until edge coverage, weighted (beam) search keeping the N = 100 simplest models.
 # A few seconds on one core.
 #   python -m experiments.exploration configs/exploration/default.yaml
-name: default
+name: exploration-default
 seed: 0
 trials: 1
 experiment: single

@@ -1,5 +1,5 @@
 # Smoke run (seconds): a small sweep, 5 trials per cell.
-name: quick
+name: exploration-quick
 seed: 1
 trials: 5
 experiment: sweep

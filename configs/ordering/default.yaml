@@ -5,7 +5,7 @@
 # N is searched, the whole curve N = 1 .. n_max kept.  rule knee (ours): the N ending the curve's largest drop.
 # The thesis' rule (stop: the first N whose graph is no larger than N + 1's) rarely stops on finite data: the
 # greedy graph keeps shrinking past the true N (configs/ordering/search_stop.yaml vs search_knee.yaml).
-name: default
+name: ordering-default
 seed: 0
 trials: 1
 inference:

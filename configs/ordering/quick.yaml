@@ -1,5 +1,5 @@
 # Smoke run (tests/test_ordering_driver.py): 2 small graphs, a short observation sweep, every method.
-name: quick
+name: ordering-quick
 seed: 1
 trials: 2
 data:

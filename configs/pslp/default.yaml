@@ -2,7 +2,7 @@
 # 40 sensors on a 100 x 100 grid, unlimited range, sd = sqrt(distance)), iterative
 # multi-particle MCMC with 50 particles.  ~1 minute on 2 CPU cores.
 #   python -m experiments.pslp configs/pslp/default.yaml
-name: default
+name: pslp-default
 seed: 0
 trials: 1
 data:

@@ -1,5 +1,5 @@
 # Smoke run (~30 s): 3 trials of a 12-sensor network with a small budget.
-name: quick
+name: pslp-quick
 seed: 1
 trials: 3
 data:

@@ -3,5 +3,6 @@
 # EKF, RBPF (1000 particles) and the MAP beside it.  Name other data under `data:` (one of):
 #   data: {mrclam: {path: ../shared/data/mrclam/MRCLAM_Dataset1, robot: 1, max_sightings: 300}}
 #   data: {folder: path/to/log}   # odometry.csv, sightings.csv[, truth_sensors.csv]
+name: robot-default
 data:
   simulate: {n_sensors: 6, n_steps: 50, noise: moderate, kind: relative_pose}   # the thesis' sightings

@@ -1,6 +1,6 @@
 # One simulated 12-node network (4 directed edges per node: edge_ratio 2.0), 4 agents,
 # 8000 noise-free observations; N and ln SSL unknown: Level Two over the grid below.
-name: default
+name: topology-default
 seed: 0
 trials: 1
 data:

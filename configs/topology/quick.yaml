@@ -1,6 +1,6 @@
 # Smoke run (used by tests/test_topology_driver.py): 2 trials of a tiny simulated network,
 # 6 sensors / 2 agents / 1500 observations, true N and ln SSL given (Level One only), few EM iterations.
-name: quick
+name: topology-quick
 seed: 1
 trials: 2
 data:

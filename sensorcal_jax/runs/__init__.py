@@ -9,6 +9,7 @@ Modules import one way, each only from those before it (none imports JAX)::
     sweep       --set parsing, the sweep: block, its points and derived seeds
     store       the run store of a sweep (points.csv, point.json), provenance, ``compare``
     folder      write_run_folder: config.resolved.yaml, summary.json, provenance.json of every driver
+    warn        a run's warnings: caught, kept in the summary, printed once each (a sweep: counted per kind)
     executors   a sweep's points run locally or on Dask
     cli         the shared command line and ``run_driver``, every driver's main
     load        load_run, Run, Sweep, RunError: a run folder read back in a notebook
@@ -34,6 +35,7 @@ _NAMES = {
     # config
     "ConfigError": "config",
     "load_config": "config",
+    "run_folder": "config",
     "merge_defaults": "config",
     "check_type": "config",
     "json_default": "config",
@@ -42,6 +44,7 @@ _NAMES = {
     "print_checks": "config",
     # the rest of the framework
     "write_run_folder": "folder",
+    "add_warning": "warn",
     "RunStore": "store",
     "compare_tables": "store",
     "run_sweep": "executors",
@@ -49,7 +52,7 @@ _NAMES = {
     "driver_parser": "cli",
     "run_driver": "cli",
 }
-_MODULES = ("config", "settings", "targets", "sweep", "store", "folder", "executors", "cli", "load")
+_MODULES = ("config", "settings", "targets", "sweep", "store", "folder", "warn", "executors", "cli", "load")
 
 __all__ = list(_NAMES)
 

@@ -17,10 +17,11 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from .config import ConfigError, enable_compile_cache, load_config
+from .config import ConfigError, check_seed, enable_compile_cache, load_config, run_folder
 from .executors import run_sweep
 from .folder import write_provenance
 from .sweep import parse_set, set_dotted, split_sweep
+from .warn import print_warnings, run_collecting
 
 __all__ = ["Driver", "driver_parser", "raw_from_args", "config_from_args", "run_driver", "name_the_file"]
 
@@ -60,13 +61,17 @@ def driver_parser(prog: str, doc: str | None, config_dir: str, workers: bool = F
         help="with --executor dask: an existing Dask scheduler instead of a LocalCluster",
     )
     ap.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
-    ap.add_argument("--quiet", action="store_true", help="no progress bar")
+    ap.add_argument(
+        "--quiet", action="store_true", help="no progress (bars, per-trial lines); warnings are still printed"
+    )
     return ap
 
 
 def raw_from_args(args, sweep_workers: bool = False) -> dict:
     """``args.config`` loaded with the command-line overrides (--trials, --seed, --workers, --no-plots, --set)."""
     raw = load_config(args.config)
+    if getattr(args, "seed", None) is not None and args.seed < 0:
+        raise ConfigError(f"--seed {args.seed}: the seed must be an integer >= 0")
     for key in ("trials", "seed", "workers"):
         if key == "workers" and sweep_workers:
             continue
@@ -82,7 +87,8 @@ def raw_from_args(args, sweep_workers: bool = False) -> dict:
 def _finish(cfg: dict, args) -> tuple[dict, str]:
     if cfg["name"] is None:
         cfg["name"] = os.path.splitext(os.path.basename(args.config))[0]
-    return cfg, args.out or os.path.join("runs", cfg["name"])
+    check_seed(cfg)
+    return cfg, run_folder(cfg["name"], args.out)
 
 
 def config_from_args(args, resolve) -> tuple[dict, str]:
@@ -112,6 +118,9 @@ def run_driver(
     A config whose ``sweep:`` holds ``grid`` / ``variants`` / ``seeds`` runs as a sweep instead
     (:func:`sensorcal_jax.runs.executors.run_sweep`, docs/sweeps.md): one point per resolved config, each in its own
     folder under ``--out``, and ``points.csv``; exit status 1 when a point failed.
+    Every warning the run computes or the library issues is printed once, one ``warning:`` line each on stderr
+    after the report (``--quiet`` hides progress only), and kept in ``summary.json``'s ``warnings``
+    (:mod:`sensorcal_jax.runs.warn`).
     Exit status 0; 2 with one ``error:`` line for a bad config or bad data (any ValueError; a config error names
     the config file: ``error: configs/x.yaml: data.n_sensors must be ...``); 130 on Ctrl-C.
     ``jax=False`` skips the JAX compile cache (drivers that never import JAX).
@@ -137,7 +146,7 @@ def run_driver(
         if jax:
             enable_compile_cache()
         started = time.time()
-        summary = run(cfg, out, progress=not args.quiet)
+        summary = run_collecting(run, cfg, out, progress=not args.quiet)
         write_provenance(out, prog, argv, started)
     except ValueError as e:  # ConfigError and the library's data validation errors
         print(f"error: {name_the_file(str(e), args.config)}", file=sys.stderr)
@@ -149,6 +158,7 @@ def run_driver(
         )
         return 130
     report(summary, out)
+    print_warnings(summary)  # after the report, each once, --quiet or not
     return 0
 
 
@@ -192,7 +202,8 @@ class Driver:
 
     def __call__(self, config, out: str | None = None, *, overrides: dict | None = None, progress: bool = False):
         """Run ``config`` (a YAML path or a raw mapping) once with the dotted ``overrides`` into ``out`` (default
-        ``runs/<name>``), provenance.json included, as the command line does; returns the summary.  A config
+        ``runs/<name>``), provenance.json included, as the command line does; returns the summary (its
+        ``warnings``, printed once each on stderr, :mod:`sensorcal_jax.runs.warn`).  A config
         with a ``sweep:`` block is the command line's (``--out`` holds a run store)."""
 
         path = os.fspath(config) if isinstance(config, (str, os.PathLike)) else None
@@ -204,11 +215,13 @@ class Driver:
         cfg = self.resolve(raw)
         if cfg.get("name") is None:
             cfg["name"] = os.path.splitext(os.path.basename(path))[0] if path else "run"
-        out = out or os.path.join("runs", cfg["name"])
+        check_seed(cfg)
+        out = run_folder(cfg["name"], out and os.fspath(out))
         if self.jax:
             enable_compile_cache()
         started = time.time()
-        summary = self.run(cfg, out, progress=progress)
+        summary = run_collecting(self.run, cfg, out, progress=progress)
+        print_warnings(summary)
         args = [path or "<mapping>", "--out", out]
         for key, value in (overrides or {}).items():
             args += ["--set", f"{key}={value!r}"]

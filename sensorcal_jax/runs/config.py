@@ -14,6 +14,8 @@ import yaml
 
 __all__ = [
     "load_config",
+    "run_folder",
+    "check_seed",
     "merge_defaults",
     "check_type",
     "ConfigError",
@@ -29,19 +31,82 @@ class ConfigError(ValueError):
 
 
 def load_config(path: str | os.PathLike) -> dict:
+    """The config file ``path`` as a dict.  Refused with a ConfigError naming the file: a missing file, invalid
+    YAML, an empty file (or one of comments only: it would silently be a full default run), a top level that is
+    not a mapping, and a key given twice in one mapping (YAML would keep the last; the error names the key path
+    and both lines)."""
     path = os.fspath(path)
     if not os.path.exists(path):
         raise ConfigError(f"config file {path!r} does not exist")
     with open(path) as f:
-        try:
-            cfg = yaml.safe_load(f)
-        except yaml.YAMLError as e:
-            raise ConfigError(f"config file {path!r} is not valid YAML: {e}") from None
+        text = f.read()
+    loader = yaml.SafeLoader(text)
+    try:
+        node = loader.get_single_node()
+        if node is not None:
+            _refuse_duplicate_keys(node, path)
+            cfg = loader.construct_document(node)
+        else:
+            cfg = None
+    except yaml.YAMLError as e:
+        raise ConfigError(f"config file {path!r} is not valid YAML: {e}") from None
+    finally:
+        loader.dispose()
     if cfg is None:
-        cfg = {}
+        raise ConfigError(
+            f"config file {path!r} is empty (no keys): a config names at least what it changes from the defaults; "
+            "copy the driver's configs/<driver>/default.yaml to start from the default run"
+        )
     if not isinstance(cfg, dict):
         raise ConfigError(f"config file {path!r}: top level must be a mapping, got {type(cfg).__name__}")
     return cfg
+
+
+def _refuse_duplicate_keys(node, path: str, where: str = "") -> None:
+    """ConfigError for the first mapping key given twice under ``node`` (the YAML node tree, before construction)."""
+    if isinstance(node, yaml.SequenceNode):
+        for i, item in enumerate(node.value):
+            _refuse_duplicate_keys(item, path, f"{where}[{i}]")
+        return
+    if not isinstance(node, yaml.MappingNode):
+        return
+    seen = {}
+    for key_node, value_node in node.value:
+        key = key_node.value if isinstance(key_node, yaml.ScalarNode) else None
+        dotted = f"{where}.{key}" if where else str(key)
+        line = key_node.start_mark.line + 1
+        if key is not None:
+            if key in seen and key != "<<":
+                raise ConfigError(
+                    f"config file {path!r} line {line}: the key {dotted!r} is given twice (first on line "
+                    f"{seen[key]}); YAML would silently keep the last: remove one"
+                )
+            seen[key] = line
+        _refuse_duplicate_keys(value_node, path, dotted)
+
+
+_NAME_HINT = "a folder name under runs/, e.g. pslp-default or ch6/fig6_3"
+
+
+def run_folder(name, out: str | None = None, where: str = "config: name") -> str:
+    """The run's folder: ``out`` when given, else ``runs/<name>``.  The name must stay inside ``runs/`` whichever
+    is used (a relative path without ``..``, not absolute, not empty), so a config cannot write elsewhere; a
+    ConfigError naming the key otherwise."""
+    if not isinstance(name, str) or not name.strip():
+        raise ConfigError(f"{where} must be {_NAME_HINT}, got {name!r}")
+    norm = os.path.normpath(name)
+    parts = name.replace("\\", "/").split("/")
+    if os.path.isabs(name) or ".." in parts or norm in (".", "") or norm.startswith(".."):
+        raise ConfigError(f"{where} {name!r} would leave runs/: it must be {_NAME_HINT} (no '..', not absolute)")
+    return out or os.path.join("runs", norm)
+
+
+def check_seed(cfg: dict, where: str = "config: seed") -> None:
+    """A resolved config's top-level ``seed`` must be null or an integer >= 0 (NumPy's generators take no
+    negative seed; without this check the first generator to get it names some other key)."""
+    seed = cfg.get("seed")
+    if seed is not None and not isinstance(seed, bool) and isinstance(seed, int) and seed < 0:
+        raise ConfigError(f"{where} must be an integer >= 0, got {seed}")
 
 
 def merge_defaults(cfg: dict, defaults: dict, where: str = "") -> dict:

@@ -16,9 +16,10 @@ import sys
 import time
 import traceback
 
-from .config import ConfigError, enable_compile_cache, json_default
+from .config import ConfigError, enable_compile_cache, json_default, run_folder
 from .store import RunStore, clear_point_dir, flatten, iso_time, new_record, provenance, write_json_atomic
 from .sweep import apply_overrides, check_keys, expand
+from .warn import run_collecting, sweep_lines, warning_columns
 
 __all__ = ["execute_point", "run_local", "run_dask", "run_sweep", "importable"]
 
@@ -47,11 +48,13 @@ def execute_point(task: dict) -> dict:
         if cfg.get("name") is None:
             cfg["name"] = task["name"]
         t1 = time.perf_counter()
-        summary = task["run"](cfg, d, progress=False)
+        summary = run_collecting(task["run"], cfg, d, progress=False)
         run_s = time.perf_counter() - t1
         row = flatten(json.loads(json.dumps(summary, default=json_default)))
+        row.update(warning_columns(summary))  # the per-point flag (lists are not columns)
         rec = new_record(point, "ok", row, t0, time.time())
         rec["run_s"] = run_s  # the driver's own work, for the overhead figure in sweep.json
+        rec["warnings"] = summary.get("warnings", [])
     except Exception as e:  # the point failed; the sweep goes on
         rec = new_record(
             point, "failed", {}, t0, time.time(), error=f"{type(e).__name__}: {e}", tb=traceback.format_exc()
@@ -205,7 +208,7 @@ def run_sweep(args, base: dict, spec: dict, resolve, run, *, name: str, jax: boo
         if base_cfg is None:
             base_cfg = cfg
             check_keys(points, base_cfg)
-    out = args.out or os.path.join("runs", base_cfg.get("name") or name)
+    out = run_folder(base_cfg.get("name") or name, args.out)
     swept = list(dict.fromkeys(k for p in points for k in p.overrides))
     store = RunStore(out, points, swept)
     store.lock()
@@ -237,8 +240,12 @@ def run_sweep(args, base: dict, spec: dict, resolve, run, *, name: str, jax: boo
             stats = run_dask(tasks, store, progress=not args.quiet, workers=args.workers, scheduler=args.scheduler)
     finally:
         _log_invocation(out, args, points, todo, store, time.perf_counter() - t0, started, stats or {})
-    failed = [r for r in store.records.values() if r["status"] != "ok" and r["point"] in {p.id for p in points}]
+    ids = {p.id for p in points}
+    records = [r for r in store.records.values() if r["point"] in ids]
+    failed = [r for r in records if r["status"] != "ok"]
     print(f"wrote {os.path.join(out, 'points.csv')}: {len(points) - len(failed)} ok, {len(failed)} failed")
     for r in failed:
         print(f"  failed {r['point']}: {r['error']} (traceback in {os.path.join(out, r['point'], 'point.json')})")
+    for line in sweep_lines(records):  # the points' warnings, counted per kind (each point's are in its point.json)
+        print(line)
     return 1 if failed else 0
