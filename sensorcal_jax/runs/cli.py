@@ -170,7 +170,7 @@ class Driver:
     calling it runs a config from Python and returns the summary::
 
         from experiments.pslp import DRIVER
-        summary = DRIVER("configs/pslp/quick.yaml", out="runs/quick", overrides={"trials": 1})
+        summary = DRIVER("configs/pslp/quick.yaml", out="runs/pslp-quick", overrides={"trials": 1})
     """
 
     module: str

@@ -1,7 +1,7 @@
 """Read a run folder back, so a notebook looks at a run without running its sampler again.
 
     import sensorcal_jax as sc
-    run = sc.load_run("runs/quick")     # what `python -m experiments.pslp ... --out runs/quick` wrote
+    run = sc.load_run("runs/pslp-quick")  # what `python -m experiments.pslp configs/pslp/quick.yaml` wrote
     run.kind, run.config, run.summary   # "pslp", config.resolved.yaml, summary.json
     run.idata                           # ArviZ InferenceData of posterior.nc (pslp and robot runs)
     run.result.az_summary()             # az.summary of the free sensors' positions (R-hat, ESS)
