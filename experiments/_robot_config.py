@@ -157,6 +157,18 @@ def config_settings():
         )
         output: Output = section(Output, "what is written")
         targets: Targets = section(Targets, "the checks")
+        range_only: dict = section(
+            dict,
+            "a range-only log's pipeline (localization/robot/range_only.py RangeOnlySettings keys: keyframe_rows, "
+            "candidates, n_starts, prior, sampler)",
+            open=True,
+        )
+        targets_range: dict = section(
+            dict,
+            "a range-only run's checks: sensor_rmse_max, ate_max, coverage_95_poses_min, sensors_inside_95_min, "
+            "runtime_s_max",
+            open=True,
+        )
 
     return Config
 

@@ -44,10 +44,8 @@ def load_data(cfg, trial: int):
             max_sightings=m.get("max_sightings"),
             time_window=None if tw is None else tuple(tw),
         )
-    if d["source"] == "folder":
-        from sensorcal_jax.io.robot_files import load_robot_folder
-
-        return load_robot_folder(d["folder"], noise=noise_of(cfg))
+    if d["source"] in ("plaza", "folder"):
+        return _robot_config.file_log(cfg)
     from sensorcal_jax.sim.robot import simulate_robot
 
     return simulate_robot(seed=cfg["seed"] + trial, **d["simulate"])
@@ -71,6 +69,10 @@ def run(cfg, out, progress=True) -> dict:
     trials = []
     for trial in range(cfg["trials"]):
         log = load_data(cfg, trial)
+        if log.kind == "range":  # range-only sightings: the range-only pipeline (its own summary)
+            from experiments._robot_range import run_range
+
+            return run_range(cfg, out, log, noise_of(cfg), progress)
         noise = noise_of(cfg) or log.noise or NoiseModel()
         fit = None
         if cfg["noise_fit"]:  # empirical Bayes: the noise scale the data prefer, before any method runs

@@ -1,0 +1,87 @@
+"""``experiments.robot`` on a range-only log (kind ``range``): the range-only pipeline, its summary and figures.
+
+The config's ``range_only`` section holds ``localization.robot.range_only.RangeOnlySettings``'s keys
+(``keyframe_rows``, ``candidates``, ``n_starts``, ``prior``, ``sampler``); the noise model is the config's
+``noise`` (default: Table 7.1 moderate, the nominal model the odometry scale is calibrated from).
+"""
+
+from __future__ import annotations
+
+import os
+
+from sensorcal_jax.runs.folder import write_run_folder
+from sensorcal_jax.runs.warn import add_warning
+
+__all__ = ["run_range", "CHECKS"]
+
+#: targets of a range-only run (``targets:`` keys) -> (summary key, comparison)
+CHECKS = {
+    "sensor_rmse_max": ("sensor_rmse", "<="),
+    "ate_max": ("ate", "<="),
+    "coverage_95_poses_min": ("coverage_95_poses", ">="),
+    "sensors_inside_95_min": ("n_sensors_inside_95", ">="),
+    "runtime_s_max": ("runtime_s", "<="),
+}
+
+
+def range_settings(cfg):
+    from sensorcal_jax.localization.robot.range_only import RangeOnlySettings
+
+    sec = dict(cfg.get("range_only") or {})
+    if "candidates" in sec:
+        sec["candidates"] = tuple(sec["candidates"])
+    try:
+        return RangeOnlySettings(**sec)
+    except TypeError as e:
+        raise ValueError(f"config: range_only: {e}") from None
+
+
+def checks(targets: dict, summary: dict) -> dict:
+    out = {}
+    for key, (field, op) in CHECKS.items():
+        want = (targets or {}).get(key)
+        if want is None:
+            continue
+        got = summary.get(field)
+        ok = got is not None and (got <= want if op == "<=" else got >= want)
+        out[key] = {"target": want, "value": got, "pass": bool(ok)}
+    return out
+
+
+def run_range(cfg, out, log, noise, progress=True) -> dict:
+    from sensorcal_jax.localization.robot.range_only import localize_range_robot
+    from sensorcal_jax.localization.robot.range_plots import save_figures
+    from sensorcal_jax.models.robot import NoiseModel
+
+    os.makedirs(out, exist_ok=True)
+    write_run_folder(out, config=cfg)
+    noise = noise or log.noise or NoiseModel.table7_1("moderate")
+    post = localize_range_robot(log, noise, range_settings(cfg), seed=cfg["seed"])
+    summary = post.summary()
+    summary["noise"] = noise.to_dict()
+    summary["dropped"] = dict(log.dropped)
+    summary["notes"] = {k: v for k, v in dict(getattr(log, "notes", {}) or {}).items()}
+    if not post.run.converged:
+        add_warning(
+            summary,
+            "not_converged",
+            f"max split R-hat {summary['max_split_rhat']:.3f} above the target at max_draws: the chains have not "
+            "mixed; the posterior spread and coverage may be wrong",
+            summary["max_split_rhat"],
+        )
+    summary["checks"] = checks(cfg.get("targets_range") or {}, summary)
+    if cfg["output"]["plots"]:
+        save_figures(post, out)
+    write_run_folder(out, summary=summary)
+    if progress:
+        keys = (
+            "variant",
+            "ate",
+            "sensor_rmse",
+            "n_sensors_inside_95",
+            "coverage_95_poses",
+            "max_split_rhat",
+            "runtime_s",
+        )
+        print("  ".join(f"{k} {summary.get(k)}" for k in keys))
+    return summary
