@@ -152,8 +152,9 @@ def config_settings():
         hausdorff: bool = setting(False, "score the posterior against the baselines by Hausdorff z-scores")
         noise_fit: dict | None = setting(
             None,
-            "{odometry: [factors], measurement: [factors], odometry_bias: [[sd, corr], ...]}: the noise model "
-            "chosen by the Laplace evidence first",
+            "{odometry: [factors], measurement: [factors], odometry_bias: [[sd, corr], ...], odometry_slip: "
+            "[[p, k], ...]}: the noise model chosen by the Laplace evidence first (with odometry_slip the white, "
+            "each bias and each slip mixture are the alternatives)",
         )
         output: Output = section(Output, "what is written")
         targets: Targets = section(Targets, "the checks")
@@ -217,32 +218,7 @@ def resolve_config(raw: dict) -> dict:
             "config: trials must be 1 when the data come from a file (or give data.mrclam.robot "
             "as a list: one trial per robot)"
         )
-    nf = cfg["noise_fit"]
-    if nf is not None:
-        from sensorcal_jax.localization.robot.compare import check_bias_pairs
-
-        ok = (
-            isinstance(nf, dict)
-            and set(nf) <= {"odometry", "measurement", "odometry_bias"}
-            and all(
-                isinstance(v, list) and v and all(is_number(x) and x > 0 for x in v)
-                for k, v in nf.items()
-                if k != "odometry_bias"
-            )
-        )
-        if not ok:
-            raise ConfigError(f"config: noise_fit must map odometry / measurement to lists of factors > 0, got {nf!r}")
-        bias = nf.get("odometry_bias")
-        if bias is not None:
-            try:
-                if not (isinstance(bias, list) and bias and all(isinstance(p, list) and len(p) == 2 for p in bias)):
-                    raise ValueError("not a list of pairs")
-                check_bias_pairs(bias)
-            except ValueError as e:
-                raise ConfigError(
-                    f"config: noise_fit.odometry_bias must be a list of [sd >= 0, corr in [0, 1)] "
-                    f"pairs, got {bias!r} ({e})"
-                ) from None
+    _check_noise_fit(cfg["noise_fit"])
     for key in ("hausdorff_z_max", "hausdorff_z_min") if listed is None else ():
         t = cfg["targets"][key]
         if t is not None and not (isinstance(t, dict) and all(isinstance(v, (int, float)) for v in t.values())):
@@ -254,6 +230,40 @@ def resolve_config(raw: dict) -> dict:
     except ValueError as e:
         raise ConfigError(f"config: {e}") from None
     return cfg
+
+
+def _check_noise_fit(nf) -> None:
+    """ConfigError unless ``noise_fit`` maps odometry / measurement to factors > 0 and odometry_bias /
+    odometry_slip to lists of valid [sd, corr] / [p, k] pairs."""
+    if nf is None:
+        return
+    from sensorcal_jax.localization.robot.compare import check_bias_pairs, check_slip_pairs
+
+    pairs = {
+        "odometry_bias": (check_bias_pairs, "[sd >= 0, corr in [0, 1)]"),
+        "odometry_slip": (check_slip_pairs, "[p in [0, 1), k >= 1]"),
+    }
+    ok = (
+        isinstance(nf, dict)
+        and set(nf) <= {"odometry", "measurement", *pairs}
+        and all(
+            isinstance(v, list) and v and all(is_number(x) and x > 0 for x in v)
+            for k, v in nf.items()
+            if k not in pairs
+        )
+    )
+    if not ok:
+        raise ConfigError(f"config: noise_fit must map odometry / measurement to lists of factors > 0, got {nf!r}")
+    for key, (check, want) in pairs.items():
+        v = nf.get(key)
+        if v is None:
+            continue
+        try:
+            if not (isinstance(v, list) and v and all(isinstance(p, list) and len(p) == 2 for p in v)):
+                raise ValueError("not a list of pairs")
+            check(v)
+        except ValueError as e:
+            raise ConfigError(f"config: noise_fit.{key} must be a list of {want} pairs, got {v!r} ({e})") from None
 
 
 def file_log(cfg):

@@ -74,7 +74,12 @@ def run(cfg, out, progress=True) -> dict:
         if cfg["noise_fit"]:  # empirical Bayes: the noise scale the data prefer, before any method runs
             nf = cfg["noise_fit"]
             fit = noise_evidence_grid(
-                log, noise, nf.get("odometry", [1.0]), nf.get("measurement", [1.0]), bias=nf.get("odometry_bias")
+                log,
+                noise,
+                nf.get("odometry", [1.0]),
+                nf.get("measurement", [1.0]),
+                bias=nf.get("odometry_bias"),
+                slip=nf.get("odometry_slip"),
             )
             noise = scaled_noise(noise, *fit["best"])
         bar = _bar(progress, f"trial {trial}" if cfg["trials"] > 1 else "MCMC", st)

@@ -70,6 +70,10 @@ def test_driver_reads_a_folder(tmp_path):
         ({"noise_fit": {"odometry_bias": [[1.0, 1.0]]}}, "noise_fit.odometry_bias"),
         ({"noise_fit": {"odometry_bias": [1.0, 0.9]}}, "noise_fit.odometry_bias"),
         ({"noise_fit": {"odometry_bias": [[-1, 0.5]]}}, "noise_fit.odometry_bias"),
+        ({"noise_fit": {"odometry_slip": [[0.05, 0.5]]}}, "noise_fit.odometry_slip"),
+        ({"noise_fit": {"odometry_slip": [[1.0, 5]]}}, "noise_fit.odometry_slip"),
+        ({"noise_fit": {"odometry_slip": [0.05, 5]}}, "noise_fit.odometry_slip"),
+        ({"noise": {"odo_slip_p": 0.1, "odo_bias_sd": 1.0}}, "odo_bias_sd and odo_slip_p"),
     ],
 )
 def test_bad_configs_get_one_line_errors(tmp_path, capsys, bad, msg):
@@ -143,6 +147,19 @@ def test_evidence_driver_writes_its_grid_and_refuses_bad_factors(tmp_path, capsy
     assert row["best_minus_given"] >= 0
     assert robot_evidence.main([cfg, "--out", str(out), "--odometry-bias", "1,1"]) == 2
     assert "odometry-bias" in capsys.readouterr().err
+    # the slip mixture beside the white model and a bias: six numbers per key, the best model named
+    assert (
+        robot_evidence.main(
+            [cfg, "--out", str(out), "--odometry", "1", "--measurement", "1"]
+            + ["--odometry-bias", "2,0.9", "--odometry-slip", "0.05,5"]
+        )
+        == 0
+    )
+    row = json.loads((out / "evidence.json").read_text())["trials"][0]
+    assert set(row["log_evidence"]) == {"1,1,0,0,0,1", "1,1,2,0.9,0,1", "1,1,0,0,0.05,5"} and len(row["best"]) == 6
+    assert row["model"] in ("white", "bias", "slip") and row["model_margin"] >= 0
+    assert robot_evidence.main([cfg, "--out", str(out), "--odometry-slip", "0.05,0.5"]) == 2
+    assert "odometry-slip" in capsys.readouterr().err
 
 
 @pytest.mark.slow

@@ -21,8 +21,15 @@ def test_white_noise_simulation_passes_the_oracle_check(seed):
     log = simulate_robot(
         n_sensors=5, n_steps=80, noise="low", kind="range_bearing", area=10.0, seed=seed, visit_radius=2.0
     )
-    r = robot_oracle.oracle_residuals(log, log.noise, chunk=20)
+    from dataclasses import replace
+
+    slip = replace(log.noise, odo_slip_p=0.2, odo_slip_k=10.0)
+    r = robot_oracle.oracle_residuals(log, log.noise, chunk=20, alternatives={"slip": slip})
     assert r["solve_ok"]
+    # white data: no step is many sds off, so the mixture mostly pays its log(1 - p) per component
+    o = r["odometry_steps"]
+    assert o["translation"]["max"] < 5 and o["heading"]["max"] < 5 and o["slip_steps_over_half"] <= 2
+    assert o["odometry_loglik"]["slip"] < o["odometry_loglik"]["white"]
     assert len(r["per_sensor"]) == log.n_sensors and len(r["odometry_chunks"]) == 4
     zs = [abs(s[k]) for s in r["per_sensor"] if s["sightings"] >= 10 for k in ("range_z", "bearing_z")]
     assert zs and max(zs) < 4.5, zs
@@ -35,9 +42,12 @@ def test_white_noise_simulation_passes_the_oracle_check(seed):
 def test_cli_on_mrclam_writes_json_and_refuses_bad_chunk(tmp_path, capsys):
     cfg = tmp_path / "c.yaml"
     cfg.write_text(f"data:\n  mrclam: {{path: {MRCLAM}, robot: 3, max_sightings: 150}}\n")
-    assert robot_oracle.main([str(cfg), "--out", str(tmp_path / "o")]) == 0
+    assert robot_oracle.main([str(cfg), "--out", str(tmp_path / "o"), "--odometry-slip", "0.02,10"]) == 0
     doc = json.loads((tmp_path / "o" / "oracle.json").read_text())
     row = doc["trials"][0]
+    steps = row["odometry_steps"]
+    assert set(steps["odometry_loglik"]) == {"white", "slip 0.02,10"}
+    assert 0 <= steps["slip 0.02,10_max_slip_probability"] <= 1 and steps["translation"]["rms"] > 0
     assert (
         row["solve_ok"]
         and row["per_sensor"]

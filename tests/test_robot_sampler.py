@@ -162,13 +162,21 @@ def test_long_path_mode_matches_reference(tiny_log, tiny_map, reference, monkeyp
     assert np.all(n_eff > 500)
 
 
-def test_correlated_odometry_sampler_matches_reference(tiny_log):
-    """With the slowly varying odometry bias (models.odometry_bias: sd 1.5 step sds, correlation 0.8) the default
-    sampler still samples the posterior of that model: Z = 4 combined sds of its own importance-sampling reference."""
+@pytest.mark.parametrize(
+    "noise_kw",
+    [
+        pytest.param({"odo_bias_sd": 1.5, "odo_bias_corr": 0.8}, id="bias"),
+        pytest.param({"odo_slip_p": 0.2, "odo_slip_k": 3.0}, id="slip"),
+    ],
+)
+def test_non_white_odometry_sampler_matches_reference(tiny_log, noise_kw):
+    """With the slowly varying odometry bias (models.odometry_bias: sd 1.5 step sds, correlation 0.8) or the
+    slip-aware mixture (models.odometry_slip: p 0.2, k 3, wide enough to change this tiny log's posterior) the
+    default sampler samples that model's posterior: Z = 4 combined sds of its own importance-sampling reference
+    (the RB sensor conditional is unchanged, only the odometry term is)."""
     from dataclasses import replace
 
-    noise = replace(tiny_log.noise, odo_bias_sd=1.5, odo_bias_corr=0.8)
-    log = replace(tiny_log, noise=noise)
+    log = replace(tiny_log, noise=replace(tiny_log.noise, **noise_kw))
     r = importance_reference(log)
     white = importance_reference(tiny_log)
     assert np.any(np.abs(r["var"] - white["var"]) > 10 * np.hypot(r["se_var"], white["se_var"]))  # a different model

@@ -14,6 +14,11 @@ Conventions (shared by the simulator, the loaders, the samplers and the filters)
   The sd is a function of the *measured* motion, so the likelihood is Gaussian in the
   true increment; the simulator draws its noise with the sd of the true motion (the two
   differ by a fraction of a per cent at the Table 7.1 levels).
+  Two alternatives for real odometry (``NoiseModel`` fields, default off): a slowly varying
+  bias (``odo_bias_sd``, ``models.odometry_bias``) and slip events, each residual a scale
+  mixture ``(1 - p) N(0, sd^2) + p N(0, (k sd)^2)`` (``odo_slip_p``, ``odo_slip_k``,
+  ``models.odometry_slip``); only the odometry term changes, the sensors' Rao-Blackwellization
+  given the path does not.
 * A sighting ``k`` is made at pose ``step[k]`` of sensor ``sensor[k]``:
   - ``relative_pose``: ``z = (dx, dy, dtheta)``, the sensor's pose in the robot frame,
     ``(dx, dy) = R(theta)^T (m - s_xy) + N(0, pos_sd^2 I)``,
@@ -59,6 +64,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .odometry_bias import ar_logdensity, filter_constants
+from .odometry_slip import DEFAULT_SLIP_K, slip_constants, slip_logdensity
 
 __all__ = [
     "KINDS",
@@ -106,6 +112,10 @@ class NoiseModel:
     meas_ang_sd: float = 0.025
     odo_bias_sd: float = 0.0  # sd of a slowly varying odometry bias, in units of each step's sd (0: white noise)
     odo_bias_corr: float = 0.0  # its correlation from one step to the next (models.odometry_bias)
+    odo_slip_p: float = (
+        0.0  # rate of slip events: each step's noise N(0, sd^2) w.p. 1 - p, N(0, (k sd)^2) w.p. p (0: off)
+    )
+    odo_slip_k: float = DEFAULT_SLIP_K  # a slip event's sd in nominal sds (models.odometry_slip), >= 1
 
     def __post_init__(self):
         for f in fields(self):
@@ -115,17 +125,35 @@ class NoiseModel:
             if f.name.endswith("_frac") or f.name == "odo_bias_sd":
                 if v < 0:
                     raise ValueError(f"noise.{f.name} must be >= 0, got {v}")
-            elif f.name == "odo_bias_corr":
+            elif f.name in ("odo_bias_corr", "odo_slip_p"):
                 if not 0.0 <= v < 1.0:
                     raise ValueError(f"noise.{f.name} must be in [0, 1), got {v}")
+            elif f.name == "odo_slip_k":
+                if v < 1.0:
+                    raise ValueError(f"noise.{f.name} must be >= 1 (a slip is wider than the nominal noise), got {v}")
             elif v <= 0:
                 raise ValueError(f"noise.{f.name} must be > 0, got {v}")
             object.__setattr__(self, f.name, float(v))
+        if self.odo_bias_sd > 0 and self.odo_slip_p > 0:
+            raise ValueError(
+                "noise: odo_bias_sd and odo_slip_p are two odometry models (a correlated bias, slip events); "
+                f"give one, got odo_bias_sd {self.odo_bias_sd:g} and odo_slip_p {self.odo_slip_p:g}"
+            )
 
     @property
     def correlated(self) -> bool:
         """Whether the odometry noise has the slowly varying bias (``odo_bias_sd > 0``)."""
         return self.odo_bias_sd > 0.0
+
+    @property
+    def slip(self) -> bool:
+        """Whether the odometry noise is the slip-aware scale mixture (``odo_slip_p > 0``, models.odometry_slip)."""
+        return self.odo_slip_p > 0.0
+
+    @property
+    def white(self) -> bool:
+        """Whether the odometry noise is Table 7.1's white Gaussian (what the filters and GTSAM model)."""
+        return not (self.correlated or self.slip)
 
     @classmethod
     def table7_1(cls, level: str, rot_floor: float = 1e-3, trans_floor: float = 1e-3) -> NoiseModel:
@@ -171,6 +199,7 @@ class RobotModel:
     n_sensors: int
     kind: str
     odo_bias: jax.Array | None = None  # (T, 3) filter constants of a correlated odometry noise (odometry_bias)
+    odo_slip: jax.Array | None = None  # (4,) constants of the slip-aware scale mixture (odometry_slip)
 
     @property
     def n_steps(self) -> int:
@@ -190,6 +219,7 @@ jax.tree_util.register_dataclass(
         "logdet_local",
         "meas_sd",
         "odo_bias",
+        "odo_slip",
     ],
     meta_fields=["n_sensors", "kind"],
 )
@@ -225,6 +255,7 @@ def prepare(odometry, step, sensor, z, kind: str, n_sensors: int, noise: NoiseMo
     bias = None
     if noise.correlated:
         bias = c(filter_constants(len(u), noise.odo_bias_sd, noise.odo_bias_corr))
+    slip = c(slip_constants(noise.odo_slip_p, noise.odo_slip_k)) if noise.slip else None
     return RobotModel(
         c(u),
         c(noise.odometry_sd(u)),
@@ -238,6 +269,7 @@ def prepare(odometry, step, sensor, z, kind: str, n_sensors: int, noise: NoiseMo
         int(n_sensors),
         kind,
         bias,
+        slip,
     )
 
 
@@ -287,7 +319,8 @@ def _bcast(a, ref):
 
 def odometry_logdensity(inc, model: RobotModel):
     """sum_t log N(u_t; inc_t, sd_t^2) over every component, (*chains,); with a correlated odometry noise
-    (``model.odo_bias``) the residuals of each component are one Gaussian series (``models.odometry_bias``)."""
+    (``model.odo_bias``) the residuals of each component are one Gaussian series (``models.odometry_bias``); with
+    slip events (``model.odo_slip``) each residual is a two-component scale mixture (``models.odometry_slip``)."""
     u, sd = _bcast(model.odometry, inc), _bcast(model.odometry_sd, inc)
     diff = inc - u
     d = inc.shape[1]
@@ -296,6 +329,8 @@ def odometry_logdensity(inc, model: RobotModel):
     r = diff / sd
     if model.odo_bias is not None:
         return ar_logdensity(r, model.odo_bias) - jnp.sum(jnp.log(sd), axis=(0, 1))
+    if model.odo_slip is not None:
+        return slip_logdensity(r, model.odo_slip) - jnp.sum(jnp.log(sd), axis=(0, 1))
     return jnp.sum(-0.5 * r * r - jnp.log(sd) - 0.5 * _LOG2PI, axis=(0, 1))
 
 

@@ -13,6 +13,9 @@ times the polar Jacobian ``r``.  A relative-pose sensor's orientation is the 1-D
 product, each reading ``a_k = theta_k + dtheta_k`` unwrapped about the sensor's *first* reading (the
 library uses the circular mean; the two agree whenever a sensor's readings span less than pi).
 
+The odometry term covers the white model, the correlated bias (dense covariance) and the slip mixture
+(the two Gaussian densities summed, not a log-sum-exp).
+
 ``log`` arguments are anything with ``odometry, step, sensor, z, kind, n_sensors`` (an
 ``io.robot.RobotLog``, or :class:`RefData`); ``noise`` is a ``models.robot.NoiseModel``.  Every
 function takes trailing chain axes (``(T, d, *chains)`` increments, ``(T + 1, 3, *chains)`` poses,
@@ -136,13 +139,20 @@ def odometry_logdensity(inc, odometry, noise):
     sd = odometry_sd(u, noise)
     if getattr(noise, "odo_bias_sd", 0.0) > 0.0:
         return _correlated_odometry_logdensity(inc, u, sd, noise.odo_bias_sd, noise.odo_bias_corr)
+    p = getattr(noise, "odo_slip_p", 0.0)
     out = np.zeros(inc.shape[2:])
     for t in range(u.shape[0]):
         for j in range(u.shape[1]):
             r = inc[t, j] - u[t, j]
             if j != 1:
                 r = wrap(r)
-            out = out + _normal_logpdf(r, sd[t, j])
+            if p > 0.0:  # slip events: (1 - p) N(0, sd^2) + p N(0, (k sd)^2), the densities summed
+                k = noise.odo_slip_k
+                out = out + np.log(
+                    (1 - p) * np.exp(_normal_logpdf(r, sd[t, j])) + p * np.exp(_normal_logpdf(r, k * sd[t, j]))
+                )
+            else:
+                out = out + _normal_logpdf(r, sd[t, j])
     return out
 
 

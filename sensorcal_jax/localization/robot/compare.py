@@ -36,6 +36,8 @@ __all__ = [
     "laplace_sensor_samples",
     "scaled_noise",
     "noise_evidence_grid",
+    "check_bias_pairs",
+    "check_slip_pairs",
     "relative_loglik",
     "rbpf_configurations",
 ]
@@ -58,15 +60,19 @@ def run_baselines(log, noise, methods: dict, seed: int = 0, map_result=None) -> 
     """methods: ``{"ekf": {}, "rbpf": {"particles": [1000, 5000], "proposal": "motion"}, "map": {}, "gtsam": {}}``
     (any subset). Returns ``{name: {"result": obj, "mean", "cov", "runtime_s"[, "samples"]}}``; RBPF entries are
     named ``rbpf_K``.  gtsam is skipped (entry ``{"skipped": reason}``) when the package is not installed.
-    With a correlated odometry noise (``noise.correlated``) the filters and GTSAM, whose motion models are white,
-    run its white part (a warning says so; the MAP and the Laplace oracle use the whole model)."""
+    With a correlated or slip-aware odometry noise (``not noise.white``) the filters and GTSAM, whose motion models
+    are white, run its white part (a warning says so; the MAP and the Laplace oracle use the whole model)."""
     unknown = sorted(set(methods) - set(METHODS))
     if unknown:
         raise ValueError(f"unknown baseline(s) {unknown}; known: {list(METHODS)}")
-    if noise.correlated and set(methods) & {"ekf", "rbpf", "gtsam"}:
+    if not noise.white and set(methods) & {"ekf", "rbpf", "gtsam"}:
+        what = (
+            f"correlated bias (odo_bias_sd {noise.odo_bias_sd:g}, odo_bias_corr {noise.odo_bias_corr:g})"
+            if noise.correlated
+            else f"slip events (odo_slip_p {noise.odo_slip_p:g}, odo_slip_k {noise.odo_slip_k:g}: the nominal sds)"
+        )
         warnings.warn(
-            f"the EKF, RBPF and GTSAM baselines model white odometry noise: they run without the "
-            f"correlated bias (odo_bias_sd {noise.odo_bias_sd:g}, odo_bias_corr {noise.odo_bias_corr:g})",
+            f"the EKF, RBPF and GTSAM baselines model white odometry noise: they run without the {what}",
             stacklevel=2,
         )
     out = {}
@@ -182,9 +188,18 @@ def hausdorff_table(
     return rows
 
 
-def scaled_noise(noise, k_odo: float, k_meas: float, bias_sd: float | None = None, bias_corr: float | None = None):
+def scaled_noise(
+    noise,
+    k_odo: float,
+    k_meas: float,
+    bias_sd: float | None = None,
+    bias_corr: float | None = None,
+    slip_p: float | None = None,
+    slip_k: float | None = None,
+):
     """The noise model with its odometry sds (fractions and floors) x k_odo and its sighting sds x k_meas; with
-    ``bias_sd`` / ``bias_corr`` also the correlated odometry bias of ``models.odometry_bias`` set to them."""
+    ``bias_sd`` / ``bias_corr`` also the correlated odometry bias of ``models.odometry_bias`` set to them, with
+    ``slip_p`` / ``slip_k`` the slip events of ``models.odometry_slip``."""
     out = replace(
         noise,
         rot_frac=noise.rot_frac * k_odo,
@@ -196,6 +211,8 @@ def scaled_noise(noise, k_odo: float, k_meas: float, bias_sd: float | None = Non
     )
     if bias_sd is not None:
         out = replace(out, odo_bias_sd=float(bias_sd), odo_bias_corr=float(bias_corr or 0.0))
+    if slip_p is not None:
+        out = replace(out, odo_slip_p=float(slip_p), odo_slip_k=float(slip_k if slip_k is not None else out.odo_slip_k))
     return out
 
 
@@ -206,28 +223,67 @@ def check_bias_pairs(pairs) -> None:
         NoiseModel(odo_bias_sd=sd, odo_bias_corr=corr)
 
 
-def noise_evidence_grid(log, noise, k_odo, k_meas, map_steps: int = 2000, bias=None) -> dict:
-    """The Laplace log evidence (:func:`.laplace.laplace_log_evidence`) of ``log`` under ``noise`` scaled by
-    every pair of factors (``scaled_noise``): {"log_evidence": {"k_odo,k_meas": value}, "best": [k_odo, k_meas],
-    "best_minus_given": nats of the best over the unscaled model}.  bias: optional ``[(sd, corr), ...]`` of the
-    correlated odometry bias, crossed with the factors (keys and ``best`` then carry ``sd, corr`` too; ``(0, 0)``
-    is the white model).  No truth is used."""
-    points = [(ko, km) for ko in k_odo for km in k_meas]
-    if bias is not None:
-        points = [p + (float(sd), float(rho)) for p in points for sd, rho in bias]
+def check_slip_pairs(pairs) -> None:
+    """ValueError (naming the field) unless every ``(p, k)`` is a valid slip mixture (``NoiseModel.odo_slip_p``
+    in [0, 1), ``odo_slip_k`` >= 1, finite numbers)."""
+    for p, k in pairs:
+        NoiseModel(odo_slip_p=p, odo_slip_k=k)
+
+
+def _evidence_points(k_odo, k_meas, bias, slip) -> list[tuple]:
+    """The grid of :func:`noise_evidence_grid`: (k_odo, k_meas[, bias sd, corr][, slip p, k]) per point."""
+    points = [(float(ko), float(km)) for ko in k_odo for km in k_meas]
+    if slip is None:
+        return points if bias is None else [p + (float(sd), float(rho)) for p in points for sd, rho in bias]
+    # three odometry models as alternatives: white (0, 0, 0, 1), each bias (sd, corr, 0, 1), each slip (0, 0, p, k)
+    models = [(0.0, 0.0, 0.0, 1.0)]
+    models += [(float(sd), float(rho), 0.0, 1.0) for sd, rho in (bias or []) if sd > 0]
+    models += [(0.0, 0.0, float(sp), float(sk)) for sp, sk in slip if sp > 0]
+    return [p + m for p in points for m in dict.fromkeys(models)]
+
+
+def noise_evidence_grid(log, noise, k_odo, k_meas, map_steps: int = 2000, bias=None, slip=None) -> dict:
+    """The Laplace log evidence (:func:`.laplace.laplace_log_evidence`, at the Rao-Blackwellized path density's
+    mode) of ``log`` under ``noise`` scaled by every pair of factors (``scaled_noise``): {"log_evidence":
+    {"k_odo,k_meas": value}, "best": [k_odo, k_meas], "best_minus_given": nats of the best over the unscaled
+    model, "margin": nats of the best over the runner-up}.  bias: optional ``[(sd, corr), ...]`` of the correlated
+    odometry bias, crossed with the factors (keys and ``best`` then carry ``sd, corr`` too; ``(0, 0)`` is the
+    white model).  slip: optional ``[(p, k), ...]`` of the slip-aware mixture (``models.odometry_slip``); then
+    every key carries ``bias sd, corr, slip p, k`` and the white model (``0,0,0,1``), each bias and each slip are
+    the alternatives compared (the slip mixture's Laplace evidence is approximate: see ``models.odometry_slip``).
+    No truth is used."""
     grid = {}
-    for p in points:
+    for p in _evidence_points(k_odo, k_meas, bias, slip):
         model = model_of(log, scaled_noise(noise, *p))
-        grid[",".join(f"{x:g}" for x in p)] = laplace_log_evidence(
-            model, map_estimate(model, "lbfgs", map_steps).increments
-        )
-    best = max(grid, key=grid.get)
-    given = ",".join(["1", "1"] + (["0", "0"] if bias is not None else []))
-    return {
+        mode = map_estimate(model, "lbfgs", map_steps, exact=False).increments
+        grid[",".join(f"{x:g}" for x in p)] = laplace_log_evidence(model, mode)
+    ranked = sorted(grid, key=grid.get, reverse=True)
+    best = ranked[0]
+    if slip is not None:
+        given = "1,1,0,0,0,1"
+    else:
+        given = "1,1,0,0" if bias is not None else "1,1"
+    out = {
         "log_evidence": grid,
         "best": [float(x) for x in best.split(",")],
         "best_minus_given": grid[best] - grid.get(given, float("nan")),
+        "margin": grid[best] - grid[ranked[1]] if len(ranked) > 1 else float("nan"),
     }
+    if slip is not None or bias is not None:  # the best point of each odometry model, and the chosen one's lead
+        family = {k: _odometry_family(k) for k in grid}
+        out["by_model"] = {f: max(grid[k] for k in grid if family[k] == f) for f in dict.fromkeys(family.values())}
+        out["model"] = family[best]
+        others = [v for f, v in out["by_model"].items() if f != out["model"]]
+        out["model_margin"] = grid[best] - max(others) if others else float("nan")
+    return out
+
+
+def _odometry_family(key: str) -> str:
+    """'white', 'bias' or 'slip': the odometry model of a :func:`noise_evidence_grid` key."""
+    x = [float(v) for v in key.split(",")]
+    if len(x) > 2 and x[2] > 0:
+        return "bias"
+    return "slip" if len(x) > 4 and x[4] > 0 else "white"
 
 
 def relative_loglik(log, noise, poses, sensors) -> np.ndarray:

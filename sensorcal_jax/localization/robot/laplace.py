@@ -6,6 +6,10 @@ At the MAP, ``H`` is the Hessian of ``-log p(path | z, u)`` (Rao-Blackwellized, 
 (memory ``O(P * batch)`` while forming it) and a Cholesky factor ``H = L L^T`` (``eigh`` of a 10k x 10k
 matrix takes minutes; a Cholesky tens of seconds), with a diagonal shift if ``H`` is not positive
 definite.  The sampler uses it for over-dispersed starts and for its whole-path block moves.
+
+:func:`laplace_log_evidence` is exact for a Gaussian path density; for a non-Gaussian odometry noise (the slip
+mixture of ``models.odometry_slip``) it is an approximation, which :func:`importance_log_evidence` (importance
+sampling from a multivariate t around the same mode) checks on small logs.
 """
 
 from __future__ import annotations
@@ -26,6 +30,7 @@ __all__ = [
     "laplace_cholesky",
     "laplace_pcn_factors",
     "laplace_log_evidence",
+    "importance_log_evidence",
 ]
 
 
@@ -137,3 +142,48 @@ def laplace_log_evidence(model, increments) -> float:
         - 0.5 * logdet
         + float(np.sum(np.log(np.asarray(model.odometry_sd, float))))
     )
+
+
+def importance_log_evidence(
+    model, increments, n: int = 100_000, seed: int = 0, df: float = 5.0, inflate: float = 1.5, batch: int = 10_000
+) -> dict:
+    """log p(z, u | noise model) by importance sampling of the Rao-Blackwellized path density: proposals from a
+    multivariate t (``df`` degrees of freedom) centred at ``increments`` (the mode) with ``inflate^2`` times the
+    Laplace covariance, in whitened units.  Returns {"log_evidence", "se" (delta-method sd of the estimate),
+    "ess" (the weights' effective sample size), "n"}.  The check of :func:`laplace_log_evidence` where the
+    density is not Gaussian; the estimate is only as good as the proposal covers the density (watch ``ess``)."""
+    from scipy.special import gammaln
+
+    u, sd = np.asarray(model.odometry, float), np.asarray(model.odometry_sd, float)
+    w0 = ((np.asarray(increments, float) - u) / sd).reshape(-1)
+    P = w0.size
+    S = laplace_sqrt_cov(model, increments) * inflate
+    logdet_S = float(np.linalg.slogdet(S)[1])
+    rng = np.random.default_rng(seed)
+    f = jax.jit(rm.rb_logdensity)
+    logw = []
+    for start in range(0, n, batch):
+        m = min(batch, n - start)
+        g = rng.standard_normal((P, m))
+        chi = rng.chisquare(df, m)
+        x = w0[:, None] + (S @ g) * np.sqrt(df / chi)[None, :]
+        maha = np.sum(g * g, axis=0) * df / chi  # (x - w0)' (S S')^-1 (x - w0)
+        logq = (
+            gammaln(0.5 * (df + P))
+            - gammaln(0.5 * df)
+            - 0.5 * P * np.log(df * np.pi)
+            - logdet_S
+            - 0.5 * (df + P) * np.log1p(maha / df)
+        )
+        inc = jnp.asarray(u[..., None] + sd[..., None] * x.reshape(u.shape + (m,)), model.odometry.dtype)
+        logw.append(np.asarray(f(inc, model), float) - logq)
+    lw = np.concatenate(logw)
+    top = lw.max()
+    wts = np.exp(lw - top)
+    mean = wts.mean()
+    return {
+        "log_evidence": float(top + np.log(mean) + np.sum(np.log(sd))),
+        "se": float(wts.std(ddof=1) / np.sqrt(n) / mean),
+        "ess": float(wts.sum() ** 2 / np.sum(wts * wts)),
+        "n": int(n),
+    }
