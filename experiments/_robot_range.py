@@ -27,7 +27,7 @@ CHECKS = {
 def range_settings(cfg):
     from sensorcal_jax.localization.robot.range_only import RangeOnlySettings
 
-    sec = dict(cfg.get("range_only") or {})
+    sec = {k: v for k, v in dict(cfg.get("range_only") or {}).items() if k != "__open__"}
     if "candidates" in sec:
         sec["candidates"] = tuple(sec["candidates"])
     try:

@@ -27,7 +27,9 @@ The model
 * **Range scale** (``scale``): ranges read ``(1 + kappa)`` times the distance (the ranging radios' clock;
   prior N(0, ``scale_sd^2``)), so ``r_i = (1 + kappa) |m_j - q_i| + b_j + e_i``.
 * **Heading bias** (``bias``): a constant ``beta`` added to every odometry row's rotation (a gyro's drift;
-  prior N(0, ``bias_sd^2``)), entering the measured steps to first order (``D + beta G``).
+  prior N(0, ``bias_sd^2``)), entering the measured steps to first order (``D + beta G``).  The state holds it
+  as the heading drift over the whole log, ``beta * rows`` (rad), and kappa in per cent (``KAPPA_UNIT``):
+  coordinates of order one, so the Hessian is not 10^12 times stiffer along them than along the rest.
 
 The state is one flat vector ``theta = [w (Tk * 3), m (n * 2), b (n), log sigma, log s, beta, kappa]``
 (``pack`` / ``unpack``); :func:`logdensity` is its log posterior up to the beacons' flat prior's constant, in JAX,
@@ -183,6 +185,7 @@ class RangeData:
     r: jax.Array
     prev: jax.Array
     gap: jax.Array
+    rows: jax.Array
     n_steps: int
     n_beacons: int
 
@@ -193,7 +196,7 @@ class RangeData:
 
 jax.tree_util.register_dataclass(
     RangeData,
-    data_fields=["D", "G", "L", "logdet_L", "slip_q", "kf", "delta", "g", "beacon", "r", "prev", "gap"],
+    data_fields=["D", "G", "L", "logdet_L", "slip_q", "kf", "delta", "g", "beacon", "r", "prev", "gap", "rows"],
     meta_fields=["n_steps", "n_beacons"],
 )
 
@@ -262,19 +265,21 @@ def build_data(log, noise: NoiseModel, keyframe_rows: int = 10, prior: RangePrio
     Tk = len(kfs) - 1
     prev, gap = _previous(step, np.asarray(log.sensor, int))
     c = lambda a: jnp.asarray(a, dtype)
+    rows = float(len(u))  # the bias coordinate is the drift over the log: G and g per unit of it
     data = RangeData(
         c(D),
-        c((Db - D) / eps),
+        c((Db - D) / eps / rows),
         c(L),
         c(np.log(np.abs(np.diagonal(L, axis1=1, axis2=2))).sum(1)),
         c(q),
         jnp.asarray(kf, jnp.int32),
         c(delta),
-        c((deltab - delta) / eps),
+        c((deltab - delta) / eps / rows),
         jnp.asarray(log.sensor, jnp.int32),
         c(np.asarray(log.z, float)[:, 0]),
         jnp.asarray(prev, jnp.int32),
         c(gap),
+        c(rows),
         Tk,
         int(log.n_sensors),
     )
@@ -316,6 +321,7 @@ class Parts(NamedTuple):
 
 #: the globals' places at the end of theta
 LOG_SIGMA, LOG_SCALE, BIAS, KAPPA, LOG_TAU = -5, -4, -3, -2, -1
+KAPPA_UNIT = 0.01  # the range scale coordinate is in per cent
 
 
 def pack(p: Parts):
@@ -365,7 +371,7 @@ def predicted_ranges(theta, data: RangeData, variant: RangeVariant):
     d = p.m[..., data.beacon, :] - q
     dist = jnp.sqrt(jnp.sum(d * d, -1) + 1e-12)
     if variant.scale:
-        dist = dist * (1.0 + p.kappa[..., None])
+        dist = dist * (1.0 + KAPPA_UNIT * p.kappa[..., None])
     return dist + p.b[..., data.beacon] if variant.offsets else dist
 
 
@@ -441,9 +447,9 @@ def inactive_logprior(variant: RangeVariant, data: RangeData, prior: RangePrior)
     if not variant.offsets:
         out += float(offset_logprior(jnp.zeros(n), prior))
     if not variant.bias:
-        out += -math.log(prior.bias_sd) - 0.5 * _LOG2PI
+        out += -math.log(prior.bias_sd * float(data.rows)) - 0.5 * _LOG2PI
     if not variant.scale:
-        out += -math.log(prior.scale_sd) - 0.5 * _LOG2PI
+        out += -math.log(prior.scale_sd / KAPPA_UNIT) - 0.5 * _LOG2PI
     if not variant.correlated:
         out += -math.log(math.log(prior.tau[1]) - math.log(prior.tau[0]))
     return out
@@ -480,5 +486,7 @@ def logdensity(theta, data: RangeData, variant: RangeVariant, prior: RangePrior 
     out = out + _log_uniform(log_tau, prior.tau)
     # a coordinate the variant leaves out keeps its (proper) prior: it integrates to one, the evidence unchanged
     out = out + offset_logprior(b, prior)
-    out = out - 0.5 * (kappa / prior.scale_sd) ** 2 - math.log(prior.scale_sd) - 0.5 * _LOG2PI
-    return out - 0.5 * (bias / prior.bias_sd) ** 2 - math.log(prior.bias_sd) - 0.5 * _LOG2PI
+    ks = prior.scale_sd / KAPPA_UNIT  # the priors' sds in the stored units
+    out = out - 0.5 * (kappa / ks) ** 2 - math.log(ks) - 0.5 * _LOG2PI
+    bs = prior.bias_sd * data.rows
+    return out - 0.5 * (bias / bs) ** 2 - jnp.log(bs) - 0.5 * _LOG2PI

@@ -57,7 +57,7 @@ def logdensity_reference(theta, data, variant: RangeVariant, prior: RangePrior |
         d = a["delta"][i] + bias * a["g"][i]
         q = np.array([x + math.cos(h) * d[0] - math.sin(h) * d[1], y + math.sin(h) * d[0] + math.cos(h) * d[1]])
         dist = math.hypot(*(m[beacon[i]] - q))
-        pred = dist * (1 + kappa if variant.scale else 1.0) + (b[beacon[i]] if variant.offsets else 0.0)
+        pred = dist * (1 + 0.01 * kappa if variant.scale else 1.0) + (b[beacon[i]] if variant.offsets else 0.0)
         e[i] = a["r"][i] - pred
     for i in range(len(beacon)):
         rho = math.exp(-a["gap"][i] / tau) if variant.correlated else 0.0
@@ -69,6 +69,7 @@ def logdensity_reference(theta, data, variant: RangeVariant, prior: RangePrior |
             out += stats.t(prior.nu, 0.0, sd).logpdf(u)
     C = prior.offset_spread**2 * np.eye(n) + prior.offset_sd**2 * np.ones((n, n))
     out += stats.multivariate_normal(np.zeros(n), C).logpdf(b)
-    out += stats.norm(0.0, prior.bias_sd).logpdf(beta) + stats.norm(0.0, prior.scale_sd).logpdf(kappa)
+    rows = float(np.asarray(data.rows))  # beta is stored as the drift over the log, kappa in per cent
+    out += stats.norm(0.0, prior.bias_sd * rows).logpdf(beta) + stats.norm(0.0, prior.scale_sd / 0.01).logpdf(kappa)
     out += _log_uniform(log_sigma, prior.sigma)
     return out + _log_uniform(log_tau, prior.tau)

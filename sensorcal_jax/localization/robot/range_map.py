@@ -77,7 +77,7 @@ def _fix(data, bias):
 def profile_bias(data, prior: rr.RangePrior, n_grid: int = 121, refine: int = 3) -> float:
     """The heading bias whose dead-reckoned path lets the beacons be multilaterated best (the smallest robust
     spread of the range residuals): a grid over +-3 prior sd, refined ``refine`` times around its best point."""
-    lo, hi = -3.0 * prior.bias_sd, 3.0 * prior.bias_sd
+    lo, hi = (x * prior.bias_sd * float(data.rows) for x in (-3.0, 3.0))  # the drift over the log (rad)
     best = 0.0
     for _ in range(refine + 1):
         grid = np.linspace(lo, hi, n_grid)
@@ -148,7 +148,7 @@ def _residuals(variant, prior):
             nu = prior.nu
             e = jnp.sign(e) * jnp.sqrt((nu + 1.0) * jnp.log1p(e * e / nu))
         U = jnp.asarray(rr.offset_precision_root(data.n_beacons, prior), theta.dtype)
-        globs = jnp.stack([bias / prior.bias_sd, kappa / prior.scale_sd])
+        globs = jnp.stack([bias / (prior.bias_sd * data.rows), kappa * rr.KAPPA_UNIT / prior.scale_sd])
         return jnp.concatenate([w.reshape(-1) * jnp.exp(-log_scale), e, U @ b, globs])
 
     return res

@@ -79,7 +79,7 @@ def _logq(x, mean, chol):
     return -0.5 * (r0 * r0 + r1 * r1) - jnp.log(l11 * l22)
 
 
-def beacon_proposal(data: rr.RangeData, to_theta, n_steps: int) -> SiteProposal:
+def beacon_proposal(data: rr.RangeData, to_theta, n_steps: int, variant_scale: bool = True) -> SiteProposal:
     """The beacon sites' proposal (see the module docstring); ``to_theta(position) -> (*c, dim)``; beacon ``j`` is
     site ``n_steps + j``."""
     cum = jnp.cumsum(jnp.asarray(MOVE_PROBS))
@@ -101,7 +101,7 @@ def beacon_proposal(data: rr.RangeData, to_theta, n_steps: int) -> SiteProposal:
         phi = jnp.pi * (2.0 * aux[1] - 1.0)
         c, s = jnp.cos(phi), jnp.sin(phi)
         rot = centre + jnp.stack([c * v[0] - s * v[1], s * v[0] + c * v[1]])
-        gain = 1.0 + p.kappa  # the range scale, (*c,)
+        gain = 1.0 + rr.KAPPA_UNIT * p.kappa if variant_scale else jnp.ones_like(p.kappa)  # the range scale
         r_adj = (data.r.reshape((-1,) + (1,) * (q.ndim - 2)) - off) / gain
         mean, chol = _trilaterate(q, r_adj, mask, jnp.exp(p.log_sigma) / gain)
         l11, l21, l22 = chol

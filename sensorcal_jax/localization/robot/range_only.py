@@ -122,7 +122,7 @@ class RangeRobotPosterior:
         kp = self.keyframe_draws()
         mean = kp.mean(0)
         mean[:, 2] = np.arctan2(np.sin(kp[..., 2]).mean(0), np.cos(kp[..., 2]).mean(0))
-        return _full_path(self.log, self.keyframes, mean, float(np.mean(self.parts().bias)))
+        return _full_path(self.log, self.keyframes, mean, float(np.mean(self.parts().bias)) / float(self.data.rows))
 
     def summary(self) -> dict:
         p = self.parts()
@@ -144,8 +144,8 @@ class RangeRobotPosterior:
             "path_mean": path.tolist(),
             "range_sigma": _ms(np.exp(np.asarray(p.log_sigma, float))),
             "odometry_scale": float(np.exp(np.mean(np.asarray(p.log_scale, float)))),
-            "heading_bias": _ms(np.asarray(p.bias, float)),
-            "range_scale": _ms(1.0 + np.asarray(p.kappa, float)) if self.variant.scale else None,
+            "heading_bias": _ms(np.asarray(p.bias, float) / float(self.data.rows)),  # rad per odometry row
+            "range_scale": _ms(1.0 + rr.KAPPA_UNIT * np.asarray(p.kappa, float)) if self.variant.scale else None,
             "range_corr_rows": _ms(np.exp(np.asarray(p.log_tau, float))) if self.variant.correlated else None,
         }
         if self.variant.offsets:

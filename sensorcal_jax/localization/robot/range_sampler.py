@@ -11,7 +11,11 @@ moves).  One kernel, ``mcmc.base.compose`` of
    covariance at the mode (``localization.range.laplace.whitened_hmc``; sigma's and tau's prior walls reflect).
 
 The beacons' walk scales and the HMC step size are tuned by ``mcmc.adaptation`` in ``mcmc.chunked.warm_up``'s
-windows; draws come from ``mcmc.chunked.sample_until`` until the split R-hat of every beacon coordinate,
+windows; a chain whose log density then lies more than ``stuck_nats`` below the best chain's (a far worse
+local mode: its mass is negligible) starts again near the mode (counted: ``acceptance["restarted_chains"]``);
+optionally (``metric_rounds``), ``metric_draws`` draws re-estimate the HMC's whitening (their covariance shrunk
+to its diagonal) and the step size is tuned again (Stan's windowed metric adaptation, in rounds); draws come
+from ``mcmc.chunked.sample_until`` until the split R-hat of every beacon coordinate,
 offset and global is below ``rhat_target`` (or ``max_draws``, said in the result).
 """
 
@@ -57,13 +61,18 @@ class RangeSamplerSettings:
     beacon_sweeps: int = 2
     joint_moves: int = 1
     hmc_steps: int = 12
+    metric_rounds: int = 0
+    metric_draws: int = 150
+    stuck_nats: float = 50.0
 
     def __post_init__(self):
-        for k in ("n_chains", "tune_window_sweeps", "thin", "chunk_draws", "max_draws"):
+        if not (isinstance(self.stuck_nats, (int, float)) and self.stuck_nats > 0):
+            raise ValueError(f"range sampler: stuck_nats must be a number > 0, got {self.stuck_nats!r}")
+        for k in ("n_chains", "tune_window_sweeps", "thin", "chunk_draws", "max_draws", "metric_draws"):
             v = getattr(self, k)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
                 raise ValueError(f"range sampler: {k} must be a positive integer, got {v!r}")
-        for k in ("tune_windows", "burn_in", "beacon_sweeps", "joint_moves", "hmc_steps"):
+        for k in ("tune_windows", "burn_in", "beacon_sweeps", "joint_moves", "hmc_steps", "metric_rounds"):
             v = getattr(self, k)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
                 raise ValueError(f"range sampler: {k} must be a non-negative integer, got {v!r}")
@@ -154,7 +163,10 @@ def _kernel(variant: rr.RangeVariant, prior: rr.RangePrior, n_sites: int, sweeps
         parts = []
         if sweeps:
             sweep = build_sweep(
-                None, order="random", proposal=beacon_proposal(data, lambda p: to_theta(p, data), T), logdensity_fn=logd
+                None,
+                order="random",
+                proposal=beacon_proposal(data, lambda p: to_theta(p, data), T, variant.scale),
+                logdensity_fn=logd,
             )
             sites = jnp.tile(T + jnp.arange(n, dtype=jnp.int32), sweeps)
             mask = jnp.ones((n_sites, 3), state.position.dtype)
@@ -220,6 +232,18 @@ def hmc_geometry(cov: np.ndarray, data, prior, dtype=jnp.float32):
     return f(S), f(lo), f(hi)
 
 
+def empirical_cov(draws, laplace_cov, shrink: float = 0.2) -> np.ndarray:
+    """The draws' (draw, chain, dim) covariance over the active coordinates (those of ``laplace_cov``), shrunk
+    towards its diagonal by ``shrink`` (fewer draws than coordinates otherwise leave it singular)."""
+    on = np.any(laplace_cov != 0, axis=0)
+    x = draws.reshape(-1, draws.shape[-1])[:, on]
+    c = np.cov(x.T)
+    c = (1.0 - shrink) * c + shrink * np.diag(np.diag(c))
+    out = np.zeros_like(laplace_cov)
+    out[np.ix_(on, on)] = c
+    return out
+
+
 def run_sampler(data, variant, prior, theta, cov, settings: RangeSamplerSettings | None = None, seed: int = 0):
     """Sample the posterior from the mode ``theta`` (dim,) with its Laplace covariance ``cov``."""
     s = settings or RangeSamplerSettings()
@@ -251,9 +275,36 @@ def run_sampler(data, variant, prior, theta, cov, settings: RangeSamplerSettings
     k_warm, k_draw = jax.random.split(jax.random.key(seed))
     state, scales, _ = warm_up(kernel, k_warm, state, scales, tuning, s.burn_in, extra)
     T = data.n_steps
+    restarted = 0
+    for r in range(2):  # a chain stuck in a far worse local mode starts again near the mode
+        ld = np.asarray(state.logdensity, float)
+        stuck = ld < ld.max() - s.stuck_nats
+        if not stuck.any():
+            break
+        restarted += int(stuck.sum())
+        th_new = np.asarray(theta, float)[:, None] + 0.5 * S64 @ rng.standard_normal((data.dim, C))
+        th_new = np.clip(th_new, lo[:, None] + 1e-6, hi[:, None] - 1e-6)
+        fresh = to_position(jnp.asarray(th_new, jnp.float32), data)
+        pos = jnp.where(jnp.asarray(stuck)[None, None, :], fresh, state.position)
+        state = State(pos, rr.logdensity(to_theta(pos, data), data, variant, prior))
+        burn = Tuning(tuning.adaptation, 0, s.tune_window_sweeps, counts)  # no windows: a burn-in, scales kept
+        state, _, _ = warm_up(kernel, jax.random.fold_in(k_warm, 77 + r), state, scales, burn, s.burn_in, extra)
 
     def extract(st):
         return st.position[T:], st.logdensity, to_theta(st.position, data)
+
+    n_metric = 0
+    for r in range(s.metric_rounds if joint else 0):  # the HMC metric from the chains' own draws
+        k_r = jax.random.fold_in(k_warm, 1000 + r)
+        once = stop_rule("split_rhat", 1e9, lambda d: chains_last(d[0]), s.metric_draws, s.metric_draws)
+        res = sample_until(
+            kernel, k_r, state, (scales, extra), once, counts=_move_counts(sweeps, joint), extract=extract
+        )
+        state = res.state
+        geom = hmc_geometry(empirical_cov(np.asarray(res.draws[2], float), np.asarray(cov, float)), data, prior)
+        extra = (data, geom)
+        state, scales, _ = warm_up(kernel, jax.random.fold_in(k_r, 1), state, scales, tuning, 0, extra)
+        n_metric += s.metric_draws + s.tune_windows * s.tune_window_sweeps
 
     rule = stop_rule("split_rhat", s.rhat_target, lambda d: chains_last(d[0]), s.chunk_draws, s.max_draws)
     res = sample_until(
@@ -263,7 +314,8 @@ def run_sampler(data, variant, prior, theta, cov, settings: RangeSamplerSettings
     acc, prop = (np.asarray(v, float) for v in res.stats)
     names = (list(MOVES) if sweeps else []) + (["hmc"] if joint else [])
     acceptance = {nm: float(acc[i] / max(prop[i], 1.0)) for i, nm in enumerate(names)}
-    n_sweeps = s.tune_windows * s.tune_window_sweeps + s.burn_in + theta_draws.shape[0] * s.thin
+    acceptance["restarted_chains"] = restarted
+    n_sweeps = s.tune_windows * s.tune_window_sweeps + s.burn_in + n_metric + theta_draws.shape[0] * s.thin
     return RangeRun(
         np.transpose(theta_draws, (1, 0, 2)),
         logd.T,
