@@ -55,14 +55,9 @@ def simulate_section(sensors: int, steps: int, check_steps: bool = False):
 
 
 @functools.cache
-def config_settings():
-    """The config of ``experiments.robot``, declared once (the sampler's keys from ``RobotSettings``)."""
-    from sensorcal_jax.localization.robot import RobotSettings
-    from sensorcal_jax.runs.settings import Check, from_library, section, setting
-
-    Simulate = simulate_section(6, 50)
-
-    bound = Check(kind="number", null=True, fn=lambda v: v > 0, want="null or a number > 0 (.inf: no check)")
+def _plaza_section(bound):
+    """The ``data.plaza`` section."""
+    from sensorcal_jax.runs.settings import setting
 
     @dataclass(frozen=True)
     class Plaza:
@@ -73,6 +68,42 @@ def config_settings():
         max_speed: float | None = setting(
             None, "the fastest plausible motion (m/s); null: 10 x the log's 99th-percentile speed", check=bound
         )
+
+    return Plaza
+
+
+def _targets_section():
+    """The ``targets`` section (the Rao-Blackwellized runs' checks)."""
+    from sensorcal_jax.runs.settings import setting
+
+    @dataclass(frozen=True)
+    class Targets:
+        """The thesis' numbers checked (summary.json ``checks``); null: not checked; or a list of targets."""
+
+        coverage_90_min: float | None = setting(None, "check the sampler's 90% coverage >= this", kind="number")
+        coverage_90_max: float | None = setting(None, "check the sampler's 90% coverage <= this", kind="number")
+        coverage_95_min: float | None = setting(None, "check the sampler's 95% coverage >= this", kind="number")
+        coverage_95_each_min: float | None = setting(None, "check every trial's 95% coverage >= this", kind="number")
+        rmse_over_gtsam_max: float | None = setting(
+            None, "check every trial's sensor RMSE / GTSAM's <= this", kind="number"
+        )
+        psrf_max: float | None = setting(None, "check the sampler's PSRF < this", kind="number")
+        hausdorff_z_max: dict | None = setting(None, "{method: z}: check each method's Hausdorff z-score <= z")
+        hausdorff_z_min: dict | None = setting(None, "{method: z}: check each method's Hausdorff z-score > z")
+
+    return Targets
+
+
+def config_settings():
+    """The config of ``experiments.robot``, declared once (the sampler's keys from ``RobotSettings``)."""
+    from sensorcal_jax.localization.robot import RobotSettings
+    from sensorcal_jax.runs.settings import Check, from_library, section, setting
+
+    Simulate = simulate_section(6, 50)
+
+    bound = Check(kind="number", null=True, fn=lambda v: v > 0, want="null or a number > 0 (.inf: no check)")
+
+    Plaza = _plaza_section(bound)
 
     @dataclass(frozen=True)
     class Data:
@@ -119,20 +150,7 @@ def config_settings():
         plots: bool = setting(True, "write the PNG figures (--no-plots: false)")
         levels: list = setting([0.90, 0.95], "credible levels of the coverage figures")
 
-    @dataclass(frozen=True)
-    class Targets:
-        """The thesis' numbers checked (summary.json ``checks``); null: not checked; or a list of targets."""
-
-        coverage_90_min: float | None = setting(None, "check the sampler's 90% coverage >= this", kind="number")
-        coverage_90_max: float | None = setting(None, "check the sampler's 90% coverage <= this", kind="number")
-        coverage_95_min: float | None = setting(None, "check the sampler's 95% coverage >= this", kind="number")
-        coverage_95_each_min: float | None = setting(None, "check every trial's 95% coverage >= this", kind="number")
-        rmse_over_gtsam_max: float | None = setting(
-            None, "check every trial's sensor RMSE / GTSAM's <= this", kind="number"
-        )
-        psrf_max: float | None = setting(None, "check the sampler's PSRF < this", kind="number")
-        hausdorff_z_max: dict | None = setting(None, "{method: z}: check each method's Hausdorff z-score <= z")
-        hausdorff_z_min: dict | None = setting(None, "{method: z}: check each method's Hausdorff z-score > z")
+    Targets = _targets_section()
 
     @dataclass(frozen=True)
     class Config:

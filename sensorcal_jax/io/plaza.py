@@ -100,8 +100,8 @@ def _ranges(path: Path, times, dr_path: Path):
 
 def _mat(path: Path, n_poses: int):
     """(GT, TL) of the .mat file as float arrays of the right shapes, finite."""
-    import scipy.io
-    from scipy.io.matlab import MatReadError
+    import scipy.io  # deferred: SciPy's loader only for the scoring truth (.mat)
+    from scipy.io.matlab import MatReadError  # deferred: with scipy.io above
 
     try:
         m = scipy.io.loadmat(path)

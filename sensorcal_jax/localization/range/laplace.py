@@ -24,15 +24,20 @@ sensors (268 MB there).
 
 from __future__ import annotations
 
-import blackjax
 import jax
 import jax.numpy as jnp
 import numpy as np
 import scipy.linalg
-from blackjax.mcmc.integrators import IntegratorState
 
 from ...mcmc import runner
 from ...mcmc.moves import MoveInfo
+from ...mcmc.reflective_hmc import (  # the core's; re-exported here, where they were first
+    MAX_REFLECTIONS,
+    numpy_reflective_drift,
+    reflective_drift,
+    reflective_verlet,
+    whitened_hmc,
+)
 from ...mcmc.single_site import SingleSiteState
 from ...models.range import _EPS_D, censored_potential, logdensity, pair_potential
 from . import metrics, metrics_sparse
@@ -57,7 +62,6 @@ __all__ = [
 #: the acceptance the HMC step size is tuned to
 TARGET_ACCEPT = 0.65
 #: a leapfrog step meeting more box walls than this is rejected (the reverse step meets as many: still exact)
-MAX_REFLECTIONS = 32
 
 #: the dense Laplace factors are offered up to this many free sensors
 MAX_FREE = 4096
@@ -212,87 +216,6 @@ def laplace_factor(data, x, fixed, model, max_free: int = MAX_FREE):
     S = np.zeros((2 * n, S_f.shape[1]))
     S[rows] = S_f
     return S, which
-
-
-def _hit_times(y, v, lo, hi):
-    """Time until each coordinate y + t v meets its wall (inf when it moves along no wall); NumPy or JAX."""
-    xp = np if isinstance(y, np.ndarray) else jnp
-    up, down = v > 0, v < 0  # the divisions below never see a zero
-    t = xp.where(up, (hi - y) / xp.where(up, v, 1.0), xp.where(down, (lo - y) / xp.where(down, v, 1.0), xp.inf))
-    return xp.maximum(t, 0.0)
-
-
-def reflective_drift(S, y0, lo, hi, delta, p, tau, max_reflections: int = MAX_REFLECTIONS):
-    """The position half of a leapfrog step in ``delta`` (F,) with momentum p (F,) over time ``tau``, the
-    coordinates ``y = y0 + S delta`` (2N,) kept in their box [lo, hi] by reflection: at the first wall a
-    straight path meets, p is mirrored in that wall's plane (normal ``S[k]`` in delta-space) and the rest of the
-    time runs on.  Returns (delta, p, ok): ok False after ``max_reflections`` (the step is then rejected)."""
-
-    def cond(c):
-        return (c[2] > 0) & (c[3] < max_reflections)
-
-    def body(c):
-        d, q, left, n = c
-        t = _hit_times(y0 + S @ d, S @ q, lo, hi)
-        k = jnp.argmin(t)
-        hit = t[k] < left
-        go = jnp.where(hit, t[k], left)
-        d = d + go * q
-        a = S[k]
-        q = jnp.where(hit, q - 2.0 * (a @ q) / jnp.maximum(a @ a, 1e-30) * a, q)
-        return d, q, jnp.where(hit, left - go, 0.0), n + hit.astype(jnp.int32)
-
-    d, q, left, n = jax.lax.while_loop(cond, body, (delta, p, jnp.asarray(tau, delta.dtype), jnp.zeros((), jnp.int32)))
-    return d, q, left <= 0
-
-
-def numpy_reflective_drift(S, y0, lo, hi, delta, p, tau, max_reflections: int = MAX_REFLECTIONS):
-    """Plain NumPy reference of :func:`reflective_drift` (float64, a Python loop)."""
-    d, q, left = np.array(delta, float), np.array(p, float), float(tau)
-    for _ in range(max_reflections):
-        t = _hit_times(y0 + S @ d, S @ q, lo, hi)
-        k = int(np.argmin(t))
-        if t[k] >= left:
-            return d + left * q, q, True
-        d = d + t[k] * q
-        a = S[k]
-        q = q - 2.0 * (a @ q) / (a @ a) * a
-        left -= t[k]
-    return d, q, False
-
-
-def reflective_verlet(S, y0, lo, hi, max_reflections: int = MAX_REFLECTIONS):
-    """A blackjax integrator factory (``integrator(logdensity_fn, kinetic_energy_fn) -> one_step``): velocity
-    Verlet with :func:`reflective_drift` as its position update, identity mass matrix in delta.  A step that
-    runs out of reflections gets log density -inf (rejected)."""
-
-    def factory(logdensity_fn, kinetic_energy_fn):
-        del kinetic_energy_fn  # identity mass matrix: the velocity is the momentum
-        value_and_grad = jax.value_and_grad(logdensity_fn)
-
-        def one_step(state, step_size):
-            p = state.momentum + 0.5 * step_size * state.logdensity_grad
-            d, p, ok = reflective_drift(S, y0, lo, hi, state.position, p, step_size, max_reflections)
-            logd, g = value_and_grad(d)
-            p = p + 0.5 * step_size * g
-            return IntegratorState(d, p, jnp.where(ok, logd, -jnp.inf), g)
-
-        return one_step
-
-    return factory
-
-
-def whitened_hmc(logdensity_fn, S, y0, lo, hi, step_size, n_steps: int, dtype=jnp.float32):
-    """blackjax HMC in the whitened displacement delta of ``y = y0 + S delta`` (S (D, F)): identity mass matrix in
-    delta, trajectories reflected at the walls [lo, hi] of y (:func:`reflective_verlet`); ``logdensity_fn(delta)``.
-    """
-    return blackjax.hmc(
-        logdensity_fn,
-        step_size=step_size,
-        inverse_mass_matrix=jnp.ones(S.shape[1], dtype),
-        num_integration_steps=n_steps,
-        integrator=reflective_verlet(S, y0, lo, hi),
-    )
 
 
 def laplace_move(model, data, S, n_steps: int = 8, active=None, terms=(True, True)):

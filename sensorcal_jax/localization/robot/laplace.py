@@ -152,7 +152,7 @@ def importance_log_evidence(
     Laplace covariance, in whitened units.  Returns {"log_evidence", "se" (delta-method sd of the estimate),
     "ess" (the weights' effective sample size), "n"}.  The check of :func:`laplace_log_evidence` where the
     density is not Gaussian; the estimate is only as good as the proposal covers the density (watch ``ess``)."""
-    from scipy.special import gammaln
+    from scipy.special import gammaln  # deferred: only the importance-sampling evidence needs it
 
     u, sd = np.asarray(model.odometry, float), np.asarray(model.odometry_sd, float)
     w0 = ((np.asarray(increments, float) - u) / sd).reshape(-1)

@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import os
+
+import jax.numpy as jnp
 import numpy as np
 
 from ...figstyle import legend_right, save_figure
+from ...models import robot_range as rr
 from .range_only import RangeRobotPosterior, align
 
 __all__ = ["figure_map", "figure_residuals", "save_figures"]
@@ -12,7 +16,7 @@ __all__ = ["figure_map", "figure_residuals", "save_figures"]
 
 def figure_map(post: RangeRobotPosterior, max_draws: int = 400):
     """The posterior mean path and beacon clouds, aligned to the truth (rotation + translation) where it exists."""
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # deferred: pyplot picks a backend; only a figure needs it
 
     path = post.path_mean()
     m = np.asarray(post.parts().m, float)
@@ -28,8 +32,8 @@ def figure_map(post: RangeRobotPosterior, max_draws: int = 400):
     p = move(path[:, :2])
     ax.plot(p[:, 0], p[:, 1], color="C0", lw=0.8, label="posterior mean path")
     cloud = move(m.reshape(-1, 2)).reshape(m.shape)
-    for j in range(cloud.shape[1]):
-        ax.scatter(cloud[:, j, 0], cloud[:, j, 1], s=2, alpha=0.3, color="C1", label="beacon draws" if j == 0 else None)
+    flat = cloud.reshape(-1, 2)
+    ax.scatter(flat[:, 0], flat[:, 1], s=2, alpha=0.3, color="C1", label="beacon posterior draws")
     if post.log.truth_sensors is not None:
         tb = np.asarray(post.log.truth_sensors, float)
         ax.scatter(tb[:, 0], tb[:, 1], marker="*", s=120, color="k", label="truth (surveyed beacons)")
@@ -47,10 +51,7 @@ def figure_map(post: RangeRobotPosterior, max_draws: int = 400):
 
 def figure_residuals(post: RangeRobotPosterior):
     """Each range minus its posterior-mean prediction, over the log's time (s) or pose index."""
-    import jax.numpy as jnp
-    import matplotlib.pyplot as plt
-
-    from ...models import robot_range as rr
+    import matplotlib.pyplot as plt  # deferred: pyplot picks a backend; only a figure needs it
 
     mean = jnp.asarray(post.flat.mean(0), jnp.float32)
     res = np.asarray(post.data.r - rr.predicted_ranges(mean, post.data, post.variant), float)
@@ -78,9 +79,7 @@ def figure_residuals(post: RangeRobotPosterior):
 
 
 def save_figures(post: RangeRobotPosterior, out: str) -> list:
-    import os
-
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # deferred: pyplot picks a backend; only a figure needs it
 
     paths = []
     for name, fn in (("range_map.png", figure_map), ("range_residuals.png", figure_residuals)):

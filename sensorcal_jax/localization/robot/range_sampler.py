@@ -8,7 +8,7 @@ moves).  One kernel, ``mcmc.base.compose`` of
 1. a ``mcmc.single_site`` sweep over the beacons with the ring-crossing moves of :mod:`.range_moves` (walk,
    flip, rotation, trilateration), the rest held;
 2. ``joint_moves`` blackjax HMC moves of everything at once, whitened by the Cholesky factor of the Laplace
-   covariance at the mode (``localization.range.laplace.whitened_hmc``; sigma's and tau's prior walls reflect).
+   covariance at the mode (``mcmc.reflective_hmc.whitened_hmc``; sigma's and tau's prior walls reflect).
 
 The beacons' walk scales and the HMC step size are tuned by ``mcmc.adaptation`` in ``mcmc.chunked.warm_up``'s
 windows; a chain whose log density then lies more than ``stuck_nats`` below the best chain's (a far worse
@@ -34,10 +34,10 @@ from ...mcmc import adaptation
 from ...mcmc.base import State, compose
 from ...mcmc.chunked import chains_last, sample_until, stop_rule, warm_up
 from ...mcmc.moves import MoveInfo
+from ...mcmc.reflective_hmc import whitened_hmc
 from ...mcmc.schedule import Tuning
 from ...mcmc.single_site import build_sweep
 from ...models import robot_range as rr
-from ..range.laplace import whitened_hmc
 from .range_moves import MOVES, beacon_proposal
 
 __all__ = ["RangeSamplerSettings", "RangeRun", "run_sampler", "to_position", "to_theta"]
