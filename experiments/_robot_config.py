@@ -182,12 +182,6 @@ def config_settings():
             "candidates, n_starts, prior, sampler)",
             open=True,
         )
-        targets_range: dict = section(
-            dict,
-            "a range-only run's checks: sensor_rmse_max, ate_max, coverage_95_poses_min, sensors_inside_95_min, "
-            "runtime_s_max",
-            open=True,
-        )
 
     return Config
 

@@ -1,8 +1,10 @@
 """``experiments.robot`` on a range-only log (kind ``range``): the range-only pipeline, its summary and figures.
 
-The config's ``range_only`` section holds ``localization.robot.range_only.RangeOnlySettings``'s keys
+Its checks are the config's ``targets`` as a list (``sensorcal_jax.runs.targets``: ``{name, metric, max | min}``
+over the summary's keys, e.g. ``sensor_rmse``, ``ate``, ``coverage_95_poses``, ``n_sensors_inside_95``,
+``runtime_s``).  The config's ``range_only`` section holds ``localization.robot.range_only.RangeOnlySettings``'s keys
 (``keyframe_rows``, ``candidates``, ``n_starts``, ``prior``, ``sampler``); the noise model is the config's
-``noise`` (default: Table 7.1 moderate, the nominal model the odometry scale is calibrated from).
+``noise`` (default: Table 7.1 moderate, the nominal odometry model ``RangePrior.odo_scale`` scales).
 """
 
 from __future__ import annotations
@@ -10,18 +12,10 @@ from __future__ import annotations
 import os
 
 from sensorcal_jax.runs.folder import write_run_folder
+from sensorcal_jax.runs.targets import check_targets
 from sensorcal_jax.runs.warn import add_warning
 
-__all__ = ["run_range", "CHECKS"]
-
-#: targets of a range-only run (``targets:`` keys) -> (summary key, comparison)
-CHECKS = {
-    "sensor_rmse_max": ("sensor_rmse", "<="),
-    "ate_max": ("ate", "<="),
-    "coverage_95_poses_min": ("coverage_95_poses", ">="),
-    "sensors_inside_95_min": ("n_sensors_inside_95", ">="),
-    "runtime_s_max": ("runtime_s", "<="),
-}
+__all__ = ["run_range", "range_settings"]
 
 
 def range_settings(cfg):
@@ -36,19 +30,8 @@ def range_settings(cfg):
         raise ValueError(f"config: range_only: {e}") from None
 
 
-def checks(targets: dict, summary: dict) -> dict:
-    out = {}
-    for key, (field, op) in CHECKS.items():
-        want = (targets or {}).get(key)
-        if want is None:
-            continue
-        got = summary.get(field)
-        ok = got is not None and (got <= want if op == "<=" else got >= want)
-        out[key] = {"target": want, "value": got, "pass": bool(ok)}
-    return out
-
-
 def run_range(cfg, out, log, noise, progress=True) -> dict:
+    from experiments.robot import legacy_targets  # deferred: experiments.robot imports this module
     from sensorcal_jax.localization.robot.range_only import localize_range_robot
     from sensorcal_jax.localization.robot.range_plots import save_figures
     from sensorcal_jax.models.robot import NoiseModel
@@ -69,7 +52,11 @@ def run_range(cfg, out, log, noise, progress=True) -> dict:
             "mixed; the posterior spread and coverage may be wrong",
             summary["max_split_rhat"],
         )
-    summary["checks"] = checks(cfg.get("targets_range") or {}, summary)
+    # the config's targets (a list: runs.targets) against the summary; the Rao-Blackwellized runs' named keys
+    # (legacy_targets) name metrics a range-only summary does not have, and are left out
+    targets = cfg["targets"]
+    specs = targets if isinstance(targets, list) else legacy_targets(targets)
+    summary["checks"] = check_targets(specs, summary)
     if cfg["output"]["plots"]:
         save_figures(post, out)
     write_run_folder(out, summary=summary)

@@ -40,7 +40,7 @@ def quick_run(tmp_path_factory):
             "data": {"folder": str(tmp / "log")},
             "noise": {"level": "low"},
             "range_only": QUICK,
-            "targets_range": {"sensor_rmse_max": 1.0},
+            "targets": [{"name": "sensor_rmse_max", "metric": "sensor_rmse", "max": 1.0}],
         }
     )
     summary = robot.run(cfg, str(tmp / "out"), progress=False)

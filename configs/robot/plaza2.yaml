@@ -6,4 +6,9 @@ name: robot-plaza2
 data:
   plaza: {path: ../shared/data/plaza2, name: Plaza2}
 noise: {level: moderate}
-targets_range: {sensor_rmse_max: 1.0, ate_max: 1.55, coverage_95_poses_min: 0.8, sensors_inside_95_min: 3, runtime_s_max: 300}
+targets:
+  - {name: sensor_rmse_max, metric: sensor_rmse, max: 1.0}
+  - {name: ate_max, metric: ate, max: 1.55}
+  - {name: coverage_95_poses_min, metric: coverage_95_poses, min: 0.8}
+  - {name: sensors_inside_95_min, metric: n_sensors_inside_95, min: 3}
+  - {name: runtime_s_max, metric: runtime_s, max: 300}

@@ -14,6 +14,7 @@
 
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass, field
 
@@ -110,25 +111,30 @@ class RangeRobotPosterior:
     def flat(self) -> np.ndarray:
         return self.theta.reshape(-1, self.theta.shape[-1])
 
+    @functools.cached_property
     def parts(self) -> rr.Parts:
+        """The draws' parts (derived once from ``theta``)."""
         return rr.unpack(jnp.asarray(self.flat, jnp.float32), self.data)
 
+    @functools.cached_property
     def keyframe_draws(self) -> np.ndarray:
-        """(draws, Tk + 1, 3) keyframe poses."""
-        p = self.parts()
-        return np.asarray(jax.jit(rr.keyframe_poses)(p.w, p.bias, self.data), float)
+        """(draws, Tk + 1, 3) keyframe poses (derived once)."""
+        p = self.parts
+        return np.asarray(_keyframe_poses(p.w, p.bias, self.data), float)
 
+    @functools.cached_property
     def path_mean(self) -> np.ndarray:
-        kp = self.keyframe_draws()
+        """(T + 1, 3) every pose of the mean path (derived once)."""
+        kp = self.keyframe_draws
         mean = kp.mean(0)
         mean[:, 2] = np.arctan2(np.sin(kp[..., 2]).mean(0), np.cos(kp[..., 2]).mean(0))
-        return _full_path(self.log, self.keyframes, mean, float(np.mean(self.parts().bias)) / float(self.data.rows))
+        return _full_path(self.log, self.keyframes, mean, float(np.mean(self.parts.bias)) / float(self.data.rows))
 
     def summary(self) -> dict:
-        p = self.parts()
+        p = self.parts
         m = np.asarray(p.m, float)
         ids = [str(i) for i in self.log.sensor_ids]
-        path = self.path_mean()
+        path = self.path_mean
         s = {
             "kind": "range",
             "variant": self.variant.name,
@@ -167,7 +173,7 @@ class RangeRobotPosterior:
         rmse = float(np.sqrt(np.mean(np.sum((bm - tb) ** 2, 1))))
         chi95 = 5.991464547107979
         inside_b = [_inside(to_truth(m[:, j]), tb[j], chi95) for j in range(len(tb))]
-        kp = self.keyframe_draws()[:, 1:, :2]  # pose 0 is fixed
+        kp = self.keyframe_draws[:, 1:, :2]  # pose 0 is fixed
         tk = truth[self.keyframes[1:], :2]
         kp_t = to_truth(kp.reshape(-1, 2)).reshape(kp.shape)
         inside_p = [_inside(kp_t[:, k], tk[k], chi95) for k in range(kp.shape[1])]
@@ -181,6 +187,9 @@ class RangeRobotPosterior:
             "n_sensors_inside_95": int(np.sum(inside_b)),
             "coverage_95_poses": float(np.mean(inside_p)),
         }
+
+
+_keyframe_poses = jax.jit(rr.keyframe_poses)  # compiled once per shape, not once per call
 
 
 def _inside(draws, point, chi2) -> bool:

@@ -18,8 +18,8 @@ def figure_map(post: RangeRobotPosterior, max_draws: int = 400):
     """The posterior mean path and beacon clouds, aligned to the truth (rotation + translation) where it exists."""
     import matplotlib.pyplot as plt  # deferred: pyplot picks a backend; only a figure needs it
 
-    path = post.path_mean()
-    m = np.asarray(post.parts().m, float)
+    path = post.path_mean
+    m = np.asarray(post.parts.m, float)
     m = m[np.linspace(0, len(m) - 1, min(max_draws, len(m))).astype(int)]
     move = lambda x: x
     truth = post.log.truth_poses

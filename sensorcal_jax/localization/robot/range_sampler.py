@@ -182,35 +182,20 @@ def _kernel(variant: rr.RangeVariant, prior: rr.RangePrior, n_sites: int, sweeps
     return kernel
 
 
-def _counts(sweeps: int, joint: int, n_sites: int):
-    """(accepted, proposed) per scale: the sweep's walk moves per site (move 0), then the HMC move."""
+def _counts(sweeps: int, joint: int, n_sites: int | None = None):
+    """(accepted, proposed) of a step's info: the sweep's, then the HMC move's (one entry).  ``n_sites``
+    given: the sweep's walk moves (move 0) per site, the shape of the tuned scales; None: per move type
+    (walk, flip, rotation, trilateration), pooled over sites and chains, what the draws report."""
+
+    def sweep_rows(x):
+        return x[0].reshape(n_sites, -1).sum(-1) if n_sites is not None else x.reshape(len(MOVES), -1).sum(-1)
 
     def counts(info):
         parts = info if isinstance(info, tuple) else (info,)
         a, p = [], []
         if sweeps:
-            s = parts[0]
-            a.append(s.accepted[0].reshape(n_sites, -1).sum(-1))
-            p.append(s.proposed[0].reshape(n_sites, -1).sum(-1))
-        if joint:
-            h = parts[-1]
-            a.append(h.accepted.reshape(1, -1).sum(-1))
-            p.append(h.proposed.reshape(1, -1).sum(-1))
-        return jnp.concatenate(a).astype(jnp.float32), jnp.concatenate(p).astype(jnp.float32)
-
-    return counts
-
-
-def _move_counts(sweeps: int, joint: int):
-    """Per move type (walk, flip, rotation, trilateration, hmc): accepted and proposed, pooled."""
-
-    def counts(info):
-        parts = info if isinstance(info, tuple) else (info,)
-        a, p = [], []
-        if sweeps:
-            s = parts[0]
-            a.append(s.accepted.reshape(len(MOVES), -1).sum(-1))
-            p.append(s.proposed.reshape(len(MOVES), -1).sum(-1))
+            a.append(sweep_rows(parts[0].accepted))
+            p.append(sweep_rows(parts[0].proposed))
         if joint:
             a.append(parts[-1].accepted.reshape(1, -1).sum(-1))
             p.append(parts[-1].proposed.reshape(1, -1).sum(-1))
@@ -297,9 +282,7 @@ def run_sampler(data, variant, prior, theta, cov, settings: RangeSamplerSettings
     for r in range(s.metric_rounds if joint else 0):  # the HMC metric from the chains' own draws
         k_r = jax.random.fold_in(k_warm, 1000 + r)
         once = stop_rule("split_rhat", 1e9, lambda d: chains_last(d[0]), s.metric_draws, s.metric_draws)
-        res = sample_until(
-            kernel, k_r, state, (scales, extra), once, counts=_move_counts(sweeps, joint), extract=extract
-        )
+        res = sample_until(kernel, k_r, state, (scales, extra), once, counts=_counts(sweeps, joint), extract=extract)
         state = res.state
         geom = hmc_geometry(empirical_cov(np.asarray(res.draws[2], float), np.asarray(cov, float)), data, prior)
         extra = (data, geom)
@@ -308,7 +291,7 @@ def run_sampler(data, variant, prior, theta, cov, settings: RangeSamplerSettings
 
     rule = stop_rule("split_rhat", s.rhat_target, lambda d: chains_last(d[0]), s.chunk_draws, s.max_draws)
     res = sample_until(
-        kernel, k_draw, state, (scales, extra), rule, thin=s.thin, counts=_move_counts(sweeps, joint), extract=extract
+        kernel, k_draw, state, (scales, extra), rule, thin=s.thin, counts=_counts(sweeps, joint), extract=extract
     )
     _, logd, theta_draws = (np.asarray(v, float) for v in res.draws)  # (draw, C), (draw, C, dim)
     acc, prop = (np.asarray(v, float) for v in res.stats)
