@@ -13,7 +13,14 @@ import jax.numpy as jnp
 import numpy as np
 from blackjax.mcmc.integrators import IntegratorState
 
-__all__ = ["MAX_REFLECTIONS", "reflective_drift", "numpy_reflective_drift", "reflective_verlet", "whitened_hmc"]
+__all__ = [
+    "MAX_REFLECTIONS",
+    "reflective_drift",
+    "numpy_reflective_drift",
+    "reflective_verlet",
+    "whitened_hmc",
+    "whitened_hmc_moves",
+]
 
 MAX_REFLECTIONS = 32
 
@@ -97,3 +104,18 @@ def whitened_hmc(logdensity_fn, S, y0, lo, hi, step_size, n_steps: int, dtype=jn
         num_integration_steps=n_steps,
         integrator=reflective_verlet(S, y0, lo, hi),
     )
+
+
+def whitened_hmc_moves(key, logdensity_fn, S, y0, lo, hi, step_size, n_steps: int, n_moves: int, dtype=jnp.float32):
+    """``n_moves`` :func:`whitened_hmc` moves of one chain from ``delta = 0``: (final delta, its log density, the
+    number accepted).  The caller maps ``y0 + S delta`` back to its position (and vmaps over chains)."""
+    hmc = whitened_hmc(logdensity_fn, S, y0, lo, hi, step_size, n_steps, dtype)
+    st = hmc.init(jnp.zeros(S.shape[1], dtype))
+
+    def move(carry, k):
+        st, acc = carry
+        st, info = hmc.step(k, st)
+        return (st, acc + info.is_accepted.astype(jnp.int32)), None
+
+    (st, acc), _ = jax.lax.scan(move, (st, jnp.int32(0)), jax.random.split(key, n_moves))
+    return st.position, st.logdensity, acc

@@ -32,10 +32,10 @@ from ...mcmc.block import block_rw_kernel
 from ...mcmc.block import counts as block_counts
 from ...mcmc.chunked import chains_last, sample_until, stop_rule, warm_up
 from ...mcmc.moves import MoveInfo
+from ...mcmc.reflective_hmc import whitened_hmc_moves
 from ...mcmc.schedule import Tuning
 from ...mcmc.single_site import build_sweep
 from ...models import rss
-from .laplace import whitened_hmc
 from .rss_map import RSSModel, free_to_position
 
 __all__ = ["RSSSamplerSettings", "SamplerRun", "run_sampler"]
@@ -141,16 +141,8 @@ def _hmc_kernel(data, layout, prior, hmc_geom, n_moves: int, n_steps: int):
             x, z = rss.unpack(p, layout)
             theta0 = jnp.concatenate([x[unknown].reshape(-1), z])
             logd = lambda d: rss.logdensity(to_pos(p, theta0 + S @ d)[..., None], data, layout, prior)[0]
-            hmc = whitened_hmc(logd, S, theta0, lo, hi, step_size, n_steps, p.dtype)
-            st = hmc.init(jnp.zeros(F, p.dtype))
-
-            def move(carry, kk):
-                st, acc = carry
-                st, info = hmc.step(kk, st)
-                return (st, acc + info.is_accepted.astype(jnp.int32)), None
-
-            (st, acc), _ = jax.lax.scan(move, (st, jnp.int32(0)), jax.random.split(k, n_moves))
-            return to_pos(p, theta0 + S @ st.position), st.logdensity, acc
+            delta, logd1, acc = whitened_hmc_moves(k, logd, S, theta0, lo, hi, step_size, n_steps, n_moves, p.dtype)
+            return to_pos(p, theta0 + S @ delta), logd1, acc
 
         new, logd, acc = jax.vmap(one_chain)(jax.random.split(key, C), pos)
         n = jnp.full((C,), n_moves, jnp.int32)

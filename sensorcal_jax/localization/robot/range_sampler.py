@@ -34,7 +34,7 @@ from ...mcmc import adaptation
 from ...mcmc.base import State, compose
 from ...mcmc.chunked import chains_last, sample_until, stop_rule, warm_up
 from ...mcmc.moves import MoveInfo
-from ...mcmc.reflective_hmc import whitened_hmc
+from ...mcmc.reflective_hmc import whitened_hmc_moves
 from ...mcmc.schedule import Tuning
 from ...mcmc.single_site import build_sweep
 from ...models import robot_range as rr
@@ -126,7 +126,6 @@ def to_theta(position, data):
 def _hmc_kernel(data, variant, prior, geom, n_moves: int, n_steps: int):
     """``n_moves`` whitened HMC moves of the whole state, each chain its own: ``kernel(key, state, step_size)``."""
     S, lo, hi = geom
-    dim = S.shape[0]
 
     def kernel(key, state, step_size):
         C = state.position.shape[-1]
@@ -134,16 +133,8 @@ def _hmc_kernel(data, variant, prior, geom, n_moves: int, n_steps: int):
 
         def one_chain(k, th0):
             logd = lambda d: rr.logdensity(th0 + S @ d, data, variant, prior)
-            hmc = whitened_hmc(logd, S, th0, lo, hi, step_size, n_steps, th0.dtype)
-            st = hmc.init(jnp.zeros(dim, th0.dtype))
-
-            def move(carry, kk):
-                st, acc = carry
-                st, info = hmc.step(kk, st)
-                return (st, acc + info.is_accepted.astype(jnp.int32)), None
-
-            (st, acc), _ = jax.lax.scan(move, (st, jnp.int32(0)), jax.random.split(k, n_moves))
-            return th0 + S @ st.position, st.logdensity, acc
+            delta, logd1, acc = whitened_hmc_moves(k, logd, S, th0, lo, hi, step_size, n_steps, n_moves, th0.dtype)
+            return th0 + S @ delta, logd1, acc
 
         new, logd, acc = jax.vmap(one_chain)(jax.random.split(key, C), theta)
         n = jnp.full((C,), n_moves, jnp.int32)
