@@ -9,7 +9,7 @@ from dataclasses import dataclass
 from sensorcal_jax.runs.config import ConfigError, merge_defaults
 from sensorcal_jax.runs.settings import is_int
 
-_METHODS = ("greedy", "threshold", "exact", "nico", "greedy_prune")
+_METHODS = ("greedy", "threshold", "exact", "nico", "greedy_prune", "min_cover")
 _SWEEPABLE = ("data.n_edges", "data.n_agents", "data.n_observations", "inference.n_agents")
 
 
@@ -74,6 +74,9 @@ def _inference_section():
             "derived",
             "the thesis' mu read as printed or derived",
             check=Check(choices=("printed", "derived"), want="'printed' or 'derived'"),
+        )
+        cover_time_limit: float = setting(
+            10.0, "min_cover: seconds the integer program may take per N before the best cover found is kept", min=0.001
         )
 
     return Inference

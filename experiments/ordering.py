@@ -110,6 +110,7 @@ def _infer(cfg, data, n_agents, method, positions=None, labels=None):
         full_curve=inf["full_curve"],
         rule=inf["rule"],
         mu_reading=inf["mu_reading"],
+        cover_time_limit=inf["cover_time_limit"],
         positions=positions,
         labels=labels,
     )
@@ -156,6 +157,11 @@ def _stats(rows):
         "mean_seconds": float(np.mean([r["seconds"] for r in rows])),
         "n_trials": int(h.size),
         "hamming": h.tolist(),
+        **(
+            {"cover_optimal_fraction": float(np.mean([r["cover_optimal"] for r in rows]))}
+            if "cover_optimal" in rows[0]
+            else {}
+        ),
     }
 
 
@@ -199,6 +205,7 @@ def _run_sim(cfg, out_dir, progress):
                         "n_edges": r.n_edges,
                         "n_true_edges": int(ta.sum()),
                         "true_n_agents": int(_value(cfg, cell, "data.n_agents")),
+                        **({"cover_optimal": bool(r.cover["optimal"])} if r.cover is not None else {}),
                     }
                 )
                 if t == 0 and i == 0 and first is None:

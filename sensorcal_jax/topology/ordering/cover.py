@@ -8,8 +8,9 @@ of those pairs; the smallest edge set meeting every list is a set cover (§3):
 
 * ``greedy_cover``: §3.1, repeatedly take the edge in the most unexplained lists;
 * ``tally`` + ``threshold_edges``: §3.2, edges in more lists than ``T = mu``;
-* ``exact_cover``: the minimum cover by integer programming (``scipy.optimize.milp``),
-  the oracle for small instances.
+* ``exact_cover``: the minimum cover by integer programming (``scipy.optimize.milp``), the oracle;
+* ``min_cover`` (ours): the pruned greedy cover, replaced by the integer program's cover when that is
+  smaller within a time limit (the method a user runs: it never fails on a hard instance).
 
 Readings of the thesis (ours, documented):
 
@@ -40,6 +41,7 @@ leaves the greedy choice, the tally and the exact cover unchanged.
 from __future__ import annotations
 
 import numbers
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -56,6 +58,7 @@ __all__ = [
     "greedy_cover",
     "prune_cover",
     "exact_cover",
+    "min_cover",
     "edges_to_adjacency",
     "covers_all",
 ]
@@ -254,13 +257,12 @@ def covers_all(lists: CandidateLists, edge_ids) -> bool:
     return bool(np.all(pick[e].any(axis=1)))
 
 
-def exact_cover(lists: CandidateLists, time_limit: float = 60.0) -> np.ndarray:
-    """A minimum set cover (sorted edge ids) by integer programming; for small instances (tests' oracle).
-
-    RuntimeError when the solver does not prove optimality within ``time_limit`` seconds."""
+def _cover_program(lists: CandidateLists, time_limit: float):
+    """(edge ids the lists use, scipy's milp result) of the minimum-cover integer program: one 0/1 column per
+    edge id in some list, one row per distinct list (>= 1 of its edges), minimise the number of edges."""
     used = np.unique(lists.edges[lists.edges >= 0])
     if used.size == 0:
-        return used
+        return used, None
     col = np.searchsorted(used, lists.edges)
     r, c = np.nonzero(lists.edges >= 0)
     A = csr_matrix((np.ones(r.size), (r, col[r, c])), shape=(lists.n_lists, used.size))
@@ -271,9 +273,44 @@ def exact_cover(lists: CandidateLists, time_limit: float = 60.0) -> np.ndarray:
         bounds=Bounds(0, 1),
         options={"time_limit": float(time_limit)},
     )
+    return used, res
+
+
+def exact_cover(lists: CandidateLists, time_limit: float = 60.0) -> np.ndarray:
+    """A minimum set cover (sorted edge ids) by integer programming (the oracle).
+
+    RuntimeError when the solver does not prove optimality within ``time_limit`` seconds (:func:`min_cover`
+    is the method that never fails: it keeps the best cover it has)."""
+    used, res = _cover_program(lists, time_limit)
+    if res is None:
+        return used
     if res.status != 0 or res.x is None:
         raise RuntimeError(f"exact_cover: milp did not prove an optimum ({res.message})")
     return used[np.rint(res.x) > 0.5]
+
+
+def min_cover(lists: CandidateLists, time_limit: float = 10.0) -> tuple[np.ndarray, dict]:
+    """The smallest cover found within ``time_limit`` seconds (ours, not the thesis'): the greedy cover less its
+    redundant edges (:func:`prune_cover`) is the incumbent, the integer program of :func:`exact_cover` (HiGHS,
+    ``scipy.optimize.milp``) replaces it when it returns a smaller feasible cover, proven minimal or the best
+    one HiGHS holds when the time runs out.
+
+    Returns (sorted edge ids, info): ``optimal`` (the program proved the cover minimal), ``greedy_size`` (the
+    pruned greedy cover's size), ``size``, ``status`` (HiGHS' message), ``time_s``."""
+    if not (isinstance(time_limit, numbers.Real) and np.isfinite(time_limit) and time_limit > 0):
+        raise ValueError(f"time_limit must be a positive number of seconds, got {time_limit!r}")
+    t0 = time.perf_counter()
+    order, _ = greedy_cover(lists)
+    best = pruned = np.sort(prune_cover(lists, order))
+    used, res = _cover_program(lists, time_limit)
+    optimal, status = res is None, "no candidate lists" if res is None else str(res.message)
+    if res is not None and res.x is not None:
+        x = used[np.rint(res.x) > 0.5]
+        if covers_all(lists, x) and x.size <= best.size:
+            best, optimal = x, res.status == 0
+    info = dict(optimal=bool(optimal), greedy_size=int(pruned.size), size=int(best.size))
+    info.update(status=status, time_s=time.perf_counter() - t0)
+    return best, info
 
 
 def edges_to_adjacency(edge_ids, n_sensors: int) -> np.ndarray:

@@ -6,8 +6,10 @@
     r.summary(); r.plot(); r.graph                # networkx DiGraph, edge attribute ``tally``
 
 Methods: ``greedy`` (§3.1), ``threshold`` (§3.2, T = mu), ``exact`` (minimum cover by
-integer programming; small instances), ``nico`` (the co-occurrence EM of Rabbat,
-Figueiredo & Nowak on the windows' node sets, ``nico``), ``greedy_prune``
+integer programming; the oracle: an error when it proves nothing within its time limit),
+``min_cover`` (ours: the pruned greedy cover, replaced by the integer program's smaller cover within
+``cover_time_limit`` seconds, ``ordering.min_cover``; the method to run on real data), ``nico`` (the
+co-occurrence EM of Rabbat, Figueiredo & Nowak on the windows' node sets, ``nico``), ``greedy_prune``
 (ours, not the thesis': the greedy cover less its redundant edges, ``ordering.prune_cover``).
 
 The search over N (Theorem 3, §2: "run the algorithm for larger and larger values
@@ -44,6 +46,7 @@ from .cover import (
     edges_to_adjacency,
     exact_cover,
     greedy_cover,
+    min_cover,
     prune_cover,
     tally,
     threshold_edges,
@@ -54,7 +57,7 @@ from .result import OrderingResult
 
 __all__ = ["METHODS", "as_order", "graph_at", "order_topology"]
 
-METHODS = ("greedy", "threshold", "exact", "nico", "greedy_prune")
+METHODS = ("greedy", "threshold", "exact", "nico", "greedy_prune", "min_cover")
 
 
 def as_order(data, labels=None) -> tuple[np.ndarray, tuple[str, ...]]:
@@ -88,6 +91,7 @@ def graph_at(
     self_loops: bool = False,
     mu_reading: str = "derived",
     nico_settings: dict | None = None,
+    cover_time_limit: float = 10.0,
 ) -> dict:
     """One N: {adjacency (V, V) bool, tally (V, V), order, gains, threshold, n_windows, n_empty, extra}."""
     lists = candidate_lists(seq, n_agents, n_sensors, self_loops)
@@ -114,6 +118,9 @@ def graph_at(
         out.update(adjacency=threshold_edges(t, T), threshold=T)
     elif method == "exact":
         out.update(adjacency=edges_to_adjacency(exact_cover(lists), n_sensors))
+    elif method == "min_cover":
+        ids, info = min_cover(lists, cover_time_limit)
+        out.update(adjacency=edges_to_adjacency(ids, n_sensors), extra={"cover": info})
     elif method == "nico":
         fit = nico_em(seq, n_agents + 1, n_sensors, **(nico_settings or {}))
         adj = fit.adjacency()
@@ -139,6 +146,7 @@ def order_topology(
     labels=None,
     positions=None,
     nico_settings: dict | None = None,
+    cover_time_limit: float = 10.0,
 ) -> OrderingResult:
     """The smallest graph consistent with the order of the detections (Ch.4); module docstring."""
     if method not in METHODS:
@@ -156,6 +164,7 @@ def order_topology(
         if positions.shape != (V, 2):
             raise ValueError(f"positions must have shape ({V}, 2), got {positions.shape}")
     kw = dict(method=method, self_loops=bool(self_loops), mu_reading=mu_reading, nico_settings=nico_settings)
+    kw.update(cover_time_limit=cover_time_limit)
     t0 = time.perf_counter()
     curve, graphs = [], {}
 
@@ -210,4 +219,5 @@ def order_topology(
         settings=dict(n_max=n_max, tol=tol, rule=rule, mu_reading=mu_reading, full_curve=bool(full_curve)),
         positions=positions,
         nico=g["extra"].get("nico"),
+        cover=g["extra"].get("cover"),
     )

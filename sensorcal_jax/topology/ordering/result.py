@@ -63,6 +63,7 @@ class OrderingResult:
     settings: dict = field(default_factory=dict)
     positions: np.ndarray | None = None
     nico: object | None = None  # NicoFit for method "nico"
+    cover: dict | None = None  # method "min_cover": optimal, greedy_size, size, status, time_s (cover.min_cover)
 
     @property
     def n_sensors(self) -> int:
@@ -142,6 +143,7 @@ class OrderingResult:
             "self_loops": self.self_loops,
             "n_curve": [(c["n_agents"], c["n_edges"]) for c in self.curve],
             "wall_time_s": float(self.wall_time_s),
+            **({"cover": dict(self.cover)} if self.cover is not None else {}),
         }
 
     def record(self, true_graph=None) -> dict:
@@ -167,6 +169,8 @@ class OrderingResult:
             "n_empty_windows": self.n_empty,
             "runtime_s": float(self.wall_time_s),
         }
+        if self.cover is not None:
+            rec["cover"] = dict(self.cover)
         if self.greedy_order is not None:
             rec["greedy_order"] = [[self.labels[int(e) // V], self.labels[int(e) % V]] for e in self.greedy_order]
             rec["greedy_gains"] = [int(g) for g in self.greedy_gains]
