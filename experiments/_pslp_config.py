@@ -16,6 +16,10 @@ _ALGORITHM_DOCS = {
     "sweeps_per_stage": "sweeps per stage (one sweep = one proposal per free sensor)",
     "final_sweeps": "burn-in sweeps of the all-data stage before the draws",
     "n_draws": "draws kept per particle from the final stage",
+    "final_rhat": "null: n_draws draws; a number (> 1, e.g. 1.05): chunks of n_draws more draws (each after the "
+    "stage's tuning windows) until the largest split R-hat across the particles is at most this",
+    "final_max_chunks": "final_rhat: the most chunks of n_draws draws (the first included); the run warns when "
+    "the R-hat is still above the target",
     "thin": "sweeps between kept draws",
     "tune_windows": "step-size adaptation windows at the start of every stage",
     "tune_window_sweeps": "sweeps per adaptation window",
@@ -73,6 +77,7 @@ def _algorithm_checks(Check) -> dict:
         order=Check(choices=("random", "systematic")),
         patch_moves=Check(min=0, want="a number >= 0"),
         init_scale=Check(kind="number", gt=0, want="null (1/10 of the prior box) or a number > 0"),
+        final_rhat=Check(kind="number", gt=1, want="null (a fixed n_draws) or a number > 1"),
         frame=Check(kind="list", want="null or a list of three sensor indices [a, b, c]"),
     )
     return out

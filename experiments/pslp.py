@@ -283,7 +283,7 @@ def run(cfg: dict, out_dir: str, progress: bool = True) -> dict:
     checks = _checks(cfg, agg, compare_agg)
     if checks:
         summary["checks"] = checks
-    _warn_rhat(summary, trial_summaries)
+    _warn_rhat(summary, trial_summaries, cfg["algorithm"].get("final_rhat"))
     write_run_folder(out_dir, summary=summary)
     main[0].to_netcdf(os.path.join(out_dir, "posterior.nc"), max_draws=cfg["output"]["posterior_draws"])
     if cfg["output"]["plots"]:
@@ -348,11 +348,13 @@ def _print_rhat(summary):
     )
 
 
-def _warn_rhat(summary, trial_summaries):
-    """The summary's warning when a trial's max_split_rhat is above RHAT_WARN, with the fix (one per run; the
-    value is the worst trial's).  The unconnected nodes are the library's own warning (allow_unconnected)."""
+def _warn_rhat(summary, trial_summaries, target=None):
+    """The summary's warning when a trial's max_split_rhat is above ``target`` (algorithm.final_rhat; None:
+    RHAT_WARN), with the fix (one per run; the value is the worst trial's).  The unconnected nodes are the
+    library's own warning (allow_unconnected)."""
+    limit = RHAT_WARN if target is None else float(target)
     rh = [s.get("max_split_rhat") for s in trial_summaries]
-    bad = [t for t, r in enumerate(rh) if r is not None and not r <= RHAT_WARN]
+    bad = [t for t, r in enumerate(rh) if r is not None and not r <= limit]
     if not bad:
         return
     worst = max((rh[t] for t in bad), key=lambda r: r if r == r else math.inf)
@@ -360,10 +362,15 @@ def _warn_rhat(summary, trial_summaries):
     add_warning(
         summary,
         "max_split_rhat",
-        f"max_split_rhat {worst:.3g} > {RHAT_WARN} in {where}: the particles have not mixed over the final "
+        f"max_split_rhat {worst:.3g} > {limit:g} in {where}: the particles have not mixed over the final "
         "stage (some sit in other modes, e.g. a reflection); the posterior spread and coverage may be wrong.  "
-        "Fix: a longer final stage (algorithm.final_sweeps, n_draws x thin), or run the core's split_rhat stop "
-        "rule (sensorcal_jax.mcmc.runner.stop_rule('split_rhat')) on the final stage",
+        + (
+            "Fix: a longer final stage (algorithm.final_sweeps, n_draws x thin), or draw until the particles "
+            "agree (algorithm.final_rhat: 1.05, algorithm.final_max_chunks)"
+            if target is None
+            else "The final stage drew its algorithm.final_max_chunks chunks: raise it, or add whole-network "
+            "moves (algorithm.laplace_moves with start map)"
+        ),
         worst,
     )
 

@@ -49,6 +49,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ...io.ranges import RangeProblem, validate_range_data
+from ...mcmc import diagnostics
 from ...mcmc.sharding import shard_axis
 from ...models.measurement import RANGE_KINDS
 from ...models.range import MeasurementModel, data_terms
@@ -298,6 +299,12 @@ def _final_mcmc(batch: _Batch, model, s: PSLPSettings, k1, pos, scales, prog: _P
     args = (active, batch.data, batch.tables, jnp.asarray(s.final_sweeps, jnp.int32), jnp.asarray(s.thin, jnp.int32))
     pos, scales, accept, trace, (draws, draw_acc) = final_fn(jax.random.split(k1, T), pos, scales, *args)
     sweeps = s.tune_windows * s.tune_window_sweeps + s.final_sweeps + s.n_draws * s.thin
+    prog.stage(sweeps * batch.n_free, trace)
+    draws, draw_acc = np.asarray(draws), np.asarray(draw_acc)
+    if s.final_rhat is not None:  # more chunks of the same compiled stage until the particles agree
+        more = _until_mixed(batch, s, final_fn, k1, pos, scales, accept, draws, draw_acc, prog)
+        pos, scales, accept, draws, draw_acc, chunk_sweeps = more
+        sweeps += chunk_sweeps
     kernel_info = None
     if s.laplace_moves:  # the last scale / rate are the Laplace move's
         kernel_info = [
@@ -314,8 +321,35 @@ def _final_mcmc(batch: _Batch, model, s: PSLPSettings, k1, pos, scales, prog: _P
         ]
         scales, accept = scales[:, :-1], accept[:, :-1]
     draw_acc = np.transpose(np.asarray(draw_acc, float), (0, 2, 1))  # (T, P, D)
-    prog.stage(sweeps * batch.n_free, trace)
-    return np.asarray(draws), pos, scales, accept, kernel_info, draw_acc
+    return draws, pos, scales, accept, kernel_info, draw_acc
+
+
+def _max_rhat(batch: _Batch, draws) -> float:
+    """The largest split R-hat across the particles over every trial's free coordinates; draws (T, D, N, 2, P)."""
+    fixed = np.asarray(batch.fixed)
+    x = np.transpose(draws, (0, 4, 1, 2, 3))  # (T, P, D, N, 2)
+    return max(float(np.max(diagnostics.split_rhat(x[t][:, :, ~fixed[t], :]))) for t in range(x.shape[0]))
+
+
+def _until_mixed(batch: _Batch, s: PSLPSettings, final_fn, k1, pos, scales, accept, draws, draw_acc, prog: _Progress):
+    """``final_rhat``: chunks of the final stage's compiled program (its tuning windows, then ``n_draws`` draws
+    every ``thin`` sweeps; no further burn-in), chunk ``c`` keyed ``fold_in(k1, c)``, until the largest split
+    R-hat across the particles over all draws so far is at most ``s.final_rhat`` or ``s.final_max_chunks``
+    chunks (the first included) are drawn; the caller's summary reports the R-hat either way (the driver warns).
+    Returns pos, scales, the last chunk's acceptance, every draw, every draw's acceptance, the sweeps added."""
+    T, n = len(batch.prepped), batch.n
+    active = jnp.ones((T, n), jnp.float32)
+    args = (active, batch.data, batch.tables, jnp.asarray(0, jnp.int32), jnp.asarray(s.thin, jnp.int32))
+    parts, accs, added = [draws], [draw_acc], 0
+    chunk = s.tune_windows * s.tune_window_sweeps + s.n_draws * s.thin
+    while len(parts) < s.final_max_chunks and _max_rhat(batch, np.concatenate(parts, axis=1)) > s.final_rhat:
+        key = jax.random.split(jax.random.fold_in(k1, len(parts)), T)
+        pos, scales, accept, trace, (d, a) = final_fn(key, pos, scales, *args)
+        parts.append(np.asarray(d))
+        accs.append(np.asarray(a))
+        prog.stage(chunk * batch.n_free, trace)
+        added += chunk
+    return pos, scales, accept, np.concatenate(parts, axis=1), np.concatenate(accs, axis=1), added
 
 
 def localize_batch(

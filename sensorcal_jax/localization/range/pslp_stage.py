@@ -35,6 +35,8 @@ _NOT_IN_STAGE = (
     "n_particles",
     "sensors_per_iteration",
     "final_sweeps",
+    "final_rhat",
+    "final_max_chunks",
     "thin",
     "final_moves",
     "nuts_warmup",

@@ -28,6 +28,7 @@ POSITIVE_INTS = (
     "nuts_thin",
     "patch_radius",
     "laplace_steps",
+    "final_max_chunks",
 )
 COUNTS = ("sweeps_per_stage", "final_sweeps", "tune_windows", "nuts_warmup", "laplace_moves")
 
@@ -43,6 +44,10 @@ class PSLPSettings:
     sweeps_per_stage: int = 100  # one sweep = one proposal per free sensor
     final_sweeps: int = 200  # burn-in of the all-data stage before the draws
     n_draws: int = 20  # draws kept per particle from the final stage
+    final_rhat: float | None = None  # None: n_draws draws; a number: chunks of n_draws more draws (each after the
+    # stage's tuning windows) until the largest split R-hat across the particles is at most this (1.05 a
+    # common target), at most final_max_chunks chunks in all; the summary reports the R-hat either way
+    final_max_chunks: int = 10
     thin: int = 5  # sweeps between kept draws
     tune_windows: int = 6  # adaptation windows at the start of every stage
     tune_window_sweeps: int = 10
@@ -110,6 +115,14 @@ class PSLPSettings:
                 f"laplace_moves needs start 'map' or 'truth' (its Gaussian sits at the MAP point), "
                 f"got start {self.start!r}"
             )
+        if self.final_rhat is not None and (
+            isinstance(self.final_rhat, (bool, np.bool_))
+            or not isinstance(self.final_rhat, (int, float, np.floating))
+            or not (math.isfinite(self.final_rhat) and self.final_rhat > 1.0)
+        ):
+            raise ValueError(f"final_rhat must be null or a number > 1, got {self.final_rhat!r}")
+        if self.final_rhat is not None and self.final_moves == "nuts":
+            raise ValueError("final_rhat extends the ring / random-walk final stage, not final_moves 'nuts'")
         if self.laplace_moves and self.final_moves == "nuts":
             raise ValueError("laplace_moves is a move of the ring / random-walk final stage, not of final_moves 'nuts'")
         for name in ("target_accept", "adapt_rate", "neg_width"):
