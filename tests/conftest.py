@@ -9,11 +9,22 @@ Each pytest-xdist worker gets a cache folder of its own (``.../jax/gw0``, ...): 
 same program at once wrote and read one cache entry concurrently, and the CI run on a cold cache crashed a
 worker with a segmentation fault inside a cached executable (tests/test_topology_sampler.py, twice at one
 place, never alone).  The drivers a test starts inherit the worker's folder through the environment.
+
+XLA compiles the test session's programs with its cheap CPU pipeline (``--xla_backend_optimization_level=0``,
+``--xla_llvm_disable_expensive_passes``): most tests run a program once or a few times, so LLVM's optimisation
+costs more than it saves (a sampler test file 506 s -> 323 s on a cold cache, measured back to back).  It
+changes how fast the machine code is, not what it computes (no fast-math either way), and the drivers a test
+starts inherit it.  ``SENSORCAL_TEST_XLA_OPT=1`` compiles as a user's run does.
 """
 
 import os
 
 from sensorcal_jax.runs.config import enable_compile_cache
+
+_CHEAP_XLA = ("--xla_backend_optimization_level=0", "--xla_llvm_disable_expensive_passes=true")
+if not os.environ.get("SENSORCAL_TEST_XLA_OPT"):
+    _flags = os.environ.get("XLA_FLAGS", "").split()
+    os.environ["XLA_FLAGS"] = " ".join(_flags + [f for f in _CHEAP_XLA if f.split("=")[0] not in " ".join(_flags)])
 
 _worker = os.environ.get("PYTEST_XDIST_WORKER")
 if _worker and not os.environ.get("SENSORCAL_NO_JAX_CACHE"):
