@@ -16,6 +16,7 @@ Occam's factor, as the thesis' Level Two does for the number of agents.
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import NamedTuple
 
@@ -101,19 +102,39 @@ def _as64(model: RSSModel) -> rss.RSSData:
     return jax.tree_util.tree_map(f, model.data)
 
 
+def _theta_to_position(theta, base, unknown):
+    """:func:`free_to_position` with the anchors' base positions and the unknown nodes as traced arrays."""
+    U = unknown.shape[0]
+    chains = theta.shape[1:]
+    x = jnp.broadcast_to(base.astype(theta.dtype).reshape((-1, 2) + (1,) * len(chains)), base.shape + chains)
+    x = x.at[unknown].set(theta[: 2 * U].reshape((U, 2) + chains))
+    return rss.pack(x, theta[2 * U :])
+
+
+@functools.partial(jax.jit, static_argnames=("layout", "prior"))
+def _neg_logpost_vg(theta, d, base, unknown, log_box_area, layout, prior):
+    """(-log posterior, gradient) at theta (k,): one compiled program per layout, prior and shapes, shared by
+    every fit of a model of those shapes (a fresh ``jax.jit`` per fit compiled it again each time)."""
+
+    def f(th):
+        pos = _theta_to_position(th[:, None], base, unknown)
+        return -(rss.logdensity(pos, d, layout, prior)[0] - log_box_area)
+
+    return jax.value_and_grad(f)(theta)
+
+
 def _value_and_grad(model: RSSModel):
     """theta (k,) float64 -> (-log posterior, its gradient), the prior normalised; call inside an x64 context.
     The statistics are an argument of the compiled program, not constants in it."""
     data = _as64(model)
-
-    def f(theta, d):
-        pos = free_to_position(model, theta[:, None])
-        return -(rss.logdensity(pos, d, model.layout, model.prior)[0] - model.log_box_area)
-
-    vg = jax.jit(jax.value_and_grad(f))
+    base = jnp.asarray(np.where(np.isnan(model.anchor_xy), 0.0, model.anchor_xy), jnp.float64)
+    unknown = jnp.asarray(model.unknown)
+    log_area = jnp.asarray(model.log_box_area, jnp.float64)
 
     def fun(theta):
-        v, g = vg(jnp.asarray(theta, jnp.float64), data)
+        v, g = _neg_logpost_vg(
+            jnp.asarray(theta, jnp.float64), data, base, unknown, log_area, layout=model.layout, prior=model.prior
+        )
         return float(v), np.asarray(g, float)
 
     return fun
