@@ -19,12 +19,21 @@ from sensorcal_jax.mcmc import diagnostics  # noqa: E402
 from sensorcal_jax.models import rss  # noqa: E402
 from sensorcal_jax.sim.rss_network import simulate_rss_network  # noqa: E402
 
-SHORT = RSSSamplerSettings(n_chains=4, tune_windows=4, tune_window_sweeps=10, burn_in=20, chunk_draws=50, max_draws=50)
+# Every run of the module samples a 7-node network (4 corner anchors) with 8 chains and chunks of 500 draws, the
+# shapes of the sampler's compiled programs (the tuning windows and the burn-in are not): it is compiled once.
+N_NODES = 7
+SHORT = RSSSamplerSettings(
+    n_chains=8, tune_windows=4, tune_window_sweeps=10, burn_in=20, chunk_draws=500, max_draws=500
+)
 
 
 def _tiny():
     """4 corner anchors of a 10 m square and three unknown nodes, 2 readings per directed link."""
-    return simulate_rss_network(seed=3, n_nodes=7, area=(10.0, 10.0), sigma_db=4.0, rho=0.5, repeats=2)
+    return simulate_rss_network(seed=3, n_nodes=N_NODES, area=(10.0, 10.0), sigma_db=4.0, rho=0.5, repeats=2)
+
+
+# one compiled program for the 200,000 draws' density (run op by op it compiled every operation at that shape)
+_logdensity = jax.jit(rss.logdensity, static_argnums=(2, 3))
 
 
 def _is_round(model, center, cov, n_draws, rng, nu=5.0):
@@ -36,7 +45,7 @@ def _is_round(model, center, cov, n_draws, rng, nu=5.0):
     th = center + u @ L.T
     logq = -0.5 * (nu + k) * np.log1p(np.sum(u**2, 1) / nu)  # up to a constant (the map to theta is linear)
     pos = free_to_position(model, jnp.asarray(th.T, jnp.float32))
-    logp = np.asarray(rss.logdensity(pos, model.data, model.layout, model.prior), float)
+    logp = np.asarray(_logdensity(pos, model.data, model.layout, model.prior), float)
     lw = np.where(np.isfinite(logp), logp - logq, -np.inf)
     w = np.exp(lw - lw.max())
     return th, w / w.sum()
@@ -79,7 +88,7 @@ def test_sampler_matches_importance_sampling_on_a_tiny_network():
 
 
 def test_localize_rss_summary_keys_and_names():
-    p = simulate_rss_network(seed=0, n_nodes=10, area=(10.0, 10.0))
+    p = simulate_rss_network(seed=0, n_nodes=N_NODES, area=(10.0, 10.0))
     post = localize_rss(
         p, RSSSettings(candidates=("shared+gaussian", "directed+gaussian"), map_jitter=1, sampler=SHORT)
     )
@@ -95,11 +104,11 @@ def test_localize_rss_summary_keys_and_names():
 
 
 def test_localize_rss_without_truth_scores_nothing():
-    p = simulate_rss_network(seed=1, n_nodes=8, area=(10.0, 10.0))
+    p = simulate_rss_network(seed=1, n_nodes=N_NODES, area=(10.0, 10.0))
     q = RSSProblem.from_arrays(p.names, p.tx, p.rx, p.rss_db, p.anchors, p.anchor_positions, area=p.area)
     s = localize_rss(q, RSSSettings(variant="shared+gaussian", map_jitter=0, sampler=SHORT)).summary()
     assert "rmse" not in s and "coverage_90" not in s and s["oracle_channel"] if "oracle_channel" in s else True
-    assert len(s["sensor_mean"]) == 8
+    assert len(s["sensor_mean"]) == N_NODES
 
 
 def test_settings_refuse_bad_values():
@@ -117,7 +126,7 @@ def test_driver_on_an_rss_folder(tmp_path):
     from experiments.pslp import DRIVER
     from sensorcal_jax.runs.config import ConfigError
 
-    p = simulate_rss_network(seed=2, n_nodes=9, area=(10.0, 10.0))
+    p = simulate_rss_network(seed=2, n_nodes=N_NODES, area=(10.0, 10.0))
     folder = tmp_path / "net"
     write_rss_folder(p, str(folder))
     cfg = {
@@ -127,12 +136,12 @@ def test_driver_on_an_rss_folder(tmp_path):
         "rss": {
             "candidates": ["shared+gaussian"],
             "map_jitter": 0,
-            "n_chains": 4,
+            "n_chains": SHORT.n_chains,
             "tune_windows": 3,
             "tune_window_sweeps": 10,
             "burn_in": 10,
-            "chunk_draws": 40,
-            "max_draws": 40,
+            "chunk_draws": SHORT.chunk_draws,
+            "max_draws": SHORT.max_draws,
         },
     }
     out = tmp_path / "run"
@@ -144,7 +153,7 @@ def test_driver_on_an_rss_folder(tmp_path):
     import arviz as az
 
     idata = az.from_netcdf(str(out / "posterior.nc"))
-    assert idata.posterior["position"].shape[-2:] == (9, 2) and "n" in idata.posterior
+    assert idata.posterior["position"].shape[-2:] == (N_NODES, 2) and "n" in idata.posterior
     with pytest.raises(ConfigError, match="several RSS sources"):
         DRIVER({"data": {"rss": {"folder": str(folder)}, "utah44": {"path": "x"}}}, out=str(tmp_path / "o"))
     with pytest.raises(ConfigError, match="trials must be 1"):
