@@ -10,6 +10,11 @@ import jax.numpy as jnp  # noqa: E402
 from sensorcal_jax.models import rss  # noqa: E402
 from sensorcal_jax.models.rss_reference import reference_loglik, reference_logprior  # noqa: E402
 
+# the density and the local delta as compiled programs (one per variant and shape; op by op every operation
+# of every variant compiled at every shape)
+_logdensity = jax.jit(rss.logdensity, static_argnums=(2, 3))
+_local_delta = jax.jit(rss.local_delta, static_argnums=(4, 5))
+
 
 def _network(seed, n=7, repeats=True):
     rng = np.random.default_rng(seed)
@@ -46,7 +51,7 @@ def test_density_equals_scipy_reference(variant, seed):
     ch = {k: (v if v.ndim else float(v)) for k, v in ch.items()}
     ref = reference_loglik(x, ch, tx, rx, y, variant) + reference_logprior(ch, prior, variant, layout.rho_active)
     pos = rss.pack(jnp.asarray(x, jnp.float32)[..., None], jnp.asarray(z, jnp.float32)[..., None])
-    got = float(rss.logdensity(pos, data, layout, prior)[0])
+    got = float(_logdensity(pos, data, layout, prior)[0])
     assert got == pytest.approx(ref, rel=2e-5, abs=2e-3)
 
 
@@ -68,13 +73,13 @@ def test_local_delta_equals_difference_of_full_density(variant):
     z = rng.normal(0, 0.5, (layout.size, C))
     z[0] = -40
     pos = rss.pack(jnp.asarray(np.repeat(x[..., None], C, -1), jnp.float32), jnp.asarray(z, jnp.float32))
-    base = rss.logdensity(pos, data, layout, prior)
+    base = _logdensity(pos, data, layout, prior)
     for site in range(len(x)):
         new = pos[site] + jnp.asarray(rng.normal(0, 1.0, (2, C)), jnp.float32)
-        got = rss.local_delta(pos, site, new, data, layout, prior)
-        want = rss.logdensity(pos.at[site].set(new), data, layout, prior) - base
+        got = _local_delta(pos, site, new, data, layout, prior)
+        want = _logdensity(pos.at[site].set(new), data, layout, prior) - base
         np.testing.assert_allclose(np.asarray(got), np.asarray(want), rtol=1e-4, atol=2e-3)
-    out = rss.local_delta(pos, 0, pos[0] + 100.0, data, layout, prior)  # outside the prior box
+    out = _local_delta(pos, 0, pos[0] + 100.0, data, layout, prior)  # outside the prior box
     assert np.all(np.isneginf(np.asarray(out)))
 
 

@@ -9,6 +9,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -42,6 +44,18 @@ def _as64(data):
     )
 
 
+@functools.partial(jax.jit, static_argnums=(0, 4))
+def _jax_hessian(model, d64, x, free, negative):
+    """``jax.hessian`` of the negative log density over the free nodes' coordinates at x, as one compiled program
+    (shared by the cases of one shape; op by op it compiled every operation of the Hessian's trace)."""
+
+    def f(v):
+        pos = x.at[free].set(v.reshape(-1, 2))
+        return -logdensity(model, d64, pos[..., None], None, (True, negative))[0]
+
+    return jax.hessian(f)(x[free].reshape(-1))
+
+
 @pytest.mark.parametrize("seed,negative", [(0, False), (1, True), (2, False)])
 def test_pair_hessian_equals_jax_hessian(seed, negative):
     model, data, truth, fixed = _network(seed, negative=negative)
@@ -51,13 +65,7 @@ def test_pair_hessian_equals_jax_hessian(seed, negative):
     assert np.any(np.asarray(data.ccount) > 0)  # censored readings present
     H = rl.pair_hessian(data, x, fixed, model)
     with jax.enable_x64(True):
-        d64 = _as64(data)
-
-        def f(v):
-            pos = jnp.asarray(x).at[free].set(v.reshape(-1, 2))
-            return -logdensity(model, d64, pos[..., None], None, (True, negative))[0]
-
-        ref = np.asarray(jax.hessian(f)(jnp.asarray(x[free].reshape(-1))))
+        ref = np.asarray(_jax_hessian(model, _as64(data), jnp.asarray(x), jnp.asarray(free), negative))
     np.testing.assert_allclose(H, ref, rtol=1e-7, atol=1e-8 * np.abs(ref).max())
 
 
