@@ -267,9 +267,16 @@ def _stack(trees):
     return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *trees)
 
 
+@functools.lru_cache(maxsize=32)
+def _compiled_draw_logdensity(model, terms):
+    """The trial-vmapped full log density, one jitted function per (model, terms): a fresh ``jax.jit`` per run
+    compiled it again for every run of the same shapes."""
+    return jax.jit(jax.vmap(lambda xx, dd: logdensity(model, dd, xx, None, terms)))
+
+
 def _draw_logdensity(model, terms, samples, data) -> np.ndarray:
     """Full log density (all readings) of every draw: samples (T, P, D, N, 2) -> (T, P, D)."""
     T, P, D, N, _ = samples.shape
     x = jnp.asarray(np.transpose(samples, (0, 3, 4, 1, 2)).reshape(T, N, 2, P * D), jnp.float32)
-    f = jax.jit(jax.vmap(lambda xx, dd: logdensity(model, dd, xx, None, terms)))
+    f = _compiled_draw_logdensity(model, tuple(bool(t) for t in terms))
     return np.asarray(f(x, data), np.float64).reshape(T, P, D)
