@@ -22,7 +22,6 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.stats import binomtest
 
 from ..figstyle import legend_below
 from .figures import _save, plot_cover_time, plot_doubling, plot_dst_vs_beam, plot_model_sizes, plot_sweep
@@ -360,5 +359,6 @@ def mcnemar_worse_p(b: int, c: int) -> float:
             raise ValueError(f"{name} must be a non-negative integer count, got {v!r}")
     if b + c == 0:
         return 1.0
+    from scipy.stats import binomtest  # deferred: scipy.stats takes ~1 s to import; only dst_vs_beam's test
 
     return float(binomtest(int(b), int(b + c), 0.5, alternative="greater").pvalue)
