@@ -3,6 +3,7 @@ run folders a driver wrote (a single run and a sweep), and bad results files nam
 
 import csv
 import glob
+import importlib
 import json
 import os
 import random
@@ -23,6 +24,27 @@ def _cli(module, *args, timeout=120):
     return subprocess.run(
         [sys.executable, "-m", module, *map(str, args)], cwd=ROOT, capture_output=True, text=True, timeout=timeout
     )
+
+
+@pytest.fixture
+def cli(capsys, monkeypatch):
+    """``python -m MODULE ARGS`` in this process (the module's ``main(argv)``: its exit status and what it printed,
+    as a CompletedProcess), from the repository's folder as :func:`_cli`: the command line without a second
+    interpreter's imports; ``python -m experiments.report`` itself runs in
+    test_committed_report_is_regenerated_byte_for_byte, ``python -m experiments.exploration`` in
+    tests/test_sweep_cli.py."""
+    monkeypatch.chdir(ROOT)
+
+    def run(module, *args):
+        capsys.readouterr()
+        try:
+            rc = importlib.import_module(module).main(list(map(str, args)))
+        except SystemExit as e:  # argparse
+            rc = e.code
+        out = capsys.readouterr()
+        return subprocess.CompletedProcess([module, *args], rc, out.out, out.err)
+
+    return run
 
 
 def test_committed_report_is_regenerated_byte_for_byte(tmp_path):
@@ -86,9 +108,10 @@ def test_regenerated_rows_match_the_checks_and_summary_they_were_condensed_from(
                 assert (row["ours"], row["target"], row["pass"]) == (c["value"], c["target"], c["pass"]), path
 
 
-def _run_driver(tmp_path, *extra):
+def _run_driver(cli, tmp_path, *extra):
+    """The exploration driver's run (``cli``: in this process or ``_cli``, a subprocess) into tmp_path/run."""
     out = tmp_path / "run"
-    r = _cli(
+    r = cli(
         "experiments.exploration",
         "configs/exploration/fig5_8a_doubling.yaml",
         "--out",
@@ -101,10 +124,10 @@ def _run_driver(tmp_path, *extra):
     return out
 
 
-def test_collect_condenses_a_real_run_folder(tmp_path):
-    run = _run_driver(tmp_path)
+def test_collect_condenses_a_real_run_folder(cli, tmp_path):
+    run = _run_driver(cli, tmp_path)
     res = tmp_path / "results"
-    r = _cli("experiments.report", "--collect", run, "--name", "fig5_8a_doubling", "--results-dir", res)
+    r = cli("experiments.report", "--collect", run, "--name", "fig5_8a_doubling", "--results-dir", res)
     assert r.returncode == 0, r.stderr
     got = json.loads((res / "fig5_8a_doubling.json").read_text())
     summary = json.loads((run / "summary.json").read_text())
@@ -128,7 +151,7 @@ def test_collect_condenses_a_real_run_folder(tmp_path):
     assert "commit_note" not in got["provenance"]
     # without it (a folder from before), the last commit before the summary, and said so, not invented
     os.remove(run / "provenance.json")
-    r = _cli("experiments.report", "--collect", run, "--name", "fig5_8a_doubling", "--results-dir", res)
+    r = cli("experiments.report", "--collect", run, "--name", "fig5_8a_doubling", "--results-dir", res)
     assert r.returncode == 0, r.stderr
     got = json.loads((res / "fig5_8a_doubling.json").read_text())
     commit = got["provenance"]["git_commit"]
@@ -137,16 +160,17 @@ def test_collect_condenses_a_real_run_folder(tmp_path):
     else:
         assert commit is None
     assert "no provenance" in got["provenance"]["commit_note"]
-    r = _cli("experiments.report", res, "--out", "-")
+    r = cli("experiments.report", res, "--out", "-")
     assert r.returncode == 0, r.stderr
     assert "fig5_8a_doubling" in r.stdout and "| PASS |" in r.stdout and "**Regenerated**" in r.stdout
 
 
-def test_collect_reads_a_sweep_point_and_a_sweep_table(tmp_path):
-    run = _run_driver(tmp_path, "--set", "sweep.seeds=2", "--set", "trials=2")
+def test_collect_reads_a_sweep_point_and_a_sweep_table(cli, tmp_path):
+    # a subprocess: a sweep point's provenance is the sweep's sys.argv (python -m ...), not this process's
+    run = _run_driver(_cli, tmp_path, "--set", "sweep.seeds=2", "--set", "trials=2")
     point = sorted(p for p in glob.glob(str(run / "*")) if os.path.isfile(os.path.join(p, "point.json")))[0]
     res = tmp_path / "results"
-    r = _cli("experiments.report", "--collect", point, "--name", "fig5_8a_doubling", "--results-dir", res)
+    r = cli("experiments.report", "--collect", point, "--name", "fig5_8a_doubling", "--results-dir", res)
     assert r.returncode == 0, r.stderr
     got = json.loads((res / "fig5_8a_doubling.json").read_text())
     rec = json.loads(open(os.path.join(point, "point.json")).read())
@@ -169,7 +193,7 @@ def test_collect_reads_a_sweep_point_and_a_sweep_table(tmp_path):
             }
         )
     )
-    r = _cli("experiments.report", "--collect", run, "--name", "tiny_sweep", "--results-dir", res, "--catalog", catalog)
+    r = cli("experiments.report", "--collect", run, "--name", "tiny_sweep", "--results-dir", res, "--catalog", catalog)
     assert r.returncode == 0, r.stderr
     got = json.loads((res / "tiny_sweep.json").read_text())
     with open(run / "points.csv", newline="") as f:
@@ -177,7 +201,7 @@ def test_collect_reads_a_sweep_point_and_a_sweep_table(tmp_path):
     assert len(got["points"]) == len(table) == 2
     assert got["rows"][0]["ours"] == float(table[1]["aggregate.solved_fraction"])
     os.remove(run / "sweep.json")  # a sweep still running (or killed) has no sweep.json yet: refused, not half-read
-    r = _cli("experiments.report", "--collect", run, "--name", "tiny_sweep", "--results-dir", res, "--catalog", catalog)
+    r = cli("experiments.report", "--collect", run, "--name", "tiny_sweep", "--results-dir", res, "--catalog", catalog)
     assert r.returncode == 2 and "has not finished" in r.stderr, r.stderr
 
 
@@ -205,32 +229,32 @@ def _good():
         (lambda o: o.update(evidence={"text": "see there", "link": "entry:no_such_run"}), "'evidence.link'"),
     ],
 )
-def test_a_bad_results_file_is_named_with_its_key(tmp_path, mutate, key):
+def test_a_bad_results_file_is_named_with_its_key(cli, tmp_path, mutate, key):
     obj = _good()
     mutate(obj)
     p = _write(tmp_path, "bad.json", obj)
-    r = _cli("experiments.report", p, "--out", tmp_path / "R.md")
+    r = cli("experiments.report", p, "--out", tmp_path / "R.md")
     assert r.returncode == 2
     assert str(p) in r.stderr and key in r.stderr, r.stderr
     assert not (tmp_path / "R.md").exists()
 
 
-def test_malformed_json_is_named_with_its_line(tmp_path):
+def test_malformed_json_is_named_with_its_line(cli, tmp_path):
     p = _write(tmp_path, "broken.json", '{\n "name": "x",\n "rows": [1, 2,,]\n}\n')
-    r = _cli("experiments.report", p, "--out", "-")
+    r = cli("experiments.report", p, "--out", "-")
     assert r.returncode == 2 and str(p) in r.stderr and "not valid JSON (line 3" in r.stderr, r.stderr
 
 
-def test_collect_refuses_a_folder_without_a_summary_and_an_unknown_name(tmp_path):
+def test_collect_refuses_a_folder_without_a_summary_and_an_unknown_name(cli, tmp_path):
     empty = tmp_path / "empty"
     empty.mkdir()
-    r = _cli("experiments.report", "--collect", empty, "--name", "fig5_8a", "--results-dir", tmp_path)
+    r = cli("experiments.report", "--collect", empty, "--name", "fig5_8a", "--results-dir", tmp_path)
     assert r.returncode == 2 and str(empty) in r.stderr and "summary.json" in r.stderr
-    run = _run_driver(tmp_path)
-    r = _cli("experiments.report", "--collect", run, "--name", "no_such_experiment", "--results-dir", tmp_path)
+    run = _run_driver(cli, tmp_path)
+    r = cli("experiments.report", "--collect", run, "--name", "no_such_experiment", "--results-dir", tmp_path)
     assert r.returncode == 2 and "no_such_experiment" in r.stderr
     (run / "summary.json").write_text('{"checks": {"solved_fraction": ')
-    r = _cli("experiments.report", "--collect", run, "--name", "fig5_8a_doubling", "--results-dir", tmp_path)
+    r = cli("experiments.report", "--collect", run, "--name", "fig5_8a_doubling", "--results-dir", tmp_path)
     assert r.returncode == 2 and "summary.json" in r.stderr and "not valid JSON" in r.stderr
 
 
