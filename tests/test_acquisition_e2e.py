@@ -1,8 +1,8 @@
 """End to end: simulated agents walk a known graph (the Ch.3 simulator), one
 camera-style client per sensor sends the detections to a real server on
 loopback, the CLI exports events.csv, the export matches the simulation, and
-the topology driver (``python -m experiments.topology``) recovers the graph
-from the exported file."""
+the topology driver (its command line, ``experiments.topology.main``) recovers
+the graph from the exported file."""
 
 from __future__ import annotations
 
@@ -11,7 +11,6 @@ import subprocess
 import sys
 import threading
 import time
-from pathlib import Path
 
 import numpy as np
 
@@ -21,7 +20,6 @@ from sensorcal_jax.io.events import load_events
 from sensorcal_jax.sim.traffic import graph_from_undirected, simulate_traffic
 
 TOKEN = "e2e-token"
-REPO = Path(__file__).resolve().parents[1]
 
 
 def test_simulated_traffic_through_server_to_events_csv_to_topology(tmp_path):
@@ -88,23 +86,11 @@ def test_simulated_traffic_through_server_to_events_csv_to_topology(tmp_path):
         f"name: e2e\ndata: {{file: {tmp_path / 'events.csv'}}}\n"
         "inference: {n_agents: 3, ln_ssl: -10.0, K: 20, max_iter: 30, n_swap: 4}\n"
     )
-    out = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "experiments.topology",
-            str(cfg),
-            "--out",
-            str(tmp_path / "topo"),
-            "--no-plots",
-            "--quiet",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=300,
-        cwd=REPO,
-    )
-    assert out.returncode == 0, out.stderr
+    # the driver's command line in this process (main(argv)): ``python -m experiments.topology`` itself is run
+    # by tests/test_sweep_cli.py (the Dask sweep); a subprocess would import JAX again for nothing
+    from experiments import topology
+
+    assert topology.main([str(cfg), "--out", str(tmp_path / "topo"), "--no-plots", "--quiet"]) == 0
     topo = json.loads((tmp_path / "topo" / "topology.json").read_text())
     assert sorted(topo["sensors"]) == sorted(labels)
     true_edges = {(labels[i], labels[j]) for i, j in graph.edges}
