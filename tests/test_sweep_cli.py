@@ -1,8 +1,15 @@
-"""Sweeps through the drivers' command line, as subprocesses: both executors, resume after SIGINT / SIGKILL,
-a failing point, the one-point layout without sweep:, and bad specs naming the field."""
+"""Sweeps through the drivers' command line: both executors, resume after SIGINT / SIGKILL, a failing point,
+the one-point layout without sweep:, and bad specs naming the field.
+
+The command line is each driver's ``main(argv)`` (argparse, the exit status, what it prints), run in this
+process by :func:`_main` where the process itself is not what is tested (a subprocess pays the imports again:
+about 2 s of CPU each); the signals, the Dask executor and ``python -m`` itself go through real subprocesses
+(:func:`_cli`): the exploration driver's in the interrupted sweeps, the topology driver's in the Dask run.
+"""
 
 import csv
 import glob
+import importlib
 import json
 import os
 import signal
@@ -28,6 +35,19 @@ def _cli(driver, *args, timeout=300):
     )
 
 
+def _main(capsys, driver, *args):
+    """``python -m experiments.DRIVER ARGS`` in this process: the driver's ``main(argv)``, its exit status and
+    what it printed, as a CompletedProcess."""
+    main = importlib.import_module(f"experiments.{driver}").main
+    capsys.readouterr()
+    try:
+        rc = main(list(map(str, args)))
+    except SystemExit as e:  # argparse
+        rc = e.code
+    out = capsys.readouterr()
+    return subprocess.CompletedProcess([driver, *args], rc, out.out, out.err)
+
+
 def _table(path):
     with open(path, newline="") as f:
         return list(csv.DictReader(f))
@@ -39,10 +59,12 @@ def _write(tmp_path, name, cfg):
     return p
 
 
-def test_topology_sweep_same_table_on_local_and_dask_and_a_failing_point_is_recorded(tmp_path):
+def test_topology_sweep_same_table_on_local_and_dask_and_a_failing_point_is_recorded(tmp_path, capsys):
     bad = tmp_path / "broken.csv"
     bad.write_text("time,sensor\n1.0,a\nnot-a-time,b\n")
-    sim = {"data.n_nodes": 5, "data.edge_ratio": 1.5, "data.n_agents": 2, "data.n_observations": 400}
+    # tests/test_load_run.py's TOPOLOGY_TINY shape (6 sensors, 2 agents, 400 observations, K = 4): the local run,
+    # in this process, finds the MCEM programs compiled (about 17 s of CPU to compile them, 0.1 s to run a point)
+    sim = {"data.n_nodes": 6, "data.edge_ratio": 1.5, "data.n_agents": 2, "data.n_observations": 400}
     cfg = _write(
         tmp_path,
         "topo.yaml",
@@ -54,10 +76,12 @@ def test_topology_sweep_same_table_on_local_and_dask_and_a_failing_point_is_reco
         },
     )
     runs = {}
-    for ex in ("local", "dask"):
+    for ex in ("local", "dask"):  # local: main() in this process; dask: python -m experiments.topology
         out = tmp_path / ex
-        extra = ["--workers", 2] if ex == "dask" else []
-        r = _cli("topology", cfg, "--out", out, "--quiet", "--executor", ex, *extra)
+        if ex == "local":
+            r = _main(capsys, "topology", cfg, "--out", out, "--quiet", "--executor", ex)
+        else:
+            r = _cli("topology", cfg, "--out", out, "--quiet", "--executor", ex, "--workers", 2)
         assert r.returncode == 1, r.stderr  # a point failed; the others ran
         assert "6 ok" not in r.stdout and "2 ok, 2 failed" in r.stdout, r.stdout + r.stderr
         runs[ex] = out
@@ -114,7 +138,7 @@ def _exploration_cfg(tmp_path):
     "sig, executor",
     [(signal.SIGINT, "local"), (signal.SIGKILL, "local"), pytest.param(signal.SIGINT, "dask", marks=pytest.mark.slow)],
 )
-def test_interrupted_sweep_reruns_only_the_missing_points(tmp_path, sig, executor):
+def test_interrupted_sweep_reruns_only_the_missing_points(tmp_path, capsys, sig, executor):
     cfg, out = _exploration_cfg(tmp_path), tmp_path / "run"
     # SIGINT back to its default in the child: a pytest-xdist worker ignores SIGINT, children inherit an ignored
     # signal and Python then leaves it ignored (the sweep ran to the end: returncode 0 under -n 2)
@@ -149,7 +173,7 @@ def test_interrupted_sweep_reruns_only_the_missing_points(tmp_path, sig, executo
     assert 1 <= len(first) < 9, "the sweep finished before the signal: make its points slower"
     if sig == signal.SIGINT:  # the table was written on the way out, with the finished points only
         assert {r["point"] for r in _table(out / "points.csv")} == set(first)
-    r = _cli("exploration", cfg, "--out", out, "--quiet")
+    r = _main(capsys, "exploration", cfg, "--out", out, "--quiet")  # the rerun: this process
     assert r.returncode == 0, r.stderr
     assert f"{len(first)} done, {9 - len(first)} to run" in r.stderr
     rows = _table(out / "points.csv")
@@ -166,7 +190,7 @@ def test_interrupted_sweep_reruns_only_the_missing_points(tmp_path, sig, executo
     assert not glob.glob(str(out / "**" / "*.tmp*"), recursive=True)
 
 
-def test_without_sweep_one_run_as_before_and_set_applies(tmp_path):
+def test_without_sweep_one_run_as_before_and_set_applies(tmp_path, capsys):
     cfg = _write(
         tmp_path,
         "one.yaml",
@@ -179,19 +203,20 @@ def test_without_sweep_one_run_as_before_and_set_applies(tmp_path):
         },
     )
     out = tmp_path / "one"
-    r = _cli("exploration", cfg, "--out", out, "--set", "world.n_nodes=7", "--set", "seed=12")
+    r = _main(capsys, "exploration", cfg, "--out", out, "--set", "world.n_nodes=7", "--set", "seed=12")
     assert r.returncode == 0, r.stderr
     assert not (out / "points.csv").exists() and (out / "summary.json").exists()
     resolved = yaml.safe_load((out / "config.resolved.yaml").read_text())
     assert resolved["world"]["n_nodes"] == 7 and resolved["seed"] == 12 and resolved["name"] == "one"
-    r = _cli("exploration", cfg, "--out", out, "--set", "world.n_nodez=7")
+    r = _main(capsys, "exploration", cfg, "--out", out, "--set", "world.n_nodez=7")
     assert r.returncode == 2 and "unknown key 'world.n_nodez'" in r.stderr
-    r = _cli("exploration", cfg, "--out", out, "--set", "world.n_nodes=seven")
+    r = _main(capsys, "exploration", cfg, "--out", out, "--set", "world.n_nodes=seven")
     assert r.returncode == 2 and "world.n_nodes" in r.stderr
-    r = _cli("exploration", cfg, "--out", out, "--set", "world.n_nodes")
+    r = _main(capsys, "exploration", cfg, "--out", out, "--set", "world.n_nodes")
     assert r.returncode == 2 and "--set 'world.n_nodes': expected key=value" in r.stderr
     # --set can make a sweep of a plain config
-    r = _cli(
+    r = _main(
+        capsys,
         "exploration",
         cfg,
         "--out",
@@ -218,22 +243,22 @@ def test_without_sweep_one_run_as_before_and_set_applies(tmp_path):
         ),
     ],
 )
-def test_bad_sweep_specs_exit_2_naming_the_field(tmp_path, sweep, msg):
+def test_bad_sweep_specs_exit_2_naming_the_field(tmp_path, capsys, sweep, msg):
     cfg = _write(tmp_path, "bad.yaml", {"experiment": "single", "output": {"plots": False}, "sweep": sweep})
-    r = _cli("exploration", cfg, "--out", tmp_path / "o")
+    r = _main(capsys, "exploration", cfg, "--out", tmp_path / "o")
     assert r.returncode == 2 and msg in r.stderr, r.stderr
     assert not (tmp_path / "o").exists()  # nothing ran
 
 
-def test_executor_flags_are_checked(tmp_path):
+def test_executor_flags_are_checked(tmp_path, capsys):
     cfg = _write(tmp_path, "c.yaml", {"data": {"n_sensors": 5}})
-    r = _cli("pslp", cfg, "--workers", 2)
+    r = _main(capsys, "pslp", cfg, "--workers", 2)
     assert r.returncode == 2 and "--workers needs --executor dask" in r.stderr
-    r = _cli("pslp", cfg, "--scheduler", "tcp://127.0.0.1:1")
+    r = _main(capsys, "pslp", cfg, "--scheduler", "tcp://127.0.0.1:1")
     assert r.returncode == 2 and "--scheduler needs --executor dask" in r.stderr
 
 
-def test_a_point_is_done_only_with_its_record_and_growing_a_sweep_keeps_the_points_run(tmp_path):
+def test_a_point_is_done_only_with_its_record_and_growing_a_sweep_keeps_the_points_run(tmp_path, capsys):
     cfg = _write(
         tmp_path,
         "grow.yaml",
@@ -247,14 +272,14 @@ def test_a_point_is_done_only_with_its_record_and_growing_a_sweep_keeps_the_poin
         },
     )
     out = tmp_path / "run"
-    assert _cli("exploration", cfg, "--out", out, "--quiet").returncode == 0
+    assert _main(capsys, "exploration", cfg, "--out", out, "--quiet").returncode == 0
     rows = _table(out / "points.csv")
     assert len(rows) == 4
     # what a kill between the driver's summary.json and point.json leaves: the point runs again, afresh
     half = out / rows[1]["point"]
     (half / "point.json").unlink()
     (half / "stray.txt").write_text("left by a killed run")
-    r = _cli("exploration", cfg, "--out", out, "--quiet")
+    r = _main(capsys, "exploration", cfg, "--out", out, "--quiet")
     assert r.returncode == 0 and "3 done, 1 to run" in r.stderr, r.stderr
     assert not (half / "stray.txt").exists() and (half / "point.json").exists()
     again = _table(out / "points.csv")
@@ -264,7 +289,8 @@ def test_a_point_is_done_only_with_its_record_and_growing_a_sweep_keeps_the_poin
         k: v for k, v in rows[1].items() if not TIMING.search(k)
     }  # the same numbers again
     # more seeds and one more grid value: the four points run are kept, only the new ones run
-    r = _cli(
+    r = _main(
+        capsys,
         "exploration",
         cfg,
         "--out",
@@ -283,7 +309,7 @@ def test_a_point_is_done_only_with_its_record_and_growing_a_sweep_keeps_the_poin
     # a smaller sweep into the same folder: nothing to run, the other points' folders are left alone and
     # are not in its table; the points' records are untouched
     before = {x["point"]: (out / x["point"] / "point.json").read_text() for x in grown}
-    r = _cli("exploration", cfg, "--out", out, "--quiet", "--set", "sweep.seeds=1")
+    r = _main(capsys, "exploration", cfg, "--out", out, "--quiet", "--set", "sweep.seeds=1")
     assert r.returncode == 0 and "2 done, 0 to run" in r.stderr and "7 folder(s) of other points left alone" in r.stderr
     assert len(_table(out / "points.csv")) == 2
     assert before == {k: (out / k / "point.json").read_text() for k in before}
@@ -326,7 +352,7 @@ def test_scheduler_sends_the_points_to_an_existing_cluster(tmp_path):
     assert r.returncode == 2 and f"--scheduler {address}: cannot connect" in r.stderr, r.stderr
 
 
-def test_a_second_sweep_into_the_same_out_is_refused_naming_the_holder(tmp_path):
+def test_a_second_sweep_into_the_same_out_is_refused_naming_the_holder(tmp_path, capsys):
     import fcntl
 
     cfg = _write(
@@ -345,7 +371,7 @@ def test_a_second_sweep_into_the_same_out_is_refused_naming_the_holder(tmp_path)
         fcntl.flock(f, fcntl.LOCK_EX)
         f.write("4242")
         f.flush()
-        r = _cli("exploration", cfg, "--out", out, "--quiet")
+        r = _main(capsys, "exploration", cfg, "--out", out, "--quiet")
         assert r.returncode == 2 and f"--out {out}: another sweep (pid 4242) is writing to it" in r.stderr, r.stderr
-    r = _cli("exploration", cfg, "--out", out, "--quiet")  # released: runs
+    r = _main(capsys, "exploration", cfg, "--out", out, "--quiet")  # released: runs
     assert r.returncode == 0 and len(_table(out / "points.csv")) == 1
