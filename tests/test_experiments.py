@@ -11,6 +11,7 @@ import pytest
 import xarray as xr
 import yaml
 from summary_keys import RANGE_SUMMARY_KEYS
+from test_load_run import PSLP_TINY
 
 from experiments import pslp
 from sensorcal_jax.io.ranges import save_ranges
@@ -61,13 +62,18 @@ def test_runner_writes_every_output(tmp_path):
 
 
 def test_runner_reads_a_data_file(tmp_path):
-    data = simulate_range_network(seed=9, n_sensors=6)
+    # tests/test_load_run.py's PSLP_TINY run on a file of its shape (8 sensors, 4 beacons): the programs that run
+    # compiled serve this one (about 14 s of CPU to compile, 0.5 s to run)
+    data = simulate_range_network(seed=9, n_sensors=8, n_beacons=4)
     save_ranges(tmp_path / "net.npz", data)
-    cfg = {"data": {"file": str(tmp_path / "net.npz")}, "algorithm": TINY["algorithm"], "output": {"plots": False}}
+    cfg = {"data": {"file": str(tmp_path / "net.npz")}, "output": {"plots": False}}
+    sets = [a for k, a in zip(PSLP_TINY, PSLP_TINY[1:]) if k == "--set" and not a.startswith("data.")]
     out = tmp_path / "o"
-    assert pslp.main([_write(tmp_path, cfg), "--out", str(out), "--quiet"]) == 0
+    assert (
+        pslp.main([_write(tmp_path, cfg), "--out", str(out), *(x for a in sets for x in ("--set", a)), "--quiet"]) == 0
+    )
     s = json.loads((out / "summary.json").read_text())
-    assert s["n_nodes"] == 10 and "mean_error" in s  # the file carried the truth
+    assert s["n_nodes"] == 12 and "mean_error" in s  # the file carried the truth
 
 
 @pytest.mark.parametrize(

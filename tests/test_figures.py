@@ -150,10 +150,12 @@ def test_robot_figures():
 
 @pytest.fixture(scope="module")
 def traffic():
+    # the shape of tests/test_load_run.py's TOPOLOGY_TINY run (6 sensors, 2 agents, 400 observations; K = 4
+    # below): the MCEM programs compiled once serve both (about 17 s of CPU to compile, 0.1 s to run)
     rng = np.random.default_rng(0)
-    pos, und = random_planar_graph(5, edge_ratio=1.4, rng=rng)
+    pos, und = random_planar_graph(6, edge_ratio=1.5, rng=rng)
     g = graph_from_undirected(pos * 100.0, und)
-    return g, simulate_traffic(g, 2, 300, rng=rng), pos * 100.0
+    return g, simulate_traffic(g, 2, 400, rng=rng), pos * 100.0
 
 
 def test_topology_figures(traffic):
@@ -161,13 +163,13 @@ def test_topology_figures(traffic):
     from sensorcal_jax.topology.level2 import level_two
 
     g, tr, pos = traffic
-    res = infer_topology(tr, n_agents=2, ln_ssl=-10.0, K=3, seed=0, max_iter=2, positions=pos)
+    res = infer_topology(tr, n_agents=2, ln_ssl=-10.0, K=4, seed=0, max_iter=2, positions=pos)
     fig = res.plot(true_graph=g)
     texts = check_figure(fig, exempt={0: "graph"}, truth=True)
-    assert {"sensor", "burn-in sweep (discarded)", "kept sample (K = 3)"} <= set(texts)
+    assert {"sensor", "burn-in sweep (discarded)", "kept sample (K = 4)"} <= set(texts)
     assert not any("truth" in t for t in legend_texts(res.plot()))
     check_figure(res.plot_delays())
-    l2 = level_two(tr, [2], [-10.0, -4.0], K=3, seed=0, max_iter=2)
+    l2 = level_two(tr, [2], [-10.0, -4.0], K=4, seed=0, max_iter=2)
     check_figure(l2.plot(), exempt={1: "colorbar"})
 
 

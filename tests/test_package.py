@@ -53,8 +53,21 @@ def test_docstring_example_runs(tmp_path):
     from sensorcal_jax.localization import PSLPSettings
 
     data = sc.sim.simulate_range_network(seed=0, n_sensors=8, n_beacons=4)
+    # the settings of tests/test_load_run.py's PSLP_TINY driver run: the programs compiled once serve both
+    # (about 14 s of CPU to compile, 0.3 s to run)
     quick = PSLPSettings(
-        n_particles=4, sweeps_per_stage=20, final_sweeps=20, n_draws=2, thin=1, tune_windows=1, tune_window_sweeps=5
+        algorithm="standard",
+        n_particles=4,
+        sweeps_per_stage=20,
+        tune_windows=2,
+        tune_window_sweeps=5,
+        final_sweeps=20,
+        n_draws=8,
+        thin=1,
+        p_rotate=0,
+        p_reflect=0,
+        p_trilat=0,
+        final_moves="random_walk",
     )
     post = sc.localization.localize(data, settings=quick, seed=0, progress=False)
     assert post.summary()["n_nodes"] == 12
@@ -62,4 +75,4 @@ def test_docstring_example_runs(tmp_path):
     import xarray as xr
 
     with xr.open_dataset(tmp_path / "posterior.nc", group="posterior") as ds:
-        assert ds["position"].shape == (4, 2, 12, 2)  # chain (particle), draw, node, coord
+        assert ds["position"].shape == (4, 8, 12, 2)  # chain (particle), draw, node, coord
