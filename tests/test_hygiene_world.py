@@ -5,7 +5,6 @@ import copy
 import json
 import os
 import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -24,27 +23,17 @@ def _valid() -> dict:
         return json.load(f)
 
 
-def test_a_non_finite_coordinate_names_the_node_through_the_cli(tmp_path):
+def test_a_non_finite_coordinate_names_the_node_through_the_cli(tmp_path, capsys):
+    from experiments import exploration
+
     text = open(DUDEK).read().replace('"D": [4, 2]', '"D": [4, NaN]')
     (tmp_path / "w.json").write_text(text)
     (tmp_path / "c.yaml").write_text(
         yaml.safe_dump({"world": {"file": str(tmp_path / "w.json")}, "strategy": {"name": "bft"}})
     )
-    p = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "experiments.exploration",
-            str(tmp_path / "c.yaml"),
-            "--out",
-            str(tmp_path / "o"),
-            "--quiet",
-        ],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    # the command line (main(argv)) in this process: python -m experiments.exploration is tests/test_sweep_cli.py's
+    rc = exploration.main([str(tmp_path / "c.yaml"), "--out", str(tmp_path / "o"), "--quiet"])
+    p = subprocess.CompletedProcess([], rc, *capsys.readouterr())
     assert p.returncode == 2 and "Traceback" not in p.stderr
     assert "nodes['D'] must be finite [x, y] numbers, got [4, nan]" in p.stderr
 

@@ -15,7 +15,8 @@ def _short(obj, name):
 
 
 def test_filter_results():
-    log = simulate_robot(n_sensors=3, n_steps=5, noise="moderate", kind="range_bearing", seed=0)
+    # tests/test_figures.py's robot log: the EKF programs compiled once serve both (about 2.5 s of CPU)
+    log = simulate_robot(n_sensors=3, n_steps=6, noise="moderate", kind="relative_pose", seed=0)
     _short(ekf_localize(log), "EKFResult")
     _short(rbpf_localize(log, n_particles=20, seed=0), "RBPFResult")
 

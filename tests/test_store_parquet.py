@@ -2,14 +2,9 @@
 table as points.csv, read back by pandas with the swept keys and seed as columns and the numbers exact."""
 
 import csv
-import os
-import subprocess
-import sys
 
 import pytest
 import yaml
-
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def test_points_parquet_is_the_points_csv_table(tmp_path):
@@ -29,15 +24,11 @@ def test_points_parquet_is_the_points_csv_table(tmp_path):
             sort_keys=False,
         )
     )
+    from experiments import exploration
+
     out = tmp_path / "sw"
-    r = subprocess.run(
-        [sys.executable, "-m", "experiments.exploration", str(cfg), "--out", str(out), "--quiet"],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert r.returncode == 0, r.stderr
+    # the driver's command line in this process (python -m experiments.exploration: tests/test_sweep_cli.py)
+    assert exploration.main([str(cfg), "--out", str(out), "--quiet"]) == 0
     with open(out / "points.csv", newline="") as f:
         rows = list(csv.DictReader(f))
     df = pd.read_parquet(out / "points.parquet")
