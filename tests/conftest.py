@@ -19,6 +19,8 @@ starts inherit it.  ``SENSORCAL_TEST_XLA_OPT=1`` compiles as a user's run does.
 
 import os
 
+import pytest
+
 from sensorcal_jax.runs.config import enable_compile_cache
 
 _CHEAP_XLA = ("--xla_backend_optimization_level=0", "--xla_llvm_disable_expensive_passes=true")
@@ -32,3 +34,28 @@ if _worker and not os.environ.get("SENSORCAL_NO_JAX_CACHE"):
     os.environ["SENSORCAL_JAX_CACHE"] = os.path.join(_base, _worker)
 
 enable_compile_cache()
+
+
+# Under ``-n``, pytest-xdist sends whole groups to a worker (``--dist loadgroup`` in pyproject.toml): each test
+# file is its group, so a module-scoped fixture runs once and a file's tests reuse the programs JAX compiled for
+# their shared shapes; the files below share one problem shape across files (the tiny topology / PSLP / robot
+# problems of test_load_run.py and test_figures.py) and go to one worker together.
+_SHARED_GROUPS = {
+    "tiny_shapes": (
+        "test_load_run.py",
+        "test_figures.py",
+        "test_sweep_cli.py",
+        "test_experiments.py",
+        "test_package.py",
+        "test_notebook.py",
+        "test_reprs.py",
+    ),
+}
+_GROUP_OF = {f: g for g, files in _SHARED_GROUPS.items() for f in files}
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        name = item.path.name
+        item.add_marker(pytest.mark.xdist_group(_GROUP_OF.get(name, name)))
