@@ -20,6 +20,9 @@ from ..io.events import Events, EventsWarning, events_from_arrays, load_events
 from ..models.ownership import FAMILIES, initial_params, loglik, make_data, make_params
 from .sampler import default_stride
 
+#: ``loglik`` as one compiled program per shape (run eagerly it compiles each of its ~60 operations apart)
+_loglik = jax.jit(loglik, static_argnames=("n_agents", "family"))
+
 __all__ = ["MCEMSettings", "as_events"]
 
 
@@ -279,7 +282,7 @@ def _initial_theta(su: _Setup, n_agents, ln_ssl, family, init=None):
             if x is not None:
                 parts[k] = x
         theta = make_params(*parts, float(ln_ssl))
-    ll0 = np.asarray(loglik(su.data, theta, su.owner, n_agents, family))
+    ll0 = np.asarray(_loglik(su.data, theta, su.owner, n_agents=n_agents, family=family))
     if not np.all(np.isfinite(ll0)):
         raise ValueError("init_owner has zero likelihood under the initial theta")
     return theta
