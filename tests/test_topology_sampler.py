@@ -29,8 +29,10 @@ heuristic of §2.1.
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
+from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -38,6 +40,7 @@ import numpy as np
 import pytest
 import scipy.stats
 
+from sensorcal_jax.mcmc import moves
 from sensorcal_jax.models import ownership as ow
 from sensorcal_jax.topology import sampler as sp
 from sensorcal_jax.topology.reference import (
@@ -51,6 +54,7 @@ from sensorcal_jax.topology.reference import (
 C = 4000
 
 
+@functools.cache
 def _tiny(n: int, n_agents: int, seed: int = 1):
     """n observations at 2 sensors, a fixed theta with the SSL branch active (ln_ssl = -2.5)."""
     rng = np.random.default_rng(seed)
@@ -98,7 +102,45 @@ def _gof(codes, p, seed=0):
     return pval, tv, tv0
 
 
+_MAX_T = 40  # the longest run below: every run pads its sweep keys to this many (one program for any T)
+
+
+@partial(jax.jit, static_argnames=("n_agents", "stride", "n_single", "n_swap", "swap_only"))
+def _sweeps(dj, thj, key_data, n_sweeps, own, check_gaps, *, n_agents, stride, n_single, n_swap, swap_only):
+    """``n_sweeps`` (traced) sweeps with keys ``key_data[:n_sweeps]``; returns (owner, info summed over the
+    sweeps).  Module level, with the step count and ``check_gaps`` traced, so the runs that differ only in those
+    share one compiled program (a compilation costs seconds; a run of 4000 chains on 8 observations, little)."""
+    n, c = own.shape
+
+    def body(t, carry):
+        o, tot = carry
+        rnd = sp.sweep_randomness(
+            jax.random.wrap_key_data(key_data[t]), n, c, stride=stride, n_single=n_single, n_swap=max(n_swap, 1)
+        )
+        if swap_only:  # the tail-swap steps alone
+            info = None
+            for s in range(n_swap):
+                o, info = sp.swap_step(
+                    dj,
+                    thj,
+                    o,
+                    rnd.swap_offsets[s],
+                    rnd.swap_u[s],
+                    rnd.swap_log_u[s],
+                    n_agents=n_agents,
+                    stride=stride,
+                )
+            return o, moves.add_info(tot, info)
+        if not n_swap:
+            rnd = rnd._replace(swap_offsets=rnd.swap_offsets[:0], swap_u=rnd.swap_u[:0], swap_log_u=rnd.swap_log_u[:0])
+        o, info = sp.sweep(dj, thj, o, rnd, n_agents=n_agents, stride=stride, check_gaps=check_gaps)
+        return o, moves.add_info(tot, info)
+
+    return jax.lax.fori_loop(0, n_sweeps, body, (own, moves.zero_info(sp.N_MOVES, (c,))))
+
+
 def _run_jax(d, th, states, p, n_agents, stride, n_single, check_gaps, T, start, seed, n_swap=0, swap_only=False):
+    """T sweeps of C chains; returns (final owners (C, n), MoveInfo summed over the sweeps)."""
     n = len(d.times)
     dj = ow.make_data(d.times, d.sensor, 2)
     thj = ow.make_params(*th)
@@ -107,35 +149,10 @@ def _run_jax(d, th, states, p, n_agents, stride, n_single, check_gaps, T, start,
         own = states[rng.choice(len(p), size=C, p=p)].T
     else:
         own = np.zeros((n, C), int)
-
-    @jax.jit
-    def go(key, own):
-        def body(o, k):
-            rnd = sp.sweep_randomness(k, n, C, stride=stride, n_single=n_single, n_swap=max(n_swap, 1))
-            if swap_only:  # the tail-swap steps alone
-                info = None
-                for t in range(n_swap):
-                    o, info = sp.swap_step(
-                        dj,
-                        thj,
-                        o,
-                        rnd.swap_offsets[t],
-                        rnd.swap_u[t],
-                        rnd.swap_log_u[t],
-                        n_agents=n_agents,
-                        stride=stride,
-                    )
-                return o, info
-            if not n_swap:
-                rnd = rnd._replace(
-                    swap_offsets=rnd.swap_offsets[:0], swap_u=rnd.swap_u[:0], swap_log_u=rnd.swap_log_u[:0]
-                )
-            o, info = sp.sweep(dj, thj, o, rnd, n_agents=n_agents, stride=stride, check_gaps=check_gaps)
-            return o, info
-
-        return jax.lax.scan(body, own, jax.random.split(key, T))
-
-    final, info = go(jax.random.key(seed), jnp.asarray(own, jnp.int32))
+    keys = np.asarray(jax.random.key_data(jax.random.split(jax.random.key(seed), T)))
+    keys = np.concatenate([keys, np.zeros((_MAX_T - T,) + keys.shape[1:], keys.dtype)])
+    kw = dict(n_agents=n_agents, stride=stride, n_single=n_single, n_swap=n_swap, swap_only=swap_only)
+    final, info = _sweeps(dj, thj, keys, jnp.int32(T), jnp.asarray(own, jnp.int32), jnp.bool_(check_gaps), **kw)
     return np.asarray(final).T, info
 
 
@@ -159,8 +176,8 @@ def test_blocked_sampler_leaves_exact_target_invariant(n, n_agents, stride):
         final, info = _run_jax(
             d, th, states, p, n_agents, stride, n_single, True, T=3, start="exact", seed=10 + n_single
         )
-        prop = np.asarray(info.proposed[:, sp.EXCHANGE]).sum(0)
-        cand = np.asarray(info.candidates[:, sp.EXCHANGE]).sum(0)
+        prop = np.asarray(info.proposed[sp.EXCHANGE])
+        cand = np.asarray(info.candidates[sp.EXCHANGE])
         assert np.all(prop <= cand) and 0 < prop.mean() < cand.mean()  # some candidates were skipped
         pval, tv, tv0 = _gof(_encode(final, n_agents), p)
         assert pval > 1e-3, f"chi-square p = {pval:.2e}, TV = {tv:.4f} (expected under exact sampling {tv0:.4f})"
@@ -186,7 +203,7 @@ def test_tail_swaps_leave_exact_target_invariant(n, n_agents, stride):
             n_swap=2,
             swap_only=swap_only,
         )
-        sprop, sacc = np.asarray(info.proposed[:, sp.SWAP]).sum(0), np.asarray(info.accepted[:, sp.SWAP]).sum(0)
+        sprop, sacc = np.asarray(info.proposed[sp.SWAP]), np.asarray(info.accepted[sp.SWAP])
         assert sprop.mean() > 0 and 0 < sacc.sum() < sprop.sum()
         pval, tv, tv0 = _gof(_encode(final, n_agents), p)
         assert pval > 1e-3, f"chi-square p = {pval:.2e}, TV = {tv:.4f} (expected under exact sampling {tv0:.4f})"
@@ -234,6 +251,15 @@ def test_numpy_reference_sampler_leaves_exact_target_invariant():
     assert pval > 1e-3, f"chi-square p = {pval:.2e}, TV = {tv:.4f} (expected {tv0:.4f})"
 
 
+@partial(jax.jit, static_argnames=("n_agents", "stride", "family"))
+def _replay_sweep(dj, thj, own, *, n_agents, stride, family):
+    """One sweep (its randomness from key ``stride``) as one compiled program: (owner, info, randomness)."""
+    n, c = own.shape
+    rnd = sp.sweep_randomness(jax.random.key(stride), n, c, stride=stride, n_single=3, n_swap=3, dtype=jnp.float64)
+    out, info = sp.sweep(dj, thj, own, rnd, n_agents=n_agents, stride=stride, family=family)
+    return out, info, rnd
+
+
 @pytest.mark.parametrize(
     "family,stride,n_agents",
     [("truncnorm", 5, 3), ("gamma", 7, 4), pytest.param("truncnorm", 2, 2, marks=pytest.mark.slow)],
@@ -251,8 +277,7 @@ def test_jax_sweep_equals_sequential_numpy_replay(family, stride, n_agents):
     with jax.enable_x64(True):
         dj = ow.make_data(t, s, m)
         thj = ow.make_params(*th)
-        rnd = sp.sweep_randomness(jax.random.key(stride), n, c, stride=stride, n_single=3, n_swap=3, dtype=jnp.float64)
-        out, info = sp.sweep(dj, thj, jnp.asarray(own), rnd, n_agents=n_agents, stride=stride, family=family)
+        out, info, rnd = _replay_sweep(dj, thj, jnp.asarray(own), n_agents=n_agents, stride=stride, family=family)
         out = np.asarray(out)
         rnd = jax.tree_util.tree_map(np.asarray, rnd)
     total = np.zeros(2, int)
@@ -287,34 +312,45 @@ def test_updatable_rule():
     np.testing.assert_array_equal(o3, np.concatenate([owner[:5], 1 - owner[5:]]))
 
 
-def test_estep_burnin_heuristic_and_samples():
+# One E-step problem and one E-step setting for the two E-step tests below (each distinct setting is a
+# compilation of the whole burn-in-and-draw loop, ~10 s on 2 cores): 120 observations at 3 sensors, 2 agents,
+# 2 chains, with the single-site and the tail-swap steps in every sweep.
+ESTEP = dict(n_agents=2, K=5, stride=4, n_single=2, n_swap=1, max_burnin=50)
+
+
+@functools.cache
+def _estep_problem():
+    """(data, theta, initial owner (n, 2), the E-step of ESTEP from key 0)."""
     rng = np.random.default_rng(3)
-    n, m, n_agents, c, K = 120, 3, 2, 3, 5
+    n, m = 120, 3
     t = np.sort(rng.uniform(0, 150, n))
     s = rng.integers(0, m, n)
     dj = ow.make_data(t, s, m)
     th = ow.initial_params(m, 2.5, 2.0, -6.0)
-    own = jnp.asarray(rng.integers(0, n_agents, (n, c)), jnp.int32)
-    res = sp.estep(jax.random.key(0), own, dj, th, n_agents=n_agents, K=K, stride=4, n_single=2, max_burnin=50)
+    own = jnp.asarray(rng.integers(0, ESTEP["n_agents"], (n, 2)), jnp.int32)
+    return dj, th, own, sp.estep(jax.random.key(0), own, dj, th, **ESTEP)
+
+
+def test_estep_burnin_heuristic_and_samples():
+    dj, th, own, res = _estep_problem()
+    n, K, mb = own.shape[0], ESTEP["K"], ESTEP["max_burnin"]
     nb = int(res.n_burnin)
     trace = np.asarray(res.burnin_loglik).mean(1)
-    assert 1 <= nb <= 50, nb
+    assert 1 <= nb <= mb, nb
     assert np.all(np.isfinite(trace[: nb + 1])) and np.all(np.isnan(trace[nb + 1 :]))  # unused sweeps stay nan
     # discarded while the (chain-mean) log likelihood increased; the last burn-in sweep did not increase it
     assert np.all(np.diff(trace[:nb]) > 0)
-    assert nb < 50 and trace[nb] <= trace[nb - 1]
-    assert res.samples.shape == (K, n, c)
-    ll = np.asarray(jax.vmap(lambda o: ow.loglik(dj, th, o, n_agents))(res.samples))
+    assert nb < mb and trace[nb] <= trace[nb - 1]
+    assert res.samples.shape == (K, n, 2)
+    ll = np.asarray(jax.jit(jax.vmap(lambda o: ow.loglik(dj, th, o, ESTEP["n_agents"])))(res.samples))
     np.testing.assert_allclose(ll, np.asarray(res.sample_loglik), rtol=1e-6)
     assert not np.array_equal(np.asarray(res.samples[0]), np.asarray(res.samples[-1]))
     acc = np.asarray(res.accepted).sum() / np.asarray(res.proposed).sum()
     assert 0 < acc < 1
     # restarts vmapped: the batched E-step equals the unbatched one key by key
     keys = jax.random.split(jax.random.key(1), 2)
-    batched = jax.vmap(
-        lambda k: sp.estep(k, own, dj, th, n_agents=n_agents, K=K, stride=4, n_single=2, max_burnin=50).samples
-    )(keys)
-    one = sp.estep(keys[1], own, dj, th, n_agents=n_agents, K=K, stride=4, n_single=2, max_burnin=50).samples
+    batched = jax.vmap(lambda k: sp.estep(k, own, dj, th, **ESTEP).samples)(keys)
+    one = sp.estep(keys[1], own, dj, th, **ESTEP).samples
     np.testing.assert_array_equal(np.asarray(batched[1]), np.asarray(one))
 
 
@@ -355,25 +391,19 @@ def test_exchange_and_swap_kernels_leave_exact_target_invariant(n, n_agents, str
 
 def test_estep_runs_several_chains_like_one():
     """C = 2 chains in the trailing axis: each chain's sweeps do not depend on the other chain's state."""
-    rng = np.random.default_rng(4)
-    n, m, n_agents = 90, 3, 2
-    dj = ow.make_data(np.sort(rng.uniform(0, 110, n)), rng.integers(0, m, n), m)
-    th = ow.initial_params(m, 2.5, 2.0, -6.0)
+    dj, th, own, res = _estep_problem()
+    n_agents, (n, c) = ESTEP["n_agents"], own.shape
     tab = ow.edge_tables(th)
-    own = jnp.asarray(rng.integers(0, n_agents, (n, 2)), jnp.int32)
-    kern = sp.sweep_kernel(dj, tab, n_agents=n_agents, stride=4, n_single=1, n_swap=1)
-    st2, info2 = kern(jax.random.key(2), sp.OwnershipState(own, ow.loglik(dj, tab, own, n_agents)))
+    kern = jax.jit(sp.sweep_kernel(dj, tab, n_agents=n_agents, stride=4, n_single=1, n_swap=1))
+    loglik = jax.jit(partial(ow.loglik, n_agents=n_agents))  # one program, not one per operation
+    st2, info2 = kern(jax.random.key(2), sp.OwnershipState(own, loglik(dj, tab, own)))
     other = own.at[:, 1].set(1 - own[:, 1])  # change chain 1 only
-    st2b, info2b = kern(jax.random.key(2), sp.OwnershipState(other, ow.loglik(dj, tab, other, n_agents)))
+    st2b, info2b = kern(jax.random.key(2), sp.OwnershipState(other, loglik(dj, tab, other)))
     np.testing.assert_array_equal(np.asarray(st2.owner[:, 0]), np.asarray(st2b.owner[:, 0]))
     np.testing.assert_array_equal(np.asarray(info2.proposed[:, 0]), np.asarray(info2b.proposed[:, 0]))
-    np.testing.assert_allclose(
-        np.asarray(st2.logdensity), np.asarray(ow.loglik(dj, tab, st2.owner, n_agents)), rtol=1e-6
-    )
-    res = sp.estep(
-        jax.random.key(0), own, dj, th, n_agents=n_agents, K=4, stride=4, n_single=1, n_swap=1, max_burnin=20
-    )
-    assert res.samples.shape == (4, n, 2) and res.burnin_loglik.shape == (21, 2)
+    np.testing.assert_allclose(np.asarray(st2.logdensity), np.asarray(loglik(dj, tab, st2.owner)), rtol=1e-6)
+    # the E-step of the same two chains (ESTEP: single-site and tail-swap steps in every sweep)
+    assert res.samples.shape == (ESTEP["K"], n, c) and res.burnin_loglik.shape == (ESTEP["max_burnin"] + 1, c)
     assert np.all(np.asarray(res.proposed) > 0) and np.all(np.asarray(res.swap_proposed) > 0)
     with pytest.raises(ValueError, match="owner"):
         sp.estep(jax.random.key(0), own[:, 0], dj, th, n_agents=n_agents, K=4)

@@ -159,7 +159,7 @@ def blocked_step(
     ``check_gaps=False`` updates every candidate regardless of its gaps (with
     neighbours searched only inside the two gaps): the naive simultaneous
     update, which does NOT leave the target invariant; it exists only so the
-    tests can show that the gap check is what makes the scheme exact.
+    tests can show that the gap check is what makes the scheme exact (it may be a traced bool).
     """
     n, c = owner.shape
     s = int(stride)
@@ -175,8 +175,8 @@ def blocked_step(
     else:
         agents = jnp.arange(n_agents, dtype=owner.dtype).reshape(-1, 1, 1, 1)
         present = jnp.all(jnp.any(gap[None] == agents, axis=3), axis=0)
-    if not check_gaps:
-        present = jnp.ones_like(present)
+    if check_gaps is not True:  # False, or a traced bool (one compiled program for both settings)
+        present = present | ~jnp.asarray(check_gaps, bool)
 
     # candidates of blocks 1..B-2 (blocks 0 and B-1 are padding); left gap = block b-1's, right = block b's
     left_ok = ~real[None, :-2] | present[:, :-2]
