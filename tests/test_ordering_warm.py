@@ -9,6 +9,9 @@ from sensorcal_jax.sim.traffic import graph_from_undirected, simulate_traffic
 from sensorcal_jax.topology import MCEMSettings, infer_topology, level_two, order_topology
 
 S = MCEMSettings(K=8, max_iter=8, n_chains=2)
+# every run of this module has S's shapes (K, chains, the world's events), so the MCEM iteration compiles once
+# per N; the short runs only stop earlier
+S1 = MCEMSettings(K=S.K, max_iter=1, n_chains=S.n_chains)
 
 
 @pytest.fixture(scope="module")
@@ -56,9 +59,7 @@ def test_sensor_block_and_delays(world):
     m = g.n_nodes
     block = np.full((m, m), 0.8 / m)
     mu = np.full((m, m), 30.0)
-    res = infer_topology(
-        tr, 2, -10.0, MCEMSettings(K=4, max_iter=1), seed=0, init_A=block, init_mu=mu, init_sd=np.sqrt(mu)
-    )
+    res = infer_topology(tr, 2, -10.0, S1, seed=0, init_A=block, init_mu=mu, init_sd=np.sqrt(mu))
     assert res.settings["init_delays"] and res.n_iterations == 1
 
 
@@ -77,19 +78,19 @@ def test_sensor_block_and_delays(world):
 def test_bad_warm_starts(world, kw, match):
     g, tr = world
     with pytest.raises(ValueError, match=match):
-        infer_topology(tr, 2, -10.0, MCEMSettings(K=4, max_iter=1), seed=0, **kw)
+        infer_topology(tr, 2, -10.0, S1, seed=0, **kw)
 
 
 def test_ordering_result_of_other_sensors_refused(world):
     g, tr = world
     other = order_topology(np.tile(np.arange(6), 20), 1, labels=[f"x{i}" for i in range(6)])
     with pytest.raises(ValueError, match="are not the events'"):
-        infer_topology(tr, 2, -10.0, MCEMSettings(K=4, max_iter=1), seed=0, init_A=other)
+        infer_topology(tr, 2, -10.0, S1, seed=0, init_A=other)
 
 
 def test_level_two_passes_the_warm_start(world):
     g, tr = world
-    l2 = level_two(tr, [2, 3], [-10.0], MCEMSettings(K=4, max_iter=2), seed=0, init_A="ordering")
+    l2 = level_two(tr, [2, 3], [-10.0], MCEMSettings(K=S.K, max_iter=2), seed=0, init_A="ordering")
     assert all(r.settings["init_A"] == "ordering" for row in l2.results for r in row)
 
 
