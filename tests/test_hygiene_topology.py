@@ -3,9 +3,6 @@ support every edge of topology.json carries; a property test of the events CSV r
 physically impossible files: extra fields, decimal commas, every time equal, labels differing only in case)."""
 
 import json
-import os
-import subprocess
-import sys
 import warnings
 
 import jax
@@ -16,8 +13,6 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from sensorcal_jax.io.events import EventsWarning, clean_events, events_from_arrays, load_events, save_events
-
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def _traffic_csv(path, n=300, seed=3):
@@ -89,8 +84,12 @@ def test_clean_events_against_a_plain_loop(rows, dead_time, min_events):
     assert np.all(np.diff(out.times) >= 0) and h["n_events"] == len(out)
 
 
-def test_driver_drops_duplicates_and_strays_and_reports_support(tmp_path):
-    """Items 1-2 end to end: the CLI as a subprocess on a file with every row twice and two stray labels."""
+def test_driver_drops_duplicates_and_strays_and_reports_support(tmp_path, capsys):
+    """Items 1-2 end to end: the driver's command line (``main``, in this process: its JAX compilation is then
+    shared with the clean-file run below; tests/test_acquisition_e2e.py runs ``python -m experiments.topology``
+    as a real subprocess) on a file with every row twice and two stray labels."""
+    from experiments import topology
+
     _traffic_csv(tmp_path / "clean.csv", n=300)
     text = (tmp_path / "clean.csv").read_text()
     lines = text.splitlines(True)
@@ -102,35 +101,19 @@ def test_driver_drops_duplicates_and_strays_and_reports_support(tmp_path):
     }
     (tmp_path / "c.yaml").write_text(yaml.safe_dump(cfg))
     out = tmp_path / "out"
-    p = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "experiments.topology",
-            str(tmp_path / "c.yaml"),
-            "--out",
-            str(out),
-            "--no-plots",
-            "--quiet",
-        ],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert p.returncode == 0, p.stderr
-    assert "warning: " in p.stderr and "dropped 300 exact duplicate" in p.stderr
-    assert "'ghost' (1), 'zz-unknown' (1)" in p.stderr and "Traceback" not in p.stderr
+    rc = topology.main([str(tmp_path / "c.yaml"), "--out", str(out), "--no-plots", "--quiet"])
+    p = capsys.readouterr()
+    assert rc == 0, p.err
+    assert "warning: " in p.err and "dropped 300 exact duplicate" in p.err
+    assert "'ghost' (1), 'zz-unknown' (1)" in p.err and "Traceback" not in p.err
     s = json.loads((out / "summary.json").read_text())
     h = s["data_hygiene"]
     assert h["exact_duplicates_dropped"] == 300 and h["n_rows"] == 602 and h["n_events"] == 300
     assert h["sensors_dropped"] == {"ghost": 1, "zz-unknown": 1} and h["stray_events_dropped"] == 2
-    assert "300 events kept of 602 rows" in p.stdout
+    assert "300 events kept of 602 rows" in p.out
     t = json.loads((out / "topology.json").read_text())
     assert t["sensors"] == ["cam-0", "cam-1", "cam-2", "cam-3"]
     # the same answer as the clean file (same seed): no invented self-loops, no ghost edges
-    from experiments import topology
-
     cfg["data"]["file"] = str(tmp_path / "clean.csv")
     (tmp_path / "c0.yaml").write_text(yaml.safe_dump(cfg))
     assert topology.main([str(tmp_path / "c0.yaml"), "--out", str(tmp_path / "out0"), "--no-plots", "--quiet"]) == 0
