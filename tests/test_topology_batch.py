@@ -27,6 +27,7 @@ KW = dict(K=10, seed=1, max_iter=15)
 # log likelihoods, so there a one-ulp reassociation difference of the vectorised sum changes the
 # burn-in length, and the chain parts from the unbatched one (theta stays identical).
 FLAT = -3.0
+GRID_N = [1, 3]  # the Level-Two grid's N values (test_level_two_batch_matches_the_loop)
 
 
 @pytest.fixture(scope="module")
@@ -104,12 +105,15 @@ def test_a_cell_that_converges_early_stays_frozen(runs):
 
 
 def test_level_two_batch_matches_the_loop(runs):
-    """``level_two(batch=True)`` and ``batch=False`` on N in {2, 3} x the four ln SSL values (max_iter 6):
-    the same best cell, Q_simp (and its terms) allclose, the same iteration counts."""
+    """``level_two(batch=True)`` and ``batch=False`` on N in {1, 3} x the four ln SSL values (max_iter 4: the
+    flat cell still stops on its own at iteration 3, before the others): the same best cell, Q_simp (and its
+    terms) allclose, the same iteration counts.  N = 3 is the fixture's N, so both grids reuse the two
+    programs the fixture compiled (batched and unbatched); N = 1 (no sampling: one agent owns everything)
+    is a second row at the cost of a small compilation."""
     tr = runs[0]
-    kw = dict(K=KW["K"], seed=KW["seed"], max_iter=6)
-    lb = level_two(tr, [2, 3], VALUES, batch=True, **kw)
-    ll = level_two(tr, [2, 3], VALUES, batch=False, **kw)
+    kw = dict(K=KW["K"], seed=KW["seed"], max_iter=4)
+    lb = level_two(tr, GRID_N, VALUES, batch=True, **kw)
+    ll = level_two(tr, GRID_N, VALUES, batch=False, **kw)
     assert lb.best_index == ll.best_index
     assert lb.settings["batch"] and not ll.settings["batch"]
     for name in ("q_simp", "a_simp", "r_data", "r_adj"):
@@ -117,7 +121,12 @@ def test_level_two_batch_matches_the_loop(runs):
     for i in range(2):
         for j in range(len(VALUES)):
             assert lb.summaries[i][j]["n_iterations"] == ll.summaries[i][j]["n_iterations"]
-            assert lb.results[i][j].n_agents == [2, 3][i] and lb.results[i][j].ln_ssl == VALUES[j]
+            assert lb.results[i][j].n_agents == GRID_N[i] and lb.results[i][j].ln_ssl == VALUES[j]
+    assert lb.summaries[1][VALUES.index(FLAT)]["n_iterations"] == 3 < kw["max_iter"]  # N = 3: as in the fixture
+    for j, v in enumerate(VALUES):  # the N = 3 row sampled: its cells are the fixture's runs cut at max_iter
+        assert lb.results[1][j].samples.shape == (KW["K"], len(tr.times), 2)
+        if v != FLAT:
+            assert lb.summaries[1][j]["n_iterations"] == min(kw["max_iter"], runs[2][j].n_iterations)
 
 
 def test_batch_input_validation():
