@@ -111,14 +111,16 @@ def test_q_simp_each_term_on_a_hand_built_result():
 
 
 def test_level_two_grid_search_on_a_small_simulation(capsys):
-    """8-node planar graph (32 directed edges), 3 agents, 3000 observations; N in {2, 3, 5}, ln SSL in {-8, -4}.
-    Level One is cut to K = 10, max_iter = 6 (most of the ~40 s is Level One's JIT compilation, once per N).
-    Which N wins is reported, not asserted: on 5 such graphs at K = 20, max_iter = 30 the true N = 3 won 3 times
-    (N = 2 the other 2) with A_simp over the full (M+1) x (M+1) A, 5 times with ``sensors_only=True`` (the default)."""
+    """8-node planar graph (32 directed edges), 3 agents, 1500 observations; N in {2, 3, 5}, ln SSL in {-8, -4}.
+    Level One is cut to K = 10, max_iter = 6 (a sweep costs ~ stride x observations, and the stride grows with
+    N: the N = 5 row is most of the run; the grid's machinery does not need more data).
+    Which N wins is reported, not asserted: on 5 such graphs with 3000 observations at K = 20, max_iter = 30 the
+    true N = 3 won 3 times (N = 2 the other 2) with A_simp over the full (M+1) x (M+1) A, 5 times with
+    ``sensors_only=True`` (the default)."""
     rng = np.random.default_rng(0)
     pos, und = random_planar_graph(8, edge_ratio=2.0, rng=rng)
     g = graph_from_undirected(pos * 100.0, und)
-    tr = simulate_traffic(g, 3, 3000, rng=rng)
+    tr = simulate_traffic(g, 3, 1500, rng=rng)
     l2 = level_two(tr, [2, 3, 5], [-8, -4], K=10, seed=0, max_iter=6)
     assert l2.q_simp.shape == l2.a_simp.shape == l2.r_data.shape == l2.r_adj.shape == (3, 2) == l2.shape
     assert np.all(np.isfinite(l2.q_simp))
