@@ -7,6 +7,7 @@ deterministic).
 """
 
 import math
+from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -152,16 +153,10 @@ def test_plateau_burn_in_then_draws():
     x0 = jnp.asarray(MU[:, None, None] + 30 * WIDTHS[:, None, None] * np.ones((3, 1, C)), jnp.float32)
     scales = jnp.asarray(WIDTHS * 2.0, jnp.float32)
     for lo, hi in ((1, 60), (1, 3), (10, 60)):
-        res = runner.run(
-            kern,
-            jax.random.key(0),
-            algo.init(x0),
-            scales,
-            n_draws=5,
-            thin=3,
-            burn_in=runner.Plateau(lo, hi),
-            counts=COUNTS,
-        )
+        plateau = runner.Plateau(lo, hi)
+        res = jax.jit(  # one compiled program per run (run eagerly, each loop and operation compiles apart)
+            partial(runner.run, kern, n_draws=5, thin=3, burn_in=plateau, counts=COUNTS)
+        )(jax.random.key(0), algo.init(x0), scales)
         nb = int(res.n_burnin)
         trace = np.asarray(res.burnin_trace)
         assert lo <= nb <= hi and trace.shape == (hi + 1,)
@@ -195,14 +190,14 @@ def test_draw_counts_are_recorded_per_draw_on_both_burn_in_paths():
         draw_counts=per_chain,
     )
     _, k_burn, k_draw = jax.random.split(key, 3)
-    st = algo.init(x0)
+    st, step = algo.init(x0), jax.jit(kern)  # one compiled step for the hand-written loop
     for j in range(n_burn):
-        st, _ = kern(jax.random.fold_in(k_burn, j), st, scales)
+        st, _ = step(jax.random.fold_in(k_burn, j), st, scales)
     acc, prop = [], []
     for kd in jax.random.split(k_draw, n_draws):
         a = p = 0.0
         for j in range(thin):
-            st, info = kern(jax.random.fold_in(kd, j), st, scales)
+            st, info = step(jax.random.fold_in(kd, j), st, scales)
             a, p = a + info.accepted[0].sum(0), p + info.proposed[0].sum(0)
         acc.append(a)
         prop.append(p)
@@ -346,8 +341,8 @@ def test_vmapped_restarts_with_the_stop_rule():
     x0 = jnp.asarray(25.0 + np.random.default_rng(2).normal(size=(R, 1, 1, 2)), jnp.float32)
     states = jax.vmap(algo.init)(x0)
     vk = runner.vmap_kernel(kern)
-    out, info = vk(jax.random.key(4), states, jnp.ones(1))
-    one, _ = kern(jax.random.split(jax.random.key(4), R)[2], algo.init(x0[2]), jnp.ones(1))
+    out, info = jax.jit(vk)(jax.random.key(4), states, jnp.ones(1))
+    one, _ = jax.jit(kern)(jax.random.split(jax.random.key(4), R)[2], algo.init(x0[2]), jnp.ones(1))
     np.testing.assert_array_equal(np.asarray(out.position[2]), np.asarray(one.position))
     assert info.accepted.shape == (R, 1, 1, 2)
     # (draw, R, 1, 1, 2) -> chains = R x 2 trailing chains

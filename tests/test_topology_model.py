@@ -147,6 +147,9 @@ def test_swap_delta_equals_difference_of_full_logliks(seed, family, ln_ssl, cut,
             assert _close(dj[c], ow.numpy_swap_delta(data, th, owner[:, c], cut, x, y, N_AG, family), 1e-4)
 
 
+_jit_edge_terms = jax.jit(ow.edge_terms, static_argnums=4)  # one program, not one per operation
+
+
 @pytest.mark.parametrize("family", ow.FAMILIES)
 def test_edge_scores_jax_vs_numpy_all_pairs(family):
     data, th, _, _ = _problem(5, family, -2.0, 0.3)
@@ -155,7 +158,7 @@ def test_edge_scores_jax_vs_numpy_all_pairs(family):
     us, vs = np.meshgrid(np.arange(-1, N_OBS + 1), np.arange(-1, N_OBS + 1), indexing="ij")
     keep = us < vs
     us, vs = us[keep], vs[keep]
-    sc, kind, *_ = ow.edge_terms(dj, thj, jnp.asarray(us), jnp.asarray(vs), family)
+    sc, kind, *_ = _jit_edge_terms(dj, thj, jnp.asarray(us), jnp.asarray(vs), family)
     sc, kind = np.asarray(sc), np.asarray(kind)
     for a, b, s_j, k_j in zip(us, vs, sc, kind):
         s_n, k_n = ow.numpy_edge(data, th, int(a), int(b), family)
@@ -200,7 +203,9 @@ def test_ssl_rule_by_hand():
     ll, edges = ow.numpy_loglik(data, th, np.array([0, 0, 0]), 1, return_edges=True)
     assert ll == pytest.approx(want, rel=1e-12)
     assert [e[4] for e in edges] == [ow.KIND_START, ow.KIND_DIRECT, ow.KIND_OUTLIER, ow.KIND_END]
-    j = ow.loglik(ow.make_data(data.times, data.sensor, 2), ow.make_params(*th), jnp.zeros((3,), jnp.int32), 1)
+    j = _jit_loglik(
+        ow.make_data(data.times, data.sensor, 2), ow.make_params(*th), jnp.zeros((3,), jnp.int32), n_agents=1
+    )
     assert float(j) == pytest.approx(want, rel=1e-6)
     # SSL = 0 (ln = -inf): no discarding, the tail delay is scored by the density itself
     th0 = ow.make_params(A, mu, sd, -math.inf, xp=np)
