@@ -251,15 +251,6 @@ def test_numpy_reference_sampler_leaves_exact_target_invariant():
     assert pval > 1e-3, f"chi-square p = {pval:.2e}, TV = {tv:.4f} (expected {tv0:.4f})"
 
 
-@partial(jax.jit, static_argnames=("n_agents", "stride", "family"))
-def _replay_sweep(dj, thj, own, *, n_agents, stride, family):
-    """One sweep (its randomness from key ``stride``) as one compiled program: (owner, info, randomness)."""
-    n, c = own.shape
-    rnd = sp.sweep_randomness(jax.random.key(stride), n, c, stride=stride, n_single=3, n_swap=3, dtype=jnp.float64)
-    out, info = sp.sweep(dj, thj, own, rnd, n_agents=n_agents, stride=stride, family=family)
-    return out, info, rnd
-
-
 @pytest.mark.parametrize(
     "family,stride,n_agents",
     [("truncnorm", 5, 3), ("gamma", 7, 4), pytest.param("truncnorm", 2, 2, marks=pytest.mark.slow)],
@@ -277,7 +268,8 @@ def test_jax_sweep_equals_sequential_numpy_replay(family, stride, n_agents):
     with jax.enable_x64(True):
         dj = ow.make_data(t, s, m)
         thj = ow.make_params(*th)
-        out, info, rnd = _replay_sweep(dj, thj, jnp.asarray(own), n_agents=n_agents, stride=stride, family=family)
+        rnd = sp.sweep_randomness(jax.random.key(stride), n, c, stride=stride, n_single=3, n_swap=3, dtype=jnp.float64)
+        out, info = sp.sweep(dj, thj, jnp.asarray(own), rnd, n_agents=n_agents, stride=stride, family=family)
         out = np.asarray(out)
         rnd = jax.tree_util.tree_map(np.asarray, rnd)
     total = np.zeros(2, int)
