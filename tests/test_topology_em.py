@@ -116,20 +116,23 @@ def test_metrics_by_hand():
         err_a(A, np.zeros((5, 5)))
 
 
-def test_infer_topology_recovers_small_random_planar_graphs():
+# The second random graph is the same check again on another instance (the whole run is ~10 s of sampling
+# on 2 cores); the default run keeps graph 0, which exercises the same code path and asserts the same
+# properties (exact recovery, Err_A, delay MSE, the result's graph, summary and plot).
+@pytest.mark.parametrize("seed", [0, pytest.param(1, marks=pytest.mark.slow)])
+def test_infer_topology_recovers_small_random_planar_graphs(seed):
     """A small version of the Fig. 3.8 check: random 8-node planar graphs with 4 directed edges per node
-    (32 directed edges), 3 agents, 4000 noise-free observations, true N given; two graphs."""
-    for seed in (0, 1):
-        rng = np.random.default_rng(seed)
-        pos, und = random_planar_graph(8, edge_ratio=2.0, rng=rng)
-        g = graph_from_undirected(pos * 100.0, und)
-        tr = simulate_traffic(g, 3, 4000, rng=rng)
-        res = infer_topology(tr, n_agents=3, ln_ssl=-10.0, K=20, seed=seed, max_iter=30, positions=pos)
-        m = res.metrics(g)
-        assert m["hamming_per_edge"] == 0.0, m
-        # Err_A: 64 sensor pairs, ~100 transitions per edge -> sampling noise alone is ~0.02
-        assert m["err_a"] < 0.15 and m["delay_mse"] < 5.0, m  # delay sd ~ sqrt(35) = 6, ~100 per edge x 20 samples
-        assert m["delay_missing_edges"] == 0
+    (32 directed edges), 3 agents, 4000 noise-free observations, true N given; two graphs (seeds 0, 1)."""
+    rng = np.random.default_rng(seed)
+    pos, und = random_planar_graph(8, edge_ratio=2.0, rng=rng)
+    g = graph_from_undirected(pos * 100.0, und)
+    tr = simulate_traffic(g, 3, 4000, rng=rng)
+    res = infer_topology(tr, n_agents=3, ln_ssl=-10.0, K=20, seed=seed, max_iter=30, positions=pos)
+    m = res.metrics(g)
+    assert m["hamming_per_edge"] == 0.0, m
+    # Err_A: 64 sensor pairs, ~100 transitions per edge -> sampling noise alone is ~0.02
+    assert m["err_a"] < 0.15 and m["delay_mse"] < 5.0, m  # delay sd ~ sqrt(35) = 6, ~100 per edge x 20 samples
+    assert m["delay_missing_edges"] == 0
     s = res.summary()
     assert s["n_edges_inferred"] == 32 and s["n_iterations"] == len(res.history) >= 2
     assert s["converged"] == (res.history[-1]["change"] < 0.01 and res.history[-2]["change"] < 0.01)
