@@ -43,18 +43,22 @@ def _model64(log):
     return rm.prepare(log.odometry, log.step, log.sensor, log.z, log.kind, log.n_sensors, log.noise, dtype=jnp.float64)
 
 
-def _newton_mode(f, x0, iters=50):
-    """Maximum of f (float64 JAX function of a (T, d) array) by Newton from x0; returns mode, Hessian."""
-    g, H = jax.jit(jax.grad(f)), jax.jit(jax.hessian(f))
+# the model an argument, not a closure constant: one program per model shape for every Newton solve here
+_rb_grad, _rb_hessian = jax.jit(jax.grad(rm.rb_logdensity)), jax.jit(jax.hessian(rm.rb_logdensity))
+_rb_logdensity = jax.jit(rm.rb_logdensity)
+
+
+def _newton_mode(model, x0, iters=50):
+    """Maximum of rm.rb_logdensity(., model) (float64) by Newton from x0 (T, d); returns mode, Hessian."""
     x = jnp.asarray(x0)
     for _ in range(iters):
-        gr = np.asarray(g(x)).ravel()
-        Hm = np.asarray(H(x)).reshape(gr.size, gr.size)
+        gr = np.asarray(_rb_grad(x, model)).ravel()
+        Hm = np.asarray(_rb_hessian(x, model)).reshape(gr.size, gr.size)
         step = np.linalg.solve(Hm, gr).reshape(x.shape)
         x = x - step
         if np.max(np.abs(step)) < 1e-13:
             break
-    Hm = np.asarray(H(x)).reshape(x.size, x.size)
+    Hm = np.asarray(_rb_hessian(x, model)).reshape(x.size, x.size)
     assert np.linalg.eigvalsh(Hm).max() < 0
     return np.asarray(x), Hm
 
@@ -65,13 +69,13 @@ def importance_reference(log, n=200_000, inflate=1.2, seed=0):
     assert log.kind == "relative_pose"
     with jax.enable_x64(True):
         m = _model64(log)
-        mode, H = _newton_mode(lambda x: rm.rb_logdensity(x, m), log.odometry)
+        mode, H = _newton_mode(m, log.odometry)
         L = np.linalg.cholesky(np.linalg.inv(-H)) * inflate
         eps = np.random.default_rng(seed).standard_normal((mode.size, n))
         x = mode.reshape(-1, 1) + L @ eps
         inc = jnp.asarray(x.reshape(mode.shape + (n,)))
         logq = -0.5 * np.sum(eps * eps, axis=0)
-        lp = np.asarray(jax.jit(rm.rb_logdensity)(inc, m))
+        lp = np.asarray(_rb_logdensity(inc, m))
         cond = jax.jit(rm.sensor_conditional)(rm.poses_from_increments(inc), m)
         cm, cc = np.asarray(cond[0]), np.asarray(cond[1])
     lw = lp - logq
@@ -169,7 +173,7 @@ def test_long_path_mode_matches_reference(tiny_log, tiny_map, reference, monkeyp
         pytest.param({"odo_slip_p": 0.2, "odo_slip_k": 3.0}, id="slip"),
     ],
 )
-def test_non_white_odometry_sampler_matches_reference(tiny_log, noise_kw):
+def test_non_white_odometry_sampler_matches_reference(tiny_log, reference, noise_kw):
     """With the slowly varying odometry bias (models.odometry_bias: sd 1.5 step sds, correlation 0.8) or the
     slip-aware mixture (models.odometry_slip: p 0.2, k 3, wide enough to change this tiny log's posterior) the
     default sampler samples that model's posterior: Z = 4 combined sds of its own importance-sampling reference
@@ -178,7 +182,7 @@ def test_non_white_odometry_sampler_matches_reference(tiny_log, noise_kw):
 
     log = replace(tiny_log, noise=replace(tiny_log.noise, **noise_kw))
     r = importance_reference(log)
-    white = importance_reference(tiny_log)
+    white = reference  # the white model's own (importance_reference(tiny_log), computed once for the module)
     assert np.any(np.abs(r["var"] - white["var"]) > 10 * np.hypot(r["se_var"], white["se_var"]))  # a different model
     post = localize_robot(log, _fixed_length(1000), seed=7)
     _, _, n_eff = _check_against_reference(post, r)
@@ -605,7 +609,7 @@ def test_laplace_log_evidence_matches_importance_sampling(tiny_log, tiny_map):
 
     with jax.enable_x64(True):
         model = _model64(tiny_log)
-        mode, _ = _newton_mode(lambda x: rm.rb_logdensity(x, model), jnp.asarray(tiny_map.increments, jnp.float64))
+        mode, _ = _newton_mode(model, jnp.asarray(tiny_map.increments, jnp.float64))
         ev = rl.laplace_log_evidence(model, mode)
         S = np.asarray(rl.laplace_sqrt_cov(model, mode), float) * 1.5  # whitened units
         sd = np.asarray(model.odometry_sd, float)
@@ -613,7 +617,7 @@ def test_laplace_log_evidence_matches_importance_sampling(tiny_log, tiny_map):
         eps = rng.standard_normal((S.shape[0], 200_000))
         w = ((np.asarray(mode) - np.asarray(model.odometry)) / sd).reshape(-1, 1) + S @ eps
         inc = np.asarray(model.odometry)[..., None] + sd[..., None] * w.reshape(mode.shape + (-1,))
-        lp = np.asarray(rm.rb_logdensity(jnp.asarray(inc), model), float)
+        lp = np.asarray(_rb_logdensity(jnp.asarray(inc), model), float)  # importance_reference's program
         _, logdet_S = np.linalg.slogdet(S)
         logq = -0.5 * np.sum(eps**2, 0) - 0.5 * S.shape[0] * np.log(2 * np.pi) - logdet_S - np.sum(np.log(sd))
         lw = lp - logq
