@@ -4,6 +4,7 @@ ring's mirror mode crossed."""
 
 import math
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -14,6 +15,10 @@ from sensorcal_jax.models import robot_range as rr
 from sensorcal_jax.models.robot import NoiseModel
 from sensorcal_jax.models.robot_range_reference import logdensity_reference
 from sensorcal_jax.sim.robot_range import simulate_range_robot
+
+# the density compiled whole, once per variant and shape (op by op, each of its ops compiles on its own: ~2x the
+# compile time of the four variants below, measured)
+_logdensity = jax.jit(rr.logdensity, static_argnums=(2, 3))
 
 
 def _data(seed=0, rows=60, keyframe_rows=7, **kw):
@@ -44,17 +49,15 @@ def _random_theta(data, rng):
     ],
 )
 def test_logdensity_matches_numpy_reference(variant):
-    import jax
-
     with jax.enable_x64(True):
         _, data, _ = _data(seed=3, offsets=(0.5, -0.3, 0.2), kappa=0.03, bias=0.002)
         rng = np.random.default_rng(1)
         for _ in range(3):
             th = _random_theta(data, rng)
-            fast = float(rr.logdensity(jnp.asarray(th), data, variant))
+            fast = float(_logdensity(jnp.asarray(th), data, variant, rr.RangePrior()))
             assert fast == pytest.approx(logdensity_reference(th, data, variant), rel=1e-9, abs=1e-7)
         batch = np.stack([_random_theta(data, rng) for _ in range(4)])
-        got = np.asarray(rr.logdensity(jnp.asarray(batch), data, variant))
+        got = np.asarray(_logdensity(jnp.asarray(batch), data, variant, rr.RangePrior()))
         want = [logdensity_reference(t, data, variant) for t in batch]
         np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-7)
 
@@ -63,7 +66,7 @@ def test_log_uniform_walls_and_offset_prior():
     _, data, _ = _data()
     th = _random_theta(data, np.random.default_rng(0))
     th[rr.LOG_SIGMA] = math.log(100.0)  # beyond the prior's 20 m
-    assert rr.logdensity(jnp.asarray(th), data, rr.RangeVariant()) == -np.inf
+    assert _logdensity(jnp.asarray(th), data, rr.RangeVariant(), rr.RangePrior()) == -np.inf
 
 
 def test_keyframe_step_matches_monte_carlo_of_its_rows():
@@ -90,8 +93,6 @@ def test_keyframe_step_matches_monte_carlo_of_its_rows():
 def test_sampler_matches_importance_sampling():
     """Beacon, offset and global posterior means of the sampler against self-normalised importance sampling
     from a Student-t around the mode (the exact reference), each within 4.5 combined standard errors."""
-    import jax
-
     log = simulate_range_robot(n_rows=48, seed=5, offsets=(0.3, -0.2, 0.1), kappa=0.02, sigma=0.15, rate=0.6)
     variant = rr.RangeVariant.parse("gaussian+gaussian+offsets+scale")
     prior = rr.RangePrior()
@@ -114,7 +115,7 @@ def test_sampler_matches_importance_sampling():
         xs[:, on] += z @ Lc.T
         logq = -0.5 * (nu + on.sum()) * np.log1p(np.sum(z * z, 1) / nu)
         d64 = range_map._f64(data)
-        logp = np.asarray(rr.logdensity(jnp.asarray(xs), d64, variant, prior))
+        logp = np.asarray(_logdensity(jnp.asarray(xs), d64, variant, prior))
     lw = logp - logq
     wts = np.exp(lw - lw.max())
     wts /= wts.sum()
