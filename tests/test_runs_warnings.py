@@ -122,7 +122,12 @@ def test_pslp_sweep_counts_the_r_hat_and_the_unconnected_warnings(tmp_path, caps
 def test_robot_quiet_keeps_the_not_converged_warning(tmp_path, capsys):
     from experiments import robot
 
-    cfg = dict(ROBOT_TINY, algorithm=dict(ROBOT_TINY["algorithm"], threshold=1.0001, max_draws=20))
+    # no baselines: the warning is the sampler's (an RBPF run would compile a filter this test never reads)
+    cfg = dict(
+        ROBOT_TINY,
+        algorithm=dict(ROBOT_TINY["algorithm"], threshold=1.0001, max_draws=20),
+        baselines=dict(ROBOT_TINY["baselines"], rbpf={"particles": []}),
+    )
     assert robot.main([_yaml(tmp_path / "r.yaml", cfg), "--out", str(tmp_path / "o"), "--quiet", "--no-plots"]) == 0
     err = capsys.readouterr().err
     lines = [line for line in err.splitlines() if "NOT converged" in line]
