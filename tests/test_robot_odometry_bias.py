@@ -12,6 +12,10 @@ from sensorcal_jax.models import robot as rm
 from sensorcal_jax.models import robot_reference as ref
 from sensorcal_jax.sim.robot import simulate_robot
 
+# compiled whole, once per shape: op by op, the bias filter's associative scan compiles every slice of every level
+# on its own
+_odometry_logdensity = jax.jit(rm.odometry_logdensity)
+
 
 def _model64(log, noise):
     return rm.prepare(log.odometry, log.step, log.sensor, log.z, log.kind, log.n_sensors, noise, dtype=jnp.float64)
@@ -29,7 +33,7 @@ def test_odometry_logdensity_matches_dense_reference(d, T, sigma, rho):
         m = rm.prepare(
             u, np.zeros(1, int), np.zeros(1, int), np.array([[1.0, 0.0]]), "range_bearing", 1, noise, dtype=jnp.float64
         )
-        got = np.asarray(rm.odometry_logdensity(jnp.asarray(inc), m))
+        got = np.asarray(_odometry_logdensity(jnp.asarray(inc), m))
     want = ref.odometry_logdensity(inc, u, noise)
     np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-9)
 
@@ -41,10 +45,10 @@ def test_zero_bias_is_the_white_model():
     inc = jnp.asarray(log.odometry[..., None] + 0.05 * rng.normal(size=log.odometry.shape + (4,)))
     with jax.enable_x64(True):
         assert _model64(log, log.noise).odo_bias is None
-        white = rm.odometry_logdensity(inc, _model64(log, log.noise))
+        white = _odometry_logdensity(inc, _model64(log, log.noise))
         # rho = 0: C = (1 + sigma^2) I, a white noise of sd s sqrt(1 + sigma^2)
         sig = 0.7
-        corr = rm.odometry_logdensity(inc, _model64(log, replace(log.noise, odo_bias_sd=sig)))
+        corr = _odometry_logdensity(inc, _model64(log, replace(log.noise, odo_bias_sd=sig)))
     r2 = np.sum(
         ((np.asarray(inc) - log.odometry[..., None]) / log.noise.odometry_sd(log.odometry)[..., None]) ** 2, axis=(0, 1)
     )
@@ -74,7 +78,7 @@ def test_long_series_is_finite_and_matches_reference():
         m = rm.prepare(
             u, np.zeros(1, int), np.zeros(1, int), np.array([[1.0, 0.0]]), "range_bearing", 1, noise, dtype=jnp.float64
         )
-        got = float(rm.odometry_logdensity(jnp.asarray(inc), m))
+        got = float(_odometry_logdensity(jnp.asarray(inc), m))
     assert got == pytest.approx(float(ref.odometry_logdensity(inc, u, noise)), rel=1e-9)
 
 

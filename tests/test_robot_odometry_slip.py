@@ -18,6 +18,9 @@ from sensorcal_jax.models import robot as rm
 from sensorcal_jax.models import robot_reference as ref
 from sensorcal_jax.sim.robot import simulate_robot
 
+# compiled whole, once per shape (op by op, each of the mixture's ops compiles on its own for every shape)
+_odometry_logdensity = jax.jit(rm.odometry_logdensity)
+
 
 def _model64(u, noise):
     """A model of odometry u (one dummy sighting: only the odometry term is evaluated), float64."""
@@ -36,7 +39,7 @@ def test_odometry_logdensity_matches_reference(d, T, p, k):
     inc = u[..., None] + sd[..., None] * rng.normal(0, 1.0, (T, d, 3)) * rng.choice([1.0, k, 3 * k], (T, d, 3))
     inc[0, 0, 1] += 2 * np.pi
     with jax.enable_x64(True):
-        got = np.asarray(rm.odometry_logdensity(jnp.asarray(inc), _model64(u, noise)))
+        got = np.asarray(_odometry_logdensity(jnp.asarray(inc), _model64(u, noise)))
     want = ref.odometry_logdensity(inc, u, noise)
     np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-9)
 
@@ -55,7 +58,7 @@ def test_density_integrates_to_one_per_component(p, k):
             x = np.linspace(-14 * k * sd[j], 14 * k * sd[j], 40001)
             inc = np.repeat(u[..., None], x.size, axis=2)
             inc[0, j] += x
-            logf = np.asarray(rm.odometry_logdensity(jnp.asarray(inc), model))
+            logf = np.asarray(_odometry_logdensity(jnp.asarray(inc), model))
             others = sum(at_zero - math.log(sd[i]) for i in range(3) if i != j)
             assert np.trapezoid(np.exp(logf - others), x) == pytest.approx(1.0, abs=1e-8), j
 
@@ -68,11 +71,11 @@ def test_off_is_the_white_model_and_k_one_is_white_too():
     with jax.enable_x64(True):
         white_model = _model64(log.odometry, log.noise)
         assert white_model.odo_slip is None
-        white = np.asarray(rm.odometry_logdensity(inc, white_model))
+        white = np.asarray(_odometry_logdensity(inc, white_model))
         one = np.asarray(
-            rm.odometry_logdensity(inc, _model64(log.odometry, replace(log.noise, odo_slip_p=0.3, odo_slip_k=1.0)))
+            _odometry_logdensity(inc, _model64(log.odometry, replace(log.noise, odo_slip_p=0.3, odo_slip_k=1.0)))
         )
-        slip = np.asarray(rm.odometry_logdensity(inc, _model64(log.odometry, replace(log.noise, odo_slip_p=0.3))))
+        slip = np.asarray(_odometry_logdensity(inc, _model64(log.odometry, replace(log.noise, odo_slip_p=0.3))))
     np.testing.assert_allclose(one, white, rtol=1e-12)
     assert np.all(slip != white)
 
