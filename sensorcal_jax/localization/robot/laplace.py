@@ -49,6 +49,9 @@ def _whitened(model, increments):
     return ((jnp.asarray(increments, u.dtype) - u) / model.odometry_sd).reshape(-1)
 
 
+_rb_logdensity = jax.jit(rm.rb_logdensity)  # importance_log_evidence's: one program per model shape
+
+
 @jax.jit
 def _hessian(x, model):
     return jax.hessian(_neg_path_logdensity)(x, model)
@@ -160,7 +163,7 @@ def importance_log_evidence(
     S = laplace_sqrt_cov(model, increments) * inflate
     logdet_S = float(np.linalg.slogdet(S)[1])
     rng = np.random.default_rng(seed)
-    f = jax.jit(rm.rb_logdensity)
+    f = _rb_logdensity
     logw = []
     for start in range(0, n, batch):
         m = min(batch, n - start)

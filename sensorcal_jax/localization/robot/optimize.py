@@ -101,7 +101,7 @@ def _f_joint(params, model):
     return -rm.joint_logdensity(model.odometry + model.odometry_sd * w, v * model.meas_sd[0], model)
 
 
-@partial(jax.jit, static_argnums=(0, 3, 4))
+@partial(jax.jit, static_argnums=(0, 3))
 def _solve(f, params0, model, optimizer, max_steps, tol, learning_rate):
     opt = optax.lbfgs() if optimizer == "lbfgs" else optax.adam(learning_rate)
     fm = lambda p: f(p, model)
@@ -127,8 +127,8 @@ def _solve(f, params0, model, optimizer, max_steps, tol, learning_rate):
 
 def _minimize(f, params0, model, optimizer, max_steps, tol, learning_rate):
     """Minimise f(params, model) from params0 (a tuple of arrays); returns (params, iterations, final gradient
-    max-norm).  The model is an argument of the compiled solver (one program per shape)."""
+    max-norm).  The model and ``max_steps`` are arguments of the compiled solver (one program per shape)."""
     params, n_it, g = _solve(
-        f, tuple(params0), model, optimizer, int(max_steps), jnp.float32(tol), jnp.float32(learning_rate)
+        f, tuple(params0), model, optimizer, jnp.int32(max_steps), jnp.float32(tol), jnp.float32(learning_rate)
     )
     return params, int(n_it), float(g)
