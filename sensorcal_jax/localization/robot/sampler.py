@@ -320,17 +320,21 @@ def _per_restart_counts(info):
     return a, p
 
 
-@functools.lru_cache(maxsize=16)
 def _kernel(settings, mode):
     """The sampler's kernel ``(key, state, (scales, (model, block_args)))`` and its counts (sampling, tuning):
     the target is built from the model *argument*, so one compiled program serves every log of a shape.
     mode: "sweep" (single-site sweeps), "sweep+rw" (a sweep, then block random-walk moves along the Laplace
     square root ``block_args``) or "pcn" (a long path: only block pCN moves around the Laplace Gaussian,
-    ``block_args = (center, S, W)``; a single-site sweep costs O(T K) there)."""
+    ``block_args = (center, S, W)``: a sweep costs O(T K) there).  Cached on the settings it reads: runs differing
+    only in their schedule (draws, windows, stop rule) share its compiled warm-up program."""
+    return _kernel_of(settings.blocking, settings.rao_blackwell, settings.block_moves, mode)
 
+
+@functools.lru_cache(maxsize=16)
+def _kernel_of(blocking: bool, rao_blackwell: bool, block_moves: int, mode: str):
     def kernel(key, st, params):
         scales, (model, block_args) = params
-        target = build_target(model, settings.blocking, settings.rao_blackwell)
+        target = build_target(model, blocking, rao_blackwell)
 
         def sweep(k, s, sc):
             return target.algorithm.step(k, s, sc, target.sites, target.coord_mask)
@@ -339,10 +343,10 @@ def _kernel(settings, mode):
             return sweep(key, st, scales)
         if mode == "pcn":
             center, S, W = block_args
-            return block.block_pcn_kernel(target.logdensity, center, S, W, settings.block_moves)(key, st, scales[-1])
-        return block.sweep_then_block(
-            sweep, block.block_rw_kernel(target.logdensity, block_args, settings.block_moves)
-        )(key, st, scales)
+            return block.block_pcn_kernel(target.logdensity, center, S, W, block_moves)(key, st, scales[-1])
+        return block.sweep_then_block(sweep, block.block_rw_kernel(target.logdensity, block_args, block_moves))(
+            key, st, scales
+        )
 
     if mode == "sweep+rw":
         return kernel, block.counts, block.counts
@@ -361,11 +365,11 @@ def _kernel(settings, mode):
 
 
 @functools.lru_cache(maxsize=16)
-def _extractor(settings):
+def _extractor(blocking: bool, rao_blackwell: bool):
     """``extract(state, model)``: what a draw records (the model an argument of the compiled chunk)."""
 
     def extract(state, model):
-        return build_target(model, settings.blocking, settings.rao_blackwell).extract(state)
+        return build_target(model, blocking, rao_blackwell).extract(state)
 
     return extract
 
@@ -465,7 +469,7 @@ def localize_robot(
         rule,
         thin=settings.thin,
         counts=counts,
-        extract=_extractor(settings),
+        extract=_extractor(settings.blocking, settings.rao_blackwell),
         callback=progress,
         extract_args=model,
         draw_counts=_per_restart_counts,
