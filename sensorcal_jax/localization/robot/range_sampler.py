@@ -24,6 +24,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
+from types import SimpleNamespace
 from typing import NamedTuple
 
 import jax
@@ -173,6 +174,7 @@ def _kernel(variant: rr.RangeVariant, prior: rr.RangePrior, n_sites: int, sweeps
     return kernel
 
 
+@functools.cache  # one function per schedule: the compiled warm-up and chunk programs are keyed by it
 def _counts(sweeps: int, joint: int, n_sites: int | None = None):
     """(accepted, proposed) of a step's info: the sweep's, then the HMC move's (one entry).  ``n_sites``
     given: the sweep's walk moves (move 0) per site, the shape of the tuned scales; None: per move type
@@ -193,6 +195,17 @@ def _counts(sweeps: int, joint: int, n_sites: int | None = None):
         return jnp.concatenate(a).astype(jnp.float32), jnp.concatenate(p).astype(jnp.float32)
 
     return counts
+
+
+@functools.cache
+def _extract(n_steps: int, n_beacons: int, dim: int):
+    """What a draw records, ``(beacon sites, log density, theta)``: one function per shape (as ``_counts``)."""
+    sizes = SimpleNamespace(n_steps=n_steps, n_beacons=n_beacons, dim=dim)  # all to_theta reads of the data
+
+    def extract(st):
+        return st.position[n_steps:], st.logdensity, to_theta(st.position, sizes)
+
+    return extract
 
 
 def hmc_geometry(cov: np.ndarray, data, prior, dtype=jnp.float32):
@@ -266,9 +279,7 @@ def run_sampler(data, variant, prior, theta, cov, settings: RangeSamplerSettings
         burn = Tuning(tuning.adaptation, 0, s.tune_window_sweeps, counts)  # no windows: a burn-in, scales kept
         state, _, _ = warm_up(kernel, jax.random.fold_in(k_warm, 77 + r), state, scales, burn, s.burn_in, extra)
 
-    def extract(st):
-        return st.position[T:], st.logdensity, to_theta(st.position, data)
-
+    extract = _extract(T, data.n_beacons, data.dim)
     n_metric = 0
     for r in range(s.metric_rounds if joint else 0):  # the HMC metric from the chains' own draws
         k_r = jax.random.fold_in(k_warm, 1000 + r)
