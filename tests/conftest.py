@@ -12,9 +12,11 @@ place, never alone).  The drivers a test starts inherit the worker's folder thro
 
 XLA compiles the test session's programs with its cheap CPU pipeline (``--xla_backend_optimization_level=0``,
 ``--xla_llvm_disable_expensive_passes``): most tests run a program once or a few times, so LLVM's optimisation
-costs more than it saves (a sampler test file 506 s -> 323 s on a cold cache, measured back to back).  It
-changes how fast the machine code is, not what it computes (no fast-math either way), and the drivers a test
-starts inherit it.  ``SENSORCAL_TEST_XLA_OPT=1`` compiles as a user's run does.
+costs more than it saves (a sampler test file 506 s -> 323 s on a cold cache, measured back to back).  No
+fast-math either way, but the last bits may differ from a user's run (LLVM contracts multiply-adds differently:
+float32 draws 1.7e-6 apart in tests/test_sharding.py), so two computations a test compares bit for bit must
+both be compiled here (test_sharding's child process inherits the flags; the drivers a test starts do too).
+``SENSORCAL_TEST_XLA_OPT=1`` compiles as a user's run does.
 """
 
 import os

@@ -142,7 +142,7 @@ def test_rhat_reading_and_complete_posterior_file(tmp_path, capsys):
     assert "each particle its own chain started from the previous stage" in out
     assert ("warning: max_split_rhat" in err) == (not r <= 1.1)
     if not r <= 1.1:
-        assert "algorithm.final_sweeps" in err and "stop_rule('split_rhat')" in err
+        assert "algorithm.final_sweeps" in err and "algorithm.final_rhat" in err
     path = tmp_path / "o" / "posterior.nc"
     idata = az.from_netcdf(path)
     assert {"posterior", "sample_stats", "constant_data"} <= set(idata.groups())

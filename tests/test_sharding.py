@@ -197,7 +197,8 @@ def _start_child(case, tmp_path, **env_extra):
     out = str(tmp_path / f"{case}.npz")
     env = {k: v for k, v in os.environ.items() if k != "SENSORCAL_SHARDING"}  # only what the test sets
     env.update(
-        XLA_FLAGS="--xla_force_host_platform_device_count=2",
+        # the parent's compile flags too (tests/conftest.py's cheap pipeline): the comparison is bit for bit
+        XLA_FLAGS=" ".join(os.environ.get("XLA_FLAGS", "").split() + ["--xla_force_host_platform_device_count=2"]),
         JAX_PLATFORMS="cpu",
         PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""),
         **env_extra,
