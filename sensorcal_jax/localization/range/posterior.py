@@ -14,7 +14,13 @@ from ...models.range import MeasurementModel
 from . import metrics
 from .plots import plot_range_posterior
 
-__all__ = ["RangePosterior"]
+__all__ = ["RangePosterior", "free_split_rhat"]
+
+
+def free_split_rhat(samples, fixed) -> np.ndarray:
+    """Split R-hat across the particles of every free node's coordinates, (free nodes, 2); samples (P, D, N, 2),
+    fixed (N,) bool (the anchors and the frame's nodes do not move)."""
+    return diagnostics.split_rhat(np.asarray(samples)[:, :, ~np.asarray(fixed), :])
 
 
 @dataclass
@@ -100,7 +106,7 @@ class RangePosterior(metrics.CloudMoments):
             out["unconnected_nodes"] = list(self.unconnected)
             out["unconnected_reading"] = "no reading links these nodes to an anchor: their posterior is the prior box"
         if self.samples.shape[1] >= 4:
-            rh = diagnostics.split_rhat(self.samples[:, :, free, :])
+            rh = free_split_rhat(self.samples, self.fixed)
             out["max_split_rhat"] = float(np.max(rh))
             out["max_split_rhat_node"] = int(np.flatnonzero(free)[np.argmax(np.max(rh, axis=-1))])
         if self.acceptance is not None:

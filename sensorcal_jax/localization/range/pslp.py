@@ -49,12 +49,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from ...io.ranges import RangeProblem, validate_range_data
-from ...mcmc import diagnostics
 from ...mcmc.sharding import shard_axis
 from ...models.measurement import RANGE_KINDS
 from ...models.range import MeasurementModel, data_terms
 from .initial_map import mds_map, refine_map
-from .posterior import RangePosterior
+from .posterior import RangePosterior, free_split_rhat
 from .prepare import (
     check_anchoring,
     frame_transform,
@@ -327,8 +326,8 @@ def _final_mcmc(batch: _Batch, model, s: PSLPSettings, k1, pos, scales, prog: _P
 def _max_rhat(batch: _Batch, draws) -> float:
     """The largest split R-hat across the particles over every trial's free coordinates; draws (T, D, N, 2, P)."""
     fixed = np.asarray(batch.fixed)
-    x = np.transpose(draws, (0, 4, 1, 2, 3))  # (T, P, D, N, 2)
-    return max(float(np.max(diagnostics.split_rhat(x[t][:, :, ~fixed[t], :]))) for t in range(x.shape[0]))
+    x = np.transpose(draws, (0, 4, 1, 2, 3))  # (T, P, D, N, 2), as the posteriors' samples
+    return max(float(np.max(free_split_rhat(x[t], fixed[t]))) for t in range(x.shape[0]))
 
 
 def _until_mixed(batch: _Batch, s: PSLPSettings, final_fn, k1, pos, scales, accept, draws, draw_acc, prog: _Progress):
